@@ -1,0 +1,40 @@
+"""Camera calibration on point correspondences (no file or video I/O here).
+
+The improved two-stage planar method of Mao, Zou & Zhu (2004) — ``model="mao2004"`` — and
+Zhang's method (2000) — ``model="zhang2000"`` — share one camera model
+(:class:`CameraModel`, distortion in OpenCV order ``(k1, k2, p1, p2)``).
+"""
+
+from .camera import (
+    INTRINSIC_NAMES,
+    CameraModel,
+    distort,
+    nearest_rotation,
+    project_views,
+    rotation_from_rvec,
+    rvec_from_rotation,
+)
+from .errors import (
+    CalibrationError,
+    ConvergenceError,
+    DegenerateConfigurationError,
+    DegenerateViewError,
+    InvalidInputError,
+    TooFewViewsError,
+)
+
+__all__ = [
+    "INTRINSIC_NAMES",
+    "CalibrationError",
+    "CameraModel",
+    "ConvergenceError",
+    "DegenerateConfigurationError",
+    "DegenerateViewError",
+    "InvalidInputError",
+    "TooFewViewsError",
+    "distort",
+    "nearest_rotation",
+    "project_views",
+    "rotation_from_rvec",
+    "rvec_from_rotation",
+]
