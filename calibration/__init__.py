@@ -5,6 +5,7 @@ Zhang's method (2000) — ``model="zhang2000"`` — share one camera model
 (:class:`CameraModel`, distortion in OpenCV order ``(k1, k2, p1, p2)``).
 """
 
+from .calibrate import CalibrationResult, RejectedCorner, calibrate_camera
 from .camera import (
     INTRINSIC_NAMES,
     CameraModel,
@@ -22,8 +23,13 @@ from .errors import (
     InvalidInputError,
     TooFewViewsError,
 )
+from .stage1 import CentreRule
 
 __all__ = [
+    "CalibrationResult",
+    "CentreRule",
+    "RejectedCorner",
+    "calibrate_camera",
     "INTRINSIC_NAMES",
     "CalibrationError",
     "CameraModel",

@@ -1,0 +1,327 @@
+"""``calibrate_camera``: the two-stage method of Mao, Zou & Zhu (2004) and Zhang's baseline.
+
+Models
+------
+``"mao2004"``
+    No skew; fx, fy, Cx, Cy, radial k1 k2 and tangential p1 p2 (the paper's k3 k4).
+    Stage 1 (:mod:`calibration.stage1`) starts from the points near the image centre;
+    stage 2 minimizes eq. (16) over all points and every view's pose.
+``"zhang2000"``
+    Skew γ, radial k1 k2.  Zhang's closed form (:mod:`calibration.zhang`) from all points,
+    then the full refinement (γ fixed to 0 with two views).
+
+Both refinements are trust-region least squares (scipy's TRF — Coleman & Li — or the
+Schur-complement trust region of :mod:`calibration.refine` for many views).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import stage1, zhang
+from .camera import INTRINSIC_NAMES, CameraModel
+from .errors import InvalidInputError, TooFewViewsError
+from .homography import check_view_geometry
+from .refine import Observations, RefineResult, covariance_blocks, refine
+
+MODELS = ("mao2004", "zhang2000")
+LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
+
+_FREE = {
+    "mao2004": np.array([1, 1, 1, 1, 0, 1, 1, 1, 1], dtype=bool),
+    "zhang2000": np.array([1, 1, 1, 1, 1, 1, 1, 0, 0], dtype=bool),
+}
+
+
+@dataclass
+class RejectedCorner:
+    """A corner dropped as an outlier: its view, index in the view, and residual (px)."""
+
+    view: int
+    index: int
+    residual: float
+
+
+@dataclass
+class CalibrationResult:
+    """Everything :func:`calibrate_camera` found.
+
+    Attributes
+    ----------
+    camera : CameraModel
+    model : str
+    rvecs, tvecs : array, shape (V, 3)
+        Board poses ``T_cam_board`` (Rodrigues vector, translation in board units).
+    rms : float
+        √(mean of squared point distances), pixels.
+    mean_error, std_error : float
+        S̄ and σ(S) of the paper's Table 2: mean and sample standard deviation (N − 1) of
+        the Euclidean distances between observed and reprojected points.
+    mean_residual : array, shape (2,)
+        (ΔU, ΔV): mean of observed minus reprojected, per axis.
+    per_view_rms : array, shape (V,)
+    residuals : list of arrays, shape (N_i, 2)
+        Observed minus reprojected, per view (rejected corners included).
+    sigma : float
+        Residual standard deviation per coordinate, √(Σr² / (2N − n_params)).
+    std : dict
+        1σ of each free intrinsic (σ² (JᵀJ)⁻¹ at the optimum); fixed ones are 0.
+    std_rvecs, std_tvecs : array, shape (V, 3)
+    covariance : array, shape (m, m)
+        Covariance of the free intrinsics, in the order of ``free_names``.
+    free_names : tuple of str
+    stage1 : CameraModel
+        The initial estimate (stage 1 for mao2004, the closed form for zhang2000).
+    stage1_linear : CameraModel
+        Before the eq. (15) refinement (or before Zhang's radial least squares).
+    stage1_points : list of bool arrays, shape (N_i,)
+        The points stage 1 used (all points for zhang2000).
+    stage1_nit : int
+    nit, nfev, njev, status, message, method : solver diagnostics of stage 2
+    rejected : list of RejectedCorner
+    elapsed : float
+        Seconds.
+    """
+
+    camera: CameraModel
+    model: str
+    rvecs: np.ndarray
+    tvecs: np.ndarray
+    rms: float
+    mean_error: float
+    std_error: float
+    mean_residual: np.ndarray
+    per_view_rms: np.ndarray
+    residuals: list
+    sigma: float
+    std: dict
+    std_rvecs: np.ndarray
+    std_tvecs: np.ndarray
+    covariance: np.ndarray
+    free_names: tuple
+    stage1: CameraModel
+    stage1_linear: CameraModel
+    stage1_points: list
+    stage1_nit: int
+    nit: int
+    nfev: int
+    njev: int
+    status: int
+    message: str
+    method: str
+    loss: str = "linear"
+    rejected: list = field(default_factory=list)
+    elapsed: float = 0.0
+
+    @property
+    def n_views(self) -> int:
+        return len(self.rvecs)
+
+    @property
+    def n_points(self) -> int:
+        return int(sum(len(r) for r in self.residuals)) - len(self.rejected)
+
+    def summary(self) -> str:
+        """A readable table of the result."""
+        c = self.camera
+        lines = [
+            f"model {self.model}: {self.n_views} views, {self.n_points} points, "
+            f"solver {self.method} ({self.loss}), {self.nit} iterations, "
+            f"{self.nfev} evaluations — {self.message}",
+            f"{'param':>6} {'value':>14} {'±1σ':>12} {'stage 1':>14}",
+        ]
+        s1 = self.stage1.params
+        for k, name in enumerate(INTRINSIC_NAMES):
+            if name == "skew" and self.model == "mao2004":
+                continue
+            if name in ("p1", "p2") and self.model == "zhang2000":
+                continue
+            fmt = ".4f" if k < 5 else ".7f"
+            lines.append(f"{name:>6} {c.params[k]:>14{fmt}} {self.std.get(name, 0.0):>12.2g} "
+                         f"{s1[k]:>14{fmt}}")
+        lines.append(f"rms {self.rms:.6f} px   S̄ {self.mean_error:.6f}   σ(S) "
+                     f"{self.std_error:.6f}   ΔU {self.mean_residual[0]:+.6f}   "
+                     f"ΔV {self.mean_residual[1]:+.6f}")
+        worst = np.argsort(self.per_view_rms)[::-1][:3]
+        lines.append("worst views (rms px): " + ", ".join(
+            f"{int(v)}: {self.per_view_rms[v]:.3f}" for v in worst))
+        if self.rejected:
+            lines.append(f"rejected {len(self.rejected)} corners as outliers: " + ", ".join(
+                f"view {r.view} #{r.index} ({r.residual:.1f} px)" for r in self.rejected[:10])
+                + (" …" if len(self.rejected) > 10 else ""))
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {
+            "model": self.model,
+            "camera": self.camera.to_dict(),
+            "std": {k: float(v) for k, v in self.std.items()},
+            "rms": self.rms, "mean_error": self.mean_error, "std_error": self.std_error,
+            "mean_residual": [float(v) for v in self.mean_residual],
+            "per_view_rms": [float(v) for v in self.per_view_rms],
+            "stage1": self.stage1.to_dict(),
+            "iterations": self.nit, "evaluations": self.nfev,
+            "rejected": [[r.view, r.index, r.residual] for r in self.rejected],
+        }
+
+
+def _validate(object_points, image_points, image_size, model, min_views):
+    if model not in MODELS:
+        raise InvalidInputError(f"model must be one of {MODELS}, got {model!r}")
+    try:
+        w, h = (int(v) for v in image_size)
+    except (TypeError, ValueError):
+        raise InvalidInputError(
+            f"image_size must be (width, height) in pixels, got {image_size!r}") from None
+    if w <= 0 or h <= 0:
+        raise InvalidInputError(f"image_size must be positive, got {image_size!r}")
+    if len(object_points) != len(image_points):
+        raise InvalidInputError(
+            f"{len(object_points)} views of object points but {len(image_points)} of image "
+            "points; pass one array of each per view")
+    if len(object_points) < min_views:
+        raise TooFewViewsError(
+            f"model {model} needs at least {min_views} views, got {len(object_points)}; "
+            "record more views of the board at different tilts")
+    objs, imgs = [], []
+    for i, (X, uv) in enumerate(zip(object_points, image_points, strict=True)):
+        X = np.asarray(X, dtype=float)
+        uv = np.asarray(uv, dtype=float)
+        if X.ndim == 2 and X.shape[1] == 2:
+            X = np.column_stack([X, np.zeros(len(X))])
+        uv = uv.reshape(-1, 2) if uv.ndim == 3 and uv.shape[1] == 1 else uv
+        if X.ndim != 2 or X.shape[1] != 3:
+            raise InvalidInputError(
+                f"view {i}: object points must be (N, 3), got {X.shape}", view=i)
+        if uv.ndim != 2 or uv.shape[1] != 2:
+            raise InvalidInputError(
+                f"view {i}: image points must be (N, 2), got {uv.shape}", view=i)
+        if len(X) != len(uv):
+            raise InvalidInputError(
+                f"view {i}: {len(X)} object points but {len(uv)} image points; they must "
+                "correspond one to one", view=i)
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(uv))):
+            raise InvalidInputError(
+                f"view {i} contains NaN or inf coordinates; drop those points", view=i)
+        if np.abs(X[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, np.abs(X).max(initial=0.0)):
+            raise InvalidInputError(
+                f"view {i}: the object points must lie on the plane z = 0 (planar target)",
+                view=i)
+        out = (uv[:, 0] < -0.5) | (uv[:, 0] > w - 0.5) | (uv[:, 1] < -0.5) | (uv[:, 1] > h - 0.5)
+        if out.any():
+            k = int(np.nonzero(out)[0][0])
+            raise InvalidInputError(
+                f"view {i}: point {k} at {uv[k]} lies outside the {w}×{h} image "
+                f"({int(out.sum())} such points); check image_size and the detections", view=i)
+        check_view_geometry(X[:, :2], view=i)
+        objs.append(X)
+        imgs.append(uv)
+    return objs, imgs, (w, h)
+
+
+def _statistics(obs: Observations, residuals: np.ndarray, n_params: int):
+    r = residuals[obs.mask]
+    d = np.linalg.norm(r, axis=1)
+    n = len(d)
+    per_view = np.sqrt(np.array([
+        (np.linalg.norm(residuals[v][obs.mask[v]], axis=1) ** 2).mean()
+        if obs.mask[v].any() else np.nan for v in range(obs.n_views)]))
+    dof = max(2 * n - n_params, 1)
+    return dict(rms=float(np.sqrt((d**2).mean())), mean_error=float(d.mean()),
+                std_error=float(d.std(ddof=1)) if n > 1 else 0.0,
+                mean_residual=r.mean(axis=0), per_view_rms=per_view,
+                sigma=float(np.sqrt((r**2).sum() / dof)))
+
+
+def calibrate_camera(object_points, image_points, image_size, model: str = "mao2004",
+                     loss: str = "linear", f_scale: float = 1.0,
+                     outlier_threshold: float | None = None, method: str = "auto",
+                     centre_rule: stage1.CentreRule | None = None) -> CalibrationResult:
+    """Calibrate one camera from views of a planar target.
+
+    Parameters
+    ----------
+    object_points : list of arrays, shape (N_i, 3)
+        Board points of each view on the plane z = 0 (any length unit; the poses use it).
+    image_points : list of arrays, shape (N_i, 2)
+        Their detected pixels.
+    image_size : (width, height)
+    model : {"mao2004", "zhang2000"}
+    loss : {"linear", "huber", "soft_l1", "cauchy", "arctan"}
+        Robust loss of stage 2 (scipy's names), with inlier scale ``f_scale`` pixels.  With a
+        robust loss, corners whose residual exceeds ``outlier_threshold`` pixels (default
+        ``max(5 σ_robust, 3 f_scale)``, σ_robust = 1.4826 × the median absolute residual per
+        coordinate) are rejected, reported in ``result.rejected``, and the problem is solved
+        once more with a linear loss on the remaining corners.
+    method : {"auto", "trf", "schur"}
+        Stage-2 solver (see :func:`calibration.refine.refine`).
+    centre_rule : CentreRule, optional
+        How stage 1 picks the points near the image centre.
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        A subclass naming the view and the cause (bad input, too few views, degenerate
+        views or configuration, non-convergence).
+    """
+    t0 = time.perf_counter()
+    if loss not in LOSSES:
+        raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
+    objs, imgs, size = _validate(object_points, image_points, image_size, model, min_views=2)
+    obs = Observations.from_lists(objs, imgs)
+    free = _FREE[model].copy()
+    if model == "mao2004":
+        s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule)
+        p0, rv0, tv0 = s1.params, s1.rvecs, s1.tvecs
+        p_lin, s1_points, s1_nit = s1.params_linear, s1.centre_masks, s1.nit
+    else:
+        p0, p_lin, rv0, tv0 = zhang.initial_estimate(objs, imgs)
+        s1_points = [np.ones(len(X), dtype=bool) for X in objs]
+        s1_nit = 0
+        if len(objs) < 3:
+            free[4] = False  # two views cannot determine the skew
+            p0 = p0.copy()
+            p0[4] = 0.0
+
+    res: RefineResult = refine(obs, p0, rv0, tv0, free, method=method, loss=loss,
+                               f_scale=f_scale)
+    rejected: list[RejectedCorner] = []
+    if loss != "linear":
+        r = res.residuals[obs.mask]
+        sig = 1.4826 * np.median(np.abs(r))
+        thr = outlier_threshold if outlier_threshold is not None else max(5 * sig, 3 * f_scale)
+        d = np.linalg.norm(res.residuals, axis=-1)
+        bad = obs.mask & (d > thr)
+        for v, k in zip(*np.nonzero(bad), strict=True):
+            rejected.append(RejectedCorner(int(v), int(k), float(d[v, k])))
+        nit0, nfev0 = res.nit, res.nfev
+        obs = obs.subset(~bad)
+        res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method)
+        res.nit += nit0
+        res.nfev += nfev0
+
+    n_params = int(free.sum()) + 6 * obs.n_views
+    st = _statistics(obs, res.residuals, n_params)
+    cov, std_pose = covariance_blocks(obs, res, st["sigma"] ** 2)
+    std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    free_names = tuple(n for n, f in zip(INTRINSIC_NAMES, free, strict=True) if f)
+    std = {n: 0.0 for n in INTRINSIC_NAMES}
+    std.update(dict(zip(free_names, std_free, strict=True)))
+    camera = CameraModel.from_params(res.params, image_size=size)
+    residual_list = [res.residuals[i, : len(X)].copy() for i, X in enumerate(objs)]
+    return CalibrationResult(
+        camera=camera, model=model, rvecs=res.rvecs, tvecs=res.tvecs,
+        residuals=residual_list, std=std, std_rvecs=std_pose[:, :3],
+        std_tvecs=std_pose[:, 3:], covariance=cov, free_names=free_names,
+        stage1=CameraModel.from_params(p0, image_size=size),
+        stage1_linear=CameraModel.from_params(p_lin, image_size=size),
+        stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
+        njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
+        rejected=rejected, elapsed=time.perf_counter() - t0, **st)

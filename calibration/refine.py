@@ -1,0 +1,380 @@
+"""Non-linear refinement of intrinsics, distortion and board poses (eqs. (15), (16)).
+
+The problem is a small bundle adjustment: each view's residuals depend on the shared
+intrinsics and on the view's own six pose parameters, so the Jacobian is block-sparse
+(an "arrowhead" normal matrix).  Two solvers minimize the same sum of squares:
+
+- ``"trf"``: :func:`scipy.optimize.least_squares` with ``method="trf"``, the trust-region
+  reflective method of Coleman & Li that the paper cites (refs. [11, 12]), fed the analytic
+  Jacobian (dense for small problems, sparse CSR with LSMR beyond).
+- ``"schur"``: a Levenberg–Marquardt trust-region method of the same family that eliminates
+  the pose blocks with the Schur complement, so one iteration costs O(V) instead of
+  O(V³); it reaches the same optimum (checked in the tests) and is the fast path for
+  hundreds of views.
+
+Parameter vector: ``[free intrinsics (in INTRINSIC_NAMES order), rvec_0, tvec_0, rvec_1, ...]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+
+from .camera import project_views, rotation_from_rvec
+from .errors import ConvergenceError
+
+
+@dataclass
+class Observations:
+    """Point correspondences of V views, padded to the largest view.
+
+    Attributes
+    ----------
+    X : array, shape (V, N, 3)
+        Board points (z = 0); padding rows are copies of a valid point.
+    uv : array, shape (V, N, 2)
+        Observed pixels.
+    mask : array of bool, shape (V, N)
+        Valid (and not rejected) points.
+    """
+
+    X: np.ndarray
+    uv: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def from_lists(cls, object_points, image_points) -> Observations:
+        V = len(object_points)
+        n = max(len(p) for p in object_points)
+        X = np.zeros((V, n, 3))
+        uv = np.zeros((V, n, 2))
+        mask = np.zeros((V, n), dtype=bool)
+        for i, (Xi, ui) in enumerate(zip(object_points, image_points, strict=True)):
+            k = len(Xi)
+            X[i, :k] = Xi
+            uv[i, :k] = ui
+            X[i, k:] = Xi[0]
+            uv[i, k:] = ui[0]
+            mask[i, :k] = True
+        return cls(X, uv, mask)
+
+    def subset(self, mask: np.ndarray) -> Observations:
+        return Observations(self.X, self.uv, self.mask & mask)
+
+    @property
+    def n_views(self) -> int:
+        return self.X.shape[0]
+
+    @property
+    def n_points(self) -> int:
+        return int(self.mask.sum())
+
+
+@dataclass
+class RefineResult:
+    """Outcome of :func:`refine`, in the manner of :class:`scipy.optimize.OptimizeResult`.
+
+    Attributes
+    ----------
+    params : array, shape (9,)
+        All intrinsics (fixed ones included), INTRINSIC_NAMES order.
+    rvecs, tvecs : array, shape (V, 3)
+    x : array, shape (m + 6 V,)
+        The solver's parameter vector at the optimum.
+    cost : float
+        ½ Σ r² (pixels²) at the optimum, before any robust loss.
+    residuals : array, shape (V, N, 2)
+        Observed minus modelled pixels (garbage where ``mask`` is False).
+    status, message, nit, nfev, njev, success, method
+        Solver diagnostics.
+    """
+
+    params: np.ndarray
+    rvecs: np.ndarray
+    tvecs: np.ndarray
+    x: np.ndarray
+    cost: float
+    residuals: np.ndarray
+    status: int
+    message: str
+    nit: int
+    nfev: int
+    njev: int
+    success: bool
+    method: str
+    free: np.ndarray = field(default_factory=lambda: np.ones(9, dtype=bool))
+
+
+class BundleProblem:
+    """Residuals and Jacobians of eq. (16) (or eq. (15) with distortion held at 0).
+
+    Parameters
+    ----------
+    obs : Observations
+    params0 : array, shape (9,)
+        Intrinsics; the entries with ``free == False`` stay at these values.
+    free : array of bool, shape (9,)
+        Which intrinsics the solver moves.
+    """
+
+    def __init__(self, obs: Observations, params0: np.ndarray, free: np.ndarray):
+        self.obs = obs
+        self.params0 = np.asarray(params0, dtype=float).copy()
+        self.free = np.asarray(free, dtype=bool)
+        self.m = int(self.free.sum())
+        self.V = obs.n_views
+        self.idx = np.nonzero(obs.mask)  # (view, point) of every valid observation
+        self.n_res = 2 * len(self.idx[0])
+
+    def pack(self, params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray) -> np.ndarray:
+        poses = np.concatenate([rvecs, tvecs], axis=1).reshape(-1)
+        return np.concatenate([params[self.free], poses])
+
+    def unpack(self, x: np.ndarray):
+        params = self.params0.copy()
+        params[self.free] = x[: self.m]
+        poses = x[self.m:].reshape(self.V, 6)
+        return params, poses[:, :3], poses[:, 3:]
+
+    def residual_grid(self, x: np.ndarray) -> np.ndarray:
+        """Observed minus modelled pixels, shape (V, N, 2)."""
+        params, rv, tv = self.unpack(x)
+        uv_model, _ = project_views(params, rv, tv, self.obs.X)
+        return self.obs.uv - uv_model
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """Model minus observed, flattened over valid points, shape (2 M,)."""
+        r = -self.residual_grid(x)
+        return r[self.idx].reshape(-1)
+
+    def jacobian_blocks(self, x: np.ndarray):
+        """Residuals and Jacobian blocks at ``x``.
+
+        Returns
+        -------
+        r : array, shape (V, N, 2)
+            Model minus observed (masked entries set to 0).
+        J_intr : array, shape (V, N, 2, m)
+        J_pose : array, shape (V, N, 2, 6)
+            Both zero where the mask is False.
+        """
+        params, rv, tv = self.unpack(x)
+        uv_model, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True)
+        w = self.obs.mask[..., None].astype(float)
+        r = (uv_model - self.obs.uv) * w
+        J_intr = J_intr[..., self.free] * w[..., None]
+        J_pose = J_pose * w[..., None]
+        return r, J_intr, J_pose
+
+    def sparse_jacobian(self, x: np.ndarray) -> sp.csr_matrix:
+        """Jacobian of :meth:`residuals` as CSR: each row has m + 6 non-zeros."""
+        params, rv, tv = self.unpack(x)
+        _, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True)
+        vi, pi = self.idx
+        Ji = J_intr[vi, pi][..., self.free]  # (M, 2, m)
+        Jp = J_pose[vi, pi]  # (M, 2, 6)
+        M = len(vi)
+        data = np.concatenate([Ji, Jp], axis=-1).reshape(2 * M, self.m + 6)
+        cols_i = np.broadcast_to(np.arange(self.m), (2 * M, self.m))
+        cols_p = self.m + 6 * np.repeat(vi, 2)[:, None] + np.arange(6)
+        indices = np.concatenate([cols_i, cols_p], axis=1).reshape(-1)
+        indptr = np.arange(0, 2 * M * (self.m + 6) + 1, self.m + 6)
+        return sp.csr_matrix((data.reshape(-1), indices, indptr),
+                             shape=(2 * M, self.m + 6 * self.V))
+
+    def dense_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.sparse_jacobian(x).toarray()
+
+    def normal_blocks(self, x: np.ndarray):
+        """Blocks of JᵀJ and Jᵀr for the Schur-complement solver.
+
+        Returns
+        -------
+        cost : float
+        A : (m, m)  intrinsics block, B : (V, m, 6) coupling, C : (V, 6, 6) pose blocks,
+        g_i : (m,), g_p : (V, 6)  gradient parts.
+        """
+        r, Ji, Jp = self.jacobian_blocks(x)
+        A = np.einsum("vnka,vnkb->ab", Ji, Ji)
+        B = np.einsum("vnka,vnkb->vab", Ji, Jp)
+        C = np.einsum("vnka,vnkb->vab", Jp, Jp)
+        g_i = np.einsum("vnka,vnk->a", Ji, r)
+        g_p = np.einsum("vnka,vnk->va", Jp, r)
+        return 0.5 * float((r * r).sum()), A, B, C, g_i, g_p
+
+
+def _check_in_front(problem: BundleProblem, x: np.ndarray) -> None:
+    params, rv, tv = problem.unpack(x)
+    R = rotation_from_rvec(rv)
+    z = np.einsum("vj,vnj->vn", R[:, 2, :], problem.obs.X) + tv[:, 2:3]
+    bad = np.nonzero((z <= 0).any(axis=1) & problem.obs.mask.any(axis=1))[0]
+    if len(bad):
+        raise ConvergenceError(
+            f"the refinement put the board of view {int(bad[0])} behind the camera; the "
+            "initial estimate was too far off — check the point correspondences of that view",
+            view=int(bad[0]))
+
+
+def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
+                ftol: float = 1e-12, xtol: float = 1e-12, gtol: float = 1e-12):
+    """Levenberg–Marquardt trust-region iterations with the pose blocks eliminated.
+
+    Each step solves ``(JᵀJ + λ D) δ = −Jᵀr`` (``D`` the diagonal of JᵀJ, Marquardt's
+    scaling) by eliminating the V 6×6 pose blocks: ``S = A − Σ B_v C_v⁻¹ B_vᵀ``.
+    λ is adapted from the ratio of actual to predicted reduction, as in a trust-region
+    method (Nielsen's update).
+
+    Returns
+    -------
+    x : array, iterations : int, evaluations : int, status : int, message : str
+    """
+    x = x0.copy()
+    m = problem.m
+    lam = 1e-3
+    nu = 2.0
+    cost, A, B, C, g_i, g_p = problem.normal_blocks(x)
+    nfev = njev = 1
+    status, message = 0, "maximum number of iterations reached"
+    it = 0
+    for it in range(1, max_iter + 1):
+        g_norm = max(np.abs(g_i).max(initial=0.0), np.abs(g_p).max(initial=0.0))
+        if g_norm < gtol * max(1.0, cost):
+            status, message = 1, "gradient below gtol"
+            break
+        dA = np.diag(A).copy()
+        dC = np.diagonal(C, axis1=1, axis2=2).copy()
+        while True:
+            Ad = A + lam * np.diag(np.maximum(dA, 1e-12))
+            Cd = C + lam * np.einsum("vi,ij->vij", np.maximum(dC, 1e-12), np.eye(6))
+            Cinv = np.linalg.inv(Cd)
+            BC = np.einsum("vab,vbc->vac", B, Cinv)  # (V, m, 6)
+            S = Ad - np.einsum("vac,vbc->ab", BC, B)
+            rhs = -g_i + np.einsum("vac,vc->a", BC, g_p)
+            try:
+                d_i = np.linalg.solve(S, rhs) if m else np.zeros(0)
+            except np.linalg.LinAlgError:
+                lam *= nu
+                nu *= 2
+                continue
+            d_p = -np.einsum("vab,vb->va", Cinv,
+                             g_p + np.einsum("vab,a->vb", B, d_i))
+            delta = np.concatenate([d_i, d_p.reshape(-1)])
+            # predicted reduction of the Gauss–Newton model
+            g = np.concatenate([g_i, g_p.reshape(-1)])
+            Jd2 = (d_i @ A @ d_i + 2 * np.einsum("a,vab,vb->", d_i, B, d_p)
+                   + np.einsum("va,vab,vb->", d_p, C, d_p))
+            pred = -(g @ delta + 0.5 * Jd2)
+            x_new = x + delta
+            r_new = problem.residual_grid(x_new)
+            nfev += 1
+            cost_new = 0.5 * float((r_new[problem.obs.mask] ** 2).sum())
+            rho = (cost - cost_new) / pred if pred > 0 else -1.0
+            if rho > 0 and np.isfinite(cost_new):
+                break
+            lam *= nu
+            nu *= 2
+            if lam > 1e16:
+                return x, it, nfev, njev, 2, "step size collapsed (no further decrease)"
+        step_small = np.linalg.norm(delta) <= xtol * (xtol + np.linalg.norm(x))
+        f_small = cost - cost_new <= ftol * cost
+        x = x_new
+        lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        nu = 2.0
+        cost, A, B, C, g_i, g_p = problem.normal_blocks(x)
+        njev += 1
+        if f_small:
+            status, message = 2, "relative reduction of the cost below ftol"
+            break
+        if step_small:
+            status, message = 3, "step below xtol"
+            break
+    return x, it, nfev, njev, status, message
+
+
+def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: np.ndarray,
+           free: np.ndarray, method: str = "auto", loss: str = "linear",
+           f_scale: float = 1.0, max_nfev: int | None = None) -> RefineResult:
+    """Minimize Σ‖m̂ − m̃‖² over the free intrinsics and every pose, eq. (16).
+
+    Parameters
+    ----------
+    obs : Observations
+    params0 : array, shape (9,)
+    rvecs0, tvecs0 : array, shape (V, 3)
+    free : array of bool, shape (9,)
+    method : {"auto", "trf", "schur"}
+        ``"auto"`` takes scipy's ``"trf"`` up to 40 views with a linear loss and the
+        Schur-complement trust region beyond (same optimum, far cheaper per iteration).
+        A robust loss always uses ``"trf"``.
+    loss : {"linear", "huber", "soft_l1", "cauchy", ...}
+        scipy's names; ``f_scale`` (pixels) is the inlier scale.
+
+    Returns
+    -------
+    RefineResult
+    """
+    problem = BundleProblem(obs, params0, free)
+    x0 = problem.pack(np.asarray(params0, float), np.asarray(rvecs0, float),
+                      np.asarray(tvecs0, float))
+    if method == "auto":
+        method = "trf" if (loss != "linear" or obs.n_views <= 40) else "schur"
+    if method == "schur" and loss != "linear":
+        raise ValueError("a robust loss needs method='trf'")
+    if method == "trf":
+        n = len(x0)
+        dense = n <= 400
+        jac = problem.dense_jacobian if dense else problem.sparse_jacobian
+        sol = least_squares(
+            problem.residuals, x0, jac=jac, method="trf", loss=loss, f_scale=f_scale,
+            x_scale="jac", tr_solver="exact" if dense else "lsmr",
+            ftol=1e-15, xtol=1e-15, gtol=1e-15,
+            max_nfev=max_nfev or 100 * max(1, n // 50 + 1),
+        )
+        x, status, message = sol.x, sol.status, sol.message
+        nit = sol.nfev  # TRF evaluates once per iteration
+        nfev, njev = sol.nfev, sol.njev or sol.nfev
+        if status < 0:
+            raise ConvergenceError(f"stage-2 solver failed: {message}")
+    elif method == "schur":
+        x, nit, nfev, njev, status, message = solve_schur(problem, x0)
+        if status == 0 and nit >= 200:
+            raise ConvergenceError(
+                "the refinement did not converge in 200 iterations; check the "
+                "correspondences (a wrongly ordered view is the usual cause)")
+    else:
+        raise ValueError(f"method must be 'auto', 'trf' or 'schur', got {method!r}")
+    if not np.all(np.isfinite(x)):
+        raise ConvergenceError("the refinement diverged to non-finite parameters")
+    _check_in_front(problem, x)
+    params, rv, tv = problem.unpack(x)
+    res = problem.residual_grid(x)
+    cost = 0.5 * float((res[obs.mask] ** 2).sum())
+    return RefineResult(params=params, rvecs=rv.copy(), tvecs=tv.copy(), x=x, cost=cost,
+                        residuals=res, status=int(status), message=str(message), nit=int(nit),
+                        nfev=int(nfev), njev=int(njev), success=status > 0, method=method,
+                        free=problem.free.copy())
+
+
+def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float):
+    """Covariance of the estimate, σ² (JᵀJ)⁻¹, by blocks (Schur complement).
+
+    Returns
+    -------
+    cov_intr : array, shape (m, m)
+        Covariance of the free intrinsics.
+    std_pose : array, shape (V, 6)
+        1σ of each view's (rvec, tvec).
+    """
+    problem = BundleProblem(obs, result.params, result.free)
+    _, A, B, C, _, _ = problem.normal_blocks(result.x)
+    Cinv = np.linalg.inv(C)
+    BC = np.einsum("vab,vbc->vac", B, Cinv)
+    S = A - np.einsum("vac,vbc->ab", BC, B)
+    Sinv = np.linalg.inv(S)
+    # pose block of the inverse: C⁻¹ + C⁻¹ Bᵀ S⁻¹ B C⁻¹
+    P = Cinv + np.einsum("vac,ab,vbd->vcd", BC, Sinv, BC)
+    std_pose = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0) * sigma2)
+    return Sinv * sigma2, std_pose

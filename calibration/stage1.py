@@ -1,0 +1,186 @@
+"""Stage 1 of Mao, Zou & Zhu (2004): an ideal pinhole model from the points near the image
+centre (paper §3.1).
+
+Near the image centre the distortion terms of eq. (5) are small, so the ideal model of
+eq. (3) holds well there.  With (Cx, Cy) at the image centre, each view's homography of
+eq. (9) gives two linear equations in (1/fx², 1/fy²) (eq. (12)); stacked over all views
+they are solved by linear least squares.  r34 follows from eq. (13) and the extrinsics from
+eq. (14); R is projected onto the nearest rotation.  Finally eq. (15) refines F, Rᵢ, Tᵢ on
+the centre points with the ideal model.
+
+Centre-point rule
+-----------------
+Per view, the points are sorted by their distance to the image centre and the radius
+grows from ``radius_fraction`` × (half the image diagonal) in steps of 10 % until the disc
+holds at least ``min_points`` points whose board coordinates are well spread (the smaller
+singular value of the centred board coordinates is at least ``min_spread`` × the larger,
+i.e. not a thin strip).  A view that never reaches that uses all its points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import nearest_rotation, rvec_from_rotation
+from .errors import DegenerateConfigurationError
+from .homography import fit_homography
+from .refine import Observations, refine
+
+
+@dataclass
+class CentreRule:
+    """The centre-point selection rule (see the module docstring)."""
+
+    radius_fraction: float = 0.35
+    min_points: int = 12
+    min_spread: float = 0.3
+
+    def select(self, xy_board: np.ndarray, uv: np.ndarray, centre: np.ndarray,
+               half_diag: float) -> np.ndarray:
+        """Boolean mask of the centre points of one view, shape (N,)."""
+        d = np.linalg.norm(uv - centre, axis=1)
+        radius = self.radius_fraction * half_diag
+        while True:
+            sel = d <= radius
+            if sel.sum() >= self.min_points:
+                c = xy_board[sel] - xy_board[sel].mean(axis=0)
+                s = np.linalg.svd(c, compute_uv=False)
+                if s[1] >= self.min_spread * s[0]:
+                    return sel
+            if radius > d.max():
+                return np.ones(len(d), dtype=bool)
+            radius *= 1.1
+
+
+@dataclass
+class Stage1Result:
+    """Initial values of stage 1.
+
+    Attributes
+    ----------
+    params_linear : array, shape (9,)
+        fx, fy from eq. (12) with (Cx, Cy) at the image centre, no distortion.
+    params : array, shape (9,)
+        After the eq. (15) refinement on the centre points.
+    rvecs, tvecs : array, shape (V, 3)
+        Board poses after eq. (15).
+    centre_masks : list of bool arrays
+        The points each view used (shape (N_i,) each).
+    homographies : array, shape (V, 3, 3)
+    nit : int
+        Iterations of the eq. (15) refinement.
+    """
+
+    params_linear: np.ndarray
+    params: np.ndarray
+    rvecs: np.ndarray
+    tvecs: np.ndarray
+    centre_masks: list
+    homographies: np.ndarray
+    nit: int
+
+
+def focal_lengths_from_homographies(H: np.ndarray) -> tuple[float, float]:
+    """Solve eq. (12) stacked over all views by linear least squares.
+
+    Parameters
+    ----------
+    H : array, shape (V, 3, 3)
+        Homographies of the centred image coordinates (eq. (9)), any scale.
+
+    Returns
+    -------
+    fx, fy : float
+    """
+    A = H / H[:, 2:3, 2:3]
+    a1, a2 = A[:, 0, 0], A[:, 0, 1]
+    a4, a5 = A[:, 1, 0], A[:, 1, 1]
+    a7, a8 = A[:, 2, 0], A[:, 2, 1]
+    M = np.concatenate([np.stack([a1**2 - a2**2, a4**2 - a5**2], axis=1),
+                        np.stack([a1 * a2, a4 * a5], axis=1)])
+    b = np.concatenate([a8**2 - a7**2, -a7 * a8])
+    # Each view's pair of equations has its own scale; normalize the rows so that every
+    # equation weighs alike in the least-squares fit.
+    w = 1.0 / np.maximum(np.linalg.norm(M, axis=1), 1e-300)
+    Mw, bw = M * w[:, None], b * w
+    sv = np.linalg.svd(Mw, compute_uv=False)
+    rhs_scale = np.linalg.norm(bw)
+    if sv[-1] < 1e-9 * sv[0] or rhs_scale < 1e-12:
+        raise DegenerateConfigurationError(
+            "eq. (12) is singular: the boards are (nearly) parallel to the image plane in every "
+            "view, so the focal lengths are not observable — tilt the board by 20–45° in "
+            "several views")
+    inv_f2, *_ = np.linalg.lstsq(Mw, bw, rcond=None)
+    if np.any(inv_f2 <= 0):
+        raise DegenerateConfigurationError(
+            f"eq. (12) gave non-positive 1/f² ({inv_f2}); the views do not determine the focal "
+            "lengths — add views with the board tilted about different axes")
+    return float(1.0 / np.sqrt(inv_f2[0])), float(1.0 / np.sqrt(inv_f2[1]))
+
+
+def extrinsics_from_homography(H: np.ndarray, fx: float, fy: float):
+    """Eqs. (13)–(14): board pose from one homography of centred image coordinates.
+
+    Returns
+    -------
+    R : array, shape (3, 3)
+        Nearest rotation to ``[r1, r2, r1 × r2]``.
+    t : array, shape (3,)
+    """
+    A = H / H[2, 2]
+    # eq. (13): two expressions of r34; their mean is symmetric in the two columns
+    s1 = A[0, 0] ** 2 / fx**2 + A[1, 0] ** 2 / fy**2 + A[2, 0] ** 2
+    s2 = A[0, 1] ** 2 / fx**2 + A[1, 1] ** 2 / fy**2 + A[2, 1] ** 2
+    r34 = 0.5 * (1.0 / np.sqrt(s1) + 1.0 / np.sqrt(s2))
+    Rt = np.diag([1.0 / fx, 1.0 / fy, 1.0]) @ (r34 * A)  # eq. (14)
+    r1, r2, t = Rt[:, 0], Rt[:, 1], Rt[:, 2]
+    R = nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
+    return R, t
+
+
+def initial_estimate(object_points, image_points, image_size, rule: CentreRule | None = None,
+                     refine_centre: bool = True) -> Stage1Result:
+    """Stage 1: ideal pinhole model from the points near the image centre.
+
+    Parameters
+    ----------
+    object_points : list of arrays, shape (N_i, 3)
+        Board points, z = 0.
+    image_points : list of arrays, shape (N_i, 2)
+    image_size : (width, height)
+    rule : CentreRule, optional
+
+    Returns
+    -------
+    Stage1Result
+    """
+    rule = rule or CentreRule()
+    w, h = image_size
+    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    half_diag = 0.5 * np.hypot(w, h)
+    masks, Hs = [], []
+    for i, (X, uv) in enumerate(zip(object_points, image_points, strict=True)):
+        sel = rule.select(X[:, :2], uv, centre, half_diag)
+        masks.append(sel)
+        Hs.append(fit_homography(X[sel, :2], uv[sel] - centre, view=i))  # eq. (8)-(11)
+    Hs = np.array(Hs)
+    fx, fy = focal_lengths_from_homographies(Hs)
+    rvecs, tvecs = [], []
+    for H in Hs:
+        R, t = extrinsics_from_homography(H, fx, fy)
+        rvecs.append(rvec_from_rotation(R))
+        tvecs.append(t)
+    rvecs, tvecs = np.array(rvecs), np.array(tvecs)
+    params_lin = np.array([fx, fy, centre[0], centre[1], 0.0, 0.0, 0.0, 0.0, 0.0])
+    if not refine_centre:
+        return Stage1Result(params_lin, params_lin.copy(), rvecs, tvecs, masks, Hs, 0)
+    obs = Observations.from_lists(object_points, image_points)
+    centre_mask = np.zeros_like(obs.mask)
+    for i, m in enumerate(masks):
+        centre_mask[i, : len(m)] = m
+    # eq. (15): F (fx, fy, Cx, Cy) and the poses on the centre points, ideal model
+    free = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    res = refine(obs.subset(centre_mask), params_lin, rvecs, tvecs, free, method="schur")
+    return Stage1Result(params_lin, res.params, res.rvecs, res.tvecs, masks, Hs, res.nit)

@@ -1,0 +1,30 @@
+"""Shared fixtures: the paper's data set from ../shared (skipped when absent)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("RERUN_ANALYTICS", "off")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+ZHANG_DIR = SHARED / "data" / "zhang2000"
+
+
+@pytest.fixture(scope="session")
+def zhang_data():
+    """Zhang's 2000 data: (object points (256, 3), [image points (256, 2)] × 5)."""
+    if not (ZHANG_DIR / "Model.txt").exists():
+        pytest.skip(f"Zhang's data set is not at {ZHANG_DIR} (it lives in ../shared beside the "
+                    "repository)")
+    from calibration.datasets import parse_zhang_points
+
+    M = parse_zhang_points((ZHANG_DIR / "Model.txt").read_text())
+    X = np.column_stack([M, np.zeros(len(M))])
+    U = [parse_zhang_points((ZHANG_DIR / f"data{i}.txt").read_text()) for i in range(1, 6)]
+    return X, U
