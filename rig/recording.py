@@ -1,0 +1,909 @@
+"""Rerun recording of a rig run: cameras, corners, boards, triangulated targets, the arm.
+
+One :class:`Recording` wraps one ``rr.RecordingStream`` that is saved headless to an
+``.rrd`` file (optionally teed to a viewer spawned on 127.0.0.1).  Every method takes plain
+numpy arrays (and :class:`~calibration.camera.CameraModel`-like objects, duck-typed through
+``K`` and ``image_size``), so this module imports nothing else from the project.
+
+Written against rerun-sdk 0.41.0 (pinned in pyproject), whose facts this relies on:
+
+- ``RecordingStream.save(path)`` streams to a file; ``flush()`` + ``disconnect()`` write the
+  RRD footer (manifest).  ``rr.chunk.RrdReader(path).stream()`` reads the chunks back;
+  ``RrdReader(path).store()`` refuses a file without footer, ``rerun rrd verify FILE``
+  checks footers by default.
+- Transforms use named frames: an entity without ``CoordinateFrame`` lives in the implicit
+  frame ``tf#/<entity/path>``; ``tf#/`` is the root (our world).  ``rr.urdf.UrdfTree`` logs a
+  URDF headless: geometry entities carry ``CoordinateFrame(<prefix><link>)`` and the joint
+  transforms are static ``Transform3D(parent_frame=<prefix><parent link>,
+  child_frame=<prefix><child link>)`` rows on one entity; a joint is animated by logging a
+  temporal ``Transform3D`` with the same parent/child frames on another entity.
+- The viewer puts pixel *centres* at ``(i + 0.5, j + 0.5)`` (rerun issue #3896); the project
+  (like OpenCV) puts the centre of the top-left pixel at ``(0, 0)``.  All 2D positions and
+  the Pinhole principal point are therefore shifted by :data:`PIXEL_OFFSET` (0.5 px) when
+  logged, so that corners, reprojections and projected 3D content land on the right pixels.
+  :func:`read_recording` returns what is stored, i.e. shifted values.
+
+Entity layout (world = robot base frame, metres, X forward, Y left, Z up —
+``ViewCoordinates.RIGHT_HAND_Z_UP`` logged static at ``/``):
+
+====================================  =================================================
+``rig/{name}``                        Transform3D ``T_world_cam`` + Pinhole (K, RDF)
+``rig/{name}/image``                  Image
+``rig/{name}/image/detected``         Points2D of detected corners (timeline ``frame``)
+``rig/{name}/image/reprojected``      Points2D of reprojected corners
+``rig/{name}/image/residuals``        Arrows2D reprojected → detected, × exaggerate
+``board``, ``board/points``           Transform3D ``T_world_board`` + Points3D (board frame)
+``robot/...``                         URDF geometry (loader), ``robot/tf_static``
+``robot/joint_transforms/{joint}``    temporal Transform3D per joint (timeline ``sim_time``)
+====================================  =================================================
+
+Timelines: ``frame`` (sequence: image-pair index) and ``sim_time`` (duration, seconds).
+Methods that take ``frame=None, t=None`` log *static* geometry when both are ``None``
+(static data shadows temporal data on the same entity path, so do not mix both on one path);
+scalars and text logs are never static (they then carry only rerun's automatic ``log_time``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+import weakref
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+#: Timeline of image-pair indices (sequence).
+FRAME_TIMELINE = "frame"
+#: Timeline of simulated time (duration, seconds).
+SIM_TIMELINE = "sim_time"
+#: Added to every pixel coordinate: project (0, 0) = centre of the top-left pixel, rerun's
+#: viewer (0.5, 0.5).
+PIXEL_OFFSET = 0.5
+#: World axes: the robot base frame, Z up.
+WORLD_VIEW_COORDINATES = rr.ViewCoordinates.RIGHT_HAND_Z_UP
+#: Root transform frame of the entity tree (the world).
+WORLD_FRAME = "tf#/"
+
+_LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
+
+
+# --------------------------------------------------------------------------------------
+# Small numeric helpers
+# --------------------------------------------------------------------------------------
+
+
+def _as_pose(T, name: str) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} contains NaN or inf")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+        raise ValueError(f"{name}[:3, :3] is not a proper rotation")
+    return T
+
+
+def _as_points(points, dim: int, name: str) -> np.ndarray:
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 1 and p.size == dim:
+        p = p[None]
+    if p.ndim != 2 or p.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}), got {p.shape}")
+    return p
+
+
+def quaternion_xyzw_from_matrix(R) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)``, shape (..., 4), of rotation matrices (..., 3, 3).
+
+    Shepperd's method (numerically safe for every angle); ``w >= 0``.
+    """
+    R = np.asarray(R, dtype=float)
+    flat = R.reshape(-1, 3, 3)
+    out = np.empty((flat.shape[0], 4))
+    for i, m in enumerate(flat):
+        tr = np.trace(m)
+        diag = np.diag(m)
+        k = int(np.argmax(np.r_[tr, diag]))
+        if k == 0:
+            s = 2.0 * np.sqrt(max(1.0 + tr, 0.0))
+            q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s,
+                 0.25 * s]
+        elif k == 1:
+            s = 2.0 * np.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 0.0))
+            q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s,
+                 (m[2, 1] - m[1, 2]) / s]
+        elif k == 2:
+            s = 2.0 * np.sqrt(max(1.0 + m[1, 1] - m[0, 0] - m[2, 2], 0.0))
+            q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s,
+                 (m[0, 2] - m[2, 0]) / s]
+        else:
+            s = 2.0 * np.sqrt(max(1.0 + m[2, 2] - m[0, 0] - m[1, 1], 0.0))
+            q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s,
+                 (m[1, 0] - m[0, 1]) / s]
+        q = np.asarray(q)
+        q /= np.linalg.norm(q)
+        out[i] = -q if q[3] < 0 else q
+    return out.reshape(R.shape[:-2] + (4,))
+
+
+def ellipsoid_axes(covariances, n_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Half sizes and orientations of ``n_sigma`` covariance ellipsoids.
+
+    Parameters
+    ----------
+    covariances : array, shape (N, 3, 3)
+        Symmetric positive semi-definite (small negative eigenvalues from round-off are
+        clipped to 0).
+    n_sigma : float
+
+    Returns
+    -------
+    half_sizes : array, shape (N, 3)
+        ``n_sigma * sqrt(eigenvalues)``, ascending.
+    rotations : array, shape (N, 3, 3)
+        Proper rotations whose columns are the matching principal axes, so that
+        ``cov = R diag((half/n_sigma)²) Rᵀ``.
+    """
+    C = np.asarray(covariances, dtype=float)
+    if C.ndim == 2:
+        C = C[None]
+    if C.ndim != 3 or C.shape[1:] != (3, 3):
+        raise ValueError(f"covariances must have shape (N, 3, 3), got {C.shape}")
+    if not np.all(np.isfinite(C)):
+        raise ValueError("covariances contain NaN or inf")
+    C = 0.5 * (C + np.swapaxes(C, 1, 2))
+    w, V = np.linalg.eigh(C)
+    scale = np.maximum(np.abs(w).max(axis=1, keepdims=True), 1e-300)
+    if np.any(w < -1e-9 * scale):
+        raise ValueError("covariances must be positive semi-definite")
+    w = np.clip(w, 0.0, None)
+    V = V.copy()
+    flip = np.linalg.det(V) < 0
+    V[flip, :, 2] *= -1.0
+    return float(n_sigma) * np.sqrt(w), V
+
+
+# --------------------------------------------------------------------------------------
+# The rerun CLI
+# --------------------------------------------------------------------------------------
+
+
+def rerun_executable() -> str | None:
+    """Path of the ``rerun`` binary shipped in the rerun-sdk wheel (``rerun_cli``), or None."""
+    try:
+        import rerun_cli
+    except ImportError:
+        rerun_cli = None
+    if rerun_cli is not None:
+        exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else
+                                                 "rerun")
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return str(exe)
+    import shutil
+
+    return shutil.which("rerun")
+
+
+def verify_rrd(path, timeout: float = 60.0) -> str:
+    """Run ``rerun rrd verify --check-footers true PATH``; return its output, raise on failure.
+
+    Raises
+    ------
+    FileNotFoundError
+        No ``rerun`` executable is available.
+    RuntimeError
+        The file does not verify (truncated, no footer, undecodable chunks).
+    """
+    exe = rerun_executable()
+    if exe is None:
+        raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
+    res = subprocess.run([exe, "rrd", "verify", "--check-footers", "true", str(path)],
+                         capture_output=True, text=True, timeout=timeout)
+    out = (res.stdout + res.stderr).strip()
+    if res.returncode != 0:
+        raise RuntimeError(f"rerun rrd verify {path} failed ({res.returncode}): {out}")
+    return out
+
+
+def disable_analytics(env: dict[str, str] | None = None) -> None:
+    """Opt out of rerun's usage analytics: ``rerun analytics disable`` (the documented switch).
+
+    It writes ``analytics_enabled: false`` to ``$XDG_CONFIG_HOME/rerun/analytics.json``
+    (``~/.config/rerun`` by default) for the user in ``env`` (default: this process's
+    environment).  Only the viewer sends analytics; writing ``.rrd`` files sends nothing.
+    rerun 0.41 has no environment variable that turns analytics off (``FORCE_RERUN_ANALYTICS``
+    forces them on; an existing ``CI`` variable turns them off, undocumented).
+    """
+    exe = rerun_executable()
+    if exe is None:
+        raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
+    subprocess.run([exe, "analytics", "disable"], env=env, check=True, capture_output=True,
+                   timeout=60)
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def spawn_local_viewer(port: int = 9876, timeout: float = 20.0,
+                       extra_args: tuple[str, ...] = ()) -> subprocess.Popen | None:
+    """Start a native viewer whose gRPC server binds 127.0.0.1 only; wait until it listens.
+
+    ``rr.spawn()`` would start ``rerun --port PORT`` whose server binds ``0.0.0.0`` (the
+    CLI's default); this passes ``--bind 127.0.0.1``.  If something already listens on
+    ``127.0.0.1:port``, nothing is started and None is returned.
+    """
+    if _port_open(port):
+        return None
+    exe = rerun_executable()
+    if exe is None:
+        raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
+    env = dict(os.environ, RERUN_APP_ONLY="true")
+    proc = subprocess.Popen(
+        [exe, "--bind", "127.0.0.1", "--port", str(port), "--expect-data-soon", *extra_args],
+        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        start_new_session=True,  # Ctrl-C in the terminal does not kill the viewer
+    )
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if _port_open(port):
+            return proc
+        if proc.poll() is not None:
+            err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+            raise RuntimeError(f"the rerun viewer exited with {proc.returncode}: {err[-2000:]}")
+        time.sleep(0.1)
+    proc.terminate()
+    raise TimeoutError(f"the rerun viewer did not listen on 127.0.0.1:{port} in {timeout} s")
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold back Ctrl-C while the footer is written; re-raise it afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda *a: received.append(a))
+    except ValueError:  # not the main interpreter
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if received:
+            raise KeyboardInterrupt
+
+
+def _close_stream(stream: rr.RecordingStream, timeout: float) -> None:
+    try:
+        stream.flush(timeout_sec=timeout)
+    finally:
+        stream.disconnect()
+
+
+# --------------------------------------------------------------------------------------
+# The recording
+# --------------------------------------------------------------------------------------
+
+
+class Recording:
+    """One rerun recording of a run, written to ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.rrd`` file, overwritten.  Parent directories are created.
+    application_id : str
+    spawn : bool
+        Also stream to a native viewer on ``127.0.0.1:port`` (started with
+        :func:`spawn_local_viewer` unless one already listens there).  No port is opened
+        otherwise.
+    recording_id : str, optional
+        Default: a fresh UUID (so that two recordings of one process never merge).
+    port : int
+        Viewer port for ``spawn=True``.
+    robot_prefix : str
+        Entity path (and transform-frame prefix) of the robot.
+    viewer_args : tuple of str
+        Extra ``rerun`` arguments for the spawned viewer (e.g. ``("--headless",)``).
+
+    Use as a context manager; :meth:`close` (also on exceptions and Ctrl-C) flushes and
+    writes the footer so that the file is complete.
+    """
+
+    def __init__(self, path, application_id: str = "stereo-rig", spawn: bool = False, *,
+                 recording_id: str | None = None, port: int = 9876,
+                 robot_prefix: str = "robot", viewer_args: tuple[str, ...] = ()):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.application_id = application_id
+        self.robot_prefix = robot_prefix.strip("/")
+        self.viewer_process: subprocess.Popen | None = None
+        self._closed = False
+        self._lock = threading.RLock()
+        self._urdf: dict[str, Any] | None = None
+        self._stream = rr.RecordingStream(
+            application_id, recording_id=recording_id or uuid.uuid4().hex,
+            make_default=False, make_thread_default=False)
+        if spawn:
+            self.viewer_process = spawn_local_viewer(port, extra_args=tuple(viewer_args))
+            self._stream.set_sinks(rr.FileSink(self.path),
+                                   rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+        else:
+            self._stream.save(self.path)
+        self._finalizer = weakref.finalize(self, _close_stream, self._stream, 5.0)
+        self._log("/", WORLD_VIEW_COORDINATES, static=True)
+
+    # -- lifecycle -------------------------------------------------------------------
+
+    @property
+    def stream(self) -> rr.RecordingStream:
+        """The underlying ``rr.RecordingStream`` (for anything not wrapped here)."""
+        return self._stream
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def flush(self, timeout: float = 30.0) -> None:
+        """Push everything logged so far to the file (no footer)."""
+        self._check_open()
+        self._stream.flush(timeout_sec=timeout)
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Flush, write the footer and close the file.  Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            with _sigint_deferred():
+                self._finalizer.detach()
+                _close_stream(self._stream, timeout)
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else "open"
+        return f"Recording({str(self.path)!r}, application_id={self.application_id!r}, {state})"
+
+    # -- plumbing ----------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"recording {self.path} is closed")
+
+    def _log(self, entity: str, *archetypes, static: bool = False, frame=None, t=None) -> None:
+        """Log on exactly the requested timelines (the stream's time cursor is reset)."""
+        self._check_open()
+        with self._lock:
+            if static:
+                self._stream.log(entity, *archetypes, static=True)
+                return
+            self._stream.reset_time()
+            if frame is not None:
+                self._stream.set_time(FRAME_TIMELINE, sequence=int(frame))
+            if t is not None:
+                self._stream.set_time(SIM_TIMELINE, duration=float(t))
+            try:
+                self._stream.log(entity, *archetypes)
+            finally:
+                self._stream.reset_time()
+
+    @staticmethod
+    def _transform(T: np.ndarray, **kw) -> rr.Transform3D:
+        return rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3], **kw)
+
+    # -- cameras and images --------------------------------------------------------------
+
+    def log_camera(self, name: str, camera, T_world_cam, image=None, frame=None,
+                   image_plane_distance: float | None = None) -> None:
+        """Camera ``rig/{name}``: pose, pinhole intrinsics and optionally an image.
+
+        Parameters
+        ----------
+        name : str
+            e.g. ``"left"``.
+        camera : CameraModel
+            Uses ``K`` (3×3, skew included) and ``image_size`` ``(width, height)``;
+            distortion cannot be shown by a pinhole and is ignored.
+        T_world_cam : array, shape (4, 4)
+            Camera pose (camera coordinates to world), e.g. ``T_world_left`` and for the
+            right camera ``T_world_left @ inv([[R, T], [0, 1]])``.
+        image : array (H, W) or (H, W, 3|4), optional
+            Logged with :meth:`log_image`.
+        frame : int, optional
+            Timeline ``frame``; static when None.
+        """
+        T = _as_pose(T_world_cam, "T_world_cam")
+        K = np.asarray(camera.K, dtype=float).copy()
+        K[0, 2] += PIXEL_OFFSET
+        K[1, 2] += PIXEL_OFFSET
+        w, h = (int(v) for v in getattr(camera, "image_size", (0, 0)))
+        if (w <= 0 or h <= 0) and image is not None:
+            h, w = np.asarray(image).shape[:2]
+        pinhole = rr.Pinhole(
+            image_from_camera=K,
+            resolution=[w, h] if w > 0 and h > 0 else None,
+            camera_xyz=rr.ViewCoordinates.RDF,
+            image_plane_distance=image_plane_distance,
+        )
+        self._log(f"rig/{name}", self._transform(T), pinhole, static=frame is None, frame=frame)
+        if image is not None:
+            self.log_image(name, image, frame=frame)
+
+    def log_image(self, name: str, image, frame=None, color_model: str | None = None) -> None:
+        """Image at ``rig/{name}/image`` (static when ``frame`` is None).
+
+        ``color_model``: e.g. ``"BGR"`` for OpenCV colour images; default L / RGB / RGBA
+        from the channel count.
+        """
+        img = np.asarray(image)
+        if img.ndim not in (2, 3):
+            raise ValueError(f"image must be (H, W) or (H, W, C), got {img.shape}")
+        self._log(f"rig/{name}/image", rr.Image(img, color_model=color_model),
+                  static=frame is None, frame=frame)
+
+    def log_corners(self, name: str, frame: int, detected, reprojected,
+                    exaggerate: float = 10.0) -> None:
+        """Detected and reprojected corners and their residuals in ``rig/{name}/image``.
+
+        Parameters
+        ----------
+        detected, reprojected : array, shape (N, 2)
+            Pixels (project convention); rows with NaN in either are skipped.
+        exaggerate : float
+            Residual arrows ``reprojected → detected`` are drawn ``exaggerate`` times longer.
+        """
+        d = _as_points(detected, 2, "detected")
+        r = _as_points(reprojected, 2, "reprojected")
+        if d.shape != r.shape:
+            raise ValueError(f"detected {d.shape} and reprojected {r.shape} differ in shape")
+        ok = np.all(np.isfinite(d), axis=1) & np.all(np.isfinite(r), axis=1)
+        d, r = d[ok] + PIXEL_OFFSET, r[ok] + PIXEL_OFFSET
+        base = f"rig/{name}/image"
+        self._log(f"{base}/detected", rr.Points2D(d, colors=[0, 220, 0], radii=-2.0),
+                  frame=frame)
+        self._log(f"{base}/reprojected", rr.Points2D(r, colors=[230, 30, 30], radii=-2.0),
+                  frame=frame)
+        self._log(f"{base}/residuals",
+                  rr.Arrows2D(origins=r, vectors=float(exaggerate) * (d - r),
+                              colors=[255, 200, 0], radii=-1.0),
+                  frame=frame)
+
+    def log_board_pose(self, frame: int, T_world_board, board_points, name: str = "board",
+                       axis_length: float = 0.05) -> None:
+        """Calibration board ``{name}``: pose and its points (board frame) at ``frame``."""
+        T = _as_pose(T_world_board, "T_world_board")
+        P = _as_points(board_points, 3, "board_points")
+        self._log(name, self._transform(T), rr.TransformAxes3D(axis_length), frame=frame)
+        self._log(f"{name}/points", rr.Points3D(P, colors=[230, 230, 230], radii=-2.0),
+                  frame=frame)
+
+    # -- 3D content ------------------------------------------------------------------
+
+    def log_points3d(self, path: str, points, colors=None, radii=None, labels=None,
+                     frame=None, t=None) -> None:
+        """Points3D (world coordinates unless ``path`` is under a transformed entity)."""
+        P = _as_points(points, 3, "points")
+        self._log(path, rr.Points3D(P, colors=colors, radii=radii, labels=labels),
+                  static=frame is None and t is None, frame=frame, t=t)
+
+    def log_ellipsoids(self, path: str, centers, covariances, n_sigma: float = 3.0,
+                       colors=None, frame=None, t=None) -> None:
+        """Uncertainty ellipsoids: half sizes and rotations from the covariances' eigenvectors.
+
+        Parameters
+        ----------
+        centers : array, shape (N, 3)
+        covariances : array, shape (N, 3, 3)
+        n_sigma : float
+            Half sizes are ``n_sigma`` standard deviations along each principal axis.
+        """
+        c = _as_points(centers, 3, "centers")
+        half, R = ellipsoid_axes(covariances, n_sigma)
+        if half.shape[0] != c.shape[0]:
+            raise ValueError(f"{c.shape[0]} centers but {half.shape[0]} covariances")
+        self._log(path,
+                  rr.Ellipsoids3D(centers=c, half_sizes=half,
+                                  quaternions=quaternion_xyzw_from_matrix(R), colors=colors),
+                  static=frame is None and t is None, frame=frame, t=t)
+
+    def log_path3d(self, path: str, points, t=None, frame=None, color=None,
+                   radius: float | None = None) -> None:
+        """Tool-tip path as a line strip.
+
+        ``t`` may be a scalar (the whole strip at that ``sim_time``) or an array (T,) of the
+        points' times: the strip is then logged growing, ``points[:k+1]`` at ``t[k]``.
+        """
+        P = _as_points(points, 3, "points")
+        kw = dict(colors=color, radii=radius)
+        if t is not None and np.ndim(t) == 1:
+            ts = np.asarray(t, dtype=float)
+            if ts.shape[0] != P.shape[0]:
+                raise ValueError(f"{P.shape[0]} points but {ts.shape[0]} times")
+            for k in range(P.shape[0]):
+                self._log(path, rr.LineStrips3D([P[: k + 1]], **kw), frame=frame, t=ts[k])
+            return
+        self._log(path, rr.LineStrips3D([P], **kw), static=frame is None and t is None,
+                  frame=frame, t=t)
+
+    # -- the robot ------------------------------------------------------------------------
+
+    def log_robot_urdf(self, urdf_path, T_world_base=None, use_loader: bool = True) -> None:
+        """Log the robot once (static) from its URDF and prepare joint animation.
+
+        With ``use_loader`` (default) rerun's own URDF support (``rr.urdf.UrdfTree``) logs
+        the link geometry and static joint transforms under ``{robot_prefix}``, frames named
+        ``{robot_prefix}/{link}``.  If the loader fails (e.g. missing mesh files) or
+        ``use_loader=False``, the arm is drawn as line segments between joint origins, one
+        entity per link in its own frame.  Either way the root link is attached to the world
+        by ``T_world_base`` (identity: the world is the base frame).
+        """
+        import pinocchio as pin
+
+        urdf_path = Path(urdf_path)
+        if not urdf_path.is_file():
+            raise FileNotFoundError(f"URDF not found: {urdf_path}")
+        model = pin.buildModelFromUrdf(str(urdf_path))
+        data = model.createData()
+        T_wb = np.eye(4) if T_world_base is None else _as_pose(T_world_base, "T_world_base")
+        prefix = self.robot_prefix
+        fp = f"{prefix}/"
+        joints = _urdf_joints(urdf_path)
+        root = _urdf_root_link(joints, urdf_path)
+        loader = None
+        if use_loader:
+            try:
+                tree = rr.urdf.UrdfTree.from_file_path(
+                    urdf_path, prefix, frame_prefix=fp,
+                    static_transform_entity_path=f"{prefix}/tf_static")
+                self._check_open()
+                tree.log_urdf_to_recording(self._stream)
+                loader = tree
+            except Exception as err:  # noqa: BLE001 - fall back to drawing the arm
+                self.log_text(f"{prefix}/log", f"URDF loader failed ({err}); drawing links",
+                              "WARN")
+        self._urdf = {"model": model, "data": data, "joints": joints, "prefix": fp,
+                      "root": root, "loader": loader}
+        self._log(f"{prefix}/world_from_base",
+                  self._transform(T_wb, parent_frame=WORLD_FRAME, child_frame=fp + root),
+                  static=True)
+        if loader is None:
+            self._draw_links(model, data, joints, fp)
+            # Static joint transforms at the neutral configuration (as the loader does).
+            self._log_joints_static(model, data, joints, fp)
+
+    def _link_transforms(self, model, data, joints, q) -> dict[str, np.ndarray]:
+        """``T_parent_child`` (4×4) of every URDF joint at configuration ``q`` (pinocchio)."""
+        import pinocchio as pin
+
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        out = {}
+        for jname, (parent, child) in joints.items():
+            Mp = data.oMf[model.getFrameId(parent, pin.BODY)]
+            Mc = data.oMf[model.getFrameId(child, pin.BODY)]
+            out[jname] = (Mp.inverse() * Mc).homogeneous
+        return out
+
+    def _log_joints_static(self, model, data, joints, fp) -> None:
+        import pinocchio as pin
+
+        Ts = self._link_transforms(model, data, joints, pin.neutral(model))
+        for jname, T in Ts.items():
+            parent, child = joints[jname]
+            self._log(f"{self.robot_prefix}/tf_static/{jname}",
+                      self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
+                      static=True)
+
+    def _draw_links(self, model, data, joints, fp) -> None:
+        import pinocchio as pin
+
+        Ts = self._link_transforms(model, data, joints, pin.neutral(model))
+        children: dict[str, list[np.ndarray]] = {}
+        for jname, (parent, _child) in joints.items():
+            children.setdefault(parent, []).append(Ts[jname][:3, 3])
+        for link, ends in children.items():
+            strips = [np.array([np.zeros(3), e]) for e in ends]
+            self._log(f"{self.robot_prefix}/links/{link}", rr.CoordinateFrame(fp + link),
+                      rr.LineStrips3D(strips, radii=0.01, colors=[255, 160, 40]),
+                      rr.TransformAxes3D(0.05), static=True)
+        leaves = {c for _p, c in joints.values()} - set(children)
+        for link in leaves:
+            self._log(f"{self.robot_prefix}/links/{link}", rr.CoordinateFrame(fp + link),
+                      rr.TransformAxes3D(0.05), static=True)
+
+    def joint_transforms(self, joint_names, q) -> dict[str, np.ndarray]:
+        """``T_parent_child`` of each named joint at the given joint values (pinocchio FK).
+
+        Joints not named are at their neutral value.
+        """
+        if self._urdf is None:
+            raise RuntimeError("call log_robot_urdf first")
+        import pinocchio as pin
+
+        model, data = self._urdf["model"], self._urdf["data"]
+        names = list(joint_names)
+        qv = np.asarray(q, dtype=float).reshape(-1)
+        if len(names) != qv.size:
+            raise ValueError(f"{len(names)} joint names but {qv.size} values")
+        full = pin.neutral(model)
+        for n, v in zip(names, qv, strict=True):
+            if not model.existJointName(n):
+                raise KeyError(f"joint {n!r} not in the URDF (movable joints: "
+                               f"{list(model.names)[1:]})")
+            j = model.joints[model.getJointId(n)]
+            if j.nq != 1:
+                raise ValueError(f"joint {n!r} has {j.nq} position variables; only 1-DoF "
+                                 "joints are supported")
+            full[j.idx_q] = v
+        Ts = self._link_transforms(model, data, self._urdf["joints"], full)
+        return {n: Ts[n] for n in names}
+
+    def log_joint_transforms(self, joint_names, q, t: float, frame=None) -> None:
+        """Move the arm: one temporal Transform3D per named joint at ``sim_time = t``.
+
+        Logged at ``{robot_prefix}/joint_transforms/{joint}`` with the joint's parent/child
+        link frames, so it overrides the URDF's static transform from time ``t`` on.
+        """
+        Ts = self.joint_transforms(joint_names, q)
+        fp = self._urdf["prefix"]
+        for n, T in Ts.items():
+            parent, child = self._urdf["joints"][n]
+            self._log(f"{self.robot_prefix}/joint_transforms/{n}",
+                      self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
+                      t=t, frame=frame)
+
+    # -- plots and logs -------------------------------------------------------------------
+
+    def log_scalar(self, path: str, value, frame=None, t=None) -> None:
+        """Scalar (or a vector of series) for time plots (RMS, IK error, joint angles…)."""
+        v = np.atleast_1d(np.asarray(value, dtype=float))
+        if v.ndim != 1:
+            raise ValueError(f"value must be a scalar or 1-D, got shape {v.shape}")
+        self._log(path, rr.Scalars(v), frame=frame, t=t)
+
+    def log_text(self, path: str, text: str, level: str = "INFO", frame=None, t=None) -> None:
+        """Text-log entry; level one of TRACE DEBUG INFO WARN ERROR CRITICAL."""
+        lvl = str(level).upper()
+        if lvl == "WARNING":
+            lvl = "WARN"
+        if lvl not in _LEVELS:
+            raise ValueError(f"level must be one of {sorted(_LEVELS)}, got {level!r}")
+        self._log(path, rr.TextLog(str(text), level=lvl), frame=frame, t=t)
+
+    def log_histogram(self, path: str, values, bins: int | np.ndarray = 30,
+                      range: tuple[float, float] | None = None, frame=None, t=None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """Distribution of ``values`` (e.g. residual norms) as a BarChart; returns
+        ``(counts, edges)`` of ``np.histogram``.  Non-finite values are dropped."""
+        v = np.asarray(values, dtype=float).reshape(-1)
+        v = v[np.isfinite(v)]
+        counts, edges = np.histogram(v, bins=bins, range=range)
+        self._log(path,
+                  rr.BarChart(counts.astype(np.float64), abscissa=0.5 * (edges[:-1] + edges[1:]),
+                              widths=np.diff(edges)),
+                  static=frame is None and t is None, frame=frame, t=t)
+        return counts, edges
+
+
+def _urdf_joints(urdf_path: Path) -> dict[str, tuple[str, str]]:
+    """``{joint: (parent link, child link)}`` in file order."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(urdf_path).getroot()
+    out = {}
+    for j in root.findall("joint"):
+        out[j.get("name")] = (j.find("parent").get("link"), j.find("child").get("link"))
+    return out
+
+
+def _urdf_root_link(joints: dict[str, tuple[str, str]], urdf_path: Path) -> str:
+    import xml.etree.ElementTree as ET
+
+    links = [link.get("name") for link in ET.parse(urdf_path).getroot().findall("link")]
+    children = {c for _p, c in joints.values()}
+    roots = [link for link in links if link not in children]
+    if len(roots) != 1:
+        raise ValueError(f"URDF {urdf_path} must have exactly one root link, found {roots}")
+    return roots[0]
+
+
+# --------------------------------------------------------------------------------------
+# Reading back
+# --------------------------------------------------------------------------------------
+
+
+class ComponentRows(list):
+    """The rows logged for one component of one entity, in logging order.
+
+    A list of numpy arrays (one per ``log`` call: the batch of instances, e.g. (N, 3) for
+    Points3D positions, (1, 9) for a column-major Mat3x3).  ``times`` maps each timeline to
+    an array aligned with the rows (``frame``: index, ``sim_time``: seconds, ``log_time``:
+    seconds since the epoch; NaN where the row is not on that timeline, e.g. static rows).
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.times: dict[str, list[float]] = {}
+        self.static: list[bool] = []
+
+    @property
+    def latest(self) -> np.ndarray:
+        return self[-1]
+
+
+class EntityComponents(dict):
+    """``{component: ComponentRows}``; component names as rerun stores them,
+    e.g. ``"Pinhole:image_from_camera"``."""
+
+
+class RecordingContents(dict):
+    """``{entity_path: EntityComponents}``; keys are rerun's paths (``"/rig/left"``), looked
+    up with or without the leading slash."""
+
+    def _key(self, key):
+        if isinstance(key, str) and not key.startswith("/"):
+            return "/" + key
+        return key
+
+    def __getitem__(self, key):
+        return super().__getitem__(self._key(key))
+
+    def __contains__(self, key):
+        return super().__contains__(self._key(key))
+
+    def get(self, key, default=None):
+        return super().get(self._key(key), default)
+
+
+def _row_to_numpy(value) -> np.ndarray:
+    """One list-array cell (the batch of a component in one row) as numpy."""
+    import pyarrow as pa
+
+    if value is None:
+        return np.array([])
+    typ = value.type
+    if pa.types.is_fixed_size_list(typ):
+        flat = value.flatten()
+        if pa.types.is_fixed_size_list(flat.type):  # e.g. fixed lists of fixed lists
+            return np.asarray(flat.to_pylist(), dtype=object)
+        arr = flat.to_numpy(zero_copy_only=False)
+        return arr.reshape(len(value), typ.list_size)
+    if pa.types.is_list(typ) or pa.types.is_large_list(typ):
+        items = [_row_to_numpy(v.values) if v.is_valid else np.array([]) for v in value]
+        out = np.empty(len(items), dtype=object)
+        out[:] = items
+        return out
+    if pa.types.is_timestamp(typ) or pa.types.is_duration(typ):
+        return value.cast(pa.int64()).to_numpy(zero_copy_only=False)
+    if pa.types.is_struct(typ) and {"shape", "buffer"} <= {f.name for f in typ}:
+        # TensorData (BarChart values, Tensor): one array per instance, reshaped.
+        tensors = []
+        for d in value.to_pylist():
+            buf = d["buffer"]
+            buf = next(iter(buf.values())) if isinstance(buf, dict) else buf
+            tensors.append(np.asarray(buf).reshape(d["shape"]))
+        return np.stack(tensors) if tensors else np.array([])
+    if pa.types.is_struct(typ) or pa.types.is_union(typ) or pa.types.is_dictionary(typ):
+        return np.asarray(value.to_pylist(), dtype=object)
+    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        return np.asarray(value.to_pylist(), dtype=object)
+    try:
+        return value.to_numpy(zero_copy_only=False)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, NotImplementedError):
+        return np.asarray(value.to_pylist(), dtype=object)
+
+
+def _time_values(col) -> np.ndarray:
+    import pyarrow as pa
+
+    typ = col.type
+    if pa.types.is_timestamp(typ) or pa.types.is_duration(typ):
+        ns = col.cast(pa.int64()).to_numpy(zero_copy_only=False).astype(float)
+        return ns * 1e-9
+    return col.to_numpy(zero_copy_only=False).astype(float)
+
+
+def read_recording(path) -> RecordingContents:
+    """Everything logged to an ``.rrd`` file, per entity path and component, as numpy arrays.
+
+    Built on ``rr.chunk.RrdReader(path).stream()`` (works with and without footer).  Returns
+    ``{entity_path: {component: ComponentRows}}``: rows in logging order (sorted by row id),
+    each row one numpy array; see :class:`ComponentRows`.  Values are as stored (float32,
+    Mat3x3 column-major, 2D positions shifted by :data:`PIXEL_OFFSET`).
+    """
+    import pyarrow as pa
+
+    reader = rr.chunk.RrdReader(str(path))
+    collected: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        schema = batch.schema
+        row_ids = timelines = None
+        data_cols = []
+        timelines = {}
+        for i, field in enumerate(schema):
+            kind = (field.metadata or {}).get(b"rerun:kind", b"").decode()
+            if kind == "control":
+                row_ids = [bytes(b) for b in batch.column(i).to_pylist()]
+            elif kind == "index":
+                timelines[field.name] = _time_values(batch.column(i))
+            elif kind == "data":
+                data_cols.append((field.name, batch.column(i)))
+        if row_ids is None:
+            row_ids = [b""] * batch.num_rows
+        ent = collected.setdefault(chunk.entity_path, {})
+        for name, col in data_cols:
+            rows = ent.setdefault(name, [])
+            for r in range(batch.num_rows):
+                cell = col[r]
+                if not cell.is_valid:
+                    continue
+                vals = cell.values if isinstance(cell, pa.ListScalar) else pa.array([cell.as_py()])
+                times = {tl: float(v[r]) for tl, v in timelines.items()}
+                rows.append((row_ids[r], _row_to_numpy(vals), times, chunk.is_static))
+    out = RecordingContents()
+    for ent, comps in collected.items():
+        ec = EntityComponents()
+        for name, rows in comps.items():
+            rows.sort(key=lambda x: x[0])
+            cr = ComponentRows()
+            tls = sorted({tl for _r, _v, times, _s in rows for tl in times})
+            cr.times = {tl: [] for tl in tls}
+            for _rid, v, times, st in rows:
+                cr.append(v)
+                cr.static.append(st)
+                for tl in tls:
+                    cr.times[tl].append(times.get(tl, np.nan))
+            cr.times = {tl: np.asarray(v, dtype=float) for tl, v in cr.times.items()}
+            ec[name] = cr
+        out[ent] = ec
+    return out
+
+
+def has_footer(path) -> bool:
+    """True if the ``.rrd`` has its footer/manifest (``RrdReader.store()`` opens it)."""
+    try:
+        rr.chunk.RrdReader(str(path)).store()
+    except Exception:  # noqa: BLE001 - any failure means "not a complete file"
+        return False
+    return True
+
+
+__all__ = [
+    "FRAME_TIMELINE",
+    "PIXEL_OFFSET",
+    "SIM_TIMELINE",
+    "WORLD_FRAME",
+    "WORLD_VIEW_COORDINATES",
+    "ComponentRows",
+    "Recording",
+    "RecordingContents",
+    "disable_analytics",
+    "ellipsoid_axes",
+    "has_footer",
+    "quaternion_xyzw_from_matrix",
+    "read_recording",
+    "rerun_executable",
+    "spawn_local_viewer",
+    "verify_rrd",
+]
