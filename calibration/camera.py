@@ -498,7 +498,7 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     fx, fy, cx, cy, sk = params[:5]
     dist = params[5:9]
     R = rotation_from_rvec(rvecs)  # (V, 3, 3)
-    X_rot = np.einsum("vij,vnj->vni", R, X_board)
+    X_rot = X_board @ R.transpose(0, 2, 1)
     X_cam = X_rot + tvecs[:, None, :]
     z = X_cam[..., 2]
     inv_z = 1.0 / z
@@ -513,26 +513,40 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     v = fy * xy_d[..., 1] + cy
     uv = np.stack([u, v], axis=-1)
     shape = xy.shape[:-1]
-    # ∂uv/∂xy_d
-    A = np.zeros(shape + (2, 2))
-    A[..., 0, 0] = fx
-    A[..., 0, 1] = sk
-    A[..., 1, 1] = fy
+    # ∂uv/∂xy_d = [[fx, γ], [0, fy]] applied by hand: numpy's batched 2×2 products are slow
     J_intr = np.zeros(shape + (2, 9))
     J_intr[..., 0, 0] = xy_d[..., 0]
     J_intr[..., 1, 1] = xy_d[..., 1]
     J_intr[..., 0, 2] = 1.0
     J_intr[..., 1, 3] = 1.0
     J_intr[..., 0, 4] = xy_d[..., 1]
-    J_intr[..., 5:9] = A @ d_dist
-    # ∂xy/∂X_cam
-    P = np.zeros(shape + (2, 3))
-    P[..., 0, 0] = inv_z
-    P[..., 1, 1] = inv_z
-    P[..., 0, 2] = -xy[..., 0] * inv_z
-    P[..., 1, 2] = -xy[..., 1] * inv_z
-    J_X = A @ d_xy @ P  # (V, N, 2, 3) = ∂uv/∂X_cam = ∂uv/∂tvec
-    J_r = J_X @ rotate_jacobian(rvecs, X_rot)
+    J_intr[..., 0, 5:9] = fx * d_dist[..., 0, :] + sk * d_dist[..., 1, :]
+    J_intr[..., 1, 5:9] = fy * d_dist[..., 1, :]
+    # G = ∂uv/∂xy = [[fx, γ], [0, fy]] @ d_xy
+    g00 = fx * d_xy[..., 0, 0] + sk * d_xy[..., 1, 0]
+    g01 = fx * d_xy[..., 0, 1] + sk * d_xy[..., 1, 1]
+    g10 = fy * d_xy[..., 1, 0]
+    g11 = fy * d_xy[..., 1, 1]
+    # ∂xy/∂X_cam = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+    x, y = xy[..., 0], xy[..., 1]
+    J_X = np.empty(shape + (2, 3))  # ∂uv/∂X_cam = ∂uv/∂tvec
+    J_X[..., 0, 0] = g00 * inv_z
+    J_X[..., 0, 1] = g01 * inv_z
+    J_X[..., 0, 2] = -(g00 * x + g01 * y) * inv_z
+    J_X[..., 1, 0] = g10 * inv_z
+    J_X[..., 1, 1] = g11 * inv_z
+    J_X[..., 1, 2] = -(g10 * x + g11 * y) * inv_z
+    # ∂(R X)/∂r = −[R X]_x J_l(r): fold J_l into ∂uv/∂(R X) first, one 3×3 per view
+    theta = np.linalg.norm(rvecs, axis=-1)
+    _, b, c = _rotation_coefficients(theta)
+    K = skew_matrix(rvecs)
+    Jl = np.eye(3) + b[:, None, None] * K + c[:, None, None] * (K @ K)  # (V, 3, 3)
+    # J_X @ (−[X_rot]_x) row by row: aᵀ(−[X]_x) = (X × a)ᵀ for each row a of J_X
+    X0, X1, X2 = X_rot[..., None, 0], X_rot[..., None, 1], X_rot[..., None, 2]
+    a0, a1, a2 = J_X[..., 0], J_X[..., 1], J_X[..., 2]
+    Jx_skew = np.stack([X1 * a2 - X2 * a1, X2 * a0 - X0 * a2, X0 * a1 - X1 * a0], axis=-1)
+    V, N = X_rot.shape[:2]
+    J_r = (Jx_skew.reshape(V, 2 * N, 3) @ Jl).reshape(V, N, 2, 3)
     J_pose = np.concatenate([J_r, J_X], axis=-1)
     return uv, J_intr, J_pose, X_cam
 

@@ -94,3 +94,62 @@ def fit_homography(xy_board: np.ndarray, uv: np.ndarray, view: int | None = None
     if abs(H[2, 2]) < 1e-12 * np.abs(H).max():
         raise DegenerateViewError(f"the homography of view {view} is degenerate", view=view)
     return H / H[2, 2]
+
+
+def fit_homographies(xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """:func:`fit_homography` for V views at once (eq. (11) on Hartley-normalized data).
+
+    Parameters
+    ----------
+    xy_board : array, shape (V, N, 2)
+    uv : array, shape (V, N, 2)
+    mask : array of bool, shape (V, N)
+        The points each view uses.
+
+    Returns
+    -------
+    H : array, shape (V, 3, 3)
+        ``H[:, 2, 2] = 1``.
+    """
+    w = mask.astype(float)
+    n = w.sum(axis=1)
+    for v in np.nonzero(n < 4)[0]:
+        check_view_geometry(xy_board[v][mask[v]], view=int(v))
+
+    def normalization(p):
+        c = (p * w[..., None]).sum(axis=1) / n[:, None]
+        d = (np.linalg.norm(p - c[:, None], axis=-1) * w).sum(axis=1) / n
+        s = np.sqrt(2.0) / np.where(d > 0, d, 1.0)
+        T = np.zeros((len(p), 3, 3))
+        T[:, 0, 0] = T[:, 1, 1] = s
+        T[:, :2, 2] = -s[:, None] * c
+        T[:, 2, 2] = 1.0
+        return T, (p - c[:, None]) * s[:, None, None]
+
+    Tb, x = normalization(xy_board)
+    Ti, u = normalization(uv)
+    # collinearity of the selected board points
+    C = np.einsum("vni,vnj->vij", x * w[..., None], x)
+    ev = np.linalg.eigvalsh(C)
+    for v in np.nonzero(ev[:, 0] < 1e-12 * ev[:, 1])[0]:
+        check_view_geometry(xy_board[v][mask[v]], view=int(v))
+    V, N = mask.shape
+    M = np.zeros((V, N, 2, 8))
+    M[..., 0, 0] = x[..., 0]
+    M[..., 0, 1] = x[..., 1]
+    M[..., 0, 2] = 1.0
+    M[..., 0, 6] = -x[..., 0] * u[..., 0]
+    M[..., 0, 7] = -x[..., 1] * u[..., 0]
+    M[..., 1, 3] = x[..., 0]
+    M[..., 1, 4] = x[..., 1]
+    M[..., 1, 5] = 1.0
+    M[..., 1, 6] = -x[..., 0] * u[..., 1]
+    M[..., 1, 7] = -x[..., 1] * u[..., 1]
+    M *= w[..., None, None]
+    M = M.reshape(V, 2 * N, 8)
+    b = (u * w[..., None]).reshape(V, 2 * N)
+    MtM = M.transpose(0, 2, 1) @ M
+    a = np.linalg.solve(MtM, (M.transpose(0, 2, 1) @ b[..., None]))[..., 0]
+    Hn = np.concatenate([a, np.ones((V, 1))], axis=1).reshape(V, 3, 3)
+    H = np.linalg.solve(Ti, Hn @ Tb)
+    return H / H[:, 2:3, 2:3]

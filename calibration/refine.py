@@ -27,6 +27,33 @@ from .camera import project_views, rotation_from_rvec
 from .errors import ConvergenceError
 
 
+def robust_rho(z: np.ndarray, loss: str):
+    """scipy's loss functions ρ(z) of z = (r / f_scale)² with ρ' and ρ''.
+
+    Returns
+    -------
+    rho, d1, d2 : arrays shaped like ``z``
+    """
+    if loss == "linear":
+        return z, np.ones_like(z), np.zeros_like(z)
+    if loss == "huber":
+        big = z > 1.0
+        sz = np.sqrt(np.where(big, z, 1.0))
+        return (np.where(big, 2.0 * sz - 1.0, z), np.where(big, 1.0 / sz, 1.0),
+                np.where(big, -0.5 / (sz * sz * sz), 0.0))
+    if loss == "soft_l1":
+        t = 1.0 + z
+        st = np.sqrt(t)
+        return 2.0 * (st - 1.0), 1.0 / st, -0.5 / (t * st)
+    if loss == "cauchy":
+        t = 1.0 + z
+        return np.log1p(z), 1.0 / t, -1.0 / (t * t)
+    if loss == "arctan":
+        t = 1.0 + z * z
+        return np.arctan(z), 1.0 / t, -2.0 * z / (t * t)
+    raise ValueError(f"unknown loss {loss!r}; use linear, huber, soft_l1, cauchy or arctan")
+
+
 @dataclass
 class Observations:
     """Point correspondences of V views, padded to the largest view.
@@ -61,8 +88,22 @@ class Observations:
             mask[i, :k] = True
         return cls(X, uv, mask)
 
-    def subset(self, mask: np.ndarray) -> Observations:
-        return Observations(self.X, self.uv, self.mask & mask)
+    def subset(self, mask: np.ndarray, compact: bool = False) -> Observations:
+        """The observations where ``mask`` (V, N) is also True.
+
+        With ``compact=True`` the kept points are packed to the front of each view and the
+        padding shrinks to the largest remaining view, so that a small subset (stage 1's
+        centre points) costs only its own size.
+        """
+        keep = self.mask & mask
+        if not compact:
+            return Observations(self.X, self.uv, keep)
+        counts = keep.sum(axis=1)
+        n = max(int(counts.max()), 1)
+        order = np.argsort(~keep, axis=1, kind="stable")[:, :n]  # kept points first
+        X = np.take_along_axis(self.X, order[..., None], axis=1)
+        uv = np.take_along_axis(self.uv, order[..., None], axis=1)
+        return Observations(X, uv, np.arange(n)[None, :] < counts[:, None])
 
     @property
     def n_views(self) -> int:
@@ -120,7 +161,10 @@ class BundleProblem:
         Which intrinsics the solver moves.
     """
 
-    def __init__(self, obs: Observations, params0: np.ndarray, free: np.ndarray):
+    def __init__(self, obs: Observations, params0: np.ndarray, free: np.ndarray,
+                 loss: str = "linear", f_scale: float = 1.0):
+        self.loss = loss
+        self.f_scale = float(f_scale)
         self.obs = obs
         self.params0 = np.asarray(params0, dtype=float).copy()
         self.free = np.asarray(free, dtype=bool)
@@ -198,12 +242,32 @@ class BundleProblem:
         g_i : (m,), g_p : (V, 6)  gradient parts.
         """
         r, Ji, Jp = self.jacobian_blocks(x)
-        A = np.einsum("vnka,vnkb->ab", Ji, Ji)
-        B = np.einsum("vnka,vnkb->vab", Ji, Jp)
-        C = np.einsum("vnka,vnkb->vab", Jp, Jp)
-        g_i = np.einsum("vnka,vnk->a", Ji, r)
-        g_p = np.einsum("vnka,vnk->va", Jp, r)
-        return 0.5 * float((r * r).sum()), A, B, C, g_i, g_p
+        V, m = self.V, self.m
+        J = np.concatenate([Ji, Jp], axis=-1).reshape(V, -1, m + 6)  # (V, 2N, m + 6)
+        cost = self.cost_of(r)
+        if self.loss != "linear":
+            # scipy's scaling for a robust loss: a Gauss–Newton model of Σ ρ per residual
+            z = (r / self.f_scale) ** 2
+            _, d1, d2 = robust_rho(z, self.loss)
+            js = np.sqrt(np.maximum(d1 + 2.0 * d2 * z, 1e-15))
+            r = r * (d1 / js)
+            J = J * js.reshape(V, -1, 1)
+        JT = J.transpose(0, 2, 1)
+        G = JT @ J  # one batched product gives all three blocks
+        g = (JT @ r.reshape(V, -1, 1))[..., 0]
+        A = G[:, :m, :m].sum(axis=0)
+        B = G[:, :m, m:]
+        C = G[:, m:, m:]
+        g_i = g[:, :m].sum(axis=0)
+        g_p = g[:, m:]
+        return cost, A, B, C, g_i, g_p
+
+    def cost_of(self, r: np.ndarray) -> float:
+        """½ f² Σ ρ((r/f)²) of residuals r (V, N, 2) that are 0 where masked."""
+        if self.loss == "linear":
+            return 0.5 * float((r * r).sum())
+        rho, _, _ = robust_rho((r[self.obs.mask] / self.f_scale) ** 2, self.loss)
+        return 0.5 * self.f_scale**2 * float(rho.sum())
 
 
 def _check_in_front(problem: BundleProblem, x: np.ndarray) -> None:
@@ -268,9 +332,9 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
                    + np.einsum("va,vab,vb->", d_p, C, d_p))
             pred = -(g @ delta + 0.5 * Jd2)
             x_new = x + delta
-            r_new = problem.residual_grid(x_new)
+            r_new = problem.residual_grid(x_new) * problem.obs.mask[..., None]
             nfev += 1
-            cost_new = 0.5 * float((r_new[problem.obs.mask] ** 2).sum())
+            cost_new = problem.cost_of(r_new)
             rho = (cost - cost_new) / pred if pred > 0 else -1.0
             if rho > 0 and np.isfinite(cost_new):
                 break
@@ -296,7 +360,8 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
 
 def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: np.ndarray,
            free: np.ndarray, method: str = "auto", loss: str = "linear",
-           f_scale: float = 1.0, max_nfev: int | None = None) -> RefineResult:
+           f_scale: float = 1.0, max_nfev: int | None = None,
+           ftol: float = 1e-12) -> RefineResult:
     """Minimize Σ‖m̂ − m̃‖² over the free intrinsics and every pose, eq. (16).
 
     Parameters
@@ -306,9 +371,9 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
     rvecs0, tvecs0 : array, shape (V, 3)
     free : array of bool, shape (9,)
     method : {"auto", "trf", "schur"}
-        ``"auto"`` takes scipy's ``"trf"`` up to 40 views with a linear loss and the
-        Schur-complement trust region beyond (same optimum, far cheaper per iteration).
-        A robust loss always uses ``"trf"``.
+        ``"auto"`` is ``"schur"``: the same optimum as scipy's ``"trf"`` (checked in the
+        tests), 4–5× cheaper at 10 views, and the only one of the two that converges at
+        hundreds of views (scipy's LSMR steps stall there).  ``"trf"`` is the reference.
     loss : {"linear", "huber", "soft_l1", "cauchy", ...}
         scipy's names; ``f_scale`` (pixels) is the inlier scale.
 
@@ -316,13 +381,11 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
     -------
     RefineResult
     """
-    problem = BundleProblem(obs, params0, free)
+    problem = BundleProblem(obs, params0, free, loss=loss, f_scale=f_scale)
     x0 = problem.pack(np.asarray(params0, float), np.asarray(rvecs0, float),
                       np.asarray(tvecs0, float))
     if method == "auto":
-        method = "trf" if (loss != "linear" or obs.n_views <= 40) else "schur"
-    if method == "schur" and loss != "linear":
-        raise ValueError("a robust loss needs method='trf'")
+        method = "schur"
     if method == "trf":
         n = len(x0)
         dense = n <= 400
@@ -339,7 +402,7 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
         if status < 0:
             raise ConvergenceError(f"stage-2 solver failed: {message}")
     elif method == "schur":
-        x, nit, nfev, njev, status, message = solve_schur(problem, x0)
+        x, nit, nfev, njev, status, message = solve_schur(problem, x0, ftol=ftol)
         if status == 0 and nit >= 200:
             raise ConvergenceError(
                 "the refinement did not converge in 200 iterations; check the "

@@ -25,7 +25,7 @@ import numpy as np
 
 from .camera import nearest_rotation, rvec_from_rotation
 from .errors import DegenerateConfigurationError
-from .homography import fit_homography
+from .homography import fit_homographies
 from .refine import Observations, refine
 
 
@@ -37,21 +37,53 @@ class CentreRule:
     min_points: int = 12
     min_spread: float = 0.3
 
-    def select(self, xy_board: np.ndarray, uv: np.ndarray, centre: np.ndarray,
-               half_diag: float) -> np.ndarray:
-        """Boolean mask of the centre points of one view, shape (N,)."""
-        d = np.linalg.norm(uv - centre, axis=1)
-        radius = self.radius_fraction * half_diag
-        while True:
-            sel = d <= radius
-            if sel.sum() >= self.min_points:
-                c = xy_board[sel] - xy_board[sel].mean(axis=0)
-                s = np.linalg.svd(c, compute_uv=False)
-                if s[1] >= self.min_spread * s[0]:
-                    return sel
-            if radius > d.max():
-                return np.ones(len(d), dtype=bool)
-            radius *= 1.1
+    def select(self, xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray,
+               centre: np.ndarray, half_diag: float) -> np.ndarray:
+        """Centre points of every view at once.
+
+        Parameters
+        ----------
+        xy_board : array, shape (V, N, 2)
+        uv : array, shape (V, N, 2)
+        mask : array of bool, shape (V, N)
+            Valid points (padding is False).
+
+        Returns
+        -------
+        sel : array of bool, shape (V, N)
+            The smallest disc of radius ``r0 · 1.1^k`` (k = 0, 1, …) about the image centre
+            that holds ``min_points`` well-spread points; all points if none does.
+        """
+        d = np.where(mask, np.linalg.norm(uv - centre, axis=-1), np.inf)
+        r0 = self.radius_fraction * half_diag
+        d_sorted = np.sort(d, axis=1)
+        n_valid = mask.sum(axis=1)
+        kth = d_sorted[np.arange(len(d)), np.minimum(self.min_points, n_valid) - 1]
+        k = np.ceil(np.log(np.maximum(kth / r0, 1.0)) / np.log(1.1))
+        d_max = np.where(mask, d, -np.inf).max(axis=1)
+        pending = np.ones(len(d), dtype=bool)
+        sel = np.zeros_like(mask)
+        while pending.any():
+            radius = r0 * 1.1**k
+            cand = d <= radius[:, None]
+            spread = _spread(xy_board, cand)
+            ok = pending & ((cand.sum(axis=1) >= self.min_points) & (spread >= self.min_spread))
+            give_up = pending & ~ok & (radius > d_max)
+            sel[ok] = cand[ok]
+            sel[give_up] = mask[give_up]
+            pending &= ~(ok | give_up)
+            k = k + 1
+        return sel
+
+
+def _spread(xy: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """Ratio of the smaller to the larger singular value of the selected, centred points."""
+    w = sel.astype(float)[..., None]
+    n = np.maximum(w.sum(axis=1), 1.0)
+    c = (xy - (xy * w).sum(axis=1, keepdims=True) / n[:, None]) * w
+    C = np.einsum("vni,vnj->vij", c, c)
+    ev = np.linalg.eigvalsh(C)  # ascending
+    return np.sqrt(np.maximum(ev[:, 0], 0.0) / np.maximum(ev[:, 1], 1e-300))
 
 
 @dataclass
@@ -120,23 +152,28 @@ def focal_lengths_from_homographies(H: np.ndarray) -> tuple[float, float]:
     return float(1.0 / np.sqrt(inv_f2[0])), float(1.0 / np.sqrt(inv_f2[1]))
 
 
-def extrinsics_from_homography(H: np.ndarray, fx: float, fy: float):
-    """Eqs. (13)–(14): board pose from one homography of centred image coordinates.
+def extrinsics_from_homographies(H: np.ndarray, fx: float, fy: float):
+    """Eqs. (13)–(14): board poses from homographies of centred image coordinates.
+
+    Parameters
+    ----------
+    H : array, shape (V, 3, 3)
 
     Returns
     -------
-    R : array, shape (3, 3)
-        Nearest rotation to ``[r1, r2, r1 × r2]``.
-    t : array, shape (3,)
+    R : array, shape (V, 3, 3)
+        Nearest rotations to ``[r1, r2, r1 × r2]``.
+    t : array, shape (V, 3)
     """
-    A = H / H[2, 2]
+    A = H / H[:, 2:3, 2:3]
+    inv_f2 = np.array([1.0 / fx**2, 1.0 / fy**2, 1.0])
     # eq. (13): two expressions of r34; their mean is symmetric in the two columns
-    s1 = A[0, 0] ** 2 / fx**2 + A[1, 0] ** 2 / fy**2 + A[2, 0] ** 2
-    s2 = A[0, 1] ** 2 / fx**2 + A[1, 1] ** 2 / fy**2 + A[2, 1] ** 2
+    s1 = (A[:, :, 0] ** 2 * inv_f2).sum(axis=1)
+    s2 = (A[:, :, 1] ** 2 * inv_f2).sum(axis=1)
     r34 = 0.5 * (1.0 / np.sqrt(s1) + 1.0 / np.sqrt(s2))
-    Rt = np.diag([1.0 / fx, 1.0 / fy, 1.0]) @ (r34 * A)  # eq. (14)
-    r1, r2, t = Rt[:, 0], Rt[:, 1], Rt[:, 2]
-    R = nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
+    Rt = np.array([1.0 / fx, 1.0 / fy, 1.0])[None, :, None] * (r34[:, None, None] * A)  # (14)
+    r1, r2, t = Rt[:, :, 0], Rt[:, :, 1], Rt[:, :, 2]
+    R = nearest_rotation(np.stack([r1, r2, np.cross(r1, r2)], axis=-1))
     return R, t
 
 
@@ -160,27 +197,20 @@ def initial_estimate(object_points, image_points, image_size, rule: CentreRule |
     w, h = image_size
     centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
     half_diag = 0.5 * np.hypot(w, h)
-    masks, Hs = [], []
-    for i, (X, uv) in enumerate(zip(object_points, image_points, strict=True)):
-        sel = rule.select(X[:, :2], uv, centre, half_diag)
-        masks.append(sel)
-        Hs.append(fit_homography(X[sel, :2], uv[sel] - centre, view=i))  # eq. (8)-(11)
-    Hs = np.array(Hs)
+    obs = Observations.from_lists(object_points, image_points)
+    sel = rule.select(obs.X[..., :2], obs.uv, obs.mask, centre, half_diag)
+    Hs = fit_homographies(obs.X[..., :2], obs.uv - centre, sel)  # eqs. (8)–(11)
     fx, fy = focal_lengths_from_homographies(Hs)
-    rvecs, tvecs = [], []
-    for H in Hs:
-        R, t = extrinsics_from_homography(H, fx, fy)
-        rvecs.append(rvec_from_rotation(R))
-        tvecs.append(t)
-    rvecs, tvecs = np.array(rvecs), np.array(tvecs)
+    R, tvecs = extrinsics_from_homographies(Hs, fx, fy)
+    rvecs = rvec_from_rotation(R)
+    masks = [sel[i, : len(X)].copy() for i, X in enumerate(object_points)]
     params_lin = np.array([fx, fy, centre[0], centre[1], 0.0, 0.0, 0.0, 0.0, 0.0])
     if not refine_centre:
         return Stage1Result(params_lin, params_lin.copy(), rvecs, tvecs, masks, Hs, 0)
-    obs = Observations.from_lists(object_points, image_points)
-    centre_mask = np.zeros_like(obs.mask)
-    for i, m in enumerate(masks):
-        centre_mask[i, : len(m)] = m
-    # eq. (15): F (fx, fy, Cx, Cy) and the poses on the centre points, ideal model
+    # eq. (15): F (fx, fy, Cx, Cy) and the poses on the centre points, ideal model.
+    # Initial values need not be polished to the last digit: stop at a 1e-6 relative
+    # decrease of the cost.
     free = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
-    res = refine(obs.subset(centre_mask), params_lin, rvecs, tvecs, free, method="schur")
+    res = refine(obs.subset(sel, compact=True), params_lin, rvecs, tvecs, free,
+                 method="schur", ftol=1e-6)
     return Stage1Result(params_lin, res.params, res.rvecs, res.tvecs, masks, Hs, res.nit)
