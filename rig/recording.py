@@ -102,6 +102,19 @@ def _as_points(points, dim: int, name: str) -> np.ndarray:
     return p
 
 
+def stereo_right_pose(T_world_left, R, T) -> np.ndarray:
+    """``T_world_right`` from the left pose and stereo extrinsics ``X_right = R X_left + T``."""
+    T_wl = _as_pose(T_world_left, "T_world_left")
+    T_rl = np.eye(4)
+    T_rl[:3, :3] = np.asarray(R, dtype=float)
+    T_rl[:3, 3] = np.asarray(T, dtype=float).reshape(3)
+    _as_pose(T_rl, "[R | T]")
+    T_lr = np.eye(4)
+    T_lr[:3, :3] = T_rl[:3, :3].T
+    T_lr[:3, 3] = -T_rl[:3, :3].T @ T_rl[:3, 3]
+    return T_wl @ T_lr
+
+
 def quaternion_xyzw_from_matrix(R) -> np.ndarray:
     """Unit quaternions ``(x, y, z, w)``, shape (..., 4), of rotation matrices (..., 3, 3).
 
@@ -250,19 +263,25 @@ def spawn_local_viewer(port: int = 9876, timeout: float = 20.0,
     exe = rerun_executable()
     if exe is None:
         raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
+    import tempfile
+
     env = dict(os.environ, RERUN_APP_ONLY="true")
+    # The viewer's stderr goes to a file: an unread pipe would block it once full.
+    errlog = tempfile.TemporaryFile()
     proc = subprocess.Popen(
         [exe, "--bind", "127.0.0.1", "--port", str(port), "--expect-data-soon", *extra_args],
-        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errlog,
         start_new_session=True,  # Ctrl-C in the terminal does not kill the viewer
     )
+    proc.errlog = errlog  # type: ignore[attr-defined]
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            errlog.seek(0)
+            err = errlog.read().decode(errors="replace")
+            raise RuntimeError(f"the rerun viewer exited with {proc.returncode}: {err[-2000:]}")
         if _port_open(port):
             return proc
-        if proc.poll() is not None:
-            err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
-            raise RuntimeError(f"the rerun viewer exited with {proc.returncode}: {err[-2000:]}")
         time.sleep(0.1)
     proc.terminate()
     raise TimeoutError(f"the rerun viewer did not listen on 127.0.0.1:{port} in {timeout} s")
@@ -288,11 +307,20 @@ def _sigint_deferred():
             raise KeyboardInterrupt
 
 
-def _close_stream(stream: rr.RecordingStream, timeout: float) -> None:
+def _close_stream(stream: rr.RecordingStream, timeout: float) -> Exception | None:
+    """Flush and disconnect (which writes the file footer); return the flush error if any.
+
+    A flush fails e.g. when a spawned viewer has gone away; the file sink is still
+    finalized by ``disconnect``.
+    """
+    error = None
     try:
         stream.flush(timeout_sec=timeout)
+    except Exception as err:  # noqa: BLE001 - reported by the caller
+        error = err
     finally:
         stream.disconnect()
+    return error
 
 
 # --------------------------------------------------------------------------------------
@@ -372,7 +400,14 @@ class Recording:
             self._closed = True
             with _sigint_deferred():
                 self._finalizer.detach()
-                _close_stream(self._stream, timeout)
+                error = _close_stream(self._stream, timeout)
+            if error is not None:
+                if self.viewer_process is None or not has_footer(self.path):
+                    raise RuntimeError(f"could not complete {self.path}: {error}") from error
+                import warnings
+
+                warnings.warn(f"the viewer did not receive everything ({error}); "
+                              f"{self.path} is complete", RuntimeWarning, stacklevel=2)
 
     def __enter__(self) -> Recording:
         return self
@@ -426,7 +461,7 @@ class Recording:
             distortion cannot be shown by a pinhole and is ignored.
         T_world_cam : array, shape (4, 4)
             Camera pose (camera coordinates to world), e.g. ``T_world_left`` and for the
-            right camera ``T_world_left @ inv([[R, T], [0, 1]])``.
+            right camera ``stereo_right_pose(T_world_left, R, T)``.
         image : array (H, W) or (H, W, 3|4), optional
             Logged with :meth:`log_image`.
         frame : int, optional
@@ -905,5 +940,6 @@ __all__ = [
     "read_recording",
     "rerun_executable",
     "spawn_local_viewer",
+    "stereo_right_pose",
     "verify_rrd",
 ]

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ from rig.recording import (
     quaternion_xyzw_from_matrix,
     read_recording,
     rerun_executable,
+    stereo_right_pose,
     verify_rrd,
 )
 
@@ -379,33 +381,55 @@ def test_no_port_without_spawn(tmp_path):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_spawned_viewer_listens_on_loopback_only(tmp_path):
+    """spawn=True starts `rerun --bind 127.0.0.1 --port P` and tees to it and the file.
+
+    The viewer needs a GPU even headless, so the test runs the same executable and code path
+    with `--serve-grpc` (gRPC server only) appended.
+    """
     _need_cli()
     import socket
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    try:
-        rec = Recording(tmp_path / "spawned.rrd", spawn=True, port=port,
-                        viewer_args=("--headless",))
-    except (RuntimeError, TimeoutError) as err:
-        pytest.skip(f"a headless viewer cannot start here: {err}")
+    rec = Recording(tmp_path / "spawned.rrd", spawn=True, port=port,
+                    viewer_args=("--serve-grpc",))
     try:
         with rec:
-            rec.log_points3d("p", [[1.0, 2.0, 3.0]])
             assert rec.viewer_process is not None
             socks = _listening_sockets(rec.viewer_process.pid)
-            assert socks, "the viewer listens on nothing"
-            assert all(addr == "0100007F" for addr, _port in socks), socks  # 127.0.0.1
-            assert (("0100007F", port)) in socks
+            assert ("0100007F", port) in socks  # 127.0.0.1:port
+            assert all(addr == "0100007F" for addr, _port in socks), socks
             assert _listening_sockets(os.getpid()) == []
+            rec.log_points3d("p", [[1.0, 2.0, 3.0]])
         np.testing.assert_allclose(
             read_recording(tmp_path / "spawned.rrd")["p"]["Points3D:positions"][-1],
             [[1.0, 2.0, 3.0]])
     finally:
-        if rec.viewer_process is not None:
-            rec.viewer_process.terminate()
-            rec.viewer_process.wait(10)
+        rec.viewer_process.terminate()
+        rec.viewer_process.wait(10)
+
+
+def test_file_is_complete_when_the_viewer_dies(tmp_path):
+    _need_cli()
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rec = Recording(tmp_path / "orphan.rrd", spawn=True, port=port,
+                    viewer_args=("--serve-grpc",))
+    rec.log_scalar("x", 1.0, frame=0)
+    rec.flush()
+    rec.viewer_process.kill()
+    rec.viewer_process.wait(10)
+    rec.log_scalar("x", 2.0, frame=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "the viewer did not receive …"
+        rec.close(timeout=10)
+    assert has_footer(tmp_path / "orphan.rrd")
+    values = read_recording(tmp_path / "orphan.rrd")["x"]["Scalars:scalars"]
+    assert [float(v[0]) for v in values] == [1.0, 2.0]
 
 
 def test_ellipsoid_axes_and_quaternions():
@@ -439,3 +463,15 @@ def test_input_validation(tmp_path):
             rec.log_text("log", "x", "loud")
         with pytest.raises(RuntimeError, match="log_robot_urdf"):
             rec.log_joint_transforms(["j"], [0.0], t=0.0)
+
+
+def test_stereo_right_pose():
+    T_world_left = _pose([0.1, -0.2, 0.05], [0.3, -0.1, 1.2])
+    R = _pose([0.01, 0.2, -0.03], [0, 0, 0])[:3, :3]
+    T = np.array([-0.12, 0.001, 0.004])
+    T_world_right = stereo_right_pose(T_world_left, R, T)
+    X_left = np.array([0.2, -0.1, 1.5])
+    X_right = R @ X_left + T
+    to_world = lambda Tw, X: Tw[:3, :3] @ X + Tw[:3, 3]  # noqa: E731
+    np.testing.assert_allclose(to_world(T_world_right, X_right), to_world(T_world_left, X_left),
+                               atol=1e-12)
