@@ -362,6 +362,7 @@ class Recording:
         self.robot_prefix = robot_prefix.strip("/")
         self.viewer_process: subprocess.Popen | None = None
         self._closed = False
+        self._tee_to_viewer = bool(spawn)
         self._lock = threading.RLock()
         self._urdf: dict[str, Any] | None = None
         self._stream = rr.RecordingStream(
@@ -402,7 +403,7 @@ class Recording:
                 self._finalizer.detach()
                 error = _close_stream(self._stream, timeout)
             if error is not None:
-                if self.viewer_process is None or not has_footer(self.path):
+                if not self._tee_to_viewer or not has_footer(self.path):
                     raise RuntimeError(f"could not complete {self.path}: {error}") from error
                 import warnings
 
@@ -873,7 +874,7 @@ def read_recording(path) -> RecordingContents:
     for chunk in reader.stream():
         batch = chunk.to_record_batch()
         schema = batch.schema
-        row_ids = timelines = None
+        row_ids = None
         data_cols = []
         timelines = {}
         for i, field in enumerate(schema):
