@@ -23,7 +23,7 @@ import numpy as np
 
 from . import stage1, zhang
 from .camera import INTRINSIC_NAMES, CameraModel
-from .errors import InvalidInputError, TooFewViewsError
+from .errors import DegenerateConfigurationError, InvalidInputError, TooFewViewsError
 from .homography import check_view_geometry
 from .refine import Observations, RefineResult, covariance_blocks, refine
 
@@ -309,7 +309,17 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
 
     n_params = int(free.sum()) + 6 * obs.n_views
     st = _statistics(obs, res.residuals, n_params)
-    cov, std_pose = covariance_blocks(obs, res, st["sigma"] ** 2)
+    cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0)
+    # Degenerate views (e.g. boards parallel to the image plane) can still fit the points:
+    # catch them by how much 1 px of noise would move the focal lengths.
+    f_unit = np.sqrt(np.maximum(np.diag(cov_unit)[:2], 0.0)) / res.params[:2]
+    if not np.all(np.isfinite(f_unit)) or f_unit.max() > 0.25:
+        raise DegenerateConfigurationError(
+            f"the focal lengths are not determined by these views (1 px of noise moves them "
+            f"by {100 * np.nanmax(f_unit):.0f} %): the boards are (nearly) parallel to the image "
+            "plane or tilted about one axis only — add views tilted by 20–45° about different "
+            "axes")
+    cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
     free_names = tuple(n for n, f in zip(INTRINSIC_NAMES, free, strict=True) if f)
     std = {n: 0.0 for n in INTRINSIC_NAMES}

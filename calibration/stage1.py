@@ -147,8 +147,9 @@ def focal_lengths_from_homographies(H: np.ndarray) -> tuple[float, float]:
     inv_f2, *_ = np.linalg.lstsq(Mw, bw, rcond=None)
     if np.any(inv_f2 <= 0):
         raise DegenerateConfigurationError(
-            f"eq. (12) gave non-positive 1/f² ({inv_f2}); the views do not determine the focal "
-            "lengths — add views with the board tilted about different axes")
+            f"eq. (12) gave non-positive 1/f² ({inv_f2}): the views do not determine the focal "
+            "lengths (boards nearly parallel to the image plane, or all tilted about one axis) "
+            "— add views with the board tilted by 20–45° about different axes")
     return float(1.0 / np.sqrt(inv_f2[0])), float(1.0 / np.sqrt(inv_f2[1]))
 
 

@@ -1,0 +1,85 @@
+"""Every kind of bad input raises its own CalibrationError naming the view and the cause."""
+
+import numpy as np
+import pytest
+
+from calibration import (
+    CalibrationError,
+    DegenerateConfigurationError,
+    DegenerateViewError,
+    InvalidInputError,
+    TooFewViewsError,
+    calibrate_camera,
+)
+from rig.experiments import PAPER_CAMERA, chessboard_points, simulate_views
+
+SIZE = PAPER_CAMERA.image_size
+
+
+@pytest.fixture(scope="module")
+def views():
+    obj, img, *_ = simulate_views(PAPER_CAMERA, 4, 0.2, np.random.default_rng(11))
+    return obj, img
+
+
+def test_too_few_views(views):
+    obj, img = views
+    with pytest.raises(TooFewViewsError, match="at least 2 views"):
+        calibrate_camera(obj[:1], img[:1], SIZE)
+
+
+def test_mismatched_lengths(views):
+    obj, img = views
+    with pytest.raises(InvalidInputError, match="view 2: 70 object points but 69"):
+        calibrate_camera(obj, img[:2] + [img[2][:-1]] + img[3:], SIZE)
+    with pytest.raises(InvalidInputError, match="4 views of object points but 3"):
+        calibrate_camera(obj, img[:3], SIZE)
+
+
+def test_nan_names_the_view(views):
+    obj, img = views
+    img = [u.copy() for u in img]
+    img[3][5, 0] = np.nan
+    with pytest.raises(InvalidInputError, match="view 3 contains NaN") as e:
+        calibrate_camera(obj, img, SIZE)
+    assert e.value.view == 3
+
+
+def test_points_outside_the_image(views):
+    obj, img = views
+    with pytest.raises(InvalidInputError, match="outside the 640×480 image"):
+        calibrate_camera(obj, img, (640, 480))
+
+
+def test_fewer_than_four_points_and_collinear(views):
+    obj, img = views
+    with pytest.raises(DegenerateViewError, match="view 1 has 3 points"):
+        calibrate_camera([obj[0], obj[1][:3]], [img[0], img[1][:3]], SIZE)
+    row = slice(0, 10)  # the first board row: collinear
+    with pytest.raises(DegenerateViewError, match="view 1 are collinear"):
+        calibrate_camera([obj[0], obj[1][row]], [img[0], img[1][row]], SIZE)
+
+
+def test_boards_parallel_to_the_image_plane_are_degenerate():
+    X = chessboard_points()
+    obj, img = [], []
+    for dx in (-0.05, 0.0, 0.05):
+        t = np.array([dx - 0.11, -0.07, 0.6])
+        obj.append(X)
+        img.append(PAPER_CAMERA.project(X + t))
+    for model in ("mao2004", "zhang2000"):
+        with pytest.raises(DegenerateConfigurationError, match="parallel to the image plane"):
+            calibrate_camera(obj, img, SIZE, model=model)
+
+
+def test_bad_model_loss_and_non_planar(views):
+    obj, img = views
+    with pytest.raises(InvalidInputError, match="model must be one of"):
+        calibrate_camera(obj, img, SIZE, model="tsai")
+    with pytest.raises(InvalidInputError, match="loss must be one of"):
+        calibrate_camera(obj, img, SIZE, loss="l2")
+    bent = [o.copy() for o in obj]
+    bent[0][0, 2] = 0.01
+    with pytest.raises(InvalidInputError, match="view 0: the object points must lie on"):
+        calibrate_camera(bent, img, SIZE)
+    assert issubclass(InvalidInputError, CalibrationError)
