@@ -1,0 +1,604 @@
+"""Detection of calibration boards in grey images, in a canonical corner order.
+
+:func:`detect` returns a :class:`Detection`: corner pixels ``(N, 2)`` (``(0, 0)`` is the
+centre of the top-left pixel, as OpenCV), their ``ids`` (indices into
+``board.object_points()``), a success flag and, on failure, the reason.
+
+Canonical order (so that the left and right cameras of a rig agree)
+-------------------------------------------------------------------
+Every board frame has x right, y down and z into the board as the printed side is seen
+(see :mod:`rig.boards`).  A camera always sees the printed side, so the image of the board
+axes is never mirrored: ``cross(e_x, e_y) > 0`` in pixel coordinates (v down), ``e_x`` and
+``e_y`` being the image directions of the board's x and y axes.  This fixes the mirror
+ambiguity of a detected grid.  The remaining rotation ambiguity is fixed by:
+
+- chessboard with ``cols + rows`` odd (e.g. 9×6): *the colour of the corner squares*.  A
+  180° turn of such a board swaps black and white at its corners, so corner 0 is the one
+  whose diagonally-outer corner square is black (as printed by :mod:`rig.synth`).  This is
+  a property of the board, so it holds for any view and both cameras agree whatever the
+  board's roll.
+- chessboard with ``cols + rows`` even, or square (cols == rows), and Zhang's pattern (whose
+  rotations are indistinguishable): *the board's x axis is the one closest to the image's
+  +u direction* (for Zhang's images, square 0 is then the bottom-left one, as in his data
+  files).  Two cameras of a rig with small relative roll agree unless the board's x axis is
+  within a few degrees of the decision boundary (45° from +u for square grids, vertical for
+  the others); keep the board's roll below ~40° for such boards.
+- ChArUco: the ids of the markers (unambiguous).
+
+Blur
+----
+:func:`sharpness` is the variance of the Laplacian (``cv2.Laplacian``, 3×3 aperture, on
+the uint8 grey image) over the board's bounding box when the board was found, else over
+the whole image.  :data:`DEFAULT_BLUR_THRESHOLD` (= 100) is the default below which
+:mod:`rig.sequences` rejects a frame as blurred; pass ``blur_threshold=`` to change it
+(``None`` or 0 disables the check).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
+
+__all__ = [
+    "DEFAULT_BLUR_THRESHOLD",
+    "Detection",
+    "DetectorSettings",
+    "detect",
+    "sharpness",
+]
+
+#: Variance of the Laplacian below which a frame counts as blurred (see the module doc).
+DEFAULT_BLUR_THRESHOLD = 100.0
+
+
+@dataclass(frozen=True)
+class DetectorSettings:
+    """Options of :func:`detect` (part of the detection cache key of :mod:`rig.sequences`).
+
+    Attributes
+    ----------
+    chessboard_method : {"auto", "classic", "sb"}
+        ``"classic"``: ``cv2.findChessboardCorners`` (fast); ``"sb"``:
+        ``cv2.findChessboardCornersSB`` (sector-based, more robust, ~20× slower);
+        ``"auto"``: classic, then SB when classic fails.  The corners are refined by
+        ``cv2.cornerSubPix`` in every case (window 0.4 × the smallest corner spacing,
+        at most 11).
+    blur_threshold : float or None
+        Minimum variance of the Laplacian (``None``/0: no check).
+    min_charuco_corners : int
+        Fewest ChArUco corners for a usable (partial) view.
+    """
+
+    chessboard_method: str = "auto"
+    blur_threshold: float | None = DEFAULT_BLUR_THRESHOLD
+    min_charuco_corners: int = 6
+
+    def __post_init__(self):
+        if self.chessboard_method not in ("auto", "sb", "classic"):
+            raise ValueError(
+                "chessboard_method must be 'auto', 'sb' or 'classic', "
+                f"got {self.chessboard_method!r}"
+            )
+
+    def key(self) -> str:
+        return (f"method={self.chessboard_method};blur={self.blur_threshold};"
+                f"minch={self.min_charuco_corners};v=1")
+
+
+@dataclass
+class Detection:
+    """Result of :func:`detect` on one image.
+
+    Attributes
+    ----------
+    corners : array, shape (N, 2)
+        Corner pixels (float64), in the order of ``ids``.
+    ids : array, shape (N,)
+        Indices of the corners into ``board.object_points()`` (int64).
+    found : bool
+        The board was found (and, if a blur threshold was given, the image is sharp).
+    reason : str
+        Why not, empty when found.
+    sharpness : float
+        Variance of the Laplacian (see :func:`sharpness`).
+    image_size : (int, int)
+        ``(width, height)``.
+    """
+
+    corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    found: bool = False
+    reason: str = ""
+    sharpness: float = float("nan")
+    image_size: tuple[int, int] = (0, 0)
+
+    def object_points(self, board: Board) -> np.ndarray:
+        """Board coordinates of the detected corners, shape (N, 3)."""
+        return parse_board(board).object_points()[self.ids]
+
+    def to_dict(self) -> dict:
+        return {
+            "corners": self.corners.tolist(), "ids": self.ids.tolist(), "found": self.found,
+            "reason": self.reason, "sharpness": self.sharpness,
+            "image_size": list(self.image_size),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Detection:
+        return cls(np.asarray(d["corners"], dtype=float).reshape(-1, 2),
+                   np.asarray(d["ids"], dtype=np.int64).reshape(-1), bool(d["found"]),
+                   str(d["reason"]), float(d["sharpness"]), tuple(d["image_size"]))
+
+
+def _as_gray(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    elif img.ndim == 3 and img.shape[2] == 1:
+        img = img[..., 0]
+    if img.ndim != 2:
+        raise ValueError(f"image must be a grey (H, W) or colour (H, W, 3) array, got {img.shape}")
+    if img.dtype != np.uint8:
+        if np.issubdtype(img.dtype, np.floating) and img.max(initial=0) <= 1.0:
+            img = img * 255.0
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(img)
+
+
+def sharpness(image_gray: np.ndarray, corners: np.ndarray | None = None) -> float:
+    """Variance of the Laplacian, over the bounding box of ``corners`` (padded) if given.
+
+    Parameters
+    ----------
+    image_gray : array, shape (H, W)
+    corners : array, shape (N, 2), optional
+
+    Returns
+    -------
+    float
+    """
+    img = _as_gray(image_gray)
+    if corners is not None and len(corners) >= 2:
+        lo = np.floor(corners.min(axis=0)).astype(int)
+        hi = np.ceil(corners.max(axis=0)).astype(int)
+        pad = max(4, int(0.1 * max(hi - lo)))
+        x0, y0 = np.maximum(lo - pad, 0)
+        x1, y1 = np.minimum(hi + pad + 1, (img.shape[1], img.shape[0]))
+        img = img[y0:y1, x0:x1]
+    return float(cv2.Laplacian(img, cv2.CV_64F).var())
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``img`` at pixels ``pts`` (..., 2) (border replicated)."""
+    flat = pts.reshape(-1, 2).astype(np.float32)
+    n = flat.shape[0]
+    width = 4096
+    padded = np.zeros((-(-n // width) * width, 2), np.float32)
+    padded[:n] = flat
+    padded = padded.reshape(-1, width, 2)
+    out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(-1)[:n].reshape(pts.shape[:-1]).astype(np.float64)
+
+
+# --------------------------------------------------------------------------------------
+# Chessboard
+# --------------------------------------------------------------------------------------
+
+
+def _canonical_chessboard(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np.ndarray:
+    """Reorder a (rows, cols, 2) grid of corners into the canonical order (module doc)."""
+    rows, cols = board.rows, board.cols
+    e_c = (grid[:, -1] - grid[:, 0]).mean(axis=0)
+    e_r = (grid[-1] - grid[0]).mean(axis=0)
+    if _cross(e_c, e_r) < 0:  # mirrored: the printed side is seen, so flip the rows
+        grid = grid[::-1]
+    candidates = [grid, grid[::-1, ::-1]]
+    if rows == cols:
+        t = np.transpose(grid, (1, 0, 2))[:, ::-1]  # a 90° turn, orientation preserved
+        candidates += [t, t[::-1, ::-1]]
+    if (cols + rows) % 2 == 1 and rows != cols:
+        # Colour of the 4 corner squares: black at (-1,-1) for the right order.
+        s = 1.0
+        obj = np.stack(np.meshgrid(np.arange(cols) * s, np.arange(rows) * s), -1).reshape(-1, 2)
+        H, _ = cv2.findHomography(obj.astype(np.float32),
+                                  grid.reshape(-1, 2).astype(np.float32), 0)
+        if H is not None:
+            outer = np.array([[-0.5, -0.5], [cols - 0.5, -0.5], [-0.5, rows - 0.5],
+                              [cols - 0.5, rows - 0.5]])
+            # Predicted sign (+1 white) at each outer square for the current order.
+            parity = np.array([-1 + -1, (cols - 1) + -1, -1 + (rows - 1), cols + rows - 2])
+            pred_white = np.where(parity % 2 == 0, -1.0, 1.0)
+            offs = np.array([[dx, dy] for dx in (-0.2, 0.0, 0.2) for dy in (-0.2, 0.0, 0.2)])
+            pts = (outer[:, None, :] + offs[None]).reshape(-1, 2)
+            ph = cv2.perspectiveTransform(pts.reshape(-1, 1, 2), H).reshape(len(outer), -1, 2)
+            h, w = img.shape
+            inside = np.all((ph >= 0) & (ph <= [w - 1, h - 1]), axis=(1, 2))
+            if inside.sum() >= 2:
+                vals = _sample(img, ph).mean(axis=1)
+                vals = vals - vals[inside].mean()
+                score = float(np.sum((vals * pred_white)[inside]))
+                if abs(score) > 1.0:
+                    return candidates[0] if score > 0 else candidates[1]
+    # Direction rule: board x axis closest to image +u.
+    best, best_cos = candidates[0], -2.0
+    for g in candidates:
+        v = (g[:, -1] - g[:, 0]).mean(axis=0)
+        c = v[0] / (np.linalg.norm(v) + 1e-12)
+        if c > best_cos + 1e-9:
+            best, best_cos = g, c
+    return best
+
+
+def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
+    size = (board.cols, board.rows)
+    corners = None
+    if settings.chessboard_method in ("auto", "classic"):
+        ok, c = cv2.findChessboardCorners(
+            img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+            | cv2.CALIB_CB_FAST_CHECK)
+        if ok and c is not None:
+            corners = c.reshape(-1, 2)
+    if corners is None and settings.chessboard_method in ("auto", "sb"):
+        ok, c = cv2.findChessboardCornersSB(
+            img, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
+        if ok and c is not None:
+            corners = c.reshape(-1, 2)
+    if corners is None:
+        return None, f"no {board.size_text} chessboard found"
+    if corners.shape[0] != board.cols * board.rows:
+        return None, f"chessboard detector returned {corners.shape[0]} corners"
+    corners = _refine_subpix(img, corners, board)
+    grid = corners.reshape(board.rows, board.cols, 2)
+    grid = _canonical_chessboard(grid, img, board)
+    return grid.reshape(-1, 2), ""
+
+
+def _refine_subpix(img: np.ndarray, corners: np.ndarray, board: ChessBoard) -> np.ndarray:
+    g = corners.reshape(board.rows, board.cols, 2)
+    d = min(np.linalg.norm(np.diff(g, axis=0), axis=-1).min(initial=1e9),
+            np.linalg.norm(np.diff(g, axis=1), axis=-1).min(initial=1e9))
+    w = int(np.clip(0.4 * d, 2, 11))
+    c = corners.reshape(-1, 1, 2).astype(np.float32)
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 60, 1e-4)
+    c = cv2.cornerSubPix(img, c, (w, w), (-1, -1), crit)
+    return c.reshape(-1, 2).astype(np.float64)
+
+
+# --------------------------------------------------------------------------------------
+# ChArUco
+# --------------------------------------------------------------------------------------
+
+_CHARUCO_DETECTORS: dict[str, object] = {}
+
+
+def _detect_charuco(img: np.ndarray, board: CharucoBoard, settings: DetectorSettings):
+    det = _CHARUCO_DETECTORS.get(board.spec)
+    if det is None:
+        det = cv2.aruco.CharucoDetector(board.cv_board())
+        _CHARUCO_DETECTORS[board.spec] = det
+    cc, ci, _, mi = det.detectBoard(img)
+    n_markers = 0 if mi is None else len(mi)
+    n = 0 if ci is None else len(ci)
+    if n < max(4, settings.min_charuco_corners):
+        return None, None, (f"only {n} ChArUco corners ({n_markers} markers of "
+                            f"{board.dictionary}) found, need {settings.min_charuco_corners}")
+    ids = ci.reshape(-1).astype(np.int64)
+    order = np.argsort(ids)
+    return cc.reshape(-1, 2).astype(np.float64)[order], ids[order], ""
+
+
+# --------------------------------------------------------------------------------------
+# Zhang's pattern of separate squares
+# --------------------------------------------------------------------------------------
+
+
+def _find_quads(img: np.ndarray):
+    """Dark convex quadrilaterals: list of (4, 2) corner arrays (image order) and areas."""
+    quads, areas = [], []
+    blurred = cv2.GaussianBlur(img, (3, 3), 0)
+    h, w = img.shape
+    block = int(max(15, (min(h, w) // 8) | 1))
+    masks = [
+        cv2.threshold(blurred, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)[1],
+        cv2.adaptiveThreshold(blurred, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                              block, 10),
+    ]
+    results = []
+    for mask in masks:
+        contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+        quads, areas = [], []
+        for c in contours:
+            a = cv2.contourArea(c)
+            if a < 30 or a > 0.05 * h * w:
+                continue
+            peri = cv2.arcLength(c, True)
+            poly = cv2.approxPolyDP(c, 0.06 * peri, True)
+            if len(poly) != 4 or not cv2.isContourConvex(poly):
+                continue
+            pa = cv2.contourArea(poly)
+            if pa <= 0 or abs(a - pa) > 0.2 * pa:
+                continue
+            p = poly.reshape(4, 2).astype(np.float64)
+            sides = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
+            if sides.min() < 0.3 * sides.max():
+                continue
+            if np.any(p <= 1) or np.any(p[:, 0] >= w - 2) or np.any(p[:, 1] >= h - 2):
+                continue
+            quads.append(p)
+            areas.append(pa)
+        results.append((quads, np.asarray(areas)))
+    return results
+
+
+def _largest_cluster(quads, areas, n_expected):
+    """Quads forming the biggest group of similar-sized neighbours."""
+    n = len(quads)
+    if n == 0:
+        return []
+    centres = np.array([q.mean(axis=0) for q in quads])
+    size = np.sqrt(areas)
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+    ratio = size[:, None] / size[None]
+    link = (d < 2.6 * np.maximum(size[:, None], size[None])) & (ratio > 0.5) & (ratio < 2.0)
+    # Remove duplicates (the same square found as two contours)
+    parent = np.arange(n)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(link, 1)), strict=True):
+        ri, rj = find(i), find(j)
+        if ri != rj:
+            parent[ri] = rj
+    roots = np.array([find(i) for i in range(n)])
+    labels, counts = np.unique(roots, return_counts=True)
+    # Prefer the cluster with the expected count, else the largest one.
+    exact = labels[counts == n_expected]
+    lab = exact[0] if len(exact) else labels[np.argmax(counts)]
+    keep = np.nonzero(roots == lab)[0]
+    # Drop near-duplicate centres (nested contours of one square).
+    out = []
+    for i in keep[np.argsort(-areas[keep])]:
+        if all(np.linalg.norm(centres[i] - centres[j]) > 0.5 * size[i] for j in out):
+            out.append(i)
+    return sorted(out)
+
+
+def _grid_from_centres(centres: np.ndarray, cols: int, rows: int):
+    """Integer grid coordinates (a along one hull side, b along the next) of the centres."""
+    hull = cv2.convexHull(centres.astype(np.float32)).reshape(-1, 2)
+    peri = cv2.arcLength(hull.reshape(-1, 1, 2), True)
+    corners4 = None
+    for eps in (0.01, 0.02, 0.03, 0.05, 0.08):
+        poly = cv2.approxPolyDP(hull.reshape(-1, 1, 2), eps * peri, True).reshape(-1, 2)
+        if len(poly) == 4:
+            corners4 = poly.astype(np.float64)
+            break
+    if corners4 is None:
+        return None
+    for na, nb in ((cols, rows), (rows, cols)) if cols != rows else ((cols, rows),):
+        dst = np.array([[0, 0], [na - 1, 0], [na - 1, nb - 1], [0, nb - 1]], dtype=np.float64)
+        for shift in (0, 1):
+            src = np.roll(corners4, -shift, axis=0)
+            H = cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32))
+            g = cv2.perspectiveTransform(centres.reshape(-1, 1, 2), H).reshape(-1, 2)
+            gi = np.rint(g).astype(int)
+            if np.abs(g - gi).max() > 0.35:
+                continue
+            if gi[:, 0].min() < 0 or gi[:, 0].max() >= na or gi[:, 1].min() < 0 \
+                    or gi[:, 1].max() >= nb:
+                continue
+            flat = gi[:, 1] * na + gi[:, 0]
+            if len(np.unique(flat)) != na * nb:
+                continue
+            return gi, na, nb
+    return None
+
+
+def _edge_refine(img: np.ndarray, quads: np.ndarray, iterations: int = 2,
+                 half_width: float = 3.0) -> np.ndarray:
+    """Sub-pixel corners of dark quads by line fits to their 4 edges.
+
+    Parameters
+    ----------
+    quads : array, shape (Q, 4, 2)
+        Approximate corners, consecutive around each quad.
+
+    Returns
+    -------
+    refined : array, shape (Q, 4, 2)
+    """
+    imgf = img.astype(np.float32)
+    t = np.linspace(0.18, 0.82, 15)
+    s = np.arange(-half_width, half_width + 1e-9, 0.25)
+    ds = s[1] - s[0]
+    q = quads.astype(np.float64)
+    for _ in range(iterations):
+        p0 = q
+        p1 = np.roll(q, -1, axis=1)
+        d = p1 - p0
+        length = np.linalg.norm(d, axis=-1, keepdims=True)
+        u = d / length
+        # Outward normal: depends on the quad's winding (centroid side).
+        nrm = np.stack([u[..., 1], -u[..., 0]], axis=-1)
+        centre = q.mean(axis=1, keepdims=True)
+        mid = 0.5 * (p0 + p1)
+        sign = np.sign(np.sum((mid - centre) * nrm, axis=-1, keepdims=True))
+        nrm = nrm * sign
+        base = p0[..., None, :] + t[None, None, :, None] * d[..., None, :]  # (Q,4,T,2)
+        pts = base[..., None, :] + s[None, None, None, :, None] * nrm[..., None, None, :]
+        prof = _sample(imgf, pts)  # (Q,4,T,S) dark → bright
+        lo = prof[..., :3].mean(axis=-1, keepdims=True)
+        hi = prof[..., -3:].mean(axis=-1, keepdims=True)
+        contrast = hi - lo
+        good = contrast[..., 0] > 10
+        z = np.clip((prof - lo) / np.where(np.abs(contrast) < 1e-6, 1.0, contrast), 0.0, 1.0)
+        # Area method: for a step at s_e, ∫ z ds over [s0 - ds/2, s1 + ds/2] = s1 + ds/2 - s_e
+        s_edge = (s[-1] + 0.5 * ds) - z.sum(axis=-1) * ds  # (Q,4,T)
+        edge_pts = base + s_edge[..., None] * nrm[..., None, :]
+        # Total least-squares line per edge (weights: good samples only)
+        wgt = good.astype(np.float64)
+        wsum = np.maximum(wgt.sum(axis=-1, keepdims=True), 1e-9)
+        c = (edge_pts * wgt[..., None]).sum(axis=-2) / wsum  # (Q,4,2)
+        r = edge_pts - c[..., None, :]
+        cov = np.einsum("qetw,qetx->qewx", r * wgt[..., None], r)
+        _, vecs = np.linalg.eigh(cov)
+        direction = vecs[..., :, 1]  # largest eigenvalue
+        normal = np.stack([-direction[..., 1], direction[..., 0]], axis=-1)
+        off = np.sum(normal * c, axis=-1)
+        # Corner k = intersection of edge k-1 and edge k.
+        n_prev = np.roll(normal, 1, axis=1)
+        o_prev = np.roll(off, 1, axis=1)
+        A = np.stack([n_prev, normal], axis=-2)  # (Q,4,2,2)
+        b = np.stack([o_prev, off], axis=-1)
+        det = np.linalg.det(A)
+        ok = (np.abs(det) > 1e-6) & np.all(good.sum(axis=-1) >= 4, axis=1)[:, None]
+        sol = np.linalg.solve(np.where(ok[..., None, None], A, np.eye(2)), b[..., None])[..., 0]
+        q = np.where(ok[..., None], sol, q)
+    return q
+
+
+def _detect_zhang(img: np.ndarray, board: ZhangBoard):
+    n_sq = board.cols * board.rows
+    best_reason = "no dark squares found"
+    for quads, areas in _find_quads(img):
+        keep = _largest_cluster(quads, areas, n_sq)
+        if len(keep) != n_sq:
+            best_reason = (f"found {len(keep)} of the {n_sq} squares of the "
+                           f"{board.size_text} pattern")
+            continue
+        qs = np.array([quads[i] for i in keep])
+        centres = qs.mean(axis=1)
+        res = _grid_from_centres(centres, board.cols, board.rows)
+        if res is None:
+            best_reason = f"the {n_sq} squares do not form a {board.size_text} grid"
+            continue
+        gi, na, nb = res
+        ordered = _order_zhang(qs, centres, gi, na, nb, board)
+        if ordered is None:
+            best_reason = "could not orient the grid of squares"
+            continue
+        refined = _edge_refine(img, ordered.reshape(-1, 4, 2))
+        return refined.reshape(-1, 2), ""
+    return None, best_reason
+
+
+def _order_zhang(qs, centres, gi, na, nb, board: ZhangBoard):
+    """Map grid indices to Model.txt's (c, r) and order each square's corners."""
+    cols, rows = board.cols, board.rows
+    # Affine fit centre ≈ origin + a e_a + b e_b for the image directions of the grid axes.
+    A = np.column_stack([gi.astype(float), np.ones(len(gi))])
+    coef, *_ = np.linalg.lstsq(A, centres, rcond=None)
+    e_a, e_b = coef[0], coef[1]
+    best = None
+    for swap in (False, True):
+        n1, n2 = (nb, na) if swap else (na, nb)
+        if (n1, n2) != (cols, rows):
+            continue
+        for fa in (False, True):
+            for fb in (False, True):
+                ga = gi[:, 1] if swap else gi[:, 0]
+                gb = gi[:, 0] if swap else gi[:, 1]
+                va = e_b if swap else e_a
+                vb = e_a if swap else e_b
+                c = (n1 - 1 - ga) if fa else ga
+                r = (n2 - 1 - gb) if fb else gb
+                e_c = -va if fa else va
+                e_r = -vb if fb else vb
+                # Model: x along +c, y along -r; seen from the front cross(e_x, e_y) > 0.
+                if _cross(e_c, -e_r) <= 0:
+                    continue
+                score = e_c[0] / (np.linalg.norm(e_c) + 1e-12)
+                if best is None or score > best[0] + 1e-9:
+                    best = (score, c, r, e_c, e_r)
+    if best is None:
+        return None
+    _, c, r, e_c, e_r = best
+    order = np.argsort(r * cols + c)
+    qs = qs[order]
+    # Corner order in a square: (left, -y side), (right, -y side), (right, y0), (left, y0);
+    # the -y side is towards +r.  Local coordinates in the (e_c, e_r) basis:
+    M = np.linalg.inv(np.column_stack([e_c, e_r]))
+    rel = (qs - qs.mean(axis=1, keepdims=True)) @ M.T  # (Q,4,2) in (dc, dr)
+    targets = np.array([[-1, 1], [1, 1], [1, -1], [-1, -1]], dtype=float)
+    out = np.empty_like(qs)
+    for k in range(len(qs)):
+        score = rel[k] @ targets.T  # (4 corners, 4 targets)
+        # Best cyclic assignment keeping the winding.
+        best_s, best_perm = -np.inf, None
+        for perm in _CORNER_PERMS:
+            sc = score[perm, np.arange(4)].sum()
+            if sc > best_s:
+                best_s, best_perm = sc, perm
+        out[k] = qs[k][best_perm]
+    return out
+
+
+_CORNER_PERMS = [np.roll(np.arange(4), -k) for k in range(4)] + [
+    np.roll(np.arange(4)[::-1], -k) for k in range(4)]
+
+
+# --------------------------------------------------------------------------------------
+# Entry point
+# --------------------------------------------------------------------------------------
+
+
+def detect(image_gray: np.ndarray, board: Board | str,
+           settings: DetectorSettings | None = None, **options) -> Detection:
+    """Detect a board in one image.
+
+    Parameters
+    ----------
+    image_gray : array, shape (H, W) uint8 (colour (H, W, 3) BGR is converted)
+    board : Board or str
+        A board or a spec (see :func:`rig.boards.parse_board`).
+    settings : DetectorSettings, optional
+        Defaults to ``DetectorSettings(blur_threshold=None)`` (no blur check) when omitted;
+        ``options`` override single fields, e.g. ``chessboard_method="classic"``.
+
+    Returns
+    -------
+    Detection
+        ``found`` False with a ``reason`` when the board is missing or (if a blur threshold
+        is set) the image is blurred.
+    """
+    board = parse_board(board)
+    if settings is None:
+        settings = DetectorSettings(blur_threshold=None)
+    if options:
+        from dataclasses import replace
+
+        settings = replace(settings, **options)
+    img = _as_gray(image_gray)
+    size = (img.shape[1], img.shape[0])
+    if isinstance(board, ChessBoard):
+        corners, reason = _detect_chessboard(img, board, settings)
+        ids = None if corners is None else np.arange(len(corners), dtype=np.int64)
+    elif isinstance(board, CharucoBoard):
+        corners, ids, reason = _detect_charuco(img, board, settings)
+    elif isinstance(board, ZhangBoard):
+        corners, reason = _detect_zhang(img, board)
+        ids = None if corners is None else np.arange(len(corners), dtype=np.int64)
+    else:
+        raise TypeError(f"unsupported board type {type(board).__name__}")
+    if corners is None:
+        return Detection(found=False, reason=reason, sharpness=sharpness(img), image_size=size)
+    sharp = sharpness(img, corners)
+    det = Detection(corners=corners, ids=ids, found=True, sharpness=sharp, image_size=size)
+    thr = settings.blur_threshold
+    if thr and sharp < thr:
+        det.found = False
+        det.reason = f"blurred (variance of Laplacian {sharp:.1f} < {thr:g})"
+    return det

@@ -1,0 +1,808 @@
+"""Stereo sequences: loading, a parallel detection pass, caching and view selection.
+
+Inputs (:func:`open_stereo`)
+----------------------------
+- two image folders or globs (``left/``, ``"cap/left*.png"``) or lists of paths: the names
+  are sorted naturally (``left2`` < ``left10``) and paired by index;
+- two video files (anything ``cv2.VideoCapture`` reads: mp4, avi, mkv, ...), paired by
+  frame index;
+- one side-by-side video (``side_by_side=True``): the left half of each frame is the left
+  camera.
+
+Frames beyond the shorter sequence are *unpaired*: reported in
+:attr:`StereoDetections.unpaired`, never silently dropped.
+
+Detection pass (:func:`detect_stereo_sequence`)
+------------------------------------------------
+Every pair goes through :func:`rig.detect.detect` in a ``ProcessPoolExecutor`` (one worker
+per core, ``cv2.setNumThreads(1)`` in each) behind a tqdm bar.  A pair is rejected, with its
+reason, when either view is blurred (variance of the Laplacian below
+``settings.blur_threshold``, default :data:`rig.detect.DEFAULT_BLUR_THRESHOLD`) or lacks the
+board, or when the two views share too few corners.  Results are cached in
+``<out_dir>/detections_cache.json`` keyed by the SHA-1 of each frame's file content (for
+videos: of the video file, plus the frame index), the board spec and the detector settings,
+so a second run on the same sequence detects nothing again.
+
+View selection
+--------------
+Of the usable pairs at most ``max_views`` (default 40) are kept, chosen by greedy
+farthest-point sampling in the 8-D space of the X, Y, size and skew of the board in both
+images, the four measures of ROS ``camera_calibration`` (X, Y: centroid of the board's
+outer corners over the image size; size: √(board area / image area); skew:
+``min(1, 2 |π/2 − angle at the top-right corner|)``), each scaled by ROS's target range
+(0.7, 0.7, 0.4, 0.5).  :attr:`StereoDetections.coverage` reports, per camera and measure,
+the min, max and ``progress = min(1, (max − min) / range)`` over the kept views, as ROS's
+bars.
+
+Errors are :class:`SequenceError` (a ``ValueError``) subclasses.
+"""
+
+from __future__ import annotations
+
+import glob as globmod
+import hashlib
+import json
+import os
+import re
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from .boards import Board, ChessBoard, parse_board
+from .detect import Detection, DetectorSettings, detect
+
+__all__ = [
+    "BoardNotFoundError",
+    "ImageSizeError",
+    "MissingFileError",
+    "SequenceError",
+    "StereoDetections",
+    "StereoSource",
+    "StereoView",
+    "TooFewPairsError",
+    "VideoDecodeError",
+    "detect_stereo_sequence",
+    "natural_key",
+    "open_stereo",
+    "select_views",
+    "view_features",
+]
+
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
+VIDEO_EXTENSIONS = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
+#: ROS camera_calibration's target ranges of X, Y, size and skew.
+ROS_RANGES = {"X": 0.7, "Y": 0.7, "size": 0.4, "skew": 0.5}
+CACHE_NAME = "detections_cache.json"
+
+
+# --------------------------------------------------------------------------------------
+# Errors
+# --------------------------------------------------------------------------------------
+
+
+class SequenceError(ValueError):
+    """Base class of the errors of :mod:`rig.sequences`."""
+
+
+class MissingFileError(SequenceError):
+    """A file or folder that does not exist, or that cannot be read (named)."""
+
+
+class VideoDecodeError(SequenceError):
+    """A video frame that cannot be decoded (file and frame index named)."""
+
+
+class ImageSizeError(SequenceError):
+    """Images of different sizes within one camera's sequence."""
+
+
+class BoardNotFoundError(SequenceError):
+    """No frame of either camera had the board; the message says what was seen instead."""
+
+
+class TooFewPairsError(SequenceError):
+    """Fewer usable pairs than needed (the message summarizes the rejections)."""
+
+
+# --------------------------------------------------------------------------------------
+# Sources
+# --------------------------------------------------------------------------------------
+
+
+def natural_key(name: str):
+    """Sort key splitting digit runs, so that ``left2`` < ``left10``."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", str(name))]
+
+
+def _sha1_file(path: Path) -> str:
+    h = hashlib.sha1()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    except OSError as e:
+        raise MissingFileError(f"cannot read {path}: {e.strerror}") from None
+    return h.hexdigest()
+
+
+@dataclass
+class _Camera:
+    """One camera's frames: a sorted list of image files or a video (or half of one)."""
+
+    kind: str  # "images" or "video"
+    paths: list[Path] = field(default_factory=list)
+    video: Path | None = None
+    half: str | None = None  # "left"/"right" for side-by-side videos
+    _hash: str | None = None
+
+    def name(self, i: int) -> str:
+        if self.kind == "images":
+            return str(self.paths[i])
+        return f"{self.video}#{i}" + (f" ({self.half} half)" if self.half else "")
+
+    def frame_keys(self, n: int) -> list[str]:
+        if self.kind == "images":
+            return [_sha1_file(p) for p in self.paths[:n]]
+        if self._hash is None:
+            self._hash = _sha1_file(self.video)
+        suffix = f":{self.half}" if self.half else ""
+        return [f"{self._hash}:{i}{suffix}" for i in range(n)]
+
+
+def _resolve_camera(spec, side: str) -> _Camera:
+    if isinstance(spec, list | tuple):
+        paths = [Path(p) for p in spec]
+        for p in paths:
+            if not p.is_file():
+                raise MissingFileError(f"{side} image {p} does not exist")
+        return _Camera("images", sorted(paths, key=lambda p: natural_key(p.name)))
+    text = str(spec)
+    p = Path(text)
+    if any(ch in text for ch in "*?["):
+        paths = [Path(q) for q in globmod.glob(text) if Path(q).is_file()]
+        if not paths:
+            raise MissingFileError(f"the {side} pattern {text!r} matches no file")
+        return _Camera("images", sorted(paths, key=lambda q: natural_key(q.name)))
+    if p.is_dir():
+        paths = [q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_EXTENSIONS]
+        if not paths:
+            raise MissingFileError(
+                f"the {side} folder {p} holds no image ({', '.join(IMAGE_EXTENSIONS)})"
+            )
+        return _Camera("images", sorted(paths, key=lambda q: natural_key(q.name)))
+    if not p.exists():
+        raise MissingFileError(f"the {side} input {p} does not exist")
+    if p.suffix.lower() in IMAGE_EXTENSIONS:
+        return _Camera("images", [p])
+    return _Camera("video", video=p)
+
+
+@dataclass
+class StereoSource:
+    """A pair of frame sequences (see :func:`open_stereo`).
+
+    Attributes
+    ----------
+    left, right : _Camera
+    side_by_side : bool
+    """
+
+    left: _Camera
+    right: _Camera
+    side_by_side: bool = False
+
+    def counts(self) -> tuple[int, int]:
+        """Frame counts of the left and right sequences (decodes videos once)."""
+        nl = len(self.left.paths) if self.left.kind == "images" else _video_length(self.left)
+        if self.side_by_side:
+            return nl, nl
+        nr = len(self.right.paths) if self.right.kind == "images" else _video_length(self.right)
+        return nl, nr
+
+
+def open_stereo(left, right=None, *, side_by_side: bool = False) -> StereoSource:
+    """Resolve the inputs of a stereo sequence.
+
+    Parameters
+    ----------
+    left : str, Path or list of paths
+        Folder of images, glob pattern, list of image files, or video file.
+    right : same, optional
+        The right camera's; omitted with ``side_by_side``.
+    side_by_side : bool
+        ``left`` is one video holding both views side by side (left view in the left half).
+
+    Returns
+    -------
+    StereoSource
+
+    Raises
+    ------
+    MissingFileError
+    """
+    if side_by_side:
+        if right is not None:
+            raise SequenceError("give one side-by-side video, or a left and a right input")
+        cam = _resolve_camera(left, "side-by-side")
+        if cam.kind != "video":
+            raise SequenceError(f"side_by_side needs a video file, got images at {left}")
+        return StereoSource(_Camera("video", video=cam.video, half="left"),
+                            _Camera("video", video=cam.video, half="right"), True)
+    if right is None:
+        raise SequenceError(
+            "give the right camera's images or video too, or side_by_side=True for one "
+            "video holding both views"
+        )
+    return StereoSource(_resolve_camera(left, "left"), _resolve_camera(right, "right"))
+
+
+def _open_capture(cam: _Camera) -> cv2.VideoCapture:
+    cap = cv2.VideoCapture(str(cam.video))
+    if not cap.isOpened():
+        raise MissingFileError(
+            f"cannot open the video {cam.video} (not a video cv2.VideoCapture can read?)"
+        )
+    return cap
+
+
+def _read_video_frame(cap, cam: _Camera, i: int, declared: int):
+    ok, frame = cap.read()
+    if ok and frame is not None:
+        return frame
+    # End of stream, or a broken frame in the middle?
+    for _ in range(3):
+        ok2, f2 = cap.read()
+        if ok2 and f2 is not None:
+            raise VideoDecodeError(f"{cam.video}: frame {i} cannot be decoded")
+    if i == 0:
+        raise VideoDecodeError(f"{cam.video}: frame 0 cannot be decoded (no decodable frame)")
+    return None
+
+
+def _video_length(cam: _Camera) -> int:
+    cap = _open_capture(cam)
+    n = 0
+    while cap.grab():
+        n += 1
+    cap.release()
+    if n == 0:
+        raise VideoDecodeError(f"{cam.video}: frame 0 cannot be decoded (no decodable frame)")
+    return n
+
+
+def _split(frame: np.ndarray, half: str | None, cam: _Camera) -> np.ndarray:
+    if frame.ndim == 3:
+        frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    if half is None:
+        return frame
+    w = frame.shape[1]
+    if w % 2:
+        raise SequenceError(f"side-by-side video {cam.video} has an odd width {w}")
+    return frame[:, : w // 2] if half == "left" else frame[:, w // 2:]
+
+
+def _read_image(path: Path) -> np.ndarray:
+    if not path.is_file():
+        raise MissingFileError(f"image {path} does not exist")
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise MissingFileError(f"cannot read the image {path} (corrupt or not an image)")
+    return img
+
+
+# --------------------------------------------------------------------------------------
+# Worker side
+# --------------------------------------------------------------------------------------
+
+
+def _init_worker():
+    cv2.setNumThreads(1)
+
+
+def _detect_pair(task):
+    """Worker: (index, left image or path, right image or path, board spec, settings)."""
+    i, left, right, spec, settings = task
+    board = parse_board(spec)
+    gl = _read_image(left) if isinstance(left, Path) else left
+    gr = _read_image(right) if isinstance(right, Path) else right
+    return i, detect(gl, board, settings), detect(gr, board, settings)
+
+
+# --------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class StereoView:
+    """One kept view: the corners seen in both images.
+
+    Attributes
+    ----------
+    frame : int
+        Index of the pair in the sequence.
+    ids : array, shape (M,)
+        Corner ids (into ``board.object_points()``) seen in both views.
+    left, right : array, shape (M, 2)
+        Their pixels in the left and right images.
+    object_points : array, shape (M, 3)
+    names : (str, str)
+        Left and right frame names (file or ``video#index``).
+    """
+
+    frame: int
+    ids: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    object_points: np.ndarray
+    names: tuple[str, str] = ("", "")
+
+
+@dataclass
+class StereoDetections:
+    """Result of :func:`detect_stereo_sequence`.
+
+    Attributes
+    ----------
+    board : Board
+    views : list of StereoView
+        The kept (selected) views, in frame order.
+    usable : list of int
+        Every frame whose pair was usable (before selection).
+    rejected : list of (int, str)
+        ``(frame, reason)`` of the rejected pairs.
+    unpaired : list of (str, int, str)
+        ``(side, index, name)`` of frames without a partner in the other sequence.
+    coverage : dict
+        ``{"left": {"X": {...}, "Y": ..., "size": ..., "skew": ...}, "right": ...,
+        "n_views": int}``, each measure ``{"min", "max", "progress"}``.
+    image_size_left, image_size_right : (int, int)
+    n_pairs : int
+    cache_path : Path or None
+    n_detected : int
+        Pairs actually detected in this run (the others came from the cache).
+    """
+
+    board: Board
+    views: list[StereoView]
+    usable: list[int]
+    rejected: list[tuple[int, str]]
+    unpaired: list[tuple[str, int, str]]
+    coverage: dict
+    image_size_left: tuple[int, int]
+    image_size_right: tuple[int, int]
+    n_pairs: int
+    cache_path: Path | None = None
+    n_detected: int = 0
+
+    @property
+    def frames(self) -> list[int]:
+        return [v.frame for v in self.views]
+
+    def summary(self) -> str:
+        lines = [
+            f"{self.n_pairs} pairs, {len(self.usable)} usable, {len(self.views)} kept, "
+            f"{len(self.rejected)} rejected, {len(self.unpaired)} unpaired "
+            f"({self.n_detected} detected, the rest from the cache)"
+        ]
+        for cam in ("left", "right"):
+            c = self.coverage.get(cam, {})
+            lines.append(f"  {cam}: " + "  ".join(
+                f"{k} {v['min']:.2f}–{v['max']:.2f} ({100 * v['progress']:.0f}%)"
+                for k, v in c.items()))
+        for f, r in self.rejected[:10]:
+            lines.append(f"  rejected frame {f}: {r}")
+        if len(self.rejected) > 10:
+            lines.append(f"  ... and {len(self.rejected) - 10} more rejected")
+        for side, i, name in self.unpaired[:10]:
+            lines.append(f"  unpaired {side} frame {i}: {name}")
+        return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# View measures and selection
+# --------------------------------------------------------------------------------------
+
+
+def view_features(board: Board, ids: np.ndarray, uv: np.ndarray,
+                  image_size: tuple[int, int]) -> np.ndarray:
+    """ROS-style measures ``(X, Y, size, skew)`` of a board in one image.
+
+    The board's outer corners (of :meth:`Board.pattern_extent`) are mapped into the image
+    by the homography of the detected corners.
+
+    Parameters
+    ----------
+    board : Board
+    ids : array, shape (M,)
+    uv : array, shape (M, 2)
+    image_size : (int, int)
+
+    Returns
+    -------
+    features : array, shape (4,)
+    """
+    obj = board.object_points()[ids][:, :2]
+    H, _ = cv2.findHomography(obj.astype(np.float64), uv.astype(np.float64), 0)
+    if isinstance(board, ChessBoard):
+        x0, x1, y0, y1 = 0.0, (board.cols - 1) * board.square, 0.0, (board.rows - 1) * board.square
+    else:
+        x0, x1, y0, y1 = board.pattern_extent()
+    outer = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+    if H is None:
+        quad = np.array([uv.min(0), [uv[:, 0].max(), uv[:, 1].min()], uv.max(0),
+                         [uv[:, 0].min(), uv[:, 1].max()]])
+    else:
+        quad = cv2.perspectiveTransform(outer.reshape(-1, 1, 2), H).reshape(4, 2)
+    w, h = image_size
+    cx, cy = quad.mean(axis=0)
+    area = abs(cv2.contourArea(quad.astype(np.float32)))
+    size = np.sqrt(area / (w * h))
+    a = quad[0] - quad[1]
+    b = quad[2] - quad[1]
+    ang = np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-12), -1, 1))
+    skew = min(1.0, 2.0 * abs(np.pi / 2 - ang))
+    return np.array([cx / w, cy / h, size, skew])
+
+
+def select_views(features: np.ndarray, max_views: int) -> np.ndarray:
+    """Greedy farthest-point subset of views.
+
+    Parameters
+    ----------
+    features : array, shape (V, F)
+        Already scaled (e.g. by ROS's ranges).
+    max_views : int
+
+    Returns
+    -------
+    indices : array, shape (min(V, max_views),)
+        Sorted indices of the chosen views.
+    """
+    V = len(features)
+    if V <= max_views:
+        return np.arange(V)
+    chosen = [int(np.argmax(np.linalg.norm(features - features.mean(0), axis=1)))]
+    d = np.linalg.norm(features - features[chosen[0]], axis=1)
+    while len(chosen) < max_views:
+        k = int(np.argmax(d))
+        chosen.append(k)
+        d = np.minimum(d, np.linalg.norm(features - features[k], axis=1))
+    return np.sort(np.asarray(chosen))
+
+
+def _coverage(feats: np.ndarray) -> dict:
+    out = {}
+    for cam, off in (("left", 0), ("right", 4)):
+        c = {}
+        for j, name in enumerate(("X", "Y", "size", "skew")):
+            col = feats[:, off + j] if len(feats) else np.zeros(1)
+            lo, hi = float(col.min()), float(col.max())
+            c[name] = {"min": lo, "max": hi, "progress": min(1.0, (hi - lo) / ROS_RANGES[name])}
+        out[cam] = c
+    out["n_views"] = int(len(feats))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Diagnostics when the board is never found
+# --------------------------------------------------------------------------------------
+
+
+def _what_is_seen(img: np.ndarray, board: Board) -> list[str]:
+    seen = []
+    if isinstance(board, ChessBoard):
+        c, r = board.cols, board.rows
+        tried = set()
+        for cc, rr in ((c - 1, r - 1), (c + 1, r + 1), (c - 1, r), (c, r - 1), (c + 1, r),
+                       (c, r + 1), (c - 2, r - 2)):
+            if cc < 3 or rr < 3 or (cc, rr) in tried:
+                continue
+            tried.add((cc, rr))
+            ok, _ = cv2.findChessboardCorners(
+                img, (cc, rr), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_FAST_CHECK)
+            if ok:
+                seen.append(f"a {cc}×{rr} chessboard (inner corners): try "
+                            f"chessboard:{cc}x{rr}:{board.square:g}")
+                break
+    for name in ("DICT_4X4_50", "DICT_5X5_100", "DICT_6X6_250", "DICT_ARUCO_ORIGINAL"):
+        det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)))
+        _, ids, _ = det.detectMarkers(img)
+        if ids is not None and len(ids) >= 2:
+            seen.append(f"{len(ids)} ArUco markers of {name} (a ChArUco board? try "
+                        f"charuco:COLSxROWS:SQUARE:MARKER:{name})")
+            break
+    _, mask = cv2.threshold(img, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+    contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    n_quads = 0
+    for ct in contours:
+        if cv2.contourArea(ct) < 30:
+            continue
+        poly = cv2.approxPolyDP(ct, 0.06 * cv2.arcLength(ct, True), True)
+        n_quads += len(poly) == 4 and cv2.isContourConvex(poly)
+    seen.append(f"{n_quads} dark quadrilaterals")
+    seen.append(f"mean grey {img.mean():.0f}, variance of Laplacian "
+                f"{cv2.Laplacian(img, cv2.CV_64F).var():.0f}")
+    return seen
+
+
+# --------------------------------------------------------------------------------------
+# The pass
+# --------------------------------------------------------------------------------------
+
+
+def _load_cache(path: Path | None) -> dict:
+    if path is None or not path.is_file():
+        return {"version": 1, "pairs": {}, "videos": {}}
+    try:
+        data = json.loads(path.read_text())
+        if data.get("version") == 1:
+            data.setdefault("pairs", {})
+            data.setdefault("videos", {})
+            return data
+    except (OSError, ValueError):
+        pass
+    return {"version": 1, "pairs": {}, "videos": {}}
+
+
+def _pair_key(kl: str, kr: str, board: Board, settings: DetectorSettings) -> str:
+    return hashlib.sha1(f"{kl}|{kr}|{board.spec}|{settings.key()}".encode()).hexdigest()
+
+
+def _iter_video_pairs(src: StereoSource, start_counts):
+    """Yield (i, left_gray, right_gray) of a video source; returns the frame counts."""
+    cl = _open_capture(src.left)
+    declared_l = int(cl.get(cv2.CAP_PROP_FRAME_COUNT))
+    if src.side_by_side:
+        cr, declared_r = None, declared_l
+    elif src.right.kind == "video":
+        cr = _open_capture(src.right)
+        declared_r = int(cr.get(cv2.CAP_PROP_FRAME_COUNT))
+    else:
+        cr = None
+        declared_r = 0
+    i = 0
+    try:
+        while True:
+            if src.left.kind == "video":
+                fl = _read_video_frame(cl, src.left, i, declared_l)
+            else:
+                fl = _read_image(src.left.paths[i]) if i < len(src.left.paths) else None
+            if src.side_by_side:
+                if fl is None:
+                    break
+                yield i, _split(fl, "left", src.left), _split(fl, "right", src.left)
+            else:
+                if src.right.kind == "video":
+                    fr = _read_video_frame(cr, src.right, i, declared_r)
+                else:
+                    fr = _read_image(src.right.paths[i]) if i < len(src.right.paths) else None
+                if fl is None or fr is None:
+                    break
+                yield i, _split(fl, None, src.left), _split(fr, None, src.right)
+            i += 1
+    finally:
+        cl.release()
+        if cr is not None:
+            cr.release()
+
+
+def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x6:0.025", *,
+                           side_by_side: bool = False, out_dir=None, cache: bool = True,
+                           cache_path=None, max_views: int = 40,
+                           settings: DetectorSettings | None = None,
+                           blur_threshold: float | None | str = "default",
+                           workers: int | None = None, progress: bool = True,
+                           min_pairs: int = 3) -> StereoDetections:
+    """Detect a board in every frame pair of a stereo sequence and select diverse views.
+
+    Parameters
+    ----------
+    left, right
+        See :func:`open_stereo`.
+    board : Board or str
+        A board or a spec (:func:`rig.boards.parse_board`).
+    side_by_side : bool
+        ``left`` is one video with both views side by side.
+    out_dir : path, optional
+        Where the cache file (``detections_cache.json``) lives; no cache without it (unless
+        ``cache_path`` is given).
+    cache : bool
+        Read and write the cache.
+    cache_path : path, optional
+        Explicit cache file.
+    max_views : int
+        Cap on the kept views (default 40).
+    settings : DetectorSettings, optional
+        Detector options; default ``DetectorSettings()`` (blur threshold
+        :data:`rig.detect.DEFAULT_BLUR_THRESHOLD`).
+    blur_threshold : float or None, optional
+        Overrides ``settings.blur_threshold`` (``None`` disables the blur check).
+    workers : int, optional
+        Worker processes (default: the number of cores; 1 runs in this process).
+    progress : bool
+        Show a tqdm bar.
+    min_pairs : int
+        Fewest usable pairs (default 3).
+
+    Returns
+    -------
+    StereoDetections
+
+    Raises
+    ------
+    MissingFileError, VideoDecodeError, ImageSizeError, BoardNotFoundError, TooFewPairsError
+    """
+    from dataclasses import replace
+
+    board = parse_board(board)
+    settings = settings or DetectorSettings()
+    if blur_threshold != "default":
+        settings = replace(settings, blur_threshold=blur_threshold)
+    if max_views < 1:
+        raise SequenceError(f"max_views must be ≥ 1, got {max_views}")
+    src = open_stereo(left, right, side_by_side=side_by_side)
+    if cache_path is None and out_dir is not None:
+        cache_path = Path(out_dir) / CACHE_NAME
+    cache_path = Path(cache_path) if (cache and cache_path is not None) else None
+    store = _load_cache(cache_path)
+
+    # Frame counts and keys.
+    videos = store["videos"]
+    counts = []
+    for cam in (src.left, src.right):
+        if cam.kind == "images":
+            counts.append(len(cam.paths))
+        else:
+            vh = cam.frame_keys(1)[0].split(":")[0]
+            if vh not in videos:
+                videos[vh] = _video_length(cam)
+            counts.append(int(videos[vh]))
+    n_left, n_right = counts
+    n_pairs = min(n_left, n_right)
+    unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
+    unpaired += [("right", i, src.right.name(i)) for i in range(n_pairs, n_right)]
+    keys_l = src.left.frame_keys(n_pairs)
+    keys_r = src.right.frame_keys(n_pairs)
+    pair_keys = [_pair_key(a, b, board, settings) for a, b in zip(keys_l, keys_r, strict=True)]
+
+    results: dict[int, tuple[Detection, Detection]] = {}
+    for i, k in enumerate(pair_keys):
+        e = store["pairs"].get(k)
+        if e is not None:
+            results[i] = (Detection.from_dict(e["left"]), Detection.from_dict(e["right"]))
+    todo = [i for i in range(n_pairs) if i not in results]
+
+    n_workers = workers or os.cpu_count() or 1
+    if todo:
+        bar = tqdm(total=len(todo), desc="detecting", unit="pair", disable=not progress)
+        all_images = src.left.kind == "images" and src.right.kind == "images"
+        if all_images:
+            tasks = ((i, src.left.paths[i], src.right.paths[i], board.spec, settings)
+                     for i in todo)
+        else:
+            todo_set = set(todo)
+            tasks = ((i, gl, gr, board.spec, settings)
+                     for i, gl, gr in _iter_video_pairs(src, counts) if i in todo_set)
+        try:
+            if n_workers <= 1 or len(todo) < 2:
+                for t in tasks:
+                    i, dl, dr = _detect_pair(t)
+                    results[i] = (dl, dr)
+                    bar.update(1)
+            else:
+                with ProcessPoolExecutor(max_workers=n_workers, initializer=_init_worker) as ex:
+                    pending = set()
+                    for t in tasks:
+                        pending.add(ex.submit(_detect_pair, t))
+                        if len(pending) >= 4 * n_workers:
+                            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                            for f in done:
+                                i, dl, dr = f.result()
+                                results[i] = (dl, dr)
+                                bar.update(1)
+                    for f in pending:
+                        i, dl, dr = f.result()
+                        results[i] = (dl, dr)
+                        bar.update(1)
+        finally:
+            bar.close()
+        missing = [i for i in todo if i not in results]
+        if missing:
+            raise VideoDecodeError(
+                f"frames {missing[:5]} of the sequence could not be read back "
+                "(the videos ended early)"
+            )
+        if cache_path is not None:
+            for i in todo:
+                dl, dr = results[i]
+                store["pairs"][pair_keys[i]] = {"left": dl.to_dict(), "right": dr.to_dict()}
+            cache_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(store))
+            tmp.replace(cache_path)
+
+    # Image sizes must agree within each camera.
+    sizes = {}
+    for side, idx, cam in (("left", 0, src.left), ("right", 1, src.right)):
+        ref = None
+        for i in range(n_pairs):
+            s = tuple(results[i][idx].image_size)
+            if ref is None:
+                ref = (s, i)
+            elif s != ref[0]:
+                raise ImageSizeError(
+                    f"{side} frames differ in size: {cam.name(ref[1])} is {ref[0][0]}×"
+                    f"{ref[0][1]} but {cam.name(i)} is {s[0]}×{s[1]}; one camera's images "
+                    "must all have the same size"
+                )
+        sizes[side] = ref[0] if ref else (0, 0)
+
+    # Usable pairs.
+    rejected: list[tuple[int, str]] = []
+    usable_views: list[StereoView] = []
+    min_common = 4 if isinstance(board, ChessBoard) else max(4, settings.min_charuco_corners)
+    obj_all = board.object_points()
+    n_l = n_r = 0
+    for i in range(n_pairs):
+        dl, dr = results[i]
+        n_l += dl.found or dl.reason.startswith("blurred")
+        n_r += dr.found or dr.reason.startswith("blurred")
+        if not (dl.found and dr.found):
+            why = []
+            if not dl.found:
+                why.append(f"left: {dl.reason}")
+            if not dr.found:
+                why.append(f"right: {dr.reason}")
+            rejected.append((i, "; ".join(why)))
+            continue
+        ids, il, ir = np.intersect1d(dl.ids, dr.ids, assume_unique=True, return_indices=True)
+        if len(ids) < min_common:
+            rejected.append((i, f"only {len(ids)} corners seen in both views"))
+            continue
+        usable_views.append(StereoView(i, ids, dl.corners[il], dr.corners[ir], obj_all[ids],
+                                       (src.left.name(i), src.right.name(i))))
+    if n_pairs and n_l == 0 and n_r == 0:
+        seen = []
+        try:
+            first = _read_image(src.left.paths[0]) if src.left.kind == "images" else \
+                next(iter(_iter_video_pairs(src, counts)))[1]
+            seen = _what_is_seen(first, board)
+        except (SequenceError, StopIteration):
+            pass
+        raise BoardNotFoundError(
+            f"no frame had a {board.size_text} {board.kind} ({board.spec}) in either camera "
+            f"({n_pairs} pairs looked at); in the first left frame ({src.left.name(0)}) "
+            f"there is: {'; '.join(seen) or 'nothing recognizable'}"
+        )
+    if len(usable_views) < min_pairs:
+        reasons: dict[str, int] = {}
+        for _, r in rejected:
+            for part in r.split("; "):
+                key = re.sub(r"\(.*?\)", "(…)", part)
+                reasons[key] = reasons.get(key, 0) + 1
+        summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1]))
+        raise TooFewPairsError(
+            f"only {len(usable_views)} usable pairs of {n_pairs} (need {min_pairs}): "
+            f"board found in {n_l} left and {n_r} right frames; rejections: {summary}"
+            + (f"; {len(unpaired)} unpaired frames" if unpaired else "")
+        )
+
+    feats = np.array([
+        np.concatenate([view_features(board, v.ids, v.left, sizes["left"]),
+                        view_features(board, v.ids, v.right, sizes["right"])])
+        for v in usable_views
+    ])
+    scale = np.tile([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")], 2)
+    keep = select_views(feats / scale, max_views)
+    views = [usable_views[k] for k in keep]
+    return StereoDetections(
+        board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
+        unpaired=unpaired, coverage=_coverage(feats[keep]), image_size_left=sizes["left"],
+        image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
+        n_detected=len(todo),
+    )

@@ -1,0 +1,471 @@
+"""Synthetic stereo rigs: board images rendered through the exact camera model.
+
+Rendering is by inverse mapping.  Each output pixel is sampled on an ``s × s`` sub-pixel
+grid (``supersample=s``; sample offsets ``(k + 0.5)/s − 0.5``, pixel centres at integer
+coordinates as OpenCV); every sample is undistorted to a viewing ray with the camera's own
+model (Newton's method on :func:`calibration.camera.distort`, the equations of
+``CameraModel.undistort_normalized``, to 1e-12 in normalized coordinates), the ray is
+intersected with the board plane (the homography ``[r1 r2 t]⁻¹``), the board texture is
+looked up analytically at the hit point (:meth:`rig.boards.Board.texture`, or any
+``texture(xy_board (N, 2)) -> intensities (N,)`` callback, values in [0, 1], NaN for "not
+on the board"), and the samples are averaged (box-filter antialiasing).  Then, optionally,
+a lighting gradient, a Gaussian blur and Gaussian noise are applied, in that order.
+
+The undistorted sample grid of a camera is computed once and cached (about 1 s for
+768 × 576 at 3 × 3); a frame then renders in ~0.2–0.4 s.
+
+Rig conventions: the left camera frame is the rig frame; a point maps into the right
+camera by ``X_right = R @ X_left + T``.  Board poses are ``T_leftcam_board``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
+
+from .boards import Board, parse_board
+
+__all__ = [
+    "DEFAULT_BOARD",
+    "StereoRig",
+    "default_rig",
+    "make_stereo_sequence",
+    "random_board_poses",
+    "render_board",
+    "render_stereo",
+]
+
+#: Default synthetic board: 10 × 7 squares of 35 mm (0.42 × 0.315 m with its margin), which
+#: fills 40–90 % of the 768-pixel width between 0.6 and 1.5 m.
+DEFAULT_BOARD = "chessboard:9x6:0.035"
+
+#: Grey level (0–1) of the background around the board.
+BACKGROUND = 0.45
+
+
+@dataclass
+class StereoRig:
+    """Two cameras and the pose of the right one: ``X_right = R @ X_left + T``.
+
+    Attributes
+    ----------
+    left, right : CameraModel
+    R : array, shape (3, 3)
+    T : array, shape (3,)
+        Metres.
+    """
+
+    left: CameraModel
+    right: CameraModel
+    R: np.ndarray
+    T: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"left": self.left.to_dict(), "right": self.right.to_dict(),
+                "R": np.asarray(self.R).tolist(), "T": np.asarray(self.T).tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> StereoRig:
+        return cls(CameraModel.from_dict(d["left"]), CameraModel.from_dict(d["right"]),
+                   np.asarray(d["R"], dtype=float), np.asarray(d["T"], dtype=float))
+
+
+def default_rig() -> StereoRig:
+    """The paper's simulated camera on the left, a slightly different one on the right.
+
+    Left: 768 × 576, fx 850, fy 800, cx 380, cy 280, dist (0.2, 0.1, 0.001, 0.002).
+    Right: fx 845, fy 798, cx 390, cy 284, dist (0.18, 0.09, −0.0008, 0.0015).  The right
+    camera sits 0.12 m along +x of the left one (``T ≈ (−0.12, 0, 0)``), turned by
+    ``rvec = (0.01, −0.02, 0.005)`` rad (≈1.3°).
+    """
+    left = CameraModel(850.0, 800.0, 380.0, 280.0, dist=(0.2, 0.1, 0.001, 0.002),
+                       image_size=(768, 576))
+    right = CameraModel(845.0, 798.0, 390.0, 284.0, dist=(0.18, 0.09, -0.0008, 0.0015),
+                        image_size=(768, 576))
+    R = rotation_from_rvec(np.array([0.01, -0.02, 0.005]))
+    C_right = np.array([0.12, 0.0, 0.0])  # right camera centre in the left frame
+    T = -R @ C_right
+    return StereoRig(left, right, R, T)
+
+
+# --------------------------------------------------------------------------------------
+# Rendering
+# --------------------------------------------------------------------------------------
+
+_RAY_CACHE: OrderedDict = OrderedDict()
+
+
+def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    """Invert :func:`calibration.camera.distort` by Newton's method from a 1st-order guess.
+
+    The Newton steps use a hand-written Jacobian on separate x, y arrays (fast); the
+    convergence test evaluates the camera module's own :func:`distort`, so the result
+    satisfies the exact model to ``tol``.
+    """
+    k1, k2, p1, p2 = (float(v) for v in dist)
+    xd = xy_d[..., 0]
+    yd = xy_d[..., 1]
+    first = distort(xy_d, dist)
+    x = 2.0 * xd - first[..., 0]
+    y = 2.0 * yd - first[..., 1]
+    for _ in range(30):
+        for _ in range(3):
+            x2, y2, xy_ = x * x, y * y, x * y
+            r2 = x2 + y2
+            radial = 1.0 + r2 * (k1 + k2 * r2)
+            fx = x * radial + 2.0 * p1 * xy_ + p2 * (r2 + 2.0 * x2) - xd
+            fy = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy_ - yd
+            dr = 2.0 * (k1 + 2.0 * k2 * r2)
+            a = radial + x2 * dr + 2.0 * p1 * y + 6.0 * p2 * x
+            b = xy_ * dr + 2.0 * p1 * x + 2.0 * p2 * y
+            d = radial + y2 * dr + 6.0 * p1 * y + 2.0 * p2 * x
+            det = a * d - b * b
+            x = x - (d * fx - b * fy) / det
+            y = y - (a * fy - b * fx) / det
+        xy = np.stack([x, y], axis=-1)
+        resid = np.max(np.abs(distort(xy, dist) - xy_d), initial=0.0)
+        if resid < tol:
+            return xy
+    raise RuntimeError(
+        f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
+        f"the distortion {dist} is not invertible over the image"
+    )
+
+
+def _sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
+    """Ideal normalized coordinates of all sub-pixel samples, shape (H*s, W*s, 2) float32."""
+    w, h = camera.image_size
+    key = (tuple(camera.params), w, h, supersample)
+    grid = _RAY_CACHE.get(key)
+    if grid is not None:
+        _RAY_CACHE.move_to_end(key)
+        return grid
+    s = supersample
+    u = (np.arange(w * s) + 0.5) / s - 0.5
+    v = (np.arange(h * s) + 0.5) / s - 0.5
+    out = np.empty((h * s, w * s, 2), dtype=np.float32)
+    U = np.broadcast_to(u, (1, w * s))
+    step = max(1, (1 << 20) // (w * s))
+    for r0 in range(0, h * s, step):
+        vv = v[r0:r0 + step, None]
+        uv = np.stack(np.broadcast_arrays(U, vv), axis=-1)
+        xy_d = camera.distorted_from_pixels(uv)
+        out[r0:r0 + step] = _undistort_exact(xy_d, camera.dist)
+    _RAY_CACHE[key] = out
+    while len(_RAY_CACHE) > 4:
+        _RAY_CACHE.popitem(last=False)
+    return out
+
+
+def _pose_matrix(T_cam_board) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(T_cam_board, tuple | list) and len(T_cam_board) == 2:
+        R = rotation_from_rvec(np.asarray(T_cam_board[0], dtype=float).reshape(3))
+        t = np.asarray(T_cam_board[1], dtype=float).reshape(3)
+        return R, t
+    M = np.asarray(T_cam_board, dtype=float)
+    if M.shape not in ((4, 4), (3, 4)):
+        raise ValueError(
+            f"T_cam_board must be a 4×4 (or 3×4) matrix or an (rvec, tvec) pair, got {M.shape}"
+        )
+    return M[:3, :3], M[:3, 3]
+
+
+def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = None,
+                 supersample: int = 3, *, texture=None, background: float = BACKGROUND,
+                 blur_sigma: float = 0.0, noise_sigma: float = 0.0,
+                 lighting: tuple[float, float] = (0.0, 0.0), rng=None) -> np.ndarray:
+    """Render a board seen by a camera.
+
+    Parameters
+    ----------
+    camera : CameraModel
+        With ``image_size`` set.
+    T_cam_board : array, shape (4, 4), or (rvec, tvec)
+        Board pose in the camera frame.
+    board : Board or str, optional
+        Its :meth:`~rig.boards.Board.texture` is used unless ``texture`` is given.
+    supersample : int
+        ``s × s`` samples per pixel (1 = no antialiasing).
+    texture : callable, optional
+        ``texture(xy_board (N, 2) float32) -> (N,)`` intensities in [0, 1], NaN off the board.
+    background : float
+        Intensity (0–1) where no board is hit.
+    blur_sigma : float
+        Gaussian blur sigma in pixels (0: none).
+    noise_sigma : float
+        Gaussian noise sigma in grey levels (0–255 scale).
+    lighting : (float, float)
+        Multiplicative gradient: intensity × ``(1 + gu (u/W − ½) + gv (v/H − ½))``.
+    rng : numpy Generator or int, optional
+        For the noise.
+
+    Returns
+    -------
+    image : array, shape (H, W), uint8
+    """
+    w, h = camera.image_size
+    if w <= 0 or h <= 0:
+        raise ValueError("camera.image_size must be set (width, height) to render")
+    if supersample < 1:
+        raise ValueError(f"supersample must be ≥ 1, got {supersample}")
+    if texture is None:
+        if board is None:
+            raise ValueError("give a board or a texture callback to render")
+        texture = parse_board(board).texture
+    R, t = _pose_matrix(T_cam_board)
+    H = np.column_stack([R[:, 0], R[:, 1], t])
+    Hi = np.linalg.inv(H).astype(np.float32)
+    grid = _sample_grid(camera, supersample)
+    x = grid[..., 0]
+    y = grid[..., 1]
+    wz = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
+    front = wz > 0
+    inv = np.where(front, 1.0 / np.where(front, wz, 1.0), np.float32(np.nan))
+    bx = (Hi[0, 0] * x + Hi[0, 1] * y + Hi[0, 2]) * inv
+    by = (Hi[1, 0] * x + Hi[1, 1] * y + Hi[1, 2]) * inv
+    xy = np.stack([bx.ravel(), by.ravel()], axis=-1)
+    vals = np.asarray(texture(xy), dtype=np.float32).reshape(bx.shape)
+    vals = np.where(np.isfinite(vals), vals, np.float32(background))
+    s = supersample
+    img = vals.reshape(h, s, w, s).mean(axis=(1, 3))
+    if lighting[0] or lighting[1]:
+        gu = (np.arange(w, dtype=np.float32) / w - 0.5) * lighting[0]
+        gv = (np.arange(h, dtype=np.float32) / h - 0.5) * lighting[1]
+        img = img * (1.0 + gu[None, :] + gv[:, None])
+    img = img * 255.0
+    if blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    if noise_sigma > 0:
+        rng = np.random.default_rng(rng)
+        img = img + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def render_stereo(rig: StereoRig, T_left_board, board: Board | str, **kwargs):
+    """Render both views of a board at pose ``T_leftcam_board``; returns (left, right)."""
+    R, t = _pose_matrix(T_left_board)
+    Rr = rig.R @ R
+    tr = rig.R @ t + rig.T
+    rng = np.random.default_rng(kwargs.pop("rng", None))
+    left = render_board(rig.left, (rvec_from_rotation(R), t), board, rng=rng, **kwargs)
+    right = render_board(rig.right, (rvec_from_rotation(Rr), tr), board, rng=rng, **kwargs)
+    return left, right
+
+
+# --------------------------------------------------------------------------------------
+# Board trajectories
+# --------------------------------------------------------------------------------------
+
+
+def _outline_dense(board: Board, n: int = 8) -> np.ndarray:
+    c = board.outline()
+    pts = [c[k] + (c[(k + 1) % 4] - c[k]) * f for k in range(4) for f in np.linspace(0, 1, n,
+                                                                                     endpoint=False)]
+    return np.asarray(pts)
+
+
+def _visible(camera: CameraModel, R, t, pts, margin_px: float) -> bool:
+    X = pts @ R.T + t
+    if np.any(X[:, 2] <= 0.05):
+        return False
+    # Seen from the printed side: the board normal (z) points away from the camera.
+    if float(R[:, 2] @ t) <= 0:
+        return False
+    uv = camera.project(X)
+    w, h = camera.image_size
+    return bool(np.all((uv >= margin_px) & (uv <= [w - 1 - margin_px, h - 1 - margin_px])))
+
+
+def random_board_poses(rig: StereoRig, board: Board | str, n: int, seed=None,
+                       distance=(0.6, 1.5), max_tilt_deg: float = 45.0,
+                       max_roll_deg: float = 25.0, margin_px: float = 8.0,
+                       max_tries: int = 100000) -> list[np.ndarray]:
+    """Random plausible board poses, the whole sheet visible in both cameras.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    board : Board or str
+    n : int
+        Number of poses.
+    seed : int or Generator, optional
+    distance : (float, float)
+        Range of the board centre's depth in the left camera (metres), sampled uniformly.
+    max_tilt_deg : float
+        Largest angle between the board normal and the left optical axis; the tilt axis is
+        uniform in the board plane, the angle uniform in ``[0, max_tilt_deg]``.
+    max_roll_deg : float
+        Largest in-plane rotation about the normal.
+    margin_px : float
+        The sheet's outline stays this far inside both images.
+
+    Returns
+    -------
+    poses : list of array, shape (4, 4)
+        ``T_leftcam_board``.
+    """
+    board = parse_board(board)
+    rng = np.random.default_rng(seed)
+    outline = _outline_dense(board)
+    x0, x1, y0, y1 = board.extent()
+    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    w, h = rig.left.image_size
+    poses = []
+    for _ in range(max_tries):
+        if len(poses) == n:
+            break
+        z = rng.uniform(*distance)
+        uv = np.array([rng.uniform(0.2 * w, 0.8 * w), rng.uniform(0.2 * h, 0.8 * h)])
+        xy = rig.left.undistort_normalized(uv)
+        c_cam = np.array([xy[0] * z, xy[1] * z, z])
+        tilt = np.deg2rad(rng.uniform(0.0, max_tilt_deg))
+        phi = rng.uniform(0, 2 * np.pi)
+        roll = np.deg2rad(rng.uniform(-max_roll_deg, max_roll_deg))
+        R = rotation_from_rvec(tilt * np.array([np.cos(phi), np.sin(phi), 0.0])) \
+            @ rotation_from_rvec(np.array([0.0, 0.0, roll]))
+        t = c_cam - R @ centre_b
+        if not _visible(rig.left, R, t, outline, margin_px):
+            continue
+        Rr, tr = rig.R @ R, rig.R @ t + rig.T
+        if not _visible(rig.right, Rr, tr, outline, margin_px):
+            continue
+        M = np.eye(4)
+        M[:3, :3] = R
+        M[:3, 3] = t
+        poses.append(M)
+    if len(poses) < n:
+        raise RuntimeError(
+            f"found only {len(poses)} of {n} board poses visible in both cameras; widen "
+            "the distance range or use a smaller board"
+        )
+    return poses
+
+
+# --------------------------------------------------------------------------------------
+# Sequences on disk
+# --------------------------------------------------------------------------------------
+
+
+def _video_writer(path: Path, size: tuple[int, int], fps: float):
+    fourcc = {"mp4": "mp4v", "avi": "MJPG"}[path.suffix.lower().lstrip(".")]
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, size, True)
+    if not wr.isOpened():
+        raise RuntimeError(f"cannot open a {fourcc} video writer for {path}")
+    return wr
+
+
+def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
+                         fmt: str = "png", noise: float = 1.0, blur: float = 0.0,
+                         board: Board | str = DEFAULT_BOARD, rig: StereoRig | None = None,
+                         supersample: int = 3, lighting: float = 0.1, fps: float = 10.0,
+                         side_by_side: bool = False, progress: bool = True,
+                         **pose_options) -> dict:
+    """Render a stereo sequence of a board and write it with its ground truth.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if needed.  ``fmt="png"`` writes ``left/NNNN.png`` and ``right/NNNN.png``;
+        ``fmt="mp4"`` or ``"avi"`` writes ``left.mp4`` and ``right.mp4`` (mp4v / MJPG), or
+        one ``stereo.mp4`` with the two views side by side when ``side_by_side``.  Always
+        ``ground_truth.json``.
+    n_frames : int
+    seed : int, optional
+        Seeds the poses, the lighting and the noise.
+    fmt : {"png", "mp4", "avi"}
+    noise : float
+        Gaussian noise sigma (grey levels).
+    blur : float
+        Gaussian blur sigma (pixels).
+    board : Board or str
+    rig : StereoRig, optional
+        Defaults to :func:`default_rig`.
+    supersample : int
+    lighting : float
+        Largest lighting-gradient amplitude; each frame draws ``(gu, gv)`` uniformly in
+        ``[−lighting, lighting]``.
+    fps : float
+        For videos.
+    side_by_side : bool
+        With a video format: one video of width 2 W, left view in the left half.
+    pose_options
+        Passed to :func:`random_board_poses` (``distance``, ``max_tilt_deg``, ...).
+
+    Returns
+    -------
+    ground_truth : dict
+        As written to ``ground_truth.json``: ``rig`` (``left``, ``right`` camera dicts, ``R``,
+        ``T``), ``board`` (spec), ``format``, ``files``, ``render`` settings and ``frames``:
+        a list of ``{"index", "T_leftcam_board" (4×4), "rvec", "tvec", "lighting"}``.
+    """
+    if fmt not in ("png", "mp4", "avi"):
+        raise ValueError(f"fmt must be 'png', 'mp4' or 'avi', got {fmt!r}")
+    if side_by_side and fmt == "png":
+        raise ValueError("side_by_side needs a video format (fmt='mp4' or 'avi')")
+    board = parse_board(board)
+    rig = rig or default_rig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    poses = random_board_poses(rig, board, n_frames, seed=rng, **pose_options)
+    wl, hl = rig.left.image_size
+    files: dict = {}
+    writers = {}
+    if fmt == "png":
+        (out / "left").mkdir(exist_ok=True)
+        (out / "right").mkdir(exist_ok=True)
+        files = {"left": "left", "right": "right"}
+    elif side_by_side:
+        if rig.left.image_size != rig.right.image_size:
+            raise ValueError("side_by_side needs two cameras of the same image size")
+        files = {"stereo": f"stereo.{fmt}"}
+        writers["stereo"] = _video_writer(out / files["stereo"], (2 * wl, hl), fps)
+    else:
+        files = {"left": f"left.{fmt}", "right": f"right.{fmt}"}
+        writers["left"] = _video_writer(out / files["left"], rig.left.image_size, fps)
+        writers["right"] = _video_writer(out / files["right"], rig.right.image_size, fps)
+    frames = []
+    try:
+        for i, M in enumerate(tqdm(poses, desc="rendering", unit="pair", disable=not progress)):
+            light = tuple(float(v) for v in rng.uniform(-lighting, lighting, 2))
+            left, right = render_stereo(rig, M, board, supersample=supersample,
+                                        blur_sigma=blur, noise_sigma=noise, lighting=light,
+                                        rng=rng)
+            if fmt == "png":
+                cv2.imwrite(str(out / "left" / f"{i:04d}.png"), left)
+                cv2.imwrite(str(out / "right" / f"{i:04d}.png"), right)
+            elif side_by_side:
+                writers["stereo"].write(cv2.cvtColor(np.hstack([left, right]),
+                                                     cv2.COLOR_GRAY2BGR))
+            else:
+                writers["left"].write(cv2.cvtColor(left, cv2.COLOR_GRAY2BGR))
+                writers["right"].write(cv2.cvtColor(right, cv2.COLOR_GRAY2BGR))
+            frames.append({
+                "index": i, "T_leftcam_board": M.tolist(),
+                "rvec": rvec_from_rotation(M[:3, :3]).tolist(), "tvec": M[:3, 3].tolist(),
+                "lighting": list(light),
+            })
+    finally:
+        for wr in writers.values():
+            wr.release()
+    gt = {
+        "rig": rig.to_dict(),
+        "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
+        "board": board.spec,
+        "format": fmt,
+        "side_by_side": bool(side_by_side),
+        "files": files,
+        "render": {"supersample": supersample, "noise_sigma": noise, "blur_sigma": blur,
+                   "lighting": lighting, "seed": seed, "fps": fps},
+        "frames": frames,
+    }
+    (out / "ground_truth.json").write_text(json.dumps(gt, indent=1))
+    return gt
