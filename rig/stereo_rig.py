@@ -21,13 +21,17 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel, distort, skew_matrix
+from calibration.camera import CameraModel, distort, skew_matrix, undistort_normalized_points
 from calibration.errors import InvalidInputError
 
 #: Triangulation stops refining a point when its step is below this (relative) size.
-_XTOL = 1e-12
+_XTOL = 1e-10
+#: ... or when its squared reprojection error decreases by less than this fraction.
+_FTOL = 1e-14
 #: Normalized coordinates are clipped to this magnitude so that nothing overflows.
 _XY_LIMIT = 1e6
+#: Newton steps of the undistortion giving the triangulation's starting point.
+_START_UNDISTORT_ITERATIONS = 4
 
 
 def _points(name: str, value, dim: int) -> np.ndarray:
@@ -347,14 +351,23 @@ class StereoRig:
                 xy_d = distort(xy, cam.dist)
             out_r.append(cam.pixels_from_distorted(xy_d) - uv)
             if jacobian:
-                A = np.array([[cam.fx, cam.skew], [0.0, cam.fy]])
-                P = np.zeros(xy.shape[:-1] + (2, 3))
-                P[:, 0, 0] = inv_z
-                P[:, 1, 1] = inv_z
-                P[:, 0, 2] = -xy[:, 0] * inv_z
-                P[:, 1, 2] = -xy[:, 1] * inv_z
-                J = (A @ d_xy) @ P  # ∂uv/∂X_cam, (N, 2, 3)
-                out_J.append(J if R is None else J @ R)
+                # ∂uv/∂xy = [[fx, γ], [0, fy]] @ ∂xy_d/∂xy, by hand (batched 2×2 products are
+                # slow in numpy), then ∂xy/∂X_cam = [[1/z, 0, −x/z], [0, 1/z, −y/z]].
+                g00 = cam.fx * d_xy[:, 0, 0] + cam.skew * d_xy[:, 1, 0]
+                g01 = cam.fx * d_xy[:, 0, 1] + cam.skew * d_xy[:, 1, 1]
+                g10 = cam.fy * d_xy[:, 1, 0]
+                g11 = cam.fy * d_xy[:, 1, 1]
+                x, y = xy[:, 0], xy[:, 1]
+                J = np.empty(xy.shape[:-1] + (2, 3))  # ∂uv/∂X_cam
+                J[:, 0, 0] = g00 * inv_z
+                J[:, 0, 1] = g01 * inv_z
+                J[:, 0, 2] = -(g00 * x + g01 * y) * inv_z
+                J[:, 1, 0] = g10 * inv_z
+                J[:, 1, 1] = g11 * inv_z
+                J[:, 1, 2] = -(g10 * x + g11 * y) * inv_z
+                if R is not None:  # ∂X_right/∂X_left = R, as one (2N, 3) @ (3, 3) product
+                    J = (J.reshape(-1, 3) @ R).reshape(J.shape)
+                out_J.append(J)
         r = np.concatenate(out_r, axis=1)
         if not jacobian:
             return r
@@ -411,50 +424,61 @@ class StereoRig:
         if int(max_iterations) < 1:
             raise InvalidInputError(f"max_iterations must be ≥ 1, got {max_iterations}")
         n = uv_l.shape[0]
-        X = self._midpoint(self.left.undistort_normalized(uv_l),
-                           self.right.undistort_normalized(uv_r))
+        # A few Newton steps of the undistortion suffice for the start: the refinement
+        # works on the observed pixels through the distortion.
+        xy = [undistort_normalized_points(cam.distorted_from_pixels(uv), cam.dist,
+                                          iterations=_START_UNDISTORT_ITERATIONS)
+              for cam, uv in ((self.left, uv_l), (self.right, uv_r))]
+        X = self._midpoint(*xy)
+        r, J = self._residuals(X, uv_l, uv_r, jacobian=True)
+        cost = np.sum(r * r, axis=1)
         ok = np.ones(n, dtype=bool)
         active = np.arange(n)
         iterations = 0
         while active.size and iterations < int(max_iterations):
             iterations += 1
-            Xa, ul, ur = X[active], uv_l[active], uv_r[active]
-            r, J = self._residuals(Xa, ul, ur, jacobian=True)
-            cost = np.einsum("ni,ni->n", r, r)
-            H = np.einsum("nki,nkj->nij", J, J)
-            g = np.einsum("nki,nk->ni", J, r)
-            good = _well_conditioned(H) & np.isfinite(cost)
+            H = _normal_matrix(J[active])
+            g = _gradient(J[active], r[active])
+            c0 = cost[active]
+            good = _well_conditioned(H) & np.isfinite(c0)
             H[~good] = np.eye(3)
             g[~good] = 0.0
             delta = -np.linalg.solve(H, g[..., None])[..., 0]
-            # Accept the step where the error decreases, else halve it (a few times).
+            # Accept the step where the error does not grow, else halve it (a few times).
+            Xa, ul, ur = X[active], uv_l[active], uv_r[active]
             step = np.ones(active.size)
-            X_new = Xa + delta
-            r_new = self._residuals(X_new, ul, ur, jacobian=False)
-            worse = ~(np.einsum("ni,ni->n", r_new, r_new) <= cost)
+            X_try = Xa + delta
+            r_try, J_try = self._residuals(X_try, ul, ur, jacobian=True)
+            c_try = np.sum(r_try * r_try, axis=1)
+            worse = ~(c_try <= c0 * (1.0 + 1e-10) + 1e-30)
             for _ in range(8):
                 if not worse.any():
                     break
                 w = np.flatnonzero(worse)
                 step[w] *= 0.5
-                X_new[w] = Xa[w] + step[w, None] * delta[w]
-                rw = self._residuals(X_new[w], ul[w], ur[w], jacobian=False)
-                worse[w] = ~(np.einsum("ni,ni->n", rw, rw) <= cost[w])
-            X_new[worse] = Xa[worse]  # no decrease left: at the optimum to rounding
-            X[active] = X_new
+                X_try[w] = Xa[w] + step[w, None] * delta[w]
+                r_try[w], J_try[w] = self._residuals(X_try[w], ul[w], ur[w], jacobian=True)
+                c_try[w] = np.sum(r_try[w] * r_try[w], axis=1)
+                worse[w] = ~(c_try[w] <= c0[w])
+            accepted = active[~worse]  # the others are at the optimum to rounding
+            X[accepted] = X_try[~worse]
+            r[accepted] = r_try[~worse]
+            J[accepted] = J_try[~worse]
+            cost[accepted] = c_try[~worse]
             size = step * np.linalg.norm(delta, axis=1)
-            done = worse | ~good | (size <= _XTOL * (np.linalg.norm(Xa, axis=1) + _XTOL))
+            small = size <= _XTOL * (np.linalg.norm(Xa, axis=1) + _XTOL)
+            stalled = c0 - c_try <= _FTOL * c0
+            done = worse | ~good | small | stalled
             ok[active[~good]] = False
             active = active[~done]
         converged = ok.copy()
         converged[active] = False
 
-        r, J = self._residuals(X, uv_l, uv_r, jacobian=True)
-        H = np.einsum("nki,nkj->nij", J, J)
+        # Covariance at the optimum (r, J are evaluated there): σ² (JᵀJ)⁻¹.
+        H = _normal_matrix(J)
         invertible = _well_conditioned(H)
         cov = np.full((n, 3, 3), np.nan)
-        if invertible.any():
-            cov[invertible] = pixel_sigma**2 * np.linalg.inv(H[invertible])
+        cov[invertible] = pixel_sigma**2 * _inverse_sym3(H[invertible])
         converged &= invertible
         z_right = X @ self.R[2] + self.T[2]
         return Triangulation(
@@ -600,13 +624,54 @@ class StereoRig:
 # --------------------------------------------------------------------------------------
 
 
+def _normal_matrix(J: np.ndarray) -> np.ndarray:
+    """``JᵀJ``, shape (N, 3, 3), of stacked Jacobians (N, K, 3), entry by entry."""
+    H = np.empty((J.shape[0], 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            h = J[:, 0, i] * J[:, 0, j]
+            for k in range(1, J.shape[1]):  # the K rows (4), not the N points
+                h += J[:, k, i] * J[:, k, j]
+            H[:, i, j] = H[:, j, i] = h
+    return H
+
+
+def _gradient(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``Jᵀ r``, shape (N, 3), of stacked Jacobians (N, K, 3) and residuals (N, K)."""
+    g = J[:, 0, :] * r[:, :1]
+    for k in range(1, J.shape[1]):
+        g += J[:, k, :] * r[:, k:k + 1]
+    return g
+
+
+def _det_sym3(H: np.ndarray) -> np.ndarray:
+    """Determinants, shape (N,), of symmetric 3×3 matrices (N, 3, 3)."""
+    a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 0, 2]
+    d, e, f = H[:, 1, 1], H[:, 1, 2], H[:, 2, 2]
+    return a * (d * f - e * e) - b * (b * f - c * e) + c * (b * e - c * d)
+
+
+def _inverse_sym3(H: np.ndarray) -> np.ndarray:
+    """Inverses, shape (N, 3, 3), of invertible symmetric 3×3 matrices (adjugate / det)."""
+    a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 0, 2]
+    d, e, f = H[:, 1, 1], H[:, 1, 2], H[:, 2, 2]
+    A = np.empty_like(H)
+    A[:, 0, 0] = d * f - e * e
+    A[:, 0, 1] = A[:, 1, 0] = c * e - b * f
+    A[:, 0, 2] = A[:, 2, 0] = b * e - c * d
+    A[:, 1, 1] = a * f - c * c
+    A[:, 1, 2] = A[:, 2, 1] = b * c - a * e
+    A[:, 2, 2] = a * d - b * b
+    det = a * A[:, 0, 0] + b * A[:, 0, 1] + c * A[:, 0, 2]
+    return A / det[:, None, None]
+
+
 def _well_conditioned(H: np.ndarray) -> np.ndarray:
     """Which symmetric 3×3 matrices (N, 3, 3) are finite and safely invertible."""
     finite = np.all(np.isfinite(H), axis=(1, 2))
     Hf = np.where(finite[:, None, None], H, 0.0)
-    tr = np.trace(Hf, axis1=1, axis2=2)
-    det = np.linalg.det(Hf)
-    return finite & (tr > 0) & (det > 1e-30 * tr**3)
+    tr = Hf[:, 0, 0] + Hf[:, 1, 1] + Hf[:, 2, 2]
+    return finite & (tr > 0) & (_det_sym3(Hf) > 1e-30 * tr**3)
 
 
 def _rectified_pixels(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
