@@ -79,7 +79,7 @@ class DriveFault(GuidanceError):
 
 
 class EmergencyStop(DriveFault):
-    """The emergency stop was triggered (EMCY 0x5441 from a drive)."""
+    """The emergency stop was triggered (EMCY 0xFF10 from a drive)."""
 
 
 class FeedbackTimeout(GuidanceError):

@@ -1,0 +1,539 @@
+"""Commanding the Puma560 drives over CANopen (CiA 402, cyclic synchronous position).
+
+The :class:`DriveCommander` is the CANopen master: it configures the drives by SDO, starts
+them (NMT), walks the CiA 402 state machine to *operation enabled*, and then runs cycles of
+"RPDO setpoints to every drive → SYNC → wait for TPDO1 and TPDO2 of every drive". Every
+cycle it checks EMCY, statuswords and heartbeats; any problem stops the arm (quick stop)
+and raises a :class:`~guidance.errors.GuidanceError`.
+
+Pacing: with ``realtime=True`` each SYNC is sent at its wall-clock time (real drives);
+with ``realtime=False`` (default for the in-process virtual bus) the next cycle starts as
+soon as the feedback of the previous one is in, which drives the SYNC-stepped simulation
+(:mod:`guidance.sim`) faster than real time. Heartbeat ages are measured in bus time
+(cycles × ``cycle_time``), which equals wall time when paced in real time.
+
+All frames, sent and received, can be logged with ``can.Logger`` (``.asc`` or ``.blf``)
+and decoded again with :func:`guidance.canlog.read_log`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import can
+import canopen
+import numpy as np
+
+from guidance.cia402 import (
+    CW_DISABLE_VOLTAGE,
+    CW_ENABLE_OPERATION,
+    CW_FAULT_RESET,
+    CW_QUICK_STOP,
+    CW_SHUTDOWN,
+    CW_SWITCH_ON,
+    DEFAULT_EDS,
+    EMCY,
+    RPDO1_FORMAT,
+    TPDO1_FORMAT,
+    TPDO2_FORMAT,
+    DriveState,
+    state_from_statusword,
+)
+from guidance.errors import (
+    ArrivalError,
+    DriveFault,
+    EmergencyStop,
+    FeedbackTimeout,
+    GuidanceError,
+    HeartbeatLost,
+)
+from guidance.trajectory import JointTrajectory, plan_quintic
+
+__all__ = ["DriveCommander", "MoveRecord", "LoggingNetwork"]
+
+
+class _LockedListener(can.Listener):
+    def __init__(self, listener: can.Listener):
+        self.listener = listener
+        self.lock = threading.Lock()
+
+    def on_message_received(self, msg):
+        with self.lock:
+            self.listener.on_message_received(msg)
+
+    def stop(self):
+        with self.lock:
+            self.listener.stop()
+
+
+class LoggingNetwork(canopen.Network):
+    """A canopen Network that also hands every frame it sends to ``logger``."""
+
+    def __init__(self, logger: can.Listener | None = None):
+        super().__init__()
+        self.logger = logger
+        if logger is not None:
+            self.listeners.append(logger)
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        if not self.bus:
+            raise RuntimeError("Not connected to CAN bus")
+        msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
+                          data=bytes(data), is_remote_frame=remote, timestamp=time.time(),
+                          is_rx=False)
+        with self.send_lock:
+            self.bus.send(msg)
+        if self.logger is not None:
+            self.logger.on_message_received(msg)
+
+
+@dataclass
+class MoveRecord:
+    """Per-cycle record of the bus traffic of a commander (one row per SYNC).
+
+    Attributes
+    ----------
+    t : ndarray, shape (K,)
+        Bus time (s) of each SYNC.
+    q_commanded, q_reported, qd_reported : ndarray, shape (K, 6)
+        Setpoints sent (rad) and actual positions (rad) / velocities (rad/s) reported.
+    statusword : ndarray of int, shape (K, 6)
+    error_code : ndarray of int, shape (K, 6)
+    """
+
+    t: list = field(default_factory=list)
+    q_commanded: list = field(default_factory=list)
+    q_reported: list = field(default_factory=list)
+    qd_reported: list = field(default_factory=list)
+    statusword: list = field(default_factory=list)
+    error_code: list = field(default_factory=list)
+
+    def arrays(self) -> dict:
+        """The record as a dict of arrays."""
+        return {
+            "t": np.asarray(self.t, float),
+            "q_commanded": np.asarray(self.q_commanded, float).reshape(-1, 6),
+            "q_reported": np.asarray(self.q_reported, float).reshape(-1, 6),
+            "qd_reported": np.asarray(self.qd_reported, float).reshape(-1, 6),
+            "statusword": np.asarray(self.statusword, int).reshape(-1, 6),
+            "error_code": np.asarray(self.error_code, int).reshape(-1, 6),
+        }
+
+
+class DriveCommander:
+    """CANopen master of the six Puma560 joint drives.
+
+    Parameters
+    ----------
+    robot : Puma560
+        Joint, velocity and acceleration limits; FK for the arrival check.
+    bus_config : dict
+        ``can.Bus`` keyword arguments, e.g. ``{"interface": "virtual", "channel": "x"}``,
+        ``{"interface": "socketcan", "channel": "can0"}``,
+        ``{"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 1000000}``.
+    node_ids : sequence of int
+        Node id of each joint.
+    cycle_time : float
+        SYNC period (s).
+    feedback_timeout : float
+        Wall-clock seconds to wait for the TPDOs of a cycle.
+    heartbeat_period : float
+        Heartbeat producer time written to the drives (s); a drive is lost after
+        ``heartbeat_timeout`` (default 3.5 periods) of bus time without heartbeat.
+    log_path : str or Path, optional
+        ``.asc`` or ``.blf`` file for every frame (``can.Logger``).
+    realtime : bool, optional
+        Pace SYNC in wall-clock time; default True except for the virtual interface.
+    counts_per_rad : int
+        Encoder counts per radian written to the drives (0x2000).
+    on_cycle : callable, optional
+        ``on_cycle(commander, cycle)`` called after each cycle (test hooks, progress).
+    """
+
+    def __init__(self, robot, bus_config, node_ids=(1, 2, 3, 4, 5, 6), cycle_time=0.01,
+                 feedback_timeout=1.0, heartbeat_period=0.1, heartbeat_timeout=None,
+                 log_path=None, realtime=None, counts_per_rad=1_000_000, eds=DEFAULT_EDS,
+                 sdo_timeout=0.5, on_cycle=None):
+        if not isinstance(bus_config, dict) or "interface" not in bus_config:
+            raise ValueError("bus_config must be a dict of can.Bus arguments with an "
+                             "'interface' key, e.g. {'interface': 'virtual', 'channel': 'x'}")
+        if len(node_ids) != 6:
+            raise ValueError("node_ids must give one node id per joint (6)")
+        if cycle_time <= 0 or feedback_timeout <= 0 or heartbeat_period <= 0:
+            raise ValueError("cycle_time, feedback_timeout and heartbeat_period must be > 0")
+        self.robot = robot
+        self.bus_config = dict(bus_config)
+        self.node_ids = tuple(int(n) for n in node_ids)
+        self.cycle_time = float(cycle_time)
+        self.feedback_timeout = float(feedback_timeout)
+        self.heartbeat_period = float(heartbeat_period)
+        self.heartbeat_timeout = (3.5 * self.heartbeat_period if heartbeat_timeout is None
+                                  else float(heartbeat_timeout))
+        self.log_path = log_path
+        self.realtime = (bus_config["interface"] != "virtual") if realtime is None else realtime
+        self.cpr = int(counts_per_rad)
+        self.eds = eds
+        self.sdo_timeout = float(sdo_timeout)
+        self.on_cycle = on_cycle
+        self.record = MoveRecord()
+        self.malformed_frames = 0
+        self.unknown_frames = 0
+        self.emcy_log: list[tuple[float, int, int]] = []  # (bus time, node id, code)
+        self.network: LoggingNetwork | None = None
+        self._logger = None
+        self._cond = threading.Condition()
+        n = 6
+        self._count1 = np.zeros(n, int)
+        self._count2 = np.zeros(n, int)
+        self._sw = np.zeros(n, int)
+        self._pos = np.zeros(n, int)
+        self._vel = np.zeros(n, int)
+        self._err = np.zeros(n, int)
+        self._hb_last = np.full(n, -np.inf)
+        self._pending_emcy: list[tuple[int, int]] = []
+        self._syncs = 0
+        self._t = 0.0
+        self._t0_wall = None
+        self._q_cmd = None
+        self._cw = np.full(n, CW_DISABLE_VOLTAGE, int)
+
+    # ---------------------------------------------------------------- connection
+    def connect(self) -> DriveCommander:
+        """Open the bus, check every drive answers SDO, subscribe PDO/EMCY/heartbeat."""
+        if self.log_path is not None:
+            self._logger = _LockedListener(can.Logger(str(self.log_path)))
+        net = LoggingNetwork(self._logger)
+        net.listeners.append(_Audit(self))
+        self.nodes = []
+        for i, nid in enumerate(self.node_ids):
+            node = canopen.RemoteNode(nid, canopen.import_od(str(self.eds), nid))
+            node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
+            node.sdo.MAX_RETRIES = 0
+            net.add_node(node)
+            node.tpdo.read(from_od=True)
+            node.rpdo.read(from_od=True)
+            self.nodes.append(node)
+            for cob in (node.tpdo[1].cob_id, node.tpdo[2].cob_id, 0x80 + nid, 0x700 + nid):
+                if cob in net.subscribers:
+                    net.unsubscribe(cob)
+            net.subscribe(node.tpdo[1].cob_id, self._make_cb(self._on_tpdo1, i))
+            net.subscribe(node.tpdo[2].cob_id, self._make_cb(self._on_tpdo2, i))
+            net.subscribe(0x80 + nid, self._make_cb(self._on_emcy, i))
+            net.subscribe(0x700 + nid, self._make_cb(self._on_heartbeat, i))
+        self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
+        self._known = {0x80 + n for n in self.node_ids} | {0x700 + n for n in self.node_ids}
+        self._known |= {0x580 + n for n in self.node_ids}
+        self._known |= {nd.tpdo[k].cob_id for nd in self.nodes for k in (1, 2)}
+        net.connect(**self.bus_config)
+        self.network = net
+        return self
+
+    def close(self) -> None:
+        """Disconnect and close the log."""
+        if self.network is not None:
+            self.network.disconnect()
+            self.network = None
+        if self._logger is not None:
+            self._logger.stop()
+            self._logger = None
+
+    def __enter__(self):
+        return self.connect()
+
+    def __exit__(self, *exc):
+        self.close()
+
+    @staticmethod
+    def _make_cb(fn, i):
+        return lambda can_id, data, ts: fn(i, data)
+
+    # ---------------------------------------------------------------- callbacks
+    def _on_tpdo1(self, i, data):
+        if len(data) != TPDO1_FORMAT.size:
+            self.malformed_frames += 1
+            return
+        sw, pos = TPDO1_FORMAT.unpack(bytes(data))
+        with self._cond:
+            self._sw[i], self._pos[i] = sw, pos
+            self._count1[i] += 1
+            self._cond.notify_all()
+
+    def _on_tpdo2(self, i, data):
+        if len(data) != TPDO2_FORMAT.size:
+            self.malformed_frames += 1
+            return
+        vel, err = TPDO2_FORMAT.unpack(bytes(data))
+        with self._cond:
+            self._vel[i], self._err[i] = vel, err
+            self._count2[i] += 1
+            self._cond.notify_all()
+
+    def _on_emcy(self, i, data):
+        if len(data) != 8:
+            self.malformed_frames += 1
+            return
+        code = int.from_bytes(bytes(data[:2]), "little")
+        with self._cond:
+            self.emcy_log.append((self._t, self.node_ids[i], code))
+            if code != EMCY.NO_ERROR:
+                self._pending_emcy.append((i, code))
+            self._cond.notify_all()
+
+    def _on_heartbeat(self, i, data):
+        if len(data) != 1:
+            self.malformed_frames += 1
+            return
+        self._hb_last[i] = self._t
+
+    # ---------------------------------------------------------------- configuration
+    def _sdo_write(self, node, index, sub, value):
+        try:
+            obj = node.sdo[index] if sub is None else node.sdo[index][sub]
+            obj.raw = value
+        except canopen.SdoCommunicationError as e:
+            raise FeedbackTimeout(
+                f"drive node {node.id} does not answer SDO (0x{index:04X}): check that it is "
+                "powered and on this bus, and the bus_config") from e
+        except canopen.SdoAbortedError as e:
+            raise DriveFault(f"drive node {node.id} refused 0x{index:04X}: {e}",
+                             node_id=node.id) from e
+
+    def read_positions(self) -> np.ndarray:
+        """Actual joint positions (6,) (rad) read by SDO (works before the drives start)."""
+        q = np.zeros(6)
+        for i, node in enumerate(self.nodes):
+            try:
+                q[i] = node.sdo[0x6064].raw / self.cpr
+            except canopen.SdoCommunicationError as e:
+                raise FeedbackTimeout(
+                    f"drive node {node.id} does not answer SDO: check that it is powered and "
+                    "on this bus, and the bus_config") from e
+        return q
+
+    def configure(self) -> None:
+        """Write mode, encoder, limits, cycle and heartbeat to every drive (SDO), NMT start."""
+        r = self.robot
+        for i, node in enumerate(self.nodes):
+            self._sdo_write(node, 0x2000, None, self.cpr)
+            self._sdo_write(node, 0x6060, None, 8)  # cyclic synchronous position
+            self._sdo_write(node, 0x607D, 1, int(np.floor(r.q_min[i] * self.cpr)))
+            self._sdo_write(node, 0x607D, 2, int(np.ceil(r.q_max[i] * self.cpr)))
+            self._sdo_write(node, 0x607F, None, int(r.velocity_limits[i] * self.cpr))
+            self._sdo_write(node, 0x60C5, None, int(r.acceleration_limits[i] * self.cpr))
+            self._sdo_write(node, 0x6085, None, int(5 * r.acceleration_limits[i] * self.cpr))
+            self._sdo_write(node, 0x1006, None, int(round(self.cycle_time * 1e6)))
+            self._sdo_write(node, 0x1017, None, int(round(self.heartbeat_period * 1000)))
+        self.network.nmt.send_command(0x01)  # NMT start, all nodes
+
+    # ---------------------------------------------------------------- cycles
+    @property
+    def q_reported(self) -> np.ndarray:
+        """Last reported joint positions (6,) (rad)."""
+        return self._pos / self.cpr
+
+    @property
+    def states(self) -> list[DriveState]:
+        """Last reported CiA 402 state of each drive."""
+        return [state_from_statusword(int(s)) for s in self._sw]
+
+    def cycle(self, q_cmd=None, controlword=None, *, wait=None, check=True) -> np.ndarray:
+        """One cycle: RPDO to every drive, SYNC, wait for TPDO1+TPDO2 of every drive.
+
+        Parameters
+        ----------
+        q_cmd : array_like, shape (6,), optional
+            Setpoints (rad); default the last setpoint (or the reported positions).
+        controlword : int or array_like of int, optional
+            Controlword(s); default the last ones.
+        wait : float, optional
+            Feedback timeout of this cycle (default ``feedback_timeout``).
+        check : bool
+            Raise on EMCY, faults and lost heartbeats.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Reported positions (rad).
+        """
+        if self.network is None:
+            raise RuntimeError("connect() the commander first")
+        if q_cmd is not None:
+            self._q_cmd = np.asarray(q_cmd, float)
+        if self._q_cmd is None:
+            self._q_cmd = self.q_reported.copy()
+        if controlword is not None:
+            self._cw = np.broadcast_to(np.asarray(controlword, int), (6,)).copy()
+        counts = np.round(self._q_cmd * self.cpr).astype(np.int64)
+        if self.realtime:
+            if self._t0_wall is None:
+                self._t0_wall = time.monotonic() - self._syncs * self.cycle_time
+            delay = self._t0_wall + self._syncs * self.cycle_time - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        for i in range(6):
+            self.network.send_message(self._rpdo_cob[i],
+                                      RPDO1_FORMAT.pack(int(self._cw[i]), int(counts[i])))
+        with self._cond:
+            self._syncs += 1
+            self._t = self._syncs * self.cycle_time
+        self.network.send_message(0x080, b"")
+        target = self._syncs
+        deadline = time.monotonic() + (self.feedback_timeout if wait is None else wait)
+        with self._cond:
+            while not (np.all(self._count1 >= target) and np.all(self._count2 >= target)):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    missing = [self.node_ids[i] for i in range(6)
+                               if self._count1[i] < target or self._count2[i] < target]
+                    self._record()
+                    raise FeedbackTimeout(
+                        f"no feedback (TPDO) from drive node(s) {missing} within "
+                        f"{self.feedback_timeout if wait is None else wait:.2f} s of SYNC")
+                self._cond.wait(remaining)
+            # Feedback may lag a cycle behind if frames were lost: resynchronize counters.
+            self._count1[:] = np.minimum(self._count1, target)
+            self._count2[:] = np.minimum(self._count2, target)
+            emcy, self._pending_emcy = self._pending_emcy, []
+        self._record()
+        if check:
+            self._check(emcy)
+        if self.on_cycle is not None:
+            self.on_cycle(self, self._syncs)
+        return self.q_reported
+
+    def _record(self):
+        r = self.record
+        r.t.append(self._t)
+        r.q_commanded.append(self._q_cmd.copy())
+        r.q_reported.append(self._pos / self.cpr)
+        r.qd_reported.append(self._vel / self.cpr)
+        r.statusword.append(self._sw.copy())
+        r.error_code.append(self._err.copy())
+
+    def _check(self, emcy, require_enabled=False):
+        for i, code in emcy:
+            cls = EmergencyStop if code == EMCY.EMERGENCY_STOP else DriveFault
+            name = EMCY(code).name if code in EMCY._value2member_map_ else "unknown"
+            raise cls(f"EMCY 0x{code:04X} ({name}) from drive node {self.node_ids[i]} "
+                      f"(joint {i + 1}) at t = {self._t:.3f} s",
+                      node_id=self.node_ids[i], code=code)
+        for i, s in enumerate(self.states):
+            if s in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+                raise DriveFault(f"drive node {self.node_ids[i]} (joint {i + 1}) is in {s.name} "
+                                 f"(error code 0x{int(self._err[i]):04X})",
+                                 node_id=self.node_ids[i], code=int(self._err[i]))
+            if require_enabled and s != DriveState.OPERATION_ENABLED:
+                raise DriveFault(f"drive node {self.node_ids[i]} (joint {i + 1}) left operation "
+                                 f"enabled ({s.name})", node_id=self.node_ids[i])
+        age = self._t - self._hb_last
+        lost = np.flatnonzero(age > self.heartbeat_timeout)
+        if lost.size:
+            i = int(lost[0])
+            raise HeartbeatLost(f"heartbeat of drive node {self.node_ids[i]} (joint {i + 1}) "
+                                f"lost: none for {age[i]:.3f} s (> {self.heartbeat_timeout} s)")
+
+    # ---------------------------------------------------------------- state machine
+    def enable(self, max_cycles: int = 20) -> None:
+        """Bring every drive to operation enabled, setpoints held at the actual positions."""
+        self._hb_last[:] = self._t
+        q = self.cycle(self.read_positions(), CW_DISABLE_VOLTAGE, check=False)
+        if any(s in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE) for s in self.states):
+            raise DriveFault("a drive is in FAULT; clear the cause and call reset_faults()")
+        steps = [(CW_SHUTDOWN, DriveState.READY_TO_SWITCH_ON),
+                 (CW_SWITCH_ON, DriveState.SWITCHED_ON),
+                 (CW_ENABLE_OPERATION, DriveState.OPERATION_ENABLED)]
+        for cw, want in steps:
+            for _ in range(max_cycles):
+                q = self.cycle(q, cw)
+                if all(s == want for s in self.states):
+                    break
+            else:
+                bad = [self.node_ids[i] for i, s in enumerate(self.states) if s != want]
+                raise DriveFault(f"drive node(s) {bad} did not reach {want.name}",
+                                 node_id=bad[0])
+        self._q_cmd = self.q_reported.copy()
+
+    def reset_faults(self) -> None:
+        """Send a fault-reset edge to every drive."""
+        self.cycle(None, CW_DISABLE_VOLTAGE, check=False)
+        self.cycle(None, CW_FAULT_RESET, check=False)
+        self.cycle(None, CW_DISABLE_VOLTAGE, check=False)
+
+    def stop(self, cycles: int = 3) -> None:
+        """Quick stop every drive (best effort: never raises)."""
+        if self.network is None:
+            return
+        for _ in range(cycles):
+            try:
+                self.cycle(self.q_reported, CW_QUICK_STOP, wait=0.1, check=False)
+            except (GuidanceError, can.CanError, RuntimeError):
+                break
+
+    # ---------------------------------------------------------------- moves
+    def move_to(self, q_goal, *, settle_cycles: int = 20, joint_tolerance: float = 1e-5,
+                margin: float = 0.9) -> JointTrajectory:
+        """Plan and stream a quintic from the reported joints to ``q_goal``.
+
+        Parameters
+        ----------
+        q_goal : array_like, shape (6,)
+            Goal joints (rad), within the limits.
+        settle_cycles : int
+            Cycles to wait at the end for the reported joints to settle.
+        joint_tolerance : float
+            Max |reported − goal| (rad) to call the move arrived.
+        margin : float
+            Fraction of the velocity / acceleration limits to plan for.
+
+        Returns
+        -------
+        JointTrajectory
+            The planned trajectory (the streamed samples are in :attr:`record`).
+
+        Raises
+        ------
+        DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
+            After stopping the arm.
+        """
+        q_goal = np.asarray(q_goal, float)
+        if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
+            raise ValueError("q_goal must be 6 finite joint angles (rad)")
+        if not self.robot.within_limits(q_goal):
+            raise ValueError("q_goal is outside the joint limits; nothing was moved")
+        q0 = self.q_reported.copy()
+        traj = plan_quintic(q0, q_goal, self.robot.velocity_limits,
+                            self.robot.acceleration_limits, self.cycle_time, margin)
+        try:
+            for k in range(1, len(traj.t)):
+                self.cycle(traj.q[k], CW_ENABLE_OPERATION)
+                self._check([], require_enabled=True)
+            for _ in range(settle_cycles):
+                if np.abs(self.q_reported - q_goal).max() <= joint_tolerance:
+                    break
+                self.cycle(q_goal, CW_ENABLE_OPERATION)
+                self._check([], require_enabled=True)
+            err = np.abs(self.q_reported - q_goal).max()
+            if err > joint_tolerance:
+                raise ArrivalError(f"joints settled {err:.2e} rad from the goal "
+                                   f"(> {joint_tolerance:.1e} rad)")
+        except GuidanceError:
+            self.stop()
+            raise
+        return traj
+
+
+class _Audit(can.Listener):
+    """Counts frames the commander does not know (never acted on)."""
+
+    def __init__(self, commander: DriveCommander):
+        self.c = commander
+
+    def on_message_received(self, msg):
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id \
+                or msg.arbitration_id not in self.c._known:
+            self.c.unknown_frames += 1
+
+    def stop(self):
+        pass
