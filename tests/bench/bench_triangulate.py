@@ -67,7 +67,7 @@ def timed(fn, runs: int) -> tuple[float, object]:
 
 def errors(X_est: np.ndarray, X_true: np.ndarray) -> str:
     e = np.linalg.norm(X_est - X_true, axis=1)
-    return f"RMS {np.sqrt(np.mean(e**2)) * 1e3:9.5f} mm  max {np.max(e) * 1e3:9.5f} mm"
+    return f"RMS {np.sqrt(np.mean(e**2)):.4e} m  max {np.max(e):.4e} m"
 
 
 def main(argv=None) -> None:
@@ -93,7 +93,7 @@ def main(argv=None) -> None:
     print(f"  throughput ratio StereoRig / cv2 = {t_cv / t_rig:.3f} "
           f"(StereoRig takes {t_rig / t_cv:.1f}× the time)")
     print("accuracy with noise:")
-    print(f"  StereoRig  {errors(tri.X_left, X)}  (predicted RMS {tri.rms_predicted * 1e3:.5f} mm)")
+    print(f"  StereoRig  {errors(tri.X_left, X)}  (predicted RMS {tri.rms_predicted:.4e} m)")
     print(f"  cv2        {errors(X_cv, X)}")
     print("accuracy without noise:")
     print(f"  StereoRig  {errors(rig.triangulate(ul, ur).X_left, X)}")
