@@ -1,0 +1,129 @@
+"""Point-correspondence files for ``rig calibrate-points``.
+
+Two layouts are read:
+
+- The project's JSON (``.json``)::
+
+    {"format": "rig-correspondences", "format_version": 1,
+     "image_size": [width, height],
+     "views": [{"name": "view0",
+                "object_points": [[x, y, 0], ...],   # board frame, z = 0
+                "image_points": [[u, v], ...]}, ...]}  # pixels
+
+- Zhang's 2000 layout: a ``Model.txt`` (one square per line, ``x1 y1 … x4 y4``) with
+  ``data1.txt`` … ``dataN.txt`` beside it (the same layout, pixels).  Pass the folder or the
+  ``Model.txt`` path.  The image size comes from ``CalibIm*.png`` beside them when present,
+  else from ``--image-size`` (Zhang's images are 640×480).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calibration.datasets import parse_zhang_points
+
+from .atomic import atomic_write_text
+
+
+class CorrespondenceFileError(ValueError):
+    """A correspondence file that cannot be used; the message names the file and the key."""
+
+
+@dataclass
+class Correspondences:
+    object_points: list
+    image_points: list
+    image_size: tuple | None
+    names: list
+    source: str
+
+
+def natural_key(s: str):
+    """Sort key that orders ``view2`` before ``view10``."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", s)]
+
+
+def read_correspondences(path, image_size=None) -> Correspondences:
+    """Read a JSON or Zhang-layout correspondence set (see the module docstring)."""
+    path = Path(path)
+    if not path.exists():
+        raise CorrespondenceFileError(f"{path}: no such file or folder")
+    if path.is_dir() or path.name.lower() == "model.txt":
+        return _read_zhang(path if path.is_dir() else path.parent, image_size)
+    if path.suffix.lower() != ".json":
+        raise CorrespondenceFileError(
+            f"{path}: expected a .json correspondence file or a folder with Zhang's Model.txt")
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CorrespondenceFileError(f"{path}: not readable JSON ({exc})") from None
+    if doc.get("format_version", 1) > 1:
+        raise CorrespondenceFileError(
+            f"{path}: written by a newer version (format_version {doc['format_version']}); "
+            "upgrade this tool")
+    if "views" not in doc:
+        raise CorrespondenceFileError(f"{path}: missing key 'views'")
+    obj, img, names = [], [], []
+    for i, v in enumerate(doc["views"]):
+        for key in ("object_points", "image_points"):
+            if key not in v:
+                raise CorrespondenceFileError(f"{path}: views[{i}] has no key '{key}'")
+        X = np.asarray(v["object_points"], dtype=float)
+        if X.ndim == 2 and X.shape[1] == 2:
+            X = np.column_stack([X, np.zeros(len(X))])
+        obj.append(X)
+        img.append(np.asarray(v["image_points"], dtype=float))
+        names.append(v.get("name", f"view{i}"))
+    size = doc.get("image_size") or image_size
+    if size is None:
+        raise CorrespondenceFileError(f"{path}: missing key 'image_size' (or pass --image-size)")
+    return Correspondences(obj, img, tuple(int(s) for s in size), names, str(path))
+
+
+def _read_zhang(folder: Path, image_size) -> Correspondences:
+    model = folder / "Model.txt"
+    if not model.exists():
+        raise CorrespondenceFileError(f"{folder}: no Model.txt (Zhang's layout)")
+    M = parse_zhang_points(model.read_text())
+    X = np.column_stack([M, np.zeros(len(M))])
+    data = sorted(folder.glob("data*.txt"), key=lambda p: natural_key(p.name))
+    if not data:
+        raise CorrespondenceFileError(f"{folder}: no data*.txt beside Model.txt")
+    img, names = [], []
+    for p in data:
+        uv = parse_zhang_points(p.read_text())
+        if len(uv) != len(X):
+            raise CorrespondenceFileError(
+                f"{p}: {len(uv)} points but Model.txt has {len(X)}; they must correspond")
+        img.append(uv)
+        names.append(p.stem)
+    if image_size is None:
+        ims = sorted(folder.glob("CalibIm*.png"))
+        if ims:
+            import cv2
+
+            im = cv2.imread(str(ims[0]), cv2.IMREAD_UNCHANGED)
+            if im is not None:
+                image_size = (im.shape[1], im.shape[0])
+    if image_size is None:
+        raise CorrespondenceFileError(
+            f"{folder}: the image size is unknown (no CalibIm*.png); pass --image-size WxH")
+    return Correspondences([X] * len(img), img, tuple(image_size), names, str(folder))
+
+
+def write_correspondences(path, object_points, image_points, image_size, names=None) -> None:
+    """Write the project's JSON layout atomically."""
+    doc = {
+        "format": "rig-correspondences", "format_version": 1,
+        "image_size": [int(image_size[0]), int(image_size[1])],
+        "views": [{"name": (names[i] if names else f"view{i}"),
+                   "object_points": np.asarray(X, float).tolist(),
+                   "image_points": np.asarray(u, float).tolist()}
+                  for i, (X, u) in enumerate(zip(object_points, image_points, strict=True))],
+    }
+    atomic_write_text(path, json.dumps(doc))

@@ -1,0 +1,61 @@
+"""``rig calibrate-points`` and ``rig experiment`` from the command line."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from rig.cli import main
+from rig.correspondences import read_correspondences, write_correspondences
+from rig.experiments import PAPER_CAMERA, simulate_views
+
+
+def test_calibrate_points_on_zhangs_folder(zhang_data, tmp_path, capsys):
+    from tests.conftest import ZHANG_DIR
+
+    out = tmp_path / "res.json"
+    assert main(["calibrate-points", str(ZHANG_DIR), "--model", "both", "--views", "1-5",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "832.9568" in text and "832.4998" in text  # Table 1, all five views
+    doc = json.loads(out.read_text())
+    assert abs(doc["mao2004"]["camera"]["fx"] - 832.957) < 0.005
+    assert abs(doc["zhang2000"]["camera"]["skew"] - 0.204513) < 1e-4
+
+
+def test_json_round_trip_and_calibration(tmp_path, capsys):
+    obj, img, *_ = simulate_views(PAPER_CAMERA, 6, 0.0, np.random.default_rng(3))
+    path = tmp_path / "pts.json"
+    write_correspondences(path, obj, img, PAPER_CAMERA.image_size)
+    c = read_correspondences(path)
+    assert c.image_size == (768, 576)
+    np.testing.assert_array_equal(c.image_points[2], img[2])
+    assert main(["calibrate-points", str(path), "--model", "zhang2000"]) == 0
+    assert "fx" in capsys.readouterr().out
+
+
+def test_bad_file_is_named(tmp_path, capsys):
+    p = tmp_path / "broken.json"
+    p.write_text('{"image_size": [640, 480], "views": [{"object_points": [[0, 0, 0]]}]}')
+    assert main(["calibrate-points", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "broken.json" in err and "image_points" in err
+    assert main(["calibrate-points", str(tmp_path / "nope.json")]) == 2
+
+
+def test_experiment_writes_csv_and_figures(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["experiment", "paper-sim", "--trials", "2", "--min-images", "4",
+                 "--max-images", "6", "--max-noise", "0.5", "--noise-step", "0.5",
+                 "--out", str(out), "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "paper_sim.csv")))
+    # (2 image counts + 2 noise levels) × 2 trials × 3 methods
+    assert len(rows) == 24
+    assert {r["method"] for r in rows} == {"mao2004", "zhang2000", "opencv"}
+    noiseless = [r for r in rows if r["method"] == "mao2004" and float(r["noise_px"]) == 0.0]
+    # the paper's camera has γ = 0.1 that mao2004 does not model: a small bias only
+    assert all(float(r["err_fx"]) < 0.5 for r in noiseless)
+    assert (out / "fig2_images.png").stat().st_size > 10_000
+    assert (out / "fig3_noise.png").stat().st_size > 10_000
+    pytest.importorskip("matplotlib")
