@@ -1,8 +1,8 @@
 """Synthetic stereo rigs: board images rendered through the exact camera model.
 
-Rendering is by inverse mapping.  Each output pixel is sampled on an ``s × s`` sub-pixel
-grid (``supersample=s``; sample offsets ``(k + 0.5)/s − 0.5``, pixel centres at integer
-coordinates as OpenCV); every sample is undistorted to a viewing ray with the camera's own
+Rendering is by inverse mapping.  Each output pixel is sampled at ``s²`` sub-pixel points
+(``supersample=s``; an n-rooks lattice, see :func:`sample_offsets`; pixel centres at
+integer coordinates as OpenCV); every sample is undistorted to a viewing ray with the camera's own
 model (Newton's method on :func:`calibration.camera.distort`, the equations of
 ``CameraModel.undistort_normalized``, to 1e-12 in normalized coordinates), the ray is
 intersected with the board plane (the homography ``[r1 r2 t]⁻¹``), the board texture is
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 from collections import OrderedDict
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -32,15 +31,18 @@ from tqdm import tqdm
 from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
 
 from .boards import Board, parse_board
+from .stereo_rig import StereoRig
 
 __all__ = [
     "DEFAULT_BOARD",
-    "StereoRig",
     "default_rig",
     "make_stereo_sequence",
     "random_board_poses",
     "render_board",
     "render_stereo",
+    "rig_from_dict",
+    "rig_to_dict",
+    "sample_offsets",
 ]
 
 #: Default synthetic board: 10 × 7 squares of 35 mm (0.42 × 0.315 m with its margin), which
@@ -51,31 +53,16 @@ DEFAULT_BOARD = "chessboard:9x6:0.035"
 BACKGROUND = 0.45
 
 
-@dataclass
-class StereoRig:
-    """Two cameras and the pose of the right one: ``X_right = R @ X_left + T``.
+def rig_to_dict(rig: StereoRig) -> dict:
+    """``{"left", "right"`` (camera dicts), ``"R"``, ``"T"}`` of a rig, JSON-ready."""
+    return {"left": rig.left.to_dict(), "right": rig.right.to_dict(),
+            "R": np.asarray(rig.R).tolist(), "T": np.asarray(rig.T).reshape(3).tolist()}
 
-    Attributes
-    ----------
-    left, right : CameraModel
-    R : array, shape (3, 3)
-    T : array, shape (3,)
-        Metres.
-    """
 
-    left: CameraModel
-    right: CameraModel
-    R: np.ndarray
-    T: np.ndarray
-
-    def to_dict(self) -> dict:
-        return {"left": self.left.to_dict(), "right": self.right.to_dict(),
-                "R": np.asarray(self.R).tolist(), "T": np.asarray(self.T).tolist()}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> StereoRig:
-        return cls(CameraModel.from_dict(d["left"]), CameraModel.from_dict(d["right"]),
-                   np.asarray(d["R"], dtype=float), np.asarray(d["T"], dtype=float))
+def rig_from_dict(d: dict) -> StereoRig:
+    """Inverse of :func:`rig_to_dict` (e.g. ``rig_from_dict(ground_truth["rig"])``)."""
+    return StereoRig(CameraModel.from_dict(d["left"]), CameraModel.from_dict(d["right"]),
+                     np.asarray(d["R"], dtype=float), np.asarray(d["T"], dtype=float))
 
 
 def default_rig() -> StereoRig:
@@ -140,25 +127,49 @@ def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> 
     )
 
 
+def sample_offsets(supersample: int) -> np.ndarray:
+    """Sub-pixel sample offsets of :func:`render_board`, shape (s², 2), in (−½, ½).
+
+    An "n-rooks" rank-1 lattice of ``n = s²`` points ``((k + ½)/n, ({k g/n} + ½/n))``
+    (``g`` maximizing the smallest distance between points, wrapped): every sample has its
+    own column *and* row, so an edge near the pixel axes — the usual case for a board —
+    is resolved in ``n`` steps instead of the ``s`` of a regular ``s × s`` grid.
+    """
+    n = supersample * supersample
+    k = np.arange(n)
+    if n == 1:
+        return np.zeros((1, 2))
+    best_g, best_d = 1, -1.0
+    for g in range(1, n):
+        if np.gcd(g, n) != 1:
+            continue
+        pts = np.stack([(k + 0.5) / n, ((k * g) % n + 0.5) / n], axis=-1)
+        d = np.abs(pts[:, None] - pts[None])
+        d = np.minimum(d, 1.0 - d)
+        dist = np.sqrt((d ** 2).sum(-1)) + np.eye(n) * 9.0
+        if dist.min() > best_d + 1e-12:
+            best_g, best_d = g, dist.min()
+    return np.stack([(k + 0.5) / n, ((k * best_g) % n + 0.5) / n], axis=-1) - 0.5
+
+
 def _sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
-    """Ideal normalized coordinates of all sub-pixel samples, shape (H*s, W*s, 2) float32."""
+    """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32."""
     w, h = camera.image_size
     key = (tuple(camera.params), w, h, supersample)
     grid = _RAY_CACHE.get(key)
     if grid is not None:
         _RAY_CACHE.move_to_end(key)
         return grid
-    s = supersample
-    u = (np.arange(w * s) + 0.5) / s - 0.5
-    v = (np.arange(h * s) + 0.5) / s - 0.5
-    out = np.empty((h * s, w * s, 2), dtype=np.float32)
-    U = np.broadcast_to(u, (1, w * s))
-    step = max(1, (1 << 20) // (w * s))
-    for r0 in range(0, h * s, step):
-        vv = v[r0:r0 + step, None]
-        uv = np.stack(np.broadcast_arrays(U, vv), axis=-1)
-        xy_d = camera.distorted_from_pixels(uv)
-        out[r0:r0 + step] = _undistort_exact(xy_d, camera.dist)
+    offs = sample_offsets(supersample)
+    n = len(offs)
+    out = np.empty((h, w, n, 2), dtype=np.float32)
+    u = np.arange(w, dtype=np.float64)[None, :, None] + offs[None, None, :, 0]
+    step = max(1, (1 << 20) // (w * n))
+    for r0 in range(0, h, step):
+        rows = np.arange(r0, min(h, r0 + step), dtype=np.float64)
+        v = rows[:, None, None] + offs[None, None, :, 1]
+        uv = np.stack(np.broadcast_arrays(u, v), axis=-1)
+        out[r0:r0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv), camera.dist)
     _RAY_CACHE[key] = out
     while len(_RAY_CACHE) > 4:
         _RAY_CACHE.popitem(last=False)
@@ -193,7 +204,7 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     board : Board or str, optional
         Its :meth:`~rig.boards.Board.texture` is used unless ``texture`` is given.
     supersample : int
-        ``s × s`` samples per pixel (1 = no antialiasing).
+        ``s²`` samples per pixel (1 = no antialiasing), see :func:`sample_offsets`.
     texture : callable, optional
         ``texture(xy_board (N, 2) float32) -> (N,)`` intensities in [0, 1], NaN off the board.
     background : float
@@ -234,8 +245,7 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     xy = np.stack([bx.ravel(), by.ravel()], axis=-1)
     vals = np.asarray(texture(xy), dtype=np.float32).reshape(bx.shape)
     vals = np.where(np.isfinite(vals), vals, np.float32(background))
-    s = supersample
-    img = vals.reshape(h, s, w, s).mean(axis=(1, 3))
+    img = vals.mean(axis=-1)
     if lighting[0] or lighting[1]:
         gu = (np.arange(w, dtype=np.float32) / w - 0.5) * lighting[0]
         gv = (np.arange(h, dtype=np.float32) / h - 0.5) * lighting[1]
@@ -386,7 +396,7 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
     blur : float
         Gaussian blur sigma (pixels).
     board : Board or str
-    rig : StereoRig, optional
+    rig : rig.stereo_rig.StereoRig, optional
         Defaults to :func:`default_rig`.
     supersample : int
     lighting : float
@@ -457,7 +467,7 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
         for wr in writers.values():
             wr.release()
     gt = {
-        "rig": rig.to_dict(),
+        "rig": rig_to_dict(rig),
         "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
         "board": board.spec,
         "format": fmt,
