@@ -24,12 +24,16 @@ from .errors import (
     TooFewViewsError,
 )
 from .stage1 import CentreRule
+from .stereo import StereoCalibrationResult, calibrate_stereo, epipolar_distances
 
 __all__ = [
     "CalibrationResult",
     "CentreRule",
     "RejectedCorner",
     "calibrate_camera",
+    "calibrate_stereo",
+    "epipolar_distances",
+    "StereoCalibrationResult",
     "INTRINSIC_NAMES",
     "CalibrationError",
     "CameraModel",

@@ -242,25 +242,13 @@ class BundleProblem:
         g_i : (m,), g_p : (V, 6)  gradient parts.
         """
         r, Ji, Jp = self.jacobian_blocks(x)
-        V, m = self.V, self.m
-        J = np.concatenate([Ji, Jp], axis=-1).reshape(V, -1, m + 6)  # (V, 2N, m + 6)
-        cost = self.cost_of(r)
-        if self.loss != "linear":
-            # scipy's scaling for a robust loss: a Gauss–Newton model of Σ ρ per residual
-            z = (r / self.f_scale) ** 2
-            _, d1, d2 = robust_rho(z, self.loss)
-            js = np.sqrt(np.maximum(d1 + 2.0 * d2 * z, 1e-15))
-            r = r * (d1 / js)
-            J = J * js.reshape(V, -1, 1)
-        JT = J.transpose(0, 2, 1)
-        G = JT @ J  # one batched product gives all three blocks
-        g = (JT @ r.reshape(V, -1, 1))[..., 0]
-        A = G[:, :m, :m].sum(axis=0)
-        B = G[:, :m, m:]
-        C = G[:, m:, m:]
-        g_i = g[:, :m].sum(axis=0)
-        g_p = g[:, m:]
-        return cost, A, B, C, g_i, g_p
+        J = np.concatenate([Ji, Jp], axis=-1).reshape(self.V, -1, self.m + 6)
+        return arrowhead_blocks(r.reshape(self.V, -1), J, self.m, self.cost_of(r),
+                                self.loss, self.f_scale)
+
+    def cost(self, x: np.ndarray) -> float:
+        """The (robust) cost ½ f² Σ ρ at ``x``."""
+        return self.cost_of(self.residual_grid(x) * self.obs.mask[..., None])
 
     def cost_of(self, r: np.ndarray) -> float:
         """½ f² Σ ρ((r/f)²) of residuals r (V, N, 2) that are 0 where masked."""
@@ -268,6 +256,40 @@ class BundleProblem:
             return 0.5 * float((r * r).sum())
         rho, _, _ = robust_rho((r[self.obs.mask] / self.f_scale) ** 2, self.loss)
         return 0.5 * self.f_scale**2 * float(rho.sum())
+
+
+def arrowhead_blocks(r: np.ndarray, J: np.ndarray, m: int, cost: float, loss: str = "linear",
+                     f_scale: float = 1.0):
+    """Blocks of the arrowhead normal matrix JᵀJ and of Jᵀr.
+
+    Parameters
+    ----------
+    r : array, shape (V, R)
+        Residuals of each view (0 where masked).
+    J : array, shape (V, R, m + 6)
+        Their Jacobian: m shared parameters, then the view's own 6.
+    m : int
+    cost : float
+        Passed through.
+    loss, f_scale
+        A robust loss rescales r and J as scipy's ``least_squares`` does, giving the
+        Gauss–Newton model of ½ f² Σ ρ((r/f)²).
+
+    Returns
+    -------
+    cost, A (m, m), B (V, m, 6), C (V, 6, 6), g_i (m,), g_p (V, 6)
+    """
+    if loss != "linear":
+        z = (r / f_scale) ** 2
+        _, d1, d2 = robust_rho(z, loss)
+        js = np.sqrt(np.maximum(d1 + 2.0 * d2 * z, 1e-15))
+        r = r * (d1 / js)
+        J = J * js[..., None]
+    JT = J.transpose(0, 2, 1)
+    G = JT @ J  # one batched product gives all three blocks
+    g = (JT @ r[..., None])[..., 0]
+    return cost, G[:, :m, :m].sum(axis=0), G[:, :m, m:], G[:, m:, m:], g[:, :m].sum(axis=0), \
+        g[:, m:]
 
 
 def _check_in_front(problem: BundleProblem, x: np.ndarray) -> None:
@@ -332,9 +354,8 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
                    + np.einsum("va,vab,vb->", d_p, C, d_p))
             pred = -(g @ delta + 0.5 * Jd2)
             x_new = x + delta
-            r_new = problem.residual_grid(x_new) * problem.obs.mask[..., None]
             nfev += 1
-            cost_new = problem.cost_of(r_new)
+            cost_new = problem.cost(x_new)
             rho = (cost - cost_new) / pred if pred > 0 else -1.0
             if rho > 0 and np.isfinite(cost_new):
                 break
@@ -433,8 +454,24 @@ def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float):
     """
     problem = BundleProblem(obs, result.params, result.free)
     _, A, B, C, _, _ = problem.normal_blocks(result.x)
+    return arrowhead_covariance(A, B, C, sigma2)
+
+
+def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: float):
+    """σ² (JᵀJ)⁻¹ of an arrowhead normal matrix: the shared block and each pose's 1σ.
+
+    Parameters
+    ----------
+    A : (m, m), B : (V, m, 6), C : (V, 6, 6)
+        Blocks of JᵀJ (see :func:`arrowhead_blocks`).
+
+    Returns
+    -------
+    cov_shared : array, shape (m, m)
+    std_pose : array, shape (V, 6)
+    """
     Cinv = np.linalg.inv(C)
-    BC = np.einsum("vab,vbc->vac", B, Cinv)
+    BC = B @ Cinv
     S = A - np.einsum("vac,vbc->ab", BC, B)
     Sinv = np.linalg.inv(S)
     # pose block of the inverse: C⁻¹ + C⁻¹ Bᵀ S⁻¹ B C⁻¹

@@ -1,0 +1,392 @@
+"""Stereo extrinsics: ``calibrate_stereo`` refines both cameras and their relative pose.
+
+Conventions: the rig frame is the left camera's; ``X_right = R @ X_left + T`` (``T_right_left``);
+board poses ``(rvec_v, tvec_v)`` are ``T_left_board`` of each view.  Residuals are observed
+minus modelled pixels in both images.
+
+Steps
+-----
+1. Each camera alone with :func:`calibration.calibrate_camera` (mao2004 by default).
+2. The initial ``T_right_left`` from the per-view board poses,
+   ``T_right_left,v = T_right_board,v · T_left_board,v⁻¹``: rotation by a robust average
+   (geodesic L1 mean on SO(3), Weiszfeld iterations from the chordal mean), translation by
+   the component-wise median.
+3. A joint trust-region refinement (Schur complement over the board poses, as in
+   :mod:`calibration.refine`) of both cameras' intrinsics and distortion, the relative
+   pose and every board pose, with the analytic block-sparse Jacobian.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .calibrate import _FREE, CalibrationResult, _validate, calibrate_camera
+from .camera import (
+    INTRINSIC_NAMES,
+    CameraModel,
+    nearest_rotation,
+    project_views,
+    rotation_from_rvec,
+    rvec_from_rotation,
+    skew_matrix,
+)
+from .errors import CalibrationError, InvalidInputError
+from .refine import Observations, arrowhead_blocks, arrowhead_covariance, solve_schur
+
+
+def _left_jacobian_so3(rvecs: np.ndarray) -> np.ndarray:
+    theta = np.linalg.norm(rvecs, axis=-1)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    b = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)
+    c = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
+    K = skew_matrix(rvecs)
+    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
+
+
+def average_rotation(R: np.ndarray, iterations: int = 20) -> np.ndarray:
+    """Geodesic L1 mean of rotations (robust to outlier views), shape (3, 3).
+
+    Starts at the chordal L2 mean (SVD projection of ΣRᵢ) and runs Weiszfeld iterations in
+    the tangent space.
+
+    Parameters
+    ----------
+    R : array, shape (V, 3, 3)
+    """
+    M = nearest_rotation(R.sum(axis=0))
+    for _ in range(iterations):
+        v = rvec_from_rotation(M.T @ R)  # (V, 3) residual rotations in M's tangent space
+        d = np.linalg.norm(v, axis=1)
+        w = 1.0 / np.maximum(d, 1e-9)
+        step = (w[:, None] * v).sum(axis=0) / w.sum()
+        M = M @ rotation_from_rvec(step)
+        if np.linalg.norm(step) < 1e-12:
+            break
+    return M
+
+
+class StereoProblem:
+    """Residuals and Jacobian of the joint stereo refinement.
+
+    Parameter vector: ``[left free intrinsics, right free intrinsics, rvec_rl, T_rl,
+    rvec_0, tvec_0, …]``.
+    """
+
+    def __init__(self, obs_l: Observations, uv_r: np.ndarray, params_l, params_r, free_l,
+                 free_r):
+        self.obs = obs_l
+        self.uv_r = uv_r
+        self.params_l0 = np.asarray(params_l, float).copy()
+        self.params_r0 = np.asarray(params_r, float).copy()
+        self.free_l = np.asarray(free_l, bool)
+        self.free_r = np.asarray(free_r, bool)
+        self.ml = int(self.free_l.sum())
+        self.mr = int(self.free_r.sum())
+        self.m = self.ml + self.mr + 6
+        self.V = obs_l.n_views
+        self.loss = "linear"
+
+    def pack(self, pl, pr, r_rl, t_rl, rvecs, tvecs):
+        return np.concatenate([pl[self.free_l], pr[self.free_r], r_rl, t_rl,
+                               np.concatenate([rvecs, tvecs], axis=1).reshape(-1)])
+
+    def unpack(self, x):
+        pl = self.params_l0.copy()
+        pr = self.params_r0.copy()
+        pl[self.free_l] = x[: self.ml]
+        pr[self.free_r] = x[self.ml: self.ml + self.mr]
+        k = self.ml + self.mr
+        r_rl, t_rl = x[k: k + 3], x[k + 3: k + 6]
+        poses = x[self.m:].reshape(self.V, 6)
+        return pl, pr, r_rl, t_rl, poses[:, :3], poses[:, 3:]
+
+    def _right_poses(self, r_rl, t_rl, rvecs, tvecs):
+        R_rl = rotation_from_rvec(r_rl)
+        R_lb = rotation_from_rvec(rvecs)
+        R_rb = R_rl @ R_lb
+        return R_rl, R_lb, rvec_from_rotation(R_rb), tvecs @ R_rl.T + t_rl
+
+    def residual_grids(self, x):
+        """Observed minus modelled pixels of both cameras, each (V, N, 2)."""
+        pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
+        uv_l, _ = project_views(pl, rv, tv, self.obs.X)
+        _, _, rv_r, tv_r = self._right_poses(r_rl, t_rl, rv, tv)
+        uv_r, _ = project_views(pr, rv_r, tv_r, self.obs.X)
+        return self.obs.uv - uv_l, self.uv_r - uv_r
+
+    def cost(self, x) -> float:
+        rl, rr = self.residual_grids(x)
+        mk = self.obs.mask
+        return 0.5 * float((rl[mk] ** 2).sum() + (rr[mk] ** 2).sum())
+
+    def normal_blocks(self, x):
+        pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
+        X = self.obs.X
+        V, N = X.shape[:2]
+        w = self.obs.mask[..., None].astype(float)
+        uv_l, Ji_l, Jp_l, _ = project_views(pl, rv, tv, X, jacobian=True)
+        R_rl, R_lb, rv_r, tv_r = self._right_poses(r_rl, t_rl, rv, tv)
+        uv_r, Ji_r, Jp_r, X_r = project_views(pr, rv_r, tv_r, X, jacobian=True)
+        J_Xr = Jp_r[..., 3:]  # ∂uv_r/∂X_right, (V, N, 2, 3)
+        # X_right = R_rl (R_lb X + t_lb) + T:
+        Y = X_r - t_rl  # R_rl · X_left
+        J_rrl = J_Xr @ (-skew_matrix(Y) @ _left_jacobian_so3(r_rl))  # ∂/∂r_rl
+        J_trl = J_Xr  # ∂/∂T
+        J_tlb = J_Xr @ R_rl  # ∂/∂t_lb
+        X_rot = np.einsum("vij,vnj->vni", R_lb, X)
+        dXl_drlb = -skew_matrix(X_rot) @ _left_jacobian_so3(rv)[:, None]  # (V, N, 3, 3)
+        J_rlb = J_tlb @ dXl_drlb
+        ml, mr = self.ml, self.mr
+        g = self.m
+        J = np.zeros((V, N, 4, g + 6))
+        J[:, :, :2, :ml] = Ji_l[..., self.free_l]
+        J[:, :, :2, g:] = Jp_l
+        J[:, :, 2:, ml:ml + mr] = Ji_r[..., self.free_r]
+        J[:, :, 2:, ml + mr:ml + mr + 3] = J_rrl
+        J[:, :, 2:, ml + mr + 3:g] = J_trl
+        J[:, :, 2:, g:g + 3] = J_rlb
+        J[:, :, 2:, g + 3:] = J_tlb
+        J *= w[..., None]
+        r = np.concatenate([(uv_l - self.obs.uv) * w, (uv_r - self.uv_r) * w], axis=-1)
+        cost = 0.5 * float((r * r).sum())
+        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, g + 6), g, cost)
+
+
+@dataclass
+class StereoCalibrationResult:
+    """Everything :func:`calibrate_stereo` found.
+
+    Attributes
+    ----------
+    left, right : CameraModel
+    R : array, shape (3, 3)
+    T : array, shape (3,)
+        ``X_right = R @ X_left + T`` (units of the board points).
+    E, F : arrays, shape (3, 3)
+        Essential matrix ``[T]_x R`` and fundamental matrix ``K_r⁻ᵀ E K_l⁻¹`` (for
+        undistorted pixels).
+    rvecs, tvecs : arrays, shape (V, 3)
+        Board poses ``T_left_board``.
+    rms, rms_left, rms_right : float
+        Pixels, over all points of both / one camera.
+    per_view_rms : array, shape (V, 2)
+        Left and right RMS of each view.
+    residuals_left, residuals_right : lists of (N_i, 2) arrays
+    epipolar : dict
+        Distance (px) of the undistorted right points to the epipolar lines of their left
+        partners: ``mean``, ``rms``, ``max``.
+    baseline : float
+    std : dict
+        1σ of every parameter: ``left.fx`` …, ``right.fx`` …, ``rvec`` (3,), ``T`` (3,).
+    std_rvecs, std_tvecs : arrays, shape (V, 3)
+    sigma : float
+        Residual standard deviation per coordinate.
+    mono_left, mono_right : CalibrationResult
+        The single-camera calibrations it started from.
+    R0, T0 : the robust initial relative pose.
+    nit, nfev, status, message : solver diagnostics.
+    """
+
+    left: CameraModel
+    right: CameraModel
+    R: np.ndarray
+    T: np.ndarray
+    E: np.ndarray
+    F: np.ndarray
+    rvecs: np.ndarray
+    tvecs: np.ndarray
+    rms: float
+    rms_left: float
+    rms_right: float
+    per_view_rms: np.ndarray
+    residuals_left: list
+    residuals_right: list
+    epipolar: dict
+    baseline: float
+    std: dict
+    std_rvecs: np.ndarray
+    std_tvecs: np.ndarray
+    sigma: float
+    mono_left: CalibrationResult
+    mono_right: CalibrationResult
+    R0: np.ndarray
+    T0: np.ndarray
+    model: str
+    nit: int
+    nfev: int
+    status: int
+    message: str
+    elapsed: float = 0.0
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    covariance_names: tuple = ()
+
+    @property
+    def rvec(self) -> np.ndarray:
+        return rvec_from_rotation(self.R)
+
+    def summary(self) -> str:
+        lines = [f"stereo ({self.model}): {len(self.rvecs)} views, rms {self.rms:.4f} px "
+                 f"(left {self.rms_left:.4f}, right {self.rms_right:.4f}), {self.nit} "
+                 f"iterations — {self.message}",
+                 f"{'param':>6} {'left':>14} {'±1σ':>10} {'right':>14} {'±1σ':>10}"]
+        for k, name in enumerate(INTRINSIC_NAMES):
+            if name == "skew" and self.model == "mao2004":
+                continue
+            if name in ("p1", "p2") and self.model == "zhang2000":
+                continue
+            fmt = ".4f" if k < 5 else ".7f"
+            lines.append(f"{name:>6} {self.left.params[k]:>14{fmt}} "
+                         f"{self.std.get('left.' + name, 0):>10.2g} "
+                         f"{self.right.params[k]:>14{fmt}} "
+                         f"{self.std.get('right.' + name, 0):>10.2g}")
+        rv = np.rad2deg(self.rvec)
+        srv = np.rad2deg(self.std["rvec"])
+        lines.append("R (rotation vector, deg): " + "  ".join(
+            f"{a:+.4f}±{s:.2g}" for a, s in zip(rv, srv, strict=True)))
+        lines.append("T: " + "  ".join(f"{a:+.6f}±{s:.2g}"
+                                        for a, s in zip(self.T, self.std["T"], strict=True))
+                     + f"   baseline {self.baseline:.6f}")
+        e = self.epipolar
+        lines.append(f"epipolar distance: mean {e['mean']:.4f} px, rms {e['rms']:.4f}, "
+                     f"max {e['max']:.4f}")
+        worst = np.argsort(self.per_view_rms.max(axis=1))[::-1][:3]
+        lines.append("worst views (rms left/right px): " + ", ".join(
+            f"{int(v)}: {self.per_view_rms[v, 0]:.3f}/{self.per_view_rms[v, 1]:.3f}"
+            for v in worst))
+        return "\n".join(lines)
+
+
+def essential_fundamental(left: CameraModel, right: CameraModel, R, T):
+    """``E = [T]_x R`` and ``F = K_r⁻ᵀ E K_l⁻¹``, each (3, 3)."""
+    E = skew_matrix(np.asarray(T, float)) @ np.asarray(R, float)
+    F = np.linalg.inv(right.K).T @ E @ np.linalg.inv(left.K)
+    return E, F
+
+
+def epipolar_distances(left: CameraModel, right: CameraModel, R, T, uv_l, uv_r) -> np.ndarray:
+    """Symmetric epipolar distance (px, in the right image) of undistorted correspondences.
+
+    Parameters
+    ----------
+    uv_l, uv_r : arrays, shape (N, 2)
+
+    Returns
+    -------
+    d : array, shape (N,)
+    """
+    _, F = essential_fundamental(left, right, R, T)
+    pl = np.column_stack([left.undistort(uv_l), np.ones(len(uv_l))])
+    pr = np.column_stack([right.undistort(uv_r), np.ones(len(uv_r))])
+    lines_r = pl @ F.T
+    return np.abs((pr * lines_r).sum(axis=1)) / np.linalg.norm(lines_r[:, :2], axis=1)
+
+
+def calibrate_stereo(object_points, left_points, right_points, image_size,
+                     model: str = "mao2004", right_image_size=None, loss: str = "linear",
+                     f_scale: float = 1.0) -> StereoCalibrationResult:
+    """Calibrate a stereo rig from views of a planar target seen by both cameras.
+
+    Parameters
+    ----------
+    object_points : list of arrays, shape (N_i, 3)
+        Board points of each view (z = 0), the same for both cameras.
+    left_points, right_points : lists of arrays, shape (N_i, 2)
+        The corresponding pixels in each image.
+    image_size : (width, height)
+        Of the left camera (and the right one unless ``right_image_size`` is given).
+    model : {"mao2004", "zhang2000"}
+    loss, f_scale
+        Robust loss of the single-camera stage (outlier corners rejected there are dropped
+        from the joint refinement in both images).
+
+    Returns
+    -------
+    StereoCalibrationResult
+    """
+    t0 = time.perf_counter()
+    right_image_size = right_image_size or image_size
+    if not (len(object_points) == len(left_points) == len(right_points)):
+        raise InvalidInputError(
+            f"{len(object_points)} views of object points, {len(left_points)} left and "
+            f"{len(right_points)} right; pass one array of each per view")
+    if len(object_points) < 3:
+        from .errors import TooFewViewsError
+
+        raise TooFewViewsError(
+            f"stereo calibration needs at least 3 views seen by both cameras, got "
+            f"{len(object_points)}; record more board positions")
+    objs, lefts, size_l = _validate(object_points, left_points, image_size, model, 3)
+    _, rights, size_r = _validate(object_points, right_points, right_image_size, model, 3)
+    mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale)
+    mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale)
+
+    # robust initial T_right_left from the per-view poses
+    R_l = rotation_from_rvec(mono_l.rvecs)
+    R_r = rotation_from_rvec(mono_r.rvecs)
+    R_i = R_r @ R_l.transpose(0, 2, 1)
+    t_i = mono_r.tvecs - np.einsum("vij,vj->vi", R_i, mono_l.tvecs)
+    R0 = average_rotation(R_i)
+    T0 = np.median(t_i, axis=0)
+
+    obs = Observations.from_lists(objs, lefts)
+    uv_r = Observations.from_lists(objs, rights).uv
+    for rej in mono_l.rejected + mono_r.rejected:
+        obs.mask[rej.view, rej.index] = False
+    free_l = _FREE[model].copy()
+    free_r = _FREE[model].copy()
+    if model == "zhang2000" and len(objs) < 3:
+        free_l[4] = free_r[4] = False
+    problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
+                            free_r)
+    x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,
+                      mono_l.rvecs, mono_l.tvecs)
+    x, nit, nfev, njev, status, message = solve_schur(problem, x0)
+    if not np.all(np.isfinite(x)):
+        raise CalibrationError("the stereo refinement diverged to non-finite parameters")
+    pl, pr, r_rl, t_rl, rv, tv = problem.unpack(x)
+    left = CameraModel.from_params(pl, image_size=size_l)
+    right = CameraModel.from_params(pr, image_size=size_r)
+    R = rotation_from_rvec(r_rl)
+    res_l, res_r = problem.residual_grids(x)
+    mk = obs.mask
+    d_l = np.linalg.norm(res_l, axis=-1)
+    d_r = np.linalg.norm(res_r, axis=-1)
+    n = int(mk.sum())
+    rms_l = float(np.sqrt((d_l[mk] ** 2).mean()))
+    rms_r = float(np.sqrt((d_r[mk] ** 2).mean()))
+    per_view = np.stack([
+        np.sqrt(np.where(mk, d_l**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1)),
+        np.sqrt(np.where(mk, d_r**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1))], axis=1)
+    dof = max(4 * n - (problem.m + 6 * problem.V), 1)
+    sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
+    _, A, B, C, _, _ = problem.normal_blocks(x)
+    cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0))
+    names = ([f"left.{k}" for k, f in zip(INTRINSIC_NAMES, free_l, strict=True) if f]
+             + [f"right.{k}" for k, f in zip(INTRINSIC_NAMES, free_r, strict=True) if f]
+             + ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"])
+    std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in INTRINSIC_NAMES}
+    std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})
+    std["rvec"] = sd[-6:-3].copy()
+    std["T"] = sd[-3:].copy()
+    E, F = essential_fundamental(left, right, R, t_rl)
+    uv_l_all = np.concatenate([u for u in lefts])
+    uv_r_all = np.concatenate([u for u in rights])
+    valid = np.concatenate([mk[i, : len(u)] for i, u in enumerate(lefts)])
+    ep = epipolar_distances(left, right, R, t_rl, uv_l_all[valid], uv_r_all[valid])
+    return StereoCalibrationResult(
+        left=left, right=right, R=R, T=t_rl.copy(), E=E, F=F, rvecs=rv.copy(),
+        tvecs=tv.copy(), rms=float(np.sqrt((rms_l**2 + rms_r**2) / 2)), rms_left=rms_l,
+        rms_right=rms_r, per_view_rms=per_view,
+        residuals_left=[res_l[i, : len(u)].copy() for i, u in enumerate(lefts)],
+        residuals_right=[res_r[i, : len(u)].copy() for i, u in enumerate(rights)],
+        epipolar={"mean": float(ep.mean()), "rms": float(np.sqrt((ep**2).mean())),
+                  "max": float(ep.max())},
+        baseline=float(np.linalg.norm(t_rl)), std=std, std_rvecs=std_pose[:, :3],
+        std_tvecs=std_pose[:, 3:], sigma=sigma, mono_left=mono_l, mono_right=mono_r, R0=R0,
+        T0=T0, model=model, nit=nit, nfev=nfev, status=status, message=message,
+        elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names))
