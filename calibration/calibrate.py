@@ -23,9 +23,21 @@ import numpy as np
 
 from . import stage1, zhang
 from .camera import INTRINSIC_NAMES, CameraModel
-from .errors import DegenerateConfigurationError, InvalidInputError, TooFewViewsError
+from .errors import (
+    ConvergenceError,
+    DegenerateConfigurationError,
+    InvalidInputError,
+    TooFewViewsError,
+)
 from .homography import check_view_geometry
-from .refine import Observations, RefineResult, covariance_blocks, refine
+from .refine import (
+    BundleProblem,
+    Observations,
+    RefineResult,
+    arrowhead_covariance,
+    covariance_blocks,
+    refine,
+)
 
 MODELS = ("mao2004", "zhang2000")
 LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
@@ -222,13 +234,38 @@ def _validate(object_points, image_points, image_size, model, min_views):
     return objs, imgs, (w, h)
 
 
+def _check_focal_determined(cov_unit: np.ndarray, params: np.ndarray) -> None:
+    """Raise when 1 px of noise would move fx or fy by more than 25 %.
+
+    Degenerate views (e.g. boards parallel to the image plane) can still fit the points,
+    so this looks at how well the views determine the focal lengths instead.
+    """
+    f_unit = np.sqrt(np.maximum(np.diag(cov_unit)[:2], 0.0)) / params[:2]
+    if not np.all(np.isfinite(f_unit)) or f_unit.max() > 0.25:
+        raise DegenerateConfigurationError(
+            f"the focal lengths are not determined by these views (1 px of noise moves them "
+            f"by {100 * np.nanmax(f_unit):.0f} %): the boards are (nearly) parallel to the image "
+            "plane or tilted about one axis only — add views tilted by 20–45° about different "
+            "axes")
+
+
+def _check_determined(obs, params, rvecs, tvecs, free) -> None:
+    problem = BundleProblem(obs, params, free)
+    _, A, B, C, _, _ = problem.normal_blocks(problem.pack(params, rvecs, tvecs))
+    try:
+        cov_unit, _ = arrowhead_covariance(A, B, C, 1.0)
+    except np.linalg.LinAlgError:
+        cov_unit = np.full((len(A), len(A)), np.inf)
+    _check_focal_determined(cov_unit, params)
+
+
 def _statistics(obs: Observations, residuals: np.ndarray, n_params: int):
     r = residuals[obs.mask]
     d = np.linalg.norm(r, axis=1)
     n = len(d)
-    per_view = np.sqrt(np.array([
-        (np.linalg.norm(residuals[v][obs.mask[v]], axis=1) ** 2).mean()
-        if obs.mask[v].any() else np.nan for v in range(obs.n_views)]))
+    d2 = np.where(obs.mask, (residuals**2).sum(axis=-1), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per_view = np.sqrt(d2.sum(axis=1) / obs.mask.sum(axis=1))
     dof = max(2 * n - n_params, 1)
     return dict(rms=float(np.sqrt((d**2).mean())), mean_error=float(d.mean()),
                 std_error=float(d.std(ddof=1)) if n > 1 else 0.0,
@@ -290,8 +327,13 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
             p0 = p0.copy()
             p0[4] = 0.0
 
-    res: RefineResult = refine(obs, p0, rv0, tv0, free, method=method, loss=loss,
-                               f_scale=f_scale)
+    try:
+        res: RefineResult = refine(obs, p0, rv0, tv0, free, method=method, loss=loss,
+                                   f_scale=f_scale)
+    except ConvergenceError:
+        # a degenerate set of views is the usual reason: say so when it is
+        _check_determined(obs, p0, rv0, tv0, free)
+        raise
     rejected: list[RejectedCorner] = []
     if loss != "linear":
         r = res.residuals[obs.mask]
@@ -310,15 +352,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     n_params = int(free.sum()) + 6 * obs.n_views
     st = _statistics(obs, res.residuals, n_params)
     cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0)
-    # Degenerate views (e.g. boards parallel to the image plane) can still fit the points:
-    # catch them by how much 1 px of noise would move the focal lengths.
-    f_unit = np.sqrt(np.maximum(np.diag(cov_unit)[:2], 0.0)) / res.params[:2]
-    if not np.all(np.isfinite(f_unit)) or f_unit.max() > 0.25:
-        raise DegenerateConfigurationError(
-            f"the focal lengths are not determined by these views (1 px of noise moves them "
-            f"by {100 * np.nanmax(f_unit):.0f} %): the boards are (nearly) parallel to the image "
-            "plane or tilted about one axis only — add views tilted by 20–45° about different "
-            "axes")
+    _check_focal_determined(cov_unit, res.params)
     cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
     free_names = tuple(n for n, f in zip(INTRINSIC_NAMES, free, strict=True) if f)

@@ -147,6 +147,7 @@ class RefineResult:
     success: bool
     method: str
     free: np.ndarray = field(default_factory=lambda: np.ones(9, dtype=bool))
+    blocks: tuple | None = None  # (A, B, C) of JᵀJ at x, when the solver has them
 
 
 class BundleProblem:
@@ -207,10 +208,13 @@ class BundleProblem:
         """
         params, rv, tv = self.unpack(x)
         uv_model, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True)
-        w = self.obs.mask[..., None].astype(float)
-        r = (uv_model - self.obs.uv) * w
-        J_intr = J_intr[..., self.free] * w[..., None]
-        J_pose = J_pose * w[..., None]
+        r = uv_model - self.obs.uv
+        J_intr = J_intr[..., self.free]
+        if not self.obs.mask.all():
+            w = self.obs.mask[..., None].astype(float)
+            r *= w
+            J_intr *= w[..., None]
+            J_pose = J_pose * w[..., None]
         return r, J_intr, J_pose
 
     def sparse_jacobian(self, x: np.ndarray) -> sp.csr_matrix:
@@ -319,7 +323,7 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
     """
     x = x0.copy()
     m = problem.m
-    lam = 1e-3
+    lam = 1e-5  # a good start (stage 1) makes Gauss–Newton-like first steps safe
     nu = 2.0
     cost, A, B, C, g_i, g_p = problem.normal_blocks(x)
     nfev = njev = 1
@@ -376,6 +380,8 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
         if step_small:
             status, message = 3, "step below xtol"
             break
+    # the normal blocks at the returned x, for the covariance (saves one more evaluation)
+    problem.final_blocks = (A, B, C)
     return x, it, nfev, njev, status, message
 
 
@@ -439,7 +445,9 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
     return RefineResult(params=params, rvecs=rv.copy(), tvecs=tv.copy(), x=x, cost=cost,
                         residuals=res, status=int(status), message=str(message), nit=int(nit),
                         nfev=int(nfev), njev=int(njev), success=status > 0, method=method,
-                        free=problem.free.copy())
+                        free=problem.free.copy(),
+                        blocks=getattr(problem, "final_blocks", None) if loss == "linear"
+                        else None)
 
 
 def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float):
@@ -452,8 +460,11 @@ def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float):
     std_pose : array, shape (V, 6)
         1σ of each view's (rvec, tvec).
     """
-    problem = BundleProblem(obs, result.params, result.free)
-    _, A, B, C, _, _ = problem.normal_blocks(result.x)
+    if result.blocks is not None:
+        A, B, C = result.blocks
+    else:
+        problem = BundleProblem(obs, result.params, result.free)
+        _, A, B, C, _, _ = problem.normal_blocks(result.x)
     return arrowhead_covariance(A, B, C, sigma2)
 
 

@@ -363,7 +363,7 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         np.sqrt(np.where(mk, d_r**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1))], axis=1)
     dof = max(4 * n - (problem.m + 6 * problem.V), 1)
     sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
-    _, A, B, C, _, _ = problem.normal_blocks(x)
+    A, B, C = problem.final_blocks
     cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
     sd = np.sqrt(np.maximum(np.diag(cov), 0))
     names = ([f"left.{k}" for k, f in zip(INTRINSIC_NAMES, free_l, strict=True) if f]

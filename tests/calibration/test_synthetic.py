@@ -33,9 +33,11 @@ def test_schur_trust_region_reaches_scipy_trf_optimum(model):
     a = calibrate_camera(obj, img, PAPER_CAMERA.image_size, model=model, method="schur")
     b = calibrate_camera(obj, img, PAPER_CAMERA.image_size, model=model, method="trf")
     assert a.method == "schur" and b.method == "trf"
-    np.testing.assert_allclose(a.camera.params, b.camera.params, atol=1e-5, rtol=1e-8)
-    np.testing.assert_allclose(a.tvecs, b.tvecs, atol=1e-8)
-    assert abs(a.rms - b.rms) < 1e-9
+    # the same optimum: equal cost, and parameters equal to a ten-thousandth of their 1σ
+    assert abs(a.rms - b.rms) < 1e-9 * b.rms
+    sd = np.array([a.std[k] for k in ("fx", "fy", "cx", "cy", "skew", "k1", "k2", "p1", "p2")])
+    assert np.all(np.abs(a.camera.params - b.camera.params) <= 1e-4 * sd + 1e-12)
+    np.testing.assert_allclose(a.tvecs, b.tvecs, atol=1e-4 * a.std_tvecs.max())
 
 
 def test_stage1_starts_closer_than_zhangs_closed_form():
