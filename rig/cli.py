@@ -103,6 +103,128 @@ def cmd_experiment(args) -> int:
     return 0
 
 
+def cmd_synth(args) -> int:
+    from .synth import make_stereo_sequence
+
+    out = Path(args.out)
+    _check_out_dir(out, args.force)
+    gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
+                              noise=args.noise, blur=args.blur, board=args.board,
+                              side_by_side=args.side_by_side, progress=not args.quiet)
+    print(f"wrote {args.frames} stereo frames ({args.format}) of {gt['board']} and "
+          f"ground_truth.json to {out}")
+    return 0
+
+
+def _check_out_dir(out: Path, force: bool) -> None:
+    if out.exists() and any(out.iterdir()) and not force:
+        raise CliError(f"{out} exists and is not empty; pass --force to write into it "
+                       "(files of the same name are replaced)")
+
+
+def cmd_calibrate(args) -> int:
+    from .pipeline import calibrate_rig, write_rig_outputs
+
+    outs = args.out or ["rig.yaml"]
+    cache_dir = Path(outs[0]).resolve().parent
+    rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
+                       model=args.model, max_views=args.max_views, out_dir=cache_dir,
+                       progress=not args.quiet, loss=args.loss)
+    print(rc.summary())
+    if args.recording:
+        from .recording import Recording
+        from .visualize import log_rig_calibration
+
+        with Recording(args.recording, spawn=args.spawn) as rec:
+            log_rig_calibration(rec, rc)
+        print(f"wrote {args.recording}")
+    for p in write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info):
+        print(f"wrote {p}")
+    return 0
+
+
+def _read_pairs_csv(path: Path) -> np.ndarray:
+    if not path.exists():
+        raise CliError(f"{path}: no such file")
+    rows = []
+    for k, line in enumerate(path.read_text().splitlines()):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = [t for t in line.replace(";", ",").replace("\t", ",").split(",") if t.strip()]
+        try:
+            vals = [float(t) for t in parts]
+        except ValueError:
+            if not rows and k == 0:
+                continue  # a header line
+            raise CliError(f"{path}:{k + 1}: expected 4 numbers u_left,v_left,u_right,v_right, "
+                           f"got {line!r}") from None
+        if len(vals) != 4:
+            raise CliError(f"{path}:{k + 1}: expected 4 numbers u_left,v_left,u_right,v_right, "
+                           f"got {len(vals)}")
+        rows.append(vals)
+    if not rows:
+        raise CliError(f"{path}: no point pairs found")
+    return np.array(rows)
+
+
+def cmd_triangulate(args) -> int:
+    from .stereo_rig import StereoRig
+
+    rig = StereoRig.load(args.rig)
+    if args.points:
+        pairs = _read_pairs_csv(Path(args.points))
+        uv_l, uv_r = pairs[:, :2], pairs[:, 2:]
+        labels = [str(i) for i in range(len(pairs))]
+    elif args.left_image and args.right_image:
+        import cv2
+
+        from .boards import parse_board
+        from .detect import detect
+
+        board = parse_board(args.board)
+        ims = []
+        for p in (args.left_image, args.right_image):
+            im = cv2.imread(p, cv2.IMREAD_GRAYSCALE)
+            if im is None:
+                raise CliError(f"{p}: cannot read the image")
+            ims.append(im)
+        dl, dr = detect(ims[0], board), detect(ims[1], board)
+        for d, p in ((dl, args.left_image), (dr, args.right_image)):
+            if not d.found:
+                raise CliError(f"{p}: no {board} found ({d.reason})")
+        ids = np.intersect1d(dl.ids, dr.ids)
+        uv_l = dl.corners[np.searchsorted(dl.ids, ids)]
+        uv_r = dr.corners[np.searchsorted(dr.ids, ids)]
+        labels = [f"corner{int(i)}" for i in ids]
+    else:
+        raise CliError("give --points pairs.csv, or --left-image, --right-image and --board")
+    tri = rig.triangulate(uv_l, uv_r, pixel_sigma=args.sigma)
+    sig = tri.sigma_left
+    lines = ["id,x,y,z,sigma_x,sigma_y,sigma_z,error_left_px,error_right_px,in_front"]
+    for i, lab in enumerate(labels):
+        x, y, z = tri.X_left[i]
+        sx, sy, sz = sig[i]
+        lines.append(f"{lab},{x:.6f},{y:.6f},{z:.6f},{sx:.6f},{sy:.6f},{sz:.6f},"
+                     f"{tri.error_left[i]:.4f},{tri.error_right[i]:.4f},{int(tri.in_front[i])}")
+    text = "\n".join(lines) + "\n"
+    if args.out:
+        from .atomic import atomic_write_text
+
+        atomic_write_text(args.out, text)
+        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
+    else:
+        print(text, end="")
+    if args.recording:
+        from .recording import Recording
+
+        with Recording(args.recording, spawn=args.spawn) as rec:
+            rec.log_points3d("rig/triangulated", tri.X_left, labels=labels)
+            rec.log_ellipsoids("rig/triangulated/uncertainty", tri.X_left, tri.cov_left)
+        print(f"wrote {args.recording}")
+    return 0
+
+
 def _not_yet(name: str):
     def run(args) -> int:
         print(f"rig {name}: not yet — this part of the mission is still being built "
@@ -152,10 +274,57 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_experiment)
 
-    for name, helptext in (("synth", "write a synthetic stereo sequence"),
-                           ("calibrate", "calibrate a stereo rig from recorded sequences"),
-                           ("triangulate", "triangulate points with a calibrated rig"),
-                           ("guide", "guide the simulated Puma560 to a target over CAN"),
+    s = sub.add_parser("synth", help="write a synthetic recorded stereo sequence",
+                       description="Render a board moved through a synthetic stereo rig "
+                       "(the paper's camera on the left) and write it with its ground truth.")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--frames", type=int, default=30)
+    s.add_argument("--format", choices=["png", "mp4", "avi"], default="png")
+    s.add_argument("--side-by-side", action="store_true", help="one video, both halves")
+    s.add_argument("--board", default="chessboard:9x6:0.035")
+    s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
+    s.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma (px)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--force", action="store_true", help="write into a non-empty folder")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_synth)
+
+    k = sub.add_parser("calibrate", help="calibrate a stereo rig from recorded sequences",
+                       description="Detect the board in every frame pair, select diverse "
+                       "views, calibrate each camera with the two-stage method and refine the "
+                       "rig jointly.")
+    k.add_argument("--left", required=True, help="left image folder/glob or video")
+    k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
+    k.add_argument("--side-by-side", action="store_true",
+                   help="--left is one video with the left view in its left half")
+    k.add_argument("--board", required=True,
+                   help="chessboard:COLSxROWS:SQUARE | charuco:… | zhang:… | board.toml")
+    k.add_argument("--out", action="append",
+                   help="rig file(s): .yaml/.xml (OpenCV) or .json (everything); repeatable "
+                   "(default rig.yaml)")
+    k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
+    k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004")
+    k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--loss", default="linear",
+                   choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
+    k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
+    k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    k.add_argument("--quiet", action="store_true")
+    k.set_defaults(func=cmd_calibrate)
+
+    t = sub.add_parser("triangulate", help="3D points with uncertainty from a calibrated rig")
+    t.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
+    t.add_argument("--points", help="CSV of u_left,v_left,u_right,v_right per line")
+    t.add_argument("--left-image", help="or: a left image with a board …")
+    t.add_argument("--right-image", help="… and its right image")
+    t.add_argument("--board", default="chessboard:9x6:0.025")
+    t.add_argument("--sigma", type=float, default=0.3, help="pixel noise (px) for covariances")
+    t.add_argument("--out", help="write CSV here instead of printing")
+    t.add_argument("--recording", help="write a rerun recording (.rrd)")
+    t.add_argument("--spawn", action="store_true")
+    t.set_defaults(func=cmd_triangulate)
+
+    for name, helptext in (("guide", "guide the simulated Puma560 to a target over CAN"),
                            ("demo", "the whole mission on the embedded synthetic rig")):
         s = sub.add_parser(name, help=helptext)
         s.set_defaults(func=_not_yet(name))
