@@ -146,11 +146,41 @@ def focal_lengths_from_homographies(H: np.ndarray) -> tuple[float, float]:
             "several views")
     inv_f2, *_ = np.linalg.lstsq(Mw, bw, rcond=None)
     if np.any(inv_f2 <= 0):
+        # Strong distortion even near the centre (wide-angle lenses) can make a few views'
+        # equations inconsistent and drag the stacked solution negative.  Fall back to a
+        # robust fit: start from the median of the views' own 2×2 solutions and reweight
+        # the stacked rows (Cauchy weights on the residuals, scale from their MAD).
+        inv_f2 = _robust_focal_solution(Mw, bw)
+    if inv_f2 is None or np.any(inv_f2 <= 0):
         raise DegenerateConfigurationError(
             f"eq. (12) gave non-positive 1/f² ({inv_f2}): the views do not determine the focal "
             "lengths (boards nearly parallel to the image plane, or all tilted about one axis) "
             "— add views with the board tilted by 20–45° about different axes")
     return float(1.0 / np.sqrt(inv_f2[0])), float(1.0 / np.sqrt(inv_f2[1]))
+
+
+def _robust_focal_solution(Mw: np.ndarray, bw: np.ndarray, iterations: int = 20):
+    """Robust solution of the stacked eq. (12) rows (2 per view), or None."""
+    V = len(Mw) // 2
+    per_view = []
+    for i in range(V):
+        M2 = Mw[[i, V + i]]
+        if abs(np.linalg.det(M2)) > 1e-12 * np.abs(M2).max() ** 2:
+            sol = np.linalg.solve(M2, bw[[i, V + i]])
+            if np.all(sol > 0):
+                per_view.append(sol)
+    if not per_view:
+        return None
+    x = np.median(np.array(per_view), axis=0)
+    for _ in range(iterations):
+        r = Mw @ x - bw
+        scale = 1.4826 * np.median(np.abs(r)) + 1e-300
+        w = 1.0 / (1.0 + (r / (2.385 * scale)) ** 2)
+        x_new, *_ = np.linalg.lstsq(Mw * w[:, None], bw * w, rcond=None)
+        if np.allclose(x_new, x, rtol=1e-10, atol=0):
+            return x_new
+        x = x_new
+    return x
 
 
 def extrinsics_from_homographies(H: np.ndarray, fx: float, fy: float):

@@ -98,3 +98,32 @@ def test_result_statistics_are_consistent():
     assert r.per_view_rms.shape == (6,) and r.std_rvecs.shape == (6, 3)
     assert set(r.free_names) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"}
     assert r.nit > 0 and r.nfev >= r.nit and r.stage1_nit > 0
+
+
+def test_wide_angle_views_whose_stacked_eq12_goes_negative():
+    """A wide-angle set (k1 = −0.42) where the plain stacked eq. (12) gives 1/fx² < 0: the
+    robust fallback of stage 1 still starts close enough to reach the truth."""
+    from calibration.homography import fit_homographies
+    from calibration.refine import Observations
+    from calibration.stage1 import CentreRule, focal_lengths_from_homographies
+
+    rng = np.random.default_rng(3)
+    for _ in range(168):  # trial 167 of the robustness benchmark's sequence
+        V = int(rng.integers(5, 21))
+        obj, img, *_ = simulate_views(WIDE_CAMERA, V, 0.5, rng)
+    obs = Observations.from_lists(obj, img)
+    c = np.array([383.5, 287.5])
+    sel = CentreRule().select(obs.X[..., :2], obs.uv, obs.mask, c, 480.0)
+    Hs = fit_homographies(obs.X[..., :2], obs.uv - c, sel)
+    A = Hs / Hs[:, 2:3, 2:3]
+    M = np.concatenate([np.stack([A[:, 0, 0] ** 2 - A[:, 0, 1] ** 2,
+                                  A[:, 1, 0] ** 2 - A[:, 1, 1] ** 2], 1),
+                        np.stack([A[:, 0, 0] * A[:, 0, 1], A[:, 1, 0] * A[:, 1, 1]], 1)])
+    b = np.concatenate([A[:, 2, 1] ** 2 - A[:, 2, 0] ** 2, -A[:, 2, 0] * A[:, 2, 1]])
+    w = 1 / np.linalg.norm(M, axis=1)
+    plain = np.linalg.lstsq(M * w[:, None], b * w, rcond=None)[0]
+    assert np.any(plain <= 0)  # the paper's plain least squares fails on this set
+    fx, fy = focal_lengths_from_homographies(Hs)
+    assert abs(fx - WIDE_CAMERA.fx) < 0.2 * WIDE_CAMERA.fx
+    res = calibrate_camera(obj, img, WIDE_CAMERA.image_size)
+    assert abs(res.camera.fx - WIDE_CAMERA.fx) < 4 * res.std["fx"]
