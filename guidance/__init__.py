@@ -4,6 +4,9 @@ The package knows nothing about cameras: it takes points already expressed in th
 frame of the rig and returns ``T_base_cam``.
 """
 
+from guidance.canlog import read_log, replay_log
+from guidance.cia402 import EMCY, DriveState
+from guidance.commander import DriveCommander, MoveRecord
 from guidance.errors import (
     ArrivalError,
     DegenerateVisits,
@@ -16,21 +19,40 @@ from guidance.errors import (
     InvalidGoal,
     Unreachable,
 )
+from guidance.guide import GuidanceReport, guide_to_target
+from guidance.registration import RegistrationResult, T_base_cam_from_config, register_rig_to_base
 from guidance.robot import IKBatchSolution, IKSolution, Puma560, SafeWorkspace
+from guidance.sim import SimulatedDrive, SimulatedPuma560
+from guidance.trajectory import JointTrajectory, plan_quintic
 
 __all__ = [
     "ArrivalError",
     "DegenerateVisits",
+    "DriveCommander",
     "DriveFault",
+    "DriveState",
+    "EMCY",
     "EmergencyStop",
     "FeedbackTimeout",
     "ForbiddenGoal",
     "GuidanceError",
+    "GuidanceReport",
     "HeartbeatLost",
     "IKBatchSolution",
     "IKSolution",
     "InvalidGoal",
+    "JointTrajectory",
+    "MoveRecord",
     "Puma560",
+    "RegistrationResult",
     "SafeWorkspace",
+    "SimulatedDrive",
+    "SimulatedPuma560",
+    "T_base_cam_from_config",
     "Unreachable",
+    "guide_to_target",
+    "plan_quintic",
+    "read_log",
+    "register_rig_to_base",
+    "replay_log",
 ]

@@ -18,6 +18,7 @@ and decoded again with :func:`guidance.canlog.read_log`.
 
 from __future__ import annotations
 
+import copy
 import threading
 import time
 from dataclasses import dataclass, field
@@ -58,14 +59,21 @@ class _LockedListener(can.Listener):
     def __init__(self, listener: can.Listener):
         self.listener = listener
         self.lock = threading.Lock()
+        self.stopped = False
 
     def on_message_received(self, msg):
+        if msg.channel is not None:  # one bus per log; BLF wants a small channel number
+            msg = copy.copy(msg)
+            msg.channel = None
         with self.lock:
-            self.listener.on_message_received(msg)
+            if not self.stopped:
+                self.listener.on_message_received(msg)
 
     def stop(self):
         with self.lock:
-            self.listener.stop()
+            if not self.stopped:
+                self.stopped = True
+                self.listener.stop()
 
 
 class LoggingNetwork(canopen.Network):
@@ -205,12 +213,13 @@ class DriveCommander:
         if self.log_path is not None:
             self._logger = _LockedListener(can.Logger(str(self.log_path)))
         net = LoggingNetwork(self._logger)
+        net.NOTIFIER_CYCLE = 0.05  # quick shutdown of the receive thread
         net.listeners.append(_Audit(self))
         self.nodes = []
         for i, nid in enumerate(self.node_ids):
             node = canopen.RemoteNode(nid, canopen.import_od(str(self.eds), nid))
             node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
-            node.sdo.MAX_RETRIES = 0
+            node.sdo.MAX_RETRIES = 1
             net.add_node(node)
             node.tpdo.read(from_od=True)
             node.rpdo.read(from_od=True)
@@ -461,14 +470,27 @@ class DriveCommander:
         self.cycle(None, CW_FAULT_RESET, check=False)
         self.cycle(None, CW_DISABLE_VOLTAGE, check=False)
 
-    def stop(self, cycles: int = 3) -> None:
-        """Quick stop every drive (best effort: never raises)."""
+    def stop(self, max_cycles: int = 100) -> None:
+        """Quick stop every drive and keep cycling until the arm is at rest (never raises).
+
+        Gives up after two cycles without feedback (the drives ramp down on their own
+        clock, the simulated ones on their SYNC watchdog).
+        """
         if self.network is None:
             return
-        for _ in range(cycles):
+        misses = 0
+        for _ in range(max_cycles):
             try:
-                self.cycle(self.q_reported, CW_QUICK_STOP, wait=0.1, check=False)
+                self.cycle(self.q_reported, CW_QUICK_STOP, wait=0.05, check=False)
+            except FeedbackTimeout:
+                misses += 1
+                if misses >= 2:
+                    break
+                continue
             except (GuidanceError, can.CanError, RuntimeError):
+                break
+            if np.all(self._vel == 0) and all(
+                    s != DriveState.OPERATION_ENABLED for s in self.states):
                 break
 
     # ---------------------------------------------------------------- moves

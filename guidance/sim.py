@@ -235,7 +235,8 @@ class SimulatedDrive:
             if cw & 0x80 and not prev & 0x80:  # rising edge: fault reset
                 self.state = DriveState.SWITCH_ON_DISABLED
                 self.error_code = 0
-                self.node.emcy.reset()
+                if self.network is not None:
+                    self.node.emcy.reset()
             return
         if s == DriveState.FAULT_REACTION_ACTIVE:
             return
@@ -360,6 +361,11 @@ class _FrameAudit(can.Listener):
         pass
 
 
+def _ramping(d: SimulatedDrive) -> bool:
+    return d.state == DriveState.FAULT_REACTION_ACTIVE or (
+        d.state == DriveState.QUICK_STOP_ACTIVE and d.velocity != 0.0)
+
+
 class SimulatedPuma560:
     """Six simulated CiA 402 drives, one per Puma560 joint, on one python-can bus.
 
@@ -428,6 +434,7 @@ class SimulatedPuma560:
     def start(self) -> SimulatedPuma560:
         """Connect to the bus, boot the drives and start the SYNC watchdog."""
         net = canopen.Network()
+        net.NOTIFIER_CYCLE = 0.05  # quick shutdown of the receive thread
         net.listeners.append(_FrameAudit(self))
         for d in self.drives:
             d.attach(net)
@@ -487,23 +494,23 @@ class SimulatedPuma560:
             if time.monotonic() - self._last_sync_wall < self.sync_timeout:
                 continue
             with self._lock:
-                active = [d for d in self.drives if d.state in _ACTIVE]
-                if not active:
-                    continue
-                for d in active:
+                enabled = [d for d in self.drives if d.state in _ACTIVE]
+                for d in enabled:
                     d.fault(EMCY.SYNC_LOST, self.time)
-                # No SYNC means no clock: run the quick-stop ramp to rest now.
+                # No SYNC means no clock: run the stop ramps to rest now.
+                changed = bool(enabled)
                 for _ in range(100_000):
-                    moving = [d for d in self.drives
-                              if d.state == DriveState.FAULT_REACTION_ACTIVE]
+                    moving = [d for d in self.drives if _ramping(d)]
                     if not moving:
                         break
+                    changed = True
                     self.time += self.cycle_time
                     for d in moving:
                         d._ramp(self.cycle_time)
                     self._record()
-                for d in self.drives:
-                    d.publish(self.time)
+                if changed:
+                    for d in self.drives:
+                        d.publish(self.time)
 
     # ---------------------------------------------------------------- test hooks
     @property
