@@ -42,6 +42,7 @@ from __future__ import annotations
 import glob as globmod
 import hashlib
 import json
+import multiprocessing
 import os
 import re
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -301,6 +302,29 @@ def _read_image(path: Path) -> np.ndarray:
 
 def _init_worker():
     cv2.setNumThreads(1)
+
+
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _pool(n_workers: int) -> ProcessPoolExecutor:
+    """A process pool reused across calls.
+
+    Workers come from a ``forkserver`` (a clean process started once, which preloads this
+    module): forking the calling process itself could deadlock in OpenCV's thread pool.
+    """
+    ex = _POOLS.get(n_workers)
+    if ex is not None and not getattr(ex, "_broken", False) \
+            and not getattr(ex, "_shutdown_thread", False):
+        return ex
+    ctx = multiprocessing.get_context("forkserver")
+    try:
+        ctx.set_forkserver_preload(["rig.sequences"])
+    except Exception:  # noqa: BLE001 - preload is an optimization only
+        pass
+    ex = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_init_worker)
+    _POOLS[n_workers] = ex
+    return ex
 
 
 def _detect_pair(task):
@@ -695,8 +719,9 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                     results[i] = (dl, dr)
                     bar.update(1)
             else:
-                with ProcessPoolExecutor(max_workers=n_workers, initializer=_init_worker) as ex:
-                    pending = set()
+                ex = _pool(n_workers)
+                pending = set()
+                try:
                     for t in tasks:
                         pending.add(ex.submit(_detect_pair, t))
                         if len(pending) >= 4 * n_workers:
@@ -709,6 +734,9 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                         i, dl, dr = f.result()
                         results[i] = (dl, dr)
                         bar.update(1)
+                finally:
+                    for f in pending:
+                        f.cancel()
         finally:
             bar.close()
         missing = [i for i in todo if i not in results]

@@ -1,0 +1,214 @@
+"""Stereo sequences: pairing, rejections, caching, selection and the errors, on rendered
+sequences whose ground truth is known."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration.camera import rvec_from_rotation
+from rig.boards import parse_board
+from rig.sequences import (
+    BoardNotFoundError,
+    ImageSizeError,
+    MissingFileError,
+    SequenceError,
+    TooFewPairsError,
+    detect_stereo_sequence,
+    natural_key,
+    select_views,
+)
+from rig.synth import make_stereo_sequence
+
+N = 8
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    gt = make_stereo_sequence(root, n_frames=N, seed=7, noise=1.0, progress=False)
+    return root, gt
+
+
+def _copy(seq, dst, step=5, n_right=N):
+    """Copy as cam/left{5k}.png and cam/right{5k}.png (natural order ≠ lexical order)."""
+    root, _ = seq
+    dst.mkdir(parents=True, exist_ok=True)
+    for i in range(N):
+        shutil.copy(root / "left" / f"{i:04d}.png", dst / f"left{step * i}.png")
+        if i < n_right:
+            shutil.copy(root / "right" / f"{i:04d}.png", dst / f"right{step * i}.png")
+    return dst
+
+
+def test_natural_key():
+    names = ["left10.png", "left2.png", "left1.png", "Left3.png"]
+    assert sorted(names, key=natural_key) == ["left1.png", "left2.png", "Left3.png",
+                                              "left10.png"]
+
+
+def test_globs_natural_pairing_and_unpaired(seq, tmp_path):
+    root, gt = seq
+    d = _copy(seq, tmp_path / "cap", n_right=N - 1)
+    res = detect_stereo_sequence(str(d / "left*.png"), str(d / "right*.png"), board=gt["board"],
+                                 progress=False, workers=2)
+    assert res.n_pairs == N - 1
+    assert res.unpaired == [("left", N - 1, str(d / f"left{5 * (N - 1)}.png"))]
+    board = parse_board(gt["board"])
+    for v in res.views:
+        assert v.names[0].endswith(f"left{5 * v.frame}.png")
+        M = np.asarray(gt["frames"][v.frame]["T_leftcam_board"])
+        uv = _left_truth(gt, M, board)
+        assert np.sqrt(np.mean(np.sum((v.left - uv[v.ids]) ** 2, axis=1))) < 0.15
+        np.testing.assert_allclose(v.object_points, board.object_points()[v.ids])
+        assert v.left.shape == v.right.shape == (len(v.ids), 2)
+
+
+def _left_truth(gt, M, board):
+    from calibration.camera import CameraModel
+
+    cam = CameraModel.from_dict(gt["rig"]["left"])
+    return cam.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]), M[:3, 3])
+
+
+def test_rejections_with_reasons(seq, tmp_path):
+    root, gt = seq
+    d = _copy(seq, tmp_path / "cap")
+    img = cv2.imread(str(d / "right10.png"), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(d / "right10.png"), cv2.GaussianBlur(img, (0, 0), 3.0))
+    cv2.imwrite(str(d / "left15.png"), np.full_like(img, 115))
+    res = detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+                                 progress=False, workers=2)
+    reasons = dict(res.rejected)
+    assert set(reasons) == {2, 3}
+    assert reasons[2].startswith("right: blurred (variance of Laplacian")
+    assert reasons[3] == "left: no 9×6 chessboard found"
+    assert res.usable == [0, 1, 4, 5, 6, 7]
+    # Blur check off: the blurred pair is usable again.
+    res2 = detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+                                  progress=False, workers=1, blur_threshold=None)
+    assert [f for f, _ in res2.rejected] == [3]
+
+
+def test_cache_second_run_detects_nothing(seq, tmp_path):
+    root, gt = seq
+    out = tmp_path / "out"
+    kw = dict(board=gt["board"], out_dir=out, progress=False, workers=2)
+    r1 = detect_stereo_sequence(root / "left", root / "right", **kw)
+    assert r1.n_detected == N and (out / "detections_cache.json").is_file()
+    r2 = detect_stereo_sequence(root / "left", root / "right", **kw)
+    assert r2.n_detected == 0
+    for a, b in zip(r1.views, r2.views, strict=True):
+        np.testing.assert_array_equal(a.left, b.left)
+        np.testing.assert_array_equal(a.right, b.right)
+    # Other detector settings are another cache key.
+    r3 = detect_stereo_sequence(root / "left", root / "right", blur_threshold=50.0, **kw)
+    assert r3.n_detected == N
+    # A changed file is detected again, the others come from the cache.
+    seq2 = tmp_path / "seq2"
+    shutil.copytree(root, seq2)
+    img = cv2.imread(str(seq2 / "left" / "0002.png"), cv2.IMREAD_GRAYSCALE)
+    img[0, 0] ^= 1
+    cv2.imwrite(str(seq2 / "left" / "0002.png"), img)
+    r4 = detect_stereo_sequence(seq2 / "left", seq2 / "right", **kw)
+    assert r4.n_detected == 1
+
+
+def test_parallel_equals_serial(seq):
+    root, gt = seq
+    a = detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+                               progress=False, workers=1)
+    b = detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+                               progress=False, workers=2)
+    assert [v.frame for v in a.views] == [v.frame for v in b.views]
+    for va, vb in zip(a.views, b.views, strict=True):
+        np.testing.assert_allclose(va.left, vb.left, atol=1e-6)
+
+
+def test_selection_cap_and_coverage(seq):
+    root, gt = seq
+    res = detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+                                 progress=False, workers=1, max_views=3)
+    assert len(res.views) == 3 and len(res.usable) == N
+    cov = res.coverage
+    assert cov["n_views"] == 3
+    for cam in ("left", "right"):
+        assert set(cov[cam]) == {"X", "Y", "size", "skew"}
+        for v in cov[cam].values():
+            assert 0 <= v["min"] <= v["max"] and 0 <= v["progress"] <= 1
+    # Left X of the kept views spans at least as much as any 3 frames in time order.
+    f = np.array([[0.0, 0], [1, 0], [0, 1], [1, 1], [0.5, 0.5], [0.51, 0.5], [0.49, 0.5]])
+    assert set(select_views(f, 4)) == {0, 1, 2, 3}
+    assert len(select_views(f, 10)) == len(f)
+
+
+def test_errors(seq, tmp_path):
+    root, gt = seq
+    with pytest.raises(MissingFileError, match="does not exist"):
+        detect_stereo_sequence(tmp_path / "nope", root / "right", board=gt["board"],
+                               progress=False)
+    with pytest.raises(MissingFileError, match="matches no file"):
+        detect_stereo_sequence(str(tmp_path / "x*.png"), root / "right", board=gt["board"],
+                               progress=False)
+    with pytest.raises(SequenceError, match="right camera"):
+        detect_stereo_sequence(root / "left", board=gt["board"], progress=False)
+    # Unreadable image, named.
+    d = _copy(seq, tmp_path / "bad")
+    (d / "left10.png").write_bytes(b"not a png")
+    with pytest.raises(MissingFileError, match="left10.png"):
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+                               progress=False, workers=2)
+    # Different image sizes in one camera.
+    d = _copy(seq, tmp_path / "sizes")
+    img = cv2.imread(str(d / "right5.png"), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(d / "right5.png"), cv2.resize(img, (640, 480)))
+    with pytest.raises(ImageSizeError, match=r"right5.png is 640×480"):
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+                               progress=False, workers=1)
+    # Fewer than 3 usable pairs.
+    d = tmp_path / "two"
+    _copy(seq, d)
+    for i in range(2, N):
+        (d / f"left{5 * i}.png").unlink()
+        (d / f"right{5 * i}.png").unlink()
+    with pytest.raises(TooFewPairsError, match="only 2 usable pairs"):
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+                               progress=False, workers=1)
+    # A board that matches nothing: the message says what was seen.
+    with pytest.raises(BoardNotFoundError, match=r"no frame had a 10×7 chessboard") as e:
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*"),
+                               board="chessboard:10x7:0.035", progress=False, workers=2)
+    assert "9×6 chessboard" in str(e.value)
+    # A file that is no video.
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00" * 1000)
+    with pytest.raises(MissingFileError, match="bad.mp4"):
+        detect_stereo_sequence(bad, bad, board=gt["board"], progress=False)
+
+
+def test_two_videos_of_different_lengths(tmp_path):
+    gt = make_stereo_sequence(tmp_path / "v", n_frames=4, seed=3, fmt="avi", progress=False)
+    # Shorten the right video to 3 frames.
+    cap = cv2.VideoCapture(str(tmp_path / "v" / "right.avi"))
+    wr = cv2.VideoWriter(str(tmp_path / "v" / "right3.avi"), cv2.VideoWriter_fourcc(*"MJPG"),
+                         10, (768, 576), True)
+    for _ in range(3):
+        ok, frame = cap.read()
+        assert ok
+        wr.write(frame)
+    wr.release()
+    cap.release()
+    res = detect_stereo_sequence(tmp_path / "v" / "left.avi", tmp_path / "v" / "right3.avi",
+                                 board=gt["board"], out_dir=tmp_path / "out", progress=False,
+                                 workers=2)
+    assert res.n_pairs == 3 and len(res.views) == 3
+    assert [(s, i) for s, i, _ in res.unpaired] == [("left", 3)]
+    again = detect_stereo_sequence(tmp_path / "v" / "left.avi", tmp_path / "v" / "right3.avi",
+                                   board=gt["board"], out_dir=tmp_path / "out", progress=False)
+    assert again.n_detected == 0
+    cache = json.loads((tmp_path / "out" / "detections_cache.json").read_text())
+    assert sorted(cache["videos"].values()) == [3, 4]
