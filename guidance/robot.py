@@ -21,6 +21,7 @@ collapses the two shoulder branches into one (``x = 0``), and ``θ5 ≈ 0`` leav
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +44,7 @@ _R_OUT = float(np.hypot(_D3, _A2 + _L3))  # wrist-centre shell about the shoulde
 _R_IN = float(np.hypot(_D3, _A2 - _L3))
 _SHOULDER = np.array([0.0, 0.0, _D1])
 # Branch signs, ordered shoulder × elbow × wrist (8 rows).
+_I3 = np.eye(3)
 _BRANCHES = np.array([(s, e, w) for s in (1, -1) for e in (1, -1) for w in (1, -1)])
 
 
@@ -153,11 +155,10 @@ def _as_transform(T, name: str) -> np.ndarray:
     if not np.all(np.isfinite(T)):
         raise InvalidGoal(f"{name} contains NaN or inf; pass a finite transform")
     R = T[:3, :3]
-    E = R.T @ R
-    E[0, 0] -= 1.0
-    E[1, 1] -= 1.0
-    E[2, 2] -= 1.0
-    if np.abs(E).max() > 1e-6 or np.linalg.det(R) < 0:
+    r0, r1, r2 = R.tolist()
+    det = (r0[0] * (r1[1] * r2[2] - r1[2] * r2[1]) - r0[1] * (r1[0] * r2[2] - r1[2] * r2[0])
+           + r0[2] * (r1[0] * r2[1] - r1[1] * r2[0]))
+    if np.abs(R @ R.T - _I3).max() > 1e-6 or det < 0:
         raise InvalidGoal(f"{name} rotation is not orthonormal with det +1; re-orthonormalize it")
     if T[3, 0] != 0.0 or T[3, 1] != 0.0 or T[3, 2] != 0.0 or T[3, 3] != 1.0:
         raise InvalidGoal(f"{name} last row must be (0, 0, 0, 1)")
@@ -212,18 +213,18 @@ def wrist_workspace_distance(p_wrist: np.ndarray) -> np.ndarray:
 
 
 def _wrap_nearest(Q: np.ndarray, q_ref: np.ndarray, tol: float = 1e-9):
-    """Shift each angle by multiples of 2π into the limits, nearest to ``q_ref``.
+    """Shift each angle by a multiple of 2π into the limits, nearest to ``q_ref``.
+
+    The representative nearest to ``q_ref`` is taken when it lies within the limits, else
+    the one a turn further inside (every joint range spans less than 4π).
 
     Returns the wrapped angles (..., 6) and a validity mask (...).
     """
-    k = _TWO_PI * np.arange(-2, 3)
-    cand = Q[..., None] + k
-    lo, hi = Q_MIN[:, None] - tol, Q_MAX[:, None] + tol
-    ok = (cand >= lo) & (cand <= hi)
-    dist = np.where(ok, np.abs(cand - q_ref[..., None]), np.inf)
-    j = np.argmin(dist, -1)
-    Qw = np.take_along_axis(cand, j[..., None], -1)[..., 0]
-    return np.clip(Qw, Q_MIN, Q_MAX), ok.any(-1).all(-1)
+    lo, hi = Q_MIN - tol, Q_MAX + tol
+    c = Q + _TWO_PI * np.round((q_ref - Q) / _TWO_PI)
+    c = np.where(c > hi, c - _TWO_PI, np.where(c < lo, c + _TWO_PI, c))
+    ok = ((c >= lo) & (c <= hi)).all(-1)
+    return np.clip(c, Q_MIN, Q_MAX), ok
 
 
 def closed_form_ik(T_flange: np.ndarray, q_ref: np.ndarray, sing_tol: float = 1e-10):
@@ -296,6 +297,68 @@ def closed_form_ik(T_flange: np.ndarray, q_ref: np.ndarray, sing_tol: float = 1e
         q5 = np.where(sing, np.where(up, 0.0, np.pi), q5)
     Q[..., 3], Q[..., 4], Q[..., 5] = q4, q5, q6
     return Q, reachable
+
+
+def _closed_form_one(Tf: np.ndarray, q4_ref: float, sing_tol: float = 1e-10):
+    """Scalar closed form of one flange pose: (8, 6) candidates, or None if out of reach.
+
+    Same equations and branch order as :func:`closed_form_ik` (faster for one goal).
+    """
+    R = Tf[:3, :3].tolist()
+    p = Tf[:3, 3].tolist()
+    px, py, pz = (p[0] - D[5] * R[0][2], p[1] - D[5] * R[1][2], p[2] - D[5] * R[2][2])
+    x2 = px * px + py * py - _D3 * _D3
+    y = pz - _D1
+    cosb = (x2 + y * y - _A2 * _A2 - _L3 * _L3) / (2.0 * _A2 * _L3)
+    if x2 <= -1e-10 or abs(cosb) > 1.0 + 1e-10:
+        return None
+    xa = math.sqrt(max(x2, 0.0))
+    acb = math.acos(min(max(cosb, -1.0), 1.0))
+    atp = math.atan2(py, px)
+    R0, R1, R2 = R
+    out = []
+    for s in (1.0, -1.0):
+        x = s * xa
+        q1 = atp + math.atan2(_D3, x)
+        c1, s1 = math.cos(q1), math.sin(q1)
+        m0 = [c1 * R0[j] + s1 * R1[j] for j in range(3)]
+        m1 = [-s1 * R0[j] + c1 * R1[j] for j in range(3)]
+        aty = math.atan2(y, x)
+        for e in (1.0, -1.0):
+            beta = e * acb
+            q3 = beta - _PHI
+            q2 = aty - math.atan2(_L3 * math.sin(beta), _A2 + _L3 * math.cos(beta))
+            q23 = q2 + q3
+            c23, s23 = math.cos(q23), math.sin(q23)
+            r00 = c23 * m0[0] + s23 * R2[0]
+            r02 = c23 * m0[2] + s23 * R2[2]
+            r10, r12 = m1[0], m1[2]
+            r20 = -s23 * m0[0] + c23 * R2[0]
+            r21 = -s23 * m0[1] + c23 * R2[1]
+            r22 = -s23 * m0[2] + c23 * R2[2]
+            s5a = math.hypot(r02, r12)
+            for w in (1.0, -1.0):
+                if s5a < sing_tol:
+                    if r22 > 0:
+                        q4, q5 = q4_ref, 0.0
+                        q6 = math.atan2(r10, r00) - q4
+                    else:
+                        q4, q5 = q4_ref, math.pi
+                        q6 = q4 - math.atan2(-r10, -r00)
+                else:
+                    q5 = math.atan2(w * s5a, r22)
+                    q4 = math.atan2(-w * r12, -w * r02)
+                    q6 = math.atan2(-w * r21, w * r20)
+                out.append((q1, q2, q3, q4, q5, q6))
+    return np.array(out)
+
+
+def _branch_name_one(q: np.ndarray) -> str:
+    q2, q3, q5 = float(q[1]), float(q[2]), float(q[4])
+    s = 1 if _A2 * math.cos(q2) + _L3 * math.cos(q2 + q3 + _PHI) >= 0 else -1
+    e = 1 if math.sin(q3 + _PHI) >= 0 else -1
+    w = 1 if math.sin(q5) >= 0 else -1
+    return branch_name((s, e, w))
 
 
 def branch_signs(q: np.ndarray) -> np.ndarray:
@@ -558,24 +621,31 @@ class Puma560:
         return cands[int(np.argmin(np.sum((Qc - q_ref) ** 2, 1)))], _n_distinct(Qc)
 
     def _ik_pose(self, T_goal, q_ref, tol, max_iter) -> IKSolution:
-        Tf = (T_goal @ self._tool_inv)[None]
-        Q, reach = closed_form_ik(Tf, q_ref[None])
-        if not reach[0]:
-            dist = float(wrist_workspace_distance(Tf[0, :3, 3] - D[5] * Tf[0, :3, 2]))
+        Tf = T_goal if self._tool_is_identity else T_goal @ self._tool_inv
+        Q = _closed_form_one(Tf, float(q_ref[3]))
+        if Q is None:
+            dist = float(wrist_workspace_distance(Tf[:3, 3] - D[5] * Tf[:3, 2]))
             raise Unreachable(
                 f"pose goal out of reach: its wrist centre is {dist:.4f} m outside the "
                 "workspace of the arm", distance=dist)
-        Qw, okw = _wrap_nearest(Q[0], q_ref[None])
-        T = dh_fk(Qw)
-        if not self._tool_is_identity:
-            T = T @ self.tool
-        pe = np.linalg.norm(T[:, :3, 3] - T_goal[:3, 3], axis=1)
-        re = _rotation_angle(T_goal[:3, :3][None], T[:, :3, :3])
-        exact = okw & (pe < tol) & (re < tol)
+        Qw, okw = _wrap_nearest(Q, q_ref[None])
+        # Check every branch by FK in Pinocchio (branch labels are not trusted).
+        model, data, fid = self.model, self.data, self.tool_id
+        P, Rs = [], []
+        for qb in Qw:
+            pin.forwardKinematics(model, data, qb)
+            M = pin.updateFramePlacement(model, data, fid)
+            P.append(M.translation)
+            Rs.append(M.rotation)
+        pe = np.linalg.norm(np.array(P) - T_goal[:3, 3], axis=1)
+        re = _rotation_angle(T_goal[:3, :3][None], np.array(Rs))
+        close = (pe < tol) & (re < tol)
+        exact = okw & close
         iters = np.zeros(8, dtype=int)
         # Polish the branches the closed form left inexact (near singularities); a branch
         # whose FK lands far from the goal is not a solution and is dropped.
-        for b in np.flatnonzero(~exact & (pe < 1e-3) & (re < 1e-2)):
+        polish = [] if close.all() else np.flatnonzero(okw & ~close & (pe < 1e-3) & (re < 1e-2))
+        for b in polish:
             goal_se3 = pin.SE3(T_goal[:3, :3].copy(), T_goal[:3, 3].copy())
             q, it = self._polish(Qw[b], goal_se3, "pose", tol=tol * 1e-2, max_iter=max_iter)
             q, ok = _wrap_nearest(q, q_ref)
@@ -589,8 +659,8 @@ class Puma560:
         idx = np.flatnonzero(exact)
         b = idx[np.argmin(np.sum((Qw[idx] - q_ref) ** 2, 1))]
         q = Qw[b]
-        return IKSolution(q, float(pe[b]), float(re[b]), int(iters[b]),
-                          branch_name(branch_signs(q)), "pose", _n_distinct(Qw[idx]))
+        return IKSolution(q, float(pe[b]), float(re[b]), int(iters[b]), _branch_name_one(q),
+                          "pose", _n_distinct(Qw[idx]))
 
     def _ik_point(self, p_goal, q_ref, approach, tol, max_iter) -> IKSolution:
         kind = "position" if approach is None else "approach"
@@ -708,8 +778,9 @@ class Puma560:
 
 def _n_distinct(Q: np.ndarray, tol: float = 1e-6) -> int:
     """Number of distinct rows of Q (K, 6) at tolerance ``tol`` (rad)."""
-    close = np.abs(Q[:, None, :] - Q[None, :, :]).max(-1) < tol
-    return int(np.sum(~np.any(np.triu(close, 1), axis=0)))
+    if len(Q) < 2:
+        return len(Q)
+    return len({tuple(r) for r in np.round(Q / tol).tolist()})
 
 
 def _rot(axis: np.ndarray, ang: float) -> np.ndarray:
