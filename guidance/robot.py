@@ -722,8 +722,8 @@ class Puma560:
 
         Parameters
         ----------
-        goals : array_like, shape (N, 4, 4)
-            ``T_base_tool`` goals.
+        goals : array_like, shape (N, 4, 4) or (N, 3)
+            ``T_base_tool`` goals, or tool points (orientation free; solved one by one).
         q_current : array_like, shape (6,) or (N, 6), optional
             Reference joints (default ``qn``).
         tol : float
@@ -735,8 +735,10 @@ class Puma560:
             Unreachable / forbidden goals are marked ``success = False`` (no exception).
         """
         G = np.asarray(goals, dtype=float)
+        if G.ndim == 2 and G.shape[1] == 3:
+            return self._ik_batch_points(G, q_current, tol)
         if G.ndim != 3 or G.shape[1:] != (4, 4):
-            raise InvalidGoal(f"goals must have shape (N, 4, 4), got {G.shape}")
+            raise InvalidGoal(f"goals must have shape (N, 4, 4) or (N, 3), got {G.shape}")
         N = G.shape[0]
         q_ref = self.qn if q_current is None else np.asarray(q_current, dtype=float)
         q_ref = np.broadcast_to(q_ref, (N, 6)).astype(float)
@@ -774,6 +776,24 @@ class Puma560:
         dist = np.where(reach | ~finite, 0.0, wrist_workspace_distance(Tf[:, :3, 3]
                                                                       - D[5] * Tf[:, :3, 2]))
         return IKBatchSolution(q, pe_o, re_o, success, iters, branch_signs(q), dist)
+
+    def _ik_batch_points(self, P, q_current, tol) -> IKBatchSolution:
+        N = P.shape[0]
+        q_ref = self.qn if q_current is None else np.asarray(q_current, dtype=float)
+        q_ref = np.broadcast_to(q_ref, (N, 6)).astype(float)
+        q = np.full((N, 6), np.nan)
+        pe, re = np.full(N, np.inf), np.full(N, np.nan)
+        ok, iters, dist = np.zeros(N, bool), np.zeros(N, int), np.zeros(N)
+        for i in range(N):
+            try:
+                s = self.ik(P[i], q_ref[i], tol=tol)
+            except Unreachable as e:
+                dist[i] = e.distance
+                continue
+            except (ForbiddenGoal, InvalidGoal):
+                continue
+            q[i], pe[i], iters[i], ok[i] = s.q, s.position_error, s.iterations, True
+        return IKBatchSolution(q, pe, re, ok, iters, branch_signs(q), dist)
 
 
 def _n_distinct(Q: np.ndarray, tol: float = 1e-6) -> int:

@@ -307,3 +307,23 @@ def test_cia402_state_machine():
     d._controlword(0x00)
     d._controlword(0x80)  # rising edge of fault reset
     assert d.state == DriveState.SWITCH_ON_DISABLED and d.error_code == 0
+
+
+def test_fault_ramp_never_passes_the_limit():
+    d = SimulatedDrive(1, 0.99, -1.0, 1.0, 2.0, 4.0)
+    d.state, d.velocity = DriveState.OPERATION_ENABLED, 2.0  # 0.01 rad short, 2 rad/s
+    d.fault(EMCY.INJECTED, 0.0)  # stopping distance v^2 / (2 * 20) = 0.1 rad
+    qs = []
+    for k in range(50):
+        d.step(0.01, 0.01 * k)
+        qs.append(d.position)
+    assert max(qs) == 1.0 and d.velocity == 0.0 and d.state == DriveState.FAULT
+
+
+def test_guide_with_approach_axis(robot):
+    target = target_of(Q_GOAL)
+    a = fk_dh(Q_GOAL)[:3, 2]
+    rep = guide_to_target(target, robot=robot, approach=a)
+    T = fk_dh(rep.q_reported[-1])
+    assert rep.success and np.linalg.norm(T[:3, 3] - target) < 1e-5
+    assert np.arccos(np.clip(T[:3, 2] @ a, -1, 1)) < 1e-5

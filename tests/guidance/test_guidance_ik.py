@@ -168,3 +168,14 @@ def test_batch_matches_single_and_fk(robot):
     b2 = robot.ik_batch(G2)
     np.testing.assert_array_equal(b2.success, [False, False, True])
     assert b2.distance[0] > 1.0 and np.isnan(b2.q[0]).all()
+
+
+def test_batch_of_points(robot):
+    rng = np.random.default_rng(15)
+    Q = rng.uniform(LO, HI, (20, 6))
+    P = np.array([fk_dh(q)[:3, 3] for q in Q])
+    P[3] = (3.0, 0.0, 0.5)
+    b = robot.ik_batch(P, Q)
+    assert b.success.sum() == 19 and not b.success[3] and b.distance[3] > 1.0
+    for i in np.flatnonzero(b.success):
+        assert np.linalg.norm(fk_dh(b.q[i])[:3, 3] - P[i]) < 1e-10
