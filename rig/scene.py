@@ -1,0 +1,243 @@
+"""Scenes of planar markers: rendering (for the synthetic demo) and detection + triangulation.
+
+A target is a small sheet (:class:`TargetLayout`): a 2×2 checker whose saddle point is the
+target, and an ArUco marker (OpenCV's predefined dictionaries) that names it.  Sheet frames
+have z = 0 on the sheet, x right and y down on the printed face, z into the sheet (away from
+a camera that sees it), like the boards of :mod:`rig.boards`.
+
+Rendering is by inverse mapping through the exact camera model (the sample grid of
+:mod:`rig.synth`): each sub-pixel ray is intersected with every plane, the nearest hit that
+lies on its texture wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .synth import BACKGROUND, _sample_grid
+
+
+def aruco_dictionary(name: str):
+    """OpenCV dictionary by name, e.g. ``"DICT_4X4_50"``."""
+    code = getattr(cv2.aruco, name, None)
+    if code is None or not name.startswith("DICT_"):
+        raise ValueError(f"unknown ArUco dictionary {name!r}; use e.g. DICT_4X4_50, "
+                         "DICT_5X5_100 or DICT_6X6_250")
+    return cv2.aruco.getPredefinedDictionary(code)
+
+
+@dataclass(frozen=True)
+class TargetLayout:
+    """A target sheet: a 3×3 checker whose centre is the target point, with an ArUco marker
+    above it that names it.
+
+    Sheet frame (metres): origin at the centre of the checker's middle square, x right,
+    y down on the printed face, z into the sheet.  The squares have side ``square`` (the
+    corner and middle squares black); the checker's 4 inner corners — saddle points at
+    ``(±square/2, ±square/2)`` — are located to a few hundredths of a pixel, and the target
+    is their centroid, so 4 independent measurements average into one point.  The marker
+    (side ``marker``) is centred at ``(0, −(1.5 square + gap + marker / 2))`` and only
+    identifies the sheet; a white margin ``margin`` surrounds everything.
+    """
+
+    dictionary: str = "DICT_4X4_50"
+    square: float = 0.03
+    marker: float = 0.045
+    gap: float = 0.006
+    margin: float = 0.01
+
+    @property
+    def marker_centre(self) -> np.ndarray:
+        return np.array([0.0, -(1.5 * self.square + self.gap + self.marker / 2)])
+
+    def marker_corners(self) -> np.ndarray:
+        """The marker's corners in the sheet frame, OpenCV's order (TL, TR, BR, BL), (4, 2)."""
+        h = self.marker / 2
+        return self.marker_centre + np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+
+    def saddles(self) -> np.ndarray:
+        """The 4 inner checker corners in the sheet frame, shape (4, 2)."""
+        h = self.square / 2
+        return np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+
+    def texture(self, marker_id: int):
+        """Texture callback ``(N, 2) -> (N,)`` in [0, 1], NaN off the sheet."""
+        d = aruco_dictionary(self.dictionary)
+        cells = d.markerSize + 2  # with the marker's own black border
+        bits = (cv2.aruco.generateImageMarker(d, int(marker_id), cells, borderBits=1) > 127)
+        bits = bits.astype(np.float32)
+        a, m, mc = self.square, self.marker, self.marker_centre
+        half_w = max(1.5 * a, m / 2) + self.margin
+        y_lo, y_hi = mc[1] - m / 2 - self.margin, 1.5 * a + self.margin
+
+        def texture(xy: np.ndarray) -> np.ndarray:
+            x, y = xy[:, 0], xy[:, 1]
+            out = np.full(len(xy), np.nan, dtype=np.float32)
+            sheet = (np.abs(x) <= half_w) & (y >= y_lo) & (y <= y_hi)
+            out[sheet] = 1.0
+            chk = sheet & (np.abs(x) < 1.5 * a) & (np.abs(y) < 1.5 * a)
+            i = np.floor((x[chk] + 1.5 * a) / a)
+            j = np.floor((y[chk] + 1.5 * a) / a)
+            out[chk] = ((i + j) % 2).astype(np.float32)  # even: black
+            mk = sheet & (np.abs(x - mc[0]) < m / 2) & (np.abs(y - mc[1]) < m / 2)
+            ci = np.clip(((x[mk] - mc[0] + m / 2) / m * cells).astype(int), 0, cells - 1)
+            ri = np.clip(((y[mk] - mc[1] + m / 2) / m * cells).astype(int), 0, cells - 1)
+            out[mk] = bits[ri, ci]
+            return out
+
+        return texture
+
+
+def render_planes(camera, planes, supersample: int = 3, background: float = BACKGROUND,
+                  noise_sigma: float = 0.0, blur_sigma: float = 0.0, rng=None) -> np.ndarray:
+    """Render textured planes seen by a camera, nearest surface first.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    planes : list of (T_cam_plane (4, 4), texture callable)
+    supersample, background, noise_sigma (grey levels), blur_sigma (px), rng
+        As :func:`rig.synth.render_board`.
+
+    Returns
+    -------
+    image : array, shape (H, W), uint8
+    """
+    grid = _sample_grid(camera, supersample)
+    x = grid[..., 0]
+    y = grid[..., 1]
+    best_depth = np.full(x.shape, np.inf, dtype=np.float32)
+    vals = np.full(x.shape, background, dtype=np.float32)
+    for T, texture in planes:
+        T = np.asarray(T, float)
+        H = np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
+        Hi = np.linalg.inv(H).astype(np.float32)
+        wz = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
+        front = wz > 1e-6
+        depth = np.where(front, 1.0 / np.where(front, wz, 1.0), np.inf).astype(np.float32)
+        cand = front & (depth < best_depth)
+        if not cand.any():
+            continue
+        idx = np.nonzero(cand)
+        d = depth[idx]
+        bx = (Hi[0, 0] * x[idx] + Hi[0, 1] * y[idx] + Hi[0, 2]) * d
+        by = (Hi[1, 0] * x[idx] + Hi[1, 1] * y[idx] + Hi[1, 2]) * d
+        v = np.asarray(texture(np.stack([bx, by], axis=-1)), dtype=np.float32)
+        hit = np.isfinite(v)
+        sel = tuple(i[hit] for i in idx)
+        vals[sel] = v[hit]
+        best_depth[sel] = d[hit]
+    img = vals.mean(axis=-1) * 255.0
+    if blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    if noise_sigma > 0:
+        img = img + np.random.default_rng(rng).normal(0, noise_sigma, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def detect_markers(image: np.ndarray, dictionary: str):
+    """ArUco markers of an image: ``(ids (M,), corners (M, 4, 2))`` (OpenCV's detector)."""
+    det = cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), cv2.aruco.DetectorParameters())
+    corners, ids, _ = det.detectMarkers(image)
+    if ids is None:
+        return np.zeros(0, int), np.zeros((0, 4, 2))
+    return ids.ravel().astype(int), np.array([c.reshape(4, 2) for c in corners], float)
+
+
+def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndarray]:
+    """The 4 saddle points (px, shape (4, 2), order of :meth:`TargetLayout.saddles`) of every
+    target sheet found, by marker id.
+
+    The marker's corners give a homography of the sheet; it predicts the saddles and
+    ``cv2.cornerSubPix`` refines each with a window of about 0.4 of a checker square.
+    """
+    ids, corners = detect_markers(image, layout.dictionary)
+    out = {}
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    h, w = gray.shape
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
+    sheet = layout.saddles()
+    for mid, c in zip(ids, corners, strict=True):
+        H, _ = cv2.findHomography(layout.marker_corners(), c)
+        if H is None:
+            continue
+        pts = np.zeros((4, 2))
+        ok = True
+        # the two saddles next to the marker first; then the far ones, predicted from a
+        # homography that includes the refined near ones (the marker alone extrapolates
+        # poorly that far)
+        for group in ((0, 1), (2, 3)):
+            pr = cv2.perspectiveTransform(sheet[list(group)].reshape(-1, 1, 2), H).reshape(-1, 2)
+            scale = np.linalg.norm(pr[1] - pr[0])
+            half = int(np.clip(0.4 * scale, 3, 15))
+            if not np.all((pr >= half + 1) & (pr < np.array([w, h]) - half - 1)):
+                ok = False
+                break
+            q = pr.reshape(-1, 1, 2).astype(np.float32)
+            cv2.cornerSubPix(gray, q, (half, half), (-1, -1), crit)
+            pts[list(group)] = q.reshape(-1, 2)
+            if group == (0, 1):
+                H, _ = cv2.findHomography(np.vstack([layout.marker_corners(), sheet[:2]]),
+                                          np.vstack([c, pts[:2]]))
+        if not ok:
+            continue
+        # consistency: the 4 saddles of a plane obey one homography to a fraction of a pixel
+        Hs, _ = cv2.findHomography(np.vstack([layout.marker_corners(), sheet]),
+                                   np.vstack([c, pts]))
+        pred = cv2.perspectiveTransform(sheet.reshape(-1, 1, 2), Hs).reshape(-1, 2)
+        if np.abs(pred - pts).max() > 1.0:
+            continue
+        out[int(mid)] = pts
+    return out
+
+
+@dataclass
+class TriangulatedTarget:
+    """A target point triangulated by a stereo rig (left camera frame, metres).
+
+    Attributes
+    ----------
+    marker_id : int
+    X_left : array, shape (3,)
+        Centroid of the 4 triangulated saddles (the centre of the middle square).
+    saddles : array, shape (4, 3)
+    covariance : array, shape (3, 3)
+        Of ``X_left``, propagated from ``pixel_sigma`` (saddles independent: mean / 4).
+    reprojection_error : float
+        RMS over the saddles and both images (px).
+    uv_left, uv_right : arrays, shape (4, 2)
+    """
+
+    marker_id: int
+    X_left: np.ndarray
+    saddles: np.ndarray
+    covariance: np.ndarray
+    reprojection_error: float
+    uv_left: np.ndarray
+    uv_right: np.ndarray
+
+
+def triangulate_targets(rig, found_left: dict, found_right: dict, ids=None,
+                        pixel_sigma: float = 0.3) -> dict[int, TriangulatedTarget]:
+    """Triangulate the targets seen in both images (all common ids, or ``ids``)."""
+    common = sorted(set(found_left) & set(found_right))
+    if ids is not None:
+        wanted = {int(v) for v in ids}
+        common = [i for i in common if i in wanted]
+    if not common:
+        return {}
+    uv_l = np.concatenate([found_left[i] for i in common])
+    uv_r = np.concatenate([found_right[i] for i in common])
+    tri = rig.triangulate(uv_l, uv_r, pixel_sigma=pixel_sigma)
+    out = {}
+    for k, mid in enumerate(common):
+        s = slice(4 * k, 4 * k + 4)
+        err = float(np.sqrt(np.mean(np.concatenate([tri.error_left[s], tri.error_right[s]])
+                                    ** 2)))
+        out[mid] = TriangulatedTarget(mid, tri.X_left[s].mean(axis=0), tri.X_left[s],
+                                      tri.cov_left[s].mean(axis=0) / 4.0, err, uv_l[s],
+                                      uv_r[s])
+    return out
