@@ -73,7 +73,6 @@ class EMCY(IntEnum):
     """EMCY error codes used by the simulated drives (CiA 301 / CiA 402)."""
 
     NO_ERROR = 0x0000
-    RPDO_LENGTH = 0x8210  # PDO not processed due to length error
     RPDO_TIMEOUT = 0x8250  # setpoint watchdog: SYNC without new setpoint
     HEARTBEAT = 0x8130
     VELOCITY_LIMIT = 0x8400  # velocity speed controller

@@ -167,11 +167,11 @@ def guide_to_target(
                          realtime=realtime, on_cycle=on_cycle, **opts)
     try:
         cmd.connect()
+        cmd.configure()  # SDO (encoder resolution first), NMT start; nothing moves yet
         q0 = cmd.read_positions()
         report.q_start = q0
         ik = robot.ik(target, q_current=q0, approach=approach)
         report.ik, report.q_goal = ik, ik.q
-        cmd.configure()
         cmd.enable()
         report.trajectory = cmd.move_to(ik.q)
         T = robot.fk(cmd.q_reported)
