@@ -179,3 +179,19 @@ def test_batch_of_points(robot):
     assert b.success.sum() == 19 and not b.success[3] and b.distance[3] > 1.0
     for i in np.flatnonzero(b.success):
         assert np.linalg.norm(fk_dh(b.q[i])[:3, 3] - P[i]) < 1e-10
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-12, 1e-9, 1e-6])
+def test_near_singular_wrist_and_stretched_elbow(robot, eps):
+    rng = np.random.default_rng(16)
+    phi = np.arctan2(D4, A3)
+    for k in range(20):
+        q = rng.uniform(LO, HI)
+        q[4] = eps * (1 if k % 3 else -1)  # θ5 ≈ 0
+        if k % 2:
+            q[2] = -phi + eps  # elbow stretched: wrist centre on the outer sphere
+        G = fk_dh(q)
+        s = robot.ik(G, q_current=q)
+        pe, re = pose_errors(fk_dh(s.q), G)
+        assert pe < 1e-9 and re < 1e-9
+        assert np.all(s.q >= LO - 1e-12) and np.all(s.q <= HI + 1e-12)
