@@ -225,12 +225,85 @@ def cmd_triangulate(args) -> int:
     return 0
 
 
-def _not_yet(name: str):
-    def run(args) -> int:
-        print(f"rig {name}: not yet — this part of the mission is still being built "
-              "(see the open issues).")
-        return 3
-    return run
+def cmd_demo(args) -> int:
+    from .demo import StageError, _report_text, run_demo
+
+    try:
+        report = run_demo(args.out, config=args.config, frames=args.frames, force=args.force,
+                          spawn=args.spawn, progress=not args.quiet,
+                          log=(lambda *a: None) if args.quiet else print)
+    except StageError as exc:
+        raise CliError(f"{exc} (the files of the earlier stages are in {args.out})") from None
+    except FileExistsError as exc:
+        raise CliError(str(exc)) from None
+    print(_report_text(report))
+    print(f"everything is in {args.out}/ — open {args.out}/demo.rrd with the rerun viewer "
+          f"(rerun {args.out}/demo.rrd)")
+    return 0
+
+
+def cmd_guide(args) -> int:
+    from guidance import GuidanceError, Puma560, guide_to_target
+
+    target = np.array(args.target, dtype=float)
+    if args.frame == "camera":
+        T = _T_base_cam(args)
+        target = T[:3, :3] @ target + T[:3, 3]
+    tool = np.eye(4)
+    tool[:3, 3] = args.tool
+    robot = Puma560(tool=tool)
+    bus = None
+    if args.interface:
+        bus = {"interface": args.interface}
+        if args.channel:
+            bus["channel"] = args.channel
+        if args.bitrate:
+            bus["bitrate"] = args.bitrate
+    try:
+        rep = guide_to_target(target, robot=robot, bus_config=bus, log_path=args.log)
+    except GuidanceError as exc:
+        raise CliError(f"{type(exc).__name__}: {exc}") from None
+    T = rep.T_reached
+    print(f"target (base) {np.round(target, 5).tolist()} m")
+    print(f"reached tool tip {np.round(T[:3, 3], 6).tolist()} m, error "
+          f"{rep.position_error * 1e6:.1f} µm, joints {np.round(rep.q_goal, 5).tolist()} rad "
+          f"({rep.ik.branch})")
+    print(rep.message)
+    if args.recording:
+        from .demo import configs_dir
+        from .recording import Recording
+        from .visualize import log_guidance
+
+        rec_d = {"t": rep.t, "q_commanded": rep.q_commanded, "q_reported": rep.q_reported,
+                 "statusword": rep.statusword}
+        move = {"target": 0, "ik_position_error": rep.ik.position_error,
+                "tool_tip_error_mm": 1000 * rep.position_error, "arrival_error":
+                rep.position_error, "t_end": float(rep.t[-1]) if len(rep.t) else 0.0,
+                "branch": rep.ik.branch}
+        with Recording(args.recording, spawn=args.spawn) as rec:
+            log_guidance(rec, robot, rec_d, [move], configs_dir() / "puma560.urdf")
+            rec.log_points3d("targets/goal", target[None], colors=[255, 80, 80], radii=0.01)
+        print(f"wrote {args.recording}")
+    return 0
+
+
+def _T_base_cam(args) -> np.ndarray:
+    path = args.registration
+    if path is None and args.rig and Path(args.rig).suffix == ".json":
+        doc = json.loads(Path(args.rig).read_text())
+        T = doc.get("meta", {}).get("T_base_cam")
+        if T is not None:
+            return np.asarray(T, float)
+    if path is None:
+        raise CliError("--frame camera needs --registration registration.json (from rig demo "
+                       "or your own hand–eye registration) with T_base_cam")
+    doc = json.loads(Path(path).read_text())
+    if "T_base_cam" not in doc:
+        raise CliError(f"{path}: missing key 'T_base_cam'")
+    T = np.asarray(doc["T_base_cam"], float)
+    if T.shape != (4, 4):
+        raise CliError(f"{path}: T_base_cam must be 4×4, got {T.shape}")
+    return T
 
 
 # ----------------------------------------------------------------------------------------
@@ -324,10 +397,39 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--spawn", action="store_true")
     t.set_defaults(func=cmd_triangulate)
 
-    for name, helptext in (("guide", "guide the simulated Puma560 to a target over CAN"),
-                           ("demo", "the whole mission on the embedded synthetic rig")):
-        s = sub.add_parser(name, help=helptext)
-        s.set_defaults(func=_not_yet(name))
+    d = sub.add_parser("demo", help="the whole mission on the embedded synthetic rig",
+                       description="Render recorded sequences of a synthetic stereo rig, "
+                       "calibrate it with the two-stage method, register it to a simulated "
+                       "Puma560, triangulate targets and drive the arm to them over CAN; "
+                       "everything goes into DIR with a rerun recording demo.rrd.")
+    d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    d.add_argument("--config", help="scenario TOML (default configs/demo.toml)")
+    d.add_argument("--frames", type=int, help="calibration frames (overrides the config)")
+    d.add_argument("--force", action="store_true", help="replace the contents of --out")
+    d.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=cmd_demo)
+
+    g = sub.add_parser("guide", help="guide the (simulated) Puma560 to a target over CAN",
+                       description="Solve the IK for a target and drive the arm there over "
+                       "CANopen (a simulated arm on a virtual bus unless --interface is "
+                       "given); an unreachable target moves nothing.")
+    g.add_argument("--target", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    g.add_argument("--frame", choices=["base", "camera"], default="base",
+                   help="frame of --target (camera: the left camera, needs the registration)")
+    g.add_argument("--rig", help="rig file (for --frame camera: a rig.json whose meta holds "
+                   "T_base_cam, or pass --registration)")
+    g.add_argument("--registration", help="registration.json with T_base_cam")
+    g.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
+                   metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
+    g.add_argument("--interface", help="python-can interface (socketcan, pcan, …); default: "
+                   "a simulated arm on a virtual bus")
+    g.add_argument("--channel", help="python-can channel, e.g. can0")
+    g.add_argument("--bitrate", type=int)
+    g.add_argument("--log", help="CAN log file (.asc or .blf)")
+    g.add_argument("--recording", help="write a rerun recording (.rrd)")
+    g.add_argument("--spawn", action="store_true")
+    g.set_defaults(func=cmd_guide)
     return p
 
 

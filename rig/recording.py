@@ -443,6 +443,11 @@ class Recording:
             finally:
                 self._stream.reset_time()
 
+    def log(self, entity: str, *archetypes, static: bool = False, frame=None, t=None) -> None:
+        """Log any rerun archetypes at ``entity`` on the ``frame`` / ``sim_time`` timelines
+        (static when neither is given and ``static`` is True)."""
+        self._log(entity, *archetypes, static=static, frame=frame, t=t)
+
     @staticmethod
     def _transform(T: np.ndarray, **kw) -> rr.Transform3D:
         return rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3], **kw)

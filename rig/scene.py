@@ -31,27 +31,28 @@ def aruco_dictionary(name: str):
 
 @dataclass(frozen=True)
 class TargetLayout:
-    """A target sheet: a 3×3 checker whose centre is the target point, with an ArUco marker
+    """A target sheet: a 4×4 checker whose centre is the target point, with an ArUco marker
     above it that names it.
 
-    Sheet frame (metres): origin at the centre of the checker's middle square, x right,
-    y down on the printed face, z into the sheet.  The squares have side ``square`` (the
-    corner and middle squares black); the checker's 4 inner corners — saddle points at
-    ``(±square/2, ±square/2)`` — are located to a few hundredths of a pixel, and the target
-    is their centroid, so 4 independent measurements average into one point.  The marker
-    (side ``marker``) is centred at ``(0, −(1.5 square + gap + marker / 2))`` and only
-    identifies the sheet; a white margin ``margin`` surrounds everything.
+    Sheet frame (metres): origin at the checker's centre, x right, y down on the printed
+    face, z into the sheet.  The squares have side ``square`` (the top-left one black); the
+    checker's 9 inner corners — saddle points on the grid ``{−1, 0, 1}² · square`` — are
+    located to a few hundredths of a pixel each, and the target is their centroid (the
+    centre saddle), so 9 measurements average into one point.  The marker (side
+    ``marker``) is centred at ``(0, −(2 square + gap + marker / 2))`` and only identifies
+    the sheet; a white margin ``margin`` surrounds everything.
     """
 
     dictionary: str = "DICT_4X4_50"
-    square: float = 0.03
+    square: float = 0.025
     marker: float = 0.045
     gap: float = 0.006
     margin: float = 0.01
+    n_squares: int = 4
 
     @property
     def marker_centre(self) -> np.ndarray:
-        return np.array([0.0, -(1.5 * self.square + self.gap + self.marker / 2)])
+        return np.array([0.0, -(self.n_squares / 2 * self.square + self.gap + self.marker / 2)])
 
     def marker_corners(self) -> np.ndarray:
         """The marker's corners in the sheet frame, OpenCV's order (TL, TR, BR, BL), (4, 2)."""
@@ -59,9 +60,10 @@ class TargetLayout:
         return self.marker_centre + np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
 
     def saddles(self) -> np.ndarray:
-        """The 4 inner checker corners in the sheet frame, shape (4, 2)."""
-        h = self.square / 2
-        return np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+        """The inner checker corners in the sheet frame, row by row from the top, (9, 2)."""
+        k = np.arange(1, self.n_squares) - self.n_squares / 2
+        gx, gy = np.meshgrid(k, k)
+        return np.column_stack([gx.ravel(), gy.ravel()]) * self.square
 
     def texture(self, marker_id: int):
         """Texture callback ``(N, 2) -> (N,)`` in [0, 1], NaN off the sheet."""
@@ -70,17 +72,18 @@ class TargetLayout:
         bits = (cv2.aruco.generateImageMarker(d, int(marker_id), cells, borderBits=1) > 127)
         bits = bits.astype(np.float32)
         a, m, mc = self.square, self.marker, self.marker_centre
-        half_w = max(1.5 * a, m / 2) + self.margin
-        y_lo, y_hi = mc[1] - m / 2 - self.margin, 1.5 * a + self.margin
+        c = self.n_squares / 2 * a  # half the checker's side
+        half_w = max(c, m / 2) + self.margin
+        y_lo, y_hi = mc[1] - m / 2 - self.margin, c + self.margin
 
         def texture(xy: np.ndarray) -> np.ndarray:
             x, y = xy[:, 0], xy[:, 1]
             out = np.full(len(xy), np.nan, dtype=np.float32)
             sheet = (np.abs(x) <= half_w) & (y >= y_lo) & (y <= y_hi)
             out[sheet] = 1.0
-            chk = sheet & (np.abs(x) < 1.5 * a) & (np.abs(y) < 1.5 * a)
-            i = np.floor((x[chk] + 1.5 * a) / a)
-            j = np.floor((y[chk] + 1.5 * a) / a)
+            chk = sheet & (np.abs(x) < c) & (np.abs(y) < c)
+            i = np.floor((x[chk] + c) / a)
+            j = np.floor((y[chk] + c) / a)
             out[chk] = ((i + j) % 2).astype(np.float32)  # even: black
             mk = sheet & (np.abs(x - mc[0]) < m / 2) & (np.abs(y - mc[1]) < m / 2)
             ci = np.clip(((x[mk] - mc[0] + m / 2) / m * cells).astype(int), 0, cells - 1)
@@ -89,6 +92,15 @@ class TargetLayout:
             return out
 
         return texture
+
+    def outline(self) -> np.ndarray:
+        """Corners of the printed sheet in its frame, shape (4, 3)."""
+        c = self.n_squares / 2 * self.square
+        half_w = max(c, self.marker / 2) + self.margin
+        y_lo = self.marker_centre[1] - self.marker / 2 - self.margin
+        y_hi = c + self.margin
+        return np.array([[-half_w, y_lo, 0], [half_w, y_lo, 0], [half_w, y_hi, 0],
+                         [-half_w, y_hi, 0]])
 
 
 def render_planes(camera, planes, supersample: int = 3, background: float = BACKGROUND,
@@ -148,7 +160,7 @@ def detect_markers(image: np.ndarray, dictionary: str):
 
 
 def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndarray]:
-    """The 4 saddle points (px, shape (4, 2), order of :meth:`TargetLayout.saddles`) of every
+    """The saddle points (px, shape (9, 2), order of :meth:`TargetLayout.saddles`) of every
     target sheet found, by marker id.
 
     The marker's corners give a homography of the sheet; it predicts the saddles and
@@ -160,17 +172,19 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
     h, w = gray.shape
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
     sheet = layout.saddles()
+    rows = np.unique(sheet[:, 1])  # from the marker side down
     for mid, c in zip(ids, corners, strict=True):
-        H, _ = cv2.findHomography(layout.marker_corners(), c)
+        src, dst = layout.marker_corners(), c
+        H, _ = cv2.findHomography(src, dst)
         if H is None:
             continue
-        pts = np.zeros((4, 2))
+        pts = np.zeros_like(sheet)
         ok = True
-        # the two saddles next to the marker first; then the far ones, predicted from a
-        # homography that includes the refined near ones (the marker alone extrapolates
-        # poorly that far)
-        for group in ((0, 1), (2, 3)):
-            pr = cv2.perspectiveTransform(sheet[list(group)].reshape(-1, 1, 2), H).reshape(-1, 2)
+        # row by row away from the marker, each predicted from a homography that includes
+        # the rows refined so far (the marker alone extrapolates poorly that far)
+        for y in rows:
+            sel = sheet[:, 1] == y
+            pr = cv2.perspectiveTransform(sheet[sel].reshape(-1, 1, 2), H).reshape(-1, 2)
             scale = np.linalg.norm(pr[1] - pr[0])
             half = int(np.clip(0.4 * scale, 3, 15))
             if not np.all((pr >= half + 1) & (pr < np.array([w, h]) - half - 1)):
@@ -178,16 +192,13 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
                 break
             q = pr.reshape(-1, 1, 2).astype(np.float32)
             cv2.cornerSubPix(gray, q, (half, half), (-1, -1), crit)
-            pts[list(group)] = q.reshape(-1, 2)
-            if group == (0, 1):
-                H, _ = cv2.findHomography(np.vstack([layout.marker_corners(), sheet[:2]]),
-                                          np.vstack([c, pts[:2]]))
+            pts[sel] = q.reshape(-1, 2)
+            src, dst = np.vstack([src, sheet[sel]]), np.vstack([dst, pts[sel]])
+            H, _ = cv2.findHomography(src, dst)
         if not ok:
             continue
-        # consistency: the 4 saddles of a plane obey one homography to a fraction of a pixel
-        Hs, _ = cv2.findHomography(np.vstack([layout.marker_corners(), sheet]),
-                                   np.vstack([c, pts]))
-        pred = cv2.perspectiveTransform(sheet.reshape(-1, 1, 2), Hs).reshape(-1, 2)
+        # consistency: the saddles of a plane obey one homography to a fraction of a pixel
+        pred = cv2.perspectiveTransform(sheet.reshape(-1, 1, 2), H).reshape(-1, 2)
         if np.abs(pred - pts).max() > 1.0:
             continue
         out[int(mid)] = pts
@@ -202,13 +213,13 @@ class TriangulatedTarget:
     ----------
     marker_id : int
     X_left : array, shape (3,)
-        Centroid of the 4 triangulated saddles (the centre of the middle square).
-    saddles : array, shape (4, 3)
+        Centroid of the triangulated saddles (the sheet's centre).
+    saddles : array, shape (S, 3)
     covariance : array, shape (3, 3)
-        Of ``X_left``, propagated from ``pixel_sigma`` (saddles independent: mean / 4).
+        Of ``X_left``, propagated from ``pixel_sigma`` (saddles independent: mean / S).
     reprojection_error : float
         RMS over the saddles and both images (px).
-    uv_left, uv_right : arrays, shape (4, 2)
+    uv_left, uv_right : arrays, shape (S, 2)
     """
 
     marker_id: int
@@ -233,11 +244,12 @@ def triangulate_targets(rig, found_left: dict, found_right: dict, ids=None,
     uv_r = np.concatenate([found_right[i] for i in common])
     tri = rig.triangulate(uv_l, uv_r, pixel_sigma=pixel_sigma)
     out = {}
+    n = len(found_left[common[0]])
     for k, mid in enumerate(common):
-        s = slice(4 * k, 4 * k + 4)
+        s = slice(n * k, n * k + n)
         err = float(np.sqrt(np.mean(np.concatenate([tri.error_left[s], tri.error_right[s]])
                                     ** 2)))
         out[mid] = TriangulatedTarget(mid, tri.X_left[s].mean(axis=0), tri.X_left[s],
-                                      tri.cov_left[s].mean(axis=0) / 4.0, err, uv_l[s],
+                                      tri.cov_left[s].mean(axis=0) / n, err, uv_l[s],
                                       uv_r[s])
     return out

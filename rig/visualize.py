@@ -95,3 +95,116 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
         rec.log_text("log/calibration", f"rejected frame {f}: {reason}", level="WARN",
                      frame=int(f))
     rec.log_text("log/calibration", s.summary())
+
+
+def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_world_left=None,
+                     visit_times=None) -> None:
+    """Marker observations of the hand–eye registration, in the world (base) frame.
+
+    ``registration/marker/triangulated`` (the rig's measurements mapped by the estimated
+    ``T_base_cam``), ``registration/marker/true`` (ground truth, when known),
+    ``registration/residuals`` (arrows ×20), and the visit images at
+    ``registration/{cam}`` on ``sim_time`` at the moment the arm reached each visit.
+    """
+    T = reg.T_base_cam if T_world_left is None else np.asarray(T_world_left, float)
+    P = np.asarray(p_cam, float) @ T[:3, :3].T + T[:3, 3]
+    labels = [f"visit {i}" for i in range(len(P))]
+    rec.log_points3d("registration/marker/triangulated", P, colors=[0, 160, 255],
+                     radii=0.006, labels=labels)
+    if marker_true is not None and len(marker_true):
+        rec.log_points3d("registration/marker/true", marker_true, colors=[255, 255, 255],
+                         radii=0.004)
+    import rerun as rr
+
+    # residuals ×20 for visibility
+    rec.log("registration/residuals",
+            rr.Arrows3D(origins=P, vectors=-np.asarray(reg.residuals) * 20.0,
+                        colors=[255, 200, 0]), static=True)
+    for i, pair in (images or {}).items():
+        t = float(visit_times[i]) if visit_times is not None else float(i)
+        for cam, im in zip(("left", "right"), pair, strict=True):
+            rec.log(f"registration/{cam}", rr.Image(im), t=t)
+    rec.log_text("log/registration",
+                 f"{reg.n_visits} visits: residual rms {1000 * reg.rms:.3f} mm, max "
+                 f"{1000 * reg.max_residual:.3f} mm; marker offset "
+                 f"{np.round(1000 * reg.marker_flange, 2).tolist()} mm ± "
+                 f"{np.round(1000 * reg.sigma_marker, 2).tolist()}")
+
+
+def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
+                images=None) -> None:
+    """Triangulated targets (with 3σ ellipsoids) and the true ones, in the base frame."""
+    T = np.asarray(T_base_cam, float)
+    ids = sorted(found)
+    if ids:
+        X = np.array([found[k].X_left for k in ids]) @ T[:3, :3].T + T[:3, 3]
+        cov = np.array([T[:3, :3] @ found[k].covariance @ T[:3, :3].T for k in ids])
+        rec.log_points3d("targets/triangulated", X, colors=[255, 80, 80], radii=0.006,
+                         labels=[f"target {k}" for k in ids])
+        rec.log_ellipsoids("targets/uncertainty", X, cov, n_sigma=3.0, colors=[255, 80, 80])
+    if T_base_targets:
+        k_true = sorted(T_base_targets)
+        rec.log_points3d("targets/true", np.array([T_base_targets[k][:3, 3] for k in k_true]),
+                         colors=[255, 255, 255], radii=0.004,
+                         labels=[f"true {k}" for k in k_true])
+    if images is not None:
+        import rerun as rr
+
+        for cam, im in zip(("left", "right"), images, strict=True):
+            rec.log(f"targets/images/{cam}", rr.Image(im), static=True)
+    for k in ids:
+        t = found[k]
+        rec.log_text("log/targets", f"target {k}: camera frame "
+                     f"{np.round(t.X_left, 4).tolist()} m, reprojection "
+                     f"{t.reprojection_error:.3f} px, 1σ "
+                     f"{np.round(1000 * np.sqrt(np.diag(t.covariance)), 3).tolist()} mm")
+
+
+JOINTS = [f"joint{i}" for i in range(1, 7)]
+
+
+def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
+                 t_visit=(), max_samples: int = 1500) -> None:
+    """The arm over ``sim_time``: URDF (static), joint transforms, tool-tip paths, plots.
+
+    ``record`` is :meth:`guidance.commander.MoveRecord.arrays` (per bus cycle ``t``,
+    ``q_commanded``, ``q_reported``, ``statusword``, …); ``moves`` the demo's per-target
+    dicts.
+    """
+    from guidance.cia402 import state_from_statusword
+
+    rec.log_robot_urdf(urdf_path)
+    t = record["t"]
+    if len(t) == 0:
+        return
+    step = max(1, int(np.ceil(len(t) / max_samples)))
+    idx = np.arange(0, len(t), step)
+    if idx[-1] != len(t) - 1:
+        idx = np.append(idx, len(t) - 1)
+    tip_cmd = robot.fk_batch(record["q_commanded"][idx])[:, :3, 3]
+    tip_rep = robot.fk_batch(record["q_reported"][idx])[:, :3, 3]
+    rec.log_path3d("robot/tool_path/commanded", tip_cmd, color=[80, 160, 255], radius=0.002)
+    rec.log_path3d("robot/tool_path/reported", tip_rep, color=[80, 255, 120], radius=0.001)
+    sw = record["statusword"]
+    for j, k in enumerate(idx):
+        tk = float(t[k])
+        q = record["q_reported"][k]
+        rec.log_joint_transforms(JOINTS, q, tk)
+        rec.log_points3d("robot/tool_tip", tip_rep[j][None], colors=[80, 255, 120],
+                         radii=0.008, t=tk)
+        rec.log_scalar("plots/joints/reported_rad", q, t=tk)
+        rec.log_scalar("plots/joints/commanded_rad", record["q_commanded"][k], t=tk)
+        rec.log_scalar("plots/drive_state",
+                       [int(state_from_statusword(int(s))) for s in sw[k]], t=tk)
+        rec.log_scalar("plots/tool_tip/commanded_minus_reported_mm",
+                       1000 * np.linalg.norm(tip_cmd[j] - tip_rep[j]), t=tk)
+    for tv in t_visit:
+        rec.log_text("log/registration", "marker visit reached", t=float(tv))
+    for m in moves:
+        rec.log_scalar("plots/ik/position_error_m", m["ik_position_error"], t=m["t_end"])
+        rec.log_scalar("plots/guidance/tool_tip_error_mm", m["tool_tip_error_mm"],
+                       t=m["t_end"])
+        rec.log_text("log/guidance", f"target {m['target']}: reached, tool tip "
+                     f"{m['tool_tip_error_mm']:.3f} mm from the true target "
+                     f"(arrival {1e6 * m['arrival_error']:.1f} µm, {m['branch']})",
+                     t=m["t_end"])
