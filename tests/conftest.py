@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# rerun: a bad Pinhole (or any logging error) raises instead of warning
+os.environ.setdefault("RERUN_STRICT", "1")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
@@ -27,3 +29,16 @@ def zhang_data():
     X = np.column_stack([M, np.zeros(len(M))])
     U = [parse_zhang_points((ZHANG_DIR / f"data{i}.txt").read_text()) for i in range(1, 6)]
     return X, U
+
+
+def small_demo_config(tmp_path: Path, **changes) -> Path:
+    """A copy of configs/demo.toml with some ``key = value`` lines replaced (by key name)."""
+    import re
+
+    text = (REPO / "configs" / "demo.toml").read_text()
+    for key, value in changes.items():
+        text, n = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+        assert n == 1, f"{key} is not a unique key of configs/demo.toml"
+    path = tmp_path / "demo.toml"
+    path.write_text(text)
+    return path

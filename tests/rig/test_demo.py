@@ -1,0 +1,101 @@
+"""``rig demo`` end to end on a small scenario, checked against its ground truth."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from rig.cli import main
+from rig.demo import DemoConfigError, StageError, run_demo
+from rig.recording import PIXEL_OFFSET, read_recording, rerun_executable, verify_rrd
+from tests.conftest import small_demo_config
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("demo")
+    cfg = small_demo_config(tmp, frames=14, visits=8, count=3)
+    out = tmp / "out"
+    report = run_demo(out, config=cfg, progress=False, log=lambda *a: None)
+    return out, report
+
+
+def test_every_output_is_written(demo):
+    out, _ = demo
+    for name in ("rig.yaml", "rig.json", "camera_info/left.yaml", "camera_info/right.yaml",
+                 "registration.json", "can.asc", "demo.rrd", "report.json",
+                 "sequences/ground_truth.json", "targets/left.png", "registration/left/0000.png"):
+        assert (out / name).is_file(), name
+    assert len(list((out / "sequences" / "left").glob("*.png"))) == 14
+    fs = cv2.FileStorage(str(out / "rig.yaml"), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("M1").mat().shape == (3, 3) and fs.getNode("D1").mat().shape == (1, 5)
+
+
+def test_report_against_ground_truth(demo):
+    out, report = demo
+    assert json.loads((out / "report.json").read_text())["seed"] == report["seed"]
+    st = report["stereo"]
+    assert abs(st["baseline_error_pct"]) < 0.1
+    assert st["rotation_error_deg"] < 0.1
+    for side in ("left", "right"):
+        for name in ("fx", "fy", "cx", "cy"):
+            p = report["cameras"][side][name]
+            assert abs(p["error"]) < 4 * p["sigma"] + 0.05, (side, name, p)
+    g = report["guidance"]
+    assert g["targets_reached"] == g["targets_total"] == 3
+    # the mission's goal: the tool tip within 2 mm of every true target
+    assert g["max_tool_tip_error_mm"] < 2.0
+    for m in g["moves"]:
+        assert m["arrival_error"] < 1e-4  # confirmed from the drives' feedback
+    assert report["registration"]["T_base_cam_translation_error_mm"] < 5.0
+    assert report["timings_s"]["total"] < 120
+
+
+def test_recording_holds_the_pipeline_numbers(demo):
+    out, report = demo
+    rec = read_recording(out / "demo.rrd")
+    rig = json.loads((out / "rig.json").read_text())
+    # rerun stores Mat3x3 column-major, in float32
+    K = np.asarray(rec["/rig/left"]["Pinhole:image_from_camera"].latest[0]).reshape(3, 3).T
+    left = rig["left"]
+    np.testing.assert_allclose(
+        K, [[left["fx"], left.get("skew", 0.0), left["cx"] + PIXEL_OFFSET],
+            [0, left["fy"], left["cy"] + PIXEL_OFFSET], [0, 0, 1]], rtol=1e-6)
+    tri = np.asarray(rec["/targets/triangulated"]["Points3D:positions"].latest).reshape(-1, 3)
+    goals = np.array([m["goal_base"] for m in report["guidance"]["moves"]])
+    np.testing.assert_allclose(np.sort(tri, axis=0), np.sort(goals, axis=0), atol=1e-6)
+    for entity in ("/robot/joint_transforms/joint1", "/robot/tool_path/reported",
+                   "/registration/marker/triangulated", "/targets/uncertainty",
+                   "/plots/per_view_rms/left", "/plots/joints/reported_rad", "/log/demo",
+                   "/rig/right/image/residuals", "/board"):
+        assert entity in rec, entity
+    if rerun_executable() is None:
+        pytest.skip("the rerun CLI is not in this rerun-sdk wheel")
+    verify_rrd(out / "demo.rrd")
+
+
+def test_existing_output_is_not_clobbered(demo, capsys):
+    out, _ = demo
+    before = (out / "rig.yaml").read_bytes()
+    assert main(["demo", "--out", str(out), "--quiet"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert (out / "rig.yaml").read_bytes() == before
+
+
+def test_bad_config_value_names_the_key(tmp_path):
+    cfg = small_demo_config(tmp_path, frames='"many"')
+    with pytest.raises(DemoConfigError, match="'calibration.frames' = 'many' is invalid"):
+        run_demo(tmp_path / "o", config=cfg, progress=False, log=lambda *a: None)
+    broken = tmp_path / "broken.toml"
+    broken.write_text(cfg.read_text().replace("[rig]", "[rig\n"))
+    assert main(["demo", "--config", str(broken), "--out", str(tmp_path / "p")]) == 2
+
+
+def test_failing_stage_is_named_and_earlier_files_stay(tmp_path):
+    cfg = small_demo_config(tmp_path, frames=6, visits=2)  # registration needs ≥ 6 visits
+    with pytest.raises(StageError) as e:
+        run_demo(tmp_path / "o", config=cfg, progress=False, log=lambda *a: None)
+    assert e.value.stage == "registration" and "registration.visits" in str(e.value)
+    assert (tmp_path / "o" / "rig.yaml").is_file()  # the calibration stage's output
+    assert (tmp_path / "o" / "demo.rrd").is_file()
