@@ -42,3 +42,14 @@ def small_demo_config(tmp_path: Path, **changes) -> Path:
     path = tmp_path / "demo.toml"
     path.write_text(text)
     return path
+
+
+def pytest_configure(config):
+    """Usage analytics of rerun off for the test run (rerun's documented switch,
+    ``rerun analytics disable``; only its viewer would send any)."""
+    try:
+        from rig.recording import disable_analytics
+
+        disable_analytics()
+    except Exception:  # noqa: BLE001 - no rerun CLI: nothing that could send analytics
+        pass
