@@ -99,3 +99,30 @@ def test_failing_stage_is_named_and_earlier_files_stay(tmp_path):
     assert e.value.stage == "registration" and "registration.visits" in str(e.value)
     assert (tmp_path / "o" / "rig.yaml").is_file()  # the calibration stage's output
     assert (tmp_path / "o" / "demo.rrd").is_file()
+
+
+def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
+    from guidance.commander import DriveCommander
+    from rig.recording import has_footer
+
+    calls = {"moves": 0, "stops": 0}
+    move, stop = DriveCommander.move_to, DriveCommander.stop
+
+    def move_then_interrupt(self, q, **kw):
+        calls["moves"] += 1
+        if calls["moves"] == 3:
+            raise KeyboardInterrupt
+        return move(self, q, **kw)
+
+    def counting_stop(self, *a, **kw):
+        calls["stops"] += 1
+        return stop(self, *a, **kw)
+
+    monkeypatch.setattr(DriveCommander, "move_to", move_then_interrupt)
+    monkeypatch.setattr(DriveCommander, "stop", counting_stop)
+    cfg = small_demo_config(tmp_path, frames=6)
+    out = tmp_path / "o"
+    assert main(["demo", "--config", str(cfg), "--out", str(out), "--quiet"]) == 130
+    assert calls["moves"] == 3 and calls["stops"] >= 1
+    assert has_footer(out / "demo.rrd")
+    assert (out / "rig.yaml").is_file()

@@ -1,0 +1,130 @@
+"""``rig synth`` → ``rig calibrate`` → ``rig triangulate``, and ``rig guide``, from the command
+line, against the synthetic ground truth."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration.camera import rvec_from_rotation
+from rig.cli import main
+from rig.recording import read_recording
+from rig.stereo_rig import StereoRig
+from rig.synth import rig_from_dict
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    seq = tmp / "seq"
+    assert main(["synth", "--out", str(seq), "--frames", "12", "--seed", "3", "--quiet"]) == 0
+    out = tmp / "cal"
+    out.mkdir()
+    args = ["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
+            "--board", "chessboard:9x6:0.035", "--out", str(out / "rig.yaml"),
+            "--out", str(out / "rig.json"), "--camera-info", str(out / "ros"),
+            "--recording", str(out / "cal.rrd"), "--quiet"]
+    assert main(args) == 0
+    return seq, out, args
+
+
+def test_calibrate_recovers_the_synthetic_rig(calibrated, capsys):
+    seq, out, _ = calibrated
+    truth = rig_from_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
+    for name in ("rig.yaml", "rig.json"):
+        rig = StereoRig.load(out / name)
+        assert abs(rig.baseline - truth.baseline) / truth.baseline < 1e-3
+        dR = np.rad2deg(np.linalg.norm(rvec_from_rotation(rig.R @ truth.R.T)))
+        assert dR < 0.1
+        np.testing.assert_allclose(rig.left.params[:4], truth.left.params[:4], atol=2.0)
+    doc = json.loads((out / "rig.json").read_text())
+    assert doc["model"] == "mao2004" and len(doc["meta"]["frames_used"]) == 12
+    assert {"inputs", "date", "package_version"} <= set(doc["provenance"])
+    assert doc["uncertainty"]["std"]["left.fx"] > 0
+    assert (out / "ros" / "left.yaml").is_file() and (out / "ros" / "right.yaml").is_file()
+    assert (out / "detections_cache.json").is_file()
+    rec = read_recording(out / "cal.rrd")
+    assert "/rig/left/image/residuals" in rec and "/plots/per_view_rms/right" in rec
+
+
+def test_second_run_uses_the_detection_cache(calibrated, capsys):
+    _, _, args = calibrated
+    capsys.readouterr()
+    assert main(args[:-1]) == 0  # without --quiet: the summary says what was detected
+    assert "(0 detected, the rest from the cache)" in capsys.readouterr().out
+
+
+def test_triangulate_pairs_and_images(calibrated, tmp_path, capsys):
+    seq, out, _ = calibrated
+    gt = json.loads((seq / "ground_truth.json").read_text())
+    truth = rig_from_dict(gt["rig"])
+    X = np.array([[0.05, -0.02, 0.9], [-0.1, 0.05, 1.1], [0.0, 0.0, 0.7]])
+    uv_l, uv_r = truth.project(X)
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("u_left,v_left,u_right,v_right\n" + "\n".join(
+        ",".join(f"{v:.6f}" for v in np.r_[a, b]) for a, b in zip(uv_l, uv_r, strict=True)))
+    res = tmp_path / "pts.csv"
+    capsys.readouterr()
+    assert main(["triangulate", "--rig", str(out / "rig.json"), "--points", str(pairs),
+                 "--out", str(res), "--recording", str(tmp_path / "t.rrd")]) == 0
+    capsys.readouterr()
+    rows = np.loadtxt(res, delimiter=",", skiprows=1)
+    assert rows.shape == (3, 10)
+    err = np.linalg.norm(rows[:, 1:4] - X, axis=1)
+    assert np.all(err < 5 * np.linalg.norm(rows[:, 4:7], axis=1) + 1e-3)
+    # a detected board in an image pair
+    assert main(["triangulate", "--rig", str(out / "rig.yaml"), "--left-image",
+                 str(seq / "left" / "0000.png"), "--right-image", str(seq / "right" / "0000.png"),
+                 "--board", "chessboard:9x6:0.035"]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert text[0].startswith("id,x,y,z") and len(text) == 1 + 54
+    T = np.array(gt["frames"][0]["T_leftcam_board"])
+    from rig.boards import parse_board
+
+    Xb = parse_board("chessboard:9x6:0.035").object_points() @ T[:3, :3].T + T[:3, 3]
+    got = np.array([[float(v) for v in line.split(",")[1:4]] for line in text[1:]])
+    assert np.sqrt(np.mean(np.sum((got - Xb) ** 2, axis=1))) < 0.005
+
+
+def test_bad_inputs_end_in_one_clear_line(tmp_path, capsys):
+    assert main(["triangulate", "--rig", str(tmp_path / "none.yaml"), "--points", "x"]) == 2
+    assert "none.yaml" in capsys.readouterr().err
+    assert main(["calibrate", "--left", str(tmp_path / "nope"), "--right", str(tmp_path),
+                 "--board", "chessboard:9x6:0.025", "--out", str(tmp_path / "r.yaml")]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert main(["calibrate", "--left", "a", "--right", "b", "--board", "hexagon:3"]) == 2
+    assert "chessboard:COLSxROWS:SQUARE" in capsys.readouterr().err
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("keep")
+    assert main(["synth", "--out", str(tmp_path / "full")]) == 2
+    assert (tmp_path / "full" / "x").read_text() == "keep"
+
+
+def test_guide_reaches_a_target_and_refuses_an_unreachable_one(tmp_path, capsys):
+    log = tmp_path / "bus.asc"
+    assert main(["guide", "--target", "0.5", "0.1", "0.4", "--log", str(log),
+                 "--recording", str(tmp_path / "g.rrd")]) == 0
+    out = capsys.readouterr().out
+    reached = [float(v) for v in out.split("reached tool tip [")[1].split("]")[0].split(",")]
+    np.testing.assert_allclose(reached, [0.5, 0.1, 0.4], atol=1e-4)
+    assert log.stat().st_size > 1000
+    assert main(["guide", "--target", "2", "2", "2", "--log", str(tmp_path / "u.asc")]) == 2
+    assert "Unreachable" in capsys.readouterr().err
+    assert not (tmp_path / "u.asc").exists() or (tmp_path / "u.asc").stat().st_size < 200
+    assert main(["guide", "--target", "0.5", "0.1", "-0.3"]) == 2  # below the table
+    assert "below the table" in capsys.readouterr().err
+
+
+def test_calibrate_reads_a_board_toml(calibrated, tmp_path):
+    from tests.conftest import REPO
+
+    board = tmp_path / "b.toml"
+    board.write_text('[board]\nspec = "chessboard:9x6:0.035"\n')
+    seq, _, _ = calibrated
+    out = tmp_path / "r.json"
+    assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
+                 "--board", str(board), "--out", str(out), "--quiet"]) == 0
+    assert StereoRig.load(out).baseline > 0.1
+    assert (REPO / "configs" / "board_chessboard_9x6.toml").is_file()
+    cv2.FileStorage  # noqa: B018 - OpenCV is the reader of rig.yaml (see test above)
