@@ -226,7 +226,11 @@ def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
                     e = [r.errors[p] for r in rows if r.method == m and r.ok
                          and getattr(r, key) == x and getattr(r, fixed[0]) == fixed[1]]
                     ys.append(np.sqrt(np.mean(np.square(e))) if e else np.nan)
-                ax.plot(xs, ys, marker="o", ms=3, label=m)
+                # mao2004 and OpenCV fit the same model and land on the same optimum: draw
+                # OpenCV dashed on top so that both stay visible
+                style = {"opencv": dict(ls="--", marker="x", ms=5, lw=1.2)}.get(
+                    m, dict(ls="-", marker="o", ms=3, lw=1.8))
+                ax.plot(xs, ys, label=m, **style)
             ax.set_title(f"{p} RMS error")
             ax.set_yscale("log")
             ax.grid(alpha=0.3)
