@@ -48,6 +48,11 @@ _FREE = {
 }
 
 
+def model_parameters(model: str) -> list[tuple[int, str]]:
+    """``(index, name)`` of the intrinsics a model estimates, in INTRINSIC_NAMES order."""
+    return [(k, n) for k, n in enumerate(INTRINSIC_NAMES) if _FREE[model][k]]
+
+
 @dataclass
 class RejectedCorner:
     """A corner dropped as an outlier: its view, index in the view, and residual (px)."""
@@ -146,11 +151,7 @@ class CalibrationResult:
             f"{'param':>6} {'value':>14} {'±1σ':>12} {'stage 1':>14}",
         ]
         s1 = self.stage1.params
-        for k, name in enumerate(INTRINSIC_NAMES):
-            if name == "skew" and self.model == "mao2004":
-                continue
-            if name in ("p1", "p2") and self.model == "zhang2000":
-                continue
+        for k, name in model_parameters(self.model):
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {c.params[k]:>14{fmt}} {self.std.get(name, 0.0):>12.2g} "
                          f"{s1[k]:>14{fmt}}")

@@ -147,6 +147,24 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
+def left_jacobian_so3(rvec: np.ndarray) -> np.ndarray:
+    """Left Jacobian of SO(3), ``J_l = I + (1 − cos θ)/θ² [r]_x + (θ − sin θ)/θ³ [r]_x²``.
+
+    Parameters
+    ----------
+    rvec : array, shape (..., 3)
+
+    Returns
+    -------
+    J_l : array, shape (..., 3, 3)
+        ``δ(R(r) X) = −[R X]_x J_l(r) δr``.
+    """
+    rvec = np.asarray(rvec, dtype=float)
+    _, b, c = _rotation_coefficients(np.linalg.norm(rvec, axis=-1))
+    K = skew_matrix(rvec)
+    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
+
+
 def rotate_jacobian(rvec: np.ndarray, X_rot: np.ndarray) -> np.ndarray:
     """Derivative of ``R(rvec) @ X`` with respect to ``rvec``.
 
@@ -163,13 +181,7 @@ def rotate_jacobian(rvec: np.ndarray, X_rot: np.ndarray) -> np.ndarray:
     -------
     J : array, shape (..., N, 3, 3)
     """
-    rvec = np.asarray(rvec, dtype=float)
-    theta = np.linalg.norm(rvec, axis=-1)
-    _, b, c = _rotation_coefficients(theta)
-    K = skew_matrix(rvec)
-    eye = np.broadcast_to(np.eye(3), K.shape)
-    Jl = eye + b[..., None, None] * K + c[..., None, None] * (K @ K)
-    return -skew_matrix(X_rot) @ Jl[..., None, :, :]
+    return -skew_matrix(X_rot) @ left_jacobian_so3(rvec)[..., None, :, :]
 
 
 # --------------------------------------------------------------------------------------
@@ -537,10 +549,7 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     J_X[..., 1, 1] = g11 * inv_z
     J_X[..., 1, 2] = -(g10 * x + g11 * y) * inv_z
     # ∂(R X)/∂r = −[R X]_x J_l(r): fold J_l into ∂uv/∂(R X) first, one 3×3 per view
-    theta = np.linalg.norm(rvecs, axis=-1)
-    _, b, c = _rotation_coefficients(theta)
-    K = skew_matrix(rvecs)
-    Jl = np.eye(3) + b[:, None, None] * K + c[:, None, None] * (K @ K)  # (V, 3, 3)
+    Jl = left_jacobian_so3(rvecs)  # (V, 3, 3)
     # J_X @ (−[X_rot]_x) row by row: aᵀ(−[X]_x) = (X × a)ᵀ for each row a of J_X
     X0, X1, X2 = X_rot[..., None, 0], X_rot[..., None, 1], X_rot[..., None, 2]
     a0, a1, a2 = J_X[..., 0], J_X[..., 1], J_X[..., 2]

@@ -23,10 +23,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .calibrate import _FREE, CalibrationResult, _validate, calibrate_camera
+from .calibrate import _FREE, CalibrationResult, _validate, calibrate_camera, model_parameters
 from .camera import (
     INTRINSIC_NAMES,
     CameraModel,
+    left_jacobian_so3,
     nearest_rotation,
     project_views,
     rotation_from_rvec,
@@ -35,16 +36,6 @@ from .camera import (
 )
 from .errors import CalibrationError, InvalidInputError
 from .refine import Observations, arrowhead_blocks, arrowhead_covariance, solve_schur
-
-
-def _left_jacobian_so3(rvecs: np.ndarray) -> np.ndarray:
-    theta = np.linalg.norm(rvecs, axis=-1)
-    small = theta < 1e-4
-    t = np.where(small, 1.0, theta)
-    b = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)
-    c = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
-    K = skew_matrix(rvecs)
-    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
 def average_rotation(R: np.ndarray, iterations: int = 20) -> np.ndarray:
@@ -134,11 +125,11 @@ class StereoProblem:
         J_Xr = Jp_r[..., 3:]  # ∂uv_r/∂X_right, (V, N, 2, 3)
         # X_right = R_rl (R_lb X + t_lb) + T:
         Y = X_r - t_rl  # R_rl · X_left
-        J_rrl = J_Xr @ (-skew_matrix(Y) @ _left_jacobian_so3(r_rl))  # ∂/∂r_rl
+        J_rrl = J_Xr @ (-skew_matrix(Y) @ left_jacobian_so3(r_rl))  # ∂/∂r_rl
         J_trl = J_Xr  # ∂/∂T
         J_tlb = J_Xr @ R_rl  # ∂/∂t_lb
         X_rot = np.einsum("vij,vnj->vni", R_lb, X)
-        dXl_drlb = -skew_matrix(X_rot) @ _left_jacobian_so3(rv)[:, None]  # (V, N, 3, 3)
+        dXl_drlb = -skew_matrix(X_rot) @ left_jacobian_so3(rv)[:, None]  # (V, N, 3, 3)
         J_rlb = J_tlb @ dXl_drlb
         ml, mr = self.ml, self.mr
         g = self.m
@@ -233,11 +224,7 @@ class StereoCalibrationResult:
                  f"(left {self.rms_left:.4f}, right {self.rms_right:.4f}), {self.nit} "
                  f"iterations — {self.message}",
                  f"{'param':>6} {'left':>14} {'±1σ':>10} {'right':>14} {'±1σ':>10}"]
-        for k, name in enumerate(INTRINSIC_NAMES):
-            if name == "skew" and self.model == "mao2004":
-                continue
-            if name in ("p1", "p2") and self.model == "zhang2000":
-                continue
+        for k, name in model_parameters(self.model):
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {self.left.params[k]:>14{fmt}} "
                          f"{self.std.get('left.' + name, 0):>10.2g} "
