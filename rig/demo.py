@@ -152,6 +152,14 @@ def _tilted_frame(z_dir: np.ndarray, rng, max_tilt_deg: float) -> np.ndarray:
     return rotation_from_rvec(axis * tilt) @ R0 @ rotation_from_rvec(np.array([0, 0, roll]))
 
 
+def _sheet_pose(p: np.ndarray, camera_position: np.ndarray, rng, max_tilt_deg: float):
+    """``T_base_sheet`` at ``p`` facing the camera, tilted randomly by up to the limit."""
+    T = np.eye(4)
+    T[:3, :3] = _tilted_frame(p - camera_position, rng, max_tilt_deg)
+    T[:3, 3] = p
+    return T
+
+
 @dataclass
 class Scenario:
     """Ground truth of the demo."""
@@ -196,9 +204,7 @@ def build_scenario(cfg: _Cfg, rng) -> Scenario:
         p = rng.uniform(lo, hi)
         if any(np.linalg.norm(p - q) < 0.12 for q in placed):
             continue
-        T = np.eye(4)
-        T[:3, :3] = _tilted_frame(p - cam_pos, rng, tilt)
-        T[:3, 3] = p
+        T = _sheet_pose(p, cam_pos, rng, tilt)
         if not _sheet_visible(rig, _inv(T_base_cam) @ T, layout):
             continue
         box = _image_boxes(rig, _inv(T_base_cam) @ T, layout)
@@ -516,9 +522,7 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
             raise RuntimeError(f"could only plan {len(out)} of {n} marker visits visible to "
                                "the rig; widen registration.region_min/max")
         p = rng.uniform(lo, hi)
-        T_bm = np.eye(4)
-        T_bm[:3, :3] = _tilted_frame(p - cam, rng, tilt)
-        T_bm[:3, 3] = p
+        T_bm = _sheet_pose(p, cam, rng, tilt)
         if not _sheet_visible(scen.rig, _inv(scen.T_base_cam) @ T_bm, scen.layout):
             continue
         try:
