@@ -1,7 +1,7 @@
 """Detection throughput: the parallel pass of rig.sequences vs a plain single-process loop.
 
 Renders ``--frames`` synthetic 768×576 stereo pairs (the default rig and board), then times
-``detect_stereo_sequence`` (ProcessPoolExecutor over the cores, no cache, classic chessboard
+``detect_stereo_sequence`` (worker threads over the cores, no cache, classic chessboard
 detector) against a loop of ``cv2.findChessboardCorners`` + ``cv2.cornerSubPix`` over the
 same images in this process, ``--repeats`` times each, and prints the median ratio
 (goal: ≥ 1.8× on 2 cores).
