@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel, distort, skew_matrix, undistort_normalized_points
+from calibration.camera import CameraModel, distort, skew_matrix
 from calibration.errors import InvalidInputError
 
 #: Triangulation stops refining a point when its step is below this (relative) size.
@@ -31,7 +31,11 @@ _FTOL = 1e-14
 #: Normalized coordinates are clipped to this magnitude so that nothing overflows.
 _XY_LIMIT = 1e6
 #: Newton steps of the undistortion giving the triangulation's starting point.
-_START_UNDISTORT_ITERATIONS = 4
+_START_UNDISTORT_ITERATIONS = 3
+#: Points triangulated together: the rows of a block stay in the cache.
+_BLOCK = 16384
+#: Step halvings tried where a Gauss–Newton step would increase the error.
+_HALVINGS = 0.5 ** np.arange(1, 9)
 
 
 def _points(name: str, value, dim: int) -> np.ndarray:
@@ -333,63 +337,199 @@ class StereoRig:
         X_left = _points("X_left", X_left, 3)
         return self.left.project(X_left), self.right.project(X_left @ self.R.T + self.T)
 
-    def _residuals(self, X_left: np.ndarray, uv_l: np.ndarray, uv_r: np.ndarray,
-                   jacobian: bool):
-        """Stacked reprojection residuals (N, 4) and, optionally, their Jacobian (N, 4, 3)."""
-        X_right = X_left @ self.R.T + self.T
-        out_r = []
-        out_J = []
-        for cam, X, uv, R in ((self.left, X_left, uv_l, None),
-                              (self.right, X_right, uv_r, self.R)):
-            z = X[:, 2]
-            z = np.where(np.abs(z) < 1e-300, 1e-300, z)
-            inv_z = 1.0 / z
-            xy = np.clip(X[:, :2] * inv_z[:, None], -_XY_LIMIT, _XY_LIMIT)
-            if jacobian:
-                xy_d, d_xy, _ = distort(xy, cam.dist, jacobian=True)
-            else:
-                xy_d = distort(xy, cam.dist)
-            out_r.append(cam.pixels_from_distorted(xy_d) - uv)
-            if jacobian:
-                # ∂uv/∂xy = [[fx, γ], [0, fy]] @ ∂xy_d/∂xy, by hand (batched 2×2 products are
-                # slow in numpy), then ∂xy/∂X_cam = [[1/z, 0, −x/z], [0, 1/z, −y/z]].
-                g00 = cam.fx * d_xy[:, 0, 0] + cam.skew * d_xy[:, 1, 0]
-                g01 = cam.fx * d_xy[:, 0, 1] + cam.skew * d_xy[:, 1, 1]
-                g10 = cam.fy * d_xy[:, 1, 0]
-                g11 = cam.fy * d_xy[:, 1, 1]
-                x, y = xy[:, 0], xy[:, 1]
-                J = np.empty(xy.shape[:-1] + (2, 3))  # ∂uv/∂X_cam
-                J[:, 0, 0] = g00 * inv_z
-                J[:, 0, 1] = g01 * inv_z
-                J[:, 0, 2] = -(g00 * x + g01 * y) * inv_z
-                J[:, 1, 0] = g10 * inv_z
-                J[:, 1, 1] = g11 * inv_z
-                J[:, 1, 2] = -(g10 * x + g11 * y) * inv_z
-                if R is not None:  # ∂X_right/∂X_left = R, as one (2N, 3) @ (3, 3) product
-                    J = (J.reshape(-1, 3) @ R).reshape(J.shape)
-                out_J.append(J)
-        r = np.concatenate(out_r, axis=1)
-        if not jacobian:
-            return r
-        return r, np.concatenate(out_J, axis=1)
-
     # -- triangulation ---------------------------------------------------------------
+    #
+    # The hot path works on (K, m) arrays of m points, one contiguous row per quantity, in
+    # blocks of _BLOCK points so that the rows stay in the cache.  Every 2×2 and 3×3
+    # product is written out entry by entry.
 
-    def _midpoint(self, xy_l: np.ndarray, xy_r: np.ndarray) -> np.ndarray:
-        """Midpoint of the common perpendicular of the two rays, in the left frame (N, 3)."""
-        d1 = _homogeneous(xy_l)
-        d2 = _homogeneous(xy_r) @ self.R  # Rᵀ d_r, rows
-        c2 = -self.R.T @ self.T
-        a = np.einsum("ni,ni->n", d1, d1)
-        b = np.einsum("ni,ni->n", d1, d2)
-        c = np.einsum("ni,ni->n", d2, d2)
-        d = d1 @ c2
-        e = d2 @ c2
-        den = a * c - b * b
-        den = np.maximum(den, 1e-15 * a * c)  # parallel rays: a far point, refined below
-        s = (d * c - b * e) / den
-        t = (b * d - a * e) / den
-        return 0.5 * (s[:, None] * d1 + c2 + t[:, None] * d2)
+    def _midpoint(self, xl: np.ndarray, yl: np.ndarray, xr: np.ndarray, yr: np.ndarray,
+                  out: np.ndarray) -> None:
+        """Midpoint of the common perpendicular of the two rays, left frame, into out (3, m).
+
+        ``xl, yl`` and ``xr, yr`` are the ideal normalized coordinates of each camera: the
+        rays are ``d1 = (xl, yl, 1)`` from the left centre and ``d2 = Rᵀ (xr, yr, 1)`` from
+        the right centre ``c2 = −Rᵀ T``.
+        """
+        Rt = self.R.T
+        c2 = -Rt @ self.T
+        dr = np.empty((3, xl.shape[0]))
+        dr[0] = xr
+        dr[1] = yr
+        dr[2] = 1.0
+        d2 = Rt @ dr
+        d20, d21, d22 = d2
+        a = xl * xl
+        a += yl * yl
+        a += 1.0
+        b = xl * d20
+        b += yl * d21
+        b += d22
+        c = d20 * d20
+        c += d21 * d21
+        c += d22 * d22
+        d = c2[0] * xl
+        d += c2[1] * yl
+        d += c2[2]
+        e = c2[0] * d20
+        e += c2[1] * d21
+        e += c2[2] * d22
+        ac = a * c
+        den = ac - b * b
+        np.maximum(den, 1e-15 * ac, out=den)  # parallel rays: a far point, refined below
+        half = 0.5 / den
+        s = d * c
+        s -= b * e
+        s *= half
+        t = b * d
+        t -= a * e
+        t *= half
+        # X = ½ (s d1 + c2 + t d2), the ½ being in s and t.
+        np.multiply(s, xl, out=out[0])
+        np.multiply(s, yl, out=out[1])
+        np.copyto(out[2], s)
+        for k in range(3):
+            out[k] += t * d2[k]
+            out[k] += 0.5 * c2[k]
+
+    def _evaluate(self, X: np.ndarray, obs: np.ndarray, out: np.ndarray,
+                  J: np.ndarray) -> None:
+        """Residuals and normal equations of both projections at left-frame points X (3, m).
+
+        ``obs`` (4, m) holds the observed pixels minus the principal points (left u, v,
+        right u, v).  Writes into ``out`` (14, m): the residuals (4: left u, v, right u, v,
+        pixels), ``JᵀJ`` (6: xx, xy, xz, yy, yz, zz), the cost ``rᵀr`` and ``Jᵀr`` (3);
+        ``J`` (4, 3, m) is scratch for the Jacobian ``∂r/∂X_left``.
+        """
+        r = out[0:4]
+        _project_jacobian(_camera_constants(self.left), X[0], X[1], X[2], obs[0], obs[1],
+                          r[0], r[1], J[0:2])
+        X_right = self.R @ X
+        X_right += self.T[:, None]
+        J_right = np.empty((2, 3, X.shape[1]))
+        _project_jacobian(_camera_constants(self.right), X_right[0], X_right[1], X_right[2],
+                          obs[2], obs[3], r[2], r[3], J_right)
+        # ∂X_right/∂X_left = R: each Jacobian row j becomes j R, i.e. Rᵀ jᵀ for the (3, m) rows.
+        for k in range(2):
+            np.matmul(self.R.T, J_right[k], out=J[2 + k])
+        for q, (i, j) in enumerate(_SYM3):
+            np.einsum("km,km->m", J[:, i], J[:, j], out=out[4 + q])
+        np.einsum("km,km->m", r, r, out=out[10])
+        for i in range(3):
+            np.einsum("km,km->m", J[:, i], r, out=out[11 + i])
+
+    def _triangulate_block(self, uv_l: np.ndarray, uv_r: np.ndarray, max_iterations: int
+                           ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Gauss–Newton of one block of m points.
+
+        Returns the state at the optimum, shape (13, m): ``X_left`` (3), the residuals (4)
+        and ``JᵀJ`` (6) there; which points stopped with a well-conditioned step (the others
+        hit ``max_iterations`` or a singular ``JᵀJ``); the iterations run.
+        """
+        m = uv_l.shape[0]
+        cl, cr = _camera_constants(self.left), _camera_constants(self.right)
+        obs = np.empty((4, m))
+        np.subtract(uv_l[:, 0], cl[3], out=obs[0])
+        np.subtract(uv_l[:, 1], cl[4], out=obs[1])
+        np.subtract(uv_r[:, 0], cr[3], out=obs[2])
+        np.subtract(uv_r[:, 1], cr[4], out=obs[3])
+        # A few Newton steps of the undistortion suffice for the start: the refinement
+        # works on the observed pixels through the distortion.
+        xl, yl = _undistort_start(cl, obs[0], obs[1], _START_UNDISTORT_ITERATIONS)
+        xr, yr = _undistort_start(cr, obs[2], obs[3], _START_UNDISTORT_ITERATIONS)
+        # State rows: X (0–2), residuals (3–6), JᵀJ (7–12), cost (13), Jᵀr (14–16).
+        S = np.empty((17, m))
+        self._midpoint(xl, yl, xr, yr, S[0:3])
+        J = np.empty((4, 3, m))
+        self._evaluate(S[0:3], obs, S[3:17], J)
+        final = None  # the state of the finished points, (13, m)
+        ok = np.ones(m, dtype=bool)
+        idx = None  # block indices of the points still iterating (None: all of them)
+        iterations = 0
+        while iterations < max_iterations:
+            iterations += 1
+            n_act = S.shape[1]
+            a, b, c, d, e, f = S[7:13]
+            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(a, b, c, d, e, f)
+            good = _well_conditioned(a, d, f, det)
+            good &= np.isfinite(S[13])
+            # Newton step δ = −(JᵀJ)⁻¹ Jᵀr by the adjugate; none where JᵀJ is singular.
+            g0, g1, g2 = S[14:17]
+            neg_inv_det = -1.0 / det
+            T = np.empty((17, n_act))
+            D = np.empty((3, n_act))
+            for k, (u0, u1, u2) in enumerate(((A00, A01, A02), (A01, A11, A12),
+                                              (A02, A12, A22))):
+                dk = D[k]
+                np.multiply(u0, g0, out=dk)
+                dk += u1 * g1
+                dk += u2 * g2
+                dk *= neg_inv_det
+            all_good = bool(good.all())
+            if not all_good:
+                D[:, ~good] = 0.0
+            np.add(S[0:3], D, out=T[0:3])
+            self._evaluate(T[0:3], obs, T[3:17], J)
+            c0, c_try = S[13], T[13]
+            # Accept the step where the error does not grow, else halve it (a few times).
+            worse = ~(c_try <= c0 * (1.0 + 1e-10) + 1e-30)
+            step = None
+            if worse.any():
+                # The 8 halvings 1/2 … 1/256 of each such point in one evaluation; the first
+                # that does not increase the error is taken.
+                w = np.flatnonzero(worse)
+                nw = w.size
+                Tw = np.empty((17, _HALVINGS.size, nw))
+                np.multiply(_HALVINGS[:, None], D[:, None, w], out=Tw[0:3])
+                Tw[0:3] += S[0:3, None, w]
+                self._evaluate(Tw[0:3].reshape(3, -1), np.tile(obs[:, w], (1, _HALVINGS.size)),
+                               Tw[3:17].reshape(14, -1), np.empty((4, 3, Tw[0].size)))
+                better = Tw[13] <= c0[w]  # (halvings, nw)
+                found = better.any(axis=0)
+                first = np.where(found, np.argmax(better, axis=0), _HALVINGS.size - 1)
+                T[:, w] = Tw[:, first, np.arange(nw)]
+                step = np.ones(n_act)
+                step[w] = _HALVINGS[first]
+                worse[w] = ~found
+            # Convergence: a tiny step, or no decrease of the error left.
+            size = np.einsum("km,km->m", D, D)
+            np.sqrt(size, out=size)
+            if step is not None:
+                size *= step
+            x_norm = np.einsum("km,km->m", S[0:3], S[0:3])
+            np.sqrt(x_norm, out=x_norm)
+            x_norm += _XTOL
+            x_norm *= _XTOL
+            done = size <= x_norm
+            done |= c0 - c_try <= _FTOL * c0
+            if step is not None:
+                kept = np.flatnonzero(worse)  # at the optimum to rounding: keep the state
+                T[:, kept] = S[:, kept]
+                done |= worse
+            if not all_good:
+                done |= ~good
+                ok[~good if idx is None else idx[~good]] = False
+            S = T
+            if done.all():
+                break
+            if done.any():
+                if final is None:
+                    final = np.empty((13, m))
+                fin = np.flatnonzero(done)
+                _scatter(final, fin if idx is None else idx[fin], S, fin)
+                left = np.flatnonzero(~done)
+                idx = left if idx is None else idx[left]
+                S = np.take(S, left, axis=1)
+                obs = np.take(obs, left, axis=1)
+                J = np.empty((4, 3, left.size))
+        else:
+            # max_iterations reached: those still iterating have not converged.
+            ok[slice(None) if idx is None else idx] = False
+        if final is None:
+            final = S[0:13]
+        else:
+            _scatter(final, idx, S, None)
+        return final, ok, iterations
 
     def triangulate(self, uv_left, uv_right, pixel_sigma: float = 0.3,
                     max_iterations: int = 20) -> Triangulation:
@@ -398,9 +538,9 @@ class StereoRig:
         The pixels are undistorted, the midpoint of the two rays gives a first estimate,
         then Gauss–Newton on the 3 coordinates of each point minimizes the squared
         reprojection error in both images (analytic Jacobians through the distortion,
-        batched 3×3 normal equations, step halving where the error would grow).  The
-        covariance of each point is ``pixel_sigma² (JᵀJ)⁻¹`` of the 4×3 Jacobian at the
-        optimum.
+        3×3 normal equations solved in closed form, step halving where the error would
+        grow).  The covariance of each point is ``pixel_sigma² (JᵀJ)⁻¹`` of the 4×3
+        Jacobian at the optimum.
 
         Parameters
         ----------
@@ -423,68 +563,42 @@ class StereoRig:
             raise InvalidInputError(f"pixel_sigma must be positive (pixels), got {pixel_sigma}")
         if int(max_iterations) < 1:
             raise InvalidInputError(f"max_iterations must be ≥ 1, got {max_iterations}")
+        max_iterations = int(max_iterations)
         n = uv_l.shape[0]
-        # A few Newton steps of the undistortion suffice for the start: the refinement
-        # works on the observed pixels through the distortion.
-        xy = [undistort_normalized_points(cam.distorted_from_pixels(uv), cam.dist,
-                                          iterations=_START_UNDISTORT_ITERATIONS)
-              for cam, uv in ((self.left, uv_l), (self.right, uv_r))]
-        X = self._midpoint(*xy)
-        r, J = self._residuals(X, uv_l, uv_r, jacobian=True)
-        cost = np.sum(r * r, axis=1)
-        ok = np.ones(n, dtype=bool)
-        active = np.arange(n)
+        X = np.empty((n, 3))
+        error_left = np.empty(n)
+        error_right = np.empty(n)
+        cov = np.empty((n, 3, 3))
+        converged = np.empty(n, dtype=bool)
         iterations = 0
-        while active.size and iterations < int(max_iterations):
-            iterations += 1
-            H = _normal_matrix(J[active])
-            g = _gradient(J[active], r[active])
-            c0 = cost[active]
-            good = _well_conditioned(H) & np.isfinite(c0)
-            H[~good] = np.eye(3)
-            g[~good] = 0.0
-            delta = -np.linalg.solve(H, g[..., None])[..., 0]
-            # Accept the step where the error does not grow, else halve it (a few times).
-            Xa, ul, ur = X[active], uv_l[active], uv_r[active]
-            step = np.ones(active.size)
-            X_try = Xa + delta
-            r_try, J_try = self._residuals(X_try, ul, ur, jacobian=True)
-            c_try = np.sum(r_try * r_try, axis=1)
-            worse = ~(c_try <= c0 * (1.0 + 1e-10) + 1e-30)
-            for _ in range(8):
-                if not worse.any():
-                    break
-                w = np.flatnonzero(worse)
-                step[w] *= 0.5
-                X_try[w] = Xa[w] + step[w, None] * delta[w]
-                r_try[w], J_try[w] = self._residuals(X_try[w], ul[w], ur[w], jacobian=True)
-                c_try[w] = np.sum(r_try[w] * r_try[w], axis=1)
-                worse[w] = ~(c_try[w] <= c0[w])
-            accepted = active[~worse]  # the others are at the optimum to rounding
-            X[accepted] = X_try[~worse]
-            r[accepted] = r_try[~worse]
-            J[accepted] = J_try[~worse]
-            cost[accepted] = c_try[~worse]
-            size = step * np.linalg.norm(delta, axis=1)
-            small = size <= _XTOL * (np.linalg.norm(Xa, axis=1) + _XTOL)
-            stalled = c0 - c_try <= _FTOL * c0
-            done = worse | ~good | small | stalled
-            ok[active[~good]] = False
-            active = active[~done]
-        converged = ok.copy()
-        converged[active] = False
-
-        # Covariance at the optimum (r, J are evaluated there): σ² (JᵀJ)⁻¹.
-        H = _normal_matrix(J)
-        invertible = _well_conditioned(H)
-        cov = np.full((n, 3, 3), np.nan)
-        cov[invertible] = pixel_sigma**2 * _inverse_sym3(H[invertible])
-        converged &= invertible
+        var = pixel_sigma**2
+        for lo in range(0, n, _BLOCK):
+            hi = min(lo + _BLOCK, n)
+            F, ok, its = self._triangulate_block(uv_l[lo:hi], uv_r[lo:hi], max_iterations)
+            iterations = max(iterations, its)
+            X[lo:hi] = F[0:3].T
+            for err, (ru, rv) in ((error_left, F[3:5]), (error_right, F[5:7])):
+                e2 = ru * ru
+                e2 += rv * rv
+                np.sqrt(e2, out=err[lo:hi])
+            # Covariance at the optimum (the state is evaluated there): σ² (JᵀJ)⁻¹.
+            a, b, c, d, e, f = F[7:13]
+            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(a, b, c, d, e, f)
+            invertible = _well_conditioned(a, d, f, det)
+            scale = var / det
+            C = cov[lo:hi]
+            for (i, j), A in zip(_SYM3, (A00, A01, A02, A11, A12, A22), strict=True):
+                np.multiply(A, scale, out=C[:, i, j])
+                if i != j:
+                    C[:, j, i] = C[:, i, j]
+            if not invertible.all():
+                C[~invertible] = np.nan
+            np.logical_and(ok, invertible, out=converged[lo:hi])
         z_right = X @ self.R[2] + self.T[2]
         return Triangulation(
             X_left=X,
-            error_left=np.linalg.norm(r[:, :2], axis=1),
-            error_right=np.linalg.norm(r[:, 2:], axis=1),
+            error_left=error_left,
+            error_right=error_right,
             cov_left=cov,
             in_front=(X[:, 2] > 0) & (z_right > 0),
             converged=converged,
@@ -624,54 +738,193 @@ class StereoRig:
 # --------------------------------------------------------------------------------------
 
 
-def _normal_matrix(J: np.ndarray) -> np.ndarray:
-    """``JᵀJ``, shape (N, 3, 3), of stacked Jacobians (N, K, 3), entry by entry."""
-    H = np.empty((J.shape[0], 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            h = J[:, 0, i] * J[:, 0, j]
-            for k in range(1, J.shape[1]):  # the K rows (4), not the N points
-                h += J[:, k, i] * J[:, k, j]
-            H[:, i, j] = H[:, j, i] = h
-    return H
+#: Upper-triangle entries (i, j) of a symmetric 3×3 matrix, in the order of its 6 rows.
+_SYM3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
-def _gradient(J: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``Jᵀ r``, shape (N, 3), of stacked Jacobians (N, K, 3) and residuals (N, K)."""
-    g = J[:, 0, :] * r[:, :1]
-    for k in range(1, J.shape[1]):
-        g += J[:, k, :] * r[:, k:k + 1]
-    return g
+def _camera_constants(cam: CameraModel) -> tuple[float, ...]:
+    """``(fx, fy, skew, cx, cy, k1, k2, p1, p2)`` of a camera, as Python floats."""
+    k1, k2, p1, p2 = (float(v) for v in cam.dist)
+    return cam.fx, cam.fy, cam.skew, cam.cx, cam.cy, k1, k2, p1, p2
 
 
-def _det_sym3(H: np.ndarray) -> np.ndarray:
-    """Determinants, shape (N,), of symmetric 3×3 matrices (N, 3, 3)."""
-    a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 0, 2]
-    d, e, f = H[:, 1, 1], H[:, 1, 2], H[:, 2, 2]
-    return a * (d * f - e * e) - b * (b * f - c * e) + c * (b * e - c * d)
+def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray,
+                     iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal normalized coordinates (x, y) of pixels minus the principal point (du, dv).
+
+    Newton's method on :func:`calibration.camera.distort`, as
+    :func:`calibration.camera.undistort_normalized_points` (same damping), for a fixed
+    number of iterations, with the formulas written out on the rows.
+    """
+    fx, fy, sk, _, _, k1, k2, p1, p2 = c
+    yd = dv / fy
+    xd = du - sk * yd if sk else du.copy()
+    xd /= fx
+    x, y = xd.copy(), yd.copy()
+    if not (k1 or k2 or p1 or p2):
+        return x, y
+    for _ in range(iterations):
+        x2 = x * x
+        y2 = y * y
+        xy = x * y
+        r2 = x2 + y2
+        radial = k2 * r2
+        radial += k1
+        radial *= r2
+        radial += 1.0
+        # With ra = radial + 2 p1 y + 2 p2 x: x_d = x ra + p2 r², y_d = y ra + p1 r².
+        ra = (2.0 * p1) * y
+        ra += (2.0 * p2) * x
+        ra += radial
+        ex = x * ra
+        ex += p2 * r2
+        ex -= xd
+        ey = y * ra
+        ey += p1 * r2
+        ey -= yd
+        dr = (4.0 * k2) * r2  # ∂radial/∂x = x dr
+        dr += 2.0 * k1
+        d00 = x2 * dr
+        d00 += ra
+        d00 += (4.0 * p2) * x
+        d11 = y2 * dr
+        d11 += ra
+        d11 += (4.0 * p1) * y
+        d01 = xy * dr
+        d01 += (2.0 * p1) * x
+        d01 += (2.0 * p2) * y
+        det = d00 * d11
+        det -= d01 * d01
+        if not np.abs(det).min() >= 1e-12:
+            det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+        dx = d11 * ex
+        dx -= d01 * ey
+        dx /= det
+        dy = d00 * ey
+        dy -= d01 * ex
+        dy /= det
+        # Damp steps that would leave the region where the polynomial is monotonic.
+        n2 = dx * dx
+        n2 += dy * dy
+        if (n2 > 0.25).any():
+            scale = np.minimum(1.0, 0.5 / np.maximum(np.sqrt(n2), 1e-300))
+            dx *= scale
+            dy *= scale
+        x -= dx
+        y -= dy
+    return x, y
 
 
-def _inverse_sym3(H: np.ndarray) -> np.ndarray:
-    """Inverses, shape (N, 3, 3), of invertible symmetric 3×3 matrices (adjugate / det)."""
-    a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 0, 2]
-    d, e, f = H[:, 1, 1], H[:, 1, 2], H[:, 2, 2]
-    A = np.empty_like(H)
-    A[:, 0, 0] = d * f - e * e
-    A[:, 0, 1] = A[:, 1, 0] = c * e - b * f
-    A[:, 0, 2] = A[:, 2, 0] = b * e - c * d
-    A[:, 1, 1] = a * f - c * c
-    A[:, 1, 2] = A[:, 2, 1] = b * c - a * e
-    A[:, 2, 2] = a * d - b * b
-    det = a * A[:, 0, 0] + b * A[:, 0, 1] + c * A[:, 0, 2]
-    return A / det[:, None, None]
+def _project_jacobian(c: tuple[float, ...], X0: np.ndarray, X1: np.ndarray, X2: np.ndarray,
+                      du: np.ndarray, dv: np.ndarray, ru: np.ndarray, rv: np.ndarray,
+                      J: np.ndarray) -> None:
+    """Residuals of one camera and their Jacobian, in one pass over the rows.
+
+    ``X0, X1, X2``: points in the camera frame; ``du, dv``: observed pixels minus the
+    principal point.  Writes the residuals (projection − observation, pixels) into
+    ``ru, rv`` and ``∂(u, v)/∂X_cam`` into ``J`` (2, 3, m).
+    """
+    fx, fy, sk, _, _, k1, k2, p1, p2 = c
+    iz = 1.0 / X2
+    if not (iz.max() <= 1e300 and iz.min() >= -1e300):  # z ≈ 0 (or NaN): as z = 1e-300
+        iz = 1.0 / np.where(np.abs(X2) < 1e-300, 1e-300, X2)
+    x = X0 * iz
+    y = X1 * iz
+    np.clip(x, -_XY_LIMIT, _XY_LIMIT, out=x)
+    np.clip(y, -_XY_LIMIT, _XY_LIMIT, out=y)
+    # Distortion (calibration.camera.distort) with ra = radial + 2 p1 y + 2 p2 x:
+    # x_d = x ra + p2 r², y_d = y ra + p1 r².
+    x2 = x * x
+    y2 = y * y
+    xy = x * y
+    r2 = x2 + y2
+    radial = k2 * r2
+    radial += k1
+    radial *= r2
+    radial += 1.0
+    ra = (2.0 * p1) * y
+    ra += (2.0 * p2) * x
+    ra += radial
+    xd = x * ra
+    xd += p2 * r2
+    yd = y * ra
+    yd += p1 * r2
+    # Pixels: u = fx x_d + γ y_d + cx, v = fy y_d + cy.
+    np.multiply(xd, fx, out=ru)
+    if sk:
+        ru += sk * yd
+    ru -= du
+    np.multiply(yd, fy, out=rv)
+    rv -= dv
+    # ∂xy_d/∂xy = [[d00, d01], [d01, d11]] with ∂radial/∂x = x dr.
+    dr = (4.0 * k2) * r2
+    dr += 2.0 * k1
+    d00 = x2 * dr
+    d00 += ra
+    d00 += (4.0 * p2) * x
+    d11 = y2 * dr
+    d11 += ra
+    d11 += (4.0 * p1) * y
+    d01 = xy * dr
+    d01 += (2.0 * p1) * x
+    d01 += (2.0 * p2) * y
+    # ∂uv/∂X = [[fx, γ], [0, fy]] ∂xy_d/∂xy [[1/z, 0, −x/z], [0, 1/z, −y/z]].
+    fiz = fx * iz
+    np.multiply(d00, fiz, out=J[0, 0])
+    np.multiply(d01, fiz, out=J[0, 1])
+    if sk:
+        siz = sk * iz
+        J[0, 0] += siz * d01
+        J[0, 1] += siz * d11
+    fiz = np.multiply(fy, iz, out=fiz)
+    np.multiply(d01, fiz, out=J[1, 0])
+    np.multiply(d11, fiz, out=J[1, 1])
+    for row in (J[0], J[1]):
+        np.multiply(row[0], x, out=row[2])
+        row[2] += row[1] * y
+        np.negative(row[2], out=row[2])
 
 
-def _well_conditioned(H: np.ndarray) -> np.ndarray:
-    """Which symmetric 3×3 matrices (N, 3, 3) are finite and safely invertible."""
-    finite = np.all(np.isfinite(H), axis=(1, 2))
-    Hf = np.where(finite[:, None, None], H, 0.0)
-    tr = Hf[:, 0, 0] + Hf[:, 1, 1] + Hf[:, 2, 2]
-    return finite & (tr > 0) & (_det_sym3(Hf) > 1e-30 * tr**3)
+def _scatter(dst: np.ndarray, at: np.ndarray, src: np.ndarray, of: np.ndarray | None) -> None:
+    """``dst[:, at] = src[:len(dst), of]`` (all of ``src``'s columns if ``of`` is None), row
+    by row, which numpy does much faster than the 2-D fancy assignment."""
+    for k in range(dst.shape[0]):
+        dst[k][at] = src[k] if of is None else src[k].take(of)
+
+
+def _adjugate_sym3(a, b, c, d, e, f):
+    """Adjugate entries (00, 01, 02, 11, 12, 22) and determinant of the symmetric 3×3
+    matrices ``[[a, b, c], [b, d, e], [c, e, f]]`` given entry-wise (rows of points)."""
+    A00 = d * f
+    A00 -= e * e
+    A01 = c * e
+    A01 -= b * f
+    A02 = b * e
+    A02 -= c * d
+    A11 = a * f
+    A11 -= c * c
+    A12 = b * c
+    A12 -= a * e
+    A22 = a * d
+    A22 -= b * b
+    det = a * A00
+    det += b * A01
+    det += c * A02
+    return A00, A01, A02, A11, A12, A22, det
+
+
+def _well_conditioned(a, d, f, det) -> np.ndarray:
+    """Which symmetric 3×3 matrices (diagonal a, d, f and determinant given entry-wise) are
+    finite and safely invertible: ``tr > 0`` and ``det > 1e-30 tr³``."""
+    tr = a + d
+    tr += f
+    ok = np.isfinite(det)
+    ok &= tr > 0
+    t3 = tr * tr
+    t3 *= tr
+    t3 *= 1e-30
+    ok &= det > t3
+    return ok
 
 
 def _rectified_pixels(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,

@@ -1,15 +1,21 @@
 """Throughput and accuracy of StereoRig.triangulate vs cv2.undistortPoints + triangulatePoints.
 
 A synthetic rig (two distorted cameras, 12 cm baseline), N points at 0.5–2 m seen in both
-images, 0.3 px Gaussian pixel noise.  Prints points/s (median of several runs) of both, the
-ratio, and the RMS / max 3-D error of both against the truth, with and without noise.
+images, 0.3 px Gaussian pixel noise.  Prints points/s of both, the throughput ratio, and the
+RMS / max 3-D error of both against the truth, with and without noise.
 
-Run: ``python tests/bench/bench_triangulate.py [--n 100000] [--runs 5]``
+Timing: after one warm-up call of each, ``--runs`` repeats each time both, one after the
+other (alternating which goes first), so that both see the same machine load; the ratio is
+the median of the per-repeat ratios, the times the medians of each.  The load average is
+printed: the machine may be shared.
+
+Run: ``python tests/bench/bench_triangulate.py [--n 100000] [--runs 11]``
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -56,13 +62,21 @@ def cv2_triangulate(rig: StereoRig, ul: np.ndarray, ur: np.ndarray) -> np.ndarra
     return (Xh[:3] / Xh[3]).T
 
 
-def timed(fn, runs: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
+def interleaved(fn_a, fn_b, runs: int) -> tuple[np.ndarray, np.ndarray, object, object]:
+    """Times (s) of ``runs`` calls of each function, interleaved, and their last results."""
+    out_a, out_b = fn_a(), fn_b()  # warm-up
+    t_a, t_b = np.empty(runs), np.empty(runs)
+    for i in range(runs):
+        for which in ((0, 1) if i % 2 == 0 else (1, 0)):
+            fn, times = ((fn_a, t_a), (fn_b, t_b))[which]
+            t0 = time.perf_counter()
+            out = fn()
+            times[i] = time.perf_counter() - t0
+            if which == 0:
+                out_a = out
+            else:
+                out_b = out
+    return t_a, t_b, out_a, out_b
 
 
 def errors(X_est: np.ndarray, X_true: np.ndarray) -> str:
@@ -73,7 +87,8 @@ def errors(X_est: np.ndarray, X_true: np.ndarray) -> str:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100_000, help="points (default 100000)")
-    ap.add_argument("--runs", type=int, default=5, help="timed runs, median (default 5)")
+    ap.add_argument("--runs", type=int, default=11,
+                    help="interleaved timed repeats, median (default 11)")
     ap.add_argument("--sigma", type=float, default=0.3, help="pixel noise (default 0.3 px)")
     args = ap.parse_args(argv)
 
@@ -84,14 +99,21 @@ def main(argv=None) -> None:
     ul_n = ul + rng.normal(0, args.sigma, ul.shape)
     ur_n = ur + rng.normal(0, args.sigma, ur.shape)
 
-    t_rig, tri = timed(lambda: rig.triangulate(ul_n, ur_n, pixel_sigma=args.sigma), args.runs)
-    t_cv, X_cv = timed(lambda: cv2_triangulate(rig, ul_n, ur_n), args.runs)
-    print(f"{args.n} points, median of {args.runs} runs, pixel noise {args.sigma} px")
+    load = os.getloadavg()
+    ts_rig, ts_cv, tri, X_cv = interleaved(
+        lambda: rig.triangulate(ul_n, ur_n, pixel_sigma=args.sigma),
+        lambda: cv2_triangulate(rig, ul_n, ur_n), args.runs)
+    t_rig, t_cv = float(np.median(ts_rig)), float(np.median(ts_cv))
+    ratios = ts_cv / ts_rig
+    ratio = float(np.median(ratios))
+    load = max(load[0], os.getloadavg()[0])
+    print(f"{args.n} points, {args.runs} interleaved repeats (medians), pixel noise "
+          f"{args.sigma} px, load average {load:.2f} on {os.cpu_count()} CPUs")
     print(f"  StereoRig.triangulate        {args.n / t_rig:12,.0f} points/s  "
           f"({t_rig * 1e3:.1f} ms, {tri.iterations} GN iterations)")
     print(f"  cv2 undistort+triangulate    {args.n / t_cv:12,.0f} points/s  ({t_cv * 1e3:.1f} ms)")
-    print(f"  throughput ratio StereoRig / cv2 = {t_cv / t_rig:.3f} "
-          f"(StereoRig takes {t_rig / t_cv:.1f}× the time)")
+    print(f"  throughput ratio StereoRig / cv2 = {ratio:.3f} (median of the repeats; range "
+          f"{ratios.min():.3f}–{ratios.max():.3f}; StereoRig takes {1 / ratio:.2f}× the time)")
     print("accuracy with noise:")
     print(f"  StereoRig  {errors(tri.X_left, X)}  (predicted RMS {tri.rms_predicted:.4e} m)")
     print(f"  cv2        {errors(X_cv, X)}")
