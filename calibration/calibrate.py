@@ -26,6 +26,7 @@ from .camera import INTRINSIC_NAMES, CameraModel
 from .errors import (
     ConvergenceError,
     DegenerateConfigurationError,
+    DegenerateViewError,
     InvalidInputError,
     TooFewViewsError,
 )
@@ -346,6 +347,19 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
             rejected.append(RejectedCorner(int(v), int(k), float(d[v, k])))
         nit0, nfev0 = res.nit, res.nfev
         obs = obs.subset(~bad)
+        for v in range(obs.n_views):
+            # a view whose corners were (nearly) all rejected is a bad frame, not a few
+            # bad corners: name it rather than fail on a singular pose block
+            kept = obs.X[v][obs.mask[v], :2]
+            try:
+                check_view_geometry(kept, view=v)
+            except DegenerateViewError as exc:
+                n_bad = int(bad[v].sum())
+                raise DegenerateViewError(
+                    f"view {v}: {n_bad} of {n_bad + len(kept)} corners were rejected as "
+                    f"outliers (residual > {thr:.2g} px), too few remain ({exc}); drop this "
+                    "frame (a blurred or mis-detected board) and calibrate again",
+                    view=v) from None
         res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method)
         res.nit += nit0
         res.nfev += nfev0

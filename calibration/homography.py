@@ -7,24 +7,6 @@ import numpy as np
 from .errors import DegenerateViewError
 
 
-def hartley_normalization(p: np.ndarray) -> np.ndarray:
-    """Similarity that moves points to zero mean and mean distance √2 (Hartley 1995).
-
-    Parameters
-    ----------
-    p : array, shape (N, 2)
-
-    Returns
-    -------
-    T : array, shape (3, 3)
-        ``T @ [p, 1]`` are the normalized points.
-    """
-    c = p.mean(axis=0)
-    d = np.sqrt(((p - c) ** 2).sum(axis=1)).mean()
-    s = np.sqrt(2.0) / d if d > 0 else 1.0
-    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
-
-
 def check_view_geometry(xy_board: np.ndarray, view: int | None = None) -> None:
     """Raise :class:`DegenerateViewError` for fewer than 4 points or collinear points.
 
@@ -50,11 +32,7 @@ def check_view_geometry(xy_board: np.ndarray, view: int | None = None) -> None:
 def fit_homography(xy_board: np.ndarray, uv: np.ndarray, view: int | None = None) -> np.ndarray:
     """Homography ``H`` with ``s [u, v, 1]ᵀ = H [x, y, 1]ᵀ``, normalized to ``H[2, 2] = 1``.
 
-    Solves the inhomogeneous linear system of eq. (11) (unknowns a1..a8, a9 = 1) by least
-    squares after Hartley normalization of both point sets, which the paper requires because
-    the raw system is badly conditioned.  In normalized coordinates the board centroid sits
-    at the origin, so a9 (the image of that centroid's homogeneous weight) is far from 0 and
-    fixing it to 1 is safe.
+    One view of :func:`fit_homographies`.
 
     Parameters
     ----------
@@ -68,36 +46,19 @@ def fit_homography(xy_board: np.ndarray, uv: np.ndarray, view: int | None = None
     H : array, shape (3, 3)
     """
     check_view_geometry(xy_board, view)
-    Tb = hartley_normalization(xy_board)
-    Ti = hartley_normalization(uv)
-    x = xy_board * Tb[0, 0] + Tb[:2, 2]
-    u = uv * Ti[0, 0] + Ti[:2, 2]
-    n = len(x)
-    M = np.zeros((2 * n, 8))
-    b = np.empty(2 * n)
-    # eq. (11) rewritten with a positive sign: [x y 1 0 0 0 -x u -y u] a = u, etc.
-    M[0::2, 0] = x[:, 0]
-    M[0::2, 1] = x[:, 1]
-    M[0::2, 2] = 1.0
-    M[0::2, 6] = -x[:, 0] * u[:, 0]
-    M[0::2, 7] = -x[:, 1] * u[:, 0]
-    M[1::2, 3] = x[:, 0]
-    M[1::2, 4] = x[:, 1]
-    M[1::2, 5] = 1.0
-    M[1::2, 6] = -x[:, 0] * u[:, 1]
-    M[1::2, 7] = -x[:, 1] * u[:, 1]
-    b[0::2] = u[:, 0]
-    b[1::2] = u[:, 1]
-    a, *_ = np.linalg.lstsq(M, b, rcond=None)
-    Hn = np.append(a, 1.0).reshape(3, 3)
-    H = np.linalg.solve(Ti, Hn @ Tb)
-    if abs(H[2, 2]) < 1e-12 * np.abs(H).max():
-        raise DegenerateViewError(f"the homography of view {view} is degenerate", view=view)
-    return H / H[2, 2]
+    return fit_homographies(xy_board[None], uv[None], np.ones((1, len(xy_board)), bool),
+                            views=[view])[0]
 
 
-def fit_homographies(xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """:func:`fit_homography` for V views at once (eq. (11) on Hartley-normalized data).
+def fit_homographies(xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray,
+                     views=None) -> np.ndarray:
+    """Homographies of V views at once: eq. (11) on Hartley-normalized data.
+
+    Solves the inhomogeneous linear system of eq. (11) (unknowns a1..a8, a9 = 1) by least
+    squares after Hartley normalization (zero mean, mean distance √2) of both point sets,
+    which the paper requires because the raw system is badly conditioned.  In normalized
+    coordinates the board centroid sits at the origin, so a9 is far from 0 and fixing it to
+    1 is safe.  The normal equations are well conditioned after the normalization.
 
     Parameters
     ----------
@@ -105,16 +66,19 @@ def fit_homographies(xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray) -> 
     uv : array, shape (V, N, 2)
     mask : array of bool, shape (V, N)
         The points each view uses.
+    views : list of int, optional
+        Names of the views in error messages (default 0..V−1).
 
     Returns
     -------
     H : array, shape (V, 3, 3)
         ``H[:, 2, 2] = 1``.
     """
+    names = list(range(len(mask))) if views is None else list(views)
     w = mask.astype(float)
     n = w.sum(axis=1)
     for v in np.nonzero(n < 4)[0]:
-        check_view_geometry(xy_board[v][mask[v]], view=int(v))
+        check_view_geometry(xy_board[v][mask[v]], view=names[v])
 
     def normalization(p):
         c = (p * w[..., None]).sum(axis=1) / n[:, None]
@@ -132,7 +96,7 @@ def fit_homographies(xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray) -> 
     C = np.einsum("vni,vnj->vij", x * w[..., None], x)
     ev = np.linalg.eigvalsh(C)
     for v in np.nonzero(ev[:, 0] < 1e-12 * ev[:, 1])[0]:
-        check_view_geometry(xy_board[v][mask[v]], view=int(v))
+        check_view_geometry(xy_board[v][mask[v]], view=names[v])
     V, N = mask.shape
     M = np.zeros((V, N, 2, 8))
     M[..., 0, 0] = x[..., 0]
@@ -152,4 +116,7 @@ def fit_homographies(xy_board: np.ndarray, uv: np.ndarray, mask: np.ndarray) -> 
     a = np.linalg.solve(MtM, (M.transpose(0, 2, 1) @ b[..., None]))[..., 0]
     Hn = np.concatenate([a, np.ones((V, 1))], axis=1).reshape(V, 3, 3)
     H = np.linalg.solve(Ti, Hn @ Tb)
+    for v in np.nonzero(np.abs(H[:, 2, 2]) < 1e-12 * np.abs(H).max(axis=(1, 2)))[0]:
+        raise DegenerateViewError(f"the homography of view {names[v]} is degenerate (the "
+                                  "board's centre maps to infinity)", view=names[v])
     return H / H[:, 2:3, 2:3]

@@ -366,7 +366,9 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
             lam *= nu
             nu *= 2
             if lam > 1e16:
-                return x, it, nfev, njev, 2, "step size collapsed (no further decrease)"
+                # no step decreases the cost any more: x is as good as it gets
+                problem.final_blocks = (A, B, C)
+                return x, it, nfev, njev, 4, "step size collapsed (no further decrease)"
         step_small = np.linalg.norm(delta) <= xtol * (xtol + np.linalg.norm(x))
         f_small = cost - cost_new <= ftol * cost
         x = x_new

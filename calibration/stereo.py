@@ -34,7 +34,7 @@ from .camera import (
     rvec_from_rotation,
     skew_matrix,
 )
-from .errors import CalibrationError, InvalidInputError
+from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .refine import Observations, arrowhead_blocks, arrowhead_covariance, solve_schur
 
 
@@ -255,7 +255,7 @@ def essential_fundamental(left: CameraModel, right: CameraModel, R, T):
 
 
 def epipolar_distances(left: CameraModel, right: CameraModel, R, T, uv_l, uv_r) -> np.ndarray:
-    """Symmetric epipolar distance (px, in the right image) of undistorted correspondences.
+    """Distance (px) of each undistorted right point to the epipolar line of its left partner.
 
     Parameters
     ----------
@@ -270,6 +270,19 @@ def epipolar_distances(left: CameraModel, right: CameraModel, R, T, uv_l, uv_r) 
     pr = np.column_stack([right.undistort(uv_r), np.ones(len(uv_r))])
     lines_r = pl @ F.T
     return np.abs((pr * lines_r).sum(axis=1)) / np.linalg.norm(lines_r[:, :2], axis=1)
+
+
+def _check_boards_in_front(rvecs, tvecs, R, T, obs: Observations) -> None:
+    """Every view's board must lie in front of both cameras after the refinement."""
+    R_lb = rotation_from_rvec(rvecs)
+    X_l = np.einsum("vij,vnj->vni", R_lb, obs.X) + tvecs[:, None, :]
+    X_r = X_l @ R.T + T
+    for name, X in (("left", X_l), ("right", X_r)):
+        bad = np.nonzero(((X[..., 2] <= 0) & obs.mask).any(axis=1))[0]
+        if len(bad):
+            raise ConvergenceError(
+                f"the stereo refinement put the board of view {int(bad[0])} behind the "
+                f"{name} camera; check that view's correspondences", view=int(bad[0]))
 
 
 def calibrate_stereo(object_points, left_points, right_points, image_size,
@@ -301,8 +314,6 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
             f"{len(object_points)} views of object points, {len(left_points)} left and "
             f"{len(right_points)} right; pass one array of each per view")
     if len(object_points) < 3:
-        from .errors import TooFewViewsError
-
         raise TooFewViewsError(
             f"stereo calibration needs at least 3 views seen by both cameras, got "
             f"{len(object_points)}; record more board positions")
@@ -325,16 +336,19 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         obs.mask[rej.view, rej.index] = False
     free_l = _FREE[model].copy()
     free_r = _FREE[model].copy()
-    if model == "zhang2000" and len(objs) < 3:
-        free_l[4] = free_r[4] = False
     problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
                             free_r)
     x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,
                       mono_l.rvecs, mono_l.tvecs)
     x, nit, nfev, njev, status, message = solve_schur(problem, x0)
     if not np.all(np.isfinite(x)):
-        raise CalibrationError("the stereo refinement diverged to non-finite parameters")
+        raise ConvergenceError("the stereo refinement diverged to non-finite parameters")
+    if status == 0:
+        raise ConvergenceError(
+            f"the stereo refinement did not converge in {nit} iterations; check that the "
+            "left and right corners of every view correspond (same board, same order)")
     pl, pr, r_rl, t_rl, rv, tv = problem.unpack(x)
+    _check_boards_in_front(rv, tv, rotation_from_rvec(r_rl), t_rl, obs)
     left = CameraModel.from_params(pl, image_size=size_l)
     right = CameraModel.from_params(pr, image_size=size_r)
     R = rotation_from_rvec(r_rl)

@@ -155,4 +155,23 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         f.write(data)
 
 
-__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text"]
+def write_image(path: str | os.PathLike, image) -> None:
+    """Encode ``image`` by the extension of ``path`` (OpenCV) and write it atomically.
+
+    Raises
+    ------
+    OSError
+        When OpenCV cannot encode to that format (the path is named).
+    """
+    import cv2
+
+    path = Path(path)
+    ok, buf = cv2.imencode(path.suffix or ".png", image)
+    if not ok:
+        raise OSError(f"{path}: OpenCV cannot encode an image of shape "
+                      f"{getattr(image, 'shape', '?')} as {path.suffix!r}")
+    atomic_write_bytes(path, buf.tobytes())
+
+
+__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text",
+           "write_image"]

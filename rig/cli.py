@@ -36,12 +36,17 @@ def _size(text: str) -> tuple[int, int]:
 def _views(text: str, n: int) -> list[int]:
     """'1-3' or '1,2,5' (1-based, as in the paper's tables) to 0-based indices."""
     out: list[int] = []
-    for part in text.split(","):
-        if "-" in part:
-            a, b = (int(v) for v in part.split("-"))
-            out.extend(range(a, b + 1))
-        else:
-            out.append(int(part))
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                a, b = (int(v) for v in part.split("-"))
+                if b < a:
+                    raise ValueError(f"{part} runs backwards")
+                out.extend(range(a, b + 1))
+            else:
+                out.append(int(part))
+    except ValueError as exc:
+        raise CliError(f"--views {text}: expected e.g. 1-3 or 1,2,5 ({exc})") from None
     bad = [v for v in out if not 1 <= v <= n]
     if bad:
         raise CliError(f"--views {text}: views are numbered 1..{n}, got {bad}")
@@ -287,23 +292,41 @@ def cmd_guide(args) -> int:
     return 0
 
 
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        doc = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise CliError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    except json.JSONDecodeError as exc:
+        raise CliError(f"{path}: the {what} is not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise CliError(f"{path}: the {what} must be a JSON object")
+    return doc
+
+
 def _T_base_cam(args) -> np.ndarray:
     path = args.registration
     if path is None and args.rig and Path(args.rig).suffix == ".json":
-        doc = json.loads(Path(args.rig).read_text())
-        T = doc.get("meta", {}).get("T_base_cam")
+        T = _read_json(args.rig, "rig file").get("meta", {}).get("T_base_cam")
         if T is not None:
-            return np.asarray(T, float)
+            path, where = args.rig, "meta.T_base_cam"
+            doc = {"T_base_cam": T}
     if path is None:
         raise CliError("--frame camera needs --registration registration.json (from rig demo "
                        "or your own hand–eye registration) with T_base_cam")
-    doc = json.loads(Path(path).read_text())
-    if "T_base_cam" not in doc:
-        raise CliError(f"{path}: missing key 'T_base_cam'")
-    T = np.asarray(doc["T_base_cam"], float)
-    if T.shape != (4, 4):
-        raise CliError(f"{path}: T_base_cam must be 4×4, got {T.shape}")
+    if path == args.registration:
+        doc, where = _read_json(path, "registration"), "T_base_cam"
+        if "T_base_cam" not in doc:
+            raise CliError(f"{path}: missing key 'T_base_cam'")
+    try:
+        T = np.asarray(doc["T_base_cam"], float)
+    except (TypeError, ValueError):
+        T = np.zeros(0)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or \
+            np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+        raise CliError(f"{path}: {where} must be a 4×4 rigid transform, got shape {T.shape}")
     return T
+
 
 
 # ----------------------------------------------------------------------------------------

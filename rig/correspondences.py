@@ -62,6 +62,10 @@ def read_correspondences(path, image_size=None) -> Correspondences:
         doc = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise CorrespondenceFileError(f"{path}: not readable JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise CorrespondenceFileError(
+            f"{path}: expected a JSON object with 'image_size' and 'views', got "
+            f"{type(doc).__name__}")
     if doc.get("format_version", 1) > 1:
         raise CorrespondenceFileError(
             f"{path}: written by a newer version (format_version {doc['format_version']}); "
@@ -73,11 +77,17 @@ def read_correspondences(path, image_size=None) -> Correspondences:
         for key in ("object_points", "image_points"):
             if key not in v:
                 raise CorrespondenceFileError(f"{path}: views[{i}] has no key '{key}'")
-        X = np.asarray(v["object_points"], dtype=float)
+        try:
+            X = np.asarray(v["object_points"], dtype=float)
+            U = np.asarray(v["image_points"], dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CorrespondenceFileError(
+                f"{path}: views[{i}] points must be lists of numbers, one row per point "
+                f"({exc})") from None
         if X.ndim == 2 and X.shape[1] == 2:
             X = np.column_stack([X, np.zeros(len(X))])
         obj.append(X)
-        img.append(np.asarray(v["image_points"], dtype=float))
+        img.append(U)
         names.append(v.get("name", f"view{i}"))
     size = doc.get("image_size") or image_size
     if size is None:
@@ -89,14 +99,14 @@ def _read_zhang(folder: Path, image_size) -> Correspondences:
     model = folder / "Model.txt"
     if not model.exists():
         raise CorrespondenceFileError(f"{folder}: no Model.txt (Zhang's layout)")
-    M = parse_zhang_points(model.read_text())
+    M = _parse(model)
     X = np.column_stack([M, np.zeros(len(M))])
     data = sorted(folder.glob("data*.txt"), key=lambda p: natural_key(p.name))
     if not data:
         raise CorrespondenceFileError(f"{folder}: no data*.txt beside Model.txt")
     img, names = [], []
     for p in data:
-        uv = parse_zhang_points(p.read_text())
+        uv = _parse(p)
         if len(uv) != len(X):
             raise CorrespondenceFileError(
                 f"{p}: {len(uv)} points but Model.txt has {len(X)}; they must correspond")
@@ -114,6 +124,13 @@ def _read_zhang(folder: Path, image_size) -> Correspondences:
         raise CorrespondenceFileError(
             f"{folder}: the image size is unknown (no CalibIm*.png); pass --image-size WxH")
     return Correspondences([X] * len(img), img, tuple(image_size), names, str(folder))
+
+
+def _parse(path: Path) -> np.ndarray:
+    try:
+        return parse_zhang_points(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise CorrespondenceFileError(f"{path}: {exc}") from None
 
 
 def write_correspondences(path, object_points, image_points, image_size, names=None) -> None:

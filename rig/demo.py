@@ -33,7 +33,8 @@ import numpy as np
 from calibration import CameraModel
 from calibration.camera import rotation_from_rvec
 
-from .atomic import atomic_write_text
+from .atomic import atomic_write_text, write_image
+from .files import jsonable
 
 REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -46,6 +47,11 @@ def configs_dir() -> Path:
 
     alt = Path(sys.prefix) / "share" / "rig" / "configs"
     return alt if alt.is_dir() else REPO_CONFIGS
+
+
+#: Files of ``rig demo --out DIR`` besides its folders.
+OUTPUT_FILES = ("rig.yaml", "rig.json", "registration.json", "report.json", "can.asc",
+                "demo.rrd", "detections_cache.json")
 
 
 class DemoConfigError(ValueError):
@@ -139,8 +145,6 @@ def _inv(T: np.ndarray) -> np.ndarray:
 def _tilted_frame(z_dir: np.ndarray, rng, max_tilt_deg: float) -> np.ndarray:
     """Rotation whose z axis is ``z_dir`` tilted by up to ``max_tilt_deg``, random roll."""
     z = z_dir / np.linalg.norm(z_dir)
-    a = np.cross(z, [0.0, 0.0, 1.0])
-    a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-9 else np.array([1.0, 0, 0])
     x0 = np.cross([0.0, 0.0, -1.0], z)
     x0 /= np.linalg.norm(x0)
     R0 = np.column_stack([x0, np.cross(z, x0), z])  # sheet upright as seen by the camera
@@ -259,20 +263,6 @@ def _render_pair(rig, T_cam_planes, noise, rng):
     return left, right
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.floating | float):
-        return None if not np.isfinite(x) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: bool = False,
              spawn: bool = False, progress: bool = True, log=print) -> dict:
     """Run every stage; returns the report (also written to ``DIR/report.json``).
@@ -288,8 +278,6 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     spawn : bool
         Also stream the recording to a rerun viewer (127.0.0.1).
     """
-    import cv2
-
     from guidance import DriveCommander, Puma560, SimulatedPuma560, register_rig_to_base
     from guidance.robot import SafeWorkspace
 
@@ -306,8 +294,12 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         if not force:
             raise FileExistsError(f"{out} exists and is not empty; pass --force to replace "
                                   "its contents")
+        # the previous run's outputs go, so that none of them survives into this one
         for sub in ("sequences", "registration", "targets", "camera_info"):
-            shutil.rmtree(out / sub, ignore_errors=True)
+            if (out / sub).exists():
+                shutil.rmtree(out / sub)
+        for name in OUTPUT_FILES:
+            (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     seed = cfg.get("seed", int)
     rng = np.random.default_rng(seed)
@@ -370,7 +362,11 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         robot = Puma560(safe_workspace=SafeWorkspace(
             z_min=cfg.get("robot.table_height", float)))
         cycle = cfg.get("robot.cycle_time", float, min_value=1e-4)
-        bus = dict(cfg.doc.get("robot", {}).get("bus", {"interface": "virtual"}))
+        bus = cfg.doc.get("robot", {}).get("bus", {"interface": "virtual"})
+        if not isinstance(bus, dict) or not isinstance(bus.get("interface"), str):
+            raise DemoConfigError(f"{cfg.path}: 'robot.bus' must be a table with an "
+                                  f"'interface' (e.g. {{ interface = \"virtual\" }}), got {bus!r}")
+        bus = dict(bus)
         sim_bus = None if bus.get("interface") == "virtual" and "channel" not in bus else bus
         sim = SimulatedPuma560(robot, bus_config=sim_bus, cycle_time=cycle).start()
         cmd = DriveCommander(robot, sim.bus_config, cycle_time=cycle,
@@ -399,8 +395,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             T_base_marker = robot.fk_flange(q) @ T_flange_marker
             T_cam_marker = _inv(T_base_cam) @ T_base_marker
             im_l, im_r = _render_pair(rig_true, [(T_cam_marker, tex)], noise_t, rng)
-            cv2.imwrite(str(reg_dir / "left" / f"{i:04d}.png"), im_l)
-            cv2.imwrite(str(reg_dir / "right" / f"{i:04d}.png"), im_r)
+            write_image(reg_dir / "left" / f"{i:04d}.png", im_l)
+            write_image(reg_dir / "right" / f"{i:04d}.png", im_r)
             reg_images[i] = (im_l, im_r)
             found = triangulate_targets(rig, detect_targets(im_l, scen.layout),
                                         detect_targets(im_r, scen.layout), [mid])
@@ -412,7 +408,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             q_used.append(q_rep[i])
             marker_true.append(T_base_marker[:3, 3])
         reg = register_rig_to_base(np.array(p_cam), np.array(q_used), robot)
-        atomic_write_text(out / "registration.json", json.dumps(_jsonable({
+        atomic_write_text(out / "registration.json", json.dumps(jsonable({
             **reg.to_config(), "rms_m": reg.rms, "max_residual_m": reg.max_residual,
             "sigma_rotation_rad": reg.sigma_rotation,
             "sigma_translation_m": reg.sigma_translation, "sigma_marker_m": reg.sigma_marker,
@@ -428,8 +424,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
                   for k, T in scen.T_base_targets.items()]
         im_l, im_r = _render_pair(rig_true, planes, noise_t, rng)
         (out / "targets").mkdir(exist_ok=True)
-        cv2.imwrite(str(out / "targets" / "left.png"), im_l)
-        cv2.imwrite(str(out / "targets" / "right.png"), im_r)
+        write_image(out / "targets" / "left.png", im_l)
+        write_image(out / "targets" / "right.png", im_r)
         found = triangulate_targets(rig, detect_targets(im_l, scen.layout),
                                     detect_targets(im_r, scen.layout),
                                     list(scen.T_base_targets))
@@ -486,7 +482,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
                      t_visit=t_visit)
         timings[stage] = time.perf_counter() - t0
         report["timings_s"] = dict(timings, total=sum(timings.values()))
-        atomic_write_text(out / "report.json", json.dumps(_jsonable(report), indent=2))
+        atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
         rec.log_text("log/demo", _report_text(report))
     except KeyboardInterrupt:
         raise
@@ -494,12 +490,20 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         rec.log_text("log/demo", f"stage '{stage}' failed: {exc}", level="ERROR")
         raise StageError(stage, exc) from exc
     finally:
-        if cmd is not None:
-            cmd.stop()
-            cmd.close()
-        if sim is not None:
-            sim.close()
-        rec.close()
+        # each release on its own, so that one failing does not skip the others: the arm
+        # stops, the bus and the simulator close, the recording gets its footer
+        try:
+            if cmd is not None:
+                try:
+                    cmd.stop()
+                finally:
+                    cmd.close()
+        finally:
+            try:
+                if sim is not None:
+                    sim.close()
+            finally:
+                rec.close()
     return report
 
 

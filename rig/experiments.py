@@ -20,6 +20,8 @@ import numpy as np
 from calibration import CalibrationError, CameraModel, calibrate_camera
 from calibration.camera import rotation_from_rvec, rvec_from_rotation
 
+from .atomic import atomic_path, atomic_write
+
 PAPER_CAMERA = CameraModel(850.0, 800.0, 380.0, 280.0, dist=(0.2, 0.1, 0.001, 0.002),
                            skew=0.1, image_size=(768, 576))
 #: A wide-angle camera for robustness tests (strong barrel distortion).
@@ -115,6 +117,7 @@ PARAMS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")
 
 @dataclass
 class SimRow:
+    sweep: str  # "images" (Fig. 2) or "noise" (Fig. 3)
     method: str
     n_images: int
     noise: float
@@ -151,30 +154,31 @@ def run_paper_sim(out_dir: Path, trials: int = 100, n_images=range(2, 21, 2),
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    settings = [(n, images_at_noise) for n in n_images] + [(noise_at_images, s) for s in noises]
+    settings = ([("images", n, images_at_noise) for n in n_images]
+                + [("noise", noise_at_images, s) for s in noises])
     rows: list[SimRow] = []
     truth = PAPER_CAMERA
     bar = tqdm(total=len(settings) * trials, desc="paper-sim", disable=not progress,
                unit="trial")
-    for n, s in settings:
+    import cv2
+
+    for sweep, n, s in settings:
         for trial in range(trials):
             obj, img, *_ = simulate_views(truth, n, s, rng)
             for m in methods:
                 try:
                     if m == "opencv":
                         cam = opencv_calibrate(obj, img, truth.image_size)
-                        rows.append(SimRow(m, n, s, trial, _errors(cam, truth), {}, -1, True))
+                        rows.append(SimRow(sweep, m, n, s, trial, _errors(cam, truth), {}, -1,
+                                           True))
                     else:
                         r = calibrate_camera(obj, img, truth.image_size, model=m)
-                        rows.append(SimRow(m, n, s, trial, _errors(r.camera, truth),
+                        rows.append(SimRow(sweep, m, n, s, trial, _errors(r.camera, truth),
                                            _errors(r.stage1, truth), r.nit, True))
-                except (CalibrationError, np.linalg.LinAlgError, Exception) as exc:  # noqa: B014
-                    rows.append(SimRow(m, n, s, trial, {k: np.nan for k in PARAMS}, {}, -1,
-                                       False))
-                    if not isinstance(exc, CalibrationError | np.linalg.LinAlgError):
-                        import cv2
-                        if not isinstance(exc, cv2.error):
-                            raise
+                except (CalibrationError, np.linalg.LinAlgError, cv2.error):
+                    # counted as a failure of that method at that setting (in the CSV)
+                    rows.append(SimRow(sweep, m, n, s, trial, {k: np.nan for k in PARAMS}, {},
+                                       -1, False))
             bar.update(1)
     bar.close()
     _write_csv(out_dir / "paper_sim.csv", rows)
@@ -193,16 +197,14 @@ def run_paper_sim(out_dir: Path, trials: int = 100, n_images=range(2, 21, 2),
 
 
 def _write_csv(path: Path, rows):
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_write(path, newline="") as f:
         w = csv.writer(f)
-        w.writerow(["method", "n_images", "noise_px", "trial", "ok", "iterations",
+        w.writerow(["sweep", "method", "n_images", "noise_px", "trial", "ok", "iterations",
                     *[f"err_{p}" for p in PARAMS], *[f"init_err_{p}" for p in PARAMS]])
         for r in rows:
-            w.writerow([r.method, r.n_images, r.noise, r.trial, int(r.ok), r.iterations,
-                        *[r.errors.get(p, np.nan) for p in PARAMS],
+            w.writerow([r.sweep, r.method, r.n_images, r.noise, r.trial, int(r.ok),
+                        r.iterations, *[r.errors.get(p, np.nan) for p in PARAMS],
                         *[r.init_errors.get(p, "") for p in PARAMS]])
-    tmp.replace(path)
 
 
 def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
@@ -212,10 +214,10 @@ def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
     import matplotlib.pyplot as plt
 
     methods = sorted({r.method for r in rows})
-    for fname, xs, key, fixed, label in (
-        ("fig2_images.png", list(n_images), "n_images", ("noise", images_at_noise),
+    for fname, xs, key, sweep, fixed, label in (
+        ("fig2_images.png", list(n_images), "n_images", "images", ("noise", images_at_noise),
          "number of images"),
-        ("fig3_noise.png", list(noises), "noise", ("n_images", noise_at_images),
+        ("fig3_noise.png", list(noises), "noise", "noise", ("n_images", noise_at_images),
          "noise (px)"),
     ):
         fig, axes = plt.subplots(2, 4, figsize=(14, 6.5), sharex=True)
@@ -224,7 +226,7 @@ def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
                 ys = []
                 for x in xs:
                     e = [r.errors[p] for r in rows if r.method == m and r.ok
-                         and getattr(r, key) == x and getattr(r, fixed[0]) == fixed[1]]
+                         and r.sweep == sweep and getattr(r, key) == x]
                     ys.append(np.sqrt(np.mean(np.square(e))) if e else np.nan)
                 # mao2004 and OpenCV fit the same model and land on the same optimum: draw
                 # OpenCV dashed on top so that both stay visible
@@ -240,10 +242,9 @@ def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
         fig.suptitle(f"Paper §4.1 simulation — error vs {label} "
                      f"({fixed[0]} = {fixed[1]})")
         fig.tight_layout()
-        tmp = out_dir / (fname + ".tmp.png")
-        fig.savefig(tmp, dpi=90)
+        with atomic_path(out_dir / fname) as tmp:
+            fig.savefig(tmp, dpi=90, format="png")
         plt.close(fig)
-        tmp.replace(out_dir / fname)
 
 
 def time_call(fn, repeat: int = 5) -> float:

@@ -486,16 +486,16 @@ def _package_version() -> str:
         return "unknown (not installed)"
 
 
-def _jsonable(obj, where: str = "rig"):
+def jsonable(obj, where: str = "rig"):
     """Plain JSON values of nested dicts/lists/arrays; non-finite floats become null."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v, f"{where}.{k}") for k, v in obj.items()}
+        return {str(k): jsonable(v, f"{where}.{k}") for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v, f"{where}[{i}]") for i, v in enumerate(obj)]
+        return [jsonable(v, f"{where}[{i}]") for i, v in enumerate(obj)]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist(), where)
+        return jsonable(obj.tolist(), where)
     if isinstance(obj, np.generic):
-        return _jsonable(obj.item(), where)
+        return jsonable(obj.item(), where)
     if isinstance(obj, bool) or obj is None or isinstance(obj, (int, str)):
         return obj
     if isinstance(obj, float):
@@ -539,7 +539,7 @@ def rig_to_dict(rig: StereoRig) -> dict:
         "provenance": provenance,
         "meta": meta,
     }
-    return _jsonable(doc)
+    return jsonable(doc)
 
 
 def save_json(rig: StereoRig, path: str | os.PathLike) -> Path:

@@ -1,9 +1,10 @@
 """Scenes of planar markers: rendering (for the synthetic demo) and detection + triangulation.
 
-A target is a small sheet (:class:`TargetLayout`): a 2×2 checker whose saddle point is the
-target, and an ArUco marker (OpenCV's predefined dictionaries) that names it.  Sheet frames
-have z = 0 on the sheet, x right and y down on the printed face, z into the sheet (away from
-a camera that sees it), like the boards of :mod:`rig.boards`.
+A target is a small sheet (:class:`TargetLayout`): a 4×4 checker whose centre is the target
+(the centroid of its 9 saddle points), and an ArUco marker (OpenCV's predefined
+dictionaries) that names it.  Sheet frames have z = 0 on the sheet, x right and y down on
+the printed face, z into the sheet (away from a camera that sees it), like the boards of
+:mod:`rig.boards`.
 
 Rendering is by inverse mapping through the exact camera model (the sample grid of
 :mod:`rig.synth`): each sub-pixel ray is intersected with every plane, the nearest hit that

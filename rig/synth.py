@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
 
+from .atomic import write_image
 from .boards import Board, parse_board
 from .stereo_rig import StereoRig
 
@@ -450,8 +451,8 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
                                         blur_sigma=blur, noise_sigma=noise, lighting=light,
                                         rng=rng)
             if fmt == "png":
-                cv2.imwrite(str(out / "left" / f"{i:04d}.png"), left)
-                cv2.imwrite(str(out / "right" / f"{i:04d}.png"), right)
+                write_image(out / "left" / f"{i:04d}.png", left)
+                write_image(out / "right" / f"{i:04d}.png", right)
             elif side_by_side:
                 writers["stereo"].write(cv2.cvtColor(np.hstack([left, right]),
                                                      cv2.COLOR_GRAY2BGR))

@@ -83,3 +83,16 @@ def test_bad_model_loss_and_non_planar(views):
     with pytest.raises(InvalidInputError, match="view 0: the object points must lie on"):
         calibrate_camera(bent, img, SIZE)
     assert issubclass(InvalidInputError, CalibrationError)
+
+
+def test_a_view_whose_corners_are_all_outliers_is_named():
+    """One mis-detected frame (most corners 10–30 px off) under a robust loss: the view is
+    named, not a singular-matrix error."""
+    rng = np.random.default_rng(12)
+    obj, img, *_ = simulate_views(PAPER_CAMERA, 8, 0.3, rng)
+    img = [u.copy() for u in img]
+    a = rng.uniform(0, 2 * np.pi, 66)
+    img[5][:66] += rng.uniform(10, 30, (66, 1)) * np.column_stack([np.cos(a), np.sin(a)])
+    with pytest.raises(DegenerateViewError, match="view 5: .* rejected as outliers") as e:
+        calibrate_camera(obj, img, SIZE, loss="huber")
+    assert e.value.view == 5

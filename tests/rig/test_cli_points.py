@@ -42,20 +42,23 @@ def test_bad_file_is_named(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "broken.json" in err and "image_points" in err
     assert main(["calibrate-points", str(tmp_path / "nope.json")]) == 2
+    assert "nope.json: no such file" in capsys.readouterr().err
 
 
 def test_experiment_writes_csv_and_figures(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
     out = tmp_path / "sim"
     assert main(["experiment", "paper-sim", "--trials", "2", "--min-images", "4",
                  "--max-images", "6", "--max-noise", "0.5", "--noise-step", "0.5",
                  "--out", str(out), "--quiet"]) == 0
-    rows = list(csv.DictReader(open(out / "paper_sim.csv")))
+    with open(out / "paper_sim.csv") as f:
+        rows = list(csv.DictReader(f))
     # (2 image counts + 2 noise levels) × 2 trials × 3 methods
     assert len(rows) == 24
     assert {r["method"] for r in rows} == {"mao2004", "zhang2000", "opencv"}
+    assert {r["sweep"] for r in rows} == {"images", "noise"}
     noiseless = [r for r in rows if r["method"] == "mao2004" and float(r["noise_px"]) == 0.0]
     # the paper's camera has γ = 0.1 that mao2004 does not model: a small bias only
     assert all(float(r["err_fx"]) < 0.5 for r in noiseless)
     assert (out / "fig2_images.png").stat().st_size > 10_000
     assert (out / "fig3_noise.png").stat().st_size > 10_000
-    pytest.importorskip("matplotlib")

@@ -117,14 +117,14 @@ def test_guide_reaches_a_target_and_refuses_an_unreachable_one(tmp_path, capsys)
 
 
 def test_calibrate_reads_a_board_toml(calibrated, tmp_path):
-    from tests.conftest import REPO
-
     board = tmp_path / "b.toml"
-    board.write_text('[board]\nspec = "chessboard:9x6:0.035"\n')
+    board.write_text('[board]\ntype = "chessboard"\ncols = 9\nrows = 6\nsquare = 0.035\n')
     seq, _, _ = calibrated
+    truth = rig_from_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
     out = tmp_path / "r.json"
     assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
                  "--board", str(board), "--out", str(out), "--quiet"]) == 0
-    assert StereoRig.load(out).baseline > 0.1
-    assert (REPO / "configs" / "board_chessboard_9x6.toml").is_file()
-    cv2.FileStorage  # noqa: B018 - OpenCV is the reader of rig.yaml (see test above)
+    # the square size sets the scale: a misread board would show in the baseline
+    assert abs(StereoRig.load(out).baseline - truth.baseline) / truth.baseline < 1e-3
+    fs = cv2.FileStorage(str(tmp_path / "none.yaml"), cv2.FILE_STORAGE_READ)
+    assert not fs.isOpened()
