@@ -33,9 +33,13 @@ _XY_LIMIT = 1e6
 #: Newton steps of the undistortion giving the triangulation's starting point.
 _START_UNDISTORT_ITERATIONS = 3
 #: Points triangulated together: the rows of a block stay in the cache.
-_BLOCK = 16384
+_BLOCK = 8192
 #: Step halvings tried where a Gauss–Newton step would increase the error.
 _HALVINGS = 0.5 ** np.arange(1, 9)
+#: Scratch rows of one camera's projection and of one evaluation of both.
+_PROJECT_SCRATCH = 12
+_EVALUATE_SCRATCH = 9 + _PROJECT_SCRATCH
+_UNDISTORT_SCRATCH = 14
 
 
 def _points(name: str, value, dim: int) -> np.ndarray:
@@ -393,22 +397,33 @@ class StereoRig:
             out[k] += 0.5 * c2[k]
 
     def _evaluate(self, X: np.ndarray, obs: np.ndarray, out: np.ndarray,
-                  J: np.ndarray) -> None:
+                  J: np.ndarray, work: np.ndarray) -> None:
         """Residuals and normal equations of both projections at left-frame points X (3, m).
 
         ``obs`` (4, m) holds the observed pixels minus the principal points (left u, v,
         right u, v).  Writes into ``out`` (14, m): the residuals (4: left u, v, right u, v,
         pixels), ``JᵀJ`` (6: xx, xy, xz, yy, yz, zz), the cost ``rᵀr`` and ``Jᵀr`` (3);
-        ``J`` (4, 3, m) is scratch for the Jacobian ``∂r/∂X_left``.
+        ``J`` (4, 3, m) and ``work`` (_EVALUATE_SCRATCH, ≥ m) are scratch, ``J`` receiving
+        the Jacobian ``∂r/∂X_left``.  With ``J`` None only the residuals and the cost are
+        written.
         """
+        m = X.shape[1]
+        if work.shape[1] < m:
+            work = np.empty((_EVALUATE_SCRATCH, m))
+        w = work[:, :m]
         r = out[0:4]
+        t = w[9:]
         _project_jacobian(_camera_constants(self.left), X[0], X[1], X[2], obs[0], obs[1],
-                          r[0], r[1], J[0:2])
-        X_right = self.R @ X
+                          r[0], r[1], None if J is None else J[0:2], t)
+        X_right = w[0:3]
+        np.matmul(self.R, X, out=X_right)
         X_right += self.T[:, None]
-        J_right = np.empty((2, 3, X.shape[1]))
+        J_right = None if J is None else w[3:9].reshape(2, 3, m)
         _project_jacobian(_camera_constants(self.right), X_right[0], X_right[1], X_right[2],
-                          obs[2], obs[3], r[2], r[3], J_right)
+                          obs[2], obs[3], r[2], r[3], J_right, t)
+        if J is None:
+            np.einsum("km,km->m", r, r, out=out[10])
+            return
         # ∂X_right/∂X_left = R: each Jacobian row j becomes j R, i.e. Rᵀ jᵀ for the (3, m) rows.
         for k in range(2):
             np.matmul(self.R.T, J_right[k], out=J[2 + k])
@@ -435,28 +450,38 @@ class StereoRig:
         np.subtract(uv_r[:, 1], cr[4], out=obs[3])
         # A few Newton steps of the undistortion suffice for the start: the refinement
         # works on the observed pixels through the distortion.
-        xl, yl = _undistort_start(cl, obs[0], obs[1], _START_UNDISTORT_ITERATIONS)
-        xr, yr = _undistort_start(cr, obs[2], obs[3], _START_UNDISTORT_ITERATIONS)
+        work = np.empty((_EVALUATE_SCRATCH, m))
+        xy = np.empty((4, m))
+        for k, c in enumerate((cl, cr)):
+            _undistort_start(c, obs[2 * k], obs[2 * k + 1], _START_UNDISTORT_ITERATIONS,
+                             xy[2 * k], xy[2 * k + 1], work[:_UNDISTORT_SCRATCH])
         # State rows: X (0–2), residuals (3–6), JᵀJ (7–12), cost (13), Jᵀr (14–16).
         S = np.empty((17, m))
-        self._midpoint(xl, yl, xr, yr, S[0:3])
+        self._midpoint(*xy, S[0:3])
         J = np.empty((4, 3, m))
-        self._evaluate(S[0:3], obs, S[3:17], J)
-        final = None  # the state of the finished points, (13, m)
+        self._evaluate(S[0:3], obs, S[3:17], J, work)
+        final = np.empty((13, m))  # the state of the finished points
         ok = np.ones(m, dtype=bool)
-        idx = None  # block indices of the points still iterating (None: all of them)
+        idx = np.arange(m)  # block indices of the points of S
+        carry = None  # points of S that stopped at the previous iteration's evaluation
+        j_stale = None
         iterations = 0
-        while iterations < max_iterations:
+        while True:
+            if carry is not None and carry.all():
+                break
+            if iterations >= max_iterations:  # those still iterating have not converged
+                ok[idx if carry is None else idx[~carry]] = False
+                break
             iterations += 1
             n_act = S.shape[1]
             a, b, c, d, e, f = S[7:13]
-            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(a, b, c, d, e, f)
+            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(
+                a, b, c, d, e, f, work[:7, :n_act], work[7, :n_act])
             good = _well_conditioned(a, d, f, det)
             good &= np.isfinite(S[13])
             # Newton step δ = −(JᵀJ)⁻¹ Jᵀr by the adjugate; none where JᵀJ is singular.
             g0, g1, g2 = S[14:17]
             neg_inv_det = -1.0 / det
-            T = np.empty((17, n_act))
             D = np.empty((3, n_act))
             for k, (u0, u1, u2) in enumerate(((A00, A01, A02), (A01, A11, A12),
                                               (A02, A12, A22))):
@@ -465,71 +490,103 @@ class StereoRig:
                 dk += u1 * g1
                 dk += u2 * g2
                 dk *= neg_inv_det
-            all_good = bool(good.all())
-            if not all_good:
-                D[:, ~good] = 0.0
-            np.add(S[0:3], D, out=T[0:3])
-            self._evaluate(T[0:3], obs, T[3:17], J)
-            c0, c_try = S[13], T[13]
-            # Accept the step where the error does not grow, else halve it (a few times).
-            worse = ~(c_try <= c0 * (1.0 + 1e-10) + 1e-30)
-            step = None
-            if worse.any():
-                # The 8 halvings 1/2 … 1/256 of each such point in one evaluation; the first
-                # that does not increase the error is taken.
-                w = np.flatnonzero(worse)
-                nw = w.size
-                Tw = np.empty((17, _HALVINGS.size, nw))
-                np.multiply(_HALVINGS[:, None], D[:, None, w], out=Tw[0:3])
-                Tw[0:3] += S[0:3, None, w]
-                self._evaluate(Tw[0:3].reshape(3, -1), np.tile(obs[:, w], (1, _HALVINGS.size)),
-                               Tw[3:17].reshape(14, -1), np.empty((4, 3, Tw[0].size)))
-                better = Tw[13] <= c0[w]  # (halvings, nw)
-                found = better.any(axis=0)
-                first = np.where(found, np.argmax(better, axis=0), _HALVINGS.size - 1)
-                T[:, w] = Tw[:, first, np.arange(nw)]
-                step = np.ones(n_act)
-                step[w] = _HALVINGS[first]
-                worse[w] = ~found
-            # Convergence: a tiny step, or no decrease of the error left.
             size = np.einsum("km,km->m", D, D)
             np.sqrt(size, out=size)
-            if step is not None:
-                size *= step
-            x_norm = np.einsum("km,km->m", S[0:3], S[0:3])
-            np.sqrt(x_norm, out=x_norm)
-            x_norm += _XTOL
-            x_norm *= _XTOL
-            done = size <= x_norm
-            done |= c0 - c_try <= _FTOL * c0
-            if step is not None:
-                kept = np.flatnonzero(worse)  # at the optimum to rounding: keep the state
-                T[:, kept] = S[:, kept]
-                done |= worse
-            if not all_good:
-                done |= ~good
-                ok[~good if idx is None else idx[~good]] = False
-            S = T
-            if done.all():
-                break
-            if done.any():
-                if final is None:
-                    final = np.empty((13, m))
-                fin = np.flatnonzero(done)
-                _scatter(final, fin if idx is None else idx[fin], S, fin)
-                left = np.flatnonzero(~done)
-                idx = left if idx is None else idx[left]
+            x_tol = np.einsum("km,km->m", S[0:3], S[0:3])
+            np.sqrt(x_tol, out=x_tol)
+            x_tol += _XTOL
+            x_tol *= _XTOL
+            # Finished without evaluating the step: a singular JᵀJ, or stopped at the previous
+            # evaluation.  Finished after this (tiny) step: a step below the tolerance.
+            small = size <= x_tol
+            stop = carry if carry is not None else np.zeros(n_act, dtype=bool)
+            if not good.all():
+                ok[idx[~good & ~stop]] = False
+                stop = stop | ~good
+            small &= ~stop
+            if j_stale is not None:
+                small &= ~j_stale
+            if small.any() or stop.any():
+                sm = np.flatnonzero(small)
+                if sm.size:
+                    # The tiny step is taken with the residuals updated to first order,
+                    # r + J δ (exact to O(|δ|²), δ being below the tolerance), instead of
+                    # projecting again; JᵀJ stays that of the point before the step.
+                    U = np.empty((7, n_act))  # X + δ, r + J δ (all points: cheaper than
+                    np.add(S[0:3], D, out=U[0:3])  # gathering the rows first)
+                    for k in range(4):
+                        np.einsum("im,im->m", J[k], D, out=U[3 + k])
+                        U[3 + k] += S[3 + k]
+                    at = idx[sm]
+                    _scatter(final[0:7], at, U, sm)
+                    _scatter(final[7:13], at, S[7:13], sm)
+                fin = np.flatnonzero(stop)
+                if fin.size:
+                    _scatter(final, idx[fin], S, fin)
+                left = np.flatnonzero(~(small | stop))
+                if not left.size:
+                    return final, ok, iterations
+                idx = idx[left]
                 S = np.take(S, left, axis=1)
                 obs = np.take(obs, left, axis=1)
+                D = np.take(D, left, axis=1)
+                j_stale = None
+                size = size[left]
+                x_tol = x_tol[left]
                 J = np.empty((4, 3, left.size))
-        else:
-            # max_iterations reached: those still iterating have not converged.
-            ok[slice(None) if idx is None else idx] = False
-        if final is None:
-            final = S[0:13]
-        else:
-            _scatter(final, idx, S, None)
+            T, worse, w, step_w = self._try_step(S, D, obs, J, work)
+            # Done: no decrease of the error left, a halved step below the tolerance, or no
+            # step that does not increase the error (at the optimum to rounding: the point
+            # stays).
+            c0, c_try = S[13], T[13]
+            carry = c0 - c_try <= _FTOL * c0
+            j_stale = None  # where J is not the Jacobian at the new state (halved steps)
+            if w is not None:
+                j_stale = np.zeros(n_act, dtype=bool)
+                j_stale[w] = True
+                carry[w] |= step_w * size[w] <= x_tol[w]
+                kept = np.flatnonzero(worse)
+                T[:, kept] = S[:, kept]
+                carry |= worse
+            S = T
+        _scatter(final, idx, S, None)
         return final, ok, iterations
+
+    def _try_step(self, S: np.ndarray, D: np.ndarray, obs: np.ndarray, J: np.ndarray | None,
+                  work: np.ndarray):
+        """The state (17, m) at ``X + D`` of the states S (17, m), halving the step where the
+        error would grow (the 8 halvings 1/2 … 1/256 of each such point in one evaluation,
+        the first that does not increase the error being taken).
+
+        With ``J`` None only the residuals and the cost are evaluated, the other rows being
+        copied from S.  Returns the new state, which points increase the error at every
+        halving (their rows are the last halving's), the indices of the halved points (None
+        if none) and their step factors.
+        """
+        T = np.empty((17, S.shape[1])) if J is not None else S.copy()
+        np.add(S[0:3], D, out=T[0:3])
+        self._evaluate(T[0:3], obs, T[3:17], J, work)
+        c0 = S[13]
+        worse = ~(T[13] <= c0 * (1.0 + 1e-10) + 1e-30)
+        if not worse.any():
+            return T, worse, None, None
+        w = np.flatnonzero(worse)
+        nw = w.size
+        h = _HALVINGS.size
+        Tw = np.empty((17, h, nw))
+        if J is None:
+            Tw[:] = S[:, None, w]
+        np.multiply(_HALVINGS[:, None], D[:, None, w], out=Tw[0:3])
+        Tw[0:3] += S[0:3, None, w]
+        self._evaluate(Tw[0:3].reshape(3, -1), np.tile(obs[:, w], (1, h)),
+                       Tw[3:17].reshape(14, -1),
+                       None if J is None else np.empty((4, 3, h * nw)), work)
+        better = Tw[13] <= c0[w]  # (halvings, nw)
+        found = better.any(axis=0)
+        first = np.where(found, np.argmax(better, axis=0), h - 1)
+        T[:, w] = Tw[:, first, np.arange(nw)]
+        worse[w] = ~found
+        return T, worse, w, _HALVINGS[first]
 
     def triangulate(self, uv_left, uv_right, pixel_sigma: float = 0.3,
                     max_iterations: int = 20) -> Triangulation:
@@ -572,8 +629,9 @@ class StereoRig:
         converged = np.empty(n, dtype=bool)
         iterations = 0
         var = pixel_sigma**2
-        for lo in range(0, n, _BLOCK):
-            hi = min(lo + _BLOCK, n)
+        size = -(-n // max(1, -(-n // _BLOCK)))  # blocks of equal size, at most _BLOCK
+        for lo in range(0, n, max(size, 1)):
+            hi = min(lo + size, n)
             F, ok, its = self._triangulate_block(uv_l[lo:hi], uv_r[lo:hi], max_iterations)
             iterations = max(iterations, its)
             X[lo:hi] = F[0:3].T
@@ -583,7 +641,8 @@ class StereoRig:
                 np.sqrt(e2, out=err[lo:hi])
             # Covariance at the optimum (the state is evaluated there): σ² (JᵀJ)⁻¹.
             a, b, c, d, e, f = F[7:13]
-            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(a, b, c, d, e, f)
+            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(
+                a, b, c, d, e, f, np.empty((7, hi - lo)), np.empty(hi - lo))
             invertible = _well_conditioned(a, d, f, det)
             scale = var / det
             C = cov[lo:hi]
@@ -748,169 +807,212 @@ def _camera_constants(cam: CameraModel) -> tuple[float, ...]:
     return cam.fx, cam.fy, cam.skew, cam.cx, cam.cy, k1, k2, p1, p2
 
 
-def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray,
-                     iterations: int) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal normalized coordinates (x, y) of pixels minus the principal point (du, dv).
+def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray, iterations: int,
+                     x: np.ndarray, y: np.ndarray, t: np.ndarray) -> None:
+    """Ideal normalized coordinates, into ``x, y``, of pixels minus the principal point.
 
     Newton's method on :func:`calibration.camera.distort`, as
     :func:`calibration.camera.undistort_normalized_points` (same damping), for a fixed
-    number of iterations, with the formulas written out on the rows.
+    number of iterations, with the formulas written out on the rows; ``t``
+    (_UNDISTORT_SCRATCH, m) is scratch.
     """
     fx, fy, sk, _, _, k1, k2, p1, p2 = c
-    yd = dv / fy
-    xd = du - sk * yd if sk else du.copy()
+    xd, yd, x2, y2, xy, r2, radial, ra, ex, ey, tmp, d00, d11, d01 = t
+    np.divide(dv, fy, out=yd)
+    if sk:
+        np.multiply(yd, sk, out=xd)
+        np.subtract(du, xd, out=xd)
+    else:
+        np.copyto(xd, du)
     xd /= fx
-    x, y = xd.copy(), yd.copy()
+    np.copyto(x, xd)
+    np.copyto(y, yd)
     if not (k1 or k2 or p1 or p2):
-        return x, y
+        return
     for _ in range(iterations):
-        x2 = x * x
-        y2 = y * y
-        xy = x * y
-        r2 = x2 + y2
-        radial = k2 * r2
+        np.multiply(x, x, out=x2)
+        np.multiply(y, y, out=y2)
+        np.multiply(x, y, out=xy)
+        np.add(x2, y2, out=r2)
+        np.multiply(r2, k2, out=radial)
         radial += k1
         radial *= r2
         radial += 1.0
         # With ra = radial + 2 p1 y + 2 p2 x: x_d = x ra + p2 r², y_d = y ra + p1 r².
-        ra = (2.0 * p1) * y
-        ra += (2.0 * p2) * x
+        np.multiply(y, 2.0 * p1, out=ra)
+        np.multiply(x, 2.0 * p2, out=tmp)
+        ra += tmp
         ra += radial
-        ex = x * ra
-        ex += p2 * r2
+        np.multiply(x, ra, out=ex)
+        np.multiply(r2, p2, out=tmp)
+        ex += tmp
         ex -= xd
-        ey = y * ra
-        ey += p1 * r2
+        np.multiply(y, ra, out=ey)
+        np.multiply(r2, p1, out=tmp)
+        ey += tmp
         ey -= yd
-        dr = (4.0 * k2) * r2  # ∂radial/∂x = x dr
+        dr = radial  # ∂radial/∂x = x dr
+        np.multiply(r2, 4.0 * k2, out=dr)
         dr += 2.0 * k1
-        d00 = x2 * dr
+        np.multiply(x2, dr, out=d00)
         d00 += ra
-        d00 += (4.0 * p2) * x
-        d11 = y2 * dr
+        np.multiply(x, 4.0 * p2, out=tmp)
+        d00 += tmp
+        np.multiply(y2, dr, out=d11)
         d11 += ra
-        d11 += (4.0 * p1) * y
-        d01 = xy * dr
-        d01 += (2.0 * p1) * x
-        d01 += (2.0 * p2) * y
-        det = d00 * d11
-        det -= d01 * d01
-        if not np.abs(det).min() >= 1e-12:
-            det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-        dx = d11 * ex
-        dx -= d01 * ey
+        np.multiply(y, 4.0 * p1, out=tmp)
+        d11 += tmp
+        np.multiply(xy, dr, out=d01)
+        np.multiply(x, 2.0 * p1, out=tmp)
+        d01 += tmp
+        np.multiply(y, 2.0 * p2, out=tmp)
+        d01 += tmp
+        det = r2
+        np.multiply(d00, d11, out=det)
+        np.multiply(d01, d01, out=tmp)
+        det -= tmp
+        np.abs(det, out=tmp)
+        if not tmp.min() >= 1e-12:
+            det[tmp < 1e-12] = 1e-12
+        dx, dy = x2, y2
+        np.multiply(d11, ex, out=dx)
+        np.multiply(d01, ey, out=tmp)
+        dx -= tmp
         dx /= det
-        dy = d00 * ey
-        dy -= d01 * ex
+        np.multiply(d00, ey, out=dy)
+        np.multiply(d01, ex, out=tmp)
+        dy -= tmp
         dy /= det
         # Damp steps that would leave the region where the polynomial is monotonic.
-        n2 = dx * dx
-        n2 += dy * dy
+        n2 = xy
+        np.multiply(dx, dx, out=n2)
+        np.multiply(dy, dy, out=tmp)
+        n2 += tmp
         if (n2 > 0.25).any():
             scale = np.minimum(1.0, 0.5 / np.maximum(np.sqrt(n2), 1e-300))
             dx *= scale
             dy *= scale
         x -= dx
         y -= dy
-    return x, y
 
 
 def _project_jacobian(c: tuple[float, ...], X0: np.ndarray, X1: np.ndarray, X2: np.ndarray,
                       du: np.ndarray, dv: np.ndarray, ru: np.ndarray, rv: np.ndarray,
-                      J: np.ndarray) -> None:
+                      J: np.ndarray | None, t: np.ndarray) -> None:
     """Residuals of one camera and their Jacobian, in one pass over the rows.
 
     ``X0, X1, X2``: points in the camera frame; ``du, dv``: observed pixels minus the
     principal point.  Writes the residuals (projection − observation, pixels) into
-    ``ru, rv`` and ``∂(u, v)/∂X_cam`` into ``J`` (2, 3, m).
+    ``ru, rv`` and ``∂(u, v)/∂X_cam`` into ``J`` (2, 3, m; not computed if None); ``t``
+    (_PROJECT_SCRATCH, m) is scratch: every temporary lives there, so that the few rows stay
+    in the cache.
     """
     fx, fy, sk, _, _, k1, k2, p1, p2 = c
-    iz = 1.0 / X2
+    iz, x, y, x2, y2, xy, r2, radial, ra, tmp, yd, tmp2 = t
+    np.divide(1.0, X2, out=iz)
     if not (iz.max() <= 1e300 and iz.min() >= -1e300):  # z ≈ 0 (or NaN): as z = 1e-300
-        iz = 1.0 / np.where(np.abs(X2) < 1e-300, 1e-300, X2)
-    x = X0 * iz
-    y = X1 * iz
+        np.divide(1.0, np.where(np.abs(X2) < 1e-300, 1e-300, X2), out=iz)
+    np.multiply(X0, iz, out=x)
+    np.multiply(X1, iz, out=y)
     np.clip(x, -_XY_LIMIT, _XY_LIMIT, out=x)
     np.clip(y, -_XY_LIMIT, _XY_LIMIT, out=y)
     # Distortion (calibration.camera.distort) with ra = radial + 2 p1 y + 2 p2 x:
     # x_d = x ra + p2 r², y_d = y ra + p1 r².
-    x2 = x * x
-    y2 = y * y
-    xy = x * y
-    r2 = x2 + y2
-    radial = k2 * r2
+    np.multiply(x, x, out=x2)
+    np.multiply(y, y, out=y2)
+    np.multiply(x, y, out=xy)
+    np.add(x2, y2, out=r2)
+    np.multiply(r2, k2, out=radial)
     radial += k1
     radial *= r2
     radial += 1.0
-    ra = (2.0 * p1) * y
-    ra += (2.0 * p2) * x
+    np.multiply(y, 2.0 * p1, out=ra)
+    np.multiply(x, 2.0 * p2, out=tmp)
+    ra += tmp
     ra += radial
-    xd = x * ra
-    xd += p2 * r2
-    yd = y * ra
-    yd += p1 * r2
+    xd = radial  # radial is not needed any more
+    np.multiply(x, ra, out=xd)
+    np.multiply(r2, p2, out=tmp)
+    xd += tmp
+    np.multiply(y, ra, out=yd)
+    np.multiply(r2, p1, out=tmp)
+    yd += tmp
     # Pixels: u = fx x_d + γ y_d + cx, v = fy y_d + cy.
     np.multiply(xd, fx, out=ru)
     if sk:
-        ru += sk * yd
+        np.multiply(yd, sk, out=tmp)
+        ru += tmp
     ru -= du
     np.multiply(yd, fy, out=rv)
     rv -= dv
+    if J is None:
+        return
     # ∂xy_d/∂xy = [[d00, d01], [d01, d11]] with ∂radial/∂x = x dr.
-    dr = (4.0 * k2) * r2
+    dr = xd
+    np.multiply(r2, 4.0 * k2, out=dr)
     dr += 2.0 * k1
-    d00 = x2 * dr
+    d00 = yd
+    np.multiply(x2, dr, out=d00)
     d00 += ra
-    d00 += (4.0 * p2) * x
-    d11 = y2 * dr
+    np.multiply(x, 4.0 * p2, out=tmp)
+    d00 += tmp
+    d11 = x2
+    np.multiply(y2, dr, out=d11)
     d11 += ra
-    d11 += (4.0 * p1) * y
-    d01 = xy * dr
-    d01 += (2.0 * p1) * x
-    d01 += (2.0 * p2) * y
+    np.multiply(y, 4.0 * p1, out=tmp)
+    d11 += tmp
+    d01 = y2
+    np.multiply(xy, dr, out=d01)
+    np.multiply(x, 2.0 * p1, out=tmp)
+    d01 += tmp
+    np.multiply(y, 2.0 * p2, out=tmp)
+    d01 += tmp
     # ∂uv/∂X = [[fx, γ], [0, fy]] ∂xy_d/∂xy [[1/z, 0, −x/z], [0, 1/z, −y/z]].
-    fiz = fx * iz
+    fiz = xy
+    np.multiply(iz, fx, out=fiz)
     np.multiply(d00, fiz, out=J[0, 0])
     np.multiply(d01, fiz, out=J[0, 1])
     if sk:
-        siz = sk * iz
-        J[0, 0] += siz * d01
-        J[0, 1] += siz * d11
-    fiz = np.multiply(fy, iz, out=fiz)
+        np.multiply(iz, sk, out=fiz)
+        np.multiply(d01, fiz, out=tmp)
+        J[0, 0] += tmp
+        np.multiply(d11, fiz, out=tmp)
+        J[0, 1] += tmp
+    np.multiply(iz, fy, out=fiz)
     np.multiply(d01, fiz, out=J[1, 0])
     np.multiply(d11, fiz, out=J[1, 1])
     for row in (J[0], J[1]):
         np.multiply(row[0], x, out=row[2])
-        row[2] += row[1] * y
+        np.multiply(row[1], y, out=tmp)
+        row[2] += tmp
         np.negative(row[2], out=row[2])
 
 
 def _scatter(dst: np.ndarray, at: np.ndarray, src: np.ndarray, of: np.ndarray | None) -> None:
     """``dst[:, at] = src[:len(dst), of]`` (all of ``src``'s columns if ``of`` is None), row
-    by row, which numpy does much faster than the 2-D fancy assignment."""
+    by row, which numpy does much faster than the 2-D fancy assignment (``dst`` may be a
+    view of rows)."""
     for k in range(dst.shape[0]):
         dst[k][at] = src[k] if of is None else src[k].take(of)
 
 
-def _adjugate_sym3(a, b, c, d, e, f):
-    """Adjugate entries (00, 01, 02, 11, 12, 22) and determinant of the symmetric 3×3
-    matrices ``[[a, b, c], [b, d, e], [c, e, f]]`` given entry-wise (rows of points)."""
-    A00 = d * f
-    A00 -= e * e
-    A01 = c * e
-    A01 -= b * f
-    A02 = b * e
-    A02 -= c * d
-    A11 = a * f
-    A11 -= c * c
-    A12 = b * c
-    A12 -= a * e
-    A22 = a * d
-    A22 -= b * b
-    det = a * A00
-    det += b * A01
-    det += c * A02
-    return A00, A01, A02, A11, A12, A22, det
+def _adjugate_sym3(a, b, c, d, e, f, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """Adjugate entries (00, 01, 02, 11, 12, 22) and determinant, into the rows of ``out``
+    (7, m), of the symmetric 3×3 matrices ``[[a, b, c], [b, d, e], [c, e, f]]`` given
+    entry-wise (rows of points); ``tmp`` (m,) is scratch."""
+    A00, A01, A02, A11, A12, A22, det = out
+    for A, (p, q), (s, u) in ((A00, (d, f), (e, e)), (A01, (c, e), (b, f)),
+                              (A02, (b, e), (c, d)), (A11, (a, f), (c, c)),
+                              (A12, (b, c), (a, e)), (A22, (a, d), (b, b))):
+        np.multiply(p, q, out=A)
+        np.multiply(s, u, out=tmp)
+        A -= tmp
+    np.multiply(a, A00, out=det)
+    np.multiply(b, A01, out=tmp)
+    det += tmp
+    np.multiply(c, A02, out=tmp)
+    det += tmp
+    return out
 
 
 def _well_conditioned(a, d, f, det) -> np.ndarray:
