@@ -533,7 +533,8 @@ class StereoRig:
                 j_stale = None
                 size = size[left]
                 x_tol = x_tol[left]
-                J = np.empty((4, 3, left.size))
+                n_act = left.size
+                J = np.empty((4, 3, n_act))
             T, worse, w, step_w = self._try_step(S, D, obs, J, work)
             # Done: no decrease of the error left, a halved step below the tolerance, or no
             # step that does not increase the error (at the optimum to rounding: the point
@@ -630,29 +631,31 @@ class StereoRig:
         iterations = 0
         var = pixel_sigma**2
         size = -(-n // max(1, -(-n // _BLOCK)))  # blocks of equal size, at most _BLOCK
-        for lo in range(0, n, max(size, 1)):
-            hi = min(lo + size, n)
-            F, ok, its = self._triangulate_block(uv_l[lo:hi], uv_r[lo:hi], max_iterations)
-            iterations = max(iterations, its)
-            X[lo:hi] = F[0:3].T
-            for err, (ru, rv) in ((error_left, F[3:5]), (error_right, F[5:7])):
-                e2 = ru * ru
-                e2 += rv * rv
-                np.sqrt(e2, out=err[lo:hi])
-            # Covariance at the optimum (the state is evaluated there): σ² (JᵀJ)⁻¹.
-            a, b, c, d, e, f = F[7:13]
-            A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(
-                a, b, c, d, e, f, np.empty((7, hi - lo)), np.empty(hi - lo))
-            invertible = _well_conditioned(a, d, f, det)
-            scale = var / det
-            C = cov[lo:hi]
-            for (i, j), A in zip(_SYM3, (A00, A01, A02, A11, A12, A22), strict=True):
-                np.multiply(A, scale, out=C[:, i, j])
-                if i != j:
-                    C[:, j, i] = C[:, i, j]
-            if not invertible.all():
-                C[~invertible] = np.nan
-            np.logical_and(ok, invertible, out=converged[lo:hi])
+        # Degenerate points (singular JᵀJ, z = 0, overflow) are flagged, not warned about.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            for lo in range(0, n, max(size, 1)):
+                hi = min(lo + size, n)
+                F, ok, its = self._triangulate_block(uv_l[lo:hi], uv_r[lo:hi], max_iterations)
+                iterations = max(iterations, its)
+                X[lo:hi] = F[0:3].T
+                for err, (ru, rv) in ((error_left, F[3:5]), (error_right, F[5:7])):
+                    e2 = ru * ru
+                    e2 += rv * rv
+                    np.sqrt(e2, out=err[lo:hi])
+                # Covariance at the optimum (the state is evaluated there): σ² (JᵀJ)⁻¹.
+                a, b, c, d, e, f = F[7:13]
+                A00, A01, A02, A11, A12, A22, det = _adjugate_sym3(
+                    a, b, c, d, e, f, np.empty((7, hi - lo)), np.empty(hi - lo))
+                invertible = _well_conditioned(a, d, f, det)
+                scale = var / det
+                C = cov[lo:hi]
+                for (i, j), A in zip(_SYM3, (A00, A01, A02, A11, A12, A22), strict=True):
+                    np.multiply(A, scale, out=C[:, i, j])
+                    if i != j:
+                        C[:, j, i] = C[:, i, j]
+                if not invertible.all():
+                    C[~invertible] = np.nan
+                np.logical_and(ok, invertible, out=converged[lo:hi])
         z_right = X @ self.R[2] + self.T[2]
         return Triangulation(
             X_left=X,
