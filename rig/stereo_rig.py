@@ -435,11 +435,14 @@ class StereoRig:
 
     def _triangulate_block(self, uv_l: np.ndarray, uv_r: np.ndarray, max_iterations: int
                            ) -> tuple[np.ndarray, np.ndarray, int]:
-        """Gauss–Newton of one block of m points.
+        """Gauss–Newton of one block of m points (see :meth:`triangulate`).
 
         Returns the state at the optimum, shape (13, m): ``X_left`` (3), the residuals (4)
         and ``JᵀJ`` (6) there; which points stopped with a well-conditioned step (the others
         hit ``max_iterations`` or a singular ``JᵀJ``); the iterations run.
+
+        The points still iterating are kept together (the others are moved to the result
+        as they stop), so that each iteration evaluates only those.
         """
         m = uv_l.shape[0]
         cl, cr = _camera_constants(self.left), _camera_constants(self.right)
@@ -597,8 +600,14 @@ class StereoRig:
         then Gauss–Newton on the 3 coordinates of each point minimizes the squared
         reprojection error in both images (analytic Jacobians through the distortion,
         3×3 normal equations solved in closed form, step halving where the error would
-        grow).  The covariance of each point is ``pixel_sigma² (JᵀJ)⁻¹`` of the 4×3
-        Jacobian at the optimum.
+        grow).  A point stops when the error no longer decreases (by a fraction 1e-14) or
+        its step is below 1e-10 of its norm; that last step is taken with the residuals
+        updated to first order (exact to O(|δ|²)) rather than projected again.  The
+        covariance of each point is ``pixel_sigma² (JᵀJ)⁻¹`` of the 4×3 Jacobian at the
+        optimum (before that last step: a relative difference ≤ 1e-10).
+
+        The points are processed in blocks of a few thousand, row-wise (one contiguous row
+        per coordinate), so that the arrays stay in the cache.
 
         Parameters
         ----------
