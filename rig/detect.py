@@ -206,28 +206,30 @@ def _canonical_chessboard(grid: np.ndarray, img: np.ndarray, board: ChessBoard) 
         t = np.transpose(grid, (1, 0, 2))[:, ::-1]  # a 90° turn, orientation preserved
         candidates += [t, t[::-1, ::-1]]
     if (cols + rows) % 2 == 1 and rows != cols:
-        # Colour of the 4 corner squares: black at (-1,-1) for the right order.
-        s = 1.0
-        obj = np.stack(np.meshgrid(np.arange(cols) * s, np.arange(rows) * s), -1).reshape(-1, 2)
-        H, _ = cv2.findHomography(obj.astype(np.float32),
-                                  grid.reshape(-1, 2).astype(np.float32), 0)
-        if H is not None:
-            outer = np.array([[-0.5, -0.5], [cols - 0.5, -0.5], [-0.5, rows - 0.5],
-                              [cols - 0.5, rows - 0.5]])
-            # Predicted sign (+1 white) at each outer square for the current order.
-            parity = np.array([-1 + -1, (cols - 1) + -1, -1 + (rows - 1), cols + rows - 2])
-            pred_white = np.where(parity % 2 == 0, -1.0, 1.0)
-            offs = np.array([[dx, dy] for dx in (-0.2, 0.0, 0.2) for dy in (-0.2, 0.0, 0.2)])
-            pts = (outer[:, None, :] + offs[None]).reshape(-1, 2)
-            ph = cv2.perspectiveTransform(pts.reshape(-1, 1, 2), H).reshape(len(outer), -1, 2)
-            h, w = img.shape
-            inside = np.all((ph >= 0) & (ph <= [w - 1, h - 1]), axis=(1, 2))
-            if inside.sum() >= 2:
-                vals = _sample(img, ph).mean(axis=1)
-                vals = vals - vals[inside].mean()
-                score = float(np.sum((vals * pred_white)[inside]))
-                if abs(score) > 1.0:
-                    return candidates[0] if score > 0 else candidates[1]
+        # Colour of the 4 corner squares: black at (-1,-1) for the right order.  Their
+        # centres are extrapolated half a square outwards from each grid corner with the
+        # local grid steps there (no homography fit needed to sample a colour).
+        outer_rc = ((0, 0, -1, -1), (0, cols - 1, -1, 1), (rows - 1, 0, 1, -1),
+                    (rows - 1, cols - 1, 1, 1))
+        # Predicted sign (+1 white) at each outer square for the current order.
+        parity = np.array([-1 + -1, (cols - 1) + -1, -1 + (rows - 1), cols + rows - 2])
+        pred_white = np.where(parity % 2 == 0, -1.0, 1.0)
+        offs = np.array([[dx, dy] for dx in (-0.2, 0.0, 0.2) for dy in (-0.2, 0.0, 0.2)])
+        ph = []
+        for r, c, sr, sc in outer_rc:
+            step_c = (grid[r, c] - grid[r, c - sc]) if 0 <= c - sc < cols else 0.0
+            step_r = (grid[r, c] - grid[r - sr, c]) if 0 <= r - sr < rows else 0.0
+            centre = grid[r, c] + 0.5 * step_c + 0.5 * step_r
+            ph.append(centre + offs[:, :1] * step_c + offs[:, 1:] * step_r)
+        ph = np.array(ph)
+        h, w = img.shape
+        inside = np.all((ph >= 0) & (ph <= [w - 1, h - 1]), axis=(1, 2))
+        if inside.sum() >= 2:
+            vals = _sample(img, ph).mean(axis=1)
+            vals = vals - vals[inside].mean()
+            score = float(np.sum((vals * pred_white)[inside]))
+            if abs(score) > 1.0:
+                return candidates[0] if score > 0 else candidates[1]
     # Direction rule: board x axis closest to image +u.
     best, best_cos = candidates[0], -2.0
     for g in candidates:
