@@ -52,6 +52,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from .atomic import atomic_write_text
 from .boards import Board, ChessBoard, parse_board
 from .detect import Detection, DetectorSettings, detect
 
@@ -673,15 +674,16 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     n_pairs = min(n_left, n_right)
     unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
     unpaired += [("right", i, src.right.name(i)) for i in range(n_pairs, n_right)]
-    keys_l = src.left.frame_keys(n_pairs)
-    keys_r = src.right.frame_keys(n_pairs)
-    pair_keys = [_pair_key(a, b, board, settings) for a, b in zip(keys_l, keys_r, strict=True)]
-
     results: dict[int, tuple[Detection, Detection]] = {}
-    for i, k in enumerate(pair_keys):
-        e = store["pairs"].get(k)
-        if e is not None:
-            results[i] = (Detection.from_dict(e["left"]), Detection.from_dict(e["right"]))
+    if cache_path is not None:  # content hashes only serve the cache
+        keys_l = src.left.frame_keys(n_pairs)
+        keys_r = src.right.frame_keys(n_pairs)
+        pair_keys = [_pair_key(a, b, board, settings)
+                     for a, b in zip(keys_l, keys_r, strict=True)]
+        for i, k in enumerate(pair_keys):
+            e = store["pairs"].get(k)
+            if e is not None:
+                results[i] = (Detection.from_dict(e["left"]), Detection.from_dict(e["right"]))
     todo = [i for i in range(n_pairs) if i not in results]
 
     n_workers = workers or os.cpu_count() or 1
@@ -737,9 +739,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                 dl, dr = results[i]
                 store["pairs"][pair_keys[i]] = {"left": dl.to_dict(), "right": dr.to_dict()}
             cache_path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache_path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(store))
-            tmp.replace(cache_path)
+            atomic_write_text(cache_path, json.dumps(store))
 
     # Image sizes must agree within each camera.
     sizes = {}
