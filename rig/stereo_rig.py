@@ -819,6 +819,24 @@ def _camera_constants(cam: CameraModel) -> tuple[float, ...]:
     return cam.fx, cam.fy, cam.skew, cam.cx, cam.cy, k1, k2, p1, p2
 
 
+def _distortion_terms(x, y, k1, k2, p1, p2, x2, y2, xy, r2, radial, ra, tmp) -> None:
+    """In place, on rows: ``x², y², xy, r²``, ``radial = 1 + k1 r² + k2 r⁴`` and
+    ``ra = radial + 2 p1 y + 2 p2 x``, so that :func:`calibration.camera.distort` reads
+    ``x_d = x ra + p2 r²``, ``y_d = y ra + p1 r²``.  ``tmp`` is scratch."""
+    np.multiply(x, x, out=x2)
+    np.multiply(y, y, out=y2)
+    np.multiply(x, y, out=xy)
+    np.add(x2, y2, out=r2)
+    np.multiply(r2, k2, out=radial)
+    radial += k1
+    radial *= r2
+    radial += 1.0
+    np.multiply(y, 2.0 * p1, out=ra)
+    np.multiply(x, 2.0 * p2, out=tmp)
+    ra += tmp
+    ra += radial
+
+
 def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray, iterations: int,
                      x: np.ndarray, y: np.ndarray, t: np.ndarray) -> None:
     """Ideal normalized coordinates, into ``x, y``, of pixels minus the principal point.
@@ -842,19 +860,7 @@ def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray, itera
     if not (k1 or k2 or p1 or p2):
         return
     for _ in range(iterations):
-        np.multiply(x, x, out=x2)
-        np.multiply(y, y, out=y2)
-        np.multiply(x, y, out=xy)
-        np.add(x2, y2, out=r2)
-        np.multiply(r2, k2, out=radial)
-        radial += k1
-        radial *= r2
-        radial += 1.0
-        # With ra = radial + 2 p1 y + 2 p2 x: x_d = x ra + p2 r², y_d = y ra + p1 r².
-        np.multiply(y, 2.0 * p1, out=ra)
-        np.multiply(x, 2.0 * p2, out=tmp)
-        ra += tmp
-        ra += radial
+        _distortion_terms(x, y, k1, k2, p1, p2, x2, y2, xy, r2, radial, ra, tmp)
         np.multiply(x, ra, out=ex)
         np.multiply(r2, p2, out=tmp)
         ex += tmp
@@ -928,20 +934,7 @@ def _project_jacobian(c: tuple[float, ...], X0: np.ndarray, X1: np.ndarray, X2: 
     np.multiply(X1, iz, out=y)
     np.clip(x, -_XY_LIMIT, _XY_LIMIT, out=x)
     np.clip(y, -_XY_LIMIT, _XY_LIMIT, out=y)
-    # Distortion (calibration.camera.distort) with ra = radial + 2 p1 y + 2 p2 x:
-    # x_d = x ra + p2 r², y_d = y ra + p1 r².
-    np.multiply(x, x, out=x2)
-    np.multiply(y, y, out=y2)
-    np.multiply(x, y, out=xy)
-    np.add(x2, y2, out=r2)
-    np.multiply(r2, k2, out=radial)
-    radial += k1
-    radial *= r2
-    radial += 1.0
-    np.multiply(y, 2.0 * p1, out=ra)
-    np.multiply(x, 2.0 * p2, out=tmp)
-    ra += tmp
-    ra += radial
+    _distortion_terms(x, y, k1, k2, p1, p2, x2, y2, xy, r2, radial, ra, tmp)
     xd = radial  # radial is not needed any more
     np.multiply(x, ra, out=xd)
     np.multiply(r2, p2, out=tmp)
