@@ -304,8 +304,9 @@ def _pool(n_workers: int) -> ThreadPoolExecutor:
     """Worker threads for the detection pass.
 
     OpenCV releases the GIL inside ``findChessboardCorners``, ``cornerSubPix``, the ArUco
-    detector and ``imread``, so threads run the detection in parallel (measured 2.3–2.6×
-    a plain loop on 2 cores) without processes: nothing is pickled, no ``__main__`` guard
+    detector and ``imread``, so threads run the detection in parallel (about 1.8× a plain
+    single-threaded findChessboardCorners + cornerSubPix loop on 2 cores, see
+    ``tests/bench/bench_detect.py``) without processes: nothing is pickled, no ``__main__`` guard
     is needed in the caller's script, and no fork meets OpenCV's own thread pool.
     """
     return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")

@@ -837,6 +837,29 @@ def _distortion_terms(x, y, k1, k2, p1, p2, x2, y2, xy, r2, radial, ra, tmp) -> 
     ra += radial
 
 
+def _distortion_derivatives(x, y, k1, k2, p1, p2, x2, y2, xy, r2, ra, dr, d00, d11, d01,
+                            tmp) -> None:
+    """In place: ``∂xy_d/∂xy = [[d00, d01], [d01, d11]]`` from the terms of
+    :func:`_distortion_terms` (``dr`` gets ``∂radial/∂x / x``).  Each of ``dr, d00, d11,
+    d01`` may reuse a buffer of a term no longer needed, as long as ``dr`` is not ``r2`` and
+    the outputs are not ``x2, y2, xy, ra`` before they are read."""
+    np.multiply(r2, 4.0 * k2, out=dr)
+    dr += 2.0 * k1
+    np.multiply(x2, dr, out=d00)
+    d00 += ra
+    np.multiply(x, 4.0 * p2, out=tmp)
+    d00 += tmp
+    np.multiply(y2, dr, out=d11)
+    d11 += ra
+    np.multiply(y, 4.0 * p1, out=tmp)
+    d11 += tmp
+    np.multiply(xy, dr, out=d01)
+    np.multiply(x, 2.0 * p1, out=tmp)
+    d01 += tmp
+    np.multiply(y, 2.0 * p2, out=tmp)
+    d01 += tmp
+
+
 def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray, iterations: int,
                      x: np.ndarray, y: np.ndarray, t: np.ndarray) -> None:
     """Ideal normalized coordinates, into ``x, y``, of pixels minus the principal point.
@@ -869,22 +892,8 @@ def _undistort_start(c: tuple[float, ...], du: np.ndarray, dv: np.ndarray, itera
         np.multiply(r2, p1, out=tmp)
         ey += tmp
         ey -= yd
-        dr = radial  # ∂radial/∂x = x dr
-        np.multiply(r2, 4.0 * k2, out=dr)
-        dr += 2.0 * k1
-        np.multiply(x2, dr, out=d00)
-        d00 += ra
-        np.multiply(x, 4.0 * p2, out=tmp)
-        d00 += tmp
-        np.multiply(y2, dr, out=d11)
-        d11 += ra
-        np.multiply(y, 4.0 * p1, out=tmp)
-        d11 += tmp
-        np.multiply(xy, dr, out=d01)
-        np.multiply(x, 2.0 * p1, out=tmp)
-        d01 += tmp
-        np.multiply(y, 2.0 * p2, out=tmp)
-        d01 += tmp
+        _distortion_derivatives(x, y, k1, k2, p1, p2, x2, y2, xy, r2, ra, radial, d00, d11,
+                                d01, tmp)
         det = r2
         np.multiply(d00, d11, out=det)
         np.multiply(d01, d01, out=tmp)
@@ -952,26 +961,10 @@ def _project_jacobian(c: tuple[float, ...], X0: np.ndarray, X1: np.ndarray, X2: 
     rv -= dv
     if J is None:
         return
-    # ∂xy_d/∂xy = [[d00, d01], [d01, d11]] with ∂radial/∂x = x dr.
-    dr = xd
-    np.multiply(r2, 4.0 * k2, out=dr)
-    dr += 2.0 * k1
-    d00 = yd
-    np.multiply(x2, dr, out=d00)
-    d00 += ra
-    np.multiply(x, 4.0 * p2, out=tmp)
-    d00 += tmp
-    d11 = x2
-    np.multiply(y2, dr, out=d11)
-    d11 += ra
-    np.multiply(y, 4.0 * p1, out=tmp)
-    d11 += tmp
-    d01 = y2
-    np.multiply(xy, dr, out=d01)
-    np.multiply(x, 2.0 * p1, out=tmp)
-    d01 += tmp
-    np.multiply(y, 2.0 * p2, out=tmp)
-    d01 += tmp
+    # ∂xy_d/∂xy, in the buffers of x_d, y_d, x², y² (x² and y² are read before they are
+    # overwritten: d11 after d00 has read x², d01 after d11 has read y²)
+    d00, d11, d01 = yd, x2, y2
+    _distortion_derivatives(x, y, k1, k2, p1, p2, x2, y2, xy, r2, ra, xd, d00, d11, d01, tmp)
     # ∂uv/∂X = [[fx, γ], [0, fy]] ∂xy_d/∂xy [[1/z, 0, −x/z], [0, 1/z, −y/z]].
     fiz = xy
     np.multiply(iz, fx, out=fiz)
