@@ -368,12 +368,17 @@ class Recording:
         self._stream = rr.RecordingStream(
             application_id, recording_id=recording_id or uuid.uuid4().hex,
             make_default=False, make_thread_default=False)
+        # The stream goes to a temporary file beside the destination, renamed over it by
+        # close() once the footer is written: an interrupted or failed run never leaves a
+        # truncated recording and never replaces a good previous one.
+        self._write_path = self.path.with_name(
+            f".{self.path.name}.{uuid.uuid4().hex[:8]}.tmp{self.path.suffix}")
         if spawn:
             self.viewer_process = spawn_local_viewer(port, extra_args=tuple(viewer_args))
-            self._stream.set_sinks(rr.FileSink(self.path),
+            self._stream.set_sinks(rr.FileSink(self._write_path),
                                    rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
         else:
-            self._stream.save(self.path)
+            self._stream.save(self._write_path)
         self._finalizer = weakref.finalize(self, _close_stream, self._stream, 5.0)
         self._log("/", WORLD_VIEW_COORDINATES, static=True)
 
@@ -402,13 +407,22 @@ class Recording:
             with _sigint_deferred():
                 self._finalizer.detach()
                 error = _close_stream(self._stream, timeout)
+                complete = has_footer(self._write_path)
+                if complete:
+                    os.replace(self._write_path, self.path)
+                else:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(self._write_path)
             if error is not None:
-                if not self._tee_to_viewer or not has_footer(self.path):
+                if not self._tee_to_viewer or not complete:
                     raise RuntimeError(f"could not complete {self.path}: {error}") from error
                 import warnings
 
                 warnings.warn(f"the viewer did not receive everything ({error}); "
                               f"{self.path} is complete", RuntimeWarning, stacklevel=2)
+            elif not complete:
+                raise RuntimeError(f"could not complete {self.path}: the recording has no "
+                                   "footer; the previous file (if any) is untouched")
 
     def __enter__(self) -> Recording:
         return self

@@ -21,6 +21,7 @@ camera by ``X_right = R @ X_left + T``.  Board poses are ``T_leftcam_board``.
 from __future__ import annotations
 
 import json
+import os
 from collections import OrderedDict
 from pathlib import Path
 
@@ -30,7 +31,7 @@ from tqdm import tqdm
 
 from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
 
-from .atomic import write_image
+from .atomic import atomic_write_text, write_image
 from .boards import Board, parse_board
 from .stereo_rig import StereoRig
 
@@ -430,6 +431,14 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
     wl, hl = rig.left.image_size
     files: dict = {}
     writers = {}
+    # videos are written under temporary names and renamed once complete
+    tmp_of = {}
+
+    def video(key: str, size) -> None:
+        dest = out / files[key]
+        tmp_of[key] = dest.with_name(f".{dest.stem}.{os.getpid()}.tmp{dest.suffix}")
+        writers[key] = _video_writer(tmp_of[key], size, fps)
+
     if fmt == "png":
         (out / "left").mkdir(exist_ok=True)
         (out / "right").mkdir(exist_ok=True)
@@ -438,12 +447,13 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
         if rig.left.image_size != rig.right.image_size:
             raise ValueError("side_by_side needs two cameras of the same image size")
         files = {"stereo": f"stereo.{fmt}"}
-        writers["stereo"] = _video_writer(out / files["stereo"], (2 * wl, hl), fps)
+        video("stereo", (2 * wl, hl))
     else:
         files = {"left": f"left.{fmt}", "right": f"right.{fmt}"}
-        writers["left"] = _video_writer(out / files["left"], rig.left.image_size, fps)
-        writers["right"] = _video_writer(out / files["right"], rig.right.image_size, fps)
+        video("left", rig.left.image_size)
+        video("right", rig.right.image_size)
     frames = []
+    complete = False
     try:
         for i, M in enumerate(tqdm(poses, desc="rendering", unit="pair", disable=not progress)):
             light = tuple(float(v) for v in rng.uniform(-lighting, lighting, 2))
@@ -464,9 +474,15 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
                 "rvec": rvec_from_rotation(M[:3, :3]).tolist(), "tvec": M[:3, 3].tolist(),
                 "lighting": list(light),
             })
+        complete = True
     finally:
         for wr in writers.values():
             wr.release()
+        for key, tmp in tmp_of.items():
+            if complete:
+                os.replace(tmp, out / files[key])
+            else:
+                tmp.unlink(missing_ok=True)
     gt = {
         "rig": rig_to_dict(rig),
         "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
@@ -478,5 +494,5 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
                    "lighting": lighting, "seed": seed, "fps": fps},
         "frames": frames,
     }
-    (out / "ground_truth.json").write_text(json.dumps(gt, indent=1))
+    atomic_write_text(out / "ground_truth.json", json.dumps(gt, indent=1))
     return gt

@@ -475,3 +475,20 @@ def test_stereo_right_pose():
     to_world = lambda Tw, X: Tw[:3, :3] @ X + Tw[:3, 3]  # noqa: E731
     np.testing.assert_allclose(to_world(T_world_right, X_right), to_world(T_world_left, X_left),
                                atol=1e-12)
+
+
+def test_a_good_recording_is_replaced_only_by_a_complete_one(tmp_path):
+    """The stream goes to a temporary file; the destination changes only at close()."""
+    path = tmp_path / "run.rrd"
+    with Recording(path) as rec:
+        rec.log_points3d("points/old", np.zeros((1, 3)))
+    before = path.read_bytes()
+    rec = Recording(path)
+    rec.log_points3d("points/new", np.ones((2, 3)))
+    rec.flush()
+    assert path.read_bytes() == before  # still the previous, complete recording
+    assert has_footer(path)
+    rec.close()
+    data = read_recording(path)
+    assert "points/new" in data and "points/old" not in data
+    assert not list(tmp_path.glob(".run.rrd.*"))  # no temporary file left behind
