@@ -347,7 +347,8 @@ class DriveCommander:
         """Last reported CiA 402 state of each drive."""
         return [state_from_statusword(int(s)) for s in self._sw]
 
-    def cycle(self, q_cmd=None, controlword=None, *, wait=None, check=True) -> np.ndarray:
+    def cycle(self, q_cmd=None, controlword=None, *, wait=None, check=True,
+              hook=True) -> np.ndarray:
         """One cycle: RPDO to every drive, SYNC, wait for TPDO1+TPDO2 of every drive.
 
         Parameters
@@ -360,6 +361,9 @@ class DriveCommander:
             Feedback timeout of this cycle (default ``feedback_timeout``).
         check : bool
             Raise on EMCY, faults and lost heartbeats.
+        hook : bool
+            Call ``on_cycle`` after the cycle (:meth:`stop` does not, so a failing hook
+            cannot keep the arm from stopping).
 
         Returns
         -------
@@ -408,7 +412,7 @@ class DriveCommander:
         self._record()
         if check:
             self._check(emcy)
-        if self.on_cycle is not None:
+        if hook and self.on_cycle is not None:
             self.on_cycle(self, self._syncs)
         return self.q_reported
 
@@ -481,7 +485,8 @@ class DriveCommander:
         misses = 0
         for _ in range(max_cycles):
             try:
-                self.cycle(self.q_reported, CW_QUICK_STOP, wait=0.05, check=False)
+                self.cycle(self.q_reported, CW_QUICK_STOP, wait=0.05, check=False,
+                           hook=False)
             except FeedbackTimeout:
                 misses += 1
                 if misses >= 2:
@@ -517,7 +522,8 @@ class DriveCommander:
         Raises
         ------
         DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
-            After stopping the arm.
+            After stopping the arm. Any other exception during the move (``KeyboardInterrupt``,
+            ``can.CanError``, one raised by ``on_cycle``) also stops the arm first.
         """
         q_goal = np.asarray(q_goal, float)
         if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
@@ -540,7 +546,9 @@ class DriveCommander:
             if err > joint_tolerance:
                 raise ArrivalError(f"joints settled {err:.2e} rad from the goal "
                                    f"(> {joint_tolerance:.1e} rad)")
-        except GuidanceError:
+        except BaseException:
+            # Whatever interrupts the stream (a fault, Ctrl-C, a bus error, an on_cycle
+            # hook, a log error) leaves the drives enabled and moving: stop them first.
             self.stop()
             raise
         return traj

@@ -184,10 +184,12 @@ def guide_to_target(
         report.success = True
         report.message = (f"reached within {report.position_error:.2e} m in "
                           f"{report.trajectory.duration:.2f} s of bus time")
-    except GuidanceError as e:
+    except BaseException as e:
+        # Ctrl-C, a CAN error or an on_cycle hook must stop the arm as a fault does.
         cmd.stop()
-        report.message = str(e)
-        e.report = report
+        report.message = str(e) or type(e).__name__
+        if isinstance(e, GuidanceError):
+            e.report = report
         raise
     finally:
         _fill(report, cmd)

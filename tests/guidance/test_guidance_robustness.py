@@ -1,0 +1,85 @@
+"""The commander and guide_to_target under abnormal conditions: interrupts, failing logs,
+idle gaps in real time, stray frames, failing construction, clear error messages.
+
+Every check is made against the simulator's own state (drive states, velocities, limit
+excursion), wall-clock durations or thread counts, not against what the commander reports.
+"""
+
+import time
+
+import can
+import numpy as np
+import pytest
+from dh_truth import fk_dh
+
+from guidance import (
+    DriveCommander,
+    DriveState,
+    Puma560,
+    SimulatedPuma560,
+    guide_to_target,
+)
+
+Q_GOAL = np.array([0.5, 0.4, -1.2, 0.6, 0.3, 1.0])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Puma560()
+
+
+def target_of(q):
+    return fk_dh(q)[:3, 3]
+
+
+def connected(robot, sim, **kw):
+    c = DriveCommander(robot, sim.bus_config, **kw).connect()
+    c.configure()
+    c.enable()
+    return c
+
+
+def assert_stopped_by_commander(sim, t_abort):
+    """At rest and no drive enabled, right after the abort, without the sim's watchdog."""
+    assert time.monotonic() - t_abort < sim.sync_timeout  # the watchdog cannot have fired
+    assert all(code != 0x8700 for d in sim.drives for _, code in d.faults)
+    assert [d.state for d in sim.drives if d.state == DriveState.OPERATION_ENABLED] == []
+    assert [d.velocity for d in sim.drives] == [0.0] * 6
+    assert sim.max_limit_excursion() == 0.0
+
+
+# ---------------------------------------------------------------- 1. any exception stops
+def test_keyboard_interrupt_in_on_cycle_stops_the_arm(robot):
+    def hook(c, k):
+        if k == 40:
+            raise KeyboardInterrupt
+
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        with pytest.raises(KeyboardInterrupt):
+            guide_to_target(target_of(Q_GOAL), robot=robot, simulator=sim, on_cycle=hook)
+        t_abort = time.monotonic()
+        assert sim.cycles > 40
+        assert_stopped_by_commander(sim, t_abort)
+        # It was moving when interrupted and stopped short of the goal.
+        assert np.abs(sim.q - Q_GOAL).max() > 0.05
+
+
+@pytest.mark.parametrize("exc", [can.CanError("bus off"), OSError("disk full"),
+                                 ZeroDivisionError()])
+def test_move_to_stops_on_any_exception_even_a_hook_failing_every_cycle(robot, exc):
+    started = []
+
+    def hook(c, k):
+        if started:
+            raise exc
+
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim, on_cycle=hook)
+        try:
+            started.append(True)
+            with pytest.raises(type(exc)):
+                c.move_to(Q_GOAL)
+            t_abort = time.monotonic()
+            assert_stopped_by_commander(sim, t_abort)
+        finally:
+            c.close()
