@@ -9,6 +9,7 @@ from guidance.cia402 import EMCY, DriveState
 from guidance.commander import DriveCommander, MoveRecord
 from guidance.errors import (
     ArrivalError,
+    BusError,
     DegenerateVisits,
     DriveFault,
     EmergencyStop,
@@ -27,6 +28,7 @@ from guidance.trajectory import JointTrajectory, plan_quintic
 
 __all__ = [
     "ArrivalError",
+    "BusError",
     "DegenerateVisits",
     "DriveCommander",
     "DriveFault",

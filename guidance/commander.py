@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import can
@@ -44,10 +45,10 @@ from guidance.cia402 import (
 )
 from guidance.errors import (
     ArrivalError,
+    BusError,
     DriveFault,
     EmergencyStop,
     FeedbackTimeout,
-    GuidanceError,
     HeartbeatLost,
 )
 from guidance.trajectory import JointTrajectory, plan_quintic
@@ -56,10 +57,19 @@ __all__ = ["DriveCommander", "MoveRecord", "LoggingNetwork"]
 
 
 class _LockedListener(can.Listener):
+    """Serializes a log writer between the sending and the receiving thread.
+
+    A writer that fails (disk full, closed file) never raises into the caller: the error
+    is kept in :attr:`error`, logging stops, and the bus traffic goes on. (Raised in the
+    receive thread, it would stop the reception of every frame; raised in ``send``, it
+    would abort a quick stop.)
+    """
+
     def __init__(self, listener: can.Listener):
         self.listener = listener
         self.lock = threading.Lock()
         self.stopped = False
+        self.error: Exception | None = None
 
     def on_message_received(self, msg):
         if msg.channel is not None:  # one bus per log; BLF wants a small channel number
@@ -67,23 +77,49 @@ class _LockedListener(can.Listener):
             msg.channel = None
         with self.lock:
             if not self.stopped:
-                self.listener.on_message_received(msg)
+                try:
+                    self.listener.on_message_received(msg)
+                except Exception as e:
+                    self._fail(e)
+
+    def _fail(self, e: Exception) -> None:
+        self.error = e
+        self.stopped = True
+        try:
+            self.listener.stop()
+        except Exception:
+            pass
 
     def stop(self):
         with self.lock:
             if not self.stopped:
                 self.stopped = True
-                self.listener.stop()
+                try:
+                    self.listener.stop()
+                except Exception as e:
+                    self.error = self.error or e
 
 
 class LoggingNetwork(canopen.Network):
-    """A canopen Network that also hands every frame it sends to ``logger``."""
+    """A canopen Network that also hands every frame it sends (and receives) to ``logger``.
+
+    A failing logger stops logging (its error is in :attr:`log_error`) but never the bus
+    traffic. After every send the receive thread is checked, as ``canopen.Network`` does:
+    if it stopped on an error, :class:`~guidance.errors.BusError` is raised.
+    """
 
     def __init__(self, logger: can.Listener | None = None):
         super().__init__()
+        if logger is not None and not isinstance(logger, _LockedListener):
+            logger = _LockedListener(logger)
         self.logger = logger
         if logger is not None:
             self.listeners.append(logger)
+
+    @property
+    def log_error(self) -> Exception | None:
+        """The error that stopped the logger, if any."""
+        return None if self.logger is None else self.logger.error
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if not self.bus:
@@ -94,7 +130,12 @@ class LoggingNetwork(canopen.Network):
         with self.send_lock:
             self.bus.send(msg)
         if self.logger is not None:
-            self.logger.on_message_received(msg)
+            self.logger.on_message_received(msg)  # never raises (see _LockedListener)
+        try:
+            self.check()
+        except Exception as e:
+            raise BusError(f"the CAN receive thread stopped on {type(e).__name__}: {e}; "
+                           "no feedback can be received, reconnect") from e
 
 
 @dataclass
@@ -191,6 +232,7 @@ class DriveCommander:
         self.emcy_log: list[tuple[float, int, int]] = []  # (bus time, node id, code)
         self.network: LoggingNetwork | None = None
         self._logger = None
+        self._log_error: Exception | None = None
         self._cond = threading.Condition()
         n = 6
         self._count1 = np.zeros(n, int)
@@ -210,6 +252,7 @@ class DriveCommander:
     # ---------------------------------------------------------------- connection
     def connect(self) -> DriveCommander:
         """Open the bus, check every drive answers SDO, subscribe PDO/EMCY/heartbeat."""
+        self._log_error = None
         if self.log_path is not None:
             self._logger = _LockedListener(can.Logger(str(self.log_path)))
         net = LoggingNetwork(self._logger)
@@ -239,14 +282,28 @@ class DriveCommander:
         self.network = net
         return self
 
+    @property
+    def log_error(self) -> Exception | None:
+        """The error that stopped the CAN log (disk full, I/O error), None if it is complete."""
+        return self._logger.error if self._logger is not None else self._log_error
+
     def close(self) -> None:
-        """Disconnect and close the log."""
-        if self.network is not None:
-            self.network.disconnect()
-            self.network = None
+        """Disconnect and close the log (warns if the log stopped early on an error)."""
+        net, self.network = self.network, None
+        if net is not None:
+            try:
+                net.disconnect()  # canopen re-raises here an error of the receive thread
+            except Exception as e:
+                warnings.warn(f"CAN receive thread had stopped on {type(e).__name__}: {e}",
+                              RuntimeWarning, stacklevel=2)
         if self._logger is not None:
             self._logger.stop()
+            self._log_error = self._logger.error
             self._logger = None
+            if self._log_error is not None:
+                warnings.warn(f"CAN log {self.log_path} is incomplete: logging stopped on "
+                              f"{type(self._log_error).__name__}: {self._log_error}",
+                              RuntimeWarning, stacklevel=2)
 
     def __enter__(self):
         return self.connect()
@@ -475,7 +532,10 @@ class DriveCommander:
         self.cycle(None, CW_DISABLE_VOLTAGE, check=False)
 
     def stop(self, max_cycles: int = 100) -> None:
-        """Quick stop every drive and keep cycling until the arm is at rest (never raises).
+        """Quick stop every drive and keep cycling until the arm is at rest.
+
+        Never raises an ``Exception`` (bus, log or feedback errors end the attempt), so it
+        is safe in an error handler.
 
         Gives up after two cycles without feedback (the drives ramp down on their own
         clock, the simulated ones on their SYNC watchdog).
@@ -492,7 +552,7 @@ class DriveCommander:
                 if misses >= 2:
                     break
                 continue
-            except (GuidanceError, can.CanError, RuntimeError):
+            except Exception:  # never raises: a stop must not mask the original error
                 break
             if np.all(self._vel == 0) and all(
                     s != DriveState.OPERATION_ENABLED for s in self.states):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 __all__ = [
     "ArrivalError",
+    "BusError",
     "DegenerateVisits",
     "DriveFault",
     "EmergencyStop",
@@ -84,6 +85,10 @@ class EmergencyStop(DriveFault):
 
 class FeedbackTimeout(GuidanceError):
     """No feedback (TPDO) from a drive within the feedback timeout."""
+
+
+class BusError(GuidanceError):
+    """The CAN connection itself failed (e.g. the receive thread stopped on an error)."""
 
 
 class HeartbeatLost(GuidanceError):

@@ -48,6 +48,9 @@ class GuidanceReport:
     success : bool
     message : str
     log_path : str or None
+    log_error : str or None
+        Why the CAN log stopped early (disk full, I/O error); None when it is complete.
+        Logging errors never stop the move (a ``RuntimeWarning`` is issued as well).
     malformed_frames, unknown_frames : int
         Frames the commander received and ignored.
     wall_time : float
@@ -71,6 +74,7 @@ class GuidanceReport:
     success: bool = False
     message: str = ""
     log_path: str | None = None
+    log_error: str | None = None
     malformed_frames: int = 0
     unknown_frames: int = 0
     wall_time: float = 0.0
@@ -194,6 +198,8 @@ def guide_to_target(
     finally:
         _fill(report, cmd)
         cmd.close()
+        if cmd.log_error is not None:
+            report.log_error = f"{type(cmd.log_error).__name__}: {cmd.log_error}"
         if own_sim is not None:
             own_sim.close()
         report.wall_time = time.perf_counter() - wall0

@@ -83,3 +83,76 @@ def test_move_to_stops_on_any_exception_even_a_hook_failing_every_cycle(robot, e
             assert_stopped_by_commander(sim, t_abort)
         finally:
             c.close()
+
+
+# ---------------------------------------------------------------- 2. log errors, dead receiver
+def _fd_count(path):
+    import os
+
+    n = 0
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            n += os.readlink(f"/proc/self/fd/{fd}") == str(path)
+        except OSError:
+            pass
+    return n
+
+
+def test_failing_log_stops_logging_not_the_move(robot, tmp_path):
+    log = tmp_path / "move.asc"
+
+    def break_log(c, k):
+        if k == 30:
+            c._logger.listener.file.close()  # as a full disk or an I/O error would
+
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        with pytest.warns(RuntimeWarning, match="incomplete"):
+            rep = guide_to_target(target_of(Q_GOAL), robot=robot, simulator=sim,
+                                  log_path=log, on_cycle=break_log)
+        assert rep.success and rep.log_error and "closed file" in rep.log_error
+        # The whole move was streamed and the arm arrived.
+        assert np.abs(sim.q - rep.q_goal).max() < 1e-5
+        assert sim.cycles == len(rep.t)
+    assert _fd_count(log) == 0
+
+
+def test_stop_never_raises_on_a_send_error(robot):
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim)
+        try:
+            send = c.network.bus.send
+
+            def bad_send(msg, timeout=None):
+                raise ValueError("I/O operation on closed file.")
+
+            c.network.bus.send = bad_send
+            c.stop()  # must not raise
+            c.network.bus.send = send
+            c.stop()
+            assert [d.state for d in sim.drives] == [DriveState.QUICK_STOP_ACTIVE] * 6
+        finally:
+            c.close()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_dead_receive_thread_is_reported_as_such(robot):
+    from guidance import BusError
+
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim, feedback_timeout=1.0)
+        try:
+            def broken_recv(timeout=None):
+                raise can.CanOperationError("adapter unplugged")
+
+            c.network.bus.recv = broken_recv  # the receive thread dies on its next read
+            time.sleep(0.2)
+            assert not c.network.notifier._readers[0].is_alive()
+            t0 = time.monotonic()
+            with pytest.raises(BusError, match="receive thread stopped"):
+                c.cycle()
+            assert time.monotonic() - t0 < 0.5  # not a 1 s feedback timeout
+            c.stop()  # never raises
+        finally:
+            with pytest.warns(RuntimeWarning, match="receive thread had stopped"):
+                c.close()
+        assert c.network is None
