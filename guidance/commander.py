@@ -6,11 +6,13 @@ them (NMT), walks the CiA 402 state machine to *operation enabled*, and then run
 cycle it checks EMCY, statuswords and heartbeats; any problem stops the arm (quick stop)
 and raises a :class:`~guidance.errors.GuidanceError`.
 
-Pacing: with ``realtime=True`` each SYNC is sent at its wall-clock time (real drives);
+Pacing: with ``realtime=True`` each SYNC is sent at its wall-clock time (real drives;
+after an idle gap or a stall of more than a cycle the schedule restarts from the next SYNC);
 with ``realtime=False`` (default for the in-process virtual bus) the next cycle starts as
 soon as the feedback of the previous one is in, which drives the SYNC-stepped simulation
 (:mod:`guidance.sim`) faster than real time. Heartbeat ages are measured in bus time
-(cycles × ``cycle_time``), which equals wall time when paced in real time.
+(cycles × ``cycle_time``), which follows wall time while cycles are paced in real time
+(bus time does not advance across idle gaps).
 
 All frames, sent and received, can be logged with ``can.Logger`` (``.asc`` or ``.blf``)
 and decoded again with :func:`guidance.canlog.read_log`.
@@ -437,11 +439,16 @@ class DriveCommander:
             self._cw = np.broadcast_to(np.asarray(controlword, int), (6,)).copy()
         counts = np.round(self._q_cmd * self.cpr).astype(np.int64)
         if self.realtime:
-            if self._t0_wall is None:
-                self._t0_wall = time.monotonic() - self._syncs * self.cycle_time
-            delay = self._t0_wall + self._syncs * self.cycle_time - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            now = time.monotonic()
+            due = None if self._t0_wall is None else self._t0_wall + self._syncs * self.cycle_time
+            if due is None or now - due > self.cycle_time:
+                # First cycle, or the schedule fell behind by more than a cycle (an idle gap
+                # between moves, a stall): restart it now rather than send the missed
+                # cycles back to back.
+                self._t0_wall = now - self._syncs * self.cycle_time
+                due = now
+            if due > now:
+                time.sleep(due - now)
         for i in range(6):
             self.network.send_message(self._rpdo_cob[i],
                                       RPDO1_FORMAT.pack(int(self._cw[i]), int(counts[i])))

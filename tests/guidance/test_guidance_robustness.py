@@ -156,3 +156,21 @@ def test_dead_receive_thread_is_reported_as_such(robot):
             with pytest.warns(RuntimeWarning, match="receive thread had stopped"):
                 c.close()
         assert c.network is None
+
+
+# ---------------------------------------------------------------- 3. real-time pacing
+def test_realtime_pacing_after_an_idle_gap(robot):
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim, realtime=True)
+        try:
+            time.sleep(0.3)
+            n0 = sim.cycles
+            t0 = time.monotonic()
+            for _ in range(20):
+                c.cycle()
+            wall = time.monotonic() - t0
+            assert sim.cycles - n0 == 20
+            assert 0.15 <= wall < 1.0  # ~0.19 s: 20 cycles of 10 ms, not a burst
+            c.stop()
+        finally:
+            c.close()
