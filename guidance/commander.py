@@ -237,8 +237,9 @@ class DriveCommander:
         self._log_error: Exception | None = None
         self._cond = threading.Condition()
         n = 6
-        self._count1 = np.zeros(n, int)
-        self._count2 = np.zeros(n, int)
+        # TPDO1 / TPDO2 of each drive received since the last SYNC was sent.
+        self._got1 = np.zeros(n, bool)
+        self._got2 = np.zeros(n, bool)
         self._sw = np.zeros(n, int)
         self._pos = np.zeros(n, int)
         self._vel = np.zeros(n, int)
@@ -325,7 +326,7 @@ class DriveCommander:
         sw, pos = TPDO1_FORMAT.unpack(bytes(data))
         with self._cond:
             self._sw[i], self._pos[i] = sw, pos
-            self._count1[i] += 1
+            self._got1[i] = True
             self._cond.notify_all()
 
     def _on_tpdo2(self, i, data):
@@ -335,7 +336,7 @@ class DriveCommander:
         vel, err = TPDO2_FORMAT.unpack(bytes(data))
         with self._cond:
             self._vel[i], self._err[i] = vel, err
-            self._count2[i] += 1
+            self._got2[i] = True
             self._cond.notify_all()
 
     def _on_emcy(self, i, data):
@@ -455,23 +456,22 @@ class DriveCommander:
         with self._cond:
             self._syncs += 1
             self._t = self._syncs * self.cycle_time
-        self.network.send_message(0x080, b"")
-        target = self._syncs
-        deadline = time.monotonic() + (self.feedback_timeout if wait is None else wait)
-        with self._cond:
-            while not (np.all(self._count1 >= target) and np.all(self._count2 >= target)):
+            # Only TPDOs received after this SYNC answer it: one out of cycle (an EMCY
+            # reaction, a drive's watchdog) must not pass for this cycle's feedback.
+            self._got1[:] = False
+            self._got2[:] = False
+            self.network.send_message(0x080, b"")
+            deadline = time.monotonic() + (self.feedback_timeout if wait is None else wait)
+            while not (self._got1.all() and self._got2.all()):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     missing = [self.node_ids[i] for i in range(6)
-                               if self._count1[i] < target or self._count2[i] < target]
+                               if not (self._got1[i] and self._got2[i])]
                     self._record()
                     raise FeedbackTimeout(
                         f"no feedback (TPDO) from drive node(s) {missing} within "
                         f"{self.feedback_timeout if wait is None else wait:.2f} s of SYNC")
                 self._cond.wait(remaining)
-            # Feedback may lag a cycle behind if frames were lost: resynchronize counters.
-            self._count1[:] = np.minimum(self._count1, target)
-            self._count2[:] = np.minimum(self._count2, target)
             emcy, self._pending_emcy = self._pending_emcy, []
         self._record()
         if check:

@@ -174,3 +174,26 @@ def test_realtime_pacing_after_an_idle_gap(robot):
             c.stop()
         finally:
             c.close()
+
+
+# ---------------------------------------------------------------- 4. out-of-cycle TPDOs
+def test_out_of_cycle_tpdo_does_not_pass_for_the_next_cycles_feedback(robot):
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim)
+        try:
+            q = c.q_reported.copy()
+            for k in range(1, 8):
+                if k in (1, 4):
+                    with sim._lock:  # one extra TPDO set, as inject_fault / estop send
+                        for d in sim.drives:
+                            d.publish(sim.time)
+                    time.sleep(0.05)
+                qc = q + np.array([0, 0, 0, 0, 0, 1e-4 * k * k])
+                rep = c.cycle(qc)
+                # What cycle() returns is the sim's state after this very SYNC.
+                np.testing.assert_allclose(rep, sim.q, atol=1e-6)
+                np.testing.assert_allclose(rep, sim.history.q[-1], atol=1e-6)
+                np.testing.assert_allclose(rep, qc, atol=1e-6)
+            c.stop()
+        finally:
+            c.close()
