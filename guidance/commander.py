@@ -258,6 +258,17 @@ class DriveCommander:
         self._log_error = None
         if self.log_path is not None:
             self._logger = _LockedListener(can.Logger(str(self.log_path)))
+        try:
+            self._connect()
+        except BaseException:
+            # Nothing stays open when the bus cannot be opened (bad bus_config, eds, ...).
+            if self._logger is not None:
+                self._logger.stop()
+                self._logger = None
+            raise
+        return self
+
+    def _connect(self) -> None:
         net = LoggingNetwork(self._logger)
         net.NOTIFIER_CYCLE = 0.05  # quick shutdown of the receive thread
         net.listeners.append(_Audit(self))
@@ -283,7 +294,6 @@ class DriveCommander:
         self._known |= {nd.tpdo[k].cob_id for nd in self.nodes for k in (1, 2)}
         net.connect(**self.bus_config)
         self.network = net
-        return self
 
     @property
     def log_error(self) -> Exception | None:

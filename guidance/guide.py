@@ -165,10 +165,28 @@ def guide_to_target(
         own_sim = SimulatedPuma560(robot, q0=q_sim0, cycle_time=cycle_time).start()
         bus_config = own_sim.bus_config
     report = GuidanceReport(target=target, log_path=None if log_path is None else str(log_path))
-    opts = dict(commander_options or {})
-    cmd = DriveCommander(robot, bus_config, cycle_time=cycle_time,
-                         feedback_timeout=feedback_timeout, log_path=log_path,
-                         realtime=realtime, on_cycle=on_cycle, **opts)
+    try:  # the own simulator is closed whatever happens below, DriveCommander(...) included
+        opts = dict(commander_options or {})
+        cmd = DriveCommander(robot, bus_config, cycle_time=cycle_time,
+                             feedback_timeout=feedback_timeout, log_path=log_path,
+                             realtime=realtime, on_cycle=on_cycle, **opts)
+        try:
+            _run(cmd, robot, target, approach, position_tolerance, report)
+        finally:
+            _fill(report, cmd)
+            cmd.close()
+            if cmd.log_error is not None:
+                report.log_error = f"{type(cmd.log_error).__name__}: {cmd.log_error}"
+    finally:
+        if own_sim is not None:
+            own_sim.close()
+        report.wall_time = time.perf_counter() - wall0
+    return report
+
+
+def _run(cmd: DriveCommander, robot: Puma560, target, approach, position_tolerance,
+         report: GuidanceReport) -> None:
+    """Connect, configure, enable and move; stop the arm on any exception."""
     try:
         cmd.connect()
         cmd.configure()  # SDO (encoder resolution first), NMT start; nothing moves yet
@@ -195,15 +213,6 @@ def guide_to_target(
         if isinstance(e, GuidanceError):
             e.report = report
         raise
-    finally:
-        _fill(report, cmd)
-        cmd.close()
-        if cmd.log_error is not None:
-            report.log_error = f"{type(cmd.log_error).__name__}: {cmd.log_error}"
-        if own_sim is not None:
-            own_sim.close()
-        report.wall_time = time.perf_counter() - wall0
-    return report
 
 
 def _fill(report: GuidanceReport, cmd: DriveCommander) -> None:

@@ -197,3 +197,29 @@ def test_out_of_cycle_tpdo_does_not_pass_for_the_next_cycles_feedback(robot):
             c.stop()
         finally:
             c.close()
+
+
+# ---------------------------------------------------------------- 5. nothing leaks on failure
+@pytest.mark.parametrize("opts, error", [({"node_ids": (1, 2, 3)}, ValueError),
+                                         ({"heartbeat_period": 0}, ValueError),
+                                         ({"no_such_option": 1}, TypeError)])
+def test_failing_commander_construction_leaks_no_simulator(robot, opts, error):
+    import threading
+
+    n0 = threading.active_count()
+    for _ in range(3):
+        with pytest.raises(error):
+            guide_to_target(target_of(Q_GOAL), robot=robot, commander_options=opts)
+    deadline = time.monotonic() + 2.0
+    while threading.active_count() > n0 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert threading.active_count() == n0, [t.name for t in threading.enumerate()]
+
+
+def test_failing_connect_closes_the_log(robot, tmp_path):
+    log = tmp_path / "never.asc"
+    c = DriveCommander(robot, {"interface": "no-such-interface"}, log_path=log)
+    with pytest.raises(Exception, match="no-such-interface"):
+        with c:
+            pass
+    assert _fd_count(log) == 0 and c._logger is None and c.network is None
