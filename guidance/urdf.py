@@ -12,6 +12,10 @@ Run ``python configs/make_puma560_urdf.py`` (or ``python -m guidance.urdf``) to 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -161,9 +165,29 @@ def make_puma560_urdf(
 
 
 def write_puma560_urdf(path=DEFAULT_URDF_PATH, **kwargs) -> Path:
-    """Write :func:`make_puma560_urdf` output to ``path`` and return the path."""
+    """Write :func:`make_puma560_urdf` output to ``path`` and return the path.
+
+    The text goes to a temporary file in the same folder, which then replaces ``path``
+    (``os.replace``): a reader sees the previous URDF or the complete new one, and a
+    failed write leaves the previous one untouched.
+    """
     path = Path(path)
-    path.write_text(make_puma560_urdf(**kwargs))
+    text = make_puma560_urdf(**kwargs)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        if path.exists():
+            shutil.copymode(path, tmp)
+        else:
+            os.chmod(tmp, 0o644)  # mkstemp creates 0o600
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
     return path
 
 

@@ -223,3 +223,25 @@ def test_failing_connect_closes_the_log(robot, tmp_path):
         with c:
             pass
     assert _fd_count(log) == 0 and c._logger is None and c.network is None
+
+
+# ---------------------------------------------------------------- 6. URDF written atomically
+def test_urdf_is_written_to_a_temp_file_and_renamed(tmp_path, monkeypatch):
+    import guidance.urdf as urdf
+
+    path = tmp_path / "puma560.urdf"
+    path.write_text("old")
+    with open(path) as reader:  # a reader of the old file keeps the old, complete file
+        urdf.write_puma560_urdf(path)
+        assert reader.read() == "old"
+    assert path.read_text() == urdf.make_puma560_urdf()
+    assert [p.name for p in tmp_path.iterdir()] == ["puma560.urdf"]
+
+    def fail(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(urdf.os, "replace", fail)
+    with pytest.raises(OSError, match="disk full"):
+        urdf.write_puma560_urdf(path, tool_xyz=(0, 0, 0.1))
+    assert path.read_text() == urdf.make_puma560_urdf()  # previous file untouched
+    assert [p.name for p in tmp_path.iterdir()] == ["puma560.urdf"]  # no temp file left
