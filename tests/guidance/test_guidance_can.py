@@ -144,9 +144,13 @@ def test_setpoint_beyond_limit_faults_and_joint_never_passes(robot):
                 c.cycle(q)
             assert e.value.code == EMCY.POSITION_LIMIT and e.value.node_id == 2
             c.stop()
-            # A jump needing more than the velocity limit faults as well, without moving.
+            # move_to refuses a goal beyond the limits before sending anything (the
+            # velocity-jump fault is test_velocity_jump_faults_without_moving).
+            n = sim.cycles
             with pytest.raises(ValueError, match="outside the joint limits"):
                 c.move_to(q)
+            time.sleep(0.05)
+            assert sim.cycles == n
         finally:
             c.close()
         assert sim.drives[1].position <= robot.q_max[1]

@@ -57,7 +57,9 @@ def test_wrist_flip_is_found_when_it_is_nearer(robot):
     assert s.n_solutions >= 2
     s2 = robot.ik(fk_dh(q), q_current=q)
     np.testing.assert_allclose(s2.q, q, atol=1e-9)
-    assert s.branch != s2.branch and s.branch.endswith("flip")
+    # Third field of "shoulder-elbow-wrist" ("noflip" also ends with "flip").
+    assert s.branch.split("-")[2] == "flip" and s2.branch.split("-")[2] == "noflip"
+    assert s.branch.split("-")[:2] == s2.branch.split("-")[:2]
 
 
 def test_wrist_singularity_keeps_current_theta4(robot):
