@@ -387,8 +387,12 @@ class DriveCommander:
                 q[i] = node.sdo[0x6064].raw / self.cpr
             except canopen.SdoCommunicationError as e:
                 raise FeedbackTimeout(
-                    f"drive node {node.id} does not answer SDO: check that it is powered and "
-                    "on this bus, and the bus_config") from e
+                    f"drive node {node.id} does not answer SDO (0x6064): check that it is "
+                    "powered and on this bus, and the bus_config") from e
+            except canopen.SdoAbortedError as e:
+                raise DriveFault(f"drive node {node.id} (joint {i + 1}) refused to read "
+                                 f"0x6064 (position actual value): {e}",
+                                 node_id=node.id) from e
         return q
 
     def configure(self) -> None:
@@ -526,8 +530,14 @@ class DriveCommander:
         """Bring every drive to operation enabled, setpoints held at the actual positions."""
         self._hb_last[:] = self._t
         q = self.cycle(self.read_positions(), CW_DISABLE_VOLTAGE, check=False)
-        if any(s in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE) for s in self.states):
-            raise DriveFault("a drive is in FAULT; clear the cause and call reset_faults()")
+        faulted = [i for i, s in enumerate(self.states)
+                   if s in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)]
+        if faulted:
+            which = ", ".join(f"node {self.node_ids[i]} (joint {i + 1}, error code "
+                              f"0x{int(self._err[i]):04X})" for i in faulted)
+            raise DriveFault(f"drive(s) in FAULT: {which}; clear the cause and call "
+                             "reset_faults()", node_id=self.node_ids[faulted[0]],
+                             code=int(self._err[faulted[0]]))
         steps = [(CW_SHUTDOWN, DriveState.READY_TO_SWITCH_ON),
                  (CW_SWITCH_ON, DriveState.SWITCHED_ON),
                  (CW_ENABLE_OPERATION, DriveState.OPERATION_ENABLED)]
@@ -606,7 +616,11 @@ class DriveCommander:
         if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
             raise ValueError("q_goal must be 6 finite joint angles (rad)")
         if not self.robot.within_limits(q_goal):
-            raise ValueError("q_goal is outside the joint limits; nothing was moved")
+            lo, hi = self.robot.q_min, self.robot.q_max
+            out = (q_goal < lo - 1e-9) | (q_goal > hi + 1e-9)  # as within_limits
+            bad = "; ".join(f"joint {i + 1} = {q_goal[i]:.6f} rad not in [{lo[i]:.6f}, "
+                            f"{hi[i]:.6f}]" for i in np.flatnonzero(out))
+            raise ValueError(f"q_goal is outside the joint limits ({bad}); nothing was moved")
         q0 = self.q_reported.copy()
         traj = plan_quintic(q0, q_goal, self.robot.velocity_limits,
                             self.robot.acceleration_limits, self.cycle_time, margin)

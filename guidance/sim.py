@@ -518,8 +518,14 @@ class SimulatedPuma560:
         """Actual joint positions (6,) (rad)."""
         return np.array([d.position for d in self.drives])
 
+    def _require_started(self, what: str) -> None:
+        if self.network is None:
+            raise RuntimeError(f"{what} needs the simulator on the bus: call start() (or use "
+                               "it as a context manager) first")
+
     def estop(self) -> None:
         """Open the emergency-stop chain: every drive faults (EMCY 0xFF10) and stops."""
+        self._require_started("estop()")
         with self._lock:
             for d in self.drives:
                 d.fault(EMCY.EMERGENCY_STOP, self.time)
@@ -528,6 +534,9 @@ class SimulatedPuma560:
 
     def inject_fault(self, joint: int, code: int = EMCY.INJECTED) -> None:
         """Fault drive ``joint`` (0-based) with EMCY ``code``."""
+        self._require_started("inject_fault()")
+        if not 0 <= joint < len(self.drives):
+            raise ValueError(f"joint must be 0..{len(self.drives) - 1} (0-based), got {joint}")
         with self._lock:
             self.drives[joint].fault(code, self.time)
             self.drives[joint].publish(self.time)

@@ -245,3 +245,78 @@ def test_urdf_is_written_to_a_temp_file_and_renamed(tmp_path, monkeypatch):
         urdf.write_puma560_urdf(path, tool_xyz=(0, 0, 0.1))
     assert path.read_text() == urdf.make_puma560_urdf()  # previous file untouched
     assert [p.name for p in tmp_path.iterdir()] == ["puma560.urdf"]  # no temp file left
+
+
+# ---------------------------------------------------------------- 8. errors name the drive
+def test_enable_names_the_faulted_drives(robot):
+    from guidance import DriveFault
+
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim)
+        try:
+            sim.inject_fault(1, 0x1234)
+            sim.inject_fault(4, 0x5678)
+            time.sleep(0.05)
+            c.stop()
+            with pytest.raises(DriveFault) as e:
+                c.enable()
+            msg = str(e.value)
+            assert "node 2" in msg and "0x1234" in msg and "node 5" in msg and "0x5678" in msg
+            assert e.value.node_id == 2 and e.value.code == 0x1234
+            assert [d.state == DriveState.FAULT for d in sim.drives] == [
+                False, True, False, False, True, False]
+        finally:
+            c.close()
+
+
+def test_goal_outside_limits_names_joint_value_and_limits(robot):
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = connected(robot, sim)
+        try:
+            q = c.q_reported.copy()
+            q[3] = robot.q_max[3] + 0.5
+            n = sim.cycles
+            with pytest.raises(ValueError) as e:
+                c.move_to(q)
+            msg = str(e.value)
+            assert f"joint 4 = {q[3]:.6f} rad" in msg
+            assert f"[{robot.q_min[3]:.6f}, {robot.q_max[3]:.6f}]" in msg
+            assert "joint 1" not in msg and sim.cycles == n
+        finally:
+            c.close()
+
+
+def test_read_positions_sdo_abort_is_a_drive_fault_naming_node_and_index(robot):
+    import canopen
+
+    from guidance import DriveFault
+
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        d = sim.drives[2]
+        orig = d.node.get_data
+
+        def refuse(index, subindex, check_readable=False):
+            if index == 0x6064:
+                raise canopen.SdoAbortedError(0x06010000)  # unsupported access
+            return orig(index, subindex, check_readable)
+
+        d.node.get_data = refuse
+        c = DriveCommander(robot, sim.bus_config).connect()
+        try:
+            with pytest.raises(DriveFault, match=r"node 3 .*0x6064") as e:
+                c.read_positions()
+            assert e.value.node_id == 3
+        finally:
+            c.close()
+
+
+def test_sim_test_hooks_before_start_raise_a_clear_error(robot):
+    sim = SimulatedPuma560(robot)
+    with pytest.raises(RuntimeError, match="start"):
+        sim.estop()
+    with pytest.raises(RuntimeError, match="start"):
+        sim.inject_fault(0)
+    assert all(d.state == DriveState.SWITCH_ON_DISABLED for d in sim.drives)
+    with sim:
+        with pytest.raises(ValueError, match="0-based"):
+            sim.inject_fault(6)
