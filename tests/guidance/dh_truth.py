@@ -37,3 +37,12 @@ def jac_dh(q):
         J[:3, i] = np.cross(z, p - o)
         J[3:, i] = z
     return J
+
+
+#: A joint goal well inside the limits, used by the CAN tests.
+Q_GOAL = np.array([0.5, 0.4, -1.2, 0.6, 0.3, 1.0])
+
+
+def target_of(q):
+    """Flange position of ``q`` by the DH product (the independent truth)."""
+    return fk_dh(q)[:3, 3]

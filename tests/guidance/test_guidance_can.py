@@ -11,7 +11,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from dh_truth import HI, LO, fk_dh
+from dh_truth import HI, LO, Q_GOAL, fk_dh, target_of
 
 from guidance import (
     EMCY,
@@ -23,7 +23,6 @@ from guidance import (
     ForbiddenGoal,
     HeartbeatLost,
     InvalidGoal,
-    Puma560,
     SimulatedPuma560,
     Unreachable,
     guide_to_target,
@@ -32,17 +31,6 @@ from guidance import (
     replay_log,
 )
 from guidance.sim import SimulatedDrive
-
-Q_GOAL = np.array([0.5, 0.4, -1.2, 0.6, 0.3, 1.0])
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Puma560()
-
-
-def target_of(q):
-    return fk_dh(q)[:3, 3]
 
 
 def assert_stopped(sim, robot):

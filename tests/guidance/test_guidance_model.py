@@ -8,11 +8,6 @@ from guidance import Puma560
 from guidance.urdf import make_puma560_urdf
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return Puma560()
-
-
 def test_fk_matches_dh_product_at_random_configurations(robot):
     rng = np.random.default_rng(1)
     for q in rng.uniform(-np.pi, np.pi, (50, 6)):

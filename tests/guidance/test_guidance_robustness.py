@@ -10,26 +10,14 @@ import time
 import can
 import numpy as np
 import pytest
-from dh_truth import fk_dh
+from dh_truth import Q_GOAL, target_of
 
 from guidance import (
     DriveCommander,
     DriveState,
-    Puma560,
     SimulatedPuma560,
     guide_to_target,
 )
-
-Q_GOAL = np.array([0.5, 0.4, -1.2, 0.6, 0.3, 1.0])
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Puma560()
-
-
-def target_of(q):
-    return fk_dh(q)[:3, 3]
 
 
 def connected(robot, sim, **kw):
