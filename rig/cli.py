@@ -138,9 +138,9 @@ def cmd_calibrate(args) -> int:
     print(rc.summary())
     if args.recording:
         from .recording import Recording
-        from .visualize import log_rig_calibration
+        from .visualize import default_blueprint, log_rig_calibration
 
-        with Recording(args.recording, spawn=args.spawn) as rec:
+        with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint()) as rec:
             log_rig_calibration(rec, rc)
         print(f"wrote {args.recording}")
     for p in write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info):

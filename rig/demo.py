@@ -308,7 +308,9 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     timings: dict[str, float] = {}
     report: dict = {"config": str(cfg.path), "seed": seed, "out_dir": str(out)}
     stage = "scenario"
-    rec = Recording(out / "demo.rrd", spawn=spawn)
+    from .visualize import default_blueprint
+
+    rec = Recording(out / "demo.rrd", spawn=spawn, blueprint=default_blueprint())
     sim = cmd = None
     try:
         t0 = time.perf_counter()

@@ -355,7 +355,8 @@ class Recording:
 
     def __init__(self, path, application_id: str = "stereo-rig", spawn: bool = False, *,
                  recording_id: str | None = None, port: int = 9876,
-                 robot_prefix: str = "robot", viewer_args: tuple[str, ...] = ()):
+                 robot_prefix: str = "robot", viewer_args: tuple[str, ...] = (),
+                 blueprint=None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.application_id = application_id
@@ -377,8 +378,10 @@ class Recording:
             self.viewer_process = spawn_local_viewer(port, extra_args=tuple(viewer_args))
             self._stream.set_sinks(rr.FileSink(self._write_path),
                                    rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+            if blueprint is not None:
+                self._stream.send_blueprint(blueprint)
         else:
-            self._stream.save(self._write_path)
+            self._stream.save(self._write_path, default_blueprint=blueprint)
         self._finalizer = weakref.finalize(self, _close_stream, self._stream, 5.0)
         self._log("/", WORLD_VIEW_COORDINATES, static=True)
 

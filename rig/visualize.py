@@ -30,6 +30,35 @@ from .recording import Recording, stereo_right_pose
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 
 
+def default_blueprint():
+    """The viewer layout of the recordings: the 3-D world, both camera views, the plots
+    (in tabs) and the text log."""
+    import rerun.blueprint as rrb
+
+    plots = rrb.Tabs(
+        rrb.TimeSeriesView(origin="/plots/per_view_rms", name="per-view RMS (px)"),
+        rrb.BarChartView(origin="/plots/residuals/left", name="residuals left (px)"),
+        rrb.BarChartView(origin="/plots/residuals/right", name="residuals right (px)"),
+        rrb.TimeSeriesView(origin="/plots/stage1_vs_stage2", name="stage 1 vs stage 2"),
+        rrb.TimeSeriesView(origin="/plots/joints", name="joints (rad)"),
+        rrb.TimeSeriesView(origin="/plots/drive_state", name="drive states"),
+        rrb.TimeSeriesView(origin="/plots/ik", name="IK error (m)"),
+        rrb.TimeSeriesView(origin="/plots/guidance", name="tool-tip error (mm)"),
+        rrb.TimeSeriesView(origin="/plots/tool_tip", name="tracking (mm)"),
+    )
+    cameras = rrb.Horizontal(rrb.Spatial2DView(origin="/rig/left", name="left camera"),
+                             rrb.Spatial2DView(origin="/rig/right", name="right camera"))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/", name="world (robot base, Z up)"),
+            rrb.Vertical(cameras, plots, rrb.TextLogView(origin="/log", name="log"),
+                         row_shares=[2, 2, 1]),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
 def _pose(rvec, tvec) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = rotation_from_rvec(np.asarray(rvec, float))

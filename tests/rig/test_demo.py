@@ -73,6 +73,12 @@ def test_recording_holds_the_pipeline_numbers(demo):
     if rerun_executable() is None:
         pytest.skip("the rerun CLI is not in this rerun-sdk wheel")
     verify_rrd(out / "demo.rrd")
+    # the file carries its viewer layout (a blueprint store beside the recording)
+    import subprocess
+
+    printed = subprocess.run([rerun_executable(), "rrd", "print", str(out / "demo.rrd")],
+                             capture_output=True, text=True, timeout=120).stdout
+    assert "ViewportBlueprint" in printed and "/rig/left" in printed
 
 
 def test_existing_output_is_not_clobbered(demo, capsys):
