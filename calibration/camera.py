@@ -165,25 +165,6 @@ def left_jacobian_so3(rvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
-def rotate_jacobian(rvec: np.ndarray, X_rot: np.ndarray) -> np.ndarray:
-    """Derivative of ``R(rvec) @ X`` with respect to ``rvec``.
-
-    Uses ``∂(R X)/∂r = −[R X]_x J_l(r)`` with the left Jacobian of SO(3)
-    ``J_l = I + (1 − cos θ)/θ² [r]_x + (θ − sin θ)/θ³ [r]_x²``.
-
-    Parameters
-    ----------
-    rvec : array, shape (..., 3)
-    X_rot : array, shape (..., N, 3)
-        The rotated points ``R @ X`` (not the original ones).
-
-    Returns
-    -------
-    J : array, shape (..., N, 3, 3)
-    """
-    return -skew_matrix(X_rot) @ left_jacobian_so3(rvec)[..., None, :, :]
-
-
 # --------------------------------------------------------------------------------------
 # Distortion on normalized coordinates
 # --------------------------------------------------------------------------------------

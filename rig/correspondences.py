@@ -19,7 +19,6 @@ Two layouts are read:
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 from calibration.datasets import parse_zhang_points
 
 from .atomic import atomic_write_text
+from .sequences import natural_key
 
 
 class CorrespondenceFileError(ValueError):
@@ -41,11 +41,6 @@ class Correspondences:
     image_size: tuple | None
     names: list
     source: str
-
-
-def natural_key(s: str):
-    """Sort key that orders ``view2`` before ``view10``."""
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", s)]
 
 
 def read_correspondences(path, image_size=None) -> Correspondences:
