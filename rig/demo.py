@@ -198,6 +198,7 @@ def build_scenario(cfg: _Cfg, rng) -> Scenario:
     tilt = cfg.get("targets.max_tilt_deg", float, min_value=0.0)
     targets = {}
     cam_pos = T_base_cam[:3, 3]
+    T_cam_base = _inv(T_base_cam)
     placed, boxes = [], []
     tries = 0
     while len(targets) < n:
@@ -209,9 +210,11 @@ def build_scenario(cfg: _Cfg, rng) -> Scenario:
         if any(np.linalg.norm(p - q) < 0.12 for q in placed):
             continue
         T = _sheet_pose(p, cam_pos, rng, tilt)
-        if not _sheet_visible(rig, _inv(T_base_cam) @ T, layout):
+        T_cam_sheet = T_cam_base @ T
+        X, uvs = _sheet_pixels(rig, T_cam_sheet, layout)
+        if not _sheet_visible(rig, T_cam_sheet, X, uvs):
             continue
-        box = _image_boxes(rig, _inv(T_base_cam) @ T, layout)
+        box = _image_boxes(uvs)
         if any(_overlap(box, b) for b in boxes):  # one sheet must not hide another
             continue
         placed.append(p)
@@ -221,14 +224,16 @@ def build_scenario(cfg: _Cfg, rng) -> Scenario:
                     tool, layout, targets)
 
 
-def _image_boxes(rig, T_cam_sheet, layout, pad: float = 6.0) -> np.ndarray:
-    """Bounding boxes (u0, v0, u1, v1) of a sheet in the left and right images, (2, 4)."""
+def _sheet_pixels(rig, T_cam_sheet, layout):
+    """The sheet's outline in the left camera frame (4, 3) and in both images, [(4, 2)] × 2."""
     X = layout.outline() @ T_cam_sheet[:3, :3].T + T_cam_sheet[:3, 3]
-    out = []
-    for cam, Xc in ((rig.left, X), (rig.right, X @ rig.R.T + rig.T)):
-        uv = cam.project(Xc)
-        out.append(np.concatenate([uv.min(axis=0) - pad, uv.max(axis=0) + pad]))
-    return np.array(out)
+    return X, [rig.left.project(X), rig.right.project(X @ rig.R.T + rig.T)]
+
+
+def _image_boxes(uvs, pad: float = 6.0) -> np.ndarray:
+    """Bounding boxes (u0, v0, u1, v1) of a sheet in the left and right images, (2, 4)."""
+    return np.array([np.concatenate([uv.min(axis=0) - pad, uv.max(axis=0) + pad])
+                     for uv in uvs])
 
 
 def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
@@ -236,13 +241,11 @@ def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
                        & (b[:, 1] < a[:, 3])))
 
 
-def _sheet_visible(rig, T_cam_sheet, layout, margin: float = 12.0) -> bool:
-    pts = layout.outline()
-    X = pts @ T_cam_sheet[:3, :3].T + T_cam_sheet[:3, 3]
+def _sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
+    """In front of the cameras, printed face towards them, inside both images."""
     if np.any(X[:, 2] < 0.2) or T_cam_sheet[:3, 2] @ T_cam_sheet[:3, 3] <= 0:
         return False
-    for cam, Xc in ((rig.left, X), (rig.right, X @ rig.R.T + rig.T)):
-        uv = cam.project(Xc)
+    for cam, uv in zip((rig.left, rig.right), uvs, strict=True):
         w, h = cam.image_size
         if np.any(uv < margin) or np.any(uv[:, 0] > w - margin) or np.any(uv[:, 1] > h - margin):
             return False
@@ -520,6 +523,7 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
     T_fm = np.eye(4)
     T_fm[:3, 3] = scen.marker_offset
     cam = scen.T_base_cam[:3, 3]
+    T_cam_base = _inv(scen.T_base_cam)
     out, q = [], np.asarray(q_now, float)
     tries = 0
     while len(out) < n:
@@ -529,7 +533,9 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
                                "the rig; widen registration.region_min/max")
         p = rng.uniform(lo, hi)
         T_bm = _sheet_pose(p, cam, rng, tilt)
-        if not _sheet_visible(scen.rig, _inv(scen.T_base_cam) @ T_bm, scen.layout):
+        T_cam_marker = T_cam_base @ T_bm
+        if not _sheet_visible(scen.rig, T_cam_marker,
+                              *_sheet_pixels(scen.rig, T_cam_marker, scen.layout)):
             continue
         try:
             sol = robot.ik(T_bm @ _inv(T_fm), q_current=q)
