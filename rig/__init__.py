@@ -7,13 +7,14 @@ Imports are lazy so that ``import rig`` stays cheap (the CLI starts fast)."""
 from __future__ import annotations
 
 _EXPORTS = {
-    "StereoRig": "stereo_rig", "Triangulation": "stereo_rig", "Rectification": "stereo_rig",
-    "load_rig": "files", "save_rig": "files", "save_camera_info": "files",
-    "load_camera_info": "files", "RigFileError": "files",
-    "parse_board": "boards", "detect": "detect", "detect_stereo_sequence": "sequences",
-    "SequenceError": "sequences", "make_stereo_sequence": "synth", "render_board": "synth",
-    "calibrate_rig": "pipeline", "RigCalibration": "pipeline", "Recording": "recording",
-    "read_recording": "recording", "run_demo": "demo",
+    "StereoRig": "stereo.rig", "Triangulation": "stereo.rig", "Rectification": "stereo.rig",
+    "load_rig": "io.rigfiles", "save_rig": "io.rigfiles", "save_camera_info": "io.rigfiles",
+    "load_camera_info": "io.rigfiles", "RigFileError": "io.rigfiles",
+    "parse_board": "targets.boards", "detect": "targets.detect",
+    "detect_stereo_sequence": "io.sequences", "SequenceError": "io.sequences",
+    "make_stereo_sequence": "synth.render", "render_board": "synth.render",
+    "calibrate_rig": "pipeline", "RigCalibration": "pipeline", "Recording": "viz.recording",
+    "read_recording": "viz.recording", "run_demo": "demo",
 }
 
 __all__ = sorted(_EXPORTS)

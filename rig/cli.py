@@ -20,9 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-class CliError(Exception):
-    """An error the command line reports in one line and exits 2 for."""
+from rig.errors import CliError
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -58,9 +56,8 @@ def _views(text: str, n: int) -> list[int]:
 
 def cmd_calibrate_points(args) -> int:
     from calibration import calibrate_camera
-
-    from .atomic import atomic_write_text
-    from .correspondences import read_correspondences
+    from rig.io.atomic import atomic_write_text
+    from rig.io.correspondences import read_correspondences
 
     c = read_correspondences(args.file, image_size=args.image_size)
     idx = _views(args.views, len(c.image_points)) if args.views else range(len(c.image_points))
@@ -86,7 +83,7 @@ def cmd_calibrate_points(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-    from .experiments import run_paper_sim
+    from rig.synth.paper_sim import run_paper_sim
 
     if args.name != "paper-sim":
         raise CliError(f"unknown experiment {args.name!r}; available: paper-sim")
@@ -109,7 +106,7 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from .synth import make_stereo_sequence
+    from rig.synth.render import make_stereo_sequence
 
     out = Path(args.out)
     _check_out_dir(out, args.force)
@@ -128,7 +125,7 @@ def _check_out_dir(out: Path, force: bool) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from .pipeline import calibrate_rig, write_rig_outputs
+    from rig.pipeline import calibrate_rig, write_rig_outputs
 
     outs = args.out or ["rig.yaml"]
     cache_dir = Path(outs[0]).resolve().parent
@@ -137,8 +134,8 @@ def cmd_calibrate(args) -> int:
                        progress=not args.quiet, loss=args.loss)
     print(rc.summary())
     if args.recording:
-        from .recording import Recording
-        from .visualize import default_blueprint, log_rig_calibration
+        from rig.viz.recording import Recording
+        from rig.viz.stages import default_blueprint, log_rig_calibration
 
         with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint()) as rec:
             log_rig_calibration(rec, rc)
@@ -174,9 +171,9 @@ def _read_pairs_csv(path: Path) -> np.ndarray:
 
 
 def cmd_triangulate(args) -> int:
-    from .stereo_rig import StereoRig
+    from rig.io.rigfiles import load_rig
 
-    rig = StereoRig.load(args.rig)
+    rig = load_rig(args.rig)
     if args.points:
         pairs = _read_pairs_csv(Path(args.points))
         uv_l, uv_r = pairs[:, :2], pairs[:, 2:]
@@ -184,8 +181,8 @@ def cmd_triangulate(args) -> int:
     elif args.left_image and args.right_image:
         import cv2
 
-        from .boards import parse_board
-        from .detect import detect
+        from rig.targets.boards import parse_board
+        from rig.targets.detect import detect
 
         board = parse_board(args.board)
         ims = []
@@ -214,14 +211,14 @@ def cmd_triangulate(args) -> int:
                      f"{tri.error_left[i]:.4f},{tri.error_right[i]:.4f},{int(tri.in_front[i])}")
     text = "\n".join(lines) + "\n"
     if args.out:
-        from .atomic import atomic_write_text
+        from rig.io.atomic import atomic_write_text
 
         atomic_write_text(args.out, text)
         print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
     else:
         print(text, end="")
     if args.recording:
-        from .recording import Recording
+        from rig.viz.recording import Recording
 
         with Recording(args.recording, spawn=args.spawn) as rec:
             rec.log_points3d("rig/triangulated", tri.X_left, labels=labels)
@@ -231,7 +228,7 @@ def cmd_triangulate(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .demo import StageError, _report_text, run_demo
+    from rig.demo import StageError, _report_text, run_demo
 
     try:
         report = run_demo(args.out, config=args.config, frames=args.frames, force=args.force,
@@ -275,9 +272,9 @@ def cmd_guide(args) -> int:
           f"({rep.ik.branch})")
     print(rep.message)
     if args.recording:
-        from .demo import configs_dir
-        from .recording import Recording
-        from .visualize import log_guidance
+        from rig.demo import configs_dir
+        from rig.viz.recording import Recording
+        from rig.viz.stages import log_guidance
 
         rec_d = {"t": rep.t, "q_commanded": rep.q_commanded, "q_reported": rep.q_reported,
                  "statusword": rep.statusword}
@@ -326,7 +323,6 @@ def _T_base_cam(args) -> np.ndarray:
             np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
         raise CliError(f"{path}: {where} must be a 4×4 rigid transform, got shape {T.shape}")
     return T
-
 
 
 # ----------------------------------------------------------------------------------------

@@ -32,9 +32,9 @@ import numpy as np
 
 from calibration import CameraModel
 from calibration.camera import rotation_from_rvec
-
-from .atomic import atomic_write_text, write_image
-from .files import jsonable
+from rig.errors import DemoConfigError, StageError
+from rig.io.atomic import atomic_write_text, write_image
+from rig.io.rigfiles import jsonable
 
 REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -52,19 +52,6 @@ def configs_dir() -> Path:
 #: Files of ``rig demo --out DIR`` besides its folders.
 OUTPUT_FILES = ("rig.yaml", "rig.json", "registration.json", "report.json", "can.asc",
                 "demo.rrd", "detections_cache.json")
-
-
-class DemoConfigError(ValueError):
-    """A missing or invalid value of the demo configuration; names the file and key."""
-
-
-class StageError(RuntimeError):
-    """A pipeline stage failed; names the stage.  Files of earlier stages are kept."""
-
-    def __init__(self, stage: str, cause: BaseException):
-        super().__init__(f"stage '{stage}' failed: {type(cause).__name__}: {cause}")
-        self.stage = stage
-        self.cause = cause
 
 
 # --------------------------------------------------------------------------------------
@@ -177,8 +164,8 @@ class Scenario:
 
 
 def build_scenario(cfg: _Cfg, rng) -> Scenario:
-    from .scene import TargetLayout
-    from .stereo_rig import StereoRig
+    from rig.stereo.rig import StereoRig
+    from rig.synth.scene import TargetLayout
 
     left, right = _camera(cfg, "left"), _camera(cfg, "right")
     R = rotation_from_rvec(cfg.get("rig.right_rvec", list, length=3))
@@ -258,7 +245,7 @@ def _sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
 
 
 def _render_pair(rig, T_cam_planes, noise, rng):
-    from .scene import render_planes
+    from rig.synth.scene import render_planes
 
     left = render_planes(rig.left, T_cam_planes, noise_sigma=noise, rng=rng)
     right = render_planes(rig.right, [(rig.T_right_left @ T, tx) for T, tx in T_cam_planes],
@@ -283,13 +270,12 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     """
     from guidance import DriveCommander, Puma560, SimulatedPuma560, register_rig_to_base
     from guidance.robot import SafeWorkspace
-
-    from .files import save_camera_info, save_rig
-    from .pipeline import calibrate_rig
-    from .recording import Recording
-    from .scene import detect_targets, triangulate_targets
-    from .synth import make_stereo_sequence
-    from .visualize import log_guidance, log_registration, log_rig_calibration, log_targets
+    from rig.io.rigfiles import save_camera_info, save_rig
+    from rig.pipeline import calibrate_rig
+    from rig.synth.render import make_stereo_sequence
+    from rig.synth.scene import detect_targets, triangulate_targets
+    from rig.viz.recording import Recording
+    from rig.viz.stages import log_guidance, log_registration, log_rig_calibration, log_targets
 
     cfg = load_config(config)
     out = Path(out_dir)
@@ -311,7 +297,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     timings: dict[str, float] = {}
     report: dict = {"config": str(cfg.path), "seed": seed, "out_dir": str(out)}
     stage = "scenario"
-    from .visualize import default_blueprint
+    from rig.viz.stages import default_blueprint
 
     rec = Recording(out / "demo.rrd", spawn=spawn, blueprint=default_blueprint())
     sim = cmd = None

@@ -1,8 +1,8 @@
 """From recorded sequences to a calibrated rig: the path a user's data takes.
 
-``calibrate_rig`` = :func:`rig.sequences.detect_stereo_sequence` (parallel detection pass,
+``calibrate_rig`` = :func:`rig.io.sequences.detect_stereo_sequence` (parallel detection pass,
 cache, view selection) → :func:`calibration.calibrate_stereo` (two-stage calibration of each
-camera, then the joint refinement) → a :class:`rig.stereo_rig.StereoRig` with its
+camera, then the joint refinement) → a :class:`rig.stereo.rig.StereoRig` with its
 uncertainty and provenance, and the vertical disparity of the rectified corners.
 """
 
@@ -17,9 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from calibration import StereoCalibrationResult, calibrate_stereo
-
-from .sequences import StereoDetections, detect_stereo_sequence
-from .stereo_rig import StereoRig
+from rig.io.sequences import StereoDetections, detect_stereo_sequence
+from rig.stereo.rig import StereoRig
 
 
 @dataclass
@@ -84,9 +83,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     Parameters
     ----------
     left, right
-        Image folders, globs or video files (see :func:`rig.sequences.open_stereo`).
+        Image folders, globs or video files (see :func:`rig.io.sequences.open_stereo`).
     board : str or Board
-        ``chessboard:COLSxROWS:SQUARE`` etc. (see :func:`rig.boards.parse_board`).
+        ``chessboard:COLSxROWS:SQUARE`` etc. (see :func:`rig.targets.boards.parse_board`).
     model : {"mao2004", "zhang2000"}
     max_views : int
         Cap on the views kept for calibration (diverse subset).
@@ -136,7 +135,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
 
 def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None) -> list[Path]:
     """Write the rig in every requested format (chosen by extension), atomically."""
-    from .files import save_camera_info, save_rig
+    from rig.io.rigfiles import save_camera_info, save_rig
 
     written = []
     for out in outputs:

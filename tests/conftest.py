@@ -23,7 +23,7 @@ def zhang_data():
     if not (ZHANG_DIR / "Model.txt").exists():
         pytest.skip(f"Zhang's data set is not at {ZHANG_DIR} (it lives in ../shared beside the "
                     "repository)")
-    from calibration.datasets import parse_zhang_points
+    from rig.io.correspondences import parse_zhang_points
 
     M = parse_zhang_points((ZHANG_DIR / "Model.txt").read_text())
     X = np.column_stack([M, np.zeros(len(M))])
@@ -48,7 +48,7 @@ def pytest_configure(config):
     """Usage analytics of rerun off for the test run (rerun's documented switch,
     ``rerun analytics disable``; only its viewer would send any)."""
     try:
-        from rig.recording import disable_analytics
+        from rig.viz.recording import disable_analytics
 
         disable_analytics()
     except Exception:  # noqa: BLE001 - no rerun CLI: nothing that could send analytics

@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration import CameraModel, calibrate_camera  # noqa: E402
 from calibration.refine import BundleProblem, Observations, refine  # noqa: E402
-from rig.experiments import (  # noqa: E402
+from rig.synth.paper_sim import (  # noqa: E402
     PAPER_CAMERA,
     WIDE_CAMERA,
     chessboard_points,

@@ -1,4 +1,4 @@
-"""Detection throughput: the parallel pass of rig.sequences vs a plain single-process loop.
+"""Detection throughput: the parallel pass of rig.io.sequences vs a plain single-process loop.
 
 Renders ``--frames`` synthetic 768×576 stereo pairs (the default rig and board), then times
 ``detect_stereo_sequence`` (worker threads over the cores, no cache, classic chessboard
@@ -22,9 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import cv2  # noqa: E402
 
-from rig.detect import DetectorSettings  # noqa: E402
-from rig.sequences import detect_stereo_sequence  # noqa: E402
-from rig.synth import make_stereo_sequence  # noqa: E402
+from rig.io.sequences import detect_stereo_sequence  # noqa: E402
+from rig.synth.render import make_stereo_sequence  # noqa: E402
+from rig.targets.detect import DetectorSettings  # noqa: E402
 
 
 def plain_loop(paths: list[Path]) -> float:

@@ -25,8 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration import calibrate_stereo  # noqa: E402
 from calibration.camera import rotation_from_rvec, rvec_from_rotation  # noqa: E402
-from rig.experiments import chessboard_points, random_board_poses  # noqa: E402
-from rig.synth import default_rig  # noqa: E402
+from rig.synth.paper_sim import chessboard_points, random_board_poses  # noqa: E402
+from rig.synth.render import default_rig  # noqa: E402
 
 
 def views(rig, n, noise, rng):

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration.camera import CameraModel, rotation_from_rvec  # noqa: E402
-from rig.stereo_rig import StereoRig  # noqa: E402
+from rig.stereo.rig import StereoRig  # noqa: E402
 
 SIZE = (1280, 1024)
 

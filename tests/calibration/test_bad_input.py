@@ -11,7 +11,7 @@ from calibration import (
     TooFewViewsError,
     calibrate_camera,
 )
-from rig.experiments import PAPER_CAMERA, chessboard_points, simulate_views
+from rig.synth.paper_sim import PAPER_CAMERA, chessboard_points, simulate_views
 
 SIZE = PAPER_CAMERA.image_size
 

@@ -6,7 +6,7 @@ import pytest
 
 from calibration import CameraModel, InvalidInputError, project_views
 from calibration.camera import distort, rotation_from_rvec, rvec_from_rotation
-from rig.experiments import PAPER_CAMERA, WIDE_CAMERA
+from rig.synth.paper_sim import PAPER_CAMERA, WIDE_CAMERA
 
 CAMS = {
     "paper": CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002),

@@ -7,7 +7,7 @@ import pytest
 from calibration import CameraModel, TooFewViewsError, calibrate_stereo
 from calibration.camera import rotation_from_rvec, rvec_from_rotation
 from calibration.stereo import average_rotation
-from rig.experiments import chessboard_points, random_board_poses
+from rig.synth.paper_sim import chessboard_points, random_board_poses
 
 LEFT = CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=(768, 576))
 RIGHT = CameraModel(845, 798, 390, 284, dist=(0.18, 0.09, -0.0008, 0.0015),

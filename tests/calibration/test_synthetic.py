@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel, calibrate_camera
-from rig.experiments import PAPER_CAMERA, WIDE_CAMERA, chessboard_points, simulate_views
+from rig.synth.paper_sim import PAPER_CAMERA, WIDE_CAMERA, chessboard_points, simulate_views
 
 NO_SKEW = CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=(768, 576))
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.correspondences import read_correspondences, write_correspondences
-from rig.experiments import PAPER_CAMERA, simulate_views
+from rig.io.correspondences import read_correspondences, write_correspondences
+from rig.synth.paper_sim import PAPER_CAMERA, simulate_views
 
 
 def test_calibrate_points_on_zhangs_folder(zhang_data, tmp_path, capsys):

@@ -9,9 +9,9 @@ import pytest
 
 from calibration.camera import rvec_from_rotation
 from rig.cli import main
-from rig.recording import read_recording
-from rig.stereo_rig import StereoRig
-from rig.synth import rig_from_dict
+from rig.io.rigfiles import load_rig
+from rig.synth.render import rig_from_dict
+from rig.viz.recording import read_recording
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def test_calibrate_recovers_the_synthetic_rig(calibrated, capsys):
     seq, out, _ = calibrated
     truth = rig_from_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
     for name in ("rig.yaml", "rig.json"):
-        rig = StereoRig.load(out / name)
+        rig = load_rig(out / name)
         assert abs(rig.baseline - truth.baseline) / truth.baseline < 1e-3
         dR = np.rad2deg(np.linalg.norm(rvec_from_rotation(rig.R @ truth.R.T)))
         assert dR < 0.1
@@ -80,7 +80,7 @@ def test_triangulate_pairs_and_images(calibrated, tmp_path, capsys):
     text = capsys.readouterr().out.splitlines()
     assert text[0].startswith("id,x,y,z") and len(text) == 1 + 54
     T = np.array(gt["frames"][0]["T_leftcam_board"])
-    from rig.boards import parse_board
+    from rig.targets.boards import parse_board
 
     Xb = parse_board("chessboard:9x6:0.035").object_points() @ T[:3, :3].T + T[:3, 3]
     got = np.array([[float(v) for v in line.split(",")[1:4]] for line in text[1:]])
@@ -125,6 +125,6 @@ def test_calibrate_reads_a_board_toml(calibrated, tmp_path):
     assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
                  "--board", str(board), "--out", str(out), "--quiet"]) == 0
     # the square size sets the scale: a misread board would show in the baseline
-    assert abs(StereoRig.load(out).baseline - truth.baseline) / truth.baseline < 1e-3
+    assert abs(load_rig(out).baseline - truth.baseline) / truth.baseline < 1e-3
     fs = cv2.FileStorage(str(tmp_path / "none.yaml"), cv2.FILE_STORAGE_READ)
     assert not fs.isOpened()

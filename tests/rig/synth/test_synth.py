@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 
 from calibration.camera import rvec_from_rotation
-from rig.boards import parse_board
-from rig.detect import detect
-from rig.sequences import detect_stereo_sequence
-from rig.synth import (
+from rig.io.sequences import detect_stereo_sequence
+from rig.synth.render import (
     DEFAULT_BOARD,
     _sample_grid,
     default_rig,
@@ -23,6 +21,8 @@ from rig.synth import (
     rig_from_dict,
     sample_offsets,
 )
+from rig.targets.boards import parse_board
+from rig.targets.detect import detect
 
 
 @pytest.fixture(scope="module")

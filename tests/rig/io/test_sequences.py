@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from calibration.camera import rvec_from_rotation
-from rig.boards import parse_board
-from rig.sequences import (
+from rig.io.sequences import (
     BoardNotFoundError,
     ImageSizeError,
     MissingFileError,
@@ -22,7 +21,8 @@ from rig.sequences import (
     natural_key,
     select_views,
 )
-from rig.synth import make_stereo_sequence
+from rig.synth.render import make_stereo_sequence
+from rig.targets.boards import parse_board
 
 N = 8
 

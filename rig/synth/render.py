@@ -6,7 +6,7 @@ integer coordinates as OpenCV); every sample is undistorted to a viewing ray wit
 model (Newton's method on :func:`calibration.camera.distort`, the equations of
 ``CameraModel.undistort_normalized``, to 1e-12 in normalized coordinates), the ray is
 intersected with the board plane (the homography ``[r1 r2 t]⁻¹``), the board texture is
-looked up analytically at the hit point (:meth:`rig.boards.Board.texture`, or any
+looked up analytically at the hit point (:meth:`rig.targets.boards.Board.texture`, or any
 ``texture(xy_board (N, 2)) -> intensities (N,)`` callback, values in [0, 1], NaN for "not
 on the board"), and the samples are averaged (box-filter antialiasing).  Then, optionally,
 a lighting gradient, a Gaussian blur and Gaussian noise are applied, in that order.
@@ -30,10 +30,9 @@ import numpy as np
 from tqdm import tqdm
 
 from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
-
-from .atomic import atomic_write_text, write_image
-from .boards import Board, parse_board
-from .stereo_rig import StereoRig
+from rig.io.atomic import atomic_write_text, write_image
+from rig.stereo.rig import StereoRig
+from rig.targets.boards import Board, parse_board
 
 __all__ = [
     "DEFAULT_BOARD",
@@ -204,7 +203,7 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     T_cam_board : array, shape (4, 4), or (rvec, tvec)
         Board pose in the camera frame.
     board : Board or str, optional
-        Its :meth:`~rig.boards.Board.texture` is used unless ``texture`` is given.
+        Its :meth:`~rig.targets.boards.Board.texture` is used unless ``texture`` is given.
     supersample : int
         ``s²`` samples per pixel (1 = no antialiasing), see :func:`sample_offsets`.
     texture : callable, optional
@@ -398,7 +397,7 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
     blur : float
         Gaussian blur sigma (pixels).
     board : Board or str
-    rig : rig.stereo_rig.StereoRig, optional
+    rig : rig.stereo.rig.StereoRig, optional
         Defaults to :func:`default_rig`.
     supersample : int
     lighting : float

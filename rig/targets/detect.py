@@ -7,14 +7,14 @@ centre of the top-left pixel, as OpenCV), their ``ids`` (indices into
 Canonical order (so that the left and right cameras of a rig agree)
 -------------------------------------------------------------------
 Every board frame has x right, y down and z into the board as the printed side is seen
-(see :mod:`rig.boards`).  A camera always sees the printed side, so the image of the board
+(see :mod:`rig.targets.boards`).  A camera always sees the printed side, so the image of the board
 axes is never mirrored: ``cross(e_x, e_y) > 0`` in pixel coordinates (v down), ``e_x`` and
 ``e_y`` being the image directions of the board's x and y axes.  This fixes the mirror
 ambiguity of a detected grid.  The remaining rotation ambiguity is fixed by:
 
 - chessboard with ``cols + rows`` odd (e.g. 9×6): *the colour of the corner squares*.  A
   180° turn of such a board swaps black and white at its corners, so corner 0 is the one
-  whose diagonally-outer corner square is black (as printed by :mod:`rig.synth`).  This is
+  whose diagonally-outer corner square is black (as printed by :mod:`rig.synth.render`).  This is
   a property of the board, so it holds for any view and both cameras agree whatever the
   board's roll.
 - chessboard with ``cols + rows`` even, or square (cols == rows), and Zhang's pattern (whose
@@ -30,7 +30,7 @@ Blur
 :func:`sharpness` is the variance of the Laplacian (``cv2.Laplacian``, 3×3 aperture, on
 the uint8 grey image) over the board's bounding box when the board was found, else over
 the whole image.  :data:`DEFAULT_BLUR_THRESHOLD` (= 100) is the default below which
-:mod:`rig.sequences` rejects a frame as blurred; pass ``blur_threshold=`` to change it
+:mod:`rig.io.sequences` rejects a frame as blurred; pass ``blur_threshold=`` to change it
 (``None`` or 0 disables the check).
 """
 
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
+from rig.targets.boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
 
 __all__ = [
     "DEFAULT_BLUR_THRESHOLD",
@@ -57,7 +57,7 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 
 @dataclass(frozen=True)
 class DetectorSettings:
-    """Options of :func:`detect` (part of the detection cache key of :mod:`rig.sequences`).
+    """Options of :func:`detect` (part of the detection cache key of :mod:`rig.io.sequences`).
 
     Attributes
     ----------
@@ -565,7 +565,7 @@ def detect(image_gray: np.ndarray, board: Board | str,
     ----------
     image_gray : array, shape (H, W) uint8 (colour (H, W, 3) BGR is converted)
     board : Board or str
-        A board or a spec (see :func:`rig.boards.parse_board`).
+        A board or a spec (see :func:`rig.targets.boards.parse_board`).
     settings : DetectorSettings, optional
         Defaults to ``DetectorSettings(blur_threshold=None)`` (no blur check) when omitted;
         ``options`` override single fields, e.g. ``chessboard_method="classic"``.

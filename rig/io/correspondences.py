@@ -24,14 +24,22 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.datasets import parse_zhang_points
+from rig.errors import CorrespondenceFileError
+from rig.io.atomic import atomic_write_text
+from rig.io.sequences import natural_key
 
-from .atomic import atomic_write_text
-from .sequences import natural_key
 
+def parse_zhang_points(text: str) -> np.ndarray:
+    """Points of one Zhang-layout file's text, shape (N, 2), in file order.
 
-class CorrespondenceFileError(ValueError):
-    """A correspondence file that cannot be used; the message names the file and the key."""
+    Zhang's 2000 layout: ``Model.txt`` holds the model plane, one square per line as
+    ``x1 y1 x2 y2 x3 y3 x4 y4``; each ``dataN.txt`` holds the detected image corners of view N
+    in the same order and layout.
+    """
+    vals = np.array(text.split(), dtype=float)
+    if vals.size % 2:
+        raise ValueError("a Zhang-layout file must hold an even number of values")
+    return vals.reshape(-1, 2)
 
 
 @dataclass

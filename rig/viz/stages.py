@@ -1,4 +1,4 @@
-"""What each stage logs into a rerun :class:`rig.recording.Recording`.
+"""What each stage logs into a rerun :class:`rig.viz.recording.Recording`.
 
 World frame: the robot base frame, Z up (``RIGHT_HAND_Z_UP``).  Without a robot (``rig
 calibrate`` on a user's data) the world is the left camera frame turned Z up:
@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration.camera import rotation_from_rvec
-
-from .recording import Recording, stereo_right_pose
+from rig.viz.recording import Recording, stereo_right_pose
 
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from calibration.camera import rotation_from_rvec, rvec_from_rotation
-from rig.boards import BoardSpecError, CharucoBoard, ChessBoard, ZhangBoard, parse_board
-from rig.detect import DEFAULT_BLUR_THRESHOLD, detect, sharpness
-from rig.synth import default_rig, random_board_poses, render_board
+from rig.synth.render import default_rig, random_board_poses, render_board
+from rig.targets.boards import BoardSpecError, CharucoBoard, ChessBoard, ZhangBoard, parse_board
+from rig.targets.detect import DEFAULT_BLUR_THRESHOLD, detect, sharpness
 
-SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
+SHARED = Path(__file__).resolve().parents[3] / ".." / "shared"
 ZHANG = SHARED / "data" / "zhang2000"
 ZHANG_SPEC = "zhang:8x8:0.5:0.388889"  # Model.txt is in inches: side 0.5, pitch 0.888889
 

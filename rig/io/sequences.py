@@ -14,10 +14,10 @@ Frames beyond the shorter sequence are *unpaired*: reported in
 
 Detection pass (:func:`detect_stereo_sequence`)
 ------------------------------------------------
-Every pair goes through :func:`rig.detect.detect` in a ``ThreadPoolExecutor`` (one worker
+Every pair goes through :func:`rig.targets.detect.detect` in a ``ThreadPoolExecutor`` (one worker
 per core; OpenCV's own threading is set to 1 during the pass) behind a tqdm bar.  A pair
 is rejected, with its reason, when either view is blurred (variance of the Laplacian below
-``settings.blur_threshold``, default :data:`rig.detect.DEFAULT_BLUR_THRESHOLD`) or lacks the
+``settings.blur_threshold``, default :data:`rig.targets.detect.DEFAULT_BLUR_THRESHOLD`) or lacks the
 board, or when the two views share too few corners.  Results are cached in
 ``<out_dir>/detections_cache.json`` keyed by the SHA-1 of each frame's file content (for
 videos: of the video file, plus the frame index), the board spec and the detector settings,
@@ -52,9 +52,17 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from .atomic import atomic_write_text
-from .boards import Board, ChessBoard, parse_board
-from .detect import Detection, DetectorSettings, detect
+from rig.errors import (
+    BoardNotFoundError,
+    ImageSizeError,
+    MissingFileError,
+    SequenceError,
+    TooFewPairsError,
+    VideoDecodeError,
+)
+from rig.io.atomic import atomic_write_text
+from rig.targets.boards import Board, ChessBoard, parse_board
+from rig.targets.detect import Detection, DetectorSettings, detect
 
 __all__ = [
     "BoardNotFoundError",
@@ -83,30 +91,6 @@ CACHE_NAME = "detections_cache.json"
 # --------------------------------------------------------------------------------------
 # Errors
 # --------------------------------------------------------------------------------------
-
-
-class SequenceError(ValueError):
-    """Base class of the errors of :mod:`rig.sequences`."""
-
-
-class MissingFileError(SequenceError):
-    """A file or folder that does not exist, or that cannot be read (named)."""
-
-
-class VideoDecodeError(SequenceError):
-    """A video frame that cannot be decoded (file and frame index named)."""
-
-
-class ImageSizeError(SequenceError):
-    """Images of different sizes within one camera's sequence."""
-
-
-class BoardNotFoundError(SequenceError):
-    """No frame of either camera had the board; the message says what was seen instead."""
-
-
-class TooFewPairsError(SequenceError):
-    """Fewer usable pairs than needed (the message summarizes the rejections)."""
 
 
 # --------------------------------------------------------------------------------------
@@ -614,7 +598,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     left, right
         See :func:`open_stereo`.
     board : Board or str
-        A board or a spec (:func:`rig.boards.parse_board`).
+        A board or a spec (:func:`rig.targets.boards.parse_board`).
     side_by_side : bool
         ``left`` is one video with both views side by side.
     out_dir : path, optional
@@ -628,7 +612,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         Cap on the kept views (default 40).
     settings : DetectorSettings, optional
         Detector options; default ``DetectorSettings()`` (blur threshold
-        :data:`rig.detect.DEFAULT_BLUR_THRESHOLD`).
+        :data:`rig.targets.detect.DEFAULT_BLUR_THRESHOLD`).
     blur_threshold : float or None, optional
         Overrides ``settings.blur_threshold`` (``None`` disables the blur check).
     workers : int, optional

@@ -10,7 +10,7 @@ from scipy.optimize import least_squares
 
 from calibration.camera import CameraModel, rotation_from_rvec
 from calibration.errors import InvalidInputError
-from rig.stereo_rig import StereoRig
+from rig.stereo.rig import StereoRig
 
 SIZE = (640, 480)
 

@@ -9,17 +9,19 @@ import cv2
 import numpy as np
 import pytest
 
-import rig.atomic
-import rig.files
+import rig.io.atomic
+import rig.io.rigfiles
 from calibration.camera import CameraModel, rotation_from_rvec
-from rig.atomic import atomic_write
-from rig.files import (
+from rig.io.atomic import atomic_write
+from rig.io.rigfiles import (
     FORMAT_VERSION,
     RigFileError,
     load_camera_info,
+    load_rig,
     save_camera_info,
+    save_rig,
 )
-from rig.stereo_rig import StereoRig
+from rig.stereo.rig import StereoRig
 
 SIZE = (1280, 1024)
 
@@ -54,15 +56,15 @@ def assert_same_geometry(a: StereoRig, b: StereoRig, atol: float = 0.0) -> None:
 @pytest.mark.parametrize("ext", [".yaml", ".yml", ".xml"])
 def test_opencv_round_trip_is_exact(stereo, tmp_path, ext):
     path = tmp_path / f"stereo{ext}"
-    stereo.save(path)
-    back = StereoRig.load(path)
+    save_rig(stereo, path)
+    back = load_rig(path)
     assert_same_geometry(stereo, back)  # 17 significant digits: every double back
 
 
 @pytest.mark.parametrize("ext", [".yaml", ".xml"])
 def test_opencv_filestorage_reads_the_stereo_calib_layout(stereo, tmp_path, ext):
     path = tmp_path / f"stereo{ext}"
-    stereo.save(path)
+    save_rig(stereo, path)
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     assert fs.isOpened()
     assert int(fs.getNode("image_width").real()) == SIZE[0]
@@ -98,7 +100,7 @@ def test_opencv_file_written_by_opencv_loads(tmp_path):
     fs.write("R", np.eye(3))
     fs.write("T", np.array([[-0.1], [0.0], [0.0]]))
     fs.release()
-    back = StereoRig.load(path)
+    back = load_rig(path)
     assert back.baseline == pytest.approx(0.1)
     assert back.left.image_size == (0, 0)
 
@@ -111,10 +113,10 @@ def test_opencv_missing_key_names_file_and_key(stereo, tmp_path):
                  else np.array([[0.1], [0], [0]]))
     fs.release()
     with pytest.raises(RigFileError, match=r"bad\.yaml: missing key 'M2'") as info:
-        StereoRig.load(path)
+        load_rig(path)
     assert info.value.key == "M2" and info.value.path == str(path)
     with pytest.raises(FileNotFoundError, match="nothere.yaml"):
-        StereoRig.load(tmp_path / "nothere.yaml")
+        load_rig(tmp_path / "nothere.yaml")
 
 
 # -- ROS camera_info ---------------------------------------------------------------------------
@@ -166,7 +168,7 @@ def test_camera_info_swapped_or_mono_is_refused(stereo, tmp_path):
     with pytest.raises(RigFileError, match="no baseline term"):
         load_camera_info(left_path, left_path)
     with pytest.raises(RigFileError, match="ROS camera_info"):
-        StereoRig.load(left_path)
+        load_rig(left_path)
     text = left_path.read_text().replace("distortion_model: plumb_bob\n", "")
     left_path.write_text(text)
     with pytest.raises(RigFileError, match="missing key 'distortion_model'"):
@@ -178,7 +180,7 @@ def test_camera_info_swapped_or_mono_is_refused(stereo, tmp_path):
 
 def test_json_round_trip_keeps_everything(stereo, tmp_path):
     path = tmp_path / "rig.json"
-    stereo.save(path)
+    save_rig(stereo, path)
     doc = json.loads(path.read_text())
     assert doc["format_version"] == FORMAT_VERSION == 1
     assert doc["model"] == "mao2004"
@@ -186,7 +188,7 @@ def test_json_round_trip_keeps_everything(stereo, tmp_path):
     assert prov["inputs"] == ["left.mkv", "right.mkv"]
     assert prov["command_line"] == ["rig", "calibrate", "--model", "mao2004"]
     assert prov["package_version"] and prov["date"][:2] == "20"
-    back = StereoRig.load(path)
+    back = load_rig(path)
     assert_same_geometry(stereo, back)
     assert back.uncertainty == {"left": {"sigma": stereo.uncertainty["left"]["sigma"].tolist()},
                                 "T_sigma": [1e-4, 2e-4, 3e-4], "rms_px": 0.123}
@@ -194,36 +196,36 @@ def test_json_round_trip_keeps_everything(stereo, tmp_path):
     assert back.meta["inputs"] == stereo.meta["inputs"]
     # Saving the loaded rig again gives the same document (provenance included).
     path2 = tmp_path / "rig2.json"
-    back.save(path2)
+    save_rig(back, path2)
     assert json.loads(path2.read_text()) == doc
 
 
 def test_json_newer_version_and_missing_keys(stereo, tmp_path):
     path = tmp_path / "rig.json"
-    stereo.save(path)
+    save_rig(stereo, path)
     doc = json.loads(path.read_text())
     newer = dict(doc, format_version=FORMAT_VERSION + 1)
     path.write_text(json.dumps(newer))
     with pytest.raises(RigFileError, match="written by a newer version.*upgrade"):
-        StereoRig.load(path)
+        load_rig(path)
     for key, where in (("T", "T"), ("format_version", "format_version")):
         broken = {k: v for k, v in doc.items() if k != key}
         path.write_text(json.dumps(broken))
         with pytest.raises(RigFileError, match=rf"rig\.json: missing key '{where}'"):
-            StereoRig.load(path)
+            load_rig(path)
     broken = json.loads(json.dumps(doc))
     del broken["right"]["fx"]
     path.write_text(json.dumps(broken))
     with pytest.raises(RigFileError, match=r"missing key 'right\.fx'"):
-        StereoRig.load(path)
+        load_rig(path)
     path.write_text("{not json")
     with pytest.raises(RigFileError, match="not valid JSON"):
-        StereoRig.load(path)
+        load_rig(path)
 
 
 def test_unknown_extension(stereo, tmp_path):
     with pytest.raises(RigFileError, match="unknown rig file extension"):
-        stereo.save(tmp_path / "rig.txt")
+        save_rig(stereo, tmp_path / "rig.txt")
 
 
 # -- atomic writes -----------------------------------------------------------------------------
@@ -235,16 +237,16 @@ def _listing(directory) -> list[str]:
 
 def test_failed_json_write_leaves_the_previous_file(stereo, tmp_path, monkeypatch):
     path = tmp_path / "rig.json"
-    stereo.save(path)
+    save_rig(stereo, path)
     before = path.read_bytes()
     changed = StereoRig(stereo.left, stereo.right, stereo.R, 2 * stereo.T, meta=stereo.meta)
 
     def boom(fd):
         raise OSError("disk full (simulated)")
 
-    monkeypatch.setattr(rig.atomic.os, "fsync", boom)  # after the data is written
+    monkeypatch.setattr(rig.io.atomic.os, "fsync", boom)  # after the data is written
     with pytest.raises(OSError, match="simulated"):
-        changed.save(path)
+        save_rig(changed, path)
     monkeypatch.undo()
     assert path.read_bytes() == before
     assert _listing(tmp_path) == ["rig.json"]
@@ -252,17 +254,17 @@ def test_failed_json_write_leaves_the_previous_file(stereo, tmp_path, monkeypatc
 
 def test_failed_opencv_write_leaves_the_previous_file(stereo, tmp_path, monkeypatch):
     path = tmp_path / "rig.yaml"
-    stereo.save(path)
+    save_rig(stereo, path)
     before = path.read_bytes()
-    real = rig.files._write_opencv_nodes
+    real = rig.io.rigfiles._write_opencv_nodes
 
     def half(fs, nodes):
         real(fs, nodes[:4])
         raise RuntimeError("interrupted midway")
 
-    monkeypatch.setattr(rig.files, "_write_opencv_nodes", half)
+    monkeypatch.setattr(rig.io.rigfiles, "_write_opencv_nodes", half)
     with pytest.raises(RuntimeError, match="midway"):
-        stereo.save(path)
+        save_rig(stereo, path)
     assert path.read_bytes() == before
     assert _listing(tmp_path) == ["rig.yaml"]
 

@@ -1,4 +1,4 @@
-"""Tests of rig.recording: write .rrd files headless, read them back, verify them."""
+"""Tests of rig.viz.recording: write .rrd files headless, read them back, verify them."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pytest
 import rerun as rr
 
 from calibration.camera import CameraModel
-from rig.recording import (
+from rig.viz.recording import (
     PIXEL_OFFSET,
     Recording,
     disable_analytics,
@@ -29,7 +29,7 @@ from rig.recording import (
     verify_rrd,
 )
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 TWO_LINK_URDF = """<?xml version="1.0"?>
 <robot name="two_link">
@@ -322,7 +322,7 @@ def test_sigint_in_subprocess_leaves_complete_file(tmp_path):
         sys.path.insert(0, {str(REPO)!r})
         import rerun as rr
         rr.set_strict_mode(True)
-        from rig.recording import Recording
+        from rig.viz.recording import Recording
         with Recording({str(path)!r}) as rec:
             i = 0
             while True:

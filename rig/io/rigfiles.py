@@ -17,7 +17,7 @@ ROS camera_info YAML, one file per camera
     model, both cameras, ``R``, ``T``, the uncertainty dict and the provenance (inputs,
     package version, date, command line).
 
-Every write is atomic (:mod:`rig.atomic`): a failed write leaves a previous file untouched.
+Every write is atomic (:mod:`rig.io.atomic`): a failed write leaves a previous file untouched.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ import numpy as np
 
 from calibration.camera import CameraModel
 from calibration.errors import CalibrationError
-
-from .atomic import atomic_path, atomic_write_text
-from .stereo_rig import StereoRig
+from rig.errors import RigFileError
+from rig.io.atomic import atomic_path, atomic_write_text
+from rig.stereo.rig import StereoRig
 
 #: ``format`` of the project's JSON rig files.
 FORMAT_NAME = "stereo-rig-guidance/stereo-rig"
@@ -48,23 +48,6 @@ PACKAGE_NAME = "stereo-rig-guidance"
 OPENCV_SUFFIXES = (".yaml", ".yml", ".xml")
 JSON_SUFFIXES = (".json",)
 _PROVENANCE_KEYS = ("inputs", "package_version", "date", "command_line")
-
-
-class RigFileError(ValueError):
-    """A rig file that cannot be read or written: names the file, the key and what to do.
-
-    Attributes
-    ----------
-    path : str
-        The offending file.
-    key : str or None
-        The missing or invalid key, where one is to blame.
-    """
-
-    def __init__(self, message: str, path: str | os.PathLike, key: str | None = None):
-        super().__init__(message)
-        self.path = str(path)
-        self.key = key
 
 
 # --------------------------------------------------------------------------------------
@@ -94,7 +77,7 @@ def save_rig(rig: StereoRig, path: str | os.PathLike) -> Path:
         return save_opencv(rig, path)
     raise RigFileError(
         f"{path}: unknown rig file extension {suffix!r}; use .json (everything), "
-        ".yaml/.yml/.xml (OpenCV FileStorage) or rig.files.save_camera_info for ROS",
+        ".yaml/.yml/.xml (OpenCV FileStorage) or rig.io.rigfiles.save_camera_info for ROS",
         path,
     )
 
@@ -119,7 +102,7 @@ def load_rig(path: str | os.PathLike) -> StereoRig:
         return load_opencv(path)
     raise RigFileError(
         f"{path}: unknown rig file extension {suffix!r}; expected .json, .yaml, .yml or .xml "
-        "(a pair of ROS camera_info files loads with rig.files.load_camera_info)",
+        "(a pair of ROS camera_info files loads with rig.io.rigfiles.load_camera_info)",
         path,
     )
 
@@ -237,7 +220,7 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
         if fs.getNode("M1").empty() and not fs.getNode("camera_matrix").empty():
             raise RigFileError(
                 f"{path}: this is a ROS camera_info file (one camera); load the pair with "
-                "rig.files.load_camera_info(left_path, right_path)", path, "M1")
+                "rig.io.rigfiles.load_camera_info(left_path, right_path)", path, "M1")
         M1 = _mat(fs, path, "M1", ((3, 3),))
         M2 = _mat(fs, path, "M2", ((3, 3),))
         D1 = _mat(fs, path, "D1", ()).reshape(-1)

@@ -15,7 +15,6 @@ Every function is vectorized over N points: arrays are ``(N, 2)`` pixels or ``(N
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import cv2
@@ -783,25 +782,6 @@ class StereoRig:
         return VerticalDisparity(dy=dy, mean_abs=float(np.mean(np.abs(dy))),
                                  max_abs=float(np.max(np.abs(dy))),
                                  rms=float(np.sqrt(np.mean(dy**2))))
-
-    # -- files -----------------------------------------------------------------------
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the rig, choosing the format by extension (see :func:`rig.files.save_rig`).
-
-        ``.yaml``/``.yml``/``.xml``: OpenCV FileStorage (stereo_calib layout);
-        ``.json``: the project's own format with uncertainty and provenance.
-        """
-        from .files import save_rig
-
-        save_rig(self, path)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> StereoRig:
-        """Read a rig written by :meth:`save` (or by OpenCV's stereo_calib sample)."""
-        from .files import load_rig
-
-        return load_rig(path)
 
 
 # --------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ the board, away from a camera that sees it:
   ``(x0 + side, y0)``, ``(x0, y0)``; rows of squares go towards −y.
 
 Every board also has an analytic :meth:`Board.texture` (intensity in [0, 1] of board points,
-NaN off the printed sheet) used by :mod:`rig.synth` to render it.
+NaN off the printed sheet) used by :mod:`rig.synth.render` to render it.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from rig.errors import BoardSpecError
 
 __all__ = [
     "Board",
@@ -60,10 +62,6 @@ SPEC_HELP = (
 #: Intensities (0–1) of the printed board: black ink, white paper.
 BLACK = 0.08
 WHITE = 0.92
-
-
-class BoardSpecError(ValueError):
-    """A board spec string or TOML file that cannot be understood."""
 
 
 @dataclass(frozen=True)

@@ -4,10 +4,10 @@ A target is a small sheet (:class:`TargetLayout`): a 4×4 checker whose centre i
 (the centroid of its 9 saddle points), and an ArUco marker (OpenCV's predefined
 dictionaries) that names it.  Sheet frames have z = 0 on the sheet, x right and y down on
 the printed face, z into the sheet (away from a camera that sees it), like the boards of
-:mod:`rig.boards`.
+:mod:`rig.targets.boards`.
 
 Rendering is by inverse mapping through the exact camera model (the sample grid of
-:mod:`rig.synth`): each sub-pixel ray is intersected with every plane, the nearest hit that
+:mod:`rig.synth.render`): each sub-pixel ray is intersected with every plane, the nearest hit that
 lies on its texture wins.
 """
 
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .synth import BACKGROUND, _sample_grid
+from rig.synth.render import BACKGROUND, _sample_grid
 
 
 def aruco_dictionary(name: str):

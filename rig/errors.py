@@ -1,0 +1,91 @@
+"""The errors of :mod:`rig`: one base, :class:`RigError`, under which every error that the
+application reports to its user falls.
+
+Each message names the file, frame, key or parameter at fault and says what to do; ``rig``'s
+command line prints it as one line and exits 2.  Anything that is not a :class:`RigError`
+(or a :class:`calibration.CalibrationError` / :class:`guidance.GuidanceError`) is a bug: the
+command line shows its traceback and exits 1.
+
+The subclasses that were ``ValueError`` subclasses before stay so, for callers that catch
+``ValueError``.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = [
+    "RigError", "CliError", "BoardSpecError", "CorrespondenceFileError", "DemoConfigError",
+    "StageError", "RigFileError", "SequenceError", "MissingFileError", "VideoDecodeError",
+    "ImageSizeError", "BoardNotFoundError", "TooFewPairsError",
+]
+
+
+class RigError(Exception):
+    """Base of every error the application reports in one line."""
+
+
+class CliError(RigError):
+    """A command-line usage error (an option, or a combination of options)."""
+
+
+class BoardSpecError(RigError, ValueError):
+    """A board spec string or TOML file that cannot be understood."""
+
+
+class CorrespondenceFileError(RigError, ValueError):
+    """A correspondence file that cannot be used; the message names the file and the key."""
+
+
+class DemoConfigError(RigError, ValueError):
+    """A missing or invalid value of the demo configuration; names the file and key."""
+
+
+class StageError(RigError, RuntimeError):
+    """A pipeline stage failed; names the stage.  Files of earlier stages are kept."""
+
+    def __init__(self, stage: str, cause: BaseException):
+        super().__init__(f"stage '{stage}' failed: {type(cause).__name__}: {cause}")
+        self.stage = stage
+        self.cause = cause
+
+
+class RigFileError(RigError, ValueError):
+    """A rig file that cannot be read or written: names the file, the key and what to do.
+
+    Attributes
+    ----------
+    path : str
+        The offending file.
+    key : str or None
+        The missing or invalid key, where one is to blame.
+    """
+
+    def __init__(self, message: str, path: str | os.PathLike, key: str | None = None):
+        super().__init__(message)
+        self.path = str(path)
+        self.key = key
+
+
+class SequenceError(RigError, ValueError):
+    """Base class of the errors of recorded sequences (:mod:`rig.io.sequences`)."""
+
+
+class MissingFileError(SequenceError):
+    """A file or folder that does not exist, or that cannot be read (named)."""
+
+
+class VideoDecodeError(SequenceError):
+    """A video frame that cannot be decoded (file and frame index named)."""
+
+
+class ImageSizeError(SequenceError):
+    """Images of different sizes within one camera's sequence."""
+
+
+class BoardNotFoundError(SequenceError):
+    """No frame of either camera had the board; the message says what was seen instead."""
+
+
+class TooFewPairsError(SequenceError):
+    """Fewer usable pairs than needed (the message summarizes the rejections)."""

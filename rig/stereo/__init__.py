@@ -1,0 +1,1 @@
+"""The stereo rig: cameras and extrinsics, triangulation with covariance, rectification."""

@@ -1,0 +1,1 @@
+"""Synthetic data with ground truth: rendering, scenes, the paper's simulation."""

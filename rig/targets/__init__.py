@@ -1,0 +1,1 @@
+"""Calibration targets: board specifications and their detection in images."""

@@ -1,0 +1,1 @@
+"""rerun recordings: the writer, what each stage logs, viewers, readback."""
