@@ -6,15 +6,7 @@ Zhang's method (2000) — ``model="zhang2000"`` — share one camera model
 """
 
 from .calibrate import CalibrationResult, RejectedCorner, calibrate_camera
-from .camera import (
-    INTRINSIC_NAMES,
-    CameraModel,
-    distort,
-    nearest_rotation,
-    project_views,
-    rotation_from_rvec,
-    rvec_from_rotation,
-)
+from .camera import INTRINSIC_NAMES, CameraModel, distort, project_views
 from .errors import (
     CalibrationError,
     ConvergenceError,
@@ -22,6 +14,17 @@ from .errors import (
     DegenerateViewError,
     InvalidInputError,
     TooFewViewsError,
+)
+from .poses import (
+    check_rotation,
+    check_transform,
+    invert_transform,
+    look_at,
+    nearest_rotation,
+    rotation_from_rvec,
+    rvec_from_rotation,
+    transform_from_rt,
+    transform_from_rvec,
 )
 from .stage1 import CentreRule
 from .stereo import StereoCalibrationResult, calibrate_stereo, epipolar_distances
@@ -42,9 +45,15 @@ __all__ = [
     "DegenerateViewError",
     "InvalidInputError",
     "TooFewViewsError",
+    "check_rotation",
+    "check_transform",
     "distort",
+    "invert_transform",
+    "look_at",
     "nearest_rotation",
     "project_views",
     "rotation_from_rvec",
     "rvec_from_rotation",
+    "transform_from_rt",
+    "transform_from_rvec",
 ]

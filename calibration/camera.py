@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import CalibrationError, InvalidInputError
+from .poses import left_jacobian_so3, rotation_from_rvec
 
 #: Names of the 9 intrinsic parameters in the order of every parameter vector of this package.
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew", "k1", "k2", "p1", "p2")
@@ -44,125 +45,6 @@ def _as_float_array(name: str, value, last_dim: int | None = None) -> np.ndarray
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"{name} contains NaN or inf; remove those points first")
     return arr
-
-
-# --------------------------------------------------------------------------------------
-# Rotations
-# --------------------------------------------------------------------------------------
-
-
-def skew_matrix(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices ``[v]_x``.
-
-    Parameters
-    ----------
-    v : array, shape (..., 3)
-
-    Returns
-    -------
-    S : array, shape (..., 3, 3)
-        ``S @ w == np.cross(v, w)``.
-    """
-    v = np.asarray(v, dtype=float)
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1] = -v[..., 2]
-    S[..., 0, 2] = v[..., 1]
-    S[..., 1, 0] = v[..., 2]
-    S[..., 1, 2] = -v[..., 0]
-    S[..., 2, 0] = -v[..., 1]
-    S[..., 2, 1] = v[..., 0]
-    return S
-
-
-def _rotation_coefficients(theta: np.ndarray):
-    """``sin θ/θ``, ``(1 − cos θ)/θ²`` and ``(θ − sin θ)/θ³`` with Taylor series near 0."""
-    small = theta < 1e-4
-    t = np.where(small, 1.0, theta)
-    t2 = theta * theta
-    a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / (t * t))
-    c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (t - np.sin(t)) / (t * t * t))
-    return a, b, c
-
-
-def rotation_from_rvec(rvec: np.ndarray) -> np.ndarray:
-    """Rotation matrices from rotation vectors (Rodrigues).
-
-    Parameters
-    ----------
-    rvec : array, shape (..., 3)
-        Axis times angle (radians).
-
-    Returns
-    -------
-    R : array, shape (..., 3, 3)
-    """
-    rvec = np.asarray(rvec, dtype=float)
-    theta = np.linalg.norm(rvec, axis=-1)
-    a, b, _ = _rotation_coefficients(theta)
-    K = skew_matrix(rvec)
-    eye = np.broadcast_to(np.eye(3), K.shape)
-    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
-
-
-def rvec_from_rotation(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors of rotation matrices (inverse of :func:`rotation_from_rvec`).
-
-    Parameters
-    ----------
-    R : array, shape (..., 3, 3)
-        Proper rotations.
-
-    Returns
-    -------
-    rvec : array, shape (..., 3)
-        Angle in [0, π].
-    """
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(R, dtype=float)
-    flat = R.reshape(-1, 3, 3)
-    out = Rotation.from_matrix(flat).as_rotvec()
-    return out.reshape(R.shape[:-2] + (3,))
-
-
-def nearest_rotation(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation in the Frobenius norm (SVD projection onto SO(3)).
-
-    Parameters
-    ----------
-    M : array, shape (..., 3, 3)
-
-    Returns
-    -------
-    R : array, shape (..., 3, 3)
-        ``U diag(1, 1, det(U Vᵀ)) Vᵀ``.
-    """
-    U, _, Vt = np.linalg.svd(M)
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.zeros(M.shape)
-    D[..., 0, 0] = 1.0
-    D[..., 1, 1] = 1.0
-    D[..., 2, 2] = d
-    return U @ D @ Vt
-
-
-def left_jacobian_so3(rvec: np.ndarray) -> np.ndarray:
-    """Left Jacobian of SO(3), ``J_l = I + (1 − cos θ)/θ² [r]_x + (θ − sin θ)/θ³ [r]_x²``.
-
-    Parameters
-    ----------
-    rvec : array, shape (..., 3)
-
-    Returns
-    -------
-    J_l : array, shape (..., 3, 3)
-        ``δ(R(r) X) = −[R X]_x J_l(r) δr``.
-    """
-    rvec = np.asarray(rvec, dtype=float)
-    _, b, c = _rotation_coefficients(np.linalg.norm(rvec, axis=-1))
-    K = skew_matrix(rvec)
-    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
 # --------------------------------------------------------------------------------------
@@ -546,9 +428,6 @@ __all__ = [
     "CalibrationError",
     "INTRINSIC_NAMES",
     "distort",
-    "nearest_rotation",
     "project_views",
-    "rotation_from_rvec",
-    "rvec_from_rotation",
     "undistort_normalized_points",
 ]

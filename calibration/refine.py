@@ -23,8 +23,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from .camera import project_views, rotation_from_rvec
+from .camera import project_views
 from .errors import ConvergenceError
+from .poses import rotation_from_rvec
 
 
 def robust_rho(z: np.ndarray, loss: str):

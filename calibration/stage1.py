@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import nearest_rotation, rvec_from_rotation
 from .errors import DegenerateConfigurationError
 from .homography import fit_homographies
+from .poses import nearest_rotation, rvec_from_rotation
 from .refine import Observations, refine
 
 

@@ -24,17 +24,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .calibrate import _FREE, CalibrationResult, _validate, calibrate_camera, model_parameters
-from .camera import (
-    INTRINSIC_NAMES,
-    CameraModel,
+from .camera import INTRINSIC_NAMES, CameraModel, project_views
+from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
+from .poses import (
     left_jacobian_so3,
     nearest_rotation,
-    project_views,
     rotation_from_rvec,
     rvec_from_rotation,
     skew_matrix,
 )
-from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .refine import Observations, arrowhead_blocks, arrowhead_covariance, solve_schur
 
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import nearest_rotation, rvec_from_rotation
 from .errors import DegenerateConfigurationError
 from .homography import fit_homography
+from .poses import nearest_rotation, rotation_from_rvec, rvec_from_rotation
 
 
 def _v(H: np.ndarray, i: int, j: int) -> np.ndarray:
@@ -85,8 +85,6 @@ def extrinsics_from_homography(H: np.ndarray, K: np.ndarray):
 
 def radial_from_poses(K, rvecs, tvecs, object_points, image_points) -> np.ndarray:
     """Zhang's eq. (13): k1, k2 by linear least squares with the other parameters fixed."""
-    from .camera import rotation_from_rvec
-
     u0, v0 = K[0, 2], K[1, 2]
     rows, rhs = [], []
     for rv, tv, X, uv in zip(rvecs, tvecs, object_points, image_points, strict=True):

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CameraModel
-from calibration.camera import rotation_from_rvec
+from calibration.poses import invert_transform, look_at, rotation_from_rvec, transform_from_rt
 from rig.errors import DemoConfigError, StageError
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
@@ -109,32 +109,10 @@ def _camera(cfg: _Cfg, side: str) -> CameraModel:
                                    cfg.get(f"{k}.height", int, min_value=16)))
 
 
-def look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``T_base_cam`` of a camera at ``position`` looking at ``target`` (x right, y down)."""
-    z = target - position
-    z /= np.linalg.norm(z)
-    x = np.cross([0.0, 0.0, -1.0], z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = position
-    return T
-
-
-def _inv(T: np.ndarray) -> np.ndarray:
-    Ti = np.eye(4)
-    Ti[:3, :3] = T[:3, :3].T
-    Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return Ti
-
-
 def _tilted_frame(z_dir: np.ndarray, rng, max_tilt_deg: float) -> np.ndarray:
     """Rotation whose z axis is ``z_dir`` tilted by up to ``max_tilt_deg``, random roll."""
-    z = z_dir / np.linalg.norm(z_dir)
-    x0 = np.cross([0.0, 0.0, -1.0], z)
-    x0 /= np.linalg.norm(x0)
-    R0 = np.column_stack([x0, np.cross(z, x0), z])  # sheet upright as seen by the camera
+    R0 = look_at(np.zeros(3), z_dir)[:3, :3]  # sheet upright as seen by the camera
+    z = R0[:, 2]
     axis = rng.normal(size=3)
     axis -= (axis @ z) * z
     axis /= np.linalg.norm(axis)
@@ -145,10 +123,7 @@ def _tilted_frame(z_dir: np.ndarray, rng, max_tilt_deg: float) -> np.ndarray:
 
 def _sheet_pose(p: np.ndarray, camera_position: np.ndarray, rng, max_tilt_deg: float):
     """``T_base_sheet`` at ``p`` facing the camera, tilted randomly by up to the limit."""
-    T = np.eye(4)
-    T[:3, :3] = _tilted_frame(p - camera_position, rng, max_tilt_deg)
-    T[:3, 3] = p
-    return T
+    return transform_from_rt(_tilted_frame(p - camera_position, rng, max_tilt_deg), p)
 
 
 @dataclass
@@ -185,7 +160,7 @@ def build_scenario(cfg: _Cfg, rng) -> Scenario:
     tilt = cfg.get("targets.max_tilt_deg", float, min_value=0.0)
     targets = {}
     cam_pos = T_base_cam[:3, 3]
-    T_cam_base = _inv(T_base_cam)
+    T_cam_base = invert_transform(T_base_cam)
     placed, boxes = [], []
     tries = 0
     while len(targets) < n:
@@ -384,7 +359,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         p_cam, q_used, marker_true, reg_images = [], [], [], {}
         for i, q in enumerate(q_true):
             T_base_marker = robot.fk_flange(q) @ T_flange_marker
-            T_cam_marker = _inv(T_base_cam) @ T_base_marker
+            T_cam_marker = invert_transform(T_base_cam) @ T_base_marker
             im_l, im_r = _render_pair(rig_true, [(T_cam_marker, tex)], noise_t, rng)
             write_image(reg_dir / "left" / f"{i:04d}.png", im_l)
             write_image(reg_dir / "right" / f"{i:04d}.png", im_r)
@@ -411,7 +386,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         # -- 4. targets ----------------------------------------------------------------------
         stage = "targets"
         t0 = time.perf_counter()
-        planes = [(_inv(T_base_cam) @ T, scen.layout.texture(k))
+        planes = [(invert_transform(T_base_cam) @ T, scen.layout.texture(k))
                   for k, T in scen.T_base_targets.items()]
         im_l, im_r = _render_pair(rig_true, planes, noise_t, rng)
         (out / "targets").mkdir(exist_ok=True)
@@ -509,7 +484,7 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
     T_fm = np.eye(4)
     T_fm[:3, 3] = scen.marker_offset
     cam = scen.T_base_cam[:3, 3]
-    T_cam_base = _inv(scen.T_base_cam)
+    T_cam_base = invert_transform(scen.T_base_cam)
     out, q = [], np.asarray(q_now, float)
     tries = 0
     while len(out) < n:
@@ -524,7 +499,7 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
                               *_sheet_pixels(scen.rig, T_cam_marker, scen.layout)):
             continue
         try:
-            sol = robot.ik(T_bm @ _inv(T_fm), q_current=q)
+            sol = robot.ik(T_bm @ invert_transform(T_fm), q_current=q)
         except (Unreachable, ForbiddenGoal):
             continue
         q = sol.q
@@ -533,7 +508,7 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
 
 
 def _report(rc, gt, rig_true, scen, reg, found, moves, timings) -> dict:
-    from calibration.camera import rvec_from_rotation
+    from calibration.poses import rvec_from_rotation
 
     est = rc.rig
     cams = {}
@@ -546,10 +521,10 @@ def _report(rc, gt, rig_true, scen, reg, found, moves, timings) -> dict:
                       for i, n in enumerate(("fx", "fy", "cx", "cy", "skew", "k1", "k2",
                                              "p1", "p2")) if n != "skew"}
     rot_err = float(np.rad2deg(np.linalg.norm(rvec_from_rotation(est.R @ rig_true.R.T))))
-    T_err = _inv(scen.T_base_cam) @ reg.T_base_cam
+    T_err = invert_transform(scen.T_base_cam) @ reg.T_base_cam
     tri = {}
     for k, t in found.items():
-        X_true = (_inv(scen.T_base_cam) @ scen.T_base_targets[k])[:3, 3]
+        X_true = (invert_transform(scen.T_base_cam) @ scen.T_base_targets[k])[:3, 3]
         tri[k] = {"error_mm": 1000 * float(np.linalg.norm(t.X_left - X_true)),
                   "sigma_mm": 1000 * np.sqrt(np.diag(t.covariance)),
                   "reprojection_px": t.reprojection_error}

@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel, distort, skew_matrix
+from calibration.camera import CameraModel, distort
 from calibration.errors import InvalidInputError
+from calibration.poses import check_rotation, invert_transform, skew_matrix, transform_from_rt
 
 #: Triangulation stops refining a point when its step is below this (relative) size.
 _XTOL = 1e-10
@@ -245,16 +246,7 @@ class StereoRig:
                 raise InvalidInputError(
                     f"{name} must be a calibration.CameraModel, got {type(cam).__name__}"
                 )
-        R = np.asarray(R, dtype=float)
-        if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-            raise InvalidInputError(f"R must be a finite 3×3 rotation matrix, got shape {R.shape}")
-        ortho = np.max(np.abs(R.T @ R - np.eye(3)))
-        if ortho > 1e-6 or np.linalg.det(R) <= 0:
-            raise InvalidInputError(
-                f"R is not a proper rotation (|RᵀR − I| = {ortho:.2e}, det = "
-                f"{np.linalg.det(R):.6f}); project it with calibration.nearest_rotation or "
-                "pass a rotation vector through calibration.rotation_from_rvec"
-            )
+        R = check_rotation(R, name="R (stereo extrinsics, X_right = R X_left + T)")
         T = np.asarray(T, dtype=float)
         if T.size != 3 or not np.all(np.isfinite(T)):
             raise InvalidInputError(f"T must be 3 finite values (metres), got {T.shape}")
@@ -288,18 +280,12 @@ class StereoRig:
     @property
     def T_right_left(self) -> np.ndarray:
         """Homogeneous transform, shape (4, 4), mapping left-frame points into the right frame."""
-        M = np.eye(4)
-        M[:3, :3] = self.R
-        M[:3, 3] = self.T
-        return M
+        return transform_from_rt(self.R, self.T)
 
     @property
     def T_left_right(self) -> np.ndarray:
         """Homogeneous transform, shape (4, 4), mapping right-frame points into the left frame."""
-        M = np.eye(4)
-        M[:3, :3] = self.R.T
-        M[:3, 3] = -self.R.T @ self.T
-        return M
+        return invert_transform(self.T_right_left)
 
     @property
     def E(self) -> np.ndarray:

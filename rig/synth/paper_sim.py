@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CalibrationError, CameraModel, calibrate_camera
-from calibration.camera import rotation_from_rvec, rvec_from_rotation
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_path, atomic_write
 
 PAPER_CAMERA = CameraModel(850.0, 800.0, 380.0, 280.0, dist=(0.2, 0.1, 0.001, 0.002),

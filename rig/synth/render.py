@@ -29,7 +29,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
+from calibration.camera import CameraModel, distort
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.targets.boards import Board, parse_board

@@ -61,6 +61,8 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from calibration.poses import check_transform
+
 #: Timeline of image-pair indices (sequence).
 FRAME_TIMELINE = "frame"
 #: Timeline of simulated time (duration, seconds).
@@ -81,18 +83,6 @@ _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
 # --------------------------------------------------------------------------------------
 
 
-def _as_pose(T, name: str) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4):
-        raise ValueError(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ValueError(f"{name} contains NaN or inf")
-    R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
-        raise ValueError(f"{name}[:3, :3] is not a proper rotation")
-    return T
-
-
 def _as_points(points, dim: int, name: str) -> np.ndarray:
     p = np.asarray(points, dtype=float)
     if p.ndim == 1 and p.size == dim:
@@ -100,19 +90,6 @@ def _as_points(points, dim: int, name: str) -> np.ndarray:
     if p.ndim != 2 or p.shape[1] != dim:
         raise ValueError(f"{name} must have shape (N, {dim}), got {p.shape}")
     return p
-
-
-def stereo_right_pose(T_world_left, R, T) -> np.ndarray:
-    """``T_world_right`` from the left pose and stereo extrinsics ``X_right = R X_left + T``."""
-    T_wl = _as_pose(T_world_left, "T_world_left")
-    T_rl = np.eye(4)
-    T_rl[:3, :3] = np.asarray(R, dtype=float)
-    T_rl[:3, 3] = np.asarray(T, dtype=float).reshape(3)
-    _as_pose(T_rl, "[R | T]")
-    T_lr = np.eye(4)
-    T_lr[:3, :3] = T_rl[:3, :3].T
-    T_lr[:3, 3] = -T_rl[:3, :3].T @ T_rl[:3, 3]
-    return T_wl @ T_lr
 
 
 def quaternion_xyzw_from_matrix(R) -> np.ndarray:
@@ -484,13 +461,13 @@ class Recording:
             distortion cannot be shown by a pinhole and is ignored.
         T_world_cam : array, shape (4, 4)
             Camera pose (camera coordinates to world), e.g. ``T_world_left`` and for the
-            right camera ``stereo_right_pose(T_world_left, R, T)``.
+            right camera ``calibration.poses.stereo_right_pose(T_world_left, R, T)``.
         image : array (H, W) or (H, W, 3|4), optional
             Logged with :meth:`log_image`.
         frame : int, optional
             Timeline ``frame``; static when None.
         """
-        T = _as_pose(T_world_cam, "T_world_cam")
+        T = check_transform(T_world_cam, name="T_world_cam")
         K = np.asarray(camera.K, dtype=float).copy()
         K[0, 2] += PIXEL_OFFSET
         K[1, 2] += PIXEL_OFFSET
@@ -549,7 +526,7 @@ class Recording:
     def log_board_pose(self, frame: int, T_world_board, board_points, name: str = "board",
                        axis_length: float = 0.05) -> None:
         """Calibration board ``{name}``: pose and its points (board frame) at ``frame``."""
-        T = _as_pose(T_world_board, "T_world_board")
+        T = check_transform(T_world_board, name="T_world_board")
         P = _as_points(board_points, 3, "board_points")
         self._log(name, self._transform(T), rr.TransformAxes3D(axis_length), frame=frame)
         self._log(f"{name}/points", rr.Points3D(P, colors=[230, 230, 230], radii=-2.0),
@@ -622,7 +599,8 @@ class Recording:
             raise FileNotFoundError(f"URDF not found: {urdf_path}")
         model = pin.buildModelFromUrdf(str(urdf_path))
         data = model.createData()
-        T_wb = np.eye(4) if T_world_base is None else _as_pose(T_world_base, "T_world_base")
+        T_wb = (np.eye(4) if T_world_base is None
+                else check_transform(T_world_base, name="T_world_base"))
         prefix = self.robot_prefix
         fp = f"{prefix}/"
         joints = _urdf_joints(urdf_path)
@@ -963,6 +941,5 @@ __all__ = [
     "read_recording",
     "rerun_executable",
     "spawn_local_viewer",
-    "stereo_right_pose",
     "verify_rrd",
 ]

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.camera import rotation_from_rvec
-from rig.viz.recording import Recording, stereo_right_pose
+from calibration.poses import stereo_right_pose, transform_from_rvec
+from rig.viz.recording import Recording
 
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 
@@ -56,13 +56,6 @@ def default_blueprint():
         ),
         collapse_panels=False,
     )
-
-
-def _pose(rvec, tvec) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = rotation_from_rvec(np.asarray(rvec, float))
-    T[:3, 3] = tvec
-    return T
 
 
 def _read_gray(name: str):
@@ -108,7 +101,7 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
                     rec.log_image(cam, im, frame=f)
         rec.log_corners("left", f, view.left, view.left - s.residuals_left[k], exaggerate)
         rec.log_corners("right", f, view.right, view.right - s.residuals_right[k], exaggerate)
-        rec.log_board_pose(f, T_wl @ _pose(s.rvecs[k], s.tvecs[k]), board_pts)
+        rec.log_board_pose(f, T_wl @ transform_from_rvec(s.rvecs[k], s.tvecs[k]), board_pts)
         rec.log_scalar("plots/per_view_rms/left", s.per_view_rms[k, 0], frame=f)
         rec.log_scalar("plots/per_view_rms/right", s.per_view_rms[k, 1], frame=f)
     for cam, res in (("left", s.residuals_left), ("right", s.residuals_right)):

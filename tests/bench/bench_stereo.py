@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration import calibrate_stereo  # noqa: E402
-from calibration.camera import rotation_from_rvec, rvec_from_rotation  # noqa: E402
+from calibration.poses import rotation_from_rvec, rvec_from_rotation  # noqa: E402
 from rig.synth.paper_sim import chessboard_points, random_board_poses  # noqa: E402
 from rig.synth.render import default_rig  # noqa: E402
 

@@ -25,7 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from calibration.camera import CameraModel, rotation_from_rvec  # noqa: E402
+from calibration.camera import CameraModel  # noqa: E402
+from calibration.poses import rotation_from_rvec  # noqa: E402
 from rig.stereo.rig import StereoRig  # noqa: E402
 
 SIZE = (1280, 1024)

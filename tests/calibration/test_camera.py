@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel, InvalidInputError, project_views
-from calibration.camera import distort, rotation_from_rvec, rvec_from_rotation
+from calibration.camera import distort
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.paper_sim import PAPER_CAMERA, WIDE_CAMERA
 
 CAMS = {

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel, TooFewViewsError, calibrate_stereo
-from calibration.camera import rotation_from_rvec, rvec_from_rotation
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from calibration.stereo import average_rotation
 from rig.synth.paper_sim import chessboard_points, random_board_poses
 

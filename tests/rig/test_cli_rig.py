@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import rvec_from_rotation
+from calibration.poses import rvec_from_rotation
 from rig.cli import main
 from rig.io.rigfiles import load_rig
 from rig.synth.render import rig_from_dict

@@ -11,7 +11,8 @@ import pytest
 
 import rig.io.atomic
 import rig.io.rigfiles
-from calibration.camera import CameraModel, rotation_from_rvec
+from calibration.camera import CameraModel
+from calibration.poses import rotation_from_rvec
 from rig.io.atomic import atomic_write
 from rig.io.rigfiles import (
     FORMAT_VERSION,

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from calibration.camera import CameraModel, rotation_from_rvec
+from calibration.camera import CameraModel
 from calibration.errors import InvalidInputError
+from calibration.poses import rotation_from_rvec
 from rig.stereo.rig import StereoRig
 
 SIZE = (640, 480)

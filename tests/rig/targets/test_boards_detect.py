@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import rotation_from_rvec, rvec_from_rotation
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.render import default_rig, random_board_poses, render_board
 from rig.targets.boards import BoardSpecError, CharucoBoard, ChessBoard, ZhangBoard, parse_board
 from rig.targets.detect import DEFAULT_BLUR_THRESHOLD, detect, sharpness

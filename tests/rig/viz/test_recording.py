@@ -16,6 +16,7 @@ import pytest
 import rerun as rr
 
 from calibration.camera import CameraModel
+from calibration.poses import transform_from_rvec
 from rig.viz.recording import (
     PIXEL_OFFSET,
     Recording,
@@ -25,7 +26,6 @@ from rig.viz.recording import (
     quaternion_xyzw_from_matrix,
     read_recording,
     rerun_executable,
-    stereo_right_pose,
     verify_rrd,
 )
 
@@ -87,12 +87,7 @@ def _camera() -> CameraModel:
 
 
 def _pose(rvec, t) -> np.ndarray:
-    from calibration.camera import rotation_from_rvec
-
-    T = np.eye(4)
-    T[:3, :3] = rotation_from_rvec(np.asarray(rvec, dtype=float))
-    T[:3, 3] = t
-    return T
+    return transform_from_rvec(np.asarray(rvec, dtype=float), np.asarray(t, dtype=float))
 
 
 def _mat3(values) -> np.ndarray:
@@ -463,18 +458,6 @@ def test_input_validation(tmp_path):
             rec.log_text("log", "x", "loud")
         with pytest.raises(RuntimeError, match="log_robot_urdf"):
             rec.log_joint_transforms(["j"], [0.0], t=0.0)
-
-
-def test_stereo_right_pose():
-    T_world_left = _pose([0.1, -0.2, 0.05], [0.3, -0.1, 1.2])
-    R = _pose([0.01, 0.2, -0.03], [0, 0, 0])[:3, :3]
-    T = np.array([-0.12, 0.001, 0.004])
-    T_world_right = stereo_right_pose(T_world_left, R, T)
-    X_left = np.array([0.2, -0.1, 1.5])
-    X_right = R @ X_left + T
-    to_world = lambda Tw, X: Tw[:3, :3] @ X + Tw[:3, 3]  # noqa: E731
-    np.testing.assert_allclose(to_world(T_world_right, X_right), to_world(T_world_left, X_left),
-                               atol=1e-12)
 
 
 def test_a_good_recording_is_replaced_only_by_a_complete_one(tmp_path):
