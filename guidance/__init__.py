@@ -21,7 +21,7 @@ from guidance.errors import (
     Unreachable,
 )
 from guidance.guide import GuidanceReport, guide_to_target
-from guidance.registration import RegistrationResult, T_base_cam_from_config, register_rig_to_base
+from guidance.registration import RegistrationResult, register_rig_to_base
 from guidance.robot import IKBatchSolution, IKSolution, Puma560, SafeWorkspace
 from guidance.sim import SimulatedDrive, SimulatedPuma560
 from guidance.trajectory import JointTrajectory, plan_quintic
@@ -50,7 +50,6 @@ __all__ = [
     "SafeWorkspace",
     "SimulatedDrive",
     "SimulatedPuma560",
-    "T_base_cam_from_config",
     "Unreachable",
     "guide_to_target",
     "plan_quintic",

@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from guidance.errors import DegenerateVisits
 
-__all__ = ["RegistrationResult", "register_rig_to_base", "T_base_cam_from_config"]
+__all__ = ["RegistrationResult", "register_rig_to_base"]
 
 
 @dataclass
@@ -210,32 +210,3 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
         max_residual=float(norms.max()), sigma_rotation=sig[:3], sigma_translation=sig[3:6],
         sigma_marker=sig[6:9], covariance=cov, n_visits=M, nfev=int(sol.nfev),
         success=bool(sol.success), message=str(sol.message))
-
-
-def T_base_cam_from_config(cfg: dict) -> np.ndarray:
-    """``T_base_cam`` (4, 4) from a config mapping.
-
-    Accepts ``{"T_base_cam": 4×4 nested list}`` or ``{"rotation_vector": [rx, ry, rz],
-    "translation": [x, y, z]}`` (rad, m).
-    """
-    if "T_base_cam" in cfg:
-        T = np.asarray(cfg["T_base_cam"], dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise ValueError("config T_base_cam must be a finite 4x4 matrix")
-        R = T[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0 or np.any(
-                T[3] != (0, 0, 0, 1)):
-            raise ValueError("config T_base_cam must be a rigid transform (rotation with "
-                             "det +1, last row 0 0 0 1)")
-        return T
-    if "rotation_vector" in cfg and "translation" in cfg:
-        rv = np.asarray(cfg["rotation_vector"], dtype=float)
-        tr = np.asarray(cfg["translation"], dtype=float)
-        if rv.shape != (3,) or tr.shape != (3,) or not (np.all(np.isfinite(rv))
-                                                        and np.all(np.isfinite(tr))):
-            raise ValueError("config rotation_vector and translation must be 3 finite numbers")
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
-        T[:3, 3] = tr
-        return T
-    raise ValueError("config needs T_base_cam (4x4) or rotation_vector + translation")

@@ -31,7 +31,8 @@ import pinocchio as pin
 from guidance.dh import NAMED_POSES, Q_MAX, Q_MIN, A, D, dh_fk
 from guidance.errors import ForbiddenGoal, InvalidGoal, Unreachable
 
-__all__ = ["Puma560", "IKSolution", "IKBatchSolution", "SafeWorkspace", "DEFAULT_URDF"]
+__all__ = ["Puma560", "IKSolution", "IKBatchSolution", "SafeWorkspace", "DEFAULT_URDF",
+           "RIGID_TOLERANCE"]
 
 DEFAULT_URDF = Path(__file__).resolve().parent.parent / "configs" / "puma560.urdf"
 
@@ -45,6 +46,8 @@ _R_IN = float(np.hypot(_D3, _A2 - _L3))
 _SHOULDER = np.array([0.0, 0.0, _D1])
 # Branch signs, ordered shoulder × elbow × wrist (8 rows).
 _I3 = np.eye(3)
+#: Largest ``max |RᵀR − I|`` of an accepted goal or tool rotation (as calibration.poses).
+RIGID_TOLERANCE = 1e-6
 _BRANCHES = np.array([(s, e, w) for s in (1, -1) for e in (1, -1) for w in (1, -1)])
 
 
@@ -149,19 +152,33 @@ class IKBatchSolution:
 
 # --------------------------------------------------------------------------- helpers
 def _as_transform(T, name: str) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
+    """``T`` (4, 4) if it is a rigid transform, else :class:`InvalidGoal`.
+
+    The rule and tolerance of ``calibration.poses.check_transform`` (which guidance may not
+    import): finite, last row exactly (0, 0, 0, 1), ``max |RᵀR − I| ≤`` :data:`RIGID_TOLERANCE`
+    and det R > 0. ``tests/test_transform_rule.py`` asserts that the two give the same
+    verdicts.
+    """
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidGoal(f"{name} is not a 4x4 array of numbers") from None
     if T.shape != (4, 4):
         raise InvalidGoal(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
     if not np.all(np.isfinite(T)):
         raise InvalidGoal(f"{name} contains NaN or inf; pass a finite transform")
+    if T[3, 0] != 0.0 or T[3, 1] != 0.0 or T[3, 2] != 0.0 or T[3, 3] != 1.0:
+        raise InvalidGoal(f"{name} last row is {T[3].tolist()}, not (0, 0, 0, 1)")
     R = T[:3, :3]
-    r0, r1, r2 = R.tolist()
+    r0, r1, r2 = R.tolist()  # det by hand: np.linalg.det costs more than the rest here
     det = (r0[0] * (r1[1] * r2[2] - r1[2] * r2[1]) - r0[1] * (r1[0] * r2[2] - r1[2] * r2[0])
            + r0[2] * (r1[0] * r2[1] - r1[1] * r2[0]))
-    if np.abs(R @ R.T - _I3).max() > 1e-6 or det < 0:
-        raise InvalidGoal(f"{name} rotation is not orthonormal with det +1; re-orthonormalize it")
-    if T[3, 0] != 0.0 or T[3, 1] != 0.0 or T[3, 2] != 0.0 or T[3, 3] != 1.0:
-        raise InvalidGoal(f"{name} last row must be (0, 0, 0, 1)")
+    err = float(np.abs(R.T @ R - _I3).max())
+    if err > RIGID_TOLERANCE or det <= 0:
+        what = ("a reflection (det −1)" if err <= RIGID_TOLERANCE else
+                f"not orthonormal (|RᵀR − I| = {err:.1e}, det = {det:.3g}: scaled, sheared "
+                "or zero)")
+        raise InvalidGoal(f"{name} rotation is {what}; pass a rotation with det +1")
     return T
 
 

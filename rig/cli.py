@@ -302,27 +302,17 @@ def _read_json(path: Path, what: str) -> dict:
 
 
 def _T_base_cam(args) -> np.ndarray:
-    path = args.registration
-    if path is None and args.rig and Path(args.rig).suffix == ".json":
-        T = _read_json(args.rig, "rig file").get("meta", {}).get("T_base_cam")
-        if T is not None:
-            path, where = args.rig, "meta.T_base_cam"
-            doc = {"T_base_cam": T}
-    if path is None:
-        raise CliError("--frame camera needs --registration registration.json (from rig demo "
-                       "or your own hand–eye registration) with T_base_cam")
-    if path == args.registration:
-        doc, where = _read_json(path, "registration"), "T_base_cam"
-        if "T_base_cam" not in doc:
-            raise CliError(f"{path}: missing key 'T_base_cam'")
-    try:
-        T = np.asarray(doc["T_base_cam"], float)
-    except (TypeError, ValueError):
-        T = np.zeros(0)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or \
-            np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
-        raise CliError(f"{path}: {where} must be a 4×4 rigid transform, got shape {T.shape}")
-    return T
+    """``T_base_cam`` of ``--registration`` or of ``--rig``'s meta, checked to be rigid."""
+    from rig.io.registration import load_T_base_cam
+
+    if args.registration is not None:
+        return load_T_base_cam(args.registration, "T_base_cam")
+    if args.rig and Path(args.rig).suffix == ".json":
+        meta = _read_json(args.rig, "rig file").get("meta")
+        if isinstance(meta, dict) and "T_base_cam" in meta:
+            return load_T_base_cam(args.rig, "meta.T_base_cam")
+    raise CliError("--frame camera needs --registration registration.json (from rig demo "
+                   "or your own hand–eye registration) with T_base_cam")
 
 
 # ----------------------------------------------------------------------------------------

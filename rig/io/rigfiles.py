@@ -33,7 +33,8 @@ import cv2
 import numpy as np
 
 from calibration.camera import CameraModel
-from calibration.errors import CalibrationError
+from calibration.errors import CalibrationError, InvalidInputError
+from calibration.poses import check_rotation
 from rig.errors import RigFileError
 from rig.io.atomic import atomic_path, atomic_write_text
 from rig.stereo.rig import StereoRig
@@ -48,6 +49,9 @@ PACKAGE_NAME = "stereo-rig-guidance"
 OPENCV_SUFFIXES = (".yaml", ".yml", ".xml")
 JSON_SUFFIXES = (".json",)
 _PROVENANCE_KEYS = ("inputs", "package_version", "date", "command_line")
+#: What to do about a stereo rotation R that is not one.
+_FIX_R = ("R must be the left-to-right rotation of a stereo calibration (X_right = R X_left + T); "
+          "re-run rig calibrate or re-export the file")
 
 
 # --------------------------------------------------------------------------------------
@@ -225,7 +229,7 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
         M2 = _mat(fs, path, "M2", ((3, 3),))
         D1 = _mat(fs, path, "D1", ()).reshape(-1)
         D2 = _mat(fs, path, "D2", ()).reshape(-1)
-        R = _mat(fs, path, "R", ((3, 3),))
+        R = _check_rotation(_mat(fs, path, "R", ((3, 3),)), path, "R", _FIX_R)
         T = _mat(fs, path, "T", ((3, 1), (1, 3))).reshape(3)
         size = []
         for key in ("image_width", "image_height"):
@@ -401,12 +405,12 @@ def read_camera_info(path: str | os.PathLike) -> dict:
     return {"camera": camera, "R_rect": R_rect, "P": P, "camera_name": name}
 
 
-def _check_rotation(M: np.ndarray, path: Path, key: str) -> None:
-    err = np.max(np.abs(M.T @ M - np.eye(3)))
-    if err > 1e-6 or np.linalg.det(M) <= 0:
-        raise RigFileError(
-            f"{path}: {key!r} is not a rotation (|RᵀR − I| = {err:.1e}); a stereo pair needs "
-            "the rectification rotations (R1 / R2) written by a stereo calibration", path, key)
+def _check_rotation(M, path: Path, key: str, fix: str) -> np.ndarray:
+    """``M`` as a rotation by :func:`calibration.poses.check_rotation`, or a RigFileError."""
+    try:
+        return check_rotation(M, name=f"{path}: {key!r}", fix=fix)
+    except InvalidInputError as exc:
+        raise RigFileError(str(exc), path, key) from None
 
 
 def load_camera_info(left_path: str | os.PathLike, right_path: str | os.PathLike
@@ -427,8 +431,9 @@ def load_camera_info(left_path: str | os.PathLike, right_path: str | os.PathLike
     L = read_camera_info(left_path)
     Rt = read_camera_info(right_path)
     R1, P1, R2, P2 = L["R_rect"], L["P"], Rt["R_rect"], Rt["P"]
-    _check_rotation(R1, left_path, "rectification_matrix")
-    _check_rotation(R2, right_path, "rectification_matrix")
+    fix = "a stereo pair needs the rectification rotations (R1 / R2) of a stereo calibration"
+    _check_rotation(R1, left_path, "rectification_matrix", fix)
+    _check_rotation(R2, right_path, "rectification_matrix", fix)
     f = max(abs(P2[0, 0]), abs(P2[1, 1]))
     if np.max(np.abs(P1[:, 3])) > 1e-9 * max(f, 1.0):
         raise RigFileError(
@@ -580,7 +585,7 @@ def rig_from_dict(doc: dict, path: str | os.PathLike = "<dict>") -> StereoRig:
             path, "format_version")
     left = _camera_from_json(_get(doc, "left", path), path, "left")
     right = _camera_from_json(_get(doc, "right", path), path, "right")
-    R = _get(doc, "R", path)
+    R = _check_rotation(_get(doc, "R", path), path, "R", _FIX_R)
     T = _get(doc, "T", path)
     meta = dict(doc.get("meta") or {})
     if doc.get("model") is not None:

@@ -5,7 +5,7 @@ import pytest
 from dh_truth import HI, LO, fk_dh
 from scipy.spatial.transform import Rotation
 
-from guidance import DegenerateVisits, Puma560, T_base_cam_from_config, register_rig_to_base
+from guidance import DegenerateVisits, Puma560, register_rig_to_base
 
 TRUE_T = np.eye(4)
 TRUE_T[:3, :3] = Rotation.from_rotvec([0.3, -1.2, 2.0]).as_matrix()
@@ -99,13 +99,3 @@ def test_degenerate_visit_sets_are_rejected(robot):
         p2 = p.copy()
         p2[0, 0] = np.nan
         register_rig_to_base(p2, Q, robot)
-
-
-def test_T_base_cam_from_config():
-    T = T_base_cam_from_config({"T_base_cam": TRUE_T.tolist()})
-    np.testing.assert_array_equal(T, TRUE_T)
-    rv = Rotation.from_matrix(TRUE_T[:3, :3]).as_rotvec()
-    T2 = T_base_cam_from_config({"rotation_vector": rv, "translation": TRUE_T[:3, 3]})
-    assert np.abs(T2 - TRUE_T).max() < 1e-12
-    with pytest.raises(ValueError):
-        T_base_cam_from_config({"T_base_cam": np.eye(3).tolist()})

@@ -176,6 +176,41 @@ def test_camera_info_swapped_or_mono_is_refused(stereo, tmp_path):
         load_camera_info(left_path, right_path)
 
 
+#: Rotations that are not: each must be refused, naming the file, the key and the defect.
+BAD_ROTATIONS = {"scale 2": (2.0, "scaled by 2"), "reflection": (-1.0, "reflection"),
+                 "zero": (0.0, "zero rotation")}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_ROTATIONS))
+def test_a_rotation_that_is_not_one_is_refused_in_every_format(stereo, tmp_path, case):
+    factor, words = BAD_ROTATIONS[case]
+    bad_R = factor * stereo.R
+    yml = tmp_path / "rig.yaml"
+    fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_WRITE)
+    for key, value in (("M1", stereo.left.K), ("D1", np.zeros((1, 5))), ("M2", stereo.right.K),
+                       ("D2", np.zeros((1, 5))), ("R", bad_R), ("T", stereo.T.reshape(3, 1))):
+        fs.write(key, value)
+    fs.release()
+    js = tmp_path / "rig.json"
+    save_rig(stereo, js)
+    doc = json.loads(js.read_text())
+    doc["R"] = bad_R.tolist()
+    js.write_text(json.dumps(doc))
+    for path in (yml, js):
+        with pytest.raises(RigFileError, match=words) as info:
+            load_rig(path)
+        assert str(info.value).startswith(f"{path}: 'R'"), str(info.value)
+        assert (info.value.path, info.value.key) == (str(path), "R")
+    left_path, right_path = save_camera_info(stereo, tmp_path)
+    rect = stereo.rectify(alpha=0.0, maps=False)
+    right_path.write_text(rig.io.rigfiles.camera_info_text(stereo.right, factor * rect.R2,
+                                                           rect.P2, "right"))
+    with pytest.raises(RigFileError, match=words) as info:
+        load_camera_info(left_path, right_path)
+    assert str(info.value).startswith(f"{right_path}: 'rectification_matrix'")
+    assert info.value.key == "rectification_matrix"
+
+
 # -- JSON ------------------------------------------------------------------------------------
 
 
