@@ -30,6 +30,7 @@ import can
 import canopen
 import numpy as np
 
+from guidance.bus import check_bus_config, open_bus
 from guidance.cia402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -183,7 +184,10 @@ class DriveCommander:
     bus_config : dict
         ``can.Bus`` keyword arguments, e.g. ``{"interface": "virtual", "channel": "x"}``,
         ``{"interface": "socketcan", "channel": "can0"}``,
-        ``{"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 1000000}``.
+        ``{"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 1000000}``, or
+        ``{"interface": "sim-remote", "channel": "ws://127.0.0.1:54701/can", "token": T}``
+        for ``python -m guidance.sim_server`` (see :mod:`guidance.bus`). An interface that
+        does not exist here raises :class:`~guidance.errors.BusError` at once.
     node_ids : sequence of int
         Node id of each joint.
     cycle_time : float
@@ -207,9 +211,7 @@ class DriveCommander:
                  feedback_timeout=1.0, heartbeat_period=0.1, heartbeat_timeout=None,
                  log_path=None, realtime=None, counts_per_rad=1_000_000, eds=DEFAULT_EDS,
                  sdo_timeout=0.5, on_cycle=None):
-        if not isinstance(bus_config, dict) or "interface" not in bus_config:
-            raise ValueError("bus_config must be a dict of can.Bus arguments with an "
-                             "'interface' key, e.g. {'interface': 'virtual', 'channel': 'x'}")
+        bus_config = check_bus_config(bus_config)  # a bad interface: BusError, nothing opened
         if len(node_ids) != 6:
             raise ValueError("node_ids must give one node id per joint (6)")
         if cycle_time <= 0 or feedback_timeout <= 0 or heartbeat_period <= 0:
@@ -292,7 +294,8 @@ class DriveCommander:
         self._known = {0x80 + n for n in self.node_ids} | {0x700 + n for n in self.node_ids}
         self._known |= {0x580 + n for n in self.node_ids}
         self._known |= {nd.tpdo[k].cob_id for nd in self.nodes for k in (1, 2)}
-        net.connect(**self.bus_config)
+        net.bus = open_bus(self.bus_config)
+        net.connect()
         self.network = net
 
     @property

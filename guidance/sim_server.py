@@ -1,72 +1,316 @@
-"""Serve the simulated Puma560 from a separate process over python-can-remote.
+"""Serve the simulated Puma560 to another process over a token-guarded websocket.
 
-``python -m guidance.sim_server --host 127.0.0.1 --port 54701`` starts the six simulated
-drives on a private virtual channel and a python-can-remote websocket server bridging to
-it, bound to 127.0.0.1 (python-can-remote binds 0.0.0.0 unless told). Connect the commander
-with ``bus_config={"interface": "remote", "channel": "ws://127.0.0.1:54701/"}``.
-python-can-remote is optional (``pip install python-can-remote``).
+``python -m guidance.sim_server [--host 127.0.0.1] [--port 54701]`` starts the six simulated
+drives on a private virtual CAN channel and bridges it to websocket clients, printing::
+
+    simulated Puma560 on ws://127.0.0.1:54701/can token <TOKEN>
+
+Connect the commander with ``bus_config={"interface": "sim-remote", "channel":
+"ws://127.0.0.1:54701/can", "token": TOKEN}``, or from the command line with
+``GUIDANCE_SIM_TOKEN=TOKEN rig guide --interface sim-remote --channel ws://127.0.0.1:54701/can``.
+
+Whoever can talk to this server moves the (simulated) arm, so it
+
+- serves no files: only ``GET /can`` with a websocket upgrade is answered, all else is a
+  bodiless refusal (404 / 405 / 400);
+- refuses any request with an ``Origin`` header not in ``allowed_origins`` (none by default:
+  browsers send one on every websocket, the commander sends none), so a web page open in
+  the user's browser cannot reach it (403);
+- requires the per-run random token in ``Authorization: Bearer TOKEN`` (401), which a web page
+  cannot set on a websocket and cannot guess;
+- binds 127.0.0.1 unless ``--allow-remote`` is given for a non-loopback ``--host``.
+
+The wire (websocket framing and the 22-byte CAN frame) is :mod:`guidance.remote`; it needs
+nothing beyond the standard library and python-can.
 """
 
 from __future__ import annotations
 
 import argparse
+import hmac
+import ipaddress
+import os
+import secrets
+import select
+import socket
+import socketserver
+import struct
+import sys
 import threading
 
+import can
 import numpy as np
 
+from guidance.remote import (
+    OP_BINARY,
+    OP_CLOSE,
+    OP_PING,
+    OP_PONG,
+    PATH,
+    TOKEN_ENV,
+    FrameReader,
+    ProtocolError,
+    accept_key,
+    message_from_payload,
+    payload_from_message,
+    read_head,
+    websocket_frame,
+)
 from guidance.sim import SimulatedPuma560
 
-__all__ = ["serve_simulator"]
+__all__ = ["SimulatorServer", "handshake_verdict", "serve_simulator"]
+
+#: Seconds a client has to send its handshake.
+HANDSHAKE_TIMEOUT = 5.0
+_REASONS = {400: "Bad Request", 401: "Unauthorized", 403: "Forbidden", 404: "Not Found",
+            405: "Method Not Allowed"}
+
+
+def handshake_verdict(head: bytes, token: str, allowed_origins=()) -> tuple[int, str]:
+    """HTTP status for a request head and, for 101, the ``Sec-WebSocket-Accept`` value.
+
+    Parameters
+    ----------
+    head : bytes
+        The request line and headers (without the blank line).
+    token : str
+        The run's token, expected as ``Authorization: Bearer TOKEN``.
+    allowed_origins : iterable of str
+        ``Origin`` values accepted (none by default: any Origin is foreign, this server
+        serves no page of its own).
+
+    Returns
+    -------
+    status : int
+        101 (upgrade), 400 (not a websocket upgrade), 401 (token missing or wrong),
+        403 (foreign Origin), 404 (any path but :data:`~guidance.remote.PATH`), 405 (not GET).
+    accept_or_reason : str
+        ``Sec-WebSocket-Accept`` for 101, else a short reason (never any file content).
+    """
+    lines = head.decode("latin-1").split("\r\n")
+    parts = lines[0].split(" ")
+    if len(parts) != 3 or not parts[2].startswith("HTTP/1."):
+        return 400, "not an HTTP/1.1 request"
+    if parts[0] != "GET":
+        return 405, "only GET (a websocket upgrade) is served"
+    headers: dict[str, list[str]] = {}
+    for line in lines[1:]:
+        name, sep, value = line.partition(":")
+        if not sep:
+            return 400, "malformed header line"
+        headers.setdefault(name.strip().lower(), []).append(value.strip())
+    origins = headers.get("origin", [])
+    if origins and (len(origins) > 1 or origins[0] not in set(allowed_origins)):
+        return 403, "foreign Origin refused"
+    if parts[1].split("?", 1)[0] != PATH:
+        return 404, "no such endpoint (this server serves no files)"
+    one = {k: v[-1] for k, v in headers.items()}
+    if (one.get("upgrade", "").lower() != "websocket" or "sec-websocket-key" not in one
+            or one.get("sec-websocket-version") != "13"):
+        return 400, "websocket upgrade (version 13) required"
+    auth = one.get("authorization", "")
+    if not hmac.compare_digest(auth.encode(), f"Bearer {token}".encode()):
+        return 401, "missing or wrong token (Authorization: Bearer TOKEN, printed at start)"
+    return 101, accept_key(one["sec-websocket-key"])
+
+
+def _refusal(status: int, reason: str) -> bytes:
+    body = f"{status} {_REASONS[status]}: {reason}\n".encode()
+    return (f"HTTP/1.1 {status} {_REASONS[status]}\r\nContent-Type: text/plain\r\n"
+            f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n").encode() + body
+
+
+class _BridgeHandler(socketserver.BaseRequestHandler):
+    """One client: the handshake, then CAN frames both ways until either side closes."""
+
+    def handle(self) -> None:
+        srv: SimulatorServer = self.server
+        sock: socket.socket = self.request
+        sock.settimeout(HANDSHAKE_TIMEOUT)
+        try:
+            head, rest = read_head(sock)
+            status, detail = handshake_verdict(head, srv.token, srv.allowed_origins)
+            if status != 101:
+                sock.sendall(_refusal(status, detail))
+                return
+            sock.sendall(("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
+                          f"Connection: Upgrade\r\nSec-WebSocket-Accept: {detail}\r\n\r\n"
+                          ).encode())
+        except (OSError, ProtocolError):
+            return
+        sock.settimeout(None)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as the client does
+        _bridge(sock, rest, srv.bus_config, srv.stopping)
+
+
+def _bridge(sock: socket.socket, rest: bytes, bus_config: dict,
+            stopping: threading.Event) -> None:
+    """Forward frames between the websocket ``sock`` and the simulator's virtual bus."""
+    bus = can.Bus(**bus_config)
+    reader = FrameReader(masked=True)
+    reader.feed(rest)
+    lock, done = threading.Lock(), threading.Event()
+
+    def to_client() -> None:
+        while not (done.is_set() or stopping.is_set()):
+            msg = bus.recv(0.05)
+            if msg is not None:
+                try:
+                    with lock:
+                        sock.sendall(websocket_frame(OP_BINARY, payload_from_message(msg),
+                                                     mask=False))
+                except OSError:
+                    break
+        done.set()
+
+    sender = threading.Thread(target=to_client, name="sim-server-to-client", daemon=True)
+    sender.start()
+    try:
+        while not (done.is_set() or stopping.is_set()):
+            frame = reader.next_frame()
+            if frame is None:
+                if select.select([sock], [], [], 0.1)[0]:
+                    data = sock.recv(4096)
+                    if not data:
+                        break
+                    reader.feed(data)
+                continue
+            opcode, payload = frame
+            if opcode == OP_BINARY:
+                bus.send(message_from_payload(payload))
+            elif opcode == OP_PING:
+                with lock:
+                    sock.sendall(websocket_frame(OP_PONG, payload, mask=False))
+            elif opcode == OP_CLOSE:
+                break
+            elif opcode != OP_PONG:
+                raise ProtocolError(f"unexpected websocket opcode {opcode:#x}")
+        code = 1000
+    except ProtocolError:
+        code = 1002  # protocol error: the client is dropped, the simulator runs on
+    except OSError:
+        code = None
+    finally:
+        done.set()
+        sender.join(1.0)
+        bus.shutdown()
+    if code is not None:
+        try:
+            with lock:
+                sock.sendall(websocket_frame(OP_CLOSE, struct.pack(">H", code), mask=False))
+        except OSError:
+            pass
+
+
+class SimulatorServer(socketserver.ThreadingTCPServer):
+    """TCP server of the bridge (one thread per client).
+
+    Parameters
+    ----------
+    address : (str, int)
+        Where to listen.
+    token : str
+        The token clients must present.
+    bus_config : dict
+        ``can.Bus`` arguments of the simulator's virtual channel.
+    allowed_origins : iterable of str
+        ``Origin`` values accepted (none by default).
+    """
+
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(self, address, token: str, bus_config: dict, allowed_origins=()):
+        self.token = token
+        self.bus_config = dict(bus_config)
+        self.allowed_origins = tuple(allowed_origins)
+        self.stopping = threading.Event()
+        super().__init__(address, _BridgeHandler)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether every address ``host`` resolves to is a loopback address."""
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except (socket.gaierror, UnicodeError):
+        return False
+    return bool(infos) and all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
 
 
 def serve_simulator(host: str = "127.0.0.1", port: int = 54701, q0=None,
                     cycle_time: float = 0.01, sync_timeout: float = 1.0,
-                    ready: threading.Event | None = None) -> None:
-    """Run the simulator and a python-can-remote server until interrupted.
+                    ready: threading.Event | None = None, *, token: str | None = None,
+                    allow_remote: bool = False, allowed_origins=()) -> None:
+    """Run the simulator and its websocket bridge until interrupted.
 
     Parameters
     ----------
     host : str
-        Address to bind (keep 127.0.0.1 unless the bus must be reachable from elsewhere).
+        Address to bind; a non-loopback one only with ``allow_remote=True``.
     port : int
-        TCP port.
+        TCP port (0: any free one; the printed URL tells which).
     q0 : array_like, shape (6,), optional
         Initial joints (rad).
     cycle_time, sync_timeout : float
         See :class:`~guidance.sim.SimulatedPuma560`.
     ready : threading.Event, optional
         Set once the server listens.
+    token : str, optional
+        The clients' token; default a fresh random one (printed).
+    allow_remote : bool
+        Permit a non-loopback ``host``: anyone on the network who has the token can then
+        move the arm.
+    allowed_origins : iterable of str
+        ``Origin`` header values to accept (none by default).
+
+    Raises
+    ------
+    ValueError
+        A non-loopback ``host`` without ``allow_remote``.
     """
-    try:
-        from can_remote.server import RemoteServer
-    except ImportError as e:  # pragma: no cover - optional dependency
-        raise ImportError("serving the simulator needs python-can-remote: "
-                          "pip install python-can-remote") from e
-    channel = f"puma560-remote-{port}"
-    cfg = {"interface": "virtual", "channel": channel}
+    if not allow_remote and not is_loopback(host):
+        raise ValueError(f"--host {host} is not a loopback address; pass --allow-remote to "
+                         "let other machines move the simulated arm (with the token)")
+    token = token or secrets.token_urlsafe(24)
+    cfg = {"interface": "virtual", "channel": f"puma560-sim-server-{os.getpid()}-{port}"}
     with SimulatedPuma560(bus_config=cfg, q0=q0, cycle_time=cycle_time,
                           sync_timeout=sync_timeout):
-        server = RemoteServer(host=host, port=port, **cfg)
-        print(f"simulated Puma560 on ws://{host}:{server.server_port}/", flush=True)
+        server = SimulatorServer((host, port), token, cfg, allowed_origins)
+        url = f"ws://{host}:{server.server_address[1]}{PATH}"
+        print(f"simulated Puma560 on {url} token {token}", flush=True)
+        print(f"connect: {TOKEN_ENV}={token} rig guide --interface sim-remote --channel {url} "
+              "--target X Y Z", flush=True)
         if ready is not None:
             ready.set()
         try:
-            server.serve_forever()
+            server.serve_forever(poll_interval=0.1)
         except KeyboardInterrupt:
             pass
         finally:
+            server.stopping.set()
             server.server_close()
 
 
-def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--host", default="127.0.0.1")
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m guidance.sim_server",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=54701)
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow a non-loopback --host (other machines, with the token)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                   help="accept websockets from this browser Origin (default: none)")
     p.add_argument("--q0", type=float, nargs=6, default=None, help="initial joints (rad)")
     p.add_argument("--cycle-time", type=float, default=0.01)
     a = p.parse_args(argv)
-    serve_simulator(a.host, a.port, None if a.q0 is None else np.array(a.q0), a.cycle_time)
+    try:
+        serve_simulator(a.host, a.port, None if a.q0 is None else np.array(a.q0), a.cycle_time,
+                        allow_remote=a.allow_remote, allowed_origins=a.allow_origin)
+    except (ValueError, OSError) as exc:
+        print(f"sim_server: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

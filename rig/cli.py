@@ -431,9 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--registration", help="registration.json with T_base_cam")
     g.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
                    metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
-    g.add_argument("--interface", help="python-can interface (socketcan, pcan, …); default: "
-                   "a simulated arm on a virtual bus")
-    g.add_argument("--channel", help="python-can channel, e.g. can0")
+    g.add_argument("--interface", help="python-can interface (socketcan, pcan, …), or "
+                   "sim-remote for python -m guidance.sim_server (token in the "
+                   "GUIDANCE_SIM_TOKEN environment variable); default: a simulated arm on a "
+                   "virtual bus")
+    g.add_argument("--channel", help="python-can channel, e.g. can0 (sim-remote: the ws:// "
+                   "URL the server printed)")
     g.add_argument("--bitrate", type=int)
     g.add_argument("--log", help="CAN log file (.asc or .blf)")
     g.add_argument("--recording", help="write a rerun recording (.rrd)")

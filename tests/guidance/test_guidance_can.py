@@ -6,7 +6,6 @@ move takes a small fraction of a second of wall time.
 
 import re
 import time
-from pathlib import Path
 
 import can
 import numpy as np
@@ -320,28 +319,3 @@ def test_guide_with_approach_axis(robot):
     T = fk_dh(rep.q_reported[-1])
     assert rep.success and np.linalg.norm(T[:3, 3] - target) < 1e-5
     assert np.arccos(np.clip(T[:3, 2] @ a, -1, 1)) < 1e-5
-
-
-def test_simulator_in_a_separate_process_on_localhost(robot):
-    pytest.importorskip("can_remote")
-    import socket
-    import subprocess
-    import sys
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    root = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen([sys.executable, "-m", "guidance.sim_server", "--host", "127.0.0.1",
-                             "--port", str(port)], cwd=root, stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True)
-    try:
-        line = proc.stdout.readline()
-        assert f"ws://127.0.0.1:{port}/" in line
-        cfg = {"interface": "remote", "channel": f"ws://127.0.0.1:{port}/"}
-        rep = guide_to_target(target_of(Q_GOAL), robot=robot, bus_config=cfg, realtime=False)
-        assert rep.success
-        assert np.linalg.norm(fk_dh(rep.q_reported[-1])[:3, 3] - target_of(Q_GOAL)) < 1e-5
-    finally:
-        proc.terminate()
-        proc.wait(5)

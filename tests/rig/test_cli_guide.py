@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -79,3 +80,25 @@ def test_a_non_rigid_T_base_cam_in_the_rig_meta_moves_nothing(tmp_path, capsys, 
     err = capsys.readouterr().err.strip()
     assert f"{rig}: meta.T_base_cam" in err and "scaled by 2" in err
     assert guide_calls == []
+
+
+@pytest.mark.parametrize("interface, words", [
+    ("bogus", r"unknown CAN interface 'bogus'; valid: .*sim-remote.*socketcan.*virtual"),
+    ("remote", r"CAN interface 'remote' needs python-can-remote, which is not installed: "
+               r"pip install \"stereo-rig-guidance\[remote\]\""),
+])
+def test_an_unknown_or_missing_interface_is_one_named_line(tmp_path, capsys, interface, words,
+                                                           monkeypatch):
+    import can.interfaces
+
+    if interface == "remote":  # as on a machine without the optional extra
+        monkeypatch.setattr(can.interfaces, "VALID_INTERFACES",
+                            frozenset(can.interfaces.VALID_INTERFACES) - {"remote"})
+    log = tmp_path / "bus.asc"
+    assert main(["guide", "--target", "0.6", "0.1", "0.6", "--interface", interface,
+                 "--log", str(log)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert re.fullmatch(r"rig guide: error: BusError: " + words + r".*", err), err
+    assert "\n" not in err and "Traceback" not in err
+    assert "reached" not in captured.out and not log.exists()  # no bus, no frame, no motion
