@@ -32,6 +32,7 @@ import can
 import canopen
 import numpy as np
 
+from guidance.bus import open_bus
 from guidance.cia402 import (
     DEFAULT_EDS,
     EMCY,
@@ -439,7 +440,8 @@ class SimulatedPuma560:
         for d in self.drives:
             d.attach(net)
         net.subscribe(0x080, self._on_sync)
-        net.connect(**self.bus_config)
+        net.bus = open_bus(self.bus_config)  # a bad bus_config: one named BusError
+        net.connect()
         self.network = net
         for d in self.drives:
             d.boot()

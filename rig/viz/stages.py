@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.poses import stereo_right_pose, transform_from_rvec
+from calibration.poses import check_transform, stereo_right_pose, transform_from_rvec
 from rig.viz.recording import Recording
 
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
@@ -83,7 +83,8 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     images : dict, optional
         ``{frame: (left_image, right_image)}`` to log instead of reading files.
     """
-    T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
+    T_wl = (T_WORLD_LEFT_DEFAULT if T_world_left is None
+            else check_transform(T_world_left, name="T_world_left"))
     s = rc.stereo
     rig = rc.rig
     T_wr = stereo_right_pose(T_wl, rig.R, rig.T)
@@ -127,7 +128,8 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
     ``registration/residuals`` (arrows ×20), and the visit images at
     ``registration/{cam}`` on ``sim_time`` at the moment the arm reached each visit.
     """
-    T = reg.T_base_cam if T_world_left is None else np.asarray(T_world_left, float)
+    T = check_transform(reg.T_base_cam if T_world_left is None else T_world_left,
+                        name="T_world_left")
     P = np.asarray(p_cam, float) @ T[:3, :3].T + T[:3, 3]
     labels = [f"visit {i}" for i in range(len(P))]
     rec.log_points3d("registration/marker/triangulated", P, colors=[0, 160, 255],
@@ -155,7 +157,7 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
 def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
                 images=None) -> None:
     """Triangulated targets (with 3σ ellipsoids) and the true ones, in the base frame."""
-    T = np.asarray(T_base_cam, float)
+    T = check_transform(T_base_cam, name="T_base_cam")
     ids = sorted(found)
     if ids:
         X = np.array([found[k].X_left for k in ids]) @ T[:3, :3].T + T[:3, 3]

@@ -5,6 +5,7 @@ Every check is made against the simulator's own state (drive states, velocities,
 excursion), wall-clock durations or thread counts, not against what the commander reports.
 """
 
+import socket
 import time
 
 import can
@@ -13,6 +14,7 @@ import pytest
 from dh_truth import Q_GOAL, target_of
 
 from guidance import (
+    BusError,
     DriveCommander,
     DriveState,
     SimulatedPuma560,
@@ -207,8 +209,18 @@ def test_failing_commander_construction_leaks_no_simulator(robot):
 
 def test_failing_connect_closes_the_log(robot, tmp_path):
     log = tmp_path / "never.asc"
-    c = DriveCommander(robot, {"interface": "no-such-interface"}, log_path=log)
-    with pytest.raises(Exception, match="no-such-interface"):
+    # an interface that does not exist is refused before anything (the log) is opened
+    with pytest.raises(BusError, match="no-such-interface"):
+        DriveCommander(robot, {"interface": "no-such-interface"}, log_path=log)
+    assert not log.exists()
+    # one that exists but cannot be opened (nothing listens on port 1) fails in connect
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # free once closed: the connection is refused
+    channel = f"ws://127.0.0.1:{port}/can"
+    c = DriveCommander(robot, {"interface": "sim-remote", "channel": channel, "token": "t"},
+                       log_path=log)
+    with pytest.raises(Exception, match=channel):
         with c:
             pass
     assert _fd_count(log) == 0 and c._logger is None and c.network is None
