@@ -26,6 +26,7 @@ import select
 import socket
 import struct
 import threading
+import time
 from urllib.parse import urlsplit
 
 import can
@@ -166,10 +167,21 @@ def message_from_payload(payload: bytes) -> can.Message:
                        data=b"" if remote else data[:dlc])
 
 
-def read_head(sock: socket.socket, limit: int = 8192) -> tuple[bytes, bytes]:
-    """HTTP head (up to the blank line) and whatever followed it in the same reads."""
+def read_head(sock: socket.socket, limit: int = 8192,
+              seconds: float | None = None) -> tuple[bytes, bytes]:
+    """HTTP head (up to the blank line) and whatever followed it in the same reads.
+
+    ``seconds`` bounds the whole read (a peer trickling bytes cannot hold it open longer);
+    past it ``TimeoutError`` is raised.
+    """
+    deadline = None if seconds is None else time.monotonic() + seconds
     buf = b""
     while b"\r\n\r\n" not in buf:
+        if deadline is not None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("handshake not complete in time")
+            sock.settimeout(left)
         chunk = sock.recv(4096)
         if not chunk:
             raise ConnectionError("connection closed during the handshake")
@@ -219,7 +231,7 @@ class SimRemoteBus(can.BusABC):
             self._sock = socket.create_connection((url.hostname, url.port), connect_timeout)
             # one small frame per SYNC cycle: Nagle + delayed ACK would add ~40 ms to each
             self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._handshake(url, token)
+            self._handshake(url, token, connect_timeout)
         except (OSError, ProtocolError) as e:
             self._close_socket()
             raise can.CanInitializationError(f"{channel}: cannot connect to the simulator "
@@ -227,14 +239,14 @@ class SimRemoteBus(can.BusABC):
         self._sock.settimeout(None)
         super().__init__(channel=channel, **kwargs)
 
-    def _handshake(self, url, token: str) -> None:
+    def _handshake(self, url, token: str, seconds: float) -> None:
         key = base64.b64encode(os.urandom(16)).decode()
         host = f"{url.hostname}:{url.port}"
         self._sock.sendall((f"GET {url.path or PATH} HTTP/1.1\r\nHost: {host}\r\n"
                             "Upgrade: websocket\r\nConnection: Upgrade\r\n"
                             f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
                             f"Authorization: Bearer {token}\r\n\r\n").encode())
-        head, rest = read_head(self._sock)
+        head, rest = read_head(self._sock, seconds=seconds)
         lines = head.decode("latin-1").split("\r\n")
         if not lines[0].startswith("HTTP/1.1 101"):
             raise ProtocolError(f"the server answered {lines[0]!r}")

@@ -37,6 +37,7 @@ import socketserver
 import struct
 import sys
 import threading
+import time
 
 import can
 import numpy as np
@@ -120,18 +121,31 @@ def _refusal(status: int, reason: str) -> bytes:
             f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n").encode() + body
 
 
+def _lingering_close(sock: socket.socket, limit: int = 1 << 16, seconds: float = 1.0) -> None:
+    """Stop sending, then discard what the client still sends (bounded), so that the
+    refusal is read rather than lost to a TCP reset; nothing read is ever acted on."""
+    sock.shutdown(socket.SHUT_WR)
+    deadline, total = time.monotonic() + seconds, 0
+    while total < limit and (left := deadline - time.monotonic()) > 0:
+        sock.settimeout(left)
+        chunk = sock.recv(4096)
+        if not chunk:
+            break
+        total += len(chunk)
+
+
 class _BridgeHandler(socketserver.BaseRequestHandler):
     """One client: the handshake, then CAN frames both ways until either side closes."""
 
     def handle(self) -> None:
         srv: SimulatorServer = self.server
         sock: socket.socket = self.request
-        sock.settimeout(HANDSHAKE_TIMEOUT)
         try:
-            head, rest = read_head(sock)
+            head, rest = read_head(sock, seconds=HANDSHAKE_TIMEOUT)
             status, detail = handshake_verdict(head, srv.token, srv.allowed_origins)
             if status != 101:
                 sock.sendall(_refusal(status, detail))
+                _lingering_close(sock)
                 return
             sock.sendall(("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
                           f"Connection: Upgrade\r\nSec-WebSocket-Accept: {detail}\r\n\r\n"

@@ -27,6 +27,7 @@ from guidance.remote import (
     ProtocolError,
     message_from_payload,
     payload_from_message,
+    read_head,
     websocket_frame,
 )
 from guidance.sim_server import handshake_verdict
@@ -188,6 +189,16 @@ def test_wire_round_trip_in_pieces():
         r.next_frame()
     with pytest.raises(ProtocolError, match="22 bytes"):
         message_from_payload(b"\0" * 21)
+
+
+def test_a_trickled_handshake_is_cut_off_in_time():
+    a, b = socket.socketpair()
+    with a, b:
+        a.sendall(b"GET /can HTTP/1.1\r\nHost: x\r\n")  # never the blank line
+        t0 = time.monotonic()
+        with pytest.raises(TimeoutError):
+            read_head(b, seconds=0.2)
+        assert time.monotonic() - t0 < 2.0
 
 
 def test_bogus_and_missing_interfaces_are_named():
