@@ -1,0 +1,277 @@
+"""Free-running synthetic cameras: a board moved smoothly in time, each camera on its own clock.
+
+The board follows a smooth path (:class:`BoardPath`): quintic splines (C⁴, so no jumps in
+the jerk that a cubic spline has at its knots) of the position and of the rotation vector
+through random key poses (tilts ≤ 45°, so the rotation vectors stay far from π)
+(:func:`rig.synth.render.random_board_poses`, visited in nearest-neighbour order), timed so
+that its corners move ``speed_px`` pixels per left frame on average in the left image.
+
+Clocks (the convention of :mod:`rig.stereo.sync`): the left camera's timeline is the true
+time; the right camera's runs ``offset`` seconds ahead, *right = left + offset*: its frame
+stamped ``s`` shows the instant ``s − offset``.  Each camera has its own frame rate.  A frame
+stamped ``s`` is exposed over ``[s − exposure/2, s + exposure/2]``: motion blur is the
+average of sub-frame renders over that interval.
+
+:func:`make_free_running_sequence` writes the frames (image folders with EuRoC/ASL
+``data.csv`` stamps and stamp-named files, or one video per camera) and
+``ground_truth.json`` with the true offset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.interpolate import make_interp_spline
+from tqdm import tqdm
+
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
+from rig.io.atomic import atomic_write_text, write_image
+from rig.stereo.rig import StereoRig
+from rig.synth.render import (
+    DEFAULT_BOARD,
+    default_rig,
+    random_board_poses,
+    render_board,
+    rig_to_dict,
+)
+from rig.targets.boards import Board, parse_board
+
+__all__ = ["BoardPath", "make_free_running_sequence", "smooth_board_path", "STAMP_BASE_NS"]
+
+#: Stamps are written as nanoseconds since the epoch from this base (2023-11-14 22:13:20).
+STAMP_BASE_NS = 1_700_000_000_000_000_000
+
+
+@dataclass
+class BoardPath:
+    """A smooth board trajectory ``T_leftcam_board(t)`` on ``[t_start, t_end]`` (s)."""
+
+    position: object  # scipy BSpline, t -> (N, 3) metres
+    rotation: object  # scipy BSpline, t -> (N, 3) rotation vectors
+    t_start: float
+    t_end: float
+
+    def poses(self, t) -> np.ndarray:
+        """``T_leftcam_board`` at the times ``t`` (s), shape (N, 4, 4)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if np.any(t < self.t_start - 1e-9) or np.any(t > self.t_end + 1e-9):
+            raise ValueError(f"times outside the path's [{self.t_start:.3f}, "
+                             f"{self.t_end:.3f}] s")
+        M = np.tile(np.eye(4), (len(t), 1, 1))
+        M[:, :3, :3] = rotation_from_rvec(self.rotation(t))
+        M[:, :3, 3] = self.position(t)
+        return M
+
+
+def _left_corners(rig: StereoRig, board: Board, M: np.ndarray) -> np.ndarray:
+    """Board corners in the left image for poses ``M (N, 4, 4)``, shape (N, C, 2)."""
+    X = board.object_points()
+    Xc = np.einsum("nij,cj->nci", M[:, :3, :3], X) + M[:, None, :3, 3]
+    return rig.left.project(Xc.reshape(-1, 3)).reshape(len(M), len(X), 2)
+
+
+def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end: float,
+                      fps: float, speed_px: float = 10.0, seed=None,
+                      **pose_options) -> BoardPath:
+    """A smooth board path covering ``[t_start, t_end]`` (s).
+
+    Parameters
+    ----------
+    rig : StereoRig
+    board : Board or str
+    t_start, t_end : float
+        Time span to cover (left timeline, s).
+    fps : float
+        Left frame rate: ``speed_px`` is per left frame.
+    speed_px : float
+        Mean corner speed in the left image (px per frame).
+    seed : int or Generator, optional
+    pose_options
+        Passed to :func:`rig.synth.render.random_board_poses`.
+
+    Returns
+    -------
+    BoardPath
+    """
+    board = parse_board(board)
+    rng = np.random.default_rng(seed)
+    need_px = (t_end - t_start) * fps * speed_px
+    keys: list[np.ndarray] = []
+    length = 0.0
+    while length < 1.3 * need_px or len(keys) < 4:
+        keys += random_board_poses(rig, board, 4, seed=rng, **pose_options)
+        # nearest-neighbour order keeps the path short and inside the views
+        M = np.asarray(keys)
+        uv = _left_corners(rig, board, M)
+        order, left = [0], set(range(1, len(M)))
+        while left:
+            d = {j: np.mean(np.linalg.norm(uv[j] - uv[order[-1]], axis=1)) for j in left}
+            order.append(min(d, key=d.get))
+            left.discard(order[-1])
+        keys = [keys[j] for j in order]
+        uv = uv[order]
+        chord = np.mean(np.linalg.norm(np.diff(uv, axis=0), axis=2), axis=1)
+        length = float(chord.sum())
+    M = np.asarray(keys)
+    # uniform knots: with chord-length knots a quintic oscillates wildly where short and
+    # long chords meet; the time rescaling below restores the mean speed
+    s = np.arange(len(M), dtype=float)
+    rv = rvec_from_rotation(M[:, :3, :3])
+    path = BoardPath(make_interp_spline(s, M[:, :3, 3], k=5),
+                     make_interp_spline(s, rv, k=5), 0.0, float(s[-1]))
+    dense = np.linspace(0, s[-1], 40 * len(s))
+    arc = np.mean(np.linalg.norm(np.diff(_left_corners(rig, board, path.poses(dense)),
+                                         axis=0), axis=2), axis=1).sum()
+    # time = (arc length in px) / (px per second)
+    times = t_start + s * (arc / s[-1]) / (speed_px * fps)
+    return BoardPath(make_interp_spline(times, M[:, :3, 3], k=5),
+                     make_interp_spline(times, rv, k=5), float(times[0]), float(times[-1]))
+
+
+def _render_exposed(camera, path: BoardPath, T_cam_left: np.ndarray, t_mid: float,
+                    exposure: float, n_sub: int, board: Board, noise: float, lighting,
+                    supersample: int, rng) -> np.ndarray:
+    """One frame exposed over ``[t_mid − exposure/2, t_mid + exposure/2]`` (mean of renders)."""
+    ts = t_mid + exposure * ((np.arange(n_sub) + 0.5) / n_sub - 0.5) if exposure > 0 \
+        else np.array([t_mid])
+    acc = np.zeros(camera.image_size[::-1], dtype=np.float32)
+    for M in path.poses(ts):
+        T = T_cam_left @ M
+        acc += render_board(camera, (rvec_from_rotation(T[:3, :3]), T[:3, 3]), board,
+                            supersample=supersample, lighting=lighting)
+    img = acc / len(ts)
+    if noise > 0:
+        img = img + rng.normal(0.0, noise, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _euroc_csv(stamps_ns, names) -> str:
+    rows = ["#timestamp [ns],filename"] + [f"{s},{n}" for s, n in zip(stamps_ns, names,
+                                                                        strict=True)]
+    return "\n".join(rows) + "\n"
+
+
+def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
+                               fps_right: float | None = None, offset: float = 0.0,
+                               exposure: float = 0.0, speed_px: float = 10.0,
+                               fmt: str = "png", noise: float = 1.0,
+                               board: Board | str = DEFAULT_BOARD,
+                               rig: StereoRig | None = None, supersample: int = 3,
+                               lighting: float = 0.1, seed: int | None = 0,
+                               progress: bool = True, **pose_options) -> dict:
+    """Render two free-running cameras watching a smoothly moving board; write them.
+
+    Parameters
+    ----------
+    out_dir : path
+        ``fmt="png"``: ``left/`` and ``right/`` hold ``<stamp ns>.png`` and an EuRoC/ASL
+        ``data.csv`` (``#timestamp [ns],filename``); ``"mp4"``/``"avi"``: ``left.<fmt>``
+        and ``right.<fmt>`` at their own frame rates (container stamps from 0).  Always
+        ``ground_truth.json``.
+    n_frames : int
+        Left frames; the right camera records the same duration at ``fps_right``.
+    fps, fps_right : float
+        Frame rates (Hz); ``fps_right`` defaults to ``fps``.
+    offset : float
+        Right = left + ``offset`` (s): the right frame stamped ``s`` shows instant
+        ``s − offset``.
+    exposure : float
+        Exposure time (s); > 0 averages sub-frame renders (about one per pixel of motion,
+        2–9 of them) for motion blur.
+    speed_px : float
+        Mean corner speed in the left image, px per left frame.
+    fmt, noise, board, rig, supersample, lighting, seed, progress
+        As :func:`rig.synth.render.make_stereo_sequence` (``lighting``: one gradient per
+        camera for the whole recording).
+    pose_options
+        Passed to :func:`rig.synth.render.random_board_poses`.
+
+    Returns
+    -------
+    ground_truth : dict
+        As written: ``rig``, ``board``, ``sync`` (``offset_s``, ``convention``,
+        ``fps_left``, ``fps_right``, ``exposure_s``), ``files`` and per camera ``frames``
+        (``index``, ``stamp_ns``, ``time`` (the true instant, left timeline),
+        ``T_leftcam_board``).
+    """
+    if fmt not in ("png", "mp4", "avi"):
+        raise ValueError(f"fmt must be 'png', 'mp4' or 'avi', got {fmt!r}")
+    fps_right = float(fps_right or fps)
+    if fps <= 0 or fps_right <= 0 or n_frames < 2 or exposure < 0:
+        raise ValueError("fps and fps_right must be > 0, n_frames ≥ 2 and exposure ≥ 0")
+    board = parse_board(board)
+    rig = rig or default_rig()
+    rng = np.random.default_rng(seed)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n_right = int(round(n_frames * fps_right / fps))
+    stamps = {"left": np.arange(n_frames) / fps, "right": np.arange(n_right) / fps_right}
+    instants = {"left": stamps["left"], "right": stamps["right"] - offset}
+    lo = min(instants["left"][0], instants["right"][0]) - exposure
+    hi = max(instants["left"][-1], instants["right"][-1]) + exposure
+    path = smooth_board_path(rig, board, lo, hi, fps, speed_px, seed=rng, **pose_options)
+    n_sub = int(np.clip(np.ceil(speed_px * exposure * fps), 2, 9)) if exposure > 0 else 1
+    T_right_left = np.eye(4)
+    T_right_left[:3, :3], T_right_left[:3, 3] = rig.R, np.asarray(rig.T).reshape(3)
+    cams = {"left": (rig.left, np.eye(4)), "right": (rig.right, T_right_left)}
+    files, frames = {}, {}
+    for side, (camera, T_cam_left) in cams.items():
+        light = tuple(float(v) for v in rng.uniform(-lighting, lighting, 2))
+        stamp_ns = [STAMP_BASE_NS + int(round(s * 1e9)) for s in stamps[side]]
+        names = [f"{s}.png" for s in stamp_ns]
+        writer, tmp = None, None
+        if fmt == "png":
+            (out / side).mkdir(exist_ok=True)
+            files[side] = side
+        else:
+            files[side] = f"{side}.{fmt}"
+            tmp = out / f".{side}.{os.getpid()}.tmp.{fmt}"
+            fourcc = {"mp4": "mp4v", "avi": "MJPG"}[fmt]
+            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc),
+                                     fps if side == "left" else fps_right,
+                                     camera.image_size, True)
+            if not writer.isOpened():
+                raise RuntimeError(f"cannot open a {fourcc} video writer for {tmp}")
+        try:
+            for k, t in enumerate(tqdm(instants[side], desc=f"rendering {side}",
+                                       unit="frame", disable=not progress)):
+                img = _render_exposed(camera, path, T_cam_left, t, exposure, n_sub, board,
+                                      noise, light, supersample, rng)
+                if writer is None:
+                    write_image(out / side / names[k], img)
+                else:
+                    writer.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+        finally:
+            if writer is not None:
+                writer.release()
+        if writer is not None:
+            os.replace(tmp, out / files[side])
+        else:
+            atomic_write_text(out / side / "data.csv", _euroc_csv(stamp_ns, names))
+        frames[side] = [{"index": k, "stamp_ns": stamp_ns[k], "time": float(t),
+                         "T_leftcam_board": M.tolist()}
+                        for k, (t, M) in enumerate(zip(instants[side],
+                                                       path.poses(instants[side]),
+                                                       strict=True))]
+    gt = {
+        "rig": rig_to_dict(rig),
+        "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
+        "board": board.spec,
+        "format": fmt,
+        "files": files,
+        "sync": {"offset_s": float(offset), "offset_frames": float(offset * fps),
+                 "convention": "right = left + offset: the right frame stamped s shows the "
+                               "instant stamped s - offset on the left",
+                 "fps_left": float(fps), "fps_right": fps_right, "exposure_s": float(exposure),
+                 "speed_px_per_frame": float(speed_px)},
+        "render": {"supersample": supersample, "noise_sigma": noise, "lighting": lighting,
+                   "seed": seed, "sub_frames": n_sub},
+        "frames": frames,
+    }
+    atomic_write_text(out / "ground_truth.json", json.dumps(gt, indent=1))
+    return gt
