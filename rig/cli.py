@@ -110,11 +110,38 @@ def cmd_synth(args) -> int:
 
     out = Path(args.out)
     _check_out_dir(out, args.force)
+    free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0)
+    if free and args.motion != "smooth":
+        raise CliError("--offset, --fps-right and --exposure need --motion smooth (a board "
+                       "path in time); random poses have no time between frames")
+    if args.motion == "smooth":
+        return _synth_free_running(args, out)
     gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
                               noise=args.noise, blur=args.blur, board=args.board,
-                              side_by_side=args.side_by_side, progress=not args.quiet)
+                              side_by_side=args.side_by_side, fps=args.fps or 10.0,
+                              progress=not args.quiet)
     print(f"wrote {args.frames} stereo frames ({args.format}) of {gt['board']} and "
           f"ground_truth.json to {out}")
+    return 0
+
+
+def _synth_free_running(args, out: Path) -> int:
+    from rig.synth.motion import make_free_running_sequence
+
+    if args.side_by_side:
+        raise CliError("--motion smooth writes one stream per camera (each at its own rate); "
+                       "drop --side-by-side")
+    fps = args.fps or 30.0
+    gt = make_free_running_sequence(out, n_frames=args.frames, fps=fps,
+                                    fps_right=args.fps_right, offset=args.offset,
+                                    exposure=args.exposure, speed_px=args.speed,
+                                    fmt=args.format, noise=args.noise, board=args.board,
+                                    seed=args.seed, progress=not args.quiet)
+    s = gt["sync"]
+    print(f"wrote {len(gt['frames']['left'])} left ({s['fps_left']:g} fps) and "
+          f"{len(gt['frames']['right'])} right ({s['fps_right']:g} fps) frames ({args.format}) "
+          f"of {gt['board']}, right = left + {s['offset_s']:+g} s, and ground_truth.json to "
+          f"{out}")
     return 0
 
 
@@ -129,9 +156,11 @@ def cmd_calibrate(args) -> int:
 
     outs = args.out or ["rig.yaml"]
     cache_dir = Path(outs[0]).resolve().parent
+    fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
-                       progress=not args.quiet, loss=args.loss)
+                       progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
+                       sync_tolerance=args.sync_tolerance)
     print(rc.summary())
     if args.recording:
         from rig.viz.recording import Recording
@@ -367,6 +396,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
     s.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma (px)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--motion", choices=["random", "smooth"], default="random",
+                   help="random poses (paired frames) or a smooth board path in time seen by "
+                   "two free-running cameras (stamps in data.csv / the videos)")
+    s.add_argument("--fps", type=float, help="frame rate (smooth: of the left camera, "
+                   "default 30)")
+    s.add_argument("--fps-right", type=float, help="smooth: the right camera's frame rate")
+    s.add_argument("--offset", type=float, default=0.0, metavar="SECONDS",
+                   help="smooth: right = left + SECONDS (the right clock runs ahead)")
+    s.add_argument("--exposure", type=float, default=0.0, metavar="SECONDS",
+                   help="smooth: exposure time, motion blur from averaged sub-frame renders")
+    s.add_argument("--speed", type=float, default=10.0,
+                   help="smooth: mean board speed in the left image (px per frame)")
     s.add_argument("--force", action="store_true", help="write into a non-empty folder")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synth)
@@ -387,6 +428,14 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004")
     k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--sync", default="none", metavar="auto|none|stamps|frames:N|seconds:S",
+                   help="none: frame i with frame i; auto: estimate the time offset of "
+                   "free-running cameras from the board's motion; frames:N / seconds:S: a "
+                   "known offset (right = left + offset); stamps: nearest common stamp")
+    k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
+                   help="--sync stamps: largest stamp difference (default half a frame)")
+    k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
+    k.add_argument("--fps-right", type=float, help="the right one's, if different")
     k.add_argument("--loss", default="linear",
                    choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")

@@ -16,9 +16,27 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration import StereoCalibrationResult, calibrate_stereo
-from rig.io.sequences import StereoDetections, detect_stereo_sequence
+from calibration import StereoCalibrationResult, calibrate_camera, calibrate_stereo
+from rig.errors import SequenceError, TooFewPairsError
+from rig.io.sequences import (
+    ROS_RANGES,
+    StereoDetections,
+    StereoView,
+    detect_stereo_sequence,
+    select_views,
+    view_coverage,
+    view_features,
+)
+from rig.io.streams import CameraStream, camera_frames, detect_stream
 from rig.stereo.rig import StereoRig
+from rig.stereo.sync import (
+    SyncError,
+    Track,
+    board_poses,
+    body_velocities,
+    estimate_offset,
+    pair_at_instants,
+)
 
 
 @dataclass
@@ -74,10 +92,183 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
     }
 
 
+SYNC_CONVENTION = "right = left + offset (the right frame stamped t shows the left's t - offset)"
+
+
+def parse_sync(text: str) -> tuple[str, float]:
+    """``auto | none | stamps | frames:N | seconds:S`` to ``(mode, value)``.
+
+    Raises
+    ------
+    SequenceError
+        Anything else (the message lists the forms).
+    """
+    t = str(text).strip().lower()
+    if t in ("auto", "none", "stamps"):
+        return t, 0.0
+    mode, _, val = t.partition(":")
+    try:
+        if mode in ("frames", "seconds") and np.isfinite(float(val)):
+            return mode, float(val)
+    except ValueError:
+        pass
+    raise SequenceError(f"--sync {text!r}: use auto, none, stamps, frames:N or seconds:S "
+                        "(N, S may be fractional and negative; right = left + offset)")
+
+
+def _track(stream: CameraStream) -> Track:
+    found = [d.found for d in stream.detections]
+    return Track(np.asarray(stream.frames.times, float),
+                 [d.ids if ok else np.zeros(0, np.int64)
+                  for d, ok in zip(stream.detections, found, strict=True)],
+                 [d.corners if ok else np.zeros((0, 2))
+                  for d, ok in zip(stream.detections, found, strict=True)])
+
+
+def _board_velocities(stream: CameraStream, track: Track, board, side: str,
+                      n_views: int = 20):
+    """A first calibration of one camera (≤ n_views evenly spread frames), then PnP in
+    every frame and the board's body-frame velocities (:func:`rig.stereo.sync.body_velocities`)."""
+    obj_all = board.object_points()
+    found = np.nonzero(track.found())[0]
+    if len(found) < 3:
+        raise SyncError(f"the board was found in only {len(found)} {side} frames; "
+                        "cannot estimate the time offset")
+    pick = found[np.unique(np.linspace(0, len(found) - 1, min(n_views, len(found))).astype(int))]
+    first = calibrate_camera([obj_all[track.ids[k]] for k in pick],
+                             [track.corners[k] for k in pick], stream.image_size)
+    rv, tv = board_poses(first.camera, [obj_all[i] for i in track.ids], track.corners)
+    x0, x1, y0, y1 = board.extent()
+    return body_velocities(track.times, rv, tv, float(np.hypot(x1 - x0, y1 - y0)))
+
+
+def _nearest_stamp_pairs(left: Track, right: Track, tolerance: float):
+    """Pairs by nearest stamp within ``tolerance`` (s): ``(pairs, dropped, right_used)``."""
+    pairs, dropped, used = [], [], set()
+    for k, t in enumerate(left.times):
+        j = int(np.argmin(np.abs(right.times - t)))
+        if abs(right.times[j] - t) > tolerance:
+            dropped.append((k, f"no right frame within {tolerance * 1e3:.1f} ms"))
+            continue
+        used.add(j)
+        if not (len(left.ids[k]) and len(right.ids[j])):
+            side = "left" if not len(left.ids[k]) else "right"
+            dropped.append((k, f"{side}: no board"))
+            continue
+        ids, il, ir = np.intersect1d(left.ids[k], right.ids[j], assume_unique=True,
+                                     return_indices=True)
+        if len(ids) < 4:
+            dropped.append((k, f"only {len(ids)} corners seen in both views"))
+            continue
+        pairs.append((k, ids, left.corners[k][il], right.corners[j][ir]))
+    return pairs, dropped, used
+
+
+def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
+                        tolerance: float | None = None, max_views: int = 40,
+                        progress: bool = True, workers: int | None = None,
+                        min_pairs: int = 3) -> StereoDetections:
+    """Detect each camera's stream alone, put them in time, and pair them at common instants.
+
+    Parameters
+    ----------
+    left, right
+        Image folders, globs or videos (each with its own stamps, see :mod:`rig.io.streams`).
+    board : str or Board
+    sync : str
+        ``auto`` (offset from the board's motion, :func:`rig.stereo.sync.estimate_offset`),
+        ``frames:N`` (N left frame periods), ``seconds:S``, or ``stamps`` (the stamps are
+        already common: nearest stamp within ``tolerance``, no interpolation).  With an
+        offset, the right corners are interpolated at the left frames' instants
+        (:func:`rig.stereo.sync.pair_at_instants`).
+    fps : (float, float), optional
+        Frame rates of stamp-less image folders.
+    tolerance : float, optional
+        ``stamps`` only: largest stamp difference (s), default half a left frame.
+    max_views, progress, workers, min_pairs
+        As :func:`rig.io.sequences.detect_stereo_sequence`.
+
+    Returns
+    -------
+    StereoDetections
+        ``views[i].frame`` is the left frame index; ``sync`` holds the mode, the offset
+        (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source.
+    """
+    from rig.targets.boards import parse_board
+
+    mode, value = parse_sync(sync)
+    board = parse_board(board)
+    fps_l, fps_r = fps if fps else (None, None)
+    streams = [detect_stream(camera_frames(spec, side, f), board, workers=workers,
+                             progress=progress, side=side)
+               for spec, side, f in ((left, "left", fps_l), (right, "right", fps_r))]
+    tl, tr = (_track(st) for st in streams)
+    period = tl.period
+    info = {"mode": mode, "convention": SYNC_CONVENTION, "fps_left": 1.0 / period,
+            "fps_right": 1.0 / tr.period, "stamps_left": streams[0].frames.stamp_source,
+            "stamps_right": streams[1].frames.stamp_source}
+    unpaired: list = []
+    if mode == "stamps":
+        tol = 0.5 * period if tolerance is None else tolerance
+        pairs, dropped, used = _nearest_stamp_pairs(tl, tr, tol)
+        unpaired = [("right", j, streams[1].frames.names[j]) for j in range(len(tr.times))
+                    if j not in used]
+        info.update(offset_s=0.0, std_s=0.0, tolerance_s=tol,
+                    text=f"paired by nearest stamp within {tol * 1e3:.1f} ms")
+    else:
+        if mode == "auto":
+            t_l, v_l = _board_velocities(streams[0], tl, board, "left")
+            t_r, v_r = _board_velocities(streams[1], tr, board, "right")
+            est = estimate_offset(t_l, v_l, t_r, v_r, period)
+            offset, std, how = est.offset, est.std, "estimated from the board's motion"
+        else:
+            offset = value * period if mode == "frames" else value
+            std, how = 0.0, "given"
+        pairs, dropped = pair_at_instants(tl, tr, offset)
+        info.update(offset_s=offset, std_s=std,
+                    text=f"right = left + {offset:+.6f} s ± {std:.6f} s "
+                         f"({offset / period:+.3f} ± {std / period:.3f} left frames, {how}); "
+                         "right corners interpolated at the left frames' instants")
+    info["offset_frames"] = info["offset_s"] / period
+    info["std_frames"] = info["std_s"] / period
+    return _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
+                              min_pairs)
+
+
+def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
+                       min_pairs) -> StereoDetections:
+    """Pairs into :class:`StereoDetections` (view selection as the stereo pass)."""
+    sl, sr = streams
+    rejected = sorted(dropped + [(k, f"left: {d.reason}") for k, d in enumerate(sl.detections)
+                                 if not d.found])
+    if len(pairs) < min_pairs:
+        raise TooFewPairsError(
+            f"only {len(pairs)} usable pairs after synchronizing (need {min_pairs}); board in "
+            f"{sum(d.found for d in sl.detections)} left and "
+            f"{sum(d.found for d in sr.detections)} right frames; {info['text']}")
+    obj_all = board.object_points()
+    views = [StereoView(k, ids, uv_l, uv_r, obj_all[ids],
+                        (sl.frames.names[k], f"right at {sl.frames.times[k] + info['offset_s']:.6f}"
+                                             " s (interpolated)"))
+             for k, ids, uv_l, uv_r in pairs]
+    feats = np.array([np.concatenate([view_features(board, v.ids, v.left, sl.image_size),
+                                      view_features(board, v.ids, v.right, sr.image_size)])
+                      for v in views])
+    scale = np.tile([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")], 2)
+    keep = select_views(feats / scale, max_views)
+    return StereoDetections(
+        board=board, views=[views[k] for k in keep], usable=[v.frame for v in views],
+        rejected=rejected, unpaired=unpaired, coverage=view_coverage(feats[keep]),
+        image_size_left=sl.image_size, image_size_right=sr.image_size,
+        n_pairs=len(sl.detections), n_detected=len(sl.detections) + len(sr.detections),
+        sync=info)
+
+
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = "linear",
-                  workers: int | None = None) -> RigCalibration:
+                  workers: int | None = None, sync: str = "none", fps=None,
+                  sync_tolerance: float | None = None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -91,15 +282,30 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
         Where the detection cache lives.
+    sync : str
+        ``none`` pairs frame i with frame i (cached detection pass); ``auto``, ``stamps``,
+        ``frames:N`` or ``seconds:S`` put the streams in time first
+        (:func:`detect_synchronized`; no cache).
+    fps : (float, float), optional
+        Frame rates of stamp-less image folders (with ``sync``).
+    sync_tolerance : float, optional
+        ``sync="stamps"``: largest stamp difference (s).
 
     Returns
     -------
     RigCalibration
     """
     t0 = time.perf_counter()
-    det = detect_stereo_sequence(left, right, board, side_by_side=side_by_side,
-                                 out_dir=out_dir, max_views=max_views, progress=progress,
-                                 workers=workers)
+    if parse_sync(sync)[0] == "none":
+        det = detect_stereo_sequence(left, right, board, side_by_side=side_by_side,
+                                     out_dir=out_dir, max_views=max_views, progress=progress,
+                                     workers=workers)
+    elif side_by_side:
+        raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
+                            "same instants; use --sync none")
+    else:
+        det = detect_synchronized(left, right, board, sync, fps=fps, tolerance=sync_tolerance,
+                                  max_views=max_views, progress=progress, workers=workers)
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
         size_r = det.image_size_right
@@ -120,6 +326,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if det.sync:
+        meta["sync"] = {k: v for k, v in det.sync.items()}
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty=uncertainty_dict(stereo))
     rect = rig.rectify(maps=False)

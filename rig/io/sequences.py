@@ -78,6 +78,7 @@ __all__ = [
     "natural_key",
     "open_stereo",
     "select_views",
+    "view_coverage",
     "view_features",
 ]
 
@@ -371,6 +372,8 @@ class StereoDetections:
     n_pairs: int
     cache_path: Path | None = None
     n_detected: int = 0
+    #: How the streams were put in time (:func:`rig.pipeline.detect_synchronized`), or None.
+    sync: dict | None = None
 
     @property
     def frames(self) -> list[int]:
@@ -393,6 +396,8 @@ class StereoDetections:
             lines.append(f"  ... and {len(self.rejected) - 10} more rejected")
         for side, i, name in self.unpaired[:10]:
             lines.append(f"  unpaired {side} frame {i}: {name}")
+        if self.sync:
+            lines.append("  sync: " + self.sync["text"])
         return "\n".join(lines)
 
 
@@ -468,7 +473,8 @@ def select_views(features: np.ndarray, max_views: int) -> np.ndarray:
     return np.sort(np.asarray(chosen))
 
 
-def _coverage(feats: np.ndarray) -> dict:
+def view_coverage(feats: np.ndarray) -> dict:
+    """Per camera and ROS measure ``{min, max, progress}`` of kept views' features (V, 8)."""
     out = {}
     for cam, off in (("left", 0), ("right", 4)):
         c = {}
@@ -802,7 +808,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     views = [usable_views[k] for k in keep]
     return StereoDetections(
         board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
-        unpaired=unpaired, coverage=_coverage(feats[keep]), image_size_left=sizes["left"],
+        unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
         image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
         n_detected=len(todo),
     )

@@ -9,14 +9,17 @@ The unknown extrinsics ``X_right = R X_left + T`` cancel from the board's motion
 own frame: with ``T_cam_board(t)`` from PnP in either camera, the increment
 ``T_cam_board(t_k)⁻¹ T_cam_board(t_{k+1}) = T_board(t_k)_board(t_{k+1})`` is the same for
 both cameras (``R_right = R R_left``, ``t_right = R t_left + T``:
-``R_rightᵀ Δt_right = R_leftᵀ Rᵀ R Δt_left``).  Its rotation vector and translation, divided
+``R_rightᵀ Δt_right = R_leftᵀ Rᵀ R Δt_left``; the translation is taken in the board's frame
+at mid-interval).  Its rotation vector and translation, divided
 by the time step, give a 6-D body-frame velocity per frame interval (the translation is
-divided by a characteristic length, the board's size, so both parts are in 1/s).
+divided by a characteristic length, the board's size, so both parts are in 1/s), corrected
+to the interval's mid-point to second order (``− Δ²v / 24``), so that cameras at different
+frame rates see the same signal.
 
 Estimation (:func:`estimate_offset`)
 ------------------------------------
 A coarse search over whole left frame periods minimizes the mean squared difference between
-the left velocities and the right ones linearly interpolated at ``t + δ``; a bounded Brent
+the left velocities and the right ones interpolated (cubic) at ``t + δ``; a bounded Brent
 search within ±1 period of the best then refines ``δ`` to a fraction of a frame.  Its 1σ is
 the least-squares one, ``σ_δ² = s² / Σ |∂r/∂δ|²`` with ``s²`` the residual variance, where
 ``Σ |∂r/∂δ|²`` is read off the curvature of the cost over ±1 frame (a parabola fit), so that
@@ -200,28 +203,45 @@ def body_velocities(times: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     Ra = rotation_from_rvec(rvecs[k])
     Rb = rotation_from_rvec(rvecs[k + 1])
     R_a_b = np.einsum("nji,njk->nik", Ra, Rb)  # R_aᵀ R_b
-    w = rvec_from_rotation(R_a_b) / dt
-    v = np.einsum("nji,nj->ni", Ra, tvecs[k + 1] - tvecs[k]) / (dt * length)
-    return 0.5 * (times[k] + times[k + 1]), np.hstack([w, v])
+    rv_a_b = rvec_from_rotation(R_a_b)
+    w = rv_a_b / dt
+    # the displacement in the board's frame at mid-interval, not at its start (which would
+    # lag by dt ω × v / 2, a bias that differs between cameras at different rates)
+    R_mid = Ra @ rotation_from_rvec(0.5 * rv_a_b)
+    v = np.einsum("nji,nj->ni", R_mid, tvecs[k + 1] - tvecs[k]) / (dt * length)
+    vel = np.hstack([w, v])
+    # the mean velocity over an interval is the mid-point one plus dt² v''/24: two cameras
+    # at different rates would differ by that bias; remove it with the second difference of
+    # the neighbouring intervals (where both are there), leaving an O(dt⁴) error
+    inner = np.nonzero((k[1:-1] - k[:-2] == 1) & (k[2:] - k[1:-1] == 1))[0] + 1
+    out = vel.copy()
+    out[inner] -= (vel[inner + 1] - 2 * vel[inner] + vel[inner - 1]) / 24.0
+    return 0.5 * (times[k] + times[k + 1]), out
 
 
 def _interp_signal(t_s: np.ndarray, s: np.ndarray, tq: np.ndarray, max_dt: float):
-    """Linear interpolation of samples ``s (M, D)`` at ``tq (Q,)`` with its time slope.
+    """Cubic (4-point Lagrange) interpolation of samples ``s (M, D)`` at ``tq (Q,)``.
 
-    Returns ``values (Q, D)``, ``slopes (Q, D)`` and a mask of the queries that fall
-    between two samples at most ``max_dt`` apart.
+    A linear one would flatten the signal's peaks by ``a (1 − a) h² s''/2``, which depends
+    on where the queries fall between samples and so biases the offset between cameras at
+    different rates.  Returns ``values (Q, D)`` and a mask of the queries whose four
+    neighbouring samples exist with no step longer than ``max_dt``.
     """
+    Q = len(tq)
+    if len(t_s) < 4:
+        return np.zeros((Q, s.shape[1])), np.zeros(Q, bool)
     j = np.searchsorted(t_s, tq, side="right") - 1
-    inside = (j >= 0) & (j < len(t_s) - 1)
-    j = np.clip(j, 0, max(len(t_s) - 2, 0))
-    if len(t_s) < 2:
-        return np.zeros((len(tq), s.shape[1])), np.zeros((len(tq), s.shape[1])), \
-            np.zeros(len(tq), bool)
-    h = t_s[j + 1] - t_s[j]
-    inside &= h <= max_dt
-    a = ((tq - t_s[j]) / h)[:, None]
-    slope = (s[j + 1] - s[j]) / h[:, None]
-    return s[j] + a * (s[j + 1] - s[j]), slope, inside
+    inside = (j >= 1) & (j < len(t_s) - 2)
+    j = np.clip(j, 1, len(t_s) - 3)
+    nodes = j[:, None] + np.arange(-1, 3)[None, :]  # (Q, 4)
+    tn = t_s[nodes]
+    inside &= np.all(np.diff(tn, axis=1) <= max_dt, axis=1)
+    w = np.ones((Q, 4))
+    for i in range(4):
+        for m in range(4):
+            if i != m:
+                w[:, i] *= (tq - tn[:, m]) / (tn[:, i] - tn[:, m])
+    return np.einsum("qf,qfd->qd", w, s[nodes]), inside
 
 
 def estimate_offset(t_left: np.ndarray, v_left: np.ndarray, t_right: np.ndarray,
@@ -260,12 +280,11 @@ def estimate_offset(t_left: np.ndarray, v_left: np.ndarray, t_right: np.ndarray,
     max_dt = GAP_PERIODS * period * 1.01
 
     def cost(delta: float):
-        vr, slope, ok = _interp_signal(t_right, v_right, t_left + delta, max_dt)
-        r = v_left[ok] - vr[ok]
-        return r, slope[ok]
+        vr, ok = _interp_signal(t_right, v_right, t_left + delta, max_dt)
+        return v_left[ok] - vr[ok]
 
     def mean_cost(delta: float) -> float:
-        r, _ = cost(delta)
+        r = cost(delta)
         return float(np.mean(r ** 2)) if len(r) >= min_overlap else np.inf
 
     lo = t_right[0] - t_left[-1]
@@ -281,7 +300,7 @@ def estimate_offset(t_left: np.ndarray, v_left: np.ndarray, t_right: np.ndarray,
     res = minimize_scalar(mean_cost, bounds=(coarse - period, coarse + period),
                           method="bounded", options={"xatol": 1e-4 * period})
     delta = float(res.x)
-    r, _ = cost(delta)
+    r = cost(delta)
     n, D = r.shape
     # 1σ from the cost's curvature over ±1 frame (a parabola fit) rather than from the
     # interpolant's slopes at the optimum, which noise alone makes steep

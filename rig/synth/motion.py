@@ -4,7 +4,9 @@ The board follows a smooth path (:class:`BoardPath`): quintic splines (C⁴, so 
 the jerk that a cubic spline has at its knots) of the position and of the rotation vector
 through random key poses (tilts ≤ 45°, so the rotation vectors stay far from π)
 (:func:`rig.synth.render.random_board_poses`, visited in nearest-neighbour order), timed so
-that its corners move ``speed_px`` pixels per left frame on average in the left image.
+that its corners move ``speed_px`` pixels per left frame on average in the left image
+(key poses far apart get poses slerped in between, so the speed stays within a few
+times that; it varies through the turns).
 
 Clocks (the convention of :mod:`rig.stereo.sync`): the left camera's timeline is the true
 time; the right camera's runs ``offset`` seconds ahead, *right = left + offset*: its frame
@@ -27,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from scipy.interpolate import make_interp_spline
+from scipy.spatial.transform import Rotation, Slerp
 from tqdm import tqdm
 
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
@@ -75,6 +78,22 @@ def _left_corners(rig: StereoRig, board: Board, M: np.ndarray) -> np.ndarray:
     return rig.left.project(Xc.reshape(-1, 3)).reshape(len(M), len(X), 2)
 
 
+def _subdivide(M: np.ndarray, chord: np.ndarray, step_px: float) -> np.ndarray:
+    """Key poses ``M (K, 4, 4)`` with poses inserted (position lerp, rotation slerp) so that
+    no chord between neighbours is much longer than ``step_px``: with uniform knots every
+    knot interval then covers a similar distance, and the speed stays within a few × mean."""
+    out = [M[0]]
+    for k, c in enumerate(chord):
+        n = max(1, int(np.ceil(c / step_px)))
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(M[k:k + 2, :3, :3]))
+        for f in np.arange(1, n + 1) / n:
+            P = np.eye(4)
+            P[:3, :3] = slerp([f]).as_matrix()[0]
+            P[:3, 3] = (1 - f) * M[k, :3, 3] + f * M[k + 1, :3, 3]
+            out.append(P)
+    return np.asarray(out)
+
+
 def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end: float,
                       fps: float, speed_px: float = 10.0, seed=None,
                       **pose_options) -> BoardPath:
@@ -117,7 +136,7 @@ def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end:
         uv = uv[order]
         chord = np.mean(np.linalg.norm(np.diff(uv, axis=0), axis=2), axis=1)
         length = float(chord.sum())
-    M = np.asarray(keys)
+    M = _subdivide(np.asarray(keys), chord, step_px=6 * speed_px)
     # uniform knots: with chord-length knots a quintic oscillates wildly where short and
     # long chords meet; the time rescaling below restores the mean speed
     s = np.arange(len(M), dtype=float)
@@ -127,8 +146,9 @@ def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end:
     dense = np.linspace(0, s[-1], 40 * len(s))
     arc = np.mean(np.linalg.norm(np.diff(_left_corners(rig, board, path.poses(dense)),
                                          axis=0), axis=2), axis=1).sum()
-    # time = (arc length in px) / (px per second)
-    times = t_start + s * (arc / s[-1]) / (speed_px * fps)
+    # time = (arc length in px) / (px per second), uniform in u: the board slows down and
+    # speeds up with the spline (a varying speed is what fixes a time offset)
+    times = t_start + s * arc / (speed_px * fps * s[-1])
     return BoardPath(make_interp_spline(times, M[:, :3, 3], k=5),
                      make_interp_spline(times, rv, k=5), float(times[0]), float(times[-1]))
 
@@ -212,7 +232,9 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     n_right = int(round(n_frames * fps_right / fps))
     stamps = {"left": np.arange(n_frames) / fps, "right": np.arange(n_right) / fps_right}
     instants = {"left": stamps["left"], "right": stamps["right"] - offset}
-    lo = min(instants["left"][0], instants["right"][0]) - exposure
+    # the path starts at a fixed time (unless the offset is larger), so that recordings
+    # with different offsets but one seed show the left camera the same motion
+    lo = -max(2.0, abs(offset)) - exposure
     hi = max(instants["left"][-1], instants["right"][-1]) + exposure
     path = smooth_board_path(rig, board, lo, hi, fps, speed_px, seed=rng, **pose_options)
     n_sub = int(np.clip(np.ceil(speed_px * exposure * fps), 2, 9)) if exposure > 0 else 1

@@ -103,15 +103,16 @@ def test_different_frame_rates_pair_by_time(path):
     t_l, v_l = _velocities(left, RIG.left)
     t_r, v_r = _velocities(right, RIG.right)
     est = estimate_offset(t_l, v_l, t_r, v_r, period=1 / 25.0)
-    assert abs(est.offset - offset) * 25.0 <= 0.05
+    assert abs(est.offset - offset) * 25.0 <= 0.01
     pairs, dropped = pair_at_instants(left, right, est.offset)
     assert len(pairs) > 60
     X = BOARD.object_points()
     err = []
     for k, ids, _, uv_r in pairs:
         T = T_RIGHT_LEFT @ path.poses([left.times[k]])[0]
-        err.append(np.abs(uv_r - RIG.right.project(X[ids] @ T[:3, :3].T + T[:3, 3])).max())
-    assert np.median(err) < 0.1  # px, noise 0.02 px and a 10 px/frame board
+        d = uv_r - RIG.right.project(X[ids] @ T[:3, :3].T + T[:3, 3])
+        err.append(np.sqrt(np.mean(np.sum(d ** 2, axis=1))))
+    assert np.median(err) < 0.05  # px RMS per view; noise 0.02 px, a 10 px/frame board
 
 
 def _calibrate(pairs):
@@ -160,10 +161,12 @@ def test_unsafe_instants_are_dropped_with_their_reason(path):
     assert "no board" in why[20] and "no board" in why[19]
     assert "gap in stamps" in why[39] and "gap in stamps" in why[40]
     assert {k for k, *_ in pairs}.isdisjoint({19, 20, 39, 40})
-    # fast motion: the same stream squeezed to a tenth of the time moves 10× per frame
-    fast = Track(right.times * 0.1, right.ids, right.corners)
-    ids, uv, reason = interpolate_track(fast, fast.times[10] + 0.0003, max_step_px=25.0)
-    assert ids is None and reason.startswith(("fast motion", "jerky motion"))
+    # fast motion: every 6th frame only, the board moves ~60 px between frames
+    keep = np.arange(0, 36, 6)
+    fast = Track(right.times[keep], [right.ids[i] for i in keep],
+                 [right.corners[i] for i in keep])
+    ids, uv, reason = interpolate_track(fast, fast.times[2] + 0.05, max_step_px=25.0)
+    assert ids is None and reason.startswith("fast motion")
 
 
 def test_uniform_motion_cannot_fix_the_offset():

@@ -1,0 +1,225 @@
+"""Each camera's frames with their timestamps, and a detection pass over each stream alone.
+
+For free-running cameras (:mod:`rig.stereo.sync`) the two cameras are read separately: each
+frame keeps its own stamp and the pairs are made later, at common instants.
+
+Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
+
+- image folders with an EuRoC/ASL ``data.csv`` (``#timestamp [ns],filename``, the layout
+  Kalibr's bagcreater reads) in the folder, or in its parent when the folder is ``data/``;
+  the listed files, in stamp order;
+- image files named by their stamp in nanoseconds (``1403636579763555584.png``);
+- videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``);
+- otherwise the frame index divided by ``fps`` (given, or 30 assumed and said so).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from rig.errors import MissingFileError, SequenceError, VideoDecodeError
+from rig.io.sequences import open_stereo
+from rig.targets.boards import Board, parse_board
+from rig.targets.detect import Detection, DetectorSettings, detect
+
+__all__ = ["CameraFrames", "CameraStream", "camera_frames", "detect_stream", "read_euroc_csv"]
+
+#: Frame rate assumed for image folders without stamps when none is given.
+DEFAULT_FPS = 30.0
+
+
+@dataclass
+class CameraFrames:
+    """One camera's frames in time order.
+
+    Attributes
+    ----------
+    names : list of str
+        File paths, or ``video#index``.
+    times : array, shape (F,)
+        Stamps (s) on this camera's timeline.
+    stamp_source : str
+        ``"data.csv"``, ``"file names"``, ``"container"`` or ``"index / N fps"``.
+    paths : list of Path
+        Image files (empty for a video).
+    video : Path or None
+    """
+
+    names: list
+    times: np.ndarray
+    stamp_source: str
+    paths: list = field(default_factory=list)
+    video: Path | None = None
+
+
+@dataclass
+class CameraStream:
+    """:class:`CameraFrames` with the board detected in every frame."""
+
+    frames: CameraFrames
+    detections: list
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return tuple(self.detections[0].image_size) if self.detections else (0, 0)
+
+
+def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
+    """Rows ``(stamp ns, file name)`` of an EuRoC/ASL ``data.csv``, in stamp order.
+
+    Raises
+    ------
+    SequenceError
+        A row that is not ``integer,filename`` (file and line named), or repeated stamps.
+    """
+    rows = []
+    with open(path, newline="") as f:
+        for k, row in enumerate(csv.reader(f), start=1):
+            if not row or row[0].lstrip().startswith("#"):
+                continue
+            try:
+                rows.append((int(row[0].strip()), row[1].strip()))
+            except (ValueError, IndexError):
+                raise SequenceError(
+                    f"{path}:{k}: expected 'timestamp_ns,filename' (EuRoC data.csv), got "
+                    f"{','.join(row)!r}") from None
+    rows.sort()
+    stamps = [s for s, _ in rows]
+    if len(set(stamps)) != len(stamps):
+        raise SequenceError(f"{path}: repeated timestamps; each frame needs its own stamp")
+    return rows
+
+
+def _image_stamps(paths: list[Path], spec, side: str, fps: float | None):
+    folder = Path(str(spec)) if Path(str(spec)).is_dir() else paths[0].parent
+    for csv_path in (folder / "data.csv",
+                     folder.parent / "data.csv" if folder.name == "data" else None):
+        if csv_path is not None and csv_path.is_file():
+            rows = read_euroc_csv(csv_path)
+            files = [folder / name for _, name in rows]
+            for p in files:
+                if not p.is_file():
+                    raise MissingFileError(f"{csv_path} lists {p.name}, which is not in "
+                                           f"{folder}")
+            return files, np.array([s for s, _ in rows]) * 1e-9, "data.csv"
+    stems = [p.stem for p in paths]
+    if all(s.isdigit() and len(s) >= 9 for s in stems):
+        order = np.argsort([int(s) for s in stems])
+        files = [paths[i] for i in order]
+        return files, np.array([int(stems[i]) for i in order]) * 1e-9, "file names"
+    rate = fps or DEFAULT_FPS
+    note = f"index / {rate:g} fps" + ("" if fps else " assumed (no stamps; give --fps)")
+    return paths, np.arange(len(paths)) / rate, note
+
+
+def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
+    """Resolve one camera's input and its frame stamps (see the module doc).
+
+    Parameters
+    ----------
+    spec : str, Path or list of paths
+        Image folder, glob, list of images or video (as :func:`rig.io.sequences.open_stereo`).
+    side : str
+        ``"left"`` or ``"right"``, for messages.
+    fps : float, optional
+        Frame rate of images without stamps.
+
+    Returns
+    -------
+    CameraFrames
+    """
+    cam = open_stereo(spec, spec).left  # resolves one input the same way
+    if cam.kind == "images":
+        files, times, source = _image_stamps(list(cam.paths), spec, side, fps)
+        return CameraFrames([str(p) for p in files], times, source, paths=files)
+    cap = cv2.VideoCapture(str(cam.video))
+    if not cap.isOpened():
+        raise MissingFileError(f"cannot open the {side} video {cam.video}")
+    times = []
+    while cap.grab():
+        times.append(cap.get(cv2.CAP_PROP_POS_MSEC) * 1e-3)
+    cap.release()
+    if not times:
+        raise VideoDecodeError(f"{cam.video}: frame 0 cannot be decoded (no decodable frame)")
+    times = np.asarray(times)
+    if np.any(np.diff(times) <= 0):  # a container without usable stamps
+        rate = fps or DEFAULT_FPS
+        return CameraFrames([f"{cam.video}#{i}" for i in range(len(times))],
+                            np.arange(len(times)) / rate, f"index / {rate:g} fps",
+                            video=cam.video)
+    return CameraFrames([f"{cam.video}#{i}" for i in range(len(times))], times, "container",
+                        video=cam.video)
+
+
+def _frames_of(frames: CameraFrames):
+    """Yield grey images in order (decoding a video once)."""
+    if frames.video is None:
+        for p in frames.paths:
+            img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise MissingFileError(f"cannot read the image {p} (corrupt or not an image)")
+            yield img
+        return
+    cap = cv2.VideoCapture(str(frames.video))
+    try:
+        for i in range(len(frames.times)):
+            ok, img = cap.read()
+            if not ok or img is None:
+                raise VideoDecodeError(f"{frames.video}: frame {i} cannot be decoded")
+            yield cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+    finally:
+        cap.release()
+
+
+def detect_stream(frames: CameraFrames, board: Board | str,
+                  settings: DetectorSettings | None = None, workers: int | None = None,
+                  progress: bool = True, side: str = "") -> CameraStream:
+    """Detect the board in every frame of one camera (threads, as the stereo pass).
+
+    Parameters
+    ----------
+    frames : CameraFrames
+    board : Board or str
+    settings : DetectorSettings, optional
+    workers : int, optional
+        Threads (default: the number of cores).
+    progress : bool
+    side : str
+        For the progress bar.
+
+    Returns
+    -------
+    CameraStream
+    """
+    board = parse_board(board)
+    settings = settings or DetectorSettings()
+    n_workers = workers or os.cpu_count() or 1
+    out: list[Detection | None] = [None] * len(frames.times)
+    bar = tqdm(total=len(out), desc=f"detecting {side}".strip(), unit="frame",
+               disable=not progress)
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # one OpenCV thread per worker
+    try:
+        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-stream") as ex:
+            pending = {}
+            for i, img in enumerate(_frames_of(frames)):
+                pending[ex.submit(detect, img, board, settings)] = i
+                if len(pending) >= 4 * n_workers:
+                    for f in [f for f in pending if f.done()] or [next(iter(pending))]:
+                        out[pending.pop(f)] = f.result()
+                        bar.update(1)
+            for f, i in pending.items():
+                out[i] = f.result()
+                bar.update(1)
+    finally:
+        cv2.setNumThreads(cv_threads)
+        bar.close()
+    return CameraStream(frames, out)
