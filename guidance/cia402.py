@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import struct
 from enum import IntEnum
-from pathlib import Path
+
+from guidance.paths import config_path
 
 __all__ = [
     "DEFAULT_EDS",
@@ -26,7 +27,7 @@ __all__ = [
     "state_from_statusword",
 ]
 
-DEFAULT_EDS = Path(__file__).resolve().parent.parent / "configs" / "puma560_drive.eds"
+DEFAULT_EDS = config_path("puma560_drive.eds")
 
 CW_SHUTDOWN = 0x0006
 CW_SWITCH_ON = 0x0007

@@ -30,10 +30,11 @@ import pinocchio as pin
 
 from guidance.dh import NAMED_POSES, Q_MAX, Q_MIN, A, D, dh_fk
 from guidance.errors import ForbiddenGoal, InvalidGoal, Unreachable
+from guidance.paths import config_path
 
 __all__ = ["Puma560", "IKSolution", "IKBatchSolution", "SafeWorkspace", "DEFAULT_URDF"]
 
-DEFAULT_URDF = Path(__file__).resolve().parent.parent / "configs" / "puma560.urdf"
+DEFAULT_URDF = config_path("puma560.urdf")
 
 _TWO_PI = 2.0 * np.pi
 # Arm geometry of the closed form.

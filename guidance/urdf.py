@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from guidance.dh import ALPHA, LINK_COMS, LINK_INERTIAS, LINK_MASSES, Q_MAX, Q_MIN, A, D
+from guidance.paths import config_path
 
 __all__ = ["make_puma560_urdf", "write_puma560_urdf", "DEFAULT_URDF_PATH"]
 
-DEFAULT_URDF_PATH = Path(__file__).resolve().parent.parent / "configs" / "puma560.urdf"
+DEFAULT_URDF_PATH = config_path("puma560.urdf")
 
 # Effort (N m) and velocity (rad/s) limits of the joints, written to the URDF.
 _EFFORT = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)

@@ -32,22 +32,10 @@ import numpy as np
 
 from calibration import CameraModel
 from calibration.camera import rotation_from_rvec
+from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guide imports it
 from rig.errors import DemoConfigError, StageError
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
-
-REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-
-
-def configs_dir() -> Path:
-    """``configs/`` of the source tree, or of the installed data files."""
-    if REPO_CONFIGS.is_dir():
-        return REPO_CONFIGS
-    import sys
-
-    alt = Path(sys.prefix) / "share" / "rig" / "configs"
-    return alt if alt.is_dir() else REPO_CONFIGS
-
 
 #: Files of ``rig demo --out DIR`` besides its folders.
 OUTPUT_FILES = ("rig.yaml", "rig.json", "registration.json", "report.json", "can.asc",
@@ -90,7 +78,7 @@ class _Cfg:
 
 
 def load_config(path=None) -> _Cfg:
-    path = Path(path) if path else configs_dir() / "demo.toml"
+    path = Path(path) if path else config_path("demo.toml")
     if not path.is_file():
         raise DemoConfigError(f"{path}: demo configuration not found")
     try:
@@ -469,7 +457,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         log_registration(rec, reg, np.array(p_cam), np.array(marker_true), reg_images,
                          T_world_left=reg.T_base_cam, visit_times=t_visit)
         log_targets(rec, found, reg.T_base_cam, scen.T_base_targets, (im_l, im_r))
-        log_guidance(rec, tool_robot, record, moves, configs_dir() / "puma560.urdf",
+        log_guidance(rec, tool_robot, record, moves, config_path("puma560.urdf"),
                      t_visit=t_visit)
         timings[stage] = time.perf_counter() - t0
         report["timings_s"] = dict(timings, total=sum(timings.values()))
