@@ -228,17 +228,17 @@ def cmd_triangulate(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from rig.demo import StageError, _report_text, run_demo
+    from rig.demo import StageError, report_text, run_demo
 
     try:
         report = run_demo(args.out, config=args.config, frames=args.frames, force=args.force,
-                          spawn=args.spawn, progress=not args.quiet,
+                          spawn=args.spawn, progress=not args.quiet, seed=args.seed,
                           log=(lambda *a: None) if args.quiet else print)
     except StageError as exc:
         raise CliError(f"{exc} (the files of the earlier stages are in {args.out})") from None
     except FileExistsError as exc:
         raise CliError(str(exc)) from None
-    print(_report_text(report))
+    print(report_text(report))
     print(f"everything is in {args.out}/ — open {args.out}/demo.rrd with the rerun viewer "
           f"(rerun {args.out}/demo.rrd)")
     return 0
@@ -424,7 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     d.add_argument("--config", help="scenario TOML (default configs/demo.toml)")
     d.add_argument("--frames", type=int, help="calibration frames (overrides the config)")
-    d.add_argument("--force", action="store_true", help="replace the contents of --out")
+    d.add_argument("--seed", type=int, help="scenario seed (overrides the config's seed)")
+    d.add_argument("--force", action="store_true",
+                   help="replace the files of the previous demo run in --out (its own only)")
     d.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_demo)

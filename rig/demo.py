@@ -22,11 +22,11 @@ Stages (each timed, each failure named; the files of earlier stages stay on disk
 from __future__ import annotations
 
 import json
-import shutil
 import time
 import tomllib
-from dataclasses import dataclass
-from pathlib import Path
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 
@@ -37,17 +37,14 @@ from rig.errors import DemoConfigError, StageError
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
 
-#: Files of ``rig demo --out DIR`` besides its folders.
-OUTPUT_FILES = ("rig.yaml", "rig.json", "registration.json", "report.json", "can.asc",
-                "demo.rrd", "detections_cache.json")
-
-
 # --------------------------------------------------------------------------------------
 # Configuration
 # --------------------------------------------------------------------------------------
 
 
-class _Cfg:
+class DemoConfig:
+    """The scenario TOML (``doc``, read from ``path``); :meth:`get` reads a checked value."""
+
     def __init__(self, doc: dict, path: Path):
         self.doc, self.path = doc, path
 
@@ -77,7 +74,7 @@ class _Cfg:
         return val
 
 
-def load_config(path=None) -> _Cfg:
+def load_config(path=None) -> DemoConfig:
     path = Path(path) if path else config_path("demo.toml")
     if not path.is_file():
         raise DemoConfigError(f"{path}: demo configuration not found")
@@ -85,10 +82,10 @@ def load_config(path=None) -> _Cfg:
         doc = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise DemoConfigError(f"{path}: not valid TOML ({exc})") from None
-    return _Cfg(doc, path)
+    return DemoConfig(doc, path)
 
 
-def _camera(cfg: _Cfg, side: str) -> CameraModel:
+def _camera(cfg: DemoConfig, side: str) -> CameraModel:
     k = f"rig.{side}"
     return CameraModel(cfg.get(f"{k}.fx", float, min_value=1.0), cfg.get(f"{k}.fy", float,
                        min_value=1.0), cfg.get(f"{k}.cx", float), cfg.get(f"{k}.cy", float),
@@ -151,7 +148,7 @@ class Scenario:
     T_base_targets: dict
 
 
-def build_scenario(cfg: _Cfg, rng) -> Scenario:
+def build_scenario(cfg: DemoConfig, rng) -> Scenario:
     from rig.stereo.rig import StereoRig
     from rig.synth.scene import TargetLayout
 
@@ -226,12 +223,6 @@ def _sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
             return False
     return True
 
-
-# --------------------------------------------------------------------------------------
-# The run
-# --------------------------------------------------------------------------------------
-
-
 def _render_pair(rig, T_cam_planes, noise, rng):
     from rig.synth.scene import render_planes
 
@@ -241,252 +232,491 @@ def _render_pair(rig, T_cam_planes, noise, rng):
     return left, right
 
 
+# --------------------------------------------------------------------------------------
+# The output folder: only what the demo wrote is ever removed
+# --------------------------------------------------------------------------------------
+
+#: The demo's record of the files it wrote under ``DIR`` (POSIX paths relative to ``DIR``),
+#: rewritten atomically after every stage and when the run ends, however it ends.
+MANIFEST = "demo_manifest.json"
+
+
+def files_under(out: Path) -> set[str]:
+    """Every file below ``out`` (recursively), as POSIX paths relative to ``out``."""
+    return {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+
+
+def write_manifest(out: Path, before: set[str]) -> None:
+    """Record the files of this run: those below ``out`` now that were not there at its start
+    (``before``, the user's own files once the previous run's are gone)."""
+    names = sorted(files_under(out) - before - {MANIFEST})
+    atomic_write_text(out / MANIFEST, json.dumps({"written_by": "rig demo", "files": names},
+                                                 indent=1))
+
+
+def manifest_files(out: Path) -> list[str]:
+    """The files the previous run recorded in ``out/demo_manifest.json``, each checked to lie
+    inside ``out``; raises ``FileExistsError`` (nothing removed) when it cannot be trusted."""
+    path = out / MANIFEST
+    hint = "so --force removes nothing; empty the folder yourself or choose another --out"
+    if not path.is_file():
+        raise FileExistsError(f"{out} is not empty and holds no {MANIFEST} (it was not written "
+                              f"by this version of rig demo), {hint}")
+    try:
+        names = json.loads(path.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise FileExistsError(f"{path}: unreadable demo manifest ({exc}), {hint}") from None
+    root = out.resolve()
+    for name in names if isinstance(names, list) else [names]:
+        p = PurePosixPath(name) if isinstance(name, str) else None
+        if (p is None or p.is_absolute() or ".." in p.parts or not p.parts
+                or not (out / p).parent.resolve().is_relative_to(root)):
+            raise FileExistsError(f"{path}: entry {name!r} is not a file inside {out}, {hint}")
+    return names
+
+
+def clear_previous_run(out: Path) -> None:
+    """Remove the files the previous demo run wrote in ``out`` (from its manifest) and the
+    folders that leaves empty; any other file, e.g. the user's own in ``sequences/``, stays."""
+    names = manifest_files(out)  # every entry checked before anything goes
+    folders = set()
+    for name in names:
+        path = out / name
+        path.unlink(missing_ok=True)
+        folders.update(p for p in path.parents if p != out and p.is_relative_to(out))
+    for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):  # deepest first
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+    (out / MANIFEST).unlink()
+
+
+def prepare_output(out: Path, force: bool) -> None:
+    """Create ``out``; a non-empty one needs ``force``, and then loses the previous run's files
+    only (see :func:`clear_previous_run`)."""
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise FileExistsError(f"{out} exists and is not empty; pass --force to replace "
+                                  "the files of the previous demo run")
+        clear_previous_run(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+@dataclass
+class StageClock:
+    """The stage running now (named if it fails), the seconds of each finished stage, and
+    the manifest of ``out`` brought up to date after each stage."""
+
+    out: Path
+    before: set[str]
+    current: str = "setup"
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @contextmanager
+    def stage(self, name: str):
+        self.current = name
+        t0 = time.perf_counter()
+        yield
+        self.timings[name] = time.perf_counter() - t0
+        write_manifest(self.out, self.before)
+
+
+# --------------------------------------------------------------------------------------
+# The stages
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class RenderedSequences:
+    """Stage 1: the recorded calibration sequences.
+
+    Attributes
+    ----------
+    ground_truth : dict
+        The ``ground_truth.json`` document of :func:`rig.synth.render.make_stereo_sequence`.
+    left, right : Path
+        The image folders (or videos) of the two cameras.
+    """
+
+    ground_truth: dict
+    left: Path
+    right: Path
+
+
+def render_sequences(cfg: DemoConfig, out: Path, rig_true, n_frames: int, rng,
+                     progress: bool) -> RenderedSequences:
+    """Render the calibration board moved through the true rig's view to ``out/sequences``."""
+    from rig.synth.render import make_stereo_sequence
+
+    gt = make_stereo_sequence(
+        out / "sequences", n_frames=n_frames, seed=int(rng.integers(2**31)),
+        fmt=cfg.get("calibration.format", str, default="png"),
+        noise=cfg.get("calibration.image_noise", float, min_value=0.0),
+        blur=cfg.get("calibration.blur", float, min_value=0.0),
+        board=cfg.get("calibration.board", str), rig=rig_true, progress=progress,
+        distance=tuple(cfg.get("calibration.distance", list, length=2)),
+        max_tilt_deg=cfg.get("calibration.max_tilt_deg", float, min_value=0.0))
+    if gt["format"] == "png":
+        return RenderedSequences(gt, out / "sequences" / "left", out / "sequences" / "right")
+    return RenderedSequences(gt, out / "sequences" / gt["files"]["left"],
+                             out / "sequences" / gt["files"]["right"])
+
+
+def calibrate_from_sequences(cfg: DemoConfig, out: Path, seqs: RenderedSequences,
+                             progress: bool):
+    """Stage 2: the user's path (detection, two-stage calibration, stereo refinement) on the
+    rendered files; writes ``rig.yaml``, ``rig.json`` and ``camera_info/``.
+
+    Returns
+    -------
+    rig.pipeline.RigCalibration
+    """
+    from rig.io.rigfiles import save_camera_info, save_rig
+    from rig.pipeline import calibrate_rig
+
+    rc = calibrate_rig(seqs.left, seqs.right, seqs.ground_truth["board"],
+                       model=cfg.get("calibration.model", str),
+                       max_views=cfg.get("calibration.max_views", int, min_value=3),
+                       out_dir=out, progress=progress)
+    save_rig(rc.rig, out / "rig.yaml")
+    save_rig(rc.rig, out / "rig.json")
+    (out / "camera_info").mkdir(exist_ok=True)
+    save_camera_info(rc.rig, out / "camera_info")
+    return rc
+
+
+@dataclass
+class Arm:
+    """The simulated Puma560 on its CAN bus and the commander driving it (stages 3 and 5).
+
+    ``robot`` is the bare arm (flange, no tool) with the table's safe workspace.
+    """
+
+    robot: object  # guidance.Puma560
+    sim: object  # guidance.SimulatedPuma560
+    cmd: object  # guidance.DriveCommander
+
+
+def connect_arm(cfg: DemoConfig, out: Path) -> Arm:
+    """Start the simulated drives, connect, configure and enable them; bus traffic goes to
+    ``out/can.asc``. On failure whatever was started is released before the error goes on."""
+    from guidance import DriveCommander, Puma560, SimulatedPuma560
+    from guidance.robot import SafeWorkspace
+
+    robot = Puma560(safe_workspace=SafeWorkspace(z_min=cfg.get("robot.table_height", float)))
+    cycle = cfg.get("robot.cycle_time", float, min_value=1e-4)
+    bus = cfg.doc.get("robot", {}).get("bus", {"interface": "virtual"})
+    if not isinstance(bus, dict) or not isinstance(bus.get("interface"), str):
+        raise DemoConfigError(f"{cfg.path}: 'robot.bus' must be a table with an "
+                              f"'interface' (e.g. {{ interface = \"virtual\" }}), got {bus!r}")
+    bus = dict(bus)
+    sim_bus = None if bus.get("interface") == "virtual" and "channel" not in bus else bus
+    arm = Arm(robot, SimulatedPuma560(robot, bus_config=sim_bus, cycle_time=cycle).start(), None)
+    try:
+        arm.cmd = DriveCommander(robot, arm.sim.bus_config, cycle_time=cycle,
+                                 log_path=out / "can.asc")
+        arm.cmd.connect()
+        arm.cmd.configure()
+        arm.cmd.enable()
+    except BaseException:
+        release_arm(arm)
+        raise
+    return arm
+
+
+def release_arm(arm: Arm, stop: bool = True) -> None:
+    """Quick-stop the arm (unless ``stop`` is false: it already holds still), close the bus
+    and the simulator; each release on its own, so that one failing does not skip the rest."""
+    try:
+        if arm.cmd is not None:
+            try:
+                if stop:
+                    arm.cmd.stop()
+            finally:
+                arm.cmd.close()
+    finally:
+        arm.sim.close()
+
+
+@dataclass
+class MarkerRegistration:
+    """Stage 3: the rig registered to the arm's base from the flange marker's visits.
+
+    Attributes
+    ----------
+    result : guidance.RegistrationResult
+        ``T_base_cam`` and the marker offset as solved.
+    p_cam : ndarray, shape (M, 3)
+        The marker triangulated in the left camera frame (m), visits where both cameras saw it.
+    marker_true_base : ndarray, shape (M, 3)
+        Its true position in the base frame (m), same visits.
+    images : dict[int, tuple[ndarray, ndarray]]
+        Every visit's rendered (left, right) images, by visit index.
+    t_visit : list[float]
+        Simulator time of each visit (s).
+    """
+
+    result: object
+    p_cam: np.ndarray
+    marker_true_base: np.ndarray
+    images: dict
+    t_visit: list
+
+
+def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: Arm, rng,
+                         rec) -> MarkerRegistration:
+    """Drive the arm through the planned marker visits, render what the true rig sees at each
+    (``out/registration/{left,right}/NNNN.png``), triangulate the marker with the calibrated
+    ``rig`` and solve ``T_base_cam`` and the marker offset (``out/registration.json``)."""
+    from guidance import register_rig_to_base
+    from rig.synth.scene import detect_targets, triangulate_targets
+
+    visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported)
+    q_rep, q_true, t_visit = [], [], []
+    for q in visits:
+        arm.cmd.move_to(q)
+        q_rep.append(arm.cmd.q_reported.copy())
+        q_true.append(arm.sim.q.copy())
+        t_visit.append(arm.sim.time)
+    arm.cmd.stop()  # hold still (quick stop) while the vision runs
+    reg_dir = out / "registration"
+    (reg_dir / "left").mkdir(parents=True, exist_ok=True)
+    (reg_dir / "right").mkdir(parents=True, exist_ok=True)
+    noise = cfg.get("targets.image_noise", float, min_value=0.0)
+    mid = cfg.get("registration.marker_id", int, min_value=0)
+    tex = scen.layout.texture(mid)
+    T_flange_marker = np.eye(4)
+    T_flange_marker[:3, 3] = scen.marker_offset
+    p_cam, q_used, marker_true, images = [], [], [], {}
+    for i, q in enumerate(q_true):
+        T_base_marker = arm.robot.fk_flange(q) @ T_flange_marker
+        T_cam_marker = _inv(scen.T_base_cam) @ T_base_marker
+        im_l, im_r = _render_pair(scen.rig, [(T_cam_marker, tex)], noise, rng)
+        write_image(reg_dir / "left" / f"{i:04d}.png", im_l)
+        write_image(reg_dir / "right" / f"{i:04d}.png", im_r)
+        images[i] = (im_l, im_r)
+        found = triangulate_targets(rig, detect_targets(im_l, scen.layout),
+                                    detect_targets(im_r, scen.layout), [mid])
+        if mid not in found:
+            rec.log_text("log/registration", f"visit {i}: marker not seen in both "
+                         "images; skipped", level="WARN")
+            continue
+        p_cam.append(found[mid].X_left)
+        q_used.append(q_rep[i])
+        marker_true.append(T_base_marker[:3, 3])
+    reg = register_rig_to_base(np.array(p_cam), np.array(q_used), arm.robot)
+    atomic_write_text(out / "registration.json", json.dumps(jsonable({
+        **reg.to_config(), "rms_m": reg.rms, "max_residual_m": reg.max_residual,
+        "sigma_rotation_rad": reg.sigma_rotation,
+        "sigma_translation_m": reg.sigma_translation, "sigma_marker_m": reg.sigma_marker,
+        "n_visits": reg.n_visits, "residuals_m": reg.residuals,
+        "q_visits": np.array(q_used)}), indent=2))
+    return MarkerRegistration(reg, np.array(p_cam), np.array(marker_true), images, t_visit)
+
+
+@dataclass
+class TargetsSeen:
+    """Stage 4: the target sheets the rig found.
+
+    Attributes
+    ----------
+    found : dict[int, rig.synth.scene.TriangulatedTarget]
+        By marker id, triangulated in the left camera frame.
+    base : dict[int, ndarray]
+        Their positions (3,) in the base frame (m), through the registered ``T_base_cam``.
+    images : tuple[ndarray, ndarray]
+        The rendered (left, right) images.
+    """
+
+    found: dict
+    base: dict
+    images: tuple
+
+
+def locate_targets(cfg: DemoConfig, out: Path, scen: Scenario, rig, T_base_cam: np.ndarray,
+                   rng, rec) -> TargetsSeen:
+    """Render the workspace's target sheets as the true rig sees them (``out/targets/``),
+    detect and triangulate them with the calibrated ``rig`` and map them into the base frame
+    with the registered ``T_base_cam``."""
+    from rig.synth.scene import detect_targets, triangulate_targets
+
+    planes = [(_inv(scen.T_base_cam) @ T, scen.layout.texture(k))
+              for k, T in scen.T_base_targets.items()]
+    noise = cfg.get("targets.image_noise", float, min_value=0.0)
+    im_l, im_r = _render_pair(scen.rig, planes, noise, rng)
+    (out / "targets").mkdir(exist_ok=True)
+    write_image(out / "targets" / "left.png", im_l)
+    write_image(out / "targets" / "right.png", im_r)
+    found = triangulate_targets(rig, detect_targets(im_l, scen.layout),
+                                detect_targets(im_r, scen.layout), list(scen.T_base_targets))
+    missing = sorted(set(scen.T_base_targets) - set(found))
+    if missing:
+        rec.log_text("log/targets", f"targets {missing} not found in both images",
+                     level="WARN")
+    base = {k: T_base_cam[:3, :3] @ t.X_left + T_base_cam[:3, 3] for k, t in found.items()}
+    return TargetsSeen(found, base, (im_l, im_r))
+
+
+@dataclass
+class Move:
+    """Stage 5: one move of the tool tip to a target (base frame; m, rad, s).
+
+    ``goal_base`` is where the rig put the target, ``reached_base`` where the drives' reported
+    joints put the tool tip, ``true_base`` the target's true position; ``arrival_error`` is
+    reached − goal (m), ``tool_tip_error_mm`` reached − true (mm); ``q`` (6,) the reported
+    joints; ``t_start``, ``t_end`` simulator times; ``branch`` the IK branch.
+    """
+
+    target: int
+    goal_base: np.ndarray
+    reached_base: np.ndarray
+    true_base: np.ndarray
+    q: np.ndarray
+    ik_position_error: float
+    arrival_error: float
+    tool_tip_error_mm: float
+    t_start: float
+    t_end: float
+    branch: str
+
+
+@dataclass
+class Guidance:
+    """Stage 5: the arm with its tool (``guidance.Puma560``) and the moves, in target order."""
+
+    tool_robot: object
+    moves: list[Move]
+
+
+def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
+                     targets_base: dict[int, np.ndarray]) -> Guidance:
+    """Solve each target (base frame, m) by IK for the tool tip and drive the arm there over
+    CAN; arrival is confirmed from the drives' reported joints (``robot.arrival_tolerance``),
+    then the arm returns to its nominal pose and stops."""
+    tool_robot = type(arm.robot)(tool=scen.T_flange_tool,
+                                 safe_workspace=arm.robot.safe_workspace)
+    arm.cmd.robot = tool_robot
+    arm.cmd.enable()
+    tol = cfg.get("robot.arrival_tolerance", float, min_value=1e-7)
+    moves = []
+    for k, p in targets_base.items():
+        t_start = arm.sim.time
+        ik = tool_robot.ik(p, q_current=arm.cmd.q_reported)
+        arm.cmd.move_to(ik.q)
+        reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
+        arrival = float(np.linalg.norm(reached - p))
+        if arrival > tol:
+            raise RuntimeError(f"target {k}: the drives report the tool tip "
+                               f"{arrival * 1000:.3f} mm from the goal (> {tol * 1000} mm)")
+        truth = scen.T_base_targets[k][:3, 3]
+        moves.append(Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error,
+                          arrival, 1000 * float(np.linalg.norm(reached - truth)), t_start,
+                          arm.sim.time, ik.branch))
+    arm.cmd.move_to(arm.robot.qn)
+    arm.cmd.stop()
+    return Guidance(tool_robot, moves)
+
+
+def record_stages(rec, rc, scen: Scenario, reg: MarkerRegistration, seen: TargetsSeen,
+                  guided: Guidance, arm_record: dict) -> None:
+    """Log every stage to the recording, in the world (= base) frame of the registration;
+    ``arm_record`` is the commander's record of the bus (:meth:`MoveRecord.arrays`)."""
+    from rig.viz.stages import log_guidance, log_registration, log_rig_calibration, log_targets
+
+    T_base_cam = reg.result.T_base_cam
+    log_rig_calibration(rec, rc, T_world_left=T_base_cam)
+    log_registration(rec, reg.result, reg.p_cam, reg.marker_true_base, reg.images,
+                     T_world_left=T_base_cam, visit_times=reg.t_visit)
+    log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images)
+    log_guidance(rec, guided.tool_robot, arm_record, [asdict(m) for m in guided.moves],
+                 config_path("puma560.urdf"), t_visit=reg.t_visit)
+
+
 def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: bool = False,
-             spawn: bool = False, progress: bool = True, log=print) -> dict:
+             spawn: bool = False, progress: bool = True, log=print,
+             seed: int | None = None) -> dict:
     """Run every stage; returns the report (also written to ``DIR/report.json``).
 
     Parameters
     ----------
     out_dir : path
-        Created; an existing non-empty folder needs ``force``.
+        Created; an existing non-empty folder needs ``force``, which removes the files of
+        the previous demo run there (from its ``demo_manifest.json``) and nothing else.
     config : path, optional
-        Default ``configs/demo.toml``.
+        Default: the shipped ``configs/demo.toml``.
     frames : int, optional
         Overrides ``calibration.frames`` (fewer frames for a quick run).
     spawn : bool
         Also stream the recording to a rerun viewer (127.0.0.1).
+    seed : int, optional
+        Overrides the scenario's ``seed``: the whole run (scene, noise, visits) follows it.
     """
-    from guidance import DriveCommander, Puma560, SimulatedPuma560, register_rig_to_base
-    from guidance.robot import SafeWorkspace
-    from rig.io.rigfiles import save_camera_info, save_rig
-    from rig.pipeline import calibrate_rig
-    from rig.synth.render import make_stereo_sequence
-    from rig.synth.scene import detect_targets, triangulate_targets
     from rig.viz.recording import Recording
-    from rig.viz.stages import log_guidance, log_registration, log_rig_calibration, log_targets
+    from rig.viz.stages import default_blueprint
 
     cfg = load_config(config)
     out = Path(out_dir)
-    if out.exists() and any(out.iterdir()):
-        if not force:
-            raise FileExistsError(f"{out} exists and is not empty; pass --force to replace "
-                                  "its contents")
-        # the previous run's outputs go, so that none of them survives into this one
-        for sub in ("sequences", "registration", "targets", "camera_info"):
-            if (out / sub).exists():
-                shutil.rmtree(out / sub)
-        for name in OUTPUT_FILES:
-            (out / name).unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
-    seed = cfg.get("seed", int)
+    prepare_output(out, force)
+    clock = StageClock(out, files_under(out))
+    seed = cfg.get("seed", int) if seed is None else int(seed)
     rng = np.random.default_rng(seed)
     n_frames = frames if frames is not None else cfg.get("calibration.frames", int,
                                                          min_value=3)
-    timings: dict[str, float] = {}
     report: dict = {"config": str(cfg.path), "seed": seed, "out_dir": str(out)}
-    stage = "scenario"
-    from rig.viz.stages import default_blueprint
-
     rec = Recording(out / "demo.rrd", spawn=spawn, blueprint=default_blueprint())
-    sim = cmd = None
+    arm = None
     try:
-        t0 = time.perf_counter()
-        scen = build_scenario(cfg, rng)
-        rig_true = scen.rig
-        T_base_cam = scen.T_base_cam
-        rec.log_text("log/demo", f"scenario from {cfg.path}: seed {seed}, rig baseline "
-                     f"{rig_true.baseline:.3f} m, {len(scen.T_base_targets)} targets")
-        timings[stage] = time.perf_counter() - t0
-
-        # -- 1. recorded sequences --------------------------------------------------------
-        stage = "sequences"
-        t0 = time.perf_counter()
-        log(f"[{stage}] rendering {n_frames} stereo frames of the calibration board …")
-        gt = make_stereo_sequence(
-            out / "sequences", n_frames=n_frames, seed=int(rng.integers(2**31)),
-            fmt=cfg.get("calibration.format", str, default="png"),
-            noise=cfg.get("calibration.image_noise", float, min_value=0.0),
-            blur=cfg.get("calibration.blur", float, min_value=0.0),
-            board=cfg.get("calibration.board", str), rig=rig_true, progress=progress,
-            distance=tuple(cfg.get("calibration.distance", list, length=2)),
-            max_tilt_deg=cfg.get("calibration.max_tilt_deg", float, min_value=0.0))
-        timings[stage] = time.perf_counter() - t0
-
-        # -- 2. calibration -----------------------------------------------------------------
-        stage = "calibration"
-        t0 = time.perf_counter()
-        log(f"[{stage}] detecting and calibrating (model "
-            f"{cfg.get('calibration.model', str)}) …")
-        fmt = gt["format"]
-        if fmt == "png":
-            src_l, src_r = out / "sequences" / "left", out / "sequences" / "right"
-        else:
-            src_l = out / "sequences" / gt["files"]["left"]
-            src_r = out / "sequences" / gt["files"]["right"]
-        rc = calibrate_rig(src_l, src_r, gt["board"], model=cfg.get("calibration.model", str),
-                           max_views=cfg.get("calibration.max_views", int, min_value=3),
-                           out_dir=out, progress=progress)
-        rig = rc.rig
-        save_rig(rig, out / "rig.yaml")
-        save_rig(rig, out / "rig.json")
-        (out / "camera_info").mkdir(exist_ok=True)
-        save_camera_info(rig, out / "camera_info")
-        log(rc.summary())
-        timings[stage] = time.perf_counter() - t0
-
-        # -- 3. registration -----------------------------------------------------------------
-        stage = "registration"
-        t0 = time.perf_counter()
-        log(f"[{stage}] driving the arm through the marker visits over CAN …")
-        robot = Puma560(safe_workspace=SafeWorkspace(
-            z_min=cfg.get("robot.table_height", float)))
-        cycle = cfg.get("robot.cycle_time", float, min_value=1e-4)
-        bus = cfg.doc.get("robot", {}).get("bus", {"interface": "virtual"})
-        if not isinstance(bus, dict) or not isinstance(bus.get("interface"), str):
-            raise DemoConfigError(f"{cfg.path}: 'robot.bus' must be a table with an "
-                                  f"'interface' (e.g. {{ interface = \"virtual\" }}), got {bus!r}")
-        bus = dict(bus)
-        sim_bus = None if bus.get("interface") == "virtual" and "channel" not in bus else bus
-        sim = SimulatedPuma560(robot, bus_config=sim_bus, cycle_time=cycle).start()
-        cmd = DriveCommander(robot, sim.bus_config, cycle_time=cycle,
-                             log_path=out / "can.asc")
-        cmd.connect()
-        cmd.configure()
-        cmd.enable()
-        T_flange_marker = np.eye(4)
-        T_flange_marker[:3, 3] = scen.marker_offset
-        visits = _plan_visits(cfg, robot, scen, rng, cmd.q_reported)
-        q_rep, q_true, t_visit = [], [], []
-        for q in visits:
-            cmd.move_to(q)
-            q_rep.append(cmd.q_reported.copy())
-            q_true.append(sim.q.copy())
-            t_visit.append(sim.time)
-        cmd.stop()  # hold still (quick stop) while the vision runs
-        reg_dir = out / "registration"
-        (reg_dir / "left").mkdir(parents=True, exist_ok=True)
-        (reg_dir / "right").mkdir(parents=True, exist_ok=True)
-        noise_t = cfg.get("targets.image_noise", float, min_value=0.0)
-        mid = cfg.get("registration.marker_id", int, min_value=0)
-        tex = scen.layout.texture(mid)
-        p_cam, q_used, marker_true, reg_images = [], [], [], {}
-        for i, q in enumerate(q_true):
-            T_base_marker = robot.fk_flange(q) @ T_flange_marker
-            T_cam_marker = _inv(T_base_cam) @ T_base_marker
-            im_l, im_r = _render_pair(rig_true, [(T_cam_marker, tex)], noise_t, rng)
-            write_image(reg_dir / "left" / f"{i:04d}.png", im_l)
-            write_image(reg_dir / "right" / f"{i:04d}.png", im_r)
-            reg_images[i] = (im_l, im_r)
-            found = triangulate_targets(rig, detect_targets(im_l, scen.layout),
-                                        detect_targets(im_r, scen.layout), [mid])
-            if mid not in found:
-                rec.log_text("log/registration", f"visit {i}: marker not seen in both "
-                             "images; skipped", level="WARN")
-                continue
-            p_cam.append(found[mid].X_left)
-            q_used.append(q_rep[i])
-            marker_true.append(T_base_marker[:3, 3])
-        reg = register_rig_to_base(np.array(p_cam), np.array(q_used), robot)
-        atomic_write_text(out / "registration.json", json.dumps(jsonable({
-            **reg.to_config(), "rms_m": reg.rms, "max_residual_m": reg.max_residual,
-            "sigma_rotation_rad": reg.sigma_rotation,
-            "sigma_translation_m": reg.sigma_translation, "sigma_marker_m": reg.sigma_marker,
-            "n_visits": reg.n_visits, "residuals_m": reg.residuals,
-            "q_visits": np.array(q_used)}), indent=2))
-        log(f"[{stage}] {reg.n_visits} visits, residual rms {1000 * reg.rms:.3f} mm")
-        timings[stage] = time.perf_counter() - t0
-
-        # -- 4. targets ----------------------------------------------------------------------
-        stage = "targets"
-        t0 = time.perf_counter()
-        planes = [(_inv(T_base_cam) @ T, scen.layout.texture(k))
-                  for k, T in scen.T_base_targets.items()]
-        im_l, im_r = _render_pair(rig_true, planes, noise_t, rng)
-        (out / "targets").mkdir(exist_ok=True)
-        write_image(out / "targets" / "left.png", im_l)
-        write_image(out / "targets" / "right.png", im_r)
-        found = triangulate_targets(rig, detect_targets(im_l, scen.layout),
-                                    detect_targets(im_r, scen.layout),
-                                    list(scen.T_base_targets))
-        missing = sorted(set(scen.T_base_targets) - set(found))
-        if missing:
-            rec.log_text("log/targets", f"targets {missing} not found in both images",
-                         level="WARN")
-        T_bc = reg.T_base_cam
-        targets_base = {k: T_bc[:3, :3] @ t.X_left + T_bc[:3, 3] for k, t in found.items()}
-        timings[stage] = time.perf_counter() - t0
-
-        # -- 5. guidance ---------------------------------------------------------------------
-        stage = "guidance"
-        t0 = time.perf_counter()
-        log(f"[{stage}] guiding the tool tip to {len(targets_base)} targets over CAN …")
-        tool_robot = Puma560(tool=scen.T_flange_tool, safe_workspace=robot.safe_workspace)
-        cmd.robot = tool_robot
-        cmd.enable()
-        moves = []
-        tol = cfg.get("robot.arrival_tolerance", float, min_value=1e-7)
-        for k, p in targets_base.items():
-            t_start = sim.time
-            ik = tool_robot.ik(p, q_current=cmd.q_reported)
-            cmd.move_to(ik.q)
-            reached = tool_robot.fk(cmd.q_reported)[:3, 3]
-            arrival = float(np.linalg.norm(reached - p))
-            if arrival > tol:
-                raise RuntimeError(f"target {k}: the drives report the tool tip "
-                                   f"{arrival * 1000:.3f} mm from the goal (> {tol * 1000} mm)")
-            truth = scen.T_base_targets[k][:3, 3]
-            moves.append({"target": k, "goal_base": p, "reached_base": reached,
-                          "true_base": truth, "q": cmd.q_reported.copy(),
-                          "ik_position_error": ik.position_error, "arrival_error": arrival,
-                          "tool_tip_error_mm": 1000 * float(np.linalg.norm(reached - truth)),
-                          "t_start": t_start, "t_end": sim.time, "branch": ik.branch})
-        cmd.move_to(robot.qn)
-        cmd.stop()
-        timings[stage] = time.perf_counter() - t0
-
-        # -- 6. report and recording ----------------------------------------------------------
-        stage = "report"
-        t0 = time.perf_counter()
-        record = cmd.record.arrays()
-        cmd.close()
-        cmd = None
-        sim.close()
-        sim = None
-        report.update(_report(rc, gt, rig_true, scen, reg, found, moves, timings))
-        log_rig_calibration(rec, rc, T_world_left=reg.T_base_cam)
-        log_registration(rec, reg, np.array(p_cam), np.array(marker_true), reg_images,
-                         T_world_left=reg.T_base_cam, visit_times=t_visit)
-        log_targets(rec, found, reg.T_base_cam, scen.T_base_targets, (im_l, im_r))
-        log_guidance(rec, tool_robot, record, moves, config_path("puma560.urdf"),
-                     t_visit=t_visit)
-        timings[stage] = time.perf_counter() - t0
-        report["timings_s"] = dict(timings, total=sum(timings.values()))
+        with clock.stage("scenario"):
+            scen = build_scenario(cfg, rng)
+            rec.log_text("log/demo", f"scenario from {cfg.path}: seed {seed}, rig baseline "
+                         f"{scen.rig.baseline:.3f} m, {len(scen.T_base_targets)} targets")
+        with clock.stage("sequences"):
+            log(f"[sequences] rendering {n_frames} stereo frames of the calibration board …")
+            seqs = render_sequences(cfg, out, scen.rig, n_frames, rng, progress)
+        with clock.stage("calibration"):
+            log(f"[calibration] detecting and calibrating (model "
+                f"{cfg.get('calibration.model', str)}) …")
+            rc = calibrate_from_sequences(cfg, out, seqs, progress)
+            log(rc.summary())
+        with clock.stage("registration"):
+            log("[registration] driving the arm through the marker visits over CAN …")
+            arm = connect_arm(cfg, out)
+            reg = register_with_marker(cfg, out, scen, rc.rig, arm, rng, rec)
+            log(f"[registration] {reg.result.n_visits} visits, residual rms "
+                f"{1000 * reg.result.rms:.3f} mm")
+        with clock.stage("targets"):
+            seen = locate_targets(cfg, out, scen, rc.rig, reg.result.T_base_cam, rng, rec)
+        with clock.stage("guidance"):
+            log(f"[guidance] guiding the tool tip to {len(seen.base)} targets over CAN …")
+            guided = guide_to_targets(cfg, arm, scen, seen.base)
+        with clock.stage("report"):
+            arm_record = arm.cmd.record.arrays()
+            release_arm(arm, stop=False)  # it holds still since the last move
+            arm = None
+            report.update(demo_report(rc, scen, reg.result, seen.found, guided.moves))
+            record_stages(rec, rc, scen, reg, seen, guided, arm_record)
+        report["timings_s"] = dict(clock.timings, total=sum(clock.timings.values()))
         atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
-        rec.log_text("log/demo", _report_text(report))
+        rec.log_text("log/demo", report_text(report))
     except KeyboardInterrupt:
         raise
     except Exception as exc:
-        rec.log_text("log/demo", f"stage '{stage}' failed: {exc}", level="ERROR")
-        raise StageError(stage, exc) from exc
+        rec.log_text("log/demo", f"stage '{clock.current}' failed: {exc}", level="ERROR")
+        raise StageError(clock.current, exc) from exc
     finally:
-        # each release on its own, so that one failing does not skip the others: the arm
-        # stops, the bus and the simulator close, the recording gets its footer
+        # the arm stops, the bus and the simulator close, the recording gets its footer and
+        # the manifest lists every file written, each even when another fails
         try:
-            if cmd is not None:
-                try:
-                    cmd.stop()
-                finally:
-                    cmd.close()
+            if arm is not None:
+                release_arm(arm)
         finally:
             try:
-                if sim is not None:
-                    sim.close()
-            finally:
                 rec.close()
+            finally:
+                write_manifest(out, clock.before)
     return report
 
 
-def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarray]:
+def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now) -> list[np.ndarray]:
     """Joint vectors at which the flange marker faces the rig, diverse in orientation."""
     from guidance import ForbiddenGoal, Unreachable
 
@@ -520,10 +750,13 @@ def _plan_visits(cfg: _Cfg, robot, scen: Scenario, rng, q_now) -> list[np.ndarra
     return out
 
 
-def _report(rc, gt, rig_true, scen, reg, found, moves, timings) -> dict:
+def demo_report(rc, scen: Scenario, reg, found: dict, moves: list[Move]) -> dict:
+    """The report's numbers against the ground truth ``scen`` (``report.json`` less its
+    ``config``, ``seed``, ``out_dir`` and ``timings_s``): cameras, stereo, registration
+    (``reg``, a ``guidance.RegistrationResult``), triangulation of ``found`` and guidance."""
     from calibration.camera import rvec_from_rotation
 
-    est = rc.rig
+    est, rig_true = rc.rig, scen.rig
     cams = {}
     for side in ("left", "right"):
         c, t = getattr(est, side), getattr(rig_true, side)
@@ -541,7 +774,7 @@ def _report(rc, gt, rig_true, scen, reg, found, moves, timings) -> dict:
         tri[k] = {"error_mm": 1000 * float(np.linalg.norm(t.X_left - X_true)),
                   "sigma_mm": 1000 * np.sqrt(np.diag(t.covariance)),
                   "reprojection_px": t.reprojection_error}
-    tip = [m["tool_tip_error_mm"] for m in moves]
+    tip = [m.tool_tip_error_mm for m in moves]
     return {
         "cameras": cams,
         "stereo": {"rms_px": rc.stereo.rms, "rms_left_px": rc.stereo.rms_left,
@@ -559,13 +792,15 @@ def _report(rc, gt, rig_true, scen, reg, found, moves, timings) -> dict:
                          "marker_offset_error_mm": 1000 * float(np.linalg.norm(
                              reg.marker_flange - scen.marker_offset))},
         "triangulation": tri,
-        "guidance": {"moves": moves, "max_tool_tip_error_mm": max(tip) if tip else None,
+        "guidance": {"moves": [asdict(m) for m in moves],
+                     "max_tool_tip_error_mm": max(tip) if tip else None,
                      "targets_reached": len(moves),
                      "targets_total": len(scen.T_base_targets)},
     }
 
 
-def _report_text(r: dict) -> str:
+def report_text(r: dict) -> str:
+    """The report (as :func:`run_demo` returns it) as the lines ``rig demo`` prints."""
     lines = ["== rig demo report"]
     for side, c in r["cameras"].items():
         lines.append(f"{side}: " + "  ".join(

@@ -132,3 +132,111 @@ def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
     assert calls["moves"] == 3 and calls["stops"] >= 1
     assert has_footer(out / "demo.rrd")
     assert (out / "rig.yaml").is_file()
+
+
+
+def _numbers(report: dict) -> dict:
+    """The report without what legitimately differs between two runs of one scenario."""
+    return {k: v for k, v in report.items() if k not in ("timings_s", "out_dir")}
+
+
+def _user_files(out):
+    return {out / "sequences" / "my_notes.txt": b"lens cap off at 10:02",
+            out / "targets" / "mine.png": b"\x89PNG not the demo's",
+            out / "notes.md": b"# my run"}
+
+
+def test_force_removes_only_what_the_demo_wrote(tmp_path):
+    """``--force`` removes the files its manifest lists, also after a failed run, and
+    nothing else; the same ``--seed`` renders and calibrates the same, another seed not.
+    (The scenario fails at registration, ≥ 6 visits needed, to keep this quick.)"""
+    from rig.demo import MANIFEST
+
+    cfg = small_demo_config(tmp_path, frames=6, visits=2)
+    out, other = tmp_path / "o", tmp_path / "other"
+    args = ["demo", "--config", str(cfg), "--out", str(out), "--quiet", "--seed", "11"]
+    assert main(args) == 2  # the registration stage fails; its manifest is written
+    first = json.loads((out / "rig.json").read_text())
+    mine = _user_files(out)
+    for path, data in mine.items():
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(data)
+    stale = out / "registration" / "left" / "0099.png"  # as if from a run with more visits
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_bytes(b"x")
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert "sequences/left/0005.png" in manifest["files"] and "rig.yaml" in manifest["files"]
+    manifest["files"].append("registration/left/0099.png")
+    (out / MANIFEST).write_text(json.dumps(manifest))
+
+    assert main([*args, "--force"]) == 2
+    for path, data in mine.items():
+        assert path.read_bytes() == data, path
+    assert not stale.exists() and not (out / "registration" / "left").exists()
+    listed = set(json.loads((out / MANIFEST).read_text())["files"])
+    assert not listed & {p.relative_to(out).as_posix() for p in mine}
+    second = json.loads((out / "rig.json").read_text())
+    assert second["left"] == first["left"] and second["right"] == first["right"]
+    assert main([*args[:4], str(other), "--quiet"]) == 2  # the config's own seed, 7
+    assert json.loads((other / "rig.json").read_text())["left"] != first["left"]
+
+
+@pytest.mark.slow
+def test_force_and_seed_on_complete_runs(tmp_path):
+    """Two complete runs with ``--seed 11``, the second with ``--force`` over the first: the
+    user's files survive, the report numbers repeat, the true targets are seed 11's."""
+    from rig.demo import build_scenario, load_config
+
+    cfg = small_demo_config(tmp_path, frames=6, visits=6, count=2)
+    out = tmp_path / "o"
+    args = ["demo", "--config", str(cfg), "--out", str(out), "--quiet", "--seed", "11"]
+    assert main(args) == 0
+    first = json.loads((out / "report.json").read_text())
+    mine = _user_files(out)
+    for path, data in mine.items():
+        path.write_bytes(data)
+    assert main([*args, "--force"]) == 0
+    for path, data in mine.items():
+        assert path.read_bytes() == data, path
+    second = json.loads((out / "report.json").read_text())
+    assert first["seed"] == second["seed"] == 11
+    assert _numbers(second) == _numbers(first)
+    truth = {s: build_scenario(load_config(cfg), np.random.default_rng(s)).T_base_targets
+             for s in (11, 7)}  # 7: the config's own seed
+    moves = second["guidance"]["moves"]
+    for m in moves:
+        np.testing.assert_allclose(m["true_base"], truth[11][m["target"]][:3, 3], atol=1e-12)
+    assert min(np.linalg.norm(np.array(m["true_base"]) - truth[7][m["target"]][:3, 3])
+               for m in moves) > 1e-3
+
+
+def test_two_seeds_give_different_scenes():
+    from rig.demo import build_scenario, load_config
+
+    cfg = load_config()
+    a, b, a2 = (build_scenario(cfg, np.random.default_rng(s)) for s in (3, 4, 3))
+    pa = np.array([T[:3, 3] for T in a.T_base_targets.values()])
+    pb = np.array([T[:3, 3] for T in b.T_base_targets.values()])
+    assert np.min(np.linalg.norm(pa[:, None] - pb[None], axis=2)) > 1e-3
+    np.testing.assert_array_equal(pa, [T[:3, 3] for T in a2.T_base_targets.values()])
+
+
+def test_force_removes_nothing_it_cannot_trust(tmp_path, capsys):
+    """A folder the demo did not write (no manifest), or a manifest naming a file outside
+    the folder, makes ``--force`` refuse with one line; every file stays."""
+    from rig.demo import MANIFEST
+
+    out = tmp_path / "o"
+    (out / "sequences" / "left").mkdir(parents=True)
+    theirs = out / "sequences" / "left" / "0000.png"
+    theirs.write_bytes(b"a user's own frame")
+    args = ["demo", "--out", str(out), "--force", "--quiet"]
+    assert main(args) == 2
+    assert MANIFEST in capsys.readouterr().err
+    outside = tmp_path / "precious.txt"
+    outside.write_text("keep")
+    (out / MANIFEST).write_text(json.dumps({"files": ["sequences/left/0000.png",
+                                                      "../precious.txt"]}))
+    assert main(args) == 2
+    assert "../precious.txt" in capsys.readouterr().err
+    assert theirs.read_bytes() == b"a user's own frame" and outside.read_text() == "keep"
