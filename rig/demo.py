@@ -27,6 +27,7 @@ import tomllib
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,11 @@ from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guid
 from rig.errors import DemoConfigError, StageError
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
+
+if TYPE_CHECKING:  # the heavy imports (Pinocchio, rerun) wait until a stage needs them
+    from guidance import DriveCommander, Puma560, RegistrationResult, SimulatedPuma560
+    from rig.pipeline import RigCalibration
+    from rig.viz.recording import Recording
 
 # --------------------------------------------------------------------------------------
 # Configuration
@@ -362,13 +368,13 @@ def render_sequences(cfg: DemoConfig, out: Path, rig_true, n_frames: int, rng,
 
 
 def calibrate_from_sequences(cfg: DemoConfig, out: Path, seqs: RenderedSequences,
-                             progress: bool):
+                             progress: bool) -> RigCalibration:
     """Stage 2: the user's path (detection, two-stage calibration, stereo refinement) on the
     rendered files; writes ``rig.yaml``, ``rig.json`` and ``camera_info/``.
 
     Returns
     -------
-    rig.pipeline.RigCalibration
+    RigCalibration
     """
     from rig.io.rigfiles import save_camera_info, save_rig
     from rig.pipeline import calibrate_rig
@@ -391,9 +397,9 @@ class Arm:
     ``robot`` is the bare arm (flange, no tool) with the table's safe workspace.
     """
 
-    robot: object  # guidance.Puma560
-    sim: object  # guidance.SimulatedPuma560
-    cmd: object  # guidance.DriveCommander
+    robot: Puma560
+    sim: SimulatedPuma560
+    cmd: DriveCommander | None
 
 
 def connect_arm(cfg: DemoConfig, out: Path) -> Arm:
@@ -455,7 +461,7 @@ class MarkerRegistration:
         Simulator time of each visit (s).
     """
 
-    result: object
+    result: RegistrationResult
     p_cam: np.ndarray
     marker_true_base: np.ndarray
     images: dict
@@ -583,7 +589,7 @@ class Move:
 class Guidance:
     """Stage 5: the arm with its tool (``guidance.Puma560``) and the moves, in target order."""
 
-    tool_robot: object
+    tool_robot: Puma560
     moves: list[Move]
 
 
@@ -592,8 +598,9 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
     """Solve each target (base frame, m) by IK for the tool tip and drive the arm there over
     CAN; arrival is confirmed from the drives' reported joints (``robot.arrival_tolerance``),
     then the arm returns to its nominal pose and stops."""
-    tool_robot = type(arm.robot)(tool=scen.T_flange_tool,
-                                 safe_workspace=arm.robot.safe_workspace)
+    from guidance import Puma560
+
+    tool_robot = Puma560(tool=scen.T_flange_tool, safe_workspace=arm.robot.safe_workspace)
     arm.cmd.robot = tool_robot
     arm.cmd.enable()
     tol = cfg.get("robot.arrival_tolerance", float, min_value=1e-7)
@@ -616,8 +623,9 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
     return Guidance(tool_robot, moves)
 
 
-def record_stages(rec, rc, scen: Scenario, reg: MarkerRegistration, seen: TargetsSeen,
-                  guided: Guidance, arm_record: dict) -> None:
+def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
+                  reg: MarkerRegistration, seen: TargetsSeen, guided: Guidance,
+                  arm_record: dict) -> None:
     """Log every stage to the recording, in the world (= base) frame of the registration;
     ``arm_record`` is the commander's record of the bus (:meth:`MoveRecord.arrays`)."""
     from rig.viz.stages import log_guidance, log_registration, log_rig_calibration, log_targets
@@ -750,7 +758,8 @@ def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now) -> list[np.
     return out
 
 
-def demo_report(rc, scen: Scenario, reg, found: dict, moves: list[Move]) -> dict:
+def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, found: dict,
+                moves: list[Move]) -> dict:
     """The report's numbers against the ground truth ``scen`` (``report.json`` less its
     ``config``, ``seed``, ``out_dir`` and ``timings_s``): cameras, stereo, registration
     (``reg``, a ``guidance.RegistrationResult``), triangulation of ``found`` and guidance."""
