@@ -229,6 +229,7 @@ def _sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
             return False
     return True
 
+
 def _render_pair(rig, T_cam_planes, noise, rng):
     from rig.synth.scene import render_planes
 

@@ -95,6 +95,18 @@ def test_lookup_finds_configs_in_an_installed_layout(wheel, tmp_path):
         REPO / "configs" / "puma560.urdf").read_bytes()
 
 
+def test_urdf_generator_script_still_writes_the_shipped_urdf(tmp_path):
+    """``python configs/make_puma560_urdf.py`` (configs/ now a package) regenerates the URDF
+    the lookup finds, byte for byte."""
+    from guidance.paths import config_path
+
+    out = tmp_path / "puma560.urdf"
+    subprocess.run([sys.executable, str(REPO / "configs" / "make_puma560_urdf.py"), "-o",
+                    str(out)], check=True, capture_output=True, cwd=tmp_path, timeout=300)
+    assert out.read_bytes() == config_path("puma560.urdf").read_bytes()
+    assert config_path("puma560.urdf") == REPO / "configs" / "puma560.urdf"
+
+
 @pytest.mark.slow
 def test_rig_demo_runs_from_a_clean_venv(wheel, tmp_path):
     """``pip install`` of the wheel into a venv without system site-packages (dependencies
