@@ -111,7 +111,8 @@ def test_urdf_generator_script_still_writes_the_shipped_urdf(tmp_path):
 def test_rig_demo_runs_from_a_clean_venv(wheel, tmp_path):
     """``pip install`` of the wheel into a venv without system site-packages (dependencies
     from the package index or pip's cache), then ``rig demo --frames 14`` from another
-    folder. About 75 s on 2 busy cores (install ~35 s, demo ~35 s)."""
+    folder. 97 s on the team's 2 shared cores, 194 s when busier (install ~35 s and the
+    demo ~35 s of that when measured alone): hence slow."""
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py, rig = venv / "bin" / "python", venv / "bin" / "rig"
