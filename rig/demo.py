@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calibration import CameraModel
-from calibration.camera import rotation_from_rvec
+from calibration.poses import invert_transform, look_at, rotation_from_rvec, transform_from_rt
 from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guide imports it
 from rig.errors import DemoConfigError, StageError
 from rig.io.atomic import atomic_write_text, write_image
@@ -100,32 +100,10 @@ def _camera(cfg: DemoConfig, side: str) -> CameraModel:
                                    cfg.get(f"{k}.height", int, min_value=16)))
 
 
-def look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``T_base_cam`` of a camera at ``position`` looking at ``target`` (x right, y down)."""
-    z = target - position
-    z /= np.linalg.norm(z)
-    x = np.cross([0.0, 0.0, -1.0], z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = position
-    return T
-
-
-def _inv(T: np.ndarray) -> np.ndarray:
-    Ti = np.eye(4)
-    Ti[:3, :3] = T[:3, :3].T
-    Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return Ti
-
-
 def _tilted_frame(z_dir: np.ndarray, rng, max_tilt_deg: float) -> np.ndarray:
     """Rotation whose z axis is ``z_dir`` tilted by up to ``max_tilt_deg``, random roll."""
-    z = z_dir / np.linalg.norm(z_dir)
-    x0 = np.cross([0.0, 0.0, -1.0], z)
-    x0 /= np.linalg.norm(x0)
-    R0 = np.column_stack([x0, np.cross(z, x0), z])  # sheet upright as seen by the camera
+    R0 = look_at(np.zeros(3), z_dir)[:3, :3]  # sheet upright as seen by the camera
+    z = R0[:, 2]
     axis = rng.normal(size=3)
     axis -= (axis @ z) * z
     axis /= np.linalg.norm(axis)
@@ -136,10 +114,7 @@ def _tilted_frame(z_dir: np.ndarray, rng, max_tilt_deg: float) -> np.ndarray:
 
 def _sheet_pose(p: np.ndarray, camera_position: np.ndarray, rng, max_tilt_deg: float):
     """``T_base_sheet`` at ``p`` facing the camera, tilted randomly by up to the limit."""
-    T = np.eye(4)
-    T[:3, :3] = _tilted_frame(p - camera_position, rng, max_tilt_deg)
-    T[:3, 3] = p
-    return T
+    return transform_from_rt(_tilted_frame(p - camera_position, rng, max_tilt_deg), p)
 
 
 @dataclass
@@ -176,7 +151,7 @@ def build_scenario(cfg: DemoConfig, rng) -> Scenario:
     tilt = cfg.get("targets.max_tilt_deg", float, min_value=0.0)
     targets = {}
     cam_pos = T_base_cam[:3, 3]
-    T_cam_base = _inv(T_base_cam)
+    T_cam_base = invert_transform(T_base_cam)
     placed, boxes = [], []
     tries = 0
     while len(targets) < n:
@@ -496,7 +471,7 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
     p_cam, q_used, marker_true, images = [], [], [], {}
     for i, q in enumerate(q_true):
         T_base_marker = arm.robot.fk_flange(q) @ T_flange_marker
-        T_cam_marker = _inv(scen.T_base_cam) @ T_base_marker
+        T_cam_marker = invert_transform(scen.T_base_cam) @ T_base_marker
         im_l, im_r = _render_pair(scen.rig, [(T_cam_marker, tex)], noise, rng)
         write_image(reg_dir / "left" / f"{i:04d}.png", im_l)
         write_image(reg_dir / "right" / f"{i:04d}.png", im_r)
@@ -546,7 +521,7 @@ def locate_targets(cfg: DemoConfig, out: Path, scen: Scenario, rig, T_base_cam: 
     with the registered ``T_base_cam``."""
     from rig.synth.scene import detect_targets, triangulate_targets
 
-    planes = [(_inv(scen.T_base_cam) @ T, scen.layout.texture(k))
+    planes = [(invert_transform(scen.T_base_cam) @ T, scen.layout.texture(k))
               for k, T in scen.T_base_targets.items()]
     noise = cfg.get("targets.image_noise", float, min_value=0.0)
     im_l, im_r = _render_pair(scen.rig, planes, noise, rng)
@@ -736,7 +711,7 @@ def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now) -> list[np.
     T_fm = np.eye(4)
     T_fm[:3, 3] = scen.marker_offset
     cam = scen.T_base_cam[:3, 3]
-    T_cam_base = _inv(scen.T_base_cam)
+    T_cam_base = invert_transform(scen.T_base_cam)
     out, q = [], np.asarray(q_now, float)
     tries = 0
     while len(out) < n:
@@ -751,7 +726,7 @@ def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now) -> list[np.
                               *_sheet_pixels(scen.rig, T_cam_marker, scen.layout)):
             continue
         try:
-            sol = robot.ik(T_bm @ _inv(T_fm), q_current=q)
+            sol = robot.ik(T_bm @ invert_transform(T_fm), q_current=q)
         except (Unreachable, ForbiddenGoal):
             continue
         q = sol.q
@@ -764,7 +739,7 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
     """The report's numbers against the ground truth ``scen`` (``report.json`` less its
     ``config``, ``seed``, ``out_dir`` and ``timings_s``): cameras, stereo, registration
     (``reg``, a ``guidance.RegistrationResult``), triangulation of ``found`` and guidance."""
-    from calibration.camera import rvec_from_rotation
+    from calibration.poses import rvec_from_rotation
 
     est, rig_true = rc.rig, scen.rig
     cams = {}
@@ -777,10 +752,10 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
                       for i, n in enumerate(("fx", "fy", "cx", "cy", "skew", "k1", "k2",
                                              "p1", "p2")) if n != "skew"}
     rot_err = float(np.rad2deg(np.linalg.norm(rvec_from_rotation(est.R @ rig_true.R.T))))
-    T_err = _inv(scen.T_base_cam) @ reg.T_base_cam
+    T_err = invert_transform(scen.T_base_cam) @ reg.T_base_cam
     tri = {}
     for k, t in found.items():
-        X_true = (_inv(scen.T_base_cam) @ scen.T_base_targets[k])[:3, 3]
+        X_true = (invert_transform(scen.T_base_cam) @ scen.T_base_targets[k])[:3, 3]
         tri[k] = {"error_mm": 1000 * float(np.linalg.norm(t.X_left - X_true)),
                   "sigma_mm": 1000 * np.sqrt(np.diag(t.covariance)),
                   "reprojection_px": t.reprojection_error}
