@@ -143,14 +143,15 @@ def _board_velocities(stream: CameraStream, track: Track, board, side: str,
 
 
 def _nearest_stamp_pairs(left: Track, right: Track, tolerance: float):
-    """Pairs by nearest stamp within ``tolerance`` (s): ``(pairs, dropped, right_used)``."""
-    pairs, dropped, used = [], [], set()
+    """Pairs by nearest stamp within ``tolerance`` (s): ``(pairs, dropped, partner)``,
+    ``partner[left frame] = right frame``."""
+    pairs, dropped, used = [], [], {}
     for k, t in enumerate(left.times):
         j = int(np.argmin(np.abs(right.times - t)))
         if abs(right.times[j] - t) > tolerance:
             dropped.append((k, f"no right frame within {tolerance * 1e3:.1f} ms"))
             continue
-        used.add(j)
+        used[k] = j
         if not (len(left.ids[k]) and len(right.ids[j])):
             side = "left" if not len(left.ids[k]) else "right"
             dropped.append((k, f"{side}: no board"))
@@ -211,8 +212,10 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     if mode == "stamps":
         tol = 0.5 * period if tolerance is None else tolerance
         pairs, dropped, used = _nearest_stamp_pairs(tl, tr, tol)
+        partners = set(used.values())
         unpaired = [("right", j, streams[1].frames.names[j]) for j in range(len(tr.times))
-                    if j not in used]
+                    if j not in partners]
+        info["partner"] = {int(k): int(j) for k, j in used.items()}
         info.update(offset_s=0.0, std_s=0.0, tolerance_s=tol,
                     text=f"paired by nearest stamp within {tol * 1e3:.1f} ms")
     else:
@@ -247,9 +250,14 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
             f"{sum(d.found for d in sl.detections)} left and "
             f"{sum(d.found for d in sr.detections)} right frames; {info['text']}")
     obj_all = board.object_points()
-    views = [StereoView(k, ids, uv_l, uv_r, obj_all[ids],
-                        (sl.frames.names[k], f"right at {sl.frames.times[k] + info['offset_s']:.6f}"
-                                             " s (interpolated)"))
+    partner = info.pop("partner", None)
+
+    def right_name(k: int) -> str:
+        if partner is not None:
+            return sr.frames.names[partner[k]]
+        return f"right at {sl.frames.times[k] + info['offset_s']:.6f} s (interpolated)"
+
+    views = [StereoView(k, ids, uv_l, uv_r, obj_all[ids], (sl.frames.names[k], right_name(k)))
              for k, ids, uv_l, uv_r in pairs]
     feats = np.array([np.concatenate([view_features(board, v.ids, v.left, sl.image_size),
                                       view_features(board, v.ids, v.right, sr.image_size)])

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ import pytest
 from calibration.poses import rvec_from_rotation
 from rig.cli import main
 from rig.io.rigfiles import load_rig
-from rig.io.streams import camera_frames
+from rig.io.streams import camera_frames, read_euroc_csv
+from rig.pipeline import detect_synchronized
 from rig.synth.motion import STAMP_BASE_NS, make_free_running_sequence
 from rig.synth.render import rig_from_dict
 from rig.viz.recording import read_recording
@@ -87,6 +89,33 @@ def test_known_offset_and_bad_sync_spec(free_running, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "--sync 'later'" in err and "frames:N" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "x.json").exists()
+
+
+def test_stamps_pair_by_nearest_stamp_not_index(free_running, tmp_path):
+    """Right stamps 5 ms late and one right frame missing: pairs follow the stamps, the
+    left frame without a partner is reported, and so is the right frame without one."""
+    seq, _ = free_running
+    left, right = tmp_path / "left", tmp_path / "right"
+    shutil.copytree(seq / "left", left)
+    right.mkdir()
+    rows = read_euroc_csv(seq / "right" / "data.csv")
+    kept = []
+    for i, (stamp, name) in enumerate(rows):
+        if i == 10:
+            continue  # a dropped frame
+        new = f"{stamp + 5_000_000}.png"
+        shutil.copy(seq / "right" / name, right / new)
+        kept.append(f"{stamp + 5_000_000},{new}")
+    kept.append(f"{rows[-1][0] + 90_000_000},extra.png")  # 90 ms after the last: no partner
+    shutil.copy(seq / "right" / rows[-1][1], right / "extra.png")
+    (right / "data.csv").write_text("#timestamp [ns],filename\n" + "\n".join(kept) + "\n")
+    det = detect_synchronized(left, right, BOARD, "stamps", progress=False)
+    assert dict(det.rejected)[10].startswith("no right frame within 16.7 ms")
+    assert [(s, i, n.endswith("extra.png")) for s, i, n in det.unpaired] == [("right", 44, True)]
+    names = {v.frame: Path(v.names[1]).stem for v in det.views}
+    for k, stem in names.items():  # the partner is stamped 5 ms after the left frame
+        assert int(stem) == rows[k][0] + 5_000_000
+    assert det.sync["mode"] == "stamps" and det.sync["offset_s"] == 0.0
 
 
 @pytest.mark.slow
