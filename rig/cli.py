@@ -110,10 +110,12 @@ def cmd_synth(args) -> int:
 
     out = Path(args.out)
     _check_out_dir(out, args.force)
-    free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0)
+    free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0) \
+        or args.format.startswith("bag") or args.drop_right or args.late_right
     if free and args.motion != "smooth":
-        raise CliError("--offset, --fps-right and --exposure need --motion smooth (a board "
-                       "path in time); random poses have no time between frames")
+        raise CliError("--offset, --fps-right, --exposure, --format bag1|bag2 and "
+                       "--drop-right/--late-right need --motion smooth (a board path in "
+                       "time); random poses have no time between frames")
     if args.motion == "smooth":
         return _synth_free_running(args, out)
     gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
@@ -136,12 +138,15 @@ def _synth_free_running(args, out: Path) -> int:
                                     fps_right=args.fps_right, offset=args.offset,
                                     exposure=args.exposure, speed_px=args.speed,
                                     fmt=args.format, noise=args.noise, board=args.board,
-                                    seed=args.seed, progress=not args.quiet)
+                                    seed=args.seed, progress=not args.quiet,
+                                    drop_right=args.drop_right or (),
+                                    late_right=args.late_right or ())
     s = gt["sync"]
     print(f"wrote {len(gt['frames']['left'])} left ({s['fps_left']:g} fps) and "
           f"{len(gt['frames']['right'])} right ({s['fps_right']:g} fps) frames ({args.format}) "
           f"of {gt['board']}, right = left + {s['offset_s']:+g} s, and ground_truth.json to "
-          f"{out}")
+          f"{out}" + (f" (bag {gt['files']['bag']}: topics {' '.join(gt['files']['topics'])})"
+                      if "bag" in gt["files"] else ""))
     return 0
 
 
@@ -156,11 +161,16 @@ def cmd_calibrate(args) -> int:
 
     outs = args.out or ["rig.yaml"]
     cache_dir = Path(outs[0]).resolve().parent
+    if (args.bag is None) == (args.left is None):
+        raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
+                       "LEFT RIGHT")
+    if args.bag is not None and not args.topics:
+        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics)")
     fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
                        progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
-                       sync_tolerance=args.sync_tolerance)
+                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics)
     print(rc.summary())
     if args.recording:
         from rig.viz.recording import Recording
@@ -390,7 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "(the paper's camera on the left) and write it with its ground truth.")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--frames", type=int, default=30)
-    s.add_argument("--format", choices=["png", "mp4", "avi"], default="png")
+    s.add_argument("--format", choices=["png", "mp4", "avi", "bag1", "bag2"], default="png",
+                   help="bag1/bag2 (with --motion smooth): a ROS 1 / ROS 2 bag, raw left and "
+                   "JPEG right topics, and the same frames as PNG folders")
     s.add_argument("--side-by-side", action="store_true", help="one video, both halves")
     s.add_argument("--board", default="chessboard:9x6:0.035")
     s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
@@ -406,6 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="smooth: right = left + SECONDS (the right clock runs ahead)")
     s.add_argument("--exposure", type=float, default=0.0, metavar="SECONDS",
                    help="smooth: exposure time, motion blur from averaged sub-frame renders")
+    s.add_argument("--drop-right", type=int, action="append", metavar="K",
+                   help="bags: leave right frame K out (repeatable)")
+    s.add_argument("--late-right", type=int, action="append", metavar="K",
+                   help="bags: right frame K arrives three frames late (repeatable)")
     s.add_argument("--speed", type=float, default=10.0,
                    help="smooth: mean board speed in the left image (px per frame)")
     s.add_argument("--force", action="store_true", help="write into a non-empty folder")
@@ -416,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Detect the board in every frame pair, select diverse "
                        "views, calibrate each camera with the two-stage method and refine the "
                        "rig jointly.")
-    k.add_argument("--left", required=True, help="left image folder/glob or video")
+    k.add_argument("--left", help="left image folder/glob or video")
     k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
     k.add_argument("--side-by-side", action="store_true",
                    help="--left is one video with the left view in its left half")
@@ -428,6 +444,10 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004")
     k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
+                   "of --left/--right")
+    k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="with --bag: the two image topics (Image or CompressedImage)")
     k.add_argument("--sync", default="none", metavar="auto|none|stamps|frames:N|seconds:S",
                    help="none: frame i with frame i; auto: estimate the time offset of "
                    "free-running cameras from the board's motion; frames:N / seconds:S: a "

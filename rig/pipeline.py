@@ -27,7 +27,7 @@ from rig.io.sequences import (
     view_coverage,
     view_features,
 )
-from rig.io.streams import CameraStream, camera_frames, detect_stream
+from rig.io.streams import CameraFrames, CameraStream, bag_frames, camera_frames, detect_stream
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import (
     SyncError,
@@ -174,7 +174,8 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     Parameters
     ----------
     left, right
-        Image folders, globs or videos (each with its own stamps, see :mod:`rig.io.streams`).
+        Image folders, globs or videos (each with its own stamps, see :mod:`rig.io.streams`),
+        or :class:`rig.io.streams.CameraFrames` (e.g. :func:`rig.io.streams.bag_frames`).
     board : str or Board
     sync : str
         ``auto`` (offset from the board's motion, :func:`rig.stereo.sync.estimate_offset`),
@@ -200,7 +201,8 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     mode, value = parse_sync(sync)
     board = parse_board(board)
     fps_l, fps_r = fps if fps else (None, None)
-    streams = [detect_stream(camera_frames(spec, side, f), board, workers=workers,
+    streams = [detect_stream(spec if isinstance(spec, CameraFrames)
+                             else camera_frames(spec, side, f), board, workers=workers,
                              progress=progress, side=side)
                for spec, side, f in ((left, "left", fps_l), (right, "right", fps_r))]
     tl, tr = (_track(st) for st in streams)
@@ -276,7 +278,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = "linear",
                   workers: int | None = None, sync: str = "none", fps=None,
-                  sync_tolerance: float | None = None) -> RigCalibration:
+                  sync_tolerance: float | None = None, bag=None,
+                  topics=None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -298,12 +301,22 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Frame rates of stamp-less image folders (with ``sync``).
     sync_tolerance : float, optional
         ``sync="stamps"``: largest stamp difference (s).
+    bag : path, optional
+        A ROS 1 or ROS 2 bag instead of ``left``/``right``; ``topics`` = (left, right) image
+        topics; ``sync="none"`` then means ``"stamps"`` (pairing by header stamp).
 
     Returns
     -------
     RigCalibration
     """
     t0 = time.perf_counter()
+    if bag is not None:
+        if left is not None or right is not None or side_by_side or not topics \
+                or len(topics) != 2:
+            raise SequenceError("give a bag with two topics (--bag FILE --topics LEFT RIGHT), "
+                                "or --left/--right, not both")
+        left, right = (bag_frames(bag, t) for t in topics)
+        sync = "stamps" if parse_sync(sync)[0] == "none" else sync
     if parse_sync(sync)[0] == "none":
         det = detect_stereo_sequence(left, right, board, side_by_side=side_by_side,
                                      out_dir=out_dir, max_views=max_views, progress=progress,
@@ -326,8 +339,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t2 = time.perf_counter()
     meta = {
         "model": model,
-        "inputs": {"left": str(left), "right": None if right is None else str(right),
-                   "side_by_side": bool(side_by_side)},
+        "inputs": ({"bag": str(bag), "topics": list(topics)} if bag is not None else
+                   {"left": str(left), "right": None if right is None else str(right),
+                    "side_by_side": bool(side_by_side)}),
         "board": det.board.spec,
         "frames_used": det.frames,
         "frames_rejected": [[int(f), r] for f, r in det.rejected],

@@ -10,6 +10,7 @@ Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
   the listed files, in stamp order;
 - image files named by their stamp in nanoseconds (``1403636579763555584.png``);
 - videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``);
+- ROS bag topics (:mod:`rig.io.bags`): the messages' header stamps;
 - otherwise the frame index divided by ``fps`` (given, or 30 assumed and said so).
 """
 
@@ -26,11 +27,13 @@ import numpy as np
 from tqdm import tqdm
 
 from rig.errors import MissingFileError, SequenceError, VideoDecodeError
+from rig.io.bags import BagTopic, bag_topic, iter_topic_images
 from rig.io.sequences import open_stereo
 from rig.targets.boards import Board, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
 
-__all__ = ["CameraFrames", "CameraStream", "camera_frames", "detect_stream", "read_euroc_csv"]
+__all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
+           "read_euroc_csv"]
 
 #: Frame rate assumed for image folders without stamps when none is given.
 DEFAULT_FPS = 30.0
@@ -47,10 +50,12 @@ class CameraFrames:
     times : array, shape (F,)
         Stamps (s) on this camera's timeline.
     stamp_source : str
-        ``"data.csv"``, ``"file names"``, ``"container"`` or ``"index / N fps"``.
+        ``"data.csv"``, ``"file names"``, ``"container"``, ``"header stamps"`` or
+        ``"index / N fps"``.
     paths : list of Path
         Image files (empty for a video).
     video : Path or None
+    bag : BagTopic or None
     """
 
     names: list
@@ -58,6 +63,7 @@ class CameraFrames:
     stamp_source: str
     paths: list = field(default_factory=list)
     video: Path | None = None
+    bag: BagTopic | None = None
 
 
 @dataclass
@@ -159,14 +165,26 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
                         video=cam.video)
 
 
+def bag_frames(bag, topic: str) -> CameraFrames:
+    """One camera's frames from an image topic of a ROS bag, by header stamp."""
+    t = bag_topic(bag, topic)
+    if len(t.stamps_ns) == 0:
+        raise SequenceError(f"{bag}: topic {topic} has no message")
+    return CameraFrames([f"{bag}:{topic}@{s}" for s in t.stamps_ns], t.stamps_ns * 1e-9,
+                        "header stamps", bag=t)
+
+
 def _frames_of(frames: CameraFrames):
-    """Yield grey images in order (decoding a video once)."""
+    """Yield ``(frame, grey image)`` (decoding a video or a bag once, in its own order)."""
+    if frames.bag is not None:
+        yield from iter_topic_images(frames.bag)
+        return
     if frames.video is None:
-        for p in frames.paths:
+        for i, p in enumerate(frames.paths):
             img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
             if img is None:
                 raise MissingFileError(f"cannot read the image {p} (corrupt or not an image)")
-            yield img
+            yield i, img
         return
     cap = cv2.VideoCapture(str(frames.video))
     try:
@@ -174,7 +192,7 @@ def _frames_of(frames: CameraFrames):
             ok, img = cap.read()
             if not ok or img is None:
                 raise VideoDecodeError(f"{frames.video}: frame {i} cannot be decoded")
-            yield cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+            yield i, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
     finally:
         cap.release()
 
@@ -210,7 +228,7 @@ def detect_stream(frames: CameraFrames, board: Board | str,
     try:
         with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-stream") as ex:
             pending = {}
-            for i, img in enumerate(_frames_of(frames)):
+            for i, img in _frames_of(frames):
                 pending[ex.submit(detect, img, board, settings)] = i
                 if len(pending) >= 4 * n_workers:
                     for f in [f for f in pending if f.done()] or [next(iter(pending))]:

@@ -176,6 +176,80 @@ def _euroc_csv(stamps_ns, names) -> str:
     return "\n".join(rows) + "\n"
 
 
+class _Sink:
+    """Where one camera's rendered frames go: stamp-named PNGs + data.csv, or a video."""
+
+    def __init__(self, out: Path, fmt: str, side: str, size, rate: float, stamp_ns: list):
+        self.out, self.side, self.stamp_ns = out, side, stamp_ns
+        self.names = [f"{s}.png" for s in stamp_ns]
+        self.writer = self.tmp = None
+        self.images: list = []
+        self.keep = fmt in ("bag1", "bag2")  # the bag is written from memory at the end
+        if fmt in ("mp4", "avi"):
+            self.name = f"{side}.{fmt}"
+            self.tmp = out / f".{side}.{os.getpid()}.tmp.{fmt}"
+            fourcc = {"mp4": "mp4v", "avi": "MJPG"}[fmt]
+            self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*fourcc), rate,
+                                          size, True)
+            if not self.writer.isOpened():
+                raise RuntimeError(f"cannot open a {fourcc} video writer for {self.tmp}")
+        else:
+            self.name = side
+            (out / side).mkdir(exist_ok=True)
+
+    def write(self, k: int, img: np.ndarray) -> None:
+        if self.writer is not None:
+            self.writer.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+            return
+        write_image(self.out / self.side / self.names[k], img)
+        if self.keep:
+            self.images.append(img)
+
+    def finish(self) -> list:
+        if self.writer is not None:
+            self.writer.release()
+            self.writer = None
+            os.replace(self.tmp, self.out / self.name)
+        else:
+            atomic_write_text(self.out / self.side / "data.csv",
+                              _euroc_csv(self.stamp_ns, self.names))
+        return self.images
+
+    def close(self) -> None:
+        if self.writer is not None:  # failed midway: no partial video left behind
+            self.writer.release()
+            self.tmp.unlink(missing_ok=True)
+
+
+#: Topics of the synthetic bags: a raw left camera and a JPEG-compressed right one.
+BAG_TOPICS = ("/cam0/image_raw", "/cam1/image_raw/compressed")
+
+
+def _write_bag(out: Path, fmt: str, frames: dict, images: dict, drop_right, late_right):
+    from rig.io.bags import write_stereo_bag
+
+    name = "stereo.bag" if fmt == "bag1" else "stereo_bag2"
+    dest = out / name
+    if dest.is_dir():
+        import shutil
+
+        shutil.rmtree(dest)
+    dest.unlink(missing_ok=True)
+    streams = {}
+    for topic, side, compressed in ((BAG_TOPICS[0], "left", False),
+                                    (BAG_TOPICS[1], "right", True)):
+        idx = [k for k in range(len(images[side]))
+               if not (side == "right" and k in set(drop_right))]
+        stamps = np.array([frames[side][k]["stamp_ns"] for k in idx], dtype=np.int64)
+        # a "late" frame is received three frame periods after its stamp: out of order
+        period = int(np.median(np.diff(stamps))) if len(stamps) > 1 else 0
+        received = stamps + np.array([3 * period if (side == "right" and k in set(late_right))
+                                      else 0 for k in idx], dtype=np.int64)
+        streams[topic] = (stamps, [images[side][k] for k in idx], compressed, received)
+    write_stereo_bag(dest, fmt, streams)
+    return name, list(BAG_TOPICS)
+
+
 def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                                fps_right: float | None = None, offset: float = 0.0,
                                exposure: float = 0.0, speed_px: float = 10.0,
@@ -183,7 +257,8 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                                board: Board | str = DEFAULT_BOARD,
                                rig: StereoRig | None = None, supersample: int = 3,
                                lighting: float = 0.1, seed: int | None = 0,
-                               progress: bool = True, **pose_options) -> dict:
+                               progress: bool = True, drop_right=(), late_right=(),
+                               **pose_options) -> dict:
     """Render two free-running cameras watching a smoothly moving board; write them.
 
     Parameters
@@ -191,8 +266,11 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     out_dir : path
         ``fmt="png"``: ``left/`` and ``right/`` hold ``<stamp ns>.png`` and an EuRoC/ASL
         ``data.csv`` (``#timestamp [ns],filename``); ``"mp4"``/``"avi"``: ``left.<fmt>``
-        and ``right.<fmt>`` at their own frame rates (container stamps from 0).  Always
-        ``ground_truth.json``.
+        and ``right.<fmt>`` at their own frame rates (container stamps from 0);
+        ``"bag1"``/``"bag2"``: ``stereo.bag`` (ROS 1) or ``stereo_bag2/`` (ROS 2, sqlite3)
+        with a raw ``mono8`` topic ``/cam0/image_raw`` and a JPEG
+        ``/cam1/image_raw/compressed`` one, header-stamped, plus the same frames as PNG
+        folders (for comparison).  Always ``ground_truth.json``.
     n_frames : int
         Left frames; the right camera records the same duration at ``fps_right``.
     fps, fps_right : float
@@ -208,6 +286,9 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     fmt, noise, board, rig, supersample, lighting, seed, progress
         As :func:`rig.synth.render.make_stereo_sequence` (``lighting``: one gradient per
         camera for the whole recording).
+    drop_right, late_right : sequences of int
+        Bags only: right frames left out of the bag, and right frames received three
+        periods late (so they arrive out of order).
     pose_options
         Passed to :func:`rig.synth.render.random_board_poses`.
 
@@ -219,8 +300,8 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
         (``index``, ``stamp_ns``, ``time`` (the true instant, left timeline),
         ``T_leftcam_board``).
     """
-    if fmt not in ("png", "mp4", "avi"):
-        raise ValueError(f"fmt must be 'png', 'mp4' or 'avi', got {fmt!r}")
+    if fmt not in ("png", "mp4", "avi", "bag1", "bag2"):
+        raise ValueError(f"fmt must be 'png', 'mp4', 'avi', 'bag1' or 'bag2', got {fmt!r}")
     fps_right = float(fps_right or fps)
     if fps <= 0 or fps_right <= 0 or n_frames < 2 or exposure < 0:
         raise ValueError("fps and fps_right must be > 0, n_frames ≥ 2 and exposure ≥ 0")
@@ -241,45 +322,29 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     T_right_left = np.eye(4)
     T_right_left[:3, :3], T_right_left[:3, 3] = rig.R, np.asarray(rig.T).reshape(3)
     cams = {"left": (rig.left, np.eye(4)), "right": (rig.right, T_right_left)}
-    files, frames = {}, {}
+    files, frames, kept = {}, {}, {}
     for side, (camera, T_cam_left) in cams.items():
         light = tuple(float(v) for v in rng.uniform(-lighting, lighting, 2))
         stamp_ns = [STAMP_BASE_NS + int(round(s * 1e9)) for s in stamps[side]]
-        names = [f"{s}.png" for s in stamp_ns]
-        writer, tmp = None, None
-        if fmt == "png":
-            (out / side).mkdir(exist_ok=True)
-            files[side] = side
-        else:
-            files[side] = f"{side}.{fmt}"
-            tmp = out / f".{side}.{os.getpid()}.tmp.{fmt}"
-            fourcc = {"mp4": "mp4v", "avi": "MJPG"}[fmt]
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc),
-                                     fps if side == "left" else fps_right,
-                                     camera.image_size, True)
-            if not writer.isOpened():
-                raise RuntimeError(f"cannot open a {fourcc} video writer for {tmp}")
+        sink = _Sink(out, fmt, side, camera.image_size, fps if side == "left" else fps_right,
+                     stamp_ns)
+        files[side] = sink.name
         try:
             for k, t in enumerate(tqdm(instants[side], desc=f"rendering {side}",
                                        unit="frame", disable=not progress)):
-                img = _render_exposed(camera, path, T_cam_left, t, exposure, n_sub, board,
-                                      noise, light, supersample, rng)
-                if writer is None:
-                    write_image(out / side / names[k], img)
-                else:
-                    writer.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+                sink.write(k, _render_exposed(camera, path, T_cam_left, t, exposure, n_sub,
+                                              board, noise, light, supersample, rng))
+            kept[side] = sink.finish()
         finally:
-            if writer is not None:
-                writer.release()
-        if writer is not None:
-            os.replace(tmp, out / files[side])
-        else:
-            atomic_write_text(out / side / "data.csv", _euroc_csv(stamp_ns, names))
+            sink.close()
         frames[side] = [{"index": k, "stamp_ns": stamp_ns[k], "time": float(t),
                          "T_leftcam_board": M.tolist()}
                         for k, (t, M) in enumerate(zip(instants[side],
                                                        path.poses(instants[side]),
                                                        strict=True))]
+    if fmt in ("bag1", "bag2"):
+        files["bag"], files["topics"] = _write_bag(out, fmt, frames, kept, drop_right,
+                                                   late_right)
     gt = {
         "rig": rig_to_dict(rig),
         "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
@@ -294,6 +359,8 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
         "render": {"supersample": supersample, "noise_sigma": noise, "lighting": lighting,
                    "seed": seed, "sub_frames": n_sub},
         "frames": frames,
+        "bag": {"dropped_right": [int(k) for k in drop_right],
+                "late_right": [int(k) for k in late_right]} if fmt.startswith("bag") else None,
     }
     atomic_write_text(out / "ground_truth.json", json.dumps(gt, indent=1))
     return gt

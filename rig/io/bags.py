@@ -1,0 +1,229 @@
+"""ROS bags: camera images by topic, stamped by their message headers (rosbags, no ROS install).
+
+Reads ROS 1 ``.bag`` files and ROS 2 bags (a folder with ``metadata.yaml`` and sqlite3 or
+mcap storage, or the storage file itself) through ``rosbags.highlevel.AnyReader``.
+Messages are ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``8UC1``, ``16UC1``, ``bgr8``,
+``rgb8``, ``bgra8``, ``rgba8`` and the ``bayer_*8`` encodings; every image is turned into
+8-bit grey) or ``sensor_msgs/CompressedImage`` (anything ``cv2.imdecode`` reads).  Frames
+are ordered by header stamp, whatever order they arrived in; a repeated stamp keeps the
+first message and is reported.
+
+Writing (:func:`write_stereo_bag`, for the synthetic recordings): ROS 1 (``bag1``) or ROS 2
+(``bag2``, sqlite3 or mcap storage), a raw ``mono8`` topic and a JPEG-compressed one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rig.errors import MissingFileError, SequenceError
+
+__all__ = ["BagTopic", "bag_topic", "decode_image", "iter_topic_images", "write_stereo_bag"]
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+
+_BAYER = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerBG2GRAY,
+          "bayer_gbrg8": cv2.COLOR_BayerGB2GRAY, "bayer_grbg8": cv2.COLOR_BayerGR2GRAY}
+_COLOUR = {"bgr8": (3, cv2.COLOR_BGR2GRAY), "rgb8": (3, cv2.COLOR_RGB2GRAY),
+           "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY)}
+
+
+@dataclass
+class BagTopic:
+    """One image topic of a bag, in header-stamp order.
+
+    Attributes
+    ----------
+    bag : Path
+    topic : str
+    msgtype : str
+    stamps_ns : array, shape (F,)
+        Header stamps (ns), increasing.
+    order : array, shape (F,)
+        Position of each of those frames among the topic's messages in the bag.
+    repeated : int
+        Messages dropped for repeating an earlier stamp.
+    """
+
+    bag: Path
+    topic: str
+    msgtype: str
+    stamps_ns: np.ndarray
+    order: np.ndarray
+    repeated: int = 0
+
+
+def _reader(path: Path):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    if not path.exists():
+        raise MissingFileError(f"the bag {path} does not exist")
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:  # rosbags raises its own error types per format
+        raise SequenceError(f"cannot read the bag {path}: {exc}") from None
+    return reader
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def bag_topic(path, topic: str) -> BagTopic:
+    """Index an image topic: its header stamps in order.
+
+    Raises
+    ------
+    SequenceError
+        The topic is not in the bag (the message lists the bag's image topics and the
+        others), or it does not carry images.
+    """
+    path = Path(path)
+    reader = _reader(path)
+    try:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            listing = ", ".join(f"{c.topic} ({c.msgtype})" for c in reader.connections)
+            raise SequenceError(f"{path} has no topic {topic!r}; it has: {listing or 'none'}")
+        msgtype = conns[0].msgtype
+        if msgtype not in IMAGE_TYPES:
+            raise SequenceError(f"{path}: topic {topic} carries {msgtype}, not "
+                                "sensor_msgs/Image or sensor_msgs/CompressedImage")
+        stamps = [_stamp_ns(reader.deserialize(raw, c.msgtype))
+                  for c, _, raw in reader.messages(connections=conns)]
+    finally:
+        reader.close()
+    stamps = np.asarray(stamps, dtype=np.int64)
+    order = np.argsort(stamps, kind="stable")  # out-of-order arrival
+    keep = np.concatenate([[True], np.diff(stamps[order]) > 0]) if len(order) else order
+    return BagTopic(path, topic, msgtype, stamps[order][keep], order[keep],
+                    int(len(order) - keep.sum()))
+
+
+def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
+    """An image message as an 8-bit grey image, shape (H, W).
+
+    Raises
+    ------
+    SequenceError
+        An unsupported encoding or undecodable data (``where`` names the message).
+    """
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if msgtype.endswith("CompressedImage"):
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise SequenceError(f"{where}: cannot decode the {msg.format!r} image")
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3
+                               else cv2.COLOR_BGRA2GRAY)
+        return (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else img
+    h, w, step, enc = int(msg.height), int(msg.width), int(msg.step), str(msg.encoding)
+    rows = data[: h * step].reshape(h, step) if h * step <= len(data) else None
+    if rows is None:
+        raise SequenceError(f"{where}: {len(data)} bytes for a {w}×{h} image of step {step}")
+    if enc in ("mono8", "8UC1") or enc in _BAYER:
+        img = np.ascontiguousarray(rows[:, :w])
+        return cv2.cvtColor(img, _BAYER[enc]) if enc in _BAYER else img
+    if enc in ("mono16", "16UC1"):
+        img = rows[:, : 2 * w].copy().view(">u2" if msg.is_bigendian else "<u2")
+        return (img.astype(np.uint16) >> 8).astype(np.uint8)
+    if enc in _COLOUR:
+        ch, code = _COLOUR[enc]
+        return cv2.cvtColor(np.ascontiguousarray(rows[:, : ch * w].reshape(h, w, ch)), code)
+    raise SequenceError(f"{where}: image encoding {enc!r} is not supported (mono8, mono16, "
+                        f"bgr8, rgb8, bgra8, rgba8, {', '.join(_BAYER)})")
+
+
+def iter_topic_images(topic: BagTopic):
+    """Yield ``(frame, grey image)`` of a topic, ``frame`` indexing ``topic.stamps_ns``.
+
+    The bag is read once, in its own order; frames come out in that order.
+    """
+    frame_of = {int(o): k for k, o in enumerate(topic.order)}
+    reader = _reader(topic.bag)
+    try:
+        conns = [c for c in reader.connections if c.topic == topic.topic]
+        for i, (c, _, raw) in enumerate(reader.messages(connections=conns)):
+            k = frame_of.get(i)
+            if k is not None:
+                msg = reader.deserialize(raw, c.msgtype)
+                yield k, decode_image(msg, c.msgtype, f"{topic.bag}:{topic.topic}#{i}")
+    finally:
+        reader.close()
+
+
+def _messages(typestore, stamp_ns: int, image: np.ndarray, compressed: bool, ros1: bool,
+              seq: int):
+    T = typestore.types
+    stamp = T["builtin_interfaces/msg/Time"](sec=stamp_ns // 1_000_000_000,
+                                             nanosec=stamp_ns % 1_000_000_000)
+    header = (T["std_msgs/msg/Header"](seq=seq, stamp=stamp, frame_id="cam") if ros1
+              else T["std_msgs/msg/Header"](stamp=stamp, frame_id="cam"))
+    if compressed:
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        return T["sensor_msgs/msg/CompressedImage"](header=header, format="jpeg",
+                                                    data=buf.ravel())
+    h, w = image.shape
+    return T["sensor_msgs/msg/Image"](header=header, height=h, width=w, encoding="mono8",
+                                      is_bigendian=0, step=w,
+                                      data=np.ascontiguousarray(image).ravel())
+
+
+def write_stereo_bag(path, fmt: str, streams: dict, storage: str = "sqlite3") -> Path:
+    """Write image streams to a ROS bag.
+
+    Parameters
+    ----------
+    path : path
+        ``.bag`` file (``bag1``) or a folder to create (``bag2``); must not exist.
+    fmt : {"bag1", "bag2"}
+    streams : dict
+        ``{topic: (stamps_ns (F,), images (list of (H, W) uint8), compressed bool)}``, or
+        with a fourth item, the receive times (ns, the bag's own stamps; default the header
+        stamps): messages are written in receive-time order, so that a late receive time
+        makes a frame arrive out of order.
+    storage : {"sqlite3", "mcap"}
+        ROS 2 storage plugin.
+
+    Returns
+    -------
+    Path
+    """
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    if path.exists():
+        raise SequenceError(f"{path} exists; the bag writer will not replace it")
+    ros1 = fmt == "bag1"
+    if ros1:
+        from rosbags.rosbag1 import Writer
+
+        writer = Writer(path)
+        ts = get_typestore(Stores.ROS1_NOETIC)
+        serialize = ts.serialize_ros1
+    elif fmt == "bag2":
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
+        writer = Writer(path, version=9, storage_plugin=plugin)
+        ts = get_typestore(Stores.ROS2_HUMBLE)
+        serialize = ts.serialize_cdr
+    else:
+        raise ValueError(f"fmt must be 'bag1' or 'bag2', got {fmt!r}")
+    events = sorted((int(v[3][k] if len(v) > 3 else s), int(s), topic, k)
+                    for topic, v in streams.items() for k, s in enumerate(v[0]))
+    with writer:
+        conns = {topic: writer.add_connection(
+            topic, IMAGE_TYPES[1] if comp else IMAGE_TYPES[0], typestore=ts)
+            for topic, (_, _, comp, *_) in streams.items()}
+        for received, s, topic, k in events:
+            _, images, comp, *_ = streams[topic]
+            msg = _messages(ts, s, images[k], comp, ros1, k)
+            writer.write(conns[topic], received, serialize(msg, msg.__msgtype__))
+    return path
