@@ -274,6 +274,25 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
         sync=info)
 
 
+def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
+            timing: dict) -> StereoDetections:
+    """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``)."""
+    if bag is not None:
+        if left is not None or right is not None or side_by_side or not topics \
+                or len(topics) != 2:
+            raise SequenceError("give a bag with two topics (--bag FILE --topics LEFT RIGHT), "
+                                "or --left/--right, not both")
+        left, right = (bag_frames(bag, t) for t in topics)
+        sync = "stamps" if parse_sync(sync)[0] == "none" else sync
+    if parse_sync(sync)[0] == "none":
+        return detect_stereo_sequence(left, right, board, side_by_side=side_by_side, **common)
+    if side_by_side:
+        raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
+                            "same instants; use --sync none")
+    common.pop("out_dir")  # no cache for streams
+    return detect_synchronized(left, right, board, sync, **timing, **common)
+
+
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = "linear",
@@ -310,23 +329,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     RigCalibration
     """
     t0 = time.perf_counter()
-    if bag is not None:
-        if left is not None or right is not None or side_by_side or not topics \
-                or len(topics) != 2:
-            raise SequenceError("give a bag with two topics (--bag FILE --topics LEFT RIGHT), "
-                                "or --left/--right, not both")
-        left, right = (bag_frames(bag, t) for t in topics)
-        sync = "stamps" if parse_sync(sync)[0] == "none" else sync
-    if parse_sync(sync)[0] == "none":
-        det = detect_stereo_sequence(left, right, board, side_by_side=side_by_side,
-                                     out_dir=out_dir, max_views=max_views, progress=progress,
-                                     workers=workers)
-    elif side_by_side:
-        raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
-                            "same instants; use --sync none")
-    else:
-        det = detect_synchronized(left, right, board, sync, fps=fps, tolerance=sync_tolerance,
-                                  max_views=max_views, progress=progress, workers=workers)
+    det = _detect(left, right, board, side_by_side, sync, bag, topics,
+                  {"out_dir": out_dir, "max_views": max_views, "progress": progress,
+                   "workers": workers}, {"fps": fps, "tolerance": sync_tolerance})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
         size_r = det.image_size_right
