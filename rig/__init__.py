@@ -14,7 +14,7 @@ _EXPORTS = {
     "detect_stereo_sequence": "io.sequences", "SequenceError": "io.sequences",
     "make_stereo_sequence": "synth.render", "render_board": "synth.render",
     "calibrate_rig": "pipeline", "RigCalibration": "pipeline", "Recording": "viz.recording",
-    "read_recording": "viz.recording", "run_demo": "demo",
+    "read_recording": "viz.readback", "run_demo": "demo",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -48,7 +48,7 @@ def pytest_configure(config):
     """Usage analytics of rerun off for the test run (rerun's documented switch,
     ``rerun analytics disable``; only its viewer would send any)."""
     try:
-        from rig.viz.recording import disable_analytics
+        from rig.viz.viewer import disable_analytics
 
         disable_analytics()
     except Exception:  # noqa: BLE001 - no rerun CLI: nothing that could send analytics

@@ -3,7 +3,9 @@
 One :class:`Recording` wraps one ``rr.RecordingStream`` that is saved headless to an
 ``.rrd`` file (optionally teed to a viewer spawned on 127.0.0.1).  Every method takes plain
 numpy arrays (and :class:`~calibration.camera.CameraModel`-like objects, duck-typed through
-``K`` and ``image_size``), so this module imports nothing else from the project.
+``K`` and ``image_size``; the robot through its Pinocchio model), so this module imports
+nothing from :mod:`calibration` or :mod:`guidance`.  Viewer processes are in
+:mod:`rig.viz.viewer`, reading files back in :mod:`rig.viz.readback`.
 
 Written against rerun-sdk 0.41.0 (pinned in pyproject), whose facts this relies on:
 
@@ -21,7 +23,7 @@ Written against rerun-sdk 0.41.0 (pinned in pyproject), whose facts this relies 
   (like OpenCV) puts the centre of the top-left pixel at ``(0, 0)``.  All 2D positions and
   the Pinhole principal point are therefore shifted by :data:`PIXEL_OFFSET` (0.5 px) when
   logged, so that corners, reprojections and projected 3D content land on the right pixels.
-  :func:`read_recording` returns what is stored, i.e. shifted values.
+  :func:`rig.viz.readback.read_recording` returns what is stored, i.e. shifted values.
 
 Entity layout (world = robot base frame, metres, X forward, Y left, Z up —
 ``ViewCoordinates.RIGHT_HAND_Z_UP`` logged static at ``/``):
@@ -48,11 +50,8 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
-import sys
 import threading
-import time
 import uuid
 import weakref
 from pathlib import Path
@@ -60,6 +59,9 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
+
+from rig.viz.readback import has_footer
+from rig.viz.viewer import spawn_local_viewer
 
 #: Timeline of image-pair indices (sequence).
 FRAME_TIMELINE = "frame"
@@ -184,107 +186,6 @@ def ellipsoid_axes(covariances, n_sigma: float = 3.0) -> tuple[np.ndarray, np.nd
     flip = np.linalg.det(V) < 0
     V[flip, :, 2] *= -1.0
     return float(n_sigma) * np.sqrt(w), V
-
-
-# --------------------------------------------------------------------------------------
-# The rerun CLI
-# --------------------------------------------------------------------------------------
-
-
-def rerun_executable() -> str | None:
-    """Path of the ``rerun`` binary shipped in the rerun-sdk wheel (``rerun_cli``), or None."""
-    try:
-        import rerun_cli
-    except ImportError:
-        rerun_cli = None
-    if rerun_cli is not None:
-        exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else
-                                                 "rerun")
-        if exe.is_file() and os.access(exe, os.X_OK):
-            return str(exe)
-    import shutil
-
-    return shutil.which("rerun")
-
-
-def verify_rrd(path, timeout: float = 60.0) -> str:
-    """Run ``rerun rrd verify --check-footers true PATH``; return its output, raise on failure.
-
-    Raises
-    ------
-    FileNotFoundError
-        No ``rerun`` executable is available.
-    RuntimeError
-        The file does not verify (truncated, no footer, undecodable chunks).
-    """
-    exe = rerun_executable()
-    if exe is None:
-        raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
-    res = subprocess.run([exe, "rrd", "verify", "--check-footers", "true", str(path)],
-                         capture_output=True, text=True, timeout=timeout)
-    out = (res.stdout + res.stderr).strip()
-    if res.returncode != 0:
-        raise RuntimeError(f"rerun rrd verify {path} failed ({res.returncode}): {out}")
-    return out
-
-
-def disable_analytics(env: dict[str, str] | None = None) -> None:
-    """Opt out of rerun's usage analytics: ``rerun analytics disable`` (the documented switch).
-
-    It writes ``analytics_enabled: false`` to ``$XDG_CONFIG_HOME/rerun/analytics.json``
-    (``~/.config/rerun`` by default) for the user in ``env`` (default: this process's
-    environment).  Only the viewer sends analytics; writing ``.rrd`` files sends nothing.
-    rerun 0.41 has no environment variable that turns analytics off (``FORCE_RERUN_ANALYTICS``
-    forces them on; an existing ``CI`` variable turns them off, undocumented).
-    """
-    exe = rerun_executable()
-    if exe is None:
-        raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
-    subprocess.run([exe, "analytics", "disable"], env=env, check=True, capture_output=True,
-                   timeout=60)
-
-
-def _port_open(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def spawn_local_viewer(port: int = 9876, timeout: float = 20.0,
-                       extra_args: tuple[str, ...] = ()) -> subprocess.Popen | None:
-    """Start a native viewer whose gRPC server binds 127.0.0.1 only; wait until it listens.
-
-    ``rr.spawn()`` would start ``rerun --port PORT`` whose server binds ``0.0.0.0`` (the
-    CLI's default); this passes ``--bind 127.0.0.1``.  If something already listens on
-    ``127.0.0.1:port``, nothing is started and None is returned.
-    """
-    if _port_open(port):
-        return None
-    exe = rerun_executable()
-    if exe is None:
-        raise FileNotFoundError("the rerun CLI is not installed (rerun_cli of rerun-sdk)")
-    import tempfile
-
-    env = dict(os.environ, RERUN_APP_ONLY="true")
-    # The viewer's stderr goes to a file: an unread pipe would block it once full.
-    errlog = tempfile.TemporaryFile()
-    proc = subprocess.Popen(
-        [exe, "--bind", "127.0.0.1", "--port", str(port), "--expect-data-soon", *extra_args],
-        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errlog,
-        start_new_session=True,  # Ctrl-C in the terminal does not kill the viewer
-    )
-    proc.errlog = errlog  # type: ignore[attr-defined]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            errlog.seek(0)
-            err = errlog.read().decode(errors="replace")
-            raise RuntimeError(f"the rerun viewer exited with {proc.returncode}: {err[-2000:]}")
-        if _port_open(port):
-            return proc
-        time.sleep(0.1)
-    proc.terminate()
-    raise TimeoutError(f"the rerun viewer did not listen on 127.0.0.1:{port} in {timeout} s")
 
 
 @contextlib.contextmanager
@@ -605,27 +506,43 @@ class Recording:
 
     # -- the robot ------------------------------------------------------------------------
 
-    def log_robot_urdf(self, urdf_path, T_world_base=None, use_loader: bool = True) -> None:
+    def log_robot_urdf(self, urdf_path, model, T_world_base=None,
+                       use_loader: bool = True) -> None:
         """Log the robot once (static) from its URDF and prepare joint animation.
 
-        With ``use_loader`` (default) rerun's own URDF support (``rr.urdf.UrdfTree``) logs
-        the link geometry and static joint transforms under ``{robot_prefix}``, frames named
-        ``{robot_prefix}/{link}``.  If the loader fails (e.g. missing mesh files) or
-        ``use_loader=False``, the arm is drawn as line segments between joint origins, one
-        entity per link in its own frame.  Either way the root link is attached to the world
-        by ``T_world_base`` (identity: the world is the base frame).
+        Parameters
+        ----------
+        urdf_path : str or Path
+            The URDF the robot was built from (its link geometry is drawn from it).
+        model : pinocchio.Model
+            The robot's own kinematic model, e.g. ``guidance.Puma560().model``: the link
+            transforms are computed with the model the arm is commanded with, so the arm
+            shown is the arm driven and there is one Pinocchio model of it per run, not a
+            second one built here.  Every URDF link must be a body of the model.
+        T_world_base : array, shape (4, 4), optional
+            Pose of the URDF root link in the world (identity: the world is the base frame).
+        use_loader : bool
+            With it (default) rerun's own URDF support (``rr.urdf.UrdfTree``) logs the link
+            geometry and static joint transforms under ``{robot_prefix}``, frames named
+            ``{robot_prefix}/{link}``.  If the loader fails (e.g. missing mesh files) or
+            ``use_loader=False``, the arm is drawn as line segments between joint origins,
+            one entity per link in its own frame.
         """
-        import pinocchio as pin
-
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
             raise FileNotFoundError(f"URDF not found: {urdf_path}")
-        model = pin.buildModelFromUrdf(str(urdf_path))
-        data = model.createData()
         T_wb = np.eye(4) if T_world_base is None else _as_pose(T_world_base, "T_world_base")
+        joints = _urdf_joints(urdf_path)
+        import pinocchio as pin
+
+        # Pinocchio keeps every URDF link as a BODY frame (fixed joints fold into frames).
+        missing = sorted({link for pair in joints.values() for link in pair
+                          if not model.existFrame(link, pin.BODY)})
+        if missing:
+            raise ValueError(f"URDF {urdf_path} has links {missing} that the robot model "
+                             "lacks; pass the model built from this URDF")
         prefix = self.robot_prefix
         fp = f"{prefix}/"
-        joints = _urdf_joints(urdf_path)
         root = _urdf_root_link(joints, urdf_path)
         loader = None
         if use_loader:
@@ -639,46 +556,41 @@ class Recording:
             except Exception as err:  # noqa: BLE001 - fall back to drawing the arm
                 self.log_text(f"{prefix}/log", f"URDF loader failed ({err}); drawing links",
                               "WARN")
-        self._urdf = {"model": model, "data": data, "joints": joints, "prefix": fp,
-                      "root": root, "loader": loader}
+        self._urdf = {"model": model, "data": model.createData(), "joints": joints,
+                      "prefix": fp, "root": root, "loader": loader}
         self._log(f"{prefix}/world_from_base",
                   self._transform(T_wb, parent_frame=WORLD_FRAME, child_frame=fp + root),
                   static=True)
         if loader is None:
-            self._draw_links(model, data, joints, fp)
+            T_neutral = self._link_transforms(_neutral(model))
+            self._draw_links(T_neutral, fp)
             # Static joint transforms at the neutral configuration (as the loader does).
-            self._log_joints_static(model, data, joints, fp)
+            for jname, T in T_neutral.items():
+                parent, child = joints[jname]
+                self._log(f"{prefix}/tf_static/{jname}",
+                          self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
+                          static=True)
 
-    def _link_transforms(self, model, data, joints, q) -> dict[str, np.ndarray]:
-        """``T_parent_child`` (4×4) of every URDF joint at configuration ``q`` (pinocchio)."""
+    def _link_transforms(self, q) -> dict[str, np.ndarray]:
+        """``T_parent_child`` (4×4) of every URDF joint at model configuration ``q``."""
         import pinocchio as pin
 
+        model, data = self._urdf["model"], self._urdf["data"]
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         out = {}
-        for jname, (parent, child) in joints.items():
+        for jname, (parent, child) in self._urdf["joints"].items():
             Mp = data.oMf[model.getFrameId(parent, pin.BODY)]
             Mc = data.oMf[model.getFrameId(child, pin.BODY)]
             out[jname] = (Mp.inverse() * Mc).homogeneous
         return out
 
-    def _log_joints_static(self, model, data, joints, fp) -> None:
-        import pinocchio as pin
-
-        Ts = self._link_transforms(model, data, joints, pin.neutral(model))
-        for jname, T in Ts.items():
-            parent, child = joints[jname]
-            self._log(f"{self.robot_prefix}/tf_static/{jname}",
-                      self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
-                      static=True)
-
-    def _draw_links(self, model, data, joints, fp) -> None:
-        import pinocchio as pin
-
-        Ts = self._link_transforms(model, data, joints, pin.neutral(model))
+    def _draw_links(self, T_neutral: dict[str, np.ndarray], fp: str) -> None:
+        """The arm without geometry: a segment from each link's origin to its children's."""
+        joints = self._urdf["joints"]
         children: dict[str, list[np.ndarray]] = {}
         for jname, (parent, _child) in joints.items():
-            children.setdefault(parent, []).append(Ts[jname][:3, 3])
+            children.setdefault(parent, []).append(T_neutral[jname][:3, 3])
         for link, ends in children.items():
             strips = [np.array([np.zeros(3), e]) for e in ends]
             self._log(f"{self.robot_prefix}/links/{link}", rr.CoordinateFrame(fp + link),
@@ -690,20 +602,17 @@ class Recording:
                       rr.TransformAxes3D(0.05), static=True)
 
     def joint_transforms(self, joint_names, q) -> dict[str, np.ndarray]:
-        """``T_parent_child`` of each named joint at the given joint values (pinocchio FK).
-
-        Joints not named are at their neutral value.
+        """``T_parent_child`` of each named joint at the given joint values (the robot
+        model's forward kinematics).  Joints not named are at their neutral value.
         """
         if self._urdf is None:
             raise RuntimeError("call log_robot_urdf first")
-        import pinocchio as pin
-
-        model, data = self._urdf["model"], self._urdf["data"]
+        model = self._urdf["model"]
         names = list(joint_names)
         qv = np.asarray(q, dtype=float).reshape(-1)
         if len(names) != qv.size:
             raise ValueError(f"{len(names)} joint names but {qv.size} values")
-        full = pin.neutral(model)
+        full = _neutral(model)
         for n, v in zip(names, qv, strict=True):
             if not model.existJointName(n):
                 raise KeyError(f"joint {n!r} not in the URDF (movable joints: "
@@ -713,7 +622,7 @@ class Recording:
                 raise ValueError(f"joint {n!r} has {j.nq} position variables; only 1-DoF "
                                  "joints are supported")
             full[j.idx_q] = v
-        Ts = self._link_transforms(model, data, self._urdf["joints"], full)
+        Ts = self._link_transforms(full)
         return {n: Ts[n] for n in names}
 
     def log_joint_transforms(self, joint_names, q, t: float, frame=None) -> None:
@@ -763,6 +672,13 @@ class Recording:
         return counts, edges
 
 
+def _neutral(model) -> np.ndarray:
+    """The model's neutral configuration (zero angles of revolute joints)."""
+    import pinocchio as pin
+
+    return pin.neutral(model)
+
+
 def _urdf_joints(urdf_path: Path) -> dict[str, tuple[str, str]]:
     """``{joint: (parent link, child link)}`` in file order."""
     import xml.etree.ElementTree as ET
@@ -785,184 +701,14 @@ def _urdf_root_link(joints: dict[str, tuple[str, str]], urdf_path: Path) -> str:
     return roots[0]
 
 
-# --------------------------------------------------------------------------------------
-# Reading back
-# --------------------------------------------------------------------------------------
-
-
-class ComponentRows(list):
-    """The rows logged for one component of one entity, in logging order.
-
-    A list of numpy arrays (one per ``log`` call: the batch of instances, e.g. (N, 3) for
-    Points3D positions, (1, 9) for a column-major Mat3x3).  ``times`` maps each timeline to
-    an array aligned with the rows (``frame``: index, ``sim_time``: seconds, ``log_time``:
-    seconds since the epoch; NaN where the row is not on that timeline, e.g. static rows).
-    """
-
-    def __init__(self):
-        super().__init__()
-        self.times: dict[str, list[float]] = {}
-        self.static: list[bool] = []
-
-    @property
-    def latest(self) -> np.ndarray:
-        return self[-1]
-
-
-class EntityComponents(dict):
-    """``{component: ComponentRows}``; component names as rerun stores them,
-    e.g. ``"Pinhole:image_from_camera"``."""
-
-
-class RecordingContents(dict):
-    """``{entity_path: EntityComponents}``; keys are rerun's paths (``"/rig/left"``), looked
-    up with or without the leading slash."""
-
-    def _key(self, key):
-        if isinstance(key, str) and not key.startswith("/"):
-            return "/" + key
-        return key
-
-    def __getitem__(self, key):
-        return super().__getitem__(self._key(key))
-
-    def __contains__(self, key):
-        return super().__contains__(self._key(key))
-
-    def get(self, key, default=None):
-        return super().get(self._key(key), default)
-
-
-def _row_to_numpy(value) -> np.ndarray:
-    """One list-array cell (the batch of a component in one row) as numpy."""
-    import pyarrow as pa
-
-    if value is None:
-        return np.array([])
-    typ = value.type
-    if pa.types.is_fixed_size_list(typ):
-        flat = value.flatten()
-        if pa.types.is_fixed_size_list(flat.type):  # e.g. fixed lists of fixed lists
-            return np.asarray(flat.to_pylist(), dtype=object)
-        arr = flat.to_numpy(zero_copy_only=False)
-        return arr.reshape(len(value), typ.list_size)
-    if pa.types.is_list(typ) or pa.types.is_large_list(typ):
-        items = [_row_to_numpy(v.values) if v.is_valid else np.array([]) for v in value]
-        out = np.empty(len(items), dtype=object)
-        out[:] = items
-        return out
-    if pa.types.is_timestamp(typ) or pa.types.is_duration(typ):
-        return value.cast(pa.int64()).to_numpy(zero_copy_only=False)
-    if pa.types.is_struct(typ) and {"shape", "buffer"} <= {f.name for f in typ}:
-        # TensorData (BarChart values, Tensor): one array per instance, reshaped.
-        tensors = []
-        for d in value.to_pylist():
-            buf = d["buffer"]
-            buf = next(iter(buf.values())) if isinstance(buf, dict) else buf
-            tensors.append(np.asarray(buf).reshape(d["shape"]))
-        return np.stack(tensors) if tensors else np.array([])
-    if pa.types.is_struct(typ) or pa.types.is_union(typ) or pa.types.is_dictionary(typ):
-        return np.asarray(value.to_pylist(), dtype=object)
-    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
-        return np.asarray(value.to_pylist(), dtype=object)
-    try:
-        return value.to_numpy(zero_copy_only=False)
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, NotImplementedError):
-        return np.asarray(value.to_pylist(), dtype=object)
-
-
-def _time_values(col) -> np.ndarray:
-    import pyarrow as pa
-
-    typ = col.type
-    if pa.types.is_timestamp(typ) or pa.types.is_duration(typ):
-        ns = col.cast(pa.int64()).to_numpy(zero_copy_only=False).astype(float)
-        return ns * 1e-9
-    return col.to_numpy(zero_copy_only=False).astype(float)
-
-
-def read_recording(path) -> RecordingContents:
-    """Everything logged to an ``.rrd`` file, per entity path and component, as numpy arrays.
-
-    Built on ``rr.chunk.RrdReader(path).stream()`` (works with and without footer).  Returns
-    ``{entity_path: {component: ComponentRows}}``: rows in logging order (sorted by row id),
-    each row one numpy array; see :class:`ComponentRows`.  Values are as stored (float32,
-    Mat3x3 column-major, 2D positions shifted by :data:`PIXEL_OFFSET`).
-    """
-    import pyarrow as pa
-
-    reader = rr.chunk.RrdReader(str(path))
-    collected: dict[str, dict[str, list]] = {}
-    for chunk in reader.stream():
-        batch = chunk.to_record_batch()
-        schema = batch.schema
-        row_ids = None
-        data_cols = []
-        timelines = {}
-        for i, field in enumerate(schema):
-            kind = (field.metadata or {}).get(b"rerun:kind", b"").decode()
-            if kind == "control":
-                row_ids = [bytes(b) for b in batch.column(i).to_pylist()]
-            elif kind == "index":
-                timelines[field.name] = _time_values(batch.column(i))
-            elif kind == "data":
-                data_cols.append((field.name, batch.column(i)))
-        if row_ids is None:
-            row_ids = [b""] * batch.num_rows
-        ent = collected.setdefault(chunk.entity_path, {})
-        for name, col in data_cols:
-            rows = ent.setdefault(name, [])
-            for r in range(batch.num_rows):
-                cell = col[r]
-                if not cell.is_valid:
-                    continue
-                vals = cell.values if isinstance(cell, pa.ListScalar) else pa.array([cell.as_py()])
-                times = {tl: float(v[r]) for tl, v in timelines.items()}
-                rows.append((row_ids[r], _row_to_numpy(vals), times, chunk.is_static))
-    out = RecordingContents()
-    for ent, comps in collected.items():
-        ec = EntityComponents()
-        for name, rows in comps.items():
-            rows.sort(key=lambda x: x[0])
-            cr = ComponentRows()
-            tls = sorted({tl for _r, _v, times, _s in rows for tl in times})
-            cr.times = {tl: [] for tl in tls}
-            for _rid, v, times, st in rows:
-                cr.append(v)
-                cr.static.append(st)
-                for tl in tls:
-                    cr.times[tl].append(times.get(tl, np.nan))
-            cr.times = {tl: np.asarray(v, dtype=float) for tl, v in cr.times.items()}
-            ec[name] = cr
-        out[ent] = ec
-    return out
-
-
-def has_footer(path) -> bool:
-    """True if the ``.rrd`` has its footer/manifest (``RrdReader.store()`` opens it)."""
-    try:
-        rr.chunk.RrdReader(str(path)).store()
-    except Exception:  # noqa: BLE001 - any failure means "not a complete file"
-        return False
-    return True
-
-
 __all__ = [
     "FRAME_TIMELINE",
     "PIXEL_OFFSET",
     "SIM_TIMELINE",
     "WORLD_FRAME",
     "WORLD_VIEW_COORDINATES",
-    "ComponentRows",
     "Recording",
-    "RecordingContents",
-    "disable_analytics",
     "ellipsoid_axes",
-    "has_footer",
     "quaternion_xyzw_from_matrix",
-    "read_recording",
-    "rerun_executable",
-    "spawn_local_viewer",
     "stereo_right_pose",
-    "verify_rrd",
 ]

@@ -201,7 +201,7 @@ def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
     """
     from guidance.cia402 import state_from_statusword
 
-    rec.log_robot_urdf(urdf_path)
+    rec.log_robot_urdf(urdf_path, robot.model)
     t = record["t"]
     if len(t) == 0:
         return

@@ -11,7 +11,7 @@ from calibration.camera import rvec_from_rotation
 from rig.cli import main
 from rig.io.rigfiles import load_rig
 from rig.synth.render import rig_from_dict
-from rig.viz.recording import read_recording
+from rig.viz.readback import read_recording
 
 
 @pytest.fixture(scope="module")

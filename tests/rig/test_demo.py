@@ -8,7 +8,9 @@ import pytest
 
 from rig.cli import main
 from rig.demo import DemoConfigError, StageError, run_demo
-from rig.viz.recording import PIXEL_OFFSET, read_recording, rerun_executable, verify_rrd
+from rig.viz.readback import read_recording
+from rig.viz.recording import PIXEL_OFFSET
+from rig.viz.viewer import rerun_executable, verify_rrd
 from tests.conftest import small_demo_config
 
 
@@ -109,7 +111,7 @@ def test_failing_stage_is_named_and_earlier_files_stay(tmp_path):
 
 def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
     from guidance.commander import DriveCommander
-    from rig.viz.recording import has_footer
+    from rig.viz.readback import has_footer
 
     calls = {"moves": 0, "stops": 0}
     move, stop = DriveCommander.move_to, DriveCommander.stop

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,18 +14,15 @@ import pytest
 import rerun as rr
 
 from calibration.camera import CameraModel
+from rig.viz.readback import has_footer, read_recording
 from rig.viz.recording import (
     PIXEL_OFFSET,
     Recording,
-    disable_analytics,
     ellipsoid_axes,
-    has_footer,
     quaternion_xyzw_from_matrix,
-    read_recording,
-    rerun_executable,
     stereo_right_pose,
-    verify_rrd,
 )
+from rig.viz.viewer import rerun_executable, verify_rrd
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -56,29 +51,18 @@ TWO_LINK_URDF = """<?xml version="1.0"?>
 """
 
 
-@pytest.fixture(autouse=True)
-def _rerun_env(tmp_path_factory, monkeypatch):
-    """Strict mode on; analytics off through the documented switch, in a private config."""
-    home = tmp_path_factory.mktemp("rerun_home")
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(home / "config"))
-    monkeypatch.setenv("XDG_DATA_HOME", str(home / "data"))
-    monkeypatch.delenv("FORCE_RERUN_ANALYTICS", raising=False)
-    monkeypatch.delenv("_RERUN_TEST_FORCE_SAVE", raising=False)
-    if rerun_executable() is not None:
-        disable_analytics()
-        cfg = (home / "config" / "rerun" / "analytics.json").read_text()
-        assert '"analytics_enabled":false' in cfg.replace(" ", "")
-    previous = rr.strict_mode()
-    rr.set_strict_mode(True)
-    yield
-    rr.set_strict_mode(previous)
-
-
 @pytest.fixture
 def urdf(tmp_path) -> Path:
     p = tmp_path / "two_link.urdf"
     p.write_text(TWO_LINK_URDF)
     return p
+
+
+def _model(urdf_path: Path):
+    """The robot's own Pinocchio model (what guidance.Puma560 builds for the real arm)."""
+    import pinocchio as pin
+
+    return pin.buildModelFromUrdf(str(urdf_path))
 
 
 def _camera() -> CameraModel:
@@ -98,11 +82,6 @@ def _pose(rvec, t) -> np.ndarray:
 def _mat3(values) -> np.ndarray:
     """A stored Mat3x3 (column-major, 9 values) as a 3×3 matrix."""
     return np.asarray(values, dtype=float).reshape(3, 3).T
-
-
-def _need_cli():
-    if rerun_executable() is None:
-        pytest.skip("the rerun CLI (rerun_cli/rerun of the rerun-sdk wheel) is not installed")
 
 
 # --------------------------------------------------------------------------------------
@@ -131,7 +110,7 @@ def test_values_round_trip(tmp_path, urdf):
                            rng.uniform(0, 0.2, (6, 3)))
         rec.log_points3d("targets/points", points, colors=[255, 0, 0], radii=0.01)
         rec.log_ellipsoids("targets/uncertainty", points, cov, n_sigma=3)
-        rec.log_robot_urdf(urdf)
+        rec.log_robot_urdf(urdf, _model(urdf))
         for k, q in enumerate(qs):
             rec.log_joint_transforms(names, q, t=0.5 * k)
         rec.log_path3d("robot/tool/commanded", rng.uniform(size=(5, 3)), t=np.arange(5) * 0.1)
@@ -234,7 +213,7 @@ def test_urdf_loader_and_joint_animation(tmp_path, urdf):
     q = np.array([0.4, -0.7])
     T_world_base = _pose([0, 0, 0.3], [0.1, 0.2, 0.0])
     with Recording(path) as rec:
-        rec.log_robot_urdf(urdf, T_world_base=T_world_base)
+        rec.log_robot_urdf(urdf, _model(urdf), T_world_base=T_world_base)
         rec.log_joint_transforms(names, q, t=1.25)
         Ts = rec.joint_transforms(names, q)
     data = read_recording(path)
@@ -270,10 +249,44 @@ def test_urdf_loader_and_joint_animation(tmp_path, urdf):
         np.testing.assert_allclose(Ts[name][:3, 3], ref_t, atol=1e-6)
 
 
+def test_the_arm_is_drawn_with_the_robots_own_model(tmp_path):
+    """With guidance's Puma560 model, the logged joint transforms chained from the base
+    reach the flange pose of the robot's forward kinematics (the independent DH product)."""
+    from guidance import Puma560
+    from guidance.dh import dh_fk
+    from guidance.robot import DEFAULT_URDF
+
+    robot = Puma560()
+    names = [f"joint{i}" for i in range(1, 7)]
+    q = np.array([0.3, -0.6, 0.9, -0.4, 0.7, 1.1])
+    path = tmp_path / "puma.rrd"
+    with Recording(path) as rec:
+        rec.log_robot_urdf(DEFAULT_URDF, robot.model, use_loader=False)
+        rec.log_joint_transforms(names, q, t=0.5)
+    data = read_recording(path)
+    T_base_flange = np.eye(4)
+    for name in names:
+        ent = data[f"robot/joint_transforms/{name}"]
+        T = np.eye(4)
+        T[:3, :3] = _mat3(ent["Transform3D:mat3x3"][-1][0])
+        T[:3, 3] = ent["Transform3D:translation"][-1][0]
+        T_base_flange = T_base_flange @ T
+    np.testing.assert_allclose(T_base_flange, dh_fk(q[None])[0], atol=1e-5)
+    np.testing.assert_allclose(T_base_flange, robot.fk_flange(q), atol=1e-5)
+
+
+def test_a_model_of_another_robot_is_refused(tmp_path, urdf):
+    from guidance import Puma560
+
+    with Recording(tmp_path / "wrong.rrd") as rec:
+        with pytest.raises(ValueError, match="two_link.urdf.*pass the model built from"):
+            rec.log_robot_urdf(urdf, Puma560().model.__class__())
+
+
 def test_urdf_fallback_draws_links(tmp_path, urdf):
     path = tmp_path / "fallback.rrd"
     with Recording(path) as rec:
-        rec.log_robot_urdf(urdf, use_loader=False)
+        rec.log_robot_urdf(urdf, _model(urdf), use_loader=False)
         rec.log_joint_transforms(["joint2"], [0.3], t=0.0)
     data = read_recording(path)
     link1 = data["robot/links/link1"]
@@ -282,17 +295,6 @@ def test_urdf_fallback_draws_links(tmp_path, urdf):
     np.testing.assert_allclose(strip[-1], [0, 0.05, 0.5], atol=1e-6)
     assert "robot/tf_static/joint1" in data
     assert "robot/joint_transforms/joint2" in data
-
-
-def test_rrd_verify(tmp_path):
-    _need_cli()
-    path = tmp_path / "verify.rrd"
-    with Recording(path) as rec:
-        rec.log_points3d("p", [[1.0, 2.0, 3.0]])
-        rec.log_scalar("s", 1.0, t=0.0)
-    out = verify_rrd(path)
-    assert "verified" in out
-    assert has_footer(path)
 
 
 def test_keyboard_interrupt_closes_file(tmp_path):
@@ -347,89 +349,6 @@ def test_sigint_in_subprocess_leaves_complete_file(tmp_path):
     assert [float(v[0]) for v in values] == [float(i) for i in range(len(values))]
     if rerun_executable() is not None:
         verify_rrd(path)
-
-
-def _listening_sockets(pid: int) -> list[tuple[str, int]]:
-    """(local address, port) of the TCP sockets in LISTEN state owned by ``pid``."""
-    inodes = set()
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    out = []
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        if not os.path.exists(table):
-            continue
-        for line in Path(table).read_text().splitlines()[1:]:
-            cols = line.split()
-            if cols[3] == "0A" and cols[9] in inodes:  # 0A = LISTEN
-                addr, port = cols[1].split(":")
-                out.append((addr, int(port, 16)))
-    return out
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_no_port_without_spawn(tmp_path):
-    with Recording(tmp_path / "quiet.rrd") as rec:
-        rec.log_points3d("p", [[0.0, 0.0, 0.0]])
-        rec.flush()
-        assert _listening_sockets(os.getpid()) == []
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_spawned_viewer_listens_on_loopback_only(tmp_path):
-    """spawn=True starts `rerun --bind 127.0.0.1 --port P` and tees to it and the file.
-
-    The viewer needs a GPU even headless, so the test runs the same executable and code path
-    with `--serve-grpc` (gRPC server only) appended.
-    """
-    _need_cli()
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    rec = Recording(tmp_path / "spawned.rrd", spawn=True, port=port,
-                    viewer_args=("--serve-grpc",))
-    try:
-        with rec:
-            assert rec.viewer_process is not None
-            socks = _listening_sockets(rec.viewer_process.pid)
-            assert ("0100007F", port) in socks  # 127.0.0.1:port
-            assert all(addr == "0100007F" for addr, _port in socks), socks
-            assert _listening_sockets(os.getpid()) == []
-            rec.log_points3d("p", [[1.0, 2.0, 3.0]])
-        np.testing.assert_allclose(
-            read_recording(tmp_path / "spawned.rrd")["p"]["Points3D:positions"][-1],
-            [[1.0, 2.0, 3.0]])
-    finally:
-        rec.viewer_process.terminate()
-        rec.viewer_process.wait(10)
-
-
-def test_file_is_complete_when_the_viewer_dies(tmp_path):
-    _need_cli()
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    rec = Recording(tmp_path / "orphan.rrd", spawn=True, port=port,
-                    viewer_args=("--serve-grpc",))
-    rec.log_scalar("x", 1.0, frame=0)
-    rec.flush()
-    rec.viewer_process.kill()
-    rec.viewer_process.wait(10)
-    rec.log_scalar("x", 2.0, frame=1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # "the viewer did not receive …"
-        rec.close(timeout=10)
-    assert has_footer(tmp_path / "orphan.rrd")
-    values = read_recording(tmp_path / "orphan.rrd")["x"]["Scalars:scalars"]
-    assert [float(v[0]) for v in values] == [1.0, 2.0]
 
 
 def test_ellipsoid_axes_and_quaternions():
