@@ -137,7 +137,8 @@ def cmd_calibrate(args) -> int:
         from rig.viz.recording import Recording
         from rig.viz.stages import default_blueprint, log_rig_calibration
 
-        with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint()) as rec:
+        with Recording(args.recording, spawn=args.spawn,
+                       blueprint=default_blueprint(robot=False)) as rec:
             log_rig_calibration(rec, rc)
         print(f"wrote {args.recording}")
     for p in write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info):
@@ -219,10 +220,11 @@ def cmd_triangulate(args) -> int:
         print(text, end="")
     if args.recording:
         from rig.viz.recording import Recording
+        from rig.viz.stages import default_blueprint, log_triangulation
 
-        with Recording(args.recording, spawn=args.spawn) as rec:
-            rec.log_points3d("rig/triangulated", tri.X_left, labels=labels)
-            rec.log_ellipsoids("rig/triangulated/uncertainty", tri.X_left, tri.cov_left)
+        layout = default_blueprint("log_time", cameras=False, calibration=False, robot=False)
+        with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
+            log_triangulation(rec, rig, tri, labels)
         print(f"wrote {args.recording}")
     return 0
 
@@ -273,8 +275,8 @@ def cmd_guide(args) -> int:
     print(rep.message)
     if args.recording:
         from rig.demo import configs_dir
-        from rig.viz.recording import Recording
-        from rig.viz.stages import log_guidance
+        from rig.viz.recording import SIM_TIMELINE, Recording
+        from rig.viz.stages import default_blueprint, log_guidance
 
         rec_d = {"t": rep.t, "q_commanded": rep.q_commanded, "q_reported": rep.q_reported,
                  "statusword": rep.statusword}
@@ -282,7 +284,8 @@ def cmd_guide(args) -> int:
                 "tool_tip_error_mm": 1000 * rep.position_error, "arrival_error":
                 rep.position_error, "t_end": float(rep.t[-1]) if len(rep.t) else 0.0,
                 "branch": rep.ik.branch}
-        with Recording(args.recording, spawn=args.spawn) as rec:
+        layout = default_blueprint(SIM_TIMELINE, cameras=False, calibration=False)
+        with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
             log_guidance(rec, robot, rec_d, [move], configs_dir() / "puma560.urdf")
             rec.log_points3d("targets/goal", target[None], colors=[255, 80, 80], radii=0.01)
         print(f"wrote {args.recording}")

@@ -307,7 +307,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         rig_true = scen.rig
         T_base_cam = scen.T_base_cam
         rec.log_text("log/demo", f"scenario from {cfg.path}: seed {seed}, rig baseline "
-                     f"{rig_true.baseline:.3f} m, {len(scen.T_base_targets)} targets")
+                     f"{rig_true.baseline:.3f} m, {len(scen.T_base_targets)} targets",
+                     frame=0, t=0.0)
         timings[stage] = time.perf_counter() - t0
 
         # -- 1. recorded sequences --------------------------------------------------------
@@ -393,7 +394,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
                                         detect_targets(im_r, scen.layout), [mid])
             if mid not in found:
                 rec.log_text("log/registration", f"visit {i}: marker not seen in both "
-                             "images; skipped", level="WARN")
+                             "images; skipped", level="WARN", t=t_visit[i])
                 continue
             p_cam.append(found[mid].X_left)
             q_used.append(q_rep[i])
@@ -423,7 +424,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         missing = sorted(set(scen.T_base_targets) - set(found))
         if missing:
             rec.log_text("log/targets", f"targets {missing} not found in both images",
-                         level="WARN")
+                         level="WARN", t=sim.time)
         T_bc = reg.T_base_cam
         targets_base = {k: T_bc[:3, :3] @ t.X_left + T_bc[:3, 3] for k, t in found.items()}
         timings[stage] = time.perf_counter() - t0
@@ -468,17 +469,19 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         log_rig_calibration(rec, rc, T_world_left=reg.T_base_cam)
         log_registration(rec, reg, np.array(p_cam), np.array(marker_true), reg_images,
                          T_world_left=reg.T_base_cam, visit_times=t_visit)
-        log_targets(rec, found, reg.T_base_cam, scen.T_base_targets, (im_l, im_r))
+        log_targets(rec, found, reg.T_base_cam, scen.T_base_targets, (im_l, im_r),
+                    t=moves[0]["t_start"] if moves else t_visit[-1])
         log_guidance(rec, tool_robot, record, moves, configs_dir() / "puma560.urdf",
                      t_visit=t_visit)
         timings[stage] = time.perf_counter() - t0
         report["timings_s"] = dict(timings, total=sum(timings.values()))
         atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
-        rec.log_text("log/demo", _report_text(report))
+        rec.log_text("log/demo", _report_text(report), frame=0, t=0.0)
     except KeyboardInterrupt:
         raise
     except Exception as exc:
-        rec.log_text("log/demo", f"stage '{stage}' failed: {exc}", level="ERROR")
+        rec.log_text("log/demo", f"stage '{stage}' failed: {exc}", level="ERROR", frame=0,
+                     t=0.0)
         raise StageError(stage, exc) from exc
     finally:
         # each release on its own, so that one failing does not skip the others: the arm

@@ -9,6 +9,8 @@ read with :func:`read_blueprint`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import rerun as rr
 
@@ -208,6 +210,89 @@ def blueprint_views(blueprint: RecordingContents) -> dict[str, dict]:
     return views
 
 
+#: Archetypes that draw in 2-D (image space): in a 3-D view they need a Pinhole ancestor,
+#: otherwise rerun 0.41 flags the view ("2D visualizers require a pinhole ancestor to be
+#: shown in a 3D view").
+_ARCHETYPES_2D = ("Image", "Points2D", "Arrows2D", "LineStrips2D", "Boxes2D", "DepthImage")
+
+
+@dataclass
+class FirstScreen:
+    """What the viewer shows when an ``.rrd`` file is opened with its stored blueprint.
+
+    Attributes
+    ----------
+    timeline : str or None
+        The time panel's timeline (None: the blueprint leaves the choice to the viewer).
+    views : dict
+        :func:`blueprint_views` of the layout.
+    shown : dict of str to list of str
+        Per view name, the entities under its origin that have data on ``timeline``
+        (or static data): those the view can draw.
+    labels_3d : list of str
+        The labels drawn in the 3-D views (``show_labels`` not False).
+    log_entries : int
+        ``TextLog`` rows on ``timeline`` under the text-log views' origins.
+    unprojected_2d : list of str
+        2-D entities (images, 2-D points…) under a 3-D view's origin with no ``Pinhole`` on
+        their path: each puts an error badge on the view.
+    """
+
+    timeline: str | None
+    views: dict
+    shown: dict
+    labels_3d: list
+    log_entries: int
+    unprojected_2d: list
+
+
+def _under(entity: str, origin: str) -> bool:
+    origin = "/" + origin.strip("/")
+    return origin == "/" or entity == origin or entity.startswith(origin + "/")
+
+
+def _on_timeline(comps: EntityComponents, timeline: str | None) -> bool:
+    for rows in comps.values():
+        if any(rows.static) or (timeline in rows.times and
+                                np.any(np.isfinite(rows.times[timeline]))):
+            return True
+    return False
+
+
+def first_screen(path) -> FirstScreen:
+    """The first screen of ``path`` (recording and stored blueprint), see :class:`FirstScreen`.
+
+    Entities are matched to a view by its origin (the layouts of :mod:`rig.viz.stages` use
+    the default contents ``$origin/**``).
+    """
+    data = read_recording(path)
+    blueprint = read_blueprint(path)
+    panel = blueprint.get("/time_panel", {}).get("TimePanelBlueprint:timeline")
+    timeline = str(panel.latest[0]) if panel else None
+    views = blueprint_views(blueprint)
+    shown = {name: sorted(e for e, comps in data.items()
+                          if _under(e, v["origin"]) and _on_timeline(comps, timeline))
+             for name, v in views.items()}
+    origins_3d = [v["origin"] for v in views.values() if v["class"] == "3D"]
+    origins_log = [v["origin"] for v in views.values() if v["class"] == "TextLog"]
+    pinholes = [e for e, comps in data.items() if "Pinhole:image_from_camera" in comps]
+    labels, unprojected, entries = [], [], 0
+    for ent, comps in data.items():
+        in_3d = any(_under(ent, o) for o in origins_3d)
+        for name, rows in comps.items():
+            arch, _, field = name.partition(":")
+            if in_3d and field == "labels" and arch not in _ARCHETYPES_2D:
+                hidden = comps.get(f"{arch}:show_labels")
+                if not (hidden and not bool(hidden.latest[0])):
+                    labels.extend(str(v) for v in rows.latest)
+            if in_3d and arch in _ARCHETYPES_2D and not any(_under(ent, p) for p in pinholes):
+                unprojected.append(ent)
+        text = comps.get("TextLog:text")
+        if text is not None and any(_under(ent, o) for o in origins_log) and timeline:
+            entries += int(np.sum(np.isfinite(text.times.get(timeline, []))))
+    return FirstScreen(timeline, views, shown, labels, entries, sorted(set(unprojected)))
+
+
 def has_footer(path) -> bool:
     """True if the ``.rrd`` has its footer/manifest (``RrdReader.store()`` opens it)."""
     try:
@@ -220,8 +305,10 @@ def has_footer(path) -> bool:
 __all__ = [
     "ComponentRows",
     "EntityComponents",
+    "FirstScreen",
     "RecordingContents",
     "blueprint_views",
+    "first_screen",
     "has_footer",
     "read_blueprint",
     "read_recording",

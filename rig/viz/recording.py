@@ -408,8 +408,10 @@ class Recording:
         if image is not None:
             self.log_image(name, image, frame=frame)
 
-    def log_image(self, name: str, image, frame=None, color_model: str | None = None) -> None:
-        """Image at ``rig/{name}/image`` (static when ``frame`` is None).
+    def log_image(self, name: str, image, frame=None, color_model: str | None = None,
+                  t=None) -> None:
+        """Image at ``rig/{name}/image`` on ``frame`` and/or ``sim_time = t`` (static when
+        both are None: a static image would shadow every temporal one of the camera).
 
         ``color_model``: e.g. ``"BGR"`` for OpenCV colour images; default L / RGB / RGBA
         from the channel count.
@@ -418,7 +420,7 @@ class Recording:
         if img.ndim not in (2, 3):
             raise ValueError(f"image must be (H, W) or (H, W, C), got {img.shape}")
         self._log(f"rig/{name}/image", rr.Image(img, color_model=color_model),
-                  static=frame is None, frame=frame)
+                  static=frame is None and t is None, frame=frame, t=t)
 
     def log_corners(self, name: str, frame: int, detected, reprojected,
                     exaggerate: float = 10.0) -> None:
@@ -459,10 +461,15 @@ class Recording:
     # -- 3D content ------------------------------------------------------------------
 
     def log_points3d(self, path: str, points, colors=None, radii=None, labels=None,
-                     frame=None, t=None) -> None:
-        """Points3D (world coordinates unless ``path`` is under a transformed entity)."""
+                     frame=None, t=None, show_labels: bool | None = None) -> None:
+        """Points3D (world coordinates unless ``path`` is under a transformed entity).
+
+        ``show_labels=False`` keeps the labels off the 3-D view (the viewer still shows them
+        when a point is hovered or selected); None lets the viewer decide (it draws them).
+        """
         P = _as_points(points, 3, "points")
-        self._log(path, rr.Points3D(P, colors=colors, radii=radii, labels=labels),
+        self._log(path, rr.Points3D(P, colors=colors, radii=radii, labels=labels,
+                                    show_labels=show_labels),
                   static=frame is None and t is None, frame=frame, t=t)
 
     def log_ellipsoids(self, path: str, centers, covariances, n_sigma: float = 3.0,

@@ -7,14 +7,24 @@ camera y (down) to world −z.
 
 Entities
 --------
-- ``rig/left``, ``rig/right``: Transform3D + Pinhole (K of the calibration), images on the
-  ``frame`` timeline at ``rig/{cam}/image``, with ``detected`` (green), ``reprojected``
-  (red) corners and ``residuals`` arrows ×``exaggerate``.
+- ``rig/left``, ``rig/right``: Transform3D + Pinhole (K of the calibration).  Their images
+  at ``rig/{cam}/image``: the calibration frames on the ``frame`` timeline, with
+  ``detected`` (green), ``reprojected`` (red) corners and ``residuals`` arrows
+  ×``exaggerate``; the registration visits and the targets' pair on ``sim_time``.  Every
+  image is under a pinhole, so the 3-D view draws it in its camera's frustum (an image
+  without one puts an error badge on the 3-D view).
 - ``board``: the board pose and its points on the ``frame`` timeline.
 - ``plots/per_view_rms/{left,right}``: per-view RMS on ``frame``.
 - ``plots/residuals/{left,right}``: histogram of the residual norms (px).
-- ``plots/stage1_vs_stage2/{left,right}/{fx,fy,cx,cy}``: stage-1 (initial) and final value.
-- ``log/calibration``: text entries (summary, rejected frames with their reason).
+- ``plots/stage1_vs_stage2/{left,right}``: bars of final − stage-1 (initial) fx, fy, cx, cy
+  (px); both values are in the log.
+- ``registration/marker/…``, ``targets/…`` (base frame): only the targets' labels
+  (``T{id}``) are drawn in the 3-D view; the visits' and true targets' labels show on
+  hover, so that they do not pile up.
+- ``log/…``: text entries, each on the timeline of its moment (a text without a time would
+  be shown on no timeline): the calibration's on ``frame``, the arm's on ``sim_time``.
+
+:func:`default_blueprint` is the layout; it names the timeline the viewer opens on.
 """
 
 from __future__ import annotations
@@ -24,36 +34,79 @@ from pathlib import Path
 import numpy as np
 
 from calibration.camera import rotation_from_rvec
-from rig.viz.recording import Recording, stereo_right_pose
+from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE, Recording, stereo_right_pose
 
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 
 
-def default_blueprint():
-    """The viewer layout of the recordings: the 3-D world, both camera views, the plots
-    (in tabs) and the text log."""
+#: Plot tabs of the calibration (all on the ``frame`` timeline, or static).
+CALIBRATION_PLOTS = (
+    ("TimeSeries", "/plots/per_view_rms", "per-view RMS (px)"),
+    ("BarChart", "/plots/residuals/left", "residuals left (px)"),
+    ("BarChart", "/plots/residuals/right", "residuals right (px)"),
+    ("BarChart", "/plots/stage1_vs_stage2", "stage 2 − stage 1: fx fy cx cy (px)"),
+)
+#: Plot tabs of the arm (all on the ``sim_time`` timeline).
+ROBOT_PLOTS = (
+    ("TimeSeries", "/plots/joints", "joints (rad)"),
+    ("TimeSeries", "/plots/drive_state", "drive states"),
+    ("TimeSeries", "/plots/ik", "IK error (m)"),
+    ("TimeSeries", "/plots/guidance", "tool-tip error (mm)"),
+    ("TimeSeries", "/plots/tool_tip", "tracking (mm)"),
+)
+
+
+def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = True,
+                      calibration: bool = True, robot: bool = True):
+    """The viewer layout of a recording: the 3-D world, the camera views, plots in tabs and
+    the text log, opened on ``timeline``.
+
+    Parameters
+    ----------
+    timeline : str or None
+        Timeline the time panel shows when the file is opened (rerun would otherwise pick
+        one itself, e.g. ``sim_time`` for the demo, where the camera images are not):
+        ``frame`` (:data:`FRAME_TIMELINE`) when calibration images are recorded,
+        ``sim_time`` (:data:`SIM_TIMELINE`) for the arm alone; rerun's own ``log_time``
+        when everything is static but the text log; None leaves the choice to the viewer.
+    cameras : bool
+        The left and right camera views (images, detected and reprojected corners).
+    calibration, robot : bool
+        The plot tabs of :data:`CALIBRATION_PLOTS` and :data:`ROBOT_PLOTS`; the first tab
+        is the first of the plots on ``timeline``.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
     import rerun.blueprint as rrb
 
-    plots = rrb.Tabs(
-        rrb.TimeSeriesView(origin="/plots/per_view_rms", name="per-view RMS (px)"),
-        rrb.BarChartView(origin="/plots/residuals/left", name="residuals left (px)"),
-        rrb.BarChartView(origin="/plots/residuals/right", name="residuals right (px)"),
-        rrb.TimeSeriesView(origin="/plots/stage1_vs_stage2", name="stage 1 vs stage 2"),
-        rrb.TimeSeriesView(origin="/plots/joints", name="joints (rad)"),
-        rrb.TimeSeriesView(origin="/plots/drive_state", name="drive states"),
-        rrb.TimeSeriesView(origin="/plots/ik", name="IK error (m)"),
-        rrb.TimeSeriesView(origin="/plots/guidance", name="tool-tip error (mm)"),
-        rrb.TimeSeriesView(origin="/plots/tool_tip", name="tracking (mm)"),
-    )
-    cameras = rrb.Horizontal(rrb.Spatial2DView(origin="/rig/left", name="left camera"),
-                             rrb.Spatial2DView(origin="/rig/right", name="right camera"))
+    kinds = {"TimeSeries": rrb.TimeSeriesView, "BarChart": rrb.BarChartView}
+    specs = (CALIBRATION_PLOTS if calibration else ()) + (ROBOT_PLOTS if robot else ())
+    if timeline == SIM_TIMELINE:  # the arm's plots first when the file opens on its time
+        specs = tuple(sorted(specs, key=lambda v: v not in ROBOT_PLOTS))
+    world = "world (robot base, Z up)" if robot else "world (left camera, Z up)"
+    right = []
+    if cameras:
+        right.append(rrb.Horizontal(rrb.Spatial2DView(origin="/rig/left", name="left camera"),
+                                    rrb.Spatial2DView(origin="/rig/right", name="right camera")))
+    if specs:
+        right.append(rrb.Tabs(*(kinds[k](origin=o, name=n) for k, o, n in specs)))
+    right.append(rrb.TextLogView(origin="/log", name="log"))
+    shares = [3, 2, 1][-len(right):] if len(right) > 1 else None
+    # Looking at the arm's workspace (robot) or at the boards in front of the rig.
+    eye = (rrb.EyeControls3D(position=[1.8, -1.5, 1.3], look_target=[0.35, 0.0, 0.35],
+                             eye_up=[0, 0, 1]) if robot else
+           rrb.EyeControls3D(position=[-0.7, -0.6, 0.45], look_target=[0.0, 0.4, -0.05],
+                             eye_up=[0, 0, 1]))
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/", name="world (robot base, Z up)"),
-            rrb.Vertical(cameras, plots, rrb.TextLogView(origin="/log", name="log"),
-                         row_shares=[2, 2, 1]),
-            column_shares=[3, 2],
-        ),
+        rrb.Horizontal(rrb.Spatial3DView(origin="/", name=world, eye_controls=eye),
+                       rrb.Vertical(*right, row_shares=shares),
+                       column_shares=[1, 1] if cameras else [2, 1]),
+        # The panels around the views start collapsed: the first screen is the views.
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=timeline, state="collapsed"),
         collapse_panels=False,
     )
 
@@ -114,15 +167,35 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     for cam, res in (("left", s.residuals_left), ("right", s.residuals_right)):
         rec.log_histogram(f"plots/residuals/{cam}",
                           np.linalg.norm(np.concatenate(res), axis=1), bins=40)
-    for cam, mono, final in (("left", s.mono_left, s.left), ("right", s.mono_right, s.right)):
-        for i, name in enumerate(("fx", "fy", "cx", "cy")):
-            rec.log_scalar(f"plots/stage1_vs_stage2/{cam}/{name}",
-                           [mono.stage1.params[i], final.params[i]], frame=0)
-    rec.log_text("log/calibration", "detection: " + rc.detections.summary())
+    # On the frame timeline (at its start): text without a time is shown on no timeline.
+    rec.log_text("log/calibration", "detection: " + rc.detections.summary(), frame=0)
+    _log_stage_change(rec, (("left", s.mono_left, s.left), ("right", s.mono_right, s.right)))
     for f, reason in rc.detections.rejected:
         rec.log_text("log/calibration", f"rejected frame {f}: {reason}", level="WARN",
                      frame=int(f))
-    rec.log_text("log/calibration", s.summary())
+    rec.log_text("log/calibration", s.summary(), frame=0)
+
+
+def _log_stage_change(rec: Recording, cameras) -> None:
+    """Stage 2 − stage 1 of fx, fy, cx, cy (px) per camera: grouped bars (left at
+    x = 0…3 − 0.2, right + 0.2), and both values in the log.
+
+    ``cameras``: ``(name, mono, final)`` with ``mono.stage1.params`` and ``final.params``
+    starting with fx, fy, cx, cy.  Bars, not time series: one value per parameter would be
+    a single, invisible point of a line plot.
+    """
+    import rerun as rr
+
+    names = ("fx", "fy", "cx", "cy")
+    for j, (cam, mono, final) in enumerate(cameras):
+        p1 = np.asarray(mono.stage1.params[:4], float)
+        p2 = np.asarray(final.params[:4], float)
+        rec.log(f"plots/stage1_vs_stage2/{cam}",
+                rr.BarChart(p2 - p1, abscissa=np.arange(4) + (0.4 * j - 0.2),
+                            widths=np.full(4, 0.4)), static=True)
+        rec.log_text("log/calibration", f"{cam} stage 1 → stage 2: " + ", ".join(
+            f"{n} {a:.2f} → {b:.2f}" for n, a, b in zip(names, p1, p2, strict=True)) + " px",
+            frame=0)
 
 
 def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_world_left=None,
@@ -130,15 +203,15 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
     """Marker observations of the hand–eye registration, in the world (base) frame.
 
     ``registration/marker/triangulated`` (the rig's measurements mapped by the estimated
-    ``T_base_cam``), ``registration/marker/true`` (ground truth, when known),
-    ``registration/residuals`` (arrows ×20), and the visit images at
-    ``registration/{cam}`` on ``sim_time`` at the moment the arm reached each visit.
+    ``T_base_cam``; labels ``v{i}`` kept off the 3-D view, shown on hover or selection),
+    ``registration/marker/true`` (ground truth, when known), ``registration/residuals``
+    (arrows ×20), and the visit images in the camera views (``rig/{cam}/image``, under the
+    cameras' pinholes) on ``sim_time`` at the moment the arm reached each visit.
     """
     T = reg.T_base_cam if T_world_left is None else np.asarray(T_world_left, float)
     P = np.asarray(p_cam, float) @ T[:3, :3].T + T[:3, 3]
-    labels = [f"visit {i}" for i in range(len(P))]
     rec.log_points3d("registration/marker/triangulated", P, colors=[0, 160, 255],
-                     radii=0.006, labels=labels)
+                     radii=0.006, labels=[f"v{i}" for i in range(len(P))], show_labels=False)
     if marker_true is not None and len(marker_true):
         rec.log_points3d("registration/marker/true", marker_true, colors=[255, 255, 255],
                          radii=0.004)
@@ -148,44 +221,51 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
     rec.log("registration/residuals",
             rr.Arrows3D(origins=P, vectors=-np.asarray(reg.residuals) * 20.0,
                         colors=[255, 200, 0]), static=True)
-    for i, pair in (images or {}).items():
-        t = float(visit_times[i]) if visit_times is not None else float(i)
+    times = [float(visit_times[i]) if visit_times is not None else float(i)
+             for i in (images or {})]
+    for t, pair in zip(times, (images or {}).values(), strict=True):
         for cam, im in zip(("left", "right"), pair, strict=True):
-            rec.log(f"registration/{cam}", rr.Image(im), t=t)
+            rec.log_image(cam, im, t=t)
     rec.log_text("log/registration",
                  f"{reg.n_visits} visits: residual rms {1000 * reg.rms:.3f} mm, max "
                  f"{1000 * reg.max_residual:.3f} mm; marker offset "
                  f"{np.round(1000 * reg.marker_flange, 2).tolist()} mm ± "
-                 f"{np.round(1000 * reg.sigma_marker, 2).tolist()}")
+                 f"{np.round(1000 * reg.sigma_marker, 2).tolist()}",
+                 t=max(times) if times else None)
 
 
 def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
-                images=None) -> None:
-    """Triangulated targets (with 3σ ellipsoids) and the true ones, in the base frame."""
+                images=None, t: float | None = None) -> None:
+    """Triangulated targets (with 3σ ellipsoids) and the true ones, in the base frame.
+
+    Labels: ``T{id}`` on the triangulated targets (drawn), ``true {id}`` on the true ones
+    (kept off the 3-D view: they sit on the triangulated ones).  ``images`` (left, right) go
+    to the camera views at ``sim_time = t`` (required with images: the moment they were
+    taken), like the registration's visit images.
+    """
+    if images is not None and t is None:
+        raise ValueError("log_targets: pass t, the sim_time at which the images were taken")
     T = np.asarray(T_base_cam, float)
     ids = sorted(found)
     if ids:
         X = np.array([found[k].X_left for k in ids]) @ T[:3, :3].T + T[:3, 3]
         cov = np.array([T[:3, :3] @ found[k].covariance @ T[:3, :3].T for k in ids])
         rec.log_points3d("targets/triangulated", X, colors=[255, 80, 80], radii=0.006,
-                         labels=[f"target {k}" for k in ids])
+                         labels=[f"T{k}" for k in ids])
         rec.log_ellipsoids("targets/uncertainty", X, cov, n_sigma=3.0, colors=[255, 80, 80])
     if T_base_targets:
         k_true = sorted(T_base_targets)
         rec.log_points3d("targets/true", np.array([T_base_targets[k][:3, 3] for k in k_true]),
                          colors=[255, 255, 255], radii=0.004,
-                         labels=[f"true {k}" for k in k_true])
-    if images is not None:
-        import rerun as rr
-
-        for cam, im in zip(("left", "right"), images, strict=True):
-            rec.log(f"targets/images/{cam}", rr.Image(im), static=True)
+                         labels=[f"true {k}" for k in k_true], show_labels=False)
+    for cam, im in zip(("left", "right"), images if images is not None else (), strict=True):
+        rec.log_image(cam, im, t=t)
     for k in ids:
-        t = found[k]
+        tk = found[k]
         rec.log_text("log/targets", f"target {k}: camera frame "
-                     f"{np.round(t.X_left, 4).tolist()} m, reprojection "
-                     f"{t.reprojection_error:.3f} px, 1σ "
-                     f"{np.round(1000 * np.sqrt(np.diag(t.covariance)), 3).tolist()} mm")
+                     f"{np.round(tk.X_left, 4).tolist()} m, reprojection "
+                     f"{tk.reprojection_error:.3f} px, 1σ "
+                     f"{np.round(1000 * np.sqrt(np.diag(tk.covariance)), 3).tolist()} mm", t=t)
 
 
 JOINTS = [f"joint{i}" for i in range(1, 7)]
@@ -236,3 +316,39 @@ def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
                      f"{m['tool_tip_error_mm']:.3f} mm from the true target "
                      f"(arrival {1e6 * m['arrival_error']:.1f} µm, {m['branch']})",
                      t=m["t_end"])
+
+
+def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
+                      max_labels: int = 30) -> None:
+    """Points of ``rig triangulate`` with their 3σ ellipsoids, and the two cameras.
+
+    Parameters
+    ----------
+    rec : Recording
+    rig : StereoRig
+        Its cameras are drawn at ``T_world_left`` and ``stereo_right_pose``.
+    tri : Triangulation
+        ``X_left`` (N, 3) in the left camera frame (m), ``cov_left`` (N, 3, 3) (m², NaN where
+        singular: those points get no ellipsoid), ``error_left`` / ``error_right`` (px).
+    labels : list of str, length N
+    T_world_left : array, shape (4, 4), optional
+        Default :data:`T_WORLD_LEFT_DEFAULT` (the left camera frame turned Z up).
+    max_labels : int
+        More points than this keep their labels off the 3-D view (shown on hover).
+    """
+    T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
+    rec.log_camera("left", rig.left, T_wl)
+    rec.log_camera("right", rig.right, stereo_right_pose(T_wl, rig.R, rig.T))
+    R, t = T_wl[:3, :3], T_wl[:3, 3]
+    X = np.asarray(tri.X_left, float) @ R.T + t
+    rec.log_points3d("points/triangulated", X, colors=[255, 80, 80], radii=0.004,
+                     labels=list(labels), show_labels=len(X) <= max_labels)
+    cov = np.asarray(tri.cov_left, float)
+    ok = np.all(np.isfinite(cov), axis=(1, 2))
+    if np.any(ok):
+        rec.log_ellipsoids("points/uncertainty", X[ok], R @ cov[ok] @ R.T, n_sigma=3.0,
+                           colors=[255, 80, 80])
+    err = np.maximum(tri.error_left, tri.error_right)
+    rec.log_text("log/triangulation",
+                 f"{len(X)} points, {int(np.sum(~ok))} without covariance; reprojection "
+                 f"error median {np.median(err):.3f} px, max {np.max(err):.3f} px")

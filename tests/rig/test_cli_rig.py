@@ -11,7 +11,7 @@ from calibration.camera import rvec_from_rotation
 from rig.cli import main
 from rig.io.rigfiles import load_rig
 from rig.synth.render import rig_from_dict
-from rig.viz.readback import read_recording
+from rig.viz.readback import first_screen, read_recording
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +46,10 @@ def test_calibrate_recovers_the_synthetic_rig(calibrated, capsys):
     assert (out / "detections_cache.json").is_file()
     rec = read_recording(out / "cal.rrd")
     assert "/rig/left/image/residuals" in rec and "/plots/per_view_rms/right" in rec
+    fs = first_screen(out / "cal.rrd")
+    assert fs.timeline == "frame" and fs.unprojected_2d == [] and fs.log_entries >= 2
+    assert "/rig/right/image/detected" in fs.shown["right camera"]
+    assert "/plots/per_view_rms/left" in fs.shown["per-view RMS (px)"]
 
 
 def test_second_run_uses_the_detection_cache(calibrated, capsys):
@@ -73,6 +77,11 @@ def test_triangulate_pairs_and_images(calibrated, tmp_path, capsys):
     assert rows.shape == (3, 10)
     err = np.linalg.norm(rows[:, 1:4] - X, axis=1)
     assert np.all(err < 5 * np.linalg.norm(rows[:, 4:7], axis=1) + 1e-3)
+    # the recording draws them in the world (the left camera frame turned Z up)
+    drawn = read_recording(tmp_path / "t.rrd")["points/triangulated"]["Points3D:positions"]
+    np.testing.assert_allclose(drawn.latest, rows[:, [1, 3, 2]] * [1, 1, -1], atol=1e-5)
+    fs = first_screen(tmp_path / "t.rrd")
+    assert fs.timeline == "log_time" and sorted(fs.labels_3d) == ["0", "1", "2"]
     # a detected board in an image pair
     assert main(["triangulate", "--rig", str(out / "rig.yaml"), "--left-image",
                  str(seq / "left" / "0000.png"), "--right-image", str(seq / "right" / "0000.png"),
@@ -109,6 +118,11 @@ def test_guide_reaches_a_target_and_refuses_an_unreachable_one(tmp_path, capsys)
     reached = [float(v) for v in out.split("reached tool tip [")[1].split("]")[0].split(",")]
     np.testing.assert_allclose(reached, [0.5, 0.1, 0.4], atol=1e-4)
     assert log.stat().st_size > 1000
+    fs = first_screen(tmp_path / "g.rrd")
+    assert fs.timeline == "sim_time" and fs.log_entries == 1
+    assert fs.shown["joints (rad)"] == ["/plots/joints/commanded_rad",
+                                        "/plots/joints/reported_rad"]
+    assert "/robot/joint_transforms/joint1" in fs.shown["world (robot base, Z up)"]
     assert main(["guide", "--target", "2", "2", "2", "--log", str(tmp_path / "u.asc")]) == 2
     assert "Unreachable" in capsys.readouterr().err
     assert not (tmp_path / "u.asc").exists() or (tmp_path / "u.asc").stat().st_size < 200

@@ -8,7 +8,7 @@ import pytest
 
 from rig.cli import main
 from rig.demo import DemoConfigError, StageError, run_demo
-from rig.viz.readback import read_recording
+from rig.viz.readback import first_screen, read_recording
 from rig.viz.recording import PIXEL_OFFSET
 from rig.viz.viewer import rerun_executable, verify_rrd
 from tests.conftest import small_demo_config
@@ -81,6 +81,31 @@ def test_recording_holds_the_pipeline_numbers(demo):
     printed = subprocess.run([rerun_executable(), "rrd", "print", str(out / "demo.rrd")],
                              capture_output=True, text=True, timeout=120).stdout
     assert "ViewportBlueprint" in printed and "/rig/left" in printed
+
+
+def test_the_recording_opens_on_a_useful_first_screen(demo):
+    """Opened with a plain `rerun demo.rrd`: the camera images with their corners, the
+    calibration plots and the log on the timeline the viewer opens on, few labels in 3-D,
+    nothing 2-D outside a camera (the 3-D view's error badge)."""
+    out, report = demo
+    fs = first_screen(out / "demo.rrd")
+    assert fs.timeline == "frame"
+    for cam in ("left", "right"):
+        for entity in (f"/rig/{cam}/image", f"/rig/{cam}/image/detected"):
+            assert entity in fs.shown[f"{cam} camera"], entity
+    assert fs.shown["per-view RMS (px)"] == ["/plots/per_view_rms/left",
+                                             "/plots/per_view_rms/right"]
+    assert sorted(fs.labels_3d) == sorted(f"T{m['target']}" for m in report["guidance"]["moves"])
+    assert fs.unprojected_2d == []
+    assert fs.log_entries >= 3  # detection and stereo summaries, the demo's report
+    # on sim_time the camera views hold what the rig saw: every visit, then the targets
+    rec = read_recording(out / "demo.rrd")
+    t_images = rec["/rig/left/image"]["Image:buffer"].times["sim_time"]
+    n_frames = len(list((out / "sequences" / "left").glob("*.png")))
+    n_visits = len(list((out / "registration" / "left").glob("*.png")))
+    assert np.sum(np.isfinite(t_images)) == n_visits + 1
+    assert np.sum(np.isnan(t_images)) == n_frames
+    assert np.all(np.diff(t_images[np.isfinite(t_images)]) > 0)
 
 
 def test_existing_output_is_not_clobbered(demo, capsys):

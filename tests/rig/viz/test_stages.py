@@ -1,0 +1,88 @@
+"""Tests of rig.viz.stages: the layouts and what the stages log, read back from the file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration.camera import CameraModel, rotation_from_rvec
+from rig.stereo.rig import StereoRig
+from rig.viz.readback import first_screen, read_recording
+from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE, Recording
+from rig.viz.stages import (
+    CALIBRATION_PLOTS,
+    ROBOT_PLOTS,
+    T_WORLD_LEFT_DEFAULT,
+    default_blueprint,
+    log_targets,
+    log_triangulation,
+)
+
+
+def _rig() -> StereoRig:
+    cam = CameraModel(800.0, 790.0, 320.0, 240.0, image_size=(640, 480))
+    return StereoRig(cam, cam, rotation_from_rvec(np.array([0.0, 0.02, 0.0])),
+                     np.array([-0.12, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize(("timeline", "kw", "first_tab"), [
+    (FRAME_TIMELINE, {}, "per-view RMS (px)"),
+    (FRAME_TIMELINE, {"robot": False}, "per-view RMS (px)"),
+    (SIM_TIMELINE, {"cameras": False, "calibration": False}, "joints (rad)"),
+    (SIM_TIMELINE, {}, "joints (rad)"),
+])
+def test_layouts_name_their_timeline_and_views(tmp_path, timeline, kw, first_tab):
+    path = tmp_path / "layout.rrd"
+    with Recording(path, blueprint=default_blueprint(timeline, **kw)) as rec:
+        rec.log_scalar("plots/per_view_rms/left", 0.1, frame=0)
+    fs = first_screen(path)
+    assert fs.timeline == timeline
+    names = set(fs.views)
+    plots = (CALIBRATION_PLOTS if kw.get("calibration", True) else ()) + \
+        (ROBOT_PLOTS if kw.get("robot", True) else ())
+    assert {n for _k, _o, n in plots} | {"log"} <= names
+    assert ({"left camera", "right camera"} <= names) == kw.get("cameras", True)
+    world = [n for n, v in fs.views.items() if v["class"] == "3D"]
+    assert world == ["world (robot base, Z up)" if kw.get("robot", True)
+                     else "world (left camera, Z up)"]
+    # the tab shown first is a plot of the timeline the file opens on
+    from rig.viz.readback import read_blueprint
+
+    bp = read_blueprint(path)
+    tabs = [c for e, c in bp.items() if e.startswith("/container/")
+            and int(c["ContainerBlueprint:container_kind"].latest[0]) == 1]
+    assert len(tabs) == 1
+    first = str(tabs[0]["ContainerBlueprint:contents"].latest[0])
+    assert fs.views[first_tab]["path"] == "/" + first
+
+
+def test_triangulated_points_are_drawn_in_the_world(tmp_path):
+    rig = _rig()
+    rng = np.random.default_rng(4)
+    X_left = rng.uniform([-0.2, -0.1, 0.6], [0.2, 0.1, 1.2], (40, 3))
+    tri = rig.triangulate(*rig.project(X_left))
+    labels = [f"p{i}" for i in range(40)]
+    path = tmp_path / "tri.rrd"
+    layout = default_blueprint("log_time", cameras=False, calibration=False, robot=False)
+    with Recording(path, blueprint=layout) as rec:
+        log_triangulation(rec, rig, tri, labels)
+    data = read_recording(path)
+    # world = left camera frame turned Z up: x → x, z (forward) → y, y (down) → −z
+    X_world = np.c_[X_left[:, 0], X_left[:, 2], -X_left[:, 1]]
+    np.testing.assert_allclose(data["points/triangulated"]["Points3D:positions"].latest,
+                               X_world, atol=1e-5)
+    np.testing.assert_allclose(data["rig/left"]["Transform3D:translation"].latest[0],
+                               T_WORLD_LEFT_DEFAULT[:3, 3])
+    # the camera centre of the right camera: C = -Rᵀ T in the left frame
+    C = -rig.R.T @ rig.T
+    np.testing.assert_allclose(data["rig/right"]["Transform3D:translation"].latest[0],
+                               [C[0], C[2], -C[1]], atol=1e-6)
+    fs = first_screen(path)
+    assert fs.labels_3d == []  # 40 labels would pile up: shown on hover only
+    assert fs.log_entries == 1 and fs.unprojected_2d == []
+
+
+def test_target_images_need_their_time(tmp_path):
+    with Recording(tmp_path / "t.rrd") as rec:
+        with pytest.raises(ValueError, match="pass t, the sim_time"):
+            log_targets(rec, {}, np.eye(4), images=(np.zeros((4, 4)), np.zeros((4, 4))))
