@@ -249,6 +249,9 @@ class Recording:
         Entity path (and transform-frame prefix) of the robot.
     viewer_args : tuple of str
         Extra ``rerun`` arguments for the spawned viewer (e.g. ``("--headless",)``).
+    blueprint : rerun.blueprint.Blueprint, optional
+        The viewer layout stored in the file (and sent to a spawned viewer), e.g.
+        :func:`rig.viz.stages.default_blueprint`; it names the timeline the viewer opens on.
 
     Use as a context manager; :meth:`close` (also on exceptions and Ctrl-C) flushes and
     writes the footer so that the file is complete.

@@ -36,6 +36,8 @@ import numpy as np
 from calibration.camera import rotation_from_rvec
 from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE, Recording, stereo_right_pose
 
+#: Depth of the camera frustums drawn in the 3-D view (m).
+FRUSTUM_DEPTH = 0.15
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 
 
@@ -95,9 +97,9 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     right.append(rrb.TextLogView(origin="/log", name="log"))
     shares = [3, 2, 1][-len(right):] if len(right) > 1 else None
     # Looking at the arm's workspace (robot) or at the boards in front of the rig.
-    eye = (rrb.EyeControls3D(position=[1.8, -1.5, 1.3], look_target=[0.35, 0.0, 0.35],
+    eye = (rrb.EyeControls3D(position=[0.5, -3.0, 1.9], look_target=[0.85, -0.3, 0.55],
                              eye_up=[0, 0, 1]) if robot else
-           rrb.EyeControls3D(position=[-0.7, -0.6, 0.45], look_target=[0.0, 0.4, -0.05],
+           rrb.EyeControls3D(position=[-1.4, -0.8, 0.9], look_target=[0.0, 0.65, 0.0],
                              eye_up=[0, 0, 1]))
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Spatial3DView(origin="/", name=world, eye_controls=eye),
@@ -147,8 +149,9 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     s = rc.stereo
     rig = rc.rig
     T_wr = stereo_right_pose(T_wl, rig.R, rig.T)
-    rec.log_camera("left", rig.left, T_wl)
-    rec.log_camera("right", rig.right, T_wr)
+    # Frustums 15 cm deep: the images are seen in the 3-D view at the rig's scale.
+    rec.log_camera("left", rig.left, T_wl, image_plane_distance=FRUSTUM_DEPTH)
+    rec.log_camera("right", rig.right, T_wr, image_plane_distance=FRUSTUM_DEPTH)
     board_pts = rc.detections.board.object_points()
     for k, view in enumerate(rc.detections.views):
         f = int(view.frame)
@@ -337,8 +340,9 @@ def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
         More points than this keep their labels off the 3-D view (shown on hover).
     """
     T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
-    rec.log_camera("left", rig.left, T_wl)
-    rec.log_camera("right", rig.right, stereo_right_pose(T_wl, rig.R, rig.T))
+    rec.log_camera("left", rig.left, T_wl, image_plane_distance=FRUSTUM_DEPTH)
+    rec.log_camera("right", rig.right, stereo_right_pose(T_wl, rig.R, rig.T),
+                   image_plane_distance=FRUSTUM_DEPTH)
     R, t = T_wl[:3, :3], T_wl[:3, 3]
     X = np.asarray(tri.X_left, float) @ R.T + t
     rec.log_points3d("points/triangulated", X, colors=[255, 80, 80], radii=0.004,
