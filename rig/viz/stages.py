@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.camera import rotation_from_rvec
-from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE, Recording, stereo_right_pose
+from calibration.poses import check_transform, stereo_right_pose, transform_from_rvec
+from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE, Recording
 
 #: Depth of the camera frustums drawn in the 3-D view (m).
 FRUSTUM_DEPTH = 0.15
@@ -113,13 +113,6 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     )
 
 
-def _pose(rvec, tvec) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = rotation_from_rvec(np.asarray(rvec, float))
-    T[:3, 3] = tvec
-    return T
-
-
 def _read_gray(name: str):
     import cv2
 
@@ -145,7 +138,8 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     images : dict, optional
         ``{frame: (left_image, right_image)}`` to log instead of reading files.
     """
-    T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
+    T_wl = (T_WORLD_LEFT_DEFAULT if T_world_left is None
+            else check_transform(T_world_left, name="T_world_left"))
     s = rc.stereo
     rig = rc.rig
     T_wr = stereo_right_pose(T_wl, rig.R, rig.T)
@@ -164,7 +158,7 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
                     rec.log_image(cam, im, frame=f)
         rec.log_corners("left", f, view.left, view.left - s.residuals_left[k], exaggerate)
         rec.log_corners("right", f, view.right, view.right - s.residuals_right[k], exaggerate)
-        rec.log_board_pose(f, T_wl @ _pose(s.rvecs[k], s.tvecs[k]), board_pts)
+        rec.log_board_pose(f, T_wl @ transform_from_rvec(s.rvecs[k], s.tvecs[k]), board_pts)
         rec.log_scalar("plots/per_view_rms/left", s.per_view_rms[k, 0], frame=f)
         rec.log_scalar("plots/per_view_rms/right", s.per_view_rms[k, 1], frame=f)
     for cam, res in (("left", s.residuals_left), ("right", s.residuals_right)):
@@ -211,7 +205,8 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
     (arrows ×20), and the visit images in the camera views (``rig/{cam}/image``, under the
     cameras' pinholes) on ``sim_time`` at the moment the arm reached each visit.
     """
-    T = reg.T_base_cam if T_world_left is None else np.asarray(T_world_left, float)
+    T = check_transform(reg.T_base_cam if T_world_left is None else T_world_left,
+                        name="T_world_left")
     P = np.asarray(p_cam, float) @ T[:3, :3].T + T[:3, 3]
     rec.log_points3d("registration/marker/triangulated", P, colors=[0, 160, 255],
                      radii=0.006, labels=[f"v{i}" for i in range(len(P))], show_labels=False)
@@ -248,7 +243,7 @@ def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
     """
     if images is not None and t is None:
         raise ValueError("log_targets: pass t, the sim_time at which the images were taken")
-    T = np.asarray(T_base_cam, float)
+    T = check_transform(T_base_cam, name="T_base_cam")
     ids = sorted(found)
     if ids:
         X = np.array([found[k].X_left for k in ids]) @ T[:3, :3].T + T[:3, 3]
