@@ -231,7 +231,8 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
             std, how = 0.0, "given"
         pairs, dropped = pair_at_instants(tl, tr, offset)
         info.update(offset_s=offset, std_s=std,
-                    text=f"right = left + {offset:+.6f} s ± {std:.6f} s "
+                    text=f"right = left {'+' if offset >= 0 else '-'} {abs(offset):.6f} s "
+                         f"± {std:.6f} s "
                          f"({offset / period:+.3f} ± {std / period:.3f} left frames, {how}); "
                          "right corners interpolated at the left frames' instants")
     info["offset_frames"] = info["offset_s"] / period

@@ -5,6 +5,7 @@ of the same board path)."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from rig.io.streams import camera_frames, read_euroc_csv
 from rig.pipeline import detect_synchronized
 from rig.synth.motion import STAMP_BASE_NS, make_free_running_sequence
 from rig.synth.render import rig_from_dict
-from rig.viz.recording import read_recording
+from rig.viz.readback import read_recording
 
 BOARD = "chessboard:9x6:0.035"
 
@@ -73,8 +74,9 @@ def test_auto_sync_recovers_the_offset(free_running, tmp_path, capsys):
     truth = rig_from_dict(gt["rig"])
     assert abs(rig.baseline / truth.baseline - 1) < 0.01
     assert np.degrees(np.linalg.norm(rvec_from_rotation(rig.R @ truth.R.T))) < 0.2
-    rec = read_recording(tmp_path / "c.rrd")
-    assert "/log/calibration" in rec
+    log = read_recording(tmp_path / "c.rrd")["/log/calibration"]["TextLog:text"]
+    assert any(re.search(r"sync: right = left \+ 0\.24[67]\d+ s ± 0\.000\d+ s \(\+7\.[34]\d* ",
+                         str(row)) for row in log)
 
 
 def test_known_offset_and_bad_sync_spec(free_running, tmp_path, capsys):
