@@ -104,7 +104,7 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
     return rows
 
 
-def _image_stamps(paths: list[Path], spec, side: str, fps: float | None):
+def _image_stamps(paths: list[Path], spec, fps: float | None):
     folder = Path(str(spec)) if Path(str(spec)).is_dir() else paths[0].parent
     for csv_path in (folder / "data.csv",
                      folder.parent / "data.csv" if folder.name == "data" else None):
@@ -142,9 +142,10 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
     -------
     CameraFrames
     """
-    cam = open_stereo(spec, spec).left  # resolves one input the same way
+    # one input, resolved as the stereo pass resolves each of its two
+    cam = open_stereo(spec, spec).left
     if cam.kind == "images":
-        files, times, source = _image_stamps(list(cam.paths), spec, side, fps)
+        files, times, source = _image_stamps(list(cam.paths), spec, fps)
         return CameraFrames([str(p) for p in files], times, source, paths=files)
     cap = cv2.VideoCapture(str(cam.video))
     if not cap.isOpened():
