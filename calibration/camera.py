@@ -166,8 +166,107 @@ def left_jacobian_so3(rvec: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
-# Distortion on normalized coordinates
+# Distortion on normalized coordinates: the one implementation of eq. (5)
 # --------------------------------------------------------------------------------------
+
+#: Names of the distortion coefficients, in the order of ``CameraModel.dist``.
+DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
+#: Scratch rows that :func:`distortion_into` needs.
+DISTORT_SCRATCH = 8
+#: Scratch rows that :func:`undistort_into` needs.
+UNDISTORT_SCRATCH = DISTORT_SCRATCH + 4
+
+
+def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bool = False,
+                    d_dist=None) -> tuple[np.ndarray, ...]:
+    """Eq. (5) (OpenCV order) and its derivatives on ideal normalized coordinates, in place.
+
+    The one implementation of the distortion model: :func:`distort`, :func:`project_views`,
+    :func:`undistort_into`, the stereo triangulation and the renderer all call it, so that a
+    coefficient is added here (and in :data:`DISTORTION_NAMES`) only.  Every operation
+    writes into the caller's scratch rows (no temporaries), so that loops over a few
+    thousand points stay in the cache.
+
+    Parameters
+    ----------
+    x, y : array, shape S
+        Ideal normalized coordinates ``(X/Z, Y/Z)``; S has at least one dimension.
+    dist : sequence of 4 float
+        ``(k1, k2, p1, p2)``.
+    scratch : array, shape (DISTORT_SCRATCH,) + S, or a sequence of as many arrays of shape S
+        Overwritten; it holds the results.
+    derivatives : bool
+        Also compute ``∂(x_d, y_d)/∂(x, y)``.
+    d_dist : array, shape (2, 4) + S, optional
+        Receives ``∂(x_d, y_d)/∂(k1, k2, p1, p2)`` (``d_dist[i][k]``: output i, coefficient k).
+
+    Returns
+    -------
+    xd, yd : array, shape S
+        Distorted normalized coordinates (rows of ``scratch``, the caller's to overwrite).
+    d00, d01, d10, d11 : array, shape S
+        Only with ``derivatives=True``: ``∂x_d/∂x, ∂x_d/∂y, ∂y_d/∂x, ∂y_d/∂y`` (rows of
+        ``scratch``).  ``d01`` and ``d10`` are the same array for this model (its Jacobian
+        is symmetric); do not write into them.
+    """
+    k1, k2, p1, p2 = (float(v) for v in dist)
+    x2, y2, xy, r2, ra, tmp, xd, yd = scratch[:DISTORT_SCRATCH]
+    np.multiply(x, x, out=x2)
+    np.multiply(y, y, out=y2)
+    np.multiply(x, y, out=xy)
+    np.add(x2, y2, out=r2)
+    # ra = radial + 2 p1 y + 2 p2 x with radial = 1 + k1 r² + k2 r⁴, so that eq. (5) reads
+    # x_d = x ra + p2 r², y_d = y ra + p1 r²
+    np.multiply(r2, k2, out=ra)
+    ra += k1
+    ra *= r2
+    ra += 1.0
+    np.multiply(y, 2.0 * p1, out=tmp)
+    ra += tmp
+    np.multiply(x, 2.0 * p2, out=tmp)
+    ra += tmp
+    np.multiply(x, ra, out=xd)
+    np.multiply(r2, p2, out=tmp)
+    xd += tmp
+    np.multiply(y, ra, out=yd)
+    np.multiply(r2, p1, out=tmp)
+    yd += tmp
+    if d_dist is not None:
+        dx_k, dy_k = d_dist[0], d_dist[1]
+        np.multiply(x, r2, out=dx_k[0])
+        np.multiply(dx_k[0], r2, out=dx_k[1])
+        np.multiply(xy, 2.0, out=dx_k[2])
+        np.multiply(x2, 2.0, out=dx_k[3])
+        dx_k[3] += r2
+        np.multiply(y, r2, out=dy_k[0])
+        np.multiply(dy_k[0], r2, out=dy_k[1])
+        np.multiply(y2, 2.0, out=dy_k[2])
+        dy_k[2] += r2
+        np.copyto(dy_k[3], dx_k[2])
+    if not derivatives:
+        return xd, yd
+    # ∂radial/∂x = x dr, ∂radial/∂y = y dr with dr = 2 k1 + 4 k2 r² (in r²'s row); each
+    # derivative overwrites the term it is the last to read.
+    dr = r2
+    dr *= 4.0 * k2
+    dr += 2.0 * k1
+    d00 = x2  # radial + x² dr + 2 p1 y + 6 p2 x
+    d00 *= dr
+    d00 += ra
+    np.multiply(x, 4.0 * p2, out=tmp)
+    d00 += tmp
+    d11 = y2  # radial + y² dr + 6 p1 y + 2 p2 x
+    d11 *= dr
+    d11 += ra
+    np.multiply(y, 4.0 * p1, out=tmp)
+    d11 += tmp
+    d01 = xy  # x y dr + 2 p1 x + 2 p2 y, also ∂y_d/∂x
+    d01 *= dr
+    np.multiply(x, 2.0 * p1, out=tmp)
+    d01 += tmp
+    np.multiply(y, 2.0 * p2, out=tmp)
+    d01 += tmp
+    return xd, yd, d00, d01, d01, d11
 
 
 def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
@@ -191,41 +290,91 @@ def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
     d_dist : array, shape (..., 2, 4)
         ``∂xy_d/∂(k1, k2, p1, p2)`` (only with ``jacobian=True``).
     """
-    k1, k2, p1, p2 = np.asarray(dist, dtype=float)
-    x = xy[..., 0]
-    y = xy[..., 1]
-    x2 = x * x
-    y2 = y * y
-    xy_ = x * y
-    r2 = x2 + y2
-    radial = 1.0 + r2 * (k1 + k2 * r2)
-    xd = x * radial + 2.0 * p1 * xy_ + p2 * (r2 + 2.0 * x2)
-    yd = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy_
-    out = np.stack([xd, yd], axis=-1)
+    xy = np.asarray(xy, dtype=float)
+    shape = xy.shape[:-1]
+    flat = xy.reshape(-1, 2)
+    n = flat.shape[0]
+    scratch = np.empty((DISTORT_SCRATCH, n))
+    d_dist = np.empty((2, len(DISTORTION_NAMES), n)) if jacobian else None
+    rows = distortion_into(flat[:, 0], flat[:, 1], dist, scratch, jacobian, d_dist)
+    out = np.stack(rows[:2], axis=-1).reshape(shape + (2,))
     if not jacobian:
         return out
-    dradial = 2.0 * (k1 + 2.0 * k2 * r2)  # ∂radial/∂x = x · dradial
-    d_xy = np.empty(xy.shape[:-1] + (2, 2))
-    d_xy[..., 0, 0] = radial + x2 * dradial + 2.0 * p1 * y + 6.0 * p2 * x
-    d_xy[..., 0, 1] = xy_ * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-    d_xy[..., 1, 0] = xy_ * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-    d_xy[..., 1, 1] = radial + y2 * dradial + 6.0 * p1 * y + 2.0 * p2 * x
-    d_dist = np.empty(xy.shape[:-1] + (2, 4))
-    d_dist[..., 0, 0] = x * r2
-    d_dist[..., 0, 1] = x * r2 * r2
-    d_dist[..., 0, 2] = 2.0 * xy_
-    d_dist[..., 0, 3] = r2 + 2.0 * x2
-    d_dist[..., 1, 0] = y * r2
-    d_dist[..., 1, 1] = y * r2 * r2
-    d_dist[..., 1, 2] = r2 + 2.0 * y2
-    d_dist[..., 1, 3] = 2.0 * xy_
-    return out, d_xy, d_dist
+    d_xy = np.stack(rows[2:], axis=-1).reshape(shape + (2, 2))
+    return out, d_xy, np.moveaxis(d_dist, -1, 0).reshape(shape + d_dist.shape[:2])
+
+
+def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.ndarray,
+                   scratch, iterations: int, tol: float | None = None) -> float:
+    """Invert eq. (5) by Newton's method, in place, from the starting point in ``x, y``.
+
+    Steps longer than 0.5 (normalized) are shortened to 0.5 so that they do not leave the
+    region where the polynomial is monotonic; a near-singular Jacobian (|det| < 1e-12) is
+    replaced by 1e-12.
+
+    Parameters
+    ----------
+    xd, yd : array, shape S
+        Distorted normalized coordinates.
+    dist : sequence of 4 float
+        ``(k1, k2, p1, p2)``.
+    x, y : array, shape S
+        In: the starting point (e.g. ``xd, yd``); out: ideal normalized coordinates.
+    scratch : array, shape (UNDISTORT_SCRATCH,) + S
+        Overwritten.
+    iterations : int
+        Newton steps at most.
+    tol : float, optional
+        Stop when ``max |distort(x, y) − (xd, yd)|`` is below it (checked before each step).
+
+    Returns
+    -------
+    residual : float
+        That maximum at the last check (``nan`` without ``tol``): below ``tol`` if converged.
+    """
+    det, dx, dy, tmp = scratch[DISTORT_SCRATCH:UNDISTORT_SCRATCH]
+    residual = float("nan")
+    for _ in range(iterations):
+        ex, ey, d00, d01, d10, d11 = distortion_into(x, y, dist, scratch[:DISTORT_SCRATCH],
+                                                     derivatives=True)
+        ex -= xd
+        ey -= yd
+        if tol is not None:
+            residual = max(float(np.max(np.abs(ex), initial=0.0)),
+                           float(np.max(np.abs(ey), initial=0.0)))
+            if residual < tol:
+                break
+        np.multiply(d00, d11, out=det)
+        np.multiply(d01, d10, out=tmp)
+        det -= tmp
+        np.abs(det, out=tmp)
+        if not tmp.min(initial=np.inf) >= 1e-12:
+            det[tmp < 1e-12] = 1e-12
+        np.multiply(d11, ex, out=dx)
+        np.multiply(d01, ey, out=tmp)
+        dx -= tmp
+        dx /= det
+        np.multiply(d00, ey, out=dy)
+        np.multiply(d10, ex, out=tmp)
+        dy -= tmp
+        dy /= det
+        n2 = det
+        np.multiply(dx, dx, out=n2)
+        np.multiply(dy, dy, out=tmp)
+        n2 += tmp
+        if (n2 > 0.25).any():
+            scale = np.minimum(1.0, 0.5 / np.maximum(np.sqrt(n2), 1e-300))
+            dx *= scale
+            dy *= scale
+        x -= dx
+        y -= dy
+    return residual
 
 
 def undistort_normalized_points(
     xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30, tol: float = 1e-14
 ) -> np.ndarray:
-    """Invert :func:`distort` by Newton's method, vectorized.
+    """Invert :func:`distort` by Newton's method (:func:`undistort_into`), vectorized.
 
     Parameters
     ----------
@@ -240,24 +389,13 @@ def undistort_normalized_points(
         Ideal normalized coordinates with ``distort(xy) == xy_d`` to ``tol``.
     """
     xy_d = np.asarray(xy_d, dtype=float)
-    xy = xy_d.copy()
     if not np.any(dist):
-        return xy
-    for _ in range(iterations):
-        f, J, _ = distort(xy, dist, jacobian=True)
-        r = f - xy_d
-        if np.max(np.abs(r), initial=0.0) < tol:
-            break
-        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
-        det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-        dx = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
-        dy = (-J[..., 1, 0] * r[..., 0] + J[..., 0, 0] * r[..., 1]) / det
-        step = np.stack([dx, dy], axis=-1)
-        # Damp steps that would leave the region where the polynomial is monotonic.
-        norm = np.linalg.norm(step, axis=-1, keepdims=True)
-        scale = np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))
-        xy = xy - step * scale
-    return xy
+        return xy_d.copy()
+    rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
+    xy = rows.copy()
+    scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
+    undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, iterations, tol)
+    return xy.T.reshape(xy_d.shape)
 
 
 # --------------------------------------------------------------------------------------
@@ -545,10 +683,15 @@ __all__ = [
     "CameraModel",
     "CalibrationError",
     "INTRINSIC_NAMES",
+    "DISTORTION_NAMES",
+    "DISTORT_SCRATCH",
+    "UNDISTORT_SCRATCH",
     "distort",
+    "distortion_into",
     "nearest_rotation",
     "project_views",
     "rotation_from_rvec",
     "rvec_from_rotation",
+    "undistort_into",
     "undistort_normalized_points",
 ]

@@ -7,7 +7,8 @@ Imports are lazy so that ``import rig`` stays cheap (the CLI starts fast)."""
 from __future__ import annotations
 
 _EXPORTS = {
-    "StereoRig": "stereo.rig", "Triangulation": "stereo.rig", "Rectification": "stereo.rig",
+    "StereoRig": "stereo.rig", "Triangulation": "stereo.triangulate",
+    "Rectification": "stereo.rectify", "VerticalDisparity": "stereo.rectify",
     "load_rig": "io.rigfiles", "save_rig": "io.rigfiles", "save_camera_info": "io.rigfiles",
     "load_camera_info": "io.rigfiles", "RigFileError": "io.rigfiles",
     "parse_board": "targets.boards", "detect": "targets.detect",
