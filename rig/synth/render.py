@@ -3,7 +3,7 @@
 Rendering is by inverse mapping.  Each output pixel is sampled at ``s²`` sub-pixel points
 (``supersample=s``; an n-rooks lattice, see :func:`sample_offsets`; pixel centres at
 integer coordinates as OpenCV); every sample is undistorted to a viewing ray with the camera's own
-model (Newton's method on :func:`calibration.camera.distort`, the equations of
+model (Newton's method, :func:`calibration.camera.undistort_into`, as
 ``CameraModel.undistort_normalized``, to 1e-12 in normalized coordinates), the ray is
 intersected with the board plane (the homography ``[r1 r2 t]⁻¹``), the board texture is
 looked up analytically at the hit point (:meth:`rig.targets.boards.Board.texture`, or any
@@ -29,7 +29,15 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
+from calibration.camera import (
+    DISTORT_SCRATCH,
+    UNDISTORT_SCRATCH,
+    CameraModel,
+    distortion_into,
+    rotation_from_rvec,
+    rvec_from_rotation,
+    undistort_into,
+)
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.targets.boards import Board, parse_board
@@ -92,40 +100,37 @@ _RAY_CACHE: OrderedDict = OrderedDict()
 
 
 def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    """Invert :func:`calibration.camera.distort` by Newton's method from a 1st-order guess.
+    """Invert eq. (5) to ``tol`` by Newton's method from a 1st-order guess.
 
-    The Newton steps use a hand-written Jacobian on separate x, y arrays (fast); the
-    convergence test evaluates the camera module's own :func:`distort`, so the result
-    satisfies the exact model to ``tol``.
+    The camera module's own :func:`calibration.camera.undistort_into` on the model's one
+    implementation (:func:`calibration.camera.distortion_into`), started at
+    ``2 xy_d − distort(xy_d)``; raises if the residual stays above ``tol``.
+
+    Parameters
+    ----------
+    xy_d : array, shape (..., 2)
+        Distorted normalized coordinates.
+    dist : array, shape (4,)
+        ``(k1, k2, p1, p2)``.
+
+    Returns
+    -------
+    xy : array, shape (..., 2)
+        Ideal normalized coordinates.
     """
-    k1, k2, p1, p2 = (float(v) for v in dist)
-    xd = xy_d[..., 0]
-    yd = xy_d[..., 1]
-    first = distort(xy_d, dist)
-    x = 2.0 * xd - first[..., 0]
-    y = 2.0 * yd - first[..., 1]
-    for _ in range(30):
-        for _ in range(3):
-            x2, y2, xy_ = x * x, y * y, x * y
-            r2 = x2 + y2
-            radial = 1.0 + r2 * (k1 + k2 * r2)
-            fx = x * radial + 2.0 * p1 * xy_ + p2 * (r2 + 2.0 * x2) - xd
-            fy = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy_ - yd
-            dr = 2.0 * (k1 + 2.0 * k2 * r2)
-            a = radial + x2 * dr + 2.0 * p1 * y + 6.0 * p2 * x
-            b = xy_ * dr + 2.0 * p1 * x + 2.0 * p2 * y
-            d = radial + y2 * dr + 6.0 * p1 * y + 2.0 * p2 * x
-            det = a * d - b * b
-            x = x - (d * fx - b * fy) / det
-            y = y - (a * fy - b * fx) / det
-        xy = np.stack([x, y], axis=-1)
-        resid = np.max(np.abs(distort(xy, dist) - xy_d), initial=0.0)
-        if resid < tol:
-            return xy
-    raise RuntimeError(
-        f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
-        f"the distortion {dist} is not invertible over the image"
-    )
+    rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
+    scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
+    first_x, first_y = distortion_into(rows[0], rows[1], dist, scratch[:DISTORT_SCRATCH])
+    xy = np.empty_like(rows)
+    np.subtract(2.0 * rows[0], first_x, out=xy[0])
+    np.subtract(2.0 * rows[1], first_y, out=xy[1])
+    resid = undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, 90, tol)
+    if not resid < tol:
+        raise RuntimeError(
+            f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
+            f"the distortion {dist} is not invertible over the image"
+        )
+    return xy.T.reshape(xy_d.shape)
 
 
 def sample_offsets(supersample: int) -> np.ndarray:
