@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from .camera import project_views, rotation_from_rvec
+from .camera import project_views
 from .errors import ConvergenceError
 
 
@@ -173,6 +173,9 @@ class BundleProblem:
         self.V = obs.n_views
         self.idx = np.nonzero(obs.mask)  # (view, point) of every valid observation
         self.n_res = 2 * len(self.idx[0])
+        # (x, uv_model, X_cam) of the last Jacobian evaluation: the solver ends at such an
+        # x, where the residuals and the in-front check need no projection again
+        self.last_projection: tuple | None = None
 
     def pack(self, params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray) -> np.ndarray:
         poses = np.concatenate([rvecs, tvecs], axis=1).reshape(-1)
@@ -184,10 +187,17 @@ class BundleProblem:
         poses = x[self.m:].reshape(self.V, 6)
         return params, poses[:, :3], poses[:, 3:]
 
+    def points_in_camera(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Modelled pixels (V, N, 2) and board points in the camera frame (V, N, 3) at x."""
+        last = self.last_projection
+        if last is not None and np.array_equal(last[0], x):
+            return last[1], last[2]
+        params, rv, tv = self.unpack(x)
+        return project_views(params, rv, tv, self.obs.X)
+
     def residual_grid(self, x: np.ndarray) -> np.ndarray:
         """Observed minus modelled pixels, shape (V, N, 2)."""
-        params, rv, tv = self.unpack(x)
-        uv_model, _ = project_views(params, rv, tv, self.obs.X)
+        uv_model, _ = self.points_in_camera(x)
         return self.obs.uv - uv_model
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
@@ -207,7 +217,9 @@ class BundleProblem:
             Both zero where the mask is False.
         """
         params, rv, tv = self.unpack(x)
-        uv_model, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True)
+        uv_model, J_intr, J_pose, X_cam = project_views(params, rv, tv, self.obs.X,
+                                                        jacobian=True)
+        self.last_projection = (x.copy(), uv_model, X_cam)
         r = uv_model - self.obs.uv
         J_intr = J_intr[..., self.free]
         if not self.obs.mask.all():
@@ -297,9 +309,7 @@ def arrowhead_blocks(r: np.ndarray, J: np.ndarray, m: int, cost: float, loss: st
 
 
 def _check_in_front(problem: BundleProblem, x: np.ndarray) -> None:
-    params, rv, tv = problem.unpack(x)
-    R = rotation_from_rvec(rv)
-    z = np.einsum("vj,vnj->vn", R[:, 2, :], problem.obs.X) + tv[:, 2:3]
+    z = problem.points_in_camera(x)[1][..., 2]
     bad = np.nonzero((z <= 0).any(axis=1) & problem.obs.mask.any(axis=1))[0]
     if len(bad):
         raise ConvergenceError(
@@ -358,8 +368,13 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
                    + np.einsum("va,vab,vb->", d_p, C, d_p))
             pred = -(g @ delta + 0.5 * Jd2)
             x_new = x + delta
+            # The normal blocks at the trial point give its cost too: from a good start
+            # nearly every step is accepted, and then they serve the next iteration (no
+            # second projection at the same point).
             nfev += 1
-            cost_new = problem.cost(x_new)
+            njev += 1
+            blocks_new = problem.normal_blocks(x_new)
+            cost_new = blocks_new[0]
             rho = (cost - cost_new) / pred if pred > 0 else -1.0
             if rho > 0 and np.isfinite(cost_new):
                 break
@@ -374,8 +389,7 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
         x = x_new
         lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
         nu = 2.0
-        cost, A, B, C, g_i, g_p = problem.normal_blocks(x)
-        njev += 1
+        cost, A, B, C, g_i, g_p = blocks_new
         if f_small:
             status, message = 2, "relative reduction of the cost below ftol"
             break
