@@ -602,9 +602,115 @@ class CameraModel:
 # --------------------------------------------------------------------------------------
 
 
+def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
+                    X_board: np.ndarray, jacobian: bool = False, free=None):
+    """Project board points of V views at once, with the Jacobian, one row per quantity.
+
+    The solvers' hot path: every intermediate is a contiguous (V, N) row, so that the cost of
+    a few-view problem is a few dozen numpy operations.
+
+    Parameters
+    ----------
+    params : array, shape (9,)
+        Intrinsics ordered as :data:`INTRINSIC_NAMES`.
+    rvecs, tvecs : array, shape (V, 3)
+        Board poses ``T_cam_board``.
+    X_board : array, shape (V, N, 3)
+        Board points of each view (pad views with fewer points and mask the residuals).
+    jacobian : bool
+    free : array of bool, shape (9,), optional
+        The intrinsics whose columns the Jacobian holds (all by default).
+
+    Returns
+    -------
+    uv : array, shape (V, 2, N)
+        Pixels: ``uv[:, 0]`` the u row, ``uv[:, 1]`` the v row of each view.
+    X_cam : array, shape (V, 3, N)
+        The points in the camera frame (to check that they lie in front).
+    J : array, shape (V, m + 6, 2, N)
+        Only with ``jacobian=True``: ``∂(u, v)/∂(free intrinsics, rvec, tvec)`` of each
+        view's points (m = number of free intrinsics; the pose is the view's own).
+    """
+    params = np.asarray(params, dtype=float)
+    fx, fy, cx, cy, sk = (float(v) for v in params[:5])
+    dist = params[5:]
+    R = rotation_from_rvec(rvecs)  # (V, 3, 3)
+    X_rot = R @ X_board.transpose(0, 2, 1)  # (V, 3, N)
+    X_cam = X_rot + tvecs[:, :, None]
+    inv_z = 1.0 / X_cam[:, 2]
+    x = X_cam[:, 0] * inv_z
+    y = X_cam[:, 1] * inv_z
+    V, N = x.shape
+    d_dist = None
+    cols = np.arange(9) if free is None else np.flatnonzero(free)
+    col = dict(zip(cols.tolist(), range(len(cols)), strict=True))  # intrinsic -> column
+    if jacobian and any(5 + k in col for k in range(len(dist))):
+        d_dist = np.empty((2, len(dist), V, N))
+    rows = distortion_into(x, y, dist, np.empty((DISTORT_SCRATCH, V, N)), jacobian, d_dist)
+    xd, yd = rows[0], rows[1]
+    uv = np.empty((V, 2, N))
+    u, v = uv[:, 0], uv[:, 1]
+    # eq. (6): u = fx x_d + γ y_d + cx, v = fy y_d + cy
+    np.multiply(xd, fx, out=u)
+    if sk:
+        u += sk * yd
+    u += cx
+    np.multiply(yd, fy, out=v)
+    v += cy
+    if not jacobian:
+        return uv, X_cam
+    d00, d01, d10, d11 = rows[2:]
+    m = len(cols)
+    J = np.zeros((V, m + 6, 2, N))
+    for i, c in col.items():
+        if i == 0:
+            J[:, c, 0] = xd
+        elif i == 1:
+            J[:, c, 1] = yd
+        elif i == 2:
+            J[:, c, 0] = 1.0
+        elif i == 3:
+            J[:, c, 1] = 1.0
+        elif i == 4:
+            J[:, c, 0] = yd
+        else:  # ∂uv/∂xy_d = [[fx, γ], [0, fy]] times ∂xy_d/∂coefficient
+            np.multiply(d_dist[0, i - 5], fx, out=J[:, c, 0])
+            if sk:
+                J[:, c, 0] += sk * d_dist[1, i - 5]
+            np.multiply(d_dist[1, i - 5], fy, out=J[:, c, 1])
+    # G = ∂uv/∂xy = [[fx, γ], [0, fy]] ∂xy_d/∂xy, then ∂xy/∂X_cam = [[1/z, 0, −x/z],
+    # [0, 1/z, −y/z]]: ∂uv/∂X_cam = ∂uv/∂tvec, written into the tvec columns
+    g00, g01 = fx * d00, fx * d01
+    if sk:
+        g00 += sk * d10
+        g01 += sk * d11
+    J_X = J[:, m + 3:]  # (V, 3, 2, N)
+    for i, (gi0, gi1) in enumerate(((g00, g01), (fy * d10, fy * d11))):
+        np.multiply(gi0, inv_z, out=J_X[:, 0, i])
+        np.multiply(gi1, inv_z, out=J_X[:, 1, i])
+        np.multiply(gi0, x, out=J_X[:, 2, i])
+        gi1 *= y
+        J_X[:, 2, i] += gi1
+        J_X[:, 2, i] *= -inv_z
+    # ∂(R X)/∂r = −[R X]_x J_l(r): each row a of ∂uv/∂X_cam gives aᵀ(−[X_rot]_x) =
+    # (X_rot × a)ᵀ, then J_l(r) on the right, one 3×3 per view
+    X0, X1, X2 = X_rot[:, 0, None], X_rot[:, 1, None], X_rot[:, 2, None]  # (V, 1, N)
+    a0, a1, a2 = J_X[:, 0], J_X[:, 1], J_X[:, 2]  # (V, 2, N)
+    cross = np.empty((V, 3, 2, N))
+    np.multiply(X1, a2, out=cross[:, 0])
+    cross[:, 0] -= X2 * a1
+    np.multiply(X2, a0, out=cross[:, 1])
+    cross[:, 1] -= X0 * a2
+    np.multiply(X0, a1, out=cross[:, 2])
+    cross[:, 2] -= X1 * a0
+    Jl = left_jacobian_so3(rvecs)  # (V, 3, 3)
+    J[:, m:m + 3] = (Jl.transpose(0, 2, 1) @ cross.reshape(V, 3, 2 * N)).reshape(V, 3, 2, N)
+    return uv, X_cam, J
+
+
 def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
                   X_board: np.ndarray, jacobian: bool = False):
-    """Project board points of V views at once, with Jacobians.
+    """Project board points of V views at once, with Jacobians (:func:`projection_rows`).
 
     Parameters
     ----------
@@ -625,58 +731,15 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
         ``∂uv/∂(rvec, tvec)`` of the view's own pose (only with ``jacobian=True``).
     X_cam : array, shape (V, N, 3)
         The points in the camera frame (to check that they lie in front).
+
+    The arrays are transposed views of :func:`projection_rows`' rows.
     """
-    fx, fy, cx, cy, sk = params[:5]
-    dist = params[5:9]
-    R = rotation_from_rvec(rvecs)  # (V, 3, 3)
-    X_rot = X_board @ R.transpose(0, 2, 1)
-    X_cam = X_rot + tvecs[:, None, :]
-    z = X_cam[..., 2]
-    inv_z = 1.0 / z
-    xy = X_cam[..., :2] * inv_z[..., None]
+    out = projection_rows(params, rvecs, tvecs, X_board, jacobian)
+    uv, X_cam = out[0].transpose(0, 2, 1), out[1].transpose(0, 2, 1)
     if not jacobian:
-        xy_d = distort(xy, dist)
-        u = fx * xy_d[..., 0] + sk * xy_d[..., 1] + cx
-        v = fy * xy_d[..., 1] + cy
-        return np.stack([u, v], axis=-1), X_cam
-    xy_d, d_xy, d_dist = distort(xy, dist, jacobian=True)
-    u = fx * xy_d[..., 0] + sk * xy_d[..., 1] + cx
-    v = fy * xy_d[..., 1] + cy
-    uv = np.stack([u, v], axis=-1)
-    shape = xy.shape[:-1]
-    # ∂uv/∂xy_d = [[fx, γ], [0, fy]] applied by hand: numpy's batched 2×2 products are slow
-    J_intr = np.zeros(shape + (2, 9))
-    J_intr[..., 0, 0] = xy_d[..., 0]
-    J_intr[..., 1, 1] = xy_d[..., 1]
-    J_intr[..., 0, 2] = 1.0
-    J_intr[..., 1, 3] = 1.0
-    J_intr[..., 0, 4] = xy_d[..., 1]
-    J_intr[..., 0, 5:9] = fx * d_dist[..., 0, :] + sk * d_dist[..., 1, :]
-    J_intr[..., 1, 5:9] = fy * d_dist[..., 1, :]
-    # G = ∂uv/∂xy = [[fx, γ], [0, fy]] @ d_xy
-    g00 = fx * d_xy[..., 0, 0] + sk * d_xy[..., 1, 0]
-    g01 = fx * d_xy[..., 0, 1] + sk * d_xy[..., 1, 1]
-    g10 = fy * d_xy[..., 1, 0]
-    g11 = fy * d_xy[..., 1, 1]
-    # ∂xy/∂X_cam = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
-    x, y = xy[..., 0], xy[..., 1]
-    J_X = np.empty(shape + (2, 3))  # ∂uv/∂X_cam = ∂uv/∂tvec
-    J_X[..., 0, 0] = g00 * inv_z
-    J_X[..., 0, 1] = g01 * inv_z
-    J_X[..., 0, 2] = -(g00 * x + g01 * y) * inv_z
-    J_X[..., 1, 0] = g10 * inv_z
-    J_X[..., 1, 1] = g11 * inv_z
-    J_X[..., 1, 2] = -(g10 * x + g11 * y) * inv_z
-    # ∂(R X)/∂r = −[R X]_x J_l(r): fold J_l into ∂uv/∂(R X) first, one 3×3 per view
-    Jl = left_jacobian_so3(rvecs)  # (V, 3, 3)
-    # J_X @ (−[X_rot]_x) row by row: aᵀ(−[X]_x) = (X × a)ᵀ for each row a of J_X
-    X0, X1, X2 = X_rot[..., None, 0], X_rot[..., None, 1], X_rot[..., None, 2]
-    a0, a1, a2 = J_X[..., 0], J_X[..., 1], J_X[..., 2]
-    Jx_skew = np.stack([X1 * a2 - X2 * a1, X2 * a0 - X0 * a2, X0 * a1 - X1 * a0], axis=-1)
-    V, N = X_rot.shape[:2]
-    J_r = (Jx_skew.reshape(V, 2 * N, 3) @ Jl).reshape(V, N, 2, 3)
-    J_pose = np.concatenate([J_r, J_X], axis=-1)
-    return uv, J_intr, J_pose, X_cam
+        return uv, X_cam
+    J = out[2].transpose(0, 3, 2, 1)  # (V, N, 2, 15)
+    return uv, J[..., :9], J[..., 9:], X_cam
 
 
 __all__ = [
@@ -690,6 +753,7 @@ __all__ = [
     "distortion_into",
     "nearest_rotation",
     "project_views",
+    "projection_rows",
     "rotation_from_rvec",
     "rvec_from_rotation",
     "undistort_into",

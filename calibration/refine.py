@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from .camera import project_views
+from .camera import project_views, projection_rows
 from .errors import ConvergenceError
 
 
@@ -176,6 +176,7 @@ class BundleProblem:
         # (x, uv_model, X_cam) of the last Jacobian evaluation: the solver ends at such an
         # x, where the residuals and the in-front check need no projection again
         self.last_projection: tuple | None = None
+        self.uv_rows = np.ascontiguousarray(obs.uv.transpose(0, 2, 1))  # (V, 2, N)
 
     def pack(self, params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray) -> np.ndarray:
         poses = np.concatenate([rvecs, tvecs], axis=1).reshape(-1)
@@ -188,46 +189,46 @@ class BundleProblem:
         return params, poses[:, :3], poses[:, 3:]
 
     def points_in_camera(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Modelled pixels (V, N, 2) and board points in the camera frame (V, N, 3) at x."""
+        """Modelled pixels (V, 2, N) and board points in the camera frame (V, 3, N) at x.
+
+        Rows as :func:`calibration.camera.projection_rows` returns them.
+        """
         last = self.last_projection
         if last is not None and np.array_equal(last[0], x):
             return last[1], last[2]
         params, rv, tv = self.unpack(x)
-        return project_views(params, rv, tv, self.obs.X)
+        return projection_rows(params, rv, tv, self.obs.X)
 
     def residual_grid(self, x: np.ndarray) -> np.ndarray:
         """Observed minus modelled pixels, shape (V, N, 2)."""
         uv_model, _ = self.points_in_camera(x)
-        return self.obs.uv - uv_model
+        return self.obs.uv - uv_model.transpose(0, 2, 1)
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Model minus observed, flattened over valid points, shape (2 M,)."""
         r = -self.residual_grid(x)
         return r[self.idx].reshape(-1)
 
-    def jacobian_blocks(self, x: np.ndarray):
-        """Residuals and Jacobian blocks at ``x``.
+    def jacobian_rows(self, x: np.ndarray):
+        """Residuals and Jacobian at ``x``, one row per quantity.
 
         Returns
         -------
-        r : array, shape (V, N, 2)
-            Model minus observed (masked entries set to 0).
-        J_intr : array, shape (V, N, 2, m)
-        J_pose : array, shape (V, N, 2, 6)
-            Both zero where the mask is False.
+        r : array, shape (V, 2, N)
+            Model minus observed, u row then v row of each view (0 where masked).
+        J : array, shape (V, m + 6, 2, N)
+            ``∂r/∂(free intrinsics, the view's rvec, tvec)`` (0 where masked).
         """
         params, rv, tv = self.unpack(x)
-        uv_model, J_intr, J_pose, X_cam = project_views(params, rv, tv, self.obs.X,
-                                                        jacobian=True)
+        uv_model, X_cam, J = projection_rows(params, rv, tv, self.obs.X, jacobian=True,
+                                             free=self.free)
         self.last_projection = (x.copy(), uv_model, X_cam)
-        r = uv_model - self.obs.uv
-        J_intr = J_intr[..., self.free]
+        r = uv_model - self.uv_rows
         if not self.obs.mask.all():
-            w = self.obs.mask[..., None].astype(float)
+            w = self.obs.mask[:, None, :].astype(float)
             r *= w
-            J_intr *= w[..., None]
-            J_pose = J_pose * w[..., None]
-        return r, J_intr, J_pose
+            J *= w[:, None]
+        return r, J
 
     def sparse_jacobian(self, x: np.ndarray) -> sp.csr_matrix:
         """Jacobian of :meth:`residuals` as CSR: each row has m + 6 non-zeros."""
@@ -257,10 +258,12 @@ class BundleProblem:
         A : (m, m)  intrinsics block, B : (V, m, 6) coupling, C : (V, 6, 6) pose blocks,
         g_i : (m,), g_p : (V, 6)  gradient parts.
         """
-        r, Ji, Jp = self.jacobian_blocks(x)
-        J = np.concatenate([Ji, Jp], axis=-1).reshape(self.V, -1, self.m + 6)
-        return arrowhead_blocks(r.reshape(self.V, -1), J, self.m, self.cost_of(r),
-                                self.loss, self.f_scale)
+        r, J = self.jacobian_rows(x)
+        V, K = J.shape[:2]
+        # arrowhead_blocks takes J as (V, R, K): the transposed view of the rows
+        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, K, -1).transpose(0, 2, 1),
+                                self.m, self.cost_of(r.transpose(0, 2, 1)), self.loss,
+                                self.f_scale)
 
     def cost(self, x: np.ndarray) -> float:
         """The (robust) cost ½ f² Σ ρ at ``x``."""
@@ -309,7 +312,7 @@ def arrowhead_blocks(r: np.ndarray, J: np.ndarray, m: int, cost: float, loss: st
 
 
 def _check_in_front(problem: BundleProblem, x: np.ndarray) -> None:
-    z = problem.points_in_camera(x)[1][..., 2]
+    z = problem.points_in_camera(x)[1][:, 2]
     bad = np.nonzero((z <= 0).any(axis=1) & problem.obs.mask.any(axis=1))[0]
     if len(bad):
         raise ConvergenceError(
