@@ -3,8 +3,9 @@
 Prints, each against a peer or a bound measured in the same run:
 
 1. speed against ``cv2.calibrateCamera(flags=CALIB_FIX_K3)`` on identical correspondences at
-   10, 20, 100, 500 and 1000 views of 70 points (median of interleaved repeats, ratio ours /
-   OpenCV), the time per view, and the peak memory of the 1000-view calibration;
+   10, 20, 100, 500 and 1000 views of 70 points (interleaved repeats; ratio ours / OpenCV as
+   the median of the per-repeat ratios, with its range), the time per view, whether the
+   goal at 20 views (ratio ≤ 1) is met, and the peak memory of the 1000-view calibration;
 2. accuracy at the physical limit: RMS error of fx, fy, Cx, Cy over 200 seeded trials
    against the Cramér–Rao bound σ²(JᵀJ)⁻¹ at the truth, and the reported 1σ against the
    observed spread;
@@ -43,30 +44,42 @@ FREE = np.array([1, 1, 1, 1, 0, 1, 1, 1, 1], dtype=bool)
 
 
 def bench_speed(quick: bool):
+    import os
+
     import cv2
 
     cv2.setNumThreads(1)  # both single-threaded: the comparison is of algorithms
     print("\n== speed: calibrate_camera (mao2004) vs cv2.calibrateCamera(CALIB_FIX_K3), "
           "70 points per view, 0.5 px noise, both single-threaded")
-    print(f"{'views':>6} {'ours ms':>10} {'opencv ms':>10} {'ratio':>7} {'ours ms/view':>13} "
-          f"{'cv ms/view':>11}")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; ratio = ours / "
+          "OpenCV, the median of the per-repeat ratios (each repeat times both back to back)")
+    print(f"{'views':>6} {'ours ms':>10} {'opencv ms':>10} {'ratio':>7} {'range':>11} "
+          f"{'ours ms/view':>13} {'cv ms/view':>11}")
     rng = np.random.default_rng(0)
     rows = []
     for V in (10, 20, 100, 500, 1000):
         obj, img, *_ = simulate_views(PAPER_CAMERA, V, 0.5, rng)
-        reps = (3 if V >= 500 else 7) if quick else (5 if V >= 500 else 15)
+        reps = (3 if V >= 500 else 7) if quick else (5 if V >= 500 else 21)
+        calibrate_camera(obj, img, PAPER_CAMERA.image_size)  # warm-up of both
+        opencv_calibrate(obj, img, PAPER_CAMERA.image_size)
         ours, cv = [], []
-        for _ in range(reps):  # interleaved, so that load on the machine hits both alike
-            t = time.perf_counter()
-            calibrate_camera(obj, img, PAPER_CAMERA.image_size)
-            ours.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            opencv_calibrate(obj, img, PAPER_CAMERA.image_size)
-            cv.append(time.perf_counter() - t)
-        a, b = np.median(ours) * 1e3, np.median(cv) * 1e3
-        rows.append((V, a, b))
-        print(f"{V:>6} {a:>10.1f} {b:>10.1f} {a / b:>7.2f} {a / V:>13.3f} {b / V:>11.3f}")
-    per_view = [a / V for V, a, _ in rows]
+        for i in range(reps):  # interleaved, alternating which goes first, so that load on
+            for which in ((0, 1) if i % 2 == 0 else (1, 0)):  # the machine hits both alike
+                t = time.perf_counter()
+                if which == 0:
+                    calibrate_camera(obj, img, PAPER_CAMERA.image_size)
+                    ours.append(time.perf_counter() - t)
+                else:
+                    opencv_calibrate(obj, img, PAPER_CAMERA.image_size)
+                    cv.append(time.perf_counter() - t)
+        ratios = np.array(ours) / np.array(cv)
+        a, b, q = np.median(ours) * 1e3, np.median(cv) * 1e3, float(np.median(ratios))
+        rows.append((V, a, b, q))
+        print(f"{V:>6} {a:>10.1f} {b:>10.1f} {q:>7.2f} {ratios.min():>5.2f}–{ratios.max():<5.2f} "
+              f"{a / V:>13.3f} {b / V:>11.3f}")
+    q20 = next(q for V, _, _, q in rows if V == 20)
+    print(f"goal at 20 views, ratio ≤ 1.00: {'met' if q20 <= 1.0 else 'NOT met'} ({q20:.2f})")
+    per_view = [a / V for V, a, _, _ in rows]
     print(f"cost per view from 100 to 1000 views: {per_view[2]:.3f} → {per_view[4]:.3f} ms "
           f"(linear growth keeps it flat)")
     obj, img, *_ = simulate_views(PAPER_CAMERA, 1000, 0.5, np.random.default_rng(1))
