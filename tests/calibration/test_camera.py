@@ -5,7 +5,16 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel, InvalidInputError, project_views
-from calibration.camera import distort, rotation_from_rvec, rvec_from_rotation
+from calibration.camera import (
+    DISTORT_SCRATCH,
+    UNDISTORT_SCRATCH,
+    distort,
+    distortion_into,
+    projection_rows,
+    rotation_from_rvec,
+    rvec_from_rotation,
+    undistort_into,
+)
 from rig.synth.paper_sim import PAPER_CAMERA, WIDE_CAMERA
 
 CAMS = {
@@ -94,3 +103,89 @@ def test_rotation_round_trip_and_nan_rejected():
     np.testing.assert_allclose(rvec_from_rotation(R), r, atol=1e-9)
     with pytest.raises(InvalidInputError, match="NaN"):
         PAPER_CAMERA.project(np.array([[0.0, np.nan, 1.0]]))
+
+
+# -- the one distortion kernel --------------------------------------------------------------
+
+
+def _normalized_points(rng, n=400, extent=0.6):
+    return rng.uniform(-extent, extent, (n, 2))
+
+
+@pytest.mark.parametrize("name", list(CAMS))
+def test_distortion_kernel_matches_opencv_and_finite_differences(name):
+    """distortion_into against OpenCV's projectPoints with K = I (u = x_d), its coefficient
+    derivatives against OpenCV's Jacobian, ∂x_d/∂(x, y) against central differences."""
+    dist = CAMS[name].dist
+    rng = np.random.default_rng(5)
+    xy = _normalized_points(rng)
+    n = len(xy)
+    scratch = np.empty((DISTORT_SCRATCH, n))
+    d_dist = np.empty((2, 4, n))
+    xd, yd, d00, d01, d10, d11 = distortion_into(xy[:, 0].copy(), xy[:, 1].copy(), dist,
+                                                 scratch, derivatives=True, d_dist=d_dist)
+    X = np.c_[xy, np.ones(n)]
+    uv_cv, J_cv = cv2.projectPoints(X, np.zeros(3), np.zeros(3), np.eye(3),
+                                    np.r_[dist, 0.0])
+    np.testing.assert_allclose(np.c_[xd, yd], uv_cv[:, 0], atol=1e-14)
+    J_cv = J_cv.reshape(n, 2, -1)[:, :, 10:14]  # k1 k2 p1 p2
+    np.testing.assert_allclose(np.moveaxis(d_dist, -1, 0), J_cv, atol=1e-12)
+    eps = 1e-7
+    for k, (dx_col, dy_col) in enumerate(((d00, d10), (d01, d11))):
+        step = np.zeros(2)
+        step[k] = eps
+        num = (distort(xy + step, dist) - distort(xy - step, dist)) / (2 * eps)
+        np.testing.assert_allclose(dx_col, num[:, 0], atol=1e-7)
+        np.testing.assert_allclose(dy_col, num[:, 1], atol=1e-7)
+    # the broadcasting wrapper returns the same numbers, (..., 2, 2) and (..., 2, 4)
+    out, d_xy, d_k = distort(xy.reshape(20, 20, 2), dist, jacobian=True)
+    np.testing.assert_array_equal(out.reshape(n, 2), np.c_[xd, yd])
+    np.testing.assert_array_equal(d_xy.reshape(n, 2, 2)[:, 1, 0], d10)
+    np.testing.assert_array_equal(d_k.reshape(n, 2, 4), np.moveaxis(d_dist, -1, 0))
+
+
+def test_undistort_into_reports_its_residual():
+    """Newton's inverse against OpenCV's undistortPoints; the residual it returns says
+    whether it converged."""
+    cam = CAMS["wide"]
+    rng = np.random.default_rng(6)
+    xy_d = distort(_normalized_points(rng, extent=0.5), cam.dist)
+    n = len(xy_d)
+    rows = np.ascontiguousarray(xy_d.T)
+    x, y = rows[0].copy(), rows[1].copy()
+    scratch = np.empty((UNDISTORT_SCRATCH, n))
+    res = undistort_into(rows[0], rows[1], cam.dist, x, y, scratch, 50, tol=1e-13)
+    assert res < 1e-13
+    np.testing.assert_allclose(distort(np.c_[x, y], cam.dist), xy_d, atol=1e-13)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+    xy_cv = cv2.undistortPoints(xy_d.reshape(-1, 1, 2), np.eye(3), np.r_[cam.dist, 0.0],
+                                criteria=crit)[:, 0]
+    np.testing.assert_allclose(np.c_[x, y], xy_cv, atol=1e-9)
+    x, y = rows[0].copy(), rows[1].copy()
+    assert undistort_into(rows[0], rows[1], cam.dist, x, y, scratch, 1, tol=1e-13) > 1e-6
+
+
+def test_projection_rows_hold_the_free_columns_of_the_full_jacobian():
+    cam = PAPER_CAMERA
+    rng = np.random.default_rng(7)
+    X = np.stack([_board(rng), _board(rng)])
+    rv = np.array([[0.1, 0.4, -0.2], [-0.3, 0.1, 0.2]])
+    tv = np.array([[0.0, 0.05, 0.7], [0.02, -0.03, 0.9]])
+    uv, X_cam, J = projection_rows(cam.params, rv, tv, X, jacobian=True)
+    uv_pv, J_intr, J_pose, X_cam_pv = project_views(cam.params, rv, tv, X, jacobian=True)
+    # the residual-only projection is bitwise the one of the Jacobian path (the solvers
+    # reuse either for the other)
+    uv_only, _ = projection_rows(cam.params, rv, tv, X)
+    np.testing.assert_array_equal(uv_only, uv)
+    np.testing.assert_array_equal(uv_pv, uv.transpose(0, 2, 1))
+    np.testing.assert_allclose(X_cam_pv, X @ np.swapaxes(rotation_from_rvec(rv), 1, 2)
+                               + tv[:, None], atol=1e-15)
+    for free in ([1, 1, 1, 1, 0, 0, 0, 0, 0], [1, 1, 1, 1, 0, 1, 1, 1, 1],
+                 [0, 0, 0, 0, 1, 0, 1, 0, 1]):
+        free = np.array(free, dtype=bool)
+        _, _, J_free = projection_rows(cam.params, rv, tv, X, jacobian=True, free=free)
+        m = int(free.sum())
+        np.testing.assert_array_equal(J_free[:, :m], J[:, :9][:, free])
+        np.testing.assert_array_equal(J_free[:, m:], J[:, 9:])
+    np.testing.assert_array_equal(J_intr, J[:, :9].transpose(0, 3, 2, 1))
+    np.testing.assert_array_equal(J_pose, J[:, 9:].transpose(0, 3, 2, 1))
