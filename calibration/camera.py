@@ -30,8 +30,11 @@ import numpy as np
 
 from .errors import CalibrationError, InvalidInputError
 
+#: Names of the distortion coefficients, in the order of ``CameraModel.dist`` and of
+#: :func:`distortion_into`.
+DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 #: Names of the 9 intrinsic parameters in the order of every parameter vector of this package.
-INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew", "k1", "k2", "p1", "p2")
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew") + DISTORTION_NAMES
 
 
 def _as_float_array(name: str, value, last_dim: int | None = None) -> np.ndarray:
@@ -169,8 +172,6 @@ def left_jacobian_so3(rvec: np.ndarray) -> np.ndarray:
 # Distortion on normalized coordinates: the one implementation of eq. (5)
 # --------------------------------------------------------------------------------------
 
-#: Names of the distortion coefficients, in the order of ``CameraModel.dist``.
-DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 #: Scratch rows that :func:`distortion_into` needs.
 DISTORT_SCRATCH = 8
 #: Scratch rows that :func:`undistort_into` needs.
@@ -434,7 +435,7 @@ class CameraModel:
             float(v) for v in (self.fx, self.fy, self.cx, self.cy, self.skew)
         )
         self.dist = np.asarray(self.dist, dtype=float).reshape(-1)
-        if self.dist.shape != (4,):
+        if self.dist.shape != (len(DISTORTION_NAMES),):
             if self.dist.shape == (5,) and self.dist[4] == 0.0:
                 self.dist = self.dist[:4].copy()
             else:
@@ -469,7 +470,7 @@ class CameraModel:
     def from_params(cls, params, image_size=(0, 0)) -> CameraModel:
         """Camera from a parameter vector ordered as :data:`INTRINSIC_NAMES`."""
         p = np.asarray(params, dtype=float)
-        return cls(p[0], p[1], p[2], p[3], dist=p[5:9], skew=p[4], image_size=image_size)
+        return cls(p[0], p[1], p[2], p[3], dist=p[5:], skew=p[4], image_size=image_size)
 
     @classmethod
     def from_opencv(cls, K, dist, image_size=(0, 0)) -> CameraModel:
@@ -642,7 +643,7 @@ def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     y = X_cam[:, 1] * inv_z
     V, N = x.shape
     d_dist = None
-    cols = np.arange(9) if free is None else np.flatnonzero(free)
+    cols = np.arange(len(INTRINSIC_NAMES)) if free is None else np.flatnonzero(free)
     col = dict(zip(cols.tolist(), range(len(cols)), strict=True))  # intrinsic -> column
     if jacobian and any(5 + k in col for k in range(len(dist))):
         d_dist = np.empty((2, len(dist), V, N))
@@ -738,8 +739,9 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     uv, X_cam = out[0].transpose(0, 2, 1), out[1].transpose(0, 2, 1)
     if not jacobian:
         return uv, X_cam
-    J = out[2].transpose(0, 3, 2, 1)  # (V, N, 2, 15)
-    return uv, J[..., :9], J[..., 9:], X_cam
+    J = out[2].transpose(0, 3, 2, 1)  # (V, N, 2, 9 + 6)
+    n = len(INTRINSIC_NAMES)
+    return uv, J[..., :n], J[..., n:], X_cam
 
 
 __all__ = [
