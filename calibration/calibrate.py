@@ -242,13 +242,16 @@ def _check_focal_determined(cov_unit: np.ndarray, params: np.ndarray) -> None:
     Degenerate views (e.g. boards parallel to the image plane) can still fit the points,
     so this looks at how well the views determine the focal lengths instead.
     """
-    f_unit = np.sqrt(np.maximum(np.diag(cov_unit)[:2], 0.0)) / params[:2]
-    if not np.all(np.isfinite(f_unit)) or f_unit.max() > 0.25:
+    var = np.diag(cov_unit)[:2]
+    f_unit = np.sqrt(np.maximum(var, 0.0)) / params[:2]
+    # a variance ≤ 0 (or NaN) is the inverse of a singular JᵀJ: not determined either
+    if not (np.all(var > 0) and np.all(np.isfinite(f_unit))) or f_unit.max() > 0.25:
+        by = (f"by {100 * np.nanmax(f_unit):.0f} %" if np.all(var > 0)
+              else "without bound: JᵀJ is singular")
         raise DegenerateConfigurationError(
             f"the focal lengths are not determined by these views (1 px of noise moves them "
-            f"by {100 * np.nanmax(f_unit):.0f} %): the boards are (nearly) parallel to the image "
-            "plane or tilted about one axis only — add views tilted by 20–45° about different "
-            "axes")
+            f"{by}): the boards are (nearly) parallel to the image plane or tilted about one "
+            "axis only — add views tilted by 20–45° about different axes")
 
 
 def _check_determined(obs, params, rvecs, tvecs, free) -> None:
