@@ -204,4 +204,4 @@ class StereoRig:
         return vertical_disparity(self, uv_left, uv_right, rectification)
 
 
-__all__ = ["Rectification", "StereoRig", "Triangulation", "VerticalDisparity"]
+__all__ = ["StereoRig"]
