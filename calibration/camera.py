@@ -19,6 +19,10 @@ Conventions
 - Pixel mapping, eq. (6) extended by Zhang's skew γ: ``u = fx x_d + γ y_d + cx``,
   ``v = fy y_d + cy``.  γ is 0 for the mao2004 model.
 
+Eq. (5) and its derivatives are written once, in :func:`distortion_into` (in place, on
+the caller's scratch rows); :func:`distort`, :func:`undistort_into`, :func:`projection_rows`,
+the stereo triangulation and the renderer all call it.
+
 Every function broadcasts over leading dimensions: points are ``(..., 3)`` or ``(..., 2)``.
 """
 
