@@ -155,6 +155,7 @@ def rectify(rig: StereoRig, alpha: float = 0.0,
                          roi_right=tuple(roi2), image_size=out_size, alpha=alpha,
                          map_left=map_l, map_right=map_r)
 
+
 def rectify_points(rig: StereoRig, uv_left, uv_right,
                    rectification: Rectification | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rectified pixels of observed (distorted) pixels.
@@ -174,6 +175,7 @@ def rectify_points(rig: StereoRig, uv_left, uv_right,
     rect = rectification or rectify(rig, alpha=0.0, maps=False)
     return (_rectified_pixels(rig.left, rect.R1, rect.P1, uv_l),
             _rectified_pixels(rig.right, rect.R2, rect.P2, uv_r))
+
 
 def vertical_disparity(rig: StereoRig, uv_left, uv_right,
                        rectification: Rectification | None = None) -> VerticalDisparity:
