@@ -34,10 +34,9 @@ from calibration.camera import (
     UNDISTORT_SCRATCH,
     CameraModel,
     distortion_into,
-    rotation_from_rvec,
-    rvec_from_rotation,
     undistort_into,
 )
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.targets.boards import Board, parse_board

@@ -11,10 +11,9 @@ from calibration.camera import (
     distort,
     distortion_into,
     projection_rows,
-    rotation_from_rvec,
-    rvec_from_rotation,
     undistort_into,
 )
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.paper_sim import PAPER_CAMERA, WIDE_CAMERA
 
 CAMS = {

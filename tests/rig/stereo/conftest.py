@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.camera import CameraModel, rotation_from_rvec
+from calibration.camera import CameraModel
+from calibration.poses import rotation_from_rvec
 from rig.stereo.rig import StereoRig
 
 SIZE = (640, 480)

@@ -7,8 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import CameraModel, rotation_from_rvec
+from calibration.camera import CameraModel
 from calibration.errors import InvalidInputError
+from calibration.poses import rotation_from_rvec
 from rig.stereo.rig import StereoRig
 from tests.rig.stereo.conftest import SIZE, make_rig, points_in_view
 
