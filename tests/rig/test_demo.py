@@ -8,7 +8,9 @@ import pytest
 
 from rig.cli import main
 from rig.demo import DemoConfigError, StageError, run_demo
-from rig.viz.recording import PIXEL_OFFSET, read_recording, rerun_executable, verify_rrd
+from rig.viz.readback import first_screen, read_recording
+from rig.viz.recording import PIXEL_OFFSET
+from rig.viz.viewer import rerun_executable, verify_rrd
 from tests.conftest import small_demo_config
 
 
@@ -81,6 +83,31 @@ def test_recording_holds_the_pipeline_numbers(demo):
     assert "ViewportBlueprint" in printed and "/rig/left" in printed
 
 
+def test_the_recording_opens_on_a_useful_first_screen(demo):
+    """Opened with a plain `rerun demo.rrd`: the camera images with their corners, the
+    calibration plots and the log on the timeline the viewer opens on, few labels in 3-D,
+    nothing 2-D outside a camera (the 3-D view's error badge)."""
+    out, report = demo
+    fs = first_screen(out / "demo.rrd")
+    assert fs.timeline == "frame"
+    for cam in ("left", "right"):
+        for entity in (f"/rig/{cam}/image", f"/rig/{cam}/image/detected"):
+            assert entity in fs.shown[f"{cam} camera"], entity
+    assert fs.shown["per-view RMS (px)"] == ["/plots/per_view_rms/left",
+                                             "/plots/per_view_rms/right"]
+    assert sorted(fs.labels_3d) == sorted(f"T{m['target']}" for m in report["guidance"]["moves"])
+    assert fs.unprojected_2d == []
+    assert fs.log_entries >= 3  # detection and stereo summaries, the demo's report
+    # on sim_time the camera views hold what the rig saw: every visit, then the targets
+    rec = read_recording(out / "demo.rrd")
+    t_images = rec["/rig/left/image"]["Image:buffer"].times["sim_time"]
+    n_frames = len(list((out / "sequences" / "left").glob("*.png")))
+    n_visits = len(list((out / "registration" / "left").glob("*.png")))
+    assert np.sum(np.isfinite(t_images)) == n_visits + 1
+    assert np.sum(np.isnan(t_images)) == n_frames
+    assert np.all(np.diff(t_images[np.isfinite(t_images)]) > 0)
+
+
 def test_existing_output_is_not_clobbered(demo, capsys):
     out, _ = demo
     before = (out / "rig.yaml").read_bytes()
@@ -109,7 +136,7 @@ def test_failing_stage_is_named_and_earlier_files_stay(tmp_path):
 
 def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
     from guidance.commander import DriveCommander
-    from rig.viz.recording import has_footer
+    from rig.viz.readback import has_footer
 
     calls = {"moves": 0, "stops": 0}
     move, stop = DriveCommander.move_to, DriveCommander.stop
@@ -132,3 +159,111 @@ def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
     assert calls["moves"] == 3 and calls["stops"] >= 1
     assert has_footer(out / "demo.rrd")
     assert (out / "rig.yaml").is_file()
+
+
+
+def _numbers(report: dict) -> dict:
+    """The report without what legitimately differs between two runs of one scenario."""
+    return {k: v for k, v in report.items() if k not in ("timings_s", "out_dir")}
+
+
+def _user_files(out):
+    return {out / "sequences" / "my_notes.txt": b"lens cap off at 10:02",
+            out / "targets" / "mine.png": b"\x89PNG not the demo's",
+            out / "notes.md": b"# my run"}
+
+
+def test_force_removes_only_what_the_demo_wrote(tmp_path):
+    """``--force`` removes the files its manifest lists, also after a failed run, and
+    nothing else; the same ``--seed`` renders and calibrates the same, another seed not.
+    (The scenario fails at registration, ≥ 6 visits needed, to keep this quick.)"""
+    from rig.demo import MANIFEST
+
+    cfg = small_demo_config(tmp_path, frames=6, visits=2)
+    out, other = tmp_path / "o", tmp_path / "other"
+    args = ["demo", "--config", str(cfg), "--out", str(out), "--quiet", "--seed", "11"]
+    assert main(args) == 2  # the registration stage fails; its manifest is written
+    first = json.loads((out / "rig.json").read_text())
+    mine = _user_files(out)
+    for path, data in mine.items():
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(data)
+    stale = out / "registration" / "left" / "0099.png"  # as if from a run with more visits
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_bytes(b"x")
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert "sequences/left/0005.png" in manifest["files"] and "rig.yaml" in manifest["files"]
+    manifest["files"].append("registration/left/0099.png")
+    (out / MANIFEST).write_text(json.dumps(manifest))
+
+    assert main([*args, "--force"]) == 2
+    for path, data in mine.items():
+        assert path.read_bytes() == data, path
+    assert not stale.exists() and not (out / "registration" / "left").exists()
+    listed = set(json.loads((out / MANIFEST).read_text())["files"])
+    assert not listed & {p.relative_to(out).as_posix() for p in mine}
+    second = json.loads((out / "rig.json").read_text())
+    assert second["left"] == first["left"] and second["right"] == first["right"]
+    assert main([*args[:4], str(other), "--quiet"]) == 2  # the config's own seed, 7
+    assert json.loads((other / "rig.json").read_text())["left"] != first["left"]
+
+
+@pytest.mark.slow
+def test_force_and_seed_on_complete_runs(tmp_path):
+    """Two complete runs with ``--seed 11``, the second with ``--force`` over the first: the
+    user's files survive, the report numbers repeat, the true targets are seed 11's."""
+    from rig.demo import build_scenario, load_config
+
+    cfg = small_demo_config(tmp_path, frames=6, visits=6, count=2)
+    out = tmp_path / "o"
+    args = ["demo", "--config", str(cfg), "--out", str(out), "--quiet", "--seed", "11"]
+    assert main(args) == 0
+    first = json.loads((out / "report.json").read_text())
+    mine = _user_files(out)
+    for path, data in mine.items():
+        path.write_bytes(data)
+    assert main([*args, "--force"]) == 0
+    for path, data in mine.items():
+        assert path.read_bytes() == data, path
+    second = json.loads((out / "report.json").read_text())
+    assert first["seed"] == second["seed"] == 11
+    assert _numbers(second) == _numbers(first)
+    truth = {s: build_scenario(load_config(cfg), np.random.default_rng(s)).T_base_targets
+             for s in (11, 7)}  # 7: the config's own seed
+    moves = second["guidance"]["moves"]
+    for m in moves:
+        np.testing.assert_allclose(m["true_base"], truth[11][m["target"]][:3, 3], atol=1e-12)
+    assert min(np.linalg.norm(np.array(m["true_base"]) - truth[7][m["target"]][:3, 3])
+               for m in moves) > 1e-3
+
+
+def test_two_seeds_give_different_scenes():
+    from rig.demo import build_scenario, load_config
+
+    cfg = load_config()
+    a, b, a2 = (build_scenario(cfg, np.random.default_rng(s)) for s in (3, 4, 3))
+    pa = np.array([T[:3, 3] for T in a.T_base_targets.values()])
+    pb = np.array([T[:3, 3] for T in b.T_base_targets.values()])
+    assert np.min(np.linalg.norm(pa[:, None] - pb[None], axis=2)) > 1e-3
+    np.testing.assert_array_equal(pa, [T[:3, 3] for T in a2.T_base_targets.values()])
+
+
+def test_force_removes_nothing_it_cannot_trust(tmp_path, capsys):
+    """A folder the demo did not write (no manifest), or a manifest naming a file outside
+    the folder, makes ``--force`` refuse with one line; every file stays."""
+    from rig.demo import MANIFEST
+
+    out = tmp_path / "o"
+    (out / "sequences" / "left").mkdir(parents=True)
+    theirs = out / "sequences" / "left" / "0000.png"
+    theirs.write_bytes(b"a user's own frame")
+    args = ["demo", "--out", str(out), "--force", "--quiet"]
+    assert main(args) == 2
+    assert MANIFEST in capsys.readouterr().err
+    outside = tmp_path / "precious.txt"
+    outside.write_text("keep")
+    (out / MANIFEST).write_text(json.dumps({"files": ["sequences/left/0000.png",
+                                                      "../precious.txt"]}))
+    assert main(args) == 2
+    assert "../precious.txt" in capsys.readouterr().err
+    assert theirs.read_bytes() == b"a user's own frame" and outside.read_text() == "keep"
