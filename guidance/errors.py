@@ -4,6 +4,7 @@ from __future__ import annotations
 
 __all__ = [
     "ArrivalError",
+    "BranchChange",
     "BusError",
     "DegenerateVisits",
     "DriveFault",
@@ -14,6 +15,7 @@ __all__ = [
     "HeartbeatLost",
     "InvalidGoal",
     "Unreachable",
+    "UnsafePath",
 ]
 
 
@@ -97,3 +99,45 @@ class HeartbeatLost(GuidanceError):
 
 class ArrivalError(GuidanceError):
     """The arm did not settle within tolerance of the goal."""
+
+
+class UnsafePath(GuidanceError):
+    """A planned path that collides or leaves the safe workspace; refused before any motion.
+
+    Attributes
+    ----------
+    time : float
+        Time (s) into the trajectory of the first unsafe configuration.
+    q : ndarray, shape (6,)
+        Its joints (rad).
+    bodies : tuple of str
+        The colliding pair (e.g. ``("link4", "table")``), or ``("tool point", "safe
+        workspace")``.
+    reason : str
+        Which rule of the safe workspace the tool point breaks (empty for collisions).
+    """
+
+    def __init__(self, message: str, time: float = float("nan"), q=None, bodies=(),
+                 reason: str = ""):
+        super().__init__(message)
+        self.time = float(time)
+        self.q = q
+        self.bodies = tuple(bodies)
+        self.reason = reason
+
+
+class BranchChange(GuidanceError):
+    """A straight tool line that would need another IK branch (or a joint jump) on the way.
+
+    Attributes
+    ----------
+    fraction : float
+        Fraction (0–1) of the line where the branch changes.
+    q : ndarray, shape (6,)
+        Joints (rad) of the last waypoint on the starting branch.
+    """
+
+    def __init__(self, message: str, fraction: float = float("nan"), q=None):
+        super().__init__(message)
+        self.fraction = float(fraction)
+        self.q = q

@@ -1,12 +1,33 @@
-"""Joint trajectories within velocity and acceleration limits (synchronized quintic)."""
+"""Joint trajectories within velocity and acceleration limits.
+
+Two kinds, one type (:class:`JointTrajectory`):
+
+- ``plan_quintic``: a synchronized joint-space quintic, for long moves between far poses;
+- ``plan_cartesian_line``: the tool frame on a straight line (position linear, orientation
+  along the geodesic), IK per waypoint on the starting branch, time-parametrized by a
+  quintic time scaling within the joint limits, for moves near targets.
+
+``plan_move`` chooses: a line when the tool point travels at most ``line_max_distance``
+(default :data:`LINE_MAX_DISTANCE`, 0.5 m: any two targets of a work cell's region),
+a quintic otherwise or when the line cannot be followed on one branch.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
+from scipy.interpolate import CubicSpline
 
-__all__ = ["JointTrajectory", "plan_quintic"]
+from guidance.errors import BranchChange, ForbiddenGoal, Unreachable, UnsafePath
+from guidance.robot import branch_signs
+
+__all__ = ["JointTrajectory", "LINE_MAX_DISTANCE", "plan_cartesian_line", "plan_move",
+           "plan_quintic"]
+
+#: Tool travel (m) up to which :func:`plan_move` plans a straight line.
+LINE_MAX_DISTANCE = 0.5
 
 # Peak |s'| and |s''| of s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1].
 _PEAK_V = 15.0 / 8.0
@@ -24,6 +45,10 @@ class JointTrajectory:
     q, qd, qdd : ndarray, shape (K, 6)
         Position (rad), velocity (rad/s) and acceleration (rad/s²).
     duration : float
+    kind : str
+        ``"quintic"`` (joint space) or ``"line"`` (straight tool line).
+    note : str
+        Why a line was not planned, when :func:`plan_move` fell back to a quintic.
     """
 
     t: np.ndarray
@@ -31,6 +56,8 @@ class JointTrajectory:
     qd: np.ndarray
     qdd: np.ndarray
     duration: float
+    kind: str = "quintic"
+    note: str = ""
 
 
 def plan_quintic(q0, q1, v_max, a_max, dt: float, margin: float = 0.9) -> JointTrajectory:
@@ -77,3 +104,159 @@ def plan_quintic(q0, q1, v_max, a_max, dt: float, margin: float = 0.9) -> JointT
     q = q0 + s[:, None] * dq
     q[-1] = q1
     return JointTrajectory(t, q, sd[:, None] * dq, sdd[:, None] * dq, T)
+
+
+def _line_waypoints(robot, q0, q1, step: float, step_rot: float):
+    """Joints (N, 6) of the tool frame on the line fk(q0) → fk(q1), on q0's branch.
+
+    Raises :class:`BranchChange` where IK leaves the branch, jumps, or ends elsewhere than
+    ``q1``, and :class:`UnsafePath` where a waypoint leaves the safe workspace.
+    """
+    T0, T1 = robot.fk(q0), robot.fk(q1)
+    p0, p1 = T0[:3, 3], T1[:3, 3]
+    w = pin.log3(T0[:3, :3].T @ T1[:3, :3])  # rotation T0 -> T1 in the tool frame
+    n = int(max(np.ceil(np.linalg.norm(p1 - p0) / step),
+                np.ceil(np.linalg.norm(w) / step_rot), 1))
+    signs0 = branch_signs(q0)
+    Q = np.empty((n + 1, 6))
+    Q[0] = q0
+    T = np.eye(4)
+    for k in range(1, n + 1):
+        s = k / n
+        T[:3, :3] = T0[:3, :3] @ pin.exp3(s * w)
+        T[:3, 3] = p0 + s * (p1 - p0)
+        try:
+            Q[k] = robot.ik(T, q_current=Q[k - 1]).q
+        except ForbiddenGoal as e:
+            raise UnsafePath(f"straight line refused: its waypoint at {100 * s:.1f} % "
+                             f"{np.round(T[:3, 3], 4).tolist()} is {e.reason}",
+                             q=Q[k - 1].copy(), bodies=("tool point", "safe workspace"),
+                             reason=e.reason) from e
+        except Unreachable as e:
+            raise BranchChange(f"straight line refused: no IK solution at {100 * s:.1f} % "
+                               f"of the line ({e})", fraction=s, q=Q[k - 1].copy()) from e
+        jump = float(np.abs(Q[k] - Q[k - 1]).max())
+        if not np.array_equal(branch_signs(Q[k]), signs0) or jump > 0.1:
+            raise BranchChange(
+                f"straight line refused: at {100 * s:.1f} % of the line the IK leaves the "
+                f"starting branch (signs {branch_signs(Q[k]).tolist()} vs "
+                f"{signs0.tolist()}, joint step {jump:.3f} rad); plan a joint-space move",
+                fraction=s, q=Q[k - 1].copy())
+    if np.abs(Q[-1] - q1).max() > 1e-6:
+        raise BranchChange("straight line refused: it ends on another IK solution of the goal "
+                           f"pose than q1 (max difference {np.abs(Q[-1] - q1).max():.3f} rad)",
+                           fraction=1.0, q=Q[-1].copy())
+    Q[-1] = q1
+    return Q
+
+
+def plan_cartesian_line(robot, q0, q1, dt: float, margin: float = 0.9, step: float = 0.002,
+                        step_rot: float = 0.01) -> JointTrajectory:
+    """Rest-to-rest straight line of the tool frame from ``fk(q0)`` to ``fk(q1)``.
+
+    The tool point moves on the segment, the orientation on the geodesic between the two
+    rotations (``R0 exp(s log(R0ᵀ R1))``); IK of every waypoint (``step`` m, ``step_rot``
+    rad apart) starts from the previous one (:meth:`Puma560.ik` returns the nearest
+    solution), and must stay on the branch of ``q0`` (:func:`guidance.robot.branch_signs`)
+    with no joint jump (> 0.1 rad between waypoints) and end at ``q1``. The joints are a
+    cubic spline over the path parameter s ∈ [0, 1] through the waypoints, driven by the
+    quintic time scaling s(t) = 10τ³ − 15τ⁴ + 6τ⁵; the duration is the smallest multiple of
+    ``dt`` for which ``max|q'(s)| ṡ_max <= margin v_max`` and
+    ``max|q''(s)| ṡ_max² + max|q'(s)| s̈_max <= margin a_max`` for every joint.
+
+    Parameters
+    ----------
+    robot : Puma560
+        Model, tool, safe workspace (every waypoint is checked against it) and limits.
+    q0, q1 : array_like, shape (6,)
+        Start and goal joints (rad), on the same branch.
+    dt : float
+        Sample period (s).
+    margin : float
+        Fraction of the velocity / acceleration limits to plan for, in (0, 1].
+    step, step_rot : float
+        Waypoint spacing (m, rad).
+
+    Returns
+    -------
+    JointTrajectory
+        ``kind = "line"``.
+
+    Raises
+    ------
+    BranchChange
+        The line would leave the branch of ``q0`` (a singularity on the way, a waypoint
+        out of reach) or ends on another solution than ``q1``.
+    UnsafePath
+        A waypoint of the tool point leaves the safe workspace.
+    """
+    q0, q1 = np.array(q0, float), np.array(q1, float)
+    if q0.shape != (6,) or q1.shape != (6,) or not np.all(np.isfinite(np.r_[q0, q1])):
+        raise ValueError("q0 and q1 must be 6 finite joint angles (rad)")
+    if not 0 < margin <= 1 or dt <= 0:
+        raise ValueError("margin must be in (0, 1] and dt positive")
+    Q = _line_waypoints(robot, q0, q1, step, step_rot)
+    s_k = np.linspace(0.0, 1.0, len(Q))
+    spline = CubicSpline(s_k, Q, axis=0)
+    s_dense = np.linspace(0.0, 1.0, 4 * len(Q))
+    V = np.abs(spline(s_dense, 1)).max(0)  # max |q'(s)| per joint
+    Acc = np.abs(spline(s_dense, 2)).max(0)  # max |q''(s)|
+    v_lim, a_lim = margin * robot.velocity_limits, margin * robot.acceleration_limits
+    T = max(np.max(_PEAK_V * V / v_lim),
+            np.sqrt(np.max((Acc * _PEAK_V**2 + V * _PEAK_A) / a_lim)), dt)
+    K = int(np.ceil(T / dt - 1e-9))
+    T = K * dt
+    tau = np.arange(K + 1) * dt / T
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    sd = 30 * tau**2 * (1 - tau) ** 2 / T
+    sdd = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
+    q, dq, ddq = spline(s), spline(s, 1), spline(s, 2)
+    q[0], q[-1] = q0, q1
+    return JointTrajectory(np.arange(K + 1) * dt, q, dq * sd[:, None],
+                           ddq * sd[:, None] ** 2 + dq * sdd[:, None], T, kind="line")
+
+
+def plan_move(robot, q0, q1, dt: float, margin: float = 0.9, mode: str = "auto",
+              line_max_distance: float = LINE_MAX_DISTANCE) -> JointTrajectory:
+    """The trajectory of a move from ``q0`` to ``q1``: a straight tool line or a quintic.
+
+    Parameters
+    ----------
+    robot : Puma560
+    q0, q1 : array_like, shape (6,)
+        Start and goal joints (rad).
+    dt : float
+        Sample period (s).
+    margin : float
+        Fraction of the joint limits to plan for.
+    mode : {"auto", "line", "joint"}
+        ``"auto"``: a line (:func:`plan_cartesian_line`) when the tool point travels at
+        most ``line_max_distance`` (m), else, or when the line is refused
+        (:class:`BranchChange`, :class:`UnsafePath`; the reason goes to ``note``), a
+        joint-space quintic (:func:`plan_quintic`). ``"line"``: the line or its error.
+        ``"joint"``: the quintic.
+    line_max_distance : float
+        Threshold of ``"auto"`` (m).
+
+    Returns
+    -------
+    JointTrajectory
+        Not yet checked for collisions (:func:`guidance.collision.check_path` does that).
+    """
+    if mode not in ("auto", "line", "joint"):
+        raise ValueError(f"mode must be 'auto', 'line' or 'joint', got {mode!r}")
+    note = ""
+    if mode == "line":
+        return plan_cartesian_line(robot, q0, q1, dt, margin)
+    if mode == "auto":
+        travel = float(np.linalg.norm(robot.fk(q1)[:3, 3] - robot.fk(q0)[:3, 3]))
+        if travel <= line_max_distance:
+            try:
+                return plan_cartesian_line(robot, q0, q1, dt, margin)
+            except (BranchChange, UnsafePath) as e:
+                note = str(e)
+        else:
+            note = f"tool travel {travel:.3f} m > line_max_distance {line_max_distance} m"
+    traj = plan_quintic(q0, q1, robot.velocity_limits, robot.acceleration_limits, dt, margin)
+    traj.note = note
+    return traj
