@@ -45,6 +45,7 @@ from guidance.cia402 import (
     DriveState,
     state_from_statusword,
 )
+from guidance.collision import ArmCollisionModel, check_path
 from guidance.errors import (
     ArrivalError,
     BusError,
@@ -52,8 +53,9 @@ from guidance.errors import (
     EmergencyStop,
     FeedbackTimeout,
     HeartbeatLost,
+    UnsafePath,
 )
-from guidance.trajectory import JointTrajectory, plan_quintic
+from guidance.trajectory import LINE_MAX_DISTANCE, JointTrajectory, plan_move
 
 __all__ = ["DriveCommander", "MoveRecord", "LoggingNetwork"]
 
@@ -201,12 +203,23 @@ class DriveCommander:
         Encoder counts per radian written to the drives (0x2000).
     on_cycle : callable, optional
         ``on_cycle(commander, cycle)`` called after each cycle (test hooks, progress).
+    line_max_distance : float
+        Tool travel (m) up to which :meth:`move_to` plans a straight tool line
+        (:func:`guidance.trajectory.plan_move`).
+    max_step : float
+        Sampling rule of the path check (m, :func:`guidance.collision.check_path`).
+
+    Every trajectory is checked (:func:`guidance.collision.check_path`: tool point in the
+    safe workspace, arm capsules clear of the table, the pedestal keep-out and each other)
+    before its first setpoint is sent; an unsafe one raises
+    :class:`~guidance.errors.UnsafePath` and nothing moves.
     """
 
     def __init__(self, robot, bus_config, node_ids=(1, 2, 3, 4, 5, 6), cycle_time=0.01,
                  feedback_timeout=1.0, heartbeat_period=0.1, heartbeat_timeout=None,
                  log_path=None, realtime=None, counts_per_rad=1_000_000, eds=DEFAULT_EDS,
-                 sdo_timeout=0.5, on_cycle=None):
+                 sdo_timeout=0.5, on_cycle=None, line_max_distance=LINE_MAX_DISTANCE,
+                 max_step=0.005):
         if not isinstance(bus_config, dict) or "interface" not in bus_config:
             raise ValueError("bus_config must be a dict of can.Bus arguments with an "
                              "'interface' key, e.g. {'interface': 'virtual', 'channel': 'x'}")
@@ -228,6 +241,12 @@ class DriveCommander:
         self.eds = eds
         self.sdo_timeout = float(sdo_timeout)
         self.on_cycle = on_cycle
+        self.line_max_distance = float(line_max_distance)
+        self.max_step = float(max_step)
+        self._collision: ArmCollisionModel | None = None
+        self._checked = None  # key of the last trajectory check_path passed
+        #: Wall seconds spent planning and checking each path (plan, check).
+        self.planning_times: list[tuple[float, float]] = []
         self.record = MoveRecord()
         self.malformed_frames = 0
         self.unknown_frames = 0
@@ -586,31 +605,49 @@ class DriveCommander:
                 break
 
     # ---------------------------------------------------------------- moves
-    def move_to(self, q_goal, *, settle_cycles: int = 20, joint_tolerance: float = 1e-5,
-                margin: float = 0.9) -> JointTrajectory:
-        """Plan and stream a quintic from the reported joints to ``q_goal``.
+    @property
+    def collision_model(self) -> ArmCollisionModel:
+        """Collision model of :attr:`robot` (rebuilt when the robot, tool or workspace change)."""
+        if self._collision is None or not self._collision.matches(self.robot):
+            self._collision = ArmCollisionModel(self.robot)
+        return self._collision
+
+    def _key(self, traj: JointTrajectory):
+        return (id(traj), hash(np.asarray(traj.q).tobytes()), id(self._collision))
+
+    def check(self, traj: JointTrajectory) -> None:
+        """Check a whole trajectory before any motion (raises :class:`UnsafePath`)."""
+        model = self.collision_model
+        check_path(self.robot, traj, model, self.max_step)
+        self._checked = self._key(traj)
+
+    def plan(self, q_goal, *, q_start=None, margin: float = 0.9,
+             mode: str = "auto") -> JointTrajectory:
+        """Plan and check the move from ``q_start`` (default: the reported joints) to ``q_goal``.
 
         Parameters
         ----------
         q_goal : array_like, shape (6,)
             Goal joints (rad), within the limits.
-        settle_cycles : int
-            Cycles to wait at the end for the reported joints to settle.
-        joint_tolerance : float
-            Max |reported − goal| (rad) to call the move arrived.
+        q_start : array_like, shape (6,), optional
+            Start joints (rad), e.g. read by SDO before the drives are enabled.
         margin : float
             Fraction of the velocity / acceleration limits to plan for.
+        mode : {"auto", "line", "joint"}
+            See :func:`guidance.trajectory.plan_move` (threshold ``line_max_distance``).
 
         Returns
         -------
         JointTrajectory
-            The planned trajectory (the streamed samples are in :attr:`record`).
+            Checked: :meth:`stream` sends it without checking again.
 
         Raises
         ------
-        DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
-            After stopping the arm. Any other exception during the move (``KeyboardInterrupt``,
-            ``can.CanError``, one raised by ``on_cycle``) also stops the arm first.
+        ValueError
+            ``q_goal`` not finite or outside the joint limits.
+        UnsafePath, BranchChange
+            The path collides, leaves the safe workspace, or (``mode="line"``) the line
+            cannot stay on one branch.
         """
         q_goal = np.asarray(q_goal, float)
         if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
@@ -621,12 +658,102 @@ class DriveCommander:
             bad = "; ".join(f"joint {i + 1} = {q_goal[i]:.6f} rad not in [{lo[i]:.6f}, "
                             f"{hi[i]:.6f}]" for i in np.flatnonzero(out))
             raise ValueError(f"q_goal is outside the joint limits ({bad}); nothing was moved")
-        q0 = self.q_reported.copy()
-        traj = plan_quintic(q0, q_goal, self.robot.velocity_limits,
-                            self.robot.acceleration_limits, self.cycle_time, margin)
+        q0 = self.q_reported.copy() if q_start is None else np.asarray(q_start, float)
+        t0 = time.perf_counter()
+        traj = plan_move(self.robot, q0, q_goal, self.cycle_time, margin, mode,
+                         self.line_max_distance)
+        t1 = time.perf_counter()
+        self.check(traj)
+        self.planning_times.append((t1 - t0, time.perf_counter() - t1))
+        return traj
+
+    def move_to(self, q_goal, *, settle_cycles: int = 20, joint_tolerance: float = 1e-5,
+                margin: float = 0.9, mode: str = "auto") -> JointTrajectory:
+        """Plan (:meth:`plan`: a straight tool line near, a quintic far), check and stream.
+
+        Parameters
+        ----------
+        q_goal : array_like, shape (6,)
+            Goal joints (rad), within the limits.
+        settle_cycles, joint_tolerance
+            As :meth:`stream`.
+        margin : float
+            Fraction of the velocity / acceleration limits to plan for.
+        mode : {"auto", "line", "joint"}
+            See :func:`guidance.trajectory.plan_move`.
+
+        Returns
+        -------
+        JointTrajectory
+            The planned trajectory (the streamed samples are in :attr:`record`).
+
+        Raises
+        ------
+        ValueError, UnsafePath, BranchChange
+            Before anything is sent (see :meth:`plan`).
+        DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
+            After stopping the arm (see :meth:`stream`).
+        """
+        traj = self.plan(q_goal, margin=margin, mode=mode)
+        return self.stream(traj, settle_cycles=settle_cycles, joint_tolerance=joint_tolerance)
+
+    def stream(self, traj: JointTrajectory, *, settle_cycles: int = 20,
+               joint_tolerance: float = 1e-5, start_tolerance: float = 1e-4
+               ) -> JointTrajectory:
+        """Stream a trajectory (one sample per cycle) and wait for the joints to settle.
+
+        A trajectory not checked by :meth:`plan` / :meth:`check` (or changed since) is
+        checked first; one sampled at another period than ``cycle_time``, faster than the
+        velocity limits, or starting more than ``start_tolerance`` (rad) from the reported
+        joints is refused. Nothing is sent when it is refused.
+
+        Parameters
+        ----------
+        traj : JointTrajectory
+        settle_cycles : int
+            Cycles to wait at the end for the reported joints to settle.
+        joint_tolerance : float
+            Max |reported − goal| (rad) to call the move arrived.
+        start_tolerance : float
+            Max |first sample − reported joints| (rad).
+
+        Returns
+        -------
+        JointTrajectory
+            ``traj``.
+
+        Raises
+        ------
+        UnsafePath
+            Before anything is sent.
+        DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
+            After stopping the arm. Any other exception during the move (``KeyboardInterrupt``,
+            ``can.CanError``, one raised by ``on_cycle``) also stops the arm first.
+        """
+        q = np.asarray(traj.q, float)
+        if q.ndim != 2 or q.shape[1] != 6 or len(q) < 1 or not np.all(np.isfinite(q)):
+            raise ValueError("traj.q must be finite joints of shape (K, 6)")
+        if len(q) > 1 and np.abs(np.diff(traj.t) - self.cycle_time).max() > 1e-9:
+            raise ValueError(f"traj is not sampled at the cycle time {self.cycle_time} s; plan "
+                             "it with dt = cycle_time")
+        v = np.abs(np.diff(q, axis=0)).max(0, initial=0.0) / self.cycle_time
+        if np.any(v > self.robot.velocity_limits * (1 + 1e-9)):
+            j = int(np.argmax(v / self.robot.velocity_limits))
+            raise UnsafePath(f"trajectory refused before moving: joint {j + 1} would move at "
+                             f"{v[j]:.3f} rad/s > {self.robot.velocity_limits[j]} rad/s",
+                             time=0.0, q=q[0].copy())
+        start_err = float(np.abs(q[0] - self.q_reported).max())
+        if start_err > start_tolerance:
+            raise UnsafePath(f"trajectory refused before moving: it starts {start_err:.2e} rad "
+                             f"from the reported joints (> {start_tolerance:.0e} rad); plan it "
+                             "from the current joints", time=0.0, q=q[0].copy())
+        if self._collision is None or not self._collision.matches(self.robot) \
+                or self._checked != self._key(traj):
+            self.check(traj)
+        q_goal = q[-1]
         try:
-            for k in range(1, len(traj.t)):
-                self.cycle(traj.q[k], CW_ENABLE_OPERATION)
+            for k in range(1, len(q)):
+                self.cycle(q[k], CW_ENABLE_OPERATION)
                 self._check([], require_enabled=True)
             for _ in range(settle_cycles):
                 if np.abs(self.q_reported - q_goal).max() <= joint_tolerance:

@@ -1,8 +1,11 @@
 """``guide_to_target``: move the Puma560's tool point to a target in the base frame.
 
 This is the function behind ``rig guide``. The goal is validated (finite, inside the safe
-workspace, reachable) before anything is sent on the bus; an unreachable goal moves
-nothing.
+workspace, reachable) and the whole path to it planned and checked
+(:func:`guidance.collision.check_path`: tool point in the safe workspace, arm clear of the
+table, the pedestal keep-out and itself) before anything is sent on the bus; a bad goal or
+an unsafe path moves nothing. Near goals are reached on a straight tool line, far ones by a
+joint-space quintic (:func:`guidance.trajectory.plan_move`).
 """
 
 from __future__ import annotations
@@ -12,11 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from guidance.collision import check_path
 from guidance.commander import DriveCommander
 from guidance.errors import ArrivalError, GuidanceError, InvalidGoal
 from guidance.robot import IKSolution, Puma560
 from guidance.sim import SimulatedPuma560
-from guidance.trajectory import JointTrajectory
+from guidance.trajectory import LINE_MAX_DISTANCE, JointTrajectory, plan_move
 
 __all__ = ["GuidanceReport", "guide_to_target"]
 
@@ -102,6 +106,7 @@ def guide_to_target(
     realtime: bool | None = None,
     on_cycle=None,
     commander_options: dict | None = None,
+    mode: str = "auto",
 ) -> GuidanceReport:
     """Move the tool point to ``target_base_xyz`` over CANopen and confirm arrival.
 
@@ -135,6 +140,10 @@ def guide_to_target(
         ``on_cycle(commander, cycle)`` after each bus cycle.
     commander_options : dict, optional
         Extra :class:`DriveCommander` arguments.
+    mode : {"auto", "line", "joint"}
+        Path to the goal (:func:`guidance.trajectory.plan_move`): ``"auto"`` is a straight
+        tool line up to ``line_max_distance`` (commander option, default 0.5 m) of travel,
+        a joint-space quintic beyond.
 
     Returns
     -------
@@ -142,8 +151,10 @@ def guide_to_target(
 
     Raises
     ------
-    InvalidGoal, ForbiddenGoal, Unreachable
-        Before anything is sent on the bus.
+    InvalidGoal, ForbiddenGoal, Unreachable, UnsafePath, BranchChange
+        Before anything is sent on the bus when the start is known (the simulated arm's);
+        with real drives, the path is checked once their joints are read, before they are
+        enabled.
     DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
         After the arm was stopped; the partial report is in the exception's ``report``.
     """
@@ -156,7 +167,18 @@ def guide_to_target(
         raise ValueError("position_tolerance must be positive (m)")
     q_sim0 = robot.qn.copy() if q_start is None else np.asarray(q_start, dtype=float)
     # Reject bad goals before touching the bus (raises ForbiddenGoal / Unreachable).
-    robot.ik(target, q_current=q_sim0, approach=approach)
+    ik0 = robot.ik(target, q_current=q_sim0, approach=approach)
+    opts = dict(commander_options or {})
+    q_known = q_sim0 if simulator is None and bus_config is None else (
+        simulator.q.copy() if simulator is not None else None)
+    if q_known is not None:
+        # The start is known (a simulated arm): refuse an unsafe path before the bus too.
+        ik_known = ik0 if q_known is q_sim0 else robot.ik(target, q_current=q_known,
+                                                          approach=approach)
+        check_path(robot, plan_move(robot, q_known, ik_known.q, cycle_time, mode=mode,
+                                    line_max_distance=opts.get("line_max_distance",
+                                                               LINE_MAX_DISTANCE)),
+                   max_step=opts.get("max_step", 0.005))
 
     own_sim = None
     if simulator is not None:
@@ -166,12 +188,11 @@ def guide_to_target(
         bus_config = own_sim.bus_config
     report = GuidanceReport(target=target, log_path=None if log_path is None else str(log_path))
     try:  # the own simulator is closed whatever happens below, DriveCommander(...) included
-        opts = dict(commander_options or {})
         cmd = DriveCommander(robot, bus_config, cycle_time=cycle_time,
                              feedback_timeout=feedback_timeout, log_path=log_path,
                              realtime=realtime, on_cycle=on_cycle, **opts)
         try:
-            _run(cmd, robot, target, approach, position_tolerance, report)
+            _run(cmd, robot, target, approach, position_tolerance, report, mode)
         finally:
             _fill(report, cmd)
             cmd.close()
@@ -185,8 +206,8 @@ def guide_to_target(
 
 
 def _run(cmd: DriveCommander, robot: Puma560, target, approach, position_tolerance,
-         report: GuidanceReport) -> None:
-    """Connect, configure, enable and move; stop the arm on any exception."""
+         report: GuidanceReport, mode: str) -> None:
+    """Connect, configure, plan and check the path, enable and move; stop on any exception."""
     try:
         cmd.connect()
         cmd.configure()  # SDO (encoder resolution first), NMT start; nothing moves yet
@@ -194,8 +215,10 @@ def _run(cmd: DriveCommander, robot: Puma560, target, approach, position_toleran
         report.q_start = q0
         ik = robot.ik(target, q_current=q0, approach=approach)
         report.ik, report.q_goal = ik, ik.q
+        # The whole path is planned and checked from the joints read before enabling.
+        report.trajectory = cmd.plan(ik.q, q_start=q0, mode=mode)
         cmd.enable()
-        report.trajectory = cmd.move_to(ik.q)
+        cmd.stream(report.trajectory)
         T = robot.fk(cmd.q_reported)
         report.T_reached = T
         report.position_error = float(np.linalg.norm(T[:3, 3] - target))
