@@ -6,9 +6,11 @@ frame of the rig and returns ``T_base_cam``.
 
 from guidance.canlog import read_log, replay_log
 from guidance.cia402 import EMCY, DriveState
+from guidance.collision import ArmCollisionModel, check_path
 from guidance.commander import DriveCommander, MoveRecord
 from guidance.errors import (
     ArrivalError,
+    BranchChange,
     BusError,
     DegenerateVisits,
     DriveFault,
@@ -19,15 +21,18 @@ from guidance.errors import (
     HeartbeatLost,
     InvalidGoal,
     Unreachable,
+    UnsafePath,
 )
 from guidance.guide import GuidanceReport, guide_to_target
 from guidance.registration import RegistrationResult, T_base_cam_from_config, register_rig_to_base
 from guidance.robot import IKBatchSolution, IKSolution, Puma560, SafeWorkspace
 from guidance.sim import SimulatedDrive, SimulatedPuma560
-from guidance.trajectory import JointTrajectory, plan_quintic
+from guidance.trajectory import JointTrajectory, plan_cartesian_line, plan_move, plan_quintic
 
 __all__ = [
+    "ArmCollisionModel",
     "ArrivalError",
+    "BranchChange",
     "BusError",
     "DegenerateVisits",
     "DriveCommander",
@@ -52,7 +57,11 @@ __all__ = [
     "SimulatedPuma560",
     "T_base_cam_from_config",
     "Unreachable",
+    "UnsafePath",
+    "check_path",
     "guide_to_target",
+    "plan_cartesian_line",
+    "plan_move",
     "plan_quintic",
     "read_log",
     "register_rig_to_base",
