@@ -52,6 +52,32 @@ def test_report_against_ground_truth(demo):
     assert report["timings_s"]["total"] < 120
 
 
+def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
+    # issue 11: between neighbouring targets the tool stays within 5 cm of the segment
+    # (the moves are straight tool lines, guidance.trajectory.plan_move); the tool path is
+    # the FK of the joints the drives reported, decoded from the CAN log
+    from guidance import Puma560
+    from guidance.canlog import read_log
+
+    out, report = demo
+    q = read_log(out / "can.asc")["q_reported"]
+    t = np.arange(1, len(q) + 1) * 0.01  # bus time of each SYNC (cycle_time of the config)
+    T_flange_tool = np.eye(4)
+    T_flange_tool[2, 3] = 0.10  # robot.tool of configs/demo.toml
+    P = Puma560(tool=T_flange_tool).fk_batch(q)[:, :3, 3]
+    moves = report["guidance"]["moves"]
+    assert len(moves) >= 2
+    for a, b in zip(moves[:-1], moves[1:], strict=True):
+        pa, pb = np.asarray(a["reached_base"]), np.asarray(b["reached_base"])
+        on = (t > b["t_start"] + 1e-6) & (t <= b["t_end"] + 1e-6)
+        assert on.sum() > 10
+        u = (pb - pa) / np.linalg.norm(pb - pa)
+        X = P[on] - pa
+        s = np.clip(X @ u, 0.0, np.linalg.norm(pb - pa))
+        assert np.linalg.norm(X - s[:, None] * u, axis=1).max() < 0.05, (a["target"],
+                                                                        b["target"])
+
+
 def test_recording_holds_the_pipeline_numbers(demo):
     out, report = demo
     rec = read_recording(out / "demo.rrd")
