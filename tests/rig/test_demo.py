@@ -53,9 +53,10 @@ def test_report_against_ground_truth(demo):
 
 
 def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
-    # issue 11: between neighbouring targets the tool stays within 5 cm of the segment
-    # (the moves are straight tool lines, guidance.trajectory.plan_move); the tool path is
-    # the FK of the joints the drives reported, decoded from the CAN log
+    # issue 11 asks for 5 cm; the moves are straight tool lines
+    # (guidance.trajectory.plan_move), which keep it within 1 mm (joint-space quintics
+    # between the same targets leave the segment by 13-33 mm). The tool path is the FK of
+    # the joints the drives reported, decoded from the CAN log.
     from guidance import Puma560
     from guidance.canlog import read_log
 
@@ -74,7 +75,7 @@ def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
         u = (pb - pa) / np.linalg.norm(pb - pa)
         X = P[on] - pa
         s = np.clip(X @ u, 0.0, np.linalg.norm(pb - pa))
-        assert np.linalg.norm(X - s[:, None] * u, axis=1).max() < 0.05, (a["target"],
+        assert np.linalg.norm(X - s[:, None] * u, axis=1).max() < 1e-3, (a["target"],
                                                                         b["target"])
 
 
