@@ -14,6 +14,7 @@ from dh_truth import ALPHA, A, D, dh, fk_dh
 from guidance import (
     BranchChange,
     DriveCommander,
+    DriveState,
     Puma560,
     SafeWorkspace,
     SimulatedPuma560,
@@ -181,6 +182,22 @@ def test_path_through_the_table_is_refused_before_the_bus():
     F = link_frames(err.q)
     lowest = min((F[5] @ [0, 0, 0, 1])[2] - 0.045 - 0.03, (fk_dh(err.q) @ tool(0.1))[2, 3])
     assert lowest < 0.3
+
+
+def test_path_is_checked_from_the_drives_joints_before_they_are_enabled():
+    # with a bus (real drives) the start is read from the drives: the path is checked then,
+    # before any drive is enabled
+    robot = Puma560(tool=tool(0.1), safe_workspace=SafeWorkspace(z_min=0.3))
+    goal = (fk_dh(Q_HIGH) @ tool(0.1))[:3, 3]
+    with SimulatedPuma560(robot, q0=Q_LOW) as sim:
+        with pytest.raises(UnsafePath, match="table") as e:
+            guide_to_target(goal, robot=robot, bus_config=sim.bus_config)
+        time.sleep(0.05)
+        np.testing.assert_array_equal(sim.q, Q_LOW)
+        assert all(d.state == DriveState.SWITCH_ON_DISABLED for d in sim.drives)
+    rep = e.value.report
+    assert rep.trajectory is None and not rep.success
+    np.testing.assert_allclose(rep.q_start, Q_LOW, atol=1e-6)
 
 
 def test_commander_refuses_a_colliding_move_and_sends_nothing():
