@@ -293,6 +293,16 @@ def path_samples(traj, reach: np.ndarray, max_step: float = 0.005):
     return ts, Qs
 
 
+def _describe(body: str, ws) -> str:
+    """A body's name for messages, with the numbers of the table and the keep-out."""
+    if body == "table":
+        return f"the table (z_min = {ws.z_min} m)"
+    if body == "pedestal keep-out":
+        return (f"the pedestal keep-out (r < {ws.pedestal_radius} m, "
+                f"z < {ws.pedestal_height} m)")
+    return body
+
+
 def check_path(robot, traj, model: ArmCollisionModel | None = None,
                max_step: float = 0.005) -> int:
     """Raise :class:`UnsafePath` at the first unsafe configuration of a trajectory.
@@ -336,11 +346,12 @@ def check_path(robot, traj, model: ArmCollisionModel | None = None,
         pair = model.colliding_pair(Qs[i])
         if pair is not None:
             a, b = pair
+            where = " (the start itself)" if i == 0 else ""
             raise UnsafePath(
-                f"path refused before moving: at t = {ts[i]:.3f} s of {traj.duration:.3f} s, "
-                f"q = {np.round(Qs[i], 4).tolist()} rad, {a} collides with {b}; nothing was "
-                "sent — choose another goal or go through a retract pose",
-                time=float(ts[i]), q=Qs[i].copy(), bodies=(a, b))
+                f"path refused before moving: at t = {ts[i]:.3f} s of {traj.duration:.3f} s"
+                f"{where}, q = {np.round(Qs[i], 4).tolist()} rad, {a} collides with "
+                f"{_describe(b, ws)}; nothing was sent — choose another goal or go through a "
+                "retract pose", time=float(ts[i]), q=Qs[i].copy(), bodies=(a, b))
     if first_tool < len(Qs):
         i = first_tool
         raise UnsafePath(
