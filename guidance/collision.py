@@ -235,8 +235,9 @@ class ArmCollisionModel:
 
     def matches(self, robot) -> bool:
         """Whether this model still describes ``robot`` (same model, tool and workspace)."""
+        # identity: SafeWorkspace is frozen, and == would fail on array-valued boxes
         return (robot.model is self.model and np.array_equal(robot.tool, self.tool)
-                and robot.safe_workspace == self.safe_workspace)
+                and robot.safe_workspace is self.safe_workspace)
 
     def colliding_pair(self, q) -> tuple[str, str] | None:
         """Body names of the first colliding pair at joints ``q`` (6,), or None."""
