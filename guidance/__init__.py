@@ -24,7 +24,7 @@ from guidance.errors import (
     UnsafePath,
 )
 from guidance.guide import GuidanceReport, guide_to_target
-from guidance.registration import RegistrationResult, T_base_cam_from_config, register_rig_to_base
+from guidance.registration import RegistrationResult, register_rig_to_base
 from guidance.robot import IKBatchSolution, IKSolution, Puma560, SafeWorkspace
 from guidance.sim import SimulatedDrive, SimulatedPuma560
 from guidance.trajectory import JointTrajectory, plan_cartesian_line, plan_move, plan_quintic
@@ -55,7 +55,6 @@ __all__ = [
     "SafeWorkspace",
     "SimulatedDrive",
     "SimulatedPuma560",
-    "T_base_cam_from_config",
     "Unreachable",
     "UnsafePath",
     "check_path",

@@ -167,18 +167,12 @@ def guide_to_target(
         raise ValueError("position_tolerance must be positive (m)")
     q_sim0 = robot.qn.copy() if q_start is None else np.asarray(q_start, dtype=float)
     # Reject bad goals before touching the bus (raises ForbiddenGoal / Unreachable).
-    ik0 = robot.ik(target, q_current=q_sim0, approach=approach)
+    robot.ik(target, q_current=q_sim0, approach=approach)
     opts = dict(commander_options or {})
-    q_known = q_sim0 if simulator is None and bus_config is None else (
-        simulator.q.copy() if simulator is not None else None)
-    if q_known is not None:
+    if simulator is not None or bus_config is None:
         # The start is known (a simulated arm): refuse an unsafe path before the bus too.
-        ik_known = ik0 if q_known is q_sim0 else robot.ik(target, q_current=q_known,
-                                                          approach=approach)
-        check_path(robot, plan_move(robot, q_known, ik_known.q, cycle_time, mode=mode,
-                                    line_max_distance=opts.get("line_max_distance",
-                                                               LINE_MAX_DISTANCE)),
-                   max_step=opts.get("max_step", 0.005))
+        _check_path_from(robot, simulator.q.copy() if simulator is not None else q_sim0,
+                         target, approach, cycle_time, mode, opts)
 
     own_sim = None
     if simulator is not None:
@@ -203,6 +197,15 @@ def guide_to_target(
             own_sim.close()
         report.wall_time = time.perf_counter() - wall0
     return report
+
+
+def _check_path_from(robot: Puma560, q0, target, approach, cycle_time: float, mode: str,
+                     opts: dict) -> None:
+    """Plan the move from ``q0`` as the commander will and check it (raises UnsafePath)."""
+    ik = robot.ik(target, q_current=q0, approach=approach)
+    traj = plan_move(robot, q0, ik.q, cycle_time, mode=mode,
+                     line_max_distance=opts.get("line_max_distance", LINE_MAX_DISTANCE))
+    check_path(robot, traj, max_step=opts.get("max_step", 0.005))
 
 
 def _run(cmd: DriveCommander, robot: Puma560, target, approach, position_tolerance,
