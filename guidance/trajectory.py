@@ -106,42 +106,62 @@ def plan_quintic(q0, q1, v_max, a_max, dt: float, margin: float = 0.9) -> JointT
     return JointTrajectory(t, q, sd[:, None] * dq, sdd[:, None] * dq, T)
 
 
-def _line_waypoints(robot, q0, q1, step: float, step_rot: float):
-    """Joints (N, 6) of the tool frame on the line fk(q0) → fk(q1), on q0's branch.
-
-    Raises :class:`BranchChange` where IK leaves the branch, jumps, or ends elsewhere than
-    ``q1``, and :class:`UnsafePath` where a waypoint leaves the safe workspace.
-    """
+def _line_poses(robot, q0, q1, step: float, step_rot: float) -> np.ndarray:
+    """Tool poses (N + 1, 4, 4) from fk(q0) to fk(q1): position linear, rotation geodesic."""
     T0, T1 = robot.fk(q0), robot.fk(q1)
     p0, p1 = T0[:3, 3], T1[:3, 3]
     w = pin.log3(T0[:3, :3].T @ T1[:3, :3])  # rotation T0 -> T1 in the tool frame
     n = int(max(np.ceil(np.linalg.norm(p1 - p0) / step),
                 np.ceil(np.linalg.norm(w) / step_rot), 1))
+    s = np.arange(n + 1) / n
+    G = np.repeat(np.eye(4)[None], n + 1, 0)
+    G[:, :3, :3] = [T0[:3, :3] @ pin.exp3(si * w) for si in s]
+    G[:, :3, 3] = p0 + s[:, None] * (p1 - p0)
+    G[0], G[-1] = T0, T1
+    return G
+
+
+def _continuous(Q: np.ndarray, signs0: np.ndarray, max_jump: float = 0.1) -> int:
+    """Index of the first waypoint off the branch ``signs0`` or after a jump, else -1."""
+    bad = np.any(branch_signs(Q) != signs0, axis=1)
+    bad[1:] |= np.abs(np.diff(Q, axis=0)).max(1) > max_jump
+    return int(np.argmax(bad)) if bad.any() else -1
+
+
+def _line_waypoints(robot, q0, q1, step: float, step_rot: float):
+    """Joints (N, 6) of the tool frame on the line fk(q0) → fk(q1), on q0's branch.
+
+    All waypoints are first solved at once (:meth:`Puma560.ik_batch`, nearest to ``q0``);
+    when that is not one continuous branch, they are solved one by one from the previous
+    waypoint, which is the definitive answer. Raises :class:`BranchChange` where IK leaves
+    the branch, jumps (> 0.1 rad), or ends elsewhere than ``q1``, and :class:`UnsafePath`
+    where a waypoint leaves the safe workspace.
+    """
+    G = _line_poses(robot, q0, q1, step, step_rot)
+    n = len(G) - 1
     signs0 = branch_signs(q0)
-    Q = np.empty((n + 1, 6))
+    batch = robot.ik_batch(G, q_current=q0)
+    Q = batch.q
     Q[0] = q0
-    T = np.eye(4)
-    for k in range(1, n + 1):
-        s = k / n
-        T[:3, :3] = T0[:3, :3] @ pin.exp3(s * w)
-        T[:3, 3] = p0 + s * (p1 - p0)
-        try:
-            Q[k] = robot.ik(T, q_current=Q[k - 1]).q
-        except ForbiddenGoal as e:
-            raise UnsafePath(f"straight line refused: its waypoint at {100 * s:.1f} % "
-                             f"{np.round(T[:3, 3], 4).tolist()} is {e.reason}",
-                             q=Q[k - 1].copy(), bodies=("tool point", "safe workspace"),
-                             reason=e.reason) from e
-        except Unreachable as e:
-            raise BranchChange(f"straight line refused: no IK solution at {100 * s:.1f} % "
-                               f"of the line ({e})", fraction=s, q=Q[k - 1].copy()) from e
-        jump = float(np.abs(Q[k] - Q[k - 1]).max())
-        if not np.array_equal(branch_signs(Q[k]), signs0) or jump > 0.1:
-            raise BranchChange(
-                f"straight line refused: at {100 * s:.1f} % of the line the IK leaves the "
-                f"starting branch (signs {branch_signs(Q[k]).tolist()} vs "
-                f"{signs0.tolist()}, joint step {jump:.3f} rad); plan a joint-space move",
-                fraction=s, q=Q[k - 1].copy())
+    if not (batch.success[1:].all() and _continuous(Q, signs0) < 0):
+        for k in range(1, n + 1):
+            try:
+                Q[k] = robot.ik(G[k], q_current=Q[k - 1]).q
+            except ForbiddenGoal as e:
+                raise UnsafePath(f"straight line refused: its waypoint at {100 * k / n:.1f} % "
+                                 f"{np.round(G[k, :3, 3], 4).tolist()} is {e.reason}",
+                                 q=Q[k - 1].copy(), bodies=("tool point", "safe workspace"),
+                                 reason=e.reason) from e
+            except Unreachable as e:
+                raise BranchChange(f"straight line refused: no IK solution at "
+                                   f"{100 * k / n:.1f} % of the line ({e})", fraction=k / n,
+                                   q=Q[k - 1].copy()) from e
+            if _continuous(Q[k - 1:k + 1], signs0) >= 0:
+                raise BranchChange(
+                    f"straight line refused: at {100 * k / n:.1f} % of the line the IK leaves "
+                    f"the starting branch (signs {branch_signs(Q[k]).tolist()} vs "
+                    f"{signs0.tolist()}, joint step {np.abs(Q[k] - Q[k - 1]).max():.3f} "
+                    "rad); plan a joint-space move", fraction=k / n, q=Q[k - 1].copy())
     if np.abs(Q[-1] - q1).max() > 1e-6:
         raise BranchChange("straight line refused: it ends on another IK solution of the goal "
                            f"pose than q1 (max difference {np.abs(Q[-1] - q1).max():.3f} rad)",
