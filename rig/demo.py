@@ -545,7 +545,9 @@ class Move:
     ``goal_base`` is where the rig put the target, ``reached_base`` where the drives' reported
     joints put the tool tip, ``true_base`` the target's true position; ``arrival_error`` is
     reached − goal (m), ``tool_tip_error_mm`` reached − true (mm); ``q`` (6,) the reported
-    joints; ``t_start``, ``t_end`` simulator times; ``branch`` the IK branch.
+    joints; ``t_start``, ``t_end`` simulator times; ``branch`` the IK branch; ``path`` the
+    trajectory's kind (``"line"``: a straight tool line, ``"quintic"``: joint space, see
+    ``guidance.trajectory.plan_move``).
     """
 
     target: int
@@ -559,6 +561,7 @@ class Move:
     t_start: float
     t_end: float
     branch: str
+    path: str = ""
 
 
 @dataclass
@@ -584,7 +587,9 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
     for k, p in targets_base.items():
         t_start = arm.sim.time
         ik = tool_robot.ik(p, q_current=arm.cmd.q_reported)
-        arm.cmd.move_to(ik.q)
+        # a straight tool line between neighbouring targets (plan_move: tool travel up to
+        # 0.5 m, same IK branch), a joint-space quintic for a far first move
+        traj = arm.cmd.move_to(ik.q)
         reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
         arrival = float(np.linalg.norm(reached - p))
         if arrival > tol:
@@ -593,7 +598,7 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
         truth = scen.T_base_targets[k][:3, 3]
         moves.append(Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error,
                           arrival, 1000 * float(np.linalg.norm(reached - truth)), t_start,
-                          arm.sim.time, ik.branch))
+                          arm.sim.time, ik.branch, traj.kind))
     arm.cmd.move_to(arm.robot.qn)
     arm.cmd.stop()
     return Guidance(tool_robot, moves)
@@ -805,7 +810,8 @@ def report_text(r: dict) -> str:
                      f"(1σ {np.round(t['sigma_mm'], 3).tolist()} mm)")
     for m in r["guidance"]["moves"]:
         lines.append(f"target {m['target']}: tool tip {m['tool_tip_error_mm']:.3f} mm from the "
-                     f"true target ({m['branch']}, arrival {m['arrival_error'] * 1e6:.1f} µm)")
+                     f"true target ({m['branch']}, {m['path']} path, arrival "
+                     f"{m['arrival_error'] * 1e6:.1f} µm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
                  f"tip error {gg['max_tool_tip_error_mm']:.3f} mm")

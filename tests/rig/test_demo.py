@@ -69,6 +69,7 @@ def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
     moves = report["guidance"]["moves"]
     assert len(moves) >= 2
     for a, b in zip(moves[:-1], moves[1:], strict=True):
+        assert b["path"] == "line"
         pa, pb = np.asarray(a["reached_base"]), np.asarray(b["reached_base"])
         on = (t > b["t_start"] + 1e-6) & (t <= b["t_end"] + 1e-6)
         assert on.sum() > 10
