@@ -480,7 +480,7 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
                                     detect_targets(im_r, scen.layout), [mid])
         if mid not in found:
             rec.log_text("log/registration", f"visit {i}: marker not seen in both "
-                         "images; skipped", level="WARN")
+                         "images; skipped", level="WARN", t=t_visit[i])
             continue
         p_cam.append(found[mid].X_left)
         q_used.append(q_rep[i])
@@ -615,7 +615,9 @@ def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
     log_rig_calibration(rec, rc, T_world_left=T_base_cam)
     log_registration(rec, reg.result, reg.p_cam, reg.marker_true_base, reg.images,
                      T_world_left=T_base_cam, visit_times=reg.t_visit)
-    log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images)
+    # the target images were taken while the arm held still before its first move
+    log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images,
+                t=guided.moves[0].t_start if guided.moves else reg.t_visit[-1])
     log_guidance(rec, guided.tool_robot, arm_record, [asdict(m) for m in guided.moves],
                  config_path("puma560.urdf"), t_visit=reg.t_visit)
 
@@ -657,7 +659,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         with clock.stage("scenario"):
             scen = build_scenario(cfg, rng)
             rec.log_text("log/demo", f"scenario from {cfg.path}: seed {seed}, rig baseline "
-                         f"{scen.rig.baseline:.3f} m, {len(scen.T_base_targets)} targets")
+                         f"{scen.rig.baseline:.3f} m, {len(scen.T_base_targets)} targets",
+                         frame=0, t=0.0)
         with clock.stage("sequences"):
             log(f"[sequences] rendering {n_frames} stereo frames of the calibration board …")
             seqs = render_sequences(cfg, out, scen.rig, n_frames, rng, progress)
@@ -685,11 +688,12 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             record_stages(rec, rc, scen, reg, seen, guided, arm_record)
         report["timings_s"] = dict(clock.timings, total=sum(clock.timings.values()))
         atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
-        rec.log_text("log/demo", report_text(report))
+        rec.log_text("log/demo", report_text(report), frame=0, t=0.0)
     except KeyboardInterrupt:
         raise
     except Exception as exc:
-        rec.log_text("log/demo", f"stage '{clock.current}' failed: {exc}", level="ERROR")
+        rec.log_text("log/demo", f"stage '{clock.current}' failed: {exc}", level="ERROR",
+                     frame=0, t=0.0)
         raise StageError(clock.current, exc) from exc
     finally:
         # the arm stops, the bus and the simulator close, the recording gets its footer and
