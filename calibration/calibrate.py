@@ -313,6 +313,13 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     t0 = time.perf_counter()
     if loss not in LOSSES:
         raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
+    # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
+    # negative scale would silently reject good corners (every comparison with NaN fails)
+    if not (isinstance(f_scale, int | float | np.floating | np.integer)
+            and np.isfinite(f_scale) and f_scale > 0):
+        raise InvalidInputError(
+            f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
+            f"e.g. 1.0), got {f_scale!r}")
     objs, imgs, size = _validate(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
     free = _FREE[model].copy()

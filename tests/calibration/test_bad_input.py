@@ -96,3 +96,11 @@ def test_a_view_whose_corners_are_all_outliers_is_named():
     with pytest.raises(DegenerateViewError, match="view 5: .* rejected as outliers") as e:
         calibrate_camera(obj, img, SIZE, loss="huber")
     assert e.value.view == 5
+
+
+@pytest.mark.parametrize("f_scale", [float("nan"), float("inf"), -1.0, 0.0])
+def test_f_scale_must_be_finite_and_positive(views, f_scale):
+    # NaN used to reject good corners (issue 10: 139 corners, cx moved by 3.4 px)
+    obj, img = views
+    with pytest.raises(InvalidInputError, match="f_scale must be a finite number"):
+        calibrate_camera(obj, img, SIZE, loss="huber", f_scale=f_scale)
