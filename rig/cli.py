@@ -145,39 +145,17 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _read_pairs_csv(path: Path) -> np.ndarray:
-    if not path.exists():
-        raise CliError(f"{path}: no such file")
-    rows = []
-    for k, line in enumerate(path.read_text().splitlines()):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = [t for t in line.replace(";", ",").replace("\t", ",").split(",") if t.strip()]
-        try:
-            vals = [float(t) for t in parts]
-        except ValueError:
-            if not rows and k == 0:
-                continue  # a header line
-            raise CliError(f"{path}:{k + 1}: expected 4 numbers u_left,v_left,u_right,v_right, "
-                           f"got {line!r}") from None
-        if len(vals) != 4:
-            raise CliError(f"{path}:{k + 1}: expected 4 numbers u_left,v_left,u_right,v_right, "
-                           f"got {len(vals)}")
-        rows.append(vals)
-    if not rows:
-        raise CliError(f"{path}: no point pairs found")
-    return np.array(rows)
-
-
 def cmd_triangulate(args) -> int:
     from rig.io.rigfiles import load_rig
 
     rig = load_rig(args.rig)
     if args.points:
-        pairs = _read_pairs_csv(Path(args.points))
-        uv_l, uv_r = pairs[:, :2], pairs[:, 2:]
-        labels = [str(i) for i in range(len(pairs))]
+        from rig.io.pairs import read_pixel_pairs
+
+        pairs = read_pixel_pairs(args.points, image_sizes=(rig.left.image_size,
+                                                           rig.right.image_size))
+        uv_l, uv_r = pairs.uv_left, pairs.uv_right
+        labels = [str(i) for i in range(len(uv_l))]
     elif args.left_image and args.right_image:
         import cv2
 

@@ -17,8 +17,25 @@ import os
 __all__ = [
     "RigError", "CliError", "BoardSpecError", "CorrespondenceFileError", "DemoConfigError",
     "StageError", "RigFileError", "SequenceError", "MissingFileError", "VideoDecodeError",
-    "ImageSizeError", "BoardNotFoundError", "TooFewPairsError",
+    "ImageSizeError", "BoardNotFoundError", "TooFewPairsError", "PixelPairsFileError",
+    "DegenerateRigError", "quote",
 ]
+
+#: At most this many characters of a user's value are quoted in an error line.
+QUOTE_LIMIT = 80
+
+
+def quote(value, limit: int = QUOTE_LIMIT) -> str:
+    """``repr(value)`` cut to ``limit`` characters (with its length), for one-line errors.
+
+    A malformed value can be megabytes long (a whole file on one line, ``--views
+    1-99999999`` expanded); an error line quotes its beginning and says how long it was.
+    """
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… ({len(text)} characters)"
+
 
 
 class RigError(Exception):
@@ -31,6 +48,16 @@ class CliError(RigError):
 
 class BoardSpecError(RigError, ValueError):
     """A board spec string or TOML file that cannot be understood."""
+
+
+class PixelPairsFileError(RigError, ValueError):
+    """A CSV of pixel pairs (``rig triangulate --points``) that cannot be used; names
+    ``file:line``."""
+
+
+class DegenerateRigError(RigError, ValueError):
+    """A calibrated rig that cannot serve (e.g. a baseline too short to resolve depth); says
+    what to check in the input."""
 
 
 class CorrespondenceFileError(RigError, ValueError):
