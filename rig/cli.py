@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from rig.errors import CliError
+from rig.errors import CliError, quote
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -31,23 +32,33 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
 
 
+_VIEW_RANGE = re.compile(r"^\s*(\d{1,9})\s*(?:-\s*(\d{1,9})\s*)?$")
+
+
 def _views(text: str, n: int) -> list[int]:
-    """'1-3' or '1,2,5' (1-based, as in the paper's tables) to 0-based indices."""
+    """'1-3' or '1,2,5' (1-based, as in the paper's tables) to 0-based indices.
+
+    Each range is checked against ``n`` before it is expanded, so that ``1-99999999`` is a
+    short error, not a list of a hundred million numbers.
+    """
     out: list[int] = []
-    try:
-        for part in text.split(","):
-            if "-" in part:
-                a, b = (int(v) for v in part.split("-"))
-                if b < a:
-                    raise ValueError(f"{part} runs backwards")
-                out.extend(range(a, b + 1))
-            else:
-                out.append(int(part))
-    except ValueError as exc:
-        raise CliError(f"--views {text}: expected e.g. 1-3 or 1,2,5 ({exc})") from None
-    bad = [v for v in out if not 1 <= v <= n]
-    if bad:
-        raise CliError(f"--views {text}: views are numbered 1..{n}, got {bad}")
+    for part in text.split(","):
+        m = _VIEW_RANGE.match(part)
+        if m is None:
+            raise CliError(f"--views {quote(text)}: expected e.g. 1-3 or 1,2,5; "
+                           f"{quote(part)} is not a view number or range")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) else a
+        if b < a:
+            raise CliError(f"--views {quote(text)}: {quote(part)} runs backwards")
+        if a < 1 or b > n:
+            raise CliError(f"--views {quote(text)}: views are numbered 1..{n}, got "
+                           f"{quote(part.strip())}")
+        out.extend(range(a, b + 1))
+    if len(set(out)) < len(out):
+        twice = sorted({v for v in out if out.count(v) > 1})[:5]
+        raise CliError(f"--views {quote(text)}: views {twice} are given more than once; "
+                       "name each view once")
     return [v - 1 for v in out]
 
 

@@ -62,3 +62,37 @@ def test_experiment_writes_csv_and_figures(tmp_path, capsys):
     assert all(float(r["err_fx"]) < 0.5 for r in noiseless)
     assert (out / "fig2_images.png").stat().st_size > 10_000
     assert (out / "fig3_noise.png").stat().st_size > 10_000
+
+
+@pytest.fixture
+def six_views(tmp_path):
+    obj, img, *_ = simulate_views(PAPER_CAMERA, 6, 0.1, np.random.default_rng(5))
+    path = tmp_path / "pts.json"
+    write_correspondences(path, obj, img, PAPER_CAMERA.image_size)
+    return path
+
+
+@pytest.mark.parametrize("views, says", [
+    ("1-99999999", "views are numbered 1..6, got '1-99999999'"),  # was 38 s and a 1 GB line
+    ("0-3", "views are numbered 1..6"),
+    ("3-1", "runs backwards"),
+    ("1,2,2", "given more than once"),
+    ("1;2", "is not a view number or range"),
+    ("9" * 5000, "is not a view number or range"),
+])
+def test_views_are_checked_before_expansion_and_errors_stay_short(six_views, capsys, views,
+                                                                  says):
+    import time
+
+    t0 = time.perf_counter()
+    assert main(["calibrate-points", str(six_views), "--views", views]) == 2
+    err = capsys.readouterr().err
+    assert time.perf_counter() - t0 < 2.0
+    assert says in err and len(err) < 400
+
+
+@pytest.mark.parametrize("f_scale", ["nan", "-1", "0"])
+def test_f_scale_is_validated(six_views, capsys, f_scale):
+    assert main(["calibrate-points", str(six_views), "--loss", "huber",
+                 "--f-scale", f_scale]) == 2
+    assert "f_scale must be a finite number of pixels > 0" in capsys.readouterr().err
