@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.errors import BoardSpecError
+from rig.errors import BoardSpecError, quote
 
 __all__ = [
     "Board",
@@ -58,6 +58,9 @@ SPEC_HELP = (
     "DICT_5X5_100), 'zhang:COLSxROWS:SIDE:GAP' (e.g. zhang:8x8:0.5:0.388889) or the path of a "
     "TOML file with a [board] table"
 )
+
+#: Largest number of columns or rows of a board (corners for a chessboard, squares else).
+MAX_GRID = 500
 
 #: Intensities (0–1) of the printed board: black ink, white paper.
 BLACK = 0.08
@@ -90,6 +93,12 @@ class Board:
         if self.cols < 2 or self.rows < 2:
             raise BoardSpecError(
                 f"{self.kind} board needs at least 2×2, got {self.cols}×{self.rows}; {SPEC_HELP}"
+            )
+        if self.cols > MAX_GRID or self.rows > MAX_GRID:
+            # 100000×100000 would allocate 74.5 GiB of corners before anything is detected
+            raise BoardSpecError(
+                f"{self.kind} board of {self.cols}×{self.rows}: at most {MAX_GRID} per side "
+                "is supported (a printed board has tens); check the spec's COLSxROWS"
             )
         if not (np.isfinite(self.square) and self.square > 0):
             raise BoardSpecError(f"square size must be a positive length, got {self.square}")
@@ -322,7 +331,8 @@ _SIZE = re.compile(r"^\s*(\d+)\s*[x×X*]\s*(\d+)\s*$")
 def _size(text: str, spec: str) -> tuple[int, int]:
     m = _SIZE.match(text)
     if not m:
-        raise BoardSpecError(f"board spec {spec!r}: size {text!r} is not COLSxROWS; {SPEC_HELP}")
+        raise BoardSpecError(
+            f"board spec {quote(spec)}: size {quote(text)} is not COLSxROWS; {SPEC_HELP}")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -331,37 +341,74 @@ def _length(text: str, what: str, spec: str) -> float:
         v = float(text)
     except ValueError:
         raise BoardSpecError(
-            f"board spec {spec!r}: {what} {text!r} is not a number (metres); {SPEC_HELP}"
+            f"board spec {quote(spec)}: {what} {quote(text)} is not a number (metres); "
+            f"{SPEC_HELP}"
         ) from None
     if not (np.isfinite(v) and v > 0):
-        raise BoardSpecError(f"board spec {spec!r}: {what} must be positive, got {v}")
+        raise BoardSpecError(f"board spec {quote(spec)}: {what} must be positive, got {v}")
+    return v
+
+
+def _table_int(table: dict, key: str, source: str) -> int:
+    v = table[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise BoardSpecError(f"{source}: [board] {key} must be an integer, got "
+                             f"{type(v).__name__} {quote(v)}; {SPEC_HELP}")
+    return v
+
+
+def _table_float(table: dict, key: str, source: str) -> float:
+    v = table[key]
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise BoardSpecError(f"{source}: [board] {key} must be a number (metres), got "
+                             f"{type(v).__name__} {quote(v)}; {SPEC_HELP}")
+    return float(v)
+
+
+def _table_str(table: dict, key: str, source: str, default: str) -> str:
+    v = table.get(key, default)
+    if not isinstance(v, str):
+        raise BoardSpecError(f"{source}: [board] {key} must be a string, got "
+                             f"{type(v).__name__} {quote(v)}; {SPEC_HELP}")
     return v
 
 
 def _from_table(table: dict, source: str) -> Board:
     if "spec" in table:
-        return parse_board(str(table["spec"]))
-    kind = str(table.get("type", table.get("kind", ""))).lower()
+        spec = _table_str(table, "spec", source, "")
+        if spec.strip().lower().endswith(".toml"):
+            # a TOML naming itself (or a chain of them) would recurse without end
+            raise BoardSpecError(f"{source}: [board] spec must be a board spec such as "
+                                 f"'chessboard:9x6:0.025', not another TOML file "
+                                 f"({quote(spec)})")
+        return parse_board(spec)
+    kind = _table_str(table, "type", source, _table_str(table, "kind", source, "")).lower()
+    if kind not in ("chessboard", "charuco", "zhang"):
+        raise BoardSpecError(
+            f"{source}: [board] type must be 'chessboard', 'charuco' or 'zhang', got "
+            f"{quote(kind)} (or give spec = \"chessboard:9x6:0.025\")"
+        )
     try:
-        cols, rows = int(table["cols"]), int(table["rows"])
-        margin = float(table.get("margin", -1.0))
+        cols, rows = _table_int(table, "cols", source), _table_int(table, "rows", source)
+        margin = -1.0
+        if "margin" in table:
+            margin = _table_float(table, "margin", source)
+            if not (np.isfinite(margin) and margin >= 0):
+                raise BoardSpecError(f"{source}: [board] margin must be a length ≥ 0 "
+                                     f"(metres), got {margin}")
         if kind == "chessboard":
-            return ChessBoard(cols, rows, float(table["square"]), margin)
+            return ChessBoard(cols, rows, _table_float(table, "square", source), margin)
         if kind == "charuco":
-            return CharucoBoard(cols, rows, float(table["square"]), margin,
-                                marker=float(table["marker"]),
-                                dictionary=str(table.get("dictionary", "DICT_5X5_100")))
-        if kind == "zhang":
-            side = float(table.get("side", table.get("square")))
-            return ZhangBoard(cols, rows, side, margin, gap=float(table["gap"]))
+            return CharucoBoard(cols, rows, _table_float(table, "square", source), margin,
+                                marker=_table_float(table, "marker", source),
+                                dictionary=_table_str(table, "dictionary", source,
+                                                      "DICT_5X5_100"))
+        side = _table_float(table, "side" if "side" in table else "square", source)
+        return ZhangBoard(cols, rows, side, margin, gap=_table_float(table, "gap", source))
     except KeyError as e:
         raise BoardSpecError(
             f"{source}: [board] lacks the key {e.args[0]!r}; {SPEC_HELP}"
         ) from None
-    raise BoardSpecError(
-        f"{source}: [board] type must be 'chessboard', 'charuco' or 'zhang', got {kind!r} "
-        "(or give spec = \"chessboard:9x6:0.025\")"
-    )
 
 
 def parse_board(spec: str | Path | Board) -> Board:
@@ -388,9 +435,11 @@ def parse_board(spec: str | Path | Board) -> Board:
     if text.lower().endswith(".toml") or isinstance(spec, Path):
         path = Path(text)
         if not path.is_file():
-            raise BoardSpecError(f"board file {path} does not exist; {SPEC_HELP}")
+            raise BoardSpecError(f"board file {quote(text)} does not exist; {SPEC_HELP}")
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as e:
+            raise BoardSpecError(f"board file {path} cannot be read as text ({e})") from None
         except tomllib.TOMLDecodeError as e:
             raise BoardSpecError(f"board file {path} is not valid TOML: {e}") from None
         if "board" not in data or not isinstance(data["board"], dict):
@@ -400,12 +449,12 @@ def parse_board(spec: str | Path | Board) -> Board:
     kind = parts[0].lower()
     if kind == "chessboard":
         if len(parts) != 3:
-            raise BoardSpecError(f"board spec {text!r} needs 3 fields; {SPEC_HELP}")
+            raise BoardSpecError(f"board spec {quote(text)} needs 3 fields; {SPEC_HELP}")
         cols, rows = _size(parts[1], text)
         return ChessBoard(cols, rows, _length(parts[2], "square size", text))
     if kind == "charuco":
         if len(parts) not in (4, 5):
-            raise BoardSpecError(f"board spec {text!r} needs 4 or 5 fields; {SPEC_HELP}")
+            raise BoardSpecError(f"board spec {quote(text)} needs 4 or 5 fields; {SPEC_HELP}")
         cols, rows = _size(parts[1], text)
         dictionary = parts[4].upper() if len(parts) == 5 else "DICT_5X5_100"
         if not dictionary.startswith("DICT_"):
@@ -414,8 +463,8 @@ def parse_board(spec: str | Path | Board) -> Board:
                             marker=_length(parts[3], "marker size", text), dictionary=dictionary)
     if kind == "zhang":
         if len(parts) != 4:
-            raise BoardSpecError(f"board spec {text!r} needs 4 fields; {SPEC_HELP}")
+            raise BoardSpecError(f"board spec {quote(text)} needs 4 fields; {SPEC_HELP}")
         cols, rows = _size(parts[1], text)
         return ZhangBoard(cols, rows, _length(parts[2], "square side", text),
                           gap=_length(parts[3], "gap", text))
-    raise BoardSpecError(f"unknown board spec {text!r}; {SPEC_HELP}")
+    raise BoardSpecError(f"unknown board spec {quote(text)}; {SPEC_HELP}")

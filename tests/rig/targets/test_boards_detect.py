@@ -93,6 +93,48 @@ def test_bad_specs(spec, match):
         parse_board(spec)
 
 
+@pytest.mark.parametrize("body, match", [
+    ('type = "chessboard"\ncols = [9, 6]\nrows = 6\nsquare = 0.03', "cols must be an integer"),
+    ('type = "chessboard"\ncols = 9\nrows = 6\nsquare = {a = 1}', "square must be a number"),
+    ('type = "chessboard"\ncols = 9\nrows = true\nsquare = 0.03', "rows must be an integer"),
+    ('type = "chessboard"\ncols = 9.5\nrows = 6\nsquare = 0.03', "cols must be an integer"),
+    ('type = ["chessboard"]\ncols = 9\nrows = 6\nsquare = 0.03', "type must be a string"),
+    ('type = "charuco"\ncols = 8\nrows = 6\nsquare = 0.03\nmarker = 0.02\n'
+     'dictionary = {x = 1}', "dictionary must be a string"),
+    ('type = "zhang"\ncols = 8\nrows = 8\ngap = 0.01', "lacks the key 'square'"),
+    ('type = "chessboard"\ncols = 9\nrows = 6\nsquare = 0.03\nmargin = nan',
+     "margin must be a length"),
+    ('spec = ["chessboard:9x6:0.03"]', "spec must be a string"),
+    ('type = "chessboard"\ncols = 100000\nrows = 100000\nsquare = 0.03', "at most 500"),
+])
+def test_bad_board_tomls_are_named_errors(tmp_path, body, match):
+    # before: TypeError tracebacks (lists, tables), or NaN margins and 9.5 columns let through
+    f = tmp_path / "board.toml"
+    f.write_text("[board]\n" + body + "\n")
+    with pytest.raises(BoardSpecError, match=match):
+        parse_board(f)
+
+
+def test_a_toml_naming_itself_is_an_error(tmp_path):
+    # before: RecursionError
+    f = tmp_path / "board.toml"
+    f.write_text(f'[board]\nspec = "{f}"\n')
+    with pytest.raises(BoardSpecError, match="not another TOML file"):
+        parse_board(f)
+    f.write_bytes(b"[board]\nspec = '\xff\xfe'\n")
+    with pytest.raises(BoardSpecError, match="cannot be read as text"):
+        parse_board(f)
+
+
+def test_huge_grids_are_refused_before_allocation():
+    # before: chessboard:100000x100000 allocated 74.5 GiB of corners
+    with pytest.raises(BoardSpecError, match="at most 500 per side"):
+        parse_board("chessboard:100000x100000:0.01")
+    with pytest.raises(BoardSpecError, match="at most 500 per side"):
+        parse_board("zhang:3x100000:0.01:0.01")
+    assert parse_board("chessboard:500x3:0.01").n_points == 1500
+
+
 # -- Zhang's real images ---------------------------------------------------------------
 
 
