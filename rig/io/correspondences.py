@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.errors import CorrespondenceFileError
+from rig.errors import CorrespondenceFileError, quote
 from rig.io.atomic import atomic_write_text
 from rig.io.sequences import natural_key
 
@@ -52,7 +52,26 @@ class Correspondences:
 
 
 def read_correspondences(path, image_size=None) -> Correspondences:
-    """Read a JSON or Zhang-layout correspondence set (see the module docstring)."""
+    """Read a JSON or Zhang-layout correspondence set (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.json`` file, a folder holding Zhang's ``Model.txt``, or that ``Model.txt``.
+    image_size : (int, int), optional
+        ``(width, height)`` (pixels) when the file does not give it.
+
+    Returns
+    -------
+    Correspondences
+        Object points (N_i, 3) on z = 0 and image points (N_i, 2) per view; their shapes are
+        checked by :func:`calibration.calibrate_camera`, which names the view.
+
+    Raises
+    ------
+    CorrespondenceFileError
+        A missing or unreadable file, or a key of the wrong type (named).
+    """
     path = Path(path)
     if not path.exists():
         raise CorrespondenceFileError(f"{path}: no such file or folder")
@@ -62,40 +81,82 @@ def read_correspondences(path, image_size=None) -> Correspondences:
         raise CorrespondenceFileError(
             f"{path}: expected a .json correspondence file or a folder with Zhang's Model.txt")
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CorrespondenceFileError(f"{path}: not readable JSON ({exc})") from None
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError
+        raise CorrespondenceFileError(f"{path}: not readable JSON ({quote(str(exc))})") from None
+    except RecursionError:
+        raise CorrespondenceFileError(f"{path}: not readable JSON (nested too deeply)") from None
     if not isinstance(doc, dict):
         raise CorrespondenceFileError(
             f"{path}: expected a JSON object with 'image_size' and 'views', got "
             f"{type(doc).__name__}")
-    if doc.get("format_version", 1) > 1:
+    version = doc.get("format_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int | float):
         raise CorrespondenceFileError(
-            f"{path}: written by a newer version (format_version {doc['format_version']}); "
+            f"{path}: format_version must be a number, got {quote(version)}")
+    if version > 1:
+        raise CorrespondenceFileError(
+            f"{path}: written by a newer version (format_version {version}); "
             "upgrade this tool")
     if "views" not in doc:
         raise CorrespondenceFileError(f"{path}: missing key 'views'")
+    if not isinstance(doc["views"], list):
+        raise CorrespondenceFileError(
+            f"{path}: 'views' must be a list of views, got {type(doc['views']).__name__}")
     obj, img, names = [], [], []
     for i, v in enumerate(doc["views"]):
-        for key in ("object_points", "image_points"):
-            if key not in v:
-                raise CorrespondenceFileError(f"{path}: views[{i}] has no key '{key}'")
-        try:
-            X = np.asarray(v["object_points"], dtype=float)
-            U = np.asarray(v["image_points"], dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise CorrespondenceFileError(
-                f"{path}: views[{i}] points must be lists of numbers, one row per point "
-                f"({exc})") from None
-        if X.ndim == 2 and X.shape[1] == 2:
-            X = np.column_stack([X, np.zeros(len(X))])
+        X, U, name = _json_view(v, i, path)
         obj.append(X)
         img.append(U)
-        names.append(v.get("name", f"view{i}"))
+        names.append(name)
     size = doc.get("image_size") or image_size
     if size is None:
         raise CorrespondenceFileError(f"{path}: missing key 'image_size' (or pass --image-size)")
-    return Correspondences(obj, img, tuple(int(s) for s in size), names, str(path))
+    return Correspondences(obj, img, _image_size(size, path), names, str(path))
+
+
+def _json_view(v, i: int, path: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    """Object points (N, 3), image points (N, 2) and name of ``views[i]`` of a JSON file."""
+    if not isinstance(v, dict):
+        raise CorrespondenceFileError(
+            f"{path}: views[{i}] must be an object with 'object_points' and 'image_points', "
+            f"got {type(v).__name__}")
+    arrays = []
+    for key, width in (("object_points", (2, 3)), ("image_points", (2,))):
+        if key not in v:
+            raise CorrespondenceFileError(f"{path}: views[{i}] has no key '{key}'")
+        try:
+            A = np.asarray(v[key], dtype=float)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise CorrespondenceFileError(
+                f"{path}: views[{i}].{key} must be a list of numbers, one row per point "
+                f"({quote(str(exc))})") from None
+        if A.ndim != 2 or A.shape[1] not in width:
+            raise CorrespondenceFileError(
+                f"{path}: views[{i}].{key} must be rows of {' or '.join(map(str, width))} "
+                f"numbers, got an array of shape {A.shape}")
+        arrays.append(A)
+    X, U = arrays
+    if X.shape[1] == 2:
+        X = np.column_stack([X, np.zeros(len(X))])
+    name = v.get("name", f"view{i}")
+    if not isinstance(name, str):
+        raise CorrespondenceFileError(f"{path}: views[{i}].name must be a string, got "
+                                      f"{quote(name)}")
+    return X, U, name
+
+
+def _image_size(size, source) -> tuple[int, int]:
+    """``(width, height)`` from a file's ``image_size`` (or ``--image-size``), checked."""
+    ok = (isinstance(size, list | tuple) and len(size) == 2
+          and all(isinstance(s, int | float | np.integer | np.floating)
+                  and not isinstance(s, bool) and 0 < s < 2**20 and float(s).is_integer()
+                  for s in size))
+    if not ok:
+        raise CorrespondenceFileError(
+            f"{source}: image_size must be [width, height] in pixels (two positive integers), "
+            f"got {quote(size)}")
+    return int(size[0]), int(size[1])
 
 
 def _read_zhang(folder: Path, image_size) -> Correspondences:
@@ -126,14 +187,15 @@ def _read_zhang(folder: Path, image_size) -> Correspondences:
     if image_size is None:
         raise CorrespondenceFileError(
             f"{folder}: the image size is unknown (no CalibIm*.png); pass --image-size WxH")
-    return Correspondences([X] * len(img), img, tuple(image_size), names, str(folder))
+    return Correspondences([X] * len(img), img, _image_size(image_size, folder), names,
+                           str(folder))
 
 
 def _parse(path: Path) -> np.ndarray:
     try:
         return parse_zhang_points(path.read_text())
     except (OSError, ValueError) as exc:
-        raise CorrespondenceFileError(f"{path}: {exc}") from None
+        raise CorrespondenceFileError(f"{path}: {quote(str(exc))}") from None
 
 
 def write_correspondences(path, object_points, image_points, image_size, names=None) -> None:
