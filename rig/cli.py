@@ -144,6 +144,8 @@ def cmd_calibrate(args) -> int:
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
                        progress=not args.quiet, loss=args.loss)
     print(rc.summary())
+    for w in rc.warnings:
+        print(f"rig calibrate: warning: {w}", file=sys.stderr)
     if args.recording:
         from rig.viz.recording import Recording
         from rig.viz.stages import default_blueprint, log_rig_calibration

@@ -11,12 +11,13 @@ from __future__ import annotations
 import datetime as _dt
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from calibration import StereoCalibrationResult, calibrate_stereo
+from rig.errors import DegenerateRigError
 from rig.io.sequences import StereoDetections, detect_stereo_sequence
 from rig.stereo.rig import StereoRig
 
@@ -36,6 +37,8 @@ class RigCalibration:
         ``mean_abs``, ``max_abs``, ``rms`` (px) of the rectified corners of the kept views.
     timings : dict
         Seconds per stage.
+    warnings : list of str
+        What looks wrong with a rig that is still valid (also in ``rig.meta["warnings"]``).
     """
 
     rig: StereoRig
@@ -43,6 +46,7 @@ class RigCalibration:
     detections: StereoDetections
     vertical_disparity: dict
     timings: dict
+    warnings: list = field(default_factory=list)
 
     def summary(self) -> str:
         s = self.stereo
@@ -58,7 +62,7 @@ class RigCalibration:
             f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
             f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
-        ])
+        ] + [f"WARNING: {w}" for w in self.warnings])
 
 
 def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
@@ -72,6 +76,65 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
         "rms_px": {"left": stereo.rms_left, "right": stereo.rms_right, "both": stereo.rms},
         "epipolar_px": stereo.epipolar,
     }
+
+
+#: A baseline shorter than this many σ of T is noise, not a baseline.
+BASELINE_SIGMAS = 5.0
+#: ... or shorter than this fraction of the median distance of the boards (1 mm at 1 m).
+MIN_BASELINE_RATIO = 1e-3
+
+
+def check_baseline(stereo: StereoCalibrationResult, inputs: tuple[str, str | None]) -> None:
+    """Refuse a rig whose baseline cannot resolve depth.
+
+    The same sequence given as left and right calibrates to a baseline of ~1e-14 m that
+    triangulates everything to (0, 0, 0) with σ = 0; any baseline within a few σ of zero,
+    or a tiny fraction of the distance to the boards, is as useless.
+
+    Parameters
+    ----------
+    stereo : StereoCalibrationResult
+        Its ``T`` (board units, metres), ``std["T"]`` and ``tvecs`` (boards in the left frame).
+    inputs : (str, str or None)
+        The left and right inputs as given, for the message.
+
+    Raises
+    ------
+    DegenerateRigError
+        Naming the baseline, its resolvable limit and what to check.
+    """
+    baseline = float(np.linalg.norm(stereo.T))
+    sigma_T = float(np.linalg.norm(stereo.std["T"]))
+    distance = float(np.median(np.linalg.norm(stereo.tvecs, axis=1)))
+    limit = max(BASELINE_SIGMAS * sigma_T, MIN_BASELINE_RATIO * distance)
+    if baseline >= limit:
+        return
+    same = inputs[1] is not None and Path(inputs[0]).resolve() == Path(inputs[1]).resolve()
+    hint = ("--left and --right name the same input: give each camera's own recording" if same
+            else "check that --left and --right are two different cameras' recordings (not "
+            "one sequence, or a copy of it, given twice) and that the cameras were apart")
+    raise DegenerateRigError(
+        f"the calibrated baseline {baseline:.3g} m is not resolvable (below {limit:.3g} m: "
+        f"{BASELINE_SIGMAS:g}σ of T = {BASELINE_SIGMAS * sigma_T:.3g} m, or "
+        f"{MIN_BASELINE_RATIO:g} of the boards' median distance {distance:.3g} m); {hint}; "
+        "nothing was written")
+
+
+def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
+    """What looks wrong with a valid rig: for now, left and right cameras swapped.
+
+    The right camera's centre in the left frame is ``C = -Rᵀ T``; for a side-by-side rig it
+    lies to the right (C_x > 0).  C_x < 0, with x its larger component (not a vertical
+    rig), means the inputs are most likely swapped.
+    """
+    C = -stereo.R.T @ stereo.T
+    out = []
+    if C[0] < 0 and abs(C[0]) > abs(C[1]):
+        out.append(
+            f"the cameras look swapped: the right camera's centre is {abs(C[0]):.4g} m to the "
+            "LEFT of the left camera (T_x > 0); if so, exchange --left and --right and "
+            "calibrate again")
+    return out
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
@@ -110,6 +173,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                               det.image_size_left, model=model, right_image_size=size_r,
                               loss=loss)
     t2 = time.perf_counter()
+    check_baseline(stereo, (str(left), None if right is None else str(right)))
+    warnings = rig_warnings(stereo)
     meta = {
         "model": model,
         "inputs": {"left": str(left), "right": None if right is None else str(right),
@@ -120,6 +185,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if warnings:
+        meta["warnings"] = warnings
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty=uncertainty_dict(stereo))
     rect = rig.rectify(maps=False)
@@ -130,7 +197,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     return RigCalibration(rig, stereo, det,
                           {"mean_abs": vd.mean_abs, "max_abs": vd.max_abs, "rms": vd.rms},
                           {"detection": t1 - t0, "calibration": t2 - t1,
-                           "rectification": t3 - t2})
+                           "rectification": t3 - t2}, warnings)
 
 
 def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None) -> list[Path]:
