@@ -18,7 +18,7 @@ __all__ = [
     "RigError", "CliError", "BoardSpecError", "CorrespondenceFileError", "DemoConfigError",
     "StageError", "RigFileError", "SequenceError", "MissingFileError", "VideoDecodeError",
     "ImageSizeError", "BoardNotFoundError", "TooFewPairsError", "PixelPairsFileError",
-    "DegenerateRigError", "quote",
+    "DegenerateRigError", "RigCalibrationError", "quote",
 ]
 
 #: At most this many characters of a user's value are quoted in an error line.
@@ -58,6 +58,21 @@ class PixelPairsFileError(RigError, ValueError):
 class DegenerateRigError(RigError, ValueError):
     """A calibrated rig that cannot serve (e.g. a baseline too short to resolve depth); says
     what to check in the input."""
+
+
+class RigCalibrationError(RigError, ValueError):
+    """The calibration of a rig from its sequences failed; names the cause and the frames
+    most likely to blame.
+
+    Attributes
+    ----------
+    frames : list of int
+        The suspect frames (indices into the sequences), worst first.
+    """
+
+    def __init__(self, message: str, frames=()):
+        super().__init__(message)
+        self.frames = list(frames)
 
 
 class CorrespondenceFileError(RigError, ValueError):

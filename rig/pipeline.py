@@ -16,8 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration import StereoCalibrationResult, calibrate_stereo
-from rig.errors import DegenerateRigError
+from calibration import (
+    CalibrationError,
+    StereoCalibrationResult,
+    calibrate_camera,
+    calibrate_stereo,
+)
+from calibration.camera import rotation_from_rvec, rvec_from_rotation
+from rig.errors import DegenerateRigError, RigCalibrationError
 from rig.io.sequences import StereoDetections, detect_stereo_sequence
 from rig.stereo.rig import StereoRig
 
@@ -137,6 +143,76 @@ def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
     return out
 
 
+def stereo_inconsistency(views, image_size_left, image_size_right=None,
+                         model: str = "mao2004") -> np.ndarray:
+    """How far each view's right corners lie from where its left view puts them (px RMS).
+
+    Each camera is calibrated alone; each view v then gives a relative pose
+    ``T_right_left = T_right_board,v · T_left_board,v⁻¹``; their element-wise median (of
+    the rotation vectors and translations) is a robust estimate of the rig, and a view
+    whose board was mis-detected in one image (a partly decoded frame, a wrong board)
+    puts its right corners far from the detected ones.
+
+    Parameters
+    ----------
+    views : list of StereoView
+        Object points (board frame, metres) and left/right pixels of each view.
+    image_size_left, image_size_right : (int, int)
+        Pixels; the right defaults to the left.
+    model : {"mao2004", "zhang2000"}
+
+    Returns
+    -------
+    rms : ndarray, shape (V,)
+        Pixels, per view; NaN for all views when a single-camera calibration fails too.
+    """
+    objs = [v.object_points for v in views]
+    try:
+        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model)
+        mr = calibrate_camera(objs, [v.right for v in views],
+                              image_size_right or image_size_left, model=model)
+    except CalibrationError:
+        return np.full(len(views), np.nan)
+    R_l = np.array([rotation_from_rvec(r) for r in ml.rvecs])  # (V, 3, 3) T_left_board
+    R_r = np.array([rotation_from_rvec(r) for r in mr.rvecs])
+    R_rl = R_r @ R_l.transpose(0, 2, 1)  # (V, 3, 3) T_right_left per view
+    t_rl = mr.tvecs - np.einsum("vij,vj->vi", R_rl, ml.tvecs)
+    R_med = rotation_from_rvec(np.median([rvec_from_rotation(R) for R in R_rl], axis=0))
+    t_med = np.median(t_rl, axis=0)
+    rms = np.empty(len(views))
+    for k, v in enumerate(views):
+        X_left = v.object_points @ R_l[k].T + ml.tvecs[k]
+        uv = mr.camera.project(X_left @ R_med.T + t_med)
+        rms[k] = np.sqrt(np.mean(np.sum((uv - v.right) ** 2, axis=1)))
+    return rms
+
+
+def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str
+                         ) -> RigCalibrationError:
+    """The error of a failed stereo calibration, naming the frames most likely to blame."""
+    views = det.views
+    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model)
+    order = [int(k) for k in np.argsort(-np.nan_to_num(rms, nan=-1.0))[:3]
+             if np.isfinite(rms[k])]
+    # a frame stands out when it is far (5×) beyond the typical view and beyond noise
+    stand_out = [k for k in order if rms[k] > max(5 * np.nanmedian(rms), 2.0)]
+    order = stand_out or order
+    if exc.view is not None and exc.view not in order:
+        order = [exc.view] + order[:2]
+    if not order:
+        return RigCalibrationError(f"the calibration failed: {exc}")
+    lead = "" if stand_out or exc.view is not None else "none stands out; the worst: "
+    worst = lead + ", ".join(
+        f"#{views[k].frame} ({views[k].names[0]}" + (
+            f": right corners {rms[k]:.1f} px from where its left view puts them)"
+            if np.isfinite(rms[k]) else ")")
+        for k in order)
+    return RigCalibrationError(
+        f"the calibration failed: {exc}; the frames most likely to blame: {worst}; look at "
+        "them (a partly decoded frame, another board in view) and calibrate without them",
+        frames=[views[k].frame for k in order])
+
+
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = "linear",
@@ -168,10 +244,13 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         size_r = det.image_size_right
     else:
         size_r = None
-    stereo = calibrate_stereo([v.object_points for v in det.views],
-                              [v.left for v in det.views], [v.right for v in det.views],
-                              det.image_size_left, model=model, right_image_size=size_r,
-                              loss=loss)
+    try:
+        stereo = calibrate_stereo([v.object_points for v in det.views],
+                                  [v.left for v in det.views], [v.right for v in det.views],
+                                  det.image_size_left, model=model, right_image_size=size_r,
+                                  loss=loss)
+    except CalibrationError as exc:
+        raise _calibration_failure(exc, det, model) from exc
     t2 = time.perf_counter()
     check_baseline(stereo, (str(left), None if right is None else str(right)))
     warnings = rig_warnings(stereo)

@@ -61,6 +61,8 @@ from rig.errors import (
     VideoDecodeError,
 )
 from rig.io.atomic import atomic_write_text
+from rig.io.imageheader import image_size_from_header
+from rig.io.video import truncated_frames
 from rig.targets.boards import Board, ChessBoard, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
 
@@ -259,6 +261,31 @@ def _video_length(cam: _Camera) -> int:
     return n
 
 
+def _truncated_pairs(src: StereoSource, counts: list[int], n_pairs: int) -> dict[int, str]:
+    """``{frame: reason}`` of the pairs with a partial (truncated) video frame, to drop.
+
+    See :func:`rig.io.video.truncated_frames`; a side-by-side video is looked at once.
+    """
+    out: dict[int, str] = {}
+    seen = set()
+    for side, cam, n in (("left", src.left, counts[0]), ("right", src.right, counts[1])):
+        if cam.kind != "video" or cam.video in seen:
+            continue
+        seen.add(cam.video)
+        cap = _open_capture(cam)
+        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        cap.release()
+        trunc = truncated_frames(cam.video, n, declared)
+        if trunc is None:
+            continue
+        who = "both" if src.side_by_side else side
+        out.setdefault(trunc.first, f"{who}: {trunc.reason}; dropped")
+        for i in range(trunc.first + 1, n_pairs):
+            out.setdefault(i, f"{who}: frame {i} of {cam.video} follows the partial frame "
+                           f"{trunc.first}; dropped")
+    return out
+
+
 def _split(frame: np.ndarray, half: str | None, cam: _Camera) -> np.ndarray:
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
@@ -296,12 +323,45 @@ def _pool(n_workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")
 
 
+def _size_error(side: str, ref_name: str, ref: tuple[int, int], name: str,
+                size: tuple[int, int]) -> ImageSizeError:
+    return ImageSizeError(
+        f"{side} frames differ in size: {ref_name} is {ref[0]}×{ref[1]} but {name} is "
+        f"{size[0]}×{size[1]}; one camera's images must all have the same size")
+
+
+def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], str] | None:
+    """The size every image file of ``cam`` declares in its header, and the first file.
+
+    Raises ImageSizeError, before anything is decoded, when the headers disagree; frames
+    of a format whose header is not read are checked after decoding (:func:`_detect_pair`).
+    """
+    if cam.kind != "images":
+        return None
+    ref = None
+    for i in frames:
+        size = image_size_from_header(cam.paths[i])
+        if size is None:
+            continue
+        if ref is None:
+            ref = (size, str(cam.paths[i]))
+        elif size != ref[0]:
+            raise _size_error(side, ref[1], ref[0], str(cam.paths[i]), size)
+    return ref
+
+
 def _detect_pair(task):
-    """Worker: (index, left image or path, right image or path, board spec, settings)."""
-    i, left, right, spec, settings = task
+    """Worker: (index, left image or path, right image or path, board spec, settings,
+    expected (size, name) of the left and right images or None)."""
+    i, left, right, spec, settings, expect = task
     board = parse_board(spec)
     gl = _read_image(left) if isinstance(left, Path) else left
     gr = _read_image(right) if isinstance(right, Path) else right
+    # a frame of another size is refused before the (costly) detection
+    for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
+        size = (img.shape[1], img.shape[0])
+        if ref is not None and isinstance(path, Path) and size != ref[0]:
+            raise _size_error(side, ref[1], ref[0], str(path), size)
     return i, detect(gl, board, settings), detect(gr, board, settings)
 
 
@@ -659,6 +719,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     n_pairs = min(n_left, n_right)
     unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
     unpaired += [("right", i, src.right.name(i)) for i in range(n_pairs, n_right)]
+    partial = _truncated_pairs(src, counts, n_pairs)
     results: dict[int, tuple[Detection, Detection]] = {}
     if cache_path is not None:  # content hashes only serve the cache
         keys_l = src.left.frame_keys(n_pairs)
@@ -669,18 +730,23 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
             e = store["pairs"].get(k)
             if e is not None:
                 results[i] = (Detection.from_dict(e["left"]), Detection.from_dict(e["right"]))
-    todo = [i for i in range(n_pairs) if i not in results]
+    for i in partial:
+        results.pop(i, None)  # a partial frame is never used, even from an older cache
+    todo = [i for i in range(n_pairs) if i not in results and i not in partial]
 
     n_workers = workers or os.cpu_count() or 1
     if todo:
         bar = tqdm(total=len(todo), desc="detecting", unit="pair", disable=not progress)
         all_images = src.left.kind == "images" and src.right.kind == "images"
+        frames = [i for i in range(n_pairs) if i not in partial]
+        expect = (_header_sizes(src.left, "left", frames),
+                  _header_sizes(src.right, "right", frames))
         if all_images:
-            tasks = ((i, src.left.paths[i], src.right.paths[i], board.spec, settings)
+            tasks = ((i, src.left.paths[i], src.right.paths[i], board.spec, settings, expect)
                      for i in todo)
         else:
             todo_set = set(todo)
-            tasks = ((i, gl, gr, board.spec, settings)
+            tasks = ((i, gl, gr, board.spec, settings, expect)
                      for i, gl, gr in _iter_video_pairs(src, counts) if i in todo_set)
         try:
             if n_workers <= 1 or len(todo) < 2:
@@ -731,6 +797,8 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     for side, idx, cam in (("left", 0, src.left), ("right", 1, src.right)):
         ref = None
         for i in range(n_pairs):
+            if i in partial:
+                continue
             s = tuple(results[i][idx].image_size)
             if ref is None:
                 ref = (s, i)
@@ -749,6 +817,9 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     obj_all = board.object_points()
     n_l = n_r = 0
     for i in range(n_pairs):
+        if i in partial:
+            rejected.append((i, partial[i]))
+            continue
         dl, dr = results[i]
         n_l += dl.found or dl.reason.startswith("blurred")
         n_r += dr.found or dr.reason.startswith("blurred")

@@ -56,3 +56,24 @@ def test_swapped_cameras_are_warned_about(seq, tmp_path, capsys):
     rc, out, err = _calibrate(seq / "left", seq / "right", tmp_path / "ok.json", capsys)
     assert rc == 0 and "look swapped" not in out + err
     assert "warnings" not in json.loads((tmp_path / "ok.json").read_text())["meta"]
+
+
+def test_a_failed_calibration_names_the_frame_to_blame(seq, monkeypatch):
+    # a board "found" 176 px off in one left frame (as in a partly decoded video frame):
+    # before, "did not converge" named no frame
+    import rig.pipeline as pipeline
+    from rig.errors import RigCalibrationError
+    from rig.io.sequences import detect_stereo_sequence
+
+    det = detect_stereo_sequence(seq / "left", seq / "right", "chessboard:9x6:0.035",
+                                 cache=False, progress=False, workers=1)
+    bad = det.views[4]
+    bad.left = bad.left + [0.0, 176.0]
+    rms = pipeline.stereo_inconsistency(det.views, det.image_size_left)
+    assert np.argmax(rms) == 4 and rms[4] > 100 and np.delete(rms, 4).max() < rms[4] / 20
+    monkeypatch.setattr(pipeline, "detect_stereo_sequence", lambda *a, **k: det)
+    with pytest.raises(RigCalibrationError) as exc:
+        pipeline.calibrate_rig(seq / "left", seq / "right", "chessboard:9x6:0.035",
+                               progress=False)
+    assert exc.value.frames == [bad.frame]
+    assert f"#{bad.frame} ({bad.names[0]}: right corners" in str(exc.value)

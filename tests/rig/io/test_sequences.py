@@ -212,3 +212,75 @@ def test_two_videos_of_different_lengths(tmp_path):
     assert again.n_detected == 0
     cache = json.loads((tmp_path / "out" / "detections_cache.json").read_text())
     assert sorted(cache["videos"].values()) == [3, 4]
+
+
+def test_a_huge_frame_is_refused_before_detection(seq, tmp_path, monkeypatch):
+    # before: an 8000×8000 frame in a 640×480 sequence was detected (31 s, 2.9 GB) first
+    import rig.io.sequences as sequences
+
+    root, gt = seq
+    d = _copy(seq, tmp_path / "huge")
+    big = np.full((4000, 4000), 128, np.uint8)
+    detected = []
+    real_detect = sequences.detect
+    monkeypatch.setattr(sequences, "detect",
+                        lambda img, *a: detected.append(img.shape) or real_detect(img, *a))
+    # a PNG, and a JPEG under a .png name: both read from their headers
+    for ext in (".png", ".jpg"):
+        (d / "left15.png").write_bytes(cv2.imencode(ext, big)[1].tobytes())
+        with pytest.raises(ImageSizeError, match=r"left0.png is 768×576 but .*left15.png is "
+                           r"4000×4000"):
+            detect_stereo_sequence(str(d / "left*.png"), str(d / "right*.png"),
+                                   board=gt["board"], progress=False, workers=1)
+        assert detected == []
+    # a format whose header is not read here: refused after decoding, before detection
+    (d / "left15.png").unlink()
+    cv2.imwrite(str(d / "left15.tif"), big)
+    with pytest.raises(ImageSizeError, match=r"left15.tif is 4000×4000"):
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*.png"), board=gt["board"],
+                               progress=False, workers=1)
+    assert (4000, 4000) not in detected
+
+
+@pytest.fixture(scope="module")
+def avi_seq(tmp_path_factory):
+    src = tmp_path_factory.mktemp("avi")
+    return src, make_stereo_sequence(src, n_frames=5, seed=3, fmt="avi", progress=False)
+
+
+@pytest.mark.parametrize("fraction", [0.8, 0.95, 0.99])
+def test_a_truncated_avi_drops_its_partial_frame(avi_seq, tmp_path, fraction):
+    # before: the half-decoded last frame was used (its board 176 px off) and the run failed
+    # with "did not converge", naming no frame
+    src, gt = avi_seq
+    data = (src / "left.avi").read_bytes()
+    cut = tmp_path / "left_cut.avi"
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    cap = cv2.VideoCapture(str(cut))
+    decoded = 0
+    while cap.grab():
+        decoded += 1
+    cap.release()
+    res = detect_stereo_sequence(cut, src / "right.avi", board=gt["board"], progress=False,
+                                 workers=1, cache=False)
+    dropped = [(f, r) for f, r in res.rejected if "cut short" in r]
+    assert len(dropped) == 1
+    f, reason = dropped[0]
+    assert f == decoded - 1 and str(cut) in reason and f"frame {f} is cut short" in reason
+    assert f not in res.usable and res.usable == list(range(decoded - 1))
+    # the frames kept agree with the ground truth: the partial frame is the only one lost
+    for v in res.views:
+        assert v.left.shape[0] == 54
+
+
+def test_a_video_shorter_than_its_header_says_drops_its_last_frame(avi_seq, tmp_path):
+    from rig.io.video import avi_complete_frames, truncated_frames
+
+    src, _ = avi_seq
+    assert avi_complete_frames(src / "left.avi") == (5, None)
+    assert truncated_frames(src / "left.avi", 5, 5) is None
+    fake = tmp_path / "left.mkv"  # not an AVI: only the header's frame count is known
+    fake.write_bytes(b"\x1aE\xdf\xa3" + b"\x00" * 100)
+    t = truncated_frames(fake, 3, 5)
+    assert t.first == 2 and "ends after 3 of the 5 frames" in t.reason
+    assert truncated_frames(fake, 5, 5) is None and truncated_frames(fake, 3, 0) is None

@@ -1,0 +1,112 @@
+"""What a video container says about its own frames: complete, truncated or missing.
+
+A video cut short (a copy interrupted, a recorder killed) still opens, and
+``cv2.VideoCapture`` decodes its last, partial frame without a word: half an image whose
+board is "found" 176 px from where it is.  :func:`truncated_frames` finds such frames before
+detection, from the container itself where it can (AVI: the RIFF chunk of every frame says
+how long it is, so a chunk that runs past the end of the file is a partial frame) and from
+the declared frame count otherwise (a container that announces more frames than it holds
+is cut short; its last decoded frame is not to be trusted).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["Truncation", "avi_complete_frames", "truncated_frames"]
+
+_LISTS = (b"RIFF", b"LIST")
+
+
+@dataclass(frozen=True)
+class Truncation:
+    """Frames of one video that are not entirely in its file.
+
+    Attributes
+    ----------
+    first : int
+        0-based index of the first partial (or missing) frame; every later frame is too.
+    reason : str
+        Why, naming the file and the frame.
+    """
+
+    first: int
+    reason: str
+
+
+def avi_complete_frames(path: str | Path) -> tuple[int, int | None] | None:
+    """Frames of an AVI's first video stream that are wholly in the file.
+
+    Walks the RIFF chunks (``RIFF AVI``/``AVIX``, ``LIST movi`` and their ``NNdc``/``NNdb``
+    frame chunks); every other list is skipped by its size.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    (complete, short) or None
+        ``complete``: the number of whole frame chunks before the first one that runs past
+        the end of the file; ``short``: bytes missing from that one, None when none is
+        cut.  None when the file is not a RIFF AVI.
+    """
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
+            return None
+        pos, complete, stream = 12, 0, None
+        while pos + 8 <= size:
+            f.seek(pos)
+            fourcc, length = struct.unpack("<4sI", f.read(8))
+            if fourcc in _LISTS:
+                f.seek(pos + 8)
+                kind = f.read(4)
+                if kind in (b"movi", b"AVIX"):
+                    pos += 12  # descend: the frames are its children
+                    continue
+            elif fourcc[2:] in (b"dc", b"db") and fourcc[:2].isdigit():
+                stream = stream or fourcc[:2]
+                if fourcc[:2] == stream and length > 0:
+                    if pos + 8 + length > size:
+                        return complete, pos + 8 + length - size
+                    complete += 1
+            pos += 8 + length + (length & 1)  # chunks are padded to even sizes
+        return complete, None
+
+
+def truncated_frames(path: str | Path, decoded: int, declared: int) -> Truncation | None:
+    """The frames of a video that cannot be trusted, if any.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file.
+    decoded : int
+        Frames ``cv2.VideoCapture`` decoded from it.
+    declared : int
+        Its ``CAP_PROP_FRAME_COUNT`` (from the container's header; ≤ 0 when unknown).
+
+    Returns
+    -------
+    Truncation or None
+        None when every decoded frame is whole.
+    """
+    avi = avi_complete_frames(path)
+    if avi is not None:
+        complete, short = avi
+        if short is not None and complete < decoded:
+            return Truncation(complete, (
+                f"{path}: frame {complete} is cut short ({short} bytes of it are missing "
+                "from the file: a truncated recording), so it was only partly decoded"))
+        return None
+    if 0 < decoded < declared:
+        return Truncation(decoded - 1, (
+            f"{path}: the video ends after {decoded} of the {declared} frames its header "
+            f"declares (a truncated recording), so its last frame {decoded - 1} may be only "
+            "partly decoded"))
+    return None
