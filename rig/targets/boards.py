@@ -59,6 +59,9 @@ SPEC_HELP = (
     "TOML file with a [board] table"
 )
 
+#: Range of a square's (marker's, gap's) side in board units (metres): a board is printed.
+MIN_LENGTH, MAX_LENGTH = 1e-6, 1e3
+
 #: Largest number of columns or rows of a board (corners for a chessboard, squares else).
 MAX_GRID = 500
 
@@ -100,8 +103,10 @@ class Board:
                 f"{self.kind} board of {self.cols}×{self.rows}: at most {MAX_GRID} per side "
                 "is supported (a printed board has tens); check the spec's COLSxROWS"
             )
-        if not (np.isfinite(self.square) and self.square > 0):
-            raise BoardSpecError(f"square size must be a positive length, got {self.square}")
+        if not (np.isfinite(self.square) and MIN_LENGTH <= self.square <= MAX_LENGTH):
+            raise BoardSpecError(
+                f"square size must be a positive length in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] "
+                f"(metres), got {self.square}")
         if self.margin < 0:
             object.__setattr__(self, "margin", float(self.square))
 
@@ -178,7 +183,7 @@ class ChessBoard(Board):
 
     @property
     def spec(self) -> str:
-        return f"chessboard:{self.cols}x{self.rows}:{self.square:g}"
+        return f"chessboard:{self.cols}x{self.rows}:{_num(self.square)}"
 
     def object_points(self) -> np.ndarray:
         c, r = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
@@ -233,7 +238,8 @@ class CharucoBoard(Board):
     @property
     def spec(self) -> str:
         return (
-            f"charuco:{self.cols}x{self.rows}:{self.square:g}:{self.marker:g}:{self.dictionary}"
+            f"charuco:{self.cols}x{self.rows}:{_num(self.square)}:{_num(self.marker)}:"
+            f"{self.dictionary}"
         )
 
     def cv_dictionary(self):
@@ -285,8 +291,9 @@ class ZhangBoard(Board):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (np.isfinite(self.gap) and self.gap > 0):
-            raise BoardSpecError(f"zhang gap between squares must be positive, got {self.gap}")
+        if not (np.isfinite(self.gap) and MIN_LENGTH <= self.gap <= MAX_LENGTH):
+            raise BoardSpecError(f"zhang gap between squares must be positive (in "
+                                 f"[{MIN_LENGTH:g}, {MAX_LENGTH:g}]), got {self.gap}")
 
     @property
     def pitch(self) -> float:
@@ -294,7 +301,7 @@ class ZhangBoard(Board):
 
     @property
     def spec(self) -> str:
-        return f"zhang:{self.cols}x{self.rows}:{self.square:g}:{self.gap:g}"
+        return f"zhang:{self.cols}x{self.rows}:{_num(self.square)}:{_num(self.gap)}"
 
     def object_points(self) -> np.ndarray:
         s, p = self.square, self.pitch
@@ -349,6 +356,16 @@ def _length(text: str, what: str, spec: str) -> float:
     return v
 
 
+def _num(x: float) -> str:
+    """``x`` as short as ``:g`` writes it when that reads back exactly, else every digit.
+
+    The spec is the board's identity (rig files, the detection cache): two boards must not
+    share one, as 1000000 and 1000001 did under ``:g``.
+    """
+    g = f"{x:g}"
+    return g if float(g) == x else repr(float(x))
+
+
 def _table_int(table: dict, key: str, source: str) -> int:
     v = table[key]
     if isinstance(v, bool) or not isinstance(v, int):
@@ -393,9 +410,9 @@ def _from_table(table: dict, source: str) -> Board:
         margin = -1.0
         if "margin" in table:
             margin = _table_float(table, "margin", source)
-            if not (np.isfinite(margin) and margin >= 0):
-                raise BoardSpecError(f"{source}: [board] margin must be a length ≥ 0 "
-                                     f"(metres), got {margin}")
+            if not (np.isfinite(margin) and 0 <= margin <= MAX_LENGTH):
+                raise BoardSpecError(f"{source}: [board] margin must be a length in "
+                                     f"[0, {MAX_LENGTH:g}] (metres), got {margin}")
         if kind == "chessboard":
             return ChessBoard(cols, rows, _table_float(table, "square", source), margin)
         if kind == "charuco":

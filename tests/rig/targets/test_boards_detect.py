@@ -135,6 +135,20 @@ def test_huge_grids_are_refused_before_allocation():
     assert parse_board("chessboard:500x3:0.01").n_points == 1500
 
 
+def test_specs_identify_boards_exactly_and_lengths_are_bounded():
+    # found by tests/fuzz: ':g' wrote 1000000 and 1000001 alike, so two boards shared a spec
+    # (and a detection cache key); a square of 1e308 overflowed the corner coordinates
+    b = parse_board("chessboard:9x6:1000.0")
+    assert b.spec == "chessboard:9x6:1000" and parse_board(b.spec) == b
+    for spec in ("chessboard:9x6:0.0250001", "zhang:8x8:0.5:0.38888888888888884",
+                 "charuco:8x6:0.03:0.0220000001"):
+        assert parse_board(parse_board(spec).spec) == parse_board(spec)
+    assert parse_board("chessboard:9x6:0.025").spec == "chessboard:9x6:0.025"
+    for spec in ("chessboard:9x6:1e308", "chessboard:9x6:1000001", "zhang:8x8:0.5:1e-9"):
+        with pytest.raises(BoardSpecError, match=r"in \[1e-06, 1000\]"):
+            parse_board(spec)
+
+
 # -- Zhang's real images ---------------------------------------------------------------
 
 
