@@ -32,6 +32,9 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
 
 
+#: Shortest baseline a rig file may have for ``rig triangulate`` (a micrometre).
+MIN_BASELINE_M = 1e-6
+
 _VIEW_RANGE = re.compile(r"^\s*(\d{1,9})\s*(?:-\s*(\d{1,9})\s*)?$")
 
 
@@ -162,6 +165,11 @@ def cmd_triangulate(args) -> int:
     from rig.io.rigfiles import load_rig
 
     rig = load_rig(args.rig)
+    if not rig.baseline >= MIN_BASELINE_M:
+        # a rig calibrated from one sequence given twice: every point would come out at
+        # the origin with σ = 0
+        raise CliError(f"{args.rig}: the rig's baseline {rig.baseline:.3g} m cannot resolve "
+                       "depth; calibrate it again from two cameras' recordings")
     if args.points:
         from rig.io.pairs import read_pixel_pairs
 

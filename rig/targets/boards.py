@@ -216,9 +216,10 @@ class CharucoBoard(Board):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (0 < self.marker < self.square):
+        if not (MIN_LENGTH <= self.marker < self.square):
             raise BoardSpecError(
-                f"charuco marker side must be in (0, square={self.square}), got {self.marker}"
+                f"charuco marker side must be in [{MIN_LENGTH:g}, square={self.square}), got "
+                f"{self.marker}"
             )
         import cv2
 

@@ -93,3 +93,18 @@ def test_error_lines_stay_short(tmp_path):
     with pytest.raises(PixelPairsFileError) as exc:
         read_pixel_pairs(csv)
     assert len(str(exc.value)) < 400 and "characters)" in str(exc.value)
+
+
+def test_a_rig_without_baseline_is_refused(tmp_path, capsys):
+    # a rig file of the same sequence twice (baseline 2.5e-14 m) put every point at (0, 0, 0)
+    # with σ = 0, exit 0
+    from rig.stereo.rig import StereoRig
+
+    good = default_rig()
+    flat = StereoRig(good.left, good.left, np.eye(3), np.array([2.5e-14, 0.0, 0.0]))
+    save_rig(flat, tmp_path / "flat.json")
+    uv_l, _ = good.project(X_TRUE)
+    csv = tmp_path / "p.csv"
+    csv.write_text("\n".join(f"{u},{v},{u},{v}" for u, v in uv_l) + "\n")
+    rc, out, err = _triangulate(tmp_path / "flat.json", csv, capsys)
+    assert rc == 2 and out == "" and "baseline 2.5e-14 m cannot resolve depth" in err
