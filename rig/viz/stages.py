@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.camera import rotation_from_rvec
-from rig.viz.recording import Recording, stereo_right_pose
+from calibration.poses import check_transform, stereo_right_pose, transform_from_rvec
+from rig.viz.recording import Recording
 
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 
@@ -58,13 +58,6 @@ def default_blueprint():
     )
 
 
-def _pose(rvec, tvec) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = rotation_from_rvec(np.asarray(rvec, float))
-    T[:3, 3] = tvec
-    return T
-
-
 def _read_gray(name: str):
     import cv2
 
@@ -90,7 +83,8 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     images : dict, optional
         ``{frame: (left_image, right_image)}`` to log instead of reading files.
     """
-    T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
+    T_wl = (T_WORLD_LEFT_DEFAULT if T_world_left is None
+            else check_transform(T_world_left, name="T_world_left"))
     s = rc.stereo
     rig = rc.rig
     T_wr = stereo_right_pose(T_wl, rig.R, rig.T)
@@ -108,7 +102,7 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
                     rec.log_image(cam, im, frame=f)
         rec.log_corners("left", f, view.left, view.left - s.residuals_left[k], exaggerate)
         rec.log_corners("right", f, view.right, view.right - s.residuals_right[k], exaggerate)
-        rec.log_board_pose(f, T_wl @ _pose(s.rvecs[k], s.tvecs[k]), board_pts)
+        rec.log_board_pose(f, T_wl @ transform_from_rvec(s.rvecs[k], s.tvecs[k]), board_pts)
         rec.log_scalar("plots/per_view_rms/left", s.per_view_rms[k, 0], frame=f)
         rec.log_scalar("plots/per_view_rms/right", s.per_view_rms[k, 1], frame=f)
     for cam, res in (("left", s.residuals_left), ("right", s.residuals_right)):
@@ -134,7 +128,8 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
     ``registration/residuals`` (arrows ×20), and the visit images at
     ``registration/{cam}`` on ``sim_time`` at the moment the arm reached each visit.
     """
-    T = reg.T_base_cam if T_world_left is None else np.asarray(T_world_left, float)
+    T = check_transform(reg.T_base_cam if T_world_left is None else T_world_left,
+                        name="T_world_left")
     P = np.asarray(p_cam, float) @ T[:3, :3].T + T[:3, 3]
     labels = [f"visit {i}" for i in range(len(P))]
     rec.log_points3d("registration/marker/triangulated", P, colors=[0, 160, 255],
@@ -162,7 +157,7 @@ def log_registration(rec: Recording, reg, p_cam, marker_true, images=None, T_wor
 def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
                 images=None) -> None:
     """Triangulated targets (with 3σ ellipsoids) and the true ones, in the base frame."""
-    T = np.asarray(T_base_cam, float)
+    T = check_transform(T_base_cam, name="T_base_cam")
     ids = sorted(found)
     if ids:
         X = np.array([found[k].X_left for k in ids]) @ T[:3, :3].T + T[:3, 3]
