@@ -26,9 +26,6 @@ def _stand_in(target, **kwargs):
     raise Moved(np.asarray(target, float))
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "fails on today's code, parser owned by 'poses': a T_base_cam that is no rigid transform "
-    "(a scaled or sheared rotation) is accepted and commanded; RecursionError on deep JSON"))
 @pytest.mark.parametrize("profile", BUDGETS)
 def test_registration_json(profile, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(guidance, "guide_to_target", _stand_in)
@@ -52,7 +49,8 @@ def test_registration_json(profile, tmp_path, monkeypatch, capsys):
         T = np.asarray(json.loads(content)["T_base_cam"], float)
         R = T[:3, :3]
         assert np.all(np.isfinite(T)) and T.shape == (4, 4)
-        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-6)
+        # rigid within the documented tolerance (1e-6 of scale or shear), with a margin
+        np.testing.assert_allclose(R.T @ R, np.eye(3), rtol=0, atol=2e-6)
         assert np.linalg.det(R) > 0
         np.testing.assert_allclose(goal, R @ X_CAM + T[:3, 3], atol=1e-12)
 

@@ -45,9 +45,9 @@ def _valid_rig(rig):
 
 #: "harden" owns these parsers; the lead removes the marks after merging its work.
 HARDEN = pytest.mark.xfail(strict=False, reason=(
-    "fails on today's code, parser owned by 'harden': cv2.error / SystemError from "
-    "cv2.FileStorage on cut or malformed YAML, TypeError/KeyError on JSON values of the wrong "
-    "type (provenance, image_size)"))
+    "fails on today's code, parser owned by 'harden': SystemError / cv2.error from "
+    "cv2.FileStorage on a cut or malformed YAML (rigfiles.py _open_storage), IndexError in "
+    "_camera_from_json on an image_size of one number"))
 
 
 def _loader(path, load):
