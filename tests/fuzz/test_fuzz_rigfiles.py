@@ -23,6 +23,10 @@ from tests.fuzz.fuzzing import BUDGETS, check_parser, file_contents, is_finite, 
 def seeds(tmp_path_factory):
     d = tmp_path_factory.mktemp("seeds")
     rig = default_rig()
+    # fixed provenance: the seeds, hence the examples of the default run, are the same in
+    # every run (the date and command line would change them)
+    rig.meta = {"date": "2026-01-01T00:00:00+00:00", "command_line": ["rig", "calibrate"],
+                "package_version": "0.1.0", "inputs": ["left", "right"]}
     save_rig(rig, d / "rig.yaml")
     save_rig(rig, d / "rig.json")
     left, right = save_camera_info(rig, d)
