@@ -23,6 +23,11 @@ board, or when the two views share too few corners.  Results are cached in
 videos: of the video file, plus the frame index), the board spec and the detector settings,
 so a second run on the same sequence detects nothing again.
 
+Before detection, a truncated video's partial last frame (:mod:`rig.io.video`) is dropped
+with a reason naming the file and the frame, and the image sizes are compared from the
+files' headers (:mod:`rig.io.imageheader`; from the decoded image for other formats), so that
+one frame of another size is refused before it is searched for the board.
+
 View selection
 --------------
 Of the usable pairs at most ``max_views`` (default 40) are kept, chosen by greedy
