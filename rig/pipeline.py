@@ -21,8 +21,9 @@ from calibration import (
     StereoCalibrationResult,
     calibrate_camera,
     calibrate_stereo,
+    rotation_from_rvec,
+    rvec_from_rotation,
 )
-from calibration.camera import rotation_from_rvec, rvec_from_rotation
 from rig.errors import DegenerateRigError, RigCalibrationError
 from rig.io.sequences import StereoDetections, detect_stereo_sequence
 from rig.stereo.rig import StereoRig
@@ -173,11 +174,11 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
                               image_size_right or image_size_left, model=model)
     except CalibrationError:
         return np.full(len(views), np.nan)
-    R_l = np.array([rotation_from_rvec(r) for r in ml.rvecs])  # (V, 3, 3) T_left_board
-    R_r = np.array([rotation_from_rvec(r) for r in mr.rvecs])
+    R_l = rotation_from_rvec(ml.rvecs)  # (V, 3, 3) of T_left_board
+    R_r = rotation_from_rvec(mr.rvecs)
     R_rl = R_r @ R_l.transpose(0, 2, 1)  # (V, 3, 3) T_right_left per view
     t_rl = mr.tvecs - np.einsum("vij,vj->vi", R_rl, ml.tvecs)
-    R_med = rotation_from_rvec(np.median([rvec_from_rotation(R) for R in R_rl], axis=0))
+    R_med = rotation_from_rvec(np.median(rvec_from_rotation(R_rl), axis=0))
     t_med = np.median(t_rl, axis=0)
     rms = np.empty(len(views))
     for k, v in enumerate(views):
