@@ -34,7 +34,7 @@ import numpy as np
 from calibration import CameraModel
 from calibration.poses import invert_transform, look_at, rotation_from_rvec, transform_from_rt
 from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guide imports it
-from rig.errors import DemoConfigError, StageError
+from rig.errors import DemoConfigError, StageError, quote
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
 
@@ -67,13 +67,17 @@ class DemoConfig:
                 vals = [float(v) for v in node]
                 if length is not None and len(vals) != length:
                     raise ValueError(f"needs {length} numbers")
+                if not np.all(np.isfinite(vals)):
+                    raise ValueError("needs finite numbers")
                 return np.array(vals)
             if kind is int and (isinstance(node, bool) or float(node) != int(node)):
                 raise ValueError("needs an integer")
             val = kind(node)
-        except (TypeError, ValueError) as exc:
+            if kind is float and not np.isfinite(val):
+                raise ValueError("needs a finite number")
+        except (TypeError, ValueError, OverflowError) as exc:
             raise DemoConfigError(
-                f"{self.path}: '{key}' = {node!r} is invalid ({exc}); expected "
+                f"{self.path}: '{key}' = {quote(node)} is invalid ({exc}); expected "
                 f"{'a list of numbers' if kind is list else kind.__name__}") from None
         if min_value is not None and val < min_value:
             raise DemoConfigError(f"{self.path}: '{key}' = {val} must be ≥ {min_value}")
@@ -85,9 +89,15 @@ def load_config(path=None) -> DemoConfig:
     if not path.is_file():
         raise DemoConfigError(f"{path}: demo configuration not found")
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise DemoConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise DemoConfigError(f"{path}: not a text file (TOML is UTF-8); pass the scenario "
+                              "TOML, e.g. a copy of configs/demo.toml") from None
+    except OSError as exc:
+        raise DemoConfigError(f"{path}: cannot read the demo configuration ({exc.strerror})"
+                              ) from None
     return DemoConfig(doc, path)
 
 

@@ -12,10 +12,6 @@ from tests.fuzz.fuzzing import BUDGETS, check_parser, file_contents, is_finite
 SEED = (configs_dir() / "demo.toml").read_text()
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "fails on today's code, parser owned by 'pack': load_config raises UnicodeDecodeError "
-    "(not a DemoConfigError) on a file that is no UTF-8, and DemoConfig.get an OverflowError "
-    "on an integer key given as inf (width = 1e308768)"))
 @pytest.mark.parametrize("profile", BUDGETS)
 def test_demo_toml(profile, tmp_path):
     path = tmp_path / "demo.toml"
