@@ -43,7 +43,8 @@ from .refine import (
 MODELS = ("mao2004", "zhang2000")
 LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
 
-_FREE = {
+#: Which of INTRINSIC_NAMES each model estimates (the others stay at their start value).
+FREE_INTRINSICS = {
     "mao2004": np.array([1, 1, 1, 1, 0, 1, 1, 1, 1], dtype=bool),
     "zhang2000": np.array([1, 1, 1, 1, 1, 1, 1, 0, 0], dtype=bool),
 }
@@ -51,7 +52,7 @@ _FREE = {
 
 def model_parameters(model: str) -> list[tuple[int, str]]:
     """``(index, name)`` of the intrinsics a model estimates, in INTRINSIC_NAMES order."""
-    return [(k, n) for k, n in enumerate(INTRINSIC_NAMES) if _FREE[model][k]]
+    return [(k, n) for k, n in enumerate(INTRINSIC_NAMES) if FREE_INTRINSICS[model][k]]
 
 
 @dataclass
@@ -182,7 +183,13 @@ class CalibrationResult:
         }
 
 
-def _validate(object_points, image_points, image_size, model, min_views):
+def validated_views(object_points, image_points, image_size, model: str, min_views: int):
+    """The views as float arrays, checked, and the image size as ints.
+
+    Returns ``(object_points, image_points, (width, height))``: lists of arrays (N_i, 3) and
+    (N_i, 2).  Raises an :class:`InvalidInputError` / :class:`TooFewViewsError` naming the
+    view and what is wrong (shapes, NaN/inf, points outside the image, too few views).
+    """
     if model not in MODELS:
         raise InvalidInputError(f"model must be one of {MODELS}, got {model!r}")
     try:
@@ -323,9 +330,9 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         raise InvalidInputError(
             f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
             f"e.g. 1.0), got {f_scale!r}")
-    objs, imgs, size = _validate(object_points, image_points, image_size, model, min_views=2)
+    objs, imgs, size = validated_views(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
-    free = _FREE[model].copy()
+    free = FREE_INTRINSICS[model].copy()
     if model == "mao2004":
         s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule)
         p0, rv0, tv0 = s1.params, s1.rvecs, s1.tvecs

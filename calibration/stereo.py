@@ -23,7 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .calibrate import _FREE, CalibrationResult, _validate, calibrate_camera, model_parameters
+from .calibrate import (
+    FREE_INTRINSICS,
+    CalibrationResult,
+    calibrate_camera,
+    model_parameters,
+    validated_views,
+)
 from .camera import INTRINSIC_NAMES, CameraModel, project_views
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .poses import (
@@ -315,8 +321,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         raise TooFewViewsError(
             f"stereo calibration needs at least 3 views seen by both cameras, got "
             f"{len(object_points)}; record more board positions")
-    objs, lefts, size_l = _validate(object_points, left_points, image_size, model, 3)
-    _, rights, size_r = _validate(object_points, right_points, right_image_size, model, 3)
+    objs, lefts, size_l = validated_views(object_points, left_points, image_size, model, 3)
+    _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale)
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale)
 
@@ -332,8 +338,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     uv_r = Observations.from_lists(objs, rights).uv
     for rej in mono_l.rejected + mono_r.rejected:
         obs.mask[rej.view, rej.index] = False
-    free_l = _FREE[model].copy()
-    free_r = _FREE[model].copy()
+    free_l = FREE_INTRINSICS[model].copy()
+    free_r = FREE_INTRINSICS[model].copy()
     problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
                             free_r)
     x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,

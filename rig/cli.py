@@ -360,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("synth", help="write a synthetic recorded stereo sequence",
                        description="Render a board moved through a synthetic stereo rig "
-                       "(the paper's camera on the left) and write it with its ground truth.")
+                       "(the paper's §4.1 camera, without skew, on the left) and write it "
+                       "with its ground truth.")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--frames", type=int, default=30)
     s.add_argument("--format", choices=["png", "mp4", "avi"], default="png")

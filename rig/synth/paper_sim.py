@@ -21,6 +21,8 @@ from calibration import CalibrationError, CameraModel, calibrate_camera
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_path, atomic_write
 
+#: The paper's §4.1 simulated camera, with its skew γ = 0.1 (:func:`rig.synth.render.default_rig`
+#: puts the same camera without skew on the left of the synthetic stereo rig).
 PAPER_CAMERA = CameraModel(850.0, 800.0, 380.0, 280.0, dist=(0.2, 0.1, 0.001, 0.002),
                            skew=0.1, image_size=(768, 576))
 #: A wide-angle camera for robustness tests (strong barrel distortion).
@@ -34,7 +36,7 @@ def chessboard_points(cols: int = 10, rows: int = 7, square: float = 0.025) -> n
     return np.column_stack([i.ravel() * square, j.ravel() * square, np.zeros(i.size)])
 
 
-def random_board_poses(camera: CameraModel, X_board: np.ndarray, n_views: int,
+def random_camera_board_poses(camera: CameraModel, X_board: np.ndarray, n_views: int,
                        rng: np.random.Generator, tilt_deg=(10.0, 50.0), margin: float = 10.0,
                        fill=(0.25, 0.65)):
     """Random board poses ``T_cam_board`` with every point visible.
@@ -91,7 +93,7 @@ def simulate_views(camera: CameraModel, n_views: int, noise: float, rng: np.rand
         The true poses.
     """
     X = chessboard_points() if X_board is None else X_board
-    rvecs, tvecs = random_board_poses(camera, X, n_views, rng)
+    rvecs, tvecs = random_camera_board_poses(camera, X, n_views, rng)
     obj, img = [], []
     for rv, tv in zip(rvecs, tvecs, strict=True):
         uv = camera.project_points(X, rv, tv)

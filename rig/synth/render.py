@@ -48,8 +48,8 @@ __all__ = [
     "random_board_poses",
     "render_board",
     "render_stereo",
-    "rig_from_dict",
-    "rig_to_dict",
+    "rig_from_truth_dict",
+    "truth_rig_dict",
     "sample_offsets",
 ]
 
@@ -61,22 +61,25 @@ DEFAULT_BOARD = "chessboard:9x6:0.035"
 BACKGROUND = 0.45
 
 
-def rig_to_dict(rig: StereoRig) -> dict:
-    """``{"left", "right"`` (camera dicts), ``"R"``, ``"T"}`` of a rig, JSON-ready."""
+def truth_rig_dict(rig: StereoRig) -> dict:
+    """The rig entry of a synthetic sequence's ``ground_truth.json``: ``{"left", "right"``
+    (camera dicts), ``"R"``, ``"T"}``, JSON-ready.  (The rig *file* format, with provenance
+    and uncertainty, is :func:`rig.io.rigfiles.rig_to_dict`.)"""
     return {"left": rig.left.to_dict(), "right": rig.right.to_dict(),
             "R": np.asarray(rig.R).tolist(), "T": np.asarray(rig.T).reshape(3).tolist()}
 
 
-def rig_from_dict(d: dict) -> StereoRig:
-    """Inverse of :func:`rig_to_dict` (e.g. ``rig_from_dict(ground_truth["rig"])``)."""
+def rig_from_truth_dict(d: dict) -> StereoRig:
+    """Inverse of :func:`truth_rig_dict` (e.g. ``rig_from_truth_dict(ground_truth["rig"])``)."""
     return StereoRig(CameraModel.from_dict(d["left"]), CameraModel.from_dict(d["right"]),
                      np.asarray(d["R"], dtype=float), np.asarray(d["T"], dtype=float))
 
 
 def default_rig() -> StereoRig:
-    """The paper's simulated camera on the left, a slightly different one on the right.
+    """The paper's §4.1 camera without its skew on the left, a slightly different one on the right.
 
-    Left: 768 × 576, fx 850, fy 800, cx 380, cy 280, dist (0.2, 0.1, 0.001, 0.002).
+    Left: :data:`rig.synth.paper_sim.PAPER_CAMERA` with γ = 0 (the stereo model has no skew):
+    768 × 576, fx 850, fy 800, cx 380, cy 280, dist (0.2, 0.1, 0.001, 0.002).
     Right: fx 845, fy 798, cx 390, cy 284, dist (0.18, 0.09, −0.0008, 0.0015).  The right
     camera sits 0.12 m along +x of the left one (``T ≈ (−0.12, 0, 0)``), turned by
     ``rvec = (0.01, −0.02, 0.005)`` rad (≈1.3°).
@@ -157,7 +160,7 @@ def sample_offsets(supersample: int) -> np.ndarray:
     return np.stack([(k + 0.5) / n, ((k * best_g) % n + 0.5) / n], axis=-1) - 0.5
 
 
-def _sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
+def pixel_sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
     """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32."""
     w, h = camera.image_size
     key = (tuple(camera.params), w, h, supersample)
@@ -239,7 +242,7 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     R, t = _pose_matrix(T_cam_board)
     H = np.column_stack([R[:, 0], R[:, 1], t])
     Hi = np.linalg.inv(H).astype(np.float32)
-    grid = _sample_grid(camera, supersample)
+    grid = pixel_sample_grid(camera, supersample)
     x = grid[..., 0]
     y = grid[..., 1]
     wz = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
@@ -487,7 +490,7 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
             else:
                 tmp.unlink(missing_ok=True)
     gt = {
-        "rig": rig_to_dict(rig),
+        "rig": truth_rig_dict(rig),
         "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
         "board": board.spec,
         "format": fmt,

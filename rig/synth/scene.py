@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rig.synth.render import BACKGROUND, _sample_grid
+from rig.synth.render import BACKGROUND, pixel_sample_grid
 
 
 def aruco_dictionary(name: str):
@@ -119,7 +119,7 @@ def render_planes(camera, planes, supersample: int = 3, background: float = BACK
     -------
     image : array, shape (H, W), uint8
     """
-    grid = _sample_grid(camera, supersample)
+    grid = pixel_sample_grid(camera, supersample)
     x = grid[..., 0]
     y = grid[..., 1]
     best_depth = np.full(x.shape, np.inf, dtype=np.float32)

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration import calibrate_stereo  # noqa: E402
 from calibration.poses import rotation_from_rvec, rvec_from_rotation  # noqa: E402
-from rig.synth.paper_sim import chessboard_points, random_board_poses  # noqa: E402
+from rig.synth.paper_sim import chessboard_points, random_camera_board_poses  # noqa: E402
 from rig.synth.render import default_rig  # noqa: E402
 
 
@@ -33,7 +33,7 @@ def views(rig, n, noise, rng):
     X = chessboard_points(9, 6, 0.035)
     obj, ul, ur = [], [], []
     while len(obj) < n:
-        rv, tv = random_board_poses(rig.left, X, 1, rng, tilt_deg=(10, 55), fill=(0.3, 0.7))
+        rv, tv = random_camera_board_poses(rig.left, X, 1, rng, tilt_deg=(10, 55), fill=(0.3, 0.7))
         Xl = X @ rotation_from_rvec(rv[0]).T + tv[0]
         a, b = rig.left.project(Xl), rig.right.project(Xl @ rig.R.T + rig.T)
         w, h = rig.right.image_size

@@ -7,7 +7,7 @@ import pytest
 from calibration import CameraModel, TooFewViewsError, calibrate_stereo
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from calibration.stereo import average_rotation
-from rig.synth.paper_sim import chessboard_points, random_board_poses
+from rig.synth.paper_sim import chessboard_points, random_camera_board_poses
 
 LEFT = CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=(768, 576))
 RIGHT = CameraModel(845, 798, 390, 284, dist=(0.18, 0.09, -0.0008, 0.0015),
@@ -21,7 +21,7 @@ def stereo_views(n, noise, seed):
     X = chessboard_points(9, 6, 0.04)
     obj, ul, ur = [], [], []
     while len(obj) < n:
-        rv, tv = random_board_poses(LEFT, X, 1, rng, tilt_deg=(15, 50))
+        rv, tv = random_camera_board_poses(LEFT, X, 1, rng, tilt_deg=(15, 50))
         X_left = X @ rotation_from_rvec(rv[0]).T + tv[0]
         a = LEFT.project(X_left)
         b = RIGHT.project(X_left @ R_TRUE.T + T_TRUE)

@@ -10,7 +10,7 @@ import pytest
 from calibration.poses import rvec_from_rotation
 from rig.cli import main
 from rig.io.rigfiles import load_rig
-from rig.synth.render import rig_from_dict
+from rig.synth.render import rig_from_truth_dict
 from rig.viz.readback import first_screen, read_recording
 
 
@@ -31,7 +31,7 @@ def calibrated(tmp_path_factory):
 
 def test_calibrate_recovers_the_synthetic_rig(calibrated, capsys):
     seq, out, _ = calibrated
-    truth = rig_from_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
+    truth = rig_from_truth_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
     for name in ("rig.yaml", "rig.json"):
         rig = load_rig(out / name)
         assert abs(rig.baseline - truth.baseline) / truth.baseline < 1e-3
@@ -62,7 +62,7 @@ def test_second_run_uses_the_detection_cache(calibrated, capsys):
 def test_triangulate_pairs_and_images(calibrated, tmp_path, capsys):
     seq, out, _ = calibrated
     gt = json.loads((seq / "ground_truth.json").read_text())
-    truth = rig_from_dict(gt["rig"])
+    truth = rig_from_truth_dict(gt["rig"])
     X = np.array([[0.05, -0.02, 0.9], [-0.1, 0.05, 1.1], [0.0, 0.0, 0.7]])
     uv_l, uv_r = truth.project(X)
     pairs = tmp_path / "pairs.csv"
@@ -134,7 +134,7 @@ def test_calibrate_reads_a_board_toml(calibrated, tmp_path):
     board = tmp_path / "b.toml"
     board.write_text('[board]\ntype = "chessboard"\ncols = 9\nrows = 6\nsquare = 0.035\n')
     seq, _, _ = calibrated
-    truth = rig_from_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
+    truth = rig_from_truth_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
     out = tmp_path / "r.json"
     assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
                  "--board", str(board), "--out", str(out), "--quiet"]) == 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.synth.render import rig_from_dict
+from rig.synth.render import rig_from_truth_dict
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_the_same_sequence_twice_is_refused_and_writes_nothing(seq, tmp_path, ca
 
 def test_swapped_cameras_are_warned_about(seq, tmp_path, capsys):
     # before: T_x > 0 without a word
-    truth = rig_from_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
+    truth = rig_from_truth_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
     rc, out, err = _calibrate(seq / "right", seq / "left", tmp_path / "swap.json", capsys)
     assert rc == 0
     doc = json.loads((tmp_path / "swap.json").read_text())

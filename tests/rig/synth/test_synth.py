@@ -13,12 +13,12 @@ from calibration.poses import rvec_from_rotation
 from rig.io.sequences import detect_stereo_sequence
 from rig.synth.render import (
     DEFAULT_BOARD,
-    _sample_grid,
     default_rig,
     make_stereo_sequence,
+    pixel_sample_grid,
     random_board_poses,
     render_board,
-    rig_from_dict,
+    rig_from_truth_dict,
     sample_offsets,
 )
 from rig.targets.boards import parse_board
@@ -45,7 +45,7 @@ def test_default_rig_geometry(rig):
 
 
 def test_sample_grid_is_the_camera_model(rig):
-    grid = _sample_grid(rig.left, 3)
+    grid = pixel_sample_grid(rig.left, 3)
     offs = sample_offsets(3)
     assert grid.shape == (576, 768, 9, 2)
     rows, cols, k = np.array([0, 575, 300, 17]), np.array([0, 767, 400, 700]), np.array(
@@ -90,7 +90,7 @@ def test_png_sequence_round_trip(tmp_path, rig):
     gt = make_stereo_sequence(tmp_path / "seq", n_frames=6, seed=4, noise=1.0, progress=False)
     saved = json.loads((tmp_path / "seq" / "ground_truth.json").read_text())
     assert saved["board"] == gt["board"] == DEFAULT_BOARD and len(saved["frames"]) == 6
-    truth_rig = rig_from_dict(saved["rig"])
+    truth_rig = rig_from_truth_dict(saved["rig"])
     np.testing.assert_allclose(truth_rig.T, rig.T)
     res = detect_stereo_sequence(tmp_path / "seq" / "left", tmp_path / "seq" / "right",
                                  board=saved["board"], progress=False, workers=1)
