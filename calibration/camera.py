@@ -19,6 +19,10 @@ Conventions
 - Pixel mapping, eq. (6) extended by Zhang's skew γ: ``u = fx x_d + γ y_d + cx``,
   ``v = fy y_d + cy``.  γ is 0 for the mao2004 model.
 
+Eq. (5) and its derivatives are written once, in :func:`distortion_into` (in place, on
+the caller's scratch rows); :func:`distort`, :func:`undistort_into`, :func:`projection_rows`,
+the stereo triangulation and the renderer all call it.
+
 Every function broadcasts over leading dimensions: points are ``(..., 3)`` or ``(..., 2)``.
 """
 
@@ -31,8 +35,11 @@ import numpy as np
 from .errors import CalibrationError, InvalidInputError
 from .poses import left_jacobian_so3, rotation_from_rvec
 
+#: Names of the distortion coefficients, in the order of ``CameraModel.dist`` and of
+#: :func:`distortion_into`.
+DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 #: Names of the 9 intrinsic parameters in the order of every parameter vector of this package.
-INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew", "k1", "k2", "p1", "p2")
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew") + DISTORTION_NAMES
 
 
 def _as_float_array(name: str, value, last_dim: int | None = None) -> np.ndarray:
@@ -48,8 +55,105 @@ def _as_float_array(name: str, value, last_dim: int | None = None) -> np.ndarray
 
 
 # --------------------------------------------------------------------------------------
-# Distortion on normalized coordinates
+# Distortion on normalized coordinates: the one implementation of eq. (5)
 # --------------------------------------------------------------------------------------
+
+#: Scratch rows that :func:`distortion_into` needs.
+DISTORT_SCRATCH = 8
+#: Scratch rows that :func:`undistort_into` needs.
+UNDISTORT_SCRATCH = DISTORT_SCRATCH + 4
+
+
+def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bool = False,
+                    d_dist=None) -> tuple[np.ndarray, ...]:
+    """Eq. (5) (OpenCV order) and its derivatives on ideal normalized coordinates, in place.
+
+    The one implementation of the distortion model: :func:`distort`, :func:`project_views`,
+    :func:`undistort_into`, the stereo triangulation and the renderer all call it, so that a
+    coefficient is added here (and in :data:`DISTORTION_NAMES`) only.  Every operation
+    writes into the caller's scratch rows (no temporaries), so that loops over a few
+    thousand points stay in the cache.
+
+    Parameters
+    ----------
+    x, y : array, shape S
+        Ideal normalized coordinates ``(X/Z, Y/Z)``; S has at least one dimension.
+    dist : sequence of 4 float
+        ``(k1, k2, p1, p2)``.
+    scratch : array, shape (DISTORT_SCRATCH,) + S, or a sequence of as many arrays of shape S
+        Overwritten; it holds the results.
+    derivatives : bool
+        Also compute ``∂(x_d, y_d)/∂(x, y)``.
+    d_dist : array, shape (2, 4) + S, optional
+        Receives ``∂(x_d, y_d)/∂(k1, k2, p1, p2)`` (``d_dist[i][k]``: output i, coefficient k).
+
+    Returns
+    -------
+    xd, yd : array, shape S
+        Distorted normalized coordinates (rows of ``scratch``, the caller's to overwrite).
+    d00, d01, d10, d11 : array, shape S
+        Only with ``derivatives=True``: ``∂x_d/∂x, ∂x_d/∂y, ∂y_d/∂x, ∂y_d/∂y`` (rows of
+        ``scratch``).  ``d01`` and ``d10`` are the same array for this model (its Jacobian
+        is symmetric); do not write into them.
+    """
+    k1, k2, p1, p2 = (float(v) for v in dist)
+    x2, y2, xy, r2, ra, tmp, xd, yd = scratch[:DISTORT_SCRATCH]
+    np.multiply(x, x, out=x2)
+    np.multiply(y, y, out=y2)
+    np.multiply(x, y, out=xy)
+    np.add(x2, y2, out=r2)
+    # ra = radial + 2 p1 y + 2 p2 x with radial = 1 + k1 r² + k2 r⁴, so that eq. (5) reads
+    # x_d = x ra + p2 r², y_d = y ra + p1 r²
+    np.multiply(r2, k2, out=ra)
+    ra += k1
+    ra *= r2
+    ra += 1.0
+    np.multiply(y, 2.0 * p1, out=tmp)
+    ra += tmp
+    np.multiply(x, 2.0 * p2, out=tmp)
+    ra += tmp
+    np.multiply(x, ra, out=xd)
+    np.multiply(r2, p2, out=tmp)
+    xd += tmp
+    np.multiply(y, ra, out=yd)
+    np.multiply(r2, p1, out=tmp)
+    yd += tmp
+    if d_dist is not None:
+        dx_k, dy_k = d_dist[0], d_dist[1]
+        np.multiply(x, r2, out=dx_k[0])
+        np.multiply(dx_k[0], r2, out=dx_k[1])
+        np.multiply(xy, 2.0, out=dx_k[2])
+        np.multiply(x2, 2.0, out=dx_k[3])
+        dx_k[3] += r2
+        np.multiply(y, r2, out=dy_k[0])
+        np.multiply(dy_k[0], r2, out=dy_k[1])
+        np.multiply(y2, 2.0, out=dy_k[2])
+        dy_k[2] += r2
+        np.copyto(dy_k[3], dx_k[2])
+    if not derivatives:
+        return xd, yd
+    # ∂radial/∂x = x dr, ∂radial/∂y = y dr with dr = 2 k1 + 4 k2 r² (in r²'s row); each
+    # derivative overwrites the term it is the last to read.
+    dr = r2
+    dr *= 4.0 * k2
+    dr += 2.0 * k1
+    d00 = x2  # radial + x² dr + 2 p1 y + 6 p2 x
+    d00 *= dr
+    d00 += ra
+    np.multiply(x, 4.0 * p2, out=tmp)
+    d00 += tmp
+    d11 = y2  # radial + y² dr + 6 p1 y + 2 p2 x
+    d11 *= dr
+    d11 += ra
+    np.multiply(y, 4.0 * p1, out=tmp)
+    d11 += tmp
+    d01 = xy  # x y dr + 2 p1 x + 2 p2 y, also ∂y_d/∂x
+    d01 *= dr
+    np.multiply(x, 2.0 * p1, out=tmp)
+    d01 += tmp
+    np.multiply(y, 2.0 * p2, out=tmp)
+    d01 += tmp
+    return xd, yd, d00, d01, d01, d11
 
 
 def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
@@ -73,41 +177,91 @@ def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
     d_dist : array, shape (..., 2, 4)
         ``∂xy_d/∂(k1, k2, p1, p2)`` (only with ``jacobian=True``).
     """
-    k1, k2, p1, p2 = np.asarray(dist, dtype=float)
-    x = xy[..., 0]
-    y = xy[..., 1]
-    x2 = x * x
-    y2 = y * y
-    xy_ = x * y
-    r2 = x2 + y2
-    radial = 1.0 + r2 * (k1 + k2 * r2)
-    xd = x * radial + 2.0 * p1 * xy_ + p2 * (r2 + 2.0 * x2)
-    yd = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy_
-    out = np.stack([xd, yd], axis=-1)
+    xy = np.asarray(xy, dtype=float)
+    shape = xy.shape[:-1]
+    flat = xy.reshape(-1, 2)
+    n = flat.shape[0]
+    scratch = np.empty((DISTORT_SCRATCH, n))
+    d_dist = np.empty((2, len(DISTORTION_NAMES), n)) if jacobian else None
+    rows = distortion_into(flat[:, 0], flat[:, 1], dist, scratch, jacobian, d_dist)
+    out = np.stack(rows[:2], axis=-1).reshape(shape + (2,))
     if not jacobian:
         return out
-    dradial = 2.0 * (k1 + 2.0 * k2 * r2)  # ∂radial/∂x = x · dradial
-    d_xy = np.empty(xy.shape[:-1] + (2, 2))
-    d_xy[..., 0, 0] = radial + x2 * dradial + 2.0 * p1 * y + 6.0 * p2 * x
-    d_xy[..., 0, 1] = xy_ * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-    d_xy[..., 1, 0] = xy_ * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-    d_xy[..., 1, 1] = radial + y2 * dradial + 6.0 * p1 * y + 2.0 * p2 * x
-    d_dist = np.empty(xy.shape[:-1] + (2, 4))
-    d_dist[..., 0, 0] = x * r2
-    d_dist[..., 0, 1] = x * r2 * r2
-    d_dist[..., 0, 2] = 2.0 * xy_
-    d_dist[..., 0, 3] = r2 + 2.0 * x2
-    d_dist[..., 1, 0] = y * r2
-    d_dist[..., 1, 1] = y * r2 * r2
-    d_dist[..., 1, 2] = r2 + 2.0 * y2
-    d_dist[..., 1, 3] = 2.0 * xy_
-    return out, d_xy, d_dist
+    d_xy = np.stack(rows[2:], axis=-1).reshape(shape + (2, 2))
+    return out, d_xy, np.moveaxis(d_dist, -1, 0).reshape(shape + d_dist.shape[:2])
+
+
+def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.ndarray,
+                   scratch, iterations: int, tol: float | None = None) -> float:
+    """Invert eq. (5) by Newton's method, in place, from the starting point in ``x, y``.
+
+    Steps longer than 0.5 (normalized) are shortened to 0.5 so that they do not leave the
+    region where the polynomial is monotonic; a near-singular Jacobian (|det| < 1e-12) is
+    replaced by 1e-12.
+
+    Parameters
+    ----------
+    xd, yd : array, shape S
+        Distorted normalized coordinates.
+    dist : sequence of 4 float
+        ``(k1, k2, p1, p2)``.
+    x, y : array, shape S
+        In: the starting point (e.g. ``xd, yd``); out: ideal normalized coordinates.
+    scratch : array, shape (UNDISTORT_SCRATCH,) + S
+        Overwritten.
+    iterations : int
+        Newton steps at most.
+    tol : float, optional
+        Stop when ``max |distort(x, y) − (xd, yd)|`` is below it (checked before each step).
+
+    Returns
+    -------
+    residual : float
+        That maximum at the last check (``nan`` without ``tol``): below ``tol`` if converged.
+    """
+    det, dx, dy, tmp = scratch[DISTORT_SCRATCH:UNDISTORT_SCRATCH]
+    residual = float("nan")
+    for _ in range(iterations):
+        ex, ey, d00, d01, d10, d11 = distortion_into(x, y, dist, scratch[:DISTORT_SCRATCH],
+                                                     derivatives=True)
+        ex -= xd
+        ey -= yd
+        if tol is not None:
+            residual = max(float(np.max(np.abs(ex), initial=0.0)),
+                           float(np.max(np.abs(ey), initial=0.0)))
+            if residual < tol:
+                break
+        np.multiply(d00, d11, out=det)
+        np.multiply(d01, d10, out=tmp)
+        det -= tmp
+        np.abs(det, out=tmp)
+        if not tmp.min(initial=np.inf) >= 1e-12:
+            det[tmp < 1e-12] = 1e-12
+        np.multiply(d11, ex, out=dx)
+        np.multiply(d01, ey, out=tmp)
+        dx -= tmp
+        dx /= det
+        np.multiply(d00, ey, out=dy)
+        np.multiply(d10, ex, out=tmp)
+        dy -= tmp
+        dy /= det
+        n2 = det
+        np.multiply(dx, dx, out=n2)
+        np.multiply(dy, dy, out=tmp)
+        n2 += tmp
+        if (n2 > 0.25).any():
+            scale = np.minimum(1.0, 0.5 / np.maximum(np.sqrt(n2), 1e-300))
+            dx *= scale
+            dy *= scale
+        x -= dx
+        y -= dy
+    return residual
 
 
 def undistort_normalized_points(
     xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30, tol: float = 1e-14
 ) -> np.ndarray:
-    """Invert :func:`distort` by Newton's method, vectorized.
+    """Invert :func:`distort` by Newton's method (:func:`undistort_into`), vectorized.
 
     Parameters
     ----------
@@ -122,24 +276,13 @@ def undistort_normalized_points(
         Ideal normalized coordinates with ``distort(xy) == xy_d`` to ``tol``.
     """
     xy_d = np.asarray(xy_d, dtype=float)
-    xy = xy_d.copy()
     if not np.any(dist):
-        return xy
-    for _ in range(iterations):
-        f, J, _ = distort(xy, dist, jacobian=True)
-        r = f - xy_d
-        if np.max(np.abs(r), initial=0.0) < tol:
-            break
-        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
-        det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-        dx = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
-        dy = (-J[..., 1, 0] * r[..., 0] + J[..., 0, 0] * r[..., 1]) / det
-        step = np.stack([dx, dy], axis=-1)
-        # Damp steps that would leave the region where the polynomial is monotonic.
-        norm = np.linalg.norm(step, axis=-1, keepdims=True)
-        scale = np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))
-        xy = xy - step * scale
-    return xy
+        return xy_d.copy()
+    rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
+    xy = rows.copy()
+    scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
+    undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, iterations, tol)
+    return xy.T.reshape(xy_d.shape)
 
 
 # --------------------------------------------------------------------------------------
@@ -178,7 +321,7 @@ class CameraModel:
             float(v) for v in (self.fx, self.fy, self.cx, self.cy, self.skew)
         )
         self.dist = np.asarray(self.dist, dtype=float).reshape(-1)
-        if self.dist.shape != (4,):
+        if self.dist.shape != (len(DISTORTION_NAMES),):
             if self.dist.shape == (5,) and self.dist[4] == 0.0:
                 self.dist = self.dist[:4].copy()
             else:
@@ -213,7 +356,7 @@ class CameraModel:
     def from_params(cls, params, image_size=(0, 0)) -> CameraModel:
         """Camera from a parameter vector ordered as :data:`INTRINSIC_NAMES`."""
         p = np.asarray(params, dtype=float)
-        return cls(p[0], p[1], p[2], p[3], dist=p[5:9], skew=p[4], image_size=image_size)
+        return cls(p[0], p[1], p[2], p[3], dist=p[5:], skew=p[4], image_size=image_size)
 
     @classmethod
     def from_opencv(cls, K, dist, image_size=(0, 0)) -> CameraModel:
@@ -346,9 +489,115 @@ class CameraModel:
 # --------------------------------------------------------------------------------------
 
 
+def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
+                    X_board: np.ndarray, jacobian: bool = False, free=None):
+    """Project board points of V views at once, with the Jacobian, one row per quantity.
+
+    The solvers' hot path: every intermediate is a contiguous (V, N) row, so that the cost of
+    a few-view problem is a few dozen numpy operations.
+
+    Parameters
+    ----------
+    params : array, shape (9,)
+        Intrinsics ordered as :data:`INTRINSIC_NAMES`.
+    rvecs, tvecs : array, shape (V, 3)
+        Board poses ``T_cam_board``.
+    X_board : array, shape (V, N, 3)
+        Board points of each view (pad views with fewer points and mask the residuals).
+    jacobian : bool
+    free : array of bool, shape (9,), optional
+        The intrinsics whose columns the Jacobian holds (all by default).
+
+    Returns
+    -------
+    uv : array, shape (V, 2, N)
+        Pixels: ``uv[:, 0]`` the u row, ``uv[:, 1]`` the v row of each view.
+    X_cam : array, shape (V, 3, N)
+        The points in the camera frame (to check that they lie in front).
+    J : array, shape (V, m + 6, 2, N)
+        Only with ``jacobian=True``: ``∂(u, v)/∂(free intrinsics, rvec, tvec)`` of each
+        view's points (m = number of free intrinsics; the pose is the view's own).
+    """
+    params = np.asarray(params, dtype=float)
+    fx, fy, cx, cy, sk = (float(v) for v in params[:5])
+    dist = params[5:]
+    R = rotation_from_rvec(rvecs)  # (V, 3, 3)
+    X_rot = R @ X_board.transpose(0, 2, 1)  # (V, 3, N)
+    X_cam = X_rot + tvecs[:, :, None]
+    inv_z = 1.0 / X_cam[:, 2]
+    x = X_cam[:, 0] * inv_z
+    y = X_cam[:, 1] * inv_z
+    V, N = x.shape
+    d_dist = None
+    cols = np.arange(len(INTRINSIC_NAMES)) if free is None else np.flatnonzero(free)
+    col = dict(zip(cols.tolist(), range(len(cols)), strict=True))  # intrinsic -> column
+    if jacobian and any(5 + k in col for k in range(len(dist))):
+        d_dist = np.empty((2, len(dist), V, N))
+    rows = distortion_into(x, y, dist, np.empty((DISTORT_SCRATCH, V, N)), jacobian, d_dist)
+    xd, yd = rows[0], rows[1]
+    uv = np.empty((V, 2, N))
+    u, v = uv[:, 0], uv[:, 1]
+    # eq. (6): u = fx x_d + γ y_d + cx, v = fy y_d + cy
+    np.multiply(xd, fx, out=u)
+    if sk:
+        u += sk * yd
+    u += cx
+    np.multiply(yd, fy, out=v)
+    v += cy
+    if not jacobian:
+        return uv, X_cam
+    d00, d01, d10, d11 = rows[2:]
+    m = len(cols)
+    J = np.zeros((V, m + 6, 2, N))
+    for i, c in col.items():
+        if i == 0:
+            J[:, c, 0] = xd
+        elif i == 1:
+            J[:, c, 1] = yd
+        elif i == 2:
+            J[:, c, 0] = 1.0
+        elif i == 3:
+            J[:, c, 1] = 1.0
+        elif i == 4:
+            J[:, c, 0] = yd
+        else:  # ∂uv/∂xy_d = [[fx, γ], [0, fy]] times ∂xy_d/∂coefficient
+            np.multiply(d_dist[0, i - 5], fx, out=J[:, c, 0])
+            if sk:
+                J[:, c, 0] += sk * d_dist[1, i - 5]
+            np.multiply(d_dist[1, i - 5], fy, out=J[:, c, 1])
+    # G = ∂uv/∂xy = [[fx, γ], [0, fy]] ∂xy_d/∂xy, then ∂xy/∂X_cam = [[1/z, 0, −x/z],
+    # [0, 1/z, −y/z]]: ∂uv/∂X_cam = ∂uv/∂tvec, written into the tvec columns
+    g00, g01 = fx * d00, fx * d01
+    if sk:
+        g00 += sk * d10
+        g01 += sk * d11
+    J_X = J[:, m + 3:]  # (V, 3, 2, N)
+    for i, (gi0, gi1) in enumerate(((g00, g01), (fy * d10, fy * d11))):
+        np.multiply(gi0, inv_z, out=J_X[:, 0, i])
+        np.multiply(gi1, inv_z, out=J_X[:, 1, i])
+        np.multiply(gi0, x, out=J_X[:, 2, i])
+        gi1 *= y
+        J_X[:, 2, i] += gi1
+        J_X[:, 2, i] *= -inv_z
+    # ∂(R X)/∂r = −[R X]_x J_l(r): each row a of ∂uv/∂X_cam gives aᵀ(−[X_rot]_x) =
+    # (X_rot × a)ᵀ, then J_l(r) on the right, one 3×3 per view
+    X0, X1, X2 = X_rot[:, 0, None], X_rot[:, 1, None], X_rot[:, 2, None]  # (V, 1, N)
+    a0, a1, a2 = J_X[:, 0], J_X[:, 1], J_X[:, 2]  # (V, 2, N)
+    cross = np.empty((V, 3, 2, N))
+    np.multiply(X1, a2, out=cross[:, 0])
+    cross[:, 0] -= X2 * a1
+    np.multiply(X2, a0, out=cross[:, 1])
+    cross[:, 1] -= X0 * a2
+    np.multiply(X0, a1, out=cross[:, 2])
+    cross[:, 2] -= X1 * a0
+    Jl = left_jacobian_so3(rvecs)  # (V, 3, 3)
+    J[:, m:m + 3] = (Jl.transpose(0, 2, 1) @ cross.reshape(V, 3, 2 * N)).reshape(V, 3, 2, N)
+    return uv, X_cam, J
+
+
 def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
                   X_board: np.ndarray, jacobian: bool = False):
-    """Project board points of V views at once, with Jacobians.
+    """Project board points of V views at once, with Jacobians (:func:`projection_rows`).
 
     Parameters
     ----------
@@ -369,65 +618,29 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
         ``∂uv/∂(rvec, tvec)`` of the view's own pose (only with ``jacobian=True``).
     X_cam : array, shape (V, N, 3)
         The points in the camera frame (to check that they lie in front).
+
+    The arrays are transposed views of :func:`projection_rows`' rows.
     """
-    fx, fy, cx, cy, sk = params[:5]
-    dist = params[5:9]
-    R = rotation_from_rvec(rvecs)  # (V, 3, 3)
-    X_rot = X_board @ R.transpose(0, 2, 1)
-    X_cam = X_rot + tvecs[:, None, :]
-    z = X_cam[..., 2]
-    inv_z = 1.0 / z
-    xy = X_cam[..., :2] * inv_z[..., None]
+    out = projection_rows(params, rvecs, tvecs, X_board, jacobian)
+    uv, X_cam = out[0].transpose(0, 2, 1), out[1].transpose(0, 2, 1)
     if not jacobian:
-        xy_d = distort(xy, dist)
-        u = fx * xy_d[..., 0] + sk * xy_d[..., 1] + cx
-        v = fy * xy_d[..., 1] + cy
-        return np.stack([u, v], axis=-1), X_cam
-    xy_d, d_xy, d_dist = distort(xy, dist, jacobian=True)
-    u = fx * xy_d[..., 0] + sk * xy_d[..., 1] + cx
-    v = fy * xy_d[..., 1] + cy
-    uv = np.stack([u, v], axis=-1)
-    shape = xy.shape[:-1]
-    # ∂uv/∂xy_d = [[fx, γ], [0, fy]] applied by hand: numpy's batched 2×2 products are slow
-    J_intr = np.zeros(shape + (2, 9))
-    J_intr[..., 0, 0] = xy_d[..., 0]
-    J_intr[..., 1, 1] = xy_d[..., 1]
-    J_intr[..., 0, 2] = 1.0
-    J_intr[..., 1, 3] = 1.0
-    J_intr[..., 0, 4] = xy_d[..., 1]
-    J_intr[..., 0, 5:9] = fx * d_dist[..., 0, :] + sk * d_dist[..., 1, :]
-    J_intr[..., 1, 5:9] = fy * d_dist[..., 1, :]
-    # G = ∂uv/∂xy = [[fx, γ], [0, fy]] @ d_xy
-    g00 = fx * d_xy[..., 0, 0] + sk * d_xy[..., 1, 0]
-    g01 = fx * d_xy[..., 0, 1] + sk * d_xy[..., 1, 1]
-    g10 = fy * d_xy[..., 1, 0]
-    g11 = fy * d_xy[..., 1, 1]
-    # ∂xy/∂X_cam = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
-    x, y = xy[..., 0], xy[..., 1]
-    J_X = np.empty(shape + (2, 3))  # ∂uv/∂X_cam = ∂uv/∂tvec
-    J_X[..., 0, 0] = g00 * inv_z
-    J_X[..., 0, 1] = g01 * inv_z
-    J_X[..., 0, 2] = -(g00 * x + g01 * y) * inv_z
-    J_X[..., 1, 0] = g10 * inv_z
-    J_X[..., 1, 1] = g11 * inv_z
-    J_X[..., 1, 2] = -(g10 * x + g11 * y) * inv_z
-    # ∂(R X)/∂r = −[R X]_x J_l(r): fold J_l into ∂uv/∂(R X) first, one 3×3 per view
-    Jl = left_jacobian_so3(rvecs)  # (V, 3, 3)
-    # J_X @ (−[X_rot]_x) row by row: aᵀ(−[X]_x) = (X × a)ᵀ for each row a of J_X
-    X0, X1, X2 = X_rot[..., None, 0], X_rot[..., None, 1], X_rot[..., None, 2]
-    a0, a1, a2 = J_X[..., 0], J_X[..., 1], J_X[..., 2]
-    Jx_skew = np.stack([X1 * a2 - X2 * a1, X2 * a0 - X0 * a2, X0 * a1 - X1 * a0], axis=-1)
-    V, N = X_rot.shape[:2]
-    J_r = (Jx_skew.reshape(V, 2 * N, 3) @ Jl).reshape(V, N, 2, 3)
-    J_pose = np.concatenate([J_r, J_X], axis=-1)
-    return uv, J_intr, J_pose, X_cam
+        return uv, X_cam
+    J = out[2].transpose(0, 3, 2, 1)  # (V, N, 2, 9 + 6)
+    n = len(INTRINSIC_NAMES)
+    return uv, J[..., :n], J[..., n:], X_cam
 
 
 __all__ = [
     "CameraModel",
     "CalibrationError",
     "INTRINSIC_NAMES",
+    "DISTORTION_NAMES",
+    "DISTORT_SCRATCH",
+    "UNDISTORT_SCRATCH",
     "distort",
+    "distortion_into",
     "project_views",
+    "projection_rows",
+    "undistort_into",
     "undistort_normalized_points",
 ]

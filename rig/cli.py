@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from rig.errors import CliError
+from rig.errors import CliError, quote
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -31,23 +32,36 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
 
 
+#: Shortest baseline a rig file may have for ``rig triangulate`` (a micrometre).
+MIN_BASELINE_M = 1e-6
+
+_VIEW_RANGE = re.compile(r"^\s*(\d{1,9})\s*(?:-\s*(\d{1,9})\s*)?$")
+
+
 def _views(text: str, n: int) -> list[int]:
-    """'1-3' or '1,2,5' (1-based, as in the paper's tables) to 0-based indices."""
+    """'1-3' or '1,2,5' (1-based, as in the paper's tables) to 0-based indices.
+
+    Each range is checked against ``n`` before it is expanded, so that ``1-99999999`` is a
+    short error, not a list of a hundred million numbers.
+    """
     out: list[int] = []
-    try:
-        for part in text.split(","):
-            if "-" in part:
-                a, b = (int(v) for v in part.split("-"))
-                if b < a:
-                    raise ValueError(f"{part} runs backwards")
-                out.extend(range(a, b + 1))
-            else:
-                out.append(int(part))
-    except ValueError as exc:
-        raise CliError(f"--views {text}: expected e.g. 1-3 or 1,2,5 ({exc})") from None
-    bad = [v for v in out if not 1 <= v <= n]
-    if bad:
-        raise CliError(f"--views {text}: views are numbered 1..{n}, got {bad}")
+    for part in text.split(","):
+        m = _VIEW_RANGE.match(part)
+        if m is None:
+            raise CliError(f"--views {quote(text)}: expected e.g. 1-3 or 1,2,5; "
+                           f"{quote(part)} is not a view number or range")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) else a
+        if b < a:
+            raise CliError(f"--views {quote(text)}: {quote(part)} runs backwards")
+        if a < 1 or b > n:
+            raise CliError(f"--views {quote(text)}: views are numbered 1..{n}, got "
+                           f"{quote(part.strip())}")
+        out.extend(range(a, b + 1))
+    if len(set(out)) < len(out):
+        twice = sorted({v for v in out if out.count(v) > 1})[:5]
+        raise CliError(f"--views {quote(text)}: views {twice} are given more than once; "
+                       "name each view once")
     return [v - 1 for v in out]
 
 
@@ -172,6 +186,8 @@ def cmd_calibrate(args) -> int:
                        progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics)
     print(rc.summary())
+    for w in rc.warnings:
+        print(f"rig calibrate: warning: {w}", file=sys.stderr)
     if args.recording:
         from rig.viz.recording import Recording
         from rig.viz.stages import default_blueprint, log_rig_calibration
@@ -185,39 +201,22 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _read_pairs_csv(path: Path) -> np.ndarray:
-    if not path.exists():
-        raise CliError(f"{path}: no such file")
-    rows = []
-    for k, line in enumerate(path.read_text().splitlines()):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = [t for t in line.replace(";", ",").replace("\t", ",").split(",") if t.strip()]
-        try:
-            vals = [float(t) for t in parts]
-        except ValueError:
-            if not rows and k == 0:
-                continue  # a header line
-            raise CliError(f"{path}:{k + 1}: expected 4 numbers u_left,v_left,u_right,v_right, "
-                           f"got {line!r}") from None
-        if len(vals) != 4:
-            raise CliError(f"{path}:{k + 1}: expected 4 numbers u_left,v_left,u_right,v_right, "
-                           f"got {len(vals)}")
-        rows.append(vals)
-    if not rows:
-        raise CliError(f"{path}: no point pairs found")
-    return np.array(rows)
-
-
 def cmd_triangulate(args) -> int:
     from rig.io.rigfiles import load_rig
 
     rig = load_rig(args.rig)
+    if not rig.baseline >= MIN_BASELINE_M:
+        # a rig calibrated from one sequence given twice: every point would come out at
+        # the origin with σ = 0
+        raise CliError(f"{args.rig}: the rig's baseline {rig.baseline:.3g} m cannot resolve "
+                       "depth; calibrate it again from two cameras' recordings")
     if args.points:
-        pairs = _read_pairs_csv(Path(args.points))
-        uv_l, uv_r = pairs[:, :2], pairs[:, 2:]
-        labels = [str(i) for i in range(len(pairs))]
+        from rig.io.pairs import read_pixel_pairs
+
+        pairs = read_pixel_pairs(args.points, image_sizes=(rig.left.image_size,
+                                                           rig.right.image_size))
+        uv_l, uv_r = pairs.uv_left, pairs.uv_right
+        labels = [str(i) for i in range(len(uv_l))]
     elif args.left_image and args.right_image:
         import cv2
 
@@ -400,7 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("synth", help="write a synthetic recorded stereo sequence",
                        description="Render a board moved through a synthetic stereo rig "
-                       "(the paper's camera on the left) and write it with its ground truth.")
+                       "(the paper's §4.1 camera, without skew, on the left) and write it "
+                       "with its ground truth.")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--frames", type=int, default=30)
     s.add_argument("--format", choices=["png", "mp4", "avi", "bag1", "bag2"], default="png",

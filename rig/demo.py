@@ -34,7 +34,7 @@ import numpy as np
 from calibration import CameraModel
 from calibration.poses import invert_transform, look_at, rotation_from_rvec, transform_from_rt
 from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guide imports it
-from rig.errors import DemoConfigError, StageError
+from rig.errors import DemoConfigError, StageError, quote
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
 
@@ -67,13 +67,17 @@ class DemoConfig:
                 vals = [float(v) for v in node]
                 if length is not None and len(vals) != length:
                     raise ValueError(f"needs {length} numbers")
+                if not np.all(np.isfinite(vals)):
+                    raise ValueError("needs finite numbers")
                 return np.array(vals)
             if kind is int and (isinstance(node, bool) or float(node) != int(node)):
                 raise ValueError("needs an integer")
             val = kind(node)
-        except (TypeError, ValueError) as exc:
+            if kind is float and not np.isfinite(val):
+                raise ValueError("needs a finite number")
+        except (TypeError, ValueError, OverflowError) as exc:
             raise DemoConfigError(
-                f"{self.path}: '{key}' = {node!r} is invalid ({exc}); expected "
+                f"{self.path}: '{key}' = {quote(node)} is invalid ({exc}); expected "
                 f"{'a list of numbers' if kind is list else kind.__name__}") from None
         if min_value is not None and val < min_value:
             raise DemoConfigError(f"{self.path}: '{key}' = {val} must be ≥ {min_value}")
@@ -85,9 +89,15 @@ def load_config(path=None) -> DemoConfig:
     if not path.is_file():
         raise DemoConfigError(f"{path}: demo configuration not found")
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise DemoConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise DemoConfigError(f"{path}: not a text file (TOML is UTF-8); pass the scenario "
+                              "TOML, e.g. a copy of configs/demo.toml") from None
+    except OSError as exc:
+        raise DemoConfigError(f"{path}: cannot read the demo configuration ({exc.strerror})"
+                              ) from None
     return DemoConfig(doc, path)
 
 
@@ -545,7 +555,9 @@ class Move:
     ``goal_base`` is where the rig put the target, ``reached_base`` where the drives' reported
     joints put the tool tip, ``true_base`` the target's true position; ``arrival_error`` is
     reached − goal (m), ``tool_tip_error_mm`` reached − true (mm); ``q`` (6,) the reported
-    joints; ``t_start``, ``t_end`` simulator times; ``branch`` the IK branch.
+    joints; ``t_start``, ``t_end`` simulator times; ``branch`` the IK branch; ``path`` the
+    trajectory's kind (``"line"``: a straight tool line, ``"quintic"``: joint space, see
+    ``guidance.trajectory.plan_move``).
     """
 
     target: int
@@ -559,6 +571,7 @@ class Move:
     t_start: float
     t_end: float
     branch: str
+    path: str = ""
 
 
 @dataclass
@@ -584,7 +597,9 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
     for k, p in targets_base.items():
         t_start = arm.sim.time
         ik = tool_robot.ik(p, q_current=arm.cmd.q_reported)
-        arm.cmd.move_to(ik.q)
+        # a straight tool line between neighbouring targets (plan_move: tool travel up to
+        # 0.5 m, same IK branch), a joint-space quintic for a far first move
+        traj = arm.cmd.move_to(ik.q)
         reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
         arrival = float(np.linalg.norm(reached - p))
         if arrival > tol:
@@ -593,7 +608,7 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
         truth = scen.T_base_targets[k][:3, 3]
         moves.append(Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error,
                           arrival, 1000 * float(np.linalg.norm(reached - truth)), t_start,
-                          arm.sim.time, ik.branch))
+                          arm.sim.time, ik.branch, traj.kind))
     arm.cmd.move_to(arm.robot.qn)
     arm.cmd.stop()
     return Guidance(tool_robot, moves)
@@ -809,7 +824,8 @@ def report_text(r: dict) -> str:
                      f"(1σ {np.round(t['sigma_mm'], 3).tolist()} mm)")
     for m in r["guidance"]["moves"]:
         lines.append(f"target {m['target']}: tool tip {m['tool_tip_error_mm']:.3f} mm from the "
-                     f"true target ({m['branch']}, arrival {m['arrival_error'] * 1e6:.1f} µm)")
+                     f"true target ({m['branch']}, {m['path']} path, arrival "
+                     f"{m['arrival_error'] * 1e6:.1f} µm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
                  f"tip error {gg['max_tool_tip_error_mm']:.3f} mm")
