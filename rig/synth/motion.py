@@ -40,7 +40,7 @@ from rig.synth.render import (
     default_rig,
     random_board_poses,
     render_board,
-    rig_to_dict,
+    truth_rig_dict,
 )
 from rig.targets.boards import Board, parse_board
 
@@ -346,7 +346,7 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
         files["bag"], files["topics"] = _write_bag(out, fmt, frames, kept, drop_right,
                                                    late_right)
     gt = {
-        "rig": rig_to_dict(rig),
+        "rig": truth_rig_dict(rig),
         "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
         "board": board.spec,
         "format": fmt,

@@ -18,7 +18,7 @@ from rig.io.rigfiles import load_rig
 from rig.io.streams import camera_frames, read_euroc_csv
 from rig.pipeline import detect_synchronized
 from rig.synth.motion import STAMP_BASE_NS, make_free_running_sequence
-from rig.synth.render import rig_from_dict
+from rig.synth.render import rig_from_truth_dict
 from rig.viz.readback import read_recording
 
 BOARD = "chessboard:9x6:0.035"
@@ -71,7 +71,7 @@ def test_auto_sync_recovers_the_offset(free_running, tmp_path, capsys):
     assert sync["offset_s"] == pytest.approx(7.4 / 30.0, abs=0.05 / 30.0)
     assert 0 < sync["std_s"] < 0.02 / 30.0
     assert sync["convention"].startswith("right = left + offset")
-    truth = rig_from_dict(gt["rig"])
+    truth = rig_from_truth_dict(gt["rig"])
     assert abs(rig.baseline / truth.baseline - 1) < 0.01
     assert np.degrees(np.linalg.norm(rvec_from_rotation(rig.R @ truth.R.T))) < 0.2
     log = read_recording(tmp_path / "c.rrd")["/log/calibration"]["TextLog:text"]
@@ -150,6 +150,6 @@ def test_different_frame_rates_calibrate_by_time(tmp_path):
     doc = json.loads((out / "rig.json").read_text())
     assert doc["meta"]["sync"]["stamps_left"] == "container"
     assert abs(doc["meta"]["sync"]["offset_s"] - 0.1) * 25.0 <= 0.05
-    truth = rig_from_dict(gt["rig"])
+    truth = rig_from_truth_dict(gt["rig"])
     rig = load_rig(out / "rig.json")
     assert abs(rig.baseline / truth.baseline - 1) < 0.005
