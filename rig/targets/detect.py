@@ -86,7 +86,7 @@ class DetectorSettings:
 
     def key(self) -> str:
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
-                f"minch={self.min_charuco_corners};v=1")
+                f"minch={self.min_charuco_corners};v=2")
 
 
 @dataclass
@@ -107,6 +107,11 @@ class Detection:
         Variance of the Laplacian (see :func:`sharpness`).
     image_size : (int, int)
         ``(width, height)``.
+    dropped_ids : array, shape (D,)
+        Ids of the corners the detector found but dropped (chessboards: they failed a check
+        of the module doc), int64.
+    dropped_reasons : list of str, length D
+        Why each was dropped.
     """
 
     corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -115,6 +120,8 @@ class Detection:
     reason: str = ""
     sharpness: float = float("nan")
     image_size: tuple[int, int] = (0, 0)
+    dropped_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    dropped_reasons: list[str] = field(default_factory=list)
 
     def object_points(self, board: Board) -> np.ndarray:
         """Board coordinates of the detected corners, shape (N, 3)."""
@@ -124,14 +131,17 @@ class Detection:
         return {
             "corners": self.corners.tolist(), "ids": self.ids.tolist(), "found": self.found,
             "reason": self.reason, "sharpness": self.sharpness,
-            "image_size": list(self.image_size),
+            "image_size": list(self.image_size), "dropped_ids": self.dropped_ids.tolist(),
+            "dropped_reasons": list(self.dropped_reasons),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> Detection:
         return cls(np.asarray(d["corners"], dtype=float).reshape(-1, 2),
                    np.asarray(d["ids"], dtype=np.int64).reshape(-1), bool(d["found"]),
-                   str(d["reason"]), float(d["sharpness"]), tuple(d["image_size"]))
+                   str(d["reason"]), float(d["sharpness"]), tuple(d["image_size"]),
+                   np.asarray(d["dropped_ids"], dtype=np.int64).reshape(-1),
+                   [str(r) for r in d["dropped_reasons"]])
 
 
 def _as_gray(image: np.ndarray) -> np.ndarray:
@@ -194,18 +204,35 @@ def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 
-def _canonical_chessboard(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np.ndarray:
-    """Reorder a (rows, cols, 2) grid of corners into the canonical order (module doc)."""
+def _grid_transforms(board: ChessBoard):
+    """The index grids of the board's orientation-preserving re-orderings, (rows, cols) each.
+
+    ``grid.reshape(-1, 2)[t.reshape(-1)]`` is the re-ordered grid for each ``t``: identity
+    and the 180° turn, plus the two 90° turns of a square board.
+    """
+    idx = np.arange(board.rows * board.cols).reshape(board.rows, board.cols)
+    out = [idx, idx[::-1, ::-1]]
+    if board.rows == board.cols:
+        t = idx.T[:, ::-1]  # a 90° turn, orientation preserved
+        out += [t, t[::-1, ::-1]]
+    return out
+
+
+def _canonical_order(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np.ndarray:
+    """Permutation, shape (rows·cols,), putting a (rows, cols, 2) grid in canonical order.
+
+    ``grid.reshape(-1, 2)[perm]`` is in the order of ``board.object_points()`` (module doc).
+    """
     rows, cols = board.rows, board.cols
+    flat = grid.reshape(-1, 2)
+    base = np.arange(rows * cols).reshape(rows, cols)
     e_c = (grid[:, -1] - grid[:, 0]).mean(axis=0)
     e_r = (grid[-1] - grid[0]).mean(axis=0)
     if _cross(e_c, e_r) < 0:  # mirrored: the printed side is seen, so flip the rows
-        grid = grid[::-1]
-    candidates = [grid, grid[::-1, ::-1]]
-    if rows == cols:
-        t = np.transpose(grid, (1, 0, 2))[:, ::-1]  # a 90° turn, orientation preserved
-        candidates += [t, t[::-1, ::-1]]
+        base = base[::-1]
+    candidates = [base.reshape(-1)[t.reshape(-1)] for t in _grid_transforms(board)]
     if (cols + rows) % 2 == 1 and rows != cols:
+        g = flat[candidates[0]].reshape(rows, cols, 2)
         # Colour of the 4 corner squares: black at (-1,-1) for the right order.  Their
         # centres are extrapolated half a square outwards from each grid corner with the
         # local grid steps there (no homography fit needed to sample a colour).
@@ -217,9 +244,9 @@ def _canonical_chessboard(grid: np.ndarray, img: np.ndarray, board: ChessBoard) 
         offs = np.array([[dx, dy] for dx in (-0.2, 0.0, 0.2) for dy in (-0.2, 0.0, 0.2)])
         ph = []
         for r, c, sr, sc in outer_rc:
-            step_c = (grid[r, c] - grid[r, c - sc]) if 0 <= c - sc < cols else 0.0
-            step_r = (grid[r, c] - grid[r - sr, c]) if 0 <= r - sr < rows else 0.0
-            centre = grid[r, c] + 0.5 * step_c + 0.5 * step_r
+            step_c = (g[r, c] - g[r, c - sc]) if 0 <= c - sc < cols else 0.0
+            step_r = (g[r, c] - g[r - sr, c]) if 0 <= r - sr < rows else 0.0
+            centre = g[r, c] + 0.5 * step_c + 0.5 * step_r
             ph.append(centre + offs[:, :1] * step_c + offs[:, 1:] * step_r)
         ph = np.array(ph)
         h, w = img.shape
@@ -232,47 +259,289 @@ def _canonical_chessboard(grid: np.ndarray, img: np.ndarray, board: ChessBoard) 
                 return candidates[0] if score > 0 else candidates[1]
     # Direction rule: board x axis closest to image +u.
     best, best_cos = candidates[0], -2.0
-    for g in candidates:
+    for perm in candidates:
+        g = flat[perm].reshape(rows, cols, 2)
         v = (g[:, -1] - g[:, 0]).mean(axis=0)
         c = v[0] / (np.linalg.norm(v) + 1e-12)
         if c > best_cos + 1e-9:
-            best, best_cos = g, c
+            best, best_cos = perm, c
     return best
 
 
-def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
+def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
+    """Corners of OpenCV's detectors, shape (rows·cols, 2) in their order, or (None, why)."""
     size = (board.cols, board.rows)
-    corners = None
     if settings.chessboard_method in ("auto", "classic"):
         ok, c = cv2.findChessboardCorners(
             img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
             | cv2.CALIB_CB_FAST_CHECK)
-        if ok and c is not None:
-            corners = c.reshape(-1, 2)
-    if corners is None and settings.chessboard_method in ("auto", "sb"):
-        ok, c = cv2.findChessboardCornersSB(
-            img, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
-        if ok and c is not None:
-            corners = c.reshape(-1, 2)
-    if corners is None:
-        return None, f"no {board.size_text} chessboard found"
-    if corners.shape[0] != board.cols * board.rows:
-        return None, f"chessboard detector returned {corners.shape[0]} corners"
-    corners = _refine_subpix(img, corners, board)
-    grid = corners.reshape(board.rows, board.cols, 2)
-    grid = _canonical_chessboard(grid, img, board)
-    return grid.reshape(-1, 2), ""
+        if ok and c is not None and len(c) == board.n_points:
+            return c.reshape(-1, 2).astype(np.float64), ""
+    if settings.chessboard_method in ("auto", "sb"):
+        # ACCURACY (an upsampled pass) finds small, steep boards that EXHAUSTIVE alone
+        # misses, and costs less; EXHAUSTIVE is the last resort.
+        base = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
+        for flags in (base, base | cv2.CALIB_CB_EXHAUSTIVE):
+            ok, c = cv2.findChessboardCornersSB(img, size, flags=flags)
+            if ok and c is not None and len(c) == board.n_points:
+                return c.reshape(-1, 2).astype(np.float64), ""
+    return None, f"no {board.size_text} chessboard found"
 
 
-def _refine_subpix(img: np.ndarray, corners: np.ndarray, board: ChessBoard) -> np.ndarray:
-    g = corners.reshape(board.rows, board.cols, 2)
-    d = min(np.linalg.norm(np.diff(g, axis=0), axis=-1).min(initial=1e9),
-            np.linalg.norm(np.diff(g, axis=1), axis=-1).min(initial=1e9))
-    w = int(np.clip(0.4 * d, 2, 11))
-    c = corners.reshape(-1, 1, 2).astype(np.float32)
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 60, 1e-4)
-    c = cv2.cornerSubPix(img, c, (w, w), (-1, -1), crit)
-    return c.reshape(-1, 2).astype(np.float64)
+def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
+    """Verified corners of a chessboard: ``(corners (M, 2), ids (M,), dropped, reason)``.
+
+    ``dropped`` lists ``(id, why)`` of the corners that failed a check (module doc).
+    """
+    uv0, reason = _initial_chessboard(img, board, settings)
+    if uv0 is None:
+        return None, None, [], reason
+    grid0 = uv0.reshape(board.rows, board.cols, 2)
+    perm = _canonical_order(grid0, img, board)
+    uv, why = verified_corners(img, grid0)
+    uv, why = uv.reshape(-1, 2)[perm], why.reshape(-1)[perm]
+    keep = why == ""
+    ids = np.arange(board.n_points, dtype=np.int64)
+    dropped = [(int(i), str(w)) for i, w in zip(ids[~keep], why[~keep], strict=True)]
+    if keep.sum() < MIN_CHESSBOARD_CORNERS:
+        return None, None, dropped, (
+            f"only {int(keep.sum())} of the {board.n_points} corners of the "
+            f"{board.size_text} chessboard passed the checks (need "
+            f"{MIN_CHESSBOARD_CORNERS}); first dropped: {dropped[0][1]}")
+    return uv[keep], ids[keep], dropped, ""
+
+
+# --------------------------------------------------------------------------------------
+# Chessboard corners: refinement by point symmetry, and the checks
+# --------------------------------------------------------------------------------------
+
+#: Fewest verified chessboard corners for a usable (partial) view.
+MIN_CHESSBOARD_CORNERS = 8
+
+#: Radius of the symmetry window, as a fraction of the distance to the nearest of the 8 grid
+#: neighbours (so the window never reaches a neighbour's saddle, whatever the view).
+SYMMETRY_RADIUS = 0.5
+
+#: Largest window radius (pixels); beyond it more pixels add nothing but time.
+MAX_SYMMETRY_RADIUS = 12.0
+
+#: Limits of the checks (module doc): homography residual (pixels), symmetry residual over
+#: the window's contrast, contrast over the board's median, final Gauss–Newton step (pixels)
+#: and the move from the detector's corner (fraction of the neighbour distance).
+MAX_NEIGHBOUR_RESIDUAL = 0.25
+MAX_ASYMMETRY = 0.35
+MIN_RELATIVE_CONTRAST = 0.35
+MAX_FINAL_STEP = 0.01
+MAX_MOVE = 0.35
+
+
+def _spiral_half_disc(n: int = 128) -> np.ndarray:
+    """``n`` offsets in the unit half disc (y ≥ 0), area-uniform, shape (n, 2).
+
+    A golden-angle spiral: the offsets share no sub-pixel phase, so the interpolation
+    error of each sample does not add up to a bias of the centre.
+    """
+    k = np.arange(n) + 0.5
+    r = np.sqrt(k / n)
+    th = np.pi * ((k * 0.6180339887498949) % 1.0)
+    return np.stack([r * np.cos(th), r * np.sin(th)], axis=-1)
+
+
+_HALF_DISC = _spiral_half_disc()
+
+
+def neighbour_spacing(grid: np.ndarray) -> np.ndarray:
+    """Distance of each grid corner to its nearest 8-neighbour, shape (rows, cols), pixels.
+
+    Parameters
+    ----------
+    grid : array, shape (rows, cols, 2)
+        Corner pixels in grid order.
+    """
+    rows, cols = grid.shape[:2]
+    pad = np.full((rows + 2, cols + 2, 2), np.nan)
+    pad[1:-1, 1:-1] = grid
+    d = np.full((rows, cols), np.inf)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                nb = pad[1 + dr:1 + dr + rows, 1 + dc:1 + dc + cols]
+                d = np.fmin(d, np.linalg.norm(nb - grid, axis=-1))
+    return d
+
+
+def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
+                      iterations: int = 12):
+    """Centres of point symmetry of the image near ``uv0``, by Gauss–Newton.
+
+    An X-junction of two straight edges, blurred by any point-symmetric PSF, is point
+    symmetric about the corner whatever the angle between the edges: ``I(c + p) =
+    I(c − p)``.  Each corner ``c`` minimises ``Σ_p (I(c + p) − I(c − p))²`` over the
+    offsets ``p`` of a half disc of the given radius (bilinear samples; the Jacobian from
+    the Sobel gradient).  Unlike ``cv2.cornerSubPix`` (gradients orthogonal to ``q − c``)
+    this needs no right angle and weighs every pixel of the window, not only the edges'.
+
+    Parameters
+    ----------
+    img : array, shape (H, W), uint8
+    uv0 : array, shape (N, 2)
+        Starting pixels.
+    radius : array, shape (N,)
+        Window radius per corner, pixels.
+    iterations : int
+
+    Returns
+    -------
+    uv : array, shape (N, 2)
+        Refined pixels.
+    last_step : array, shape (N,)
+        Length of the last Gauss–Newton step (pixels): small when converged.
+    asymmetry : array, shape (N,)
+        RMS of ``I(c + p) − I(c − p)`` over the window's contrast (std of its samples).
+    contrast : array, shape (N,)
+        Standard deviation of the samples (grey levels).
+    """
+    imgf = img.astype(np.float32)
+    gx = cv2.Sobel(imgf, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(imgf, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    p = _HALF_DISC[None] * radius[:, None, None]  # (N, K, 2)
+    uv = np.asarray(uv0, dtype=np.float64).copy()
+    step_len = np.zeros(len(uv))
+    for _ in range(iterations):
+        a, b = uv[:, None] + p, uv[:, None] - p
+        r = _sample(imgf, a) - _sample(imgf, b)
+        J = np.stack([_sample(gx, a) - _sample(gx, b), _sample(gy, a) - _sample(gy, b)], -1)
+        A = np.einsum("nki,nkj->nij", J, J) + 1e-9 * np.eye(2)
+        g = np.einsum("nki,nk->ni", J, r)
+        step = -np.linalg.solve(A, g[..., None])[..., 0]
+        step_len = np.linalg.norm(step, axis=1)
+        # A step longer than a quarter window is a jump, not a refinement: clamp it.
+        limit = 0.25 * radius
+        step *= np.minimum(1.0, limit / np.maximum(step_len, 1e-12))[:, None]
+        uv += step
+        if step_len.max() < 1e-3:
+            break
+    a, b = uv[:, None] + p, uv[:, None] - p
+    ia, ib = _sample(imgf, a), _sample(imgf, b)
+    contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
+    asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
+    return uv, step_len, asym, contrast
+
+
+def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Distance of each corner from its prediction by a smooth local map of its neighbours.
+
+    Within a few squares the image of the grid is a smooth map of the grid coordinates
+    (perspective and lens distortion alike), so a quadratic polynomial ``u(x, y)``, ``v(x, y)``
+    (6 coefficients each; it has the curvature a homography lacks, which at k1 = −0.3 and
+    steep views leaves up to 0.3 px) fitted by least squares to the valid corners of the
+    3 × 3 neighbourhood, the corner itself left out, predicts it; where fewer than 7 of those
+    are valid (grid edges, dropped neighbours) the 5 × 5 neighbourhood serves, with at least 9.
+
+    Parameters
+    ----------
+    grid : array, shape (rows, cols, 2)
+        Corner pixels.
+    valid : array of bool, shape (rows, cols)
+        Corners that may serve as neighbours.
+
+    Returns
+    -------
+    residual : array, shape (rows, cols)
+        Pixels; NaN where too few valid neighbours are near.
+    """
+    rows, cols = grid.shape[:2]
+    out = np.full((rows, cols), np.nan)
+    for reach, degree, need in ((1, 2, 7), (2, 3, 8)):
+        offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
+                         for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
+        pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
+        pad[reach:-reach, reach:-reach] = np.where(valid[..., None], grid, np.nan)
+        nb = np.stack([pad[reach + int(dr):reach + int(dr) + rows,
+                           reach + int(dc):reach + int(dc) + cols] for dr, dc in offs],
+                      axis=2)  # (rows, cols, K, 2)
+        ok = np.all(np.isfinite(nb), axis=-1)
+        todo = np.isnan(out) & (ok.sum(axis=-1) >= need)
+        if not todo.any():
+            continue
+        y, x = offs[:, 0], offs[:, 1]
+        powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
+        A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)  # (K, P), P = 6 or 10
+        # Near neighbours weigh more: the quadratic is a local model.
+        w = ok[todo] * np.exp(-0.5 * (x * x + y * y))  # (M, K)
+        rel = np.nan_to_num(nb[todo]) - grid[todo][:, None]  # (M, K, 2)
+        # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined
+        # by three rows, and need not be.
+        ridge = np.diag([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
+        N = np.einsum("mk,ki,kj->mij", w, A, A) + ridge
+        rhs = np.einsum("mk,ki,mkd->mid", w, A, rel)
+        good = np.linalg.cond(N) < 1e8  # neighbours not all on one line
+        coef = np.linalg.solve(np.where(good[:, None, None], N, np.eye(A.shape[1])), rhs)
+        res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
+        sub = out[todo]
+        sub[good] = res[good]
+        out[todo] = sub
+    return out
+
+
+def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Refine a detected chessboard grid and check every corner (module doc).
+
+    Parameters
+    ----------
+    img : array, shape (H, W), uint8
+    grid0 : array, shape (rows, cols, 2)
+        The detector's corners in grid order.
+
+    Returns
+    -------
+    grid : array, shape (rows, cols, 2)
+        Refined corners (of the dropped ones too, for display).
+    why : array of str, shape (rows, cols)
+        Empty for a verified corner, else why it was dropped.
+    """
+    rows, cols = grid0.shape[:2]
+    h, w = img.shape
+    spacing = neighbour_spacing(grid0)
+    uv0 = grid0.reshape(-1, 2)
+    want = np.minimum(SYMMETRY_RADIUS * spacing.reshape(-1), MAX_SYMMETRY_RADIUS)
+    # The window must stay inside the image (a clamped sample breaks the symmetry).
+    border = np.min(np.concatenate([uv0, [w - 1, h - 1] - uv0], axis=1), axis=1) - 1.5
+    radius = np.maximum(np.minimum(want, border), 1.0)
+    uv, last, asym, contrast = symmetric_corners(img, uv0, radius)
+    why = np.full(rows * cols, "", dtype=object)
+    moved = np.linalg.norm(uv - uv0, axis=1)
+    board_contrast = float(np.median(contrast))
+    # The first failed check names the reason.
+    checks = [
+        (radius < np.maximum(0.6 * want, 2.0), lambda i: "its window leaves the image"),
+        (contrast < MIN_RELATIVE_CONTRAST * board_contrast,
+         lambda i: f"no saddle (contrast {contrast[i]:.0f}, board median {board_contrast:.0f})"),
+        (asym > MAX_ASYMMETRY,
+         lambda i: f"poor saddle fit (asymmetry {asym[i]:.2f} > {MAX_ASYMMETRY:g})"),
+        (last > MAX_FINAL_STEP,
+         lambda i: f"refinement did not converge (last step {last[i]:.3f} px)"),
+        (moved > MAX_MOVE * spacing.reshape(-1),
+         lambda i: f"refinement moved {moved[i]:.1f} px from the detector's corner"),
+    ]
+    for bad, text in checks:
+        for i in np.nonzero(bad & (why == ""))[0]:
+            why[i] = text(i)
+    grid = uv.reshape(rows, cols, 2)
+    why = why.reshape(rows, cols)
+    # Drop the worst outlier of the neighbour prediction, then look again: one wrong corner
+    # also spoils its neighbours' predictions, which recover once it is gone.
+    for _ in range(rows * cols):
+        res = neighbour_residuals(grid, why == "")
+        res = np.where(why == "", res, np.nan)
+        if not np.any(res > MAX_NEIGHBOUR_RESIDUAL):
+            break
+        r, c = np.unravel_index(np.nanargmax(res), res.shape)
+        why[r, c] = (f"{res[r, c]:.2f} px off the prediction from its grid neighbours "
+                     f"(> {MAX_NEIGHBOUR_RESIDUAL:g})")
+    lonely = (why == "") & np.isnan(neighbour_residuals(grid, why == ""))
+    why[lonely] = "too few verified neighbours to check it"
+    return grid, why
 
 
 # --------------------------------------------------------------------------------------
@@ -585,9 +854,9 @@ def detect(image_gray: np.ndarray, board: Board | str,
         settings = replace(settings, **options)
     img = _as_gray(image_gray)
     size = (img.shape[1], img.shape[0])
+    dropped: list[tuple[int, str]] = []
     if isinstance(board, ChessBoard):
-        corners, reason = _detect_chessboard(img, board, settings)
-        ids = None if corners is None else np.arange(len(corners), dtype=np.int64)
+        corners, ids, dropped, reason = _detect_chessboard(img, board, settings)
     elif isinstance(board, CharucoBoard):
         corners, ids, reason = _detect_charuco(img, board, settings)
     elif isinstance(board, ZhangBoard):
@@ -595,10 +864,14 @@ def detect(image_gray: np.ndarray, board: Board | str,
         ids = None if corners is None else np.arange(len(corners), dtype=np.int64)
     else:
         raise TypeError(f"unsupported board type {type(board).__name__}")
+    dropped_ids = np.array([i for i, _ in dropped], dtype=np.int64)
+    dropped_reasons = [r for _, r in dropped]
     if corners is None:
-        return Detection(found=False, reason=reason, sharpness=sharpness(img), image_size=size)
+        return Detection(found=False, reason=reason, sharpness=sharpness(img), image_size=size,
+                         dropped_ids=dropped_ids, dropped_reasons=dropped_reasons)
     sharp = sharpness(img, corners)
-    det = Detection(corners=corners, ids=ids, found=True, sharpness=sharp, image_size=size)
+    det = Detection(corners=corners, ids=ids, found=True, sharpness=sharp, image_size=size,
+                    dropped_ids=dropped_ids, dropped_reasons=dropped_reasons)
     thr = settings.blur_threshold
     if thr and sharp < thr:
         det.found = False
