@@ -54,6 +54,11 @@ __all__ = [
 #: Variance of the Laplacian below which a frame counts as blurred (see the module doc).
 DEFAULT_BLUR_THRESHOLD = 100.0
 
+#: Version of the detector's algorithms, part of :meth:`DetectorSettings.key`: bump it with
+#: any change that moves a corner, so the detection cache does not serve stale ones.
+#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks.
+DETECTOR_VERSION = 2
+
 
 @dataclass(frozen=True)
 class DetectorSettings:
@@ -85,8 +90,16 @@ class DetectorSettings:
             )
 
     def key(self) -> str:
+        """Text naming these settings and the detector's version (cache key).
+
+        It holds every limit of the corner checks, so changing one misses old entries.
+        """
+        checks = (SYMMETRY_RADIUS, MAX_SYMMETRY_RADIUS, MAX_NEIGHBOUR_RESIDUAL,
+                  NEIGHBOUR_RESIDUAL_FRACTION, MAX_ASYMMETRY,
+                  MIN_RELATIVE_CONTRAST, MAX_FINAL_STEP, MAX_MOVE, MIN_CHESSBOARD_CORNERS)
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
-                f"minch={self.min_charuco_corners};v=2")
+                f"minch={self.min_charuco_corners};v={DETECTOR_VERSION};"
+                f"checks={','.join(f'{c:g}' for c in checks)}")
 
 
 @dataclass
@@ -278,13 +291,12 @@ def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSe
         if ok and c is not None and len(c) == board.n_points:
             return c.reshape(-1, 2).astype(np.float64), ""
     if settings.chessboard_method in ("auto", "sb"):
-        # ACCURACY (an upsampled pass) finds small, steep boards that EXHAUSTIVE alone
-        # misses, and costs less; EXHAUSTIVE is the last resort.
-        base = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
-        for flags in (base, base | cv2.CALIB_CB_EXHAUSTIVE):
-            ok, c = cv2.findChessboardCornersSB(img, size, flags=flags)
-            if ok and c is not None and len(c) == board.n_points:
-                return c.reshape(-1, 2).astype(np.float64), ""
+        # ACCURACY (an upsampled pass) finds small, steep boards that EXHAUSTIVE misses, at
+        # less than half its time (module doc).
+        ok, c = cv2.findChessboardCornersSB(
+            img, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY)
+        if ok and c is not None and len(c) == board.n_points:
+            return c.reshape(-1, 2).astype(np.float64), ""
     return None, f"no {board.size_text} chessboard found"
 
 
@@ -329,6 +341,9 @@ MAX_SYMMETRY_RADIUS = 12.0
 #: the window's contrast, contrast over the board's median, final Gauss–Newton step (pixels)
 #: and the move from the detector's corner (fraction of the neighbour distance).
 MAX_NEIGHBOUR_RESIDUAL = 0.25
+#: ... or this fraction of the neighbour distance, whichever is larger: a real sheet's print
+#: and flatness errors grow with the squares' size in the image (module doc).
+NEIGHBOUR_RESIDUAL_FRACTION = 0.02
 MAX_ASYMMETRY = 0.35
 MIN_RELATIVE_CONTRAST = 0.35
 MAX_FINAL_STEP = 0.01
@@ -531,14 +546,15 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     why = why.reshape(rows, cols)
     # Drop the worst outlier of the neighbour prediction, then look again: one wrong corner
     # also spoils its neighbours' predictions, which recover once it is gone.
+    limit = np.maximum(MAX_NEIGHBOUR_RESIDUAL, NEIGHBOUR_RESIDUAL_FRACTION * spacing)
     for _ in range(rows * cols):
         res = neighbour_residuals(grid, why == "")
-        res = np.where(why == "", res, np.nan)
-        if not np.any(res > MAX_NEIGHBOUR_RESIDUAL):
+        excess = np.where(why == "", res / limit, np.nan)
+        if not np.any(excess > 1.0):
             break
-        r, c = np.unravel_index(np.nanargmax(res), res.shape)
-        why[r, c] = (f"{res[r, c]:.2f} px off the prediction from its grid neighbours "
-                     f"(> {MAX_NEIGHBOUR_RESIDUAL:g})")
+        r, c = np.unravel_index(np.nanargmax(excess), res.shape)
+        why[r, c] = (f"off the prediction from its grid neighbours ({res[r, c]:.2f} px "
+                     f"> {limit[r, c]:.2f})")
     lonely = (why == "") & np.isnan(neighbour_residuals(grid, why == ""))
     why[lonely] = "too few verified neighbours to check it"
     return grid, why

@@ -1,0 +1,204 @@
+"""Chessboard corner accuracy on hard synthetic views, against OpenCV's detectors.
+
+Renders ``--frames`` seeded views of :mod:`rig.synth.hard_views` (640×480, k1 = −0.3,
+60–70° tilt, a 13×12 board filling about a quarter of the frame, blur, noise, JPEG 75) and
+measures every returned corner against the renderer's truth for :func:`rig.targets.detect.detect`
+(corners matched by their ids: an ordering mistake counts as an error),
+``cv2.findChessboardCorners`` + ``cv2.cornerSubPix`` (11×11 window) and
+``cv2.findChessboardCornersSB`` (NORMALIZE | EXHAUSTIVE | ACCURACY) (OpenCV's corners matched
+under the grid symmetry that fits them best: their order is not judged).  Times ``detect``
+against classic + cornerSubPix over the first ``--time-frames`` frames, interleaved, median
+of ``--repeats``.  Prints a table of the goals; with ``--udacity DIR`` also the views and
+corners each detector returns on the real wide-lens set and the calibration RMS each gives
+(``cv2.calibrateCamera``, k1 k2 p1 p2, the views of the nominal 1280×720 size).
+
+    python tests/bench/bench_detect_accuracy.py [--frames 300] [--seed 0] [--repeats 5]
+        [--udacity ../shared/data/udacity-camera-cal]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views  # noqa: E402
+from rig.targets.boards import parse_board  # noqa: E402
+from rig.targets.detect import detect, verified_corners  # noqa: E402
+
+CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+
+
+def classic_subpix(img, board):
+    """OpenCV's classic detector + cornerSubPix (11×11): corners (N, 2) in its order, or None."""
+    ok, c = cv2.findChessboardCorners(
+        img, (board.cols, board.rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+        | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+    if not ok:
+        return None
+    return cv2.cornerSubPix(img, c, (5, 5), (-1, -1), CRIT).reshape(-1, 2).astype(float)
+
+
+def sb(img, board):
+    ok, c = cv2.findChessboardCornersSB(img, (board.cols, board.rows), flags=SB_FLAGS)
+    return c.reshape(-1, 2).astype(float) if ok else None
+
+
+def errors_any_order(uv, uv_true, board):
+    """Errors (N,) of a full grid under the grid re-ordering that fits the truth best."""
+    g = uv.reshape(board.rows, board.cols, 2)
+    cands = [g, g[::-1], g[:, ::-1], g[::-1, ::-1]]
+    errs = [np.linalg.norm(c.reshape(-1, 2) - uv_true, axis=1) for c in cands]
+    return min(errs, key=np.median)
+
+
+def stats(e):
+    if len(e) == 0:
+        return dict(n=0, median=np.nan, p99=np.nan, p999=np.nan, max=np.nan, over=0)
+    return dict(n=len(e), median=np.median(e), p99=np.percentile(e, 99),
+                p999=np.percentile(e, 99.9), max=e.max(), over=int((e > 0.5).sum()))
+
+
+def accuracy(views, board):
+    found = {"detect": 0, "classic+subpix": 0, "SB": 0}
+    errs = {k: [] for k in found}
+    dropped = Counter()
+    n_dropped = 0
+    for v in views:
+        d = detect(v.image, board)
+        n_dropped += len(d.dropped_ids)
+        for r in d.dropped_reasons:
+            dropped[r.split(" (")[0]] += 1
+        if d.found:
+            found["detect"] += 1
+            errs["detect"].append(np.linalg.norm(d.corners - v.uv_true[d.ids], axis=1))
+        for name, fn in (("classic+subpix", classic_subpix), ("SB", sb)):
+            uv = fn(v.image, board)
+            if uv is not None:
+                found[name] += 1
+                errs[name].append(errors_any_order(uv, v.uv_true, board))
+    errs = {k: np.concatenate(e) if e else np.zeros(0) for k, e in errs.items()}
+    return found, errs, dropped, n_dropped
+
+
+def timing(views, board, repeats):
+    ratios, t_ours, t_cv = [], [], []
+    imgs = [v.image for v in views]
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for im in imgs:
+            classic_subpix(im, board)
+        t_cv.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        for im in imgs:
+            detect(im, board)
+        t_ours.append(time.perf_counter() - t)
+        ratios.append(t_ours[-1] / t_cv[-1])
+    n = len(imgs)
+    # The refinement and checks alone, on the grids SB finds (SB's own order is a grid order).
+    grids = [(im, g.reshape(board.rows, board.cols, 2)) for im in imgs
+             if (g := sb(im, board)) is not None]
+    t_refine = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for im, g in grids:
+            verified_corners(im, g)
+        t_refine.append((time.perf_counter() - t) / max(len(grids), 1))
+    return (statistics.median(ratios), 1e3 * statistics.median(t_ours) / n,
+            1e3 * statistics.median(t_cv) / n, 1e3 * statistics.median(t_refine))
+
+
+def udacity(folder: Path):
+    board = parse_board("chessboard:9x6:1")
+    obj = board.object_points().astype(np.float32)
+    rows = []
+    calib = {"detect": ([], []), "classic+subpix": ([], []), "SB": ([], [])}
+    for p in sorted(folder.glob("*.jpg"), key=lambda q: int(q.stem.replace("calibration", ""))):
+        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        nominal = img.shape == (720, 1280)
+        d = detect(img, board)
+        res = {"detect": (d.corners, d.ids) if d.found else None}
+        for name, fn in (("classic+subpix", classic_subpix), ("SB", sb)):
+            uv = fn(img, board)
+            res[name] = None if uv is None else (uv, np.arange(board.n_points))
+        rows.append((p.name, img.shape[::-1], {k: 0 if r is None else len(r[1])
+                                               for k, r in res.items()}, d.dropped_reasons))
+        for k, r in res.items():
+            if r is not None and nominal and len(r[1]) >= 8:
+                calib[k][0].append(obj[r[1]])
+                calib[k][1].append(r[0].astype(np.float32))
+    rms = {}
+    for k, (o, i) in calib.items():
+        if len(o) >= 3:
+            rms[k] = (cv2.calibrateCamera(o, i, (1280, 720), None, None,
+                                          flags=cv2.CALIB_FIX_K3)[0], len(o))
+    return rows, rms
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--time-frames", type=int, default=40)
+    ap.add_argument("--udacity", type=Path, default=None)
+    args = ap.parse_args()
+    board = parse_board(HARD_BOARD)
+    t0 = time.perf_counter()
+    views = hard_chessboard_views(args.frames, seed=args.seed)
+    print(f"rendered {len(views)} hard views in {time.perf_counter() - t0:.0f} s "
+          f"({HARD_BOARD}, seed {args.seed})")
+    found, errs, dropped, n_dropped = accuracy(views, board)
+    print(f"\n{'detector':16s} {'views':>7s} {'corners':>8s} {'median':>8s} {'p99':>7s} "
+          f"{'p99.9':>7s} {'max':>7s} {'>0.5px':>7s}")
+    for k in found:
+        s = stats(errs[k])
+        print(f"{k:16s} {found[k]:4d}/{len(views):<3d}{s['n']:8d} {s['median']:8.4f} "
+              f"{s['p99']:7.3f} {s['p999']:7.3f} {s['max']:7.3f} {s['over']:7d}")
+    print(f"detect dropped {n_dropped} corners: "
+          + ", ".join(f"{n}× {r}" for r, n in dropped.most_common()))
+    ratio, ms_ours, ms_cv, ms_refine = timing(views[:args.time_frames], board, args.repeats)
+    print(f"time over {min(args.time_frames, len(views))} frames, median of {args.repeats} "
+          f"interleaved repeats: detect {ms_ours:.1f} ms/frame, classic+subpix "
+          f"{ms_cv:.1f} ms/frame, ratio {ratio:.2f}×; of detect, the refinement and checks "
+          f"(verified_corners) {ms_refine:.1f} ms/board")
+    s = stats(errs["detect"])
+    goals = [
+        ("median error ≤ 0.03 px", f"{s['median']:.4f}", s["median"] <= 0.03),
+        ("99.9th percentile ≤ 0.3 px", f"{s['p999']:.3f}", s["p999"] <= 0.3),
+        ("no returned corner > 0.5 px", f"{s['over']} (max {s['max']:.3f})", s["over"] == 0),
+        ("views ≥ classic+subpix", f"{found['detect']} vs {found['classic+subpix']}",
+         found["detect"] >= found["classic+subpix"]),
+        ("views ≥ SB", f"{found['detect']} vs {found['SB']}", found["detect"] >= found["SB"]),
+        ("time ≤ 1.0× classic+subpix", f"{ratio:.2f}×", ratio <= 1.0),
+    ]
+    print(f"\n{'goal':30s} {'measured':>22s}  met")
+    for g, m, ok in goals:
+        print(f"{g:30s} {m:>22s}  {'yes' if ok else 'NO'}")
+    if args.udacity:
+        rows, rms = udacity(args.udacity)
+        print(f"\nudacity ({args.udacity}): corners returned per image")
+        print(f"{'image':20s} {'size':>9s} {'detect':>7s} {'classic':>8s} {'SB':>5s}  dropped")
+        tot = Counter()
+        for name, size, n, why in rows:
+            tot.update({k: int(v > 0) for k, v in n.items()})
+            tot.update({k + " corners": v for k, v in n.items()})
+            print(f"{name:20s} {size[0]:4d}×{size[1]:<4d} {n['detect']:7d} "
+                  f"{n['classic+subpix']:8d} {n['SB']:5d}  {'; '.join(why[:2])}")
+        for k in ("detect", "classic+subpix", "SB"):
+            r = rms.get(k)
+            print(f"{k:16s} views {tot[k]:2d}, corners {tot[k + ' corners']:5d}, calibration "
+                  + (f"RMS {r[0]:.3f} px over {r[1]} views of 1280×720" if r else "—"))
+
+
+if __name__ == "__main__":
+    main()
