@@ -2,7 +2,55 @@
 
 :func:`detect` returns a :class:`Detection`: corner pixels ``(N, 2)`` (``(0, 0)`` is the
 centre of the top-left pixel, as OpenCV), their ``ids`` (indices into
-``board.object_points()``), a success flag and, on failure, the reason.
+``board.object_points()``), a success flag and, on failure, the reason; for chessboards
+also the corners it dropped and why (``dropped_ids``, ``dropped_reasons``).  A view may so
+be partial: downstream code pairs and calibrates by ``ids``.
+
+Chessboard corners: right or silent, corner by corner
+-----------------------------------------------------
+1. *Grid*: ``cv2.findChessboardCorners`` (classic), and when it fails
+   ``cv2.findChessboardCornersSB`` with ``NORMALIZE_IMAGE | ACCURACY``.  Only their grid (which
+   corner is whose neighbour) and rough positions are used.
+2. *Refinement* (:func:`symmetric_corners`): each corner is the centre of point symmetry of
+   the image in a disc of radius ``SYMMETRY_RADIUS`` (0.5) × the distance to its nearest
+   of 8 grid neighbours (at most 12 px, and inside the image), by Gauss–Newton.
+3. *Checks* (:func:`verified_corners`), the first failed one is the reason a corner is
+   dropped: its window fits in the image; the window has a saddle's contrast (≥ 0.35 × the
+   board's median); the symmetry residual is ≤ 0.35 of that contrast (a saddle fit of
+   quality); the last Gauss–Newton step is ≤ 0.01 px (converged); it moved ≤ 0.35 × the
+   neighbour distance from the grid's corner (did not slide to another saddle); and it lies
+   within ``max(0.25 px, 0.02 × neighbour distance)`` of the prediction of a smooth local
+   map of its verified grid neighbours (:func:`neighbour_residuals`; the worst outlier is
+   dropped first, then the rest looked at again).  A board with fewer than
+   ``MIN_CHESSBOARD_CORNERS`` (8) verified corners is not found.
+
+Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s hard views:
+640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens set of
+``../shared/data/udacity-camera-cal``):
+
+- *One window for the whole board*: version 1 refined with ``cv2.cornerSubPix`` at
+  0.4 × the smallest spacing anywhere (≤ 11 px): a steep board's far rows set a window too
+  small for its near rows.  A window from each corner's own spacing is the fix, but only
+  below about half the spacing: at 0.55 × cornerSubPix's square window reaches the
+  neighbours' saddles (corners pulled by up to 11 px), at 0.25 × it has too few pixels
+  (median 0.08 px, 1 % beyond 0.5 px).  Even at its best (0.45 ×) cornerSubPix gives a
+  median 0.043 px on the hard views, where the point-symmetry fit from the same starts
+  gives 0.015 px: it weighs every pixel of a disc, needs no right angle between the edges
+  (a steep, distorted view has none) and any point-symmetric blur leaves it unbiased.
+- *The SB detector's corners*: with ACCURACY, median 0.15 px and outliers of 2–7 px on the
+  hard views.  Version 1 handed them to cornerSubPix with a small window, which cannot pull
+  back a corner several pixels off: the 3–8 px errors it returned.  The move and the
+  neighbour checks now drop them.
+- *Ordering*: no ordering mistake was seen (the bench measures errors by ``ids``).
+- *Boards cut off at the edge*: both OpenCV detectors need the whole grid, so such views
+  are not found (3 of the 20 real udacity images); a window reaching past the image
+  border breaks the symmetry, so such corners are dropped.
+- *JPEG blocking*: 8 × 8 blocks are not point symmetric about a corner; averaged over the
+  disc they act as noise (the hard views include JPEG 75).
+- *Real sheets*: on the real udacity images (squares of 40–120 px) good corners are up to
+  1–2 % of the spacing off any smooth map of their neighbours (print and flatness errors;
+  OpenCV calibrates them to 0.9 px RMS), hence the neighbour tolerance's part that grows
+  with the spacing.
 
 Canonical order (so that the left and right cameras of a rig agree)
 -------------------------------------------------------------------
@@ -45,10 +93,15 @@ from rig.targets.boards import Board, CharucoBoard, ChessBoard, ZhangBoard, pars
 
 __all__ = [
     "DEFAULT_BLUR_THRESHOLD",
+    "DETECTOR_VERSION",
     "Detection",
     "DetectorSettings",
     "detect",
+    "neighbour_residuals",
+    "neighbour_spacing",
     "sharpness",
+    "symmetric_corners",
+    "verified_corners",
 ]
 
 #: Variance of the Laplacian below which a frame counts as blurred (see the module doc).
@@ -67,11 +120,10 @@ class DetectorSettings:
     Attributes
     ----------
     chessboard_method : {"auto", "classic", "sb"}
-        ``"classic"``: ``cv2.findChessboardCorners`` (fast); ``"sb"``:
-        ``cv2.findChessboardCornersSB`` (sector-based, more robust, ~20× slower);
-        ``"auto"``: classic, then SB when classic fails.  The corners are refined by
-        ``cv2.cornerSubPix`` in every case (window 0.4 × the smallest corner spacing,
-        at most 11).
+        The grid finder: ``"classic"``: ``cv2.findChessboardCorners`` (fast); ``"sb"``:
+        ``cv2.findChessboardCornersSB`` with ACCURACY (finds steep, small and distorted
+        boards, 3–4× slower); ``"auto"``: classic, then SB when classic fails.  The corners
+        are refined and checked the same way in every case (module doc).
     blur_threshold : float or None
         Minimum variance of the Laplacian (``None``/0: no check).
     min_charuco_corners : int

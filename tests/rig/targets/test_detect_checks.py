@@ -9,7 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
+from calibration.camera import rvec_from_rotation
+from rig.io.sequences import detect_stereo_sequence
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
+from rig.synth.render import make_stereo_sequence, rig_from_dict
 from rig.targets.boards import parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect, neighbour_residuals
 
@@ -98,3 +101,24 @@ def test_detection_dict_round_trip_and_cache_key():
     assert e.dropped_reasons == ["a", "b"] and e.image_size == (640, 480)
     # The key names the detector's version, so a changed detector misses old cache entries.
     assert "v=1" not in DetectorSettings().key()
+
+
+def test_partial_chessboard_view_goes_through_sequences(tmp_path):
+    """A dropped corner leaves a partial view that the stereo pass pairs by ids."""
+    gt = make_stereo_sequence(tmp_path, n_frames=3, seed=2, progress=False)
+    rig, board = rig_from_dict(gt["rig"]), parse_board(gt["board"])
+    M = np.array(gt["frames"][0]["T_leftcam_board"])
+    uv = rig.left.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]), M[:3, 3])
+    k = 22  # an inner corner
+    spacing = np.linalg.norm(uv[k + 1] - uv[k])
+    path = tmp_path / "left" / "0000.png"
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    centre = np.rint(uv[k] + 0.25 * spacing).astype(int)
+    cv2.circle(img, (int(centre[0]), int(centre[1])), int(0.3 * spacing), 255, -1)
+    cv2.imwrite(str(path), img)
+    res = detect_stereo_sequence(tmp_path / "left", tmp_path / "right", board=board,
+                                 cache=False, progress=False, workers=1)
+    view = next(v for v in res.views if v.frame == 0)
+    assert k not in view.ids and len(view.ids) == board.n_points - 1
+    np.testing.assert_array_equal(view.object_points, board.object_points()[view.ids])
+    assert np.abs(view.left - uv[view.ids]).max() < 0.3
