@@ -251,8 +251,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
 
-def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``img`` at pixels ``pts`` (..., 2) (border replicated)."""
+def _sample(img: np.ndarray, pts: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """Bilinear samples of ``img`` (H, W) or (H, W, C) at pixels ``pts`` (..., 2).
+
+    Border replicated; the result has shape ``pts.shape[:-1]`` (+ ``(C,)``).
+    """
     flat = pts.reshape(-1, 2).astype(np.float32)
     n = flat.shape[0]
     width = 4096
@@ -261,7 +264,8 @@ def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
     padded = padded.reshape(-1, width, 2)
     out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1)[:n].reshape(pts.shape[:-1]).astype(np.float64)
+    chans = img.shape[2:]
+    return out.reshape((-1,) + chans)[:n].reshape(pts.shape[:-1] + chans).astype(dtype)
 
 
 # --------------------------------------------------------------------------------------
@@ -468,30 +472,45 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     contrast : array, shape (N,)
         Standard deviation of the samples (grey levels).
     """
-    imgf = img.astype(np.float32)
-    gx = cv2.Sobel(imgf, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    gy = cv2.Sobel(imgf, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    p = _HALF_DISC[None] * radius[:, None, None]  # (N, K, 2)
     uv = np.asarray(uv0, dtype=np.float64).copy()
-    step_len = np.zeros(len(uv))
+    radius = np.asarray(radius, dtype=np.float64)
+    # Work in the corners' bounding box: the gradients of the whole frame are not needed.
+    h, w = img.shape
+    pad = int(np.ceil(radius.max(initial=1.0))) + 3
+    x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
+    x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
+    roi = img[y0:y1, x0:x1].astype(np.float32)
+    planes = cv2.merge([roi, cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                        cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    uv -= (x0, y0)
+    p = (_HALF_DISC[None] * radius[:, None, None]).astype(np.float32)  # (N, K, 2)
+    step_len = np.full(len(uv), np.inf)
+    active = np.arange(len(uv))
     for _ in range(iterations):
-        a, b = uv[:, None] + p, uv[:, None] - p
-        r = _sample(imgf, a) - _sample(imgf, b)
-        J = np.stack([_sample(gx, a) - _sample(gx, b), _sample(gy, a) - _sample(gy, b)], -1)
-        A = np.einsum("nki,nkj->nij", J, J) + 1e-9 * np.eye(2)
-        g = np.einsum("nki,nk->ni", J, r)
-        step = -np.linalg.solve(A, g[..., None])[..., 0]
-        step_len = np.linalg.norm(step, axis=1)
+        pa = p[active]
+        c = uv[active, None].astype(np.float32)
+        sa = _sample(planes, c + pa, np.float32)  # (n, K, 3): I, Ix, Iy
+        sb = _sample(planes, c - pa, np.float32)
+        d = sa - sb
+        r, jx, jy = d[..., 0], d[..., 1], d[..., 2]
+        # 2 × 2 normal equations of the Gauss–Newton step, solved in closed form.
+        axx, axy, ayy = (jx * jx).sum(1), (jx * jy).sum(1), (jy * jy).sum(1)
+        bx, by = (jx * r).sum(1), (jy * r).sum(1)
+        det = np.maximum(axx * ayy - axy * axy, 1e-9)
+        step = -np.stack([ayy * bx - axy * by, axx * by - axy * bx], axis=-1) / det[:, None]
+        step_len[active] = np.linalg.norm(step, axis=1)
         # A step longer than a quarter window is a jump, not a refinement: clamp it.
-        limit = 0.25 * radius
-        step *= np.minimum(1.0, limit / np.maximum(step_len, 1e-12))[:, None]
-        uv += step
-        if step_len.max() < 1e-3:
+        limit = 0.25 * radius[active]
+        step *= np.minimum(1.0, limit / np.maximum(step_len[active], 1e-12))[:, None]
+        uv[active] += step
+        active = active[step_len[active] >= 1e-3]
+        if len(active) == 0:
             break
-    a, b = uv[:, None] + p, uv[:, None] - p
-    ia, ib = _sample(imgf, a), _sample(imgf, b)
+    ia = _sample(planes, uv[:, None] + p)[..., 0]
+    ib = _sample(planes, uv[:, None] - p)[..., 0]
     contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
     asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
+    uv += (x0, y0)
     return uv, step_len, asym, contrast
 
 
@@ -542,7 +561,8 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
         ridge = np.diag([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
         N = np.einsum("mk,ki,kj->mij", w, A, A) + ridge
         rhs = np.einsum("mk,ki,mkd->mid", w, A, rel)
-        good = np.linalg.cond(N) < 1e8  # neighbours not all on one line
+        ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
+        good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
         coef = np.linalg.solve(np.where(good[:, None, None], N, np.eye(A.shape[1])), rhs)
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
         sub = out[todo]
