@@ -205,8 +205,8 @@ class Detection:
         return cls(np.asarray(d["corners"], dtype=float).reshape(-1, 2),
                    np.asarray(d["ids"], dtype=np.int64).reshape(-1), bool(d["found"]),
                    str(d["reason"]), float(d["sharpness"]), tuple(d["image_size"]),
-                   np.asarray(d["dropped_ids"], dtype=np.int64).reshape(-1),
-                   [str(r) for r in d["dropped_reasons"]])
+                   np.asarray(d.get("dropped_ids", []), dtype=np.int64).reshape(-1),
+                   [str(r) for r in d.get("dropped_reasons", [])])
 
 
 def _as_gray(image: np.ndarray) -> np.ndarray:
