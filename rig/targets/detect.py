@@ -148,7 +148,8 @@ class DetectorSettings:
         """
         checks = (SYMMETRY_RADIUS, MAX_SYMMETRY_RADIUS, MAX_NEIGHBOUR_RESIDUAL,
                   NEIGHBOUR_RESIDUAL_FRACTION, MAX_ASYMMETRY,
-                  MIN_RELATIVE_CONTRAST, MAX_FINAL_STEP, MAX_MOVE, MIN_CHESSBOARD_CORNERS)
+                  MIN_RELATIVE_CONTRAST, MAX_FINAL_STEP, MAX_MOVE, MIN_CHESSBOARD_CORNERS,
+                  len(_HALF_DISC))
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
                 f"minch={self.min_charuco_corners};v={DETECTOR_VERSION};"
                 f"checks={','.join(f'{c:g}' for c in checks)}")
@@ -406,7 +407,7 @@ MAX_FINAL_STEP = 0.01
 MAX_MOVE = 0.35
 
 
-def _spiral_half_disc(n: int = 128) -> np.ndarray:
+def _spiral_half_disc(n: int) -> np.ndarray:
     """``n`` offsets in the unit half disc (y ≥ 0), area-uniform, shape (n, 2).
 
     A golden-angle spiral: the offsets share no sub-pixel phase, so the interpolation
@@ -418,7 +419,7 @@ def _spiral_half_disc(n: int = 128) -> np.ndarray:
     return np.stack([r * np.cos(th), r * np.sin(th)], axis=-1)
 
 
-_HALF_DISC = _spiral_half_disc()
+_HALF_DISC = _spiral_half_disc(64)  # 128 gains 0.002 px of median error for twice the time
 
 
 def neighbour_spacing(grid: np.ndarray) -> np.ndarray:
@@ -627,8 +628,8 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
         r, c = np.unravel_index(np.nanargmax(excess), res.shape)
         why[r, c] = (f"off the prediction from its grid neighbours ({res[r, c]:.2f} px "
                      f"> {limit[r, c]:.2f})")
-    lonely = (why == "") & np.isnan(neighbour_residuals(grid, why == ""))
-    why[lonely] = "too few verified neighbours to check it"
+    # The last pass had no outlier left: its NaNs are the corners it could not check.
+    why[(why == "") & np.isnan(res)] = "too few verified neighbours to check it"
     return grid, why
 
 
