@@ -419,7 +419,7 @@ def _spiral_half_disc(n: int) -> np.ndarray:
     return np.stack([r * np.cos(th), r * np.sin(th)], axis=-1)
 
 
-_HALF_DISC = _spiral_half_disc(64)  # 128 gains 0.002 px of median error for twice the time
+_HALF_DISC = _spiral_half_disc(128)  # with 64, twice as fast, a rough start can stall 0.8 px off
 
 
 def neighbour_spacing(grid: np.ndarray) -> np.ndarray:
