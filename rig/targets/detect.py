@@ -35,22 +35,27 @@ Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s h
   neighbours' saddles (corners pulled by up to 11 px), at 0.25 × it has too few pixels
   (median 0.08 px, 1 % beyond 0.5 px).  Even at its best (0.45 ×) cornerSubPix gives a
   median 0.043 px on the hard views, where the point-symmetry fit from the same starts
-  gives 0.015 px: it weighs every pixel of a disc, needs no right angle between the edges
+  gives 0.014 px: it weighs every pixel of a disc, needs no right angle between the edges
   (a steep, distorted view has none) and any point-symmetric blur leaves it unbiased.
-- *The SB detector's corners*: with ACCURACY, median 0.15 px and outliers of 2–7 px on the
-  hard views.  Version 1 handed them to cornerSubPix with a small window, which cannot pull
-  back a corner several pixels off: the 3–8 px errors it returned.  The move and the
-  neighbour checks now drop them.
+- *The SB detector's corners*: with ACCURACY, median 0.15 px and outliers of up to 22 px
+  (1338 of 19188 corners beyond 0.5 px) on 200 hard views.  Version 1 handed them to
+  cornerSubPix with a small window, which cannot pull back a corner several pixels off:
+  the 3–8 px errors it returned.  The move and the neighbour checks now drop them (and
+  catch a Gauss–Newton run that stalls off the corner from a rough start).
 - *Ordering*: no ordering mistake was seen (the bench measures errors by ``ids``).
-- *Boards cut off at the edge*: both OpenCV detectors need the whole grid, so such views
-  are not found (3 of the 20 real udacity images); a window reaching past the image
-  border breaks the symmetry, so such corners are dropped.
+- *Boards cut off at the edge*: both OpenCV detectors need the whole grid of inner corners,
+  so a view that cuts it is not found (udacity ``calibration1`` and ``5``; SB finds
+  ``calibration4``, whose inner corners are all in view).  A window reaching past the image
+  border breaks the symmetry, so such a corner is dropped rather than refined.
 - *JPEG blocking*: 8 × 8 blocks are not point symmetric about a corner; averaged over the
   disc they act as noise (the hard views include JPEG 75).
-- *Real sheets*: on the real udacity images (squares of 40–120 px) good corners are up to
-  1–2 % of the spacing off any smooth map of their neighbours (print and flatness errors;
-  OpenCV calibrates them to 0.9 px RMS), hence the neighbour tolerance's part that grows
-  with the spacing.
+- *Real sheets*: on the real udacity images (squares of 40–120 px) the refined corners
+  agree with cornerSubPix's to 0.06 px (median), yet they are 0.4 px (median), up to
+  3.5 px, off a smooth map of their neighbours (print and flatness errors of the sheet; the
+  views calibrate to 0.9 px RMS whichever detector is used), hence the neighbour
+  tolerance's part that grows with the spacing: 2 % keeps 864 of the 972 corners of SB's
+  18 views (the 108 dropped are each the worst of their neighbourhood), and the
+  calibration RMS goes from 0.90 to 0.82 px.
 
 Canonical order (so that the left and right cameras of a rig agree)
 -------------------------------------------------------------------
