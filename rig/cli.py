@@ -137,7 +137,8 @@ def cmd_calibrate(args) -> int:
         from rig.viz.recording import Recording
         from rig.viz.stages import default_blueprint, log_rig_calibration
 
-        with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint()) as rec:
+        with Recording(args.recording, spawn=args.spawn,
+                       blueprint=default_blueprint(robot=False)) as rec:
             log_rig_calibration(rec, rc)
         print(f"wrote {args.recording}")
     for p in write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info):
@@ -219,26 +220,27 @@ def cmd_triangulate(args) -> int:
         print(text, end="")
     if args.recording:
         from rig.viz.recording import Recording
+        from rig.viz.stages import default_blueprint, log_triangulation
 
-        with Recording(args.recording, spawn=args.spawn) as rec:
-            rec.log_points3d("rig/triangulated", tri.X_left, labels=labels)
-            rec.log_ellipsoids("rig/triangulated/uncertainty", tri.X_left, tri.cov_left)
+        layout = default_blueprint("log_time", cameras=False, calibration=False, robot=False)
+        with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
+            log_triangulation(rec, rig, tri, labels)
         print(f"wrote {args.recording}")
     return 0
 
 
 def cmd_demo(args) -> int:
-    from rig.demo import StageError, _report_text, run_demo
+    from rig.demo import StageError, report_text, run_demo
 
     try:
         report = run_demo(args.out, config=args.config, frames=args.frames, force=args.force,
-                          spawn=args.spawn, progress=not args.quiet,
+                          spawn=args.spawn, progress=not args.quiet, seed=args.seed,
                           log=(lambda *a: None) if args.quiet else print)
     except StageError as exc:
         raise CliError(f"{exc} (the files of the earlier stages are in {args.out})") from None
     except FileExistsError as exc:
         raise CliError(str(exc)) from None
-    print(_report_text(report))
+    print(report_text(report))
     print(f"everything is in {args.out}/ — open {args.out}/demo.rrd with the rerun viewer "
           f"(rerun {args.out}/demo.rrd)")
     return 0
@@ -273,8 +275,8 @@ def cmd_guide(args) -> int:
     print(rep.message)
     if args.recording:
         from rig.demo import configs_dir
-        from rig.viz.recording import Recording
-        from rig.viz.stages import log_guidance
+        from rig.viz.recording import SIM_TIMELINE, Recording
+        from rig.viz.stages import default_blueprint, log_guidance
 
         rec_d = {"t": rep.t, "q_commanded": rep.q_commanded, "q_reported": rep.q_reported,
                  "statusword": rep.statusword}
@@ -282,7 +284,8 @@ def cmd_guide(args) -> int:
                 "tool_tip_error_mm": 1000 * rep.position_error, "arrival_error":
                 rep.position_error, "t_end": float(rep.t[-1]) if len(rep.t) else 0.0,
                 "branch": rep.ik.branch}
-        with Recording(args.recording, spawn=args.spawn) as rec:
+        layout = default_blueprint(SIM_TIMELINE, cameras=False, calibration=False)
+        with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
             log_guidance(rec, robot, rec_d, [move], configs_dir() / "puma560.urdf")
             rec.log_points3d("targets/goal", target[None], colors=[255, 80, 80], radii=0.01)
         print(f"wrote {args.recording}")
@@ -302,27 +305,17 @@ def _read_json(path: Path, what: str) -> dict:
 
 
 def _T_base_cam(args) -> np.ndarray:
-    path = args.registration
-    if path is None and args.rig and Path(args.rig).suffix == ".json":
-        T = _read_json(args.rig, "rig file").get("meta", {}).get("T_base_cam")
-        if T is not None:
-            path, where = args.rig, "meta.T_base_cam"
-            doc = {"T_base_cam": T}
-    if path is None:
-        raise CliError("--frame camera needs --registration registration.json (from rig demo "
-                       "or your own hand–eye registration) with T_base_cam")
-    if path == args.registration:
-        doc, where = _read_json(path, "registration"), "T_base_cam"
-        if "T_base_cam" not in doc:
-            raise CliError(f"{path}: missing key 'T_base_cam'")
-    try:
-        T = np.asarray(doc["T_base_cam"], float)
-    except (TypeError, ValueError):
-        T = np.zeros(0)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or \
-            np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
-        raise CliError(f"{path}: {where} must be a 4×4 rigid transform, got shape {T.shape}")
-    return T
+    """``T_base_cam`` of ``--registration`` or of ``--rig``'s meta, checked to be rigid."""
+    from rig.io.registration import load_T_base_cam
+
+    if args.registration is not None:
+        return load_T_base_cam(args.registration, "T_base_cam")
+    if args.rig and Path(args.rig).suffix == ".json":
+        meta = _read_json(args.rig, "rig file").get("meta")
+        if isinstance(meta, dict) and "T_base_cam" in meta:
+            return load_T_base_cam(args.rig, "meta.T_base_cam")
+    raise CliError("--frame camera needs --registration registration.json (from rig demo "
+                   "or your own hand–eye registration) with T_base_cam")
 
 
 # ----------------------------------------------------------------------------------------
@@ -424,7 +417,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     d.add_argument("--config", help="scenario TOML (default configs/demo.toml)")
     d.add_argument("--frames", type=int, help="calibration frames (overrides the config)")
-    d.add_argument("--force", action="store_true", help="replace the contents of --out")
+    d.add_argument("--seed", type=int, help="scenario seed (overrides the config's seed)")
+    d.add_argument("--force", action="store_true",
+                   help="replace the files of the previous demo run in --out (its own only)")
     d.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_demo)
@@ -441,9 +436,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--registration", help="registration.json with T_base_cam")
     g.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
                    metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
-    g.add_argument("--interface", help="python-can interface (socketcan, pcan, …); default: "
-                   "a simulated arm on a virtual bus")
-    g.add_argument("--channel", help="python-can channel, e.g. can0")
+    g.add_argument("--interface", help="python-can interface (socketcan, pcan, …), or "
+                   "sim-remote for python -m guidance.sim_server (token in the "
+                   "GUIDANCE_SIM_TOKEN environment variable); default: a simulated arm on a "
+                   "virtual bus")
+    g.add_argument("--channel", help="python-can channel, e.g. can0 (sim-remote: the ws:// "
+                   "URL the server printed)")
     g.add_argument("--bitrate", type=int)
     g.add_argument("--log", help="CAN log file (.asc or .blf)")
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
