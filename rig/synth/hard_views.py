@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel, rotation_from_rvec, rvec_from_rotation
+from calibration.camera import CameraModel
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.render import render_board
 from rig.targets.boards import ChessBoard, parse_board
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import rvec_from_rotation
+from calibration.poses import rvec_from_rotation
 from rig.io.sequences import detect_stereo_sequence
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
 from rig.synth.render import make_stereo_sequence, rig_from_dict
