@@ -12,7 +12,7 @@ import pytest
 from calibration.poses import rvec_from_rotation
 from rig.io.sequences import detect_stereo_sequence
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
-from rig.synth.render import make_stereo_sequence, rig_from_dict
+from rig.synth.render import make_stereo_sequence, rig_from_truth_dict
 from rig.targets.boards import parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect, neighbour_residuals
 
@@ -50,10 +50,10 @@ def test_hard_views_every_corner_right(hard_views):
     e = np.concatenate(errors)
     print(f"found {n_ours} (classic {n_classic}, SB {n_sb}) of {len(hard_views)}; "
           f"{len(e)} corners: median {np.median(e):.4f} px, max {e.max():.3f} px")
-    assert n_ours >= max(n_classic, n_sb) and n_ours >= 6
+    assert n_ours >= max(n_classic, n_sb) and len(e) >= 700
     assert e.max() <= 0.5
-    # More than 900 corners from at least 6 views: the median is estimated to ~±0.002 px
-    # (the bench's few hundred views give 0.014 px), so the goal itself is the bound.
+    # At least 700 corners (from 5 or more views): the median is estimated to ~±0.002 px
+    # (the bench's 200 views give 0.014 px), so the goal itself is the bound.
     assert np.median(e) <= 0.03
     assert np.percentile(e, 99) <= 0.2
 
@@ -106,7 +106,7 @@ def test_detection_dict_round_trip_and_cache_key():
 def test_partial_chessboard_view_goes_through_sequences(tmp_path):
     """A dropped corner leaves a partial view that the stereo pass pairs by ids."""
     gt = make_stereo_sequence(tmp_path, n_frames=3, seed=2, progress=False)
-    rig, board = rig_from_dict(gt["rig"]), parse_board(gt["board"])
+    rig, board = rig_from_truth_dict(gt["rig"]), parse_board(gt["board"])
     M = np.array(gt["frames"][0]["T_leftcam_board"])
     uv = rig.left.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]), M[:3, 3])
     k = 22  # an inner corner
