@@ -51,7 +51,7 @@ def test_report_against_ground_truth(demo):
     for m in g["moves"]:
         assert m["arrival_error"] < 1e-4  # confirmed from the drives' feedback
     assert report["registration"]["T_base_cam_translation_error_mm"] < 5.0
-    assert report["timings_s"]["total"] < 120
+    assert report["timings_s"]["total"] > 0  # the duration itself: tests/bench/bench_demo.py
 
 
 def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):

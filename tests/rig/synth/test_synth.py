@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import cv2
 import numpy as np
@@ -55,16 +54,12 @@ def test_sample_grid_is_the_camera_model(rig):
                                atol=2e-7)
 
 
-def test_render_speed_and_background(rig):
+def test_render_shape_and_background(rig):
     board = parse_board(DEFAULT_BOARD)
     M = random_board_poses(rig, board, 1, seed=0)[0]
     render_board(rig.left, M, board)  # warm the per-camera sample cache
-    t = time.perf_counter()
-    img = render_board(rig.left, M, board)
-    dt = time.perf_counter() - t
-    print(f"768×576 render with 3×3 supersampling: {dt * 1000:.0f} ms")
+    img = render_board(rig.left, M, board)  # its speed: tests/bench/bench_demo.py
     assert img.shape == (576, 768) and img.dtype == np.uint8
-    assert dt < 1.5
     assert img[0, 0] == round(0.45 * 255)  # background, off the board
     # Texture callback: a constant board.
     flat = render_board(rig.left, M, texture=lambda xy: np.full(len(xy), 0.2, np.float32))
