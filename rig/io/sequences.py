@@ -67,6 +67,7 @@ from rig.errors import (
 )
 from rig.io.atomic import atomic_write_text
 from rig.io.imageheader import image_size_from_header
+from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
 from rig.targets.boards import Board, ChessBoard, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
@@ -424,6 +425,8 @@ class StereoDetections:
     cache_path : Path or None
     n_detected : int
         Pairs actually detected in this run (the others came from the cache).
+    n_skipped : int
+        Pairs the pre-screening left undetected (:mod:`rig.io.prescreen`).
     """
 
     board: Board
@@ -437,6 +440,7 @@ class StereoDetections:
     n_pairs: int
     cache_path: Path | None = None
     n_detected: int = 0
+    n_skipped: int = 0
     #: How the streams were put in time (:func:`rig.pipeline.detect_synchronized`), or None.
     sync: dict | None = None
 
@@ -448,7 +452,8 @@ class StereoDetections:
         lines = [
             f"{self.n_pairs} pairs, {len(self.usable)} usable, {len(self.views)} kept, "
             f"{len(self.rejected)} rejected, {len(self.unpaired)} unpaired "
-            f"({self.n_detected} detected, the rest from the cache)"
+            f"({self.n_detected} detected, the rest from the cache"
+            + (f", {self.n_skipped} skipped by the pre-screening)" if self.n_skipped else ")")
         ]
         for cam in ("left", "right"):
             c = self.coverage.get(cam, {})
@@ -617,10 +622,14 @@ def _pair_key(kl: str, kr: str, board: Board, settings: DetectorSettings) -> str
     return hashlib.sha1(f"{kl}|{kr}|{board.spec}|{settings.key()}".encode()).hexdigest()
 
 
-def _iter_video_pairs(src: StereoSource, start_counts):
-    """Yield (i, left_gray, right_gray) of a video source; returns the frame counts."""
-    cl = _open_capture(src.left)
-    declared_l = int(cl.get(cv2.CAP_PROP_FRAME_COUNT))
+def _iter_video_pairs(src: StereoSource, start_counts, wanted=None):
+    """Yield (i, left_gray, right_gray) of a video source; returns the frame counts.
+
+    ``wanted(i) -> bool`` (optional): pairs it refuses are not decoded (videos only
+    ``grab()`` them, images are not read) and not yielded.
+    """
+    cl = _open_capture(src.left) if src.left.kind == "video" else None
+    declared_l = int(cl.get(cv2.CAP_PROP_FRAME_COUNT)) if cl is not None else 0
     if src.side_by_side:
         cr, declared_r = None, declared_l
     elif src.right.kind == "video":
@@ -632,6 +641,11 @@ def _iter_video_pairs(src: StereoSource, start_counts):
     i = 0
     try:
         while True:
+            if wanted is not None and not wanted(i):
+                if not _skip_pair(src, cl, cr, i):
+                    break
+                i += 1
+                continue
             if src.left.kind == "video":
                 fl = _read_video_frame(cl, src.left, i, declared_l)
             else:
@@ -650,9 +664,22 @@ def _iter_video_pairs(src: StereoSource, start_counts):
                 yield i, _split(fl, None, src.left), _split(fr, None, src.right)
             i += 1
     finally:
-        cl.release()
+        if cl is not None:
+            cl.release()
         if cr is not None:
             cr.release()
+
+
+def _skip_pair(src: StereoSource, cap_left, cap_right, i: int) -> bool:
+    """Step past pair ``i`` without decoding it to an image; False at the end of a stream."""
+    ok = cap_left.grab() if src.left.kind == "video" else i < len(src.left.paths)
+    if src.side_by_side:
+        return ok
+    if src.right.kind == "video":
+        ok = cap_right.grab() and ok
+    else:
+        ok = ok and i < len(src.right.paths)
+    return ok
 
 
 def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x6:0.025", *,
@@ -661,7 +688,8 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                            settings: DetectorSettings | None = None,
                            blur_threshold: float | None | str = "default",
                            workers: int | None = None, progress: bool = True,
-                           min_pairs: int = 3) -> StereoDetections:
+                           min_pairs: int = 3,
+                           prescreen: Prescreen | None = None) -> StereoDetections:
     """Detect a board in every frame pair of a stereo sequence and select diverse views.
 
     Parameters
@@ -692,6 +720,10 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         Show a tqdm bar.
     min_pairs : int
         Fewest usable pairs (default 3).
+    prescreen : Prescreen, optional
+        Detect only a sample of the pairs, skipping those where nothing moved
+        (:mod:`rig.io.prescreen`); the others are counted in ``n_skipped``, neither usable
+        nor rejected.  Default: every pair.
 
     Returns
     -------
@@ -743,12 +775,17 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                 results[i] = (Detection.from_dict(e["left"]), Detection.from_dict(e["right"]))
     for i in partial:
         results.pop(i, None)  # a partial frame is never used, even from an older cache
-    todo = [i for i in range(n_pairs) if i not in results and i not in partial]
+    stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
+    todo = [i for i in range(0, n_pairs, stride) if i not in results and i not in partial]
+    still: list[int] = []  # sampled pairs the pre-screening found unchanged
 
     n_workers = workers or os.cpu_count() or 1
     if todo:
-        bar = tqdm(total=len(todo), desc="detecting", unit="pair", disable=not progress)
-        all_images = src.left.kind == "images" and src.right.kind == "images"
+        # with pre-screening each detected pair stands for `stride` frames of the recording
+        bar = tqdm(total=len(todo) * stride, desc="detecting",
+                   unit="frame" if prescreen else "pair", disable=not progress)
+        all_images = src.left.kind == "images" and src.right.kind == "images" \
+            and prescreen is None
         frames = [i for i in range(n_pairs) if i not in partial]
         expect = (_header_sizes(src.left, "left", frames),
                   _header_sizes(src.right, "right", frames))
@@ -757,14 +794,24 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                      for i in todo)
         else:
             todo_set = set(todo)
-            tasks = ((i, gl, gr, board.spec, settings, expect)
-                     for i, gl, gr in _iter_video_pairs(src, counts) if i in todo_set)
+            gate = StillGate(prescreen.still_threshold, prescreen.thumbnail_scale) \
+                if prescreen else None
+
+            def tasks_of_moved():
+                for i, gl, gr in _iter_video_pairs(src, counts, todo_set.__contains__):
+                    if gate is None or gate.moved(gl, gr):
+                        yield i, gl, gr, board.spec, settings, expect
+                    else:
+                        still.append(i)
+                        bar.update(stride)
+
+            tasks = tasks_of_moved()
         try:
             if n_workers <= 1 or len(todo) < 2:
                 for t in tasks:
                     i, dl, dr = _detect_pair(t)
                     results[i] = (dl, dr)
-                    bar.update(1)
+                    bar.update(stride)
             else:
                 ex = _pool(n_workers)
                 pending = set()
@@ -778,11 +825,11 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                             for f in done:
                                 i, dl, dr = f.result()
                                 results[i] = (dl, dr)
-                                bar.update(1)
+                                bar.update(stride)
                     for f in pending:
                         i, dl, dr = f.result()
                         results[i] = (dl, dr)
-                        bar.update(1)
+                        bar.update(stride)
                 finally:
                     for f in pending:
                         f.cancel()
@@ -790,7 +837,8 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                     cv2.setNumThreads(cv_threads)
         finally:
             bar.close()
-        missing = [i for i in todo if i not in results]
+        skipped_still = set(still)
+        missing = [i for i in todo if i not in results and i not in skipped_still]
         if missing:
             raise VideoDecodeError(
                 f"frames {missing[:5]} of the sequence could not be read back "
@@ -798,6 +846,8 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
             )
         if cache_path is not None:
             for i in todo:
+                if i in skipped_still:
+                    continue
                 dl, dr = results[i]
                 store["pairs"][pair_keys[i]] = {"left": dl.to_dict(), "right": dr.to_dict()}
             cache_path.parent.mkdir(parents=True, exist_ok=True)
@@ -808,7 +858,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     for side, idx, cam in (("left", 0, src.left), ("right", 1, src.right)):
         ref = None
         for i in range(n_pairs):
-            if i in partial:
+            if i in partial or i not in results:  # or skipped by the pre-screening
                 continue
             s = tuple(results[i][idx].image_size)
             if ref is None:
@@ -830,6 +880,8 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     for i in range(n_pairs):
         if i in partial:
             rejected.append((i, partial[i]))
+            continue
+        if i not in results:  # skipped by the pre-screening
             continue
         dl, dr = results[i]
         n_l += dl.found or dl.reason.startswith("blurred")
@@ -886,5 +938,6 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
         unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
         image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
-        n_detected=len(todo),
+        n_detected=len(todo) - len(still),
+        n_skipped=n_pairs - len(partial) - len(results),
     )

@@ -1,0 +1,133 @@
+"""Pre-screening of long recordings: which frame pairs the detection pass decodes and searches.
+
+A 2-minute 30 fps recording holds 3600 pairs, of which neighbours are near-duplicates (the
+board moves a few pixels per frame); the calibration keeps at most ``max_views`` (40) of
+them, chosen for coverage (:func:`rig.io.sequences.select_views`).  Detecting all of them
+costs about 25 ms per pair and core; pre-screening picks the few worth detecting:
+
+1. *Sample* (:func:`prescreen_stride`): every ``stride``-th pair, ``stride`` set so that
+   about ``Prescreen.budget`` pairs are left (8 candidates per kept view by default).  The
+   pairs in between are skipped with ``cv2.VideoCapture.grab()`` without ``retrieve()``
+   (no colour conversion and no copy; image files are not read at all).
+2. *Skip while the board has not moved* (:class:`StillGate`): a sampled pair whose two
+   thumbnails (the grey frame downscaled ``thumbnail_scale`` times by pixel area averaging)
+   differ from those of the last pair sent to detection by less than ``still_threshold``
+   grey levels (mean absolute difference, both views) is skipped: a board held still, or an
+   empty scene, gives no new view.
+3. The rest go through the full detector (:func:`rig.targets.detect.detect`), and the view
+   selection picks the kept views among them for coverage, as for exhaustive detection.
+
+``tests/bench/bench_long_recording.py`` measures the wall time and the calibration's σ against
+exhaustive detection of the same recording.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["Prescreen", "StillGate", "prescreen_stride", "thumbnail"]
+
+
+@dataclass(frozen=True)
+class Prescreen:
+    """Options of the pre-screening (module doc).
+
+    Attributes
+    ----------
+    budget : int
+        About how many pairs to decode and detect (≥ 1); the stride is
+        ``ceil(n_pairs / budget)``.
+    still_threshold : float
+        Mean absolute thumbnail difference (grey levels, 0–255) below which a sampled pair
+        counts as unchanged since the last detected one; 0 disables the gate.
+    thumbnail_scale : int
+        Downscale factor of the thumbnails (≥ 1).
+    """
+
+    budget: int = 320
+    still_threshold: float = 1.0
+    thumbnail_scale: int = 8
+
+    def __post_init__(self):
+        if self.budget < 1:
+            raise ValueError(f"prescreen budget must be ≥ 1 pair, got {self.budget}")
+        if self.still_threshold < 0:
+            raise ValueError(f"prescreen still_threshold must be ≥ 0 grey levels, got "
+                             f"{self.still_threshold}")
+        if self.thumbnail_scale < 1:
+            raise ValueError(f"prescreen thumbnail_scale must be ≥ 1, got {self.thumbnail_scale}")
+
+
+def prescreen_stride(n_pairs: int, budget: int) -> int:
+    """Step between sampled pairs so that about ``budget`` of ``n_pairs`` are sampled.
+
+    Parameters
+    ----------
+    n_pairs, budget : int
+
+    Returns
+    -------
+    int
+        ``ceil(n_pairs / budget)``, at least 1.
+    """
+    return max(1, -(-int(n_pairs) // max(1, int(budget))))
+
+
+def thumbnail(gray: np.ndarray, scale: int) -> np.ndarray:
+    """The grey image downscaled ``scale`` times by pixel-area averaging, float32.
+
+    Parameters
+    ----------
+    gray : array, shape (H, W), uint8
+    scale : int
+
+    Returns
+    -------
+    array, shape (max(1, H // scale), max(1, W // scale)), float32
+        Grey levels 0–255.  Area averaging also averages the sensor noise away, so an
+        unchanged scene gives a difference well below one grey level.
+    """
+    h, w = gray.shape[:2]
+    size = (max(1, w // scale), max(1, h // scale))
+    return cv2.resize(gray, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+class StillGate:
+    """Decides, pair by pair, whether the scene changed since the last pair let through.
+
+    Parameters
+    ----------
+    threshold : float
+        Mean absolute thumbnail difference (grey levels); 0 lets every pair through.
+    scale : int
+        Thumbnail downscale factor.
+    """
+
+    def __init__(self, threshold: float, scale: int):
+        self.threshold = float(threshold)
+        self.scale = int(scale)
+        self._ref: tuple[np.ndarray, np.ndarray] | None = None
+
+    def moved(self, gray_left: np.ndarray, gray_right: np.ndarray) -> bool:
+        """True when either view differs from the last let-through pair (which it becomes).
+
+        Parameters
+        ----------
+        gray_left, gray_right : array, shape (H, W), uint8
+
+        Returns
+        -------
+        bool
+        """
+        if self.threshold <= 0:
+            return True
+        thumbs = (thumbnail(gray_left, self.scale), thumbnail(gray_right, self.scale))
+        if self._ref is not None and all(
+                a.shape == b.shape and float(np.mean(np.abs(a - b))) < self.threshold
+                for a, b in zip(thumbs, self._ref, strict=True)):
+            return False
+        self._ref = thumbs
+        return True
