@@ -170,6 +170,18 @@ def _check_out_dir(out: Path, force: bool) -> None:
                        "(files of the same name are replaced)")
 
 
+def _prescreen(budget: int | None):
+    """The --prescreen option as pre-screening settings, or None (detect every pair)."""
+    if budget is None:
+        return None
+    from rig.io.prescreen import Prescreen
+
+    if budget < 1:
+        raise CliError(f"--prescreen {budget}: give the number of pairs to detect (≥ 1), "
+                       "e.g. --prescreen 320")
+    return Prescreen(budget=budget)
+
+
 def cmd_calibrate(args) -> int:
     from rig.pipeline import calibrate_rig, write_rig_outputs
 
@@ -184,7 +196,8 @@ def cmd_calibrate(args) -> int:
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
                        progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
-                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics)
+                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
+                       prescreen=_prescreen(args.prescreen))
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
@@ -457,6 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "known offset (right = left + offset); stamps: nearest common stamp")
     k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (default half a frame)")
+    k.add_argument("--prescreen", type=int, nargs="?", const=320, metavar="PAIRS",
+                   help="long recordings: detect only about PAIRS sampled pairs (default 320) "
+                   "and skip those where nothing moved (with --sync none)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
     k.add_argument("--loss", default="linear",

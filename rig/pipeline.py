@@ -106,6 +106,19 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
     }
 
 
+def baseline_std(stereo: StereoCalibrationResult) -> float:
+    """1σ of the baseline ``|T|`` (metres), to first order from the covariance of T.
+
+    ``σ² = uᵀ Σ_T u`` with ``u = T / |T|`` (the gradient of ``|T|``).
+    """
+    names = list(stereo.covariance_names)
+    idx = [names.index(f"T.{a}") for a in "xyz"]
+    cov_T = np.asarray(stereo.covariance)[np.ix_(idx, idx)]
+    u = np.asarray(stereo.T, float).reshape(3)
+    u = u / np.linalg.norm(u)
+    return float(np.sqrt(u @ cov_T @ u))
+
+
 #: A baseline shorter than this many σ of T is noise, not a baseline.
 BASELINE_SIGMAS = 5.0
 #: ... or shorter than this fraction of the median distance of the boards (1 mm at 1 m).
@@ -434,6 +447,9 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
         raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
                             "same instants; use --sync none")
     common.pop("out_dir")  # no cache for streams
+    if common.pop("prescreen", None) is not None:
+        raise SequenceError(f"--prescreen samples frames by index; it cannot be combined with "
+                            f"--sync {sync} (streams put in time need every frame's corners)")
     return detect_synchronized(left, right, board, sync, **timing, **common)
 
 
@@ -442,7 +458,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   progress: bool = True, loss: str = "linear",
                   workers: int | None = None, sync: str = "none", fps=None,
                   sync_tolerance: float | None = None, bag=None,
-                  topics=None) -> RigCalibration:
+                  topics=None, prescreen=None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -467,6 +483,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     bag : path, optional
         A ROS 1 or ROS 2 bag instead of ``left``/``right``; ``topics`` = (left, right) image
         topics; ``sync="none"`` then means ``"stamps"`` (pairing by header stamp).
+    prescreen : rig.io.prescreen.Prescreen, optional
+        Detect only a sample of a long recording's pairs (``sync="none"`` only; see
+        :mod:`rig.io.prescreen`).
 
     Returns
     -------
@@ -475,7 +494,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t0 = time.perf_counter()
     det = _detect(left, right, board, side_by_side, sync, bag, topics,
                   {"out_dir": out_dir, "max_views": max_views, "progress": progress,
-                   "workers": workers}, {"fps": fps, "tolerance": sync_tolerance})
+                   "workers": workers, "prescreen": prescreen},
+                  {"fps": fps, "tolerance": sync_tolerance})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
         size_r = det.image_size_right

@@ -1,0 +1,108 @@
+"""Pre-screening of long recordings (rig.io.prescreen) against exhaustive detection."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from rig.io.prescreen import Prescreen, StillGate, prescreen_stride, thumbnail
+from rig.io.sequences import detect_stereo_sequence
+from rig.pipeline import baseline_std, calibrate_rig
+from rig.synth.motion import make_free_running_sequence
+
+BOARD = "chessboard:9x6:0.035"
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A 2-second 30 fps smooth recording (mp4), the board moving 20 px per frame."""
+    out = tmp_path_factory.mktemp("prescreen")
+    gt = make_free_running_sequence(out, n_frames=60, fps=30.0, fmt="mp4", supersample=1,
+                                    speed_px=20.0, board=BOARD, seed=1, progress=False)
+    return out, gt
+
+
+def test_stride_covers_the_budget():
+    assert prescreen_stride(3600, 320) == 12
+    assert prescreen_stride(100, 320) == 1
+    assert prescreen_stride(321, 320) == 2
+    # the sampled pairs never exceed the budget
+    for n, b in ((3600, 320), (1000, 7), (5, 5)):
+        assert len(range(0, n, prescreen_stride(n, b))) <= b
+
+
+def test_still_gate_skips_unchanged_pairs():
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (96, 128), dtype=np.uint8)
+    noisy = np.clip(img + rng.normal(0, 1.0, img.shape), 0, 255).astype(np.uint8)
+    moved = np.roll(img, 8, axis=1)
+    gate = StillGate(1.0, 8)
+    assert gate.moved(img, img)            # the first pair always goes through
+    assert not gate.moved(noisy, img)      # sensor noise alone is no motion
+    assert gate.moved(img, moved)          # one view changed
+    assert not gate.moved(img, moved)      # ... and is the new reference
+    assert thumbnail(img, 8).shape == (12, 16)
+    assert StillGate(0.0, 8).moved(img, img) and StillGate(0.0, 8).moved(img, img)
+
+
+def test_still_pairs_of_an_image_folder_are_not_detected(recording, tmp_path):
+    """A board held still for 5 frames: only its first frame is detected."""
+    out, _ = recording
+    import cv2
+
+    cap = [cv2.VideoCapture(str(out / f"{s}.mp4")) for s in ("left", "right")]
+    for side, c in zip(("left", "right"), cap, strict=True):
+        (tmp_path / side).mkdir()
+        frames = [cv2.cvtColor(c.read()[1], cv2.COLOR_BGR2GRAY) for _ in range(4)]
+        names = [0, 0, 0, 0, 0, 1, 2, 3]  # frame 0 held for 5 frames, then motion
+        for k, f in enumerate(names):
+            cv2.imwrite(str(tmp_path / side / f"{k:03d}.png"), frames[f])
+        c.release()
+    det = detect_stereo_sequence(tmp_path / "left", tmp_path / "right", BOARD, cache=False,
+                                 progress=False, prescreen=Prescreen(budget=8))
+    assert det.usable == [0, 5, 6, 7]
+    assert det.n_skipped == 4 and det.n_detected == 4
+    assert "4 skipped by the pre-screening" in det.summary()
+    shutil.rmtree(tmp_path / "left")
+
+
+def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
+    out, gt = recording
+    left, right = out / "left.mp4", out / "right.mp4"
+    # as on a long recording, both keep fewer views than the pre-screening detects
+    full = calibrate_rig(left, right, BOARD, progress=False, max_views=10)
+    fast = calibrate_rig(left, right, BOARD, progress=False, max_views=10,
+                         prescreen=Prescreen(budget=20))
+    assert fast.detections.n_detected <= 20 < full.detections.n_detected == 60
+    d = fast.detections
+    assert d.n_skipped == 60 - d.n_detected == 60 - len(d.usable) - len(d.rejected)
+    truth_T = np.asarray(gt["rig"]["T"], float).reshape(3)
+    for name, cam in (("left", "left"), ("right", "right")):
+        truth_fx = gt["rig"][cam]["fx"]
+        f_full = getattr(full.stereo, cam).fx
+        f_fast = getattr(fast.stereo, cam).fx
+        sd_full = full.stereo.std[f"{name}.fx"]
+        # the pre-screened estimate lies within the exhaustive one's 3σ of it, and of the
+        # truth; its σ is within 25 % of the exhaustive one's on this short sequence
+        assert abs(f_fast - f_full) <= 3 * sd_full
+        assert abs(f_fast - truth_fx) <= 3 * (sd_full + fast.stereo.std[f"{name}.fx"])
+        assert fast.stereo.std[f"{name}.fx"] <= 1.25 * sd_full
+    b_full, b_fast = (np.linalg.norm(r.stereo.T) for r in (full, fast))
+    sb_full = baseline_std(full.stereo)
+    assert abs(b_fast - b_full) <= 3 * sb_full
+    assert abs(b_fast - np.linalg.norm(truth_T)) <= 3 * (sb_full + baseline_std(fast.stereo))
+    assert baseline_std(fast.stereo) <= 1.25 * sb_full
+
+
+def test_prescreen_with_sync_is_refused(recording):
+    out, _ = recording
+    with pytest.raises(ValueError, match="--prescreen .* --sync auto"):
+        calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
+                      sync="auto", prescreen=Prescreen())
+
+
+def test_bad_budget_is_refused():
+    with pytest.raises(ValueError, match="budget must be ≥ 1"):
+        Prescreen(budget=0)
