@@ -94,6 +94,11 @@ def _subdivide(M: np.ndarray, chord: np.ndarray, step_px: float) -> np.ndarray:
     return np.asarray(out)
 
 
+#: Key poses re-ordered as one nearest-neighbour tour; beyond, batches are appended
+#: (:func:`smooth_board_path`).  128 keys last about 10 s at 10 px per frame.
+TOUR_KEYS = 128
+
+
 def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end: float,
                       fps: float, speed_px: float = 10.0, seed=None,
                       **pose_options) -> BoardPath:
@@ -123,17 +128,20 @@ def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end:
     keys: list[np.ndarray] = []
     length = 0.0
     while length < 1.3 * need_px or len(keys) < 4:
-        keys += random_board_poses(rig, board, 4, seed=rng, **pose_options)
-        # nearest-neighbour order keeps the path short and inside the views
-        M = np.asarray(keys)
-        uv = _left_corners(rig, board, M)
-        order, left = [0], set(range(1, len(M)))
+        batch = random_board_poses(rig, board, 4, seed=rng, **pose_options)
+        # nearest-neighbour order keeps the path short and inside the views; a long path
+        # appends each batch in that order from its last key instead (re-ordering all keys
+        # shortens the tour as they grow denser: the loop would not end for minutes of motion)
+        start = max(0, len(keys) - 1) if len(keys) >= TOUR_KEYS else 0
+        keys += batch
+        uv = _left_corners(rig, board, np.asarray(keys[start:]))
+        order, left = [0], set(range(1, len(uv)))
         while left:
             d = {j: np.mean(np.linalg.norm(uv[j] - uv[order[-1]], axis=1)) for j in left}
             order.append(min(d, key=d.get))
             left.discard(order[-1])
-        keys = [keys[j] for j in order]
-        uv = uv[order]
+        keys[start:] = [keys[start + j] for j in order]
+        uv = _left_corners(rig, board, np.asarray(keys))
         chord = np.mean(np.linalg.norm(np.diff(uv, axis=0), axis=2), axis=1)
         length = float(chord.sum())
     M = _subdivide(np.asarray(keys), chord, step_px=6 * speed_px)
