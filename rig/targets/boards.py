@@ -70,6 +70,13 @@ BLACK = 0.08
 WHITE = 0.92
 
 
+def _cell_index(v: np.ndarray) -> np.ndarray:
+    """``floor(v)`` as int64; −1 (outside every pattern) where ``v`` is not finite (a ray of
+    a steep view that misses the board plane) or beyond int64."""
+    ok = np.isfinite(v) & (np.abs(v) < 2.0**62)
+    return np.where(ok, np.floor(np.where(ok, v, 0.0)), -1).astype(np.int64)
+
+
 @dataclass(frozen=True)
 class Board:
     """Base class of the calibration targets.
@@ -198,7 +205,7 @@ class ChessBoard(Board):
 
     def _dark(self, x, y):
         s = self.square
-        parity = (np.floor(x / s).astype(np.int64) + np.floor(y / s).astype(np.int64)) & 1
+        parity = (_cell_index(x / s) + _cell_index(y / s)) & 1
         x0, x1, y0, y1 = self.pattern_extent()
         inside = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
         return inside & (parity == 0)
@@ -274,8 +281,8 @@ class CharucoBoard(Board):
     def _dark(self, x, y):
         img = self._image()
         p = self._PX_PER_SQUARE / self.square
-        j = np.floor(x * p).astype(np.int64)
-        i = np.floor(y * p).astype(np.int64)
+        j = _cell_index(x * p)
+        i = _cell_index(y * p)
         inside = (j >= 0) & (j < img.shape[1]) & (i >= 0) & (i < img.shape[0])
         out = np.zeros(x.shape, dtype=bool)
         out[inside] = img[i[inside], j[inside]] < 128
