@@ -106,3 +106,17 @@ def test_prescreen_with_sync_is_refused(recording):
 def test_bad_budget_is_refused():
     with pytest.raises(ValueError, match="budget must be ≥ 1"):
         Prescreen(budget=0)
+
+
+def test_cli_prescreen(recording, tmp_path, capsys):
+    from rig.cli import main
+
+    out, _ = recording
+    args = ["calibrate", "--left", str(out / "left.mp4"), "--right", str(out / "right.mp4"),
+            "--board", BOARD, "--quiet", "--max-views", "10"]
+    assert main(args + ["--out", str(tmp_path / "bad.yaml"), "--prescreen", "0"]) == 2
+    assert "--prescreen 0: give the number of pairs" in capsys.readouterr().err
+    assert not (tmp_path / "bad.yaml").exists()
+    assert main(args + ["--out", str(tmp_path / "rig.json"), "--prescreen", "20"]) == 0
+    text = capsys.readouterr().out
+    assert "skipped by the pre-screening" in text and (tmp_path / "rig.json").is_file()
