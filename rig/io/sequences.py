@@ -749,15 +749,16 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
 
     # Frame counts and keys.
     videos = store["videos"]
-    counts = []
-    for cam in (src.left, src.right):
-        if cam.kind == "images":
-            counts.append(len(cam.paths))
-        else:
-            vh = cam.frame_keys(1)[0].split(":")[0]
-            if vh not in videos:
-                videos[vh] = _video_length(cam)
-            counts.append(int(videos[vh]))
+    hashes = [cam.frame_keys(1)[0].split(":")[0] if cam.kind == "video" else None
+              for cam in (src.left, src.right)]
+    uncounted = {h: cam for h, cam in zip(hashes, (src.left, src.right), strict=True)
+                 if h is not None and h not in videos}
+    if uncounted:  # counting decodes every frame; grab() releases the GIL: both at once
+        with ThreadPoolExecutor(max_workers=len(uncounted)) as ex:
+            for h, n in zip(uncounted, ex.map(_video_length, uncounted.values()), strict=True):
+                videos[h] = n
+    counts = [len(cam.paths) if h is None else int(videos[h])
+              for h, cam in zip(hashes, (src.left, src.right), strict=True)]
     n_left, n_right = counts
     n_pairs = min(n_left, n_right)
     unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
