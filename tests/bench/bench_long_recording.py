@@ -52,8 +52,11 @@ def recording(n_frames: int, seed: int) -> Path:
 
 def measure(out: Path, prescreen: Prescreen | None, workers: int | None) -> dict:
     t = time.perf_counter()
-    rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
-                       workers=workers, prescreen=prescreen)
+    try:
+        rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
+                           workers=workers, prescreen=prescreen)
+    except (ValueError, np.linalg.LinAlgError) as exc:  # reported, the peer still measured
+        return {"wall": time.perf_counter() - t, "error": f"{type(exc).__name__}: {exc}"}
     wall = time.perf_counter() - t
     s = rc.stereo
     return {"wall": wall, "detected": rc.detections.n_detected,
@@ -84,21 +87,28 @@ def main(argv=None) -> None:
     print(f"{n} pairs of {out}, {os.cpu_count()} cores; load average before "
           f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} "
           f"{load1[2]:.2f}")
-    ref = runs["exhaustive"][-1]
     ref_wall = statistics.median(r["wall"] for r in runs["exhaustive"])
+    ref = runs["exhaustive"][-1]
+    ref = None if "error" in ref else ref
+
+    def ratio(r, key):
+        return f" (×{r[key] / ref[key]:.3f})" if ref else ""
+
     for name, rs in runs.items():
         wall = statistics.median(r["wall"] for r in rs)
         r = rs[-1]
         print(f"{name:10s} wall {wall:6.1f} s (median of {len(rs)}; ×{wall / ref_wall:.3f} of "
-              f"exhaustive), {n / wall:6.0f} frames/s, {r['detected']} pairs detected, "
-              f"{r['usable']} usable")
-        print(f"{'':10s} σ fx left {r['sd_fx_l']:.4f} px (×{r['sd_fx_l'] / ref['sd_fx_l']:.3f}), "
-              f"right {r['sd_fx_r']:.4f} px (×{r['sd_fx_r'] / ref['sd_fx_r']:.3f}), baseline "
-              f"{1e6 * r['sd_b']:.1f} µm (×{r['sd_b'] / ref['sd_b']:.3f})")
+              f"exhaustive), {n / wall:6.0f} frames/s" + (
+                  f": {r['error']}" if "error" in r else
+                  f", {r['detected']} pairs detected, {r['usable']} usable"))
+        if "error" in r:
+            continue
+        print(f"{'':10s} σ fx left {r['sd_fx_l']:.4f} px{ratio(r, 'sd_fx_l')}, right "
+              f"{r['sd_fx_r']:.4f} px{ratio(r, 'sd_fx_r')}, baseline {1e6 * r['sd_b']:.1f} µm"
+              f"{ratio(r, 'sd_b')}")
         print(f"{'':10s} error fx left {r['fx_l'] - truth['left']['fx']:+.3f} px, right "
               f"{r['fx_r'] - truth['right']['fx']:+.3f} px, baseline "
               f"{1e6 * (r['b'] - truth_b):+.1f} µm")
-
 
 if __name__ == "__main__":
     main()
