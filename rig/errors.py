@@ -17,7 +17,8 @@ import os
 __all__ = [
     "RigError", "CliError", "BoardSpecError", "CorrespondenceFileError", "DemoConfigError",
     "StageError", "RigFileError", "SequenceError", "MissingFileError", "VideoDecodeError",
-    "ImageSizeError", "BoardNotFoundError", "TooFewPairsError",
+    "ImageSizeError", "BoardNotFoundError", "TooFewPairsError", "RigFileNotFoundError",
+    "OutputPathError", "OutputDirectoryMissingError", "Terminated",
 ]
 
 
@@ -65,6 +66,31 @@ class RigFileError(RigError, ValueError):
         super().__init__(message)
         self.path = str(path)
         self.key = key
+
+
+class RigFileNotFoundError(RigFileError, FileNotFoundError):
+    """A rig file that does not exist or is not a file (named)."""
+
+
+class OutputPathError(RigError, OSError):
+    """An output path that cannot be written: names the path and says what to do.
+
+    Raised before any work is done, so that a run never fails after its computation for a
+    reason known at its start.
+    """
+
+
+class OutputDirectoryMissingError(OutputPathError, FileNotFoundError):
+    """The directory of an output file does not exist."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, turned into an exception so that ``finally``/``except BaseException``
+    clean-ups (temporary files) run; see :func:`rig.io.atomic.sigterm_raises`.
+
+    A ``BaseException`` (like ``KeyboardInterrupt``) so that ``except Exception`` does not
+    swallow it.
+    """
 
 
 class SequenceError(RigError, ValueError):

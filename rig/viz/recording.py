@@ -349,8 +349,9 @@ class Recording:
     viewer_args : tuple of str
         Extra ``rerun`` arguments for the spawned viewer (e.g. ``("--headless",)``).
 
-    Use as a context manager; :meth:`close` (also on exceptions and Ctrl-C) flushes and
-    writes the footer so that the file is complete.
+    Use as a context manager; :meth:`close` (also on Ctrl-C) flushes and writes the footer
+    so that the file is complete; when the block raises another exception the file is
+    discarded and a previous one at ``path`` is kept.
     """
 
     def __init__(self, path, application_id: str = "stereo-rig", spawn: bool = False, *,
@@ -401,8 +402,13 @@ class Recording:
         self._check_open()
         self._stream.flush(timeout_sec=timeout)
 
-    def close(self, timeout: float = 30.0) -> None:
-        """Flush, write the footer and close the file.  Idempotent."""
+    def close(self, timeout: float = 30.0, keep: bool = True) -> None:
+        """Flush, write the footer and close the file.  Idempotent.
+
+        ``keep=False`` discards the file instead: a previous file at ``path`` is untouched
+        (the context manager does so when its block raised anything but
+        ``KeyboardInterrupt``, so that a failed run never replaces a good recording).
+        """
         with self._lock:
             if self._closed:
                 return
@@ -410,7 +416,11 @@ class Recording:
             with _sigint_deferred():
                 self._finalizer.detach()
                 error = _close_stream(self._stream, timeout)
-                complete = has_footer(self._write_path)
+                complete = keep and has_footer(self._write_path)
+                if not keep:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(self._write_path)
+                    return
                 if complete:
                     os.replace(self._write_path, self.path)
                 else:
@@ -431,7 +441,9 @@ class Recording:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self.close()
+        # Ctrl-C keeps what was logged (a user stopping a long run wants to look at it); a
+        # failure discards the file so that it never replaces a good earlier one.
+        self.close(keep=exc_type is None or issubclass(exc_type, KeyboardInterrupt))
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
