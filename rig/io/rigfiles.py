@@ -22,6 +22,7 @@ Every write is atomic (:mod:`rig.io.atomic`): a failed write leaves a previous f
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -34,8 +35,8 @@ import numpy as np
 
 from calibration.camera import CameraModel
 from calibration.errors import CalibrationError
-from rig.errors import RigFileError
-from rig.io.atomic import atomic_path, atomic_write_text
+from rig.errors import RigFileError, RigFileNotFoundError
+from rig.io.atomic import OutputSet, atomic_path, atomic_write_text
 from rig.stereo.rig import StereoRig
 
 #: ``format`` of the project's JSON rig files.
@@ -108,8 +109,67 @@ def load_rig(path: str | os.PathLike) -> StereoRig:
 
 
 def _require_file(path: Path) -> None:
+    """Raise a one-line error naming ``path`` unless it is a readable, non-empty file."""
+    if not path.exists():
+        raise RigFileNotFoundError(f"rig file {path} does not exist; check the path", path)
     if not path.is_file():
-        raise FileNotFoundError(f"rig file {path} does not exist; check the path")
+        raise RigFileNotFoundError(f"rig file {path} is a directory, not a file; give the "
+                                   "file's path", path)
+    if not os.access(path, os.R_OK):
+        raise RigFileError(f"rig file {path}: no permission to read it", path)
+    if path.stat().st_size == 0:
+        raise RigFileError(f"rig file {path} is empty; write it again (rig calibrate --out)",
+                           path)
+
+
+#: What ``cv2.FileStorage`` raises on a malformed file: ``cv2.error``, or ``SystemError``
+#: ("returned a result with an exception set") from its constructor.
+_CV_ERRORS = (cv2.error, SystemError)
+
+
+def _cv_reason(exc: BaseException) -> str:
+    """The OpenCV message behind ``exc`` in one short line."""
+    while not isinstance(exc, cv2.error) and exc.__cause__ is not None:
+        exc = exc.__cause__
+    text = str(exc).strip().split("error: ", 1)[-1]
+    return " ".join(text.split())
+
+
+def _damaged(path: Path, key: str | None, exc: BaseException) -> RigFileError:
+    where = f"key {key!r}: " if key else ""
+    return RigFileError(
+        f"{path}: {where}the file is damaged (truncated?) or not an OpenCV / ROS calibration "
+        f"file ({_cv_reason(exc)}); restore it or write it again", path, key)
+
+
+def _node(fs: cv2.FileStorage | cv2.FileNode, path: Path, key: str,
+          where: str | None = None) -> cv2.FileNode:
+    """``fs[key]``, with OpenCV's errors (a root that is not a map, ...) named.
+
+    ``where`` names the key in messages (default ``key``), e.g. ``camera_matrix.rows``.
+    """
+    try:
+        return fs.getNode(key)
+    except _CV_ERRORS as exc:
+        raise _damaged(path, where or key, exc) from None
+
+
+def _image_size(fs: cv2.FileStorage, path: Path, required: bool) -> tuple[int, int]:
+    """``(image_width, image_height)``: positive integers, or ``(0, 0)`` when both are absent
+    and not ``required``."""
+    nodes = [(key, _node(fs, path, key)) for key in ("image_width", "image_height")]
+    if not required and all(n.empty() for _, n in nodes):
+        return (0, 0)
+    size = []
+    for key, node in nodes:
+        if node.empty():
+            raise RigFileError(f"{path}: missing key {key!r}", path, key)
+        value = node.real() if (node.isInt() or node.isReal()) else math.nan
+        if not (math.isfinite(value) and value == int(value) and value >= 1):
+            raise RigFileError(f"{path}: {key!r} must be a positive integer (pixels), got "
+                               f"{node.string() if node.isString() else value!r}", path, key)
+        size.append(int(value))
+    return size[0], size[1]
 
 
 # --------------------------------------------------------------------------------------
@@ -122,8 +182,10 @@ def _opencv_nodes(rig: StereoRig, alpha: float) -> list[tuple[str, object]]:
     M1, D1 = rig.left.to_opencv()
     M2, D2 = rig.right.to_opencv()
     w, h = rig.left.image_size
+    # An unknown size (0, 0) is left out, as in OpenCV's own intrinsics files.
     nodes: list[tuple[str, object]] = [
-        ("image_width", int(w)), ("image_height", int(h)),
+        ("image_width", int(w)), ("image_height", int(h))] if w > 0 and h > 0 else []
+    nodes += [
         ("M1", M1), ("D1", D1.reshape(1, 5)), ("M2", M2), ("D2", D2.reshape(1, 5)),
         ("R", rig.R), ("T", rig.T.reshape(3, 1)), ("E", rig.E), ("F", rig.F),
     ]
@@ -175,9 +237,8 @@ def _open_storage(path: Path) -> cv2.FileStorage:
     _require_file(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise RigFileError(f"{path}: not a readable OpenCV FileStorage / YAML file ({exc})",
-                           path) from exc
+    except _CV_ERRORS as exc:
+        raise _damaged(path, None, exc) from None
     if not fs.isOpened():
         raise RigFileError(f"{path}: cv2.FileStorage cannot open it; is it YAML or XML?", path)
     return fs
@@ -185,10 +246,13 @@ def _open_storage(path: Path) -> cv2.FileStorage:
 
 def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int], ...]
          ) -> np.ndarray:
-    node = fs.getNode(key)
+    node = _node(fs, path, key)
     if node.empty():
         raise RigFileError(f"{path}: missing key {key!r}", path, key)
-    m = node.mat()
+    try:
+        m = node.mat()
+    except _CV_ERRORS as exc:
+        raise _damaged(path, key, exc) from None
     if m is None:
         raise RigFileError(f"{path}: key {key!r} is not an OpenCV matrix (!!opencv-matrix)",
                            path, key)
@@ -199,7 +263,34 @@ def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int
         raise RigFileError(
             f"{path}: key {key!r} has shape {m.shape}, expected one of {list(shapes)}",
             path, key)
+    if not np.all(np.isfinite(m)):
+        raise RigFileError(f"{path}: key {key!r} holds NaN or inf", path, key)
     return m
+
+
+#: Keys that :func:`save_opencv` writes but :func:`load_opencv` does not use, in groups that
+#: are written together (E, F always; the rectification when the size is known).
+_DERIVED_GROUPS = ((("E", (3, 3)), ("F", (3, 3))),
+                   (("R1", (3, 3)), ("R2", (3, 3)), ("P1", (3, 4)), ("P2", (3, 4)),
+                    ("Q", (4, 4))))
+
+
+def _check_derived_keys(fs: cv2.FileStorage, path: Path) -> None:
+    """Refuse a file cut short: a derived group present in part, or a malformed member.
+
+    A truncated file is the likeliest bad rig file; its last key is then missing or
+    incomplete although the keys that are read (``M1 … T``) may be intact.
+    """
+    for group in _DERIVED_GROUPS:
+        present = [key for key, _ in group if not _node(fs, path, key).empty()]
+        if not present:
+            continue
+        for key, shape in group:
+            if key not in present:
+                raise RigFileError(
+                    f"{path}: has {', '.join(present)} but not {key!r}; the file is "
+                    "incomplete (truncated?); restore it or write it again", path, key)
+            _mat(fs, path, key, (shape,))
 
 
 def load_opencv(path: str | os.PathLike) -> StereoRig:
@@ -207,17 +298,22 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
 
     ``E F R1 R2 P1 P2 Q`` are derived quantities and are not read.  Files without
     ``image_width``/``image_height`` (OpenCV's ``intrinsics.yml`` + ``extrinsics.yml``
-    merged) load with ``image_size = (0, 0)``.
+    merged) load with ``image_size = (0, 0)``; present, they must be positive integers.
+    ``E F`` and ``R1 R2 P1 P2 Q``, when present, must be complete (a truncated file is
+    refused).
 
     Raises
     ------
     RigFileError
-        Naming the file and the missing or malformed key.
+        Naming the file and the missing or malformed key (also for an empty, truncated or
+        garbage file, which OpenCV's reader reports as ``SystemError`` / ``cv2.error``).
+    RigFileNotFoundError
+        The file does not exist.
     """
     path = Path(path)
     fs = _open_storage(path)
     try:
-        if fs.getNode("M1").empty() and not fs.getNode("camera_matrix").empty():
+        if _node(fs, path, "M1").empty() and not _node(fs, path, "camera_matrix").empty():
             raise RigFileError(
                 f"{path}: this is a ROS camera_info file (one camera); load the pair with "
                 "rig.io.rigfiles.load_camera_info(left_path, right_path)", path, "M1")
@@ -227,10 +323,8 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
         D2 = _mat(fs, path, "D2", ()).reshape(-1)
         R = _mat(fs, path, "R", ((3, 3),))
         T = _mat(fs, path, "T", ((3, 1), (1, 3))).reshape(3)
-        size = []
-        for key in ("image_width", "image_height"):
-            node = fs.getNode(key)
-            size.append(0 if node.empty() else int(round(node.real())))
+        size = _image_size(fs, path, required=False)
+        _check_derived_keys(fs, path)
     finally:
         fs.release()
     try:
@@ -304,7 +398,8 @@ def camera_info_paths(dir_or_prefix: str | os.PathLike) -> tuple[Path, Path]:
 
 
 def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: float = 0.0,
-                     camera_names: tuple[str, str] = ("left", "right")) -> tuple[Path, Path]:
+                     camera_names: tuple[str, str] = ("left", "right"),
+                     output_set: OutputSet | None = None) -> tuple[Path, Path]:
     """Write the rig as two ROS camera_info YAML files (``left.yaml``, ``right.yaml``).
 
     Each carries its camera's ``K`` and ``D`` and the stereo rectification: ``R1, P1`` in the
@@ -322,6 +417,9 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
         Free scaling of the rectification (see :meth:`StereoRig.rectify`).
     camera_names : (str, str)
         ``camera_name`` of each file.
+    output_set : OutputSet, optional
+        Add both files to this set (committed by its owner); default: both written as a set
+        of their own (missing directories created).
 
     Returns
     -------
@@ -331,25 +429,36 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
     left_path, right_path = camera_info_paths(dir_or_prefix)
     texts = (camera_info_text(rig.left, rect.R1, rect.P1, camera_names[0]),
              camera_info_text(rig.right, rect.R2, rect.P2, camera_names[1]))
-    for p, text in zip((left_path, right_path), texts, strict=True):
-        atomic_write_text(p, text)
+    with contextlib.ExitStack() as stack:
+        outputs = output_set if output_set is not None else stack.enter_context(OutputSet())
+        for p, text in zip((left_path, right_path), texts, strict=True):
+            atomic_write_text(outputs.path(p, make_parents=True), text)
     return left_path, right_path
 
 
 def _info_matrix(fs: cv2.FileStorage, path: Path, key: str, shape: tuple[int, int] | None
                  ) -> np.ndarray:
-    node = fs.getNode(key)
+    node = _node(fs, path, key)
     if node.empty():
         raise RigFileError(f"{path}: missing key {key!r}", path, key)
-    rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
+    if not node.isMap():
+        raise RigFileError(f"{path}: {key!r} must be a map with rows, cols and data", path, key)
+    rows, cols, data = (_node(node, path, sub, f"{key}.{sub}") for sub in ("rows", "cols", "data"))
     for sub, n in (("rows", rows), ("cols", cols), ("data", data)):
         if n.empty():
             raise RigFileError(f"{path}: missing key '{key}.{sub}'", path, f"{key}.{sub}")
-    if not data.isSeq():
+    for sub, n in (("rows", rows), ("cols", cols)):
+        if not n.isInt() or n.real() < 1:
+            raise RigFileError(f"{path}: '{key}.{sub}' must be a positive integer", path,
+                               f"{key}.{sub}")
+    if not data.isSeq() or not all(data.at(i).isInt() or data.at(i).isReal()
+                                   for i in range(data.size())):
         raise RigFileError(f"{path}: '{key}.data' must be a list of numbers", path,
                            f"{key}.data")
     r, c = int(rows.real()), int(cols.real())
     values = np.array([data.at(i).real() for i in range(data.size())], dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise RigFileError(f"{path}: '{key}.data' holds NaN or inf", path, f"{key}.data")
     if values.size != r * c:
         raise RigFileError(
             f"{path}: '{key}.data' has {values.size} values, rows × cols = {r} × {c}", path,
@@ -371,15 +480,10 @@ def read_camera_info(path: str | os.PathLike) -> dict:
     path = Path(path)
     fs = _open_storage(path)
     try:
-        size = []
-        for key in ("image_width", "image_height"):
-            node = fs.getNode(key)
-            if node.empty():
-                raise RigFileError(f"{path}: missing key {key!r}", path, key)
-            size.append(int(round(node.real())))
-        name_node = fs.getNode("camera_name")
+        size = _image_size(fs, path, required=True)
+        name_node = _node(fs, path, "camera_name")
         name = "" if name_node.empty() else name_node.string()
-        model_node = fs.getNode("distortion_model")
+        model_node = _node(fs, path, "distortion_model")
         if model_node.empty():
             raise RigFileError(f"{path}: missing key 'distortion_model'", path,
                                "distortion_model")
@@ -493,6 +597,15 @@ def jsonable(obj, where: str = "rig"):
     )
 
 
+def _camera_dict(camera: CameraModel) -> dict:
+    """``camera.to_dict()`` without ``image_size`` when it is unknown (0, 0): a present
+    ``image_size`` must be positive to load."""
+    d = camera.to_dict()
+    if tuple(camera.image_size) == (0, 0):
+        d.pop("image_size", None)
+    return d
+
+
 def rig_to_dict(rig: StereoRig) -> dict:
     """The JSON document of a rig (format :data:`FORMAT_NAME`, version :data:`FORMAT_VERSION`).
 
@@ -513,8 +626,8 @@ def rig_to_dict(rig: StereoRig) -> dict:
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
         "model": model,
-        "left": rig.left.to_dict(),
-        "right": rig.right.to_dict(),
+        "left": _camera_dict(rig.left),
+        "right": _camera_dict(rig.right),
         "R": rig.R,
         "T": rig.T,
         "baseline_m": rig.baseline,
@@ -549,6 +662,15 @@ def _camera_from_json(d, path: Path, which: str) -> CameraModel:
                            path, which)
     for key in ("fx", "fy", "cx", "cy", "dist"):
         _get(d, key, path, which)
+    if "image_size" in d:
+        size = d["image_size"]
+        if not (isinstance(size, list) and len(size) == 2
+                and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1
+                        for v in size)):
+            raise RigFileError(
+                f"{path}: {which}.image_size must be [width, height] in pixels, two positive "
+                f"integers, got {size!r} (leave the key out when the size is unknown)", path,
+                f"{which}.image_size")
     order = d.get("dist_order", "k1 k2 p1 p2")
     if order != "k1 k2 p1 p2":
         raise RigFileError(f"{path}: {which}.dist_order {order!r} is not 'k1 k2 p1 p2'", path,
