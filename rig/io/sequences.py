@@ -39,11 +39,13 @@ Errors are :class:`SequenceError` (a ``ValueError``) subclasses.
 
 from __future__ import annotations
 
+import fcntl
 import glob as globmod
 import hashlib
 import json
 import os
 import re
+import sys
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -528,18 +530,72 @@ def _what_is_seen(img: np.ndarray, board: Board) -> list[str]:
 # --------------------------------------------------------------------------------------
 
 
-def _load_cache(path: Path | None) -> dict:
-    if path is None or not path.is_file():
-        return {"version": 1, "pairs": {}, "videos": {}}
-    try:
-        data = json.loads(path.read_text())
-        if data.get("version") == 1:
-            data.setdefault("pairs", {})
-            data.setdefault("videos", {})
-            return data
-    except (OSError, ValueError):
-        pass
+def _empty_cache() -> dict:
     return {"version": 1, "pairs": {}, "videos": {}}
+
+
+def _cache_warning(path: Path, why: str) -> None:
+    """One line on stderr: a bad cache costs a detection pass, it is not an error."""
+    print(f"warning: {path}: {why}", file=sys.stderr)
+
+
+def _load_cache(path: Path | None, warn: bool = True) -> dict:
+    """The detection cache at ``path``; empty (with a warning naming the file) when it is
+    missing, unreadable or malformed, so that it is rebuilt rather than trusted."""
+    if path is None or not path.is_file():
+        return _empty_cache()
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # UnicodeDecodeError and JSONDecodeError included
+        if warn:
+            _cache_warning(path, f"unreadable detection cache ignored ({exc}); it is rebuilt")
+        return _empty_cache()
+    if not (isinstance(data, dict) and data.get("version") == 1
+            and isinstance(data.setdefault("pairs", {}), dict)
+            and isinstance(data.setdefault("videos", {}), dict)):
+        if warn:
+            _cache_warning(path, "not a detection cache of this version; ignored and rebuilt")
+        return _empty_cache()
+    bad = [k for k, v in data["videos"].items()
+           if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0)]
+    for k in bad:
+        del data["videos"][k]
+    return data
+
+
+def _cached_pair(entry, n_points: int) -> tuple[Detection, Detection] | None:
+    """The two detections of a cache entry, or None when it is malformed (ids outside the
+    board, corners and ids of different lengths, ...): such an entry is detected again."""
+    try:
+        pair = (Detection.from_dict(entry["left"]), Detection.from_dict(entry["right"]))
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError):
+        return None
+    for d in pair:
+        if (len(d.corners) != len(d.ids) or not np.all(np.isfinite(d.corners))
+                or (len(d.ids) and (d.ids.min() < 0 or d.ids.max() >= n_points))
+                or len(np.unique(d.ids)) != len(d.ids) or len(d.image_size) != 2):
+            return None
+    return pair
+
+
+def _merge_into_cache(path: Path, pairs: dict, videos: dict) -> None:
+    """Add entries to the cache file, keeping those that other runs wrote meanwhile.
+
+    Two runs into one folder would otherwise lose entries (the last writer wins): the file
+    is re-read and rewritten under an exclusive ``flock`` on ``.<name>.lock`` beside it.  A
+    cache that cannot be written costs only a warning.
+    """
+    lock_path = path.with_name(f".{path.name}.lock")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(lock_path, "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file is closed
+            store = _load_cache(path, warn=False)
+            store["pairs"].update(pairs)
+            store["videos"].update(videos)
+            atomic_write_text(path, json.dumps(store))
+    except OSError as exc:
+        _cache_warning(path, f"the detection cache could not be written ({exc})")
 
 
 def _pair_key(kl: str, kr: str, board: Board, settings: DetectorSettings) -> str:
@@ -665,10 +721,18 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         keys_r = src.right.frame_keys(n_pairs)
         pair_keys = [_pair_key(a, b, board, settings)
                      for a, b in zip(keys_l, keys_r, strict=True)]
+        n_points = len(board.object_points())
+        n_bad = 0
         for i, k in enumerate(pair_keys):
             e = store["pairs"].get(k)
             if e is not None:
-                results[i] = (Detection.from_dict(e["left"]), Detection.from_dict(e["right"]))
+                pair = _cached_pair(e, n_points)
+                if pair is None:
+                    n_bad += 1
+                else:
+                    results[i] = pair
+        if n_bad:
+            _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
     todo = [i for i in range(n_pairs) if i not in results]
 
     n_workers = workers or os.cpu_count() or 1
@@ -720,11 +784,9 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                 "(the videos ended early)"
             )
         if cache_path is not None:
-            for i in todo:
-                dl, dr = results[i]
-                store["pairs"][pair_keys[i]] = {"left": dl.to_dict(), "right": dr.to_dict()}
-            cache_path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(cache_path, json.dumps(store))
+            new_pairs = {pair_keys[i]: {"left": results[i][0].to_dict(),
+                                        "right": results[i][1].to_dict()} for i in todo}
+            _merge_into_cache(cache_path, new_pairs, videos)
 
     # Image sizes must agree within each camera.
     sizes = {}
