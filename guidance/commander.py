@@ -292,7 +292,12 @@ class DriveCommander:
         self._known = {0x80 + n for n in self.node_ids} | {0x700 + n for n in self.node_ids}
         self._known |= {0x580 + n for n in self.node_ids}
         self._known |= {nd.tpdo[k].cob_id for nd in self.nodes for k in (1, 2)}
-        net.connect(**self.bus_config)
+        try:
+            net.connect(**self.bus_config)
+        except (OSError, can.CanError) as exc:
+            # The interface or channel the user named is not there: an environment error.
+            raise BusError(f"cannot open the CAN bus {self.bus_config}: {exc}; check the "
+                           "interface and channel (e.g. ip link show can0)") from exc
         self.network = net
 
     @property

@@ -14,13 +14,16 @@ rig demo                    the whole mission on the embedded synthetic rig
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
 
-from rig.errors import CliError
+from rig.errors import CliError, RigError, Terminated
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -56,9 +59,11 @@ def _views(text: str, n: int) -> list[int]:
 
 def cmd_calibrate_points(args) -> int:
     from calibration import calibrate_camera
-    from rig.io.atomic import atomic_write_text
+    from rig.io.atomic import atomic_write_text, check_output_file
     from rig.io.correspondences import read_correspondences
 
+    if args.out:
+        check_output_file(args.out, "--out", (".json",))
     c = read_correspondences(args.file, image_size=args.image_size)
     idx = _views(args.views, len(c.image_points)) if args.views else range(len(c.image_points))
     obj = [c.object_points[i] for i in idx]
@@ -83,10 +88,19 @@ def cmd_calibrate_points(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    from rig.io.atomic import check_output_dir
     from rig.synth.paper_sim import run_paper_sim
 
     if args.name != "paper-sim":
         raise CliError(f"unknown experiment {args.name!r}; available: paper-sim")
+    _check_at_least(args, trials=1, min_images=2, step=1, max_noise=0.0, noise_images=2,
+                    images_noise=0.0)
+    if not args.noise_step > 0:
+        raise CliError(f"--noise-step must be > 0, got {args.noise_step}")
+    if args.max_images < args.min_images:
+        raise CliError(f"--max-images {args.max_images} is below --min-images "
+                       f"{args.min_images}")
+    check_output_dir(args.out, "--out")
     n_images = list(range(args.min_images, args.max_images + 1, args.step))
     noises = [float(v) for v in np.round(np.arange(0.0, args.max_noise + 1e-9,
                                                    args.noise_step), 6)]
@@ -109,6 +123,9 @@ def cmd_synth(args) -> int:
     from rig.synth.render import make_stereo_sequence
 
     out = Path(args.out)
+    _check_at_least(args, frames=1, noise=0.0, blur=0.0)
+    if args.side_by_side and args.format == "png":
+        raise CliError("--side-by-side writes one video: add --format mp4 or --format avi")
     _check_out_dir(out, args.force)
     gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
                               noise=args.noise, blur=args.blur, board=args.board,
@@ -118,38 +135,64 @@ def cmd_synth(args) -> int:
     return 0
 
 
+def _check_at_least(args, **minimum) -> None:
+    """Each named option must be ≥ its minimum (``frames=1`` checks ``--frames``)."""
+    for name, low in minimum.items():
+        value = getattr(args, name)
+        if not value >= low:  # also NaN
+            raise CliError(f"--{name.replace('_', '-')} must be ≥ {low}, got {value}")
+
+
 def _check_out_dir(out: Path, force: bool) -> None:
+    from rig.io.atomic import check_output_dir
+
+    check_output_dir(out, "--out")
     if out.exists() and any(out.iterdir()) and not force:
         raise CliError(f"{out} exists and is not empty; pass --force to write into it "
                        "(files of the same name are replaced)")
 
 
 def cmd_calibrate(args) -> int:
-    from rig.pipeline import calibrate_rig, write_rig_outputs
+    from rig.io.atomic import OutputSet
+    from rig.pipeline import calibrate_rig, rig_output_paths, write_rig_outputs
 
     outs = args.out or ["rig.yaml"]
+    # Every output checked before the detection pass, not after it.
+    rig_output_paths(outs, args.camera_info)
+    _check_recording_path(args.recording)
     cache_dir = Path(outs[0]).resolve().parent
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
-                       progress=not args.quiet, loss=args.loss)
+                       progress=not args.quiet, loss=args.loss, cache=not args.no_cache)
     print(rc.summary())
-    if args.recording:
-        from rig.viz.recording import Recording
-        from rig.viz.stages import default_blueprint, log_rig_calibration
+    # One set: the recording and every rig file are replaced together, or none is.
+    with OutputSet() as output_set:
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_rig_calibration
 
-        with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint()) as rec:
-            log_rig_calibration(rec, rc)
-        print(f"wrote {args.recording}")
-    for p in write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info):
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=default_blueprint()) as rec:
+                log_rig_calibration(rec, rc)
+        write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
+                          output_set=output_set)
+        written = output_set.destinations
+    for p in written:
         print(f"wrote {p}")
     return 0
 
 
+def _check_recording_path(path) -> None:
+    """A ``--recording`` must be a writable ``.rrd`` path (checked before any work)."""
+    if path:
+        from rig.io.atomic import check_output_file
+
+        check_output_file(path, "--recording", (".rrd",))
+
+
 def _read_pairs_csv(path: Path) -> np.ndarray:
-    if not path.exists():
-        raise CliError(f"{path}: no such file")
     rows = []
-    for k, line in enumerate(path.read_text().splitlines()):
+    for k, line in enumerate(_read_text(path, "point pairs").splitlines()):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -171,8 +214,12 @@ def _read_pairs_csv(path: Path) -> np.ndarray:
 
 
 def cmd_triangulate(args) -> int:
+    from rig.io.atomic import OutputSet, atomic_write_text, check_output_file
     from rig.io.rigfiles import load_rig
 
+    if args.out:
+        check_output_file(args.out, "--out")
+    _check_recording_path(args.recording)
     rig = load_rig(args.rig)
     if args.points:
         pairs = _read_pairs_csv(Path(args.points))
@@ -210,26 +257,31 @@ def cmd_triangulate(args) -> int:
         lines.append(f"{lab},{x:.6f},{y:.6f},{z:.6f},{sx:.6f},{sy:.6f},{sz:.6f},"
                      f"{tri.error_left[i]:.4f},{tri.error_right[i]:.4f},{int(tri.in_front[i])}")
     text = "\n".join(lines) + "\n"
-    if args.out:
-        from rig.io.atomic import atomic_write_text
-
-        atomic_write_text(args.out, text)
-        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
-    else:
+    if not args.out:
         print(text, end="")
-    if args.recording:
-        from rig.viz.recording import Recording
+    # The CSV and the recording are replaced together, or (on a failure) neither.
+    with OutputSet() as output_set:
+        if args.out:
+            atomic_write_text(output_set.path(args.out, make_parents=True), text)
+        if args.recording:
+            from rig.viz.recording import Recording
 
-        with Recording(args.recording, spawn=args.spawn) as rec:
-            rec.log_points3d("rig/triangulated", tri.X_left, labels=labels)
-            rec.log_ellipsoids("rig/triangulated/uncertainty", tri.X_left, tri.cov_left)
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn) as rec:
+                rec.log_points3d("rig/triangulated", tri.X_left, labels=labels)
+                rec.log_ellipsoids("rig/triangulated/uncertainty", tri.X_left, tri.cov_left)
+    if args.out:
+        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
+    if args.recording:
         print(f"wrote {args.recording}")
     return 0
 
 
 def cmd_demo(args) -> int:
     from rig.demo import StageError, _report_text, run_demo
+    from rig.io.atomic import check_output_dir
 
+    check_output_dir(args.out, "--out")
     try:
         report = run_demo(args.out, config=args.config, frames=args.frames, force=args.force,
                           spawn=args.spawn, progress=not args.quiet,
@@ -246,7 +298,11 @@ def cmd_demo(args) -> int:
 
 def cmd_guide(args) -> int:
     from guidance import GuidanceError, Puma560, guide_to_target
+    from rig.io.atomic import check_output_file
 
+    if args.log:
+        check_output_file(args.log, "--log", (".asc", ".blf"))
+    _check_recording_path(args.recording)
     target = np.array(args.target, dtype=float)
     if args.frame == "camera":
         T = _T_base_cam(args)
@@ -289,11 +345,22 @@ def cmd_guide(args) -> int:
     return 0
 
 
-def _read_json(path: Path, what: str) -> dict:
+def _read_text(path: Path, what: str) -> str:
+    """The text of a user-given file; a missing, unreadable or binary file is a CliError."""
+    path = Path(path)
+    if not path.exists():
+        raise CliError(f"{path}: no such file")
     try:
-        doc = json.loads(Path(path).read_text())
+        return path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CliError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise CliError(f"{path}: the {what} file is not text (UTF-8)") from None
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        doc = json.loads(_read_text(path, what))
     except json.JSONDecodeError as exc:
         raise CliError(f"{path}: the {what} is not valid JSON ({exc})") from None
     if not isinstance(doc, dict):
@@ -399,6 +466,8 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--max-views", type=int, default=40)
     k.add_argument("--loss", default="linear",
                    choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
+    k.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
     k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
     k.add_argument("--quiet", action="store_true")
@@ -452,19 +521,96 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _known_errors() -> tuple[type[BaseException], ...]:
+    """The errors that end in one line and exit 2: :class:`rig.errors.RigError`,
+    ``calibration.CalibrationError``, ``guidance.GuidanceError``.
+
+    Those packages are only looked up if already imported (an error cannot come from a
+    package that was never loaded, and ``guidance`` takes a second to import).
+    """
+    known: list[type[BaseException]] = [RigError]
+    for module, name in (("calibration.errors", "CalibrationError"),
+                         ("guidance.errors", "GuidanceError")):
+        if module in sys.modules:
+            known.append(getattr(sys.modules[module], name))
+    return tuple(known)
+
+
+class _PipeSafeStdout:
+    """``sys.stdout`` that ends quietly on a broken pipe (``rig … | head -1``).
+
+    The Python documentation's recipe: once the reader has gone, point the file descriptor
+    at ``/dev/null`` so that the rest of the run (which still writes its files) and the
+    final flush succeed; later output is dropped.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.broken = False
+
+    def _silence(self) -> None:
+        self.broken = True
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._silence()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._silence()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
+    """Run one ``rig`` command; returns the exit code.
+
+    0: done.  2: a known error (bad input, a failed calibration, an unreachable target, …)
+    printed as one line naming the file, frame or parameter.  1: anything else, which is a
+    bug: its traceback is printed.  130: Ctrl-C; 143: SIGTERM (temporary files removed).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    from rig.io.atomic import sigterm_raises
+
+    stdout = sys.stdout
+    sys.stdout = guard = _PipeSafeStdout(stdout)
     try:
-        return int(args.func(args) or 0)
+        with sigterm_raises():
+            code = int(args.func(args) or 0)
+            guard.flush()
+            return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (CliError, ValueError, OSError) as exc:
-        # CalibrationError, file errors and the like are ValueError/OSError subclasses with
-        # messages that name the file, view or parameter.
+    except Terminated:
+        print(f"rig {args.command}: terminated (SIGTERM); temporary files removed",
+              file=sys.stderr)
+        return 143
+    except _known_errors() as exc:
+        guard.flush()
         print(f"rig {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Exception:
+        guard.flush()
+        traceback.print_exc()
+        print(f"rig {args.command}: internal error (a bug, please report it with the "
+              "traceback above)", file=sys.stderr)
+        return 1
+    finally:
+        sys.stdout = stdout
 
 
 if __name__ == "__main__":  # pragma: no cover

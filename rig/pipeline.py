@@ -8,7 +8,9 @@ uncertainty and provenance, and the vertical disparity of the rectified corners.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -17,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from calibration import StereoCalibrationResult, calibrate_stereo
+from rig.errors import OutputPathError
+from rig.io.atomic import OutputSet
 from rig.io.sequences import StereoDetections, detect_stereo_sequence
 from rig.stereo.rig import StereoRig
 
@@ -77,7 +81,7 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = "linear",
-                  workers: int | None = None) -> RigCalibration:
+                  workers: int | None = None, cache: bool = True) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -91,6 +95,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
         Where the detection cache lives.
+    cache : bool
+        Read and write the detection cache (default true).
 
     Returns
     -------
@@ -98,8 +104,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     """
     t0 = time.perf_counter()
     det = detect_stereo_sequence(left, right, board, side_by_side=side_by_side,
-                                 out_dir=out_dir, max_views=max_views, progress=progress,
-                                 workers=workers)
+                                 out_dir=out_dir, cache=cache, max_views=max_views,
+                                 progress=progress, workers=workers)
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
         size_r = det.image_size_right
@@ -133,16 +139,77 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                            "rectification": t3 - t2})
 
 
-def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None) -> list[Path]:
-    """Write the rig in every requested format (chosen by extension), atomically."""
+def rig_output_paths(outputs, camera_info_dir=None) -> list[Path]:
+    """Every file that :func:`write_rig_outputs` will write, checked before any work.
+
+    Parameters
+    ----------
+    outputs : list of path
+        Rig files (``.yaml``/``.yml``/``.xml`` OpenCV, ``.json`` project format).
+    camera_info_dir : path, optional
+        Directory of the ROS camera_info ``left.yaml``/``right.yaml``.
+
+    Returns
+    -------
+    paths : list of pathlib.Path
+        The rig files, then the two camera_info files.
+
+    Raises
+    ------
+    OutputPathError
+        A wrong extension, an unwritable path, a ``camera_info_dir`` that is a file, or one
+        file given twice (named).
+    """
+    from rig.io.atomic import check_output_dir, check_output_file
+    from rig.io.rigfiles import JSON_SUFFIXES, OPENCV_SUFFIXES
+
+    paths = [check_output_file(out, "--out", OPENCV_SUFFIXES + JSON_SUFFIXES)
+             for out in outputs]
+    if camera_info_dir is not None:
+        directory = check_output_dir(camera_info_dir, "--camera-info")
+        paths += [directory / "left.yaml", directory / "right.yaml"]
+    seen: dict[Path, Path] = {}
+    for p in paths:
+        key = p.absolute()
+        if key in seen:
+            raise OutputPathError(f"{p} would be written twice in one run; give each output "
+                                  "its own path")
+        seen[key] = p
+    return paths
+
+
+def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None,
+                      output_set: OutputSet | None = None) -> list[Path]:
+    """Write the rig in every requested format (chosen by extension), as one set.
+
+    Every file is written to a temporary first; only when all are complete are they renamed
+    onto their destinations (:class:`rig.io.atomic.OutputSet`), so that a failure replaces
+    none of them.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    outputs : list of path
+        See :func:`rig_output_paths` (checked here too).
+    camera_info_dir : path, optional
+        Also ROS camera_info ``left.yaml``/``right.yaml`` in this directory (created).
+    output_set : OutputSet, optional
+        Add the files to this set (its owner commits them, with its other files); default:
+        a set of their own, committed before returning.
+
+    Returns
+    -------
+    paths : list of pathlib.Path
+    """
     from rig.io.rigfiles import save_camera_info, save_rig
 
-    written = []
-    for out in outputs:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        written.append(save_rig(rig, out))
-    if camera_info_dir:
-        Path(camera_info_dir).mkdir(parents=True, exist_ok=True)
-        written.extend(save_camera_info(rig, camera_info_dir))
-    return written
+    paths = rig_output_paths(outputs, camera_info_dir)
+    n_rig = len(outputs)
+    with contextlib.ExitStack() as stack:
+        outs = output_set if output_set is not None else stack.enter_context(OutputSet())
+        for p in paths[:n_rig]:
+            save_rig(rig, outs.path(p, make_parents=True))
+        if camera_info_dir is not None:
+            # A trailing separator: a directory, even before it exists.
+            save_camera_info(rig, os.path.join(camera_info_dir, ""), output_set=outs)
+    return paths

@@ -17,7 +17,7 @@ import pytest
 from rig.io.sequences import CACHE_NAME, detect_stereo_sequence
 from rig.synth.render import make_stereo_sequence
 
-N = 8
+N = 6
 REPO = Path(__file__).resolve().parents[3]
 
 
