@@ -18,7 +18,7 @@ __all__ = [
     "RigError", "CliError", "BoardSpecError", "CorrespondenceFileError", "DemoConfigError",
     "StageError", "RigFileError", "SequenceError", "MissingFileError", "VideoDecodeError",
     "ImageSizeError", "BoardNotFoundError", "TooFewPairsError", "RigFileNotFoundError",
-    "OutputPathError", "OutputDirectoryMissingError", "Terminated",
+    "OutputPathError", "OutputDirectoryMissingError", "Terminated", "SceneError",
 ]
 
 
@@ -82,6 +82,11 @@ class OutputPathError(RigError, OSError):
 
 class OutputDirectoryMissingError(OutputPathError, FileNotFoundError):
     """The directory of an output file does not exist."""
+
+
+class SceneError(RigError, RuntimeError):
+    """A synthetic scene that cannot be made with the options given (e.g. a board too large
+    to be seen by both cameras); says which option to change."""
 
 
 class Terminated(BaseException):

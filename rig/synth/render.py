@@ -30,6 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from calibration.camera import CameraModel, distort, rotation_from_rvec, rvec_from_rotation
+from rig.errors import OutputPathError, SceneError
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.targets.boards import Board, parse_board
@@ -353,7 +354,7 @@ def random_board_poses(rig: StereoRig, board: Board | str, n: int, seed=None,
         M[:3, 3] = t
         poses.append(M)
     if len(poses) < n:
-        raise RuntimeError(
+        raise SceneError(
             f"found only {len(poses)} of {n} board poses visible in both cameras; widen "
             "the distance range or use a smaller board"
         )
@@ -369,7 +370,8 @@ def _video_writer(path: Path, size: tuple[int, int], fps: float):
     fourcc = {"mp4": "mp4v", "avi": "MJPG"}[path.suffix.lower().lstrip(".")]
     wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, size, True)
     if not wr.isOpened():
-        raise RuntimeError(f"cannot open a {fourcc} video writer for {path}")
+        raise OutputPathError(f"cannot open a {fourcc} video writer for {path} (no such codec "
+                              "in this OpenCV build?); try --format png")
     return wr
 
 

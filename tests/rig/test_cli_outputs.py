@@ -276,6 +276,8 @@ def test_environment_errors_name_the_path(calibrated, tmp_path, capsys):
          "binary.csv: the point pairs file is not text"),
         (["guide", "--target", "0.5", "0.1", "0.4", "--interface", "nosuchinterface"],
          "cannot open the CAN bus"),
+        (["synth", "--out", str(tmp_path / "big"), "--board", "chessboard:40x30:0.1",
+          "--frames", "2", "--quiet"], "use a smaller board"),
     ]
     for args, message in cases:
         assert main(args) == 2, args
