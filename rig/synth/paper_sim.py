@@ -19,7 +19,7 @@ import numpy as np
 
 from calibration import CalibrationError, CameraModel, calibrate_camera
 from calibration.camera import rotation_from_rvec, rvec_from_rotation
-from rig.io.atomic import atomic_path, atomic_write
+from rig.io.atomic import OutputSet, atomic_write
 
 PAPER_CAMERA = CameraModel(850.0, 800.0, 380.0, 280.0, dist=(0.2, 0.1, 0.001, 0.002),
                            skew=0.1, image_size=(768, 576))
@@ -180,8 +180,9 @@ def run_paper_sim(out_dir: Path, trials: int = 100, n_images=range(2, 21, 2),
                                        -1, False))
             bar.update(1)
     bar.close()
-    _write_csv(out_dir / "paper_sim.csv", rows)
-    _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise)
+    with OutputSet() as outputs:  # the CSV and both figures are replaced together, or none
+        _write_csv(outputs.path(out_dir / "paper_sim.csv", make_parents=True), rows)
+        _plot(outputs, out_dir, rows, n_images, noises, noise_at_images, images_at_noise)
     summary = {}
     for m in methods:
         mr = [r for r in rows if r.method == m and r.ok]
@@ -206,7 +207,8 @@ def _write_csv(path: Path, rows):
                         *[r.init_errors.get(p, "") for p in PARAMS]])
 
 
-def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
+def _plot(outputs: OutputSet, out_dir, rows, n_images, noises, noise_at_images,
+          images_at_noise):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,8 +243,7 @@ def _plot(out_dir, rows, n_images, noises, noise_at_images, images_at_noise):
         fig.suptitle(f"Paper §4.1 simulation — error vs {label} "
                      f"({fixed[0]} = {fixed[1]})")
         fig.tight_layout()
-        with atomic_path(out_dir / fname) as tmp:
-            fig.savefig(tmp, dpi=90, format="png")
+        fig.savefig(outputs.path(out_dir / fname, make_parents=True), dpi=90, format="png")
         plt.close(fig)
 
 

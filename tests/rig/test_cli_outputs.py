@@ -296,3 +296,24 @@ def test_no_cache(calibrated, tmp_path, capsys):
     assert "warning" not in captured.err and "(5 detected" in captured.out
     assert (out / "detections_cache.json").read_text() == "{ damaged"
     assert load_rig(out / "rig.json").baseline > 0
+
+
+def test_failed_experiment_figure_keeps_the_previous_csv(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("matplotlib")
+    import rig.synth.paper_sim
+
+    out = tmp_path / "sim"
+    args = ["experiment", "paper-sim", "--trials", "1", "--min-images", "4", "--max-images",
+            "4", "--max-noise", "0.0", "--noise-step", "0.5", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    before = _snapshot(out)
+    assert sorted(before) == ["fig2_images.png", "fig3_noise.png", "paper_sim.csv"]
+
+    def no_figures(outputs, *a, **k):
+        outputs.path(out / "fig2_images.png").write_bytes(b"half a figure")
+        raise MemoryError("simulated")
+
+    monkeypatch.setattr(rig.synth.paper_sim, "_plot", no_figures)
+    assert main([*args[:3], "2", *args[4:]]) == 1  # another CSV, if it were written
+    assert "simulated" in capsys.readouterr().err
+    assert _snapshot(out) == before
