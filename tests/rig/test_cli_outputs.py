@@ -275,7 +275,7 @@ def test_environment_errors_name_the_path(calibrated, tmp_path, capsys):
         (["triangulate", "--rig", str(good / "rig.yaml"), "--points", str(binary)],
          "binary.csv: the point pairs file is not text"),
         (["guide", "--target", "0.5", "0.1", "0.4", "--interface", "nosuchinterface"],
-         "cannot open the CAN bus"),
+         "unknown CAN interface 'nosuchinterface'"),
         (["synth", "--out", str(tmp_path / "big"), "--board", "chessboard:40x30:0.1",
           "--frames", "2", "--quiet"], "use a smaller board"),
     ]
