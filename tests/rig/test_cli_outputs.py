@@ -276,13 +276,19 @@ def test_environment_errors_name_the_path(calibrated, tmp_path, capsys):
          "binary.csv: the point pairs file is not text"),
         (["guide", "--target", "0.5", "0.1", "0.4", "--interface", "nosuchinterface"],
          "unknown CAN interface 'nosuchinterface'"),
-        (["synth", "--out", str(tmp_path / "big"), "--board", "chessboard:40x30:0.1",
-          "--frames", "2", "--quiet"], "use a smaller board"),
     ]
     for args, message in cases:
         assert main(args) == 2, args
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1, (args, err)
+
+
+@pytest.mark.slow  # the pose search gives up after its full budget (~25 s of CPU)
+def test_board_no_pose_can_show_is_one_line(tmp_path, capsys):
+    assert main(["synth", "--out", str(tmp_path / "big"), "--board", "chessboard:40x30:0.1",
+                 "--frames", "2", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "use a smaller board" in err and len(err.strip().splitlines()) == 1
 
 
 def test_no_cache(calibrated, tmp_path, capsys):
