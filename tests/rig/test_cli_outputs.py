@@ -199,7 +199,7 @@ def test_failed_triangulation_recording_keeps_the_good_files(calibrated, tmp_pat
     assert main(args) == 1
     assert "simulated" in capsys.readouterr().err
     assert _snapshot(tmp_path) == {**before, "pairs.csv": pairs.read_bytes()}
-    assert len(read_recording(rrd)["/rig/triangulated"]["Points3D:positions"][0]) == 2
+    assert len(read_recording(rrd)["/points/triangulated"]["Points3D:positions"][0]) == 2
 
 
 def test_recording_block_that_raises_keeps_the_previous_file(tmp_path):
