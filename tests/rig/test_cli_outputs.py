@@ -25,7 +25,8 @@ from rig.errors import CliError, RigFileError
 from rig.io.correspondences import write_correspondences
 from rig.io.rigfiles import load_rig
 from rig.synth.paper_sim import PAPER_CAMERA, simulate_views
-from rig.viz.recording import Recording, has_footer, read_recording
+from rig.viz.readback import has_footer, read_recording
+from rig.viz.recording import Recording
 
 REPO = Path(__file__).resolve().parents[2]
 BOARD = "chessboard:9x6:0.035"
