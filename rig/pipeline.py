@@ -13,13 +13,20 @@ import datetime as _dt
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from calibration import StereoCalibrationResult, calibrate_stereo
-from rig.errors import OutputPathError
+from calibration import (
+    CalibrationError,
+    StereoCalibrationResult,
+    calibrate_camera,
+    calibrate_stereo,
+    rotation_from_rvec,
+    rvec_from_rotation,
+)
+from rig.errors import DegenerateRigError, OutputPathError, RigCalibrationError
 from rig.io.atomic import OutputSet
 from rig.io.sequences import StereoDetections, detect_stereo_sequence
 from rig.stereo.rig import StereoRig
@@ -40,6 +47,8 @@ class RigCalibration:
         ``mean_abs``, ``max_abs``, ``rms`` (px) of the rectified corners of the kept views.
     timings : dict
         Seconds per stage.
+    warnings : list of str
+        What looks wrong with a rig that is still valid (also in ``rig.meta["warnings"]``).
     """
 
     rig: StereoRig
@@ -47,6 +56,7 @@ class RigCalibration:
     detections: StereoDetections
     vertical_disparity: dict
     timings: dict
+    warnings: list = field(default_factory=list)
 
     def summary(self) -> str:
         s = self.stereo
@@ -62,7 +72,7 @@ class RigCalibration:
             f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
             f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
-        ])
+        ] + [f"WARNING: {w}" for w in self.warnings])
 
 
 def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
@@ -76,6 +86,135 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
         "rms_px": {"left": stereo.rms_left, "right": stereo.rms_right, "both": stereo.rms},
         "epipolar_px": stereo.epipolar,
     }
+
+
+#: A baseline shorter than this many σ of T is noise, not a baseline.
+BASELINE_SIGMAS = 5.0
+#: ... or shorter than this fraction of the median distance of the boards (1 mm at 1 m).
+MIN_BASELINE_RATIO = 1e-3
+
+
+def check_baseline(stereo: StereoCalibrationResult, inputs: tuple[str, str | None]) -> None:
+    """Refuse a rig whose baseline cannot resolve depth.
+
+    The same sequence given as left and right calibrates to a baseline of ~1e-14 m that
+    triangulates everything to (0, 0, 0) with σ = 0; any baseline within a few σ of zero,
+    or a tiny fraction of the distance to the boards, is as useless.
+
+    Parameters
+    ----------
+    stereo : StereoCalibrationResult
+        Its ``T`` (board units, metres), ``std["T"]`` and ``tvecs`` (boards in the left frame).
+    inputs : (str, str or None)
+        The left and right inputs as given, for the message.
+
+    Raises
+    ------
+    DegenerateRigError
+        Naming the baseline, its resolvable limit and what to check.
+    """
+    baseline = float(np.linalg.norm(stereo.T))
+    sigma_T = float(np.linalg.norm(stereo.std["T"]))
+    distance = float(np.median(np.linalg.norm(stereo.tvecs, axis=1)))
+    limit = max(BASELINE_SIGMAS * sigma_T, MIN_BASELINE_RATIO * distance)
+    if baseline >= limit:
+        return
+    same = inputs[1] is not None and Path(inputs[0]).resolve() == Path(inputs[1]).resolve()
+    hint = ("--left and --right name the same input: give each camera's own recording" if same
+            else "check that --left and --right are two different cameras' recordings (not "
+            "one sequence, or a copy of it, given twice) and that the cameras were apart")
+    raise DegenerateRigError(
+        f"the calibrated baseline {baseline:.3g} m is not resolvable (below {limit:.3g} m: "
+        f"{BASELINE_SIGMAS:g}σ of T = {BASELINE_SIGMAS * sigma_T:.3g} m, or "
+        f"{MIN_BASELINE_RATIO:g} of the boards' median distance {distance:.3g} m); {hint}; "
+        "nothing was written")
+
+
+def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
+    """What looks wrong with a valid rig: for now, left and right cameras swapped.
+
+    The right camera's centre in the left frame is ``C = -Rᵀ T``; for a side-by-side rig it
+    lies to the right (C_x > 0).  C_x < 0, with x its larger component (not a vertical
+    rig), means the inputs are most likely swapped.
+    """
+    C = -stereo.R.T @ stereo.T
+    out = []
+    if C[0] < 0 and abs(C[0]) > abs(C[1]):
+        out.append(
+            f"the cameras look swapped: the right camera's centre is {abs(C[0]):.4g} m to the "
+            "LEFT of the left camera (T_x > 0); if so, exchange --left and --right and "
+            "calibrate again")
+    return out
+
+
+def stereo_inconsistency(views, image_size_left, image_size_right=None,
+                         model: str = "mao2004") -> np.ndarray:
+    """How far each view's right corners lie from where its left view puts them (px RMS).
+
+    Each camera is calibrated alone; each view v then gives a relative pose
+    ``T_right_left = T_right_board,v · T_left_board,v⁻¹``; their element-wise median (of
+    the rotation vectors and translations) is a robust estimate of the rig, and a view
+    whose board was mis-detected in one image (a partly decoded frame, a wrong board)
+    puts its right corners far from the detected ones.
+
+    Parameters
+    ----------
+    views : list of StereoView
+        Object points (board frame, metres) and left/right pixels of each view.
+    image_size_left, image_size_right : (int, int)
+        Pixels; the right defaults to the left.
+    model : {"mao2004", "zhang2000"}
+
+    Returns
+    -------
+    rms : ndarray, shape (V,)
+        Pixels, per view; NaN for all views when a single-camera calibration fails too.
+    """
+    objs = [v.object_points for v in views]
+    try:
+        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model)
+        mr = calibrate_camera(objs, [v.right for v in views],
+                              image_size_right or image_size_left, model=model)
+    except CalibrationError:
+        return np.full(len(views), np.nan)
+    R_l = rotation_from_rvec(ml.rvecs)  # (V, 3, 3) of T_left_board
+    R_r = rotation_from_rvec(mr.rvecs)
+    R_rl = R_r @ R_l.transpose(0, 2, 1)  # (V, 3, 3) T_right_left per view
+    t_rl = mr.tvecs - np.einsum("vij,vj->vi", R_rl, ml.tvecs)
+    R_med = rotation_from_rvec(np.median(rvec_from_rotation(R_rl), axis=0))
+    t_med = np.median(t_rl, axis=0)
+    rms = np.empty(len(views))
+    for k, v in enumerate(views):
+        X_left = v.object_points @ R_l[k].T + ml.tvecs[k]
+        uv = mr.camera.project(X_left @ R_med.T + t_med)
+        rms[k] = np.sqrt(np.mean(np.sum((uv - v.right) ** 2, axis=1)))
+    return rms
+
+
+def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str
+                         ) -> RigCalibrationError:
+    """The error of a failed stereo calibration, naming the frames most likely to blame."""
+    views = det.views
+    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model)
+    order = [int(k) for k in np.argsort(-np.nan_to_num(rms, nan=-1.0))[:3]
+             if np.isfinite(rms[k])]
+    # a frame stands out when it is far (5×) beyond the typical view and beyond noise
+    stand_out = [k for k in order if rms[k] > max(5 * np.nanmedian(rms), 2.0)]
+    order = stand_out or order
+    if exc.view is not None and exc.view not in order:
+        order = [exc.view] + order[:2]
+    if not order:
+        return RigCalibrationError(f"the calibration failed: {exc}")
+    lead = "" if stand_out or exc.view is not None else "none stands out; the worst: "
+    worst = lead + ", ".join(
+        f"#{views[k].frame} ({views[k].names[0]}" + (
+            f": right corners {rms[k]:.1f} px from where its left view puts them)"
+            if np.isfinite(rms[k]) else ")")
+        for k in order)
+    return RigCalibrationError(
+        f"the calibration failed: {exc}; the frames most likely to blame: {worst}; look at "
+        "them (a partly decoded frame, another board in view) and calibrate without them",
+        frames=[views[k].frame for k in order])
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
@@ -111,11 +250,16 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         size_r = det.image_size_right
     else:
         size_r = None
-    stereo = calibrate_stereo([v.object_points for v in det.views],
-                              [v.left for v in det.views], [v.right for v in det.views],
-                              det.image_size_left, model=model, right_image_size=size_r,
-                              loss=loss)
+    try:
+        stereo = calibrate_stereo([v.object_points for v in det.views],
+                                  [v.left for v in det.views], [v.right for v in det.views],
+                                  det.image_size_left, model=model, right_image_size=size_r,
+                                  loss=loss)
+    except CalibrationError as exc:
+        raise _calibration_failure(exc, det, model) from exc
     t2 = time.perf_counter()
+    check_baseline(stereo, (str(left), None if right is None else str(right)))
+    warnings = rig_warnings(stereo)
     meta = {
         "model": model,
         "inputs": {"left": str(left), "right": None if right is None else str(right),
@@ -126,6 +270,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if warnings:
+        meta["warnings"] = warnings
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty=uncertainty_dict(stereo))
     rect = rig.rectify(maps=False)
@@ -136,7 +282,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     return RigCalibration(rig, stereo, det,
                           {"mean_abs": vd.mean_abs, "max_abs": vd.max_abs, "rms": vd.rms},
                           {"detection": t1 - t0, "calibration": t2 - t1,
-                           "rectification": t3 - t2})
+                           "rectification": t3 - t2}, warnings)
 
 
 def rig_output_paths(outputs, camera_info_dir=None) -> list[Path]:
