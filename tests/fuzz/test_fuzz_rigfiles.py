@@ -47,13 +47,6 @@ def _valid_rig(rig):
     assert np.linalg.det(rig.R) > 0
 
 
-#: "harden" owns these parsers; the lead removes the marks after merging its work.
-HARDEN = pytest.mark.xfail(strict=False, reason=(
-    "fails on today's code, parser owned by 'harden': SystemError / cv2.error from "
-    "cv2.FileStorage on a cut or malformed YAML (rigfiles.py _open_storage), IndexError in "
-    "_camera_from_json on an image_size of one number"))
-
-
 def _loader(path, load):
     def parse(content: bytes):
         path.write_bytes(content)
@@ -61,21 +54,18 @@ def _loader(path, load):
     return parse
 
 
-@HARDEN
 @pytest.mark.parametrize("profile", BUDGETS)
 def test_rig_yaml(profile, seeds, tmp_path):
     check_parser(profile, file_contents(seeds["yaml"]), _loader(tmp_path / "rig.yaml", load_rig),
                  _valid_rig)
 
 
-@HARDEN
 @pytest.mark.parametrize("profile", BUDGETS)
 def test_rig_json(profile, seeds, tmp_path):
     check_parser(profile, json_contents(seeds["json"]), _loader(tmp_path / "rig.json", load_rig),
                  _valid_rig)
 
 
-@HARDEN
 @pytest.mark.parametrize("profile", BUDGETS)
 def test_camera_info(profile, seeds, tmp_path):
     def valid(info):
@@ -87,7 +77,6 @@ def test_camera_info(profile, seeds, tmp_path):
                  _loader(tmp_path / "left.yaml", read_camera_info), valid)
 
 
-@HARDEN
 @pytest.mark.parametrize("profile", BUDGETS)
 def test_camera_info_pair(profile, seeds, tmp_path):
     check_parser(profile, file_contents(seeds["left"]),
