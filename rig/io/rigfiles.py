@@ -248,28 +248,65 @@ def _open_storage(path: Path) -> cv2.FileStorage:
     return fs
 
 
-def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int], ...]
-         ) -> np.ndarray:
+#: ``dt`` of a one-channel OpenCV matrix (uchar, char, ushort, short, int, float, double).
+_OPENCV_DTYPES = frozenset("ucwsifd")
+
+
+def _matrix_node(fs: cv2.FileStorage, path: Path, key: str,
+                 shapes: tuple[tuple[int, int], ...], opencv: bool) -> np.ndarray:
+    """The matrix ``key`` (``rows``, ``cols``, ``data`` [, ``dt``]) read element by element.
+
+    One reader for OpenCV's ``!!opencv-matrix`` (``opencv=True``: ``dt`` too) and ROS
+    camera_info's matrices.  ``FileNode.mat()`` is not used: on a damaged node it raises
+    ``SystemError``, tries to allocate tens of GB (``rows: x``) or aborts the process.
+
+    Returns
+    -------
+    M : array, shape (rows, cols), float
+        One of ``shapes`` (any shape when ``shapes`` is empty), finite.
+    """
     node = _node(fs, path, key)
     if node.empty():
         raise RigFileError(f"{path}: missing key {key!r}", path, key)
-    try:
-        m = node.mat()
-    except _CV_ERRORS as exc:
-        raise _damaged(path, key, exc) from None
-    if m is None:
-        raise RigFileError(f"{path}: key {key!r} is not an OpenCV matrix (!!opencv-matrix)",
-                           path, key)
-    m = np.asarray(m, dtype=float)
-    if m.ndim == 1:
-        m = m[:, None]
-    if shapes and m.shape not in shapes:
+    subs = ("rows", "cols", "dt", "data") if opencv else ("rows", "cols", "data")
+    if not node.isMap():
+        raise RigFileError(f"{path}: key {key!r} must be a matrix with {', '.join(subs)}"
+                           + (" (!!opencv-matrix)" if opencv else ""), path, key)
+    nodes = {sub: _node(node, path, sub, f"{key}.{sub}") for sub in subs}
+    for sub, n in nodes.items():
+        if n.empty():
+            raise RigFileError(f"{path}: missing key '{key}.{sub}'", path, f"{key}.{sub}")
+    for sub in ("rows", "cols"):
+        if not nodes[sub].isInt() or nodes[sub].real() < 1:
+            raise RigFileError(f"{path}: '{key}.{sub}' must be a positive integer", path,
+                               f"{key}.{sub}")
+    if opencv and not (nodes["dt"].isString() and nodes["dt"].string() in _OPENCV_DTYPES):
+        raise RigFileError(f"{path}: '{key}.dt' must be one of {sorted(_OPENCV_DTYPES)} (a "
+                           "one-channel matrix, e.g. d)", path, f"{key}.dt")
+    data = nodes["data"]
+    items = [data.at(i) for i in range(data.size())] if data.isSeq() else []
+    if not data.isSeq() or not all(v.isInt() or v.isReal() for v in items):
+        raise RigFileError(f"{path}: '{key}.data' must be a list of numbers", path,
+                           f"{key}.data")
+    r, c = int(nodes["rows"].real()), int(nodes["cols"].real())
+    values = np.array([v.real() for v in items], dtype=float)
+    if values.size != r * c:
         raise RigFileError(
-            f"{path}: key {key!r} has shape {m.shape}, expected one of {list(shapes)}",
-            path, key)
-    if not np.all(np.isfinite(m)):
-        raise RigFileError(f"{path}: key {key!r} holds NaN or inf", path, key)
-    return m
+            f"{path}: '{key}.data' has {values.size} values, rows × cols = {r} × {c}", path,
+            f"{key}.data")
+    if not np.all(np.isfinite(values)):
+        raise RigFileError(f"{path}: '{key}.data' holds NaN or inf", path, f"{key}.data")
+    M = values.reshape(r, c)
+    if shapes and M.shape not in shapes:
+        raise RigFileError(f"{path}: key {key!r} has shape {M.shape}, expected "
+                           f"{' or '.join(map(str, shapes))}", path, key)
+    return M
+
+
+def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int], ...]
+         ) -> np.ndarray:
+    """An ``!!opencv-matrix`` of an OpenCV stereo file (see :func:`_matrix_node`)."""
+    return _matrix_node(fs, path, key, shapes, opencv=True)
 
 
 #: Keys that :func:`save_opencv` writes but :func:`load_opencv` does not use, in groups that
@@ -442,35 +479,8 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
 
 def _info_matrix(fs: cv2.FileStorage, path: Path, key: str, shape: tuple[int, int] | None
                  ) -> np.ndarray:
-    node = _node(fs, path, key)
-    if node.empty():
-        raise RigFileError(f"{path}: missing key {key!r}", path, key)
-    if not node.isMap():
-        raise RigFileError(f"{path}: {key!r} must be a map with rows, cols and data", path, key)
-    rows, cols, data = (_node(node, path, sub, f"{key}.{sub}") for sub in ("rows", "cols", "data"))
-    for sub, n in (("rows", rows), ("cols", cols), ("data", data)):
-        if n.empty():
-            raise RigFileError(f"{path}: missing key '{key}.{sub}'", path, f"{key}.{sub}")
-    for sub, n in (("rows", rows), ("cols", cols)):
-        if not n.isInt() or n.real() < 1:
-            raise RigFileError(f"{path}: '{key}.{sub}' must be a positive integer", path,
-                               f"{key}.{sub}")
-    if not data.isSeq() or not all(data.at(i).isInt() or data.at(i).isReal()
-                                   for i in range(data.size())):
-        raise RigFileError(f"{path}: '{key}.data' must be a list of numbers", path,
-                           f"{key}.data")
-    r, c = int(rows.real()), int(cols.real())
-    values = np.array([data.at(i).real() for i in range(data.size())], dtype=float)
-    if not np.all(np.isfinite(values)):
-        raise RigFileError(f"{path}: '{key}.data' holds NaN or inf", path, f"{key}.data")
-    if values.size != r * c:
-        raise RigFileError(
-            f"{path}: '{key}.data' has {values.size} values, rows × cols = {r} × {c}", path,
-            f"{key}.data")
-    M = values.reshape(r, c)
-    if shape is not None and M.shape != shape:
-        raise RigFileError(f"{path}: {key!r} is {M.shape}, expected {shape}", path, key)
-    return M
+    """A matrix of a ROS camera_info file (see :func:`_matrix_node`)."""
+    return _matrix_node(fs, path, key, (shape,) if shape else (), opencv=False)
 
 
 def read_camera_info(path: str | os.PathLike) -> dict:

@@ -97,12 +97,18 @@ def _matrix_yaml(key: str, rows: int, cols: int, dt: str, data: str) -> str:
 
 
 @pytest.mark.parametrize("rows, cols, dt, data, why", [
-    (4, 3, "d", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1"),      # wrong rows
-    (3, 4, "d", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1"),      # wrong cols
-    (3, 3, "q", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1"),      # unknown dtype
-    (3, 3, "d", "700., 0., x, 0., 700., 240., 0., 0., 1.", "M1"),         # not a number
-    (3, 3, "d", ".nan, 0., 320., 0., 700., 240., 0., 0., 1.", "M1"),      # NaN
-    (1, 9, "d", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1"),      # wrong shape
+    (4, 3, "d", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1.data"),  # wrong rows
+    (3, 4, "d", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1.data"),  # wrong cols
+    (3, 3, "q", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1.dt"),    # unknown dtype
+    (3, 3, "d", "700., 0., x, 0., 700., 240., 0., 0., 1.", "M1.data"),     # not a number
+    (3, 3, "d", ".nan, 0., 320., 0., 700., 240., 0., 0., 1.", "M1.data"),  # NaN
+    (1, 9, "d", "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1"),       # wrong shape
+    ("x", 3, "d", "700., 0., 320.", "M1.rows"),  # FileNode.mat() tried to allocate 51 GB
+    (-1, 3, "d", "700., 0., 320.", "M1.rows"),
+    (3, 3, '""', "700., 0., 320., 0., 700., 240., 0., 0., 1.", "M1.dt"),
+    # three channels, a bad channel count: cv2.FileStorage itself refuses the file
+    (1, 3, "3d", "700., 0., 320.", None),
+    (1, 1, "999d", "700.", None),
 ])
 def test_malformed_opencv_matrix_names_the_key(tmp_path, stereo, rows, cols, dt, data, why):
     good = tmp_path / "good.yaml"
@@ -112,9 +118,9 @@ def test_malformed_opencv_matrix_names_the_key(tmp_path, stereo, rows, cols, dt,
     end = text.index("D1:")
     bad = tmp_path / "bad.yaml"
     bad.write_text(text[:start] + _matrix_yaml("M1", rows, cols, dt, data) + text[end:])
-    with pytest.raises(RigFileError, match=r"bad\.yaml.*'M1'") as info:
+    with pytest.raises(RigFileError, match=r"bad\.yaml: ") as info:
         load_rig(bad)
-    assert info.value.key == why
+    assert info.value.key == why and info.value.path == str(bad)
 
 
 @pytest.mark.parametrize("value", ["0", "-640", "640.5", "wide"])
