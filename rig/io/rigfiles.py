@@ -719,6 +719,12 @@ def rig_from_dict(doc: dict, path: str | os.PathLike = "<dict>") -> StereoRig:
     right = _camera_from_json(_get(doc, "right", path), path, "right")
     R = _check_rotation(_get(doc, "R", path), path, "R", _FIX_R)
     T = _get(doc, "T", path)
+    for key in ("meta", "provenance", "uncertainty"):
+        if not isinstance(doc.get(key) or {}, dict):
+            raise RigFileError(f"{path}: {key!r} must be an object (or null), got "
+                               f"{type(doc[key]).__name__}", path, key)
+    if not isinstance(doc.get("model"), (str, type(None))):
+        raise RigFileError(f"{path}: 'model' must be a string (or null)", path, "model")
     meta = dict(doc.get("meta") or {})
     if doc.get("model") is not None:
         meta["model"] = doc["model"]

@@ -178,3 +178,18 @@ def test_missing_or_directory_rig_path_is_a_rig_error(tmp_path):
         load_rig(d)
     with pytest.raises(RigFileNotFoundError, match=r"adir\.yaml is a directory"):
         load_camera_info(d, d)
+
+
+@pytest.mark.parametrize("key, value", [("meta", [[]]), ("provenance", [1]),
+                                        ("uncertainty", True), ("model", 3)])
+def test_json_sections_of_the_wrong_type(tmp_path, stereo, key, value):
+    """Found by the slow fuzz run: a list as meta was a ValueError from dict()."""
+    good = tmp_path / "good.json"
+    save_rig(stereo, good)
+    doc = json.loads(good.read_text())
+    doc[key] = value
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(RigFileError, match=rf"bad\.json: '{key}' must be") as info:
+        load_rig(bad)
+    assert info.value.key == key
