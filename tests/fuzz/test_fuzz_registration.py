@@ -18,8 +18,12 @@ DOC = {"T_base_cam": [[0.0, -0.5, 0.8660254037844386, 0.2], [-1.0, 0.0, 0.0, 0.1
        "marker_offset": [0.0, 0.0, 0.01], "rms_m": 1e-4}
 
 
-class Moved(Exception):  # noqa: N818 - not an error: the arm would have been commanded
-    """``guide_to_target`` was reached with this goal."""
+class Moved(BaseException):  # noqa: N818 - not an error: the arm would have been commanded
+    """``guide_to_target`` was reached with this goal.
+
+    A ``BaseException``: ``rig``'s ``main`` turns every ``Exception`` it does not know into
+    a printed traceback and exit 1, and this one must reach the test.
+    """
 
 
 def _stand_in(target, **kwargs):

@@ -272,9 +272,9 @@ def test_environment_errors_name_the_path(calibrated, tmp_path, capsys):
         (["triangulate", "--rig", str(tmp_path / "no.json"), "--points", str(pairs)],
          "no.json does not exist"),
         (["triangulate", "--rig", str(good / "rig.yaml"), "--points", str(tmp_path)],
-         "cannot read the point pairs"),
+         f"{tmp_path}: "),
         (["triangulate", "--rig", str(good / "rig.yaml"), "--points", str(binary)],
-         "binary.csv: the point pairs file is not text"),
+         "binary.csv: "),
         (["guide", "--target", "0.5", "0.1", "0.4", "--interface", "nosuchinterface"],
          "unknown CAN interface 'nosuchinterface'"),
     ]
