@@ -121,6 +121,33 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
         Too few visits, collinear marker positions, or flange orientations that do not
         vary (the marker offset is then not separable from the translation).
     """
+    p_cam, q = _checked_visits(p_cam, q, min_visits, collinear_tol)
+    M = len(p_cam)
+    Rf, tf = _flange_poses(robot, q)
+    x0 = _initial_estimate(p_cam, Rf, tf)
+
+    def resid(x):
+        Rx = Rotation.from_rotvec(x[:3]).as_matrix()
+        return (p_cam @ Rx.T + x[3:6] - np.einsum("nij,j->ni", Rf, x[6:9]) - tf).reshape(-1)
+
+    sol = least_squares(resid, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    R = Rotation.from_rotvec(sol.x[:3]).as_matrix()
+    t, m = sol.x[3:6], sol.x[6:9]
+    res = resid(sol.x).reshape(M, 3)
+    cov = _covariance(p_cam @ R.T, Rf, res)
+    sig = np.sqrt(np.diag(cov))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    norms = np.linalg.norm(res, axis=1)
+    return RegistrationResult(
+        T_base_cam=T, marker_flange=m, residuals=res, rms=float(np.sqrt(np.mean(norms**2))),
+        max_residual=float(norms.max()), sigma_rotation=sig[:3], sigma_translation=sig[3:6],
+        sigma_marker=sig[6:9], covariance=cov, n_visits=M, nfev=int(sol.nfev),
+        success=bool(sol.success), message=str(sol.message))
+
+
+def _checked_visits(p_cam, q, min_visits: int, collinear_tol: float):
+    """``p_cam`` (M, 3) and ``q`` (M, 6) as float arrays, or the reason they cannot register."""
     p_cam = np.asarray(p_cam, dtype=float)
     q = np.asarray(q, dtype=float)
     if p_cam.ndim != 2 or p_cam.shape[1] != 3:
@@ -140,6 +167,12 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
     if s[0] < 1e-6 or s[1] < collinear_tol * s[0]:
         raise DegenerateVisits("the marker positions are (nearly) collinear: visit "
                                "configurations spread in at least two directions")
+    return p_cam, q
+
+
+def _flange_poses(robot, q: np.ndarray):
+    """Rotations (M, 3, 3) and origins (M, 3) of ``T_base_flange`` at the visits, checked to
+    vary in orientation (else the marker offset is not separable from the translation)."""
     if robot is None:
         from guidance.robot import Puma560
 
@@ -152,7 +185,12 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
         raise DegenerateVisits("the flange orientation hardly varies between visits: the "
                                "marker offset cannot be told from the translation; rotate "
                                "the wrist between visits")
+    return Rf, tf
 
+
+def _initial_estimate(p_cam: np.ndarray, Rf: np.ndarray, tf: np.ndarray) -> np.ndarray:
+    """Start ``(rotvec of R_base_cam, t_base_cam, m_flange)`` (9,) of the least squares."""
+    M = len(p_cam)
     # Linear start with R relaxed: [kron(I, p_i^T), I, -R_i] x = t_i.
     A = np.zeros((3 * M, 15))
     for r in range(3):
@@ -171,25 +209,22 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
             m_new = np.linalg.lstsq(Rf.reshape(3 * M, 3),
                                     (p_cam @ R.T + t - tf).reshape(-1), rcond=None)[0]
             if np.linalg.norm(m_new - m) < 1e-12:
-                m = m_new
                 break
             m = m_new
     # t and m given R (linear).
     B = np.hstack([np.tile(np.eye(3), (M, 1)), -Rf.reshape(3 * M, 3)])
     tm = np.linalg.lstsq(B, (tf - p_cam @ R.T).reshape(-1), rcond=None)[0]
-    x0 = np.concatenate([Rotation.from_matrix(R).as_rotvec(), tm])
+    return np.concatenate([Rotation.from_matrix(R).as_rotvec(), tm])
 
-    def resid(x):
-        Rx = Rotation.from_rotvec(x[:3]).as_matrix()
-        return (p_cam @ Rx.T + x[3:6] - np.einsum("nij,j->ni", Rf, x[6:9]) - tf).reshape(-1)
 
-    sol = least_squares(resid, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    R = Rotation.from_rotvec(sol.x[:3]).as_matrix()
-    t, m = sol.x[3:6], sol.x[6:9]
-    res = resid(sol.x).reshape(M, 3)
-    # Covariance in (left rotation perturbation, t, m).
+def _covariance(Rp: np.ndarray, Rf: np.ndarray, res: np.ndarray) -> np.ndarray:
+    """σ²(JᵀJ)⁻¹ (9, 9) in (left rotation perturbation, t, m), σ² = Σr²/(3M − 9).
+
+    ``Rp`` (M, 3) are the camera points rotated into the base frame, ``Rf`` (M, 3, 3) the
+    flange rotations, ``res`` (M, 3) the residuals at the optimum.
+    """
+    M = len(Rp)
     J = np.zeros((3 * M, 9))
-    Rp = p_cam @ R.T
     for i in range(M):
         J[3 * i:3 * i + 3, :3] = -_skew(Rp[i])
         J[3 * i:3 * i + 3, 3:6] = np.eye(3)
@@ -198,15 +233,5 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
     if np.linalg.cond(JtJ) > 1e14:
         raise DegenerateVisits("the visits do not determine the registration (singular "
                                "normal equations): spread the configurations")
-    dof = 3 * M - 9
-    s2 = float(res.reshape(-1) @ res.reshape(-1)) / dof
-    cov = s2 * np.linalg.inv(JtJ)
-    sig = np.sqrt(np.diag(cov))
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    norms = np.linalg.norm(res, axis=1)
-    return RegistrationResult(
-        T_base_cam=T, marker_flange=m, residuals=res, rms=float(np.sqrt(np.mean(norms**2))),
-        max_residual=float(norms.max()), sigma_rotation=sig[:3], sigma_translation=sig[3:6],
-        sigma_marker=sig[6:9], covariance=cov, n_visits=M, nfev=int(sol.nfev),
-        success=bool(sol.success), message=str(sol.message))
+    s2 = float(res.reshape(-1) @ res.reshape(-1)) / (3 * M - 9)
+    return s2 * np.linalg.inv(JtJ)
