@@ -35,10 +35,29 @@ import numpy as np
 from .errors import CalibrationError, InvalidInputError
 from .poses import left_jacobian_so3, rotation_from_rvec
 
-#: Names of the distortion coefficients, in the order of ``CameraModel.dist`` and of
-#: :func:`distortion_into`.
-DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
-#: Names of the 9 intrinsic parameters in the order of every parameter vector of this package.
+#: The lens models: OpenCV's pinhole models with 4, 5 and 8 coefficients and its fisheye.
+LENSES = ("k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye")
+#: Names of each lens's distortion coefficients, in OpenCV's order (that of
+#: ``CameraModel.dist`` and of :func:`distortion_into`).
+LENS_DISTORTION_NAMES = {
+    "k1k2p1p2": ("k1", "k2", "p1", "p2"),
+    "k1k2p1p2k3": ("k1", "k2", "p1", "p2", "k3"),
+    "rational": ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
+    "fisheye": ("k1", "k2", "k3", "k4"),
+}
+#: The paper's distortion coefficients (the default lens).
+DISTORTION_NAMES = LENS_DISTORTION_NAMES["k1k2p1p2"]
+
+
+def intrinsic_names(lens: str = "k1k2p1p2") -> tuple[str, ...]:
+    """Names of a lens's intrinsics, the order of its parameter vectors (5 + n_dist)."""
+    if lens not in LENSES:
+        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
+    return ("fx", "fy", "cx", "cy", "skew") + LENS_DISTORTION_NAMES[lens]
+
+
+#: Names of the 9 intrinsic parameters of the paper's lens, in the order of its parameter
+#: vectors.
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew") + DISTORTION_NAMES
 
 
@@ -55,59 +74,78 @@ def _as_float_array(name: str, value, last_dim: int | None = None) -> np.ndarray
 
 
 # --------------------------------------------------------------------------------------
-# Distortion on normalized coordinates: the one implementation of eq. (5)
+# Distortion on normalized coordinates: one kernel per lens model
 # --------------------------------------------------------------------------------------
 
-#: Scratch rows that :func:`distortion_into` needs.
-DISTORT_SCRATCH = 8
+#: Scratch rows that :func:`distortion_into` needs (the most any lens's kernel uses).
+DISTORT_SCRATCH = 10
 #: Scratch rows that :func:`undistort_into` needs.
 UNDISTORT_SCRATCH = DISTORT_SCRATCH + 4
 
 
-def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bool = False,
-                    d_dist=None) -> tuple[np.ndarray, ...]:
-    """Eq. (5) (OpenCV order) and its derivatives on ideal normalized coordinates, in place.
+def _brown_into(x, y, dist, scratch, derivatives, d_dist):
+    """Eq. (5) and OpenCV's extensions (k3; the rational k4–k6): see :func:`distortion_into`.
 
-    The one implementation of the distortion model: :func:`distort`, :func:`project_views`,
-    :func:`undistort_into`, the stereo triangulation and the renderer all call it, so that a
-    coefficient is added here (and in :data:`DISTORTION_NAMES`) only.  Every operation
-    writes into the caller's scratch rows (no temporaries), so that loops over a few
-    thousand points stay in the cache.
-
-    Parameters
-    ----------
-    x, y : array, shape S
-        Ideal normalized coordinates ``(X/Z, Y/Z)``; S has at least one dimension.
-    dist : sequence of 4 float
-        ``(k1, k2, p1, p2)``.
-    scratch : array, shape (DISTORT_SCRATCH,) + S, or a sequence of as many arrays of shape S
-        Overwritten; it holds the results.
-    derivatives : bool
-        Also compute ``∂(x_d, y_d)/∂(x, y)``.
-    d_dist : array, shape (2, 4) + S, optional
-        Receives ``∂(x_d, y_d)/∂(k1, k2, p1, p2)`` (``d_dist[i][k]``: output i, coefficient k).
-
-    Returns
-    -------
-    xd, yd : array, shape S
-        Distorted normalized coordinates (rows of ``scratch``, the caller's to overwrite).
-    d00, d01, d10, d11 : array, shape S
-        Only with ``derivatives=True``: ``∂x_d/∂x, ∂x_d/∂y, ∂y_d/∂x, ∂y_d/∂y`` (rows of
-        ``scratch``).  ``d01`` and ``d10`` are the same array for this model (its Jacobian
-        is symmetric); do not write into them.
+    One kernel for the three pinhole lenses: the 4-coefficient model runs exactly eq. (5),
+    k3 adds r⁶ to the numerator, the rational model divides by its denominator.
     """
-    k1, k2, p1, p2 = (float(v) for v in dist)
-    x2, y2, xy, r2, ra, tmp, xd, yd = scratch[:DISTORT_SCRATCH]
+    n = len(dist)
+    k1, k2, p1, p2 = (float(v) for v in dist[:4])
+    k3 = float(dist[4]) if n > 4 else 0.0
+    rational = n > 5
+    x2, y2, xy, r2, ra, tmp, xd, yd, inv_den, dden = scratch[:DISTORT_SCRATCH]
     np.multiply(x, x, out=x2)
     np.multiply(y, y, out=y2)
     np.multiply(x, y, out=xy)
     np.add(x2, y2, out=r2)
-    # ra = radial + 2 p1 y + 2 p2 x with radial = 1 + k1 r² + k2 r⁴, so that eq. (5) reads
-    # x_d = x ra + p2 r², y_d = y ra + p1 r²
-    np.multiply(r2, k2, out=ra)
+    # a = (1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶) (Horner, in ra)
+    if n > 4:
+        np.multiply(r2, k3, out=ra)
+        ra += k2
+        ra *= r2
+    else:
+        np.multiply(r2, k2, out=ra)
     ra += k1
     ra *= r2
     ra += 1.0
+    if rational:
+        k4, k5, k6 = (float(v) for v in dist[5:8])
+        np.multiply(r2, k6, out=inv_den)
+        inv_den += k5
+        inv_den *= r2
+        inv_den += k4
+        inv_den *= r2
+        inv_den += 1.0
+        np.divide(1.0, inv_den, out=inv_den)
+        ra *= inv_den
+    if d_dist is not None:
+        # ∂/∂k1, k2, k3 = (x, y) r^(2j) / D; ∂/∂k4, k5, k6 = −(x, y) a r^(2j) / D
+        for out_k, c in ((d_dist[0], x), (d_dist[1], y)):
+            np.multiply(c, r2, out=out_k[0])
+            if rational:
+                out_k[0] *= inv_den
+            np.multiply(out_k[0], r2, out=out_k[1])
+            if n > 4:
+                np.multiply(out_k[1], r2, out=out_k[4])
+            if rational:
+                for j, src in ((5, 0), (6, 1), (7, 4)):
+                    np.multiply(out_k[src], ra, out=out_k[j])
+                    np.negative(out_k[j], out=out_k[j])
+        dx_k, dy_k = d_dist[0], d_dist[1]
+        np.multiply(xy, 2.0, out=dx_k[2])
+        np.multiply(x2, 2.0, out=dx_k[3])
+        dx_k[3] += r2
+        np.multiply(y2, 2.0, out=dy_k[2])
+        dy_k[2] += r2
+        np.copyto(dy_k[3], dx_k[2])
+    if derivatives and rational:
+        # a · 2 D' with D' = dD/d(r²) = k4 + 2 k5 r² + 3 k6 r⁴, before ra gains the tangential
+        np.multiply(r2, 6.0 * k6, out=dden)
+        dden += 4.0 * k5
+        dden *= r2
+        dden += 2.0 * k4
+        dden *= ra
+    # ra = a + 2 p1 y + 2 p2 x, so that eq. (5) reads x_d = x ra + p2 r², y_d = y ra + p1 r²
     np.multiply(y, 2.0 * p1, out=tmp)
     ra += tmp
     np.multiply(x, 2.0 * p2, out=tmp)
@@ -118,31 +156,27 @@ def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bo
     np.multiply(y, ra, out=yd)
     np.multiply(r2, p1, out=tmp)
     yd += tmp
-    if d_dist is not None:
-        dx_k, dy_k = d_dist[0], d_dist[1]
-        np.multiply(x, r2, out=dx_k[0])
-        np.multiply(dx_k[0], r2, out=dx_k[1])
-        np.multiply(xy, 2.0, out=dx_k[2])
-        np.multiply(x2, 2.0, out=dx_k[3])
-        dx_k[3] += r2
-        np.multiply(y, r2, out=dy_k[0])
-        np.multiply(dy_k[0], r2, out=dy_k[1])
-        np.multiply(y2, 2.0, out=dy_k[2])
-        dy_k[2] += r2
-        np.copyto(dy_k[3], dx_k[2])
     if not derivatives:
         return xd, yd
-    # ∂radial/∂x = x dr, ∂radial/∂y = y dr with dr = 2 k1 + 4 k2 r² (in r²'s row); each
-    # derivative overwrites the term it is the last to read.
+    # ∂a/∂x = x dr, ∂a/∂y = y dr with dr = 2 da/d(r²) = (2 N' − a 2 D') / D (in r²'s row),
+    # N' = k1 + 2 k2 r² + 3 k3 r⁴; each derivative overwrites the term it is the last to read.
     dr = r2
+    if n > 4:
+        np.multiply(r2, r2, out=tmp)
+        tmp *= 6.0 * k3
     dr *= 4.0 * k2
     dr += 2.0 * k1
-    d00 = x2  # radial + x² dr + 2 p1 y + 6 p2 x
+    if n > 4:
+        dr += tmp
+    if rational:
+        dr -= dden
+        dr *= inv_den
+    d00 = x2  # a + x² dr + 2 p1 y + 6 p2 x
     d00 *= dr
     d00 += ra
     np.multiply(x, 4.0 * p2, out=tmp)
     d00 += tmp
-    d11 = y2  # radial + y² dr + 6 p1 y + 2 p2 x
+    d11 = y2  # a + y² dr + 6 p1 y + 2 p2 x
     d11 *= dr
     d11 += ra
     np.multiply(y, 4.0 * p1, out=tmp)
@@ -156,17 +190,123 @@ def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bo
     return xd, yd, d00, d01, d01, d11
 
 
-def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
-    """Apply eq. (5) (OpenCV order) to ideal normalized coordinates.
+def _fisheye_into(x, y, dist, scratch, derivatives, d_dist):
+    """Kannala–Brandt, as ``cv2.fisheye``: see :func:`distortion_into`.
+
+    θ = atan(r), θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸), (x_d, y_d) = (θ_d / r) (x, y).
+    """
+    k1, k2, k3, k4 = (float(v) for v in dist)
+    x2, y2, xy, r, th, th2, poly, s, xd, yd = scratch[:DISTORT_SCRATCH]
+    np.multiply(x, x, out=x2)
+    np.multiply(y, y, out=y2)
+    np.multiply(x, y, out=xy)
+    np.add(x2, y2, out=r)
+    np.sqrt(r, out=r)
+    # r = 0 (the axis) as r = 1e-100: θ_d / r → 1 and every derivative stays finite
+    np.maximum(r, 1e-100, out=r)
+    np.arctan(r, out=th)
+    np.multiply(th, th, out=th2)
+    np.multiply(th2, k4, out=poly)  # θ_d / θ, Horner in θ²
+    for k in (k3, k2, k1):
+        poly += k
+        poly *= th2
+    poly += 1.0
+    np.multiply(th, poly, out=s)  # θ_d
+    s /= r  # s = θ_d / r
+    np.multiply(x, s, out=xd)
+    np.multiply(y, s, out=yd)
+    if d_dist is not None:
+        # ∂(x_d, y_d)/∂k_i = (x, y) θ^(2i+1) / r
+        for out_k, c in ((d_dist[0], x), (d_dist[1], y)):
+            np.multiply(c, th, out=out_k[0])
+            out_k[0] /= r
+            out_k[0] *= th2
+            for i in range(1, 4):
+                np.multiply(out_k[i - 1], th2, out=out_k[i])
+    if not derivatives:
+        return xd, yd
+    # ∂x_d/∂x = s + x² q, ∂x_d/∂y = x y q, q = s'(r) / r = (θ_d'(θ) / (1 + r²) − s) / r²;
+    # the cancellation near the axis costs ε x² / r² ≤ ε in x² q
+    dpoly = poly
+    np.multiply(th2, 9.0 * k4, out=dpoly)  # θ_d'(θ) = 1 + 3 k1 θ² + … + 9 k4 θ⁸
+    for k in (7.0 * k3, 5.0 * k2, 3.0 * k1):
+        dpoly += k
+        dpoly *= th2
+    dpoly += 1.0
+    r2 = th2  # θ² is not needed any more
+    np.multiply(r, r, out=r2)
+    np.add(r2, 1.0, out=th)
+    dpoly /= th
+    dpoly -= s
+    dpoly /= r2
+    q = dpoly
+    d00 = x2
+    d00 *= q
+    d00 += s
+    d11 = y2
+    d11 *= q
+    d11 += s
+    d01 = xy
+    d01 *= q
+    return xd, yd, d00, d01, d01, d11
+
+
+_KERNELS = {"k1k2p1p2": _brown_into, "k1k2p1p2k3": _brown_into, "rational": _brown_into,
+            "fisheye": _fisheye_into}
+
+
+def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bool = False,
+                    d_dist=None, lens: str = "k1k2p1p2") -> tuple[np.ndarray, ...]:
+    """The lens's distortion and its derivatives on ideal normalized coordinates, in place.
+
+    The one implementation of each lens model (:data:`LENSES`): eq. (5) with OpenCV's k3
+    and rational extensions (one kernel), or Kannala–Brandt's fisheye.  :func:`distort`,
+    :func:`projection_rows`, :func:`undistort_into`, the stereo triangulation and the
+    renderer all call it, so that a coefficient is added here (and in
+    :data:`LENS_DISTORTION_NAMES`) only.  Every operation writes into the caller's scratch
+    rows (no temporaries), so that loops over a few thousand points stay in the cache.
+
+    Parameters
+    ----------
+    x, y : array, shape S
+        Ideal normalized coordinates ``(X/Z, Y/Z)``; S has at least one dimension.
+    dist : sequence of float
+        The lens's coefficients in OpenCV's order (:data:`LENS_DISTORTION_NAMES`).
+    scratch : array, shape (DISTORT_SCRATCH,) + S, or a sequence of as many arrays of shape S
+        Overwritten; it holds the results.
+    derivatives : bool
+        Also compute ``∂(x_d, y_d)/∂(x, y)``.
+    d_dist : array, shape (2, n_dist) + S, optional
+        Receives ``∂(x_d, y_d)/∂dist`` (``d_dist[i][k]``: output i, coefficient k).
+    lens : str
+        One of :data:`LENSES`.
+
+    Returns
+    -------
+    xd, yd : array, shape S
+        Distorted normalized coordinates (rows of ``scratch``, the caller's to overwrite).
+    d00, d01, d10, d11 : array, shape S
+        Only with ``derivatives=True``: ``∂x_d/∂x, ∂x_d/∂y, ∂y_d/∂x, ∂y_d/∂y`` (rows of
+        ``scratch``).  ``d01`` and ``d10`` are the same array (every lens's Jacobian is
+        symmetric); do not write into them.
+    """
+    return _KERNELS[lens](x, y, dist, scratch, derivatives, d_dist)
+
+
+def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False,
+            lens: str = "k1k2p1p2"):
+    """Apply the lens's distortion (:func:`distortion_into`) to ideal normalized coordinates.
 
     Parameters
     ----------
     xy : array, shape (..., 2)
         Ideal normalized coordinates ``(X/Z, Y/Z)``.
-    dist : array, shape (4,)
-        ``(k1, k2, p1, p2)``.
+    dist : array, shape (n_dist,)
+        The lens's coefficients, OpenCV's order (:data:`LENS_DISTORTION_NAMES`).
     jacobian : bool
         Also return the derivatives.
+    lens : str
+        One of :data:`LENSES`.
 
     Returns
     -------
@@ -174,16 +314,16 @@ def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
         Distorted normalized coordinates.
     d_xy : array, shape (..., 2, 2)
         ``∂xy_d/∂xy`` (only with ``jacobian=True``).
-    d_dist : array, shape (..., 2, 4)
-        ``∂xy_d/∂(k1, k2, p1, p2)`` (only with ``jacobian=True``).
+    d_dist : array, shape (..., 2, n_dist)
+        ``∂xy_d/∂dist`` (only with ``jacobian=True``).
     """
     xy = np.asarray(xy, dtype=float)
     shape = xy.shape[:-1]
     flat = xy.reshape(-1, 2)
     n = flat.shape[0]
     scratch = np.empty((DISTORT_SCRATCH, n))
-    d_dist = np.empty((2, len(DISTORTION_NAMES), n)) if jacobian else None
-    rows = distortion_into(flat[:, 0], flat[:, 1], dist, scratch, jacobian, d_dist)
+    d_dist = np.empty((2, len(dist), n)) if jacobian else None
+    rows = distortion_into(flat[:, 0], flat[:, 1], dist, scratch, jacobian, d_dist, lens)
     out = np.stack(rows[:2], axis=-1).reshape(shape + (2,))
     if not jacobian:
         return out
@@ -192,8 +332,9 @@ def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False):
 
 
 def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.ndarray,
-                   scratch, iterations: int, tol: float | None = None) -> float:
-    """Invert eq. (5) by Newton's method, in place, from the starting point in ``x, y``.
+                   scratch, iterations: int, tol: float | None = None,
+                   lens: str = "k1k2p1p2") -> float:
+    """Invert the lens's distortion by Newton's method, in place, from the point in ``x, y``.
 
     Steps longer than 0.5 (normalized) are shortened to 0.5 so that they do not leave the
     region where the polynomial is monotonic; a near-singular Jacobian (|det| < 1e-12) is
@@ -203,16 +344,19 @@ def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.nd
     ----------
     xd, yd : array, shape S
         Distorted normalized coordinates.
-    dist : sequence of 4 float
-        ``(k1, k2, p1, p2)``.
+    dist : sequence of float
+        The lens's coefficients (:data:`LENS_DISTORTION_NAMES`).
     x, y : array, shape S
-        In: the starting point (e.g. ``xd, yd``); out: ideal normalized coordinates.
+        In: the starting point (:func:`undistortion_start_into`); out: ideal normalized
+        coordinates.
     scratch : array, shape (UNDISTORT_SCRATCH,) + S
         Overwritten.
     iterations : int
         Newton steps at most.
     tol : float, optional
         Stop when ``max |distort(x, y) − (xd, yd)|`` is below it (checked before each step).
+    lens : str
+        One of :data:`LENSES`.
 
     Returns
     -------
@@ -223,7 +367,7 @@ def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.nd
     residual = float("nan")
     for _ in range(iterations):
         ex, ey, d00, d01, d10, d11 = distortion_into(x, y, dist, scratch[:DISTORT_SCRATCH],
-                                                     derivatives=True)
+                                                     derivatives=True, lens=lens)
         ex -= xd
         ey -= yd
         if tol is not None:
@@ -258,8 +402,29 @@ def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.nd
     return residual
 
 
+def undistortion_start_into(xd: np.ndarray, yd: np.ndarray, x: np.ndarray, y: np.ndarray,
+                            lens: str = "k1k2p1p2") -> None:
+    """Starting point of :func:`undistort_into`, written into ``x, y`` (shape S).
+
+    The distorted point itself for the pinhole lenses; for the fisheye the equidistant
+    ideal (θ = r_d, so r = tan r_d), with r_d capped at 1.5 rad so that points beyond
+    86° start at a finite r.
+    """
+    if lens != "fisheye":
+        np.copyto(x, xd)
+        np.copyto(y, yd)
+        return
+    np.hypot(xd, yd, out=x)
+    np.clip(x, 1e-100, 1.5, out=y)
+    np.tan(y, out=x)
+    x /= y  # tan(r_d) / r_d
+    np.multiply(yd, x, out=y)
+    x *= xd
+
+
 def undistort_normalized_points(
-    xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30, tol: float = 1e-14
+    xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30, tol: float = 1e-14,
+    lens: str = "k1k2p1p2",
 ) -> np.ndarray:
     """Invert :func:`distort` by Newton's method (:func:`undistort_into`), vectorized.
 
@@ -267,8 +432,10 @@ def undistort_normalized_points(
     ----------
     xy_d : array, shape (..., 2)
         Distorted normalized coordinates.
-    dist : array, shape (4,)
-        ``(k1, k2, p1, p2)``.
+    dist : array, shape (n_dist,)
+        The lens's coefficients (:data:`LENS_DISTORTION_NAMES`).
+    lens : str
+        One of :data:`LENSES`.
 
     Returns
     -------
@@ -276,12 +443,13 @@ def undistort_normalized_points(
         Ideal normalized coordinates with ``distort(xy) == xy_d`` to ``tol``.
     """
     xy_d = np.asarray(xy_d, dtype=float)
-    if not np.any(dist):
+    if lens != "fisheye" and not np.any(dist):
         return xy_d.copy()
     rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
-    xy = rows.copy()
+    xy = np.empty_like(rows)
+    undistortion_start_into(rows[0], rows[1], xy[0], xy[1], lens)
     scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
-    undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, iterations, tol)
+    undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, iterations, tol, lens)
     return xy.T.reshape(xy_d.shape)
 
 
@@ -300,12 +468,16 @@ class CameraModel:
         Focal lengths in pixels (the paper's f_x, f_y; Zhang's α, β).
     cx, cy : float
         Principal point in pixels (C_x, C_y; Zhang's u0, v0).
-    dist : array, shape (4,)
-        ``(k1, k2, p1, p2)``, OpenCV order (the paper's k1, k2, k3, k4).
+    dist : array, shape (n_dist,)
+        The lens's coefficients in OpenCV's order (:data:`LENS_DISTORTION_NAMES`); for the
+        paper's lens ``(k1, k2, p1, p2)`` (the paper's k1, k2, k3, k4).  Zeros of the
+        default length 4 are padded to the lens's length.
     skew : float
-        Zhang's γ (pixels); 0 for the mao2004 model.
+        Zhang's γ (pixels); 0 for the mao2004 model.  (``cv2.fisheye``'s α is γ / fx.)
     image_size : (int, int)
         ``(width, height)`` in pixels.
+    lens : str
+        One of :data:`LENSES`.
     """
 
     fx: float
@@ -315,19 +487,24 @@ class CameraModel:
     dist: np.ndarray = field(default_factory=lambda: np.zeros(4))
     skew: float = 0.0
     image_size: tuple[int, int] = (0, 0)
+    lens: str = "k1k2p1p2"
 
     def __post_init__(self):
         self.fx, self.fy, self.cx, self.cy, self.skew = (
             float(v) for v in (self.fx, self.fy, self.cx, self.cy, self.skew)
         )
+        names = intrinsic_names(self.lens)[5:]
         self.dist = np.asarray(self.dist, dtype=float).reshape(-1)
-        if self.dist.shape != (len(DISTORTION_NAMES),):
-            if self.dist.shape == (5,) and self.dist[4] == 0.0:
+        if self.dist.size < len(names) and not np.any(self.dist):
+            self.dist = np.zeros(len(names))
+        if self.dist.shape != (len(names),):
+            if self.lens == "k1k2p1p2" and self.dist.shape == (5,) and self.dist[4] == 0.0:
                 self.dist = self.dist[:4].copy()
             else:
                 raise InvalidInputError(
-                    f"dist must be (k1, k2, p1, p2), got {self.dist.size} values; "
-                    "a 5-term OpenCV vector is accepted only with k3 = 0"
+                    f"dist must be ({', '.join(names)}) for lens {self.lens!r}, got "
+                    f"{self.dist.size} values; pass the lens that has that many "
+                    f"coefficients ({', '.join(LENSES)})"
                 )
         vals = np.array([self.fx, self.fy, self.cx, self.cy, self.skew, *self.dist])
         if not np.all(np.isfinite(vals)):
@@ -349,50 +526,65 @@ class CameraModel:
 
     @property
     def params(self) -> np.ndarray:
-        """Parameter vector, shape (9,), in the order of :data:`INTRINSIC_NAMES`."""
+        """Parameter vector, shape (5 + n_dist,), ordered as :func:`intrinsic_names`."""
         return np.array([self.fx, self.fy, self.cx, self.cy, self.skew, *self.dist])
 
     @classmethod
-    def from_params(cls, params, image_size=(0, 0)) -> CameraModel:
-        """Camera from a parameter vector ordered as :data:`INTRINSIC_NAMES`."""
+    def from_params(cls, params, image_size=(0, 0), lens: str = "k1k2p1p2") -> CameraModel:
+        """Camera from a parameter vector ordered as :func:`intrinsic_names` of ``lens``."""
         p = np.asarray(params, dtype=float)
-        return cls(p[0], p[1], p[2], p[3], dist=p[5:], skew=p[4], image_size=image_size)
+        return cls(p[0], p[1], p[2], p[3], dist=p[5:], skew=p[4], image_size=image_size,
+                   lens=lens)
 
     @classmethod
-    def from_opencv(cls, K, dist, image_size=(0, 0)) -> CameraModel:
+    def from_opencv(cls, K, dist, image_size=(0, 0), lens: str | None = None) -> CameraModel:
         """Camera from OpenCV's ``K`` (3×3) and distortion vector.
 
-        ``dist`` may have 4 or 5 (with k3 = 0) or more terms as long as the extra ones are 0;
-        higher-order terms cannot be represented and raise.
+        With ``lens`` given, ``dist`` has that lens's coefficients (4 for ``fisheye``, as
+        ``cv2.fisheye`` takes them; 4 or 5 for ``k1k2p1p2k3``, 8 for ``rational``).  Without
+        it, the paper's lens: ``dist`` may have 4 or 5 (with k3 = 0) or more terms as long
+        as the extra ones are 0; other higher-order terms raise.
         """
         K = np.asarray(K, dtype=float)
         if K.shape != (3, 3) or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
             raise InvalidInputError(f"K must be an upper-triangular 3×3 with K[2,2]=1, got {K}")
         d = np.asarray(dist, dtype=float).reshape(-1)
-        if d.size < 4:
-            d = np.concatenate([d, np.zeros(4 - d.size)])
-        if d.size > 4 and np.any(d[4:] != 0):
+        n = len(intrinsic_names(lens or "k1k2p1p2")) - 5
+        if d.size < n:
+            d = np.concatenate([d, np.zeros(n - d.size)])
+        if d.size > n and np.any(d[n:] != 0):
             raise InvalidInputError(
-                f"distortion terms beyond (k1, k2, p1, p2) must be 0 for this model, got {d}"
+                f"distortion terms beyond ({', '.join(intrinsic_names(lens or 'k1k2p1p2')[5:])})"
+                f" must be 0 for lens {lens or 'k1k2p1p2'!r}, got {d}; pass the lens that "
+                "has them (k1k2p1p2k3 for 5 coefficients, rational for 8)"
             )
-        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist=d[:4], skew=K[0, 1],
-                   image_size=image_size)
+        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist=d[:n], skew=K[0, 1],
+                   image_size=image_size, lens=lens or "k1k2p1p2")
 
     def to_opencv(self) -> tuple[np.ndarray, np.ndarray]:
-        """OpenCV's ``K`` (3×3) and ``dist`` (5,) = (k1, k2, p1, p2, k3=0)."""
-        return self.K, np.concatenate([self.dist, [0.0]])
+        """OpenCV's ``K`` (3×3) and ``dist`` as OpenCV's functions for the lens take it.
+
+        ``(k1, k2, p1, p2, k3=0)`` for the paper's lens, the 5 or 8 coefficients of
+        ``k1k2p1p2k3`` and ``rational``, and ``cv2.fisheye``'s 4 for ``fisheye`` (whose
+        functions take the skew as ``alpha = K[0, 1] / fx``).
+        """
+        if self.lens == "k1k2p1p2":
+            return self.K, np.concatenate([self.dist, [0.0]])
+        return self.K, self.dist.copy()
 
     def to_dict(self) -> dict:
         return {
             "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "skew": self.skew,
-            "dist": [float(v) for v in self.dist], "dist_order": "k1 k2 p1 p2",
+            "lens": self.lens, "dist": [float(v) for v in self.dist],
+            "dist_order": " ".join(LENS_DISTORTION_NAMES[self.lens]),
             "image_size": list(self.image_size),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> CameraModel:
         return cls(d["fx"], d["fy"], d["cx"], d["cy"], dist=d["dist"], skew=d.get("skew", 0.0),
-                   image_size=tuple(d.get("image_size", (0, 0))))
+                   image_size=tuple(d.get("image_size", (0, 0))),
+                   lens=d.get("lens", "k1k2p1p2"))
 
     # -- mapping ---------------------------------------------------------------------
 
@@ -422,7 +614,7 @@ class CameraModel:
         """
         X_cam = _as_float_array("X_cam", X_cam, 3)
         xy = X_cam[..., :2] / X_cam[..., 2:3]
-        return self.pixels_from_distorted(distort(xy, self.dist))
+        return self.pixels_from_distorted(distort(xy, self.dist, lens=self.lens))
 
     def project_points(self, X_board: np.ndarray, rvec, tvec) -> np.ndarray:
         """Pixels of board points seen at pose ``(rvec, tvec)`` (``T_cam_board``).
@@ -452,7 +644,8 @@ class CameraModel:
         xy : array, shape (..., 2)
         """
         uv = _as_float_array("uv", uv, 2)
-        return undistort_normalized_points(self.distorted_from_pixels(uv), self.dist)
+        return undistort_normalized_points(self.distorted_from_pixels(uv), self.dist,
+                                           lens=self.lens)
 
     def undistort(self, uv: np.ndarray) -> np.ndarray:
         """Ideal (distortion-free) pixels of observed pixels, with the same ``K``.
@@ -477,10 +670,13 @@ class CameraModel:
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def summary(self) -> str:
-        k1, k2, p1, p2 = self.dist
+        names = LENS_DISTORTION_NAMES[self.lens]
+        coeffs = " ".join(f"{n}={v:.{7 if n[0] == 'p' else 6}f}"
+                          for n, v in zip(names, self.dist, strict=True))
+        lens = "" if self.lens == "k1k2p1p2" else f"lens={self.lens} "
         return (
-            f"fx={self.fx:.3f} fy={self.fy:.3f} cx={self.cx:.3f} cy={self.cy:.3f} "
-            f"skew={self.skew:.5f} k1={k1:.6f} k2={k2:.6f} p1={p1:.7f} p2={p2:.7f}"
+            f"{lens}fx={self.fx:.3f} fy={self.fy:.3f} cx={self.cx:.3f} cy={self.cy:.3f} "
+            f"skew={self.skew:.5f} {coeffs}"
         )
 
 
@@ -490,7 +686,8 @@ class CameraModel:
 
 
 def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
-                    X_board: np.ndarray, jacobian: bool = False, free=None):
+                    X_board: np.ndarray, jacobian: bool = False, free=None,
+                    lens: str = "k1k2p1p2"):
     """Project board points of V views at once, with the Jacobian, one row per quantity.
 
     The solvers' hot path: every intermediate is a contiguous (V, N) row, so that the cost of
@@ -498,15 +695,17 @@ def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
 
     Parameters
     ----------
-    params : array, shape (9,)
-        Intrinsics ordered as :data:`INTRINSIC_NAMES`.
+    params : array, shape (5 + n_dist,)
+        Intrinsics ordered as :func:`intrinsic_names` of ``lens`` (9 for the paper's).
     rvecs, tvecs : array, shape (V, 3)
         Board poses ``T_cam_board``.
     X_board : array, shape (V, N, 3)
         Board points of each view (pad views with fewer points and mask the residuals).
     jacobian : bool
-    free : array of bool, shape (9,), optional
+    free : array of bool, shape (5 + n_dist,), optional
         The intrinsics whose columns the Jacobian holds (all by default).
+    lens : str
+        One of :data:`LENSES`.
 
     Returns
     -------
@@ -521,6 +720,9 @@ def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     params = np.asarray(params, dtype=float)
     fx, fy, cx, cy, sk = (float(v) for v in params[:5])
     dist = params[5:]
+    if len(dist) != len(LENS_DISTORTION_NAMES[lens]):
+        raise InvalidInputError(f"lens {lens!r} takes {5 + len(LENS_DISTORTION_NAMES[lens])} "
+                                f"intrinsics, got {len(params)}")
     R = rotation_from_rvec(rvecs)  # (V, 3, 3)
     X_rot = R @ X_board.transpose(0, 2, 1)  # (V, 3, N)
     X_cam = X_rot + tvecs[:, :, None]
@@ -529,11 +731,12 @@ def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     y = X_cam[:, 1] * inv_z
     V, N = x.shape
     d_dist = None
-    cols = np.arange(len(INTRINSIC_NAMES)) if free is None else np.flatnonzero(free)
+    cols = np.arange(len(params)) if free is None else np.flatnonzero(free)
     col = dict(zip(cols.tolist(), range(len(cols)), strict=True))  # intrinsic -> column
     if jacobian and any(5 + k in col for k in range(len(dist))):
         d_dist = np.empty((2, len(dist), V, N))
-    rows = distortion_into(x, y, dist, np.empty((DISTORT_SCRATCH, V, N)), jacobian, d_dist)
+    rows = distortion_into(x, y, dist, np.empty((DISTORT_SCRATCH, V, N)), jacobian, d_dist,
+                           lens)
     xd, yd = rows[0], rows[1]
     uv = np.empty((V, 2, N))
     u, v = uv[:, 0], uv[:, 1]
@@ -596,23 +799,25 @@ def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
 
 
 def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
-                  X_board: np.ndarray, jacobian: bool = False):
+                  X_board: np.ndarray, jacobian: bool = False, lens: str = "k1k2p1p2"):
     """Project board points of V views at once, with Jacobians (:func:`projection_rows`).
 
     Parameters
     ----------
-    params : array, shape (9,)
-        Intrinsics ordered as :data:`INTRINSIC_NAMES`.
+    params : array, shape (5 + n_dist,)
+        Intrinsics ordered as :func:`intrinsic_names` of ``lens``.
     rvecs, tvecs : array, shape (V, 3)
         Board poses ``T_cam_board``.
     X_board : array, shape (V, N, 3)
         Board points of each view (pad views with fewer points and mask the residuals).
     jacobian : bool
+    lens : str
+        One of :data:`LENSES`.
 
     Returns
     -------
     uv : array, shape (V, N, 2)
-    J_intr : array, shape (V, N, 2, 9)
+    J_intr : array, shape (V, N, 2, 5 + n_dist)
         ``∂uv/∂params`` (only with ``jacobian=True``).
     J_pose : array, shape (V, N, 2, 6)
         ``∂uv/∂(rvec, tvec)`` of the view's own pose (only with ``jacobian=True``).
@@ -621,12 +826,12 @@ def project_views(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
 
     The arrays are transposed views of :func:`projection_rows`' rows.
     """
-    out = projection_rows(params, rvecs, tvecs, X_board, jacobian)
+    out = projection_rows(params, rvecs, tvecs, X_board, jacobian, lens=lens)
     uv, X_cam = out[0].transpose(0, 2, 1), out[1].transpose(0, 2, 1)
     if not jacobian:
         return uv, X_cam
-    J = out[2].transpose(0, 3, 2, 1)  # (V, N, 2, 9 + 6)
-    n = len(INTRINSIC_NAMES)
+    J = out[2].transpose(0, 3, 2, 1)  # (V, N, 2, n + 6)
+    n = len(params)
     return uv, J[..., :n], J[..., n:], X_cam
 
 
@@ -635,12 +840,16 @@ __all__ = [
     "CalibrationError",
     "INTRINSIC_NAMES",
     "DISTORTION_NAMES",
+    "LENSES",
+    "LENS_DISTORTION_NAMES",
     "DISTORT_SCRATCH",
     "UNDISTORT_SCRATCH",
     "distort",
     "distortion_into",
+    "intrinsic_names",
     "project_views",
     "projection_rows",
     "undistort_into",
+    "undistortion_start_into",
     "undistort_normalized_points",
 ]
