@@ -6,7 +6,7 @@ Zhang's method (2000) — ``model="zhang2000"`` — share one camera model
 """
 
 from .calibrate import CalibrationResult, RejectedCorner, calibrate_camera
-from .camera import INTRINSIC_NAMES, CameraModel, distort, project_views
+from .camera import INTRINSIC_NAMES, LENSES, CameraModel, distort, intrinsic_names, project_views
 from .errors import (
     CalibrationError,
     ConvergenceError,
@@ -38,6 +38,8 @@ __all__ = [
     "epipolar_distances",
     "StereoCalibrationResult",
     "INTRINSIC_NAMES",
+    "LENSES",
+    "intrinsic_names",
     "CalibrationError",
     "CameraModel",
     "ConvergenceError",

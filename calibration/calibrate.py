@@ -10,6 +10,15 @@ Models
     Skew γ, radial k1 k2.  Zhang's closed form (:mod:`calibration.zhang`) from all points,
     then the full refinement (γ fixed to 0 with two views).
 
+Lenses
+------
+``lens=`` chooses the distortion model next to the initialisation (``model=``):
+``"k1k2p1p2"`` (the paper's, default), ``"k1k2p1p2k3"`` (OpenCV's five), ``"rational"``
+(OpenCV's eight, k1…k6 p1 p2) and ``"fisheye"`` (Kannala–Brandt, as ``cv2.fisheye``); see
+:mod:`calibration.camera`.  Stage 1 is the ideal of the lens with its coefficients at 0 (the
+pinhole, or the equidistant r = f θ for the fisheye) on the centre points; stage 2 frees
+every coefficient (only the radial ones for zhang2000).
+
 Both refinements are trust-region least squares (scipy's TRF — Coleman & Li — or the
 Schur-complement trust region of :mod:`calibration.refine` for many views).
 """
@@ -22,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import stage1, zhang
-from .camera import INTRINSIC_NAMES, CameraModel
+from .camera import LENSES, CameraModel, intrinsic_names
 from .errors import (
     ConvergenceError,
     DegenerateConfigurationError,
@@ -43,15 +52,24 @@ from .refine import (
 MODELS = ("mao2004", "zhang2000")
 LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
 
-_FREE = {
-    "mao2004": np.array([1, 1, 1, 1, 0, 1, 1, 1, 1], dtype=bool),
-    "zhang2000": np.array([1, 1, 1, 1, 1, 1, 1, 0, 0], dtype=bool),
-}
 
 
-def model_parameters(model: str) -> list[tuple[int, str]]:
-    """``(index, name)`` of the intrinsics a model estimates, in INTRINSIC_NAMES order."""
-    return [(k, n) for k, n in enumerate(INTRINSIC_NAMES) if _FREE[model][k]]
+def free_parameters(model: str, lens: str = "k1k2p1p2") -> np.ndarray:
+    """Which intrinsics a model estimates, bool (5 + n_dist,), ``intrinsic_names(lens)`` order.
+
+    mao2004: all but the skew.  zhang2000: the skew and the radial coefficients (k1 k2 for
+    the paper's lens, as Zhang; every k of the others), the tangential p1 p2 fixed at 0.
+    """
+    names = intrinsic_names(lens)
+    if model == "mao2004":
+        return np.array([n != "skew" for n in names])
+    return np.array([n[0] != "p" for n in names])
+
+
+def model_parameters(model: str, lens: str = "k1k2p1p2") -> list[tuple[int, str]]:
+    """``(index, name)`` of the intrinsics a model estimates, ``intrinsic_names(lens)`` order."""
+    free = free_parameters(model, lens)
+    return [(k, n) for k, n in enumerate(intrinsic_names(lens)) if free[k]]
 
 
 @dataclass
@@ -70,6 +88,7 @@ class CalibrationResult:
     Attributes
     ----------
     camera : CameraModel
+        Its ``lens`` is the lens calibrated, ``dist`` its coefficients in OpenCV's order.
     model : str
     rvecs, tvecs : array, shape (V, 3)
         Board poses ``T_cam_board`` (Rodrigues vector, translation in board units).
@@ -152,7 +171,7 @@ class CalibrationResult:
             f"{'param':>6} {'value':>14} {'±1σ':>12} {'stage 1':>14}",
         ]
         s1 = self.stage1.params
-        for k, name in model_parameters(self.model):
+        for k, name in model_parameters(self.model, c.lens):
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {c.params[k]:>14{fmt}} {self.std.get(name, 0.0):>12.2g} "
                          f"{s1[k]:>14{fmt}}")
@@ -184,7 +203,8 @@ class CalibrationResult:
 
 def _validate(object_points, image_points, image_size, model, min_views):
     if model not in MODELS:
-        raise InvalidInputError(f"model must be one of {MODELS}, got {model!r}")
+        raise InvalidInputError(f"model must be one of {MODELS}, got {model!r}; pass the "
+                                "initialisation as model= and the distortion as lens=")
     try:
         w, h = (int(v) for v in image_size)
     except (TypeError, ValueError):
@@ -254,8 +274,8 @@ def _check_focal_determined(cov_unit: np.ndarray, params: np.ndarray) -> None:
             "axis only — add views tilted by 20–45° about different axes")
 
 
-def _check_determined(obs, params, rvecs, tvecs, free) -> None:
-    problem = BundleProblem(obs, params, free)
+def _check_determined(obs, params, rvecs, tvecs, free, lens: str = "k1k2p1p2") -> None:
+    problem = BundleProblem(obs, params, free, lens=lens)
     _, A, B, C, _, _ = problem.normal_blocks(problem.pack(params, rvecs, tvecs))
     try:
         cov_unit, _ = arrowhead_covariance(A, B, C, 1.0)
@@ -278,10 +298,23 @@ def _statistics(obs: Observations, residuals: np.ndarray, n_params: int):
                 sigma=float(np.sqrt((r**2).sum() / dof)))
 
 
+def _lens_start(p9: np.ndarray, lens: str) -> np.ndarray:
+    """Zhang's closed form (the paper's 9 intrinsics) as the start of ``lens``'s vector.
+
+    Its k1 k2 carry over to the pinhole lenses; the fisheye starts at the equidistant ideal.
+    """
+    p = np.zeros(len(intrinsic_names(lens)))
+    p[:5] = p9[:5]
+    if lens != "fisheye":
+        p[5:9] = p9[5:9]
+    return p
+
+
 def calibrate_camera(object_points, image_points, image_size, model: str = "mao2004",
                      loss: str = "linear", f_scale: float = 1.0,
                      outlier_threshold: float | None = None, method: str = "auto",
-                     centre_rule: stage1.CentreRule | None = None) -> CalibrationResult:
+                     centre_rule: stage1.CentreRule | None = None,
+                     lens: str = "k1k2p1p2") -> CalibrationResult:
     """Calibrate one camera from views of a planar target.
 
     Parameters
@@ -292,6 +325,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         Their detected pixels.
     image_size : (width, height)
     model : {"mao2004", "zhang2000"}
+        The initialisation: the two-stage method from the centre points, or Zhang's.
     loss : {"linear", "huber", "soft_l1", "cauchy", "arctan"}
         Robust loss of stage 2 (scipy's names), with inlier scale ``f_scale`` pixels.  With a
         robust loss, corners whose residual exceeds ``outlier_threshold`` pixels (default
@@ -302,6 +336,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         Stage-2 solver (see :func:`calibration.refine.refine`).
     centre_rule : CentreRule, optional
         How stage 1 picks the points near the image centre.
+    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
+        The distortion model (:data:`calibration.camera.LENSES`).
 
     Returns
     -------
@@ -316,15 +352,18 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     t0 = time.perf_counter()
     if loss not in LOSSES:
         raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
+    if lens not in LENSES:
+        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
     objs, imgs, size = _validate(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
-    free = _FREE[model].copy()
+    free = free_parameters(model, lens)
     if model == "mao2004":
-        s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule)
+        s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule, lens=lens)
         p0, rv0, tv0 = s1.params, s1.rvecs, s1.tvecs
         p_lin, s1_points, s1_nit = s1.params_linear, s1.centre_masks, s1.nit
     else:
         p0, p_lin, rv0, tv0 = zhang.initial_estimate(objs, imgs)
+        p0, p_lin = _lens_start(p0, lens), _lens_start(p_lin, lens)
         s1_points = [np.ones(len(X), dtype=bool) for X in objs]
         s1_nit = 0
         if len(objs) < 3:
@@ -333,11 +372,18 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
             p0[4] = 0.0
 
     try:
+        if lens == "rational":
+            # the denominator first at 1: from the numerator's fit, the joint step does not
+            # reach the optimum where a root of the denominator cancels one of the numerator
+            poly = free & (np.arange(len(free)) < 10)
+            pre = refine(obs, p0, rv0, tv0, poly, method=method, loss=loss, f_scale=f_scale,
+                         lens=lens)
+            p0, rv0, tv0 = pre.params, pre.rvecs, pre.tvecs
         res: RefineResult = refine(obs, p0, rv0, tv0, free, method=method, loss=loss,
-                                   f_scale=f_scale)
+                                   f_scale=f_scale, lens=lens)
     except ConvergenceError:
         # a degenerate set of views is the usual reason: say so when it is
-        _check_determined(obs, p0, rv0, tv0, free)
+        _check_determined(obs, p0, rv0, tv0, free, lens)
         raise
     rejected: list[RejectedCorner] = []
     if loss != "linear":
@@ -363,7 +409,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                     f"outliers (residual > {thr:.2g} px), too few remain ({exc}); drop this "
                     "frame (a blurred or mis-detected board) and calibrate again",
                     view=v) from None
-        res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method)
+        res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method, lens=lens)
         res.nit += nit0
         res.nfev += nfev0
 
@@ -373,17 +419,18 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     _check_focal_determined(cov_unit, res.params)
     cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    free_names = tuple(n for n, f in zip(INTRINSIC_NAMES, free, strict=True) if f)
-    std = {n: 0.0 for n in INTRINSIC_NAMES}
+    names = intrinsic_names(lens)
+    free_names = tuple(n for n, f in zip(names, free, strict=True) if f)
+    std = {n: 0.0 for n in names}
     std.update(dict(zip(free_names, std_free, strict=True)))
-    camera = CameraModel.from_params(res.params, image_size=size)
+    camera = CameraModel.from_params(res.params, image_size=size, lens=lens)
     residual_list = [res.residuals[i, : len(X)].copy() for i, X in enumerate(objs)]
     return CalibrationResult(
         camera=camera, model=model, rvecs=res.rvecs, tvecs=res.tvecs,
         residuals=residual_list, std=std, std_rvecs=std_pose[:, :3],
         std_tvecs=std_pose[:, 3:], covariance=cov, free_names=free_names,
-        stage1=CameraModel.from_params(p0, image_size=size),
-        stage1_linear=CameraModel.from_params(p_lin, image_size=size),
+        stage1=CameraModel.from_params(p0, image_size=size, lens=lens),
+        stage1_linear=CameraModel.from_params(p_lin, image_size=size, lens=lens),
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, **st)

@@ -83,6 +83,31 @@ DISTORT_SCRATCH = 10
 UNDISTORT_SCRATCH = DISTORT_SCRATCH + 4
 
 
+def rational_denominator_into(r2: np.ndarray, dist, out: np.ndarray) -> np.ndarray:
+    """The rational lens's denominator ``1 + k4 r² + k5 r⁴ + k6 r⁶``, into ``out`` (shape S).
+
+    Parameters
+    ----------
+    r2 : array, shape S
+        Squared radius of ideal normalized coordinates.
+    dist : sequence of 8 float
+        ``(k1, k2, p1, p2, k3, k4, k5, k6)``.
+    out : array, shape S
+
+    Returns
+    -------
+    out
+    """
+    k4, k5, k6 = (float(v) for v in dist[5:8])
+    np.multiply(r2, k6, out=out)
+    out += k5
+    out *= r2
+    out += k4
+    out *= r2
+    out += 1.0
+    return out
+
+
 def _brown_into(x, y, dist, scratch, derivatives, d_dist):
     """Eq. (5) and OpenCV's extensions (k3; the rational k4–k6): see :func:`distortion_into`.
 
@@ -110,12 +135,7 @@ def _brown_into(x, y, dist, scratch, derivatives, d_dist):
     ra += 1.0
     if rational:
         k4, k5, k6 = (float(v) for v in dist[5:8])
-        np.multiply(r2, k6, out=inv_den)
-        inv_den += k5
-        inv_den *= r2
-        inv_den += k4
-        inv_den *= r2
-        inv_den += 1.0
+        rational_denominator_into(r2, dist, inv_den)
         np.divide(1.0, inv_den, out=inv_den)
         ra *= inv_den
     if d_dist is not None:
@@ -846,6 +866,7 @@ __all__ = [
     "UNDISTORT_SCRATCH",
     "distort",
     "distortion_into",
+    "rational_denominator_into",
     "intrinsic_names",
     "project_views",
     "projection_rows",

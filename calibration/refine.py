@@ -12,7 +12,8 @@ intrinsics and on the view's own six pose parameters, so the Jacobian is block-s
   O(V³); it reaches the same optimum (checked in the tests) and is the fast path for
   hundreds of views.
 
-Parameter vector: ``[free intrinsics (in INTRINSIC_NAMES order), rvec_0, tvec_0, rvec_1, ...]``.
+Parameter vector: ``[free intrinsics (in the order of calibration.camera.intrinsic_names of the
+lens), rvec_0, tvec_0, rvec_1, ...]``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from .camera import project_views, projection_rows
+from .camera import project_views, projection_rows, rational_denominator_into
 from .errors import ConvergenceError
 
 
@@ -120,8 +121,8 @@ class RefineResult:
 
     Attributes
     ----------
-    params : array, shape (9,)
-        All intrinsics (fixed ones included), INTRINSIC_NAMES order.
+    params : array, shape (5 + n_dist,)
+        All intrinsics (fixed ones included), in the order of ``intrinsic_names(lens)``.
     rvecs, tvecs : array, shape (V, 3)
     x : array, shape (m + 6 V,)
         The solver's parameter vector at the optimum.
@@ -148,6 +149,7 @@ class RefineResult:
     method: str
     free: np.ndarray = field(default_factory=lambda: np.ones(9, dtype=bool))
     blocks: tuple | None = None  # (A, B, C) of JᵀJ at x, when the solver has them
+    lens: str = "k1k2p1p2"
 
 
 class BundleProblem:
@@ -156,14 +158,17 @@ class BundleProblem:
     Parameters
     ----------
     obs : Observations
-    params0 : array, shape (9,)
+    params0 : array, shape (5 + n_dist,)
         Intrinsics; the entries with ``free == False`` stay at these values.
-    free : array of bool, shape (9,)
+    free : array of bool, shape (5 + n_dist,)
         Which intrinsics the solver moves.
+    lens : str
+        One of :data:`calibration.camera.LENSES`.
     """
 
     def __init__(self, obs: Observations, params0: np.ndarray, free: np.ndarray,
-                 loss: str = "linear", f_scale: float = 1.0):
+                 loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2"):
+        self.lens = lens
         self.loss = loss
         self.f_scale = float(f_scale)
         self.obs = obs
@@ -197,7 +202,7 @@ class BundleProblem:
         if last is not None and np.array_equal(last[0], x):
             return last[1], last[2]
         params, rv, tv = self.unpack(x)
-        return projection_rows(params, rv, tv, self.obs.X)
+        return projection_rows(params, rv, tv, self.obs.X, lens=self.lens)
 
     def residual_grid(self, x: np.ndarray) -> np.ndarray:
         """Observed minus modelled pixels, shape (V, N, 2)."""
@@ -221,7 +226,7 @@ class BundleProblem:
         """
         params, rv, tv = self.unpack(x)
         uv_model, X_cam, J = projection_rows(params, rv, tv, self.obs.X, jacobian=True,
-                                             free=self.free)
+                                             free=self.free, lens=self.lens)
         self.last_projection = (x.copy(), uv_model, X_cam)
         r = uv_model - self.uv_rows
         if not self.obs.mask.all():
@@ -233,7 +238,8 @@ class BundleProblem:
     def sparse_jacobian(self, x: np.ndarray) -> sp.csr_matrix:
         """Jacobian of :meth:`residuals` as CSR: each row has m + 6 non-zeros."""
         params, rv, tv = self.unpack(x)
-        _, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True)
+        _, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True,
+                                             lens=self.lens)
         vi, pi = self.idx
         Ji = J_intr[vi, pi][..., self.free]  # (M, 2, m)
         Jp = J_pose[vi, pi]  # (M, 2, 6)
@@ -260,10 +266,29 @@ class BundleProblem:
         """
         r, J = self.jacobian_rows(x)
         V, K = J.shape[:2]
+        cost = self.cost_of(r.transpose(0, 2, 1))
+        if not self.lens_valid(self.last_projection[2]):
+            cost = np.inf  # the solver rejects the step
         # arrowhead_blocks takes J as (V, R, K): the transposed view of the rows
         return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, K, -1).transpose(0, 2, 1),
-                                self.m, self.cost_of(r.transpose(0, 2, 1)), self.loss,
-                                self.f_scale)
+                                self.m, cost, self.loss, self.f_scale)
+
+    def lens_valid(self, X_cam: np.ndarray) -> bool:
+        """Whether the lens model is valid at every observed point (X_cam (V, 3, N)).
+
+        The rational lens's denominator must stay positive out to 1.1 × the largest
+        observed radius: through one of its roots the model passes a pole, and a root
+        cancelled by the numerator's is a near-optimum the data cannot tell from the true
+        lens, reached through steps with a near-singular Jacobian.  Checked on 257 radii (a
+        root between two observed radii would escape a check at the points only).
+        """
+        if self.lens != "rational":
+            return True
+        params, _, _ = self.unpack(self.last_projection[0])
+        r2 = (X_cam[:, 0] ** 2 + X_cam[:, 1] ** 2) / X_cam[:, 2] ** 2
+        r2_grid = np.linspace(0.0, 1.21 * float(r2[self.obs.mask].max(initial=0.0)), 257)
+        den = rational_denominator_into(r2_grid, params[5:], np.empty_like(r2_grid))
+        return bool(den.min() > 0.0)
 
     def cost(self, x: np.ndarray) -> float:
         """The (robust) cost ½ f² Σ ρ at ``x``."""
@@ -407,27 +432,30 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
 def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: np.ndarray,
            free: np.ndarray, method: str = "auto", loss: str = "linear",
            f_scale: float = 1.0, max_nfev: int | None = None,
-           ftol: float = 1e-12) -> RefineResult:
+           ftol: float = 1e-12, lens: str = "k1k2p1p2") -> RefineResult:
     """Minimize Σ‖m̂ − m̃‖² over the free intrinsics and every pose, eq. (16).
 
     Parameters
     ----------
     obs : Observations
-    params0 : array, shape (9,)
+    params0 : array, shape (5 + n_dist,)
+        Ordered as ``intrinsic_names(lens)``.
     rvecs0, tvecs0 : array, shape (V, 3)
-    free : array of bool, shape (9,)
+    free : array of bool, shape (5 + n_dist,)
     method : {"auto", "trf", "schur"}
         ``"auto"`` is ``"schur"``: the same optimum as scipy's ``"trf"`` (checked in the
         tests), 4–5× cheaper at 10 views, and the only one of the two that converges at
         hundreds of views (scipy's LSMR steps stall there).  ``"trf"`` is the reference.
     loss : {"linear", "huber", "soft_l1", "cauchy", ...}
         scipy's names; ``f_scale`` (pixels) is the inlier scale.
+    lens : str
+        One of :data:`calibration.camera.LENSES`.
 
     Returns
     -------
     RefineResult
     """
-    problem = BundleProblem(obs, params0, free, loss=loss, f_scale=f_scale)
+    problem = BundleProblem(obs, params0, free, loss=loss, f_scale=f_scale, lens=lens)
     x0 = problem.pack(np.asarray(params0, float), np.asarray(rvecs0, float),
                       np.asarray(tvecs0, float))
     if method == "auto":
@@ -464,7 +492,7 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
     return RefineResult(params=params, rvecs=rv.copy(), tvecs=tv.copy(), x=x, cost=cost,
                         residuals=res, status=int(status), message=str(message), nit=int(nit),
                         nfev=int(nfev), njev=int(njev), success=status > 0, method=method,
-                        free=problem.free.copy(),
+                        free=problem.free.copy(), lens=lens,
                         blocks=getattr(problem, "final_blocks", None) if loss == "linear"
                         else None)
 
@@ -482,7 +510,7 @@ def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float):
     if result.blocks is not None:
         A, B, C = result.blocks
     else:
-        problem = BundleProblem(obs, result.params, result.free)
+        problem = BundleProblem(obs, result.params, result.free, lens=result.lens)
         _, A, B, C, _, _ = problem.normal_blocks(result.x)
     return arrowhead_covariance(A, B, C, sigma2)
 
@@ -503,7 +531,10 @@ def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: fl
     Cinv = np.linalg.inv(C)
     BC = B @ Cinv
     S = A - np.einsum("vac,vbc->ab", BC, B)
-    Sinv = np.linalg.inv(S)
+    # inverted at unit diagonal (Jacobi scaling): the rational lens's k1…k6 are strongly
+    # correlated and span 1e10 in scale, beyond what an unscaled inverse keeps positive
+    d = np.sqrt(np.maximum(np.diag(S), 1e-300))
+    Sinv = np.linalg.inv(S / np.outer(d, d)) / np.outer(d, d)
     # pose block of the inverse: C⁻¹ + C⁻¹ Bᵀ S⁻¹ B C⁻¹
     P = Cinv + np.einsum("vac,ab,vbd->vcd", BC, Sinv, BC)
     std_pose = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0) * sigma2)

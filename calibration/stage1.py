@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import intrinsic_names
 from .errors import DegenerateConfigurationError
 from .homography import fit_homographies
 from .poses import nearest_rotation, rvec_from_rotation
@@ -92,9 +93,9 @@ class Stage1Result:
 
     Attributes
     ----------
-    params_linear : array, shape (9,)
+    params_linear : array, shape (5 + n_dist,)
         fx, fy from eq. (12) with (Cx, Cy) at the image centre, no distortion.
-    params : array, shape (9,)
+    params : array, shape (5 + n_dist,)
         After the eq. (15) refinement on the centre points.
     rvecs, tvecs : array, shape (V, 3)
         Board poses after eq. (15).
@@ -209,8 +210,13 @@ def extrinsics_from_homographies(H: np.ndarray, fx: float, fy: float):
 
 
 def initial_estimate(object_points, image_points, image_size, rule: CentreRule | None = None,
-                     refine_centre: bool = True) -> Stage1Result:
-    """Stage 1: ideal pinhole model from the points near the image centre.
+                     refine_centre: bool = True, lens: str = "k1k2p1p2") -> Stage1Result:
+    """Stage 1: the lens's ideal model from the points near the image centre.
+
+    The ideal is the pinhole for the pinhole lenses and the equidistant projection
+    (r = f θ) for the fisheye: the same eq. (15) with the lens's coefficients held at 0.
+    Near the centre the two agree to third order in θ, so the pinhole homographies of
+    eqs. (8)–(14) start both.
 
     Parameters
     ----------
@@ -219,6 +225,9 @@ def initial_estimate(object_points, image_points, image_size, rule: CentreRule |
     image_points : list of arrays, shape (N_i, 2)
     image_size : (width, height)
     rule : CentreRule, optional
+    lens : str
+        One of :data:`calibration.camera.LENSES`; the parameter vectors are its
+        (5 + n_dist,).
 
     Returns
     -------
@@ -235,13 +244,14 @@ def initial_estimate(object_points, image_points, image_size, rule: CentreRule |
     R, tvecs = extrinsics_from_homographies(Hs, fx, fy)
     rvecs = rvec_from_rotation(R)
     masks = [sel[i, : len(X)].copy() for i, X in enumerate(object_points)]
-    params_lin = np.array([fx, fy, centre[0], centre[1], 0.0, 0.0, 0.0, 0.0, 0.0])
+    params_lin = np.zeros(len(intrinsic_names(lens)))
+    params_lin[:4] = fx, fy, centre[0], centre[1]
     if not refine_centre:
         return Stage1Result(params_lin, params_lin.copy(), rvecs, tvecs, masks, Hs, 0)
     # eq. (15): F (fx, fy, Cx, Cy) and the poses on the centre points, ideal model.
     # Initial values need not be polished to the last digit: stop at a 1e-6 relative
     # decrease of the cost.
-    free = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    free = np.arange(len(params_lin)) < 4
     res = refine(obs.subset(sel, compact=True), params_lin, rvecs, tvecs, free,
-                 method="schur", ftol=1e-6)
+                 method="schur", ftol=1e-6, lens=lens)
     return Stage1Result(params_lin, res.params, res.rvecs, res.tvecs, masks, Hs, res.nit)

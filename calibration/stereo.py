@@ -23,8 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .calibrate import _FREE, CalibrationResult, _validate, calibrate_camera, model_parameters
-from .camera import INTRINSIC_NAMES, CameraModel, project_views
+from .calibrate import (
+    CalibrationResult,
+    _validate,
+    calibrate_camera,
+    free_parameters,
+    model_parameters,
+)
+from .camera import LENSES, CameraModel, intrinsic_names, project_views
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .poses import (
     left_jacobian_so3,
@@ -62,11 +68,12 @@ class StereoProblem:
     """Residuals and Jacobian of the joint stereo refinement.
 
     Parameter vector: ``[left free intrinsics, right free intrinsics, rvec_rl, T_rl,
-    rvec_0, tvec_0, …]``.
+    rvec_0, tvec_0, …]``; both cameras carry the same ``lens``.
     """
 
     def __init__(self, obs_l: Observations, uv_r: np.ndarray, params_l, params_r, free_l,
-                 free_r):
+                 free_r, lens: str = "k1k2p1p2"):
+        self.lens = lens
         self.obs = obs_l
         self.uv_r = uv_r
         self.params_l0 = np.asarray(params_l, float).copy()
@@ -102,9 +109,9 @@ class StereoProblem:
     def residual_grids(self, x):
         """Observed minus modelled pixels of both cameras, each (V, N, 2)."""
         pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
-        uv_l, _ = project_views(pl, rv, tv, self.obs.X)
+        uv_l, _ = project_views(pl, rv, tv, self.obs.X, lens=self.lens)
         _, _, rv_r, tv_r = self._right_poses(r_rl, t_rl, rv, tv)
-        uv_r, _ = project_views(pr, rv_r, tv_r, self.obs.X)
+        uv_r, _ = project_views(pr, rv_r, tv_r, self.obs.X, lens=self.lens)
         return self.obs.uv - uv_l, self.uv_r - uv_r
 
     def cost(self, x) -> float:
@@ -117,9 +124,10 @@ class StereoProblem:
         X = self.obs.X
         V, N = X.shape[:2]
         w = self.obs.mask[..., None].astype(float)
-        uv_l, Ji_l, Jp_l, _ = project_views(pl, rv, tv, X, jacobian=True)
+        uv_l, Ji_l, Jp_l, _ = project_views(pl, rv, tv, X, jacobian=True, lens=self.lens)
         R_rl, R_lb, rv_r, tv_r = self._right_poses(r_rl, t_rl, rv, tv)
-        uv_r, Ji_r, Jp_r, X_r = project_views(pr, rv_r, tv_r, X, jacobian=True)
+        uv_r, Ji_r, Jp_r, X_r = project_views(pr, rv_r, tv_r, X, jacobian=True,
+                                              lens=self.lens)
         J_Xr = Jp_r[..., 3:]  # ∂uv_r/∂X_right, (V, N, 2, 3)
         # X_right = R_rl (R_lb X + t_lb) + T:
         Y = X_r - t_rl  # R_rl · X_left
@@ -222,7 +230,7 @@ class StereoCalibrationResult:
                  f"(left {self.rms_left:.4f}, right {self.rms_right:.4f}), {self.nit} "
                  f"iterations — {self.message}",
                  f"{'param':>6} {'left':>14} {'±1σ':>10} {'right':>14} {'±1σ':>10}"]
-        for k, name in model_parameters(self.model):
+        for k, name in model_parameters(self.model, self.left.lens):
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {self.left.params[k]:>14{fmt}} "
                          f"{self.std.get('left.' + name, 0):>10.2g} "
@@ -285,7 +293,7 @@ def _check_boards_in_front(rvecs, tvecs, R, T, obs: Observations) -> None:
 
 def calibrate_stereo(object_points, left_points, right_points, image_size,
                      model: str = "mao2004", right_image_size=None, loss: str = "linear",
-                     f_scale: float = 1.0) -> StereoCalibrationResult:
+                     f_scale: float = 1.0, lens: str = "k1k2p1p2") -> StereoCalibrationResult:
     """Calibrate a stereo rig from views of a planar target seen by both cameras.
 
     Parameters
@@ -300,6 +308,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     loss, f_scale
         Robust loss of the single-camera stage (outlier corners rejected there are dropped
         from the joint refinement in both images).
+    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
+        The distortion model of both cameras (:data:`calibration.camera.LENSES`).
 
     Returns
     -------
@@ -307,6 +317,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     """
     t0 = time.perf_counter()
     right_image_size = right_image_size or image_size
+    if lens not in LENSES:
+        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
     if not (len(object_points) == len(left_points) == len(right_points)):
         raise InvalidInputError(
             f"{len(object_points)} views of object points, {len(left_points)} left and "
@@ -317,8 +329,10 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
             f"{len(object_points)}; record more board positions")
     objs, lefts, size_l = _validate(object_points, left_points, image_size, model, 3)
     _, rights, size_r = _validate(object_points, right_points, right_image_size, model, 3)
-    mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale)
-    mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale)
+    mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
+                              lens=lens)
+    mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
+                              lens=lens)
 
     # robust initial T_right_left from the per-view poses
     R_l = rotation_from_rvec(mono_l.rvecs)
@@ -332,10 +346,10 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     uv_r = Observations.from_lists(objs, rights).uv
     for rej in mono_l.rejected + mono_r.rejected:
         obs.mask[rej.view, rej.index] = False
-    free_l = _FREE[model].copy()
-    free_r = _FREE[model].copy()
+    free_l = free_parameters(model, lens)
+    free_r = free_parameters(model, lens)
     problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
-                            free_r)
+                            free_r, lens)
     x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,
                       mono_l.rvecs, mono_l.tvecs)
     x, nit, nfev, njev, status, message = solve_schur(problem, x0)
@@ -347,8 +361,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
             "left and right corners of every view correspond (same board, same order)")
     pl, pr, r_rl, t_rl, rv, tv = problem.unpack(x)
     _check_boards_in_front(rv, tv, rotation_from_rvec(r_rl), t_rl, obs)
-    left = CameraModel.from_params(pl, image_size=size_l)
-    right = CameraModel.from_params(pr, image_size=size_r)
+    left = CameraModel.from_params(pl, image_size=size_l, lens=lens)
+    right = CameraModel.from_params(pr, image_size=size_r, lens=lens)
     R = rotation_from_rvec(r_rl)
     res_l, res_r = problem.residual_grids(x)
     mk = obs.mask
@@ -365,10 +379,11 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     A, B, C = problem.final_blocks
     cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
     sd = np.sqrt(np.maximum(np.diag(cov), 0))
-    names = ([f"left.{k}" for k, f in zip(INTRINSIC_NAMES, free_l, strict=True) if f]
-             + [f"right.{k}" for k, f in zip(INTRINSIC_NAMES, free_r, strict=True) if f]
+    lens_names = intrinsic_names(lens)
+    names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]
+             + [f"right.{k}" for k, f in zip(lens_names, free_r, strict=True) if f]
              + ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"])
-    std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in INTRINSIC_NAMES}
+    std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in lens_names}
     std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})
     std["rvec"] = sd[-6:-3].copy()
     std["T"] = sd[-3:].copy()
