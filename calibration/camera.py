@@ -357,8 +357,9 @@ def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.nd
     """Invert the lens's distortion by Newton's method, in place, from the point in ``x, y``.
 
     Steps longer than 0.5 (normalized) are shortened to 0.5 so that they do not leave the
-    region where the polynomial is monotonic; a near-singular Jacobian (|det| < 1e-12) is
-    replaced by 1e-12.
+    region where the polynomial is monotonic (for the fisheye, 0.5 × max(1, r): near 90°
+    off-axis r = tan θ runs to tens); a near-singular Jacobian (|det| < 1e-12) is replaced
+    by 1e-12.
 
     Parameters
     ----------
@@ -413,6 +414,11 @@ def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.nd
         np.multiply(dx, dx, out=n2)
         np.multiply(dy, dy, out=tmp)
         n2 += tmp
+        if lens == "fisheye":
+            np.hypot(x, y, out=tmp)
+            np.maximum(tmp, 1.0, out=tmp)
+            n2 /= tmp
+            n2 /= tmp
         if (n2 > 0.25).any():
             scale = np.minimum(1.0, 0.5 / np.maximum(np.sqrt(n2), 1e-300))
             dx *= scale
@@ -427,15 +433,15 @@ def undistortion_start_into(xd: np.ndarray, yd: np.ndarray, x: np.ndarray, y: np
     """Starting point of :func:`undistort_into`, written into ``x, y`` (shape S).
 
     The distorted point itself for the pinhole lenses; for the fisheye the equidistant
-    ideal (θ = r_d, so r = tan r_d), with r_d capped at 1.5 rad so that points beyond
-    86° start at a finite r.
+    ideal (θ = r_d, so r = tan r_d), with r_d capped at 1.55 rad so that points beyond
+    89° start at a finite r.
     """
     if lens != "fisheye":
         np.copyto(x, xd)
         np.copyto(y, yd)
         return
     np.hypot(xd, yd, out=x)
-    np.clip(x, 1e-100, 1.5, out=y)
+    np.clip(x, 1e-100, 1.55, out=y)
     np.tan(y, out=x)
     x /= y  # tan(r_d) / r_d
     np.multiply(yd, x, out=y)

@@ -476,10 +476,14 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
         if status < 0:
             raise ConvergenceError(f"stage-2 solver failed: {message}")
     elif method == "schur":
-        x, nit, nfev, njev, status, message = solve_schur(problem, x0, ftol=ftol)
-        if status == 0 and nit >= 200:
+        # the rational lens's coefficients are nearly redundant (a root of the denominator
+        # and one of the numerator can move together): its valley takes more steps
+        max_iter = 1000 if lens == "rational" else 200
+        x, nit, nfev, njev, status, message = solve_schur(problem, x0, max_iter=max_iter,
+                                                          ftol=ftol)
+        if status == 0 and nit >= max_iter:
             raise ConvergenceError(
-                "the refinement did not converge in 200 iterations; check the "
+                f"the refinement did not converge in {max_iter} iterations; check the "
                 "correspondences (a wrongly ordered view is the usual cause)")
     else:
         raise ValueError(f"method must be 'auto', 'trf' or 'schur', got {method!r}")

@@ -1,0 +1,240 @@
+"""The four lens models against OpenCV, and their calibration (issue 13).
+
+Oracles: ``cv2.projectPoints`` (5 and 8 coefficients, with its Jacobian),
+``cv2.fisheye.projectPoints`` (with its Jacobian), ``cv2.undistortPoints`` /
+``cv2.fisheye.undistortPoints``, ``cv2.fisheye.calibrate``, a synthetic camera's ground truth
+and the Cramér–Rao bound σ²(JᵀJ)⁻¹ at the truth.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration import LENSES, CameraModel, calibrate_camera, calibrate_stereo, intrinsic_names
+from calibration.calibrate import free_parameters
+from calibration.camera import (
+    DISTORT_SCRATCH,
+    LENS_DISTORTION_NAMES,
+    distort,
+    distortion_into,
+    project_views,
+)
+from calibration.errors import InvalidInputError
+from calibration.refine import BundleProblem, Observations, arrowhead_covariance
+from rig.synth.paper_sim import simulate_views
+
+SIZE = (768, 576)
+#: One camera of each lens: the pinhole ones wide (so that k3 and the rational terms
+#: matter), the fisheye reaching 85° off-axis at the image corners (171° across).
+LENS_CAMERAS = {
+    "k1k2p1p2": CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=SIZE),
+    "k1k2p1p2k3": CameraModel(420, 421, 390, 285, dist=(-0.42, 0.18, 8e-4, -6e-4, 0.02),
+                              image_size=SIZE, lens="k1k2p1p2k3"),
+    "rational": CameraModel(420, 420.84, 390, 285,
+                            dist=(2.0, 1.0, 8e-4, -6e-4, 0.1, 2.3, 1.5, 0.2), image_size=SIZE,
+                            lens="rational"),
+    "fisheye": CameraModel(300, 300.6, 380, 290, dist=(0.05, -0.01, 0.003, -0.001),
+                           image_size=SIZE, lens="fisheye"),
+}
+
+
+def _opencv_projection(cam: CameraModel, X_cam: np.ndarray, rvec=None, tvec=None):
+    """OpenCV's pixels (N, 2) and Jacobian of points of the camera frame (or of a pose)."""
+    rvec = np.zeros(3) if rvec is None else rvec
+    tvec = np.zeros(3) if tvec is None else tvec
+    K, D = cam.to_opencv()
+    if cam.lens == "fisheye":
+        uv, J = cv2.fisheye.projectPoints(X_cam[:, None], rvec, tvec, K, D)
+    else:
+        uv, J = cv2.projectPoints(X_cam, rvec, tvec, K, D)
+    return uv[:, 0], J.reshape(len(X_cam), 2, -1)
+
+
+@pytest.mark.parametrize("lens", LENSES)
+def test_projection_and_jacobian_match_opencv(lens):
+    """projection_rows of every lens against OpenCV's projection and Jacobian."""
+    cam = LENS_CAMERAS[lens]
+    rng = np.random.default_rng(11)
+    X = np.column_stack([rng.uniform(-0.3, 0.3, (60, 2)), np.zeros(60)])
+    rvec, tvec = np.array([0.3, -0.4, 0.1]), np.array([0.05, -0.02, 0.45])
+    uv_cv, J_cv = _opencv_projection(cam, X, rvec, tvec)
+    uv, J_intr, J_pose, _ = project_views(cam.params, rvec[None], tvec[None], X[None],
+                                          jacobian=True, lens=lens)
+    n = len(LENS_DISTORTION_NAMES[lens])
+    assert J_intr.shape[-1] == 5 + n == len(intrinsic_names(lens))
+    np.testing.assert_allclose(uv[0], uv_cv, atol=1e-9)
+    if lens == "fisheye":  # columns f (2), c (2), k (4), rvec (3), tvec (3), alpha (1)
+        cols = {"f": J_cv[..., 0:2], "c": J_cv[..., 2:4], "k": J_cv[..., 4:8],
+                "r": J_cv[..., 8:11], "t": J_cv[..., 11:14]}
+    else:  # columns rvec (3), tvec (3), f (2), c (2), dist (n)
+        cols = {"r": J_cv[..., 0:3], "t": J_cv[..., 3:6], "f": J_cv[..., 6:8],
+                "c": J_cv[..., 8:10], "k": J_cv[..., 10:10 + n]}
+    ours = {"r": J_pose[0][..., :3], "t": J_pose[0][..., 3:], "f": J_intr[0][..., :2],
+            "c": J_intr[0][..., 2:4], "k": J_intr[0][..., 5:]}
+    for key, ref in cols.items():
+        np.testing.assert_allclose(ours[key], ref, atol=1e-7 * max(1.0, np.abs(ref).max()),
+                                   err_msg=f"{lens}: ∂uv/∂{key}")
+
+
+@pytest.mark.parametrize("lens", LENSES)
+def test_kernel_derivatives_against_central_differences(lens):
+    """∂(x_d, y_d)/∂(x, y) of each kernel, including the fisheye's axis (r = 0)."""
+    dist = LENS_CAMERAS[lens].dist
+    rng = np.random.default_rng(12)
+    xy = np.vstack([rng.uniform(-1.2, 1.2, (300, 2)), [[0.0, 0.0], [1e-9, -2e-9]]])
+    scratch = np.empty((DISTORT_SCRATCH, len(xy)))
+    xd, yd, d00, d01, d10, d11 = distortion_into(xy[:, 0].copy(), xy[:, 1].copy(), dist,
+                                                 scratch, derivatives=True, lens=lens)
+    assert np.all(np.isfinite([d00, d01, d11]))
+    eps = 1e-7
+    for k, (dx_col, dy_col) in enumerate(((d00, d10), (d01, d11))):
+        step = np.zeros(2)
+        step[k] = eps
+        num = (distort(xy + step, dist, lens=lens) - distort(xy - step, dist, lens=lens))
+        num /= 2 * eps
+        np.testing.assert_allclose(dx_col, num[:, 0], atol=2e-6)
+        np.testing.assert_allclose(dy_col, num[:, 1], atol=2e-6)
+    if lens == "fisheye":  # on the axis the fisheye is the identity to first order
+        np.testing.assert_allclose([d00[-2], d01[-2], d11[-2]], [1.0, 0.0, 1.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("lens", LENSES)
+def test_undistortion_matches_opencv_over_the_whole_image(lens):
+    cam = LENS_CAMERAS[lens]
+    w, h = cam.image_size
+    uu, vv = np.meshgrid(np.linspace(0, w - 1, 41), np.linspace(0, h - 1, 31))
+    uv = np.stack([uu, vv], axis=-1).reshape(-1, 2)
+    xy = cam.undistort_normalized(uv)
+    back = cam.pixels_from_distorted(distort(xy, cam.dist, lens=lens))
+    assert np.abs(back - uv).max() < 1e-6
+    K, D = cam.to_opencv()
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+    if lens == "fisheye":
+        ref = cv2.fisheye.undistortPoints(uv[:, None], K, D, criteria=crit)[:, 0]
+    else:
+        ref = cv2.undistortPoints(uv[:, None], K, D, criteria=crit)[:, 0]
+    # where OpenCV's fixed-point iteration has converged (its reprojection is exact): at
+    # the wide lens's corners it stops short, while ours reprojects to 1e-6 px everywhere
+    ok = np.abs(_opencv_projection(cam, np.c_[ref, np.ones(len(ref))])[0] - uv).max(1) < 1e-6
+    assert ok.mean() > 0.8
+    # compared as rays: near 90° off-axis a tiny angle is a long way in X/Z
+    ray = np.c_[xy, np.ones(len(xy))]
+    ray_cv = np.c_[ref, np.ones(len(ref))]
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    ray_cv /= np.linalg.norm(ray_cv, axis=1, keepdims=True)
+    assert np.abs(ray - ray_cv)[ok].max() < 1e-9
+
+
+@pytest.mark.parametrize("lens", LENSES)
+def test_opencv_and_dict_conversions_keep_the_lens(lens):
+    cam = LENS_CAMERAS[lens]
+    K, D = cam.to_opencv()
+    assert D.shape == ({"k1k2p1p2": 5, "k1k2p1p2k3": 5, "rational": 8, "fisheye": 4}[lens],)
+    back = CameraModel.from_opencv(K, D, cam.image_size, lens=lens)
+    assert back.lens == lens and np.array_equal(back.params, cam.params)
+    again = CameraModel.from_dict(cam.to_dict())
+    assert again.lens == lens and np.array_equal(again.params, cam.params)
+    assert cam.to_dict()["dist_order"] == " ".join(LENS_DISTORTION_NAMES[lens])
+
+
+def test_bad_lens_or_coefficient_count_is_named():
+    with pytest.raises(InvalidInputError, match="lens must be one of"):
+        CameraModel(500, 500, 320, 240, lens="kb8")
+    with pytest.raises(InvalidInputError, match="rational"):
+        CameraModel(500, 500, 320, 240, dist=np.full(5, 0.1), lens="rational")
+    obj, img, *_ = simulate_views(LENS_CAMERAS["k1k2p1p2"], 4, 0.0, np.random.default_rng(0))
+    with pytest.raises(InvalidInputError, match="lens must be one of"):
+        calibrate_camera(obj, img, SIZE, lens="equidistant")
+
+
+@pytest.mark.parametrize("lens", LENSES)
+@pytest.mark.parametrize("model", ["mao2004", "zhang2000"])
+def test_calibration_recovers_each_lens_from_exact_points(lens, model):
+    """Noise-free views: both initialisations reach the truth of every lens."""
+    cam = LENS_CAMERAS[lens]
+    if model == "zhang2000" and lens != "fisheye":  # Zhang's model has no tangential terms
+        d = cam.dist.copy()
+        d[2:4] = 0.0
+        cam = CameraModel(cam.fx, cam.fy, cam.cx, cam.cy, dist=d, image_size=SIZE, lens=lens)
+    obj, img, *_ = simulate_views(cam, 12, 0.0, np.random.default_rng(21))
+    res = calibrate_camera(obj, img, SIZE, model=model, lens=lens)
+    assert res.camera.lens == lens
+    assert res.camera.dist.shape == (len(LENS_DISTORTION_NAMES[lens]),)
+    assert res.rms < 1e-6
+    np.testing.assert_allclose(res.camera.params[:4], cam.params[:4], rtol=1e-7)
+    if lens != "rational":  # the rational coefficients are not identifiable one by one
+        np.testing.assert_allclose(res.camera.dist, cam.dist, atol=1e-6)
+    assert set(res.free_names) == {n for n, f in zip(intrinsic_names(lens),
+                                                     free_parameters(model, lens),
+                                                     strict=True) if f}
+
+
+def test_fisheye_matches_opencv_fisheye_calibrate():
+    """On the same noisy points, cv2.fisheye.calibrate reaches the same optimum."""
+    cam = LENS_CAMERAS["fisheye"]
+    obj, img, *_ = simulate_views(cam, 12, 0.3, np.random.default_rng(22))
+    res = calibrate_camera(obj, img, SIZE, lens="fisheye")
+    # stage 1 started from the equidistant ideal: its coefficients are 0
+    assert not np.any(res.stage1.dist)
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    rms, K, D, _, _ = cv2.fisheye.calibrate([X[:, None] for X in obj],
+                                            [u[:, None] for u in img], SIZE, None, None,
+                                            flags=flags, criteria=crit)
+    np.testing.assert_allclose(res.camera.K, K, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(res.camera.dist, D.ravel(), atol=1e-6)
+    assert abs(res.rms - rms) < 1e-6
+
+
+def _crlb(camera: CameraModel, obj, rvecs, tvecs, free) -> np.ndarray:
+    """σ = 1 Cramér–Rao bound of the free intrinsics, (JᵀJ)⁻¹ at the truth."""
+    obs = Observations.from_lists(obj, [np.zeros((len(X), 2)) for X in obj])
+    problem = BundleProblem(obs, camera.params, free, lens=camera.lens)
+    _, A, B, C, _, _ = problem.normal_blocks(problem.pack(camera.params, rvecs, tvecs))
+    return arrowhead_covariance(A, B, C, 1.0)[0]
+
+
+@pytest.mark.parametrize("lens", ["k1k2p1p2", "k1k2p1p2k3", "rational"])
+def test_efficiency_against_the_cramer_rao_bound(lens):
+    """RMS error of fx, fy, Cx, Cy over 80 noise trials ≤ 1.05 × the Cramér–Rao bound.
+
+    The paper's lens reaches it (the reference row); so must k3 and the rational model.
+    12 views: at 10 views and 0.2 px one trial in 80 of the rational lens lands 7σ off in
+    fx — at the optimum that the refinement reaches from the truth too, so the maximum-
+    likelihood estimate itself is off there (the near-redundant N/D is far from linear).
+    """
+    cam = LENS_CAMERAS[lens]
+    rng = np.random.default_rng(2)
+    obj, img0, rvecs, tvecs = simulate_views(cam, 12, 0.0, rng)
+    free = free_parameters("mao2004", lens)
+    noise, trials = 0.2, 80
+    crlb = np.sqrt(np.diag(_crlb(cam, obj, rvecs, tvecs, free))[:4]) * noise
+    est = np.array([calibrate_camera(obj, [u + rng.normal(0, noise, u.shape) for u in img0],
+                                     SIZE, lens=lens).camera.params[:4]
+                    for _ in range(trials)])
+    rmse = np.sqrt(((est - cam.params[:4]) ** 2).mean(axis=0))
+    assert np.all(rmse / crlb <= 1.05), rmse / crlb
+
+
+def test_fisheye_stereo_recovers_the_rig():
+    cam_l = LENS_CAMERAS["fisheye"]
+    cam_r = CameraModel(303, 302.5, 384, 286, dist=(0.04, -0.008, 0.002, -0.0008),
+                        image_size=SIZE, lens="fisheye")
+    R = cv2.Rodrigues(np.array([0.01, -0.03, 0.005]))[0]
+    T = np.array([-0.12, 0.002, 0.001])
+    rng = np.random.default_rng(31)
+    obj, left, rv, tv = simulate_views(cam_l, 16, 0.0, rng)
+    views = []
+    for X, uv_l, r, t in zip(obj, left, rv, tv, strict=True):
+        uv_r = cam_r.project((X @ cv2.Rodrigues(r)[0].T + t) @ R.T + T)
+        if uv_r.min() > 5 and (uv_r < np.array(SIZE) - 5).all():  # seen by both
+            views.append((X, uv_l, uv_r))
+    assert len(views) >= 8
+    obj, left, right = (list(v) for v in zip(*views, strict=True))
+    res = calibrate_stereo(obj, left, right, SIZE, lens="fisheye")
+    assert res.left.lens == res.right.lens == "fisheye"
+    np.testing.assert_allclose(res.right.params, cam_r.params, atol=1e-6)
+    np.testing.assert_allclose(res.T, T, atol=1e-8)
+    np.testing.assert_allclose(res.R, R, atol=1e-9)
