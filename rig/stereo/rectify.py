@@ -102,6 +102,9 @@ def rectify(rig: StereoRig, alpha: float = 0.0,
             maps: bool = True) -> Rectification:
     """Bouguet rectification, as ``cv2.stereoRectify`` (which computes it).
 
+    A fisheye pair (both ``lens="fisheye"``) is rectified by ``cv2.fisheye.stereoRectify``
+    into pinhole views, with ``alpha`` as its ``balance``.
+
     Parameters
     ----------
     rig : rig.stereo.rig.StereoRig
@@ -143,10 +146,22 @@ def rectify(rig: StereoRig, alpha: float = 0.0,
     M1, D1 = rig.left.to_opencv()
     M2, D2 = rig.right.to_opencv()
     flags = cv2.CALIB_ZERO_DISPARITY if zero_disparity else 0
-    R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
-        M1, D1, M2, D2, size, rig.R, rig.T.reshape(3, 1), flags=flags, alpha=alpha,
-        newImageSize=out_size,
-    )
+    if rig.left.lens == "fisheye" or rig.right.lens == "fisheye":
+        if rig.left.lens != rig.right.lens:
+            raise InvalidInputError(
+                f"the left lens is {rig.left.lens!r} and the right {rig.right.lens!r}; "
+                "rectify a fisheye only with a fisheye (calibrate both with one lens)")
+        # cv2.fisheye.stereoRectify: rectified pinhole views of the pair; its balance in
+        # [0, 1] plays alpha's part, and it reports no valid regions (the whole image)
+        R1, R2, P1, P2, Q = cv2.fisheye.stereoRectify(
+            M1, D1, M2, D2, size, rig.R, rig.T.reshape(3, 1), flags=flags,
+            newImageSize=out_size, balance=max(alpha, 0.0), fov_scale=1.0)
+        roi1 = roi2 = (0, 0, out_size[0], out_size[1])
+    else:
+        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
+            M1, D1, M2, D2, size, rig.R, rig.T.reshape(3, 1), flags=flags, alpha=alpha,
+            newImageSize=out_size,
+        )
     map_l = map_r = None
     if maps:
         map_l = _rectify_map(rig.left, R1, P1, out_size)
@@ -222,6 +237,8 @@ def _rectify_map(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
                  size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """``cv2.remap`` tables (map_x, map_y), float32 (h, w), from rectified to source pixels."""
     M, D = cam.to_opencv()
+    if cam.skew == 0.0 and cam.lens == "fisheye":
+        return cv2.fisheye.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
     if cam.skew == 0.0:
         return cv2.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
     w, h = size
@@ -229,7 +246,7 @@ def _rectify_map(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
     uv1 = np.stack([u, v, np.ones_like(u)], axis=-1)
     ray = uv1 @ np.linalg.inv(P[:, :3] @ R_rect).T  # rays in the camera frame
     xy = np.clip(ray[..., :2] / ray[..., 2:3], -XY_LIMIT, XY_LIMIT)
-    src = cam.pixels_from_distorted(distort(xy, cam.dist))
+    src = cam.pixels_from_distorted(distort(xy, cam.dist, lens=cam.lens))
     src = np.where(ray[..., 2:3] > 0, src, -1.0)  # behind the camera: outside the image
     return src[..., 0].astype(np.float32), src[..., 1].astype(np.float32)
 

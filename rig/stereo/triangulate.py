@@ -27,6 +27,7 @@ from calibration.camera import (
     CameraModel,
     distortion_into,
     undistort_into,
+    undistortion_start_into,
 )
 from calibration.errors import InvalidInputError
 from rig.stereo.checks import checked_correspondences
@@ -472,8 +473,9 @@ def _evaluate(g: _Geometry, X: np.ndarray, obs: np.ndarray, out: np.ndarray,
 
 #: Upper-triangle entries (i, j) of a symmetric 3×3 matrix, in the order of its 6 rows.
 def _camera_constants(cam: CameraModel) -> tuple:
-    """``(fx, fy, skew, cx, cy, dist)`` of a camera, as Python floats (``dist`` a tuple)."""
-    return cam.fx, cam.fy, cam.skew, cam.cx, cam.cy, tuple(float(v) for v in cam.dist)
+    """``(fx, fy, skew, cx, cy, dist, lens)`` of a camera, as Python floats (``dist`` a tuple)."""
+    return (cam.fx, cam.fy, cam.skew, cam.cx, cam.cy, tuple(float(v) for v in cam.dist),
+            cam.lens)
 
 
 def _start_point(c: tuple, du: np.ndarray, dv: np.ndarray, x: np.ndarray, y: np.ndarray,
@@ -484,7 +486,7 @@ def _start_point(c: tuple, du: np.ndarray, dv: np.ndarray, x: np.ndarray, y: np.
     coordinates suffice for the start: the refinement works on the observed pixels through
     the distortion.  ``t`` (_START_SCRATCH, m) is scratch.
     """
-    fx, fy, sk, _, _, dist = c
+    fx, fy, sk, _, _, dist, lens = c
     xd, yd = t[0], t[1]
     np.divide(dv, fy, out=yd)
     if sk:
@@ -493,10 +495,10 @@ def _start_point(c: tuple, du: np.ndarray, dv: np.ndarray, x: np.ndarray, y: np.
     else:
         np.copyto(xd, du)
     xd /= fx
-    np.copyto(x, xd)
-    np.copyto(y, yd)
-    if any(dist):
-        undistort_into(xd, yd, dist, x, y, t[2:_START_SCRATCH], _START_UNDISTORT_ITERATIONS)
+    undistortion_start_into(xd, yd, x, y, lens)
+    if any(dist) or lens == "fisheye":
+        undistort_into(xd, yd, dist, x, y, t[2:_START_SCRATCH], _START_UNDISTORT_ITERATIONS,
+                       lens=lens)
 
 
 def _project_jacobian(c: tuple, X0: np.ndarray, X1: np.ndarray, X2: np.ndarray,
@@ -510,7 +512,7 @@ def _project_jacobian(c: tuple, X0: np.ndarray, X1: np.ndarray, X2: np.ndarray,
     (_PROJECT_SCRATCH, m) is scratch: every temporary lives there, so that the few rows stay
     in the cache.
     """
-    fx, fy, sk, _, _, dist = c
+    fx, fy, sk, _, _, dist, lens = c
     iz, x, y = t[0], t[1], t[2]
     np.divide(1.0, X2, out=iz)
     if not (iz.max() <= 1e300 and iz.min() >= -1e300):  # z ≈ 0 (or NaN): as z = 1e-300
@@ -519,7 +521,8 @@ def _project_jacobian(c: tuple, X0: np.ndarray, X1: np.ndarray, X2: np.ndarray,
     np.multiply(X1, iz, out=y)
     np.clip(x, -XY_LIMIT, XY_LIMIT, out=x)
     np.clip(y, -XY_LIMIT, XY_LIMIT, out=y)
-    rows = distortion_into(x, y, dist, t[3:_PROJECT_SCRATCH], derivatives=J is not None)
+    rows = distortion_into(x, y, dist, t[3:_PROJECT_SCRATCH], derivatives=J is not None,
+                           lens=lens)
     xd, yd = rows[0], rows[1]
     # Pixels, eq. (6): u = fx x_d + γ y_d + cx, v = fy y_d + cy.
     np.multiply(xd, fx, out=ru)

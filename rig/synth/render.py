@@ -35,6 +35,7 @@ from calibration.camera import (
     CameraModel,
     distortion_into,
     undistort_into,
+    undistortion_start_into,
 )
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
@@ -98,19 +99,24 @@ def default_rig() -> StereoRig:
 _RAY_CACHE: OrderedDict = OrderedDict()
 
 
-def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12,
+                     lens: str = "k1k2p1p2") -> np.ndarray:
     """Invert eq. (5) to ``tol`` by Newton's method from a 1st-order guess.
 
     The camera module's own :func:`calibration.camera.undistort_into` on the model's one
     implementation (:func:`calibration.camera.distortion_into`), started at
-    ``2 xy_d − distort(xy_d)``; raises if the residual stays above ``tol``.
+    ``2 xy_d − distort(xy_d)`` (for the fisheye at its equidistant ideal,
+    :func:`calibration.camera.undistortion_start_into`); raises if the residual stays above
+    ``tol``.
 
     Parameters
     ----------
     xy_d : array, shape (..., 2)
         Distorted normalized coordinates.
-    dist : array, shape (4,)
-        ``(k1, k2, p1, p2)``.
+    dist : array, shape (n_dist,)
+        The lens's coefficients (``CameraModel.dist``).
+    lens : str
+        ``CameraModel.lens``.
 
     Returns
     -------
@@ -119,11 +125,15 @@ def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> 
     """
     rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
     scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
-    first_x, first_y = distortion_into(rows[0], rows[1], dist, scratch[:DISTORT_SCRATCH])
     xy = np.empty_like(rows)
-    np.subtract(2.0 * rows[0], first_x, out=xy[0])
-    np.subtract(2.0 * rows[1], first_y, out=xy[1])
-    resid = undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, 90, tol)
+    if lens == "fisheye":
+        undistortion_start_into(rows[0], rows[1], xy[0], xy[1], lens)
+    else:
+        first_x, first_y = distortion_into(rows[0], rows[1], dist, scratch[:DISTORT_SCRATCH],
+                                           lens=lens)
+        np.subtract(2.0 * rows[0], first_x, out=xy[0])
+        np.subtract(2.0 * rows[1], first_y, out=xy[1])
+    resid = undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, 90, tol, lens)
     if not resid < tol:
         raise RuntimeError(
             f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
@@ -160,7 +170,7 @@ def sample_offsets(supersample: int) -> np.ndarray:
 def _sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
     """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32."""
     w, h = camera.image_size
-    key = (tuple(camera.params), w, h, supersample)
+    key = (tuple(camera.params), camera.lens, w, h, supersample)
     grid = _RAY_CACHE.get(key)
     if grid is not None:
         _RAY_CACHE.move_to_end(key)
@@ -174,7 +184,8 @@ def _sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
         rows = np.arange(r0, min(h, r0 + step), dtype=np.float64)
         v = rows[:, None, None] + offs[None, None, :, 1]
         uv = np.stack(np.broadcast_arrays(u, v), axis=-1)
-        out[r0:r0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv), camera.dist)
+        out[r0:r0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv), camera.dist,
+                                                  lens=camera.lens)
     _RAY_CACHE[key] = out
     while len(_RAY_CACHE) > 4:
         _RAY_CACHE.popitem(last=False)
