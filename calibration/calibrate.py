@@ -72,6 +72,11 @@ def model_parameters(model: str, lens: str = "k1k2p1p2") -> list[tuple[int, str]
     return [(k, n) for k, n in enumerate(intrinsic_names(lens)) if free[k]]
 
 
+#: Which of INTRINSIC_NAMES each model estimates for the paper's lens (the others stay at
+#: their start value); :func:`free_parameters` for every lens.
+FREE_INTRINSICS = {model: free_parameters(model) for model in MODELS}
+
+
 @dataclass
 class RejectedCorner:
     """A corner dropped as an outlier: its view, index in the view, and residual (px)."""
@@ -201,7 +206,13 @@ class CalibrationResult:
         }
 
 
-def _validate(object_points, image_points, image_size, model, min_views):
+def validated_views(object_points, image_points, image_size, model: str, min_views: int):
+    """The views as float arrays, checked, and the image size as ints.
+
+    Returns ``(object_points, image_points, (width, height))``: lists of arrays (N_i, 3) and
+    (N_i, 2).  Raises an :class:`InvalidInputError` / :class:`TooFewViewsError` naming the
+    view and what is wrong (shapes, NaN/inf, points outside the image, too few views).
+    """
     if model not in MODELS:
         raise InvalidInputError(f"model must be one of {MODELS}, got {model!r}; pass the "
                                 "initialisation as model= and the distortion as lens=")
@@ -352,9 +363,16 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     t0 = time.perf_counter()
     if loss not in LOSSES:
         raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
+    # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
+    # negative scale would silently reject good corners (every comparison with NaN fails)
+    if not (isinstance(f_scale, int | float | np.floating | np.integer)
+            and np.isfinite(f_scale) and f_scale > 0):
+        raise InvalidInputError(
+            f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
+            f"e.g. 1.0), got {f_scale!r}")
     if lens not in LENSES:
         raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
-    objs, imgs, size = _validate(object_points, image_points, image_size, model, min_views=2)
+    objs, imgs, size = validated_views(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
     free = free_parameters(model, lens)
     if model == "mao2004":

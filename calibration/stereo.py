@@ -25,10 +25,10 @@ import numpy as np
 
 from .calibrate import (
     CalibrationResult,
-    _validate,
     calibrate_camera,
     free_parameters,
     model_parameters,
+    validated_views,
 )
 from .camera import LENSES, CameraModel, intrinsic_names, project_views
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
@@ -327,8 +327,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         raise TooFewViewsError(
             f"stereo calibration needs at least 3 views seen by both cameras, got "
             f"{len(object_points)}; record more board positions")
-    objs, lefts, size_l = _validate(object_points, left_points, image_size, model, 3)
-    _, rights, size_r = _validate(object_points, right_points, right_image_size, model, 3)
+    objs, lefts, size_l = validated_views(object_points, left_points, image_size, model, 3)
+    _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
                               lens=lens)
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
