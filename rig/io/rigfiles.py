@@ -4,11 +4,17 @@ Formats
 -------
 ``.yaml`` / ``.yml`` / ``.xml`` — OpenCV FileStorage
     ``image_width image_height M1 D1 M2 D2 R T E F R1 R2 P1 P2 Q`` as OpenCV's
-    ``stereo_calib`` sample writes them (``D`` as 1×5 with k3 = 0, ``T`` as 3×1); readable by
-    ``cv2.FileStorage`` in any language.  Written by ``cv2.FileStorage`` itself.
+    ``stereo_calib`` sample writes them (``T`` as 3×1); readable by ``cv2.FileStorage`` in
+    any language.  Written by ``cv2.FileStorage`` itself.  ``D`` as OpenCV's functions for
+    the lens take it: 1×5 (k1 k2 p1 p2 k3, k3 = 0 for the paper's lens), 1×8 for
+    ``rational``, 1×4 for ``fisheye`` (``cv2.fisheye``); other lenses than the paper's add
+    a ``lens`` string node (see :data:`calibration.camera.LENSES`), without which 4 or 5
+    coefficients read as the paper's lens (or k1k2p1p2k3 when k3 ≠ 0) and 8 as ``rational``.
 ROS camera_info YAML, one file per camera
     The keys of ``camera_calibration_parsers`` (``image_width``, ``image_height``,
-    ``camera_name``, ``camera_matrix``, ``distortion_model: plumb_bob``,
+    ``camera_name``, ``camera_matrix``, ``distortion_model`` — ``plumb_bob`` (5
+    coefficients, the paper's lens and k1k2p1p2k3), ``rational_polynomial`` (8) or
+    ``equidistant`` (4, the fisheye) —,
     ``distortion_coefficients``, ``rectification_matrix``, ``projection_matrix``) with the
     stereo rectification (``R1/P1`` left, ``R2/P2`` right; ``P2[0, 3] = −fx' B``) so that
     ``stereo_image_proc`` works.  See :func:`save_camera_info` / :func:`load_camera_info`.
@@ -32,7 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel
+from calibration.camera import LENS_DISTORTION_NAMES, LENSES, CameraModel
 from calibration.errors import CalibrationError, InvalidInputError
 from calibration.poses import check_rotation
 from rig.errors import RigFileError
@@ -47,6 +53,9 @@ FORMAT_VERSION = 1
 PACKAGE_NAME = "stereo-rig-guidance"
 
 OPENCV_SUFFIXES = (".yaml", ".yml", ".xml")
+#: ROS camera_info ``distortion_model`` of each lens.
+ROS_DISTORTION_MODELS = {"k1k2p1p2": "plumb_bob", "k1k2p1p2k3": "plumb_bob",
+                         "rational": "rational_polynomial", "fisheye": "equidistant"}
 JSON_SUFFIXES = (".json",)
 _PROVENANCE_KEYS = ("inputs", "package_version", "date", "command_line")
 #: What to do about a stereo rotation R that is not one.
@@ -126,11 +135,17 @@ def _opencv_nodes(rig: StereoRig, alpha: float) -> list[tuple[str, object]]:
     M1, D1 = rig.left.to_opencv()
     M2, D2 = rig.right.to_opencv()
     w, h = rig.left.image_size
+    if rig.left.lens != rig.right.lens:
+        raise RigFileError(
+            f"the left lens is {rig.left.lens!r} and the right {rig.right.lens!r}; an OpenCV "
+            "stereo file holds one lens model — calibrate both cameras with one lens")
     nodes: list[tuple[str, object]] = [
         ("image_width", int(w)), ("image_height", int(h)),
-        ("M1", M1), ("D1", D1.reshape(1, 5)), ("M2", M2), ("D2", D2.reshape(1, 5)),
+        ("M1", M1), ("D1", D1.reshape(1, -1)), ("M2", M2), ("D2", D2.reshape(1, -1)),
         ("R", rig.R), ("T", rig.T.reshape(3, 1)), ("E", rig.E), ("F", rig.F),
     ]
+    if rig.left.lens != "k1k2p1p2":
+        nodes.insert(2, ("lens", rig.left.lens))
     if w > 0 and h > 0 and tuple(rig.right.image_size) == (w, h):
         rect = rig.rectify(alpha=alpha, maps=False)
         nodes += [("R1", rect.R1), ("R2", rect.R2), ("P1", rect.P1), ("P2", rect.P2),
@@ -206,6 +221,32 @@ def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int
     return m
 
 
+def lens_of_coefficients(D: np.ndarray, lens: str | None, path: Path, key: str) -> str:
+    """The lens of OpenCV coefficients ``D`` (n,), named by ``lens`` or told by their count.
+
+    Without a name: 4 or 5 coefficients are the paper's lens (k1k2p1p2k3 when k3 ≠ 0), 8 the
+    rational model.  Raises a RigFileError naming the file and key otherwise.
+    """
+    n = D.size
+    if lens is not None:
+        if lens not in LENSES:
+            raise RigFileError(f"{path}: lens {lens!r} is not one of {LENSES}", path, "lens")
+        want = len(LENS_DISTORTION_NAMES[lens])
+        if n != want and not (lens == "k1k2p1p2" and n == 5):
+            raise RigFileError(
+                f"{path}: {key} has {n} coefficients but lens {lens!r} takes {want} "
+                f"({' '.join(LENS_DISTORTION_NAMES[lens])})", path, key)
+        return lens
+    if n in (4, 5):
+        return "k1k2p1p2k3" if n == 5 and D[4] != 0.0 else "k1k2p1p2"
+    if n == 8:
+        return "rational"
+    raise RigFileError(
+        f"{path}: {key} has {n} distortion coefficients; this package reads 4 or 5 (k1 k2 p1 "
+        "p2 [k3]), 8 (the rational model) or a fisheye's 4 with a 'lens: fisheye' node",
+        path, key)
+
+
 def load_opencv(path: str | os.PathLike) -> StereoRig:
     """Read an OpenCV FileStorage stereo file (``M1 D1 M2 D2 R T`` [``image_width``...]).
 
@@ -235,11 +276,15 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
         for key in ("image_width", "image_height"):
             node = fs.getNode(key)
             size.append(0 if node.empty() else int(round(node.real())))
+        lens_node = fs.getNode("lens")
+        lens = None if lens_node.empty() else lens_node.string()
     finally:
         fs.release()
+    lens_l = lens_of_coefficients(D1, lens, path, "D1")
+    lens_r = lens_of_coefficients(D2, lens, path, "D2")
     try:
-        left = CameraModel.from_opencv(M1, D1, image_size=tuple(size))
-        right = CameraModel.from_opencv(M2, D2, image_size=tuple(size))
+        left = CameraModel.from_opencv(M1, D1, image_size=tuple(size), lens=lens_l)
+        right = CameraModel.from_opencv(M2, D2, image_size=tuple(size), lens=lens_r)
         return StereoRig(left, right, R, T, meta={"loaded_from": str(path)})
     except CalibrationError as exc:
         raise RigFileError(f"{path}: {exc}", path) from exc
@@ -290,8 +335,8 @@ def camera_info_text(camera: CameraModel, R_rect: np.ndarray, P: np.ndarray,
     return (
         f"image_width: {int(w)}\nimage_height: {int(h)}\ncamera_name: {json.dumps(camera_name)}\n"
         + _yaml_matrix("camera_matrix", K)
-        + "distortion_model: plumb_bob\n"
-        + _yaml_matrix("distortion_coefficients", D.reshape(1, 5))
+        + f"distortion_model: {ROS_DISTORTION_MODELS[camera.lens]}\n"
+        + _yaml_matrix("distortion_coefficients", D.reshape(1, -1))
         + _yaml_matrix("rectification_matrix", R_rect)
         + _yaml_matrix("projection_matrix", P)
     )
@@ -388,18 +433,30 @@ def read_camera_info(path: str | os.PathLike) -> dict:
             raise RigFileError(f"{path}: missing key 'distortion_model'", path,
                                "distortion_model")
         model = model_node.string()
-        if model not in ("plumb_bob", "rational_polynomial"):
+        if model not in ("plumb_bob", "rational_polynomial", "equidistant"):
             raise RigFileError(
-                f"{path}: distortion_model {model!r} is not supported; this model reads "
-                "plumb_bob (k1, k2, p1, p2, k3 = 0)", path, "distortion_model")
+                f"{path}: distortion_model {model!r} is not supported; this package reads "
+                "plumb_bob, rational_polynomial and equidistant", path, "distortion_model")
         K = _info_matrix(fs, path, "camera_matrix", (3, 3))
         D = _info_matrix(fs, path, "distortion_coefficients", None).reshape(-1)
         R_rect = _info_matrix(fs, path, "rectification_matrix", (3, 3))
         P = _info_matrix(fs, path, "projection_matrix", (3, 4))
     finally:
         fs.release()
+    # plumb_bob: the paper's lens or k1k2p1p2k3 by k3; rational_polynomial: 8 coefficients
+    # (camera_calibration_parsers may write 5 with k4–k6 = 0, read as the rational model)
+    if model == "equidistant":
+        lens = lens_of_coefficients(D, "fisheye", path, "distortion_coefficients")
+    elif model == "rational_polynomial":
+        lens = "rational"
+    else:
+        lens = lens_of_coefficients(D[:5], None, path, "distortion_coefficients")
+        if D.size > 5:
+            raise RigFileError(
+                f"{path}: plumb_bob takes 5 distortion_coefficients, got {D.size}; write "
+                "rational_polynomial for 8", path, "distortion_coefficients")
     try:
-        camera = CameraModel.from_opencv(K, D, image_size=tuple(size))
+        camera = CameraModel.from_opencv(K, D, image_size=tuple(size), lens=lens)
     except CalibrationError as exc:
         raise RigFileError(f"{path}: {exc}", path) from exc
     return {"camera": camera, "R_rect": R_rect, "P": P, "camera_name": name}
@@ -554,10 +611,15 @@ def _camera_from_json(d, path: Path, which: str) -> CameraModel:
                            path, which)
     for key in ("fx", "fy", "cx", "cy", "dist"):
         _get(d, key, path, which)
-    order = d.get("dist_order", "k1 k2 p1 p2")
-    if order != "k1 k2 p1 p2":
-        raise RigFileError(f"{path}: {which}.dist_order {order!r} is not 'k1 k2 p1 p2'", path,
-                           f"{which}.dist_order")
+    lens = d.get("lens", "k1k2p1p2")
+    if lens not in LENSES:
+        raise RigFileError(f"{path}: {which}.lens {lens!r} is not one of {LENSES}", path,
+                           f"{which}.lens")
+    expected = " ".join(LENS_DISTORTION_NAMES[lens])
+    order = d.get("dist_order", expected)
+    if order != expected:
+        raise RigFileError(f"{path}: {which}.dist_order {order!r} is not {expected!r} (the "
+                           f"order of lens {lens!r})", path, f"{which}.dist_order")
     try:
         return CameraModel.from_dict(d)
     except (CalibrationError, TypeError, ValueError) as exc:
