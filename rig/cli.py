@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calibration.camera import LENSES
 from rig.errors import CliError, quote
 
 
@@ -81,7 +82,7 @@ def cmd_calibrate_points(args) -> int:
     results = {}
     for m in models:
         res = calibrate_camera(obj, img, c.image_size, model=m, loss=args.loss,
-                               f_scale=args.f_scale, method=args.method)
+                               f_scale=args.f_scale, method=args.method, lens=args.lens)
         results[m] = res
         print(f"== {c.source}: views {[i + 1 for i in idx]}, image {c.image_size[0]}×"
               f"{c.image_size[1]}")
@@ -145,7 +146,7 @@ def cmd_calibrate(args) -> int:
     cache_dir = Path(outs[0]).resolve().parent
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
-                       progress=not args.quiet, loss=args.loss)
+                       progress=not args.quiet, loss=args.loss, lens=args.lens)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
@@ -331,6 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "project's JSON, or Zhang's Model.txt + dataN.txt folder.")
     c.add_argument("file", help="correspondence .json, or a folder / Model.txt in Zhang's layout")
     c.add_argument("--model", choices=["mao2004", "zhang2000", "both"], default="mao2004")
+    c.add_argument("--lens", choices=LENSES, default="k1k2p1p2",
+                   help="distortion model (default the paper's k1k2p1p2; k1k2p1p2k3 and "
+                   "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
     c.add_argument("--image-size", type=_size, help="WIDTHxHEIGHT when the file lacks it")
     c.add_argument("--loss", default="linear",
@@ -388,7 +392,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rig file(s): .yaml/.xml (OpenCV) or .json (everything); repeatable "
                    "(default rig.yaml)")
     k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
-    k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004")
+    k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
+                   help="initialisation: the two-stage method (default) or Zhang's")
+    k.add_argument("--lens", choices=LENSES, default="k1k2p1p2",
+                   help="distortion model of both cameras (default the paper's k1k2p1p2; "
+                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye)")
     k.add_argument("--max-views", type=int, default=40)
     k.add_argument("--loss", default="linear",
                    choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])

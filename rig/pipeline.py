@@ -145,7 +145,7 @@ def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
 
 
 def stereo_inconsistency(views, image_size_left, image_size_right=None,
-                         model: str = "mao2004") -> np.ndarray:
+                         model: str = "mao2004", lens: str = "k1k2p1p2") -> np.ndarray:
     """How far each view's right corners lie from where its left view puts them (px RMS).
 
     Each camera is calibrated alone; each view v then gives a relative pose
@@ -161,6 +161,8 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     image_size_left, image_size_right : (int, int)
         Pixels; the right defaults to the left.
     model : {"mao2004", "zhang2000"}
+    lens : str
+        One of :data:`calibration.camera.LENSES`.
 
     Returns
     -------
@@ -169,9 +171,10 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     """
     objs = [v.object_points for v in views]
     try:
-        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model)
+        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model,
+                              lens=lens)
         mr = calibrate_camera(objs, [v.right for v in views],
-                              image_size_right or image_size_left, model=model)
+                              image_size_right or image_size_left, model=model, lens=lens)
     except CalibrationError:
         return np.full(len(views), np.nan)
     R_l = rotation_from_rvec(ml.rvecs)  # (V, 3, 3) of T_left_board
@@ -188,11 +191,11 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     return rms
 
 
-def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str
-                         ) -> RigCalibrationError:
+def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str,
+                         lens: str = "k1k2p1p2") -> RigCalibrationError:
     """The error of a failed stereo calibration, naming the frames most likely to blame."""
     views = det.views
-    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model)
+    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model, lens)
     order = [int(k) for k in np.argsort(-np.nan_to_num(rms, nan=-1.0))[:3]
              if np.isfinite(rms[k])]
     # a frame stands out when it is far (5×) beyond the typical view and beyond noise
@@ -217,7 +220,7 @@ def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: st
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = "linear",
-                  workers: int | None = None) -> RigCalibration:
+                  workers: int | None = None, lens: str = "k1k2p1p2") -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -227,6 +230,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     board : str or Board
         ``chessboard:COLSxROWS:SQUARE`` etc. (see :func:`rig.targets.boards.parse_board`).
     model : {"mao2004", "zhang2000"}
+        The initialisation.
+    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
+        The distortion model of both cameras.
     max_views : int
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
@@ -249,14 +255,15 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         stereo = calibrate_stereo([v.object_points for v in det.views],
                                   [v.left for v in det.views], [v.right for v in det.views],
                                   det.image_size_left, model=model, right_image_size=size_r,
-                                  loss=loss)
+                                  loss=loss, lens=lens)
     except CalibrationError as exc:
-        raise _calibration_failure(exc, det, model) from exc
+        raise _calibration_failure(exc, det, model, lens) from exc
     t2 = time.perf_counter()
     check_baseline(stereo, (str(left), None if right is None else str(right)))
     warnings = rig_warnings(stereo)
     meta = {
         "model": model,
+        "lens": lens,
         "inputs": {"left": str(left), "right": None if right is None else str(right),
                    "side_by_side": bool(side_by_side)},
         "board": det.board.spec,
