@@ -1,0 +1,131 @@
+"""The two-stage fisheye calibration against cv2.fisheye.calibrate on a ~180° fisheye.
+
+A Kannala–Brandt camera (768 × 576, fx 245: the image's width spans 180°) sees a 10 × 7
+chessboard in 12 views per trial, the board centres up to 75° off-axis (tilted to face the
+camera within ±30°); 0.3 px Gaussian noise.  On each of 20 seeded trials both calibrate the
+same points: ours (``calibrate_camera(lens="fisheye")``, stage 1 at the equidistant ideal on
+the centre points) and OpenCV's (``cv2.fisheye.calibrate`` with
+``CALIB_RECOMPUTE_EXTRINSIC | CALIB_FIX_SKEW``).  A run converges when it returns without an
+error and its RMS is below 1 px.  Printed: our convergence count (goal 20/20), OpenCV's, and
+on the trials where OpenCV converges the |fx| and |k1| errors of both (medians, and the
+trials where ours is no worse, to 1e-6 px in fx and 1e-6 in k1 — a thousandth of their
+errors — since both reach the same optimum to their solvers' tolerances; the largest
+difference of the two estimates is printed too).
+
+Run: ``python tests/bench/bench_fisheye.py [--trials 20] [--views 12] [--off-axis 75]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from calibration import CalibrationError, CameraModel, calibrate_camera  # noqa: E402
+from calibration.poses import rotation_from_rvec  # noqa: E402
+from rig.synth.paper_sim import chessboard_points  # noqa: E402
+
+CAMERA = CameraModel(245.0, 245.4, 383.0, 289.0, dist=(0.03, -0.006, 0.002, -0.0004),
+                     image_size=(768, 576), lens="fisheye")
+
+
+def off_axis_views(rng: np.random.Generator, n_views: int, max_off_axis_deg: float = 75.0):
+    """Board points and their noiseless pixels, boards up to ``max_off_axis_deg`` off-axis.
+
+    Returns
+    -------
+    object_points, image_points : lists of (N, 3) and (N, 2) arrays
+    """
+    X = chessboard_points(10, 7, 0.025)
+    X_c = X - X.mean(axis=0)
+    w, h = CAMERA.image_size
+    obj, img = [], []
+    while len(obj) < n_views:
+        theta = np.deg2rad(max_off_axis_deg) * np.sqrt(rng.uniform())  # uniform over the disc
+        phi = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+        dist = rng.uniform(0.15, 0.35)
+        # the board faces the camera (its z axis along the ray), then tilts by up to 30°
+        z = d
+        x = np.cross([0.0, 1.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        R_face = np.column_stack([x, np.cross(z, x), z])
+        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(30.0) / np.sqrt(3))
+        R = R_face @ tilt
+        X_cam = X_c @ R.T + d * dist
+        if X_cam[:, 2].min() < 0.02:
+            continue
+        uv = CAMERA.project(X_cam)
+        if uv.min() < 3 or (uv > np.array([w, h]) - 4).any():
+            continue
+        obj.append(X.copy())
+        img.append(uv)
+    return obj, img
+
+
+def opencv_fisheye(obj, img):
+    """cv2.fisheye.calibrate: (fx, k1, rms), or None when it raises."""
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    try:
+        rms, K, D, _, _ = cv2.fisheye.calibrate([X[:, None] for X in obj],
+                                                [u[:, None] for u in img], CAMERA.image_size,
+                                                None, None, flags=flags, criteria=crit)
+    except cv2.error:
+        return None
+    return float(K[0, 0]), float(D.ravel()[0]), float(rms)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--views", type=int, default=12)
+    ap.add_argument("--noise", type=float, default=0.3)
+    ap.add_argument("--off-axis", type=float, default=75.0, help="largest board angle (deg)")
+    a = ap.parse_args()
+    print(f"== fisheye (fx {CAMERA.fx}, 768×576: 180° across the width), {a.views} views per "
+          f"trial, boards up to {a.off_axis:g}° off-axis, {a.noise} px noise; load average "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    ours_ok = cv_ok = 0
+    rows = []
+    for trial in range(a.trials):
+        rng = np.random.default_rng(100 + trial)
+        obj, img = off_axis_views(rng, a.views, a.off_axis)
+        img = [u + rng.normal(0, a.noise, u.shape) for u in img]
+        try:
+            res = calibrate_camera(obj, img, CAMERA.image_size, lens="fisheye")
+            ours = (res.camera.fx, res.camera.dist[0], res.rms) if res.rms < 1.0 else None
+        except CalibrationError as exc:
+            print(f"trial {trial}: ours failed: {exc}")
+            ours = None
+        cv = opencv_fisheye(obj, img)
+        cv = cv if cv is not None and cv[2] < 1.0 else None
+        ours_ok += ours is not None
+        cv_ok += cv is not None
+        if ours is not None and cv is not None:
+            rows.append((abs(ours[0] - CAMERA.fx), abs(cv[0] - CAMERA.fx),
+                         abs(ours[1] - CAMERA.dist[0]), abs(cv[1] - CAMERA.dist[0]),
+                         abs(ours[0] - cv[0]), abs(ours[1] - cv[1])))
+    print(f"converged: ours {ours_ok}/{a.trials} (goal {a.trials}/{a.trials}), "
+          f"cv2.fisheye.calibrate {cv_ok}/{a.trials}")
+    if rows:
+        e = np.array(rows)
+        no_worse_f = int(np.sum(e[:, 0] <= e[:, 1] + 1e-6))
+        no_worse_k = int(np.sum(e[:, 2] <= e[:, 3] + 1e-6))
+        print(f"on the {len(e)} trials where both converge: |fx error| median ours "
+              f"{np.median(e[:, 0]):.4f} px, OpenCV {np.median(e[:, 1]):.4f} px; ours no worse "
+              f"on {no_worse_f}/{len(e)}")
+        print(f"  |k1 error| median ours {np.median(e[:, 2]):.2e}, OpenCV "
+              f"{np.median(e[:, 3]):.2e}; ours no worse on {no_worse_k}/{len(e)}")
+        print(f"  largest difference ours − OpenCV: fx {e[:, 4].max():.1e} px, k1 "
+              f"{e[:, 5].max():.1e}")
+
+
+if __name__ == "__main__":
+    main()
