@@ -1,4 +1,4 @@
-"""Pinhole camera with Brown–Conrady distortion, eqs. (4)–(7) of Mao, Zou & Zhu (2004).
+"""Camera model, eqs. (4)–(7) of Mao, Zou & Zhu (2004), with OpenCV's lenses.
 
 Conventions
 -----------
@@ -19,9 +19,18 @@ Conventions
 - Pixel mapping, eq. (6) extended by Zhang's skew γ: ``u = fx x_d + γ y_d + cx``,
   ``v = fy y_d + cy``.  γ is 0 for the mao2004 model.
 
-Eq. (5) and its derivatives are written once, in :func:`distortion_into` (in place, on
-the caller's scratch rows); :func:`distort`, :func:`undistort_into`, :func:`projection_rows`,
-the stereo triangulation and the renderer all call it.
+- Lenses (:data:`LENSES`, ``CameraModel.lens``): ``"k1k2p1p2"`` is eq. (5) above (the
+  default); ``"k1k2p1p2k3"`` adds OpenCV's k3 r⁶ to the radial factor; ``"rational"`` is
+  OpenCV's eight ``(k1, k2, p1, p2, k3, k4, k5, k6)``, radial factor
+  ``(1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶)``; ``"fisheye"`` is
+  Kannala–Brandt as ``cv2.fisheye``, ``(k1, k2, k3, k4)``: θ = atan r,
+  ``θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)``, ``(x_d, y_d) = (θ_d / r) (x, y)``.
+  Parameter vectors are ``intrinsic_names(lens)``: the five of eq. (6), then ``dist``.
+
+Each lens's distortion and its derivatives are written once, in the kernel that
+:func:`distortion_into` chooses by the lens (in place, on the caller's scratch rows);
+:func:`distort`, :func:`undistort_into`, :func:`projection_rows`, the stereo triangulation
+and the renderer all call it.
 
 Every function broadcasts over leading dimensions: points are ``(..., 3)`` or ``(..., 2)``.
 """
