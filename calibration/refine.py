@@ -267,28 +267,12 @@ class BundleProblem:
         r, J = self.jacobian_rows(x)
         V, K = J.shape[:2]
         cost = self.cost_of(r.transpose(0, 2, 1))
-        if not self.lens_valid(self.last_projection[2]):
+        params, _, _ = self.unpack(x)
+        if not lens_valid(params, self.last_projection[2], self.obs.mask, self.lens):
             cost = np.inf  # the solver rejects the step
         # arrowhead_blocks takes J as (V, R, K): the transposed view of the rows
         return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, K, -1).transpose(0, 2, 1),
                                 self.m, cost, self.loss, self.f_scale)
-
-    def lens_valid(self, X_cam: np.ndarray) -> bool:
-        """Whether the lens model is valid at every observed point (X_cam (V, 3, N)).
-
-        The rational lens's denominator must stay positive out to 1.1 × the largest
-        observed radius: through one of its roots the model passes a pole, and a root
-        cancelled by the numerator's is a near-optimum the data cannot tell from the true
-        lens, reached through steps with a near-singular Jacobian.  Checked on 257 radii (a
-        root between two observed radii would escape a check at the points only).
-        """
-        if self.lens != "rational":
-            return True
-        params, _, _ = self.unpack(self.last_projection[0])
-        r2 = (X_cam[:, 0] ** 2 + X_cam[:, 1] ** 2) / X_cam[:, 2] ** 2
-        r2_grid = np.linspace(0.0, 1.21 * float(r2[self.obs.mask].max(initial=0.0)), 257)
-        den = rational_denominator_into(r2_grid, params[5:], np.empty_like(r2_grid))
-        return bool(den.min() > 0.0)
 
     def cost(self, x: np.ndarray) -> float:
         """The (robust) cost ½ f² Σ ρ at ``x``."""
@@ -300,6 +284,32 @@ class BundleProblem:
             return 0.5 * float((r * r).sum())
         rho, _, _ = robust_rho((r[self.obs.mask] / self.f_scale) ** 2, self.loss)
         return 0.5 * self.f_scale**2 * float(rho.sum())
+
+
+def lens_valid(params: np.ndarray, X_cam: np.ndarray, mask: np.ndarray, lens: str) -> bool:
+    """Whether the lens model is valid at every observed point.
+
+    The rational lens's denominator must stay positive out to 1.1 × the largest observed
+    radius: through one of its roots the model passes a pole, and a root cancelled by the
+    numerator's is a near-optimum the data cannot tell from the true lens, reached through
+    steps with a near-singular Jacobian.  Checked on 257 radii (a root between two observed
+    radii would escape a check at the points only).  Every other lens is valid.
+
+    Parameters
+    ----------
+    params : array, shape (5 + n_dist,)
+    X_cam : array, shape (V, 3, N)
+        Points in the camera frame, as :func:`calibration.camera.projection_rows` returns.
+    mask : array of bool, shape (V, N)
+        The observed points.
+    lens : str
+    """
+    if lens != "rational":
+        return True
+    r2 = (X_cam[:, 0] ** 2 + X_cam[:, 1] ** 2) / X_cam[:, 2] ** 2
+    r2_grid = np.linspace(0.0, 1.21 * float(r2[mask].max(initial=0.0)), 257)
+    den = rational_denominator_into(r2_grid, params[5:], np.empty_like(r2_grid))
+    return bool(den.min() > 0.0)
 
 
 def arrowhead_blocks(r: np.ndarray, J: np.ndarray, m: int, cost: float, loss: str = "linear",

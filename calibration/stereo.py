@@ -39,7 +39,13 @@ from .poses import (
     rvec_from_rotation,
     skew_matrix,
 )
-from .refine import Observations, arrowhead_blocks, arrowhead_covariance, solve_schur
+from .refine import (
+    Observations,
+    arrowhead_blocks,
+    arrowhead_covariance,
+    lens_valid,
+    solve_schur,
+)
 
 
 def average_rotation(R: np.ndarray, iterations: int = 20) -> np.ndarray:
@@ -150,6 +156,11 @@ class StereoProblem:
         J *= w[..., None]
         r = np.concatenate([(uv_l - self.obs.uv) * w, (uv_r - self.uv_r) * w], axis=-1)
         cost = 0.5 * float((r * r).sum())
+        if self.lens == "rational":  # a pole of the lens among the points: step rejected
+            X_l = np.einsum("vij,vnj->vin", R_lb, X) + tv[:, :, None]
+            if not (lens_valid(pl, X_l, self.obs.mask, self.lens)
+                    and lens_valid(pr, X_r.transpose(0, 2, 1), self.obs.mask, self.lens)):
+                cost = np.inf
         return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, g + 6), g, cost)
 
 

@@ -238,3 +238,41 @@ def test_fisheye_stereo_recovers_the_rig():
     np.testing.assert_allclose(res.right.params, cam_r.params, atol=1e-6)
     np.testing.assert_allclose(res.T, T, atol=1e-8)
     np.testing.assert_allclose(res.R, R, atol=1e-9)
+
+
+def test_rational_steps_through_a_pole_are_invalid():
+    """lens_valid: the denominator 1 − 4 r² has its root at r = 0.5, among points reaching
+    r = 0.6; not among points reaching 0.4 (beyond 1.1 × their largest radius)."""
+    from calibration.refine import lens_valid
+
+    p = LENS_CAMERAS["rational"].params.copy()
+    x = np.linspace(0.0, 0.6, 7)
+    X_cam = np.stack([x, np.zeros_like(x), np.ones_like(x)])[None]  # (1, 3, 7)
+    mask = np.ones((1, 7), dtype=bool)
+    assert lens_valid(p, X_cam, mask, "rational")
+    p[10:13] = (-4.0, 0.0, 0.0)
+    assert not lens_valid(p, X_cam, mask, "rational")
+    # points reaching r = 0.4 only: the root at 0.5 is beyond 1.1 × 0.4, not among them
+    assert lens_valid(p, X_cam[..., :5], mask[:, :5], "rational")
+    assert lens_valid(p, X_cam[..., :3], mask[:, :3], "rational")  # r ≤ 0.2: no root near
+    assert lens_valid(p, X_cam, mask, "fisheye")  # every other lens is valid
+
+
+def test_rational_stereo_recovers_the_rig():
+    cam_l = LENS_CAMERAS["rational"]
+    cam_r = CameraModel(cam_l.fx + 3, cam_l.fy + 2, cam_l.cx - 4, cam_l.cy + 3,
+                        dist=cam_l.dist * 0.95, image_size=SIZE, lens="rational")
+    R = cv2.Rodrigues(np.array([0.01, -0.03, 0.005]))[0]
+    T = np.array([-0.12, 0.002, 0.001])
+    rng = np.random.default_rng(3)
+    obj, left, rv, tv = simulate_views(cam_l, 30, 0.0, rng)
+    views = []
+    for X, uv_l, r, t in zip(obj, left, rv, tv, strict=True):
+        uv_r = cam_r.project((X @ cv2.Rodrigues(r)[0].T + t) @ R.T + T)
+        if uv_r.min() > 5 and (uv_r < np.array(SIZE) - 5).all():
+            views.append((X, uv_l, uv_r))
+    obj, left, right = (list(v) for v in zip(*views[:12], strict=True))
+    res = calibrate_stereo(obj, left, right, SIZE, lens="rational")
+    assert res.rms < 1e-6
+    np.testing.assert_allclose(res.right.params[:4], cam_r.params[:4], rtol=1e-7)
+    np.testing.assert_allclose(res.T, T, atol=1e-8)
