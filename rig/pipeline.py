@@ -175,7 +175,7 @@ def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
 
 
 def stereo_inconsistency(views, image_size_left, image_size_right=None,
-                         model: str = "mao2004") -> np.ndarray:
+                         model: str = "mao2004", lens: str = "k1k2p1p2") -> np.ndarray:
     """How far each view's right corners lie from where its left view puts them (px RMS).
 
     Each camera is calibrated alone; each view v then gives a relative pose
@@ -191,6 +191,8 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     image_size_left, image_size_right : (int, int)
         Pixels; the right defaults to the left.
     model : {"mao2004", "zhang2000"}
+    lens : str
+        One of :data:`calibration.camera.LENSES`.
 
     Returns
     -------
@@ -199,9 +201,10 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     """
     objs = [v.object_points for v in views]
     try:
-        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model)
+        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model,
+                              lens=lens)
         mr = calibrate_camera(objs, [v.right for v in views],
-                              image_size_right or image_size_left, model=model)
+                              image_size_right or image_size_left, model=model, lens=lens)
     except CalibrationError:
         return np.full(len(views), np.nan)
     R_l = rotation_from_rvec(ml.rvecs)  # (V, 3, 3) of T_left_board
@@ -218,11 +221,11 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     return rms
 
 
-def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str
-                         ) -> RigCalibrationError:
+def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str,
+                         lens: str = "k1k2p1p2") -> RigCalibrationError:
     """The error of a failed stereo calibration, naming the frames most likely to blame."""
     views = det.views
-    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model)
+    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model, lens)
     order = [int(k) for k in np.argsort(-np.nan_to_num(rms, nan=-1.0))[:3]
              if np.isfinite(rms[k])]
     # a frame stands out when it is far (5×) beyond the typical view and beyond noise
@@ -452,7 +455,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   progress: bool = True, loss: str = "linear",
                   workers: int | None = None, sync: str = "none", fps=None,
                   sync_tolerance: float | None = None, bag=None,
-                  topics=None, cache: bool = True) -> RigCalibration:
+                  topics=None, cache: bool = True, lens: str = "k1k2p1p2") -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -462,6 +465,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     board : str or Board
         ``chessboard:COLSxROWS:SQUARE`` etc. (see :func:`rig.targets.boards.parse_board`).
     model : {"mao2004", "zhang2000"}
+        The initialisation.
+    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
+        The distortion model of both cameras.
     max_views : int
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
@@ -498,15 +504,16 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         stereo = calibrate_stereo([v.object_points for v in det.views],
                                   [v.left for v in det.views], [v.right for v in det.views],
                                   det.image_size_left, model=model, right_image_size=size_r,
-                                  loss=loss)
+                                  loss=loss, lens=lens)
     except CalibrationError as exc:
-        raise _calibration_failure(exc, det, model) from exc
+        raise _calibration_failure(exc, det, model, lens) from exc
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
     warnings = rig_warnings(stereo)
     meta = {
         "model": model,
+        "lens": lens,
         "inputs": ({"bag": str(bag), "topics": list(topics)} if bag is not None else
                    {"left": str(left), "right": None if right is None else str(right),
                     "side_by_side": bool(side_by_side)}),
