@@ -361,34 +361,12 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         views or configuration, non-convergence).
     """
     t0 = time.perf_counter()
-    if loss not in LOSSES:
-        raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
-    # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
-    # negative scale would silently reject good corners (every comparison with NaN fails)
-    if not (isinstance(f_scale, int | float | np.floating | np.integer)
-            and np.isfinite(f_scale) and f_scale > 0):
-        raise InvalidInputError(
-            f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
-            f"e.g. 1.0), got {f_scale!r}")
-    if lens not in LENSES:
-        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
+    _check_options(loss, f_scale, lens)
     objs, imgs, size = validated_views(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
     free = free_parameters(model, lens)
-    if model == "mao2004":
-        s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule, lens=lens)
-        p0, rv0, tv0 = s1.params, s1.rvecs, s1.tvecs
-        p_lin, s1_points, s1_nit = s1.params_linear, s1.centre_masks, s1.nit
-    else:
-        p0, p_lin, rv0, tv0 = zhang.initial_estimate(objs, imgs)
-        p0, p_lin = _lens_start(p0, lens), _lens_start(p_lin, lens)
-        s1_points = [np.ones(len(X), dtype=bool) for X in objs]
-        s1_nit = 0
-        if len(objs) < 3:
-            free[4] = False  # two views cannot determine the skew
-            p0 = p0.copy()
-            p0[4] = 0.0
-
+    p0, p_lin, rv0, tv0, s1_points, s1_nit = _initial_estimate(objs, imgs, size, model, lens,
+                                                                centre_rule, free)
     try:
         if lens == "rational":
             # the denominator first at 1: from the numerator's fit, the joint step does not
@@ -405,28 +383,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         raise
     rejected: list[RejectedCorner] = []
     if loss != "linear":
-        r = res.residuals[obs.mask]
-        sig = 1.4826 * np.median(np.abs(r))
-        thr = outlier_threshold if outlier_threshold is not None else max(5 * sig, 3 * f_scale)
-        d = np.linalg.norm(res.residuals, axis=-1)
-        bad = obs.mask & (d > thr)
-        for v, k in zip(*np.nonzero(bad), strict=True):
-            rejected.append(RejectedCorner(int(v), int(k), float(d[v, k])))
+        obs, rejected = _without_outliers(obs, res, f_scale, outlier_threshold)
         nit0, nfev0 = res.nit, res.nfev
-        obs = obs.subset(~bad)
-        for v in range(obs.n_views):
-            # a view whose corners were (nearly) all rejected is a bad frame, not a few
-            # bad corners: name it rather than fail on a singular pose block
-            kept = obs.X[v][obs.mask[v], :2]
-            try:
-                check_view_geometry(kept, view=v)
-            except DegenerateViewError as exc:
-                n_bad = int(bad[v].sum())
-                raise DegenerateViewError(
-                    f"view {v}: {n_bad} of {n_bad + len(kept)} corners were rejected as "
-                    f"outliers (residual > {thr:.2g} px), too few remain ({exc}); drop this "
-                    "frame (a blurred or mis-detected board) and calibrate again",
-                    view=v) from None
         res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method, lens=lens)
         res.nit += nit0
         res.nfev += nfev0
@@ -452,3 +410,63 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, **st)
+
+
+def _check_options(loss: str, f_scale, lens: str) -> None:
+    if loss not in LOSSES:
+        raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
+    # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
+    # negative scale would silently reject good corners (every comparison with NaN fails)
+    if not (isinstance(f_scale, int | float | np.floating | np.integer)
+            and np.isfinite(f_scale) and f_scale > 0):
+        raise InvalidInputError(
+            f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
+            f"e.g. 1.0), got {f_scale!r}")
+    if lens not in LENSES:
+        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
+
+
+def _initial_estimate(objs, imgs, size, model: str, lens: str, centre_rule, free: np.ndarray):
+    """Start of stage 2: ``(params, params_linear, rvecs, tvecs, stage-1 points, stage-1
+    iterations)`` of mao2004's stage 1 (§3.1) or of Zhang's closed form.  With Zhang and two
+    views the skew cannot be determined: it is fixed at 0 (``free`` is changed in place)."""
+    if model == "mao2004":
+        s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule, lens=lens)
+        return s1.params, s1.params_linear, s1.rvecs, s1.tvecs, s1.centre_masks, s1.nit
+    p0, p_lin, rv0, tv0 = zhang.initial_estimate(objs, imgs)
+    p0, p_lin = _lens_start(p0, lens), _lens_start(p_lin, lens)
+    if len(objs) < 3:
+        free[4] = False  # two views cannot determine the skew
+        p0 = p0.copy()
+        p0[4] = 0.0
+    return p0, p_lin, rv0, tv0, [np.ones(len(X), dtype=bool) for X in objs], 0
+
+
+def _without_outliers(obs: Observations, res: RefineResult, f_scale: float,
+                      outlier_threshold: float | None):
+    """The observations without the corners beyond ``max(5 σ_robust, 3 f_scale)`` px (or
+    ``outlier_threshold``), and those corners (:class:`RejectedCorner`).
+
+    A view whose corners were (nearly) all rejected is a bad frame, not a few bad corners:
+    it is named rather than left to fail on a singular pose block.
+    """
+    r = res.residuals[obs.mask]
+    sig = 1.4826 * np.median(np.abs(r))
+    thr = outlier_threshold if outlier_threshold is not None else max(5 * sig, 3 * f_scale)
+    d = np.linalg.norm(res.residuals, axis=-1)
+    bad = obs.mask & (d > thr)
+    rejected = [RejectedCorner(int(v), int(k), float(d[v, k]))
+                for v, k in zip(*np.nonzero(bad), strict=True)]
+    obs = obs.subset(~bad)
+    for v in range(obs.n_views):
+        kept = obs.X[v][obs.mask[v], :2]
+        try:
+            check_view_geometry(kept, view=v)
+        except DegenerateViewError as exc:
+            n_bad = int(bad[v].sum())
+            raise DegenerateViewError(
+                f"view {v}: {n_bad} of {n_bad + len(kept)} corners were rejected as "
+                f"outliers (residual > {thr:.2g} px), too few remain ({exc}); drop this "
+                "frame (a blurred or mis-detected board) and calibrate again",
+                view=v) from None
+    return obs, rejected
