@@ -345,13 +345,7 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
                               lens=lens)
 
-    # robust initial T_right_left from the per-view poses
-    R_l = rotation_from_rvec(mono_l.rvecs)
-    R_r = rotation_from_rvec(mono_r.rvecs)
-    R_i = R_r @ R_l.transpose(0, 2, 1)
-    t_i = mono_r.tvecs - np.einsum("vij,vj->vi", R_i, mono_l.tvecs)
-    R0 = average_rotation(R_i)
-    T0 = np.median(t_i, axis=0)
+    R0, T0 = _initial_extrinsics(mono_l, mono_r)
 
     obs = Observations.from_lists(objs, lefts)
     uv_r = Observations.from_lists(objs, rights).uv
@@ -385,19 +379,7 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     per_view = np.stack([
         np.sqrt(np.where(mk, d_l**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1)),
         np.sqrt(np.where(mk, d_r**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1))], axis=1)
-    dof = max(4 * n - (problem.m + 6 * problem.V), 1)
-    sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
-    A, B, C = problem.final_blocks
-    cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
-    sd = np.sqrt(np.maximum(np.diag(cov), 0))
-    lens_names = intrinsic_names(lens)
-    names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]
-             + [f"right.{k}" for k, f in zip(lens_names, free_r, strict=True) if f]
-             + ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"])
-    std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in lens_names}
-    std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})
-    std["rvec"] = sd[-6:-3].copy()
-    std["T"] = sd[-3:].copy()
+    sigma, cov, std_pose, std, names = _uncertainty(problem, x, n, lens, free_l, free_r)
     E, F = essential_fundamental(left, right, R, t_rl)
     uv_l_all = np.concatenate([u for u in lefts])
     uv_r_all = np.concatenate([u for u in rights])
@@ -415,3 +397,36 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         std_tvecs=std_pose[:, 3:], sigma=sigma, mono_left=mono_l, mono_right=mono_r, R0=R0,
         T0=T0, model=model, nit=nit, nfev=nfev, status=status, message=message,
         elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names))
+
+
+def _initial_extrinsics(mono_l, mono_r) -> tuple[np.ndarray, np.ndarray]:
+    """Robust start ``(R, T)`` of ``T_right_left`` from the per-view poses of the two
+    single-camera calibrations: the geodesic L1 average of ``R_r,i R_l,iᵀ`` and the median
+    of the matching translations."""
+    R_l = rotation_from_rvec(mono_l.rvecs)
+    R_r = rotation_from_rvec(mono_r.rvecs)
+    R_i = R_r @ R_l.transpose(0, 2, 1)
+    t_i = mono_r.tvecs - np.einsum("vij,vj->vi", R_i, mono_l.tvecs)
+    return average_rotation(R_i), np.median(t_i, axis=0)
+
+
+def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_l, free_r):
+    """``(σ, covariance, pose 1σ (V, 6), 1σ by name, covariance names)`` at the optimum.
+
+    σ² = 2·cost / (4n − (m + 6V)) over the ``n`` corners seen in both images; the covariance
+    σ²(JᵀJ)⁻¹ of the free intrinsics of both cameras, then rvec and T of ``T_right_left``.
+    """
+    dof = max(4 * n - (problem.m + 6 * problem.V), 1)
+    sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
+    A, B, C = problem.final_blocks
+    cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0))
+    lens_names = intrinsic_names(lens)
+    names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]
+             + [f"right.{k}" for k, f in zip(lens_names, free_r, strict=True) if f]
+             + ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"])
+    std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in lens_names}
+    std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})
+    std["rvec"] = sd[-6:-3].copy()
+    std["T"] = sd[-3:].copy()
+    return sigma, cov, std_pose, std, names
