@@ -122,6 +122,11 @@ def _brown_into(x, y, dist, scratch, derivatives, d_dist):
 
     One kernel for the three pinhole lenses: the 4-coefficient model runs exactly eq. (5),
     k3 adds r⁶ to the numerator, the rational model divides by its denominator.
+
+    It is long because it is the hot path of every projection, written as one in-place
+    numpy operation per line into the caller's scratch rows (no temporaries); splitting the
+    value from its derivatives would recompute the shared terms (r², the radial factor and
+    its denominator) in a second pass.
     """
     n = len(dist)
     k1, k2, p1, p2 = (float(v) for v in dist[:4])

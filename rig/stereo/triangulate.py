@@ -228,8 +228,8 @@ def _triangulate_block(g: _Geometry, uv_l: np.ndarray, uv_r: np.ndarray,
 
     The points still iterating are kept together (the others are moved to the result
     as they stop), so that each iteration evaluates only those.  One loop over the
-    iterations, longer than most functions: its parts share a dozen row arrays that would
-    otherwise travel between them.
+    iterations; it is long because its parts share a dozen row arrays that would otherwise
+    travel between them.
     """
     m = uv_l.shape[0]
     cl, cr = g.left, g.right
