@@ -21,6 +21,7 @@ Stages (each timed, each failure named; the files of earlier stages stay on disk
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 import tomllib
@@ -205,13 +206,38 @@ def _sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
     return True
 
 
-def _render_pair(rig, T_cam_planes, noise, rng):
+def _render_pair(rig, T_cam_planes, noise, rng, capsules=None, detail=None):
+    """Render the planes ``[(T_left_plane, texture)]`` (and the ``capsules`` (A, B, radius),
+    left camera frame) in both cameras of ``rig``; ``detail = (supersample, X (N, 3))``
+    renders the window framing the left-camera points ``X`` with that finer sampling."""
     from rig.synth.scene import render_planes
 
-    left = render_planes(rig.left, T_cam_planes, noise_sigma=noise, rng=rng)
-    right = render_planes(rig.right, [(rig.T_right_left @ T, tx) for T, tx in T_cam_planes],
-                          noise_sigma=noise, rng=rng)
-    return left, right
+    if capsules is None and detail is None:
+        left = render_planes(rig.left, T_cam_planes, noise_sigma=noise, rng=rng)
+        right = render_planes(rig.right, [(rig.T_right_left @ T, tx) for T, tx in T_cam_planes],
+                              noise_sigma=noise, rng=rng)
+        return left, right
+    views = []
+    for cam, T_c_l in ((rig.left, np.eye(4)), (rig.right, rig.T_right_left)):
+        R, t = T_c_l[:3, :3], T_c_l[:3, 3]
+        planes = [(T_c_l @ pl[0], *pl[1:]) for pl in T_cam_planes]
+        caps = None if capsules is None else (capsules[0] @ R.T + t, capsules[1] @ R.T + t,
+                                              capsules[2])
+        img = render_planes(cam, planes, capsules=caps).astype(float)
+        if detail is not None and detail[0] != 3:  # 3: the whole image's own sampling
+            uv = cam.project(detail[1] @ R.T + t)
+            w, h = cam.image_size
+            # on a 32-px lattice: the window (and its cached sample grid) stays put while
+            # the tool makes its sub-millimetre corrections
+            u0, v0 = np.clip((np.floor(uv.min(axis=0)).astype(int) - 8) // 32 * 32, 0, [w, h])
+            u1, v1 = np.clip(-(-(np.ceil(uv.max(axis=0)).astype(int) + 9) // 32) * 32, 0,
+                             [w, h])
+            if u1 > u0 and v1 > v0:
+                img[v0:v1, u0:u1] = render_planes(cam, planes, detail[0], capsules=caps,
+                                                  box=(u0, v0, u1, v1))
+        img += np.random.default_rng(rng).normal(0, noise, img.shape) if noise > 0 else 0.0
+        views.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    return views[0], views[1]
 
 
 # --------------------------------------------------------------------------------------
@@ -454,10 +480,11 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
 
     visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported)
     q_rep, q_true, t_visit = [], [], []
+    sigma_q = cfg.get("robot.repeatability", float, default=0.0, min_value=0.0)
     for q in visits:
         arm.cmd.move_to(q)
         q_rep.append(arm.cmd.q_reported.copy())
-        q_true.append(arm.sim.q.copy())
+        q_true.append(_settle(arm, sigma_q, rng))
         t_visit.append(arm.sim.time)
     arm.cmd.stop()  # hold still (quick stop) while the vision runs
     reg_dir = out / "registration"
@@ -543,9 +570,14 @@ class Move:
     """Stage 5: one move of the tool tip to a target (base frame; m, rad, s).
 
     ``goal_base`` is where the rig put the target, ``reached_base`` where the drives' reported
-    joints put the tool tip, ``true_base`` the target's true position; ``arrival_error`` is
-    reached − goal (m), ``tool_tip_error_mm`` reached − true (mm); ``q`` (6,) the reported
-    joints; ``t_start``, ``t_end`` simulator times; ``branch`` the IK branch.
+    joints put the tool tip (after the last correction), ``true_base`` the target's true
+    position; ``arrival_error`` is reached − goal (m), ``tool_tip_error_mm`` the true tool
+    tip (the joints as they settled, see ``robot.repeatability``) − true target (mm), after
+    the closed loop, ``open_loop_error_mm`` the same before it; ``corrections`` the moves the
+    loop made, ``gaps_mm`` the gap it measured before each (and after the last),
+    ``loop_status`` how it ended; ``q`` (6,) the reported joints; ``t_start``, ``t_end``
+    simulator times; ``branch`` the IK branch; ``tool_tip_sigma_mm`` the predicted 1σ of the
+    tip's error, open and closed loop (:mod:`rig.accuracy`).
     """
 
     target: int
@@ -559,44 +591,365 @@ class Move:
     t_start: float
     t_end: float
     branch: str
+    open_loop_error_mm: float = float("nan")
+    corrections: int = 0
+    gaps_mm: list = field(default_factory=list)
+    loop_status: str = "off"
+    tool_tip_sigma_mm: dict = field(default_factory=dict)
 
 
 @dataclass
 class Guidance:
-    """Stage 5: the arm with its tool (``guidance.Puma560``) and the moves, in target order."""
+    """Stage 5: the arm with its tool (``guidance.Puma560``), the moves in target order and
+    the closed loop's observations (``loop_steps``: per target, one dict per observation
+    with its ``t``, measured ``gap_base`` (m), ``tip_base``, ``target_base`` and
+    ``images`` (left, right))."""
 
     tool_robot: Puma560
     moves: list[Move]
+    loop_steps: dict = field(default_factory=dict)
+
+
+@dataclass
+class LoopSetup:
+    """What the closed loop of stage 5 needs (:mod:`rig.closed_loop`).
+
+    ``rig`` is the calibrated rig, ``reg`` the registration, ``seen`` stage 4's sightings;
+    ``T_tool_marker`` the tool marker's sheet in the tool frame, ``stalk_tool`` (3, 3) the
+    polyline (tool frame, m) of the stalk that holds it; ``tolerance``, ``max_step`` (m);
+    ``target_planes`` the true target sheets (left camera frame) the renderer draws.
+    """
+
+    rig: object
+    reg: RegistrationResult
+    seen: TargetsSeen
+    scen: Scenario
+    marker_id: int
+    T_tool_marker: np.ndarray
+    stalk_tool: np.ndarray
+    tolerance: float
+    max_corrections: int
+    max_step: float
+    supersample: int
+    noise: float
+    rng: object
+    target_planes: list
+
+
+def loop_setup(cfg: DemoConfig, scen: Scenario, rig, reg: RegistrationResult,
+               seen: TargetsSeen, rng) -> LoopSetup | None:
+    """The closed loop's set-up from ``[closed_loop]`` (``None`` when it is disabled)."""
+    from rig.closed_loop import tool_marker_pose
+
+    if not cfg.get("closed_loop.enabled", bool, default=True):
+        return None
+    mid = cfg.get("closed_loop.tool_marker_id", int, min_value=0)
+    if mid in scen.T_base_targets or mid == cfg.get("registration.marker_id", int):
+        raise DemoConfigError(f"{cfg.path}: 'closed_loop.tool_marker_id' = {mid} is already a "
+                              "target's or the registration marker's id; choose another")
+    p = cfg.get("closed_loop.tool_marker_offset", list, length=3)
+    tilt = np.deg2rad(cfg.get("closed_loop.tool_marker_tilt_deg", float, default=0.0))
+    T_tool_marker = tool_marker_pose(p, tilt)
+    # the stalk: from the probe 4 cm behind the tip out to behind the marker's centre (1 cm
+    # behind its face, so that the sheet hides its end)
+    stalk = np.array([[0.0, 0.0, -0.04], [p[0], p[1], -0.04], p + 0.01 * T_tool_marker[:3, 2]])
+    T_cam_base = invert_transform(scen.T_base_cam)
+    return LoopSetup(rig, reg, seen, scen, mid, T_tool_marker, stalk,
+                     cfg.get("closed_loop.tolerance", float, min_value=1e-6),
+                     cfg.get("closed_loop.max_corrections", int, min_value=0),
+                     cfg.get("closed_loop.max_step", float, default=0.01, min_value=1e-4),
+                     cfg.get("closed_loop.supersample", int, min_value=1),
+                     cfg.get("targets.image_noise", float, min_value=0.0), rng,
+                     [(T_cam_base @ T, scen.layout.texture(k), scen.layout.outline()[:, :2])
+                      for k, T in scen.T_base_targets.items()])
+
+
+def _found_sheet_boxes(t, layout) -> np.ndarray:
+    """Image boxes (2, 4) of a sighted sheet (``TriangulatedTarget``): its outline mapped by
+    the homography of its detected saddles, in the left and right images."""
+    import cv2
+
+    uvs = []
+    for uv in (t.uv_left, t.uv_right):
+        H, _ = cv2.findHomography(layout.saddles(), uv)
+        uvs.append(cv2.perspectiveTransform(layout.outline()[None, :, :2], H)[0])
+    return _image_boxes(uvs, pad=2.0)
+
+
+def _hidden_by_arm(rig, capsules_cam, boxes, depth: float) -> bool:
+    """Whether a capsule (left camera frame) nearer than ``depth`` (m) reaches into one of
+    ``boxes`` ((2, 4) each) in either image: each capsule sampled at 16 points along its
+    axis, each a disc of its radius's projected size."""
+    A, B, r = capsules_cam
+    s = np.linspace(0.0, 1.0, 16)[:, None, None]
+    X = (A[None] + s * (B - A)[None]).reshape(-1, 3)
+    rad = np.broadcast_to(r, (16, len(r))).reshape(-1)
+    near = X[:, 2] < depth
+    if not near.any():
+        return False
+    X, rad = X[near], rad[near]
+    for side, cam, Xc in ((0, rig.left, X), (1, rig.right, X @ rig.R.T + rig.T)):
+        uv = cam.project(Xc)
+        pad = cam.K[0, 0] * rad / Xc[:, 2]
+        for box in boxes:
+            b = box[side]
+            if np.any((uv[:, 0] + pad > b[0]) & (uv[:, 0] - pad < b[2])
+                      & (uv[:, 1] + pad > b[1]) & (uv[:, 1] - pad < b[3])):
+                return True
+    return False
+
+
+def plan_facing_goal(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now):
+    """The tool pose for target ``k`` at ``p_base`` (base frame, m) from which the rig sees
+    the tool marker beside the target: the tool's z axis at the rig (or tilted from it by
+    up to 60° where the wrist needs it), rolled about it until the marker lies inside both
+    images, clear of the target's sheet and not hidden by the arm (judged with the
+    calibrated rig and the registration, no ground truth).  Poses that also keep it off the
+    other targets' sheets come first.  Returns ``(T_base_tool, IKSolution)`` or ``None``
+    when no pose qualifies."""
+    from guidance import ForbiddenGoal, Unreachable
+    from rig.closed_loop import facing_tool_goal
+    from rig.synth.arm import arm_capsules
+
+    T_base_cam = loop.reg.T_base_cam
+    T_cam_base = invert_transform(T_base_cam)
+    layout = loop.scen.layout
+    boxes = {j: _found_sheet_boxes(t, layout) for j, t in loop.seen.found.items()}
+    turns = np.deg2rad(np.arange(0, 360, 45))
+    cands = []
+    for tilt, azimuth, roll in itertools.product(np.deg2rad([0, 15, 30, 45, 60]), turns, turns):
+        if tilt > 0 or azimuth == 0:  # without a tilt the azimuth does not matter
+            T_goal = facing_tool_goal(p_base, T_base_cam, roll, tilt, azimuth)
+            T_cam_marker = T_cam_base @ T_goal @ loop.T_tool_marker
+            view = T_cam_marker[:3, 3] / np.linalg.norm(T_cam_marker[:3, 3])
+            incidence = float(np.arccos(np.clip(view @ T_cam_marker[:3, 2], -1, 1)))
+            if incidence < np.deg2rad(35):  # the marker seen at most 35° off its normal
+                cands.append((incidence, T_goal, T_cam_marker))
+    fallback = None
+    for _, T_goal, T_cam_marker in sorted(cands, key=lambda c: c[0]):
+        X, uvs = _sheet_pixels(loop.rig, T_cam_marker, layout)
+        box = _image_boxes(uvs, pad=2.0)
+        if not _sheet_visible(loop.rig, T_cam_marker, X, uvs) or _overlap(box, boxes[k]):
+            continue
+        try:
+            ik = tool_robot.ik(T_goal, q_current=q_now)
+        except (Unreachable, ForbiddenGoal):
+            continue
+        A, B, r = (c[:5] for c in arm_capsules(tool_robot, ik.q))  # the links, not the tool
+        caps = (A @ T_cam_base[:3, :3].T + T_cam_base[:3, 3],
+                B @ T_cam_base[:3, :3].T + T_cam_base[:3, 3], r)
+        depth = min(X[:, 2].min(), loop.seen.found[k].X_left[2] - 0.07)
+        if _hidden_by_arm(loop.rig, caps, [box, boxes[k]], depth):
+            continue
+        if not any(_overlap(box, b) for j, b in boxes.items() if j != k):
+            return T_goal, ik
+        fallback = fallback or (T_goal, ik)
+    return fallback
+
+
+def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict:
+    """Render what the true rig sees with the arm at its true joints ``q_true`` (links as
+    capsules, the tool marker on its stalk, every target sheet), detect and triangulate
+    target ``k`` and the tool marker with the calibrated rig and measure the gap
+    (:func:`rig.closed_loop.tool_tip_gap`, with FK of ``q_reported``).
+
+    Returns
+    -------
+    dict
+        ``images`` (left, right); when both sheets were seen also ``gap_base`` (3,),
+        ``tip_base``, ``target_base`` (base frame, m) and ``target``, ``marker``
+        (``TriangulatedTarget``, covariances for 1 px of corner noise).
+    """
+    from rig.closed_loop import tool_tip_gap
+    from rig.synth.arm import arm_capsules
+    from rig.synth.scene import detect_targets, triangulate_targets
+
+    scen, layout = loop.scen, loop.scen.layout
+    T_cam_base = invert_transform(scen.T_base_cam)  # the truth: this is the renderer
+    T_cam_marker = T_cam_base @ tool_robot.fk(q_true) @ loop.T_tool_marker
+    A, B, r = arm_capsules(tool_robot, q_true, loop.stalk_tool)
+    R, t = T_cam_base[:3, :3], T_cam_base[:3, 3]
+    T_cam_target = T_cam_base @ scen.T_base_targets[k]
+    frame = np.vstack([layout.outline() @ T[:3, :3].T + T[:3, 3]
+                       for T in (T_cam_target, T_cam_marker)])
+    images = _render_pair(scen.rig, [*loop.target_planes, (T_cam_marker,
+                                                            layout.texture(loop.marker_id),
+                                                            layout.outline()[:, :2])],
+                          loop.noise, loop.rng, (A @ R.T + t, B @ R.T + t, r),
+                          (loop.supersample, frame))
+    found = triangulate_targets(loop.rig, detect_targets(images[0], layout),
+                                detect_targets(images[1], layout), [k, loop.marker_id],
+                                pixel_sigma=1.0)
+    obs = {"images": images}
+    if k in found and loop.marker_id in found:
+        T_est = loop.reg.T_base_cam
+        R_base_tool = tool_robot.fk(q_reported)[:3, :3]
+        gap = tool_tip_gap(found[k].X_left, found[loop.marker_id].X_left, T_est[:3, :3],
+                           R_base_tool, loop.T_tool_marker[:3, 3])
+        target_base = T_est[:3, :3] @ found[k].X_left + T_est[:3, 3]
+        obs.update(gap_base=gap, target_base=target_base, tip_base=target_base - gap,
+                   target=found[k], marker=found[loop.marker_id])
+    return obs
+
+
+def _settle(arm: Arm, sigma_q: float, rng) -> np.ndarray:
+    """The joints (6,) where the arm really stopped: the simulator's, off by the arm's
+    repeatability (``sigma_q`` rad, 1σ per joint) that its encoders do not see."""
+    return arm.sim.q.copy() + (rng.normal(0.0, sigma_q, 6) if sigma_q > 0 else 0.0)
+
+
+def _move_checked(arm: Arm, tool_robot, goal, tol: float, what: str):
+    """IK for ``goal`` ((3,) or (4, 4)), drive there, confirm from the reported joints."""
+    p = np.asarray(goal, float)
+    p = p[:3, 3] if p.shape == (4, 4) else p
+    ik = tool_robot.ik(goal, q_current=arm.cmd.q_reported)
+    arm.cmd.move_to(ik.q)
+    reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
+    arrival = float(np.linalg.norm(reached - p))
+    if arrival > tol:
+        raise RuntimeError(f"{what}: the drives report the tool tip {arrival * 1000:.3f} mm "
+                           f"from the goal (> {tol * 1000} mm)")
+    return ik, reached, arrival
+
+
+def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true, tol: float,
+                   sigma_q: float):
+    """Observe the gap at target ``k`` and move by it until it is ≤ ``loop.tolerance`` or
+    ``loop.max_corrections`` moves are made (then one last look measures what is left).
+
+    A gap larger than ``loop.max_step`` is not trusted to move by (a mistaken sighting
+    would drive the tool into the sheet): the loop stops and says so.
+
+    Returns
+    -------
+    q_true : array, shape (6,)
+        The true joints after the last move.
+    steps : list of dict
+        One per observation (:func:`observe_gap`'s, with ``t`` the simulator time).
+    status : str
+    corrections : int
+        The moves made.
+    last : tuple
+        ``(ik, reached, arrival)`` of the last move (``None`` × 3 when none was made).
+    """
+    steps, n, last = [], 0, (None, None, None)
+    while True:
+        arm.cmd.stop()  # hold still (quick stop) while the vision runs: no SYNC is lost
+        obs = observe_gap(loop, k, tool_robot, arm.cmd.q_reported, q_true)
+        obs["t"] = arm.sim.time
+        steps.append(obs)
+        if "gap_base" not in obs:
+            return q_true, steps, "the tool marker or the target was not seen", n, last
+        gap = float(np.linalg.norm(obs["gap_base"]))
+        if gap <= loop.tolerance:
+            return q_true, steps, "closed", n, last
+        if n == loop.max_corrections:
+            return q_true, steps, f"gap {1000 * gap:.3f} mm after {n} corrections", n, last
+        if gap > loop.max_step:
+            return q_true, steps, (f"gap {1000 * gap:.2f} mm exceeds closed_loop.max_step "
+                                   f"({1000 * loop.max_step:.1f} mm): not corrected"), n, last
+        T_goal = T_goal.copy()
+        T_goal[:3, 3] = tool_robot.fk(arm.cmd.q_reported)[:3, 3] + obs["gap_base"]
+        arm.cmd.enable()
+        last = _move_checked(arm, tool_robot, T_goal, tol, f"target {k}, correction {n + 1}")
+        q_true = _settle(arm, sigma_q, loop.rng)
+        n += 1
+
+
+def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: float,
+                        last_obs: dict | None) -> dict:
+    """Predicted 1σ of the tool tip's error at target ``k`` (:mod:`rig.accuracy`), open loop
+    and (when ``last_obs`` measured a gap) closed loop; the corner noise of each is pooled
+    from the residuals of its own sightings."""
+    from rig.accuracy import (
+        closed_loop_tip_covariance,
+        open_loop_tip_covariance,
+        pixel_sigma_from_residuals,
+        repeatability_covariance,
+        sigma_summary,
+    )
+    from rig.synth.scene import triangulate_targets
+
+    if loop is None:
+        return {}
+    found, reg = loop.seen.found, loop.reg
+    R = reg.T_base_cam[:3, :3]
+    cov_arm = repeatability_covariance(tool_robot, q, sigma_q)
+    s_open = pixel_sigma_from_residuals([t.reprojection_error for t in found.values()],
+                                        [len(t.saddles) for t in found.values()])
+    t = triangulate_targets(loop.rig, {k: found[k].uv_left}, {k: found[k].uv_right},
+                            pixel_sigma=s_open)[k]
+    out = {"open_loop": sigma_summary(open_loop_tip_covariance(
+        R, t.covariance, reg.covariance, t.X_left, cov_arm)), "pixel_sigma_open": s_open}
+    if last_obs is not None and "gap_base" in last_obs:
+        tk, tm = last_obs["target"], last_obs["marker"]
+        s = pixel_sigma_from_residuals([tk.reprojection_error, tm.reprojection_error],
+                                       [len(tk.saddles), len(tm.saddles)])
+        lever = tool_robot.fk(q)[:3, :3] @ loop.T_tool_marker[:3, 3]
+        out["closed_loop"] = sigma_summary(closed_loop_tip_covariance(
+            R, s**2 * tk.covariance, s**2 * tm.covariance, reg.covariance, lever, cov_arm))
+        out["pixel_sigma_closed"] = s
+    return out
 
 
 def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
-                     targets_base: dict[int, np.ndarray]) -> Guidance:
+                     targets_base: dict[int, np.ndarray], loop: LoopSetup | None = None,
+                     rng=None) -> Guidance:
     """Solve each target (base frame, m) by IK for the tool tip and drive the arm there over
-    CAN; arrival is confirmed from the drives' reported joints (``robot.arrival_tolerance``),
-    then the arm returns to its nominal pose and stops."""
+    CAN; arrival is confirmed from the drives' reported joints (``robot.arrival_tolerance``).
+    With a ``loop`` the tool faces the rig (:func:`plan_facing_goal`) and the gap the rig
+    measures is closed (:func:`close_the_loop`).  Then the arm returns to its nominal pose
+    and stops."""
     from guidance import Puma560
 
     tool_robot = Puma560(tool=scen.T_flange_tool, safe_workspace=arm.robot.safe_workspace)
     arm.cmd.robot = tool_robot
     arm.cmd.enable()
     tol = cfg.get("robot.arrival_tolerance", float, min_value=1e-7)
-    moves = []
+    sigma_q = cfg.get("robot.repeatability", float, default=0.0, min_value=0.0)
+    rng = np.random.default_rng(rng)
+    moves, loop_steps = [], {}
     for k, p in targets_base.items():
         t_start = arm.sim.time
-        ik = tool_robot.ik(p, q_current=arm.cmd.q_reported)
-        arm.cmd.move_to(ik.q)
-        reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
-        arrival = float(np.linalg.norm(reached - p))
-        if arrival > tol:
-            raise RuntimeError(f"target {k}: the drives report the tool tip "
-                               f"{arrival * 1000:.3f} mm from the goal (> {tol * 1000} mm)")
+        planned = None
+        if loop is not None:
+            arm.cmd.stop()  # the planning takes longer than the drives wait for a SYNC
+            planned = plan_facing_goal(loop, k, p, tool_robot, arm.cmd.q_reported)
+            arm.cmd.enable()
+        goal = p if planned is None else planned[0]
+        ik, reached, arrival = _move_checked(arm, tool_robot, goal, tol, f"target {k}")
+        q_true = _settle(arm, sigma_q, rng)
         truth = scen.T_base_targets[k][:3, 3]
-        moves.append(Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error,
-                          arrival, 1000 * float(np.linalg.norm(reached - truth)), t_start,
-                          arm.sim.time, ik.branch))
+        open_err = 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth))
+        status, steps, n = ("off" if loop is None else "no roll of the tool shows its "
+                            "marker beside the target"), [], 0
+        if planned is not None:
+            q_true, steps, status, n, last = close_the_loop(loop, arm, tool_robot, k, goal,
+                                                            q_true, tol, sigma_q)
+            if last[0] is not None:
+                ik, reached, arrival = last
+            loop_steps[k] = steps
+        gaps = [1000 * float(np.linalg.norm(s["gap_base"])) for s in steps if "gap_base" in s]
+        m = Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error, arrival,
+                 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth)), t_start,
+                 arm.sim.time, ik.branch, open_err, n, gaps,
+                 status, predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported, sigma_q,
+                                             steps[-1] if steps else None))
+        moves.append(m)
+    arm.cmd.enable()
     arm.cmd.move_to(arm.robot.qn)
     arm.cmd.stop()
-    return Guidance(tool_robot, moves)
+    return Guidance(tool_robot, moves, loop_steps)
+
+
+def write_loop_images(out: Path, guided: Guidance) -> None:
+    """The closed loop's views: ``out/closed_loop/{left,right}/T_I.png`` (target T,
+    observation I)."""
+    for k, steps in guided.loop_steps.items():
+        for i, step in enumerate(steps):
+            for side, im in zip(("left", "right"), step["images"], strict=True):
+                (out / "closed_loop" / side).mkdir(parents=True, exist_ok=True)
+                write_image(out / "closed_loop" / side / f"{k}_{i}.png", im)
 
 
 def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
@@ -604,7 +957,13 @@ def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
                   arm_record: dict) -> None:
     """Log every stage to the recording, in the world (= base) frame of the registration;
     ``arm_record`` is the commander's record of the bus (:meth:`MoveRecord.arrays`)."""
-    from rig.viz.stages import log_guidance, log_registration, log_rig_calibration, log_targets
+    from rig.viz.stages import (
+        log_closed_loop,
+        log_guidance,
+        log_registration,
+        log_rig_calibration,
+        log_targets,
+    )
 
     T_base_cam = reg.result.T_base_cam
     log_rig_calibration(rec, rc, T_world_left=T_base_cam)
@@ -613,6 +972,7 @@ def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
     log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images)
     log_guidance(rec, guided.tool_robot, arm_record, [asdict(m) for m in guided.moves],
                  config_path("puma560.urdf"), t_visit=reg.t_visit)
+    log_closed_loop(rec, guided.loop_steps, [asdict(m) for m in guided.moves])
 
 
 def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: bool = False,
@@ -671,7 +1031,9 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             seen = locate_targets(cfg, out, scen, rc.rig, reg.result.T_base_cam, rng, rec)
         with clock.stage("guidance"):
             log(f"[guidance] guiding the tool tip to {len(seen.base)} targets over CAN …")
-            guided = guide_to_targets(cfg, arm, scen, seen.base)
+            loop = loop_setup(cfg, scen, rc.rig, reg.result, seen, rng)
+            guided = guide_to_targets(cfg, arm, scen, seen.base, loop, rng)
+            write_loop_images(out, guided)
         with clock.stage("report"):
             arm_record = arm.cmd.record.arrays()
             release_arm(arm, stop=False)  # it holds still since the last move
@@ -760,6 +1122,7 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
                   "sigma_mm": 1000 * np.sqrt(np.diag(t.covariance)),
                   "reprojection_px": t.reprojection_error}
     tip = [m.tool_tip_error_mm for m in moves]
+    tip_open = [m.open_loop_error_mm for m in moves]
     return {
         "cameras": cams,
         "stereo": {"rms_px": rc.stereo.rms, "rms_left_px": rc.stereo.rms_left,
@@ -777,8 +1140,11 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
                          "marker_offset_error_mm": 1000 * float(np.linalg.norm(
                              reg.marker_flange - scen.marker_offset))},
         "triangulation": tri,
+        "tool_tip_sigma_mm": {m.target: m.tool_tip_sigma_mm for m in moves},
         "guidance": {"moves": [asdict(m) for m in moves],
                      "max_tool_tip_error_mm": max(tip) if tip else None,
+                     "max_open_loop_error_mm": max(tip_open) if tip_open else None,
+                     "corrections": sum(m.corrections for m in moves),
                      "targets_reached": len(moves),
                      "targets_total": len(scen.T_base_targets)},
     }
@@ -804,11 +1170,17 @@ def report_text(r: dict) -> str:
         lines.append(f"target {k}: triangulation error {t['error_mm']:.3f} mm "
                      f"(1σ {np.round(t['sigma_mm'], 3).tolist()} mm)")
     for m in r["guidance"]["moves"]:
+        sig = m.get("tool_tip_sigma_mm") or {}
+        pred = "".join(f", predicted 1σ {name.replace('_', ' ')} {sig[name]['norm']:.3f} mm"
+                       for name in ("open_loop", "closed_loop") if name in sig)
         lines.append(f"target {m['target']}: tool tip {m['tool_tip_error_mm']:.3f} mm from the "
-                     f"true target ({m['branch']}, arrival {m['arrival_error'] * 1e6:.1f} µm)")
+                     f"true target (open loop {m['open_loop_error_mm']:.3f} mm, "
+                     f"{m['corrections']} corrections: {m['loop_status']}{pred}; "
+                     f"{m['branch']}, arrival {m['arrival_error'] * 1e6:.1f} µm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
-                 f"tip error {gg['max_tool_tip_error_mm']:.3f} mm")
+                 f"tip error {gg['max_tool_tip_error_mm']:.3f} mm (open loop "
+                 f"{gg['max_open_loop_error_mm']:.3f} mm, {gg['corrections']} corrections)")
     if "timings_s" in r:
         lines.append("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in
                                               r["timings_s"].items()))

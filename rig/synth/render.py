@@ -90,6 +90,7 @@ def default_rig() -> StereoRig:
 # --------------------------------------------------------------------------------------
 
 _RAY_CACHE: OrderedDict = OrderedDict()
+_BOX_CACHE: OrderedDict = OrderedDict()
 
 
 def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> np.ndarray:
@@ -154,27 +155,35 @@ def sample_offsets(supersample: int) -> np.ndarray:
     return np.stack([(k + 0.5) / n, ((k * best_g) % n + 0.5) / n], axis=-1) - 0.5
 
 
-def _sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
-    """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32."""
+def _sample_grid(camera: CameraModel, supersample: int, box=None) -> np.ndarray:
+    """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32.
+
+    ``box = (u0, v0, u1, v1)`` (integer pixels, end exclusive) restricts the grid to that
+    window, shape (v1 − v0, u1 − u0, s², 2); the last few such windows are kept apart from
+    the full-image grids (which are the expensive ones to recompute).
+    """
     w, h = camera.image_size
-    key = (tuple(camera.params), w, h, supersample)
-    grid = _RAY_CACHE.get(key)
+    u0, v0, u1, v1 = (0, 0, w, h) if box is None else (int(b) for b in box)
+    key = (tuple(camera.params), w, h, supersample) + (() if box is None else (u0, v0, u1, v1))
+    cache = _RAY_CACHE if box is None else _BOX_CACHE
+    grid = cache.get(key)
     if grid is not None:
-        _RAY_CACHE.move_to_end(key)
+        cache.move_to_end(key)
         return grid
     offs = sample_offsets(supersample)
     n = len(offs)
-    out = np.empty((h, w, n, 2), dtype=np.float32)
-    u = np.arange(w, dtype=np.float64)[None, :, None] + offs[None, None, :, 0]
-    step = max(1, (1 << 20) // (w * n))
-    for r0 in range(0, h, step):
-        rows = np.arange(r0, min(h, r0 + step), dtype=np.float64)
+    out = np.empty((v1 - v0, u1 - u0, n, 2), dtype=np.float32)
+    u = np.arange(u0, u1, dtype=np.float64)[None, :, None] + offs[None, None, :, 0]
+    step = max(1, (1 << 20) // (max(u1 - u0, 1) * n))
+    for r0 in range(v0, v1, step):
+        rows = np.arange(r0, min(v1, r0 + step), dtype=np.float64)
         v = rows[:, None, None] + offs[None, None, :, 1]
         uv = np.stack(np.broadcast_arrays(u, v), axis=-1)
-        out[r0:r0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv), camera.dist)
-    _RAY_CACHE[key] = out
-    while len(_RAY_CACHE) > 4:
-        _RAY_CACHE.popitem(last=False)
+        out[r0 - v0:r0 - v0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv),
+                                                            camera.dist)
+    cache[key] = out
+    while len(cache) > 4:
+        cache.popitem(last=False)
     return out
 
 

@@ -231,3 +231,45 @@ def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
                      f"{m['tool_tip_error_mm']:.3f} mm from the true target "
                      f"(arrival {1e6 * m['arrival_error']:.1f} µm, {m['branch']})",
                      t=m["t_end"])
+
+
+def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
+    """Each observation of the closed loop on ``sim_time``: the views at
+    ``closed_loop/{left,right}``, the measured tool tip and target (base frame) at
+    ``closed_loop/tool_tip`` and ``closed_loop/target``, the gap at ``closed_loop/gap``,
+    its norm at ``plots/guidance/gap_mm``, and a line per observation in ``log/guidance``.
+
+    ``loop_steps``: per target, the observations of :func:`rig.demo.close_the_loop`
+    (dicts with ``t``, ``images`` and, when both sheets were seen, ``gap_base``,
+    ``tip_base``, ``target_base``, m); ``moves``: the demo's per-target dicts.
+    """
+    import rerun as rr
+
+    status = {m["target"]: m for m in moves}
+    for k, steps in loop_steps.items():
+        for i, s in enumerate(steps):
+            t = float(s["t"])
+            for cam, im in zip(("left", "right"), s["images"], strict=True):
+                rec.log(f"closed_loop/{cam}", rr.Image(im), t=t)
+            if "gap_base" not in s:
+                rec.log_text("log/guidance", f"target {k}, look {i}: the tool marker or the "
+                             "target not seen", level="WARN", t=t)
+                continue
+            gap = np.asarray(s["gap_base"], float)
+            rec.log_points3d("closed_loop/tool_tip", np.asarray(s["tip_base"])[None],
+                             colors=[255, 160, 0], radii=0.004, t=t)
+            rec.log_points3d("closed_loop/target", np.asarray(s["target_base"])[None],
+                             colors=[255, 80, 80], radii=0.004, t=t)
+            rec.log("closed_loop/gap", rr.Arrows3D(origins=np.asarray(s["tip_base"])[None],
+                                                   vectors=(gap * 20.0)[None],
+                                                   colors=[255, 200, 0]), t=t)
+            rec.log_scalar("plots/guidance/gap_mm", 1000 * float(np.linalg.norm(gap)), t=t)
+            rec.log_text("log/guidance", f"target {k}, look {i}: measured gap "
+                         f"{np.round(1000 * gap, 3).tolist()} mm (|·| "
+                         f"{1000 * np.linalg.norm(gap):.3f} mm)", t=t)
+        m = status.get(k)
+        if m is not None:
+            rec.log_text("log/guidance", f"target {k}: {m['loop_status']}; open loop "
+                         f"{m['open_loop_error_mm']:.3f} mm → {m['tool_tip_error_mm']:.3f} mm "
+                         f"from the true target after {m['corrections']} corrections",
+                         t=float(m["t_end"]))
