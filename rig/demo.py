@@ -818,7 +818,9 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
     ``loop.max_corrections`` moves are made (then one last look measures what is left).
 
     A gap larger than ``loop.max_step`` is not trusted to move by (a mistaken sighting
-    would drive the tool into the sheet): the loop stops and says so.
+    would drive the tool into the sheet), nor one whose predicted 1σ
+    (:func:`predicted_tip_sigma`, from this look's own residuals) is no smaller than the
+    open-loop move's: the loop stops and says so.
 
     Returns
     -------
@@ -848,6 +850,13 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
         if gap > loop.max_step:
             return q_true, steps, (f"gap {1000 * gap:.2f} mm exceeds closed_loop.max_step "
                                    f"({1000 * loop.max_step:.1f} mm): not corrected"), n, last
+        if n == 0:  # is the rig's look at the gap worth more than the open-loop move?
+            pred = predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported, sigma_q, obs)
+            s_open, s_closed = pred["open_loop"]["norm"], pred["closed_loop"]["norm"]
+            if s_closed >= s_open:
+                return q_true, steps, (f"not corrected: the measured gap (predicted 1σ "
+                                       f"{s_closed:.3f} mm) is no surer than the open-loop "
+                                       f"move (1σ {s_open:.3f} mm)"), n, last
         T_goal = T_goal.copy()
         T_goal[:3, 3] = tool_robot.fk(arm.cmd.q_reported)[:3, 3] + obs["gap_base"]
         arm.cmd.enable()

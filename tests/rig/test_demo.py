@@ -52,6 +52,32 @@ def test_report_against_ground_truth(demo):
     assert report["timings_s"]["total"] < 120
 
 
+def test_closed_loop_is_reported_and_recorded(demo):
+    """Per target: the open-loop error next to the final one, the corrections the loop made
+    from what the rig saw, and the predicted 1σ at the tool tip; the views are on disk and in
+    the recording."""
+    out, report = demo
+    moves = report["guidance"]["moves"]
+    for m in moves:
+        assert np.isfinite(m["open_loop_error_mm"]) and m["loop_status"] != "off"
+        assert 0 <= m["corrections"] <= 3 and len(m["gaps_mm"]) >= 1
+        sig = report["tool_tip_sigma_mm"][m["target"]]
+        assert sig["open_loop"]["norm"] > 0 and len(sig["open_loop"]["xyz"]) == 3
+        assert sig["closed_loop"]["norm"] > 0
+        assert (out / "closed_loop" / "left" / f"{m['target']}_0.png").is_file()
+    assert sum(m["corrections"] for m in moves) >= 1
+    # the loop moves the right way: the measured gaps shrink after the first correction
+    before = np.median([m["gaps_mm"][0] for m in moves if len(m["gaps_mm"]) > 1])
+    after = np.median([m["gaps_mm"][1] for m in moves if len(m["gaps_mm"]) > 1])
+    assert after < 0.5 * before
+    saved = json.loads((out / "report.json").read_text())
+    assert set(saved["tool_tip_sigma_mm"]) == {str(m["target"]) for m in moves}
+    rec = read_recording(out / "demo.rrd")
+    for entity in ("/closed_loop/left", "/closed_loop/right", "/closed_loop/gap",
+                   "/plots/guidance/gap_mm"):
+        assert entity in rec, entity
+
+
 def test_recording_holds_the_pipeline_numbers(demo):
     out, report = demo
     rec = read_recording(out / "demo.rrd")
