@@ -43,7 +43,8 @@ from .refine import (
 MODELS = ("mao2004", "zhang2000")
 LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
 
-_FREE = {
+#: Which of INTRINSIC_NAMES each model estimates (the others stay at their start value).
+FREE_INTRINSICS = {
     "mao2004": np.array([1, 1, 1, 1, 0, 1, 1, 1, 1], dtype=bool),
     "zhang2000": np.array([1, 1, 1, 1, 1, 1, 1, 0, 0], dtype=bool),
 }
@@ -51,7 +52,7 @@ _FREE = {
 
 def model_parameters(model: str) -> list[tuple[int, str]]:
     """``(index, name)`` of the intrinsics a model estimates, in INTRINSIC_NAMES order."""
-    return [(k, n) for k, n in enumerate(INTRINSIC_NAMES) if _FREE[model][k]]
+    return [(k, n) for k, n in enumerate(INTRINSIC_NAMES) if FREE_INTRINSICS[model][k]]
 
 
 @dataclass
@@ -182,7 +183,13 @@ class CalibrationResult:
         }
 
 
-def _validate(object_points, image_points, image_size, model, min_views):
+def validated_views(object_points, image_points, image_size, model: str, min_views: int):
+    """The views as float arrays, checked, and the image size as ints.
+
+    Returns ``(object_points, image_points, (width, height))``: lists of arrays (N_i, 3) and
+    (N_i, 2).  Raises an :class:`InvalidInputError` / :class:`TooFewViewsError` naming the
+    view and what is wrong (shapes, NaN/inf, points outside the image, too few views).
+    """
     if model not in MODELS:
         raise InvalidInputError(f"model must be one of {MODELS}, got {model!r}")
     try:
@@ -242,13 +249,16 @@ def _check_focal_determined(cov_unit: np.ndarray, params: np.ndarray) -> None:
     Degenerate views (e.g. boards parallel to the image plane) can still fit the points,
     so this looks at how well the views determine the focal lengths instead.
     """
-    f_unit = np.sqrt(np.maximum(np.diag(cov_unit)[:2], 0.0)) / params[:2]
-    if not np.all(np.isfinite(f_unit)) or f_unit.max() > 0.25:
+    var = np.diag(cov_unit)[:2]
+    f_unit = np.sqrt(np.maximum(var, 0.0)) / params[:2]
+    # a variance ≤ 0 (or NaN) is the inverse of a singular JᵀJ: not determined either
+    if not (np.all(var > 0) and np.all(np.isfinite(f_unit))) or f_unit.max() > 0.25:
+        by = (f"by {100 * np.nanmax(f_unit):.0f} %" if np.all(var > 0)
+              else "without bound: JᵀJ is singular")
         raise DegenerateConfigurationError(
             f"the focal lengths are not determined by these views (1 px of noise moves them "
-            f"by {100 * np.nanmax(f_unit):.0f} %): the boards are (nearly) parallel to the image "
-            "plane or tilted about one axis only — add views tilted by 20–45° about different "
-            "axes")
+            f"{by}): the boards are (nearly) parallel to the image plane or tilted about one "
+            "axis only — add views tilted by 20–45° about different axes")
 
 
 def _check_determined(obs, params, rvecs, tvecs, free) -> None:
@@ -313,9 +323,16 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     t0 = time.perf_counter()
     if loss not in LOSSES:
         raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
-    objs, imgs, size = _validate(object_points, image_points, image_size, model, min_views=2)
+    # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
+    # negative scale would silently reject good corners (every comparison with NaN fails)
+    if not (isinstance(f_scale, int | float | np.floating | np.integer)
+            and np.isfinite(f_scale) and f_scale > 0):
+        raise InvalidInputError(
+            f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
+            f"e.g. 1.0), got {f_scale!r}")
+    objs, imgs, size = validated_views(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
-    free = _FREE[model].copy()
+    free = FREE_INTRINSICS[model].copy()
     if model == "mao2004":
         s1 = stage1.initial_estimate(objs, imgs, size, rule=centre_rule)
         p0, rv0, tv0 = s1.params, s1.rvecs, s1.tvecs

@@ -7,14 +7,15 @@ Imports are lazy so that ``import rig`` stays cheap (the CLI starts fast)."""
 from __future__ import annotations
 
 _EXPORTS = {
-    "StereoRig": "stereo.rig", "Triangulation": "stereo.rig", "Rectification": "stereo.rig",
+    "StereoRig": "stereo.rig", "Triangulation": "stereo.triangulate",
+    "Rectification": "stereo.rectify", "VerticalDisparity": "stereo.rectify",
     "load_rig": "io.rigfiles", "save_rig": "io.rigfiles", "save_camera_info": "io.rigfiles",
     "load_camera_info": "io.rigfiles", "RigFileError": "io.rigfiles",
     "parse_board": "targets.boards", "detect": "targets.detect",
     "detect_stereo_sequence": "io.sequences", "SequenceError": "io.sequences",
     "make_stereo_sequence": "synth.render", "render_board": "synth.render",
     "calibrate_rig": "pipeline", "RigCalibration": "pipeline", "Recording": "viz.recording",
-    "read_recording": "viz.recording", "run_demo": "demo",
+    "read_recording": "viz.readback", "run_demo": "demo",
 }
 
 __all__ = sorted(_EXPORTS)

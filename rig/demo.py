@@ -35,7 +35,7 @@ import numpy as np
 from calibration import CameraModel
 from calibration.poses import invert_transform, look_at, rotation_from_rvec, transform_from_rt
 from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guide imports it
-from rig.errors import DemoConfigError, StageError
+from rig.errors import DemoConfigError, StageError, quote
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable
 
@@ -68,13 +68,17 @@ class DemoConfig:
                 vals = [float(v) for v in node]
                 if length is not None and len(vals) != length:
                     raise ValueError(f"needs {length} numbers")
+                if not np.all(np.isfinite(vals)):
+                    raise ValueError("needs finite numbers")
                 return np.array(vals)
             if kind is int and (isinstance(node, bool) or float(node) != int(node)):
                 raise ValueError("needs an integer")
             val = kind(node)
-        except (TypeError, ValueError) as exc:
+            if kind is float and not np.isfinite(val):
+                raise ValueError("needs a finite number")
+        except (TypeError, ValueError, OverflowError) as exc:
             raise DemoConfigError(
-                f"{self.path}: '{key}' = {node!r} is invalid ({exc}); expected "
+                f"{self.path}: '{key}' = {quote(node)} is invalid ({exc}); expected "
                 f"{'a list of numbers' if kind is list else kind.__name__}") from None
         if min_value is not None and val < min_value:
             raise DemoConfigError(f"{self.path}: '{key}' = {val} must be ≥ {min_value}")
@@ -86,9 +90,15 @@ def load_config(path=None) -> DemoConfig:
     if not path.is_file():
         raise DemoConfigError(f"{path}: demo configuration not found")
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise DemoConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise DemoConfigError(f"{path}: not a text file (TOML is UTF-8); pass the scenario "
+                              "TOML, e.g. a copy of configs/demo.toml") from None
+    except OSError as exc:
+        raise DemoConfigError(f"{path}: cannot read the demo configuration ({exc.strerror})"
+                              ) from None
     return DemoConfig(doc, path)
 
 
@@ -507,7 +517,7 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
                                     detect_targets(im_r, scen.layout), [mid])
         if mid not in found:
             rec.log_text("log/registration", f"visit {i}: marker not seen in both "
-                         "images; skipped", level="WARN")
+                         "images; skipped", level="WARN", t=t_visit[i])
             continue
         p_cam.append(found[mid].X_left)
         q_used.append(q_rep[i])
@@ -576,8 +586,10 @@ class Move:
     the closed loop, ``open_loop_error_mm`` the same before it; ``corrections`` the moves the
     loop made, ``gaps_mm`` the gap it measured before each (and after the last),
     ``loop_status`` how it ended; ``q`` (6,) the reported joints; ``t_start``, ``t_end``
-    simulator times; ``branch`` the IK branch; ``tool_tip_sigma_mm`` the predicted 1σ of the
-    tip's error, open and closed loop (:mod:`rig.accuracy`).
+    simulator times; ``branch`` the IK branch; ``path`` the trajectory's kind of the last
+    move (``"line"``: a straight tool line, ``"quintic"``: joint space, see
+    ``guidance.trajectory.plan_move``); ``tool_tip_sigma_mm`` the predicted 1σ of the tip's
+    error, open and closed loop (:mod:`rig.accuracy`).
     """
 
     target: int
@@ -591,6 +603,7 @@ class Move:
     t_start: float
     t_end: float
     branch: str
+    path: str = ""
     open_loop_error_mm: float = float("nan")
     corrections: int = 0
     gaps_mm: list = field(default_factory=list)
@@ -799,17 +812,18 @@ def _settle(arm: Arm, sigma_q: float, rng) -> np.ndarray:
 
 
 def _move_checked(arm: Arm, tool_robot, goal, tol: float, what: str):
-    """IK for ``goal`` ((3,) or (4, 4)), drive there, confirm from the reported joints."""
+    """IK for ``goal`` ((3,) or (4, 4)), drive there, confirm from the reported joints;
+    returns ``(IKSolution, reached (3,), arrival error (m), trajectory kind)``."""
     p = np.asarray(goal, float)
     p = p[:3, 3] if p.shape == (4, 4) else p
     ik = tool_robot.ik(goal, q_current=arm.cmd.q_reported)
-    arm.cmd.move_to(ik.q)
+    traj = arm.cmd.move_to(ik.q)
     reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
     arrival = float(np.linalg.norm(reached - p))
     if arrival > tol:
         raise RuntimeError(f"{what}: the drives report the tool tip {arrival * 1000:.3f} mm "
                            f"from the goal (> {tol * 1000} mm)")
-    return ik, reached, arrival
+    return ik, reached, arrival, traj.kind
 
 
 def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true, tol: float,
@@ -832,9 +846,10 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
     corrections : int
         The moves made.
     last : tuple
-        ``(ik, reached, arrival)`` of the last move (``None`` × 3 when none was made).
+        ``(ik, reached, arrival, path)`` of the last move (``None`` × 4 when none was
+        made).
     """
-    steps, n, last = [], 0, (None, None, None)
+    steps, n, last = [], 0, (None, None, None, None)
     while True:
         arm.cmd.stop()  # hold still (quick stop) while the vision runs: no SYNC is lost
         obs = observe_gap(loop, k, tool_robot, arm.cmd.q_reported, q_true)
@@ -926,7 +941,9 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
             planned = plan_facing_goal(loop, k, p, tool_robot, arm.cmd.q_reported)
             arm.cmd.enable()
         goal = p if planned is None else planned[0]
-        ik, reached, arrival = _move_checked(arm, tool_robot, goal, tol, f"target {k}")
+        # a straight tool line between neighbouring targets (plan_move: tool travel up to
+        # 0.5 m, same IK branch), a joint-space quintic for a far first move
+        ik, reached, arrival, path = _move_checked(arm, tool_robot, goal, tol, f"target {k}")
         q_true = _settle(arm, sigma_q, rng)
         truth = scen.T_base_targets[k][:3, 3]
         open_err = 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth))
@@ -936,14 +953,15 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
             q_true, steps, status, n, last = close_the_loop(loop, arm, tool_robot, k, goal,
                                                             q_true, tol, sigma_q)
             if last[0] is not None:
-                ik, reached, arrival = last
+                ik, reached, arrival, path = last
             loop_steps[k] = steps
         gaps = [1000 * float(np.linalg.norm(s["gap_base"])) for s in steps if "gap_base" in s]
         m = Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error, arrival,
                  1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth)), t_start,
-                 arm.sim.time, ik.branch, open_err, n, gaps,
-                 status, predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported, sigma_q,
-                                             steps[-1] if steps else None))
+                 arm.sim.time, ik.branch, path, open_loop_error_mm=open_err, corrections=n,
+                 gaps_mm=gaps, loop_status=status,
+                 tool_tip_sigma_mm=predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported,
+                                                       sigma_q, steps[-1] if steps else None))
         moves.append(m)
     arm.cmd.enable()
     arm.cmd.move_to(arm.robot.qn)
@@ -978,7 +996,9 @@ def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
     log_rig_calibration(rec, rc, T_world_left=T_base_cam)
     log_registration(rec, reg.result, reg.p_cam, reg.marker_true_base, reg.images,
                      T_world_left=T_base_cam, visit_times=reg.t_visit)
-    log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images)
+    # the target images were taken while the arm held still before its first move
+    log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images,
+                t=guided.moves[0].t_start if guided.moves else reg.t_visit[-1])
     log_guidance(rec, guided.tool_robot, arm_record, [asdict(m) for m in guided.moves],
                  config_path("puma560.urdf"), t_visit=reg.t_visit)
     log_closed_loop(rec, guided.loop_steps, [asdict(m) for m in guided.moves])
@@ -1021,7 +1041,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         with clock.stage("scenario"):
             scen = build_scenario(cfg, rng)
             rec.log_text("log/demo", f"scenario from {cfg.path}: seed {seed}, rig baseline "
-                         f"{scen.rig.baseline:.3f} m, {len(scen.T_base_targets)} targets")
+                         f"{scen.rig.baseline:.3f} m, {len(scen.T_base_targets)} targets",
+                         frame=0, t=0.0)
         with clock.stage("sequences"):
             log(f"[sequences] rendering {n_frames} stereo frames of the calibration board …")
             seqs = render_sequences(cfg, out, scen.rig, n_frames, rng, progress)
@@ -1051,11 +1072,12 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             record_stages(rec, rc, scen, reg, seen, guided, arm_record)
         report["timings_s"] = dict(clock.timings, total=sum(clock.timings.values()))
         atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
-        rec.log_text("log/demo", report_text(report))
+        rec.log_text("log/demo", report_text(report), frame=0, t=0.0)
     except KeyboardInterrupt:
         raise
     except Exception as exc:
-        rec.log_text("log/demo", f"stage '{clock.current}' failed: {exc}", level="ERROR")
+        rec.log_text("log/demo", f"stage '{clock.current}' failed: {exc}", level="ERROR",
+                     frame=0, t=0.0)
         raise StageError(clock.current, exc) from exc
     finally:
         # the arm stops, the bus and the simulator close, the recording gets its footer and
@@ -1185,7 +1207,7 @@ def report_text(r: dict) -> str:
         lines.append(f"target {m['target']}: tool tip {m['tool_tip_error_mm']:.3f} mm from the "
                      f"true target (open loop {m['open_loop_error_mm']:.3f} mm, "
                      f"{m['corrections']} corrections: {m['loop_status']}{pred}; "
-                     f"{m['branch']}, arrival {m['arrival_error'] * 1e6:.1f} µm)")
+                     f"{m['branch']}, {m['path']} path, arrival {m['arrival_error'] * 1e6:.1f} µm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
                  f"tip error {gg['max_tool_tip_error_mm']:.3f} mm (open loop "

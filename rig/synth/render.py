@@ -3,7 +3,7 @@
 Rendering is by inverse mapping.  Each output pixel is sampled at ``s²`` sub-pixel points
 (``supersample=s``; an n-rooks lattice, see :func:`sample_offsets`; pixel centres at
 integer coordinates as OpenCV); every sample is undistorted to a viewing ray with the camera's own
-model (Newton's method on :func:`calibration.camera.distort`, the equations of
+model (Newton's method, :func:`calibration.camera.undistort_into`, as
 ``CameraModel.undistort_normalized``, to 1e-12 in normalized coordinates), the ray is
 intersected with the board plane (the homography ``[r1 r2 t]⁻¹``), the board texture is
 looked up analytically at the hit point (:meth:`rig.targets.boards.Board.texture`, or any
@@ -29,7 +29,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from calibration.camera import CameraModel, distort
+from calibration.camera import (
+    DISTORT_SCRATCH,
+    UNDISTORT_SCRATCH,
+    CameraModel,
+    distortion_into,
+    undistort_into,
+)
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
@@ -42,8 +48,8 @@ __all__ = [
     "random_board_poses",
     "render_board",
     "render_stereo",
-    "rig_from_dict",
-    "rig_to_dict",
+    "rig_from_truth_dict",
+    "truth_rig_dict",
     "sample_offsets",
 ]
 
@@ -55,22 +61,25 @@ DEFAULT_BOARD = "chessboard:9x6:0.035"
 BACKGROUND = 0.45
 
 
-def rig_to_dict(rig: StereoRig) -> dict:
-    """``{"left", "right"`` (camera dicts), ``"R"``, ``"T"}`` of a rig, JSON-ready."""
+def truth_rig_dict(rig: StereoRig) -> dict:
+    """The rig entry of a synthetic sequence's ``ground_truth.json``: ``{"left", "right"``
+    (camera dicts), ``"R"``, ``"T"}``, JSON-ready.  (The rig *file* format, with provenance
+    and uncertainty, is :func:`rig.io.rigfiles.rig_to_dict`.)"""
     return {"left": rig.left.to_dict(), "right": rig.right.to_dict(),
             "R": np.asarray(rig.R).tolist(), "T": np.asarray(rig.T).reshape(3).tolist()}
 
 
-def rig_from_dict(d: dict) -> StereoRig:
-    """Inverse of :func:`rig_to_dict` (e.g. ``rig_from_dict(ground_truth["rig"])``)."""
+def rig_from_truth_dict(d: dict) -> StereoRig:
+    """Inverse of :func:`truth_rig_dict` (e.g. ``rig_from_truth_dict(ground_truth["rig"])``)."""
     return StereoRig(CameraModel.from_dict(d["left"]), CameraModel.from_dict(d["right"]),
                      np.asarray(d["R"], dtype=float), np.asarray(d["T"], dtype=float))
 
 
 def default_rig() -> StereoRig:
-    """The paper's simulated camera on the left, a slightly different one on the right.
+    """The paper's §4.1 camera without its skew on the left, a slightly different one on the right.
 
-    Left: 768 × 576, fx 850, fy 800, cx 380, cy 280, dist (0.2, 0.1, 0.001, 0.002).
+    Left: :data:`rig.synth.paper_sim.PAPER_CAMERA` with γ = 0 (the stereo model has no skew):
+    768 × 576, fx 850, fy 800, cx 380, cy 280, dist (0.2, 0.1, 0.001, 0.002).
     Right: fx 845, fy 798, cx 390, cy 284, dist (0.18, 0.09, −0.0008, 0.0015).  The right
     camera sits 0.12 m along +x of the left one (``T ≈ (−0.12, 0, 0)``), turned by
     ``rvec = (0.01, −0.02, 0.005)`` rad (≈1.3°).
@@ -94,40 +103,37 @@ _BOX_CACHE: OrderedDict = OrderedDict()
 
 
 def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    """Invert :func:`calibration.camera.distort` by Newton's method from a 1st-order guess.
+    """Invert eq. (5) to ``tol`` by Newton's method from a 1st-order guess.
 
-    The Newton steps use a hand-written Jacobian on separate x, y arrays (fast); the
-    convergence test evaluates the camera module's own :func:`distort`, so the result
-    satisfies the exact model to ``tol``.
+    The camera module's own :func:`calibration.camera.undistort_into` on the model's one
+    implementation (:func:`calibration.camera.distortion_into`), started at
+    ``2 xy_d − distort(xy_d)``; raises if the residual stays above ``tol``.
+
+    Parameters
+    ----------
+    xy_d : array, shape (..., 2)
+        Distorted normalized coordinates.
+    dist : array, shape (4,)
+        ``(k1, k2, p1, p2)``.
+
+    Returns
+    -------
+    xy : array, shape (..., 2)
+        Ideal normalized coordinates.
     """
-    k1, k2, p1, p2 = (float(v) for v in dist)
-    xd = xy_d[..., 0]
-    yd = xy_d[..., 1]
-    first = distort(xy_d, dist)
-    x = 2.0 * xd - first[..., 0]
-    y = 2.0 * yd - first[..., 1]
-    for _ in range(30):
-        for _ in range(3):
-            x2, y2, xy_ = x * x, y * y, x * y
-            r2 = x2 + y2
-            radial = 1.0 + r2 * (k1 + k2 * r2)
-            fx = x * radial + 2.0 * p1 * xy_ + p2 * (r2 + 2.0 * x2) - xd
-            fy = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy_ - yd
-            dr = 2.0 * (k1 + 2.0 * k2 * r2)
-            a = radial + x2 * dr + 2.0 * p1 * y + 6.0 * p2 * x
-            b = xy_ * dr + 2.0 * p1 * x + 2.0 * p2 * y
-            d = radial + y2 * dr + 6.0 * p1 * y + 2.0 * p2 * x
-            det = a * d - b * b
-            x = x - (d * fx - b * fy) / det
-            y = y - (a * fy - b * fx) / det
-        xy = np.stack([x, y], axis=-1)
-        resid = np.max(np.abs(distort(xy, dist) - xy_d), initial=0.0)
-        if resid < tol:
-            return xy
-    raise RuntimeError(
-        f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
-        f"the distortion {dist} is not invertible over the image"
-    )
+    rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
+    scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
+    first_x, first_y = distortion_into(rows[0], rows[1], dist, scratch[:DISTORT_SCRATCH])
+    xy = np.empty_like(rows)
+    np.subtract(2.0 * rows[0], first_x, out=xy[0])
+    np.subtract(2.0 * rows[1], first_y, out=xy[1])
+    resid = undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, 90, tol)
+    if not resid < tol:
+        raise RuntimeError(
+            f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
+            f"the distortion {dist} is not invertible over the image"
+        )
+    return xy.T.reshape(xy_d.shape)
 
 
 def sample_offsets(supersample: int) -> np.ndarray:
@@ -155,7 +161,7 @@ def sample_offsets(supersample: int) -> np.ndarray:
     return np.stack([(k + 0.5) / n, ((k * best_g) % n + 0.5) / n], axis=-1) - 0.5
 
 
-def _sample_grid(camera: CameraModel, supersample: int, box=None) -> np.ndarray:
+def pixel_sample_grid(camera: CameraModel, supersample: int, box=None) -> np.ndarray:
     """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32.
 
     ``box = (u0, v0, u1, v1)`` (integer pixels, end exclusive) restricts the grid to that
@@ -245,7 +251,7 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     R, t = _pose_matrix(T_cam_board)
     H = np.column_stack([R[:, 0], R[:, 1], t])
     Hi = np.linalg.inv(H).astype(np.float32)
-    grid = _sample_grid(camera, supersample)
+    grid = pixel_sample_grid(camera, supersample)
     x = grid[..., 0]
     y = grid[..., 1]
     wz = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
@@ -493,7 +499,7 @@ def make_stereo_sequence(out_dir, n_frames: int = 20, seed: int | None = 0,
             else:
                 tmp.unlink(missing_ok=True)
     gt = {
-        "rig": rig_to_dict(rig),
+        "rig": truth_rig_dict(rig),
         "convention": "X_right = R @ X_left + T; T_leftcam_board maps board into left camera",
         "board": board.spec,
         "format": fmt,

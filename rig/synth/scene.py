@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rig.synth.render import BACKGROUND, _sample_grid
+from rig.synth.render import BACKGROUND, pixel_sample_grid
 
 
 def aruco_dictionary(name: str):
@@ -129,7 +129,7 @@ def render_planes(camera, planes, supersample: int = 3, background: float = BACK
     -------
     image : array, shape (H, W), uint8
     """
-    grid = _sample_grid(camera, supersample, box)
+    grid = pixel_sample_grid(camera, supersample, box)
     origin = (0, 0) if box is None else (int(box[0]), int(box[1]))
     best_depth = np.full(grid.shape[:3], np.inf, dtype=np.float32)
     vals = np.full(grid.shape[:3], background, dtype=np.float32)

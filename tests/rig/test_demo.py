@@ -8,7 +8,9 @@ import pytest
 
 from rig.cli import main
 from rig.demo import DemoConfigError, StageError, run_demo
-from rig.viz.recording import PIXEL_OFFSET, read_recording, rerun_executable, verify_rrd
+from rig.viz.readback import first_screen, read_recording
+from rig.viz.recording import PIXEL_OFFSET
+from rig.viz.viewer import rerun_executable, verify_rrd
 from tests.conftest import small_demo_config
 
 
@@ -49,7 +51,35 @@ def test_report_against_ground_truth(demo):
     for m in g["moves"]:
         assert m["arrival_error"] < 1e-4  # confirmed from the drives' feedback
     assert report["registration"]["T_base_cam_translation_error_mm"] < 5.0
-    assert report["timings_s"]["total"] < 120
+    assert report["timings_s"]["total"] > 0  # the duration itself: tests/bench/bench_demo.py
+
+
+def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
+    # issue 11 asks for 5 cm; the moves are straight tool lines
+    # (guidance.trajectory.plan_move), which keep it within 1 mm (joint-space quintics
+    # between the same targets leave the segment by 13-33 mm). The tool path is the FK of
+    # the joints the drives reported, decoded from the CAN log.
+    from guidance import Puma560
+    from guidance.canlog import read_log
+
+    out, report = demo
+    q = read_log(out / "can.asc")["q_reported"]
+    t = np.arange(1, len(q) + 1) * 0.01  # bus time of each SYNC (cycle_time of the config)
+    T_flange_tool = np.eye(4)
+    T_flange_tool[2, 3] = 0.10  # robot.tool of configs/demo.toml
+    P = Puma560(tool=T_flange_tool).fk_batch(q)[:, :3, 3]
+    moves = report["guidance"]["moves"]
+    assert len(moves) >= 2
+    for a, b in zip(moves[:-1], moves[1:], strict=True):
+        assert b["path"] == "line"
+        pa, pb = np.asarray(a["reached_base"]), np.asarray(b["reached_base"])
+        on = (t > b["t_start"] + 1e-6) & (t <= b["t_end"] + 1e-6)
+        assert on.sum() > 10
+        u = (pb - pa) / np.linalg.norm(pb - pa)
+        X = P[on] - pa
+        s = np.clip(X @ u, 0.0, np.linalg.norm(pb - pa))
+        assert np.linalg.norm(X - s[:, None] * u, axis=1).max() < 1e-3, (a["target"],
+                                                                        b["target"])
 
 
 def test_closed_loop_is_reported_and_recorded(demo):
@@ -107,6 +137,31 @@ def test_recording_holds_the_pipeline_numbers(demo):
     assert "ViewportBlueprint" in printed and "/rig/left" in printed
 
 
+def test_the_recording_opens_on_a_useful_first_screen(demo):
+    """Opened with a plain `rerun demo.rrd`: the camera images with their corners, the
+    calibration plots and the log on the timeline the viewer opens on, few labels in 3-D,
+    nothing 2-D outside a camera (the 3-D view's error badge)."""
+    out, report = demo
+    fs = first_screen(out / "demo.rrd")
+    assert fs.timeline == "frame"
+    for cam in ("left", "right"):
+        for entity in (f"/rig/{cam}/image", f"/rig/{cam}/image/detected"):
+            assert entity in fs.shown[f"{cam} camera"], entity
+    assert fs.shown["per-view RMS (px)"] == ["/plots/per_view_rms/left",
+                                             "/plots/per_view_rms/right"]
+    assert sorted(fs.labels_3d) == sorted(f"T{m['target']}" for m in report["guidance"]["moves"])
+    assert fs.unprojected_2d == []
+    assert fs.log_entries >= 3  # detection and stereo summaries, the demo's report
+    # on sim_time the camera views hold what the rig saw: every visit, then the targets
+    rec = read_recording(out / "demo.rrd")
+    t_images = rec["/rig/left/image"]["Image:buffer"].times["sim_time"]
+    n_frames = len(list((out / "sequences" / "left").glob("*.png")))
+    n_visits = len(list((out / "registration" / "left").glob("*.png")))
+    assert np.sum(np.isfinite(t_images)) == n_visits + 1
+    assert np.sum(np.isnan(t_images)) == n_frames
+    assert np.all(np.diff(t_images[np.isfinite(t_images)]) > 0)
+
+
 def test_existing_output_is_not_clobbered(demo, capsys):
     out, _ = demo
     before = (out / "rig.yaml").read_bytes()
@@ -135,7 +190,7 @@ def test_failing_stage_is_named_and_earlier_files_stay(tmp_path):
 
 def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
     from guidance.commander import DriveCommander
-    from rig.viz.recording import has_footer
+    from rig.viz.readback import has_footer
 
     calls = {"moves": 0, "stops": 0}
     move, stop = DriveCommander.move_to, DriveCommander.stop
