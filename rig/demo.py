@@ -828,8 +828,10 @@ def _move_checked(arm: Arm, tool_robot, goal, tol: float, what: str):
 
 def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true, tol: float,
                    sigma_q: float):
-    """Observe the gap at target ``k`` and move by it until it is ≤ ``loop.tolerance`` or
-    ``loop.max_corrections`` moves are made (then one last look measures what is left).
+    """Observe the gap at target ``k`` and move to close it until it is ≤ ``loop.tolerance``
+    or ``loop.max_corrections`` moves are made (then one last look measures what is left).
+    Each look places the target at the tip (FK of the reported joints) plus the gap; the
+    tool goes to the mean of those places so far.
 
     A gap larger than ``loop.max_step`` is not trusted to move by (a mistaken sighting
     would drive the tool into the sheet), nor one whose predicted 1σ
@@ -872,8 +874,12 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
                 return q_true, steps, (f"not corrected: the measured gap (predicted 1σ "
                                        f"{s_closed:.3f} mm) is no surer than the open-loop "
                                        f"move (1σ {s_open:.3f} mm)"), n, last
+        # every look places the target at tip + gap, the tip known from the drives to µm:
+        # the looks' mean is the goal (the marker's errors, new at each pose, average out)
+        obs["target_by_tip"] = tool_robot.fk(arm.cmd.q_reported)[:3, 3] + obs["gap_base"]
         T_goal = T_goal.copy()
-        T_goal[:3, 3] = tool_robot.fk(arm.cmd.q_reported)[:3, 3] + obs["gap_base"]
+        T_goal[:3, 3] = np.mean([o["target_by_tip"] for o in steps if "target_by_tip" in o],
+                                axis=0)
         arm.cmd.enable()
         last = _move_checked(arm, tool_robot, T_goal, tol, f"target {k}, correction {n + 1}")
         q_true = _settle(arm, sigma_q, loop.rng)
