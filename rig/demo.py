@@ -14,7 +14,12 @@ Stages (each timed, each failure named; the files of earlier stages stay on disk
 4. ``targets``: target sheets (ArUco-named checkers) in the workspace are rendered
    (``DIR/targets/``), detected, triangulated and mapped into the base frame;
 5. ``guidance``: each target is solved by IK and the arm is driven to it over CAN; arrival
-   is confirmed from the drives' reported joints (``can.asc`` holds all bus traffic);
+   is confirmed from the drives' reported joints (``can.asc`` holds all bus traffic).  With
+   ``[closed_loop]`` the tool faces the rig, which then sees the tool marker (a sheet on a
+   stalk of the tool) beside the target and the arm's links (capsules) in front of or
+   behind them (``DIR/closed_loop/``); the measured gap is closed by up to three more moves
+   (:mod:`rig.closed_loop`); the predicted 1σ at the tool tip comes from
+   :mod:`rig.accuracy`;
 6. ``report``: parameters against ground truth, errors in mm, timings (``report.json``),
    and the rerun recording ``demo.rrd`` of every stage.
 """

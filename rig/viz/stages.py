@@ -354,9 +354,10 @@ def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
 
 
 def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
-    """Each observation of the closed loop on ``sim_time``: the views at
-    ``closed_loop/{left,right}``, the measured tool tip and target (base frame) at
-    ``closed_loop/tool_tip`` and ``closed_loop/target``, the gap at ``closed_loop/gap``,
+    """Each observation of the closed loop on ``sim_time``: the views in the camera views
+    (``rig/{cam}/image``, under the cameras' pinholes, like the registration's), the
+    measured tool tip and target (base frame) at ``closed_loop/tool_tip`` and
+    ``closed_loop/target``, the gap at ``closed_loop/gap``,
     its norm at ``plots/guidance/gap_mm``, and a line per observation in ``log/guidance``.
 
     ``loop_steps``: per target, the observations of :func:`rig.demo.close_the_loop`
@@ -370,7 +371,7 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
         for i, s in enumerate(steps):
             t = float(s["t"])
             for cam, im in zip(("left", "right"), s["images"], strict=True):
-                rec.log(f"closed_loop/{cam}", rr.Image(im), t=t)
+                rec.log_image(cam, im, t=t)
             if "gap_base" not in s:
                 rec.log_text("log/guidance", f"target {k}, look {i}: the tool marker or the "
                              "target not seen", level="WARN", t=t)

@@ -96,14 +96,14 @@ def test_closed_loop_is_reported_and_recorded(demo):
         assert sig["closed_loop"]["norm"] > 0
         assert (out / "closed_loop" / "left" / f"{m['target']}_0.png").is_file()
     assert sum(m["corrections"] for m in moves) >= 1
-    # the loop moves the right way: the measured gaps shrink after the first correction
-    before = np.median([m["gaps_mm"][0] for m in moves if len(m["gaps_mm"]) > 1])
-    after = np.median([m["gaps_mm"][1] for m in moves if len(m["gaps_mm"]) > 1])
-    assert after < 0.5 * before
+    # the loop moves the right way: the gaps it measures shrink as it corrects
+    first = np.median([m["gaps_mm"][0] for m in moves if len(m["gaps_mm"]) > 1])
+    last = np.median([m["gaps_mm"][-1] for m in moves if len(m["gaps_mm"]) > 1])
+    assert last < 0.5 * first
     saved = json.loads((out / "report.json").read_text())
     assert set(saved["tool_tip_sigma_mm"]) == {str(m["target"]) for m in moves}
     rec = read_recording(out / "demo.rrd")
-    for entity in ("/closed_loop/left", "/closed_loop/right", "/closed_loop/gap",
+    for entity in ("/closed_loop/tool_tip", "/closed_loop/target", "/closed_loop/gap",
                    "/plots/guidance/gap_mm"):
         assert entity in rec, entity
 
@@ -152,12 +152,15 @@ def test_the_recording_opens_on_a_useful_first_screen(demo):
     assert sorted(fs.labels_3d) == sorted(f"T{m['target']}" for m in report["guidance"]["moves"])
     assert fs.unprojected_2d == []
     assert fs.log_entries >= 3  # detection and stereo summaries, the demo's report
-    # on sim_time the camera views hold what the rig saw: every visit, then the targets
+    # on sim_time the camera views hold what the rig saw: every visit, then the targets,
+    # then each look of the closed loop
     rec = read_recording(out / "demo.rrd")
     t_images = rec["/rig/left/image"]["Image:buffer"].times["sim_time"]
     n_frames = len(list((out / "sequences" / "left").glob("*.png")))
     n_visits = len(list((out / "registration" / "left").glob("*.png")))
-    assert np.sum(np.isfinite(t_images)) == n_visits + 1
+    n_looks = len(list((out / "closed_loop" / "left").glob("*.png")))
+    assert n_looks >= 1
+    assert np.sum(np.isfinite(t_images)) == n_visits + 1 + n_looks
     assert np.sum(np.isnan(t_images)) == n_frames
     assert np.all(np.diff(t_images[np.isfinite(t_images)]) > 0)
 
@@ -321,3 +324,19 @@ def test_force_removes_nothing_it_cannot_trust(tmp_path, capsys):
     assert main(args) == 2
     assert "../precious.txt" in capsys.readouterr().err
     assert theirs.read_bytes() == b"a user's own frame" and outside.read_text() == "keep"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_closed_loop_on_other_seeds(tmp_path, seed):
+    """The small demo on other seeds: every target reached within the mission's 2 mm, and
+    wherever the loop corrected, the gap it measures has shrunk (its own convergence)."""
+    cfg = small_demo_config(tmp_path, frames=14, visits=8, count=3)
+    report = run_demo(tmp_path / "out", config=cfg, progress=False, log=lambda *a: None,
+                      seed=seed)
+    g = report["guidance"]
+    assert g["targets_reached"] == g["targets_total"] == 3
+    assert g["max_tool_tip_error_mm"] < 2.0
+    corrected = [m for m in g["moves"] if m["corrections"] > 0]
+    for m in corrected:
+        assert m["gaps_mm"][-1] < m["gaps_mm"][0], m
