@@ -124,11 +124,43 @@ def cmd_synth(args) -> int:
 
     out = Path(args.out)
     _check_out_dir(out, args.force)
+    free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0) \
+        or args.format.startswith("bag") or args.drop_right or args.late_right
+    if free and args.motion != "smooth":
+        raise CliError("--offset, --fps-right, --exposure, --format bag1|bag2 and "
+                       "--drop-right/--late-right need --motion smooth (a board path in "
+                       "time); random poses have no time between frames")
+    if args.motion == "smooth":
+        return _synth_free_running(args, out)
     gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
                               noise=args.noise, blur=args.blur, board=args.board,
-                              side_by_side=args.side_by_side, progress=not args.quiet)
+                              side_by_side=args.side_by_side, fps=args.fps or 10.0,
+                              progress=not args.quiet)
     print(f"wrote {args.frames} stereo frames ({args.format}) of {gt['board']} and "
           f"ground_truth.json to {out}")
+    return 0
+
+
+def _synth_free_running(args, out: Path) -> int:
+    from rig.synth.motion import make_free_running_sequence
+
+    if args.side_by_side:
+        raise CliError("--motion smooth writes one stream per camera (each at its own rate); "
+                       "drop --side-by-side")
+    fps = args.fps or 30.0
+    gt = make_free_running_sequence(out, n_frames=args.frames, fps=fps,
+                                    fps_right=args.fps_right, offset=args.offset,
+                                    exposure=args.exposure, speed_px=args.speed,
+                                    fmt=args.format, noise=args.noise, board=args.board,
+                                    seed=args.seed, progress=not args.quiet,
+                                    drop_right=args.drop_right or (),
+                                    late_right=args.late_right or ())
+    s = gt["sync"]
+    print(f"wrote {len(gt['frames']['left'])} left ({s['fps_left']:g} fps) and "
+          f"{len(gt['frames']['right'])} right ({s['fps_right']:g} fps) frames ({args.format}) "
+          f"of {gt['board']}, right = left + {s['offset_s']:+g} s, and ground_truth.json to "
+          f"{out}" + (f" (bag {gt['files']['bag']}: topics {' '.join(gt['files']['topics'])})"
+                      if "bag" in gt["files"] else ""))
     return 0
 
 
@@ -143,9 +175,16 @@ def cmd_calibrate(args) -> int:
 
     outs = args.out or ["rig.yaml"]
     cache_dir = Path(outs[0]).resolve().parent
+    if (args.bag is None) == (args.left is None):
+        raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
+                       "LEFT RIGHT")
+    if args.bag is not None and not args.topics:
+        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics)")
+    fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
-                       progress=not args.quiet, loss=args.loss)
+                       progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
+                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
@@ -364,12 +403,30 @@ def build_parser() -> argparse.ArgumentParser:
                        "with its ground truth.")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--frames", type=int, default=30)
-    s.add_argument("--format", choices=["png", "mp4", "avi"], default="png")
+    s.add_argument("--format", choices=["png", "mp4", "avi", "bag1", "bag2"], default="png",
+                   help="bag1/bag2 (with --motion smooth): a ROS 1 / ROS 2 bag, raw left and "
+                   "JPEG right topics, and the same frames as PNG folders")
     s.add_argument("--side-by-side", action="store_true", help="one video, both halves")
     s.add_argument("--board", default="chessboard:9x6:0.035")
     s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
     s.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma (px)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--motion", choices=["random", "smooth"], default="random",
+                   help="random poses (paired frames) or a smooth board path in time seen by "
+                   "two free-running cameras (stamps in data.csv / the videos)")
+    s.add_argument("--fps", type=float, help="frame rate (smooth: of the left camera, "
+                   "default 30)")
+    s.add_argument("--fps-right", type=float, help="smooth: the right camera's frame rate")
+    s.add_argument("--offset", type=float, default=0.0, metavar="SECONDS",
+                   help="smooth: right = left + SECONDS (the right clock runs ahead)")
+    s.add_argument("--exposure", type=float, default=0.0, metavar="SECONDS",
+                   help="smooth: exposure time, motion blur from averaged sub-frame renders")
+    s.add_argument("--drop-right", type=int, action="append", metavar="K",
+                   help="bags: leave right frame K out (repeatable)")
+    s.add_argument("--late-right", type=int, action="append", metavar="K",
+                   help="bags: right frame K arrives three frames late (repeatable)")
+    s.add_argument("--speed", type=float, default=10.0,
+                   help="smooth: mean board speed in the left image (px per frame)")
     s.add_argument("--force", action="store_true", help="write into a non-empty folder")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synth)
@@ -378,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Detect the board in every frame pair, select diverse "
                        "views, calibrate each camera with the two-stage method and refine the "
                        "rig jointly.")
-    k.add_argument("--left", required=True, help="left image folder/glob or video")
+    k.add_argument("--left", help="left image folder/glob or video")
     k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
     k.add_argument("--side-by-side", action="store_true",
                    help="--left is one video with the left view in its left half")
@@ -390,6 +447,18 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004")
     k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
+                   "of --left/--right")
+    k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="with --bag: the two image topics (Image or CompressedImage)")
+    k.add_argument("--sync", default="none", metavar="auto|none|stamps|frames:N|seconds:S",
+                   help="none: frame i with frame i; auto: estimate the time offset of "
+                   "free-running cameras from the board's motion; frames:N / seconds:S: a "
+                   "known offset (right = left + offset); stamps: nearest common stamp")
+    k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
+                   help="--sync stamps: largest stamp difference (default half a frame)")
+    k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
+    k.add_argument("--fps-right", type=float, help="the right one's, if different")
     k.add_argument("--loss", default="linear",
                    choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
