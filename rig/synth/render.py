@@ -35,8 +35,10 @@ from calibration.camera import (
     CameraModel,
     distortion_into,
     undistort_into,
+    undistortion_start_into,
 )
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
+from rig.errors import OutputPathError, SceneError
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.targets.boards import Board, parse_board
@@ -99,21 +101,27 @@ def default_rig() -> StereoRig:
 # --------------------------------------------------------------------------------------
 
 _RAY_CACHE: OrderedDict = OrderedDict()
+_BOX_CACHE: OrderedDict = OrderedDict()
 
 
-def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12,
+                     lens: str = "k1k2p1p2") -> np.ndarray:
     """Invert eq. (5) to ``tol`` by Newton's method from a 1st-order guess.
 
     The camera module's own :func:`calibration.camera.undistort_into` on the model's one
     implementation (:func:`calibration.camera.distortion_into`), started at
-    ``2 xy_d − distort(xy_d)``; raises if the residual stays above ``tol``.
+    ``2 xy_d − distort(xy_d)`` (for the fisheye at its equidistant ideal,
+    :func:`calibration.camera.undistortion_start_into`); raises if the residual stays above
+    ``tol``.
 
     Parameters
     ----------
     xy_d : array, shape (..., 2)
         Distorted normalized coordinates.
-    dist : array, shape (4,)
-        ``(k1, k2, p1, p2)``.
+    dist : array, shape (n_dist,)
+        The lens's coefficients (``CameraModel.dist``).
+    lens : str
+        ``CameraModel.lens``.
 
     Returns
     -------
@@ -122,11 +130,15 @@ def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12) -> 
     """
     rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
     scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
-    first_x, first_y = distortion_into(rows[0], rows[1], dist, scratch[:DISTORT_SCRATCH])
     xy = np.empty_like(rows)
-    np.subtract(2.0 * rows[0], first_x, out=xy[0])
-    np.subtract(2.0 * rows[1], first_y, out=xy[1])
-    resid = undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, 90, tol)
+    if lens == "fisheye":
+        undistortion_start_into(rows[0], rows[1], xy[0], xy[1], lens)
+    else:
+        first_x, first_y = distortion_into(rows[0], rows[1], dist, scratch[:DISTORT_SCRATCH],
+                                           lens=lens)
+        np.subtract(2.0 * rows[0], first_x, out=xy[0])
+        np.subtract(2.0 * rows[1], first_y, out=xy[1])
+    resid = undistort_into(rows[0], rows[1], dist, xy[0], xy[1], scratch, 90, tol, lens)
     if not resid < tol:
         raise RuntimeError(
             f"undistortion of the pixel grid did not converge (residual {resid:.2e}); "
@@ -160,27 +172,36 @@ def sample_offsets(supersample: int) -> np.ndarray:
     return np.stack([(k + 0.5) / n, ((k * best_g) % n + 0.5) / n], axis=-1) - 0.5
 
 
-def pixel_sample_grid(camera: CameraModel, supersample: int) -> np.ndarray:
-    """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32."""
+def pixel_sample_grid(camera: CameraModel, supersample: int, box=None) -> np.ndarray:
+    """Ideal normalized coordinates of all sub-pixel samples, shape (H, W, s², 2) float32.
+
+    ``box = (u0, v0, u1, v1)`` (integer pixels, end exclusive) restricts the grid to that
+    window, shape (v1 − v0, u1 − u0, s², 2); the last few such windows are kept apart from
+    the full-image grids (which are the expensive ones to recompute).
+    """
     w, h = camera.image_size
-    key = (tuple(camera.params), w, h, supersample)
-    grid = _RAY_CACHE.get(key)
+    u0, v0, u1, v1 = (0, 0, w, h) if box is None else (int(b) for b in box)
+    key = (tuple(camera.params), camera.lens, w, h, supersample) + (
+        () if box is None else (u0, v0, u1, v1))
+    cache = _RAY_CACHE if box is None else _BOX_CACHE
+    grid = cache.get(key)
     if grid is not None:
-        _RAY_CACHE.move_to_end(key)
+        cache.move_to_end(key)
         return grid
     offs = sample_offsets(supersample)
     n = len(offs)
-    out = np.empty((h, w, n, 2), dtype=np.float32)
-    u = np.arange(w, dtype=np.float64)[None, :, None] + offs[None, None, :, 0]
-    step = max(1, (1 << 20) // (w * n))
-    for r0 in range(0, h, step):
-        rows = np.arange(r0, min(h, r0 + step), dtype=np.float64)
+    out = np.empty((v1 - v0, u1 - u0, n, 2), dtype=np.float32)
+    u = np.arange(u0, u1, dtype=np.float64)[None, :, None] + offs[None, None, :, 0]
+    step = max(1, (1 << 20) // (max(u1 - u0, 1) * n))
+    for r0 in range(v0, v1, step):
+        rows = np.arange(r0, min(v1, r0 + step), dtype=np.float64)
         v = rows[:, None, None] + offs[None, None, :, 1]
         uv = np.stack(np.broadcast_arrays(u, v), axis=-1)
-        out[r0:r0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv), camera.dist)
-    _RAY_CACHE[key] = out
-    while len(_RAY_CACHE) > 4:
-        _RAY_CACHE.popitem(last=False)
+        out[r0 - v0:r0 - v0 + len(rows)] = _undistort_exact(camera.distorted_from_pixels(uv),
+                                                            camera.dist, lens=camera.lens)
+    cache[key] = out
+    while len(cache) > 4:
+        cache.popitem(last=False)
     return out
 
 
@@ -360,7 +381,7 @@ def random_board_poses(rig: StereoRig, board: Board | str, n: int, seed=None,
         M[:3, 3] = t
         poses.append(M)
     if len(poses) < n:
-        raise RuntimeError(
+        raise SceneError(
             f"found only {len(poses)} of {n} board poses visible in both cameras; widen "
             "the distance range or use a smaller board"
         )
@@ -376,7 +397,8 @@ def _video_writer(path: Path, size: tuple[int, int], fps: float):
     fourcc = {"mp4": "mp4v", "avi": "MJPG"}[path.suffix.lower().lstrip(".")]
     wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, size, True)
     if not wr.isOpened():
-        raise RuntimeError(f"cannot open a {fourcc} video writer for {path}")
+        raise OutputPathError(f"cannot open a {fourcc} video writer for {path} (no such codec "
+                              "in this OpenCV build?); try --format png")
     return wr
 
 
