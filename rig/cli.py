@@ -170,9 +170,47 @@ def _check_out_dir(out: Path, force: bool) -> None:
                        "(files of the same name are replaced)")
 
 
+def _loss_options(args) -> dict:
+    """``loss`` and ``f_scale`` as given (the pipeline's robust defaults otherwise)."""
+    return {k: v for k, v in (("loss", args.loss), ("f_scale", args.f_scale)) if v is not None}
+
+
+def cmd_calibrate_camera(args) -> int:
+    """``rig calibrate --images``: one camera (see :mod:`rig.monocular`)."""
+    from rig.io.camerafiles import camera_info_path, check_camera_outputs, write_camera_outputs
+    from rig.monocular import calibrate_camera_images
+
+    if args.left or args.right or args.bag or args.side_by_side or args.sync != "none":
+        raise CliError("--images calibrates one camera: drop --left/--right/--side-by-side/"
+                       "--bag/--sync (or drop --images for a stereo rig)")
+    outs = args.out or ["camera.yaml"]
+    # camera_info's file is checked with the others: --camera-info . beside --out camera.yaml
+    # would name one file twice
+    check_camera_outputs(outs + ([camera_info_path(args.camera_info)] if args.camera_info
+                                 else []))
+    cc = calibrate_camera_images(args.images, args.board, model=args.model,
+                                 max_views=args.max_views,
+                                 out_dir=Path(outs[0]).resolve().parent,
+                                 progress=not args.quiet, **_loss_options(args))
+    print(cc.summary())
+    if args.recording:
+        from rig.viz.recording import Recording
+        from rig.viz.stages import default_blueprint, log_camera_calibration
+
+        with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint(
+                robot=False, camera_views=("camera",))) as rec:
+            log_camera_calibration(rec, cc)
+        print(f"wrote {args.recording}")
+    for p in write_camera_outputs(cc, outs, camera_info_dir=args.camera_info):
+        print(f"wrote {p}")
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     from rig.pipeline import calibrate_rig, write_rig_outputs
 
+    if args.images is not None:
+        return cmd_calibrate_camera(args)
     outs = args.out or ["rig.yaml"]
     cache_dir = Path(outs[0]).resolve().parent
     if (args.bag is None) == (args.left is None):
@@ -183,7 +221,7 @@ def cmd_calibrate(args) -> int:
     fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
-                       progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
+                       progress=not args.quiet, **_loss_options(args), sync=args.sync, fps=fps,
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics)
     print(rc.summary())
     for w in rc.warnings:
@@ -431,10 +469,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synth)
 
-    k = sub.add_parser("calibrate", help="calibrate a stereo rig from recorded sequences",
+    k = sub.add_parser("calibrate", help="calibrate a stereo rig (or, with --images, one "
+                       "camera) from recorded sequences",
                        description="Detect the board in every frame pair, select diverse "
                        "views, calibrate each camera with the two-stage method and refine the "
                        "rig jointly.")
+    k.add_argument("--images", metavar="GLOB|FOLDER|VIDEO",
+                   help="calibrate one camera from these images instead of a rig (--out "
+                   "camera.yaml / camera.json, --camera-info DIR: DIR/camera.yaml)")
     k.add_argument("--left", help="left image folder/glob or video")
     k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
     k.add_argument("--side-by-side", action="store_true",
@@ -459,8 +501,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--sync stamps: largest stamp difference (default half a frame)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
-    k.add_argument("--loss", default="linear",
-                   choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
+    k.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
+                   help="stage-2 loss (default huber: robust, outlier corners rejected and "
+                   "listed; linear turns it off)")
+    k.add_argument("--f-scale", type=float,
+                   help="robust loss inlier scale, px (default 1)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
     k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
     k.add_argument("--quiet", action="store_true")

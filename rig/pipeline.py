@@ -90,7 +90,62 @@ class RigCalibration:
             f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
             f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
-        ] + [f"WARNING: {w}" for w in self.warnings])
+        ] + rejection_lines(self.rig.meta["loss"], self.rig.meta["corners_rejected"])
+            + [f"WARNING: {w}" for w in self.warnings])
+
+
+#: The default loss of ``rig calibrate`` and its inlier scale (px), chosen by measurement
+#: (README, "Robust by default"): Huber at 1 px matches the linear loss on clean corners
+#: (it is quadratic there) and bounds the pull of a mis-detected one; the rejection
+#: threshold of :func:`calibration.calibrate_camera` is then max(5 σ_robust, 3 px).
+DEFAULT_LOSS = "huber"
+DEFAULT_F_SCALE = 1.0
+
+
+def loss_meta(loss: str, f_scale: float) -> dict:
+    """``{"loss", "f_scale_px", "robust", "text"}`` of a calibration, for files and output."""
+    robust = loss != "linear"
+    default = (loss, f_scale) == (DEFAULT_LOSS, DEFAULT_F_SCALE)
+    text = (f"loss {loss} (f_scale {f_scale:g} px{', the default' if default else ''}; "
+            "outlier corners rejected, --loss linear turns it off)" if robust
+            else "loss linear (no outlier rejection)")
+    return {"loss": loss, "f_scale_px": float(f_scale), "robust": robust, "text": text}
+
+
+def rejected_corner_list(views, result, camera: str, names) -> list[dict]:
+    """The corners a robust calibration rejected, by frame and corner id.
+
+    Parameters
+    ----------
+    views : list
+        The calibrated views, each with ``frame`` and ``ids`` (board corner ids), in the
+        order of ``result``'s views.
+    result : CalibrationResult
+        Its ``rejected`` (view index, index in the view, residual px).
+    camera : str
+        ``"left"``, ``"right"`` or the one camera's name.
+    names : list of str
+        The frame names (files) of ``views``.
+
+    Returns
+    -------
+    list of dict
+        ``{"camera", "frame", "name", "corner", "residual_px"}``, worst first.
+    """
+    out = [{"camera": camera, "frame": int(views[r.view].frame), "name": str(names[r.view]),
+            "corner": int(views[r.view].ids[r.index]), "residual_px": float(r.residual)}
+           for r in result.rejected]
+    return sorted(out, key=lambda d: -d["residual_px"])
+
+
+def rejection_lines(loss: dict, rejected: list[dict], limit: int = 20) -> list[str]:
+    """The report's lines on the loss and the rejected corners (at most ``limit`` listed)."""
+    lines = [f"{loss['text']}: {len(rejected)} corners rejected"]
+    lines += [f"  rejected {d['camera']} frame {d['frame']} corner {d['corner']}: "
+              f"{d['residual_px']:.2f} px ({d['name']})" for d in rejected[:limit]]
+    if len(rejected) > limit:
+        lines.append(f"  ... and {len(rejected) - limit} more (all in the JSON file's meta)")
+    return lines
 
 
 def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
@@ -439,8 +494,9 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
-                  progress: bool = True, loss: str = "linear",
-                  workers: int | None = None, sync: str = "none", fps=None,
+                  progress: bool = True, loss: str = DEFAULT_LOSS,
+                  f_scale: float = DEFAULT_F_SCALE, workers: int | None = None,
+                  sync: str = "none", fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
@@ -467,6 +523,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     bag : path, optional
         A ROS 1 or ROS 2 bag instead of ``left``/``right``; ``topics`` = (left, right) image
         topics; ``sync="none"`` then means ``"stamps"`` (pairing by header stamp).
+    loss, f_scale : str, float
+        Robust loss of the single-camera stage and its inlier scale (px), see
+        :func:`calibration.calibrate_camera`; default :data:`DEFAULT_LOSS` at
+        :data:`DEFAULT_F_SCALE`.  ``"linear"`` rejects nothing.
 
     Returns
     -------
@@ -485,7 +545,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         stereo = calibrate_stereo([v.object_points for v in det.views],
                                   [v.left for v in det.views], [v.right for v in det.views],
                                   det.image_size_left, model=model, right_image_size=size_r,
-                                  loss=loss)
+                                  loss=loss, f_scale=f_scale)
     except CalibrationError as exc:
         raise _calibration_failure(exc, det, model) from exc
     t2 = time.perf_counter()
@@ -500,6 +560,13 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         "board": det.board.spec,
         "frames_used": det.frames,
         "frames_rejected": [[int(f), r] for f, r in det.rejected],
+        "loss": loss_meta(loss, f_scale),
+        "corners_rejected": sorted(
+            rejected_corner_list(det.views, stereo.mono_left, "left",
+                                 [v.names[0] for v in det.views])
+            + rejected_corner_list(det.views, stereo.mono_right, "right",
+                                   [v.names[1] for v in det.views]),
+            key=lambda d: -d["residual_px"]),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }

@@ -498,6 +498,19 @@ def jsonable(obj, where: str = "rig"):
     )
 
 
+def pop_provenance(meta: dict) -> dict:
+    """Take the provenance keys out of ``meta`` (in place), filling in the missing ones:
+    ``package_version`` (installed distribution), ``date`` (now, UTC, ISO 8601),
+    ``command_line`` (``sys.argv``), ``inputs`` (empty)."""
+    return {
+        "inputs": meta.pop("inputs", []),
+        "package_version": meta.pop("package_version", None) or _package_version(),
+        "date": meta.pop("date", None)
+        or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "command_line": meta.pop("command_line", None) or list(sys.argv),
+    }
+
+
 def rig_to_dict(rig: StereoRig) -> dict:
     """The JSON document of a rig (format :data:`FORMAT_NAME`, version :data:`FORMAT_VERSION`).
 
@@ -507,13 +520,7 @@ def rig_to_dict(rig: StereoRig) -> dict:
     """
     meta = dict(rig.meta)
     model = meta.pop("model", None)
-    provenance = {
-        "inputs": meta.pop("inputs", []),
-        "package_version": meta.pop("package_version", None) or _package_version(),
-        "date": meta.pop("date", None)
-        or _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "command_line": meta.pop("command_line", None) or list(sys.argv),
-    }
+    provenance = pop_provenance(meta)
     doc = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,

@@ -81,6 +81,9 @@ __all__ = [
     "StereoView",
     "TooFewPairsError",
     "VideoDecodeError",
+    "CameraDetections",
+    "CameraView",
+    "detect_camera_sequence",
     "detect_stereo_sequence",
     "natural_key",
     "open_stereo",
@@ -538,10 +541,11 @@ def select_views(features: np.ndarray, max_views: int) -> np.ndarray:
     return np.sort(np.asarray(chosen))
 
 
-def view_coverage(feats: np.ndarray) -> dict:
-    """Per camera and ROS measure ``{min, max, progress}`` of kept views' features (V, 8)."""
+def view_coverage(feats: np.ndarray, cameras: tuple[str, ...] = ("left", "right")) -> dict:
+    """Per camera and ROS measure ``{min, max, progress}`` of kept views' features
+    (V, 4 × len(cameras))."""
     out = {}
-    for cam, off in (("left", 0), ("right", 4)):
+    for cam, off in zip(cameras, range(0, 4 * len(cameras), 4), strict=True):
         c = {}
         for j, name in enumerate(("X", "Y", "size", "skew")):
             col = feats[:, off + j] if len(feats) else np.zeros(1)
@@ -655,6 +659,35 @@ def _iter_video_pairs(src: StereoSource, start_counts):
             cr.release()
 
 
+def _run_pass(worker, tasks, n_workers: int):
+    """Yield ``worker(task)`` for every task, on ``n_workers`` threads (in completion order).
+
+    At most 4 tasks per worker are in flight (decoded video frames wait in memory), and
+    OpenCV runs one thread per worker during the pass, not one per worker × cores.
+    """
+    if n_workers <= 1:
+        yield from map(worker, tasks)
+        return
+    ex = _pool(n_workers)
+    pending = set()
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        for t in tasks:
+            pending.add(ex.submit(worker, t))
+            if len(pending) >= 4 * n_workers:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    yield f.result()
+        for f in pending:
+            yield f.result()
+    finally:
+        for f in pending:
+            f.cancel()
+        ex.shutdown(wait=True)
+        cv2.setNumThreads(cv_threads)
+
+
 def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x6:0.025", *,
                            side_by_side: bool = False, out_dir=None, cache: bool = True,
                            cache_path=None, max_views: int = 40,
@@ -760,34 +793,9 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
             tasks = ((i, gl, gr, board.spec, settings, expect)
                      for i, gl, gr in _iter_video_pairs(src, counts) if i in todo_set)
         try:
-            if n_workers <= 1 or len(todo) < 2:
-                for t in tasks:
-                    i, dl, dr = _detect_pair(t)
-                    results[i] = (dl, dr)
-                    bar.update(1)
-            else:
-                ex = _pool(n_workers)
-                pending = set()
-                cv_threads = cv2.getNumThreads()
-                cv2.setNumThreads(1)  # one OpenCV thread per worker, not per worker × cores
-                try:
-                    for t in tasks:
-                        pending.add(ex.submit(_detect_pair, t))
-                        if len(pending) >= 4 * n_workers:
-                            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                            for f in done:
-                                i, dl, dr = f.result()
-                                results[i] = (dl, dr)
-                                bar.update(1)
-                    for f in pending:
-                        i, dl, dr = f.result()
-                        results[i] = (dl, dr)
-                        bar.update(1)
-                finally:
-                    for f in pending:
-                        f.cancel()
-                    ex.shutdown(wait=True)
-                    cv2.setNumThreads(cv_threads)
+            for i, dl, dr in _run_pass(_detect_pair, tasks, n_workers if len(todo) > 1 else 1):
+                results[i] = (dl, dr)
+                bar.update(1)
         finally:
             bar.close()
         missing = [i for i in todo if i not in results]
@@ -888,3 +896,265 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
         n_detected=len(todo),
     )
+
+
+# --------------------------------------------------------------------------------------
+# One camera
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class CameraView:
+    """One kept view of a single camera.
+
+    Attributes
+    ----------
+    frame : int
+        Index of the frame in the sequence.
+    ids : array, shape (M,)
+        Corner ids (into ``board.object_points()``), sorted.
+    corners : array, shape (M, 2)
+        Their pixels.
+    object_points : array, shape (M, 3)
+    name : str
+        The frame's file (or ``video#index``).
+    """
+
+    frame: int
+    ids: np.ndarray
+    corners: np.ndarray
+    object_points: np.ndarray
+    name: str = ""
+
+
+@dataclass
+class CameraDetections:
+    """Result of :func:`detect_camera_sequence` (one camera's :class:`StereoDetections`).
+
+    Attributes
+    ----------
+    board : Board
+    views : list of CameraView
+        The kept (selected) views, in frame order.
+    usable : list of int
+    rejected : list of (int, str)
+        ``(frame, reason)``.
+    coverage : dict
+        ``{"camera": {"X": {...}, ...}, "n_views": int}``.
+    image_size : (int, int)
+    n_frames, n_detected : int
+    cache_path : Path or None
+    names : list of str
+        Every frame's name.
+    """
+
+    board: Board
+    views: list[CameraView]
+    usable: list[int]
+    rejected: list[tuple[int, str]]
+    coverage: dict
+    image_size: tuple[int, int]
+    n_frames: int
+    cache_path: Path | None = None
+    n_detected: int = 0
+    names: list = field(default_factory=list)
+
+    @property
+    def frames(self) -> list[int]:
+        return [v.frame for v in self.views]
+
+    def summary(self) -> str:
+        c = self.coverage.get("camera", {})
+        lines = [f"{self.n_frames} frames, {len(self.usable)} usable, {len(self.views)} kept, "
+                 f"{len(self.rejected)} rejected ({self.n_detected} detected, the rest from "
+                 "the cache)",
+                 "  camera: " + "  ".join(f"{k} {v['min']:.2f}–{v['max']:.2f} "
+                                          f"({100 * v['progress']:.0f}%)" for k, v in c.items())]
+        lines += [f"  rejected frame {f} ({self.names[f]}): {r}" for f, r in self.rejected[:10]]
+        if len(self.rejected) > 10:
+            lines.append(f"  ... and {len(self.rejected) - 10} more rejected")
+        return "\n".join(lines)
+
+
+def check_one_size(names, sizes, what: str = "images") -> tuple[int, int]:
+    """The one image size of a camera's frames, or an error naming every odd frame.
+
+    Parameters
+    ----------
+    names : list of str
+    sizes : list of (int, int) or None
+        ``(width, height)`` per frame; None (unknown) is skipped.
+
+    Returns
+    -------
+    (int, int)
+        The size most frames have.
+
+    Raises
+    ------
+    ImageSizeError
+        Listing the frames of another size than the most common one, by name.
+    """
+    known = [(n, tuple(sz)) for n, sz in zip(names, sizes, strict=True) if sz is not None]
+    if not known:
+        return (0, 0)
+    counts: dict[tuple[int, int], int] = {}
+    for _, sz in known:
+        counts[sz] = counts.get(sz, 0) + 1
+    common = max(counts, key=lambda sz: (counts[sz], -list(counts).index(sz)))
+    odd = [(n, sz) for n, sz in known if sz != common]
+    if odd:
+        listed = ", ".join(f"{n} ({w}×{h})" for n, (w, h) in odd[:20])
+        more = f" and {len(odd) - 20} more" if len(odd) > 20 else ""
+        raise ImageSizeError(
+            f"{len(odd)} of {len(known)} {what} differ in size from the other "
+            f"{common[0]}×{common[1]} ones: {listed}{more}; one camera's images must all have "
+            "the same size: remove or resize these files")
+    return common
+
+
+def _detect_frame(task):
+    """Worker: (index, grey image or path, board spec, settings) → (index, Detection)."""
+    i, image, spec, settings = task
+    img = _read_image(image) if isinstance(image, Path) else image
+    return i, detect(img, parse_board(spec), settings)
+
+
+def _iter_video_frames(cam: _Camera, n: int):
+    """Yield ``(i, grey frame)`` of the first ``n`` frames of a video camera."""
+    cap = _open_capture(cam)
+    declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    try:
+        for i in range(n):
+            f = _read_video_frame(cap, cam, i, declared)
+            if f is None:
+                return
+            yield i, _split(f, None, cam)
+    finally:
+        cap.release()
+
+
+def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", *,
+                           out_dir=None, cache: bool = True, cache_path=None,
+                           max_views: int = 40, settings: DetectorSettings | None = None,
+                           workers: int | None = None, progress: bool = True,
+                           min_views: int = 3) -> CameraDetections:
+    """Detect a board in every frame of one camera and select diverse views.
+
+    The one-camera variant of :func:`detect_stereo_sequence`: the same threads
+    (:func:`_run_pass`), detector, cache file (entries under ``"frames"``, keyed by the
+    frame's content hash, board and settings) and view selection (ROS's X, Y, size, skew).
+
+    Parameters
+    ----------
+    images : str, Path or list of paths
+        Image folder, glob, list of image files, or a video file.
+    board, out_dir, cache, cache_path, max_views, settings, workers, progress
+        As :func:`detect_stereo_sequence`.
+    min_views : int
+        Fewest usable frames (default 3).
+
+    Returns
+    -------
+    CameraDetections
+
+    Raises
+    ------
+    MissingFileError, VideoDecodeError, BoardNotFoundError, TooFewPairsError
+    ImageSizeError
+        Images of more than one size, every odd file named (from the headers, before any
+        detection).
+    """
+    board = parse_board(board)
+    settings = settings or DetectorSettings()
+    if max_views < 1:
+        raise SequenceError(f"max_views must be ≥ 1, got {max_views}")
+    cam = _resolve_camera(images, "--images")
+    n = len(cam.paths) if cam.kind == "images" else _video_length(cam)
+    names = [cam.name(i) for i in range(n)]
+    partial: dict[int, str] = {}
+    if cam.kind == "images":
+        check_one_size(names, [image_size_from_header(p) for p in cam.paths])
+    else:
+        cap = _open_capture(cam)
+        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        cap.release()
+        trunc = truncated_frames(cam.video, n, declared)
+        if trunc is not None:
+            partial = {i: f"{trunc.reason}; dropped" for i in range(trunc.first, n)}
+    if cache_path is None and out_dir is not None:
+        cache_path = Path(out_dir) / CACHE_NAME
+    cache_path = Path(cache_path) if (cache and cache_path is not None) else None
+    store = _load_cache(cache_path)
+    frames_cache = store.setdefault("frames", {})
+    results: dict[int, Detection] = {}
+    keys = []
+    if cache_path is not None:
+        keys = [_pair_key(k, "", board, settings) for k in cam.frame_keys(n)]
+        results = {i: Detection.from_dict(frames_cache[k]) for i, k in enumerate(keys)
+                   if k in frames_cache and i not in partial}
+    todo = [i for i in range(n) if i not in results and i not in partial]
+    if todo:
+        todo_set = set(todo)
+        if cam.kind == "images":  # read in the workers
+            tasks = ((i, cam.paths[i], board.spec, settings) for i in todo)
+        else:
+            tasks = ((i, img, board.spec, settings) for i, img in _iter_video_frames(cam, n)
+                     if i in todo_set)
+        n_workers = (workers or os.cpu_count() or 1) if len(todo) > 1 else 1
+        with tqdm(total=len(todo), desc="detecting", unit="frame", disable=not progress) as bar:
+            for i, d in _run_pass(_detect_frame, tasks, n_workers):
+                results[i] = d
+                bar.update(1)
+        missing = [i for i in todo if i not in results]
+        if missing:
+            raise VideoDecodeError(f"{cam.video}: frames {missing[:5]} could not be read back "
+                                   "(the video ended early)")
+        if cache_path is not None:
+            frames_cache.update({keys[i]: results[i].to_dict() for i in todo})
+            cache_path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(cache_path, json.dumps(store))
+    return _camera_detections(board, results, partial, names, cam, settings, max_views,
+                              min_views, cache_path, len(todo))
+
+
+def _camera_detections(board, results, partial, names, cam, settings, max_views, min_views,
+                       cache_path, n_detected) -> CameraDetections:
+    """Usable views, the size check of decoded frames, and the view selection."""
+    n = len(names)
+    size = check_one_size(names, [tuple(results[i].image_size) if i in results else None
+                                  for i in range(n)])
+    min_corners = 4 if isinstance(board, ChessBoard) else max(4, settings.min_charuco_corners)
+    obj_all = board.object_points()
+    rejected, usable = [], []
+    for i in range(n):
+        d = results.get(i)
+        if d is None:
+            rejected.append((i, partial[i]))
+        elif not d.found:
+            rejected.append((i, d.reason))
+        elif len(d.ids) < min_corners:
+            rejected.append((i, f"only {len(d.ids)} corners"))
+        else:
+            order = np.argsort(d.ids)
+            usable.append(CameraView(i, d.ids[order], d.corners[order], obj_all[d.ids[order]],
+                                     names[i]))
+    if n and not any(d.found or d.reason.startswith("blurred") for d in results.values()):
+        first = _read_image(cam.paths[0]) if cam.kind == "images" else \
+            next(_iter_video_frames(cam, 1))[1]
+        raise BoardNotFoundError(
+            f"no frame had a {board.size_text} {board.kind} ({board.spec}) ({n} frames "
+            f"looked at); in the first frame ({names[0]}) there is: "
+            f"{'; '.join(_what_is_seen(first, board)) or 'nothing recognizable'}")
+    if len(usable) < min_views:
+        raise TooFewPairsError(
+            f"only {len(usable)} usable frames of {n} (need {min_views}); rejected: "
+            + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5]))
+    feats = np.array([view_features(board, v.ids, v.corners, size) for v in usable])
+    keep = select_views(feats / np.array([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")]),
+                        max_views)
+    return CameraDetections(
+        board=board, views=[usable[k] for k in keep], usable=[v.frame for v in usable],
+        rejected=rejected, coverage=view_coverage(feats[keep], cameras=("camera",)),
+        image_size=size, n_frames=n, cache_path=cache_path, n_detected=n_detected,
+        names=names)

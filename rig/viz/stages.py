@@ -32,9 +32,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
 
 from calibration.poses import check_transform, stereo_right_pose, transform_from_rvec
-from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE, Recording
+from rig.viz.recording import FRAME_TIMELINE, PIXEL_OFFSET, SIM_TIMELINE, Recording
 
 #: Depth of the camera frustums drawn in the 3-D view (m).
 FRUSTUM_DEPTH = 0.15
@@ -59,7 +60,8 @@ ROBOT_PLOTS = (
 
 
 def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = True,
-                      calibration: bool = True, robot: bool = True):
+                      calibration: bool = True, robot: bool = True,
+                      camera_views: tuple[str, ...] = ("left", "right")):
     """The viewer layout of a recording: the 3-D world, the camera views, plots in tabs and
     the text log, opened on ``timeline``.
 
@@ -76,6 +78,9 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     calibration, robot : bool
         The plot tabs of :data:`CALIBRATION_PLOTS` and :data:`ROBOT_PLOTS`; the first tab
         is the first of the plots on ``timeline``.
+    camera_views : tuple of str
+        The cameras shown (``rig/{name}``) and their residual tabs: ``("camera",)`` for
+        one camera (:func:`log_camera_calibration`).
 
     Returns
     -------
@@ -84,14 +89,19 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     import rerun.blueprint as rrb
 
     kinds = {"TimeSeries": rrb.TimeSeriesView, "BarChart": rrb.BarChartView}
-    specs = (CALIBRATION_PLOTS if calibration else ()) + (ROBOT_PLOTS if robot else ())
+    plots = tuple(spec for spec in CALIBRATION_PLOTS if not spec[1].startswith(
+        "/plots/residuals/")) if camera_views != ("left", "right") else CALIBRATION_PLOTS
+    plots += tuple(("BarChart", f"/plots/residuals/{c}", f"residuals {c} (px)")
+                   for c in camera_views if camera_views != ("left", "right"))
+    specs = (plots if calibration else ()) + (ROBOT_PLOTS if robot else ())
     if timeline == SIM_TIMELINE:  # the arm's plots first when the file opens on its time
         specs = tuple(sorted(specs, key=lambda v: v not in ROBOT_PLOTS))
     world = "world (robot base, Z up)" if robot else "world (left camera, Z up)"
     right = []
     if cameras:
-        right.append(rrb.Horizontal(rrb.Spatial2DView(origin="/rig/left", name="left camera"),
-                                    rrb.Spatial2DView(origin="/rig/right", name="right camera")))
+        right.append(rrb.Horizontal(*(rrb.Spatial2DView(
+            origin=f"/rig/{c}", name=c if c == "camera" else f"{c} camera")
+            for c in camera_views)))
     if specs:
         right.append(rrb.Tabs(*(kinds[k](origin=o, name=n) for k, o, n in specs)))
     right.append(rrb.TextLogView(origin="/log", name="log"))
@@ -171,6 +181,67 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
         rec.log_text("log/calibration", f"rejected frame {f}: {reason}", level="WARN",
                      frame=int(f))
     rec.log_text("log/calibration", s.summary(), frame=0)
+    log_rejected_corners(rec, rig.meta.get("corners_rejected", []), rc.detections.views,
+                         board_pts)
+
+
+def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: bool = True,
+                           exaggerate: float = 20.0) -> None:
+    """Log a :class:`rig.monocular.CameraCalibration` (the camera, views, residuals, text).
+
+    The camera is ``camera`` (``rig/camera/image``), at ``T_world_cam`` (default
+    :data:`T_WORLD_LEFT_DEFAULT`); the rest as :func:`log_rig_calibration`.
+    """
+    T_wc = (T_WORLD_LEFT_DEFAULT if T_world_cam is None
+            else check_transform(T_world_cam, name="T_world_cam"))
+    r = cc.result
+    rec.log_camera("camera", r.camera, T_wc, image_plane_distance=FRUSTUM_DEPTH)
+    board_pts = cc.detections.board.object_points()
+    for k, view in enumerate(cc.detections.views):
+        f = int(view.frame)
+        im = _read_gray(view.name) if log_images else None
+        if im is not None:
+            rec.log_image("camera", im, frame=f)
+        rec.log_corners("camera", f, view.corners, view.corners - r.residuals[k], exaggerate)
+        rec.log_board_pose(f, T_wc @ transform_from_rvec(r.rvecs[k], r.tvecs[k]), board_pts)
+        rec.log_scalar("plots/per_view_rms/camera", r.per_view_rms[k], frame=f)
+    rec.log_histogram("plots/residuals/camera",
+                      np.linalg.norm(np.concatenate(r.residuals), axis=1), bins=40)
+    rec.log_text("log/calibration", "detection: " + cc.detections.summary(), frame=0)
+    _log_stage_change(rec, (("camera", r, r.camera),))
+    for f, reason in cc.detections.rejected:
+        rec.log_text("log/calibration", f"rejected frame {f} ({cc.detections.names[f]}): "
+                     f"{reason}", level="WARN", frame=int(f))
+    rec.log_text("log/calibration", r.summary(), frame=0)
+    log_rejected_corners(rec, cc.meta["corners_rejected"], cc.detections.views, board_pts)
+
+
+def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=None) -> None:
+    """The corners a robust loss rejected: a WARN text entry each, and magenta points in
+    ``rig/{camera}/image/rejected`` at their frames.
+
+    Parameters
+    ----------
+    rejected : list of dict
+        ``{"camera", "frame", "corner", "residual_px", "name"}`` (``meta["corners_rejected"]``).
+    views : list
+        The calibrated views: ``frame``, ``ids`` and the pixels, as ``left``/``right``
+        (stereo) or ``corners`` (one camera), shape (M, 2).
+    """
+    by_frame = {int(v.frame): v for v in views}
+    groups: dict[tuple[str, int], list] = {}
+    for d in rejected:
+        rec.log_text("log/calibration", f"rejected corner {d['corner']} of {d['camera']} "
+                     f"frame {d['frame']} ({d['name']}): residual {d['residual_px']:.2f} px",
+                     level="WARN", frame=int(d["frame"]))
+        groups.setdefault((d["camera"], int(d["frame"])), []).append(int(d["corner"]))
+    for (cam, f), ids in groups.items():
+        v = by_frame[f]
+        uv = getattr(v, cam) if cam in ("left", "right") else v.corners
+        uv = uv[np.searchsorted(v.ids, ids)]
+        rec.log(f"rig/{cam}/image/rejected",
+                rr.Points2D(uv + PIXEL_OFFSET, colors=[255, 0, 255], radii=-4.0,
+                            labels=[f"#{i}" for i in ids]), frame=f)
 
 
 def _log_stage_change(rec: Recording, cameras) -> None:

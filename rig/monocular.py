@@ -1,0 +1,139 @@
+"""One camera from its images: detection pass, view selection, robust calibration, files.
+
+``calibrate_camera_images`` = :func:`rig.io.sequences.detect_camera_sequence` (the stereo
+pass's threads, cache and view selection, for one camera) → :func:`calibration.calibrate_camera`
+(two-stage method, robust loss by default as ``rig calibrate``'s stereo path) → a
+:class:`CameraCalibration` with its uncertainty and provenance.  The files are written by
+:mod:`rig.io.camerafiles`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calibration import CalibrationError, CalibrationResult, calibrate_camera
+from rig.errors import RigCalibrationError
+from rig.io.sequences import CameraDetections, detect_camera_sequence
+from rig.pipeline import (
+    DEFAULT_F_SCALE,
+    DEFAULT_LOSS,
+    loss_meta,
+    rejected_corner_list,
+    rejection_lines,
+)
+
+__all__ = ["CameraCalibration", "calibrate_camera_images", "camera_uncertainty_dict"]
+
+
+@dataclass
+class CameraCalibration:
+    """A calibrated camera and how it was obtained.
+
+    Attributes
+    ----------
+    result : CalibrationResult
+        ``result.camera`` is the camera; views in the order of ``detections.views``.
+    detections : CameraDetections
+    meta : dict
+        Model, inputs, board, frames used and rejected, loss, rejected corners, date,
+        command line.
+    uncertainty : dict
+        See :func:`camera_uncertainty_dict`.
+    timings : dict
+        Seconds per stage.
+    """
+
+    result: CalibrationResult
+    detections: CameraDetections
+    meta: dict
+    uncertainty: dict
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def camera(self):
+        return self.result.camera
+
+    def summary(self) -> str:
+        r = self.result
+        names = [v.name for v in self.detections.views]
+        worst = np.argsort(r.per_view_rms)[::-1][:3]
+        return "\n".join(
+            ["detection: " + self.detections.summary(), r.summary(),
+             "worst frames: " + ", ".join(f"#{self.detections.views[v].frame} {names[v]} "
+                                          f"({r.per_view_rms[v]:.3f} px)" for v in worst)]
+            + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
+            + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
+
+
+def camera_uncertainty_dict(result: CalibrationResult) -> dict:
+    """1σ of every intrinsic and the covariance of the free ones, JSON-friendly (pixels)."""
+    return {"std": {k: float(v) for k, v in result.std.items()},
+            "covariance_names": list(result.free_names),
+            "covariance": np.asarray(result.covariance).tolist(),
+            "sigma_px": float(result.sigma), "rms_px": float(result.rms),
+            "per_view_rms_px": [float(v) for v in result.per_view_rms]}
+
+
+def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str = "mao2004",
+                            max_views: int = 40, out_dir=None, progress: bool = True,
+                            loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
+                            workers: int | None = None) -> CameraCalibration:
+    """Calibrate one camera from an image folder, glob or video.
+
+    Parameters
+    ----------
+    images : str, Path or list of paths
+        See :func:`rig.io.sequences.detect_camera_sequence`.
+    board : str or Board
+    model : {"mao2004", "zhang2000"}
+    max_views : int
+        Cap on the views kept (diverse subset).
+    out_dir : path, optional
+        Where the detection cache lives.
+    loss, f_scale : str, float
+        As :func:`rig.pipeline.calibrate_rig` (robust by default).
+
+    Returns
+    -------
+    CameraCalibration
+
+    Raises
+    ------
+    SequenceError
+        Unreadable input, mixed image sizes (every odd file named), too few boards.
+    RigCalibrationError
+        The calibration failed (names the view, when known, by its file).
+    """
+    t0 = time.perf_counter()
+    det = detect_camera_sequence(images, board, out_dir=out_dir, max_views=max_views,
+                                 progress=progress, workers=workers)
+    t1 = time.perf_counter()
+    views = det.views
+    try:
+        res = calibrate_camera([v.object_points for v in views], [v.corners for v in views],
+                               det.image_size, model=model, loss=loss, f_scale=f_scale)
+    except CalibrationError as exc:
+        where = (f" (view {exc.view} is {views[exc.view].name}: look at it and calibrate "
+                 "without it)" if getattr(exc, "view", None) is not None else "")
+        raise RigCalibrationError(f"the calibration of {images} failed: {exc}{where}",
+                                  frames=[views[exc.view].frame] if where else ()) from exc
+    t2 = time.perf_counter()
+    meta = {
+        "model": model,
+        "inputs": {"images": str(images)},
+        "board": det.board.spec,
+        "image_size": list(det.image_size),
+        "frames_used": [v.name for v in views],
+        "frames_rejected": [[det.names[f], r] for f, r in det.rejected],
+        "loss": loss_meta(loss, f_scale),
+        "corners_rejected": rejected_corner_list(views, res, "camera", [v.name for v in views]),
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "command_line": " ".join(sys.argv),
+    }
+    return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),
+                             {"detection": t1 - t0, "calibration": t2 - t1})
