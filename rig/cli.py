@@ -14,14 +14,18 @@ rig demo                    the whole mission on the embedded synthetic rig
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import re
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
 
-from rig.errors import CliError, quote
+from calibration.camera import LENSES
+from rig.errors import CliError, RigError, Terminated, quote
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -70,9 +74,11 @@ def _views(text: str, n: int) -> list[int]:
 
 def cmd_calibrate_points(args) -> int:
     from calibration import calibrate_camera
-    from rig.io.atomic import atomic_write_text
+    from rig.io.atomic import atomic_write_text, check_output_file
     from rig.io.correspondences import read_correspondences
 
+    if args.out:
+        check_output_file(args.out, "--out", (".json",))
     c = read_correspondences(args.file, image_size=args.image_size)
     idx = _views(args.views, len(c.image_points)) if args.views else range(len(c.image_points))
     obj = [c.object_points[i] for i in idx]
@@ -81,7 +87,7 @@ def cmd_calibrate_points(args) -> int:
     results = {}
     for m in models:
         res = calibrate_camera(obj, img, c.image_size, model=m, loss=args.loss,
-                               f_scale=args.f_scale, method=args.method)
+                               f_scale=args.f_scale, method=args.method, lens=args.lens)
         results[m] = res
         print(f"== {c.source}: views {[i + 1 for i in idx]}, image {c.image_size[0]}×"
               f"{c.image_size[1]}")
@@ -97,10 +103,19 @@ def cmd_calibrate_points(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    from rig.io.atomic import check_output_dir
     from rig.synth.paper_sim import run_paper_sim
 
     if args.name != "paper-sim":
         raise CliError(f"unknown experiment {args.name!r}; available: paper-sim")
+    _check_at_least(args, trials=1, min_images=2, step=1, max_noise=0.0, noise_images=2,
+                    images_noise=0.0)
+    if not args.noise_step > 0:
+        raise CliError(f"--noise-step must be > 0, got {args.noise_step}")
+    if args.max_images < args.min_images:
+        raise CliError(f"--max-images {args.max_images} is below --min-images "
+                       f"{args.min_images}")
+    check_output_dir(args.out, "--out")
     n_images = list(range(args.min_images, args.max_images + 1, args.step))
     noises = [float(v) for v in np.round(np.arange(0.0, args.max_noise + 1e-9,
                                                    args.noise_step), 6)]
@@ -123,6 +138,9 @@ def cmd_synth(args) -> int:
     from rig.synth.render import make_stereo_sequence
 
     out = Path(args.out)
+    _check_at_least(args, frames=1, noise=0.0, blur=0.0)
+    if args.side_by_side and args.format == "png" and args.motion != "smooth":
+        raise CliError("--side-by-side writes one video: add --format mp4 or --format avi")
     _check_out_dir(out, args.force)
     free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0) \
         or args.format.startswith("bag") or args.drop_right or args.late_right
@@ -139,6 +157,14 @@ def cmd_synth(args) -> int:
     print(f"wrote {args.frames} stereo frames ({args.format}) of {gt['board']} and "
           f"ground_truth.json to {out}")
     return 0
+
+
+def _check_at_least(args, **minimum) -> None:
+    """Each named option must be ≥ its minimum (``frames=1`` checks ``--frames``)."""
+    for name, low in minimum.items():
+        value = getattr(args, name)
+        if not value >= low:  # also NaN
+            raise CliError(f"--{name.replace('_', '-')} must be ≥ {low}, got {value}")
 
 
 def _synth_free_running(args, out: Path) -> int:
@@ -165,6 +191,9 @@ def _synth_free_running(args, out: Path) -> int:
 
 
 def _check_out_dir(out: Path, force: bool) -> None:
+    from rig.io.atomic import check_output_dir
+
+    check_output_dir(out, "--out")
     if out.exists() and any(out.iterdir()) and not force:
         raise CliError(f"{out} exists and is not empty; pass --force to write into it "
                        "(files of the same name are replaced)")
@@ -177,41 +206,51 @@ def _loss_options(args) -> dict:
 
 def cmd_calibrate_camera(args) -> int:
     """``rig calibrate --images``: one camera (see :mod:`rig.monocular`)."""
-    from rig.io.camerafiles import camera_info_path, check_camera_outputs, write_camera_outputs
+    from rig.io.atomic import OutputSet
+    from rig.io.camerafiles import camera_output_paths, write_camera_outputs
     from rig.monocular import calibrate_camera_images
 
     if args.left or args.right or args.bag or args.side_by_side or args.sync != "none":
         raise CliError("--images calibrates one camera: drop --left/--right/--side-by-side/"
                        "--bag/--sync (or drop --images for a stereo rig)")
     outs = args.out or ["camera.yaml"]
-    # camera_info's file is checked with the others: --camera-info . beside --out camera.yaml
-    # would name one file twice
-    check_camera_outputs(outs + ([camera_info_path(args.camera_info)] if args.camera_info
-                                 else []))
+    # Every output checked before the detection pass, not after it.
+    camera_output_paths(outs, args.camera_info)
+    _check_recording_path(args.recording)
     cc = calibrate_camera_images(args.images, args.board, model=args.model,
                                  max_views=args.max_views,
                                  out_dir=Path(outs[0]).resolve().parent,
-                                 progress=not args.quiet, **_loss_options(args))
+                                 progress=not args.quiet, cache=not args.no_cache,
+                                 lens=args.lens, **_loss_options(args))
     print(cc.summary())
-    if args.recording:
-        from rig.viz.recording import Recording
-        from rig.viz.stages import default_blueprint, log_camera_calibration
+    # One set: the recording and every camera file are replaced together, or none is.
+    with OutputSet() as output_set:
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_camera_calibration
 
-        with Recording(args.recording, spawn=args.spawn, blueprint=default_blueprint(
-                robot=False, camera_views=("camera",))) as rec:
-            log_camera_calibration(rec, cc)
-        print(f"wrote {args.recording}")
-    for p in write_camera_outputs(cc, outs, camera_info_dir=args.camera_info):
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=default_blueprint(
+                               robot=False, camera_views=("camera",))) as rec:
+                log_camera_calibration(rec, cc)
+        write_camera_outputs(cc, outs, camera_info_dir=args.camera_info,
+                             output_set=output_set)
+        written = output_set.destinations
+    for p in written:
         print(f"wrote {p}")
     return 0
 
 
 def cmd_calibrate(args) -> int:
-    from rig.pipeline import calibrate_rig, write_rig_outputs
+    from rig.io.atomic import OutputSet
+    from rig.pipeline import calibrate_rig, rig_output_paths, write_rig_outputs
 
     if args.images is not None:
         return cmd_calibrate_camera(args)
     outs = args.out or ["rig.yaml"]
+    # Every output checked before the detection pass, not after it.
+    rig_output_paths(outs, args.camera_info)
+    _check_recording_path(args.recording)
     cache_dir = Path(outs[0]).resolve().parent
     if (args.bag is None) == (args.left is None):
         raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
@@ -222,26 +261,43 @@ def cmd_calibrate(args) -> int:
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
                        progress=not args.quiet, **_loss_options(args), sync=args.sync, fps=fps,
-                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics)
+                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
+                       cache=not args.no_cache, lens=args.lens)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
-    if args.recording:
-        from rig.viz.recording import Recording
-        from rig.viz.stages import default_blueprint, log_rig_calibration
+    # One set: the recording and every rig file are replaced together, or none is.
+    with OutputSet() as output_set:
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_rig_calibration
 
-        with Recording(args.recording, spawn=args.spawn,
-                       blueprint=default_blueprint(robot=False)) as rec:
-            log_rig_calibration(rec, rc)
-        print(f"wrote {args.recording}")
-    for p in write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info):
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=default_blueprint(robot=False)) as rec:
+                log_rig_calibration(rec, rc)
+        write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
+                          output_set=output_set)
+        written = output_set.destinations
+    for p in written:
         print(f"wrote {p}")
     return 0
 
 
+def _check_recording_path(path) -> None:
+    """A ``--recording`` must be a writable ``.rrd`` path (checked before any work)."""
+    if path:
+        from rig.io.atomic import check_output_file
+
+        check_output_file(path, "--recording", (".rrd",))
+
+
 def cmd_triangulate(args) -> int:
+    from rig.io.atomic import OutputSet, atomic_write_text, check_output_file
     from rig.io.rigfiles import load_rig
 
+    if args.out:
+        check_output_file(args.out, "--out")
+    _check_recording_path(args.recording)
     rig = load_rig(args.rig)
     if not rig.baseline >= MIN_BASELINE_M:
         # a rig calibrated from one sequence given twice: every point would come out at
@@ -287,27 +343,33 @@ def cmd_triangulate(args) -> int:
         lines.append(f"{lab},{x:.6f},{y:.6f},{z:.6f},{sx:.6f},{sy:.6f},{sz:.6f},"
                      f"{tri.error_left[i]:.4f},{tri.error_right[i]:.4f},{int(tri.in_front[i])}")
     text = "\n".join(lines) + "\n"
-    if args.out:
-        from rig.io.atomic import atomic_write_text
-
-        atomic_write_text(args.out, text)
-        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
-    else:
+    if not args.out:
         print(text, end="")
-    if args.recording:
-        from rig.viz.recording import Recording
-        from rig.viz.stages import default_blueprint, log_triangulation
+    # The CSV and the recording are replaced together, or (on a failure) neither.
+    with OutputSet() as output_set:
+        if args.out:
+            atomic_write_text(output_set.path(args.out, make_parents=True), text)
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_triangulation
 
-        layout = default_blueprint("log_time", cameras=False, calibration=False, robot=False)
-        with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
-            log_triangulation(rec, rig, tri, labels)
+            layout = default_blueprint("log_time", cameras=False, calibration=False,
+                                       robot=False)
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=layout) as rec:
+                log_triangulation(rec, rig, tri, labels)
+    if args.out:
+        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
+    if args.recording:
         print(f"wrote {args.recording}")
     return 0
 
 
 def cmd_demo(args) -> int:
     from rig.demo import StageError, report_text, run_demo
+    from rig.io.atomic import check_output_dir
 
+    check_output_dir(args.out, "--out")
     try:
         report = run_demo(args.out, config=args.config, frames=args.frames, force=args.force,
                           spawn=args.spawn, progress=not args.quiet, seed=args.seed,
@@ -324,7 +386,11 @@ def cmd_demo(args) -> int:
 
 def cmd_guide(args) -> int:
     from guidance import GuidanceError, Puma560, guide_to_target
+    from rig.io.atomic import check_output_file
 
+    if args.log:
+        check_output_file(args.log, "--log", (".asc", ".blf"))
+    _check_recording_path(args.recording)
     target = np.array(args.target, dtype=float)
     if args.frame == "camera":
         T = _T_base_cam(args)
@@ -368,11 +434,22 @@ def cmd_guide(args) -> int:
     return 0
 
 
-def _read_json(path: Path, what: str) -> dict:
+def _read_text(path: Path, what: str) -> str:
+    """The text of a user-given file; a missing, unreadable or binary file is a CliError."""
+    path = Path(path)
+    if not path.exists():
+        raise CliError(f"{path}: no such file")
     try:
-        doc = json.loads(Path(path).read_text())
+        return path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CliError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise CliError(f"{path}: the {what} file is not text (UTF-8)") from None
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        doc = json.loads(_read_text(path, what))
     except json.JSONDecodeError as exc:
         raise CliError(f"{path}: the {what} is not valid JSON ({exc})") from None
     if not isinstance(doc, dict):
@@ -408,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "project's JSON, or Zhang's Model.txt + dataN.txt folder.")
     c.add_argument("file", help="correspondence .json, or a folder / Model.txt in Zhang's layout")
     c.add_argument("--model", choices=["mao2004", "zhang2000", "both"], default="mao2004")
+    c.add_argument("--lens", choices=LENSES, default="k1k2p1p2",
+                   help="distortion model (default the paper's k1k2p1p2; k1k2p1p2k3 and "
+                   "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
     c.add_argument("--image-size", type=_size, help="WIDTHxHEIGHT when the file lacks it")
     c.add_argument("--loss", default="linear",
@@ -476,7 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "rig jointly.")
     k.add_argument("--images", metavar="GLOB|FOLDER|VIDEO",
                    help="calibrate one camera from these images instead of a rig (--out "
-                   "camera.yaml / camera.json, --camera-info DIR: DIR/camera.yaml)")
+                   "camera.yaml (default) / camera.json, --camera-info DIR: DIR/camera.yaml)")
     k.add_argument("--left", help="left image folder/glob or video")
     k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
     k.add_argument("--side-by-side", action="store_true",
@@ -487,7 +567,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rig file(s): .yaml/.xml (OpenCV) or .json (everything); repeatable "
                    "(default rig.yaml)")
     k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
-    k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004")
+    k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
+                   help="initialisation: the two-stage method (default) or Zhang's")
+    k.add_argument("--lens", choices=LENSES, default="k1k2p1p2",
+                   help="distortion model of both cameras (default the paper's k1k2p1p2; "
+                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye)")
     k.add_argument("--max-views", type=int, default=40)
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
@@ -506,6 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "listed; linear turns it off)")
     k.add_argument("--f-scale", type=float,
                    help="robust loss inlier scale, px (default 1)")
+    k.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
     k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
     k.add_argument("--quiet", action="store_true")
@@ -564,19 +650,96 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _known_errors() -> tuple[type[BaseException], ...]:
+    """The errors that end in one line and exit 2: :class:`rig.errors.RigError`,
+    ``calibration.CalibrationError``, ``guidance.GuidanceError``.
+
+    Those packages are only looked up if already imported (an error cannot come from a
+    package that was never loaded, and ``guidance`` takes a second to import).
+    """
+    known: list[type[BaseException]] = [RigError]
+    for module, name in (("calibration.errors", "CalibrationError"),
+                         ("guidance.errors", "GuidanceError")):
+        if module in sys.modules:
+            known.append(getattr(sys.modules[module], name))
+    return tuple(known)
+
+
+class _PipeSafeStdout:
+    """``sys.stdout`` that ends quietly on a broken pipe (``rig … | head -1``).
+
+    The Python documentation's recipe: once the reader has gone, point the file descriptor
+    at ``/dev/null`` so that the rest of the run (which still writes its files) and the
+    final flush succeed; later output is dropped.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.broken = False
+
+    def _silence(self) -> None:
+        self.broken = True
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._silence()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._silence()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
+    """Run one ``rig`` command; returns the exit code.
+
+    0: done.  2: a known error (bad input, a failed calibration, an unreachable target, …)
+    printed as one line naming the file, frame or parameter.  1: anything else, which is a
+    bug: its traceback is printed.  130: Ctrl-C; 143: SIGTERM (temporary files removed).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    from rig.io.atomic import sigterm_raises
+
+    stdout = sys.stdout
+    sys.stdout = guard = _PipeSafeStdout(stdout)
     try:
-        return int(args.func(args) or 0)
+        with sigterm_raises():
+            code = int(args.func(args) or 0)
+            guard.flush()
+            return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (CliError, ValueError, OSError) as exc:
-        # CalibrationError, file errors and the like are ValueError/OSError subclasses with
-        # messages that name the file, view or parameter.
+    except Terminated:
+        print(f"rig {args.command}: terminated (SIGTERM); temporary files removed",
+              file=sys.stderr)
+        return 143
+    except _known_errors() as exc:
+        guard.flush()
         print(f"rig {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Exception:
+        guard.flush()
+        traceback.print_exc()
+        print(f"rig {args.command}: internal error (a bug, please report it with the "
+              "traceback above)", file=sys.stderr)
+        return 1
+    finally:
+        sys.stdout = stdout
 
 
 if __name__ == "__main__":  # pragma: no cover

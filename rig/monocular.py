@@ -82,7 +82,8 @@ def camera_uncertainty_dict(result: CalibrationResult) -> dict:
 def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str = "mao2004",
                             max_views: int = 40, out_dir=None, progress: bool = True,
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
-                            workers: int | None = None) -> CameraCalibration:
+                            workers: int | None = None, cache: bool = True,
+                            lens: str = "k1k2p1p2") -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -97,6 +98,10 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         Where the detection cache lives.
     loss, f_scale : str, float
         As :func:`rig.pipeline.calibrate_rig` (robust by default).
+    cache : bool
+        Read and write the detection cache in ``out_dir``.
+    lens : str
+        Distortion model, one of :data:`calibration.camera.LENSES`.
 
     Returns
     -------
@@ -111,12 +116,13 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     """
     t0 = time.perf_counter()
     det = detect_camera_sequence(images, board, out_dir=out_dir, max_views=max_views,
-                                 progress=progress, workers=workers)
+                                 progress=progress, workers=workers, cache=cache)
     t1 = time.perf_counter()
     views = det.views
     try:
         res = calibrate_camera([v.object_points for v in views], [v.corners for v in views],
-                               det.image_size, model=model, loss=loss, f_scale=f_scale)
+                               det.image_size, model=model, loss=loss, f_scale=f_scale,
+                               lens=lens)
     except CalibrationError as exc:
         where = (f" (view {exc.view} is {views[exc.view].name}: look at it and calibrate "
                  "without it)" if getattr(exc, "view", None) is not None else "")
@@ -125,6 +131,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     t2 = time.perf_counter()
     meta = {
         "model": model,
+        "lens": lens,
         "inputs": {"images": str(images)},
         "board": det.board.spec,
         "image_size": list(det.image_size),

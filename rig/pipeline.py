@@ -12,7 +12,9 @@ common instants (:mod:`rig.stereo.sync`).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,7 +30,14 @@ from calibration import (
     rotation_from_rvec,
     rvec_from_rotation,
 )
-from rig.errors import DegenerateRigError, RigCalibrationError, SequenceError, TooFewPairsError
+from rig.errors import (
+    DegenerateRigError,
+    OutputPathError,
+    RigCalibrationError,
+    SequenceError,
+    TooFewPairsError,
+)
+from rig.io.atomic import OutputSet
 from rig.io.sequences import (
     ROS_RANGES,
     StereoDetections,
@@ -221,7 +230,7 @@ def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
 
 
 def stereo_inconsistency(views, image_size_left, image_size_right=None,
-                         model: str = "mao2004") -> np.ndarray:
+                         model: str = "mao2004", lens: str = "k1k2p1p2") -> np.ndarray:
     """How far each view's right corners lie from where its left view puts them (px RMS).
 
     Each camera is calibrated alone; each view v then gives a relative pose
@@ -237,6 +246,8 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     image_size_left, image_size_right : (int, int)
         Pixels; the right defaults to the left.
     model : {"mao2004", "zhang2000"}
+    lens : str
+        One of :data:`calibration.camera.LENSES`.
 
     Returns
     -------
@@ -245,9 +256,10 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     """
     objs = [v.object_points for v in views]
     try:
-        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model)
+        ml = calibrate_camera(objs, [v.left for v in views], image_size_left, model=model,
+                              lens=lens)
         mr = calibrate_camera(objs, [v.right for v in views],
-                              image_size_right or image_size_left, model=model)
+                              image_size_right or image_size_left, model=model, lens=lens)
     except CalibrationError:
         return np.full(len(views), np.nan)
     R_l = rotation_from_rvec(ml.rvecs)  # (V, 3, 3) of T_left_board
@@ -264,11 +276,11 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
     return rms
 
 
-def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str
-                         ) -> RigCalibrationError:
+def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str,
+                         lens: str = "k1k2p1p2") -> RigCalibrationError:
     """The error of a failed stereo calibration, naming the frames most likely to blame."""
     views = det.views
-    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model)
+    rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model, lens)
     order = [int(k) for k in np.argsort(-np.nan_to_num(rms, nan=-1.0))[:3]
              if np.isfinite(rms[k])]
     # a frame stands out when it is far (5×) beyond the typical view and beyond noise
@@ -489,6 +501,7 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
         raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
                             "same instants; use --sync none")
     common.pop("out_dir")  # no cache for streams
+    common.pop("cache")
     return detect_synchronized(left, right, board, sync, **timing, **common)
 
 
@@ -498,7 +511,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   f_scale: float = DEFAULT_F_SCALE, workers: int | None = None,
                   sync: str = "none", fps=None,
                   sync_tolerance: float | None = None, bag=None,
-                  topics=None) -> RigCalibration:
+                  topics=None, cache: bool = True, lens: str = "k1k2p1p2") -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -508,6 +521,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     board : str or Board
         ``chessboard:COLSxROWS:SQUARE`` etc. (see :func:`rig.targets.boards.parse_board`).
     model : {"mao2004", "zhang2000"}
+        The initialisation.
+    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
+        The distortion model of both cameras.
     max_views : int
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
@@ -527,6 +543,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Robust loss of the single-camera stage and its inlier scale (px), see
         :func:`calibration.calibrate_camera`; default :data:`DEFAULT_LOSS` at
         :data:`DEFAULT_F_SCALE`.  ``"linear"`` rejects nothing.
+    cache : bool
+        Read and write the detection cache (default true; only the pass by index has one).
 
     Returns
     -------
@@ -534,8 +552,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     """
     t0 = time.perf_counter()
     det = _detect(left, right, board, side_by_side, sync, bag, topics,
-                  {"out_dir": out_dir, "max_views": max_views, "progress": progress,
-                   "workers": workers}, {"fps": fps, "tolerance": sync_tolerance})
+                  {"out_dir": out_dir, "cache": cache, "max_views": max_views,
+                   "progress": progress, "workers": workers},
+                  {"fps": fps, "tolerance": sync_tolerance})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
         size_r = det.image_size_right
@@ -545,15 +564,16 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         stereo = calibrate_stereo([v.object_points for v in det.views],
                                   [v.left for v in det.views], [v.right for v in det.views],
                                   det.image_size_left, model=model, right_image_size=size_r,
-                                  loss=loss, f_scale=f_scale)
+                                  loss=loss, f_scale=f_scale, lens=lens)
     except CalibrationError as exc:
-        raise _calibration_failure(exc, det, model) from exc
+        raise _calibration_failure(exc, det, model, lens) from exc
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
     warnings = rig_warnings(stereo)
     meta = {
         "model": model,
+        "lens": lens,
         "inputs": ({"bag": str(bag), "topics": list(topics)} if bag is not None else
                    {"left": str(left), "right": None if right is None else str(right),
                     "side_by_side": bool(side_by_side)}),
@@ -587,16 +607,77 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                            "rectification": t3 - t2}, warnings)
 
 
-def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None) -> list[Path]:
-    """Write the rig in every requested format (chosen by extension), atomically."""
+def rig_output_paths(outputs, camera_info_dir=None) -> list[Path]:
+    """Every file that :func:`write_rig_outputs` will write, checked before any work.
+
+    Parameters
+    ----------
+    outputs : list of path
+        Rig files (``.yaml``/``.yml``/``.xml`` OpenCV, ``.json`` project format).
+    camera_info_dir : path, optional
+        Directory of the ROS camera_info ``left.yaml``/``right.yaml``.
+
+    Returns
+    -------
+    paths : list of pathlib.Path
+        The rig files, then the two camera_info files.
+
+    Raises
+    ------
+    OutputPathError
+        A wrong extension, an unwritable path, a ``camera_info_dir`` that is a file, or one
+        file given twice (named).
+    """
+    from rig.io.atomic import check_output_dir, check_output_file
+    from rig.io.rigfiles import JSON_SUFFIXES, OPENCV_SUFFIXES
+
+    paths = [check_output_file(out, "--out", OPENCV_SUFFIXES + JSON_SUFFIXES)
+             for out in outputs]
+    if camera_info_dir is not None:
+        directory = check_output_dir(camera_info_dir, "--camera-info")
+        paths += [directory / "left.yaml", directory / "right.yaml"]
+    seen: dict[Path, Path] = {}
+    for p in paths:
+        key = p.absolute()
+        if key in seen:
+            raise OutputPathError(f"{p} would be written twice in one run; give each output "
+                                  "its own path")
+        seen[key] = p
+    return paths
+
+
+def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None,
+                      output_set: OutputSet | None = None) -> list[Path]:
+    """Write the rig in every requested format (chosen by extension), as one set.
+
+    Every file is written to a temporary first; only when all are complete are they renamed
+    onto their destinations (:class:`rig.io.atomic.OutputSet`), so that a failure replaces
+    none of them.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    outputs : list of path
+        See :func:`rig_output_paths` (checked here too).
+    camera_info_dir : path, optional
+        Also ROS camera_info ``left.yaml``/``right.yaml`` in this directory (created).
+    output_set : OutputSet, optional
+        Add the files to this set (its owner commits them, with its other files); default:
+        a set of their own, committed before returning.
+
+    Returns
+    -------
+    paths : list of pathlib.Path
+    """
     from rig.io.rigfiles import save_camera_info, save_rig
 
-    written = []
-    for out in outputs:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        written.append(save_rig(rig, out))
-    if camera_info_dir:
-        Path(camera_info_dir).mkdir(parents=True, exist_ok=True)
-        written.extend(save_camera_info(rig, camera_info_dir))
-    return written
+    paths = rig_output_paths(outputs, camera_info_dir)
+    n_rig = len(outputs)
+    with contextlib.ExitStack() as stack:
+        outs = output_set if output_set is not None else stack.enter_context(OutputSet())
+        for p in paths[:n_rig]:
+            save_rig(rig, outs.path(p, make_parents=True))
+        if camera_info_dir is not None:
+            # A trailing separator: a directory, even before it exists.
+            save_camera_info(rig, os.path.join(camera_info_dir, ""), output_set=outs)
+    return paths

@@ -9,24 +9,24 @@ Formats
     ``avg_reprojection_error`` (rms, px), ``per_view_reprojection_errors`` (V×1) and
     ``extrinsic_parameters`` (V×6: rvec, tvec of ``T_cam_board``, board units).
 ``.json`` — everything: the camera, the uncertainty and the provenance (as a rig.json).
-ROS camera_info — one file (``camera.yaml`` in a directory, or ``<prefix>camera.yaml``)
-    with identity rectification and ``P = [K | 0]``.
+ROS camera_info — one file, ``DIR/camera.yaml``, with identity rectification and
+    ``P = [K | 0]``.
 
-The text of every file is made before any is written (:func:`camera_output_texts`), so a
-failure in one format writes nothing; each file is then written atomically.
+The paths are checked before any work (:func:`camera_output_paths`) and the files written as
+one set (:class:`rig.io.atomic.OutputSet`): a failure replaces none of them.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from rig.errors import RigFileError
-from rig.io.atomic import atomic_write_text
+from rig.errors import OutputPathError
+from rig.io.atomic import OutputSet, check_output_dir, check_output_file
 from rig.io.rigfiles import (
     JSON_SUFFIXES,
     OPENCV_SUFFIXES,
@@ -35,40 +35,46 @@ from rig.io.rigfiles import (
     pop_provenance,
 )
 
-__all__ = ["CAMERA_FORMAT_NAME", "camera_info_path", "camera_opencv_text", "camera_output_texts",
-           "camera_to_dict", "check_camera_outputs", "write_camera_outputs"]
+__all__ = ["CAMERA_FORMAT_NAME", "CAMERA_INFO_NAME", "camera_opencv_text", "camera_output_paths",
+           "camera_output_texts", "camera_to_dict", "write_camera_outputs"]
 
 #: ``format`` of the project's JSON camera files.
 CAMERA_FORMAT_NAME = "stereo-rig-guidance/camera"
 CAMERA_FORMAT_VERSION = 1
+#: The camera_info file's name in ``--camera-info DIR``.
+CAMERA_INFO_NAME = "camera.yaml"
 
 
-def check_camera_outputs(outputs) -> list[Path]:
-    """Check, before any work, that every ``--out`` can be written.
+def camera_output_paths(outputs, camera_info_dir=None) -> list[Path]:
+    """Every file that :func:`write_camera_outputs` will write, checked before any work.
+
+    Parameters
+    ----------
+    outputs : list of path
+        ``.yaml``/``.yml``/``.xml`` (OpenCV's sample format) or ``.json``.
+    camera_info_dir : path, optional
+        Directory of the ROS camera_info ``camera.yaml``.
+
+    Returns
+    -------
+    paths : list of pathlib.Path
+        The camera files, then the camera_info file.
 
     Raises
     ------
-    RigFileError
-        A wrong extension, a directory in the way, a file given twice or a folder that
-        cannot be created or written; the message names the path.
+    OutputPathError
+        A wrong extension, an unwritable path, or one file given twice (named).
     """
-    paths = [Path(p) for p in outputs]
+    paths = [check_output_file(out, "--out", OPENCV_SUFFIXES + JSON_SUFFIXES)
+             for out in outputs]
+    if camera_info_dir is not None:
+        paths.append(check_output_dir(camera_info_dir, "--camera-info") / CAMERA_INFO_NAME)
+    seen = set()
     for p in paths:
-        if p.suffix.lower() not in OPENCV_SUFFIXES + JSON_SUFFIXES:
-            raise RigFileError(f"--out {p}: unknown extension {p.suffix or '(none)'!r}; use "
-                               ".yaml, .yml, .xml (OpenCV) or .json", p)
-        if p.is_dir():
-            raise RigFileError(f"--out {p} is a directory; give a file name", p)
-        parent = next((q for q in [p.parent, *p.parent.parents] if q.exists()), Path("."))
-        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-            raise RigFileError(f"--out {p}: cannot create files under {parent} (not a "
-                               "writable folder)", p)
-    resolved = [p.resolve() for p in paths]
-    twice = next((p for p, q in zip(paths, resolved, strict=True) if resolved.count(q) > 1),
-                 None)
-    if twice is not None:
-        raise RigFileError(f"{twice} is named twice (by --out, or by --out and --camera-info); "
-                           "give each output its own file", twice)
+        if p.absolute() in seen:
+            raise OutputPathError(f"{p} would be written twice in one run (by --out, or by "
+                                  "--out and --camera-info); give each output its own path")
+        seen.add(p.absolute())
     return paths
 
 
@@ -88,7 +94,10 @@ def camera_opencv_text(cc, suffix: str = ".yaml") -> str:
     if hasattr(board, "square"):
         fs.write("square_size", float(board.square))
     fs.write("camera_matrix", np.asarray(K, float))
-    fs.write("distortion_coefficients", np.asarray(D, float).reshape(1, 5))
+    # 1×5 (k3 = 0) for the paper's lens, else the lens's own OpenCV coefficients
+    fs.write("distortion_coefficients", np.asarray(D, float).reshape(1, -1))
+    if r.camera.lens != "k1k2p1p2":
+        fs.write("distortion_model", r.camera.lens)
     fs.write("avg_reprojection_error", float(r.rms))
     fs.write("per_view_reprojection_errors", np.asarray(r.per_view_rms, float).reshape(-1, 1))
     fs.write("extrinsic_parameters", np.hstack([r.rvecs, r.tvecs]).astype(float))
@@ -105,35 +114,43 @@ def camera_to_dict(cc) -> dict:
                     "camera")
 
 
-def camera_info_path(dir_or_prefix: str | os.PathLike) -> Path:
-    """``dir/camera.yaml`` for an existing directory (or a path ending in a separator), else
-    ``<prefix>camera.yaml`` (as :func:`rig.io.rigfiles.camera_info_paths`)."""
-    s = os.fspath(dir_or_prefix)
-    p = Path(s)
-    return p / "camera.yaml" if (p.is_dir() or s.endswith(("/", os.sep))) else \
-        Path(s + "camera.yaml")
-
-
 def camera_output_texts(cc, outputs, camera_info_dir=None) -> list[tuple[Path, str]]:
-    """``(path, text)`` of every requested file, made before anything is written."""
+    """``(path, text)`` of every requested file (see :func:`camera_output_paths`)."""
+    paths = camera_output_paths(outputs, camera_info_dir)
     out = []
-    for p in map(Path, outputs):
+    for p in paths[:len(outputs)]:
         if p.suffix.lower() in JSON_SUFFIXES:
             out.append((p, json.dumps(camera_to_dict(cc), indent=2, allow_nan=False) + "\n"))
         else:
             out.append((p, camera_opencv_text(cc, p.suffix.lower())))
-    if camera_info_dir:
+    if camera_info_dir is not None:
         K, _ = cc.result.camera.to_opencv()
-        out.append((camera_info_path(camera_info_dir),
-                    camera_info_text(cc.result.camera, np.eye(3),
-                                     np.hstack([K, np.zeros((3, 1))]), "camera")))
+        out.append((paths[-1], camera_info_text(cc.result.camera, np.eye(3),
+                                                np.hstack([K, np.zeros((3, 1))]), "camera")))
     return out
 
 
-def write_camera_outputs(cc, outputs, camera_info_dir=None) -> list[Path]:
-    """Write one camera's files (by extension, see the module), each atomically."""
+def write_camera_outputs(cc, outputs, camera_info_dir=None,
+                         output_set: OutputSet | None = None) -> list[Path]:
+    """Write one camera's files (by extension, see the module) as one set.
+
+    Parameters
+    ----------
+    cc : rig.monocular.CameraCalibration
+    outputs, camera_info_dir
+        See :func:`camera_output_paths` (checked here too; camera_info's directory is
+        created).
+    output_set : OutputSet, optional
+        Add the files to this set (its owner commits them with its other files); default:
+        a set of their own, committed before returning.
+
+    Returns
+    -------
+    paths : list of pathlib.Path
+    """
     texts = camera_output_texts(cc, outputs, camera_info_dir)
-    for p, text in texts:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(p, text)
+    with contextlib.ExitStack() as stack:
+        outs = output_set if output_set is not None else stack.enter_context(OutputSet())
+        for p, text in texts:
+            outs.path(p, make_parents=True).write_text(text, encoding="utf-8")
     return [p for p, _ in texts]

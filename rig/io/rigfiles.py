@@ -4,11 +4,17 @@ Formats
 -------
 ``.yaml`` / ``.yml`` / ``.xml`` — OpenCV FileStorage
     ``image_width image_height M1 D1 M2 D2 R T E F R1 R2 P1 P2 Q`` as OpenCV's
-    ``stereo_calib`` sample writes them (``D`` as 1×5 with k3 = 0, ``T`` as 3×1); readable by
-    ``cv2.FileStorage`` in any language.  Written by ``cv2.FileStorage`` itself.
+    ``stereo_calib`` sample writes them (``T`` as 3×1); readable by ``cv2.FileStorage`` in
+    any language.  Written by ``cv2.FileStorage`` itself.  ``D`` as OpenCV's functions for
+    the lens take it: 1×5 (k1 k2 p1 p2 k3, k3 = 0 for the paper's lens), 1×8 for
+    ``rational``, 1×4 for ``fisheye`` (``cv2.fisheye``); other lenses than the paper's add
+    a ``lens`` string node (see :data:`calibration.camera.LENSES`), without which 4 or 5
+    coefficients read as the paper's lens (or k1k2p1p2k3 when k3 ≠ 0) and 8 as ``rational``.
 ROS camera_info YAML, one file per camera
     The keys of ``camera_calibration_parsers`` (``image_width``, ``image_height``,
-    ``camera_name``, ``camera_matrix``, ``distortion_model: plumb_bob``,
+    ``camera_name``, ``camera_matrix``, ``distortion_model`` — ``plumb_bob`` (5
+    coefficients, the paper's lens and k1k2p1p2k3), ``rational_polynomial`` (8) or
+    ``equidistant`` (4, the fisheye) —,
     ``distortion_coefficients``, ``rectification_matrix``, ``projection_matrix``) with the
     stereo rectification (``R1/P1`` left, ``R2/P2`` right; ``P2[0, 3] = −fx' B``) so that
     ``stereo_image_proc`` works.  See :func:`save_camera_info` / :func:`load_camera_info`.
@@ -22,6 +28,7 @@ Every write is atomic (:mod:`rig.io.atomic`): a failed write leaves a previous f
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -32,11 +39,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel
+from calibration.camera import LENS_DISTORTION_NAMES, LENSES, CameraModel
 from calibration.errors import CalibrationError, InvalidInputError
 from calibration.poses import check_rotation
-from rig.errors import RigFileError
-from rig.io.atomic import atomic_path, atomic_write_text
+from rig.errors import RigFileError, RigFileNotFoundError, quote
+from rig.io.atomic import OutputSet, atomic_path, atomic_write_text
 from rig.stereo.rig import StereoRig
 
 #: ``format`` of the project's JSON rig files.
@@ -47,6 +54,9 @@ FORMAT_VERSION = 1
 PACKAGE_NAME = "stereo-rig-guidance"
 
 OPENCV_SUFFIXES = (".yaml", ".yml", ".xml")
+#: ROS camera_info ``distortion_model`` of each lens.
+ROS_DISTORTION_MODELS = {"k1k2p1p2": "plumb_bob", "k1k2p1p2k3": "plumb_bob",
+                         "rational": "rational_polynomial", "fisheye": "equidistant"}
 JSON_SUFFIXES = (".json",)
 _PROVENANCE_KEYS = ("inputs", "package_version", "date", "command_line")
 #: What to do about a stereo rotation R that is not one.
@@ -112,8 +122,67 @@ def load_rig(path: str | os.PathLike) -> StereoRig:
 
 
 def _require_file(path: Path) -> None:
+    """Raise a one-line error naming ``path`` unless it is a readable, non-empty file."""
+    if not path.exists():
+        raise RigFileNotFoundError(f"rig file {path} does not exist; check the path", path)
     if not path.is_file():
-        raise FileNotFoundError(f"rig file {path} does not exist; check the path")
+        raise RigFileNotFoundError(f"rig file {path} is a directory, not a file; give the "
+                                   "file's path", path)
+    if not os.access(path, os.R_OK):
+        raise RigFileError(f"rig file {path}: no permission to read it", path)
+    if path.stat().st_size == 0:
+        raise RigFileError(f"rig file {path} is empty; write it again (rig calibrate --out)",
+                           path)
+
+
+#: What ``cv2.FileStorage`` raises on a malformed file: ``cv2.error``, or ``SystemError``
+#: ("returned a result with an exception set") from its constructor.
+_CV_ERRORS = (cv2.error, SystemError)
+
+
+def _cv_reason(exc: BaseException) -> str:
+    """The OpenCV message behind ``exc`` in one short line."""
+    while not isinstance(exc, cv2.error) and exc.__cause__ is not None:
+        exc = exc.__cause__
+    text = str(exc).strip().split("error: ", 1)[-1]
+    return " ".join(text.split())
+
+
+def _damaged(path: Path, key: str | None, exc: BaseException) -> RigFileError:
+    where = f"key {key!r}: " if key else ""
+    return RigFileError(
+        f"{path}: {where}the file is damaged (truncated?) or not an OpenCV / ROS calibration "
+        f"file ({_cv_reason(exc)}); restore it or write it again", path, key)
+
+
+def _node(fs: cv2.FileStorage | cv2.FileNode, path: Path, key: str,
+          where: str | None = None) -> cv2.FileNode:
+    """``fs[key]``, with OpenCV's errors (a root that is not a map, ...) named.
+
+    ``where`` names the key in messages (default ``key``), e.g. ``camera_matrix.rows``.
+    """
+    try:
+        return fs.getNode(key)
+    except _CV_ERRORS as exc:
+        raise _damaged(path, where or key, exc) from None
+
+
+def _image_size(fs: cv2.FileStorage, path: Path, required: bool) -> tuple[int, int]:
+    """``(image_width, image_height)``: positive integers, or ``(0, 0)`` when both are absent
+    and not ``required``."""
+    nodes = [(key, _node(fs, path, key)) for key in ("image_width", "image_height")]
+    if not required and all(n.empty() for _, n in nodes):
+        return (0, 0)
+    size = []
+    for key, node in nodes:
+        if node.empty():
+            raise RigFileError(f"{path}: missing key {key!r}", path, key)
+        value = node.real() if (node.isInt() or node.isReal()) else math.nan
+        if not (math.isfinite(value) and value == int(value) and value >= 1):
+            raise RigFileError(f"{path}: {key!r} must be a positive integer (pixels), got "
+                               f"{node.string() if node.isString() else value!r}", path, key)
+        size.append(int(value))
+    return size[0], size[1]
 
 
 # --------------------------------------------------------------------------------------
@@ -126,11 +195,19 @@ def _opencv_nodes(rig: StereoRig, alpha: float) -> list[tuple[str, object]]:
     M1, D1 = rig.left.to_opencv()
     M2, D2 = rig.right.to_opencv()
     w, h = rig.left.image_size
+    if rig.left.lens != rig.right.lens:
+        raise RigFileError(
+            f"the left lens is {rig.left.lens!r} and the right {rig.right.lens!r}; an OpenCV "
+            "stereo file holds one lens model — calibrate both cameras with one lens")
+    # An unknown size (0, 0) is left out, as in OpenCV's own intrinsics files.
     nodes: list[tuple[str, object]] = [
-        ("image_width", int(w)), ("image_height", int(h)),
-        ("M1", M1), ("D1", D1.reshape(1, 5)), ("M2", M2), ("D2", D2.reshape(1, 5)),
+        ("image_width", int(w)), ("image_height", int(h))] if w > 0 and h > 0 else []
+    nodes += [
+        ("M1", M1), ("D1", D1.reshape(1, -1)), ("M2", M2), ("D2", D2.reshape(1, -1)),
         ("R", rig.R), ("T", rig.T.reshape(3, 1)), ("E", rig.E), ("F", rig.F),
     ]
+    if rig.left.lens != "k1k2p1p2":
+        nodes.insert(2, ("lens", rig.left.lens))
     if w > 0 and h > 0 and tuple(rig.right.image_size) == (w, h):
         rect = rig.rectify(alpha=alpha, maps=False)
         nodes += [("R1", rect.R1), ("R2", rect.R2), ("P1", rect.P1), ("P2", rect.P2),
@@ -179,31 +256,123 @@ def _open_storage(path: Path) -> cv2.FileStorage:
     _require_file(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise RigFileError(f"{path}: not a readable OpenCV FileStorage / YAML file ({exc})",
-                           path) from exc
+    except _CV_ERRORS as exc:
+        raise _damaged(path, None, exc) from None
     if not fs.isOpened():
         raise RigFileError(f"{path}: cv2.FileStorage cannot open it; is it YAML or XML?", path)
     return fs
 
 
-def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int], ...]
-         ) -> np.ndarray:
-    node = fs.getNode(key)
+#: ``dt`` of a one-channel OpenCV matrix (uchar, char, ushort, short, int, float, double).
+_OPENCV_DTYPES = frozenset("ucwsifd")
+
+
+def _matrix_node(fs: cv2.FileStorage, path: Path, key: str,
+                 shapes: tuple[tuple[int, int], ...], opencv: bool) -> np.ndarray:
+    """The matrix ``key`` (``rows``, ``cols``, ``data`` [, ``dt``]) read element by element.
+
+    One reader for OpenCV's ``!!opencv-matrix`` (``opencv=True``: ``dt`` too) and ROS
+    camera_info's matrices.  ``FileNode.mat()`` is not used: on a damaged node it raises
+    ``SystemError``, tries to allocate tens of GB (``rows: x``) or aborts the process.
+
+    Returns
+    -------
+    M : array, shape (rows, cols), float
+        One of ``shapes`` (any shape when ``shapes`` is empty), finite.
+    """
+    node = _node(fs, path, key)
     if node.empty():
         raise RigFileError(f"{path}: missing key {key!r}", path, key)
-    m = node.mat()
-    if m is None:
-        raise RigFileError(f"{path}: key {key!r} is not an OpenCV matrix (!!opencv-matrix)",
-                           path, key)
-    m = np.asarray(m, dtype=float)
-    if m.ndim == 1:
-        m = m[:, None]
-    if shapes and m.shape not in shapes:
+    subs = ("rows", "cols", "dt", "data") if opencv else ("rows", "cols", "data")
+    if not node.isMap():
+        raise RigFileError(f"{path}: key {key!r} must be a matrix with {', '.join(subs)}"
+                           + (" (!!opencv-matrix)" if opencv else ""), path, key)
+    nodes = {sub: _node(node, path, sub, f"{key}.{sub}") for sub in subs}
+    for sub, n in nodes.items():
+        if n.empty():
+            raise RigFileError(f"{path}: missing key '{key}.{sub}'", path, f"{key}.{sub}")
+    for sub in ("rows", "cols"):
+        if not nodes[sub].isInt() or nodes[sub].real() < 1:
+            raise RigFileError(f"{path}: '{key}.{sub}' must be a positive integer", path,
+                               f"{key}.{sub}")
+    if opencv and not (nodes["dt"].isString() and nodes["dt"].string() in _OPENCV_DTYPES):
+        raise RigFileError(f"{path}: '{key}.dt' must be one of {sorted(_OPENCV_DTYPES)} (a "
+                           "one-channel matrix, e.g. d)", path, f"{key}.dt")
+    data = nodes["data"]
+    items = [data.at(i) for i in range(data.size())] if data.isSeq() else []
+    if not data.isSeq() or not all(v.isInt() or v.isReal() for v in items):
+        raise RigFileError(f"{path}: '{key}.data' must be a list of numbers", path,
+                           f"{key}.data")
+    r, c = int(nodes["rows"].real()), int(nodes["cols"].real())
+    values = np.array([v.real() for v in items], dtype=float)
+    if values.size != r * c:
         raise RigFileError(
-            f"{path}: key {key!r} has shape {m.shape}, expected one of {list(shapes)}",
-            path, key)
-    return m
+            f"{path}: '{key}.data' has {values.size} values, rows × cols = {r} × {c}", path,
+            f"{key}.data")
+    if not np.all(np.isfinite(values)):
+        raise RigFileError(f"{path}: '{key}.data' holds NaN or inf", path, f"{key}.data")
+    M = values.reshape(r, c)
+    if shapes and M.shape not in shapes:
+        raise RigFileError(f"{path}: key {key!r} has shape {M.shape}, expected "
+                           f"{' or '.join(map(str, shapes))}", path, key)
+    return M
+
+
+def _mat(fs: cv2.FileStorage, path: Path, key: str, shapes: tuple[tuple[int, int], ...]
+         ) -> np.ndarray:
+    """An ``!!opencv-matrix`` of an OpenCV stereo file (see :func:`_matrix_node`)."""
+    return _matrix_node(fs, path, key, shapes, opencv=True)
+
+
+#: Keys that :func:`save_opencv` writes but :func:`load_opencv` does not use, in groups that
+#: are written together (E, F always; the rectification when the size is known).
+_DERIVED_GROUPS = ((("E", (3, 3)), ("F", (3, 3))),
+                   (("R1", (3, 3)), ("R2", (3, 3)), ("P1", (3, 4)), ("P2", (3, 4)),
+                    ("Q", (4, 4))))
+
+
+def _check_derived_keys(fs: cv2.FileStorage, path: Path) -> None:
+    """Refuse a file cut short: a derived group present in part, or a malformed member.
+
+    A truncated file is the likeliest bad rig file; its last key is then missing or
+    incomplete although the keys that are read (``M1 … T``) may be intact.
+    """
+    for group in _DERIVED_GROUPS:
+        present = [key for key, _ in group if not _node(fs, path, key).empty()]
+        if not present:
+            continue
+        for key, shape in group:
+            if key not in present:
+                raise RigFileError(
+                    f"{path}: has {', '.join(present)} but not {key!r}; the file is "
+                    "incomplete (truncated?); restore it or write it again", path, key)
+            _mat(fs, path, key, (shape,))
+
+
+def lens_of_coefficients(D: np.ndarray, lens: str | None, path: Path, key: str) -> str:
+    """The lens of OpenCV coefficients ``D`` (n,), named by ``lens`` or told by their count.
+
+    Without a name: 4 or 5 coefficients are the paper's lens (k1k2p1p2k3 when k3 ≠ 0), 8 the
+    rational model.  Raises a RigFileError naming the file and key otherwise.
+    """
+    n = D.size
+    if lens is not None:
+        if lens not in LENSES:
+            raise RigFileError(f"{path}: lens {lens!r} is not one of {LENSES}", path, "lens")
+        want = len(LENS_DISTORTION_NAMES[lens])
+        if n != want and not (lens == "k1k2p1p2" and n == 5):
+            raise RigFileError(
+                f"{path}: {key} has {n} coefficients but lens {lens!r} takes {want} "
+                f"({' '.join(LENS_DISTORTION_NAMES[lens])})", path, key)
+        return lens
+    if n in (4, 5):
+        return "k1k2p1p2k3" if n == 5 and D[4] != 0.0 else "k1k2p1p2"
+    if n == 8:
+        return "rational"
+    raise RigFileError(
+        f"{path}: {key} has {n} distortion coefficients; this package reads 4 or 5 (k1 k2 p1 "
+        "p2 [k3]), 8 (the rational model) or a fisheye's 4 with a 'lens: fisheye' node",
+        path, key)
 
 
 def load_opencv(path: str | os.PathLike) -> StereoRig:
@@ -211,17 +380,22 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
 
     ``E F R1 R2 P1 P2 Q`` are derived quantities and are not read.  Files without
     ``image_width``/``image_height`` (OpenCV's ``intrinsics.yml`` + ``extrinsics.yml``
-    merged) load with ``image_size = (0, 0)``.
+    merged) load with ``image_size = (0, 0)``; present, they must be positive integers.
+    ``E F`` and ``R1 R2 P1 P2 Q``, when present, must be complete (a truncated file is
+    refused).
 
     Raises
     ------
     RigFileError
-        Naming the file and the missing or malformed key.
+        Naming the file and the missing or malformed key (also for an empty, truncated or
+        garbage file, which OpenCV's reader reports as ``SystemError`` / ``cv2.error``).
+    RigFileNotFoundError
+        The file does not exist.
     """
     path = Path(path)
     fs = _open_storage(path)
     try:
-        if fs.getNode("M1").empty() and not fs.getNode("camera_matrix").empty():
+        if _node(fs, path, "M1").empty() and not _node(fs, path, "camera_matrix").empty():
             raise RigFileError(
                 f"{path}: this is a ROS camera_info file (one camera); load the pair with "
                 "rig.io.rigfiles.load_camera_info(left_path, right_path)", path, "M1")
@@ -231,15 +405,20 @@ def load_opencv(path: str | os.PathLike) -> StereoRig:
         D2 = _mat(fs, path, "D2", ()).reshape(-1)
         R = _check_rotation(_mat(fs, path, "R", ((3, 3),)), path, "R", _FIX_R)
         T = _mat(fs, path, "T", ((3, 1), (1, 3))).reshape(3)
-        size = []
-        for key in ("image_width", "image_height"):
-            node = fs.getNode(key)
-            size.append(0 if node.empty() else int(round(node.real())))
+        size = _image_size(fs, path, required=False)
+        _check_derived_keys(fs, path)
+        lens_node = _node(fs, path, "lens")
+        if not lens_node.empty() and not lens_node.isString():
+            raise RigFileError(f"{path}: 'lens' must be a string, one of {LENSES}", path,
+                               "lens")
+        lens = None if lens_node.empty() else lens_node.string()
     finally:
         fs.release()
+    lens_l = lens_of_coefficients(D1, lens, path, "D1")
+    lens_r = lens_of_coefficients(D2, lens, path, "D2")
     try:
-        left = CameraModel.from_opencv(M1, D1, image_size=tuple(size))
-        right = CameraModel.from_opencv(M2, D2, image_size=tuple(size))
+        left = CameraModel.from_opencv(M1, D1, image_size=tuple(size), lens=lens_l)
+        right = CameraModel.from_opencv(M2, D2, image_size=tuple(size), lens=lens_r)
         return StereoRig(left, right, R, T, meta={"loaded_from": str(path)})
     except CalibrationError as exc:
         raise RigFileError(f"{path}: {exc}", path) from exc
@@ -290,8 +469,8 @@ def camera_info_text(camera: CameraModel, R_rect: np.ndarray, P: np.ndarray,
     return (
         f"image_width: {int(w)}\nimage_height: {int(h)}\ncamera_name: {json.dumps(camera_name)}\n"
         + _yaml_matrix("camera_matrix", K)
-        + "distortion_model: plumb_bob\n"
-        + _yaml_matrix("distortion_coefficients", D.reshape(1, 5))
+        + f"distortion_model: {ROS_DISTORTION_MODELS[camera.lens]}\n"
+        + _yaml_matrix("distortion_coefficients", D.reshape(1, -1))
         + _yaml_matrix("rectification_matrix", R_rect)
         + _yaml_matrix("projection_matrix", P)
     )
@@ -308,7 +487,8 @@ def camera_info_paths(dir_or_prefix: str | os.PathLike) -> tuple[Path, Path]:
 
 
 def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: float = 0.0,
-                     camera_names: tuple[str, str] = ("left", "right")) -> tuple[Path, Path]:
+                     camera_names: tuple[str, str] = ("left", "right"),
+                     output_set: OutputSet | None = None) -> tuple[Path, Path]:
     """Write the rig as two ROS camera_info YAML files (``left.yaml``, ``right.yaml``).
 
     Each carries its camera's ``K`` and ``D`` and the stereo rectification: ``R1, P1`` in the
@@ -326,6 +506,9 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
         Free scaling of the rectification (see :meth:`StereoRig.rectify`).
     camera_names : (str, str)
         ``camera_name`` of each file.
+    output_set : OutputSet, optional
+        Add both files to this set (committed by its owner); default: both written as a set
+        of their own (missing directories created).
 
     Returns
     -------
@@ -335,33 +518,17 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
     left_path, right_path = camera_info_paths(dir_or_prefix)
     texts = (camera_info_text(rig.left, rect.R1, rect.P1, camera_names[0]),
              camera_info_text(rig.right, rect.R2, rect.P2, camera_names[1]))
-    for p, text in zip((left_path, right_path), texts, strict=True):
-        atomic_write_text(p, text)
+    with contextlib.ExitStack() as stack:
+        outputs = output_set if output_set is not None else stack.enter_context(OutputSet())
+        for p, text in zip((left_path, right_path), texts, strict=True):
+            atomic_write_text(outputs.path(p, make_parents=True), text)
     return left_path, right_path
 
 
 def _info_matrix(fs: cv2.FileStorage, path: Path, key: str, shape: tuple[int, int] | None
                  ) -> np.ndarray:
-    node = fs.getNode(key)
-    if node.empty():
-        raise RigFileError(f"{path}: missing key {key!r}", path, key)
-    rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
-    for sub, n in (("rows", rows), ("cols", cols), ("data", data)):
-        if n.empty():
-            raise RigFileError(f"{path}: missing key '{key}.{sub}'", path, f"{key}.{sub}")
-    if not data.isSeq():
-        raise RigFileError(f"{path}: '{key}.data' must be a list of numbers", path,
-                           f"{key}.data")
-    r, c = int(rows.real()), int(cols.real())
-    values = np.array([data.at(i).real() for i in range(data.size())], dtype=float)
-    if values.size != r * c:
-        raise RigFileError(
-            f"{path}: '{key}.data' has {values.size} values, rows × cols = {r} × {c}", path,
-            f"{key}.data")
-    M = values.reshape(r, c)
-    if shape is not None and M.shape != shape:
-        raise RigFileError(f"{path}: {key!r} is {M.shape}, expected {shape}", path, key)
-    return M
+    """A matrix of a ROS camera_info file (see :func:`_matrix_node`)."""
+    return _matrix_node(fs, path, key, (shape,) if shape else (), opencv=False)
 
 
 def read_camera_info(path: str | os.PathLike) -> dict:
@@ -375,31 +542,38 @@ def read_camera_info(path: str | os.PathLike) -> dict:
     path = Path(path)
     fs = _open_storage(path)
     try:
-        size = []
-        for key in ("image_width", "image_height"):
-            node = fs.getNode(key)
-            if node.empty():
-                raise RigFileError(f"{path}: missing key {key!r}", path, key)
-            size.append(int(round(node.real())))
-        name_node = fs.getNode("camera_name")
+        size = _image_size(fs, path, required=True)
+        name_node = _node(fs, path, "camera_name")
         name = "" if name_node.empty() else name_node.string()
-        model_node = fs.getNode("distortion_model")
+        model_node = _node(fs, path, "distortion_model")
         if model_node.empty():
             raise RigFileError(f"{path}: missing key 'distortion_model'", path,
                                "distortion_model")
         model = model_node.string()
-        if model not in ("plumb_bob", "rational_polynomial"):
+        if model not in ("plumb_bob", "rational_polynomial", "equidistant"):
             raise RigFileError(
-                f"{path}: distortion_model {model!r} is not supported; this model reads "
-                "plumb_bob (k1, k2, p1, p2, k3 = 0)", path, "distortion_model")
+                f"{path}: distortion_model {model!r} is not supported; this package reads "
+                "plumb_bob, rational_polynomial and equidistant", path, "distortion_model")
         K = _info_matrix(fs, path, "camera_matrix", (3, 3))
         D = _info_matrix(fs, path, "distortion_coefficients", None).reshape(-1)
         R_rect = _info_matrix(fs, path, "rectification_matrix", (3, 3))
         P = _info_matrix(fs, path, "projection_matrix", (3, 4))
     finally:
         fs.release()
+    # plumb_bob: the paper's lens or k1k2p1p2k3 by k3; rational_polynomial: 8 coefficients
+    # (camera_calibration_parsers may write 5 with k4–k6 = 0, read as the rational model)
+    if model == "equidistant":
+        lens = lens_of_coefficients(D, "fisheye", path, "distortion_coefficients")
+    elif model == "rational_polynomial":
+        lens = "rational"
+    else:
+        lens = lens_of_coefficients(D[:5], None, path, "distortion_coefficients")
+        if D.size > 5:
+            raise RigFileError(
+                f"{path}: plumb_bob takes 5 distortion_coefficients, got {D.size}; write "
+                "rational_polynomial for 8", path, "distortion_coefficients")
     try:
-        camera = CameraModel.from_opencv(K, D, image_size=tuple(size))
+        camera = CameraModel.from_opencv(K, D, image_size=tuple(size), lens=lens)
     except CalibrationError as exc:
         raise RigFileError(f"{path}: {exc}", path) from exc
     return {"camera": camera, "R_rect": R_rect, "P": P, "camera_name": name}
@@ -511,6 +685,15 @@ def pop_provenance(meta: dict) -> dict:
     }
 
 
+def _camera_dict(camera: CameraModel) -> dict:
+    """``camera.to_dict()`` without ``image_size`` when it is unknown (0, 0): a present
+    ``image_size`` must be positive to load."""
+    d = camera.to_dict()
+    if tuple(camera.image_size) == (0, 0):
+        d.pop("image_size", None)
+    return d
+
+
 def rig_to_dict(rig: StereoRig) -> dict:
     """The JSON document of a rig (format :data:`FORMAT_NAME`, version :data:`FORMAT_VERSION`).
 
@@ -525,8 +708,8 @@ def rig_to_dict(rig: StereoRig) -> dict:
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
         "model": model,
-        "left": rig.left.to_dict(),
-        "right": rig.right.to_dict(),
+        "left": _camera_dict(rig.left),
+        "right": _camera_dict(rig.right),
         "R": rig.R,
         "T": rig.T,
         "baseline_m": rig.baseline,
@@ -561,10 +744,24 @@ def _camera_from_json(d, path: Path, which: str) -> CameraModel:
                            path, which)
     for key in ("fx", "fy", "cx", "cy", "dist"):
         _get(d, key, path, which)
-    order = d.get("dist_order", "k1 k2 p1 p2")
-    if order != "k1 k2 p1 p2":
-        raise RigFileError(f"{path}: {which}.dist_order {order!r} is not 'k1 k2 p1 p2'", path,
-                           f"{which}.dist_order")
+    if "image_size" in d:
+        size = d["image_size"]
+        if not (isinstance(size, list) and len(size) == 2
+                and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1
+                        for v in size)):
+            raise RigFileError(
+                f"{path}: {which}.image_size must be [width, height] in pixels, two positive "
+                f"integers, got {size!r} (leave the key out when the size is unknown)", path,
+                f"{which}.image_size")
+    lens = d.get("lens", "k1k2p1p2")
+    if not isinstance(lens, str) or lens not in LENSES:
+        raise RigFileError(f"{path}: {which}.lens {quote(lens)} is not one of {LENSES}", path,
+                           f"{which}.lens")
+    expected = " ".join(LENS_DISTORTION_NAMES[lens])
+    order = d.get("dist_order", expected)
+    if order != expected:
+        raise RigFileError(f"{path}: {which}.dist_order {quote(order)} is not {expected!r} "
+                           f"(the order of lens {lens!r})", path, f"{which}.dist_order")
     try:
         return CameraModel.from_dict(d)
     except (CalibrationError, TypeError, ValueError) as exc:
@@ -594,6 +791,12 @@ def rig_from_dict(doc: dict, path: str | os.PathLike = "<dict>") -> StereoRig:
     right = _camera_from_json(_get(doc, "right", path), path, "right")
     R = _check_rotation(_get(doc, "R", path), path, "R", _FIX_R)
     T = _get(doc, "T", path)
+    for key in ("meta", "provenance", "uncertainty"):
+        if not isinstance(doc.get(key) or {}, dict):
+            raise RigFileError(f"{path}: {key!r} must be an object (or null), got "
+                               f"{type(doc[key]).__name__}", path, key)
+    if not isinstance(doc.get("model"), (str, type(None))):
+        raise RigFileError(f"{path}: 'model' must be a string (or null)", path, "model")
     meta = dict(doc.get("meta") or {})
     if doc.get("model") is not None:
         meta["model"] = doc["model"]

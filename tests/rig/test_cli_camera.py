@@ -124,7 +124,7 @@ def test_outputs_are_checked_before_any_work(tmp_path, capsys):
     assert main(["calibrate", "--images", str(tmp_path / "nothing"), "--board", BOARD,
                  "--out", str(tmp_path / "ros" / "camera.yaml"),
                  "--camera-info", str(tmp_path / "ros")]) == 2
-    assert "camera.yaml is named twice" in capsys.readouterr().err
+    assert "camera.yaml would be written twice in one run" in capsys.readouterr().err
     assert list((tmp_path / "ros").iterdir()) == []
 
 
