@@ -479,7 +479,18 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rig", description="Stereo-rig calibration (Mao, Zou & Zhu 2004 two-stage method), "
         "triangulation and Puma560 guidance over CAN, visualized in rerun.")
     sub = p.add_subparsers(dest="command", required=True)
+    _add_calibrate_points_parser(sub)
+    _add_experiment_parser(sub)
+    _add_synth_parser(sub)
+    _add_calibrate_parser(sub)
+    _add_triangulate_parser(sub)
+    _add_demo_parser(sub)
+    _add_guide_parser(sub)
+    return p
 
+
+def _add_calibrate_points_parser(sub) -> None:
+    """The ``rig calibrate-points`` command's options."""
     c = sub.add_parser("calibrate-points", help="calibrate one camera from correspondences",
                        description="Calibrate one camera from a correspondence file: the "
                        "project's JSON, or Zhang's Model.txt + dataN.txt folder.")
@@ -498,6 +509,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="write the result as JSON")
     c.set_defaults(func=cmd_calibrate_points)
 
+
+def _add_experiment_parser(sub) -> None:
+    """The ``rig experiment`` command's options."""
     e = sub.add_parser("experiment", help="rerun the paper's simulation (Figures 2 and 3)")
     e.add_argument("name", choices=["paper-sim"])
     e.add_argument("--trials", type=int, default=100)
@@ -515,6 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_experiment)
 
+
+def _add_synth_parser(sub) -> None:
+    """The ``rig synth`` command's options."""
     s = sub.add_parser("synth", help="write a synthetic recorded stereo sequence",
                        description="Render a board moved through a synthetic stereo rig "
                        "(the paper's §4.1 camera, without skew, on the left) and write it "
@@ -549,6 +566,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synth)
 
+
+def _add_calibrate_parser(sub) -> None:
+    """The ``rig calibrate`` command's options."""
     k = sub.add_parser("calibrate", help="calibrate a stereo rig (or, with --images, one "
                        "camera) from recorded sequences",
                        description="Detect the board in every frame pair, select diverse "
@@ -597,6 +617,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--quiet", action="store_true")
     k.set_defaults(func=cmd_calibrate)
 
+
+def _add_triangulate_parser(sub) -> None:
+    """The ``rig triangulate`` command's options."""
     t = sub.add_parser("triangulate", help="3D points with uncertainty from a calibrated rig")
     t.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
     t.add_argument("--points", help="CSV of u_left,v_left,u_right,v_right per line")
@@ -609,6 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--spawn", action="store_true")
     t.set_defaults(func=cmd_triangulate)
 
+
+def _add_demo_parser(sub) -> None:
+    """The ``rig demo`` command's options."""
     d = sub.add_parser("demo", help="the whole mission on the embedded synthetic rig",
                        description="Render recorded sequences of a synthetic stereo rig, "
                        "calibrate it with the two-stage method, register it to a simulated "
@@ -624,6 +650,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_demo)
 
+
+def _add_guide_parser(sub) -> None:
+    """The ``rig guide`` command's options."""
     g = sub.add_parser("guide", help="guide the (simulated) Puma560 to a target over CAN",
                        description="Solve the IK for a target and drive the arm there over "
                        "CANopen (a simulated arm on a virtual bus unless --interface is "
@@ -647,8 +676,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
     g.add_argument("--spawn", action="store_true")
     g.set_defaults(func=cmd_guide)
-    return p
-
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     """The errors that end in one line and exit 2: :class:`rig.errors.RigError`,
