@@ -211,10 +211,54 @@ def _prescreen(budget: int | None):
     return Prescreen(budget=budget)
 
 
+def _loss_options(args) -> dict:
+    """``loss`` and ``f_scale`` as given (the pipeline's robust defaults otherwise)."""
+    return {k: v for k, v in (("loss", args.loss), ("f_scale", args.f_scale)) if v is not None}
+
+
+def cmd_calibrate_camera(args) -> int:
+    """``rig calibrate --images``: one camera (see :mod:`rig.monocular`)."""
+    from rig.io.atomic import OutputSet
+    from rig.io.camerafiles import camera_output_paths, write_camera_outputs
+    from rig.monocular import calibrate_camera_images
+
+    if args.left or args.right or args.bag or args.side_by_side or args.sync != "none":
+        raise CliError("--images calibrates one camera: drop --left/--right/--side-by-side/"
+                       "--bag/--sync (or drop --images for a stereo rig)")
+    outs = args.out or ["camera.yaml"]
+    # Every output checked before the detection pass, not after it.
+    camera_output_paths(outs, args.camera_info)
+    _check_recording_path(args.recording)
+    cc = calibrate_camera_images(args.images, args.board, model=args.model,
+                                 max_views=args.max_views,
+                                 out_dir=Path(outs[0]).resolve().parent,
+                                 progress=not args.quiet, cache=not args.no_cache,
+                                 lens=args.lens, **_loss_options(args))
+    print(cc.summary())
+    # One set: the recording and every camera file are replaced together, or none is.
+    with OutputSet() as output_set:
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_camera_calibration
+
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=default_blueprint(
+                               robot=False, camera_views=("camera",))) as rec:
+                log_camera_calibration(rec, cc)
+        write_camera_outputs(cc, outs, camera_info_dir=args.camera_info,
+                             output_set=output_set)
+        written = output_set.destinations
+    for p in written:
+        print(f"wrote {p}")
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     from rig.io.atomic import OutputSet
     from rig.pipeline import calibrate_rig, rig_output_paths, write_rig_outputs
 
+    if args.images is not None:
+        return cmd_calibrate_camera(args)
     outs = args.out or ["rig.yaml"]
     # Every output checked before the detection pass, not after it.
     rig_output_paths(outs, args.camera_info)
@@ -228,7 +272,7 @@ def cmd_calibrate(args) -> int:
     fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
-                       progress=not args.quiet, loss=args.loss, sync=args.sync, fps=fps,
+                       progress=not args.quiet, **_loss_options(args), sync=args.sync, fps=fps,
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
                        cache=not args.no_cache, lens=args.lens,
                        prescreen=_prescreen(args.prescreen))
@@ -448,7 +492,18 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rig", description="Stereo-rig calibration (Mao, Zou & Zhu 2004 two-stage method), "
         "triangulation and Puma560 guidance over CAN, visualized in rerun.")
     sub = p.add_subparsers(dest="command", required=True)
+    _add_calibrate_points_parser(sub)
+    _add_experiment_parser(sub)
+    _add_synth_parser(sub)
+    _add_calibrate_parser(sub)
+    _add_triangulate_parser(sub)
+    _add_demo_parser(sub)
+    _add_guide_parser(sub)
+    return p
 
+
+def _add_calibrate_points_parser(sub) -> None:
+    """The ``rig calibrate-points`` command's options."""
     c = sub.add_parser("calibrate-points", help="calibrate one camera from correspondences",
                        description="Calibrate one camera from a correspondence file: the "
                        "project's JSON, or Zhang's Model.txt + dataN.txt folder.")
@@ -467,6 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="write the result as JSON")
     c.set_defaults(func=cmd_calibrate_points)
 
+
+def _add_experiment_parser(sub) -> None:
+    """The ``rig experiment`` command's options."""
     e = sub.add_parser("experiment", help="rerun the paper's simulation (Figures 2 and 3)")
     e.add_argument("name", choices=["paper-sim"])
     e.add_argument("--trials", type=int, default=100)
@@ -484,6 +542,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_experiment)
 
+
+def _add_synth_parser(sub) -> None:
+    """The ``rig synth`` command's options."""
     s = sub.add_parser("synth", help="write a synthetic recorded stereo sequence",
                        description="Render a board moved through a synthetic stereo rig "
                        "(the paper's §4.1 camera, without skew, on the left) and write it "
@@ -518,10 +579,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synth)
 
-    k = sub.add_parser("calibrate", help="calibrate a stereo rig from recorded sequences",
+
+def _add_calibrate_parser(sub) -> None:
+    """The ``rig calibrate`` command's options."""
+    k = sub.add_parser("calibrate", help="calibrate a stereo rig (or, with --images, one "
+                       "camera) from recorded sequences",
                        description="Detect the board in every frame pair, select diverse "
                        "views, calibrate each camera with the two-stage method and refine the "
                        "rig jointly.")
+    k.add_argument("--images", metavar="GLOB|FOLDER|VIDEO",
+                   help="calibrate one camera from these images instead of a rig (--out "
+                   "camera.yaml (default) / camera.json, --camera-info DIR: DIR/camera.yaml)")
     k.add_argument("--left", help="left image folder/glob or video")
     k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
     k.add_argument("--side-by-side", action="store_true",
@@ -553,8 +621,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "and skip those where nothing moved (with --sync none)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
-    k.add_argument("--loss", default="linear",
-                   choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
+    k.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
+                   help="stage-2 loss (default huber: robust, outlier corners rejected and "
+                   "listed; linear turns it off)")
+    k.add_argument("--f-scale", type=float,
+                   help="robust loss inlier scale, px (default 1)")
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
@@ -562,6 +633,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--quiet", action="store_true")
     k.set_defaults(func=cmd_calibrate)
 
+
+def _add_triangulate_parser(sub) -> None:
+    """The ``rig triangulate`` command's options."""
     t = sub.add_parser("triangulate", help="3D points with uncertainty from a calibrated rig")
     t.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
     t.add_argument("--points", help="CSV of u_left,v_left,u_right,v_right per line")
@@ -574,6 +648,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--spawn", action="store_true")
     t.set_defaults(func=cmd_triangulate)
 
+
+def _add_demo_parser(sub) -> None:
+    """The ``rig demo`` command's options."""
     d = sub.add_parser("demo", help="the whole mission on the embedded synthetic rig",
                        description="Render recorded sequences of a synthetic stereo rig, "
                        "calibrate it with the two-stage method, register it to a simulated "
@@ -589,6 +666,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_demo)
 
+
+def _add_guide_parser(sub) -> None:
+    """The ``rig guide`` command's options."""
     g = sub.add_parser("guide", help="guide the (simulated) Puma560 to a target over CAN",
                        description="Solve the IK for a target and drive the arm there over "
                        "CANopen (a simulated arm on a virtual bus unless --interface is "
@@ -612,8 +692,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
     g.add_argument("--spawn", action="store_true")
     g.set_defaults(func=cmd_guide)
-    return p
-
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     """The errors that end in one line and exit 2: :class:`rig.errors.RigError`,
