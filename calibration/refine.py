@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from scipy.optimize import least_squares
 
 from .camera import project_views, projection_rows, rational_denominator_into
-from .errors import ConvergenceError
+from .errors import ConvergenceError, DegenerateConfigurationError
 
 
 def robust_rho(z: np.ndarray, loss: str):
@@ -541,14 +541,33 @@ def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: fl
     -------
     cov_shared : array, shape (m, m)
     std_pose : array, shape (V, 6)
+
+    Raises
+    ------
+    DegenerateConfigurationError
+        A pose block or the reduced matrix is singular: a view whose pose, or a set of
+        views whose shared parameters, the data do not determine (named).
     """
-    Cinv = np.linalg.inv(C)
+    try:
+        Cinv = np.linalg.inv(C)
+    except np.linalg.LinAlgError:
+        bad = [v for v in range(len(C)) if np.linalg.matrix_rank(C[v]) < 6]
+        raise DegenerateConfigurationError(
+            f"the pose of view {bad[0] if bad else '?'} is not determined by its corners "
+            "(too few, or (nearly) collinear); drop that view or detect more of its corners",
+            view=bad[0] if bad else None) from None
     BC = B @ Cinv
     S = A - np.einsum("vac,vbc->ab", BC, B)
     # inverted at unit diagonal (Jacobi scaling): the rational lens's k1…k6 are strongly
     # correlated and span 1e10 in scale, beyond what an unscaled inverse keeps positive
     d = np.sqrt(np.maximum(np.diag(S), 1e-300))
-    Sinv = np.linalg.inv(S / np.outer(d, d)) / np.outer(d, d)
+    try:
+        Sinv = np.linalg.inv(S / np.outer(d, d)) / np.outer(d, d)
+    except np.linalg.LinAlgError:
+        raise DegenerateConfigurationError(
+            "the views do not determine the camera's parameters (singular normal equations): "
+            "record more views, tilted in different directions and spread over the image"
+            ) from None
     # pose block of the inverse: C⁻¹ + C⁻¹ Bᵀ S⁻¹ B C⁻¹
     P = Cinv + np.einsum("vac,ab,vbd->vcd", BC, Sinv, BC)
     std_pose = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0) * sigma2)

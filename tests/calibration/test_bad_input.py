@@ -104,3 +104,27 @@ def test_f_scale_must_be_finite_and_positive(views, f_scale):
     obj, img = views
     with pytest.raises(InvalidInputError, match="f_scale must be a finite number"):
         calibrate_camera(obj, img, SIZE, loss="huber", f_scale=f_scale)
+
+
+def test_singular_covariance_blocks_are_named_errors():
+    """A pose block or reduced matrix that cannot be inverted (a view with a handful of
+    corners in a long recording's view selection raised numpy's LinAlgError) is a named
+    DegenerateConfigurationError, the view given where one is to blame."""
+    from calibration.errors import DegenerateConfigurationError
+    from calibration.refine import arrowhead_covariance
+
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(200, 9 + 6 * 3))
+    N = J.T @ J
+    A, B, C = N[:9, :9], np.stack([N[:9, 9 + 6 * v:15 + 6 * v] for v in range(3)]), \
+        np.stack([N[9 + 6 * v:15 + 6 * v, 9 + 6 * v:15 + 6 * v] for v in range(3)])
+    cov, std = arrowhead_covariance(A, B, C, 1.0)  # the regular case inverts
+    assert np.all(np.isfinite(cov)) and std.shape == (3, 6)
+    C_bad = C.copy()
+    C_bad[1] = 0.0  # view 1: nothing determines its pose
+    with pytest.raises(DegenerateConfigurationError, match="view 1") as info:
+        arrowhead_covariance(A, B, C_bad, 1.0)
+    assert info.value.view == 1
+    A_bad = np.zeros_like(A)
+    with pytest.raises(DegenerateConfigurationError, match="do not determine"):
+        arrowhead_covariance(A_bad, np.zeros_like(B), C, 1.0)
