@@ -836,8 +836,57 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     cache_path = Path(cache_path) if (cache and cache_path is not None) else None
     store = _load_cache(cache_path)
 
-    # Frame counts and keys.
-    videos = store["videos"]
+    counts = _frame_counts(src, store["videos"])
+    n_left, n_right = counts
+    n_pairs = min(n_left, n_right)
+    unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
+    unpaired += [("right", i, src.right.name(i)) for i in range(n_pairs, n_right)]
+    partial = _truncated_pairs(src, counts, n_pairs)
+    results, pair_keys = _cached_pairs(store, cache_path, src, n_pairs, board, settings)
+    for i in partial:
+        results.pop(i, None)  # a partial frame is never used, even from an older cache
+    stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
+    todo = [i for i in range(0, n_pairs, stride) if i not in results and i not in partial]
+    still: list[int] = []  # sampled pairs the pre-screening found unchanged
+    if todo:
+        still = _detect_pairs(src, counts, todo, partial, results, board, settings,
+                              prescreen, stride, workers, progress)
+        if cache_path is not None:
+            skipped_still = set(still)
+            new_pairs = {pair_keys[i]: {"left": results[i][0].to_dict(),
+                                        "right": results[i][1].to_dict()}
+                         for i in todo if i not in skipped_still}
+            _merge_into_cache(cache_path, new_pairs, store["videos"])
+
+    sizes = {side: _camera_size(side, cam, results, n_pairs, partial, k)
+             for k, (side, cam) in enumerate((("left", src.left), ("right", src.right)))}
+    usable_views, rejected, n_l, n_r = _usable_views(src, results, n_pairs, partial, board,
+                                                     settings)
+    if n_pairs and n_l == 0 and n_r == 0:
+        raise _board_not_found(src, counts, n_pairs, board)
+    if len(usable_views) < min_pairs:
+        raise _too_few_pairs(usable_views, rejected, unpaired, n_pairs, n_l, n_r, min_pairs)
+
+    feats = np.array([
+        np.concatenate([view_features(board, v.ids, v.left, sizes["left"]),
+                        view_features(board, v.ids, v.right, sizes["right"])])
+        for v in usable_views
+    ])
+    scale = np.tile([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")], 2)
+    keep = select_views(feats / scale, max_views)
+    views = [usable_views[k] for k in keep]
+    return StereoDetections(
+        board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
+        unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
+        image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
+        n_detected=len(todo) - len(still),
+        n_skipped=n_pairs - len(partial) - len(results),
+    )
+
+
+def _frame_counts(src: StereoSource, videos: dict) -> list[int]:
+    """Frames of the left and right streams; video lengths come from (and go to) the
+    cache's ``videos`` table, counted in parallel when unknown."""
     hashes = [cam.frame_keys(1)[0].split(":")[0] if cam.kind == "video" else None
               for cam in (src.left, src.right)]
     uncounted = {h: cam for h, cam in zip(hashes, (src.left, src.right), strict=True)
@@ -846,102 +895,106 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         with ThreadPoolExecutor(max_workers=len(uncounted)) as ex:
             for h, n in zip(uncounted, ex.map(_video_length, uncounted.values()), strict=True):
                 videos[h] = n
-    counts = [len(cam.paths) if h is None else int(videos[h])
-              for h, cam in zip(hashes, (src.left, src.right), strict=True)]
-    n_left, n_right = counts
-    n_pairs = min(n_left, n_right)
-    unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
-    unpaired += [("right", i, src.right.name(i)) for i in range(n_pairs, n_right)]
-    partial = _truncated_pairs(src, counts, n_pairs)
+    return [len(cam.paths) if h is None else int(videos[h])
+            for h, cam in zip(hashes, (src.left, src.right), strict=True)]
+
+
+def _cached_pairs(store: dict, cache_path, src: StereoSource, n_pairs: int, board: Board,
+                  settings: DetectorSettings):
+    """``({pair index: (left, right) Detection}, pair keys)`` of the pairs the cache holds;
+    no keys (and no content hashing) without a cache."""
     results: dict[int, tuple[Detection, Detection]] = {}
-    if cache_path is not None:  # content hashes only serve the cache
-        keys_l = src.left.frame_keys(n_pairs)
-        keys_r = src.right.frame_keys(n_pairs)
-        pair_keys = [_pair_key(a, b, board, settings)
-                     for a, b in zip(keys_l, keys_r, strict=True)]
-        n_points = len(board.object_points())
-        n_bad = 0
-        for i, k in enumerate(pair_keys):
-            e = store["pairs"].get(k)
-            if e is not None:
-                pair = _cached_pair(e, n_points)
-                if pair is None:
-                    n_bad += 1
-                else:
-                    results[i] = pair
-        if n_bad:
-            _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
-    for i in partial:
-        results.pop(i, None)  # a partial frame is never used, even from an older cache
-    stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
-    todo = [i for i in range(0, n_pairs, stride) if i not in results and i not in partial]
-    still: list[int] = []  # sampled pairs the pre-screening found unchanged
+    if cache_path is None:  # content hashes only serve the cache
+        return results, []
+    keys_l = src.left.frame_keys(n_pairs)
+    keys_r = src.right.frame_keys(n_pairs)
+    pair_keys = [_pair_key(a, b, board, settings) for a, b in zip(keys_l, keys_r, strict=True)]
+    n_points = len(board.object_points())
+    n_bad = 0
+    for i, k in enumerate(pair_keys):
+        e = store["pairs"].get(k)
+        if e is not None:
+            pair = _cached_pair(e, n_points)
+            if pair is None:
+                n_bad += 1
+            else:
+                results[i] = pair
+    if n_bad:
+        _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
+    return results, pair_keys
 
+
+def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, results: dict,
+                  board: Board, settings: DetectorSettings, prescreen, stride: int,
+                  workers: int | None, progress: bool) -> list[int]:
+    """Detect the pairs ``todo`` into ``results`` on worker threads, behind a progress bar;
+    returns the sampled pairs the pre-screening skipped as unchanged."""
+    still: list[int] = []
     n_workers = workers or os.cpu_count() or 1
-    if todo:
-        # with pre-screening each detected pair stands for `stride` frames of the recording
-        bar = tqdm(total=len(todo) * stride, desc="detecting",
-                   unit="frame" if prescreen else "pair", disable=not progress)
-        all_images = src.left.kind == "images" and src.right.kind == "images" \
-            and prescreen is None
-        frames = [i for i in range(n_pairs) if i not in partial]
-        expect = (_header_sizes(src.left, "left", frames),
-                  _header_sizes(src.right, "right", frames))
-        if all_images:
-            tasks = ((i, src.left.paths[i], src.right.paths[i], board.spec, settings, expect)
-                     for i in todo)
-        else:
-            todo_set = set(todo)
-            gate = StillGate(prescreen.still_threshold, prescreen.thumbnail_scale) \
-                if prescreen else None
+    # with pre-screening each detected pair stands for `stride` frames of the recording
+    bar = tqdm(total=len(todo) * stride, desc="detecting",
+               unit="frame" if prescreen else "pair", disable=not progress)
+    all_images = src.left.kind == "images" and src.right.kind == "images" \
+        and prescreen is None
+    frames = [i for i in range(min(counts)) if i not in partial]
+    expect = (_header_sizes(src.left, "left", frames),
+              _header_sizes(src.right, "right", frames))
+    if all_images:
+        tasks = ((i, src.left.paths[i], src.right.paths[i], board.spec, settings, expect)
+                 for i in todo)
+    else:
+        todo_set = set(todo)
+        gate = StillGate(prescreen.still_threshold, prescreen.thumbnail_scale) \
+            if prescreen else None
 
-            def tasks_of_moved():
-                for i, gl, gr in _iter_video_pairs(src, counts, todo_set.__contains__):
-                    if gate is None or gate.moved(gl, gr):
-                        yield i, gl, gr, board.spec, settings, expect
-                    else:
-                        still.append(i)
-                        bar.update(stride)
+        def tasks_of_moved():
+            for i, gl, gr in _iter_video_pairs(src, counts, todo_set.__contains__):
+                if gate is None or gate.moved(gl, gr):
+                    yield i, gl, gr, board.spec, settings, expect
+                else:
+                    still.append(i)
+                    bar.update(stride)
 
-            tasks = tasks_of_moved()
-        try:
-            for i, dl, dr in _run_pass(_detect_pair, tasks, n_workers if len(todo) > 1 else 1):
-                results[i] = (dl, dr)
-                bar.update(stride)
-        finally:
-            bar.close()
-        skipped_still = set(still)
-        missing = [i for i in todo if i not in results and i not in skipped_still]
-        if missing:
-            raise VideoDecodeError(
-                f"frames {missing[:5]} of the sequence could not be read back "
-                "(the videos ended early)"
+        tasks = tasks_of_moved()
+    try:
+        for i, dl, dr in _run_pass(_detect_pair, tasks, n_workers if len(todo) > 1 else 1):
+            results[i] = (dl, dr)
+            bar.update(stride)
+    finally:
+        bar.close()
+    skipped_still = set(still)
+    missing = [i for i in todo if i not in results and i not in skipped_still]
+    if missing:
+        raise VideoDecodeError(
+            f"frames {missing[:5]} of the sequence could not be read back "
+            "(the videos ended early)"
+        )
+    return still
+
+
+def _camera_size(side: str, cam, results: dict, n_pairs: int, partial: dict, idx: int
+                 ) -> tuple[int, int]:
+    """The one image size of a camera's detected frames ((0, 0) when none was detected);
+    frames that differ raise an ImageSizeError naming two of them."""
+    ref = None
+    for i in range(n_pairs):
+        if i in partial or i not in results:  # or skipped by the pre-screening
+            continue
+        s = tuple(results[i][idx].image_size)
+        if ref is None:
+            ref = (s, i)
+        elif s != ref[0]:
+            raise ImageSizeError(
+                f"{side} frames differ in size: {cam.name(ref[1])} is {ref[0][0]}×"
+                f"{ref[0][1]} but {cam.name(i)} is {s[0]}×{s[1]}; one camera's images "
+                "must all have the same size"
             )
-        if cache_path is not None:
-            new_pairs = {pair_keys[i]: {"left": results[i][0].to_dict(),
-                                        "right": results[i][1].to_dict()}
-                         for i in todo if i not in skipped_still}
-            _merge_into_cache(cache_path, new_pairs, videos)
+    return ref[0] if ref else (0, 0)
 
-    # Image sizes must agree within each camera.
-    sizes = {}
-    for side, idx, cam in (("left", 0, src.left), ("right", 1, src.right)):
-        ref = None
-        for i in range(n_pairs):
-            if i in partial or i not in results:  # or skipped by the pre-screening
-                continue
-            s = tuple(results[i][idx].image_size)
-            if ref is None:
-                ref = (s, i)
-            elif s != ref[0]:
-                raise ImageSizeError(
-                    f"{side} frames differ in size: {cam.name(ref[1])} is {ref[0][0]}×"
-                    f"{ref[0][1]} but {cam.name(i)} is {s[0]}×{s[1]}; one camera's images "
-                    "must all have the same size"
-                )
-        sizes[side] = ref[0] if ref else (0, 0)
 
-    # Usable pairs.
+def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
+                  board: Board, settings: DetectorSettings):
+    """``(usable views, rejected (frame, reason), frames with the board left, right)``."""
     rejected: list[tuple[int, str]] = []
     usable_views: list[StereoView] = []
     min_common = 4 if isinstance(board, ChessBoard) else max(4, settings.min_charuco_corners)
@@ -970,46 +1023,40 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
             continue
         usable_views.append(StereoView(i, ids, dl.corners[il], dr.corners[ir], obj_all[ids],
                                        (src.left.name(i), src.right.name(i))))
-    if n_pairs and n_l == 0 and n_r == 0:
-        seen = []
-        try:
-            first = _read_image(src.left.paths[0]) if src.left.kind == "images" else \
-                next(iter(_iter_video_pairs(src, counts)))[1]
-            seen = _what_is_seen(first, board)
-        except (SequenceError, StopIteration):
-            pass
-        raise BoardNotFoundError(
-            f"no frame had a {board.size_text} {board.kind} ({board.spec}) in either camera "
-            f"({n_pairs} pairs looked at); in the first left frame ({src.left.name(0)}) "
-            f"there is: {'; '.join(seen) or 'nothing recognizable'}"
-        )
-    if len(usable_views) < min_pairs:
-        reasons: dict[str, int] = {}
-        for _, r in rejected:
-            for part in r.split("; "):
-                key = re.sub(r"\(.*?\)", "(…)", part)
-                reasons[key] = reasons.get(key, 0) + 1
-        summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1]))
-        raise TooFewPairsError(
-            f"only {len(usable_views)} usable pairs of {n_pairs} (need {min_pairs}): "
-            f"board found in {n_l} left and {n_r} right frames; rejections: {summary}"
-            + (f"; {len(unpaired)} unpaired frames" if unpaired else "")
-        )
+    return usable_views, rejected, n_l, n_r
 
-    feats = np.array([
-        np.concatenate([view_features(board, v.ids, v.left, sizes["left"]),
-                        view_features(board, v.ids, v.right, sizes["right"])])
-        for v in usable_views
-    ])
-    scale = np.tile([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")], 2)
-    keep = select_views(feats / scale, max_views)
-    views = [usable_views[k] for k in keep]
-    return StereoDetections(
-        board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
-        unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
-        image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
-        n_detected=len(todo) - len(still),
-        n_skipped=n_pairs - len(partial) - len(results),
+
+def _board_not_found(src: StereoSource, counts, n_pairs: int, board: Board
+                     ) -> BoardNotFoundError:
+    """The error when no frame had the board: says what the first left frame shows."""
+    seen = []
+    try:
+        first = _read_image(src.left.paths[0]) if src.left.kind == "images" else \
+            next(iter(_iter_video_pairs(src, counts)))[1]
+        seen = _what_is_seen(first, board)
+    except (SequenceError, StopIteration):
+        pass
+    return BoardNotFoundError(
+        f"no frame had a {board.size_text} {board.kind} ({board.spec}) in either camera "
+        f"({n_pairs} pairs looked at); in the first left frame ({src.left.name(0)}) "
+        f"there is: {'; '.join(seen) or 'nothing recognizable'}"
+    )
+
+
+def _too_few_pairs(usable_views, rejected, unpaired, n_pairs: int, n_l: int, n_r: int,
+                   min_pairs: int) -> TooFewPairsError:
+    """The error when fewer than ``min_pairs`` pairs are usable, with the rejections counted
+    by reason."""
+    reasons: dict[str, int] = {}
+    for _, r in rejected:
+        for part in r.split("; "):
+            key = re.sub(r"\(.*?\)", "(…)", part)
+            reasons[key] = reasons.get(key, 0) + 1
+    summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1]))
+    return TooFewPairsError(
+        f"only {len(usable_views)} usable pairs of {n_pairs} (need {min_pairs}): "
+        f"board found in {n_l} left and {n_r} right frames; rejections: {summary}"
+        + (f"; {len(unpaired)} unpaired frames" if unpaired else "")
     )
 
 

@@ -1,0 +1,124 @@
+"""The shape of the code base: the import graph and the length of functions.
+
+The rules (DEVELOPERS' guide, issue 12): ``rig`` uses ``calibration`` and ``guidance``; those
+two never import ``rig`` or each other; the import graph of the project's modules has no
+cycle (function-level imports included); no function body is longer than 80 lines unless its
+docstring says why (a sentence with "long because").
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("calibration", "rig", "guidance")
+MAX_BODY_LINES = 80
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for pkg in PACKAGES:
+        for path in sorted((REPO / pkg).rglob("*.py")):
+            parts = list(path.relative_to(REPO).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            mods[".".join(parts)] = path
+    return mods
+
+
+def _imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """Project modules that module ``name`` imports, anywhere in its body."""
+    is_pkg = path.name == "__init__.py"
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = name.split(".")
+                base = base[: len(base) - node.level + (1 if is_pkg else 0)]
+                prefix = ".".join(base + ([node.module] if node.module else []))
+            else:
+                prefix = node.module or ""
+            targets = [f"{prefix}.{a.name}" if f"{prefix}.{a.name}" in modules else prefix
+                       for a in node.names]
+        else:
+            continue
+        for t in targets:
+            while t and t not in modules:  # ``import a.b.c`` of a non-module attribute
+                t = t.rpartition(".")[0]
+            if t and t != name:
+                out.add(t)
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    modules = _modules()
+    return {m: _imports(m, p, modules) for m, p in modules.items()}
+
+
+def test_calibration_and_guidance_import_neither_rig_nor_each_other():
+    bad = []
+    for mod, deps in _graph().items():
+        top = mod.split(".")[0]
+        for d in deps:
+            other = d.split(".")[0]
+            if top in ("calibration", "guidance") and other != top:
+                bad.append(f"{mod} imports {d}")
+    assert not bad, bad
+
+
+def test_the_import_graph_has_no_cycle():
+    graph = _graph()
+    # Tarjan's strongly connected components; any component of 2+ modules is a cycle.
+    index, low, stack, on, cycles = {}, {}, [], set(), []
+
+    def visit(v, counter=[0]):  # noqa: B006 - a counter shared by the recursion
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert not cycles, cycles
+
+
+def test_long_functions_say_why():
+    long = []
+    for path in _modules().values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            doc = ast.get_docstring(node) or ""
+            body = node.body[1:] if doc and len(node.body) > 1 else node.body
+            n = node.end_lineno - body[0].lineno + 1
+            if n > MAX_BODY_LINES and "long because" not in doc.lower():
+                long.append(f"{path.relative_to(REPO)}:{node.lineno} {node.name} ({n} lines)")
+    assert not long, long
+
+
+def test_the_graph_sees_the_imports():
+    """The checks above are only as good as the graph: it must see known edges."""
+    graph = _graph()
+    assert "calibration.camera" in graph["calibration.calibrate"]
+    assert "rig.errors" in graph["rig.cli"]
+    assert any(d.startswith("guidance") for d in graph["rig.demo"])
