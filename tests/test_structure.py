@@ -2,7 +2,8 @@
 
 The rules (DEVELOPERS' guide, issue 12): ``rig`` uses ``calibration`` and ``guidance``; those
 two never import ``rig`` or each other; the import graph of the project's modules has no
-cycle (function-level imports included); no function body is longer than 80 lines unless its
+cycle (function-level imports included, ``if TYPE_CHECKING:`` imports not: they never
+run); no function body is longer than 80 lines unless its
 docstring says why (a sentence with "long because").
 """
 
@@ -31,7 +32,14 @@ def _imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
     """Project modules that module ``name`` imports, anywhere in its body."""
     is_pkg = path.name == "__init__.py"
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    # imports under ``if TYPE_CHECKING:`` are for annotations only: never executed
+    typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                   and "TYPE_CHECKING" in ast.unparse(node.test)
+                   for stmt in node.body for n in ast.walk(stmt)}
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
