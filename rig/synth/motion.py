@@ -35,6 +35,7 @@ from tqdm import tqdm
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
+from rig.stereo.sync import Track
 from rig.synth.render import (
     DEFAULT_BOARD,
     default_rig,
@@ -159,6 +160,30 @@ def smooth_board_path(rig: StereoRig, board: Board | str, t_start: float, t_end:
     times = t_start + s * arc / (speed_px * fps * s[-1])
     return BoardPath(make_interp_spline(times, M[:, :3, 3], k=5),
                      make_interp_spline(times, rv, k=5), float(times[0]), float(times[-1]))
+
+
+def projected_track(path: BoardPath, board: Board, camera, T_cam_left: np.ndarray,
+                    instants, stamps, sigma: float, rng: np.random.Generator) -> Track:
+    """The corners one camera would report along ``path``, without rendering.
+
+    Exact projections of the board at ``instants`` (s, on the path's clock) plus Gaussian
+    noise ``sigma`` (px), all or none per frame as a chessboard detector reports them (none
+    when a corner comes within 5 px of the border); stamped ``stamps``.  ``T_cam_left`` (4, 4)
+    maps the rig's left frame into this camera's.
+    """
+    X = board.object_points()
+    ids, corners = [], []
+    w, h = camera.image_size
+    for M in path.poses(instants):
+        T = T_cam_left @ M
+        uv = camera.project(X @ T[:3, :3].T + T[:3, 3])
+        if np.all((uv > 5) & (uv < [w - 6, h - 6])):
+            ids.append(np.arange(len(X)))
+            corners.append(uv + rng.normal(0.0, sigma, uv.shape))
+        else:
+            ids.append(np.zeros(0, int))
+            corners.append(np.zeros((0, 2)))
+    return Track(np.asarray(stamps, float), ids, corners)
 
 
 def _render_exposed(camera, path: BoardPath, T_cam_left: np.ndarray, t_mid: float,

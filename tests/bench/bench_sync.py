@@ -22,7 +22,7 @@ import numpy as np
 from calibration import CalibrationError, calibrate_stereo
 from calibration.poses import rvec_from_rotation
 from rig.stereo.sync import Track, board_poses, body_velocities, estimate_offset, pair_at_instants
-from rig.synth.motion import smooth_board_path
+from rig.synth.motion import projected_track, smooth_board_path
 from rig.synth.render import default_rig
 from rig.targets.boards import parse_board
 
@@ -33,16 +33,7 @@ T_RIGHT_LEFT[:3, :3], T_RIGHT_LEFT[:3, 3] = RIG.R, RIG.T
 
 
 def track(path, camera, T_cam_left, instants, stamps, sigma, rng) -> Track:
-    X = BOARD.object_points()
-    ids, corners = [], []
-    w, h = camera.image_size
-    for M in path.poses(instants):
-        T = T_cam_left @ M
-        uv = camera.project(X @ T[:3, :3].T + T[:3, 3])
-        ok = np.all((uv > 5) & (uv < [w - 6, h - 6]))
-        ids.append(np.arange(len(X)) if ok else np.zeros(0, int))
-        corners.append(uv + rng.normal(0, sigma, uv.shape) if ok else np.zeros((0, 2)))
-    return Track(np.asarray(stamps, float), ids, corners)
+    return projected_track(path, BOARD, camera, T_cam_left, instants, stamps, sigma, rng)
 
 
 def calibrate(pairs):

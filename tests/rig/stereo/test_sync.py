@@ -21,7 +21,7 @@ from rig.stereo.sync import (
     interpolate_track,
     pair_at_instants,
 )
-from rig.synth.motion import smooth_board_path
+from rig.synth.motion import projected_track, smooth_board_path
 from rig.synth.render import default_rig
 from rig.targets.boards import parse_board
 
@@ -37,20 +37,7 @@ def path():
 
 
 def _track(path, camera, T_cam_left, instants, stamps, sigma, rng) -> Track:
-    """Projected corners (all or none per frame, as a chessboard detector) plus noise."""
-    X = BOARD.object_points()
-    ids, corners = [], []
-    w, h = camera.image_size
-    for M in path.poses(instants):
-        T = T_cam_left @ M
-        uv = camera.project(X @ T[:3, :3].T + T[:3, 3])
-        if np.all((uv > 5) & (uv < [w - 6, h - 6])):
-            ids.append(np.arange(len(X)))
-            corners.append(uv + rng.normal(0.0, sigma, uv.shape))
-        else:
-            ids.append(np.zeros(0, int))
-            corners.append(np.zeros((0, 2)))
-    return Track(np.asarray(stamps, float), ids, corners)
+    return projected_track(path, BOARD, camera, T_cam_left, instants, stamps, sigma, rng)
 
 
 def _velocities(track: Track, camera):
