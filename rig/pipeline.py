@@ -32,7 +32,6 @@ from calibration import (
 )
 from rig.errors import (
     DegenerateRigError,
-    OutputPathError,
     RigCalibrationError,
     SequenceError,
     TooFewPairsError,
@@ -648,7 +647,7 @@ def rig_output_paths(outputs, camera_info_dir=None) -> list[Path]:
         A wrong extension, an unwritable path, a ``camera_info_dir`` that is a file, or one
         file given twice (named).
     """
-    from rig.io.atomic import check_output_dir, check_output_file
+    from rig.io.atomic import check_distinct_outputs, check_output_dir, check_output_file
     from rig.io.rigfiles import JSON_SUFFIXES, OPENCV_SUFFIXES
 
     paths = [check_output_file(out, "--out", OPENCV_SUFFIXES + JSON_SUFFIXES)
@@ -656,14 +655,7 @@ def rig_output_paths(outputs, camera_info_dir=None) -> list[Path]:
     if camera_info_dir is not None:
         directory = check_output_dir(camera_info_dir, "--camera-info")
         paths += [directory / "left.yaml", directory / "right.yaml"]
-    seen: dict[Path, Path] = {}
-    for p in paths:
-        key = p.absolute()
-        if key in seen:
-            raise OutputPathError(f"{p} would be written twice in one run; give each output "
-                                  "its own path")
-        seen[key] = p
-    return paths
+    return check_distinct_outputs(paths)
 
 
 def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None,

@@ -336,6 +336,25 @@ def check_output_dir(path: str | os.PathLike, what: str = "output directory") ->
     return path
 
 
+def check_distinct_outputs(paths: list[Path], hint: str = "") -> list[Path]:
+    """``paths`` unchanged, after checking that no file is named twice (``hint`` says by
+    which options, e.g. ``"by --out, or by --out and --camera-info"``).
+
+    Raises
+    ------
+    OutputPathError
+        The first path named twice.
+    """
+    seen = set()
+    for p in paths:
+        if p.absolute() in seen:
+            by = f" ({hint})" if hint else ""
+            raise OutputPathError(f"{p} would be written twice in one run{by}; give each "
+                                  "output its own path")
+        seen.add(p.absolute())
+    return paths
+
+
 @contextlib.contextmanager
 def atomic_write(
     path: str | os.PathLike, mode: str = "w", encoding: str | None = "utf-8",

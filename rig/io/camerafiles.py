@@ -25,8 +25,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rig.errors import OutputPathError
-from rig.io.atomic import OutputSet, check_output_dir, check_output_file
+from rig.io.atomic import (
+    OutputSet,
+    check_distinct_outputs,
+    check_output_dir,
+    check_output_file,
+)
 from rig.io.rigfiles import (
     JSON_SUFFIXES,
     OPENCV_SUFFIXES,
@@ -69,13 +73,7 @@ def camera_output_paths(outputs, camera_info_dir=None) -> list[Path]:
              for out in outputs]
     if camera_info_dir is not None:
         paths.append(check_output_dir(camera_info_dir, "--camera-info") / CAMERA_INFO_NAME)
-    seen = set()
-    for p in paths:
-        if p.absolute() in seen:
-            raise OutputPathError(f"{p} would be written twice in one run (by --out, or by "
-                                  "--out and --camera-info); give each output its own path")
-        seen.add(p.absolute())
-    return paths
+    return check_distinct_outputs(paths, "by --out, or by --out and --camera-info")
 
 
 def camera_opencv_text(cc, suffix: str = ".yaml") -> str:
