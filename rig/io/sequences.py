@@ -611,7 +611,7 @@ def _what_is_seen(img: np.ndarray, board: Board) -> list[str]:
 
 
 def _empty_cache() -> dict:
-    return {"version": 1, "pairs": {}, "videos": {}}
+    return {"version": 1, "pairs": {}, "videos": {}, "frames": {}}
 
 
 def _cache_warning(path: Path, why: str) -> None:
@@ -632,7 +632,8 @@ def _load_cache(path: Path | None, warn: bool = True) -> dict:
         return _empty_cache()
     if not (isinstance(data, dict) and data.get("version") == 1
             and isinstance(data.setdefault("pairs", {}), dict)
-            and isinstance(data.setdefault("videos", {}), dict)):
+            and isinstance(data.setdefault("videos", {}), dict)
+            and isinstance(data.setdefault("frames", {}), dict)):
         if warn:
             _cache_warning(path, "not a detection cache of this version; ignored and rebuilt")
         return _empty_cache()
@@ -643,22 +644,31 @@ def _load_cache(path: Path | None, warn: bool = True) -> dict:
     return data
 
 
-def _cached_pair(entry, n_points: int) -> tuple[Detection, Detection] | None:
-    """The two detections of a cache entry, or None when it is malformed (ids outside the
-    board, corners and ids of different lengths, ...): such an entry is detected again."""
+def _cached_detection(entry, n_points: int) -> Detection | None:
+    """The detection of a cache entry, or None when it is malformed (ids outside the board,
+    corners and ids of different lengths, ...): such an entry is detected again."""
     try:
-        pair = (Detection.from_dict(entry["left"]), Detection.from_dict(entry["right"]))
+        d = Detection.from_dict(entry)
     except (KeyError, TypeError, ValueError, AttributeError, IndexError):
         return None
-    for d in pair:
-        if (len(d.corners) != len(d.ids) or not np.all(np.isfinite(d.corners))
-                or (len(d.ids) and (d.ids.min() < 0 or d.ids.max() >= n_points))
-                or len(np.unique(d.ids)) != len(d.ids) or len(d.image_size) != 2):
-            return None
-    return pair
+    if (len(d.corners) != len(d.ids) or not np.all(np.isfinite(d.corners))
+            or (len(d.ids) and (d.ids.min() < 0 or d.ids.max() >= n_points))
+            or len(np.unique(d.ids)) != len(d.ids) or len(d.image_size) != 2):
+        return None
+    return d
 
 
-def _merge_into_cache(path: Path, pairs: dict, videos: dict) -> None:
+def _cached_pair(entry, n_points: int) -> tuple[Detection, Detection] | None:
+    """The two detections of a stereo cache entry, or None when either is malformed."""
+    try:
+        dl, dr = (_cached_detection(entry[side], n_points) for side in ("left", "right"))
+    except (KeyError, TypeError):
+        return None
+    return None if dl is None or dr is None else (dl, dr)
+
+
+def _merge_into_cache(path: Path, pairs: dict, videos: dict, frames: dict | None = None
+                      ) -> None:
     """Add entries to the cache file, keeping those that other runs wrote meanwhile.
 
     Two runs into one folder would otherwise lose entries (the last writer wins): the file
@@ -673,6 +683,7 @@ def _merge_into_cache(path: Path, pairs: dict, videos: dict) -> None:
             store = _load_cache(path, warn=False)
             store["pairs"].update(pairs)
             store["videos"].update(videos)
+            store["frames"].update(frames or {})
             atomic_write_text(path, json.dumps(store))
     except OSError as exc:
         _cache_warning(path, f"the detection cache could not be written ({exc})")
@@ -1248,13 +1259,20 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
         cache_path = Path(out_dir) / CACHE_NAME
     cache_path = Path(cache_path) if (cache and cache_path is not None) else None
     store = _load_cache(cache_path)
-    frames_cache = store.setdefault("frames", {})
     results: dict[int, Detection] = {}
     keys = []
     if cache_path is not None:
         keys = [_pair_key(k, "", board, settings) for k in cam.frame_keys(n)]
-        results = {i: Detection.from_dict(frames_cache[k]) for i, k in enumerate(keys)
-                   if k in frames_cache and i not in partial}
+        n_points, n_bad = len(board.object_points()), 0
+        for i, k in enumerate(keys):
+            if k in store["frames"] and i not in partial:
+                d = _cached_detection(store["frames"][k], n_points)
+                if d is None:
+                    n_bad += 1
+                else:
+                    results[i] = d
+        if n_bad:
+            _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
     todo = [i for i in range(n) if i not in results and i not in partial]
     if todo:
         todo_set = set(todo)
@@ -1273,9 +1291,8 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
             raise VideoDecodeError(f"{cam.video}: frames {missing[:5]} could not be read back "
                                    "(the video ended early)")
         if cache_path is not None:
-            frames_cache.update({keys[i]: results[i].to_dict() for i in todo})
-            cache_path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(cache_path, json.dumps(store))
+            _merge_into_cache(cache_path, {}, {},
+                              {keys[i]: results[i].to_dict() for i in todo})
     return _camera_detections(board, results, partial, names, cam, settings, max_views,
                               min_views, cache_path, len(todo))
 

@@ -187,3 +187,25 @@ def test_stereo_rejected_corners_in_report_json_and_recording(mono, tmp_path, ca
     assert len(rec["/rig/right/image/rejected"]["Points2D:positions"]) == 1
     logs = [str(t) for t in rec["/log/calibration"]["TextLog:text"]]
     assert any(f"rejected corner {entry['ids'][30]} of right frame" in t for t in logs)
+
+
+def test_a_malformed_cache_entry_is_detected_again(mono, capsys):
+    """One-camera cache entries get the stereo entries' checks: a malformed one is ignored
+    with one warning naming the file and that frame is detected again (it raised a
+    traceback from Detection.from_dict)."""
+    seq, out, args, truth = mono
+    work = out.parent / "malformed"
+    shutil.copytree(out, work, dirs_exist_ok=True)
+    cache_path = work / "detections_cache.json"
+    cache = json.loads(cache_path.read_text())
+    key = sorted(cache["frames"])[0]
+    good = cache["frames"][key]
+    cache["frames"][key] = dict(good, ids="not ids")
+    cache_path.write_text(json.dumps(cache))
+    capsys.readouterr()
+    assert main([a.replace(str(out), str(work)) for a in args]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {cache_path}: 1 malformed entries ignored (detected again)" in err
+    again = json.loads(cache_path.read_text())["frames"][key]
+    assert again["ids"] == good["ids"]
+    np.testing.assert_allclose(again["corners"], good["corners"], atol=1e-9)
