@@ -273,6 +273,15 @@ def _video_length(cam: _Camera) -> int:
     return n
 
 
+def _truncation(cam: _Camera, n: int):
+    """:func:`rig.io.video.truncated_frames` of a video camera that decoded ``n`` frames,
+    against the frame count its container declares."""
+    cap = _open_capture(cam)
+    declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    return truncated_frames(cam.video, n, declared)
+
+
 def _truncated_pairs(src: StereoSource, counts: list[int], n_pairs: int) -> dict[int, str]:
     """``{frame: reason}`` of the pairs with a partial (truncated) video frame, to drop.
 
@@ -284,10 +293,7 @@ def _truncated_pairs(src: StereoSource, counts: list[int], n_pairs: int) -> dict
         if cam.kind != "video" or cam.video in seen:
             continue
         seen.add(cam.video)
-        cap = _open_capture(cam)
-        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        cap.release()
-        trunc = truncated_frames(cam.video, n, declared)
+        trunc = _truncation(cam, n)
         if trunc is None:
             continue
         who = "both" if src.side_by_side else side
@@ -1249,10 +1255,7 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
     if cam.kind == "images":
         check_one_size(names, [image_size_from_header(p) for p in cam.paths])
     else:
-        cap = _open_capture(cam)
-        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        cap.release()
-        trunc = truncated_frames(cam.video, n, declared)
+        trunc = _truncation(cam, n)
         if trunc is not None:
             partial = {i: f"{trunc.reason}; dropped" for i in range(trunc.first, n)}
     if cache_path is None and out_dir is not None:
