@@ -222,7 +222,7 @@ def cmd_calibrate_camera(args) -> int:
     from rig.io.camerafiles import camera_output_paths, write_camera_outputs
     from rig.monocular import calibrate_camera_images
 
-    if args.left or args.right or args.bag or args.side_by_side or args.sync != "none":
+    if args.left or args.right or args.bag or args.side_by_side or args.sync is not None:
         raise CliError("--images calibrates one camera: drop --left/--right/--side-by-side/"
                        "--bag/--sync (or drop --images for a stereo rig)")
     outs = args.out or ["camera.yaml"]
@@ -610,8 +610,9 @@ def _add_calibrate_parser(sub) -> None:
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
                    help="with --bag: the two image topics (Image or CompressedImage)")
-    k.add_argument("--sync", default="none", metavar="auto|none|stamps|frames:N|seconds:S",
-                   help="none: frame i with frame i; auto: estimate the time offset of "
+    k.add_argument("--sync", metavar="auto|none|stamps|frames:N|seconds:S",
+                   help="default: frame i with frame i, by stamp when both inputs' stamps "
+                   "show a dropped frame; none: frame i with frame i always; auto: estimate the time offset of "
                    "free-running cameras from the board's motion; frames:N / seconds:S: a "
                    "known offset (right = left + offset); stamps: nearest common stamp")
     k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",

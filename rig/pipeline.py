@@ -42,6 +42,7 @@ from rig.io.sequences import (
     StereoDetections,
     StereoView,
     detect_stereo_sequence,
+    open_stereo,
     select_views,
     view_coverage,
     view_features,
@@ -364,16 +365,35 @@ def _board_velocities(stream: CameraStream, track: Track, board, side: str,
     return body_velocities(track.times, rv, tv, float(np.hypot(x1 - x0, y1 - y0)))
 
 
+def nearest_stamps(t_left: np.ndarray, t_right: np.ndarray, tolerance: float) -> dict:
+    """``{left frame: right frame}`` of the nearest right stamp within ``tolerance``.
+
+    Parameters
+    ----------
+    t_left : array, shape (N,)
+    t_right : array, shape (M,), M ≥ 1
+        Stamps (s) on a common clock.
+    tolerance : float
+        Largest stamp difference (s).
+    """
+    t_right = np.asarray(t_right, float)
+    partner = {}
+    for k, t in enumerate(np.asarray(t_left, float)):
+        j = int(np.argmin(np.abs(t_right - t)))
+        if abs(t_right[j] - t) <= tolerance:
+            partner[k] = j
+    return partner
+
+
 def _nearest_stamp_pairs(left: Track, right: Track, tolerance: float):
     """Pairs by nearest stamp within ``tolerance`` (s): ``(pairs, dropped, partner)``,
     ``partner[left frame] = right frame``."""
-    pairs, dropped, used = [], [], {}
-    for k, t in enumerate(left.times):
-        j = int(np.argmin(np.abs(right.times - t)))
-        if abs(right.times[j] - t) > tolerance:
+    pairs, dropped, used = [], [], nearest_stamps(left.times, right.times, tolerance)
+    for k in range(len(left.times)):
+        if k not in used:
             dropped.append((k, f"no right frame within {tolerance * 1e3:.1f} ms"))
             continue
-        used[k] = j
+        j = used[k]
         if not (len(left.ids[k]) and len(right.ids[j])):
             side = "left" if not len(left.ids[k]) else "right"
             dropped.append((k, f"{side}: no board"))
@@ -499,7 +519,14 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
 
 def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
             timing: dict) -> StereoDetections:
-    """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``)."""
+    """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``,
+    stamped inputs whose frame i are not each other's, :func:`index_pairing_breaks`)."""
+    note = None
+    if sync is None:  # the default: by index, unless the inputs' own stamps say otherwise
+        sync = "none"
+        if bag is None and not side_by_side and common.get("prescreen") is None:
+            note = index_pairing_breaks(left, right)
+            sync = "stamps" if note else sync
     if bag is not None:
         if left is not None or right is not None or side_by_side or not topics \
                 or len(topics) != 2:
@@ -517,14 +544,75 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if common.pop("prescreen", None) is not None:
         raise SequenceError(f"--prescreen samples frames by index; it cannot be combined with "
                             f"--sync {sync} (streams put in time need every frame's corners)")
-    return detect_synchronized(left, right, board, sync, **timing, **common)
+    det = detect_synchronized(left, right, board, sync, **timing, **common)
+    if note:
+        det.sync["text"] += f" ({note}; --sync none pairs by index)"
+        det.sync["why"] = note
+    return det
+
+
+def index_pairing_breaks(left, right) -> str | None:
+    """Why frame i of the left input is not frame i of the right one by their own stamps,
+    when both carry stamps on one clock (None when they agree, or without such stamps).
+
+    Image folders' stamps (an EuRoC ``data.csv`` or nanosecond file names) are read always;
+    videos' container stamps only when their declared frame counts differ (reading them
+    decodes the whole video).  The stamps count as one clock when nearest-stamp pairing
+    within half a frame pairs at least half the frames: a dropped or an extra frame in one
+    stream then breaks index pairing from there on (every later pair would be two instants);
+    extra frames at the end of one stream do not (the index pass reports them unpaired).
+
+    Parameters
+    ----------
+    left, right
+        As :func:`calibrate_rig`.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"both inputs carry stamps (data.csv) and left frame 5 (…) is +50.0 ms from
+        right frame 5 (…): 20 left and 19 right frames, paired by stamp"``.
+    """
+    import cv2
+
+    src = open_stereo(left, right)
+    cams = (src.left, src.right)
+    if all(c.kind == "video" for c in cams):
+        counts = []
+        for c in cams:
+            cap = cv2.VideoCapture(str(c.video))
+            counts.append(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+            cap.release()
+        if counts[0] == counts[1] and counts[0] > 0:
+            return None
+    elif not all(c.kind == "images" for c in cams):
+        return None
+    frames = [camera_frames(spec, side) for spec, side in ((left, "left"), (right, "right"))]
+    sources = {f.stamp_source for f in frames}
+    if not sources <= {"data.csv", "file names", "container"} or len(sources) != 1:
+        return None
+    tl, tr = (np.asarray(f.times, float) for f in frames)
+    if len(tl) < 2 or len(tr) < 1:
+        return None
+    tol = 0.5 * float(np.median(np.diff(tl)))
+    n = min(len(tl), len(tr))
+    off = np.nonzero(np.abs(tl[:n] - tr[:n]) > tol)[0]
+    if not len(off):
+        return None  # the longer stream's last frames are reported unpaired by index
+    if len(nearest_stamps(tl, tr, tol)) < 0.5 * n:
+        return None  # not one clock: index pairing stays (free-running: --sync auto)
+    k = int(off[0])
+    return (f"both inputs carry stamps ({sources.pop()}) and left frame {k} "
+            f"({frames[0].names[k]}) is {1e3 * (tr[k] - tl[k]):+.1f} ms from right frame {k} "
+            f"({frames[1].names[k]}): {len(tl)} left and {len(tr)} right frames, "
+            "paired by stamp")
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = DEFAULT_LOSS,
                   f_scale: float = DEFAULT_F_SCALE, workers: int | None = None,
-                  sync: str = "none", fps=None,
+                  sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
                   prescreen=None) -> RigCalibration:
@@ -544,10 +632,12 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
         Where the detection cache lives.
-    sync : str
+    sync : str, optional
         ``none`` pairs frame i with frame i (cached detection pass); ``auto``, ``stamps``,
         ``frames:N`` or ``seconds:S`` put the streams in time first
-        (:func:`detect_synchronized`; no cache).
+        (:func:`detect_synchronized`; no cache).  The default (None) is ``none``, or
+        ``stamps`` when both inputs carry stamps on one clock that index pairing contradicts
+        (a dropped frame: :func:`index_pairing_breaks`).
     fps : (float, float), optional
         Frame rates of stamp-less image folders (with ``sync``).
     sync_tolerance : float, optional

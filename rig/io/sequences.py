@@ -168,6 +168,8 @@ def _resolve_camera(spec, side: str) -> _Camera:
         return _Camera("images", sorted(paths, key=lambda q: natural_key(q.name)))
     if p.is_dir():
         paths = [q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_EXTENSIONS]
+        if not paths and (p / "data.csv").is_file() and (p / "data").is_dir():
+            return _resolve_camera(p / "data", side)  # an EuRoC/ASL camera folder (cam0/)
         if not paths:
             raise MissingFileError(
                 f"the {side} folder {p} holds no image ({', '.join(IMAGE_EXTENSIONS)})"

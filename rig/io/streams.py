@@ -6,7 +6,9 @@ frame keeps its own stamp and the pairs are made later, at common instants.
 Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
 
 - image folders with an EuRoC/ASL ``data.csv`` (``#timestamp [ns],filename``, the layout
-  Kalibr's bagcreater reads) in the folder, or in its parent when the folder is ``data/``;
+  Kalibr's bagcreater reads) in the folder, or in its parent when the folder is ``data/``
+  (an EuRoC camera folder ``cam0/``, holding ``data.csv`` and ``data/``, reads as its
+  ``data/``);
   the listed files, in stamp order;
 - image files named by their stamp in nanoseconds (``1403636579763555584.png``);
 - videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``);
@@ -105,7 +107,7 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
 
 
 def _image_stamps(paths: list[Path], spec, fps: float | None):
-    folder = Path(str(spec)) if Path(str(spec)).is_dir() else paths[0].parent
+    folder = paths[0].parent  # the images' folder: cam0/data of an EuRoC cam0/ too
     for csv_path in (folder / "data.csv",
                      folder.parent / "data.csv" if folder.name == "data" else None):
         if csv_path is not None and csv_path.is_file():

@@ -142,3 +142,52 @@ def test_calibrate_reads_a_board_toml(calibrated, tmp_path):
     assert abs(load_rig(out).baseline - truth.baseline) / truth.baseline < 1e-3
     fs = cv2.FileStorage(str(tmp_path / "none.yaml"), cv2.FILE_STORAGE_READ)
     assert not fs.isOpened()
+
+
+def _euroc(seq, root, drop_right=()):
+    """``seq``'s frames as an EuRoC/ASL layout written here (not by rig synth):
+    ``mav0/cam{0,1}/data.csv`` and ``data/{stamp}.png``, one stamp per pair (hardware
+    trigger, 50 ms apart), the right frames ``drop_right`` left out."""
+    cams = []
+    for cam, side in (("cam0", "left"), ("cam1", "right")):
+        data = root / "mav0" / cam / "data"
+        data.mkdir(parents=True)
+        rows = []
+        for i, src in enumerate(sorted((seq / side).glob("*.png"))):
+            if side == "right" and i in drop_right:
+                continue
+            stamp = 1403636579763555584 + 50_000_000 * i
+            cv2.imwrite(str(data / f"{stamp}.png"), cv2.imread(str(src), cv2.IMREAD_GRAYSCALE))
+            rows.append(f"{stamp},{stamp}.png")
+        (data.parent / "data.csv").write_text("#timestamp [ns],filename\n" + "\n".join(rows))
+        cams.append(data.parent)
+    return cams
+
+
+def test_euroc_folders_with_a_dropped_frame_pair_by_stamp(calibrated, tmp_path, capsys):
+    """EuRoC camera folders (``cam0/`` holding ``data.csv`` and ``data/``) as given; a right
+    frame dropped: with the defaults the pairs follow the stamps (index pairing put every
+    later left frame with the next right one, and the refinement diverged), the frame
+    without a partner is reported, and the rig matches the truth."""
+    seq, _, _ = calibrated
+    cam0, cam1 = _euroc(seq, tmp_path, drop_right=(4,))
+    out = tmp_path / "rig.json"
+    capsys.readouterr()
+    assert main(["calibrate", "--left", str(cam0), "--right", str(cam1), "--board",
+                 "chessboard:9x6:0.035", "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "rejected frame 4: no right frame within 25.0 ms" in text
+    assert "left frame 4 (" in text and "+50.0 ms from right frame 4" in text
+    doc = json.loads(out.read_text())
+    assert doc["meta"]["sync"]["mode"] == "stamps" and len(doc["meta"]["frames_used"]) == 11
+    truth = rig_from_truth_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
+    rig = load_rig(out)
+    assert abs(rig.baseline - truth.baseline) / truth.baseline < 1e-3
+    assert np.rad2deg(np.linalg.norm(rvec_from_rotation(rig.R @ truth.R.T))) < 0.1
+    # no frame dropped: by index, through the detection cache, as before
+    full = tmp_path / "full"
+    cam0, cam1 = _euroc(seq, full)
+    assert main(["calibrate", "--left", str(cam0), "--right", str(cam1), "--board",
+                 "chessboard:9x6:0.035", "--out", str(full / "rig.json"), "--quiet"]) == 0
+    assert "sync" not in json.loads((full / "rig.json").read_text())["meta"]
+    assert (full / "detections_cache.json").is_file()
