@@ -76,7 +76,10 @@ def cmd_calibrate_points(args) -> int:
     from calibration import calibrate_camera
     from rig.io.atomic import atomic_write_text, check_output_file
     from rig.io.correspondences import read_correspondences
+    from rig.pipeline import DEFAULT_F_SCALE, DEFAULT_LOSS, loss_meta
 
+    loss = args.loss or DEFAULT_LOSS
+    f_scale = DEFAULT_F_SCALE if args.f_scale is None else args.f_scale
     if args.out:
         check_output_file(args.out, "--out", (".json",))
     c = read_correspondences(args.file, image_size=args.image_size)
@@ -86,15 +89,17 @@ def cmd_calibrate_points(args) -> int:
     models = ["mao2004", "zhang2000"] if args.model == "both" else [args.model]
     results = {}
     for m in models:
-        res = calibrate_camera(obj, img, c.image_size, model=m, loss=args.loss,
-                               f_scale=args.f_scale, method=args.method, lens=args.lens)
+        res = calibrate_camera(obj, img, c.image_size, model=m, loss=loss,
+                               f_scale=f_scale, method=args.method, lens=args.lens)
         results[m] = res
         print(f"== {c.source}: views {[i + 1 for i in idx]}, image {c.image_size[0]}×"
               f"{c.image_size[1]}")
         print(res.summary())
         print()
+    print(loss_meta(loss, f_scale)["text"])
     if args.out:
         doc = {m: r.to_dict() for m, r in results.items()}
+        doc["loss"] = loss_meta(loss, f_scale)
         doc["source"] = c.source
         doc["views"] = [c.names[i] for i in idx]
         atomic_write_text(args.out, json.dumps(doc, indent=2))
@@ -514,9 +519,11 @@ def _add_calibrate_points_parser(sub) -> None:
                    "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
     c.add_argument("--image-size", type=_size, help="WIDTHxHEIGHT when the file lacks it")
-    c.add_argument("--loss", default="linear",
-                   choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
-    c.add_argument("--f-scale", type=float, default=1.0, help="robust loss scale (px)")
+    c.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
+                   help="stage-2 loss (default huber, as rig calibrate: robust, outlier "
+                   "corners rejected and listed; linear turns it off)")
+    c.add_argument("--f-scale", type=float,
+                   help="robust loss inlier scale, px (default 1)")
     c.add_argument("--method", choices=["auto", "trf", "schur"], default="auto",
                    help="stage-2 solver (default auto: the Schur trust region)")
     c.add_argument("--out", help="write the result as JSON")
@@ -612,9 +619,10 @@ def _add_calibrate_parser(sub) -> None:
                    help="with --bag: the two image topics (Image or CompressedImage)")
     k.add_argument("--sync", metavar="auto|none|stamps|frames:N|seconds:S",
                    help="default: frame i with frame i, by stamp when both inputs' stamps "
-                   "show a dropped frame; none: frame i with frame i always; auto: estimate the time offset of "
-                   "free-running cameras from the board's motion; frames:N / seconds:S: a "
-                   "known offset (right = left + offset); stamps: nearest common stamp")
+                   "show a dropped frame; none: frame i with frame i always; auto: estimate "
+                   "the time offset of free-running cameras from the board's motion; "
+                   "frames:N / seconds:S: a known offset (right = left + offset); stamps: "
+                   "nearest common stamp")
     k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (default half a frame)")
     k.add_argument("--prescreen", type=int, nargs="?", const=320, metavar="PAIRS",

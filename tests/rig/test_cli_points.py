@@ -96,3 +96,27 @@ def test_f_scale_is_validated(six_views, capsys, f_scale):
     assert main(["calibrate-points", str(six_views), "--loss", "huber",
                  "--f-scale", f_scale]) == 2
     assert "f_scale must be a finite number of pixels > 0" in capsys.readouterr().err
+
+
+def test_calibrate_points_is_robust_by_default(tmp_path, capsys):
+    """As ``rig calibrate``: huber at 1 px unless ``--loss linear``, said in the output and
+    the JSON; a point moved 15 px is rejected (it was kept: the default was linear) and the
+    focal length stays at the truth, where the linear loss is pulled off it."""
+    obj, img, *_ = simulate_views(PAPER_CAMERA, 6, 0.2, np.random.default_rng(5))
+    img[2][17] += [15.0, -9.0]
+    path = tmp_path / "pts.json"
+    write_correspondences(path, obj, img, PAPER_CAMERA.image_size)
+    capsys.readouterr()
+    assert main(["calibrate-points", str(path), "--out", str(tmp_path / "r.json")]) == 0
+    assert "loss huber (f_scale 1 px, the default" in capsys.readouterr().out
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["loss"]["robust"] and doc["loss"]["loss"] == "huber"
+    assert [r[:2] for r in doc["mao2004"]["rejected"]] == [[2, 17]]
+    robust_fx = doc["mao2004"]["camera"]["fx"]
+    assert main(["calibrate-points", str(path), "--loss", "linear",
+                 "--out", str(tmp_path / "l.json")]) == 0
+    assert "loss linear (no outlier rejection)" in capsys.readouterr().out
+    lin = json.loads((tmp_path / "l.json").read_text())
+    assert lin["mao2004"]["rejected"] == [] and not lin["loss"]["robust"]
+    fx = PAPER_CAMERA.params[0]
+    assert abs(robust_fx - fx) < 0.5 * abs(lin["mao2004"]["camera"]["fx"] - fx)
