@@ -343,31 +343,17 @@ def _pool(n_workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")
 
 
-def _size_error(side: str, ref_name: str, ref: tuple[int, int], name: str,
-                size: tuple[int, int]) -> ImageSizeError:
-    return ImageSizeError(
-        f"{side} frames differ in size: {ref_name} is {ref[0]}×{ref[1]} but {name} is "
-        f"{size[0]}×{size[1]}; one camera's images must all have the same size")
-
-
-def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], str] | None:
-    """The size every image file of ``cam`` declares in its header, and the first file.
-
-    Raises ImageSizeError, before anything is decoded, when the headers disagree; frames
+def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], int] | None:
+    """The size the image files of ``cam`` declare in their headers, and how many declare
+    one (:func:`check_one_size`: every odd file named, before anything is decoded); frames
     of a format whose header is not read are checked after decoding (:func:`_detect_pair`).
     """
     if cam.kind != "images":
         return None
-    ref = None
-    for i in frames:
-        size = image_size_from_header(cam.paths[i])
-        if size is None:
-            continue
-        if ref is None:
-            ref = (size, str(cam.paths[i]))
-        elif size != ref[0]:
-            raise _size_error(side, ref[1], ref[0], str(cam.paths[i]), size)
-    return ref
+    sizes = [image_size_from_header(cam.paths[i]) for i in frames]
+    size = check_one_size([str(cam.paths[i]) for i in frames], sizes, f"{side} images")
+    n = sum(s is not None for s in sizes)
+    return (size, n) if n else None
 
 
 def _detect_pair(task):
@@ -381,7 +367,7 @@ def _detect_pair(task):
     for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
         size = (img.shape[1], img.shape[0])
         if ref is not None and isinstance(path, Path) and size != ref[0]:
-            raise _size_error(side, ref[1], ref[0], str(path), size)
+            raise _odd_sizes_error([(str(path), size)], ref[1] + 1, ref[0], f"{side} images")
     return i, detect(gl, board, settings), detect(gr, board, settings)
 
 
@@ -993,22 +979,11 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
 
 def _camera_size(side: str, cam, results: dict, n_pairs: int, partial: dict, idx: int
                  ) -> tuple[int, int]:
-    """The one image size of a camera's detected frames ((0, 0) when none was detected);
-    frames that differ raise an ImageSizeError naming two of them."""
-    ref = None
-    for i in range(n_pairs):
-        if i in partial or i not in results:  # or skipped by the pre-screening
-            continue
-        s = tuple(results[i][idx].image_size)
-        if ref is None:
-            ref = (s, i)
-        elif s != ref[0]:
-            raise ImageSizeError(
-                f"{side} frames differ in size: {cam.name(ref[1])} is {ref[0][0]}×"
-                f"{ref[0][1]} but {cam.name(i)} is {s[0]}×{s[1]}; one camera's images "
-                "must all have the same size"
-            )
-    return ref[0] if ref else (0, 0)
+    """The one image size of a camera's detected frames ((0, 0) when none was detected),
+    by :func:`check_one_size` (every odd frame named)."""
+    used = [i for i in range(n_pairs) if i not in partial and i in results]
+    return check_one_size([cam.name(i) for i in used],
+                          [tuple(results[i][idx].image_size) for i in used], f"{side} frames")
 
 
 def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
@@ -1185,13 +1160,19 @@ def check_one_size(names, sizes, what: str = "images") -> tuple[int, int]:
     common = max(counts, key=lambda sz: (counts[sz], -list(counts).index(sz)))
     odd = [(n, sz) for n, sz in known if sz != common]
     if odd:
-        listed = ", ".join(f"{n} ({w}×{h})" for n, (w, h) in odd[:20])
-        more = f" and {len(odd) - 20} more" if len(odd) > 20 else ""
-        raise ImageSizeError(
-            f"{len(odd)} of {len(known)} {what} differ in size from the other "
-            f"{common[0]}×{common[1]} ones: {listed}{more}; one camera's images must all have "
-            "the same size: remove or resize these files")
+        raise _odd_sizes_error(odd, len(known), common, what)
     return common
+
+
+def _odd_sizes_error(odd, n: int, common: tuple[int, int], what: str) -> ImageSizeError:
+    """The one message of :func:`check_one_size`: ``odd`` is ``[(name, (w, h))]`` among ``n``
+    frames of size ``common``."""
+    listed = ", ".join(f"{name} ({w}×{h})" for name, (w, h) in odd[:20])
+    more = f" and {len(odd) - 20} more" if len(odd) > 20 else ""
+    return ImageSizeError(
+        f"{len(odd)} of {n} {what} differ in size from the other {common[0]}×{common[1]} "
+        f"ones: {listed}{more}; one camera's images must all have the same size: move these "
+        "files out of the input (or resize them) and run again")
 
 
 def _detect_frame(task):

@@ -166,7 +166,8 @@ def test_errors(seq, tmp_path):
     d = _copy(seq, tmp_path / "sizes")
     img = cv2.imread(str(d / "right5.png"), cv2.IMREAD_GRAYSCALE)
     cv2.imwrite(str(d / "right5.png"), cv2.resize(img, (640, 480)))
-    with pytest.raises(ImageSizeError, match=r"right5.png is 640×480"):
+    with pytest.raises(ImageSizeError, match=r"^1 of 8 right images differ in size from the "
+                       r"other 768×576 ones: \S*right5.png \(640×480\); .*move these files"):
         detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=1)
     # Fewer than 3 usable pairs.
@@ -228,15 +229,16 @@ def test_a_huge_frame_is_refused_before_detection(seq, tmp_path, monkeypatch):
     # a PNG, and a JPEG under a .png name: both read from their headers
     for ext in (".png", ".jpg"):
         (d / "left15.png").write_bytes(cv2.imencode(ext, big)[1].tobytes())
-        with pytest.raises(ImageSizeError, match=r"left0.png is 768×576 but .*left15.png is "
-                           r"4000×4000"):
+        with pytest.raises(ImageSizeError, match=r"^1 of 8 left images differ in size from "
+                           r"the other 768×576 ones: \S*left15.png \(4000×4000\)"):
             detect_stereo_sequence(str(d / "left*.png"), str(d / "right*.png"),
                                    board=gt["board"], progress=False, workers=1)
         assert detected == []
     # a format whose header is not read here: refused after decoding, before detection
     (d / "left15.png").unlink()
     cv2.imwrite(str(d / "left15.tif"), big)
-    with pytest.raises(ImageSizeError, match=r"left15.tif is 4000×4000"):
+    with pytest.raises(ImageSizeError, match=r"^1 of 8 left images differ in size from the "
+                       r"other 768×576 ones: \S*left15.tif \(4000×4000\)"):
         detect_stereo_sequence(str(d / "left*"), str(d / "right*.png"), board=gt["board"],
                                progress=False, workers=1)
     assert (4000, 4000) not in detected
@@ -284,3 +286,20 @@ def test_a_video_shorter_than_its_header_says_drops_its_last_frame(avi_seq, tmp_
     t = truncated_frames(fake, 3, 5)
     assert t.first == 2 and "ends after 3 of the 5 frames" in t.reason
     assert truncated_frames(fake, 5, 5) is None and truncated_frames(fake, 3, 0) is None
+
+
+def test_every_odd_size_is_named_in_the_stereo_pass_too(seq, tmp_path):
+    """The stereo pass lists every odd file, by the one-camera pass's rule (the most common
+    size is the reference): it named the first odd file only, measured against whichever
+    file came first — here an odd one."""
+    d = _copy(seq, tmp_path / "odd")
+    for name in ("left0.png", "left20.png"):
+        img = cv2.imread(str(d / name), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(d / name), cv2.resize(img, (769, 577)))
+    with pytest.raises(ImageSizeError) as e:
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=seq[1]["board"],
+                               progress=False, workers=1)
+    msg = str(e.value)
+    assert msg.startswith("2 of 8 left images differ in size from the other 768×576 ones: ")
+    assert "left0.png (769×577)" in msg and "left20.png (769×577)" in msg
+    assert "left5.png" not in msg and "\n" not in msg
