@@ -166,8 +166,15 @@ class CalibrationResult:
     def n_points(self) -> int:
         return int(sum(len(r) for r in self.residuals)) - len(self.rejected)
 
-    def summary(self) -> str:
-        """A readable table of the result."""
+    def summary(self, views: bool = True) -> str:
+        """A readable table of the result.
+
+        Parameters
+        ----------
+        views : bool
+            Also the worst views and the rejected corners by view index (False: a caller
+            that names its frames lists them itself).
+        """
         c = self.camera
         lines = [
             f"model {self.model}: {self.n_views} views, {self.n_points} points, "
@@ -183,6 +190,8 @@ class CalibrationResult:
         lines.append(f"rms {self.rms:.6f} px   S̄ {self.mean_error:.6f}   σ(S) "
                      f"{self.std_error:.6f}   ΔU {self.mean_residual[0]:+.6f}   "
                      f"ΔV {self.mean_residual[1]:+.6f}")
+        if not views:
+            return "\n".join(lines)
         worst = np.argsort(self.per_view_rms)[::-1][:3]
         lines.append("worst views (rms px): " + ", ".join(
             f"{int(v)}: {self.per_view_rms[v]:.3f}" for v in worst))

@@ -236,7 +236,9 @@ class StereoCalibrationResult:
     def rvec(self) -> np.ndarray:
         return rvec_from_rotation(self.R)
 
-    def summary(self) -> str:
+    def summary(self, views: bool = True) -> str:
+        """A readable table of the result; ``views=False`` leaves out the worst views by
+        index (for a caller that names its frames)."""
         lines = [f"stereo ({self.model}): {len(self.rvecs)} views, rms {self.rms:.4f} px "
                  f"(left {self.rms_left:.4f}, right {self.rms_right:.4f}), {self.nit} "
                  f"iterations — {self.message}",
@@ -257,6 +259,8 @@ class StereoCalibrationResult:
         e = self.epipolar
         lines.append(f"epipolar distance: mean {e['mean']:.4f} px, rms {e['rms']:.4f}, "
                      f"max {e['max']:.4f}")
+        if not views:
+            return "\n".join(lines)
         worst = np.argsort(self.per_view_rms.max(axis=1))[::-1][:3]
         lines.append("worst views (rms left/right px): " + ", ".join(
             f"{int(v)}: {self.per_view_rms[v, 0]:.3f}/{self.per_view_rms[v, 1]:.3f}"

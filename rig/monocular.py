@@ -63,9 +63,10 @@ class CameraCalibration:
         names = [v.name for v in self.detections.views]
         worst = np.argsort(r.per_view_rms)[::-1][:3]
         return "\n".join(
-            ["detection: " + self.detections.summary(), r.summary(),
-             "worst frames: " + ", ".join(f"#{self.detections.views[v].frame} {names[v]} "
-                                          f"({r.per_view_rms[v]:.3f} px)" for v in worst)]
+            ["detection: " + self.detections.summary(), r.summary(views=False),
+             "worst frames (rms px): " + ", ".join(
+                 f"#{self.detections.views[v].frame} {names[v]} ({r.per_view_rms[v]:.3f})"
+                 for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
 

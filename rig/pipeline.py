@@ -87,15 +87,15 @@ class RigCalibration:
 
     def summary(self) -> str:
         s = self.stereo
-        frames = self.detections.frames
+        views = self.detections.views
         worst = np.argsort(s.per_view_rms.max(axis=1))[::-1][:3]
         vd = self.vertical_disparity
         return "\n".join([
             "detection: " + self.detections.summary(),
-            s.summary(),
-            "worst frames: " + ", ".join(
-                f"#{frames[v]} ({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f} px)"
-                for v in worst),
+            s.summary(views=False),
+            "worst frames (rms left/right px): " + ", ".join(
+                f"#{views[v].frame} {views[v].names[0]} "
+                f"({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f})" for v in worst),
             f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
             f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),

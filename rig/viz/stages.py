@@ -180,7 +180,7 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     for f, reason in rc.detections.rejected:
         rec.log_text("log/calibration", f"rejected frame {f}: {reason}", level="WARN",
                      frame=int(f))
-    rec.log_text("log/calibration", s.summary(), frame=0)
+    rec.log_text("log/calibration", s.summary(views=False), frame=0)
     log_rejected_corners(rec, rig.meta.get("corners_rejected", []), rc.detections.views,
                          board_pts)
 
@@ -212,7 +212,7 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
     for f, reason in cc.detections.rejected:
         rec.log_text("log/calibration", f"rejected frame {f} ({cc.detections.names[f]}): "
                      f"{reason}", level="WARN", frame=int(f))
-    rec.log_text("log/calibration", r.summary(), frame=0)
+    rec.log_text("log/calibration", r.summary(views=False), frame=0)
     log_rejected_corners(rec, cc.meta["corners_rejected"], cc.detections.views, board_pts)
 
 
@@ -242,6 +242,12 @@ def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=
         rec.log(f"rig/{cam}/image/rejected",
                 rr.Points2D(uv + PIXEL_OFFSET, colors=[255, 0, 255], radii=-4.0,
                             labels=[f"#{i}" for i in ids]), frame=f)
+    # The viewer shows the latest points at or before the current frame: without a clear,
+    # a frame's rejected corners stayed drawn over every later frame's image.
+    for cam in {c for c, _ in groups}:
+        for f in sorted(by_frame):
+            if (cam, f) not in groups:
+                rec.log(f"rig/{cam}/image/rejected", rr.Clear(recursive=False), frame=f)
 
 
 def _log_stage_change(rec: Recording, cameras) -> None:

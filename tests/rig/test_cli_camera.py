@@ -93,12 +93,21 @@ def test_a_displaced_corner_is_rejected_and_listed(mono, capsys):
     assert [r["corner"] for r in rej] == [corner] and 6.0 < rej[0]["residual_px"] < 10.0
     frame = rej[0]["frame"]
     assert f"rejected camera frame {frame} corner {corner}:" in text
+    # one list of the worst frames, by frame and name; one of the rejected corners (the
+    # calibration's own lists, by view index, were printed too)
+    assert "worst views" not in text and "as outliers" not in text
+    (worst,) = [ln for ln in text.splitlines() if ln.startswith("worst frames (rms px): #")]
+    assert worst.count(".png (") == 3
     assert "loss huber (f_scale 1 px, the default" in text
     np.testing.assert_allclose(doc_params(doc)[:4], truth.params[:4], atol=2.0)
     rec = read_recording(work / "cal.rrd")
     pts = rec["/rig/camera/image/rejected"]["Points2D:positions"]
     assert len(pts) == 1 and pts.latest.shape == (1, 2)
     np.testing.assert_allclose(pts.latest[0] - 0.5, det["corners"][17], atol=1e-3)
+    # cleared at every other frame: the viewer drew them over every later frame's image
+    views = set(rec["/rig/camera/image/detected"]["Points2D:positions"].times["frame"])
+    clears = rec["/rig/camera/image/rejected"]["Clear:is_recursive"].times["frame"]
+    assert set(clears) == views - {frame} and len(views) > 2
     assert main(moved + ["--loss", "linear"]) == 0
     doc = json.loads((work / "camera.json").read_text())
     assert doc["meta"]["corners_rejected"] == [] and not doc["meta"]["loss"]["robust"]
@@ -183,6 +192,9 @@ def test_stereo_rejected_corners_in_report_json_and_recording(mono, tmp_path, ca
     assert [(r["camera"], r["corner"]) for r in rej] == [("right", entry["ids"][30])]
     assert 6.0 < rej[0]["residual_px"] < 10.0
     assert f"rejected right frame {rej[0]['frame']} corner {entry['ids'][30]}:" in text
+    assert "worst views" not in text
+    (worst,) = [ln for ln in text.splitlines() if ln.startswith("worst frames (rms left/right")]
+    assert worst.count(".png (") == 3
     rec = read_recording(tmp_path / "rig.rrd")
     assert len(rec["/rig/right/image/rejected"]["Points2D:positions"]) == 1
     logs = [str(t) for t in rec["/log/calibration"]["TextLog:text"]]
