@@ -82,7 +82,8 @@ def bag_topic(path, topic: str) -> BagTopic:
     ------
     SequenceError
         The topic is not in the bag (the message lists the bag's image topics and the
-        others), or it does not carry images.
+        others), it does not carry images, or it has no message (the message lists the
+        image topics that have some).
     """
     path = Path(path)
     reader = _reader(path)
@@ -97,6 +98,11 @@ def bag_topic(path, topic: str) -> BagTopic:
                                 "sensor_msgs/Image or sensor_msgs/CompressedImage")
         stamps = [_stamp_ns(reader.deserialize(raw, c.msgtype))
                   for c, _, raw in reader.messages(connections=conns)]
+        if not stamps:
+            others = ", ".join(f"{c.topic} ({c.msgcount})" for c in reader.connections
+                               if c.msgtype in IMAGE_TYPES and c.msgcount)
+            raise SequenceError(f"{path}: topic {topic} has no message; give an image topic "
+                                f"that has some (messages): {others or 'none in this bag'}")
     finally:
         reader.close()
     stamps = np.asarray(stamps, dtype=np.int64)

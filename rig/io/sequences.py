@@ -322,7 +322,8 @@ def _read_image(path: Path) -> np.ndarray:
         raise MissingFileError(f"image {path} does not exist")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
-        raise MissingFileError(f"cannot read the image {path} (corrupt or not an image)")
+        raise MissingFileError(f"cannot read the image {path} (corrupt or not an image): "
+                               "remove it from the input, or export it again")
     return img
 
 

@@ -109,3 +109,31 @@ def test_bag_calibrates_as_the_same_frames_from_files(tmp_path, fmt, capsys):
                  "--board", BOARD, "--out", str(tmp_path / "x.json"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "no topic '/nope'; it has: /cam0/image_raw" in err and len(err.splitlines()) == 1
+
+
+def test_an_empty_topic_names_the_topics_that_have_images(tmp_path, grey, capsys):
+    """A bag written with rosbags directly (not the project's writer), an image topic with
+    no message: one line, exit 2, listing the image topics with messages (it only said the
+    topic was empty), and nothing written."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    Image = ts.types["sensor_msgs/msg/Image"]
+    Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    path = tmp_path / "cams.bag"
+    with Writer(path) as w:
+        live = w.add_connection("/cam0/image_raw", "sensor_msgs/msg/Image", typestore=ts)
+        w.add_connection("/cam1/image_raw", "sensor_msgs/msg/Image", typestore=ts)
+        for k in range(3):
+            msg = Image(header=Header(seq=k, stamp=Time(sec=100 + k, nanosec=0), frame_id="c"),
+                        height=grey.shape[0], width=grey.shape[1], encoding="mono8",
+                        is_bigendian=0, step=grey.shape[1], data=grey.ravel())
+            w.write(live, (100 + k) * 10**9, ts.serialize_ros1(msg, "sensor_msgs/msg/Image"))
+    out = tmp_path / "out"
+    assert main(["calibrate", "--bag", str(path), "--topics", "/cam0/image_raw",
+                 "/cam1/image_raw", "--board", BOARD, "--out", str(out / "rig.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "topic /cam1/image_raw has no message" in err
+    assert "give an image topic that has some (messages): /cam0/image_raw (3)" in err
+    assert not out.exists()

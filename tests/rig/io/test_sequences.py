@@ -159,7 +159,7 @@ def test_errors(seq, tmp_path):
     # Unreadable image, named.
     d = _copy(seq, tmp_path / "bad")
     (d / "left10.png").write_bytes(b"not a png")
-    with pytest.raises(MissingFileError, match="left10.png"):
+    with pytest.raises(MissingFileError, match="left10.png .*: remove it from the input"):
         detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=2)
     # Different image sizes in one camera.
