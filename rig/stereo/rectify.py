@@ -135,7 +135,9 @@ def rectify(rig: StereoRig, alpha: float = 0.0,
     if tuple(rig.right.image_size) != size:
         raise InvalidInputError(
             f"the cameras' image sizes differ ({size} and {rig.right.image_size}); "
-            "Bouguet rectification as OpenCV implements it needs one size"
+            "Bouguet rectification as OpenCV implements it needs one size: resize one "
+            "camera's images to the other's size (every frame alike) and calibrate again, "
+            "or calibrate each camera alone (rig calibrate --images)"
         )
     alpha = float(alpha)
     if not (alpha == -1.0 or 0.0 <= alpha <= 1.0):
