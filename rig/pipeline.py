@@ -225,15 +225,29 @@ def check_baseline(stereo: StereoCalibrationResult, inputs: tuple[str, str | Non
         "nothing was written")
 
 
-def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
-    """What looks wrong with a valid rig: for now, left and right cameras swapped.
+#: A board pattern larger than this (m) is taken for a size given in millimetres.
+BOARD_PLAUSIBLE_M = 2.0
+
+
+def rig_warnings(stereo: StereoCalibrationResult, board=None) -> list[str]:
+    """What looks wrong with a valid rig: left and right cameras swapped, a board size that
+    was most likely given in millimetres.
 
     The right camera's centre in the left frame is ``C = -Rᵀ T``; for a side-by-side rig it
     lies to the right (C_x > 0).  C_x < 0, with x its larger component (not a vertical
-    rig), means the inputs are most likely swapped.
+    rig), means the inputs are most likely swapped.  A pattern wider than
+    :data:`BOARD_PLAUSIBLE_M` scales T (and the baseline) by the same mistake.
     """
     C = -stereo.R.T @ stereo.T
     out = []
+    if board is not None:
+        x0, x1, y0, y1 = board.pattern_extent()
+        if max(x1 - x0, y1 - y0) > BOARD_PLAUSIBLE_M:
+            out.append(
+                f"the board {board.spec} is {max(x1 - x0, y1 - y0):.4g} m across: sizes are "
+                "in metres (a 35 mm square is 0.035); if they were given in millimetres, T "
+                f"and the baseline ({np.linalg.norm(stereo.T):.4g}) are 1000× too large: "
+                "calibrate again with the size in metres")
     if C[0] < 0 and abs(C[0]) > abs(C[1]):
         out.append(
             f"the cameras look swapped: the right camera's centre is {abs(C[0]):.4g} m to the "
@@ -521,6 +535,9 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
             timing: dict) -> StereoDetections:
     """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``,
     stamped inputs whose frame i are not each other's, :func:`index_pairing_breaks`)."""
+    from rig.targets.boards import parse_board
+
+    board = parse_board(board)  # a bad spec is named before any input is opened
     note = None
     if sync is None:  # the default: by index, unless the inputs' own stamps say otherwise
         sync = "none"
@@ -679,7 +696,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
-    warnings = rig_warnings(stereo)
+    warnings = rig_warnings(stereo, det.board)
     meta = {
         "model": model,
         "lens": lens,

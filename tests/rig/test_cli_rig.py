@@ -191,3 +191,19 @@ def test_euroc_folders_with_a_dropped_frame_pair_by_stamp(calibrated, tmp_path, 
                  "chessboard:9x6:0.035", "--out", str(full / "rig.json"), "--quiet"]) == 0
     assert "sync" not in json.loads((full / "rig.json").read_text())["meta"]
     assert (full / "detections_cache.json").is_file()
+
+
+def test_a_board_size_in_millimetres_is_warned(calibrated, tmp_path, capsys):
+    """``chessboard:9x6:35`` (millimetres where metres are meant): the rig is still
+    consistent (its baseline 1000× the truth, as the size), and a warning says so (the run
+    was silent)."""
+    seq, _, _ = calibrated
+    out = tmp_path / "rig.json"
+    capsys.readouterr()
+    assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
+                 "--board", "chessboard:9x6:35", "--out", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the board chessboard:9x6:35 is 350 m across: sizes are in metres" in err
+    truth = rig_from_truth_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
+    assert load_rig(out).baseline / truth.baseline == pytest.approx(1000.0, rel=1e-3)
+    assert any("1000× too large" in w for w in json.loads(out.read_text())["meta"]["warnings"])
