@@ -227,7 +227,7 @@ def cmd_calibrate_camera(args) -> int:
     from rig.io.camerafiles import camera_output_paths, write_camera_outputs
     from rig.monocular import calibrate_camera_images
 
-    if args.left or args.right or args.bag or args.side_by_side or args.sync is not None:
+    if args.left or args.right or args.bag or args.side_by_side or args.sync not in (None, "none"):
         raise CliError("--images calibrates one camera: drop --left/--right/--side-by-side/"
                        "--bag/--sync (or drop --images for a stereo rig)")
     outs = args.out or ["camera.yaml"]
