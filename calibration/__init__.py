@@ -15,6 +15,7 @@ from .errors import (
     InvalidInputError,
     TooFewViewsError,
 )
+from .lens_selection import LensSelection, select_lens
 from .poses import (
     check_rotation,
     check_transform,
@@ -36,6 +37,8 @@ __all__ = [
     "calibrate_camera",
     "calibrate_stereo",
     "epipolar_distances",
+    "LensSelection",
+    "select_lens",
     "StereoCalibrationResult",
     "INTRINSIC_NAMES",
     "LENSES",

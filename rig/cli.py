@@ -602,9 +602,10 @@ def _add_calibrate_parser(sub) -> None:
     k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
                    help="initialisation: the two-stage method (default) or Zhang's")
-    k.add_argument("--lens", choices=LENSES, default="k1k2p1p2",
+    k.add_argument("--lens", choices=(*LENSES, "auto"), default="k1k2p1p2",
                    help="distortion model of both cameras (default the paper's k1k2p1p2; "
-                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye)")
+                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
+                   "simplest the views support, by cross-validation, table in the report)")
     k.add_argument("--max-views", type=int, default=40)
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")

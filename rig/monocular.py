@@ -19,6 +19,7 @@ import numpy as np
 from calibration import CalibrationError, CalibrationResult, calibrate_camera
 from rig.errors import RigCalibrationError
 from rig.io.sequences import CameraDetections, detect_camera_sequence
+from rig.lens_auto import AUTO, auto_lens
 from rig.pipeline import (
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
@@ -46,6 +47,8 @@ class CameraCalibration:
         See :func:`camera_uncertainty_dict`.
     timings : dict
         Seconds per stage.
+    lens_selection : LensSelection, optional
+        ``--lens auto``'s table (:mod:`rig.lens_auto`; also in ``meta["lens_selection"]``).
     """
 
     result: CalibrationResult
@@ -53,6 +56,7 @@ class CameraCalibration:
     meta: dict
     uncertainty: dict
     timings: dict = field(default_factory=dict)
+    lens_selection: object = None
 
     @property
     def camera(self):
@@ -63,7 +67,9 @@ class CameraCalibration:
         names = [v.name for v in self.detections.views]
         worst = np.argsort(r.per_view_rms)[::-1][:3]
         return "\n".join(
-            ["detection: " + self.detections.summary(), r.summary(),
+            ["detection: " + self.detections.summary()]
+            + ([] if self.lens_selection is None else [self.lens_selection.table()])
+            + [r.summary(),
              "worst frames: " + ", ".join(f"#{self.detections.views[v].frame} {names[v]} "
                                           f"({r.per_view_rms[v]:.3f} px)" for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
@@ -101,7 +107,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     cache : bool
         Read and write the detection cache in ``out_dir``.
     lens : str
-        Distortion model, one of :data:`calibration.camera.LENSES`.
+        Distortion model, one of :data:`calibration.camera.LENSES`, or ``"auto"``: chosen by
+        cross-validation (:mod:`rig.lens_auto`).
 
     Returns
     -------
@@ -119,6 +126,14 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                                  progress=progress, workers=workers, cache=cache)
     t1 = time.perf_counter()
     views = det.views
+    selection = None
+    if lens == AUTO:
+        selection = auto_lens(det.board, [v.ids for v in views],
+                              [v.object_points for v in views], [v.corners for v in views],
+                              det.image_size, str(images), model=model, loss=loss,
+                              f_scale=f_scale)
+        lens = selection.lens
+    t_sel = time.perf_counter()
     try:
         res = calibrate_camera([v.object_points for v in views], [v.corners for v in views],
                                det.image_size, model=model, loss=loss, f_scale=f_scale,
@@ -142,5 +157,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if selection is not None:
+        meta["lens_selection"] = selection.to_dict()
     return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),
-                             {"detection": t1 - t0, "calibration": t2 - t1})
+                             {"detection": t1 - t0,
+                              **({"lens selection": t_sel - t1} if selection else {}),
+                              "calibration": t2 - t_sel}, selection)

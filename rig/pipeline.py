@@ -47,6 +47,7 @@ from rig.io.sequences import (
     view_features,
 )
 from rig.io.streams import CameraFrames, CameraStream, bag_frames, camera_frames, detect_stream
+from rig.lens_auto import AUTO, auto_lens
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import (
     SyncError,
@@ -75,6 +76,8 @@ class RigCalibration:
         Seconds per stage.
     warnings : list of str
         What looks wrong with a rig that is still valid (also in ``rig.meta["warnings"]``).
+    lens_selection : LensSelection, optional
+        ``--lens auto``'s table (:mod:`rig.lens_auto`; also in ``rig.meta["lens_selection"]``).
     """
 
     rig: StereoRig
@@ -83,14 +86,15 @@ class RigCalibration:
     vertical_disparity: dict
     timings: dict
     warnings: list = field(default_factory=list)
+    lens_selection: object = None
 
     def summary(self) -> str:
         s = self.stereo
         frames = self.detections.frames
         worst = np.argsort(s.per_view_rms.max(axis=1))[::-1][:3]
         vd = self.vertical_disparity
-        return "\n".join([
-            "detection: " + self.detections.summary(),
+        selection = [] if self.lens_selection is None else [self.lens_selection.table()]
+        return "\n".join(["detection: " + self.detections.summary()] + selection + [
             s.summary(),
             "worst frames: " + ", ".join(
                 f"#{frames[v]} ({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f} px)"
@@ -538,8 +542,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         ``chessboard:COLSxROWS:SQUARE`` etc. (see :func:`rig.targets.boards.parse_board`).
     model : {"mao2004", "zhang2000"}
         The initialisation.
-    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
-        The distortion model of both cameras.
+    lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye", "auto"}
+        The distortion model of both cameras; ``"auto"`` chooses it by cross-validation on
+        the left camera's views (:mod:`rig.lens_auto`).
     max_views : int
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
@@ -579,6 +584,14 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         size_r = det.image_size_right
     else:
         size_r = None
+    selection = None
+    if lens == AUTO:
+        selection = auto_lens(det.board, [v.ids for v in det.views],
+                              [v.object_points for v in det.views], [v.left for v in det.views],
+                              det.image_size_left, "the left camera", model=model,
+                              loss=loss, f_scale=f_scale)
+        lens = selection.lens
+    t_sel = time.perf_counter()
     try:
         stereo = calibrate_stereo([v.object_points for v in det.views],
                                   [v.left for v in det.views], [v.right for v in det.views],
@@ -611,6 +624,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     }
     if warnings:
         meta["warnings"] = warnings
+    if selection is not None:
+        meta["lens_selection"] = selection.to_dict()
     if det.sync:
         meta["sync"] = dict(det.sync)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
@@ -622,8 +637,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t3 = time.perf_counter()
     return RigCalibration(rig, stereo, det,
                           {"mean_abs": vd.mean_abs, "max_abs": vd.max_abs, "rms": vd.rms},
-                          {"detection": t1 - t0, "calibration": t2 - t1,
-                           "rectification": t3 - t2}, warnings)
+                          {"detection": t1 - t0,
+                           **({"lens selection": t_sel - t1} if selection else {}),
+                           "calibration": t2 - t_sel, "rectification": t3 - t2}, warnings,
+                          selection)
 
 
 def rig_output_paths(outputs, camera_info_dir=None) -> list[Path]:

@@ -59,6 +59,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from calibration.folds import farthest_point_order
 from rig.errors import (
     BoardNotFoundError,
     ImageSizeError,
@@ -545,13 +546,7 @@ def select_views(features: np.ndarray, max_views: int) -> np.ndarray:
     V = len(features)
     if V <= max_views:
         return np.arange(V)
-    chosen = [int(np.argmax(np.linalg.norm(features - features.mean(0), axis=1)))]
-    d = np.linalg.norm(features - features[chosen[0]], axis=1)
-    while len(chosen) < max_views:
-        k = int(np.argmax(d))
-        chosen.append(k)
-        d = np.minimum(d, np.linalg.norm(features - features[k], axis=1))
-    return np.sort(np.asarray(chosen))
+    return np.sort(farthest_point_order(features, max_views))
 
 
 def view_coverage(feats: np.ndarray, cameras: tuple[str, ...] = ("left", "right")) -> dict:

@@ -180,6 +180,8 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     for f, reason in rc.detections.rejected:
         rec.log_text("log/calibration", f"rejected frame {f}: {reason}", level="WARN",
                      frame=int(f))
+    if getattr(rc, "lens_selection", None) is not None:
+        rec.log_text("log/calibration", rc.lens_selection.table(), frame=0)
     rec.log_text("log/calibration", s.summary(), frame=0)
     log_rejected_corners(rec, rig.meta.get("corners_rejected", []), rc.detections.views,
                          board_pts)
@@ -212,6 +214,8 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
     for f, reason in cc.detections.rejected:
         rec.log_text("log/calibration", f"rejected frame {f} ({cc.detections.names[f]}): "
                      f"{reason}", level="WARN", frame=int(f))
+    if getattr(cc, "lens_selection", None) is not None:
+        rec.log_text("log/calibration", cc.lens_selection.table(), frame=0)
     rec.log_text("log/calibration", r.summary(), frame=0)
     log_rejected_corners(rec, cc.meta["corners_rejected"], cc.detections.views, board_pts)
 
