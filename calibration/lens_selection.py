@@ -131,6 +131,9 @@ class LensSelection:
         Views scored (with ``MIN_SCORED_POINTS`` held-out points within reach).
     n_beyond : int
         Held-out points left out, beyond their training views' reach (:func:`within_reach`).
+    dropped : dict
+        ``{fold: reason}`` of the folds every candidate failed to calibrate (their views are
+        not scored).
     """
 
     lens: str
@@ -139,6 +142,7 @@ class LensSelection:
     folds: np.ndarray
     n_scored: int = 0
     n_beyond: int = 0
+    dropped: dict = field(default_factory=dict)
 
     def table(self) -> str:
         """The selection table as text, one row per candidate."""
@@ -157,6 +161,8 @@ class LensSelection:
             else:
                 lines.append(f"{s.lens:>11} {s.n_params:>6} {'—':>12} {'':>7} {'':>8} "
                              f"{'':>7} {'':>9}  infeasible: {s.reason}")
+        lines += [f"fold {k} dropped, every lens failed on its training views: {r}"
+                  for k, r in self.dropped.items()]
         lines.append(f"chosen {self.lens}: the simplest whose held-out excess over the best "
                      f"({self.best}) is within one standard error or "
                      f"{100 * RELATIVE_MARGIN:g} % (pixels)")
@@ -169,6 +175,7 @@ class LensSelection:
                         f"{100 * RELATIVE_MARGIN:g} % of the best's",
                 "n_folds": int(self.folds.max()) + 1, "folds": [int(f) for f in self.folds],
                 "views_scored": self.n_scored, "points_beyond_reach": self.n_beyond,
+                "folds_dropped": {str(k): r for k, r in self.dropped.items()},
                 "table": [s.to_dict() for s in self.scores]}
 
 
@@ -238,10 +245,10 @@ def within_reach(image_points, folds: np.ndarray, image_size) -> list:
 
 def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list,
                     options: dict):
-    """One candidate's held-out per-view RMS (V,; NaN where a view is not scored) and its
-    mean training RMS, or the reason it is infeasible."""
+    """One candidate's held-out per-view RMS (V,; NaN where a view is not scored), its mean
+    training RMS and ``{fold: reason}`` of the folds whose calibration failed."""
     per_view = np.full(len(objs), np.nan)
-    train = []
+    train, failed = [], {}
     for k in range(int(folds.max()) + 1):
         test = [i for i in np.nonzero(folds == k)[0] if scored[i].sum() >= MIN_SCORED_POINTS]
         fit = np.nonzero(folds != k)[0]
@@ -252,9 +259,59 @@ def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list
                 per_view[test] = heldout_poses(res.camera, [objs[i][scored[i]] for i in test],
                                                [imgs[i][scored[i]] for i in test])[2]
         except CalibrationError as exc:
-            return per_view, np.nan, f"fold {k}: {exc}"
+            failed[k] = str(exc)
+            continue
         train.append(res.rms)
-    return per_view, float(np.mean(train)), ""
+    return per_view, float(np.mean(train)) if train else np.nan, failed
+
+
+def _scores(runs: dict, folds: np.ndarray, model: str):
+    """The table's rows from each candidate's :func:`_cross_validate`, and the folds that
+    failed for every candidate (``{fold: reason}``: their training views, not a lens, are
+    at fault — e.g. too few tilted boards left for stage 1; their views go unscored)."""
+    dropped = set.intersection(*(set(f) for _, _, f in runs.values()))
+    if len(dropped) == int(folds.max()) + 1:
+        raise InvalidInputError("lens auto: every candidate lens failed to calibrate on "
+                                "every fold (" + "; ".join(
+                                    f"{lens}: {f[0]}" for lens, (_, _, f) in runs.items())
+                                + "); check the correspondences or pass a lens")
+    reasons = {k: next(iter(runs.values()))[2][k] for k in sorted(dropped)}
+    counted = ~np.isin(folds, sorted(dropped))
+    scores = []
+    for lens, (per_view, train, failed) in runs.items():
+        n_params = int(free_parameters(model, lens).sum())
+        per_view = np.where(counted, per_view, np.nan)
+        bad = [f"fold {k}: {r}" for k, r in failed.items() if k not in dropped]
+        pv = per_view[np.isfinite(per_view)]
+        if not bad and len(pv) < 2:
+            bad = ["fewer than 2 views scored"]
+        if bad:
+            scores.append(LensScore(lens, n_params, np.nan, np.nan, np.nan, "infeasible",
+                                    reason=bad[0], per_view=per_view))
+        else:
+            se = float(pv.std(ddof=1) / np.sqrt(len(pv)))
+            scores.append(LensScore(lens, n_params, float(pv.mean()), se, train, "ok",
+                                    per_view=per_view))
+    return scores, reasons
+
+
+def _choose(scores: list):
+    """The best and the chosen :class:`LensScore` (the rule of the module docstring); the
+    excess of every feasible one filled in."""
+    ok = [s for s in scores if s.status == "ok"]
+    if not ok:
+        raise InvalidInputError("lens auto: every candidate lens failed to calibrate on "
+                                "some fold (" + "; ".join(f"{s.lens}: {s.reason}"
+                                                          for s in scores)
+                                + "); check the correspondences or pass a lens")
+    best = min(ok, key=lambda s: s.heldout_rms)
+    for s in ok:
+        d = (s.per_view - best.per_view)[np.isfinite(best.per_view)]
+        s.excess, s.excess_se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d)))
+    margin = RELATIVE_MARGIN * best.heldout_rms
+    chosen = min((s for s in ok if s.excess <= max(s.excess_se, margin)),
+                 key=lambda s: (s.n_params, CANDIDATES.index(s.lens)))
+    return best, chosen
 
 
 def select_lens(object_points, image_points, image_size, *, features=None, folds=None,
@@ -318,33 +375,11 @@ def select_lens(object_points, image_points, image_size, *, features=None, folds
     if n_scored < 3:
         raise TooFewViewsError(f"lens auto: only {n_scored} views have {MIN_SCORED_POINTS} "
                                "points within the other views' reach; record more views")
-    scores = []
-    for lens in (c for c in CANDIDATES if c in candidates):
-        per_view, train, reason = _cross_validate(objs, imgs, size, lens, folds, scored,
-                                                  dict(options, model=model))
-        n_params = int(free_parameters(model, lens).sum())
-        pv = per_view[np.isfinite(per_view)]
-        if not reason and len(pv) < n_scored:
-            reason = "non-finite held-out error"
-        if reason:
-            scores.append(LensScore(lens, n_params, np.nan, np.nan, np.nan, "infeasible",
-                                    reason=reason, per_view=per_view))
-        else:
-            se = float(pv.std(ddof=1) / np.sqrt(len(pv)))
-            scores.append(LensScore(lens, n_params, float(pv.mean()), se, train, "ok",
-                                    per_view=per_view))
-    ok = [s for s in scores if s.status == "ok"]
-    if not ok:
-        raise InvalidInputError("lens auto: every candidate lens failed to calibrate on "
-                                "some fold (" + "; ".join(f"{s.lens}: {s.reason}"
-                                                          for s in scores)
-                                + "); check the correspondences or pass a lens")
-    best = min(ok, key=lambda s: s.heldout_rms)
-    for s in ok:
-        d = (s.per_view - best.per_view)[np.isfinite(best.per_view)]
-        s.excess, s.excess_se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d)))
-    margin = RELATIVE_MARGIN * best.heldout_rms
-    chosen = min((s for s in ok if s.excess <= max(s.excess_se, margin)),
-                 key=lambda s: (s.n_params, CANDIDATES.index(s.lens)))
+    runs = {lens: _cross_validate(objs, imgs, size, lens, folds, scored,
+                                  dict(options, model=model))
+            for lens in CANDIDATES if lens in candidates}
+    scores, dropped = _scores(runs, folds, model)
+    best, chosen = _choose(scores)
+    n_scored = int(np.isfinite(best.per_view).sum())
     return LensSelection(chosen.lens, best.lens, scores, folds, n_scored,
-                         sum(int((~m).sum()) for m in scored))
+                         sum(int((~m).sum()) for m in scored), dropped)

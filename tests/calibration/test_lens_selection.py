@@ -2,7 +2,7 @@
 
 Truth: point-level views (:func:`rig.synth.paper_sim.simulate_views`) of one camera of each
 lens, with coefficients that matter: fitted without noise, the next simpler candidates
-miss these cameras' points by 0.17–1.9 px RMS (the paper's camera: k1k2p1p2 itself).
+miss these cameras' points by 0.17–2.1 px RMS (the paper's camera: k1k2p1p2 itself).
 """
 
 from __future__ import annotations
@@ -12,22 +12,29 @@ import pytest
 
 from calibration import CameraModel, ConvergenceError
 from calibration import lens_selection as ls
-from calibration.errors import InvalidInputError, TooFewViewsError
+from calibration.errors import (
+    DegenerateConfigurationError,
+    InvalidInputError,
+    TooFewViewsError,
+)
 from calibration.folds import diversity_folds, farthest_point_order
 from rig.synth.paper_sim import simulate_views
 
 SIZE = (768, 576)
 #: One camera per lens.  Noise-free misfits (RMS px of the full calibration, 15 views) of
 #: the other candidates: k3 camera — k1k2p1p2 0.32, fisheye 0.17; rational camera —
-#: k1k2p1p2 1.93, fisheye 0.52, k1k2p1p2k3 0.89; fisheye camera (85° off-axis at the
-#: image corners) — k1k2p1p2 ≈ 1.5, k1k2p1p2k3 ≈ 0.4, rational fits it (but has 4 more
-#: parameters).
+#: k1k2p1p2 2.12, fisheye 0.78, k1k2p1p2k3 0.94; fisheye camera (85° off-axis at the
+#: image corners) — k1k2p1p2 1.19, k1k2p1p2k3 0.42, rational fits it (with 4 more
+#: parameters); the paper's camera — fisheye 0.015 (a tie, which goes to the paper's lens).
+#: The rational lens's radial factor (1 + 0.25 r²) / (1 + 0.7 r²) is invertible over the
+#: whole image (the renderer needs that).
 SELECTION_CAMERAS = {
     "k1k2p1p2": CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=SIZE),
     "k1k2p1p2k3": CameraModel(420, 421, 390, 285, dist=(-0.30, 0.02, 8e-4, -6e-4, 0.03),
                               image_size=SIZE, lens="k1k2p1p2k3"),
-    "rational": CameraModel(300, 300.5, 390, 285, dist=(0.1, 0.0, 4e-3, -3e-3, 0.0, 0.6, 0.0, 0.0),
-                            image_size=SIZE, lens="rational"),
+    "rational": CameraModel(300, 300.5, 390, 285,
+                            dist=(0.25, 0.0, 4e-3, -3e-3, 0.0, 0.7, 0.0, 0.0), image_size=SIZE,
+                            lens="rational"),
     "fisheye": CameraModel(300, 300.6, 380, 290, dist=(0.05, -0.01, 0.003, -0.001),
                            image_size=SIZE, lens="fisheye"),
 }
@@ -103,6 +110,29 @@ def test_a_failing_candidate_is_infeasible_not_an_error(monkeypatch):
     monkeypatch.setattr(ls, "calibrate_camera", lambda *a, **k: failing(*a, lens="rational"))
     with pytest.raises(InvalidInputError, match="every candidate"):
         ls.select_lens(obj, img, SIZE, n_folds=4)
+
+
+def test_a_fold_every_lens_fails_on_is_dropped(monkeypatch):
+    """Training views that no lens can calibrate (stage 1 on too few tilted boards, say)
+    say nothing about the lens: that fold's views go unscored, the others decide."""
+    obj, img, *_ = simulate_views(SELECTION_CAMERAS["k1k2p1p2k3"], 15, 0.3,
+                                  np.random.default_rng(0))
+    real = ls.calibrate_camera
+
+    def without_view_0(objs, imgs, size, **kw):
+        if not any(o is obj[0] for o in objs):
+            raise DegenerateConfigurationError("eq. (12) gave non-positive 1/f²")
+        return real(objs, imgs, size, **kw)
+
+    monkeypatch.setattr(ls, "calibrate_camera", without_view_0)
+    sel = ls.select_lens(obj, img, SIZE)
+    k = int(sel.folds[0])
+    assert list(sel.dropped) == [k] and "1/f²" in sel.dropped[k]
+    assert sel.n_scored == 15 - int((sel.folds == k).sum())
+    assert all(s.status == "ok" for s in sel.scores)
+    assert np.isnan(sel.scores[0].per_view[sel.folds == k]).all()
+    assert f"fold {k} dropped" in sel.table() and sel.to_dict()["folds_dropped"]
+    assert sel.lens == "k1k2p1p2k3"
 
 
 def test_too_few_views_or_bad_folds_are_named():

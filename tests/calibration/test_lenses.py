@@ -218,6 +218,72 @@ def test_efficiency_against_the_cramer_rao_bound(lens):
     assert np.all(rmse / crlb <= 1.05), rmse / crlb
 
 
+def _noise_trials(lens: str, trials: int, noise: float = 0.2):
+    """The efficiency test's experiment: 12 views, ``trials`` noisy copies calibrated.
+
+    Returns the camera, its estimates (trials, 5 + n_dist), and the σ = ``noise`` Cramér–Rao
+    covariance of the free intrinsics with their mask."""
+    cam = LENS_CAMERAS[lens]
+    rng = np.random.default_rng(2)
+    obj, img0, rvecs, tvecs = simulate_views(cam, 12, 0.0, rng)
+    free = free_parameters("mao2004", lens)
+    cov = _crlb(cam, obj, rvecs, tvecs, free) * noise**2
+    est = np.array([calibrate_camera(obj, [u + rng.normal(0, noise, u.shape) for u in img0],
+                                     SIZE, lens=lens).camera.params for _ in range(trials)])
+    return cam, est, cov, free, img0
+
+
+#: Monte-Carlo standard error of an RMS / σ ratio from n trials, 1/√(2n) (χ with n dof):
+#: 0.035 at 400 trials, so that even the paper's lens measures 1.057 on k1 there.
+def _mc_allowance(trials: int) -> float:
+    return 2.0 / np.sqrt(2 * trials)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lens", ["k1k2p1p2", "k1k2p1p2k3"])
+def test_every_coefficient_reaches_the_cramer_rao_bound(lens):
+    """Every free intrinsic, distortion included: RMS error / bound ≤ 1.05 within two
+    Monte-Carlo standard errors (400 trials).  Measured: the paper's lens 0.97–1.06, k3
+    0.95–1.02 (k1 0.997, k2 1.014, p1 1.013, p2 0.949, k3 1.022)."""
+    trials = 400
+    cam, est, cov, free, _ = _noise_trials(lens, trials)
+    rmse = np.sqrt(((est - cam.params)[:, free] ** 2).mean(axis=0))
+    ratio = rmse / np.sqrt(np.diag(cov))
+    assert np.all(ratio <= 1.05 + _mc_allowance(trials)), dict(
+        zip([n for n, f in zip(intrinsic_names(lens), free, strict=True) if f], ratio,
+            strict=True))
+
+
+@pytest.mark.slow
+def test_the_rational_lens_as_a_function_reaches_the_cramer_rao_bound():
+    """The rational lens's coefficients are not determined one by one (measured over 200
+    trials: RMS error / bound 0.58 on k1 and k4, 40–89 on k2, k3, k5, k6, from a few trials
+    far along the valley where numerator and denominator move together — the median error
+    is 0.03–0.15 of the bound), but the lens they make is: the pixels of fixed rays, out to
+    the views' reach along the diagonal (r = 0.23 … 1.15), are estimated with the bound's
+    RMS error (the bound by the delta method, J Σ Jᵀ).  Measured at 200 trials: 0.96–1.01
+    (fx, fy, cx, cy 0.96–1.02, p1 1.06, p2 1.01)."""
+    trials = 200
+    cam, est, cov, free, img0 = _noise_trials("rational", trials)
+    centre = np.array([cam.cx, cam.cy])
+    reach = max(np.linalg.norm(u - centre, axis=1).max() for u in img0)
+    corner = np.array(SIZE, dtype=float) - 1 - centre
+    uv = centre + np.outer((0.25, 0.5, 0.75, 1.0), corner * reach / np.linalg.norm(corner))
+    rays = cam.rays(uv)
+
+    def pixels(p):
+        return CameraModel.from_params(p, SIZE, lens="rational").project(rays).ravel()
+
+    J = np.zeros((rays.size // 3 * 2, int(free.sum())))
+    for j, k in enumerate(np.nonzero(free)[0]):
+        step = np.zeros(len(cam.params))
+        step[k] = 1e-7 * max(1.0, abs(cam.params[k]))
+        J[:, j] = (pixels(cam.params + step) - pixels(cam.params - step)) / (2 * step[k])
+    bound = np.sqrt(np.diag(J @ cov @ J.T))
+    rmse = np.sqrt(((np.array([pixels(p) for p in est]) - pixels(cam.params)) ** 2).mean(0))
+    assert np.all(rmse / bound <= 1.05 + _mc_allowance(trials)), rmse / bound
+
+
 def test_fisheye_stereo_recovers_the_rig():
     cam_l = LENS_CAMERAS["fisheye"]
     cam_r = CameraModel(303, 302.5, 384, 286, dist=(0.04, -0.008, 0.002, -0.0008),
