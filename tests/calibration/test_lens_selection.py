@@ -19,8 +19,9 @@ from calibration.errors import (
 )
 from calibration.folds import diversity_folds, farthest_point_order
 from rig.synth.paper_sim import simulate_views
+from tests.calibration.test_lenses import LENS_CAMERAS
 
-SIZE = (768, 576)
+SIZE = LENS_CAMERAS["k1k2p1p2"].image_size
 #: One camera per lens.  Noise-free misfits (RMS px of the full calibration, 15 views) of
 #: the other candidates: k3 camera — k1k2p1p2 0.32, fisheye 0.17; rational camera —
 #: k1k2p1p2 2.12, fisheye 0.78, k1k2p1p2k3 0.94; fisheye camera (85° off-axis at the
@@ -29,14 +30,14 @@ SIZE = (768, 576)
 #: The rational lens's radial factor (1 + 0.25 r²) / (1 + 0.7 r²) is invertible over the
 #: whole image (the renderer needs that).
 SELECTION_CAMERAS = {
-    "k1k2p1p2": CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=SIZE),
+    **LENS_CAMERAS,  # the paper's camera and the fisheye of the lens tests; stronger k3 and
+    # rational lenses (the lens tests' k3 and rational cameras are fitted by k1k2p1p2 and
+    # by k1k2p1p2k3 to 0.02 px: within the noise, not lenses the views could tell apart)
     "k1k2p1p2k3": CameraModel(420, 421, 390, 285, dist=(-0.30, 0.02, 8e-4, -6e-4, 0.03),
                               image_size=SIZE, lens="k1k2p1p2k3"),
     "rational": CameraModel(300, 300.5, 390, 285,
                             dist=(0.25, 0.0, 4e-3, -3e-3, 0.0, 0.7, 0.0, 0.0), image_size=SIZE,
                             lens="rational"),
-    "fisheye": CameraModel(300, 300.6, 380, 290, dist=(0.05, -0.01, 0.003, -0.001),
-                           image_size=SIZE, lens="fisheye"),
 }
 
 
