@@ -69,8 +69,12 @@ def test_auto_picks_the_lens_images_were_rendered_with(truth, tmp_path):
     """Done-when of issue 13: rendered images of each of the four lenses, detected and
     cross-validated by ``rig calibrate --images --lens auto``."""
     seq = tmp_path / "seq"
-    make_stereo_sequence(seq, n_frames=16, seed=7, rig=_lens_rig(SELECTION_CAMERAS[truth]),
-                         board=BOARD, progress=False)
+    camera = SELECTION_CAMERAS[truth]
+    # the wide lenses (fx 300–420 px) see the board at the default 0.6–1.5 m as 6–14 % of
+    # the image: too small for stage 1's focal lengths (eq. (12)); nearer, as one would hold it
+    distance = (0.3, 0.8) if camera.fx < 500 else (0.6, 1.5)
+    make_stereo_sequence(seq, n_frames=16, seed=7, rig=_lens_rig(camera), board=BOARD,
+                         progress=False, distance=distance)
     out = tmp_path / "camera.json"
     assert main(["calibrate", "--images", str(seq / "left"), "--board", BOARD, "--lens", "auto",
                  "--out", str(out), "--quiet"]) == 0
