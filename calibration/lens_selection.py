@@ -23,7 +23,9 @@ k1k2p1p2 was kept on views of a k3 lens that it missed by 0.02 px RMS).  The mar
 0.001 px can be a few standard errors and still mean nothing.  Measured on 12 seeds ×
 4 lenses at 15 views and 0.3 px (``tests/calibration/test_lens_selection.py``'s cameras):
 the true lens's excess reached 0.27 % of the best, every simpler candidate's was at least
-0.64 %; the standard error alone chose right in 45 of 48 cases, with the margin in 48.
+0.64 %; the standard error alone chose right in 45 of 48 cases, with the margin in 48 (47
+with the final rational camera: once its trained denominator had a root inside a held-out
+view).
 
 Simplicity: the fewest free intrinsics, at a tie the pinhole before the fisheye —
 k1k2p1p2 (8), fisheye (8), k1k2p1p2k3 (9), rational (12) for mao2004.  The fisheye is a
