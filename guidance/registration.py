@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from guidance.errors import DegenerateVisits
 
-__all__ = ["RegistrationResult", "register_rig_to_base"]
+__all__ = ["RegistrationResult", "register_rig_to_base", "registration_covariance"]
 
 
 @dataclass
@@ -144,6 +144,37 @@ def register_rig_to_base(p_cam, q, robot=None, *, min_visits: int = 6,
         max_residual=float(norms.max()), sigma_rotation=sig[:3], sigma_translation=sig[3:6],
         sigma_marker=sig[6:9], covariance=cov, n_visits=M, nfev=int(sol.nfev),
         success=bool(sol.success), message=str(sol.message))
+
+
+def registration_covariance(T_base_cam, marker_flange, q, residuals, robot=None
+                            ) -> np.ndarray:
+    """The covariance (9, 9) of :func:`register_rig_to_base`'s solution from what it
+    returned: the rotation (rad, left perturbation), translation (m) and marker (m).
+
+    The camera points need not be kept: the residual ``r_i = R p_i + t − R_i m − t_i``
+    gives ``R p_i = r_i + R_i m + t_i − t`` back, and with it the Jacobian.
+
+    Parameters
+    ----------
+    T_base_cam : array_like, shape (4, 4)
+    marker_flange : array_like, shape (3,)
+    q : array_like, shape (M, 6)
+        The visits' joints (rad).
+    residuals : array_like, shape (M, 3)
+        ``RegistrationResult.residuals`` (m).
+    robot : Puma560, optional
+        Gives the flange poses by FK.
+    """
+    T = np.asarray(T_base_cam, dtype=float)
+    res = np.asarray(residuals, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 6 or res.shape != (len(q), 3) or len(q) < 4:
+        raise ValueError(f"q (M, 6) and residuals (M, 3) with M > 3 visits, got {q.shape} "
+                         f"and {res.shape}")
+    Rf, tf = _flange_poses(robot, q)
+    Rp = res + np.einsum("nij,j->ni", Rf, np.asarray(marker_flange, dtype=float)) + tf \
+        - T[:3, 3]
+    return _covariance(Rp, Rf, res)
 
 
 def _checked_visits(p_cam, q, min_visits: int, collinear_tol: float):

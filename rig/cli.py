@@ -499,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_triangulate_parser(sub)
     _add_demo_parser(sub)
     _add_guide_parser(sub)
+    _add_accuracy_parser(sub)
     return p
 
 
@@ -692,6 +693,47 @@ def _add_guide_parser(sub) -> None:
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
     g.add_argument("--spawn", action="store_true")
     g.set_defaults(func=cmd_guide)
+
+def _add_accuracy_parser(sub) -> None:
+    """The ``rig accuracy`` command's options (the command: rig.accuracy_map.cmd_accuracy)."""
+    a = sub.add_parser("accuracy", help="map the predicted tool-tip 1σ over the workspace",
+                       description="Evaluate the predicted 1σ of the tool tip (open and "
+                       "closed loop) on a grid of the table that the arm reaches with the "
+                       "tool pointing down and both cameras see; writes the map (.npz), a "
+                       "PNG of heat maps and optionally a rerun recording.")
+    a.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
+    a.add_argument("--registration", required=True,
+                   help="registration.json of this rig (rig demo writes it)")
+    a.add_argument("--out", default="accuracy_map.npz", help="the map (.npz)")
+    a.add_argument("--plot", help="the PNG (default: --out with .png)")
+    a.add_argument("--recording", help="write a rerun recording (.rrd)")
+    a.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    a.add_argument("--z", nargs="+", type=float, metavar="Z",
+                   help="heights of the grid's planes (m, base frame; default: the table)")
+    a.add_argument("--x", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
+    a.add_argument("--y", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
+    a.add_argument("--spacing", type=float, default=0.02, help="grid spacing (m)")
+    a.add_argument("--facing", choices=["up", "rig"], default="up",
+                   help="target sheets face up (parts on the table) or turned to the rig")
+    a.add_argument("--pixel-sigma", type=float, default=0.06,
+                   help="corner noise (px, 1σ per coordinate; the demo measures ~0.06)")
+    a.add_argument("--repeatability", type=float, default=2e-5,
+                   help="the arm's joint repeatability (rad, 1σ per joint)")
+    a.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
+                   metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
+    a.add_argument("--tool-marker", nargs=3, type=float, default=[0.16, 0.0, 0.02],
+                   metavar=("X", "Y", "Z"), help="closed loop's tool marker (m, tool frame)")
+    a.add_argument("--table-height", type=float, default=0.05,
+                   help="goals below are forbidden (m)")
+    a.add_argument("--tolerance", type=float, help="draw and count where the 1σ ≤ this (mm)")
+    a.set_defaults(func=_cmd_accuracy)
+
+
+def _cmd_accuracy(args) -> int:
+    from rig.accuracy_map import cmd_accuracy
+
+    return cmd_accuracy(args)
+
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     """The errors that end in one line and exit 2: :class:`rig.errors.RigError`,

@@ -491,6 +491,7 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
     (``out/registration/{left,right}/NNNN.png``), triangulate the marker with the calibrated
     ``rig`` and solve ``T_base_cam`` and the marker offset (``out/registration.json``)."""
     from guidance import register_rig_to_base
+    from rig.io.registration import save_registration
     from rig.synth.scene import detect_targets, triangulate_targets
 
     visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported)
@@ -528,12 +529,7 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
         q_used.append(q_rep[i])
         marker_true.append(T_base_marker[:3, 3])
     reg = register_rig_to_base(np.array(p_cam), np.array(q_used), arm.robot)
-    atomic_write_text(out / "registration.json", json.dumps(jsonable({
-        **reg.to_config(), "rms_m": reg.rms, "max_residual_m": reg.max_residual,
-        "sigma_rotation_rad": reg.sigma_rotation,
-        "sigma_translation_m": reg.sigma_translation, "sigma_marker_m": reg.sigma_marker,
-        "n_visits": reg.n_visits, "residuals_m": reg.residuals,
-        "q_visits": np.array(q_used)}), indent=2))
+    save_registration(out / "registration.json", reg, q_used)
     return MarkerRegistration(reg, np.array(p_cam), np.array(marker_true), images, t_visit)
 
 

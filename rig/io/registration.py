@@ -116,4 +116,22 @@ def load_T_base_cam(path: str | os.PathLike, key: str = "T_base_cam") -> np.ndar
     return T_base_cam_from_config({"T_base_cam": doc[leaf]}, path, key)
 
 
-__all__ = ["FIX", "T_base_cam_from_config", "load_T_base_cam"]
+def save_registration(path: str | os.PathLike, reg, q_visits) -> None:
+    """Write a registration (``guidance.RegistrationResult``) to a JSON file, atomically:
+    ``T_base_cam`` and ``marker_flange`` (:meth:`RegistrationResult.to_config`), the fit's
+    figures (``rms_m``, ``max_residual_m``, ``sigma_*``, ``n_visits``), its ``covariance``
+    (9 × 9: rotation rad, translation m, marker m), and the visits it was solved from
+    (``residuals_m`` (M, 3), ``q_visits`` (M, 6) rad), from which the covariance can be
+    derived again (:func:`guidance.registration.registration_covariance`)."""
+    from rig.io.atomic import atomic_write_text
+    from rig.io.rigfiles import jsonable
+
+    atomic_write_text(path, json.dumps(jsonable({
+        **reg.to_config(), "rms_m": reg.rms, "max_residual_m": reg.max_residual,
+        "sigma_rotation_rad": reg.sigma_rotation,
+        "sigma_translation_m": reg.sigma_translation, "sigma_marker_m": reg.sigma_marker,
+        "n_visits": reg.n_visits, "covariance": reg.covariance, "residuals_m": reg.residuals,
+        "q_visits": np.asarray(q_visits, dtype=float)}), indent=2))
+
+
+__all__ = ["FIX", "T_base_cam_from_config", "load_T_base_cam", "save_registration"]

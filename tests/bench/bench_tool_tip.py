@@ -7,8 +7,16 @@ Prints per seed and over all targets: the observed RMS of the errors, the RMS of
 predicted ``norm``s and their ratio (1 = the prediction holds; the brief asks for ±25 %),
 open and closed loop, and the worst errors.
 
-Run: ``python tests/bench/bench_tool_tip.py [--seeds 30] [--first 1] [--small]``
-(``--small``: 14 frames, 8 visits, 3 targets per run, for a loaded machine).
+Per base axis the error vectors are read from the report's move: open loop
+``goal_base − true_base`` (the tip goes to the goal within the arrival tolerance, 0.1 mm at
+most, µm in practice), closed loop ``reached_base − true_base``; both leave out the last
+settle's repeatability (``robot.repeatability``: ~0.02 mm against errors of tenths), which
+the norms (the true tip's) include.
+
+Run: ``python tests/bench/bench_tool_tip.py [--seeds 30] [--first 1] [--small]
+[--save runs.jsonl] [--load runs.jsonl]`` (``--small``: 14 frames, 8 visits, 3 targets per
+run, for a loaded machine; ``--save`` appends each seed's moves as it finishes, ``--load``
+prints the table of saved runs without running any).
 """
 
 from __future__ import annotations
@@ -25,8 +33,88 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from rig.demo import run_demo  # noqa: E402
+from rig.demo import StageError, run_demo  # noqa: E402
+from rig.io.rigfiles import jsonable  # noqa: E402
 from tests.conftest import small_demo_config  # noqa: E402
+
+
+def seed_rows(seed: int, rep: dict) -> list[dict]:
+    """One row per move of a demo report: the observed errors (mm; norms and per-axis
+    vectors, see the module's docstring) and the predicted 1σ (``tool_tip_sigma_mm``)."""
+    rows = []
+    for m in rep["guidance"]["moves"]:
+        sig = m["tool_tip_sigma_mm"]
+        true = np.asarray(m["true_base"], float)
+        rows.append({"seed": seed, "target": m["target"],
+                     "open_mm": m["open_loop_error_mm"], "closed_mm": m["tool_tip_error_mm"],
+                     "open_xyz_mm": (1000 * (np.asarray(m["goal_base"], float) - true)).tolist(),
+                     "closed_xyz_mm": (1000 * (np.asarray(m["reached_base"], float)
+                                               - true)).tolist(),
+                     "sigma_open": sig["open_loop"], "sigma_closed": sig.get("closed_loop"),
+                     "corrections": m["corrections"], "loop_status": m["loop_status"],
+                     # the parts: the target's triangulation (camera frame; its σ at the
+                     # demo's 0.3 px, to scale by pixel_sigma_open) and the registration
+                     "triangulation": rep["triangulation"].get(str(m["target"]),
+                                                               rep["triangulation"].get(
+                                                                   m["target"])),
+                     "pixel_sigma_open": sig.get("pixel_sigma_open"),
+                     "registration": rep["registration"]})
+    return rows
+
+
+def _patient_drives(seconds: float = 30.0) -> None:
+    """Wall-clock timeouts of the simulated drives and of the commander raised to
+    ``seconds``: on a loaded machine (2 cores, a dozen busy processes) a second without CPU
+    faults the drives (EMCY 0x8700 SYNC_LOST at the first move) and ends the seed's run,
+    though nothing this bench measures depends on real time."""
+    from functools import partialmethod
+
+    from guidance import commander, sim
+
+    sim.SimulatedPuma560.__init__ = partialmethod(sim.SimulatedPuma560.__init__,
+                                                  sync_timeout=seconds)
+    commander.DriveCommander.__init__ = partialmethod(
+        commander.DriveCommander.__init__, feedback_timeout=seconds, sdo_timeout=seconds / 6)
+
+
+def _run_seed(out: Path, cfg: Path, seed: int, tries: int = 2) -> dict | None:
+    """The demo's report for ``seed``, or None when every try failed.  A stage can fail on
+    a loaded machine for want of CPU (the simulated drives fault when no SYNC came for a
+    second of wall-clock time); the run is deterministic in its seed, so a retry repeats
+    it."""
+    for k in range(tries):
+        try:
+            return run_demo(out, config=cfg, progress=False, log=lambda *a: None, seed=seed,
+                            force=k > 0)
+        except StageError as exc:
+            print(f"seed {seed}: try {k + 1} failed ({exc})", flush=True)
+    return None
+
+
+def _rms(v, axis=None) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(np.asarray(v, float)), axis=axis))
+
+
+def table(rows: list[dict]) -> str:
+    """Observed RMS against the RMS of the predicted 1σ (per base axis and the norm's),
+    open and closed loop (the latter over the targets whose loop measured a gap and moved
+    by it: a loop that stopped before its first correction left the open-loop error)."""
+    lines = [f"{len(rows)} targets over {len({r['seed'] for r in rows})} seeds",
+             f"{'':12s}{'n':>5s} {'x':>20s} {'y':>20s} {'z':>20s} {'norm':>20s}   worst",
+             f"{'':18s}" + "  obs / pred  ratio " * 4]
+    for name, err, key in (("open loop", "open", "sigma_open"),
+                           ("closed loop", "closed", "sigma_closed")):
+        sel = [r for r in rows if r[key] and (err == "open" or r["corrections"] > 0)]
+        if not sel:
+            continue
+        obs = np.r_[_rms([r[f"{err}_xyz_mm"] for r in sel], axis=0),
+                    _rms([r[f"{err}_mm"] for r in sel])]
+        pred = np.r_[_rms([r[key]["xyz"] for r in sel], axis=0),
+                     _rms([r[key]["norm"] for r in sel])]
+        lines.append(f"{name:12s}{len(sel):5d} " + " ".join(
+            f"{o:6.3f} / {q:6.3f} {o / q:5.2f}" for o, q in zip(obs, pred, strict=True))
+            + f"   {max(r[f'{err}_mm'] for r in sel):.3f} mm")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -34,39 +122,40 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--first", type=int, default=1)
     ap.add_argument("--small", action="store_true")
+    ap.add_argument("--save", type=Path, help="append each seed's rows (JSON lines)")
+    ap.add_argument("--load", type=Path, help="print the table of saved rows; run nothing")
     args = ap.parse_args(argv)
-    rows = []
+    if args.load:
+        rows = [json.loads(line) for line in args.load.read_text().splitlines() if line]
+        print(table(rows))
+        return 0
+    _patient_drives()
+    rows, failed = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cfg = (small_demo_config(tmp, frames=14, visits=8, count=3) if args.small
                else small_demo_config(tmp))
         for seed in range(args.first, args.first + args.seeds):
             t0 = time.perf_counter()
-            rep = run_demo(tmp / f"s{seed}", config=cfg, progress=False, log=lambda *a: None,
-                           seed=seed)
-            for m in rep["guidance"]["moves"]:
-                sig = m["tool_tip_sigma_mm"]
-                rows.append((seed, m["open_loop_error_mm"], m["tool_tip_error_mm"],
-                             sig["open_loop"]["norm"],
-                             sig.get("closed_loop", {}).get("norm", np.nan),
-                             m["corrections"], m["loop_status"]))
+            rep = _run_seed(tmp / f"s{seed}", cfg, seed)
+            if rep is None:
+                failed.append(seed)
+                continue
+            new = seed_rows(seed, rep)
+            rows += new
+            if args.save:
+                with args.save.open("a") as f:
+                    f.writelines(json.dumps(jsonable(r)) + "\n" for r in new)
             print(f"seed {seed}: " + ", ".join(
-                f"{r[1]:.3f}→{r[2]:.3f} mm (1σ {r[3]:.3f}/{r[4]:.3f})" for r in rows
-                if r[0] == seed) + f"  [{time.perf_counter() - t0:.0f} s]", flush=True)
-    a = np.array([r[1:5] for r in rows], float)
-    closed = np.isfinite(a[:, 3])
-    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
-    print(f"\n{len(rows)} targets over {args.seeds} seeds (load average "
-          f"{os.getloadavg()[0]:.1f})")
-    print(f"open loop:   observed RMS {rms(a[:, 0]):.3f} mm, predicted {rms(a[:, 2]):.3f} mm, "
-          f"ratio {rms(a[:, 0]) / rms(a[:, 2]):.2f}, worst {a[:, 0].max():.3f} mm")
-    if closed.any():
-        print(f"closed loop ({closed.sum()} targets seen): observed RMS "
-              f"{rms(a[closed, 1]):.3f} mm, predicted {rms(a[closed, 3]):.3f} mm, ratio "
-              f"{rms(a[closed, 1]) / rms(a[closed, 3]):.2f}, worst {a[closed, 1].max():.3f} mm")
-    print(f"all targets after the loop: RMS {rms(a[:, 1]):.3f} mm, worst {a[:, 1].max():.3f}"
-          f" mm, within 0.5 mm: {(a[:, 1] <= 0.5).sum()}/{len(a)}")
-    json.dump([list(r) for r in rows], sys.stderr)
+                f"{r['open_mm']:.3f}→{r['closed_mm']:.3f} mm (1σ {r['sigma_open']['norm']:.3f}"
+                f"/{(r['sigma_closed'] or {}).get('norm', np.nan):.3f})" for r in new)
+                + f"  [{time.perf_counter() - t0:.0f} s]", flush=True)
+    print(f"\n(load average {os.getloadavg()[0]:.1f}; seeds that failed twice, left out: "
+          f"{failed or 'none'})")
+    print(table(rows))
+    closed = np.array([r["closed_mm"] for r in rows])
+    print(f"all targets after the loop: RMS {_rms(closed):.3f} mm, worst {closed.max():.3f}"
+          f" mm, within 0.5 mm: {(closed <= 0.5).sum()}/{len(closed)}")
     return 0
 
 

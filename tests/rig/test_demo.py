@@ -165,6 +165,20 @@ def test_the_recording_opens_on_a_useful_first_screen(demo):
     assert np.all(np.diff(t_images[np.isfinite(t_images)]) > 0)
 
 
+def test_accuracy_map_of_the_demo_output(demo, tmp_path, capsys):
+    """``rig accuracy`` on the demo's rig.yaml and registration.json: a map whose open-loop
+    1σ at the targets' height is of the size the demo predicted for its targets."""
+    out, report = demo
+    assert main(["accuracy", "--rig", str(out / "rig.yaml"), "--registration",
+                 str(out / "registration.json"), "--out", str(tmp_path / "map.npz"),
+                 "--spacing", "0.1", "--z", "0.45", "--facing", "rig"]) == 0
+    m = np.load(tmp_path / "map.npz")
+    assert m["mask"].sum() > 20 and (tmp_path / "map.png").is_file()
+    pred = [mv["tool_tip_sigma_mm"]["open_loop"]["norm"] for mv in report["guidance"]["moves"]]
+    assert np.nanmin(m["sigma_open_mm"]) < 1.5 * max(pred)
+    assert np.nanmax(m["sigma_open_mm"]) > 0.5 * min(pred)
+
+
 def test_existing_output_is_not_clobbered(demo, capsys):
     out, _ = demo
     before = (out / "rig.yaml").read_bytes()
