@@ -130,7 +130,7 @@ def accuracy_blueprint(amap=None):
     P = amap.points[amap.mask] if amap is not None and amap.mask.any() else np.zeros((1, 3))
     centre = 0.5 * (P.min(axis=0) + P.max(axis=0))
     size = max(float(np.ptp(P[:, :2], axis=0).max()), 0.5)
-    eye = rrb.EyeControls3D(position=centre + size * np.array([0.15, -1.1, 0.9]),
+    eye = rrb.EyeControls3D(position=centre + size * np.array([0.4, -1.7, 1.4]),
                             look_target=centre, eye_up=[0, 0, 1])
     common = ["+ /rig/**", "+ /robot/**", "+ /robot_base/**", "+ /accuracy/legend/**"]
     views = [rrb.Spatial3DView(origin="/", name=f"predicted 1σ, {name} (mm)",
@@ -201,7 +201,7 @@ def log_accuracy_map(rec, amap, rig, T_base_cam, robot, urdf_path, png: bytes,
     n = 24
     vals = np.linspace(scale[0], scale[1], n)
     lo = P.min(axis=0) if len(P) else np.zeros(3)
-    bar = np.column_stack([np.full(n, P[:, 0].max() + 0.2 if len(P) else 0.2),
+    bar = np.column_stack([np.full(n, P[:, 0].max() + 0.12 if len(P) else 0.12),
                            np.full(n, lo[1]), lo[2] + np.linspace(0, 0.8, n)])
     ticks = set(np.linspace(0, n - 1, 5).round().astype(int))
     rec.log_points3d("accuracy/legend", bar, colors=colours(vals, scale), radii=0.02,

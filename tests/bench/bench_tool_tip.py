@@ -37,6 +37,10 @@ from rig.demo import StageError, run_demo  # noqa: E402
 from rig.io.rigfiles import jsonable  # noqa: E402
 from tests.conftest import small_demo_config  # noqa: E402
 
+#: The corner noise (px) of the σ in ``report.json``'s ``triangulation`` (locate_targets
+#: triangulates with the default of ``triangulate_targets``).
+TRIANGULATION_PIXEL_SIGMA = 0.3
+
 
 def seed_rows(seed: int, rep: dict) -> list[dict]:
     """One row per move of a demo report: the observed errors (mm; norms and per-axis
@@ -114,6 +118,13 @@ def table(rows: list[dict]) -> str:
         lines.append(f"{name:12s}{len(sel):5d} " + " ".join(
             f"{o:6.3f} / {q:6.3f} {o / q:5.2f}" for o, q in zip(obs, pred, strict=True))
             + f"   {max(r[f'{err}_mm'] for r in sel):.3f} mm")
+    tri = [r for r in rows if r.get("triangulation") and r.get("pixel_sigma_open")]
+    if tri:  # the part of the open loop: the target's triangulation, camera frame
+        obs = _rms([r["triangulation"]["error_mm"] for r in tri])
+        pred = _rms([np.linalg.norm(r["triangulation"]["sigma_mm"]) * r["pixel_sigma_open"]
+                     / TRIANGULATION_PIXEL_SIGMA for r in tri])
+        lines.append(f"{'triangulation':12s}{len(tri):5d} {'':62s}{obs:6.3f} / {pred:6.3f} "
+                     f"{obs / pred:5.2f}   (the targets' norm, camera frame)")
     return "\n".join(lines)
 
 
