@@ -99,6 +99,23 @@ def _rms(v, axis=None) -> np.ndarray:
     return np.sqrt(np.mean(np.square(np.asarray(v, float)), axis=axis))
 
 
+def _seed_bootstrap(rows: list[dict], err: str, key: str, n: int = 2000,
+                    seed: int = 0) -> tuple[float, float]:
+    """5th and 95th percentiles of the norm's observed/predicted ratio over resamples of
+    whole seeds (a seed's targets share its registration: they are not independent)."""
+    seeds = sorted({r["seed"] for r in rows})
+    by = {s: ([r[err] for r in rows if r["seed"] == s],
+              [r[key]["norm"] for r in rows if r["seed"] == s]) for s in seeds}
+    rng = np.random.default_rng(seed)
+    ratios = []
+    for _ in range(n):
+        pick = rng.choice(seeds, len(seeds))
+        o = np.concatenate([by[s][0] for s in pick])
+        q = np.concatenate([by[s][1] for s in pick])
+        ratios.append(_rms(o) / _rms(q))
+    return tuple(float(v) for v in np.percentile(ratios, [5, 95]))
+
+
 def table(rows: list[dict]) -> str:
     """Observed RMS against the RMS of the predicted 1σ (per base axis and the norm's),
     open and closed loop (the latter over the targets whose loop measured a gap and moved
@@ -115,9 +132,11 @@ def table(rows: list[dict]) -> str:
                     _rms([r[f"{err}_mm"] for r in sel])]
         pred = np.r_[_rms([r[key]["xyz"] for r in sel], axis=0),
                      _rms([r[key]["norm"] for r in sel])]
+        lo, hi = _seed_bootstrap(sel, f"{err}_mm", key)
         lines.append(f"{name:12s}{len(sel):5d} " + " ".join(
             f"{o:6.3f} / {q:6.3f} {o / q:5.2f}" for o, q in zip(obs, pred, strict=True))
-            + f"   {max(r[f'{err}_mm'] for r in sel):.3f} mm")
+            + f"   {max(r[f'{err}_mm'] for r in sel):.3f} mm   norm ratio 90 %: "
+            f"{lo:.2f}–{hi:.2f}")
     tri = [r for r in rows if r.get("triangulation") and r.get("pixel_sigma_open")]
     if tri:  # the part of the open loop: the target's triangulation, camera frame
         obs = _rms([r["triangulation"]["error_mm"] for r in tri])
