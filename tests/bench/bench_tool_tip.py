@@ -13,6 +13,14 @@ most, µm in practice), closed loop ``reached_base − true_base``; both leave o
 settle's repeatability (``robot.repeatability``: ~0.02 mm against errors of tenths), which
 the norms (the true tip's) include.
 
+Measured (2026-12-21, ``--small``, seeds 1–32 less 9 and 22, whose registration visits the
+collision check refuses: 30 seeds, 90 targets, 40 of them corrected by the closed loop;
+the machine at load 20–35 on 2 cores, ~5 min a seed): observed RMS / predicted 1σ, per
+base axis x, y, z and the norm, open loop 0.99, 0.86, 0.96, **0.95** (90 % over seeds
+0.85–1.05), closed loop 0.89, 0.91, 0.85, **0.88** (0.75–1.00); the targets' triangulation
+alone (camera frame, against the truth) 1.27: the calibrated rig's own error, which the
+prediction leaves out, is absorbed by the registration made with the same rig.
+
 Run: ``python tests/bench/bench_tool_tip.py [--seeds 30] [--first 1] [--small]
 [--save runs.jsonl] [--load runs.jsonl]`` (``--small``: 14 frames, 8 visits, 3 targets per
 run, for a loaded machine; ``--save`` appends each seed's moves as it finishes, ``--load``
