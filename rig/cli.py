@@ -695,6 +695,7 @@ def _add_guide_parser(sub) -> None:
     g.add_argument("--spawn", action="store_true")
     g.set_defaults(func=cmd_guide)
 
+
 def _add_accuracy_parser(sub) -> None:
     """The ``rig accuracy`` command's options (the command: rig.accuracy_map.cmd_accuracy)."""
     a = sub.add_parser("accuracy", help="map the predicted tool-tip 1σ over the workspace",
