@@ -41,6 +41,7 @@ from rig.io.sequences import (
     ROS_RANGES,
     StereoDetections,
     StereoView,
+    cache_file,
     detect_stereo_sequence,
     select_views,
     view_coverage,
@@ -390,7 +391,8 @@ def _nearest_stamp_pairs(left: Track, right: Track, tolerance: float):
 def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
                         tolerance: float | None = None, max_views: int = 40,
                         progress: bool = True, workers: int | None = None,
-                        min_pairs: int = 3) -> StereoDetections:
+                        min_pairs: int = 3, out_dir=None, cache: bool = True,
+                        cache_path=None) -> StereoDetections:
     """Detect each camera's stream alone, put them in time, and pair them at common instants.
 
     Parameters
@@ -409,8 +411,9 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
         Frame rates of stamp-less image folders.
     tolerance : float, optional
         ``stamps`` only: largest stamp difference (s), default half a left frame.
-    max_views, progress, workers, min_pairs
-        As :func:`rig.io.sequences.detect_stereo_sequence`.
+    max_views, progress, workers, min_pairs, out_dir, cache, cache_path
+        As :func:`rig.io.sequences.detect_stereo_sequence`; the cache holds each camera's
+        frames alone (as the one-camera pass's), so a second run detects nothing again.
 
     Returns
     -------
@@ -423,9 +426,10 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     mode, value = parse_sync(sync)
     board = parse_board(board)
     fps_l, fps_r = fps if fps else (None, None)
+    cache_path = cache_file(out_dir, cache, cache_path)
     streams = [detect_stream(spec if isinstance(spec, CameraFrames)
                              else camera_frames(spec, side, f), board, workers=workers,
-                             progress=progress, side=side)
+                             progress=progress, side=side, cache_path=cache_path)
                for spec, side, f in ((left, "left", fps_l), (right, "right", fps_r))]
     tl, tr = (_track(st) for st in streams)
     period = tl.period
@@ -460,11 +464,11 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     info["offset_frames"] = info["offset_s"] / period
     info["std_frames"] = info["std_s"] / period
     return _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                              min_pairs)
+                              min_pairs, cache_path)
 
 
 def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                       min_pairs) -> StereoDetections:
+                       min_pairs, cache_path=None) -> StereoDetections:
     """Pairs into :class:`StereoDetections` (view selection as the stereo pass)."""
     sl, sr = streams
     rejected = sorted(dropped + [(k, f"left: {d.reason}") for k, d in enumerate(sl.detections)
@@ -493,8 +497,8 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
         board=board, views=[views[k] for k in keep], usable=[v.frame for v in views],
         rejected=rejected, unpaired=unpaired, coverage=view_coverage(feats[keep]),
         image_size_left=sl.image_size, image_size_right=sr.image_size,
-        n_pairs=len(sl.detections), n_detected=len(sl.detections) + len(sr.detections),
-        sync=info)
+        n_pairs=len(sl.detections), n_detected=sl.n_detected + sr.n_detected,
+        cache_path=cache_path, sync=info)
 
 
 def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
@@ -512,8 +516,6 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if side_by_side:
         raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
                             "same instants; use --sync none")
-    common.pop("out_dir")  # no cache for streams
-    common.pop("cache")
     if common.pop("prescreen", None) is not None:
         raise SequenceError(f"--prescreen samples frames by index; it cannot be combined with "
                             f"--sync {sync} (streams put in time need every frame's corners)")
@@ -545,9 +547,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     out_dir : path, optional
         Where the detection cache lives.
     sync : str
-        ``none`` pairs frame i with frame i (cached detection pass); ``auto``, ``stamps``,
+        ``none`` pairs frame i with frame i; ``auto``, ``stamps``,
         ``frames:N`` or ``seconds:S`` put the streams in time first
-        (:func:`detect_synchronized`; no cache).
+        (:func:`detect_synchronized`, each camera's frames cached alone).
     fps : (float, float), optional
         Frame rates of stamp-less image folders (with ``sync``).
     sync_tolerance : float, optional
@@ -560,7 +562,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         :func:`calibration.calibrate_camera`; default :data:`DEFAULT_LOSS` at
         :data:`DEFAULT_F_SCALE`.  ``"linear"`` rejects nothing.
     cache : bool
-        Read and write the detection cache (default true; only the pass by index has one).
+        Read and write the detection cache (default true; for every input kind).
     prescreen : rig.io.prescreen.Prescreen, optional
         Detect only a sample of a long recording's pairs (``sync="none"`` only; see
         :mod:`rig.io.prescreen`).

@@ -14,7 +14,9 @@ Writing (:func:`write_stereo_bag`, for the synthetic recordings): ROS 1 (``bag1`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import struct
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -22,7 +24,8 @@ import numpy as np
 
 from rig.errors import MissingFileError, SequenceError
 
-__all__ = ["BagTopic", "bag_topic", "decode_image", "iter_topic_images", "write_stereo_bag"]
+__all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "iter_topic_images",
+           "write_stereo_bag"]
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -47,6 +50,8 @@ class BagTopic:
         Position of each of those frames among the topic's messages in the bag.
     repeated : int
         Messages dropped for repeating an earlier stamp.
+    keys : list of str
+        SHA-1 of each of those frames' serialized message: its detection cache key.
     """
 
     bag: Path
@@ -55,6 +60,7 @@ class BagTopic:
     stamps_ns: np.ndarray
     order: np.ndarray
     repeated: int = 0
+    keys: list = field(default_factory=list)
 
 
 def _reader(path: Path):
@@ -71,8 +77,30 @@ def _reader(path: Path):
     return reader
 
 
-def _stamp_ns(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+def header_stamp_ns(raw, ros2: bool) -> int:
+    """The header stamp (ns) of a serialized ``Image`` or ``CompressedImage`` message.
+
+    Both types begin with ``std_msgs/Header``, so the stamp is read from the message's
+    first bytes, without deserializing (copying) the image: indexing a topic costs no
+    image decode, and each frame is decoded once, by :func:`iter_topic_images`.
+
+    Parameters
+    ----------
+    raw : bytes
+        The message as stored: ROS 2 CDR (a 4-byte encapsulation header whose second byte
+        is 1 for little-endian, then ``int32 sec``, ``uint32 nanosec``) or ROS 1
+        (little-endian ``uint32 seq``, ``uint32 secs``, ``uint32 nsecs``).
+    ros2 : bool
+
+    Returns
+    -------
+    int
+    """
+    if ros2:
+        sec, nsec = struct.unpack_from("<iI" if raw[1] else ">iI", raw, 4)
+    else:
+        _, sec, nsec = struct.unpack_from("<III", raw, 0)
+    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 def bag_topic(path, topic: str) -> BagTopic:
@@ -95,15 +123,17 @@ def bag_topic(path, topic: str) -> BagTopic:
         if msgtype not in IMAGE_TYPES:
             raise SequenceError(f"{path}: topic {topic} carries {msgtype}, not "
                                 "sensor_msgs/Image or sensor_msgs/CompressedImage")
-        stamps = [_stamp_ns(reader.deserialize(raw, c.msgtype))
-                  for c, _, raw in reader.messages(connections=conns)]
+        stamps, keys = [], []
+        for _, _, raw in reader.messages(connections=conns):
+            stamps.append(header_stamp_ns(raw, reader.is2))
+            keys.append(hashlib.sha1(raw).hexdigest())
     finally:
         reader.close()
     stamps = np.asarray(stamps, dtype=np.int64)
     order = np.argsort(stamps, kind="stable")  # out-of-order arrival
     keep = np.concatenate([[True], np.diff(stamps[order]) > 0]) if len(order) else order
     return BagTopic(path, topic, msgtype, stamps[order][keep], order[keep],
-                    int(len(order) - keep.sum()))
+                    int(len(order) - keep.sum()), [keys[int(o)] for o in order[keep]])
 
 
 def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
@@ -140,12 +170,17 @@ def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
                         f"bgr8, rgb8, bgra8, rgba8, {', '.join(_BAYER)})")
 
 
-def iter_topic_images(topic: BagTopic):
+def iter_topic_images(topic: BagTopic, wanted=None):
     """Yield ``(frame, grey image)`` of a topic, ``frame`` indexing ``topic.stamps_ns``.
 
-    The bag is read once, in its own order; frames come out in that order.
+    The bag is read once, in its own order; frames come out in that order.  Only the
+    frames in ``wanted`` (a container of frame indices; default all) are deserialized and
+    decoded.
     """
-    frame_of = {int(o): k for k, o in enumerate(topic.order)}
+    frame_of = {int(o): k for k, o in enumerate(topic.order)
+                if wanted is None or k in wanted}
+    if not frame_of:
+        return
     reader = _reader(topic.bag)
     try:
         conns = [c for c in reader.connections if c.topic == topic.topic]

@@ -85,6 +85,11 @@ __all__ = [
     "TooFewPairsError",
     "VideoDecodeError",
     "CameraDetections",
+    "CACHE_NAME",
+    "cache_file",
+    "cached_frames",
+    "camera_frame_keys",
+    "store_frames",
     "CameraView",
     "detect_camera_sequence",
     "detect_stereo_sequence",
@@ -699,6 +704,83 @@ def _pair_key(kl: str, kr: str, board: Board, settings: DetectorSettings) -> str
     return hashlib.sha1(f"{kl}|{kr}|{board.spec}|{settings.key()}".encode()).hexdigest()
 
 
+def cache_file(out_dir=None, cache: bool = True, cache_path=None) -> Path | None:
+    """The detection cache file: ``cache_path``, else ``<out_dir>/detections_cache.json``;
+    None with ``cache`` false or neither given."""
+    if cache_path is None and out_dir is not None:
+        cache_path = Path(out_dir) / CACHE_NAME
+    return Path(cache_path) if (cache and cache_path is not None) else None
+
+
+def camera_frame_keys(paths=(), video=None, n_frames: int = 0) -> list[str]:
+    """Content keys of one camera's frames, as the detection cache names them.
+
+    Parameters
+    ----------
+    paths : list of Path
+        Image files (keys: the SHA-1 of each file), or
+    video : Path, optional
+        A video (keys: its SHA-1 and the frame index, for ``n_frames`` frames).
+
+    Returns
+    -------
+    list of str
+    """
+    cam = _Camera("video", video=Path(video)) if video is not None else \
+        _Camera("images", [Path(p) for p in paths])
+    return cam.frame_keys(n_frames if video is not None else len(cam.paths))
+
+
+def cached_frames(cache_path: Path | None, frame_keys: list[str], board: Board,
+                  settings: DetectorSettings, skip=()) -> tuple[dict[int, Detection], list[str]]:
+    """One camera's detections that the cache holds (the table ``"frames"``).
+
+    Parameters
+    ----------
+    cache_path : Path or None
+        No cache: nothing is looked up.
+    frame_keys : list of str
+        Content key of each frame (:func:`camera_frame_keys`, or a bag message's hash).
+    board, settings
+        Part of the entry key: another board or detector setting detects again.
+    skip : container of int
+        Frames not to take from the cache (partial frames).
+
+    Returns
+    -------
+    results : dict
+        ``{frame: Detection}`` of the well-formed cached entries (malformed ones are
+        counted in one warning and detected again).
+    entry_keys : list of str
+        The cache key of every frame, for :func:`store_frames` (empty without a cache).
+    """
+    if cache_path is None:
+        return {}, []
+    store = _load_cache(cache_path)
+    keys = [_pair_key(k, "", board, settings) for k in frame_keys]
+    n_points, n_bad = len(board.object_points()), 0
+    results: dict[int, Detection] = {}
+    for i, k in enumerate(keys):
+        if k in store["frames"] and i not in skip:
+            d = _cached_detection(store["frames"][k], n_points)
+            if d is None:
+                n_bad += 1
+            else:
+                results[i] = d
+    if n_bad:
+        _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
+    return results, keys
+
+
+def store_frames(cache_path: Path | None, entry_keys: list[str],
+                 detections: dict[int, Detection]) -> None:
+    """Merge one camera's new detections ``{frame: Detection}`` into the cache (under its
+    lock, :func:`_merge_into_cache`); nothing without a cache or new detections."""
+    if cache_path is not None and detections:
+        _merge_into_cache(cache_path, {}, {}, {entry_keys[i]: d.to_dict()
+                                               for i, d in detections.items()})
+
+
 def _iter_video_pairs(src: StereoSource, start_counts, wanted=None):
     """Yield (i, left_gray, right_gray) of a video source; returns the frame counts.
 
@@ -848,9 +930,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     if max_views < 1:
         raise SequenceError(f"max_views must be ≥ 1, got {max_views}")
     src = open_stereo(left, right, side_by_side=side_by_side)
-    if cache_path is None and out_dir is not None:
-        cache_path = Path(out_dir) / CACHE_NAME
-    cache_path = Path(cache_path) if (cache and cache_path is not None) else None
+    cache_path = cache_file(out_dir, cache, cache_path)
     store = _load_cache(cache_path)
 
     counts = _frame_counts(src, store["videos"])
@@ -1258,24 +1338,9 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
         trunc = _truncation(cam, n)
         if trunc is not None:
             partial = {i: f"{trunc.reason}; dropped" for i in range(trunc.first, n)}
-    if cache_path is None and out_dir is not None:
-        cache_path = Path(out_dir) / CACHE_NAME
-    cache_path = Path(cache_path) if (cache and cache_path is not None) else None
-    store = _load_cache(cache_path)
-    results: dict[int, Detection] = {}
-    keys = []
-    if cache_path is not None:
-        keys = [_pair_key(k, "", board, settings) for k in cam.frame_keys(n)]
-        n_points, n_bad = len(board.object_points()), 0
-        for i, k in enumerate(keys):
-            if k in store["frames"] and i not in partial:
-                d = _cached_detection(store["frames"][k], n_points)
-                if d is None:
-                    n_bad += 1
-                else:
-                    results[i] = d
-        if n_bad:
-            _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
+    cache_path = cache_file(out_dir, cache, cache_path)
+    results, keys = cached_frames(cache_path, cam.frame_keys(n) if cache_path else [],
+                                  board, settings, skip=partial)
     todo = [i for i in range(n) if i not in results and i not in partial]
     if todo:
         todo_set = set(todo)
@@ -1293,9 +1358,7 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
         if missing:
             raise VideoDecodeError(f"{cam.video}: frames {missing[:5]} could not be read back "
                                    "(the video ended early)")
-        if cache_path is not None:
-            _merge_into_cache(cache_path, {}, {},
-                              {keys[i]: results[i].to_dict() for i in todo})
+        store_frames(cache_path, keys, {i: results[i] for i in todo})
     return _camera_detections(board, results, partial, names, cam, settings, max_views,
                               min_views, cache_path, len(todo))
 

@@ -28,12 +28,12 @@ from tqdm import tqdm
 
 from rig.errors import MissingFileError, SequenceError, VideoDecodeError
 from rig.io.bags import BagTopic, bag_topic, iter_topic_images
-from rig.io.sequences import open_stereo
+from rig.io.sequences import cached_frames, camera_frame_keys, open_stereo, store_frames
 from rig.targets.boards import Board, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
 
 __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
-           "read_euroc_csv"]
+           "frame_keys", "read_euroc_csv"]
 
 #: Frame rate assumed for image folders without stamps when none is given.
 DEFAULT_FPS = 30.0
@@ -68,10 +68,14 @@ class CameraFrames:
 
 @dataclass
 class CameraStream:
-    """:class:`CameraFrames` with the board detected in every frame."""
+    """:class:`CameraFrames` with the board detected in every frame.
+
+    ``n_detected``: frames detected in this run (the others came from the cache).
+    """
 
     frames: CameraFrames
     detections: list
+    n_detected: int = 0
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -175,33 +179,58 @@ def bag_frames(bag, topic: str) -> CameraFrames:
                         "header stamps", bag=t)
 
 
-def _frames_of(frames: CameraFrames):
-    """Yield ``(frame, grey image)`` (decoding a video or a bag once, in its own order)."""
+def frame_keys(frames: CameraFrames) -> list[str]:
+    """The detection cache's content key of every frame: the SHA-1 of an image file, of a
+    video file plus the frame index, or of a bag message (:attr:`BagTopic.keys`)."""
     if frames.bag is not None:
-        yield from iter_topic_images(frames.bag)
+        return list(frames.bag.keys)
+    return camera_frame_keys(frames.paths, frames.video, len(frames.times))
+
+
+def _frames_of(frames: CameraFrames, wanted):
+    """Yield ``(frame, grey image)`` of the frames in ``wanted`` (decoding a video or a bag
+    once, in its own order; the other frames of a video are only ``grab()``-ed, those of a
+    bag not deserialized, image files not read)."""
+    if not wanted:
+        return
+    if frames.bag is not None:
+        yield from iter_topic_images(frames.bag, wanted)
         return
     if frames.video is None:
         for i, p in enumerate(frames.paths):
+            if i not in wanted:
+                continue
             img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
             if img is None:
                 raise MissingFileError(f"cannot read the image {p} (corrupt or not an image)")
             yield i, img
         return
     cap = cv2.VideoCapture(str(frames.video))
+    last = max(wanted)
     try:
-        for i in range(len(frames.times)):
-            ok, img = cap.read()
-            if not ok or img is None:
+        for i in range(last + 1):
+            if i not in wanted:
+                ok, img = cap.grab(), None
+            else:
+                ok, img = cap.read()
+                ok = ok and img is not None
+            if not ok:
                 raise VideoDecodeError(f"{frames.video}: frame {i} cannot be decoded")
-            yield i, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+            if img is not None:
+                yield i, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
     finally:
         cap.release()
 
 
 def detect_stream(frames: CameraFrames, board: Board | str,
                   settings: DetectorSettings | None = None, workers: int | None = None,
-                  progress: bool = True, side: str = "") -> CameraStream:
+                  progress: bool = True, side: str = "",
+                  cache_path: Path | None = None) -> CameraStream:
     """Detect the board in every frame of one camera (threads, as the stereo pass).
+
+    Frames the detection cache holds (the one-camera table of
+    :func:`rig.io.sequences.detect_camera_sequence`, keyed by :func:`frame_keys`) are not
+    decoded nor detected again; the new detections are merged into it.
 
     Parameters
     ----------
@@ -213,6 +242,8 @@ def detect_stream(frames: CameraFrames, board: Board | str,
     progress : bool
     side : str
         For the progress bar.
+    cache_path : Path, optional
+        The detection cache file (:func:`rig.io.sequences.cache_file`); None: no cache.
 
     Returns
     -------
@@ -221,15 +252,18 @@ def detect_stream(frames: CameraFrames, board: Board | str,
     board = parse_board(board)
     settings = settings or DetectorSettings()
     n_workers = workers or os.cpu_count() or 1
-    out: list[Detection | None] = [None] * len(frames.times)
-    bar = tqdm(total=len(out), desc=f"detecting {side}".strip(), unit="frame",
+    cached, entry_keys = cached_frames(cache_path, frame_keys(frames) if cache_path else [],
+                                       board, settings)
+    out: list[Detection | None] = [cached.get(i) for i in range(len(frames.times))]
+    todo = {i for i, d in enumerate(out) if d is None}
+    bar = tqdm(total=len(todo), desc=f"detecting {side}".strip(), unit="frame",
                disable=not progress)
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # one OpenCV thread per worker
     try:
         with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-stream") as ex:
             pending = {}
-            for i, img in _frames_of(frames):
+            for i, img in _frames_of(frames, todo):
                 pending[ex.submit(detect, img, board, settings)] = i
                 if len(pending) >= 4 * n_workers:
                     for f in [f for f in pending if f.done()] or [next(iter(pending))]:
@@ -241,4 +275,9 @@ def detect_stream(frames: CameraFrames, board: Board | str,
     finally:
         cv2.setNumThreads(cv_threads)
         bar.close()
-    return CameraStream(frames, out)
+    missing = sorted(i for i in todo if out[i] is None)
+    if missing:
+        raise VideoDecodeError(f"{frames.names[missing[0]]}: {len(missing)} frames could not "
+                               "be read back (the input ended early)")
+    store_frames(cache_path, entry_keys, {i: out[i] for i in todo})
+    return CameraStream(frames, out, len(todo))
