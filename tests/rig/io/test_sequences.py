@@ -17,6 +17,7 @@ from rig.io.sequences import (
     MissingFileError,
     SequenceError,
     TooFewPairsError,
+    VideoDecodeError,
     detect_stereo_sequence,
     natural_key,
     select_views,
@@ -284,3 +285,29 @@ def test_a_video_shorter_than_its_header_says_drops_its_last_frame(avi_seq, tmp_
     t = truncated_frames(fake, 3, 5)
     assert t.first == 2 and "ends after 3 of the 5 frames" in t.reason
     assert truncated_frames(fake, 5, 5) is None and truncated_frames(fake, 3, 0) is None
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.5, 0.8, 0.95, 0.99])
+@pytest.mark.parametrize("fmt", ["avi", "mp4"])
+def test_frames_counted_from_packets_as_decoding_counts_them(tmp_path_factory, tmp_path,
+                                                             fraction, fmt):
+    """The frame count read from the encoded packets (no decoding) is the count of frames
+    that decode, whole or cut short (the oracle: grab() with decoding)."""
+    from rig.io.sequences import _Camera, _video_length
+
+    src = tmp_path_factory.getbasetemp() / f"count_{fmt}"
+    if not (src / f"left.{fmt}").is_file():
+        make_stereo_sequence(src, n_frames=7, seed=3, fmt=fmt, progress=False)
+    data = (src / f"left.{fmt}").read_bytes()
+    cut = tmp_path / f"cut.{fmt}"
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    cap = cv2.VideoCapture(str(cut))
+    decoded = 0
+    while cap.isOpened() and cap.grab():
+        decoded += 1
+    cap.release()
+    if decoded == 0:  # an mp4 cut before its index does not open at all
+        with pytest.raises((MissingFileError, VideoDecodeError)):
+            _video_length(_Camera("video", video=cut))
+        return
+    assert _video_length(_Camera("video", video=cut)) == decoded
