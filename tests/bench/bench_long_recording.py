@@ -1,20 +1,24 @@
 """A long stereo recording calibrated with pre-screening, against exhaustive detection.
 
-The recording: two 30 fps mp4 streams of the default synthetic rig (768×576) watching a
-board on a smooth path (:func:`rig.synth.motion.make_free_running_sequence`, what
-``rig synth --motion smooth --format mp4`` runs, here without supersampling so that 3600
-frames render in minutes), rendered once and cached under ``/tmp/rig_bench_long/``.
+The recording: two 30 fps mp4 streams (3600 pairs, 2 minutes) of the default synthetic rig
+scaled to 1024×768 (``--width``; :func:`scaled_rig`) watching a board on a smooth path
+(:func:`rig.synth.motion.make_free_running_sequence`, what ``rig synth --motion smooth
+--format mp4`` runs, here without supersampling so that 3600 frames render in tens of
+minutes), rendered once and cached under ``/tmp/rig_bench_long/``.
 
 Peers, measured in the same run, alternately: ``exhaustive`` (every pair detected, as
 ``rig calibrate``) and ``prescreen`` (:mod:`rig.io.prescreen`, ``rig calibrate
 --prescreen``), both through :func:`rig.pipeline.calibrate_rig` without the detection
-cache.  Prints the wall time of each (median over ``--repeats``) and their ratio, the pairs
-detected, the σ of fx (both cameras) and of the baseline with their ratios to exhaustive
-detection's (the goal: within 10 %), the errors against the ground truth, and the load
-average before and after (the machine is shared).
+cache.  Prints a table: the wall time of each (median over ``--repeats``) and its ratio to
+exhaustive detection's; the process's CPU time (user + system, all threads: on an idle
+machine the run needs about that over the cores); the pairs detected and usable; the σ of fx
+(both cameras) and of the baseline with their ratios to exhaustive detection's (the goal:
+within 10 %); the errors of fx, baseline and rotation against the ground truth; and the
+load average before and after (the machine is shared).  Then the issue's goals, met or not.
 
-Run: ``python tests/bench/bench_long_recording.py`` (2 minutes, 3600 pairs; the goal is
-≤ 30 s for the pre-screened calibration on 2 cores) or ``--quick`` (20 s, 600 pairs).
+Run: ``python tests/bench/bench_long_recording.py`` (minutes: exhaustive detection of 3600
+pairs; the goal is ≤ 30 s for the pre-screened calibration on 2 cores), ``--quick`` (600
+pairs), ``--only prescreen``.
 """
 
 from __future__ import annotations
@@ -25,90 +29,172 @@ import os
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 
+from calibration.poses import rvec_from_rotation  # noqa: E402
 from rig.io.prescreen import Prescreen  # noqa: E402
 from rig.pipeline import baseline_std, calibrate_rig  # noqa: E402
+from rig.stereo.rig import StereoRig  # noqa: E402
 from rig.synth.motion import make_free_running_sequence  # noqa: E402
+from rig.synth.render import default_rig, rig_from_truth_dict  # noqa: E402
 
 BOARD = "chessboard:9x6:0.035"
 CACHE = Path("/tmp/rig_bench_long")
 
 
-def recording(n_frames: int, seed: int) -> Path:
-    """The cached recording of ``n_frames`` pairs (rendered on first use)."""
-    out = CACHE / f"smooth_{n_frames}_seed{seed}"
+def scaled_rig(width: int) -> StereoRig:
+    """The default synthetic rig (768×576) with its images ``width / 768`` times larger.
+
+    Focal lengths and principal points scale with the image; the distortion (in normalized
+    coordinates) and the extrinsics do not: the same cameras with a finer sensor.
+    """
+    rig = default_rig()
+    s = width / rig.left.image_size[0]
+
+    def cam(c):
+        return replace(c, fx=s * c.fx, fy=s * c.fy, cx=s * c.cx, cy=s * c.cy,
+                       image_size=(int(round(s * c.image_size[0])),
+                                   int(round(s * c.image_size[1]))))
+
+    return StereoRig(cam(rig.left), cam(rig.right), rig.R, rig.T)
+
+
+def recording(n_frames: int, seed: int, width: int = 1024) -> Path:
+    """The cached recording of ``n_frames`` pairs of :func:`scaled_rig` (rendered on first
+    use); the board moves 10 px per frame at 768 px wide (13.3 px at 1024)."""
+    out = CACHE / f"smooth_{n_frames}_seed{seed}_w{width}"
     if not (out / "ground_truth.json").is_file():  # written last: a complete recording
         t = time.perf_counter()
         make_free_running_sequence(out, n_frames=n_frames, fps=30.0, fmt="mp4", supersample=1,
-                                   board=BOARD, seed=seed, progress=True)
+                                   board=BOARD, rig=scaled_rig(width),
+                                   speed_px=10.0 * width / 768, seed=seed, progress=True)
         print(f"rendered {n_frames} pairs to {out} in {time.perf_counter() - t:.0f} s")
     return out
 
 
-def measure(out: Path, prescreen: Prescreen | None, workers: int | None) -> dict:
-    t = time.perf_counter()
+def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth) -> dict:
+    """One calibration of the recording (no detection cache): wall time, σ and errors."""
+    t, cpu = time.perf_counter(), time.process_time()
     try:
         rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
-                           workers=workers, prescreen=prescreen)
+                           workers=workers, prescreen=prescreen, cache=False)
     except (ValueError, np.linalg.LinAlgError) as exc:  # reported, the peer still measured
-        return {"wall": time.perf_counter() - t, "error": f"{type(exc).__name__}: {exc}"}
-    wall = time.perf_counter() - t
-    s = rc.stereo
-    return {"wall": wall, "detected": rc.detections.n_detected,
-            "usable": len(rc.detections.usable), "sd_fx_l": s.std["left.fx"],
-            "sd_fx_r": s.std["right.fx"], "sd_b": baseline_std(s), "fx_l": s.left.fx,
-            "fx_r": s.right.fx, "b": float(np.linalg.norm(s.T))}
+        return {"wall": time.perf_counter() - t, "cpu": time.process_time() - cpu,
+                "error": f"{type(exc).__name__}: {exc}"}
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+    s, r = rc.stereo, rc.rig
+    b, b_true = float(np.linalg.norm(s.T)), truth.baseline
+    return {"wall": wall, "cpu": cpu, "detected": rc.detections.n_detected,
+            "usable": len(rc.detections.usable), "kept": len(rc.detections.views),
+            "timings": dict(rc.timings),
+            "sd_fx_l": s.std["left.fx"], "sd_fx_r": s.std["right.fx"], "sd_b": baseline_std(s),
+            "e_fx_l": 100 * (r.left.fx / truth.left.fx - 1),
+            "e_fx_r": 100 * (r.right.fx / truth.right.fx - 1),
+            "e_b": 100 * (b / b_true - 1),
+            "e_rot": float(np.degrees(np.linalg.norm(rvec_from_rotation(r.R @ truth.R.T))))}
+
+
+#: The issue's goals: wall ≤ 30 s; against the truth |baseline| ≤ 0.05 %, rotation ≤ 0.02°,
+#: |fx| ≤ 0.1 %; σ of fx and baseline within 10 % of exhaustive detection's.
+GOALS = {"wall": 30.0, "e_b": 0.05, "e_rot": 0.02, "e_fx": 0.1, "sd_ratio": 1.10}
+
+
+def table(runs: dict, n: int) -> str:
+    """The bench's table: one row per peer, medians of the wall time, the last run's
+    detection counts, σ (with the ratio to exhaustive detection's) and truth errors."""
+    ref = runs["exhaustive"][-1]
+    ref = None if "error" in ref else ref
+    ref_wall = statistics.median(r["wall"] for r in runs["exhaustive"])
+    head = (f"{'peer':10s} {'wall s':>7s} {'×exh':>6s} {'CPU s':>6s} {'fr/s':>6s} "
+            f"{'detected':>8s} "
+            f"{'usable':>6s} {'σfx L px':>13s} {'σfx R px':>13s} {'σb µm':>12s} "
+            f"{'fx L %':>7s} {'fx R %':>7s} {'b %':>7s} {'rot °':>6s}")
+    lines = [head, "-" * len(head)]
+    for name, rs in runs.items():
+        wall = statistics.median(r["wall"] for r in rs)
+        r = rs[-1]
+        cpu = statistics.median(r["cpu"] for r in rs)
+        row = f"{name:10s} {wall:7.1f} {wall / ref_wall:6.3f} {cpu:6.1f} {n / wall:6.0f} "
+        if "error" in r:
+            lines.append(row + r["error"])
+            continue
+
+        def sd(key, scale=1.0, fmt=".4f", r=r):
+            rat = f"×{r[key] / ref[key]:.2f}" if ref else ""
+            return f"{scale * r[key]:{fmt}} {rat:>5s}"
+
+        lines.append(row + f"{r['detected']:8d} {r['usable']:6d} {sd('sd_fx_l'):>13s} "
+                     f"{sd('sd_fx_r'):>13s} {sd('sd_b', 1e6, '.1f'):>12s} "
+                     f"{r['e_fx_l']:+7.3f} {r['e_fx_r']:+7.3f} {r['e_b']:+7.3f} "
+                     f"{r['e_rot']:6.3f}")
+    return "\n".join(lines)
+
+
+def verdict(runs: dict) -> str:
+    """The pre-screened calibration against the issue's goals (:data:`GOALS`)."""
+    r = runs["prescreen"][-1]
+    if "error" in r:
+        return "prescreen failed"
+    wall = statistics.median(x["wall"] for x in runs["prescreen"])
+    ref = runs["exhaustive"][-1]
+    checks = [(f"wall {wall:.1f} s ≤ {GOALS['wall']:g} s", wall <= GOALS["wall"]),
+              (f"|baseline| {abs(r['e_b']):.3f} % ≤ {GOALS['e_b']:g} %",
+               abs(r["e_b"]) <= GOALS["e_b"]),
+              (f"rotation {r['e_rot']:.4f}° ≤ {GOALS['e_rot']:g}°", r["e_rot"] <= GOALS["e_rot"]),
+              (f"|fx| {max(abs(r['e_fx_l']), abs(r['e_fx_r'])):.3f} % ≤ {GOALS['e_fx']:g} %",
+               max(abs(r["e_fx_l"]), abs(r["e_fx_r"])) <= GOALS["e_fx"])]
+    if "error" not in ref:
+        worst = max(r[k] / ref[k] for k in ("sd_fx_l", "sd_fx_r", "sd_b"))
+        checks.append((f"σ ≤ ×{GOALS['sd_ratio']:.2f} of exhaustive's (worst ×{worst:.3f})",
+                       worst <= GOALS["sd_ratio"]))
+    return "\n".join(f"  {'met ' if ok else 'NOT met'}  {text}" for text, ok in checks)
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="600 pairs instead of 3600")
     ap.add_argument("--frames", type=int, help="pairs in the recording (overrides --quick)")
+    ap.add_argument("--width", type=int, default=1024,
+                    help="image width (the default rig scaled; 1024: 1024×768, the issue's)")
     ap.add_argument("--budget", type=int, default=Prescreen().budget)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int)
+    ap.add_argument("--only", choices=("exhaustive", "prescreen"),
+                    help="measure one peer only (no ratio)")
     args = ap.parse_args(argv)
     n = args.frames or (600 if args.quick else 3600)
-    out = recording(n, args.seed)
-    truth = json.loads((out / "ground_truth.json").read_text())["rig"]
-    truth_b = float(np.linalg.norm(truth["T"]))
+    out = recording(n, args.seed, args.width)
+    truth = rig_from_truth_dict(json.loads((out / "ground_truth.json").read_text())["rig"])
     load0 = os.getloadavg()
-    runs: dict[str, list[dict]] = {"exhaustive": [], "prescreen": []}
-    for _ in range(args.repeats):
-        runs["exhaustive"].append(measure(out, None, args.workers))
-        runs["prescreen"].append(measure(out, Prescreen(budget=args.budget), args.workers))
+    peers = {"exhaustive": None, "prescreen": Prescreen(budget=args.budget)}
+    if args.only:
+        peers = {args.only: peers[args.only]}
+    runs: dict[str, list[dict]] = {k: [] for k in peers}
+    for _ in range(args.repeats):  # alternately, so that a load change hits both
+        for name, pre in peers.items():
+            runs[name].append(measure(out, pre, args.workers, truth))
+            r = runs[name][-1]
+            print(f"{name}: {r['wall']:.1f} s" + (f" ({r['error']})" if "error" in r else
+                  f", stages {', '.join(f'{k} {v:.1f}' for k, v in r['timings'].items())}"),
+                  flush=True)
     load1 = os.getloadavg()
-    print(f"{n} pairs of {out}, {os.cpu_count()} cores; load average before "
+    w, h = truth.left.image_size
+    print(f"{n} pairs of {w}×{h} ({out}), {os.cpu_count()} cores; load average before "
           f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} "
           f"{load1[2]:.2f}")
-    ref_wall = statistics.median(r["wall"] for r in runs["exhaustive"])
-    ref = runs["exhaustive"][-1]
-    ref = None if "error" in ref else ref
+    if "exhaustive" not in runs:
+        runs = {"exhaustive": runs["prescreen"], **runs}
+    print(table(runs, n))
+    if "prescreen" in runs:
+        print("goals (issue 9, item 4):")
+        print(verdict(runs))
 
-    def ratio(r, key):
-        return f" (×{r[key] / ref[key]:.3f})" if ref else ""
-
-    for name, rs in runs.items():
-        wall = statistics.median(r["wall"] for r in rs)
-        r = rs[-1]
-        print(f"{name:10s} wall {wall:6.1f} s (median of {len(rs)}; ×{wall / ref_wall:.3f} of "
-              f"exhaustive), {n / wall:6.0f} frames/s" + (
-                  f": {r['error']}" if "error" in r else
-                  f", {r['detected']} pairs detected, {r['usable']} usable"))
-        if "error" in r:
-            continue
-        print(f"{'':10s} σ fx left {r['sd_fx_l']:.4f} px{ratio(r, 'sd_fx_l')}, right "
-              f"{r['sd_fx_r']:.4f} px{ratio(r, 'sd_fx_r')}, baseline {1e6 * r['sd_b']:.1f} µm"
-              f"{ratio(r, 'sd_b')}")
-        print(f"{'':10s} error fx left {r['fx_l'] - truth['left']['fx']:+.3f} px, right "
-              f"{r['fx_r'] - truth['right']['fx']:+.3f} px, baseline "
-              f"{1e6 * (r['b'] - truth_b):+.1f} µm")
 
 if __name__ == "__main__":
     main()
