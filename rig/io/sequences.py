@@ -772,18 +772,27 @@ def cached_frames(cache_path: Path | None, frame_keys: list[str], board: Board,
         return {}, []
     store = _load_cache(cache_path)
     keys = [_pair_key(k, "", board, settings) for k in frame_keys]
-    n_points, n_bad = len(board.object_points()), 0
-    results: dict[int, Detection] = {}
+    n_points = len(board.object_points())
+    return _lookup(cache_path, store["frames"], keys,
+                   lambda e: _cached_detection(e, n_points), skip), keys
+
+
+def _lookup(cache_path: Path, table: dict, keys: list[str], parse, skip=()) -> dict:
+    """``{index: parse(entry)}`` of the keys ``table`` holds (but the ``skip`` indices); an
+    entry ``parse`` finds malformed (None) is counted in one warning, to be detected again."""
+    results, n_bad = {}, 0
     for i, k in enumerate(keys):
-        if k in store["frames"] and i not in skip:
-            d = _cached_detection(store["frames"][k], n_points)
-            if d is None:
-                n_bad += 1
-            else:
-                results[i] = d
+        e = table.get(k)
+        if e is None or i in skip:
+            continue
+        d = parse(e)
+        if d is None:
+            n_bad += 1
+        else:
+            results[i] = d
     if n_bad:
         _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
-    return results, keys
+    return results
 
 
 def store_frames(cache_path: Path | None, entry_keys: list[str],
@@ -1002,7 +1011,7 @@ def _frame_counts(src: StereoSource, videos: dict) -> list[int]:
               for cam in (src.left, src.right)]
     uncounted = {h: cam for h, cam in zip(hashes, (src.left, src.right), strict=True)
                  if h is not None and h not in videos}
-    if uncounted:  # counting decodes every frame; grab() releases the GIL: both at once
+    if uncounted:  # counting reads each video to its end (grab() releases the GIL): both at once
         with ThreadPoolExecutor(max_workers=len(uncounted)) as ex:
             for h, n in zip(uncounted, ex.map(_video_length, uncounted.values()), strict=True):
                 videos[h] = n
@@ -1021,18 +1030,8 @@ def _cached_pairs(store: dict, cache_path, src: StereoSource, n_pairs: int, boar
     keys_r = src.right.frame_keys(n_pairs)
     pair_keys = [_pair_key(a, b, board, settings) for a, b in zip(keys_l, keys_r, strict=True)]
     n_points = len(board.object_points())
-    n_bad = 0
-    for i, k in enumerate(pair_keys):
-        e = store["pairs"].get(k)
-        if e is not None:
-            pair = _cached_pair(e, n_points)
-            if pair is None:
-                n_bad += 1
-            else:
-                results[i] = pair
-    if n_bad:
-        _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
-    return results, pair_keys
+    return _lookup(cache_path, store["pairs"], pair_keys,
+                   lambda e: _cached_pair(e, n_points)), pair_keys
 
 
 def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, results: dict,

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import sys
 import time
@@ -77,12 +78,18 @@ def recording(n_frames: int, seed: int, width: int = 1024) -> Path:
     return out
 
 
-def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth) -> dict:
-    """One calibration of the recording (no detection cache): wall time, σ and errors."""
+def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth,
+            keep: Path | None = None) -> dict:
+    """One calibration of the recording: wall time, σ and errors.
+
+    No detection cache is read; with ``keep`` (an empty folder) the detections are written
+    to a cache there, for a later look at them (costs a fraction of a second).
+    """
     t, cpu = time.perf_counter(), time.process_time()
     try:
         rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
-                           workers=workers, prescreen=prescreen, cache=False)
+                           workers=workers, prescreen=prescreen, cache=keep is not None,
+                           out_dir=keep)
     except (ValueError, np.linalg.LinAlgError) as exc:  # reported, the peer still measured
         return {"wall": time.perf_counter() - t, "cpu": time.process_time() - cpu,
                 "error": f"{type(exc).__name__}: {exc}"}
@@ -167,6 +174,8 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int)
     ap.add_argument("--only", choices=("exhaustive", "prescreen"),
                     help="measure one peer only (no ratio)")
+    ap.add_argument("--keep", type=Path,
+                    help="write each run's detections to a fresh cache under this folder")
     args = ap.parse_args(argv)
     n = args.frames or (600 if args.quick else 3600)
     out = recording(n, args.seed, args.width)
@@ -176,9 +185,13 @@ def main(argv=None) -> None:
     if args.only:
         peers = {args.only: peers[args.only]}
     runs: dict[str, list[dict]] = {k: [] for k in peers}
-    for _ in range(args.repeats):  # alternately, so that a load change hits both
+    for k in range(args.repeats):  # alternately, so that a load change hits both
         for name, pre in peers.items():
-            runs[name].append(measure(out, pre, args.workers, truth))
+            keep = None
+            if args.keep:
+                keep = args.keep / f"{name}_{k}"
+                shutil.rmtree(keep, ignore_errors=True)  # nothing to read from
+            runs[name].append(measure(out, pre, args.workers, truth, keep))
             r = runs[name][-1]
             print(f"{name}: {r['wall']:.1f} s" + (f" ({r['error']})" if "error" in r else
                   f", stages {', '.join(f'{k} {v:.1f}' for k, v in r['timings'].items())}"),
