@@ -149,7 +149,11 @@ def verdict(runs: dict) -> str:
         return "prescreen failed"
     wall = statistics.median(x["wall"] for x in runs["prescreen"])
     ref = runs["exhaustive"][-1]
+    cores = min(2, os.cpu_count() or 1)  # the 2 cores
+    idle = statistics.median(x["cpu"] for x in runs["prescreen"]) / cores
     checks = [(f"wall {wall:.1f} s ≤ {GOALS['wall']:g} s", wall <= GOALS["wall"]),
+              (f"CPU time / {cores} cores {idle:.1f} s ≤ {GOALS['wall']:g} s (the wall time on "
+               "an idle machine, at best)", idle <= GOALS["wall"]),
               (f"|baseline| {abs(r['e_b']):.3f} % ≤ {GOALS['e_b']:g} %",
                abs(r["e_b"]) <= GOALS["e_b"]),
               (f"rotation {r['e_rot']:.4f}° ≤ {GOALS['e_rot']:g}°", r["e_rot"] <= GOALS["e_rot"]),
@@ -159,7 +163,7 @@ def verdict(runs: dict) -> str:
         worst = max(r[k] / ref[k] for k in ("sd_fx_l", "sd_fx_r", "sd_b"))
         checks.append((f"σ ≤ ×{GOALS['sd_ratio']:.2f} of exhaustive's (worst ×{worst:.3f})",
                        worst <= GOALS["sd_ratio"]))
-    return "\n".join(f"  {'met ' if ok else 'NOT met'}  {text}" for text, ok in checks)
+    return "\n".join(f"  {'met' if ok else 'NOT met':7s}  {text}" for text, ok in checks)
 
 
 def main(argv=None) -> None:
