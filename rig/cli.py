@@ -207,7 +207,7 @@ def _prescreen(budget: int | None):
 
     if budget < 1:
         raise CliError(f"--prescreen {budget}: give the number of pairs to detect (≥ 1), "
-                       "e.g. --prescreen 320")
+                       "e.g. --prescreen 640")
     return Prescreen(budget=budget)
 
 
@@ -616,8 +616,8 @@ def _add_calibrate_parser(sub) -> None:
                    "known offset (right = left + offset); stamps: nearest common stamp")
     k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (default half a frame)")
-    k.add_argument("--prescreen", type=int, nargs="?", const=320, metavar="PAIRS",
-                   help="long recordings: detect only about PAIRS sampled pairs (default 320) "
+    k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
+                   help="long recordings: detect only about PAIRS sampled pairs (default 640) "
                    "and skip those where nothing moved (with --sync none)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")

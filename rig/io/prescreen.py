@@ -6,7 +6,9 @@ them, chosen for coverage (:func:`rig.io.sequences.select_views`).  Detecting al
 costs about 25 ms per pair and core; pre-screening picks the few worth detecting:
 
 1. *Sample* (:func:`prescreen_stride`): every ``stride``-th pair, ``stride`` set so that
-   about ``Prescreen.budget`` pairs are left (8 candidates per kept view by default).  The
+   about ``Prescreen.budget`` pairs are left (16 candidates per kept view by default: with
+   8, 320 of a 3600-pair 1024×768 recording, the σ of fx came out 21 % above exhaustive
+   detection's, with 640 5 % below; ``tests/bench/bench_long_recording.py``).  The
    pairs in between are skipped with ``cv2.VideoCapture.grab()`` without ``retrieve()``
    (no colour conversion and no copy; image files are not read at all).
 2. *Skip while the board has not moved* (:class:`StillGate`): a sampled pair whose two
@@ -47,7 +49,7 @@ class Prescreen:
         Downscale factor of the thumbnails (≥ 1).
     """
 
-    budget: int = 320
+    budget: int = 640
     still_threshold: float = 1.0
     thumbnail_scale: int = 8
 

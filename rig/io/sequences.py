@@ -72,7 +72,7 @@ from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
 from rig.targets.boards import Board, ChessBoard, parse_board
-from rig.targets.detect import Detection, DetectorSettings, detect
+from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings, detect
 
 __all__ = [
     "BoardNotFoundError",
@@ -1107,7 +1107,12 @@ def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
     """``(usable views, rejected (frame, reason), frames with the board left, right)``."""
     rejected: list[tuple[int, str]] = []
     usable_views: list[StereoView] = []
-    min_common = 4 if isinstance(board, ChessBoard) else max(4, settings.min_charuco_corners)
+    # as many common corners as one view of the board needs to count as found: a pair that
+    # shares only a handful (4 of 54 in a 3600-pair recording, both views otherwise fine)
+    # barely fixes its pose, and the view selection, which seeks extremes, picks it: the
+    # stereo refinement then did not converge
+    min_common = MIN_CHESSBOARD_CORNERS if isinstance(board, ChessBoard) else \
+        max(4, settings.min_charuco_corners)
     obj_all = board.object_points()
     n_l = n_r = 0
     for i in range(n_pairs):

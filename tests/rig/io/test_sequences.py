@@ -311,3 +311,33 @@ def test_frames_counted_from_packets_as_decoding_counts_them(tmp_path_factory, t
             _video_length(_Camera("video", video=cut))
         return
     assert _video_length(_Camera("video", video=cut)) == decoded
+
+
+def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
+    """Both views found, but only a handful of corners in common: the pair is rejected with
+    its count (a 3600-pair recording had one sharing 4 of 54; the view selection, which
+    seeks extremes, kept it and the stereo refinement did not converge)."""
+    from types import SimpleNamespace
+
+    from rig.io.sequences import _usable_views
+    from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings
+
+    board = parse_board("chessboard:9x6:0.035")
+    uv = board.object_points()[:, :2] * 1000 + 50  # any pixels: only the ids matter here
+
+    def found(ids):
+        ids = np.asarray(ids, dtype=np.int64)
+        return Detection(uv[ids], ids, True, image_size=(640, 480))
+
+    n = MIN_CHESSBOARD_CORNERS
+    results = {0: (found(range(54)), found(range(54))),  # whole boards
+               1: (found(range(54)), found(range(n))),  # just enough in common
+               2: (found(range(1, 54)), found(list(range(n)))),  # one fewer in common
+               3: (found(range(0, 54, 2)), found(range(1, 54, 2)))}  # none in common
+    name = SimpleNamespace(name=lambda i: f"frame{i}")
+    views, rejected, n_l, n_r = _usable_views(SimpleNamespace(left=name, right=name), results,
+                                              4, {}, board, DetectorSettings())
+    assert [v.frame for v in views] == [0, 1] and n_l == n_r == 4
+    assert len(views[1].ids) == n
+    assert rejected == [(2, f"only {n - 1} corners seen in both views"),
+                        (3, "only 0 corners seen in both views")]
