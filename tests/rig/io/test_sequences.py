@@ -17,6 +17,7 @@ from rig.io.sequences import (
     MissingFileError,
     SequenceError,
     TooFewPairsError,
+    VideoDecodeError,
     detect_stereo_sequence,
     natural_key,
     select_views,
@@ -303,3 +304,59 @@ def test_every_odd_size_is_named_in_the_stereo_pass_too(seq, tmp_path):
     assert msg.startswith("2 of 8 left images differ in size from the other 768×576 ones: ")
     assert "left0.png (769×577)" in msg and "left20.png (769×577)" in msg
     assert "left5.png" not in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.5, 0.8, 0.95, 0.99])
+@pytest.mark.parametrize("fmt", ["avi", "mp4"])
+def test_frames_counted_from_packets_as_decoding_counts_them(tmp_path_factory, tmp_path,
+                                                             fraction, fmt):
+    """The frame count read from the encoded packets (no decoding) is the count of frames
+    that decode, whole or cut short (the oracle: grab() with decoding)."""
+    from rig.io.sequences import _Camera, _video_length
+
+    src = tmp_path_factory.getbasetemp() / f"count_{fmt}"
+    if not (src / f"left.{fmt}").is_file():
+        make_stereo_sequence(src, n_frames=7, seed=3, fmt=fmt, progress=False)
+    data = (src / f"left.{fmt}").read_bytes()
+    cut = tmp_path / f"cut.{fmt}"
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    cap = cv2.VideoCapture(str(cut))
+    decoded = 0
+    while cap.isOpened() and cap.grab():
+        decoded += 1
+    cap.release()
+    if decoded == 0:  # an mp4 cut before its index does not open at all
+        with pytest.raises((MissingFileError, VideoDecodeError)):
+            _video_length(_Camera("video", video=cut))
+        return
+    assert _video_length(_Camera("video", video=cut)) == decoded
+
+
+def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
+    """Both views found, but only a handful of corners in common: the pair is rejected with
+    its count (a 3600-pair recording had one sharing 4 of 54; the view selection, which
+    seeks extremes, kept it and the stereo refinement did not converge)."""
+    from types import SimpleNamespace
+
+    from rig.io.sequences import _usable_views
+    from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings
+
+    board = parse_board("chessboard:9x6:0.035")
+    uv = board.object_points()[:, :2] * 1000 + 50  # any pixels: only the ids matter here
+
+    def found(ids):
+        ids = np.asarray(ids, dtype=np.int64)
+        return Detection(uv[ids], ids, True, image_size=(640, 480))
+
+    n = MIN_CHESSBOARD_CORNERS
+    results = {0: (found(range(54)), found(range(54))),  # whole boards
+               1: (found(range(54)), found(range(n))),  # just enough in common
+               2: (found(range(1, 54)), found(list(range(n)))),  # one fewer in common
+               3: (found(range(0, 54, 2)), found(range(1, 54, 2)))}  # none in common
+    name = SimpleNamespace(name=lambda i: f"frame{i}")
+    views, rejected, n_l, n_r = _usable_views(SimpleNamespace(left=name, right=name), results,
+                                              4, {}, board, DetectorSettings())
+    assert [v.frame for v in views] == [0, 1] and n_l == n_r == 4
+    assert len(views[1].ids) == n
+    assert rejected == [(2, f"only {n - 1} corners seen in both views"),
+                        (3, "only 0 corners seen in both views")]
