@@ -95,6 +95,7 @@ import cv2
 import numpy as np
 
 from rig.targets.boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
+from rig.targets.grid import find_chessboard_grid
 
 __all__ = [
     "DEFAULT_BLUR_THRESHOLD",
@@ -140,9 +141,9 @@ class DetectorSettings:
     min_charuco_corners: int = 6
 
     def __post_init__(self):
-        if self.chessboard_method not in ("auto", "sb", "classic"):
+        if self.chessboard_method not in ("auto", "grid", "sb", "classic"):
             raise ValueError(
-                "chessboard_method must be 'auto', 'sb' or 'classic', "
+                "chessboard_method must be 'auto', 'grid', 'sb' or 'classic', "
                 f"got {self.chessboard_method!r}"
             )
 
@@ -344,9 +345,15 @@ def _canonical_order(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np
 
 
 def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
-    """Corners of OpenCV's detectors, shape (rows·cols, 2) in their order, or (None, why)."""
+    """Rough corners of a grid finder, shape (rows·cols, 2) in grid order, or (None, why)."""
     size = (board.cols, board.rows)
-    if settings.chessboard_method in ("auto", "classic"):
+    if settings.chessboard_method in ("auto", "grid"):
+        grid, why = find_chessboard_grid(img, board.cols, board.rows)
+        if grid is not None:
+            return grid.reshape(-1, 2), ""
+        if settings.chessboard_method == "grid":
+            return None, f"no {board.size_text} chessboard found ({why})"
+    if settings.chessboard_method == "classic":
         ok, c = cv2.findChessboardCorners(
             img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
             | cv2.CALIB_CB_FAST_CHECK)

@@ -1,0 +1,454 @@
+"""Our own chessboard grid finder: X-corner candidates, then a grid grown from a seed.
+
+:func:`find_chessboard_grid` returns the rough inner corners of a chessboard in grid order,
+shape ``(rows, cols, 2)``, for :func:`rig.targets.detect.verified_corners` to refine and
+check; it does not fix which corner is corner 0 (:mod:`rig.targets.detect` does, from the
+colours and the axes).  It is local, so it follows strong distortion, steep tilt and
+fisheye curvature, and it is fast: a few cv2 filters over the image, then numpy on a few
+hundred candidates.
+
+1. *Candidates* (:func:`saddle_candidates`): at an X-junction the Hessian of the
+   (Gaussian-smoothed) image is indefinite, ``det H = Ixx Iyy − Ixy² < 0`` (Chen & Zhang,
+   "A new sub-pixel detector for X-corners in camera calibration targets", 2005); its
+   local maxima of ``−det H`` above a fraction of the strong ones are candidates, placed
+   at the saddle point of the local quadratic (``x − H⁻¹ ∇I``).  The directions along
+   which the quadratic is flat (``dᵀ H d = 0``) are the two edges through the junction,
+   and so the two grid directions (the edges of a chessboard are its grid lines).  A
+   candidate is kept if the smoothed image on a ring around it changes sign (about its
+   mean) exactly 4 times and is point symmetric (an X, not the L where the pattern meets
+   its margin, nor an edge or a blob).
+2. *Seed* (:func:`_arms`): a candidate with a neighbour on both sides of both of its edge
+   directions, at consistent distances, and the corner diagonal to two of them.
+3. *Growth* (:func:`grow_grid`): every empty grid place next to found ones is predicted
+   from them: along a row or column from the last three, ``z₀ = z₁ + (z₁ − z₂)² / (z₂ −
+   z₃)`` in complex pixels (the step turns and shrinks as the previous one did: this
+   follows perspective foreshortening and lens curvature), else linearly from two, or as
+   the fourth corner of a parallelogram.  The nearest unused candidate within
+   ``GROW_TOLERANCE`` × the local step of the prediction is taken; all places of a
+   wavefront at once, until none is added.
+4. *Identity*: the grown grid must span exactly the board's ``cols × rows`` (either way
+   round) with at least ``MIN_FILL`` of its places found; the missing ones are filled
+   with their prediction (the refinement and checks then keep or drop them).  A grid
+   smaller than the board is a partial view, ambiguous for a plain chessboard (module doc
+   of :mod:`rig.targets.detect`), and is not returned; a larger one is not this board.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["find_chessboard_grid", "grow_grid", "saddle_candidates"]
+
+#: Smoothing (pixels) before the Hessian: small, since an X-junction looks the same at
+#: every scale near its centre and the far rows of a steep board are a few pixels apart.
+HESSIAN_SIGMA = 1.0
+
+#: A candidate's ``−det H`` must reach this fraction of the board's typical corner (the
+#: median of the strongest ``n_points`` maxima).
+MIN_RELATIVE_RESPONSE = 0.05
+
+#: Radius (pixels) and number of samples of the ring of the X check.
+RING_RADIUS = 3.0
+RING_SAMPLES = 32
+
+#: Least correlation between the ring and its half-turn (point symmetry of an X).
+MIN_RING_SYMMETRY = 0.3
+
+#: Largest angle (degrees) between an edge direction and the way to a seed neighbour.
+ARM_ANGLE = 20.0
+
+#: Radius of acceptance around a predicted corner, as a fraction of the local step.
+GROW_TOLERANCE = 0.35
+
+#: Least fraction of the board's corners found for a grid to be returned.
+MIN_FILL = 0.8
+
+#: Seeds tried before giving up.
+MAX_SEEDS = 4
+
+
+def _bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a float32 ``img`` (H, W) at ``pts`` (..., 2), border replicated."""
+    flat = pts.reshape(1, -1, 2).astype(np.float32)
+    out = cv2.remap(img, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(pts.shape[:-1])
+
+
+def saddle_candidates(img: np.ndarray, n_expected: int = 50):
+    """X-junction candidates of a grey image (module doc, step 1).
+
+    Parameters
+    ----------
+    img : array, shape (H, W), uint8
+    n_expected : int
+        About how many X-junctions the board has (sets the response threshold).
+
+    Returns
+    -------
+    pts : array, shape (n, 2)
+        Sub-pixel candidate positions (pixels, float64).
+    dirs : array, shape (n, 2, 2)
+        The two unit edge directions at each candidate.
+    response : array, shape (n,)
+        ``−det H`` at the candidate.
+    bright : array, shape (n, 2)
+        Unit direction of positive curvature: the diagonal through the two bright squares.
+    """
+    g = cv2.GaussianBlur(img.astype(np.float32), (0, 0), HESSIAN_SIGMA)
+    # Sobel 3×3 second derivatives are all 4× the derivative: ratios are unaffected.
+    ixx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
+    iyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
+    ixy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+    resp = ixy * ixy - ixx * iyy
+    h, w = img.shape
+    edge = int(np.ceil(RING_RADIUS)) + 2
+    peak = (resp >= cv2.dilate(resp, np.ones((5, 5), np.uint8))) & (resp > 0)
+    peak[:edge] = peak[-edge:] = False
+    peak[:, :edge] = peak[:, -edge:] = False
+    ys, xs = np.nonzero(peak)
+    r = resp[ys, xs]
+    empty = (np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2)))
+    if len(r) == 0:
+        return empty
+    k = min(len(r), max(n_expected, 4))
+    typical = float(np.median(np.partition(r, len(r) - k)[len(r) - k:]))
+    keep = r >= MIN_RELATIVE_RESPONSE * typical
+    ys, xs, r = ys[keep], xs[keep], r[keep]
+    a, b, c = ixx[ys, xs] / 4, ixy[ys, xs] / 4, iyy[ys, xs] / 4
+    gx = 0.5 * (g[ys, xs + 1] - g[ys, xs - 1])
+    gy = 0.5 * (g[ys + 1, xs] - g[ys - 1, xs])
+    det = a * c - b * b  # < 0
+    off = -np.stack([c * gx - b * gy, a * gy - b * gx], axis=-1) / det[:, None]
+    off = np.clip(off, -1.0, 1.0)
+    pts = np.stack([xs, ys], axis=-1) + off
+    # Edge directions: d ∝ √|λ₋| e₊ ± √λ₊ e₋ makes dᵀ H d = 0 (λ± the eigenvalues).
+    half = 0.5 * (a - c)
+    rad = np.sqrt(half * half + b * b)
+    lp, lm = 0.5 * (a + c) + rad, 0.5 * (a + c) - rad
+    th = 0.5 * np.arctan2(2 * b, a - c)  # direction of e₊
+    ep = np.stack([np.cos(th), np.sin(th)], axis=-1)
+    em = np.stack([-np.sin(th), np.cos(th)], axis=-1)
+    sp, sm = np.sqrt(np.maximum(-lm, 0))[:, None], np.sqrt(np.maximum(lp, 0))[:, None]
+    d1, d2 = sp * ep + sm * em, sp * ep - sm * em
+    dirs = np.stack([d1, d2], axis=1)
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True) + 1e-12
+    # The X check on a ring of the smoothed image.
+    ang = 2 * np.pi * np.arange(RING_SAMPLES) / RING_SAMPLES
+    ring = pts[:, None] + RING_RADIUS * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    v = _bilinear(g, ring).astype(np.float64)
+    v -= v.mean(axis=1, keepdims=True)
+    changes = np.sum(np.sign(v) != np.sign(np.roll(v, 1, axis=1)), axis=1)
+    vr = np.roll(v, RING_SAMPLES // 2, axis=1)
+    sym = np.sum(v * vr, axis=1) / np.maximum(np.sum(v * v, axis=1), 1e-9)
+    ok = (changes == 4) & (sym >= MIN_RING_SYMMETRY)
+    return pts[ok].astype(np.float64), dirs[ok], r[ok].astype(np.float64), ep[ok]
+
+
+def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
+    """Nearest neighbour of each candidate on each side of each edge direction.
+
+    Returns
+    -------
+    arms : array of int, shape (n, 4)
+        Indices of the neighbours along ``+d1, −d1, +d2, −d2`` (−1: none).
+    """
+    n = len(pts)
+    k = min(k, n)
+    _, nb = tree.query(pts, k=k)
+    nb = nb[:, 1:]
+    vec = pts[nb] - pts[:, None]  # (n, k-1, 2)
+    dist = np.linalg.norm(vec, axis=-1) + 1e-12
+    cos_lim = np.cos(np.deg2rad(ARM_ANGLE))
+    arms = np.full((n, 4), -1, dtype=np.int64)
+    for e in range(2):
+        cos = np.einsum("nkd,nd->nk", vec, dirs[:, e]) / dist
+        for s, sign in enumerate((1.0, -1.0)):
+            score = np.where(sign * cos >= cos_lim, dist, np.inf)
+            j = np.argmin(score, axis=1)
+            hit = np.isfinite(score[np.arange(n), j])
+            arms[hit, 2 * e + s] = nb[hit, j[hit]]
+    return arms
+
+
+_PAD = 3  # places of NaN around the work grid, so that predictions need no bounds checks
+
+
+def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
+    """Predicted positions (complex) and local steps (pixels) of places (module doc).
+
+    Parameters
+    ----------
+    zp : array of complex, shape (h + 2·_PAD, w + 2·_PAD)
+        The grid padded with ``_PAD`` places of NaN (NaN: no corner there).
+    pi, pj : array of int, shape (m,)
+        Places (unpadded indices) to predict.
+
+    Returns
+    -------
+    pred, step : arrays, shape (m,)
+        NaN where no prediction can be made.
+    """
+    pi, pj = pi + _PAD, pj + _PAD
+    along, other, steps = [], [], []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            z1, z2, z3 = (zp[pi - k * di, pj - k * dj] for k in (1, 2, 3))
+            d12 = z1 - z2
+            along.append(z1 + d12 * d12 / (z2 - z3))
+            other.append(2 * z1 - z2)
+            steps.append(np.abs(d12))
+            zo = zp[pi + di, pj + dj]  # the place between two found ones
+            other.append(0.5 * (z1 + zo))
+            steps.append(0.5 * np.abs(zo - z1))
+        for di, dj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            za, zb, zc = zp[pi - di, pj], zp[pi, pj - dj], zp[pi - di, pj - dj]
+            other.append(za + zb - zc)
+            steps.append(np.fmin(np.abs(za - zc), np.abs(zb - zc)))
+        a, o = np.array(along), np.array(other)
+        fa, fo = np.isfinite(a), np.isfinite(o)
+        na, no = fa.sum(axis=0), fo.sum(axis=0)
+        pa = np.where(fa, a, 0).sum(axis=0) / np.maximum(na, 1)
+        po = np.where(fo, o, 0).sum(axis=0) / np.maximum(no, 1)
+        pred = np.where(na > 0, pa, np.where(no > 0, po, np.nan))
+        step = np.fmin.reduce(np.array(steps), axis=0)
+    return pred, step
+
+
+def _frontier(found: np.ndarray):
+    """Empty places next to (8-neighbourhood) a found one: ``(pi, pj)`` index arrays."""
+    near = cv2.dilate(found.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return np.nonzero(near & ~found)
+
+
+def _basis(zp: np.ndarray):
+    """Local grid steps ``(e_j, e_i)`` at every found place (complex, NaN where unknown).
+
+    Each is the mean of the differences to the found neighbours on either side.
+    """
+    out = []
+    with np.errstate(invalid="ignore"):
+        for axis in (1, 0):
+            fwd = np.diff(zp, axis=axis)  # z[k + 1] − z[k]
+            pad = [(0, 0), (0, 0)]
+            pad[axis] = (1, 0)
+            back = np.pad(fwd, pad, constant_values=np.nan)
+            pad[axis] = (0, 1)
+            ahead = np.pad(fwd, pad, constant_values=np.nan)
+            both = np.stack([back, ahead])
+            ok = np.isfinite(both)
+            n = ok.sum(axis=0)
+            out.append(np.where(n > 0, np.where(ok, both, 0).sum(axis=0) / np.maximum(n, 1),
+                                np.nan))
+    return out
+
+
+def _near_basis(e: np.ndarray, pi: np.ndarray, pj: np.ndarray) -> np.ndarray:
+    """Mean of a padded basis grid over the 3 × 3 places around each (unpadded) place."""
+    vals = np.stack([e[pi + _PAD + di, pj + _PAD + dj] for di in (-1, 0, 1)
+                     for dj in (-1, 0, 1)])
+    ok = np.isfinite(vals)
+    n = ok.sum(axis=0)
+    return np.where(n > 0, np.where(ok, vals, 0).sum(axis=0) / np.maximum(n, 1), np.nan)
+
+
+def _polarity(bright: np.ndarray, e_j: np.ndarray, e_i: np.ndarray) -> np.ndarray:
+    """1 where the bright diagonal is along ``ê_j + ê_i``, 0 where along ``ê_j − ê_i``.
+
+    Neighbouring corners along a row or a column have opposite polarity: the colour of the
+    square up-left of a corner alternates.
+    """
+    uj = e_j / np.maximum(np.abs(e_j), 1e-12)
+    ui = e_i / np.maximum(np.abs(e_i), 1e-12)
+    b = bright[..., 0] + 1j * bright[..., 1]
+    plus, minus = uj + ui, uj - ui
+    cp = np.abs((b * np.conj(plus)).real) / np.maximum(np.abs(plus), 1e-12)
+    cm = np.abs((b * np.conj(minus)).real) / np.maximum(np.abs(minus), 1e-12)
+    return (cp > cm).astype(np.int64)
+
+
+def grow_grid(pts: np.ndarray, bright: np.ndarray, tree: cKDTree, seed_places: dict,
+              size: int, max_extent: tuple[int, int]):
+    """Grow a grid of candidates from seed places (module doc, step 3).
+
+    A candidate is taken for a place if its offset from the prediction is at most
+    ``GROW_TOLERANCE`` of a grid step along each of the local grid directions, and its
+    polarity (bright diagonal) is that of the place's parity.
+
+    Parameters
+    ----------
+    pts : array, shape (n, 2)
+        Candidates.
+    bright : array, shape (n, 2)
+        Their bright diagonals (:func:`saddle_candidates`).
+    tree : cKDTree
+        Of ``pts``.
+    seed_places : dict
+        ``{(i, j): candidate index}`` of the seed, ``(0, 0)`` among them.
+    size : int
+        Side of the square work grid (places); the seed is put at its centre.
+    max_extent : (int, int)
+        The grown grid may not span more places than this along either axis, in the
+        order ``(larger, smaller)`` of the board's sides (growth stops there).
+
+    Returns
+    -------
+    ids : array of int, shape (size, size)
+        Candidate index at each place, −1 where none.
+    z : array of complex, shape (size, size)
+        Positions ``u + i v`` (NaN where none).
+    """
+    zp = np.full((size + 2 * _PAD, size + 2 * _PAD), np.nan, dtype=complex)
+    z = zp[_PAD:-_PAD, _PAD:-_PAD]  # a view: filling z fills zp
+    ids = np.full((size, size), -1, dtype=np.int64)
+    used = np.zeros(len(pts), bool)
+    c = size // 2
+    for (i, j), k in seed_places.items():
+        z[c + i, c + j] = complex(*pts[k])
+        ids[c + i, c + j] = k
+        used[k] = True
+    ej, ei = _basis(zp)
+    pol0 = int(_polarity(bright[seed_places[(0, 0)]], ej[c + _PAD, c + _PAD],
+                         ei[c + _PAD, c + _PAD]))
+    n_near = min(4, len(pts))
+    for _ in range(4 * size):
+        pi, pj = _frontier(ids >= 0)
+        if len(pi) == 0:
+            break
+        p, _ = _predictions(zp, pi, pj)
+        bj, bi = _near_basis(ej, pi, pj), _near_basis(ei, pi, pj)
+        todo = np.isfinite(p) & np.isfinite(bj) & np.isfinite(bi)
+        pi, pj, p, bj, bi = pi[todo], pj[todo], p[todo], bj[todo], bi[todo]
+        if len(p) == 0:
+            break
+        _, k = tree.query(np.stack([p.real, p.imag], axis=-1), k=n_near)
+        k = k.reshape(len(p), -1)
+        # Offsets in grid steps: solve δ = x e_j + y e_i (2 × 2, per candidate).
+        dz = pts[k, 0] + 1j * pts[k, 1] - p[:, None]
+        det = (bj.real * bi.imag - bj.imag * bi.real)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            x = (dz.real * bi.imag[:, None] - dz.imag * bi.real[:, None]) / det
+            y = (bj.real[:, None] * dz.imag - bj.imag[:, None] * dz.real) / det
+        off = np.fmax(np.abs(x), np.abs(y))
+        want = (pol0 + (pi - c) + (pj - c)) % 2
+        pol = _polarity(bright[k], bj[:, None], bi[:, None])
+        off = np.where((pol == want[:, None]) & ~used[k] & (off <= GROW_TOLERANCE), off,
+                       np.inf)
+        best = np.argmin(off, axis=1)
+        rel = off[np.arange(len(p)), best]
+        ok = np.isfinite(rel)
+        if not ok.any():
+            break
+        pi, pj, k, rel = pi[ok], pj[ok], k[ok, best[ok]], rel[ok]
+        # One candidate for one place: the closest claim wins.
+        order = np.argsort(rel)
+        _, first = np.unique(k[order], return_index=True)
+        sel = order[first]
+        ids[pi[sel], pj[sel]] = k[sel]
+        z[pi[sel], pj[sel]] = pts[k[sel], 0] + 1j * pts[k[sel], 1]
+        used[k[sel]] = True
+        ej, ei = _basis(zp)
+        rows_used = np.nonzero((ids >= 0).any(axis=1))[0]
+        cols_used = np.nonzero((ids >= 0).any(axis=0))[0]
+        span = sorted((rows_used[-1] - rows_used[0] + 1, cols_used[-1] - cols_used[0] + 1))
+        if span[1] > max_extent[0] or span[0] > max_extent[1]:
+            break
+    return ids, z
+
+
+def _seed(i: int, arms: np.ndarray, pts: np.ndarray, tree: cKDTree):
+    """Seed places ``{(i, j): index}`` around candidate ``i``, or None (module doc, step 2)."""
+    a = arms[i]
+    if np.any(a < 0):
+        return None
+    d = np.linalg.norm(pts[a] - pts[i], axis=1)
+    if max(d[0], d[1]) > 2 * min(d[0], d[1]) or max(d[2], d[3]) > 2 * min(d[2], d[3]):
+        return None
+    places = {(0, 0): i, (0, 1): a[0], (0, -1): a[1], (1, 0): a[2], (-1, 0): a[3]}
+    if len(set(places.values())) != 5:
+        return None
+    # The corner diagonal to (0, 1) and (1, 0) closes a square of the lattice.
+    for (si, sj), (ka, kb) in (((1, 1), (a[0], a[2])), ((-1, -1), (a[1], a[3])),
+                               ((1, -1), (a[1], a[2])), ((-1, 1), (a[0], a[3]))):
+        q = pts[ka] + pts[kb] - pts[i]
+        dq, kq = tree.query(q)
+        if dq <= GROW_TOLERANCE * min(d) and kq not in places.values():
+            places[(si, sj)] = int(kq)
+            return places
+    return None
+
+
+def find_chessboard_grid(img: np.ndarray, cols: int, rows: int):
+    """Rough inner corners of a ``cols × rows`` chessboard, in grid order (module doc).
+
+    Parameters
+    ----------
+    img : array, shape (H, W), uint8
+    cols, rows : int
+        Inner corners along the board's x and y axes.
+
+    Returns
+    -------
+    grid : array, shape (rows, cols, 2), or None
+        Corner pixels; the order along each axis (and so corner 0) is not fixed.
+    reason : str
+        Why no grid was returned (empty when one was).
+    """
+    n_points = cols * rows
+    pts, dirs, resp, bright = saddle_candidates(img, n_expected=n_points)
+    if len(pts) < max(8, int(MIN_FILL * n_points)):
+        return None, f"only {len(pts)} X-corner candidates"
+    tree = cKDTree(pts)
+    arms = _arms(pts, dirs, tree)
+    big, small = max(cols, rows), min(cols, rows)
+    size = 2 * big + 1
+    tried = np.zeros(len(pts), bool)
+    reason = "no seed of 3 × 3 corners"
+    n_seeds = 0
+    for i in np.argsort(-resp):
+        if tried[i] or n_seeds >= MAX_SEEDS:
+            continue
+        seed = _seed(int(i), arms, pts, tree)
+        if seed is None:
+            continue
+        n_seeds += 1
+        ids, z = grow_grid(pts, bright, tree, seed, size, (big, small))
+        tried[ids[ids >= 0]] = True
+        r_used = np.nonzero((ids >= 0).any(axis=1))[0]
+        c_used = np.nonzero((ids >= 0).any(axis=0))[0]
+        sub = z[r_used[0]:r_used[-1] + 1, c_used[0]:c_used[-1] + 1]
+        found = np.isfinite(sub)
+        shape = sub.shape
+        if shape == (cols, rows) and cols != rows:
+            sub, found = sub.T, found.T
+        if sub.shape != (rows, cols):
+            reason = (f"the grid grown from the best seed spans {shape[0]} × {shape[1]} "
+                      f"corners, not {rows} × {cols}")
+            continue
+        if found.sum() < MIN_FILL * n_points:
+            reason = f"the grid has only {int(found.sum())} of {n_points} corners"
+            continue
+        sub = _filled(sub)
+        if sub is None:
+            reason = "the grid has holes that cannot be predicted"
+            continue
+        return np.stack([sub.real, sub.imag], axis=-1), ""
+    return None, reason
+
+
+def _filled(z: np.ndarray):
+    """``z`` with its empty places set to their predictions (several passes), or None."""
+    zp = np.pad(z, _PAD, constant_values=np.nan)
+    z = zp[_PAD:-_PAD, _PAD:-_PAD]
+    for _ in range(z.size):
+        hi, hj = np.nonzero(~np.isfinite(z))
+        if len(hi) == 0:
+            return z
+        pred, _ = _predictions(zp, hi, hj)
+        fill = np.isfinite(pred)
+        if not fill.any():
+            return None
+        z[hi[fill], hj[fill]] = pred[fill]
+    return None
