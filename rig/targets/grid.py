@@ -176,8 +176,17 @@ def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
 _PAD = 3  # places of NaN around the work grid, so that predictions need no bounds checks
 
 
+def _nanmean(vals: list) -> np.ndarray:
+    """Mean over the finite ones of equal-shaped arrays (NaN where none is)."""
+    v = np.array(vals)
+    ok = np.isfinite(v)
+    n = ok.sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        return np.where(n > 0, np.where(ok, v, 0).sum(axis=0) / np.maximum(n, 1), np.nan)
+
+
 def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
-    """Predicted positions (complex) and local steps (pixels) of places (module doc).
+    """Predicted positions and local grid steps of places (module doc, step 3).
 
     Parameters
     ----------
@@ -188,70 +197,39 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
 
     Returns
     -------
-    pred, step : arrays, shape (m,)
-        NaN where no prediction can be made.
+    pred : array of complex, shape (m,)
+        Predicted position ``u + i v``.
+    e_j, e_i : arrays of complex, shape (m,)
+        The grid steps there along ``j`` and ``i`` (from the found neighbours).
+    All NaN where they cannot be made.
     """
     pi, pj = pi + _PAD, pj + _PAD
-    along, other, steps = [], [], []
+    along, other, steps = [], [], ([], [])
     with np.errstate(invalid="ignore", divide="ignore"):
-        for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        for axis, (di, dj) in ((0, (0, 1)), (0, (0, -1)), (1, (1, 0)), (1, (-1, 0))):
             z1, z2, z3 = (zp[pi - k * di, pj - k * dj] for k in (1, 2, 3))
+            sign = di + dj  # +1 looking back from ahead, −1 the other way
             d12 = z1 - z2
             along.append(z1 + d12 * d12 / (z2 - z3))
             other.append(2 * z1 - z2)
-            steps.append(np.abs(d12))
+            steps[axis].append(sign * d12)
             zo = zp[pi + di, pj + dj]  # the place between two found ones
             other.append(0.5 * (z1 + zo))
-            steps.append(0.5 * np.abs(zo - z1))
+            steps[axis].append(0.5 * sign * (zo - z1))
         for di, dj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
             za, zb, zc = zp[pi - di, pj], zp[pi, pj - dj], zp[pi - di, pj - dj]
             other.append(za + zb - zc)
-            steps.append(np.fmin(np.abs(za - zc), np.abs(zb - zc)))
-        a, o = np.array(along), np.array(other)
-        fa, fo = np.isfinite(a), np.isfinite(o)
-        na, no = fa.sum(axis=0), fo.sum(axis=0)
-        pa = np.where(fa, a, 0).sum(axis=0) / np.maximum(na, 1)
-        po = np.where(fo, o, 0).sum(axis=0) / np.maximum(no, 1)
-        pred = np.where(na > 0, pa, np.where(no > 0, po, np.nan))
-        step = np.fmin.reduce(np.array(steps), axis=0)
-    return pred, step
+            steps[0].append(dj * (za - zc))
+            steps[1].append(di * (zb - zc))
+    pa, po = _nanmean(along), _nanmean(other)
+    pred = np.where(np.isfinite(pa), pa, po)
+    return pred, _nanmean(steps[0]), _nanmean(steps[1])
 
 
 def _frontier(found: np.ndarray):
     """Empty places next to (8-neighbourhood) a found one: ``(pi, pj)`` index arrays."""
     near = cv2.dilate(found.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     return np.nonzero(near & ~found)
-
-
-def _basis(zp: np.ndarray):
-    """Local grid steps ``(e_j, e_i)`` at every found place (complex, NaN where unknown).
-
-    Each is the mean of the differences to the found neighbours on either side.
-    """
-    out = []
-    with np.errstate(invalid="ignore"):
-        for axis in (1, 0):
-            fwd = np.diff(zp, axis=axis)  # z[k + 1] − z[k]
-            pad = [(0, 0), (0, 0)]
-            pad[axis] = (1, 0)
-            back = np.pad(fwd, pad, constant_values=np.nan)
-            pad[axis] = (0, 1)
-            ahead = np.pad(fwd, pad, constant_values=np.nan)
-            both = np.stack([back, ahead])
-            ok = np.isfinite(both)
-            n = ok.sum(axis=0)
-            out.append(np.where(n > 0, np.where(ok, both, 0).sum(axis=0) / np.maximum(n, 1),
-                                np.nan))
-    return out
-
-
-def _near_basis(e: np.ndarray, pi: np.ndarray, pj: np.ndarray) -> np.ndarray:
-    """Mean of a padded basis grid over the 3 × 3 places around each (unpadded) place."""
-    vals = np.stack([e[pi + _PAD + di, pj + _PAD + dj] for di in (-1, 0, 1)
-                     for dj in (-1, 0, 1)])
-    ok = np.isfinite(vals)
-    n = ok.sum(axis=0)
-    return np.where(n > 0, np.where(ok, vals, 0).sum(axis=0) / np.maximum(n, 1), np.nan)
 
 
 def _polarity(bright: np.ndarray, e_j: np.ndarray, e_i: np.ndarray) -> np.ndarray:
@@ -309,16 +287,14 @@ def grow_grid(pts: np.ndarray, bright: np.ndarray, tree: cKDTree, seed_places: d
         z[c + i, c + j] = complex(*pts[k])
         ids[c + i, c + j] = k
         used[k] = True
-    ej, ei = _basis(zp)
-    pol0 = int(_polarity(bright[seed_places[(0, 0)]], ej[c + _PAD, c + _PAD],
-                         ei[c + _PAD, c + _PAD]))
+    _, ej0, ei0 = _predictions(zp, np.array([c]), np.array([c]))
+    pol0 = int(_polarity(bright[seed_places[(0, 0)]], ej0, ei0)[0])
     n_near = min(4, len(pts))
     for _ in range(4 * size):
         pi, pj = _frontier(ids >= 0)
         if len(pi) == 0:
             break
-        p, _ = _predictions(zp, pi, pj)
-        bj, bi = _near_basis(ej, pi, pj), _near_basis(ei, pi, pj)
+        p, bj, bi = _predictions(zp, pi, pj)
         todo = np.isfinite(p) & np.isfinite(bj) & np.isfinite(bi)
         pi, pj, p, bj, bi = pi[todo], pj[todo], p[todo], bj[todo], bi[todo]
         if len(p) == 0:
@@ -349,7 +325,6 @@ def grow_grid(pts: np.ndarray, bright: np.ndarray, tree: cKDTree, seed_places: d
         ids[pi[sel], pj[sel]] = k[sel]
         z[pi[sel], pj[sel]] = pts[k[sel], 0] + 1j * pts[k[sel], 1]
         used[k[sel]] = True
-        ej, ei = _basis(zp)
         rows_used = np.nonzero((ids >= 0).any(axis=1))[0]
         cols_used = np.nonzero((ids >= 0).any(axis=0))[0]
         span = sorted((rows_used[-1] - rows_used[0] + 1, cols_used[-1] - cols_used[0] + 1))
@@ -446,7 +421,7 @@ def _filled(z: np.ndarray):
         hi, hj = np.nonzero(~np.isfinite(z))
         if len(hi) == 0:
             return z
-        pred, _ = _predictions(zp, hi, hj)
+        pred, _, _ = _predictions(zp, hi, hj)
         fill = np.isfinite(pred)
         if not fill.any():
             return None
