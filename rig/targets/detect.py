@@ -8,9 +8,11 @@ be partial: downstream code pairs and calibrates by ``ids``.
 
 Chessboard corners: right or silent, corner by corner
 -----------------------------------------------------
-1. *Grid*: ``cv2.findChessboardCorners`` (classic), and when it fails
-   ``cv2.findChessboardCornersSB`` with ``NORMALIZE_IMAGE | ACCURACY``.  Only their grid (which
-   corner is whose neighbour) and rough positions are used.
+1. *Grid*: our own finder, :func:`rig.targets.grid.find_chessboard_grid` (X-corner
+   candidates from the Hessian, a grid grown from a seed by local prediction; see that
+   module), or on request ``cv2.findChessboardCorners`` (``"classic"``) or
+   ``cv2.findChessboardCornersSB`` with ``NORMALIZE_IMAGE | ACCURACY`` (``"sb"``).  Only the
+   grid (which corner is whose neighbour) and rough positions are used.
 2. *Refinement* (:func:`symmetric_corners`): each corner is the centre of point symmetry of
    the image in a disc of radius ``SYMMETRY_RADIUS`` (0.5) × the distance to its nearest
    of 8 grid neighbours (at most 12 px, and inside the image), by Gauss–Newton.
@@ -23,6 +25,19 @@ Chessboard corners: right or silent, corner by corner
    map of its verified grid neighbours (:func:`neighbour_residuals`; the worst outlier is
    dropped first, then the rest looked at again).  A board with fewer than
    ``MIN_CHESSBOARD_CORNERS`` (8) verified corners is not found.
+
+Why our own grid finder (version 3), measured on the bench's 200 hard views (seed 0):
+version 2 found the grid with classic, then SB where classic failed: 135 of 200 views
+(classic alone 55, SB 123), at 4.97× the time of classic + ``cornerSubPix``, nearly all of
+it SB's on the views classic misses.  The grid finder alone finds 198 (neither OpenCV
+detector finds the other 2), with the same refinement and checks giving median 0.014 px,
+99.9th percentile 0.13 px, none beyond 0.5 px, at about 0.6× classic + ``cornerSubPix``
+(measured interleaved, in the same run).  An OpenCV fallback would find no more views there
+and would cost SB's time on every frame without a board, so ``"auto"`` has none.  On the
+real udacity set it finds 18 of 20 views where SB finds 16 (calibration RMS 0.83 px over
+its views against SB's 0.92 px): besides SB's 16 and classic's, ``calibration1`` and ``5``,
+whose last row of inner corners is just inside the image (those corners are then dropped,
+their windows leaving the image).
 
 Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s hard views:
 640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens set of
@@ -44,9 +59,12 @@ Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s h
   catch a Gauss–Newton run that stalls off the corner from a rough start).
 - *Ordering*: no ordering mistake was seen (the bench measures errors by ``ids``).
 - *Boards cut off at the edge*: both OpenCV detectors need the whole grid of inner corners,
-  so a view that cuts it is not found (udacity ``calibration1`` and ``5``; SB finds
-  ``calibration4``, whose inner corners are all in view).  A window reaching past the image
-  border breaks the symmetry, so such a corner is dropped rather than refined.
+  so a view that cuts it is not found (udacity ``calibration1`` and ``5``, whose last row
+  is just inside the image; SB finds ``calibration4``, whose inner corners are all in
+  view).  Our grid finder needs them too (a sub-grid of a plain chessboard is ambiguous by
+  a shift), but being local it finds a row a few pixels from the border.  A window
+  reaching past the image border breaks the symmetry, so such a corner is dropped rather
+  than refined.
 - *JPEG blocking*: 8 × 8 blocks are not point symmetric about a corner; averaged over the
   disc they act as noise (the hard views include JPEG 75).
 - *Real sheets*: on the real udacity images (squares of 40–120 px) the refined corners
@@ -94,8 +112,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from rig.targets import grid as grid_finder
 from rig.targets.boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
-from rig.targets.grid import find_chessboard_grid
 
 __all__ = [
     "DEFAULT_BLUR_THRESHOLD",
@@ -115,8 +133,13 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 
 #: Version of the detector's algorithms, part of :meth:`DetectorSettings.key`: bump it with
 #: any change that moves a corner, so the detection cache does not serve stale ones.
-#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks.
-DETECTOR_VERSION = 2
+#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks; 3: our own grid
+#: finder (:mod:`rig.targets.grid`) for ``"auto"``.
+DETECTOR_VERSION = 3
+
+
+#: The choices of :attr:`DetectorSettings.chessboard_method`.
+CHESSBOARD_METHODS = ("auto", "grid", "classic", "sb")
 
 
 @dataclass(frozen=True)
@@ -125,11 +148,13 @@ class DetectorSettings:
 
     Attributes
     ----------
-    chessboard_method : {"auto", "classic", "sb"}
-        The grid finder: ``"classic"``: ``cv2.findChessboardCorners`` (fast); ``"sb"``:
-        ``cv2.findChessboardCornersSB`` with ACCURACY (finds steep, small and distorted
-        boards, 3–4× slower); ``"auto"``: classic, then SB when classic fails.  The corners
-        are refined and checked the same way in every case (module doc).
+    chessboard_method : {"auto", "grid", "classic", "sb"}
+        The grid finder: ``"auto"`` and ``"grid"``: ours,
+        :func:`rig.targets.grid.find_chessboard_grid` (finds steep, small and distorted
+        boards, faster than classic; no OpenCV fallback: none paid, module doc);
+        ``"classic"``: ``cv2.findChessboardCorners``; ``"sb"``:
+        ``cv2.findChessboardCornersSB`` with ACCURACY.  The corners are refined and
+        checked the same way in every case (module doc).
     blur_threshold : float or None
         Minimum variance of the Laplacian (``None``/0: no check).
     min_charuco_corners : int
@@ -141,7 +166,7 @@ class DetectorSettings:
     min_charuco_corners: int = 6
 
     def __post_init__(self):
-        if self.chessboard_method not in ("auto", "grid", "sb", "classic"):
+        if self.chessboard_method not in CHESSBOARD_METHODS:
             raise ValueError(
                 "chessboard_method must be 'auto', 'grid', 'sb' or 'classic', "
                 f"got {self.chessboard_method!r}"
@@ -156,9 +181,13 @@ class DetectorSettings:
                   NEIGHBOUR_RESIDUAL_FRACTION, MAX_ASYMMETRY,
                   MIN_RELATIVE_CONTRAST, MAX_FINAL_STEP, MAX_MOVE, MIN_CHESSBOARD_CORNERS,
                   len(_HALF_DISC))
+        finder = (grid_finder.HESSIAN_SIGMA, grid_finder.MIN_RELATIVE_RESPONSE,
+                  grid_finder.RING_RADIUS, grid_finder.MIN_RING_SYMMETRY,
+                  grid_finder.GROW_TOLERANCE, grid_finder.MIN_FILL)
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
                 f"minch={self.min_charuco_corners};v={DETECTOR_VERSION};"
-                f"checks={','.join(f'{c:g}' for c in checks)}")
+                f"checks={','.join(f'{c:g}' for c in checks)};"
+                f"grid={','.join(f'{c:g}' for c in finder)}")
 
 
 @dataclass
@@ -348,7 +377,7 @@ def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSe
     """Rough corners of a grid finder, shape (rows·cols, 2) in grid order, or (None, why)."""
     size = (board.cols, board.rows)
     if settings.chessboard_method in ("auto", "grid"):
-        grid, why = find_chessboard_grid(img, board.cols, board.rows)
+        grid, why = grid_finder.find_chessboard_grid(img, board.cols, board.rows)
         if grid is not None:
             return grid.reshape(-1, 2), ""
         if settings.chessboard_method == "grid":
