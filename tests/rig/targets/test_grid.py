@@ -1,0 +1,146 @@
+"""Our own chessboard grid finder (rig.targets.grid) against the renderer's truth: the grid
+it returns is the board's lattice (no row, column or ordering mistake), through strong
+barrel distortion, steep tilt and a fisheye lens; it returns nothing rather than a wrong
+grid for a board of another size or one cut off by the image edge."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration.camera import CameraModel
+from calibration.poses import rotation_from_rvec, rvec_from_rotation
+from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
+from rig.synth.render import BACKGROUND, default_rig, random_board_poses, render_board
+from rig.targets.boards import parse_board
+from rig.targets.detect import DetectorSettings, detect
+from rig.targets.grid import find_chessboard_grid, saddle_candidates
+
+#: A fisheye (Kannala–Brandt) camera: 768 × 576, about 150° across.
+FISHEYE = CameraModel(300.0, 300.6, 380.0, 290.0, dist=(0.05, -0.01, 0.003, -0.001),
+                      image_size=(768, 576), lens="fisheye")
+
+
+@pytest.fixture(scope="module")
+def hard_views():
+    return hard_chessboard_views(6, seed=5, supersample=3)
+
+
+def _lattice_errors(grid: np.ndarray, uv_true: np.ndarray, rows: int, cols: int):
+    """Errors (rows·cols,) of a grid under the re-ordering of its axes that fits the truth.
+
+    The finder does not fix corner 0, so any flip of either axis is allowed; a grid with a
+    shifted or mixed-up row or column has large errors under every one.
+    """
+    truth = uv_true.reshape(rows, cols, 2)
+    cands = [grid, grid[::-1], grid[:, ::-1], grid[::-1, ::-1]]
+    return min((np.linalg.norm(g - truth, axis=-1).ravel() for g in cands), key=np.median)
+
+
+def test_saddle_candidates_find_the_corners(hard_views):
+    board = parse_board(HARD_BOARD)
+    hits = []
+    for v in hard_views:
+        pts, dirs, _, _ = saddle_candidates(v.image, board.n_points)
+        d = np.linalg.norm(v.uv_true[:, None] - pts[None], axis=-1).min(axis=1)
+        hits.append(np.mean(d < 1.0))
+        # The edge directions are unit vectors, two distinct ones per candidate.
+        np.testing.assert_allclose(np.linalg.norm(dirs, axis=-1), 1.0, atol=1e-6)
+        assert np.all(np.abs(np.sum(dirs[:, 0] * dirs[:, 1], axis=-1)) < 0.999)
+    assert min(hits) >= 0.85, hits
+
+
+def test_grid_is_the_board_lattice_on_hard_views(hard_views):
+    board = parse_board(HARD_BOARD)
+    n_found = 0
+    for v in hard_views:
+        grid, why = find_chessboard_grid(v.image, board.cols, board.rows)
+        if grid is None:
+            continue
+        n_found += 1
+        assert grid.shape == (board.rows, board.cols, 2)
+        e = _lattice_errors(grid, v.uv_true, board.rows, board.cols)
+        # Rough corners (the candidates' saddle points; holes filled by prediction).
+        assert np.median(e) < 0.3 and np.mean(e < 1.0) >= 0.95, (np.median(e), e.max())
+    assert n_found >= 5
+    # Through the refinement and checks, corner ids match the truth's.
+    for v in hard_views[:3]:
+        d = detect(v.image, board, chessboard_method="grid")
+        assert d.found, d.reason
+        assert np.linalg.norm(d.corners - v.uv_true[d.ids], axis=1).max() <= 0.5
+
+
+def _fisheye_view(k: int, offset, tilt_deg: float, roll_deg: float, depth: float, board):
+    R = rotation_from_rvec(np.deg2rad(tilt_deg) * np.array([np.cos(k), np.sin(k), 0.0])) \
+        @ rotation_from_rvec(np.array([0.0, 0.0, np.deg2rad(roll_deg)]))
+    x0, x1, y0, y1 = board.extent()
+    t = np.array([offset[0], offset[1], depth]) - R @ np.array([(x0 + x1) / 2,
+                                                                 (y0 + y1) / 2, 0.0])
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R, t
+    img = render_board(FISHEYE, M, board, supersample=3, blur_sigma=0.8, noise_sigma=2.0,
+                       rng=k)
+    return img, FISHEYE.project_points(board.object_points(), rvec_from_rotation(R), t)
+
+
+@pytest.mark.parametrize("k, offset, tilt, roll, depth", [
+    (0, (0.12, 0.05), 45.0, 20.0, 0.35),     # off-axis: curved rows
+    (2, (0.20, -0.10), 35.0, 100.0, 0.28),   # near the image's edge, turned
+    (3, (-0.05, 0.15), 60.0, 160.0, 0.33),   # steep, upside down
+])
+def test_fisheye_views_ids_match_truth(k, offset, tilt, roll, depth):
+    board = parse_board("chessboard:9x6:0.03")
+    img, uv = _fisheye_view(k, offset, tilt, roll, depth, board)
+    grid, why = find_chessboard_grid(img, board.cols, board.rows)
+    assert grid is not None, why
+    assert np.median(_lattice_errors(grid, uv, board.rows, board.cols)) < 0.3
+    d = detect(img, board)
+    assert d.found, d.reason
+    e = np.linalg.norm(d.corners - uv[d.ids], axis=1)
+    assert len(d.ids) >= 50 and e.max() <= 0.5 and np.median(e) <= 0.05
+
+
+def test_other_board_sizes_and_cut_off_boards_give_no_grid(hard_views):
+    board = parse_board(HARD_BOARD)
+    v = next(v for v in hard_views
+             if find_chessboard_grid(v.image, board.cols, board.rows)[0] is not None)
+    # A board with one row or column fewer than the one in view: the grid is too big.
+    for cols, rows in ((board.cols - 1, board.rows), (board.cols, board.rows - 1)):
+        grid, why = find_chessboard_grid(v.image, cols, rows)
+        assert grid is None and "spans" in why
+    # One with more corners than there are.
+    assert find_chessboard_grid(v.image, board.cols + 1, board.rows)[0] is None
+    # The same board with its last row of inner corners hidden: a partial grid, whose
+    # identity a plain chessboard does not tell, is not returned.
+    grid_rows = v.uv_true.reshape(board.rows, board.cols, 2)
+    img = v.image.copy()
+    edge = grid_rows[-1]
+    inner = grid_rows[-2]
+    # Cover everything beyond the middle of the last two rows (a straight cut, as an
+    # image border would make, along the line through their midpoints).
+    mid = 0.5 * (edge + inner)
+    a, b = mid[0], mid[-1]
+    n = np.array([-(b - a)[1], (b - a)[0]])
+    n *= np.sign(np.dot(edge.mean(axis=0) - a, n))
+    yy, xx = np.mgrid[:img.shape[0], :img.shape[1]]
+    img[((xx - a[0]) * n[0] + (yy - a[1]) * n[1]) > 0] = int(255 * BACKGROUND)
+    grid, why = find_chessboard_grid(img, board.cols, board.rows)
+    assert grid is None and f"spans {board.rows - 1} × {board.cols}" in why, why
+    assert not detect(img, board).found
+
+
+@pytest.mark.parametrize("method", ["auto", "grid", "classic", "sb"])
+def test_every_chessboard_method_gives_the_truth(method):
+    rig = default_rig()
+    board = parse_board("chessboard:9x6:0.035")
+    M = random_board_poses(rig, board, 1, seed=6)[0]
+    img = render_board(rig.left, M, board, noise_sigma=1.0, rng=0)
+    uv = rig.left.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]),
+                                 M[:3, 3])
+    d = detect(img, board, settings=DetectorSettings(chessboard_method=method,
+                                                     blur_threshold=None))
+    assert d.found, d.reason
+    assert len(d.ids) == board.n_points
+    assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.3
+    with pytest.raises(ValueError, match="chessboard_method"):
+        DetectorSettings(chessboard_method="fast")
