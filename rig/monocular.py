@@ -26,6 +26,7 @@ from rig.pipeline import (
     rejected_corner_list,
     rejection_lines,
 )
+from rig.targets.detect import DetectorSettings
 
 __all__ = ["CameraCalibration", "calibrate_camera_images", "camera_uncertainty_dict"]
 
@@ -115,8 +116,11 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         The calibration failed (names the view, when known, by its file).
     """
     t0 = time.perf_counter()
+    # One camera: a board cut off by the image edge is usable (its ids are one placement
+    # of the visible part; each view has its own pose).  Never so for a stereo pair.
     det = detect_camera_sequence(images, board, out_dir=out_dir, max_views=max_views,
-                                 progress=progress, workers=workers, cache=cache)
+                                 progress=progress, workers=workers, cache=cache,
+                                 settings=DetectorSettings(partial_chessboard=True))
     t1 = time.perf_counter()
     views = det.views
     try:

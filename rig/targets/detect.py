@@ -159,11 +159,18 @@ class DetectorSettings:
         Minimum variance of the Laplacian (``None``/0: no check).
     min_charuco_corners : int
         Fewest ChArUco corners for a usable (partial) view.
+    partial_chessboard : bool
+        Also return a chessboard cut off by the image edge (``"auto"`` and ``"grid"``):
+        its corners get the ids of one placement of the visible part on the board
+        (:func:`_partial_labels`), valid for ONE camera only (each view has its own pose;
+        a shifted origin only moves it).  Never for a stereo pair, whose cameras must
+        agree on the ids: only the one-camera path (:mod:`rig.monocular`) sets it.
     """
 
     chessboard_method: str = "auto"
     blur_threshold: float | None = DEFAULT_BLUR_THRESHOLD
     min_charuco_corners: int = 6
+    partial_chessboard: bool = False
 
     def __post_init__(self):
         if self.chessboard_method not in CHESSBOARD_METHODS:
@@ -185,7 +192,8 @@ class DetectorSettings:
                   grid_finder.RING_RADIUS, grid_finder.MIN_RING_SYMMETRY,
                   grid_finder.GROW_TOLERANCE, grid_finder.MIN_FILL)
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
-                f"minch={self.min_charuco_corners};v={DETECTOR_VERSION};"
+                f"minch={self.min_charuco_corners};partial={self.partial_chessboard};"
+                f"v={DETECTOR_VERSION};"
                 f"checks={','.join(f'{c:g}' for c in checks)};"
                 f"grid={','.join(f'{c:g}' for c in finder)}")
 
@@ -374,28 +382,70 @@ def _canonical_order(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np
 
 
 def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
-    """Rough corners of a grid finder, shape (rows·cols, 2) in grid order, or (None, why)."""
+    """Rough corners of a grid finder, shape (rows, cols, 2) in grid order, or (None, why).
+
+    With ``settings.partial_chessboard`` our finder may return a smaller grid (r, c, 2).
+    """
     size = (board.cols, board.rows)
     if settings.chessboard_method in ("auto", "grid"):
-        grid, why = grid_finder.find_chessboard_grid(img, board.cols, board.rows)
+        grid, why = grid_finder.find_chessboard_grid(img, board.cols, board.rows,
+                                                     partial=settings.partial_chessboard)
         if grid is not None:
-            return grid.reshape(-1, 2), ""
-        if settings.chessboard_method == "grid":
-            return None, f"no {board.size_text} chessboard found ({why})"
+            return grid, ""
+        return None, f"no {board.size_text} chessboard found ({why})"
     if settings.chessboard_method == "classic":
         ok, c = cv2.findChessboardCorners(
             img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
             | cv2.CALIB_CB_FAST_CHECK)
         if ok and c is not None and len(c) == board.n_points:
-            return c.reshape(-1, 2).astype(np.float64), ""
+            return c.reshape(board.rows, board.cols, 2).astype(np.float64), ""
     if settings.chessboard_method in ("auto", "sb"):
         # ACCURACY (an upsampled pass) finds small, steep boards that EXHAUSTIVE misses, at
         # less than half its time (module doc).
         ok, c = cv2.findChessboardCornersSB(
             img, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY)
         if ok and c is not None and len(c) == board.n_points:
-            return c.reshape(-1, 2).astype(np.float64), ""
+            return c.reshape(board.rows, board.cols, 2).astype(np.float64), ""
     return None, f"no {board.size_text} chessboard found"
+
+
+def _partial_labels(grid: np.ndarray, board: ChessBoard):
+    """A grid smaller than the board, turned to fit it, and ids for its corners.
+
+    The labelling puts the grid's first corner on the board's corner 0, unmirrored (the
+    printed side is seen, module doc) and, of the turns that fit, with the board's x axis
+    closest to the image's +u.  It is one of the placements of the sub-grid on the board
+    (which one is not known: a plain chessboard's part does not tell): right for one
+    camera, whose every view has its own pose, but not for two that must agree.
+
+    Parameters
+    ----------
+    grid : array, shape (r, c, 2 + k)
+        Pixels (then any ``k`` values per place, turned with them), with ``r ≤ rows,
+        c ≤ cols`` or ``r ≤ cols, c ≤ rows``.
+
+    Returns
+    -------
+    grid : array, shape (r', c', 2 + k)
+        Turned, ``r' ≤ rows`` and ``c' ≤ cols``.
+    ids : array of int, shape (r', c')
+        Indices into ``board.object_points()``.
+    """
+    xy = grid[..., :2]
+    if _cross((xy[:, -1] - xy[:, 0]).mean(axis=0), (xy[-1] - xy[0]).mean(axis=0)) < 0:
+        grid = grid[::-1]
+    quarter = grid.transpose(1, 0, 2)[:, ::-1]  # a 90° turn, orientation preserved
+    turns = [g for g in (grid, grid[::-1, ::-1], quarter, quarter[::-1, ::-1])
+             if g.shape[0] <= board.rows and g.shape[1] <= board.cols]
+
+    def cos_u(g):  # cosine between the board's x axis in the image and +u
+        v = (g[:, -1, :2] - g[:, 0, :2]).mean(axis=0)
+        return v[0] / (np.linalg.norm(v) + 1e-12)
+
+    best = max(turns, key=cos_u)
+    r, c = best.shape[:2]
+    ids = np.arange(r)[:, None] * board.cols + np.arange(c)[None, :]
+    return np.ascontiguousarray(best), ids.astype(np.int64)
 
 
 def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
@@ -403,15 +453,26 @@ def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSet
 
     ``dropped`` lists ``(id, why)`` of the corners that failed a check (module doc).
     """
-    uv0, reason = _initial_chessboard(img, board, settings)
-    if uv0 is None:
+    grid0, reason = _initial_chessboard(img, board, settings)
+    if grid0 is None:
         return None, None, [], reason
-    grid0 = uv0.reshape(board.rows, board.cols, 2)
-    perm = _canonical_order(grid0, img, board)
-    uv, why = verified_corners(img, grid0)
+    if grid0.shape[:2] == (board.rows, board.cols):
+        perm = _canonical_order(grid0, img, board)
+        ids = np.arange(board.n_points, dtype=np.int64)
+        unseen = np.zeros(grid0.shape[:2], bool)
+    else:
+        # A partial grid's places past the image edge: the checks need them as neighbours
+        # (their predictions), but no corner of theirs is returned.
+        unseen = np.isnan(grid0[..., 0])
+        filled = grid_finder.filled_grid(grid0)
+        turned, labels = _partial_labels(np.dstack([filled, unseen]), board)
+        grid0, unseen = turned[..., :2], turned[..., 2] > 0.5
+        perm = np.argsort(labels.reshape(-1))
+        ids = labels.reshape(-1)[perm]
+    uv, why = verified_corners(img, np.ascontiguousarray(grid0))
+    why[unseen] = "no X-corner found there (partial view)"
     uv, why = uv.reshape(-1, 2)[perm], why.reshape(-1)[perm]
     keep = why == ""
-    ids = np.arange(board.n_points, dtype=np.int64)
     dropped = [(int(i), str(w)) for i, w in zip(ids[~keep], why[~keep], strict=True)]
     if keep.sum() < MIN_CHESSBOARD_CORNERS:
         return None, None, dropped, (

@@ -29,8 +29,9 @@ hundred candidates.
 4. *Identity*: the grown grid must span exactly the board's ``cols × rows`` (either way
    round) with at least ``MIN_FILL`` of its places found; the missing ones are filled
    with their prediction (the refinement and checks then keep or drop them).  A grid
-   smaller than the board is a partial view, ambiguous for a plain chessboard (module doc
-   of :mod:`rig.targets.detect`), and is not returned; a larger one is not this board.
+   smaller than the board is a partial view, ambiguous for a plain chessboard by a shift
+   (module doc of :mod:`rig.targets.detect`), and is returned only on request
+   (``partial=True``); a larger one is not this board.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["find_chessboard_grid", "grow_grid", "saddle_candidates"]
+__all__ = ["filled_grid", "find_chessboard_grid", "grow_grid", "saddle_candidates"]
 
 #: Smoothing (pixels) before the Hessian: small, since an X-junction looks the same at
 #: every scale near its centre and the far rows of a steep board are a few pixels apart.
@@ -57,13 +58,16 @@ RING_SAMPLES = 32
 MIN_RING_SYMMETRY = 0.3
 
 #: Largest angle (degrees) between an edge direction and the way to a seed neighbour.
-ARM_ANGLE = 20.0
+ARM_ANGLE = 25.0
 
 #: Radius of acceptance around a predicted corner, as a fraction of the local step.
 GROW_TOLERANCE = 0.35
 
 #: Least fraction of the board's corners found for a grid to be returned.
 MIN_FILL = 0.8
+
+#: ... and of the places of a partial grid's box (``partial=True``).
+MIN_PARTIAL_FILL = 0.5
 
 #: Seeds tried before giving up.
 MAX_SEEDS = 4
@@ -144,7 +148,33 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
     vr = np.roll(v, RING_SAMPLES // 2, axis=1)
     sym = np.sum(v * vr, axis=1) / np.maximum(np.sum(v * v, axis=1), 1e-9)
     ok = (changes == 4) & (sym >= MIN_RING_SYMMETRY)
+    if ok.any():
+        dirs[ok] = _ring_edges(v[ok], ang)
     return pts[ok].astype(np.float64), dirs[ok], r[ok].astype(np.float64), ep[ok]
+
+
+def _ring_edges(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """The two edge directions (m, 2, 2) of X-junctions from their rings' 4 zero crossings.
+
+    ``v`` (m, K) are ring samples less their mean, with exactly 4 sign changes each, at
+    angles ``ang`` (K,).  The crossings are linearly interpolated; an edge is the line
+    through two opposite ones (their doubled angles averaged).
+    """
+    m, n = v.shape
+    prev = np.roll(v, 1, axis=1)
+    change = np.sign(v) != np.sign(prev)
+    row, k = np.nonzero(change)  # 4 per row, in order
+    k = k.reshape(m, 4)
+    a, b = prev[row, k.ravel()].reshape(m, 4), v[row, k.ravel()].reshape(m, 4)
+    frac = a / np.where(a - b == 0, 1.0, a - b)  # from sample k − 1 towards k
+    step = 2 * np.pi / n
+    theta = ang[k] - step + frac * step
+    dirs = np.empty((m, 2, 2))
+    for e in range(2):
+        z = np.exp(2j * theta[:, e]) + np.exp(2j * theta[:, e + 2])
+        half = 0.5 * np.angle(z)
+        dirs[:, e] = np.stack([np.cos(half), np.sin(half)], axis=-1)
+    return dirs
 
 
 def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
@@ -247,20 +277,32 @@ def _polarity(bright: np.ndarray, e_j: np.ndarray, e_i: np.ndarray) -> np.ndarra
     return (cp > cm).astype(np.int64)
 
 
-def grow_grid(pts: np.ndarray, bright: np.ndarray, tree: cKDTree, seed_places: dict,
-              size: int, max_extent: tuple[int, int]):
+def _along_edges(dirs: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Whether a grid step (complex) is within ``ARM_ANGLE`` of one of the edge directions.
+
+    ``dirs`` (..., 2, 2) and ``step`` (...) broadcast.  At a corner the grid lines are the
+    edges, so a lattice that is sheared (rows taken across the board's diagonal) fails.
+    """
+    u = step / np.maximum(np.abs(step), 1e-12)
+    cos = np.abs(dirs[..., 0] * u[..., None].real + dirs[..., 1] * u[..., None].imag)
+    return cos.max(axis=-1) >= np.cos(np.deg2rad(ARM_ANGLE))
+
+
+def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTree,
+              seed_places: dict, size: int, max_extent: tuple[int, int]):
     """Grow a grid of candidates from seed places (module doc, step 3).
 
     A candidate is taken for a place if its offset from the prediction is at most
-    ``GROW_TOLERANCE`` of a grid step along each of the local grid directions, and its
-    polarity (bright diagonal) is that of the place's parity.
+    ``GROW_TOLERANCE`` of a grid step along each of the local grid directions, its edge
+    directions are along those grid steps, and its polarity (bright diagonal) is that of
+    the place's parity.
 
     Parameters
     ----------
     pts : array, shape (n, 2)
         Candidates.
-    bright : array, shape (n, 2)
-        Their bright diagonals (:func:`saddle_candidates`).
+    dirs, bright : arrays, shape (n, 2, 2) and (n, 2)
+        Their edge directions and bright diagonals (:func:`saddle_candidates`).
     tree : cKDTree
         Of ``pts``.
     seed_places : dict
@@ -310,8 +352,9 @@ def grow_grid(pts: np.ndarray, bright: np.ndarray, tree: cKDTree, seed_places: d
         off = np.fmax(np.abs(x), np.abs(y))
         want = (pol0 + (pi - c) + (pj - c)) % 2
         pol = _polarity(bright[k], bj[:, None], bi[:, None])
-        off = np.where((pol == want[:, None]) & ~used[k] & (off <= GROW_TOLERANCE), off,
-                       np.inf)
+        ok = ((pol == want[:, None]) & ~used[k] & (off <= GROW_TOLERANCE)
+              & _along_edges(dirs[k], bj[:, None]) & _along_edges(dirs[k], bi[:, None]))
+        off = np.where(ok, off, np.inf)
         best = np.argmin(off, axis=1)
         rel = off[np.arange(len(p)), best]
         ok = np.isfinite(rel)
@@ -355,7 +398,7 @@ def _seed(i: int, arms: np.ndarray, pts: np.ndarray, tree: cKDTree):
     return None
 
 
-def find_chessboard_grid(img: np.ndarray, cols: int, rows: int):
+def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = False):
     """Rough inner corners of a ``cols × rows`` chessboard, in grid order (module doc).
 
     Parameters
@@ -363,17 +406,23 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int):
     img : array, shape (H, W), uint8
     cols, rows : int
         Inner corners along the board's x and y axes.
+    partial : bool
+        Also return a grid smaller than the board (a board cut off by the image edge) that
+        spans it along one side and holds at least 40 % of its corners.  Which part of the
+        board it is, is not known.
 
     Returns
     -------
     grid : array, shape (rows, cols, 2), or None
-        Corner pixels; the order along each axis (and so corner 0) is not fixed.
+        Corner pixels; the order along each axis (and so corner 0) is not fixed.  With
+        ``partial``, shape ``(r, c, 2)`` with ``r ≤ rows`` and ``c ≤ cols`` (or, when only
+        that fits, ``r ≤ cols`` and ``c ≤ rows``), NaN at the places no corner was found.
     reason : str
         Why no grid was returned (empty when one was).
     """
     n_points = cols * rows
     pts, dirs, resp, bright = saddle_candidates(img, n_expected=n_points)
-    if len(pts) < max(8, int(MIN_FILL * n_points)):
+    if len(pts) < (9 if partial else max(8, int(MIN_FILL * n_points))):
         return None, f"only {len(pts)} X-corner candidates"
     tree = cKDTree(pts)
     arms = _arms(pts, dirs, tree)
@@ -389,7 +438,7 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int):
         if seed is None:
             continue
         n_seeds += 1
-        ids, z = grow_grid(pts, bright, tree, seed, size, (big, small))
+        ids, z = grow_grid(pts, dirs, bright, tree, seed, size, (big, small))
         tried[ids[ids >= 0]] = True
         r_used = np.nonzero((ids >= 0).any(axis=1))[0]
         c_used = np.nonzero((ids >= 0).any(axis=0))[0]
@@ -398,19 +447,39 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int):
         shape = sub.shape
         if shape == (cols, rows) and cols != rows:
             sub, found = sub.T, found.T
-        if sub.shape != (rows, cols):
+        fits = sub.shape[0] <= rows and sub.shape[1] <= cols
+        if not fits and sub.shape[0] <= cols and sub.shape[1] <= rows:
+            sub, found, fits = sub.T, found.T, True
+        # A partial grid must still span the whole board one way (cut along one side) and
+        # hold 40 % of its corners: small parts are where a sheared labelling was seen.
+        one_side = sub.shape[0] == rows or sub.shape[1] == cols
+        smaller = (fits and sub.shape != (rows, cols) and one_side
+                   and found.sum() >= 0.4 * n_points)
+        if sub.shape != (rows, cols) and not (partial and smaller):
             reason = (f"the grid grown from the best seed spans {shape[0]} × {shape[1]} "
                       f"corners, not {rows} × {cols}")
             continue
-        if found.sum() < MIN_FILL * n_points:
-            reason = f"the grid has only {int(found.sum())} of {n_points} corners"
+        # A cut-off board's grid has the image border across its box, not along it.
+        need = (MIN_PARTIAL_FILL if smaller else MIN_FILL) * sub.size
+        if found.sum() < need:
+            reason = f"the grid has only {int(found.sum())} of {sub.size} corners"
             continue
-        sub = _filled(sub)
+        sub = _filled(np.where(found, sub, np.nan))
         if sub is None:
             reason = "the grid has holes that cannot be predicted"
             continue
-        return np.stack([sub.real, sub.imag], axis=-1), ""
+        out = np.stack([sub.real, sub.imag], axis=-1)
+        if smaller:  # only what was seen: the filled places are guesses past the edge
+            out[~found] = np.nan
+        return out, ""
     return None, reason
+
+
+def filled_grid(grid: np.ndarray):
+    """A grid ``(r, c, 2)`` with its NaN places set to their predictions (module doc), or None.
+    """
+    z = _filled(grid[..., 0] + 1j * grid[..., 1])
+    return None if z is None else np.stack([z.real, z.imag], axis=-1)
 
 
 def _filled(z: np.ndarray):

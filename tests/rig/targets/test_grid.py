@@ -125,7 +125,8 @@ def test_other_board_sizes_and_cut_off_boards_give_no_grid(hard_views):
     yy, xx = np.mgrid[:img.shape[0], :img.shape[1]]
     img[((xx - a[0]) * n[0] + (yy - a[1]) * n[1]) > 0] = int(255 * BACKGROUND)
     grid, why = find_chessboard_grid(img, board.cols, board.rows)
-    assert grid is None and f"spans {board.rows - 1} × {board.cols}" in why, why
+    r, c = board.rows - 1, board.cols  # the grid grown is the visible part, either way round
+    assert grid is None and (f"spans {r} × {c}" in why or f"spans {c} × {r}" in why), why
     assert not detect(img, board).found
 
 
@@ -144,3 +145,33 @@ def test_every_chessboard_method_gives_the_truth(method):
     assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.3
     with pytest.raises(ValueError, match="chessboard_method"):
         DetectorSettings(chessboard_method="fast")
+
+
+def test_partial_view_is_a_placement_of_the_visible_part(hard_views):
+    """Opt-in (one camera only): a board cut by the image edge gets ids that put the
+    visible corners on the board's lattice by a rotation and a shift (never a mirror),
+    each corner at its truth."""
+    board = parse_board(HARD_BOARD)
+    obj = board.object_points()[:, :2]
+    n_partial = 0
+    for v in hard_views:
+        img = v.image.copy()
+        cut = int(np.median(v.uv_true[:, 0]))
+        img[:, cut:] = int(255 * BACKGROUND)  # a vertical image edge across the board
+        assert not detect(img, board).found  # not by default
+        d = detect(img, board, partial_chessboard=True)
+        if not d.found:
+            continue
+        n_partial += 1
+        assert 8 <= len(d.ids) < board.n_points and len(np.unique(d.ids)) == len(d.ids)
+        truth_ids = np.argmin(np.linalg.norm(v.uv_true[None] - d.corners[:, None], axis=-1),
+                              axis=1)
+        assert np.linalg.norm(d.corners - v.uv_true[truth_ids], axis=1).max() <= 0.5
+        # The board points of our ids map onto those of the truth's by a proper rigid
+        # motion of the lattice.
+        p, q = obj[d.ids] - obj[d.ids].mean(axis=0), obj[truth_ids] - obj[truth_ids].mean(axis=0)
+        u, _, vt = np.linalg.svd(p.T @ q)
+        rot = (u @ vt).T
+        assert np.linalg.det(rot) > 0
+        np.testing.assert_allclose(p @ rot.T, q, atol=1e-9)
+    assert n_partial >= 3
