@@ -61,8 +61,14 @@ Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s h
 - *Boards cut off at the edge*: both OpenCV detectors need the whole grid of inner corners,
   so a view that cuts it is not found (udacity ``calibration1`` and ``5``, whose last row
   is just inside the image; SB finds ``calibration4``, whose inner corners are all in
-  view).  Our grid finder needs them too (a sub-grid of a plain chessboard is ambiguous by
-  a shift), but being local it finds a row a few pixels from the border.  A window
+  view).  Our grid finder needs them too by default (a sub-grid of a plain chessboard is
+  ambiguous by a shift), but being local it finds a row a few pixels from the border.
+  With ``DetectorSettings(partial_chessboard=True)`` (the one-camera path only) a grid
+  cut along one side, with at least 40 % of the corners, is returned with the ids of one
+  rigid placement on the board (:func:`_partial_labels`); on 6 hard views cut in half it
+  gave each corner its truth position, under a proper rigid motion of the lattice.  Smaller
+  parts are refused: there a sheared labelling (rows taken across the squares' diagonal)
+  was once seen, which the edge-direction test of the grid finder now also rejects.  A window
   reaching past the image border breaks the symmetry, so such a corner is dropped rather
   than refined.
 - *JPEG blocking*: 8 × 8 blocks are not point symmetric about a corner; averaged over the

@@ -11,12 +11,14 @@ hundred candidates.
    (Gaussian-smoothed) image is indefinite, ``det H = Ixx Iyy − Ixy² < 0`` (Chen & Zhang,
    "A new sub-pixel detector for X-corners in camera calibration targets", 2005); its
    local maxima of ``−det H`` above a fraction of the strong ones are candidates, placed
-   at the saddle point of the local quadratic (``x − H⁻¹ ∇I``).  The directions along
-   which the quadratic is flat (``dᵀ H d = 0``) are the two edges through the junction,
-   and so the two grid directions (the edges of a chessboard are its grid lines).  A
-   candidate is kept if the smoothed image on a ring around it changes sign (about its
-   mean) exactly 4 times and is point symmetric (an X, not the L where the pattern meets
-   its margin, nor an edge or a blob).
+   at the saddle point of the local quadratic (``x − H⁻¹ ∇I``).  A candidate is kept if
+   the smoothed image on a ring around it changes sign (about its mean) exactly 4 times
+   and is point symmetric (an X, not the L where the pattern meets its margin, nor an edge
+   or a blob).  The 4 crossings give the two edges through the junction, and so the two
+   grid directions (a chessboard's edges are its grid lines); the Hessian's directions of
+   zero curvature, which are the edges only when they are orthogonal, were 20–40° off on
+   steep views.  The eigenvector of ``H``'s positive eigenvalue is along the diagonal of
+   the two bright squares (the polarity, which alternates between grid neighbours).
 2. *Seed* (:func:`_arms`): a candidate with a neighbour on both sides of both of its edge
    directions, at consistent distances, and the corner diagonal to two of them.
 3. *Growth* (:func:`grow_grid`): every empty grid place next to found ones is predicted
@@ -24,8 +26,9 @@ hundred candidates.
    z₃)`` in complex pixels (the step turns and shrinks as the previous one did: this
    follows perspective foreshortening and lens curvature), else linearly from two, or as
    the fourth corner of a parallelogram.  The nearest unused candidate within
-   ``GROW_TOLERANCE`` × the local step of the prediction is taken; all places of a
-   wavefront at once, until none is added.
+   ``GROW_TOLERANCE`` grid steps of the prediction (along each local grid direction),
+   whose edges are along the grid steps and whose polarity is the place's, is taken; all
+   places of a wavefront at once, until none is added.
 4. *Identity*: the grown grid must span exactly the board's ``cols × rows`` (either way
    round) with at least ``MIN_FILL`` of its places found; the missing ones are filled
    with their prediction (the refinement and checks then keep or drop them).  A grid
