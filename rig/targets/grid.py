@@ -63,7 +63,8 @@ MIN_RING_SYMMETRY = 0.3
 #: Largest angle (degrees) between an edge direction and the way to a seed neighbour.
 ARM_ANGLE = 25.0
 
-#: Radius of acceptance around a predicted corner, as a fraction of the local step.
+#: Radius of acceptance around a predicted corner, in grid steps along each local grid
+#: direction.
 GROW_TOLERANCE = 0.35
 
 #: Least fraction of the board's corners found for a grid to be returned.
@@ -435,7 +436,9 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
     reason = "no seed of 3 × 3 corners"
     n_seeds = 0
     for i in np.argsort(-resp):
-        if tried[i] or n_seeds >= MAX_SEEDS:
+        if n_seeds >= MAX_SEEDS:
+            break
+        if tried[i]:
             continue
         seed = _seed(int(i), arms, pts, tree)
         if seed is None:
@@ -467,7 +470,7 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
         if found.sum() < need:
             reason = f"the grid has only {int(found.sum())} of {sub.size} corners"
             continue
-        sub = _filled(np.where(found, sub, np.nan))
+        sub = _filled(sub)
         if sub is None:
             reason = "the grid has holes that cannot be predicted"
             continue
