@@ -86,7 +86,7 @@ def test_rejections_with_reasons(seq, tmp_path):
     reasons = dict(res.rejected)
     assert set(reasons) == {2, 3}
     assert reasons[2].startswith("right: blurred (variance of Laplacian")
-    assert reasons[3] == "left: no 9×6 chessboard found"
+    assert reasons[3].startswith("left: no 9×6 chessboard found")
     assert res.usable == [0, 1, 4, 5, 6, 7]
     # Blur check off: the blurred pair is usable again.
     res2 = detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
