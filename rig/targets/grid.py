@@ -79,10 +79,15 @@ MAX_SEEDS = 4
 
 def _bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Bilinear samples of a float32 ``img`` (H, W) at ``pts`` (..., 2), border replicated."""
-    flat = pts.reshape(1, -1, 2).astype(np.float32)
-    out = cv2.remap(img, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
+    flat = pts.reshape(-1, 2).astype(np.float32)
+    n = len(flat)
+    width = 4096  # cv2.remap takes maps of fewer than 32767 columns: fold into rows
+    padded = np.zeros((-(-n // width) * width, 2), np.float32)
+    padded[:n] = flat
+    padded = padded.reshape(-1, width, 2)
+    out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(pts.shape[:-1])
+    return out.reshape(-1)[:n].reshape(pts.shape[:-1])
 
 
 def saddle_candidates(img: np.ndarray, n_expected: int = 50):

@@ -175,3 +175,13 @@ def test_partial_view_is_a_placement_of_the_visible_part(hard_views):
         assert np.linalg.det(rot) > 0
         np.testing.assert_allclose(p @ rot.T, q, atol=1e-9)
     assert n_partial >= 3
+
+
+def test_many_candidates_are_sampled():
+    # A busy image (thousands of saddles: more ring samples than cv2.remap takes in one
+    # row) gives candidates, not an OpenCV error, and no board.
+    rng = np.random.default_rng(0)
+    img = (rng.random((480, 640)) * 255).astype(np.uint8)
+    pts, _, _, _ = saddle_candidates(img, 54)
+    assert len(pts) > 0
+    assert find_chessboard_grid(img, 9, 6)[0] is None
