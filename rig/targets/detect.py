@@ -29,15 +29,15 @@ Chessboard corners: right or silent, corner by corner
 Why our own grid finder (version 3), measured on the bench's 200 hard views (seed 0):
 version 2 found the grid with classic, then SB where classic failed: 135 of 200 views
 (classic alone 55, SB 123), at 4.97× the time of classic + ``cornerSubPix``, nearly all of
-it SB's on the views classic misses.  The grid finder alone finds 198 (neither OpenCV
-detector finds the other 2), with the same refinement and checks giving median 0.014 px,
-99.9th percentile 0.13 px, none beyond 0.5 px, at about 0.6× classic + ``cornerSubPix``
-(measured interleaved, in the same run).  An OpenCV fallback would find no more views there
-and would cost SB's time on every frame without a board, so ``"auto"`` has none.  On the
-real udacity set it finds 18 of 20 views where SB finds 16 (calibration RMS 0.83 px over
-its views against SB's 0.92 px): besides SB's 16 and classic's, ``calibration1`` and ``5``,
-whose last row of inner corners is just inside the image (those corners are then dropped,
-their windows leaving the image).
+it SB's on the views classic misses.  The grid finder alone finds all 200, and the same
+refinement and checks give median 0.0142 px, 99.9th percentile 0.131 px, max 0.194 px
+(none beyond 0.5 px), at 0.55× classic + ``cornerSubPix`` (bench, interleaved in the same
+run; 5.12× for version 2 in the same conditions).  An OpenCV fallback would find no more
+views there and would cost SB's time on every frame without a board, so ``"auto"`` has
+none.  On the real udacity set it finds all 20 views where SB finds 18 and classic 17
+(calibration RMS 0.83 px over its 18 nominal-size views, SB's 0.92 px over 16): also
+``calibration1`` and ``5``, whose last row of inner corners is just inside the image (those
+corners are then dropped, their windows leaving the image).
 
 Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s hard views:
 640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens set of
