@@ -8,9 +8,11 @@ be partial: downstream code pairs and calibrates by ``ids``.
 
 Chessboard corners: right or silent, corner by corner
 -----------------------------------------------------
-1. *Grid*: ``cv2.findChessboardCorners`` (classic), and when it fails
-   ``cv2.findChessboardCornersSB`` with ``NORMALIZE_IMAGE | ACCURACY``.  Only their grid (which
-   corner is whose neighbour) and rough positions are used.
+1. *Grid*: our own finder, :func:`rig.targets.grid.find_chessboard_grid` (X-corner
+   candidates from the Hessian, a grid grown from a seed by local prediction; see that
+   module), or on request ``cv2.findChessboardCorners`` (``"classic"``) or
+   ``cv2.findChessboardCornersSB`` with ``NORMALIZE_IMAGE | ACCURACY`` (``"sb"``).  Only the
+   grid (which corner is whose neighbour) and rough positions are used.
 2. *Refinement* (:func:`symmetric_corners`): each corner is the centre of point symmetry of
    the image in a disc of radius ``SYMMETRY_RADIUS`` (0.5) × the distance to its nearest
    of 8 grid neighbours (at most 12 px, and inside the image), by Gauss–Newton.
@@ -23,6 +25,19 @@ Chessboard corners: right or silent, corner by corner
    map of its verified grid neighbours (:func:`neighbour_residuals`; the worst outlier is
    dropped first, then the rest looked at again).  A board with fewer than
    ``MIN_CHESSBOARD_CORNERS`` (8) verified corners is not found.
+
+Why our own grid finder (version 3), measured on the bench's 200 hard views (seed 0):
+version 2 found the grid with classic, then SB where classic failed: 135 of 200 views
+(classic alone 55, SB 123), at 4.97× the time of classic + ``cornerSubPix``, nearly all of
+it SB's on the views classic misses.  The grid finder alone finds all 200, and the same
+refinement and checks give median 0.0142 px, 99.9th percentile 0.131 px, max 0.194 px
+(none beyond 0.5 px), at 0.55× classic + ``cornerSubPix`` (bench, interleaved in the same
+run; 5.12× for version 2 in the same conditions).  An OpenCV fallback would find no more
+views there and would cost SB's time on every frame without a board, so ``"auto"`` has
+none.  On the real udacity set it finds all 20 views where SB finds 18 and classic 17
+(calibration RMS 0.83 px over its 18 nominal-size views, SB's 0.92 px over 16): also
+``calibration1`` and ``5``, whose last row of inner corners is just inside the image (those
+corners are then dropped, their windows leaving the image).
 
 Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s hard views:
 640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens set of
@@ -44,9 +59,18 @@ Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s h
   catch a Gauss–Newton run that stalls off the corner from a rough start).
 - *Ordering*: no ordering mistake was seen (the bench measures errors by ``ids``).
 - *Boards cut off at the edge*: both OpenCV detectors need the whole grid of inner corners,
-  so a view that cuts it is not found (udacity ``calibration1`` and ``5``; SB finds
-  ``calibration4``, whose inner corners are all in view).  A window reaching past the image
-  border breaks the symmetry, so such a corner is dropped rather than refined.
+  so a view that cuts it is not found (udacity ``calibration1`` and ``5``, whose last row
+  is just inside the image; SB finds ``calibration4``, whose inner corners are all in
+  view).  Our grid finder needs them too by default (a sub-grid of a plain chessboard is
+  ambiguous by a shift), but being local it finds a row a few pixels from the border.
+  With ``DetectorSettings(partial_chessboard=True)`` (the one-camera path only) a grid
+  cut along one side, with at least 40 % of the corners, is returned with the ids of one
+  rigid placement on the board (:func:`_partial_labels`); on 6 hard views cut in half it
+  gave each corner its truth position, under a proper rigid motion of the lattice.  Smaller
+  parts are refused: there a sheared labelling (rows taken across the squares' diagonal)
+  was once seen, which the edge-direction test of the grid finder now also rejects.  A window
+  reaching past the image border breaks the symmetry, so such a corner is dropped rather
+  than refined.
 - *JPEG blocking*: 8 × 8 blocks are not point symmetric about a corner; averaged over the
   disc they act as noise (the hard views include JPEG 75).
 - *Real sheets*: on the real udacity images (squares of 40–120 px) the refined corners
@@ -94,6 +118,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from rig.targets import grid as grid_finder
 from rig.targets.boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
 
 __all__ = [
@@ -114,8 +139,13 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 
 #: Version of the detector's algorithms, part of :meth:`DetectorSettings.key`: bump it with
 #: any change that moves a corner, so the detection cache does not serve stale ones.
-#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks.
-DETECTOR_VERSION = 2
+#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks; 3: our own grid
+#: finder (:mod:`rig.targets.grid`) for ``"auto"``.
+DETECTOR_VERSION = 3
+
+
+#: The choices of :attr:`DetectorSettings.chessboard_method`.
+CHESSBOARD_METHODS = ("auto", "grid", "classic", "sb")
 
 
 @dataclass(frozen=True)
@@ -124,25 +154,34 @@ class DetectorSettings:
 
     Attributes
     ----------
-    chessboard_method : {"auto", "classic", "sb"}
-        The grid finder: ``"classic"``: ``cv2.findChessboardCorners`` (fast); ``"sb"``:
-        ``cv2.findChessboardCornersSB`` with ACCURACY (finds steep, small and distorted
-        boards, 3–4× slower); ``"auto"``: classic, then SB when classic fails.  The corners
-        are refined and checked the same way in every case (module doc).
+    chessboard_method : {"auto", "grid", "classic", "sb"}
+        The grid finder: ``"auto"`` and ``"grid"``: ours,
+        :func:`rig.targets.grid.find_chessboard_grid` (finds steep, small and distorted
+        boards, faster than classic; no OpenCV fallback: none paid, module doc);
+        ``"classic"``: ``cv2.findChessboardCorners``; ``"sb"``:
+        ``cv2.findChessboardCornersSB`` with ACCURACY.  The corners are refined and
+        checked the same way in every case (module doc).
     blur_threshold : float or None
         Minimum variance of the Laplacian (``None``/0: no check).
     min_charuco_corners : int
         Fewest ChArUco corners for a usable (partial) view.
+    partial_chessboard : bool
+        Also return a chessboard cut off by the image edge (``"auto"`` and ``"grid"``):
+        its corners get the ids of one placement of the visible part on the board
+        (:func:`_partial_labels`), valid for ONE camera only (each view has its own pose;
+        a shifted origin only moves it).  Never for a stereo pair, whose cameras must
+        agree on the ids: only the one-camera path (:mod:`rig.monocular`) sets it.
     """
 
     chessboard_method: str = "auto"
     blur_threshold: float | None = DEFAULT_BLUR_THRESHOLD
     min_charuco_corners: int = 6
+    partial_chessboard: bool = False
 
     def __post_init__(self):
-        if self.chessboard_method not in ("auto", "sb", "classic"):
+        if self.chessboard_method not in CHESSBOARD_METHODS:
             raise ValueError(
-                "chessboard_method must be 'auto', 'sb' or 'classic', "
+                "chessboard_method must be 'auto', 'grid', 'sb' or 'classic', "
                 f"got {self.chessboard_method!r}"
             )
 
@@ -155,9 +194,14 @@ class DetectorSettings:
                   NEIGHBOUR_RESIDUAL_FRACTION, MAX_ASYMMETRY,
                   MIN_RELATIVE_CONTRAST, MAX_FINAL_STEP, MAX_MOVE, MIN_CHESSBOARD_CORNERS,
                   len(_HALF_DISC))
+        finder = (grid_finder.HESSIAN_SIGMA, grid_finder.MIN_RELATIVE_RESPONSE,
+                  grid_finder.RING_RADIUS, grid_finder.MIN_RING_SYMMETRY,
+                  grid_finder.GROW_TOLERANCE, grid_finder.MIN_FILL)
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
-                f"minch={self.min_charuco_corners};v={DETECTOR_VERSION};"
-                f"checks={','.join(f'{c:g}' for c in checks)}")
+                f"minch={self.min_charuco_corners};partial={self.partial_chessboard};"
+                f"v={DETECTOR_VERSION};"
+                f"checks={','.join(f'{c:g}' for c in checks)};"
+                f"grid={','.join(f'{c:g}' for c in finder)}")
 
 
 @dataclass
@@ -344,22 +388,70 @@ def _canonical_order(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np
 
 
 def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
-    """Corners of OpenCV's detectors, shape (rows·cols, 2) in their order, or (None, why)."""
+    """Rough corners of a grid finder, shape (rows, cols, 2) in grid order, or (None, why).
+
+    With ``settings.partial_chessboard`` our finder may return a smaller grid (r, c, 2).
+    """
     size = (board.cols, board.rows)
-    if settings.chessboard_method in ("auto", "classic"):
+    if settings.chessboard_method in ("auto", "grid"):
+        grid, why = grid_finder.find_chessboard_grid(img, board.cols, board.rows,
+                                                     partial=settings.partial_chessboard)
+        if grid is not None:
+            return grid, ""
+        return None, f"no {board.size_text} chessboard found ({why})"
+    if settings.chessboard_method == "classic":
         ok, c = cv2.findChessboardCorners(
             img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
             | cv2.CALIB_CB_FAST_CHECK)
         if ok and c is not None and len(c) == board.n_points:
-            return c.reshape(-1, 2).astype(np.float64), ""
+            return c.reshape(board.rows, board.cols, 2).astype(np.float64), ""
     if settings.chessboard_method in ("auto", "sb"):
         # ACCURACY (an upsampled pass) finds small, steep boards that EXHAUSTIVE misses, at
         # less than half its time (module doc).
         ok, c = cv2.findChessboardCornersSB(
             img, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY)
         if ok and c is not None and len(c) == board.n_points:
-            return c.reshape(-1, 2).astype(np.float64), ""
+            return c.reshape(board.rows, board.cols, 2).astype(np.float64), ""
     return None, f"no {board.size_text} chessboard found"
+
+
+def _partial_labels(grid: np.ndarray, board: ChessBoard):
+    """A grid smaller than the board, turned to fit it, and ids for its corners.
+
+    The labelling puts the grid's first corner on the board's corner 0, unmirrored (the
+    printed side is seen, module doc) and, of the turns that fit, with the board's x axis
+    closest to the image's +u.  It is one of the placements of the sub-grid on the board
+    (which one is not known: a plain chessboard's part does not tell): right for one
+    camera, whose every view has its own pose, but not for two that must agree.
+
+    Parameters
+    ----------
+    grid : array, shape (r, c, 2 + k)
+        Pixels (then any ``k`` values per place, turned with them), with ``r ≤ rows,
+        c ≤ cols`` or ``r ≤ cols, c ≤ rows``.
+
+    Returns
+    -------
+    grid : array, shape (r', c', 2 + k)
+        Turned, ``r' ≤ rows`` and ``c' ≤ cols``.
+    ids : array of int, shape (r', c')
+        Indices into ``board.object_points()``.
+    """
+    xy = grid[..., :2]
+    if _cross((xy[:, -1] - xy[:, 0]).mean(axis=0), (xy[-1] - xy[0]).mean(axis=0)) < 0:
+        grid = grid[::-1]
+    quarter = grid.transpose(1, 0, 2)[:, ::-1]  # a 90° turn, orientation preserved
+    turns = [g for g in (grid, grid[::-1, ::-1], quarter, quarter[::-1, ::-1])
+             if g.shape[0] <= board.rows and g.shape[1] <= board.cols]
+
+    def cos_u(g):  # cosine between the board's x axis in the image and +u
+        v = (g[:, -1, :2] - g[:, 0, :2]).mean(axis=0)
+        return v[0] / (np.linalg.norm(v) + 1e-12)
+
+    best = max(turns, key=cos_u)
+    r, c = best.shape[:2]
+    ids = np.arange(r)[:, None] * board.cols + np.arange(c)[None, :]
+    return np.ascontiguousarray(best), ids.astype(np.int64)
 
 
 def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
@@ -367,15 +459,26 @@ def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSet
 
     ``dropped`` lists ``(id, why)`` of the corners that failed a check (module doc).
     """
-    uv0, reason = _initial_chessboard(img, board, settings)
-    if uv0 is None:
+    grid0, reason = _initial_chessboard(img, board, settings)
+    if grid0 is None:
         return None, None, [], reason
-    grid0 = uv0.reshape(board.rows, board.cols, 2)
-    perm = _canonical_order(grid0, img, board)
-    uv, why = verified_corners(img, grid0)
+    if grid0.shape[:2] == (board.rows, board.cols):
+        perm = _canonical_order(grid0, img, board)
+        ids = np.arange(board.n_points, dtype=np.int64)
+        unseen = np.zeros(grid0.shape[:2], bool)
+    else:
+        # A partial grid's places past the image edge: the checks need them as neighbours
+        # (their predictions), but no corner of theirs is returned.
+        unseen = np.isnan(grid0[..., 0])
+        filled = grid_finder.filled_grid(grid0)
+        turned, labels = _partial_labels(np.dstack([filled, unseen]), board)
+        grid0, unseen = turned[..., :2], turned[..., 2] > 0.5
+        perm = np.argsort(labels.reshape(-1))
+        ids = labels.reshape(-1)[perm]
+    uv, why = verified_corners(img, np.ascontiguousarray(grid0))
+    why[unseen] = "no X-corner found there (partial view)"
     uv, why = uv.reshape(-1, 2)[perm], why.reshape(-1)[perm]
     keep = why == ""
-    ids = np.arange(board.n_points, dtype=np.int64)
     dropped = [(int(i), str(w)) for i, w in zip(ids[~keep], why[~keep], strict=True)]
     if keep.sum() < MIN_CHESSBOARD_CORNERS:
         return None, None, dropped, (
