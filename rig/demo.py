@@ -494,7 +494,7 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
     from rig.io.registration import save_registration
     from rig.synth.scene import detect_targets, triangulate_targets
 
-    visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported)
+    visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported, plan=arm.cmd.plan)
     q_rep, q_true, t_visit = [], [], []
     sigma_q = cfg.get("robot.repeatability", float, default=0.0, min_value=0.0)
     for q in visits:
@@ -1100,9 +1100,16 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     return report
 
 
-def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now) -> list[np.ndarray]:
-    """Joint vectors at which the flange marker faces the rig, diverse in orientation."""
-    from guidance import ForbiddenGoal, Unreachable
+def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now,
+                 plan=None) -> list[np.ndarray]:
+    """Joint vectors at which the flange marker faces the rig, diverse in orientation.
+
+    ``plan(q_goal, q_start=...)`` (the commander's, which checks the path) vets the move
+    from the previous visit: a visit whose path the check refuses is drawn again rather
+    than failing the run when the arm gets there (seeds 9 and 22 of the small demo did:
+    link 2 in the pedestal's keep-out).
+    """
+    from guidance import BranchChange, ForbiddenGoal, Unreachable, UnsafePath
 
     n = cfg.get("registration.visits", int, min_value=6)
     lo = cfg.get("registration.region_min", list, length=3)
@@ -1129,6 +1136,11 @@ def _plan_visits(cfg: DemoConfig, robot, scen: Scenario, rng, q_now) -> list[np.
             sol = robot.ik(T_bm @ invert_transform(T_fm), q_current=q)
         except (Unreachable, ForbiddenGoal):
             continue
+        if plan is not None:
+            try:
+                plan(sol.q, q_start=q)
+            except (UnsafePath, BranchChange):
+                continue
         q = sol.q
         out.append(q)
     return out

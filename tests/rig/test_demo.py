@@ -354,3 +354,34 @@ def test_closed_loop_on_other_seeds(tmp_path, seed):
     corrected = [m for m in g["moves"] if m["corrections"] > 0]
     for m in corrected:
         assert m["gaps_mm"][-1] < m["gaps_mm"][0], m
+
+
+def test_a_visit_whose_path_is_refused_is_drawn_again():
+    """The registration's visits are vetted by the path check from the previous visit: a
+    refused path (seeds 9 and 22 of the small demo: link 2 in the pedestal's keep-out, which
+    failed the run when the arm got there) makes the planner draw another visit."""
+    from guidance import Puma560, SafeWorkspace, UnsafePath
+    from rig.demo import _plan_visits, build_scenario, load_config
+
+    cfg = load_config()
+    arm = Puma560(safe_workspace=SafeWorkspace(z_min=0.05))
+    calls = []
+
+    def plan(q_goal, q_start):
+        calls.append((np.array(q_goal), np.array(q_start)))
+        if len(calls) == 1:
+            raise UnsafePath("refused for the test")
+
+    runs = []
+    for vet in (None, plan):
+        rng = np.random.default_rng(5)
+        scen = build_scenario(cfg, rng)
+        runs.append(np.array(_plan_visits(cfg, arm, scen, rng, arm.qn, plan=vet)))
+    free, vetted = runs
+    n = cfg.get("registration.visits", int)
+    assert len(vetted) == len(free) == n == len(calls) - 1
+    assert np.allclose(calls[0][0], free[0])  # the refused visit is the unvetted first one
+    assert not np.any(np.all(np.isclose(vetted, free[0]), axis=1))  # ... and is not kept
+    starts = np.vstack([arm.qn, vetted[:-1]])  # each kept visit vetted from the previous
+    assert np.allclose([c[0] for c in calls[1:]], vetted)
+    assert np.allclose([c[1] for c in calls[1:]], starts)
