@@ -271,15 +271,30 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
     """The saddle points (px, shape (9, 2), order of :meth:`TargetLayout.saddles`) of every
     target sheet found, by marker id.
 
-    The marker's corners give a homography of the sheet; it predicts the saddles and
-    ``cv2.cornerSubPix`` refines each with a window of about 0.4 of a checker square.
+    The marker's corners give a homography of the sheet; it predicts the saddles, row by
+    row away from the marker, and each is refined by point symmetry
+    (:func:`rig.targets.detect.symmetric_corners`, the calibration board's refinement,
+    window radius half the distance to the nearest saddle): on the demo's views 0.014 px
+    RMS against the true projections where ``cv2.cornerSubPix`` (window 0.4 square) left
+    0.07 px, a bias that averaging over frames would not remove.  A sheet is dropped when
+    a saddle's window leaves the image or is not point symmetric (the arm or the sheet's
+    edge in it), when a refinement does not converge, or when the saddles do not obey one
+    homography to a fraction of a pixel.
     """
+    from rig.targets.detect import (
+        MAX_ASYMMETRY,
+        MAX_FINAL_STEP,
+        SYMMETRY_RADIUS,
+        neighbour_spacing,
+        symmetric_corners,
+    )
+
     ids, corners = detect_markers(image, layout.dictionary)
     out = {}
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     h, w = gray.shape
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
     sheet = layout.saddles()
+    n = layout.n_squares - 1
     rows = np.unique(sheet[:, 1])  # from the marker side down
     for mid, c in zip(ids, corners, strict=True):
         src, dst = layout.marker_corners(), c
@@ -292,22 +307,26 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
         # the rows refined so far (the marker alone extrapolates poorly that far)
         for y in rows:
             sel = sheet[:, 1] == y
-            pr = cv2.perspectiveTransform(sheet[sel].reshape(-1, 1, 2), H).reshape(-1, 2)
-            scale = np.linalg.norm(pr[1] - pr[0])
-            half = int(np.clip(0.4 * scale, 3, 15))
-            if not np.all((pr >= half + 1) & (pr < np.array([w, h]) - half - 1)):
+            grid = cv2.perspectiveTransform(sheet.reshape(-1, 1, 2), H).reshape(n, n, 2)
+            radius = SYMMETRY_RADIUS * neighbour_spacing(grid).reshape(-1)[sel]
+            pr = grid.reshape(-1, 2)[sel]
+            if not (np.all(radius >= 2.0) and np.all(pr >= radius[:, None] + 2)
+                    and np.all(pr < np.array([w, h]) - radius[:, None] - 2)):
                 ok = False
                 break
-            q = pr.reshape(-1, 1, 2).astype(np.float32)
-            cv2.cornerSubPix(gray, q, (half, half), (-1, -1), crit)
-            pts[sel] = q.reshape(-1, 2)
+            uv, last, asym, _ = symmetric_corners(gray, pr, radius)
+            if np.any(last > MAX_FINAL_STEP) or np.any(asym > MAX_ASYMMETRY):
+                ok = False
+                break
+            pts[sel] = uv
             src, dst = np.vstack([src, sheet[sel]]), np.vstack([dst, pts[sel]])
             H, _ = cv2.findHomography(src, dst)
         if not ok:
             continue
         # consistency: the saddles of a plane obey one homography to a fraction of a pixel
+        H, _ = cv2.findHomography(sheet, pts)
         pred = cv2.perspectiveTransform(sheet.reshape(-1, 1, 2), H).reshape(-1, 2)
-        if np.abs(pred - pts).max() > 1.0:
+        if np.abs(pred - pts).max() > 0.25:
             continue
         out[int(mid)] = pts
     return out
