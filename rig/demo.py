@@ -717,14 +717,15 @@ def _hidden_by_arm(rig, capsules_cam, boxes, depth: float) -> bool:
     return False
 
 
-def plan_facing_goal(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now):
-    """The tool pose for target ``k`` at ``p_base`` (base frame, m) from which the rig sees
+def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now):
+    """The tool poses for target ``k`` at ``p_base`` (base frame, m) from which the rig sees
     the tool marker beside the target: the tool's z axis at the rig (or tilted from it by
     up to 60° where the wrist needs it), rolled about it until the marker lies inside both
     images, clear of the target's sheet and not hidden by the arm (judged with the
-    calibrated rig and the registration, no ground truth).  Poses that also keep it off the
-    other targets' sheets come first.  Returns ``(T_base_tool, IKSolution)`` or ``None``
-    when no pose qualifies."""
+    calibrated rig and the registration, no ground truth).  Yields ``(T_base_tool,
+    IKSolution)``, best first (marker seen nearest its normal), lazily: the poses that
+    also keep it off the other targets' sheets, then (once those are exhausted) the
+    others."""
     from guidance import ForbiddenGoal, Unreachable
     from rig.closed_loop import facing_tool_goal
     from rig.synth.arm import arm_capsules
@@ -743,7 +744,7 @@ def plan_facing_goal(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_
             incidence = float(np.arccos(np.clip(view @ T_cam_marker[:3, 2], -1, 1)))
             if incidence < np.deg2rad(35):  # the marker seen at most 35° off its normal
                 cands.append((incidence, T_goal, T_cam_marker))
-    fallback = None
+    fallback = []
     for _, T_goal, T_cam_marker in sorted(cands, key=lambda c: c[0]):
         X, uvs = _sheet_pixels(loop.rig, T_cam_marker, layout)
         box = _image_boxes(uvs, pad=2.0)
@@ -760,9 +761,10 @@ def plan_facing_goal(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_
         if _hidden_by_arm(loop.rig, caps, [box, boxes[k]], depth):
             continue
         if not any(_overlap(box, b) for j, b in boxes.items() if j != k):
-            return T_goal, ik
-        fallback = fallback or (T_goal, ik)
-    return fallback
+            yield T_goal, ik
+        else:
+            fallback.append((T_goal, ik))
+    yield from fallback
 
 
 def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict:
@@ -838,10 +840,17 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
     Each look places the target at the tip (FK of the reported joints) plus the gap; the
     tool goes to the mean of those places so far.
 
-    A gap larger than ``loop.max_step`` is not trusted to move by (a mistaken sighting
-    would drive the tool into the sheet), nor one whose predicted 1σ
-    (:func:`predicted_tip_sigma`, from this look's own residuals) is no smaller than the
-    open-loop move's: the loop stops and says so.
+    A wrong move is worse than none, so every correction must be consistent with what the
+    loop knows, else the loop stops where it is and says why:
+
+    - the first look's gap must be no larger than ``loop.max_step`` (a mistaken sighting
+      would drive the tool into the sheet) nor than :data:`CONSISTENT_SIGMAS` times the 1σ
+      of what the open-loop move and the look together leave
+      (:func:`predicted_tip_sigma`, from this look's own residuals), and that look must be
+      surer than the open-loop move;
+    - after a correction the measured gap must have shrunk (else the looks disagree by
+      more than the gap: moving by them would walk, not converge);
+    - the commanded move itself is bounded by ``loop.max_step``.
 
     Returns
     -------
@@ -879,16 +888,37 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
                 return q_true, steps, (f"not corrected: the measured gap (predicted 1σ "
                                        f"{s_closed:.3f} mm) is no surer than the open-loop "
                                        f"move (1σ {s_open:.3f} mm)"), n, last
+            bound = CONSISTENT_SIGMAS * np.hypot(s_open, s_closed)
+            if 1000 * gap > bound:
+                return q_true, steps, (f"not corrected: the measured gap {1000 * gap:.3f} mm "
+                                       f"exceeds {CONSISTENT_SIGMAS:g}σ ({bound:.3f} mm) of "
+                                       "what the open-loop move can leave"), n, last
+        else:
+            prev = float(np.linalg.norm(steps[-2]["gap_base"]))
+            if gap >= prev:
+                return q_true, steps, (f"stopped: the measured gap did not shrink "
+                                       f"({1000 * prev:.3f} → {1000 * gap:.3f} mm)"), n, last
         # every look places the target at tip + gap, the tip known from the drives to µm:
         # the looks' mean is the goal (the marker's errors, new at each pose, average out)
-        obs["target_by_tip"] = tool_robot.fk(arm.cmd.q_reported)[:3, 3] + obs["gap_base"]
+        tip = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
+        obs["target_by_tip"] = tip + obs["gap_base"]
         T_goal = T_goal.copy()
         T_goal[:3, 3] = np.mean([o["target_by_tip"] for o in steps if "target_by_tip" in o],
                                 axis=0)
+        step = float(np.linalg.norm(T_goal[:3, 3] - tip))
+        if step > loop.max_step:  # the mean of bounded gaps cannot be farther; kept as a guard
+            return q_true, steps, (f"not corrected: the move {1000 * step:.2f} mm exceeds "
+                                   "closed_loop.max_step"), n, last
         arm.cmd.enable()
         last = _move_checked(arm, tool_robot, T_goal, tol, f"target {k}, correction {n + 1}")
         q_true = _settle(arm, sigma_q, loop.rng)
         n += 1
+
+
+#: How many (predicted) σ of the open-loop move and the first look together a measured gap
+#: may reach before the loop refuses to move by it: at 5σ fewer than one true gap in 10⁶ is
+#: refused (that many if all the variance lies along one axis), a gross mis-sighting always.
+CONSISTENT_SIGMAS = 5.0
 
 
 def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: float,
@@ -927,12 +957,30 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
     return out
 
 
+#: The poses of the tool from which the loop tries to see its marker beside a target before
+#: it settles for the open-loop move.
+VIEWS_TRIED = 3
+
+
+def _next_pose(arm: Arm, poses):
+    """The next pose from :func:`facing_goals` (``None`` when there is none, or no loop):
+    the drives hold still meanwhile, as the planning takes longer than they wait for a
+    SYNC."""
+    if poses is None:
+        return None
+    arm.cmd.stop()
+    try:
+        return next(poses, None)
+    finally:
+        arm.cmd.enable()
+
+
 def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
                      targets_base: dict[int, np.ndarray], loop: LoopSetup | None = None,
                      rng=None) -> Guidance:
     """Solve each target (base frame, m) by IK for the tool tip and drive the arm there over
     CAN; arrival is confirmed from the drives' reported joints (``robot.arrival_tolerance``).
-    With a ``loop`` the tool faces the rig (:func:`plan_facing_goal`) and the gap the rig
+    With a ``loop`` the tool faces the rig (:func:`facing_goals`) and the gap the rig
     measures is closed (:func:`close_the_loop`).  Then the arm returns to its nominal pose
     and stops."""
     from guidance import Puma560
@@ -946,26 +994,40 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
     moves, loop_steps = [], {}
     for k, p in targets_base.items():
         t_start = arm.sim.time
-        planned = None
-        if loop is not None:
-            arm.cmd.stop()  # the planning takes longer than the drives wait for a SYNC
-            planned = plan_facing_goal(loop, k, p, tool_robot, arm.cmd.q_reported)
-            arm.cmd.enable()
-        goal = p if planned is None else planned[0]
-        # a straight tool line between neighbouring targets (plan_move: tool travel up to
-        # 0.5 m, same IK branch), a joint-space quintic for a far first move
-        ik, reached, arrival, path = _move_checked(arm, tool_robot, goal, tol, f"target {k}")
-        q_true = _settle(arm, sigma_q, rng)
         truth = scen.T_base_targets[k][:3, 3]
-        open_err = 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth))
+        poses = None if loop is None else facing_goals(loop, k, p, tool_robot,
+                                                       arm.cmd.q_reported)
+        planned = _next_pose(arm, poses)
         status, steps, n = ("off" if loop is None else "no roll of the tool shows its "
                             "marker beside the target"), [], 0
-        if planned is not None:
-            q_true, steps, status, n, last = close_the_loop(loop, arm, tool_robot, k, goal,
-                                                            q_true, tol, sigma_q)
+        for view in range(1, VIEWS_TRIED + 1):
+            goal = p if planned is None else planned[0]
+            # a straight tool line between neighbouring targets (plan_move: tool travel up
+            # to 0.5 m, same IK branch), a joint-space quintic for a far first move
+            ik, reached, arrival, path = _move_checked(arm, tool_robot, goal, tol,
+                                                       f"target {k}")
+            q_true = _settle(arm, sigma_q, rng)
+            open_err = 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth))
+            if planned is None:
+                break
+            q_true, seen, status, n, last = close_the_loop(loop, arm, tool_robot, k, goal,
+                                                           q_true, tol, sigma_q)
+            steps += seen
             if last[0] is not None:
                 ik, reached, arrival, path = last
+            if "gap_base" in seen[0] or view == VIEWS_TRIED:
+                break
+            # the planner's judgement (no ground truth) was wrong for this pose, e.g. the
+            # marker's stalk hid the target: the next pose it would accept
+            nxt = _next_pose(arm, poses)
+            if nxt is None:
+                break
+            planned = nxt
+        if steps:
             loop_steps[k] = steps
+            if view > 1 and "gap_base" in steps[-1]:
+                status += (f" (from the tool's pose {view}: the rig did not see both sheets "
+                           "from the earlier ones)")
         gaps = [1000 * float(np.linalg.norm(s["gap_base"])) for s in steps if "gap_base" in s]
         m = Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error, arrival,
                  1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth)), t_start,

@@ -114,3 +114,93 @@ def test_pixel_sigma_from_triangulation_residuals():
     est = pixel_sigma_from_residuals([t.reprojection_error for t in found.values()],
                                      [len(t.saddles) for t in found.values()])
     assert est == pytest.approx(sigma, rel=0.1)
+
+
+# ---------------------------------------------------------------------------------------
+# The loop's own logic (rig.demo.close_the_loop) on a stand-in arm whose tip goes exactly
+# where it is sent, and a rig whose looks are the true gap plus a scripted error: a wrong
+# motion is the worst bug a guidance loop can have.
+# ---------------------------------------------------------------------------------------
+
+class _Tip:
+    """Joints (6,) whose first three are the tool tip (base frame, m)."""
+
+    @staticmethod
+    def fk(q):
+        T = np.eye(4)
+        T[:3, 3] = q[:3]
+        return T
+
+    @staticmethod
+    def ik(goal, q_current=None):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(q=np.r_[goal[:3, 3], 0.0, 0.0, 0.0], position_error=0.0)
+
+
+class _Cmd:
+    def __init__(self, sim):
+        self.sim = sim
+
+    @property
+    def q_reported(self):
+        return self.sim.q.copy()
+
+    def stop(self):
+        pass
+
+    def enable(self):
+        pass
+
+    def move_to(self, q):
+        from types import SimpleNamespace
+
+        self.sim.q = np.asarray(q, float).copy()
+        return SimpleNamespace(kind="line")
+
+
+def _run_loop(monkeypatch, errors_mm, start_mm, sigma_open=0.5, sigma_closed=0.1):
+    """Close the loop from a tip ``start_mm`` (3,) off a target at the origin, each look
+    off the true gap by the next of ``errors_mm`` (3,); returns the loop's outcome and the
+    true tip."""
+    from types import SimpleNamespace
+
+    import rig.demo as demo
+
+    looks = iter(np.asarray(errors_mm, float) / 1000)
+
+    def observe(loop, k, tool_robot, q_reported, q_true):
+        return {"gap_base": -q_true[:3] + next(looks)}
+
+    monkeypatch.setattr(demo, "observe_gap", observe)
+    monkeypatch.setattr(demo, "predicted_tip_sigma", lambda *a: {
+        "open_loop": {"norm": sigma_open}, "closed_loop": {"norm": sigma_closed}})
+    sim = SimpleNamespace(q=np.r_[np.asarray(start_mm, float) / 1000, 0, 0, 0], time=0.0)
+    arm = SimpleNamespace(sim=sim, cmd=_Cmd(sim))
+    loop = SimpleNamespace(tolerance=1e-4, max_corrections=3, max_step=0.01, rng=None)
+    q, steps, status, n, _ = demo.close_the_loop(loop, arm, _Tip(), 10, np.eye(4),
+                                                 sim.q.copy(), 1e-4, 0.0)
+    return q[:3] * 1000, status, n
+
+
+def test_loop_converges_to_within_its_looks_error(monkeypatch):
+    err = [[0.05, -0.02, 0.03]] * 4  # a constant bias of the looks: it stays, nothing more
+    tip, status, n = _run_loop(monkeypatch, err, [0.6, -0.4, 0.3])
+    assert status == "closed" and n == 1
+    np.testing.assert_allclose(tip, err[0], atol=1e-9)
+
+
+def test_loop_stops_when_the_gap_stops_shrinking(monkeypatch):
+    # the second look is off by 0.4 mm the other way: the gap it measures is no smaller
+    # than the first, so the looks disagree by more than the gap and the loop stops
+    tip, status, n = _run_loop(monkeypatch, [[0.0, 0.0, 0.1], [0.0, 0.0, -0.4],
+                                             [0.0, 0.0, 0.1]], [0.0, 0.0, 0.3])
+    assert n == 1 and "did not shrink" in status
+    np.testing.assert_allclose(tip, [0.0, 0.0, 0.1], atol=1e-9)  # not moved by the 2nd
+
+
+def test_loop_refuses_a_gap_the_open_loop_move_cannot_have_left(monkeypatch):
+    # 1σ 0.5 mm open loop: a 4 mm gap (a mis-sighting) is not moved by
+    tip, status, n = _run_loop(monkeypatch, [[0.0, 4.0, 0.0]], [0.2, 0.0, 0.0])
+    assert n == 0 and "exceeds 5σ" in status
+    np.testing.assert_allclose(tip, [0.2, 0.0, 0.0], atol=1e-12)
