@@ -722,40 +722,31 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
     the tool marker beside the target: the tool's z axis at the rig (or tilted from it by
     up to 60° where the wrist needs it), rolled about it until the marker lies inside both
     images, clear of the target's sheet and not hidden by the arm (judged with the
-    calibrated rig and the registration, no ground truth).  The probe must meet the
-    target's sheet (its normal from the triangulated saddles) steeply enough that its
-    rounded end stays behind the sheet (:data:`rig.synth.arm.PROBE_SHORT`): a grazing probe
-    shows through the centre saddle.  Yields ``(T_base_tool, IKSolution)``, best first
-    (marker seen nearest its normal), lazily: the poses that also keep the marker off the
-    other targets' sheets, then (once those are exhausted) those where it lies in front of
-    another sheet — never behind one."""
+    calibrated rig and the registration, no ground truth).  Yields ``(T_base_tool,
+    IKSolution)``, best first (marker seen nearest its normal), lazily: the poses that
+    also keep the marker off the other targets' sheets, then (once those are exhausted)
+    those where it lies in front of another sheet, and last those where it may lie behind
+    one."""
     from guidance import ForbiddenGoal, Unreachable
     from rig.closed_loop import facing_tool_goal
-    from rig.synth.arm import LINK_RADII, PROBE_SHORT, arm_capsules
+    from rig.synth.arm import arm_capsules
 
     T_base_cam = loop.reg.T_base_cam
     T_cam_base = invert_transform(T_base_cam)
     layout = loop.scen.layout
     found = loop.seen.found
     boxes = {j: _found_sheet_boxes(t, layout) for j, t in found.items()}
-    normal = _sheet_normal(found[k].saddles)
-    # the probe's end (radius LINK_RADII[-1], PROBE_SHORT short of the tip) 2 mm behind
-    # the sheet at least
-    cos_min = (LINK_RADII[-1] + 0.002) / PROBE_SHORT
-    turns = np.deg2rad(np.arange(0, 360, 30))
+    turns = np.deg2rad(np.arange(0, 360, 45))
     cands = []
-    for tilt, azimuth, roll in itertools.product(np.deg2rad(np.arange(0, 61, 10)), turns,
-                                                 turns):
+    for tilt, azimuth, roll in itertools.product(np.deg2rad([0, 15, 30, 45, 60]), turns, turns):
         if tilt > 0 or azimuth == 0:  # without a tilt the azimuth does not matter
             T_goal = facing_tool_goal(p_base, T_base_cam, roll, tilt, azimuth)
-            if (T_cam_base[:3, :3] @ T_goal[:3, 2]) @ normal < cos_min:
-                continue
             T_cam_marker = T_cam_base @ T_goal @ loop.T_tool_marker
             view = T_cam_marker[:3, 3] / np.linalg.norm(T_cam_marker[:3, 3])
             incidence = float(np.arccos(np.clip(view @ T_cam_marker[:3, 2], -1, 1)))
             if incidence < np.deg2rad(35):  # the marker seen at most 35° off its normal
                 cands.append((incidence, T_goal, T_cam_marker))
-    fallback = []
+    fallback, behind = [], []
     for _, T_goal, T_cam_marker in sorted(cands, key=lambda c: c[0]):
         X, uvs = _sheet_pixels(loop.rig, T_cam_marker, layout)
         box = _image_boxes(uvs, pad=2.0)
@@ -776,15 +767,10 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
             yield T_goal, ik
         elif all(X[:, 2].max() + 0.01 < found[j].saddles[:, 2].min() for j in over):
             fallback.append((T_goal, ik))
+        else:  # the boxes overlap, the sheets may not: the last resort
+            behind.append((T_goal, ik))
     yield from fallback
-
-
-def _sheet_normal(X: np.ndarray) -> np.ndarray:
-    """Unit normal (3,) of the plane through the points ``X`` (N, 3, left camera frame),
-    towards the camera."""
-    c = X.mean(axis=0)
-    n = np.linalg.svd(X - c)[2][-1]
-    return -n if n @ c > 0 else n
+    yield from behind
 
 
 def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict:
