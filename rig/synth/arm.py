@@ -13,8 +13,11 @@ import numpy as np
 #: Radii (m) of the pedestal, upper arm, elbow offset, forearm, wrist and tool probe.
 LINK_RADII = np.array([0.10, 0.065, 0.05, 0.04, 0.035, 0.006])
 
-#: How far short of the tool tip (m) the probe's capsule ends.
-PROBE_SHORT = 0.02
+#: How far short of the tool tip (m) the probe's capsule ends: its round end (radius
+#: ``LINK_RADII[-1]``) stays behind a sheet the tip touches while the probe meets it within
+#: acos(0.006 / 0.04) = 81° of its normal (at 0.02, 72°: the closed loop's oblique poses then
+#: showed the probe through the target's centre saddle, and the rig rightly refused the sheet).
+PROBE_SHORT = 0.04
 
 
 def arm_capsules(robot, q, T_tool_extra=None, stalk_radius: float = 0.006):
@@ -45,7 +48,7 @@ def arm_capsules(robot, q, T_tool_extra=None, stalk_radius: float = 0.006):
     T_base_tool = T_base_flange @ robot.tool
     pedestal_top = np.array([0.0, 0.0, o[1, 2] - LINK_RADII[0]])
     # the probe stops PROBE_SHORT before the tip: the tip touches a sheet, and the capsule's
-    # round end would otherwise show through it (also when the probe meets it at 60°)
+    # round end would otherwise show through it (also when the probe meets it obliquely)
     probe_end = T_base_tool[:3, 3] - PROBE_SHORT * T_base_tool[:3, 2]
     A = np.array([[0.0, 0.0, 0.0], o[1], o[2], o[3], o[4], T_base_flange[:3, 3]])
     B = np.array([pedestal_top, o[2], o[3], o[4], T_base_flange[:3, 3], probe_end])
