@@ -46,8 +46,8 @@ def test_report_against_ground_truth(demo):
             assert abs(p["error"]) < 4 * p["sigma"] + 0.05, (side, name, p)
     g = report["guidance"]
     assert g["targets_reached"] == g["targets_total"] == 3
-    # the mission's goal: the tool tip within 2 mm of every true target
-    assert g["max_tool_tip_error_mm"] < 2.0
+    # the mission's goal (issue 11): the tool tip within 0.5 mm of every true target
+    assert g["max_tool_tip_error_mm"] < 0.5
     for m in g["moves"]:
         assert m["arrival_error"] < 1e-4  # confirmed from the drives' feedback
     assert report["registration"]["T_base_cam_translation_error_mm"] < 5.0
@@ -327,16 +327,47 @@ def test_force_removes_nothing_it_cannot_trust(tmp_path, capsys):
 
 
 @pytest.mark.slow
+def test_default_demo_reaches_every_target_within_half_a_millimetre(tmp_path):
+    """Issue 11's goal on the shipped scenario (configs/demo.toml, its own seed): every
+    target within 0.5 mm of the truth, the open-loop error and the predicted 1σ next to
+    it. The truth is the scenario rebuilt from the seed; the tool tip is the FK of the
+    joints the drives reported at the end of each move, decoded from the CAN log, and the
+    report's own error (the joints as they settled) must agree with it."""
+    from guidance import Puma560
+    from guidance.canlog import read_log
+    from rig.demo import build_scenario, load_config
+
+    out = tmp_path / "out"
+    report = run_demo(out, progress=False, log=lambda *a: None)
+    cfg = load_config()
+    scen = build_scenario(cfg, np.random.default_rng(cfg.get("seed", int)))
+    g = report["guidance"]
+    assert g["targets_reached"] == g["targets_total"] == len(scen.T_base_targets)
+    q = read_log(out / "can.asc")["q_reported"]
+    t = np.arange(1, len(q) + 1) * cfg.get("robot.cycle_time", float)
+    P = Puma560(tool=scen.T_flange_tool).fk_batch(q)[:, :3, 3]
+    for m in g["moves"]:
+        truth = scen.T_base_targets[m["target"]][:3, 3]
+        at_end = P[np.searchsorted(t, m["t_end"] + 1e-6) - 1]
+        assert 1000 * np.linalg.norm(at_end - truth) < 0.5, m
+        assert m["tool_tip_error_mm"] < 0.5, m
+        assert abs(m["tool_tip_error_mm"] - 1000 * np.linalg.norm(at_end - truth)) < 0.1
+        assert np.isfinite(m["open_loop_error_mm"])
+        assert report["tool_tip_sigma_mm"][m["target"]]["open_loop"]["norm"] > 0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_closed_loop_on_other_seeds(tmp_path, seed):
-    """The small demo on other seeds: every target reached within the mission's 2 mm, and
-    wherever the loop corrected, the gap it measures has shrunk (its own convergence)."""
+    """The small demo on other seeds: every target reached within the mission's 0.5 mm,
+    and wherever the loop corrected, the gap it measures has shrunk (its own
+    convergence)."""
     cfg = small_demo_config(tmp_path, frames=14, visits=8, count=3)
     report = run_demo(tmp_path / "out", config=cfg, progress=False, log=lambda *a: None,
                       seed=seed)
     g = report["guidance"]
     assert g["targets_reached"] == g["targets_total"] == 3
-    assert g["max_tool_tip_error_mm"] < 2.0
+    assert g["max_tool_tip_error_mm"] < 0.5
     corrected = [m for m in g["moves"] if m["corrections"] > 0]
     for m in corrected:
         assert m["gaps_mm"][-1] < m["gaps_mm"][0], m
