@@ -360,8 +360,8 @@ def test_default_demo_reaches_every_target_within_half_a_millimetre(tmp_path):
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_closed_loop_on_other_seeds(tmp_path, seed):
     """The small demo on other seeds: every target reached within the mission's 0.5 mm,
-    and wherever the loop corrected, the gap it measures has shrunk (its own
-    convergence)."""
+    and wherever the loop corrected, the gap it measures has shrunk (its own convergence)
+    or the loop saw that it had not and stopped."""
     cfg = small_demo_config(tmp_path, frames=14, visits=8, count=3)
     report = run_demo(tmp_path / "out", config=cfg, progress=False, log=lambda *a: None,
                       seed=seed)
@@ -370,4 +370,7 @@ def test_closed_loop_on_other_seeds(tmp_path, seed):
     assert g["max_tool_tip_error_mm"] < 0.5
     corrected = [m for m in g["moves"] if m["corrections"] > 0]
     for m in corrected:
-        assert m["gaps_mm"][-1] < m["gaps_mm"][0], m
+        # the gap it measures shrinks, or the loop stopped at the first look where it did
+        # not (a look biased by more than the gap: rig.demo.close_the_loop)
+        assert (m["gaps_mm"][-1] < m["gaps_mm"][0]
+                or "did not shrink" in m["loop_status"]), m
