@@ -76,7 +76,10 @@ def cmd_calibrate_points(args) -> int:
     from calibration import calibrate_camera
     from rig.io.atomic import atomic_write_text, check_output_file
     from rig.io.correspondences import read_correspondences
+    from rig.pipeline import DEFAULT_F_SCALE, DEFAULT_LOSS, loss_meta
 
+    loss = args.loss or DEFAULT_LOSS
+    f_scale = DEFAULT_F_SCALE if args.f_scale is None else args.f_scale
     if args.out:
         check_output_file(args.out, "--out", (".json",))
     c = read_correspondences(args.file, image_size=args.image_size)
@@ -86,15 +89,17 @@ def cmd_calibrate_points(args) -> int:
     models = ["mao2004", "zhang2000"] if args.model == "both" else [args.model]
     results = {}
     for m in models:
-        res = calibrate_camera(obj, img, c.image_size, model=m, loss=args.loss,
-                               f_scale=args.f_scale, method=args.method, lens=args.lens)
+        res = calibrate_camera(obj, img, c.image_size, model=m, loss=loss,
+                               f_scale=f_scale, method=args.method, lens=args.lens)
         results[m] = res
         print(f"== {c.source}: views {[i + 1 for i in idx]}, image {c.image_size[0]}×"
               f"{c.image_size[1]}")
         print(res.summary())
         print()
+    print(loss_meta(loss, f_scale)["text"])
     if args.out:
         doc = {m: r.to_dict() for m, r in results.items()}
+        doc["loss"] = loss_meta(loss, f_scale)
         doc["source"] = c.source
         doc["views"] = [c.names[i] for i in idx]
         atomic_write_text(args.out, json.dumps(doc, indent=2))
@@ -207,7 +212,7 @@ def _prescreen(budget: int | None):
 
     if budget < 1:
         raise CliError(f"--prescreen {budget}: give the number of pairs to detect (≥ 1), "
-                       "e.g. --prescreen 320")
+                       "e.g. --prescreen 640")
     return Prescreen(budget=budget)
 
 
@@ -222,7 +227,7 @@ def cmd_calibrate_camera(args) -> int:
     from rig.io.camerafiles import camera_output_paths, write_camera_outputs
     from rig.monocular import calibrate_camera_images
 
-    if args.left or args.right or args.bag or args.side_by_side or args.sync != "none":
+    if args.left or args.right or args.bag or args.side_by_side or args.sync not in (None, "none"):
         raise CliError("--images calibrates one camera: drop --left/--right/--side-by-side/"
                        "--bag/--sync (or drop --images for a stereo rig)")
     outs = args.out or ["camera.yaml"]
@@ -499,6 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_triangulate_parser(sub)
     _add_demo_parser(sub)
     _add_guide_parser(sub)
+    _add_accuracy_parser(sub)
     return p
 
 
@@ -514,9 +520,11 @@ def _add_calibrate_points_parser(sub) -> None:
                    "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
     c.add_argument("--image-size", type=_size, help="WIDTHxHEIGHT when the file lacks it")
-    c.add_argument("--loss", default="linear",
-                   choices=["linear", "huber", "soft_l1", "cauchy", "arctan"])
-    c.add_argument("--f-scale", type=float, default=1.0, help="robust loss scale (px)")
+    c.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
+                   help="stage-2 loss (default huber, as rig calibrate: robust, outlier "
+                   "corners rejected and listed; linear turns it off)")
+    c.add_argument("--f-scale", type=float,
+                   help="robust loss inlier scale, px (default 1)")
     c.add_argument("--method", choices=["auto", "trf", "schur"], default="auto",
                    help="stage-2 solver (default auto: the Schur trust region)")
     c.add_argument("--out", help="write the result as JSON")
@@ -611,14 +619,16 @@ def _add_calibrate_parser(sub) -> None:
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
                    help="with --bag: the two image topics (Image or CompressedImage)")
-    k.add_argument("--sync", default="none", metavar="auto|none|stamps|frames:N|seconds:S",
-                   help="none: frame i with frame i; auto: estimate the time offset of "
-                   "free-running cameras from the board's motion; frames:N / seconds:S: a "
-                   "known offset (right = left + offset); stamps: nearest common stamp")
+    k.add_argument("--sync", metavar="auto|none|stamps|frames:N|seconds:S",
+                   help="default: frame i with frame i, by stamp when both inputs' stamps "
+                   "show a dropped frame; none: frame i with frame i always; auto: estimate "
+                   "the time offset of free-running cameras from the board's motion; "
+                   "frames:N / seconds:S: a known offset (right = left + offset); stamps: "
+                   "nearest common stamp")
     k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (default half a frame)")
-    k.add_argument("--prescreen", type=int, nargs="?", const=320, metavar="PAIRS",
-                   help="long recordings: detect only about PAIRS sampled pairs (default 320) "
+    k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
+                   help="long recordings: detect only about PAIRS sampled pairs (default 640) "
                    "and skip those where nothing moved (with --sync none)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
@@ -693,6 +703,48 @@ def _add_guide_parser(sub) -> None:
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
     g.add_argument("--spawn", action="store_true")
     g.set_defaults(func=cmd_guide)
+
+
+def _add_accuracy_parser(sub) -> None:
+    """The ``rig accuracy`` command's options (the command: rig.accuracy_map.cmd_accuracy)."""
+    a = sub.add_parser("accuracy", help="map the predicted tool-tip 1σ over the workspace",
+                       description="Evaluate the predicted 1σ of the tool tip (open and "
+                       "closed loop) on a grid of the table that the arm reaches with the "
+                       "tool pointing down and both cameras see; writes the map (.npz), a "
+                       "PNG of heat maps and optionally a rerun recording.")
+    a.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
+    a.add_argument("--registration", required=True,
+                   help="registration.json of this rig (rig demo writes it)")
+    a.add_argument("--out", default="accuracy_map.npz", help="the map (.npz)")
+    a.add_argument("--plot", help="the PNG (default: --out with .png)")
+    a.add_argument("--recording", help="write a rerun recording (.rrd)")
+    a.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    a.add_argument("--z", nargs="+", type=float, metavar="Z",
+                   help="heights of the grid's planes (m, base frame; default: the table)")
+    a.add_argument("--x", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
+    a.add_argument("--y", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
+    a.add_argument("--spacing", type=float, default=0.02, help="grid spacing (m)")
+    a.add_argument("--facing", choices=["up", "rig"], default="up",
+                   help="target sheets face up (parts on the table) or turned to the rig")
+    a.add_argument("--pixel-sigma", type=float, default=0.06,
+                   help="corner noise (px, 1σ per coordinate; the demo measures ~0.06)")
+    a.add_argument("--repeatability", type=float, default=2e-5,
+                   help="the arm's joint repeatability (rad, 1σ per joint)")
+    a.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
+                   metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
+    a.add_argument("--tool-marker", nargs=3, type=float, default=[0.16, 0.0, 0.02],
+                   metavar=("X", "Y", "Z"), help="closed loop's tool marker (m, tool frame)")
+    a.add_argument("--table-height", type=float, default=0.05,
+                   help="goals below are forbidden (m)")
+    a.add_argument("--tolerance", type=float, help="draw and count where the 1σ ≤ this (mm)")
+    a.set_defaults(func=_cmd_accuracy)
+
+
+def _cmd_accuracy(args) -> int:
+    from rig.accuracy_map import cmd_accuracy
+
+    return cmd_accuracy(args)
+
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     """The errors that end in one line and exit 2: :class:`rig.errors.RigError`,

@@ -27,6 +27,7 @@ from rig.pipeline import (
     rejected_corner_list,
     rejection_lines,
 )
+from rig.targets.detect import DetectorSettings
 
 __all__ = ["CameraCalibration", "calibrate_camera_images", "camera_uncertainty_dict"]
 
@@ -69,9 +70,10 @@ class CameraCalibration:
         return "\n".join(
             ["detection: " + self.detections.summary()]
             + ([] if self.lens_selection is None else [self.lens_selection.table()])
-            + [r.summary(),
-             "worst frames: " + ", ".join(f"#{self.detections.views[v].frame} {names[v]} "
-                                          f"({r.per_view_rms[v]:.3f} px)" for v in worst)]
+            + [r.summary(views=False),
+               "worst frames (rms px): " + ", ".join(
+                   f"#{self.detections.views[v].frame} {names[v]} ({r.per_view_rms[v]:.3f})"
+                   for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
 
@@ -122,8 +124,11 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         The calibration failed (names the view, when known, by its file).
     """
     t0 = time.perf_counter()
+    # One camera: a board cut off by the image edge is usable (its ids are one placement
+    # of the visible part; each view has its own pose).  Never so for a stereo pair.
     det = detect_camera_sequence(images, board, out_dir=out_dir, max_views=max_views,
-                                 progress=progress, workers=workers, cache=cache)
+                                 progress=progress, workers=workers, cache=cache,
+                                 settings=DetectorSettings(partial_chessboard=True))
     t1 = time.perf_counter()
     views = det.views
     selection = None

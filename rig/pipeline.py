@@ -41,7 +41,9 @@ from rig.io.sequences import (
     ROS_RANGES,
     StereoDetections,
     StereoView,
+    cache_file,
     detect_stereo_sequence,
+    open_stereo,
     select_views,
     view_coverage,
     view_features,
@@ -90,15 +92,15 @@ class RigCalibration:
 
     def summary(self) -> str:
         s = self.stereo
-        frames = self.detections.frames
+        views = self.detections.views
         worst = np.argsort(s.per_view_rms.max(axis=1))[::-1][:3]
         vd = self.vertical_disparity
         selection = [] if self.lens_selection is None else [self.lens_selection.table()]
         return "\n".join(["detection: " + self.detections.summary()] + selection + [
-            s.summary(),
-            "worst frames: " + ", ".join(
-                f"#{frames[v]} ({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f} px)"
-                for v in worst),
+            s.summary(views=False),
+            "worst frames (rms left/right px): " + ", ".join(
+                f"#{views[v].frame} {views[v].names[0]} "
+                f"({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f})" for v in worst),
             f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
             f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
@@ -228,15 +230,29 @@ def check_baseline(stereo: StereoCalibrationResult, inputs: tuple[str, str | Non
         "nothing was written")
 
 
-def rig_warnings(stereo: StereoCalibrationResult) -> list[str]:
-    """What looks wrong with a valid rig: for now, left and right cameras swapped.
+#: A board pattern larger than this (m) is taken for a size given in millimetres.
+BOARD_PLAUSIBLE_M = 2.0
+
+
+def rig_warnings(stereo: StereoCalibrationResult, board=None) -> list[str]:
+    """What looks wrong with a valid rig: left and right cameras swapped, a board size that
+    was most likely given in millimetres.
 
     The right camera's centre in the left frame is ``C = -Rᵀ T``; for a side-by-side rig it
     lies to the right (C_x > 0).  C_x < 0, with x its larger component (not a vertical
-    rig), means the inputs are most likely swapped.
+    rig), means the inputs are most likely swapped.  A pattern wider than
+    :data:`BOARD_PLAUSIBLE_M` scales T (and the baseline) by the same mistake.
     """
     C = -stereo.R.T @ stereo.T
     out = []
+    if board is not None:
+        x0, x1, y0, y1 = board.pattern_extent()
+        if max(x1 - x0, y1 - y0) > BOARD_PLAUSIBLE_M:
+            out.append(
+                f"the board {board.spec} is {max(x1 - x0, y1 - y0):.4g} m across: sizes are "
+                "in metres (a 35 mm square is 0.035); if they were given in millimetres, T "
+                f"and the baseline ({np.linalg.norm(stereo.T):.4g}) are 1000× too large: "
+                "calibrate again with the size in metres")
     if C[0] < 0 and abs(C[0]) > abs(C[1]):
         out.append(
             f"the cameras look swapped: the right camera's centre is {abs(C[0]):.4g} m to the "
@@ -368,16 +384,35 @@ def _board_velocities(stream: CameraStream, track: Track, board, side: str,
     return body_velocities(track.times, rv, tv, float(np.hypot(x1 - x0, y1 - y0)))
 
 
+def nearest_stamps(t_left: np.ndarray, t_right: np.ndarray, tolerance: float) -> dict:
+    """``{left frame: right frame}`` of the nearest right stamp within ``tolerance``.
+
+    Parameters
+    ----------
+    t_left : array, shape (N,)
+    t_right : array, shape (M,), M ≥ 1
+        Stamps (s) on a common clock.
+    tolerance : float
+        Largest stamp difference (s).
+    """
+    t_right = np.asarray(t_right, float)
+    partner = {}
+    for k, t in enumerate(np.asarray(t_left, float)):
+        j = int(np.argmin(np.abs(t_right - t)))
+        if abs(t_right[j] - t) <= tolerance:
+            partner[k] = j
+    return partner
+
+
 def _nearest_stamp_pairs(left: Track, right: Track, tolerance: float):
     """Pairs by nearest stamp within ``tolerance`` (s): ``(pairs, dropped, partner)``,
     ``partner[left frame] = right frame``."""
-    pairs, dropped, used = [], [], {}
-    for k, t in enumerate(left.times):
-        j = int(np.argmin(np.abs(right.times - t)))
-        if abs(right.times[j] - t) > tolerance:
+    pairs, dropped, used = [], [], nearest_stamps(left.times, right.times, tolerance)
+    for k in range(len(left.times)):
+        if k not in used:
             dropped.append((k, f"no right frame within {tolerance * 1e3:.1f} ms"))
             continue
-        used[k] = j
+        j = used[k]
         if not (len(left.ids[k]) and len(right.ids[j])):
             side = "left" if not len(left.ids[k]) else "right"
             dropped.append((k, f"{side}: no board"))
@@ -394,7 +429,8 @@ def _nearest_stamp_pairs(left: Track, right: Track, tolerance: float):
 def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
                         tolerance: float | None = None, max_views: int = 40,
                         progress: bool = True, workers: int | None = None,
-                        min_pairs: int = 3) -> StereoDetections:
+                        min_pairs: int = 3, out_dir=None, cache: bool = True,
+                        cache_path=None) -> StereoDetections:
     """Detect each camera's stream alone, put them in time, and pair them at common instants.
 
     Parameters
@@ -413,8 +449,9 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
         Frame rates of stamp-less image folders.
     tolerance : float, optional
         ``stamps`` only: largest stamp difference (s), default half a left frame.
-    max_views, progress, workers, min_pairs
-        As :func:`rig.io.sequences.detect_stereo_sequence`.
+    max_views, progress, workers, min_pairs, out_dir, cache, cache_path
+        As :func:`rig.io.sequences.detect_stereo_sequence`; the cache holds each camera's
+        frames alone (as the one-camera pass's), so a second run detects nothing again.
 
     Returns
     -------
@@ -427,9 +464,10 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     mode, value = parse_sync(sync)
     board = parse_board(board)
     fps_l, fps_r = fps if fps else (None, None)
+    cache_path = cache_file(out_dir, cache, cache_path)
     streams = [detect_stream(spec if isinstance(spec, CameraFrames)
                              else camera_frames(spec, side, f), board, workers=workers,
-                             progress=progress, side=side)
+                             progress=progress, side=side, cache_path=cache_path)
                for spec, side, f in ((left, "left", fps_l), (right, "right", fps_r))]
     tl, tr = (_track(st) for st in streams)
     period = tl.period
@@ -464,11 +502,11 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     info["offset_frames"] = info["offset_s"] / period
     info["std_frames"] = info["std_s"] / period
     return _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                              min_pairs)
+                              min_pairs, cache_path)
 
 
 def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                       min_pairs) -> StereoDetections:
+                       min_pairs, cache_path=None) -> StereoDetections:
     """Pairs into :class:`StereoDetections` (view selection as the stereo pass)."""
     sl, sr = streams
     rejected = sorted(dropped + [(k, f"left: {d.reason}") for k, d in enumerate(sl.detections)
@@ -497,13 +535,23 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
         board=board, views=[views[k] for k in keep], usable=[v.frame for v in views],
         rejected=rejected, unpaired=unpaired, coverage=view_coverage(feats[keep]),
         image_size_left=sl.image_size, image_size_right=sr.image_size,
-        n_pairs=len(sl.detections), n_detected=len(sl.detections) + len(sr.detections),
-        sync=info)
+        n_pairs=len(sl.detections), n_detected=sl.n_detected + sr.n_detected,
+        cache_path=cache_path, sync=info)
 
 
 def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
             timing: dict) -> StereoDetections:
-    """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``)."""
+    """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``,
+    stamped inputs whose frame i are not each other's, :func:`index_pairing_breaks`)."""
+    from rig.targets.boards import parse_board
+
+    board = parse_board(board)  # a bad spec is named before any input is opened
+    note = None
+    if sync is None:  # the default: by index, unless the inputs' own stamps say otherwise
+        sync = "none"
+        if bag is None and not side_by_side and common.get("prescreen") is None:
+            note = index_pairing_breaks(left, right)
+            sync = "stamps" if note else sync
     if bag is not None:
         if left is not None or right is not None or side_by_side or not topics \
                 or len(topics) != 2:
@@ -516,19 +564,78 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if side_by_side:
         raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
                             "same instants; use --sync none")
-    common.pop("out_dir")  # no cache for streams
-    common.pop("cache")
     if common.pop("prescreen", None) is not None:
         raise SequenceError(f"--prescreen samples frames by index; it cannot be combined with "
                             f"--sync {sync} (streams put in time need every frame's corners)")
-    return detect_synchronized(left, right, board, sync, **timing, **common)
+    det = detect_synchronized(left, right, board, sync, **timing, **common)
+    if note:
+        det.sync["text"] += f" ({note}; --sync none pairs by index)"
+        det.sync["why"] = note
+    return det
+
+
+def index_pairing_breaks(left, right) -> str | None:
+    """Why frame i of the left input is not frame i of the right one by their own stamps,
+    when both carry stamps on one clock (None when they agree, or without such stamps).
+
+    Image folders' stamps (an EuRoC ``data.csv`` or nanosecond file names) are read always;
+    videos' container stamps only when their declared frame counts differ (reading them
+    decodes the whole video).  The stamps count as one clock when nearest-stamp pairing
+    within half a frame pairs at least half the frames: a dropped or an extra frame in one
+    stream then breaks index pairing from there on (every later pair would be two instants);
+    extra frames at the end of one stream do not (the index pass reports them unpaired).
+
+    Parameters
+    ----------
+    left, right
+        As :func:`calibrate_rig`.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"both inputs carry stamps (data.csv) and left frame 5 (…) is +50.0 ms from
+        right frame 5 (…): 20 left and 19 right frames, paired by stamp"``.
+    """
+    import cv2
+
+    src = open_stereo(left, right)
+    cams = (src.left, src.right)
+    if all(c.kind == "video" for c in cams):
+        counts = []
+        for c in cams:
+            cap = cv2.VideoCapture(str(c.video))
+            counts.append(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+            cap.release()
+        if counts[0] == counts[1] and counts[0] > 0:
+            return None
+    elif not all(c.kind == "images" for c in cams):
+        return None
+    frames = [camera_frames(spec, side) for spec, side in ((left, "left"), (right, "right"))]
+    sources = {f.stamp_source for f in frames}
+    if not sources <= {"data.csv", "file names", "container"} or len(sources) != 1:
+        return None
+    tl, tr = (np.asarray(f.times, float) for f in frames)
+    if len(tl) < 2 or len(tr) < 1:
+        return None
+    tol = 0.5 * float(np.median(np.diff(tl)))
+    n = min(len(tl), len(tr))
+    off = np.nonzero(np.abs(tl[:n] - tr[:n]) > tol)[0]
+    if not len(off):
+        return None  # the longer stream's last frames are reported unpaired by index
+    if len(nearest_stamps(tl, tr, tol)) < 0.5 * n:
+        return None  # not one clock: index pairing stays (free-running: --sync auto)
+    k = int(off[0])
+    return (f"both inputs carry stamps ({sources.pop()}) and left frame {k} "
+            f"({frames[0].names[k]}) is {1e3 * (tr[k] - tl[k]):+.1f} ms from right frame {k} "
+            f"({frames[1].names[k]}): {len(tl)} left and {len(tr)} right frames, "
+            "paired by stamp")
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
                   model: str = "mao2004", max_views: int = 40, out_dir=None,
                   progress: bool = True, loss: str = DEFAULT_LOSS,
                   f_scale: float = DEFAULT_F_SCALE, workers: int | None = None,
-                  sync: str = "none", fps=None,
+                  sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
                   prescreen=None) -> RigCalibration:
@@ -549,10 +656,12 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Cap on the views kept for calibration (diverse subset).
     out_dir : path, optional
         Where the detection cache lives.
-    sync : str
-        ``none`` pairs frame i with frame i (cached detection pass); ``auto``, ``stamps``,
+    sync : str, optional
+        ``none`` pairs frame i with frame i; ``auto``, ``stamps``,
         ``frames:N`` or ``seconds:S`` put the streams in time first
-        (:func:`detect_synchronized`; no cache).
+        (:func:`detect_synchronized`, each camera's frames cached alone).  The default
+        (None) is ``none``, or ``stamps`` when both inputs carry stamps on one clock that
+        index pairing contradicts (a dropped frame: :func:`index_pairing_breaks`).
     fps : (float, float), optional
         Frame rates of stamp-less image folders (with ``sync``).
     sync_tolerance : float, optional
@@ -565,7 +674,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         :func:`calibration.calibrate_camera`; default :data:`DEFAULT_LOSS` at
         :data:`DEFAULT_F_SCALE`.  ``"linear"`` rejects nothing.
     cache : bool
-        Read and write the detection cache (default true; only the pass by index has one).
+        Read and write the detection cache (default true; for every input kind).
     prescreen : rig.io.prescreen.Prescreen, optional
         Detect only a sample of a long recording's pairs (``sync="none"`` only; see
         :mod:`rig.io.prescreen`).
@@ -602,7 +711,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
-    warnings = rig_warnings(stereo)
+    warnings = rig_warnings(stereo, det.board)
     meta = {
         "model": model,
         "lens": lens,

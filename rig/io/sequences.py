@@ -73,7 +73,7 @@ from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
 from rig.targets.boards import Board, ChessBoard, parse_board
-from rig.targets.detect import Detection, DetectorSettings, detect
+from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings, detect
 
 __all__ = [
     "BoardNotFoundError",
@@ -86,6 +86,11 @@ __all__ = [
     "TooFewPairsError",
     "VideoDecodeError",
     "CameraDetections",
+    "CACHE_NAME",
+    "cache_file",
+    "cached_frames",
+    "camera_frame_keys",
+    "store_frames",
     "CameraView",
     "detect_camera_sequence",
     "detect_stereo_sequence",
@@ -169,6 +174,8 @@ def _resolve_camera(spec, side: str) -> _Camera:
         return _Camera("images", sorted(paths, key=lambda q: natural_key(q.name)))
     if p.is_dir():
         paths = [q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_EXTENSIONS]
+        if not paths and (p / "data.csv").is_file() and (p / "data").is_dir():
+            return _resolve_camera(p / "data", side)  # an EuRoC/ASL camera folder (cam0/)
         if not paths:
             raise MissingFileError(
                 f"the {side} folder {p} holds no image ({', '.join(IMAGE_EXTENSIONS)})"
@@ -264,8 +271,22 @@ def _read_video_frame(cap, cam: _Camera, i: int, declared: int):
 
 
 def _video_length(cam: _Camera) -> int:
+    """Frames in a video, counted by reading it to its end.
+
+    The container's declared count is not trusted (:mod:`rig.io.video`).  Where the backend
+    can hand out the encoded packets (``CAP_PROP_FORMAT = -1``, FFmpeg) they are counted
+    without being decoded: 0.003 ms a frame instead of 1.2 ms at 1024×768 (mp4v), which
+    was a whole extra decoding pass over a long recording.  Otherwise every frame is decoded.
+    """
     cap = _open_capture(cam)
     n = 0
+    if cap.set(cv2.CAP_PROP_FORMAT, -1):
+        while cap.grab():
+            n += 1
+        cap.release()
+        if n:
+            return n
+        cap = _open_capture(cam)  # no packet: count what decodes (and fail below)
     while cap.grab():
         n += 1
     cap.release()
@@ -321,7 +342,8 @@ def _read_image(path: Path) -> np.ndarray:
         raise MissingFileError(f"image {path} does not exist")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
-        raise MissingFileError(f"cannot read the image {path} (corrupt or not an image)")
+        raise MissingFileError(f"cannot read the image {path} (corrupt or not an image): "
+                               "remove it from the input, or export it again")
     return img
 
 
@@ -342,31 +364,17 @@ def _pool(n_workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")
 
 
-def _size_error(side: str, ref_name: str, ref: tuple[int, int], name: str,
-                size: tuple[int, int]) -> ImageSizeError:
-    return ImageSizeError(
-        f"{side} frames differ in size: {ref_name} is {ref[0]}×{ref[1]} but {name} is "
-        f"{size[0]}×{size[1]}; one camera's images must all have the same size")
-
-
-def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], str] | None:
-    """The size every image file of ``cam`` declares in its header, and the first file.
-
-    Raises ImageSizeError, before anything is decoded, when the headers disagree; frames
+def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], int] | None:
+    """The size the image files of ``cam`` declare in their headers, and how many declare
+    one (:func:`check_one_size`: every odd file named, before anything is decoded); frames
     of a format whose header is not read are checked after decoding (:func:`_detect_pair`).
     """
     if cam.kind != "images":
         return None
-    ref = None
-    for i in frames:
-        size = image_size_from_header(cam.paths[i])
-        if size is None:
-            continue
-        if ref is None:
-            ref = (size, str(cam.paths[i]))
-        elif size != ref[0]:
-            raise _size_error(side, ref[1], ref[0], str(cam.paths[i]), size)
-    return ref
+    sizes = [image_size_from_header(cam.paths[i]) for i in frames]
+    size = check_one_size([str(cam.paths[i]) for i in frames], sizes, f"{side} images")
+    n = sum(s is not None for s in sizes)
+    return (size, n) if n else None
 
 
 def _detect_pair(task):
@@ -380,7 +388,7 @@ def _detect_pair(task):
     for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
         size = (img.shape[1], img.shape[0])
         if ref is not None and isinstance(path, Path) and size != ref[0]:
-            raise _size_error(side, ref[1], ref[0], str(path), size)
+            raise _odd_sizes_error([(str(path), size)], ref[1] + 1, ref[0], f"{side} images")
     return i, detect(gl, board, settings), detect(gr, board, settings)
 
 
@@ -694,6 +702,92 @@ def _pair_key(kl: str, kr: str, board: Board, settings: DetectorSettings) -> str
     return hashlib.sha1(f"{kl}|{kr}|{board.spec}|{settings.key()}".encode()).hexdigest()
 
 
+def cache_file(out_dir=None, cache: bool = True, cache_path=None) -> Path | None:
+    """The detection cache file: ``cache_path``, else ``<out_dir>/detections_cache.json``;
+    None with ``cache`` false or neither given."""
+    if cache_path is None and out_dir is not None:
+        cache_path = Path(out_dir) / CACHE_NAME
+    return Path(cache_path) if (cache and cache_path is not None) else None
+
+
+def camera_frame_keys(paths=(), video=None, n_frames: int = 0) -> list[str]:
+    """Content keys of one camera's frames, as the detection cache names them.
+
+    Parameters
+    ----------
+    paths : list of Path
+        Image files (keys: the SHA-1 of each file), or
+    video : Path, optional
+        A video (keys: its SHA-1 and the frame index, for ``n_frames`` frames).
+
+    Returns
+    -------
+    list of str
+    """
+    cam = _Camera("video", video=Path(video)) if video is not None else \
+        _Camera("images", [Path(p) for p in paths])
+    return cam.frame_keys(n_frames if video is not None else len(cam.paths))
+
+
+def cached_frames(cache_path: Path | None, frame_keys: list[str], board: Board,
+                  settings: DetectorSettings, skip=()) -> tuple[dict[int, Detection], list[str]]:
+    """One camera's detections that the cache holds (the table ``"frames"``).
+
+    Parameters
+    ----------
+    cache_path : Path or None
+        No cache: nothing is looked up.
+    frame_keys : list of str
+        Content key of each frame (:func:`camera_frame_keys`, or a bag message's hash).
+    board, settings
+        Part of the entry key: another board or detector setting detects again.
+    skip : container of int
+        Frames not to take from the cache (partial frames).
+
+    Returns
+    -------
+    results : dict
+        ``{frame: Detection}`` of the well-formed cached entries (malformed ones are
+        counted in one warning and detected again).
+    entry_keys : list of str
+        The cache key of every frame, for :func:`store_frames` (empty without a cache).
+    """
+    if cache_path is None:
+        return {}, []
+    store = _load_cache(cache_path)
+    keys = [_pair_key(k, "", board, settings) for k in frame_keys]
+    n_points = len(board.object_points())
+    return _lookup(cache_path, store["frames"], keys,
+                   lambda e: _cached_detection(e, n_points), skip), keys
+
+
+def _lookup(cache_path: Path, table: dict, keys: list[str], parse, skip=()) -> dict:
+    """``{index: parse(entry)}`` of the keys ``table`` holds (but the ``skip`` indices); an
+    entry ``parse`` finds malformed (None) is counted in one warning, to be detected again."""
+    results, n_bad = {}, 0
+    for i, k in enumerate(keys):
+        e = table.get(k)
+        if e is None or i in skip:
+            continue
+        d = parse(e)
+        if d is None:
+            n_bad += 1
+        else:
+            results[i] = d
+    if n_bad:
+        _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
+    return results
+
+
+def store_frames(cache_path: Path | None, entry_keys: list[str],
+                 detections: dict[int, Detection]) -> None:
+    """Merge one camera's new detections ``{frame: Detection}`` into the cache (under its
+    lock, :func:`_merge_into_cache`); nothing without a cache or new detections."""
+    if cache_path is not None and detections:
+        _merge_into_cache(cache_path, {}, {}, {entry_keys[i]: d.to_dict()
+                                               for i, d in detections.items()})
+
+
 def _iter_video_pairs(src: StereoSource, start_counts, wanted=None):
     """Yield (i, left_gray, right_gray) of a video source; returns the frame counts.
 
@@ -843,9 +937,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     if max_views < 1:
         raise SequenceError(f"max_views must be ≥ 1, got {max_views}")
     src = open_stereo(left, right, side_by_side=side_by_side)
-    if cache_path is None and out_dir is not None:
-        cache_path = Path(out_dir) / CACHE_NAME
-    cache_path = Path(cache_path) if (cache and cache_path is not None) else None
+    cache_path = cache_file(out_dir, cache, cache_path)
     store = _load_cache(cache_path)
 
     counts = _frame_counts(src, store["videos"])
@@ -903,7 +995,7 @@ def _frame_counts(src: StereoSource, videos: dict) -> list[int]:
               for cam in (src.left, src.right)]
     uncounted = {h: cam for h, cam in zip(hashes, (src.left, src.right), strict=True)
                  if h is not None and h not in videos}
-    if uncounted:  # counting decodes every frame; grab() releases the GIL: both at once
+    if uncounted:  # counting reads each video to its end (grab() releases the GIL): both at once
         with ThreadPoolExecutor(max_workers=len(uncounted)) as ex:
             for h, n in zip(uncounted, ex.map(_video_length, uncounted.values()), strict=True):
                 videos[h] = n
@@ -922,18 +1014,8 @@ def _cached_pairs(store: dict, cache_path, src: StereoSource, n_pairs: int, boar
     keys_r = src.right.frame_keys(n_pairs)
     pair_keys = [_pair_key(a, b, board, settings) for a, b in zip(keys_l, keys_r, strict=True)]
     n_points = len(board.object_points())
-    n_bad = 0
-    for i, k in enumerate(pair_keys):
-        e = store["pairs"].get(k)
-        if e is not None:
-            pair = _cached_pair(e, n_points)
-            if pair is None:
-                n_bad += 1
-            else:
-                results[i] = pair
-    if n_bad:
-        _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
-    return results, pair_keys
+    return _lookup(cache_path, store["pairs"], pair_keys,
+                   lambda e: _cached_pair(e, n_points)), pair_keys
 
 
 def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, results: dict,
@@ -986,22 +1068,11 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
 
 def _camera_size(side: str, cam, results: dict, n_pairs: int, partial: dict, idx: int
                  ) -> tuple[int, int]:
-    """The one image size of a camera's detected frames ((0, 0) when none was detected);
-    frames that differ raise an ImageSizeError naming two of them."""
-    ref = None
-    for i in range(n_pairs):
-        if i in partial or i not in results:  # or skipped by the pre-screening
-            continue
-        s = tuple(results[i][idx].image_size)
-        if ref is None:
-            ref = (s, i)
-        elif s != ref[0]:
-            raise ImageSizeError(
-                f"{side} frames differ in size: {cam.name(ref[1])} is {ref[0][0]}×"
-                f"{ref[0][1]} but {cam.name(i)} is {s[0]}×{s[1]}; one camera's images "
-                "must all have the same size"
-            )
-    return ref[0] if ref else (0, 0)
+    """The one image size of a camera's detected frames ((0, 0) when none was detected),
+    by :func:`check_one_size` (every odd frame named)."""
+    used = [i for i in range(n_pairs) if i not in partial and i in results]
+    return check_one_size([cam.name(i) for i in used],
+                          [tuple(results[i][idx].image_size) for i in used], f"{side} frames")
 
 
 def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
@@ -1009,7 +1080,12 @@ def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
     """``(usable views, rejected (frame, reason), frames with the board left, right)``."""
     rejected: list[tuple[int, str]] = []
     usable_views: list[StereoView] = []
-    min_common = 4 if isinstance(board, ChessBoard) else max(4, settings.min_charuco_corners)
+    # as many common corners as one view of the board needs to count as found: a pair that
+    # shares only a handful (4 of 54 in a 3600-pair recording, both views otherwise fine)
+    # barely fixes its pose, and the view selection, which seeks extremes, picks it: the
+    # stereo refinement then did not converge
+    min_common = MIN_CHESSBOARD_CORNERS if isinstance(board, ChessBoard) else \
+        max(4, settings.min_charuco_corners)
     obj_all = board.object_points()
     n_l = n_r = 0
     for i in range(n_pairs):
@@ -1178,13 +1254,19 @@ def check_one_size(names, sizes, what: str = "images") -> tuple[int, int]:
     common = max(counts, key=lambda sz: (counts[sz], -list(counts).index(sz)))
     odd = [(n, sz) for n, sz in known if sz != common]
     if odd:
-        listed = ", ".join(f"{n} ({w}×{h})" for n, (w, h) in odd[:20])
-        more = f" and {len(odd) - 20} more" if len(odd) > 20 else ""
-        raise ImageSizeError(
-            f"{len(odd)} of {len(known)} {what} differ in size from the other "
-            f"{common[0]}×{common[1]} ones: {listed}{more}; one camera's images must all have "
-            "the same size: remove or resize these files")
+        raise _odd_sizes_error(odd, len(known), common, what)
     return common
+
+
+def _odd_sizes_error(odd, n: int, common: tuple[int, int], what: str) -> ImageSizeError:
+    """The one message of :func:`check_one_size`: ``odd`` is ``[(name, (w, h))]`` among ``n``
+    frames of size ``common``."""
+    listed = ", ".join(f"{name} ({w}×{h})" for name, (w, h) in odd[:20])
+    more = f" and {len(odd) - 20} more" if len(odd) > 20 else ""
+    return ImageSizeError(
+        f"{len(odd)} of {n} {what} differ in size from the other {common[0]}×{common[1]} "
+        f"ones: {listed}{more}; one camera's images must all have the same size: move these "
+        "files out of the input (or resize them) and run again")
 
 
 def _detect_frame(task):
@@ -1253,24 +1335,9 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
         trunc = _truncation(cam, n)
         if trunc is not None:
             partial = {i: f"{trunc.reason}; dropped" for i in range(trunc.first, n)}
-    if cache_path is None and out_dir is not None:
-        cache_path = Path(out_dir) / CACHE_NAME
-    cache_path = Path(cache_path) if (cache and cache_path is not None) else None
-    store = _load_cache(cache_path)
-    results: dict[int, Detection] = {}
-    keys = []
-    if cache_path is not None:
-        keys = [_pair_key(k, "", board, settings) for k in cam.frame_keys(n)]
-        n_points, n_bad = len(board.object_points()), 0
-        for i, k in enumerate(keys):
-            if k in store["frames"] and i not in partial:
-                d = _cached_detection(store["frames"][k], n_points)
-                if d is None:
-                    n_bad += 1
-                else:
-                    results[i] = d
-        if n_bad:
-            _cache_warning(cache_path, f"{n_bad} malformed entries ignored (detected again)")
+    cache_path = cache_file(out_dir, cache, cache_path)
+    results, keys = cached_frames(cache_path, cam.frame_keys(n) if cache_path else [],
+                                  board, settings, skip=partial)
     todo = [i for i in range(n) if i not in results and i not in partial]
     if todo:
         todo_set = set(todo)
@@ -1288,9 +1355,7 @@ def detect_camera_sequence(images, board: Board | str = "chessboard:9x6:0.025", 
         if missing:
             raise VideoDecodeError(f"{cam.video}: frames {missing[:5]} could not be read back "
                                    "(the video ended early)")
-        if cache_path is not None:
-            _merge_into_cache(cache_path, {}, {},
-                              {keys[i]: results[i].to_dict() for i in todo})
+        store_frames(cache_path, keys, {i: results[i] for i in todo})
     return _camera_detections(board, results, partial, names, cam, settings, max_views,
                               min_views, cache_path, len(todo))
 

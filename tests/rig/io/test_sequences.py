@@ -17,6 +17,7 @@ from rig.io.sequences import (
     MissingFileError,
     SequenceError,
     TooFewPairsError,
+    VideoDecodeError,
     detect_stereo_sequence,
     natural_key,
     select_views,
@@ -86,7 +87,7 @@ def test_rejections_with_reasons(seq, tmp_path):
     reasons = dict(res.rejected)
     assert set(reasons) == {2, 3}
     assert reasons[2].startswith("right: blurred (variance of Laplacian")
-    assert reasons[3] == "left: no 9×6 chessboard found"
+    assert reasons[3].startswith("left: no 9×6 chessboard found")
     assert res.usable == [0, 1, 4, 5, 6, 7]
     # Blur check off: the blurred pair is usable again.
     res2 = detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
@@ -159,14 +160,15 @@ def test_errors(seq, tmp_path):
     # Unreadable image, named.
     d = _copy(seq, tmp_path / "bad")
     (d / "left10.png").write_bytes(b"not a png")
-    with pytest.raises(MissingFileError, match="left10.png"):
+    with pytest.raises(MissingFileError, match="left10.png .*: remove it from the input"):
         detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=2)
     # Different image sizes in one camera.
     d = _copy(seq, tmp_path / "sizes")
     img = cv2.imread(str(d / "right5.png"), cv2.IMREAD_GRAYSCALE)
     cv2.imwrite(str(d / "right5.png"), cv2.resize(img, (640, 480)))
-    with pytest.raises(ImageSizeError, match=r"right5.png is 640×480"):
+    with pytest.raises(ImageSizeError, match=r"^1 of 8 right images differ in size from the "
+                       r"other 768×576 ones: \S*right5.png \(640×480\); .*move these files"):
         detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=1)
     # Fewer than 3 usable pairs.
@@ -228,15 +230,16 @@ def test_a_huge_frame_is_refused_before_detection(seq, tmp_path, monkeypatch):
     # a PNG, and a JPEG under a .png name: both read from their headers
     for ext in (".png", ".jpg"):
         (d / "left15.png").write_bytes(cv2.imencode(ext, big)[1].tobytes())
-        with pytest.raises(ImageSizeError, match=r"left0.png is 768×576 but .*left15.png is "
-                           r"4000×4000"):
+        with pytest.raises(ImageSizeError, match=r"^1 of 8 left images differ in size from "
+                           r"the other 768×576 ones: \S*left15.png \(4000×4000\)"):
             detect_stereo_sequence(str(d / "left*.png"), str(d / "right*.png"),
                                    board=gt["board"], progress=False, workers=1)
         assert detected == []
     # a format whose header is not read here: refused after decoding, before detection
     (d / "left15.png").unlink()
     cv2.imwrite(str(d / "left15.tif"), big)
-    with pytest.raises(ImageSizeError, match=r"left15.tif is 4000×4000"):
+    with pytest.raises(ImageSizeError, match=r"^1 of 8 left images differ in size from the "
+                       r"other 768×576 ones: \S*left15.tif \(4000×4000\)"):
         detect_stereo_sequence(str(d / "left*"), str(d / "right*.png"), board=gt["board"],
                                progress=False, workers=1)
     assert (4000, 4000) not in detected
@@ -284,3 +287,76 @@ def test_a_video_shorter_than_its_header_says_drops_its_last_frame(avi_seq, tmp_
     t = truncated_frames(fake, 3, 5)
     assert t.first == 2 and "ends after 3 of the 5 frames" in t.reason
     assert truncated_frames(fake, 5, 5) is None and truncated_frames(fake, 3, 0) is None
+
+
+def test_every_odd_size_is_named_in_the_stereo_pass_too(seq, tmp_path):
+    """The stereo pass lists every odd file, by the one-camera pass's rule (the most common
+    size is the reference): it named the first odd file only, measured against whichever
+    file came first — here an odd one."""
+    d = _copy(seq, tmp_path / "odd")
+    for name in ("left0.png", "left20.png"):
+        img = cv2.imread(str(d / name), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(d / name), cv2.resize(img, (769, 577)))
+    with pytest.raises(ImageSizeError) as e:
+        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=seq[1]["board"],
+                               progress=False, workers=1)
+    msg = str(e.value)
+    assert msg.startswith("2 of 8 left images differ in size from the other 768×576 ones: ")
+    assert "left0.png (769×577)" in msg and "left20.png (769×577)" in msg
+    assert "left5.png" not in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.5, 0.8, 0.95, 0.99])
+@pytest.mark.parametrize("fmt", ["avi", "mp4"])
+def test_frames_counted_from_packets_as_decoding_counts_them(tmp_path_factory, tmp_path,
+                                                             fraction, fmt):
+    """The frame count read from the encoded packets (no decoding) is the count of frames
+    that decode, whole or cut short (the oracle: grab() with decoding)."""
+    from rig.io.sequences import _Camera, _video_length
+
+    src = tmp_path_factory.getbasetemp() / f"count_{fmt}"
+    if not (src / f"left.{fmt}").is_file():
+        make_stereo_sequence(src, n_frames=7, seed=3, fmt=fmt, progress=False)
+    data = (src / f"left.{fmt}").read_bytes()
+    cut = tmp_path / f"cut.{fmt}"
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    cap = cv2.VideoCapture(str(cut))
+    decoded = 0
+    while cap.isOpened() and cap.grab():
+        decoded += 1
+    cap.release()
+    if decoded == 0:  # an mp4 cut before its index does not open at all
+        with pytest.raises((MissingFileError, VideoDecodeError)):
+            _video_length(_Camera("video", video=cut))
+        return
+    assert _video_length(_Camera("video", video=cut)) == decoded
+
+
+def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
+    """Both views found, but only a handful of corners in common: the pair is rejected with
+    its count (a 3600-pair recording had one sharing 4 of 54; the view selection, which
+    seeks extremes, kept it and the stereo refinement did not converge)."""
+    from types import SimpleNamespace
+
+    from rig.io.sequences import _usable_views
+    from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings
+
+    board = parse_board("chessboard:9x6:0.035")
+    uv = board.object_points()[:, :2] * 1000 + 50  # any pixels: only the ids matter here
+
+    def found(ids):
+        ids = np.asarray(ids, dtype=np.int64)
+        return Detection(uv[ids], ids, True, image_size=(640, 480))
+
+    n = MIN_CHESSBOARD_CORNERS
+    results = {0: (found(range(54)), found(range(54))),  # whole boards
+               1: (found(range(54)), found(range(n))),  # just enough in common
+               2: (found(range(1, 54)), found(list(range(n)))),  # one fewer in common
+               3: (found(range(0, 54, 2)), found(range(1, 54, 2)))}  # none in common
+    name = SimpleNamespace(name=lambda i: f"frame{i}")
+    views, rejected, n_l, n_r = _usable_views(SimpleNamespace(left=name, right=name), results,
+                                              4, {}, board, DetectorSettings())
+    assert [v.frame for v in views] == [0, 1] and n_l == n_r == 4
+    assert len(views[1].ids) == n
+    assert rejected == [(2, f"only {n - 1} corners seen in both views"),
+                        (3, "only 0 corners seen in both views")]
