@@ -6,6 +6,11 @@ and the ray to its centre), a 13 × 12 board filling about a quarter of the fram
 (Gaussian blur), sensor noise and JPEG compression at quality 75.  The truth corners are
 the projection of the board's inner-corner object points through the camera model, the
 same model the renderer (:func:`rig.synth.render.render_board`) inverts pixel by pixel.
+
+:func:`hard_fisheye_views` draws the same kind of views through a ~180° fisheye
+(:func:`hard_fisheye_camera`), with the board centres drawn by their angle off the optical
+axis in three bands, centre (0–30°), mid (30–60°) and edge (60–80°, where the board's rows
+and columns are strongly curved in the image).
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.render import render_board
 from rig.targets.boards import ChessBoard, parse_board
 
-__all__ = ["HARD_BOARD", "HardView", "hard_camera", "hard_chessboard_views"]
+__all__ = ["HARD_BOARD", "HardView", "hard_camera", "hard_chessboard_views",
+           "FISHEYE_BANDS", "hard_fisheye_camera", "hard_fisheye_views"]
 
 #: The board of the hard set: 13 × 12 inner corners (14 × 13 squares of 20 mm).
 HARD_BOARD = "chessboard:13x12:0.02"
@@ -40,6 +46,8 @@ class HardView:
     tilt_deg, blur_sigma, area_fraction : float
         The view's draw: tilt of the board normal from the ray to its centre, blur sigma
         (pixels), pattern area over image area.
+    off_axis_deg : float
+        Angle of the ray to the board's centre from the optical axis.
     """
 
     image: np.ndarray
@@ -48,12 +56,30 @@ class HardView:
     tilt_deg: float
     blur_sigma: float
     area_fraction: float
+    off_axis_deg: float
 
 
 def hard_camera() -> CameraModel:
     """640 × 480 wide lens: fx = fy = 650, (cx, cy) = (322, 236), k1 = −0.3 (barrel)."""
     return CameraModel(650.0, 650.0, 322.0, 236.0, dist=(-0.3, 0.0, 0.0, 0.0),
                        image_size=(640, 480))
+
+
+#: Bands of the angle off the optical axis (degrees) of :func:`hard_fisheye_views`' boards:
+#: centre, mid and edge.
+FISHEYE_BANDS = ((0.0, 30.0), (30.0, 60.0), (60.0, 80.0))
+
+
+def hard_fisheye_camera() -> CameraModel:
+    """1280 × 1024 Kannala–Brandt fisheye whose width spans 180°.
+
+    fx = fy = 387, (cx, cy) = (641, 509), k = (0.03, −0.006, 0.002, −0.0004) (the mild
+    coefficients of ``tests/bench/bench_fisheye.py``'s lens, a near-equidistant one):
+    θ_d(90°) · fx = 640 px, so the 90° circle touches the left and right edges; the top and
+    bottom edges are 73° off-axis, the image corners beyond 90° (they see no board).
+    """
+    return CameraModel(387.0, 387.0, 641.0, 509.0, dist=(0.03, -0.006, 0.002, -0.0004),
+                       image_size=(1280, 1024), lens="fisheye")
 
 
 def _pattern_area(camera: CameraModel, board: ChessBoard, R, t) -> float:
@@ -65,15 +91,24 @@ def _pattern_area(camera: CameraModel, board: ChessBoard, R, t) -> float:
 
 
 def _hard_pose(camera: CameraModel, board: ChessBoard, rng, tilt_deg, area_fraction,
-               margin_px: float):
-    """A pose ``(R, t)`` at the drawn tilt and area with the whole sheet in view, or None."""
+               margin_px: float, off_axis_deg, max_ray_deg: float):
+    """A pose ``(R, t)`` at the drawn tilt and area with the whole sheet in view, or None.
+
+    The board's centre is on a ray drawn at ``off_axis_deg`` (a range, uniform in the angle,
+    the azimuth uniform) or, when None, through a pixel of the central 40 % of the image;
+    every point of the sheet is less than ``max_ray_deg`` off-axis.
+    """
     w, h = camera.image_size
     x0, x1, y0, y1 = board.extent()
     centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
-    uv_c = np.array([rng.uniform(0.3 * w, 0.7 * w), rng.uniform(0.3 * h, 0.7 * h)])
-    xy = camera.undistort_normalized(uv_c)
-    ray = np.array([xy[0], xy[1], 1.0])
-    ray /= np.linalg.norm(ray)
+    if off_axis_deg is None:
+        uv_c = np.array([rng.uniform(0.3 * w, 0.7 * w), rng.uniform(0.3 * h, 0.7 * h)])
+        xy = camera.undistort_normalized(uv_c)
+        ray = np.array([xy[0], xy[1], 1.0])
+        ray /= np.linalg.norm(ray)
+    else:
+        th, az = np.deg2rad(rng.uniform(*off_axis_deg)), rng.uniform(0, 2 * np.pi)
+        ray = np.array([np.sin(th) * np.cos(az), np.sin(th) * np.sin(az), np.cos(th)])
     # Tilt about an axis in the plane normal to the ray, so the angle to the ray is exact.
     phi = rng.uniform(0, 2 * np.pi)
     a = np.cross([0.0, 0.0, 1.0], ray)  # R_ray maps the optical axis onto the ray
@@ -94,10 +129,10 @@ def _hard_pose(camera: CameraModel, board: ChessBoard, rng, tilt_deg, area_fract
     X = dense @ R.T + t
     if np.any(X[:, 2] <= 0.05) or float(R[:, 2] @ t) <= 0:
         return None
-    # Beyond the fold of the radial model (r(1 + k1 r²) peaks at r² = −1/(3 k1)) a point
-    # would project back into the image; the image corners are at r ≈ 0.74, so a sheet
-    # reaching r > 0.8 is out of view anyway.
-    if np.any(np.hypot(X[:, 0] / X[:, 2], X[:, 1] / X[:, 2]) > 0.8):
+    # Beyond the fold of a radial model a point would project back into the image (the hard
+    # camera's r(1 + k1 r²) peaks at r² = −1/(3 k1); a fisheye's normalized coordinates end
+    # at 90°).
+    if np.any(np.hypot(X[:, 0], X[:, 1]) > np.tan(np.deg2rad(max_ray_deg)) * X[:, 2]):
         return None
     uv = camera.project(X)
     if not np.all((uv >= margin_px) & (uv <= [w - 1 - margin_px, h - 1 - margin_px])):
@@ -111,7 +146,9 @@ def hard_chessboard_views(n: int, seed: int = 0, board: str = HARD_BOARD,
                           area_fraction: tuple[float, float] = (0.2, 0.3),
                           blur_sigma: tuple[float, float] = (0.5, 1.3),
                           noise_sigma: float = 2.0, jpeg_quality: int = 75,
-                          supersample: int = 4, margin_px: float = 4.0) -> list[HardView]:
+                          supersample: int = 4, margin_px: float = 4.0,
+                          off_axis_deg: tuple[float, float] | None = None,
+                          max_ray_deg: float = 38.66) -> list[HardView]:
     """Render ``n`` seeded hard views of a chessboard (see the module doc).
 
     Parameters
@@ -133,6 +170,14 @@ def hard_chessboard_views(n: int, seed: int = 0, board: str = HARD_BOARD,
         Renderer samples per pixel side.
     margin_px : float
         The sheet stays this far inside the image.
+    off_axis_deg : (float, float), optional
+        Uniform range of the angle between the optical axis and the ray to the board's
+        centre (degrees); by default that ray goes through a pixel of the central 40 % of
+        the image.
+    max_ray_deg : float
+        Every point of the sheet stays less than this far off-axis (degrees): the default,
+        atan 0.8, keeps it before the fold of the hard camera's k1 (the image corners are at
+        36.5°).
 
     Returns
     -------
@@ -149,7 +194,7 @@ def hard_chessboard_views(n: int, seed: int = 0, board: str = HARD_BOARD,
             break
         tilt = rng.uniform(*tilt_deg)
         area = rng.uniform(*area_fraction)
-        pose = _hard_pose(camera, b, rng, tilt, area, margin_px)
+        pose = _hard_pose(camera, b, rng, tilt, area, margin_px, off_axis_deg, max_ray_deg)
         if pose is None:
             continue
         R, t = pose
@@ -163,8 +208,55 @@ def hard_chessboard_views(n: int, seed: int = 0, board: str = HARD_BOARD,
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
             img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
         uv = camera.project_points(b.object_points(), rvec_from_rotation(R), t)
-        views.append(HardView(img, uv, M, float(tilt), float(sigma), float(area)))
+        c = R @ np.r_[np.mean(b.extent()[:2]), np.mean(b.extent()[2:]), 0.0] + t
+        off_axis = float(np.degrees(np.arctan2(np.hypot(c[0], c[1]), c[2])))
+        views.append(HardView(img, uv, M, float(tilt), float(sigma), float(area), off_axis))
     if len(views) < n:
         raise RuntimeError(f"found only {len(views)} of {n} hard poses in view; "
                            "narrow the area or tilt ranges")
     return views
+
+
+def hard_fisheye_views(n: int, seed: int = 0, board: str = HARD_BOARD,
+                       camera: CameraModel | None = None,
+                       bands: tuple[tuple[float, float], ...] = FISHEYE_BANDS,
+                       tilt_deg: tuple[float, float] = (10.0, 60.0),
+                       area_fraction: tuple[float, float] = (0.015, 0.06),
+                       supersample: int = 3, **options) -> list[HardView]:
+    """Render ``n`` seeded hard views through a ~180° fisheye (module doc).
+
+    :func:`hard_chessboard_views` with the board centres drawn by their angle off-axis, as
+    many in each band of ``bands`` (view ``i`` in band ``i mod len(bands)``: the sheet must
+    fit in the image, so a draw uniform in the angle would leave few boards near the edge),
+    the sheets within 88° of the axis (the renderer's rays end at 89.9°) and the blur, noise
+    and JPEG of the pinhole set.
+
+    Parameters
+    ----------
+    n, seed, board
+        As :func:`hard_chessboard_views`.
+    camera : CameraModel, optional
+        Default :func:`hard_fisheye_camera`.
+    bands : tuple of (float, float)
+        Ranges of the board centre's angle from the optical axis (degrees), each drawn
+        uniformly.
+    tilt_deg, area_fraction : (float, float)
+        Uniform ranges of the board's tilt from the ray to its centre (degrees) and of the
+        pattern's area over the image's (1.5–6 %: squares of 8–20 px; a bigger sheet does
+        not fit in the image far off-axis).
+    supersample : int
+        Renderer samples per pixel side (3: a 1280 × 1024 frame renders in a few seconds).
+    **options
+        Further keywords of :func:`hard_chessboard_views` (``blur_sigma``, ``noise_sigma``,
+        ``jpeg_quality``, ``margin_px``).
+
+    Returns
+    -------
+    list of HardView
+    """
+    per_band = [hard_chessboard_views(
+        len(range(k, n, len(bands))), seed=seed + 1000 * k, board=board,
+        camera=camera or hard_fisheye_camera(), tilt_deg=tilt_deg, area_fraction=area_fraction,
+        supersample=supersample, off_axis_deg=band, max_ray_deg=88.0, **options)
+        if k < n else [] for k, band in enumerate(bands)]
+    return [per_band[i % len(bands)][i // len(bands)] for i in range(n)]

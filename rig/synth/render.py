@@ -33,6 +33,7 @@ from calibration.camera import (
     DISTORT_SCRATCH,
     UNDISTORT_SCRATCH,
     CameraModel,
+    distort,
     distortion_into,
     undistort_into,
     undistortion_start_into,
@@ -61,6 +62,10 @@ DEFAULT_BOARD = "chessboard:9x6:0.035"
 
 #: Grey level (0–1) of the background around the board.
 BACKGROUND = 0.45
+
+#: A fisheye's samples from this angle off its axis on see the background (degrees): no board
+#: in front of the camera is there (see :func:`_undistort_exact`).
+FISHEYE_MAX_RAY_DEG = 89.9
 
 
 def truth_rig_dict(rig: StereoRig) -> dict:
@@ -126,8 +131,19 @@ def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12,
     Returns
     -------
     xy : array, shape (..., 2)
-        Ideal normalized coordinates.
+        Ideal normalized coordinates; NaN for a fisheye's points from
+        :data:`FISHEYE_MAX_RAY_DEG` off-axis on (``r_d ≥ θ_d`` there): rays at 90° and beyond
+        have no normalized coordinates ``(X/Z, Y/Z)``, and in the last tenth of a degree
+        before it (r = tan θ > 570) Newton's method does not reach ``tol``.
     """
+    if lens == "fisheye":
+        r_max = np.tan(np.deg2rad(FISHEYE_MAX_RAY_DEG))
+        r_edge = distort(np.array([[r_max, 0.0]]), dist, lens=lens)[0, 0]
+        seen = np.hypot(xy_d[..., 0], xy_d[..., 1]) < r_edge
+        if not seen.all():
+            out = np.full(xy_d.shape, np.nan)
+            out[seen] = _undistort_exact(xy_d[seen], dist, tol, lens)
+            return out
     rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
     scratch = np.empty((UNDISTORT_SCRATCH, rows.shape[1]))
     xy = np.empty_like(rows)

@@ -23,6 +23,11 @@ Chessboard corners: right or silent, corner by corner
    map of its verified grid neighbours (:func:`neighbour_residuals`; the worst outlier is
    dropped first, then the rest looked at again).  A board with fewer than
    ``MIN_CHESSBOARD_CORNERS`` (8) verified corners is not found.
+4. *Curvature* (:func:`curvature_bias`): where the grid's image bends (lens distortion, a
+   fisheye far off-axis) the window is not point symmetric and the fit settles about a
+   third of the edges' sagitta off the corner; the bend is known from the smooth local map
+   of the verified neighbours, so each verified corner is moved back by the offset it
+   predicts.
 
 Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s hard views:
 640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens set of
@@ -49,6 +54,13 @@ Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s h
   border breaks the symmetry, so such a corner is dropped rather than refined.
 - *JPEG blocking*: 8 × 8 blocks are not point symmetric about a corner; averaged over the
   disc they act as noise (the hard views include JPEG 75).
+- *Curved grids*: on the fisheye hard views (``bench_detect_accuracy.py --lens fisheye``:
+  180° across 1280 px, boards centred up to 80° off-axis) the point-symmetry fit was off by
+  a median 0.022 px on noise-free boards 55–75° off-axis (0.012 px once the curvature
+  offset is taken back; the fit's error along the predicted offset regressed on it with
+  slope 1.25), and the median over the 60 noisy views of all bands went from 0.020 to
+  0.015 px.  The grid's curvature itself needs no other change: the smooth local map
+  predicts the truth grids of those views to within 0.12 of the neighbour tolerance.
 - *Real sheets*: on the real udacity images (squares of 40–120 px) the refined corners
   agree with cornerSubPix's to 0.06 px (median), yet they are 0.4 px (median), up to
   3.5 px, off a smooth map of their neighbours (print and flatness errors of the sheet; the
@@ -101,7 +113,9 @@ __all__ = [
     "DETECTOR_VERSION",
     "Detection",
     "DetectorSettings",
+    "curvature_bias",
     "detect",
+    "local_grid_maps",
     "neighbour_residuals",
     "neighbour_spacing",
     "sharpness",
@@ -114,8 +128,9 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 
 #: Version of the detector's algorithms, part of :meth:`DetectorSettings.key`: bump it with
 #: any change that moves a corner, so the detection cache does not serve stale ones.
-#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks.
-DETECTOR_VERSION = 2
+#: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks; 3: the
+#: curvature offset taken back (:func:`curvature_bias`).
+DETECTOR_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -542,8 +557,30 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
     residual : array, shape (rows, cols)
         Pixels; NaN where too few valid neighbours are near.
     """
+    return local_grid_maps(grid, valid)[0]
+
+
+def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The smooth local maps of :func:`neighbour_residuals`: residuals and derivatives.
+
+    Parameters
+    ----------
+    grid : array, shape (rows, cols, 2)
+        Corner pixels.
+    valid : array of bool, shape (rows, cols)
+        Corners that may serve as neighbours.
+
+    Returns
+    -------
+    residual : array, shape (rows, cols)
+        Pixels; NaN where too few valid neighbours are near.
+    derivatives : array, shape (rows, cols, 5, 2)
+        The map's ``u_x, u_y, u_xx, u_xy, u_yy`` at each corner (pixels per grid step, x
+        along the columns, y along the rows), from the same fit; NaN with the residual.
+    """
     rows, cols = grid.shape[:2]
     out = np.full((rows, cols), np.nan)
+    deriv = np.full((rows, cols, 5, 2), np.nan)
     for reach, degree, need in ((1, 2, 7), (2, 3, 8)):
         offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
                          for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
@@ -571,10 +608,75 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
         coef = np.linalg.solve(np.where(good[:, None, None], N, np.eye(A.shape[1])), rhs)
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
-        sub = out[todo]
-        sub[good] = res[good]
-        out[todo] = sub
-    return out
+        # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
+        scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
+        d = np.stack([scale[q] * coef[:, powers.index(q)] for q in scale], axis=1)
+        sub, sub_d = out[todo], deriv[todo]
+        sub[good], sub_d[good] = res[good], d[good]
+        out[todo], deriv[todo] = sub, sub_d
+    return out, deriv
+
+
+def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
+                   derivatives: np.ndarray) -> np.ndarray:
+    """Offset of the point-symmetry centre from the corner where the grid's image is curved.
+
+    Where the image of the grid bends (lens distortion; a fisheye far off-axis), the window
+    about a corner is not point symmetric: with the local map's first derivatives ``F =
+    [u_x u_y]`` and second ``Q(a) = u_xx a_x² + 2 u_xy a_x a_y + u_yy a_y²`` the image at
+    ``c + p`` shows what a straight grid would show at ``c + p − h(p)``, ``h(p) = ½ Q(F⁻¹ p)``.
+    Linearised, the residual of :func:`symmetric_corners` is ``r(p) = −J(p) · h(p)`` (``J``
+    the gradient of ``I(c + p) − I(c − p)``), so its Gauss–Newton fit settles at ``c + d``,
+    ``d = (Σ J Jᵀ)⁻¹ Σ J (J · h(p))`` over the window: about a third of the edges' sagitta at
+    the window's radius.
+
+    Parameters
+    ----------
+    img : array, shape (H, W), uint8
+    uv : array, shape (N, 2)
+        Centres of point symmetry (:func:`symmetric_corners`).
+    radius : array, shape (N,)
+        Their windows' radii (pixels).
+    derivatives : array, shape (N, 5, 2)
+        ``u_x, u_y, u_xx, u_xy, u_yy`` of the local map (:func:`local_grid_maps`).
+
+    Returns
+    -------
+    d : array, shape (N, 2)
+        Pixels: the corner is ``uv − d``; 0 where the derivatives are not finite.
+    """
+    d = np.zeros((len(uv), 2))
+    ok = np.all(np.isfinite(derivatives), axis=(1, 2))
+    if not ok.any():
+        return d
+    uv, radius, der = uv[ok], radius[ok], derivatives[ok]
+    F = np.stack([der[:, 0], der[:, 1]], axis=-1)  # (M, 2, 2): columns u_x, u_y
+    det = F[:, 0, 0] * F[:, 1, 1] - F[:, 0, 1] * F[:, 1, 0]
+    G = np.stack([np.stack([F[:, 1, 1], -F[:, 0, 1]], -1),
+                  np.stack([-F[:, 1, 0], F[:, 0, 0]], -1)], 1) / det[:, None, None]  # F⁻¹
+    # h_m(p) = pᵀ S_m p, S_m = ½ (u_xx,m g0 g0ᵀ + u_xy,m (g0 g1ᵀ + g1 g0ᵀ) + u_yy,m g1 g1ᵀ)
+    g0, g1 = G[:, 0], G[:, 1]
+    outer = lambda a, b: a[:, :, None] * b[:, None, :]  # noqa: E731
+    S = 0.5 * (der[:, 2, :, None, None] * outer(g0, g0)[:, None]
+               + der[:, 3, :, None, None] * (outer(g0, g1) + outer(g1, g0))[:, None]
+               + der[:, 4, :, None, None] * outer(g1, g1)[:, None])  # (M, 2, 2, 2)
+    h, w = img.shape
+    pad = int(np.ceil(radius.max(initial=1.0))) + 3
+    x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
+    x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
+    roi = img[y0:y1, x0:x1].astype(np.float32)
+    grads = cv2.merge([cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                       cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
+    c = (uv - (x0, y0))[:, None]
+    J = _sample(grads, c + p) - _sample(grads, c - p)  # (M, K, 2)
+    hp = np.einsum("mki,mjil,mkl->mkj", p, S, p)  # (M, K, 2): h(p)
+    N = np.einsum("mki,mkj->mij", J, J)
+    b = np.einsum("mki,mkj,mkj->mi", J, J, hp)
+    valid = np.abs(det) > 1e-9
+    sol = np.linalg.solve(N + 1e-9 * np.eye(2), b[..., None])[..., 0]
+    d[ok] = np.where(valid[:, None] & np.all(np.isfinite(sol), axis=1)[:, None], sol, 0.0)
+    return d
 
 
 def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -626,7 +728,7 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     # also spoils its neighbours' predictions, which recover once it is gone.
     limit = np.maximum(MAX_NEIGHBOUR_RESIDUAL, NEIGHBOUR_RESIDUAL_FRACTION * spacing)
     for _ in range(rows * cols):
-        res = neighbour_residuals(grid, why == "")
+        res, derivatives = local_grid_maps(grid, why == "")
         excess = np.where(why == "", res / limit, np.nan)
         if not np.any(excess > 1.0):
             break
@@ -635,7 +737,12 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
                      f"> {limit[r, c]:.2f})")
     # The last pass had no outlier left: its NaNs are the corners it could not check.
     why[(why == "") & np.isnan(res)] = "too few verified neighbours to check it"
-    return grid, why
+    # The verified corners' local maps are those of verified neighbours: they say how the
+    # grid bends at each, and so how far its centre of symmetry is off the corner.
+    ok = (why == "").reshape(-1)
+    flat = grid.reshape(-1, 2)
+    flat[ok] -= curvature_bias(img, flat[ok], radius[ok], derivatives.reshape(-1, 5, 2)[ok])
+    return flat.reshape(rows, cols, 2), why
 
 
 # --------------------------------------------------------------------------------------

@@ -12,8 +12,14 @@ of ``--repeats``.  Prints a table of the goals; with ``--udacity DIR`` also the 
 corners each detector returns on the real wide-lens set and the calibration RMS each gives
 (``cv2.calibrateCamera``, k1 k2 p1 p2, the views of the nominal 1280×720 size).
 
+``--lens fisheye`` measures the same on :func:`rig.synth.hard_views.hard_fisheye_views`
+instead (1280×1024, 180° across the width, Kannala–Brandt; as many boards with their centre
+0–30°, 30–60° and 60–80° off-axis; 10–60° tilt, squares of 8–20 px, the same blur, noise and
+JPEG), and adds the table by band: views found by the board centre's angle off-axis,
+corner errors by each corner's own angle (its truth pixel's ray).
+
     python tests/bench/bench_detect_accuracy.py [--frames 300] [--seed 0] [--repeats 5]
-        [--udacity ../shared/data/udacity-camera-cal]
+        [--udacity ../shared/data/udacity-camera-cal] [--lens fisheye]
 """
 
 from __future__ import annotations
@@ -30,7 +36,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views  # noqa: E402
+from rig.synth.hard_views import (  # noqa: E402
+    FISHEYE_BANDS,
+    HARD_BOARD,
+    hard_camera,
+    hard_chessboard_views,
+    hard_fisheye_camera,
+    hard_fisheye_views,
+)
 from rig.targets.boards import parse_board  # noqa: E402
 from rig.targets.detect import detect, verified_corners  # noqa: E402
 
@@ -68,26 +81,63 @@ def stats(e):
                 p999=np.percentile(e, 99.9), max=e.max(), over=int((e > 0.5).sum()))
 
 
-def accuracy(views, board):
-    found = {"detect": 0, "classic+subpix": 0, "SB": 0}
-    errs = {k: [] for k in found}
+def band_of(deg):
+    """Index into ``FISHEYE_BANDS`` of angles off-axis (degrees); the last band is open."""
+    return np.clip(np.searchsorted([b[1] for b in FISHEYE_BANDS], deg, side="right"), 0,
+                   len(FISHEYE_BANDS) - 1)
+
+
+def accuracy(views, board, camera):
+    """Views found, corner errors and the off-axis band of each, per detector.
+
+    Returns
+    -------
+    found : dict name -> array of bool, shape (V,)
+    errs, bands : dict name -> array, shape (M,)
+        Errors (pixels) of the returned corners and the band of each (its truth's ray).
+    dropped : Counter of the reasons ``detect`` dropped corners for; n_dropped : int
+    """
+    names = ("detect", "classic+subpix", "SB")
+    found = {k: np.zeros(len(views), bool) for k in names}
+    errs = {k: [] for k in names}
+    bands = {k: [] for k in names}
     dropped = Counter()
     n_dropped = 0
-    for v in views:
+    for i, v in enumerate(views):
+        rays = camera.rays(v.uv_true)
+        corner_band = band_of(np.degrees(np.arccos(np.clip(rays[:, 2], -1, 1))))
         d = detect(v.image, board)
         n_dropped += len(d.dropped_ids)
         for r in d.dropped_reasons:
             dropped[r.split(" (")[0]] += 1
         if d.found:
-            found["detect"] += 1
+            found["detect"][i] = True
             errs["detect"].append(np.linalg.norm(d.corners - v.uv_true[d.ids], axis=1))
+            bands["detect"].append(corner_band[d.ids])
         for name, fn in (("classic+subpix", classic_subpix), ("SB", sb)):
             uv = fn(v.image, board)
             if uv is not None:
-                found[name] += 1
+                found[name][i] = True
                 errs[name].append(errors_any_order(uv, v.uv_true, board))
-    errs = {k: np.concatenate(e) if e else np.zeros(0) for k, e in errs.items()}
-    return found, errs, dropped, n_dropped
+                bands[name].append(corner_band)
+    cat = {k: np.concatenate(e) if e else np.zeros(0) for k, e in errs.items()}
+    cat_bands = {k: np.concatenate(e) if e else np.zeros(0, int) for k, e in bands.items()}
+    return found, cat, cat_bands, dropped, n_dropped
+
+
+def print_bands(views, found, errs, bands):
+    """The views found by the band of the board centre, corner errors by the corner's band."""
+    view_band = band_of(np.array([v.off_axis_deg for v in views]))
+    print(f"\n{'band (off-axis)':16s} {'detector':15s} {'views':>8s} {'corners':>8s} "
+          f"{'median':>8s} {'p99':>7s} {'p99.9':>7s} {'max':>7s} {'>0.5px':>7s}")
+    for b, (lo, hi) in enumerate(FISHEYE_BANDS):
+        label = f"{lo:.0f}–{hi:.0f}°" + ("+" if b == len(FISHEYE_BANDS) - 1 else "")
+        in_band = view_band == b
+        for k in found:
+            s = stats(errs[k][bands[k] == b])
+            print(f"{label:16s} {k:15s} {int(found[k][in_band].sum()):3d}/{int(in_band.sum()):<4d}"
+                  f"{s['n']:8d} {s['median']:8.4f} {s['p99']:7.3f} {s['p999']:7.3f} "
+                  f"{s['max']:7.3f} {s['over']:7d}")
 
 
 def timing(views, board, repeats):
@@ -151,19 +201,27 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--time-frames", type=int, default=40)
     ap.add_argument("--udacity", type=Path, default=None)
+    ap.add_argument("--lens", choices=("pinhole", "fisheye"), default="pinhole",
+                    help="the hard set: pinhole (640×480, k1 = −0.3) or fisheye (module doc)")
     args = ap.parse_args()
     board = parse_board(HARD_BOARD)
     t0 = time.perf_counter()
-    views = hard_chessboard_views(args.frames, seed=args.seed)
-    print(f"rendered {len(views)} hard views in {time.perf_counter() - t0:.0f} s "
+    fisheye = args.lens == "fisheye"
+    camera = hard_fisheye_camera() if fisheye else hard_camera()
+    views = (hard_fisheye_views if fisheye else hard_chessboard_views)(args.frames,
+                                                                       seed=args.seed)
+    print(f"rendered {len(views)} hard {args.lens} views in {time.perf_counter() - t0:.0f} s "
           f"({HARD_BOARD}, seed {args.seed})")
-    found, errs, dropped, n_dropped = accuracy(views, board)
+    found_v, errs, bands, dropped, n_dropped = accuracy(views, board, camera)
+    found = {k: int(f.sum()) for k, f in found_v.items()}
     print(f"\n{'detector':16s} {'views':>7s} {'corners':>8s} {'median':>8s} {'p99':>7s} "
           f"{'p99.9':>7s} {'max':>7s} {'>0.5px':>7s}")
     for k in found:
         s = stats(errs[k])
         print(f"{k:16s} {found[k]:4d}/{len(views):<3d}{s['n']:8d} {s['median']:8.4f} "
               f"{s['p99']:7.3f} {s['p999']:7.3f} {s['max']:7.3f} {s['over']:7d}")
+    if fisheye:
+        print_bands(views, found_v, errs, bands)
     print(f"detect dropped {n_dropped} corners: "
           + ", ".join(f"{n}× {r}" for r, n in dropped.most_common()))
     ratio, ms_ours, ms_cv, ms_refine = timing(views[:args.time_frames], board, args.repeats)
