@@ -544,18 +544,7 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
     steep views leaves up to 0.3 px) fitted by least squares to the valid corners of the
     3 × 3 neighbourhood, the corner itself left out, predicts it; where fewer than 7 of those
     are valid (grid edges, dropped neighbours) the 5 × 5 neighbourhood serves, with at least 9.
-
-    Parameters
-    ----------
-    grid : array, shape (rows, cols, 2)
-        Corner pixels.
-    valid : array of bool, shape (rows, cols)
-        Corners that may serve as neighbours.
-
-    Returns
-    -------
-    residual : array, shape (rows, cols)
-        Pixels; NaN where too few valid neighbours are near.
+    The parameters and the residual (rows, cols) are those of :func:`local_grid_maps`.
     """
     return local_grid_maps(grid, valid)[0]
 
