@@ -58,9 +58,12 @@ Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s h
   180° across 1280 px, boards centred up to 80° off-axis) the point-symmetry fit was off by
   a median 0.022 px on noise-free boards 55–75° off-axis (0.012 px once the curvature
   offset is taken back; the fit's error along the predicted offset regressed on it with
-  slope 1.25), and the median over the 60 noisy views of all bands went from 0.020 to
-  0.015 px.  The grid's curvature itself needs no other change: the smooth local map
-  predicts the truth grids of those views to within 0.12 of the neighbour tolerance.
+  slope 1.25); over the bench's 120 noisy views the median went from 0.0197 to 0.0152 px
+  (boards 60–80° off-axis 0.0237 → 0.0171), on the pinhole hard views 0.0139 → 0.0138.
+  The grid's curvature itself needs no other change: the smooth local map predicts the
+  truth grids of 60 such views to within 0.12 of the neighbour tolerance.  The largest
+  errors left (≈ 0.2 px on either set) are mostly the renderer's: crops of the same
+  noise-free corner rendered at 4 × 4 and at 8 × 8 samples a pixel differ by up to 0.15 px.
 - *Real sheets*: on the real udacity images (squares of 40–120 px) the refined corners
   agree with cornerSubPix's to 0.06 px (median), yet they are 0.4 px (median), up to
   3.5 px, off a smooth map of their neighbours (print and flatness errors of the sheet; the
