@@ -135,6 +135,7 @@ import numpy as np
 
 from rig.targets import grid as grid_finder
 from rig.targets.boards import Board, CharucoBoard, ChessBoard, ZhangBoard, parse_board
+from rig.targets.sampling import bilinear_samples
 
 __all__ = [
     "DEFAULT_BLUR_THRESHOLD",
@@ -319,23 +320,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
 
-def _sample(img: np.ndarray, pts: np.ndarray, dtype=np.float64) -> np.ndarray:
-    """Bilinear samples of ``img`` (H, W) or (H, W, C) at pixels ``pts`` (..., 2).
-
-    Border replicated; the result has shape ``pts.shape[:-1]`` (+ ``(C,)``).
-    """
-    flat = pts.reshape(-1, 2).astype(np.float32)
-    n = flat.shape[0]
-    width = 4096
-    padded = np.zeros((-(-n // width) * width, 2), np.float32)
-    padded[:n] = flat
-    padded = padded.reshape(-1, width, 2)
-    out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    chans = img.shape[2:]
-    return out.reshape((-1,) + chans)[:n].reshape(pts.shape[:-1] + chans).astype(dtype)
-
-
 # --------------------------------------------------------------------------------------
 # Chessboard
 # --------------------------------------------------------------------------------------
@@ -389,7 +373,7 @@ def _canonical_order(grid: np.ndarray, img: np.ndarray, board: ChessBoard) -> np
         h, w = img.shape
         inside = np.all((ph >= 0) & (ph <= [w - 1, h - 1]), axis=(1, 2))
         if inside.sum() >= 2:
-            vals = _sample(img, ph).mean(axis=1)
+            vals = bilinear_samples(img, ph).mean(axis=1)
             vals = vals - vals[inside].mean()
             score = float(np.sum((vals * pred_white)[inside]))
             if abs(score) > 1.0:
@@ -616,8 +600,8 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     for _ in range(iterations):
         pa = p[active]
         c = uv[active, None].astype(np.float32)
-        sa = _sample(planes, c + pa, np.float32)  # (n, K, 3): I, Ix, Iy
-        sb = _sample(planes, c - pa, np.float32)
+        sa = bilinear_samples(planes, c + pa, np.float32)  # (n, K, 3): I, Ix, Iy
+        sb = bilinear_samples(planes, c - pa, np.float32)
         d = sa - sb
         r, jx, jy = d[..., 0], d[..., 1], d[..., 2]
         # 2 × 2 normal equations of the Gauss–Newton step, solved in closed form.
@@ -633,8 +617,8 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
         active = active[step_len[active] >= 1e-3]
         if len(active) == 0:
             break
-    ia = _sample(planes, uv[:, None] + p)[..., 0]
-    ib = _sample(planes, uv[:, None] - p)[..., 0]
+    ia = bilinear_samples(planes, uv[:, None] + p)[..., 0]
+    ib = bilinear_samples(planes, uv[:, None] - p)[..., 0]
     contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
     asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
     uv += (x0, y0)
@@ -764,7 +748,7 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
                        cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
     p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
     c = (uv - (x0, y0))[:, None]
-    J = _sample(grads, c + p) - _sample(grads, c - p)  # (M, K, 2)
+    J = bilinear_samples(grads, c + p) - bilinear_samples(grads, c - p)  # (M, K, 2)
     hp = np.einsum("mki,mjil,mkl->mkj", p, S, p)  # (M, K, 2): h(p)
     N = np.einsum("mki,mkj->mij", J, J)
     b = np.einsum("mki,mkj,mkj->mi", J, J, hp)
@@ -1006,7 +990,7 @@ def _edge_refine(img: np.ndarray, quads: np.ndarray, iterations: int = 2,
         nrm = nrm * sign
         base = p0[..., None, :] + t[None, None, :, None] * d[..., None, :]  # (Q,4,T,2)
         pts = base[..., None, :] + s[None, None, None, :, None] * nrm[..., None, None, :]
-        prof = _sample(imgf, pts)  # (Q,4,T,S) dark → bright
+        prof = bilinear_samples(imgf, pts)  # (Q,4,T,S) dark → bright
         lo = prof[..., :3].mean(axis=-1, keepdims=True)
         hi = prof[..., -3:].mean(axis=-1, keepdims=True)
         contrast = hi - lo

@@ -43,6 +43,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rig.targets.sampling import bilinear_samples
+
 __all__ = ["filled_grid", "find_chessboard_grid", "grow_grid", "saddle_candidates"]
 
 #: Smoothing (pixels) before the Hessian: small, since an X-junction looks the same at
@@ -75,19 +77,6 @@ MIN_PARTIAL_FILL = 0.5
 
 #: Seeds tried before giving up.
 MAX_SEEDS = 4
-
-
-def _bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a float32 ``img`` (H, W) at ``pts`` (..., 2), border replicated."""
-    flat = pts.reshape(-1, 2).astype(np.float32)
-    n = len(flat)
-    width = 4096  # cv2.remap takes maps of fewer than 32767 columns: fold into rows
-    padded = np.zeros((-(-n // width) * width, 2), np.float32)
-    padded[:n] = flat
-    padded = padded.reshape(-1, width, 2)
-    out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1)[:n].reshape(pts.shape[:-1])
 
 
 def saddle_candidates(img: np.ndarray, n_expected: int = 50):
@@ -151,7 +140,7 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
     # The X check on a ring of the smoothed image.
     ang = 2 * np.pi * np.arange(RING_SAMPLES) / RING_SAMPLES
     ring = pts[:, None] + RING_RADIUS * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-    v = _bilinear(g, ring).astype(np.float64)
+    v = bilinear_samples(g, ring)
     v -= v.mean(axis=1, keepdims=True)
     changes = np.sum(np.sign(v) != np.sign(np.roll(v, 1, axis=1)), axis=1)
     vr = np.roll(v, RING_SAMPLES // 2, axis=1)
