@@ -550,8 +550,10 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if sync is None:  # the default: by index, unless the inputs' own stamps say otherwise
         sync = "none"
         if bag is None and not side_by_side and common.get("prescreen") is None:
-            note = index_pairing_breaks(left, right)
-            sync = "stamps" if note else sync
+            broken = index_pairing_breaks(left, right)
+            if broken:  # its stamps were read once: the pass in time takes them as they are
+                note, (left, right) = broken
+                sync = "stamps"
     if bag is not None:
         if left is not None or right is not None or side_by_side or not topics \
                 or len(topics) != 2:
@@ -574,9 +576,10 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     return det
 
 
-def index_pairing_breaks(left, right) -> str | None:
+def index_pairing_breaks(left, right):
     """Why frame i of the left input is not frame i of the right one by their own stamps,
-    when both carry stamps on one clock (None when they agree, or without such stamps).
+    when both carry stamps on one clock, with the frames read (None when they agree, or
+    without such stamps).
 
     Image folders' stamps (an EuRoC ``data.csv`` or nanosecond file names) are read always;
     videos' container stamps only when their declared frame counts differ (reading them
@@ -592,9 +595,11 @@ def index_pairing_breaks(left, right) -> str | None:
 
     Returns
     -------
-    str or None
-        E.g. ``"both inputs carry stamps (data.csv) and left frame 5 (…) is +50.0 ms from
-        right frame 5 (…): 20 left and 19 right frames, paired by stamp"``.
+    (str, (CameraFrames, CameraFrames)) or None
+        Why, e.g. ``"both inputs carry stamps (data.csv) and left frame 5 (…) is +50.0 ms
+        from right frame 5 (…): 20 left and 19 right frames, paired by stamp"``, and the
+        two cameras' frames and stamps (:func:`rig.io.streams.camera_frames`), so that the
+        pass in time does not read a video's stamps again.
     """
     import cv2
 
@@ -628,7 +633,7 @@ def index_pairing_breaks(left, right) -> str | None:
     return (f"both inputs carry stamps ({sources.pop()}) and left frame {k} "
             f"({frames[0].names[k]}) is {1e3 * (tr[k] - tl[k]):+.1f} ms from right frame {k} "
             f"({frames[1].names[k]}): {len(tl)} left and {len(tr)} right frames, "
-            "paired by stamp")
+            "paired by stamp"), tuple(frames)
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,

@@ -337,7 +337,8 @@ def _split(frame: np.ndarray, half: str | None, cam: _Camera) -> np.ndarray:
     return frame[:, : w // 2] if half == "left" else frame[:, w // 2:]
 
 
-def _read_image(path: Path) -> np.ndarray:
+def read_image(path: Path) -> np.ndarray:
+    """A grey image file (uint8 (H, W)); a one-line error names a missing or unreadable one."""
     if not path.is_file():
         raise MissingFileError(f"image {path} does not exist")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -382,8 +383,8 @@ def _detect_pair(task):
     expected (size, name) of the left and right images or None)."""
     i, left, right, spec, settings, expect = task
     board = parse_board(spec)
-    gl = _read_image(left) if isinstance(left, Path) else left
-    gr = _read_image(right) if isinstance(right, Path) else right
+    gl = read_image(left) if isinstance(left, Path) else left
+    gr = read_image(right) if isinstance(right, Path) else right
     # a frame of another size is refused before the (costly) detection
     for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
         size = (img.shape[1], img.shape[0])
@@ -815,7 +816,7 @@ def _iter_video_pairs(src: StereoSource, start_counts, wanted=None):
             if src.left.kind == "video":
                 fl = _read_video_frame(cl, src.left, i, declared_l)
             else:
-                fl = _read_image(src.left.paths[i]) if i < len(src.left.paths) else None
+                fl = read_image(src.left.paths[i]) if i < len(src.left.paths) else None
             if src.side_by_side:
                 if fl is None:
                     break
@@ -824,7 +825,7 @@ def _iter_video_pairs(src: StereoSource, start_counts, wanted=None):
                 if src.right.kind == "video":
                     fr = _read_video_frame(cr, src.right, i, declared_r)
                 else:
-                    fr = _read_image(src.right.paths[i]) if i < len(src.right.paths) else None
+                    fr = read_image(src.right.paths[i]) if i < len(src.right.paths) else None
                 if fl is None or fr is None:
                     break
                 yield i, _split(fl, None, src.left), _split(fr, None, src.right)
@@ -1119,7 +1120,7 @@ def _board_not_found(src: StereoSource, counts, n_pairs: int, board: Board
     """The error when no frame had the board: says what the first left frame shows."""
     seen = []
     try:
-        first = _read_image(src.left.paths[0]) if src.left.kind == "images" else \
+        first = read_image(src.left.paths[0]) if src.left.kind == "images" else \
             next(iter(_iter_video_pairs(src, counts)))[1]
         seen = _what_is_seen(first, board)
     except (SequenceError, StopIteration):
@@ -1272,7 +1273,7 @@ def _odd_sizes_error(odd, n: int, common: tuple[int, int], what: str) -> ImageSi
 def _detect_frame(task):
     """Worker: (index, grey image or path, board spec, settings) → (index, Detection)."""
     i, image, spec, settings = task
-    img = _read_image(image) if isinstance(image, Path) else image
+    img = read_image(image) if isinstance(image, Path) else image
     return i, detect(img, parse_board(spec), settings)
 
 
@@ -1382,7 +1383,7 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
             usable.append(CameraView(i, d.ids[order], d.corners[order], obj_all[d.ids[order]],
                                      names[i]))
     if n and not any(d.found or d.reason.startswith("blurred") for d in results.values()):
-        first = _read_image(cam.paths[0]) if cam.kind == "images" else \
+        first = read_image(cam.paths[0]) if cam.kind == "images" else \
             next(_iter_video_frames(cam, 1))[1]
         raise BoardNotFoundError(
             f"no frame had a {board.size_text} {board.kind} ({board.spec}) ({n} frames "

@@ -30,7 +30,13 @@ from tqdm import tqdm
 
 from rig.errors import MissingFileError, SequenceError, VideoDecodeError
 from rig.io.bags import BagTopic, bag_topic, iter_topic_images
-from rig.io.sequences import cached_frames, camera_frame_keys, open_stereo, store_frames
+from rig.io.sequences import (
+    cached_frames,
+    camera_frame_keys,
+    open_stereo,
+    read_image,
+    store_frames,
+)
 from rig.targets.boards import Board, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
 
@@ -110,7 +116,7 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
     return rows
 
 
-def _image_stamps(paths: list[Path], spec, fps: float | None):
+def _image_stamps(paths: list[Path], fps: float | None):
     folder = paths[0].parent  # the images' folder: cam0/data of an EuRoC cam0/ too
     for csv_path in (folder / "data.csv",
                      folder.parent / "data.csv" if folder.name == "data" else None):
@@ -151,7 +157,7 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
     # one input, resolved as the stereo pass resolves each of its two
     cam = open_stereo(spec, spec).left
     if cam.kind == "images":
-        files, times, source = _image_stamps(list(cam.paths), spec, fps)
+        files, times, source = _image_stamps(list(cam.paths), fps)
         return CameraFrames([str(p) for p in files], times, source, paths=files)
     cap = cv2.VideoCapture(str(cam.video))
     if not cap.isOpened():
@@ -174,9 +180,7 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
 
 def bag_frames(bag, topic: str) -> CameraFrames:
     """One camera's frames from an image topic of a ROS bag, by header stamp."""
-    t = bag_topic(bag, topic)
-    if len(t.stamps_ns) == 0:
-        raise SequenceError(f"{bag}: topic {topic} has no message")
+    t = bag_topic(bag, topic)  # raises, naming the topics that have images, on none
     return CameraFrames([f"{bag}:{topic}@{s}" for s in t.stamps_ns], t.stamps_ns * 1e-9,
                         "header stamps", bag=t)
 
@@ -202,10 +206,7 @@ def _frames_of(frames: CameraFrames, wanted):
         for i, p in enumerate(frames.paths):
             if i not in wanted:
                 continue
-            img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                raise MissingFileError(f"cannot read the image {p} (corrupt or not an image)")
-            yield i, img
+            yield i, read_image(p)
         return
     cap = cv2.VideoCapture(str(frames.video))
     last = max(wanted)
