@@ -16,7 +16,7 @@ import numpy as np
 from calibration import CalibrationError
 from calibration.lens_selection import LensSelection, select_lens
 from rig.errors import RigCalibrationError
-from rig.io.sequences import ROS_RANGES, view_features
+from rig.io.sequences import selection_features
 
 #: ``--lens`` value that asks for the selection.
 AUTO = "auto"
@@ -49,9 +49,8 @@ def auto_lens(board, ids, object_points, corners, image_size, where: str, *,
     RigCalibrationError
         Too few views to cross-validate, or every lens failed.
     """
-    scale = np.array([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")])
-    feats = np.array([view_features(board, i, uv, image_size)
-                      for i, uv in zip(ids, corners, strict=True)]) / scale
+    feats = np.array([selection_features(board, i, uv, image_size)
+                      for i, uv in zip(ids, corners, strict=True)])
     try:
         return select_lens(object_points, corners, image_size, features=feats, model=model,
                            loss=loss, f_scale=f_scale)

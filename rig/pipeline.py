@@ -38,15 +38,14 @@ from rig.errors import (
 )
 from rig.io.atomic import OutputSet
 from rig.io.sequences import (
-    ROS_RANGES,
     StereoDetections,
     StereoView,
     cache_file,
     detect_stereo_sequence,
     open_stereo,
     select_views,
+    selection_features,
     view_coverage,
-    view_features,
 )
 from rig.io.streams import CameraFrames, CameraStream, bag_frames, camera_frames, detect_stream
 from rig.lens_auto import AUTO, auto_lens
@@ -526,11 +525,10 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
 
     views = [StereoView(k, ids, uv_l, uv_r, obj_all[ids], (sl.frames.names[k], right_name(k)))
              for k, ids, uv_l, uv_r in pairs]
-    feats = np.array([np.concatenate([view_features(board, v.ids, v.left, sl.image_size),
-                                      view_features(board, v.ids, v.right, sr.image_size)])
+    feats = np.array([np.concatenate([selection_features(board, v.ids, v.left, sl.image_size),
+                                      selection_features(board, v.ids, v.right, sr.image_size)])
                       for v in views])
-    scale = np.tile([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")], 2)
-    keep = select_views(feats / scale, max_views)
+    keep = select_views(feats, max_views)
     return StereoDetections(
         board=board, views=[views[k] for k in keep], usable=[v.frame for v in views],
         rejected=rejected, unpaired=unpaired, coverage=view_coverage(feats[keep]),

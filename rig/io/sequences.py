@@ -538,6 +538,15 @@ def view_features(board: Board, ids: np.ndarray, uv: np.ndarray,
     return np.array([cx / w, cy / h, size, skew])
 
 
+def selection_features(board: Board, ids: np.ndarray, uv: np.ndarray,
+                       image_size: tuple[int, int]) -> np.ndarray:
+    """:func:`view_features` over their ROS ranges (``ROS_RANGES``), shape (4,): the
+    measures :func:`select_views` spreads the kept views over (a stereo view: the left
+    camera's then the right one's)."""
+    scale = np.array([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")])
+    return view_features(board, ids, uv, image_size) / scale
+
+
 def select_views(features: np.ndarray, max_views: int) -> np.ndarray:
     """Greedy farthest-point subset of views.
 
@@ -973,12 +982,11 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         raise _too_few_pairs(usable_views, rejected, unpaired, n_pairs, n_l, n_r, min_pairs)
 
     feats = np.array([
-        np.concatenate([view_features(board, v.ids, v.left, sizes["left"]),
-                        view_features(board, v.ids, v.right, sizes["right"])])
+        np.concatenate([selection_features(board, v.ids, v.left, sizes["left"]),
+                        selection_features(board, v.ids, v.right, sizes["right"])])
         for v in usable_views
     ])
-    scale = np.tile([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")], 2)
-    keep = select_views(feats / scale, max_views)
+    keep = select_views(feats, max_views)
     views = [usable_views[k] for k in keep]
     return StereoDetections(
         board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
@@ -1393,9 +1401,8 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
         raise TooFewPairsError(
             f"only {len(usable)} usable frames of {n} (need {min_views}); rejected: "
             + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5]))
-    feats = np.array([view_features(board, v.ids, v.corners, size) for v in usable])
-    keep = select_views(feats / np.array([ROS_RANGES[k] for k in ("X", "Y", "size", "skew")]),
-                        max_views)
+    feats = np.array([selection_features(board, v.ids, v.corners, size) for v in usable])
+    keep = select_views(feats, max_views)
     return CameraDetections(
         board=board, views=[usable[k] for k in keep], usable=[v.frame for v in usable],
         rejected=rejected, coverage=view_coverage(feats[keep], cameras=("camera",)),
