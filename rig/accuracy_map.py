@@ -156,9 +156,7 @@ def visits_in_view(rig, T_base_cam, doc_path, robot, min_depth: float = 0.05) ->
     p_base = (np.asarray(doc["residuals_m"], dtype=float) + Tf[:, :3, 3]
               + np.einsum("nij,j->ni", Tf[:, :3, :3], np.asarray(doc["marker_flange"], float)))
     p_cam = (p_base - T_base_cam[:3, 3]) @ T_base_cam[:3, :3]
-    ok = (in_image(rig.left, p_cam, min_depth)
-          & in_image(rig.right, p_cam @ rig.R.T + rig.T, min_depth))
-    return float(np.mean(ok))
+    return float(np.mean(in_both(rig, p_cam, min_depth)))
 
 
 # --------------------------------------------------------------------------------------
@@ -187,6 +185,13 @@ def in_image(camera, X_cam: np.ndarray, min_depth: float = 0.05) -> np.ndarray:
         1 + np.linalg.norm(back, axis=1))
     ok[front] = inside
     return ok
+
+
+def in_both(rig, X_left: np.ndarray, min_depth: float = 0.05) -> np.ndarray:
+    """Whether points ``X_left`` (N, 3; left camera frame, m) are seen by both cameras of
+    ``rig`` (:func:`in_image` of each; ``X_right = R X_left + T``)."""
+    return (in_image(rig.left, X_left, min_depth)
+            & in_image(rig.right, X_left @ rig.R.T + rig.T, min_depth))
 
 
 def facing_rotations(points_cam: np.ndarray, R_cam_base: np.ndarray, facing: str
@@ -310,9 +315,7 @@ def accuracy_map(rig, T_base_cam, cov_reg, tool_robot, *, x=(-1.0, 1.0), y=(-1.0
         lever = R_FACE_UP @ np.asarray(tool_marker_offset, float)
         m_cam = p_cam[idx] + R.T @ lever
         R_m = facing_rotations(m_cam, R.T, "rig")
-        m_seen = (in_image(rig.left, m_cam, min_depth)
-                  & in_image(rig.right, m_cam @ rig.R.T + np.asarray(rig.T, float).reshape(3),
-                             min_depth))
+        m_seen = in_both(rig, m_cam, min_depth)
         cov_m = sheet_covariances(rig, m_cam, R_m, layout, pixel_sigma)
         for j, i in enumerate(idx):
             cov_arm = repeatability_covariance(tool_robot, ik.q[i], repeatability)
