@@ -78,8 +78,8 @@ def cmd_calibrate_points(args) -> int:
     from rig.io.correspondences import read_correspondences
     from rig.pipeline import DEFAULT_F_SCALE, DEFAULT_LOSS, loss_meta
 
-    loss = args.loss or DEFAULT_LOSS
-    f_scale = DEFAULT_F_SCALE if args.f_scale is None else args.f_scale
+    opts = {"loss": DEFAULT_LOSS, "f_scale": DEFAULT_F_SCALE, **_loss_options(args)}
+    loss = loss_meta(opts["loss"], opts["f_scale"])
     if args.out:
         check_output_file(args.out, "--out", (".json",))
     c = read_correspondences(args.file, image_size=args.image_size)
@@ -89,17 +89,17 @@ def cmd_calibrate_points(args) -> int:
     models = ["mao2004", "zhang2000"] if args.model == "both" else [args.model]
     results = {}
     for m in models:
-        res = calibrate_camera(obj, img, c.image_size, model=m, loss=loss,
-                               f_scale=f_scale, method=args.method, lens=args.lens)
+        res = calibrate_camera(obj, img, c.image_size, model=m, **opts,
+                               method=args.method, lens=args.lens)
         results[m] = res
         print(f"== {c.source}: views {[i + 1 for i in idx]}, image {c.image_size[0]}×"
               f"{c.image_size[1]}")
         print(res.summary())
         print()
-    print(loss_meta(loss, f_scale)["text"])
+    print(loss["text"])
     if args.out:
         doc = {m: r.to_dict() for m, r in results.items()}
-        doc["loss"] = loss_meta(loss, f_scale)
+        doc["loss"] = loss
         doc["source"] = c.source
         doc["views"] = [c.names[i] for i in idx]
         atomic_write_text(args.out, json.dumps(doc, indent=2))
@@ -219,6 +219,15 @@ def _prescreen(budget: int | None):
 def _loss_options(args) -> dict:
     """``loss`` and ``f_scale`` as given (the pipeline's robust defaults otherwise)."""
     return {k: v for k, v in (("loss", args.loss), ("f_scale", args.f_scale)) if v is not None}
+
+
+def _add_loss_options(parser, default: str = "huber") -> None:
+    """``--loss`` and ``--f-scale`` (read back by :func:`_loss_options`)."""
+    parser.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
+                        help=f"stage-2 loss (default {default}: robust, outlier corners "
+                        "rejected and listed; linear turns it off)")
+    parser.add_argument("--f-scale", type=float,
+                        help="robust loss inlier scale, px (default 1)")
 
 
 def cmd_calibrate_camera(args) -> int:
@@ -520,11 +529,7 @@ def _add_calibrate_points_parser(sub) -> None:
                    "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
     c.add_argument("--image-size", type=_size, help="WIDTHxHEIGHT when the file lacks it")
-    c.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
-                   help="stage-2 loss (default huber, as rig calibrate: robust, outlier "
-                   "corners rejected and listed; linear turns it off)")
-    c.add_argument("--f-scale", type=float,
-                   help="robust loss inlier scale, px (default 1)")
+    _add_loss_options(c, default="huber, as rig calibrate")
     c.add_argument("--method", choices=["auto", "trf", "schur"], default="auto",
                    help="stage-2 solver (default auto: the Schur trust region)")
     c.add_argument("--out", help="write the result as JSON")
@@ -632,11 +637,7 @@ def _add_calibrate_parser(sub) -> None:
                    "and skip those where nothing moved (with --sync none)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
-    k.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
-                   help="stage-2 loss (default huber: robust, outlier corners rejected and "
-                   "listed; linear turns it off)")
-    k.add_argument("--f-scale", type=float,
-                   help="robust loss inlier scale, px (default 1)")
+    _add_loss_options(k)
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
