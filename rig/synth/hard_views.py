@@ -103,9 +103,7 @@ def _hard_pose(camera: CameraModel, board: ChessBoard, rng, tilt_deg, area_fract
     centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
     if off_axis_deg is None:
         uv_c = np.array([rng.uniform(0.3 * w, 0.7 * w), rng.uniform(0.3 * h, 0.7 * h)])
-        xy = camera.undistort_normalized(uv_c)
-        ray = np.array([xy[0], xy[1], 1.0])
-        ray /= np.linalg.norm(ray)
+        ray = camera.rays(uv_c)
     else:
         th, az = np.deg2rad(rng.uniform(*off_axis_deg)), rng.uniform(0, 2 * np.pi)
         ray = np.array([np.sin(th) * np.cos(az), np.sin(th) * np.sin(az), np.cos(th)])
