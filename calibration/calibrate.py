@@ -304,13 +304,20 @@ def _check_determined(obs, params, rvecs, tvecs, free, lens: str = "k1k2p1p2") -
     _check_focal_determined(cov_unit, params)
 
 
+def per_view_rms(obs: Observations, residuals: np.ndarray) -> np.ndarray:
+    """Reprojection RMS of each view (px), shape (V,), over its observed points
+    (``residuals`` (V, N, 2) as :func:`calibration.refine.refine` returns them; NaN for a
+    view with none)."""
+    d2 = np.where(obs.mask, (residuals**2).sum(axis=-1), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(d2.sum(axis=1) / obs.mask.sum(axis=1))
+
+
 def _statistics(obs: Observations, residuals: np.ndarray, n_params: int):
     r = residuals[obs.mask]
     d = np.linalg.norm(r, axis=1)
     n = len(d)
-    d2 = np.where(obs.mask, (residuals**2).sum(axis=-1), 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        per_view = np.sqrt(d2.sum(axis=1) / obs.mask.sum(axis=1))
+    per_view = per_view_rms(obs, residuals)
     dof = max(2 * n - n_params, 1)
     return dict(rms=float(np.sqrt((d**2).mean())), mean_error=float(d.mean()),
                 std_error=float(d.std(ddof=1)) if n > 1 else 0.0,

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .calibrate import calibrate_camera, free_parameters, validated_views
+from .calibrate import calibrate_camera, free_parameters, per_view_rms, validated_views
 from .camera import CameraModel
 from .errors import CalibrationError, InvalidInputError, TooFewViewsError
 from .folds import diversity_folds, point_features
@@ -213,8 +213,7 @@ def heldout_poses(camera: CameraModel, object_points, image_points):
     R, t = extrinsics_from_homographies(H, 1.0, 1.0)
     free = np.zeros(len(camera.params), dtype=bool)
     res = refine(obs, camera.params, rvec_from_rotation(R), t, free, lens=camera.lens)
-    d2 = np.where(obs.mask, (res.residuals ** 2).sum(axis=-1), 0.0)
-    return res.rvecs, res.tvecs, np.sqrt(d2.sum(axis=1) / obs.mask.sum(axis=1))
+    return res.rvecs, res.tvecs, per_view_rms(obs, res.residuals)
 
 
 def within_reach(image_points, folds: np.ndarray, image_size) -> list:
