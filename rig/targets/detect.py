@@ -552,6 +552,23 @@ def neighbour_spacing(grid: np.ndarray) -> np.ndarray:
     return d
 
 
+def _window_planes(img: np.ndarray, uv: np.ndarray, radius: np.ndarray):
+    """The image and its Sobel gradients over the box that holds every window.
+
+    Returns ``(planes, (x0, y0))``: ``planes`` (h, w, 3) float32 of ``I, ∂I/∂x, ∂I/∂y``
+    over the box around ``uv`` (N, 2) padded by the largest ``radius`` (N,) and 3 px
+    (clipped to the image), and the box's top-left pixel.
+    """
+    h, w = img.shape
+    pad = int(np.ceil(radius.max(initial=1.0))) + 3
+    x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
+    x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
+    roi = img[y0:y1, x0:x1].astype(np.float32)
+    planes = cv2.merge([roi, cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                        cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    return planes, (x0, y0)
+
+
 def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
                       iterations: int = 12):
     """Centres of point symmetry of the image near ``uv0``, by Gauss–Newton.
@@ -586,13 +603,7 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     uv = np.asarray(uv0, dtype=np.float64).copy()
     radius = np.asarray(radius, dtype=np.float64)
     # Work in the corners' bounding box: the gradients of the whole frame are not needed.
-    h, w = img.shape
-    pad = int(np.ceil(radius.max(initial=1.0))) + 3
-    x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
-    x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
-    roi = img[y0:y1, x0:x1].astype(np.float32)
-    planes = cv2.merge([roi, cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
-                        cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    planes, (x0, y0) = _window_planes(img, uv, radius)
     uv -= (x0, y0)
     p = (_HALF_DISC[None] * radius[:, None, None]).astype(np.float32)  # (N, K, 2)
     step_len = np.full(len(uv), np.inf)
@@ -739,13 +750,8 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
     S = 0.5 * (der[:, 2, :, None, None] * outer(g0, g0)[:, None]
                + der[:, 3, :, None, None] * (outer(g0, g1) + outer(g1, g0))[:, None]
                + der[:, 4, :, None, None] * outer(g1, g1)[:, None])  # (M, 2, 2, 2)
-    h, w = img.shape
-    pad = int(np.ceil(radius.max(initial=1.0))) + 3
-    x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
-    x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
-    roi = img[y0:y1, x0:x1].astype(np.float32)
-    grads = cv2.merge([cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
-                       cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    planes, (x0, y0) = _window_planes(img, uv, radius)
+    grads = np.ascontiguousarray(planes[..., 1:])
     p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
     c = (uv - (x0, y0))[:, None]
     J = bilinear_samples(grads, c + p) - bilinear_samples(grads, c - p)  # (M, K, 2)
