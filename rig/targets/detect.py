@@ -44,6 +44,19 @@ none.  On the real udacity set it finds all 20 views where SB finds 18 and class
 ``calibration1`` and ``5``, whose last row of inner corners is just inside the image (those
 corners are then dropped, their windows leaving the image).
 
+Real boards, as they come (version 5), measured on OpenCV's 13 sample stereo pairs
+(``samples/data/left*.jpg``, ``right*.jpg``; 640×480, 9×6): version 4 found 20 of the 26
+images and only 8 of the pairs.  In 6 images a stray X-like junction just past the board's
+border (its outer squares against the background) grew the grid a row too large, and growth
+stopped at the board's size before the rest of the board was reached; in ``left04`` it
+took the board shown on a monitor in the background (the camera's own live view, at a
+tenth of the size).  Version 5 crops a grown grid to the board's window and takes the
+largest of the boards in view: all 26 images, every pair; median distance to OpenCV's
+``cornerSubPix`` (5×5 window) corners 0.08 px.  ``cv2.stereoCalibrate`` with the sample's
+flags gives 0.4416 px RMS from our corners against 0.6050 px from the sample's own
+(``findChessboardCorners`` + ``cornerSubPix`` 11×11, the same run), whose window reaches
+past the board's outer corners (up to 4 px off there).
+
 Why corners went wrong (measured on ``tests/bench/bench_detect_accuracy.py``'s hard views:
 640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens set of
 ``../shared/data/udacity-camera-cal``):
@@ -159,8 +172,9 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 #: any change that moves a corner, so the detection cache does not serve stale ones.
 #: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks; 3: our own grid
 #: finder (:mod:`rig.targets.grid`) for ``"auto"``; 4: the curvature offset taken back
-#: (:func:`curvature_bias`).
-DETECTOR_VERSION = 4
+#: (:func:`curvature_bias`); 5: grids cropped to the board past stray border candidates,
+#: and the largest of several boards in view taken (:mod:`rig.targets.grid`, step 4).
+DETECTOR_VERSION = 5
 
 
 #: The choices of :attr:`DetectorSettings.chessboard_method`.
@@ -215,7 +229,8 @@ class DetectorSettings:
                   len(_HALF_DISC))
         finder = (grid_finder.HESSIAN_SIGMA, grid_finder.MIN_RELATIVE_RESPONSE,
                   grid_finder.RING_RADIUS, grid_finder.MIN_RING_SYMMETRY,
-                  grid_finder.GROW_TOLERANCE, grid_finder.MIN_FILL)
+                  grid_finder.GROW_TOLERANCE, grid_finder.MIN_FILL, grid_finder.MAX_SEEDS,
+                  grid_finder.OVERSHOOT, grid_finder.MAX_STRAY_FILL)
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
                 f"minch={self.min_charuco_corners};partial={self.partial_chessboard};"
                 f"v={DETECTOR_VERSION};"

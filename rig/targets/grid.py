@@ -29,12 +29,19 @@ hundred candidates.
    ``GROW_TOLERANCE`` grid steps of the prediction (along each local grid direction),
    whose edges are along the grid steps and whose polarity is the place's, is taken; all
    places of a wavefront at once, until none is added.
-4. *Identity*: the grown grid must span exactly the board's ``cols × rows`` (either way
-   round) with at least ``MIN_FILL`` of its places found; the missing ones are filled
-   with their prediction (the refinement and checks then keep or drop them).  A grid
-   smaller than the board is a partial view, ambiguous for a plain chessboard by a shift
-   (module doc of :mod:`rig.targets.detect`), and is returned only on request
-   (``partial=True``); a larger one is not this board.
+4. *Identity*: growth may run up to ``OVERSHOOT`` lines past the board's size, and the
+   grown grid is cropped to the window of the board's size that holds most of its corners
+   (:func:`_board_window`): real boards have stray X-like junctions just past their
+   border.  A line outside that window with ``MAX_STRAY_FILL`` of its places found makes
+   it a larger pattern, which is refused.  The grid must then span exactly the board's
+   ``cols × rows`` (either way round) with at least ``MIN_FILL`` of its places found; the
+   missing ones are filled with their prediction (the refinement and checks then keep or
+   drop them).  A grid smaller than the board is a partial view, ambiguous for a plain
+   chessboard by a shift (module doc of :mod:`rig.targets.detect`), and is returned only
+   on request
+   (``partial=True``); a larger one is not this board.  ``MAX_SEEDS`` seeds are grown
+   even after a board is found, and of several boards in view (a monitor showing the
+   camera's own live view, a poster) the largest complete one in the image is returned.
 """
 
 from __future__ import annotations
@@ -76,7 +83,20 @@ MIN_FILL = 0.8
 MIN_PARTIAL_FILL = 0.5
 
 #: Seeds tried before giving up.
-MAX_SEEDS = 4
+MAX_SEEDS = 6
+
+#: Lines (rows or columns) a grid may grow past the board's size before growth stops.  A
+#: real board's border often holds an X-like junction or two next to its outer corners (the
+#: outer squares against a dark background, a hand, a frame): measured on OpenCV's sample
+#: pairs, such a candidate grew 6 of the 26 grids a row too large, where stopping at the
+#: board's size cut off the rest of the board.  The grid is cropped to the board
+#: (:func:`_board_window`).
+OVERSHOOT = 2
+
+#: A line beyond the board's window with at least this fraction of its places found makes
+#: the grid a larger pattern (another board, a tiled floor), not this board with a few
+#: stray candidates at its border.
+MAX_STRAY_FILL = 0.5
 
 
 def saddle_candidates(img: np.ndarray, n_expected: int = 50):
@@ -428,6 +448,7 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
     size = 2 * big + 1
     tried = np.zeros(len(pts), bool)
     reason = "no seed of 3 × 3 corners"
+    grids = []  # (complete, extent, grid)
     n_seeds = 0
     for i in np.argsort(-resp):
         if n_seeds >= MAX_SEEDS:
@@ -438,41 +459,96 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
         if seed is None:
             continue
         n_seeds += 1
-        ids, z = grow_grid(pts, dirs, bright, tree, seed, size, (big, small))
+        ids, z = grow_grid(pts, dirs, bright, tree, seed, size,
+                           (big + OVERSHOOT, small + OVERSHOOT))
         tried[ids[ids >= 0]] = True
-        r_used = np.nonzero((ids >= 0).any(axis=1))[0]
-        c_used = np.nonzero((ids >= 0).any(axis=0))[0]
-        sub = z[r_used[0]:r_used[-1] + 1, c_used[0]:c_used[-1] + 1]
-        found = np.isfinite(sub)
-        shape = sub.shape
-        if shape == (cols, rows) and cols != rows:
-            sub, found = sub.T, found.T
-        fits = sub.shape[0] <= rows and sub.shape[1] <= cols
-        if not fits and sub.shape[0] <= cols and sub.shape[1] <= rows:
-            sub, found, fits = sub.T, found.T, True
-        # A partial grid must still span the whole board one way (cut along one side) and
-        # hold 40 % of its corners: small parts are where a sheared labelling was seen.
-        one_side = sub.shape[0] == rows or sub.shape[1] == cols
-        smaller = (fits and sub.shape != (rows, cols) and one_side
-                   and found.sum() >= 0.4 * n_points)
-        if sub.shape != (rows, cols) and not (partial and smaller):
-            reason = (f"the grid grown from the best seed spans {shape[0]} × {shape[1]} "
+        out, why = _grid_of_board(ids, z, rows, cols, partial)
+        if out is None:
+            reason = why
+            continue
+        complete = bool(np.isfinite(out).all())
+        grids.append((complete, float(np.ptp(out[np.isfinite(out[..., 0])], axis=0).prod()),
+                      out))
+    if not grids:
+        return None, reason
+    # Several boards (a monitor showing the camera's own view, a poster): the nearest,
+    # the largest complete one in the image, is the one being waved at the camera.
+    return max(grids, key=lambda t: t[:2])[2], ""
+
+
+def _grid_of_board(ids: np.ndarray, z: np.ndarray, rows: int, cols: int, partial: bool):
+    """The board's grid ``(rows, cols, 2)`` (or a partial one) of a grown grid, or (None, why).
+
+    Steps 4 of the module doc: the grown grid's box is cropped to the board's window, must
+    span the board (or, with ``partial``, one whole side of it and 40 % of its corners) and
+    be ``MIN_FILL`` (``MIN_PARTIAL_FILL``) found; its holes are filled with predictions,
+    except where a partial view's places are past the image edge (NaN).
+    """
+    n_points = rows * cols
+    r_used = np.nonzero((ids >= 0).any(axis=1))[0]
+    c_used = np.nonzero((ids >= 0).any(axis=0))[0]
+    sub = z[r_used[0]:r_used[-1] + 1, c_used[0]:c_used[-1] + 1]
+    shape = sub.shape
+    sub, why = _board_window(sub, rows, cols)
+    if sub is None:
+        return None, why
+    if sub.shape == (cols, rows) and cols != rows:
+        sub = sub.T
+    found = np.isfinite(sub)
+    fits = sub.shape[0] <= rows and sub.shape[1] <= cols
+    if not fits and sub.shape[0] <= cols and sub.shape[1] <= rows:
+        sub, found, fits = sub.T, found.T, True
+    # A partial grid must still span the whole board one way (cut along one side) and
+    # hold 40 % of its corners: small parts are where a sheared labelling was seen.
+    one_side = sub.shape[0] == rows or sub.shape[1] == cols
+    smaller = (fits and sub.shape != (rows, cols) and one_side
+               and found.sum() >= 0.4 * n_points)
+    if sub.shape != (rows, cols) and not (partial and smaller):
+        return None, (f"the grid grown from the best seed spans {shape[0]} × {shape[1]} "
                       f"corners, not {rows} × {cols}")
-            continue
-        # A cut-off board's grid has the image border across its box, not along it.
-        need = (MIN_PARTIAL_FILL if smaller else MIN_FILL) * sub.size
-        if found.sum() < need:
-            reason = f"the grid has only {int(found.sum())} of {sub.size} corners"
-            continue
-        sub = _filled(sub)
-        if sub is None:
-            reason = "the grid has holes that cannot be predicted"
-            continue
-        out = np.stack([sub.real, sub.imag], axis=-1)
-        if smaller:  # only what was seen: the filled places are guesses past the edge
-            out[~found] = np.nan
-        return out, ""
-    return None, reason
+    # A cut-off board's grid has the image border across its box, not along it.
+    need = (MIN_PARTIAL_FILL if smaller else MIN_FILL) * sub.size
+    if found.sum() < need:
+        return None, f"the grid has only {int(found.sum())} of {sub.size} corners"
+    sub = _filled(sub)
+    if sub is None:
+        return None, "the grid has holes that cannot be predicted"
+    out = np.stack([sub.real, sub.imag], axis=-1)
+    if smaller:  # only what was seen: the filled places are guesses past the edge
+        out[~found] = np.nan
+    return out, ""
+
+
+def _board_window(sub: np.ndarray, rows: int, cols: int):
+    """The board's window of a grown grid (either way round), or (None, why).
+
+    ``sub`` (complex, NaN where no corner was found) is the grown grid's bounding box.  A
+    box no larger than the board is returned as it is.  Otherwise the window of the board's
+    size (or of the box's, along a side where the box is the smaller) that holds the most
+    found places is taken.  The box is refused if a line of it outside that window holds
+    ``MAX_STRAY_FILL`` of a line's places (a pattern larger than the board), or if another
+    window holds as many (which one is the board is then not known).
+    """
+    h, w = sub.shape
+    if (h <= rows and w <= cols) or (h <= cols and w <= rows):
+        return sub, ""
+    larger = f"the grid grown from the best seed spans {h} × {w} corners, not {rows} × {cols}"
+    found = np.isfinite(sub).astype(np.int64)
+    integral = np.pad(found.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    windows = []  # (count, i, j, r, c)
+    for r, c in {(min(rows, h), min(cols, w)), (min(cols, h), min(rows, w))}:
+        n = integral[r:, c:] - integral[:-r, c:] - integral[r:, :-c] + integral[:-r, :-c]
+        windows += [(int(n[i, j]), i, j, r, c) for i, j in np.ndindex(*n.shape)]
+    windows.sort(key=lambda t: -t[0])
+    n_best, i, j, r, c = windows[0]
+    if len(windows) > 1 and windows[1][0] == n_best:
+        return None, larger + " (which part is the board is ambiguous)"
+    outside = found.copy()
+    outside[i:i + r, j:j + c] = 0
+    if (outside[:, j:j + c].sum(axis=1).max() >= MAX_STRAY_FILL * c
+            or outside[i:i + r].sum(axis=0).max() >= MAX_STRAY_FILL * r):
+        return None, larger
+    return sub[i:i + r, j:j + c], ""
 
 
 def filled_grid(grid: np.ndarray):

@@ -5,6 +5,7 @@ grid for a board of another size or one cut off by the image edge."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -185,3 +186,66 @@ def test_many_candidates_are_sampled():
     pts, _, _, _ = saddle_candidates(img, 54)
     assert len(pts) > 0
     assert find_chessboard_grid(img, 9, 6)[0] is None
+
+
+def _fronto_view(board, texture=None):
+    """A 9×6 board in the lower right of the default left camera, and its true corners."""
+    rig = default_rig()
+    M = np.eye(4)
+    M[:3, :3] = rotation_from_rvec(np.array([0.15, -0.2, 0.05]))
+    M[:3, 3] = (-0.014, 0.026, 0.7)
+    img = render_board(rig.left, M, board, texture=texture, noise_sigma=1.0, rng=3)
+    uv = rig.left.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]),
+                                 M[:3, 3])
+    return img, uv
+
+
+def test_a_stray_x_junction_past_the_border_does_not_hide_the_board():
+    # Real boards often have an X-like junction or two just past their outer corners (the
+    # outer squares against a dark background or a hand): on OpenCV's sample pairs one grew
+    # 6 of 26 grids a row too large, and growth that stopped at the board's size then
+    # missed the rest of the board.  Here two squares continue the pattern past the top
+    # border, which makes one X one step beyond the first row.
+    board = parse_board("chessboard:9x6:0.035")
+    s = board.square
+
+    def texture(xy):
+        out = board.texture(xy)
+        x, y = xy[..., 0], xy[..., 1]
+        patch = (x >= 3 * s) & (x < 5 * s) & (y >= -2 * s) & (y < -s)
+        dark = ((np.floor(x / s) + np.floor(y / s)).astype(int) & 1) == 0
+        return np.where(patch, np.where(dark, 0.1, 0.9), out).astype(np.float32)
+
+    img, uv = _fronto_view(board, texture)
+    pts, _, _, _ = saddle_candidates(img, board.n_points)
+    stray = uv[4] + (uv[4] - uv[board.cols + 4])  # one row beyond corner (0, 4)
+    assert np.linalg.norm(pts - stray, axis=1).min() < 1.5  # the stray X is a candidate
+    grid, why = find_chessboard_grid(img, board.cols, board.rows)
+    assert grid is not None, why
+    assert np.median(_lattice_errors(grid, uv, board.rows, board.cols)) < 1.0
+    d = detect(img, board)
+    assert d.found and len(d.ids) == board.n_points
+    assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.3
+
+
+def test_a_smaller_copy_of_the_board_in_view_is_not_taken():
+    # A monitor showing the camera's own live view (as in OpenCV's sample left04.jpg): a
+    # small, sharp copy of the board whose corners respond more strongly than the real one.
+    board = parse_board("chessboard:9x6:0.035")
+    img, uv = _fronto_view(board)
+    small = cv2.resize(img, None, fx=1 / 3, fy=1 / 3, interpolation=cv2.INTER_AREA)
+    img[:small.shape[0], :small.shape[1]] = small
+    d = detect(img, board)
+    assert d.found, d.reason
+    assert len(d.ids) >= board.n_points - 2
+    assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.3
+
+
+def test_a_larger_pattern_is_not_cropped_to_the_board():
+    # Cropping a grown grid to the board's window is only for a few stray candidates: a
+    # pattern one full row larger is another board, not this one with a stray row.
+    board = parse_board("chessboard:9x6:0.035")
+    img, _ = _fronto_view(board)
+    assert find_chessboard_grid(img, board.cols, board.rows - 1)[0] is None
+    assert find_chessboard_grid(img, board.cols - 1, board.rows)[0] is None
+    assert not detect(img, parse_board("chessboard:9x5:0.035")).found
