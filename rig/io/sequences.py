@@ -568,15 +568,21 @@ def select_views(features: np.ndarray, max_views: int) -> np.ndarray:
 
 
 def view_coverage(feats: np.ndarray, cameras: tuple[str, ...] = ("left", "right")) -> dict:
-    """Per camera and ROS measure ``{min, max, progress}`` of kept views' features
-    (V, 4 × len(cameras))."""
+    """Per camera and ROS measure ``{min, max, progress}`` of the kept views.
+
+    ``feats`` (V, 4 × len(cameras)) are :func:`selection_features` (the measures over their
+    ROS ranges); ``min`` and ``max`` are the measures themselves (X, Y in image widths and
+    heights, size and skew as :func:`view_features`), ``progress = min(1, (max − min) /
+    range)`` as ROS's bars.
+    """
     out = {}
     for cam, off in zip(cameras, range(0, 4 * len(cameras), 4), strict=True):
         c = {}
         for j, name in enumerate(("X", "Y", "size", "skew")):
             col = feats[:, off + j] if len(feats) else np.zeros(1)
             lo, hi = float(col.min()), float(col.max())
-            c[name] = {"min": lo, "max": hi, "progress": min(1.0, (hi - lo) / ROS_RANGES[name])}
+            r = ROS_RANGES[name]
+            c[name] = {"min": lo * r, "max": hi * r, "progress": min(1.0, hi - lo)}
         out[cam] = c
     out["n_views"] = int(len(feats))
     return out

@@ -12,6 +12,7 @@ import pytest
 
 from calibration.poses import rvec_from_rotation
 from rig.io.sequences import (
+    ROS_RANGES,
     BoardNotFoundError,
     ImageSizeError,
     MissingFileError,
@@ -141,6 +142,18 @@ def test_selection_cap_and_coverage(seq):
         assert set(cov[cam]) == {"X", "Y", "size", "skew"}
         for v in cov[cam].values():
             assert 0 <= v["min"] <= v["max"] and 0 <= v["progress"] <= 1
+        # The measures themselves, not over their ranges: X and Y are the board's centre
+        # over the image size, skew is at most 1, and progress is the span over ROS's range.
+        size = res.image_size_left if cam == "left" else res.image_size_right
+        uv = np.array([(v.left if cam == "left" else v.right) for v in res.views])
+        centre = uv.mean(axis=1) / np.asarray(size, float)
+        assert cov[cam]["X"]["min"] <= centre[:, 0].min() + 0.05
+        assert cov[cam]["X"]["max"] >= centre[:, 0].max() - 0.05
+        assert cov[cam]["X"]["max"] <= 1 and cov[cam]["Y"]["max"] <= 1
+        assert cov[cam]["skew"]["max"] <= 1
+        for name, rng in ROS_RANGES.items():
+            c = cov[cam][name]
+            assert c["progress"] == pytest.approx(min(1.0, (c["max"] - c["min"]) / rng))
     # Left X of the kept views spans at least as much as any 3 frames in time order.
     f = np.array([[0.0, 0], [1, 0], [0, 1], [1, 1], [0.5, 0.5], [0.51, 0.5], [0.49, 0.5]])
     assert set(select_views(f, 4)) == {0, 1, 2, 3}
