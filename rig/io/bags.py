@@ -3,10 +3,13 @@
 Reads ROS 1 ``.bag`` files and ROS 2 bags (a folder with ``metadata.yaml`` and sqlite3 or
 mcap storage, or the storage file itself) through ``rosbags.highlevel.AnyReader``.
 Messages are ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``8UC1``, ``16UC1``, ``bgr8``,
-``rgb8``, ``bgra8``, ``rgba8`` and the ``bayer_*8`` encodings; every image is turned into
-8-bit grey) or ``sensor_msgs/CompressedImage`` (anything ``cv2.imdecode`` reads).  Frames
-are ordered by header stamp, whatever order they arrived in; a repeated stamp keeps the
-first message and is reported.
+``rgb8``, ``bgra8``, ``rgba8``, the ``bayer_*8`` encodings and 4:2:2 ``yuv422`` (UYVY, as
+ROS names it), ``uyvy``, ``yuv422_yuy2``, ``yuyv``; every image is turned into 8-bit grey)
+or ``sensor_msgs/CompressedImage`` (anything ``cv2.imdecode`` reads).  Frames are ordered
+by header stamp, whatever order they arrived in; a repeated stamp keeps the first message.
+A driver that leaves the header stamp at zero (more than ``MAX_REPEATED_STAMPS`` of the
+messages repeat a stamp) is stamped by the bag's record times instead, and the summary
+says so (``stamp_source``).
 
 Writing (:func:`write_stereo_bag`, for the synthetic recordings): ROS 1 (``bag1``) or ROS 2
 (``bag2``, sqlite3 or mcap storage), a raw ``mono8`` topic and a JPEG-compressed one.
@@ -32,7 +35,14 @@ IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 _BAYER = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerBG2GRAY,
           "bayer_gbrg8": cv2.COLOR_BayerGB2GRAY, "bayer_grbg8": cv2.COLOR_BayerGR2GRAY}
 _COLOUR = {"bgr8": (3, cv2.COLOR_BGR2GRAY), "rgb8": (3, cv2.COLOR_RGB2GRAY),
-           "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY)}
+           "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY),
+           # 4:2:2 as USB cameras send it (usb_cam, v4l2_camera): ROS's "yuv422" is UYVY.
+           "yuv422": (2, cv2.COLOR_YUV2GRAY_UYVY), "uyvy": (2, cv2.COLOR_YUV2GRAY_UYVY),
+           "yuv422_yuy2": (2, cv2.COLOR_YUV2GRAY_YUY2), "yuyv": (2, cv2.COLOR_YUV2GRAY_YUY2)}
+
+#: Header stamps are taken unless more than this fraction of a topic's messages repeat an
+#: earlier one (drivers that leave the stamp at zero); the bag's record times are then used.
+MAX_REPEATED_STAMPS = 0.1
 
 
 @dataclass
@@ -52,6 +62,9 @@ class BagTopic:
         Messages dropped for repeating an earlier stamp.
     keys : list of str
         SHA-1 of each of those frames' serialized message: its detection cache key.
+    stamp_source : str
+        ``"header stamps"``, or the bag's record times when the headers' stamps repeat
+        (``MAX_REPEATED_STAMPS``), with the reason.
     """
 
     bag: Path
@@ -61,6 +74,7 @@ class BagTopic:
     order: np.ndarray
     repeated: int = 0
     keys: list = field(default_factory=list)
+    stamp_source: str = "header stamps"
 
 
 def _reader(path: Path):
@@ -124,9 +138,10 @@ def bag_topic(path, topic: str) -> BagTopic:
         if msgtype not in IMAGE_TYPES:
             raise SequenceError(f"{path}: topic {topic} carries {msgtype}, not "
                                 "sensor_msgs/Image or sensor_msgs/CompressedImage")
-        stamps, keys = [], []
-        for _, _, raw in reader.messages(connections=conns):
+        stamps, recorded, keys = [], [], []
+        for _, t_ns, raw in reader.messages(connections=conns):
             stamps.append(header_stamp_ns(raw, reader.is2))
+            recorded.append(t_ns)
             keys.append(hashlib.sha1(raw).hexdigest())
         if not stamps:
             others = ", ".join(f"{c.topic} ({c.msgcount})" for c in reader.connections
@@ -136,10 +151,17 @@ def bag_topic(path, topic: str) -> BagTopic:
     finally:
         reader.close()
     stamps = np.asarray(stamps, dtype=np.int64)
+    source = "header stamps"
+    n_repeated = len(stamps) - len(np.unique(stamps))
+    if n_repeated > MAX_REPEATED_STAMPS * len(stamps):
+        stamps = np.asarray(recorded, dtype=np.int64)
+        source = (f"bag record times ({n_repeated} of the {len(recorded)} header stamps "
+                  "repeat an earlier one)")
     order = np.argsort(stamps, kind="stable")  # out-of-order arrival
     keep = np.concatenate([[True], np.diff(stamps[order]) > 0]) if len(order) else order
     return BagTopic(path, topic, msgtype, stamps[order][keep], order[keep],
-                    int(len(order) - keep.sum()), [keys[int(o)] for o in order[keep]])
+                    int(len(order) - keep.sum()), [keys[int(o)] for o in order[keep]],
+                    source)
 
 
 def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
@@ -173,7 +195,7 @@ def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
         ch, code = _COLOUR[enc]
         return cv2.cvtColor(np.ascontiguousarray(rows[:, : ch * w].reshape(h, w, ch)), code)
     raise SequenceError(f"{where}: image encoding {enc!r} is not supported (mono8, mono16, "
-                        f"bgr8, rgb8, bgra8, rgba8, {', '.join(_BAYER)})")
+                        f"{', '.join(_COLOUR)}, {', '.join(_BAYER)})")
 
 
 def iter_topic_images(topic: BagTopic, wanted=None):

@@ -182,7 +182,7 @@ def bag_frames(bag, topic: str) -> CameraFrames:
     """One camera's frames from an image topic of a ROS bag, by header stamp."""
     t = bag_topic(bag, topic)  # raises, naming the topics that have images, on none
     return CameraFrames([f"{bag}:{topic}@{s}" for s in t.stamps_ns], t.stamps_ns * 1e-9,
-                        "header stamps", bag=t)
+                        t.stamp_source, bag=t)
 
 
 def frame_keys(frames: CameraFrames) -> list[str]:

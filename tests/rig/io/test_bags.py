@@ -53,8 +53,15 @@ def test_every_encoding_decodes_to_the_same_grey(grey):
     ok, jpg = cv2.imencode(".png", grey)
     comp = SimpleNamespace(format="png", data=jpg.ravel())
     np.testing.assert_array_equal(decode_image(comp, "sensor_msgs/msg/CompressedImage"), grey)
-    with pytest.raises(SequenceError, match="encoding 'yuv422' is not supported"):
-        decode_image(_raw(grey, "yuv422"), T, "x")
+    # 4:2:2 as USB cameras send it: luma in every other byte (UYVY: odd bytes, YUYV: even).
+    chroma = ((np.arange(grey.shape[1]) * 37) % 256).astype(np.uint8)[None].repeat(31, 0)
+    uyvy = np.stack([chroma, grey], axis=-1)
+    yuyv = np.stack([grey, chroma], axis=-1)
+    for enc, img in (("yuv422", uyvy), ("uyvy", uyvy), ("yuyv", yuyv), ("yuv422_yuy2", yuyv)):
+        even = img[:, :44]  # 4:2:2 needs an even width
+        np.testing.assert_array_equal(decode_image(_raw(even, enc), T), grey[:, :44])
+    with pytest.raises(SequenceError, match="encoding '32FC1' is not supported"):
+        decode_image(_raw(grey, "32FC1"), T, "x")
 
 
 @pytest.mark.parametrize("fmt,storage", [("bag1", "sqlite3"), ("bag2", "sqlite3"),
@@ -78,6 +85,22 @@ def test_frames_come_back_in_stamp_order(tmp_path, grey, fmt, storage):
     assert max(np.abs(got_b[k].astype(int) - images[k]).mean() for k in range(6)) < 2
     with pytest.raises(SequenceError, match=r"no topic '/c'; it has: /a \(sensor_msgs/msg/Image"):
         bag_topic(path, "/c")
+
+
+@pytest.mark.parametrize("fmt", ["bag1", "bag2"])
+def test_header_stamps_left_at_zero_fall_back_to_record_times(tmp_path, grey, fmt):
+    # Some drivers never set header.stamp: every frame would repeat stamp 0 and all but
+    # one would be dropped as repeats; the bag's own record times order them instead.
+    images = [np.roll(grey, 3 * k, axis=1) for k in range(5)]
+    received = np.arange(5, dtype=np.int64) * 33_000_000 + 10**18
+    path = tmp_path / ("z.bag" if fmt == "bag1" else "z2")
+    write_stereo_bag(path, fmt, {"/a": (np.zeros(5, np.int64), images, False, received)})
+    t = bag_topic(path, "/a")
+    np.testing.assert_array_equal(t.stamps_ns, received)
+    assert t.stamp_source.startswith("bag record times (4 of the 5 header stamps")
+    got = dict(iter_topic_images(t))
+    for k in range(5):
+        np.testing.assert_array_equal(got[k], images[k])
 
 
 @pytest.mark.parametrize("fmt", ["bag1", "bag2"])
