@@ -494,11 +494,12 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
     from rig.io.registration import save_registration
     from rig.synth.scene import detect_targets, triangulate_targets
 
+    arm.cmd.stop()  # hold still while the visits are planned (see drive_to)
     visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported, plan=arm.cmd.plan)
     q_rep, q_true, t_visit = [], [], []
     sigma_q = cfg.get("robot.repeatability", float, default=0.0, min_value=0.0)
     for q in visits:
-        arm.cmd.move_to(q)
+        drive_to(arm, q)
         q_rep.append(arm.cmd.q_reported.copy())
         q_true.append(_settle(arm, sigma_q, rng))
         t_visit.append(arm.sim.time)
@@ -590,7 +591,10 @@ class Move:
     simulator times; ``branch`` the IK branch; ``path`` the trajectory's kind of the last
     move (``"line"``: a straight tool line, ``"quintic"``: joint space, see
     ``guidance.trajectory.plan_move``); ``tool_tip_sigma_mm`` the predicted 1σ of the tip's
-    error, open and closed loop (:mod:`rig.accuracy`).
+    error, open and closed loop (:mod:`rig.accuracy`); ``path_deviation_mm`` how far the tool
+    tip (FK of the reported joints) left the straight segment from where it was at
+    ``t_start`` (the previous target) to ``reached_base``, every move to this target and
+    its corrections included.
     """
 
     target: int
@@ -610,6 +614,7 @@ class Move:
     gaps_mm: list = field(default_factory=list)
     loop_status: str = "off"
     tool_tip_sigma_mm: dict = field(default_factory=dict)
+    path_deviation_mm: float = float("nan")
 
 
 @dataclass
@@ -820,13 +825,38 @@ def _settle(arm: Arm, sigma_q: float, rng) -> np.ndarray:
     return arm.sim.q.copy() + (rng.normal(0.0, sigma_q, 6) if sigma_q > 0 else 0.0)
 
 
-def _move_checked(arm: Arm, tool_robot, goal, tol: float, what: str):
-    """IK for ``goal`` ((3,) or (4, 4)), drive there, confirm from the reported joints;
-    returns ``(IKSolution, reached (3,), arrival error (m), trajectory kind)``."""
+def drive_to(arm: Arm, q_goal, mode: str = "auto"):
+    """Plan (``mode`` as :meth:`guidance.DriveCommander.plan`) and check the move to
+    ``q_goal`` (6,) (rad) while the drives hold still, then enable them and stream it;
+    returns the ``JointTrajectory``.
+
+    Enabled drives fault (EMCY 0x8700 SYNC_LOST) when no SYNC comes for their watchdog's
+    second, and planning (IK, the path, its collision check) takes that long on a loaded
+    machine; quick-stopped, at rest, they are not watched.  So, as ``guidance.guide`` plans
+    before it enables, the path is checked before anything moves and streamed unchanged
+    (``stream`` refuses one that does not start at the reported joints)."""
+    arm.cmd.stop()
+    traj = arm.cmd.plan(q_goal, mode=mode)
+    arm.cmd.enable()
+    return arm.cmd.stream(traj)
+
+
+def _move_checked(arm: Arm, tool_robot, goal, tol: float, what: str, mode: str = "auto"):
+    """IK for ``goal`` ((3,) or (4, 4)) while the drives hold still, drive there
+    (:func:`drive_to` with ``mode``), confirm from the reported joints; returns
+    ``(IKSolution, reached (3,), arrival error (m), trajectory kind)``."""
     p = np.asarray(goal, float)
     p = p[:3, 3] if p.shape == (4, 4) else p
+    from guidance import BranchChange
+
+    arm.cmd.stop()
     ik = tool_robot.ik(goal, q_current=arm.cmd.q_reported)
-    traj = arm.cmd.move_to(ik.q)
+    try:
+        traj = drive_to(arm, ik.q, mode)
+    except BranchChange:  # refused as it was planned, before anything moved
+        if mode != "line":
+            raise
+        traj = drive_to(arm, ik.q, "joint")
     reached = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
     arrival = float(np.linalg.norm(reached - p))
     if arrival > tol:
@@ -911,7 +941,6 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
         if step > loop.max_step:  # the mean of bounded gaps cannot be farther; kept as a guard
             return q_true, steps, (f"not corrected: the move {1000 * step:.2f} mm exceeds "
                                    "closed_loop.max_step"), n, last
-        arm.cmd.enable()
         last = _move_checked(arm, tool_robot, T_goal, tol, f"target {k}, correction {n + 1}")
         q_true = _settle(arm, sigma_q, loop.rng)
         n += 1
@@ -967,14 +996,167 @@ VIEWS_TRIED = 3
 def _next_pose(arm: Arm, poses):
     """The next pose from :func:`facing_goals` (``None`` when there is none, or no loop):
     the drives hold still meanwhile, as the planning takes longer than they wait for a
-    SYNC."""
+    SYNC (the next move enables them, :func:`drive_to`)."""
     if poses is None:
         return None
     arm.cmd.stop()
+    return next(poses, None)
+
+
+#: How far (m) the planned tool tip may leave the straight segment of a move from one
+#: target to the next (or between poses at one target) for the move to count as straight
+#: (issue 11 allows 5 cm; a straight tool line keeps it within 1 mm).
+PATH_TOLERANCE = 0.01
+
+
+def segment_deviation_mm(P: np.ndarray, a, b) -> float:
+    """The largest distance (mm) of the points ``P`` (N, 3) from the segment ``a``–``b``
+    (3,) (m)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    s = np.clip((P - a) @ d / max(float(d @ d), 1e-18), 0.0, 1.0)
+    return 1000 * float(np.linalg.norm(P - a - s[:, None] * d, axis=1).max(initial=0.0))
+
+
+def _line_or_none(tool_robot, dt: float, q0, q1):
+    """The straight tool line from ``q0`` to ``q1`` (6,) (:func:`guidance.trajectory.
+    plan_move`, ``mode="line"``), None when the arm cannot follow it."""
+    from guidance import BranchChange, UnsafePath
+    from guidance.trajectory import plan_move
+
     try:
-        return next(poses, None)
-    finally:
-        arm.cmd.enable()
+        return plan_move(tool_robot, q0, q1, dt, mode="line")
+    except (BranchChange, UnsafePath):
+        return None
+
+
+def _path_option(arm: Arm, tool_robot, T_goal):
+    """How the tool gets from the reported joints to ``T_goal`` (4, 4) along the straight
+    segment between the tips, if it can: ``(IKSolution, legs, deviation (mm),
+    trajectories)``, ``legs`` the ``(T_base_tool, mode)`` moves for :func:`_move_checked`.
+
+    One straight tool line; else two, one turning the tool about its tip and one moving it
+    with its orientation fixed, in either order (a line that turns and moves at once can
+    run into a joint limit: an elbow folded to its limit by a pose facing the rig); else a
+    joint-space quintic, ``deviation`` how far its tip leaves the segment.  None when
+    ``T_goal`` is out of reach.  The paths are not yet checked for collisions."""
+    from guidance import ForbiddenGoal, Unreachable
+    from guidance.trajectory import plan_move
+
+    q0, dt = arm.cmd.q_reported, arm.cmd.cycle_time
+    T0 = tool_robot.fk(q0)
+    try:
+        ik = tool_robot.ik(T_goal, q_current=q0)
+    except (Unreachable, ForbiddenGoal):
+        return None
+
+    def dev(trajs):
+        P = np.vstack([tool_robot.fk_batch(t.q)[:, :3, 3] for t in trajs])
+        return segment_deviation_mm(P, T0[:3, 3], T_goal[:3, 3])
+
+    line = _line_or_none(tool_robot, dt, q0, ik.q)
+    if line is not None:
+        return ik, [(T_goal, "line")], dev([line]), [line]
+    for R, t in ((T0[:3, :3], T_goal[:3, 3]), (T_goal[:3, :3], T0[:3, 3])):
+        V = np.eye(4)
+        V[:3, :3], V[:3, 3] = R, t
+        try:
+            ik_v = tool_robot.ik(V, q_current=q0)
+            ik_g = tool_robot.ik(T_goal, q_current=ik_v.q)
+        except (Unreachable, ForbiddenGoal):
+            continue
+        first = _line_or_none(tool_robot, dt, q0, ik_v.q)
+        second = None if first is None else _line_or_none(tool_robot, dt, ik_v.q, ik_g.q)
+        if second is not None:
+            return ik_g, [(V, "line"), (T_goal, "line")], dev([first, second]), [first, second]
+    quintic = plan_move(tool_robot, q0, ik.q, dt, mode="joint")
+    return ik, [(T_goal, "joint")], dev([quintic]), [quintic]
+
+
+def _collision_free(arm: Arm, trajs) -> bool:
+    """Whether the commander's path check passes every trajectory of ``trajs``."""
+    from guidance import UnsafePath
+
+    try:
+        for traj in trajs:
+            arm.cmd.check(traj)
+    except UnsafePath:
+        return False
+    return True
+
+
+def straight_first(poses, arm: Arm, tool_robot, from_home: bool):
+    """``(T_base_tool, IKSolution, legs, deviation_mm)`` for each ``(T_base_tool,
+    IKSolution)`` of ``poses`` (:func:`facing_goals`) whose path from where the arm is
+    (when the pose is drawn; :func:`_path_option`) passes the collision check, reordered:
+    those whose tool tip stays within :data:`PATH_TOLERANCE` of the straight segment as
+    they come, then the others, least deviation first.
+
+    Issue 11 wants the tool path between neighbouring targets within 5 cm of the straight
+    segment; a pose on another IK branch than the arm's (a wrist flip, the shoulder turned
+    back) or whose line crosses a singularity or a joint limit needs a joint-space quintic,
+    which left it by 41-1338 mm on seeds 57, 63, 88, 123 and 256 of the default demo when
+    the best-facing pose was taken.  The first pose of the first target (``from_home``:
+    from the arm's nominal pose, not a target) is taken as it comes (one leg, ``"auto"``,
+    deviation NaN)."""
+    later = []
+    for T_goal, ik in poses:
+        if from_home:
+            from_home = False
+            yield T_goal, ik, [(T_goal, "auto")], float("nan")
+            continue
+        opt = _path_option(arm, tool_robot, T_goal)
+        if opt is None:
+            continue
+        if opt[2] <= 1000 * PATH_TOLERANCE:
+            if _collision_free(arm, opt[3]):
+                yield T_goal, *opt[:3]
+        else:
+            later.append(T_goal)
+    # from where the arm is now (it may have moved since they were drawn)
+    opts = [(T, _path_option(arm, tool_robot, T)) for T in later]
+    for T_goal, opt in sorted(((T, o) for T, o in opts if o is not None),
+                              key=lambda c: c[1][2]):
+        if _collision_free(arm, opt[3]):
+            yield T_goal, *opt[:3]
+
+
+def _open_loop_option(arm: Arm, tool_robot, p):
+    """``(legs, deviation_mm)`` (:func:`_path_option`) of the tool tip's move to ``p`` (3,)
+    (base frame, m) without the closed loop, the tool's orientation kept, else the one of
+    the tool-point IK nearest the joints (an elbow at its limit may not keep it): the first
+    within :data:`PATH_TOLERANCE` of the straight segment, else the one that leaves it
+    least; its path passes the collision check.  None when neither does.  The drives hold
+    still meanwhile."""
+    from guidance import ForbiddenGoal, Unreachable
+
+    arm.cmd.stop()
+    q = arm.cmd.q_reported
+    kept = tool_robot.fk(q)
+    kept[:3, 3] = p
+    cands = [kept]
+    try:
+        cands.append(tool_robot.fk(tool_robot.ik(p, q_current=q).q))
+    except (Unreachable, ForbiddenGoal):
+        pass
+    opts = [o for T in cands if (o := _path_option(arm, tool_robot, T)) is not None]
+    opts.sort(key=lambda o: (o[2] > 1000 * PATH_TOLERANCE) * o[2])  # stable: kept first
+    for o in opts:
+        if _collision_free(arm, o[3]):
+            return o[1], o[2]
+    return None
+
+
+def path_deviation_mm(arm: Arm, tool_robot, t0: float, t1: float, a, b) -> float:
+    """The largest distance (mm) of the tool tip (FK of the joints the drives reported
+    between bus times ``t0`` and ``t1``, s) from the segment ``a``–``b`` (base frame, m)."""
+    rec = arm.cmd.record
+    t = np.asarray(rec.t, float)
+    on = (t > t0 + 1e-9) & (t <= t1 + 1e-9)
+    if not on.any():
+        return 0.0
+    q = np.asarray(rec.q_reported, float).reshape(-1, 6)[on]
+    return segment_deviation_mm(tool_robot.fk_batch(q)[:, :3, 3], a, b)
 
 
 def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
@@ -989,7 +1171,6 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
 
     tool_robot = Puma560(tool=scen.T_flange_tool, safe_workspace=arm.robot.safe_workspace)
     arm.cmd.robot = tool_robot
-    arm.cmd.enable()
     tol = cfg.get("robot.arrival_tolerance", float, min_value=1e-7)
     sigma_q = cfg.get("robot.repeatability", float, default=0.0, min_value=0.0)
     rng = np.random.default_rng(rng)
@@ -997,17 +1178,32 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
     for k, p in targets_base.items():
         t_start = arm.sim.time
         truth = scen.T_base_targets[k][:3, 3]
-        poses = None if loop is None else facing_goals(loop, k, p, tool_robot,
-                                                       arm.cmd.q_reported)
+        start = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
+        poses = None if loop is None else straight_first(
+            facing_goals(loop, k, p, tool_robot, arm.cmd.q_reported), arm, tool_robot,
+            from_home=not moves)
         planned = _next_pose(arm, poses)
         status, steps, n = ("off" if loop is None else "no roll of the tool shows its "
                             "marker beside the target"), [], 0
+        legs = [(p, "auto")]
+        if moves and (planned is None or not planned[3] <= 1000 * PATH_TOLERANCE):
+            # from a target no facing pose is a straight move away: the open-loop move
+            # instead if it is straighter (the loop is worth tenths of a mm, a swing of
+            # the arm leaves the segment by up to a metre)
+            alt = _open_loop_option(arm, tool_robot, p)
+            if alt is not None and (planned is None or alt[1] < planned[3]):
+                legs = alt[0]
+                if planned is not None:
+                    planned, status = None, ("no pose a straight move away shows the tool's "
+                                             "marker beside the target")
         for view in range(1, VIEWS_TRIED + 1):
-            goal = p if planned is None else planned[0]
-            # a straight tool line between neighbouring targets (plan_move: tool travel up
-            # to 0.5 m, same IK branch), a joint-space quintic for a far first move
-            ik, reached, arrival, path = _move_checked(arm, tool_robot, goal, tol,
-                                                       f"target {k}")
+            if planned is not None:
+                legs = planned[2]
+            # straight tool lines between neighbouring targets (straight_first or
+            # _open_loop_option found them), a joint-space quintic for a far first move
+            for goal, mode in legs:
+                ik, reached, arrival, path = _move_checked(arm, tool_robot, goal, tol,
+                                                           f"target {k}", mode)
             q_true = _settle(arm, sigma_q, rng)
             open_err = 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth))
             if planned is None:
@@ -1020,9 +1216,12 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
             if "gap_base" in seen[0] or view == VIEWS_TRIED:
                 break
             # the planner's judgement (no ground truth) was wrong for this pose, e.g. the
-            # marker's stalk hid the target: the next pose it would accept
+            # marker's stalk hid the target: the next pose it would accept, if a straight
+            # move (the tip held on the target) gets there; one on another IK branch
+            # would swing the arm about the target (1.18 m on seed 8 of the small demo)
+            # and the open-loop move stands
             nxt = _next_pose(arm, poses)
-            if nxt is None:
+            if nxt is None or not nxt[3] <= 1000 * PATH_TOLERANCE:
                 break
             planned = nxt
         if steps:
@@ -1035,11 +1234,12 @@ def guide_to_targets(cfg: DemoConfig, arm: Arm, scen: Scenario,
                  1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth)), t_start,
                  arm.sim.time, ik.branch, path, open_loop_error_mm=open_err, corrections=n,
                  gaps_mm=gaps, loop_status=status,
+                 path_deviation_mm=path_deviation_mm(arm, tool_robot, t_start, arm.sim.time,
+                                                     start, reached),
                  tool_tip_sigma_mm=predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported,
                                                        sigma_q, steps[-1] if steps else None))
         moves.append(m)
-    arm.cmd.enable()
-    arm.cmd.move_to(arm.robot.qn)
+    drive_to(arm, arm.robot.qn)
     arm.cmd.stop()
     return Guidance(tool_robot, moves, loop_steps)
 
@@ -1241,6 +1441,7 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
                   "reprojection_px": t.reprojection_error}
     tip = [m.tool_tip_error_mm for m in moves]
     tip_open = [m.open_loop_error_mm for m in moves]
+    between = [m.path_deviation_mm for m in moves[1:]]  # from the previous target
     return {
         "cameras": cams,
         "stereo": {"rms_px": rc.stereo.rms, "rms_left_px": rc.stereo.rms_left,
@@ -1263,6 +1464,7 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
                      "max_tool_tip_error_mm": max(tip) if tip else None,
                      "max_open_loop_error_mm": max(tip_open) if tip_open else None,
                      "corrections": sum(m.corrections for m in moves),
+                     "max_path_deviation_mm": max(between) if between else None,
                      "targets_reached": len(moves),
                      "targets_total": len(scen.T_base_targets)},
     }
@@ -1294,11 +1496,16 @@ def report_text(r: dict) -> str:
         lines.append(f"target {m['target']}: tool tip {m['tool_tip_error_mm']:.3f} mm from the "
                      f"true target (open loop {m['open_loop_error_mm']:.3f} mm, "
                      f"{m['corrections']} corrections: {m['loop_status']}{pred}; "
-                     f"{m['branch']}, {m['path']} path, arrival {m['arrival_error'] * 1e6:.1f} µm)")
+                     f"{m['branch']}, {m['path']} path, at most "
+                     f"{m.get('path_deviation_mm', float('nan')):.1f} mm off the straight "
+                     f"segment, arrival {m['arrival_error'] * 1e6:.1f} µm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
                  f"tip error {gg['max_tool_tip_error_mm']:.3f} mm (open loop "
-                 f"{gg['max_open_loop_error_mm']:.3f} mm, {gg['corrections']} corrections)")
+                 f"{gg['max_open_loop_error_mm']:.3f} mm, {gg['corrections']} corrections)"
+                 + ("" if gg.get("max_path_deviation_mm") is None else
+                    f"; tool paths between neighbouring targets at most "
+                    f"{gg['max_path_deviation_mm']:.1f} mm off the straight segments"))
     if "timings_s" in r:
         lines.append("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in
                                               r["timings_s"].items()))

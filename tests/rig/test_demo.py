@@ -1,6 +1,7 @@
 """``rig demo`` end to end on a small scenario, checked against its ground truth."""
 
 import json
+import time
 
 import cv2
 import numpy as np
@@ -54,32 +55,42 @@ def test_report_against_ground_truth(demo):
     assert report["timings_s"]["total"] > 0  # the duration itself: tests/bench/bench_demo.py
 
 
-def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
-    # issue 11 asks for 5 cm; the moves are straight tool lines
-    # (guidance.trajectory.plan_move), which keep it within 1 mm (joint-space quintics
-    # between the same targets leave the segment by 13-33 mm). The tool path is the FK of
-    # the joints the drives reported, decoded from the CAN log.
+def _tool_path_deviations_mm(out, moves) -> list[float]:
+    """Per move after the first: how far (mm) the tool tip left the straight segment from
+    the previous target's reached point to this one's, from its first move to its last
+    correction.  The tool path is the FK of the joints the drives reported, decoded from
+    the CAN log."""
     from guidance import Puma560
     from guidance.canlog import read_log
 
-    out, report = demo
     q = read_log(out / "can.asc")["q_reported"]
     t = np.arange(1, len(q) + 1) * 0.01  # bus time of each SYNC (cycle_time of the config)
     T_flange_tool = np.eye(4)
     T_flange_tool[2, 3] = 0.10  # robot.tool of configs/demo.toml
     P = Puma560(tool=T_flange_tool).fk_batch(q)[:, :3, 3]
-    moves = report["guidance"]["moves"]
-    assert len(moves) >= 2
+    devs = []
     for a, b in zip(moves[:-1], moves[1:], strict=True):
-        assert b["path"] == "line"
         pa, pb = np.asarray(a["reached_base"]), np.asarray(b["reached_base"])
         on = (t > b["t_start"] + 1e-6) & (t <= b["t_end"] + 1e-6)
         assert on.sum() > 10
         u = (pb - pa) / np.linalg.norm(pb - pa)
         X = P[on] - pa
         s = np.clip(X @ u, 0.0, np.linalg.norm(pb - pa))
-        assert np.linalg.norm(X - s[:, None] * u, axis=1).max() < 1e-3, (a["target"],
-                                                                        b["target"])
+        devs.append(1000 * float(np.linalg.norm(X - s[:, None] * u, axis=1).max()))
+    return devs
+
+
+def test_tool_path_between_neighbouring_targets_is_the_straight_segment(demo):
+    # issue 11 asks for 5 cm; the moves are straight tool lines
+    # (guidance.trajectory.plan_move), which keep it within 1 mm (joint-space quintics
+    # between the same targets leave the segment by 13-33 mm).
+    out, report = demo
+    moves = report["guidance"]["moves"]
+    assert len(moves) >= 2
+    assert all(b["path"] == "line" for b in moves[1:])
+    devs = _tool_path_deviations_mm(out, moves)
+    assert max(devs) < 1.0, devs
+    np.testing.assert_allclose([m["path_deviation_mm"] for m in moves[1:]], devs, atol=0.01)
 
 
 def test_closed_loop_is_reported_and_recorded(demo):
@@ -209,20 +220,20 @@ def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
     from guidance.commander import DriveCommander
     from rig.viz.readback import has_footer
 
-    calls = {"moves": 0, "stops": 0}
-    move, stop = DriveCommander.move_to, DriveCommander.stop
+    calls = {"moves": 0, "stops": 0}  # stops after the interrupt (every move stops first)
+    move, stop = DriveCommander.stream, DriveCommander.stop  # every move streams its path
 
-    def move_then_interrupt(self, q, **kw):
+    def move_then_interrupt(self, traj, **kw):
         calls["moves"] += 1
         if calls["moves"] == 3:
             raise KeyboardInterrupt
-        return move(self, q, **kw)
+        return move(self, traj, **kw)
 
     def counting_stop(self, *a, **kw):
-        calls["stops"] += 1
+        calls["stops"] += calls["moves"] >= 3
         return stop(self, *a, **kw)
 
-    monkeypatch.setattr(DriveCommander, "move_to", move_then_interrupt)
+    monkeypatch.setattr(DriveCommander, "stream", move_then_interrupt)
     monkeypatch.setattr(DriveCommander, "stop", counting_stop)
     cfg = small_demo_config(tmp_path, frames=6)
     out = tmp_path / "o"
@@ -419,3 +430,85 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
     starts = np.vstack([arm.qn, vetted[:-1]])  # each kept visit vetted from the previous
     assert np.allclose([c[0] for c in calls[1:]], vetted)
     assert np.allclose([c[1] for c in calls[1:]], starts)
+
+
+def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
+    """Enabled drives fault (EMCY 0x8700 SYNC_LOST) when SYNC stops for ``sync_timeout``
+    (1 s); planning a move (IK, the path, its collision check) takes that long on a loaded
+    machine: the 14 registration visits took 1.4-2.2 s at load 4 on 2 cores, and ``rig
+    demo --seed 40`` / ``57`` failed so at t = 0.050 s, the first visit.  Every plan must
+    run while the drives hold still (quick stop: not watched), as ``guidance.guide`` plans
+    before it enables.  Here the planner is slower than the watchdog (a loaded machine) and
+    the simulated drives' own states are read at every plan."""
+    from functools import partialmethod
+
+    from guidance import commander, sim
+    from guidance.cia402 import DriveState
+    from rig.demo import (
+        build_scenario,
+        connect_arm,
+        guide_to_targets,
+        load_config,
+        register_with_marker,
+        release_arm,
+    )
+
+    timeout = 0.4
+    monkeypatch.setattr(sim.SimulatedPuma560, "__init__", partialmethod(
+        sim.SimulatedPuma560.__init__, sync_timeout=timeout))
+    sims, enabled_at_plan = [], []
+    start, plan = sim.SimulatedPuma560.start, commander.DriveCommander.plan
+
+    def kept_start(self):
+        sims.append(self)
+        return start(self)
+
+    def slow_plan(self, *a, **kw):
+        enabled_at_plan.append(sum(d.state == DriveState.OPERATION_ENABLED
+                                   for d in sims[-1].drives))
+        time.sleep(1.25 * timeout)
+        return plan(self, *a, **kw)
+
+    monkeypatch.setattr(sim.SimulatedPuma560, "start", kept_start)
+    monkeypatch.setattr(commander.DriveCommander, "plan", slow_plan)
+
+    class NoRecording:
+        def log_text(self, *a, **kw):
+            pass
+
+    cfg = load_config(small_demo_config(tmp_path, visits=6, count=2))
+    rng = np.random.default_rng(5)
+    scen = build_scenario(cfg, rng)
+    arm = connect_arm(cfg, tmp_path)
+    try:
+        reg = register_with_marker(cfg, tmp_path, scen, scen.rig, arm, rng, NoRecording())
+        goals = {k: T[:3, 3] for k, T in scen.T_base_targets.items()}
+        guided = guide_to_targets(cfg, arm, scen, goals, None, rng)
+    finally:
+        release_arm(arm)
+    assert reg.result.n_visits == 6 and not arm.cmd.emcy_log
+    assert len(enabled_at_plan) >= 6 + 6 + 2 + 1  # vetted visits, their moves, targets, home
+    assert not any(enabled_at_plan), enabled_at_plan
+    for m in guided.moves:  # the true targets as goals: only the arm's repeatability is left
+        assert m.arrival_error < 1e-4 and m.tool_tip_error_mm < 0.1
+
+
+@pytest.mark.slow
+def test_paths_between_targets_stay_straight_where_a_facing_pose_needs_another_branch(
+        tmp_path):
+    """Seed 8 of a small demo: the pose facing the rig at target 11 that the closed loop
+    tried second, and every one at target 12, were on the shoulder's other branch, whose
+    joint-space quintic swung the tool tip 1.16 m off the segment between the targets
+    (seeds 57, 63, 88, 123, 256 of the default demo: 41-1338 mm).  The poses a straight
+    tool line reaches come first, a retry only by such a line, and a target no facing
+    pose is a line away from is reached open loop along one: issue 11's 5 cm, with every
+    target within its 0.5 mm."""
+    cfg = small_demo_config(tmp_path, frames=6, visits=6, count=3)
+    out = tmp_path / "out"
+    report = run_demo(out, config=cfg, progress=False, log=lambda *a: None, seed=8)
+    g = report["guidance"]
+    assert g["targets_reached"] == g["targets_total"] == 3
+    devs = _tool_path_deviations_mm(out, g["moves"])
+    assert max(devs) < 50.0, devs
+    assert abs(g["max_path_deviation_mm"] - max(devs)) < 0.01
+    assert g["max_tool_tip_error_mm"] < 0.5
