@@ -634,7 +634,8 @@ def _add_calibrate_parser(sub) -> None:
                    help="--sync stamps: largest stamp difference (default half a frame)")
     k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
                    help="long recordings: detect only about PAIRS sampled pairs (default 640) "
-                   "and skip those where nothing moved (with --sync none)")
+                   "and skip those where nothing moved (with --sync none; with --bag: about PAIRS "
+                   "of its header-stamp pairs)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
     _add_loss_options(k)

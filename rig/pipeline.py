@@ -37,6 +37,7 @@ from rig.errors import (
     TooFewPairsError,
 )
 from rig.io.atomic import OutputSet
+from rig.io.prescreen import prescreen_stride
 from rig.io.sequences import (
     StereoDetections,
     StereoView,
@@ -47,7 +48,14 @@ from rig.io.sequences import (
     selection_features,
     view_coverage,
 )
-from rig.io.streams import CameraFrames, CameraStream, bag_frames, camera_frames, detect_stream
+from rig.io.streams import (
+    CameraFrames,
+    CameraStream,
+    bag_frames,
+    camera_frames,
+    detect_stream,
+    subset_frames,
+)
 from rig.lens_auto import AUTO, auto_lens
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import (
@@ -309,7 +317,16 @@ def stereo_inconsistency(views, image_size_left, image_size_right=None,
 
 def _calibration_failure(exc: CalibrationError, det: StereoDetections, model: str,
                          lens: str = "k1k2p1p2") -> RigCalibrationError:
-    """The error of a failed stereo calibration, naming the frames most likely to blame."""
+    """The error of a failed stereo calibration, naming the frames most likely to blame
+    (or the assumed frame rates of streams put in time, the likelier cause)."""
+    assumed = [f"{side}: {det.sync[f'stamps_{side}']}" for side in ("left", "right")
+               if "assumed" in str((det.sync or {}).get(f"stamps_{side}", ""))]
+    if assumed and det.sync.get("mode") != "stamps":
+        return RigCalibrationError(  # a rate assumed wrong puts the streams out of time
+            f"the calibration failed: {exc}; the frames were put in time by stamps that were "
+            f"assumed ({'; '.join(assumed)}): give each camera's frame rate (--fps, "
+            "--fps-right) or inputs with stamps (an EuRoC data.csv, stamps in the file names, "
+            "videos)")
     views = det.views
     rms = stereo_inconsistency(views, det.image_size_left, det.image_size_right, model, lens)
     order = [int(k) for k in np.argsort(-np.nan_to_num(rms, nan=-1.0))[:3]
@@ -540,11 +557,17 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
 def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
             timing: dict) -> StereoDetections:
     """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``,
-    stamped inputs whose frame i are not each other's, :func:`index_pairing_breaks`)."""
+    stamped inputs whose frame i are not each other's, :func:`index_pairing_breaks`).
+
+    Long because it is the one place that chooses the pairing: by default index, stamps
+    for a bag or where the inputs' stamps break index pairing (refused, naming ``--sync
+    auto``, when those stamps are no common instants: :func:`free_running_stamps`), and
+    ``--prescreen`` on stamp pairs (:func:`sample_stamp_pairs`)."""
     from rig.targets.boards import parse_board
 
     board = parse_board(board)  # a bad spec is named before any input is opened
     note = None
+    defaulted, given = sync is None, (left, right)
     if sync is None:  # the default: by index, unless the inputs' own stamps say otherwise
         sync = "none"
         if bag is None and not side_by_side and common.get("prescreen") is None:
@@ -564,14 +587,92 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if side_by_side:
         raise SequenceError(f"--sync {sync}: one side-by-side video holds both views at the "
                             "same instants; use --sync none")
-    if common.pop("prescreen", None) is not None:
-        raise SequenceError(f"--prescreen samples frames by index; it cannot be combined with "
-                            f"--sync {sync} (streams put in time need every frame's corners)")
+    if defaulted and sync == "stamps":
+        what = (f"the bag {bag} ({topics[0]}, {topics[1]})" if bag is not None
+                else f"{given[0]} and {given[1]}")
+        skew = free_running_stamps(left.times, right.times)
+        if skew:
+            raise SyncError(f"{what}: {skew}: free-running cameras? give --sync auto (the "
+                            "offset from the board's motion, the right corners interpolated "
+                            "at the left instants), or --sync stamps to pair them anyway")
+    prescreen = common.pop("prescreen", None)
+    sampled = None
+    if prescreen is not None:
+        if parse_sync(sync)[0] != "stamps" or not all(
+                isinstance(f, CameraFrames) and f.video is None for f in (left, right)):
+            raise SequenceError(
+                f"--prescreen samples frames by index; it cannot be combined with "
+                f"--sync {sync} (streams put in time need every frame's corners)")
+        left, right, timing, sampled = sample_stamp_pairs(left, right, prescreen.budget,
+                                                          timing)
     det = detect_synchronized(left, right, board, sync, **timing, **common)
     if note:
         det.sync["text"] += f" ({note}; --sync none pairs by index)"
         det.sync["why"] = note
+    if sampled:
+        det.sync["text"] += f"; {sampled}"
+        det.sync["prescreen"] = sampled
     return det
+
+
+#: Pairs by nearest stamp are of one instant when their stamps differ by at most this many
+#: left frame periods (median over the pairs); beyond, the cameras run free of each other.
+MAX_STAMP_SKEW_PERIODS = 0.1
+
+
+def free_running_stamps(t_left, t_right) -> str | None:
+    """Why two streams' stamps are no common instants (None when they are).
+
+    Each left frame is paired with the nearest right stamp within half a left period
+    (:func:`nearest_stamps`); a hardware trigger, or one driver stamping both images, gives
+    the pairs one stamp (a few ms of jitter at most), two free-running cameras (25 and
+    30 fps, or one rate at another phase) stamps a fraction of a period apart: beyond
+    ``MAX_STAMP_SKEW_PERIODS`` (median), nearest-stamp pairs are two instants of a moving
+    board.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"paired by nearest stamp, the left and right stamps differ by a median of
+        6.7 ms (0.20 left frames; 30 and 25 fps)"``.
+    """
+    tl, tr = np.asarray(t_left, float), np.asarray(t_right, float)
+    if len(tl) < 2 or len(tr) < 2:
+        return None
+    period = float(np.median(np.diff(tl)))
+    pairs = nearest_stamps(tl, tr, 0.5 * period)
+    if not pairs:
+        return None
+    skew = float(np.median([abs(tr[j] - tl[k]) for k, j in pairs.items()]))
+    if skew <= MAX_STAMP_SKEW_PERIODS * period:
+        return None
+    return (f"paired by nearest stamp, the left and right stamps differ by a median of "
+            f"{skew * 1e3:.1f} ms ({skew / period:.2f} left frames; "
+            f"{1 / period:.3g} and {1 / float(np.median(np.diff(tr))):.3g} fps)")
+
+
+def sample_stamp_pairs(left: CameraFrames, right: CameraFrames, budget: int, timing: dict):
+    """``--prescreen`` for streams paired by stamp (a bag, stamped image folders): every
+    ``stride``-th of the nearest-stamp pairs (:func:`rig.io.prescreen.prescreen_stride`),
+    each stream cut to those frames before anything is decoded.
+
+    Returns
+    -------
+    (CameraFrames, CameraFrames, dict, str)
+        The two streams' sampled frames, ``timing`` with the full streams' tolerance (half
+        a left period, unless given), and what was sampled.
+    """
+    period = float(np.median(np.diff(left.times))) if len(left.times) > 1 else 1.0
+    tol = timing.get("tolerance")
+    tol = 0.5 * period if tol is None else tol
+    pairs = nearest_stamps(left.times, right.times, tol)
+    ks = sorted(pairs)
+    stride = prescreen_stride(len(ks), budget)
+    pick = ks[::stride]
+    text = (f"--prescreen: {len(pick)} of the {len(ks)} stamp pairs sampled (one in "
+            f"{stride}), frame numbers count the sampled frames")
+    return (subset_frames(left, pick), subset_frames(right, sorted({pairs[k] for k in pick})),
+            {**timing, "tolerance": tol}, text)
 
 
 def index_pairing_breaks(left, right):
@@ -679,8 +780,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     cache : bool
         Read and write the detection cache (default true; for every input kind).
     prescreen : rig.io.prescreen.Prescreen, optional
-        Detect only a sample of a long recording's pairs (``sync="none"`` only; see
-        :mod:`rig.io.prescreen`).
+        Detect only a sample of a long recording's pairs (``sync="none"``, see
+        :mod:`rig.io.prescreen`; or a bag's stamp pairs, :func:`sample_stamp_pairs`).
 
     Returns
     -------

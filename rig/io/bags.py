@@ -3,7 +3,8 @@
 Reads ROS 1 ``.bag`` files and ROS 2 bags (a folder with ``metadata.yaml`` and sqlite3 or
 mcap storage, or the storage file itself) through ``rosbags.highlevel.AnyReader``.
 Messages are ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``8UC1``, ``16UC1``, ``bgr8``,
-``rgb8``, ``bgra8``, ``rgba8``, the ``bayer_*8`` encodings and 4:2:2 ``yuv422`` (UYVY, as
+``rgb8``, ``bgra8``, ``rgba8``, ``8UC3``/``8UC4`` (BGR/BGRA, as cv_bridge reads them), the
+``bayer_*8`` encodings and 4:2:2 ``yuv422`` (UYVY, as
 ROS names it), ``uyvy``, ``yuv422_yuy2``, ``yuyv``; every image is turned into 8-bit grey)
 or ``sensor_msgs/CompressedImage`` (anything ``cv2.imdecode`` reads).  Frames are ordered
 by header stamp, whatever order they arrived in; a repeated stamp keeps the first message.
@@ -36,6 +37,8 @@ _BAYER = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerB
           "bayer_gbrg8": cv2.COLOR_BayerGB2GRAY, "bayer_grbg8": cv2.COLOR_BayerGR2GRAY}
 _COLOUR = {"bgr8": (3, cv2.COLOR_BGR2GRAY), "rgb8": (3, cv2.COLOR_RGB2GRAY),
            "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY),
+           # OpenCV type names, which cv_bridge reads as BGR(A) (cv_bridge's own convention)
+           "8UC3": (3, cv2.COLOR_BGR2GRAY), "8UC4": (4, cv2.COLOR_BGRA2GRAY),
            # 4:2:2 as USB cameras send it (usb_cam, v4l2_camera): ROS's "yuv422" is UYVY.
            "yuv422": (2, cv2.COLOR_YUV2GRAY_UYVY), "uyvy": (2, cv2.COLOR_YUV2GRAY_UYVY),
            "yuv422_yuy2": (2, cv2.COLOR_YUV2GRAY_YUY2), "yuyv": (2, cv2.COLOR_YUV2GRAY_YUY2)}

@@ -10,7 +10,9 @@ Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
   (an EuRoC camera folder ``cam0/``, holding ``data.csv`` and ``data/``, reads as its
   ``data/``);
   the listed files, in stamp order;
-- image files named by their stamp in nanoseconds (``1403636579763555584.png``);
+- image files named by their stamp, in nanoseconds (``1403636579763555584.png``, EuRoC) or
+  in seconds with a decimal fraction (``1305031102.175304.png``, TUM RGB-D), alone or at the
+  end of the name (``left_000123_1403636579.763555.png``) (:func:`name_stamps_ns`);
 - videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``);
 - ROS bag topics (:mod:`rig.io.bags`): the messages' header stamps;
 - otherwise the frame index divided by ``fps`` (given, or 30 assumed and said so).
@@ -20,8 +22,9 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -33,6 +36,7 @@ from rig.io.bags import BagTopic, bag_topic, iter_topic_images
 from rig.io.sequences import (
     cached_frames,
     camera_frame_keys,
+    natural_key,
     open_stereo,
     read_image,
     store_frames,
@@ -41,7 +45,8 @@ from rig.targets.boards import Board, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
 
 __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
-           "frame_keys", "read_euroc_csv"]
+           "frame_keys", "name_stamps_ns", "read_euroc_csv",
+           "subset_frames"]
 
 #: Frame rate assumed for image folders without stamps when none is given.
 DEFAULT_FPS = 30.0
@@ -99,7 +104,7 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
         A row that is not ``integer,filename`` (file and line named), or repeated stamps.
     """
     rows = []
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # a spreadsheet's BOM too
         for k, row in enumerate(csv.reader(f), start=1):
             if not row or row[0].lstrip().startswith("#"):
                 continue
@@ -116,6 +121,44 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
     return rows
 
 
+#: A file name's trailing stamp: seconds with a decimal fraction (``1305031102.175304``,
+#: TUM RGB-D's names) or nanoseconds (``1403636579763555584``, EuRoC's), alone or after a
+#: prefix that ends in ``_``, ``-`` or a letter (``left_000123_1403636579.763555``).
+_NAME_STAMP = re.compile(r"(?:^|[_\-a-zA-Z])(\d{9,}|\d+\.\d+)$")
+#: Stamps in file names are believed when consecutive frames are at least this far apart
+#: (s): a zero-padded frame number of nine digits (``000000123``) is not a stamp in ns.
+MIN_NAME_STAMP_STEP = 1e-4
+
+
+def name_stamps_ns(stems: list[str]) -> np.ndarray | None:
+    """The stamps (ns, int64) in file names, or None when the names carry none.
+
+    Every name must end in a stamp of one kind (see ``_NAME_STAMP``): nanoseconds as an
+    integer of at least nine digits, or seconds with a decimal point (read exactly, to the
+    nanosecond); the stamps must be distinct and, in order, at least
+    ``MIN_NAME_STAMP_STEP`` apart (a median step), else the names are frame numbers.
+    """
+    if not stems:
+        return None
+    tokens = [m.group(1) if (m := _NAME_STAMP.search(s)) else None for s in stems]
+    if any(t is None for t in tokens) or len({"." in t for t in tokens}) != 1:
+        return None
+    if "." in tokens[0]:
+        whole = [t.split(".") for t in tokens]
+        ns = [int(a) * 1_000_000_000 + int((b + "0" * 9)[:9]) for a, b in whole]
+    else:
+        ns = [int(t) for t in tokens]
+    stamps = np.asarray(ns, dtype=np.int64)
+    prefixes = {s[: len(s) - len(t)] for s, t in zip(stems, tokens, strict=True)}
+    by_name = sorted(range(len(stems)), key=lambda i: natural_key(stems[i]))
+    if len(prefixes) > 1 and list(np.argsort(stamps, kind="stable")) != by_name:
+        return None  # the numbers run against the names' own order (a clock time's seconds)
+    steps = np.diff(np.sort(stamps))
+    if len(steps) and (steps.min() <= 0 or np.median(steps) * 1e-9 < MIN_NAME_STAMP_STEP):
+        return None
+    return stamps
+
+
 def _image_stamps(paths: list[Path], fps: float | None):
     folder = paths[0].parent  # the images' folder: cam0/data of an EuRoC cam0/ too
     for csv_path in (folder / "data.csv",
@@ -128,11 +171,10 @@ def _image_stamps(paths: list[Path], fps: float | None):
                     raise MissingFileError(f"{csv_path} lists {p.name}, which is not in "
                                            f"{folder}")
             return files, np.array([s for s, _ in rows]) * 1e-9, "data.csv"
-    stems = [p.stem for p in paths]
-    if all(s.isdigit() and len(s) >= 9 for s in stems):
-        order = np.argsort([int(s) for s in stems])
-        files = [paths[i] for i in order]
-        return files, np.array([int(stems[i]) for i in order]) * 1e-9, "file names"
+    stamps = name_stamps_ns([p.stem for p in paths])
+    if stamps is not None:
+        order = np.argsort(stamps, kind="stable")
+        return [paths[i] for i in order], stamps[order] * 1e-9, "file names"
     rate = fps or DEFAULT_FPS
     note = f"index / {rate:g} fps" + ("" if fps else " assumed (no stamps; give --fps)")
     return paths, np.arange(len(paths)) / rate, note
@@ -183,6 +225,27 @@ def bag_frames(bag, topic: str) -> CameraFrames:
     t = bag_topic(bag, topic)  # raises, naming the topics that have images, on none
     return CameraFrames([f"{bag}:{topic}@{s}" for s in t.stamps_ns], t.stamps_ns * 1e-9,
                         t.stamp_source, bag=t)
+
+
+def subset_frames(frames: CameraFrames, keep) -> CameraFrames:
+    """Some of a stream's frames (``keep``: indices, in order), for a bag or image files.
+
+    Raises
+    ------
+    ValueError
+        A video's frames (they are decoded by position, so a video is not cut).
+    """
+    if frames.video is not None:
+        raise ValueError(f"{frames.video}: a video's frames cannot be subset")
+    keep = [int(k) for k in keep]
+    bag = frames.bag
+    if bag is not None:
+        bag = replace(bag, stamps_ns=bag.stamps_ns[keep], order=bag.order[keep],
+                      keys=[bag.keys[k] for k in keep])
+    return CameraFrames([frames.names[k] for k in keep], np.asarray(frames.times)[keep],
+                        frames.stamp_source,
+                        paths=[frames.paths[k] for k in keep] if frames.paths else [],
+                        bag=bag)
 
 
 def frame_keys(frames: CameraFrames) -> list[str]:

@@ -1,0 +1,167 @@
+"""Recordings as outside tools write them (not this project's writers): stamps in file names
+as TUM RGB-D and frame grabbers name them, an EuRoC data.csv saved by a spreadsheet, images
+in OpenCV's type names (``8UC3``), a bag of two free-running cameras written with rosbags'
+own writer, and ``--prescreen`` on a bag."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from rig.cli import main
+from rig.io.bags import decode_image
+from rig.io.rigfiles import load_rig
+from rig.io.streams import camera_frames, name_stamps_ns, read_euroc_csv
+from rig.pipeline import _calibration_failure
+from rig.synth.motion import make_free_running_sequence
+from rig.synth.render import rig_from_truth_dict
+
+BOARD = "chessboard:9x6:0.035"
+
+
+def _write_frames(folder, names):
+    folder.mkdir(parents=True)
+    img = np.full((8, 10), 128, np.uint8)
+    for n in names:
+        cv2.imwrite(str(folder / n), img)
+
+
+@pytest.mark.parametrize("pattern", ["{sec}.png", "left_{k:06d}_{sec}.png", "cam0-{ns}.png"])
+def test_stamps_in_file_names_as_outside_tools_write_them(tmp_path, pattern):
+    """TUM RGB-D's seconds (``1305031102.175304.png``), a grabber's index and stamp
+    (``left_000123_1403636579.763555.png``), a prefixed nanosecond stamp: the stamps are
+    read from the names (they were the index over an assumed 30 fps), in stamp order."""
+    truth_ns = 1_403_636_579_763_555_000 + np.arange(6) * 40_000_000  # 25 fps, µs exact
+    names = [pattern.format(sec=f"{s // 10**9}.{s % 10**9 // 1000:06d}", ns=s, k=k)
+             for k, s in enumerate(truth_ns)]
+    _write_frames(tmp_path / "cam", names[::-1])
+    frames = camera_frames(tmp_path / "cam", "left")
+    assert frames.stamp_source == "file names"
+    # to the microsecond (float64 seconds of an epoch stamp hold 0.24 µs)
+    np.testing.assert_allclose(frames.times, truth_ns * 1e-9, rtol=0, atol=1e-6)
+    assert frames.times[1] - frames.times[0] == pytest.approx(0.04, abs=1e-6)
+    assert [p.name for p in frames.paths] == names
+
+
+def test_names_that_are_no_stamps_stay_frame_numbers(tmp_path):
+    assert name_stamps_ns(["frame0001", "frame0002"]) is None
+    assert name_stamps_ns(["000000001", "000000002"]) is None  # 1 ns apart: an index
+    assert name_stamps_ns(["12-00-59.9", "12-01-00.0"]) is None  # a clock time's seconds
+    _write_frames(tmp_path / "cam", [f"frame{k:04d}.jpg" for k in range(1, 5)])
+    frames = camera_frames(tmp_path / "cam", "left", fps=25.0)
+    assert frames.stamp_source == "index / 25 fps"
+    np.testing.assert_allclose(frames.times, np.arange(4) / 25.0)
+
+
+def test_euroc_data_csv_from_a_spreadsheet(tmp_path):
+    """A byte-order mark and CRLF line endings (a data.csv saved on Windows) read as the
+    plain file: the BOM made the header line a bad row."""
+    path = tmp_path / "data.csv"
+    path.write_bytes("\ufeff#timestamp [ns],filename\r\n20,b.png\r\n10,a.png\r\n"
+                     .encode("utf-8"))
+    assert read_euroc_csv(path) == [(10, "a.png"), (20, "b.png")]
+
+
+def test_opencv_type_names_decode_as_cv_bridge_reads_them():
+    """``8UC3``/``8UC4`` (what drivers that fill the message from a cv::Mat publish) are
+    BGR/BGRA to cv_bridge: the same grey as ``bgr8``/``bgra8`` (they were refused)."""
+    rng = np.random.default_rng(0)
+    bgr = rng.integers(0, 256, (7, 9, 3), dtype=np.uint8)
+    bgra = np.dstack([bgr, np.full((7, 9), 255, np.uint8)])
+    for img, enc, code in ((bgr, "8UC3", cv2.COLOR_BGR2GRAY),
+                           (bgra, "8UC4", cv2.COLOR_BGRA2GRAY)):
+        h, w, ch = img.shape
+        rows = np.zeros((h, w * ch + 5), np.uint8)  # padded rows
+        rows[:, : w * ch] = img.reshape(h, -1)
+        msg = SimpleNamespace(height=h, width=w, step=w * ch + 5, encoding=enc,
+                              is_bigendian=0, data=rows.ravel())
+        np.testing.assert_array_equal(decode_image(msg, "sensor_msgs/msg/Image", "m"),
+                                      cv2.cvtColor(img, code))
+
+
+def _rosbags_bag(path, streams):
+    """A ROS 2 bag written with rosbags' own writer: ``{topic: stamps_ns}`` of tiny mono8
+    images, and an IMU topic beside them."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    events = []
+    for topic, stamps in streams.items():
+        for s in stamps:
+            header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+                sec=int(s) // 10**9, nanosec=int(s) % 10**9), frame_id="cam")
+            events.append((int(s), topic, T["sensor_msgs/msg/Image"](
+                header=header, height=4, width=6, encoding="mono8", is_bigendian=0, step=6,
+                data=np.zeros(24, np.uint8))))
+    v = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=9.81)
+    imu = T["sensor_msgs/msg/Imu"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1,
+                                                                             nanosec=0),
+                                        frame_id="imu"),
+        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=np.zeros(9), angular_velocity=v,
+        angular_velocity_covariance=np.zeros(9), linear_acceleration=v,
+        linear_acceleration_covariance=np.zeros(9))
+    events.append((10**9, "/imu", imu))
+    with Writer(path, version=9) as w:
+        conns = {}
+        for t, topic, msg in sorted(events, key=lambda e: e[0]):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, msg.__msgtype__, typestore=ts)
+            w.write(conns[topic], t, ts.serialize_cdr(msg, msg.__msgtype__))
+    return path
+
+
+def test_a_bag_of_free_running_cameras_names_sync_auto(tmp_path, capsys):
+    """30 and 25 fps topics paired by header stamp by default pair two instants a median
+    6.7 ms apart: refused in one line naming --sync auto (the pass went on to a stereo
+    refinement that 'did not converge', blaming frames), before any image is decoded."""
+    t0 = 1_700_000_000 * 10**9
+    bag = _rosbags_bag(tmp_path / "free", {
+        "/stereo/left/image_raw": t0 + np.arange(30) * 33_333_333,
+        "/stereo/right/image_raw": t0 + 46_700_000 + np.arange(25) * 40_000_000})
+    code = main(["calibrate", "--bag", str(bag), "--topics", "/stereo/left/image_raw",
+                 "/stereo/right/image_raw", "--board", BOARD, "--out",
+                 str(tmp_path / "rig.json"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "median of 6.7 ms (0.20 left frames; 30 and 25 fps)" in err
+    assert "give --sync auto" in err and not (tmp_path / "rig.json").exists()
+
+
+def test_assumed_frame_rates_are_named_when_the_calibration_fails():
+    """Streams without stamps put in time at an assumed 30 fps (the right one ran at 25):
+    the failure names the assumption and --fps-right, not frames to blame."""
+    from calibration import CalibrationError
+
+    det = SimpleNamespace(views=[], sync={
+        "mode": "auto", "stamps_left": "index / 30 fps assumed (no stamps; give --fps)",
+        "stamps_right": "index / 30 fps assumed (no stamps; give --fps)"})
+    msg = str(_calibration_failure(CalibrationError("did not converge"), det, "mao2004"))
+    assert "stamps that were assumed" in msg and "--fps-right" in msg
+
+
+def test_prescreen_on_a_bag_samples_stamp_pairs(tmp_path):
+    """--prescreen on a bag (it was refused: 'cannot be combined with --sync stamps', a
+    --sync the user had not given): about PAIRS of the stamp pairs are detected, the
+    dropped right frame's left partner never counts, and the rig is the truth's."""
+    seq = tmp_path / "seq"
+    gt = make_free_running_sequence(seq, n_frames=24, fps=30.0, fmt="bag2", supersample=1,
+                                    seed=5, progress=False, drop_right=[10], late_right=[20])
+    out = tmp_path / "out" / "rig.json"
+    assert main(["calibrate", "--bag", str(seq / gt["files"]["bag"]), "--topics",
+                 *gt["files"]["topics"], "--board", BOARD, "--prescreen", "12", "--out",
+                 str(out), "--quiet"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["meta"]["sync"]["prescreen"].startswith(
+        "--prescreen: 12 of the 23 stamp pairs sampled (one in 2)")
+    assert len(doc["meta"]["frames_used"]) <= 12
+    rig, truth = load_rig(out), rig_from_truth_dict(gt["rig"])
+    assert abs(rig.baseline / truth.baseline - 1) < 0.01
+    assert abs(rig.left.fx / truth.left.fx - 1) < 0.01
