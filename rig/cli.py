@@ -282,7 +282,11 @@ def cmd_calibrate(args) -> int:
         raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
                        "LEFT RIGHT")
     if args.bag is not None and not args.topics:
-        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics)")
+        from rig.io.bags import image_topics
+
+        found = ", ".join(f"{t} ({kind}, {n} messages)" for t, kind, n in image_topics(args.bag))
+        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics); "
+                       f"{args.bag} has: {found or 'no image topic'}")
     fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,

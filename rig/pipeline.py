@@ -239,11 +239,15 @@ def check_baseline(stereo: StereoCalibrationResult, inputs: tuple[str, str | Non
 
 #: A board pattern larger than this (m) is taken for a size given in millimetres.
 BOARD_PLAUSIBLE_M = 2.0
+#: A rig whose rms is this many times its cameras' own (and above ``OUT_OF_TIME_PX``) was
+#: given pairs whose two views do not show one board pose: one instant of a moving board.
+OUT_OF_TIME_RATIO = 5.0
+OUT_OF_TIME_PX = 0.5
 
 
 def rig_warnings(stereo: StereoCalibrationResult, board=None) -> list[str]:
     """What looks wrong with a valid rig: left and right cameras swapped, a board size that
-    was most likely given in millimetres.
+    was most likely given in millimetres, pairs whose two views are not one instant.
 
     The right camera's centre in the left frame is ``C = -Rᵀ T``; for a side-by-side rig it
     lies to the right (C_x > 0).  C_x < 0, with x its larger component (not a vertical
@@ -252,6 +256,14 @@ def rig_warnings(stereo: StereoCalibrationResult, board=None) -> list[str]:
     """
     C = -stereo.R.T @ stereo.T
     out = []
+    mono = max(stereo.mono_left.rms, stereo.mono_right.rms)
+    if stereo.rms > max(OUT_OF_TIME_RATIO * mono, OUT_OF_TIME_PX):
+        # each camera alone fits its own pose per view, so timing cannot show there
+        out.append(
+            f"the rig's rms ({stereo.rms:.3g} px) is {stereo.rms / max(mono, 1e-12):.0f}× "
+            f"its cameras' own ({mono:.3g} px): the two views of a pair do not show one "
+            "board pose (cameras not triggered together while the board moved, or frames "
+            "paired wrongly); for free-running cameras give --sync auto")
     if board is not None:
         x0, x1, y0, y1 = board.pattern_extent()
         if max(x1 - x0, y1 - y0) > BOARD_PLAUSIBLE_M:
@@ -594,7 +606,8 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
         if skew:
             raise SyncError(f"{what}: {skew}: free-running cameras? give --sync auto (the "
                             "offset from the board's motion, the right corners interpolated "
-                            "at the left instants), or --sync stamps to pair them anyway")
+                            "at the left instants), or --sync stamps (--sync none) to pair them by "
+                            "stamp (by index) anyway")
     prescreen = common.pop("prescreen", None)
     sampled = None
     if prescreen is not None:
@@ -686,6 +699,8 @@ def index_pairing_breaks(left, right):
     within half a frame pairs at least half the frames: a dropped or an extra frame in one
     stream then breaks index pairing from there on (every later pair would be two instants);
     extra frames at the end of one stream do not (the index pass reports them unpaired).
+    Frame i of each within half a frame of each other, but a median fraction of a frame
+    apart (:func:`free_running_stamps`: free-running cameras at one rate), break it too.
 
     Parameters
     ----------
@@ -724,8 +739,10 @@ def index_pairing_breaks(left, right):
     tol = 0.5 * float(np.median(np.diff(tl)))
     n = min(len(tl), len(tr))
     off = np.nonzero(np.abs(tl[:n] - tr[:n]) > tol)[0]
-    if not len(off):
-        return None  # the longer stream's last frames are reported unpaired by index
+    if not len(off):  # the longer stream's last frames are reported unpaired by index
+        skew = free_running_stamps(tl, tr)  # one rate at another phase: refused by _detect
+        return None if skew is None else (
+            f"both inputs carry stamps ({sources.pop()}); {skew}", tuple(frames))
     if len(nearest_stamps(tl, tr, tol)) < 0.5 * n:
         return None  # not one clock: index pairing stays (free-running: --sync auto)
     k = int(off[0])

@@ -28,8 +28,8 @@ import numpy as np
 
 from rig.errors import MissingFileError, SequenceError
 
-__all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "iter_topic_images",
-           "write_stereo_bag"]
+__all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "image_topics",
+           "iter_topic_images", "write_stereo_bag"]
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -86,12 +86,24 @@ def _reader(path: Path):
 
     if not path.exists():
         raise MissingFileError(f"the bag {path} does not exist")
+    if path.name == "metadata.yaml":  # a ROS 2 bag named by its metadata: the bag's folder
+        path = path.parent
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as exc:  # rosbags raises its own error types per format
         raise SequenceError(f"cannot read the bag {path}: {exc}") from None
     return reader
+
+
+def image_topics(path) -> list[tuple[str, str, int]]:
+    """``(topic, message type, message count)`` of a bag's image topics, by topic name."""
+    reader = _reader(Path(path))
+    try:
+        return sorted((c.topic, c.msgtype.rsplit("/", 1)[-1], int(c.msgcount))
+                      for c in reader.connections if c.msgtype in IMAGE_TYPES)
+    finally:
+        reader.close()
 
 
 def header_stamp_ns(raw, ros2: bool) -> int:
@@ -133,10 +145,17 @@ def bag_topic(path, topic: str) -> BagTopic:
     path = Path(path)
     reader = _reader(path)
     try:
+        names = {c.topic for c in reader.connections}
+        if topic not in names and "/" + topic in names:
+            topic = "/" + topic  # a relative name resolves in the root namespace, as in ROS
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             listing = ", ".join(f"{c.topic} ({c.msgtype})" for c in reader.connections)
-            raise SequenceError(f"{path} has no topic {topic!r}; it has: {listing or 'none'}")
+            sub = sorted(c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES
+                         and c.topic.startswith(topic.rstrip("/") + "/"))
+            hint = f" (did you mean {', '.join(sub)}?)" if sub else ""
+            raise SequenceError(f"{path} has no topic {topic!r}{hint}; it has: "
+                                f"{listing or 'none'}")
         msgtype = conns[0].msgtype
         if msgtype not in IMAGE_TYPES:
             raise SequenceError(f"{path}: topic {topic} carries {msgtype}, not "

@@ -85,7 +85,7 @@ def test_opencv_type_names_decode_as_cv_bridge_reads_them():
 
 def _rosbags_bag(path, streams):
     """A ROS 2 bag written with rosbags' own writer: ``{topic: stamps_ns}`` of tiny mono8
-    images, and an IMU topic beside them."""
+    images (JPEG CompressedImage on a ``…/compressed`` topic), and an IMU topic beside."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -96,6 +96,11 @@ def _rosbags_bag(path, streams):
         for s in stamps:
             header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
                 sec=int(s) // 10**9, nanosec=int(s) % 10**9), frame_id="cam")
+            if topic.endswith("/compressed"):
+                jpeg = cv2.imencode(".jpg", np.zeros((4, 6), np.uint8))[1].ravel()
+                events.append((int(s), topic, T["sensor_msgs/msg/CompressedImage"](
+                    header=header, format="mono8; jpeg compressed mono8", data=jpeg)))
+                continue
             events.append((int(s), topic, T["sensor_msgs/msg/Image"](
                 header=header, height=4, width=6, encoding="mono8", is_bigendian=0, step=6,
                 data=np.zeros(24, np.uint8))))
@@ -132,7 +137,28 @@ def test_a_bag_of_free_running_cameras_names_sync_auto(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "median of 6.7 ms (0.20 left frames; 30 and 25 fps)" in err
-    assert "give --sync auto" in err and not (tmp_path / "rig.json").exists()
+    assert "give --sync auto" in err and "--sync stamps (--sync none)" in err
+    assert not (tmp_path / "rig.json").exists()
+
+
+def test_euroc_folders_at_one_rate_and_another_phase_name_sync_auto(tmp_path, capsys):
+    """Two EuRoC cameras at 30 fps, the right one 12.3 ms (0.37 frames) later on the same
+    clock: index pairing paired two instants of a moving board without a word; it is
+    refused, naming --sync auto (before any detection)."""
+    t0 = 1_403_636_579 * 10**9
+    for cam, lag in (("cam0", 0), ("cam1", 12_300_000)):
+        stamps = t0 + lag + np.arange(20) * 33_333_333
+        _write_frames(tmp_path / "mav0" / cam / "data", [f"{s}.png" for s in stamps])
+        (tmp_path / "mav0" / cam / "data.csv").write_bytes(
+            ("#timestamp [ns],filename\r\n" + "".join(f"{s},{s}.png\r\n" for s in stamps))
+            .encode())
+    code = main(["calibrate", "--left", str(tmp_path / "mav0" / "cam0"), "--right",
+                 str(tmp_path / "mav0" / "cam1"), "--board", BOARD, "--out",
+                 str(tmp_path / "rig.json"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "median of 12.3 ms (0.37 left frames; 30 and 30 fps)" in err
+    assert "give --sync auto" in err
 
 
 def test_assumed_frame_rates_are_named_when_the_calibration_fails():
@@ -165,3 +191,46 @@ def test_prescreen_on_a_bag_samples_stamp_pairs(tmp_path):
     rig, truth = load_rig(out), rig_from_truth_dict(gt["rig"])
     assert abs(rig.baseline / truth.baseline - 1) < 0.01
     assert abs(rig.left.fx / truth.left.fx - 1) < 0.01
+
+
+def test_pairs_of_two_instants_are_warned_about(tmp_path):
+    """Free-running cameras whose stamps agree (each its own clock, as two videos'
+    containers): nothing in the stamps shows the 0.4-frame offset, but the rig's rms is
+    many times each camera's own; the warning names --sync auto.  The same board path
+    seen at one instant draws no warning."""
+    from rig.pipeline import calibrate_rig
+
+    warned = {}
+    for name, offset in (("free", 0.4 / 30.0), ("synced", 0.0)):
+        make_free_running_sequence(tmp_path / name, n_frames=16, fps=30.0, offset=offset,
+                                   supersample=1, seed=3, progress=False)
+        rc = calibrate_rig(tmp_path / name / "left", tmp_path / name / "right", BOARD,
+                           progress=False, cache=False)
+        warned[name] = [w for w in rc.warnings if "give --sync auto" in w]
+        if name == "free":
+            assert rc.stereo.rms > 5 * max(rc.stereo.mono_left.rms, rc.stereo.mono_right.rms)
+    assert len(warned["free"]) == 1 and warned["synced"] == []
+
+
+def test_a_bag_named_as_ros_users_name_it(tmp_path, capsys):
+    """The bag by its metadata.yaml, topics without the leading slash, the raw topic of an
+    image_transport pair where only /compressed was recorded, and no --topics at all."""
+    from rig.io.bags import bag_topic
+
+    t0 = 1_700_000_000 * 10**9
+    bag = _rosbags_bag(tmp_path / "b", {
+        "/stereo/left/image_raw": t0 + np.arange(5) * 33_333_333,
+        "/stereo/right/image_raw/compressed": t0 + np.arange(4) * 33_333_333})
+    t = bag_topic(bag / "metadata.yaml", "stereo/left/image_raw")  # 'unrecognized .yaml'
+    assert t.topic == "/stereo/left/image_raw" and len(t.stamps_ns) == 5
+    base = ["calibrate", "--bag", str(bag), "--board", BOARD, "--out",
+            str(tmp_path / "rig.json"), "--quiet"]
+    assert main(base + ["--topics", "/stereo/left/image_raw", "/stereo/right/image_raw"]) == 2
+    err = capsys.readouterr().err
+    assert "no topic '/stereo/right/image_raw' (did you mean " \
+           "/stereo/right/image_raw/compressed?)" in err
+    assert main(base) == 2
+    err = capsys.readouterr().err
+    assert err.strip().endswith(
+        "has: /stereo/left/image_raw (Image, 5 messages), /stereo/right/image_raw/compressed "
+        "(CompressedImage, 4 messages)") and "/imu" not in err
