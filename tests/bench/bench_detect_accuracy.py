@@ -18,8 +18,15 @@ instead (1280×1024, 180° across the width, Kannala–Brandt; as many boards wi
 JPEG), and adds the table by band: views found by the board centre's angle off-axis,
 corner errors by each corner's own angle (its truth pixel's ray).
 
+With ``--opencv-pairs DIR`` (OpenCV's ``samples/data``, real 640×480 9×6 pairs) it also
+counts the images and pairs each finds and gives ``cv2.stereoCalibrate``'s RMS with the
+``stereo_calib`` sample's flags from our corners and from the sample's own (classic +
+``cornerSubPix`` with its 11 half-window).  Measured 2026-12-21: ours 26/26 images, 13/13
+pairs, 0.4416 px; the sample's 26/26, 13/13, 0.6050 px.
+
     python tests/bench/bench_detect_accuracy.py [--frames 300] [--seed 0] [--repeats 5]
         [--udacity ../shared/data/udacity-camera-cal] [--lens fisheye]
+        [--opencv-pairs opencv/samples/data]
 """
 
 from __future__ import annotations
@@ -194,6 +201,62 @@ def udacity(folder: Path):
     return rows, rms
 
 
+#: cv2.stereoCalibrate's flags in OpenCV's samples/cpp/stereo_calib.cpp.
+STEREO_CALIB_FLAGS = (cv2.CALIB_FIX_ASPECT_RATIO | cv2.CALIB_ZERO_TANGENT_DIST
+                      | cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_SAME_FOCAL_LENGTH
+                      | cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_FIX_K3 | cv2.CALIB_FIX_K4
+                      | cv2.CALIB_FIX_K5)
+
+
+def sample_subpix(img, board):
+    """The stereo_calib sample's corners: classic (adaptive, normalize) + cornerSubPix with
+    its Size(11, 11) half-window, or None."""
+    ok, c = cv2.findChessboardCorners(img, (board.cols, board.rows),
+                                      flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+                                      | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not ok:
+        return None
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 0.01)
+    return cv2.cornerSubPix(img, c, (11, 11), (-1, -1), crit).reshape(-1, 2).astype(float)
+
+
+def opencv_pairs(folder: Path):
+    """OpenCV's sample stereo pairs (``left01.jpg`` … ``right14.jpg``, 9×6): images and pairs
+    each detector finds, and ``cv2.stereoCalibrate``'s RMS with the sample's flags from each
+    one's corners (a pair's corners that both views have).  The images are in
+    ``opencv/samples/data`` of OpenCV's source (e.g. the opencv-python sdist)."""
+    board = parse_board("chessboard:9x6:1")
+    obj = board.object_points().astype(np.float32)
+    fns = {"detect": lambda im: (lambda d: (d.corners, d.ids) if d.found else None)(
+               detect(im, board)),
+           "stereo_calib sample": lambda im: (lambda uv: None if uv is None else
+                                              (uv, np.arange(board.n_points)))(
+               sample_subpix(im, board))}
+    out = {}
+    lefts = sorted(folder.glob("left[0-9]*.jpg"))
+    for name, fn in fns.items():
+        o, pl, pr, n_img = [], [], [], 0
+        for lp in lefts:
+            rp = lp.with_name(lp.name.replace("left", "right"))
+            a, b = fn(cv2.imread(str(lp), 0)), fn(cv2.imread(str(rp), 0))
+            n_img += (a is not None) + (b is not None)
+            if a is None or b is None:
+                continue
+            common, ia, ib = np.intersect1d(a[1], b[1], return_indices=True)
+            o.append(obj[common])
+            pl.append(a[0][ia].astype(np.float32))
+            pr.append(b[0][ib].astype(np.float32))
+        rms = float("nan")
+        if len(o) >= 3:
+            size = cv2.imread(str(lefts[0]), 0).shape[::-1]
+            k0, k1 = (cv2.initCameraMatrix2D(o, p, size, 0) for p in (pl, pr))
+            rms = cv2.stereoCalibrate(
+                o, pl, pr, k0, np.zeros(8), k1, np.zeros(8), size, flags=STEREO_CALIB_FLAGS,
+                criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-5))[0]
+        out[name] = (n_img, 2 * len(lefts), len(o), len(lefts), rms)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
@@ -201,6 +264,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--time-frames", type=int, default=40)
     ap.add_argument("--udacity", type=Path, default=None)
+    ap.add_argument("--opencv-pairs", type=Path, default=None,
+                    help="a folder with OpenCV's sample stereo pairs (left01.jpg …)")
     ap.add_argument("--lens", choices=("pinhole", "fisheye"), default="pinhole",
                     help="the hard set: pinhole (640×480, k1 = −0.3) or fisheye (module doc)")
     args = ap.parse_args()
@@ -256,6 +321,13 @@ def main() -> None:
             r = rms.get(k)
             print(f"{k:16s} views {tot[k]:2d}, corners {tot[k + ' corners']:5d}, calibration "
                   + (f"RMS {r[0]:.3f} px over {r[1]} views of 1280×720" if r else "—"))
+    if args.opencv_pairs:
+        print(f"\nOpenCV's sample pairs ({args.opencv_pairs}), cv2.stereoCalibrate with the "
+              "stereo_calib sample's flags")
+        for k, (n_img, of_img, n_pairs, of_pairs, rms) in opencv_pairs(
+                args.opencv_pairs).items():
+            print(f"{k:20s} images {n_img}/{of_img}, pairs {n_pairs}/{of_pairs}, "
+                  f"RMS {rms:.4f} px")
 
 
 if __name__ == "__main__":
