@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import intrinsic_names
+from .camera import intrinsic_names, projection_rows
 from .errors import DegenerateConfigurationError
 from .homography import fit_homographies
 from .poses import nearest_rotation, rvec_from_rotation
@@ -240,12 +240,22 @@ def initial_estimate(object_points, image_points, image_size, rule: CentreRule |
     obs = Observations.from_lists(object_points, image_points)
     sel = rule.select(obs.X[..., :2], obs.uv, obs.mask, centre, half_diag)
     Hs = fit_homographies(obs.X[..., :2], obs.uv - centre, sel)  # eqs. (8)–(11)
-    fx, fy = focal_lengths_from_homographies(Hs)
-    R, tvecs = extrinsics_from_homographies(Hs, fx, fy)
-    rvecs = rvec_from_rotation(R)
     masks = [sel[i, : len(X)].copy() for i, X in enumerate(object_points)]
     params_lin = np.zeros(len(intrinsic_names(lens)))
+    try:
+        fx, fy = focal_lengths_from_homographies(Hs)
+        R, tvecs = extrinsics_from_homographies(Hs, fx, fy)
+        rvecs = rvec_from_rotation(R)
+    except DegenerateConfigurationError:
+        # A fisheye whose boards are all far off-axis: the pinhole homographies of its
+        # centre points need not give real focal lengths; the fisheye start searches.
+        if lens != "fisheye":
+            raise
+        fx = fy = max(w, h) / np.pi
+        rvecs = tvecs = None
     params_lin[:4] = fx, fy, centre[0], centre[1]
+    if lens == "fisheye":
+        params_lin, rvecs, tvecs = _fisheye_start(obs, params_lin, rvecs, tvecs, (w, h))
     if not refine_centre:
         return Stage1Result(params_lin, params_lin.copy(), rvecs, tvecs, masks, Hs, 0)
     # eq. (15): F (fx, fy, Cx, Cy) and the poses on the centre points, ideal model.
@@ -254,4 +264,148 @@ def initial_estimate(object_points, image_points, image_size, rule: CentreRule |
     free = np.arange(len(params_lin)) < 4
     res = refine(obs.subset(sel, compact=True), params_lin, rvecs, tvecs, free,
                  method="schur", ftol=1e-6, lens=lens)
-    return Stage1Result(params_lin, res.params, res.rvecs, res.tvecs, masks, Hs, res.nit)
+    rvecs, tvecs = res.rvecs, res.tvecs
+    if lens == "fisheye":
+        rvecs, tvecs = _better_fisheye_poses(obs, res.params, rvecs, tvecs)
+    return Stage1Result(params_lin, res.params, rvecs, tvecs, masks, Hs, res.nit)
+
+
+def poses_from_rays(X_board: np.ndarray, rays: np.ndarray, mask: np.ndarray):
+    """Board poses ``T_cam_board`` from unit viewing rays, by a DLT in ray space.
+
+    A plane's points map to their rays by a homography, ``d ∝ H (x, y, 1)ᵀ`` with
+    ``H = λ [r₁ r₂ t]``; ``d × H X = 0`` is linear in ``H`` and, unlike the pinhole
+    homography of eq. (9) on ``(x/z, y/z)``, holds for rays at or beyond 90° off-axis, where a
+    fisheye still sees.  The sign of ``H`` puts the points in front along their rays
+    (``dᵀ H X > 0``); the rotation is the nearest to ``[r₁ r₂ r₁×r₂]``.
+
+    Parameters
+    ----------
+    X_board : array, shape (V, N, 3)
+        Board points (z = 0).
+    rays : array, shape (V, N, 3)
+        Their unit rays in the camera frame.
+    mask : array of bool, shape (V, N)
+
+    Returns
+    -------
+    rvecs, tvecs : arrays, shape (V, 3)
+    """
+    w = mask.astype(float)[..., None]
+    xy = X_board[..., :2]
+    n = np.maximum(w.sum(axis=1), 1.0)  # (V, 1)
+    c = (w * xy).sum(axis=1) / n  # (V, 2): centred and scaled for conditioning
+    spread = (w[..., 0] * np.linalg.norm(xy - c[:, None], axis=-1)).sum(axis=1) / n[:, 0]
+    s = np.sqrt(2) / np.maximum(spread, 1e-12)
+    Xh = np.concatenate([(xy - c[:, None]) * s[:, None, None], np.ones(xy.shape[:2] + (1,))],
+                        axis=-1) * w  # masked points give zero rows
+    d = np.where(w > 0, rays, 0.0)
+    zero = np.zeros_like(Xh)
+    # d × (H X) = 0: three rows per point acting on vec(H) (row-major).
+    A = np.concatenate([
+        np.concatenate([zero, -d[..., 2:3] * Xh, d[..., 1:2] * Xh], axis=-1),
+        np.concatenate([d[..., 2:3] * Xh, zero, -d[..., 0:1] * Xh], axis=-1),
+        np.concatenate([-d[..., 1:2] * Xh, d[..., 0:1] * Xh, zero], axis=-1)], axis=1)
+    # The null vector from the 9 × 9 normal matrix: one batched eigh, not V SVDs.
+    h = np.linalg.eigh(np.einsum("vri,vrj->vij", A, A))[1][..., 0]
+    Tn = np.zeros((len(s), 3, 3))
+    Tn[:, 0, 0] = Tn[:, 1, 1] = s
+    Tn[:, :2, 2] = -s[:, None] * c
+    Tn[:, 2, 2] = 1.0
+    H = h.reshape(-1, 3, 3) @ Tn
+    Hx = np.einsum("vij,vnj->vni", H, np.concatenate([xy, np.ones(xy.shape[:2] + (1,))], -1))
+    H *= np.where((Hx * d).sum(axis=(1, 2)) < 0, -1.0, 1.0)[:, None, None]
+    lam = 0.5 * (np.linalg.norm(H[:, :, 0], axis=1) + np.linalg.norm(H[:, :, 1], axis=1))
+    r1, r2 = H[:, :, 0] / lam[:, None], H[:, :, 1] / lam[:, None]
+    R = nearest_rotation(np.stack([r1, r2, np.cross(r1, r2)], axis=-1))
+    return rvec_from_rotation(R), H[:, :, 2] / lam[:, None]
+
+
+def _equidistant_rays(uv: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Unit rays (..., 3) of pixels (..., 2) under the equidistant ideal ``θ = |m|``,
+    ``m = ((u − cx) / fx, (v − cy) / fy)``; valid at and beyond 90° off-axis."""
+    fx, fy, cx, cy = params[:4]
+    m = np.stack([(uv[..., 0] - cx) / fx, (uv[..., 1] - cy) / fy], axis=-1)
+    theta = np.linalg.norm(m, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(theta > 0, np.sin(theta) / theta, 1.0)
+    return np.concatenate([m * k[..., None], np.cos(theta)[..., None]], axis=-1)
+
+
+def _ideal_errors(obs: Observations, params: np.ndarray, rvecs: np.ndarray,
+                  tvecs: np.ndarray) -> np.ndarray:
+    """Sum of squared reprojection errors (px²) of each view (V,) under the equidistant
+    ideal ``params``; inf for a view with a point behind the camera."""
+    uv, X_cam = projection_rows(params, rvecs, tvecs, obs.X, lens="fisheye")[:2]
+    e2 = np.where(obs.mask, (uv[:, 0] - obs.uv[..., 0]) ** 2 + (uv[:, 1] - obs.uv[..., 1]) ** 2,
+                  0.0)
+    behind = ((X_cam[:, 2] <= 0) & obs.mask).any(axis=1)
+    return np.where(behind, np.inf, e2.sum(axis=1))
+
+
+#: The focal lengths the fisheye start searches, over ``max(w, h) / π`` (a 180° lens across
+#: the larger side, OpenCV's fisheye start): from about 300° across down to about 40°.
+FISHEYE_FOCAL_RANGE = (0.3, 4.0)
+
+
+def _fisheye_start(obs: Observations, params: np.ndarray, rvecs: np.ndarray,
+                   tvecs: np.ndarray, size: tuple[int, int]):
+    """The start of the fisheye's stage 1: eqs. (12)–(14)'s, or a focal length searched
+    under the equidistant ideal with each view's pose from :func:`poses_from_rays`,
+    whichever reprojects all points better (the search alone when ``rvecs`` is None: eq.
+    (12) failed); ``(params, rvecs, tvecs)``.
+
+    Eq. (12) needs views near the image centre, where the fisheye is nearly a pinhole; with
+    few views, all far off-axis, it was seen to give fx 437, fy 7488 px for a lens of 245
+    (5 views up to 85° off-axis), from which no refinement recovers.  The search is a
+    log-spaced scan of ``FISHEYE_FOCAL_RANGE`` (fx = fy, the centre at the image centre),
+    then golden-section steps about the best.
+    """
+    f0 = max(size) / np.pi
+
+    def cost(f):
+        p = params.copy()
+        p[:2] = f
+        rv, tv = poses_from_rays(obs.X, _equidistant_rays(obs.uv, p), obs.mask)
+        return float(np.sum(_ideal_errors(obs, p, rv, tv))), p, rv, tv
+
+    grid = f0 * np.geomspace(*FISHEYE_FOCAL_RANGE, 25)
+    costs = [cost(f)[0] for f in grid]
+    k = int(np.argmin(costs))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    g = (np.sqrt(5) - 1) / 2
+    c1, c2 = b - g * (b - a), a + g * (b - a)
+    e1, e2 = cost(c1)[0], cost(c2)[0]
+    for _ in range(15):  # golden section on [a, b], one new evaluation a step
+        if e1 < e2:
+            b, c2, e2 = c2, c1, e1
+            c1 = b - g * (b - a)
+            e1 = cost(c1)[0]
+        else:
+            a, c1, e1 = c1, c2, e2
+            c2 = a + g * (b - a)
+            e2 = cost(c2)[0]
+    searched = cost(0.5 * (a + b))
+    if rvecs is None:  # eq. (12) gave no focal lengths
+        return searched[1:]
+    rv_h, tv_h = _better_fisheye_poses(obs, params, rvecs, tvecs)
+    if np.isfinite(searched[0]) and searched[0] < np.sum(_ideal_errors(obs, params, rv_h,
+                                                                       tv_h)):
+        return searched[1:]
+    return params, rv_h, tv_h
+
+
+def _better_fisheye_poses(obs: Observations, params: np.ndarray, rvecs: np.ndarray,
+                          tvecs: np.ndarray):
+    """Each view's pose from stage 1 or from :func:`poses_from_rays` on all its points under
+    the equidistant ideal (``θ = r / f``), whichever reprojects them better.
+
+    Stage 1's poses fit the centre points through the pinhole homographies, which a board far
+    off-axis bends out of shape (``tan θ`` against ``θ``); started there, the refinement on
+    the centre points was seen to turn such a board behind the camera (5 views up to 85°
+    off-axis, 1 of 40 trials).  Used before that refinement and after it.
+    """
+    rv_ray, tv_ray = poses_from_rays(obs.X, _equidistant_rays(obs.uv, params), obs.mask)
+    better = _ideal_errors(obs, params, rv_ray, tv_ray) < _ideal_errors(obs, params, rvecs,
+                                                                        tvecs)
+    return (np.where(better[:, None], rv_ray, rvecs), np.where(better[:, None], tv_ray, tvecs))

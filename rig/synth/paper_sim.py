@@ -257,3 +257,41 @@ def time_call(fn, repeat: int = 5) -> float:
         fn()
         ts.append(time.perf_counter() - t)
     return float(np.median(ts))
+
+
+def off_axis_views(camera: CameraModel, rng: np.random.Generator, n_views: int,
+                   max_off_axis_deg: float = 75.0):
+    """Board points and their noiseless pixels in a wide camera, boards up to
+    ``max_off_axis_deg`` off-axis (centres uniform over that cone's disc of directions, at
+    0.15–0.35 m, each facing the camera then tilted by up to about 30°; a 10 × 7 board of
+    25 mm squares), every point in front of the camera and inside the image.
+
+    Returns
+    -------
+    object_points, image_points : lists of (N, 3) and (N, 2) arrays
+    """
+    X = chessboard_points(10, 7, 0.025)
+    X_c = X - X.mean(axis=0)
+    w, h = camera.image_size
+    obj, img = [], []
+    while len(obj) < n_views:
+        theta = np.deg2rad(max_off_axis_deg) * np.sqrt(rng.uniform())  # uniform over the disc
+        phi = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+        dist = rng.uniform(0.15, 0.35)
+        # the board faces the camera (its z axis along the ray), then tilts by up to 30°
+        z = d
+        x = np.cross([0.0, 1.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        R_face = np.column_stack([x, np.cross(z, x), z])
+        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(30.0) / np.sqrt(3))
+        R = R_face @ tilt
+        X_cam = X_c @ R.T + d * dist
+        if X_cam[:, 2].min() < 0.02:
+            continue
+        uv = camera.project(X_cam)
+        if uv.min() < 3 or (uv > np.array([w, h]) - 4).any():
+            continue
+        obj.append(X.copy())
+        img.append(uv)
+    return obj, img

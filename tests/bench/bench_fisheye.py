@@ -12,7 +12,24 @@ trials where ours is no worse, to 1e-6 px in fx and 1e-6 in k1 — a thousandth 
 errors — since both reach the same optimum to their solvers' tolerances; the largest
 difference of the two estimates is printed too).
 
-Run: ``python tests/bench/bench_fisheye.py [--trials 20] [--views 12] [--off-axis 75]``
+``--camera circular`` is a circular fisheye (a 190° image circle of about 1000 px inside a
+1280 × 1024 frame): OpenCV's fisheye start, f = max(w, h) / π (a 180° lens across the
+width), is then 35 % off.  Measured 2026-12-21, boards up to 85° off-axis, 20 trials:
+
+=================================  =========  ===========================
+camera, views                      ours       cv2.fisheye.calibrate
+=================================  =========  ===========================
+wide, 12 (default 75°: 20/20)      20/20      19/20
+wide, 5                            20/20      20/20 (ours 19/20 before
+                                              the ray-space start)
+circular, 12                       20/20      0/20
+circular, 6                        20/20      0/20
+=================================  =========  ===========================
+
+Where both converge, the same optimum (fx and k1 differences below 1e-6).
+
+Run: ``python tests/bench/bench_fisheye.py [--trials 20] [--views 12] [--off-axis 75]
+[--camera wide|circular]``
 """
 
 from __future__ import annotations
@@ -28,45 +45,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration import CalibrationError, CameraModel, calibrate_camera  # noqa: E402
-from calibration.poses import rotation_from_rvec  # noqa: E402
-from rig.synth.paper_sim import chessboard_points  # noqa: E402
+from rig.synth.paper_sim import off_axis_views  # noqa: E402
 
 CAMERA = CameraModel(245.0, 245.4, 383.0, 289.0, dist=(0.03, -0.006, 0.002, -0.0004),
                      image_size=(768, 576), lens="fisheye")
-
-
-def off_axis_views(rng: np.random.Generator, n_views: int, max_off_axis_deg: float = 75.0):
-    """Board points and their noiseless pixels, boards up to ``max_off_axis_deg`` off-axis.
-
-    Returns
-    -------
-    object_points, image_points : lists of (N, 3) and (N, 2) arrays
-    """
-    X = chessboard_points(10, 7, 0.025)
-    X_c = X - X.mean(axis=0)
-    w, h = CAMERA.image_size
-    obj, img = [], []
-    while len(obj) < n_views:
-        theta = np.deg2rad(max_off_axis_deg) * np.sqrt(rng.uniform())  # uniform over the disc
-        phi = rng.uniform(0, 2 * np.pi)
-        d = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
-        dist = rng.uniform(0.15, 0.35)
-        # the board faces the camera (its z axis along the ray), then tilts by up to 30°
-        z = d
-        x = np.cross([0.0, 1.0, 0.0], z)
-        x /= np.linalg.norm(x)
-        R_face = np.column_stack([x, np.cross(z, x), z])
-        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(30.0) / np.sqrt(3))
-        R = R_face @ tilt
-        X_cam = X_c @ R.T + d * dist
-        if X_cam[:, 2].min() < 0.02:
-            continue
-        uv = CAMERA.project(X_cam)
-        if uv.min() < 3 or (uv > np.array([w, h]) - 4).any():
-            continue
-        obj.append(X.copy())
-        img.append(uv)
-    return obj, img
+#: ``--camera circular``: a 190° image circle of about 1000 px inside a 1280 × 1024 frame.
+CIRCULAR = CameraModel(301.6, 301.9, 641.0, 509.0, dist=(0.02, -0.004, 0.001, -0.0002),
+                       image_size=(1280, 1024), lens="fisheye")
 
 
 def opencv_fisheye(obj, img):
@@ -88,15 +73,23 @@ def main():
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--noise", type=float, default=0.3)
     ap.add_argument("--off-axis", type=float, default=75.0, help="largest board angle (deg)")
+    ap.add_argument("--camera", choices=("wide", "circular"), default="wide",
+                    help="wide: 768×576, 180° across the width; circular: a 190° image "
+                         "circle inside 1280×1024 (module doc)")
     a = ap.parse_args()
-    print(f"== fisheye (fx {CAMERA.fx}, 768×576: 180° across the width), {a.views} views per "
+    global CAMERA
+    if a.camera == "circular":
+        CAMERA = CIRCULAR
+    what = ("768×576: 180° across the width" if a.camera == "wide"
+            else "1280×1024, a 190° image circle of 1000 px")
+    print(f"== fisheye (fx {CAMERA.fx}, {what}), {a.views} views per "
           f"trial, boards up to {a.off_axis:g}° off-axis, {a.noise} px noise; load average "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     ours_ok = cv_ok = 0
     rows = []
     for trial in range(a.trials):
         rng = np.random.default_rng(100 + trial)
-        obj, img = off_axis_views(rng, a.views, a.off_axis)
+        obj, img = off_axis_views(CAMERA, rng, a.views, a.off_axis)
         img = [u + rng.normal(0, a.noise, u.shape) for u in img]
         try:
             res = calibrate_camera(obj, img, CAMERA.image_size, lens="fisheye")

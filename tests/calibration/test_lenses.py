@@ -22,6 +22,7 @@ from calibration.camera import (
     project_views,
 )
 from calibration.errors import InvalidInputError
+from calibration.poses import rotation_from_rvec
 from calibration.refine import BundleProblem, Observations, arrowhead_covariance
 from rig.synth.paper_sim import simulate_views
 
@@ -342,3 +343,53 @@ def test_rational_stereo_recovers_the_rig():
     assert res.rms < 1e-6
     np.testing.assert_allclose(res.right.params[:4], cam_r.params[:4], rtol=1e-7)
     np.testing.assert_allclose(res.T, T, atol=1e-8)
+
+
+def test_poses_from_rays_beyond_90_degrees():
+    """The ray-space DLT recovers exact poses of boards whose points lie up to 100°
+    off-axis (behind the image plane, z < 0), where the pinhole homography cannot."""
+    from calibration.stage1 import poses_from_rays
+
+    X = np.zeros((70, 3))
+    X[:, :2] = np.stack(np.meshgrid(np.arange(10), np.arange(7)), -1).reshape(-1, 2) * 0.025
+    rng = np.random.default_rng(4)
+    rv_true = rng.normal(size=(4, 3)) * 0.6
+    tv_true = np.array([[0.3, 0.0, 0.02], [-0.2, 0.1, -0.05], [0.0, 0.05, 0.3], [0.1, -0.3, 0.0]])
+    Xs = np.repeat(X[None], 4, axis=0)
+    X_cam = np.einsum("vij,vnj->vni", rotation_from_rvec(rv_true), Xs) + tv_true[:, None]
+    rays = X_cam / np.linalg.norm(X_cam, axis=-1, keepdims=True)
+    assert (X_cam[..., 2] < 0).any()  # some points are more than 90° off-axis
+    rv, tv = poses_from_rays(Xs, rays, np.ones((4, 70), bool))
+    np.testing.assert_allclose(rotation_from_rvec(rv), rotation_from_rvec(rv_true), atol=1e-9)
+    np.testing.assert_allclose(tv, tv_true, atol=1e-9)
+
+
+#: A circular fisheye: a 190° image circle of about 1000 px inside a 1280 × 1024 frame, so
+#: that OpenCV's fisheye start (f = max(w, h) / π, a 180° lens across the width) is 35 % off.
+CIRCULAR_FISHEYE = CameraModel(301.6, 301.9, 641.0, 509.0,
+                               dist=(0.02, -0.004, 0.001, -0.0002),
+                               image_size=(1280, 1024), lens="fisheye")
+#: The 768 × 576 fisheye of tests/bench/bench_fisheye.py (180° across the width).
+WIDE_FISHEYE = CameraModel(245.0, 245.4, 383.0, 289.0, dist=(0.03, -0.006, 0.002, -0.0004),
+                           image_size=(768, 576), lens="fisheye")
+
+
+@pytest.mark.parametrize("camera,n_views,seed", [
+    (WIDE_FISHEYE, 5, 109),  # stage 1 turned a board behind the camera
+    (CIRCULAR_FISHEYE, 12, 116),  # eq. (12) gave no real focal lengths
+    (CIRCULAR_FISHEYE, 6, 101),
+])
+def test_fisheye_with_the_boards_far_off_axis(camera, n_views, seed):
+    """Boards up to 85° off-axis, none near the centre: the two-stage fisheye calibration
+    starts from a focal length searched under the equidistant ideal (stage 1's ray-space
+    poses) and reaches the truth; on these sets it failed before."""
+    from rig.synth.paper_sim import off_axis_views
+
+    rng = np.random.default_rng(seed)
+    obj, img = off_axis_views(camera, rng, n_views, 85.0)
+    img = [u + rng.normal(0, 0.3, u.shape) for u in img]
+    res = calibrate_camera(obj, img, camera.image_size, lens="fisheye")
+    assert res.rms < 0.5  # the noise: 0.3 px a coordinate, 0.42 px rms
+    assert abs(res.camera.fx - camera.fx) < 5 * res.std["fx"] + 0.01
+    assert abs(res.camera.cx - camera.cx) < 5 * res.std["cx"] + 0.01
+    assert abs(res.camera.dist[0] - camera.dist[0]) < 5 * res.std["k1"] + 1e-4
