@@ -728,7 +728,9 @@ def _add_accuracy_parser(sub) -> None:
     a.add_argument("--facing", choices=["up", "rig"], default="up",
                    help="target sheets face up (parts on the table) or turned to the rig")
     a.add_argument("--pixel-sigma", type=float, default=0.06,
-                   help="corner noise (px, 1σ per coordinate; the demo measures ~0.06)")
+                   help="corner noise assumed (px, 1σ per coordinate; default 0.06, a "
+                        "printed sheet seen by a real camera; the demo's rendered targets "
+                        "pool ~0.014 from their residuals: report.json's pixel_sigma_open)")
     a.add_argument("--repeatability", type=float, default=2e-5,
                    help="the arm's joint repeatability (rad, 1σ per joint)")
     a.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
