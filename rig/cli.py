@@ -282,7 +282,11 @@ def cmd_calibrate(args) -> int:
         raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
                        "LEFT RIGHT")
     if args.bag is not None and not args.topics:
-        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics)")
+        from rig.io.bags import image_topics
+
+        found = ", ".join(f"{t} ({kind}, {n} messages)" for t, kind, n in image_topics(args.bag))
+        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics); "
+                       f"{args.bag} has: {found or 'no image topic'}")
     fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
@@ -634,7 +638,8 @@ def _add_calibrate_parser(sub) -> None:
                    help="--sync stamps: largest stamp difference (default half a frame)")
     k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
                    help="long recordings: detect only about PAIRS sampled pairs (default 640) "
-                   "and skip those where nothing moved (with --sync none)")
+                   "and skip those where nothing moved (with --sync none; with --bag: about PAIRS "
+                   "of its header-stamp pairs)")
     k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
     k.add_argument("--fps-right", type=float, help="the right one's, if different")
     _add_loss_options(k)
@@ -728,7 +733,9 @@ def _add_accuracy_parser(sub) -> None:
     a.add_argument("--facing", choices=["up", "rig"], default="up",
                    help="target sheets face up (parts on the table) or turned to the rig")
     a.add_argument("--pixel-sigma", type=float, default=0.06,
-                   help="corner noise (px, 1σ per coordinate; the demo measures ~0.06)")
+                   help="corner noise assumed (px, 1σ per coordinate; default 0.06, a "
+                        "printed sheet seen by a real camera; the demo's rendered targets "
+                        "pool ~0.014 from their residuals: report.json's pixel_sigma_open)")
     a.add_argument("--repeatability", type=float, default=2e-5,
                    help="the arm's joint repeatability (rad, 1σ per joint)")
     a.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],

@@ -3,7 +3,8 @@
 Reads ROS 1 ``.bag`` files and ROS 2 bags (a folder with ``metadata.yaml`` and sqlite3 or
 mcap storage, or the storage file itself) through ``rosbags.highlevel.AnyReader``.
 Messages are ``sensor_msgs/Image`` (``mono8``, ``mono16``, ``8UC1``, ``16UC1``, ``bgr8``,
-``rgb8``, ``bgra8``, ``rgba8``, the ``bayer_*8`` encodings and 4:2:2 ``yuv422`` (UYVY, as
+``rgb8``, ``bgra8``, ``rgba8``, ``8UC3``/``8UC4`` (BGR/BGRA, as cv_bridge reads them), the
+``bayer_*8`` encodings and 4:2:2 ``yuv422`` (UYVY, as
 ROS names it), ``uyvy``, ``yuv422_yuy2``, ``yuyv``; every image is turned into 8-bit grey)
 or ``sensor_msgs/CompressedImage`` (anything ``cv2.imdecode`` reads).  Frames are ordered
 by header stamp, whatever order they arrived in; a repeated stamp keeps the first message.
@@ -27,8 +28,8 @@ import numpy as np
 
 from rig.errors import MissingFileError, SequenceError
 
-__all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "iter_topic_images",
-           "write_stereo_bag"]
+__all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "image_topics",
+           "iter_topic_images", "write_stereo_bag"]
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -36,6 +37,8 @@ _BAYER = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerB
           "bayer_gbrg8": cv2.COLOR_BayerGB2GRAY, "bayer_grbg8": cv2.COLOR_BayerGR2GRAY}
 _COLOUR = {"bgr8": (3, cv2.COLOR_BGR2GRAY), "rgb8": (3, cv2.COLOR_RGB2GRAY),
            "bgra8": (4, cv2.COLOR_BGRA2GRAY), "rgba8": (4, cv2.COLOR_RGBA2GRAY),
+           # OpenCV type names, which cv_bridge reads as BGR(A) (cv_bridge's own convention)
+           "8UC3": (3, cv2.COLOR_BGR2GRAY), "8UC4": (4, cv2.COLOR_BGRA2GRAY),
            # 4:2:2 as USB cameras send it (usb_cam, v4l2_camera): ROS's "yuv422" is UYVY.
            "yuv422": (2, cv2.COLOR_YUV2GRAY_UYVY), "uyvy": (2, cv2.COLOR_YUV2GRAY_UYVY),
            "yuv422_yuy2": (2, cv2.COLOR_YUV2GRAY_YUY2), "yuyv": (2, cv2.COLOR_YUV2GRAY_YUY2)}
@@ -83,12 +86,24 @@ def _reader(path: Path):
 
     if not path.exists():
         raise MissingFileError(f"the bag {path} does not exist")
+    if path.name == "metadata.yaml":  # a ROS 2 bag named by its metadata: the bag's folder
+        path = path.parent
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as exc:  # rosbags raises its own error types per format
         raise SequenceError(f"cannot read the bag {path}: {exc}") from None
     return reader
+
+
+def image_topics(path) -> list[tuple[str, str, int]]:
+    """``(topic, message type, message count)`` of a bag's image topics, by topic name."""
+    reader = _reader(Path(path))
+    try:
+        return sorted((c.topic, c.msgtype.rsplit("/", 1)[-1], int(c.msgcount))
+                      for c in reader.connections if c.msgtype in IMAGE_TYPES)
+    finally:
+        reader.close()
 
 
 def header_stamp_ns(raw, ros2: bool) -> int:
@@ -130,10 +145,17 @@ def bag_topic(path, topic: str) -> BagTopic:
     path = Path(path)
     reader = _reader(path)
     try:
+        names = {c.topic for c in reader.connections}
+        if topic not in names and "/" + topic in names:
+            topic = "/" + topic  # a relative name resolves in the root namespace, as in ROS
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             listing = ", ".join(f"{c.topic} ({c.msgtype})" for c in reader.connections)
-            raise SequenceError(f"{path} has no topic {topic!r}; it has: {listing or 'none'}")
+            sub = sorted(c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES
+                         and c.topic.startswith(topic.rstrip("/") + "/"))
+            hint = f" (did you mean {', '.join(sub)}?)" if sub else ""
+            raise SequenceError(f"{path} has no topic {topic!r}{hint}; it has: "
+                                f"{listing or 'none'}")
         msgtype = conns[0].msgtype
         if msgtype not in IMAGE_TYPES:
             raise SequenceError(f"{path}: topic {topic} carries {msgtype}, not "
