@@ -1121,30 +1121,50 @@ def straight_first(poses, arm: Arm, tool_robot, from_home: bool):
             yield T_goal, *opt[:3]
 
 
+#: Turns (rotation vectors in the tool frame, rad) of the tool's orientation that
+#: :func:`_open_loop_option` tries when neither the kept nor the IK's orientation gives a
+#: straight move: turned about its tip first, the tool may then move along the segment
+#: where the kept orientation runs the wrist into its singularity or the elbow into its
+#: limit (seed 777 of the default demo: 4 of these 18 turns do, the others not).
+OPEN_LOOP_TURNS = tuple(np.deg2rad(a) * np.eye(3)[axis] for a in (30, -30, 60, -60, 90, -90)
+                        for axis in range(3))
+
+
 def _open_loop_option(arm: Arm, tool_robot, p):
     """``(legs, deviation_mm)`` (:func:`_path_option`) of the tool tip's move to ``p`` (3,)
     (base frame, m) without the closed loop, the tool's orientation kept, else the one of
-    the tool-point IK nearest the joints (an elbow at its limit may not keep it): the first
-    within :data:`PATH_TOLERANCE` of the straight segment, else the one that leaves it
-    least; its path passes the collision check.  None when neither does.  The drives hold
-    still meanwhile."""
+    the tool-point IK nearest the joints (an elbow at its limit may not keep it), else the
+    kept one turned by :data:`OPEN_LOOP_TURNS`: the first within :data:`PATH_TOLERANCE` of
+    the straight segment, else the one that leaves it least; its path passes the
+    collision check.  None when none does.  The drives hold still meanwhile."""
     from guidance import ForbiddenGoal, Unreachable
 
     arm.cmd.stop()
     q = arm.cmd.q_reported
     kept = tool_robot.fk(q)
     kept[:3, 3] = p
-    cands = [kept]
-    try:
-        cands.append(tool_robot.fk(tool_robot.ik(p, q_current=q).q))
-    except (Unreachable, ForbiddenGoal):
-        pass
-    opts = [o for T in cands if (o := _path_option(arm, tool_robot, T)) is not None]
-    opts.sort(key=lambda o: (o[2] > 1000 * PATH_TOLERANCE) * o[2])  # stable: kept first
-    for o in opts:
+
+    def cands():
+        yield kept
+        try:
+            yield tool_robot.fk(tool_robot.ik(p, q_current=q).q)
+        except (Unreachable, ForbiddenGoal):
+            pass
+        for rvec in OPEN_LOOP_TURNS:
+            T = kept.copy()
+            T[:3, :3] = kept[:3, :3] @ rotation_from_rvec(rvec)
+            yield T
+
+    best = None
+    for T in cands():
+        o = _path_option(arm, tool_robot, T)
+        if o is None or (best is not None and o[2] >= best[1]):
+            continue
         if _collision_free(arm, o[3]):
-            return o[1], o[2]
-    return None
+            best = (o[1], o[2])
+            if o[2] <= 1000 * PATH_TOLERANCE:
+                break
+    return best
 
 
 def path_deviation_mm(arm: Arm, tool_robot, t0: float, t1: float, a, b) -> float:

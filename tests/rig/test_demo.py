@@ -512,3 +512,43 @@ def test_paths_between_targets_stay_straight_where_a_facing_pose_needs_another_b
     assert max(devs) < 50.0, devs
     assert abs(g["max_path_deviation_mm"] - max(devs)) < 0.01
     assert g["max_tool_tip_error_mm"] < 0.5
+
+
+def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_straight():
+    """Where seed 777 of the default demo left the arm at target 11 (elbow 20 mrad from its
+    limit, the tool facing the rig), a straight line to target 12 with the tool's
+    orientation kept, or the IK's, runs the elbow into its limit or the wrist through its
+    singularity: their quintics leave the segment by 84 and 88 mm, the best-facing pose's
+    by 71 mm.  Turned about its tip first, the tool moves along the segment; the planned
+    tool tip (FK of every sample of the legs) is checked against the segment."""
+    from types import SimpleNamespace
+
+    from guidance import DriveCommander, Puma560, SafeWorkspace
+    from rig.demo import PATH_TOLERANCE, _open_loop_option, _path_option
+
+    T_flange_tool = np.eye(4)
+    T_flange_tool[2, 3] = 0.10
+    robot = Puma560(tool=T_flange_tool, safe_workspace=SafeWorkspace(z_min=0.05))
+    q0 = np.array([1.146508, 0.589557, -3.907458, 0.605842, 1.018742, 4.592136])
+    p = np.array([0.38573453389177126, -0.2391879520681237, 0.3298873311670424])
+    cmd = DriveCommander(robot, {"interface": "virtual", "channel": "unused"})  # never opened
+    arm = SimpleNamespace(cmd=SimpleNamespace(q_reported=q0, cycle_time=0.01,
+                                              stop=lambda: None, check=cmd.check))
+    kept = robot.fk(q0)
+    kept[:3, 3] = p
+    assert _path_option(arm, robot, kept)[2] > 50.0  # the kept orientation: a quintic
+    legs, dev = _open_loop_option(arm, robot, p)
+    assert dev <= 1000 * PATH_TOLERANCE and [m for _, m in legs] == ["line", "line"]
+    # replay the legs as _move_checked plans them and check the tip against the segment
+    from guidance.trajectory import plan_move
+
+    a, q, P = robot.fk(q0)[:3, 3], q0, []
+    for T, mode in legs:
+        q1 = robot.ik(T, q_current=q).q
+        P.append(robot.fk_batch(plan_move(robot, q, q1, 0.01, mode=mode).q)[:, :3, 3])
+        q = q1
+    P = np.vstack(P)
+    u = (p - a) / np.linalg.norm(p - a)
+    s = np.clip((P - a) @ u, 0.0, np.linalg.norm(p - a))
+    assert np.linalg.norm(P - a - s[:, None] * u, axis=1).max() < 1e-3
+    np.testing.assert_allclose(robot.fk(q)[:3, 3], p, atol=1e-6)
