@@ -152,11 +152,14 @@ class _Cmd:
     def enable(self):
         pass
 
-    def move_to(self, q):
+    def plan(self, q, mode="auto"):  # rig.demo.drive_to plans, enables, then streams
         from types import SimpleNamespace
 
-        self.sim.q = np.asarray(q, float).copy()
-        return SimpleNamespace(kind="line")
+        return SimpleNamespace(kind="line", q_goal=np.asarray(q, float).copy())
+
+    def stream(self, traj):
+        self.sim.q = traj.q_goal.copy()
+        return traj
 
 
 def _run_loop(monkeypatch, errors_mm, start_mm, sigma_open=0.5, sigma_closed=0.1):
