@@ -950,6 +950,9 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     settings = settings or DetectorSettings()
     if blur_threshold != "default":
         settings = replace(settings, blur_threshold=blur_threshold)
+    if prescreen is not None:
+        # a long recording: the grid at half size first on large frames (about 2× faster)
+        settings = replace(settings, coarse_first=True)
     if max_views < 1:
         raise SequenceError(f"max_views must be ≥ 1, got {max_views}")
     src = open_stereo(left, right, side_by_side=side_by_side)

@@ -249,3 +249,30 @@ def test_a_larger_pattern_is_not_cropped_to_the_board():
     assert find_chessboard_grid(img, board.cols, board.rows - 1)[0] is None
     assert find_chessboard_grid(img, board.cols - 1, board.rows)[0] is None
     assert not detect(img, parse_board("chessboard:9x5:0.035")).found
+
+
+@pytest.mark.parametrize("t", [(-0.14, -0.09, 0.8),  # large squares
+                               (-0.2, -0.1, 6.5)])  # squares too small at half size
+def test_coarse_first_finds_the_same_corners(t):
+    """``coarse_first`` (the long-recording pre-screening) looks for the grid at half size
+    first on wide images: the same corners, to the truth, as the full-size path; a board
+    too small for the half-size image falls back to the full size."""
+    cam = CameraModel(1000.0, 1000.0, 640.0, 480.0, dist=(-0.1, 0.02, 0.0, 0.0),
+                      image_size=(1280, 960))
+    board = parse_board("chessboard:9x6:0.035")
+    M = np.eye(4)
+    M[:3, :3] = rotation_from_rvec(np.array([0.3, -0.25, 0.05]))
+    M[:3, 3] = t
+    img = render_board(cam, M, board, noise_sigma=1.0, rng=4)
+    uv = cam.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]), M[:3, 3])
+    small = cv2.pyrDown(img)
+    found_small = find_chessboard_grid(small, board.cols, board.rows)[0] is not None
+    assert found_small == (t[2] < 1.0)  # the far board is not found at half size
+    full = detect(img, board, settings=DetectorSettings(blur_threshold=None))
+    coarse = detect(img, board, settings=DetectorSettings(blur_threshold=None,
+                                                          coarse_first=True))
+    for d in (full, coarse):
+        assert d.found, d.reason
+        assert len(d.ids) >= board.n_points - 2
+        assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.2
+    assert DetectorSettings(coarse_first=True).key() != DetectorSettings().key()
