@@ -370,8 +370,17 @@ def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
         idx = np.append(idx, len(t) - 1)
     tip_cmd = robot.fk_batch(record["q_commanded"][idx])[:, :3, 3]
     tip_rep = robot.fk_batch(record["q_reported"][idx])[:, :3, 3]
-    rec.log_path3d("robot/tool_path/commanded", tip_cmd, color=[80, 160, 255], radius=0.002)
-    rec.log_path3d("robot/tool_path/reported", tip_rep, color=[80, 255, 120], radius=0.001)
+    # The registration's visits (long joint-space moves between far poses) apart from the
+    # moves to the targets, so that the straight lines between targets are what one sees.
+    starts = [m["t_start"] for m in moves if m.get("t_start") is not None]
+    first = min(int(np.searchsorted(t[idx], min(starts))), len(idx) - 2) if starts else 0
+    if first > 1:
+        rec.log_path3d("robot/registration_path", tip_cmd[:first + 1], color=[130, 130, 150],
+                       radius=0.001)
+    rec.log_path3d("robot/tool_path/commanded", tip_cmd[first:], color=[80, 160, 255],
+                   radius=0.002)
+    rec.log_path3d("robot/tool_path/reported", tip_rep[first:], color=[80, 255, 120],
+                   radius=0.001)
     sw = record["statusword"]
     for j, k in enumerate(idx):
         tk = float(t[k])
