@@ -38,10 +38,10 @@ hundred candidates.
    missing ones are filled with their prediction (the refinement and checks then keep or
    drop them).  A grid smaller than the board is a partial view, ambiguous for a plain
    chessboard by a shift (module doc of :mod:`rig.targets.detect`), and is returned only
-   on request
-   (``partial=True``); a larger one is not this board.  ``MAX_SEEDS`` seeds are grown
-   even after a board is found, and of several boards in view (a monitor showing the
-   camera's own live view, a poster) the largest complete one in the image is returned.
+   on request (``partial=True``); a larger one is not this board.  ``MAX_SEEDS`` seeds
+   are grown even after a board is found, and of several boards in view (a monitor
+   showing the camera's own live view, a poster) the largest complete one in the image
+   is returned.
 """
 
 from __future__ import annotations
@@ -504,8 +504,7 @@ def _grid_of_board(ids: np.ndarray, z: np.ndarray, rows: int, cols: int, partial
     smaller = (fits and sub.shape != (rows, cols) and one_side
                and found.sum() >= 0.4 * n_points)
     if sub.shape != (rows, cols) and not (partial and smaller):
-        return None, (f"the grid grown from the best seed spans {shape[0]} × {shape[1]} "
-                      f"corners, not {rows} × {cols}")
+        return None, _spans(shape, rows, cols)
     # A cut-off board's grid has the image border across its box, not along it.
     need = (MIN_PARTIAL_FILL if smaller else MIN_FILL) * sub.size
     if found.sum() < need:
@@ -532,7 +531,7 @@ def _board_window(sub: np.ndarray, rows: int, cols: int):
     h, w = sub.shape
     if (h <= rows and w <= cols) or (h <= cols and w <= rows):
         return sub, ""
-    larger = f"the grid grown from the best seed spans {h} × {w} corners, not {rows} × {cols}"
+    larger = _spans(sub.shape, rows, cols)
     found = np.isfinite(sub).astype(np.int64)
     integral = np.pad(found.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
     windows = []  # (count, i, j, r, c)
@@ -549,6 +548,12 @@ def _board_window(sub: np.ndarray, rows: int, cols: int):
             or outside[i:i + r].sum(axis=0).max() >= MAX_STRAY_FILL * r):
         return None, larger
     return sub[i:i + r, j:j + c], ""
+
+
+def _spans(shape: tuple[int, int], rows: int, cols: int) -> str:
+    """Why a grown grid of ``shape`` (its box) is not the ``rows × cols`` board."""
+    return (f"the grid grown from the best seed spans {shape[0]} × {shape[1]} corners, not "
+            f"{rows} × {cols}")
 
 
 def filled_grid(grid: np.ndarray):
