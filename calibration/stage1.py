@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from .camera import intrinsic_names, projection_rows
 from .errors import DegenerateConfigurationError
@@ -359,7 +360,7 @@ def _fisheye_start(obs: Observations, params: np.ndarray, rvecs: np.ndarray,
     few views, all far off-axis, it was seen to give fx 437, fy 7488 px for a lens of 245
     (5 views up to 85° off-axis), from which no refinement recovers.  The search is a
     log-spaced scan of ``FISHEYE_FOCAL_RANGE`` (fx = fy, the centre at the image centre),
-    then golden-section steps about the best.
+    then a bounded Brent search between the best's neighbours.
     """
     f0 = max(size) / np.pi
 
@@ -370,22 +371,11 @@ def _fisheye_start(obs: Observations, params: np.ndarray, rvecs: np.ndarray,
         return float(np.sum(_ideal_errors(obs, p, rv, tv))), p, rv, tv
 
     grid = f0 * np.geomspace(*FISHEYE_FOCAL_RANGE, 25)
-    costs = [cost(f)[0] for f in grid]
-    k = int(np.argmin(costs))
-    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-    g = (np.sqrt(5) - 1) / 2
-    c1, c2 = b - g * (b - a), a + g * (b - a)
-    e1, e2 = cost(c1)[0], cost(c2)[0]
-    for _ in range(15):  # golden section on [a, b], one new evaluation a step
-        if e1 < e2:
-            b, c2, e2 = c2, c1, e1
-            c1 = b - g * (b - a)
-            e1 = cost(c1)[0]
-        else:
-            a, c1, e1 = c1, c2, e2
-            c2 = a + g * (b - a)
-            e2 = cost(c2)[0]
-    searched = cost(0.5 * (a + b))
+    k = int(np.argmin([cost(f)[0] for f in grid]))
+    bracket = (grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)])
+    best = minimize_scalar(lambda f: cost(f)[0], bounds=bracket, method="bounded",
+                           options={"xatol": 1e-3 * bracket[0], "maxiter": 20})
+    searched = cost(best.x)
     if rvecs is None:  # eq. (12) gave no focal lengths
         return searched[1:]
     rv_h, tv_h = _better_fisheye_poses(obs, params, rvecs, tvecs)
