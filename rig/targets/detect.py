@@ -141,7 +141,7 @@ the whole image.  :data:`DEFAULT_BLUR_THRESHOLD` (= 100) is the default below wh
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -160,6 +160,7 @@ __all__ = [
     "local_grid_maps",
     "neighbour_residuals",
     "neighbour_spacing",
+    "rough_detection",
     "sharpness",
     "symmetric_corners",
     "verified_corners",
@@ -173,8 +174,9 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 #: 1: cv2.cornerSubPix; 2: point-symmetry refinement and per-corner checks; 3: our own grid
 #: finder (:mod:`rig.targets.grid`) for ``"auto"``; 4: the curvature offset taken back
 #: (:func:`curvature_bias`); 5: grids cropped to the board past stray border candidates,
-#: and the largest of several boards in view taken (:mod:`rig.targets.grid`, step 4).
-DETECTOR_VERSION = 5
+#: and the largest of several boards in view taken (:mod:`rig.targets.grid`, step 4); 6: the
+#: symmetry windows sized from the refined grid (:func:`verified_corners`).
+DETECTOR_VERSION = 6
 
 
 #: The choices of :attr:`DetectorSettings.chessboard_method`.
@@ -488,15 +490,21 @@ def _partial_labels(grid: np.ndarray, board: ChessBoard):
     return np.ascontiguousarray(best), ids.astype(np.int64)
 
 
-def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings):
+def _detect_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSettings,
+                       start: np.ndarray | None = None):
     """Verified corners of a chessboard: ``(corners (M, 2), ids (M,), dropped, reason)``.
 
     ``dropped`` lists ``(id, why)`` of the corners that failed a check (module doc).
+    ``start`` (every corner, in the order of ``board.object_points()``) stands in for the
+    grid finder's.
     """
-    grid0, reason = _initial_chessboard(img, board, settings)
-    if grid0 is None:
-        return None, None, [], reason
-    if grid0.shape[:2] == (board.rows, board.cols):
+    if start is not None:  # canonical order is grid order: ids are row-major
+        grid0 = np.array(start, dtype=np.float64).reshape(board.rows, board.cols, 2)
+        perm = ids = np.arange(board.n_points, dtype=np.int64)
+        unseen = np.zeros(grid0.shape[:2], bool)
+    elif (found := _initial_chessboard(img, board, settings))[0] is None:
+        return None, None, [], found[1]
+    elif (grid0 := found[0]).shape[:2] == (board.rows, board.cols):
         perm = _canonical_order(grid0, img, board)
         ids = np.arange(board.n_points, dtype=np.int64)
         unseen = np.zeros(grid0.shape[:2], bool)
@@ -796,6 +804,19 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
     return d
 
 
+def _symmetry_windows(img: np.ndarray, grid: np.ndarray):
+    """``(spacing (rows, cols), wanted radius (N,), radius (N,))`` of the symmetry windows
+    of a grid's corners: :data:`SYMMETRY_RADIUS` of the neighbour spacing, at most
+    :data:`MAX_SYMMETRY_RADIUS`, shrunk to stay inside the image (a clamped sample breaks the
+    symmetry), at least 1 px."""
+    h, w = img.shape
+    spacing = neighbour_spacing(grid)
+    uv = grid.reshape(-1, 2)
+    want = np.minimum(SYMMETRY_RADIUS * spacing.reshape(-1), MAX_SYMMETRY_RADIUS)
+    border = np.min(np.concatenate([uv, [w - 1, h - 1] - uv], axis=1), axis=1) - 1.5
+    return spacing, want, np.maximum(np.minimum(want, border), 1.0)
+
+
 def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Refine a detected chessboard grid and check every corner (module doc).
 
@@ -813,14 +834,22 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
         Empty for a verified corner, else why it was dropped.
     """
     rows, cols = grid0.shape[:2]
-    h, w = img.shape
-    spacing = neighbour_spacing(grid0)
     uv0 = grid0.reshape(-1, 2)
-    want = np.minimum(SYMMETRY_RADIUS * spacing.reshape(-1), MAX_SYMMETRY_RADIUS)
-    # The window must stay inside the image (a clamped sample breaks the symmetry).
-    border = np.min(np.concatenate([uv0, [w - 1, h - 1] - uv0], axis=1), axis=1) - 1.5
-    radius = np.maximum(np.minimum(want, border), 1.0)
+    spacing, want, radius = _symmetry_windows(img, grid0)
     uv, last, asym, contrast = symmetric_corners(img, uv0, radius)
+    # The windows again, from the refined grid: a saddle's centre of symmetry depends a
+    # little on its window (blur, curvature), so windows sized from the finder's rough grid
+    # made the corners depend on where the finder put them (up to 0.03 px between a search
+    # at full and at half size); sized from the refined grid they do not.
+    sane = np.linalg.norm(uv - uv0, axis=1) <= MAX_MOVE * spacing.reshape(-1)
+    spacing, want, radius2 = _symmetry_windows(
+        img, np.where(sane[:, None], uv, uv0).reshape(rows, cols, 2))
+    again = np.nonzero(sane & (np.abs(radius2 - radius) > 1e-3))[0]
+    if len(again):
+        redo = symmetric_corners(img, uv[again], radius2[again])
+        for full, part in zip((uv, last, asym, contrast), redo, strict=True):
+            full[again] = part
+    radius = radius2
     why = np.full(rows * cols, "", dtype=object)
     moved = np.linalg.norm(uv - uv0, axis=1)
     board_contrast = float(np.median(contrast))
@@ -1144,8 +1173,59 @@ _CORNER_PERMS = [np.roll(np.arange(4), -k) for k in range(4)] + [
 # --------------------------------------------------------------------------------------
 
 
+def _settings(settings: DetectorSettings | None, options: dict) -> DetectorSettings:
+    """``settings`` (default: no blur check) with ``options`` overriding single fields."""
+    if settings is None:
+        settings = DetectorSettings(blur_threshold=None)
+    return replace(settings, **options) if options else settings
+
+
+def _with_blur_check(det: Detection, thr: float | None) -> Detection:
+    """``det``, marked not found when its corners' sharpness is below ``thr``."""
+    if det.found and thr and det.sharpness < thr:
+        det.found = False
+        det.reason = f"blurred (variance of Laplacian {det.sharpness:.1f} < {thr:g})"
+    return det
+
+
+def rough_detection(image_gray: np.ndarray, board: ChessBoard | str,
+                    settings: DetectorSettings | None = None, **options) -> Detection:
+    """The grid finder's corners of a whole chessboard, not refined and not checked.
+
+    Step 1 of :func:`detect` alone (module doc): the corners, in canonical order, lie within
+    about a pixel of the verified ones (at half size with ``settings.coarse_first``), which
+    is enough to choose views by where the board is (:mod:`rig.io.prescreen`);
+    ``detect(img, board, settings, start=rough.corners)`` then refines and checks them as
+    :func:`detect` would its own (the windows are sized from the refined grid,
+    :func:`verified_corners`, so the corners do not depend on the start).  The blur check
+    is made on them.  Only for a chessboard and the grid finder (``chessboard_method``
+    ``"auto"`` or ``"grid"``); a partial grid counts as not found.
+
+    Returns
+    -------
+    Detection
+        ``found`` with every corner (``ids`` ``0 … n - 1``), or not with the finder's reason.
+    """
+    board = parse_board(board)
+    settings = _settings(settings, options)
+    if not isinstance(board, ChessBoard) or settings.chessboard_method not in ("auto", "grid"):
+        raise ValueError(f"rough_detection needs a chessboard and the grid finder, not "
+                         f"{board.spec} with chessboard_method={settings.chessboard_method!r}")
+    img = _as_gray(image_gray)
+    size = (img.shape[1], img.shape[0])
+    grid0, reason = _initial_chessboard(img, board, replace(settings, partial_chessboard=False))
+    if grid0 is None or grid0.shape[:2] != (board.rows, board.cols):
+        return Detection(found=False, reason=reason or f"no {board.size_text} chessboard "
+                         "found (only part of it)", sharpness=sharpness(img), image_size=size)
+    corners = grid0.reshape(-1, 2)[_canonical_order(grid0, img, board)]
+    det = Detection(corners=corners, ids=np.arange(board.n_points, dtype=np.int64),
+                    found=True, sharpness=sharpness(img, corners), image_size=size)
+    return _with_blur_check(det, settings.blur_threshold)
+
+
 def detect(image_gray: np.ndarray, board: Board | str,
-           settings: DetectorSettings | None = None, **options) -> Detection:
+           settings: DetectorSettings | None = None, start: np.ndarray | None = None,
+           **options) -> Detection:
     """Detect a board in one image.
 
     Parameters
@@ -1156,6 +1236,9 @@ def detect(image_gray: np.ndarray, board: Board | str,
     settings : DetectorSettings, optional
         Defaults to ``DetectorSettings(blur_threshold=None)`` (no blur check) when omitted;
         ``options`` override single fields, e.g. ``chessboard_method="classic"``.
+    start : array, shape (rows·cols, 2), optional
+        A chessboard's corners from :func:`rough_detection` of this image: refined and
+        checked in place of the grid finder's (the finder is not run).
 
     Returns
     -------
@@ -1164,17 +1247,14 @@ def detect(image_gray: np.ndarray, board: Board | str,
         is set) the image is blurred.
     """
     board = parse_board(board)
-    if settings is None:
-        settings = DetectorSettings(blur_threshold=None)
-    if options:
-        from dataclasses import replace
-
-        settings = replace(settings, **options)
+    settings = _settings(settings, options)
     img = _as_gray(image_gray)
     size = (img.shape[1], img.shape[0])
     dropped: list[tuple[int, str]] = []
+    if start is not None and not isinstance(board, ChessBoard):
+        raise ValueError(f"a start needs a chessboard, not {board.spec}")
     if isinstance(board, ChessBoard):
-        corners, ids, dropped, reason = _detect_chessboard(img, board, settings)
+        corners, ids, dropped, reason = _detect_chessboard(img, board, settings, start)
     elif isinstance(board, CharucoBoard):
         corners, ids, reason = _detect_charuco(img, board, settings)
     elif isinstance(board, ZhangBoard):
@@ -1187,11 +1267,6 @@ def detect(image_gray: np.ndarray, board: Board | str,
     if corners is None:
         return Detection(found=False, reason=reason, sharpness=sharpness(img), image_size=size,
                          dropped_ids=dropped_ids, dropped_reasons=dropped_reasons)
-    sharp = sharpness(img, corners)
-    det = Detection(corners=corners, ids=ids, found=True, sharpness=sharp, image_size=size,
-                    dropped_ids=dropped_ids, dropped_reasons=dropped_reasons)
-    thr = settings.blur_threshold
-    if thr and sharp < thr:
-        det.found = False
-        det.reason = f"blurred (variance of Laplacian {sharp:.1f} < {thr:g})"
-    return det
+    det = Detection(corners=corners, ids=ids, found=True, sharpness=sharpness(img, corners),
+                    image_size=size, dropped_ids=dropped_ids, dropped_reasons=dropped_reasons)
+    return _with_blur_check(det, settings.blur_threshold)

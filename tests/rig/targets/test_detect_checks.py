@@ -122,3 +122,50 @@ def test_partial_chessboard_view_goes_through_sequences(tmp_path):
     assert k not in view.ids and len(view.ids) == board.n_points - 1
     np.testing.assert_array_equal(view.object_points, board.object_points()[view.ids])
     assert np.abs(view.left - uv[view.ids]).max() < 0.3
+
+
+def test_corners_do_not_depend_on_where_the_finder_put_them(hard_views):
+    # before: the symmetry windows were sized from the finder's grid, and a saddle's centre
+    # of symmetry moves a little with its window: the same corner came out up to 0.03 px
+    # apart from a search at full and at half size (rig.io.prescreen); now the windows are
+    # sized again from the refined grid
+    from rig.targets.detect import rough_detection
+
+    board = parse_board(HARD_BOARD)
+    rng = np.random.default_rng(3)
+    worst, n = 0.0, 0
+    for v in hard_views:
+        rough = rough_detection(v.image, board)
+        if not rough.found:
+            continue
+        full = detect(v.image, board)
+        # from the rough corners themselves: the same detection (to rounding: the grid is
+        # walked in canonical order, not the finder's)
+        same = detect(v.image, board, start=rough.corners)
+        assert np.array_equal(same.ids, full.ids)
+        assert np.abs(same.corners - full.corners).max() <= 1e-9
+        # from a start 0.4 px off every corner: the same corners to the refinement's
+        # tolerance (its last step is below 1e-3 px)
+        moved = detect(v.image, board,
+                       start=rough.corners + rng.uniform(-0.4, 0.4, rough.corners.shape))
+        common, ia, ib = np.intersect1d(full.ids, moved.ids, return_indices=True)
+        assert len(common) >= 0.95 * len(full.ids)
+        worst = max(worst, np.abs(full.corners[ia] - moved.corners[ib]).max())
+        n += 1
+    assert n >= 5
+    assert worst <= 3e-3, worst
+
+
+def test_rough_detection_is_the_finders_step_alone(hard_views):
+    from rig.targets.detect import rough_detection
+
+    board = parse_board(HARD_BOARD)
+    v = next(v for v in hard_views if detect(v.image, board).found)
+    rough = rough_detection(v.image, board)
+    assert rough.found and np.array_equal(rough.ids, np.arange(board.n_points))
+    # within a pixel of the truth, in canonical order: enough to choose views by
+    assert np.linalg.norm(rough.corners - v.uv_true, axis=1).max() < 1.5
+    blank = np.full_like(v.image, 128)
+    assert not rough_detection(blank, board).found
+    with pytest.raises(ValueError, match="needs a chessboard and the grid finder"):
+        rough_detection(v.image, board, chessboard_method="classic")
