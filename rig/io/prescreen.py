@@ -18,6 +18,13 @@ costs about 25 ms per pair and core; pre-screening picks the few worth detecting
    empty scene, gives no new view.
 3. The rest go through the full detector (:func:`rig.targets.detect.detect`), and the view
    selection picks the kept views among them for coverage, as for exhaustive detection.
+   For a chessboard (the grid finder) they are only *scanned*
+   (:func:`rig.targets.detect.rough_detection`: the grid at half size on frames at least
+   960 px wide, not refined, not checked; about half a full detection's time), the view
+   selection works on the rough corners, and only the views it picks, with a quarter more
+   as spares, are refined and checked, on the surroundings of the board that the scan kept
+   of their frames (no second decode; :func:`rig.io.sequences._verified_selection`): the
+   same corners as a full detection's, about 50 of 600 pairs verified.
 
 ``tests/bench/bench_long_recording.py`` measures the wall time and the calibration's σ against
 exhaustive detection of the same recording.

@@ -14,8 +14,9 @@ Frames beyond the shorter sequence are *unpaired*: reported in
 
 Detection pass (:func:`detect_stereo_sequence`)
 ------------------------------------------------
-Every pair goes through :func:`rig.targets.detect.detect` in a ``ThreadPoolExecutor`` (one worker
-per core; OpenCV's own threading is set to 1 during the pass) behind a tqdm bar.  A pair
+Every pair goes through :func:`rig.targets.detect.detect` on worker processes (forked on
+Linux, threads elsewhere; one per core; OpenCV's own threading is set to 1 during the pass)
+behind a tqdm bar.  A pair
 is rejected, with its reason, when either view is blurred (variance of the Laplacian below
 ``settings.blur_threshold``, default :data:`rig.targets.detect.DEFAULT_BLUR_THRESHOLD`) or lacks the
 board, or when the two views share too few corners.  Results are cached in
@@ -48,10 +49,17 @@ import fcntl
 import glob as globmod
 import hashlib
 import json
+import multiprocessing
 import os
 import re
 import sys
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    Executor,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,7 +81,16 @@ from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
 from rig.targets.boards import Board, ChessBoard, parse_board
-from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings, detect
+from rig.targets.detect import (
+    MAX_MOVE,
+    MAX_SYMMETRY_RADIUS,
+    MIN_CHESSBOARD_CORNERS,
+    Detection,
+    DetectorSettings,
+    detect,
+    neighbour_spacing,
+    rough_detection,
+)
 
 __all__ = [
     "BoardNotFoundError",
@@ -353,16 +370,28 @@ def read_image(path: Path) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 
-def _pool(n_workers: int) -> ThreadPoolExecutor:
-    """Worker threads for the detection pass.
+#: The start method of the detection pass's worker processes: ``fork`` where the platform
+#: has it (Linux), else None (worker threads, :func:`_pool`).
+_FORK = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else None
 
-    OpenCV releases the GIL inside ``findChessboardCorners``, ``cornerSubPix``, the ArUco
-    detector and ``imread``, so threads run the detection in parallel (about 1.8× a plain
-    single-threaded findChessboardCorners + cornerSubPix loop on 2 cores, see
-    ``tests/bench/bench_detect.py``) without processes: nothing is pickled, no ``__main__`` guard
-    is needed in the caller's script, and no fork meets OpenCV's own thread pool.
+
+def _pool(n_workers: int) -> Executor:
+    """Workers for the detection pass: forked processes on Linux, else threads.
+
+    Our grid finder and refinement are numpy code that holds the GIL most of the time, so
+    threads ran a pass at about 1.5 of 2 cores; processes use both.  They are forked (no
+    ``__main__`` guard is needed in the caller's script, nothing is imported again), all of
+    them here, before the caller opens a video, with OpenCV set to one thread by the caller
+    (:func:`_run_pass`): the children inherit no decoder and no OpenCV thread pool, the
+    two things a fork could leave half copied.  The tasks and results are pickled (the
+    images, about a millisecond each).  Elsewhere, threads: OpenCV releases the GIL in
+    ``imread``, the decoders and its own detectors.
     """
-    return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")
+    if _FORK is None:
+        return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")
+    ex = ProcessPoolExecutor(max_workers=n_workers, mp_context=_FORK)
+    ex.submit(int).result()  # forks every worker now (the fork start method starts them all)
+    return ex
 
 
 def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], int] | None:
@@ -378,19 +407,43 @@ def _header_sizes(cam: _Camera, side: str, frames) -> tuple[tuple[int, int], int
     return (size, n) if n else None
 
 
+def _task_images(left, right, expect):
+    """The grey images of a pair task (read when paths), each of the size expected (or an
+    :class:`ImageSizeError` naming the file, before the costly detection)."""
+    gl = read_image(left) if isinstance(left, Path) else left
+    gr = read_image(right) if isinstance(right, Path) else right
+    for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
+        size = (img.shape[1], img.shape[0])
+        if ref is not None and isinstance(path, Path) and size != ref[0]:
+            raise _odd_sizes_error([(str(path), size)], ref[1] + 1, ref[0], f"{side} images")
+    return gl, gr
+
+
 def _detect_pair(task):
     """Worker: (index, left image or path, right image or path, board spec, settings,
     expected (size, name) of the left and right images or None)."""
     i, left, right, spec, settings, expect = task
     board = parse_board(spec)
-    gl = read_image(left) if isinstance(left, Path) else left
-    gr = read_image(right) if isinstance(right, Path) else right
-    # a frame of another size is refused before the (costly) detection
-    for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
-        size = (img.shape[1], img.shape[0])
-        if ref is not None and isinstance(path, Path) and size != ref[0]:
-            raise _odd_sizes_error([(str(path), size)], ref[1] + 1, ref[0], f"{side} images")
+    gl, gr = _task_images(left, right, expect)
     return i, detect(gl, board, settings), detect(gr, board, settings)
+
+
+def _scan_pair(task):
+    """Worker: the rough detections (:func:`rough_detection`) of a pair; the task is
+    :func:`_detect_pair`'s."""
+    i, left, right, spec, settings, expect = task
+    board = parse_board(spec)
+    gl, gr = _task_images(left, right, expect)
+    return i, rough_detection(gl, board, settings), rough_detection(gr, board, settings)
+
+
+def _verify_pair(task):
+    """Worker: (index, left image, right image, board spec, settings, (left, right) rough
+    corners): the pair's detections from its rough corners (:func:`detect`'s ``start``)."""
+    i, gl, gr, spec, settings, (start_l, start_r) = task
+    board = parse_board(spec)
+    return (i, detect(gl, board, settings, start=start_l),
+            detect(gr, board, settings, start=start_r))
 
 
 # --------------------------------------------------------------------------------------
@@ -448,6 +501,10 @@ class StereoDetections:
         Pairs actually detected in this run (the others came from the cache).
     n_skipped : int
         Pairs the pre-screening left undetected (:mod:`rig.io.prescreen`).
+    n_unverified : int
+        Pairs the pre-screening scanned, where the board's rough corners were found in both
+        views, but that the view selection did not need: not verified (neither usable nor
+        rejected; :func:`rig.targets.detect.rough_detection`).
     """
 
     board: Board
@@ -462,6 +519,7 @@ class StereoDetections:
     cache_path: Path | None = None
     n_detected: int = 0
     n_skipped: int = 0
+    n_unverified: int = 0
     #: How the streams were put in time (:func:`rig.pipeline.detect_synchronized`), or None.
     sync: dict | None = None
 
@@ -474,7 +532,9 @@ class StereoDetections:
             f"{self.n_pairs} pairs, {len(self.usable)} usable, {len(self.views)} kept, "
             f"{len(self.rejected)} rejected, {len(self.unpaired)} unpaired "
             f"({self.n_detected} detected, the rest from the cache"
-            + (f", {self.n_skipped} skipped by the pre-screening)" if self.n_skipped else ")")
+            + (f", {self.n_skipped} skipped by the pre-screening" if self.n_skipped else "")
+            + (f", {self.n_unverified} with the board scanned but not needed by the view "
+               "selection" if self.n_unverified else "") + ")"
         ]
         for cam in ("left", "right"):
             c = self.coverage.get(cam, {})
@@ -865,7 +925,8 @@ def _skip_pair(src: StereoSource, cap_left, cap_right, i: int) -> bool:
 
 
 def _run_pass(worker, tasks, n_workers: int):
-    """Yield ``worker(task)`` for every task, on ``n_workers`` threads (in completion order).
+    """Yield ``worker(task)`` for every task, on ``n_workers`` workers (:func:`_pool`; in
+    completion order).
 
     At most 4 tasks per worker are in flight (decoded video frames wait in memory), and
     OpenCV runs one thread per worker during the pass, not one per worker × cores.
@@ -873,10 +934,14 @@ def _run_pass(worker, tasks, n_workers: int):
     if n_workers <= 1:
         yield from map(worker, tasks)
         return
-    ex = _pool(n_workers)
-    pending = set()
     cv_threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
+    cv2.setNumThreads(1)  # before the workers start: no OpenCV thread pool to copy (_pool)
+    pending = set()
+    try:
+        ex = _pool(n_workers)
+    except BaseException:
+        cv2.setNumThreads(cv_threads)
+        raise
     try:
         for t in tasks:
             pending.add(ex.submit(worker, t))
@@ -950,8 +1015,12 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     settings = settings or DetectorSettings()
     if blur_threshold != "default":
         settings = replace(settings, blur_threshold=blur_threshold)
+    # a long recording: the grid at half size first on large frames (about 2× faster), and
+    # for a chessboard the rough corners of every sampled pair, verified only where the
+    # view selection wants them (:func:`_verified_selection`)
+    scan_first = prescreen is not None and isinstance(board, ChessBoard) \
+        and settings.chessboard_method in ("auto", "grid")
     if prescreen is not None:
-        # a long recording: the grid at half size first on large frames (about 2× faster)
         settings = replace(settings, coarse_first=True)
     if max_views < 1:
         raise SequenceError(f"max_views must be ≥ 1, got {max_views}")
@@ -971,15 +1040,28 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
     todo = [i for i in range(0, n_pairs, stride) if i not in results and i not in partial]
     still: list[int] = []  # sampled pairs the pre-screening found unchanged
-    if todo:
+    chosen = None  # the views chosen among scanned pairs, or None: choose among the usable
+    n_unverified = 0
+    if todo and scan_first:
+        rough: dict[int, tuple[Detection, Detection]] = {}
+        crops: dict[int, tuple] = {}
+        still = _detect_pairs(src, counts, todo, partial, rough, board, settings,
+                              prescreen, stride, workers, progress, worker=_scan_pair,
+                              crops=crops)
+        chosen, new = _verified_selection(src, counts, rough, crops, results, board,
+                                          settings, max_views, workers, progress)
+        del crops
+        n_unverified = sum(i not in results for i in rough)
+        # cached: full detections, and the pairs where the finder found no board at all
+        new += [i for i, pair in rough.items() if not any(map(_board_seen, pair))]
+    elif todo:
         still = _detect_pairs(src, counts, todo, partial, results, board, settings,
                               prescreen, stride, workers, progress)
-        if cache_path is not None:
-            skipped_still = set(still)
-            new_pairs = {pair_keys[i]: {"left": results[i][0].to_dict(),
-                                        "right": results[i][1].to_dict()}
-                         for i in todo if i not in skipped_still}
-            _merge_into_cache(cache_path, new_pairs, store["videos"])
+        new = [i for i in todo if i in results]
+    if todo and cache_path is not None:
+        _merge_into_cache(cache_path, {pair_keys[i]: {"left": results[i][0].to_dict(),
+                                                      "right": results[i][1].to_dict()}
+                                       for i in new}, store["videos"])
 
     sizes = {side: _camera_size(side, cam, results, n_pairs, partial, k)
              for k, (side, cam) in enumerate((("left", src.left), ("right", src.right)))}
@@ -995,14 +1077,20 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
                         selection_features(board, v.ids, v.right, sizes["right"])])
         for v in usable_views
     ])
-    keep = select_views(feats, max_views)
+    if chosen is None:
+        keep = select_views(feats, max_views)
+    else:
+        chosen_set = set(chosen)
+        keep = np.array([k for k, v in enumerate(usable_views) if v.frame in chosen_set],
+                        dtype=int)
     views = [usable_views[k] for k in keep]
     return StereoDetections(
         board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
         unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
         image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
-        n_detected=len(todo) - len(still),
-        n_skipped=n_pairs - len(partial) - len(results),
+        n_detected=len(todo) - len(still) - n_unverified,
+        n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
+        n_unverified=n_unverified,
     )
 
 
@@ -1038,13 +1126,20 @@ def _cached_pairs(store: dict, cache_path, src: StereoSource, n_pairs: int, boar
 
 def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, results: dict,
                   board: Board, settings: DetectorSettings, prescreen, stride: int,
-                  workers: int | None, progress: bool) -> list[int]:
-    """Detect the pairs ``todo`` into ``results`` on worker threads, behind a progress bar;
-    returns the sampled pairs the pre-screening skipped as unchanged."""
+                  workers: int | None, progress: bool, worker=_detect_pair,
+                  crops: dict | None = None) -> list[int]:
+    """Detect the pairs ``todo`` into ``results`` on worker processes, behind a progress bar;
+    returns the sampled pairs the pre-screening skipped as unchanged.  ``worker``:
+    :func:`_detect_pair`, or :func:`_scan_pair` for the rough detections, whose boards'
+    surroundings (:func:`_board_crop`) then go to ``crops`` (``{i: (left, right)}``) up to
+    :data:`SCAN_CROP_BYTES` in all."""
     still: list[int] = []
+    in_flight: dict[int, tuple] = {}  # the decoded frames whose detection is under way
+    kept_bytes = 0
     n_workers = workers or os.cpu_count() or 1
     # with pre-screening each detected pair stands for `stride` frames of the recording
-    bar = tqdm(total=len(todo) * stride, desc="detecting",
+    bar = tqdm(total=len(todo) * stride,
+               desc="scanning" if worker is _scan_pair else "detecting",
                unit="frame" if prescreen else "pair", disable=not progress)
     all_images = src.left.kind == "images" and src.right.kind == "images" \
         and prescreen is None
@@ -1062,6 +1157,8 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
         def tasks_of_moved():
             for i, gl, gr in _iter_video_pairs(src, counts, todo_set.__contains__):
                 if gate is None or gate.moved(gl, gr):
+                    if crops is not None:
+                        in_flight[i] = (gl, gr)
                     yield i, gl, gr, board.spec, settings, expect
                 else:
                     still.append(i)
@@ -1069,8 +1166,11 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
 
         tasks = tasks_of_moved()
     try:
-        for i, dl, dr in _run_pass(_detect_pair, tasks, n_workers if len(todo) > 1 else 1):
+        for i, dl, dr in _run_pass(worker, tasks, n_workers if len(todo) > 1 else 1):
             results[i] = (dl, dr)
+            if (frames := in_flight.pop(i, None)) is not None and kept_bytes < SCAN_CROP_BYTES:
+                crops[i] = (_board_crop(frames[0], dl, board), _board_crop(frames[1], dr, board))
+                kept_bytes += sum(c[2].nbytes for c in crops[i] if c is not None)
             bar.update(stride)
     finally:
         bar.close()
@@ -1082,6 +1182,153 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
             "(the videos ended early)"
         )
     return still
+
+
+#: Most bytes of frame crops kept from the scan of a pre-screened recording for the
+#: verification (:func:`_board_crop`); the chosen pairs beyond are decoded again.
+SCAN_CROP_BYTES = 512 * 2**20
+
+
+def _board_crop(img: np.ndarray, rough: Detection, board: ChessBoard):
+    """``(x0, y0, pixels)``: the part of a frame that verifying ``rough``'s corners reads
+    (:func:`detect` from them), or None without a board.
+
+    Its bounding box, widened by what the verification can reach: the symmetry windows
+    (at most :data:`~rig.targets.detect.MAX_SYMMETRY_RADIUS`, sized again where a corner
+    moved, by at most :data:`~rig.targets.detect.MAX_MOVE` of its spacing), their gradients'
+    3 px and the sharpness's tenth of the board (:func:`~rig.targets.detect.sharpness`),
+    with room to spare; ``tests/rig/io/test_prescreen.py`` checks the verified corners from
+    a crop against those from the whole frame, bit for bit.
+    """
+    if not rough.found and not rough.reason.startswith("blurred"):
+        return None
+    uv = rough.corners
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    step = float(neighbour_spacing(uv.reshape(board.rows, board.cols, 2)).max())
+    pad = int(np.ceil(0.1 * np.max(hi - lo) + MAX_MOVE * step + MAX_SYMMETRY_RADIUS + 16))
+    h, w = img.shape[:2]
+    x0, y0 = (max(int(v) - pad, 0) for v in lo)
+    x1, y1 = min(int(hi[0]) + pad + 1, w), min(int(hi[1]) + pad + 1, h)
+    return x0, y0, np.ascontiguousarray(img[y0:y1, x0:x1])
+
+
+def _uncropped(crop, size: tuple[int, int]) -> np.ndarray:
+    """A frame of ``size`` (w, h) holding a :func:`_board_crop` (black elsewhere)."""
+    x0, y0, pixels = crop
+    img = np.zeros((size[1], size[0]), np.uint8)
+    img[y0:y0 + pixels.shape[0], x0:x0 + pixels.shape[1]] = pixels
+    return img
+
+
+#: Views verified beyond ``max_views`` in each pass of :func:`_verified_selection` (a
+#: fraction of ``max_views``): the next ones of the selection's order, should some fail.
+SPARE_VIEWS = 0.25
+
+
+def _board_seen(d: Detection) -> bool:
+    """The board was found, sharp or blurred."""
+    return d.found or d.reason.startswith("blurred")
+
+
+def _min_common(board: Board, settings: DetectorSettings) -> int:
+    """Fewest corners a pair's two views must share to be usable (:func:`_usable_views`)."""
+    return MIN_CHESSBOARD_CORNERS if isinstance(board, ChessBoard) else \
+        max(4, settings.min_charuco_corners)
+
+
+def _pair_features(board: Board, dl: Detection, dr: Detection, min_common: int):
+    """The selection features of a pair (left's, then right's), or None when not usable."""
+    if not (dl.found and dr.found):
+        return None
+    ids, il, ir = np.intersect1d(dl.ids, dr.ids, assume_unique=True, return_indices=True)
+    if len(ids) < min_common:
+        return None
+    return np.concatenate([selection_features(board, ids, dl.corners[il], dl.image_size),
+                           selection_features(board, ids, dr.corners[ir], dr.image_size)])
+
+
+def _verified_selection(src: StereoSource, counts, rough: dict, crops: dict, results: dict,
+                        board: Board, settings: DetectorSettings, max_views: int,
+                        workers: int | None, progress: bool) -> tuple[list[int], list[int]]:
+    """The views chosen among scanned pairs, verified: their detections go to ``results``.
+
+    ``rough`` holds :func:`rough_detection` pairs.  Pairs without the board (where the grid
+    finder, the first step of :func:`detect`, found none) go to ``results`` as they are.
+    The rest, with the usable pairs already in ``results`` (from the cache), are ordered by
+    the view selection (:func:`farthest_point_order` of their features from the rough
+    corners); the first ``max_views`` and :data:`SPARE_VIEWS` more not yet verified are
+    verified on their ``crops`` from the scan, or decoded again (:func:`detect` from their
+    rough corners, the same corners as a full detection's); those that fail drop out and
+    the selection is made again, until every chosen view is verified.  Returns the chosen
+    frames and the verified ones.
+    """
+    min_common = _min_common(board, settings)
+    feats = {}
+    for i, (dl, dr) in rough.items():
+        if dl.found and dr.found:
+            feats[i] = _pair_features(board, dl, dr, min_common)
+        else:  # what detect() says too: the finder found no board, or a blurred one
+            results[i] = (dl, dr)
+    for i, (dl, dr) in results.items():
+        if i not in rough and (f := _pair_features(board, dl, dr, min_common)) is not None:
+            feats[i] = f
+    n_workers = workers or os.cpu_count() or 1
+    spare = max(1, int(np.ceil(SPARE_VIEWS * max_views)))
+    verified: list[int] = []
+    while True:
+        if not (alive := sorted(feats)):
+            return [], verified
+        order = [alive[k] for k in farthest_point_order(
+            np.array([feats[i] for i in alive]).reshape(len(alive), -1), max_views + spare)]
+        if all(i in results for i in order[:max_views]):
+            return sorted(order[:max_views]), verified
+        need = [i for i in order if i not in results]
+        verified += need
+        bar = tqdm(total=len(need), desc="verifying", unit="pair", disable=not progress)
+        tasks = ((i, gl, gr, board.spec, settings, (rough[i][0].corners, rough[i][1].corners))
+                 for i, gl, gr in _frames_to_verify(src, counts, need, crops, rough))
+        try:
+            for i, dl, dr in _run_pass(_verify_pair, tasks, n_workers if len(need) > 1 else 1):
+                results[i] = (dl, dr)
+                bar.update(1)
+        finally:
+            bar.close()
+        if missing := [i for i in need if i not in results]:
+            raise VideoDecodeError(f"frames {missing[:5]} of the sequence could not be read "
+                                   "back a second time (the videos ended early)")
+        for i in need:
+            if _pair_features(board, *results[i], min_common) is None:
+                del feats[i]
+
+
+def _frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,
+                      rough: dict):
+    """Yield (i, left_gray, right_gray) of the pairs ``frames``: from their crops where the
+    scan kept them (:func:`_uncropped`), the others decoded again (:func:`_pairs_of`)."""
+    again = []
+    for i in frames:
+        pair = crops.get(i, (None, None))
+        if None in pair:
+            again.append(i)
+        else:
+            yield (i, *(_uncropped(c, d.image_size) for c, d in zip(pair, rough[i], strict=True)))
+    if again:
+        yield from _pairs_of(src, counts, sorted(again))
+
+
+def _pairs_of(src: StereoSource, counts, frames: list[int]):
+    """Yield (i, left_gray, right_gray) of the given pairs, in order, decoding no further
+    than the last of them."""
+    left = set(frames)
+    pairs = _iter_video_pairs(src, counts, left.__contains__)
+    try:
+        for i, gl, gr in pairs:
+            yield i, gl, gr
+            left.discard(i)
+            if not left:
+                return
+    finally:
+        pairs.close()
 
 
 def _camera_size(side: str, cam, results: dict, n_pairs: int, partial: dict, idx: int
@@ -1102,8 +1349,7 @@ def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
     # shares only a handful (4 of 54 in a 3600-pair recording, both views otherwise fine)
     # barely fixes its pose, and the view selection, which seeks extremes, picks it: the
     # stereo refinement then did not converge
-    min_common = MIN_CHESSBOARD_CORNERS if isinstance(board, ChessBoard) else \
-        max(4, settings.min_charuco_corners)
+    min_common = _min_common(board, settings)
     obj_all = board.object_points()
     n_l = n_r = 0
     for i in range(n_pairs):
@@ -1113,8 +1359,8 @@ def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
         if i not in results:  # skipped by the pre-screening
             continue
         dl, dr = results[i]
-        n_l += dl.found or dl.reason.startswith("blurred")
-        n_r += dr.found or dr.reason.startswith("blurred")
+        n_l += _board_seen(dl)
+        n_r += _board_seen(dr)
         if not (dl.found and dr.found):
             why = []
             if not dl.found:

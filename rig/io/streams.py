@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import os
 import re
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -34,6 +33,8 @@ from tqdm import tqdm
 from rig.errors import MissingFileError, SequenceError, VideoDecodeError
 from rig.io.bags import BagTopic, bag_topic, iter_topic_images
 from rig.io.sequences import (
+    _detect_frame,
+    _run_pass,
     cached_frames,
     camera_frame_keys,
     natural_key,
@@ -42,7 +43,7 @@ from rig.io.sequences import (
     store_frames,
 )
 from rig.targets.boards import Board, parse_board
-from rig.targets.detect import Detection, DetectorSettings, detect
+from rig.targets.detect import Detection, DetectorSettings
 
 __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
            "frame_keys", "name_stamps_ns", "read_euroc_csv",
@@ -304,7 +305,7 @@ def detect_stream(frames: CameraFrames, board: Board | str,
     board : Board or str
     settings : DetectorSettings, optional
     workers : int, optional
-        Threads (default: the number of cores).
+        Worker processes (default: the number of cores; :func:`rig.io.sequences._pool`).
     progress : bool
     side : str
         For the progress bar.
@@ -322,25 +323,12 @@ def detect_stream(frames: CameraFrames, board: Board | str,
                                        board, settings)
     out: list[Detection | None] = [cached.get(i) for i in range(len(frames.times))]
     todo = {i for i, d in enumerate(out) if d is None}
-    bar = tqdm(total=len(todo), desc=f"detecting {side}".strip(), unit="frame",
-               disable=not progress)
-    cv_threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)  # one OpenCV thread per worker
-    try:
-        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-stream") as ex:
-            pending = {}
-            for i, img in _frames_of(frames, todo):
-                pending[ex.submit(detect, img, board, settings)] = i
-                if len(pending) >= 4 * n_workers:
-                    for f in [f for f in pending if f.done()] or [next(iter(pending))]:
-                        out[pending.pop(f)] = f.result()
-                        bar.update(1)
-            for f, i in pending.items():
-                out[i] = f.result()
-                bar.update(1)
-    finally:
-        cv2.setNumThreads(cv_threads)
-        bar.close()
+    tasks = ((i, img, board.spec, settings) for i, img in _frames_of(frames, todo))
+    with tqdm(total=len(todo), desc=f"detecting {side}".strip(), unit="frame",
+              disable=not progress) as bar:
+        for i, d in _run_pass(_detect_frame, tasks, n_workers if len(todo) > 1 else 1):
+            out[i] = d
+            bar.update(1)
     missing = sorted(i for i in todo if out[i] is None)
     if missing:
         raise VideoDecodeError(f"{frames.names[missing[0]]}: {len(missing)} frames could not "

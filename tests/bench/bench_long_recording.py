@@ -6,15 +6,16 @@ scaled to 1024×768 (``--width``; :func:`scaled_rig`) watching a board on a smoo
 --format mp4`` runs, here without supersampling so that 3600 frames render in tens of
 minutes), rendered once and cached under ``/tmp/rig_bench_long/``.
 
-Peers, measured in the same run, alternately: ``exhaustive`` (every pair detected, as
-``rig calibrate``) and ``prescreen`` (:mod:`rig.io.prescreen`, ``rig calibrate
---prescreen``), both through :func:`rig.pipeline.calibrate_rig` without the detection
-cache.  Prints a table: the wall time of each (median over ``--repeats``) and its ratio to
-exhaustive detection's; the process's CPU time (user + system, all threads: on an idle
-machine the run needs about that over the cores); the pairs detected and usable; the σ of fx
-(both cameras) and of the baseline with their ratios to exhaustive detection's (the goal:
-within 10 %); the errors of fx, baseline and rotation against the ground truth; and the
-load average before and after (the machine is shared).  Then the issue's goals, met or not.
+Peers, measured in the same run, alternately: ``exhaustive`` (every pair detected, as ``rig
+calibrate``) and ``prescreen`` (:mod:`rig.io.prescreen`, ``rig calibrate --prescreen``),
+both through :func:`rig.pipeline.calibrate_rig` without the detection cache. Prints a
+table: the wall time of each (median over ``--repeats``) and its ratio to exhaustive
+detection's; the CPU time (user + system, all threads, with the worker processes': on an
+idle machine the run needs about that over the cores); the pairs detected and usable; the σ
+of fx (both cameras) and of the baseline with their ratios to exhaustive detection's (the
+goal: within 10 %); the errors of fx, baseline and rotation against the ground truth; and
+the load average before and after (the machine is shared). Then the issue's goals, met or
+not.
 
 Run: ``python tests/bench/bench_long_recording.py`` (minutes: exhaustive detection of 3600
 pairs; the goal is ≤ 30 s for the pre-screened calibration on 2 cores), ``--quick`` (600
@@ -78,6 +79,13 @@ def recording(n_frames: int, seed: int, width: int = 1024) -> Path:
     return out
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and its ended worker processes (user + system, all
+    threads; the detection pass's workers are waited for when it ends)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth,
             keep: Path | None = None) -> dict:
     """One calibration of the recording: wall time, σ and errors.
@@ -85,15 +93,15 @@ def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth,
     No detection cache is read; with ``keep`` (an empty folder) the detections are written
     to a cache there, for a later look at them (costs a fraction of a second).
     """
-    t, cpu = time.perf_counter(), time.process_time()
+    t, cpu = time.perf_counter(), cpu_seconds()
     try:
         rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
                            workers=workers, prescreen=prescreen, cache=keep is not None,
                            out_dir=keep)
     except (ValueError, np.linalg.LinAlgError) as exc:  # reported, the peer still measured
-        return {"wall": time.perf_counter() - t, "cpu": time.process_time() - cpu,
+        return {"wall": time.perf_counter() - t, "cpu": cpu_seconds() - cpu,
                 "error": f"{type(exc).__name__}: {exc}"}
-    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+    wall, cpu = time.perf_counter() - t, cpu_seconds() - cpu
     s, r = rc.stereo, rc.rig
     b, b_true = float(np.linalg.norm(s.T)), truth.baseline
     return {"wall": wall, "cpu": cpu, "detected": rc.detections.n_detected,

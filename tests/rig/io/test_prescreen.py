@@ -77,7 +77,9 @@ def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
                          prescreen=Prescreen(budget=20))
     assert fast.detections.n_detected <= 20 < full.detections.n_detected == 60
     d = fast.detections
-    assert d.n_skipped == 60 - d.n_detected == 60 - len(d.usable) - len(d.rejected)
+    # of the 20 sampled pairs, 10 views and 3 spares were verified (the rest scanned only)
+    assert d.n_detected == 13 == len(d.usable) + len(d.rejected) and d.n_unverified == 7
+    assert d.n_skipped == 60 - 20
     truth_T = np.asarray(gt["rig"]["T"], float).reshape(3)
     for name, cam in (("left", "left"), ("right", "right")):
         truth_fx = gt["rig"][cam]["fx"]
@@ -120,3 +122,97 @@ def test_cli_prescreen(recording, tmp_path, capsys):
     assert main(args + ["--out", str(tmp_path / "rig.json"), "--prescreen", "20"]) == 0
     text = capsys.readouterr().out
     assert "skipped by the pre-screening" in text and (tmp_path / "rig.json").is_file()
+
+
+def _video_frames(path, frames):
+    import cv2
+
+    cap, out = cv2.VideoCapture(str(path)), {}
+    for i in range(max(frames) + 1):
+        ok, img = cap.read()
+        assert ok
+        if i in frames:
+            out[i] = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    cap.release()
+    return out
+
+
+def test_views_are_chosen_on_rough_corners_and_fully_detected(recording, tmp_path):
+    # the pre-screening scans the sampled pairs for the board's rough corners only and
+    # verifies the views the selection picks: they are what a full detection gives
+    from rig.targets.boards import parse_board
+    from rig.targets.detect import DetectorSettings, detect
+
+    out, _ = recording
+    det = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
+                                 max_views=6, prescreen=Prescreen(budget=30),
+                                 out_dir=tmp_path)
+    assert len(det.views) == 6 and det.n_unverified == 30 - 8 and det.n_detected == 8
+    assert "22 with the board scanned but not needed by the view selection" in det.summary()
+    board, settings = parse_board(BOARD), DetectorSettings(coarse_first=True)
+    frames = {v.frame for v in det.views}
+    for side in ("left", "right"):
+        imgs = _video_frames(out / f"{side}.mp4", frames)
+        for v in det.views:
+            d = detect(imgs[v.frame], board, settings)
+            k = np.searchsorted(d.ids, v.ids)
+            assert np.array_equal(d.ids[k], v.ids)
+            assert np.abs(d.corners[k] - getattr(v, side)).max() <= 1e-9
+    # the same views again from the cache, which holds the verified pairs only
+    again = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD,
+                                   progress=False, max_views=6,
+                                   prescreen=Prescreen(budget=30), out_dir=tmp_path)
+    assert again.frames == det.frames
+    assert all(np.array_equal(a.left, b.left) for a, b in zip(again.views, det.views,
+                                                              strict=True))
+
+
+def test_a_crop_of_the_board_verifies_as_the_whole_frame(recording):
+    # the scan keeps only the board's surroundings of each frame for the verification
+    # (no second decode); every pixel the verification reads must lie inside
+    from rig.io.sequences import _board_crop, _uncropped
+    from rig.targets.boards import parse_board
+    from rig.targets.detect import DetectorSettings, detect, rough_detection
+
+    out, _ = recording
+    board, settings = parse_board(BOARD), DetectorSettings()
+    imgs = _video_frames(out / "left.mp4", set(range(0, 60, 3)))
+    n = 0
+    for img in imgs.values():
+        rough = rough_detection(img, board, settings)
+        if not rough.found:
+            continue
+        crop = _board_crop(img, rough, board)
+        assert crop[2].size < img.size
+        whole = detect(img, board, settings, start=rough.corners)
+        part = detect(_uncropped(crop, rough.image_size), board, settings,
+                      start=rough.corners)
+        assert whole.found == part.found and np.array_equal(whole.ids, part.ids)
+        assert np.array_equal(whole.corners, part.corners)
+        assert whole.sharpness == part.sharpness
+        n += 1
+    assert n >= 15
+
+
+def test_worker_processes_detect_as_this_process(recording, tmp_path):
+    # the detection pass forks its workers (Linux): the same detections as in-process
+    import cv2
+
+    from rig.io import sequences
+
+    out, _ = recording
+    runs = [detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD, cache=False,
+                                   progress=False, workers=w) for w in (1, 2)]
+    assert runs[0].usable == runs[1].usable and len(runs[0].usable) >= 55
+    for a, b in zip(runs[0].views, runs[1].views, strict=True):
+        assert a.frame == b.frame and np.array_equal(a.left, b.left)
+    if sequences._FORK is not None:  # an error in a worker reaches the caller as it is
+        (tmp_path / "l").mkdir()
+        (tmp_path / "r").mkdir()
+        img = np.full((480, 640), 128, np.uint8)
+        for k in range(3):
+            cv2.imwrite(str(tmp_path / "r" / f"{k}.png"), img)
+            cv2.imwrite(str(tmp_path / "l" / f"{k}.tif"), img if k else img[:240])
+        with pytest.raises(sequences.ImageSizeError, match=r"0\.tif \(640×240\)"):
+            detect_stereo_sequence(tmp_path / "l", tmp_path / "r", BOARD, cache=False,
+                                   progress=False, workers=2)

@@ -13,7 +13,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-import rig.io.streams as streams
+import rig.io.sequences as sequences
 from rig.io.bags import header_stamp_ns
 from rig.pipeline import calibrate_rig
 from rig.synth.motion import make_free_running_sequence
@@ -28,7 +28,7 @@ def counted(monkeypatch):
     from rosbags.highlevel import AnyReader
 
     counts: Counter = Counter()
-    real_detect, real_deserialize = streams.detect, AnyReader.deserialize
+    real_detect, real_deserialize = sequences.detect, AnyReader.deserialize
 
     def detect(*args, **kwargs):
         counts["detect"] += 1
@@ -38,7 +38,7 @@ def counted(monkeypatch):
         counts["deserialize"] += 1
         return real_deserialize(self, raw, typ)
 
-    monkeypatch.setattr(streams, "detect", detect)
+    monkeypatch.setattr(sequences, "detect", detect)
     monkeypatch.setattr(AnyReader, "deserialize", deserialize)
     return counts
 
@@ -91,7 +91,8 @@ def test_a_bag_is_decoded_once_and_cached(tmp_path, counted, fmt):
                                     seed=5, progress=False, drop_right=[10], late_right=[20])
     bag, topics = seq / gt["files"]["bag"], gt["files"]["topics"]
     n_messages = 24 + 23  # one right frame dropped
-    kw = dict(board=BOARD, bag=bag, topics=topics, out_dir=tmp_path / "out", progress=False)
+    kw = dict(board=BOARD, bag=bag, topics=topics, out_dir=tmp_path / "out", progress=False,
+              workers=1)  # detect() counted in this process
     first = calibrate_rig(None, None, **kw)
     assert counted == {"deserialize": n_messages, "detect": n_messages}
     _near_truth(first, gt, 0.01)
