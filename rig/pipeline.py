@@ -49,11 +49,13 @@ from rig.io.sequences import (
     view_coverage,
 )
 from rig.io.streams import (
+    NAME_STAMP_SOURCE,
     CameraFrames,
     CameraStream,
     bag_frames,
     camera_frames,
     detect_stream,
+    stamp_kind,
     subset_frames,
 )
 from rig.lens_auto import AUTO, auto_lens
@@ -693,7 +695,7 @@ def index_pairing_breaks(left, right):
     when both carry stamps on one clock, with the frames read (None when they agree, or
     without such stamps).
 
-    Image folders' stamps (an EuRoC ``data.csv`` or nanosecond file names) are read always;
+    Image folders' stamps (an EuRoC ``data.csv`` or stamps in the file names) are read always;
     videos' container stamps only when their declared frame counts differ (reading them
     decodes the whole video).  The stamps count as one clock when nearest-stamp pairing
     within half a frame pairs at least half the frames: a dropped or an extra frame in one
@@ -730,9 +732,11 @@ def index_pairing_breaks(left, right):
     elif not all(c.kind == "images" for c in cams):
         return None
     frames = [camera_frames(spec, side) for spec, side in ((left, "left"), (right, "right"))]
-    sources = {f.stamp_source for f in frames}
-    if not sources <= {"data.csv", "file names", "container"} or len(sources) != 1:
+    kinds = {stamp_kind(f.stamp_source) for f in frames}
+    if not kinds <= {"data.csv", NAME_STAMP_SOURCE, "container"} or len(kinds) != 1:
         return None
+    # the unit read from file names, once when both sides' are one
+    source = "; ".join(dict.fromkeys(f.stamp_source for f in frames))
     tl, tr = (np.asarray(f.times, float) for f in frames)
     if len(tl) < 2 or len(tr) < 1:
         return None
@@ -742,11 +746,11 @@ def index_pairing_breaks(left, right):
     if not len(off):  # the longer stream's last frames are reported unpaired by index
         skew = free_running_stamps(tl, tr)  # one rate at another phase: refused by _detect
         return None if skew is None else (
-            f"both inputs carry stamps ({sources.pop()}); {skew}", tuple(frames))
+            f"both inputs carry stamps ({source}); {skew}", tuple(frames))
     if len(nearest_stamps(tl, tr, tol)) < 0.5 * n:
         return None  # not one clock: index pairing stays (free-running: --sync auto)
     k = int(off[0])
-    return (f"both inputs carry stamps ({sources.pop()}) and left frame {k} "
+    return (f"both inputs carry stamps ({source}) and left frame {k} "
             f"({frames[0].names[k]}) is {1e3 * (tr[k] - tl[k]):+.1f} ms from right frame {k} "
             f"({frames[1].names[k]}): {len(tl)} left and {len(tr)} right frames, "
             "paired by stamp"), tuple(frames)

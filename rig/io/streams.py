@@ -10,9 +10,11 @@ Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
   (an EuRoC camera folder ``cam0/``, holding ``data.csv`` and ``data/``, reads as its
   ``data/``);
   the listed files, in stamp order;
-- image files named by their stamp, in nanoseconds (``1403636579763555584.png``, EuRoC) or
-  in seconds with a decimal fraction (``1305031102.175304.png``, TUM RGB-D), alone or at the
-  end of the name (``left_000123_1403636579.763555.png``) (:func:`name_stamps_ns`);
+- image files named by their stamp: an integer in nanoseconds (``1403636579763555584.png``,
+  EuRoC), microseconds (``image_1700000000033333.png``) or milliseconds
+  (``1700000000033.png``), the unit read from the stamps' values and steps, or seconds with
+  a decimal fraction (``1305031102.175304.png``, TUM RGB-D), alone or at the end of the name
+  (``left_000123_1403636579.763555.png``) (:func:`name_stamps`);
 - videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``);
 - ROS bag topics (:mod:`rig.io.bags`): the messages' header stamps;
 - otherwise the frame index divided by ``fps`` (given, or 30 assumed and said so).
@@ -45,7 +47,7 @@ from rig.targets.boards import Board, parse_board
 from rig.targets.detect import Detection, DetectorSettings, detect
 
 __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
-           "frame_keys", "name_stamps_ns", "read_euroc_csv",
+           "frame_keys", "name_stamps", "name_stamps_ns", "read_euroc_csv", "stamp_kind",
            "subset_frames"]
 
 #: Frame rate assumed for image folders without stamps when none is given.
@@ -63,8 +65,9 @@ class CameraFrames:
     times : array, shape (F,)
         Stamps (s) on this camera's timeline.
     stamp_source : str
-        ``"data.csv"``, ``"file names"``, ``"container"``, ``"header stamps"`` or
-        ``"index / N fps"``.
+        ``"data.csv"``, ``"file names, <unit>"`` (the unit :func:`name_stamps` read:
+        ``"file names, ms since the epoch"``, ``"file names, ns since boot"`` …),
+        ``"container"``, ``"header stamps"`` or ``"index / N fps"``.
     paths : list of Path
         Image files (empty for a video).
     video : Path or None
@@ -122,21 +125,107 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
 
 
 #: A file name's trailing stamp: seconds with a decimal fraction (``1305031102.175304``,
-#: TUM RGB-D's names) or nanoseconds (``1403636579763555584``, EuRoC's), alone or after a
-#: prefix that ends in ``_``, ``-`` or a letter (``left_000123_1403636579.763555``).
+#: TUM RGB-D's names) or an integer of at least nine digits (``1403636579763555584``,
+#: EuRoC's ns; ``1700000000033``, ms), alone or after a prefix that ends in ``_``, ``-``
+#: or a letter (``left_000123_1403636579.763555``).
 _NAME_STAMP = re.compile(r"(?:^|[_\-a-zA-Z])(\d{9,}|\d+\.\d+)$")
 #: Stamps in file names are believed when consecutive frames are at least this far apart
 #: (s): a zero-padded frame number of nine digits (``000000123``) is not a stamp in ns.
 MIN_NAME_STAMP_STEP = 1e-4
+#: The slowest frame step (s) read as a camera's frame period: a still a minute.
+MAX_NAME_STAMP_STEP = 60.0
+#: An integer stamp is a date in a unit when it lies in 2000–2100 (s since the epoch):
+#: 10 digits in s, 13 in ms, 16 in µs, 19 in ns.
+EPOCH_DATES_S = (946_684_800, 4_102_444_800)
+#: The units of integer stamps in names, with their length (ns).
+NAME_STAMP_UNITS = (("s", 10**9), ("ms", 10**6), ("µs", 10**3), ("ns", 1))
+#: Where the names read both as a date in a coarser unit and as ns since boot, the ns
+#: reading is taken as a frame period only up to this rate (fps): a date in s, ms or µs
+#: with a frame period in its unit is preferred to ns since boot at over 1000 fps.
+MAX_USUAL_FPS = 1000.0
 
 
-def name_stamps_ns(stems: list[str]) -> np.ndarray | None:
-    """The stamps (ns, int64) in file names, or None when the names carry none.
+def _is_date(lo: int, hi: int, ns_per_unit: int) -> bool:
+    return (EPOCH_DATES_S[0] * 10**9 <= lo * ns_per_unit
+            and hi * ns_per_unit < EPOCH_DATES_S[1] * 10**9)
 
-    Every name must end in a stamp of one kind (see ``_NAME_STAMP``): nanoseconds as an
-    integer of at least nine digits, or seconds with a decimal point (read exactly, to the
-    nanosecond); the stamps must be distinct and, in order, at least
-    ``MIN_NAME_STAMP_STEP`` apart (a median step), else the names are frame numbers.
+
+def _integer_stamp_unit(values: list[int], where: str) -> tuple[str, int, bool] | None:
+    """``(unit, ns per unit, since the epoch)`` of distinct integer name stamps, or None
+    for frame numbers (the rule: :func:`name_stamps`)."""
+    steps = np.diff(np.sort(np.asarray(values, dtype=np.int64)))
+    step = float(np.median(steps)) if len(steps) else None  # in the names' own unit
+    date = next(((u, k) for u, k in NAME_STAMP_UNITS
+                 if _is_date(min(values), max(values), k)), None)
+    if step is None:
+        return (*date, True) if date else ("ns", 1, False)
+    ns_step = step * 1e-9
+    as_ns = ns_step >= MIN_NAME_STAMP_STEP
+    if date is None or date[1] == 1:  # ns: since boot, or a 19-digit date
+        return ("ns", 1, date is not None) if as_ns else None
+    unit, ns_per_unit = date
+    date_step = step * ns_per_unit * 1e-9
+    as_date = MIN_NAME_STAMP_STEP <= date_step <= MAX_NAME_STAMP_STEP
+    usual_ns = ns_step > 1.0 / MAX_USUAL_FPS
+    if as_date and not (as_ns and usual_ns):
+        return unit, ns_per_unit, True
+    if as_ns and usual_ns and not as_date:
+        return "ns", 1, False
+    if not as_ns:
+        return None  # too slow a date, too fast for ns: numbers
+    raise SequenceError(
+        f"{where}: the stamps in the file names read as {unit} since the epoch (a frame "
+        f"every {date_step:.3g} s) or as ns since boot (a frame every {ns_step * 1e3:.3g} "
+        "ms); write a data.csv ('#timestamp [ns],filename', EuRoC) beside the images to "
+        "say which")
+
+
+def name_stamps(stems: list[str], where: str = "the images") -> tuple[np.ndarray, str] | None:
+    """The stamps (ns, int64) in file names and their unit, or None when the names carry
+    none.
+
+    Every name must end in a stamp of one kind (see ``_NAME_STAMP``): seconds with a
+    decimal point (read exactly, to the nanosecond), or an integer of at least nine digits,
+    whose unit is read from the stamps themselves, by two readings:
+
+    - as a date: the unit (s, ms, µs or ns) in which they lie in 2000–2100
+      (:data:`EPOCH_DATES_S`; 10, 13, 16 or 19 digits), taken when their median step in it
+      is a frame period, :data:`MIN_NAME_STAMP_STEP` (10 000 fps) to
+      :data:`MAX_NAME_STAMP_STEP` (a still a minute): ``1700000000033`` is ms, at a 30 fps
+      step of 33 ms (as ns that step would be 33 ns);
+    - as ns since boot (any number of digits, as before), taken when the median step is at
+      least :data:`MIN_NAME_STAMP_STEP`, else the names are frame numbers (``000000123``).
+      A 13-digit ns stamp an hour after boot (3.6e12) with a 33 ms step is an ms date too,
+      but its step in ms, 9 h, is no frame period: ns.
+
+    Where both readings are frame periods (only 16 digits can be: µs since the epoch or ns
+    11–47 days after boot) the date is taken when the ns one is over :data:`MAX_USUAL_FPS`
+    (1000 fps, the µs step under a second); the names are refused when it is not (a µs date
+    a frame every 1–60 s is as likely as ns since boot at 17–1000 fps), or when the date's
+    step is too slow and ns would be over 1000 fps: a :class:`SequenceError` naming the
+    folder and asking for a ``data.csv``.
+
+    The stamps must be distinct and, where the names have several prefixes, in the names'
+    own order (else they are a clock time's seconds, ``12-00-59.9``).
+
+    Parameters
+    ----------
+    stems : list of str
+        File names without their extension.
+    where : str
+        The folder, for the error.
+
+    Returns
+    -------
+    (array (F,) int64, str) or None
+        The stamps (ns) in the names' order, and their unit: ``"ms since the epoch"``,
+        ``"ns since boot"`` (no date), ``"s since the epoch"`` (decimal seconds) …
+
+    Raises
+    ------
+    SequenceError
+        Names that read as plausibly in one unit as in another (µs since the epoch or ns
+        since boot), named with both readings.
     """
     if not stems:
         return None
@@ -148,15 +237,45 @@ def name_stamps_ns(stems: list[str]) -> np.ndarray | None:
         ns = [int(a) * 1_000_000_000 + int((b + "0" * 9)[:9]) for a, b in whole]
     else:
         ns = [int(t) for t in tokens]
+    if max(ns) >= 2**63:
+        return None  # no stamp in int64 ns: a long number, not a time
     stamps = np.asarray(ns, dtype=np.int64)
     prefixes = {s[: len(s) - len(t)] for s, t in zip(stems, tokens, strict=True)}
     by_name = sorted(range(len(stems)), key=lambda i: natural_key(stems[i]))
     if len(prefixes) > 1 and list(np.argsort(stamps, kind="stable")) != by_name:
         return None  # the numbers run against the names' own order (a clock time's seconds)
     steps = np.diff(np.sort(stamps))
-    if len(steps) and (steps.min() <= 0 or np.median(steps) * 1e-9 < MIN_NAME_STAMP_STEP):
+    if len(steps) and steps.min() <= 0:
         return None
-    return stamps
+    if "." in tokens[0]:
+        if len(steps) and np.median(steps) * 1e-9 < MIN_NAME_STAMP_STEP:
+            return None
+        return stamps, "s since " + ("the epoch" if _is_date(min(ns), max(ns), 1) else "boot")
+    unit = _integer_stamp_unit(ns, where)
+    if unit is None:
+        return None
+    name, ns_per_unit, since_epoch = unit
+    if ns_per_unit > 1:
+        stamps = np.asarray([v * ns_per_unit for v in ns], dtype=np.int64)
+    return stamps, name + (" since the epoch" if since_epoch else " since boot")
+
+
+def name_stamps_ns(stems: list[str], where: str = "the images") -> np.ndarray | None:
+    """The stamps (ns, int64) in file names, or None when the names carry none (the rule,
+    the unit of integer stamps read from their values and steps: :func:`name_stamps`)."""
+    found = name_stamps(stems, where)
+    return None if found is None else found[0]
+
+
+#: ``CameraFrames.stamp_source`` of stamps read from file names: ``"file names, ms since
+#: the epoch"``; :func:`stamp_kind` is the part before the comma.
+NAME_STAMP_SOURCE = "file names"
+
+
+def stamp_kind(source: str) -> str:
+    """The kind of a :attr:`CameraFrames.stamp_source` without its unit (``"file names"``
+    of ``"file names, ms since the epoch"``)."""
+    return source.split(",")[0]
 
 
 def _image_stamps(paths: list[Path], fps: float | None):
@@ -171,10 +290,11 @@ def _image_stamps(paths: list[Path], fps: float | None):
                     raise MissingFileError(f"{csv_path} lists {p.name}, which is not in "
                                            f"{folder}")
             return files, np.array([s for s, _ in rows]) * 1e-9, "data.csv"
-    stamps = name_stamps_ns([p.stem for p in paths])
-    if stamps is not None:
+    found = name_stamps([p.stem for p in paths], str(folder))
+    if found is not None:
+        stamps, unit = found
         order = np.argsort(stamps, kind="stable")
-        return [paths[i] for i in order], stamps[order] * 1e-9, "file names"
+        return [paths[i] for i in order], stamps[order] * 1e-9, f"{NAME_STAMP_SOURCE}, {unit}"
     rate = fps or DEFAULT_FPS
     note = f"index / {rate:g} fps" + ("" if fps else " assumed (no stamps; give --fps)")
     return paths, np.arange(len(paths)) / rate, note

@@ -57,7 +57,7 @@ def test_synth_writes_stamps_and_the_true_offset(free_running):
     shutil.copytree(seq / "left", copy)
     (copy / "data.csv").unlink()
     by_name = camera_frames(copy, "left")
-    assert by_name.stamp_source == "file names"
+    assert by_name.stamp_source == "file names, ns since the epoch"
     np.testing.assert_allclose(by_name.times, left.times, atol=1e-9)
 
 

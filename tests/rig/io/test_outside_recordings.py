@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from rig.cli import main
+from rig.errors import SequenceError
 from rig.io.bags import decode_image
 from rig.io.rigfiles import load_rig
-from rig.io.streams import camera_frames, name_stamps_ns, read_euroc_csv
+from rig.io.streams import camera_frames, name_stamps, name_stamps_ns, read_euroc_csv
 from rig.pipeline import _calibration_failure
 from rig.synth.motion import make_free_running_sequence
 from rig.synth.render import rig_from_truth_dict
@@ -40,7 +41,8 @@ def test_stamps_in_file_names_as_outside_tools_write_them(tmp_path, pattern):
              for k, s in enumerate(truth_ns)]
     _write_frames(tmp_path / "cam", names[::-1])
     frames = camera_frames(tmp_path / "cam", "left")
-    assert frames.stamp_source == "file names"
+    unit = "ns" if "{ns}" in pattern else "s"
+    assert frames.stamp_source == f"file names, {unit} since the epoch"
     # to the microsecond (float64 seconds of an epoch stamp hold 0.24 µs)
     np.testing.assert_allclose(frames.times, truth_ns * 1e-9, rtol=0, atol=1e-6)
     assert frames.times[1] - frames.times[0] == pytest.approx(0.04, abs=1e-6)
@@ -55,6 +57,115 @@ def test_names_that_are_no_stamps_stay_frame_numbers(tmp_path):
     frames = camera_frames(tmp_path / "cam", "left", fps=25.0)
     assert frames.stamp_source == "index / 25 fps"
     np.testing.assert_allclose(frames.times, np.arange(4) / 25.0)
+
+
+#: 2023-11-14 22:13:20 UTC, in s.
+EPOCH_S = 1_700_000_000
+
+
+def _stamps(n, fps, per_second, start):
+    """``n`` integer stamps at ``fps`` in a unit of ``1/per_second`` s, from ``start`` (in
+    that unit), each rounded to the unit as a recorder writes it."""
+    return [start + round(k * per_second / fps) for k in range(n)]
+
+
+@pytest.mark.parametrize("unit, per_second, pattern", [
+    ("ms", 10**3, "{}.png"),             # Android / web-cam grabbers
+    ("µs", 10**6, "image_{}.png"),       # industrial SDKs
+    ("ns", 10**9, "{}.png"),             # EuRoC
+])
+@pytest.mark.parametrize("fps", [30.0, 25.0])
+def test_integer_stamps_are_read_in_their_own_unit(tmp_path, unit, per_second, pattern, fps):
+    """Integer stamps since the epoch in ms (13 digits), µs (16) and ns (19) at 30 and
+    25 fps: each read in its unit, exactly, and the unit named.  ms and µs were taken for
+    ns: steps of 33 ns or 33 µs, the names frame numbers at an assumed 30 fps."""
+    written = _stamps(12, fps, per_second, EPOCH_S * per_second + 33)
+    names = [pattern.format(v) for v in written]
+    _write_frames(tmp_path / "cam", names[::-1])
+    frames = camera_frames(tmp_path / "cam", "left")
+    assert frames.stamp_source == f"file names, {unit} since the epoch"
+    truth_ns = np.array(written, dtype=np.int64) * (10**9 // per_second)
+    np.testing.assert_array_equal(name_stamps_ns([n[:-4] for n in names]), truth_ns)
+    assert [p.name for p in frames.paths] == names
+    # the median frame step is the camera's period, to the unit's rounding (and to the
+    # 0.24 µs of float64 seconds since the epoch)
+    assert np.median(np.diff(frames.times)) == pytest.approx(1 / fps, abs=1e-6 + 1 / per_second)
+
+
+def test_ns_since_boot_stays_ns_whatever_its_digits(tmp_path):
+    """ns since boot, 10 s (11 digits) and an hour (13 digits: an ms date in 2084 too, but
+    a 9 h step in ms) after boot, at 30 fps: ns, as before."""
+    for boot_s in (10, 3600):
+        written = _stamps(8, 30.0, 10**9, boot_s * 10**9)
+        assert len(str(written[0])) == (11 if boot_s == 10 else 13)
+        stamps, unit = name_stamps([str(v) for v in written])
+        assert unit == "ns since boot"
+        np.testing.assert_array_equal(stamps, written)
+    # seconds with a decimal point since a start: exact, no date
+    stamps, unit = name_stamps(["12.5", "12.54", "12.58"])
+    assert unit == "s since boot" and list(stamps) == [12_500_000_000, 12_540_000_000,
+                                                       12_580_000_000]
+
+
+def test_integer_seconds_and_slow_stills_in_ms(tmp_path):
+    """Whole seconds since the epoch (10 digits, a still every 2 s) and ms stills 3 s apart
+    (a hand-held capture): read in s and ms (both were frame numbers, 2 ns / 3 µs apart)."""
+    stamps, unit = name_stamps([f"shot_{EPOCH_S + 2 * k}" for k in range(5)])
+    assert unit == "s since the epoch"
+    np.testing.assert_array_equal(stamps, (EPOCH_S + 2 * np.arange(5)) * 10**9)
+    stamps, unit = name_stamps([str(EPOCH_S * 1000 + 3000 * k + k % 2) for k in range(5)])
+    assert unit == "ms since the epoch"
+    np.testing.assert_array_equal(np.diff(stamps), [3_001_000_000, 2_999_000_000] * 2)
+
+
+def test_names_that_read_in_two_units_are_refused_naming_the_folder(tmp_path):
+    """16 digits a frame every 3 s as µs since the epoch, or at 333 fps as ns 19.7 days
+    after boot: no step decides; one line naming the folder and data.csv.  A data.csv
+    beside them says which (ns here: 333 fps)."""
+    written = [EPOCH_S * 10**6 + 3_000_000 * k for k in range(6)]
+    _write_frames(tmp_path / "cam", [f"{v}.png" for v in written])
+    with pytest.raises(SequenceError) as err:
+        camera_frames(tmp_path / "cam", "left")
+    msg = str(err.value)
+    assert msg.startswith(str(tmp_path / "cam")) and "\n" not in msg
+    assert "µs since the epoch (a frame every 3 s)" in msg
+    assert "ns since boot (a frame every 3 ms)" in msg and "data.csv" in msg
+    (tmp_path / "cam" / "data.csv").write_text(
+        "#timestamp [ns],filename\n" + "".join(f"{v},{v}.png\n" for v in written))
+    frames = camera_frames(tmp_path / "cam", "left")
+    assert frames.stamp_source == "data.csv"
+    np.testing.assert_allclose(np.diff(frames.times), 0.003, rtol=0, atol=1e-6)
+    # the same digits a frame every 200 ms: µs (as ns, 5000 fps)
+    stamps, unit = name_stamps([str(EPOCH_S * 10**6 + 200_000 * k) for k in range(6)])
+    assert unit == "µs since the epoch" and np.all(np.diff(stamps) == 200_000_000)
+
+
+def test_ms_folders_of_free_running_cameras_name_sync_auto(tmp_path, capsys):
+    """Two grabbers' folders named in ms since the epoch, 30 and 25 fps, the right starting
+    46.7 ms later: paired by stamp they are two instants a median 6.7 ms apart, refused in
+    one line naming --sync auto.  The names were frame numbers (33 ns apart), both put in
+    time at an assumed 30 fps and paired by index without a word."""
+    t0 = EPOCH_S * 1000
+    left = _stamps(30, 30.0, 1000, t0)
+    right = _stamps(25, 25.0, 1000, t0 + 47)
+    _write_frames(tmp_path / "left", [f"{v}.png" for v in left])
+    _write_frames(tmp_path / "right", [f"{v}.png" for v in right])
+    # from the written stamps: each left frame's nearest right stamp within half a left
+    # period (the median step of the ms-rounded stamps, 33 ms), the median distance (s)
+    tl, tr = np.array(left) * 1e-3, np.array(right) * 1e-3
+    period = np.median(np.diff(tl))
+    near = [np.min(np.abs(tr - t)) for t in tl]
+    skew = np.median([d for d in near if d <= 0.5 * period])
+    code = main(["calibrate", "--left", str(tmp_path / "left"), "--right",
+                 str(tmp_path / "right"), "--board", BOARD, "--out",
+                 str(tmp_path / "rig.json"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert 0.006 < skew < 0.0075  # the 6.7 ms of the true instants, to the ms rounding
+    assert f"median of {skew * 1e3:.1f} ms ({skew / period:.2f} left frames; 30.3 and 25 fps)" \
+        in err
+    assert "give --sync auto" in err
+    assert not (tmp_path / "rig.json").exists()
 
 
 def test_euroc_data_csv_from_a_spreadsheet(tmp_path):
@@ -234,3 +345,32 @@ def test_a_bag_named_as_ros_users_name_it(tmp_path, capsys):
     assert err.strip().endswith(
         "has: /stereo/left/image_raw (Image, 5 messages), /stereo/right/image_raw/compressed "
         "(CompressedImage, 4 messages)") and "/imu" not in err
+
+
+def test_us_and_ms_folders_of_free_running_cameras_sync_auto(tmp_path):
+    """A 30 fps camera named in µs since the epoch (``image_<µs>.png``) and a 25 fps one in
+    ms, 0.31 s apart, no data.csv: ``--sync auto`` finds the true offset (s) and rig.json
+    names each side's unit.  Both were frame numbers at an assumed 30 fps, and the
+    calibration failed ('did not converge', the 25 fps stream put out of time)."""
+    seq = tmp_path / "seq"
+    gt = make_free_running_sequence(seq, n_frames=32, fps=30.0, fps_right=25.0, offset=0.31,
+                                    supersample=1, seed=4, progress=False)
+    for side, ns_per_unit, pattern in (("left", 1000, "image_{}.png"), ("right", 10**6,
+                                                                          "{}.png")):
+        (seq / side / "data.csv").unlink()
+        for f in gt["frames"][side]:
+            s = f["stamp_ns"]
+            (seq / side / f"{s}.png").rename(seq / side / pattern.format(
+                round(s / ns_per_unit)))
+    out = tmp_path / "rig.json"
+    assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
+                 "--board", BOARD, "--sync", "auto", "--out", str(out), "--quiet"]) == 0
+    sync = json.loads(out.read_text())["meta"]["sync"]
+    assert sync["stamps_left"] == "file names, µs since the epoch"
+    assert sync["stamps_right"] == "file names, ms since the epoch"
+    assert sync["fps_left"] == pytest.approx(30.0, rel=1e-4)
+    assert sync["fps_right"] == pytest.approx(25.0, rel=1e-6)
+    # the stamps rounded to 1 ms on the right: the offset to a fraction of that
+    assert sync["offset_s"] == pytest.approx(gt["sync"]["offset_s"], abs=1e-3)
+    rig, truth = load_rig(out), rig_from_truth_dict(gt["rig"])
+    assert abs(rig.baseline / truth.baseline - 1) < 0.01
