@@ -387,7 +387,7 @@ def _pool(n_workers: int) -> Executor:
     images, about a millisecond each).  Elsewhere, threads: OpenCV releases the GIL in
     ``imread``, the decoders and its own detectors.
     """
-    if _FORK is None:
+    if _FORK is None or multiprocessing.current_process().daemon:  # a daemon has no children
         return ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="rig-detect")
     ex = ProcessPoolExecutor(max_workers=n_workers, mp_context=_FORK)
     ex.submit(int).result()  # forks every worker now (the fork start method starts them all)
@@ -1308,7 +1308,7 @@ def _frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,
     again = []
     for i in frames:
         pair = crops.get(i, (None, None))
-        if None in pair:
+        if any(c is None for c in pair):
             again.append(i)
         else:
             yield (i, *(_uncropped(c, d.image_size) for c, d in zip(pair, rough[i], strict=True)))

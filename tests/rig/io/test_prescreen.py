@@ -167,6 +167,22 @@ def test_views_are_chosen_on_rough_corners_and_fully_detected(recording, tmp_pat
                                                               strict=True))
 
 
+def test_views_past_the_crops_memory_are_decoded_again(recording, monkeypatch):
+    # with no memory for the scan's crops, the chosen pairs are decoded a second time:
+    # the same views, the same corners
+    from rig.io import sequences
+
+    out, _ = recording
+    kw = dict(board=BOARD, progress=False, max_views=6, prescreen=Prescreen(budget=30),
+              cache=False)
+    cropped = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", **kw)
+    monkeypatch.setattr(sequences, "SCAN_CROP_BYTES", 0)
+    decoded = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", **kw)
+    assert decoded.frames == cropped.frames
+    for a, b in zip(decoded.views, cropped.views, strict=True):
+        assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+
+
 def test_a_crop_of_the_board_verifies_as_the_whole_frame(recording):
     # the scan keeps only the board's surroundings of each frame for the verification
     # (no second decode); every pixel the verification reads must lie inside
