@@ -1039,29 +1039,15 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         results.pop(i, None)  # a partial frame is never used, even from an older cache
     stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
     todo = [i for i in range(0, n_pairs, stride) if i not in results and i not in partial]
-    still: list[int] = []  # sampled pairs the pre-screening found unchanged
-    chosen = None  # the views chosen among scanned pairs, or None: choose among the usable
-    n_unverified = 0
-    if todo and scan_first:
-        rough: dict[int, tuple[Detection, Detection]] = {}
-        crops: dict[int, tuple] = {}
-        still = _detect_pairs(src, counts, todo, partial, rough, board, settings,
-                              prescreen, stride, workers, progress, worker=_scan_pair,
-                              crops=crops)
-        chosen, new = _verified_selection(src, counts, rough, crops, results, board,
-                                          settings, max_views, workers, progress)
-        del crops
-        n_unverified = sum(i not in results for i in rough)
-        # cached: full detections, and the pairs where the finder found no board at all
-        new += [i for i, pair in rough.items() if not any(map(_board_seen, pair))]
-    elif todo:
-        still = _detect_pairs(src, counts, todo, partial, results, board, settings,
-                              prescreen, stride, workers, progress)
-        new = [i for i in todo if i in results]
-    if todo and cache_path is not None:
-        _merge_into_cache(cache_path, {pair_keys[i]: {"left": results[i][0].to_dict(),
-                                                      "right": results[i][1].to_dict()}
-                                       for i in new}, store["videos"])
+    still, chosen, n_unverified = [], None, 0
+    if todo:
+        still, chosen, n_unverified, new = _detect_todo(
+            src, counts, todo, partial, results, board, settings, prescreen, stride, workers,
+            progress, max_views, scan_first)
+        if cache_path is not None:
+            _merge_into_cache(cache_path, {pair_keys[i]: {"left": results[i][0].to_dict(),
+                                                          "right": results[i][1].to_dict()}
+                                           for i in new}, store["videos"])
 
     sizes = {side: _camera_size(side, cam, results, n_pairs, partial, k)
              for k, (side, cam) in enumerate((("left", src.left), ("right", src.right)))}
@@ -1092,6 +1078,32 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
         n_unverified=n_unverified,
     )
+
+
+def _detect_todo(src: StereoSource, counts, todo: list[int], partial: dict, results: dict,
+                 board: Board, settings: DetectorSettings, prescreen, stride: int,
+                 workers: int | None, progress: bool, max_views: int, scan_first: bool):
+    """Detect the pairs ``todo`` into ``results``: all of them (:func:`_detect_pairs`), or
+    with ``scan_first`` a scan of all and a verification of the views the selection picks
+    (:func:`_verified_selection`).
+
+    Returns ``(still, chosen, n_unverified, new)``: the sampled pairs the pre-screening found
+    unchanged; the chosen views' frames (None: choose among the usable pairs); the pairs
+    scanned with the board in both views but not verified; the pairs to cache (full
+    detections, and the scanned pairs where the finder found no board at all).
+    """
+    if not scan_first:
+        still = _detect_pairs(src, counts, todo, partial, results, board, settings,
+                              prescreen, stride, workers, progress)
+        return still, None, 0, [i for i in todo if i in results]
+    rough: dict[int, tuple[Detection, Detection]] = {}
+    crops: dict[int, tuple] = {}
+    still = _detect_pairs(src, counts, todo, partial, rough, board, settings, prescreen,
+                          stride, workers, progress, worker=_scan_pair, crops=crops)
+    chosen, new = _verified_selection(src, counts, rough, crops, results, board, settings,
+                                      max_views, workers, progress)
+    new += [i for i, pair in rough.items() if not any(map(_board_seen, pair))]
+    return still, chosen, sum(i not in results for i in rough), new
 
 
 def _frame_counts(src: StereoSource, videos: dict) -> list[int]:
