@@ -80,6 +80,7 @@ from rig.io.atomic import atomic_write_text
 from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
+from rig.stereo.view_design import d_optimal_order, stereo_view_information
 from rig.targets.boards import Board, ChessBoard, parse_board
 from rig.targets.detect import (
     MAX_MOVE,
@@ -1038,10 +1039,13 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     for i in partial:
         results.pop(i, None)  # a partial frame is never used, even from an older cache
     stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
-    todo = [i for i in range(0, n_pairs, stride) if i not in results and i not in partial]
-    still, chosen, n_unverified = [], None, 0
+    # a scan is made again whatever the cache holds (it is cheap): the views are chosen on
+    # the same rough corners in every run, the cache spares their verification
+    todo = [i for i in range(0, n_pairs, stride)
+            if i not in partial and (scan_first or i not in results)]
+    still, chosen, n_unverified, n_detected = [], None, 0, 0
     if todo:
-        still, chosen, n_unverified, new = _detect_todo(
+        still, chosen, n_unverified, new, n_detected = _detect_todo(
             src, counts, todo, partial, results, board, settings, prescreen, stride, workers,
             progress, max_views, scan_first)
         if cache_path is not None:
@@ -1074,7 +1078,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         board=board, views=views, usable=[v.frame for v in usable_views], rejected=rejected,
         unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
         image_size_right=sizes["right"], n_pairs=n_pairs, cache_path=cache_path,
-        n_detected=len(todo) - len(still) - n_unverified,
+        n_detected=n_detected,
         n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
         n_unverified=n_unverified,
     )
@@ -1087,23 +1091,27 @@ def _detect_todo(src: StereoSource, counts, todo: list[int], partial: dict, resu
     with ``scan_first`` a scan of all and a verification of the views the selection picks
     (:func:`_verified_selection`).
 
-    Returns ``(still, chosen, n_unverified, new)``: the sampled pairs the pre-screening found
-    unchanged; the chosen views' frames (None: choose among the usable pairs); the pairs
-    scanned with the board in both views but not verified; the pairs to cache (full
-    detections, and the scanned pairs where the finder found no board at all).
+    Returns ``(still, chosen, n_unverified, new, n_detected)``: the sampled pairs the
+    pre-screening found unchanged; the chosen views' frames (None: choose among the usable
+    pairs); the pairs scanned with the board in both views but not verified; the pairs to
+    cache (full detections, and the scanned pairs where the finder found no board at all);
+    the pairs whose detection this run made (not the cache's).
     """
     if not scan_first:
         still = _detect_pairs(src, counts, todo, partial, results, board, settings,
                               prescreen, stride, workers, progress)
-        return still, None, 0, [i for i in todo if i in results]
+        new = [i for i in todo if i in results]
+        return still, None, 0, new, len(new)
     rough: dict[int, tuple[Detection, Detection]] = {}
     crops: dict[int, tuple] = {}
     still = _detect_pairs(src, counts, todo, partial, rough, board, settings, prescreen,
                           stride, workers, progress, worker=_scan_pair, crops=crops)
-    chosen, new = _verified_selection(src, counts, rough, crops, results, board, settings,
-                                      max_views, workers, progress)
-    new += [i for i, pair in rough.items() if not any(map(_board_seen, pair))]
-    return still, chosen, sum(i not in results for i in rough), new
+    chosen, verified = _verified_selection(src, counts, rough, crops, results, board,
+                                           settings, max_views, workers, progress)
+    no_board = [i for i, pair in rough.items() if not any(map(_board_seen, pair))]
+    n_half = sum(not (dl.found and dr.found) for dl, dr in rough.values())
+    return (still, chosen, sum(i not in results for i in rough), verified + no_board,
+            len(verified) + n_half)
 
 
 def _frame_counts(src: StereoSource, videos: dict) -> list[int]:
@@ -1266,9 +1274,10 @@ def _verified_selection(src: StereoSource, counts, rough: dict, crops: dict, res
 
     ``rough`` holds :func:`rough_detection` pairs.  Pairs without the board (where the grid
     finder, the first step of :func:`detect`, found none) go to ``results`` as they are.
-    The rest, with the usable pairs already in ``results`` (from the cache), are ordered by
-    the view selection (:func:`farthest_point_order` of their features from the rough
-    corners); the first ``max_views`` and :data:`SPARE_VIEWS` more not yet verified are
+    The rest, with the usable pairs already in ``results`` (from the cache), are ordered for
+    the calibration's precision (:func:`_precision_order`, on the rough corners; where no
+    rig can be estimated from them, spread by :func:`farthest_point_order` of their
+    coverage features); the first ``max_views`` and :data:`SPARE_VIEWS` more not yet verified are
     verified on their ``crops`` from the scan, or decoded again (:func:`detect` from their
     rough corners, the same corners as a full detection's); those that fail drop out and
     the selection is made again, until every chosen view is verified.  Returns the chosen
@@ -1290,8 +1299,12 @@ def _verified_selection(src: StereoSource, counts, rough: dict, crops: dict, res
     while True:
         if not (alive := sorted(feats)):
             return [], verified
-        order = [alive[k] for k in farthest_point_order(
-            np.array([feats[i] for i in alive]).reshape(len(alive), -1), max_views + spare)]
+        order = _precision_order(board, {i: rough.get(i) or results[i] for i in alive},
+                                 max_views + spare)
+        if order is None:  # no intrinsics to weigh the views by: spread them
+            order = [alive[k] for k in farthest_point_order(
+                np.array([feats[i] for i in alive]).reshape(len(alive), -1),
+                max_views + spare)]
         if all(i in results for i in order[:max_views]):
             return sorted(order[:max_views]), verified
         need = [i for i in order if i not in results]
@@ -1311,6 +1324,43 @@ def _verified_selection(src: StereoSource, counts, rough: dict, crops: dict, res
         for i in need:
             if _pair_features(board, *results[i], min_common) is None:
                 del feats[i]
+
+
+#: Views of each camera that the intrinsics of :func:`_precision_order` are estimated from.
+DESIGN_VIEWS = 24
+
+
+def _precision_order(board: Board, pairs: dict, n: int) -> list[int] | None:
+    """The first ``n`` of ``pairs`` (``{frame: (left, right) Detection}``) in the order of
+    :func:`calibration.view_design.d_optimal_order`: the views that most sharpen both
+    cameras' intrinsics and the rig's extrinsics, weighed with a rig estimated
+    (``cv2.calibrateCamera``, ``cv2.stereoCalibrate``) from :data:`DESIGN_VIEWS` of them
+    spread over the recording; None where that fails."""
+    frames = sorted(pairs)
+    obj_all = board.object_points().astype(np.float64)
+    pick = [frames[k] for k in
+            np.unique(np.linspace(0, len(frames) - 1, DESIGN_VIEWS).round().astype(int))]
+    common = {i: np.intersect1d(pairs[i][0].ids, pairs[i][1].ids, return_indices=True)
+              for i in pick}
+    obj = [obj_all[common[i][0]].astype(np.float32) for i in pick]
+    uv = [[pairs[i][c].corners[common[i][1 + c]].astype(np.float32) for i in pick]
+          for c in range(2)]
+    size = tuple(pairs[frames[0]][0].image_size)
+    try:
+        cams = [cv2.calibrateCamera(obj, uv[c], size, None, None)[1:3] for c in range(2)]
+        rms, *_, R, T, _, _ = cv2.stereoCalibrate(obj, uv[0], uv[1], *cams[0], *cams[1],
+                                                  size, flags=cv2.CALIB_FIX_INTRINSIC)
+    except cv2.error:
+        return None
+    if not np.isfinite(rms) or rms > 5.0:
+        return None
+    cams = [(K, dist.reshape(-1)[:5]) for K, dist in cams]
+    rvec = cv2.Rodrigues(R)[0].reshape(3)
+    infos = np.stack([stereo_view_information(
+        (obj_all[pairs[i][0].ids], obj_all[pairs[i][1].ids]),
+        pairs[i][0].corners, cams, rvec, T.reshape(3))
+        for i in frames])
+    return [frames[k] for k in d_optimal_order(infos[:, None], n)]
 
 
 def _frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,
