@@ -20,8 +20,9 @@ costs about 25 ms per pair and core; pre-screening picks the few worth detecting
    selection picks the kept views among them for coverage, as for exhaustive detection.
    For a chessboard (the grid finder) they are only *scanned*
    (:func:`rig.targets.detect.rough_detection`: the grid at half size on frames at least
-   960 px wide, not refined, not checked; about half a full detection's time), the view
-   selection works on the rough corners, and only the views it picks, with a quarter more
+   960 px wide, not refined, not checked; about half a full detection's time), the views
+   are chosen on the rough corners for the calibration's precision (a greedy D-optimal
+   design, :mod:`rig.stereo.view_design`), and only the views chosen, with a quarter more
    as spares, are refined and checked, on the surroundings of the board that the scan kept
    of their frames (no second decode; :func:`rig.io.sequences._verified_selection`): the
    same corners as a full detection's, about 50 of 600 pairs verified.

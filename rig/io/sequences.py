@@ -80,7 +80,7 @@ from rig.io.atomic import atomic_write_text
 from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
-from rig.stereo.view_design import d_optimal_order, stereo_view_information
+from rig.stereo.view_design import a_optimal_order, scale_weights, stereo_view_information
 from rig.targets.boards import Board, ChessBoard, parse_board
 from rig.targets.detect import (
     MAX_MOVE,
@@ -1332,8 +1332,9 @@ DESIGN_VIEWS = 24
 
 def _precision_order(board: Board, pairs: dict, n: int) -> list[int] | None:
     """The first ``n`` of ``pairs`` (``{frame: (left, right) Detection}``) in the order of
-    :func:`calibration.view_design.d_optimal_order`: the views that most sharpen both
-    cameras' intrinsics and the rig's extrinsics, weighed with a rig estimated
+    :func:`rig.stereo.view_design.a_optimal_order`: the views that most sharpen the
+    focal lengths and the baseline (:func:`~rig.stereo.view_design.scale_weights`), weighed
+    with a rig estimated
     (``cv2.calibrateCamera``, ``cv2.stereoCalibrate``) from :data:`DESIGN_VIEWS` of them
     spread over the recording; None where that fails."""
     frames = sorted(pairs)
@@ -1360,7 +1361,8 @@ def _precision_order(board: Board, pairs: dict, n: int) -> list[int] | None:
         (obj_all[pairs[i][0].ids], obj_all[pairs[i][1].ids]),
         pairs[i][0].corners, cams, rvec, T.reshape(3))
         for i in frames])
-    return [frames[k] for k in d_optimal_order(infos[:, None], n)]
+    return [frames[k] for k in a_optimal_order(infos, n, scale_weights(*(K for K, _ in cams),
+                                                                       T.reshape(3)))]
 
 
 def _frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,

@@ -1,4 +1,4 @@
-"""Views chosen for the precision of a stereo calibration: a greedy D-optimal design.
+"""Views chosen for the precision of a stereo calibration: a greedy A-optimal design.
 
 The parameters are both cameras' intrinsics ``θ = (fx, fy, cx, cy, k1, k2, p1, p2, k3)``
 (OpenCV's 5-coefficient model, a stand-in for the one calibrated later: the design needs the
@@ -13,11 +13,15 @@ pose in that view eliminated, the Schur complement
 to the board's pose, from ``cv2.projectPoints`` and, through the rig, ``cv2.composeRT``).
 Views are independent, so their informations add, and a set's covariance of the parameters
 is ``(Σ I_v)⁻¹`` times the pixel noise's variance: the σ that the calibration reports, to the
-stand-in model.  :func:`d_optimal_order` adds, one at a time, the view that most increases
-``log det(A + I_v)`` (D-optimality; ``log det`` is monotone and submodular, so the greedy
-set's gain is within ``1 − 1/e`` of the best set's).  Unlike a spread over coverage
-measures, the chosen set changes little when candidates are added or taken away: a view is
-taken for what it adds to the others.
+stand-in model.  :func:`a_optimal_order` adds, one at a time, the view that most lowers a
+weighted sum of those variances (A-optimality), by default (:func:`scale_weights`) the
+squared relative σ of both cameras' focal lengths and of the baseline: the scale of what the
+rig triangulates.  Unlike a spread over coverage measures, which ignores what each view
+adds to the others, it takes a view for what it adds.  Measured on
+``tests/bench/bench_long_recording.py`` (seeds 0 and 1, 40 views of about 550 candidates):
+σ of fx 0.253 and 0.262 px, of the baseline 10.5 and 11.3 µm, against 0.299 / 0.299 px and
+10.7 / 12.2 µm for the D-optimal design (``log det`` of the whole information) and 0.335 /
+0.357 px, 12.9 / 13.6 µm for the farthest-point spread of ROS's coverage measures.
 
 Pixels, metres (any unit: the information of ``θ`` does not depend on it), OpenCV's
 conventions for ``K``, ``dist``, ``rvec``/``tvec``.  Here in :mod:`rig`, not in
@@ -30,7 +34,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["N_INTRINSICS", "d_optimal_order", "stereo_view_information"]
+__all__ = ["N_INTRINSICS", "a_optimal_order", "scale_weights", "stereo_view_information"]
 
 #: Intrinsics of the stand-in model: fx, fy, cx, cy and OpenCV's k1, k2, p1, p2, k3.
 N_INTRINSICS = 9
@@ -88,16 +92,22 @@ def stereo_view_information(object_points: tuple, image_points_left: np.ndarray,
     return a - b @ np.linalg.solve(c + 1e-12 * np.trace(c) * np.eye(6), b.T)
 
 
-def d_optimal_order(information: np.ndarray, n: int) -> np.ndarray:
-    """Greedy D-optimal order of views (module doc).
+def a_optimal_order(information: np.ndarray, n: int, weights: np.ndarray) -> np.ndarray:
+    """Greedy A-optimal order of views (module doc).
+
+    Each step takes the view that leaves the smallest ``Σ_j w_j [(A + I_v)⁻¹]_jj``, ``A``
+    the information of the views taken (with a ridge of a millionth of the mean view's, so
+    that it is invertible before enough views are in).
 
     Parameters
     ----------
-    information : array, shape (V, C, P, P)
-        Each view's information (:func:`view_information`) about each of ``C`` cameras'
-        ``P`` parameters.
+    information : array, shape (V, P, P)
+        Each view's information (:func:`stereo_view_information`).
     n : int
         How many to order.
+    weights : array, shape (P,)
+        ``w_j ≥ 0``: the parameters whose variances are summed (zero: not).  Scaling a
+        parameter by ``s`` and its weight by ``1 / s²`` leaves the order unchanged.
 
     Returns
     -------
@@ -105,24 +115,33 @@ def d_optimal_order(information: np.ndarray, n: int) -> np.ndarray:
         View indices, in the order chosen; ties go to the lower index.
     """
     info = np.asarray(information, dtype=np.float64)
-    V, C, P = info.shape[:3]
+    V, P = info.shape[:2]
     n = min(int(n), V)
-    # A ridge of a millionth of the mean view's information, so that log det is finite
-    # before P views are in (it scales every parameter alike: the order does not depend on
-    # the parameters' units)
-    diag = np.einsum("vcpp->cp", info) / max(V, 1)
-    total = np.stack([np.diag(1e-6 * np.maximum(d, 1e-300)) for d in diag])  # (C, P, P)
+    w = np.asarray(weights, dtype=np.float64)
+    sel = np.nonzero(w)[0]
+    unit = np.eye(P)[:, sel]  # the weighted parameters' columns of the covariance
+    total = np.diag(1e-6 * np.maximum(np.einsum("vpp->p", info) / max(V, 1), 1e-300))
     free = np.ones(V, bool)
     order: list[int] = []
     for _ in range(n):
-        chol = np.linalg.cholesky(total)  # (C, P, P)
-        # log det(A + I_v) − log det(A) = log det(1 + L⁻¹ I_v L⁻ᵀ), for every view at once
-        li = np.linalg.solve(chol[None], info)                      # L⁻¹ I_v
-        m = np.linalg.solve(chol[None], np.swapaxes(li, -1, -2))   # L⁻¹ (L⁻¹ I_v)ᵀ
-        gain = np.linalg.slogdet(np.eye(P) + m)[1].sum(axis=1)     # (V,)
-        gain[~free] = -np.inf
-        k = int(np.argmax(gain))
+        cols = np.linalg.solve(total[None] + info, unit[None])   # (V, P, k)
+        cost = (cols[:, sel, np.arange(len(sel))] * w[sel]).sum(axis=1)
+        cost[~free] = np.inf
+        k = int(np.argmin(cost))
         order.append(k)
         free[k] = False
         total = total + info[k]
     return np.asarray(order, dtype=int)
+
+
+def scale_weights(K_left: np.ndarray, K_right: np.ndarray, tvec_right_left: np.ndarray
+                  ) -> np.ndarray:
+    """The weights of :func:`a_optimal_order` over :func:`stereo_view_information`'s
+    parameters for the scale of what the rig triangulates: the focal lengths ``fx, fy`` of
+    both cameras over ``f²`` and the translation over ``|t|²`` (the sum of their squared
+    relative σ), shape (24,)."""
+    w = np.zeros(2 * N_INTRINSICS + 6)
+    w[0:2] = 1.0 / K_left[0, 0] ** 2
+    w[N_INTRINSICS:N_INTRINSICS + 2] = 1.0 / K_right[0, 0] ** 2
+    w[-3:] = 1.0 / float(np.sum(np.square(tvec_right_left)))
+    return w

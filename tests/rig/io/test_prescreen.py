@@ -87,15 +87,17 @@ def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
         f_fast = getattr(fast.stereo, cam).fx
         sd_full = full.stereo.std[f"{name}.fx"]
         # the pre-screened estimate lies within the exhaustive one's 3σ of it, and of the
-        # truth; its σ is within 25 % of the exhaustive one's on this short sequence
+        # truth; its σ is below the exhaustive one's: its views are chosen for precision
+        # (rig.stereo.view_design; 0.53 of it here, 0.58 with the coverage spread)
         assert abs(f_fast - f_full) <= 3 * sd_full
         assert abs(f_fast - truth_fx) <= 3 * (sd_full + fast.stereo.std[f"{name}.fx"])
-        assert fast.stereo.std[f"{name}.fx"] <= 1.25 * sd_full
+        assert fast.stereo.std[f"{name}.fx"] <= sd_full
     b_full, b_fast = (np.linalg.norm(r.stereo.T) for r in (full, fast))
     sb_full = baseline_std(full.stereo)
     assert abs(b_fast - b_full) <= 3 * sb_full
     assert abs(b_fast - np.linalg.norm(truth_T)) <= 3 * (sb_full + baseline_std(fast.stereo))
-    assert baseline_std(fast.stereo) <= 1.25 * sb_full
+    # 0.59 of it, 1.14 with the coverage spread of the views (before)
+    assert baseline_std(fast.stereo) <= sb_full
 
 
 def test_prescreen_with_sync_is_refused(recording):

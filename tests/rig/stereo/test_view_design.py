@@ -1,14 +1,19 @@
 """The D-optimal view design (rig.stereo.view_design) against closed forms: the information
 of a stereo view against finite differences of OpenCV's projection, the eliminated pose
 against the inverse of the full information, and the greedy order against a direct
-evaluation of every candidate's log det."""
+evaluation of every candidate's weighted variances."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
-from rig.stereo.view_design import N_INTRINSICS, d_optimal_order, stereo_view_information
+from rig.stereo.view_design import (
+    N_INTRINSICS,
+    a_optimal_order,
+    scale_weights,
+    stereo_view_information,
+)
 
 K_L = np.array([[820.0, 0, 330], [0, 815, 245], [0, 0, 1]])
 K_R = np.array([[805.0, 0, 318], [0, 808, 236], [0, 0, 1]])
@@ -57,20 +62,23 @@ def test_stereo_view_information_is_the_pose_eliminated_gauss_newton_information
     assert np.abs((info - expect) / scale).max() < 1e-4
 
 
-def test_greedy_order_takes_the_largest_log_det_gain_each_step():
+def test_greedy_order_takes_the_lowest_weighted_variance_each_step():
     rng = np.random.default_rng(5)
-    V, P = 30, 6
-    a = rng.normal(size=(V, 3, P)) * rng.uniform(0.1, 3.0, size=(V, 1, P))
-    info = np.einsum("vkp,vkq->vpq", a, a)[:, None]           # rank-3 views, one camera
-    order = d_optimal_order(info, 8)
-    ridge = np.diag(1e-6 * info[:, 0].diagonal(axis1=1, axis2=2).mean(axis=0))
+    V, P = 30, 24
+    a = rng.normal(size=(V, 8, P)) * rng.uniform(0.1, 3.0, size=(V, 1, P))
+    info = np.einsum("vkp,vkq->vpq", a, a)                    # rank-8 views
+    w = scale_weights(K_L, K_R, T_E)
+    assert np.count_nonzero(w) == 7 and w[0] == w[1] == 1 / 820.0 ** 2
+    order = a_optimal_order(info, 10, w)
+    ridge = np.diag(1e-6 * info.diagonal(axis1=1, axis2=2).mean(axis=0))
     total, free = ridge.copy(), list(range(V))
     for k in order:  # the same choice as the direct evaluation of every candidate
-        gains = [np.linalg.slogdet(total + info[v, 0])[1] for v in free]
-        assert free[int(np.argmax(gains))] == k
+        costs = [np.diag(np.linalg.inv(total + info[v])) @ w for v in free]
+        assert free[int(np.argmin(costs))] == k
         free.remove(k)
-        total += info[k, 0]
-    assert len(set(order)) == 8
-    # the order does not depend on the parameters' units
-    s = np.diag(rng.uniform(0.01, 100.0, P))
-    assert np.array_equal(d_optimal_order(s @ info @ s, 8), order)
+        total += info[k]
+    assert len(set(order)) == 10
+    # parameters in other units, x' = s x (information / s sᵀ, weights / s²): the same order
+    s = rng.uniform(0.01, 100.0, P)
+    assert np.array_equal(a_optimal_order(info / s[:, None] / s[None, :], 10, w / s ** 2),
+                          order)
