@@ -499,13 +499,15 @@ class StereoDetections:
     n_pairs : int
     cache_path : Path or None
     n_detected : int
-        Pairs actually detected in this run (the others came from the cache).
+        Pairs actually detected in this run.
     n_skipped : int
         Pairs the pre-screening left undetected (:mod:`rig.io.prescreen`).
     n_unverified : int
         Pairs the pre-screening scanned, where the board's rough corners were found in both
         views, but that the view selection did not need: not verified (neither usable nor
         rejected; :func:`rig.targets.detect.rough_detection`).
+    n_cached : int
+        Pairs whose detections came from the cache.
     """
 
     board: Board
@@ -521,6 +523,7 @@ class StereoDetections:
     n_detected: int = 0
     n_skipped: int = 0
     n_unverified: int = 0
+    n_cached: int = 0
     #: How the streams were put in time (:func:`rig.pipeline.detect_synchronized`), or None.
     sync: dict | None = None
 
@@ -532,7 +535,8 @@ class StereoDetections:
         lines = [
             f"{self.n_pairs} pairs, {len(self.usable)} usable, {len(self.views)} kept, "
             f"{len(self.rejected)} rejected, {len(self.unpaired)} unpaired "
-            f"({self.n_detected} detected, the rest from the cache"
+            f"({self.n_detected} detected"
+            + (f", {self.n_cached} from the cache" if self.n_cached else "")
             + (f", {self.n_skipped} skipped by the pre-screening" if self.n_skipped else "")
             + (f", {self.n_unverified} with the board scanned but not needed by the view "
                "selection" if self.n_unverified else "") + ")"
@@ -1038,6 +1042,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
     results, pair_keys = _cached_pairs(store, cache_path, src, n_pairs, board, settings)
     for i in partial:
         results.pop(i, None)  # a partial frame is never used, even from an older cache
+    cached = dict(results)
     stride = prescreen_stride(n_pairs, prescreen.budget) if prescreen else 1
     # a scan is made again whatever the cache holds (it is cheap): the views are chosen on
     # the same rough corners in every run, the cache spares their verification
@@ -1081,6 +1086,7 @@ def detect_stereo_sequence(left, right=None, board: Board | str = "chessboard:9x
         n_detected=n_detected,
         n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
         n_unverified=n_unverified,
+        n_cached=sum(results.get(i) is pair for i, pair in cached.items()),
     )
 
 

@@ -2,6 +2,7 @@
 line, against the synthetic ground truth."""
 
 import json
+import re
 
 import cv2
 import numpy as np
@@ -56,7 +57,8 @@ def test_second_run_uses_the_detection_cache(calibrated, capsys):
     _, _, args = calibrated
     capsys.readouterr()
     assert main(args[:-1]) == 0  # without --quiet: the summary says what was detected
-    assert "(0 detected, the rest from the cache)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert re.search(r"\(0 detected, [1-9]\d* from the cache\)", out), out
 
 
 def test_triangulate_pairs_and_images(calibrated, tmp_path, capsys):
