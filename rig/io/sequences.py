@@ -1194,9 +1194,11 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
     try:
         for i, dl, dr in _run_pass(worker, tasks, n_workers if len(todo) > 1 else 1):
             results[i] = (dl, dr)
-            if (frames := in_flight.pop(i, None)) is not None and kept_bytes < SCAN_CROP_BYTES:
+            frames = in_flight.pop(i, None)
+            # only a pair with the board in both views can be chosen, and so verified
+            if frames is not None and dl.found and dr.found and kept_bytes < SCAN_CROP_BYTES:
                 crops[i] = (_board_crop(frames[0], dl, board), _board_crop(frames[1], dr, board))
-                kept_bytes += sum(c[2].nbytes for c in crops[i] if c is not None)
+                kept_bytes += sum(c[2].nbytes for c in crops[i])
             bar.update(stride)
     finally:
         bar.close()
@@ -1216,8 +1218,8 @@ SCAN_CROP_BYTES = 512 * 2**20
 
 
 def _board_crop(img: np.ndarray, rough: Detection, board: ChessBoard):
-    """``(x0, y0, pixels)``: the part of a frame that verifying ``rough``'s corners reads
-    (:func:`detect` from them), or None without a board.
+    """``(x0, y0, pixels)``: the part of a frame that verifying ``rough``'s corners (a board
+    found) reads (:func:`detect` from them).
 
     Its bounding box, widened by what the verification can reach: the symmetry windows
     (at most :data:`~rig.targets.detect.MAX_SYMMETRY_RADIUS`, sized again where a corner
@@ -1226,8 +1228,6 @@ def _board_crop(img: np.ndarray, rough: Detection, board: ChessBoard):
     with room to spare; ``tests/rig/io/test_prescreen.py`` checks the verified corners from
     a crop against those from the whole frame, bit for bit.
     """
-    if not rough.found and not rough.reason.startswith("blurred"):
-        return None
     uv = rough.corners
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     step = float(neighbour_spacing(uv.reshape(board.rows, board.cols, 2)).max())
@@ -1262,13 +1262,19 @@ def _min_common(board: Board, settings: DetectorSettings) -> int:
         max(4, settings.min_charuco_corners)
 
 
-def _pair_features(board: Board, dl: Detection, dr: Detection, min_common: int):
-    """The selection features of a pair (left's, then right's), or None when not usable."""
-    if not (dl.found and dr.found):
-        return None
-    ids, il, ir = np.intersect1d(dl.ids, dr.ids, assume_unique=True, return_indices=True)
-    if len(ids) < min_common:
-        return None
+def _shared_corners(dl: Detection, dr: Detection):
+    """``(ids, left indices, right indices)`` of the corners both views of a pair found."""
+    return np.intersect1d(dl.ids, dr.ids, assume_unique=True, return_indices=True)
+
+
+def _usable_pair(dl: Detection, dr: Detection, min_common: int) -> bool:
+    """Both views found the board and share ``min_common`` corners (:func:`_usable_views`)."""
+    return dl.found and dr.found and len(_shared_corners(dl, dr)[0]) >= min_common
+
+
+def _pair_features(board: Board, dl: Detection, dr: Detection) -> np.ndarray:
+    """The selection features of a usable pair (left's, then right's)."""
+    ids, il, ir = _shared_corners(dl, dr)
     return np.concatenate([selection_features(board, ids, dl.corners[il], dl.image_size),
                            selection_features(board, ids, dr.corners[ir], dr.image_size)])
 
@@ -1290,26 +1296,24 @@ def _verified_selection(src: StereoSource, counts, rough: dict, crops: dict, res
     frames and the verified ones.
     """
     min_common = _min_common(board, settings)
-    feats = {}
+    alive = set()  # the candidates
     for i, (dl, dr) in rough.items():
         if dl.found and dr.found:
-            feats[i] = _pair_features(board, dl, dr, min_common)
+            alive.add(i)
         else:  # what detect() says too: the finder found no board, or a blurred one
             results[i] = (dl, dr)
-    for i, (dl, dr) in results.items():
-        if i not in rough and (f := _pair_features(board, dl, dr, min_common)) is not None:
-            feats[i] = f
+    alive |= {i for i, pair in results.items()
+              if i not in rough and _usable_pair(*pair, min_common)}
     n_workers = workers or os.cpu_count() or 1
     spare = max(1, int(np.ceil(SPARE_VIEWS * max_views)))
     verified: list[int] = []
-    while True:
-        if not (alive := sorted(feats)):
-            return [], verified
-        order = _precision_order(board, {i: rough.get(i) or results[i] for i in alive},
-                                 max_views + spare)
+    while alive:
+        pairs = {i: rough.get(i) or results[i] for i in sorted(alive)}
+        order = _precision_order(board, pairs, max_views + spare)
         if order is None:  # no intrinsics to weigh the views by: spread them
-            order = [alive[k] for k in farthest_point_order(
-                np.array([feats[i] for i in alive]).reshape(len(alive), -1),
+            frames = list(pairs)
+            order = [frames[k] for k in farthest_point_order(
+                np.array([_pair_features(board, *pairs[i]) for i in frames]),
                 max_views + spare)]
         if all(i in results for i in order[:max_views]):
             return sorted(order[:max_views]), verified
@@ -1327,9 +1331,8 @@ def _verified_selection(src: StereoSource, counts, rough: dict, crops: dict, res
         if missing := [i for i in need if i not in results]:
             raise VideoDecodeError(f"frames {missing[:5]} of the sequence could not be read "
                                    "back a second time (the videos ended early)")
-        for i in need:
-            if _pair_features(board, *results[i], min_common) is None:
-                del feats[i]
+        alive -= {i for i in need if not _usable_pair(*results[i], min_common)}
+    return [], verified
 
 
 #: Views of each camera that the intrinsics of :func:`_precision_order` are estimated from.
@@ -1377,11 +1380,11 @@ def _frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,
     scan kept them (:func:`_uncropped`), the others decoded again (:func:`_pairs_of`)."""
     again = []
     for i in frames:
-        pair = crops.get(i, (None, None))
-        if any(c is None for c in pair):
-            again.append(i)
+        if i in crops:
+            yield (i, *(_uncropped(c, d.image_size)
+                        for c, d in zip(crops[i], rough[i], strict=True)))
         else:
-            yield (i, *(_uncropped(c, d.image_size) for c, d in zip(pair, rough[i], strict=True)))
+            again.append(i)
     if again:
         yield from _pairs_of(src, counts, sorted(again))
 
@@ -1439,7 +1442,7 @@ def _usable_views(src: StereoSource, results: dict, n_pairs: int, partial: dict,
                 why.append(f"right: {dr.reason}")
             rejected.append((i, "; ".join(why)))
             continue
-        ids, il, ir = np.intersect1d(dl.ids, dr.ids, assume_unique=True, return_indices=True)
+        ids, il, ir = _shared_corners(dl, dr)
         if len(ids) < min_common:
             rejected.append((i, f"only {len(ids)} corners seen in both views"))
             continue
