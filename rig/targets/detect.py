@@ -213,9 +213,10 @@ class DetectorSettings:
         ``"auto"`` and ``"grid"``: look for the grid in the image at half size first when it
         is at least ``COARSE_MIN_WIDTH`` wide (the corners are then refined and checked at
         full size, as always), and at full size only where that finds no board.  About
-        2× faster on large boards (1024×768: 27 against 56 ms a frame); the corners may
-        differ from the full-size path's by a few hundredths of a pixel (the refinement's
-        start).  Set by the long-recording pre-screening (:mod:`rig.io.prescreen`).
+        2× faster on large boards (1024×768: 27 against 56 ms a frame); the corners are the
+        full-size path's to the refinement's tolerance (within 0.003 px: the windows are
+        sized from the refined grid, :func:`verified_corners`).  Set by the long-recording
+        pre-screening (:mod:`rig.io.prescreen`).
     """
 
     chessboard_method: str = "auto"
