@@ -48,7 +48,7 @@ from rig.targets.boards import Board, parse_board
 from rig.targets.detect import Detection, DetectorSettings
 
 __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
-           "frame_keys", "name_stamps", "name_stamps_ns", "read_euroc_csv", "stamp_kind",
+           "frame_keys", "name_stamps", "read_euroc_csv", "stamp_kind",
            "subset_frames"]
 
 #: Frame rate assumed for image folders without stamps when none is given.
@@ -259,13 +259,6 @@ def name_stamps(stems: list[str], where: str = "the images") -> tuple[np.ndarray
     if ns_per_unit > 1:
         stamps = np.asarray([v * ns_per_unit for v in ns], dtype=np.int64)
     return stamps, name + (" since the epoch" if since_epoch else " since boot")
-
-
-def name_stamps_ns(stems: list[str], where: str = "the images") -> np.ndarray | None:
-    """The stamps (ns, int64) in file names, or None when the names carry none (the rule,
-    the unit of integer stamps read from their values and steps: :func:`name_stamps`)."""
-    found = name_stamps(stems, where)
-    return None if found is None else found[0]
 
 
 #: ``CameraFrames.stamp_source`` of stamps read from file names: ``"file names, ms since

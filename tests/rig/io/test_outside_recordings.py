@@ -16,7 +16,7 @@ from rig.cli import main
 from rig.errors import SequenceError
 from rig.io.bags import decode_image
 from rig.io.rigfiles import load_rig
-from rig.io.streams import camera_frames, name_stamps, name_stamps_ns, read_euroc_csv
+from rig.io.streams import camera_frames, name_stamps, read_euroc_csv
 from rig.pipeline import _calibration_failure
 from rig.synth.motion import make_free_running_sequence
 from rig.synth.render import rig_from_truth_dict
@@ -50,9 +50,9 @@ def test_stamps_in_file_names_as_outside_tools_write_them(tmp_path, pattern):
 
 
 def test_names_that_are_no_stamps_stay_frame_numbers(tmp_path):
-    assert name_stamps_ns(["frame0001", "frame0002"]) is None
-    assert name_stamps_ns(["000000001", "000000002"]) is None  # 1 ns apart: an index
-    assert name_stamps_ns(["12-00-59.9", "12-01-00.0"]) is None  # a clock time's seconds
+    assert name_stamps(["frame0001", "frame0002"]) is None
+    assert name_stamps(["000000001", "000000002"]) is None  # 1 ns apart: an index
+    assert name_stamps(["12-00-59.9", "12-01-00.0"]) is None  # a clock time's seconds
     _write_frames(tmp_path / "cam", [f"frame{k:04d}.jpg" for k in range(1, 5)])
     frames = camera_frames(tmp_path / "cam", "left", fps=25.0)
     assert frames.stamp_source == "index / 25 fps"
@@ -85,7 +85,7 @@ def test_integer_stamps_are_read_in_their_own_unit(tmp_path, unit, per_second, p
     frames = camera_frames(tmp_path / "cam", "left")
     assert frames.stamp_source == f"file names, {unit} since the epoch"
     truth_ns = np.array(written, dtype=np.int64) * (10**9 // per_second)
-    np.testing.assert_array_equal(name_stamps_ns([n[:-4] for n in names]), truth_ns)
+    np.testing.assert_array_equal(name_stamps([n[:-4] for n in names])[0], truth_ns)
     assert [p.name for p in frames.paths] == names
     # the median frame step is the camera's period, to the unit's rounding (and to the
     # 0.24 µs of float64 seconds since the epoch)
