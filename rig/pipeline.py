@@ -66,6 +66,7 @@ from rig.stereo.sync import (
     board_poses,
     body_velocities,
     estimate_offset,
+    frame_period,
     pair_at_instants,
 )
 
@@ -654,7 +655,7 @@ def free_running_stamps(t_left, t_right) -> str | None:
     tl, tr = np.asarray(t_left, float), np.asarray(t_right, float)
     if len(tl) < 2 or len(tr) < 2:
         return None
-    period = float(np.median(np.diff(tl)))
+    period = frame_period(tl)
     pairs = nearest_stamps(tl, tr, 0.5 * period)
     if not pairs:
         return None
@@ -663,7 +664,7 @@ def free_running_stamps(t_left, t_right) -> str | None:
         return None
     return (f"paired by nearest stamp, the left and right stamps differ by a median of "
             f"{skew * 1e3:.1f} ms ({skew / period:.2f} left frames; "
-            f"{1 / period:.3g} and {1 / float(np.median(np.diff(tr))):.3g} fps)")
+            f"{1 / period:.3g} and {1 / frame_period(tr):.3g} fps)")
 
 
 def sample_stamp_pairs(left: CameraFrames, right: CameraFrames, budget: int, timing: dict):
@@ -677,7 +678,7 @@ def sample_stamp_pairs(left: CameraFrames, right: CameraFrames, budget: int, tim
         The two streams' sampled frames, ``timing`` with the full streams' tolerance (half
         a left period, unless given), and what was sampled.
     """
-    period = float(np.median(np.diff(left.times))) if len(left.times) > 1 else 1.0
+    period = frame_period(left.times)
     tol = timing.get("tolerance")
     tol = 0.5 * period if tol is None else tol
     pairs = nearest_stamps(left.times, right.times, tol)
@@ -740,7 +741,7 @@ def index_pairing_breaks(left, right):
     tl, tr = (np.asarray(f.times, float) for f in frames)
     if len(tl) < 2 or len(tr) < 1:
         return None
-    tol = 0.5 * float(np.median(np.diff(tl)))
+    tol = 0.5 * frame_period(tl)
     n = min(len(tl), len(tr))
     off = np.nonzero(np.abs(tl[:n] - tr[:n]) > tol)[0]
     if not len(off):  # the longer stream's last frames are reported unpaired by index

@@ -59,12 +59,20 @@ __all__ = [
     "board_poses",
     "body_velocities",
     "estimate_offset",
+    "frame_period",
     "interpolate_track",
     "pair_at_instants",
 ]
 
 #: Two stamps farther apart than this many median periods are a gap (a dropped frame).
 GAP_PERIODS = 1.5
+
+
+def frame_period(times) -> float:
+    """The median step (s) of a stream's stamps ``times`` (F,): its frame period, robust to
+    a dropped frame; 1.0 with fewer than two stamps."""
+    d = np.diff(np.asarray(times, dtype=float))
+    return float(np.median(d)) if len(d) else 1.0
 
 
 class SyncError(SequenceError):
@@ -91,9 +99,8 @@ class Track:
 
     @property
     def period(self) -> float:
-        """Median frame period (s)."""
-        d = np.diff(self.times)
-        return float(np.median(d)) if len(d) else 1.0
+        """Median frame period (s), :func:`frame_period`."""
+        return frame_period(self.times)
 
     def found(self) -> np.ndarray:
         """Bool mask of the frames with a detected board, shape (F,)."""
@@ -198,7 +205,7 @@ def body_velocities(times: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     """
     times = np.asarray(times, dtype=float)
     ok = np.isfinite(rvecs).all(axis=1) & np.isfinite(tvecs).all(axis=1)
-    period = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+    period = frame_period(times)
     k = np.nonzero(ok[:-1] & ok[1:])[0]
     dt = times[k + 1] - times[k]
     k = k[dt <= GAP_PERIODS * period]
