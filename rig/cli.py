@@ -345,8 +345,8 @@ def cmd_triangulate(args) -> int:
     elif args.left_image and args.right_image:
         import cv2
 
+        from rig.targets import detect
         from rig.targets.boards import parse_board
-        from rig.targets.detect import detect
 
         board = parse_board(args.board)
         ims = []

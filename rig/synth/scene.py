@@ -273,7 +273,7 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
 
     The marker's corners give a homography of the sheet; it predicts the saddles, row by
     row away from the marker, and each is refined by point symmetry
-    (:func:`rig.targets.detect.symmetric_corners`, the calibration board's refinement,
+    (:func:`rig.targets.saddles.symmetric_corners`, the calibration board's refinement,
     window radius half the distance to the nearest saddle): on the demo's views 0.014 px
     RMS against the true projections where ``cv2.cornerSubPix`` (window 0.4 square) left
     0.07 px, a bias that averaging over frames would not remove.  A sheet is dropped when
@@ -281,7 +281,7 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
     edge in it), when a refinement does not converge, or when the saddles do not obey one
     homography to a fraction of a pixel.
     """
-    from rig.targets.detect import (
+    from rig.targets.saddles import (
         MAX_ASYMMETRY,
         MAX_FINAL_STEP,
         SYMMETRY_RADIUS,

@@ -1,8 +1,8 @@
 """Our own chessboard grid finder: X-corner candidates, then a grid grown from a seed.
 
 :func:`find_chessboard_grid` returns the rough inner corners of a chessboard in grid order,
-shape ``(rows, cols, 2)``, for :func:`rig.targets.detect.verified_corners` to refine and
-check; it does not fix which corner is corner 0 (:mod:`rig.targets.detect` does, from the
+shape ``(rows, cols, 2)``, for :func:`rig.targets.saddles.verified_corners` to refine and
+check; it does not fix which corner is corner 0 (:mod:`rig.targets.detector` does, from the
 colours and the axes).  It is local, so it follows strong distortion, steep tilt and
 fisheye curvature, and it is fast: a few cv2 filters over the image, then numpy on a few
 hundred candidates.
@@ -37,7 +37,7 @@ hundred candidates.
    ``cols × rows`` (either way round) with at least ``MIN_FILL`` of its places found; the
    missing ones are filled with their prediction (the refinement and checks then keep or
    drop them).  A grid smaller than the board is a partial view, ambiguous for a plain
-   chessboard by a shift (module doc of :mod:`rig.targets.detect`), and is returned only
+   chessboard by a shift (:mod:`rig.targets.chessboard`, partial views), and is returned only
    on request (``partial=True``); a larger one is not this board.  ``MAX_SEEDS`` seeds
    are grown even after a board is found, and of several boards in view (a monitor
    showing the camera's own live view, a poster) the largest complete one in the image

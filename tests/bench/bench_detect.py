@@ -24,7 +24,7 @@ import cv2  # noqa: E402
 
 from rig.io.sequences import detect_stereo_sequence  # noqa: E402
 from rig.synth.render import make_stereo_sequence  # noqa: E402
-from rig.targets.detect import DetectorSettings  # noqa: E402
+from rig.targets import DetectorSettings  # noqa: E402
 
 
 def plain_loop(paths: list[Path]) -> float:

@@ -2,7 +2,7 @@
 
 Renders ``--frames`` seeded views of :mod:`rig.synth.hard_views` (640×480, k1 = −0.3,
 60–70° tilt, a 13×12 board filling about a quarter of the frame, blur, noise, JPEG 75) and
-measures every returned corner against the renderer's truth for :func:`rig.targets.detect.detect`
+measures every returned corner against the renderer's truth for :func:`rig.targets.detect`
 (corners matched by their ids: an ordering mistake counts as an error),
 ``cv2.findChessboardCorners`` + ``cv2.cornerSubPix`` (11×11 window) and
 ``cv2.findChessboardCornersSB`` (NORMALIZE | EXHAUSTIVE | ACCURACY) (OpenCV's corners matched
@@ -51,8 +51,9 @@ from rig.synth.hard_views import (  # noqa: E402
     hard_fisheye_camera,
     hard_fisheye_views,
 )
+from rig.targets import detect  # noqa: E402
 from rig.targets.boards import parse_board  # noqa: E402
-from rig.targets.detect import detect, verified_corners  # noqa: E402
+from rig.targets.saddles import verified_corners  # noqa: E402
 
 CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
 SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY

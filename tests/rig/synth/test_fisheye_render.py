@@ -12,8 +12,8 @@ from rig.stereo.rectify import rectify, vertical_disparity
 from rig.stereo.rig import StereoRig
 from rig.stereo.triangulate import triangulate
 from rig.synth.render import random_board_poses, render_stereo
+from rig.targets import detect
 from rig.targets.boards import parse_board
-from rig.targets.detect import detect
 from tests.rig.stereo.test_fisheye_pair import LEFT, R_TRUE, RIGHT, T_TRUE
 
 

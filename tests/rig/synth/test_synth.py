@@ -20,8 +20,8 @@ from rig.synth.render import (
     rig_from_truth_dict,
     sample_offsets,
 )
+from rig.targets import detect
 from rig.targets.boards import parse_board
-from rig.targets.detect import detect
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import pytest
 
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.render import default_rig, random_board_poses, render_board
+from rig.targets import DEFAULT_BLUR_THRESHOLD, detect, sharpness
 from rig.targets.boards import BoardSpecError, CharucoBoard, ChessBoard, ZhangBoard, parse_board
-from rig.targets.detect import DEFAULT_BLUR_THRESHOLD, detect, sharpness
 
 SHARED = Path(__file__).resolve().parents[3] / ".." / "shared"
 ZHANG = SHARED / "data" / "zhang2000"

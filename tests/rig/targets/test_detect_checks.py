@@ -13,8 +13,9 @@ from calibration.poses import rvec_from_rotation
 from rig.io.sequences import detect_stereo_sequence
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
 from rig.synth.render import make_stereo_sequence, rig_from_truth_dict
+from rig.targets import Detection, DetectorSettings, detect
 from rig.targets.boards import parse_board
-from rig.targets.detect import Detection, DetectorSettings, detect, neighbour_residuals
+from rig.targets.saddles import neighbour_residuals
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +130,7 @@ def test_corners_do_not_depend_on_where_the_finder_put_them(hard_views):
     # of symmetry moves a little with its window: the same corner came out up to 0.03 px
     # apart from a search at full and at half size (rig.io.prescreen); now the windows are
     # sized again from the refined grid
-    from rig.targets.detect import rough_detection
+    from rig.targets import rough_detection
 
     board = parse_board(HARD_BOARD)
     rng = np.random.default_rng(3)
@@ -157,7 +158,7 @@ def test_corners_do_not_depend_on_where_the_finder_put_them(hard_views):
 
 
 def test_rough_detection_is_the_finders_step_alone(hard_views):
-    from rig.targets.detect import rough_detection
+    from rig.targets import rough_detection
 
     board = parse_board(HARD_BOARD)
     v = next(v for v in hard_views if detect(v.image, board).found)

@@ -1,7 +1,7 @@
 """The chessboard detector on a ~180° fisheye: boards centred up to 80° off-axis, where their
 rows and columns are strongly curved, give every returned corner within 0.5 px of the
 renderer's truth and under its own id; and the bias of the point-symmetry fit on a curved
-grid is the one :func:`rig.targets.detect.curvature_bias` predicts."""
+grid is the one :func:`rig.targets.saddles.curvature_bias` predicts."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from rig.synth.hard_views import FISHEYE_BANDS, HARD_BOARD, hard_fisheye_views
+from rig.targets import detect
 from rig.targets.boards import parse_board
-from rig.targets.detect import curvature_bias, detect, symmetric_corners
+from rig.targets.saddles import curvature_bias, symmetric_corners
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from calibration.camera import CameraModel
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
 from rig.synth.render import BACKGROUND, default_rig, random_board_poses, render_board
+from rig.targets import DetectorSettings, detect
 from rig.targets.boards import parse_board
-from rig.targets.detect import DetectorSettings, detect
 from rig.targets.grid import find_chessboard_grid, saddle_candidates
 
 #: A fisheye (Kannala–Brandt) camera: 768 × 576, about 150° across.
