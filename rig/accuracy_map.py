@@ -3,7 +3,7 @@
 
 The grid: horizontal planes at heights ``z`` of the robot base frame (one plane is the
 table, several a 3-D grid in layers), points ``spacing`` apart over ``[x0, x1] × [y0, y1]``.
-At each point lies a target sheet (:class:`rig.synth.scene.TargetLayout`: 9 saddles whose
+At each point lies a target sheet (:class:`rig.targets.sheets.TargetLayout`: 9 saddles whose
 centroid is the point), printed face up (``facing="up"``: a part on the table) or turned to
 the left camera (``facing="rig"``).  A point counts (``mask``) when
 
@@ -18,7 +18,7 @@ the left camera (``facing="rig"``).  A point counts (``mask``) when
 At those points, with the registered ``T_base_cam = [R | t]`` and its covariance:
 
 - open loop: :func:`rig.accuracy.open_loop_tip_covariance` of the sheet's triangulation
-  (:func:`rig.synth.scene.triangulate_targets` of its noise-free pixels, corner noise
+  (:func:`rig.stereo.targets.triangulate_targets` of its noise-free pixels, corner noise
   ``pixel_sigma``), the registration and the arm's repeatability at the IK solution;
 - closed loop: :func:`rig.accuracy.closed_loop_tip_covariance`, the tool marker being a sheet
   facing the left camera at ``tip + R_base_tool p_tool_marker`` (tool pointing down); NaN
@@ -216,7 +216,7 @@ def sheet_covariances(rig, points_cam: np.ndarray, R_cam_sheet: np.ndarray, layo
     """Covariances (N, 3, 3; m², left camera frame) of target sheets' triangulated centres,
     the sheets at ``points_cam`` (N, 3) turned by ``R_cam_sheet`` (N, 3, 3), from the
     noise-free pixels of their saddles (as the demo triangulates its targets)."""
-    from rig.synth.scene import triangulate_targets
+    from rig.stereo.targets import triangulate_targets
 
     s = np.column_stack([layout.saddles(), np.zeros(len(layout.saddles()))])
     X = np.einsum("nij,kj->nki", R_cam_sheet, s) + points_cam[:, None, :]
@@ -267,7 +267,7 @@ def accuracy_map(rig, T_base_cam, cov_reg, tool_robot, *, x=(-1.0, 1.0), y=(-1.0
         The closed loop's tool marker in the tool frame (m).
     facing : {"up", "rig"}
         How the target sheets lie.
-    layout : rig.synth.scene.TargetLayout, optional
+    layout : rig.targets.sheets.TargetLayout, optional
         The target sheet (default: the demo's).
     min_depth : float
         Nearest distance in front of a camera (m).
@@ -282,7 +282,7 @@ def accuracy_map(rig, T_base_cam, cov_reg, tool_robot, *, x=(-1.0, 1.0), y=(-1.0
         repeatability_covariance,
         sigma_summary,
     )
-    from rig.synth.scene import TargetLayout
+    from rig.targets.sheets import TargetLayout
 
     layout = layout or TargetLayout()
     xs = _axis(x, spacing, "x")

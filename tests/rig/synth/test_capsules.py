@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel
-from rig.synth.scene import TargetLayout, capsule_hits, render_planes
+from rig.synth.scene import capsule_hits, render_planes
+from rig.targets.sheets import TargetLayout
 
 
 def _segment_distance(P, a, b):

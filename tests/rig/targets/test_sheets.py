@@ -1,4 +1,4 @@
-"""The target sheets' saddles (rig.synth.scene.detect_targets) against their true projections:
+"""The target sheets' saddles (rig.targets.sheets.detect_targets) against their true projections:
 the closed loop's gap is the difference of two such sheets, triangulated, so their corner
 bias is what limits it (issue 11)."""
 
@@ -7,7 +7,8 @@ import pytest
 
 from calibration import CameraModel
 from calibration.poses import rotation_from_rvec
-from rig.synth.scene import TargetLayout, detect_targets, render_planes
+from rig.synth.scene import render_planes
+from rig.targets.sheets import TargetLayout, detect_targets
 
 # the demo's left camera (configs/demo.toml) and its sheets at the depth of its targets
 CAM = CameraModel(850.0, 800.0, 380.0, 280.0, dist=[0.2, 0.1, 0.001, 0.002],
