@@ -68,6 +68,7 @@ from rig.targets.sampling import bilinear_samples
 
 __all__ = ["chessboard_corners", "rough_detection"]
 
+
 def _grid_transforms(board: ChessBoard):
     """The index grids of the board's orientation-preserving re-orderings, (rows, cols) each.
 
@@ -158,7 +159,7 @@ def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSe
             return c.reshape(board.rows, board.cols, 2).astype(np.float64), ""
     if settings.chessboard_method in ("auto", "sb"):
         # ACCURACY (an upsampled pass) finds small, steep boards that EXHAUSTIVE misses, at
-        # less than half its time (module doc).
+        # less than half its time.
         ok, c = cv2.findChessboardCornersSB(
             img, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY)
         if ok and c is not None and len(c) == board.n_points:

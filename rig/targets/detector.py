@@ -40,6 +40,7 @@ from rig.targets.squares import zhang_corners
 
 __all__ = ["detect"]
 
+
 def detect(image_gray: np.ndarray, board: Board | str,
            settings: DetectorSettings | None = None, start: np.ndarray | None = None,
            **options) -> Detection:
@@ -55,8 +56,7 @@ def detect(image_gray: np.ndarray, board: Board | str,
         ``options`` override single fields, e.g. ``chessboard_method="classic"``.
     start : array, shape (rows·cols, 2), optional
         A chessboard's corners from :func:`rig.targets.chessboard.rough_detection` of this
-        image: refined and
-        checked in place of the grid finder's (the finder is not run).
+        image: refined and checked in place of the grid finder's (the finder is not run).
 
     Returns
     -------

@@ -1,14 +1,14 @@
 """Zhang's pattern of separate dark squares.
 
 The dark convex quadrilaterals of the image (contours of an Otsu and of an adaptive
-threshold, each tried in turn), the largest cluster of similar-sized neighbours among them,
-which must hold exactly ``cols × rows`` squares; their centres' integer grid from the
-cluster's convex hull (a quadrilateral, mapped onto the grid by a homography); the grid in
-canonical order (:mod:`rig.targets.detector`: the board's x axis closest to the image's +u,
-square 0 then the bottom-left one, as in Zhang's data files) and each square's corners in
-the order of ``board.object_points()``; last, each corner refined as the intersection of
-line fits to the square's two edges through it (edge points by the area under each
-profile across the edge).
+threshold, each tried in turn); the cluster of similar-sized neighbours among them that
+holds exactly ``cols × rows`` squares (else the largest, which then fails); their centres'
+integer grid from the cluster's convex hull (a quadrilateral, mapped onto the grid by a
+homography); the grid in canonical order (:mod:`rig.targets.detector`: the board's x axis
+closest to the image's +u, square 0 then the bottom-left one, as in Zhang's data files)
+and each square's corners in the order of ``board.object_points()``; last, each corner
+refined as the intersection of line fits to the square's two edges through it (edge
+points by the area under each profile across the edge).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from rig.targets.image import cross_z
 from rig.targets.sampling import bilinear_samples
 
 __all__ = ["zhang_corners"]
+
 
 def _find_quads(img: np.ndarray):
     """Dark convex quadrilaterals: list of (4, 2) corner arrays (image order) and areas."""
