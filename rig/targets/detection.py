@@ -15,8 +15,8 @@ Blur
 :func:`rig.targets.image.sharpness` is the variance of the Laplacian over the board's
 bounding box when the board was found, else over the whole image.
 :data:`DEFAULT_BLUR_THRESHOLD` (= 100) is the default below which the detection passes
-(:mod:`rig.io.sequences`) reject a frame as blurred (:func:`with_blur_check`); pass
-``blur_threshold=`` to change it (``None`` or 0 disables the check).
+reject a frame as blurred (:func:`with_blur_check`); pass ``blur_threshold=`` to change it
+(``None`` or 0 disables the check).
 """
 
 from __future__ import annotations
