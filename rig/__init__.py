@@ -11,7 +11,7 @@ _EXPORTS = {
     "Rectification": "stereo.rectify", "VerticalDisparity": "stereo.rectify",
     "load_rig": "io.rigfiles", "save_rig": "io.rigfiles", "save_camera_info": "io.rigfiles",
     "load_camera_info": "io.rigfiles", "RigFileError": "io.rigfiles",
-    "parse_board": "targets.boards", "detect": "targets.detect",
+    "parse_board": "targets.boards", "detect": "targets",
     "detect_stereo_sequence": "io.sequences", "SequenceError": "io.sequences",
     "make_stereo_sequence": "synth.render", "render_board": "synth.render",
     "calibrate_rig": "pipeline", "RigCalibration": "pipeline", "Recording": "viz.recording",

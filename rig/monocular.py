@@ -27,7 +27,7 @@ from rig.pipeline import (
     rejected_corner_list,
     rejection_lines,
 )
-from rig.targets.detect import DetectorSettings
+from rig.targets import DetectorSettings
 
 __all__ = ["CameraCalibration", "calibrate_camera_images", "camera_uncertainty_dict"]
 

@@ -99,8 +99,8 @@ def test_registration_and_lever_covariances_against_monte_carlo():
 
 
 def test_pixel_sigma_from_triangulation_residuals():
+    from rig.stereo.targets import triangulate_targets
     from rig.synth.render import default_rig
-    from rig.synth.scene import triangulate_targets
 
     rig = default_rig()
     rng = np.random.default_rng(4)

@@ -142,8 +142,8 @@ def _video_frames(path, frames):
 def test_views_are_chosen_on_rough_corners_and_fully_detected(recording, tmp_path):
     # the pre-screening scans the sampled pairs for the board's rough corners only and
     # verifies the views the selection picks: they are what a full detection gives
+    from rig.targets import DetectorSettings, detect
     from rig.targets.boards import parse_board
-    from rig.targets.detect import DetectorSettings, detect
 
     out, _ = recording
     det = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
@@ -189,8 +189,8 @@ def test_a_crop_of_the_board_verifies_as_the_whole_frame(recording):
     # the scan keeps only the board's surroundings of each frame for the verification
     # (no second decode); every pixel the verification reads must lie inside
     from rig.io.sequences import _board_crop, _uncropped
+    from rig.targets import DetectorSettings, detect, rough_detection
     from rig.targets.boards import parse_board
-    from rig.targets.detect import DetectorSettings, detect, rough_detection
 
     out, _ = recording
     board, settings = parse_board(BOARD), DetectorSettings()

@@ -352,7 +352,8 @@ def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
     from types import SimpleNamespace
 
     from rig.io.sequences import _usable_views
-    from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings
+    from rig.targets import Detection, DetectorSettings
+    from rig.targets.saddles import MIN_CHESSBOARD_CORNERS
 
     board = parse_board("chessboard:9x6:0.035")
     uv = board.object_points()[:, :2] * 1000 + 50  # any pixels: only the ids matter here
