@@ -15,7 +15,8 @@ Measured with ``tests/bench/bench_detect_accuracy.py``:
 - The bench's 200 hard views (seed 0; 640×480, k1 = −0.3, 60–70° tilt, 13×12 board, blur,
   JPEG 75): our finder finds all 200, classic 55, SB 123; an OpenCV fallback would find no
   more views there and would cost SB's time on every frame without a board, so ``"auto"``
-  has none.  Corner errors against the renderer's truth: median 0.0138 px.
+  has none.  Corner errors against the renderer's truth on these hard views: median
+  0.0138 px.
 - The fisheye hard views (``--lens fisheye``: 180° across 1280 px, boards centred up to 80°
   off-axis, 120 noisy views): median 0.0152 px, boards 60–80° off-axis 0.0171 px.  The
   largest errors left (≈ 0.2 px on either set) are mostly the renderer's: crops of the same
