@@ -147,7 +147,7 @@ class Scenario:
 
 def build_scenario(cfg: DemoConfig, rng) -> Scenario:
     from rig.stereo.rig import StereoRig
-    from rig.synth.scene import TargetLayout
+    from rig.targets.sheets import TargetLayout
 
     left, right = _camera(cfg, "left"), _camera(cfg, "right")
     R = rotation_from_rvec(cfg.get("rig.right_rvec", list, length=3))
@@ -492,7 +492,8 @@ def register_with_marker(cfg: DemoConfig, out: Path, scen: Scenario, rig, arm: A
     ``rig`` and solve ``T_base_cam`` and the marker offset (``out/registration.json``)."""
     from guidance import register_rig_to_base
     from rig.io.registration import save_registration
-    from rig.synth.scene import detect_targets, triangulate_targets
+    from rig.stereo.targets import triangulate_targets
+    from rig.targets.sheets import detect_targets
 
     arm.cmd.stop()  # hold still while the visits are planned (see drive_to)
     visits = _plan_visits(cfg, arm.robot, scen, rng, arm.cmd.q_reported, plan=arm.cmd.plan)
@@ -540,7 +541,7 @@ class TargetsSeen:
 
     Attributes
     ----------
-    found : dict[int, rig.synth.scene.TriangulatedTarget]
+    found : dict[int, rig.stereo.targets.TriangulatedTarget]
         By marker id, triangulated in the left camera frame.
     base : dict[int, ndarray]
         Their positions (3,) in the base frame (m), through the registered ``T_base_cam``.
@@ -558,7 +559,8 @@ def locate_targets(cfg: DemoConfig, out: Path, scen: Scenario, rig, T_base_cam: 
     """Render the workspace's target sheets as the true rig sees them (``out/targets/``),
     detect and triangulate them with the calibrated ``rig`` and map them into the base frame
     with the registered ``T_base_cam``."""
-    from rig.synth.scene import detect_targets, triangulate_targets
+    from rig.stereo.targets import triangulate_targets
+    from rig.targets.sheets import detect_targets
 
     planes = [(invert_transform(scen.T_base_cam) @ T, scen.layout.texture(k))
               for k, T in scen.T_base_targets.items()]
@@ -788,8 +790,9 @@ def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict
         (``TriangulatedTarget``, covariances for 1 px of corner noise).
     """
     from rig.closed_loop import tool_tip_gap
+    from rig.stereo.targets import triangulate_targets
     from rig.synth.arm import arm_capsules
-    from rig.synth.scene import detect_targets, triangulate_targets
+    from rig.targets.sheets import detect_targets
 
     scen, layout = loop.scen, loop.scen.layout
     T_cam_base = invert_transform(scen.T_base_cam)  # the truth: this is the renderer
@@ -964,7 +967,7 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
         repeatability_covariance,
         sigma_summary,
     )
-    from rig.synth.scene import triangulate_targets
+    from rig.stereo.targets import triangulate_targets
 
     if loop is None:
         return {}

@@ -81,16 +81,13 @@ from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.io.video import truncated_frames
 from rig.stereo.view_design import a_optimal_order, scale_weights, stereo_view_information
+from rig.targets import Detection, DetectorSettings, detect, rough_detection
 from rig.targets.boards import Board, ChessBoard, parse_board
-from rig.targets.detect import (
+from rig.targets.saddles import (
     MAX_MOVE,
     MAX_SYMMETRY_RADIUS,
     MIN_CHESSBOARD_CORNERS,
-    Detection,
-    DetectorSettings,
-    detect,
     neighbour_spacing,
-    rough_detection,
 )
 
 __all__ = [

@@ -44,8 +44,8 @@ from rig.io.sequences import (
     read_image,
     store_frames,
 )
+from rig.targets import Detection, DetectorSettings
 from rig.targets.boards import Board, parse_board
-from rig.targets.detect import Detection, DetectorSettings
 
 __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
            "frame_keys", "name_stamps", "read_euroc_csv", "stamp_kind",
