@@ -749,7 +749,7 @@ def _add_accuracy_parser(sub) -> None:
 
 
 def _cmd_accuracy(args) -> int:
-    from rig.accuracy_map import cmd_accuracy
+    from rig.mission.accuracy_map import cmd_accuracy
 
     return cmd_accuracy(args)
 

@@ -658,7 +658,7 @@ class LoopSetup:
 def loop_setup(cfg: DemoConfig, scen: Scenario, rig, reg: RegistrationResult,
                seen: TargetsSeen, rng) -> LoopSetup | None:
     """The closed loop's set-up from ``[closed_loop]`` (``None`` when it is disabled)."""
-    from rig.closed_loop import tool_marker_pose
+    from rig.mission.closed_loop import tool_marker_pose
 
     if not cfg.get("closed_loop.enabled", bool, default=True):
         return None
@@ -729,7 +729,7 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
     those where it lies in front of another sheet, and last those where it may lie behind
     one."""
     from guidance import ForbiddenGoal, Unreachable
-    from rig.closed_loop import facing_tool_goal
+    from rig.mission.closed_loop import facing_tool_goal
     from rig.synth.arm import arm_capsules
 
     T_base_cam = loop.reg.T_base_cam
@@ -787,7 +787,7 @@ def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict
         ``tip_base``, ``target_base`` (base frame, m) and ``target``, ``marker``
         (``TriangulatedTarget``, covariances for 1 px of corner noise).
     """
-    from rig.closed_loop import tool_tip_gap
+    from rig.mission.closed_loop import tool_tip_gap
     from rig.synth.arm import arm_capsules
     from rig.synth.scene import detect_targets, triangulate_targets
 
@@ -957,7 +957,7 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
     """Predicted 1σ of the tool tip's error at target ``k`` (:mod:`rig.accuracy`), open loop
     and (when ``last_obs`` measured a gap) closed loop; the corner noise of each is pooled
     from the residuals of its own sightings."""
-    from rig.accuracy import (
+    from rig.mission.accuracy import (
         closed_loop_tip_covariance,
         open_loop_tip_covariance,
         pixel_sigma_from_residuals,

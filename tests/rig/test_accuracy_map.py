@@ -1,5 +1,5 @@
 """``rig accuracy``: the workspace map of the predicted tool-tip 1σ, against an independent
-evaluation of :mod:`rig.accuracy` at its points, OpenCV's projection and the IK."""
+evaluation of :mod:`rig.mission.accuracy` at its points, OpenCV's projection and the IK."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import cv2
 import numpy as np
 import pytest
 
-from rig.accuracy import (
+from rig.mission.accuracy import (
     closed_loop_tip_covariance,
     open_loop_tip_covariance,
     repeatability_covariance,
 )
-from rig.accuracy_map import R_FACE_UP, accuracy_map, load_registration
+from rig.mission.accuracy_map import R_FACE_UP, accuracy_map, load_registration
 from rig.cli import main
 
 TOOL = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.1], [0, 0, 0, 1]])
@@ -71,7 +71,7 @@ def test_registration_covariance_comes_back_from_the_visits(inputs, tmp_path):
 
 def test_map_equals_the_prediction_evaluated_at_its_points(inputs, amap):
     """At a few points: a sheet's 9 saddles projected and triangulated, the IK of the tool
-    pointing down and rig.accuracy's covariances, computed here point by point."""
+    pointing down and rig.mission.accuracy's covariances, computed here point by point."""
     _, rig, reg, robot = inputs
     R, t = reg.T_base_cam[:3, :3], reg.T_base_cam[:3, 3]
     idx = np.argwhere(amap.marker_seen)

@@ -1,17 +1,17 @@
-"""The closed loop's geometry (rig.closed_loop) and the predicted tool-tip accuracy
-(rig.accuracy), against constructed truths and Monte Carlo with Pinocchio's FK."""
+"""The closed loop's geometry (rig.mission.closed_loop) and the predicted tool-tip accuracy
+(rig.mission.accuracy), against constructed truths and Monte Carlo with Pinocchio's FK."""
 
 import numpy as np
 import pytest
 
 from calibration.poses import invert_transform, look_at, rotation_from_rvec
-from rig.accuracy import (
+from rig.mission.accuracy import (
     closed_loop_tip_covariance,
     pixel_sigma_from_residuals,
     registration_point_covariance,
     repeatability_covariance,
 )
-from rig.closed_loop import facing_tool_goal, tool_marker_pose, tool_tip_gap
+from rig.mission.closed_loop import facing_tool_goal, tool_marker_pose, tool_tip_gap
 
 T_BASE_CAM = look_at(np.array([1.62, -0.62, 1.05]), np.array([0.45, 0.0, 0.42]))
 

@@ -1,5 +1,5 @@
 """The workspace accuracy map (``rig accuracy``): the predicted 1σ of the tool tip
-(:mod:`rig.accuracy`) over the part of the table the arm reaches and both cameras see.
+(:mod:`rig.mission.accuracy`) over the part of the table the arm reaches and both cameras see.
 
 The grid: horizontal planes at heights ``z`` of the robot base frame (one plane is the
 table, several a 3-D grid in layers), points ``spacing`` apart over ``[x0, x1] × [y0, y1]``.
@@ -17,10 +17,10 @@ the left camera (``facing="rig"``).  A point counts (``mask``) when
 
 At those points, with the registered ``T_base_cam = [R | t]`` and its covariance:
 
-- open loop: :func:`rig.accuracy.open_loop_tip_covariance` of the sheet's triangulation
+- open loop: :func:`rig.mission.accuracy.open_loop_tip_covariance` of the sheet's triangulation
   (:func:`rig.synth.scene.triangulate_targets` of its noise-free pixels, corner noise
   ``pixel_sigma``), the registration and the arm's repeatability at the IK solution;
-- closed loop: :func:`rig.accuracy.closed_loop_tip_covariance`, the tool marker being a sheet
+- closed loop: :func:`rig.mission.accuracy.closed_loop_tip_covariance`, the tool marker being a sheet
   facing the left camera at ``tip + R_base_tool p_tool_marker`` (tool pointing down); NaN
   where the marker is not seen by both cameras (``marker_seen``).
 
@@ -276,7 +276,7 @@ def accuracy_map(rig, T_base_cam, cov_reg, tool_robot, *, x=(-1.0, 1.0), y=(-1.0
     -------
     AccuracyMap
     """
-    from rig.accuracy import (
+    from rig.mission.accuracy import (
         closed_loop_tip_covariance,
         open_loop_tip_covariance,
         repeatability_covariance,

@@ -13,7 +13,7 @@ Sources, each independent of the others:
   Jacobian (base frame).
 
 Open loop the tip goes to ``R p_target + t``: every source counts.  Closed loop the rig
-measures the gap from the tool marker to the target (:mod:`rig.closed_loop`): both
+measures the gap from the tool marker to the target (:mod:`rig.mission.closed_loop`): both
 triangulations count, the registration only through its rotation acting on the lever from
 the marker to the tip, ``−[l]× δθ`` with ``l = R_base_tool p_tool_marker``, and the
 repeatability of the last settle.  Metres in, covariances in m².
