@@ -397,7 +397,8 @@ def cmd_triangulate(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from rig.demo import StageError, report_text, run_demo
+    from rig.demo import report_text, run_demo
+    from rig.errors import StageError
     from rig.io.atomic import check_output_dir
 
     check_output_dir(args.out, "--out")
@@ -447,7 +448,7 @@ def cmd_guide(args) -> int:
           f"({rep.ik.branch})")
     print(rep.message)
     if args.recording:
-        from rig.demo import configs_dir
+        from guidance.paths import configs_dir
         from rig.viz.recording import SIM_TIMELINE, Recording
         from rig.viz.stages import default_blueprint, log_guidance
 

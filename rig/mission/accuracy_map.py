@@ -20,9 +20,9 @@ At those points, with the registered ``T_base_cam = [R | t]`` and its covariance
 - open loop: :func:`rig.mission.accuracy.open_loop_tip_covariance` of the sheet's triangulation
   (:func:`rig.synth.scene.triangulate_targets` of its noise-free pixels, corner noise
   ``pixel_sigma``), the registration and the arm's repeatability at the IK solution;
-- closed loop: :func:`rig.mission.accuracy.closed_loop_tip_covariance`, the tool marker being a sheet
-  facing the left camera at ``tip + R_base_tool p_tool_marker`` (tool pointing down); NaN
-  where the marker is not seen by both cameras (``marker_seen``).
+- closed loop: :func:`rig.mission.accuracy.closed_loop_tip_covariance`, the tool marker
+  being a sheet facing the left camera at ``tip + R_base_tool p_tool_marker`` (tool pointing
+  down); NaN where the marker is not seen by both cameras (``marker_seen``).
 
 Sizes in metres in, 1σ in mm out (per base axis and ``√tr Σ``, the RMS of the error's norm).
 """

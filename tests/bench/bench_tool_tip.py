@@ -41,7 +41,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from rig.demo import StageError, run_demo  # noqa: E402
+from rig.demo import run_demo  # noqa: E402
+from rig.errors import StageError  # noqa: E402
 from rig.io.rigfiles import jsonable  # noqa: E402
 from tests.conftest import small_demo_config  # noqa: E402
 

@@ -1,12 +1,14 @@
 """Fuzz: the demo scenario TOML (``rig demo --config``, owned by "pack"): mutations of
-``configs/demo.toml`` through :func:`rig.demo.load_config` and :func:`rig.demo.build_scenario`
-(the rig, the target sheet, the tool and the placement of the targets; the keys that only
-``run_demo`` reads are not reached)."""
+``configs/demo.toml`` through :func:`rig.demo.load_config` (every key of the scenario) and
+:func:`rig.synth.scenario.build_scenario` (the rig, the target sheet, the tool and the
+placement of the targets)."""
 
 import numpy as np
 import pytest
 
-from rig.demo import build_scenario, configs_dir, load_config
+from guidance.paths import configs_dir
+from rig.demo import load_config
+from rig.synth.scenario import build_scenario
 from tests.fuzz.fuzzing import BUDGETS, check_parser, file_contents, is_finite
 
 SEED = (configs_dir() / "demo.toml").read_text()

@@ -9,13 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
+from rig.cli import main
 from rig.mission.accuracy import (
     closed_loop_tip_covariance,
     open_loop_tip_covariance,
     repeatability_covariance,
 )
 from rig.mission.accuracy_map import R_FACE_UP, accuracy_map, load_registration
-from rig.cli import main
 
 TOOL = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.1], [0, 0, 0, 1]])
 
@@ -25,15 +25,17 @@ def inputs(tmp_path_factory):
     """The demo's true rig and a registration solved from its planned marker visits
     (triangulation noise 0.2 mm), written with the project's writers."""
     from guidance import Puma560, SafeWorkspace, register_rig_to_base
-    from rig.demo import _plan_visits, build_scenario, load_config
+    from rig.demo import load_config
+    from rig.demo.registration import plan_visits
     from rig.io.registration import save_registration
     from rig.io.rigfiles import save_rig
+    from rig.synth.scenario import build_scenario
 
-    cfg = load_config()
+    spec = load_config()
     rng = np.random.default_rng(5)
-    scen = build_scenario(cfg, rng)
+    scen = build_scenario(spec, rng)
     arm = Puma560(safe_workspace=SafeWorkspace(z_min=0.05))
-    q = np.array(_plan_visits(cfg, arm, scen, rng, arm.qn))
+    q = np.array(plan_visits(spec.registration, arm, scen, rng, arm.qn))
     Tf = arm.fk_batch(q, frame="flange")
     p_base = np.einsum("nij,j->ni", Tf[:, :3, :3], scen.marker_offset) + Tf[:, :3, 3]
     T = scen.T_base_cam

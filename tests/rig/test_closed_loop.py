@@ -117,7 +117,7 @@ def test_pixel_sigma_from_triangulation_residuals():
 
 
 # ---------------------------------------------------------------------------------------
-# The loop's own logic (rig.demo.close_the_loop) on a stand-in arm whose tip goes exactly
+# The loop's own logic (rig.mission.loop.close_the_loop) on a stand-in arm whose tip goes exactly
 # where it is sent, and a rig whose looks are the true gap plus a scripted error: a wrong
 # motion is the worst bug a guidance loop can have.
 # ---------------------------------------------------------------------------------------
@@ -152,7 +152,7 @@ class _Cmd:
     def enable(self):
         pass
 
-    def plan(self, q, mode="auto"):  # rig.demo.drive_to plans, enables, then streams
+    def plan(self, q, mode="auto"):  # Arm.drive_to plans, enables, then streams
         from types import SimpleNamespace
 
         return SimpleNamespace(kind="line", q_goal=np.asarray(q, float).copy())
@@ -168,21 +168,22 @@ def _run_loop(monkeypatch, errors_mm, start_mm, sigma_open=0.5, sigma_closed=0.1
     true tip."""
     from types import SimpleNamespace
 
-    import rig.demo as demo
+    import rig.mission.loop as loop_module
+    from rig.demo.arm import Arm
 
     looks = iter(np.asarray(errors_mm, float) / 1000)
 
     def observe(loop, k, tool_robot, q_reported, q_true):
         return {"gap_base": -q_true[:3] + next(looks)}
 
-    monkeypatch.setattr(demo, "observe_gap", observe)
-    monkeypatch.setattr(demo, "predicted_tip_sigma", lambda *a: {
+    monkeypatch.setattr(loop_module, "observe_gap", observe)
+    monkeypatch.setattr(loop_module, "predicted_tip_sigma", lambda *a: {
         "open_loop": {"norm": sigma_open}, "closed_loop": {"norm": sigma_closed}})
     sim = SimpleNamespace(q=np.r_[np.asarray(start_mm, float) / 1000, 0, 0, 0], time=0.0)
-    arm = SimpleNamespace(sim=sim, cmd=_Cmd(sim))
+    arm = Arm(None, sim, _Cmd(sim))
     loop = SimpleNamespace(tolerance=1e-4, max_corrections=3, max_step=0.01, rng=None)
-    q, steps, status, n, _ = demo.close_the_loop(loop, arm, _Tip(), 10, np.eye(4),
-                                                 sim.q.copy(), 1e-4, 0.0)
+    q, steps, status, n, _ = loop_module.close_the_loop(loop, arm, _Tip(), 10, np.eye(4),
+                                                        sim.q.copy(), 1e-4, 0.0)
     return q[:3] * 1000, status, n
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.demo import DemoConfigError, StageError, run_demo
+from rig.demo import run_demo
+from rig.errors import DemoConfigError, StageError
 from rig.viz.readback import first_screen, read_recording
 from rig.viz.recording import PIXEL_OFFSET
 from rig.viz.viewer import rerun_executable, verify_rrd
@@ -207,13 +208,34 @@ def test_bad_config_value_names_the_key(tmp_path):
     assert main(["demo", "--config", str(broken), "--out", str(tmp_path / "p")]) == 2
 
 
+def _unseen_registration_config(tmp_path, **changes):
+    """The small demo with the registration's visits drawn in a box behind the rig: the
+    scenario and the calibration run, the registration stage fails (no visit is seen)."""
+    cfg = small_demo_config(tmp_path, **changes)
+    text = cfg.read_text()
+    box = "region_min = [0.25, -0.35, 0.45]\nregion_max = [0.65, 0.30, 0.85]"
+    assert text.count(box) == 1
+    cfg.write_text(text.replace(box, "region_min = [2.5, -1.2, 1.4]\n"
+                                     "region_max = [2.6, -1.1, 1.5]"))
+    return cfg
+
+
 def test_failing_stage_is_named_and_earlier_files_stay(tmp_path):
-    cfg = small_demo_config(tmp_path, frames=6, visits=2)  # registration needs ≥ 6 visits
+    cfg = _unseen_registration_config(tmp_path, frames=6, visits=6)
     with pytest.raises(StageError) as e:
         run_demo(tmp_path / "o", config=cfg, progress=False, log=lambda *a: None)
-    assert e.value.stage == "registration" and "registration.visits" in str(e.value)
+    assert e.value.stage == "registration" and "registration.region_min/max" in str(e.value)
     assert (tmp_path / "o" / "rig.yaml").is_file()  # the calibration stage's output
     assert (tmp_path / "o" / "demo.rrd").is_file()
+
+
+def test_bad_config_is_refused_before_anything_is_written(tmp_path):
+    """Every key is checked when the scenario is read: one the registration stage uses
+    (it needs ≥ 6 visits) fails the run before the minutes of rendering and calibration."""
+    cfg = small_demo_config(tmp_path, frames=6, visits=2)
+    with pytest.raises(DemoConfigError, match="'registration.visits' = 2 must be ≥ 6"):
+        run_demo(tmp_path / "o", config=cfg, progress=False, log=lambda *a: None)
+    assert not (tmp_path / "o").exists()
 
 
 def test_ctrl_c_stops_the_arm_and_closes_the_recording(tmp_path, monkeypatch):
@@ -258,10 +280,10 @@ def _user_files(out):
 def test_force_removes_only_what_the_demo_wrote(tmp_path):
     """``--force`` removes the files its manifest lists, also after a failed run, and
     nothing else; the same ``--seed`` renders and calibrates the same, another seed not.
-    (The scenario fails at registration, ≥ 6 visits needed, to keep this quick.)"""
-    from rig.demo import MANIFEST
+    (The scenario fails at registration, no visit seen, to keep this quick.)"""
+    from rig.demo.output import MANIFEST
 
-    cfg = small_demo_config(tmp_path, frames=6, visits=2)
+    cfg = _unseen_registration_config(tmp_path, frames=6, visits=6)
     out, other = tmp_path / "o", tmp_path / "other"
     args = ["demo", "--config", str(cfg), "--out", str(out), "--quiet", "--seed", "11"]
     assert main(args) == 2  # the registration stage fails; its manifest is written
@@ -294,7 +316,8 @@ def test_force_removes_only_what_the_demo_wrote(tmp_path):
 def test_force_and_seed_on_complete_runs(tmp_path):
     """Two complete runs with ``--seed 11``, the second with ``--force`` over the first: the
     user's files survive, the report numbers repeat, the true targets are seed 11's."""
-    from rig.demo import build_scenario, load_config
+    from rig.demo import load_config
+    from rig.synth.scenario import build_scenario
 
     cfg = small_demo_config(tmp_path, frames=6, visits=6, count=2)
     out = tmp_path / "o"
@@ -320,10 +343,11 @@ def test_force_and_seed_on_complete_runs(tmp_path):
 
 
 def test_two_seeds_give_different_scenes():
-    from rig.demo import build_scenario, load_config
+    from rig.demo import load_config
+    from rig.synth.scenario import build_scenario
 
-    cfg = load_config()
-    a, b, a2 = (build_scenario(cfg, np.random.default_rng(s)) for s in (3, 4, 3))
+    spec = load_config()
+    a, b, a2 = (build_scenario(spec, np.random.default_rng(s)) for s in (3, 4, 3))
     pa = np.array([T[:3, 3] for T in a.T_base_targets.values()])
     pb = np.array([T[:3, 3] for T in b.T_base_targets.values()])
     assert np.min(np.linalg.norm(pa[:, None] - pb[None], axis=2)) > 1e-3
@@ -333,7 +357,7 @@ def test_two_seeds_give_different_scenes():
 def test_force_removes_nothing_it_cannot_trust(tmp_path, capsys):
     """A folder the demo did not write (no manifest), or a manifest naming a file outside
     the folder, makes ``--force`` refuse with one line; every file stays."""
-    from rig.demo import MANIFEST
+    from rig.demo.output import MANIFEST
 
     out = tmp_path / "o"
     (out / "sequences" / "left").mkdir(parents=True)
@@ -360,16 +384,17 @@ def test_default_demo_reaches_every_target_within_half_a_millimetre(tmp_path):
     report's own error (the joints as they settled) must agree with it."""
     from guidance import Puma560
     from guidance.canlog import read_log
-    from rig.demo import build_scenario, load_config
+    from rig.demo import load_config
+    from rig.synth.scenario import build_scenario
 
     out = tmp_path / "out"
     report = run_demo(out, progress=False, log=lambda *a: None)
-    cfg = load_config()
-    scen = build_scenario(cfg, np.random.default_rng(cfg.get("seed", int)))
+    spec = load_config()
+    scen = build_scenario(spec, np.random.default_rng(spec.seed))
     g = report["guidance"]
     assert g["targets_reached"] == g["targets_total"] == len(scen.T_base_targets)
     q = read_log(out / "can.asc")["q_reported"]
-    t = np.arange(1, len(q) + 1) * cfg.get("robot.cycle_time", float)
+    t = np.arange(1, len(q) + 1) * spec.robot.cycle_time
     P = Puma560(tool=scen.T_flange_tool).fk_batch(q)[:, :3, 3]
     for m in g["moves"]:
         truth = scen.T_base_targets[m["target"]][:3, 3]
@@ -396,7 +421,7 @@ def test_closed_loop_on_other_seeds(tmp_path, seed):
     corrected = [m for m in g["moves"] if m["corrections"] > 0]
     for m in corrected:
         # the gap it measures shrinks, or the loop stopped at the first look where it did
-        # not (a look biased by more than the gap: rig.demo.close_the_loop)
+        # not (a look biased by more than the gap: rig.mission.loop.close_the_loop)
         assert (m["gaps_mm"][-1] < m["gaps_mm"][0]
                 or "did not shrink" in m["loop_status"]), m
 
@@ -406,9 +431,11 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
     refused path (seeds 9 and 22 of the small demo: link 2 in the pedestal's keep-out, which
     failed the run when the arm got there) makes the planner draw another visit."""
     from guidance import Puma560, SafeWorkspace, UnsafePath
-    from rig.demo import _plan_visits, build_scenario, load_config
+    from rig.demo import load_config
+    from rig.demo.registration import plan_visits
+    from rig.synth.scenario import build_scenario
 
-    cfg = load_config()
+    spec = load_config()
     arm = Puma560(safe_workspace=SafeWorkspace(z_min=0.05))
     calls = []
 
@@ -420,10 +447,10 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
     runs = []
     for vet in (None, plan):
         rng = np.random.default_rng(5)
-        scen = build_scenario(cfg, rng)
-        runs.append(np.array(_plan_visits(cfg, arm, scen, rng, arm.qn, plan=vet)))
+        scen = build_scenario(spec, rng)
+        runs.append(np.array(plan_visits(spec.registration, arm, scen, rng, arm.qn, plan=vet)))
     free, vetted = runs
-    n = cfg.get("registration.visits", int)
+    n = spec.registration.visits
     assert len(vetted) == len(free) == n == len(calls) - 1
     assert np.allclose(calls[0][0], free[0])  # the refused visit is the unvetted first one
     assert not np.any(np.all(np.isclose(vetted, free[0]), axis=1))  # ... and is not kept
@@ -444,14 +471,11 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
 
     from guidance import commander, sim
     from guidance.cia402 import DriveState
-    from rig.demo import (
-        build_scenario,
-        connect_arm,
-        guide_to_targets,
-        load_config,
-        register_with_marker,
-        release_arm,
-    )
+    from rig.demo import load_config
+    from rig.demo.arm import connect_arm, release_arm
+    from rig.demo.guidance import guide_to_targets
+    from rig.demo.registration import register_with_marker
+    from rig.synth.scenario import build_scenario
 
     timeout = 0.4
     monkeypatch.setattr(sim.SimulatedPuma560, "__init__", partialmethod(
@@ -476,14 +500,14 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
         def log_text(self, *a, **kw):
             pass
 
-    cfg = load_config(small_demo_config(tmp_path, visits=6, count=2))
+    spec = load_config(small_demo_config(tmp_path, visits=6, count=2))
     rng = np.random.default_rng(5)
-    scen = build_scenario(cfg, rng)
-    arm = connect_arm(cfg, tmp_path)
+    scen = build_scenario(spec, rng)
+    arm = connect_arm(spec.robot, tmp_path)
     try:
-        reg = register_with_marker(cfg, tmp_path, scen, scen.rig, arm, rng, NoRecording())
+        reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
         goals = {k: T[:3, 3] for k, T in scen.T_base_targets.items()}
-        guided = guide_to_targets(cfg, arm, scen, goals, None, rng)
+        guided = guide_to_targets(spec.robot, arm, scen, goals, None, rng)
     finally:
         release_arm(arm)
     assert reg.result.n_visits == 6 and not arm.cmd.emcy_log
@@ -521,10 +545,9 @@ def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_stra
     singularity: their quintics leave the segment by 84 and 88 mm, the best-facing pose's
     by 71 mm.  Turned about its tip first, the tool moves along the segment; the planned
     tool tip (FK of every sample of the legs) is checked against the segment."""
-    from types import SimpleNamespace
 
     from guidance import DriveCommander, Puma560, SafeWorkspace
-    from rig.demo import PATH_TOLERANCE, _open_loop_option, _path_option
+    from guidance.route import PATH_TOLERANCE, open_loop_option, path_option
 
     T_flange_tool = np.eye(4)
     T_flange_tool[2, 3] = 0.10
@@ -532,14 +555,12 @@ def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_stra
     q0 = np.array([1.146508, 0.589557, -3.907458, 0.605842, 1.018742, 4.592136])
     p = np.array([0.38573453389177126, -0.2391879520681237, 0.3298873311670424])
     cmd = DriveCommander(robot, {"interface": "virtual", "channel": "unused"})  # never opened
-    arm = SimpleNamespace(cmd=SimpleNamespace(q_reported=q0, cycle_time=0.01,
-                                              stop=lambda: None, check=cmd.check))
     kept = robot.fk(q0)
     kept[:3, 3] = p
-    assert _path_option(arm, robot, kept)[2] > 50.0  # the kept orientation: a quintic
-    legs, dev = _open_loop_option(arm, robot, p)
+    assert path_option(robot, q0, kept, 0.01)[2] > 50.0  # the kept orientation: a quintic
+    legs, dev = open_loop_option(robot, q0, p, 0.01, cmd.check)
     assert dev <= 1000 * PATH_TOLERANCE and [m for _, m in legs] == ["line", "line"]
-    # replay the legs as _move_checked plans them and check the tip against the segment
+    # replay the legs as Arm.move_checked plans them and check the tip against the segment
     from guidance.trajectory import plan_move
 
     a, q, P = robot.fk(q0)[:3, 3], q0, []

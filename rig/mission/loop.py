@@ -1,0 +1,334 @@
+"""The closed loop of a guided move, as the demo runs it: where the tool must stand for the
+rig to see its marker beside the target, what the rig then measures, the corrections, and
+the predicted 1σ at the tool tip (:mod:`rig.mission.closed_loop` for the gap's geometry,
+:mod:`rig.mission.accuracy` for the covariances).
+
+The arm is moved only through the ``arm`` given (``arm.move_checked``, ``arm.settle``,
+``arm.cmd.stop``, ``arm.cmd.q_reported``, ``arm.sim.time``: :class:`rig.demo.arm.Arm`).
+Frames: ``T_a_b`` maps b into a; base frame unless stated; metres, radians, pixels.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from calibration.poses import invert_transform
+from rig.synth.scenario import image_boxes, overlap, render_pair, sheet_pixels, sheet_visible
+
+if TYPE_CHECKING:
+    from guidance import RegistrationResult
+    from rig.demo.arm import Arm
+    from rig.demo.spec import ClosedLoopSpec
+    from rig.demo.targets import TargetsSeen
+    from rig.synth.scenario import Scenario
+
+
+@dataclass
+class LoopSetup:
+    """What the closed loop of stage 5 needs (:mod:`rig.mission.closed_loop`).
+
+    ``rig`` is the calibrated rig, ``reg`` the registration, ``seen`` stage 4's sightings;
+    ``T_tool_marker`` the tool marker's sheet in the tool frame, ``stalk_tool`` (3, 3) the
+    polyline (tool frame, m) of the stalk that holds it; ``tolerance``, ``max_step`` (m);
+    ``target_planes`` the true target sheets (left camera frame) the renderer draws.
+    """
+
+    rig: object
+    reg: RegistrationResult
+    seen: TargetsSeen
+    scen: Scenario
+    marker_id: int
+    T_tool_marker: np.ndarray
+    stalk_tool: np.ndarray
+    tolerance: float
+    max_corrections: int
+    max_step: float
+    supersample: int
+    noise: float
+    rng: object
+    target_planes: list
+
+
+def loop_setup(spec: ClosedLoopSpec | None, noise: float, scen: Scenario, rig,
+               reg: RegistrationResult, seen: TargetsSeen, rng) -> LoopSetup | None:
+    """The closed loop's set-up from the spec's ``[closed_loop]`` (``None`` when it is
+    disabled); ``noise`` (grey levels, 1σ) of the images the rig takes."""
+    from rig.mission.closed_loop import tool_marker_pose
+
+    if spec is None:
+        return None
+    p = np.array(spec.tool_marker_offset)
+    T_tool_marker = tool_marker_pose(p, np.deg2rad(spec.tool_marker_tilt_deg))
+    # the stalk: from the probe 4 cm behind the tip out to behind the marker's centre (1 cm
+    # behind its face, so that the sheet hides its end)
+    stalk = np.array([[0.0, 0.0, -0.04], [p[0], p[1], -0.04], p + 0.01 * T_tool_marker[:3, 2]])
+    T_cam_base = invert_transform(scen.T_base_cam)
+    return LoopSetup(rig, reg, seen, scen, spec.tool_marker_id, T_tool_marker, stalk,
+                     spec.tolerance, spec.max_corrections, spec.max_step, spec.supersample,
+                     noise, rng,
+                     [(T_cam_base @ T, scen.layout.texture(k), scen.layout.outline()[:, :2])
+                      for k, T in scen.T_base_targets.items()])
+
+
+def _found_sheet_boxes(t, layout) -> np.ndarray:
+    """Image boxes (2, 4) of a sighted sheet (``TriangulatedTarget``): its outline mapped by
+    the homography of its detected saddles, in the left and right images."""
+    import cv2
+
+    uvs = []
+    for uv in (t.uv_left, t.uv_right):
+        H, _ = cv2.findHomography(layout.saddles(), uv)
+        uvs.append(cv2.perspectiveTransform(layout.outline()[None, :, :2], H)[0])
+    return image_boxes(uvs, pad=2.0)
+
+
+def _hidden_by_arm(rig, capsules_cam, boxes, depth: float) -> bool:
+    """Whether a capsule (left camera frame) nearer than ``depth`` (m) reaches into one of
+    ``boxes`` ((2, 4) each) in either image: each capsule sampled at 16 points along its
+    axis, each a disc of its radius's projected size."""
+    A, B, r = capsules_cam
+    s = np.linspace(0.0, 1.0, 16)[:, None, None]
+    X = (A[None] + s * (B - A)[None]).reshape(-1, 3)
+    rad = np.broadcast_to(r, (16, len(r))).reshape(-1)
+    near = X[:, 2] < depth
+    if not near.any():
+        return False
+    X, rad = X[near], rad[near]
+    for side, cam, Xc in ((0, rig.left, X), (1, rig.right, X @ rig.R.T + rig.T)):
+        uv = cam.project(Xc)
+        pad = cam.K[0, 0] * rad / Xc[:, 2]
+        for box in boxes:
+            b = box[side]
+            if np.any((uv[:, 0] + pad > b[0]) & (uv[:, 0] - pad < b[2])
+                      & (uv[:, 1] + pad > b[1]) & (uv[:, 1] - pad < b[3])):
+                return True
+    return False
+
+
+def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now):
+    """The tool poses for target ``k`` at ``p_base`` (base frame, m) from which the rig sees
+    the tool marker beside the target: the tool's z axis at the rig (or tilted from it by
+    up to 60° where the wrist needs it), rolled about it until the marker lies inside both
+    images, clear of the target's sheet and not hidden by the arm (judged with the
+    calibrated rig and the registration, no ground truth).  Yields ``(T_base_tool,
+    IKSolution)``, best first (marker seen nearest its normal), lazily: the poses that
+    also keep the marker off the other targets' sheets, then (once those are exhausted)
+    those where it lies in front of another sheet, and last those where it may lie behind
+    one."""
+    from guidance import ForbiddenGoal, Unreachable
+    from rig.mission.closed_loop import facing_tool_goal
+    from rig.synth.arm import arm_capsules
+
+    T_base_cam = loop.reg.T_base_cam
+    T_cam_base = invert_transform(T_base_cam)
+    layout = loop.scen.layout
+    found = loop.seen.found
+    boxes = {j: _found_sheet_boxes(t, layout) for j, t in found.items()}
+    turns = np.deg2rad(np.arange(0, 360, 45))
+    cands = []
+    for tilt, azimuth, roll in itertools.product(np.deg2rad([0, 15, 30, 45, 60]), turns, turns):
+        if tilt > 0 or azimuth == 0:  # without a tilt the azimuth does not matter
+            T_goal = facing_tool_goal(p_base, T_base_cam, roll, tilt, azimuth)
+            T_cam_marker = T_cam_base @ T_goal @ loop.T_tool_marker
+            view = T_cam_marker[:3, 3] / np.linalg.norm(T_cam_marker[:3, 3])
+            incidence = float(np.arccos(np.clip(view @ T_cam_marker[:3, 2], -1, 1)))
+            if incidence < np.deg2rad(35):  # the marker seen at most 35° off its normal
+                cands.append((incidence, T_goal, T_cam_marker))
+    fallback, behind = [], []
+    for _, T_goal, T_cam_marker in sorted(cands, key=lambda c: c[0]):
+        X, uvs = sheet_pixels(loop.rig, T_cam_marker, layout)
+        box = image_boxes(uvs, pad=2.0)
+        if not sheet_visible(loop.rig, T_cam_marker, X, uvs) or overlap(box, boxes[k]):
+            continue
+        try:
+            ik = tool_robot.ik(T_goal, q_current=q_now)
+        except (Unreachable, ForbiddenGoal):
+            continue
+        A, B, r = (c[:5] for c in arm_capsules(tool_robot, ik.q))  # the links, not the tool
+        caps = (A @ T_cam_base[:3, :3].T + T_cam_base[:3, 3],
+                B @ T_cam_base[:3, :3].T + T_cam_base[:3, 3], r)
+        depth = min(X[:, 2].min(), loop.seen.found[k].X_left[2] - 0.07)
+        if _hidden_by_arm(loop.rig, caps, [box, boxes[k]], depth):
+            continue
+        over = [j for j, b in boxes.items() if j != k and overlap(box, b)]
+        if not over:
+            yield T_goal, ik
+        elif all(X[:, 2].max() + 0.01 < found[j].saddles[:, 2].min() for j in over):
+            fallback.append((T_goal, ik))
+        else:  # the boxes overlap, the sheets may not: the last resort
+            behind.append((T_goal, ik))
+    yield from fallback
+    yield from behind
+
+
+def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict:
+    """Render what the true rig sees with the arm at its true joints ``q_true`` (links as
+    capsules, the tool marker on its stalk, every target sheet), detect and triangulate
+    target ``k`` and the tool marker with the calibrated rig and measure the gap
+    (:func:`rig.mission.closed_loop.tool_tip_gap`, with FK of ``q_reported``).
+
+    Returns
+    -------
+    dict
+        ``images`` (left, right); when both sheets were seen also ``gap_base`` (3,),
+        ``tip_base``, ``target_base`` (base frame, m) and ``target``, ``marker``
+        (``TriangulatedTarget``, covariances for 1 px of corner noise).
+    """
+    from rig.mission.closed_loop import tool_tip_gap
+    from rig.synth.arm import arm_capsules
+    from rig.synth.scene import detect_targets, triangulate_targets
+
+    scen, layout = loop.scen, loop.scen.layout
+    T_cam_base = invert_transform(scen.T_base_cam)  # the truth: this is the renderer
+    T_cam_marker = T_cam_base @ tool_robot.fk(q_true) @ loop.T_tool_marker
+    A, B, r = arm_capsules(tool_robot, q_true, loop.stalk_tool)
+    R, t = T_cam_base[:3, :3], T_cam_base[:3, 3]
+    T_cam_target = T_cam_base @ scen.T_base_targets[k]
+    frame = np.vstack([layout.outline() @ T[:3, :3].T + T[:3, 3]
+                       for T in (T_cam_target, T_cam_marker)])
+    images = render_pair(scen.rig, [*loop.target_planes, (T_cam_marker,
+                                                            layout.texture(loop.marker_id),
+                                                            layout.outline()[:, :2])],
+                          loop.noise, loop.rng, (A @ R.T + t, B @ R.T + t, r),
+                          (loop.supersample, frame))
+    found = triangulate_targets(loop.rig, detect_targets(images[0], layout),
+                                detect_targets(images[1], layout), [k, loop.marker_id],
+                                pixel_sigma=1.0)
+    obs = {"images": images}
+    if k in found and loop.marker_id in found:
+        T_est = loop.reg.T_base_cam
+        R_base_tool = tool_robot.fk(q_reported)[:3, :3]
+        gap = tool_tip_gap(found[k].X_left, found[loop.marker_id].X_left, T_est[:3, :3],
+                           R_base_tool, loop.T_tool_marker[:3, 3])
+        target_base = T_est[:3, :3] @ found[k].X_left + T_est[:3, 3]
+        obs.update(gap_base=gap, target_base=target_base, tip_base=target_base - gap,
+                   target=found[k], marker=found[loop.marker_id])
+    return obs
+
+
+
+def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true, tol: float,
+                   sigma_q: float):
+    """Observe the gap at target ``k`` and move to close it until it is ≤ ``loop.tolerance``
+    or ``loop.max_corrections`` moves are made (then one last look measures what is left).
+    Each look places the target at the tip (FK of the reported joints) plus the gap; the
+    tool goes to the mean of those places so far.
+
+    A wrong move is worse than none, so every correction must be consistent with what the
+    loop knows, else the loop stops where it is and says why:
+
+    - the first look's gap must be no larger than ``loop.max_step`` (a mistaken sighting
+      would drive the tool into the sheet) nor than :data:`CONSISTENT_SIGMAS` times the 1σ
+      of what the open-loop move and the look together leave
+      (:func:`predicted_tip_sigma`, from this look's own residuals), and that look must be
+      surer than the open-loop move;
+    - after a correction the measured gap must have shrunk (else the looks disagree by
+      more than the gap: moving by them would walk, not converge);
+    - the commanded move itself is bounded by ``loop.max_step``.
+
+    Returns
+    -------
+    q_true : array, shape (6,)
+        The true joints after the last move.
+    steps : list of dict
+        One per observation (:func:`observe_gap`'s, with ``t`` the simulator time).
+    status : str
+    corrections : int
+        The moves made.
+    last : tuple
+        ``(ik, reached, arrival, path)`` of the last move (``None`` × 4 when none was
+        made).
+    """
+    steps, n, last = [], 0, (None, None, None, None)
+    while True:
+        arm.cmd.stop()  # hold still (quick stop) while the vision runs: no SYNC is lost
+        obs = observe_gap(loop, k, tool_robot, arm.cmd.q_reported, q_true)
+        obs["t"] = arm.sim.time
+        steps.append(obs)
+        if "gap_base" not in obs:
+            return q_true, steps, "the tool marker or the target was not seen", n, last
+        gap = float(np.linalg.norm(obs["gap_base"]))
+        if gap <= loop.tolerance:
+            return q_true, steps, "closed", n, last
+        if n == loop.max_corrections:
+            return q_true, steps, f"gap {1000 * gap:.3f} mm after {n} corrections", n, last
+        if gap > loop.max_step:
+            return q_true, steps, (f"gap {1000 * gap:.2f} mm exceeds closed_loop.max_step "
+                                   f"({1000 * loop.max_step:.1f} mm): not corrected"), n, last
+        if n == 0:  # is the rig's look at the gap worth more than the open-loop move?
+            pred = predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported, sigma_q, obs)
+            s_open, s_closed = pred["open_loop"]["norm"], pred["closed_loop"]["norm"]
+            if s_closed >= s_open:
+                return q_true, steps, (f"not corrected: the measured gap (predicted 1σ "
+                                       f"{s_closed:.3f} mm) is no surer than the open-loop "
+                                       f"move (1σ {s_open:.3f} mm)"), n, last
+            bound = CONSISTENT_SIGMAS * np.hypot(s_open, s_closed)
+            if 1000 * gap > bound:
+                return q_true, steps, (f"not corrected: the measured gap {1000 * gap:.3f} mm "
+                                       f"exceeds {CONSISTENT_SIGMAS:g}σ ({bound:.3f} mm) of "
+                                       "what the open-loop move can leave"), n, last
+        else:
+            prev = float(np.linalg.norm(steps[-2]["gap_base"]))
+            if gap >= prev:
+                return q_true, steps, (f"stopped: the measured gap did not shrink "
+                                       f"({1000 * prev:.3f} → {1000 * gap:.3f} mm)"), n, last
+        # every look places the target at tip + gap, the tip known from the drives to µm:
+        # the looks' mean is the goal (the marker's errors, new at each pose, average out)
+        tip = tool_robot.fk(arm.cmd.q_reported)[:3, 3]
+        obs["target_by_tip"] = tip + obs["gap_base"]
+        T_goal = T_goal.copy()
+        T_goal[:3, 3] = np.mean([o["target_by_tip"] for o in steps if "target_by_tip" in o],
+                                axis=0)
+        step = float(np.linalg.norm(T_goal[:3, 3] - tip))
+        if step > loop.max_step:  # the mean of bounded gaps cannot be farther; kept as a guard
+            return q_true, steps, (f"not corrected: the move {1000 * step:.2f} mm exceeds "
+                                   "closed_loop.max_step"), n, last
+        last = arm.move_checked(tool_robot, T_goal, tol, f"target {k}, correction {n + 1}")
+        q_true = arm.settle(sigma_q, loop.rng)
+        n += 1
+
+
+#: How many (predicted) σ of the open-loop move and the first look together a measured gap
+#: may reach before the loop refuses to move by it: at 5σ fewer than one true gap in 10⁶ is
+#: refused (that many if all the variance lies along one axis), a gross mis-sighting always.
+CONSISTENT_SIGMAS = 5.0
+
+
+def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: float,
+                        last_obs: dict | None) -> dict:
+    """Predicted 1σ of the tool tip's error at target ``k`` (:mod:`rig.mission.accuracy`), open loop
+    and (when ``last_obs`` measured a gap) closed loop; the corner noise of each is pooled
+    from the residuals of its own sightings."""
+    from rig.mission.accuracy import (
+        closed_loop_tip_covariance,
+        open_loop_tip_covariance,
+        pixel_sigma_from_residuals,
+        repeatability_covariance,
+        sigma_summary,
+    )
+    from rig.synth.scene import triangulate_targets
+
+    if loop is None:
+        return {}
+    found, reg = loop.seen.found, loop.reg
+    R = reg.T_base_cam[:3, :3]
+    cov_arm = repeatability_covariance(tool_robot, q, sigma_q)
+    s_open = pixel_sigma_from_residuals([t.reprojection_error for t in found.values()],
+                                        [len(t.saddles) for t in found.values()])
+    t = triangulate_targets(loop.rig, {k: found[k].uv_left}, {k: found[k].uv_right},
+                            pixel_sigma=s_open)[k]
+    out = {"open_loop": sigma_summary(open_loop_tip_covariance(
+        R, t.covariance, reg.covariance, t.X_left, cov_arm)), "pixel_sigma_open": s_open}
+    if last_obs is not None and "gap_base" in last_obs:
+        tk, tm = last_obs["target"], last_obs["marker"]
+        s = pixel_sigma_from_residuals([tk.reprojection_error, tm.reprojection_error],
+                                       [len(tk.saddles), len(tm.saddles)])
+        lever = tool_robot.fk(q)[:3, :3] @ loop.T_tool_marker[:3, 3]
+        out["closed_loop"] = sigma_summary(closed_loop_tip_covariance(
+            R, s**2 * tk.covariance, s**2 * tm.covariance, reg.covariance, lever, cov_arm))
+        out["pixel_sigma_closed"] = s
+    return out
