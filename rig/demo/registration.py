@@ -95,7 +95,6 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
     return MarkerRegistration(reg, np.array(p_cam), np.array(marker_true), images, t_visit)
 
 
-
 def plan_visits(spec: RegistrationSpec, robot, scen: Scenario, rng, q_now,
                 plan=None) -> list[np.ndarray]:
     """Joint vectors at which the flange marker faces the rig, diverse in orientation.

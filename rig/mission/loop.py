@@ -210,7 +210,6 @@ def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict
     return obs
 
 
-
 def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true, tol: float,
                    sigma_q: float):
     """Observe the gap at target ``k`` and move to close it until it is ≤ ``loop.tolerance``
