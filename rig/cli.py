@@ -397,7 +397,8 @@ def cmd_triangulate(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from rig.demo import StageError, report_text, run_demo
+    from rig.demo import report_text, run_demo
+    from rig.errors import StageError
     from rig.io.atomic import check_output_dir
 
     check_output_dir(args.out, "--out")
@@ -447,7 +448,7 @@ def cmd_guide(args) -> int:
           f"({rep.ik.branch})")
     print(rep.message)
     if args.recording:
-        from rig.demo import configs_dir
+        from guidance.paths import configs_dir
         from rig.viz.recording import SIM_TIMELINE, Recording
         from rig.viz.stages import default_blueprint, log_guidance
 
@@ -749,7 +750,7 @@ def _add_accuracy_parser(sub) -> None:
 
 
 def _cmd_accuracy(args) -> int:
-    from rig.accuracy_map import cmd_accuracy
+    from rig.mission.accuracy_map import cmd_accuracy
 
     return cmd_accuracy(args)
 
