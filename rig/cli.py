@@ -76,7 +76,7 @@ def cmd_calibrate_points(args) -> int:
     from calibration import calibrate_camera
     from rig.io.atomic import atomic_write_text, check_output_file
     from rig.io.correspondences import read_correspondences
-    from rig.pipeline import DEFAULT_F_SCALE, DEFAULT_LOSS, loss_meta
+    from rig.rig_report import DEFAULT_F_SCALE, DEFAULT_LOSS, loss_meta
 
     opts = {"loss": DEFAULT_LOSS, "f_scale": DEFAULT_F_SCALE, **_loss_options(args)}
     loss = loss_meta(opts["loss"], opts["f_scale"])
@@ -208,7 +208,7 @@ def _prescreen(budget: int | None):
     """The --prescreen option as pre-screening settings, or None (detect every pair)."""
     if budget is None:
         return None
-    from rig.io.prescreen import Prescreen
+    from rig.detection.prescreen import Prescreen
 
     if budget < 1:
         raise CliError(f"--prescreen {budget}: give the number of pairs to detect (≥ 1), "
@@ -269,7 +269,8 @@ def cmd_calibrate_camera(args) -> int:
 
 def cmd_calibrate(args) -> int:
     from rig.io.atomic import OutputSet
-    from rig.pipeline import calibrate_rig, rig_output_paths, write_rig_outputs
+    from rig.pipeline import calibrate_rig
+    from rig.rig_outputs import rig_output_paths, write_rig_outputs
 
     if args.images is not None:
         return cmd_calibrate_camera(args)

@@ -2,7 +2,7 @@
 
 :func:`calibration.lens_selection.select_lens` on one camera's kept views, the folds dealt
 by the view selection's own measures (ROS's X, Y, size and skew of the board, scaled by
-their ranges, as :func:`rig.io.sequences.select_views` uses them).  A stereo rig is decided
+their ranges, as :func:`rig.detection.selection.select_views` uses them).  A stereo rig is decided
 on its left camera's views: both cameras of a rig are calibrated with one lens
 (:func:`calibration.calibrate_stereo`), and the selection's cost (4 lenses × 5 folds of
 calibrations) is paid once.  The chosen lens and the table go into the files as
@@ -15,8 +15,8 @@ import numpy as np
 
 from calibration import CalibrationError
 from calibration.lens_selection import LensSelection, select_lens
+from rig.detection.selection import selection_features
 from rig.errors import RigCalibrationError
-from rig.io.sequences import selection_features
 
 #: ``--lens`` value that asks for the selection.
 AUTO = "auto"

@@ -1,6 +1,6 @@
 """One camera from its images: detection pass, view selection, robust calibration, files.
 
-``calibrate_camera_images`` = :func:`rig.io.sequences.detect_camera_sequence` (the stereo
+``calibrate_camera_images`` = :func:`rig.detection.camera_pass.detect_camera_sequence` (the stereo
 pass's threads, cache and view selection, for one camera) → :func:`calibration.calibrate_camera`
 (two-stage method, robust loss by default as ``rig calibrate``'s stereo path) → a
 :class:`CameraCalibration` with its uncertainty and provenance.  The files are written by
@@ -17,16 +17,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calibration import CalibrationError, CalibrationResult, calibrate_camera
+from rig.detection.camera_pass import detect_camera_sequence
+from rig.detection.results import CameraDetections
 from rig.errors import RigCalibrationError
-from rig.io.sequences import CameraDetections, detect_camera_sequence
+from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
-from rig.pipeline import (
+from rig.rig_report import (
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
     loss_meta,
     rejected_corner_list,
     rejection_lines,
 )
+from rig.targets.boards import parse_board
 from rig.targets.detect import DetectorSettings
 
 __all__ = ["CameraCalibration", "calibrate_camera_images", "camera_uncertainty_dict"]
@@ -97,7 +100,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     Parameters
     ----------
     images : str, Path or list of paths
-        See :func:`rig.io.sequences.detect_camera_sequence`.
+        Image folder, glob, list of image files, or a video file
+        (:func:`rig.io.frames.open_camera`).
     board : str or Board
     model : {"mao2004", "zhang2000"}
     max_views : int
@@ -126,9 +130,10 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     t0 = time.perf_counter()
     # One camera: a board cut off by the image edge is usable (its ids are one placement
     # of the visible part; each view has its own pose).  Never so for a stereo pair.
-    det = detect_camera_sequence(images, board, out_dir=out_dir, max_views=max_views,
-                                 progress=progress, workers=workers, cache=cache,
-                                 settings=DetectorSettings(partial_chessboard=True))
+    board = parse_board(board)  # the spec parsed and the input resolved once, here
+    det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
+                                 max_views=max_views, progress=progress, workers=workers,
+                                 cache=cache, settings=DetectorSettings(partial_chessboard=True))
     t1 = time.perf_counter()
     views = det.views
     selection = None

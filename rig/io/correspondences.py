@@ -26,7 +26,7 @@ import numpy as np
 
 from rig.errors import CorrespondenceFileError, quote
 from rig.io.atomic import atomic_write_text
-from rig.io.sequences import natural_key
+from rig.io.frames import natural_key
 
 
 def parse_zhang_points(text: str) -> np.ndarray:

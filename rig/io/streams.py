@@ -1,7 +1,8 @@
-"""Each camera's frames with their timestamps, and a detection pass over each stream alone.
+"""Each camera's frames with their timestamps, for the passes that put two streams in time.
 
 For free-running cameras (:mod:`rig.stereo.sync`) the two cameras are read separately: each
-frame keeps its own stamp and the pairs are made later, at common instants.
+frame keeps its own stamp and the pairs are made later, at common instants
+(:mod:`rig.detection.synchronized`).
 
 Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
 
@@ -23,80 +24,22 @@ Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
 from __future__ import annotations
 
 import csv
-import os
 import re
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from rig.errors import MissingFileError, SequenceError, VideoDecodeError
-from rig.io.bags import BagTopic, bag_topic, iter_topic_images
-from rig.io.sequences import (
-    _detect_frame,
-    _run_pass,
-    cached_frames,
-    camera_frame_keys,
-    natural_key,
-    open_stereo,
-    read_image,
-    store_frames,
-)
-from rig.targets.boards import Board, parse_board
-from rig.targets.detect import Detection, DetectorSettings
+from rig.io.bags import bag_topic
+from rig.io.frames import CameraFrames, natural_key
 
-__all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detect_stream",
-           "frame_keys", "name_stamps", "read_euroc_csv", "stamp_kind",
+__all__ = ["bag_frames", "camera_frames", "name_stamps", "read_euroc_csv", "stamp_kind",
            "subset_frames"]
 
 #: Frame rate assumed for image folders without stamps when none is given.
 DEFAULT_FPS = 30.0
-
-
-@dataclass
-class CameraFrames:
-    """One camera's frames in time order.
-
-    Attributes
-    ----------
-    names : list of str
-        File paths, or ``video#index``.
-    times : array, shape (F,)
-        Stamps (s) on this camera's timeline.
-    stamp_source : str
-        ``"data.csv"``, ``"file names, <unit>"`` (the unit :func:`name_stamps` read:
-        ``"file names, ms since the epoch"``, ``"file names, ns since boot"`` …),
-        ``"container"``, ``"header stamps"`` or ``"index / N fps"``.
-    paths : list of Path
-        Image files (empty for a video).
-    video : Path or None
-    bag : BagTopic or None
-    """
-
-    names: list
-    times: np.ndarray
-    stamp_source: str
-    paths: list = field(default_factory=list)
-    video: Path | None = None
-    bag: BagTopic | None = None
-
-
-@dataclass
-class CameraStream:
-    """:class:`CameraFrames` with the board detected in every frame.
-
-    ``n_detected``: frames detected in this run (the others came from the cache).
-    """
-
-    frames: CameraFrames
-    detections: list
-    n_detected: int = 0
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return tuple(self.detections[0].image_size) if self.detections else (0, 0)
 
 
 def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
@@ -294,13 +237,13 @@ def _image_stamps(paths: list[Path], fps: float | None):
     return paths, np.arange(len(paths)) / rate, note
 
 
-def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
-    """Resolve one camera's input and its frame stamps (see the module doc).
+def camera_frames(cam: CameraFrames, side: str, fps: float | None = None) -> CameraFrames:
+    """One camera's frames with their stamps (see the module doc), in stamp order.
 
     Parameters
     ----------
-    spec : str, Path or list of paths
-        Image folder, glob, list of images or video (as :func:`rig.io.sequences.open_stereo`).
+    cam : CameraFrames
+        Image files or a video, as resolved by :func:`rig.io.frames.open_camera`.
     side : str
         ``"left"`` or ``"right"``, for messages.
     fps : float, optional
@@ -309,12 +252,11 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
     Returns
     -------
     CameraFrames
+        ``cam`` with ``times`` and ``stamp_source`` (image files reordered by stamp).
     """
-    # one input, resolved as the stereo pass resolves each of its two
-    cam = open_stereo(spec, spec).left
     if cam.kind == "images":
         files, times, source = _image_stamps(list(cam.paths), fps)
-        return CameraFrames([str(p) for p in files], times, source, paths=files)
+        return CameraFrames(paths=files, times=times, stamp_source=source)
     cap = cv2.VideoCapture(str(cam.video))
     if not cap.isOpened():
         raise MissingFileError(f"cannot open the {side} video {cam.video}")
@@ -327,18 +269,16 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
     times = np.asarray(times)
     if np.any(np.diff(times) <= 0):  # a container without usable stamps
         rate = fps or DEFAULT_FPS
-        return CameraFrames([f"{cam.video}#{i}" for i in range(len(times))],
-                            np.arange(len(times)) / rate, f"index / {rate:g} fps",
-                            video=cam.video)
-    return CameraFrames([f"{cam.video}#{i}" for i in range(len(times))], times, "container",
-                        video=cam.video)
+        return CameraFrames(video=cam.video, times=np.arange(len(times)) / rate,
+                            stamp_source=f"index / {rate:g} fps")
+    return CameraFrames(video=cam.video, times=times, stamp_source="container")
 
 
 def bag_frames(bag, topic: str) -> CameraFrames:
     """One camera's frames from an image topic of a ROS bag, by header stamp."""
     t = bag_topic(bag, topic)  # raises, naming the topics that have images, on none
-    return CameraFrames([f"{bag}:{topic}@{s}" for s in t.stamps_ns], t.stamps_ns * 1e-9,
-                        t.stamp_source, bag=t)
+    return CameraFrames(bag=t, times=t.stamps_ns * 1e-9, stamp_source=t.stamp_source,
+                        source=str(bag))
 
 
 def subset_frames(frames: CameraFrames, keep) -> CameraFrames:
@@ -356,95 +296,6 @@ def subset_frames(frames: CameraFrames, keep) -> CameraFrames:
     if bag is not None:
         bag = replace(bag, stamps_ns=bag.stamps_ns[keep], order=bag.order[keep],
                       keys=[bag.keys[k] for k in keep])
-    return CameraFrames([frames.names[k] for k in keep], np.asarray(frames.times)[keep],
-                        frames.stamp_source,
-                        paths=[frames.paths[k] for k in keep] if frames.paths else [],
-                        bag=bag)
-
-
-def frame_keys(frames: CameraFrames) -> list[str]:
-    """The detection cache's content key of every frame: the SHA-1 of an image file, of a
-    video file plus the frame index, or of a bag message (:attr:`BagTopic.keys`)."""
-    if frames.bag is not None:
-        return list(frames.bag.keys)
-    return camera_frame_keys(frames.paths, frames.video, len(frames.times))
-
-
-def _frames_of(frames: CameraFrames, wanted):
-    """Yield ``(frame, grey image)`` of the frames in ``wanted`` (decoding a video or a bag
-    once, in its own order; the other frames of a video are only ``grab()``-ed, those of a
-    bag not deserialized, image files not read)."""
-    if not wanted:
-        return
-    if frames.bag is not None:
-        yield from iter_topic_images(frames.bag, wanted)
-        return
-    if frames.video is None:
-        for i, p in enumerate(frames.paths):
-            if i not in wanted:
-                continue
-            yield i, read_image(p)
-        return
-    cap = cv2.VideoCapture(str(frames.video))
-    last = max(wanted)
-    try:
-        for i in range(last + 1):
-            if i not in wanted:
-                ok, img = cap.grab(), None
-            else:
-                ok, img = cap.read()
-                ok = ok and img is not None
-            if not ok:
-                raise VideoDecodeError(f"{frames.video}: frame {i} cannot be decoded")
-            if img is not None:
-                yield i, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-    finally:
-        cap.release()
-
-
-def detect_stream(frames: CameraFrames, board: Board | str,
-                  settings: DetectorSettings | None = None, workers: int | None = None,
-                  progress: bool = True, side: str = "",
-                  cache_path: Path | None = None) -> CameraStream:
-    """Detect the board in every frame of one camera (threads, as the stereo pass).
-
-    Frames the detection cache holds (the one-camera table of
-    :func:`rig.io.sequences.detect_camera_sequence`, keyed by :func:`frame_keys`) are not
-    decoded nor detected again; the new detections are merged into it.
-
-    Parameters
-    ----------
-    frames : CameraFrames
-    board : Board or str
-    settings : DetectorSettings, optional
-    workers : int, optional
-        Worker processes (default: the number of cores; :func:`rig.io.sequences._pool`).
-    progress : bool
-    side : str
-        For the progress bar.
-    cache_path : Path, optional
-        The detection cache file (:func:`rig.io.sequences.cache_file`); None: no cache.
-
-    Returns
-    -------
-    CameraStream
-    """
-    board = parse_board(board)
-    settings = settings or DetectorSettings()
-    n_workers = workers or os.cpu_count() or 1
-    cached, entry_keys = cached_frames(cache_path, frame_keys(frames) if cache_path else [],
-                                       board, settings)
-    out: list[Detection | None] = [cached.get(i) for i in range(len(frames.times))]
-    todo = {i for i, d in enumerate(out) if d is None}
-    tasks = ((i, img, board.spec, settings) for i, img in _frames_of(frames, todo))
-    with tqdm(total=len(todo), desc=f"detecting {side}".strip(), unit="frame",
-              disable=not progress) as bar:
-        for i, d in _run_pass(_detect_frame, tasks, n_workers if len(todo) > 1 else 1):
-            out[i] = d
-            bar.update(1)
-    missing = sorted(i for i in todo if out[i] is None)
-    if missing:
-        raise VideoDecodeError(f"{frames.names[missing[0]]}: {len(missing)} frames could not "
-                               "be read back (the input ended early)")
-    store_frames(cache_path, entry_keys, {i: out[i] for i in todo})
-    return CameraStream(frames, out, len(todo))
+    return CameraFrames(paths=[frames.paths[k] for k in keep] if frames.paths else [],
+                        bag=bag, times=np.asarray(frames.times)[keep],
+                        stamp_source=frames.stamp_source, source=frames.source)

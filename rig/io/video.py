@@ -15,7 +15,12 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["Truncation", "avi_complete_frames", "truncated_frames"]
+import cv2
+
+from rig.errors import MissingFileError, VideoDecodeError
+
+__all__ = ["Truncation", "avi_complete_frames", "open_capture", "read_video_frame",
+           "truncated_frames", "video_length", "video_truncation"]
 
 _LISTS = (b"RIFF", b"LIST")
 
@@ -110,3 +115,70 @@ def truncated_frames(path: str | Path, decoded: int, declared: int) -> Truncatio
             f"declares (a truncated recording), so its last frame {decoded - 1} may be only "
             "partly decoded"))
     return None
+
+
+def open_capture(video: Path) -> cv2.VideoCapture:
+    """``cv2.VideoCapture`` of a video file, or a one-line error naming it."""
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise MissingFileError(
+            f"cannot open the video {video} (not a video cv2.VideoCapture can read?)"
+        )
+    return cap
+
+
+def read_video_frame(cap, video: Path, i: int):
+    """Frame ``i`` of an open capture (the next one); None at the end of the stream.
+
+    Raises
+    ------
+    VideoDecodeError
+        A frame that does not decode in the middle of the video (frames decode after it),
+        or no decodable frame at all.
+    """
+    ok, frame = cap.read()
+    if ok and frame is not None:
+        return frame
+    # End of stream, or a broken frame in the middle?
+    for _ in range(3):
+        ok2, f2 = cap.read()
+        if ok2 and f2 is not None:
+            raise VideoDecodeError(f"{video}: frame {i} cannot be decoded")
+    if i == 0:
+        raise VideoDecodeError(f"{video}: frame 0 cannot be decoded (no decodable frame)")
+    return None
+
+
+def video_length(video: Path) -> int:
+    """Frames in a video, counted by reading it to its end.
+
+    The container's declared count is not trusted (:func:`truncated_frames`).  Where the backend
+    can hand out the encoded packets (``CAP_PROP_FORMAT = -1``, FFmpeg) they are counted
+    without being decoded: 0.003 ms a frame instead of 1.2 ms at 1024×768 (mp4v), which
+    was a whole extra decoding pass over a long recording.  Otherwise every frame is decoded.
+    """
+    cap = open_capture(video)
+    n = 0
+    if cap.set(cv2.CAP_PROP_FORMAT, -1):
+        while cap.grab():
+            n += 1
+        cap.release()
+        if n:
+            return n
+        cap = open_capture(video)  # no packet: count what decodes (and fail below)
+    while cap.grab():
+        n += 1
+    cap.release()
+    if n == 0:
+        raise VideoDecodeError(f"{video}: frame 0 cannot be decoded (no decodable frame)")
+    return n
+
+
+
+def video_truncation(video: Path, n: int) -> Truncation | None:
+    """:func:`truncated_frames` of a video that decoded ``n`` frames, against the frame
+    count its container declares."""
+    cap = open_capture(video)
+    declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    return truncated_frames(video, n, declared)

@@ -51,6 +51,7 @@ from scipy.optimize import minimize_scalar
 from calibration.camera import CameraModel
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.errors import SequenceError
+from rig.targets.pairs import Corners, shared_corners
 
 __all__ = [
     "SyncError",
@@ -435,10 +436,10 @@ def pair_at_instants(left: Track, right: Track, offset: float, max_step_px: floa
         if ids_r is None:
             dropped.append((k, why))
             continue
-        ids, il, ir = np.intersect1d(left.ids[k], ids_r, assume_unique=True,
-                                     return_indices=True)
+        ids, uv_l, uv_r = shared_corners(Corners(left.ids[k], left.corners[k]),
+                                         Corners(ids_r, uv_r))
         if len(ids) < 4:
             dropped.append((k, f"only {len(ids)} corners seen in both views"))
             continue
-        pairs.append((k, ids, left.corners[k][il], uv_r[ir]))
+        pairs.append((k, ids, uv_l, uv_r))
     return pairs, dropped

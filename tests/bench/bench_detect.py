@@ -1,4 +1,4 @@
-"""Detection throughput: the parallel pass of rig.io.sequences vs a plain single-process loop.
+"""Detection throughput: the parallel stereo pass vs a plain single-process loop.
 
 Renders ``--frames`` synthetic 768×576 stereo pairs (the default rig and board), then times
 ``detect_stereo_sequence`` (worker threads over the cores, no cache, classic chessboard
@@ -22,8 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import cv2  # noqa: E402
 
-from rig.io.sequences import detect_stereo_sequence  # noqa: E402
+from rig.detection.stereo_pass import detect_stereo_sequence  # noqa: E402
+from rig.io.frames import open_stereo  # noqa: E402
 from rig.synth.render import make_stereo_sequence  # noqa: E402
+from rig.targets.boards import parse_board  # noqa: E402
 from rig.targets.detect import DetectorSettings  # noqa: E402
 
 
@@ -52,15 +54,16 @@ def main() -> None:
         paths = sorted(left.glob("*.png")) + sorted(right.glob("*.png"))
         settings = DetectorSettings(chessboard_method="classic")
         # Warm-up (pool start, caches) outside the timings.
-        detect_stereo_sequence(left, right, board=gt["board"], settings=settings,
-                               cache=False, progress=False, workers=args.workers)
+        detect_stereo_sequence(open_stereo(left, right), parse_board(gt["board"]),
+                               settings=settings, cache=False, progress=False, workers=args.workers)
         plain_loop(paths[:4])
         ratios = []
         for r in range(args.repeats):
             t_plain = plain_loop(paths)
             t = time.perf_counter()
-            res = detect_stereo_sequence(left, right, board=gt["board"], settings=settings,
-                                         cache=False, progress=False, workers=args.workers)
+            res = detect_stereo_sequence(open_stereo(left, right), parse_board(gt["board"]),
+                                         settings=settings, cache=False, progress=False,
+                                         workers=args.workers)
             t_par = time.perf_counter() - t
             ratios.append(t_plain / t_par)
             print(f"repeat {r}: plain loop {t_plain:.3f} s, parallel pass {t_par:.3f} s "

@@ -7,7 +7,7 @@ scaled to 1024×768 (``--width``; :func:`scaled_rig`) watching a board on a smoo
 minutes), rendered once and cached under ``/tmp/rig_bench_long/``.
 
 Peers, measured in the same run, alternately: ``exhaustive`` (every pair detected, as ``rig
-calibrate``) and ``prescreen`` (:mod:`rig.io.prescreen`, ``rig calibrate --prescreen``),
+calibrate``) and ``prescreen`` (:mod:`rig.detection.prescreen`, ``rig calibrate --prescreen``),
 both through :func:`rig.pipeline.calibrate_rig` without the detection cache. Prints a
 table: the wall time of each (median over ``--repeats``) and its ratio to exhaustive
 detection's; the CPU time (user + system, all threads, with the worker processes': on an
@@ -39,8 +39,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 import numpy as np  # noqa: E402
 
 from calibration.poses import rvec_from_rotation  # noqa: E402
-from rig.io.prescreen import Prescreen  # noqa: E402
-from rig.pipeline import baseline_std, calibrate_rig  # noqa: E402
+from rig.detection.prescreen import Prescreen  # noqa: E402
+from rig.pipeline import calibrate_rig  # noqa: E402
+from rig.rig_report import baseline_std  # noqa: E402
 from rig.stereo.rig import StereoRig  # noqa: E402
 from rig.synth.motion import make_free_running_sequence  # noqa: E402
 from rig.synth.render import default_rig, rig_from_truth_dict  # noqa: E402

@@ -25,8 +25,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from calibration import calibrate_camera  # noqa: E402
-from rig.io.sequences import detect_camera_sequence  # noqa: E402
+from rig.detection.camera_pass import detect_camera_sequence  # noqa: E402
+from rig.io.frames import open_camera  # noqa: E402
 from rig.synth.render import make_stereo_sequence, rig_from_truth_dict  # noqa: E402
+from rig.targets.boards import parse_board  # noqa: E402
 
 UDACITY = Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal"
 LOSSES = [("linear", 1.0)] + [(loss, f) for loss in ("huber", "soft_l1", "cauchy")
@@ -69,7 +71,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         gt = make_stereo_sequence(Path(tmp), n_frames=args.frames, seed=0, progress=False)
         truth = rig_from_truth_dict(gt["rig"]).left
-        det = detect_camera_sequence(Path(tmp) / "left", gt["board"], progress=False)
+        det = detect_camera_sequence(open_camera(Path(tmp) / "left", "--images"),
+                                     parse_board(gt["board"]), progress=False)
     obj = [v.object_points for v in det.views]
     img = [v.corners for v in det.views]
     bad = displaced(img, np.random.default_rng(0))
@@ -85,7 +88,8 @@ def main() -> None:
     for p in UDACITY.glob("*.jpg"):
         if cv2.imread(str(p)).shape[:2] == (720, 1280):
             (Path(ud) / p.name).write_bytes(p.read_bytes())
-    det = detect_camera_sequence(ud, "chessboard:9x6:0.025", progress=False)
+    det = detect_camera_sequence(open_camera(ud, "--images"),
+                                 parse_board("chessboard:9x6:0.025"), progress=False)
     obj = [v.object_points for v in det.views]
     img = [v.corners for v in det.views]
     print(f"\nudacity: {len(obj)} views; rms, corners rejected, 4-fold hold-out rms (px)")

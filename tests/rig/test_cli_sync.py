@@ -14,11 +14,13 @@ import pytest
 
 from calibration.poses import rvec_from_rotation
 from rig.cli import main
+from rig.detection.synchronized import detect_synchronized
+from rig.io.frames import open_camera
 from rig.io.rigfiles import load_rig
 from rig.io.streams import camera_frames, read_euroc_csv
-from rig.pipeline import detect_synchronized
 from rig.synth.motion import STAMP_BASE_NS, make_free_running_sequence
 from rig.synth.render import rig_from_truth_dict
+from rig.targets.boards import parse_board
 from rig.viz.readback import read_recording
 
 BOARD = "chessboard:9x6:0.035"
@@ -43,8 +45,8 @@ def free_running(tmp_path_factory):
 def test_synth_writes_stamps_and_the_true_offset(free_running):
     seq, gt = free_running
     assert gt["sync"]["offset_frames"] == pytest.approx(7.4)
-    left = camera_frames(seq / "left", "left")
-    right = camera_frames(seq / "right", "right")
+    left = camera_frames(open_camera(seq / "left", "left"), "left")
+    right = camera_frames(open_camera(seq / "right", "right"), "right")
     assert left.stamp_source == right.stamp_source == "data.csv"
     np.testing.assert_allclose(left.times, np.arange(45) / 30.0 + STAMP_BASE_NS * 1e-9,
                                atol=1e-9)
@@ -56,7 +58,7 @@ def test_synth_writes_stamps_and_the_true_offset(free_running):
     copy = seq.parent / "names"
     shutil.copytree(seq / "left", copy)
     (copy / "data.csv").unlink()
-    by_name = camera_frames(copy, "left")
+    by_name = camera_frames(open_camera(copy, "left"), "left")
     assert by_name.stamp_source == "file names, ns since the epoch"
     np.testing.assert_allclose(by_name.times, left.times, atol=1e-9)
 
@@ -111,7 +113,9 @@ def test_stamps_pair_by_nearest_stamp_not_index(free_running, tmp_path):
     kept.append(f"{rows[-1][0] + 90_000_000},extra.png")  # 90 ms after the last: no partner
     shutil.copy(seq / "right" / rows[-1][1], right / "extra.png")
     (right / "data.csv").write_text("#timestamp [ns],filename\n" + "\n".join(kept) + "\n")
-    det = detect_synchronized(left, right, BOARD, "stamps", progress=False)
+    det = detect_synchronized(camera_frames(open_camera(left, "left"), "left"),
+                              camera_frames(open_camera(right, "right"), "right"),
+                              parse_board(BOARD), "stamps", progress=False)
     assert dict(det.rejected)[10].startswith("no right frame within 16.7 ms")
     assert [(s, i, n.endswith("extra.png")) for s, i, n in det.unpaired] == [("right", 44, True)]
     names = {v.frame: Path(v.names[1]).stem for v in det.views}

@@ -62,14 +62,18 @@ def test_a_failed_calibration_names_the_frame_to_blame(seq, monkeypatch):
     # a board "found" 176 px off in one left frame (as in a partly decoded video frame):
     # before, "did not converge" named no frame
     import rig.pipeline as pipeline
+    from rig.detection.stereo_pass import detect_stereo_sequence
     from rig.errors import RigCalibrationError
-    from rig.io.sequences import detect_stereo_sequence
+    from rig.io.frames import open_stereo
+    from rig.rig_checks import stereo_inconsistency
+    from rig.targets.boards import parse_board
 
-    det = detect_stereo_sequence(seq / "left", seq / "right", "chessboard:9x6:0.035",
-                                 cache=False, progress=False, workers=1)
+    det = detect_stereo_sequence(open_stereo(seq / "left", seq / "right"),
+                                 parse_board("chessboard:9x6:0.035"), cache=False,
+                                 progress=False, workers=1)
     bad = det.views[4]
     bad.left = bad.left + [0.0, 176.0]
-    rms = pipeline.stereo_inconsistency(det.views, det.image_size_left)
+    rms = stereo_inconsistency(det.views, det.image_size_left)
     assert np.argmax(rms) == 4 and rms[4] > 100 and np.delete(rms, 4).max() < rms[4] / 20
     monkeypatch.setattr(pipeline, "detect_stereo_sequence", lambda *a, **k: det)
     with pytest.raises(RigCalibrationError) as exc:

@@ -14,8 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.io.sequences import CACHE_NAME, detect_stereo_sequence
+from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.io.corner_cache import CACHE_NAME
+from rig.io.frames import open_stereo
 from rig.synth.render import make_stereo_sequence
+from rig.targets.boards import parse_board
 
 N = 6
 REPO = Path(__file__).resolve().parents[3]
@@ -26,6 +29,12 @@ def seq(tmp_path_factory):
     root = tmp_path_factory.mktemp("cache_synth")
     gt = make_stereo_sequence(root, n_frames=N, seed=11, noise=1.0, progress=False)
     return root, gt
+
+def stereo_pass(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False, **kw):
+    """The stereo pass on inputs resolved and a board parsed as the pipeline does."""
+    return detect_stereo_sequence(open_stereo(left, right, side_by_side=side_by_side),
+                                  parse_board(board), **kw)
+
 
 
 def _halves(seq, tmp_path) -> list[Path]:
@@ -54,12 +63,14 @@ def test_two_concurrent_runs_keep_both_sets_of_entries(seq, tmp_path):
             import sys, time
             from pathlib import Path
             sys.path.insert(0, {str(REPO)!r})
-            from rig.io.sequences import detect_stereo_sequence
+            from rig.detection.stereo_pass import detect_stereo_sequence
+            from rig.io.frames import open_stereo
+            from rig.targets.boards import parse_board
             Path({str(tmp_path / f"ready{k}")!r}).touch()
             while not Path({str(go)!r}).exists():
                 time.sleep(0.005)
-            r = detect_stereo_sequence({str(d / "left")!r}, {str(d / "right")!r},
-                                       board={gt["board"]!r}, cache_path={str(cache)!r},
+            r = detect_stereo_sequence(open_stereo({str(d / "left")!r}, {str(d / "right")!r}),
+                                       parse_board({gt["board"]!r}), cache_path={str(cache)!r},
                                        progress=False, workers=1, min_pairs=1)
             assert r.n_detected == {N // 2}, r.n_detected
         """)
@@ -77,14 +88,14 @@ def test_two_concurrent_runs_keep_both_sets_of_entries(seq, tmp_path):
     assert len(store["pairs"]) == N
     # And every entry serves: a run over each half detects nothing.
     for d in _halves(seq, tmp_path / "again"):
-        r = detect_stereo_sequence(d / "left", d / "right", board=gt["board"],
+        r = stereo_pass(d / "left", d / "right", board=gt["board"],
                                    cache_path=cache, progress=False, workers=1, min_pairs=1)
         assert r.n_detected == 0
 
 
 def _fresh(seq, tmp_path):
     root, gt = seq
-    return detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+    return stereo_pass(root / "left", root / "right", board=gt["board"],
                                   out_dir=tmp_path / "fresh", progress=False, workers=1)
 
 
@@ -119,11 +130,11 @@ def test_malformed_cache_is_rebuilt_with_a_warning(seq, tmp_path, capsys, damage
     root, gt = seq
     out = tmp_path / "out"
     kw = dict(board=gt["board"], out_dir=out, progress=False, workers=1)
-    detect_stereo_sequence(root / "left", root / "right", **kw)
+    stereo_pass(root / "left", root / "right", **kw)
     cache = out / CACHE_NAME
     cache.write_bytes(damage(cache.read_text()).encode("latin-1"))
     capsys.readouterr()
-    r = detect_stereo_sequence(root / "left", root / "right", **kw)
+    r = stereo_pass(root / "left", root / "right", **kw)
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith("warning:")]
     assert len(lines) == 1 and str(cache) in lines[0], err
@@ -133,5 +144,5 @@ def test_malformed_cache_is_rebuilt_with_a_warning(seq, tmp_path, capsys, damage
         np.testing.assert_array_equal(a.left, b.left)
         np.testing.assert_array_equal(a.ids, b.ids)
     # The rebuilt cache is whole again: the next run detects nothing and warns nothing.
-    r2 = detect_stereo_sequence(root / "left", root / "right", **kw)
+    r2 = stereo_pass(root / "left", root / "right", **kw)
     assert r2.n_detected == 0 and "warning" not in capsys.readouterr().err

@@ -15,9 +15,10 @@ import pytest
 from rig.cli import main
 from rig.errors import SequenceError
 from rig.io.bags import decode_image
+from rig.io.frames import open_camera
 from rig.io.rigfiles import load_rig
 from rig.io.streams import camera_frames, name_stamps, read_euroc_csv
-from rig.pipeline import _calibration_failure
+from rig.rig_checks import calibration_failure
 from rig.synth.motion import make_free_running_sequence
 from rig.synth.render import rig_from_truth_dict
 
@@ -40,7 +41,7 @@ def test_stamps_in_file_names_as_outside_tools_write_them(tmp_path, pattern):
     names = [pattern.format(sec=f"{s // 10**9}.{s % 10**9 // 1000:06d}", ns=s, k=k)
              for k, s in enumerate(truth_ns)]
     _write_frames(tmp_path / "cam", names[::-1])
-    frames = camera_frames(tmp_path / "cam", "left")
+    frames = camera_frames(open_camera(tmp_path / "cam", "left"), "left")
     unit = "ns" if "{ns}" in pattern else "s"
     assert frames.stamp_source == f"file names, {unit} since the epoch"
     # to the microsecond (float64 seconds of an epoch stamp hold 0.24 µs)
@@ -54,7 +55,7 @@ def test_names_that_are_no_stamps_stay_frame_numbers(tmp_path):
     assert name_stamps(["000000001", "000000002"]) is None  # 1 ns apart: an index
     assert name_stamps(["12-00-59.9", "12-01-00.0"]) is None  # a clock time's seconds
     _write_frames(tmp_path / "cam", [f"frame{k:04d}.jpg" for k in range(1, 5)])
-    frames = camera_frames(tmp_path / "cam", "left", fps=25.0)
+    frames = camera_frames(open_camera(tmp_path / "cam", "left"), "left", fps=25.0)
     assert frames.stamp_source == "index / 25 fps"
     np.testing.assert_allclose(frames.times, np.arange(4) / 25.0)
 
@@ -82,7 +83,7 @@ def test_integer_stamps_are_read_in_their_own_unit(tmp_path, unit, per_second, p
     written = _stamps(12, fps, per_second, EPOCH_S * per_second + 33)
     names = [pattern.format(v) for v in written]
     _write_frames(tmp_path / "cam", names[::-1])
-    frames = camera_frames(tmp_path / "cam", "left")
+    frames = camera_frames(open_camera(tmp_path / "cam", "left"), "left")
     assert frames.stamp_source == f"file names, {unit} since the epoch"
     truth_ns = np.array(written, dtype=np.int64) * (10**9 // per_second)
     np.testing.assert_array_equal(name_stamps([n[:-4] for n in names])[0], truth_ns)
@@ -125,14 +126,14 @@ def test_names_that_read_in_two_units_are_refused_naming_the_folder(tmp_path):
     written = [EPOCH_S * 10**6 + 3_000_000 * k for k in range(6)]
     _write_frames(tmp_path / "cam", [f"{v}.png" for v in written])
     with pytest.raises(SequenceError) as err:
-        camera_frames(tmp_path / "cam", "left")
+        camera_frames(open_camera(tmp_path / "cam", "left"), "left")
     msg = str(err.value)
     assert msg.startswith(str(tmp_path / "cam")) and "\n" not in msg
     assert "µs since the epoch (a frame every 3 s)" in msg
     assert "ns since boot (a frame every 3 ms)" in msg and "data.csv" in msg
     (tmp_path / "cam" / "data.csv").write_text(
         "#timestamp [ns],filename\n" + "".join(f"{v},{v}.png\n" for v in written))
-    frames = camera_frames(tmp_path / "cam", "left")
+    frames = camera_frames(open_camera(tmp_path / "cam", "left"), "left")
     assert frames.stamp_source == "data.csv"
     np.testing.assert_allclose(np.diff(frames.times), 0.003, rtol=0, atol=1e-6)
     # the same digits a frame every 200 ms: µs (as ns, 5000 fps)
@@ -280,7 +281,7 @@ def test_assumed_frame_rates_are_named_when_the_calibration_fails():
     det = SimpleNamespace(views=[], sync={
         "mode": "auto", "stamps_left": "index / 30 fps assumed (no stamps; give --fps)",
         "stamps_right": "index / 30 fps assumed (no stamps; give --fps)"})
-    msg = str(_calibration_failure(CalibrationError("did not converge"), det, "mao2004"))
+    msg = str(calibration_failure(CalibrationError("did not converge"), det, "mao2004"))
     assert "stamps that were assumed" in msg and "--fps-right" in msg
 
 

@@ -7,12 +7,21 @@ import shutil
 import numpy as np
 import pytest
 
-from rig.io.prescreen import Prescreen, StillGate, prescreen_stride, thumbnail
-from rig.io.sequences import detect_stereo_sequence
-from rig.pipeline import baseline_std, calibrate_rig
+from rig.detection.prescreen import Prescreen, StillGate, prescreen_stride, thumbnail
+from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.io.frames import open_stereo
+from rig.pipeline import calibrate_rig
+from rig.rig_report import baseline_std
 from rig.synth.motion import make_free_running_sequence
+from rig.targets.boards import parse_board
 
 BOARD = "chessboard:9x6:0.035"
+
+
+def stereo_pass(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False, **kw):
+    """The stereo pass on inputs resolved and a board parsed as the pipeline does."""
+    return detect_stereo_sequence(open_stereo(left, right, side_by_side=side_by_side),
+                                  parse_board(board), **kw)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +69,7 @@ def test_still_pairs_of_an_image_folder_are_not_detected(recording, tmp_path):
         for k, f in enumerate(names):
             cv2.imwrite(str(tmp_path / side / f"{k:03d}.png"), frames[f])
         c.release()
-    det = detect_stereo_sequence(tmp_path / "left", tmp_path / "right", BOARD, cache=False,
+    det = stereo_pass(tmp_path / "left", tmp_path / "right", BOARD, cache=False,
                                  progress=False, prescreen=Prescreen(budget=8))
     assert det.usable == [0, 5, 6, 7]
     assert det.n_skipped == 4 and det.n_detected == 4
@@ -146,7 +155,7 @@ def test_views_are_chosen_on_rough_corners_and_fully_detected(recording, tmp_pat
     from rig.targets.detect import DetectorSettings, detect
 
     out, _ = recording
-    det = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
+    det = stereo_pass(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
                                  max_views=6, prescreen=Prescreen(budget=30),
                                  out_dir=tmp_path)
     assert len(det.views) == 6 and det.n_unverified == 30 - 8 and det.n_detected == 8
@@ -161,7 +170,7 @@ def test_views_are_chosen_on_rough_corners_and_fully_detected(recording, tmp_pat
             assert np.array_equal(d.ids[k], v.ids)
             assert np.abs(d.corners[k] - getattr(v, side)).max() <= 1e-9
     # the same views again from the cache, which holds the verified pairs only
-    again = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD,
+    again = stereo_pass(out / "left.mp4", out / "right.mp4", BOARD,
                                    progress=False, max_views=6,
                                    prescreen=Prescreen(budget=30), out_dir=tmp_path)
     assert again.frames == det.frames
@@ -172,14 +181,14 @@ def test_views_are_chosen_on_rough_corners_and_fully_detected(recording, tmp_pat
 def test_views_past_the_crops_memory_are_decoded_again(recording, monkeypatch):
     # with no memory for the scan's crops, the chosen pairs are decoded a second time:
     # the same views, the same corners
-    from rig.io import sequences
+    from rig.detection import stereo_pass as stereo_pass_module
 
     out, _ = recording
     kw = dict(board=BOARD, progress=False, max_views=6, prescreen=Prescreen(budget=30),
               cache=False)
-    cropped = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", **kw)
-    monkeypatch.setattr(sequences, "SCAN_CROP_BYTES", 0)
-    decoded = detect_stereo_sequence(out / "left.mp4", out / "right.mp4", **kw)
+    cropped = stereo_pass(out / "left.mp4", out / "right.mp4", **kw)
+    monkeypatch.setattr(stereo_pass_module, "SCAN_CROP_BYTES", 0)
+    decoded = stereo_pass(out / "left.mp4", out / "right.mp4", **kw)
     assert decoded.frames == cropped.frames
     for a, b in zip(decoded.views, cropped.views, strict=True):
         assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
@@ -188,7 +197,7 @@ def test_views_past_the_crops_memory_are_decoded_again(recording, monkeypatch):
 def test_a_crop_of_the_board_verifies_as_the_whole_frame(recording):
     # the scan keeps only the board's surroundings of each frame for the verification
     # (no second decode); every pixel the verification reads must lie inside
-    from rig.io.sequences import _board_crop, _uncropped
+    from rig.detection.verification import board_crop, uncropped
     from rig.targets.boards import parse_board
     from rig.targets.detect import DetectorSettings, detect, rough_detection
 
@@ -200,10 +209,10 @@ def test_a_crop_of_the_board_verifies_as_the_whole_frame(recording):
         rough = rough_detection(img, board, settings)
         if not rough.found:
             continue
-        crop = _board_crop(img, rough, board)
+        crop = board_crop(img, rough, board)
         assert crop[2].size < img.size
         whole = detect(img, board, settings, start=rough.corners)
-        part = detect(_uncropped(crop, rough.image_size), board, settings,
+        part = detect(uncropped(crop, rough.image_size), board, settings,
                       start=rough.corners)
         assert whole.found == part.found and np.array_equal(whole.ids, part.ids)
         assert np.array_equal(whole.corners, part.corners)
@@ -216,21 +225,22 @@ def test_worker_processes_detect_as_this_process(recording, tmp_path):
     # the detection pass forks its workers (Linux): the same detections as in-process
     import cv2
 
-    from rig.io import sequences
+    from rig.detection import workers
+    from rig.errors import ImageSizeError
 
     out, _ = recording
-    runs = [detect_stereo_sequence(out / "left.mp4", out / "right.mp4", BOARD, cache=False,
+    runs = [stereo_pass(out / "left.mp4", out / "right.mp4", BOARD, cache=False,
                                    progress=False, workers=w) for w in (1, 2)]
     assert runs[0].usable == runs[1].usable and len(runs[0].usable) >= 55
     for a, b in zip(runs[0].views, runs[1].views, strict=True):
         assert a.frame == b.frame and np.array_equal(a.left, b.left)
-    if sequences._FORK is not None:  # an error in a worker reaches the caller as it is
+    if workers._FORK is not None:  # an error in a worker reaches the caller as it is
         (tmp_path / "l").mkdir()
         (tmp_path / "r").mkdir()
         img = np.full((480, 640), 128, np.uint8)
         for k in range(3):
             cv2.imwrite(str(tmp_path / "r" / f"{k}.png"), img)
             cv2.imwrite(str(tmp_path / "l" / f"{k}.tif"), img if k else img[:240])
-        with pytest.raises(sequences.ImageSizeError, match=r"0\.tif \(640×240\)"):
-            detect_stereo_sequence(tmp_path / "l", tmp_path / "r", BOARD, cache=False,
+        with pytest.raises(ImageSizeError, match=r"0\.tif \(640×240\)"):
+            stereo_pass(tmp_path / "l", tmp_path / "r", BOARD, cache=False,
                                    progress=False, workers=2)

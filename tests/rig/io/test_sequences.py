@@ -11,22 +11,27 @@ import numpy as np
 import pytest
 
 from calibration.poses import rvec_from_rotation
-from rig.io.sequences import (
-    ROS_RANGES,
+from rig.detection.selection import ROS_RANGES, select_views
+from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.errors import (
     BoardNotFoundError,
     ImageSizeError,
     MissingFileError,
     SequenceError,
     TooFewPairsError,
     VideoDecodeError,
-    detect_stereo_sequence,
-    natural_key,
-    select_views,
 )
+from rig.io.frames import natural_key, open_stereo
 from rig.synth.render import make_stereo_sequence
 from rig.targets.boards import parse_board
 
 N = 8
+
+
+def stereo_pass(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False, **kw):
+    """The stereo pass on inputs resolved and a board parsed as the pipeline does."""
+    return detect_stereo_sequence(open_stereo(left, right, side_by_side=side_by_side),
+                                  parse_board(board), **kw)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +61,7 @@ def test_natural_key():
 def test_globs_natural_pairing_and_unpaired(seq, tmp_path):
     root, gt = seq
     d = _copy(seq, tmp_path / "cap", n_right=N - 1)
-    res = detect_stereo_sequence(str(d / "left*.png"), str(d / "right*.png"), board=gt["board"],
+    res = stereo_pass(str(d / "left*.png"), str(d / "right*.png"), board=gt["board"],
                                  progress=False, workers=2)
     assert res.n_pairs == N - 1
     assert res.unpaired == [("left", N - 1, str(d / f"left{5 * (N - 1)}.png"))]
@@ -83,7 +88,7 @@ def test_rejections_with_reasons(seq, tmp_path):
     img = cv2.imread(str(d / "right10.png"), cv2.IMREAD_GRAYSCALE)
     cv2.imwrite(str(d / "right10.png"), cv2.GaussianBlur(img, (0, 0), 3.0))
     cv2.imwrite(str(d / "left15.png"), np.full_like(img, 115))
-    res = detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+    res = stereo_pass(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                  progress=False, workers=2)
     reasons = dict(res.rejected)
     assert set(reasons) == {2, 3}
@@ -91,7 +96,7 @@ def test_rejections_with_reasons(seq, tmp_path):
     assert reasons[3].startswith("left: no 9×6 chessboard found")
     assert res.usable == [0, 1, 4, 5, 6, 7]
     # Blur check off: the blurred pair is usable again.
-    res2 = detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+    res2 = stereo_pass(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                   progress=False, workers=1, blur_threshold=None)
     assert [f for f, _ in res2.rejected] == [3]
 
@@ -100,15 +105,15 @@ def test_cache_second_run_detects_nothing(seq, tmp_path):
     root, gt = seq
     out = tmp_path / "out"
     kw = dict(board=gt["board"], out_dir=out, progress=False, workers=2)
-    r1 = detect_stereo_sequence(root / "left", root / "right", **kw)
+    r1 = stereo_pass(root / "left", root / "right", **kw)
     assert r1.n_detected == N and (out / "detections_cache.json").is_file()
-    r2 = detect_stereo_sequence(root / "left", root / "right", **kw)
+    r2 = stereo_pass(root / "left", root / "right", **kw)
     assert r2.n_detected == 0
     for a, b in zip(r1.views, r2.views, strict=True):
         np.testing.assert_array_equal(a.left, b.left)
         np.testing.assert_array_equal(a.right, b.right)
     # Other detector settings are another cache key.
-    r3 = detect_stereo_sequence(root / "left", root / "right", blur_threshold=50.0, **kw)
+    r3 = stereo_pass(root / "left", root / "right", blur_threshold=50.0, **kw)
     assert r3.n_detected == N
     # A changed file is detected again, the others come from the cache.
     seq2 = tmp_path / "seq2"
@@ -116,15 +121,15 @@ def test_cache_second_run_detects_nothing(seq, tmp_path):
     img = cv2.imread(str(seq2 / "left" / "0002.png"), cv2.IMREAD_GRAYSCALE)
     img[0, 0] ^= 1
     cv2.imwrite(str(seq2 / "left" / "0002.png"), img)
-    r4 = detect_stereo_sequence(seq2 / "left", seq2 / "right", **kw)
+    r4 = stereo_pass(seq2 / "left", seq2 / "right", **kw)
     assert r4.n_detected == 1
 
 
 def test_parallel_equals_serial(seq):
     root, gt = seq
-    a = detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+    a = stereo_pass(root / "left", root / "right", board=gt["board"],
                                progress=False, workers=1)
-    b = detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+    b = stereo_pass(root / "left", root / "right", board=gt["board"],
                                progress=False, workers=2)
     assert [v.frame for v in a.views] == [v.frame for v in b.views]
     for va, vb in zip(a.views, b.views, strict=True):
@@ -133,7 +138,7 @@ def test_parallel_equals_serial(seq):
 
 def test_selection_cap_and_coverage(seq):
     root, gt = seq
-    res = detect_stereo_sequence(root / "left", root / "right", board=gt["board"],
+    res = stereo_pass(root / "left", root / "right", board=gt["board"],
                                  progress=False, workers=1, max_views=3)
     assert len(res.views) == 3 and len(res.usable) == N
     cov = res.coverage
@@ -163,18 +168,18 @@ def test_selection_cap_and_coverage(seq):
 def test_errors(seq, tmp_path):
     root, gt = seq
     with pytest.raises(MissingFileError, match="does not exist"):
-        detect_stereo_sequence(tmp_path / "nope", root / "right", board=gt["board"],
+        stereo_pass(tmp_path / "nope", root / "right", board=gt["board"],
                                progress=False)
     with pytest.raises(MissingFileError, match="matches no file"):
-        detect_stereo_sequence(str(tmp_path / "x*.png"), root / "right", board=gt["board"],
+        stereo_pass(str(tmp_path / "x*.png"), root / "right", board=gt["board"],
                                progress=False)
     with pytest.raises(SequenceError, match="right camera"):
-        detect_stereo_sequence(root / "left", board=gt["board"], progress=False)
+        stereo_pass(root / "left", board=gt["board"], progress=False)
     # Unreadable image, named.
     d = _copy(seq, tmp_path / "bad")
     (d / "left10.png").write_bytes(b"not a png")
     with pytest.raises(MissingFileError, match="left10.png .*: remove it from the input"):
-        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+        stereo_pass(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=2)
     # Different image sizes in one camera.
     d = _copy(seq, tmp_path / "sizes")
@@ -182,7 +187,7 @@ def test_errors(seq, tmp_path):
     cv2.imwrite(str(d / "right5.png"), cv2.resize(img, (640, 480)))
     with pytest.raises(ImageSizeError, match=r"^1 of 8 right images differ in size from the "
                        r"other 768×576 ones: \S*right5.png \(640×480\); .*move these files"):
-        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+        stereo_pass(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=1)
     # Fewer than 3 usable pairs.
     d = tmp_path / "two"
@@ -191,18 +196,18 @@ def test_errors(seq, tmp_path):
         (d / f"left{5 * i}.png").unlink()
         (d / f"right{5 * i}.png").unlink()
     with pytest.raises(TooFewPairsError, match="only 2 usable pairs"):
-        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=gt["board"],
+        stereo_pass(str(d / "left*"), str(d / "right*"), board=gt["board"],
                                progress=False, workers=1)
     # A board that matches nothing: the message says what was seen.
     with pytest.raises(BoardNotFoundError, match=r"no frame had a 10×7 chessboard") as e:
-        detect_stereo_sequence(str(d / "left*"), str(d / "right*"),
+        stereo_pass(str(d / "left*"), str(d / "right*"),
                                board="chessboard:10x7:0.035", progress=False, workers=2)
     assert "9×6 chessboard" in str(e.value)
     # A file that is no video.
     bad = tmp_path / "bad.mp4"
     bad.write_bytes(b"\x00" * 1000)
     with pytest.raises(MissingFileError, match="bad.mp4"):
-        detect_stereo_sequence(bad, bad, board=gt["board"], progress=False)
+        stereo_pass(bad, bad, board=gt["board"], progress=False)
 
 
 def test_two_videos_of_different_lengths(tmp_path):
@@ -217,12 +222,12 @@ def test_two_videos_of_different_lengths(tmp_path):
         wr.write(frame)
     wr.release()
     cap.release()
-    res = detect_stereo_sequence(tmp_path / "v" / "left.avi", tmp_path / "v" / "right3.avi",
+    res = stereo_pass(tmp_path / "v" / "left.avi", tmp_path / "v" / "right3.avi",
                                  board=gt["board"], out_dir=tmp_path / "out", progress=False,
                                  workers=2)
     assert res.n_pairs == 3 and len(res.views) == 3
     assert [(s, i) for s, i, _ in res.unpaired] == [("left", 3)]
-    again = detect_stereo_sequence(tmp_path / "v" / "left.avi", tmp_path / "v" / "right3.avi",
+    again = stereo_pass(tmp_path / "v" / "left.avi", tmp_path / "v" / "right3.avi",
                                    board=gt["board"], out_dir=tmp_path / "out", progress=False)
     assert again.n_detected == 0
     cache = json.loads((tmp_path / "out" / "detections_cache.json").read_text())
@@ -231,21 +236,21 @@ def test_two_videos_of_different_lengths(tmp_path):
 
 def test_a_huge_frame_is_refused_before_detection(seq, tmp_path, monkeypatch):
     # before: an 8000×8000 frame in a 640×480 sequence was detected (31 s, 2.9 GB) first
-    import rig.io.sequences as sequences
+    import rig.detection.workers as workers
 
     root, gt = seq
     d = _copy(seq, tmp_path / "huge")
     big = np.full((4000, 4000), 128, np.uint8)
     detected = []
-    real_detect = sequences.detect
-    monkeypatch.setattr(sequences, "detect",
+    real_detect = workers.detect
+    monkeypatch.setattr(workers, "detect",
                         lambda img, *a: detected.append(img.shape) or real_detect(img, *a))
     # a PNG, and a JPEG under a .png name: both read from their headers
     for ext in (".png", ".jpg"):
         (d / "left15.png").write_bytes(cv2.imencode(ext, big)[1].tobytes())
         with pytest.raises(ImageSizeError, match=r"^1 of 8 left images differ in size from "
                            r"the other 768×576 ones: \S*left15.png \(4000×4000\)"):
-            detect_stereo_sequence(str(d / "left*.png"), str(d / "right*.png"),
+            stereo_pass(str(d / "left*.png"), str(d / "right*.png"),
                                    board=gt["board"], progress=False, workers=1)
         assert detected == []
     # a format whose header is not read here: refused after decoding, before detection
@@ -253,7 +258,7 @@ def test_a_huge_frame_is_refused_before_detection(seq, tmp_path, monkeypatch):
     cv2.imwrite(str(d / "left15.tif"), big)
     with pytest.raises(ImageSizeError, match=r"^1 of 8 left images differ in size from the "
                        r"other 768×576 ones: \S*left15.tif \(4000×4000\)"):
-        detect_stereo_sequence(str(d / "left*"), str(d / "right*.png"), board=gt["board"],
+        stereo_pass(str(d / "left*"), str(d / "right*.png"), board=gt["board"],
                                progress=False, workers=1)
     assert (4000, 4000) not in detected
 
@@ -277,7 +282,7 @@ def test_a_truncated_avi_drops_its_partial_frame(avi_seq, tmp_path, fraction):
     while cap.grab():
         decoded += 1
     cap.release()
-    res = detect_stereo_sequence(cut, src / "right.avi", board=gt["board"], progress=False,
+    res = stereo_pass(cut, src / "right.avi", board=gt["board"], progress=False,
                                  workers=1, cache=False)
     dropped = [(f, r) for f, r in res.rejected if "cut short" in r]
     assert len(dropped) == 1
@@ -311,7 +316,7 @@ def test_every_odd_size_is_named_in_the_stereo_pass_too(seq, tmp_path):
         img = cv2.imread(str(d / name), cv2.IMREAD_GRAYSCALE)
         cv2.imwrite(str(d / name), cv2.resize(img, (769, 577)))
     with pytest.raises(ImageSizeError) as e:
-        detect_stereo_sequence(str(d / "left*"), str(d / "right*"), board=seq[1]["board"],
+        stereo_pass(str(d / "left*"), str(d / "right*"), board=seq[1]["board"],
                                progress=False, workers=1)
     msg = str(e.value)
     assert msg.startswith("2 of 8 left images differ in size from the other 768×576 ones: ")
@@ -325,7 +330,7 @@ def test_frames_counted_from_packets_as_decoding_counts_them(tmp_path_factory, t
                                                              fraction, fmt):
     """The frame count read from the encoded packets (no decoding) is the count of frames
     that decode, whole or cut short (the oracle: grab() with decoding)."""
-    from rig.io.sequences import _Camera, _video_length
+    from rig.io.video import video_length
 
     src = tmp_path_factory.getbasetemp() / f"count_{fmt}"
     if not (src / f"left.{fmt}").is_file():
@@ -340,9 +345,9 @@ def test_frames_counted_from_packets_as_decoding_counts_them(tmp_path_factory, t
     cap.release()
     if decoded == 0:  # an mp4 cut before its index does not open at all
         with pytest.raises((MissingFileError, VideoDecodeError)):
-            _video_length(_Camera("video", video=cut))
+            video_length(cut)
         return
-    assert _video_length(_Camera("video", video=cut)) == decoded
+    assert video_length(cut) == decoded
 
 
 def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
@@ -351,7 +356,7 @@ def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
     seeks extremes, kept it and the stereo refinement did not converge)."""
     from types import SimpleNamespace
 
-    from rig.io.sequences import _usable_views
+    from rig.detection.usable import usable_views
     from rig.targets.detect import MIN_CHESSBOARD_CORNERS, Detection, DetectorSettings
 
     board = parse_board("chessboard:9x6:0.035")
@@ -367,7 +372,7 @@ def test_a_pair_sharing_fewer_corners_than_a_found_board_is_rejected():
                2: (found(range(1, 54)), found(list(range(n)))),  # one fewer in common
                3: (found(range(0, 54, 2)), found(range(1, 54, 2)))}  # none in common
     name = SimpleNamespace(name=lambda i: f"frame{i}")
-    views, rejected, n_l, n_r = _usable_views(SimpleNamespace(left=name, right=name), results,
+    views, rejected, n_l, n_r = usable_views(SimpleNamespace(left=name, right=name), results,
                                               4, {}, board, DetectorSettings())
     assert [v.frame for v in views] == [0, 1] and n_l == n_r == 4
     assert len(views[1].ids) == n

@@ -13,7 +13,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-import rig.io.sequences as sequences
+import rig.detection.workers as workers
 from rig.io.bags import header_stamp_ns
 from rig.pipeline import calibrate_rig
 from rig.synth.motion import make_free_running_sequence
@@ -28,7 +28,7 @@ def counted(monkeypatch):
     from rosbags.highlevel import AnyReader
 
     counts: Counter = Counter()
-    real_detect, real_deserialize = sequences.detect, AnyReader.deserialize
+    real_detect, real_deserialize = workers.detect, AnyReader.deserialize
 
     def detect(*args, **kwargs):
         counts["detect"] += 1
@@ -38,7 +38,7 @@ def counted(monkeypatch):
         counts["deserialize"] += 1
         return real_deserialize(self, raw, typ)
 
-    monkeypatch.setattr(sequences, "detect", detect)
+    monkeypatch.setattr(workers, "detect", detect)
     monkeypatch.setattr(AnyReader, "deserialize", deserialize)
     return counts
 

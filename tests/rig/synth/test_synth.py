@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from calibration.poses import rvec_from_rotation
-from rig.io.sequences import detect_stereo_sequence
+from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.io.frames import open_stereo
 from rig.synth.render import (
     DEFAULT_BOARD,
     default_rig,
@@ -87,8 +88,8 @@ def test_png_sequence_round_trip(tmp_path, rig):
     assert saved["board"] == gt["board"] == DEFAULT_BOARD and len(saved["frames"]) == 6
     truth_rig = rig_from_truth_dict(saved["rig"])
     np.testing.assert_allclose(truth_rig.T, rig.T)
-    res = detect_stereo_sequence(tmp_path / "seq" / "left", tmp_path / "seq" / "right",
-                                 board=saved["board"], progress=False, workers=1)
+    res = detect_stereo_sequence(open_stereo(tmp_path / "seq" / "left", tmp_path / "seq" / "right"),
+                                 parse_board(saved["board"]), progress=False, workers=1)
     assert len(res.views) == 6 and not res.rejected and not res.unpaired
     board = parse_board(saved["board"])
     errs = []
@@ -120,8 +121,9 @@ def test_videos_read_back(tmp_path, fmt, sbs):
             n += 1
         assert n == 3
     if sbs:
-        res = detect_stereo_sequence(tmp_path / gt["files"]["stereo"], side_by_side=True,
-                                     board=gt["board"], progress=False, workers=1)
+        res = detect_stereo_sequence(open_stereo(tmp_path / gt["files"]["stereo"],
+                                                 side_by_side=True),
+                                     parse_board(gt["board"]), progress=False, workers=1)
         assert len(res.views) == 3
         assert res.image_size_left == res.image_size_right == (768, 576)
 

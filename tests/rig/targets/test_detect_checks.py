@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from calibration.poses import rvec_from_rotation
-from rig.io.sequences import detect_stereo_sequence
+from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.io.frames import open_stereo
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
 from rig.synth.render import make_stereo_sequence, rig_from_truth_dict
 from rig.targets.boards import parse_board
@@ -116,8 +117,8 @@ def test_partial_chessboard_view_goes_through_sequences(tmp_path):
     centre = np.rint(uv[k] + 0.25 * spacing).astype(int)
     cv2.circle(img, (int(centre[0]), int(centre[1])), int(0.3 * spacing), 255, -1)
     cv2.imwrite(str(path), img)
-    res = detect_stereo_sequence(tmp_path / "left", tmp_path / "right", board=board,
-                                 cache=False, progress=False, workers=1)
+    res = detect_stereo_sequence(open_stereo(tmp_path / "left", tmp_path / "right"),
+                                 parse_board(board), cache=False, progress=False, workers=1)
     view = next(v for v in res.views if v.frame == 0)
     assert k not in view.ids and len(view.ids) == board.n_points - 1
     np.testing.assert_array_equal(view.object_points, board.object_points()[view.ids])

@@ -2,7 +2,7 @@
 
 A 2-minute 30 fps recording holds 3600 pairs, of which neighbours are near-duplicates (the
 board moves a few pixels per frame); the calibration keeps at most ``max_views`` (40) of
-them, chosen for coverage (:func:`rig.io.sequences.select_views`).  Detecting all of them
+them, chosen for coverage (:func:`rig.detection.selection.select_views`).  Detecting all of them
 costs about 25 ms per pair and core; pre-screening picks the few worth detecting:
 
 1. *Sample* (:func:`prescreen_stride`): every ``stride``-th pair, ``stride`` set so that
@@ -22,9 +22,9 @@ costs about 25 ms per pair and core; pre-screening picks the few worth detecting
    (:func:`rig.targets.detect.rough_detection`: the grid at half size on frames at least
    960 px wide, not refined, not checked; about half a full detection's time), the views
    are chosen on the rough corners for the calibration's precision (a greedy D-optimal
-   design, :mod:`rig.stereo.view_design`), and only the views chosen, with a quarter more
+   design, :mod:`rig.detection.view_design`), and only the views chosen, with a quarter more
    as spares, are refined and checked, on the surroundings of the board that the scan kept
-   of their frames (no second decode; :func:`rig.io.sequences._verified_selection`): the
+   of their frames (no second decode; :func:`rig.detection.verification.verified_selection`): the
    same corners as a full detection's, about 50 of 600 pairs verified.
 
 ``tests/bench/bench_long_recording.py`` measures the wall time and the calibration's σ against

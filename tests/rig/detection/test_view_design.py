@@ -1,4 +1,4 @@
-"""The D-optimal view design (rig.stereo.view_design) against closed forms: the information
+"""The D-optimal view design (rig.detection.view_design) against closed forms: the information
 of a stereo view against finite differences of OpenCV's projection, the eliminated pose
 against the inverse of the full information, and the greedy order against a direct
 evaluation of every candidate's weighted variances."""
@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rig.stereo.view_design import (
+from rig.detection.view_design import (
     N_INTRINSICS,
     a_optimal_order,
     scale_weights,

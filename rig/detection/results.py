@@ -1,0 +1,210 @@
+"""What the detection passes return: the kept views of a stereo sequence or of one camera,
+and one camera's stream detected frame by frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rig.io.frames import CameraFrames
+from rig.targets.boards import Board
+
+__all__ = ["CameraDetections", "CameraStream", "CameraView", "StereoDetections", "StereoView"]
+
+
+@dataclass
+class StereoView:
+    """One kept view: the corners seen in both images.
+
+    Attributes
+    ----------
+    frame : int
+        Index of the pair in the sequence.
+    ids : array, shape (M,)
+        Corner ids (into ``board.object_points()``) seen in both views.
+    left, right : array, shape (M, 2)
+        Their pixels in the left and right images.
+    object_points : array, shape (M, 3)
+    names : (str, str)
+        Left and right frame names (file or ``video#index``).
+    """
+
+    frame: int
+    ids: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    object_points: np.ndarray
+    names: tuple[str, str] = ("", "")
+
+
+@dataclass
+class StereoDetections:
+    """Result of :func:`rig.detection.stereo_pass.detect_stereo_sequence`.
+
+    Attributes
+    ----------
+    board : Board
+    views : list of StereoView
+        The kept (selected) views, in frame order.
+    usable : list of int
+        Every frame whose pair was usable (before selection).
+    rejected : list of (int, str)
+        ``(frame, reason)`` of the rejected pairs.
+    unpaired : list of (str, int, str)
+        ``(side, index, name)`` of frames without a partner in the other sequence.
+    coverage : dict
+        ``{"left": {"X": {...}, "Y": ..., "size": ..., "skew": ...}, "right": ...,
+        "n_views": int}``, each measure ``{"min", "max", "progress"}``.
+    image_size_left, image_size_right : (int, int)
+    n_pairs : int
+    cache_path : Path or None
+    n_detected : int
+        Pairs actually detected in this run.
+    n_skipped : int
+        Pairs the pre-screening left undetected (:mod:`rig.detection.prescreen`).
+    n_unverified : int
+        Pairs the pre-screening scanned, where the board's rough corners were found in both
+        views, but that the view selection did not need: not verified (neither usable nor
+        rejected; :func:`rig.targets.detect.rough_detection`).
+    n_cached : int
+        Pairs whose detections came from the cache.
+    """
+
+    board: Board
+    views: list[StereoView]
+    usable: list[int]
+    rejected: list[tuple[int, str]]
+    unpaired: list[tuple[str, int, str]]
+    coverage: dict
+    image_size_left: tuple[int, int]
+    image_size_right: tuple[int, int]
+    n_pairs: int
+    cache_path: Path | None = None
+    n_detected: int = 0
+    n_skipped: int = 0
+    n_unverified: int = 0
+    n_cached: int = 0
+    #: How the streams were put in time
+    #: (:func:`rig.detection.synchronized.detect_synchronized`), or None.
+    sync: dict | None = None
+
+    @property
+    def frames(self) -> list[int]:
+        return [v.frame for v in self.views]
+
+    def summary(self) -> str:
+        lines = [
+            f"{self.n_pairs} pairs, {len(self.usable)} usable, {len(self.views)} kept, "
+            f"{len(self.rejected)} rejected, {len(self.unpaired)} unpaired "
+            f"({self.n_detected} detected"
+            + (f", {self.n_cached} from the cache" if self.n_cached else "")
+            + (f", {self.n_skipped} skipped by the pre-screening" if self.n_skipped else "")
+            + (f", {self.n_unverified} with the board scanned but not needed by the view "
+               "selection" if self.n_unverified else "") + ")"
+        ]
+        for cam in ("left", "right"):
+            c = self.coverage.get(cam, {})
+            lines.append(f"  {cam}: " + "  ".join(
+                f"{k} {v['min']:.2f}–{v['max']:.2f} ({100 * v['progress']:.0f}%)"
+                for k, v in c.items()))
+        for f, r in self.rejected[:10]:
+            lines.append(f"  rejected frame {f}: {r}")
+        if len(self.rejected) > 10:
+            lines.append(f"  ... and {len(self.rejected) - 10} more rejected")
+        for side, i, name in self.unpaired[:10]:
+            lines.append(f"  unpaired {side} frame {i}: {name}")
+        if self.sync:
+            lines.append("  sync: " + self.sync["text"])
+        return "\n".join(lines)
+
+
+@dataclass
+class CameraView:
+    """One kept view of a single camera.
+
+    Attributes
+    ----------
+    frame : int
+        Index of the frame in the sequence.
+    ids : array, shape (M,)
+        Corner ids (into ``board.object_points()``), sorted.
+    corners : array, shape (M, 2)
+        Their pixels.
+    object_points : array, shape (M, 3)
+    name : str
+        The frame's file (or ``video#index``).
+    """
+
+    frame: int
+    ids: np.ndarray
+    corners: np.ndarray
+    object_points: np.ndarray
+    name: str = ""
+
+
+@dataclass
+class CameraDetections:
+    """Result of :func:`rig.detection.camera_pass.detect_camera_sequence` (one camera's
+    :class:`StereoDetections`).
+
+    Attributes
+    ----------
+    board : Board
+    views : list of CameraView
+        The kept (selected) views, in frame order.
+    usable : list of int
+    rejected : list of (int, str)
+        ``(frame, reason)``.
+    coverage : dict
+        ``{"camera": {"X": {...}, ...}, "n_views": int}``.
+    image_size : (int, int)
+    n_frames, n_detected : int
+    cache_path : Path or None
+    names : list of str
+        Every frame's name.
+    """
+
+    board: Board
+    views: list[CameraView]
+    usable: list[int]
+    rejected: list[tuple[int, str]]
+    coverage: dict
+    image_size: tuple[int, int]
+    n_frames: int
+    cache_path: Path | None = None
+    n_detected: int = 0
+    names: list = field(default_factory=list)
+
+    @property
+    def frames(self) -> list[int]:
+        return [v.frame for v in self.views]
+
+    def summary(self) -> str:
+        c = self.coverage.get("camera", {})
+        lines = [f"{self.n_frames} frames, {len(self.usable)} usable, {len(self.views)} kept, "
+                 f"{len(self.rejected)} rejected ({self.n_detected} detected, the rest from "
+                 "the cache)",
+                 "  camera: " + "  ".join(f"{k} {v['min']:.2f}–{v['max']:.2f} "
+                                          f"({100 * v['progress']:.0f}%)" for k, v in c.items())]
+        lines += [f"  rejected frame {f} ({self.names[f]}): {r}" for f, r in self.rejected[:10]]
+        if len(self.rejected) > 10:
+            lines.append(f"  ... and {len(self.rejected) - 10} more rejected")
+        return "\n".join(lines)
+
+
+@dataclass
+class CameraStream:
+    """:class:`CameraFrames` with the board detected in every frame.
+
+    ``n_detected``: frames detected in this run (the others came from the cache).
+    """
+
+    frames: CameraFrames
+    detections: list
+    n_detected: int = 0
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return tuple(self.detections[0].image_size) if self.detections else (0, 0)
