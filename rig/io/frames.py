@@ -90,8 +90,9 @@ class CameraFrames:
     times: np.ndarray | None = None
     stamp_source: str = ""
     source: str = ""
-    _hash: str | None = field(default=None, repr=False, compare=False)
-    _names: list | None = field(default=None, repr=False, compare=False)
+    # computed once, on first use (a video's content hash reads the whole file)
+    _hash: str | None = field(default=None, init=False, repr=False, compare=False)
+    _names: list | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def kind(self) -> str:
@@ -108,10 +109,9 @@ class CameraFrames:
 
     @property
     def names(self) -> list[str]:
-        """Every frame's name (of a video: of its stamped frames, once read)."""
+        """Every frame's name (of a video or a bag: of its stamped frames)."""
         if self._names is None:
-            n = {"images": lambda: len(self.paths), "bag": lambda: len(self.bag.stamps_ns),
-                 "video": lambda: len(self.times)}[self.kind]()
+            n = len(self.paths) if self.kind == "images" else len(self.times)
             self._names = [self.name(i) for i in range(n)]
         return self._names
 

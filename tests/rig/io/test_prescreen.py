@@ -1,4 +1,4 @@
-"""Pre-screening of long recordings (rig.io.prescreen) against exhaustive detection."""
+"""Pre-screening of long recordings (rig.detection.prescreen) against exhaustive detection."""
 
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
         sd_full = full.stereo.std[f"{name}.fx"]
         # the pre-screened estimate lies within the exhaustive one's 3σ of it, and of the
         # truth; its σ is below the exhaustive one's: its views are chosen for precision
-        # (rig.stereo.view_design; 0.53 of it here, 0.58 with the coverage spread)
+        # (rig.detection.view_design; 0.53 of it here, 0.58 with the coverage spread)
         assert abs(f_fast - f_full) <= 3 * sd_full
         assert abs(f_fast - truth_fx) <= 3 * (sd_full + fast.stereo.std[f"{name}.fx"])
         assert fast.stereo.std[f"{name}.fx"] <= sd_full
