@@ -54,13 +54,13 @@ def what_is_seen(img: np.ndarray, board: Board) -> list[str]:
     return seen
 
 
-def board_not_found(src: StereoSource, counts, n_pairs: int, board: Board
+def board_not_found(src: StereoSource, n_pairs: int, board: Board
                      ) -> BoardNotFoundError:
     """The error when no frame had the board: says what the first left frame shows."""
     seen = []
     try:
         first = read_image(src.left.paths[0]) if src.left.kind == "images" else \
-            next(iter(iter_pairs(src, counts)))[1]
+            next(iter(iter_pairs(src)))[1]
         seen = what_is_seen(first, board)
     except (SequenceError, StopIteration):
         pass

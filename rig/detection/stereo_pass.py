@@ -145,7 +145,7 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
              for k, (side, cam) in enumerate((("left", src.left), ("right", src.right)))}
     usable, rejected, n_l, n_r = usable_views(src, results, n_pairs, partial, board, settings)
     if n_pairs and n_l == 0 and n_r == 0:
-        raise board_not_found(src, counts, n_pairs, board)
+        raise board_not_found(src, n_pairs, board)
     if len(usable) < min_pairs:
         raise too_few_pairs(usable, rejected, unpaired, n_pairs, n_l, n_r, min_pairs)
 
@@ -194,7 +194,7 @@ def _detect_todo(src: StereoSource, counts, todo: list[int], partial: dict, resu
     crops: dict[int, tuple] = {}
     still = _detect_pairs(src, counts, todo, partial, rough, board, settings, prescreen,
                           stride, workers, progress, worker=scan_pair, crops=crops)
-    chosen, verified = verified_selection(src, counts, rough, crops, results, board,
+    chosen, verified = verified_selection(src, rough, crops, results, board,
                                            settings, max_views, workers, progress)
     no_board = [i for i, pair in rough.items() if not any(map(board_seen, pair))]
     n_half = sum(not (dl.found and dr.found) for dl, dr in rough.values())
@@ -250,7 +250,7 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
             if prescreen else None
 
         def tasks_of_moved():
-            for i, gl, gr in iter_pairs(src, counts, todo_set.__contains__):
+            for i, gl, gr in iter_pairs(src, todo_set.__contains__):
                 if gate is None or gate.moved(gl, gr):
                     if crops is not None:
                         in_flight[i] = (gl, gr)

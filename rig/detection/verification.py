@@ -68,7 +68,7 @@ def uncropped(crop, size: tuple[int, int]) -> np.ndarray:
 SPARE_VIEWS = 0.25
 
 
-def verified_selection(src: StereoSource, counts, rough: dict, crops: dict, results: dict,
+def verified_selection(src: StereoSource, rough: dict, crops: dict, results: dict,
                         board: Board, settings: DetectorSettings, max_views: int,
                         workers: int | None, progress: bool) -> tuple[list[int], list[int]]:
     """The views chosen among scanned pairs, verified: their detections go to ``results``.
@@ -110,7 +110,7 @@ def verified_selection(src: StereoSource, counts, rough: dict, crops: dict, resu
         verified += need
         bar = tqdm(total=len(need), desc="verifying", unit="pair", disable=not progress)
         tasks = ((i, gl, gr, board, settings, (rough[i][0].corners, rough[i][1].corners))
-                 for i, gl, gr in frames_to_verify(src, counts, need, crops, rough))
+                 for i, gl, gr in frames_to_verify(src, need, crops, rough))
         try:
             for i, dl, dr in run_pass(verify_pair, tasks, n_workers if len(need) > 1 else 1):
                 results[i] = (dl, dr)
@@ -124,7 +124,7 @@ def verified_selection(src: StereoSource, counts, rough: dict, crops: dict, resu
     return [], verified
 
 
-def frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,
+def frames_to_verify(src: StereoSource, frames: list[int], crops: dict,
                       rough: dict):
     """Yield (i, left_gray, right_gray) of the pairs ``frames``: from their crops where the
     scan kept them (:func:`uncropped`), the others decoded again
@@ -137,4 +137,4 @@ def frames_to_verify(src: StereoSource, counts, frames: list[int], crops: dict,
         else:
             again.append(i)
     if again:
-        yield from pairs_of(src, counts, sorted(again))
+        yield from pairs_of(src, sorted(again))

@@ -281,7 +281,7 @@ def read_image(path: Path) -> np.ndarray:
     return img
 
 
-def iter_pairs(src: StereoSource, start_counts, wanted=None):
+def iter_pairs(src: StereoSource, wanted=None):
     """Yield (i, left_gray, right_gray) of a stereo source's pairs, in order.
 
     ``wanted(i) -> bool`` (optional): pairs it refuses are not decoded (videos only
@@ -334,11 +334,11 @@ def _skip_pair(src: StereoSource, cap_left, cap_right, i: int) -> bool:
     return ok
 
 
-def pairs_of(src: StereoSource, counts, frames: list[int]):
+def pairs_of(src: StereoSource, frames: list[int]):
     """Yield (i, left_gray, right_gray) of the given pairs, in order, decoding no further
     than the last of them."""
     left = set(frames)
-    pairs = iter_pairs(src, counts, left.__contains__)
+    pairs = iter_pairs(src, left.__contains__)
     try:
         for i, gl, gr in pairs:
             yield i, gl, gr
