@@ -1,6 +1,6 @@
 """Diverse subsets of views: the greedy farthest-point order, and cross-validation folds.
 
-The view selection of ``rig calibrate`` (:func:`rig.io.sequences.select_views`) keeps the
+The view selection of ``rig calibrate`` (:func:`rig.detection.selection.select_views`) keeps the
 first views of :func:`farthest_point_order` in the space of the board's X, Y, size and skew
 in the image (ROS ``camera_calibration``'s measures).  The same order deals the views into
 cross-validation folds (:func:`diversity_folds`): rank j goes to fold j mod K, so each fold

@@ -141,7 +141,7 @@ class Terminated(BaseException):
 
 
 class SequenceError(RigError, ValueError):
-    """Base class of the errors of recorded sequences (:mod:`rig.io.sequences`)."""
+    """Base class of the errors of recorded sequences (:mod:`rig.detection`)."""
 
 
 class MissingFileError(SequenceError):

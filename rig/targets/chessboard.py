@@ -255,7 +255,7 @@ def rough_detection(image_gray: np.ndarray, board: ChessBoard | str,
     The grid step of :func:`rig.targets.detect` alone (module doc): the corners, in canonical
     order, lie within about a pixel of the verified ones (at half size with
     ``settings.coarse_first``), which is enough to choose views by where the board is
-    (:mod:`rig.io.prescreen`); ``detect(img, board, settings, start=rough.corners)`` then
+    (:mod:`rig.detection.prescreen`); ``detect(img, board, settings, start=rough.corners)`` then
     refines and checks them as :func:`rig.targets.detect` would its own (the windows are
     sized from the refined grid, :func:`rig.targets.saddles.verified_corners`, so the corners
     do not depend on the start).  The blur check is made on them.  Only for a chessboard

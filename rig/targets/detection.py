@@ -99,7 +99,7 @@ class DetectorSettings:
         full-size path's to the refinement's tolerance (within 0.003 px: the windows are
         sized from the refined grid, :func:`rig.targets.saddles.verified_corners`).  Set
         by the long-recording
-        pre-screening (:mod:`rig.io.prescreen`).
+        pre-screening (:mod:`rig.detection.prescreen`).
     """
 
     chessboard_method: str = "auto"

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from calibration.poses import rvec_from_rotation
-from rig.io.sequences import detect_stereo_sequence
+from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.io.frames import open_stereo
 from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views
 from rig.synth.render import make_stereo_sequence, rig_from_truth_dict
 from rig.targets import Detection, DetectorSettings, detect
@@ -117,8 +118,8 @@ def test_partial_chessboard_view_goes_through_sequences(tmp_path):
     centre = np.rint(uv[k] + 0.25 * spacing).astype(int)
     cv2.circle(img, (int(centre[0]), int(centre[1])), int(0.3 * spacing), 255, -1)
     cv2.imwrite(str(path), img)
-    res = detect_stereo_sequence(tmp_path / "left", tmp_path / "right", board=board,
-                                 cache=False, progress=False, workers=1)
+    res = detect_stereo_sequence(open_stereo(tmp_path / "left", tmp_path / "right"),
+                                 parse_board(board), cache=False, progress=False, workers=1)
     view = next(v for v in res.views if v.frame == 0)
     assert k not in view.ids and len(view.ids) == board.n_points - 1
     np.testing.assert_array_equal(view.object_points, board.object_points()[view.ids])
@@ -128,7 +129,7 @@ def test_partial_chessboard_view_goes_through_sequences(tmp_path):
 def test_corners_do_not_depend_on_where_the_finder_put_them(hard_views):
     # before: the symmetry windows were sized from the finder's grid, and a saddle's centre
     # of symmetry moves a little with its window: the same corner came out up to 0.03 px
-    # apart from a search at full and at half size (rig.io.prescreen); now the windows are
+    # apart from a search at full and at half size (rig.detection.prescreen); now the windows are
     # sized again from the refined grid
     from rig.targets import rough_detection
 
