@@ -126,6 +126,11 @@ class CalibrationResult:
     rejected : list of RejectedCorner
     elapsed : float
         Seconds.
+    normal_blocks : (A, B, C) or None
+        JᵀJ at the optimum for unit noise by blocks (:func:`calibration.refine.arrowhead_blocks`:
+        A (m, m) the free intrinsics, B (V, m, 6), C (V, 6, 6) each view's pose), so that
+        ``sigma² (JᵀJ)⁻¹`` is the covariance of every parameter, poses included
+        (:mod:`calibration.projection_uncertainty` propagates it to projections).
     """
 
     camera: CameraModel
@@ -157,6 +162,7 @@ class CalibrationResult:
     loss: str = "linear"
     rejected: list = field(default_factory=list)
     elapsed: float = 0.0
+    normal_blocks: tuple | None = None
 
     @property
     def n_views(self) -> int:
@@ -407,6 +413,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
 
     n_params = int(free.sum()) + 6 * obs.n_views
     st = _statistics(obs, res.residuals, n_params)
+    if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
+        res.blocks = BundleProblem(obs, res.params, res.free, lens=lens).normal_blocks(res.x)[1:4]
     cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0)
     _check_focal_determined(cov_unit, res.params)
     cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
@@ -425,7 +433,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_linear=CameraModel.from_params(p_lin, image_size=size, lens=lens),
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
-        rejected=rejected, elapsed=time.perf_counter() - t0, **st)
+        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks, **st)
 
 
 def _check_options(loss: str, f_scale, lens: str) -> None:

@@ -197,6 +197,11 @@ class StereoCalibrationResult:
         The single-camera calibrations it started from.
     R0, T0 : the robust initial relative pose.
     nit, nfev, status, message : solver diagnostics.
+    normal_blocks : (A, B, C) or None
+        JᵀJ of the joint refinement at the optimum for unit noise, by blocks: A over the
+        parameters of ``covariance_names``, B (V, m, 6) and C (V, 6, 6) over the board poses
+        ``T_left_board``; ``sigma² (JᵀJ)⁻¹`` is the covariance of every parameter
+        (:mod:`calibration.projection_uncertainty`).
     """
 
     left: CameraModel
@@ -231,6 +236,7 @@ class StereoCalibrationResult:
     elapsed: float = 0.0
     covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     covariance_names: tuple = ()
+    normal_blocks: tuple | None = None
 
     @property
     def rvec(self) -> np.ndarray:
@@ -400,7 +406,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         baseline=float(np.linalg.norm(t_rl)), std=std, std_rvecs=std_pose[:, :3],
         std_tvecs=std_pose[:, 3:], sigma=sigma, mono_left=mono_l, mono_right=mono_r, R0=R0,
         T0=T0, model=model, nit=nit, nfev=nfev, status=status, message=message,
-        elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names))
+        elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names),
+        normal_blocks=problem.final_blocks)
 
 
 def _initial_extrinsics(mono_l, mono_r) -> tuple[np.ndarray, np.ndarray]:

@@ -8,7 +8,9 @@ Formats
     (chessboards), ``camera_matrix`` (3×3), ``distortion_coefficients`` (1×5, k3 = 0),
     ``avg_reprojection_error`` (rms, px), ``per_view_reprojection_errors`` (V×1) and
     ``extrinsic_parameters`` (V×6: rvec, tvec of ``T_cam_board``, board units).
-``.json`` — everything: the camera, the uncertainty and the provenance (as a rig.json).
+``.json`` — everything: the camera, the uncertainty and the provenance (as a rig.json);
+    ``uncertainty.projection`` holds what ``rig uncertainty`` / ``rig compare`` need
+    (:mod:`rig.io.projectionfields`).
 ROS camera_info — one file, ``DIR/camera.yaml``, with identity rectification and
     ``P = [K | 0]``.
 
@@ -31,6 +33,7 @@ from rig.io.atomic import (
     check_output_dir,
     check_output_file,
 )
+from rig.io.projectionfields import FIELDS_KEY, camera_projection_fields
 from rig.io.rigfiles import (
     JSON_SUFFIXES,
     OPENCV_SUFFIXES,
@@ -108,8 +111,19 @@ def camera_to_dict(cc) -> dict:
     provenance = pop_provenance(meta)
     return jsonable({"format": CAMERA_FORMAT_NAME, "format_version": CAMERA_FORMAT_VERSION,
                      "model": meta.pop("model"), "camera": cc.result.camera.to_dict(),
-                     "uncertainty": cc.uncertainty, "provenance": provenance, "meta": meta},
+                     "uncertainty": uncertainty_with_projection_fields(cc),
+                     "provenance": provenance, "meta": meta},
                     "camera")
+
+
+def uncertainty_with_projection_fields(cc) -> dict:
+    """``cc.uncertainty`` with the projection-uncertainty fields
+    (:mod:`rig.io.projectionfields`: board poses, σ, normal blocks, the views' extents)
+    under ``"projection"``, when the result carries its normal blocks."""
+    if getattr(cc.result, "normal_blocks", None) is None:
+        return cc.uncertainty
+    return {**cc.uncertainty, FIELDS_KEY: camera_projection_fields(
+        cc.result, [v.object_points for v in cc.detections.views])}
 
 
 def camera_output_texts(cc, outputs, camera_info_dir=None) -> list[tuple[Path, str]]:
