@@ -92,12 +92,13 @@ def stereo_projection_fields(stereo, board_points) -> dict:
                    stereo.normal_blocks, board_points)
 
 
-def _array(d: dict, key: str, path: Path, shape: tuple) -> np.ndarray:
-    """``d[key]`` as a finite float array of ``shape`` (−1: any length), or a RigFileError."""
-    where = f"uncertainty.{FIELDS_KEY}.{key}"
+def _array(d: dict, key, path: Path, shape: tuple, within: str = "") -> np.ndarray:
+    """``d[key]`` as a finite float array of ``shape`` (−1: any length), or a RigFileError
+    naming ``uncertainty.projection.<within><key>``."""
+    where = f"uncertainty.{FIELDS_KEY}.{within}" + (key if isinstance(key, str) else f"[{key}]")
     try:
         a = np.asarray(d[key], dtype=float)
-    except KeyError:
+    except (KeyError, IndexError):
         raise RigFileError(f"{path}: missing key {where!r}; calibrate again to write it",
                            path, where) from None
     except (TypeError, ValueError):
@@ -148,7 +149,7 @@ def projection_fields(doc: dict, path) -> dict:
                            "parameter names; calibrate again", path,
                            f"uncertainty.{FIELDS_KEY}.normal.names")
     m = len(names)
-    blocks = tuple(_array(normal, k, path, s)
+    blocks = tuple(_array(normal, k, path, s, "normal.")
                    for k, s in (("A", (m, m)), ("B", (V, m, 6)), ("C", (V, 6, 6))))
     extent = f.get("board_extent")
     if not (isinstance(extent, list) and len(extent) == V):
@@ -161,7 +162,8 @@ def projection_fields(doc: dict, path) -> dict:
                            f"≥ 0 px, got {sigma!r}", path, f"uncertainty.{FIELDS_KEY}.sigma_px")
     return {"sigma_px": float(sigma), "rvecs": rvecs, "tvecs": _array(f, "tvecs", path, (V, 3)),
             "names": names, "normal": blocks,
-            "board_extent": [_array({"p": p}, "p", path, (-1, 2)) for p in extent]}
+            "board_extent": [_array(extent, i, path, (-1, 2), "board_extent")
+                             for i in range(V)]}
 
 
 def camera_covariance_from_doc(doc: dict, path, camera: CameraModel, side: str | None = None

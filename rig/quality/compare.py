@@ -38,6 +38,7 @@ from rig.quality.uncertainty import (
     GRID_WIDTH,
     check_outputs,
     colour_bar,
+    distance_text,
     draw_views,
     image_axes,
     write_outputs,
@@ -118,11 +119,11 @@ def plot_diff(maps: list[dict], a_name: str, b_name: str) -> bytes:
         ax.plot([], [], color="lime", lw=1.4, label="covered by both")
         draw_views(ax, m["polygons"][0], "cyan", "A's views")
         draw_views(ax, m["polygons"][1], "white", "B's views")
-        where = "infinity" if m["distance"] is None else f"{m['distance']:.3g} (board units)"
         r = m["ratio"]
         image_axes(ax, m["image_size"],
                    f"{m['camera']}: |Δq| after a fitted {m['rotation_deg']:.3f}° rotation, at "
-                   f"{where}\ncovered: median {m['median_px']:.2f} px, max {m['max_px']:.2f} px"
+                   f"{distance_text(m['distance'])}\ncovered: median {m['median_px']:.2f} px, "
+                   f"max {m['max_px']:.2f} px"
                    f"; |Δq| / (σA + σB) max {r['max']:.2f}")
         ax.legend(loc="lower right", fontsize=7, framealpha=0.6)
         colour_bar(fig, mesh, ax, "projection difference |q_B − q_A| (px)")

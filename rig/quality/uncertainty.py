@@ -132,8 +132,8 @@ def plot_uncertainty(maps: list[dict], source: str) -> bytes:
             ax.clabel(cs, fmt="%g px", fontsize=7)
         draw_views(ax, m["polygons"])
         image_axes(ax, m["image_size"],
-                   f"{m['camera']} ({m['lens']}): 1σ of the projection at {m['distance']:.3g} "
-                   f"(board units)\ncentre {m['centre_px']:.2f} px, corner "
+                   f"{m['camera']} ({m['lens']}): 1σ of the projection at "
+                   f"{distance_text(m['distance'])}\ncentre {m['centre_px']:.2f} px, corner "
                    f"{_fmt(m['corner_px'])} px, median {_fmt(m['median_px'])} px, "
                    f"{m['n_views']} views")
         ax.legend(loc="lower right", fontsize=7, framealpha=0.6)
@@ -157,6 +157,11 @@ def colour_bar(fig, mesh, ax, label: str):
     cb.ax.tick_params(which="minor", labelsize=7)
     cb.set_label(label)
     return cb
+
+
+def distance_text(d) -> str:
+    """A distance for the reader: None (JSON) or inf is infinity."""
+    return "infinity" if d is None or np.isinf(d) else f"{d:.3g} (board units)"
 
 
 def _fmt(x) -> str:
@@ -230,7 +235,7 @@ def run_uncertainty(cal_path, distance: float | None = None,
 def summary_lines(doc: dict) -> list[str]:
     """One line per camera of :func:`run_uncertainty`'s document."""
     cams = doc["cameras"].values() if "cameras" in doc else [doc]
-    return [f"{m['camera']}: projection 1σ at {m['distance']:.3g} — centre "
+    return [f"{m['camera']}: projection 1σ at {distance_text(m['distance'])} — centre "
             f"{_fmt(m['centre_px'])} px, corner {_fmt(m['corner_px'])} px, median "
             f"{_fmt(m['median_px'])} px (over the views' boards "
             f"{_fmt(m['median_covered_px'])} px)" for m in cams]
