@@ -126,10 +126,11 @@ def plot_diff(maps: list[dict], a_name: str, b_name: str) -> bytes:
                    f"max {m['max_px']:.2f} px"
                    f"; |Δq| / (σA + σB) max {r['max']:.2f}")
         ax.legend(loc="lower right", fontsize=7, framealpha=0.6)
-        colour_bar(fig, mesh, ax, "projection difference |q_B − q_A| (px)")
+        colour_bar(fig, mesh, ax, "projection difference |q_B − q_A| (px)",
+                   "max" if float(diff.max()) > hi else "neither")
     fig.suptitle(f"projection difference of B = {b_name} against A = {a_name}", fontsize=10)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
+    fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     return buf.getvalue()
 

@@ -141,16 +141,17 @@ def plot_uncertainty(maps: list[dict], source: str) -> bytes:
     fig.suptitle(f"projection uncertainty of {source} (noise σ "
                  f"{maps[0]['noise_sigma_px']:.3g} px, board poses included)", fontsize=10)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
+    fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     return buf.getvalue()
 
 
-def colour_bar(fig, mesh, ax, label: str):
-    """A colour bar with plain tick labels (``0.5``, not ``5×10⁻¹``) and its label."""
+def colour_bar(fig, mesh, ax, label: str, extend: str = "neither"):
+    """A colour bar with plain tick labels (``0.5``, not ``5×10⁻¹``) and its label
+    (``extend="max"``: values above the scale are drawn in its top colour)."""
     from matplotlib.ticker import FuncFormatter
 
-    cb = fig.colorbar(mesh, ax=ax, shrink=0.9)
+    cb = fig.colorbar(mesh, ax=ax, shrink=0.9, extend=extend)
     fmt = FuncFormatter(lambda x, _: f"{x:g}")
     cb.ax.yaxis.set_major_formatter(fmt)
     cb.ax.yaxis.set_minor_formatter(fmt)
