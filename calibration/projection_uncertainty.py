@@ -109,7 +109,8 @@ class CameraCovariance:
     def n_views(self) -> int:
         return len(self.rvecs)
 
-    def _extrinsic_rt(self) -> tuple[np.ndarray, np.ndarray]:
+    def extrinsic_rt(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(rvec, tvec)`` of ``T_cam_ref`` (zeros for the reference camera)."""
         if self.extrinsics is None:
             return np.zeros(3), np.zeros(3)
         return self.extrinsics
@@ -224,7 +225,7 @@ def fixed_points(cc: CameraCovariance, uv: np.ndarray, distance: float):
     rays, valid = valid_rays(cc.camera, np.asarray(uv, float).reshape(-1, 2))
     w = 0.0 if np.isinf(distance) else 1.0
     p_cam = rays if w == 0.0 else rays * distance
-    r, t = cc._extrinsic_rt()
+    r, t = cc.extrinsic_rt()
     R = rotation_from_rvec(r)
     p_ref = (p_cam - w * t) @ R  # Rᵀ (p_cam − w t)
     return p_cam, p_ref, w, valid
@@ -255,7 +256,7 @@ def projection_jacobians(cc: CameraCovariance, p_cam: np.ndarray, p_ref: np.ndar
     for k, c in enumerate(cc.intrinsic_columns):
         if c >= 0:
             a[:, :, c] += J_intr[:, :, k]
-    r_cr, t_cr = cc._extrinsic_rt()
+    r_cr, t_cr = cc.extrinsic_rt()
     R_cr = rotation_from_rvec(r_cr)
     if cc.extrinsics is not None:
         # p_cam = R(r) p_ref + w t: ∂/∂r = −[p_cam − w t]_x J_l(r), ∂/∂t = w I
@@ -359,7 +360,7 @@ def boards_median_distance(cc: CameraCovariance, board_points) -> float:
                         for X in board_points])
     R = rotation_from_rvec(cc.rvecs)
     p_ref = np.einsum("vij,vj->vi", R, centres) + cc.tvecs
-    r, t = cc._extrinsic_rt()
+    r, t = cc.extrinsic_rt()
     p_cam = p_ref @ rotation_from_rvec(r).T + t
     return float(np.median(np.linalg.norm(p_cam, axis=1)))
 

@@ -54,7 +54,7 @@ class CalibratedCamera:
         with :data:`EDGE_POINTS` points (the lens bends them)."""
         cc = self.covariance
         R = rotation_from_rvec(cc.rvecs)
-        r, t = cc._extrinsic_rt()
+        r, t = cc.extrinsic_rt()
         R_cr = rotation_from_rvec(r)
         s = np.linspace(0.0, 1.0, EDGE_POINTS, endpoint=False)[:, None]
         out = []

@@ -21,6 +21,12 @@ Outputs, by extension:
     ``within_2x``: the fraction of the region where it is ≤ 2, ``all_within_2x``); and
     ``grid`` (``u``, ``v``, ``diff_px``, ``covered``).  One camera at the top level, a rig's
     under ``cameras``.
+
+The ratio is lenient at infinity: there the predicted σ is mostly the uncertainty of the
+camera's rotation against the boards, which the fitted rotation takes out of the
+difference.  At the boards' distance (``--distance``) it is the stricter check; measured on
+the shared Udacity set's halves (defaults): max ratio 0.52 at infinity, 1.14 at the boards'
+median distance.
 """
 
 from __future__ import annotations
