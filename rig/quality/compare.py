@@ -31,6 +31,7 @@ median distance.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ import numpy as np
 from calibration.projection_diff import projection_diff
 from calibration.projection_uncertainty import image_grid, projection_uncertainty
 from rig.errors import RigFileError
+from rig.io.rigfiles import jsonable
 from rig.quality.calibrations import CalibratedCamera, grid_pixels, load_calibration
 from rig.quality.uncertainty import (
     CMAP,
@@ -103,8 +105,6 @@ def diff_map(a: CalibratedCamera, b: CalibratedCamera, distance: float | None = 
 
 def plot_diff(maps: list[dict], a_name: str, b_name: str) -> bytes:
     """The PNG of the difference maps (one panel per camera)."""
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -180,8 +180,6 @@ def run_compare(a_path, b_path, out_paths=("compare.png",), distance: float | No
     OutputPathError
         An output path that cannot be written (before any work).
     """
-    from rig.io.rigfiles import jsonable
-
     paths = check_outputs(out_paths)
     maps = [diff_map(a, b, distance) for a, b in _pairs(a_path, b_path)]
     a_name, b_name = Path(a_path).name, Path(b_path).name
