@@ -8,6 +8,8 @@ truth's agreement of two independent calibrations within their predicted uncerta
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -178,3 +180,35 @@ def test_outputs_are_checked_before_any_work(two_cameras, tmp_path):
         run_compare(path, path, [tmp_path / "d.png", tmp_path / "d.png"])
     with pytest.raises(OutputPathError, match="no output"):
         run_uncertainty(path, out_paths=[])
+
+
+UDACITY = Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal"
+
+
+@pytest.mark.skipif(not UDACITY.is_dir(), reason=f"the Udacity set is not at {UDACITY}")
+def test_udacity_halves_agree_within_their_uncertainty_where_both_see(tmp_path):
+    """Issue 19's check on real images: the odd and even views of the 18 same-size Udacity
+    images, calibrated apart with the command line's defaults, differ over the region both
+    cover by less than 2× the sum of their predicted uncertainties.  Measured: at infinity
+    (after a 1.71° rotation) median 0.81 px, max 2.02 px, max ratio 0.52; outside the
+    covered region, at the image corners, 2–9 px."""
+    from rig.cli import main
+
+    names = sorted((p.name for p in UDACITY.glob("*.jpg")
+                    if p.name not in ("calibration7.jpg", "calibration15.jpg")),
+                   key=lambda n: int(n[len("calibration"):-4]))
+    outs = []
+    for half in (0, 1):
+        d = tmp_path / f"half{half}"
+        d.mkdir()
+        for n in names[half::2]:
+            shutil.copy(UDACITY / n, d / n)
+        outs.append(tmp_path / f"half{half}.json")
+        assert main(["calibrate", "--images", str(d), "--board", "chessboard:9x6:0.025",
+                     "--out", str(outs[-1]), "--quiet"]) == 0
+    for out in outs:
+        doc = run_uncertainty(out, out_paths=[tmp_path / "unc.json"])
+        assert doc["lens"] == "k1k2p1p2" and doc["n_views"] == 9
+        assert 0 < doc["centre_px"] < doc["median_covered_px"] < doc["corner_px"]
+    diff = run_compare(outs[0], outs[1], [tmp_path / "diff.png", tmp_path / "diff.json"])
+    assert diff["median_px"] < 1.5 and diff["ratio"]["all_within_2x"], diff["ratio"]
