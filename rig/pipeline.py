@@ -33,6 +33,7 @@ from rig.detection.stereo_pass import detect_stereo_sequence
 from rig.detection.synchronized import detect_synchronized, parse_sync
 from rig.errors import SequenceError
 from rig.io.frames import open_stereo
+from rig.io.projectionfields import stereo_projection_fields
 from rig.io.streams import bag_frames, camera_frames
 from rig.lens_auto import AUTO, auto_lens
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
@@ -208,7 +209,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     if det.sync:
         meta["sync"] = dict(det.sync)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
-                    uncertainty=uncertainty_dict(stereo))
+                    uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
+                        stereo, [v.object_points for v in det.views])})
     rect = rig.rectify(maps=False)
     uv_l = np.concatenate([v.left for v in det.views])
     uv_r = np.concatenate([v.right for v in det.views])
