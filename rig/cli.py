@@ -288,12 +288,15 @@ def cmd_calibrate(args) -> int:
         raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics); "
                        f"{args.bag} has: {found or 'no image topic'}")
     fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
+    from rig.stereo.rectify import RectificationChoice
+
+    rectification = RectificationChoice(args.rectification, args.rectify_fov, args.rectify_size)
     rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
                        model=args.model, max_views=args.max_views, out_dir=cache_dir,
                        progress=not args.quiet, **_loss_options(args), sync=args.sync, fps=fps,
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
                        cache=not args.no_cache, lens=args.lens,
-                       prescreen=_prescreen(args.prescreen))
+                       prescreen=_prescreen(args.prescreen), rectification=rectification)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
@@ -647,6 +650,13 @@ def _add_calibrate_parser(sub) -> None:
                    help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
     k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    k.add_argument("--rectification", choices=["auto", "pinhole", "latlon"], default="auto",
+                   help="rectified view of the rig files (default: pinhole up to 120°, "
+                   "lat-long beyond; the .yaml always holds a pinhole)")
+    k.add_argument("--rectify-fov", type=float, metavar="DEG",
+                   help="rectified horizontal field of view (default: what the lenses fill)")
+    k.add_argument("--rectify-size", type=_size, metavar="WxH",
+                   help="rectified image size (default: from the fov at the original focal)")
     k.add_argument("--quiet", action="store_true")
     k.set_defaults(func=cmd_calibrate)
 

@@ -59,6 +59,7 @@ from rig.io.streams import (
     subset_frames,
 )
 from rig.lens_auto import AUTO, auto_lens
+from rig.stereo.rectify import disparity_report
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import (
     SyncError,
@@ -83,7 +84,9 @@ class RigCalibration:
     stereo : StereoCalibrationResult
     detections : StereoDetections
     vertical_disparity : dict
-        ``mean_abs``, ``max_abs``, ``rms`` (px) of the rectified corners of the kept views.
+        ``mean_abs``, ``max_abs``, ``rms`` (px) of the rectified corners of the kept views,
+        with the rectification's ``board_scale`` and whether it is ``reported``
+        (:func:`rig.stereo.rectify.disparity_report`).
     timings : dict
         Seconds per stage.
     warnings : list of str
@@ -111,8 +114,7 @@ class RigCalibration:
             "worst frames (rms left/right px): " + ", ".join(
                 f"#{views[v].frame} {views[v].names[0]} "
                 f"({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f})" for v in worst),
-            f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
-            f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
+            vd["text"],
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
         ] + rejection_lines(self.rig.meta["loss"], self.rig.meta["corners_rejected"])
             + [f"WARNING: {w}" for w in self.warnings])
@@ -764,7 +766,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
-                  prescreen=None) -> RigCalibration:
+                  prescreen=None, rectification=None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -804,6 +806,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     prescreen : rig.io.prescreen.Prescreen, optional
         Detect only a sample of a long recording's pairs (``sync="none"``, see
         :mod:`rig.io.prescreen`; or a bag's stamp pairs, :func:`sample_stamp_pairs`).
+    rectification : rig.stereo.rectify.RectificationChoice, optional
+        The rectification the rig's files carry and its corners are checked in (default:
+        a pinhole up to 120°, lat-long beyond, at the original focal length).
 
     Returns
     -------
@@ -864,14 +869,14 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     if det.sync:
         meta["sync"] = dict(det.sync)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
-                    uncertainty=uncertainty_dict(stereo))
-    rect = rig.rectify(maps=False)
-    uv_l = np.concatenate([v.left for v in det.views])
-    uv_r = np.concatenate([v.right for v in det.views])
-    vd = rig.vertical_disparity(uv_l, uv_r, rect)
+                    uncertainty=uncertainty_dict(stereo), rectification_choice=rectification)
+    vd = disparity_report(rig, [v.left for v in det.views], [v.right for v in det.views],
+                          rig.chosen_rectification(maps=False))
+    if "warning" in vd:
+        warnings.append(vd["warning"])
+        rig.meta.setdefault("warnings", warnings)
     t3 = time.perf_counter()
-    return RigCalibration(rig, stereo, det,
-                          {"mean_abs": vd.mean_abs, "max_abs": vd.max_abs, "rms": vd.rms},
+    return RigCalibration(rig, stereo, det, vd,
                           {"detection": t1 - t0,
                            **({"lens selection": t_sel - t1} if selection else {}),
                            "calibration": t2 - t_sel, "rectification": t3 - t2}, warnings,

@@ -20,8 +20,10 @@ ROS camera_info YAML, one file per camera
     ``stereo_image_proc`` works.  See :func:`save_camera_info` / :func:`load_camera_info`.
 ``.json`` — the project's own format
     Everything: ``format``, ``format_version`` (:data:`FORMAT_VERSION`), the calibration
-    model, both cameras, ``R``, ``T``, the uncertainty dict and the provenance (inputs,
-    package version, date, command line).
+    model, both cameras, ``R``, ``T``, the uncertainty dict, the provenance (inputs,
+    package version, date, command line) and the ``rectification`` (model ``pinhole`` or
+    ``latlon``, size, field of view, focal length or angular scale, ``R1``, ``R2``, what
+    was ``requested``; only ``requested`` is read back).
 
 Every write is atomic (:mod:`rig.io.atomic`): a failed write leaves a previous file untouched.
 """
@@ -44,6 +46,11 @@ from calibration.errors import CalibrationError, InvalidInputError
 from calibration.poses import check_rotation
 from rig.errors import RigFileError, RigFileNotFoundError, quote
 from rig.io.atomic import OutputSet, atomic_path, atomic_write_text
+from rig.stereo.rectify import (
+    RectificationChoice,
+    file_rectification,
+    rectification_description,
+)
 from rig.stereo.rig import StereoRig
 
 #: ``format`` of the project's JSON rig files.
@@ -190,8 +197,9 @@ def _image_size(fs: cv2.FileStorage, path: Path, required: bool) -> tuple[int, i
 # --------------------------------------------------------------------------------------
 
 
-def _opencv_nodes(rig: StereoRig, alpha: float) -> list[tuple[str, object]]:
-    """The (name, value) pairs of an OpenCV stereo file, in the order written."""
+def _opencv_nodes(rig: StereoRig) -> list[tuple[str, object]]:
+    """The (name, value) pairs of an OpenCV stereo file, in the order written (name ``#``:
+    a comment)."""
     M1, D1 = rig.left.to_opencv()
     M2, D2 = rig.right.to_opencv()
     w, h = rig.left.image_size
@@ -209,7 +217,16 @@ def _opencv_nodes(rig: StereoRig, alpha: float) -> list[tuple[str, object]]:
     if rig.left.lens != "k1k2p1p2":
         nodes.insert(2, ("lens", rig.left.lens))
     if w > 0 and h > 0 and tuple(rig.right.image_size) == (w, h):
-        rect = rig.rectify(alpha=alpha, maps=False)
+        rect = file_rectification(rig)
+        (rw, rh), (fh, fv) = rect.image_size, rect.fov_deg
+        model = rig.chosen_rectification(maps=False).model
+        note = ("" if model == "pinhole" else " The rig's own rectification is lat-long (see "
+                "'rectification' in its .json); this is the widest pinhole OpenCV's maps know.")
+        # first in the file: a file cut inside it lacks every key and is refused
+        nodes.insert(0, ("#", f"R1 R2 P1 P2 Q below: a pinhole rectification, {rw}x{rh} px, focal "
+                           f"{rect.P1[0, 0]:.2f} px, field of view {fh:.1f} x {fv:.1f} deg; "
+                           "maps: cv2.initUndistortRectifyMap (cv2.fisheye's for a fisheye) "
+                           f"with (M, D, R, P) and size ({rw}, {rh}).{note}"))
         nodes += [("R1", rect.R1), ("R2", rect.R2), ("P1", rect.P1), ("P2", rect.P2),
                   ("Q", rect.Q)]
     return nodes
@@ -217,21 +234,26 @@ def _opencv_nodes(rig: StereoRig, alpha: float) -> list[tuple[str, object]]:
 
 def _write_opencv_nodes(fs: cv2.FileStorage, nodes: list[tuple[str, object]]) -> None:
     for name, value in nodes:
+        if name == "#":
+            fs.writeComment(value)
+            continue
         fs.write(name, np.ascontiguousarray(value, dtype=float)
                  if isinstance(value, np.ndarray) else value)
 
 
-def save_opencv(rig: StereoRig, path: str | os.PathLike, alpha: float = 0.0) -> Path:
+def save_opencv(rig: StereoRig, path: str | os.PathLike) -> Path:
     """Write an OpenCV FileStorage stereo file (YAML or XML by extension), atomically.
+
+    ``R1 R2 P1 P2 Q`` are the pinhole rectification of
+    :func:`rig.stereo.rectify.file_rectification` (the rig's chosen one, or for a lat-long
+    choice the widest pinhole), preceded by a comment giving its size, focal length and
+    field of view; omitted when the cameras have no common ``image_size``.
 
     Parameters
     ----------
     rig : StereoRig
     path : str or path-like
         ``.yaml``, ``.yml`` or ``.xml``.
-    alpha : float
-        Free scaling of the rectification written as ``R1 R2 P1 P2 Q`` (omitted when the
-        cameras have no common ``image_size``).
 
     Returns
     -------
@@ -240,7 +262,7 @@ def save_opencv(rig: StereoRig, path: str | os.PathLike, alpha: float = 0.0) -> 
     path = Path(path)
     if path.suffix.lower() not in OPENCV_SUFFIXES:
         raise RigFileError(f"{path}: an OpenCV file must end in .yaml, .yml or .xml", path)
-    nodes = _opencv_nodes(rig, alpha)
+    nodes = _opencv_nodes(rig)
     with atomic_path(path) as tmp:
         fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
         if not fs.isOpened():
@@ -486,14 +508,15 @@ def camera_info_paths(dir_or_prefix: str | os.PathLike) -> tuple[Path, Path]:
     return Path(s + "left.yaml"), Path(s + "right.yaml")
 
 
-def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: float = 0.0,
+def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike,
                      camera_names: tuple[str, str] = ("left", "right"),
                      output_set: OutputSet | None = None) -> tuple[Path, Path]:
     """Write the rig as two ROS camera_info YAML files (``left.yaml``, ``right.yaml``).
 
     Each carries its camera's ``K`` and ``D`` and the stereo rectification: ``R1, P1`` in the
     left file, ``R2, P2`` in the right one (``P2[0, 3] = −fx' B``), as
-    ``stereo_image_proc`` expects.
+    ``stereo_image_proc`` expects: the pinhole of
+    :func:`rig.stereo.rectify.file_rectification`, as in the OpenCV file.
 
     Parameters
     ----------
@@ -502,8 +525,6 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
     dir_or_prefix : str or path-like
         An existing directory (files ``left.yaml``, ``right.yaml`` in it) or a prefix
         (``out/cam_`` → ``out/cam_left.yaml``, ``out/cam_right.yaml``).
-    alpha : float
-        Free scaling of the rectification (see :meth:`StereoRig.rectify`).
     camera_names : (str, str)
         ``camera_name`` of each file.
     output_set : OutputSet, optional
@@ -514,7 +535,7 @@ def save_camera_info(rig: StereoRig, dir_or_prefix: str | os.PathLike, alpha: fl
     -------
     left_path, right_path : pathlib.Path
     """
-    rect = rig.rectify(alpha=alpha, maps=False)
+    rect = file_rectification(rig)
     left_path, right_path = camera_info_paths(dir_or_prefix)
     texts = (camera_info_text(rig.left, rect.R1, rect.P1, camera_names[0]),
              camera_info_text(rig.right, rect.R2, rect.P2, camera_names[1]))
@@ -717,6 +738,8 @@ def rig_to_dict(rig: StereoRig) -> dict:
         "provenance": provenance,
         "meta": meta,
     }
+    if min(*rig.left.image_size, *rig.right.image_size) > 0:
+        doc["rectification"] = rectification_description(rig)
     return jsonable(doc)
 
 
@@ -797,15 +820,34 @@ def rig_from_dict(doc: dict, path: str | os.PathLike = "<dict>") -> StereoRig:
                                f"{type(doc[key]).__name__}", path, key)
     if not isinstance(doc.get("model"), (str, type(None))):
         raise RigFileError(f"{path}: 'model' must be a string (or null)", path, "model")
+    choice = _rectification_choice(doc.get("rectification"), path)
     meta = dict(doc.get("meta") or {})
     if doc.get("model") is not None:
         meta["model"] = doc["model"]
     meta.update(doc.get("provenance") or {})
     try:
         return StereoRig(left, right, np.asarray(R, dtype=float), np.asarray(T, dtype=float),
-                         meta=meta, uncertainty=doc.get("uncertainty") or {})
+                         meta=meta, uncertainty=doc.get("uncertainty") or {},
+                         rectification_choice=choice)
     except (CalibrationError, TypeError, ValueError) as exc:
         raise RigFileError(f"{path}: invalid R or T: {exc}", path) from exc
+
+
+def _rectification_choice(doc, path: Path) -> RectificationChoice | None:
+    """The ``requested`` rectification of a rig.json's ``rectification`` object (the rest is
+    derived from the rig and not read), or None when there is none."""
+    if doc is None:
+        return None
+    requested = doc.get("requested") if isinstance(doc, dict) else None
+    if not isinstance(requested, dict):
+        raise RigFileError(f"{path}: 'rectification' must be an object with 'requested' "
+                           "{model, fov_deg, size}; write the file again (rig calibrate)",
+                           path, "rectification.requested")
+    try:
+        return RectificationChoice.from_dict(requested)
+    except (CalibrationError, TypeError, ValueError, IndexError) as exc:
+        raise RigFileError(f"{path}: 'rectification.requested': {exc}", path,
+                           "rectification.requested") from exc
 
 
 def load_json(path: str | os.PathLike) -> StereoRig:

@@ -26,7 +26,9 @@ from calibration.poses import check_rotation, invert_transform, skew_matrix, tra
 from rig.stereo.checks import checked_points
 from rig.stereo.rectify import (
     Rectification,
+    RectificationChoice,
     VerticalDisparity,
+    chosen_rectification,
     rectify,
     rectify_points,
     vertical_disparity,
@@ -55,6 +57,9 @@ class StereoRig:
     uncertainty : dict, optional
         Standard deviations / covariances of the calibration, any JSON-serializable content
         (numpy arrays are written as lists).
+    rectification_choice : RectificationChoice, optional
+        The rectification its files carry (:func:`rig.stereo.rectify.chosen_rectification`);
+        default ``RectificationChoice()`` (a pinhole up to 120°, lat-long beyond).
 
     Raises
     ------
@@ -64,7 +69,8 @@ class StereoRig:
     """
 
     def __init__(self, left: CameraModel, right: CameraModel, R, T,
-                 meta: dict | None = None, uncertainty: dict | None = None):
+                 meta: dict | None = None, uncertainty: dict | None = None,
+                 rectification_choice: RectificationChoice | None = None):
         for name, cam in (("left", left), ("right", right)):
             if not isinstance(cam, CameraModel):
                 raise InvalidInputError(
@@ -89,6 +95,11 @@ class StereoRig:
         self.T = T
         self.meta: dict = dict(meta) if meta else {}
         self.uncertainty: dict = dict(uncertainty) if uncertainty else {}
+        if rectification_choice is not None and not isinstance(rectification_choice,
+                                                               RectificationChoice):
+            raise InvalidInputError("rectification_choice must be a RectificationChoice, got "
+                                    f"{type(rectification_choice).__name__}")
+        self.rectification_choice = rectification_choice or RectificationChoice()
 
     def __repr__(self) -> str:
         return (f"StereoRig(baseline={self.baseline:.6f} m, left=({self.left.summary()}), "
@@ -178,6 +189,12 @@ class StereoRig:
         """Bouguet rectification: :func:`rig.stereo.rectify.rectify` (same parameters)."""
         return rectify(self, alpha=alpha, new_image_size=new_image_size,
                        zero_disparity=zero_disparity, maps=maps)
+
+    def chosen_rectification(self, maps: bool = True):
+        """The rectification of :attr:`rectification_choice`: a :class:`Rectification` or
+        a :class:`rig.stereo.rectify_latlon.LatLonRectification`
+        (:func:`rig.stereo.rectify.chosen_rectification`)."""
+        return chosen_rectification(self, maps=maps)
 
     def rectify_points(self, uv_left, uv_right, rectification: Rectification | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,7 @@ from rig.io.rigfiles import (
     save_camera_info,
     save_rig,
 )
+from rig.stereo.rectify import file_rectification
 from rig.stereo.rig import StereoRig
 
 SIZE = (1280, 1024)
@@ -83,10 +84,18 @@ def test_opencv_filestorage_reads_the_stereo_calib_layout(stereo, tmp_path, ext)
     assert mats["D1"][0, 4] == 0.0
     np.testing.assert_array_equal(mats["E"], stereo.E)
     np.testing.assert_array_equal(mats["F"], stereo.F)
+    # Bouguet's rotations (OpenCV's), and a pinhole of the cameras' own focal length at the
+    # centre (chosen, not OpenCV's alpha scaling: see rig.stereo.rectify.file_rectification)
     ref = cv2.stereoRectify(M1, D1, *stereo.right.to_opencv(), SIZE, stereo.R,
                             stereo.T.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0)
-    for k, want in zip(("R1", "R2", "P1", "P2", "Q"), ref[:5], strict=True):
-        np.testing.assert_array_equal(mats[k], want)
+    for k, want in zip(("R1", "R2"), ref[:2], strict=True):
+        np.testing.assert_allclose(mats[k], want, rtol=0, atol=1e-12)
+    rect = file_rectification(stereo)
+    for k in ("P1", "P2", "Q"):
+        np.testing.assert_array_equal(mats[k], getattr(rect, k))
+    f = np.mean([stereo.left.fx, stereo.left.fy, stereo.right.fx, stereo.right.fy])
+    assert mats["P1"][0, 0] == pytest.approx(f, rel=1e-12)
+    assert mats["P2"][0, 3] == pytest.approx(-f * stereo.baseline, rel=1e-3)
 
 
 def test_opencv_file_written_by_opencv_loads(tmp_path):
@@ -145,7 +154,7 @@ def test_camera_info_is_what_ros_reads(stereo, tmp_path):
     the keys of camera_calibration_parsers, P2[0, 3] = −fx' B."""
     yaml = pytest.importorskip("yaml")
     left_path, right_path = save_camera_info(stereo, tmp_path)
-    rect = stereo.rectify(alpha=0.0, maps=False)
+    rect = file_rectification(stereo)  # the rectification of the OpenCV file
     for path, R_rect, P in ((left_path, rect.R1, rect.P1), (right_path, rect.R2, rect.P2)):
         doc = yaml.safe_load(path.read_text())
         assert list(doc) == ROS_KEYS
