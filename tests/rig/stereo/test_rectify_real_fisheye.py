@@ -20,8 +20,10 @@ DATA = next((p for p in (ROOT.parent / "shared" / "data" / "fisheye-stereo-960x6
 PATTERN = (9, 6)
 CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
 
-pytestmark = pytest.mark.skipif(DATA is None, reason="the shared fisheye set is not at "
-                                "../shared/data/fisheye-stereo-960x600")
+# slow: a calibration of 29 real pairs and 116 detections (about 20 s on a shared machine)
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(DATA is None, reason="the shared fisheye set is not at "
+                                 "../shared/data/fisheye-stereo-960x600")]
 
 
 def _corners(image: np.ndarray) -> np.ndarray | None:
