@@ -870,8 +870,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["sync"] = dict(det.sync)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty=uncertainty_dict(stereo), rectification_choice=rectification)
-    vd = disparity_report(rig, [v.left for v in det.views], [v.right for v in det.views],
-                          rig.chosen_rectification(maps=False))
+    vd = disparity_report(rig, [v.left for v in det.views], [v.right for v in det.views])
     if "warning" in vd:
         warnings.append(vd["warning"])
         rig.meta.setdefault("warnings", warnings)

@@ -217,7 +217,10 @@ def _opencv_nodes(rig: StereoRig) -> list[tuple[str, object]]:
     if rig.left.lens != "k1k2p1p2":
         nodes.insert(2, ("lens", rig.left.lens))
     if w > 0 and h > 0 and tuple(rig.right.image_size) == (w, h):
-        rect = file_rectification(rig)
+        try:
+            rect = file_rectification(rig)
+        except InvalidInputError as exc:  # the rig still saves, without R1 … Q, saying why
+            return [("#", f"no R1 R2 P1 P2 Q: {exc}")] + nodes
         (rw, rh), (fh, fv) = rect.image_size, rect.fov_deg
         model = rig.chosen_rectification(maps=False).model
         note = ("" if model == "pinhole" else " The rig's own rectification is lat-long (see "
@@ -739,7 +742,11 @@ def rig_to_dict(rig: StereoRig) -> dict:
         "meta": meta,
     }
     if min(*rig.left.image_size, *rig.right.image_size) > 0:
-        doc["rectification"] = rectification_description(rig)
+        try:
+            doc["rectification"] = rectification_description(rig)
+        except InvalidInputError as exc:  # the rig still saves; why it has none is said
+            doc["rectification"] = {"requested": rig.rectification_choice.to_dict(),
+                                    "error": str(exc)}
     return jsonable(doc)
 
 

@@ -375,6 +375,17 @@ def lens_coverage_deg(rig: StereoRig, R1: np.ndarray, R2: np.ndarray) -> tuple[f
     return out[0], out[1]
 
 
+def _common_coverage(rig: StereoRig, R1: np.ndarray, R2: np.ndarray) -> tuple[float, float]:
+    """:func:`lens_coverage_deg`, refused when the cameras share (almost) no view there."""
+    cover_h, cover_v = lens_coverage_deg(rig, R1, R2)
+    if min(cover_h, cover_v) < 1.0:
+        raise InvalidInputError(
+            f"the two cameras share no view around the rectified axis (horizontal "
+            f"{cover_h:.1f}°, vertical {cover_v:.1f}°), so no rectification can be drawn; "
+            "check the calibration's R, T and principal points")
+    return cover_h, cover_v
+
+
 def _original_focal(rig: StereoRig) -> float:
     """The cameras' mean focal length (px): the rectified scale at the centre by default."""
     return float(np.mean([rig.left.fx, rig.left.fy, rig.right.fx, rig.right.fy]))
@@ -431,7 +442,7 @@ def pinhole_rectification(rig: StereoRig, fov_deg: float | None = None,
     """
     (w0, h0), _ = _sizes(rig)
     R1, R2 = rectified_rotations(rig)
-    cover_h, cover_v = lens_coverage_deg(rig, R1, R2)
+    cover_h, cover_v = _common_coverage(rig, R1, R2)
     f = _original_focal(rig)
     if size is None:
         fov = min(cover_h, PINHOLE_MAX_AUTO_FOV_DEG) if fov_deg is None else float(fov_deg)
@@ -488,7 +499,7 @@ def latlon_rectification(rig: StereoRig, fov_deg: float | None = None,
     _sizes(rig)
     R1, R2 = rectified_rotations(rig)
     R1, R2 = latlon_frame(R1, R2, R1 @ (-rig.R.T @ rig.T))
-    cover_h, cover_v = lens_coverage_deg(rig, R1, R2)
+    cover_h, cover_v = _common_coverage(rig, R1, R2)
     scale = 1.0 / _original_focal(rig)
     if size is None:
         fov = min(cover_h, 180.0) if fov_deg is None else float(fov_deg)
@@ -596,12 +607,21 @@ def board_scale(rig: StereoRig, views_left, views_right,
 
 
 def disparity_report(rig: StereoRig, views_left, views_right,
-                     rectification: Rectification | LatLonRectification) -> dict:
+                     rectification: Rectification | LatLonRectification | None = None
+                     ) -> dict:
     """The vertical disparity of the rectified corners, as a calibration reports it.
 
     Refused (``reported`` False, ``warning`` saying why) when the rectified board spans less
     than :data:`MIN_BOARD_SCALE` of its original size: a collapsed view puts every corner
     on one pixel and its disparity says nothing.
+
+    Parameters
+    ----------
+    views_left, views_right : list of array, shape (N_i, 2)
+        Observed corners of each view in each camera.
+    rectification : Rectification or LatLonRectification, optional
+        Default :func:`chosen_rectification`; when the default choice cannot be drawn (the
+        cameras share no view), refused with the reason, and an explicit choice raises.
 
     Returns
     -------
@@ -609,6 +629,17 @@ def disparity_report(rig: StereoRig, views_left, views_right,
         ``mean_abs``, ``max_abs``, ``rms`` (px), ``board_scale``, ``model``, ``size``,
         ``reported``, ``text`` (one summary line) and, when refused, ``warning``.
     """
+    if rectification is None:
+        try:
+            rectification = chosen_rectification(rig, maps=False)
+        except InvalidInputError as exc:
+            if rig.rectification_choice != RectificationChoice():
+                raise
+            nan = float("nan")
+            return {"mean_abs": nan, "max_abs": nan, "rms": nan, "board_scale": nan,
+                    "model": None, "size": None, "reported": False, "warning": str(exc),
+                    "text": "rectified corners: vertical disparity not reported (no "
+                            "rectification)"}
     vd = vertical_disparity(rig, np.concatenate(views_left), np.concatenate(views_right),
                             rectification)
     scale = board_scale(rig, views_left, views_right, rectification)

@@ -22,7 +22,7 @@ from rig.io.rigfiles import (
     save_camera_info,
     save_rig,
 )
-from rig.stereo.rectify import file_rectification
+from rig.stereo.rectify import RectificationChoice, file_rectification
 from rig.stereo.rig import StereoRig
 
 SIZE = (1280, 1024)
@@ -329,3 +329,57 @@ def test_atomic_write_midway_exception(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"), \
             atomic_write(tmp_path / "missing" / "x.txt"):
         pass
+
+
+# -- The rectification in the files ----------------------------------------------------------
+
+
+def _fisheye_rig(choice=None) -> StereoRig:
+    size = (960, 600)
+    left = CameraModel(227.5, 227.0, 472.4, 307.4, dist=(0.012, 0.003, -0.006, 0.0012),
+                       image_size=size, lens="fisheye")
+    right = CameraModel(226.9, 226.0, 477.8, 296.2, dist=(0.02, -0.015, 0.02, -0.0098),
+                        image_size=size, lens="fisheye")
+    return StereoRig(left, right, rotation_from_rvec([-0.004, -0.0035, 0.0025]),
+                     [-0.11, 0.0004, 0.001], rectification_choice=choice)
+
+
+def test_a_latlon_rig_writes_its_rectification_and_a_pinhole_for_opencv(tmp_path):
+    """rig.json describes the lat-long view and what was asked (read back); rig.yaml holds a
+    pinhole of the original focal length that OpenCV maps as it is, and says so."""
+    rig = _fisheye_rig(RectificationChoice("latlon", fov_deg=160.0))
+    save_rig(rig, tmp_path / "rig.json")
+    save_rig(rig, tmp_path / "rig.yaml")
+    doc = json.loads((tmp_path / "rig.json").read_text())["rectification"]
+    assert doc["model"] == "latlon" and doc["requested"]["fov_deg"] == 160.0
+    assert doc["fov_deg"][0] == pytest.approx(160.0, abs=0.5)
+    assert doc["angular_scale_rad_per_px"] == pytest.approx(1 / np.mean([227.5, 227, 226.9, 226]))
+    assert np.shape(doc["R1"]) == (3, 3) and doc["opencv_files"]["model"] == "pinhole"
+    assert load_rig(tmp_path / "rig.json").rectification_choice == rig.rectification_choice
+    text = (tmp_path / "rig.yaml").read_text()
+    assert "The rig's own rectification is lat-long" in text.split("R1:")[0]
+    fs = cv2.FileStorage(str(tmp_path / "rig.yaml"), cv2.FILE_STORAGE_READ)
+    K, D, R1, P1 = (fs.getNode(k).mat() for k in ("M1", "D1", "R1", "P1"))
+    fs.release()
+    assert P1[0, 0] == pytest.approx(doc["opencv_files"]["focal_px"])
+    w, h = doc["opencv_files"]["size"]
+    mx, my = cv2.fisheye.initUndistortRectifyMap(K, D, R1, P1, (w, h), cv2.CV_32FC1)
+    # the rectified centre reads the fisheye near its principal point, and the left edge of
+    # the 120° pinhole 60° off the axis: f θ = 227.5 π/3 px away (small k, a small rotation)
+    assert np.hypot(mx[h // 2, w // 2] - 472.4, my[h // 2, w // 2] - 307.4) < 10
+    assert abs(472.4 - mx[h // 2, 0] - 227.5 * np.pi / 3) < 10
+
+
+def test_a_rig_without_a_common_view_still_saves_and_says_why(tmp_path):
+    """Cameras turned 70° apart share no view around Bouguet's axis: the files have no
+    rectification and say why; the rig itself reads back."""
+    left = CameraModel(800.0, 800.0, 320.0, 240.0, image_size=(640, 480))
+    rig = StereoRig(left, left, rotation_from_rvec([0, np.radians(70), 0]), [-0.3, 0, 0.1])
+    save_rig(rig, tmp_path / "rig.json")
+    save_rig(rig, tmp_path / "rig.yaml")
+    doc = json.loads((tmp_path / "rig.json").read_text())
+    assert "share no view" in doc["rectification"]["error"]
+    text = (tmp_path / "rig.yaml").read_text()
+    assert "no R1 R2 P1 P2 Q: the two cameras share no view" in text and "\nR1:" not in text
+    for ext in (".json", ".yaml"):
+        assert_same_geometry(rig, load_rig(tmp_path / f"rig{ext}"))
