@@ -207,3 +207,40 @@ def test_a_vertical_rig_rectifies_both_ways():
     a, b = ll.rectified_pixels(rig.left, 0, ul), ll.rectified_pixels(rig.right, 1, ur)
     assert np.abs(a[:, 1] - b[:, 1]).max() < 0.05
     np.testing.assert_allclose(ll.points_from_disparity(a, a[:, 0] - b[:, 0]), X, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_rendered_fisheye_pair_rectified_by_opencv_from_the_written_file(tmp_path):
+    """Images of the project's renderer (a true fisheye rig), rectified by
+    cv2.fisheye.initUndistortRectifyMap from the rig.yaml written for it, the board found
+    again by OpenCV: the same rows in both images and the board at its size (measured:
+    rows 0.089 px RMS over 3 pairs, board 1.04–1.37×; slow: six renders, ~16 s)."""
+    from rig.io.rigfiles import save_rig
+    from rig.synth.render import random_board_poses, render_stereo
+    from rig.targets.boards import parse_board
+    from tests.rig.stereo.test_fisheye_pair import LEFT, R_TRUE, RIGHT, T_TRUE
+    from tests.rig.stereo.test_rectify_real_fisheye import _corners, _span
+
+    rig = StereoRig(LEFT, RIGHT, R_TRUE, T_TRUE)
+    save_rig(rig, tmp_path / "rig.yaml")
+    fs = cv2.FileStorage(str(tmp_path / "rig.yaml"), cv2.FILE_STORAGE_READ)
+    m = {k: fs.getNode(k).mat() for k in ("M1", "D1", "M2", "D2", "R1", "R2", "P1", "P2")}
+    fs.release()
+    size = (int(round(2 * m["P1"][0, 2] + 1)), int(round(2 * m["P1"][1, 2] + 1)))
+    maps = [cv2.fisheye.initUndistortRectifyMap(m[f"M{i}"], m[f"D{i}"], m[f"R{i}"],
+                                                m[f"P{i}"], size, cv2.CV_32FC1) for i in (1, 2)]
+    board = parse_board("chessboard:9x6:0.035")
+    dy, ratios = [], []
+    for k, M in enumerate(random_board_poses(rig, board, 3, seed=7, distance=(0.4, 0.7))):
+        images = render_stereo(rig, M, board, noise_sigma=1.0, rng=k)  # uint8
+        rect = [cv2.remap(im, *mp, cv2.INTER_LINEAR) for im, mp in zip(images, maps,
+                                                                         strict=True)]
+        found = [_corners(im) for im in rect]
+        orig = [_corners(im) for im in images]
+        if any(c is None for c in found + orig):
+            continue
+        dy.append(found[1][:, 1] - found[0][:, 1])
+        ratios += [_span(r) / _span(o) for r, o in zip(found, orig, strict=True)]
+    assert len(dy) >= 2
+    assert np.sqrt(np.mean(np.concatenate(dy) ** 2)) < 0.15
+    assert min(ratios) >= 0.3
