@@ -22,7 +22,7 @@ Conventions
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import cv2
@@ -514,7 +514,7 @@ def latlon_rectification(rig: StereoRig, fov_deg: float | None = None,
         _checked_fov(np.degrees(w * scale), cover_h, "latlon",
                      f"--rectify-size {w}x{h}: a field of view of")
     centre = ((w - 1) / 2.0, (h - 1) / 2.0)
-    max_angle = tuple(_max_angle_any(cam) for cam in (rig.left, rig.right))
+    max_angle = tuple(_fold_angle(cam) for cam in (rig.left, rig.right))
     rect = LatLonRectification(R1=R1, R2=R2, baseline=rig.baseline, scale=float(scale),
                                centre=centre, image_size=(w, h),
                                fov_deg=(float(np.degrees(w * scale)),
@@ -522,17 +522,18 @@ def latlon_rectification(rig: StereoRig, fov_deg: float | None = None,
                                max_angle=max_angle)
     if not maps:
         return rect
-    return LatLonRectification(**{**rect.__dict__,
-                                  "map_left": latlon_map(rig.left, R1, (w, h), scale, centre,
-                                                         max_angle[0]),
-                                  "map_right": latlon_map(rig.right, R2, (w, h), scale,
-                                                          centre, max_angle[1])})
+    return replace(rect, map_left=latlon_map(rig.left, R1, (w, h), scale, centre, max_angle[0]),
+                   map_right=latlon_map(rig.right, R2, (w, h), scale, centre, max_angle[1]))
 
 
-def _max_angle_any(cam: CameraModel) -> float:
-    """The largest angle from the camera's own axis that it shows on every side (radians)."""
-    eye = np.eye(3)
-    return max(_max_angle(cam, eye, d) for d in (eye[0], -eye[0], eye[1], -eye[1]))
+def _fold_angle(cam: CameraModel) -> float:
+    """The angle from the camera's axis (radians, < 90°) up to which its projection moves
+    outwards along ``x``: beyond it a polynomial lens folds back into the image."""
+    a = np.radians(np.arange(0.0, 90.0, 0.05))
+    uv = cam.project(np.column_stack([np.sin(a), np.zeros_like(a), np.cos(a)]))
+    grows = np.diff(np.linalg.norm(uv - uv[0], axis=1)) > 0
+    stop = np.flatnonzero(~grows)
+    return float(a[stop[0]] if stop.size else a[-1])
 
 
 def chosen_rectification(rig: StereoRig, choice: RectificationChoice | None = None,

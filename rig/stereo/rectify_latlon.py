@@ -100,7 +100,8 @@ class LatLonRectification:
     fov_deg : (float, float)
         Column and row angle spans of the image (degrees).
     max_angle : (float, float)
-        Largest angle from each camera's axis that the tables show (radians).
+        Largest angle from each camera's axis that the tables show (radians): where its lens
+        model stops moving outwards (< 90°; the models are written in ``X/Z``).
     map_left, map_right : tuple of 2 arrays, shape (height, width), float32, or None
         ``cv2.remap`` tables; None when not computed.
     """
@@ -121,7 +122,8 @@ class LatLonRectification:
     vertical = False
 
     def rectified_pixels(self, cam: CameraModel, which: int, uv: np.ndarray) -> np.ndarray:
-        """Lat-long pixels (N, 2) of observed pixels (N, 2) of camera ``which`` (0 left)."""
+        """Lat-long pixels (N, 2) of observed pixels (N, 2) of camera ``which`` (0 left),
+        seen less than 90° off its axis (:meth:`CameraModel.rays`)."""
         R = self.R1 if which == 0 else self.R2
         return latlon_pixels_of_rays(cam.rays(uv) @ R.T, self.scale, self.centre)
 
