@@ -45,6 +45,7 @@ from rig.rig_report import (
     rejection_lines,
     uncertainty_dict,
 )
+from rig.stereo.rectify import disparity_report
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import SyncError
 from rig.targets.boards import parse_board
@@ -64,7 +65,9 @@ class RigCalibration:
     stereo : StereoCalibrationResult
     detections : StereoDetections
     vertical_disparity : dict
-        ``mean_abs``, ``max_abs``, ``rms`` (px) of the rectified corners of the kept views.
+        ``mean_abs``, ``max_abs``, ``rms`` (px) of the rectified corners of the kept views,
+        with the rectification's ``board_scale`` and whether it is ``reported``
+        (:func:`rig.stereo.rectify.disparity_report`).
     timings : dict
         Seconds per stage.
     warnings : list of str
@@ -92,8 +95,7 @@ class RigCalibration:
             "worst frames (rms left/right px): " + ", ".join(
                 f"#{views[v].frame} {views[v].names[0]} "
                 f"({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f})" for v in worst),
-            f"rectified corners: vertical disparity mean {vd['mean_abs']:.4f} px, "
-            f"rms {vd['rms']:.4f}, max {vd['max_abs']:.4f}",
+            vd["text"],
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
         ] + rejection_lines(self.rig.meta["loss"], self.rig.meta["corners_rejected"])
             + [f"WARNING: {w}" for w in self.warnings])
@@ -106,7 +108,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
-                  prescreen=None) -> RigCalibration:
+                  prescreen=None, rectification=None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -149,6 +151,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         Detect only a sample of a long recording's pairs (``sync="none"``, see
         :mod:`rig.detection.prescreen`; or a bag's stamp pairs,
         :func:`rig.detection.stamp_pairing.sample_stamp_pairs`).
+    rectification : rig.stereo.rectify.RectificationChoice, optional
+        The rectification the rig's files carry and its corners are checked in (default:
+        a pinhole up to 120°, lat-long beyond, at the original focal length).
 
     Returns
     -------
@@ -210,14 +215,14 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["sync"] = dict(det.sync)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
-                        stereo, [v.object_points for v in det.views])})
-    rect = rig.rectify(maps=False)
-    uv_l = np.concatenate([v.left for v in det.views])
-    uv_r = np.concatenate([v.right for v in det.views])
-    vd = rig.vertical_disparity(uv_l, uv_r, rect)
+                        stereo, [v.object_points for v in det.views])},
+                    rectification_choice=rectification)
+    vd = disparity_report(rig, [v.left for v in det.views], [v.right for v in det.views])
+    if "warning" in vd:
+        warnings.append(vd["warning"])
+        rig.meta.setdefault("warnings", warnings)
     t3 = time.perf_counter()
-    return RigCalibration(rig, stereo, det,
-                          {"mean_abs": vd.mean_abs, "max_abs": vd.max_abs, "rms": vd.rms},
+    return RigCalibration(rig, stereo, det, vd,
                           {"detection": t1 - t0,
                            **({"lens selection": t_sel - t1} if selection else {}),
                            "calibration": t2 - t_sel, "rectification": t3 - t2}, warnings,
