@@ -7,7 +7,7 @@ frame of the rig and returns ``T_base_cam``.
 from guidance.canlog import read_log, replay_log
 from guidance.cia402 import EMCY, DriveState
 from guidance.collision import ArmCollisionModel, check_path
-from guidance.commander import DriveCommander, MoveRecord
+from guidance.commander import DriveCommander
 from guidance.errors import (
     ArrivalError,
     BranchChange,
@@ -23,8 +23,9 @@ from guidance.errors import (
     Unreachable,
     UnsafePath,
 )
-from guidance.guide import GuidanceReport, guide_to_target
+from guidance.guide import guide_to_target
 from guidance.registration import RegistrationResult, register_rig_to_base
+from guidance.reports import GuidanceReport, MovePlan, MoveRecord, MoveReport
 from guidance.robot import IKBatchSolution, IKSolution, Puma560, SafeWorkspace
 from guidance.sim import SimulatedDrive, SimulatedPuma560
 from guidance.trajectory import JointTrajectory, plan_cartesian_line, plan_move, plan_quintic
@@ -49,7 +50,9 @@ __all__ = [
     "IKSolution",
     "InvalidGoal",
     "JointTrajectory",
+    "MovePlan",
     "MoveRecord",
+    "MoveReport",
     "Puma560",
     "RegistrationResult",
     "SafeWorkspace",

@@ -1,15 +1,102 @@
-"""Reading and replaying the CAN logs written by the commander (``can.Logger``)."""
+"""The CAN logs of the commander: written (:class:`LoggingNetwork`, ``can.Logger``), read and
+replayed."""
 
 from __future__ import annotations
 
+import copy
+import threading
 import time
 
 import can
+import canopen
 import numpy as np
 
 from guidance.cia402 import RPDO1_FORMAT, TPDO1_FORMAT
+from guidance.errors import BusError
 
-__all__ = ["read_log", "replay_log"]
+__all__ = ["LockedListener", "LoggingNetwork", "read_log", "replay_log"]
+
+
+class LockedListener(can.Listener):
+    """Serializes a log writer between the sending and the receiving thread.
+
+    A writer that fails (disk full, closed file) never raises into the caller: the error
+    is kept in :attr:`error`, logging stops, and the bus traffic goes on. (Raised in the
+    receive thread, it would stop the reception of every frame; raised in ``send``, it
+    would abort a quick stop.)
+    """
+
+    def __init__(self, listener: can.Listener):
+        self.listener = listener
+        self.lock = threading.Lock()
+        self.stopped = False
+        self.error: Exception | None = None
+
+    def on_message_received(self, msg):
+        if msg.channel is not None:  # one bus per log; BLF wants a small channel number
+            msg = copy.copy(msg)
+            msg.channel = None
+        with self.lock:
+            if not self.stopped:
+                try:
+                    self.listener.on_message_received(msg)
+                except Exception as e:
+                    self._fail(e)
+
+    def _fail(self, e: Exception) -> None:
+        self.error = e
+        self.stopped = True
+        try:
+            self.listener.stop()
+        except Exception:
+            pass
+
+    def stop(self):
+        with self.lock:
+            if not self.stopped:
+                self.stopped = True
+                try:
+                    self.listener.stop()
+                except Exception as e:
+                    self.error = self.error or e
+
+
+class LoggingNetwork(canopen.Network):
+    """A canopen Network that also hands every frame it sends (and receives) to ``logger``.
+
+    A failing logger stops logging (its error is in :attr:`log_error`) but never the bus
+    traffic. After every send the receive thread is checked, as ``canopen.Network`` does:
+    if it stopped on an error, :class:`~guidance.errors.BusError` is raised.
+    """
+
+    def __init__(self, logger: can.Listener | None = None):
+        super().__init__()
+        if logger is not None and not isinstance(logger, LockedListener):
+            logger = LockedListener(logger)
+        self.logger = logger
+        if logger is not None:
+            self.listeners.append(logger)
+
+    @property
+    def log_error(self) -> Exception | None:
+        """The error that stopped the logger, if any."""
+        return None if self.logger is None else self.logger.error
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        if not self.bus:
+            raise RuntimeError("Not connected to CAN bus")
+        msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
+                          data=bytes(data), is_remote_frame=remote, timestamp=time.time(),
+                          is_rx=False)
+        with self.send_lock:
+            self.bus.send(msg)
+        if self.logger is not None:
+            self.logger.on_message_received(msg)  # never raises (see LockedListener)
+        try:
+            self.check()
+        except Exception as e:
+            raise BusError(f"the CAN receive thread stopped on {type(e).__name__}: {e}; "
+                           "no feedback can be received, reconnect") from e
 
 
 def read_log(path, node_ids=(1, 2, 3, 4, 5, 6), counts_per_rad: int = 1_000_000) -> dict:

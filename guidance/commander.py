@@ -20,17 +20,16 @@ and decoded again with :func:`guidance.canlog.read_log`.
 
 from __future__ import annotations
 
-import copy
 import threading
 import time
 import warnings
-from dataclasses import dataclass, field
 
 import can
 import canopen
 import numpy as np
 
 from guidance.bus import check_bus_config, open_bus
+from guidance.canlog import LockedListener, LoggingNetwork
 from guidance.cia402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -49,131 +48,23 @@ from guidance.cia402 import (
 from guidance.collision import ArmCollisionModel, check_path
 from guidance.errors import (
     ArrivalError,
-    BusError,
     DriveFault,
     EmergencyStop,
     FeedbackTimeout,
     HeartbeatLost,
     UnsafePath,
 )
+from guidance.reports import MovePlan, MoveRecord, MoveReport
 from guidance.trajectory import LINE_MAX_DISTANCE, JointTrajectory, plan_move
 
-__all__ = ["DriveCommander", "MoveRecord", "LoggingNetwork"]
+__all__ = ["LINK_FAULTS", "DriveCommander"]
 
 
-class _LockedListener(can.Listener):
-    """Serializes a log writer between the sending and the receiving thread.
-
-    A writer that fails (disk full, closed file) never raises into the caller: the error
-    is kept in :attr:`error`, logging stops, and the bus traffic goes on. (Raised in the
-    receive thread, it would stop the reception of every frame; raised in ``send``, it
-    would abort a quick stop.)
-    """
-
-    def __init__(self, listener: can.Listener):
-        self.listener = listener
-        self.lock = threading.Lock()
-        self.stopped = False
-        self.error: Exception | None = None
-
-    def on_message_received(self, msg):
-        if msg.channel is not None:  # one bus per log; BLF wants a small channel number
-            msg = copy.copy(msg)
-            msg.channel = None
-        with self.lock:
-            if not self.stopped:
-                try:
-                    self.listener.on_message_received(msg)
-                except Exception as e:
-                    self._fail(e)
-
-    def _fail(self, e: Exception) -> None:
-        self.error = e
-        self.stopped = True
-        try:
-            self.listener.stop()
-        except Exception:
-            pass
-
-    def stop(self):
-        with self.lock:
-            if not self.stopped:
-                self.stopped = True
-                try:
-                    self.listener.stop()
-                except Exception as e:
-                    self.error = self.error or e
-
-
-class LoggingNetwork(canopen.Network):
-    """A canopen Network that also hands every frame it sends (and receives) to ``logger``.
-
-    A failing logger stops logging (its error is in :attr:`log_error`) but never the bus
-    traffic. After every send the receive thread is checked, as ``canopen.Network`` does:
-    if it stopped on an error, :class:`~guidance.errors.BusError` is raised.
-    """
-
-    def __init__(self, logger: can.Listener | None = None):
-        super().__init__()
-        if logger is not None and not isinstance(logger, _LockedListener):
-            logger = _LockedListener(logger)
-        self.logger = logger
-        if logger is not None:
-            self.listeners.append(logger)
-
-    @property
-    def log_error(self) -> Exception | None:
-        """The error that stopped the logger, if any."""
-        return None if self.logger is None else self.logger.error
-
-    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        if not self.bus:
-            raise RuntimeError("Not connected to CAN bus")
-        msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
-                          data=bytes(data), is_remote_frame=remote, timestamp=time.time(),
-                          is_rx=False)
-        with self.send_lock:
-            self.bus.send(msg)
-        if self.logger is not None:
-            self.logger.on_message_received(msg)  # never raises (see _LockedListener)
-        try:
-            self.check()
-        except Exception as e:
-            raise BusError(f"the CAN receive thread stopped on {type(e).__name__}: {e}; "
-                           "no feedback can be received, reconnect") from e
-
-
-@dataclass
-class MoveRecord:
-    """Per-cycle record of the bus traffic of a commander (one row per SYNC).
-
-    Attributes
-    ----------
-    t : ndarray, shape (K,)
-        Bus time (s) of each SYNC.
-    q_commanded, q_reported, qd_reported : ndarray, shape (K, 6)
-        Setpoints sent (rad) and actual positions (rad) / velocities (rad/s) reported.
-    statusword : ndarray of int, shape (K, 6)
-    error_code : ndarray of int, shape (K, 6)
-    """
-
-    t: list = field(default_factory=list)
-    q_commanded: list = field(default_factory=list)
-    q_reported: list = field(default_factory=list)
-    qd_reported: list = field(default_factory=list)
-    statusword: list = field(default_factory=list)
-    error_code: list = field(default_factory=list)
-
-    def arrays(self) -> dict:
-        """The record as a dict of arrays."""
-        return {
-            "t": np.asarray(self.t, float),
-            "q_commanded": np.asarray(self.q_commanded, float).reshape(-1, 6),
-            "q_reported": np.asarray(self.q_reported, float).reshape(-1, 6),
-            "qd_reported": np.asarray(self.qd_reported, float).reshape(-1, 6),
-            "statusword": np.asarray(self.statusword, int).reshape(-1, 6),
-            "error_code": np.asarray(self.error_code, int).reshape(-1, 6),
-        }
+#: EMCY codes of the faults whose cause is the link to the master (SYNC, setpoints or the
+#: master's heartbeat stopped, e.g. a client that went away): the cause is gone once this
+#: commander cycles, so :meth:`DriveCommander.clear_link_faults` may reset them. Every other
+#: fault (an e-stop, a limit, a drive error) needs its cause cleared by the operator.
+LINK_FAULTS = frozenset({EMCY.SYNC_LOST, EMCY.RPDO_TIMEOUT, EMCY.HEARTBEAT})
 
 
 class DriveCommander:
@@ -278,7 +169,7 @@ class DriveCommander:
         """Open the bus, check every drive answers SDO, subscribe PDO/EMCY/heartbeat."""
         self._log_error = None
         if self.log_path is not None:
-            self._logger = _LockedListener(can.Logger(str(self.log_path)))
+            self._logger = LockedListener(can.Logger(str(self.log_path)))
         try:
             self._connect()
         except BaseException:
@@ -552,13 +443,10 @@ class DriveCommander:
         """Bring every drive to operation enabled, setpoints held at the actual positions."""
         self._hb_last[:] = self._t
         q = self.cycle(self.read_positions(), CW_DISABLE_VOLTAGE, check=False)
-        faulted = [i for i, s in enumerate(self.states)
-                   if s in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)]
+        faulted = self._faulted()
         if faulted:
-            which = ", ".join(f"node {self.node_ids[i]} (joint {i + 1}, error code "
-                              f"0x{int(self._err[i]):04X})" for i in faulted)
-            raise DriveFault(f"drive(s) in FAULT: {which}; clear the cause and call "
-                             "reset_faults()", node_id=self.node_ids[faulted[0]],
+            raise DriveFault(f"drive(s) in FAULT: {self._faults_text(faulted)}; clear the "
+                             "cause and call reset_faults()", node_id=self.node_ids[faulted[0]],
                              code=int(self._err[faulted[0]]))
         steps = [(CW_SHUTDOWN, DriveState.READY_TO_SWITCH_ON),
                  (CW_SWITCH_ON, DriveState.SWITCHED_ON),
@@ -574,11 +462,99 @@ class DriveCommander:
                                  node_id=bad[0])
         self._q_cmd = self.q_reported.copy()
 
+    def _faulted(self) -> list[int]:
+        """Indices of the drives whose last statusword says FAULT or FAULT_REACTION_ACTIVE."""
+        return [i for i, s in enumerate(self.states)
+                if s in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)]
+
+    def _faults_text(self, faulted) -> str:
+        def name(code: int) -> str:
+            return EMCY(code).name if code in EMCY._value2member_map_ else "unknown"
+
+        return ", ".join(f"node {self.node_ids[i]} (joint {i + 1}, error code "
+                         f"0x{int(self._err[i]):04X} {name(int(self._err[i]))})"
+                         for i in faulted)
+
     def reset_faults(self) -> None:
         """Send a fault-reset edge to every drive."""
         self.cycle(None, CW_DISABLE_VOLTAGE, check=False)
         self.cycle(None, CW_FAULT_RESET, check=False)
         self.cycle(None, CW_DISABLE_VOLTAGE, check=False)
+
+    def clear_link_faults(self, max_cycles: int = 20) -> list[tuple[int, int]]:
+        """Report the drives found in FAULT at the start of a job; clear those whose cause is
+        gone.
+
+        A fault of :data:`LINK_FAULTS` (SYNC, setpoints or heartbeat of the master stopped:
+        a previous client went away) has lost its cause once this commander cycles: the
+        drives are cycled (disable voltage, setpoints at their positions) until none is in
+        its fault reaction any more, then the CiA 402 fault-reset sequence is sent
+        (:meth:`reset_faults`: disable voltage, the rising edge of bit 7, disable voltage)
+        and every drive must report *switch on disabled*. Any other fault is the operator's
+        to clear: nothing is reset and nothing moves.
+
+        Returns
+        -------
+        list of (int, int)
+            ``(node id, EMCY code)`` of each fault found and cleared (empty: none).
+
+        Raises
+        ------
+        DriveFault
+            A fault not in :data:`LINK_FAULTS` (the message names every faulted drive and
+            its code), or a drive still in FAULT after the reset (its cause is not gone).
+        """
+        q = self.cycle(self.read_positions(), CW_DISABLE_VOLTAGE, check=False)
+        for _ in range(max_cycles):
+            if DriveState.FAULT_REACTION_ACTIVE not in self.states:
+                break
+            self.cycle(q, CW_DISABLE_VOLTAGE, check=False)
+        faulted = self._faulted()
+        if not faulted:
+            return []
+        found = [(self.node_ids[i], int(self._err[i])) for i in faulted]
+        other = [i for i in faulted if int(self._err[i]) not in LINK_FAULTS]
+        if other or DriveState.FAULT_REACTION_ACTIVE in self.states:
+            raise DriveFault(f"drive(s) in FAULT at the start of the job: "
+                             f"{self._faults_text(faulted)}; only a lost link (EMCY 0x8700, "
+                             "0x8250, 0x8130) is cleared here: remove the cause (e-stop, "
+                             "limit, drive error) and reset the drives; nothing was moved",
+                             node_id=self.node_ids[(other or faulted)[0]],
+                             code=int(self._err[(other or faulted)[0]]))
+        self.reset_faults()
+        still = self._faulted()
+        if still or any(s != DriveState.SWITCH_ON_DISABLED for s in self.states):
+            bad = still or [i for i, s in enumerate(self.states)
+                            if s != DriveState.SWITCH_ON_DISABLED]
+            raise DriveFault(f"drive(s) not switch-on-disabled after the fault reset: "
+                             f"{self._faults_text(bad)} (state {self.states[bad[0]].name}); "
+                             "the cause is not gone; nothing was moved",
+                             node_id=self.node_ids[bad[0]], code=int(self._err[bad[0]]))
+        return found
+
+    def park(self) -> None:
+        """End of a job: bring the arm to rest and leave every drive *switch on disabled*,
+        its brake holding the joint (CiA 402: quick stop, then disable voltage at rest).
+
+        Drives left enabled would fault on their SYNC watchdog once the master goes away;
+        disabled ones are not watched, so the next job finds the arm as this one left it.
+        Never raises an ``Exception`` (see :meth:`stop`). A drive still moving after the
+        quick stop (no feedback) is left in its quick stop rather than disabled at speed.
+        """
+        self.stop()
+        if self.network is None:
+            return
+        try:
+            if np.any(self._vel != 0):
+                return
+            for _ in range(3):
+                self.cycle(self.q_reported, CW_DISABLE_VOLTAGE, wait=0.05, check=False,
+                           hook=False)
+                if all(s in (DriveState.SWITCH_ON_DISABLED, DriveState.FAULT)
+                       for s in self.states):
+                    break
+        except Exception:  # never raises: parking must not mask the original error
+            pass
 
     def stop(self, max_cycles: int = 100) -> None:
         """Quick stop every drive and keep cycling until the arm is at rest.
@@ -672,33 +648,105 @@ class DriveCommander:
 
     def move_to(self, q_goal, *, settle_cycles: int = 20, joint_tolerance: float = 1e-5,
                 margin: float = 0.9, mode: str = "auto") -> JointTrajectory:
-        """Plan (:meth:`plan`: a straight tool line near, a quintic far), check and stream.
+        """Plan (:meth:`plan`: a straight tool line near, a quintic far), check and stream
+        (:meth:`stream`, ``settle_cycles`` and ``joint_tolerance`` as there) on drives
+        already enabled; returns the trajectory (the streamed samples are in :attr:`record`).
 
-        Parameters
-        ----------
-        q_goal : array_like, shape (6,)
-            Goal joints (rad), within the limits.
-        settle_cycles, joint_tolerance
-            As :meth:`stream`.
-        margin : float
-            Fraction of the velocity / acceleration limits to plan for.
-        mode : {"auto", "line", "joint"}
-            See :func:`guidance.trajectory.plan_move`.
-
-        Returns
-        -------
-        JointTrajectory
-            The planned trajectory (the streamed samples are in :attr:`record`).
-
-        Raises
-        ------
-        ValueError, UnsafePath, BranchChange
-            Before anything is sent (see :meth:`plan`).
-        DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
-            After stopping the arm (see :meth:`stream`).
+        ``ValueError``, ``UnsafePath``, ``BranchChange`` are raised before anything is sent;
+        ``DriveFault``, ``EmergencyStop``, ``FeedbackTimeout``, ``HeartbeatLost``,
+        ``ArrivalError`` after stopping the arm. To move from rest, :meth:`drive_to`.
         """
         traj = self.plan(q_goal, margin=margin, mode=mode)
         return self.stream(traj, settle_cycles=settle_cycles, joint_tolerance=joint_tolerance)
+
+    def plan_goal(self, goal, *, q_start=None, approach=None, margin: float = 0.9,
+                  mode: str = "auto") -> MovePlan:
+        """Solve ``goal`` ((3,) tool point or (4, 4) ``T_base_tool``, base frame, m) by IK
+        once, from ``q_start`` (6,) (default: the reported joints), with ``approach`` as
+        :meth:`Puma560.ik`; plan and check the path to it once (:meth:`plan`, ``margin`` and
+        ``mode`` as there). Needs no bus when ``q_start`` is given (a simulated arm's known
+        joints), so that a bad goal or an unsafe path is refused before anything is sent:
+        ``InvalidGoal``, ``ForbiddenGoal``, ``Unreachable``, ``UnsafePath``, ``BranchChange``.
+        """
+        q0 = self.q_reported.copy() if q_start is None else np.asarray(q_start, float)
+        ik = self.robot.ik(goal, q_current=q0, approach=approach)
+        traj = self.plan(ik.q, q_start=q0, margin=margin, mode=mode)
+        return MovePlan(np.array(goal, float), ik, traj, q0.copy())
+
+    def drive_to(self, q_goal, *, margin: float = 0.9, mode: str = "auto",
+                 settle_cycles: int = 20, joint_tolerance: float = 1e-5) -> JointTrajectory:
+        """Bring the drives to rest, plan and check the path to ``q_goal`` (6,) (rad) from
+        the joints they report, then enable them and stream it (:meth:`stream`).
+
+        Enabled drives fault (EMCY 0x8700) when no SYNC comes for their watchdog's second,
+        and planning (the path, its collision check) can take that long on a loaded
+        machine; quick-stopped or disabled, at rest, they are not watched. So the path is
+        planned while they hold still and streamed unchanged.
+        """
+        self.stop()
+        traj = self.plan(q_goal, margin=margin, mode=mode)
+        self.enable()
+        return self.stream(traj, settle_cycles=settle_cycles, joint_tolerance=joint_tolerance)
+
+    def move_to_goal(self, goal=None, tolerance: float = 1e-4, *, plan: MovePlan | None = None,
+                     approach=None, mode: str = "auto", target: int | str = "goal",
+                     margin: float = 0.9) -> MoveReport:
+        """The move-and-confirm: IK and path once, the move over CAN, arrival confirmed.
+
+        The drives are brought to rest, ``goal`` solved and its path planned and checked
+        once (:meth:`plan_goal`, unless ``plan`` was made already, e.g. before the bus
+        opened), the drives enabled, the path streamed (:meth:`stream`: it must start at
+        the reported joints), and the tool point of the reported joints compared with the
+        goal's.
+
+        Parameters
+        ----------
+        goal : array_like, shape (3,) or (4, 4), optional
+            Tool point or ``T_base_tool`` (base frame, m); omitted with ``plan``.
+        tolerance : float
+            Largest arrival error (m) of the tool point.
+        plan : MovePlan, optional
+            The goal already solved and checked (:meth:`plan_goal` from the joints the arm
+            is at); it is neither solved nor checked again.
+        approach, mode, margin
+            As :meth:`plan_goal`.
+        target : int or str
+            Label of the goal in messages and in the report.
+
+        Returns
+        -------
+        MoveReport
+
+        Raises
+        ------
+        InvalidGoal, ForbiddenGoal, Unreachable, UnsafePath, BranchChange
+            Before anything moves.
+        DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
+            After stopping the arm.
+        """
+        if tolerance <= 0:
+            raise ValueError("tolerance must be positive (m)")
+        self.stop()
+        if plan is None:
+            plan = self.plan_goal(goal, approach=approach, margin=margin, mode=mode)
+        elif self._checked != self._key(plan.trajectory):
+            self.check(plan.trajectory)  # planned by another commander or changed since
+        t0 = self._t
+        self.enable()
+        self.stream(plan.trajectory)
+        q = self.q_reported.copy()
+        T = self.robot.fk(q)
+        p_goal = plan.goal[:3, 3] if plan.goal.shape == (4, 4) else plan.goal
+        err = float(np.linalg.norm(T[:3, 3] - p_goal))
+        report = MoveReport(target, plan.goal, plan.ik, plan.trajectory, plan.q_start, q, T,
+                            err, t0, self._t)
+        if err > tolerance:
+            self.stop()
+            e = ArrivalError(f"{target}: the drives report the tool point "
+                             f"{err * 1000:.3f} mm from the goal (> {tolerance * 1000} mm)")
+            e.report = report
+            raise e
+        return report
 
     def stream(self, traj: JointTrajectory, *, settle_cycles: int = 20,
                joint_tolerance: float = 1e-5, start_tolerance: float = 1e-4

@@ -1,87 +1,35 @@
 """``guide_to_target``: move the Puma560's tool point to a target in the base frame.
 
-This is the function behind ``rig guide``. The goal is validated (finite, inside the safe
-workspace, reachable) and the whole path to it planned and checked
-(:func:`guidance.collision.check_path`: tool point in the safe workspace, arm clear of the
-table, the pedestal keep-out and itself) before anything is sent on the bus; a bad goal or
-an unsafe path moves nothing. Near goals are reached on a straight tool line, far ones by a
-joint-space quintic (:func:`guidance.trajectory.plan_move`).
+This is the function behind ``rig guide``: one job of the arm, one move-and-confirm
+(:meth:`guidance.commander.DriveCommander.move_to_goal`: IK solved once, the path to it
+planned and checked once by :func:`guidance.collision.check_path`: tool point in the safe
+workspace, arm clear of the table, the pedestal keep-out and itself). When the start is
+known (a simulated arm) that happens before anything is sent on the bus; with real drives
+once their joints are read, before they are enabled. A bad goal or an unsafe path moves
+nothing. Near goals are reached on a straight tool line, far ones by a joint-space quintic
+(:func:`guidance.trajectory.plan_move`).
+
+A job finds the arm as the last one left it: drives faulted by a lost link (the previous
+client went away) are reported and reset (:meth:`~DriveCommander.clear_link_faults`), any
+other fault is refused; and it leaves the drives at rest, disabled, brakes holding
+(:meth:`~DriveCommander.park`), so that their SYNC watchdog has nothing to fault once the
+bus goes quiet.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from guidance.collision import check_path
+from guidance.bus import SIM_REMOTE
 from guidance.commander import DriveCommander
-from guidance.errors import ArrivalError, GuidanceError, InvalidGoal
-from guidance.robot import IKSolution, Puma560
+from guidance.errors import GuidanceError, InvalidGoal
+from guidance.reports import GuidanceReport
+from guidance.robot import Puma560
 from guidance.sim import SimulatedPuma560
-from guidance.trajectory import LINE_MAX_DISTANCE, JointTrajectory, plan_move
 
-__all__ = ["GuidanceReport", "guide_to_target"]
-
-
-@dataclass
-class GuidanceReport:
-    """What a guided move did (arrays ready for plotting, one row per bus cycle).
-
-    Attributes
-    ----------
-    target : ndarray, shape (3,)
-        Goal of the tool point, base frame (m).
-    q_start, q_goal : ndarray, shape (6,)
-        Joints read from the drives before the move and the IK solution (rad).
-    ik : IKSolution
-    T_reached : ndarray, shape (4, 4)
-        FK of the last reported joints (``T_base_tool``).
-    position_error : float
-        |tool point reached − target| (m).
-    t : ndarray, shape (K,)
-        Bus time of each cycle (s).
-    q_commanded, q_reported, qd_reported : ndarray, shape (K, 6)
-        Setpoints sent and actual values reported (rad, rad/s).
-    statusword, error_code : ndarray of int, shape (K, 6)
-    drive_state : ndarray of int, shape (K, 6)
-        CiA 402 state (:class:`guidance.cia402.DriveState` values) decoded per cycle.
-    trajectory : JointTrajectory
-        The planned trajectory.
-    success : bool
-    message : str
-    log_path : str or None
-    log_error : str or None
-        Why the CAN log stopped early (disk full, I/O error); None when it is complete.
-        Logging errors never stop the move (a ``RuntimeWarning`` is issued as well).
-    malformed_frames, unknown_frames : int
-        Frames the commander received and ignored.
-    wall_time : float
-        Seconds of wall time the call took.
-    """
-
-    target: np.ndarray
-    q_start: np.ndarray | None = None
-    q_goal: np.ndarray | None = None
-    ik: IKSolution | None = None
-    T_reached: np.ndarray | None = None
-    position_error: float = float("nan")
-    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    q_commanded: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    q_reported: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    qd_reported: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    statusword: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), int))
-    error_code: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), int))
-    drive_state: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), int))
-    trajectory: JointTrajectory | None = None
-    success: bool = False
-    message: str = ""
-    log_path: str | None = None
-    log_error: str | None = None
-    malformed_frames: int = 0
-    unknown_frames: int = 0
-    wall_time: float = 0.0
+__all__ = ["guide_to_target"]
 
 
 def _state_codes(sw: np.ndarray) -> np.ndarray:
@@ -107,6 +55,7 @@ def guide_to_target(
     on_cycle=None,
     commander_options: dict | None = None,
     mode: str = "auto",
+    wait: bool = False,
 ) -> GuidanceReport:
     """Move the tool point to ``target_base_xyz`` over CANopen and confirm arrival.
 
@@ -144,6 +93,9 @@ def guide_to_target(
         Path to the goal (:func:`guidance.trajectory.plan_move`): ``"auto"`` is a straight
         tool line up to ``line_max_distance`` (commander option, default 0.5 m) of travel,
         a joint-space quintic beyond.
+    wait : bool
+        With the simulator server (``interface`` ``sim-remote``): wait while another client
+        holds the arm, rather than be refused with who holds it.
 
     Returns
     -------
@@ -165,28 +117,33 @@ def guide_to_target(
         raise InvalidGoal(f"target_base_xyz must be 3 finite coordinates (m), got {target!r}")
     if position_tolerance <= 0:
         raise ValueError("position_tolerance must be positive (m)")
+    if wait:
+        if bus_config is None or bus_config.get("interface") != SIM_REMOTE:
+            raise ValueError(f"wait: only the simulator server (interface {SIM_REMOTE!r}) "
+                             "has a session to wait for")
+        bus_config = {**bus_config, "wait": True}
     q_sim0 = robot.qn.copy() if q_start is None else np.asarray(q_start, dtype=float)
-    # Reject bad goals before touching the bus (raises ForbiddenGoal / Unreachable).
-    robot.ik(target, q_current=q_sim0, approach=approach)
-    opts = dict(commander_options or {})
-    if simulator is not None or bus_config is None:
-        # The start is known (a simulated arm): refuse an unsafe path before the bus too.
-        _check_path_from(robot, simulator.q.copy() if simulator is not None else q_sim0,
-                         target, approach, cycle_time, mode, opts)
-
+    robot.check_point(target)  # a forbidden goal is refused before anything else
     own_sim = None
     if simulator is not None:
         bus_config = simulator.bus_config
     elif bus_config is None:
-        own_sim = SimulatedPuma560(robot, q0=q_sim0, cycle_time=cycle_time).start()
+        own_sim = SimulatedPuma560(robot, q0=q_sim0, cycle_time=cycle_time)  # not started
         bus_config = own_sim.bus_config
+    cmd = DriveCommander(robot, bus_config, cycle_time=cycle_time,
+                         feedback_timeout=feedback_timeout, log_path=log_path,
+                         realtime=realtime, on_cycle=on_cycle, **dict(commander_options or {}))
+    plan = None
+    if simulator is not None or own_sim is not None:
+        # The start is known (a simulated arm): IK and the path check before the bus.
+        q0 = simulator.q.copy() if simulator is not None else q_sim0
+        plan = cmd.plan_goal(target, q_start=q0, approach=approach, mode=mode)
     report = GuidanceReport(target=target, log_path=None if log_path is None else str(log_path))
-    try:  # the own simulator is closed whatever happens below, DriveCommander(...) included
-        cmd = DriveCommander(robot, bus_config, cycle_time=cycle_time,
-                             feedback_timeout=feedback_timeout, log_path=log_path,
-                             realtime=realtime, on_cycle=on_cycle, **opts)
+    try:  # the own simulator is closed whatever happens below
+        if own_sim is not None:
+            own_sim.start()
         try:
-            _run(cmd, robot, target, approach, position_tolerance, report, mode)
+            _run(cmd, target, approach, position_tolerance, report, mode, plan)
         finally:
             _fill(report, cmd)
             cmd.close()
@@ -199,42 +156,30 @@ def guide_to_target(
     return report
 
 
-def _check_path_from(robot: Puma560, q0, target, approach, cycle_time: float, mode: str,
-                     opts: dict) -> None:
-    """Plan the move from ``q0`` as the commander will and check it (raises UnsafePath)."""
-    ik = robot.ik(target, q_current=q0, approach=approach)
-    traj = plan_move(robot, q0, ik.q, cycle_time, mode=mode,
-                     line_max_distance=opts.get("line_max_distance", LINE_MAX_DISTANCE))
-    check_path(robot, traj, max_step=opts.get("max_step", 0.005))
-
-
-def _run(cmd: DriveCommander, robot: Puma560, target, approach, position_tolerance,
-         report: GuidanceReport, mode: str) -> None:
-    """Connect, configure, plan and check the path, enable and move; stop on any exception."""
+def _run(cmd: DriveCommander, target, approach, position_tolerance, report: GuidanceReport,
+         mode: str, plan) -> None:
+    """Connect, configure, clear lost-link faults, move and confirm, park; on any exception
+    stop the arm and park it."""
     try:
         cmd.connect()
         cmd.configure()  # SDO (encoder resolution first), NMT start; nothing moves yet
-        q0 = cmd.read_positions()
-        report.q_start = q0
-        ik = robot.ik(target, q_current=q0, approach=approach)
-        report.ik, report.q_goal = ik, ik.q
-        # The whole path is planned and checked from the joints read before enabling.
-        report.trajectory = cmd.plan(ik.q, q_start=q0, mode=mode)
-        cmd.enable()
-        cmd.stream(report.trajectory)
-        T = robot.fk(cmd.q_reported)
-        report.T_reached = T
-        report.position_error = float(np.linalg.norm(T[:3, 3] - target))
-        if report.position_error > position_tolerance:
-            cmd.stop()
-            raise ArrivalError(f"tool point settled {report.position_error:.2e} m from the "
-                               f"target (> {position_tolerance:.1e} m)")
+        report.faults_cleared = cmd.clear_link_faults()
+        report.q_start = cmd.q_reported.copy()
+        move = cmd.move_to_goal(target, position_tolerance, plan=plan, approach=approach,
+                                mode=mode, target="target")
+        report.move, report.ik, report.q_goal = move, move.ik, move.ik.q
+        report.trajectory, report.T_reached = move.trajectory, move.T_reached
+        report.position_error = move.arrival_error
+        cmd.park()
         report.success = True
         report.message = (f"reached within {report.position_error:.2e} m in "
                           f"{report.trajectory.duration:.2f} s of bus time")
+        if report.faults_cleared:
+            report.message += "; reset at the start: " + ", ".join(
+                f"node {n} EMCY 0x{c:04X}" for n, c in report.faults_cleared)
     except BaseException as e:
         # Ctrl-C, a CAN error or an on_cycle hook must stop the arm as a fault does.
-        cmd.stop()
+        cmd.park()
         report.message = str(e) or type(e).__name__
         if isinstance(e, GuidanceError):
             e.report = report

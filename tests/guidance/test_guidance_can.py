@@ -68,7 +68,12 @@ def test_guide_to_target_full_move_logged(robot, tmp_path):
     assert K > rep.trajectory.duration / 0.01  # streamed every sample
     v = np.diff(rep.q_commanded, axis=0) / 0.01
     assert np.all(np.abs(v) <= robot.velocity_limits * 1.0001)
-    assert np.all(rep.drive_state[-1] == DriveState.OPERATION_ENABLED)
+    # enabled until the goal was confirmed, then parked: at rest, switch on disabled
+    end = int(np.searchsorted(rep.t, rep.move.t_end))
+    assert np.all(rep.drive_state[end] == DriveState.OPERATION_ENABLED)
+    assert np.all(rep.drive_state[-1] == DriveState.SWITCH_ON_DISABLED)
+    assert end + 1 < K and np.all(rep.qd_reported[end + 1:] == 0)
+    np.testing.assert_allclose(rep.q_reported[-1], rep.q_reported[end], atol=1e-5)
     assert rep.malformed_frames == 0 and rep.unknown_frames == 0
     # The log decodes to the same setpoints and feedback (to one encoder count).
     dec = read_log(log)
@@ -204,10 +209,15 @@ def test_drive_fault_mid_trajectory_stops_the_arm(robot):
     assert not rep.success and len(rep.t) > 40
     assert np.any(rep.drive_state == DriveState.FAULT_REACTION_ACTIVE) or np.any(
         rep.drive_state == DriveState.FAULT)
-    # The other drives were quick-stopped, the faulted one ended in FAULT.
+    # The other drives were quick-stopped, then parked at rest (switch on disabled, the
+    # brakes holding); the faulted one ended in FAULT.
     assert sim.drives[2].state == DriveState.FAULT
-    assert all(d.state == DriveState.QUICK_STOP_ACTIVE for i, d in enumerate(sim.drives)
-               if i != 2)
+    for i in (0, 1, 3, 4, 5):
+        assert sim.drives[i].state == DriveState.SWITCH_ON_DISABLED
+        qs = np.flatnonzero(rep.drive_state[:, i] == DriveState.QUICK_STOP_ACTIVE)
+        off = np.flatnonzero(rep.drive_state[:, i] == DriveState.SWITCH_ON_DISABLED)
+        assert qs.size and off.size and off[-1] > qs[-1]  # disabled after the quick stop
+        assert rep.qd_reported[qs[-1], i] == 0  # ... once at rest
 
 
 def test_estop_mid_trajectory(robot):
