@@ -192,6 +192,23 @@ def read_head(sock: socket.socket, limit: int = 8192,
     return head, rest
 
 
+def _refusal_body(sock: socket.socket, rest: bytes, seconds: float, limit: int = 1024) -> str:
+    """The text of a refusal's body (bounded in size and time), on one line; the server's
+    ``"409 Conflict: "`` prefix dropped."""
+    deadline = time.monotonic() + seconds
+    while len(rest) < limit and (left := deadline - time.monotonic()) > 0:
+        try:
+            sock.settimeout(left)
+            chunk = sock.recv(limit)
+        except OSError:
+            break
+        if not chunk:
+            break
+        rest += chunk
+    text = " ".join(rest[:limit].decode("utf-8", "replace").split())
+    return text.split(": ", 1)[1] if ": " in text else text
+
+
 class SimRemoteBus(can.BusABC):
     """python-can bus to ``python -m guidance.sim_server`` over its token-guarded websocket.
 
@@ -204,16 +221,20 @@ class SimRemoteBus(can.BusABC):
         variable.
     connect_timeout : float
         Seconds to connect and finish the handshake.
+    wait : bool
+        While another client holds the arm, wait for it (no time limit on the handshake)
+        rather than be refused.
 
     Raises
     ------
     can.CanInitializationError
         No token, a malformed URL, the server unreachable or refusing the handshake (the
-        message gives the server's answer: 401 wrong token, 403 foreign Origin, 404 path).
+        message gives the server's answer: 401 wrong token, 403 foreign Origin, 404 path,
+        409 the arm held by another client, with who and since when).
     """
 
     def __init__(self, channel: str, token: str | None = None, connect_timeout: float = 5.0,
-                 **kwargs):
+                 wait: bool = False, **kwargs):
         url = urlsplit(str(channel))
         if url.scheme != "ws" or not url.hostname or url.port is None:
             raise can.CanInitializationError(
@@ -231,7 +252,7 @@ class SimRemoteBus(can.BusABC):
             self._sock = socket.create_connection((url.hostname, url.port), connect_timeout)
             # one small frame per SYNC cycle: Nagle + delayed ACK would add ~40 ms to each
             self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._handshake(url, token, connect_timeout)
+            self._handshake(url, token, connect_timeout, bool(wait))
         except (OSError, ProtocolError) as e:
             self._close_socket()
             raise can.CanInitializationError(f"{channel}: cannot connect to the simulator "
@@ -239,17 +260,21 @@ class SimRemoteBus(can.BusABC):
         self._sock.settimeout(None)
         super().__init__(channel=channel, **kwargs)
 
-    def _handshake(self, url, token: str, seconds: float) -> None:
+    def _handshake(self, url, token: str, seconds: float, wait: bool) -> None:
         key = base64.b64encode(os.urandom(16)).decode()
         host = f"{url.hostname}:{url.port}"
-        self._sock.sendall((f"GET {url.path or PATH} HTTP/1.1\r\nHost: {host}\r\n"
+        path = (url.path or PATH) + ("?wait=1" if wait else "")
+        self._sock.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}\r\n"
                             "Upgrade: websocket\r\nConnection: Upgrade\r\n"
                             f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
                             f"Authorization: Bearer {token}\r\n\r\n").encode())
-        head, rest = read_head(self._sock, seconds=seconds)
+        # waiting for the arm has no time limit: the server answers when it is free
+        head, rest = read_head(self._sock, seconds=None if wait else seconds)
         lines = head.decode("latin-1").split("\r\n")
         if not lines[0].startswith("HTTP/1.1 101"):
-            raise ProtocolError(f"the server answered {lines[0]!r}")
+            body = _refusal_body(self._sock, rest, seconds)
+            raise ProtocolError(f"the server answered {lines[0]!r}"
+                                + (f": {body}" if body else ""))
         headers = {k.strip().lower(): v.strip() for k, _, v in
                    (line.partition(":") for line in lines[1:])}
         if headers.get("sec-websocket-accept") != accept_key(key):

@@ -26,7 +26,7 @@ import struct
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from collections import deque
 
 import can
 import canopen
@@ -42,7 +42,7 @@ from guidance.cia402 import (
     DriveState,
 )
 
-__all__ = ["SimulatedDrive", "SimulatedPuma560", "SimHistory"]
+__all__ = ["HISTORY_LIMIT", "SimulatedDrive", "SimulatedPuma560", "SimHistory"]
 
 _ACTIVE = (DriveState.OPERATION_ENABLED,)
 _NMT_OPERATIONAL = 5
@@ -324,14 +324,27 @@ class SimulatedDrive:
             self.network.send_message(0x700 + self.id, bytes([self.node.nmt._state]))
 
 
-@dataclass
-class SimHistory:
-    """What the simulated arm did, one row per SYNC cycle."""
+#: Rows of :class:`SimHistory` a simulator keeps by default (100 s at 10 ms a cycle): a
+#: server runs job after job, and its history must not grow with them.
+HISTORY_LIMIT = 10_000
 
-    t: list = field(default_factory=list)
-    q: list = field(default_factory=list)
-    qd: list = field(default_factory=list)
-    states: list = field(default_factory=list)
+
+class SimHistory:
+    """What the simulated arm did, one row per SYNC cycle: the last ``limit`` rows.
+
+    Attributes
+    ----------
+    t, q, qd, states : collections.deque
+        Simulated time (s), joints (rad), velocities (rad/s), CiA 402 states, oldest first.
+    """
+
+    def __init__(self, limit: int = HISTORY_LIMIT):
+        if limit < 1:
+            raise ValueError(f"history limit must be at least 1 row, got {limit}")
+        self.t: deque = deque(maxlen=limit)
+        self.q: deque = deque(maxlen=limit)
+        self.qd: deque = deque(maxlen=limit)
+        self.states: deque = deque(maxlen=limit)
 
     def arrays(self):
         """(t (K,), q (K, 6), qd (K, 6), states (K, 6) int) as arrays."""
@@ -386,6 +399,8 @@ class SimulatedPuma560:
         Wall-clock seconds without SYNC after which enabled drives fault (EMCY 0x8700).
     node_ids : sequence of int
         Node id of each joint.
+    history_limit : int
+        Rows of :attr:`history` kept (the latest; :meth:`max_limit_excursion` covers all).
 
     Notes
     -----
@@ -394,7 +409,7 @@ class SimulatedPuma560:
 
     def __init__(self, robot=None, bus_config=None, q0=None, cycle_time=0.01,
                  sync_timeout=1.0, node_ids=(1, 2, 3, 4, 5, 6), eds=DEFAULT_EDS,
-                 counts_per_rad=1_000_000):
+                 counts_per_rad=1_000_000, history_limit: int = HISTORY_LIMIT):
         if robot is None:
             from guidance.robot import Puma560
 
@@ -423,7 +438,10 @@ class SimulatedPuma560:
         self.cycles = 0
         self.malformed_frames = 0
         self.unknown_frames = 0
-        self.history = SimHistory()
+        self.history = SimHistory(history_limit)
+        self._lo = np.array([d.hard_min for d in self.drives])
+        self._hi = np.array([d.hard_max for d in self.drives])
+        self._excursion = 0.0  # largest beyond a mechanical limit, whole run (rad)
         self.network: canopen.Network | None = None
         self._last_sync_wall = time.monotonic()
         self._stop = threading.Event()
@@ -486,8 +504,11 @@ class SimulatedPuma560:
 
     def _record(self):
         h = self.history
+        q = [d.position for d in self.drives]
+        self._excursion = max(self._excursion, float(np.max(self._lo - q)),
+                              float(np.max(q - self._hi)))
         h.t.append(self.time)
-        h.q.append([d.position for d in self.drives])
+        h.q.append(q)
         h.qd.append([d.velocity for d in self.drives])
         h.states.append([int(d.state) for d in self.drives])
 
@@ -499,20 +520,40 @@ class SimulatedPuma560:
                 enabled = [d for d in self.drives if d.state in _ACTIVE]
                 for d in enabled:
                     d.fault(EMCY.SYNC_LOST, self.time)
-                # No SYNC means no clock: run the stop ramps to rest now.
-                changed = bool(enabled)
-                for _ in range(100_000):
-                    moving = [d for d in self.drives if _ramping(d)]
-                    if not moving:
-                        break
-                    changed = True
-                    self.time += self.cycle_time
-                    for d in moving:
-                        d._ramp(self.cycle_time)
-                    self._record()
-                if changed:
-                    for d in self.drives:
-                        d.publish(self.time)
+                self._ramp_to_rest(bool(enabled))
+
+    def _ramp_to_rest(self, changed: bool) -> None:
+        """Run the stop ramps to rest now (no SYNC means no clock), publish if anything
+        changed. Called with ``_lock`` held."""
+        for _ in range(100_000):
+            moving = [d for d in self.drives if _ramping(d)]
+            if not moving:
+                break
+            changed = True
+            self.time += self.cycle_time
+            for d in moving:
+                d._ramp(self.cycle_time)
+            self._record()
+        if changed and self.network is not None:
+            for d in self.drives:
+                d.publish(self.time)
+
+    def halt(self) -> bool:
+        """The drives' reaction to the loss of their master (CiA 402 abort connection
+        option code 3, quick stop), e.g. a client of the simulator server gone mid-move:
+        every enabled drive enters quick stop and ramps to rest now, without a fault.
+
+        Returns
+        -------
+        bool
+            Whether any drive was enabled.
+        """
+        with self._lock:
+            enabled = [d for d in self.drives if d.state in _ACTIVE]
+            for d in enabled:
+                d.state = DriveState.QUICK_STOP_ACTIVE
+            self._ramp_to_rest(bool(enabled))
+        return bool(enabled)
 
     # ---------------------------------------------------------------- test hooks
     @property
@@ -544,8 +585,6 @@ class SimulatedPuma560:
             self.drives[joint].publish(self.time)
 
     def max_limit_excursion(self) -> float:
-        """Largest distance (rad) any joint went beyond its mechanical limit (0 if never)."""
-        _, q, _, _ = self.history.arrays()
-        lo = np.array([d.hard_min for d in self.drives])
-        hi = np.array([d.hard_max for d in self.drives])
-        return float(max(np.max(lo - q, initial=0.0), np.max(q - hi, initial=0.0), 0.0))
+        """Largest distance (rad) any joint went beyond its mechanical limit (0 if never),
+        over the whole run (not only the rows :attr:`history` keeps)."""
+        return max(self._excursion, 0.0)

@@ -20,6 +20,12 @@ Whoever can talk to this server moves the (simulated) arm, so it
   cannot set on a websocket and cannot guess;
 - binds 127.0.0.1 unless ``--allow-remote`` is given for a non-loopback ``--host``.
 
+One arm, one operator: a client that passed the handshake holds the arm (the *session*)
+until it disconnects. The next one is refused (409) with who holds it (address, port, since
+when), or, asking ``GET /can?wait=1`` (``rig guide --wait``), waits for it. When the holder
+goes away, mid-move or not, the drives are quick-stopped to rest
+(:meth:`~guidance.sim.SimulatedPuma560.halt`) before the next client gets the arm.
+
 The wire (websocket framing and the 22-byte CAN frame) is :mod:`guidance.remote`; it needs
 nothing beyond the standard library and python-can.
 """
@@ -59,12 +65,14 @@ from guidance.remote import (
 )
 from guidance.sim import SimulatedPuma560
 
-__all__ = ["SimulatorServer", "handshake_verdict", "serve_simulator"]
+__all__ = ["ArmSession", "SimulatorServer", "handshake_verdict", "serve_simulator"]
 
 #: Seconds a client has to send its handshake.
 HANDSHAKE_TIMEOUT = 5.0
 _REASONS = {400: "Bad Request", 401: "Unauthorized", 403: "Forbidden", 404: "Not Found",
-            405: "Method Not Allowed"}
+            405: "Method Not Allowed", 409: "Conflict"}
+#: Seconds between the checks of a waiting client (is it still there, is the arm free).
+WAIT_POLL = 0.1
 
 
 def handshake_verdict(head: bytes, token: str, allowed_origins=()) -> tuple[int, str]:
@@ -134,8 +142,57 @@ def _lingering_close(sock: socket.socket, limit: int = 1 << 16, seconds: float =
         total += len(chunk)
 
 
+class ArmSession:
+    """Who holds the arm: one client at a time, the others refused or waiting in turn."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self.holder: tuple[str, int, float] | None = None  # host, port, since (epoch s)
+
+    def describe(self) -> str:
+        """``"127.0.0.1:40312 since 05:12:09 UTC (3.2 s)"``, or ``"nobody"``."""
+        h = self.holder
+        if h is None:
+            return "nobody"
+        since = time.strftime("%H:%M:%S", time.gmtime(h[2]))
+        return f"{h[0]}:{h[1]} since {since} UTC ({time.time() - h[2]:.1f} s)"
+
+    def acquire(self, who: tuple[str, int], wait: bool, gone, stopping: threading.Event
+                ) -> str:
+        """Take the arm for ``who``; ``""`` when taken, else why not (who holds it).
+
+        With ``wait`` the call waits until the arm is free, the client is ``gone()`` (it
+        hung up while waiting) or the server is ``stopping``.
+        """
+        with self._cond:
+            while self.holder is not None:
+                if not wait:
+                    return f"the arm is held by {self.describe()}"
+                if stopping.is_set() or gone():
+                    return "gave up waiting"
+                self._cond.wait(WAIT_POLL)
+            self.holder = (str(who[0]), int(who[1]), time.time())
+            return ""
+
+    def release(self) -> None:
+        with self._cond:
+            self.holder = None
+            self._cond.notify_all()
+
+
+def _hung_up(sock: socket.socket) -> bool:
+    """Whether the peer closed ``sock`` (it is readable and reads as end of stream)."""
+    try:
+        if not select.select([sock], [], [], 0)[0]:
+            return False
+        return sock.recv(1, socket.MSG_PEEK) == b""
+    except OSError:
+        return True
+
+
 class _BridgeHandler(socketserver.BaseRequestHandler):
-    """One client: the handshake, then CAN frames both ways until either side closes."""
+    """One client: the handshake, the session, then CAN frames both ways until either side
+    closes; then the arm is stopped and the session freed."""
 
     def handle(self) -> None:
         srv: SimulatorServer = self.server
@@ -143,18 +200,42 @@ class _BridgeHandler(socketserver.BaseRequestHandler):
         try:
             head, rest = read_head(sock, seconds=HANDSHAKE_TIMEOUT)
             status, detail = handshake_verdict(head, srv.token, srv.allowed_origins)
+            if status == 101:
+                why = srv.session.acquire(self.client_address, _wants_wait(head),
+                                          lambda: _hung_up(sock), srv.stopping)
+                if why:
+                    status, detail = 409, (f"{why}; one client at a time: retry when it "
+                                           "is done, or wait for it (rig guide --wait)")
             if status != 101:
                 sock.sendall(_refusal(status, detail))
                 _lingering_close(sock)
                 return
+        except (OSError, ProtocolError):
+            return
+        try:
             sock.sendall(("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
                           f"Connection: Upgrade\r\nSec-WebSocket-Accept: {detail}\r\n\r\n"
                           ).encode())
-        except (OSError, ProtocolError):
-            return
-        sock.settimeout(None)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as the client does
-        _bridge(sock, rest, srv.bus_config, srv.stopping)
+            sock.settimeout(None)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as the client does
+            _bridge(sock, rest, srv.bus_config, srv.stopping)
+        except OSError:
+            pass
+        finally:
+            # The holder is gone (done, disconnected or killed mid-move): the arm stops
+            # before the next client gets it.
+            try:
+                if srv.on_release is not None:
+                    srv.on_release()
+            finally:
+                srv.session.release()
+
+
+def _wants_wait(head: bytes) -> bool:
+    """Whether the request line asks to wait for the arm (``GET /can?wait=1``)."""
+    target = head.split(b"\r\n", 1)[0].split(b" ")[1]
+    query = target.partition(b"?")[2].decode("latin-1")
+    return any(p in ("wait=1", "wait=true") for p in query.split("&"))
 
 
 def _bridge(sock: socket.socket, rest: bytes, bus_config: dict,
@@ -229,15 +310,21 @@ class SimulatorServer(socketserver.ThreadingTCPServer):
         ``can.Bus`` arguments of the simulator's virtual channel.
     allowed_origins : iterable of str
         ``Origin`` values accepted (none by default).
+    on_release : callable, optional
+        Called when the client holding the arm is gone, before the next one gets it
+        (:meth:`guidance.sim.SimulatedPuma560.halt`).
     """
 
     daemon_threads = True
     allow_reuse_address = True
 
-    def __init__(self, address, token: str, bus_config: dict, allowed_origins=()):
+    def __init__(self, address, token: str, bus_config: dict, allowed_origins=(),
+                 on_release=None):
         self.token = token
         self.bus_config = dict(bus_config)
         self.allowed_origins = tuple(allowed_origins)
+        self.on_release = on_release
+        self.session = ArmSession()
         self.stopping = threading.Event()
         super().__init__(address, _BridgeHandler)
 
@@ -285,11 +372,14 @@ def serve_simulator(host: str = "127.0.0.1", port: int = 54701, q0=None,
     if not allow_remote and not is_loopback(host):
         raise ValueError(f"--host {host} is not a loopback address; pass --allow-remote to "
                          "let other machines move the simulated arm (with the token)")
+    if not (np.isfinite(sync_timeout) and sync_timeout > 0):
+        raise ValueError(f"--sync-timeout must be a positive number of seconds, got "
+                         f"{sync_timeout}")
     token = token or secrets.token_urlsafe(24)
     cfg = {"interface": "virtual", "channel": f"puma560-sim-server-{os.getpid()}-{port}"}
     with SimulatedPuma560(bus_config=cfg, q0=q0, cycle_time=cycle_time,
-                          sync_timeout=sync_timeout):
-        server = SimulatorServer((host, port), token, cfg, allowed_origins)
+                          sync_timeout=sync_timeout) as sim:
+        server = SimulatorServer((host, port), token, cfg, allowed_origins, on_release=sim.halt)
         url = f"ws://{host}:{server.server_address[1]}{PATH}"
         print(f"simulated Puma560 on {url} token {token}", flush=True)
         print(f"connect: {TOKEN_ENV}={token} rig guide --interface sim-remote --channel {url} "
@@ -316,10 +406,13 @@ def main(argv=None) -> int:
                    help="accept websockets from this browser Origin (default: none)")
     p.add_argument("--q0", type=float, nargs=6, default=None, help="initial joints (rad)")
     p.add_argument("--cycle-time", type=float, default=0.01)
+    p.add_argument("--sync-timeout", type=float, default=1.0,
+                   help="seconds without SYNC after which enabled drives fault (default 1)")
     a = p.parse_args(argv)
     try:
         serve_simulator(a.host, a.port, None if a.q0 is None else np.array(a.q0), a.cycle_time,
-                        allow_remote=a.allow_remote, allowed_origins=a.allow_origin)
+                        a.sync_timeout, allow_remote=a.allow_remote,
+                        allowed_origins=a.allow_origin)
     except (ValueError, OSError) as exc:
         print(f"sim_server: error: {exc}", file=sys.stderr)
         return 2
