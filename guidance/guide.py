@@ -24,7 +24,7 @@ import numpy as np
 
 from guidance.bus import SIM_REMOTE
 from guidance.commander import DriveCommander
-from guidance.errors import GuidanceError, InvalidGoal
+from guidance.errors import BusError, GuidanceError, InvalidGoal
 from guidance.reports import GuidanceReport
 from guidance.robot import Puma560
 from guidance.sim import SimulatedPuma560
@@ -119,8 +119,8 @@ def guide_to_target(
         raise ValueError("position_tolerance must be positive (m)")
     if wait:
         if bus_config is None or bus_config.get("interface") != SIM_REMOTE:
-            raise ValueError(f"wait: only the simulator server (interface {SIM_REMOTE!r}) "
-                             "has a session to wait for")
+            raise BusError(f"wait: only the simulator server (interface {SIM_REMOTE!r}) "
+                           "has a session to wait for; drop --wait")
         bus_config = {**bus_config, "wait": True}
     q_sim0 = robot.qn.copy() if q_start is None else np.asarray(q_start, dtype=float)
     robot.check_point(target)  # a forbidden goal is refused before anything else

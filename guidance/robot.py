@@ -31,6 +31,7 @@ import pinocchio as pin
 from guidance.dh import NAMED_POSES, Q_MAX, Q_MIN, A, D, dh_fk
 from guidance.errors import ForbiddenGoal, InvalidGoal, Unreachable
 from guidance.paths import config_path
+from guidance.urdf_robot import UrdfRobot
 
 __all__ = ["Puma560", "IKSolution", "IKBatchSolution", "SafeWorkspace", "DEFAULT_URDF",
            "RIGID_TOLERANCE"]
@@ -398,8 +399,11 @@ def branch_name(signs) -> str:
 
 
 # --------------------------------------------------------------------------- model
-class Puma560:
+class Puma560(UrdfRobot):
     """The Puma560 arm: Pinocchio model, forward and inverse kinematics.
+
+    Its URDF's path, joint tree and link placements (:class:`guidance.urdf_robot.UrdfRobot`)
+    are what a drawing of the arm takes.
 
     Parameters
     ----------
@@ -417,6 +421,7 @@ class Puma560:
     Attributes
     ----------
     model, data : pinocchio.Model, pinocchio.Data
+    urdf_path : Path
     q_min, q_max : ndarray, shape (6,)
     qz, qr, qs, qn : ndarray, shape (6,)
         Named poses (zero, ready, straight, nominal).
@@ -436,7 +441,7 @@ class Puma560:
                 f"urdf_path {path} does not exist; regenerate it with "
                 "`python configs/make_puma560_urdf.py`"
             )
-        self.model = pin.buildModelFromUrdf(str(path))
+        super().__init__(path)
         if self.model.nq != 6:
             raise ValueError(f"urdf_path {path} must describe a 6-joint arm")
         # Pinocchio reads the URDF limits; set them explicitly so they never stay infinite.

@@ -391,7 +391,6 @@ def cmd_accuracy(args) -> int:
     """``rig accuracy``: the map of the predicted 1σ (see the module's docstring); writes
     ``--out`` (.npz), ``--plot`` (.png, default beside ``--out``) and ``--recording``."""
     from guidance import Puma560, SafeWorkspace
-    from guidance.paths import configs_dir
     from rig.errors import CliError
     from rig.io.atomic import (
         OutputSet,
@@ -437,8 +436,7 @@ def cmd_accuracy(args) -> int:
 
             with Recording(output_set.path(args.recording, make_parents=True),
                            spawn=args.spawn, blueprint=accuracy_blueprint(amap)) as rec:
-                log_accuracy_map(rec, amap, rig, T, robot, configs_dir() / "puma560.urdf",
-                                 png, args.tolerance)
+                log_accuracy_map(rec, amap, rig, T, robot, png, args.tolerance)
     for name, sig in (("open loop", amap.sigma_open_mm), ("closed loop",
                                                           amap.sigma_closed_mm)):
         v = sig[np.isfinite(sig)]

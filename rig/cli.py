@@ -437,7 +437,8 @@ def cmd_guide(args) -> int:
         if args.bitrate:
             bus["bitrate"] = args.bitrate
     try:
-        rep = guide_to_target(target, robot=robot, bus_config=bus, log_path=args.log)
+        rep = guide_to_target(target, robot=robot, bus_config=bus, log_path=args.log,
+                              wait=args.wait)
     except GuidanceError as exc:
         raise CliError(f"{type(exc).__name__}: {exc}") from None
     T = rep.T_reached
@@ -447,19 +448,12 @@ def cmd_guide(args) -> int:
           f"({rep.ik.branch})")
     print(rep.message)
     if args.recording:
-        from rig.demo import configs_dir
         from rig.viz.recording import SIM_TIMELINE, Recording
         from rig.viz.stages import default_blueprint, log_guidance
 
-        rec_d = {"t": rep.t, "q_commanded": rep.q_commanded, "q_reported": rep.q_reported,
-                 "statusword": rep.statusword}
-        move = {"target": 0, "ik_position_error": rep.ik.position_error,
-                "tool_tip_error_mm": 1000 * rep.position_error, "arrival_error":
-                rep.position_error, "t_end": float(rep.t[-1]) if len(rep.t) else 0.0,
-                "branch": rep.ik.branch}
         layout = default_blueprint(SIM_TIMELINE, cameras=False, calibration=False)
         with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
-            log_guidance(rec, robot, rec_d, [move], configs_dir() / "puma560.urdf")
+            log_guidance(rec, robot, rep, [rep.move])
             rec.log_points3d("targets/goal", target[None], colors=[255, 80, 80], radii=0.01)
         print(f"wrote {args.recording}")
     return 0
@@ -705,6 +699,8 @@ def _add_guide_parser(sub) -> None:
     g.add_argument("--channel", help="python-can channel, e.g. can0 (sim-remote: the ws:// "
                    "URL the server printed)")
     g.add_argument("--bitrate", type=int)
+    g.add_argument("--wait", action="store_true", help="sim-remote: wait while another client "
+                   "holds the arm (default: refused, with who holds it)")
     g.add_argument("--log", help="CAN log file (.asc or .blf)")
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
     g.add_argument("--spawn", action="store_true")

@@ -1276,9 +1276,9 @@ def write_loop_images(out: Path, guided: Guidance) -> None:
 
 def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
                   reg: MarkerRegistration, seen: TargetsSeen, guided: Guidance,
-                  arm_record: dict) -> None:
+                  arm_record) -> None:
     """Log every stage to the recording, in the world (= base) frame of the registration;
-    ``arm_record`` is the commander's record of the bus (:meth:`MoveRecord.arrays`)."""
+    ``arm_record`` is the commander's record of the bus (``guidance.MoveRecord``)."""
     from rig.viz.stages import (
         log_closed_loop,
         log_guidance,
@@ -1294,9 +1294,9 @@ def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
     # the target images were taken while the arm held still before its first move
     log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images,
                 t=guided.moves[0].t_start if guided.moves else reg.t_visit[-1])
-    log_guidance(rec, guided.tool_robot, arm_record, [asdict(m) for m in guided.moves],
-                 config_path("puma560.urdf"), t_visit=reg.t_visit)
-    log_closed_loop(rec, guided.loop_steps, [asdict(m) for m in guided.moves])
+    log_guidance(rec, guided.tool_robot, arm_record, guided.moves,
+                 t_visit=reg.t_visit)
+    log_closed_loop(rec, guided.loop_steps, guided.moves)
 
 
 def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: bool = False,
@@ -1360,7 +1360,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             guided = guide_to_targets(cfg, arm, scen, seen.base, loop, rng)
             write_loop_images(out, guided)
         with clock.stage("report"):
-            arm_record = arm.cmd.record.arrays()
+            arm_record = arm.cmd.record
             release_arm(arm, stop=False)  # it holds still since the last move
             arm = None
             report.update(demo_report(rc, scen, reg.result, seen.found, guided.moves))

@@ -177,7 +177,7 @@ def legend_text(amap, scale, tolerance_mm: float | None = None) -> str:
     return "\n".join(lines)
 
 
-def log_accuracy_map(rec, amap, rig, T_base_cam, robot, urdf_path, png: bytes,
+def log_accuracy_map(rec, amap, rig, T_base_cam, robot, png: bytes,
                      tolerance_mm: float | None = None) -> None:
     """Everything of the module's docstring into ``rec`` (static; the legend text on rerun's
     ``log_time``)."""
@@ -209,7 +209,7 @@ def log_accuracy_map(rec, amap, rig, T_base_cam, robot, urdf_path, png: bytes,
                      show_labels=True)
     for cam, T in camera_poses(rig, T_base_cam).items():
         rec.log_camera(cam, getattr(rig, cam), T, image_plane_distance=FRUSTUM_DEPTH)
-    rec.log_robot_urdf(urdf_path, robot.model)
+    rec.log_robot_urdf(robot)
     rec.log("robot_base", rr.TransformAxes3D(0.2), static=True)
     rec.log_points3d("robot_base/label", np.zeros((1, 3)), radii=0.01, labels=["robot base"],
                      show_labels=True)

@@ -3,9 +3,10 @@
 One :class:`Recording` wraps one ``rr.RecordingStream`` that is saved headless to an
 ``.rrd`` file (optionally teed to a viewer spawned on 127.0.0.1).  Every method takes plain
 numpy arrays (and :class:`~calibration.camera.CameraModel`-like objects, duck-typed through
-``K`` and ``image_size``; the robot through its Pinocchio model), so this module imports
-nothing from :mod:`calibration` or :mod:`guidance`.  Viewer processes are in
-:mod:`rig.viz.viewer`, reading files back in :mod:`rig.viz.readback`.
+``K`` and ``image_size``; the robot through its URDF path, joint tree and link placements,
+``guidance.urdf_robot.UrdfRobot``), so this module imports nothing from :mod:`guidance`.
+Viewer processes are in :mod:`rig.viz.viewer`, reading files back in
+:mod:`rig.viz.readback`.
 
 Written against rerun-sdk 0.41.0 (pinned in pyproject), whose facts this relies on:
 
@@ -504,19 +505,17 @@ class Recording:
 
     # -- the robot ------------------------------------------------------------------------
 
-    def log_robot_urdf(self, urdf_path, model, T_world_base=None,
-                       use_loader: bool = True) -> None:
+    def log_robot_urdf(self, robot, T_world_base=None, use_loader: bool = True) -> None:
         """Log the robot once (static) from its URDF and prepare joint animation.
 
         Parameters
         ----------
-        urdf_path : str or Path
-            The URDF the robot was built from (its link geometry is drawn from it).
-        model : pinocchio.Model
-            The robot's own kinematic model, e.g. ``guidance.Puma560().model``: the link
-            transforms are computed with the model the arm is commanded with, so the arm
-            shown is the arm driven and there is one Pinocchio model of it per run, not a
-            second one built here.  Every URDF link must be a body of the model.
+        robot : guidance.urdf_robot.UrdfRobot
+            E.g. ``guidance.Puma560()``: its ``urdf_path`` (the link geometry is drawn from
+            it), its joint tree ``joints`` (``{joint: (parent link, child link)}``) and
+            ``root_link``, and ``link_placements(q)`` (``(link, T_base_link)`` at joints
+            ``q``): the link transforms are the model the arm is commanded with, so the arm
+            shown is the arm driven, and the URDF is read once per run, by the robot.
         T_world_base : array, shape (4, 4), optional
             Pose of the URDF root link in the world (identity: the world is the base frame).
         use_loader : bool
@@ -526,23 +525,14 @@ class Recording:
             ``use_loader=False``, the arm is drawn as line segments between joint origins,
             one entity per link in its own frame.
         """
-        urdf_path = Path(urdf_path)
+        urdf_path = Path(robot.urdf_path)
         if not urdf_path.is_file():
             raise FileNotFoundError(f"URDF not found: {urdf_path}")
         T_wb = (np.eye(4) if T_world_base is None
                 else check_transform(T_world_base, name="T_world_base"))
-        joints = _urdf_joints(urdf_path)
-        import pinocchio as pin
-
-        # Pinocchio keeps every URDF link as a BODY frame (fixed joints fold into frames).
-        missing = sorted({link for pair in joints.values() for link in pair
-                          if not model.existFrame(link, pin.BODY)})
-        if missing:
-            raise ValueError(f"URDF {urdf_path} has links {missing} that the robot model "
-                             "lacks; pass the model built from this URDF")
         prefix = self.robot_prefix
         fp = f"{prefix}/"
-        root = _urdf_root_link(joints, urdf_path)
+        root = robot.root_link
         loader = None
         if use_loader:
             try:
@@ -555,34 +545,27 @@ class Recording:
             except Exception as err:  # noqa: BLE001 - fall back to drawing the arm
                 self.log_text(f"{prefix}/log", f"URDF loader failed ({err}); drawing links",
                               "WARN")
-        self._urdf = {"model": model, "data": model.createData(), "joints": joints,
-                      "prefix": fp, "root": root, "loader": loader}
+        self._urdf = {"robot": robot, "joints": dict(robot.joints), "prefix": fp,
+                      "root": root, "loader": loader}
         self._log(f"{prefix}/world_from_base",
                   self._transform(T_wb, parent_frame=WORLD_FRAME, child_frame=fp + root),
                   static=True)
         if loader is None:
-            T_neutral = self._link_transforms(_neutral(model))
+            T_neutral = self._link_transforms(np.zeros(len(robot.joint_names)))
             self._draw_links(T_neutral, fp)
             # Static joint transforms at the neutral configuration (as the loader does).
             for jname, T in T_neutral.items():
-                parent, child = joints[jname]
+                parent, child = robot.joints[jname]
                 self._log(f"{prefix}/tf_static/{jname}",
                           self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
                           static=True)
 
     def _link_transforms(self, q) -> dict[str, np.ndarray]:
-        """``T_parent_child`` (4×4) of every URDF joint at model configuration ``q``."""
-        import pinocchio as pin
-
-        model, data = self._urdf["model"], self._urdf["data"]
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        out = {}
-        for jname, (parent, child) in self._urdf["joints"].items():
-            Mp = data.oMf[model.getFrameId(parent, pin.BODY)]
-            Mc = data.oMf[model.getFrameId(child, pin.BODY)]
-            out[jname] = (Mp.inverse() * Mc).homogeneous
-        return out
+        """``T_parent_child`` (4×4) of every URDF joint at joint values ``q`` (the robot's
+        link placements)."""
+        P = dict(self._urdf["robot"].link_placements(q))
+        return {jname: np.linalg.inv(P[parent]) @ P[child]
+                for jname, (parent, child) in self._urdf["joints"].items()}
 
     def _draw_links(self, T_neutral: dict[str, np.ndarray], fp: str) -> None:
         """The arm without geometry: a segment from each link's origin to its children's."""
@@ -601,26 +584,21 @@ class Recording:
                       rr.TransformAxes3D(0.05), static=True)
 
     def joint_transforms(self, joint_names, q) -> dict[str, np.ndarray]:
-        """``T_parent_child`` of each named joint at the given joint values (the robot
-        model's forward kinematics).  Joints not named are at their neutral value.
+        """``T_parent_child`` of each named joint at the given joint values (the robot's
+        forward kinematics).  Joints not named are at zero.
         """
         if self._urdf is None:
             raise RuntimeError("call log_robot_urdf first")
-        model = self._urdf["model"]
+        movable = list(self._urdf["robot"].joint_names)
         names = list(joint_names)
         qv = np.asarray(q, dtype=float).reshape(-1)
         if len(names) != qv.size:
             raise ValueError(f"{len(names)} joint names but {qv.size} values")
-        full = _neutral(model)
+        full = np.zeros(len(movable))
         for n, v in zip(names, qv, strict=True):
-            if not model.existJointName(n):
-                raise KeyError(f"joint {n!r} not in the URDF (movable joints: "
-                               f"{list(model.names)[1:]})")
-            j = model.joints[model.getJointId(n)]
-            if j.nq != 1:
-                raise ValueError(f"joint {n!r} has {j.nq} position variables; only 1-DoF "
-                                 "joints are supported")
-            full[j.idx_q] = v
+            if n not in movable:
+                raise KeyError(f"joint {n!r} not in the URDF (movable joints: {movable})")
+            full[movable.index(n)] = v
         Ts = self._link_transforms(full)
         return {n: Ts[n] for n in names}
 
@@ -669,35 +647,6 @@ class Recording:
                               widths=np.diff(edges)),
                   static=frame is None and t is None, frame=frame, t=t)
         return counts, edges
-
-
-def _neutral(model) -> np.ndarray:
-    """The model's neutral configuration (zero angles of revolute joints)."""
-    import pinocchio as pin
-
-    return pin.neutral(model)
-
-
-def _urdf_joints(urdf_path: Path) -> dict[str, tuple[str, str]]:
-    """``{joint: (parent link, child link)}`` in file order."""
-    import xml.etree.ElementTree as ET
-
-    root = ET.parse(urdf_path).getroot()
-    out = {}
-    for j in root.findall("joint"):
-        out[j.get("name")] = (j.find("parent").get("link"), j.find("child").get("link"))
-    return out
-
-
-def _urdf_root_link(joints: dict[str, tuple[str, str]], urdf_path: Path) -> str:
-    import xml.etree.ElementTree as ET
-
-    links = [link.get("name") for link in ET.parse(urdf_path).getroot().findall("link")]
-    children = {c for _p, c in joints.values()}
-    roots = [link for link in links if link not in children]
-    if len(roots) != 1:
-        raise ValueError(f"URDF {urdf_path} must have exactly one root link, found {roots}")
-    return roots[0]
 
 
 __all__ = [

@@ -350,17 +350,32 @@ def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
 JOINTS = [f"joint{i}" for i in range(1, 7)]
 
 
-def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
-                 t_visit=(), max_samples: int = 1500) -> None:
+def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
+                 max_samples: int = 1500) -> None:
     """The arm over ``sim_time``: URDF (static), joint transforms, tool-tip paths, plots.
 
-    ``record`` is :meth:`guidance.commander.MoveRecord.arrays` (per bus cycle ``t``,
-    ``q_commanded``, ``q_reported``, ``statusword``, …); ``moves`` the demo's per-target
-    dicts.
+    Parameters
+    ----------
+    rec : Recording
+    robot : guidance.Puma560
+        The arm as commanded (its tool, its URDF: :meth:`Recording.log_robot_urdf`).
+    record : guidance.MoveRecord or guidance.GuidanceReport
+        Per bus cycle: ``t`` (K,), ``q_commanded``, ``q_reported`` (K, 6), ``statusword``.
+    moves : list of guidance.MoveReport or the demo's moves
+        Report objects with ``target`` (a label), ``t_start``, ``t_end``,
+        ``ik_position_error`` (m), ``arrival_error`` (m), ``tool_tip_error_mm``, ``branch``.
+    t_visit : sequence of float
+        Bus times of the registration's marker visits.
+    max_samples : int
+        At most this many cycles are drawn.
     """
     from guidance.cia402 import state_from_statusword
 
-    rec.log_robot_urdf(urdf_path, robot.model)
+    rec.log_robot_urdf(robot)
+    record = {"t": np.asarray(record.t, float),
+              "q_commanded": np.asarray(record.q_commanded, float).reshape(-1, 6),
+              "q_reported": np.asarray(record.q_reported, float).reshape(-1, 6),
+              "statusword": np.asarray(record.statusword, int).reshape(-1, 6)}
     t = record["t"]
     if len(t) == 0:
         return
@@ -372,7 +387,7 @@ def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
     tip_rep = robot.fk_batch(record["q_reported"][idx])[:, :3, 3]
     # The registration's visits (long joint-space moves between far poses) apart from the
     # moves to the targets, so that the straight lines between targets are what one sees.
-    starts = [m["t_start"] for m in moves if m.get("t_start") is not None]
+    starts = [m.t_start for m in moves if m.t_start is not None] if len(t_visit) else []
     first = min(int(np.searchsorted(t[idx], min(starts))), len(idx) - 2) if starts else 0
     if first > 1:
         rec.log_path3d("robot/registration_path", tip_cmd[:first + 1], color=[130, 130, 150],
@@ -397,13 +412,11 @@ def log_guidance(rec: Recording, robot, record: dict, moves: list, urdf_path,
     for tv in t_visit:
         rec.log_text("log/registration", "marker visit reached", t=float(tv))
     for m in moves:
-        rec.log_scalar("plots/ik/position_error_m", m["ik_position_error"], t=m["t_end"])
-        rec.log_scalar("plots/guidance/tool_tip_error_mm", m["tool_tip_error_mm"],
-                       t=m["t_end"])
-        rec.log_text("log/guidance", f"target {m['target']}: reached, tool tip "
-                     f"{m['tool_tip_error_mm']:.3f} mm from the true target "
-                     f"(arrival {1e6 * m['arrival_error']:.1f} µm, {m['branch']})",
-                     t=m["t_end"])
+        rec.log_scalar("plots/ik/position_error_m", m.ik_position_error, t=m.t_end)
+        rec.log_scalar("plots/guidance/tool_tip_error_mm", m.tool_tip_error_mm, t=m.t_end)
+        rec.log_text("log/guidance", f"target {m.target}: reached, tool tip "
+                     f"{m.tool_tip_error_mm:.3f} mm from the true target "
+                     f"(arrival {1e6 * m.arrival_error:.1f} µm, {m.branch})", t=m.t_end)
 
 
 def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
@@ -452,11 +465,13 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
 
     ``loop_steps``: per target, the observations of :func:`rig.demo.close_the_loop`
     (dicts with ``t``, ``images`` and, when both sheets were seen, ``gap_base``,
-    ``tip_base``, ``target_base``, m); ``moves``: the demo's per-target dicts.
+    ``tip_base``, ``target_base``, m); ``moves``: the demo's moves (``target``,
+    ``loop_status``, ``open_loop_error_mm``, ``tool_tip_error_mm``, ``corrections``,
+    ``t_end``).
     """
     import rerun as rr
 
-    status = {m["target"]: m for m in moves}
+    status = {m.target: m for m in moves}
     for k, steps in loop_steps.items():
         for i, s in enumerate(steps):
             t = float(s["t"])
@@ -480,7 +495,7 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
                          f"{1000 * np.linalg.norm(gap):.3f} mm)", t=t)
         m = status.get(k)
         if m is not None:
-            rec.log_text("log/guidance", f"target {k}: {m['loop_status']}; open loop "
-                         f"{m['open_loop_error_mm']:.3f} mm → {m['tool_tip_error_mm']:.3f} mm "
-                         f"from the true target after {m['corrections']} corrections",
-                         t=float(m["t_end"]))
+            rec.log_text("log/guidance", f"target {k}: {m.loop_status}; open loop "
+                         f"{m.open_loop_error_mm:.3f} mm → {m.tool_tip_error_mm:.3f} mm "
+                         f"from the true target after {m.corrections} corrections",
+                         t=float(m.t_end))

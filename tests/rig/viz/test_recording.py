@@ -58,11 +58,11 @@ def urdf(tmp_path) -> Path:
     return p
 
 
-def _model(urdf_path: Path):
-    """The robot's own Pinocchio model (what guidance.Puma560 builds for the real arm)."""
-    import pinocchio as pin
+def _robot(urdf_path: Path):
+    """The robot read from the URDF (what guidance.Puma560 is for the real arm)."""
+    from guidance.urdf_robot import UrdfRobot
 
-    return pin.buildModelFromUrdf(str(urdf_path))
+    return UrdfRobot(urdf_path)
 
 
 def _camera() -> CameraModel:
@@ -105,7 +105,7 @@ def test_values_round_trip(tmp_path, urdf):
                            rng.uniform(0, 0.2, (6, 3)))
         rec.log_points3d("targets/points", points, colors=[255, 0, 0], radii=0.01)
         rec.log_ellipsoids("targets/uncertainty", points, cov, n_sigma=3)
-        rec.log_robot_urdf(urdf, _model(urdf))
+        rec.log_robot_urdf(_robot(urdf))
         for k, q in enumerate(qs):
             rec.log_joint_transforms(names, q, t=0.5 * k)
         rec.log_path3d("robot/tool/commanded", rng.uniform(size=(5, 3)), t=np.arange(5) * 0.1)
@@ -208,7 +208,7 @@ def test_urdf_loader_and_joint_animation(tmp_path, urdf):
     q = np.array([0.4, -0.7])
     T_world_base = _pose([0, 0, 0.3], [0.1, 0.2, 0.0])
     with Recording(path) as rec:
-        rec.log_robot_urdf(urdf, _model(urdf), T_world_base=T_world_base)
+        rec.log_robot_urdf(_robot(urdf), T_world_base=T_world_base)
         rec.log_joint_transforms(names, q, t=1.25)
         Ts = rec.joint_transforms(names, q)
     data = read_recording(path)
@@ -249,14 +249,13 @@ def test_the_arm_is_drawn_with_the_robots_own_model(tmp_path):
     reach the flange pose of the robot's forward kinematics (the independent DH product)."""
     from guidance import Puma560
     from guidance.dh import dh_fk
-    from guidance.robot import DEFAULT_URDF
 
     robot = Puma560()
     names = [f"joint{i}" for i in range(1, 7)]
     q = np.array([0.3, -0.6, 0.9, -0.4, 0.7, 1.1])
     path = tmp_path / "puma.rrd"
     with Recording(path) as rec:
-        rec.log_robot_urdf(DEFAULT_URDF, robot.model, use_loader=False)
+        rec.log_robot_urdf(robot, use_loader=False)
         rec.log_joint_transforms(names, q, t=0.5)
     data = read_recording(path)
     T_base_flange = np.eye(4)
@@ -270,18 +269,30 @@ def test_the_arm_is_drawn_with_the_robots_own_model(tmp_path):
     np.testing.assert_allclose(T_base_flange, robot.fk_flange(q), atol=1e-5)
 
 
-def test_a_model_of_another_robot_is_refused(tmp_path, urdf):
+def test_the_robots_joint_tree_is_the_urdfs(urdf):
+    """The tree the robot gives (read by Pinocchio) is the URDF's as rerun reads it, and its
+    link placements chain along it (the drawing reads no URDF of its own)."""
     from guidance import Puma560
+    from guidance.dh import dh_fk
+    from guidance.robot import DEFAULT_URDF
 
-    with Recording(tmp_path / "wrong.rrd") as rec:
-        with pytest.raises(ValueError, match="two_link.urdf.*pass the model built from"):
-            rec.log_robot_urdf(urdf, Puma560().model.__class__())
+    for path, robot in ((urdf, _robot(urdf)), (DEFAULT_URDF, Puma560())):
+        tree = rr.urdf.UrdfTree.from_file_path(path)
+        assert robot.urdf_path == Path(path)
+        assert robot.joints == {j.name: (j.parent_link, j.child_link) for j in tree.joints()}
+        assert robot.root_link == tree.root_link().name
+    q = np.array([0.3, -0.6, 0.9, -0.4, 0.7, 1.1])
+    P = dict(robot.link_placements(q))
+    np.testing.assert_allclose(P["base_link"], np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(P["flange"], dh_fk(q[None])[0], atol=1e-9)
+    with pytest.raises(ValueError, match="6 joint values"):
+        robot.link_placements(q[:5])
 
 
 def test_urdf_fallback_draws_links(tmp_path, urdf):
     path = tmp_path / "fallback.rrd"
     with Recording(path) as rec:
-        rec.log_robot_urdf(urdf, _model(urdf), use_loader=False)
+        rec.log_robot_urdf(_robot(urdf), use_loader=False)
         rec.log_joint_transforms(["joint2"], [0.3], t=0.0)
     data = read_recording(path)
     link1 = data["robot/links/link1"]
