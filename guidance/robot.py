@@ -137,8 +137,9 @@ class IKBatchSolution:
         As in :class:`IKSolution` (``inf`` where unsolved).
     success : ndarray of bool, shape (N,)
     iterations : ndarray of int, shape (N,)
-    branch : ndarray of int, shape (N, 3)
-        Signs (shoulder, elbow, wrist) of the solutions.
+    branch_signs : ndarray of int, shape (N, 3)
+        Signs (shoulder, elbow, wrist) of the solutions (:func:`branch_signs`; the name of a
+        row, as :attr:`IKSolution.branch`, is :func:`branch_name`).
     distance : ndarray, shape (N,)
         Distance (m) to the workspace of the unreachable goals (0 where reachable).
     """
@@ -148,7 +149,7 @@ class IKBatchSolution:
     rotation_error: np.ndarray
     success: np.ndarray
     iterations: np.ndarray
-    branch: np.ndarray
+    branch_signs: np.ndarray
     distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
@@ -372,14 +373,6 @@ def _closed_form_one(Tf: np.ndarray, q4_ref: float, sing_tol: float = 1e-10):
     return np.array(out)
 
 
-def _branch_name_one(q: np.ndarray) -> str:
-    q2, q3, q5 = float(q[1]), float(q[2]), float(q[4])
-    s = 1 if _A2 * math.cos(q2) + _L3 * math.cos(q2 + q3 + _PHI) >= 0 else -1
-    e = 1 if math.sin(q3 + _PHI) >= 0 else -1
-    w = 1 if math.sin(q5) >= 0 else -1
-    return branch_name((s, e, w))
-
-
 def branch_signs(q: np.ndarray) -> np.ndarray:
     """(shoulder, elbow, wrist) signs of joint vectors (..., 6), computed from the angles."""
     q = np.asarray(q, dtype=float)
@@ -392,6 +385,7 @@ def branch_signs(q: np.ndarray) -> np.ndarray:
 
 
 def branch_name(signs) -> str:
+    """``front|back-up|down-flip|noflip`` of (shoulder, elbow, wrist) signs (3,)."""
     s, e, w = (int(v) for v in signs)
     return f"{'front' if s > 0 else 'back'}-{'up' if e * s < 0 else 'down'}-" + (
         "noflip" if w > 0 else "flip"
@@ -682,8 +676,8 @@ class Puma560(UrdfRobot):
         idx = np.flatnonzero(exact)
         b = idx[np.argmin(np.sum((Qw[idx] - q_ref) ** 2, 1))]
         q = Qw[b]
-        return IKSolution(q, float(pe[b]), float(re[b]), int(iters[b]), _branch_name_one(q),
-                          "pose", _n_distinct(Qw[idx]))
+        return IKSolution(q, float(pe[b]), float(re[b]), int(iters[b]),
+                          branch_name(branch_signs(q)), "pose", _n_distinct(Qw[idx]))
 
     def _ik_point(self, p_goal, q_ref, approach, tol, max_iter) -> IKSolution:
         kind = "position" if approach is None else "approach"

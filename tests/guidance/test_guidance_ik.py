@@ -197,3 +197,21 @@ def test_near_singular_wrist_and_stretched_elbow(robot, eps):
         pe, re = pose_errors(fk_dh(s.q), G)
         assert pe < 1e-9 and re < 1e-9
         assert np.all(s.q >= LO - 1e-12) and np.all(s.q <= HI + 1e-12)
+
+
+def test_the_branch_is_one_name_of_the_joints_for_every_kind_of_goal(robot):
+    """``IKSolution.branch`` is a str for pose, point and approach goals alike, the name of
+    the signs of its own joints; a batch gives the signs of each row."""
+    from guidance.robot import branch_name, branch_signs
+
+    q = np.array([0.4, -0.5, 0.6, 0.3, 0.8, -0.2])
+    T = fk_dh(q)
+    down = np.array([0.0, 0.0, -1.0])
+    sols = [robot.ik(T, q_current=q), robot.ik(T[:3, 3], q_current=q),
+            robot.ik(np.array([0.5, 0.1, 0.3]), q_current=robot.qn, approach=down)]
+    assert [s.kind for s in sols] == ["pose", "position", "approach"]
+    for s in sols:
+        assert isinstance(s.branch, str) and s.branch == branch_name(branch_signs(s.q))
+    b = robot.ik_batch(T[None])
+    np.testing.assert_array_equal(b.branch_signs[0], branch_signs(sols[0].q))
+    assert branch_name(b.branch_signs[0]) == sols[0].branch

@@ -267,3 +267,22 @@ def test_the_simulators_history_is_bounded(robot):
         t, q, _, _ = sim.history.arrays()
         assert q.shape == (200, 6) and t[-1] == pytest.approx(sim.time)
         assert sim.max_limit_excursion() == 0.0
+
+
+def test_rig_guide_in_a_row_and_refused_while_the_arm_is_held(robot, capsys, monkeypatch):
+    from rig.cli import main
+
+    with Server() as server:
+        monkeypatch.setenv("GUIDANCE_SIM_TOKEN", server.token)
+        args = ["guide", "--interface", "sim-remote", "--channel", server.url, "--target"]
+        for target in TARGETS:
+            assert main(args + [str(v) for v in target]) == 0, capsys.readouterr().err
+            time.sleep(GAP)
+        holder = DriveCommander(robot, server.bus()).connect()
+        try:
+            assert main(args + ["0.5", "0.1", "0.4"]) == 2
+            err = capsys.readouterr().err.strip()
+            assert re.fullmatch(r"rig guide: error: BusError: .*409 Conflict.*the arm is held by "
+                                r"127\.0\.0\.1:\d+ since .* UTC .*rig guide --wait\)\)", err), err
+        finally:
+            holder.close()

@@ -102,3 +102,13 @@ def test_an_unknown_or_missing_interface_is_one_named_line(tmp_path, capsys, int
     assert re.fullmatch(r"rig guide: error: BusError: " + words + r".*", err), err
     assert "\n" not in err and "Traceback" not in err
     assert "reached" not in captured.out and not log.exists()  # no bus, no frame, no motion
+
+
+def test_wait_without_the_simulator_server_is_one_named_line(tmp_path, capsys, guide_calls):
+    log = tmp_path / "bus.asc"
+    assert main(["guide", "--target", "0.6", "0.1", "0.6", "--wait", "--log", str(log)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert err.startswith("rig guide: error: BusError: wait: only the simulator server") and (
+        "drop --wait" in err and "\n" not in err), err
+    assert "reached" not in captured.out and not log.exists()  # no bus, no motion
