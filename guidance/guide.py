@@ -103,10 +103,18 @@ def guide_to_target(
 
     Raises
     ------
-    InvalidGoal, ForbiddenGoal, Unreachable, UnsafePath, BranchChange
+    InvalidGoal, ForbiddenGoal
+        Before anything is sent on the bus.
+    Unreachable, UnsafePath, BranchChange
         Before anything is sent on the bus when the start is known (the simulated arm's);
-        with real drives, the path is checked once their joints are read, before they are
-        enabled.
+        with real drives, the goal is solved and its path checked once their joints are
+        read, before they are enabled.
+    BusError
+        The bus cannot be opened (for the simulator server: another client holds the arm,
+        named in the message, unless ``wait``), or ``wait`` without the simulator server.
+    DriveFault
+        A drive found in FAULT at the start, other than a lost link (nothing is reset or
+        moved), or one the fault reset did not clear.
     DriveFault, EmergencyStop, FeedbackTimeout, HeartbeatLost, ArrivalError
         After the arm was stopped; the partial report is in the exception's ``report``.
     """

@@ -268,7 +268,8 @@ class SimRemoteBus(can.BusABC):
                             "Upgrade: websocket\r\nConnection: Upgrade\r\n"
                             f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
                             f"Authorization: Bearer {token}\r\n\r\n").encode())
-        # waiting for the arm has no time limit: the server answers when it is free
+        if wait:  # waiting for the arm has no time limit: the server answers when it is free
+            self._sock.settimeout(None)
         head, rest = read_head(self._sock, seconds=None if wait else seconds)
         lines = head.decode("latin-1").split("\r\n")
         if not lines[0].startswith("HTTP/1.1 101"):
