@@ -327,3 +327,28 @@ def test_guide_with_approach_axis(robot):
     T = fk_dh(rep.q_reported[-1])
     assert rep.success and np.linalg.norm(T[:3, 3] - target) < 1e-5
     assert np.arccos(np.clip(T[:3, 2] @ a, -1, 1)) < 1e-5
+
+
+@pytest.mark.parametrize("mode", ["auto", "joint"])
+def test_one_goal_is_solved_once_and_its_path_checked_once(robot, monkeypatch, mode):
+    """``rig guide``'s trip: the goal's IK once, the path's collision check once (before the
+    bus for a simulated arm), whatever else the trip does (fault check, enable, stream)."""
+    import guidance.commander as commander
+    from guidance import Puma560
+
+    calls = {"ik": 0, "check_path": 0}
+    ik, check = Puma560.ik, commander.check_path
+
+    def counted_ik(self, *a, **kw):
+        calls["ik"] += 1
+        return ik(self, *a, **kw)
+
+    def counted_check(*a, **kw):
+        calls["check_path"] += 1
+        return check(*a, **kw)
+
+    monkeypatch.setattr(Puma560, "ik", counted_ik)
+    monkeypatch.setattr(commander, "check_path", counted_check)
+    rep = guide_to_target(target_of(Q_GOAL), robot=robot, mode=mode)
+    assert rep.success and (mode != "joint" or rep.trajectory.kind == "quintic")
+    assert calls == {"ik": 1, "check_path": 1}, calls
