@@ -48,6 +48,8 @@ __all__ = [
 PATH = "/can"
 #: Environment variable the client reads the token from when none is passed.
 TOKEN_ENV = "GUIDANCE_SIM_TOKEN"
+#: Seconds a closing client waits for the server's close frame (it frees the arm first).
+CLOSE_TIMEOUT = 2.0
 #: Largest websocket payload accepted (a CAN frame is 22 bytes; close frames are small).
 MAX_PAYLOAD = 1024
 
@@ -328,7 +330,29 @@ class SimRemoteBus(can.BusABC):
             with self._send_lock:
                 self._sock.sendall(websocket_frame(OP_CLOSE, struct.pack(">H", 1000),
                                                    mask=True))
+            self._await_close(CLOSE_TIMEOUT)
         except OSError:
             pass  # the server is gone already
         self._close_socket()
         super().shutdown()
+
+    def _await_close(self, seconds: float) -> None:
+        """Read (discarding CAN frames) until the server's close frame, the end of the
+        stream or ``seconds``: the server frees the arm before it answers the close, so a
+        client started right after this one finds the arm free."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                frame = self._reader.next_frame()
+            except ProtocolError:
+                return
+            if frame is not None:
+                if frame[0] == OP_CLOSE:
+                    return
+                continue
+            if not select.select([self._sock], [], [], left)[0]:
+                return
+            data = self._sock.recv(4096)
+            if not data:
+                return
+            self._reader.feed(data)

@@ -212,13 +212,14 @@ class _BridgeHandler(socketserver.BaseRequestHandler):
                 return
         except (OSError, ProtocolError):
             return
+        code = None
         try:
             sock.sendall(("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
                           f"Connection: Upgrade\r\nSec-WebSocket-Accept: {detail}\r\n\r\n"
                           ).encode())
             sock.settimeout(None)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as the client does
-            _bridge(sock, rest, srv.bus_config, srv.stopping)
+            code = _bridge(sock, rest, srv.bus_config, srv.stopping)
         except OSError:
             pass
         finally:
@@ -229,6 +230,11 @@ class _BridgeHandler(socketserver.BaseRequestHandler):
                     srv.on_release()
             finally:
                 srv.session.release()
+        if code is not None:  # answered once the arm is free (the client waits for it)
+            try:
+                sock.sendall(websocket_frame(OP_CLOSE, struct.pack(">H", code), mask=False))
+            except OSError:
+                pass
 
 
 def _wants_wait(head: bytes) -> bool:
@@ -239,8 +245,10 @@ def _wants_wait(head: bytes) -> bool:
 
 
 def _bridge(sock: socket.socket, rest: bytes, bus_config: dict,
-            stopping: threading.Event) -> None:
-    """Forward frames between the websocket ``sock`` and the simulator's virtual bus."""
+            stopping: threading.Event) -> int | None:
+    """Forward frames between the websocket ``sock`` and the simulator's virtual bus until
+    either side closes; the status code of the close frame to send (None: the connection
+    is gone)."""
     bus = can.Bus(**bus_config)
     reader = FrameReader(masked=True)
     reader.feed(rest)
@@ -289,12 +297,7 @@ def _bridge(sock: socket.socket, rest: bytes, bus_config: dict,
         done.set()
         sender.join(1.0)
         bus.shutdown()
-    if code is not None:
-        try:
-            with lock:
-                sock.sendall(websocket_frame(OP_CLOSE, struct.pack(">H", code), mask=False))
-        except OSError:
-            pass
+    return code
 
 
 class SimulatorServer(socketserver.ThreadingTCPServer):

@@ -1,8 +1,9 @@
 """The arm as a service: one simulator server (python -m guidance.sim_server, 127.0.0.1) serves
 job after job, one client at a time; a job finds the arm as the last one left it.
 
-The servers run with a SYNC watchdog of 0.3 s and the jobs are spaced by more than that, so
-drives left enabled by a job would be faulted (EMCY 0x8700) before the next one. Every
+The servers run with a SYNC watchdog of 0.3 s and jobs are spaced by more than that, so
+drives left enabled by a job would be faulted (EMCY 0x8700) before the next one; others
+follow at once, so a session not yet freed when its client closed would refuse them. Every
 server, socket and wait is bounded in time; every server is stopped by its test."""
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ SYNC_TIMEOUT = 0.3  # s, the servers' SYNC watchdog
 GAP = 0.45  # s between jobs: longer than the watchdog
 #: Two near tool points (short straight lines between them).
 TARGETS = (np.array([0.5, 0.1, 0.4]), np.array([0.5, 0.05, 0.43]))
+#: A far tool point: seconds of motion from TARGETS.
+FAR = np.array([0.35, -0.3, 0.55])
 
 
 def _free_port() -> int:
@@ -102,7 +105,8 @@ def test_twenty_jobs_in_a_row_on_one_server(robot):
             if last is not None:  # the job started where the last one left the arm
                 np.testing.assert_allclose(rep.q_start, last.q_reported[-1], atol=1e-5)
             last = rep
-            time.sleep(GAP)
+            if k % 2:  # every other job at once: the last one freed the arm as it closed
+                time.sleep(GAP)
 
 
 def test_a_second_client_during_a_move_is_refused_or_waits(robot):
@@ -112,9 +116,9 @@ def test_a_second_client_during_a_move_is_refused_or_waits(robot):
 
         def first():
             try:
-                out["a"] = guide_to_target(
-                    TARGETS[0], robot=robot, bus_config=server.bus(), realtime=True,
-                    on_cycle=lambda c, k: k == 15 and moving.set())
+                out["a"] = guide_to_target(  # a long move (seconds), paced in real time
+                    FAR, robot=robot, bus_config=server.bus(), realtime=True,
+                    on_cycle=lambda c, k: k == 5 and moving.set())
             except Exception as e:  # noqa: BLE001 - reported below
                 out["a"] = e
 
@@ -167,9 +171,8 @@ def _read_arm(robot, server: Server):
 def test_a_client_killed_mid_move_leaves_the_arm_stopped_and_the_session_free(robot):
     with Server() as server:
         start = _job(robot, server, TARGETS[1]).q_reported[-1]
-        far = [0.35, -0.3, 0.55]  # a long move, paced in real time
         proc = subprocess.Popen([sys.executable, "-c", KILLED_JOB.format(
-            url=server.url, token=server.token, target=far)], cwd=ROOT,
+            url=server.url, token=server.token, target=FAR.tolist())], cwd=ROOT,
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             assert select.select([proc.stdout], [], [], 60.0)[0], "the job never moved"
@@ -185,7 +188,7 @@ def test_a_client_killed_mid_move_leaves_the_arm_stopped_and_the_session_free(ro
         assert seen is not None, "the session was not freed within 5 s"
         q1, states = seen
         time.sleep(2 * SYNC_TIMEOUT)
-        q2, _ = _read_arm(robot, server)
+        q2, _ = _read_arm(robot, server)  # at once: the last read freed the arm as it closed
         np.testing.assert_array_equal(q1, q2)  # stopped
         assert np.abs(q1 - start).max() > 0.05  # ... on its way: it had moved
         assert all(s == DriveState.QUICK_STOP_ACTIVE for s in states), states  # no fault
