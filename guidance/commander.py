@@ -538,14 +538,16 @@ class DriveCommander:
 
         Drives left enabled would fault on their SYNC watchdog once the master goes away;
         disabled ones are not watched, so the next job finds the arm as this one left it.
-        Never raises an ``Exception`` (see :meth:`stop`). A drive still moving after the
-        quick stop (no feedback) is left in its quick stop rather than disabled at speed.
+        Never raises an ``Exception`` (see :meth:`stop`). Unless a fresh cycle reports every
+        drive at rest, they are left in their quick stop rather than disabled at speed.
         """
         self.stop()
         if self.network is None:
             return
         try:
-            if np.any(self._vel != 0):
+            # Disabled only on fresh feedback of rest (a FeedbackTimeout ends it here).
+            self.cycle(self.q_reported, CW_QUICK_STOP, wait=0.05, check=False, hook=False)
+            if np.any(self._vel != 0) or DriveState.OPERATION_ENABLED in self.states:
                 return
             for _ in range(3):
                 self.cycle(self.q_reported, CW_DISABLE_VOLTAGE, wait=0.05, check=False,

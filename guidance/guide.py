@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from guidance.bus import SIM_REMOTE
+from guidance.cia402 import EMCY
 from guidance.commander import DriveCommander
 from guidance.errors import BusError, GuidanceError, InvalidGoal
 from guidance.reports import GuidanceReport
@@ -184,7 +185,7 @@ def _run(cmd: DriveCommander, target, approach, position_tolerance, report: Guid
                           f"{report.trajectory.duration:.2f} s of bus time")
         if report.faults_cleared:
             report.message += "; reset at the start: " + ", ".join(
-                f"node {n} EMCY 0x{c:04X}" for n, c in report.faults_cleared)
+                f"node {n} EMCY 0x{c:04X} ({EMCY(c).name})" for n, c in report.faults_cleared)
     except BaseException as e:
         # Ctrl-C, a CAN error or an on_cycle hook must stop the arm as a fault does.
         cmd.park()

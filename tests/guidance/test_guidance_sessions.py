@@ -289,3 +289,22 @@ def test_rig_guide_in_a_row_and_refused_while_the_arm_is_held(robot, capsys, mon
                                 r"127\.0\.0\.1:\d+ since .* UTC .*rig guide --wait\)\)", err), err
         finally:
             holder.close()
+
+
+def test_park_disables_the_drives_only_on_fresh_feedback_of_rest(robot):
+    with SimulatedPuma560(robot, sync_timeout=5.0) as sim:
+        c = DriveCommander(robot, sim.bus_config).connect()
+        try:
+            c.configure()
+            c.enable()
+            for d in sim.drives:
+                d.mute = True  # no feedback: the drives cannot be known at rest
+            c.park()
+            assert all(d.state == DriveState.QUICK_STOP_ACTIVE for d in sim.drives)
+            for d in sim.drives:
+                d.mute = False
+            c.park()
+            assert all(d.state == DriveState.SWITCH_ON_DISABLED for d in sim.drives)
+            assert all(d.velocity == 0.0 for d in sim.drives)
+        finally:
+            c.close()
