@@ -23,6 +23,7 @@ from __future__ import annotations
 import threading
 import time
 import warnings
+from collections import deque
 
 import can
 import canopen
@@ -137,7 +138,8 @@ class DriveCommander:
         self.line_max_distance = float(line_max_distance)
         self.max_step = float(max_step)
         self._collision: ArmCollisionModel | None = None
-        self._checked = None  # key of the last trajectory check_path passed
+        # keys of the last trajectories check_path passed (a few plans may be weighed)
+        self._checked: deque = deque(maxlen=16)
         #: Wall seconds spent planning and checking each path (plan, check).
         self.planning_times: list[tuple[float, float]] = []
         self.record = MoveRecord()
@@ -590,6 +592,9 @@ class DriveCommander:
     def collision_model(self) -> ArmCollisionModel:
         """Collision model of :attr:`robot` (rebuilt when the robot, tool or workspace change)."""
         if self._collision is None or not self._collision.matches(self.robot):
+            # paths checked for another robot, tool or workspace count no more (and a new
+            # model may get the id of the old one)
+            self._checked.clear()
             self._collision = ArmCollisionModel(self.robot)
         return self._collision
 
@@ -600,7 +605,7 @@ class DriveCommander:
         """Check a whole trajectory before any motion (raises :class:`UnsafePath`)."""
         model = self.collision_model
         check_path(self.robot, traj, model, self.max_step)
-        self._checked = self._key(traj)
+        self._checked.append(self._key(traj))
 
     def plan(self, q_goal, *, q_start=None, margin: float = 0.9,
              mode: str = "auto") -> JointTrajectory:
@@ -731,7 +736,7 @@ class DriveCommander:
         self.stop()
         if plan is None:
             plan = self.plan_goal(goal, approach=approach, margin=margin, mode=mode)
-        elif self._checked != self._key(plan.trajectory):
+        elif self._key(plan.trajectory) not in self._checked:
             self.check(plan.trajectory)  # planned by another commander or changed since
         t0 = self._t
         self.enable()
@@ -801,7 +806,7 @@ class DriveCommander:
                              f"from the reported joints (> {start_tolerance:.0e} rad); plan it "
                              "from the current joints", time=0.0, q=q[0].copy())
         if self._collision is None or not self._collision.matches(self.robot) \
-                or self._checked != self._key(traj):
+                or self._key(traj) not in self._checked:
             self.check(traj)
         q_goal = q[-1]
         try:

@@ -352,3 +352,36 @@ def test_one_goal_is_solved_once_and_its_path_checked_once(robot, monkeypatch, m
     rep = guide_to_target(target_of(Q_GOAL), robot=robot, mode=mode)
     assert rep.success and (mode != "joint" or rep.trajectory.kind == "quintic")
     assert calls == {"ik": 1, "check_path": 1}, calls
+
+
+def test_a_plan_weighed_among_others_is_moved_unchecked_a_new_tool_checks_again(robot,
+                                                                              monkeypatch):
+    import guidance.commander as commander
+    from guidance import Puma560
+
+    n = {"check_path": 0}
+    check = commander.check_path
+
+    def counted(*a, **kw):
+        n["check_path"] += 1
+        return check(*a, **kw)
+
+    monkeypatch.setattr(commander, "check_path", counted)
+    with SimulatedPuma560(robot) as sim:
+        c = DriveCommander(robot, sim.bus_config)
+        q0 = sim.q.copy()
+        a = c.plan_goal(target_of(Q_GOAL), q_start=q0)
+        c.plan_goal(target_of(Q_GOAL) + [0.0, 0.05, -0.05], q_start=q0)  # weighed, not taken
+        assert n["check_path"] == 2
+        with c.connect():
+            c.configure()
+            rep = c.move_to_goal(plan=a, target="a")
+            assert n["check_path"] == 2 and rep.arrival_error < 1e-5  # a not checked again
+            b = c.plan_goal(target_of(Q_GOAL) + [0.0, 0.0, -0.05])
+            assert n["check_path"] == 3
+            tool = np.eye(4)
+            tool[2, 3] = 0.1
+            c.robot = Puma560(tool=tool)  # b was checked for the bare arm
+            c.move_to_goal(plan=b, tolerance=1.0)
+            assert n["check_path"] == 4  # ... so it is checked again, for the tool
+            c.park()
