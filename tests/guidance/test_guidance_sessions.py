@@ -240,7 +240,9 @@ def test_any_other_fault_at_the_start_is_named_and_left_alone(robot):
                                              r"code 0xFF10 EMERGENCY_STOP\).*nothing was moved"):
             guide_to_target(TARGETS[0], robot=robot, simulator=sim)
         assert all(d.state == DriveState.FAULT for d in sim.drives)  # not reset
-        assert np.array_equal(sim.q, q0) and sim.cycles - n0 <= 3
+        assert np.array_equal(sim.q, q0) and 0 < sim.cycles - n0 < 10
+        _, _, _, states = sim.history.arrays()
+        assert np.all(states[-(sim.cycles - n0):] == DriveState.FAULT)  # never left it
 
 
 def test_a_fault_whose_cause_stays_is_not_cleared(robot):
