@@ -31,6 +31,7 @@ import pinocchio as pin
 from guidance.dh import NAMED_POSES, Q_MAX, Q_MIN, A, D, dh_fk
 from guidance.errors import ForbiddenGoal, InvalidGoal, Unreachable
 from guidance.paths import config_path
+from guidance.urdf_robot import UrdfRobot
 
 __all__ = ["Puma560", "IKSolution", "IKBatchSolution", "SafeWorkspace", "DEFAULT_URDF",
            "RIGID_TOLERANCE"]
@@ -136,8 +137,9 @@ class IKBatchSolution:
         As in :class:`IKSolution` (``inf`` where unsolved).
     success : ndarray of bool, shape (N,)
     iterations : ndarray of int, shape (N,)
-    branch : ndarray of int, shape (N, 3)
-        Signs (shoulder, elbow, wrist) of the solutions.
+    branch_signs : ndarray of int, shape (N, 3)
+        Signs (shoulder, elbow, wrist) of the solutions (:func:`branch_signs`; the name of a
+        row, as :attr:`IKSolution.branch`, is :func:`branch_name`).
     distance : ndarray, shape (N,)
         Distance (m) to the workspace of the unreachable goals (0 where reachable).
     """
@@ -147,7 +149,7 @@ class IKBatchSolution:
     rotation_error: np.ndarray
     success: np.ndarray
     iterations: np.ndarray
-    branch: np.ndarray
+    branch_signs: np.ndarray
     distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
@@ -371,14 +373,6 @@ def _closed_form_one(Tf: np.ndarray, q4_ref: float, sing_tol: float = 1e-10):
     return np.array(out)
 
 
-def _branch_name_one(q: np.ndarray) -> str:
-    q2, q3, q5 = float(q[1]), float(q[2]), float(q[4])
-    s = 1 if _A2 * math.cos(q2) + _L3 * math.cos(q2 + q3 + _PHI) >= 0 else -1
-    e = 1 if math.sin(q3 + _PHI) >= 0 else -1
-    w = 1 if math.sin(q5) >= 0 else -1
-    return branch_name((s, e, w))
-
-
 def branch_signs(q: np.ndarray) -> np.ndarray:
     """(shoulder, elbow, wrist) signs of joint vectors (..., 6), computed from the angles."""
     q = np.asarray(q, dtype=float)
@@ -391,6 +385,7 @@ def branch_signs(q: np.ndarray) -> np.ndarray:
 
 
 def branch_name(signs) -> str:
+    """``front|back-up|down-flip|noflip`` of (shoulder, elbow, wrist) signs (3,)."""
     s, e, w = (int(v) for v in signs)
     return f"{'front' if s > 0 else 'back'}-{'up' if e * s < 0 else 'down'}-" + (
         "noflip" if w > 0 else "flip"
@@ -398,8 +393,11 @@ def branch_name(signs) -> str:
 
 
 # --------------------------------------------------------------------------- model
-class Puma560:
+class Puma560(UrdfRobot):
     """The Puma560 arm: Pinocchio model, forward and inverse kinematics.
+
+    Its URDF's path, joint tree and link placements (:class:`guidance.urdf_robot.UrdfRobot`)
+    are what a drawing of the arm takes.
 
     Parameters
     ----------
@@ -417,6 +415,7 @@ class Puma560:
     Attributes
     ----------
     model, data : pinocchio.Model, pinocchio.Data
+    urdf_path : Path
     q_min, q_max : ndarray, shape (6,)
     qz, qr, qs, qn : ndarray, shape (6,)
         Named poses (zero, ready, straight, nominal).
@@ -436,7 +435,7 @@ class Puma560:
                 f"urdf_path {path} does not exist; regenerate it with "
                 "`python configs/make_puma560_urdf.py`"
             )
-        self.model = pin.buildModelFromUrdf(str(path))
+        super().__init__(path)
         if self.model.nq != 6:
             raise ValueError(f"urdf_path {path} must describe a 6-joint arm")
         # Pinocchio reads the URDF limits; set them explicitly so they never stay infinite.
@@ -677,8 +676,8 @@ class Puma560:
         idx = np.flatnonzero(exact)
         b = idx[np.argmin(np.sum((Qw[idx] - q_ref) ** 2, 1))]
         q = Qw[b]
-        return IKSolution(q, float(pe[b]), float(re[b]), int(iters[b]), _branch_name_one(q),
-                          "pose", _n_distinct(Qw[idx]))
+        return IKSolution(q, float(pe[b]), float(re[b]), int(iters[b]),
+                          branch_name(branch_signs(q)), "pose", _n_distinct(Qw[idx]))
 
     def _ik_point(self, p_goal, q_ref, approach, tol, max_iter) -> IKSolution:
         kind = "position" if approach is None else "approach"

@@ -68,7 +68,12 @@ def test_guide_to_target_full_move_logged(robot, tmp_path):
     assert K > rep.trajectory.duration / 0.01  # streamed every sample
     v = np.diff(rep.q_commanded, axis=0) / 0.01
     assert np.all(np.abs(v) <= robot.velocity_limits * 1.0001)
-    assert np.all(rep.drive_state[-1] == DriveState.OPERATION_ENABLED)
+    # enabled until the goal was confirmed, then parked: at rest, switch on disabled
+    end = int(np.searchsorted(rep.t, rep.move.t_end))
+    assert np.all(rep.drive_state[end] == DriveState.OPERATION_ENABLED)
+    assert np.all(rep.drive_state[-1] == DriveState.SWITCH_ON_DISABLED)
+    assert end + 1 < K and np.all(rep.qd_reported[end + 1:] == 0)
+    np.testing.assert_allclose(rep.q_reported[-1], rep.q_reported[end], atol=1e-5)
     assert rep.malformed_frames == 0 and rep.unknown_frames == 0
     # The log decodes to the same setpoints and feedback (to one encoder count).
     dec = read_log(log)
@@ -204,10 +209,15 @@ def test_drive_fault_mid_trajectory_stops_the_arm(robot):
     assert not rep.success and len(rep.t) > 40
     assert np.any(rep.drive_state == DriveState.FAULT_REACTION_ACTIVE) or np.any(
         rep.drive_state == DriveState.FAULT)
-    # The other drives were quick-stopped, the faulted one ended in FAULT.
+    # The other drives were quick-stopped, then parked at rest (switch on disabled, the
+    # brakes holding); the faulted one ended in FAULT.
     assert sim.drives[2].state == DriveState.FAULT
-    assert all(d.state == DriveState.QUICK_STOP_ACTIVE for i, d in enumerate(sim.drives)
-               if i != 2)
+    for i in (0, 1, 3, 4, 5):
+        assert sim.drives[i].state == DriveState.SWITCH_ON_DISABLED
+        qs = np.flatnonzero(rep.drive_state[:, i] == DriveState.QUICK_STOP_ACTIVE)
+        off = np.flatnonzero(rep.drive_state[:, i] == DriveState.SWITCH_ON_DISABLED)
+        assert qs.size and off.size and off[-1] > qs[-1]  # disabled after the quick stop
+        assert rep.qd_reported[qs[-1], i] == 0  # ... once at rest
 
 
 def test_estop_mid_trajectory(robot):
@@ -317,3 +327,61 @@ def test_guide_with_approach_axis(robot):
     T = fk_dh(rep.q_reported[-1])
     assert rep.success and np.linalg.norm(T[:3, 3] - target) < 1e-5
     assert np.arccos(np.clip(T[:3, 2] @ a, -1, 1)) < 1e-5
+
+
+@pytest.mark.parametrize("mode", ["auto", "joint"])
+def test_one_goal_is_solved_once_and_its_path_checked_once(robot, monkeypatch, mode):
+    """``rig guide``'s trip: the goal's IK once, the path's collision check once (before the
+    bus for a simulated arm), whatever else the trip does (fault check, enable, stream)."""
+    import guidance.commander as commander
+    from guidance import Puma560
+
+    calls = {"ik": 0, "check_path": 0}
+    ik, check = Puma560.ik, commander.check_path
+
+    def counted_ik(self, *a, **kw):
+        calls["ik"] += 1
+        return ik(self, *a, **kw)
+
+    def counted_check(*a, **kw):
+        calls["check_path"] += 1
+        return check(*a, **kw)
+
+    monkeypatch.setattr(Puma560, "ik", counted_ik)
+    monkeypatch.setattr(commander, "check_path", counted_check)
+    rep = guide_to_target(target_of(Q_GOAL), robot=robot, mode=mode)
+    assert rep.success and (mode != "joint" or rep.trajectory.kind == "quintic")
+    assert calls == {"ik": 1, "check_path": 1}, calls
+
+
+def test_a_plan_weighed_among_others_is_moved_unchecked_a_new_tool_checks_again(robot,
+                                                                              monkeypatch):
+    import guidance.commander as commander
+    from guidance import Puma560
+
+    n = {"check_path": 0}
+    check = commander.check_path
+
+    def counted(*a, **kw):
+        n["check_path"] += 1
+        return check(*a, **kw)
+
+    monkeypatch.setattr(commander, "check_path", counted)
+    with SimulatedPuma560(robot) as sim:
+        c = DriveCommander(robot, sim.bus_config)
+        q0 = sim.q.copy()
+        a = c.plan_goal(target_of(Q_GOAL), q_start=q0)
+        c.plan_goal(target_of(Q_GOAL) + [0.0, 0.05, -0.05], q_start=q0)  # weighed, not taken
+        assert n["check_path"] == 2
+        with c.connect():
+            c.configure()
+            rep = c.move_to_goal(plan=a, target="a")
+            assert n["check_path"] == 2 and rep.arrival_error < 1e-5  # a not checked again
+            b = c.plan_goal(target_of(Q_GOAL) + [0.0, 0.0, -0.05])
+            assert n["check_path"] == 3
+            tool = np.eye(4)
+            tool[2, 3] = 0.1
+            c.robot = Puma560(tool=tool)  # b was checked for the bare arm
+            c.move_to_goal(plan=b, tolerance=1.0)
+            assert n["check_path"] == 4  # ... so it is checked again, for the tool
+            c.park()
