@@ -25,16 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from calibration.camera import LENSES
+from rig import options as opt
 from rig.errors import CliError, RigError, Terminated, quote
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = text.lower().split("x")
-        return int(w), int(h)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
-
 
 #: Shortest baseline a rig file may have for ``rig triangulate`` (a micrometre).
 MIN_BASELINE_M = 1e-6
@@ -226,7 +218,7 @@ def _add_loss_options(parser, default: str = "huber") -> None:
     parser.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
                         help=f"stage-2 loss (default {default}: robust, outlier corners "
                         "rejected and listed; linear turns it off)")
-    parser.add_argument("--f-scale", type=float,
+    parser.add_argument("--f-scale", type=opt.loss_scale,
                         help="robust loss inlier scale, px (default 1)")
 
 
@@ -506,7 +498,7 @@ def _T_base_cam(args) -> np.ndarray:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = opt.OptionParser(
         prog="rig", description="Stereo-rig calibration (Mao, Zou & Zhu 2004 two-stage method), "
         "triangulation and Puma560 guidance over CAN, visualized in rerun.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -532,7 +524,7 @@ def _add_calibrate_points_parser(sub) -> None:
                    help="distortion model (default the paper's k1k2p1p2; k1k2p1p2k3 and "
                    "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
-    c.add_argument("--image-size", type=_size, help="WIDTHxHEIGHT when the file lacks it")
+    c.add_argument("--image-size", type=opt.image_size, help="WIDTHxHEIGHT when the file lacks it")
     _add_loss_options(c, default="huber, as rig calibrate")
     c.add_argument("--method", choices=["auto", "trf", "schur"], default="auto",
                    help="stage-2 solver (default auto: the Schur trust region)")
@@ -544,17 +536,17 @@ def _add_experiment_parser(sub) -> None:
     """The ``rig experiment`` command's options."""
     e = sub.add_parser("experiment", help="rerun the paper's simulation (Figures 2 and 3)")
     e.add_argument("name", choices=["paper-sim"])
-    e.add_argument("--trials", type=int, default=100)
-    e.add_argument("--min-images", type=int, default=2)
-    e.add_argument("--max-images", type=int, default=20)
-    e.add_argument("--step", type=int, default=2)
-    e.add_argument("--max-noise", type=float, default=2.0)
-    e.add_argument("--noise-step", type=float, default=0.25)
-    e.add_argument("--noise-images", type=int, default=10,
+    e.add_argument("--trials", type=opt.count, default=100)
+    e.add_argument("--min-images", type=opt.count, default=2)
+    e.add_argument("--max-images", type=opt.count, default=20)
+    e.add_argument("--step", type=opt.count, default=2)
+    e.add_argument("--max-noise", type=opt.noise_level, default=2.0)
+    e.add_argument("--noise-step", type=opt.sigma, default=0.25)
+    e.add_argument("--noise-images", type=opt.count, default=10,
                    help="number of images of the noise sweep (Fig. 3)")
-    e.add_argument("--images-noise", type=float, default=0.5,
+    e.add_argument("--images-noise", type=opt.noise_level, default=0.5,
                    help="noise (px) of the image-count sweep (Fig. 2)")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=opt.seed_int, default=0)
     e.add_argument("--out", default="paper_sim")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_experiment)
@@ -567,30 +559,30 @@ def _add_synth_parser(sub) -> None:
                        "(the paper's §4.1 camera, without skew, on the left) and write it "
                        "with its ground truth.")
     s.add_argument("--out", required=True, help="output folder")
-    s.add_argument("--frames", type=int, default=30)
+    s.add_argument("--frames", type=opt.count, default=30)
     s.add_argument("--format", choices=["png", "mp4", "avi", "bag1", "bag2"], default="png",
                    help="bag1/bag2 (with --motion smooth): a ROS 1 / ROS 2 bag, raw left and "
                    "JPEG right topics, and the same frames as PNG folders")
     s.add_argument("--side-by-side", action="store_true", help="one video, both halves")
     s.add_argument("--board", default="chessboard:9x6:0.035")
-    s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
-    s.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma (px)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--noise", type=opt.noise_level, default=1.0, help="image noise (grey levels)")
+    s.add_argument("--blur", type=opt.noise_level, default=0.0, help="Gaussian blur sigma (px)")
+    s.add_argument("--seed", type=opt.seed_int, default=0)
     s.add_argument("--motion", choices=["random", "smooth"], default="random",
                    help="random poses (paired frames) or a smooth board path in time seen by "
                    "two free-running cameras (stamps in data.csv / the videos)")
-    s.add_argument("--fps", type=float, help="frame rate (smooth: of the left camera, "
+    s.add_argument("--fps", type=opt.frame_rate, help="frame rate (smooth: of the left camera, "
                    "default 30)")
-    s.add_argument("--fps-right", type=float, help="smooth: the right camera's frame rate")
-    s.add_argument("--offset", type=float, default=0.0, metavar="SECONDS",
+    s.add_argument("--fps-right", type=opt.frame_rate, help="smooth: the right camera's frame rate")
+    s.add_argument("--offset", type=opt.seconds, default=0.0, metavar="SECONDS",
                    help="smooth: right = left + SECONDS (the right clock runs ahead)")
-    s.add_argument("--exposure", type=float, default=0.0, metavar="SECONDS",
+    s.add_argument("--exposure", type=opt.seconds, default=0.0, metavar="SECONDS",
                    help="smooth: exposure time, motion blur from averaged sub-frame renders")
-    s.add_argument("--drop-right", type=int, action="append", metavar="K",
+    s.add_argument("--drop-right", type=opt.frame_index, action="append", metavar="K",
                    help="bags: leave right frame K out (repeatable)")
-    s.add_argument("--late-right", type=int, action="append", metavar="K",
+    s.add_argument("--late-right", type=opt.frame_index, action="append", metavar="K",
                    help="bags: right frame K arrives three frames late (repeatable)")
-    s.add_argument("--speed", type=float, default=10.0,
+    s.add_argument("--speed", type=opt.loss_scale, default=10.0,
                    help="smooth: mean board speed in the left image (px per frame)")
     s.add_argument("--force", action="store_true", help="write into a non-empty folder")
     s.add_argument("--quiet", action="store_true")
@@ -623,7 +615,7 @@ def _add_calibrate_parser(sub) -> None:
                    help="distortion model of both cameras (default the paper's k1k2p1p2; "
                    "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
                    "simplest the views support, by cross-validation, table in the report)")
-    k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--max-views", type=opt.count, default=40)
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
@@ -634,14 +626,14 @@ def _add_calibrate_parser(sub) -> None:
                    "the time offset of free-running cameras from the board's motion; "
                    "frames:N / seconds:S: a known offset (right = left + offset); stamps: "
                    "nearest common stamp")
-    k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
+    k.add_argument("--sync-tolerance", type=opt.duration, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (default half a frame)")
-    k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
+    k.add_argument("--prescreen", type=opt.integer, nargs="?", const=640, metavar="PAIRS",
                    help="long recordings: detect only about PAIRS sampled pairs (default 640) "
                    "and skip those where nothing moved (with --sync none; with --bag: about PAIRS "
                    "of its header-stamp pairs)")
-    k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
-    k.add_argument("--fps-right", type=float, help="the right one's, if different")
+    k.add_argument("--fps", type=opt.frame_rate, help="frame rate of image folders without stamps")
+    k.add_argument("--fps-right", type=opt.frame_rate, help="the right one's, if different")
     _add_loss_options(k)
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
@@ -659,7 +651,7 @@ def _add_triangulate_parser(sub) -> None:
     t.add_argument("--left-image", help="or: a left image with a board …")
     t.add_argument("--right-image", help="… and its right image")
     t.add_argument("--board", default="chessboard:9x6:0.025")
-    t.add_argument("--sigma", type=float, default=0.3, help="pixel noise (px) for covariances")
+    t.add_argument("--sigma", type=opt.sigma, default=0.3, help="pixel noise (px) for covariances")
     t.add_argument("--out", help="write CSV here instead of printing")
     t.add_argument("--recording", help="write a rerun recording (.rrd)")
     t.add_argument("--spawn", action="store_true")
@@ -675,8 +667,8 @@ def _add_demo_parser(sub) -> None:
                        "everything goes into DIR with a rerun recording demo.rrd.")
     d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     d.add_argument("--config", help="scenario TOML (default configs/demo.toml)")
-    d.add_argument("--frames", type=int, help="calibration frames (overrides the config)")
-    d.add_argument("--seed", type=int, help="scenario seed (overrides the config's seed)")
+    d.add_argument("--frames", type=opt.count, help="calibration frames (overrides the config)")
+    d.add_argument("--seed", type=opt.seed_int, help="scenario seed (overrides the config's seed)")
     d.add_argument("--force", action="store_true",
                    help="replace the files of the previous demo run in --out (its own only)")
     d.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
@@ -690,13 +682,13 @@ def _add_guide_parser(sub) -> None:
                        description="Solve the IK for a target and drive the arm there over "
                        "CANopen (a simulated arm on a virtual bus unless --interface is "
                        "given); an unreachable target moves nothing.")
-    g.add_argument("--target", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    g.add_argument("--target", nargs=3, type=opt.metres, required=True, metavar=("X", "Y", "Z"))
     g.add_argument("--frame", choices=["base", "camera"], default="base",
                    help="frame of --target (camera: the left camera, needs the registration)")
     g.add_argument("--rig", help="rig file (for --frame camera: a rig.json whose meta holds "
                    "T_base_cam, or pass --registration)")
     g.add_argument("--registration", help="registration.json with T_base_cam")
-    g.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
+    g.add_argument("--tool", nargs=3, type=opt.metres, default=[0.0, 0.0, 0.1],
                    metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
     g.add_argument("--interface", help="python-can interface (socketcan, pcan, …), or "
                    "sim-remote for python -m guidance.sim_server (token in the "
@@ -704,7 +696,7 @@ def _add_guide_parser(sub) -> None:
                    "virtual bus")
     g.add_argument("--channel", help="python-can channel, e.g. can0 (sim-remote: the ws:// "
                    "URL the server printed)")
-    g.add_argument("--bitrate", type=int)
+    g.add_argument("--bitrate", type=opt.count)
     g.add_argument("--log", help="CAN log file (.asc or .blf)")
     g.add_argument("--recording", help="write a rerun recording (.rrd)")
     g.add_argument("--spawn", action="store_true")
@@ -725,26 +717,26 @@ def _add_accuracy_parser(sub) -> None:
     a.add_argument("--plot", help="the PNG (default: --out with .png)")
     a.add_argument("--recording", help="write a rerun recording (.rrd)")
     a.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
-    a.add_argument("--z", nargs="+", type=float, metavar="Z",
+    a.add_argument("--z", nargs="+", type=opt.metres, metavar="Z",
                    help="heights of the grid's planes (m, base frame; default: the table)")
-    a.add_argument("--x", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
-    a.add_argument("--y", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
-    a.add_argument("--spacing", type=float, default=0.02, help="grid spacing (m)")
+    a.add_argument("--x", nargs=2, type=opt.metres, default=[-1.0, 1.0], metavar=("LO", "HI"))
+    a.add_argument("--y", nargs=2, type=opt.metres, default=[-1.0, 1.0], metavar=("LO", "HI"))
+    a.add_argument("--spacing", type=opt.step_metres, default=0.02, help="grid spacing (m)")
     a.add_argument("--facing", choices=["up", "rig"], default="up",
                    help="target sheets face up (parts on the table) or turned to the rig")
-    a.add_argument("--pixel-sigma", type=float, default=0.06,
+    a.add_argument("--pixel-sigma", type=opt.sigma, default=0.06,
                    help="corner noise assumed (px, 1σ per coordinate; default 0.06, a "
                         "printed sheet seen by a real camera; the demo's rendered targets "
                         "pool ~0.014 from their residuals: report.json's pixel_sigma_open)")
-    a.add_argument("--repeatability", type=float, default=2e-5,
+    a.add_argument("--repeatability", type=opt.radians, default=2e-5,
                    help="the arm's joint repeatability (rad, 1σ per joint)")
-    a.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
+    a.add_argument("--tool", nargs=3, type=opt.metres, default=[0.0, 0.0, 0.1],
                    metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
-    a.add_argument("--tool-marker", nargs=3, type=float, default=[0.16, 0.0, 0.02],
+    a.add_argument("--tool-marker", nargs=3, type=opt.metres, default=[0.16, 0.0, 0.02],
                    metavar=("X", "Y", "Z"), help="closed loop's tool marker (m, tool frame)")
-    a.add_argument("--table-height", type=float, default=0.05,
+    a.add_argument("--table-height", type=opt.metres, default=0.05,
                    help="goals below are forbidden (m)")
-    a.add_argument("--tolerance", type=float, help="draw and count where the 1σ ≤ this (mm)")
+    a.add_argument("--tolerance", type=opt.mm, help="draw and count where the 1σ ≤ this (mm)")
     a.set_defaults(func=_cmd_accuracy)
 
 
@@ -815,7 +807,10 @@ def main(argv=None) -> int:
     bug: its traceback is printed.  130: Ctrl-C; 143: SIGTERM (temporary files removed).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or an option refused in one line (2)
+        return int(exc.code or 0)
     from rig.io.atomic import sigterm_raises
 
     stdout = sys.stdout
