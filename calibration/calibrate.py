@@ -75,6 +75,14 @@ def model_parameters(model: str, lens: str = "k1k2p1p2") -> list[tuple[int, str]
 #: Which of INTRINSIC_NAMES each model estimates for the paper's lens (the others stay at
 #: their start value); :func:`free_parameters` for every lens.
 FREE_INTRINSICS = {model: free_parameters(model) for model in MODELS}
+#: The largest robust-loss inlier scale (px): far beyond any image, and its square is finite.
+MAX_F_SCALE = 1e6
+#: The least span and the largest coordinate of a board's points (board units: a nanometre
+#: to a thousand kilometres in metres); beyond them the homographies' normal equations
+#: under- or overflow (a board scaled by 1e200 gave numpy's "Singular matrix").
+OBJECT_EXTENT = (1e-9, 1e9)
+#: The largest image side (px) of a calibration.
+MAX_IMAGE_SIDE = 1_000_000
 
 
 @dataclass
@@ -227,11 +235,12 @@ def validated_views(object_points, image_points, image_size, model: str, min_vie
                                 "initialisation as model= and the distortion as lens=")
     try:
         w, h = (int(v) for v in image_size)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # int(inf) overflows
         raise InvalidInputError(
             f"image_size must be (width, height) in pixels, got {image_size!r}") from None
-    if w <= 0 or h <= 0:
-        raise InvalidInputError(f"image_size must be positive, got {image_size!r}")
+    if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
+        raise InvalidInputError(f"image_size must be 1 to {MAX_IMAGE_SIDE} pixels a side, got "
+                                f"{w:.3g}×{h:.3g}")
     if len(object_points) != len(image_points):
         raise InvalidInputError(
             f"{len(object_points)} views of object points but {len(image_points)} of image "
@@ -260,6 +269,14 @@ def validated_views(object_points, image_points, image_size, model: str, min_vie
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(uv))):
             raise InvalidInputError(
                 f"view {i} contains NaN or inf coordinates; drop those points", view=i)
+        extent = float(np.ptp(X[:, :2], axis=0).max()) if len(X) else 0.0
+        largest = float(np.abs(X).max(initial=0.0))
+        if 0 < extent < OBJECT_EXTENT[0] or largest > OBJECT_EXTENT[1]:
+            raise InvalidInputError(
+                f"view {i}: the object points span {extent:.3g} board units, with coordinates "
+                f"up to {largest:.3g}; the board must span at least {OBJECT_EXTENT[0]:g} and "
+                f"lie within ±{OBJECT_EXTENT[1]:g} units: check the board's square size",
+                view=i)
         if np.abs(X[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, np.abs(X).max(initial=0.0)):
             raise InvalidInputError(
                 f"view {i}: the object points must lie on the plane z = 0 (planar target)",
@@ -434,10 +451,11 @@ def _check_options(loss: str, f_scale, lens: str) -> None:
     # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
     # negative scale would silently reject good corners (every comparison with NaN fails)
     if not (isinstance(f_scale, int | float | np.floating | np.integer)
-            and np.isfinite(f_scale) and f_scale > 0):
+            and np.isfinite(f_scale) and 0 < f_scale <= MAX_F_SCALE):
         raise InvalidInputError(
-            f"f_scale must be a finite number of pixels > 0 (the robust loss's inlier scale, "
-            f"e.g. 1.0), got {f_scale!r}")
+            f"f_scale must be a number of pixels above 0 and at most {MAX_F_SCALE:g} (the "
+            "robust loss's inlier scale, e.g. 1.0), got "
+            + (f"{f_scale:.3g}" if isinstance(f_scale, int | float) else repr(f_scale)[:40]))
     if lens not in LENSES:
         raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rig.errors import MissingFileError, SequenceError
+from rig.errors import ImageSizeError, MissingFileError, SequenceError
 
 __all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "image_topics",
            "iter_topic_images", "write_stereo_bag"]
@@ -125,11 +125,54 @@ def header_stamp_ns(raw, ros2: bool) -> int:
     -------
     int
     """
+    if len(raw) < 12:
+        raise SequenceError(f"{len(raw)} bytes, shorter than a message header (12)")
     if ros2:
         sec, nsec = struct.unpack_from("<iI" if raw[1] else ">iI", raw, 4)
     else:
         _, sec, nsec = struct.unpack_from("<III", raw, 0)
     return int(sec) * 1_000_000_000 + int(nsec)
+
+
+def raw_image_size(raw, ros2: bool) -> tuple[int, int] | None:
+    """``(width, height)`` of a serialized ``sensor_msgs/Image`` from its first bytes, or
+    None where the message is too short to say (its decoding then has its say).
+
+    After the header's stamp comes its ``frame_id`` (a ``uint32`` length, then the bytes:
+    ROS 2 CDR counts the closing NUL and aligns what follows to 4 bytes from the end of
+    the 4-byte encapsulation header), then ``uint32 height``, ``uint32 width``.
+    """
+    try:
+        end = "<" if not ros2 or raw[1] else ">"
+        (n,) = struct.unpack_from(end + "I", raw, 12)
+        at = 16 + n
+        if ros2:
+            at = 4 + -(-(at - 4) // 4) * 4
+        h, w = struct.unpack_from(end + "II", raw, at)
+    except (struct.error, IndexError):
+        return None
+    return int(w), int(h)
+
+
+def _check_one_size(path: Path, topic: str, sizes: list) -> None:
+    """Refuse a topic whose ``Image`` messages are not all of one size (``sizes``: their
+    ``(width, height)`` or None), naming the odd frames, before any is decoded: a frame of
+    another size used to reach the calibration, which then did not converge."""
+    known = [(i, sz) for i, sz in enumerate(sizes) if sz is not None]
+    if not known:
+        return
+    counts: dict = {}
+    for _, sz in known:
+        counts[sz] = counts.get(sz, 0) + 1
+    common = max(counts, key=counts.get)
+    odd = [(i, sz) for i, sz in known if sz != common]
+    if odd:
+        listed = ", ".join(f"message {i} ({w}×{h})" for i, (w, h) in odd[:10])
+        more = f" and {len(odd) - 10} more" if len(odd) > 10 else ""
+        raise ImageSizeError(
+            f"{path}: topic {topic}: {len(odd)} of {len(known)} images differ in size from "
+            f"the other {common[0]}×{common[1]} ones: {listed}{more}; one camera's images "
+            "must all have the same size: record the topic at one resolution")
 
 
 def bag_topic(path, topic: str) -> BagTopic:
@@ -160,11 +203,17 @@ def bag_topic(path, topic: str) -> BagTopic:
         if msgtype not in IMAGE_TYPES:
             raise SequenceError(f"{path}: topic {topic} carries {msgtype}, not "
                                 "sensor_msgs/Image or sensor_msgs/CompressedImage")
-        stamps, recorded, keys = [], [], []
-        for _, t_ns, raw in reader.messages(connections=conns):
-            stamps.append(header_stamp_ns(raw, reader.is2))
+        stamps, recorded, keys, sizes = [], [], [], []
+        raw_images = msgtype == IMAGE_TYPES[0]
+        for i, (_, t_ns, raw) in enumerate(reader.messages(connections=conns)):
+            try:
+                stamps.append(header_stamp_ns(raw, reader.is2))
+            except SequenceError as exc:
+                raise SequenceError(f"{path}: topic {topic}, message {i}: {exc}; the bag is "
+                                    "damaged: record it again or leave this topic out") from None
             recorded.append(t_ns)
             keys.append(hashlib.sha1(raw).hexdigest())
+            sizes.append(raw_image_size(raw, reader.is2) if raw_images else None)
         if not stamps:
             others = ", ".join(f"{c.topic} ({c.msgcount})" for c in reader.connections
                                if c.msgtype in IMAGE_TYPES and c.msgcount)
@@ -172,6 +221,7 @@ def bag_topic(path, topic: str) -> BagTopic:
                                 f"that has some (messages): {others or 'none in this bag'}")
     finally:
         reader.close()
+    _check_one_size(path, topic, sizes)
     stamps = np.asarray(stamps, dtype=np.int64)
     source = "header stamps"
     n_repeated = len(stamps) - len(np.unique(stamps))
@@ -196,28 +246,46 @@ def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
     """
     data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
     if msgtype.endswith("CompressedImage"):
-        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise SequenceError(f"{where}: cannot decode the {msg.format!r} image")
+        try:
+            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        except cv2.error:
+            img = None
+        if img is None or img.size == 0:
+            raise SequenceError(f"{where}: cannot decode the {str(msg.format)[:40]!r} image")
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3
                                else cv2.COLOR_BGRA2GRAY)
         return (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else img
     h, w, step, enc = int(msg.height), int(msg.width), int(msg.step), str(msg.encoding)
-    rows = data[: h * step].reshape(h, step) if h * step <= len(data) else None
-    if rows is None:
-        raise SequenceError(f"{where}: {len(data)} bytes for a {w}×{h} image of step {step}")
     if enc in ("mono8", "8UC1") or enc in _BAYER:
-        img = np.ascontiguousarray(rows[:, :w])
-        return cv2.cvtColor(img, _BAYER[enc]) if enc in _BAYER else img
-    if enc in ("mono16", "16UC1"):
-        img = rows[:, : 2 * w].copy().view(">u2" if msg.is_bigendian else "<u2")
-        return (img.astype(np.uint16) >> 8).astype(np.uint8)
-    if enc in _COLOUR:
+        depth = 1
+    elif enc in ("mono16", "16UC1"):
+        depth = 2
+    elif enc in _COLOUR:
+        depth = _COLOUR[enc][0]
+    else:
+        raise SequenceError(f"{where}: image encoding {enc[:40]!r} is not supported (mono8, "
+                            f"mono16, {', '.join(_COLOUR)}, {', '.join(_BAYER)})")
+    if h < 1 or w < 1 or step < depth * w:
+        raise SequenceError(
+            f"{where}: a {w}×{h} {enc} image needs a row step of at least {depth * w} bytes "
+            f"and a size of at least 1×1, got step {step}; the message is damaged")
+    if h * step > len(data):
+        raise SequenceError(f"{where}: {len(data)} bytes for a {w}×{h} image of step {step}")
+    rows = data[: h * step].reshape(h, step)
+    try:
+        if depth == 1:
+            img = np.ascontiguousarray(rows[:, :w])
+            return cv2.cvtColor(img, _BAYER[enc]) if enc in _BAYER else img
+        if depth == 2 and enc not in _COLOUR:
+            img = rows[:, : 2 * w].copy().view(">u2" if msg.is_bigendian else "<u2")
+            return (img.astype(np.uint16) >> 8).astype(np.uint8)
         ch, code = _COLOUR[enc]
         return cv2.cvtColor(np.ascontiguousarray(rows[:, : ch * w].reshape(h, w, ch)), code)
-    raise SequenceError(f"{where}: image encoding {enc!r} is not supported (mono8, mono16, "
-                        f"{', '.join(_COLOUR)}, {', '.join(_BAYER)})")
+    except cv2.error as exc:  # a Bayer or 4:2:2 image of odd or 1-pixel size
+        first = str(exc).strip().splitlines()[-1][:120]
+        raise SequenceError(f"{where}: cannot convert the {w}×{h} {enc} image ({first})"
+                            ) from None
 
 
 def iter_topic_images(topic: BagTopic, wanted=None):
@@ -234,11 +302,25 @@ def iter_topic_images(topic: BagTopic, wanted=None):
     reader = _reader(topic.bag)
     try:
         conns = [c for c in reader.connections if c.topic == topic.topic]
+        size = None  # of the first image decoded: every other must have it
         for i, (c, _, raw) in enumerate(reader.messages(connections=conns)):
             k = frame_of.get(i)
-            if k is not None:
+            if k is None:
+                continue
+            where = f"{topic.bag}: topic {topic.topic}, message {i} (frame {k})"
+            try:
                 msg = reader.deserialize(raw, c.msgtype)
-                yield k, decode_image(msg, c.msgtype, f"{topic.bag}:{topic.topic}#{i}")
+            except Exception as exc:  # rosbags raises struct, index, value and its own errors
+                raise SequenceError(f"{where}: cannot read the message ({type(exc).__name__}); "
+                                    "the bag is damaged: record it again") from None
+            img = decode_image(msg, c.msgtype, where)
+            if size is not None and img.shape != size:
+                raise ImageSizeError(
+                    f"{where}: a {img.shape[1]}×{img.shape[0]} image among {size[1]}×{size[0]} "
+                    "ones; one camera's images must all have the same size: record the "
+                    "topic at one resolution")
+            size = img.shape
+            yield k, img
     finally:
         reader.close()
 

@@ -41,6 +41,9 @@ _XTOL = 1e-10
 _FTOL = 1e-14
 #: Normalized coordinates are clipped to this magnitude so that nothing overflows.
 XY_LIMIT = 1e6
+#: The largest pixel noise σ (px) of a covariance: beyond any image, and σ² · (JᵀJ)⁻¹ stays
+#: finite (σ = 1e200 gave infinite covariances).
+MAX_PIXEL_SIGMA = 1e6
 #: Newton steps of the undistortion giving the triangulation's starting point.
 _START_UNDISTORT_ITERATIONS = 3
 #: Points triangulated together: the rows of a block stay in the cache.
@@ -166,8 +169,9 @@ def triangulate(rig: StereoRig, uv_left, uv_right, pixel_sigma: float = 0.3,
     uv_l, uv_r = checked_correspondences(uv_left, uv_right)
     g = _Geometry(_camera_constants(rig.left), _camera_constants(rig.right), rig.R, rig.T)
     pixel_sigma = float(pixel_sigma)
-    if not np.isfinite(pixel_sigma) or pixel_sigma <= 0:
-        raise InvalidInputError(f"pixel_sigma must be positive (pixels), got {pixel_sigma}")
+    if not (np.isfinite(pixel_sigma) and 0 < pixel_sigma <= MAX_PIXEL_SIGMA):
+        raise InvalidInputError(f"pixel_sigma must be above 0 and at most {MAX_PIXEL_SIGMA:g} "
+                                f"pixels, got {pixel_sigma:.3g}")
     if int(max_iterations) < 1:
         raise InvalidInputError(f"max_iterations must be ≥ 1, got {max_iterations}")
     max_iterations = int(max_iterations)
