@@ -493,6 +493,9 @@ def detect_synchronized(left, right, board, sync: str = "auto", *, fps=None,
     from rig.targets.boards import parse_board
 
     mode, value = parse_sync(sync)
+    if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
+        raise SequenceError(f"the sync tolerance (--sync-tolerance) must be a finite number "
+                            f"of seconds above 0, got {float(tolerance):.3g}")
     board = parse_board(board)
     fps_l, fps_r = fps if fps else (None, None)
     cache_path = cache_file(out_dir, cache, cache_path)

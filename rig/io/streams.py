@@ -53,6 +53,8 @@ __all__ = ["CameraFrames", "CameraStream", "bag_frames", "camera_frames", "detec
 
 #: Frame rate assumed for image folders without stamps when none is given.
 DEFAULT_FPS = 30.0
+#: The fastest frame rate given (fps): an infinite one stamped every frame at 0 s.
+MAX_FPS = 1e5
 
 
 @dataclass
@@ -99,6 +101,13 @@ class CameraStream:
         return tuple(self.detections[0].image_size) if self.detections else (0, 0)
 
 
+_CSV_STAMP = re.compile(r"^-?[0-9]{1,19}$")
+
+
+def _shortened(text: str) -> str:
+    return text if len(text) <= 60 else f"{text[:40]}…{text[-12:]} ({len(text)} characters)"
+
+
 def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
     """Rows ``(stamp ns, file name)`` of an EuRoC/ASL ``data.csv``, in stamp order.
 
@@ -108,16 +117,26 @@ def read_euroc_csv(path: Path) -> list[tuple[int, str]]:
         A row that is not ``integer,filename`` (file and line named), or repeated stamps.
     """
     rows = []
-    with open(path, newline="", encoding="utf-8-sig") as f:  # a spreadsheet's BOM too
-        for k, row in enumerate(csv.reader(f), start=1):
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            try:
-                rows.append((int(row[0].strip()), row[1].strip()))
-            except (ValueError, IndexError):
-                raise SequenceError(
-                    f"{path}:{k}: expected 'timestamp_ns,filename' (EuRoC data.csv), got "
-                    f"{','.join(row)!r}") from None
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # a spreadsheet's BOM too
+            for k, row in enumerate(csv.reader(f), start=1):
+                if not row or row[0].lstrip().startswith("#"):
+                    continue
+                # ns in int64 (19 digits), ASCII digits only: int() also reads '1_000' and
+                # other scripts' digits, and a 400-digit stamp overflowed later
+                stamp = row[0].strip()
+                if len(row) < 2 or not _CSV_STAMP.match(stamp) or abs(int(stamp)) >= 2**63:
+                    raise SequenceError(
+                        f"{path}:{k}: expected 'timestamp_ns,filename' (EuRoC data.csv, the "
+                        f"stamp an integer of at most 19 digits), got "
+                        f"{_shortened(','.join(row))!r}")
+                rows.append((int(stamp), row[1].strip()))
+    except UnicodeDecodeError as exc:
+        raise SequenceError(f"{path} is not UTF-8 text (byte 0x{exc.object[exc.start]:02x}); "
+                            "save it as UTF-8 ('#timestamp [ns],filename', EuRoC)") from None
+    except csv.Error as exc:  # a field over csv's size limit, a NUL byte
+        raise SequenceError(f"{path} is no CSV file ({exc}); write it as "
+                            "'#timestamp [ns],filename' lines (EuRoC)") from None
     rows.sort()
     stamps = [s for s, _ in rows]
     if len(set(stamps)) != len(stamps):
@@ -310,6 +329,9 @@ def camera_frames(spec, side: str, fps: float | None = None) -> CameraFrames:
     -------
     CameraFrames
     """
+    if fps is not None and not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise SequenceError(f"the {side} frame rate (--fps) must be above 0 and at most "
+                            f"{MAX_FPS:g} fps, got {float(fps):.3g}")
     # one input, resolved as the stereo pass resolves each of its two
     cam = open_stereo(spec, spec).left
     if cam.kind == "images":
