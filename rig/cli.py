@@ -27,6 +27,7 @@ import numpy as np
 from calibration.camera import LENSES
 from rig import options as opt
 from rig.errors import CliError, RigError, Terminated, quote
+from rig.io import jsontext
 
 #: Shortest baseline a rig file may have for ``rig triangulate`` (a micrometre).
 MIN_BASELINE_M = 1e-6
@@ -472,7 +473,7 @@ def _read_text(path: Path, what: str) -> str:
 
 def _read_json(path: Path, what: str) -> dict:
     try:
-        doc = json.loads(_read_text(path, what))
+        doc = jsontext.loads(_read_text(path, what))
     except json.JSONDecodeError as exc:
         raise CliError(f"{path}: the {what} is not valid JSON ({exc})") from None
     if not isinstance(doc, dict):

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import CorrespondenceFileError, quote
+from rig.io import jsontext
 from rig.io.atomic import atomic_write_text
 from rig.io.sequences import natural_key
 
@@ -81,11 +82,9 @@ def read_correspondences(path, image_size=None) -> Correspondences:
         raise CorrespondenceFileError(
             f"{path}: expected a .json correspondence file or a folder with Zhang's Model.txt")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = jsontext.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError
         raise CorrespondenceFileError(f"{path}: not readable JSON ({quote(str(exc))})") from None
-    except RecursionError:
-        raise CorrespondenceFileError(f"{path}: not readable JSON (nested too deeply)") from None
     if not isinstance(doc, dict):
         raise CorrespondenceFileError(
             f"{path}: expected a JSON object with 'image_size' and 'views', got "

@@ -23,6 +23,7 @@ import numpy as np
 from calibration.errors import InvalidInputError
 from calibration.poses import check_transform, rotation_from_rvec, transform_from_rt
 from rig.errors import RigFileError
+from rig.io import jsontext
 
 #: What to do about a T_base_cam that is not a rigid transform.
 FIX = ("T_base_cam must be a rigid transform (rotation with det +1, last row 0 0 0 1, metres); "
@@ -102,7 +103,7 @@ def load_T_base_cam(path: str | os.PathLike, key: str = "T_base_cam") -> np.ndar
     """
     path = Path(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = jsontext.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise RigFileError(f"{path}: cannot read the registration ({exc.strerror})",
                            path) from None

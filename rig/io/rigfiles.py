@@ -43,6 +43,7 @@ from calibration.camera import LENS_DISTORTION_NAMES, LENSES, CameraModel
 from calibration.errors import CalibrationError, InvalidInputError
 from calibration.poses import check_rotation
 from rig.errors import RigFileError, RigFileNotFoundError, quote
+from rig.io import jsontext
 from rig.io.atomic import OutputSet, atomic_path, atomic_write_text
 from rig.stereo.rig import StereoRig
 
@@ -820,7 +821,7 @@ def load_json(path: str | os.PathLike) -> StereoRig:
     path = Path(path)
     _require_file(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = jsontext.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise RigFileError(f"{path}: not valid JSON ({exc})", path) from exc
     return rig_from_dict(doc, path)

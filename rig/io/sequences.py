@@ -76,6 +76,7 @@ from rig.errors import (
     TooFewPairsError,
     VideoDecodeError,
 )
+from rig.io import jsontext
 from rig.io.atomic import atomic_write_text
 from rig.io.imageheader import image_size_from_header
 from rig.io.prescreen import Prescreen, StillGate, prescreen_stride
@@ -715,7 +716,7 @@ def _load_cache(path: Path | None, warn: bool = True) -> dict:
     if path is None or not path.is_file():
         return _empty_cache()
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = jsontext.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:  # UnicodeDecodeError and JSONDecodeError included
         if warn:
             _cache_warning(path, f"unreadable detection cache ignored ({exc}); it is rebuilt")
