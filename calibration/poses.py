@@ -235,8 +235,9 @@ def stereo_right_pose(T_world_left, R, T) -> np.ndarray:
 
 def _rotation_defect(R: np.ndarray, tol: float) -> str | None:
     """What is wrong with a finite 3×3 block as a rotation, None if it is one within ``tol``."""
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    det = float(np.linalg.det(R))
+    with np.errstate(over="ignore", invalid="ignore"):  # entries of 1e300: an inf defect
+        err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+        det = float(np.linalg.det(R))
     if err <= tol:
         return None if det > 0 else f"is a reflection (det = {det:+.3f}), not a rotation"
     s = np.linalg.svd(R, compute_uv=False)

@@ -28,6 +28,7 @@ from rig.errors import CorrespondenceFileError, quote
 from rig.io import jsontext
 from rig.io.atomic import atomic_write_text
 from rig.io.sequences import natural_key
+from rig.options import format_number
 
 
 def parse_zhang_points(text: str) -> np.ndarray:
@@ -37,6 +38,8 @@ def parse_zhang_points(text: str) -> np.ndarray:
     ``x1 y1 x2 y2 x3 y3 x4 y4``; each ``dataN.txt`` holds the detected image corners of view N
     in the same order and layout.
     """
+    if "_" in text:  # float() and numpy read '1_000' as 1000
+        raise ValueError("numbers must be written without underscores (1000, not 1_000)")
     vals = np.array(text.split(), dtype=float)
     if vals.size % 2:
         raise ValueError("a Zhang-layout file must hold an even number of values")
@@ -95,7 +98,7 @@ def read_correspondences(path, image_size=None) -> Correspondences:
             f"{path}: format_version must be a number, got {quote(version)}")
     if version > 1:
         raise CorrespondenceFileError(
-            f"{path}: written by a newer version (format_version {version}); "
+            f"{path}: written by a newer version (format_version {format_number(version)}); "
             "upgrade this tool")
     if "views" not in doc:
         raise CorrespondenceFileError(f"{path}: missing key 'views'")

@@ -129,11 +129,14 @@ def read_pixel_pairs(path, image_sizes=None) -> PixelPairs:
             continue  # the header
         first = False
         try:
+            if "_" in line:  # float() reads '1_000' as 1000: a typo as often as not
+                raise ValueError(line)
             vals = [float(t) for t in fields]
         except ValueError:
             raise PixelPairsFileError(
                 f"{path}:{k}: expected 4 numbers {','.join(COLUMNS)}, got {quote(line)} (only "
-                "the first line may be a header, and only of words)") from None
+                "the first line may be a header, and only of words; numbers without "
+                "underscores)") from None
         if len(vals) != 4:
             raise PixelPairsFileError(
                 f"{path}:{k}: expected 4 numbers {','.join(COLUMNS)}, got {len(vals)}")

@@ -45,6 +45,7 @@ from calibration.poses import check_rotation
 from rig.errors import RigFileError, RigFileNotFoundError, quote
 from rig.io import jsontext
 from rig.io.atomic import OutputSet, atomic_path, atomic_write_text
+from rig.options import format_number
 from rig.stereo.rig import StereoRig
 
 #: ``format`` of the project's JSON rig files.
@@ -781,12 +782,14 @@ def rig_from_dict(doc: dict, path: str | os.PathLike = "<dict>") -> StereoRig:
                            "format")
     version = _get(doc, "format_version", path)
     if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise RigFileError(f"{path}: format_version must be a positive integer, got {version!r}",
+        got = format_number(version) if isinstance(version, int) else quote(version)
+        raise RigFileError(f"{path}: format_version must be a positive integer, got {got}",
                            path, "format_version")
     if version > FORMAT_VERSION:
         raise RigFileError(
             f"{path} was written by a newer version of {PACKAGE_NAME} (format_version "
-            f"{version}, this one reads up to {FORMAT_VERSION}); upgrade the package to read it",
+            f"{format_number(version)}, this one reads up to {FORMAT_VERSION}); upgrade the "
+            "package to read it",
             path, "format_version")
     left = _camera_from_json(_get(doc, "left", path), path, "left")
     right = _camera_from_json(_get(doc, "right", path), path, "right")
