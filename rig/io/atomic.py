@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -61,12 +62,19 @@ def _fsync_directory(directory: Path) -> None:
 def _create_temp(path: Path) -> Path:
     """Create an empty, exclusive temporary file next to ``path``, keeping its extension.
 
-    The temporary name ends with the destination's suffix (``.rig.yaml.1a2b3c.tmp.yaml``) so
-    that writers choosing the format by extension (``cv2.FileStorage``) pick the same one.
-    Created with mode 0o666 minus the umask, as :func:`open` would.
+    The temporary name ends with the destination's suffix (``.rig.yaml.4242-1a2b3c4d.tmp.yaml``)
+    so that writers choosing the format by extension (``cv2.FileStorage``) pick the same one;
+    it holds the writing process's id, so that a later run can tell a temporary left by a
+    killed run from one being written (:func:`sweep_stale_temporaries`, run once per
+    directory and process before the first temporary there).  Created with mode 0o666 minus
+    the umask, as :func:`open` would.
     """
+    directory = path.parent.resolve() if path.parent.exists() else path.parent
+    if str(directory) not in _SWEPT:
+        _SWEPT.add(str(directory))
+        sweep_stale_temporaries(directory)
     for _ in range(100):
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp{path.suffix}")
+        tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
         try:
             fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
         except FileExistsError:
@@ -74,6 +82,69 @@ def _create_temp(path: Path) -> Path:
         os.close(fd)
         return tmp
     raise FileExistsError(f"could not create a temporary file next to {path}")  # pragma: no cover
+
+
+#: The name of this tool's temporaries: ``.<destination>.<pid>-<8 hex digits>.tmp<suffix>``.
+TEMP_NAME = re.compile(r"^\.(?P<dest>.+)\.(?P<pid>[0-9]{1,10})-[0-9a-f]{8}\.tmp(\.[^.]*)?$")
+#: Directories swept by this process (each once: later temporaries there are its own).
+_SWEPT: set[str] = set()
+
+
+def _process_start(pid: int) -> float | None:
+    """When process ``pid`` started (s since the epoch), None if there is none; ``-inf``
+    where a living process's start cannot be read (it then counts as older than any file)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except (PermissionError, OverflowError, OSError):
+        pass  # alive, another user's (or a pid no kill() takes: treated as alive)
+    try:
+        # /proc/<pid>/stat field 22: start in clock ticks after boot (the name, field 2,
+        # may hold spaces: split after its closing parenthesis)
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+        ticks = int(fields[19])
+        boot = next(float(line.split()[1]) for line in Path("/proc/stat").read_text()
+                    .splitlines() if line.startswith("btime "))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return float("-inf")
+
+
+def sweep_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries (:data:`TEMP_NAME`) that runs killed mid-write left in
+    ``directory``: those whose process has ended, or whose process id now belongs to a
+    process started after the file was last written (the id was reused).
+
+    A temporary of a running writer (this process's own included) is kept, and nothing that
+    does not match this tool's naming is touched.
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    removed = []
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = TEMP_NAME.match(entry.name)
+        if m is None or not entry.is_file(follow_symlinks=False):
+            continue
+        pid = int(m.group("pid"))
+        if pid == os.getpid():
+            continue
+        try:
+            written = entry.stat(follow_symlinks=False).st_mtime
+            started = _process_start(pid)
+            if started is None or started > written + 1.0:  # 1 s: the clocks' resolution
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:
+            continue  # removed meanwhile, or not ours to remove
+    return removed
 
 
 @contextlib.contextmanager
@@ -419,6 +490,6 @@ def write_image(path: str | os.PathLike, image) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
-__all__ = ["OutputSet", "atomic_path", "atomic_write", "atomic_write_bytes",
+__all__ = ["TEMP_NAME", "OutputSet", "atomic_path", "atomic_write", "atomic_write_bytes",
            "atomic_write_text", "check_output_dir", "check_output_file", "sigterm_raises",
-           "write_image"]
+           "sweep_stale_temporaries", "write_image"]
