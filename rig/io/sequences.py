@@ -1478,7 +1478,8 @@ def _too_few_pairs(usable_views, rejected, unpaired, n_pairs: int, n_l: int, n_r
         for part in r.split("; "):
             key = re.sub(r"\(.*?\)", "(…)", part)
             reasons[key] = reasons.get(key, 0) + 1
-    summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1]))
+    summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1])
+                        ) or "none (record more views of the board)"
     return TooFewPairsError(
         f"only {len(usable_views)} usable pairs of {n_pairs} (need {min_pairs}): "
         f"board found in {n_l} left and {n_r} right frames; rejections: {summary}"
@@ -1728,8 +1729,9 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
             f"{'; '.join(_what_is_seen(first, board)) or 'nothing recognizable'}")
     if len(usable) < min_views:
         raise TooFewPairsError(
-            f"only {len(usable)} usable frames of {n} (need {min_views}); rejected: "
-            + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5]))
+            f"only {len(usable)} usable frames of {n} (need {min_views}); "
+            + ("rejected: " + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5])
+               if rejected else "none was rejected: record more views of the board"))
     feats = np.array([selection_features(board, v.ids, v.corners, size) for v in usable])
     keep = select_views(feats, max_views)
     return CameraDetections(
