@@ -6,7 +6,7 @@ Zhang's method (2000) — ``model="zhang2000"`` — share one camera model
 """
 
 from .calibrate import CalibrationResult, RejectedCorner, calibrate_camera
-from .camera import INTRINSIC_NAMES, LENSES, CameraModel, distort, intrinsic_names, project_views
+from .camera import INTRINSIC_NAMES, LENSES, CameraModel, intrinsic_names, project_views
 from .errors import (
     CalibrationError,
     ConvergenceError,
@@ -16,6 +16,7 @@ from .errors import (
     TooFewViewsError,
 )
 from .lens_selection import LensSelection, select_lens
+from .lenses import distort
 from .poses import (
     check_rotation,
     check_transform,

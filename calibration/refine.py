@@ -24,8 +24,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from .camera import project_views, projection_rows, rational_denominator_into
+from .camera import project_views, projection_rows
 from .errors import ConvergenceError, DegenerateConfigurationError
+from .lenses import rational_denominator_into
 
 
 def robust_rho(z: np.ndarray, loss: str):

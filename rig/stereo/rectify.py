@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from calibration.camera import CameraModel, distort
+from calibration.camera import CameraModel
 from calibration.errors import InvalidInputError
+from calibration.lenses import distort
 from rig.stereo.checks import checked_correspondences
 from rig.stereo.triangulate import XY_LIMIT
 

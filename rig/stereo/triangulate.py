@@ -1,7 +1,7 @@
 """Optimal triangulation of stereo correspondences, with the covariance of each point.
 
 Each point minimizes its squared reprojection error in both images by Gauss–Newton on its
-three coordinates, through the distortion of :func:`calibration.camera.distortion_into`.
+three coordinates, through the distortion of :func:`calibration.lenses.distortion_into`.
 
 Conventions
 -----------
@@ -21,15 +21,15 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from calibration.camera import (
+from calibration.camera import CameraModel
+from calibration.errors import InvalidInputError
+from calibration.lenses import (
     DISTORT_SCRATCH,
     UNDISTORT_SCRATCH,
-    CameraModel,
     distortion_into,
     undistort_into,
     undistortion_start_into,
 )
-from calibration.errors import InvalidInputError
 from rig.stereo.checks import checked_correspondences
 
 if TYPE_CHECKING:
@@ -486,7 +486,7 @@ def _start_point(c: tuple, du: np.ndarray, dv: np.ndarray, x: np.ndarray, y: np.
                  t: np.ndarray) -> None:
     """Ideal normalized coordinates, into ``x, y``, of pixels minus the principal point.
 
-    A few Newton steps (:func:`calibration.camera.undistort_into`) from the distorted
+    A few Newton steps (:func:`calibration.lenses.undistort_into`) from the distorted
     coordinates suffice for the start: the refinement works on the observed pixels through
     the distortion.  ``t`` (_START_SCRATCH, m) is scratch.
     """

@@ -3,7 +3,7 @@
 Rendering is by inverse mapping.  Each output pixel is sampled at ``s²`` sub-pixel points
 (``supersample=s``; an n-rooks lattice, see :func:`sample_offsets`; pixel centres at
 integer coordinates as OpenCV); every sample is undistorted to a viewing ray with the camera's own
-model (Newton's method, :func:`calibration.camera.undistort_into`, as
+model (Newton's method, :func:`calibration.lenses.undistort_into`, as
 ``CameraModel.undistort_normalized``, to 1e-12 in normalized coordinates), the ray is
 intersected with the board plane (the homography ``[r1 r2 t]⁻¹``), the board texture is
 looked up analytically at the hit point (:meth:`rig.targets.boards.Board.texture`, or any
@@ -29,10 +29,10 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from calibration.camera import (
+from calibration.camera import CameraModel
+from calibration.lenses import (
     DISTORT_SCRATCH,
     UNDISTORT_SCRATCH,
-    CameraModel,
     distort,
     distortion_into,
     undistort_into,
@@ -113,10 +113,10 @@ def _undistort_exact(xy_d: np.ndarray, dist: np.ndarray, tol: float = 1e-12,
                      lens: str = "k1k2p1p2") -> np.ndarray:
     """Invert eq. (5) to ``tol`` by Newton's method from a 1st-order guess.
 
-    The camera module's own :func:`calibration.camera.undistort_into` on the model's one
-    implementation (:func:`calibration.camera.distortion_into`), started at
+    The camera module's own :func:`calibration.lenses.undistort_into` on the model's one
+    implementation (:func:`calibration.lenses.distortion_into`), started at
     ``2 xy_d − distort(xy_d)`` (for the fisheye at its equidistant ideal,
-    :func:`calibration.camera.undistortion_start_into`); raises if the residual stays above
+    :func:`calibration.lenses.undistortion_start_into`); raises if the residual stays above
     ``tol``.
 
     Parameters

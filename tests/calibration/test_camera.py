@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel, InvalidInputError, project_views
-from calibration.camera import (
+from calibration.camera import projection_rows
+from calibration.lenses import (
     DISTORT_SCRATCH,
     UNDISTORT_SCRATCH,
     distort,
     distortion_into,
-    projection_rows,
     undistort_into,
 )
 from calibration.poses import rotation_from_rvec, rvec_from_rotation

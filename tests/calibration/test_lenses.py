@@ -14,14 +14,9 @@ import pytest
 
 from calibration import LENSES, CameraModel, calibrate_camera, calibrate_stereo, intrinsic_names
 from calibration.calibrate import free_parameters
-from calibration.camera import (
-    DISTORT_SCRATCH,
-    LENS_DISTORTION_NAMES,
-    distort,
-    distortion_into,
-    project_views,
-)
+from calibration.camera import LENS_DISTORTION_NAMES, project_views
 from calibration.errors import InvalidInputError
+from calibration.lenses import DISTORT_SCRATCH, distort, distortion_into
 from calibration.poses import rotation_from_rvec
 from calibration.refine import BundleProblem, Observations, arrowhead_covariance
 from rig.synth.paper_sim import simulate_views

@@ -39,7 +39,8 @@ def test_rig_json_nested_deep(tmp_path):
 
     path = tmp_path / "rig.json"
     path.write_text(DEEP)
-    with pytest.raises(RigFileError, match="rig.json: not valid JSON .nested too deeply .100000 levels"):
+    with pytest.raises(RigFileError, match="rig.json: not valid JSON .nested too deeply "
+                                           ".100000 levels"):
         load_rig(path)
 
 
@@ -58,7 +59,8 @@ def test_detection_cache_nested_deep_is_rebuilt(tmp_path, capsys):
     path = tmp_path / "detections_cache.json"
     path.write_text('{"version": 1, "pairs": ' + DEEP + "}")
     assert _load_cache(path)["pairs"] == {}
-    assert "unreadable detection cache ignored (nested too deeply (100001" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unreadable detection cache ignored (nested too deeply (100001" in err
 
 
 def test_guide_registration_nested_deep(tmp_path, capsys):

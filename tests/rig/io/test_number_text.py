@@ -42,7 +42,8 @@ def test_a_300_digit_format_version_is_quoted_compactly(tmp_path):
         read_correspondences(path)
     assert len(str(e.value)) < 200
     path = tmp_path / "rig.json"
-    path.write_text(json.dumps({"format": "stereo-rig-guidance/stereo-rig", "format_version": 10**300}))
+    path.write_text(json.dumps({"format": "stereo-rig-guidance/stereo-rig",
+                                "format_version": 10**300}))
     with pytest.raises(RigFileError) as e:
         load_rig(path)
     assert "000000" not in str(e.value) and len(str(e.value)) < 300, str(e.value)
