@@ -450,12 +450,13 @@ def _check_options(loss: str, f_scale, lens: str) -> None:
         raise InvalidInputError(f"loss must be one of {LOSSES}, got {loss!r}")
     # f_scale sets the robust loss's inlier scale and the rejection threshold: NaN, 0 or a
     # negative scale would silently reject good corners (every comparison with NaN fails)
-    if not (isinstance(f_scale, int | float | np.floating | np.integer)
-            and np.isfinite(f_scale) and 0 < f_scale <= MAX_F_SCALE):
+    number = isinstance(f_scale, int | float | np.floating | np.integer) and not isinstance(
+        f_scale, bool)
+    if not (number and 0 < f_scale <= MAX_F_SCALE):  # NaN fails the comparison too
+        got = f"{float(f_scale):.3g}" if number and abs(f_scale) < 1e308 else repr(f_scale)[:40]
         raise InvalidInputError(
-            f"f_scale must be a number of pixels above 0 and at most {MAX_F_SCALE:g} (the "
-            "robust loss's inlier scale, e.g. 1.0), got "
-            + (f"{f_scale:.3g}" if isinstance(f_scale, int | float) else repr(f_scale)[:40]))
+            f"f_scale must be a finite number of pixels above 0 and at most {MAX_F_SCALE:g} "
+            f"(the robust loss's inlier scale, e.g. 1.0), got {got}")
     if lens not in LENSES:
         raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
 

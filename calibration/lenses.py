@@ -435,7 +435,110 @@ def undistort_normalized_points(
     return xy.T.reshape(xy_d.shape)
 
 
+# --------------------------------------------------------------------------------------
+# Where a lens can be inverted
+# --------------------------------------------------------------------------------------
+
+#: The fisheye's widest angle off the axis (rad): ideal coordinates X/Z reach 90° only at
+#: infinity.
+FISHEYE_MAX_THETA = 0.5 * np.pi
+
+
+def _first_positive_root(coefficients) -> float:
+    """The smallest positive real root of a polynomial (coefficients lowest degree first),
+    ``inf`` when it has none."""
+    c = np.trim_zeros(np.asarray(coefficients, dtype=float), "b")
+    if len(c) < 2:
+        return np.inf
+    roots = np.polynomial.polynomial.polyroots(c)
+    real = roots.real[(np.abs(roots.imag) <= 1e-9 * np.abs(roots)) & (roots.real > 0)]
+    return float(real.min()) if real.size else np.inf
+
+
+def lens_limits(dist, lens: str = "k1k2p1p2") -> tuple[float, float]:
+    """The lens's valid region: ``(r_max, r_d_max)``, the ideal and the distorted radius up
+    to which the radial map ``r ↦ r_d`` increases from 0 (so that each distorted radius
+    below ``r_d_max`` has one ideal radius below ``r_max``; beyond, the undistortion has no
+    answer or a wrong one, on another branch of the polynomial).
+
+    - Pinhole lenses (``r_d = r N(s) / D(s)``, ``s = r²``, N the radial numerator, D the
+      rational denominator or 1): ``s`` stops at the first positive root of
+      ``dr_d/dr · D² = (N + 2 s N') D − 2 s N D'`` (the map folds back) or of ``D`` (the
+      rational model's pole), whichever comes first.
+    - Fisheye (``r = tan θ``, ``r_d = θ_d``): θ stops at the first positive root of
+      ``θ_d'(θ) = 1 + 3 k1 θ² + 5 k2 θ⁴ + 7 k3 θ⁶ + 9 k4 θ⁸``, and at
+      :data:`FISHEYE_MAX_THETA` (90°) at most.
+
+    The tangential terms (p1, p2) are left out: they shift the region's edge by their own
+    size, a fraction of a pixel for a calibrated lens.
+
+    Parameters
+    ----------
+    dist : sequence of float
+        The lens's coefficients (:data:`calibration.camera.LENS_DISTORTION_NAMES`).
+    lens : str
+        One of :data:`calibration.camera.LENSES`.
+
+    Returns
+    -------
+    r_max, r_d_max : float
+        Normalized radii; ``inf`` for a lens invertible everywhere (r_d_max also at a pole,
+        where r_d grows without bound).
+    """
+    d = [float(v) for v in dist]
+    if lens == "fisheye":
+        k = d[:4]
+        t_stop = _first_positive_root([1.0, 3 * k[0], 5 * k[1], 7 * k[2], 9 * k[3]])
+        theta = min(np.sqrt(t_stop), FISHEYE_MAX_THETA)
+        t = theta * theta
+        theta_d = theta * (1 + t * (k[0] + t * (k[1] + t * (k[2] + t * k[3]))))
+        return (np.inf if theta >= FISHEYE_MAX_THETA else float(np.tan(theta)),
+                float(theta_d))
+    P = np.polynomial.Polynomial
+    k3 = d[4] if len(d) > 4 else 0.0
+    N = P([1.0, d[0], d[1], k3])
+    D = P([1.0, *d[5:8]]) if lens == "rational" else P([1.0])
+    s = P([0.0, 1.0])
+    slope = (N + 2 * s * N.deriv()) * D - 2 * s * N * D.deriv()
+    s_fold = _first_positive_root(slope.coef)
+    s_pole = _first_positive_root(D.coef)
+    s_max = min(s_fold, s_pole)
+    if not np.isfinite(s_max):
+        return np.inf, np.inf
+    r_max = float(np.sqrt(s_max))
+    if s_pole <= s_fold:
+        return r_max, np.inf
+    return r_max, float(r_max * N(s_max) / D(s_max))
+
+
+def undistortable(xd, yd, dist, lens: str = "k1k2p1p2") -> np.ndarray:
+    """Which distorted normalized points lie inside the lens's valid region
+    (:func:`lens_limits`): their distorted radius is below ``r_d_max``.
+
+    Parameters
+    ----------
+    xd, yd : array, shape S
+        Distorted normalized coordinates (pixels minus the principal point, over the focal
+        lengths).
+    dist, lens
+        As :func:`lens_limits`.
+
+    Returns
+    -------
+    array of bool, shape S
+        False for a point with no ideal point inside the region (the rational model's pole
+        region, where the radial map folds back, a fisheye angle beyond θ_d's increase or
+        90°), and for a non-finite one.
+    """
+    _, r_d_max = lens_limits(dist, lens)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.hypot(xd, yd) < r_d_max
+
+
 __all__ = [
+    "FISHEYE_MAX_THETA",
+    "lens_limits",
+    "undistortable",
     "DISTORT_SCRATCH",
     "UNDISTORT_SCRATCH",
     "distort",

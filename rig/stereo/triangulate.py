@@ -27,7 +27,9 @@ from calibration.lenses import (
     DISTORT_SCRATCH,
     UNDISTORT_SCRATCH,
     distortion_into,
+    lens_limits,
     undistort_into,
+    undistortable,
     undistortion_start_into,
 )
 from rig.stereo.checks import checked_correspondences
@@ -84,7 +86,14 @@ class Triangulation:
         Covariance of each point (m²), ``pixel_sigma² (JᵀJ)⁻¹`` with ``J`` the 4×3 Jacobian
         of both projections at the optimum; NaN where ``JᵀJ`` is singular.
     in_front : array of bool, shape (N,)
-        The point lies in front of both cameras (z > 0 in each frame).
+        The point lies in front of both cameras (z > 0 in each frame).  False where
+        ``in_lens`` is.
+    in_lens : array of bool, shape (N,)
+        Both pixels lie inside their lens's valid region
+        (:func:`calibration.lenses.undistortable`: not beyond the rational model's pole or
+        fold, nor the fisheye's angle where θ_d stops increasing, or 90°) and so does the
+        point's ray in each camera.  Where not, the pixels have no ray: ``X_left`` and
+        ``cov_left`` are NaN, ``in_front`` and ``converged`` False.
     converged : array of bool, shape (N,)
         The refinement reached its tolerance with a well-conditioned ``JᵀJ``.
     pixel_sigma : float
@@ -101,6 +110,7 @@ class Triangulation:
     converged: np.ndarray
     pixel_sigma: float
     iterations: int
+    in_lens: np.ndarray
 
     def __len__(self) -> int:
         return self.X_left.shape[0]
@@ -209,6 +219,12 @@ def triangulate(rig: StereoRig, uv_left, uv_right, pixel_sigma: float = 0.3,
             if not invertible.all():
                 C[~invertible] = np.nan
             np.logical_and(ok, invertible, out=converged[lo:hi])
+    X_right = X @ g.R.T + g.T
+    in_lens = (_in_lens(g.left, uv_l, X) & _in_lens(g.right, uv_r, X_right))
+    if not in_lens.all():  # no ray: no point, rather than one 1e11 m away "in front"
+        X[~in_lens] = np.nan
+        cov[~in_lens] = np.nan
+        converged &= in_lens
     z_right = X @ g.R[2] + g.T[2]
     return Triangulation(
         X_left=X,
@@ -219,7 +235,25 @@ def triangulate(rig: StereoRig, uv_left, uv_right, pixel_sigma: float = 0.3,
         converged=converged,
         pixel_sigma=pixel_sigma,
         iterations=iterations,
+        in_lens=in_lens,
     )
+
+
+def _in_lens(c: tuple, uv: np.ndarray, X_cam: np.ndarray) -> np.ndarray:
+    """Which observed pixels ``uv`` (N, 2) of camera ``c`` (:func:`_camera_constants`) lie
+    in its lens's valid region, with the triangulated point ``X_cam`` (N, 3, this camera's
+    frame) on a ray inside it (ideal radius below :func:`calibration.lenses.lens_limits`'s
+    ``r_max``; a point behind the camera is ``in_front``'s to flag)."""
+    fx, fy, sk, cx, cy, dist, lens = c
+    yd = (uv[:, 1] - cy) / fy
+    xd = (uv[:, 0] - cx - sk * yd) / fx
+    ok = undistortable(xd, yd, dist, lens)
+    r_max, _ = lens_limits(dist, lens)
+    if np.isfinite(r_max):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            r = np.hypot(X_cam[:, 0], X_cam[:, 1]) / X_cam[:, 2]
+        ok &= ~((X_cam[:, 2] > 0) & (r >= r_max))  # z ≤ 0: in_front's to flag
+    return ok
 
 
 def _triangulate_block(g: _Geometry, uv_l: np.ndarray, uv_r: np.ndarray,

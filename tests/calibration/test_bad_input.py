@@ -128,3 +128,23 @@ def test_singular_covariance_blocks_are_named_errors():
     A_bad = np.zeros_like(A)
     with pytest.raises(DegenerateConfigurationError, match="do not determine"):
         arrowhead_covariance(A_bad, np.zeros_like(B), C, 1.0)
+
+
+def test_huge_f_scale_object_points_and_image_sizes(views):
+    """f_scale 1e300 overflowed the robust cost (OverflowError), a board scaled by 1e200
+    or 1e-200 ended in numpy's "Singular matrix", an infinite image size in int()."""
+    obj, img = views
+    with pytest.raises(InvalidInputError, match=r"f_scale must be .* at most 1e\+06 .*got "
+                                                r"1e\+300"):
+        calibrate_camera(obj, img, SIZE, loss="huber", f_scale=1e300)
+    for scale in (1e200, 1e-200):
+        with pytest.raises(InvalidInputError, match=r"view 0: the object points span .* check "
+                                                    "the board's square size"):
+            calibrate_camera([X * scale for X in obj], img, SIZE)
+    with pytest.raises(InvalidInputError, match="image_size must be"):
+        calibrate_camera(obj, img, (float("inf"), 480))
+    with pytest.raises(InvalidInputError, match=r"image_size must be 1 to 1000000 pixels"):
+        calibrate_camera(obj, img, (10**300, 480))
+    # a board in millimetres (scale 1000) calibrates as in metres
+    assert calibrate_camera([X * 1000 for X in obj], img, SIZE).camera.fx == pytest.approx(
+        calibrate_camera(obj, img, SIZE).camera.fx, rel=1e-6)

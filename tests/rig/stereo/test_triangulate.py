@@ -10,7 +10,7 @@ from scipy.optimize import least_squares
 
 from calibration.errors import InvalidInputError
 from rig.stereo.rig import StereoRig
-from tests.rig.stereo.conftest import points_in_view
+from tests.rig.stereo.conftest import make_rig, points_in_view
 
 
 def test_noiseless_triangulation_recovers_truth(rig):
@@ -97,3 +97,16 @@ def test_empty_and_invalid_inputs(rig):
         rig.triangulate(np.full((1, 2), np.nan), np.zeros((1, 2)))
     with pytest.raises(InvalidInputError, match="pixel_sigma"):
         rig.triangulate(np.zeros((1, 2)), np.zeros((1, 2)), pixel_sigma=0)
+
+
+@pytest.mark.parametrize("sigma", [1e200, 1e7, float("inf"), float("nan"), 0.0, -0.3])
+def test_pixel_sigma_beyond_any_image_is_refused(sigma):
+    """σ = 1e200 px squared overflowed every covariance to inf (rig triangulate --sigma,
+    rig accuracy --pixel-sigma)."""
+    rig = make_rig()
+    X = points_in_view(rig, 3)
+    with pytest.raises(InvalidInputError, match="pixel_sigma must be above 0 and at most "
+                                                "1e"):
+        rig.triangulate(*rig.project(X), pixel_sigma=sigma)
+    tri = rig.triangulate(*rig.project(X), pixel_sigma=1e6)  # the largest accepted
+    assert np.all(np.isfinite(tri.cov_left))
