@@ -53,13 +53,18 @@ def time_limit(seconds: float = TIME_LIMIT):
         signal.signal(signal.SIGALRM, old)
 
 
-def check_parser(profile: str, strategy, parse, valid=None) -> None:
+def check_parser(profile: str, strategy, parse, valid=None, max_examples: int | None = None
+                 ) -> None:
     """Run ``parse`` on examples of ``strategy`` under ``profile``; see the module docstring.
 
-    ``valid(result)`` asserts what an accepted input must give.
+    ``valid(result)`` asserts what an accepted input must give.  ``max_examples`` caps the
+    profile's budget for parsers whose examples are slow (a bag written and read each).
     """
+    base = settings.get_profile(profile)
+    budget = base.max_examples if max_examples is None else min(base.max_examples,
+                                                                 max_examples)
 
-    @settings(settings.get_profile(profile))
+    @settings(base, max_examples=budget)
     @given(strategy)
     def run(data):
         with time_limit():
@@ -149,10 +154,38 @@ def mutated_json(draw, seed_doc, max_ops: int = 3) -> str:
     return json.dumps(doc)
 
 
+#: Nesting depths tried: about the readers' limit (:data:`rig.io.jsontext.MAX_DEPTH`), and
+#: far beyond (a registration nested 100,000 deep raised a RecursionError).
+DEPTHS = [2, 63, 64, 65, 1000, 100_000]
+_SENTINEL = "\x00deep\x00"
+
+
+@st.composite
+def deeply_nested(draw, seed_doc) -> str:
+    """``seed_doc`` with one node (or the whole) replaced by a value nested in arrays or
+    objects :data:`DEPTHS` deep, as text."""
+    doc = copy.deepcopy(seed_doc)
+    paths = list(_nodes(doc))
+    path = draw(st.sampled_from(paths))
+    if not path:
+        doc = _SENTINEL
+    else:
+        parent = doc
+        for k in path[:-1]:
+            parent = parent[k]
+        parent[path[-1]] = _SENTINEL
+    depth = draw(st.sampled_from(DEPTHS))
+    opener, closer = draw(st.sampled_from([("[", "]"), ('{"a": ', "}"), ("[1, ", "]")]))
+    inner = json.dumps(draw(json_values))
+    return json.dumps(doc).replace(json.dumps(_SENTINEL), opener * depth + inner + closer * depth)
+
+
 def json_contents(seed_doc):
-    """Tree mutations of ``seed_doc`` and text mutations of its JSON, as bytes."""
+    """Tree mutations of ``seed_doc`` (values of other types, nodes removed, nesting
+    :data:`DEPTHS` deep) and text mutations of its JSON, as bytes."""
     text = json.dumps(seed_doc)
-    return st.one_of(mutated_json(seed_doc).map(str.encode), file_contents(text))
+    return st.one_of(mutated_json(seed_doc).map(str.encode), file_contents(text),
+                     deeply_nested(seed_doc).map(str.encode))
 
 
 def is_finite(*values) -> bool:
