@@ -24,8 +24,9 @@ SEED_MAX = 2**32 - 1
 #: An integer option's text longer than this is refused before it is converted (Python's
 #: ``int`` of a 5,000-digit string is itself an error, of another kind).
 _MAX_DIGITS = 40
-_FLOAT = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
-_INT = re.compile(r"^[+-]?\d+$")
+# ASCII digits only: Python's int() and float() also read other scripts' digits ("١٢")
+_FLOAT = re.compile(r"^[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$")
+_INT = re.compile(r"^[+-]?[0-9]+$")
 
 
 def format_number(x) -> str:
@@ -142,9 +143,10 @@ class OptionParser(argparse.ArgumentParser):
     """
 
     def error(self, message: str):
-        m = re.match(r"argument ([^:]+): (must .*)$", message)
-        if m:  # a type function's message: "--frames must be ≥ 1, got 0"
-            message = f"{m.group(1).split('/')[-1]} {m.group(2)}"
+        m = re.match(r"argument ([^:]+): (.*)$", message, re.DOTALL)
+        if m:  # "--frames must be ≥ 1, got 0" (a type function's), "--target: expected 3 …"
+            option, text = m.group(1).split("/")[-1], " ".join(m.group(2).split())
+            message = f"{option} {text}" if text.startswith("must") else f"{option}: {text}"
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
