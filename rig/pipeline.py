@@ -35,6 +35,7 @@ from rig.errors import (
     RigCalibrationError,
     SequenceError,
     TooFewPairsError,
+    quote,
 )
 from rig.io.atomic import OutputSet
 from rig.io.prescreen import prescreen_stride
@@ -381,12 +382,15 @@ def parse_sync(text: str) -> tuple[str, float]:
         return t, 0.0
     mode, _, val = t.partition(":")
     try:
-        if mode in ("frames", "seconds") and np.isfinite(float(val)):
+        # within a million frames or seconds; float() also reads '1_000' and '١٢'
+        if (mode in ("frames", "seconds") and "_" not in val and val.isascii()
+                and abs(float(val)) <= 1e6):
             return mode, float(val)
     except ValueError:
         pass
-    raise SequenceError(f"--sync {text!r}: use auto, none, stamps, frames:N or seconds:S "
-                        "(N, S may be fractional and negative; right = left + offset)")
+    raise SequenceError(f"--sync {quote(text)}: use auto, none, stamps, frames:N or seconds:S "
+                        "(N, S may be fractional and negative, within ±1e6, no underscores; "
+                        "right = left + offset)")
 
 
 def _track(stream: CameraStream) -> Track:

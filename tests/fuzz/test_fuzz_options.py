@@ -163,3 +163,27 @@ def test_the_type_functions_alone():
     assert options.sigma("0.3") == 0.3 and options.sigma("1e3") == 1000.0
     assert options.format_number(10**300) == "1.00e+300"
     assert options.format_number(1e-300) == "1e-300" and options.format_number(0.25) == "0.25"
+
+
+@pytest.mark.parametrize("profile", BUDGETS)
+def test_sync_option(profile):
+    """--sync frames:N / seconds:S: the number in the text, as every numeric option."""
+    from rig.pipeline import parse_sync
+
+    texts = st.one_of(
+        st.tuples(st.sampled_from(["frames:", "seconds:", "Seconds: ", "frames"]),
+                  st.one_of(st.sampled_from(NASTY_NUMBERS),
+                            st.floats(allow_nan=True, allow_infinity=True).map(repr))).map(
+            "".join),
+        st.sampled_from(["auto", "none", "stamps", " AUTO "]), st.text(max_size=12))
+
+    def parse(text):
+        return text, parse_sync(text)
+
+    def valid(result):
+        text, (mode, value) = result
+        assert mode in ("auto", "none", "stamps", "frames", "seconds")
+        assert math.isfinite(value) and abs(value) <= 1e6 and "_" not in text
+        assert text.isascii()
+
+    check_parser(profile, texts, parse, valid)
