@@ -8,7 +8,10 @@ at the end (a failed or killed run replaces nothing).
 The new content goes to a temporary file in the destination's directory (same file system,
 so the final :func:`os.replace` is atomic), is flushed and ``fsync``-ed, and only then
 replaces the destination.  On any exception the temporary file is removed and a previous
-file at the destination is left untouched.
+file at the destination is left untouched.  A run killed outright (SIGKILL, a power cut)
+cannot remove its temporaries: their names hold the writer's process id, and the next run
+that writes into the directory removes those whose process is gone
+(:func:`sweep_stale_temporaries`).
 
 Examples
 --------

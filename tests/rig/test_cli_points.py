@@ -95,7 +95,12 @@ def test_views_are_checked_before_expansion_and_errors_stay_short(six_views, cap
 def test_f_scale_is_validated(six_views, capsys, f_scale):
     assert main(["calibrate-points", str(six_views), "--loss", "huber",
                  "--f-scale", f_scale]) == 2
-    assert "f_scale must be a finite number of pixels > 0" in capsys.readouterr().err
+    # refused by the option's type (rig.options.loss_scale), before the file is read
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rig calibrate-points: error: --f-scale must be "
+                                               "a finite decimal number" if f_scale == "nan"
+                                               else "rig calibrate-points: error: --f-scale "
+                                               "must be > 0 px"), err
 
 
 def test_calibrate_points_is_robust_by_default(tmp_path, capsys):
