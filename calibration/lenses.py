@@ -444,14 +444,24 @@ def undistort_normalized_points(
 FISHEYE_MAX_THETA = 0.5 * np.pi
 
 
+#: Squared ideal radii beyond this are no limit: a normalized radius of 10⁶ (89.99994° off
+#: the axis) is where the triangulation clips anyway; roots beyond come of leading
+#: coefficients that cancel to rounding.
+_S_BEYOND = 1e12
+
+
 def _first_positive_root(coefficients) -> float:
-    """The smallest positive real root of a polynomial (coefficients lowest degree first),
-    ``inf`` when it has none."""
-    c = np.trim_zeros(np.asarray(coefficients, dtype=float), "b")
+    """The smallest positive real root below :data:`_S_BEYOND` of a polynomial
+    (coefficients lowest degree first), ``inf`` when it has none."""
+    c = np.asarray(coefficients, dtype=float)
+    scale = np.abs(c).max(initial=0.0)
+    c = np.trim_zeros(np.where(np.abs(c) <= 1e-14 * scale, 0.0, c), "b")
     if len(c) < 2:
         return np.inf
-    roots = np.polynomial.polynomial.polyroots(c)
-    real = roots.real[(np.abs(roots.imag) <= 1e-9 * np.abs(roots)) & (roots.real > 0)]
+    with np.errstate(all="ignore"):
+        roots = np.polynomial.polynomial.polyroots(c)
+    real = roots.real[np.isfinite(roots) & (np.abs(roots.imag) <= 1e-9 * np.abs(roots))
+                      & (roots.real > 0) & (roots.real < _S_BEYOND)]
     return float(real.min()) if real.size else np.inf
 
 
@@ -508,7 +518,9 @@ def lens_limits(dist, lens: str = "k1k2p1p2") -> tuple[float, float]:
     r_max = float(np.sqrt(s_max))
     if s_pole <= s_fold:
         return r_max, np.inf
-    return r_max, float(r_max * N(s_max) / D(s_max))
+    with np.errstate(all="ignore"):
+        r_d_max = float(r_max * N(s_max) / D(s_max))
+    return r_max, r_d_max if np.isfinite(r_d_max) else np.inf
 
 
 def undistortable(xd, yd, dist, lens: str = "k1k2p1p2") -> np.ndarray:
