@@ -577,7 +577,7 @@ def _add_synth_parser(sub) -> None:
     s.add_argument("--fps-right", type=opt.frame_rate, help="smooth: the right camera's frame rate")
     s.add_argument("--offset", type=opt.seconds, default=0.0, metavar="SECONDS",
                    help="smooth: right = left + SECONDS (the right clock runs ahead)")
-    s.add_argument("--exposure", type=opt.seconds, default=0.0, metavar="SECONDS",
+    s.add_argument("--exposure", type=opt.exposure, default=0.0, metavar="SECONDS",
                    help="smooth: exposure time, motion blur from averaged sub-frame renders")
     s.add_argument("--drop-right", type=opt.frame_index, action="append", metavar="K",
                    help="bags: leave right frame K out (repeatable)")

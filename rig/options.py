@@ -1,8 +1,9 @@
 """Numbers on the command line: argparse ``type=`` functions that refuse what no run can use.
 
 Each returns a function of the option's text that gives the value or raises
-``argparse.ArgumentTypeError``, which argparse prints as one line naming the option
-(``rig demo: error: argument --seed: ...``) and exits 2, before any file or folder is made.
+``argparse.ArgumentTypeError``, which :class:`OptionParser` prints as one line naming the
+option (``rig demo: error: --seed must be ≥ 0, got -1``) and exits 2, before any file or
+folder is made.
 
 Refused everywhere: NaN and ±inf, values outside the option's range (so that ``--sigma
 1e200`` cannot overflow a covariance), and digits grouped with underscores (``1_000``:
@@ -166,6 +167,8 @@ metres = finite_float(-1e3, 1e3, unit="m")
 step_metres = finite_float(0, 100, True, "m")
 #: Seconds (a time offset or exposure): within an hour.
 seconds = finite_float(-3600, 3600, unit="s")
+#: An exposure time (s): 0 to a minute.
+exposure = finite_float(0, 60, unit="s")
 #: A positive duration (s): above 0, at most an hour.
 duration = finite_float(0, 3600, True, "s")
 #: A tolerance (mm): above 0, at most a kilometre.
