@@ -137,17 +137,20 @@ def image_size(text: str) -> tuple[int, int]:
 
 
 class OptionParser(argparse.ArgumentParser):
-    """``argparse.ArgumentParser`` whose errors are one line, as every other ``rig`` error:
-    ``rig synth: error: --frames must be ≥ 1, got 0`` (no usage block), exit 2.
+    """``argparse.ArgumentParser`` whose errors about an option's value are one line, as
+    every other ``rig`` error: ``rig synth: error: --frames must be ≥ 1, got 0`` (no usage
+    block), exit 2.  A missing command or option keeps argparse's usage block.
 
     Its sub-parsers are of this class too (argparse makes them of the parent's class).
     """
 
     def error(self, message: str):
         m = re.match(r"argument ([^:]+): (.*)$", message, re.DOTALL)
-        if m:  # "--frames must be ≥ 1, got 0" (a type function's), "--target: expected 3 …"
-            option, text = m.group(1).split("/")[-1], " ".join(m.group(2).split())
-            message = f"{option} {text}" if text.startswith("must") else f"{option}: {text}"
+        if m is None:  # a missing command or option: argparse's usage block helps there
+            super().error(message)
+        # "--frames must be ≥ 1, got 0" (a type function's), "--target: expected 3 …"
+        option, text = m.group(1).split("/")[-1], " ".join(m.group(2).split())
+        message = f"{option} {text}" if text.startswith("must") else f"{option}: {text}"
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
