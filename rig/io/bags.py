@@ -29,7 +29,7 @@ import numpy as np
 from rig.errors import ImageSizeError, MissingFileError, SequenceError
 
 __all__ = ["BagTopic", "bag_topic", "decode_image", "header_stamp_ns", "image_topics",
-           "iter_topic_images", "write_stereo_bag"]
+           "iter_topic_images", "raw_image_size", "write_stereo_bag"]
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -180,8 +180,11 @@ def bag_topic(path, topic: str) -> BagTopic:
 
     Raises
     ------
+    ImageSizeError
+        A raw ``Image`` topic whose messages are not all of one size (read from the
+        message bytes, :func:`raw_image_size`), naming the odd messages.
     SequenceError
-        The topic is not in the bag (the message lists the bag's image topics and the
+        A message shorter than its header (named).  The topic is not in the bag (the message lists the bag's image topics and the
         others), it does not carry images, or it has no message (the message lists the
         image topics that have some).
     """
@@ -242,7 +245,9 @@ def decode_image(msg, msgtype: str, where: str = "") -> np.ndarray:
     Raises
     ------
     SequenceError
-        An unsupported encoding or undecodable data (``where`` names the message).
+        An unsupported encoding, undecodable data, an empty image or a row step shorter
+        than its width in bytes (``step = 0``, an odd ``mono16`` step), fewer bytes than
+        ``height × step`` (``where`` names the message).
     """
     data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
     if msgtype.endswith("CompressedImage"):
@@ -294,6 +299,14 @@ def iter_topic_images(topic: BagTopic, wanted=None):
     The bag is read once, in its own order; frames come out in that order.  Only the
     frames in ``wanted`` (a container of frame indices; default all) are deserialized and
     decoded.
+
+    Raises
+    ------
+    SequenceError
+        A message that cannot be deserialized or decoded, naming the bag, the topic, the
+        message and the frame; :class:`rig.errors.ImageSizeError` for an image of another
+        size than the topic's first (compressed topics: their sizes are known only once
+        decoded; raw topics are checked by :func:`bag_topic`).
     """
     frame_of = {int(o): k for k, o in enumerate(topic.order)
                 if wanted is None or k in wanted}
