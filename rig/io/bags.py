@@ -184,9 +184,9 @@ def bag_topic(path, topic: str) -> BagTopic:
         A raw ``Image`` topic whose messages are not all of one size (read from the
         message bytes, :func:`raw_image_size`), naming the odd messages.
     SequenceError
-        A message shorter than its header (named).  The topic is not in the bag (the message lists the bag's image topics and the
-        others), it does not carry images, or it has no message (the message lists the
-        image topics that have some).
+        A message shorter than its header (named).  The topic is not in the bag (the
+        message lists the bag's image topics and the others), it does not carry images,
+        or it has no message (the message lists the image topics that have some).
     """
     path = Path(path)
     reader = _reader(path)
