@@ -128,8 +128,9 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
             f"{'; '.join(what_is_seen(first, board)) or 'nothing recognizable'}")
     if len(usable) < min_views:
         raise TooFewPairsError(
-            f"only {len(usable)} usable frames of {n} (need {min_views}); rejected: "
-            + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5]))
+            f"only {len(usable)} usable frames of {n} (need {min_views}); "
+            + ("rejected: " + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5])
+               if rejected else "none was rejected: record more views of the board"))
     feats = np.array([selection_features(board, v.ids, v.corners, size) for v in usable])
     keep = select_views(feats, max_views)
     return CameraDetections(

@@ -80,7 +80,8 @@ def too_few_pairs(usable_views, rejected, unpaired, n_pairs: int, n_l: int, n_r:
         for part in r.split("; "):
             key = re.sub(r"\(.*?\)", "(…)", part)
             reasons[key] = reasons.get(key, 0) + 1
-    summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1]))
+    summary = ", ".join(f"{n}× {r}" for r, n in sorted(reasons.items(), key=lambda x: -x[1])
+                        ) or "none (record more views of the board)"
     return TooFewPairsError(
         f"only {len(usable_views)} usable pairs of {n_pairs} (need {min_pairs}): "
         f"board found in {n_l} left and {n_r} right frames; rejections: {summary}"

@@ -16,7 +16,7 @@ from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import select_views, selection_features, view_coverage
 from rig.detection.stamp_pairing import nearest_stamps
 from rig.detection.stream_pass import detect_stream
-from rig.errors import SequenceError, TooFewPairsError
+from rig.errors import SequenceError, TooFewPairsError, quote
 from rig.io.corner_cache import cache_file
 from rig.io.frames import CameraFrames
 from rig.stereo.sync import (
@@ -49,12 +49,15 @@ def parse_sync(text: str) -> tuple[str, float]:
         return t, 0.0
     mode, _, val = t.partition(":")
     try:
-        if mode in ("frames", "seconds") and np.isfinite(float(val)):
+        # within a million frames or seconds; float() also reads '1_000' and '١٢'
+        if (mode in ("frames", "seconds") and "_" not in val and val.isascii()
+                and abs(float(val)) <= 1e6):
             return mode, float(val)
     except ValueError:
         pass
-    raise SequenceError(f"--sync {text!r}: use auto, none, stamps, frames:N or seconds:S "
-                        "(N, S may be fractional and negative; right = left + offset)")
+    raise SequenceError(f"--sync {quote(text)}: use auto, none, stamps, frames:N or seconds:S "
+                        "(N, S may be fractional and negative, within ±1e6, no underscores; "
+                        "right = left + offset)")
 
 
 def _track(stream: CameraStream) -> Track:
@@ -137,6 +140,9 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source.
     """
     mode, value = parse_sync(sync)
+    if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
+        raise SequenceError(f"the sync tolerance (--sync-tolerance) must be a finite number "
+                            f"of seconds above 0, got {float(tolerance):.3g}")
     cache_path = cache_file(out_dir, cache, cache_path)
     streams = [detect_stream(frames, board, workers=workers, progress=progress, side=side,
                              cache_path=cache_path)

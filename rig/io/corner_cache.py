@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.io import jsontext
 from rig.io.atomic import atomic_write_text
 from rig.io.frames import StereoSource
 from rig.targets import Detection, DetectorSettings
@@ -48,7 +49,7 @@ def load_cache(path: Path | None, warn: bool = True) -> dict:
     if path is None or not path.is_file():
         return _empty_cache()
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = jsontext.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:  # UnicodeDecodeError and JSONDecodeError included
         if warn:
             _cache_warning(path, f"unreadable detection cache ignored ({exc}); it is rebuilt")

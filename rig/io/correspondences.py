@@ -25,8 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import CorrespondenceFileError, quote
+from rig.io import jsontext
 from rig.io.atomic import atomic_write_text
 from rig.io.frames import natural_key
+from rig.options import format_number
 
 
 def parse_zhang_points(text: str) -> np.ndarray:
@@ -36,6 +38,8 @@ def parse_zhang_points(text: str) -> np.ndarray:
     ``x1 y1 x2 y2 x3 y3 x4 y4``; each ``dataN.txt`` holds the detected image corners of view N
     in the same order and layout.
     """
+    if "_" in text:  # float() and numpy read '1_000' as 1000
+        raise ValueError("numbers must be written without underscores (1000, not 1_000)")
     vals = np.array(text.split(), dtype=float)
     if vals.size % 2:
         raise ValueError("a Zhang-layout file must hold an even number of values")
@@ -81,11 +85,9 @@ def read_correspondences(path, image_size=None) -> Correspondences:
         raise CorrespondenceFileError(
             f"{path}: expected a .json correspondence file or a folder with Zhang's Model.txt")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = jsontext.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError
         raise CorrespondenceFileError(f"{path}: not readable JSON ({quote(str(exc))})") from None
-    except RecursionError:
-        raise CorrespondenceFileError(f"{path}: not readable JSON (nested too deeply)") from None
     if not isinstance(doc, dict):
         raise CorrespondenceFileError(
             f"{path}: expected a JSON object with 'image_size' and 'views', got "
@@ -96,7 +98,7 @@ def read_correspondences(path, image_size=None) -> Correspondences:
             f"{path}: format_version must be a number, got {quote(version)}")
     if version > 1:
         raise CorrespondenceFileError(
-            f"{path}: written by a newer version (format_version {version}); "
+            f"{path}: written by a newer version (format_version {format_number(version)}); "
             "upgrade this tool")
     if "views" not in doc:
         raise CorrespondenceFileError(f"{path}: missing key 'views'")

@@ -1,7 +1,7 @@
 """Optimal triangulation of stereo correspondences, with the covariance of each point.
 
 Each point minimizes its squared reprojection error in both images by Gauss–Newton on its
-three coordinates, through the distortion of :func:`calibration.camera.distortion_into`.
+three coordinates, through the distortion of :func:`calibration.lenses.distortion_into`.
 
 Conventions
 -----------
@@ -21,15 +21,17 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from calibration.camera import (
+from calibration.camera import CameraModel
+from calibration.errors import InvalidInputError
+from calibration.lenses import (
     DISTORT_SCRATCH,
     UNDISTORT_SCRATCH,
-    CameraModel,
     distortion_into,
+    lens_limits,
     undistort_into,
+    undistortable,
     undistortion_start_into,
 )
-from calibration.errors import InvalidInputError
 from rig.stereo.checks import checked_correspondences
 
 if TYPE_CHECKING:
@@ -41,6 +43,9 @@ _XTOL = 1e-10
 _FTOL = 1e-14
 #: Normalized coordinates are clipped to this magnitude so that nothing overflows.
 XY_LIMIT = 1e6
+#: The largest pixel noise σ (px) of a covariance: beyond any image, and σ² · (JᵀJ)⁻¹ stays
+#: finite (σ = 1e200 gave infinite covariances).
+MAX_PIXEL_SIGMA = 1e6
 #: Newton steps of the undistortion giving the triangulation's starting point.
 _START_UNDISTORT_ITERATIONS = 3
 #: Points triangulated together: the rows of a block stay in the cache.
@@ -81,7 +86,14 @@ class Triangulation:
         Covariance of each point (m²), ``pixel_sigma² (JᵀJ)⁻¹`` with ``J`` the 4×3 Jacobian
         of both projections at the optimum; NaN where ``JᵀJ`` is singular.
     in_front : array of bool, shape (N,)
-        The point lies in front of both cameras (z > 0 in each frame).
+        The point lies in front of both cameras (z > 0 in each frame).  False where
+        ``in_lens`` is.
+    in_lens : array of bool, shape (N,)
+        Both pixels lie inside their lens's valid region
+        (:func:`calibration.lenses.undistortable`: not beyond the rational model's pole or
+        fold, nor the fisheye's angle where θ_d stops increasing, or 90°) and so does the
+        point's ray in each camera.  Where not, the pixels have no ray: ``X_left`` and
+        ``cov_left`` are NaN, ``in_front`` and ``converged`` False.
     converged : array of bool, shape (N,)
         The refinement reached its tolerance with a well-conditioned ``JᵀJ``.
     pixel_sigma : float
@@ -98,6 +110,7 @@ class Triangulation:
     converged: np.ndarray
     pixel_sigma: float
     iterations: int
+    in_lens: np.ndarray
 
     def __len__(self) -> int:
         return self.X_left.shape[0]
@@ -166,8 +179,9 @@ def triangulate(rig: StereoRig, uv_left, uv_right, pixel_sigma: float = 0.3,
     uv_l, uv_r = checked_correspondences(uv_left, uv_right)
     g = _Geometry(_camera_constants(rig.left), _camera_constants(rig.right), rig.R, rig.T)
     pixel_sigma = float(pixel_sigma)
-    if not np.isfinite(pixel_sigma) or pixel_sigma <= 0:
-        raise InvalidInputError(f"pixel_sigma must be positive (pixels), got {pixel_sigma}")
+    if not (np.isfinite(pixel_sigma) and 0 < pixel_sigma <= MAX_PIXEL_SIGMA):
+        raise InvalidInputError(f"pixel_sigma must be above 0 and at most {MAX_PIXEL_SIGMA:g} "
+                                f"pixels, got {pixel_sigma:.3g}")
     if int(max_iterations) < 1:
         raise InvalidInputError(f"max_iterations must be ≥ 1, got {max_iterations}")
     max_iterations = int(max_iterations)
@@ -205,6 +219,12 @@ def triangulate(rig: StereoRig, uv_left, uv_right, pixel_sigma: float = 0.3,
             if not invertible.all():
                 C[~invertible] = np.nan
             np.logical_and(ok, invertible, out=converged[lo:hi])
+    X_right = X @ g.R.T + g.T
+    in_lens = (_in_lens(g.left, uv_l, X) & _in_lens(g.right, uv_r, X_right))
+    if not in_lens.all():  # no ray: no point, rather than one 1e11 m away "in front"
+        X[~in_lens] = np.nan
+        cov[~in_lens] = np.nan
+        converged &= in_lens
     z_right = X @ g.R[2] + g.T[2]
     return Triangulation(
         X_left=X,
@@ -215,7 +235,25 @@ def triangulate(rig: StereoRig, uv_left, uv_right, pixel_sigma: float = 0.3,
         converged=converged,
         pixel_sigma=pixel_sigma,
         iterations=iterations,
+        in_lens=in_lens,
     )
+
+
+def _in_lens(c: tuple, uv: np.ndarray, X_cam: np.ndarray) -> np.ndarray:
+    """Which observed pixels ``uv`` (N, 2) of camera ``c`` (:func:`_camera_constants`) lie
+    in its lens's valid region, with the triangulated point ``X_cam`` (N, 3, this camera's
+    frame) on a ray inside it (ideal radius below :func:`calibration.lenses.lens_limits`'s
+    ``r_max``; a point behind the camera is ``in_front``'s to flag)."""
+    fx, fy, sk, cx, cy, dist, lens = c
+    yd = (uv[:, 1] - cy) / fy
+    xd = (uv[:, 0] - cx - sk * yd) / fx
+    ok = undistortable(xd, yd, dist, lens)
+    r_max, _ = lens_limits(dist, lens)
+    if np.isfinite(r_max):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            r = np.hypot(X_cam[:, 0], X_cam[:, 1]) / X_cam[:, 2]
+        ok &= ~((X_cam[:, 2] > 0) & (r >= r_max))  # z ≤ 0: in_front's to flag
+    return ok
 
 
 def _triangulate_block(g: _Geometry, uv_l: np.ndarray, uv_r: np.ndarray,
@@ -482,7 +520,7 @@ def _start_point(c: tuple, du: np.ndarray, dv: np.ndarray, x: np.ndarray, y: np.
                  t: np.ndarray) -> None:
     """Ideal normalized coordinates, into ``x, y``, of pixels minus the principal point.
 
-    A few Newton steps (:func:`calibration.camera.undistort_into`) from the distorted
+    A few Newton steps (:func:`calibration.lenses.undistort_into`) from the distorted
     coordinates suffice for the start: the refinement works on the observed pixels through
     the distortion.  ``t`` (_START_SCRATCH, m) is scratch.
     """
