@@ -128,5 +128,5 @@ def test_the_graph_sees_the_imports():
     """The checks above are only as good as the graph: it must see known edges."""
     graph = _graph()
     assert "calibration.camera" in graph["calibration.calibrate"]
-    assert "rig.errors" in graph["rig.cli"]
+    assert "rig.errors" in graph["rig.cli.entry"]
     assert any(d.startswith("guidance") for d in graph["rig.demo"])
