@@ -11,7 +11,6 @@ mao2004, zhang2000 and OpenCV's ``calibrateCamera`` side by side.
 from __future__ import annotations
 
 import csv
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -247,16 +246,6 @@ def _plot(outputs: OutputSet, out_dir, rows, n_images, noises, noise_at_images,
         fig.tight_layout()
         fig.savefig(outputs.path(out_dir / fname, make_parents=True), dpi=90, format="png")
         plt.close(fig)
-
-
-def time_call(fn, repeat: int = 5) -> float:
-    """Median wall time of ``fn()`` over ``repeat`` calls (seconds)."""
-    ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def off_axis_views(camera: CameraModel, rng: np.random.Generator, n_views: int,
