@@ -365,91 +365,57 @@ def save_map(amap: AccuracyMap, path) -> None:
         np.savez_compressed(f, **amap.arrays())
 
 
-def _checked_options(args) -> None:
-    from rig.errors import CliError
+def registered_accuracy_map(rig_path, registration_path, *, tool=(0.0, 0.0, 0.1),
+                            table_height: float = 0.05, x=(-1.0, 1.0), y=(-1.0, 1.0),
+                            z=None, spacing: float = 0.02, pixel_sigma: float = 0.06,
+                            repeatability: float = 2e-5, tool_marker=(0.16, 0.0, 0.02),
+                            facing: str = "up"):
+    """The map of a rig file and its registration file (what ``rig accuracy`` computes).
 
-    for name, ok, what in (("--spacing", args.spacing > 0, "> 0 m"),
-                           ("--pixel-sigma", args.pixel_sigma > 0, "> 0 px"),
-                           ("--repeatability", args.repeatability >= 0, "≥ 0 rad"),
-                           ("--tolerance", args.tolerance is None or args.tolerance > 0,
-                            "> 0 mm")):
-        if not ok:
-            raise CliError(f"{name} must be {what}")
-    values = [args.spacing, args.pixel_sigma, args.repeatability, *args.x, *args.y, *(args.z or []),
-              *args.tool, *args.tool_marker, args.table_height]
-    if not np.all(np.isfinite(values)):
-        raise CliError("the grid, noise, tool and table options must be finite numbers")
-    for name, (lo, hi) in (("--x", args.x), ("--y", args.y)):
-        if not hi > lo:
-            raise CliError(f"{name} {lo:g} {hi:g}: give the range as LO HI with LO < HI (m)")
-        if (hi - lo) / args.spacing > 2000:
-            raise CliError(f"{name} {lo:g} {hi:g} at --spacing {args.spacing:g} m has more "
-                           "than 2000 points a side; take a larger spacing")
+    Parameters
+    ----------
+    rig_path, registration_path : str or Path
+        The rig (.yaml/.xml/.json) and its registration JSON (:func:`load_registration`).
+    tool : (float, float, float)
+        The tool tip on the flange (m).
+    table_height : float
+        The safe workspace's floor (m, base frame): goals below are forbidden.
+    x, y, spacing, pixel_sigma, repeatability, facing
+        As :func:`accuracy_map`.
+    z : sequence of float, optional
+        Heights of the planes (m); default: the table, ``[table_height]``.
+    tool_marker : (float, float, float)
+        The closed loop's tool marker in the tool frame (m).
 
+    Returns
+    -------
+    amap : AccuracyMap
+    rig : StereoRig
+    T_base_cam : ndarray, shape (4, 4)
+    robot : guidance.Puma560
+        With the tool and the safe workspace the map was computed for.
 
-def cmd_accuracy(args) -> int:
-    """``rig accuracy``: the map of the predicted 1σ (see the module's docstring); writes
-    ``--out`` (.npz), ``--plot`` (.png, default beside ``--out``) and ``--recording``."""
+    Raises
+    ------
+    RigFileError
+        When fewer than half of the registration's marker visits lie in both views of the
+        rig: the two files do not belong together.
+    """
     from guidance import Puma560, SafeWorkspace
-    from guidance.paths import configs_dir
-    from rig.errors import CliError
-    from rig.io.atomic import (
-        OutputSet,
-        atomic_write_bytes,
-        check_distinct_outputs,
-        check_output_file,
-    )
     from rig.io.rigfiles import load_rig
-    from rig.viz.accuracy_map import accuracy_blueprint, log_accuracy_map, plot_map
 
-    _checked_options(args)
-    out = check_output_file(args.out, "--out", (".npz",))
-    plot = check_output_file(args.plot or out.with_suffix(".png"), "--plot", (".png",))
-    outputs = [out, plot]
-    if args.recording:
-        outputs.append(check_output_file(args.recording, "--recording", (".rrd",)))
-    check_distinct_outputs(outputs, "by --out, --plot and --recording")
-    rig = load_rig(args.rig)
-    tool = np.eye(4)
-    tool[:3, 3] = args.tool
-    robot = Puma560(tool=tool, safe_workspace=SafeWorkspace(z_min=args.table_height))
-    T, cov = load_registration(args.registration, robot)
-    seen = visits_in_view(rig, T, args.registration, robot)
+    rig = load_rig(rig_path)
+    T_flange_tool = np.eye(4)
+    T_flange_tool[:3, 3] = tool
+    robot = Puma560(tool=T_flange_tool, safe_workspace=SafeWorkspace(z_min=table_height))
+    T, cov = load_registration(registration_path, robot)
+    seen = visits_in_view(rig, T, registration_path, robot)
     if seen < 0.5:
-        raise CliError(f"{args.registration}: only {100 * seen:.0f} % of its marker visits lie "
-                       f"in both views of {args.rig}: the registration was not made with this "
-                       "rig; pass the pair from one calibration and registration")
-    z = args.z if args.z else [args.table_height]
-    amap = accuracy_map(rig, T, cov, robot, x=args.x, y=args.y, z=z, spacing=args.spacing,
-                        pixel_sigma=args.pixel_sigma, repeatability=args.repeatability,
-                        tool_marker_offset=args.tool_marker, facing=args.facing)
-    if not amap.mask.any():
-        raise CliError(f"no point of the grid (--x, --y, --z {' '.join(map(str, z))}) is both "
-                       f"reachable by the arm and seen by both cameras of {args.rig}; widen "
-                       "the grid or move its planes, or check that the registration belongs "
-                       "to this rig")
-    png = plot_map(amap, rig, T, args.tolerance)
-    with OutputSet() as output_set:
-        save_map(amap, output_set.path(out, make_parents=True))
-        atomic_write_bytes(output_set.path(plot, make_parents=True), png)
-        if args.recording:
-            from rig.viz.recording import Recording
-
-            with Recording(output_set.path(args.recording, make_parents=True),
-                           spawn=args.spawn, blueprint=accuracy_blueprint(amap)) as rec:
-                log_accuracy_map(rec, amap, rig, T, robot, configs_dir() / "puma560.urdf",
-                                 png, args.tolerance)
-    for name, sig in (("open loop", amap.sigma_open_mm), ("closed loop",
-                                                          amap.sigma_closed_mm)):
-        v = sig[np.isfinite(sig)]
-        if len(v):
-            print(f"{name}: predicted 1σ {v.min():.3f} … {np.median(v):.3f} (median) … "
-                  f"{v.max():.3f} mm over {len(v)} points")
-    print(f"{int(amap.mask.sum())} of {amap.mask.size} grid points are reachable and seen by "
-          "both cameras")
-    if args.tolerance is not None:
-        v = amap.sigma_open_mm[amap.mask]
-        print(f"within {args.tolerance:g} mm (1σ, open loop): {(v <= args.tolerance).sum()} "
-              "points")
-    print("wrote " + ", ".join(str(p) for p in outputs))
-    return 0
+        raise RigFileError(f"{registration_path}: only {100 * seen:.0f} % of its marker visits "
+                           f"lie in both views of {rig_path}: the registration was not made "
+                           "with this rig; pass the pair from one calibration and registration",
+                           registration_path)
+    amap = accuracy_map(rig, T, cov, robot, x=x, y=y, z=list(z) if z else [table_height],
+                        spacing=spacing, pixel_sigma=pixel_sigma, repeatability=repeatability,
+                        tool_marker_offset=tool_marker, facing=facing)
+    return amap, rig, T, robot

@@ -39,7 +39,7 @@ import numpy as np
 
 from calibration import CameraModel
 from calibration.poses import invert_transform, look_at, rotation_from_rvec, transform_from_rt
-from guidance.paths import config_path, configs_dir  # noqa: F401 - rig.cli guide imports it
+from guidance.paths import config_path
 from rig.errors import DemoConfigError, StageError, quote
 from rig.io.atomic import atomic_write_text, write_image
 from rig.io.rigfiles import jsonable

@@ -6,7 +6,8 @@
 import numpy as np
 import pytest
 
-from rig.demo import build_scenario, configs_dir, load_config
+from guidance.paths import configs_dir
+from rig.demo import build_scenario, load_config
 from tests.fuzz.fuzzing import BUDGETS, check_parser, file_contents, is_finite
 
 SEED = (configs_dir() / "demo.toml").read_text()

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import rig.cli.entry
+import rig.cli.synth
 import rig.io.rigfiles
 from calibration.errors import TooFewViewsError
 from guidance.errors import Unreachable
@@ -249,7 +249,7 @@ def test_exit_codes(monkeypatch, capsys, make, code):
     def raising(args):
         raise make()
 
-    monkeypatch.setattr(rig.cli.entry, "cmd_synth", raising)
+    monkeypatch.setattr(rig.cli.synth, "cmd_synth", raising)
     assert main(["synth", "--out", "unused"]) == code
     err = capsys.readouterr().err
     if code == 2:

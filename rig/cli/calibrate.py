@@ -1,0 +1,126 @@
+"""``rig calibrate``: calibrate a stereo rig from two recorded sequences (or a bag); with
+``--images``, one camera (:mod:`rig.cli.calibrate_camera`).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from calibration.camera import LENSES
+from rig.cli.calibrate_camera import cmd_calibrate_camera
+from rig.cli.options import add_loss_options, check_recording_path, loss_options
+from rig.errors import CliError
+
+
+def add_parser(sub) -> None:
+    """The ``rig calibrate`` command's options."""
+    k = sub.add_parser("calibrate", help="calibrate a stereo rig (or, with --images, one "
+                       "camera) from recorded sequences",
+                       description="Detect the board in every frame pair, select diverse "
+                       "views, calibrate each camera with the two-stage method and refine the "
+                       "rig jointly.")
+    k.add_argument("--images", metavar="GLOB|FOLDER|VIDEO",
+                   help="calibrate one camera from these images instead of a rig (--out "
+                   "camera.yaml (default) / camera.json, --camera-info DIR: DIR/camera.yaml)")
+    k.add_argument("--left", help="left image folder/glob or video")
+    k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
+    k.add_argument("--side-by-side", action="store_true",
+                   help="--left is one video with the left view in its left half")
+    k.add_argument("--board", required=True,
+                   help="chessboard:COLSxROWS:SQUARE | charuco:… | zhang:… | board.toml")
+    k.add_argument("--out", action="append",
+                   help="rig file(s): .yaml/.xml (OpenCV) or .json (everything); repeatable "
+                   "(default rig.yaml)")
+    k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
+    k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
+                   help="initialisation: the two-stage method (default) or Zhang's")
+    k.add_argument("--lens", choices=(*LENSES, "auto"), default="k1k2p1p2",
+                   help="distortion model of both cameras (default the paper's k1k2p1p2; "
+                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
+                   "simplest the views support, by cross-validation, table in the report)")
+    k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
+                   "of --left/--right")
+    k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="with --bag: the two image topics (Image or CompressedImage)")
+    k.add_argument("--sync", metavar="auto|none|stamps|frames:N|seconds:S",
+                   help="default: frame i with frame i, by stamp when both inputs' stamps "
+                   "show a dropped frame; none: frame i with frame i always; auto: estimate "
+                   "the time offset of free-running cameras from the board's motion; "
+                   "frames:N / seconds:S: a known offset (right = left + offset); stamps: "
+                   "nearest common stamp")
+    k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
+                   help="--sync stamps: largest stamp difference (default half a frame)")
+    k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
+                   help="long recordings: detect only about PAIRS sampled pairs (default 640) "
+                   "and skip those where nothing moved (with --sync none; with --bag: about PAIRS "
+                   "of its header-stamp pairs)")
+    k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
+    k.add_argument("--fps-right", type=float, help="the right one's, if different")
+    add_loss_options(k)
+    k.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write detections_cache.json (detect every pair)")
+    k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
+    k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    k.add_argument("--quiet", action="store_true")
+    k.set_defaults(func=cmd_calibrate)
+
+
+def cmd_calibrate(args) -> int:
+    from rig.io.atomic import OutputSet
+    from rig.pipeline import calibrate_rig, rig_output_paths, write_rig_outputs
+
+    if args.images is not None:
+        return cmd_calibrate_camera(args)
+    outs = args.out or ["rig.yaml"]
+    # Every output checked before the detection pass, not after it.
+    rig_output_paths(outs, args.camera_info)
+    check_recording_path(args.recording)
+    cache_dir = Path(outs[0]).resolve().parent
+    if (args.bag is None) == (args.left is None):
+        raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
+                       "LEFT RIGHT")
+    if args.bag is not None and not args.topics:
+        from rig.io.bags import image_topics
+
+        found = ", ".join(f"{t} ({kind}, {n} messages)" for t, kind, n in image_topics(args.bag))
+        raise CliError("--bag needs --topics LEFT RIGHT (the two cameras' image topics); "
+                       f"{args.bag} has: {found or 'no image topic'}")
+    fps = (args.fps, args.fps_right or args.fps) if (args.fps or args.fps_right) else None
+    rc = calibrate_rig(args.left, args.right, args.board, side_by_side=args.side_by_side,
+                       model=args.model, max_views=args.max_views, out_dir=cache_dir,
+                       progress=not args.quiet, **loss_options(args), sync=args.sync, fps=fps,
+                       sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
+                       cache=not args.no_cache, lens=args.lens,
+                       prescreen=_prescreen(args.prescreen))
+    print(rc.summary())
+    for w in rc.warnings:
+        print(f"rig calibrate: warning: {w}", file=sys.stderr)
+    # One set: the recording and every rig file are replaced together, or none is.
+    with OutputSet() as output_set:
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_rig_calibration
+
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=default_blueprint(robot=False)) as rec:
+                log_rig_calibration(rec, rc)
+        write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
+                          output_set=output_set)
+        written = output_set.destinations
+    for p in written:
+        print(f"wrote {p}")
+    return 0
+
+
+def _prescreen(budget: int | None):
+    """The --prescreen option as pre-screening settings, or None (detect every pair)."""
+    if budget is None:
+        return None
+    from rig.io.prescreen import Prescreen
+
+    if budget < 1:
+        raise CliError(f"--prescreen {budget}: give the number of pairs to detect (≥ 1), "
+                       "e.g. --prescreen 640")
+    return Prescreen(budget=budget)

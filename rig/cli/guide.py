@@ -1,0 +1,126 @@
+"""``rig guide``: drive the (simulated) Puma560 over CAN to a target.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from rig.cli.options import check_recording_path
+from rig.errors import CliError
+
+
+def add_parser(sub) -> None:
+    """The ``rig guide`` command's options."""
+    g = sub.add_parser("guide", help="guide the (simulated) Puma560 to a target over CAN",
+                       description="Solve the IK for a target and drive the arm there over "
+                       "CANopen (a simulated arm on a virtual bus unless --interface is "
+                       "given); an unreachable target moves nothing.")
+    g.add_argument("--target", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    g.add_argument("--frame", choices=["base", "camera"], default="base",
+                   help="frame of --target (camera: the left camera, needs the registration)")
+    g.add_argument("--rig", help="rig file (for --frame camera: a rig.json whose meta holds "
+                   "T_base_cam, or pass --registration)")
+    g.add_argument("--registration", help="registration.json with T_base_cam")
+    g.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
+                   metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
+    g.add_argument("--interface", help="python-can interface (socketcan, pcan, …), or "
+                   "sim-remote for python -m guidance.sim_server (token in the "
+                   "GUIDANCE_SIM_TOKEN environment variable); default: a simulated arm on a "
+                   "virtual bus")
+    g.add_argument("--channel", help="python-can channel, e.g. can0 (sim-remote: the ws:// "
+                   "URL the server printed)")
+    g.add_argument("--bitrate", type=int)
+    g.add_argument("--log", help="CAN log file (.asc or .blf)")
+    g.add_argument("--recording", help="write a rerun recording (.rrd)")
+    g.add_argument("--spawn", action="store_true")
+    g.set_defaults(func=cmd_guide)
+
+
+def cmd_guide(args) -> int:
+    from guidance import GuidanceError, Puma560, guide_to_target
+    from rig.io.atomic import check_output_file
+
+    if args.log:
+        check_output_file(args.log, "--log", (".asc", ".blf"))
+    check_recording_path(args.recording)
+    target = np.array(args.target, dtype=float)
+    if args.frame == "camera":
+        T = _T_base_cam(args)
+        target = T[:3, :3] @ target + T[:3, 3]
+    tool = np.eye(4)
+    tool[:3, 3] = args.tool
+    robot = Puma560(tool=tool)
+    bus = None
+    if args.interface:
+        bus = {"interface": args.interface}
+        if args.channel:
+            bus["channel"] = args.channel
+        if args.bitrate:
+            bus["bitrate"] = args.bitrate
+    try:
+        rep = guide_to_target(target, robot=robot, bus_config=bus, log_path=args.log)
+    except GuidanceError as exc:
+        raise CliError(f"{type(exc).__name__}: {exc}") from None
+    T = rep.T_reached
+    print(f"target (base) {np.round(target, 5).tolist()} m")
+    print(f"reached tool tip {np.round(T[:3, 3], 6).tolist()} m, error "
+          f"{rep.position_error * 1e6:.1f} µm, joints {np.round(rep.q_goal, 5).tolist()} rad "
+          f"({rep.ik.branch})")
+    print(rep.message)
+    if args.recording:
+        from guidance.paths import configs_dir
+        from rig.viz.recording import SIM_TIMELINE, Recording
+        from rig.viz.stages import default_blueprint, log_guidance
+
+        rec_d = {"t": rep.t, "q_commanded": rep.q_commanded, "q_reported": rep.q_reported,
+                 "statusword": rep.statusword}
+        move = {"target": 0, "ik_position_error": rep.ik.position_error,
+                "tool_tip_error_mm": 1000 * rep.position_error, "arrival_error":
+                rep.position_error, "t_end": float(rep.t[-1]) if len(rep.t) else 0.0,
+                "branch": rep.ik.branch}
+        layout = default_blueprint(SIM_TIMELINE, cameras=False, calibration=False)
+        with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
+            log_guidance(rec, robot, rec_d, [move], configs_dir() / "puma560.urdf")
+            rec.log_points3d("targets/goal", target[None], colors=[255, 80, 80], radii=0.01)
+        print(f"wrote {args.recording}")
+    return 0
+
+
+def _T_base_cam(args) -> np.ndarray:
+    """``T_base_cam`` of ``--registration`` or of ``--rig``'s meta, checked to be rigid."""
+    from rig.io.registration import load_T_base_cam
+
+    if args.registration is not None:
+        return load_T_base_cam(args.registration, "T_base_cam")
+    if args.rig and Path(args.rig).suffix == ".json":
+        meta = _read_json(args.rig, "rig file").get("meta")
+        if isinstance(meta, dict) and "T_base_cam" in meta:
+            return load_T_base_cam(args.rig, "meta.T_base_cam")
+    raise CliError("--frame camera needs --registration registration.json (from rig demo "
+                   "or your own hand–eye registration) with T_base_cam")
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        doc = json.loads(_read_text(path, what))
+    except json.JSONDecodeError as exc:
+        raise CliError(f"{path}: the {what} is not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise CliError(f"{path}: the {what} must be a JSON object")
+    return doc
+
+
+def _read_text(path: Path, what: str) -> str:
+    """The text of a user-given file; a missing, unreadable or binary file is a CliError."""
+    path = Path(path)
+    if not path.exists():
+        raise CliError(f"{path}: no such file")
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CliError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise CliError(f"{path}: the {what} file is not text (UTF-8)") from None

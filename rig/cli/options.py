@@ -1,0 +1,88 @@
+"""The options and checks that several ``rig`` commands share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from rig.errors import CliError, quote
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = text.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+
+
+_VIEW_RANGE = re.compile(r"^\s*(\d{1,9})\s*(?:-\s*(\d{1,9})\s*)?$")
+
+
+
+def parse_views(text: str, n: int) -> list[int]:
+    """'1-3' or '1,2,5' (1-based, as in the paper's tables) to 0-based indices.
+
+    Each range is checked against ``n`` before it is expanded, so that ``1-99999999`` is a
+    short error, not a list of a hundred million numbers.
+    """
+    out: list[int] = []
+    for part in text.split(","):
+        m = _VIEW_RANGE.match(part)
+        if m is None:
+            raise CliError(f"--views {quote(text)}: expected e.g. 1-3 or 1,2,5; "
+                           f"{quote(part)} is not a view number or range")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) else a
+        if b < a:
+            raise CliError(f"--views {quote(text)}: {quote(part)} runs backwards")
+        if a < 1 or b > n:
+            raise CliError(f"--views {quote(text)}: views are numbered 1..{n}, got "
+                           f"{quote(part.strip())}")
+        out.extend(range(a, b + 1))
+    if len(set(out)) < len(out):
+        twice = sorted({v for v in out if out.count(v) > 1})[:5]
+        raise CliError(f"--views {quote(text)}: views {twice} are given more than once; "
+                       "name each view once")
+    return [v - 1 for v in out]
+
+
+def check_at_least(args, **minimum) -> None:
+    """Each named option must be ≥ its minimum (``frames=1`` checks ``--frames``)."""
+    for name, low in minimum.items():
+        value = getattr(args, name)
+        if not value >= low:  # also NaN
+            raise CliError(f"--{name.replace('_', '-')} must be ≥ {low}, got {value}")
+
+
+def check_out_dir(out: Path, force: bool) -> None:
+    from rig.io.atomic import check_output_dir
+
+    check_output_dir(out, "--out")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise CliError(f"{out} exists and is not empty; pass --force to write into it "
+                       "(files of the same name are replaced)")
+
+
+def check_recording_path(path) -> None:
+    """A ``--recording`` must be a writable ``.rrd`` path (checked before any work)."""
+    if path:
+        from rig.io.atomic import check_output_file
+
+        check_output_file(path, "--recording", (".rrd",))
+
+
+def loss_options(args) -> dict:
+    """``loss`` and ``f_scale`` as given (the pipeline's robust defaults otherwise)."""
+    return {k: v for k, v in (("loss", args.loss), ("f_scale", args.f_scale)) if v is not None}
+
+
+def add_loss_options(parser, default: str = "huber") -> None:
+    """``--loss`` and ``--f-scale`` (read back by :func:`loss_options`)."""
+    parser.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
+                        help=f"stage-2 loss (default {default}: robust, outlier corners "
+                        "rejected and listed; linear turns it off)")
+    parser.add_argument("--f-scale", type=float,
+                        help="robust loss inlier scale, px (default 1)")

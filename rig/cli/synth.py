@@ -1,0 +1,94 @@
+"""``rig synth``: write a synthetic recorded stereo sequence with its ground truth.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rig.cli.options import check_at_least, check_out_dir
+from rig.errors import CliError
+
+
+def add_parser(sub) -> None:
+    """The ``rig synth`` command's options."""
+    s = sub.add_parser("synth", help="write a synthetic recorded stereo sequence",
+                       description="Render a board moved through a synthetic stereo rig "
+                       "(the paper's §4.1 camera, without skew, on the left) and write it "
+                       "with its ground truth.")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--frames", type=int, default=30)
+    s.add_argument("--format", choices=["png", "mp4", "avi", "bag1", "bag2"], default="png",
+                   help="bag1/bag2 (with --motion smooth): a ROS 1 / ROS 2 bag, raw left and "
+                   "JPEG right topics, and the same frames as PNG folders")
+    s.add_argument("--side-by-side", action="store_true", help="one video, both halves")
+    s.add_argument("--board", default="chessboard:9x6:0.035")
+    s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
+    s.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma (px)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--motion", choices=["random", "smooth"], default="random",
+                   help="random poses (paired frames) or a smooth board path in time seen by "
+                   "two free-running cameras (stamps in data.csv / the videos)")
+    s.add_argument("--fps", type=float, help="frame rate (smooth: of the left camera, "
+                   "default 30)")
+    s.add_argument("--fps-right", type=float, help="smooth: the right camera's frame rate")
+    s.add_argument("--offset", type=float, default=0.0, metavar="SECONDS",
+                   help="smooth: right = left + SECONDS (the right clock runs ahead)")
+    s.add_argument("--exposure", type=float, default=0.0, metavar="SECONDS",
+                   help="smooth: exposure time, motion blur from averaged sub-frame renders")
+    s.add_argument("--drop-right", type=int, action="append", metavar="K",
+                   help="bags: leave right frame K out (repeatable)")
+    s.add_argument("--late-right", type=int, action="append", metavar="K",
+                   help="bags: right frame K arrives three frames late (repeatable)")
+    s.add_argument("--speed", type=float, default=10.0,
+                   help="smooth: mean board speed in the left image (px per frame)")
+    s.add_argument("--force", action="store_true", help="write into a non-empty folder")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_synth)
+
+
+def cmd_synth(args) -> int:
+    from rig.synth.render import make_stereo_sequence
+
+    out = Path(args.out)
+    check_at_least(args, frames=1, noise=0.0, blur=0.0)
+    if args.side_by_side and args.format == "png" and args.motion != "smooth":
+        raise CliError("--side-by-side writes one video: add --format mp4 or --format avi")
+    check_out_dir(out, args.force)
+    free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0) \
+        or args.format.startswith("bag") or args.drop_right or args.late_right
+    if free and args.motion != "smooth":
+        raise CliError("--offset, --fps-right, --exposure, --format bag1|bag2 and "
+                       "--drop-right/--late-right need --motion smooth (a board path in "
+                       "time); random poses have no time between frames")
+    if args.motion == "smooth":
+        return _synth_free_running(args, out)
+    gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
+                              noise=args.noise, blur=args.blur, board=args.board,
+                              side_by_side=args.side_by_side, fps=args.fps or 10.0,
+                              progress=not args.quiet)
+    print(f"wrote {args.frames} stereo frames ({args.format}) of {gt['board']} and "
+          f"ground_truth.json to {out}")
+    return 0
+
+
+def _synth_free_running(args, out: Path) -> int:
+    from rig.synth.motion import make_free_running_sequence
+
+    if args.side_by_side:
+        raise CliError("--motion smooth writes one stream per camera (each at its own rate); "
+                       "drop --side-by-side")
+    fps = args.fps or 30.0
+    gt = make_free_running_sequence(out, n_frames=args.frames, fps=fps,
+                                    fps_right=args.fps_right, offset=args.offset,
+                                    exposure=args.exposure, speed_px=args.speed,
+                                    fmt=args.format, noise=args.noise, board=args.board,
+                                    seed=args.seed, progress=not args.quiet,
+                                    drop_right=args.drop_right or (),
+                                    late_right=args.late_right or ())
+    s = gt["sync"]
+    print(f"wrote {len(gt['frames']['left'])} left ({s['fps_left']:g} fps) and "
+          f"{len(gt['frames']['right'])} right ({s['fps_right']:g} fps) frames ({args.format}) "
+          f"of {gt['board']}, right = left + {s['offset_s']:+g} s, and ground_truth.json to "
+          f"{out}" + (f" (bag {gt['files']['bag']}: topics {' '.join(gt['files']['topics'])})"
+                      if "bag" in gt["files"] else ""))
+    return 0

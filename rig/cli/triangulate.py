@@ -1,0 +1,102 @@
+"""``rig triangulate``: 3-D points (with their uncertainty) from a calibrated rig.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rig.cli.options import check_recording_path
+from rig.errors import CliError
+
+#: Shortest baseline a rig file may have for ``rig triangulate`` (a micrometre).
+MIN_BASELINE_M = 1e-6
+
+
+
+def add_parser(sub) -> None:
+    """The ``rig triangulate`` command's options."""
+    t = sub.add_parser("triangulate", help="3D points with uncertainty from a calibrated rig")
+    t.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
+    t.add_argument("--points", help="CSV of u_left,v_left,u_right,v_right per line")
+    t.add_argument("--left-image", help="or: a left image with a board …")
+    t.add_argument("--right-image", help="… and its right image")
+    t.add_argument("--board", default="chessboard:9x6:0.025")
+    t.add_argument("--sigma", type=float, default=0.3, help="pixel noise (px) for covariances")
+    t.add_argument("--out", help="write CSV here instead of printing")
+    t.add_argument("--recording", help="write a rerun recording (.rrd)")
+    t.add_argument("--spawn", action="store_true")
+    t.set_defaults(func=cmd_triangulate)
+
+
+def cmd_triangulate(args) -> int:
+    from rig.io.atomic import OutputSet, atomic_write_text, check_output_file
+    from rig.io.rigfiles import load_rig
+
+    if args.out:
+        check_output_file(args.out, "--out")
+    check_recording_path(args.recording)
+    rig = load_rig(args.rig)
+    if not rig.baseline >= MIN_BASELINE_M:
+        # a rig calibrated from one sequence given twice: every point would come out at
+        # the origin with σ = 0
+        raise CliError(f"{args.rig}: the rig's baseline {rig.baseline:.3g} m cannot resolve "
+                       "depth; calibrate it again from two cameras' recordings")
+    if args.points:
+        from rig.io.pairs import read_pixel_pairs
+
+        pairs = read_pixel_pairs(args.points, image_sizes=(rig.left.image_size,
+                                                           rig.right.image_size))
+        uv_l, uv_r = pairs.uv_left, pairs.uv_right
+        labels = [str(i) for i in range(len(uv_l))]
+    elif args.left_image and args.right_image:
+        import cv2
+
+        from rig.targets.boards import parse_board
+        from rig.targets.detect import detect
+
+        board = parse_board(args.board)
+        ims = []
+        for p in (args.left_image, args.right_image):
+            im = cv2.imread(p, cv2.IMREAD_GRAYSCALE)
+            if im is None:
+                raise CliError(f"{p}: cannot read the image")
+            ims.append(im)
+        dl, dr = detect(ims[0], board), detect(ims[1], board)
+        for d, p in ((dl, args.left_image), (dr, args.right_image)):
+            if not d.found:
+                raise CliError(f"{p}: no {board} found ({d.reason})")
+        ids = np.intersect1d(dl.ids, dr.ids)
+        uv_l = dl.corners[np.searchsorted(dl.ids, ids)]
+        uv_r = dr.corners[np.searchsorted(dr.ids, ids)]
+        labels = [f"corner{int(i)}" for i in ids]
+    else:
+        raise CliError("give --points pairs.csv, or --left-image, --right-image and --board")
+    tri = rig.triangulate(uv_l, uv_r, pixel_sigma=args.sigma)
+    sig = tri.sigma_left
+    lines = ["id,x,y,z,sigma_x,sigma_y,sigma_z,error_left_px,error_right_px,in_front"]
+    for i, lab in enumerate(labels):
+        x, y, z = tri.X_left[i]
+        sx, sy, sz = sig[i]
+        lines.append(f"{lab},{x:.6f},{y:.6f},{z:.6f},{sx:.6f},{sy:.6f},{sz:.6f},"
+                     f"{tri.error_left[i]:.4f},{tri.error_right[i]:.4f},{int(tri.in_front[i])}")
+    text = "\n".join(lines) + "\n"
+    if not args.out:
+        print(text, end="")
+    # The CSV and the recording are replaced together, or (on a failure) neither.
+    with OutputSet() as output_set:
+        if args.out:
+            atomic_write_text(output_set.path(args.out, make_parents=True), text)
+        if args.recording:
+            from rig.viz.recording import Recording
+            from rig.viz.stages import default_blueprint, log_triangulation
+
+            layout = default_blueprint("log_time", cameras=False, calibration=False,
+                                       robot=False)
+            with Recording(output_set.path(args.recording, make_parents=True),
+                           spawn=args.spawn, blueprint=layout) as rec:
+                log_triangulation(rec, rig, tri, labels)
+    if args.out:
+        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
+    if args.recording:
+        print(f"wrote {args.recording}")
+    return 0
