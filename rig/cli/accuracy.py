@@ -19,30 +19,39 @@ def add_parser(sub) -> None:
     a.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
     a.add_argument("--registration", required=True,
                    help="registration.json of this rig (rig demo writes it)")
-    a.add_argument("--out", default="accuracy_map.npz", help="the map (.npz)")
+    a.add_argument("--out", default="accuracy_map.npz",
+                   help="the map (.npz; default accuracy_map.npz)")
     a.add_argument("--plot", help="the PNG (default: --out with .png)")
-    a.add_argument("--recording", help="write a rerun recording (.rrd)")
-    a.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
+    a.add_argument("--recording", help="write a rerun recording (.rrd; default: none)")
+    a.add_argument("--spawn", action="store_true",
+                   help="also open a rerun viewer on the recording")
     a.add_argument("--z", nargs="+", type=float, metavar="Z",
                    help="heights of the grid's planes (m, base frame; default: the table)")
-    a.add_argument("--x", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
-    a.add_argument("--y", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"))
-    a.add_argument("--spacing", type=float, default=0.02, help="grid spacing (m)")
+    a.add_argument("--x", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"),
+                   help="the grid's extent along the base's X (m; default -1 1)")
+    a.add_argument("--y", nargs=2, type=float, default=[-1.0, 1.0], metavar=("LO", "HI"),
+                   help="the grid's extent along the base's Y (m; default -1 1)")
+    a.add_argument("--spacing", type=float, default=0.02, help="grid spacing (m; default 0.02)")
     a.add_argument("--facing", choices=["up", "rig"], default="up",
-                   help="target sheets face up (parts on the table) or turned to the rig")
+                   help="target sheets face up (parts on the table) or turned to the rig "
+                   "(default up)")
     a.add_argument("--pixel-sigma", type=float, default=0.06,
                    help="corner noise assumed (px, 1σ per coordinate; default 0.06, a "
                         "printed sheet seen by a real camera; the demo's rendered targets "
                         "pool ~0.014 from their residuals: report.json's pixel_sigma_open)")
     a.add_argument("--repeatability", type=float, default=2e-5,
-                   help="the arm's joint repeatability (rad, 1σ per joint)")
+                   help="the arm's joint repeatability (rad, 1σ per joint; default 2e-5)")
     a.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
-                   metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
+                   metavar=("X", "Y", "Z"),
+                   help="tool tip on the flange (m; default 0 0 0.1)")
     a.add_argument("--tool-marker", nargs=3, type=float, default=[0.16, 0.0, 0.02],
-                   metavar=("X", "Y", "Z"), help="closed loop's tool marker (m, tool frame)")
+                   metavar=("X", "Y", "Z"), help="closed loop's tool marker (m, tool frame; "
+                   "default 0.16 0 0.02)")
     a.add_argument("--table-height", type=float, default=0.05,
-                   help="goals below are forbidden (m)")
-    a.add_argument("--tolerance", type=float, help="draw and count where the 1σ ≤ this (mm)")
+                   help="goals below are forbidden (m, base frame; "
+                   "default 0.05)")
+    a.add_argument("--tolerance", type=float, help="draw and count where the 1σ ≤ this (mm; "
+                   "default: none)")
     a.set_defaults(func=cmd_accuracy)
 
 

@@ -23,23 +23,28 @@ def add_parser(sub) -> None:
     k.add_argument("--images", metavar="GLOB|FOLDER|VIDEO",
                    help="calibrate one camera from these images instead of a rig (--out "
                    "camera.yaml (default) / camera.json, --camera-info DIR: DIR/camera.yaml)")
-    k.add_argument("--left", help="left image folder/glob or video")
+    k.add_argument("--left", help="left image folder/glob or video (or --bag)")
     k.add_argument("--right", help="right image folder/glob or video (omit with --side-by-side)")
     k.add_argument("--side-by-side", action="store_true",
                    help="--left is one video with the left view in its left half")
     k.add_argument("--board", required=True,
-                   help="chessboard:COLSxROWS:SQUARE | charuco:… | zhang:… | board.toml")
+                   help="chessboard:COLSxROWS:SQUARE (inner corners; square in m) | charuco:… "
+                   "| zhang:… | board.toml")
     k.add_argument("--out", action="append",
                    help="rig file(s): .yaml/.xml (OpenCV) or .json (everything); repeatable "
                    "(default rig.yaml)")
-    k.add_argument("--camera-info", help="also write ROS camera_info left.yaml/right.yaml here")
+    k.add_argument("--camera-info", metavar="DIR",
+                   help="also write ROS camera_info left.yaml/right.yaml in DIR (default: "
+                   "none)")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
-                   help="initialisation: the two-stage method (default) or Zhang's")
+                   help="initialisation: the two-stage method (default mao2004) or Zhang's")
     k.add_argument("--lens", choices=(*LENSES, "auto"), default="k1k2p1p2",
                    help="distortion model of both cameras (default the paper's k1k2p1p2; "
                    "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
                    "simplest the views support, by cross-validation, table in the report)")
-    k.add_argument("--max-views", type=int, default=40)
+    k.add_argument("--max-views", type=int, default=40,
+                   help="most views (frame pairs) the calibration keeps, spread over the "
+                   "image and the board's poses (default 40)")
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
@@ -51,19 +56,24 @@ def add_parser(sub) -> None:
                    "frames:N / seconds:S: a known offset (right = left + offset); stamps: "
                    "nearest common stamp")
     k.add_argument("--sync-tolerance", type=float, metavar="SECONDS",
-                   help="--sync stamps: largest stamp difference (default half a frame)")
+                   help="--sync stamps: largest stamp difference (s; default half a frame)")
     k.add_argument("--prescreen", type=int, nargs="?", const=640, metavar="PAIRS",
                    help="long recordings: detect only about PAIRS sampled pairs (default 640) "
                    "and skip those where nothing moved (with --sync none; with --bag: about PAIRS "
                    "of its header-stamp pairs)")
-    k.add_argument("--fps", type=float, help="frame rate of image folders without stamps")
-    k.add_argument("--fps-right", type=float, help="the right one's, if different")
+    k.add_argument("--fps", type=float,
+                   help="frame rate of image folders without stamps, for --sync (Hz; "
+                   "default 30, assumed and said so)")
+    k.add_argument("--fps-right", type=float,
+                   help="the right one's, if different (Hz; default --fps)")
     add_loss_options(k)
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
-    k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration")
-    k.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
-    k.add_argument("--quiet", action="store_true")
+    k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration "
+                   "(default: none)")
+    k.add_argument("--spawn", action="store_true",
+                   help="also open a rerun viewer on the recording")
+    k.add_argument("--quiet", action="store_true", help="no progress bars")
     k.set_defaults(func=cmd_calibrate)
 
 

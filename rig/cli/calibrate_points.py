@@ -15,16 +15,19 @@ def add_parser(sub) -> None:
                        description="Calibrate one camera from a correspondence file: the "
                        "project's JSON, or Zhang's Model.txt + dataN.txt folder.")
     c.add_argument("file", help="correspondence .json, or a folder / Model.txt in Zhang's layout")
-    c.add_argument("--model", choices=["mao2004", "zhang2000", "both"], default="mao2004")
+    c.add_argument("--model", choices=["mao2004", "zhang2000", "both"], default="mao2004",
+                   help="initialisation: the two-stage method (default mao2004), Zhang's, "
+                   "or both, one after the other")
     c.add_argument("--lens", choices=LENSES, default="k1k2p1p2",
                    help="distortion model (default the paper's k1k2p1p2; k1k2p1p2k3 and "
                    "rational as OpenCV, fisheye as cv2.fisheye)")
     c.add_argument("--views", help="1-based subset, e.g. 1-3 or 1,2,5 (default all)")
-    c.add_argument("--image-size", type=parse_size, help="WIDTHxHEIGHT when the file lacks it")
+    c.add_argument("--image-size", type=parse_size,
+                   help="WIDTHxHEIGHT (px) when the file lacks it (default: the file's)")
     add_loss_options(c, default="huber, as rig calibrate")
     c.add_argument("--method", choices=["auto", "trf", "schur"], default="auto",
                    help="stage-2 solver (default auto: the Schur trust region)")
-    c.add_argument("--out", help="write the result as JSON")
+    c.add_argument("--out", help="write the result as JSON (default: print only)")
     c.set_defaults(func=cmd_calibrate_points)
 
 

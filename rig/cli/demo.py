@@ -13,14 +13,18 @@ def add_parser(sub) -> None:
                        "calibrate it with the two-stage method, register it to a simulated "
                        "Puma560, triangulate targets and drive the arm to them over CAN; "
                        "everything goes into DIR with a rerun recording demo.rrd.")
-    d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    d.add_argument("--config", help="scenario TOML (default configs/demo.toml)")
-    d.add_argument("--frames", type=int, help="calibration frames (overrides the config)")
-    d.add_argument("--seed", type=int, help="scenario seed (overrides the config's seed)")
+    d.add_argument("--out", default="demo_out", metavar="DIR",
+                   help="output folder (default demo_out)")
+    d.add_argument("--config", metavar="TOML",
+                   help="scenario TOML (default configs/demo.toml)")
+    d.add_argument("--frames", type=int,
+                   help="calibration frames (default: the config's)")
+    d.add_argument("--seed", type=int, help="scenario seed (default: the config's)")
     d.add_argument("--force", action="store_true",
                    help="replace the files of the previous demo run in --out (its own only)")
     d.add_argument("--spawn", action="store_true", help="also open a rerun viewer")
-    d.add_argument("--quiet", action="store_true")
+    d.add_argument("--quiet", action="store_true",
+                   help="no progress bars and no stage log, only the report")
     d.set_defaults(func=cmd_demo)
 
 

@@ -14,20 +14,28 @@ from rig.errors import CliError
 def add_parser(sub) -> None:
     """The ``rig experiment`` command's options."""
     e = sub.add_parser("experiment", help="rerun the paper's simulation (Figures 2 and 3)")
-    e.add_argument("name", choices=["paper-sim"])
-    e.add_argument("--trials", type=int, default=100)
-    e.add_argument("--min-images", type=int, default=2)
-    e.add_argument("--max-images", type=int, default=20)
-    e.add_argument("--step", type=int, default=2)
-    e.add_argument("--max-noise", type=float, default=2.0)
-    e.add_argument("--noise-step", type=float, default=0.25)
+    e.add_argument("name", choices=["paper-sim"],
+                   help="the experiment: paper-sim, the paper's §4.1 simulation")
+    e.add_argument("--trials", type=int, default=100,
+                   help="calibrations per setting of each sweep (default 100)")
+    e.add_argument("--min-images", type=int, default=2,
+                   help="fewest images of the image-count sweep (Fig. 2; default 2)")
+    e.add_argument("--max-images", type=int, default=20,
+                   help="most images of the image-count sweep (default 20)")
+    e.add_argument("--step", type=int, default=2,
+                   help="image-count step of that sweep (default 2)")
+    e.add_argument("--max-noise", type=float, default=2.0,
+                   help="largest corner noise of the noise sweep (Fig. 3; px, 1σ; default 2)")
+    e.add_argument("--noise-step", type=float, default=0.25,
+                   help="noise step of that sweep, from 0 (px; default 0.25)")
     e.add_argument("--noise-images", type=int, default=10,
-                   help="number of images of the noise sweep (Fig. 3)")
+                   help="number of images of the noise sweep (Fig. 3; default 10)")
     e.add_argument("--images-noise", type=float, default=0.5,
-                   help="noise (px) of the image-count sweep (Fig. 2)")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--out", default="paper_sim")
-    e.add_argument("--quiet", action="store_true")
+                   help="corner noise of the image-count sweep (Fig. 2; px, 1σ; default 0.5)")
+    e.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    e.add_argument("--out", default="paper_sim", metavar="DIR",
+                   help="folder of the CSV and the figures (default paper_sim)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_experiment)
 
 

@@ -18,24 +18,30 @@ def add_parser(sub) -> None:
                        description="Solve the IK for a target and drive the arm there over "
                        "CANopen (a simulated arm on a virtual bus unless --interface is "
                        "given); an unreachable target moves nothing.")
-    g.add_argument("--target", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    g.add_argument("--target", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"),
+                   help="the tool tip's goal in metres (not mm), in --frame")
     g.add_argument("--frame", choices=["base", "camera"], default="base",
-                   help="frame of --target (camera: the left camera, needs the registration)")
+                   help="frame of --target (default base; camera: the left camera, needs the "
+                   "registration)")
     g.add_argument("--rig", help="rig file (for --frame camera: a rig.json whose meta holds "
                    "T_base_cam, or pass --registration)")
-    g.add_argument("--registration", help="registration.json with T_base_cam")
+    g.add_argument("--registration", help="registration.json with T_base_cam (for --frame "
+                   "camera)")
     g.add_argument("--tool", nargs=3, type=float, default=[0.0, 0.0, 0.1],
-                   metavar=("X", "Y", "Z"), help="tool tip on the flange (m)")
+                   metavar=("X", "Y", "Z"),
+                   help="tool tip on the flange (m; default 0 0 0.1)")
     g.add_argument("--interface", help="python-can interface (socketcan, pcan, …), or "
                    "sim-remote for python -m guidance.sim_server (token in the "
                    "GUIDANCE_SIM_TOKEN environment variable); default: a simulated arm on a "
                    "virtual bus")
     g.add_argument("--channel", help="python-can channel, e.g. can0 (sim-remote: the ws:// "
                    "URL the server printed)")
-    g.add_argument("--bitrate", type=int)
-    g.add_argument("--log", help="CAN log file (.asc or .blf)")
-    g.add_argument("--recording", help="write a rerun recording (.rrd)")
-    g.add_argument("--spawn", action="store_true")
+    g.add_argument("--bitrate", type=int,
+                   help="CAN bitrate (bit/s, e.g. 500000; default: the interface's own)")
+    g.add_argument("--log", help="write a CAN log file (.asc or .blf; default: none)")
+    g.add_argument("--recording", help="write a rerun recording (.rrd; default: none)")
+    g.add_argument("--spawn", action="store_true",
+                   help="also open a rerun viewer on the recording")
     g.set_defaults(func=cmd_guide)
 
 

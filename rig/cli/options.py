@@ -85,4 +85,4 @@ def add_loss_options(parser, default: str = "huber") -> None:
                         help=f"stage-2 loss (default {default}: robust, outlier corners "
                         "rejected and listed; linear turns it off)")
     parser.add_argument("--f-scale", type=float,
-                        help="robust loss inlier scale, px (default 1)")
+                        help="robust loss inlier scale (px, default 1)")

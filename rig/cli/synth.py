@@ -15,34 +15,45 @@ def add_parser(sub) -> None:
                        description="Render a board moved through a synthetic stereo rig "
                        "(the paper's §4.1 camera, without skew, on the left) and write it "
                        "with its ground truth.")
-    s.add_argument("--out", required=True, help="output folder")
-    s.add_argument("--frames", type=int, default=30)
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument("--frames", type=int, default=30,
+                   help="stereo frames (smooth: left frames) to render (default 30)")
     s.add_argument("--format", choices=["png", "mp4", "avi", "bag1", "bag2"], default="png",
                    help="bag1/bag2 (with --motion smooth): a ROS 1 / ROS 2 bag, raw left and "
-                   "JPEG right topics, and the same frames as PNG folders")
-    s.add_argument("--side-by-side", action="store_true", help="one video, both halves")
-    s.add_argument("--board", default="chessboard:9x6:0.035")
-    s.add_argument("--noise", type=float, default=1.0, help="image noise (grey levels)")
-    s.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma (px)")
-    s.add_argument("--seed", type=int, default=0)
+                   "JPEG right topics, and the same frames as PNG folders (default png)")
+    s.add_argument("--side-by-side", action="store_true",
+                   help="one video, the left view in its left half")
+    s.add_argument("--board", default="chessboard:9x6:0.035",
+                   help="chessboard:COLSxROWS:SQUARE (inner corners; square in m) | "
+                   "charuco:… | zhang:… | board.toml (default chessboard:9x6:0.035)")
+    s.add_argument("--noise", type=float, default=1.0,
+                   help="image noise (grey levels of 0–255, 1σ; default 1)")
+    s.add_argument("--blur", type=float, default=0.0,
+                   help="Gaussian blur sigma (px; default 0: none)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--motion", choices=["random", "smooth"], default="random",
                    help="random poses (paired frames) or a smooth board path in time seen by "
-                   "two free-running cameras (stamps in data.csv / the videos)")
-    s.add_argument("--fps", type=float, help="frame rate (smooth: of the left camera, "
-                   "default 30)")
-    s.add_argument("--fps-right", type=float, help="smooth: the right camera's frame rate")
+                   "two free-running cameras (stamps in data.csv / the videos; default random)")
+    s.add_argument("--fps", type=float, help="frame rate (Hz; default 10; smooth: of the "
+                   "left camera, default 30)")
+    s.add_argument("--fps-right", type=float, help="smooth: the right camera's frame rate (Hz; "
+                   "default --fps)")
     s.add_argument("--offset", type=float, default=0.0, metavar="SECONDS",
-                   help="smooth: right = left + SECONDS (the right clock runs ahead)")
+                   help="smooth: right = left + SECONDS (the right clock runs ahead; "
+                   "default 0)")
     s.add_argument("--exposure", type=float, default=0.0, metavar="SECONDS",
-                   help="smooth: exposure time, motion blur from averaged sub-frame renders")
+                   help="smooth: exposure time, motion blur from averaged sub-frame renders "
+                   "(default 0: none)")
     s.add_argument("--drop-right", type=int, action="append", metavar="K",
-                   help="bags: leave right frame K out (repeatable)")
+                   help="bags: leave right frame K (0-based) out (repeatable; default none)")
     s.add_argument("--late-right", type=int, action="append", metavar="K",
-                   help="bags: right frame K arrives three frames late (repeatable)")
+                   help="bags: right frame K (0-based) arrives three frames late "
+                   "(repeatable; default none)")
     s.add_argument("--speed", type=float, default=10.0,
-                   help="smooth: mean board speed in the left image (px per frame)")
+                   help="smooth: mean board speed in the left image (px per frame; "
+                   "default 10)")
     s.add_argument("--force", action="store_true", help="write into a non-empty folder")
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_synth)
 
 

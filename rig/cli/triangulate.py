@@ -17,14 +17,21 @@ def add_parser(sub) -> None:
     """The ``rig triangulate`` command's options."""
     t = sub.add_parser("triangulate", help="3D points with uncertainty from a calibrated rig")
     t.add_argument("--rig", required=True, help="rig file (.yaml/.xml/.json)")
-    t.add_argument("--points", help="CSV of u_left,v_left,u_right,v_right per line")
+    t.add_argument("--points", help="CSV of u_left,v_left,u_right,v_right per line (px)")
     t.add_argument("--left-image", help="or: a left image with a board …")
     t.add_argument("--right-image", help="… and its right image")
-    t.add_argument("--board", default="chessboard:9x6:0.025")
-    t.add_argument("--sigma", type=float, default=0.3, help="pixel noise (px) for covariances")
-    t.add_argument("--out", help="write CSV here instead of printing")
-    t.add_argument("--recording", help="write a rerun recording (.rrd)")
-    t.add_argument("--spawn", action="store_true")
+    t.add_argument("--board", default="chessboard:9x6:0.025",
+                   help="the board in the two images: chessboard:COLSxROWS:SQUARE (inner "
+                   "corners; square in m) | charuco:… | zhang:… | board.toml (default "
+                   "chessboard:9x6:0.025)")
+    t.add_argument("--sigma", type=float, default=0.3,
+                   help="pixel noise for the covariances (px, 1σ per coordinate; default "
+                   "0.3)")
+    t.add_argument("--out", help="write the CSV here instead of printing it (left camera "
+                   "frame, m)")
+    t.add_argument("--recording", help="write a rerun recording (.rrd; default: none)")
+    t.add_argument("--spawn", action="store_true",
+                   help="also open a rerun viewer on the recording")
     t.set_defaults(func=cmd_triangulate)
 
 
