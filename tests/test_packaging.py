@@ -95,6 +95,34 @@ def test_lookup_finds_configs_in_an_installed_layout(wheel, tmp_path):
         REPO / "configs" / "puma560.urdf").read_bytes()
 
 
+def test_the_rig_command_resolves_in_an_installed_layout(wheel, tmp_path):
+    """The ``rig`` script's entry point (``rig.cli:main``, the package ``rig/cli/``) and
+    ``python -m rig.cli`` run from the unpacked wheel: every command module is in it."""
+    names = zipfile.ZipFile(wheel).namelist()
+    modules = sorted(p.name for p in (REPO / "rig" / "cli").glob("*.py"))
+    assert modules == sorted(n.removeprefix("rig/cli/") for n in names
+                             if n.startswith("rig/cli/") and n.endswith(".py"))
+    (entry_points,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
+    assert "rig = rig.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target",
+                    str(site), str(wheel)], check=True, capture_output=True, timeout=300)
+    env = clean_env()
+    env["PYTHONPATH"] = str(site)
+    probe = ("import importlib.metadata as m, rig.cli\n"
+             "(ep,) = [e for e in m.entry_points(group='console_scripts') if e.name == 'rig']\n"
+             "assert ep.load() is rig.cli.main, ep\n"
+             "print(rig.cli.__file__)\n")
+    run = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert Path(run.stdout.strip()).is_relative_to(site)
+    run = subprocess.run([sys.executable, "-m", "rig.cli", "--help"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert all(c in run.stdout for c in ("calibrate-points", "triangulate", "accuracy"))
+
+
 def test_urdf_generator_script_still_writes_the_shipped_urdf(tmp_path):
     """``python configs/make_puma560_urdf.py`` (configs/ now a package) regenerates the URDF
     the lookup finds, byte for byte."""
