@@ -1,5 +1,4 @@
-"""``rig calibrate-points FILE``: calibrate one camera from a correspondence file.
-"""
+"""``rig calibrate-points FILE``: calibrate one camera from a correspondence file."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""``rig demo``: the whole mission on the embedded synthetic rig (:mod:`rig.demo`).
-"""
+"""``rig demo``: the whole mission on the embedded synthetic rig (:mod:`rig.demo`)."""
 
 from __future__ import annotations
 

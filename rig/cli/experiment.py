@@ -1,5 +1,4 @@
-"""``rig experiment paper-sim``: the paper's §4.1 simulation (Figures 2 and 3).
-"""
+"""``rig experiment paper-sim``: the paper's §4.1 simulation (Figures 2 and 3)."""
 
 from __future__ import annotations
 

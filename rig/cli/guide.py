@@ -1,5 +1,4 @@
-"""``rig guide``: drive the (simulated) Puma560 over CAN to a target.
-"""
+"""``rig guide``: drive the (simulated) Puma560 over CAN to a target."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""The options and checks that several ``rig`` commands share.
-"""
+"""The options and checks that several ``rig`` commands share."""
 
 from __future__ import annotations
 

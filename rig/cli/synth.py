@@ -1,5 +1,4 @@
-"""``rig synth``: write a synthetic recorded stereo sequence with its ground truth.
-"""
+"""``rig synth``: write a synthetic recorded stereo sequence with its ground truth."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""``rig triangulate``: 3-D points (with their uncertainty) from a calibrated rig.
-"""
+"""``rig triangulate``: 3-D points (with their uncertainty) from a calibrated rig."""
 
 from __future__ import annotations
 
