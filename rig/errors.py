@@ -12,6 +12,7 @@ The subclasses that were ``ValueError`` subclasses before stay so, for callers t
 
 from __future__ import annotations
 
+import math
 import os
 
 __all__ = [
@@ -37,6 +38,27 @@ def quote(value, limit: int = QUOTE_LIMIT) -> str:
         return text
     return f"{text[:limit]}… ({len(text)} characters)"
 
+
+def format_number(x) -> str:
+    """``x`` compactly for a message: integers below 10¹⁵ exactly, larger ones and floats
+    beyond 10⁶ or below 10⁻⁴ with 3 significant digits (``1e+300``, not 301 digits), other
+    floats as ``:g``; text that is no number is cut to about 24 characters."""
+    if isinstance(x, int) and not isinstance(x, bool):
+        if abs(x) < 10**15:
+            return str(x)
+        digits = str(abs(x)) if abs(x) < 10**4000 else None
+        if digits is None:
+            return f"{'-' if x < 0 else ''}a number of over 4000 digits"
+        return f"{'-' if x < 0 else ''}{digits[0]}.{digits[1:3]}e+{len(digits) - 1:02d}"
+    if isinstance(x, str):
+        return x if len(x) <= 24 else f"{x[:12]}…{x[-6:]} ({len(x)} characters)"
+    try:
+        v = float(x)
+    except (TypeError, ValueError, OverflowError):
+        return format_number(str(x))
+    if math.isfinite(v) and v != 0 and not 1e-4 <= abs(v) < 1e6:
+        return f"{v:.3g}"
+    return f"{v:g}"
 
 
 class RigError(Exception):

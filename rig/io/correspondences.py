@@ -24,11 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.errors import CorrespondenceFileError, quote
+from rig.errors import CorrespondenceFileError, format_number, quote
 from rig.io import jsontext
 from rig.io.atomic import atomic_write_text
 from rig.io.frames import natural_key
-from rig.options import format_number
 
 
 def parse_zhang_points(text: str) -> np.ndarray:

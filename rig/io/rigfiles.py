@@ -44,10 +44,9 @@ import numpy as np
 from calibration.camera import LENS_DISTORTION_NAMES, LENSES, CameraModel
 from calibration.errors import CalibrationError, InvalidInputError
 from calibration.poses import check_rotation
-from rig.errors import RigFileError, RigFileNotFoundError, quote
+from rig.errors import RigFileError, RigFileNotFoundError, format_number, quote
 from rig.io import jsontext
 from rig.io.atomic import OutputSet, atomic_path, atomic_write_text
-from rig.options import format_number
 from rig.stereo.rectify import (
     RectificationChoice,
     file_rectification,

@@ -1,4 +1,4 @@
-"""Fuzz: every numeric option of every ``rig`` command (:mod:`rig.options`).
+"""Fuzz: every numeric option of every ``rig`` command (:mod:`rig.cli.numbers`).
 
 Each option's value is either accepted as a finite number equal to what was written (and an
 integer where the option counts), or refused by the parser in one line naming the option,
@@ -15,8 +15,9 @@ import math
 import pytest
 from hypothesis import strategies as st
 
-from rig import options
 from rig.cli import build_parser, main
+from rig.cli import numbers as options
+from rig.errors import format_number
 from tests.fuzz.fuzzing import BUDGETS, check_parser
 
 NASTY_NUMBERS = ["inf", "-inf", "+inf", "nan", "NaN", "1e300", "-1e300", "1e-300", "1e400",
@@ -46,7 +47,7 @@ def test_every_numeric_option_has_a_checked_type():
     """No option is read by bare float() or int() (which take inf, nan and 1_000)."""
     assert len(OPTIONS) >= 40
     bare = [f"{c} {o}" for c, o, a in OPTIONS if a.type in (float, int)
-            or getattr(a.type, "__module__", "") != "rig.options"]
+            or getattr(a.type, "__module__", "") != "rig.cli.numbers"]
     assert not bare, bare
 
 
@@ -161,8 +162,8 @@ def test_the_type_functions_alone():
         with pytest.raises(argparse.ArgumentTypeError):
             options.seed_int(bad)
     assert options.sigma("0.3") == 0.3 and options.sigma("1e3") == 1000.0
-    assert options.format_number(10**300) == "1.00e+300"
-    assert options.format_number(1e-300) == "1e-300" and options.format_number(0.25) == "0.25"
+    assert format_number(10**300) == "1.00e+300"
+    assert format_number(1e-300) == "1e-300" and format_number(0.25) == "0.25"
 
 
 @pytest.mark.parametrize("profile", BUDGETS)

@@ -17,7 +17,9 @@ import argparse
 import math
 import re
 
-__all__ = ["SEED_MAX", "OptionParser", "finite_float", "format_number", "image_size",
+from rig.errors import format_number
+
+__all__ = ["SEED_MAX", "OptionParser", "finite_float", "image_size",
            "number_text", "seed_int", "whole_number"]
 
 #: Seeds are 0 … 2³² − 1, as ``numpy.random.default_rng`` and OpenCV's RNG both take.
@@ -28,28 +30,6 @@ _MAX_DIGITS = 40
 # ASCII digits only: Python's int() and float() also read other scripts' digits ("١٢")
 _FLOAT = re.compile(r"^[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$")
 _INT = re.compile(r"^[+-]?[0-9]+$")
-
-
-def format_number(x) -> str:
-    """``x`` compactly for a message: integers below 10¹⁵ exactly, larger ones and floats
-    beyond 10⁶ or below 10⁻⁴ with 3 significant digits (``1e+300``, not 301 digits), other
-    floats as ``:g``; text that is no number is cut to about 24 characters."""
-    if isinstance(x, int) and not isinstance(x, bool):
-        if abs(x) < 10**15:
-            return str(x)
-        digits = str(abs(x)) if abs(x) < 10**4000 else None
-        if digits is None:
-            return f"{'-' if x < 0 else ''}a number of over 4000 digits"
-        return f"{'-' if x < 0 else ''}{digits[0]}.{digits[1:3]}e+{len(digits) - 1:02d}"
-    if isinstance(x, str):
-        return x if len(x) <= 24 else f"{x[:12]}…{x[-6:]} ({len(x)} characters)"
-    try:
-        v = float(x)
-    except (TypeError, ValueError, OverflowError):
-        return format_number(str(x))
-    if math.isfinite(v) and v != 0 and not 1e-4 <= abs(v) < 1e6:
-        return f"{v:.3g}"
-    return f"{v:g}"
 
 
 def number_text(text: str, kind: str = "number") -> str:
