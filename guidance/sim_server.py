@@ -32,7 +32,6 @@ nothing beyond the standard library and python-can.
 
 from __future__ import annotations
 
-import argparse
 import hmac
 import ipaddress
 import os
@@ -399,6 +398,8 @@ def serve_simulator(host: str = "127.0.0.1", port: int = 54701, q0=None,
 
 
 def main(argv=None) -> int:
+    import argparse  # the program's own options; the library never sees them
+
     p = argparse.ArgumentParser(prog="python -m guidance.sim_server",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")

@@ -11,7 +11,6 @@ Run ``python configs/make_puma560_urdf.py`` (or ``python -m guidance.urdf``) to 
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import shutil
@@ -193,6 +192,8 @@ def write_puma560_urdf(path=DEFAULT_URDF_PATH, **kwargs) -> Path:
 
 
 def main(argv=None) -> None:
+    import argparse  # the program's own options; the library never sees them
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("-o", "--output", default=str(DEFAULT_URDF_PATH))
     p.add_argument("--tool-xyz", type=float, nargs=3, default=(0.0, 0.0, 0.0))

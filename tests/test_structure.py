@@ -162,14 +162,28 @@ def test_only_the_demo_and_the_command_line_import_the_synthetic_data():
     assert not bad, bad
 
 
+def _program_mains(tree) -> set[int]:
+    """ids of the nodes inside ``def main`` of a module run as a program (``python -m``,
+    with an ``if __name__ == "__main__":`` block): the program's own command line."""
+    runs = any(isinstance(n, ast.If) and "__main__" in ast.unparse(n.test) for n in tree.body)
+    return {id(n) for f in tree.body if runs and isinstance(f, ast.FunctionDef)
+            and f.name == "main" for n in ast.walk(f)}
+
+
 def test_only_the_command_line_imports_argparse():
     """No library function sees ``argparse``: a command reads its options and calls the
-    library with plain typed parameters."""
+    library with plain typed parameters.  The ``rig`` command line (``rig.cli``) and the
+    ``main()`` of a module that is also a program (``python -m guidance.sim_server``)
+    parse options; nothing else does."""
     bad = []
     for mod, path in _modules().items():
         if _within(mod, "rig.cli"):
             continue
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        mains = _program_mains(tree)
+        for node in ast.walk(tree):
+            if id(node) in mains:
+                continue
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                      [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level
                      else [])

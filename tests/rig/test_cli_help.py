@@ -15,7 +15,8 @@ def _commands() -> dict[str, argparse.ArgumentParser]:
 
 def test_every_command_is_walked():
     assert set(_commands()) == {"calibrate-points", "experiment", "synth", "calibrate",
-                                "triangulate", "demo", "guide", "accuracy"}
+                                "triangulate", "demo", "guide", "accuracy", "uncertainty",
+                                "compare"}
 
 
 def test_every_option_has_help():
