@@ -9,8 +9,8 @@ from __future__ import annotations
 _EXPORTS = {
     "StereoRig": "stereo.rig", "Triangulation": "stereo.triangulate",
     "Rectification": "stereo.rectify", "VerticalDisparity": "stereo.rectify",
-    "load_rig": "io.rigfiles", "save_rig": "io.rigfiles", "save_camera_info": "io.rigfiles",
-    "load_camera_info": "io.rigfiles", "RigFileError": "io.rigfiles",
+    "load_rig": "io.rigfiles", "save_rig": "io.rigfiles", "save_camera_info": "io.camera_info",
+    "load_camera_info": "io.camera_info", "RigFileError": "io.rigfiles",
     "parse_board": "targets.boards", "detect": "targets",
     "detect_stereo_sequence": "io.sequences", "SequenceError": "io.sequences",
     "make_stereo_sequence": "synth.render", "render_board": "synth.render",

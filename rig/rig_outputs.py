@@ -67,7 +67,8 @@ def write_rig_outputs(rig: StereoRig, outputs, camera_info_dir=None,
     -------
     paths : list of pathlib.Path
     """
-    from rig.io.rigfiles import save_camera_info, save_rig
+    from rig.io.camera_info import save_camera_info
+    from rig.io.rigfiles import save_rig
 
     paths = rig_output_paths(outputs, camera_info_dir)
     n_rig = len(outputs)

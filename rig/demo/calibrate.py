@@ -56,7 +56,8 @@ def calibrate_from_sequences(spec: CalibrationSpec, out: Path, seqs: RenderedSeq
     -------
     RigCalibration
     """
-    from rig.io.rigfiles import save_camera_info, save_rig
+    from rig.io.camera_info import save_camera_info
+    from rig.io.rigfiles import save_rig
     from rig.pipeline import calibrate_rig
 
     rc = calibrate_rig(seqs.left, seqs.right, seqs.ground_truth["board"],

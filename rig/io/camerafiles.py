@@ -33,14 +33,9 @@ from rig.io.atomic import (
     check_output_dir,
     check_output_file,
 )
+from rig.io.camera_info import camera_info_text
 from rig.io.projectionfields import FIELDS_KEY, camera_projection_fields
-from rig.io.rigfiles import (
-    JSON_SUFFIXES,
-    OPENCV_SUFFIXES,
-    camera_info_text,
-    jsonable,
-    pop_provenance,
-)
+from rig.io.rigfiles import JSON_SUFFIXES, OPENCV_SUFFIXES, jsonable, pop_provenance
 
 __all__ = ["CAMERA_FORMAT_NAME", "CAMERA_INFO_NAME", "camera_opencv_text", "camera_output_paths",
            "camera_output_texts", "camera_to_dict", "write_camera_outputs"]

@@ -7,13 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from rig.io.rigfiles import (
-    load_camera_info,
-    load_rig,
-    read_camera_info,
-    save_camera_info,
-    save_rig,
-)
+from rig.io.camera_info import load_camera_info, read_camera_info, save_camera_info
+from rig.io.rigfiles import load_rig, save_rig
 from rig.stereo.rig import StereoRig
 from rig.synth.render import default_rig
 from tests.fuzz.fuzzing import BUDGETS, check_parser, file_contents, is_finite, json_contents

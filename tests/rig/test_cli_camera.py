@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.io.rigfiles import read_camera_info
+from rig.io.camera_info import read_camera_info
 from rig.synth.render import rig_from_truth_dict
 from rig.viz.readback import first_screen, read_recording
 

@@ -10,18 +10,13 @@ import numpy as np
 import pytest
 
 import rig.io.atomic
+import rig.io.camera_info
 import rig.io.rigfiles
 from calibration.camera import CameraModel
 from calibration.poses import rotation_from_rvec
 from rig.io.atomic import atomic_write
-from rig.io.rigfiles import (
-    FORMAT_VERSION,
-    RigFileError,
-    load_camera_info,
-    load_rig,
-    save_camera_info,
-    save_rig,
-)
+from rig.io.camera_info import load_camera_info, save_camera_info
+from rig.io.rigfiles import FORMAT_VERSION, RigFileError, load_rig, save_rig
 from rig.stereo.rectify import RectificationChoice, file_rectification
 from rig.stereo.rig import StereoRig
 
@@ -212,7 +207,7 @@ def test_a_rotation_that_is_not_one_is_refused_in_every_format(stereo, tmp_path,
         assert (info.value.path, info.value.key) == (str(path), "R")
     left_path, right_path = save_camera_info(stereo, tmp_path)
     rect = stereo.rectify(alpha=0.0, maps=False)
-    right_path.write_text(rig.io.rigfiles.camera_info_text(stereo.right, factor * rect.R2,
+    right_path.write_text(rig.io.camera_info.camera_info_text(stereo.right, factor * rect.R2,
                                                            rect.P2, "right"))
     with pytest.raises(RigFileError, match=words) as info:
         load_camera_info(left_path, right_path)

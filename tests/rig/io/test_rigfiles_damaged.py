@@ -10,7 +10,8 @@ import pytest
 
 from calibration.camera import CameraModel, rotation_from_rvec
 from rig.errors import RigFileError, RigFileNotFoundError
-from rig.io.rigfiles import load_camera_info, load_rig, save_camera_info, save_rig
+from rig.io.camera_info import load_camera_info, save_camera_info
+from rig.io.rigfiles import load_rig, save_rig
 from rig.stereo.rig import StereoRig
 
 SIZE = (1280, 1024)

@@ -10,13 +10,8 @@ import yaml
 
 from calibration import LENSES, CameraModel
 from calibration.poses import rotation_from_rvec
-from rig.io.rigfiles import (
-    RigFileError,
-    load_camera_info,
-    load_rig,
-    save_camera_info,
-    save_rig,
-)
+from rig.io.camera_info import load_camera_info, save_camera_info
+from rig.io.rigfiles import RigFileError, load_rig, save_rig
 from rig.stereo.rig import StereoRig
 
 SIZE = (640, 480)
