@@ -19,7 +19,7 @@ import re
 
 from rig.errors import format_number
 
-__all__ = ["SEED_MAX", "OptionParser", "finite_float", "image_size",
+__all__ = ["SEED_MAX", "OptionParser", "distance_or_infinity", "finite_float", "image_size",
            "number_text", "seed_int", "whole_number"]
 
 #: Seeds are 0 … 2³² − 1, as ``numpy.random.default_rng`` and OpenCV's RNG both take.
@@ -164,3 +164,11 @@ integer = whole_number(-10**9, 10**9)
 count = whole_number(1, 10**9)
 #: A frame index: 0 to 10⁹.
 frame_index = whole_number(0, 10**9)
+
+_distance = finite_float(0, 1e6, True, " m")
+
+
+def distance_or_infinity(text: str) -> float:
+    """A distance of points from a camera (m, above 0), or ``inf``: points at infinity (the
+    one infinite value an option takes)."""
+    return math.inf if str(text).strip().lower() in ("inf", "infinity") else _distance(text)

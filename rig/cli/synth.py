@@ -72,6 +72,8 @@ def cmd_synth(args) -> int:
                        "--drop-right/--late-right need --motion smooth (a board path in "
                        "time); random poses have no time between frames")
     if args.motion == "smooth":
+        if args.frames < 2:  # a path in time needs two instants
+            raise CliError(f"--frames {args.frames}: --motion smooth needs at least 2 frames")
         return _synth_free_running(args, out)
     gt = make_stereo_sequence(out, n_frames=args.frames, seed=args.seed, fmt=args.format,
                               noise=args.noise, blur=args.blur, board=args.board,

@@ -5,14 +5,6 @@ from __future__ import annotations
 
 from rig.cli import numbers
 
-#: Distances of the points behind the pixels (board units, metres): ``inf`` is allowed.
-_distance = numbers.finite_float(0, 1e6, True, " m")
-
-
-def distance(text: str) -> float:
-    """``--distance``: a positive number of metres, or ``inf`` (points at infinity)."""
-    return float("inf") if text.strip().lower() in ("inf", "infinity") else _distance(text)
-
 
 def add_parser(sub) -> None:
     """The ``rig uncertainty`` and ``rig compare`` commands' options."""
@@ -25,7 +17,7 @@ def add_parser(sub) -> None:
         "and the grid).")
     u.add_argument("calibration", metavar="CAL.json",
                    help="a camera.json or rig.json written by rig calibrate")
-    u.add_argument("--distance", type=distance, metavar="M",
+    u.add_argument("--distance", type=numbers.distance_or_infinity, metavar="M",
                    help="distance of the points from the camera (m, or inf; default: the "
                    "median distance of the calibration's boards)")
     u.add_argument("--camera", choices=["left", "right"],
@@ -43,7 +35,7 @@ def add_parser(sub) -> None:
         "with the ratio to the sum of the two predicted uncertainties (.json).")
     c.add_argument("a", metavar="A.json", help="the first camera.json or rig.json")
     c.add_argument("b", metavar="B.json", help="the second, of the same camera or rig")
-    c.add_argument("--distance", type=distance, metavar="M",
+    c.add_argument("--distance", type=numbers.distance_or_infinity, metavar="M",
                    help="distance of the points (m, or inf; default inf)")
     c.add_argument("--out", action="append", metavar="FILE",
                    help="diff.png and/or diff.json (repeatable; default diff.png)")

@@ -18,6 +18,7 @@ import numpy as np
 
 from guidance.paths import config_path
 from rig.errors import DemoConfigError, quote
+from rig.io import tomltext
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,10 @@ class _Reader:
         if node is default:
             return default
         try:
+            # a number written as text ("7") is a typo TOML can tell: numbers only
             if kind is list:
+                if isinstance(node, str) or any(isinstance(v, str | bool) for v in node):
+                    raise ValueError("needs numbers, not text")
                 vals = [float(v) for v in node]
                 if length is not None and len(vals) != length:
                     raise ValueError(f"needs {length} numbers")
@@ -180,7 +184,10 @@ class _Reader:
                 arr = np.array(vals)
                 arr.flags.writeable = False
                 return arr
-            if kind is int and (isinstance(node, bool) or float(node) != int(node)):
+            if kind in (int, float) and isinstance(node, str | bool):
+                raise ValueError("needs a number, not text" if isinstance(node, str) else
+                                 "needs a number, not true/false")
+            if kind is int and float(node) != int(node):
                 raise ValueError("needs an integer")
             val = kind(node)
             if kind is float and not np.isfinite(val):
@@ -198,7 +205,7 @@ def _read_toml(path: Path) -> dict:
     if not path.is_file():
         raise DemoConfigError(f"{path}: demo configuration not found")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomltext.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise DemoConfigError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
@@ -288,5 +295,6 @@ def load_config(path=None, *, frames: int | None = None, seed: int | None = None
     sheet = SheetSpec(r.get("target_sheet.dictionary", str),
                       r.get("target_sheet.square", float, min_value=0.005),
                       r.get("target_sheet.marker", float, min_value=0.005))
-    return DemoSpec(path, int(seed) if seed is not None else r.get("seed", int), rig, cal, reg,
+    seed = int(seed) if seed is not None else r.get("seed", int, min_value=0)
+    return DemoSpec(path, seed, rig, cal, reg,
                     targets, sheet, _robot(r), _closed_loop(r, targets, reg.marker_id))

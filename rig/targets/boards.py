@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import BoardSpecError, quote
+from rig.io import tomltext
 
 __all__ = [
     "Board",
@@ -462,7 +463,7 @@ def parse_board(spec: str | Path | Board) -> Board:
         if not path.is_file():
             raise BoardSpecError(f"board file {quote(text)} does not exist; {SPEC_HELP}")
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            data = tomltext.loads(path.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError) as e:
             raise BoardSpecError(f"board file {path} cannot be read as text ({e})") from None
         except tomllib.TOMLDecodeError as e:

@@ -1,4 +1,4 @@
-"""Fuzz: the detection cache (``detections_cache.json``, :mod:`rig.io.sequences`): mutated,
+"""Fuzz: the detection cache (``detections_cache.json``, :mod:`rig.io.corner_cache`): mutated,
 retyped and deeply nested copies of a cache the code wrote.  A bad cache costs a detection
 pass, never the run: the lookup returns the well-formed entries (or none) and warns."""
 
@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 import pytest
-from rig.io.sequences import cached_frames, store_frames
-from rig.targets.detect import Detection, DetectorSettings
 
+from rig.io.corner_cache import cached_frames, store_frames
+from rig.targets import Detection, DetectorSettings
 from rig.targets.boards import parse_board
 from tests.fuzz.fuzzing import BUDGETS, check_parser, is_finite, json_contents
 

@@ -15,8 +15,9 @@ import math
 import pytest
 from hypothesis import strategies as st
 
-from rig.cli import build_parser, main
+from rig.cli import main
 from rig.cli import numbers as options
+from rig.cli.entry import build_parser
 from rig.errors import format_number
 from tests.fuzz.fuzzing import BUDGETS, check_parser
 
@@ -69,8 +70,10 @@ def _parse(command, option, action, value):
             *([] if n == 1 else [value] * n)]
     if command in ("experiment",):
         argv.insert(1, "paper-sim")
-    if command == "calibrate-points":
+    if command in ("calibrate-points", "uncertainty"):
         argv.insert(1, "file.json")
+    if command == "compare":
+        argv[1:1] = ["a.json", "b.json"]
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
@@ -99,6 +102,9 @@ def _check(command, option, action, value):
     if option == "--image-size":
         w, h = value.lower().split("x")
         assert got == (int(w), int(h)) and all(0 < s <= 10**6 for s in got), (value, got)
+        return
+    if action.type is options.distance_or_infinity and got == math.inf:
+        assert value.strip().lower() in ("inf", "infinity"), (option, value)  # asked for
         return
     for v in got if isinstance(got, list) else [got]:
         assert isinstance(v, int | float) and math.isfinite(v), (option, value, v)

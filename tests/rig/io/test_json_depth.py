@@ -54,11 +54,11 @@ def test_correspondences_nested_deep(tmp_path):
 
 
 def test_detection_cache_nested_deep_is_rebuilt(tmp_path, capsys):
-    from rig.io.sequences import _load_cache
+    from rig.io.corner_cache import load_cache
 
     path = tmp_path / "detections_cache.json"
     path.write_text('{"version": 1, "pairs": ' + DEEP + "}")
-    assert _load_cache(path)["pairs"] == {}
+    assert load_cache(path)["pairs"] == {}
     err = capsys.readouterr().err
     assert "unreadable detection cache ignored (nested too deeply (100001" in err
 
