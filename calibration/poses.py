@@ -210,9 +210,13 @@ def look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
     position = np.asarray(position, dtype=float)
     z = np.asarray(target, dtype=float) - position
     z /= np.linalg.norm(z)
-    x = np.cross([0.0, 0.0, -1.0], z)
+    # x = (0, 0, -1) × z and y = z × x written out: np.cross of two 3-vectors costs ~20 µs,
+    # and the demo's scenario places its sheets by trying thousands of poses
+    x = np.array([z[1], -z[0], 0.0])
     x /= np.linalg.norm(x)
-    return transform_from_rt(np.column_stack([x, np.cross(z, x), z]), position)
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2],
+                  z[0] * x[1] - z[1] * x[0]])
+    return transform_from_rt(np.column_stack([x, y, z]), position)
 
 
 def stereo_right_pose(T_world_left, R, T) -> np.ndarray:
