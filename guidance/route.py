@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from guidance.errors import BranchChange, ForbiddenGoal, Unreachable, UnsafePath
+from guidance.reports import MovePlan
 from guidance.trajectory import plan_move
 
 #: How far (m) the planned tool tip may leave the straight segment of a move from one
@@ -57,30 +58,37 @@ def line_or_none(robot, dt: float, q0, q1):
         return None
 
 
-def path_option(robot, q0, T_goal, dt: float):
+def path_option(robot, q0, T_goal, dt: float, ik=None):
     """How the tool gets from joints ``q0`` (6,) to ``T_goal`` (4, 4) along the straight
-    segment between the tips, if it can: ``(IKSolution, legs, deviation (mm),
-    trajectories)``, ``legs`` the ``(T_base_tool, mode)`` moves to make in turn, ``dt`` the
-    trajectories' sample period (s).
+    segment between the tips, if it can: ``(IKSolution, plans, deviation (mm))``, ``plans``
+    the :class:`~guidance.reports.MovePlan` of each move to make in turn (each from the
+    joints the one before ends at, the first from ``q0``), ``dt`` the trajectories' sample
+    period (s); ``ik`` the IK of ``T_goal`` already solved from ``q0`` (not solved again).
 
     One straight tool line; else two, one turning the tool about its tip and one moving it
     with its orientation fixed, in either order (a line that turns and moves at once can
     run into a joint limit: an elbow folded to its limit by a pose facing the rig); else a
     joint-space quintic, ``deviation`` how far its tip leaves the segment.  None when
-    ``T_goal`` is out of reach.  The paths are not yet checked for collisions."""
+    ``T_goal`` is out of reach.  The paths are not yet checked for collisions
+    (:func:`collision_free`); once they are, the plans are moved as they are
+    (:meth:`guidance.DriveCommander.move_to_goal` with ``plan``: not solved nor checked
+    again)."""
+    q0 = np.array(q0, float)
     T0 = robot.fk(q0)
-    try:
-        ik = robot.ik(T_goal, q_current=q0)
-    except (Unreachable, ForbiddenGoal):
-        return None
+    if ik is None:
+        try:
+            ik = robot.ik(T_goal, q_current=q0)
+        except (Unreachable, ForbiddenGoal):
+            return None
 
-    def dev(trajs):
-        P = np.vstack([robot.fk_batch(t.q)[:, :3, 3] for t in trajs])
+    def dev(plans):
+        P = np.vstack([robot.fk_batch(m.trajectory.q)[:, :3, 3] for m in plans])
         return segment_deviation_mm(P, T0[:3, 3], T_goal[:3, 3])
 
     line = line_or_none(robot, dt, q0, ik.q)
     if line is not None:
-        return ik, [(T_goal, "line")], dev([line]), [line]
+        plans = [MovePlan(T_goal, ik, line, q0)]
+        return ik, plans, dev(plans)
     for R, t in ((T0[:3, :3], T_goal[:3, 3]), (T_goal[:3, :3], T0[:3, 3])):
         V = np.eye(4)
         V[:3, :3], V[:3, 3] = R, t
@@ -92,58 +100,95 @@ def path_option(robot, q0, T_goal, dt: float):
         first = line_or_none(robot, dt, q0, ik_v.q)
         second = None if first is None else line_or_none(robot, dt, ik_v.q, ik_g.q)
         if second is not None:
-            return ik_g, [(V, "line"), (T_goal, "line")], dev([first, second]), [first, second]
-    quintic = plan_move(robot, q0, ik.q, dt, mode="joint")
-    return ik, [(T_goal, "joint")], dev([quintic]), [quintic]
+            plans = [MovePlan(V, ik_v, first, q0), MovePlan(T_goal, ik_g, second, ik_v.q.copy())]
+            return ik_g, plans, dev(plans)
+    plans = [MovePlan(T_goal, ik, plan_move(robot, q0, ik.q, dt, mode="joint"), q0)]
+    return ik, plans, dev(plans)
 
 
-def collision_free(check: Callable, trajs) -> bool:
-    """Whether ``check`` (raises ``UnsafePath``) passes every trajectory of ``trajs``."""
+def collision_free(check: Callable, plans) -> bool:
+    """Whether ``check`` (raises ``UnsafePath``) passes the trajectory of every
+    :class:`~guidance.reports.MovePlan` of ``plans``."""
     try:
-        for traj in trajs:
-            check(traj)
+        for m in plans:
+            check(m.trajectory)
     except UnsafePath:
         return False
     return True
 
 
+def replanned(robot, plans, q0, dt: float, check: Callable) -> list:
+    """The moves of ``plans`` made again from joints ``q0`` (6,) (the arm moved since they
+    were planned): each goal solved from where the one before ends, a straight tool line
+    again a line (a joint-space move where the line would change branch), a quintic a
+    quintic; each path passes ``check`` (else its ``UnsafePath``)."""
+    out, q = [], np.array(q0, float)
+    for m in plans:
+        ik = robot.ik(m.goal, q_current=q)
+        try:
+            traj = plan_move(robot, q, ik.q, dt,
+                             mode="line" if m.trajectory.kind == "line" else "joint")
+        except BranchChange:
+            traj = plan_move(robot, q, ik.q, dt, mode="joint")
+        check(traj)
+        out.append(MovePlan(m.goal, ik, traj, q))
+        q = ik.q.copy()
+    return out
+
+
 def straight_first(poses: Iterable, robot, joints: Callable[[], np.ndarray], dt: float,
                    check: Callable, from_home: bool) -> Iterator:
-    """``(T_base_tool, IKSolution, legs, deviation_mm)`` for each ``(T_base_tool,
-    IKSolution)`` of ``poses`` whose path from ``joints()`` (the arm's joints when the pose
-    is drawn; :func:`path_option`) passes ``check``, reordered: those whose tool tip stays
+    """``(T_base_tool, IKSolution, plans, deviation_mm)`` for each ``(T_base_tool,
+    IKSolution, q_from)`` of ``poses`` (the IK solved from joints ``q_from``, reused while
+    the arm is still there) whose path from ``joints()`` (the arm's joints when the pose is
+    drawn; :func:`path_option`) passes ``check``, reordered: those whose tool tip stays
     within :data:`PATH_TOLERANCE` of the straight segment as they come, then the others,
-    least deviation first.
+    least deviation first.  The ``plans`` (:class:`~guidance.reports.MovePlan`) start at
+    ``joints()`` as each is drawn and have passed ``check``: they are moved as they are.
 
     The best pose for another reason (e.g. facing a camera) may lie on another IK branch
     than the arm's, or its line may cross a singularity or a joint limit: its joint-space
     quintic can leave the segment by a metre, so the straight ones go first.  The first
     pose (``from_home``: the arm at its nominal pose, not at a neighbouring goal) is taken
-    as it comes (one leg, ``"auto"``, deviation NaN)."""
+    as it comes (one move, ``"auto"``: a line when near, else a quintic; deviation NaN;
+    its ``check`` raises)."""
     later = []
-    for T_goal, ik in poses:
+    for T_goal, ik, q_from in poses:
+        q0 = joints()
+        if not np.array_equal(q0, q_from):
+            ik = None
         if from_home:
             from_home = False
-            yield T_goal, ik, [(T_goal, "auto")], float("nan")
+            if ik is None:
+                ik = robot.ik(T_goal, q_current=q0)
+            traj = plan_move(robot, q0, ik.q, dt, mode="auto")
+            check(traj)
+            yield T_goal, ik, [MovePlan(T_goal, ik, traj, q0)], float("nan")
             continue
-        opt = path_option(robot, joints(), T_goal, dt)
+        opt = path_option(robot, q0, T_goal, dt, ik)
         if opt is None:
             continue
         if opt[2] <= 1000 * PATH_TOLERANCE:
-            if collision_free(check, opt[3]):
-                yield T_goal, *opt[:3]
+            if collision_free(check, opt[1]):
+                yield T_goal, *opt
         else:
-            later.append(T_goal)
+            later.append((T_goal, q0, opt))
     # from where the arm is now (it may have moved since they were drawn)
-    opts = [(T, path_option(robot, joints(), T, dt)) for T in later]
+    q0 = joints()
+    opts = [(T, o if np.array_equal(q, q0) else path_option(robot, q0, T, dt))
+            for T, q, o in later]
     for T_goal, opt in sorted(((T, o) for T, o in opts if o is not None),
                               key=lambda c: c[1][2]):
-        if collision_free(check, opt[3]):
-            yield T_goal, *opt[:3]
+        if collision_free(check, opt[1]):
+            plans = opt[1]
+            q = joints()
+            if not np.array_equal(q, q0):  # the arm moved since these were weighed
+                plans = replanned(robot, plans, q, dt, check)
+            yield T_goal, opt[0], plans, opt[2]
 
 
 def open_loop_option(robot, q, p, dt: float, check: Callable):
-    """``(legs, deviation_mm)`` (:func:`path_option`) of the tool tip's move from joints
+    """``(plans, deviation_mm)`` (:func:`path_option`) of the tool tip's move from joints
     ``q`` (6,) to ``p`` (3,) (base frame, m), the tool's orientation kept, else the one of
     the tool-point IK nearest the joints (an elbow at its limit may not keep it), else the
     kept one turned by :data:`OPEN_LOOP_TURNS`: the first within :data:`PATH_TOLERANCE` of
@@ -168,7 +213,7 @@ def open_loop_option(robot, q, p, dt: float, check: Callable):
         o = path_option(robot, q, T, dt)
         if o is None or (best is not None and o[2] >= best[1]):
             continue
-        if collision_free(check, o[3]):
+        if collision_free(check, o[1]):
             best = (o[1], o[2])
             if o[2] <= 1000 * PATH_TOLERANCE:
                 break

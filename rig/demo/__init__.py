@@ -35,6 +35,7 @@ import numpy as np
 
 from rig.demo.arm import connect_arm, release_arm
 from rig.demo.calibrate import calibrate_from_sequences, render_sequences
+from rig.demo.camera import closed_loop_setup
 from rig.demo.guidance import guide_to_targets, write_loop_images
 from rig.demo.output import StageClock, files_under, prepare_output, write_manifest
 from rig.demo.registration import register_with_marker
@@ -44,7 +45,6 @@ from rig.demo.targets import locate_targets
 from rig.errors import StageError
 from rig.io.atomic import atomic_write_text
 from rig.io.rigfiles import jsonable
-from rig.mission.loop import loop_setup
 from rig.synth.scenario import build_scenario
 
 if TYPE_CHECKING:  # the heavy imports (Pinocchio, rerun) wait until a stage needs them
@@ -128,7 +128,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             log(rc.summary())
         with clock.stage("registration"):
             log("[registration] driving the arm through the marker visits over CAN …")
-            arm = connect_arm(spec.robot, out)
+            arm = connect_arm(spec.robot, out, rng)
             reg = register_with_marker(spec, out, scen, rc.rig, arm, rng, rec)
             log(f"[registration] {reg.result.n_visits} visits, residual rms "
                 f"{1000 * reg.result.rms:.3f} mm")
@@ -137,9 +137,9 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
                                   reg.result.T_base_cam, rng, rec)
         with clock.stage("guidance"):
             log(f"[guidance] guiding the tool tip to {len(seen.base)} targets over CAN …")
-            loop = loop_setup(spec.closed_loop, spec.targets.image_noise, scen, rc.rig,
-                              reg.result, seen, rng)
-            guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, rng)
+            loop, scene = closed_loop_setup(spec.closed_loop, spec.targets.image_noise, scen,
+                                            rc.rig, reg.result, seen, rng)
+            guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, scene)
             write_loop_images(out, guided)
         with clock.stage("report"):
             arm_record = arm.cmd.record

@@ -1,11 +1,13 @@
-"""The demo's arm: the simulated Puma560 on its CAN bus, the commander driving it, and every
-move the demo makes (plan while the drives hold still, stream, confirm from the reported
-joints, settle within the arm's repeatability).
+"""The demo's arm: the simulated Puma560 on its CAN bus, the commander driving it, and where
+the arm really comes to rest (the simulator's joints off by the arm's repeatability, which
+its encoders do not see).
 
-All of the demo's motion goes through :meth:`Arm.drive_to`, :meth:`Arm.move_checked` and
-:meth:`Arm.settle`, here only, so that the stages and the closed loop
-(:func:`rig.mission.loop.close_the_loop`, which takes the arm as it is given) move the arm
-one way.
+Every move goes through the commander's move-and-confirm
+(:meth:`guidance.DriveCommander.move_to_goal`: a goal solved by IK and its path planned and
+checked once, while the drives hold still, or a :class:`guidance.MovePlan` made so already,
+then streamed and confirmed from the reported joints) or its
+:meth:`~guidance.DriveCommander.drive_to` for joint goals; :meth:`Arm.move` adds only the
+simulated truth.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # Pinocchio and python-can wait until the registration stage needs them
-    from guidance import DriveCommander, Puma560, SimulatedPuma560
+    from guidance import DriveCommander, MovePlan, MoveReport, Puma560, SimulatedPuma560
     from rig.demo.spec import RobotSpec
 
 
@@ -25,63 +27,46 @@ if TYPE_CHECKING:  # Pinocchio and python-can wait until the registration stage 
 class Arm:
     """The simulated Puma560 on its CAN bus and the commander driving it (stages 3 and 5).
 
-    ``robot`` is the bare arm (flange, no tool) with the table's safe workspace.
+    ``robot`` is the bare arm (flange, no tool) with the table's safe workspace;
+    ``repeatability`` (rad, 1σ per joint) and ``rng`` draw where the arm really stops,
+    ``q_true`` (6,) the joints where it stopped last (:meth:`settle`).
     """
 
     robot: Puma560
     sim: SimulatedPuma560
     cmd: DriveCommander | None
+    repeatability: float = 0.0
+    rng: object = None
+    q_true: np.ndarray | None = None
 
-    def drive_to(self, q_goal, mode: str = "auto"):
-        """Plan (``mode`` as :meth:`guidance.DriveCommander.plan`) and check the move to
-        ``q_goal`` (6,) (rad) while the drives hold still, then enable them and stream it;
-        returns the ``JointTrajectory``.
+    def move(self, goal=None, tolerance: float = 1e-4, *, plan: MovePlan | None = None,
+             what: int | str = "goal", settle: bool = True) -> MoveReport:
+        """The commander's move-and-confirm to ``goal`` ((3,) or (4, 4), base frame, m; IK
+        and path once, ``"auto"`` mode) or along ``plan`` (solved and checked already:
+        moved as it is), arrival within ``tolerance`` (m) from the reported joints, ``what``
+        naming it; then, unless ``settle`` is false (a leg the arm moves on from), where
+        the arm really came to rest (:meth:`settle`).
 
-        Enabled drives fault (EMCY 0x8700 SYNC_LOST) when no SYNC comes for their
-        watchdog's second, and planning (IK, the path, its collision check) takes that long
-        on a loaded machine; quick-stopped, at rest, they are not watched.  So, as
-        ``guidance.guide`` plans before it enables, the path is checked before anything
-        moves and streamed unchanged (``stream`` refuses one that does not start at the
-        reported joints)."""
-        self.cmd.stop()
-        traj = self.cmd.plan(q_goal, mode=mode)
-        self.cmd.enable()
-        return self.cmd.stream(traj)
+        ``BranchChange``, ``UnsafePath``, an unreachable goal: raised before anything moves;
+        a failed arrival: ``ArrivalError`` after the arm is stopped."""
+        r = self.cmd.move_to_goal(goal, tolerance, plan=plan, target=what)
+        if settle:
+            self.settle()
+        return r
 
-    def move_checked(self, tool_robot, goal, tol: float, what: str, mode: str = "auto"):
-        """IK of ``tool_robot`` for ``goal`` ((3,) or (4, 4)) while the drives hold still,
-        drive there (:meth:`drive_to` with ``mode``; a straight line refused for a branch
-        change becomes a joint-space move), confirm from the reported joints within
-        ``tol`` (m); returns ``(IKSolution, reached (3,), arrival error (m), trajectory
-        kind)``."""
-        from guidance import BranchChange
-
-        p = np.asarray(goal, float)
-        p = p[:3, 3] if p.shape == (4, 4) else p
-        self.cmd.stop()
-        ik = tool_robot.ik(goal, q_current=self.cmd.q_reported)
-        try:
-            traj = self.drive_to(ik.q, mode)
-        except BranchChange:  # refused as it was planned, before anything moved
-            if mode != "line":
-                raise
-            traj = self.drive_to(ik.q, "joint")
-        reached = tool_robot.fk(self.cmd.q_reported)[:3, 3]
-        arrival = float(np.linalg.norm(reached - p))
-        if arrival > tol:
-            raise RuntimeError(f"{what}: the drives report the tool tip {arrival * 1000:.3f} "
-                               f"mm from the goal (> {tol * 1000} mm)")
-        return ik, reached, arrival, traj.kind
-
-    def settle(self, sigma_q: float, rng) -> np.ndarray:
-        """The joints (6,) where the arm really stopped: the simulator's, off by the arm's
-        repeatability (``sigma_q`` rad, 1σ per joint) that its encoders do not see."""
-        return self.sim.q.copy() + (rng.normal(0.0, sigma_q, 6) if sigma_q > 0 else 0.0)
+    def settle(self) -> np.ndarray:
+        """The joints (6,) where the arm really stopped (also kept in :attr:`q_true`): the
+        simulator's, off by the arm's repeatability that its encoders do not see."""
+        sigma_q = self.repeatability
+        self.q_true = self.sim.q.copy() + (self.rng.normal(0.0, sigma_q, 6) if sigma_q > 0
+                                           else 0.0)
+        return self.q_true
 
 
-def connect_arm(robot_spec: RobotSpec, out: Path) -> Arm:
+def connect_arm(robot_spec: RobotSpec, out: Path, rng) -> Arm:
     """Start the simulated drives, connect, configure and enable them; bus traffic goes to
-    ``out/can.asc``. On failure whatever was started is released before the error goes on."""
+    ``out/can.asc``; ``rng`` draws the arm's repeatability (``robot_spec.repeatability``) as
+    it settles. On failure whatever was started is released before the error goes on."""
     from guidance import DriveCommander, Puma560, SimulatedPuma560
     from guidance.robot import SafeWorkspace
 
@@ -89,7 +74,8 @@ def connect_arm(robot_spec: RobotSpec, out: Path) -> Arm:
     cycle = robot_spec.cycle_time
     bus = dict(robot_spec.bus)
     sim_bus = None if bus.get("interface") == "virtual" and "channel" not in bus else bus
-    arm = Arm(robot, SimulatedPuma560(robot, bus_config=sim_bus, cycle_time=cycle).start(), None)
+    arm = Arm(robot, SimulatedPuma560(robot, bus_config=sim_bus, cycle_time=cycle).start(), None,
+              robot_spec.repeatability, rng)
     try:
         arm.cmd = DriveCommander(robot, arm.sim.bus_config, cycle_time=cycle,
                                  log_path=out / "can.asc")

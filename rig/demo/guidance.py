@@ -24,6 +24,7 @@ from rig.mission.loop import close_the_loop, facing_goals, predicted_tip_sigma
 if TYPE_CHECKING:
     from guidance import Puma560
     from rig.demo.arm import Arm
+    from rig.demo.camera import TrueScene
     from rig.demo.spec import RobotSpec
     from rig.mission.loop import LoopSetup
     from rig.synth.scenario import Scenario
@@ -87,9 +88,10 @@ VIEWS_TRIED = 3
 
 
 def _next_pose(arm: Arm, poses):
-    """The next pose from :func:`rig.mission.loop.facing_goals` (``None`` when there is
+    """The next pose from :func:`guidance.route.straight_first` (``None`` when there is
     none, or no loop): the drives hold still meanwhile, as the planning takes longer than
-    they wait for a SYNC (the next move enables them, :meth:`rig.demo.arm.Arm.drive_to`)."""
+    they wait for a SYNC (the next move enables them,
+    :meth:`guidance.DriveCommander.move_to_goal`)."""
     if poses is None:
         return None
     arm.cmd.stop()
@@ -98,18 +100,25 @@ def _next_pose(arm: Arm, poses):
 
 def guide_to_targets(robot_spec: RobotSpec, arm: Arm, scen: Scenario,
                      targets_base: dict[int, np.ndarray], loop: LoopSetup | None = None,
-                     rng=None) -> Guidance:
+                     scene: TrueScene | None = None) -> Guidance:
     """Solve each target (base frame, m) by IK for the tool tip and drive the arm there over
     CAN; arrival is confirmed from the drives' reported joints (``robot_spec``'s
     ``arrival_tolerance``).  With a ``loop`` the tool faces the rig (:func:`facing_goals`)
-    and the gap the rig measures is closed (:func:`close_the_loop`).  Then the arm returns
-    to its nominal pose and stops."""
+    and the gap the rig measures (in the pairs the true rig takes of the ``scene``) is
+    closed (:func:`close_the_loop`).  Each goal is solved once and its path checked once:
+    the route's plans (:mod:`guidance.route`) are moved as they are.  Then the arm returns
+    to its nominal pose and stops.
+
+    Long because it is the stage's one story per target: the pose, the route there, the
+    moves, the loop, and the retries with another pose when the rig did not see both
+    sheets."""
     from guidance import Puma560
 
     tool_robot = Puma560(tool=scen.T_flange_tool, safe_workspace=arm.robot.safe_workspace)
-    arm.cmd.robot = tool_robot
-    tol, sigma_q = robot_spec.arrival_tolerance, robot_spec.repeatability
-    rng = np.random.default_rng(rng)
+    arm.cmd.robot = tool_robot  # every move of this stage carries the tool
+    camera = None if scene is None else (
+        lambda k: (scene.render(k, tool_robot, arm.q_true), arm.sim.time))
+    tol, sigma_q = robot_spec.arrival_tolerance, arm.repeatability
     moves, loop_steps = [], {}
     for k, p in targets_base.items():
         t_start = arm.sim.time
@@ -121,7 +130,7 @@ def guide_to_targets(robot_spec: RobotSpec, arm: Arm, scen: Scenario,
         planned = _next_pose(arm, poses)
         status, steps, n = ("off" if loop is None else "no roll of the tool shows its "
                             "marker beside the target"), [], 0
-        legs = [(p, "auto")]
+        legs = None  # the target's point, solved and planned by the commander
         if moves and (planned is None or not planned[3] <= 1000 * PATH_TOLERANCE):
             # from a target no facing pose is a straight move away: the open-loop move
             # instead if it is straighter (the loop is worth tenths of a mm, a swing of
@@ -138,19 +147,20 @@ def guide_to_targets(robot_spec: RobotSpec, arm: Arm, scen: Scenario,
             if planned is not None:
                 legs = planned[2]
             # straight tool lines between neighbouring targets (straight_first or
-            # open_loop_option found them), a joint-space quintic for a far first move
-            for goal, mode in legs:
-                ik, reached, arrival, path = arm.move_checked(tool_robot, goal, tol,
-                                                              f"target {k}", mode)
-            q_true = arm.settle(sigma_q, rng)
-            open_err = 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth))
+            # open_loop_option planned and checked them), a joint-space quintic for a far
+            # first move; the arm comes to rest after the last
+            if legs is None:
+                r = arm.move(p, tol, what=f"target {k}")
+            for i, plan in enumerate(legs or ()):
+                r = arm.move(plan=plan, tolerance=tol, what=f"target {k}",
+                             settle=i == len(legs) - 1)
+            open_err = 1000 * float(np.linalg.norm(tool_robot.fk(arm.q_true)[:3, 3] - truth))
             if planned is None:
                 break
-            q_true, seen, status, n, last = close_the_loop(loop, arm, tool_robot, k, goal,
-                                                           q_true, tol, sigma_q)
+            seen, status, n, last = close_the_loop(loop, arm, camera, k, r.goal, tol, sigma_q)
             steps += seen
-            if last[0] is not None:
-                ik, reached, arrival, path = last
+            if last is not None:
+                r = last
             if "gap_base" in seen[0] or view == VIEWS_TRIED:
                 break
             # the planner's judgement (no ground truth) was wrong for this pose, e.g. the
@@ -168,17 +178,19 @@ def guide_to_targets(robot_spec: RobotSpec, arm: Arm, scen: Scenario,
                 status += (f" (from the tool's pose {view}: the rig did not see both sheets "
                            "from the earlier ones)")
         gaps = [1000 * float(np.linalg.norm(s["gap_base"])) for s in steps if "gap_base" in s]
-        m = Move(k, p, reached, truth, arm.cmd.q_reported.copy(), ik.position_error, arrival,
-                 1000 * float(np.linalg.norm(tool_robot.fk(q_true)[:3, 3] - truth)), t_start,
-                 arm.sim.time, ik.branch, path, open_loop_error_mm=open_err, corrections=n,
-                 gaps_mm=gaps, loop_status=status,
+        reached = r.T_reached[:3, 3]
+        m = Move(k, p, reached, truth, arm.cmd.q_reported.copy(), r.ik_position_error,
+                 r.arrival_error, 1000 * float(np.linalg.norm(tool_robot.fk(arm.q_true)[:3, 3]
+                                                              - truth)),
+                 t_start, arm.sim.time, r.branch, r.trajectory.kind, open_loop_error_mm=open_err,
+                 corrections=n, gaps_mm=gaps, loop_status=status,
                  path_deviation_mm=path_deviation_mm(tool_robot, arm.cmd.record.t,
                                                      arm.cmd.record.q_reported, t_start,
                                                      arm.sim.time, start, reached),
                  tool_tip_sigma_mm=predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported,
                                                        sigma_q, steps[-1] if steps else None))
         moves.append(m)
-    arm.drive_to(arm.robot.qn)
+    arm.cmd.drive_to(arm.robot.qn)
     arm.cmd.stop()
     return Guidance(tool_robot, moves, loop_steps)
 

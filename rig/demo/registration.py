@@ -12,7 +12,8 @@ import numpy as np
 
 from calibration.poses import invert_transform
 from rig.io.atomic import write_image
-from rig.synth.scenario import render_pair, sheet_pixels, sheet_pose, sheet_visible
+from rig.synth.scenario import render_pair, sheet_pose
+from rig.targets.sheets import sheet_pixels, sheet_visible
 
 if TYPE_CHECKING:
     from guidance import RegistrationResult
@@ -56,14 +57,14 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
     from rig.stereo.targets import triangulate_targets
     from rig.targets.sheets import detect_targets
 
-    arm.cmd.stop()  # hold still while the visits are planned (see Arm.drive_to)
+    arm.cmd.stop()  # hold still while the visits are planned (see DriveCommander.drive_to)
     visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported,
                          plan=arm.cmd.plan)
     q_rep, q_true, t_visit = [], [], []
     for q in visits:
-        arm.drive_to(q)
+        arm.cmd.drive_to(q)
         q_rep.append(arm.cmd.q_reported.copy())
-        q_true.append(arm.settle(spec.robot.repeatability, rng))
+        q_true.append(arm.settle())
         t_visit.append(arm.sim.time)
     arm.cmd.stop()  # hold still (quick stop) while the vision runs
     reg_dir = out / "registration"

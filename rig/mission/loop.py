@@ -1,77 +1,56 @@
-"""The closed loop of a guided move, as the demo runs it: where the tool must stand for the
-rig to see its marker beside the target, what the rig then measures, the corrections, and
-the predicted 1σ at the tool tip (:mod:`rig.mission.closed_loop` for the gap's geometry,
+"""The closed loop of a guided move: where the tool must stand for the rig to see its
+marker beside the target, what the rig then measures, the corrections, and the predicted
+1σ at the tool tip (:mod:`rig.mission.closed_loop` for the gap's geometry,
 :mod:`rig.mission.accuracy` for the covariances).
 
-The arm is moved only through the ``arm`` given (``arm.move_checked``, ``arm.settle``,
-``arm.cmd.stop``, ``arm.cmd.q_reported``, ``arm.sim.time``: :class:`rig.demo.arm.Arm`).
+The loop takes observations, not a scene: a ``camera(k)`` gives the rig's stereo pair as it
+is taken (the demo's renders the true scene, :class:`rig.demo.camera.TrueRigCamera`), and
+the arm is moved through the ``arm`` given (``arm.move``, the commander's move-and-confirm;
+``arm.cmd.stop``, ``arm.cmd.q_reported``: :class:`rig.demo.arm.Arm`).
 Frames: ``T_a_b`` maps b into a; base frame unless stated; metres, radians, pixels.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from calibration.poses import invert_transform
-from rig.synth.scenario import image_boxes, overlap, render_pair, sheet_pixels, sheet_visible
+from rig.targets.sheets import image_boxes, overlap, sheet_pixels, sheet_visible
 
 if TYPE_CHECKING:
     from guidance import RegistrationResult
     from rig.demo.arm import Arm
-    from rig.demo.spec import ClosedLoopSpec
     from rig.demo.targets import TargetsSeen
-    from rig.synth.scenario import Scenario
+    from rig.targets.sheets import TargetLayout
 
 
 @dataclass
 class LoopSetup:
-    """What the closed loop of stage 5 needs (:mod:`rig.mission.closed_loop`).
+    """What the closed loop needs (:mod:`rig.mission.closed_loop`), none of it ground truth.
 
-    ``rig`` is the calibrated rig, ``reg`` the registration, ``seen`` stage 4's sightings;
-    ``T_tool_marker`` the tool marker's sheet in the tool frame, ``stalk_tool`` (3, 3) the
-    polyline (tool frame, m) of the stalk that holds it; ``tolerance``, ``max_step`` (m);
-    ``target_planes`` the true target sheets (left camera frame) the renderer draws.
+    ``rig`` is the calibrated rig, ``reg`` the registration, ``seen`` the targets' sightings
+    and ``layout`` their sheets; ``marker_id`` names the tool marker, ``T_tool_marker`` its
+    sheet in the tool frame; ``tolerance``, ``max_step`` (m), ``max_corrections``;
+    ``link_capsules(robot, q)`` the arm's links at joints ``q`` (6,) as capsules ``(A, B,
+    radius)`` ((N, 3), (N, 3), (N,); base frame, m), by which :func:`facing_goals` judges
+    whether the arm hides the marker or the target.
     """
 
     rig: object
     reg: RegistrationResult
     seen: TargetsSeen
-    scen: Scenario
+    layout: TargetLayout
     marker_id: int
     T_tool_marker: np.ndarray
-    stalk_tool: np.ndarray
     tolerance: float
     max_corrections: int
     max_step: float
-    supersample: int
-    noise: float
-    rng: object
-    target_planes: list
-
-
-def loop_setup(spec: ClosedLoopSpec | None, noise: float, scen: Scenario, rig,
-               reg: RegistrationResult, seen: TargetsSeen, rng) -> LoopSetup | None:
-    """The closed loop's set-up from the spec's ``[closed_loop]`` (``None`` when it is
-    disabled); ``noise`` (grey levels, 1σ) of the images the rig takes."""
-    from rig.mission.closed_loop import tool_marker_pose
-
-    if spec is None:
-        return None
-    p = np.array(spec.tool_marker_offset)
-    T_tool_marker = tool_marker_pose(p, np.deg2rad(spec.tool_marker_tilt_deg))
-    # the stalk: from the probe 4 cm behind the tip out to behind the marker's centre (1 cm
-    # behind its face, so that the sheet hides its end)
-    stalk = np.array([[0.0, 0.0, -0.04], [p[0], p[1], -0.04], p + 0.01 * T_tool_marker[:3, 2]])
-    T_cam_base = invert_transform(scen.T_base_cam)
-    return LoopSetup(rig, reg, seen, scen, spec.tool_marker_id, T_tool_marker, stalk,
-                     spec.tolerance, spec.max_corrections, spec.max_step, spec.supersample,
-                     noise, rng,
-                     [(T_cam_base @ T, scen.layout.texture(k), scen.layout.outline()[:, :2])
-                      for k, T in scen.T_base_targets.items()])
+    link_capsules: Callable
 
 
 def _found_sheet_boxes(t, layout) -> np.ndarray:
@@ -115,17 +94,18 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
     up to 60° where the wrist needs it), rolled about it until the marker lies inside both
     images, clear of the target's sheet and not hidden by the arm (judged with the
     calibrated rig and the registration, no ground truth).  Yields ``(T_base_tool,
-    IKSolution)``, best first (marker seen nearest its normal), lazily: the poses that
-    also keep the marker off the other targets' sheets, then (once those are exhausted)
-    those where it lies in front of another sheet, and last those where it may lie behind
-    one."""
+    IKSolution, q_now)`` (the IK solved from the joints ``q_now`` (6,), as
+    :func:`guidance.route.straight_first` takes its poses), best first (marker seen nearest
+    its normal), lazily: the poses that also keep the marker off the other targets' sheets,
+    then (once those are exhausted) those where it lies in front of another sheet, and last
+    those where it may lie behind one."""
     from guidance import ForbiddenGoal, Unreachable
     from rig.mission.closed_loop import facing_tool_goal
-    from rig.synth.arm import arm_capsules
 
+    q_now = np.array(q_now, float)
     T_base_cam = loop.reg.T_base_cam
     T_cam_base = invert_transform(T_base_cam)
-    layout = loop.scen.layout
+    layout = loop.layout
     found = loop.seen.found
     boxes = {j: _found_sheet_boxes(t, layout) for j, t in found.items()}
     turns = np.deg2rad(np.arange(0, 360, 45))
@@ -148,7 +128,7 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
             ik = tool_robot.ik(T_goal, q_current=q_now)
         except (Unreachable, ForbiddenGoal):
             continue
-        A, B, r = (c[:5] for c in arm_capsules(tool_robot, ik.q))  # the links, not the tool
+        A, B, r = loop.link_capsules(tool_robot, ik.q)
         caps = (A @ T_cam_base[:3, :3].T + T_cam_base[:3, 3],
                 B @ T_cam_base[:3, :3].T + T_cam_base[:3, 3], r)
         depth = min(X[:, 2].min(), loop.seen.found[k].X_left[2] - 0.07)
@@ -156,46 +136,32 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
             continue
         over = [j for j, b in boxes.items() if j != k and overlap(box, b)]
         if not over:
-            yield T_goal, ik
+            yield T_goal, ik, q_now
         elif all(X[:, 2].max() + 0.01 < found[j].saddles[:, 2].min() for j in over):
-            fallback.append((T_goal, ik))
+            fallback.append((T_goal, ik, q_now))
         else:  # the boxes overlap, the sheets may not: the last resort
-            behind.append((T_goal, ik))
+            behind.append((T_goal, ik, q_now))
     yield from fallback
     yield from behind
 
 
-def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict:
-    """Render what the true rig sees with the arm at its true joints ``q_true`` (links as
-    capsules, the tool marker on its stalk, every target sheet), detect and triangulate
-    target ``k`` and the tool marker with the calibrated rig and measure the gap
+def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, images) -> dict:
+    """Detect and triangulate target ``k`` and the tool marker in the stereo pair ``images``
+    (left, right) with the calibrated rig and measure the gap
     (:func:`rig.mission.closed_loop.tool_tip_gap`, with FK of ``q_reported``).
 
     Returns
     -------
     dict
-        ``images`` (left, right); when both sheets were seen also ``gap_base`` (3,),
-        ``tip_base``, ``target_base`` (base frame, m) and ``target``, ``marker``
+        ``images``; when both sheets were seen also ``gap_base`` (3,), ``tip_base``,
+        ``target_base`` (base frame, m) and ``target``, ``marker``
         (``TriangulatedTarget``, covariances for 1 px of corner noise).
     """
     from rig.mission.closed_loop import tool_tip_gap
     from rig.stereo.targets import triangulate_targets
-    from rig.synth.arm import arm_capsules
     from rig.targets.sheets import detect_targets
 
-    scen, layout = loop.scen, loop.scen.layout
-    T_cam_base = invert_transform(scen.T_base_cam)  # the truth: this is the renderer
-    T_cam_marker = T_cam_base @ tool_robot.fk(q_true) @ loop.T_tool_marker
-    A, B, r = arm_capsules(tool_robot, q_true, loop.stalk_tool)
-    R, t = T_cam_base[:3, :3], T_cam_base[:3, 3]
-    T_cam_target = T_cam_base @ scen.T_base_targets[k]
-    frame = np.vstack([layout.outline() @ T[:3, :3].T + T[:3, 3]
-                       for T in (T_cam_target, T_cam_marker)])
-    images = render_pair(scen.rig, [*loop.target_planes, (T_cam_marker,
-                                                            layout.texture(loop.marker_id),
-                                                            layout.outline()[:, :2])],
-                          loop.noise, loop.rng, (A @ R.T + t, B @ R.T + t, r),
-                          (loop.supersample, frame))
+    layout = loop.layout
     found = triangulate_targets(loop.rig, detect_targets(images[0], layout),
                                 detect_targets(images[1], layout), [k, loop.marker_id],
                                 pixel_sigma=1.0)
@@ -211,12 +177,17 @@ def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, q_true) -> dict
     return obs
 
 
-def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true, tol: float,
+def close_the_loop(loop: LoopSetup, arm: Arm, camera: Callable, k: int, T_goal, tol: float,
                    sigma_q: float):
     """Observe the gap at target ``k`` and move to close it until it is ≤ ``loop.tolerance``
     or ``loop.max_corrections`` moves are made (then one last look measures what is left).
     Each look places the target at the tip (FK of the reported joints) plus the gap; the
-    tool goes to the mean of those places so far.
+    tool goes to the mean of those places so far, from where it is (``T_goal`` (4, 4),
+    the open-loop move's pose).
+
+    ``camera(k)`` gives the stereo pair (left, right) the rig takes now and its time (s);
+    the arm (its tool robot ``arm.cmd.robot``, repeatability ``sigma_q`` rad 1σ per joint)
+    moves by ``arm.move`` (the commander's move-and-confirm, arrival within ``tol`` m).
 
     A wrong move is worse than none, so every correction must be consistent with what the
     loop knows, else the loop stops where it is and says why:
@@ -232,49 +203,48 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
 
     Returns
     -------
-    q_true : array, shape (6,)
-        The true joints after the last move.
     steps : list of dict
-        One per observation (:func:`observe_gap`'s, with ``t`` the simulator time).
+        One per observation (:func:`observe_gap`'s, with ``t`` the time it was taken).
     status : str
     corrections : int
         The moves made.
-    last : tuple
-        ``(ik, reached, arrival, path)`` of the last move (``None`` × 4 when none was
-        made).
+    last : guidance.MoveReport or None
+        The last move (None when none was made).
     """
-    steps, n, last = [], 0, (None, None, None, None)
+    tool_robot = arm.cmd.robot
+    steps, n, last = [], 0, None
     while True:
         arm.cmd.stop()  # hold still (quick stop) while the vision runs: no SYNC is lost
-        obs = observe_gap(loop, k, tool_robot, arm.cmd.q_reported, q_true)
-        obs["t"] = arm.sim.time
+        images, t = camera(k)
+        obs = observe_gap(loop, k, tool_robot, arm.cmd.q_reported, images)
+        obs["t"] = t
         steps.append(obs)
         if "gap_base" not in obs:
-            return q_true, steps, "the tool marker or the target was not seen", n, last
+            return steps, "the tool marker or the target was not seen", n, last
         gap = float(np.linalg.norm(obs["gap_base"]))
         if gap <= loop.tolerance:
-            return q_true, steps, "closed", n, last
+            return steps, "closed", n, last
         if n == loop.max_corrections:
-            return q_true, steps, f"gap {1000 * gap:.3f} mm after {n} corrections", n, last
+            return steps, f"gap {1000 * gap:.3f} mm after {n} corrections", n, last
         if gap > loop.max_step:
-            return q_true, steps, (f"gap {1000 * gap:.2f} mm exceeds closed_loop.max_step "
+            return steps, (f"gap {1000 * gap:.2f} mm exceeds closed_loop.max_step "
                                    f"({1000 * loop.max_step:.1f} mm): not corrected"), n, last
         if n == 0:  # is the rig's look at the gap worth more than the open-loop move?
             pred = predicted_tip_sigma(loop, k, tool_robot, arm.cmd.q_reported, sigma_q, obs)
             s_open, s_closed = pred["open_loop"]["norm"], pred["closed_loop"]["norm"]
             if s_closed >= s_open:
-                return q_true, steps, (f"not corrected: the measured gap (predicted 1σ "
+                return steps, (f"not corrected: the measured gap (predicted 1σ "
                                        f"{s_closed:.3f} mm) is no surer than the open-loop "
                                        f"move (1σ {s_open:.3f} mm)"), n, last
             bound = CONSISTENT_SIGMAS * np.hypot(s_open, s_closed)
             if 1000 * gap > bound:
-                return q_true, steps, (f"not corrected: the measured gap {1000 * gap:.3f} mm "
+                return steps, (f"not corrected: the measured gap {1000 * gap:.3f} mm "
                                        f"exceeds {CONSISTENT_SIGMAS:g}σ ({bound:.3f} mm) of "
                                        "what the open-loop move can leave"), n, last
         else:
             prev = float(np.linalg.norm(steps[-2]["gap_base"]))
             if gap >= prev:
-                return q_true, steps, (f"stopped: the measured gap did not shrink "
+                return steps, (f"stopped: the measured gap did not shrink "
                                        f"({1000 * prev:.3f} → {1000 * gap:.3f} mm)"), n, last
         # every look places the target at tip + gap, the tip known from the drives to µm:
         # the looks' mean is the goal (the marker's errors, new at each pose, average out)
@@ -285,10 +255,9 @@ def close_the_loop(loop: LoopSetup, arm: Arm, tool_robot, k: int, T_goal, q_true
                                 axis=0)
         step = float(np.linalg.norm(T_goal[:3, 3] - tip))
         if step > loop.max_step:  # the mean of bounded gaps cannot be farther; kept as a guard
-            return q_true, steps, (f"not corrected: the move {1000 * step:.2f} mm exceeds "
+            return steps, (f"not corrected: the move {1000 * step:.2f} mm exceeds "
                                    "closed_loop.max_step"), n, last
-        last = arm.move_checked(tool_robot, T_goal, tol, f"target {k}, correction {n + 1}")
-        q_true = arm.settle(sigma_q, loop.rng)
+        last = arm.move(T_goal, tol, what=f"target {k}, correction {n + 1}")
         n += 1
 
 

@@ -59,7 +59,7 @@ def build_scenario(spec: DemoSpec, rng) -> Scenario:
     """The true rig, its pose, the tool and the target sheets of ``spec`` (placed at random
     by ``rng``: apart, facing the rig, inside both images, none hiding another)."""
     from rig.stereo.rig import StereoRig
-    from rig.targets.sheets import TargetLayout
+    from rig.targets.sheets import TargetLayout, image_boxes, overlap, sheet_pixels, sheet_visible
 
     left, right = camera_model(spec.rig.left), camera_model(spec.rig.right)
     R = rotation_from_rvec(np.array(spec.rig.right_rvec))
@@ -98,36 +98,6 @@ def build_scenario(spec: DemoSpec, rng) -> Scenario:
         targets[first + len(targets)] = T
     return Scenario(rig, T_base_cam, np.array(spec.registration.marker_offset), tool, layout,
                     targets)
-
-
-def sheet_pixels(rig, T_cam_sheet, layout):
-    """The sheet's outline in the left camera frame (4, 3) and in both images, [(4, 2)] × 2."""
-    X = layout.outline() @ T_cam_sheet[:3, :3].T + T_cam_sheet[:3, 3]
-    return X, [rig.left.project(X), rig.right.project(X @ rig.R.T + rig.T)]
-
-
-def image_boxes(uvs, pad: float = 6.0) -> np.ndarray:
-    """Bounding boxes (u0, v0, u1, v1) of a sheet in the left and right images, (2, 4)."""
-    return np.array([np.concatenate([uv.min(axis=0) - pad, uv.max(axis=0) + pad])
-                     for uv in uvs])
-
-
-def overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether the boxes ``a`` and ``b`` ((2, 4), :func:`image_boxes`) overlap in either
-    image."""
-    return bool(np.any((a[:, 0] < b[:, 2]) & (b[:, 0] < a[:, 2]) & (a[:, 1] < b[:, 3])
-                       & (b[:, 1] < a[:, 3])))
-
-
-def sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
-    """In front of the cameras, printed face towards them, inside both images."""
-    if np.any(X[:, 2] < 0.2) or T_cam_sheet[:3, 2] @ T_cam_sheet[:3, 3] <= 0:
-        return False
-    for cam, uv in zip((rig.left, rig.right), uvs, strict=True):
-        w, h = cam.image_size
-        if np.any(uv < margin) or np.any(uv[:, 0] > w - margin) or np.any(uv[:, 1] > h - margin):
-            return False
-    return True
 
 
 def render_pair(rig, T_cam_planes, noise, rng, capsules=None, detail=None):

@@ -6,7 +6,10 @@ dictionaries) that names it.  Sheet frames have z = 0 on the sheet, x right and 
 the printed face, z into the sheet (away from a camera that sees it), like the boards of
 :mod:`rig.targets.boards`.  :func:`detect_targets` finds every sheet of an image, real or
 rendered (:func:`rig.synth.scene.render_planes`); :func:`rig.stereo.targets.triangulate_targets`
-triangulates the sheets a stereo pair saw.
+triangulates the sheets a stereo pair saw.  Where a sheet at a pose lies in a stereo pair's
+images (:func:`sheet_pixels`, :func:`sheet_visible`) and whether two sheets' image boxes
+overlap (:func:`image_boxes`, :func:`overlap`) is the geometry that places sheets where a
+rig sees them and judges, from the calibrated rig, which views show a sheet clear of another.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from rig.targets.saddles import (
     symmetric_corners,
 )
 
-__all__ = ["TargetLayout", "aruco_dictionary", "detect_markers", "detect_targets"]
+__all__ = ["TargetLayout", "aruco_dictionary", "detect_markers", "detect_targets", "image_boxes",
+           "overlap", "sheet_pixels", "sheet_visible"]
 
 
 def aruco_dictionary(name: str):
@@ -174,3 +178,34 @@ def detect_targets(image: np.ndarray, layout: TargetLayout) -> dict[int, np.ndar
             continue
         out[int(mid)] = pts
     return out
+
+
+def sheet_pixels(rig, T_cam_sheet, layout):
+    """The sheet's outline in the left camera frame (4, 3) and in both images, [(4, 2)] × 2
+    (``rig`` a :class:`rig.stereo.rig.StereoRig`, ``T_cam_sheet`` in its left camera frame)."""
+    X = layout.outline() @ T_cam_sheet[:3, :3].T + T_cam_sheet[:3, 3]
+    return X, [rig.left.project(X), rig.right.project(X @ rig.R.T + rig.T)]
+
+
+def image_boxes(uvs, pad: float = 6.0) -> np.ndarray:
+    """Bounding boxes (u0, v0, u1, v1) of a sheet in the left and right images, (2, 4)."""
+    return np.array([np.concatenate([uv.min(axis=0) - pad, uv.max(axis=0) + pad])
+                     for uv in uvs])
+
+
+def overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the boxes ``a`` and ``b`` ((2, 4), :func:`image_boxes`) overlap in either
+    image."""
+    return bool(np.any((a[:, 0] < b[:, 2]) & (b[:, 0] < a[:, 2]) & (a[:, 1] < b[:, 3])
+                       & (b[:, 1] < a[:, 3])))
+
+
+def sheet_visible(rig, T_cam_sheet, X, uvs, margin: float = 12.0) -> bool:
+    """In front of the cameras, printed face towards them, inside both images."""
+    if np.any(X[:, 2] < 0.2) or T_cam_sheet[:3, 2] @ T_cam_sheet[:3, 3] <= 0:
+        return False
+    for cam, uv in zip((rig.left, rig.right), uvs, strict=True):
+        w, h = cam.image_size
+        if np.any(uv < margin) or np.any(uv[:, 0] > w - margin) or np.any(uv[:, 1] > h - margin):
+            return False
+    return True

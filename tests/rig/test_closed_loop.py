@@ -131,35 +131,31 @@ class _Tip:
         T[:3, 3] = q[:3]
         return T
 
-    @staticmethod
-    def ik(goal, q_current=None):
-        from types import SimpleNamespace
 
-        return SimpleNamespace(q=np.r_[goal[:3, 3], 0.0, 0.0, 0.0], position_error=0.0)
+class _Arm:
+    """The arm as the loop moves it (``move``, ``cmd.stop``, ``cmd.q_reported``,
+    ``cmd.robot``): the tip goes exactly where it is sent and stays there (``q_true``)."""
+
+    def __init__(self, q):
+        self.q_true = np.asarray(q, float).copy()
+        self.cmd = _Cmd(self)
+
+    def move(self, goal, tolerance, what="goal"):  # the commander's move-and-confirm
+        self.q_true = np.r_[goal[:3, 3], 0.0, 0.0, 0.0]
 
 
 class _Cmd:
-    def __init__(self, sim):
-        self.sim = sim
+    robot = _Tip()
+
+    def __init__(self, arm):
+        self.arm = arm
 
     @property
     def q_reported(self):
-        return self.sim.q.copy()
+        return self.arm.q_true.copy()
 
     def stop(self):
         pass
-
-    def enable(self):
-        pass
-
-    def plan(self, q, mode="auto"):  # Arm.drive_to plans, enables, then streams
-        from types import SimpleNamespace
-
-        return SimpleNamespace(kind="line", q_goal=np.asarray(q, float).copy())
-
-    def stream(self, traj):
-        self.sim.q = traj.q_goal.copy()
-        return traj
 
 
 def _run_loop(monkeypatch, errors_mm, start_mm, sigma_open=0.5, sigma_closed=0.1):
@@ -169,22 +165,23 @@ def _run_loop(monkeypatch, errors_mm, start_mm, sigma_open=0.5, sigma_closed=0.1
     from types import SimpleNamespace
 
     import rig.mission.loop as loop_module
-    from rig.demo.arm import Arm
 
     looks = iter(np.asarray(errors_mm, float) / 1000)
+    arm = _Arm(np.r_[np.asarray(start_mm, float) / 1000, 0, 0, 0])
 
-    def observe(loop, k, tool_robot, q_reported, q_true):
-        return {"gap_base": -q_true[:3] + next(looks)}
+    def camera(k):  # a stand-in pair: the true tip, which the stand-in look measures
+        return arm.q_true[:3].copy(), 0.0
+
+    def observe(loop, k, tool_robot, q_reported, images):
+        return {"gap_base": -images + next(looks)}
 
     monkeypatch.setattr(loop_module, "observe_gap", observe)
     monkeypatch.setattr(loop_module, "predicted_tip_sigma", lambda *a: {
         "open_loop": {"norm": sigma_open}, "closed_loop": {"norm": sigma_closed}})
-    sim = SimpleNamespace(q=np.r_[np.asarray(start_mm, float) / 1000, 0, 0, 0], time=0.0)
-    arm = Arm(None, sim, _Cmd(sim))
-    loop = SimpleNamespace(tolerance=1e-4, max_corrections=3, max_step=0.01, rng=None)
-    q, steps, status, n, _ = loop_module.close_the_loop(loop, arm, _Tip(), 10, np.eye(4),
-                                                        sim.q.copy(), 1e-4, 0.0)
-    return q[:3] * 1000, status, n
+    loop = SimpleNamespace(tolerance=1e-4, max_corrections=3, max_step=0.01)
+    steps, status, n, _ = loop_module.close_the_loop(loop, arm, camera, 10, np.eye(4), 1e-4,
+                                                     0.0)
+    return arm.q_true[:3] * 1000, status, n
 
 
 def test_loop_converges_to_within_its_looks_error(monkeypatch):

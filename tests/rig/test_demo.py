@@ -469,7 +469,7 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
     the simulated drives' own states are read at every plan."""
     from functools import partialmethod
 
-    from guidance import commander, sim
+    from guidance import commander, route, sim
     from guidance.cia402 import DriveState
     from rig.demo import load_config
     from rig.demo.arm import connect_arm, release_arm
@@ -482,6 +482,7 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
         sim.SimulatedPuma560.__init__, sync_timeout=timeout))
     sims, enabled_at_plan = [], []
     start, plan = sim.SimulatedPuma560.start, commander.DriveCommander.plan
+    route_plan = route.plan_move
 
     def kept_start(self):
         sims.append(self)
@@ -493,8 +494,15 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
         time.sleep(1.25 * timeout)
         return plan(self, *a, **kw)
 
+    def slow_route_plan(*a, **kw):  # the route's planning (guidance.route), as slow
+        enabled_at_plan.append(sum(d.state == DriveState.OPERATION_ENABLED
+                                   for d in sims[-1].drives))
+        time.sleep(1.25 * timeout)
+        return route_plan(*a, **kw)
+
     monkeypatch.setattr(sim.SimulatedPuma560, "start", kept_start)
     monkeypatch.setattr(commander.DriveCommander, "plan", slow_plan)
+    monkeypatch.setattr(route, "plan_move", slow_route_plan)
 
     class NoRecording:
         def log_text(self, *a, **kw):
@@ -503,15 +511,17 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
     spec = load_config(small_demo_config(tmp_path, visits=6, count=2))
     rng = np.random.default_rng(5)
     scen = build_scenario(spec, rng)
-    arm = connect_arm(spec.robot, tmp_path)
+    arm = connect_arm(spec.robot, tmp_path, rng)
     try:
         reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
         goals = {k: T[:3, 3] for k, T in scen.T_base_targets.items()}
-        guided = guide_to_targets(spec.robot, arm, scen, goals, None, rng)
+        guided = guide_to_targets(spec.robot, arm, scen, goals)
     finally:
         release_arm(arm)
     assert reg.result.n_visits == 6 and not arm.cmd.emcy_log
-    assert len(enabled_at_plan) >= 6 + 6 + 2 + 1  # vetted visits, their moves, targets, home
+    # vetted visits, their moves, the targets (the first by the commander, the second by
+    # the route), home
+    assert len(enabled_at_plan) >= 6 + 6 + 2 + 1
     assert not any(enabled_at_plan), enabled_at_plan
     for m in guided.moves:  # the true targets as goals: only the arm's repeatability is left
         assert m.arrival_error < 1e-4 and m.tool_tip_error_mm < 0.1
@@ -558,17 +568,15 @@ def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_stra
     kept = robot.fk(q0)
     kept[:3, 3] = p
     assert path_option(robot, q0, kept, 0.01)[2] > 50.0  # the kept orientation: a quintic
-    legs, dev = open_loop_option(robot, q0, p, 0.01, cmd.check)
-    assert dev <= 1000 * PATH_TOLERANCE and [m for _, m in legs] == ["line", "line"]
-    # replay the legs as Arm.move_checked plans them and check the tip against the segment
-    from guidance.trajectory import plan_move
-
-    a, q, P = robot.fk(q0)[:3, 3], q0, []
-    for T, mode in legs:
-        q1 = robot.ik(T, q_current=q).q
-        P.append(robot.fk_batch(plan_move(robot, q, q1, 0.01, mode=mode).q)[:, :3, 3])
-        q = q1
-    P = np.vstack(P)
+    plans, dev = open_loop_option(robot, q0, p, 0.01, cmd.check)
+    assert dev <= 1000 * PATH_TOLERANCE and [m.trajectory.kind for m in plans] == ["line",
+                                                                                 "line"]
+    # the plans are moved as they are (DriveCommander.move_to_goal with plan=): each from
+    # where the one before ends; the planned tool tip against the segment
+    np.testing.assert_array_equal(plans[0].q_start, q0)
+    np.testing.assert_allclose(plans[1].q_start, plans[0].trajectory.q[-1], atol=1e-12)
+    a, q = robot.fk(q0)[:3, 3], plans[-1].trajectory.q[-1]
+    P = np.vstack([robot.fk_batch(m.trajectory.q)[:, :3, 3] for m in plans])
     u = (p - a) / np.linalg.norm(p - a)
     s = np.clip((P - a) @ u, 0.0, np.linalg.norm(p - a))
     assert np.linalg.norm(P - a - s[:, None] * u, axis=1).max() < 1e-3
