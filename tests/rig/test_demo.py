@@ -581,3 +581,83 @@ def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_stra
     s = np.clip((P - a) @ u, 0.0, np.linalg.norm(p - a))
     assert np.linalg.norm(P - a - s[:, None] * u, axis=1).max() < 1e-3
     np.testing.assert_allclose(robot.fk(q)[:3, 3], p, atol=1e-6)
+
+
+def test_each_goal_of_the_guidance_stage_is_solved_once_and_its_path_checked_once(
+        tmp_path, monkeypatch):
+    """As ``rig guide``'s trip (tests/guidance/test_guidance_can.py), the demo's guidance
+    stage, closed loop on: per target, the goal of every move it makes is solved by IK once
+    (``Puma560.ik`` from the joints the move starts at) and its path checked once
+    (``check_path``), however many poses and routes were weighed before it (each weighed
+    goal solved once from a given start, each weighed path checked at most once); every
+    path streamed was checked exactly once."""
+    from collections import Counter
+
+    from guidance import DriveCommander, Puma560, commander
+    from rig.demo import load_config
+    from rig.demo.arm import connect_arm, release_arm
+    from rig.demo.camera import closed_loop_setup
+    from rig.demo.guidance import guide_to_targets
+    from rig.demo.registration import register_with_marker
+    from rig.demo.targets import locate_targets
+    from rig.synth.scenario import build_scenario
+
+    class NoRecording:
+        def log_text(self, *a, **kw):
+            pass
+
+    spec = load_config(small_demo_config(tmp_path, visits=6, count=3))
+    rng = np.random.default_rng(spec.seed)
+    scen = build_scenario(spec, rng)
+    arm = connect_arm(spec.robot, tmp_path, rng)
+    try:
+        reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
+        seen = locate_targets(spec.targets.image_noise, tmp_path, scen, scen.rig,
+                              reg.result.T_base_cam, rng, NoRecording())
+        loop, scene = closed_loop_setup(spec.closed_loop, spec.targets.image_noise, scen,
+                                        scen.rig, reg.result, seen, rng)
+
+        solved, checked, streamed, reports = Counter(), Counter(), [], []
+        ik, check = Puma560.ik, commander.check_path
+        stream, move = DriveCommander.stream, DriveCommander.move_to_goal
+
+        def key(goal, q):
+            return np.asarray(goal, float).tobytes(), np.asarray(q, float).tobytes()
+
+        def counted_ik(self, goal, q_current=None, **kw):
+            solved[key(goal, q_current)] += 1
+            return ik(self, goal, q_current, **kw)
+
+        def counted_check(robot, traj, *a, **kw):
+            checked[np.asarray(traj.q).tobytes()] += 1
+            return check(robot, traj, *a, **kw)
+
+        def kept_stream(self, traj, **kw):
+            streamed.append(np.asarray(traj.q).tobytes())
+            return stream(self, traj, **kw)
+
+        def kept_move(self, *a, **kw):
+            reports.append(move(self, *a, **kw))
+            return reports[-1]
+
+        monkeypatch.setattr(Puma560, "ik", counted_ik)
+        monkeypatch.setattr(commander, "check_path", counted_check)
+        monkeypatch.setattr(DriveCommander, "stream", kept_stream)
+        monkeypatch.setattr(DriveCommander, "move_to_goal", kept_move)
+        guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, scene)
+    finally:
+        release_arm(arm)
+    assert [m.target for m in guided.moves] == list(seen.base) and len(seen.base) == 3
+    assert sum(m.corrections for m in guided.moves) >= 1  # the loop moved too
+    assert max(solved.values()) == 1, [n for n in solved.values() if n > 1]
+    assert max(checked.values()) == 1, [n for n in checked.values() if n > 1]
+    assert len(streamed) == len(reports) + 1  # every move and the way home
+    assert all(checked[q] == 1 for q in streamed)
+    for target in seen.base:
+        mine = [r for r in reports if r.target == f"target {target}"
+                or r.target.startswith(f"target {target}, ")]
+        assert mine, target
+        for r in mine:
+            assert solved[key(r.goal, r.q_start)] == 1, r.target
+            assert checked[np.asarray(r.trajectory.q).tobytes()] == 1, r.target
+            assert r.arrival_error < spec.robot.arrival_tolerance
