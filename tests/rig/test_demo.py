@@ -443,12 +443,17 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
         calls.append((np.array(q_goal), np.array(q_start)))
         if len(calls) == 1:
             raise UnsafePath("refused for the test")
+        return ("path", len(calls))  # stands for the path planned and checked
+
+    def refuse_nothing(q_goal, q_start):
+        return None
 
     runs = []
-    for vet in (None, plan):
+    for vet in (refuse_nothing, plan):
         rng = np.random.default_rng(5)
         scen = build_scenario(spec, rng)
-        runs.append(np.array(plan_visits(spec.registration, arm, scen, rng, arm.qn, plan=vet)))
+        visits = plan_visits(spec.registration, arm, scen, rng, arm.qn, vet)
+        runs.append(np.array([v.ik.q for v in visits]))
     free, vetted = runs
     n = spec.registration.visits
     assert len(vetted) == len(free) == n == len(calls) - 1
@@ -457,6 +462,9 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
     starts = np.vstack([arm.qn, vetted[:-1]])  # each kept visit vetted from the previous
     assert np.allclose([c[0] for c in calls[1:]], vetted)
     assert np.allclose([c[1] for c in calls[1:]], starts)
+    # each visit moves along the path planned for it, from where the one before ends
+    assert [v.trajectory for v in visits] == [("path", i) for i in range(2, n + 2)]
+    assert np.allclose([v.q_start for v in visits], starts)
 
 
 def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
@@ -494,7 +502,10 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
         time.sleep(1.25 * timeout)
         return plan(self, *a, **kw)
 
+    routes = [0]
+
     def slow_route_plan(*a, **kw):  # the route's planning (guidance.route), as slow
+        routes[0] += 1
         enabled_at_plan.append(sum(d.state == DriveState.OPERATION_ENABLED
                                    for d in sims[-1].drives))
         time.sleep(1.25 * timeout)
@@ -519,9 +530,9 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
     finally:
         release_arm(arm)
     assert reg.result.n_visits == 6 and not arm.cmd.emcy_log
-    # vetted visits, their moves, the targets (the first by the commander, the second by
-    # the route), home
-    assert len(enabled_at_plan) >= 6 + 6 + 2 + 1
+    # the commander's: each visit's path, planned once as it is vetted, the first target,
+    # home; the route's: the second target's (one or more weighed)
+    assert len(enabled_at_plan) - routes[0] == 6 + 1 + 1 and routes[0] >= 1
     assert not any(enabled_at_plan), enabled_at_plan
     for m in guided.moves:  # the true targets as goals: only the arm's repeatability is left
         assert m.arrival_error < 1e-4 and m.tool_tip_error_mm < 0.1
@@ -583,14 +594,14 @@ def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_stra
     np.testing.assert_allclose(robot.fk(q)[:3, 3], p, atol=1e-6)
 
 
-def test_each_goal_of_the_guidance_stage_is_solved_once_and_its_path_checked_once(
-        tmp_path, monkeypatch):
-    """As ``rig guide``'s trip (tests/guidance/test_guidance_can.py), the demo's guidance
-    stage, closed loop on: per target, the goal of every move it makes is solved by IK once
-    (``Puma560.ik`` from the joints the move starts at) and its path checked once
-    (``check_path``), however many poses and routes were weighed before it (each weighed
-    goal solved once from a given start, each weighed path checked at most once); every
-    path streamed was checked exactly once."""
+def test_each_goal_of_the_demo_is_solved_once_and_its_path_checked_once(tmp_path,
+                                                                         monkeypatch):
+    """As ``rig guide``'s trip (tests/guidance/test_guidance_can.py), the demo's
+    registration and guidance stages, closed loop on: per visit and per target, the goal
+    of every move is solved by IK once (``Puma560.ik`` from the joints the move starts at)
+    and its path checked once (``check_path``), however many poses and routes were weighed
+    before it (each weighed goal solved once from a given start, each weighed path checked
+    at most once); every path streamed was checked exactly once."""
     from collections import Counter
 
     from guidance import DriveCommander, Puma560, commander
@@ -611,12 +622,6 @@ def test_each_goal_of_the_guidance_stage_is_solved_once_and_its_path_checked_onc
     scen = build_scenario(spec, rng)
     arm = connect_arm(spec.robot, tmp_path, rng)
     try:
-        reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
-        seen = locate_targets(spec.targets.image_noise, tmp_path, scen, scen.rig,
-                              reg.result.T_base_cam, rng, NoRecording())
-        loop, scene = closed_loop_setup(spec.closed_loop, spec.targets.image_noise, scen,
-                                        scen.rig, reg.result, seen, rng)
-
         solved, checked, streamed, reports = Counter(), Counter(), [], []
         ik, check = Puma560.ik, commander.check_path
         stream, move = DriveCommander.stream, DriveCommander.move_to_goal
@@ -644,6 +649,11 @@ def test_each_goal_of_the_guidance_stage_is_solved_once_and_its_path_checked_onc
         monkeypatch.setattr(commander, "check_path", counted_check)
         monkeypatch.setattr(DriveCommander, "stream", kept_stream)
         monkeypatch.setattr(DriveCommander, "move_to_goal", kept_move)
+        reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
+        seen = locate_targets(spec.targets.image_noise, tmp_path, scen, scen.rig,
+                              reg.result.T_base_cam, rng, NoRecording())
+        loop, scene = closed_loop_setup(spec.closed_loop, spec.targets.image_noise, scen,
+                                        scen.rig, reg.result, seen, rng)
         guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, scene)
     finally:
         release_arm(arm)
@@ -653,6 +663,11 @@ def test_each_goal_of_the_guidance_stage_is_solved_once_and_its_path_checked_onc
     assert max(checked.values()) == 1, [n for n in checked.values() if n > 1]
     assert len(streamed) == len(reports) + 1  # every move and the way home
     assert all(checked[q] == 1 for q in streamed)
+    visits = [r for r in reports if r.target.startswith("visit ")]
+    assert len(visits) == 6  # the registration's too: each path checked as it was planned
+    for r in visits:
+        assert solved[key(r.goal, r.q_start)] == 1, r.target
+        assert checked[np.asarray(r.trajectory.q).tobytes()] == 1, r.target
     for target in seen.base:
         mine = [r for r in reports if r.target == f"target {target}"
                 or r.target.startswith(f"target {target}, ")]
