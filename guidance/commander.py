@@ -680,10 +680,13 @@ class DriveCommander:
         traj = self.plan(ik.q, q_start=q0, margin=margin, mode=mode)
         return MovePlan(np.array(goal, float), ik, traj, q0.copy())
 
-    def drive_to(self, q_goal, *, margin: float = 0.9, mode: str = "auto",
-                 settle_cycles: int = 20, joint_tolerance: float = 1e-5) -> JointTrajectory:
+    def drive_to(self, q_goal=None, *, trajectory: JointTrajectory | None = None,
+                 margin: float = 0.9, mode: str = "auto", settle_cycles: int = 20,
+                 joint_tolerance: float = 1e-5) -> JointTrajectory:
         """Bring the drives to rest, plan and check the path to ``q_goal`` (6,) (rad) from
-        the joints they report, then enable them and stream it (:meth:`stream`).
+        the joints they report (or take ``trajectory``, planned and checked already by
+        :meth:`plan` from those joints: not planned nor checked again), then enable them
+        and stream it (:meth:`stream`).
 
         Enabled drives fault (EMCY 0x8700) when no SYNC comes for their watchdog's second,
         and planning (the path, its collision check) can take that long on a loaded
@@ -691,7 +694,7 @@ class DriveCommander:
         planned while they hold still and streamed unchanged.
         """
         self.stop()
-        traj = self.plan(q_goal, margin=margin, mode=mode)
+        traj = self.plan(q_goal, margin=margin, mode=mode) if trajectory is None else trajectory
         self.enable()
         return self.stream(traj, settle_cycles=settle_cycles, joint_tolerance=joint_tolerance)
 

@@ -16,7 +16,7 @@ from rig.synth.scenario import render_pair, sheet_pose
 from rig.targets.sheets import sheet_pixels, sheet_visible
 
 if TYPE_CHECKING:
-    from guidance import MovePlan, RegistrationResult
+    from guidance import RegistrationResult
     from rig.demo.arm import Arm
     from rig.demo.spec import DemoSpec, RegistrationSpec
     from rig.synth.scenario import Scenario
@@ -58,13 +58,17 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
     from rig.targets.sheets import detect_targets
 
     arm.cmd.stop()  # hold still while the visits are planned (see DriveCommander.drive_to)
-    visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported,
-                         arm.cmd.plan)
+    paths = []  # each visit's path as the commander planned and checked it when vetting it
+
+    def plan(q_goal, q_start):
+        paths.append(arm.cmd.plan(q_goal, q_start=q_start))
+
+    visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported, plan)
     q_rep, q_true, t_visit = [], [], []
-    for i, visit in enumerate(visits):  # along the paths checked as they were planned
-        arm.move(plan=visit, tolerance=spec.robot.arrival_tolerance, what=f"visit {i}")
+    for _, path in zip(visits, paths, strict=True):
+        arm.cmd.drive_to(trajectory=path)  # not planned nor checked again
         q_rep.append(arm.cmd.q_reported.copy())
-        q_true.append(arm.q_true)
+        q_true.append(arm.settle())
         t_visit.append(arm.sim.time)
     arm.cmd.stop()  # hold still (quick stop) while the vision runs
     reg_dir = out / "registration"
@@ -98,19 +102,16 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
 
 
 def plan_visits(spec: RegistrationSpec, robot, scen: Scenario, rng, q_now,
-                plan) -> list[MovePlan]:
-    """The marker's visits: moves of the bare arm ``robot`` to flange poses at which the
-    flange marker faces the rig, diverse in orientation, each from the joints the one
-    before ends at (the first from ``q_now`` (6,), rad).
+                plan=None) -> list[np.ndarray]:
+    """Joint vectors at which the flange marker faces the rig, diverse in orientation.
 
-    ``plan(q_goal, q_start=...)`` (the commander's, which checks the path) plans the move
+    ``plan(q_goal, q_start=...)`` (the commander's, which checks the path) vets the move
     from the previous visit: a visit whose path the check refuses is drawn again rather
     than failing the run when the arm gets there (a link of the arm in the pedestal's
     keep-out, found only by the commander's check of the move, would stop the run); the
-    path it returns is the one moved (:meth:`guidance.DriveCommander.move_to_goal` with
-    ``plan``: not planned nor checked again).
+    calls that return are those of the visits kept, in order.
     """
-    from guidance import BranchChange, ForbiddenGoal, MovePlan, Unreachable, UnsafePath
+    from guidance import BranchChange, ForbiddenGoal, Unreachable, UnsafePath
 
     n, lo, hi, tilt = spec.visits, spec.region_min, spec.region_max, spec.max_tilt_deg
     T_fm = np.eye(4)
@@ -130,15 +131,15 @@ def plan_visits(spec: RegistrationSpec, robot, scen: Scenario, rng, q_now,
         if not sheet_visible(scen.rig, T_cam_marker,
                              *sheet_pixels(scen.rig, T_cam_marker, scen.layout)):
             continue
-        T_goal = T_bm @ invert_transform(T_fm)  # T_base_flange
         try:
-            sol = robot.ik(T_goal, q_current=q)
+            sol = robot.ik(T_bm @ invert_transform(T_fm), q_current=q)
         except (Unreachable, ForbiddenGoal):
             continue
-        try:
-            traj = plan(sol.q, q_start=q)
-        except (UnsafePath, BranchChange):
-            continue
-        out.append(MovePlan(T_goal, sol, traj, q))
+        if plan is not None:
+            try:
+                plan(sol.q, q_start=q)
+            except (UnsafePath, BranchChange):
+                continue
         q = sol.q
+        out.append(q)
     return out

@@ -443,17 +443,12 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
         calls.append((np.array(q_goal), np.array(q_start)))
         if len(calls) == 1:
             raise UnsafePath("refused for the test")
-        return ("path", len(calls))  # stands for the path planned and checked
-
-    def refuse_nothing(q_goal, q_start):
-        return None
 
     runs = []
-    for vet in (refuse_nothing, plan):
+    for vet in (None, plan):
         rng = np.random.default_rng(5)
         scen = build_scenario(spec, rng)
-        visits = plan_visits(spec.registration, arm, scen, rng, arm.qn, vet)
-        runs.append(np.array([v.ik.q for v in visits]))
+        runs.append(np.array(plan_visits(spec.registration, arm, scen, rng, arm.qn, plan=vet)))
     free, vetted = runs
     n = spec.registration.visits
     assert len(vetted) == len(free) == n == len(calls) - 1
@@ -462,9 +457,6 @@ def test_a_visit_whose_path_is_refused_is_drawn_again():
     starts = np.vstack([arm.qn, vetted[:-1]])  # each kept visit vetted from the previous
     assert np.allclose([c[0] for c in calls[1:]], vetted)
     assert np.allclose([c[1] for c in calls[1:]], starts)
-    # each visit moves along the path planned for it, from where the one before ends
-    assert [v.trajectory for v in visits] == [("path", i) for i in range(2, n + 2)]
-    assert np.allclose([v.q_start for v in visits], starts)
 
 
 def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
@@ -661,13 +653,10 @@ def test_each_goal_of_the_demo_is_solved_once_and_its_path_checked_once(tmp_path
     assert sum(m.corrections for m in guided.moves) >= 1  # the loop moved too
     assert max(solved.values()) == 1, [n for n in solved.values() if n > 1]
     assert max(checked.values()) == 1, [n for n in checked.values() if n > 1]
-    assert len(streamed) == len(reports) + 1  # every move and the way home
+    # the registration's visits (each path checked as it was vetted), every move to a
+    # target and the way home
+    assert len(streamed) == 6 + len(reports) + 1
     assert all(checked[q] == 1 for q in streamed)
-    visits = [r for r in reports if r.target.startswith("visit ")]
-    assert len(visits) == 6  # the registration's too: each path checked as it was planned
-    for r in visits:
-        assert solved[key(r.goal, r.q_start)] == 1, r.target
-        assert checked[np.asarray(r.trajectory.q).tobytes()] == 1, r.target
     for target in seen.base:
         mine = [r for r in reports if r.target == f"target {target}"
                 or r.target.startswith(f"target {target}, ")]
