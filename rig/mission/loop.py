@@ -4,7 +4,7 @@ marker beside the target, what the rig then measures, the corrections, and the p
 :mod:`rig.mission.accuracy` for the covariances).
 
 The loop takes observations, not a scene: a ``camera(k)`` gives the rig's stereo pair as it
-is taken (the demo's renders the true scene, :class:`rig.demo.camera.TrueRigCamera`), and
+is taken (the demo renders the true scene, :meth:`rig.demo.camera.TrueScene.render`), and
 the arm is moved through the ``arm`` given (``arm.move``, the commander's move-and-confirm;
 ``arm.cmd.stop``, ``arm.cmd.q_reported``: :class:`rig.demo.arm.Arm`).
 Frames: ``T_a_b`` maps b into a; base frame unless stated; metres, radians, pixels.

@@ -2,8 +2,8 @@
 
 Each capsule joins two joint origins of the Pinocchio model (``guidance.Puma560``) at the
 arm's joints, with a radius close to the URDF's link cylinders; the tool (a probe from the
-flange to the tool tip) and the stalk of the tool marker (:mod:`rig.closed_loop`) are thin
-capsules too.  Base frame, metres.
+flange to the tool tip) and the stalk of the tool marker (:mod:`rig.mission.closed_loop`)
+are thin capsules too.  Base frame, metres.
 """
 
 from __future__ import annotations

@@ -312,3 +312,30 @@ def test_stream_refuses_a_trajectory_that_does_not_start_at_the_arm(robot):
             assert sim.cycles == n
         finally:
             c.close()
+
+
+def test_a_route_planned_before_the_arm_moved_is_planned_again_from_where_it_is():
+    """``guidance.route.replanned``: the moves of a route weighed from joints the arm has
+    left (seed 777's two straight tool lines, turn then move) are made again from where it
+    is, each from where the one before ends, of the same kinds, checked, to the same
+    goals; the goals' tool frames are the truth (the DH product of ``dh_truth``)."""
+    from guidance.route import open_loop_option, replanned
+
+    robot = Puma560(tool=tool(0.10), safe_workspace=SafeWorkspace(z_min=0.05))
+    q0 = np.array([1.146508, 0.589557, -3.907458, 0.605842, 1.018742, 4.592136])
+    p = np.array([0.38573453389177126, -0.2391879520681237, 0.3298873311670424])
+    cmd = DriveCommander(robot, {"interface": "virtual", "channel": "unused"})  # never opened
+    plans, _ = open_loop_option(robot, q0, p, 0.01, cmd.check)
+    assert [m.trajectory.kind for m in plans] == ["line", "line"]
+    q1 = q0 + np.array([0.01, -0.01, 0.005, 0.0, 0.01, -0.01])  # the arm moved meanwhile
+    checked = []
+    again = replanned(robot, plans, q1, 0.01, lambda traj: checked.append(traj))
+    assert [m.trajectory.kind for m in again] == ["line", "line"]
+    assert [id(t) for t in checked] == [id(m.trajectory) for m in again]
+    np.testing.assert_array_equal(again[0].trajectory.q[0], q1)
+    np.testing.assert_array_equal(again[0].q_start, q1)
+    np.testing.assert_allclose(again[1].trajectory.q[0], again[0].trajectory.q[-1], atol=1e-12)
+    for old, new in zip(plans, again, strict=True):
+        np.testing.assert_array_equal(new.goal, old.goal)
+        T = fk_dh(new.trajectory.q[-1]) @ tool(0.10)
+        np.testing.assert_allclose(T, new.goal, atol=1e-6)
