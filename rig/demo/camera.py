@@ -87,7 +87,7 @@ def closed_loop_setup(spec: ClosedLoopSpec | None, noise: float, scen: Scenario,
     # behind its face, so that the sheet hides its end)
     stalk = np.array([[0.0, 0.0, -0.04], [p[0], p[1], -0.04], p + 0.01 * T_tool_marker[:3, 2]])
     T_cam_base = invert_transform(scen.T_base_cam)
-    setup = LoopSetup(rig, reg, seen, scen.layout, spec.tool_marker_id, T_tool_marker,
+    setup = LoopSetup(rig, reg, seen.found, scen.layout, spec.tool_marker_id, T_tool_marker,
                       spec.tolerance, spec.max_corrections, spec.max_step, link_capsules)
     scene = TrueScene(scen, spec.tool_marker_id, T_tool_marker, stalk, spec.supersample, noise,
                       rng, [(T_cam_base @ T, scen.layout.texture(k), scen.layout.outline()[:, :2])

@@ -6,7 +6,8 @@ marker beside the target, what the rig then measures, the corrections, and the p
 The loop takes observations, not a scene: a ``camera(k)`` gives the rig's stereo pair as it
 is taken (the demo renders the true scene, :meth:`rig.demo.camera.TrueScene.render`), and
 the arm is moved through the ``arm`` given (``arm.move``, the commander's move-and-confirm;
-``arm.cmd.stop``, ``arm.cmd.q_reported``: :class:`rig.demo.arm.Arm`).
+``arm.cmd``, the :class:`guidance.DriveCommander`: ``stop``, ``q_reported``, ``robot``; the
+demo's is :class:`rig.demo.arm.Arm`).
 Frames: ``T_a_b`` maps b into a; base frame unless stated; metres, radians, pixels.
 """
 
@@ -24,8 +25,6 @@ from rig.targets.sheets import image_boxes, overlap, sheet_pixels, sheet_visible
 
 if TYPE_CHECKING:
     from guidance import RegistrationResult
-    from rig.demo.arm import Arm
-    from rig.demo.targets import TargetsSeen
     from rig.targets.sheets import TargetLayout
 
 
@@ -33,8 +32,9 @@ if TYPE_CHECKING:
 class LoopSetup:
     """What the closed loop needs (:mod:`rig.mission.closed_loop`), none of it ground truth.
 
-    ``rig`` is the calibrated rig, ``reg`` the registration, ``seen`` the targets' sightings
-    and ``layout`` their sheets; ``marker_id`` names the tool marker, ``T_tool_marker`` its
+    ``rig`` is the calibrated rig, ``reg`` the registration, ``found`` the targets'
+    sightings (:class:`rig.stereo.targets.TriangulatedTarget` by id, left camera frame) and
+    ``layout`` their sheets; ``marker_id`` names the tool marker, ``T_tool_marker`` its
     sheet in the tool frame; ``tolerance``, ``max_step`` (m), ``max_corrections``;
     ``link_capsules(robot, q)`` the arm's links at joints ``q`` (6,) as capsules ``(A, B,
     radius)`` ((N, 3), (N, 3), (N,); base frame, m), by which :func:`facing_goals` judges
@@ -43,7 +43,7 @@ class LoopSetup:
 
     rig: object
     reg: RegistrationResult
-    seen: TargetsSeen
+    found: dict
     layout: TargetLayout
     marker_id: int
     T_tool_marker: np.ndarray
@@ -106,7 +106,7 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
     T_base_cam = loop.reg.T_base_cam
     T_cam_base = invert_transform(T_base_cam)
     layout = loop.layout
-    found = loop.seen.found
+    found = loop.found
     boxes = {j: _found_sheet_boxes(t, layout) for j, t in found.items()}
     turns = np.deg2rad(np.arange(0, 360, 45))
     cands = []
@@ -131,7 +131,7 @@ def facing_goals(loop: LoopSetup, k: int, p_base: np.ndarray, tool_robot, q_now)
         A, B, r = loop.link_capsules(tool_robot, ik.q)
         caps = (A @ T_cam_base[:3, :3].T + T_cam_base[:3, 3],
                 B @ T_cam_base[:3, :3].T + T_cam_base[:3, 3], r)
-        depth = min(X[:, 2].min(), loop.seen.found[k].X_left[2] - 0.07)
+        depth = min(X[:, 2].min(), found[k].X_left[2] - 0.07)
         if _hidden_by_arm(loop.rig, caps, [box, boxes[k]], depth):
             continue
         over = [j for j, b in boxes.items() if j != k and overlap(box, b)]
@@ -177,7 +177,7 @@ def observe_gap(loop: LoopSetup, k: int, tool_robot, q_reported, images) -> dict
     return obs
 
 
-def close_the_loop(loop: LoopSetup, arm: Arm, camera: Callable, k: int, T_goal, tol: float,
+def close_the_loop(loop: LoopSetup, arm, camera: Callable, k: int, T_goal, tol: float,
                    sigma_q: float):
     """Observe the gap at target ``k`` and move to close it until it is ≤ ``loop.tolerance``
     or ``loop.max_corrections`` moves are made (then one last look measures what is left).
@@ -283,7 +283,7 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
 
     if loop is None:
         return {}
-    found, reg = loop.seen.found, loop.reg
+    found, reg = loop.found, loop.reg
     R = reg.T_base_cam[:3, :3]
     cov_arm = repeatability_covariance(tool_robot, q, sigma_q)
     s_open = pixel_sigma_from_residuals([t.reprojection_error for t in found.values()],
