@@ -12,7 +12,8 @@ import numpy as np
 
 from calibration.poses import invert_transform
 from rig.io.atomic import write_image
-from rig.synth.scenario import render_pair, sheet_pixels, sheet_pose, sheet_visible
+from rig.synth.scenario import render_pair, sheet_pose
+from rig.targets.sheets import sheet_pixels, sheet_visible
 
 if TYPE_CHECKING:
     from guidance import RegistrationResult
@@ -56,14 +57,18 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
     from rig.stereo.targets import triangulate_targets
     from rig.targets.sheets import detect_targets
 
-    arm.cmd.stop()  # hold still while the visits are planned (see Arm.drive_to)
-    visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported,
-                         plan=arm.cmd.plan)
+    arm.cmd.stop()  # hold still while the visits are planned (see DriveCommander.drive_to)
+    paths = []  # each visit's path as the commander planned and checked it when vetting it
+
+    def plan(q_goal, q_start):
+        paths.append(arm.cmd.plan(q_goal, q_start=q_start))
+
+    visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported, plan)
     q_rep, q_true, t_visit = [], [], []
-    for q in visits:
-        arm.drive_to(q)
+    for _, path in zip(visits, paths, strict=True):
+        arm.cmd.drive_to(trajectory=path)  # not planned nor checked again
         q_rep.append(arm.cmd.q_reported.copy())
-        q_true.append(arm.settle(spec.robot.repeatability, rng))
+        q_true.append(arm.settle())
         t_visit.append(arm.sim.time)
     arm.cmd.stop()  # hold still (quick stop) while the vision runs
     reg_dir = out / "registration"
@@ -103,7 +108,8 @@ def plan_visits(spec: RegistrationSpec, robot, scen: Scenario, rng, q_now,
     ``plan(q_goal, q_start=...)`` (the commander's, which checks the path) vets the move
     from the previous visit: a visit whose path the check refuses is drawn again rather
     than failing the run when the arm gets there (a link of the arm in the pedestal's
-    keep-out, found only by the commander's check of the move, would stop the run).
+    keep-out, found only by the commander's check of the move, would stop the run); the
+    calls that return are those of the visits kept, in order.
     """
     from guidance import BranchChange, ForbiddenGoal, Unreachable, UnsafePath
 

@@ -469,7 +469,7 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
     the simulated drives' own states are read at every plan."""
     from functools import partialmethod
 
-    from guidance import commander, sim
+    from guidance import commander, route, sim
     from guidance.cia402 import DriveState
     from rig.demo import load_config
     from rig.demo.arm import connect_arm, release_arm
@@ -482,6 +482,7 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
         sim.SimulatedPuma560.__init__, sync_timeout=timeout))
     sims, enabled_at_plan = [], []
     start, plan = sim.SimulatedPuma560.start, commander.DriveCommander.plan
+    route_plan = route.plan_move
 
     def kept_start(self):
         sims.append(self)
@@ -493,8 +494,18 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
         time.sleep(1.25 * timeout)
         return plan(self, *a, **kw)
 
+    routes = [0]
+
+    def slow_route_plan(*a, **kw):  # the route's planning (guidance.route), as slow
+        routes[0] += 1
+        enabled_at_plan.append(sum(d.state == DriveState.OPERATION_ENABLED
+                                   for d in sims[-1].drives))
+        time.sleep(1.25 * timeout)
+        return route_plan(*a, **kw)
+
     monkeypatch.setattr(sim.SimulatedPuma560, "start", kept_start)
     monkeypatch.setattr(commander.DriveCommander, "plan", slow_plan)
+    monkeypatch.setattr(route, "plan_move", slow_route_plan)
 
     class NoRecording:
         def log_text(self, *a, **kw):
@@ -503,15 +514,17 @@ def test_the_drives_hold_still_while_the_demo_plans(tmp_path, monkeypatch):
     spec = load_config(small_demo_config(tmp_path, visits=6, count=2))
     rng = np.random.default_rng(5)
     scen = build_scenario(spec, rng)
-    arm = connect_arm(spec.robot, tmp_path)
+    arm = connect_arm(spec.robot, tmp_path, rng)
     try:
         reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
         goals = {k: T[:3, 3] for k, T in scen.T_base_targets.items()}
-        guided = guide_to_targets(spec.robot, arm, scen, goals, None, rng)
+        guided = guide_to_targets(spec.robot, arm, scen, goals)
     finally:
         release_arm(arm)
     assert reg.result.n_visits == 6 and not arm.cmd.emcy_log
-    assert len(enabled_at_plan) >= 6 + 6 + 2 + 1  # vetted visits, their moves, targets, home
+    # the commander's: each visit's path, planned once as it is vetted, the first target,
+    # home; the route's: the second target's (one or more weighed)
+    assert len(enabled_at_plan) - routes[0] == 6 + 1 + 1 and routes[0] >= 1
     assert not any(enabled_at_plan), enabled_at_plan
     for m in guided.moves:  # the true targets as goals: only the arm's repeatability is left
         assert m.arrival_error < 1e-4 and m.tool_tip_error_mm < 0.1
@@ -558,18 +571,97 @@ def test_open_loop_move_turns_the_tool_where_the_kept_orientation_cannot_go_stra
     kept = robot.fk(q0)
     kept[:3, 3] = p
     assert path_option(robot, q0, kept, 0.01)[2] > 50.0  # the kept orientation: a quintic
-    legs, dev = open_loop_option(robot, q0, p, 0.01, cmd.check)
-    assert dev <= 1000 * PATH_TOLERANCE and [m for _, m in legs] == ["line", "line"]
-    # replay the legs as Arm.move_checked plans them and check the tip against the segment
-    from guidance.trajectory import plan_move
-
-    a, q, P = robot.fk(q0)[:3, 3], q0, []
-    for T, mode in legs:
-        q1 = robot.ik(T, q_current=q).q
-        P.append(robot.fk_batch(plan_move(robot, q, q1, 0.01, mode=mode).q)[:, :3, 3])
-        q = q1
-    P = np.vstack(P)
+    plans, dev = open_loop_option(robot, q0, p, 0.01, cmd.check)
+    assert dev <= 1000 * PATH_TOLERANCE and [m.trajectory.kind for m in plans] == ["line",
+                                                                                 "line"]
+    # the plans are moved as they are (DriveCommander.move_to_goal with plan=): each from
+    # where the one before ends; the planned tool tip against the segment
+    np.testing.assert_array_equal(plans[0].q_start, q0)
+    np.testing.assert_allclose(plans[1].q_start, plans[0].trajectory.q[-1], atol=1e-12)
+    a, q = robot.fk(q0)[:3, 3], plans[-1].trajectory.q[-1]
+    P = np.vstack([robot.fk_batch(m.trajectory.q)[:, :3, 3] for m in plans])
     u = (p - a) / np.linalg.norm(p - a)
     s = np.clip((P - a) @ u, 0.0, np.linalg.norm(p - a))
     assert np.linalg.norm(P - a - s[:, None] * u, axis=1).max() < 1e-3
     np.testing.assert_allclose(robot.fk(q)[:3, 3], p, atol=1e-6)
+
+
+def test_each_goal_of_the_demo_is_solved_once_and_its_path_checked_once(tmp_path,
+                                                                         monkeypatch):
+    """As ``rig guide``'s trip (tests/guidance/test_guidance_can.py), the demo's
+    registration and guidance stages, closed loop on: per visit and per target, the goal
+    of every move is solved by IK once (``Puma560.ik`` from the joints the move starts at)
+    and its path checked once (``check_path``), however many poses and routes were weighed
+    before it (each weighed goal solved once from a given start, each weighed path checked
+    at most once); every path streamed was checked exactly once."""
+    from collections import Counter
+
+    from guidance import DriveCommander, Puma560, commander
+    from rig.demo import load_config
+    from rig.demo.arm import connect_arm, release_arm
+    from rig.demo.camera import closed_loop_setup
+    from rig.demo.guidance import guide_to_targets
+    from rig.demo.registration import register_with_marker
+    from rig.demo.targets import locate_targets
+    from rig.synth.scenario import build_scenario
+
+    class NoRecording:
+        def log_text(self, *a, **kw):
+            pass
+
+    spec = load_config(small_demo_config(tmp_path, visits=6, count=3))
+    rng = np.random.default_rng(spec.seed)
+    scen = build_scenario(spec, rng)
+    arm = connect_arm(spec.robot, tmp_path, rng)
+    try:
+        solved, checked, streamed, reports = Counter(), Counter(), [], []
+        ik, check = Puma560.ik, commander.check_path
+        stream, move = DriveCommander.stream, DriveCommander.move_to_goal
+
+        def key(goal, q):
+            return np.asarray(goal, float).tobytes(), np.asarray(q, float).tobytes()
+
+        def counted_ik(self, goal, q_current=None, **kw):
+            solved[key(goal, q_current)] += 1
+            return ik(self, goal, q_current, **kw)
+
+        def counted_check(robot, traj, *a, **kw):
+            checked[np.asarray(traj.q).tobytes()] += 1
+            return check(robot, traj, *a, **kw)
+
+        def kept_stream(self, traj, **kw):
+            streamed.append(np.asarray(traj.q).tobytes())
+            return stream(self, traj, **kw)
+
+        def kept_move(self, *a, **kw):
+            reports.append(move(self, *a, **kw))
+            return reports[-1]
+
+        monkeypatch.setattr(Puma560, "ik", counted_ik)
+        monkeypatch.setattr(commander, "check_path", counted_check)
+        monkeypatch.setattr(DriveCommander, "stream", kept_stream)
+        monkeypatch.setattr(DriveCommander, "move_to_goal", kept_move)
+        reg = register_with_marker(spec, tmp_path, scen, scen.rig, arm, rng, NoRecording())
+        seen = locate_targets(spec.targets.image_noise, tmp_path, scen, scen.rig,
+                              reg.result.T_base_cam, rng, NoRecording())
+        loop, scene = closed_loop_setup(spec.closed_loop, spec.targets.image_noise, scen,
+                                        scen.rig, reg.result, seen, rng)
+        guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, scene)
+    finally:
+        release_arm(arm)
+    assert [m.target for m in guided.moves] == list(seen.base) and len(seen.base) == 3
+    assert sum(m.corrections for m in guided.moves) >= 1  # the loop moved too
+    assert max(solved.values()) == 1, [n for n in solved.values() if n > 1]
+    assert max(checked.values()) == 1, [n for n in checked.values() if n > 1]
+    # the registration's visits (each path checked as it was vetted), every move to a
+    # target and the way home
+    assert len(streamed) == 6 + len(reports) + 1
+    assert all(checked[q] == 1 for q in streamed)
+    for target in seen.base:
+        mine = [r for r in reports if r.target == f"target {target}"
+                or r.target.startswith(f"target {target}, ")]
+        assert mine, target
+        for r in mine:
+            assert solved[key(r.goal, r.q_start)] == 1, r.target
+            assert checked[np.asarray(r.trajectory.q).tobytes()] == 1, r.target
+            assert r.arrival_error < spec.robot.arrival_tolerance
