@@ -463,7 +463,7 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
     ``closed_loop/target``, the gap at ``closed_loop/gap``,
     its norm at ``plots/guidance/gap_mm``, and a line per observation in ``log/guidance``.
 
-    ``loop_steps``: per target, the observations of :func:`rig.demo.close_the_loop`
+    ``loop_steps``: per target, the observations of :func:`rig.mission.loop.close_the_loop`
     (dicts with ``t``, ``images`` and, when both sheets were seen, ``gap_base``,
     ``tip_base``, ``target_base``, m); ``moves``: the demo's moves (``target``,
     ``loop_status``, ``open_loop_error_mm``, ``tool_tip_error_mm``, ``corrections``,
