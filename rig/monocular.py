@@ -167,6 +167,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if det.drops is not None:  # every corner dropped and view rejected, with its reason
+        meta["detection"] = det.drops.to_dict()
     if selection is not None:
         meta["lens_selection"] = selection.to_dict()
     return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),

@@ -207,6 +207,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if det.drops is not None:  # every corner dropped and view rejected, with its reason
+        meta["detection"] = det.drops.to_dict()
     if warnings:
         meta["warnings"] = warnings
     if selection is not None:

@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from rig.detection.diagnostics import what_is_seen
+from rig.detection.drops import Drops, camera_drops
 from rig.detection.results import CameraDetections, CameraView
 from rig.detection.selection import select_views, selection_features, view_coverage
 from rig.detection.workers import detect_frame, run_pass
@@ -133,8 +134,12 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
                if rejected else "none was rejected: record more views of the board"))
     feats = np.array([selection_features(board, v.ids, v.corners, size) for v in usable])
     keep = select_views(feats, max_views)
+    views = [usable[k] for k in keep]
+    drops = Drops(board.n_points)
+    camera_drops(drops, "camera", [(v.frame, v.name, results[v.frame]) for v in views])
+    drops.views = [(int(f), names[f], str(r)) for f, r in rejected]
     return CameraDetections(
-        board=board, views=[usable[k] for k in keep], usable=[v.frame for v in usable],
+        board=board, views=views, usable=[v.frame for v in usable],
         rejected=rejected, coverage=view_coverage(feats[keep], cameras=("camera",)),
         image_size=size, n_frames=n, cache_path=cache_path, n_detected=n_detected,
-        names=names)
+        names=names, drops=drops)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.detection.drops import Drops
 from rig.io.frames import CameraFrames
 from rig.targets.boards import Board
 
@@ -89,6 +90,9 @@ class StereoDetections:
     #: How the streams were put in time
     #: (:func:`rig.detection.synchronized.detect_synchronized`), or None.
     sync: dict | None = None
+    #: The corners dropped in the kept views and the rejected pairs, with their reasons
+    #: (:mod:`rig.detection.drops`), or None.
+    drops: Drops | None = None
 
     @property
     def frames(self) -> list[int]:
@@ -104,6 +108,8 @@ class StereoDetections:
             + (f", {self.n_unverified} with the board scanned but not needed by the view "
                "selection" if self.n_unverified else "") + ")"
         ]
+        if self.drops is not None:
+            lines.append("  " + self.drops.summary_line())
         for cam in ("left", "right"):
             c = self.coverage.get(cam, {})
             lines.append(f"  {cam}: " + "  ".join(
@@ -176,6 +182,9 @@ class CameraDetections:
     cache_path: Path | None = None
     n_detected: int = 0
     names: list = field(default_factory=list)
+    #: The corners dropped in the kept views and the rejected frames, with their reasons
+    #: (:mod:`rig.detection.drops`), or None.
+    drops: Drops | None = None
 
     @property
     def frames(self) -> list[int]:
@@ -188,6 +197,8 @@ class CameraDetections:
                  "the cache)",
                  "  camera: " + "  ".join(f"{k} {v['min']:.2f}–{v['max']:.2f} "
                                           f"({100 * v['progress']:.0f}%)" for k, v in c.items())]
+        if self.drops is not None:
+            lines.append("  " + self.drops.summary_line())
         lines += [f"  rejected frame {f} ({self.names[f]}): {r}" for f, r in self.rejected[:10]]
         if len(self.rejected) > 10:
             lines.append(f"  ... and {len(self.rejected) - 10} more rejected")

@@ -29,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from rig.detection.diagnostics import board_not_found, too_few_pairs
+from rig.detection.drops import stereo_drops
 from rig.detection.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.detection.results import StereoDetections
 from rig.detection.selection import select_views, selection_features, view_coverage
@@ -161,6 +162,7 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         keep = np.array([k for k, v in enumerate(usable) if v.frame in chosen_set],
                         dtype=int)
     views = [usable[k] for k in keep]
+    drops = stereo_drops(board.n_points, views, results, rejected, src.left.name)
     return StereoDetections(
         board=board, views=views, usable=[v.frame for v in usable], rejected=rejected,
         unpaired=unpaired, coverage=view_coverage(feats[keep]), image_size_left=sizes["left"],
@@ -168,7 +170,7 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         n_detected=n_detected,
         n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
         n_unverified=n_unverified,
-        n_cached=sum(results.get(i) is pair for i, pair in cached.items()),
+        n_cached=sum(results.get(i) is pair for i, pair in cached.items()), drops=drops,
     )
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from calibration import calibrate_camera
+from rig.detection.drops import stereo_drops
 from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import select_views, selection_features, view_coverage
 from rig.detection.stamp_pairing import nearest_stamps
@@ -208,9 +209,15 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
                                       selection_features(board, v.ids, v.right, sr.image_size)])
                       for v in views])
     keep = select_views(feats, max_views)
+    kept = [views[k] for k in keep]
+    # the right detection of a pair by stamp is its partner's; an interpolated one has none
+    dets = {v.frame: (sl.detections[v.frame],
+                      None if partner is None else sr.detections[partner[v.frame]])
+            for v in kept}
+    drops = stereo_drops(board.n_points, kept, dets, rejected, lambda k: sl.frames.names[k])
     return StereoDetections(
-        board=board, views=[views[k] for k in keep], usable=[v.frame for v in views],
+        board=board, views=kept, usable=[v.frame for v in views],
         rejected=rejected, unpaired=unpaired, coverage=view_coverage(feats[keep]),
         image_size_left=sl.image_size, image_size_right=sr.image_size,
         n_pairs=len(sl.detections), n_detected=sl.n_detected + sr.n_detected,
-        cache_path=cache_path, sync=info)
+        cache_path=cache_path, sync=info, drops=drops)

@@ -34,7 +34,13 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from calibration.poses import check_transform, stereo_right_pose, transform_from_rvec
+from calibration.poses import (
+    check_transform,
+    rotation_from_rvec,
+    rvec_from_rotation,
+    stereo_right_pose,
+    transform_from_rvec,
+)
 from rig.viz.recording import FRAME_TIMELINE, PIXEL_OFFSET, SIM_TIMELINE, Recording
 
 #: Depth of the camera frustums drawn in the 3-D view (m).
@@ -185,6 +191,14 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     rec.log_text("log/calibration", s.summary(views=False), frame=0)
     log_rejected_corners(rec, rig.meta.get("corners_rejected", []), rc.detections.views,
                          board_pts)
+    R_rl = np.asarray(rig.R, float)
+    poses = {"left": {int(v.frame): (s.rvecs[k], s.tvecs[k])
+                      for k, v in enumerate(rc.detections.views)},
+             "right": {int(v.frame): (rvec_from_rotation(R_rl @ rotation_from_rvec(s.rvecs[k])),
+                                      R_rl @ np.ravel(s.tvecs[k]) + np.ravel(rig.T))
+                       for k, v in enumerate(rc.detections.views)}}
+    log_dropped_corners(rec, rc.detections.drops, {"left": rig.left, "right": rig.right},
+                        poses, board_pts)
 
 
 def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: bool = True,
@@ -218,6 +232,9 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
         rec.log_text("log/calibration", cc.lens_selection.table(), frame=0)
     rec.log_text("log/calibration", r.summary(views=False), frame=0)
     log_rejected_corners(rec, cc.meta["corners_rejected"], cc.detections.views, board_pts)
+    poses = {int(v.frame): (r.rvecs[k], r.tvecs[k]) for k, v in enumerate(cc.detections.views)}
+    log_dropped_corners(rec, cc.detections.drops, {"camera": r.camera}, {"camera": poses},
+                        board_pts)
 
 
 def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=None) -> None:
@@ -252,6 +269,57 @@ def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=
         for f in sorted(by_frame):
             if (cam, f) not in groups:
                 rec.log(f"rig/{cam}/image/rejected", rr.Clear(recursive=False), frame=f)
+
+
+def log_dropped_corners(rec: Recording, drops, cameras: dict, poses: dict,
+                        board_pts: np.ndarray) -> None:
+    """The corners the detector dropped in the kept views (:mod:`rig.detection.drops`): a
+    text entry per camera and frame naming each corner and its reason, and orange squares in
+    ``rig/{camera}/image/dropped``, labelled ``#id: reason``, where the calibrated camera
+    puts the corner at the view's pose (the detector keeps no position of a dropped corner;
+    the grid's prediction through the calibration stands in; one outside the image is in the
+    text only).
+
+    Parameters
+    ----------
+    drops : Drops or None
+    cameras : dict
+        ``{camera: CameraModel}`` (``"left"``/``"right"`` or ``"camera"``).
+    poses : dict
+        ``{camera: {frame: (rvec, tvec)}}``, board in that camera's frame.
+    board_pts : array, shape (N, 3)
+    """
+    if drops is None:
+        return
+    rec.log_text("log/calibration", drops.summary_line(), frame=0)
+    groups: dict[tuple[str, int], list] = {}
+    for d in drops.corners:
+        groups.setdefault((d.camera, d.frame), []).append(d)
+    for (cam, f), ds in groups.items():
+        rec.log_text("log/calibration", f"{cam} frame {f} ({ds[0].name}): dropped "
+                     + "; ".join(f"corner {d.corner} ({d.reason})" for d in ds),
+                     level="WARN", frame=f)
+        if cam not in cameras or f not in poses.get(cam, {}):
+            continue
+        ids = np.array([d.corner for d in ds])
+        uv = cameras[cam].project_points(board_pts[ids], *poses[cam][f])
+        w, h = cameras[cam].image_size
+        inside = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= -0.5) & (uv[:, 1] >= -0.5) \
+            & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
+        if inside.any():
+            rec.log(f"rig/{cam}/image/dropped",
+                    rr.Boxes2D(centers=uv[inside] + PIXEL_OFFSET, half_sizes=[5.0, 5.0],
+                               colors=[255, 140, 0],
+                               labels=[f"#{d.corner}: {d.kind}"
+                                       for d, ok in zip(ds, inside, strict=True) if ok]),
+                    frame=f)
+        else:
+            rec.log(f"rig/{cam}/image/dropped", rr.Clear(recursive=False), frame=f)
+    # as the rejected corners: cleared at every other kept frame, else drawn over them
+    for cam in {c for c, _ in groups}:
+        for f in sorted(poses.get(cam, {})):
+            if (cam, f) not in groups:
+                rec.log(f"rig/{cam}/image/dropped", rr.Clear(recursive=False), frame=f)
 
 
 def _log_stage_change(rec: Recording, cameras) -> None:
