@@ -308,8 +308,10 @@ def log_dropped_corners(rec: Recording, drops, cameras: dict, poses: dict,
             & (uv[:, 0] < w - 0.5) & (uv[:, 1] < h - 0.5)
         if inside.any():
             rec.log(f"rig/{cam}/image/dropped",
-                    rr.Boxes2D(centers=uv[inside] + PIXEL_OFFSET, half_sizes=[5.0, 5.0],
-                               colors=[255, 140, 0],
+                    # half_sizes count the boxes (rerun's required component): one each
+                    rr.Boxes2D(centers=uv[inside] + PIXEL_OFFSET,
+                               half_sizes=np.full((int(inside.sum()), 2), 5.0),
+                               colors=[0, 200, 255],
                                labels=[f"#{d.corner}: {d.kind}"
                                        for d, ok in zip(ds, inside, strict=True) if ok]),
                     frame=f)
