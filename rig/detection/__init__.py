@@ -12,7 +12,9 @@ Where things are:
   (:mod:`~rig.detection.stamp_pairing`: whether their stamps pair them);
 - :mod:`~rig.detection.results` — what the passes return; :mod:`~rig.detection.usable`,
   :mod:`~rig.detection.selection`, :mod:`~rig.detection.view_design` — which views are
-  usable and which are kept; :mod:`~rig.detection.diagnostics` — what the errors say.
+  usable and which are kept; :mod:`~rig.detection.drops` — the corners the detector
+  dropped in the kept views and the rejected views, each with its reason;
+  :mod:`~rig.detection.diagnostics` — what the errors say.
 
 The passes read frames through :mod:`rig.io` (:mod:`rig.io.frames`, :mod:`rig.io.streams`,
 the cache :mod:`rig.io.corner_cache`), and take a parsed :class:`rig.targets.boards.Board`

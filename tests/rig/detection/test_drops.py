@@ -37,11 +37,11 @@ def spoiled(tmp_path_factory):
     cv2.imwrite(str(path), img)
     blank = seq / "right" / f"{EMPTY:04d}.png"
     cv2.imwrite(str(blank), np.full_like(cv2.imread(str(blank), cv2.IMREAD_GRAYSCALE), 128))
-    return seq, gt["board"], board
+    return seq, gt["board"], board, uv[SPOILED]
 
 
 def test_stereo_drops_in_summary_json_and_recording(spoiled, tmp_path, capsys):
-    seq, spec, board = spoiled
+    seq, spec, board, truth = spoiled
     out = tmp_path / "cal"
     assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
                  "--board", spec, "--out", str(out / "rig.json"),
@@ -73,13 +73,16 @@ def test_stereo_drops_in_summary_json_and_recording(spoiled, tmp_path, capsys):
     at0 = list(boxes["Boxes2D:centers"].times["frame"]).index(0)
     labels = [str(t) for t in boxes["Boxes2D:labels"][at0]]
     assert f"#{SPOILED}: {kind}" in labels
+    # drawn where the calibrated camera puts it: at the renderer's truth
+    centre = boxes["Boxes2D:centers"][at0][labels.index(f"#{SPOILED}: {kind}")] - 0.5
+    assert np.linalg.norm(centre - truth) < 0.5
     logs = [str(t) for row in rec["/log/calibration"]["TextLog:text"] for t in row]
     assert any(t.startswith("corners dropped by the detector") for t in logs)
     assert any(t.startswith("left frame 0 ") and f"corner {SPOILED} (" in t for t in logs)
 
 
 def test_mono_drops_in_summary_and_json(spoiled, tmp_path, capsys):
-    seq, spec, board = spoiled
+    seq, spec, board, _ = spoiled
     out = tmp_path / "mono"
     assert main(["calibrate", "--images", str(seq / "left"), "--board", spec,
                  "--out", str(out / "camera.json"), "--recording", str(out / "cal.rrd")]) == 0
