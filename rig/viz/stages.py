@@ -274,11 +274,11 @@ def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=
 def log_dropped_corners(rec: Recording, drops, cameras: dict, poses: dict,
                         board_pts: np.ndarray) -> None:
     """The corners the detector dropped in the kept views (:mod:`rig.detection.drops`): a
-    text entry per camera and frame naming each corner and its reason, and orange squares in
-    ``rig/{camera}/image/dropped``, labelled ``#id: reason``, where the calibrated camera
-    puts the corner at the view's pose (the detector keeps no position of a dropped corner;
-    the grid's prediction through the calibration stands in; one outside the image is in the
-    text only).
+    text entry per camera and frame naming each corner and its reason, and cyan squares in
+    ``rig/{camera}/image/dropped``, labelled ``#id`` (the reason is in the text entry), where
+    the calibrated camera puts the corner at the view's pose (the detector keeps no position
+    of a dropped corner; the grid's prediction through the calibration stands in; one
+    outside the image is in the text only).
 
     Parameters
     ----------
@@ -312,7 +312,9 @@ def log_dropped_corners(rec: Recording, drops, cameras: dict, poses: dict,
                     rr.Boxes2D(centers=uv[inside] + PIXEL_OFFSET,
                                half_sizes=np.full((int(inside.sum()), 2), 5.0),
                                colors=[0, 200, 255],
-                               labels=[f"#{d.corner}: {d.kind}"
+                               # the id only: a wide lens drops runs of neighbours whose
+                               # reasons would cover each other; the reasons are in the log
+                               labels=[f"#{d.corner}"
                                        for d, ok in zip(ds, inside, strict=True) if ok]),
                     frame=f)
         else:

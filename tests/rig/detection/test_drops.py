@@ -72,13 +72,13 @@ def test_stereo_drops_in_summary_json_and_recording(spoiled, tmp_path, capsys):
     boxes = rec["/rig/left/image/dropped"]
     at0 = list(boxes["Boxes2D:centers"].times["frame"]).index(0)
     labels = [str(t) for t in boxes["Boxes2D:labels"][at0]]
-    assert f"#{SPOILED}: {kind}" in labels
+    assert f"#{SPOILED}" in labels
     # drawn where the calibrated camera puts it: at the renderer's truth
-    centre = boxes["Boxes2D:centers"][at0][labels.index(f"#{SPOILED}: {kind}")] - 0.5
+    centre = boxes["Boxes2D:centers"][at0][labels.index(f"#{SPOILED}")] - 0.5
     assert np.linalg.norm(centre - truth) < 0.5
     logs = [str(t) for row in rec["/log/calibration"]["TextLog:text"] for t in row]
     assert any(t.startswith("corners dropped by the detector") for t in logs)
-    assert any(t.startswith("left frame 0 ") and f"corner {SPOILED} (" in t for t in logs)
+    assert any(t.startswith("left frame 0 ") and f"corner {SPOILED} ({kind}" in t for t in logs)
 
 
 def test_mono_drops_in_summary_and_json(spoiled, tmp_path, capsys):
