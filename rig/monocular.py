@@ -22,6 +22,7 @@ from rig.detection.results import CameraDetections
 from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
+from rig.quality.halves import camera_halves, halves_line
 from rig.rig_report import (
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
@@ -78,6 +79,7 @@ class CameraCalibration:
                    f"#{self.detections.views[v].frame} {names[v]} ({r.per_view_rms[v]:.3f})"
                    for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
+            + [line for line in [halves_line(self.meta.get("halves"))] if line]
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
 
 
@@ -94,7 +96,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             max_views: int = 40, out_dir=None, progress: bool = True,
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
                             workers: int | None = None, cache: bool = True,
-                            lens: str = "k1k2p1p2") -> CameraCalibration:
+                            lens: str = "k1k2p1p2", halves: bool = True) -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -115,6 +117,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     lens : str
         Distortion model, one of :data:`calibration.camera.LENSES`, or ``"auto"``: chosen by
         cross-validation (:mod:`rig.lens_auto`).
+    halves : bool
+        Also solve the even and the odd views apart and compare them
+        (:mod:`rig.quality.halves`; ``meta["halves"]``, a line of the summary).
 
     Returns
     -------
@@ -169,7 +174,14 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     }
     if selection is not None:
         meta["lens_selection"] = selection.to_dict()
+    if halves:
+        meta["halves"] = camera_halves([v.object_points for v in views],
+                                       [v.corners for v in views], det.image_size,
+                                       model=model, loss=loss, f_scale=f_scale, lens=lens,
+                                       progress=progress, path=str(images))
+    t3 = time.perf_counter()
     return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),
                              {"detection": t1 - t0,
                               **({"lens selection": t_sel - t1} if selection else {}),
-                              "calibration": t2 - t_sel}, selection)
+                              "calibration": t2 - t_sel,
+                              **({"halves": t3 - t2} if halves else {})}, selection)

@@ -36,6 +36,7 @@ from rig.io.frames import open_stereo
 from rig.io.projectionfields import stereo_projection_fields
 from rig.io.streams import bag_frames, camera_frames
 from rig.lens_auto import AUTO, auto_lens
+from rig.quality.halves import halves_line, stereo_halves
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
 from rig.rig_report import (
     DEFAULT_F_SCALE,
@@ -98,7 +99,8 @@ class RigCalibration:
             vd["text"],
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
         ] + rejection_lines(self.rig.meta["loss"], self.rig.meta["corners_rejected"])
-            + [f"WARNING: {w}" for w in self.warnings])
+            + [f"WARNING: {w}" for w in self.warnings]
+            + [line for line in [halves_line(self.rig.meta.get("halves"))] if line])
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
@@ -108,7 +110,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
-                  prescreen=None, rectification=None) -> RigCalibration:
+                  prescreen=None, rectification=None, halves: bool = True) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -213,6 +215,11 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["lens_selection"] = selection.to_dict()
     if det.sync:
         meta["sync"] = dict(det.sync)
+    if halves:
+        meta["halves"] = stereo_halves(
+            [v.object_points for v in det.views], [v.left for v in det.views],
+            [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
+            model=model, loss=loss, f_scale=f_scale, lens=lens, progress=progress)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
                         stereo, [v.object_points for v in det.views])},

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from calibration.camera import LENSES
 from rig.cli import numbers
-from rig.cli.calibrate_camera import cmd_calibrate_camera
+from rig.cli.calibrate_camera import cmd_calibrate_camera, log_maps, map_paths, uncertainty_maps
 from rig.cli.options import add_loss_options, check_recording_path, loss_options
 from rig.errors import CliError
 
@@ -83,6 +83,13 @@ def add_parser(sub) -> None:
     k.add_argument("--rectify-size", type=numbers.image_size, metavar="WxH",
                    help="rectified image size, px (default: from the field of view at the "
                    "original focal length)")
+    k.add_argument("--no-uncertainty-map", action="store_true",
+                   help="do not write uncertainty.png and uncertainty.json (the projection 1σ "
+                   "map, as rig uncertainty) beside the first --out, nor log it in the "
+                   "recording")
+    k.add_argument("--no-halves", action="store_true",
+                   help="skip the cross-validation: the even and the odd views solved apart "
+                   "and compared (worst z, projection difference; doubles the solve time)")
     k.add_argument("--quiet", action="store_true", help="no progress bars")
     k.set_defaults(func=cmd_calibrate)
 
@@ -97,7 +104,7 @@ def cmd_calibrate(args) -> int:
         return cmd_calibrate_camera(args)
     outs = args.out or ["rig.yaml"]
     # Every output checked before the detection pass, not after it.
-    rig_output_paths(outs, args.camera_info)
+    maps = map_paths(outs, args, rig_output_paths(outs, args.camera_info))
     check_recording_path(args.recording)
     cache_dir = Path(outs[0]).resolve().parent
     if (args.bag is None) == (args.left is None):
@@ -116,19 +123,25 @@ def cmd_calibrate(args) -> int:
                        progress=not args.quiet, **loss_options(args), sync=args.sync, fps=fps,
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
                        cache=not args.no_cache, lens=args.lens,
-                       prescreen=_prescreen(args.prescreen), rectification=rectification)
+                       prescreen=_prescreen(args.prescreen), rectification=rectification,
+                       halves=not args.no_halves)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
     # One set: the recording and every rig file are replaced together, or none is.
     with OutputSet() as output_set:
+        unc = uncertainty_maps(rc.stereo, [v.object_points for v in rc.detections.views],
+                               maps, outs[0], output_set)
         if args.recording:
             from rig.viz.recording import Recording
             from rig.viz.stages import default_blueprint, log_rig_calibration
 
             with Recording(output_set.path(args.recording, make_parents=True),
-                           spawn=args.spawn, blueprint=default_blueprint(robot=False)) as rec:
+                           spawn=args.spawn, blueprint=default_blueprint(
+                               robot=False, uncertainty_maps=tuple(m["camera"] for m in unc))
+                           ) as rec:
                 log_rig_calibration(rec, rc)
+                log_maps(rec, unc)
         write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
                           output_set=output_set)
         written = output_set.destinations

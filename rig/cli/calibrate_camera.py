@@ -21,27 +21,69 @@ def cmd_calibrate_camera(args) -> int:
                        "--bag/--sync (or drop --images for a stereo rig)")
     outs = args.out or ["camera.yaml"]
     # Every output checked before the detection pass, not after it.
-    camera_output_paths(outs, args.camera_info)
+    maps = map_paths(outs, args, camera_output_paths(outs, args.camera_info))
     check_recording_path(args.recording)
     cc = calibrate_camera_images(args.images, args.board, model=args.model,
                                  max_views=args.max_views,
                                  out_dir=Path(outs[0]).resolve().parent,
                                  progress=not args.quiet, cache=not args.no_cache,
-                                 lens=args.lens, **loss_options(args))
+                                 lens=args.lens, halves=not args.no_halves,
+                                 **loss_options(args))
     print(cc.summary())
     # One set: the recording and every camera file are replaced together, or none is.
     with OutputSet() as output_set:
+        unc = uncertainty_maps(cc.result, [v.object_points for v in cc.detections.views],
+                               maps, outs[0], output_set)
         if args.recording:
             from rig.viz.recording import Recording
             from rig.viz.stages import default_blueprint, log_camera_calibration
 
             with Recording(output_set.path(args.recording, make_parents=True),
                            spawn=args.spawn, blueprint=default_blueprint(
-                               robot=False, camera_views=("camera",))) as rec:
+                               robot=False, camera_views=("camera",),
+                               uncertainty_maps=tuple(m["camera"] for m in unc))) as rec:
                 log_camera_calibration(rec, cc)
+                log_maps(rec, unc)
         write_camera_outputs(cc, outs, camera_info_dir=args.camera_info,
                              output_set=output_set)
         written = output_set.destinations
     for p in written:
         print(f"wrote {p}")
     return 0
+
+
+def map_paths(outs, args, taken) -> list:
+    """The uncertainty map's files beside the first output (none with
+    ``--no-uncertainty-map``), checked before any work, and distinct from the other outputs."""
+    if args.no_uncertainty_map:
+        return []
+    from rig.io.atomic import check_distinct_outputs
+    from rig.quality.uncertainty import map_output_paths
+
+    paths = map_output_paths(outs[0])
+    check_distinct_outputs([*taken, *paths], "by --out and the uncertainty map (give "
+                           "--no-uncertainty-map, or another --out name)")
+    return paths
+
+
+def uncertainty_maps(result, board_points, paths, first_out, output_set) -> list[dict]:
+    """Write the uncertainty map of a calibration in memory into ``output_set`` (nothing
+    without ``paths``); its maps, for the recording."""
+    if not paths:
+        return []
+    from rig.quality.calibrations import result_cameras
+    from rig.quality.uncertainty import calibration_map_files, summary_lines
+
+    cams = result_cameras(result, board_points, first_out)
+    doc, maps = calibration_map_files(cams, paths, output_set, Path(first_out).name)
+    for line in summary_lines(doc):
+        print(line)
+    return maps
+
+
+def log_maps(rec, maps) -> None:
+    """The maps into the recording (:func:`rig.viz.stages.log_uncertainty_maps`)."""
+    if maps:
+        from rig.viz.stages import log_uncertainty_maps
+
+        log_uncertainty_maps(rec, maps)

@@ -17,10 +17,14 @@ import numpy as np
 from calibration.camera import CameraModel
 from calibration.errors import CalibrationError
 from calibration.poses import rotation_from_rvec
-from calibration.projection_uncertainty import CameraCovariance
+from calibration.projection_uncertainty import (
+    CameraCovariance,
+    camera_covariance,
+    stereo_camera_covariance,
+)
 from rig.errors import RigFileError, RigFileNotFoundError
 from rig.io.camerafiles import CAMERA_FORMAT_NAME
-from rig.io.projectionfields import camera_covariance_from_doc
+from rig.io.projectionfields import board_extent, camera_covariance_from_doc
 from rig.io.rigfiles import FORMAT_NAME, rig_from_dict
 
 #: Points per edge of a view's board polygon when it is drawn in the image (distortion bends
@@ -140,10 +144,33 @@ def load_calibration(path, camera: str | None = None) -> list[CalibratedCamera]:
                        path, "format")
 
 
+def result_cameras(result, board_points, path) -> list[CalibratedCamera]:
+    """The cameras of an in-memory calibration, as :func:`load_calibration` reads them back
+    from its JSON file (the same covariance, the same board extents).
+
+    Parameters
+    ----------
+    result : CalibrationResult or StereoCalibrationResult
+        With its normal blocks.
+    board_points : list of arrays, shape (N_i, 3)
+        The board points of each view.
+    path : Path
+        The file it is (to be) written to, for messages.
+    """
+    extents = [board_extent(X) for X in board_points]
+    if hasattr(result, "mono_left"):
+        return [CalibratedCamera(side, getattr(result, side),
+                                 stereo_camera_covariance(result, side), extents, Path(path))
+                for side in ("left", "right")]
+    return [CalibratedCamera("camera", result.camera, camera_covariance(result), extents,
+                             Path(path))]
+
+
 def grid_pixels(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The grid's pixels (H·W, 2), row by row (v outer, u inner)."""
     uu, vv = np.meshgrid(u, v)
     return np.column_stack([uu.ravel(), vv.ravel()])
 
 
-__all__ = ["CalibratedCamera", "EDGE_POINTS", "grid_pixels", "load_calibration"]
+__all__ = ["CalibratedCamera", "EDGE_POINTS", "grid_pixels", "load_calibration",
+           "result_cameras"]

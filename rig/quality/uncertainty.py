@@ -18,7 +18,9 @@ of the calibration's boards.  Outputs, by extension:
     ``cameras``.
 
 Every output path is checked before the work and the files are written as one set
-(:class:`rig.io.atomic.OutputSet`).
+(:class:`rig.io.atomic.OutputSet`).  ``rig calibrate`` writes the same two files
+(:data:`MAP_NAMES`) beside its first output, in its own set, from the calibration in memory
+(:func:`calibration_map_files`): equal to what ``rig uncertainty`` gives on its JSON.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ SUFFIXES = (".png", ".json")
 GRID_WIDTH = 64
 #: Colour map of the heat maps.
 CMAP = "magma"
+#: The map's files that ``rig calibrate`` writes beside its first output.
+MAP_NAMES = ("uncertainty.png", "uncertainty.json")
 
 
 def check_outputs(out_paths, what: str = "--out") -> list[Path]:
@@ -233,6 +237,63 @@ def run_uncertainty(cal_path, distance: float | None = None,
     return doc
 
 
+def map_output_paths(first_output) -> list[Path]:
+    """The map files (:data:`MAP_NAMES`) of a calibration whose first output is
+    ``first_output``: in its directory."""
+    parent = Path(first_output).parent
+    return [check_output_file(parent / n, "the uncertainty map", SUFFIXES) for n in MAP_NAMES]
+
+
+def calibration_map_files(cams: list[CalibratedCamera], paths, output_set: OutputSet,
+                          source: str) -> tuple[dict, list[dict]]:
+    """The maps of a calibration in memory (:func:`rig.quality.calibrations.result_cameras`)
+    at the boards' median distance, written into the caller's ``output_set``.
+
+    Returns
+    -------
+    doc : dict
+        The JSON document (as :func:`run_uncertainty`'s on the calibration's file).
+    maps : list of dict
+        :func:`uncertainty_map` of each camera (for the recording: :func:`map_rgb`).
+    """
+    maps = [uncertainty_map(c, default_distance(c)) for c in cams]
+    doc = map_document(maps, source)
+    for p in paths:
+        tmp = output_set.path(p, make_parents=True)
+        if Path(p).suffix.lower() == ".png":
+            tmp.write_bytes(plot_uncertainty(maps, source))
+        else:
+            tmp.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    return doc, maps
+
+
+def map_rgb(m: dict, width: int = 640) -> tuple[np.ndarray, tuple[float, float]]:
+    """A map as an RGB image (H, W, 3) uint8 of ``width`` columns over the camera's image,
+    in :data:`CMAP` on the PNG's logarithmic scale (black beyond the lens's reach).
+
+    Returns
+    -------
+    rgb : array, shape (H, W, 3)
+    scale : (lo, hi)
+        The px of the colour scale's ends.
+    """
+    import cv2
+    from matplotlib import colormaps
+
+    sig = np.asarray(m["grid"]["sigma_px"], float)
+    finite = np.isfinite(sig)
+    lo = max(float(np.min(sig[finite])), 1e-3) if finite.any() else 1e-3
+    hi = max(float(np.max(sig[finite])), lo * 1.01) if finite.any() else 1.0
+    w, h = m["image_size"]
+    size = (int(width), max(2, int(round(width * h / w))))
+    level = (np.log(np.clip(np.where(finite, sig, lo), lo, hi)) - np.log(lo)) / np.log(hi / lo)
+    level = cv2.resize(level.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
+    mask = cv2.resize(finite.astype(np.float32), size, interpolation=cv2.INTER_LINEAR) > 0.5
+    rgb = (colormaps[CMAP](level)[..., :3] * 255).astype(np.uint8)
+    rgb[~mask] = 0
+    return rgb, (lo, hi)
+
+
 def summary_lines(doc: dict) -> list[str]:
     """One line per camera of :func:`run_uncertainty`'s document."""
     cams = doc["cameras"].values() if "cameras" in doc else [doc]
@@ -242,6 +303,7 @@ def summary_lines(doc: dict) -> list[str]:
             f"{_fmt(m['median_covered_px'])} px)" for m in cams]
 
 
-__all__ = ["CMAP", "GRID_WIDTH", "SUFFIXES", "check_outputs", "default_distance",
-           "map_document", "plot_uncertainty", "run_uncertainty", "summary_lines",
-           "uncertainty_map", "write_outputs"]
+__all__ = ["CMAP", "GRID_WIDTH", "MAP_NAMES", "SUFFIXES", "calibration_map_files",
+           "check_outputs", "default_distance", "map_document", "map_output_paths", "map_rgb",
+           "plot_uncertainty", "run_uncertainty", "summary_lines", "uncertainty_map",
+           "write_outputs"]

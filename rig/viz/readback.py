@@ -251,6 +251,19 @@ def _under(entity: str, origin: str) -> bool:
     return origin == "/" or entity == origin or entity.startswith(origin + "/")
 
 
+def _in_view(entity: str, view: dict) -> bool:
+    """Under the view's origin and not taken out by one of its ``- /path/**`` lines."""
+    if not _under(entity, view["origin"]):
+        return False
+    for q in view.get("contents", []):
+        q = q.strip()
+        if q.startswith("-"):
+            pat = q[1:].strip().replace("$origin", view["origin"].rstrip("/"))
+            if pat.endswith("/**") and _under(entity, pat[:-3] or "/") or entity == pat:
+                return False
+    return True
+
+
 def _on_timeline(comps: EntityComponents, timeline: str | None) -> bool:
     for rows in comps.values():
         if any(rows.static) or (timeline in rows.times and
@@ -262,8 +275,8 @@ def _on_timeline(comps: EntityComponents, timeline: str | None) -> bool:
 def first_screen(path) -> FirstScreen:
     """The first screen of ``path`` (recording and stored blueprint), see :class:`FirstScreen`.
 
-    Entities are matched to a view by its origin (the layouts of :mod:`rig.viz.stages` use
-    the default contents ``$origin/**``).
+    Entities are matched to a view by its origin, less its contents' ``- /path/**`` lines
+    (the layouts of :mod:`rig.viz.stages` use ``$origin/**`` and such exclusions only).
     """
     data = read_recording(path)
     blueprint = read_blueprint(path)
@@ -271,14 +284,14 @@ def first_screen(path) -> FirstScreen:
     timeline = str(panel.latest[0]) if panel else None
     views = blueprint_views(blueprint)
     shown = {name: sorted(e for e, comps in data.items()
-                          if _under(e, v["origin"]) and _on_timeline(comps, timeline))
+                          if _in_view(e, v) and _on_timeline(comps, timeline))
              for name, v in views.items()}
-    origins_3d = [v["origin"] for v in views.values() if v["class"] == "3D"]
+    views_3d = [v for v in views.values() if v["class"] == "3D"]
     origins_log = [v["origin"] for v in views.values() if v["class"] == "TextLog"]
     pinholes = [e for e, comps in data.items() if "Pinhole:image_from_camera" in comps]
     labels, unprojected, entries = [], [], 0
     for ent, comps in data.items():
-        in_3d = any(_under(ent, o) for o in origins_3d)
+        in_3d = any(_in_view(ent, v) for v in views_3d)
         for name, rows in comps.items():
             arch, _, field = name.partition(":")
             if in_3d and field == "labels" and arch not in _ARCHETYPES_2D:

@@ -21,6 +21,8 @@ Entities
 - ``registration/marker/…``, ``targets/…`` (base frame): only the targets' labels
   (``T{id}``) are drawn in the 3-D view; the visits' and true targets' labels show on
   hover, so that they do not pile up.
+- ``calibration/{camera}/uncertainty``: the projection-uncertainty heat map of the camera
+  (static Image, :func:`log_uncertainty_maps`; the PNG's colours, its figures in the log).
 - ``log/…``: text entries, each on the timeline of its moment (a text without a time would
   be shown on no timeline): the calibration's on ``frame``, the arm's on ``sim_time``.
 
@@ -61,7 +63,8 @@ ROBOT_PLOTS = (
 
 def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = True,
                       calibration: bool = True, robot: bool = True,
-                      camera_views: tuple[str, ...] = ("left", "right")):
+                      camera_views: tuple[str, ...] = ("left", "right"),
+                      uncertainty_maps: tuple[str, ...] = ()):
     """The viewer layout of a recording: the 3-D world, the camera views, plots in tabs and
     the text log, opened on ``timeline``.
 
@@ -81,6 +84,9 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     camera_views : tuple of str
         The cameras shown (``rig/{name}``) and their residual tabs: ``("camera",)`` for
         one camera (:func:`log_camera_calibration`).
+    uncertainty_maps : tuple of str
+        The cameras whose projection-uncertainty maps (``calibration/{name}/uncertainty``,
+        :func:`log_uncertainty_maps`) are shown, in a row under the camera views.
 
     Returns
     -------
@@ -102,17 +108,23 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
         right.append(rrb.Horizontal(*(rrb.Spatial2DView(
             origin=f"/rig/{c}", name=c if c == "camera" else f"{c} camera")
             for c in camera_views)))
+    if uncertainty_maps:
+        right.append(rrb.Horizontal(*(rrb.Spatial2DView(
+            origin=f"/calibration/{c}/uncertainty", name=f"{c}: projection 1σ")
+            for c in uncertainty_maps)))
     if specs:
         right.append(rrb.Tabs(*(kinds[k](origin=o, name=n) for k, o, n in specs)))
     right.append(rrb.TextLogView(origin="/log", name="log"))
-    shares = [3, 2, 1][-len(right):] if len(right) > 1 else None
+    shares = [3, 2, 2, 1][-len(right):] if len(right) > 1 else None
     # Looking at the arm's workspace (robot) or at the boards in front of the rig.
     eye = (rrb.EyeControls3D(position=[0.5, -3.0, 1.9], look_target=[0.85, -0.3, 0.55],
                              eye_up=[0, 0, 1]) if robot else
            rrb.EyeControls3D(position=[-0.7, -1.3, 0.8], look_target=[0.0, 0.65, 0.0],
                              eye_up=[0, 0, 1]))
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial3DView(origin="/", name=world, eye_controls=eye),
+        # the maps are images without a pinhole: kept out of the 3-D view (an error badge)
+        rrb.Horizontal(rrb.Spatial3DView(origin="/", name=world, eye_controls=eye,
+                                         contents=["+ /**", "- /calibration/**"]),
                        rrb.Vertical(*right, row_shares=shares),
                        column_shares=[1, 1] if cameras else [2, 1]),
         # The panels around the views start collapsed: the first screen is the views.
@@ -218,6 +230,23 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
         rec.log_text("log/calibration", cc.lens_selection.table(), frame=0)
     rec.log_text("log/calibration", r.summary(views=False), frame=0)
     log_rejected_corners(rec, cc.meta["corners_rejected"], cc.detections.views, board_pts)
+
+
+def log_uncertainty_maps(rec: Recording, maps: list[dict]) -> None:
+    """The projection-uncertainty maps of a calibration
+    (:func:`rig.quality.uncertainty.uncertainty_map`): each camera's heat map as a static
+    image at ``calibration/{camera}/uncertainty`` (the PNG's colour map and log scale), its
+    figures as a text entry."""
+    from rig.quality.uncertainty import map_rgb
+
+    for m in maps:
+        rgb, (lo, hi) = map_rgb(m)
+        rec.log(f"calibration/{m['camera']}/uncertainty", rr.Image(rgb), static=True)
+        rec.log_text("log/calibration",
+                     f"{m['camera']}: projection 1σ at {m['distance']:.3g} (board units): "
+                     f"centre {m['centre_px']:.2f} px, median {m['median_px']:.2f} px, "
+                     f"corner {m['corner_px']:.2f} px (colours {lo:.2g} … {hi:.2g} px, log "
+                     "scale)", frame=0)
 
 
 def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=None) -> None:
