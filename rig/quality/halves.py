@@ -131,10 +131,12 @@ def _verdict(doc: dict, lens: str) -> dict:
         [f"projection difference {max(ratios):.1f}× > {RATIO_LIMIT:g}× predicted"]
         if bad_q else [])
     if not doc["agree"]:
-        richer = {"k1k2p1p2": "k1k2p1p2k3, rational or fisheye",
-                  "k1k2p1p2k3": "rational or fisheye"}.get(lens, "another model")
-        doc["advice"] = (f"more views near the image's edges and corners, a richer lens "
-                         f"(--lens {richer}), a flatter board")
+        other = {"k1k2p1p2": "a richer lens (--lens k1k2p1p2k3, rational or fisheye)",
+                 "k1k2p1p2k3": "a richer lens (--lens rational or fisheye)",
+                 "rational": "the other wide-lens model (--lens fisheye)",
+                 "fisheye": "the other wide-lens model (--lens rational)"}
+        doc["advice"] = (f"more views near the image's edges and corners, "
+                         f"{other.get(lens, 'another lens (--lens)')}, a flatter board")
     return doc
 
 
