@@ -1,9 +1,12 @@
 """``rig calibrate --images``: calibrate one camera from its images or video (the options
-are ``rig calibrate``'s, :mod:`rig.cli.calibrate`).
+are ``rig calibrate``'s, :mod:`rig.cli.calibrate`); and the uncertainty map that both kinds
+of ``rig calibrate`` write beside their outputs and log into their recording
+(:func:`map_paths`, :func:`uncertainty_maps`, :func:`log_maps`).
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from rig.cli.options import check_recording_path, loss_options
@@ -70,6 +73,10 @@ def uncertainty_maps(result, board_points, paths, first_out, output_set) -> list
     """Write the uncertainty map of a calibration in memory into ``output_set`` (nothing
     without ``paths``); its maps, for the recording."""
     if not paths:
+        return []
+    if getattr(result, "normal_blocks", None) is None:  # nothing to propagate: say so, go on
+        print("rig calibrate: warning: this calibration carries no covariance of its poses; "
+              "no uncertainty map written", file=sys.stderr)
         return []
     from rig.quality.calibrations import result_cameras
     from rig.quality.uncertainty import calibration_map_files, summary_lines

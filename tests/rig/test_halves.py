@@ -142,3 +142,32 @@ def test_calibrate_writes_the_map_and_the_halves_beside_its_outputs(tmp_path):
                                                             "detections_cache.json"]
     assert not (bare / "uncertainty.png").exists()
     assert "halves" not in json.loads((bare / "camera.json").read_text())["meta"]
+
+
+@pytest.mark.slow
+def test_calibrate_a_rig_writes_both_cameras_maps_and_its_halves(tmp_path):
+    """``rig calibrate`` on a rendered 10-pair sequence: the map of both cameras beside
+    rig.json equal to ``rig uncertainty`` on it, both in the recording's first screen, the
+    halves (5 + 5 pairs) in its meta (measured: worst z +1.9, right.k2; ratio ≤ 0.36)."""
+    from rig.cli import main
+    from rig.viz.readback import first_screen
+
+    seq = tmp_path / "seq"
+    assert main(["synth", "--out", str(seq), "--frames", "10", "--seed", "3", "--quiet"]) == 0
+    out = tmp_path / "out"
+    assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
+                 "--board", "chessboard:9x6:0.035", "--out", str(out / "rig.json"),
+                 "--recording", str(out / "cal.rrd"), "--quiet"]) == 0
+    written = json.loads((out / "uncertainty.json").read_text())
+    again = run_uncertainty(out / "rig.json", out_paths=[tmp_path / "again.json"])
+    for cam in ("left", "right"):
+        for key in ("centre_px", "corner_px", "median_px"):
+            assert written["cameras"][cam][key] == pytest.approx(again["cameras"][cam][key],
+                                                                 rel=1e-9)
+    halves = json.loads((out / "rig.json").read_text())["meta"]["halves"]
+    assert halves["views"] == [5, 5] and set(halves["projection"]) == {"left", "right"}
+    assert {"T.x", "T.y", "T.z"} <= set(halves["z"]) and halves["agree"]
+    screen = first_screen(out / "cal.rrd")
+    for cam in ("left", "right"):
+        assert f"/calibration/{cam}/uncertainty" in screen.shown[f"{cam}: projection 1σ"]
+    assert screen.unprojected_2d == []
