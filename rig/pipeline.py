@@ -220,6 +220,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
             [v.object_points for v in det.views], [v.left for v in det.views],
             [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
             model=model, loss=loss, f_scale=f_scale, lens=lens, progress=progress)
+    t_halves = meta.get("halves", {}).get("seconds", 0.0)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
                         stereo, [v.object_points for v in det.views])},
@@ -232,7 +233,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     return RigCalibration(rig, stereo, det, vd,
                           {"detection": t1 - t0,
                            **({"lens selection": t_sel - t1} if selection else {}),
-                           "calibration": t2 - t_sel, "rectification": t3 - t2}, warnings,
+                           "calibration": t2 - t_sel, "rectification": t3 - t2 - t_halves,
+                           **({"halves": t_halves} if halves else {})}, warnings,
                           selection)
 
 
