@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from rig.errors import SequenceError
+from rig.io.frames import open_camera
 from rig.io.streams import camera_frames, read_euroc_csv
 
 
@@ -41,5 +42,5 @@ def test_frame_rates_no_camera_has(tmp_path, fps):
     for k in range(3):
         cv2.imwrite(str(tmp_path / f"f{k}.png"), np.zeros((4, 4), np.uint8))
     with pytest.raises(SequenceError, match=r"the left frame rate \(--fps\) must be above 0"):
-        camera_frames(tmp_path, "left", fps)
-    assert len(camera_frames(tmp_path, "left", 25.0).times) == 3
+        camera_frames(open_camera(tmp_path, "left"), "left", fps)
+    assert len(camera_frames(open_camera(tmp_path, "left"), "left", 25.0).times) == 3
