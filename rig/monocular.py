@@ -94,7 +94,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             max_views: int = 40, out_dir=None, progress: bool = True,
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
                             workers: int | None = None, cache: bool = True,
-                            lens: str = "k1k2p1p2") -> CameraCalibration:
+                            lens: str = "k1k2p1p2", left_out=None) -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -115,6 +115,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     lens : str
         Distortion model, one of :data:`calibration.camera.LENSES`, or ``"auto"``: chosen by
         cross-validation (:mod:`rig.lens_auto`).
+    left_out : rig.io.sizes.LeftOut, optional
+        Frames left out (``--exclude``, ``--skip-odd-sizes``), listed among the rejected.
 
     Returns
     -------
@@ -133,7 +135,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     board = parse_board(board)  # the spec parsed and the input resolved once, here
     det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
                                  max_views=max_views, progress=progress, workers=workers,
-                                 cache=cache, settings=DetectorSettings(partial_chessboard=True))
+                                 cache=cache, settings=DetectorSettings(partial_chessboard=True),
+                                 **({"left_out": left_out} if left_out else {}))
     t1 = time.perf_counter()
     views = det.views
     selection = None

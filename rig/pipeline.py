@@ -108,7 +108,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
-                  prescreen=None, rectification=None) -> RigCalibration:
+                  prescreen=None, rectification=None, left_out=None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -162,7 +162,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t0 = time.perf_counter()
     det = _detect(left, right, board, side_by_side, sync, bag, topics,
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
-                   "progress": progress, "workers": workers, "prescreen": prescreen},
+                   "progress": progress, "workers": workers, "prescreen": prescreen,
+                   "left_out": left_out},  # left_out: rig.io.sizes.LeftOut (--exclude …)
                   {"fps": fps, "tolerance": sync_tolerance})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:

@@ -11,6 +11,7 @@ from calibration.camera import LENSES
 from rig.cli import numbers
 from rig.cli.calibrate_camera import cmd_calibrate_camera
 from rig.cli.options import add_loss_options, check_recording_path, loss_options
+from rig.cli.report_options import add_report_options, left_out, report_folder, write_report
 from rig.errors import CliError
 
 
@@ -84,6 +85,7 @@ def add_parser(sub) -> None:
                    help="rectified image size, px (default: from the field of view at the "
                    "original focal length)")
     k.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_report_options(k)
     k.set_defaults(func=cmd_calibrate)
 
 
@@ -99,6 +101,7 @@ def cmd_calibrate(args) -> int:
     # Every output checked before the detection pass, not after it.
     rig_output_paths(outs, args.camera_info)
     check_recording_path(args.recording)
+    report = report_folder(args, outs[0])
     cache_dir = Path(outs[0]).resolve().parent
     if (args.bag is None) == (args.left is None):
         raise CliError("give --left (and --right or --side-by-side), or --bag FILE --topics "
@@ -116,7 +119,8 @@ def cmd_calibrate(args) -> int:
                        progress=not args.quiet, **loss_options(args), sync=args.sync, fps=fps,
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
                        cache=not args.no_cache, lens=args.lens,
-                       prescreen=_prescreen(args.prescreen), rectification=rectification)
+                       prescreen=_prescreen(args.prescreen), rectification=rectification,
+                       left_out=left_out(args))
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
@@ -131,6 +135,7 @@ def cmd_calibrate(args) -> int:
                 log_rig_calibration(rec, rc)
         write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
                           output_set=output_set)
+        write_report(rc, report, output_set)
         written = output_set.destinations
     for p in written:
         print(f"wrote {p}")

@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rig.cli.options import check_recording_path, loss_options
+from rig.cli.report_options import left_out, report_folder, write_report
 from rig.errors import CliError
 
 
@@ -23,11 +24,12 @@ def cmd_calibrate_camera(args) -> int:
     # Every output checked before the detection pass, not after it.
     camera_output_paths(outs, args.camera_info)
     check_recording_path(args.recording)
+    report = report_folder(args, outs[0])
     cc = calibrate_camera_images(args.images, args.board, model=args.model,
                                  max_views=args.max_views,
                                  out_dir=Path(outs[0]).resolve().parent,
                                  progress=not args.quiet, cache=not args.no_cache,
-                                 lens=args.lens, **loss_options(args))
+                                 lens=args.lens, **loss_options(args), left_out=left_out(args))
     print(cc.summary())
     # One set: the recording and every camera file are replaced together, or none is.
     with OutputSet() as output_set:
@@ -41,6 +43,7 @@ def cmd_calibrate_camera(args) -> int:
                 log_camera_calibration(rec, cc)
         write_camera_outputs(cc, outs, camera_info_dir=args.camera_info,
                              output_set=output_set)
+        write_report(cc, report, output_set)
         written = output_set.destinations
     for p in written:
         print(f"wrote {p}")

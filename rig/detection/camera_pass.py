@@ -21,7 +21,7 @@ from rig.errors import BoardNotFoundError, SequenceError, TooFewPairsError, Vide
 from rig.io.corner_cache import cache_file, cached_frames, store_frames
 from rig.io.frames import CameraFrames, iter_video_frames, read_image
 from rig.io.imageheader import image_size_from_header
-from rig.io.sizes import check_one_size
+from rig.io.sizes import LeftOut, check_one_size
 from rig.io.video import video_length, video_truncation
 from rig.targets import DetectorSettings
 from rig.targets.boards import Board, ChessBoard
@@ -33,7 +33,8 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
                            cache: bool = True, cache_path=None,
                            max_views: int = 40, settings: DetectorSettings | None = None,
                            workers: int | None = None, progress: bool = True,
-                           min_views: int = 3) -> CameraDetections:
+                           min_views: int = 3, left_out: LeftOut = LeftOut()
+                           ) -> CameraDetections:
     """Detect a board in every frame of one camera and select diverse views.
 
     The one-camera variant of :func:`rig.detection.stereo_pass.detect_stereo_sequence`
@@ -49,6 +50,8 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
         As :func:`rig.detection.stereo_pass.detect_stereo_sequence`.
     min_views : int
         Fewest usable frames (default 3).
+    left_out : LeftOut
+        Frames left out (``--exclude``, ``--skip-odd-sizes``), rejected with their reason.
 
     Returns
     -------
@@ -68,11 +71,12 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
     names = [cam.name(i) for i in range(n)]
     partial: dict[int, str] = {}
     if cam.kind == "images":
-        check_one_size(names, [image_size_from_header(p) for p in cam.paths])
+        partial = left_out.frames(names, [image_size_from_header(p) for p in cam.paths])
     else:
         trunc = video_truncation(cam.video, n)
         if trunc is not None:
             partial = {i: f"{trunc.reason}; dropped" for i in range(trunc.first, n)}
+    partial.update(left_out.excluded(names))
     cache_path = cache_file(out_dir, cache, cache_path)
     results, keys = cached_frames(cache_path, cam.frame_keys(n) if cache_path else [],
                                   board, settings, skip=partial)

@@ -38,7 +38,7 @@ from rig.detection.workers import detect_pair, run_pass, scan_pair
 from rig.errors import SequenceError, VideoDecodeError
 from rig.io.corner_cache import cache_file, cached_pairs, load_cache, merge_into_cache
 from rig.io.frames import StereoSource, iter_pairs, truncated_pairs
-from rig.io.sizes import header_sizes
+from rig.io.sizes import LeftOut, header_sizes
 from rig.io.video import video_length
 from rig.targets import Detection, DetectorSettings
 from rig.targets.boards import Board, ChessBoard
@@ -59,7 +59,8 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
                            blur_threshold: float | None | str = "default",
                            workers: int | None = None, progress: bool = True,
                            min_pairs: int = 3,
-                           prescreen: Prescreen | None = None) -> StereoDetections:
+                           prescreen: Prescreen | None = None,
+                           left_out: LeftOut | None = None) -> StereoDetections:
     """Detect a board in every frame pair of a stereo sequence and select diverse views.
 
     Parameters
@@ -92,6 +93,8 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         Detect only a sample of the pairs, skipping those where nothing moved
         (:mod:`rig.detection.prescreen`); the others are counted in ``n_skipped``, neither usable
         nor rejected.  Default: every pair.
+    left_out : LeftOut
+        Pairs left out (``--exclude``, ``--skip-odd-sizes``), rejected with their reason.
 
     Returns
     -------
@@ -122,6 +125,7 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
     unpaired = [("left", i, src.left.name(i)) for i in range(n_pairs, n_left)]
     unpaired += [("right", i, src.right.name(i)) for i in range(n_pairs, n_right)]
     partial = truncated_pairs(src, counts, n_pairs)
+    partial.update((left_out or LeftOut()).pairs(src, n_pairs, partial))
     results, pair_keys = cached_pairs(store, cache_path, src, n_pairs, board, settings)
     for i in partial:
         results.pop(i, None)  # a partial frame is never used, even from an older cache

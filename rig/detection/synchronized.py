@@ -112,7 +112,7 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
                         sync: str = "auto", *, tolerance: float | None = None, max_views: int = 40,
                         progress: bool = True, workers: int | None = None,
                         min_pairs: int = 3, out_dir=None, cache: bool = True,
-                        cache_path=None) -> StereoDetections:
+                        cache_path=None, left_out=None) -> StereoDetections:
     """Detect each camera's stream alone, put them in time, and pair them at common instants.
 
     Parameters
@@ -132,6 +132,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
     max_views, progress, workers, min_pairs, out_dir, cache, cache_path
         As :func:`rig.detection.stereo_pass.detect_stereo_sequence`; the cache holds each camera's
         frames alone (as the one-camera pass's), so a second run detects nothing again.
+    left_out : rig.io.sizes.LeftOut, optional
+        Refused when it leaves anything out (frames of streams put in time have no index).
 
     Returns
     -------
@@ -140,6 +142,10 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source.
     """
     mode, value = parse_sync(sync)
+    if left_out is not None and (left_out.exclude or left_out.odd_sizes):  # frames by index only
+        raise SequenceError("--exclude and --skip-odd-sizes leave out frame pairs by index; "
+                            "with the streams put in time (--sync, --bag) move those frames "
+                            "out of the input instead")
     if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
         raise SequenceError(f"the sync tolerance (--sync-tolerance) must be a finite number "
                             f"of seconds above 0, got {float(tolerance):.3g}")
