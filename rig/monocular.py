@@ -136,7 +136,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
                                  max_views=max_views, progress=progress, workers=workers,
                                  cache=cache, settings=DetectorSettings(partial_chessboard=True),
-                                 **({"left_out": left_out} if left_out else {}))
+                                 left_out=left_out)
     t1 = time.perf_counter()
     views = det.views
     selection = None

@@ -33,7 +33,7 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
                            cache: bool = True, cache_path=None,
                            max_views: int = 40, settings: DetectorSettings | None = None,
                            workers: int | None = None, progress: bool = True,
-                           min_views: int = 3, left_out: LeftOut = LeftOut()
+                           min_views: int = 3, left_out: LeftOut | None = None
                            ) -> CameraDetections:
     """Detect a board in every frame of one camera and select diverse views.
 
@@ -70,6 +70,7 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
     n = len(cam.paths) if cam.kind == "images" else video_length(cam.video)
     names = [cam.name(i) for i in range(n)]
     partial: dict[int, str] = {}
+    left_out = left_out or LeftOut()
     if cam.kind == "images":
         partial = left_out.frames(names, [image_size_from_header(p) for p in cam.paths])
     else:

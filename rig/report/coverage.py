@@ -82,8 +82,13 @@ def coverage_verdict(camera: CameraData) -> dict:
 def coverage_figure(cameras: list[CameraData]) -> Figure:
     """Per camera (one row): every kept corner over the image with the thirds, empty ones
     shaded; ROS's X/Y/size/skew bars; the verdict in the title."""
-    fig = Figure(figsize=(11.0, 4.2 * len(cameras)), dpi=100, layout="constrained")
-    axes = fig.subplots(len(cameras), 2, squeeze=False, width_ratios=[2.2, 1])
+    aspect = max(c.image_size[1] / max(c.image_size[0], 1) for c in cameras)
+    height = len(cameras) * (6.4 * aspect + 1.0)  # inches: the images at their aspect
+    fig = Figure(figsize=(11.0, height), dpi=100)
+    axes = fig.subplots(len(cameras), 2, squeeze=False, width_ratios=[2.2, 1],
+                        gridspec_kw={"left": 0.07, "right": 0.97, "top": 1 - 0.3 / height,
+                                     "bottom": 0.6 / height, "wspace": 0.25,
+                                     "hspace": 1.0 / (6.4 * aspect)})
     for (ax, bx), c in zip(axes, cameras, strict=True):
         w, h = c.image_size
         v = coverage_verdict(c)
@@ -92,9 +97,8 @@ def coverage_figure(cameras: list[CameraData]) -> Figure:
             for j in range(3):
                 if empty[i, j]:
                     ax.add_patch(_rect(j * w / 3, i * h / 3, w / 3, h / 3))
-        for k, uv in enumerate(c.corners):
-            ax.plot(uv[:, 0], uv[:, 1], ".", ms=2.5, color=COLOURS[c.name],
-                    label="kept corners" if k == 0 else None)
+        uv = np.concatenate(c.corners) if c.corners else np.zeros((0, 2))
+        ax.plot(uv[:, 0], uv[:, 1], ".", ms=2.5, color=COLOURS[c.name])
         for t in (1, 2):
             ax.axvline(t * w / 3, color="k", lw=0.6, alpha=0.5)
             ax.axhline(t * h / 3, color="k", lw=0.6, alpha=0.5)

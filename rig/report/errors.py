@@ -28,8 +28,9 @@ def per_view_figure(cameras: list[CameraData]) -> Figure:
     """Bars of each view's RMS reprojection error per camera, each camera's mean over the
     views as a dashed line (MATLAB's "mean reprojection error per image")."""
     n = len(cameras[0].labels)
-    fig = Figure(figsize=(min(14.0, max(6.0, 0.32 * n * len(cameras) + 2)), 4.2), dpi=100,
-                 layout="constrained")
+    fig = Figure(figsize=(min(14.0, max(6.0, 0.32 * n * len(cameras) + 2)), 4.6), dpi=100)
+    # margins by hand: a layout engine measures every artist (seconds on a loaded machine)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.92, bottom=0.3)
     ax = fig.add_subplot()
     width = 0.8 / len(cameras)
     x = np.arange(n)
@@ -72,7 +73,8 @@ def residual_field_figure(camera: CameraData) -> Figure:
     uv, res, rej = _all(camera)
     w, h = camera.image_size
     s = arrow_scale(res[~rej] if (~rej).any() else res, camera.image_size)
-    fig = Figure(figsize=(8.0, 8.0 * h / w + 0.8), dpi=100, layout="constrained")
+    fig = Figure(figsize=(8.0, 7.0 * h / w + 1.2), dpi=100)
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.1)
     ax = fig.add_subplot()
     for mask, colour, label in ((~rej, COLOURS[camera.name], "residual"),
                                 (rej, "red", "rejected by the robust loss")):
@@ -96,7 +98,8 @@ def residual_histogram_figure(camera: CameraData) -> Figure:
     standard deviation (mrcal's check that the noise is Gaussian); rejected corners out."""
     _, res, rej = _all(camera)
     kept = res[~rej]
-    fig = Figure(figsize=(6.4, 4.0), dpi=100, layout="constrained")
+    fig = Figure(figsize=(6.4, 4.0), dpi=100)
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.92, bottom=0.14)
     ax = fig.add_subplot()
     sigma = float(np.std(kept)) if len(kept) else 0.0
     lim = max(4 * sigma, float(np.abs(kept).max()) if len(kept) else 1.0, 1e-3)

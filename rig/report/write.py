@@ -74,7 +74,7 @@ def _previews(calibration, cams, outputs: OutputSet, directory: Path, figures, n
     if images is None:
         notes.append(f"No preview: view {label} could not be read ({why}).")
         return
-    png = [int(cv2.IMWRITE_PNG_COMPRESSION), 9]
+    png = [int(cv2.IMWRITE_PNG_COMPRESSION), 3]  # 9: seconds more for a few % less
     cv2.imwrite(str(outputs.path(directory / "undistorted.png", make_parents=True)),
                 undistorted_preview(images[0], cams[0].camera, f"{cams[0].name} {label}"), png)
     figures.insert(1, ("undistorted.png", f"View {label} ({cams[0].name}) as recorded and "
@@ -124,7 +124,8 @@ def write_report(calibration, directory, outputs: OutputSet, summary: str) -> di
     notes: list[str] = []
     _save(per_view_figure(cams), outputs, directory / "per_view_errors.png")
     figures.append(("per_view_errors.png", "RMS reprojection error of each kept view, per "
-                    "camera; dashed: the mean of the views (numbers in per_view_errors.csv).", False))
+                    "camera; dashed: the mean of the views (numbers in per_view_errors.csv).",
+                    False))
     verdicts = {c.name: coverage_verdict(c) for c in cams}
     _save(coverage_figure(cams), outputs, directory / "coverage.png")
     figures.append(("coverage.png", "Every kept corner over the image (shaded: an empty "
@@ -156,6 +157,7 @@ def write_report(calibration, directory, outputs: OutputSet, summary: str) -> di
     title = "Calibration report: " + (" and ".join(c.name for c in cams) if len(cams) > 1
                                       else "one camera")
     outputs.path(directory / "index.html").write_text(
-        index_html(title, _headline(calibration), summary, {k: v["verdict"] for k, v in verdicts.items()},
-                   figures, notes), encoding="utf-8")
+        index_html(title, _headline(calibration), summary,
+                   {k: v["verdict"] for k, v in verdicts.items()}, figures, notes),
+        encoding="utf-8")
     return doc
