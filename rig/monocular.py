@@ -22,6 +22,7 @@ from rig.detection.results import CameraDetections
 from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
+from rig.report.data import view_label
 from rig.rig_report import (
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
@@ -74,9 +75,9 @@ class CameraCalibration:
             ["detection: " + self.detections.summary()]
             + ([] if self.lens_selection is None else [self.lens_selection.table()])
             + [r.summary(views=False),
-               "worst frames (rms px): " + ", ".join(
-                   f"#{self.detections.views[v].frame} {names[v]} ({r.per_view_rms[v]:.3f})"
-                   for v in worst)]
+               "worst frames (rms px): " + ", ".join(  # numbered as the report's chart
+                   f"{view_label(self.detections.views[v].frame, names[v])} "
+                   f"({r.per_view_rms[v]:.3f})" for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
 

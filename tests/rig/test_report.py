@@ -69,10 +69,12 @@ def _csv_rows(path):
 def test_per_view_chart_numbers_are_the_calibrations(seq, tmp_path):
     # in-process: the calibration's own per_view_rms against what the report charts
     rc = calibrate_rig(seq / "left", seq / "right", BOARD, out_dir=tmp_path, progress=False)
+    cv2.imwrite(str(tmp_path / "uncertainty.png"), np.zeros((8, 8), np.uint8))  # linked if there
     with OutputSet() as outputs:
         doc = write_report(rc, tmp_path / "report", outputs, rc.summary())
     rows = _csv_rows(tmp_path / "report" / "per_view_errors.csv")
     assert rows[0] == ["view", "rms_left_px", "rms_right_px"]
+    assert doc["files"][-1] == "../uncertainty.png"
     chart = np.array([[float(x) for x in r[1:]] for r in rows[1:]])
     np.testing.assert_allclose(chart, rc.stereo.per_view_rms, atol=1e-6)
     np.testing.assert_array_equal(doc["per_view_rms_px"]["left"], rc.stereo.per_view_rms[:, 0])
@@ -172,3 +174,22 @@ def test_index_html_loads_every_image_in_headless_chromium(stereo, tmp_path):
     n = page.count("<img ")
     assert n == len(json.loads((report / "report.json").read_text())["files"])
     assert f"images {n} broken []" in run.stdout, run.stdout[-2000:] + run.stderr[-2000:]
+
+
+def test_left_out_pairs_by_number_name_and_size(tmp_path):
+    from rig.io.frames import open_stereo
+
+    for side in ("left", "right"):
+        (tmp_path / side).mkdir()
+        for i in range(6):
+            size = (12, 9) if (side, i) == ("right", 3) else (16, 8)
+            cv2.imwrite(str(tmp_path / side / f"{side}{i}.png"), np.zeros(size[::-1], np.uint8))
+    src = open_stereo(tmp_path / "left", tmp_path / "right")
+    assert LeftOut(("1", "right4.png")).pairs(src, 6, {}) == {
+        0: "left out by --exclude 1", 4: "left out by --exclude right4.png"}
+    odd = LeftOut((), odd_sizes=True).pairs(src, 6, {})
+    assert odd == {3: "right: 12×9, not the 16×8 of the others: left out by --skip-odd-sizes"}
+    with pytest.raises(ValueError, match="--skip-odd-sizes"):
+        LeftOut().frames(src.right.names, [(12, 9) if i == 3 else (16, 8) for i in range(6)])
+    with pytest.raises(ValueError, match=r"--exclude 7: no frame has that number \(1..6\)"):
+        LeftOut(("7",)).pairs(src, 6, {})
