@@ -128,7 +128,7 @@ def write_report(calibration, directory, outputs: OutputSet, summary: str) -> di
                     False))
     verdicts = {c.name: coverage_verdict(c) for c in cams}
     _save(coverage_figure(cams), outputs, directory / "coverage.png")
-    figures.append(("coverage.png", "Every kept corner over the image (shaded: an empty "
+    figures.append(("coverage.png", "Every kept corner over the image (red: an empty "
                     "third) and ROS's X/Y/size/skew coverage bars.", False))
     for c in cams:
         for kind, draw, caption in (

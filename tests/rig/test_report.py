@@ -16,7 +16,7 @@ from rig.cli import main
 from rig.io.atomic import OutputSet
 from rig.io.sizes import LeftOut
 from rig.pipeline import calibrate_rig
-from rig.report.coverage import coverage_verdict
+from rig.report.coverage import EMPTY_SHARE, coverage_verdict, thirds_in_view
 from rig.report.data import CameraData
 from rig.report.write import write_report
 
@@ -81,7 +81,7 @@ def test_per_view_chart_numbers_are_the_calibrations(seq, tmp_path):
     assert [r[0] for r in rows[1:]] == [f"#{v.frame + 1} {v.names[0].split('/')[-1]}"
                                         for v in rc.detections.views]
     for v in doc["coverage"].values():  # the verdict names the empty thirds, and only those
-        empty = np.array(v["thirds"]) < 0.01 * np.sum(v["thirds"])
+        empty = (np.array(v["thirds"]) < EMPTY_SHARE * np.sum(v["thirds"])) & v["in_view"]
         assert (v["verdict"] == "enough") == (not empty.any() and min(v["progress"].values())
                                               >= 0.3)
     # --exclude by 1-based number and by file name: those frames are no view any more
@@ -108,6 +108,17 @@ def test_coverage_verdict_left_half_and_spread():
     assert v["empty_regions"] == ["the right third"]
     spread = [rng.uniform([0, 0], [640, 480], (54, 2)) for _ in range(10)]
     assert coverage_verdict(_camera(spread))["verdict"] == "enough"
+    # a fisheye's image corners lie beyond its image circle: never asked for
+    fish = CameraModel(227.0, 227.0, 480.0, 300.0, dist=np.zeros(4), lens="fisheye")
+    np.testing.assert_array_equal(thirds_in_view(fish, (960, 600)),
+                                  [[False, True, False], [True, True, True], [False, True, False]])
+    plus = [c[(np.abs(c[:, 0] - 480) < 160) | (np.abs(c[:, 1] - 300) < 100)]  # no image corner
+            for c in (rng.uniform([0, 0], [960, 600], (400, 2)) for _ in range(10))]
+    cam = _camera(plus, size=(960, 600))
+    assert coverage_verdict(cam)["verdict"] == \
+        "add views at top left, top right, bottom left, bottom right"  # a pinhole lens
+    cam.camera = fish
+    assert coverage_verdict(cam)["verdict"] == "enough"
     # the ROS bars count too: views all alike in size and tilt ask for more
     v = coverage_verdict(_camera(spread, progress=0.1))
     assert "nearer and farther" in v["verdict"] and "tilted" in v["verdict"]
