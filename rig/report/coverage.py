@@ -140,7 +140,7 @@ def coverage_figure(cameras: list[CameraData]) -> Figure:
                                              for q in p[::-1]])
         bx.set_xlim(0, 1)
         bx.axvline(MIN_PROGRESS, color="k", ls=":", lw=1)
-        bx.set_xlabel("ROS bar: range of the kept views / ROS's range")
+        bx.set_xlabel("ROS bar: kept views' range / ROS's range")
         for y, q in enumerate(p[::-1]):
             bx.text(min(q, 0.85) + 0.02, y, f"{100 * q:.0f} %", va="center", fontsize=8)
     return fig
