@@ -153,6 +153,9 @@ def test_camera_report_exclude_and_skip_odd_sizes(seq, tmp_path, capsys):
     rows = _csv_rows(report / "per_view_errors.csv")
     np.testing.assert_allclose([float(r[1]) for r in rows[1:]], unc["per_view_rms_px"],
                                atol=1e-6)
+    (tmp_path / "a_file").write_text("")
+    assert main([*args, "--report", str(tmp_path / "a_file")]) != 0  # before any work
+    assert "--report" in capsys.readouterr().err
     assert main([*args, "--skip-odd-sizes", "--exclude", "99"]) != 0
     assert "--exclude 99: no frame" in capsys.readouterr().err
     assert main([*args, "--skip-odd-sizes", "--no-report", "--report", str(tmp_path / "r")]) == 0
