@@ -23,6 +23,7 @@ from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import camera_halves, halves_line
+from rig.report.data import view_label
 from rig.rig_report import (
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
@@ -75,9 +76,9 @@ class CameraCalibration:
             ["detection: " + self.detections.summary()]
             + ([] if self.lens_selection is None else [self.lens_selection.table()])
             + [r.summary(views=False),
-               "worst frames (rms px): " + ", ".join(
-                   f"#{self.detections.views[v].frame} {names[v]} ({r.per_view_rms[v]:.3f})"
-                   for v in worst)]
+               "worst frames (rms px): " + ", ".join(  # numbered as the report's chart
+                   f"{view_label(self.detections.views[v].frame, names[v])} "
+                   f"({r.per_view_rms[v]:.3f})" for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
             + [line for line in [halves_line(self.meta.get("halves"))] if line]
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
@@ -96,7 +97,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             max_views: int = 40, out_dir=None, progress: bool = True,
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
                             workers: int | None = None, cache: bool = True,
-                            lens: str = "k1k2p1p2", halves: bool = True) -> CameraCalibration:
+                            lens: str = "k1k2p1p2", halves: bool = True,
+                            left_out=None) -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -120,6 +122,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     halves : bool
         Also solve the even and the odd views apart and compare them
         (:mod:`rig.quality.halves`; ``meta["halves"]``, a line of the summary).
+    left_out : rig.io.sizes.LeftOut, optional
+        Frames left out (``--exclude``, ``--skip-odd-sizes``), listed among the rejected.
 
     Returns
     -------
@@ -138,7 +142,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     board = parse_board(board)  # the spec parsed and the input resolved once, here
     det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
                                  max_views=max_views, progress=progress, workers=workers,
-                                 cache=cache, settings=DetectorSettings(partial_chessboard=True))
+                                 cache=cache, settings=DetectorSettings(partial_chessboard=True),
+                                 left_out=left_out)
     t1 = time.perf_counter()
     views = det.views
     selection = None
