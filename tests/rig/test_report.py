@@ -50,8 +50,10 @@ def test_stereo_report_holds_every_file(stereo):
     report = stereo / "report"
     assert {p.name for p in report.iterdir()} == STEREO_FILES
     doc = json.loads((report / "report.json").read_text())
+    # the calibration's uncertainty map, written beside its outputs, is linked from the report
+    assert (stereo / "uncertainty.png").is_file()
     assert set(doc["files"]) == STEREO_FILES - {"index.html", "report.json",
-                                                "per_view_errors.csv"}
+                                                "per_view_errors.csv"} | {"../uncertainty.png"}
     page = (report / "index.html").read_text()
     for name in doc["files"]:
         assert f"src='{name}'" in page
