@@ -20,6 +20,8 @@ stereo triangulation and the renderer all call it.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 # --------------------------------------------------------------------------------------
@@ -495,7 +497,13 @@ def lens_limits(dist, lens: str = "k1k2p1p2") -> tuple[float, float]:
         Normalized radii; ``inf`` for a lens invertible everywhere (r_d_max also at a pole,
         where r_d grows without bound).
     """
-    d = [float(v) for v in dist]
+    return _lens_limits(tuple(float(v) for v in dist), lens)
+
+
+@functools.lru_cache(maxsize=64)
+def _lens_limits(d: tuple, lens: str) -> tuple[float, float]:
+    """:func:`lens_limits` of the coefficients as a tuple: cached, since a lens's region is
+    asked for at every call of the triangulation (a polynomial's roots, ~1 ms)."""
     if lens == "fisheye":
         k = d[:4]
         t_stop = _first_positive_root([1.0, 3 * k[0], 5 * k[1], 7 * k[2], 9 * k[3]])
