@@ -188,13 +188,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
                                     lens=lens), n, "views", progress)
     if err:
         return {"skipped": err}
-    a, b = halves
-    doc = {"views": [(n + 1) // 2, n // 2],
-           **parameter_z(_camera_values(a), _camera_values(b)),
-           "projection": _projection(result_cameras(a, object_points[0::2], Path(path)),
-                                     result_cameras(b, object_points[1::2], Path(path)))}
-    doc["seconds"] = time.perf_counter() - t0
-    return _verdict(doc, lens)
+    return _compared(halves, _camera_values, object_points, path, t0, lens)
 
 
 def stereo_halves(object_points, left_points, right_points, image_size, *,
@@ -219,9 +213,17 @@ def stereo_halves(object_points, left_points, right_points, image_size, *,
                                     f_scale=f_scale, lens=lens), n, "frame pairs", progress)
     if err:
         return {"skipped": err}
+    return _compared(halves, _stereo_values, object_points, path, t0, lens)
+
+
+def _compared(halves, values, object_points, path, t0: float, lens: str) -> dict:
+    """The document of two solved halves (even, odd views): z of each parameter of
+    ``values(result)``, each camera's projection difference, the seconds since ``t0``, the
+    verdict."""
     a, b = halves
+    n = len(object_points)
     doc = {"views": [(n + 1) // 2, n // 2],
-           **parameter_z(_stereo_values(a), _stereo_values(b)),
+           **parameter_z(values(a), values(b)),
            "projection": _projection(result_cameras(a, object_points[0::2], Path(path)),
                                      result_cameras(b, object_points[1::2], Path(path)))}
     doc["seconds"] = time.perf_counter() - t0
