@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
+import sys
 
 from rig.cli import numbers
 from rig.cli.options import check_recording_path
@@ -10,7 +10,9 @@ from rig.errors import CliError
 
 #: Shortest baseline a rig file may have for ``rig triangulate`` (a micrometre).
 MIN_BASELINE_M = 1e-6
-
+#: Default reprojection error (px) beyond which a point is warned about: a pair that is not
+#: one point (a wrong match) shows tens of pixels; a calibrated rig's noise is well below 1.
+MAX_ERROR_PX = 2.0
 
 
 def add_parser(sub) -> None:
@@ -27,6 +29,13 @@ def add_parser(sub) -> None:
     t.add_argument("--sigma", type=numbers.sigma, default=0.3,
                    help="pixel noise for the covariances (px, 1σ per coordinate; default "
                    "0.3)")
+    t.add_argument("--max-error", type=numbers.sigma, default=MAX_ERROR_PX, metavar="PX",
+                   help="warn about a point whose reprojection error in either image exceeds "
+                   f"this (px; default {MAX_ERROR_PX:g})")
+    t.add_argument("--strict", action="store_true",
+                   help="exit 2 and write nothing when any point is warned about (behind a "
+                   "camera, outside a lens's valid region, or beyond --max-error; default: "
+                   "warn and go on)")
     t.add_argument("--out", help="write the CSV here instead of printing it (left camera "
                    "frame, m)")
     t.add_argument("--recording", help="write a rerun recording (.rrd; default: none)")
@@ -60,6 +69,7 @@ def cmd_triangulate(args) -> int:
 
         from rig.targets import detect
         from rig.targets.boards import parse_board
+        from rig.targets.pairs import shared_corners
 
         board = parse_board(args.board)
         ims = []
@@ -72,13 +82,17 @@ def cmd_triangulate(args) -> int:
         for d, p in ((dl, args.left_image), (dr, args.right_image)):
             if not d.found:
                 raise CliError(f"{p}: no {board} found ({d.reason})")
-        ids = np.intersect1d(dl.ids, dr.ids)
-        uv_l = dl.corners[np.searchsorted(dl.ids, ids)]
-        uv_r = dr.corners[np.searchsorted(dr.ids, ids)]
+        ids, uv_l, uv_r = shared_corners(dl, dr)
         labels = [f"corner{int(i)}" for i in ids]
     else:
         raise CliError("give --points pairs.csv, or --left-image, --right-image and --board")
     tri = rig.triangulate(uv_l, uv_r, pixel_sigma=args.sigma)
+    warnings = point_warnings(tri, labels, args.max_error)
+    for w in warnings:
+        print(f"rig triangulate: warning: {w}", file=sys.stderr)
+    if warnings and args.strict:
+        raise CliError(f"{len(warnings)} of {len(labels)} points warned about (--strict); "
+                       "nothing was written: check the pairs and the rig file")
     sig = tri.sigma_left
     lines = ["id,x,y,z,sigma_x,sigma_y,sigma_z,error_left_px,error_right_px,in_front"]
     for i, lab in enumerate(labels):
@@ -107,3 +121,23 @@ def cmd_triangulate(args) -> int:
     if args.recording:
         print(f"wrote {args.recording}")
     return 0
+
+
+def point_warnings(tri, labels, max_error: float) -> list[str]:
+    """One line per point that is not a point in front of the rig: outside a lens's valid
+    region (no ray), behind a camera, or reprojected beyond ``max_error`` px in either
+    image (the two pixels are not one point: a wrong match, or another rig's file)."""
+    out = []
+    for i, lab in enumerate(labels):
+        if not tri.in_lens[i]:
+            out.append(f"point {lab}: a pixel lies outside its lens's valid region (no ray; "
+                       "x, y, z are nan)")
+            continue
+        if not tri.in_front[i]:
+            out.append(f"point {lab}: behind a camera (z = {tri.X_left[i, 2]:.3g} m in the "
+                       "left camera)")
+        worst = max(tri.error_left[i], tri.error_right[i])
+        if not worst <= max_error:
+            out.append(f"point {lab}: reprojection error {worst:.3g} px > {max_error:g} px "
+                       "(--max-error): the two pixels are not one point")
+    return out
