@@ -73,11 +73,14 @@ def cmd_guide(args) -> int:
         rep = guide_to_target(target, robot=robot, bus_config=bus, log_path=args.log,
                               wait=args.wait)
     except GuidanceError as exc:
-        raise CliError(f"{type(exc).__name__}: {exc}") from None
+        # a goal typed in millimetres lands hundreds of metres away: say so
+        hint = ("; --target is in metres (0.5 0.1 0.4), not millimetres"
+                if np.max(np.abs(target)) > 10.0 else "")
+        raise CliError(f"{type(exc).__name__}: {exc}{hint}") from None
     T = rep.T_reached
     print(f"target (base) {np.round(target, 5).tolist()} m")
     print(f"reached tool tip {np.round(T[:3, 3], 6).tolist()} m, error "
-          f"{rep.position_error * 1e6:.1f} µm, joints {np.round(rep.q_goal, 5).tolist()} rad "
+          f"{rep.position_error * 1e3:.4f} mm, joints {np.round(rep.q_goal, 5).tolist()} rad "
           f"({rep.ik.branch})")
     print(rep.message)
     if args.recording:

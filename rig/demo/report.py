@@ -98,14 +98,15 @@ def report_text(r: dict) -> str:
                        for name in ("open_loop", "closed_loop") if name in sig)
         lines.append(f"target {m['target']}: tool tip {m['tool_tip_error_mm']:.3f} mm from the "
                      f"true target (open loop {m['open_loop_error_mm']:.3f} mm, "
-                     f"{m['corrections']} corrections: {m['loop_status']}{pred}; "
+                     f"{_count(m['corrections'], 'correction')}: {m['loop_status']}{pred}; "
                      f"{m['branch']}, {m['path']} path, at most "
                      f"{m.get('path_deviation_mm', float('nan')):.1f} mm off the straight "
                      f"segment, arrival {m['arrival_error'] * 1e6:.1f} µm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
                  f"tip error {gg['max_tool_tip_error_mm']:.3f} mm (open loop "
-                 f"{gg['max_open_loop_error_mm']:.3f} mm, {gg['corrections']} corrections)"
+                 f"{gg['max_open_loop_error_mm']:.3f} mm, "
+                 f"{_count(gg['corrections'], 'correction')})"
                  + ("" if gg.get("max_path_deviation_mm") is None else
                     f"; tool paths between neighbouring targets at most "
                     f"{gg['max_path_deviation_mm']:.1f} mm off the straight segments"))
@@ -113,3 +114,8 @@ def report_text(r: dict) -> str:
         lines.append("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in
                                               r["timings_s"].items()))
     return "\n".join(lines)
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 correction``, ``0 corrections``, ``3 corrections``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
