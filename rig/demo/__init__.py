@@ -60,9 +60,12 @@ __all__ = ["load_config", "report_text", "run_demo"]
 
 def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
                   reg: MarkerRegistration, seen: TargetsSeen, guided: Guidance,
-                  arm_record) -> None:
+                  arm_record, progress: bool = False) -> None:
     """Log every stage to the recording, in the world (= base) frame of the registration;
-    ``arm_record`` is the commander's record of the bus (``guidance.MoveRecord``)."""
+    ``arm_record`` is the commander's record of the bus (``guidance.MoveRecord``);
+    ``progress``: a tqdm bar of the stages logged."""
+    from tqdm import tqdm
+
     from rig.viz.stages import (
         log_closed_loop,
         log_guidance,
@@ -72,14 +75,21 @@ def record_stages(rec: Recording, rc: RigCalibration, scen: Scenario,
     )
 
     T_base_cam = reg.result.T_base_cam
-    log_rig_calibration(rec, rc, T_world_left=T_base_cam)
-    log_registration(rec, reg.result, reg.p_cam, reg.marker_true_base, reg.images,
-                     T_world_left=T_base_cam, visit_times=reg.t_visit)
-    # the target images were taken while the arm held still before its first move
-    log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images,
-                t=guided.moves[0].t_start if guided.moves else reg.t_visit[-1])
-    log_guidance(rec, guided.tool_robot, arm_record, guided.moves, t_visit=reg.t_visit)
-    log_closed_loop(rec, guided.loop_steps, guided.moves)
+    with tqdm(total=5, desc="recording", unit="stage", disable=not progress) as bar:
+        # its last images also at sim_time 0: the camera views are never empty there
+        log_rig_calibration(rec, rc, T_world_left=T_base_cam, sim_time=0.0)
+        bar.update()
+        log_registration(rec, reg.result, reg.p_cam, reg.marker_true_base, reg.images,
+                         T_world_left=T_base_cam, visit_times=reg.t_visit)
+        bar.update()
+        # the target images were taken while the arm held still before its first move
+        log_targets(rec, seen.found, T_base_cam, scen.T_base_targets, seen.images,
+                    t=guided.moves[0].t_start if guided.moves else reg.t_visit[-1])
+        bar.update()
+        log_guidance(rec, guided.tool_robot, arm_record, guided.moves, t_visit=reg.t_visit)
+        bar.update()
+        log_closed_loop(rec, guided.loop_steps, guided.moves)
+        bar.update()
 
 
 def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: bool = False,
@@ -129,24 +139,28 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         with clock.stage("registration"):
             log("[registration] driving the arm through the marker visits over CAN …")
             arm = connect_arm(spec.robot, out, rng)
-            reg = register_with_marker(spec, out, scen, rc.rig, arm, rng, rec)
+            reg = register_with_marker(spec, out, scen, rc.rig, arm, rng, rec, progress)
             log(f"[registration] {reg.result.n_visits} visits, residual rms "
                 f"{1000 * reg.result.rms:.3f} mm")
         with clock.stage("targets"):
+            log(f"[targets] rendering, detecting and triangulating "
+                f"{len(scen.T_base_targets)} target sheets …")
             seen = locate_targets(spec.targets.image_noise, out, scen, rc.rig,
                                   reg.result.T_base_cam, rng, rec)
         with clock.stage("guidance"):
             log(f"[guidance] guiding the tool tip to {len(seen.base)} targets over CAN …")
             loop, scene = closed_loop_setup(spec.closed_loop, spec.targets.image_noise, scen,
                                             rc.rig, reg.result, seen, rng)
-            guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, scene)
+            guided = guide_to_targets(spec.robot, arm, scen, seen.base, loop, scene, progress)
             write_loop_images(out, guided)
         with clock.stage("report"):
             arm_record = arm.cmd.record
             release_arm(arm, stop=False)  # it holds still since the last move
             arm = None
+            log("[report] comparing with the ground truth …")
             report.update(demo_report(rc, scen, reg.result, seen.found, guided.moves))
-            record_stages(rec, rc, scen, reg, seen, guided, arm_record)
+            log(f"[report] recording every stage to {out / 'demo.rrd'} …")
+            record_stages(rec, rc, scen, reg, seen, guided, arm_record, progress)
         report["timings_s"] = dict(clock.timings, total=sum(clock.timings.values()))
         atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
         rec.log_text("log/demo", report_text(report), frame=0, t=0.0)

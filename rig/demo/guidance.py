@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from tqdm import tqdm
 
 from guidance.route import (
     PATH_TOLERANCE,
@@ -100,14 +101,14 @@ def _next_pose(arm: Arm, poses):
 
 def guide_to_targets(robot_spec: RobotSpec, arm: Arm, scen: Scenario,
                      targets_base: dict[int, np.ndarray], loop: LoopSetup | None = None,
-                     scene: TrueScene | None = None) -> Guidance:
+                     scene: TrueScene | None = None, progress: bool = False) -> Guidance:
     """Solve each target (base frame, m) by IK for the tool tip and drive the arm there over
     CAN; arrival is confirmed from the drives' reported joints (``robot_spec``'s
     ``arrival_tolerance``).  With a ``loop`` the tool faces the rig (:func:`facing_goals`)
     and the gap the rig measures (in the pairs the true rig takes of the ``scene``) is
     closed (:func:`close_the_loop`).  Each goal is solved once and its path checked once:
     the route's plans (:mod:`guidance.route`) are moved as they are.  Then the arm returns
-    to its nominal pose and stops.
+    to its nominal pose and stops.  ``progress``: a tqdm bar of the targets.
 
     Long because it is the stage's one story per target: the pose, the route there, the
     moves, the loop, and the retries with another pose when the rig did not see both
@@ -120,7 +121,8 @@ def guide_to_targets(robot_spec: RobotSpec, arm: Arm, scen: Scenario,
         lambda k: (scene.render(k, tool_robot, arm.q_true), arm.sim.time))
     tol, sigma_q = robot_spec.arrival_tolerance, arm.repeatability
     moves, loop_steps = [], {}
-    for k, p in targets_base.items():
+    for k, p in tqdm(list(targets_base.items()), desc="guiding", unit="target",
+                     disable=not progress):
         t_start = arm.sim.time
         truth = scen.T_base_targets[k][:3, 3]
         start = tool_robot.fk(arm.cmd.q_reported)[:3, 3]

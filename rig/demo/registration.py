@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from tqdm import tqdm
 
 from calibration.poses import invert_transform
 from rig.io.atomic import write_image
@@ -48,10 +49,11 @@ class MarkerRegistration:
 
 
 def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Arm, rng,
-                         rec) -> MarkerRegistration:
+                         rec, progress: bool = False) -> MarkerRegistration:
     """Drive the arm through the planned marker visits, render what the true rig sees at each
     (``out/registration/{left,right}/NNNN.png``), triangulate the marker with the calibrated
-    ``rig`` and solve ``T_base_cam`` and the marker offset (``out/registration.json``)."""
+    ``rig`` and solve ``T_base_cam`` and the marker offset (``out/registration.json``);
+    ``progress``: tqdm bars of the planning, the visits and the images."""
     from guidance import register_rig_to_base
     from rig.io.registration import save_registration
     from rig.stereo.targets import triangulate_targets
@@ -60,12 +62,16 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
     arm.cmd.stop()  # hold still while the visits are planned (see DriveCommander.drive_to)
     paths = []  # each visit's path as the commander planned and checked it when vetting it
 
-    def plan(q_goal, q_start):
-        paths.append(arm.cmd.plan(q_goal, q_start=q_start))
+    with tqdm(total=spec.registration.visits, desc="planning visits", unit="visit",
+              disable=not progress) as bar:
+        def plan(q_goal, q_start):
+            paths.append(arm.cmd.plan(q_goal, q_start=q_start))
+            bar.update()  # a path the check refuses raised above: not counted
 
-    visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported, plan)
+        visits = plan_visits(spec.registration, arm.robot, scen, rng, arm.cmd.q_reported, plan)
     q_rep, q_true, t_visit = [], [], []
-    for _, path in zip(visits, paths, strict=True):
+    for _, path in tqdm(list(zip(visits, paths, strict=True)), desc="driving to the visits",
+                        unit="visit", disable=not progress):
         arm.cmd.drive_to(trajectory=path)  # not planned nor checked again
         q_rep.append(arm.cmd.q_reported.copy())
         q_true.append(arm.settle())
@@ -80,7 +86,8 @@ def register_with_marker(spec: DemoSpec, out: Path, scen: Scenario, rig, arm: Ar
     T_flange_marker = np.eye(4)
     T_flange_marker[:3, 3] = scen.marker_offset
     p_cam, q_used, marker_true, images = [], [], [], {}
-    for i, q in enumerate(q_true):
+    for i, q in enumerate(tqdm(q_true, desc="rendering and triangulating the marker",
+                               unit="visit", disable=not progress)):
         T_base_marker = arm.robot.fk_flange(q) @ T_flange_marker
         T_cam_marker = invert_transform(scen.T_base_cam) @ T_base_marker
         im_l, im_r = render_pair(scen.rig, [(T_cam_marker, tex)], noise, rng)

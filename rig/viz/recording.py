@@ -77,6 +77,17 @@ WORLD_VIEW_COORDINATES = rr.ViewCoordinates.RIGHT_HAND_Z_UP
 #: Root transform frame of the entity tree (the world).
 WORLD_FRAME = "tf#/"
 
+#: One colour per camera, in every plot, frustum and point of a camera: left orange, right
+#: blue (far apart in hue and for the common colour-vision deficiencies); one camera alone
+#: is left's.
+CAMERA_COLORS = {"left": (255, 140, 0), "right": (40, 120, 255), "camera": (255, 140, 0)}
+#: Corner markers, the same in every camera: detected corners as larger translucent green
+#: discs, reprojected ones as small red dots drawn on top (so both are seen where they
+#: coincide), the residual arrows between the two.  Radii negative: UI points, not pixels.
+DETECTED_STYLE = {"colors": [0, 230, 0, 160], "radii": -3.5, "draw_order": 30.0}
+REPROJECTED_STYLE = {"colors": [255, 40, 40], "radii": -1.5, "draw_order": 32.0}
+RESIDUAL_STYLE = {"colors": [255, 200, 0], "radii": -1.0, "draw_order": 31.0}
+
 _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
 
 
@@ -390,11 +401,13 @@ class Recording:
         w, h = (int(v) for v in getattr(camera, "image_size", (0, 0)))
         if (w <= 0 or h <= 0) and image is not None:
             h, w = np.asarray(image).shape[:2]
+        color = CAMERA_COLORS.get(name)
         pinhole = rr.Pinhole(
             image_from_camera=K,
             resolution=[w, h] if w > 0 and h > 0 else None,
             camera_xyz=rr.ViewCoordinates.RDF,
             image_plane_distance=image_plane_distance,
+            color=color,
         )
         self._log(f"rig/{name}", self._transform(T), pinhole, static=frame is None, frame=frame)
         if image is not None:
@@ -416,7 +429,8 @@ class Recording:
 
     def log_corners(self, name: str, frame: int, detected, reprojected,
                     exaggerate: float = 10.0) -> None:
-        """Detected and reprojected corners and their residuals in ``rig/{name}/image``.
+        """Detected and reprojected corners and their residuals in ``rig/{name}/image``,
+        drawn as :data:`DETECTED_STYLE`, :data:`REPROJECTED_STYLE`, :data:`RESIDUAL_STYLE`.
 
         Parameters
         ----------
@@ -432,13 +446,10 @@ class Recording:
         ok = np.all(np.isfinite(d), axis=1) & np.all(np.isfinite(r), axis=1)
         d, r = d[ok] + PIXEL_OFFSET, r[ok] + PIXEL_OFFSET
         base = f"rig/{name}/image"
-        self._log(f"{base}/detected", rr.Points2D(d, colors=[0, 220, 0], radii=-2.0),
-                  frame=frame)
-        self._log(f"{base}/reprojected", rr.Points2D(r, colors=[230, 30, 30], radii=-2.0),
-                  frame=frame)
+        self._log(f"{base}/detected", rr.Points2D(d, **DETECTED_STYLE), frame=frame)
+        self._log(f"{base}/reprojected", rr.Points2D(r, **REPROJECTED_STYLE), frame=frame)
         self._log(f"{base}/residuals",
-                  rr.Arrows2D(origins=r, vectors=float(exaggerate) * (d - r),
-                              colors=[255, 200, 0], radii=-1.0),
+                  rr.Arrows2D(origins=r, vectors=float(exaggerate) * (d - r), **RESIDUAL_STYLE),
                   frame=frame)
 
     def log_board_pose(self, frame: int, T_world_board, board_points, name: str = "board",
@@ -635,21 +646,26 @@ class Recording:
         self._log(path, rr.TextLog(str(text), level=lvl), frame=frame, t=t)
 
     def log_histogram(self, path: str, values, bins: int | np.ndarray = 30,
-                      range: tuple[float, float] | None = None, frame=None, t=None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-        """Distribution of ``values`` (e.g. residual norms) as a BarChart; returns
-        ``(counts, edges)`` of ``np.histogram``.  Non-finite values are dropped."""
+                      range: tuple[float, float] | None = None, frame=None, t=None,
+                      color=None) -> tuple[np.ndarray, np.ndarray]:
+        """Distribution of ``values`` (e.g. residual norms) as a BarChart (bars in ``color``,
+        RGB(A), e.g. the camera's :data:`CAMERA_COLORS`); returns ``(counts, edges)`` of
+        ``np.histogram``.  Non-finite values are dropped."""
         v = np.asarray(values, dtype=float).reshape(-1)
         v = v[np.isfinite(v)]
         counts, edges = np.histogram(v, bins=bins, range=range)
         self._log(path,
                   rr.BarChart(counts.astype(np.float64), abscissa=0.5 * (edges[:-1] + edges[1:]),
-                              widths=np.diff(edges)),
+                              widths=np.diff(edges), color=color),
                   static=frame is None and t is None, frame=frame, t=t)
         return counts, edges
 
 
 __all__ = [
+    "CAMERA_COLORS",
+    "DETECTED_STYLE",
+    "REPROJECTED_STYLE",
+    "RESIDUAL_STYLE",
     "FRAME_TIMELINE",
     "PIXEL_OFFSET",
     "SIM_TIMELINE",

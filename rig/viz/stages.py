@@ -43,7 +43,13 @@ from calibration.poses import (
     stereo_right_pose,
     transform_from_rvec,
 )
-from rig.viz.recording import FRAME_TIMELINE, PIXEL_OFFSET, SIM_TIMELINE, Recording
+from rig.viz.recording import (
+    CAMERA_COLORS,
+    FRAME_TIMELINE,
+    PIXEL_OFFSET,
+    SIM_TIMELINE,
+    Recording,
+)
 
 #: Depth of the camera frustums drawn in the 3-D view (m).
 FRUSTUM_DEPTH = 0.15
@@ -141,6 +147,13 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     )
 
 
+def _log_series_style(rec: Recording, path: str, camera: str) -> None:
+    """The line of ``camera``'s series at ``path`` in its colour (:data:`CAMERA_COLORS`),
+    named for the camera (static: it styles every point of the series)."""
+    rec.log(path, rr.SeriesLines(colors=[CAMERA_COLORS[camera]], names=[camera], widths=[2.0]),
+            static=True)
+
+
 def _read_gray(name: str):
     import cv2
 
@@ -152,7 +165,8 @@ def _read_gray(name: str):
 
 
 def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool = True,
-                        exaggerate: float = 20.0, images=None) -> None:
+                        exaggerate: float = 20.0, images=None,
+                        sim_time: float | None = None) -> None:
     """Log a :class:`rig.pipeline.RigCalibration` (cameras, views, residuals, plots, text).
 
     Parameters
@@ -165,6 +179,10 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
         Read the kept frames' images back from disk (image-folder inputs) and log them.
     images : dict, optional
         ``{frame: (left_image, right_image)}`` to log instead of reading files.
+    sim_time : float, optional
+        Also log the last calibration images on ``sim_time`` at this time (the demo's 0):
+        a camera view on ``sim_time`` shows the latest image at or before its cursor, and
+        was empty ("No data available") until the arm's first visit.
     """
     T_wl = (T_WORLD_LEFT_DEFAULT if T_world_left is None
             else check_transform(T_world_left, name="T_world_left"))
@@ -175,6 +193,7 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     rec.log_camera("left", rig.left, T_wl, image_plane_distance=FRUSTUM_DEPTH)
     rec.log_camera("right", rig.right, T_wr, image_plane_distance=FRUSTUM_DEPTH)
     board_pts = rc.detections.board.object_points()
+    last_images: dict = {}
     for k, view in enumerate(rc.detections.views):
         f = int(view.frame)
         ims = images.get(f) if images else None
@@ -184,14 +203,20 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
             for cam, im in zip(("left", "right"), ims, strict=True):
                 if im is not None:
                     rec.log_image(cam, im, frame=f)
+                    last_images[cam] = im
         rec.log_corners("left", f, view.left, view.left - s.residuals_left[k], exaggerate)
         rec.log_corners("right", f, view.right, view.right - s.residuals_right[k], exaggerate)
         rec.log_board_pose(f, T_wl @ transform_from_rvec(s.rvecs[k], s.tvecs[k]), board_pts)
         rec.log_scalar("plots/per_view_rms/left", s.per_view_rms[k, 0], frame=f)
         rec.log_scalar("plots/per_view_rms/right", s.per_view_rms[k, 1], frame=f)
+    if sim_time is not None:
+        for cam, im in last_images.items():
+            rec.log_image(cam, im, t=float(sim_time))
     for cam, res in (("left", s.residuals_left), ("right", s.residuals_right)):
+        _log_series_style(rec, f"plots/per_view_rms/{cam}", cam)
         rec.log_histogram(f"plots/residuals/{cam}",
-                          np.linalg.norm(np.concatenate(res), axis=1), bins=40)
+                          np.linalg.norm(np.concatenate(res), axis=1), bins=40,
+                          color=CAMERA_COLORS[cam])
     # On the frame timeline (at its start): text without a time is shown on no timeline.
     rec.log_text("log/calibration", "detection: " + rc.detections.summary(), frame=0)
     _log_stage_change(rec, (("left", s.mono_left, s.left), ("right", s.mono_right, s.right)))
@@ -233,8 +258,10 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
         rec.log_corners("camera", f, view.corners, view.corners - r.residuals[k], exaggerate)
         rec.log_board_pose(f, T_wc @ transform_from_rvec(r.rvecs[k], r.tvecs[k]), board_pts)
         rec.log_scalar("plots/per_view_rms/camera", r.per_view_rms[k], frame=f)
+    _log_series_style(rec, "plots/per_view_rms/camera", "camera")
     rec.log_histogram("plots/residuals/camera",
-                      np.linalg.norm(np.concatenate(r.residuals), axis=1), bins=40)
+                      np.linalg.norm(np.concatenate(r.residuals), axis=1), bins=40,
+                      color=CAMERA_COLORS["camera"])
     rec.log_text("log/calibration", "detection: " + cc.detections.summary(), frame=0)
     _log_stage_change(rec, (("camera", r, r.camera),))
     for f, reason in cc.detections.rejected:
@@ -371,7 +398,8 @@ def _log_stage_change(rec: Recording, cameras) -> None:
         p2 = np.asarray(final.params[:4], float)
         rec.log(f"plots/stage1_vs_stage2/{cam}",
                 rr.BarChart(p2 - p1, abscissa=np.arange(4) + (0.4 * j - 0.2),
-                            widths=np.full(4, 0.4)), static=True)
+                            widths=np.full(4, 0.4), color=CAMERA_COLORS.get(cam)),
+                static=True)
         rec.log_text("log/calibration", f"{cam} stage 1 → stage 2: " + ", ".join(
             f"{n} {a:.2f} → {b:.2f}" for n, a, b in zip(names, p1, p2, strict=True)) + " px",
             frame=0)
@@ -448,7 +476,23 @@ def log_targets(rec: Recording, found: dict, T_base_cam, T_base_targets=None,
                      f"{np.round(1000 * np.sqrt(np.diag(tk.covariance)), 3).tolist()} mm", t=t)
 
 
-JOINTS = [f"joint{i}" for i in range(1, 7)]
+#: Colours of the arm's six joints in the joint plots (the commanded and the reported value
+#: of a joint in one colour).
+JOINT_COLORS = ((230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
+                (145, 30, 180))
+
+
+def _log_joint_series(rec: Recording, joint_names) -> None:
+    """Name the joint series as the arm (its URDF) names its joints: ``plots/joints/
+    reported_rad`` ``joint1`` …, ``commanded_rad`` ``joint1 commanded`` … (hidden at
+    first, the legend then lists six entries, not twelve; a click on one shows it)."""
+    names = list(joint_names)
+    colors = [JOINT_COLORS[i % len(JOINT_COLORS)] for i in range(len(names))]
+    rec.log("plots/joints/reported_rad", rr.SeriesLines(colors=colors, names=names),
+            static=True)
+    rec.log("plots/joints/commanded_rad",
+            rr.SeriesLines(colors=colors, names=[f"{n} commanded" for n in names],
+                           visible_series=[False] * len(names)), static=True)
 
 
 def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
@@ -473,6 +517,8 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
     from guidance.cia402 import state_from_statusword
 
     rec.log_robot_urdf(robot)
+    joints = list(robot.joint_names)
+    _log_joint_series(rec, joints)
     record = {"t": np.asarray(record.t, float),
               "q_commanded": np.asarray(record.q_commanded, float).reshape(-1, 6),
               "q_reported": np.asarray(record.q_reported, float).reshape(-1, 6),
@@ -501,7 +547,7 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
     for j, k in enumerate(idx):
         tk = float(t[k])
         q = record["q_reported"][k]
-        rec.log_joint_transforms(JOINTS, q, tk)
+        rec.log_joint_transforms(joints, q, tk)
         rec.log_points3d("robot/tool_tip", tip_rep[j][None], colors=[80, 255, 120],
                          radii=0.008, t=tk)
         rec.log_scalar("plots/joints/reported_rad", q, t=tk)

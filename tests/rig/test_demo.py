@@ -172,9 +172,27 @@ def test_the_recording_opens_on_a_useful_first_screen(demo):
     n_visits = len(list((out / "registration" / "left").glob("*.png")))
     n_looks = len(list((out / "closed_loop" / "left").glob("*.png")))
     assert n_looks >= 1
-    assert np.sum(np.isfinite(t_images)) == n_visits + 1 + n_looks
+    # the last calibration image at sim_time 0 (the views were empty before the first visit)
+    assert np.sum(np.isfinite(t_images)) == 1 + n_visits + 1 + n_looks
     assert np.sum(np.isnan(t_images)) == n_frames
     assert np.all(np.diff(t_images[np.isfinite(t_images)]) > 0)
+    assert np.nanmin(t_images) == 0.0
+    for cam in ("left", "right"):
+        rows = rec[f"/rig/{cam}/image"]["Image:buffer"]
+        at_zero = [r for r, t in zip(rows, rows.times["sim_time"], strict=True) if t == 0.0]
+        last_frame = [r for r, t in zip(rows, rows.times["sim_time"], strict=True)
+                      if np.isnan(t)][-1]
+        assert len(at_zero) == 1 and np.array_equal(at_zero[0], last_frame), cam
+    # left and right plotted in their own colours, the joints named as the arm names them
+    colors = [rec[f"/plots/per_view_rms/{cam}"]["SeriesLines:colors"][-1][0]
+              for cam in ("left", "right")]
+    assert colors[0] != colors[1]
+    from guidance import Puma560
+
+    joints = list(Puma560().joint_names)
+    assert list(rec["/plots/joints/reported_rad"]["SeriesLines:names"][-1]) == joints
+    assert list(rec["/plots/joints/commanded_rad"]["SeriesLines:names"][-1]) == [
+        f"{j} commanded" for j in joints]
 
 
 def test_accuracy_map_of_the_demo_output(demo, tmp_path, capsys):

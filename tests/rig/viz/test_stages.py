@@ -86,3 +86,48 @@ def test_target_images_need_their_time(tmp_path):
     with Recording(tmp_path / "t.rrd") as rec:
         with pytest.raises(ValueError, match="pass t, the sim_time"):
             log_targets(rec, {}, np.eye(4), images=(np.zeros((4, 4)), np.zeros((4, 4))))
+
+
+def _hue_deg(rgb) -> float:
+    import colorsys
+
+    return 360.0 * colorsys.rgb_to_hsv(*(np.asarray(rgb[:3], float) / 255.0))[0]
+
+
+def test_both_corner_kinds_are_seen_alike_in_both_cameras(tmp_path):
+    """Detected and reprojected corners in both cameras, each kind with one draw order,
+    radius and colour whatever the camera; the reprojected (smaller) on top of the detected
+    (larger), so that where they coincide both are seen (before, one hid the other, in a
+    different order per camera); left and right in colours far apart in hue."""
+    from rig.viz.recording import CAMERA_COLORS
+
+    rig = _rig()
+    path = tmp_path / "corners.rrd"
+    rng = np.random.default_rng(1)
+    uv = rng.uniform(50, 400, (20, 2))
+    with Recording(path) as rec:
+        for cam, model in (("left", rig.left), ("right", rig.right)):
+            rec.log_camera(cam, model, np.eye(4))
+            rec.log_corners(cam, 0, uv, uv + 0.01)
+    data = read_recording(path)
+    style = {}
+    for cam in ("left", "right"):
+        for kind in ("detected", "reprojected"):
+            ent = data[f"/rig/{cam}/image/{kind}"]
+            assert ent["Points2D:positions"][-1].shape == (20, 2)
+            style[cam, kind] = tuple(float(np.ravel(ent[f"Points2D:{c}"][-1])[0])
+                                     for c in ("draw_order", "radii", "colors"))
+    for kind in ("detected", "reprojected"):
+        assert style["left", kind] == style["right", kind], kind
+    order_d, radius_d, color_d = style["left", "detected"]
+    order_r, radius_r, color_r = style["left", "reprojected"]
+    assert order_r > order_d  # the small marker drawn over the large one
+    assert abs(radius_r) < 0.6 * abs(radius_d)  # negative radii: UI points
+    assert color_r != color_d
+    # the frustums in the camera's colours, left and right ≥ 90° apart in hue
+    colors = {cam: np.ravel(data[f"/rig/{cam}"]["Pinhole:color"][-1])[0] for cam in
+              ("left", "right")}
+    assert colors["left"] != colors["right"]
+    hue = {cam: _hue_deg(CAMERA_COLORS[cam]) for cam in ("left", "right")}
+    d = abs(hue["left"] - hue["right"]) % 360
+    assert min(d, 360 - d) >= 90
