@@ -36,6 +36,7 @@ Entity layout (world = robot base frame, metres, X forward, Y left, Z up —
 ``rig/{name}/image/reprojected``      Points2D of reprojected corners
 ``rig/{name}/image/residuals``        Arrows2D reprojected → detected, × exaggerate
 ``board``, ``board/points``           Transform3D ``T_world_board`` + Points3D (board frame)
+``board/plane``                       Mesh3D: the board as a textured quad (planar grids)
 ``robot/...``                         URDF geometry (loader), ``robot/tf_static``
 ``robot/joint_transforms/{joint}``    temporal Transform3D per joint (timeline ``sim_time``)
 ====================================  =================================================
@@ -174,6 +175,40 @@ def ellipsoid_axes(covariances, n_sigma: float = 3.0) -> tuple[np.ndarray, np.nd
     flip = np.linalg.det(V) < 0
     V[flip, :, 2] *= -1.0
     return float(n_sigma) * np.sqrt(w), V
+
+
+def board_quad(points, pixels_per_square: int = 8) -> tuple[np.ndarray, np.ndarray] | None:
+    """The board as a quad with a chessboard texture, one square beyond its outer corners.
+
+    Parameters
+    ----------
+    points : array, shape (N, 3)
+        Board points in the board frame; a quad only for a full planar grid (``z = 0``,
+        ``nx × ny`` distinct x and y, regular steps), else None (e.g. a ChArUco subset).
+
+    Returns
+    -------
+    corners : array, shape (4, 3)
+        Board frame, counter-clockwise from (x min, y min).
+    texture : array, shape (H, W, 3), uint8
+        Black and white squares, texture row 0 at y min (rerun's texture coordinates).
+    """
+    P = np.asarray(points, float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 4 or np.ptp(P[:, 2]) > 1e-9:
+        return None
+    xs, ys = np.unique(np.round(P[:, 0], 9)), np.unique(np.round(P[:, 1], 9))
+    if len(xs) < 2 or len(ys) < 2 or len(xs) * len(ys) != len(P):
+        return None
+    dx, dy = np.diff(xs), np.diff(ys)
+    if np.ptp(dx) > 1e-6 * dx.mean() or np.ptp(dy) > 1e-6 * dy.mean():
+        return None
+    x0, x1, y0, y1 = xs[0] - dx[0], xs[-1] + dx[0], ys[0] - dy[0], ys[-1] + dy[0]
+    z = float(P[0, 2])
+    corners = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]])
+    j, i = np.mgrid[0:len(ys) + 1, 0:len(xs) + 1]
+    cells = np.where((i + j) % 2 == 0, 20, 235).astype(np.uint8)
+    tex = np.kron(cells, np.ones((pixels_per_square, pixels_per_square), np.uint8))
+    return corners, np.repeat(tex[:, :, None], 3, axis=2)
 
 
 @contextlib.contextmanager
@@ -454,12 +489,21 @@ class Recording:
 
     def log_board_pose(self, frame: int, T_world_board, board_points, name: str = "board",
                        axis_length: float = 0.05) -> None:
-        """Calibration board ``{name}``: pose and its points (board frame) at ``frame``."""
+        """Calibration board ``{name}``: pose, its points (board frame) and, for a planar
+        grid, the board as a textured quad (:func:`board_quad`) at ``frame``."""
         T = check_transform(T_world_board, name="T_world_board")
         P = _as_points(board_points, 3, "board_points")
         self._log(name, self._transform(T), rr.TransformAxes3D(axis_length), frame=frame)
         self._log(f"{name}/points", rr.Points3D(P, colors=[230, 230, 230], radii=-2.0),
                   frame=frame)
+        quad = board_quad(P)
+        if quad is not None:
+            corners, texture = quad
+            self._log(f"{name}/plane",
+                      rr.Mesh3D(vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]],
+                                vertex_texcoords=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                                albedo_texture=texture),
+                      frame=frame)
 
     # -- 3D content ------------------------------------------------------------------
 
@@ -672,6 +716,7 @@ __all__ = [
     "WORLD_FRAME",
     "WORLD_VIEW_COORDINATES",
     "Recording",
+    "board_quad",
     "ellipsoid_axes",
     "quaternion_xyzw_from_matrix",
 ]

@@ -131,7 +131,7 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     # Looking at the arm's workspace (robot) or at the boards in front of the rig.
     eye = (rrb.EyeControls3D(position=[0.5, -3.0, 1.9], look_target=[0.85, -0.3, 0.55],
                              eye_up=[0, 0, 1]) if robot else
-           rrb.EyeControls3D(position=[-0.7, -1.3, 0.8], look_target=[0.0, 0.65, 0.0],
+           rrb.EyeControls3D(position=[-0.45, -0.6, 0.45], look_target=[0.0, 0.4, 0.0],
                              eye_up=[0, 0, 1]))
     return rrb.Blueprint(
         # the maps are images without a pinhole: kept out of the 3-D view (an error badge)

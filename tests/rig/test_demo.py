@@ -179,9 +179,10 @@ def test_the_recording_opens_on_a_useful_first_screen(demo):
     assert np.nanmin(t_images) == 0.0
     for cam in ("left", "right"):
         rows = rec[f"/rig/{cam}/image"]["Image:buffer"]
-        at_zero = [r for r, t in zip(rows, rows.times["sim_time"], strict=True) if t == 0.0]
-        last_frame = [r for r, t in zip(rows, rows.times["sim_time"], strict=True)
-                      if np.isnan(t)][-1]
+        ts = rows.times["sim_time"]
+        at_zero = [np.asarray(rows[i][0], np.uint8) for i in range(len(ts)) if ts[i] == 0.0]
+        last_frame = [np.asarray(rows[i][0], np.uint8) for i in range(len(ts))
+                      if np.isnan(ts[i])][-1]
         assert len(at_zero) == 1 and np.array_equal(at_zero[0], last_frame), cam
     # left and right plotted in their own colours, the joints named as the arm names them
     colors = [rec[f"/plots/per_view_rms/{cam}"]["SeriesLines:colors"][-1][0]

@@ -131,3 +131,25 @@ def test_both_corner_kinds_are_seen_alike_in_both_cameras(tmp_path):
     hue = {cam: _hue_deg(CAMERA_COLORS[cam]) for cam in ("left", "right")}
     d = abs(hue["left"] - hue["right"]) % 360
     assert min(d, 360 - d) >= 90
+
+
+def test_the_board_is_drawn_as_a_textured_quad(tmp_path):
+    """A planar grid's quad spans one square beyond its outer corners, its texture has one
+    cell per square (corners + 1 per axis), alternating; a non-grid gets no quad."""
+    from rig.viz.recording import board_quad
+
+    nx, ny, sq = 9, 6, 0.035
+    P = np.array([[i * sq, j * sq, 0.0] for j in range(ny) for i in range(nx)])
+    corners, tex = board_quad(P, pixels_per_square=4)
+    np.testing.assert_allclose(corners[[0, 2]], [[-sq, -sq, 0], [nx * sq, ny * sq, 0]],
+                               atol=1e-12)
+    assert tex.shape == ((ny + 1) * 4, (nx + 1) * 4, 3)
+    cells = tex[::4, ::4, 0]
+    assert np.all(cells[:, 1:] != cells[:, :-1]) and np.all(cells[1:] != cells[:-1])
+    assert board_quad(P[:-1]) is None
+    path = tmp_path / "board.rrd"
+    with Recording(path) as rec:
+        rec.log_board_pose(2, np.eye(4), P)
+    mesh = read_recording(path)["/board/plane"]
+    np.testing.assert_allclose(mesh["Mesh3D:vertex_positions"][-1], corners, rtol=1e-6)
+    assert mesh["Mesh3D:vertex_positions"].times["frame"][-1] == 2
