@@ -163,7 +163,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             record_stages(rec, rc, scen, reg, seen, guided, arm_record, progress)
         report["timings_s"] = dict(clock.timings, total=sum(clock.timings.values()))
         atomic_write_text(out / "report.json", json.dumps(jsonable(report), indent=2))
-        rec.log_text("log/demo", report_text(report), frame=0, t=0.0)
+        rec.log_text_rows("log/demo", report_text(report), frame=0, t=0.0)
     except KeyboardInterrupt:
         raise
     except Exception as exc:

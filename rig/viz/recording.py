@@ -689,6 +689,14 @@ class Recording:
             raise ValueError(f"level must be one of {sorted(_LEVELS)}, got {level!r}")
         self._log(path, rr.TextLog(str(text), level=lvl), frame=frame, t=t)
 
+    def log_text_rows(self, path: str, text: str, level: str = "INFO", frame=None,
+                      t=None) -> None:
+        """:meth:`log_text` once per non-empty line of ``text``: the log view shows one
+        line per row, so a multi-line entry (a summary, a report) was cut to its first."""
+        for line in str(text).splitlines():
+            if line.strip():
+                self.log_text(path, line, level, frame=frame, t=t)
+
     def log_histogram(self, path: str, values, bins: int | np.ndarray = 30,
                       range: tuple[float, float] | None = None, frame=None, t=None,
                       color=None) -> tuple[np.ndarray, np.ndarray]:

@@ -224,8 +224,8 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
         rec.log_text("log/calibration", f"rejected frame {f}: {reason}", level="WARN",
                      frame=int(f))
     if getattr(rc, "lens_selection", None) is not None:
-        rec.log_text("log/calibration", rc.lens_selection.table(), frame=0)
-    rec.log_text("log/calibration", s.summary(views=False), frame=0)
+        rec.log_text_rows("log/calibration", rc.lens_selection.table(), frame=0)
+    rec.log_text_rows("log/calibration", s.summary(views=False), frame=0)
     log_rejected_corners(rec, rig.meta.get("corners_rejected", []), rc.detections.views,
                          board_pts)
     R_rl = np.asarray(rig.R, float)
@@ -268,8 +268,8 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
         rec.log_text("log/calibration", f"rejected frame {f} ({cc.detections.names[f]}): "
                      f"{reason}", level="WARN", frame=int(f))
     if getattr(cc, "lens_selection", None) is not None:
-        rec.log_text("log/calibration", cc.lens_selection.table(), frame=0)
-    rec.log_text("log/calibration", r.summary(views=False), frame=0)
+        rec.log_text_rows("log/calibration", cc.lens_selection.table(), frame=0)
+    rec.log_text_rows("log/calibration", r.summary(views=False), frame=0)
     log_rejected_corners(rec, cc.meta["corners_rejected"], cc.detections.views, board_pts)
     poses = {int(v.frame): (r.rvecs[k], r.tvecs[k]) for k, v in enumerate(cc.detections.views)}
     log_dropped_corners(rec, cc.detections.drops, {"camera": r.camera}, {"camera": poses},

@@ -153,3 +153,14 @@ def test_the_board_is_drawn_as_a_textured_quad(tmp_path):
     mesh = read_recording(path)["/board/plane"]
     np.testing.assert_allclose(mesh["Mesh3D:vertex_positions"][-1], corners, rtol=1e-6)
     assert mesh["Mesh3D:vertex_positions"].times["frame"][-1] == 2
+
+
+def test_a_multi_line_text_is_one_log_row_per_line(tmp_path):
+    """The log view shows a row's first line only: a summary goes in one row per line."""
+    path = tmp_path / "rows.rrd"
+    with Recording(path) as rec:
+        rec.log_text_rows("log/x", "stereo: rms 0.02 px\n\n param left right\n    fx 850 845",
+                          frame=0)
+    rows = read_recording(path)["/log/x"]["TextLog:text"]
+    assert [str(r[0]) for r in rows] == ["stereo: rms 0.02 px", " param left right",
+                                        "    fx 850 845"]
