@@ -36,6 +36,7 @@ Entity layout (world = robot base frame, metres, X forward, Y left, Z up —
 ``rig/{name}/image/reprojected``      Points2D of reprojected corners
 ``rig/{name}/image/residuals``        Arrows2D reprojected → detected, × exaggerate
 ``board``, ``board/points``           Transform3D ``T_world_board`` + Points3D (board frame)
+``board/plane``                       Mesh3D: the board as a textured quad (planar grids)
 ``robot/...``                         URDF geometry (loader), ``robot/tf_static``
 ``robot/joint_transforms/{joint}``    temporal Transform3D per joint (timeline ``sim_time``)
 ====================================  =================================================
@@ -76,6 +77,17 @@ PIXEL_OFFSET = 0.5
 WORLD_VIEW_COORDINATES = rr.ViewCoordinates.RIGHT_HAND_Z_UP
 #: Root transform frame of the entity tree (the world).
 WORLD_FRAME = "tf#/"
+
+#: One colour per camera, in every plot, frustum and point of a camera: left orange, right
+#: blue (far apart in hue and for the common colour-vision deficiencies); one camera alone
+#: is left's.
+CAMERA_COLORS = {"left": (255, 140, 0), "right": (40, 120, 255), "camera": (255, 140, 0)}
+#: Corner markers, the same in every camera: detected corners as larger translucent green
+#: discs, reprojected ones as small red dots drawn on top (so both are seen where they
+#: coincide), the residual arrows between the two.  Radii negative: UI points, not pixels.
+DETECTED_STYLE = {"colors": [0, 230, 0, 160], "radii": -3.5, "draw_order": 30.0}
+REPROJECTED_STYLE = {"colors": [255, 40, 40], "radii": -1.5, "draw_order": 32.0}
+RESIDUAL_STYLE = {"colors": [255, 200, 0], "radii": -1.0, "draw_order": 31.0}
 
 _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
 
@@ -163,6 +175,40 @@ def ellipsoid_axes(covariances, n_sigma: float = 3.0) -> tuple[np.ndarray, np.nd
     flip = np.linalg.det(V) < 0
     V[flip, :, 2] *= -1.0
     return float(n_sigma) * np.sqrt(w), V
+
+
+def board_quad(points, pixels_per_square: int = 8) -> tuple[np.ndarray, np.ndarray] | None:
+    """The board as a quad with a chessboard texture, one square beyond its outer corners.
+
+    Parameters
+    ----------
+    points : array, shape (N, 3)
+        Board points in the board frame; a quad only for a full planar grid (``z = 0``,
+        ``nx × ny`` distinct x and y, regular steps), else None (e.g. a ChArUco subset).
+
+    Returns
+    -------
+    corners : array, shape (4, 3)
+        Board frame, counter-clockwise from (x min, y min).
+    texture : array, shape (H, W, 3), uint8
+        Black and white squares, texture row 0 at y min (rerun's texture coordinates).
+    """
+    P = np.asarray(points, float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 4 or np.ptp(P[:, 2]) > 1e-9:
+        return None
+    xs, ys = np.unique(np.round(P[:, 0], 9)), np.unique(np.round(P[:, 1], 9))
+    if len(xs) < 2 or len(ys) < 2 or len(xs) * len(ys) != len(P):
+        return None
+    dx, dy = np.diff(xs), np.diff(ys)
+    if np.ptp(dx) > 1e-6 * dx.mean() or np.ptp(dy) > 1e-6 * dy.mean():
+        return None
+    x0, x1, y0, y1 = xs[0] - dx[0], xs[-1] + dx[0], ys[0] - dy[0], ys[-1] + dy[0]
+    z = float(P[0, 2])
+    corners = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]])
+    j, i = np.mgrid[0:len(ys) + 1, 0:len(xs) + 1]
+    cells = np.where((i + j) % 2 == 0, 20, 235).astype(np.uint8)
+    tex = np.kron(cells, np.ones((pixels_per_square, pixels_per_square), np.uint8))
+    return corners, np.repeat(tex[:, :, None], 3, axis=2)
 
 
 @contextlib.contextmanager
@@ -390,11 +436,13 @@ class Recording:
         w, h = (int(v) for v in getattr(camera, "image_size", (0, 0)))
         if (w <= 0 or h <= 0) and image is not None:
             h, w = np.asarray(image).shape[:2]
+        color = CAMERA_COLORS.get(name)
         pinhole = rr.Pinhole(
             image_from_camera=K,
             resolution=[w, h] if w > 0 and h > 0 else None,
             camera_xyz=rr.ViewCoordinates.RDF,
             image_plane_distance=image_plane_distance,
+            color=color,
         )
         self._log(f"rig/{name}", self._transform(T), pinhole, static=frame is None, frame=frame)
         if image is not None:
@@ -416,7 +464,8 @@ class Recording:
 
     def log_corners(self, name: str, frame: int, detected, reprojected,
                     exaggerate: float = 10.0) -> None:
-        """Detected and reprojected corners and their residuals in ``rig/{name}/image``.
+        """Detected and reprojected corners and their residuals in ``rig/{name}/image``,
+        drawn as :data:`DETECTED_STYLE`, :data:`REPROJECTED_STYLE`, :data:`RESIDUAL_STYLE`.
 
         Parameters
         ----------
@@ -432,23 +481,29 @@ class Recording:
         ok = np.all(np.isfinite(d), axis=1) & np.all(np.isfinite(r), axis=1)
         d, r = d[ok] + PIXEL_OFFSET, r[ok] + PIXEL_OFFSET
         base = f"rig/{name}/image"
-        self._log(f"{base}/detected", rr.Points2D(d, colors=[0, 220, 0], radii=-2.0),
-                  frame=frame)
-        self._log(f"{base}/reprojected", rr.Points2D(r, colors=[230, 30, 30], radii=-2.0),
-                  frame=frame)
+        self._log(f"{base}/detected", rr.Points2D(d, **DETECTED_STYLE), frame=frame)
+        self._log(f"{base}/reprojected", rr.Points2D(r, **REPROJECTED_STYLE), frame=frame)
         self._log(f"{base}/residuals",
-                  rr.Arrows2D(origins=r, vectors=float(exaggerate) * (d - r),
-                              colors=[255, 200, 0], radii=-1.0),
+                  rr.Arrows2D(origins=r, vectors=float(exaggerate) * (d - r), **RESIDUAL_STYLE),
                   frame=frame)
 
     def log_board_pose(self, frame: int, T_world_board, board_points, name: str = "board",
                        axis_length: float = 0.05) -> None:
-        """Calibration board ``{name}``: pose and its points (board frame) at ``frame``."""
+        """Calibration board ``{name}``: pose, its points (board frame) and, for a planar
+        grid, the board as a textured quad (:func:`board_quad`) at ``frame``."""
         T = check_transform(T_world_board, name="T_world_board")
         P = _as_points(board_points, 3, "board_points")
         self._log(name, self._transform(T), rr.TransformAxes3D(axis_length), frame=frame)
         self._log(f"{name}/points", rr.Points3D(P, colors=[230, 230, 230], radii=-2.0),
                   frame=frame)
+        quad = board_quad(P)
+        if quad is not None:
+            corners, texture = quad
+            self._log(f"{name}/plane",
+                      rr.Mesh3D(vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]],
+                                vertex_texcoords=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                                albedo_texture=texture),
+                      frame=frame)
 
     # -- 3D content ------------------------------------------------------------------
 
@@ -634,28 +689,42 @@ class Recording:
             raise ValueError(f"level must be one of {sorted(_LEVELS)}, got {level!r}")
         self._log(path, rr.TextLog(str(text), level=lvl), frame=frame, t=t)
 
+    def log_text_rows(self, path: str, text: str, level: str = "INFO", frame=None,
+                      t=None) -> None:
+        """:meth:`log_text` once per non-empty line of ``text``: the log view shows one
+        line per row, so a multi-line entry (a summary, a report) was cut to its first."""
+        for line in str(text).splitlines():
+            if line.strip():
+                self.log_text(path, line, level, frame=frame, t=t)
+
     def log_histogram(self, path: str, values, bins: int | np.ndarray = 30,
-                      range: tuple[float, float] | None = None, frame=None, t=None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-        """Distribution of ``values`` (e.g. residual norms) as a BarChart; returns
-        ``(counts, edges)`` of ``np.histogram``.  Non-finite values are dropped."""
+                      range: tuple[float, float] | None = None, frame=None, t=None,
+                      color=None) -> tuple[np.ndarray, np.ndarray]:
+        """Distribution of ``values`` (e.g. residual norms) as a BarChart (bars in ``color``,
+        RGB(A), e.g. the camera's :data:`CAMERA_COLORS`); returns ``(counts, edges)`` of
+        ``np.histogram``.  Non-finite values are dropped."""
         v = np.asarray(values, dtype=float).reshape(-1)
         v = v[np.isfinite(v)]
         counts, edges = np.histogram(v, bins=bins, range=range)
         self._log(path,
                   rr.BarChart(counts.astype(np.float64), abscissa=0.5 * (edges[:-1] + edges[1:]),
-                              widths=np.diff(edges)),
+                              widths=np.diff(edges), color=color),
                   static=frame is None and t is None, frame=frame, t=t)
         return counts, edges
 
 
 __all__ = [
+    "CAMERA_COLORS",
+    "DETECTED_STYLE",
+    "REPROJECTED_STYLE",
+    "RESIDUAL_STYLE",
     "FRAME_TIMELINE",
     "PIXEL_OFFSET",
     "SIM_TIMELINE",
     "WORLD_FRAME",
     "WORLD_VIEW_COORDINATES",
     "Recording",
+    "board_quad",
     "ellipsoid_axes",
     "quaternion_xyzw_from_matrix",
 ]

@@ -86,3 +86,81 @@ def test_target_images_need_their_time(tmp_path):
     with Recording(tmp_path / "t.rrd") as rec:
         with pytest.raises(ValueError, match="pass t, the sim_time"):
             log_targets(rec, {}, np.eye(4), images=(np.zeros((4, 4)), np.zeros((4, 4))))
+
+
+def _hue_deg(rgb) -> float:
+    import colorsys
+
+    return 360.0 * colorsys.rgb_to_hsv(*(np.asarray(rgb[:3], float) / 255.0))[0]
+
+
+def test_both_corner_kinds_are_seen_alike_in_both_cameras(tmp_path):
+    """Detected and reprojected corners in both cameras, each kind with one draw order,
+    radius and colour whatever the camera; the reprojected (smaller) on top of the detected
+    (larger), so that where they coincide both are seen (before, one hid the other, in a
+    different order per camera); left and right in colours far apart in hue."""
+    from rig.viz.recording import CAMERA_COLORS
+
+    rig = _rig()
+    path = tmp_path / "corners.rrd"
+    rng = np.random.default_rng(1)
+    uv = rng.uniform(50, 400, (20, 2))
+    with Recording(path) as rec:
+        for cam, model in (("left", rig.left), ("right", rig.right)):
+            rec.log_camera(cam, model, np.eye(4))
+            rec.log_corners(cam, 0, uv, uv + 0.01)
+    data = read_recording(path)
+    style = {}
+    for cam in ("left", "right"):
+        for kind in ("detected", "reprojected"):
+            ent = data[f"/rig/{cam}/image/{kind}"]
+            assert ent["Points2D:positions"][-1].shape == (20, 2)
+            style[cam, kind] = tuple(float(np.ravel(ent[f"Points2D:{c}"][-1])[0])
+                                     for c in ("draw_order", "radii", "colors"))
+    for kind in ("detected", "reprojected"):
+        assert style["left", kind] == style["right", kind], kind
+    order_d, radius_d, color_d = style["left", "detected"]
+    order_r, radius_r, color_r = style["left", "reprojected"]
+    assert order_r > order_d  # the small marker drawn over the large one
+    assert abs(radius_r) < 0.6 * abs(radius_d)  # negative radii: UI points
+    assert color_r != color_d
+    # the frustums in the camera's colours, left and right ≥ 90° apart in hue
+    colors = {cam: np.ravel(data[f"/rig/{cam}"]["Pinhole:color"][-1])[0] for cam in
+              ("left", "right")}
+    assert colors["left"] != colors["right"]
+    hue = {cam: _hue_deg(CAMERA_COLORS[cam]) for cam in ("left", "right")}
+    d = abs(hue["left"] - hue["right"]) % 360
+    assert min(d, 360 - d) >= 90
+
+
+def test_the_board_is_drawn_as_a_textured_quad(tmp_path):
+    """A planar grid's quad spans one square beyond its outer corners, its texture has one
+    cell per square (corners + 1 per axis), alternating; a non-grid gets no quad."""
+    from rig.viz.recording import board_quad
+
+    nx, ny, sq = 9, 6, 0.035
+    P = np.array([[i * sq, j * sq, 0.0] for j in range(ny) for i in range(nx)])
+    corners, tex = board_quad(P, pixels_per_square=4)
+    np.testing.assert_allclose(corners[[0, 2]], [[-sq, -sq, 0], [nx * sq, ny * sq, 0]],
+                               atol=1e-12)
+    assert tex.shape == ((ny + 1) * 4, (nx + 1) * 4, 3)
+    cells = tex[::4, ::4, 0]
+    assert np.all(cells[:, 1:] != cells[:, :-1]) and np.all(cells[1:] != cells[:-1])
+    assert board_quad(P[:-1]) is None
+    path = tmp_path / "board.rrd"
+    with Recording(path) as rec:
+        rec.log_board_pose(2, np.eye(4), P)
+    mesh = read_recording(path)["/board/plane"]
+    np.testing.assert_allclose(mesh["Mesh3D:vertex_positions"][-1], corners, rtol=1e-6)
+    assert mesh["Mesh3D:vertex_positions"].times["frame"][-1] == 2
+
+
+def test_a_multi_line_text_is_one_log_row_per_line(tmp_path):
+    """The log view shows a row's first line only: a summary goes in one row per line."""
+    path = tmp_path / "rows.rrd"
+    with Recording(path) as rec:
+        rec.log_text_rows("log/x", "stereo: rms 0.02 px\n\n param left right\n    fx 850 845",
+                          frame=0)
+    rows = read_recording(path)["/log/x"]["TextLog:text"]
+    assert [str(r[0]) for r in rows] == ["stereo: rms 0.02 px", " param left right",
+                                        "    fx 850 845"]
