@@ -20,9 +20,16 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from calibration import CalibrationError, StereoCalibrationResult, calibrate_stereo
+from rig.detection.prescreen import (
+    AUTO_FACTOR,
+    Prescreen,
+    auto_prescreen,
+    prescreen_stride,
+)
 from rig.detection.results import StereoDetections
 from rig.detection.stamp_pairing import (
     free_running_stamps,
@@ -91,7 +98,9 @@ class RigCalibration:
         worst = np.argsort(s.per_view_rms.max(axis=1))[::-1][:3]
         vd = self.vertical_disparity
         selection = [] if self.lens_selection is None else [self.lens_selection.table()]
-        return "\n".join(["detection: " + self.detections.summary()] + selection + [
+        prescreened = self.rig.meta.get("prescreen")
+        return "\n".join(["detection: " + self.detections.summary()]
+                         + ([prescreened] if prescreened else []) + selection + [
             s.summary(views=False),
             "worst frames (rms left/right px): " + ", ".join(
                 f"#{views[v].frame} {views[v].names[0]} "
@@ -110,8 +119,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync: str | None = None, fps=None,
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
-                  prescreen=None, rectification=None, halves: bool = True,
-                  left_out=None) -> RigCalibration:
+                  prescreen="auto", rectification=None, halves: bool = True,
+                  left_out=None, prescreen_above: int | None = None) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -150,10 +159,20 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         :data:`DEFAULT_F_SCALE`.  ``"linear"`` rejects nothing.
     cache : bool
         Read and write the detection cache (default true; for every input kind).
-    prescreen : rig.detection.prescreen.Prescreen, optional
+    prescreen : rig.detection.prescreen.Prescreen or {"auto", "all"} or None
         Detect only a sample of a long recording's pairs (``sync="none"``, see
         :mod:`rig.detection.prescreen`; or a bag's stamp pairs,
-        :func:`rig.detection.stamp_pairing.sample_stamp_pairs`).
+        :func:`rig.detection.stamp_pairing.sample_stamp_pairs`).  ``"auto"`` (the default):
+        ``Prescreen()`` when the inputs hold more than ``prescreen_above`` pairs (by index:
+        a video's count from its header, an image folder's files; by stamp: the first
+        stream's frames), said in ``rig.meta["prescreen"]`` and the summary; not with a
+        ``sync`` that puts the streams in time by the board's motion or an offset.
+        ``"all"`` or None: every pair.
+    prescreen_above : int, optional
+        ``prescreen="auto"``'s threshold (default
+        :func:`rig.detection.prescreen.prescreen_threshold`: 2560 pairs); the budget is a
+        :data:`~rig.detection.prescreen.AUTO_FACTOR`-th of it
+        (:func:`rig.detection.prescreen.auto_prescreen`).
     rectification : rig.stereo.rectify.RectificationChoice, optional
         The rectification the rig's files carry and its corners are checked in (default:
         a pinhole up to 120°, lat-long beyond, at the original focal length).
@@ -163,11 +182,16 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     RigCalibration
     """
     t0 = time.perf_counter()
-    det = _detect(left, right, board, side_by_side, sync, bag, topics,
+    if prescreen is not None and not isinstance(prescreen, Prescreen) \
+            and prescreen not in ("auto", "all"):
+        raise ValueError(f"prescreen: a Prescreen, 'auto' or 'all', got {prescreen!r}")
+    if prescreen == "all":
+        prescreen = None
+    det, prescreened = _detect(left, right, board, side_by_side, sync, bag, topics,
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers, "prescreen": prescreen,
                    "left_out": left_out},  # left_out: rig.io.sizes.LeftOut (--exclude …)
-                  {"fps": fps, "tolerance": sync_tolerance})
+                  {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
         size_r = det.image_size_right
@@ -211,6 +235,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if prescreened:
+        meta["prescreen"] = prescreened
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
     if warnings:
@@ -242,8 +268,30 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                           selection)
 
 
+def _header_pairs(src) -> int:
+    """Frame pairs of index-paired inputs as their headers declare them: an image folder's
+    files, a video's ``CAP_PROP_FRAME_COUNT`` (not decoded; the pass counts exactly).  Enough
+    to choose the pass (:func:`rig.detection.prescreen.auto_prescreen`)."""
+    counts = []
+    for cam in (src.left,) if src.side_by_side else (src.left, src.right):
+        if cam.kind == "images":
+            counts.append(len(cam.paths))
+            continue
+        cap = cv2.VideoCapture(str(cam.video))
+        counts.append(max(0, int(cap.get(cv2.CAP_PROP_FRAME_COUNT))))
+        cap.release()
+    return min(counts)
+
+
+def _auto_line(n_pairs: int, sampled: int, budget: int) -> str:
+    """The summary's line on a pre-screening chosen by default."""
+    return (f"pre-screened {sampled} of {n_pairs} pairs: the recording holds more than "
+            f"{AUTO_FACTOR * budget} ({AUTO_FACTOR}× the {budget} sampled pairs the view "
+            "budget needs); --prescreen all detects every pair")
+
+
 def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
-            timing: dict) -> StereoDetections:
+            timing: dict) -> tuple[StereoDetections, str | None]:
     """The detection pass of :func:`calibrate_rig`: by index, or in time (bags, ``sync``,
     stamped inputs whose frame i are not each other's, :func:`index_pairing_breaks`).
 
@@ -251,10 +299,14 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     parses the board and resolves the inputs (each once): by default index, stamps for a
     bag or where the inputs' stamps break index pairing (refused, naming ``--sync auto``,
     when those stamps are no common instants: :func:`free_running_stamps`), and
-    ``--prescreen`` on stamp pairs (:func:`sample_stamp_pairs`)."""
+    ``--prescreen`` on stamp pairs (:func:`sample_stamp_pairs`); ``prescreen="auto"``
+    resolved on the pair count (:func:`auto_prescreen`).  Returns the detections and the
+    summary's line on a pre-screening chosen by default (or None)."""
     board = parse_board(board)  # a bad spec is named before any input is opened
     note, streams = None, None  # streams: each camera's stamped frames, once read
     defaulted, given = sync is None, (left, right)
+    above = timing.pop("prescreen_above", None)
+    auto = common.get("prescreen") == "auto"
     if bag is not None:
         if left is not None or right is not None or side_by_side or not topics \
                 or len(topics) != 2:
@@ -269,13 +321,24 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
         src = open_stereo(left, right, side_by_side=side_by_side)  # the inputs, resolved once
         if sync is None:  # the default: by index, unless the inputs' own stamps say otherwise
             sync = "none"
-            if not side_by_side and common.get("prescreen") is None:
+            if not side_by_side and not isinstance(common.get("prescreen"), Prescreen):
                 broken = index_pairing_breaks(src)
                 if broken:  # its stamps were read once: the pass in time takes them as they are
                     note, streams = broken
                     sync = "stamps"
         if parse_sync(sync)[0] == "none":
-            return detect_stereo_sequence(src, board, **common)
+            line = None
+            if auto:
+                n = _header_pairs(src)
+                common["prescreen"] = auto_prescreen(n, above)
+            if isinstance(common["prescreen"], Prescreen):
+                det = detect_stereo_sequence(src, board, **common)
+                if auto:
+                    stride = prescreen_stride(det.n_pairs, common["prescreen"].budget)
+                    line = _auto_line(det.n_pairs, len(range(0, det.n_pairs, stride)),
+                                      common["prescreen"].budget)
+                return det, line
+            return detect_stereo_sequence(src, board, **common), None
     if defaulted and sync == "stamps":
         what = (f"the bag {bag} ({topics[0]}, {topics[1]})" if bag is not None
                 else f"{given[0]} and {given[1]}")
@@ -287,6 +350,11 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
                             "stamp (by index) anyway")
     prescreen = common.pop("prescreen", None)
     sampled = None
+    if auto:  # by default only pairs by stamp, of streams without a video, are sampled
+        prescreen = None
+        if parse_sync(sync)[0] == "stamps" and streams is not None and all(
+                f.video is None for f in streams):
+            prescreen = auto_prescreen(min(len(f.times) for f in streams), above)
     if prescreen is not None:
         if parse_sync(sync)[0] != "stamps" or streams is None or any(
                 f.video is not None for f in streams):
@@ -305,4 +373,8 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if sampled:
         det.sync["text"] += f"; {sampled}"
         det.sync["prescreen"] = sampled
-    return det
+    line = None
+    if auto and sampled:
+        line = (f"pre-screened by default ({sampled}): more than "
+                f"{AUTO_FACTOR * prescreen.budget} pairs; --prescreen all detects every pair")
+    return det, line

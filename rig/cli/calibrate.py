@@ -59,10 +59,13 @@ def add_parser(sub) -> None:
                    "nearest common stamp")
     k.add_argument("--sync-tolerance", type=numbers.duration, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (s; default half a frame)")
-    k.add_argument("--prescreen", type=numbers.integer, nargs="?", const=640, metavar="PAIRS",
-                   help="long recordings: detect only about PAIRS sampled pairs (default 640) "
-                   "and skip those where nothing moved (with --sync none; with --bag: about PAIRS "
-                   "of its header-stamp pairs)")
+    k.add_argument("--prescreen", type=_prescreen_text, nargs="?", const=640, default="auto",
+                   metavar="PAIRS|all",
+                   help="detect only about PAIRS sampled pairs (640 when given alone) and skip "
+                   "those where nothing moved (by index; with --bag or stamps: about PAIRS of "
+                   "the stamp pairs); all: detect every pair (default auto: 640 of a recording "
+                   "of more than 2560 pairs, said in the summary; not with --sync auto, "
+                   "frames:N or seconds:S)")
     k.add_argument("--fps", type=numbers.frame_rate,
                    help="frame rate of image folders without stamps, for --sync (Hz; "
                    "default 30, assumed and said so)")
@@ -154,10 +157,16 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _prescreen(budget: int | None):
-    """The --prescreen option as pre-screening settings, or None (detect every pair)."""
-    if budget is None:
-        return None
+def _prescreen_text(text: str):
+    """The type function of --prescreen: ``auto``, ``all`` or an integer."""
+    return text if text in ("auto", "all") else numbers.integer(text)
+
+
+def _prescreen(budget):
+    """The --prescreen option as pre-screening settings, or ``"auto"`` / ``"all"``
+    (:func:`rig.pipeline.calibrate_rig`)."""
+    if budget in ("auto", "all"):
+        return budget
     from rig.detection.prescreen import Prescreen
 
     if budget < 1:

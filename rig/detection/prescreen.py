@@ -27,6 +27,13 @@ costs about 25 ms per pair and core; pre-screening picks the few worth detecting
    of their frames (no second decode; :func:`rig.detection.verification.verified_selection`): the
    same corners as a full detection's, about 50 of 600 pairs verified.
 
+Pre-screening is the default above :func:`prescreen_threshold` pairs (:data:`AUTO_FACTOR` times
+the budget: 2560 pairs for 640, about 85 s at 30 fps; :func:`auto_prescreen`, chosen in
+:func:`rig.pipeline.calibrate_rig`).  Below it the stride would be 3 or less and every pair
+detected costs at most a few times the pre-screening's decode-and-scan, so a short
+recording (the tests', the demo's: tens of pairs) keeps the exhaustive pass and its results;
+``rig calibrate --prescreen all`` detects every pair of a long one.
+
 ``tests/bench/bench_long_recording.py`` measures the wall time and the calibration's σ against
 exhaustive detection of the same recording.
 """
@@ -38,7 +45,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Prescreen", "StillGate", "prescreen_stride", "thumbnail"]
+__all__ = ["AUTO_FACTOR", "Prescreen", "StillGate", "auto_prescreen", "prescreen_stride",
+           "prescreen_threshold", "thumbnail"]
+
+#: Pre-screen by default a recording of more than this many times the budget's pairs.
+AUTO_FACTOR = 4
 
 
 @dataclass(frozen=True)
@@ -84,6 +95,43 @@ def prescreen_stride(n_pairs: int, budget: int) -> int:
         ``ceil(n_pairs / budget)``, at least 1.
     """
     return max(1, -(-int(n_pairs) // max(1, int(budget))))
+
+
+def prescreen_threshold(budget: int = Prescreen.budget) -> int:
+    """Most pairs a recording may hold and still be detected exhaustively by default.
+
+    Parameters
+    ----------
+    budget : int
+        The pre-screening's budget (default 640).
+
+    Returns
+    -------
+    int
+        :data:`AUTO_FACTOR` × ``budget`` (2560 for 640).
+    """
+    return AUTO_FACTOR * int(budget)
+
+
+def auto_prescreen(n_pairs: int, above: int | None = None) -> Prescreen | None:
+    """The default pre-screening of a recording of ``n_pairs`` pairs: on above a threshold.
+
+    Parameters
+    ----------
+    n_pairs : int
+        Pairs of the recording (a video's count from its header is close enough).
+    above : int, optional
+        The threshold (default :func:`prescreen_threshold` of the default budget).
+
+    Returns
+    -------
+    Prescreen or None
+        For more than ``above`` pairs, a budget of ``above // AUTO_FACTOR`` (``Prescreen()``
+        at the default threshold; a lower one, as the tests give, samples fewer), else None
+        (detect every pair).
+    """
+    above = prescreen_threshold() if above is None else int(above)
+    return Prescreen(budget=max(1, above // AUTO_FACTOR)) if n_pairs > above else None
 
 
 def thumbnail(gray: np.ndarray, scale: int) -> np.ndarray:

@@ -244,3 +244,53 @@ def test_worker_processes_detect_as_this_process(recording, tmp_path):
         with pytest.raises(ImageSizeError, match=r"0\.tif \(640×240\)"):
             stereo_pass(tmp_path / "l", tmp_path / "r", BOARD, cache=False,
                                    progress=False, workers=2)
+
+
+def test_threshold_follows_the_budget():
+    from rig.detection.prescreen import AUTO_FACTOR, auto_prescreen, prescreen_threshold
+
+    assert prescreen_threshold() == AUTO_FACTOR * Prescreen().budget == 2560
+    assert auto_prescreen(2560) is None  # the tests' and the demo's tens of pairs too
+    assert auto_prescreen(2561) == Prescreen()  # a 2-minute 30 fps recording: 3600
+    assert auto_prescreen(61, above=60) == Prescreen(budget=15)
+    assert auto_prescreen(60, above=60) is None
+
+
+def test_a_long_recording_is_prescreened_by_default(recording, capsys):
+    """More pairs than the threshold (lowered to 48 here: a budget of 12): the default takes
+    the pre-screened pass, says so, and lands within its σ of the ground truth; "all" takes
+    the exhaustive one."""
+    out, gt = recording
+    left, right = out / "left.mp4", out / "right.mp4"
+    fast = calibrate_rig(left, right, BOARD, progress=False, max_views=10, prescreen_above=48)
+    d = fast.detections
+    assert d.n_skipped == 60 - 12 and d.n_detected <= 12
+    line = ("pre-screened 12 of 60 pairs: the recording holds more than 48 (4× the 12 "
+            "sampled pairs the view budget needs); --prescreen all detects every pair")
+    assert fast.rig.meta["prescreen"] == line and line in fast.summary().splitlines()
+    truth_T = np.asarray(gt["rig"]["T"], float).reshape(3)
+    for cam in ("left", "right"):
+        assert abs(getattr(fast.stereo, cam).fx - gt["rig"][cam]["fx"]) \
+            <= 3 * fast.stereo.std[f"{cam}.fx"]
+    assert abs(np.linalg.norm(fast.stereo.T) - np.linalg.norm(truth_T)) \
+        <= 3 * baseline_std(fast.stereo)
+    full = calibrate_rig(left, right, BOARD, progress=False, max_views=10, prescreen_above=48,
+                         prescreen="all")
+    assert full.detections.n_detected == 60 and full.detections.n_skipped == 0
+    assert "prescreen" not in full.rig.meta
+    # below the threshold (the default's 2560), the default is the exhaustive pass
+    short = calibrate_rig(left, right, BOARD, progress=False, max_views=10)
+    assert short.detections.n_detected == 60 and "prescreen" not in short.rig.meta
+
+
+def test_cli_prescreen_all_and_auto(recording, tmp_path, capsys):
+    from rig.cli import main
+
+    out, _ = recording
+    args = ["calibrate", "--left", str(out / "left.mp4"), "--right", str(out / "right.mp4"),
+            "--board", BOARD, "--quiet", "--max-views", "10"]
+    assert main(args + ["--out", str(tmp_path / "a.json"), "--prescreen", "all"]) == 0
+    text = capsys.readouterr().out
+    assert "pre-screen" not in text and "60 detected" in text.replace(",", "")
+    assert main(args + ["--out", str(tmp_path / "b.json"), "--prescreen", "many"]) == 2
+    assert "--prescreen" in capsys.readouterr().err
