@@ -358,9 +358,12 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
     if prescreen is not None:
         if parse_sync(sync)[0] != "stamps" or streams is None or any(
                 f.video is not None for f in streams):
+            why = ("the offset and the interpolation of the other camera's corners need "
+                   "every frame's corners" if parse_sync(sync)[0] != "stamps" else
+                   "a video's stamp pairs are not sampled")
             raise SequenceError(
-                f"--prescreen samples frames by index; it cannot be combined with "
-                f"--sync {sync} (streams put in time need every frame's corners)")
+                f"--prescreen {prescreen.budget} cannot be combined with --sync {sync} ({why});"
+                " give --prescreen all, or --sync none to pre-screen pairs by index")
         *streams, timing, sampled = sample_stamp_pairs(*streams, prescreen.budget, timing)
     if streams is None:
         fps_l, fps_r = timing["fps"] if timing["fps"] else (None, None)

@@ -6,9 +6,12 @@ scaled to 1024×768 (``--width``; :func:`scaled_rig`) watching a board on a smoo
 --format mp4`` runs, here without supersampling so that 3600 frames render in tens of
 minutes), rendered once and cached under ``/tmp/rig_bench_long/``.
 
-Peers, measured in the same run, alternately: ``exhaustive`` (every pair detected, as ``rig
-calibrate``) and ``prescreen`` (:mod:`rig.detection.prescreen`, ``rig calibrate --prescreen``),
-both through :func:`rig.pipeline.calibrate_rig` without the detection cache. Prints a
+Peers, measured in the same run, alternately: ``exhaustive`` (every pair detected, ``rig
+calibrate --prescreen all``, the default before issue 23), ``prescreen``
+(:mod:`rig.detection.prescreen`, ``rig calibrate --prescreen PAIRS`` at ``--budget``) and
+``default`` (``rig calibrate`` as it is: pre-screened above 2560 pairs,
+:func:`rig.detection.prescreen.auto_prescreen`), all through
+:func:`rig.pipeline.calibrate_rig` without the detection cache. Prints a
 table: the wall time of each (median over ``--repeats``) and its ratio to exhaustive
 detection's; the CPU time (user + system, all threads, with the worker processes': on an
 idle machine the run needs about that over the cores); the pairs detected and usable; the σ
@@ -18,8 +21,8 @@ the load average before and after (the machine is shared). Then the issue's goal
 not.
 
 Run: ``python tests/bench/bench_long_recording.py`` (minutes: exhaustive detection of 3600
-pairs; the goal is ≤ 30 s for the pre-screened calibration on 2 cores), ``--quick`` (600
-pairs), ``--only prescreen``.
+pairs; the goals: ≤ 30 s for the pre-screened calibration on 2 cores, ≤ 15 s for the default
+command, issue 23), ``--quick`` (600 pairs), ``--only default``.
 """
 
 from __future__ import annotations
@@ -87,7 +90,7 @@ def cpu_seconds() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth,
+def measure(out: Path, prescreen: Prescreen | str, workers: int | None, truth,
             keep: Path | None = None) -> dict:
     """One calibration of the recording: wall time, σ and errors.
 
@@ -118,6 +121,8 @@ def measure(out: Path, prescreen: Prescreen | None, workers: int | None, truth,
 #: The issue's goals: wall ≤ 30 s; against the truth |baseline| ≤ 0.05 %, rotation ≤ 0.02°,
 #: |fx| ≤ 0.1 %; σ of fx and baseline within 10 % of exhaustive detection's.
 GOALS = {"wall": 30.0, "e_b": 0.05, "e_rot": 0.02, "e_fx": 0.1, "sd_ratio": 1.10}
+#: Issue 23 item 5: the default command's wall time.
+DEFAULT_WALL = 15.0
 
 
 def table(runs: dict, n: int) -> str:
@@ -151,18 +156,19 @@ def table(runs: dict, n: int) -> str:
     return "\n".join(lines)
 
 
-def verdict(runs: dict) -> str:
-    """The pre-screened calibration against the issue's goals (:data:`GOALS`)."""
-    r = runs["prescreen"][-1]
+def verdict(runs: dict, peer: str = "prescreen", goal_wall: float = GOALS["wall"]) -> str:
+    """A pre-screened calibration (``peer``) against the issue's goals (:data:`GOALS`, the
+    wall time ``goal_wall``)."""
+    r = runs[peer][-1]
     if "error" in r:
-        return "prescreen failed"
-    wall = statistics.median(x["wall"] for x in runs["prescreen"])
+        return f"{peer} failed"
+    wall = statistics.median(x["wall"] for x in runs[peer])
     ref = runs["exhaustive"][-1]
     cores = min(2, os.cpu_count() or 1)  # the issue's 2 cores
-    idle = statistics.median(x["cpu"] for x in runs["prescreen"]) / cores
-    checks = [(f"wall {wall:.1f} s ≤ {GOALS['wall']:g} s", wall <= GOALS["wall"]),
-              (f"CPU time / {cores} cores {idle:.1f} s ≤ {GOALS['wall']:g} s (the wall time on "
-               "an idle machine, at best)", idle <= GOALS["wall"]),
+    idle = statistics.median(x["cpu"] for x in runs[peer]) / cores
+    checks = [(f"wall {wall:.1f} s ≤ {goal_wall:g} s", wall <= goal_wall),
+              (f"CPU time / {cores} cores {idle:.1f} s ≤ {goal_wall:g} s (the wall time on "
+               "an idle machine, at best)", idle <= goal_wall),
               (f"|baseline| {abs(r['e_b']):.3f} % ≤ {GOALS['e_b']:g} %",
                abs(r["e_b"]) <= GOALS["e_b"]),
               (f"rotation {r['e_rot']:.4f}° ≤ {GOALS['e_rot']:g}°", r["e_rot"] <= GOALS["e_rot"]),
@@ -185,8 +191,8 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int)
-    ap.add_argument("--only", choices=("exhaustive", "prescreen"),
-                    help="measure one peer only (no ratio)")
+    ap.add_argument("--only", choices=("exhaustive", "prescreen", "default"), nargs="+",
+                    help="measure these peers only (no ratio without exhaustive)")
     ap.add_argument("--keep", type=Path,
                     help="write each run's detections to a fresh cache under this folder")
     args = ap.parse_args(argv)
@@ -194,9 +200,10 @@ def main(argv=None) -> None:
     out = recording(n, args.seed, args.width)
     truth = rig_from_truth_dict(json.loads((out / "ground_truth.json").read_text())["rig"])
     load0 = os.getloadavg()
-    peers = {"exhaustive": None, "prescreen": Prescreen(budget=args.budget)}
+    peers = {"exhaustive": "all", "prescreen": Prescreen(budget=args.budget),
+             "default": "auto"}
     if args.only:
-        peers = {args.only: peers[args.only]}
+        peers = {k: peers[k] for k in args.only}
     runs: dict[str, list[dict]] = {k: [] for k in peers}
     for k in range(args.repeats):  # alternately, so that a load change hits both
         for name, pre in peers.items():
@@ -215,11 +222,14 @@ def main(argv=None) -> None:
           f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} "
           f"{load1[2]:.2f}")
     if "exhaustive" not in runs:
-        runs = {"exhaustive": runs["prescreen"], **runs}
+        runs = {"exhaustive": next(iter(runs.values())), **runs}
     print(table(runs, n))
     if "prescreen" in runs:
         print("goals (issue 9, item 4):")
         print(verdict(runs))
+    if "default" in runs:
+        print("goals (issue 23, item 5: the default command):")
+        print(verdict(runs, "default", DEFAULT_WALL))
 
 
 if __name__ == "__main__":
