@@ -182,14 +182,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     RigCalibration
     """
     t0 = time.perf_counter()
-    if prescreen is not None and not isinstance(prescreen, Prescreen) \
-            and prescreen not in ("auto", "all"):
-        raise ValueError(f"prescreen: a Prescreen, 'auto' or 'all', got {prescreen!r}")
-    if prescreen == "all":
-        prescreen = None
     det, prescreened = _detect(left, right, board, side_by_side, sync, bag, topics,
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
-                   "progress": progress, "workers": workers, "prescreen": prescreen,
+                   "progress": progress, "workers": workers,
+                   "prescreen": _prescreen_choice(prescreen),
                    "left_out": left_out},  # left_out: rig.io.sizes.LeftOut (--exclude …)
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
@@ -232,11 +228,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
             + rejected_corner_list(det.views, stereo.mono_right, "right",
                                    [v.names[1] for v in det.views]),
             key=lambda d: -d["residual_px"]),
+        **({"prescreen": prescreened} if prescreened else {}),  # chosen by default: said
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
-    if prescreened:
-        meta["prescreen"] = prescreened
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
     if warnings:
@@ -266,6 +261,14 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                            "calibration": t2 - t_sel, "rectification": t3 - t2 - t_halves,
                            **({"halves": t_halves} if halves else {})}, warnings,
                           selection)
+
+
+def _prescreen_choice(prescreen):
+    """``calibrate_rig``'s ``prescreen``: a Prescreen, ``"auto"``, or None for every pair."""
+    if prescreen is not None and not isinstance(prescreen, Prescreen) \
+            and prescreen not in ("auto", "all"):
+        raise ValueError(f"prescreen: a Prescreen, 'auto' or 'all', got {prescreen!r}")
+    return None if prescreen == "all" else prescreen
 
 
 def _header_pairs(src) -> int:
