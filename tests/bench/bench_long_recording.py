@@ -22,7 +22,10 @@ not.
 
 Run: ``python tests/bench/bench_long_recording.py`` (minutes: exhaustive detection of 3600
 pairs; the goals: ≤ 30 s for the pre-screened calibration on 2 cores, ≤ 15 s for the default
-command, issue 23), ``--quick`` (600 pairs), ``--only default``.
+command, issue 23), ``--quick`` (600 pairs), ``--only default``.  Measured once (2 shared
+cores, load average 3.5–4.7): the default 20.8 s (CPU 27.0 s: 13.5 s over 2 cores), 50 pairs
+verified, errors fx −0.046 %, baseline −0.004 %, rotation 0.007°; exhaustive 192.5 s, fx
++0.036 %, baseline −0.002 %, rotation 0.008°.
 """
 
 from __future__ import annotations
