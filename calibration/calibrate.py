@@ -77,6 +77,9 @@ def model_parameters(model: str, lens: str = "k1k2p1p2") -> list[tuple[int, str]
 FREE_INTRINSICS = {model: free_parameters(model) for model in MODELS}
 #: The largest robust-loss inlier scale (px): far beyond any image, and its square is finite.
 MAX_F_SCALE = 1e6
+#: The smallest (px): a millionth of a pixel, far below any corner's noise; a smaller one
+#: overflows the squared scaled residuals (1 px / 1e-300).
+MIN_F_SCALE = 1e-6
 #: The least span and the largest coordinate of a board's points (board units: a nanometre
 #: to a thousand kilometres in metres); beyond them the homographies' normal equations
 #: under- or overflow (a board scaled by 1e200 gave numpy's "Singular matrix").
@@ -460,10 +463,10 @@ def _check_options(loss: str, f_scale, lens: str) -> None:
     # negative scale would silently reject good corners (every comparison with NaN fails)
     number = isinstance(f_scale, int | float | np.floating | np.integer) and not isinstance(
         f_scale, bool)
-    if not (number and 0 < f_scale <= MAX_F_SCALE):  # NaN fails the comparison too
+    if not (number and MIN_F_SCALE <= f_scale <= MAX_F_SCALE):  # NaN fails it too
         got = f"{float(f_scale):.3g}" if number and abs(f_scale) < 1e308 else repr(f_scale)[:40]
         raise InvalidInputError(
-            f"f_scale must be a finite number of pixels above 0 and at most {MAX_F_SCALE:g} "
+            f"f_scale must be a finite number of pixels from {MIN_F_SCALE:g} to {MAX_F_SCALE:g} "
             f"(the robust loss's inlier scale, e.g. 1.0), got {got}")
     if lens not in LENSES:
         raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")

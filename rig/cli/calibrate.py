@@ -59,7 +59,8 @@ def add_parser(sub) -> None:
                    "nearest common stamp")
     k.add_argument("--sync-tolerance", type=numbers.duration, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (s; default half a frame)")
-    k.add_argument("--prescreen", type=_prescreen_text, nargs="?", const=640, default="auto",
+    k.add_argument("--prescreen", type=numbers.integer_or("auto", "all"), nargs="?", const=640,
+                   default="auto",
                    metavar="PAIRS|all",
                    help="detect only about PAIRS sampled pairs (640 when given alone) and skip "
                    "those where nothing moved (by index; with --bag or stamps: about PAIRS of "
@@ -155,11 +156,6 @@ def cmd_calibrate(args) -> int:
     for p in written:
         print(f"wrote {p}")
     return 0
-
-
-def _prescreen_text(text: str):
-    """The type function of --prescreen: ``auto``, ``all`` or an integer."""
-    return text if text in ("auto", "all") else numbers.integer(text)
 
 
 def _prescreen(budget):

@@ -20,7 +20,7 @@ import re
 from rig.errors import format_number
 
 __all__ = ["SEED_MAX", "OptionParser", "distance_or_infinity", "finite_float", "image_size",
-           "number_text", "seed_int", "whole_number"]
+           "integer_or", "number_text", "seed_int", "whole_number"]
 
 #: Seeds are 0 … 2³² − 1, as ``numpy.random.default_rng`` and OpenCV's RNG both take.
 SEED_MAX = 2**32 - 1
@@ -141,7 +141,7 @@ frame_rate = finite_float(0, 1e5, True, "fps")
 #: Pixel noise σ (px): above 0, at most 1000 (a σ of 1e200 px overflows a covariance).
 sigma = finite_float(0, 1e3, True, "px")
 #: A robust loss's inlier scale (px): above 0, at most 10⁴.
-loss_scale = finite_float(0, 1e4, True, "px")
+loss_scale = finite_float(1e-6, 1e4, unit="px")
 #: Noise levels (px or grey levels) of synthetic data: 0 to 255.
 noise_level = finite_float(0, 255)
 #: A point or position (m): within a kilometre.
@@ -172,3 +172,11 @@ def distance_or_infinity(text: str) -> float:
     """A distance of points from a camera (m, above 0), or ``inf``: points at infinity (the
     one infinite value an option takes)."""
     return math.inf if str(text).strip().lower() in ("inf", "infinity") else _distance(text)
+
+
+def integer_or(*words: str):
+    """An option that is one of ``words`` (``auto``, ``all``) or an :data:`integer`."""
+    def parse(text: str):
+        return text if text in words else integer(text)
+
+    return parse

@@ -73,7 +73,7 @@ def _cached_detection(entry, n_points: int) -> Detection | None:
     corners and ids of different lengths, ...): such an entry is detected again."""
     try:
         d = Detection.from_dict(entry)
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError):
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError):
         return None
     if (len(d.corners) != len(d.ids) or not np.all(np.isfinite(d.corners))
             or (len(d.ids) and (d.ids.min() < 0 or d.ids.max() >= n_points))

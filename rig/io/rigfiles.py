@@ -516,8 +516,8 @@ def _rectification_choice(doc, path: Path) -> RectificationChoice | None:
                            path, "rectification.requested")
     try:
         return RectificationChoice.from_dict(requested)
-    except (CalibrationError, TypeError, ValueError, IndexError) as exc:
-        raise RigFileError(f"{path}: 'rectification.requested': {exc}", path,
+    except (CalibrationError, TypeError, ValueError, IndexError, KeyError, OverflowError) as exc:
+        raise RigFileError(f"{path}: 'rectification.requested': {exc!r}", path,
                            "rectification.requested") from exc
 
 

@@ -100,7 +100,7 @@ def test_f_scale_is_validated(six_views, capsys, f_scale):
     assert len(err) == 1 and err[0].startswith("rig calibrate-points: error: --f-scale must be "
                                                "a finite decimal number" if f_scale == "nan"
                                                else "rig calibrate-points: error: --f-scale "
-                                               "must be > 0 px"), err
+                                               "must be ≥ 1e-06 px"), err
 
 
 def test_calibrate_points_is_robust_by_default(tmp_path, capsys):
