@@ -466,7 +466,8 @@ def _check_options(loss: str, f_scale, lens: str) -> None:
     if not (number and MIN_F_SCALE <= f_scale <= MAX_F_SCALE):  # NaN fails it too
         got = f"{float(f_scale):.3g}" if number and abs(f_scale) < 1e308 else repr(f_scale)[:40]
         raise InvalidInputError(
-            f"f_scale must be a finite number of pixels from {MIN_F_SCALE:g} to {MAX_F_SCALE:g} "
+            f"f_scale must be a finite number of pixels, at least {MIN_F_SCALE:g} and at most "
+            f"{MAX_F_SCALE:g} "
             f"(the robust loss's inlier scale, e.g. 1.0), got {got}")
     if lens not in LENSES:
         raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")

@@ -60,8 +60,7 @@ def add_parser(sub) -> None:
     k.add_argument("--sync-tolerance", type=numbers.duration, metavar="SECONDS",
                    help="--sync stamps: largest stamp difference (s; default half a frame)")
     k.add_argument("--prescreen", type=numbers.integer_or("auto", "all"), nargs="?", const=640,
-                   default="auto",
-                   metavar="PAIRS|all",
+                   default="auto", metavar="PAIRS|all",
                    help="detect only about PAIRS sampled pairs (640 when given alone) and skip "
                    "those where nothing moved (by index; with --bag or stamps: about PAIRS of "
                    "the stamp pairs); all: detect every pair (default auto: 640 of a recording "

@@ -137,6 +137,10 @@ def test_huge_f_scale_object_points_and_image_sizes(views):
     with pytest.raises(InvalidInputError, match=r"f_scale must be .* at most 1e\+06 .*got "
                                                 r"1e\+300"):
         calibrate_camera(obj, img, SIZE, loss="huber", f_scale=1e300)
+    # 1e-300 overflowed the squared scaled residuals (found by the 10,000-example fuzz run)
+    with pytest.raises(InvalidInputError, match=r"f_scale must be .* at least 1e-06 .*got "
+                                                r"1e-300"):
+        calibrate_camera(obj, img, SIZE, loss="huber", f_scale=1e-300)
     for scale in (1e200, 1e-200):
         with pytest.raises(InvalidInputError, match=r"view 0: the object points span .* check "
                                                     "the board's square size"):
