@@ -114,6 +114,7 @@ def test_a_displaced_corner_is_rejected_and_listed(mono, capsys):
     assert "loss linear (no outlier rejection)" in capsys.readouterr().out
 
 
+@pytest.mark.skipif(not UDACITY.is_dir(), reason=f"the Udacity set is not at {UDACITY}")
 def test_mixed_image_sizes_name_the_odd_files(tmp_path, capsys):
     out = tmp_path / "camera.yaml"
     assert main(["calibrate", "--images", str(UDACITY), "--board", "chessboard:9x6:0.025",
