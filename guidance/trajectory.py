@@ -20,8 +20,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.interpolate import CubicSpline
 
+from guidance.closed_form_ik import branch_signs
 from guidance.errors import BranchChange, ForbiddenGoal, Unreachable, UnsafePath
-from guidance.robot import branch_signs
 
 __all__ = ["JointTrajectory", "LINE_MAX_DISTANCE", "plan_cartesian_line", "plan_move",
            "plan_quintic"]
@@ -177,7 +177,7 @@ def plan_cartesian_line(robot, q0, q1, dt: float, margin: float = 0.9, step: flo
     The tool point moves on the segment, the orientation on the geodesic between the two
     rotations (``R0 exp(s log(R0ᵀ R1))``); IK of every waypoint (``step`` m, ``step_rot``
     rad apart) starts from the previous one (:meth:`Puma560.ik` returns the nearest
-    solution), and must stay on the branch of ``q0`` (:func:`guidance.robot.branch_signs`)
+    solution), and must stay on the branch of ``q0`` (:func:`guidance.closed_form_ik.branch_signs`)
     with no joint jump (> 0.1 rad between waypoints) and end at ``q1``. The joints are a
     cubic spline over the path parameter s ∈ [0, 1] through the waypoints, driven by the
     quintic time scaling s(t) = 10τ³ − 15τ⁴ + 6τ⁵; the duration is the smallest multiple of

@@ -202,7 +202,7 @@ def test_near_singular_wrist_and_stretched_elbow(robot, eps):
 def test_the_branch_is_one_name_of_the_joints_for_every_kind_of_goal(robot):
     """``IKSolution.branch`` is a str for pose, point and approach goals alike, the name of
     the signs of its own joints; a batch gives the signs of each row."""
-    from guidance.robot import branch_name, branch_signs
+    from guidance.closed_form_ik import branch_name, branch_signs
 
     q = np.array([0.4, -0.5, 0.6, 0.3, 0.8, -0.2])
     T = fk_dh(q)
