@@ -39,11 +39,11 @@ def add_parser(sub) -> None:
     s.add_argument("--fps-right", type=numbers.frame_rate,
                    help="smooth: the right camera's frame rate (Hz; default --fps)")
     s.add_argument("--offset", type=numbers.seconds, default=0.0, metavar="SECONDS",
-                   help="smooth: right = left + SECONDS (the right clock runs ahead; "
+                   help="smooth: right = left + SECONDS (s, the right clock runs ahead; "
                    "default 0)")
     s.add_argument("--exposure", type=numbers.exposure, default=0.0, metavar="SECONDS",
                    help="smooth: exposure time, motion blur from averaged sub-frame renders "
-                   "(default 0: none)")
+                   "(s; default 0: none)")
     s.add_argument("--drop-right", type=numbers.frame_index, action="append", metavar="K",
                    help="bags: leave right frame K (0-based) out (repeatable; default none)")
     s.add_argument("--late-right", type=numbers.frame_index, action="append", metavar="K",

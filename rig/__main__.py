@@ -1,0 +1,7 @@
+"""``python -m rig …``: the ``rig`` command, as installed (``rig.cli:main``)."""
+
+import sys
+
+from rig.cli.entry import main
+
+sys.exit(main())
