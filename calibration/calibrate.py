@@ -197,16 +197,17 @@ class CalibrationResult:
             f"model {self.model}: {self.n_views} views, {self.n_points} points, "
             f"solver {self.method} ({self.loss}), {self.nit} iterations, "
             f"{self.nfev} evaluations — {self.message}",
-            f"{'param':>6} {'value':>14} {'±1σ':>12} {'stage 1':>14}",
+            f"{'param':>6} {'value':>14} {'±1σ':>12} {'stage 1':>14}   (f, c, skew in px)",
         ]
         s1 = self.stage1.params
         for k, name in model_parameters(self.model, c.lens):
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {c.params[k]:>14{fmt}} {self.std.get(name, 0.0):>12.2g} "
                          f"{s1[k]:>14{fmt}}")
-        lines.append(f"rms {self.rms:.6f} px   S̄ {self.mean_error:.6f}   σ(S) "
-                     f"{self.std_error:.6f}   ΔU {self.mean_residual[0]:+.6f}   "
-                     f"ΔV {self.mean_residual[1]:+.6f}")
+        # the paper's Table 2 columns, named: a reader of the summary has not read the paper
+        lines.append(f"rms {self.rms:.6f} px; residual length mean S̄ {self.mean_error:.6f} px, "
+                     f"std σ(S) {self.std_error:.6f} px; mean residual ΔU "
+                     f"{self.mean_residual[0]:+.6f} px, ΔV {self.mean_residual[1]:+.6f} px")
         if not views:
             return "\n".join(lines)
         worst = np.argsort(self.per_view_rms)[::-1][:3]

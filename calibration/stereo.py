@@ -248,7 +248,8 @@ class StereoCalibrationResult:
         lines = [f"stereo ({self.model}): {len(self.rvecs)} views, rms {self.rms:.4f} px "
                  f"(left {self.rms_left:.4f}, right {self.rms_right:.4f}), {self.nit} "
                  f"iterations — {self.message}",
-                 f"{'param':>6} {'left':>14} {'±1σ':>10} {'right':>14} {'±1σ':>10}"]
+                 f"{'param':>6} {'left':>14} {'±1σ':>10} {'right':>14} {'±1σ':>10}"
+                 "   (f, c, skew in px)"]
         for k, name in model_parameters(self.model, self.left.lens):
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {self.left.params[k]:>14{fmt}} "
@@ -259,9 +260,9 @@ class StereoCalibrationResult:
         srv = np.rad2deg(self.std["rvec"])
         lines.append("R (rotation vector, deg): " + "  ".join(
             f"{a:+.4f}±{s:.2g}" for a, s in zip(rv, srv, strict=True)))
-        lines.append("T: " + "  ".join(f"{a:+.6f}±{s:.2g}"
-                                        for a, s in zip(self.T, self.std["T"], strict=True))
-                     + f"   baseline {self.baseline:.6f}")
+        lines.append("T (m): " + "  ".join(
+            f"{a:+.6f}±{s:.2g}" for a, s in zip(self.T, self.std["T"], strict=True))
+            + f"   baseline {self.baseline:.6f} m")
         e = self.epipolar
         lines.append(f"epipolar distance: mean {e['mean']:.4f} px, rms {e['rms']:.4f}, "
                      f"max {e['max']:.4f}")

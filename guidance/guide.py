@@ -181,7 +181,7 @@ def _run(cmd: DriveCommander, target, approach, position_tolerance, report: Guid
         report.position_error = move.arrival_error
         cmd.park()
         report.success = True
-        report.message = (f"reached within {report.position_error:.2e} m in "
+        report.message = (f"reached within {1e3 * report.position_error:.4f} mm in "
                           f"{report.trajectory.duration:.2f} s of bus time")
         if report.faults_cleared:
             report.message += "; reset at the start: " + ", ".join(

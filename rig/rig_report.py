@@ -60,7 +60,8 @@ def rejected_corner_list(views, result, camera: str, names) -> list[dict]:
 
 def rejection_lines(loss: dict, rejected: list[dict], limit: int = 20) -> list[str]:
     """The report's lines on the loss and the rejected corners (at most ``limit`` listed)."""
-    lines = [f"{loss['text']}: {len(rejected)} corners rejected"]
+    lines = [f"{loss['text']}: {len(rejected)} corner{'' if len(rejected) == 1 else 's'} "
+             "rejected"]
     lines += [f"  rejected {d['camera']} frame {d['frame']} corner {d['corner']}: "
               f"{d['residual_px']:.2f} px ({d['name']})" for d in rejected[:limit]]
     if len(rejected) > limit:

@@ -158,7 +158,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
             release_arm(arm, stop=False)  # it holds still since the last move
             arm = None
             log("[report] comparing with the ground truth …")
-            report.update(demo_report(rc, scen, reg.result, seen.found, guided.moves))
+            report.update(demo_report(rc, scen, reg.result, seen.found, guided.moves,
+                                      seen.pixel_sigma))
             log(f"[report] recording every stage to {out / 'demo.rrd'} …")
             record_stages(rec, rc, scen, reg, seen, guided, arm_record, progress)
         report["timings_s"] = dict(clock.timings, total=sum(clock.timings.values()))

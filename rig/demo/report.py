@@ -18,10 +18,13 @@ if TYPE_CHECKING:
 
 
 def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, found: dict,
-                moves: list[Move]) -> dict:
+                moves: list[Move], pixel_sigma: float | None = None) -> dict:
     """The report's numbers against the ground truth ``scen`` (``report.json`` less its
     ``config``, ``seed``, ``out_dir`` and ``timings_s``): cameras, stereo, registration
-    (``reg``, a ``guidance.RegistrationResult``), triangulation of ``found`` and guidance."""
+    (``reg``, a ``guidance.RegistrationResult``), triangulation of ``found`` (its
+    covariances propagated from ``pixel_sigma``, px, the corner noise pooled from the
+    sheets' residuals) and guidance.  A target's 1σ is given in the left camera frame
+    (``sigma_mm``) and in the base frame (``sigma_base_mm``)."""
     from calibration.poses import rvec_from_rotation
 
     est, rig_true = rc.rig, scen.rig
@@ -37,15 +40,21 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
     rot_err = float(np.rad2deg(np.linalg.norm(rvec_from_rotation(est.R @ rig_true.R.T))))
     T_err = invert_transform(scen.T_base_cam) @ reg.T_base_cam
     tri = {}
+    R_base_cam = reg.T_base_cam[:3, :3]
     for k, t in found.items():
         X_true = (invert_transform(scen.T_base_cam) @ scen.T_base_targets[k])[:3, 3]
         tri[k] = {"error_mm": 1000 * float(np.linalg.norm(t.X_left - X_true)),
                   "sigma_mm": 1000 * np.sqrt(np.diag(t.covariance)),
+                  "sigma_base_mm": 1000 * np.sqrt(np.diag(
+                      R_base_cam @ t.covariance @ R_base_cam.T)),
                   "reprojection_px": t.reprojection_error}
     tip = [m.tool_tip_error_mm for m in moves]
     tip_open = [m.open_loop_error_mm for m in moves]
     between = [m.path_deviation_mm for m in moves[1:]]  # from the previous target
     return {
+        "noise": {"pixel_sigma_px": pixel_sigma,
+                  "source": f"pooled from the triangulation residuals of the {len(found)} "
+                            "target sheets (1σ per coordinate)"},
         "cameras": cams,
         "stereo": {"rms_px": rc.stereo.rms, "rms_left_px": rc.stereo.rms_left,
                    "rms_right_px": rc.stereo.rms_right, "views": len(rc.detections.views),
@@ -76,8 +85,13 @@ def demo_report(rc: RigCalibration, scen: Scenario, reg: RegistrationResult, fou
 def report_text(r: dict) -> str:
     """The report (as :func:`run_demo` returns it) as the lines ``rig demo`` prints."""
     lines = ["== rig demo report"]
+    noise = r.get("noise") or {}
+    if noise.get("pixel_sigma_px"):
+        lines.append(f"corner noise {noise['pixel_sigma_px']:.4f} px, {noise['source']}: "
+                     "every 1σ below is propagated from it (a closed loop's from the residuals "
+                     "of its own look)")
     for side, c in r["cameras"].items():
-        lines.append(f"{side}: " + "  ".join(
+        lines.append(f"{side} (px; k, p unitless): " + "  ".join(
             f"{n} {v['estimate']:.4g} ({v['error']:+.2g} ±{v['sigma']:.2g})"
             for n, v in c.items()))
     s = r["stereo"]
@@ -90,8 +104,10 @@ def report_text(r: dict) -> str:
                  f"{g['T_base_cam_rotation_error_deg']:.4f}°, marker offset error "
                  f"{g['marker_offset_error_mm']:.2f} mm")
     for k, t in r["triangulation"].items():
+        sigma = t.get("sigma_base_mm", t["sigma_mm"])
+        frame = "base" if "sigma_base_mm" in t else "left camera"
         lines.append(f"target {k}: triangulation error {t['error_mm']:.3f} mm "
-                     f"(1σ {np.round(t['sigma_mm'], 3).tolist()} mm)")
+                     f"(1σ along {frame} x, y, z {np.round(sigma, 3).tolist()} mm)")
     for m in r["guidance"]["moves"]:
         sig = m.get("tool_tip_sigma_mm") or {}
         pred = "".join(f", predicted 1σ {name.replace('_', ' ')} {sig[name]['norm']:.3f} mm"
@@ -101,7 +117,7 @@ def report_text(r: dict) -> str:
                      f"{_count(m['corrections'], 'correction')}: {m['loop_status']}{pred}; "
                      f"{m['branch']}, {m['path']} path, at most "
                      f"{m.get('path_deviation_mm', float('nan')):.1f} mm off the straight "
-                     f"segment, arrival {m['arrival_error'] * 1e6:.1f} µm)")
+                     f"segment, arrival {m['arrival_error'] * 1e3:.4f} mm)")
     gg = r["guidance"]
     lines.append(f"reached {gg['targets_reached']}/{gg['targets_total']} targets, worst tool "
                  f"tip error {gg['max_tool_tip_error_mm']:.3f} mm (open loop "

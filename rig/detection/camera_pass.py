@@ -100,8 +100,10 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
             raise VideoDecodeError(f"{cam.video}: frames {missing[:5]} could not be read back "
                                    "(the video ended early)")
         store_frames(cache_path, keys, {i: results[i] for i in todo})
-    return _camera_detections(board, results, partial, names, cam, settings, max_views,
-                              min_views, cache_path, len(todo))
+    detections = _camera_detections(board, results, partial, names, cam, settings, max_views,
+                                    min_views, cache_path, len(todo))
+    detections.n_cached = len(results) - len(todo)
+    return detections
 
 
 def _camera_detections(board, results, partial, names, cam, settings, max_views, min_views,

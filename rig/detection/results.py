@@ -182,6 +182,9 @@ class CameraDetections:
     cache_path: Path | None = None
     n_detected: int = 0
     names: list = field(default_factory=list)
+    #: Frames whose detections came from the cache (the others of ``n_frames`` were
+    #: detected in this run or left out before any detection).
+    n_cached: int = 0
     #: The corners dropped in the kept views and the rejected frames, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
@@ -193,8 +196,8 @@ class CameraDetections:
     def summary(self) -> str:
         c = self.coverage.get("camera", {})
         lines = [f"{self.n_frames} frames, {len(self.usable)} usable, {len(self.views)} kept, "
-                 f"{len(self.rejected)} rejected ({self.n_detected} detected, the rest from "
-                 "the cache)",
+                 f"{len(self.rejected)} rejected ({self.n_detected} detected"
+                 + (f", {self.n_cached} from the cache" if self.n_cached else "") + ")",
                  "  camera: " + "  ".join(f"{k} {v['min']:.2f}–{v['max']:.2f} "
                                           f"({100 * v['progress']:.0f}%)" for k, v in c.items())]
         if self.drops is not None:

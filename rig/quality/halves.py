@@ -245,7 +245,8 @@ def halves_line(doc: dict | None) -> str | None:
     if "skipped" in doc:
         return f"halves: not checked: {doc['skipped']}"
     w = doc["worst"]
-    unit = " mm" if w and w["parameter"].startswith("T.") else ""
+    unit = "" if not w else " mm" if w["parameter"].startswith("T.") else \
+        " px" if w["parameter"].split(".")[-1] in ("fx", "fy", "cx", "cy", "skew") else ""
     z = ("no shared parameter" if w is None else
          f"worst z {w['z']:+.1f} ({w['parameter']} {_value(w['parameter'], w['a'])} ± "
          f"{_value(w['parameter'], w['sigma_a'])} vs {_value(w['parameter'], w['b'])} ± "
@@ -256,7 +257,7 @@ def halves_line(doc: dict | None) -> str | None:
         for c, p in doc["projection"].items())
     head = f"halves (even/odd views, {doc['views'][0]} + {doc['views'][1]}): {z}; projection "
     d = next((p["distance"] for p in doc["projection"].values() if "distance" in p), None)
-    head += "" if d is None else f"difference at {d:.3g} (board units): "
+    head += "" if d is None else f"difference at {d:.3g} m: "
     verdict = ("agree" if doc["agree"] else
                f"DISAGREE ({', '.join(doc['why'])}): the σ leaves something out; try "
                f"{doc['advice']}")

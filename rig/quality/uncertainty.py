@@ -166,7 +166,7 @@ def colour_bar(fig, mesh, ax, label: str, extend: str = "neither"):
 
 def distance_text(d) -> str:
     """A distance for the reader: None (JSON) or inf is infinity."""
-    return "infinity" if d is None or np.isinf(d) else f"{d:.3g} (board units)"
+    return "infinity" if d is None or np.isinf(d) else f"{d:.3g} m"
 
 
 def _fmt(x) -> str:

@@ -561,9 +561,11 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
     for m in moves:
         rec.log_scalar("plots/ik/position_error_m", m.ik_position_error, t=m.t_end)
         rec.log_scalar("plots/guidance/tool_tip_error_mm", m.tool_tip_error_mm, t=m.t_end)
+        # the demo knows where its targets truly are; rig guide only the goal it was given
+        truth = "the true target" if getattr(m, "true_base", None) is not None else "the goal"
         rec.log_text("log/guidance", f"target {m.target}: reached, tool tip "
-                     f"{m.tool_tip_error_mm:.3f} mm from the true target "
-                     f"(arrival {1e6 * m.arrival_error:.1f} µm, {m.branch})", t=m.t_end)
+                     f"{m.tool_tip_error_mm:.3f} mm from {truth} "
+                     f"(arrival {1e3 * m.arrival_error:.4f} mm, {m.branch})", t=m.t_end)
 
 
 def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,

@@ -14,7 +14,10 @@ from rig.io.camera_info import read_camera_info
 from rig.synth.render import rig_from_truth_dict
 from rig.viz.readback import first_screen, read_recording
 
-UDACITY = Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal"
+# beside the checkout (../shared), or beside the folder of a git worktree (../../shared)
+UDACITY = next((d for d in (Path(__file__).resolve().parents[k] / "shared/data/udacity-camera-cal"
+                            for k in (3, 4)) if d.is_dir()),
+               Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal")
 BOARD = "chessboard:9x6:0.035"
 
 

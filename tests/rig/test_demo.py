@@ -56,6 +56,30 @@ def test_report_against_ground_truth(demo):
     assert report["timings_s"]["total"] > 0  # the duration itself: tests/bench/bench_demo.py
 
 
+def test_the_report_states_one_noise_figure_and_the_units(demo):
+    """One corner noise, measured (pooled from the target sheets' residuals) and said; the
+    targets' 1σ propagated from it, in the base frame: a part of the tool tip's predicted 1σ
+    (which adds the registration and the arm), not 10× it; a unit on every length."""
+    from rig.demo.report import report_text
+    from rig.mission.accuracy import pixel_sigma_from_residuals
+
+    out, report = demo
+    noise = report["noise"]["pixel_sigma_px"]
+    assert 0 < noise < 0.3 and "pooled" in report["noise"]["source"]
+    for k, t in report["triangulation"].items():
+        base = np.linalg.norm(t["sigma_base_mm"])
+        assert base == pytest.approx(np.linalg.norm(t["sigma_mm"]), rel=1e-9)  # a rotation
+        tip = report["tool_tip_sigma_mm"][k]
+        assert tip["pixel_sigma_open"] == pytest.approx(noise, rel=1e-12)
+        assert 0.2 * tip["open_loop"]["norm"] < base <= tip["open_loop"]["norm"]
+    text = report_text(report)
+    assert f"corner noise {noise:.4f} px, pooled from" in text
+    assert "µm" not in text and "1σ along base x, y, z" in text and " arrival " in text
+    assert all(line.count(" mm") >= 1 for line in text.splitlines()
+               if line.startswith(("target ", "stereo", "registration")))
+    assert pixel_sigma_from_residuals([1.0], [4]) == pytest.approx(np.sqrt(2))
+
+
 def _tool_path_deviations_mm(out, moves) -> list[float]:
     """Per move after the first: how far (mm) the tool tip left the straight segment from
     the previous target's reached point to this one's, from its first move to its last

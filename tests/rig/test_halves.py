@@ -26,7 +26,10 @@ CAM = CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=
 #: A wide lens with a strong k3: k1k2p1p2 cannot follow it towards the image corners.
 WIDE_K3 = CameraModel(450, 450, 380, 280, dist=(-0.3, 0.1, 0.0, 0.0, -0.03), image_size=SIZE,
                       lens="k1k2p1p2k3")
-UDACITY = Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal"
+# beside the checkout (../shared), or beside the folder of a git worktree (../../shared)
+UDACITY = next((d for d in (Path(__file__).resolve().parents[k] / "shared/data/udacity-camera-cal"
+                            for k in (3, 4)) if d.is_dir()),
+               Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal")
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -182,7 +182,10 @@ def test_outputs_are_checked_before_any_work(two_cameras, tmp_path):
         run_uncertainty(path, out_paths=[])
 
 
-UDACITY = Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal"
+# beside the checkout (../shared), or beside the folder of a git worktree (../../shared)
+UDACITY = next((d for d in (Path(__file__).resolve().parents[k] / "shared/data/udacity-camera-cal"
+                            for k in (3, 4)) if d.is_dir()),
+               Path(__file__).resolve().parents[3] / "shared/data/udacity-camera-cal")
 
 
 @pytest.mark.skipif(not UDACITY.is_dir(), reason=f"the Udacity set is not at {UDACITY}")
