@@ -281,16 +281,15 @@ def log_uncertainty_maps(rec: Recording, maps: list[dict]) -> None:
     (:func:`rig.quality.uncertainty.uncertainty_map`): each camera's heat map as a static
     image at ``calibration/{camera}/uncertainty`` (the PNG's colour map and log scale), its
     figures as a text entry."""
-    from rig.quality.uncertainty import map_rgb
+    from rig.quality.uncertainty import map_rgb, summary_lines
 
     for m in maps:
         rgb, (lo, hi) = map_rgb(m)
         rec.log(f"calibration/{m['camera']}/uncertainty", rr.Image(rgb), static=True)
-        rec.log_text("log/calibration",
-                     f"{m['camera']}: projection 1σ at {m['distance']:.3g} (board units): "
-                     f"centre {m['centre_px']:.2f} px, median {m['median_px']:.2f} px, "
-                     f"corner {m['corner_px']:.2f} px (colours {lo:.2g} … {hi:.2g} px, log "
-                     "scale)", frame=0)
+        # the summary's own line: a fisheye's image corners lie beyond its image circle
+        # (no corner figure), a distance may be infinity
+        rec.log_text("log/calibration", f"{summary_lines(m)[0]}; colours {lo:.2g} … "
+                     f"{hi:.2g} px, log scale", frame=0)
 
 
 def log_rejected_corners(rec: Recording, rejected: list[dict], views, board_pts=None) -> None:

@@ -164,3 +164,23 @@ def test_a_multi_line_text_is_one_log_row_per_line(tmp_path):
     rows = read_recording(path)["/log/x"]["TextLog:text"]
     assert [str(r[0]) for r in rows] == ["stereo: rms 0.02 px", " param left right",
                                         "    fx 850 845"]
+
+
+def test_a_fisheye_map_without_image_corners_is_logged(tmp_path):
+    """A fisheye's image corners lie beyond its image circle: its map has no corner figure
+    (None), and logging it into the recording says so instead of failing (it raised
+    TypeError on ``None:.2f``, after the calibration's work was done)."""
+    from rig.viz.stages import log_uncertainty_maps
+
+    sig = np.full((4, 6), np.nan)
+    sig[1:3, 2:4] = [[0.05, 0.2], [0.1, 0.3]]
+    m = {"camera": "left", "image_size": [960, 600], "distance": 0.316, "centre_px": 0.05,
+         "corner_px": None,
+         "median_px": 0.15, "median_covered_px": 0.08,
+         "grid": {"u": np.arange(6.0), "v": np.arange(4.0), "sigma_px": sig}}
+    path = tmp_path / "u.rrd"
+    with Recording(path) as rec:
+        log_uncertainty_maps(rec, [m])
+    rec_ = read_recording(path)
+    text = " ".join(str(t) for t in rec_["/log/calibration"]["TextLog:text"].latest)
+    assert "left: projection 1σ at 0.316 m" in text and "corner – px" in text
