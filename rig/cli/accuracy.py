@@ -87,7 +87,12 @@ def cmd_accuracy(args) -> int:
         check_output_file,
     )
     from rig.mission.accuracy_map import registered_accuracy_map, save_map
-    from rig.viz.accuracy_map import accuracy_blueprint, log_accuracy_map, plot_map
+    from rig.viz.accuracy_map import (
+        accuracy_blueprint,
+        clipping_text,
+        log_accuracy_map,
+        plot_map,
+    )
 
     _checked_options(args)
     out = check_output_file(args.out, "--out", (".npz",))
@@ -125,9 +130,27 @@ def cmd_accuracy(args) -> int:
                   f"{v.max():.3f} mm over {len(v)} points")
     print(f"{int(amap.mask.sum())} of {amap.mask.size} grid points are reachable and seen by "
           "both cameras")
+    print(closed_loop_text(amap))
+    clipped = clipping_text(amap)
+    if clipped:
+        print(f"{plot}: {clipped}")
     if args.tolerance is not None:
         v = amap.sigma_open_mm[amap.mask]
         print(f"within {args.tolerance:g} mm (1σ, open loop): {(v <= args.tolerance).sum()} "
               "points")
     print("wrote " + ", ".join(str(p) for p in outputs))
     return 0
+
+
+def closed_loop_text(amap) -> str:
+    """What the closed loop's map assumes and where it helps, counted on this map."""
+    both = amap.marker_seen & np.isfinite(amap.sigma_closed_mm) & np.isfinite(amap.sigma_open_mm)
+    n = int(both.sum())
+    better = int((amap.sigma_closed_mm[both] < amap.sigma_open_mm[both]).sum())
+    return ("closed loop: the rig measures the gap from the tool marker (--tool-marker) to the "
+            "target and the arm moves by it, so the registration's error at the target and "
+            "the arm's absolute error are replaced by a second sheet's triangulation; it "
+            "helps where the registration's error is the larger (the lower the corner noise, "
+            f"the more): here at {better} of {n} points where both sheets are seen"
+            + ("" if better else f"; at {amap.params['pixel_sigma_px']:g} px the open loop is "
+               "the surer move everywhere"))

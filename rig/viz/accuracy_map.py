@@ -37,6 +37,32 @@ def colour_scale(amap) -> tuple[float, float]:
     return float(lo), float(max(hi, lo + 1e-3))
 
 
+def clipping_text(amap) -> str | None:
+    """What :func:`colour_scale` clips, for the reader (None when nothing is): the scale's
+    ends and the full range of the map's values (mm)."""
+    v = np.concatenate([amap.sigma_open_mm[amap.mask],
+                        amap.sigma_closed_mm[amap.marker_seen]])
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return None
+    lo, hi = colour_scale(amap)
+    if v.min() >= lo and v.max() <= hi:
+        return None
+    return (f"colours clipped to the 1st–99th percentile, {lo:.2f}–{hi:.2f} mm (values "
+            f"{v.min():.2f}–{v.max():.2f} mm)")
+
+
+def _extend(amap) -> str:
+    """The colour bar's arrows: which ends of :func:`colour_scale` clip values."""
+    v = np.concatenate([amap.sigma_open_mm[amap.mask],
+                        amap.sigma_closed_mm[amap.marker_seen]])
+    v = v[np.isfinite(v)]
+    lo, hi = colour_scale(amap)
+    below, above = bool(len(v) and v.min() < lo), bool(len(v) and v.max() > hi)
+    return {(True, True): "both", (True, False): "min", (False, True): "max"}.get(
+        (below, above), "neither")
+
+
 def colours(values_mm: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
     """RGB (N, 3) uint8 of 1σ values (mm) on ``scale`` (clipped at its ends)."""
     import matplotlib
@@ -111,8 +137,10 @@ def plot_map(amap, rig, T_base_cam, tolerance_mm: float | None = None) -> bytes:
                    ylabel="y (m, base)",
                    title=f"{name}, z = {z:.3f} m: {np.isfinite(sig).sum()} points")
             ax.legend(loc="lower left", fontsize=7)
-    cb = fig.colorbar(mesh, ax=axes, shrink=0.8)
-    cb.set_label("predicted 1σ of the tool tip, √tr Σ (mm)")
+    cb = fig.colorbar(mesh, ax=axes, shrink=0.8, extend=_extend(amap))
+    clipped = clipping_text(amap)
+    cb.set_label("predicted 1σ of the tool tip, √tr Σ (mm)"
+                 + ("" if clipped is None else "\n" + clipped.replace(" (values", "\n(values")))
     fig.suptitle(f"tool pointing down, corner noise {amap.params['pixel_sigma_px']:g} px, "
                  f"repeatability {amap.params['repeatability_rad']:g} rad; dashed: the arm's "
                  "reach", fontsize=10)

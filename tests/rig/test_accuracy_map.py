@@ -192,6 +192,29 @@ def test_cli_writes_map_plot_and_recording(inputs, tmp_path, capsys):
     assert any(lab.endswith(" mm") for lab in fs.labels_3d)  # the colour bar's ticks
 
 
+def test_the_closed_loop_and_the_clipping_are_explained(amap):
+    """The closed loop's line counts where it beats the open loop on this map, and the
+    colour scale's clipping is stated with the values it cuts (issue 22: 'says nothing
+    about why one would close it; its colour range is clipped without saying so')."""
+    import re
+
+    from rig.cli.accuracy import closed_loop_text
+    from rig.viz.accuracy_map import clipping_text, colour_scale
+
+    both = amap.marker_seen & np.isfinite(amap.sigma_closed_mm)
+    better = int((amap.sigma_closed_mm[both] < amap.sigma_open_mm[both]).sum())
+    assert f"here at {better} of {int(both.sum())} points" in closed_loop_text(amap)
+    lo, hi = colour_scale(amap)
+    v = np.concatenate([amap.sigma_open_mm[amap.mask], amap.sigma_closed_mm[amap.marker_seen]])
+    v = v[np.isfinite(v)]
+    text = clipping_text(amap)
+    if v.min() < lo or v.max() > hi:
+        got = [float(x) for x in re.findall(r"(\d+\.\d+)", text)]
+        np.testing.assert_allclose(got, [lo, hi, v.min(), v.max()], atol=0.006)
+    else:
+        assert text is None
+
+
 def _run(capsys, *argv) -> tuple[int, str]:
     code = main(["accuracy", *argv])
     return code, capsys.readouterr().err.strip()
