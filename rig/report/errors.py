@@ -14,8 +14,9 @@ from rig.report.data import CameraData
 __all__ = ["COLOURS", "arrow_scale", "per_view_figure", "per_view_rows",
            "residual_field_figure", "residual_histogram_figure"]
 
-#: One colour per camera, the same in every figure (left blue, right orange).
-COLOURS = {"left": "#1f77b4", "right": "#ff7f0e", "camera": "#1f77b4"}
+#: One colour per camera, the same in every figure and as in the recordings
+#: (``rig.viz.recording.CAMERA_COLORS``: left orange, right blue).
+COLOURS = {"left": "#ff8c00", "right": "#2878ff", "camera": "#ff8c00"}
 
 
 def per_view_rows(cameras: list[CameraData]) -> list[list]:

@@ -129,7 +129,7 @@ def plot_map(amap, rig, T_base_cam, tolerance_mm: float | None = None) -> bytes:
                 cs = ax.contour(amap.x, amap.y, np.nan_to_num(sig, nan=np.inf),
                                 [tolerance_mm], colors="red", linewidths=1.5)
                 ax.clabel(cs, fmt=f"{tolerance_mm:g} mm", fontsize=8)
-            for cam, colour in (("left", "tab:blue"), ("right", "tab:orange")):
+            for cam, colour in (("left", "#ff8c00"), ("right", "#2878ff")):  # the recordings'
                 xy = footprint(getattr(rig, cam), poses[cam], z)
                 ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.2, label=f"{cam} camera sees")
             ax.plot(0, 0, marker="P", color="k", ms=9, ls="", label="robot base")
