@@ -111,11 +111,13 @@ def cmd_triangulate(args) -> int:
             from rig.viz.recording import Recording
             from rig.viz.stages import default_blueprint, log_triangulation
 
-            layout = default_blueprint("log_time", cameras=False, calibration=False,
-                                       robot=False)
+            images = None if args.points else ims
+            layout = default_blueprint("log_time", cameras=images is not None,
+                                       calibration=False, robot=False)
             with Recording(output_set.path(args.recording, make_parents=True),
                            spawn=args.spawn, blueprint=layout) as rec:
-                log_triangulation(rec, rig, tri, labels)
+                log_triangulation(rec, rig, tri, labels, images=images,
+                                  uv=None if images is None else (uv_l, uv_r))
     if args.out:
         print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
     if args.recording:

@@ -45,10 +45,12 @@ from calibration.poses import (
 )
 from rig.viz.recording import (
     CAMERA_COLORS,
+    DETECTED_STYLE,
     FRAME_TIMELINE,
     PIXEL_OFFSET,
     SIM_TIMELINE,
     Recording,
+    ellipsoid_axes,
 )
 
 #: Depth of the camera frustums drawn in the 3-D view (m).
@@ -567,9 +569,30 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
                      f"(arrival {1e3 * m.arrival_error:.4f} mm, {m.branch})", t=m.t_end)
 
 
+#: Radius of a triangulated point in the 3-D view (m).
+TRIANGULATED_RADIUS = 0.004
+
+
+def visible_scale(half_axes, radius: float = TRIANGULATED_RADIUS) -> float:
+    """The factor (1, 2, 5, 10, 20, …; at least 1) by which ellipsoids of ``half_axes``
+    (N, 3, m) are drawn so that the median longest half-axis reaches twice a point's
+    ``radius``: true to scale they hide inside the points' spheres."""
+    h = np.asarray(half_axes, float).reshape(-1, 3)
+    h = h[np.all(np.isfinite(h), axis=1)]
+    need = 2 * radius / np.median(h.max(axis=1)) if len(h) else 1.0
+    if not need > 1:
+        return 1.0
+    step = 10 ** np.floor(np.log10(need))
+    return float(next(s * step for s in (1, 2, 5, 10) if s * step >= need))
+
+
 def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
-                      max_labels: int = 30) -> None:
-    """Points of ``rig triangulate`` with their 3σ ellipsoids, and the two cameras.
+                      max_labels: int = 30, images=None, uv=None) -> None:
+    """Points of ``rig triangulate`` with their 3σ ellipsoids, and the two cameras with
+    their images.
+
+    The ellipsoids are drawn ×:func:`visible_scale` (said in the log and the entity's name
+    ``points/uncertainty_3sigma_x{k}``) when true to scale they would hide inside the points.
 
     Parameters
     ----------
@@ -584,24 +607,40 @@ def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
         Default :data:`T_WORLD_LEFT_DEFAULT` (the left camera frame turned Z up).
     max_labels : int
         More points than this keep their labels off the 3-D view (shown on hover).
+    images : (ndarray, ndarray), optional
+        The left and right images the points come from (static, in the camera views).
+    uv : (array (N, 2), array (N, 2)), optional
+        The points' pixels in those images, drawn as detected corners.
     """
     T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
     rec.log_camera("left", rig.left, T_wl, image_plane_distance=FRUSTUM_DEPTH)
     rec.log_camera("right", rig.right, stereo_right_pose(T_wl, rig.R, rig.T),
                    image_plane_distance=FRUSTUM_DEPTH)
+    for k, cam in enumerate(("left", "right")):
+        if images is not None:
+            rec.log_image(cam, images[k])
+        if uv is not None:
+            rec.log(f"rig/{cam}/image/detected",
+                    rr.Points2D(np.asarray(uv[k], float) + PIXEL_OFFSET, **DETECTED_STYLE),
+                    static=True)
     R, t = T_wl[:3, :3], T_wl[:3, 3]
     X = np.asarray(tri.X_left, float) @ R.T + t
-    rec.log_points3d("points/triangulated", X, colors=[255, 80, 80], radii=0.004,
+    rec.log_points3d("points/triangulated", X, colors=[255, 80, 80], radii=TRIANGULATED_RADIUS,
                      labels=list(labels), show_labels=len(X) <= max_labels)
     cov = np.asarray(tri.cov_left, float)
     ok = np.all(np.isfinite(cov), axis=(1, 2))
+    scale = 1.0
     if np.any(ok):
-        rec.log_ellipsoids("points/uncertainty", X[ok], R @ cov[ok] @ R.T, n_sigma=3.0,
+        cov_world = R @ cov[ok] @ R.T
+        scale = visible_scale(ellipsoid_axes(cov_world, 3.0)[0])
+        name = "points/uncertainty_3sigma" + ("" if scale == 1 else f"_x{scale:g}")
+        rec.log_ellipsoids(name, X[ok], scale**2 * cov_world, n_sigma=3.0,
                            colors=[255, 80, 80])
     err = np.maximum(tri.error_left, tri.error_right)
+    drawn = "" if scale == 1 else f"; ellipsoids 3σ drawn ×{scale:g} to be seen"
     rec.log_text("log/triangulation",
                  f"{len(X)} points, {int(np.sum(~ok))} without covariance; reprojection "
-                 f"error median {np.median(err):.3f} px, max {np.max(err):.3f} px")
+                 f"error median {np.median(err):.3f} px, max {np.max(err):.3f} px{drawn}")
 
 
 def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:

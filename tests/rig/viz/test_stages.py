@@ -184,3 +184,42 @@ def test_a_fisheye_map_without_image_corners_is_logged(tmp_path):
     rec_ = read_recording(path)
     text = " ".join(str(t) for t in rec_["/log/calibration"]["TextLog:text"].latest)
     assert "left: projection 1σ at 0.316 m" in text and "corner – px" in text
+
+
+def test_visible_scale_is_a_round_factor_that_shows_the_ellipsoids():
+    from rig.viz.stages import TRIANGULATED_RADIUS, visible_scale
+
+    assert visible_scale(np.full((5, 3), 0.05)) == 1.0  # already larger than the points
+    half = np.array([[0.0002, 0.0003, 0.0012]] * 4)  # 3σ of a close fisheye corner (m)
+    k = visible_scale(half)
+    assert k in (5.0, 10.0) and k * 0.0012 >= 2 * TRIANGULATED_RADIUS > k / 2 * 0.0012
+    assert visible_scale(np.full((2, 3), np.nan)) == 1.0
+
+
+def test_triangulation_recording_shows_its_images_and_visible_ellipsoids(tmp_path):
+    """With the images the points came from in the camera views (their pixels as detected
+    corners), and 3σ ellipsoids drawn at a stated scale where true size hides them."""
+    rig = _rig()
+    X_left = np.array([[0.0, 0.0, 0.5], [0.05, 0.02, 0.5], [-0.05, 0.01, 0.55]])
+    uv = rig.project(X_left)
+    tri = rig.triangulate(*uv, pixel_sigma=0.1)
+    ims = (np.full((480, 640), 90, np.uint8), np.full((480, 640), 160, np.uint8))
+    path = tmp_path / "tri.rrd"
+    layout = default_blueprint("log_time", cameras=True, calibration=False, robot=False)
+    with Recording(path, blueprint=layout) as rec:
+        log_triangulation(rec, rig, tri, ["a", "b", "c"], images=ims, uv=uv)
+    data = read_recording(path)
+    for cam, (im, px) in zip(("left", "right"), zip(ims, uv, strict=True), strict=True):
+        assert f"/rig/{cam}/image" in data
+        np.testing.assert_allclose(
+            data[f"/rig/{cam}/image/detected"]["Points2D:positions"].latest - 0.5, px,
+            atol=1e-3)
+    scaled = [e for e in data if e.startswith("/points/uncertainty_3sigma_x")]
+    assert len(scaled) == 1
+    k = float(scaled[0].rsplit("_x", 1)[1])
+    half = data[scaled[0]]["Ellipsoids3D:half_sizes"].latest
+    assert k > 1 and np.median(half.max(axis=1)) >= 2 * 0.004
+    text = " ".join(str(t) for t in data["/log/triangulation"]["TextLog:text"].latest)
+    assert f"drawn ×{k:g}" in text
+    fs = first_screen(path)
+    assert fs.unprojected_2d == []
