@@ -564,7 +564,9 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
         rec.log_scalar("plots/guidance/tool_tip_error_mm", m.tool_tip_error_mm, t=m.t_end)
         # the demo knows where its targets truly are; rig guide only the goal it was given
         truth = "the true target" if getattr(m, "true_base", None) is not None else "the goal"
-        rec.log_text("log/guidance", f"target {m.target}: reached, tool tip "
+        # the demo's targets are numbered; rig guide's one move is labelled "target"
+        what = m.target if isinstance(m.target, str) else f"target {m.target}"
+        rec.log_text("log/guidance", f"{what}: reached, tool tip "
                      f"{m.tool_tip_error_mm:.3f} mm from {truth} "
                      f"(arrival {1e3 * m.arrival_error:.4f} mm, {m.branch})", t=m.t_end)
 
@@ -613,9 +615,15 @@ def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
         The points' pixels in those images, drawn as detected corners.
     """
     T_wl = T_WORLD_LEFT_DEFAULT if T_world_left is None else np.asarray(T_world_left, float)
-    rec.log_camera("left", rig.left, T_wl, image_plane_distance=FRUSTUM_DEPTH)
+    # the images sit on the frustums' far planes: keep those well in front of the points,
+    # which they would hide from a viewpoint behind the rig
+    depth = np.asarray(tri.X_left, float)[:, 2]
+    depth = depth[np.isfinite(depth) & (depth > 0)]
+    plane = FRUSTUM_DEPTH if images is None or not len(depth) else \
+        float(np.clip(0.1 * np.median(depth), 0.01, FRUSTUM_DEPTH))
+    rec.log_camera("left", rig.left, T_wl, image_plane_distance=plane)
     rec.log_camera("right", rig.right, stereo_right_pose(T_wl, rig.R, rig.T),
-                   image_plane_distance=FRUSTUM_DEPTH)
+                   image_plane_distance=plane)
     for k, cam in enumerate(("left", "right")):
         if images is not None:
             rec.log_image(cam, images[k])
