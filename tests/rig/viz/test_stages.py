@@ -209,7 +209,7 @@ def test_triangulation_recording_shows_its_images_and_visible_ellipsoids(tmp_pat
     with Recording(path, blueprint=layout) as rec:
         log_triangulation(rec, rig, tri, ["a", "b", "c"], images=ims, uv=uv)
     data = read_recording(path)
-    for cam, (im, px) in zip(("left", "right"), zip(ims, uv, strict=True), strict=True):
+    for cam, px in zip(("left", "right"), uv, strict=True):
         assert f"/rig/{cam}/image" in data
         np.testing.assert_allclose(
             data[f"/rig/{cam}/image/detected"]["Points2D:positions"].latest - 0.5, px,
