@@ -46,8 +46,8 @@ from rig.errors import StageError  # noqa: E402
 from rig.io.rigfiles import jsonable  # noqa: E402
 from tests.conftest import small_demo_config  # noqa: E402
 
-#: The corner noise (px) of the σ in ``report.json``'s ``triangulation`` (locate_targets
-#: triangulates with the default of ``triangulate_targets``).
+#: The corner noise (px) of the σ in the ``triangulation`` of rows saved before the report
+#: propagated the pooled noise (those rows have no ``sigma_base_mm``).
 TRIANGULATION_PIXEL_SIGMA = 0.3
 
 
@@ -66,7 +66,8 @@ def seed_rows(seed: int, rep: dict) -> list[dict]:
                      "sigma_open": sig["open_loop"], "sigma_closed": sig.get("closed_loop"),
                      "corrections": m["corrections"], "loop_status": m["loop_status"],
                      # the parts: the target's triangulation (camera frame; its σ at the
-                     # demo's 0.3 px, to scale by pixel_sigma_open) and the registration
+                     # pooled noise, in rows saved before at the demo's 0.3 px) and the
+                     # registration
                      "triangulation": rep["triangulation"].get(str(m["target"]),
                                                                rep["triangulation"].get(
                                                                    m["target"])),
@@ -149,11 +150,20 @@ def table(rows: list[dict]) -> str:
     tri = [r for r in rows if r.get("triangulation") and r.get("pixel_sigma_open")]
     if tri:  # the part of the open loop: the target's triangulation, camera frame
         obs = _rms([r["triangulation"]["error_mm"] for r in tri])
-        pred = _rms([np.linalg.norm(r["triangulation"]["sigma_mm"]) * r["pixel_sigma_open"]
-                     / TRIANGULATION_PIXEL_SIGMA for r in tri])
+        pred = _rms([_triangulation_sigma_norm(r) for r in tri])
         lines.append(f"{'triangulation':12s}{len(tri):5d} {'':62s}{obs:6.3f} / {pred:6.3f} "
                      f"{obs / pred:5.2f}   (the targets' norm, camera frame)")
     return "\n".join(lines)
+
+
+def _triangulation_sigma_norm(row: dict) -> float:
+    """√tr Σ (mm) of a target's triangulation at the pooled corner noise: the report's
+    ``sigma_mm`` is at that noise (it carries ``sigma_base_mm`` beside it); rows saved
+    before that were at :data:`TRIANGULATION_PIXEL_SIGMA` and are scaled."""
+    t = row["triangulation"]
+    norm = float(np.linalg.norm(t["sigma_mm"]))
+    return norm if "sigma_base_mm" in t else \
+        norm * row["pixel_sigma_open"] / TRIANGULATION_PIXEL_SIGMA
 
 
 def main(argv=None) -> int:
