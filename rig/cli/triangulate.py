@@ -119,7 +119,8 @@ def cmd_triangulate(args) -> int:
                 log_triangulation(rec, rig, tri, labels, images=images,
                                   uv=None if images is None else (uv_l, uv_r))
     if args.out:
-        print(f"wrote {len(labels)} points (left camera frame, metres) to {args.out}")
+        print(f"wrote {len(labels)} points (left camera frame, metres; 1σ from --sigma "
+              f"{args.sigma:g} px, an assumed corner noise) to {args.out}")
     if args.recording:
         print(f"wrote {args.recording}")
     return 0

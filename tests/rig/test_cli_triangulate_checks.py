@@ -35,7 +35,10 @@ def test_bad_points_are_warned_one_line_each(rig_and_pairs, tmp_path, capsys):
     out = tmp_path / "pts.csv"
     assert main(["triangulate", "--rig", str(rig), "--points", str(pairs), "--out",
                  str(out)]) == 0
-    err = capsys.readouterr().err.strip().splitlines()
+    captured = capsys.readouterr()
+    # the σ's source is said: an assumed noise, not a measured one
+    assert "1σ from --sigma 0.3 px, an assumed corner noise" in captured.out
+    err = captured.err.strip().splitlines()
     assert len(err) == 2, err  # point 1: the 46 px mismatch; point 2: behind the cameras
     assert any(line.startswith("rig triangulate: warning: point 1: reprojection error")
                for line in err)
