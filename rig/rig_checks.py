@@ -95,7 +95,7 @@ def rig_warnings(stereo: StereoCalibrationResult, board=None) -> list[str]:
             out.append(
                 f"the board {board.spec} is {max(x1 - x0, y1 - y0):.4g} m across: sizes are "
                 "in metres (a 35 mm square is 0.035); if they were given in millimetres, T "
-                f"and the baseline ({np.linalg.norm(stereo.T):.4g}) are 1000× too large: "
+                f"and the baseline ({np.linalg.norm(stereo.T):.4g} m) are 1000× too large: "
                 "calibrate again with the size in metres")
     if C[0] < 0 and abs(C[0]) > abs(C[1]):
         out.append(

@@ -206,6 +206,7 @@ def test_a_board_size_in_millimetres_is_warned(calibrated, tmp_path, capsys):
                  "--board", "chessboard:9x6:35", "--out", str(out), "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "warning: the board chessboard:9x6:35 is 350 m across: sizes are in metres" in err
+    assert err.count("350 m across") == 1, err  # once, not once per place that reads it
     truth = rig_from_truth_dict(json.loads((seq / "ground_truth.json").read_text())["rig"])
     assert load_rig(out).baseline / truth.baseline == pytest.approx(1000.0, rel=1e-3)
     assert any("1000× too large" in w for w in json.loads(out.read_text())["meta"]["warnings"])
