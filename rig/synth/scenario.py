@@ -75,6 +75,7 @@ def build_scenario(spec: DemoSpec, rng) -> Scenario:
     targets = {}
     cam_pos = T_base_cam[:3, 3]
     T_cam_base = invert_transform(T_base_cam)
+    _check_region_seen(spec, rig, T_cam_base)
     placed, boxes = [], []
     tries = 0
     while len(targets) < n:
@@ -98,6 +99,30 @@ def build_scenario(spec: DemoSpec, rng) -> Scenario:
         targets[first + len(targets)] = T
     return Scenario(rig, T_base_cam, np.array(spec.registration.marker_offset), tool, layout,
                     targets)
+
+
+def _check_region_seen(spec: DemoSpec, rig, T_cam_base: np.ndarray, n: int = 9) -> None:
+    """Refuse at once a target region of which no point is seen by both cameras (a sheet
+    centred there never is: the random placement would only give up after its last try)."""
+    lo, hi = np.asarray(spec.targets.region_min, float), np.asarray(spec.targets.region_max, float)
+    grid = np.stack(np.meshgrid(*(np.linspace(a, b, n) for a, b in zip(lo, hi, strict=True)),
+                                indexing="ij"), -1).reshape(-1, 3)
+    X_left = grid @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+    seen = X_left[:, 2] > 0.2
+    for cam, X in ((rig.left, X_left), (rig.right, X_left @ rig.R.T + rig.T)):
+        w, h = cam.image_size
+        front = X[:, 2] > 0.2
+        seen &= front
+        if not seen.any():
+            break
+        uv = np.full((len(X), 2), np.nan)
+        uv[front] = cam.project(X[front])
+        with np.errstate(invalid="ignore"):
+            seen &= (uv[:, 0] >= 0) & (uv[:, 0] <= w) & (uv[:, 1] >= 0) & (uv[:, 1] <= h)
+    if not seen.any():
+        raise DemoConfigError(f"{spec.path}: no point of the target region "
+                              "targets.region_min/max is seen by both cameras; move the region "
+                              "in front of the rig or check [rig]'s cameras and pose")
 
 
 def render_pair(rig, T_cam_planes, noise, rng, capsules=None, detail=None):

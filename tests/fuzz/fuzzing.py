@@ -3,7 +3,7 @@
 Property: a parser given any input returns a valid result or raises a named error (a
 :class:`rig.errors.RigError`, :class:`calibration.CalibrationError` or
 :class:`guidance.GuidanceError` subclass), never another exception, and never hangs (each
-example has :data:`TIME_LIMIT` seconds; inputs are a few hundred bytes).
+example has :data:`TIME_LIMIT` CPU seconds; inputs are a few hundred bytes).
 """
 
 from __future__ import annotations
@@ -23,8 +23,11 @@ from guidance import GuidanceError
 from rig.errors import RigError
 
 NAMED = (RigError, CalibrationError, GuidanceError)
-#: Seconds one example may take before it counts as a hang.
+#: CPU seconds one example may take before it counts as a hang (CPU, not wall time: a machine
+#: busy with other work must not turn a slow example into a hang).
 TIME_LIMIT = 5.0
+#: Wall seconds an example may wait (a hang that blocks instead of computing).
+WALL_LIMIT = 120.0
 #: The two budgets: 200 examples in the default run, 10,000 in the slow one.
 BUDGETS = [pytest.param("fuzz", id="200"),
            pytest.param("fuzz-slow", id="10000", marks=pytest.mark.slow)]
@@ -36,21 +39,28 @@ NASTY = ["nan", "NaN", "inf", "-inf", ".inf", "1e308", "1e400", "-1", "0", "-0",
 
 
 class Hang(Exception):
-    """An example ran longer than :data:`TIME_LIMIT`."""
+    """An example computed longer than :data:`TIME_LIMIT` or waited past :data:`WALL_LIMIT`."""
 
 
 @contextmanager
-def time_limit(seconds: float = TIME_LIMIT):
-    def _raise(signum, frame):
-        raise Hang(f"no answer within {seconds} s")
+def time_limit(seconds: float = TIME_LIMIT, wall: float = WALL_LIMIT):
+    def _cpu(signum, frame):
+        raise Hang(f"no answer within {seconds} s of CPU time")
 
-    old = signal.signal(signal.SIGALRM, _raise)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    def _wall(signum, frame):
+        raise Hang(f"no answer within {wall} s")
+
+    old_prof = signal.signal(signal.SIGPROF, _cpu)
+    old_alrm = signal.signal(signal.SIGALRM, _wall)
+    signal.setitimer(signal.ITIMER_PROF, seconds)
+    signal.setitimer(signal.ITIMER_REAL, wall)
     try:
         yield
     finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
         signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        signal.signal(signal.SIGPROF, old_prof)
+        signal.signal(signal.SIGALRM, old_alrm)
 
 
 def check_parser(profile: str, strategy, parse, valid=None, max_examples: int | None = None

@@ -242,6 +242,28 @@ def test_existing_output_is_not_clobbered(demo, capsys):
     assert (out / "rig.yaml").read_bytes() == before
 
 
+def test_a_target_region_no_camera_pair_sees_is_refused_at_once(tmp_path, monkeypatch):
+    """A right camera whose principal point is 10,000 px off its image sees none of the region:
+    refused before the random placement spends its 10,000 tries (5 s of CPU to say so)."""
+    import rig.targets.sheets as sheets
+    from guidance.paths import configs_dir
+    from rig.demo import load_config
+    from rig.synth.scenario import build_scenario
+
+    tries = []
+    sheet_pixels = sheets.sheet_pixels
+    monkeypatch.setattr(sheets, "sheet_pixels", lambda *a: tries.append(1) or sheet_pixels(*a))
+    text = (configs_dir() / "demo.toml").read_text()
+    assert text.count("cx = 390.0") == 1
+    cfg = tmp_path / "demo.toml"
+    cfg.write_text(text.replace("cx = 390.0", "cx = 10760.0"))
+    with pytest.raises(DemoConfigError, match="no point of the target region"):
+        build_scenario(load_config(cfg), np.random.default_rng(0))
+    assert tries == []
+    cfg.write_text(text)  # the shipped region is seen: the same code places every target
+    assert len(build_scenario(load_config(cfg), np.random.default_rng(0)).T_base_targets) >= 1
+
+
 def test_bad_config_value_names_the_key(tmp_path):
     cfg = small_demo_config(tmp_path, frames='"many"')
     with pytest.raises(DemoConfigError, match="'calibration.frames' = 'many' is invalid"):
