@@ -97,7 +97,7 @@ MAX_SYMMETRY_RADIUS = 12.0
 MAX_NEIGHBOUR_RESIDUAL = 0.25
 #: ... or this fraction of the neighbour distance, whichever is larger: a real sheet's print
 #: and flatness errors grow with the squares' size in the image (module doc).
-NEIGHBOUR_RESIDUAL_FRACTION = 0.02
+NEIGHBOUR_RESIDUAL_FRACTION = 0.03
 MAX_ASYMMETRY = 0.35
 MIN_RELATIVE_CONTRAST = 0.35
 MAX_FINAL_STEP = 0.01
@@ -241,8 +241,58 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return local_grid_maps(grid, valid)[0]
 
 
-def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The smooth local maps of :func:`neighbour_residuals`: residuals and derivatives.
+#: The local maps of :func:`local_grid_maps`, tried in turn where the last left a corner
+#: without a prediction: ``(reach, degree, fewest neighbours)``.  First the quadratic on
+#: the 3 × 3 neighbourhood (an interpolation inside the grid), then the cubic on the 5 × 5
+#: one (along the board's border and at its outer corners, an extrapolation by one step).
+#: A quadratic there amplifies the noise less (2.7× at an outer corner against 5.8×), but
+#: cannot bend with a fisheye's grid over four squares: on boards 50–60° off-axis it put
+#: right corners 0.7 px off and dropped half the board.
+LOCAL_MAPS = ((1, 2, 7), (2, 3, 8), (3, 3, 10))
+
+
+def _local_map_gain(offsets: np.ndarray, weights: np.ndarray, degree: int) -> np.ndarray:
+    """Noise gain ``√(1 + Σ c_k²)`` of the local map's leave-one-out residual.
+
+    The prediction of a corner is a linear combination ``Σ c_k z_k`` of its neighbours
+    (weighted least squares), so with independent noise σ on every corner its residual has
+    the standard deviation ``σ √(1 + Σ c_k²)``: 1.50 inside the grid, up to 2.7 at an outer
+    corner (an extrapolation).
+
+    Parameters
+    ----------
+    offsets : array, shape (K, 2)
+        ``(row, column)`` steps of the neighbours.
+    weights : array, shape (M, K)
+        Their weights for each of ``M`` corners (0: not valid).
+    """
+    y, x = offsets[:, 0], offsets[:, 1]
+    powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
+    A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)
+    N = np.einsum("mk,ki,kj->mij", weights, A, A) + np.diag(
+        [(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
+    e0 = np.zeros((len(weights), len(powers), 1))
+    e0[:, 0] = 1.0
+    with np.errstate(invalid="ignore"):
+        g = np.linalg.solve(N + 1e-12 * np.eye(len(powers)), e0)[..., 0]
+    c = weights * (g @ A.T)
+    return np.sqrt(1.0 + np.sum(c * c, axis=1))
+
+
+def _interior_gain() -> float:
+    """:func:`_local_map_gain` of a corner with all 8 neighbours (the first local map)."""
+    offs = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc], float)
+    w = np.exp(-0.5 * np.sum(offs ** 2, axis=1))[None]
+    return float(_local_map_gain(offs, w, 2)[0])
+
+
+#: :func:`_local_map_gain` inside the grid: the neighbour tolerance is met there as it is
+#: and widened by a corner's gain over it elsewhere.
+INTERIOR_GAIN = _interior_gain()
+
+
+def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
+    """The smooth local maps of :func:`neighbour_residuals`: residuals, derivatives, gains.
 
     Parameters
     ----------
@@ -258,11 +308,14 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np
     derivatives : array, shape (rows, cols, 5, 2)
         The map's ``u_x, u_y, u_xx, u_xy, u_yy`` at each corner (pixels per grid step, x
         along the columns, y along the rows), from the same fit; NaN with the residual.
+    gain : array, shape (rows, cols)
+        The residual's noise gain (:func:`_local_map_gain`); NaN with the residual.
     """
     rows, cols = grid.shape[:2]
     out = np.full((rows, cols), np.nan)
     deriv = np.full((rows, cols, 5, 2), np.nan)
-    for reach, degree, need in ((1, 2, 7), (2, 3, 8)):
+    gain = np.full((rows, cols), np.nan)
+    for reach, degree, need in LOCAL_MAPS:
         offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
                          for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
         pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
@@ -289,13 +342,15 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
         coef = np.linalg.solve(np.where(good[:, None, None], N, np.eye(A.shape[1])), rhs)
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
+        g = np.where(good, _local_map_gain(offs, np.where(good[:, None], w, 0.0), degree),
+                     np.nan)
         # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
         scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
         d = np.stack([scale[q] * coef[:, powers.index(q)] for q in scale], axis=1)
-        sub, sub_d = out[todo], deriv[todo]
-        sub[good], sub_d[good] = res[good], d[good]
-        out[todo], deriv[todo] = sub, sub_d
-    return out, deriv
+        sub, sub_d, sub_g = out[todo], deriv[todo], gain[todo]
+        sub[good], sub_d[good], sub_g[good] = res[good], d[good], g[good]
+        out[todo], deriv[todo], gain[todo] = sub, sub_d, sub_g
+    return out, deriv, gain
 
 
 def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
@@ -425,13 +480,14 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     # also spoils its neighbours' predictions, which recover once it is gone.
     limit = np.maximum(MAX_NEIGHBOUR_RESIDUAL, NEIGHBOUR_RESIDUAL_FRACTION * spacing)
     for _ in range(rows * cols):
-        res, derivatives = local_grid_maps(grid, why == "")
-        excess = np.where(why == "", res / limit, np.nan)
+        res, derivatives, gain = local_grid_maps(grid, why == "")
+        tolerance = limit * np.fmax(gain / INTERIOR_GAIN, 1.0)
+        excess = np.where(why == "", res / tolerance, np.nan)
         if not np.any(excess > 1.0):
             break
         r, c = np.unravel_index(np.nanargmax(excess), res.shape)
         why[r, c] = (f"off the prediction from its grid neighbours ({res[r, c]:.2f} px "
-                     f"> {limit[r, c]:.2f})")
+                     f"> {tolerance[r, c]:.2f})")
     # The last pass had no outlier left: its NaNs are the corners it could not check.
     why[(why == "") & np.isnan(res)] = "too few verified neighbours to check it"
     # The verified corners' local maps are those of verified neighbours: they say how the

@@ -1,0 +1,273 @@
+"""Corners kept where the lens is strong: our detector against OpenCV's classic one.
+
+For every image of a set where ``cv2.findChessboardCorners`` + ``cv2.cornerSubPix`` (5×5,
+the flags of ``bench_detect_accuracy.py``) finds the whole board, the share of the board's
+corners :func:`rig.targets.detect` keeps (each matched to OpenCV's corner of the same
+place: a kept corner more than 1 px from it counts as a mismatch), the reasons of the
+corners it drops (:func:`rig.detection.drops.reason_kind`) and the boards it misses.  Per
+set, also the boards each finds at all and the time per frame of each (interleaved,
+median of ``--repeats``), as a ratio ours / OpenCV.
+
+Sets (each one skipped when its folder is missing):
+
+- ``udacity``: ``../shared/data/udacity-camera-cal`` (20 real 1280×720 wide-lens views, 9×6).
+- ``fisheye-left``, ``fisheye-right``: ``../shared/data/fisheye-stereo-960x600`` (29 real
+  ~180° fisheye pairs, 9×6).
+- ``synth-640``: rendered 640×480, k1 = −0.3, a 9×6 board at 0–50° tilt filling 15–40 % of
+  the frame (a classic wide-lens set), with truth.
+- ``synth-fisheye-160/180/190``: :func:`rig.synth.hard_views.hard_fisheye_views` (1280×1024,
+  the bands 0–30°, 30–60°, 60–80° off-axis, 13×12 boards, blur, noise, JPEG 75) through a
+  lens whose width spans 160°, 180° and 190°, with truth.
+
+On rendered sets the errors of our kept corners against the renderer's truth (median, max,
+corners beyond 0.5 px) and OpenCV's.  With ``--loo`` the real sets are calibrated leaving
+one view out at a time (:func:`calibration.calibrate.calibrate_camera`, lens k1k2p1p2 for
+udacity, fisheye for the fisheye sets, the 1280×720 views only) and each left-out view's
+RMS is that of its pose alone with the trained intrinsics
+(:func:`calibration.lens_selection.heldout_poses`): the median and mean over views, for our
+corners and OpenCV's.
+
+    python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
+        [--frames 24] [--loo] [--data ../shared/data]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from calibration.camera import CameraModel  # noqa: E402
+from rig.detection.drops import reason_kind  # noqa: E402
+from rig.targets import detect  # noqa: E402
+from rig.targets.boards import parse_board  # noqa: E402
+
+CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+#: The shared data: ``../shared/data`` of the repository's root, or of its parent's (a
+#: worktree under ``wt/``).
+DATA = next((p / "shared" / "data" for p in Path(__file__).resolve().parents[2:5]
+             if (p / "shared" / "data").is_dir()), Path("../shared/data"))
+ALL_SETS = ("udacity", "fisheye-left", "fisheye-right", "synth-640", "synth-fisheye-160",
+            "synth-fisheye-180", "synth-fisheye-190")
+
+
+def classic_subpix(img, board):
+    """OpenCV's classic detector + cornerSubPix (5×5): corners (N, 2) in its order, or None."""
+    ok, c = cv2.findChessboardCorners(
+        img, (board.cols, board.rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+        | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+    if not ok:
+        return None
+    return cv2.cornerSubPix(img, c, (5, 5), (-1, -1), CRIT).reshape(-1, 2).astype(float)
+
+
+def fisheye_lens(fov_deg: float) -> CameraModel:
+    """The hard fisheye camera (1280×1024, Kannala–Brandt) with its width spanning ``fov_deg``."""
+    k = np.array([0.03, -0.006, 0.002, -0.0004])
+    t = np.deg2rad(fov_deg / 2)
+    f = 640.0 / (t * (1 + k @ t ** np.array([2, 4, 6, 8])))
+    return CameraModel(f, f, 641.0, 509.0, dist=tuple(k), image_size=(1280, 1024),
+                       lens="fisheye")
+
+
+def synth_set(name: str, n: int, seed: int):
+    """``(board, images, truths)`` of a rendered set, cached under /tmp as .npz."""
+    from rig.synth.hard_views import HARD_BOARD, hard_chessboard_views, hard_fisheye_views
+
+    cache = Path("/tmp/bench_detect_wide") / f"{name}-{n}-{seed}.npz"
+    if name == "synth-640":
+        spec = "chessboard:9x6:0.025"
+    else:
+        spec = HARD_BOARD
+    if cache.exists():
+        z = np.load(cache)
+        return parse_board(spec), list(z["images"]), list(z["truth"])
+    if name == "synth-640":
+        views = hard_chessboard_views(n, seed=seed, board=spec, tilt_deg=(0.0, 50.0),
+                                      area_fraction=(0.15, 0.4), blur_sigma=(0.3, 1.0))
+    else:
+        views = hard_fisheye_views(n, seed=seed, camera=fisheye_lens(float(name.split("-")[-1])))
+    cache.parent.mkdir(exist_ok=True)
+    images, truth = [v.image for v in views], [v.uv_true for v in views]
+    np.savez_compressed(cache, images=np.array(images), truth=np.array(truth))
+    return parse_board(spec), images, truth
+
+
+def real_set(name: str, data: Path):
+    """``(board, images, None, names)`` of a real set, or None when its folder is missing."""
+    if name == "udacity":
+        folder = data / "udacity-camera-cal"
+        paths = sorted(folder.glob("calibration*.jpg"),
+                       key=lambda p: int(p.stem.replace("calibration", "")))
+    else:
+        folder = data / "fisheye-stereo-960x600"
+        side = name.split("-")[1]
+        paths = sorted(folder.glob(f"{side}*.jpg"), key=lambda p: int(p.stem[len(side):]))
+    if not paths:
+        return None
+    return (parse_board("chessboard:9x6:0.025"),
+            [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths], None,
+            [p.name for p in paths])
+
+
+def best_order(uv_cv: np.ndarray, board, ref_uv: np.ndarray, ref_ids: np.ndarray):
+    """OpenCV's corners (N, 2) re-ordered into the board's order under the grid symmetry
+    that puts them nearest to ``ref_uv`` (the corners of ``ref_ids``)."""
+    g = uv_cv.reshape(board.rows, board.cols, 2)
+    cands = [g, g[::-1], g[:, ::-1], g[::-1, ::-1]]
+    if board.rows == board.cols:
+        cands += [c.transpose(1, 0, 2) for c in cands]
+    cands = [c.reshape(-1, 2) for c in cands]
+    return min(cands, key=lambda c: np.median(np.linalg.norm(c[ref_ids] - ref_uv, axis=1)))
+
+
+def measure(board, images, truths):
+    """Per image: ours, OpenCV's; the set's kept share, drops and truth errors."""
+    n = board.n_points
+    out = dict(cv_boards=0, our_boards=0, missed=[], kept=0, of=0, mismatch=0,
+               drops=Counter(), err_ours=[], err_cv=[], corners_ours=[], corners_cv=[])
+    for i, img in enumerate(images):
+        d = detect(img, board)
+        uv_cv = classic_subpix(img, board)
+        out["our_boards"] += d.found
+        truth = None if truths is None else truths[i]
+        if d.found and truth is not None:
+            out["err_ours"].append(np.linalg.norm(d.corners - truth[d.ids], axis=1))
+        out["corners_ours"].append((d.corners, d.ids) if d.found else None)
+        if uv_cv is None:
+            out["corners_cv"].append(None)
+            continue
+        out["cv_boards"] += 1
+        out["of"] += n
+        if truth is not None:
+            uv_cv = best_order(uv_cv, board, truth, np.arange(n))
+            out["err_cv"].append(np.linalg.norm(uv_cv - truth, axis=1))
+        elif d.found:
+            uv_cv = best_order(uv_cv, board, d.corners, d.ids)
+        out["corners_cv"].append((uv_cv, np.arange(n)))
+        if not d.found:
+            out["missed"].append(i)
+            out["drops"][f"board not found: {reason_kind(d.reason)}"] += n
+            continue
+        out["kept"] += len(d.ids)
+        out["mismatch"] += int(np.sum(np.linalg.norm(d.corners - uv_cv[d.ids], axis=1) > 1.0))
+        for r in d.dropped_reasons:
+            out["drops"][reason_kind(r)] += 1
+        if len(d.ids) + len(d.dropped_ids) < n:
+            out["drops"]["not found by the detector"] += n - len(d.ids) - len(d.dropped_ids)
+    for k in ("err_ours", "err_cv"):
+        out[k] = np.concatenate(out[k]) if out[k] else np.zeros(0)
+    return out
+
+
+def timing(board, images, repeats: int):
+    """Median ms per frame of ours and OpenCV's, and the median of the per-repeat ratios."""
+    t_ours, t_cv, ratios = [], [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for im in images:
+            classic_subpix(im, board)
+        t_cv.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        for im in images:
+            detect(im, board)
+        t_ours.append(time.perf_counter() - t)
+        ratios.append(t_ours[-1] / t_cv[-1])
+    k = 1e3 / len(images)
+    return k * statistics.median(t_ours), k * statistics.median(t_cv), statistics.median(ratios)
+
+
+def leave_one_out(board, corners, size, lens: str):
+    """Held-out RMS (px) of each view: its pose alone, intrinsics from the other views."""
+    from calibration.calibrate import calibrate_camera
+    from calibration.errors import CalibrationError
+    from calibration.lens_selection import heldout_poses
+
+    obj = board.object_points()
+    views = [(obj[ids], uv) for c in corners if c is not None
+             for uv, ids in [c] if len(ids) >= 8]
+    rms = []
+    for i in range(len(views)):
+        train = [v for j, v in enumerate(views) if j != i]
+        try:
+            res = calibrate_camera([o for o, _ in train], [u for _, u in train], size,
+                                   lens=lens)
+            rms.append(float(heldout_poses(res.camera, [views[i][0]], [views[i][1]])[2][0]))
+        except CalibrationError as exc:
+            print(f"  leave-one-out: view {i} failed ({exc})")
+    return np.array(rms)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sets", default=",".join(ALL_SETS))
+    ap.add_argument("--data", type=Path, default=DATA)
+    ap.add_argument("--frames", type=int, default=24, help="views of each rendered set")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--loo", action="store_true", help="leave-one-view-out on the real sets")
+    args = ap.parse_args()
+    summary = []
+    for name in args.sets.split(","):
+        if name.startswith("synth"):
+            board, images, truths = synth_set(name, args.frames, args.seed)
+            names = None
+        else:
+            got = real_set(name, args.data)
+            if got is None:
+                print(f"{name}: no images under {args.data}, skipped")
+                continue
+            board, images, truths, names = got
+        m = measure(board, images, truths)
+        ms_ours, ms_cv, ratio = timing(board, images, args.repeats)
+        share = m["kept"] / max(m["of"], 1)
+        print(f"\n{name}: {len(images)} images, {board.size_text}; boards found: ours "
+              f"{m['our_boards']}, OpenCV {m['cv_boards']} (of OpenCV's, ours misses "
+              f"{len(m['missed'])}{': ' + ', '.join(names[i] if names else str(i) for i in m['missed']) if m['missed'] else ''})")
+        print(f"  kept {m['kept']} of the {m['of']} corners of OpenCV's boards: {100 * share:.1f} %"
+              f" ({m['mismatch']} of them more than 1 px from OpenCV's)")
+        for r, k in m["drops"].most_common():
+            print(f"    {k:4d}× {r}")
+        if truths is not None:
+            for who in ("ours", "cv"):
+                e = m["err_" + who]
+                if len(e):
+                    print(f"  vs truth, {'ours' if who == 'ours' else 'OpenCV'}: {len(e)} corners,"
+                          f" median {np.median(e):.4f} px, max {e.max():.3f}, "
+                          f"> 0.5 px {int((e > 0.5).sum())}")
+        print(f"  time: ours {ms_ours:.1f} ms/frame, OpenCV {ms_cv:.1f} ms/frame, "
+              f"ratio {ratio:.2f}×")
+        loo = ""
+        if args.loo and truths is None:
+            lens = "k1k2p1p2" if name == "udacity" else "fisheye"
+            size = images[0].shape[::-1]
+            same = [i for i, im in enumerate(images) if im.shape[::-1] == size]
+            for who in ("ours", "cv"):
+                rms = leave_one_out(board, [m["corners_" + who][i] for i in same], size, lens)
+                print(f"  leave-one-view-out ({lens}), {'ours' if who == 'ours' else 'OpenCV'}:"
+                      f" {len(rms)} views, held-out RMS median {np.median(rms):.3f} px, "
+                      f"mean {rms.mean():.3f}")
+                if who == "ours":
+                    loo = f"{np.median(rms):.3f}"
+        summary.append((name, share, m["our_boards"], m["cv_boards"], len(m["missed"]), ratio,
+                        m["err_ours"], loo))
+    print(f"\n{'set':20s} {'kept':>7s} {'boards':>9s} {'missed':>6s} {'time':>6s} "
+          f"{'median':>7s} {'max':>6s} {'LOO':>6s}")
+    for name, share, ours, cv, missed, ratio, e, loo in summary:
+        med = f"{np.median(e):.4f}" if len(e) else "—"
+        mx = f"{e.max():.3f}" if len(e) else "—"
+        print(f"{name:20s} {100 * share:6.1f}% {ours:4d}/{cv:<4d} {missed:6d} {ratio:5.2f}× "
+              f"{med:>7s} {mx:>6s} {loo:>6s}")
+    print("goals: kept ≥ 99 %, missed 0, time ≤ 0.50×, median ≤ 0.03 px, max ≤ 0.5 px")
+
+
+if __name__ == "__main__":
+    main()
