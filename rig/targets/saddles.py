@@ -13,11 +13,13 @@ and returns every corner refined, with the reason each dropped one failed:
    image; the window has a saddle's contrast (≥ 0.35 × the board's median); the symmetry
    residual is ≤ 0.35 of that contrast (a saddle fit of quality); the last Gauss–Newton
    step is ≤ 0.01 px (converged); it moved ≤ 0.35 × the neighbour distance from the grid's
-   corner (did not slide to another saddle); and it lies within ``max(0.25 px, 0.02 ×
+   corner (did not slide to another saddle); and it lies within ``max(0.25 px, 0.03 ×
    neighbour distance)`` of the prediction of a smooth local map of its verified grid
-   neighbours (:func:`neighbour_residuals`; the worst outlier is dropped first, then the
-   rest looked at again).  A board with fewer than :data:`MIN_CHESSBOARD_CORNERS` (8)
-   verified corners is not found.
+   neighbours (:func:`neighbour_residuals`), widened by the noise that prediction carries
+   over an interior corner's (its *gain*, :func:`local_grid_maps`: along the border and at
+   the board's outer corners the prediction is an extrapolation); the worst outlier is
+   dropped first, then the rest looked at again.  A board with fewer than
+   :data:`MIN_CHESSBOARD_CORNERS` (8) verified corners is not found.
 3. *Curvature* (:func:`curvature_bias`): where the grid's image bends (lens distortion, a
    fisheye far off-axis) the window is not point symmetric and the fit settles about a
    third of the edges' sagitta off the corner; the bend is known from the smooth local map
@@ -46,9 +48,17 @@ k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens
 - *The neighbour tolerance's part that grows with the spacing*: on the real udacity images
   (squares of 40–120 px) the refined corners agree with cornerSubPix's to 0.06 px (median),
   yet they lie 0.4 px (median), up to 3.5 px, off a smooth map of their neighbours (print
-  and flatness errors of the sheet).  2 % keeps 864 of the 972 corners of SB's 18 views
-  (the 108 dropped are each the worst of their neighbourhood), and the calibration RMS is
-  0.82 px against 0.90 px with all of them.
+  and flatness errors of the sheet), most at a curled border: of the corners the classic
+  detector also finds (within 0.3 px), the worst interior one is 2.9 % of the spacing off.
+  Corners the refinement put wrong (over 0.5 px from the truth, ``bench_detect_accuracy``'s
+  hard views with this check off) were 1.8× to 94× (median 36×) the old 2 % tolerance
+  off.  3 % keeps 913 of the 918 corners of the udacity boards OpenCV's classic detector
+  finds whole (2 % kept 894).
+- *The gain*: a fixed tolerance dropped the outer corners first — 46 of the 216 outer
+  corners of the real fisheye pairs, each within 0.3 px of ``cornerSubPix``'s, against none
+  of its interior ones: their prediction, one step outside its neighbours, carries 3.8×
+  an interior corner's noise (the cubic of the 5 × 5 neighbourhood; ``tests/bench/
+  bench_detect_wide.py`` measures the kept share per set).
 - *Curvature*: on noise-free fisheye boards 55–75° off-axis the point-symmetry fit alone is
   off by a median 0.022 px, 0.012 px once the offset is taken back.  The grid's curvature
   needs nothing else: the smooth local map predicts the truth grids of 60 such views to
@@ -235,7 +245,8 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
     (6 coefficients each; it has the curvature a homography lacks, which at k1 = −0.3 and
     steep views leaves up to 0.3 px) fitted by least squares to the valid corners of the
     3 × 3 neighbourhood, the corner itself left out, predicts it; where fewer than 7 of those
-    are valid (grid edges, dropped neighbours) the 5 × 5 neighbourhood serves, with at least 9.
+    are valid (grid edges, dropped neighbours) a cubic on the 5 × 5 neighbourhood serves,
+    with at least 8, then on the 7 × 7 one with at least 10 (:data:`LOCAL_MAPS`).
     The parameters and the residual (rows, cols) are those of :func:`local_grid_maps`.
     """
     return local_grid_maps(grid, valid)[0]

@@ -28,7 +28,13 @@ RMS is that of its pose alone with the trained intrinsics
 corners and OpenCV's.
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
-        [--frames 24] [--loo] [--data ../shared/data]
+        [--frames 24] [--loo] [--data ../shared/data] [--save ours.npz]
+        [--against today.npz]
+
+``--save`` keeps our corners of each set; ``--against`` such a file from another version of
+the detector adds, with ``--loo``, that version's held-out RMS, and both scored on the corners
+both keep (the same points: more corners kept at a sheet's bent border raise the RMS over
+one's own corners without the calibration predicting any worse).
 """
 
 from __future__ import annotations
@@ -185,25 +191,40 @@ def timing(board, images, repeats: int):
     return k * statistics.median(t_ours), k * statistics.median(t_cv), statistics.median(ratios)
 
 
-def leave_one_out(board, corners, size, lens: str):
-    """Held-out RMS (px) of each view: its pose alone, intrinsics from the other views."""
+def leave_one_out(board, corners, size, lens: str, score=None):
+    """Held-out RMS (px) of each view: its pose alone, intrinsics from the other views.
+
+    ``corners`` per view ``(uv, ids)`` or None; ``score`` per view the ids to score the
+    held-out view on (default: all of its own).
+    """
     from calibration.calibrate import calibrate_camera
     from calibration.errors import CalibrationError
     from calibration.lens_selection import heldout_poses
 
     obj = board.object_points()
-    views = [(obj[ids], uv) for c in corners if c is not None
-             for uv, ids in [c] if len(ids) >= 8]
+    keep = [i for i, c in enumerate(corners) if c is not None and len(c[1]) >= 8]
     rms = []
-    for i in range(len(views)):
-        train = [v for j, v in enumerate(views) if j != i]
+    for i in keep:
+        train = [corners[j] for j in keep if j != i]
+        uv, ids = corners[i]
+        sel = np.ones(len(ids), bool) if score is None else np.isin(ids, score[i])
+        if sel.sum() < 8:
+            continue
         try:
-            res = calibrate_camera([o for o, _ in train], [u for _, u in train], size,
+            res = calibrate_camera([obj[c[1]] for c in train], [c[0] for c in train], size,
                                    lens=lens)
-            rms.append(float(heldout_poses(res.camera, [views[i][0]], [views[i][1]])[2][0]))
+            rms.append(float(heldout_poses(res.camera, [obj[ids[sel]]], [uv[sel]])[2][0]))
         except CalibrationError as exc:
             print(f"  leave-one-out: view {i} failed ({exc})")
     return np.array(rms)
+
+
+def _saved(path: Path | None, name: str):
+    """A set's corners per view from ``--save``'s file, or None."""
+    if path is None or not path.exists():
+        return None
+    z = np.load(path, allow_pickle=True)
+    return list(z[name]) if name in z else None
 
 
 def main() -> None:
@@ -214,8 +235,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--loo", action="store_true", help="leave-one-view-out on the real sets")
+    ap.add_argument("--save", type=Path, default=None,
+                    help="write our corners of every set to this .npz")
+    ap.add_argument("--against", type=Path, default=None,
+                    help="a --save file of another detector version: --loo also scores both "
+                         "on the corners both keep")
     args = ap.parse_args()
-    summary = []
+    summary, saved = [], {}
     for name in args.sets.split(","):
         if name.startswith("synth"):
             board, images, truths = synth_set(name, args.frames, args.seed)
@@ -227,11 +253,13 @@ def main() -> None:
                 continue
             board, images, truths, names = got
         m = measure(board, images, truths)
+        saved[name] = np.array(m["corners_ours"] + [None], dtype=object)[:-1]
         ms_ours, ms_cv, ratio = timing(board, images, args.repeats)
         share = m["kept"] / max(m["of"], 1)
+        missed = ", ".join(names[i] if names else str(i) for i in m["missed"])
         print(f"\n{name}: {len(images)} images, {board.size_text}; boards found: ours "
               f"{m['our_boards']}, OpenCV {m['cv_boards']} (of OpenCV's, ours misses "
-              f"{len(m['missed'])}{': ' + ', '.join(names[i] if names else str(i) for i in m['missed']) if m['missed'] else ''})")
+              f"{len(m['missed'])}{': ' + missed if missed else ''})")
         print(f"  kept {m['kept']} of the {m['of']} corners of OpenCV's boards: {100 * share:.1f} %"
               f" ({m['mismatch']} of them more than 1 px from OpenCV's)")
         for r, k in m["drops"].most_common():
@@ -250,15 +278,30 @@ def main() -> None:
             lens = "k1k2p1p2" if name == "udacity" else "fisheye"
             size = images[0].shape[::-1]
             same = [i for i, im in enumerate(images) if im.shape[::-1] == size]
-            for who in ("ours", "cv"):
-                rms = leave_one_out(board, [m["corners_" + who][i] for i in same], size, lens)
-                print(f"  leave-one-view-out ({lens}), {'ours' if who == 'ours' else 'OpenCV'}:"
-                      f" {len(rms)} views, held-out RMS median {np.median(rms):.3f} px, "
-                      f"mean {rms.mean():.3f}")
+            runs = {"ours": [m["corners_ours"][i] for i in same],
+                    "OpenCV": [m["corners_cv"][i] for i in same]}
+            other = _saved(args.against, name)
+            if other is not None:
+                runs[f"{args.against.name}"] = [other[i] for i in same]
+            for who, corners in runs.items():
+                rms = leave_one_out(board, corners, size, lens)
+                print(f"  leave-one-view-out ({lens}), {who}: {len(rms)} views, held-out RMS "
+                      f"median {np.median(rms):.3f} px, mean {rms.mean():.3f}")
                 if who == "ours":
                     loo = f"{np.median(rms):.3f}"
+            if other is not None:  # the same points scored: those both versions keep
+                both = [np.intersect1d(a[1], b[1]) if a is not None and b is not None
+                        else np.zeros(0, int) for a, b in zip(runs["ours"], runs[args.against.name],
+                                                              strict=True)]
+                for who in ("ours", args.against.name):
+                    rms = leave_one_out(board, runs[who], size, lens, score=both)
+                    print(f"  leave-one-view-out on the corners both keep, {who}: "
+                          f"{len(rms)} views, median {np.median(rms):.3f} px, "
+                          f"mean {rms.mean():.3f}")
         summary.append((name, share, m["our_boards"], m["cv_boards"], len(m["missed"]), ratio,
                         m["err_ours"], loo))
+    if args.save:
+        np.savez(args.save, **saved)
     print(f"\n{'set':20s} {'kept':>7s} {'boards':>9s} {'missed':>6s} {'time':>6s} "
           f"{'median':>7s} {'max':>6s} {'LOO':>6s}")
     for name, share, ours, cv, missed, ratio, e, loo in summary:
