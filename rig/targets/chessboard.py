@@ -25,6 +25,13 @@ Measured with ``tests/bench/bench_detect_accuracy.py``:
   finds 18 and classic 17 (calibration RMS 0.83 px over its 18 nominal-size views, SB's
   0.92 px over 16), also ``calibration1`` and ``5``, whose last row of inner corners is
   just inside the image (those corners are dropped, their windows leaving the image).
+- Of the corners of every board OpenCV's classic detector (+ ``cornerSubPix``) finds whole
+  (``tests/bench/bench_detect_wide.py``), the verified corners are 913 of 918 on the udacity
+  set, all 1512 and 1404 on the left and right images of the real fisheye pairs
+  (``../shared/data/fisheye-stereo-960x600``), all on rendered 160°, 180° and 190° fisheyes
+  (13×12 boards up to 80° off-axis; median 0.016 px from the truth, max 0.23 px), and every
+  board OpenCV finds is found.  The 6 corners, on those sets, that lie more than 1 px from
+  OpenCV's are ``cornerSubPix``'s errors (6–19 px off the saddle).
 - OpenCV's 13 sample stereo pairs (``samples/data/left*.jpg``, ``right*.jpg``; 640×480,
   9×6): all 26 images, every pair; median distance to OpenCV's ``cornerSubPix`` (5×5
   window) corners 0.08 px.  ``cv2.stereoCalibrate`` with the sample's flags gives 0.4416 px

@@ -27,6 +27,17 @@ RMS is that of its pose alone with the trained intrinsics
 (:func:`calibration.lens_selection.heldout_poses`): the median and mean over views, for our
 corners and OpenCV's.
 
+Measured 2026-12-22 (2 loaded cores; DETECTOR_VERSION 6 → 7): kept share udacity 89.7 → 99.5 %
+(86 → 5 "off the prediction from its grid neighbours", 6 → 0 "too few verified neighbours"),
+fisheye-left 96.5 → 100 %, fisheye-right 97.8 → 100 %, synth-640 100 → 100 %,
+synth-fisheye-160 99.9 → 100 %, -180 100 → 100 %, -190 100 → 100 %; every board OpenCV finds
+is found (and 3 + 1 + 3 real ones it misses).  Rendered sets: median 0.013–0.016 px, max
+0.23 px, none beyond 0.5 px (OpenCV's: 0.048–0.053 px, max 0.45 px).  Leave-one-view-out on
+the corners both versions keep: udacity mean 0.822 against 0.821 px, fisheye-left 0.161
+against 0.161, fisheye-right 0.166 against 0.166 (OpenCV's corners: 0.912, 0.178, 0.211 on
+their own).  Time ours / OpenCV: 1.25× udacity, 0.9–1.9× fisheye, 6.9× synth-640 (OpenCV
+is fastest on easy 640×480 views), 0.45–1.1× rendered fisheyes (where it searches long).
+
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
         [--frames 24] [--loo] [--data ../shared/data] [--save ours.npz]
         [--against today.npz]
