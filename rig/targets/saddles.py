@@ -262,44 +262,10 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
 LOCAL_MAPS = ((1, 2, 7), (2, 3, 8), (3, 3, 10))
 
 
-def _local_map_gain(offsets: np.ndarray, weights: np.ndarray, degree: int) -> np.ndarray:
-    """Noise gain ``√(1 + Σ c_k²)`` of the local map's leave-one-out residual.
-
-    The prediction of a corner is a linear combination ``Σ c_k z_k`` of its neighbours
-    (weighted least squares), so with independent noise σ on every corner its residual has
-    the standard deviation ``σ √(1 + Σ c_k²)``: 1.50 inside the grid, up to 2.7 at an outer
-    corner (an extrapolation).
-
-    Parameters
-    ----------
-    offsets : array, shape (K, 2)
-        ``(row, column)`` steps of the neighbours.
-    weights : array, shape (M, K)
-        Their weights for each of ``M`` corners (0: not valid).
-    """
-    y, x = offsets[:, 0], offsets[:, 1]
-    powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
-    A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)
-    N = np.einsum("mk,ki,kj->mij", weights, A, A) + np.diag(
-        [(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
-    e0 = np.zeros((len(weights), len(powers), 1))
-    e0[:, 0] = 1.0
-    with np.errstate(invalid="ignore"):
-        g = np.linalg.solve(N + 1e-12 * np.eye(len(powers)), e0)[..., 0]
-    c = weights * (g @ A.T)
-    return np.sqrt(1.0 + np.sum(c * c, axis=1))
-
-
 def _interior_gain() -> float:
-    """:func:`_local_map_gain` of a corner with all 8 neighbours (the first local map)."""
-    offs = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc], float)
-    w = np.exp(-0.5 * np.sum(offs ** 2, axis=1))[None]
-    return float(_local_map_gain(offs, w, 2)[0])
-
-
-#: :func:`_local_map_gain` inside the grid: the neighbour tolerance is met there as it is
-#: and widened by a corner's gain over it elsewhere.
-INTERIOR_GAIN = _interior_gain()
+    """The gain of :func:`local_grid_maps` at a corner with all 8 neighbours (1.50)."""
+    grid = np.stack(np.meshgrid(np.arange(3.0), np.arange(3.0)), axis=-1)
+    return float(local_grid_maps(grid, np.ones((3, 3), bool))[2][1, 1])
 
 
 def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
@@ -320,7 +286,10 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
         The map's ``u_x, u_y, u_xx, u_xy, u_yy`` at each corner (pixels per grid step, x
         along the columns, y along the rows), from the same fit; NaN with the residual.
     gain : array, shape (rows, cols)
-        The residual's noise gain (:func:`_local_map_gain`); NaN with the residual.
+        The residual's noise gain ``√(1 + Σ c_k²)``: the prediction is a linear combination
+        ``Σ c_k z_k`` of the neighbours (weighted least squares), so with independent noise
+        σ on every corner the residual's standard deviation is σ × the gain (1.50 inside
+        the grid, up to 5.8 at an outer corner: an extrapolation).  NaN with the residual.
     """
     rows, cols = grid.shape[:2]
     out = np.full((rows, cols), np.nan)
@@ -351,10 +320,12 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
         rhs = np.einsum("mk,ki,mkd->mid", w, A, rel)
         ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
-        coef = np.linalg.solve(np.where(good[:, None, None], N, np.eye(A.shape[1])), rhs)
+        N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
+        coef = np.linalg.solve(N, rhs)
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
-        g = np.where(good, _local_map_gain(offs, np.where(good[:, None], w, 0.0), degree),
-                     np.nan)
+        # The prediction's weights on the neighbours: c = W A N⁻¹ e₀ (N symmetric).
+        c = w * (np.linalg.solve(N, np.eye(A.shape[1])[:, :1])[..., 0] @ A.T)
+        g = np.where(good, np.sqrt(1.0 + np.sum(c * c, axis=1)), np.nan)
         # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
         scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
         d = np.stack([scale[q] * coef[:, powers.index(q)] for q in scale], axis=1)
@@ -362,6 +333,11 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
         sub[good], sub_d[good], sub_g[good] = res[good], d[good], g[good]
         out[todo], deriv[todo], gain[todo] = sub, sub_d, sub_g
     return out, deriv, gain
+
+
+#: :func:`local_grid_maps`' gain inside the grid: the neighbour tolerance is met there as it
+#: is and widened by a corner's gain over it elsewhere.
+INTERIOR_GAIN = _interior_gain()
 
 
 def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
