@@ -13,11 +13,13 @@ and returns every corner refined, with the reason each dropped one failed:
    image; the window has a saddle's contrast (≥ 0.35 × the board's median); the symmetry
    residual is ≤ 0.35 of that contrast (a saddle fit of quality); the last Gauss–Newton
    step is ≤ 0.01 px (converged); it moved ≤ 0.35 × the neighbour distance from the grid's
-   corner (did not slide to another saddle); and it lies within ``max(0.25 px, 0.02 ×
+   corner (did not slide to another saddle); and it lies within ``max(0.25 px, 0.03 ×
    neighbour distance)`` of the prediction of a smooth local map of its verified grid
-   neighbours (:func:`neighbour_residuals`; the worst outlier is dropped first, then the
-   rest looked at again).  A board with fewer than :data:`MIN_CHESSBOARD_CORNERS` (8)
-   verified corners is not found.
+   neighbours (:func:`neighbour_residuals`), widened by the noise that prediction carries
+   over an interior corner's (its *gain*, :func:`local_grid_maps`: along the border and at
+   the board's outer corners the prediction is an extrapolation); the worst outlier is
+   dropped first, then the rest looked at again.  A board with fewer than
+   :data:`MIN_CHESSBOARD_CORNERS` (8) verified corners is not found.
 3. *Curvature* (:func:`curvature_bias`): where the grid's image bends (lens distortion, a
    fisheye far off-axis) the window is not point symmetric and the fit settles about a
    third of the edges' sagitta off the corner; the bend is known from the smooth local map
@@ -46,9 +48,17 @@ k1 = −0.3, 60–70° tilt, 13×12 board, blur, JPEG 75; and the real wide-lens
 - *The neighbour tolerance's part that grows with the spacing*: on the real udacity images
   (squares of 40–120 px) the refined corners agree with cornerSubPix's to 0.06 px (median),
   yet they lie 0.4 px (median), up to 3.5 px, off a smooth map of their neighbours (print
-  and flatness errors of the sheet).  2 % keeps 864 of the 972 corners of SB's 18 views
-  (the 108 dropped are each the worst of their neighbourhood), and the calibration RMS is
-  0.82 px against 0.90 px with all of them.
+  and flatness errors of the sheet), most at a curled border: of the corners the classic
+  detector also finds (within 0.3 px), the worst interior one is 2.9 % of the spacing off.
+  Corners the refinement put wrong (over 0.5 px from the truth, ``bench_detect_accuracy``'s
+  hard views with this check off) were 1.8× to 94× (median 36×) the old 2 % tolerance
+  off.  3 % keeps 913 of the 918 corners of the udacity boards OpenCV's classic detector
+  finds whole (2 % kept 894).
+- *The gain*: a fixed tolerance dropped the outer corners first — 46 of the 216 outer
+  corners of the real fisheye pairs, each within 0.3 px of ``cornerSubPix``'s, against none
+  of its interior ones: their prediction, one step outside its neighbours, carries 3.8×
+  an interior corner's noise (the cubic of the 5 × 5 neighbourhood; ``tests/bench/
+  bench_detect_wide.py`` measures the kept share per set).
 - *Curvature*: on noise-free fisheye boards 55–75° off-axis the point-symmetry fit alone is
   off by a median 0.022 px, 0.012 px once the offset is taken back.  The grid's curvature
   needs nothing else: the smooth local map predicts the truth grids of 60 such views to
@@ -97,7 +107,7 @@ MAX_SYMMETRY_RADIUS = 12.0
 MAX_NEIGHBOUR_RESIDUAL = 0.25
 #: ... or this fraction of the neighbour distance, whichever is larger: a real sheet's print
 #: and flatness errors grow with the squares' size in the image (module doc).
-NEIGHBOUR_RESIDUAL_FRACTION = 0.02
+NEIGHBOUR_RESIDUAL_FRACTION = 0.03
 MAX_ASYMMETRY = 0.35
 MIN_RELATIVE_CONTRAST = 0.35
 MAX_FINAL_STEP = 0.01
@@ -235,14 +245,31 @@ def neighbour_residuals(grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
     (6 coefficients each; it has the curvature a homography lacks, which at k1 = −0.3 and
     steep views leaves up to 0.3 px) fitted by least squares to the valid corners of the
     3 × 3 neighbourhood, the corner itself left out, predicts it; where fewer than 7 of those
-    are valid (grid edges, dropped neighbours) the 5 × 5 neighbourhood serves, with at least 9.
+    are valid (grid edges, dropped neighbours) a cubic on the 5 × 5 neighbourhood serves,
+    with at least 8, then on the 7 × 7 one with at least 10 (:data:`LOCAL_MAPS`).
     The parameters and the residual (rows, cols) are those of :func:`local_grid_maps`.
     """
     return local_grid_maps(grid, valid)[0]
 
 
-def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The smooth local maps of :func:`neighbour_residuals`: residuals and derivatives.
+#: The local maps of :func:`local_grid_maps`, tried in turn where the last left a corner
+#: without a prediction: ``(reach, degree, fewest neighbours)``.  First the quadratic on
+#: the 3 × 3 neighbourhood (an interpolation inside the grid), then the cubic on the 5 × 5
+#: one (along the board's border and at its outer corners, an extrapolation by one step).
+#: A quadratic there amplifies the noise less (2.7× at an outer corner against 5.8×), but
+#: cannot bend with a fisheye's grid over four squares: on boards 50–60° off-axis it put
+#: right corners 0.7 px off and dropped half the board.
+LOCAL_MAPS = ((1, 2, 7), (2, 3, 8), (3, 3, 10))
+
+
+def _interior_gain() -> float:
+    """The gain of :func:`local_grid_maps` at a corner with all 8 neighbours (1.50)."""
+    grid = np.stack(np.meshgrid(np.arange(3.0), np.arange(3.0)), axis=-1)
+    return float(local_grid_maps(grid, np.ones((3, 3), bool))[2][1, 1])
+
+
+def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
+    """The smooth local maps of :func:`neighbour_residuals`: residuals, derivatives, gains.
 
     Parameters
     ----------
@@ -258,11 +285,17 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np
     derivatives : array, shape (rows, cols, 5, 2)
         The map's ``u_x, u_y, u_xx, u_xy, u_yy`` at each corner (pixels per grid step, x
         along the columns, y along the rows), from the same fit; NaN with the residual.
+    gain : array, shape (rows, cols)
+        The residual's noise gain ``√(1 + Σ c_k²)``: the prediction is a linear combination
+        ``Σ c_k z_k`` of the neighbours (weighted least squares), so with independent noise
+        σ on every corner the residual's standard deviation is σ × the gain (1.50 inside
+        the grid, up to 5.8 at an outer corner: an extrapolation).  NaN with the residual.
     """
     rows, cols = grid.shape[:2]
     out = np.full((rows, cols), np.nan)
     deriv = np.full((rows, cols, 5, 2), np.nan)
-    for reach, degree, need in ((1, 2, 7), (2, 3, 8)):
+    gain = np.full((rows, cols), np.nan)
+    for reach, degree, need in LOCAL_MAPS:
         offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
                          for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
         pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
@@ -287,15 +320,24 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np
         rhs = np.einsum("mk,ki,mkd->mid", w, A, rel)
         ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
-        coef = np.linalg.solve(np.where(good[:, None, None], N, np.eye(A.shape[1])), rhs)
+        N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
+        coef = np.linalg.solve(N, rhs)
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
+        # The prediction's weights on the neighbours: c = W A N⁻¹ e₀ (N symmetric).
+        c = w * (np.linalg.solve(N, np.eye(A.shape[1])[:, :1])[..., 0] @ A.T)
+        g = np.where(good, np.sqrt(1.0 + np.sum(c * c, axis=1)), np.nan)
         # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
         scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
         d = np.stack([scale[q] * coef[:, powers.index(q)] for q in scale], axis=1)
-        sub, sub_d = out[todo], deriv[todo]
-        sub[good], sub_d[good] = res[good], d[good]
-        out[todo], deriv[todo] = sub, sub_d
-    return out, deriv
+        sub, sub_d, sub_g = out[todo], deriv[todo], gain[todo]
+        sub[good], sub_d[good], sub_g[good] = res[good], d[good], g[good]
+        out[todo], deriv[todo], gain[todo] = sub, sub_d, sub_g
+    return out, deriv, gain
+
+
+#: :func:`local_grid_maps`' gain inside the grid: the neighbour tolerance is met there as it
+#: is and widened by a corner's gain over it elsewhere.
+INTERIOR_GAIN = _interior_gain()
 
 
 def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
@@ -425,13 +467,14 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     # also spoils its neighbours' predictions, which recover once it is gone.
     limit = np.maximum(MAX_NEIGHBOUR_RESIDUAL, NEIGHBOUR_RESIDUAL_FRACTION * spacing)
     for _ in range(rows * cols):
-        res, derivatives = local_grid_maps(grid, why == "")
-        excess = np.where(why == "", res / limit, np.nan)
+        res, derivatives, gain = local_grid_maps(grid, why == "")
+        tolerance = limit * np.fmax(gain / INTERIOR_GAIN, 1.0)
+        excess = np.where(why == "", res / tolerance, np.nan)
         if not np.any(excess > 1.0):
             break
         r, c = np.unravel_index(np.nanargmax(excess), res.shape)
         why[r, c] = (f"off the prediction from its grid neighbours ({res[r, c]:.2f} px "
-                     f"> {limit[r, c]:.2f})")
+                     f"> {tolerance[r, c]:.2f})")
     # The last pass had no outlier left: its NaNs are the corners it could not check.
     why[(why == "") & np.isnan(res)] = "too few verified neighbours to check it"
     # The verified corners' local maps are those of verified neighbours: they say how the
