@@ -40,6 +40,7 @@ from .errors import (
     TooFewViewsError,
 )
 from .homography import check_view_geometry
+from .noise_model import bundle_covariance
 from .refine import (
     BundleProblem,
     Observations,
@@ -121,7 +122,8 @@ class CalibrationResult:
     sigma : float
         Residual standard deviation per coordinate, √(Σr² / (2N − n_params)).
     std : dict
-        1σ of each free intrinsic (σ² (JᵀJ)⁻¹ at the optimum); fixed ones are 0.
+        1σ of each free intrinsic under the residuals' own noise (per-view levels,
+        correlated neighbours: :mod:`calibration.noise_model`); fixed ones are 0.
     std_rvecs, std_tvecs : array, shape (V, 3)
     covariance : array, shape (m, m)
         Covariance of the free intrinsics, in the order of ``free_names``.
@@ -142,6 +144,11 @@ class CalibrationResult:
         A (m, m) the free intrinsics, B (V, m, 6), C (V, 6, 6) each view's pose), so that
         ``sigma² (JᵀJ)⁻¹`` is the covariance of every parameter, poses included
         (:mod:`calibration.projection_uncertainty` propagates it to projections).
+    meat_blocks : (MA, MB, MC) or None
+        ``Σ_v J_vᵀ Σ_v J_v`` by the same blocks (px²): the covariance of every parameter is
+        ``H⁻¹ M H⁻¹`` (:func:`calibration.noise_model.sandwich_propagated`).
+    noise : calibration.noise_model.NoiseModel
+        The corners' noise the covariance assumes.
     """
 
     camera: CameraModel
@@ -174,6 +181,8 @@ class CalibrationResult:
     rejected: list = field(default_factory=list)
     elapsed: float = 0.0
     normal_blocks: tuple | None = None
+    meat_blocks: tuple | None = None
+    noise: object = None
 
     @property
     def n_views(self) -> int:
@@ -435,9 +444,11 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     st = _statistics(obs, res.residuals, n_params)
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
         res.blocks = BundleProblem(obs, res.params, res.free, lens=lens).normal_blocks(res.x)[1:4]
-    cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0)
+    cov_unit, _ = covariance_blocks(obs, res, 1.0)
     _check_focal_determined(cov_unit, res.params)
-    cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
+    honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens), res.x,
+                               res.blocks)
+    cov, std_pose = honest.cov, honest.std_pose
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
     names = intrinsic_names(lens)
     free_names = tuple(n for n, f in zip(names, free, strict=True) if f)
@@ -453,7 +464,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_linear=CameraModel.from_params(p_lin, image_size=size, lens=lens),
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
-        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks, **st)
+        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
+        meat_blocks=honest.meat, noise=honest.noise, **st)
 
 
 def _check_options(loss: str, f_scale, lens: str) -> None:

@@ -34,6 +34,7 @@ import numpy as np
 
 from .camera import CameraModel, intrinsic_names, projection_rows
 from .errors import InvalidInputError
+from .noise_model import sandwich_propagated
 from .poses import left_jacobian_so3, rotation_from_rvec, skew_matrix
 from .refine import arrowhead_covariance
 
@@ -65,6 +66,10 @@ class CameraCovariance:
         ``T_cam_ref``; None for the reference camera (identity).
     extrinsic_columns : int array, shape (6,), or None
         Columns of A of the extrinsics' ``(rvec, tvec)``.
+    meat : (MA, MB, MC) or None
+        ``Σ_v J_vᵀ Σ_v J_v`` by the blocks of ``normal`` (px²): the corners' noise of the
+        calibration (:mod:`calibration.noise_model`), the covariance then the sandwich
+        ``H⁻¹ M H⁻¹``; None: independent noise of ``sigma``, ``σ² H⁻¹``.
     """
 
     camera: CameraModel
@@ -75,6 +80,7 @@ class CameraCovariance:
     intrinsic_columns: np.ndarray
     extrinsics: tuple | None = None
     extrinsic_columns: np.ndarray | None = None
+    meat: tuple | None = None
 
     def __post_init__(self):
         self.rvecs = np.asarray(self.rvecs, float).reshape(-1, 3)
@@ -87,6 +93,12 @@ class CameraCovariance:
                 f"the normal blocks must be A (m, m), B (V, m, 6), C (V, 6, 6) for the {V} "
                 f"views, got {A.shape}, {B.shape}, {C.shape}")
         self.normal = (A, B, C)
+        if self.meat is not None:
+            self.meat = tuple(np.asarray(b, float) for b in self.meat)
+            if tuple(b.shape for b in self.meat) != (A.shape, B.shape, C.shape):
+                raise InvalidInputError(
+                    f"the noise blocks must have the normal blocks' shapes {A.shape}, "
+                    f"{B.shape}, {C.shape}, got {[b.shape for b in self.meat]}")
         self.intrinsic_columns = np.asarray(self.intrinsic_columns, int).reshape(-1)
         if len(self.intrinsic_columns) != len(self.camera.params):
             raise InvalidInputError(
@@ -130,7 +142,8 @@ def camera_covariance(result) -> CameraCovariance:
     names = list(result.free_names)
     cols = [names.index(n) if n in names else -1 for n in intrinsic_names(result.camera.lens)]
     return CameraCovariance(result.camera, result.rvecs, result.tvecs, result.normal_blocks,
-                            result.sigma, np.array(cols))
+                            result.sigma, np.array(cols),
+                            meat=getattr(result, "meat_blocks", None))
 
 
 def stereo_camera_covariance(result, side: str) -> CameraCovariance:
@@ -147,12 +160,13 @@ def stereo_camera_covariance(result, side: str) -> CameraCovariance:
                                 "(normal_blocks); calibrate again with this version")
     return covariance_from_names(getattr(result, side), result.rvecs, result.tvecs,
                                  result.normal_blocks, result.sigma,
-                                 list(result.covariance_names), side, result.rvec, result.T)
+                                 list(result.covariance_names), side, result.rvec, result.T,
+                                 meat=getattr(result, "meat_blocks", None))
 
 
 def covariance_from_names(camera: CameraModel, rvecs, tvecs, normal, sigma: float,
-                          names: list, side: str | None = None, rvec=None, T=None
-                          ) -> CameraCovariance:
+                          names: list, side: str | None = None, rvec=None, T=None,
+                          meat: tuple | None = None) -> CameraCovariance:
     """A :class:`CameraCovariance` whose shared-block columns are named.
 
     Parameters
@@ -164,15 +178,17 @@ def covariance_from_names(camera: CameraModel, rvecs, tvecs, normal, sigma: floa
         None: one camera (the columns are its intrinsics' names).
     rvec, T : array, shape (3,)
         ``T_right_left`` of a rig: the right camera's extrinsics.
+    meat : (MA, MB, MC), optional
+        The noise blocks (:class:`CameraCovariance`).
     """
     prefix = "" if side is None else side + "."
     cols = np.array([names.index(prefix + n) if prefix + n in names else -1
                      for n in intrinsic_names(camera.lens)])
     if side != "right":
-        return CameraCovariance(camera, rvecs, tvecs, normal, sigma, cols)
+        return CameraCovariance(camera, rvecs, tvecs, normal, sigma, cols, meat=meat)
     ext = [names.index(n) for n in ("rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z")]
     return CameraCovariance(camera, rvecs, tvecs, normal, sigma, cols, (rvec, T),
-                            np.array(ext))
+                            np.array(ext), meat)
 
 
 def image_grid(image_size, n_width: int = 48) -> tuple[np.ndarray, np.ndarray]:
@@ -274,9 +290,10 @@ def projection_jacobians(cc: CameraCovariance, p_cam: np.ndarray, p_ref: np.ndar
     return a, b
 
 
-def propagated_covariance(normal: tuple, sigma: float, a: np.ndarray, b: np.ndarray
-                          ) -> np.ndarray:
-    """``σ² J (JᵀJ)⁻¹ Jᵀ`` of quantities with Jacobian ``J = [a | b]``, by blocks.
+def propagated_covariance(normal: tuple, sigma: float, a: np.ndarray, b: np.ndarray,
+                          meat: tuple | None = None) -> np.ndarray:
+    """``σ² J (JᵀJ)⁻¹ Jᵀ`` of quantities with Jacobian ``J = [a | b]``, by blocks (with
+    ``meat``: the sandwich of :func:`calibration.noise_model.sandwich_propagated`).
 
     With ``H = [[A, B], [Bᵀ, C]]`` (C block-diagonal over the views) and
     ``S = A − Σ_v B_v C_v⁻¹ B_vᵀ``: ``J H⁻¹ Jᵀ = e S⁻¹ eᵀ + Σ_v b_v C_v⁻¹ b_vᵀ`` with
@@ -292,6 +309,8 @@ def propagated_covariance(normal: tuple, sigma: float, a: np.ndarray, b: np.ndar
     -------
     cov : array, shape (N, k, k)
     """
+    if meat is not None:
+        return sandwich_propagated(normal, meat, a, b)
     A, B, C = normal
     S_inv, _ = arrowhead_covariance(A, B, C, 1.0)  # names a singular block if there is one
     C_inv = np.linalg.inv(C)
@@ -322,7 +341,7 @@ def projection_covariance(cc: CameraCovariance, uv, distance: float) -> np.ndarr
     cov = np.full((len(p_cam), 2, 2), np.nan)
     if valid.any():
         a, b = projection_jacobians(cc, p_cam[valid], p_ref[valid], w)
-        cov[valid] = propagated_covariance(cc.normal, cc.sigma, a, b)
+        cov[valid] = propagated_covariance(cc.normal, cc.sigma, a, b, cc.meat)
     return cov
 
 

@@ -39,10 +39,10 @@ from .poses import (
     rvec_from_rotation,
     skew_matrix,
 )
+from .noise_model import bundle_covariance
 from .refine import (
     Observations,
     arrowhead_blocks,
-    arrowhead_covariance,
     lens_valid,
     solve_schur,
 )
@@ -126,6 +126,18 @@ class StereoProblem:
         return 0.5 * float((rl[mk] ** 2).sum() + (rr[mk] ** 2).sum())
 
     def normal_blocks(self, x):
+        r, J, cost = self._rows(x)
+        V, N, _, K = J.shape
+        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, K), self.m, cost)
+
+    def jacobian_rows(self, x):
+        """Residuals (V, 4, N) — model minus observed, left u v then right u v — and their
+        Jacobian (V, m + 6, 4, N), 0 where masked (as
+        :meth:`calibration.refine.BundleProblem.jacobian_rows`)."""
+        r, J, _ = self._rows(x)
+        return r.transpose(0, 2, 1), J.transpose(0, 3, 2, 1)
+
+    def _rows(self, x):
         pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
         X = self.obs.X
         V, N = X.shape[:2]
@@ -161,7 +173,7 @@ class StereoProblem:
             if not (lens_valid(pl, X_l, self.obs.mask, self.lens)
                     and lens_valid(pr, X_r.transpose(0, 2, 1), self.obs.mask, self.lens)):
                 cost = np.inf
-        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, g + 6), g, cost)
+        return r, J, cost
 
 
 @dataclass
@@ -202,6 +214,11 @@ class StereoCalibrationResult:
         parameters of ``covariance_names``, B (V, m, 6) and C (V, 6, 6) over the board poses
         ``T_left_board``; ``sigma² (JᵀJ)⁻¹`` is the covariance of every parameter
         (:mod:`calibration.projection_uncertainty`).
+    meat_blocks : (MA, MB, MC) or None
+        ``Σ_v J_vᵀ Σ_v J_v`` by the same blocks (px²), the corners' noise: the covariance of
+        every parameter is ``H⁻¹ M H⁻¹`` (:mod:`calibration.noise_model`).
+    noise : calibration.noise_model.NoiseModel
+        The corners' noise (per view and camera, and its correlogram) the covariance assumes.
     """
 
     left: CameraModel
@@ -237,6 +254,8 @@ class StereoCalibrationResult:
     covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     covariance_names: tuple = ()
     normal_blocks: tuple | None = None
+    meat_blocks: tuple | None = None
+    noise: object = None
 
     @property
     def rvec(self) -> np.ndarray:
@@ -389,7 +408,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     per_view = np.stack([
         np.sqrt(np.where(mk, d_l**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1)),
         np.sqrt(np.where(mk, d_r**2, 0).sum(axis=1) / np.maximum(mk.sum(axis=1), 1))], axis=1)
-    sigma, cov, std_pose, std, names = _uncertainty(problem, x, n, lens, free_l, free_r)
+    sigma, cov, std_pose, std, names, honest = _uncertainty(problem, x, n, lens, free_l,
+                                                            free_r)
     E, F = essential_fundamental(left, right, R, t_rl)
     uv_l_all = np.concatenate([u for u in lefts])
     uv_r_all = np.concatenate([u for u in rights])
@@ -407,7 +427,7 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         std_tvecs=std_pose[:, 3:], sigma=sigma, mono_left=mono_l, mono_right=mono_r, R0=R0,
         T0=T0, model=model, nit=nit, nfev=nfev, status=status, message=message,
         elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names),
-        normal_blocks=problem.final_blocks)
+        normal_blocks=problem.final_blocks, meat_blocks=honest.meat, noise=honest.noise)
 
 
 def _initial_extrinsics(mono_l, mono_r) -> tuple[np.ndarray, np.ndarray]:
@@ -425,12 +445,14 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     """``(σ, covariance, pose 1σ (V, 6), 1σ by name, covariance names)`` at the optimum.
 
     σ² = 2·cost / (4n − (m + 6V)) over the ``n`` corners seen in both images; the covariance
-    σ²(JᵀJ)⁻¹ of the free intrinsics of both cameras, then rvec and T of ``T_right_left``.
+    of the free intrinsics of both cameras, then rvec and T of ``T_right_left``, under the
+    residuals' own noise (:mod:`calibration.noise_model`; ``σ²(JᵀJ)⁻¹`` for independent
+    noise of one level); its noise model and blocks are ``honest``.
     """
     dof = max(4 * n - (problem.m + 6 * problem.V), 1)
     sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
-    A, B, C = problem.final_blocks
-    cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
+    honest = bundle_covariance(problem, x, problem.final_blocks)
+    cov, std_pose = honest.cov, honest.std_pose
     sd = np.sqrt(np.maximum(np.diag(cov), 0))
     lens_names = intrinsic_names(lens)
     names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]
@@ -440,4 +462,4 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})
     std["rvec"] = sd[-6:-3].copy()
     std["T"] = sd[-3:].copy()
-    return sigma, cov, std_pose, std, names
+    return sigma, cov, std_pose, std, names, honest
