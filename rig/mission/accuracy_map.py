@@ -19,10 +19,13 @@ At those points, with the registered ``T_base_cam = [R | t]`` and its covariance
 
 - open loop: :func:`rig.mission.accuracy.open_loop_tip_covariance` of the sheet's triangulation
   (:func:`rig.stereo.targets.triangulate_targets` of its noise-free pixels, corner noise
-  ``pixel_sigma``), the registration and the arm's repeatability at the IK solution;
+  ``pixel_sigma``, and the rig's calibration error from its covariance,
+  :mod:`rig.stereo.calibration_error`), the registration and the arm's repeatability at the
+  IK solution;
 - closed loop: :func:`rig.mission.accuracy.closed_loop_tip_covariance`, the tool marker
   being a sheet facing the left camera at ``tip + R_base_tool p_tool_marker`` (tool pointing
-  down); NaN where the marker is not seen by both cameras (``marker_seen``).
+  down), the calibration's error only in the part the two sheets do not share; NaN where
+  the marker is not seen by both cameras (``marker_seen``).
 
 Sizes in metres in, 1σ in mm out (per base axis and ``√tr Σ``, the RMS of the error's norm).
 """
@@ -212,8 +215,10 @@ def facing_rotations(points_cam: np.ndarray, R_cam_base: np.ndarray, facing: str
 
 
 def sheet_covariances(rig, points_cam: np.ndarray, R_cam_sheet: np.ndarray, layout,
-                      pixel_sigma: float) -> np.ndarray:
-    """Covariances (N, 3, 3; m², left camera frame) of target sheets' triangulated centres,
+                      pixel_sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Covariances (N, 3, 3; m², left camera frame) of target sheets' triangulated centres
+    from their pixels' noise, and the centres' calibration Jacobians (N, 3, p;
+    :mod:`rig.stereo.calibration_error`, p = 0 for a rig without a calibration covariance),
     the sheets at ``points_cam`` (N, 3) turned by ``R_cam_sheet`` (N, 3, 3), from the
     noise-free pixels of their saddles (as the demo triangulates its targets)."""
     from rig.stereo.targets import triangulate_targets
@@ -225,7 +230,10 @@ def sheet_covariances(rig, points_cam: np.ndarray, R_cam_sheet: np.ndarray, layo
     found_l = {i: uv_l[k * i:k * i + k] for i in range(len(points_cam))}
     found_r = {i: uv_r[k * i:k * i + k] for i in range(len(points_cam))}
     tri = triangulate_targets(rig, found_l, found_r, pixel_sigma=pixel_sigma)
-    return np.array([tri[i].covariance for i in range(len(points_cam))]).reshape(-1, 3, 3)
+    n = len(points_cam)
+    cov = np.array([tri[i].covariance for i in range(n)]).reshape(-1, 3, 3)
+    G = np.array([tri[i].calibration_jacobian for i in range(n)])
+    return cov, G.reshape(n, 3, -1)
 
 
 def _faces(R_cam_sheet: np.ndarray, points_cam: np.ndarray, centre_cam) -> np.ndarray:
@@ -282,6 +290,10 @@ def accuracy_map(rig, T_base_cam, cov_reg, tool_robot, *, x=(-1.0, 1.0), y=(-1.0
         repeatability_covariance,
         sigma_summary,
     )
+    from rig.stereo.calibration_error import (
+        gap_calibration_covariance,
+        rig_parameter_covariance,
+    )
     from rig.targets.sheets import TargetLayout
 
     layout = layout or TargetLayout()
@@ -311,27 +323,32 @@ def accuracy_map(rig, T_base_cam, cov_reg, tool_robot, *, x=(-1.0, 1.0), y=(-1.0
     n_open, n_closed = np.full(n, np.nan), np.full(n, np.nan)
     marker_seen = np.zeros(n, bool)
     if len(idx):
-        cov_t = sheet_covariances(rig, p_cam[idx], R_sheet[idx], layout, pixel_sigma)
+        cov_t, G_t = sheet_covariances(rig, p_cam[idx], R_sheet[idx], layout, pixel_sigma)
         lever = R_FACE_UP @ np.asarray(tool_marker_offset, float)
         m_cam = p_cam[idx] + R.T @ lever
         R_m = facing_rotations(m_cam, R.T, "rig")
         m_seen = in_both(rig, m_cam, min_depth)
-        cov_m = sheet_covariances(rig, m_cam, R_m, layout, pixel_sigma)
+        cov_m, G_m = sheet_covariances(rig, m_cam, R_m, layout, pixel_sigma)
+        # the calibration's error: all of it open loop, the unshared part closed loop
+        cal = rig_parameter_covariance(rig)
         for j, i in enumerate(idx):
             cov_arm = repeatability_covariance(tool_robot, ik.q[i], repeatability)
-            so = sigma_summary(open_loop_tip_covariance(R, cov_t[j], cov_reg, p_cam[i],
-                                                        cov_arm))
+            cal_t = G_t[j] @ cal[1] @ G_t[j].T if cal else 0.0
+            so = sigma_summary(open_loop_tip_covariance(R, cov_t[j] + cal_t, cov_reg,
+                                                        p_cam[i], cov_arm))
             s_open[i], n_open[i] = so["xyz"], so["norm"]
             if m_seen[j]:
-                sc = sigma_summary(closed_loop_tip_covariance(R, cov_t[j], cov_m[j], cov_reg,
-                                                              lever, cov_arm))
+                cal_g = gap_calibration_covariance(rig, G_t[j], G_m[j])
+                sc = sigma_summary(closed_loop_tip_covariance(R, cov_t[j] + cal_g, cov_m[j],
+                                                              cov_reg, lever, cov_arm))
                 s_closed[i], n_closed[i] = sc["xyz"], sc["norm"]
         marker_seen[idx] = m_seen
     params = {"spacing_m": spacing, "pixel_sigma_px": pixel_sigma,
               "repeatability_rad": repeatability, "tool": tool_robot.tool[:3, 3].copy(),
               "tool_marker_offset_m": np.asarray(tool_marker_offset, float),
               "facing": facing, "min_depth_m": min_depth,
-              "sheet_square_m": layout.square}
+              "sheet_square_m": layout.square,
+              "calibration_covariance": rig_parameter_covariance(rig) is not None}
     return AccuracyMap(xs, ys, zs, P, reachable.reshape(shape), seen_l.reshape(shape),
                        seen_r.reshape(shape), mask.reshape(shape), marker_seen.reshape(shape),
                        s_open.reshape(shape + (3,)), n_open.reshape(shape),

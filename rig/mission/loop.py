@@ -271,7 +271,10 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
                         last_obs: dict | None) -> dict:
     """Predicted 1σ of the tool tip's error at target ``k`` (:mod:`rig.mission.accuracy`), open loop
     and (when ``last_obs`` measured a gap) closed loop; the corner noise of each is pooled
-    from the residuals of its own sightings."""
+    from the residuals of its own sightings, the calibration's error comes from the rig's
+    covariance (:mod:`rig.stereo.calibration_error`: all of it open loop, the part the two
+    sightings do not share closed loop; ``calibration_open`` / ``calibration_closed`` its
+    share)."""
     from rig.mission.accuracy import (
         closed_loop_tip_covariance,
         open_loop_tip_covariance,
@@ -279,6 +282,7 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
         repeatability_covariance,
         sigma_summary,
     )
+    from rig.stereo.calibration_error import gap_calibration_covariance
     from rig.stereo.targets import triangulate_targets
 
     if loop is None:
@@ -290,14 +294,22 @@ def predicted_tip_sigma(loop: LoopSetup | None, k: int, tool_robot, q, sigma_q: 
                                         [len(t.saddles) for t in found.values()])
     t = triangulate_targets(loop.rig, {k: found[k].uv_left}, {k: found[k].uv_right},
                             pixel_sigma=s_open)[k]
+    # the target's pixels' noise and the calibration's error (rig.stereo.calibration_error)
     out = {"open_loop": sigma_summary(open_loop_tip_covariance(
-        R, t.covariance, reg.covariance, t.X_left, cov_arm)), "pixel_sigma_open": s_open}
+        R, t.covariance + t.calibration_covariance, reg.covariance, t.X_left, cov_arm)),
+        "pixel_sigma_open": s_open,
+        "calibration_open": sigma_summary(R @ t.calibration_covariance @ R.T)}
     if last_obs is not None and "gap_base" in last_obs:
         tk, tm = last_obs["target"], last_obs["marker"]
         s = pixel_sigma_from_residuals([tk.reprojection_error, tm.reprojection_error],
                                        [len(tk.saddles), len(tm.saddles)])
         lever = tool_robot.fk(q)[:3, :3] @ loop.T_tool_marker[:3, 3]
+        # the calibration's error is common to both sightings: only their difference counts
+        cal = gap_calibration_covariance(loop.rig, tk.calibration_jacobian,
+                                         tm.calibration_jacobian)
         out["closed_loop"] = sigma_summary(closed_loop_tip_covariance(
-            R, s**2 * tk.covariance, s**2 * tm.covariance, reg.covariance, lever, cov_arm))
+            R, s**2 * tk.covariance + cal, s**2 * tm.covariance, reg.covariance, lever,
+            cov_arm))
+        out["calibration_closed"] = sigma_summary(R @ cal @ R.T)
         out["pixel_sigma_closed"] = s
     return out

@@ -235,3 +235,62 @@ def test_bad_inputs_are_one_line_errors(inputs, tmp_path, capsys):
                      str(d / "registration.json"), "--z", "3.0", *args)
     assert code == 2 and "no point of the grid" in err
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_the_map_counts_the_calibrations_covariance(inputs, amap):
+    """The rig with a calibration covariance: the open loop's variance grows by the sheet
+    centre's calibration error, which 300 rigs drawn from that covariance reproduce (within
+    15 % per axis, at two points); closed loop the error the target and the marker share
+    cancels, and what is left is less than open loop's."""
+    from calibration.calibrate import model_parameters
+    from calibration.camera import intrinsic_names
+    from calibration.poses import rotation_from_rvec, rvec_from_rotation
+    from rig.stereo.rig import StereoRig
+
+    _, rig, reg, robot = inputs
+    names = [f"{s}.{n}" for s in ("left", "right")
+             for _, n in model_parameters("mao2004", getattr(rig, s).lens)]
+    names += ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"]
+    sd = {"fx": 0.8, "fy": 0.8, "cx": 0.6, "cy": 0.6, "k1": 2e-3, "k2": 5e-3, "p1": 2e-4,
+          "p2": 2e-4, "k3": 5e-3, "x": 3e-4, "y": 3e-4, "z": 3e-4}
+    sig = np.array([sd[n.split(".")[1]] for n in names])
+    sig[-3:] = 2e-4  # T in m
+    cov = np.diag(sig**2)
+    cal = StereoRig(rig.left, rig.right, rig.R, rig.T,
+                    uncertainty={"covariance_names": names, "covariance": cov.tolist()})
+    cmap = accuracy_map(cal, reg.T_base_cam, reg.covariance, robot, z=(0.1, 0.4),
+                        spacing=0.08, pixel_sigma=0.07, repeatability=3e-5)
+    ok = amap.mask
+    assert np.all(cmap.sigma_open_mm[ok] >= amap.sigma_open_mm[ok])
+    both = amap.marker_seen
+    grow_open = cmap.sigma_open_mm[both] ** 2 - amap.sigma_open_mm[both] ** 2
+    grow_closed = cmap.sigma_closed_mm[both] ** 2 - amap.sigma_closed_mm[both] ** 2
+    assert np.all(grow_open > 0) and np.all(grow_closed < grow_open)
+    R, t = reg.T_base_cam[:3, :3], reg.T_base_cam[:3, 3]
+    saddles = np.array([[a, b, 0.0] for b in (-1, 0, 1) for a in (-1, 0, 1)]) * 0.025
+    rng = np.random.default_rng(3)
+    lens_names = {s: intrinsic_names(getattr(rig, s).lens) for s in ("left", "right")}
+    drawn = []
+    for d in rng.normal(size=(300, len(names))) * sig:
+        p = {s: np.array(getattr(rig, s).params, float) for s in ("left", "right")}
+        r, T = rvec_from_rotation(rig.R), np.array(rig.T, float)
+        for n, v in zip(names, d, strict=True):
+            side, key = n.split(".")
+            if side in p:
+                p[side][lens_names[side].index(key)] += v
+            elif side == "rvec":
+                r["xyz".index(key)] += v
+            else:
+                T["xyz".index(key)] += v
+        cams = [type(rig.left).from_params(p[s], getattr(rig, s).image_size,
+                                           getattr(rig, s).lens) for s in ("left", "right")]
+        drawn.append(StereoRig(*cams, rotation_from_rvec(r), T))
+    idx = np.argwhere(amap.mask)
+    for k in idx[[0, len(idx) // 2]]:
+        k = tuple(k)
+        c_cam = (amap.points[k] - t) @ R
+        uv_l, uv_r = rig.project(saddles @ (R.T @ R_FACE_UP).T + c_cam)
+        X = np.array([d.triangulate(uv_l, uv_r).X_left.mean(axis=0) for d in drawn]) @ R.T
+        mc = X.var(axis=0, ddof=1) * 1e6  # mm², base axes
+        grow = cmap.sigma_open_xyz_mm[k] ** 2 - amap.sigma_open_xyz_mm[k] ** 2
+        np.testing.assert_allclose(np.sqrt(grow), np.sqrt(mc), rtol=0.15)
