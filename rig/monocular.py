@@ -85,12 +85,14 @@ class CameraCalibration:
 
 
 def camera_uncertainty_dict(result: CalibrationResult) -> dict:
-    """1σ of every intrinsic and the covariance of the free ones, JSON-friendly (pixels)."""
+    """1σ of every intrinsic and the covariance of the free ones, JSON-friendly (pixels), with
+    the corners' noise they assume (``noise``: :meth:`calibration.noise_model.NoiseModel.to_dict`)."""
     return {"std": {k: float(v) for k, v in result.std.items()},
             "covariance_names": list(result.free_names),
             "covariance": np.asarray(result.covariance).tolist(),
             "sigma_px": float(result.sigma), "rms_px": float(result.rms),
-            "per_view_rms_px": [float(v) for v in result.per_view_rms]}
+            "per_view_rms_px": [float(v) for v in result.per_view_rms],
+            **({"noise": result.noise.to_dict()} if result.noise is not None else {})}
 
 
 def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str = "mao2004",

@@ -78,6 +78,7 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
         "sigma_px": stereo.sigma,
         "rms_px": {"left": stereo.rms_left, "right": stereo.rms_right, "both": stereo.rms},
         "epipolar_px": stereo.epipolar,
+        **({"noise": stereo.noise.to_dict()} if getattr(stereo, "noise", None) else {}),
     }
 
 

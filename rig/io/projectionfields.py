@@ -19,6 +19,11 @@ were.  They are written under ``uncertainty.projection`` of ``camera.json``
     covariance of every parameter, poses included, cross terms included
     (:mod:`calibration.projection_uncertainty`).  Normal blocks rather than the covariance:
     their size grows with V, not V².
+``noise`` (optional)
+    ``A``, ``B``, ``C`` of the shapes of ``normal``'s: ``Σ_v J_vᵀ Σ_v J_v`` of the corners'
+    own noise (per-view levels, correlated neighbours; :mod:`calibration.noise_model`, px²),
+    so that the covariance is the sandwich ``H⁻¹ M H⁻¹``; without it (files written before
+    it) ``σ² (JᵀJ)⁻¹``.
 ``board_extent``
     Per view the convex hull of the board points it saw (board frame, K_i × 2): with the
     poses, where the views cover the image.
@@ -56,15 +61,18 @@ def board_extent(points) -> np.ndarray:
         return xy
 
 
-def _fields(sigma, rvecs, tvecs, names, blocks, board_points) -> dict:
+def _fields(sigma, rvecs, tvecs, names, blocks, board_points, meat=None) -> dict:
     A, B, C = blocks
     if len(board_points) != len(rvecs):
         raise ValueError(f"{len(board_points)} views of board points for {len(rvecs)} poses")
-    return {"version": FIELDS_VERSION, "sigma_px": float(sigma),
-            "rvecs": np.asarray(rvecs, float), "tvecs": np.asarray(tvecs, float),
-            "normal": {"names": list(names), "A": np.asarray(A), "B": np.asarray(B),
-                       "C": np.asarray(C)},
-            "board_extent": [board_extent(X) for X in board_points]}
+    out = {"version": FIELDS_VERSION, "sigma_px": float(sigma),
+           "rvecs": np.asarray(rvecs, float), "tvecs": np.asarray(tvecs, float),
+           "normal": {"names": list(names), "A": np.asarray(A), "B": np.asarray(B),
+                      "C": np.asarray(C)},
+           "board_extent": [board_extent(X) for X in board_points]}
+    if meat is not None:
+        out["noise"] = dict(zip("ABC", (np.asarray(b) for b in meat), strict=True))
+    return out
 
 
 def camera_projection_fields(result, board_points) -> dict:
@@ -78,7 +86,7 @@ def camera_projection_fields(result, board_points) -> dict:
         The board points of each view, in the order of ``result.rvecs``.
     """
     return _fields(result.sigma, result.rvecs, result.tvecs, result.free_names,
-                   result.normal_blocks, board_points)
+                   result.normal_blocks, board_points, getattr(result, "meat_blocks", None))
 
 
 def stereo_projection_fields(stereo, board_points) -> dict:
@@ -89,7 +97,7 @@ def stereo_projection_fields(stereo, board_points) -> dict:
     stereo, [v.object_points for v in det.views])}``.
     """
     return _fields(stereo.sigma, stereo.rvecs, stereo.tvecs, stereo.covariance_names,
-                   stereo.normal_blocks, board_points)
+                   stereo.normal_blocks, board_points, getattr(stereo, "meat_blocks", None))
 
 
 def _array(d: dict, key, path: Path, shape: tuple, within: str = "") -> np.ndarray:
@@ -119,7 +127,7 @@ def projection_fields(doc: dict, path) -> dict:
     -------
     fields : dict
         ``sigma_px`` (float), ``rvecs``, ``tvecs`` (V, 3), ``names`` (list), ``normal``
-        (A, B, C) and ``board_extent`` (list of (K_i, 2)).
+        (A, B, C), ``noise`` ((A, B, C) or None) and ``board_extent`` (list of (K_i, 2)).
 
     Raises
     ------
@@ -149,8 +157,14 @@ def projection_fields(doc: dict, path) -> dict:
                            "parameter names; calibrate again", path,
                            f"uncertainty.{FIELDS_KEY}.normal.names")
     m = len(names)
-    blocks = tuple(_array(normal, k, path, s, "normal.")
-                   for k, s in (("A", (m, m)), ("B", (V, m, 6)), ("C", (V, 6, 6))))
+    shapes = (("A", (m, m)), ("B", (V, m, 6)), ("C", (V, 6, 6)))
+    blocks = tuple(_array(normal, k, path, s, "normal.") for k, s in shapes)
+    noise = f.get("noise")
+    if noise is not None and not isinstance(noise, dict):
+        raise RigFileError(f"{path}: uncertainty.{FIELDS_KEY}.noise must hold A, B, C; "
+                           "calibrate again", path, f"uncertainty.{FIELDS_KEY}.noise")
+    meat = None if noise is None else tuple(_array(noise, k, path, s, "noise.")
+                                            for k, s in shapes)
     extent = f.get("board_extent")
     if not (isinstance(extent, list) and len(extent) == V):
         raise RigFileError(f"{path}: uncertainty.{FIELDS_KEY}.board_extent must hold one "
@@ -161,7 +175,7 @@ def projection_fields(doc: dict, path) -> dict:
         raise RigFileError(f"{path}: uncertainty.{FIELDS_KEY}.sigma_px must be a noise level "
                            f"≥ 0 px, got {sigma!r}", path, f"uncertainty.{FIELDS_KEY}.sigma_px")
     return {"sigma_px": float(sigma), "rvecs": rvecs, "tvecs": _array(f, "tvecs", path, (V, 3)),
-            "names": names, "normal": blocks,
+            "names": names, "normal": blocks, "noise": meat,
             "board_extent": [_array(extent, i, path, (-1, 2), "board_extent")
                              for i in range(V)]}
 
@@ -198,7 +212,7 @@ def camera_covariance_from_doc(doc: dict, path, camera: CameraModel, side: str |
         T = np.asarray(doc["T"], float)
     try:
         cc = covariance_from_names(camera, f["rvecs"], f["tvecs"], f["normal"], f["sigma_px"],
-                                   names, side, rvec, T)
+                                   names, side, rvec, T, meat=f["noise"])
     except (CalibrationError, ValueError) as exc:
         raise RigFileError(f"{path}: uncertainty.{FIELDS_KEY}: {exc}; calibrate again", path,
                            f"uncertainty.{FIELDS_KEY}") from exc

@@ -125,7 +125,7 @@ def _monte_carlo(cam, trials, noise, seed, n_views=10):
     obj, img0, rv, tv = simulate_views(cam, n_views, 0.0, rng)
     truth = calibrate_camera(obj, img0, SIZE, lens=cam.lens, loss="linear")
     cc = camera_covariance(truth)
-    cc.sigma = noise
+    cc.sigma, cc.meat = noise, None  # the rendered noise: independent, σ = noise
     D = boards_median_distance(cc, obj)
     predicted = projection_covariance(cc, CENTRE_AND_CORNER, D)
     # the point fixed in the true boards' frames, mapped back by each estimate's poses
@@ -195,7 +195,7 @@ def test_right_camera_of_a_rig_matches_a_monte_carlo():
     truth = calibrate_stereo(obj, ul, ur, SIZE, loss="linear")
     cc = stereo_camera_covariance(truth, "right")
     noise = 0.3
-    cc.sigma = noise
+    cc.sigma, cc.meat = noise, None  # the rendered noise: independent, σ = noise
     D = boards_median_distance(cc, obj)
     predicted = projection_covariance(cc, CENTRE_AND_CORNER, D)
     p_right = right.rays(CENTRE_AND_CORNER) * D

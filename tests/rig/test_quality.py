@@ -8,6 +8,7 @@ truth's agreement of two independent calibrations within their predicted uncerta
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 from types import SimpleNamespace
@@ -102,7 +103,8 @@ def test_uncertainty_runner_writes_the_map_of_the_result(two_cameras, tmp_path):
     assert sig.shape == (len(doc["grid"]["v"]), len(doc["grid"]["u"]))
     assert doc["median_px"] == pytest.approx(np.nanmedian(sig))
     assert doc["centre_px"] < doc["median_covered_px"] < doc["corner_px"]
-    assert doc["lens"] == "k1k2p1p2" and "1 px" not in summary_lines(doc)[0]
+    # no "for 1 px of noise": the map is of the fit's own noise (a value such as 0.31 px may)
+    assert doc["lens"] == "k1k2p1p2" and not re.search(r"(?<![\d.])1 px", summary_lines(doc)[0])
     # a given distance is used as given; infinity is written as null
     far = run_uncertainty(path, distance=float("inf"), out_paths=[tmp_path / "far.json"])
     assert far["distance"] is None and "infinity" in summary_lines(far)[0]
