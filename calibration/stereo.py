@@ -32,6 +32,7 @@ from .calibrate import (
 )
 from .camera import LENSES, CameraModel, intrinsic_names, project_views
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
+from .noise_model import bundle_covariance
 from .poses import (
     left_jacobian_so3,
     nearest_rotation,
@@ -39,7 +40,6 @@ from .poses import (
     rvec_from_rotation,
     skew_matrix,
 )
-from .noise_model import bundle_covariance
 from .refine import (
     Observations,
     arrowhead_blocks,

@@ -86,7 +86,7 @@ class CameraCalibration:
 
 def camera_uncertainty_dict(result: CalibrationResult) -> dict:
     """1σ of every intrinsic and the covariance of the free ones, JSON-friendly (pixels), with
-    the corners' noise they assume (``noise``: :meth:`calibration.noise_model.NoiseModel.to_dict`)."""
+    the corners' noise they assume (``noise``: ``calibration.noise_model.NoiseModel.to_dict``)."""
     return {"std": {k: float(v) for k, v in result.std.items()},
             "covariance_names": list(result.free_names),
             "covariance": np.asarray(result.covariance).tolist(),

@@ -21,9 +21,9 @@ from calibration.noise_model import (
 from calibration.poses import rotation_from_rvec
 from calibration.projection_uncertainty import (
     camera_covariance,
+    fixed_points,
     projection_jacobians,
     propagated_covariance,
-    fixed_points,
 )
 from calibration.refine import BundleProblem, Observations, arrowhead_covariance
 from rig.synth.paper_sim import chessboard_points, random_camera_board_poses, simulate_views
