@@ -184,7 +184,7 @@ def _fit_weights(views, levels, cameras, kernel, length: float):
             continue
         K = KERNELS[kernel](w.D / length)
         np.fill_diagonal(K, 1.0)
-        KK = K @ K
+        KK = np.sum(K * K)
         n = len(K)
         for c in range(C):
             s = levels[v, cameras[c]]
@@ -193,13 +193,13 @@ def _fit_weights(views, levels, cameras, kernel, length: float):
             z = w.r[:, c] / s
             Qc = w.Q[c]
             QIQ = Qc.T @ Qc
-            QKQ = Qc.T @ K @ Qc
+            KQ = K @ Qc
+            QKQ = Qc.T @ KQ
             # tr((I−P)A(I−P)B) = tr(AB) − 2 tr(QᵀABQ) + tr(QᵀAQ QᵀBQ), the coordinate's
             # block of P being Q_c Q_cᵀ (cross-coordinate blocks of P are left out)
             G[c, 0, 0] += n - 2 * np.trace(QIQ) + np.sum(QIQ * QIQ)
             G[c, 0, 1] += np.trace(K) - 2 * np.trace(QKQ) + np.sum(QIQ * QKQ)
-            G[c, 1, 1] += np.sum(K * K) - 2 * np.sum((KK @ Qc) * Qc) \
-                + np.sum(QKQ * QKQ)
+            G[c, 1, 1] += KK - 2 * np.sum(KQ * KQ) + np.sum(QKQ * QKQ)  # QᵀKKQ = (KQ)ᵀKQ
             h[c] += (z @ z, z @ K @ z)
     G[:, 1, 0] = G[:, 0, 1]
     weights = np.zeros((C, 2))
