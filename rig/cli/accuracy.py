@@ -125,6 +125,9 @@ def cmd_accuracy(args) -> int:
                   f"{v.max():.3f} mm over {len(v)} points")
     print(f"{int(amap.mask.sum())} of {amap.mask.size} grid points are reachable and seen by "
           "both cameras")
+    print("calibration error: counted from the rig's covariance" if amap.params.get(
+        "calibration_covariance") else f"calibration error: not counted ({args.rig} carries no "
+          "calibration covariance; the rig.json rig calibrate writes does)")
     if args.tolerance is not None:
         v = amap.sigma_open_mm[amap.mask]
         print(f"within {args.tolerance:g} mm (1σ, open loop): {(v <= args.tolerance).sum()} "

@@ -3,9 +3,9 @@ against σ² (JᵀJ)⁻¹ of one pooled σ, in one run (on demand:
 ``python tests/bench/bench_sigma_halves.py [--data DIR] [--lens k1k2p1p2 …]``).
 
 For the shared real sets (Udacity's 18 same-size wide-lens images; the fisheye rig's left
-and right cameras alone and as a rig; Zhang's 5 views, too few for halves: the σ ratio only)
-each set is calibrated on its even and on its odd views with the command line's defaults
-(mao2004, huber) and each parameter's ``z = (a − b) / √(σa² + σb²)`` printed twice:
+and right cameras alone on its pairs, and as a rig; Zhang's 5 views, too few for halves:
+the σ ratio only) each set is calibrated on its even and on its odd views with the command
+line's defaults (mao2004, huber) and each parameter's ``z = (a − b) / √(σa² + σb²)`` printed twice:
 
 - ``naive``: σ² (JᵀJ)⁻¹ with the pooled residual σ (what the σ was before
   :mod:`calibration.noise_model`);
@@ -34,7 +34,8 @@ from calibration import calibrate_camera, calibrate_stereo  # noqa: E402
 from calibration.camera import intrinsic_names  # noqa: E402
 from calibration.refine import arrowhead_covariance  # noqa: E402
 from rig.detection.camera_pass import detect_camera_sequence  # noqa: E402
-from rig.io.frames import open_camera  # noqa: E402
+from rig.detection.stereo_pass import detect_stereo_sequence  # noqa: E402
+from rig.io.frames import open_camera, open_stereo  # noqa: E402
 from rig.targets import DetectorSettings  # noqa: E402
 from rig.targets.boards import parse_board  # noqa: E402
 
@@ -100,8 +101,7 @@ def _noise_line(name: str, result) -> str:
 
 
 def detect(images, board: str, cache: Path, partial: bool):
-    """One camera's views as the command line detects them (a cut-off board kept for one
-    camera, not for a rig's)."""
+    """One camera's views as the command line detects them (a cut-off board kept)."""
     return detect_camera_sequence(open_camera(images, "--images"), parse_board(board),
                                   out_dir=cache, max_views=40, progress=False, cache=True,
                                   settings=DetectorSettings(partial_chessboard=partial))
@@ -131,33 +131,28 @@ def main(argv=None) -> int:
             if p.name not in ("calibration7.jpg", "calibration15.jpg"):  # 1281×721
                 shutil.copy(p, ud / p.name)
         fish = args.data / "fisheye-stereo-960x600"
-        sides = {}
         for side in ("left", "right"):
-            d = tmp / side
-            d.mkdir()
+            (tmp / side).mkdir()
             for p in fish.glob(f"{side}*.jpg"):
-                shutil.copy(p, d / p.name)
-            sides[side] = detect(d, "chessboard:9x6:0.02423", d, False)
+                shutil.copy(p, tmp / side / p.name)
+        # the rig's pairs as the command line detects them; each camera alone on the same views
+        det = detect_stereo_sequence(open_stereo(tmp / "left", tmp / "right"),
+                                     parse_board("chessboard:9x6:0.02423"), out_dir=tmp,
+                                     progress=False)
+        both = det.views
         uv = detect(ud, "chessboard:9x6:0.025", ud, True)
         sets = {"udacity": ([v.object_points for v in uv.views], [v.corners for v in uv.views],
                             uv.image_size)}
-        for side, det in sides.items():
-            sets[f"fisheye {side}"] = ([v.object_points for v in det.views],
-                                       [v.corners for v in det.views], det.image_size)
-        # the rig: the frames both cameras saw, the same board points
-        by = [{v.name.replace(side, ""): v for v in sides[side].views}
-              for side in ("left", "right")]
-        common = sorted(set(by[0]) & set(by[1]), key=lambda k: int(Path(k).stem))
-        both = [(by[0][k], by[1][k]) for k in common
-                if np.array_equal(by[0][k].ids, by[1][k].ids)]
+        for side in ("left", "right"):
+            sets[f"fisheye {side}"] = ([v.object_points for v in both],
+                                       [getattr(v, side) for v in both], det.image_size_left)
         for lens in args.lens:
             for name, (obj, img, size) in sets.items():
                 doc = halves(partial(_mono, obj, img, size, lens), len(obj), False)
                 print(_line(name, lens, doc), flush=True)
-            views = ([a.object_points for a, _ in both], [a.corners for a, _ in both],
-                     [b.corners for _, b in both])
-            doc = halves(partial(_rig, *views, sides["left"].image_size, lens), len(both),
-                         True)
+            views = ([v.object_points for v in both], [v.left for v in both],
+                     [v.right for v in both])
+            doc = halves(partial(_rig, *views, det.image_size_left, lens), len(both), True)
             print(_line("fisheye rig", lens, doc), flush=True)
         for name, (obj, img, size) in sets.items():
             print(_noise_line(name, calibrate_camera(obj, img, size, loss="huber")))
