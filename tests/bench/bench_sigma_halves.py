@@ -36,6 +36,7 @@ from calibration.refine import arrowhead_covariance  # noqa: E402
 from rig.detection.camera_pass import detect_camera_sequence  # noqa: E402
 from rig.detection.stereo_pass import detect_stereo_sequence  # noqa: E402
 from rig.io.frames import open_camera, open_stereo  # noqa: E402
+from rig.synth.render import make_stereo_sequence, rig_from_truth_dict  # noqa: E402
 from rig.targets import DetectorSettings  # noqa: E402
 from rig.targets.boards import parse_board  # noqa: E402
 
@@ -107,6 +108,26 @@ def detect(images, board: str, cache: Path, partial: bool):
                                   settings=DetectorSettings(partial_chessboard=partial))
 
 
+def rendered(out: Path, frames: int) -> None:
+    """The renderer's left camera, detected by the project's detector: the halves' z and
+    each intrinsic's error against the truth in units of the naive and the honest σ."""
+    gt = make_stereo_sequence(out, n_frames=frames, seed=0, progress=False)
+    truth = rig_from_truth_dict(gt["rig"]).left
+    det = detect(out / "left", gt["board"], out, True)
+    obj, img = [v.object_points for v in det.views], [v.corners for v in det.views]
+    print(_line("rendered left", "k1k2p1p2", halves(partial(
+        _mono, obj, img, det.image_size, "k1k2p1p2"), len(obj), False)), flush=True)
+    r = calibrate_camera(obj, img, det.image_size, loss="huber")
+    names, vals, sd, sd_naive = _values(r, False)
+    t = dict(zip(intrinsic_names(truth.lens), truth.params, strict=True))
+    err = vals - np.array([t[n] for n in names])
+    print(f"{'rendered left':15s} error/σ against the truth: naive "
+          + " ".join(f"{n} {e / s:+.1f}" for n, e, s in zip(names, err, sd_naive, strict=True))
+          + "; honest " + " ".join(f"{n} {e / s:+.1f}" for n, e, s in zip(names, err, sd,
+                                                                           strict=True)))
+    print(_noise_line("rendered left", r), flush=True)
+
+
 def _mono(obj, img, size, lens, sl):
     return calibrate_camera(obj[sl], img[sl], size, loss="huber", lens=lens)
 
@@ -119,6 +140,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--lens", nargs="+", default=["k1k2p1p2"])
+    ap.add_argument("--rendered", type=int, default=24, metavar="FRAMES",
+                    help="also a rendered sequence of this many frames (0: none)")
     args = ap.parse_args(argv)
     if not (args.data / "udacity-camera-cal").is_dir():
         ap.error(f"no shared data at {args.data}: pass --data DIR (the folder holding "
@@ -156,6 +179,8 @@ def main(argv=None) -> int:
             print(_line("fisheye rig", lens, doc), flush=True)
         for name, (obj, img, size) in sets.items():
             print(_noise_line(name, calibrate_camera(obj, img, size, loss="huber")))
+        if args.rendered:
+            rendered(tmp / "rendered", args.rendered)
         z = args.data / "zhang2000"
         M = np.loadtxt(z / "Model.txt").reshape(-1, 2)
         X = np.column_stack([M, np.zeros(len(M))])
