@@ -182,25 +182,26 @@ def _fit_weights(views, levels, cameras, kernel, length: float):
     for v, w in enumerate(views):
         if w is None:
             continue
+        s = levels[v, cameras]
+        ok = s > 0
         K = KERNELS[kernel](w.D / length)
         np.fill_diagonal(K, 1.0)
-        KK = np.sum(K * K)
         n = len(K)
-        for c in range(C):
-            s = levels[v, cameras[c]]
-            if not s > 0:
-                continue
-            z = w.r[:, c] / s
-            Qc = w.Q[c]
-            QIQ = Qc.T @ Qc
-            KQ = K @ Qc
-            QKQ = Qc.T @ KQ
-            # tr((I−P)A(I−P)B) = tr(AB) − 2 tr(QᵀABQ) + tr(QᵀAQ QᵀBQ), the coordinate's
-            # block of P being Q_c Q_cᵀ (cross-coordinate blocks of P are left out)
-            G[c, 0, 0] += n - 2 * np.trace(QIQ) + np.sum(QIQ * QIQ)
-            G[c, 0, 1] += np.trace(K) - 2 * np.trace(QKQ) + np.sum(QIQ * QKQ)
-            G[c, 1, 1] += KK - 2 * np.sum(KQ * KQ) + np.sum(QKQ * QKQ)  # QᵀKKQ = (KQ)ᵀKQ
-            h[c] += (z @ z, z @ K @ z)
+        Z = w.r / np.where(ok, s, 1.0)  # (n, C)
+        QT = w.Q.transpose(0, 2, 1)
+        KQ = K @ w.Q  # (C, n, 6)
+        QIQ = QT @ w.Q
+        QKQ = QT @ KQ
+        # tr((I−P)A(I−P)B) = tr(AB) − 2 tr(QᵀABQ) + tr(QᵀAQ QᵀBQ), each coordinate's block
+        # of P being Q_c Q_cᵀ (the cross-coordinate blocks of P are left out); QᵀKKQ = (KQ)ᵀKQ
+        G[ok, 0, 0] += (n - 2 * np.trace(QIQ, axis1=1, axis2=2)
+                        + np.sum(QIQ * QIQ, axis=(1, 2)))[ok]
+        G[ok, 0, 1] += (np.trace(K) - 2 * np.trace(QKQ, axis1=1, axis2=2)
+                        + np.sum(QIQ * QKQ, axis=(1, 2)))[ok]
+        G[ok, 1, 1] += (np.sum(K * K) - 2 * np.sum(KQ * KQ, axis=(1, 2))
+                        + np.sum(QKQ * QKQ, axis=(1, 2)))[ok]
+        h[ok, 0] += np.sum(Z * Z, axis=0)[ok]
+        h[ok, 1] += np.sum(Z * (K @ Z), axis=0)[ok]
     G[:, 1, 0] = G[:, 0, 1]
     weights = np.zeros((C, 2))
     objective = 0.0
