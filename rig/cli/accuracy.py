@@ -130,6 +130,9 @@ def cmd_accuracy(args) -> int:
                   f"{v.max():.3f} mm over {len(v)} points")
     print(f"{int(amap.mask.sum())} of {amap.mask.size} grid points are reachable and seen by "
           "both cameras")
+    print("calibration error: counted from the rig's covariance" if amap.params.get(
+        "calibration_covariance") else f"calibration error: not counted ({args.rig} carries no "
+          "calibration covariance; the rig.json rig calibrate writes does)")
     print(closed_loop_text(amap))
     clipped = clipping_text(amap)
     if clipped:
