@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import stage1, zhang
+from .board_warp import WARP_NAMES, BoardWarp, WarpEstimate, warp_estimate
 from .camera import LENSES, CameraModel, intrinsic_names
 from .errors import (
     ConvergenceError,
@@ -141,7 +142,11 @@ class CalibrationResult:
         JᵀJ at the optimum for unit noise by blocks (:func:`calibration.refine.arrowhead_blocks`:
         A (m, m) the free intrinsics, B (V, m, 6), C (V, 6, 6) each view's pose), so that
         ``sigma² (JᵀJ)⁻¹`` is the covariance of every parameter, poses included
-        (:mod:`calibration.projection_uncertainty` propagates it to projections).
+        (:mod:`calibration.projection_uncertainty` propagates it to projections).  With a
+        board warp, A and B also cover its two parameters (``shared_names``).
+    board_warp : WarpEstimate or None
+        The board's deviation from a plane (:mod:`calibration.board_warp`), None when the
+        board was held flat (``flat_board=True``).
     """
 
     camera: CameraModel
@@ -174,16 +179,23 @@ class CalibrationResult:
     rejected: list = field(default_factory=list)
     elapsed: float = 0.0
     normal_blocks: tuple | None = None
+    board_warp: WarpEstimate | None = None
 
     @property
     def n_views(self) -> int:
         return len(self.rvecs)
 
     @property
+    def shared_names(self) -> tuple:
+        """Names of the columns of ``normal_blocks``' A: the free intrinsics, then the
+        board warp's when it was estimated."""
+        return self.free_names + (WARP_NAMES if self.board_warp is not None else ())
+
+    @property
     def n_points(self) -> int:
         return int(sum(len(r) for r in self.residuals)) - len(self.rejected)
 
-    def summary(self, views: bool = True) -> str:
+    def summary(self, views: bool = True, board_unit: tuple = (1.0, "board units")) -> str:
         """A readable table of the result.
 
         Parameters
@@ -191,6 +203,9 @@ class CalibrationResult:
         views : bool
             Also the worst views and the rejected corners by view index (False: a caller
             that names its frames lists them itself).
+        board_unit : (float, str)
+            Scale and name of the unit the board warp is shown in (``(1000, "mm")`` for a
+            board in metres).
         """
         c = self.camera
         lines = [
@@ -207,6 +222,8 @@ class CalibrationResult:
         lines.append(f"rms {self.rms:.6f} px   S̄ {self.mean_error:.6f}   σ(S) "
                      f"{self.std_error:.6f}   ΔU {self.mean_residual[0]:+.6f}   "
                      f"ΔV {self.mean_residual[1]:+.6f}")
+        if self.board_warp is not None:
+            lines.append(self.board_warp.line(*board_unit))
         if not views:
             return "\n".join(lines)
         worst = np.argsort(self.per_view_rms)[::-1][:3]
@@ -229,6 +246,7 @@ class CalibrationResult:
             "stage1": self.stage1.to_dict(),
             "iterations": self.nit, "evaluations": self.nfev,
             "rejected": [[r.view, r.index, r.residual] for r in self.rejected],
+            "board_warp": None if self.board_warp is None else self.board_warp.to_dict(),
         }
 
 
@@ -367,7 +385,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                      loss: str = "linear", f_scale: float = 1.0,
                      outlier_threshold: float | None = None, method: str = "auto",
                      centre_rule: stage1.CentreRule | None = None,
-                     lens: str = "k1k2p1p2") -> CalibrationResult:
+                     lens: str = "k1k2p1p2", flat_board: bool = False) -> CalibrationResult:
     """Calibrate one camera from views of a planar target.
 
     Parameters
@@ -391,6 +409,10 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         How stage 1 picks the points near the image centre.
     lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
         The distortion model (:data:`calibration.camera.LENSES`).
+    flat_board : bool
+        Hold the board flat.  By default stage 2 also estimates its warp, mrcal's
+        two-parameter paraboloid shared by every view (:mod:`calibration.board_warp`,
+        ``result.board_warp``).
 
     Returns
     -------
@@ -409,6 +431,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     free = free_parameters(model, lens)
     p0, p_lin, rv0, tv0, s1_points, s1_nit = _initial_estimate(objs, imgs, size, model, lens,
                                                                 centre_rule, free)
+    warp = None if flat_board else BoardWarp.of(obs.X, obs.mask)
     try:
         if lens == "rational":
             # the denominator first at 1: from the numerator's fit, the joint step does not
@@ -418,7 +441,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                          lens=lens)
             p0, rv0, tv0 = pre.params, pre.rvecs, pre.tvecs
         res: RefineResult = refine(obs, p0, rv0, tv0, free, method=method, loss=loss,
-                                   f_scale=f_scale, lens=lens)
+                                   f_scale=f_scale, lens=lens, warp=warp)
     except ConvergenceError:
         # a degenerate set of views is the usual reason: say so when it is
         _check_determined(obs, p0, rv0, tv0, free, lens)
@@ -427,17 +450,22 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     if loss != "linear":
         obs, rejected = _without_outliers(obs, res, f_scale, outlier_threshold)
         nit0, nfev0 = res.nit, res.nfev
-        res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method, lens=lens)
+        res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method, lens=lens,
+                     warp=warp, warp0=res.warp)
         res.nit += nit0
         res.nfev += nfev0
 
-    n_params = int(free.sum()) + 6 * obs.n_views
+    m = int(free.sum())
+    n_params = m + (0 if warp is None else warp.n) + 6 * obs.n_views
     st = _statistics(obs, res.residuals, n_params)
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
-        res.blocks = BundleProblem(obs, res.params, res.free, lens=lens).normal_blocks(res.x)[1:4]
-    cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0)
+        res.blocks = BundleProblem(obs, res.params, res.free, lens=lens,
+                                   warp=warp).normal_blocks(res.x)[1:4]
+    cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0, warp)
     _check_focal_determined(cov_unit, res.params)
     cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
+    board_warp = warp_estimate(warp, res.warp, cov, m)
+    cov = cov[:m, :m]  # the intrinsics' (the warp's block is in board_warp)
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
     names = intrinsic_names(lens)
     free_names = tuple(n for n, f in zip(names, free, strict=True) if f)
@@ -453,7 +481,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_linear=CameraModel.from_params(p_lin, image_size=size, lens=lens),
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
-        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks, **st)
+        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
+        board_warp=board_warp, **st)
 
 
 def _check_options(loss: str, f_scale, lens: str) -> None:

@@ -13,7 +13,8 @@ intrinsics and on the view's own six pose parameters, so the Jacobian is block-s
   hundreds of views.
 
 Parameter vector: ``[free intrinsics (in the order of calibration.camera.intrinsic_names of the
-lens), rvec_0, tvec_0, rvec_1, ...]``.
+lens), board warp (c_x, c_y; only with ``warp``, :mod:`calibration.board_warp`), rvec_0,
+tvec_0, rvec_1, ...]``.
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
+from .board_warp import BoardWarp
 from .camera import project_views, projection_rows
 from .errors import ConvergenceError, DegenerateConfigurationError
 from .lenses import rational_denominator_into
+from .poses import rotation_from_rvec
 
 
 def robust_rho(z: np.ndarray, loss: str):
@@ -151,6 +154,7 @@ class RefineResult:
     free: np.ndarray = field(default_factory=lambda: np.ones(9, dtype=bool))
     blocks: tuple | None = None  # (A, B, C) of JᵀJ at x, when the solver has them
     lens: str = "k1k2p1p2"
+    warp: np.ndarray | None = None  # board warp (c_x, c_y) when it was estimated
 
 
 class BundleProblem:
@@ -165,17 +169,22 @@ class BundleProblem:
         Which intrinsics the solver moves.
     lens : str
         One of :data:`calibration.camera.LENSES`.
+    warp : BoardWarp, optional
+        Also estimate the board's warp: two shared parameters after the intrinsics.
     """
 
     def __init__(self, obs: Observations, params0: np.ndarray, free: np.ndarray,
-                 loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2"):
+                 loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2",
+                 warp: BoardWarp | None = None):
         self.lens = lens
         self.loss = loss
         self.f_scale = float(f_scale)
         self.obs = obs
         self.params0 = np.asarray(params0, dtype=float).copy()
         self.free = np.asarray(free, dtype=bool)
-        self.m = int(self.free.sum())
+        self.warp = warp
+        self.m_intr = int(self.free.sum())
+        self.m = self.m_intr + (0 if warp is None else warp.n)  # the shared parameters
         self.V = obs.n_views
         self.idx = np.nonzero(obs.mask)  # (view, point) of every valid observation
         self.n_res = 2 * len(self.idx[0])
@@ -184,15 +193,29 @@ class BundleProblem:
         self.last_projection: tuple | None = None
         self.uv_rows = np.ascontiguousarray(obs.uv.transpose(0, 2, 1))  # (V, 2, N)
 
-    def pack(self, params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray) -> np.ndarray:
+    def pack(self, params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
+             warp: np.ndarray | None = None) -> np.ndarray:
         poses = np.concatenate([rvecs, tvecs], axis=1).reshape(-1)
-        return np.concatenate([params[self.free], poses])
+        shared = [params[self.free]]
+        if self.warp is not None:
+            shared.append(np.zeros(self.warp.n) if warp is None else np.asarray(warp, float))
+        return np.concatenate(shared + [poses])
 
     def unpack(self, x: np.ndarray):
         params = self.params0.copy()
-        params[self.free] = x[: self.m]
+        params[self.free] = x[: self.m_intr]
         poses = x[self.m:].reshape(self.V, 6)
         return params, poses[:, :3], poses[:, 3:]
+
+    def warp_of(self, x: np.ndarray) -> np.ndarray | None:
+        """The board warp's coefficients in ``x`` (None without a warp)."""
+        return None if self.warp is None else x[self.m_intr:self.m].copy()
+
+    def board_points(self, x: np.ndarray) -> np.ndarray:
+        """The board points (V, N, 3) at ``x``: warped when the warp is estimated."""
+        if self.warp is None:
+            return self.obs.X
+        return self.warp.points(self.obs.X, x[self.m_intr:self.m])
 
     def points_in_camera(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Modelled pixels (V, 2, N) and board points in the camera frame (V, 3, N) at x.
@@ -203,7 +226,7 @@ class BundleProblem:
         if last is not None and np.array_equal(last[0], x):
             return last[1], last[2]
         params, rv, tv = self.unpack(x)
-        return projection_rows(params, rv, tv, self.obs.X, lens=self.lens)
+        return projection_rows(params, rv, tv, self.board_points(x), lens=self.lens)
 
     def residual_grid(self, x: np.ndarray) -> np.ndarray:
         """Observed minus modelled pixels, shape (V, N, 2)."""
@@ -223,11 +246,13 @@ class BundleProblem:
         r : array, shape (V, 2, N)
             Model minus observed, u row then v row of each view (0 where masked).
         J : array, shape (V, m + 6, 2, N)
-            ``∂r/∂(free intrinsics, the view's rvec, tvec)`` (0 where masked).
+            ``∂r/∂(free intrinsics, warp, the view's rvec, tvec)`` (0 where masked).
         """
         params, rv, tv = self.unpack(x)
-        uv_model, X_cam, J = projection_rows(params, rv, tv, self.obs.X, jacobian=True,
-                                             free=self.free, lens=self.lens)
+        uv_model, X_cam, J = projection_rows(params, rv, tv, self.board_points(x),
+                                             jacobian=True, free=self.free, lens=self.lens)
+        if self.warp is not None:
+            J = self.warp.with_row_columns(J, rotation_from_rvec(rv), self.m_intr)
         self.last_projection = (x.copy(), uv_model, X_cam)
         r = uv_model - self.uv_rows
         if not self.obs.mask.all():
@@ -239,10 +264,13 @@ class BundleProblem:
     def sparse_jacobian(self, x: np.ndarray) -> sp.csr_matrix:
         """Jacobian of :meth:`residuals` as CSR: each row has m + 6 non-zeros."""
         params, rv, tv = self.unpack(x)
-        _, J_intr, J_pose, _ = project_views(params, rv, tv, self.obs.X, jacobian=True,
-                                             lens=self.lens)
+        _, J_intr, J_pose, _ = project_views(params, rv, tv, self.board_points(x),
+                                             jacobian=True, lens=self.lens)
         vi, pi = self.idx
         Ji = J_intr[vi, pi][..., self.free]  # (M, 2, m)
+        if self.warp is not None:
+            Jw = self.warp.point_columns(J_pose[..., 3:], rotation_from_rvec(rv))
+            Ji = np.concatenate([Ji, Jw[vi, pi]], axis=-1)
         Jp = J_pose[vi, pi]  # (M, 2, 6)
         M = len(vi)
         data = np.concatenate([Ji, Jp], axis=-1).reshape(2 * M, self.m + 6)
@@ -443,7 +471,8 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
 def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: np.ndarray,
            free: np.ndarray, method: str = "auto", loss: str = "linear",
            f_scale: float = 1.0, max_nfev: int | None = None,
-           ftol: float = 1e-12, lens: str = "k1k2p1p2") -> RefineResult:
+           ftol: float = 1e-12, lens: str = "k1k2p1p2", warp: BoardWarp | None = None,
+           warp0: np.ndarray | None = None) -> RefineResult:
     """Minimize Σ‖m̂ − m̃‖² over the free intrinsics and every pose, eq. (16).
 
     Parameters
@@ -461,14 +490,18 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
         scipy's names; ``f_scale`` (pixels) is the inlier scale.
     lens : str
         One of :data:`calibration.camera.LENSES`.
+    warp : BoardWarp, optional
+        Also estimate the board's warp (:mod:`calibration.board_warp`), from ``warp0``
+        (default flat).
 
     Returns
     -------
     RefineResult
     """
-    problem = BundleProblem(obs, params0, free, loss=loss, f_scale=f_scale, lens=lens)
+    problem = BundleProblem(obs, params0, free, loss=loss, f_scale=f_scale, lens=lens,
+                            warp=warp)
     x0 = problem.pack(np.asarray(params0, float), np.asarray(rvecs0, float),
-                      np.asarray(tvecs0, float))
+                      np.asarray(tvecs0, float), warp0)
     if method == "auto":
         method = "schur"
     if method == "trf":
@@ -507,25 +540,27 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
     return RefineResult(params=params, rvecs=rv.copy(), tvecs=tv.copy(), x=x, cost=cost,
                         residuals=res, status=int(status), message=str(message), nit=int(nit),
                         nfev=int(nfev), njev=int(njev), success=status > 0, method=method,
-                        free=problem.free.copy(), lens=lens,
+                        free=problem.free.copy(), lens=lens, warp=problem.warp_of(x),
                         blocks=getattr(problem, "final_blocks", None) if loss == "linear"
                         else None)
 
 
-def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float):
+def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float,
+                      warp: BoardWarp | None = None):
     """Covariance of the estimate, σ² (JᵀJ)⁻¹, by blocks (Schur complement).
 
     Returns
     -------
     cov_intr : array, shape (m, m)
-        Covariance of the free intrinsics.
+        Covariance of the shared parameters: the free intrinsics, then the board warp when
+        it was estimated (pass its ``warp`` when ``result.blocks`` is None).
     std_pose : array, shape (V, 6)
         1σ of each view's (rvec, tvec).
     """
     if result.blocks is not None:
         A, B, C = result.blocks
     else:
-        problem = BundleProblem(obs, result.params, result.free, lens=result.lens)
+        problem = BundleProblem(obs, result.params, result.free, lens=result.lens, warp=warp)
         _, A, B, C, _, _ = problem.normal_blocks(result.x)
     return arrowhead_covariance(A, B, C, sigma2)
 

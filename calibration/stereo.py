@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .board_warp import WARP_NAMES, BoardWarp, WarpEstimate, warp_estimate, warp_start
 from .calibrate import (
     CalibrationResult,
     calibrate_camera,
@@ -73,12 +74,12 @@ def average_rotation(R: np.ndarray, iterations: int = 20) -> np.ndarray:
 class StereoProblem:
     """Residuals and Jacobian of the joint stereo refinement.
 
-    Parameter vector: ``[left free intrinsics, right free intrinsics, rvec_rl, T_rl,
-    rvec_0, tvec_0, …]``; both cameras carry the same ``lens``.
+    Parameter vector: ``[left free intrinsics, right free intrinsics, board warp (with
+    ``warp``), rvec_rl, T_rl, rvec_0, tvec_0, …]``; both cameras carry the same ``lens``.
     """
 
     def __init__(self, obs_l: Observations, uv_r: np.ndarray, params_l, params_r, free_l,
-                 free_r, lens: str = "k1k2p1p2"):
+                 free_r, lens: str = "k1k2p1p2", warp: BoardWarp | None = None):
         self.lens = lens
         self.obs = obs_l
         self.uv_r = uv_r
@@ -88,12 +89,15 @@ class StereoProblem:
         self.free_r = np.asarray(free_r, bool)
         self.ml = int(self.free_l.sum())
         self.mr = int(self.free_r.sum())
-        self.m = self.ml + self.mr + 6
+        self.warp = warp
+        self.nw = 0 if warp is None else warp.n
+        self.m = self.ml + self.mr + self.nw + 6
         self.V = obs_l.n_views
         self.loss = "linear"
 
-    def pack(self, pl, pr, r_rl, t_rl, rvecs, tvecs):
-        return np.concatenate([pl[self.free_l], pr[self.free_r], r_rl, t_rl,
+    def pack(self, pl, pr, r_rl, t_rl, rvecs, tvecs, warp=None):
+        c = np.zeros(self.nw) if warp is None else np.asarray(warp, float)[: self.nw]
+        return np.concatenate([pl[self.free_l], pr[self.free_r], c, r_rl, t_rl,
                                np.concatenate([rvecs, tvecs], axis=1).reshape(-1)])
 
     def unpack(self, x):
@@ -101,10 +105,20 @@ class StereoProblem:
         pr = self.params_r0.copy()
         pl[self.free_l] = x[: self.ml]
         pr[self.free_r] = x[self.ml: self.ml + self.mr]
-        k = self.ml + self.mr
+        k = self.ml + self.mr + self.nw
         r_rl, t_rl = x[k: k + 3], x[k + 3: k + 6]
         poses = x[self.m:].reshape(self.V, 6)
         return pl, pr, r_rl, t_rl, poses[:, :3], poses[:, 3:]
+
+    def warp_of(self, x) -> np.ndarray | None:
+        """The board warp's coefficients in ``x`` (None without a warp)."""
+        k = self.ml + self.mr
+        return None if self.warp is None else x[k:k + self.nw].copy()
+
+    def board_points(self, x) -> np.ndarray:
+        """The board points (V, N, 3) at ``x``: warped when the warp is estimated."""
+        return self.obs.X if self.warp is None else self.warp.points(self.obs.X,
+                                                                      self.warp_of(x))
 
     def _right_poses(self, r_rl, t_rl, rvecs, tvecs):
         R_rl = rotation_from_rvec(r_rl)
@@ -115,9 +129,10 @@ class StereoProblem:
     def residual_grids(self, x):
         """Observed minus modelled pixels of both cameras, each (V, N, 2)."""
         pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
-        uv_l, _ = project_views(pl, rv, tv, self.obs.X, lens=self.lens)
+        X = self.board_points(x)
+        uv_l, _ = project_views(pl, rv, tv, X, lens=self.lens)
         _, _, rv_r, tv_r = self._right_poses(r_rl, t_rl, rv, tv)
-        uv_r, _ = project_views(pr, rv_r, tv_r, self.obs.X, lens=self.lens)
+        uv_r, _ = project_views(pr, rv_r, tv_r, X, lens=self.lens)
         return self.obs.uv - uv_l, self.uv_r - uv_r
 
     def cost(self, x) -> float:
@@ -127,7 +142,7 @@ class StereoProblem:
 
     def normal_blocks(self, x):
         pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
-        X = self.obs.X
+        X = self.board_points(x)
         V, N = X.shape[:2]
         w = self.obs.mask[..., None].astype(float)
         uv_l, Ji_l, Jp_l, _ = project_views(pl, rv, tv, X, jacobian=True, lens=self.lens)
@@ -143,14 +158,18 @@ class StereoProblem:
         X_rot = np.einsum("vij,vnj->vni", R_lb, X)
         dXl_drlb = -skew_matrix(X_rot) @ left_jacobian_so3(rv)[:, None]  # (V, N, 3, 3)
         J_rlb = J_tlb @ dXl_drlb
-        ml, mr = self.ml, self.mr
+        ml, mr, nw = self.ml, self.mr, self.nw
         g = self.m
+        k = ml + mr + nw  # the extrinsics' first column
         J = np.zeros((V, N, 4, g + 6))
         J[:, :, :2, :ml] = Ji_l[..., self.free_l]
         J[:, :, :2, g:] = Jp_l
         J[:, :, 2:, ml:ml + mr] = Ji_r[..., self.free_r]
-        J[:, :, 2:, ml + mr:ml + mr + 3] = J_rrl
-        J[:, :, 2:, ml + mr + 3:g] = J_trl
+        if self.warp is not None:  # the board's normal: R_lb e_z in the left camera
+            J[:, :, :2, ml + mr:k] = self.warp.point_columns(Jp_l[..., 3:], R_lb)
+            J[:, :, 2:, ml + mr:k] = self.warp.point_columns(J_tlb, R_lb)
+        J[:, :, 2:, k:k + 3] = J_rrl
+        J[:, :, 2:, k + 3:g] = J_trl
         J[:, :, 2:, g:g + 3] = J_rlb
         J[:, :, 2:, g + 3:] = J_tlb
         J *= w[..., None]
@@ -202,6 +221,10 @@ class StereoCalibrationResult:
         parameters of ``covariance_names``, B (V, m, 6) and C (V, 6, 6) over the board poses
         ``T_left_board``; ``sigma² (JᵀJ)⁻¹`` is the covariance of every parameter
         (:mod:`calibration.projection_uncertainty`).
+    board_warp : WarpEstimate or None
+        The board's deviation from a plane, shared by both cameras' views
+        (:mod:`calibration.board_warp`; its parameters are ``warp.x``, ``warp.y`` of
+        ``covariance_names``); None when the board was held flat.
     """
 
     left: CameraModel
@@ -237,14 +260,16 @@ class StereoCalibrationResult:
     covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     covariance_names: tuple = ()
     normal_blocks: tuple | None = None
+    board_warp: WarpEstimate | None = None
 
     @property
     def rvec(self) -> np.ndarray:
         return rvec_from_rotation(self.R)
 
-    def summary(self, views: bool = True) -> str:
+    def summary(self, views: bool = True, board_unit: tuple = (1.0, "board units")) -> str:
         """A readable table of the result; ``views=False`` leaves out the worst views by
-        index (for a caller that names its frames)."""
+        index (for a caller that names its frames); ``board_unit`` (scale, name) is the
+        unit of the board warp (``(1000, "mm")`` for a board in metres)."""
         lines = [f"stereo ({self.model}): {len(self.rvecs)} views, rms {self.rms:.4f} px "
                  f"(left {self.rms_left:.4f}, right {self.rms_right:.4f}), {self.nit} "
                  f"iterations — {self.message}",
@@ -265,6 +290,8 @@ class StereoCalibrationResult:
         e = self.epipolar
         lines.append(f"epipolar distance: mean {e['mean']:.4f} px, rms {e['rms']:.4f}, "
                      f"max {e['max']:.4f}")
+        if self.board_warp is not None:
+            lines.append(self.board_warp.line(*board_unit))
         if not views:
             return "\n".join(lines)
         worst = np.argsort(self.per_view_rms.max(axis=1))[::-1][:3]
@@ -314,7 +341,8 @@ def _check_boards_in_front(rvecs, tvecs, R, T, obs: Observations) -> None:
 
 def calibrate_stereo(object_points, left_points, right_points, image_size,
                      model: str = "mao2004", right_image_size=None, loss: str = "linear",
-                     f_scale: float = 1.0, lens: str = "k1k2p1p2") -> StereoCalibrationResult:
+                     f_scale: float = 1.0, lens: str = "k1k2p1p2",
+                     flat_board: bool = False) -> StereoCalibrationResult:
     """Calibrate a stereo rig from views of a planar target seen by both cameras.
 
     Parameters
@@ -331,6 +359,9 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         from the joint refinement in both images).
     lens : {"k1k2p1p2", "k1k2p1p2k3", "rational", "fisheye"}
         The distortion model of both cameras (:data:`calibration.camera.LENSES`).
+    flat_board : bool
+        Hold the board flat; by default its warp (:mod:`calibration.board_warp`) is
+        estimated with everything else, one warp for the views of both cameras.
 
     Returns
     -------
@@ -351,9 +382,9 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     objs, lefts, size_l = validated_views(object_points, left_points, image_size, model, 3)
     _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens)
+                              lens=lens, flat_board=flat_board)
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens)
+                              lens=lens, flat_board=flat_board)
 
     R0, T0 = _initial_extrinsics(mono_l, mono_r)
 
@@ -363,10 +394,12 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         obs.mask[rej.view, rej.index] = False
     free_l = free_parameters(model, lens)
     free_r = free_parameters(model, lens)
+    warp = None if flat_board else BoardWarp.of(obs.X, obs.mask)
     problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
-                            free_r, lens)
+                            free_r, lens, warp=warp)
     x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,
-                      mono_l.rvecs, mono_l.tvecs)
+                      mono_l.rvecs, mono_l.tvecs,
+                      warp_start(mono_l.board_warp, mono_r.board_warp))
     x, nit, nfev, njev, status, message = solve_schur(problem, x0)
     if not np.all(np.isfinite(x)):
         raise ConvergenceError("the stereo refinement diverged to non-finite parameters")
@@ -407,7 +440,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         std_tvecs=std_pose[:, 3:], sigma=sigma, mono_left=mono_l, mono_right=mono_r, R0=R0,
         T0=T0, model=model, nit=nit, nfev=nfev, status=status, message=message,
         elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names),
-        normal_blocks=problem.final_blocks)
+        normal_blocks=problem.final_blocks,
+        board_warp=warp_estimate(warp, problem.warp_of(x), cov, problem.ml + problem.mr))
 
 
 def _initial_extrinsics(mono_l, mono_r) -> tuple[np.ndarray, np.ndarray]:
@@ -425,7 +459,8 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     """``(σ, covariance, pose 1σ (V, 6), 1σ by name, covariance names)`` at the optimum.
 
     σ² = 2·cost / (4n − (m + 6V)) over the ``n`` corners seen in both images; the covariance
-    σ²(JᵀJ)⁻¹ of the free intrinsics of both cameras, then rvec and T of ``T_right_left``.
+    σ²(JᵀJ)⁻¹ of the free intrinsics of both cameras, the board warp (when estimated), then
+    rvec and T of ``T_right_left``.
     """
     dof = max(4 * n - (problem.m + 6 * problem.V), 1)
     sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
@@ -435,6 +470,7 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     lens_names = intrinsic_names(lens)
     names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]
              + [f"right.{k}" for k, f in zip(lens_names, free_r, strict=True) if f]
+             + list(WARP_NAMES[: problem.nw])
              + ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"])
     std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in lens_names}
     std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})

@@ -25,8 +25,10 @@ from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import camera_halves, halves_line
 from rig.report.data import view_label
 from rig.rig_report import (
+    BOARD_UNIT,
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
+    board_warp_dict,
     loss_meta,
     rejected_corner_list,
     rejection_lines,
@@ -75,7 +77,7 @@ class CameraCalibration:
         return "\n".join(
             ["detection: " + self.detections.summary()]
             + ([] if self.lens_selection is None else [self.lens_selection.table()])
-            + [r.summary(views=False),
+            + [r.summary(views=False, board_unit=BOARD_UNIT),
                "worst frames (rms px): " + ", ".join(  # numbered as the report's chart
                    f"{view_label(self.detections.views[v].frame, names[v])} "
                    f"({r.per_view_rms[v]:.3f})" for v in worst)]
@@ -90,7 +92,8 @@ def camera_uncertainty_dict(result: CalibrationResult) -> dict:
             "covariance_names": list(result.free_names),
             "covariance": np.asarray(result.covariance).tolist(),
             "sigma_px": float(result.sigma), "rms_px": float(result.rms),
-            "per_view_rms_px": [float(v) for v in result.per_view_rms]}
+            "per_view_rms_px": [float(v) for v in result.per_view_rms],
+            "board_warp": board_warp_dict(result.board_warp)}
 
 
 def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str = "mao2004",
@@ -98,7 +101,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
                             workers: int | None = None, cache: bool = True,
                             lens: str = "k1k2p1p2", halves: bool = True,
-                            left_out=None) -> CameraCalibration:
+                            left_out=None, flat_board: bool = False) -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -124,6 +127,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         (:mod:`rig.quality.halves`; ``meta["halves"]``, a line of the summary).
     left_out : rig.io.sizes.LeftOut, optional
         Frames left out (``--exclude``, ``--skip-odd-sizes``), listed among the rejected.
+    flat_board : bool
+        Hold the board flat (default: estimate its warp, :mod:`calibration.board_warp`; in
+        mm in ``uncertainty["board_warp"]`` and the summary).
 
     Returns
     -------
@@ -157,7 +163,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     try:
         res = calibrate_camera([v.object_points for v in views], [v.corners for v in views],
                                det.image_size, model=model, loss=loss, f_scale=f_scale,
-                               lens=lens)
+                               lens=lens, flat_board=flat_board)
     except CalibrationError as exc:
         where = (f" (view {exc.view} is {views[exc.view].name}: look at it and calibrate "
                  "without it)" if getattr(exc, "view", None) is not None else "")
@@ -185,7 +191,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         meta["halves"] = camera_halves([v.object_points for v in views],
                                        [v.corners for v in views], det.image_size,
                                        model=model, loss=loss, f_scale=f_scale, lens=lens,
-                                       progress=progress, path=str(images))
+                                       progress=progress, path=str(images),
+                                       flat_board=flat_board)
     t3 = time.perf_counter()
     return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),
                              {"detection": t1 - t0,

@@ -46,6 +46,7 @@ from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import halves_line, stereo_halves
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
 from rig.rig_report import (
+    BOARD_UNIT,
     DEFAULT_F_SCALE,
     DEFAULT_LOSS,
     loss_meta,
@@ -101,7 +102,7 @@ class RigCalibration:
         prescreened = self.rig.meta.get("prescreen")
         return "\n".join(["detection: " + self.detections.summary()]
                          + ([prescreened] if prescreened else []) + selection + [
-            s.summary(views=False),
+            s.summary(views=False, board_unit=BOARD_UNIT),
             "worst frames (rms left/right px): " + ", ".join(
                 f"#{views[v].frame} {views[v].names[0]} "
                 f"({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f})" for v in worst),
@@ -120,7 +121,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
                   prescreen="auto", rectification=None, halves: bool = True,
-                  left_out=None, prescreen_above: int | None = None) -> RigCalibration:
+                  left_out=None, prescreen_above: int | None = None,
+                  flat_board: bool = False) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -176,6 +178,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     rectification : rig.stereo.rectify.RectificationChoice, optional
         The rectification the rig's files carry and its corners are checked in (default:
         a pinhole up to 120°, lat-long beyond, at the original focal length).
+    flat_board : bool
+        Hold the board flat (default: estimate its warp, :mod:`calibration.board_warp`;
+        in mm in ``rig.uncertainty["board_warp"]`` and the summary).
 
     Returns
     -------
@@ -201,11 +206,11 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                               loss=loss, f_scale=f_scale)
         lens = selection.lens
     t_sel = time.perf_counter()
+    opts = dict(model=model, loss=loss, f_scale=f_scale, lens=lens, flat_board=flat_board)
     try:
         stereo = calibrate_stereo([v.object_points for v in det.views],
                                   [v.left for v in det.views], [v.right for v in det.views],
-                                  det.image_size_left, model=model, right_image_size=size_r,
-                                  loss=loss, f_scale=f_scale, lens=lens)
+                                  det.image_size_left, right_image_size=size_r, **opts)
     except CalibrationError as exc:
         raise calibration_failure(exc, det, model, lens) from exc
     t2 = time.perf_counter()
@@ -244,7 +249,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["halves"] = stereo_halves(
             [v.object_points for v in det.views], [v.left for v in det.views],
             [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
-            model=model, loss=loss, f_scale=f_scale, lens=lens, progress=progress)
+            **opts, progress=progress)
     t_halves = meta.get("halves", {}).get("seconds", 0.0)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(

@@ -10,8 +10,11 @@ import numpy as np
 
 from calibration import StereoCalibrationResult
 
-__all__ = ["DEFAULT_F_SCALE", "DEFAULT_LOSS", "baseline_std", "loss_meta",
-           "rejected_corner_list", "rejection_lines", "uncertainty_dict"]
+__all__ = ["BOARD_UNIT", "DEFAULT_F_SCALE", "DEFAULT_LOSS", "baseline_std", "board_warp_dict",
+           "loss_meta", "rejected_corner_list", "rejection_lines", "uncertainty_dict"]
+
+#: The project's boards are in metres; their warp is reported in mm: (scale, unit).
+BOARD_UNIT = (1000.0, "mm")
 
 
 #: The default loss of ``rig calibrate`` and its inlier scale (px), chosen by measurement
@@ -20,6 +23,12 @@ __all__ = ["DEFAULT_F_SCALE", "DEFAULT_LOSS", "baseline_std", "loss_meta",
 #: threshold of :func:`calibration.calibrate_camera` is then max(5 σ_robust, 3 px).
 DEFAULT_LOSS = "huber"
 DEFAULT_F_SCALE = 1.0
+
+
+def board_warp_dict(warp) -> dict | None:
+    """A calibration's board warp (:class:`calibration.board_warp.WarpEstimate`) for its
+    JSON file, in mm; None when the board was held flat (``--flat-board``)."""
+    return None if warp is None else warp.to_dict(*BOARD_UNIT)
 
 
 def loss_meta(loss: str, f_scale: float) -> dict:
@@ -78,6 +87,7 @@ def uncertainty_dict(stereo: StereoCalibrationResult) -> dict:
         "sigma_px": stereo.sigma,
         "rms_px": {"left": stereo.rms_left, "right": stereo.rms_right, "both": stereo.rms},
         "epipolar_px": stereo.epipolar,
+        "board_warp": board_warp_dict(stereo.board_warp),
     }
 
 

@@ -75,14 +75,21 @@ def check_recording_path(path) -> None:
 
 
 def loss_options(args) -> dict:
-    """``loss`` and ``f_scale`` as given (the pipeline's robust defaults otherwise)."""
-    return {k: v for k, v in (("loss", args.loss), ("f_scale", args.f_scale)) if v is not None}
+    """``loss`` and ``f_scale`` as given (the pipeline's robust defaults otherwise), and
+    ``flat_board``."""
+    return {k: v for k, v in (("loss", args.loss), ("f_scale", args.f_scale),
+                              ("flat_board", getattr(args, "flat_board", False)))
+            if v is not None}
 
 
 def add_loss_options(parser, default: str = "huber") -> None:
-    """``--loss`` and ``--f-scale`` (read back by :func:`loss_options`)."""
+    """The solve's options ``--loss``, ``--f-scale`` and ``--flat-board`` (read back by
+    :func:`loss_options`)."""
     parser.add_argument("--loss", choices=["linear", "huber", "soft_l1", "cauchy", "arctan"],
                         help=f"stage-2 loss (default {default}: robust, outlier corners "
                         "rejected and listed; linear turns it off)")
     parser.add_argument("--f-scale", type=numbers.loss_scale,
                         help="robust loss inlier scale (px, default 1)")
+    parser.add_argument("--flat-board", action="store_true",
+                        help="hold the board flat (default: estimate its warp, mrcal's "
+                        "two-parameter paraboloid, reported in mm with its 1σ)")

@@ -14,7 +14,8 @@ were.  They are written under ``uncertainty.projection`` of ``camera.json``
     camera's for a rig; board units).
 ``normal``
     ``names`` (the shared parameters: the free intrinsics, ``left.fx`` … ``rvec.x`` …
-    ``T.z`` for a rig), ``A`` (m × m), ``B`` (V × m × 6), ``C`` (V × 6 × 6): JᵀJ of the
+    ``T.z`` for a rig, and ``warp.x``, ``warp.y`` of the board warp), ``A`` (m × m),
+    ``B`` (V × m × 6), ``C`` (V × 6 × 6): JᵀJ of the
     refinement at the optimum for unit noise by blocks, so that ``σ² (JᵀJ)⁻¹`` is the
     covariance of every parameter, poses included, cross terms included
     (:mod:`calibration.projection_uncertainty`).  Normal blocks rather than the covariance:
@@ -77,8 +78,9 @@ def camera_projection_fields(result, board_points) -> dict:
     board_points : list of arrays, shape (N_i, 3)
         The board points of each view, in the order of ``result.rvecs``.
     """
-    return _fields(result.sigma, result.rvecs, result.tvecs, result.free_names,
-                   result.normal_blocks, board_points)
+    return _fields(result.sigma, result.rvecs, result.tvecs,
+                   getattr(result, "shared_names", result.free_names), result.normal_blocks,
+                   board_points)
 
 
 def stereo_projection_fields(stereo, board_points) -> dict:
@@ -183,7 +185,7 @@ def camera_covariance_from_doc(doc: dict, path, camera: CameraModel, side: str |
     names = f["names"]
     prefix = "" if side is None else side + "."
     unknown = [n for n in names if n.split(".")[-1] not in intrinsic_names(camera.lens)
-               and n.split(".")[0] not in ("rvec", "T")]
+               and n.split(".")[0] not in ("rvec", "T", "warp")]
     if unknown:
         raise RigFileError(f"{path}: uncertainty.{FIELDS_KEY}.normal.names has {unknown[0]!r}, "
                            f"not a parameter of lens {camera.lens!r}; calibrate again", path,

@@ -155,7 +155,7 @@ def _solve_halves(solve, n: int, what: str, progress: bool):
 
 def camera_halves(object_points, image_points, image_size, *, model: str = "mao2004",
                   loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2",
-                  progress: bool = False, path="camera.json") -> dict:
+                  progress: bool = False, path="camera.json", flat_board: bool = False) -> dict:
     """The halves of one camera's calibration (see the module).
 
     Parameters
@@ -163,7 +163,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     object_points, image_points : lists of arrays, shapes (N_i, 3), (N_i, 2)
         The calibration's views, in its order.
     image_size : (int, int)
-    model, loss, f_scale, lens
+    model, loss, f_scale, lens, flat_board
         The calibration's options (:func:`calibration.calibrate_camera`).
     progress : bool
         Say on stderr that the halves are being solved.
@@ -185,7 +185,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     halves, err = _solve_halves(
         lambda sl: calibrate_camera(list(object_points[sl]), list(image_points[sl]),
                                     image_size, model=model, loss=loss, f_scale=f_scale,
-                                    lens=lens), n, "views", progress)
+                                    lens=lens, flat_board=flat_board), n, "views", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _camera_values, object_points, path, t0, lens)
@@ -194,7 +194,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
 def stereo_halves(object_points, left_points, right_points, image_size, *,
                   right_image_size=None, model: str = "mao2004", loss: str = "linear",
                   f_scale: float = 1.0, lens: str = "k1k2p1p2", progress: bool = False,
-                  path="rig.json") -> dict:
+                  path="rig.json", flat_board: bool = False) -> dict:
     """The halves of a rig's calibration (see the module): z over both cameras' intrinsics
     and ``T``, the projection difference of each camera.
 
@@ -210,7 +210,8 @@ def stereo_halves(object_points, left_points, right_points, image_size, *,
         lambda sl: calibrate_stereo(list(object_points[sl]), list(left_points[sl]),
                                     list(right_points[sl]), image_size, model=model,
                                     right_image_size=right_image_size, loss=loss,
-                                    f_scale=f_scale, lens=lens), n, "frame pairs", progress)
+                                    f_scale=f_scale, lens=lens, flat_board=flat_board), n,
+        "frame pairs", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _stereo_values, object_points, path, t0, lens)
