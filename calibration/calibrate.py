@@ -461,7 +461,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
         res.blocks = BundleProblem(obs, res.params, res.free, lens=lens,
                                    warp=warp).normal_blocks(res.x)[1:4]
-    cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0, warp)
+    cov_unit, std_pose_unit = _unit_covariance(obs, res, warp)
     _check_focal_determined(cov_unit, res.params)
     cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
     board_warp = warp_estimate(warp, res.warp, cov, m)
@@ -483,6 +483,34 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
         board_warp=board_warp, **st)
+
+
+#: Most parameters for which :func:`_unit_covariance` falls back to the dense Jacobian's QR.
+DENSE_COVARIANCE_MAX = 2000
+
+
+def _unit_covariance(obs: Observations, res: RefineResult, warp: BoardWarp | None):
+    """``(JᵀJ)⁻¹`` of the shared parameters and each pose's 1σ at unit noise.
+
+    By the Schur complement of the normal blocks; where that comes out with a variance ≤ 0
+    (JᵀJ singular to its last digits: the rational lens at an optimum where a root of its
+    denominator cancels one of its numerator), from the QR of the column-scaled Jacobian
+    instead, which keeps twice the digits (its condition number is JᵀJ's square root).
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        cov, std_pose = covariance_blocks(obs, res, 1.0, warp)
+    n = len(cov) + 6 * obs.n_views
+    if (np.all(np.diag(cov) > 0) and np.all(np.isfinite(cov))) or n > DENSE_COVARIANCE_MAX:
+        return cov, std_pose
+    J = BundleProblem(obs, res.params, res.free, lens=res.lens, warp=warp).dense_jacobian(res.x)
+    d = np.maximum(np.linalg.norm(J, axis=0), 1e-300)
+    try:
+        R_inv = np.linalg.inv(np.linalg.qr(J / d, mode="r"))
+    except np.linalg.LinAlgError:
+        return cov, std_pose
+    full = (R_inv @ R_inv.T) / np.outer(d, d)
+    m = len(cov)
+    return full[:m, :m], np.sqrt(np.maximum(np.diag(full)[m:], 0.0)).reshape(-1, 6)
 
 
 def _check_options(loss: str, f_scale, lens: str) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from calibration import LENSES, CameraModel, calibrate_camera, calibrate_stereo, intrinsic_names
+from calibration.board_warp import BoardWarp
 from calibration.calibrate import free_parameters
 from calibration.camera import LENS_DISTORTION_NAMES, project_views
 from calibration.errors import InvalidInputError
@@ -171,7 +172,7 @@ def test_fisheye_matches_opencv_fisheye_calibrate():
     """On the same noisy points, cv2.fisheye.calibrate reaches the same optimum."""
     cam = LENS_CAMERAS["fisheye"]
     obj, img, *_ = simulate_views(cam, 12, 0.3, np.random.default_rng(22))
-    res = calibrate_camera(obj, img, SIZE, lens="fisheye")
+    res = calibrate_camera(obj, img, SIZE, lens="fisheye", flat_board=True)
     # stage 1 started from the equidistant ideal: its coefficients are 0
     assert not np.any(res.stage1.dist)
     flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
@@ -185,11 +186,14 @@ def test_fisheye_matches_opencv_fisheye_calibrate():
 
 
 def _crlb(camera: CameraModel, obj, rvecs, tvecs, free) -> np.ndarray:
-    """σ = 1 Cramér–Rao bound of the free intrinsics, (JᵀJ)⁻¹ at the truth."""
+    """σ = 1 Cramér–Rao bound of the free intrinsics, (JᵀJ)⁻¹ at the truth (a flat board),
+    the board warp estimated with them as ``calibrate_camera`` does by default."""
     obs = Observations.from_lists(obj, [np.zeros((len(X), 2)) for X in obj])
-    problem = BundleProblem(obs, camera.params, free, lens=camera.lens)
+    problem = BundleProblem(obs, camera.params, free, lens=camera.lens,
+                            warp=BoardWarp.of(obs.X, obs.mask))
     _, A, B, C, _, _ = problem.normal_blocks(problem.pack(camera.params, rvecs, tvecs))
-    return arrowhead_covariance(A, B, C, 1.0)[0]
+    m = int(free.sum())
+    return arrowhead_covariance(A, B, C, 1.0)[0][:m, :m]
 
 
 @pytest.mark.parametrize("lens", ["k1k2p1p2", "k1k2p1p2k3", "rational"])
