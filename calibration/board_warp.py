@@ -30,7 +30,25 @@ import numpy as np
 #: Names of the warp's two parameters in a bundle's shared block (after the intrinsics).
 WARP_NAMES = ("warp.x", "warp.y")
 
-__all__ = ["BoardWarp", "WARP_NAMES", "WarpEstimate", "warp_start"]
+__all__ = ["BoardWarp", "WARP_NAMES", "WarpEstimate", "board_extent", "warp_basis",
+           "warp_start"]
+
+
+def board_extent(xy: np.ndarray) -> np.ndarray:
+    """``x_min, x_max, y_min, y_max`` (4,) of board points ``xy`` (N, ≥ 2)."""
+    xy = np.asarray(xy, float).reshape(-1, np.shape(xy)[-1])[:, :2]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    return np.array([lo[0], hi[0], lo[1], hi[1]])
+
+
+def warp_basis(xy: np.ndarray, extent: np.ndarray) -> np.ndarray:
+    """``(1 − x̂², 1 − ŷ²)`` (…, 2) of board points ``xy`` (…, ≥ 2) normalised over
+    ``extent`` (:func:`board_extent`); 0 along an axis the extent does not span."""
+    lo, hi = np.asarray(extent)[[0, 2]], np.asarray(extent)[[1, 3]]
+    span = hi - lo
+    half = np.where(span > 0, 0.5 * span, 1.0)
+    xn = (np.asarray(xy)[..., :2] - 0.5 * (lo + hi)) / half
+    return np.where(span > 0, 1.0 - xn * xn, 0.0)
 
 
 @dataclass
@@ -57,13 +75,8 @@ class BoardWarp:
         A board whose points span no length along an axis (a single row) gets a zero basis
         there: that coefficient is not observable and the caller should not free it.
         """
-        pts = X[mask][:, :2] if mask.any() else X.reshape(-1, 3)[:, :2]
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        span = hi - lo
-        half = np.where(span > 0, 0.5 * span, 1.0)
-        xn = (X[..., :2] - 0.5 * (lo + hi)) / half
-        basis = np.where(span > 0, 1.0 - xn * xn, 0.0)
-        return cls(np.array([lo[0], hi[0], lo[1], hi[1]], float), basis)
+        extent = board_extent(X[mask] if mask.any() else X)
+        return cls(extent, warp_basis(X, extent))
 
     def height(self, c: np.ndarray) -> np.ndarray:
         """The warp's height z (V, N) at every point for coefficients ``c`` (2,)."""

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CalibrationError, CameraModel, calibrate_camera
+from calibration.board_warp import board_extent, warp_basis
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import OutputSet, atomic_write
 
@@ -81,8 +82,12 @@ def random_camera_board_poses(camera: CameraModel, X_board: np.ndarray, n_views:
 
 
 def simulate_views(camera: CameraModel, n_views: int, noise: float, rng: np.random.Generator,
-                   X_board: np.ndarray | None = None):
+                   X_board: np.ndarray | None = None, warp=None):
     """Noisy synthetic correspondences of ``n_views`` random views.
+
+    ``warp`` = ``(c_x, c_y)`` (board units) bends the true board as
+    :mod:`calibration.board_warp` models it (over the extent of ``X_board``); the object
+    points returned stay flat, as a user gives them.
 
     Returns
     -------
@@ -93,9 +98,12 @@ def simulate_views(camera: CameraModel, n_views: int, noise: float, rng: np.rand
     """
     X = chessboard_points() if X_board is None else X_board
     rvecs, tvecs = random_camera_board_poses(camera, X, n_views, rng)
+    X_true = X.copy()
+    if warp is not None:
+        X_true[:, 2] += warp_basis(X, board_extent(X)) @ np.asarray(warp, float)
     obj, img = [], []
     for rv, tv in zip(rvecs, tvecs, strict=True):
-        uv = camera.project_points(X, rv, tv)
+        uv = camera.project_points(X_true, rv, tv)
         obj.append(X.copy())
         img.append(uv + rng.normal(0.0, noise, uv.shape) if noise > 0 else uv)
     return obj, img, rvecs, tvecs

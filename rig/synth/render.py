@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from calibration.board_warp import board_extent, warp_basis
 from calibration.camera import CameraModel
 from calibration.lenses import (
     DISTORT_SCRATCH,
@@ -237,7 +238,8 @@ def _pose_matrix(T_cam_board) -> tuple[np.ndarray, np.ndarray]:
 def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = None,
                  supersample: int = 3, *, texture=None, background: float = BACKGROUND,
                  blur_sigma: float = 0.0, noise_sigma: float = 0.0,
-                 lighting: tuple[float, float] = (0.0, 0.0), rng=None) -> np.ndarray:
+                 lighting: tuple[float, float] = (0.0, 0.0), rng=None,
+                 warp=None) -> np.ndarray:
     """Render a board seen by a camera.
 
     Parameters
@@ -262,6 +264,9 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
         Multiplicative gradient: intensity × ``(1 + gu (u/W − ½) + gv (v/H − ½))``.
     rng : numpy Generator or int, optional
         For the noise.
+    warp : (float, float), optional
+        ``(c_x, c_y)`` (board units): the board bent as :mod:`calibration.board_warp`
+        models it, over the extent of its corners (needs ``board``).
 
     Returns
     -------
@@ -287,6 +292,9 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     inv = np.where(front, 1.0 / np.where(front, wz, 1.0), np.float32(np.nan))
     bx = (Hi[0, 0] * x + Hi[0, 1] * y + Hi[0, 2]) * inv
     by = (Hi[1, 0] * x + Hi[1, 1] * y + Hi[1, 2]) * inv
+    if warp is not None:
+        bx, by = _warped_hits(R, t, x, y, bx, by, warp,
+                              board_extent(parse_board(board).object_points()))
     xy = np.stack([bx.ravel(), by.ravel()], axis=-1)
     vals = np.asarray(texture(xy), dtype=np.float32).reshape(bx.shape)
     vals = np.where(np.isfinite(vals), vals, np.float32(background))
@@ -302,6 +310,21 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
         rng = np.random.default_rng(rng)
         img = img + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _warped_hits(R, t, x, y, bx, by, warp, extent, iterations: int = 5):
+    """Where the rays ``(x, y, 1)`` meet the warped board ``z = h(x_b, y_b)`` (board frame),
+    from their hits ``bx, by`` of its plane: fixed-point steps along each ray (each shrinks
+    the error by the board's slope times the ray's, ~0.02 for a millimetre on a 20 cm board).
+    """
+    o = -R.T @ t  # the camera centre in the board frame
+    d = [R[0, k] * x + R[1, k] * y + R[2, k] for k in range(3)]  # Rᵀ (x, y, 1)
+    c = np.asarray(warp, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(iterations):
+            s = (warp_basis(np.stack([bx, by], axis=-1), extent) @ c - o[2]) / d[2]
+            bx, by = o[0] + s * d[0], o[1] + s * d[1]
+    return bx.astype(np.float32), by.astype(np.float32)
 
 
 def render_stereo(rig: StereoRig, T_left_board, board: Board | str, **kwargs):
