@@ -31,7 +31,7 @@ import numpy as np
 WARP_NAMES = ("warp.x", "warp.y")
 
 __all__ = ["BoardWarp", "WARP_NAMES", "WarpEstimate", "board_extent", "warp_basis",
-           "warp_start"]
+           "warp_height", "warp_start"]
 
 
 def board_extent(xy: np.ndarray) -> np.ndarray:
@@ -41,14 +41,28 @@ def board_extent(xy: np.ndarray) -> np.ndarray:
     return np.array([lo[0], hi[0], lo[1], hi[1]])
 
 
+def _bump(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``1 − x̂²`` of coordinates ``x`` normalised from [lo, hi] to [−1, 1] (0 when the
+    interval is empty), in ``x``'s dtype."""
+    if not hi > lo:
+        return np.zeros_like(x)
+    xn = (x - x.dtype.type(0.5 * (lo + hi))) * x.dtype.type(2.0 / (hi - lo))
+    return 1 - xn * xn
+
+
 def warp_basis(xy: np.ndarray, extent: np.ndarray) -> np.ndarray:
     """``(1 − x̂², 1 − ŷ²)`` (…, 2) of board points ``xy`` (…, ≥ 2) normalised over
     ``extent`` (:func:`board_extent`); 0 along an axis the extent does not span."""
-    lo, hi = np.asarray(extent)[[0, 2]], np.asarray(extent)[[1, 3]]
-    span = hi - lo
-    half = np.where(span > 0, 0.5 * span, 1.0)
-    xn = (np.asarray(xy)[..., :2] - 0.5 * (lo + hi)) / half
-    return np.where(span > 0, 1.0 - xn * xn, 0.0)
+    xy = np.asarray(xy, float)
+    return np.stack([_bump(xy[..., 0], extent[0], extent[1]),
+                     _bump(xy[..., 1], extent[2], extent[3])], axis=-1)
+
+
+def warp_height(x: np.ndarray, y: np.ndarray, c, extent: np.ndarray) -> np.ndarray:
+    """The warp's height z at board coordinates ``x``, ``y`` (same shape, their dtype) for
+    coefficients ``c`` (2,) over ``extent``."""
+    return (x.dtype.type(c[0]) * _bump(x, extent[0], extent[1])
+            + y.dtype.type(c[1]) * _bump(y, extent[2], extent[3]))
 
 
 @dataclass

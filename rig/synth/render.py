@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from calibration.board_warp import board_extent, warp_basis
+from calibration.board_warp import board_extent, warp_height
 from calibration.camera import CameraModel
 from calibration.lenses import (
     DISTORT_SCRATCH,
@@ -312,19 +312,20 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def _warped_hits(R, t, x, y, bx, by, warp, extent, iterations: int = 5):
+def _warped_hits(R, t, x, y, bx, by, warp, extent, iterations: int = 3):
     """Where the rays ``(x, y, 1)`` meet the warped board ``z = h(x_b, y_b)`` (board frame),
     from their hits ``bx, by`` of its plane: fixed-point steps along each ray (each shrinks
     the error by the board's slope times the ray's, ~0.02 for a millimetre on a 20 cm board).
     """
-    o = -R.T @ t  # the camera centre in the board frame
-    d = [R[0, k] * x + R[1, k] * y + R[2, k] for k in range(3)]  # Rᵀ (x, y, 1)
-    c = np.asarray(warp, np.float32)
+    o = (-R.T @ t).astype(np.float32)  # the camera centre in the board frame
+    Rf = R.astype(np.float32)
+    d = [Rf[0, k] * x + Rf[1, k] * y + Rf[2, k] for k in range(3)]  # Rᵀ (x, y, 1)
     with np.errstate(divide="ignore", invalid="ignore"):
+        inv_dz = 1 / d[2]
         for _ in range(iterations):
-            s = (warp_basis(np.stack([bx, by], axis=-1), extent) @ c - o[2]) / d[2]
+            s = (warp_height(bx, by, warp, extent) - o[2]) * inv_dz
             bx, by = o[0] + s * d[0], o[1] + s * d[1]
-    return bx.astype(np.float32), by.astype(np.float32)
+    return bx, by
 
 
 def render_stereo(rig: StereoRig, T_left_board, board: Board | str, **kwargs):
