@@ -4,9 +4,10 @@ With :data:`MIN_VIEWS` views or more, a calibration is solved again on its even 
 (0, 2, 4 …) and on its odd views (1, 3, 5 …), with the same options (model, lens, loss).
 If the calibration's uncertainty is honest, the two halves agree within it:
 
-- each parameter by ``z = (a − b) / √(σa² + σb²)``: the intrinsics of every camera and, for a
-  rig, ``T`` (``T_right_left``'s translation); an honest σ gives ``|z| >`` :data:`Z_LIMIT`
-  about once in 370 parameters;
+- each parameter by ``z = (a − b) / √(σa² + σb²)``: the intrinsics of every camera, the board
+  warp's two coefficients (``warp.x``, ``warp.y``, when estimated) and, for a rig, ``T``
+  (``T_right_left``'s translation); an honest σ gives ``|z| >`` :data:`Z_LIMIT` about once
+  in 370 parameters;
 - the projections, by the halves' projection difference (:func:`rig.quality.compare.diff_map`,
   mrcal's ``projection_diff`` after the best-fitting motion) at the boards' median distance,
   over the region both halves' views cover, against the sum of the two halves' predicted
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CalibrationError, calibrate_camera, calibrate_stereo
+from calibration.board_warp import WARP_NAMES
 from calibration.camera import intrinsic_names
 from rig.quality.calibrations import result_cameras
 from rig.quality.compare import diff_map
@@ -54,16 +56,26 @@ def _skipped(n: int, what: str) -> dict:
     return {"skipped": f"{n} {what} (the halves need {MIN_VIEWS})"}
 
 
+def _warp_values(warp) -> dict[str, tuple[float, float]]:
+    """``warp.x``, ``warp.y``: (value, σ) of a board warp (none without one)."""
+    if warp is None:
+        return {}
+    return {n: (float(c), float(s)) for n, c, s in zip(WARP_NAMES, warp.coefficients, warp.std,
+                                                       strict=True)}
+
+
 def _camera_values(result) -> dict[str, tuple[float, float]]:
-    """``name: (value, σ)`` of one camera's free intrinsics."""
+    """``name: (value, σ)`` of one camera's free intrinsics and its board warp."""
     params = dict(zip(intrinsic_names(result.camera.lens), result.camera.params, strict=True))
-    return {n: (float(params[n]), float(result.std[n])) for n in result.free_names}
+    return {**{n: (float(params[n]), float(result.std[n])) for n in result.free_names},
+            **_warp_values(getattr(result, "board_warp", None))}
 
 
 def _stereo_values(stereo) -> dict[str, tuple[float, float]]:
-    """``name: (value, σ)`` of a rig's free intrinsics (``left.fx`` …) and ``T.x`` … ."""
+    """``name: (value, σ)`` of a rig's free intrinsics (``left.fx`` …), board warp and
+    ``T.x`` … ."""
     sig = np.sqrt(np.diag(np.asarray(stereo.covariance, float)))
-    out = {}
+    out = _warp_values(getattr(stereo, "board_warp", None))
     for n, s in zip(stereo.covariance_names, sig, strict=True):
         side, name = n.split(".")
         if side in ("left", "right"):
@@ -232,8 +244,8 @@ def _compared(halves, values, object_points, path, t0: float, lens: str) -> dict
 
 
 def _value(name: str, x: float) -> str:
-    # T in board units (metres): shown in mm; pixels and coefficients as they are
-    if name.startswith("T."):
+    # T and the warp in board units (metres): shown in mm; pixels and coefficients as they are
+    if name.startswith(("T.", "warp.")):
         return f"{1000 * x:.2f}"
     return f"{x:.2f}" if abs(x) >= 10 else f"{x:.4g}"
 
@@ -246,7 +258,7 @@ def halves_line(doc: dict | None) -> str | None:
     if "skipped" in doc:
         return f"halves: not checked: {doc['skipped']}"
     w = doc["worst"]
-    unit = " mm" if w and w["parameter"].startswith("T.") else ""
+    unit = " mm" if w and w["parameter"].startswith(("T.", "warp.")) else ""
     z = ("no shared parameter" if w is None else
          f"worst z {w['z']:+.1f} ({w['parameter']} {_value(w['parameter'], w['a'])} ± "
          f"{_value(w['parameter'], w['sigma_a'])} vs {_value(w['parameter'], w['b'])} ± "

@@ -34,7 +34,7 @@ def test_the_halves_of_a_correctly_modelled_camera_agree(seed):
     obj, img, _, _ = simulate_views(CAM, 16, 0.3, np.random.default_rng(seed))
     doc = camera_halves(obj, img, SIZE)
     assert doc["views"] == [8, 8]
-    assert set(doc["z"]) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"}
+    assert set(doc["z"]) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "warp.x", "warp.y"}
     assert max(abs(z) for z in doc["z"].values()) <= 3.0, doc["worst"]
     p = doc["projection"]["camera"]
     assert p["ratio_max"] <= 2.0 and 0 < p["max_px"] < 1.0
