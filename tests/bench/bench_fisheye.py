@@ -92,7 +92,9 @@ def main():
         obj, img = off_axis_views(CAMERA, rng, a.views, a.off_axis)
         img = [u + rng.normal(0, a.noise, u.shape) for u in img]
         try:
-            res = calibrate_camera(obj, img, CAMERA.image_size, lens="fisheye")
+            # the board held flat as OpenCV holds it: the same problem, the same optimum
+            res = calibrate_camera(obj, img, CAMERA.image_size, lens="fisheye",
+                                   flat_board=True)
             ours = (res.camera.fx, res.camera.dist[0], res.rms) if res.rms < 1.0 else None
         except CalibrationError as exc:
             print(f"trial {trial}: ours failed: {exc}")
