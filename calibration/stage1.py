@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from .camera import intrinsic_names, projection_rows
-from .errors import DegenerateConfigurationError
+from .errors import ConvergenceError, DegenerateConfigurationError
 from .homography import fit_homographies
 from .poses import nearest_rotation, rvec_from_rotation
 from .refine import Observations, refine
@@ -263,12 +263,35 @@ def initial_estimate(object_points, image_points, image_size, rule: CentreRule |
     # Initial values need not be polished to the last digit: stop at a 1e-6 relative
     # decrease of the cost.
     free = np.arange(len(params_lin)) < 4
+    if lens == "fisheye":
+        return _fisheye_refined(obs, sel, params_lin, rvecs, tvecs, masks, Hs)
     res = refine(obs.subset(sel, compact=True), params_lin, rvecs, tvecs, free,
                  method="schur", ftol=1e-6, lens=lens)
-    rvecs, tvecs = res.rvecs, res.tvecs
-    if lens == "fisheye":
-        rvecs, tvecs = _better_fisheye_poses(obs, res.params, rvecs, tvecs)
-    return Stage1Result(params_lin, res.params, rvecs, tvecs, masks, Hs, res.nit)
+    return Stage1Result(params_lin, res.params, res.rvecs, res.tvecs, masks, Hs, res.nit)
+
+
+def _fisheye_refined(obs: Observations, sel: np.ndarray, params_lin: np.ndarray,
+                     rvecs: np.ndarray, tvecs: np.ndarray, masks, Hs) -> Stage1Result:
+    """Eq. (15) for the fisheye: the equidistant ideal refined on the centre points or, where
+    that turns a board behind the camera, on all points, or else left at its start.
+
+    Boards far off-axis have few centre points each, near 90° off-axis for some, and a step
+    of the refinement on them was seen to carry such a board through 90° to behind the
+    camera (a 175° and a 190° lens, 5 views 55–89° off-axis, 1 of 20 trials); the
+    equidistant ideal holds over the whole image (the coefficients are small corrections),
+    so all points determine the same start better, and stage 2 reaches the optimum from
+    the unrefined start too.
+    """
+    free = np.arange(len(params_lin)) < 4
+    for subset in (obs.subset(sel, compact=True), obs):
+        try:
+            res = refine(subset, params_lin, rvecs, tvecs, free, method="schur", ftol=1e-6,
+                         lens="fisheye")
+        except ConvergenceError:
+            continue
+        rv, tv = _better_fisheye_poses(obs, res.params, res.rvecs, res.tvecs)
+        return Stage1Result(params_lin, res.params, rv, tv, masks, Hs, res.nit)
+    return Stage1Result(params_lin, params_lin.copy(), rvecs, tvecs, masks, Hs, 0)
 
 
 def poses_from_rays(X_board: np.ndarray, rays: np.ndarray, mask: np.ndarray):

@@ -257,11 +257,13 @@ def _plot(outputs: OutputSet, out_dir, rows, n_images, noises, noise_at_images,
 
 
 def off_axis_views(camera: CameraModel, rng: np.random.Generator, n_views: int,
-                   max_off_axis_deg: float = 75.0):
-    """Board points and their noiseless pixels in a wide camera, boards up to
-    ``max_off_axis_deg`` off-axis (centres uniform over that cone's disc of directions, at
-    0.15–0.35 m, each facing the camera then tilted by up to about 30°; a 10 × 7 board of
-    25 mm squares), every point in front of the camera and inside the image.
+                   max_off_axis_deg: float = 75.0, min_off_axis_deg: float = 0.0,
+                   distance: tuple[float, float] = (0.15, 0.35), tilt_deg: float = 30.0):
+    """Board points and their noiseless pixels in a wide camera, boards ``min_off_axis_deg``
+    to ``max_off_axis_deg`` off-axis (centres uniform over that ring of the disc of
+    directions, ``distance`` m away, each facing the camera then tilted by about
+    ``tilt_deg``; a 10 × 7 board of 25 mm squares), every point in front of the camera and
+    inside the image.
 
     Returns
     -------
@@ -272,16 +274,17 @@ def off_axis_views(camera: CameraModel, rng: np.random.Generator, n_views: int,
     w, h = camera.image_size
     obj, img = [], []
     while len(obj) < n_views:
-        theta = np.deg2rad(max_off_axis_deg) * np.sqrt(rng.uniform())  # uniform over the disc
+        lo, hi = (np.deg2rad(a) ** 2 for a in (min_off_axis_deg, max_off_axis_deg))
+        theta = np.sqrt(rng.uniform(lo, hi))  # uniform over the disc's ring
         phi = rng.uniform(0, 2 * np.pi)
         d = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
-        dist = rng.uniform(0.15, 0.35)
+        dist = rng.uniform(*distance)
         # the board faces the camera (its z axis along the ray), then tilts by up to 30°
         z = d
         x = np.cross([0.0, 1.0, 0.0], z)
         x /= np.linalg.norm(x)
         R_face = np.column_stack([x, np.cross(z, x), z])
-        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(30.0) / np.sqrt(3))
+        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(tilt_deg) / np.sqrt(3))
         R = R_face @ tilt
         X_cam = X_c @ R.T + d * dist
         if X_cam[:, 2].min() < 0.02:
