@@ -14,8 +14,25 @@ are counted apart: no start can be blamed there.  ``cv2.fisheye.calibrate``
 (``CALIB_RECOMPUTE_EXTRINSIC | CALIB_FIX_SKEW``) on the same points, converged when its fx
 is within 0.5 px of the truth-started optimum, for reference.
 
+Measured 2026-12-22 (load ~21 on 2 CPUs), ``--trials 40 --min-off-axis 55 --max-off-axis 89
+--views 3 6 --distance 0.5 1.2 --tilt 50`` (trials whose fx the truth-started refinement does
+not determine left out):
+
+====  ==========================  ===========  ==========================
+lens  ours, before the fallback   ours         cv2.fisheye.calibrate
+====  ==========================  ===========  ==========================
+160°  (20 trials: 19/19)          39/39        8/39
+175°  (20 trials: 17/18)          37/37        2/37
+190°  (20 trials: 17/18)          36/37        2/37
+====  ==========================  ===========  ==========================
+
+Before, trial 2 of 175° and 190° stopped with "the refinement put the board … behind the
+camera" in stage 1's refinement on the centre points; stage 1 now falls back to all points.
+The one miss left (190°, trial 28, 5 views) ends at a neighbouring minimum Δχ² = 1.5 above
+the truth-started one, fx 373.5 against 364.8 ± 13.8 px: the data barely tell them apart.
+
 Run: ``python tests/bench/bench_fisheye_start.py [--trials 40] [--min-off-axis 45]
-[--max-off-axis 88]``
+[--max-off-axis 88] [--views 5 8] [--distance 0.15 0.35] [--tilt 30] [--fov 160 175 190]``
 """
 
 from __future__ import annotations

@@ -52,7 +52,8 @@ def _from_truth(cam, obj, img):
 def test_boards_near_90_degrees_off_axis_reach_the_optimum(fov):
     """Seed 1002 (5 views): the centre points' refinement carried a board behind the camera
     (ConvergenceError) before stage 1 fell back to all points.  Measured over 40 seeds per
-    lens (the bench): every determined trial reaches the optimum."""
+    lens (the bench, 3–6 views): 160° 39/39, 175° 37/37, 190° 36/37 (the miss a neighbouring
+    minimum at Δχ² 1.5, fx 0.6σ away), cv2.fisheye 8, 2 and 2."""
     cam = _camera(fov)
     for seed in (1002, 1000, 1001, 1003):
         obj, img = _views(cam, seed)
