@@ -166,6 +166,12 @@ class WarpEstimate:
                                      / max(self.std[0] * self.std[1], 1e-300)),
                 "extent": [float(v) for v in self.extent]}
 
+    def bend(self, X: np.ndarray) -> np.ndarray:
+        """Board points ``X`` (N, 3) on the warped board (z moved by the warp)."""
+        Xw = np.array(X, dtype=float, copy=True)
+        Xw[:, 2] += warp_basis(Xw, self.extent) @ self.coefficients
+        return Xw
+
     def line(self, scale: float = 1.0, unit: str = "board units") -> str:
         """One summary line: both coefficients with their 1σ, and their significance."""
         c, s = scale * self.coefficients, scale * self.std

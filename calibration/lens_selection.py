@@ -256,8 +256,10 @@ def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list
         try:
             res = calibrate_camera([objs[i] for i in fit], [imgs[i] for i in fit], size,
                                    lens=lens, **options)
-            if test:
-                per_view[test] = heldout_poses(res.camera, [objs[i][scored[i]] for i in test],
+            if test:  # the held-out boards bent as the training views found the board
+                bend = res.board_warp.bend if res.board_warp is not None else np.asarray
+                per_view[test] = heldout_poses(res.camera,
+                                               [bend(objs[i][scored[i]]) for i in test],
                                                [imgs[i][scored[i]] for i in test])[2]
         except CalibrationError as exc:
             failed[k] = str(exc)
