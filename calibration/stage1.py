@@ -396,7 +396,9 @@ def _fisheye_start(obs: Observations, params: np.ndarray, rvecs: np.ndarray,
     grid = f0 * np.geomspace(*FISHEYE_FOCAL_RANGE, 25)
     k = int(np.argmin([cost(f)[0] for f in grid]))
     bracket = (grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)])
-    best = minimize_scalar(lambda f: cost(f)[0], bounds=bracket, method="bounded",
+    # a focal length that puts a board behind the camera costs inf; Brent's parabola through
+    # it would be inf − inf (NaN, and a RuntimeWarning): a huge finite cost instead
+    best = minimize_scalar(lambda f: min(cost(f)[0], 1e300), bounds=bracket, method="bounded",
                            options={"xatol": 1e-3 * bracket[0], "maxiter": 20})
     searched = cost(best.x)
     if rvecs is None:  # eq. (12) gave no focal lengths

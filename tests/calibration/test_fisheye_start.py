@@ -11,6 +11,8 @@ of boards this far off-axis the cost has such neighbouring minima: 175°, seed 1
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -62,3 +64,20 @@ def test_boards_near_90_degrees_off_axis_reach_the_optimum(fov):
         cost = 0.5 * r.rms**2 * r.n_points  # ½ Σ r², as refine's
         assert cost <= ref.cost + 0.5 * NOISE**2, (seed, cost, ref.cost)
         assert abs(r.camera.fx - ref.params[0]) < r.std["fx"], (seed, r.camera.fx, ref.params[0])
+
+
+def test_the_focal_search_has_no_nan_where_a_focal_length_puts_a_board_behind():
+    """A 160° lens, 7 views 40–89° off-axis (seed 1012): a focal length of the search turned
+    a board behind the camera (cost inf) and Brent's step through it was NaN, a
+    RuntimeWarning; the start must still reach
+    the optimum."""
+    cam = _camera(160.0)
+    rng = np.random.default_rng(1012)
+    n = int(rng.integers(4, 9))
+    obj, img = off_axis_views(cam, rng, n, 89.0, 40.0, (0.3, 0.8), 45.0)
+    img = [u + rng.normal(0, NOISE, u.shape) for u in img]
+    ref = _from_truth(cam, obj, img)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # scipy's too, not only ours
+        r = calibrate_camera(obj, img, SIZE, lens="fisheye", flat_board=True)
+    assert abs(r.camera.fx - ref.params[0]) < r.std["fx"]
