@@ -4,9 +4,10 @@ With :data:`MIN_VIEWS` views or more, a calibration is solved again on its even 
 (0, 2, 4 …) and on its odd views (1, 3, 5 …), with the same options (model, lens, loss).
 If the calibration's uncertainty is honest, the two halves agree within it:
 
-- each parameter by ``z = (a − b) / √(σa² + σb²)``: the intrinsics of every camera and, for a
-  rig, ``T`` (``T_right_left``'s translation); an honest σ gives ``|z| >`` :data:`Z_LIMIT`
-  about once in 370 parameters;
+- each parameter by ``z = (a − b) / √(σa² + σb²)``: the intrinsics of every camera, the board
+  warp's two coefficients (``warp.x``, ``warp.y``, when estimated) and, for a rig, ``T``
+  (``T_right_left``'s translation); an honest σ gives ``|z| >`` :data:`Z_LIMIT` about once
+  in 370 parameters;
 - the projections, by the halves' projection difference (:func:`rig.quality.compare.diff_map`,
   mrcal's ``projection_diff`` after the best-fitting motion) at the boards' median distance,
   over the region both halves' views cover, against the sum of the two halves' predicted
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CalibrationError, calibrate_camera, calibrate_stereo
+from calibration.board_warp import WARP_NAMES
 from calibration.camera import intrinsic_names
 from rig.quality.calibrations import result_cameras
 from rig.quality.compare import diff_map
@@ -54,16 +56,26 @@ def _skipped(n: int, what: str) -> dict:
     return {"skipped": f"{n} {what} (the halves need {MIN_VIEWS})"}
 
 
+def _warp_values(warp) -> dict[str, tuple[float, float]]:
+    """``warp.x``, ``warp.y``: (value, σ) of a board warp (none without one)."""
+    if warp is None:
+        return {}
+    return {n: (float(c), float(s)) for n, c, s in zip(WARP_NAMES, warp.coefficients, warp.std,
+                                                       strict=True)}
+
+
 def _camera_values(result) -> dict[str, tuple[float, float]]:
-    """``name: (value, σ)`` of one camera's free intrinsics."""
+    """``name: (value, σ)`` of one camera's free intrinsics and its board warp."""
     params = dict(zip(intrinsic_names(result.camera.lens), result.camera.params, strict=True))
-    return {n: (float(params[n]), float(result.std[n])) for n in result.free_names}
+    return {**{n: (float(params[n]), float(result.std[n])) for n in result.free_names},
+            **_warp_values(getattr(result, "board_warp", None))}
 
 
 def _stereo_values(stereo) -> dict[str, tuple[float, float]]:
-    """``name: (value, σ)`` of a rig's free intrinsics (``left.fx`` …) and ``T.x`` … ."""
+    """``name: (value, σ)`` of a rig's free intrinsics (``left.fx`` …), board warp and
+    ``T.x`` … ."""
     sig = np.sqrt(np.diag(np.asarray(stereo.covariance, float)))
-    out = {}
+    out = _warp_values(getattr(stereo, "board_warp", None))
     for n, s in zip(stereo.covariance_names, sig, strict=True):
         side, name = n.split(".")
         if side in ("left", "right"):
@@ -155,7 +167,7 @@ def _solve_halves(solve, n: int, what: str, progress: bool):
 
 def camera_halves(object_points, image_points, image_size, *, model: str = "mao2004",
                   loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2",
-                  progress: bool = False, path="camera.json") -> dict:
+                  progress: bool = False, path="camera.json", flat_board: bool = False) -> dict:
     """The halves of one camera's calibration (see the module).
 
     Parameters
@@ -163,7 +175,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     object_points, image_points : lists of arrays, shapes (N_i, 3), (N_i, 2)
         The calibration's views, in its order.
     image_size : (int, int)
-    model, loss, f_scale, lens
+    model, loss, f_scale, lens, flat_board
         The calibration's options (:func:`calibration.calibrate_camera`).
     progress : bool
         Say on stderr that the halves are being solved.
@@ -185,7 +197,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     halves, err = _solve_halves(
         lambda sl: calibrate_camera(list(object_points[sl]), list(image_points[sl]),
                                     image_size, model=model, loss=loss, f_scale=f_scale,
-                                    lens=lens), n, "views", progress)
+                                    lens=lens, flat_board=flat_board), n, "views", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _camera_values, object_points, path, t0, lens)
@@ -194,7 +206,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
 def stereo_halves(object_points, left_points, right_points, image_size, *,
                   right_image_size=None, model: str = "mao2004", loss: str = "linear",
                   f_scale: float = 1.0, lens: str = "k1k2p1p2", progress: bool = False,
-                  path="rig.json") -> dict:
+                  path="rig.json", flat_board: bool = False) -> dict:
     """The halves of a rig's calibration (see the module): z over both cameras' intrinsics
     and ``T``, the projection difference of each camera.
 
@@ -210,7 +222,8 @@ def stereo_halves(object_points, left_points, right_points, image_size, *,
         lambda sl: calibrate_stereo(list(object_points[sl]), list(left_points[sl]),
                                     list(right_points[sl]), image_size, model=model,
                                     right_image_size=right_image_size, loss=loss,
-                                    f_scale=f_scale, lens=lens), n, "frame pairs", progress)
+                                    f_scale=f_scale, lens=lens, flat_board=flat_board), n,
+        "frame pairs", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _stereo_values, object_points, path, t0, lens)
@@ -231,8 +244,8 @@ def _compared(halves, values, object_points, path, t0: float, lens: str) -> dict
 
 
 def _value(name: str, x: float) -> str:
-    # T in board units (metres): shown in mm; pixels and coefficients as they are
-    if name.startswith("T."):
+    # T and the warp in board units (metres): shown in mm; pixels and coefficients as they are
+    if name.startswith(("T.", "warp.")):
         return f"{1000 * x:.2f}"
     return f"{x:.2f}" if abs(x) >= 10 else f"{x:.4g}"
 
@@ -245,7 +258,7 @@ def halves_line(doc: dict | None) -> str | None:
     if "skipped" in doc:
         return f"halves: not checked: {doc['skipped']}"
     w = doc["worst"]
-    unit = "" if not w else " mm" if w["parameter"].startswith("T.") else \
+    unit = "" if not w else " mm" if w["parameter"].startswith(("T.", "warp.")) else \
         " px" if w["parameter"].split(".")[-1] in ("fx", "fy", "cx", "cy", "skew") else ""
     z = ("no shared parameter" if w is None else
          f"worst z {w['z']:+.1f} ({w['parameter']} {_value(w['parameter'], w['a'])} ± "

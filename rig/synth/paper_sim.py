@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CalibrationError, CameraModel, calibrate_camera
+from calibration.board_warp import board_extent, warp_basis
 from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import OutputSet, atomic_write
 
@@ -81,8 +82,12 @@ def random_camera_board_poses(camera: CameraModel, X_board: np.ndarray, n_views:
 
 
 def simulate_views(camera: CameraModel, n_views: int, noise: float, rng: np.random.Generator,
-                   X_board: np.ndarray | None = None):
+                   X_board: np.ndarray | None = None, warp=None):
     """Noisy synthetic correspondences of ``n_views`` random views.
+
+    ``warp`` = ``(c_x, c_y)`` (board units) bends the true board as
+    :mod:`calibration.board_warp` models it (over the extent of ``X_board``); the object
+    points returned stay flat, as a user gives them.
 
     Returns
     -------
@@ -93,9 +98,12 @@ def simulate_views(camera: CameraModel, n_views: int, noise: float, rng: np.rand
     """
     X = chessboard_points() if X_board is None else X_board
     rvecs, tvecs = random_camera_board_poses(camera, X, n_views, rng)
+    X_true = X.copy()
+    if warp is not None:
+        X_true[:, 2] += warp_basis(X, board_extent(X)) @ np.asarray(warp, float)
     obj, img = [], []
     for rv, tv in zip(rvecs, tvecs, strict=True):
-        uv = camera.project_points(X, rv, tv)
+        uv = camera.project_points(X_true, rv, tv)
         obj.append(X.copy())
         img.append(uv + rng.normal(0.0, noise, uv.shape) if noise > 0 else uv)
     return obj, img, rvecs, tvecs
@@ -249,11 +257,13 @@ def _plot(outputs: OutputSet, out_dir, rows, n_images, noises, noise_at_images,
 
 
 def off_axis_views(camera: CameraModel, rng: np.random.Generator, n_views: int,
-                   max_off_axis_deg: float = 75.0):
-    """Board points and their noiseless pixels in a wide camera, boards up to
-    ``max_off_axis_deg`` off-axis (centres uniform over that cone's disc of directions, at
-    0.15–0.35 m, each facing the camera then tilted by up to about 30°; a 10 × 7 board of
-    25 mm squares), every point in front of the camera and inside the image.
+                   max_off_axis_deg: float = 75.0, min_off_axis_deg: float = 0.0,
+                   distance: tuple[float, float] = (0.15, 0.35), tilt_deg: float = 30.0):
+    """Board points and their noiseless pixels in a wide camera, boards ``min_off_axis_deg``
+    to ``max_off_axis_deg`` off-axis (centres uniform over that ring of the disc of
+    directions, ``distance`` m away, each facing the camera then tilted by about
+    ``tilt_deg``; a 10 × 7 board of 25 mm squares), every point in front of the camera and
+    inside the image.
 
     Returns
     -------
@@ -264,16 +274,17 @@ def off_axis_views(camera: CameraModel, rng: np.random.Generator, n_views: int,
     w, h = camera.image_size
     obj, img = [], []
     while len(obj) < n_views:
-        theta = np.deg2rad(max_off_axis_deg) * np.sqrt(rng.uniform())  # uniform over the disc
+        lo, hi = (np.deg2rad(a) ** 2 for a in (min_off_axis_deg, max_off_axis_deg))
+        theta = np.sqrt(rng.uniform(lo, hi))  # uniform over the disc's ring
         phi = rng.uniform(0, 2 * np.pi)
         d = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
-        dist = rng.uniform(0.15, 0.35)
+        dist = rng.uniform(*distance)
         # the board faces the camera (its z axis along the ray), then tilts by up to 30°
         z = d
         x = np.cross([0.0, 1.0, 0.0], z)
         x /= np.linalg.norm(x)
         R_face = np.column_stack([x, np.cross(z, x), z])
-        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(30.0) / np.sqrt(3))
+        tilt = rotation_from_rvec(rng.normal(size=3) * np.deg2rad(tilt_deg) / np.sqrt(3))
         R = R_face @ tilt
         X_cam = X_c @ R.T + d * dist
         if X_cam[:, 2].min() < 0.02:
