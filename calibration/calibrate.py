@@ -471,10 +471,10 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
         res.blocks = BundleProblem(obs, res.params, res.free, lens=lens,
                                    warp=warp).normal_blocks(res.x)[1:4]
-    cov_unit, _ = _unit_covariance(obs, res, warp)
+    cov_unit, _, H_inv = _unit_covariance(obs, res, warp)
     _check_focal_determined(cov_unit, res.params)
     honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens, warp=warp),
-                               res.x, res.blocks)
+                               res.x, res.blocks, H_inv)
     cov, std_pose = honest.cov, honest.std_pose
     board_warp = warp_estimate(warp, res.warp, cov, m)
     cov = cov[:m, :m]  # the intrinsics' (the warp's block is in board_warp)
@@ -502,7 +502,8 @@ DENSE_COVARIANCE_MAX = 2000
 
 
 def _unit_covariance(obs: Observations, res: RefineResult, warp: BoardWarp | None):
-    """``(JᵀJ)⁻¹`` of the shared parameters and each pose's 1σ at unit noise.
+    """``(JᵀJ)⁻¹`` of the shared parameters, each pose's 1σ at unit noise, and the whole dense
+    ``(JᵀJ)⁻¹`` where it was needed (else None).
 
     By the Schur complement of the normal blocks; where that comes out with a variance ≤ 0
     (JᵀJ singular to its last digits: the rational lens at an optimum where a root of its
@@ -513,16 +514,16 @@ def _unit_covariance(obs: Observations, res: RefineResult, warp: BoardWarp | Non
         cov, std_pose = covariance_blocks(obs, res, 1.0, warp)
     n = len(cov) + 6 * obs.n_views
     if (np.all(np.diag(cov) > 0) and np.all(np.isfinite(cov))) or n > DENSE_COVARIANCE_MAX:
-        return cov, std_pose
+        return cov, std_pose, None
     J = BundleProblem(obs, res.params, res.free, lens=res.lens, warp=warp).dense_jacobian(res.x)
     d = np.maximum(np.linalg.norm(J, axis=0), 1e-300)
     try:
         R_inv = np.linalg.inv(np.linalg.qr(J / d, mode="r"))
     except np.linalg.LinAlgError:
-        return cov, std_pose
+        return cov, std_pose, None
     full = (R_inv @ R_inv.T) / np.outer(d, d)
     m = len(cov)
-    return full[:m, :m], np.sqrt(np.maximum(np.diag(full)[m:], 0.0)).reshape(-1, 6)
+    return full[:m, :m], np.sqrt(np.maximum(np.diag(full)[m:], 0.0)).reshape(-1, 6), full
 
 
 def _check_options(loss: str, f_scale, lens: str) -> None:

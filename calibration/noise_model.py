@@ -372,8 +372,23 @@ class HonestCovariance:
     noise: NoiseModel
 
 
+def dense_meat(meat: tuple) -> np.ndarray:
+    """M of eq. (1) as one (m + 6V, m + 6V) matrix from its arrowhead blocks."""
+    MA, MB, MC = meat
+    m, V = MA.shape[0], len(MC)
+    M = np.zeros((m + 6 * V, m + 6 * V))
+    M[:m, :m] = MA
+    for v in range(V):
+        sl = slice(m + 6 * v, m + 6 * v + 6)
+        M[:m, sl] = MB[v]
+        M[sl, :m] = MB[v].T
+        M[sl, sl] = MC[v]
+    return M
+
+
 def honest_covariance(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndarray,
-                      normal: tuple, cameras=None) -> HonestCovariance:
+                      normal: tuple, cameras=None, H_inv: np.ndarray | None = None
+                      ) -> HonestCovariance:
     """The covariance of a least-squares bundle's estimate under the noise of its residuals
     (per-view levels, correlated neighbours; the module's eqs. (1)–(3)).
 
@@ -390,22 +405,31 @@ def honest_covariance(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndar
         ``JᵀJ`` by blocks (:func:`calibration.refine.arrowhead_blocks`).
     cameras : int array, shape (C,), optional
         The camera of each coordinate (default two per camera).
+    H_inv : array, shape (m + 6V, m + 6V), optional
+        ``(JᵀJ)⁻¹`` computed densely (where the Schur complement of ``normal`` loses its
+        digits): the sandwich is then taken with it.
     """
     m = normal[0].shape[0]
     noise = estimate_noise(X, mask, r, J, m, cameras)
     meat = meat_blocks(noise, X, mask, J, m, cameras)
-    cov, std_pose = sandwich_covariance(normal, meat)
+    if H_inv is None:
+        cov, std_pose = sandwich_covariance(normal, meat)
+    else:
+        full = H_inv @ dense_meat(meat) @ H_inv
+        cov = full[:m, :m]
+        std_pose = np.sqrt(np.maximum(np.diag(full)[m:], 0.0)).reshape(-1, 6)
     return HonestCovariance(cov, std_pose, meat, noise)
 
 
-def bundle_covariance(problem, x: np.ndarray, normal: tuple) -> HonestCovariance:
+def bundle_covariance(problem, x: np.ndarray, normal: tuple,
+                      H_inv: np.ndarray | None = None) -> HonestCovariance:
     """:func:`honest_covariance` of a :class:`calibration.refine.BundleProblem` (or any problem
     whose ``jacobian_rows(x)`` gives residuals (V, C, N) and Jacobian (V, K, C, N)) at ``x``."""
     r, J = problem.jacobian_rows(x)
     return honest_covariance(problem.obs.X, problem.obs.mask, r.transpose(0, 2, 1),
-                             J.transpose(0, 3, 2, 1), normal)
+                             J.transpose(0, 3, 2, 1), normal, H_inv=H_inv)
 
 
 __all__ = ["HonestCovariance", "KERNELS", "LENGTHS", "NoiseModel", "board_spacing",
-           "bundle_covariance", "estimate_noise",
+           "bundle_covariance", "dense_meat", "estimate_noise",
            "honest_covariance", "meat_blocks", "sandwich_covariance", "sandwich_propagated"]

@@ -14,6 +14,8 @@ import pytest
 from calibration import CameraModel, calibrate_camera, calibrate_stereo
 from calibration.calibrate import free_parameters
 from calibration.noise_model import (
+    bundle_covariance,
+    dense_meat,
     estimate_noise,
     sandwich_covariance,
     sandwich_propagated,
@@ -64,6 +66,27 @@ def test_the_sandwich_of_independent_noise_is_sigma2_inverse_normal_matrix():
     a, b = projection_jacobians(cc, p_cam, p_ref, w)
     np.testing.assert_allclose(sandwich_propagated((A, B, C), (s2 * A, s2 * B, s2 * C), a, b),
                                propagated_covariance((A, B, C), np.sqrt(s2), a, b), rtol=1e-7)
+
+
+def test_the_dense_sandwich_is_the_schur_one():
+    """Where the Schur complement loses its digits the calibration takes the sandwich with the
+    dense (JᵀJ)⁻¹; on a well-conditioned bundle both give the same covariance."""
+    rng = np.random.default_rng(3)
+    obj, img, *_ = simulate_views(CAM, 8, 0.3, rng)
+    res = calibrate_camera(obj, img, SIZE, loss="linear", flat_board=True)
+    obs = Observations.from_lists(obj, img)
+    x = BundleProblem(obs, res.camera.params, free_parameters("mao2004")).pack(
+        res.camera.params, res.rvecs, res.tvecs)
+    problem = BundleProblem(obs, res.camera.params, free_parameters("mao2004"))
+    J = problem.dense_jacobian(x)
+    H_inv = np.linalg.inv(J.T @ J)
+    schur = bundle_covariance(problem, x, res.normal_blocks)
+    dense = bundle_covariance(problem, x, res.normal_blocks, H_inv)
+    np.testing.assert_allclose(dense.cov, schur.cov, rtol=1e-6, atol=1e-9 * np.abs(schur.cov).max())
+    np.testing.assert_allclose(dense.std_pose, schur.std_pose, rtol=1e-6)
+    M = dense_meat(schur.meat)
+    np.testing.assert_allclose(M, M.T)
+    np.testing.assert_allclose(schur.cov, res.covariance, rtol=1e-6)
 
 
 def test_reported_sigma_meets_the_cramer_rao_bound_on_independent_noise():
