@@ -180,7 +180,9 @@ def run_paper_sim(out_dir: Path, trials: int = 100, n_images=range(2, 21, 2),
                         rows.append(SimRow(sweep, m, n, s, trial, _errors(cam, truth), {}, -1,
                                            True))
                     else:
-                        r = calibrate_camera(obj, img, truth.image_size, model=m)
+                        # the paper's model: a flat board (as the OpenCV peer's)
+                        r = calibrate_camera(obj, img, truth.image_size, model=m,
+                                             flat_board=True)
                         rows.append(SimRow(sweep, m, n, s, trial, _errors(r.camera, truth),
                                            _errors(r.stage1, truth), r.nit, True))
                 except (CalibrationError, np.linalg.LinAlgError, cv2.error):

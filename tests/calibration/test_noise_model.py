@@ -100,7 +100,7 @@ def test_reported_sigma_meets_the_cramer_rao_bound_on_independent_noise():
     est, sd = [], []
     for _ in range(40):
         r = calibrate_camera(obj, [u + rng.normal(0, 0.3, u.shape) for u in img0], SIZE,
-                             loss="linear")
+                             loss="linear", flat_board=True)  # the model the bound is of
         est.append(r.camera.params[:4])
         sd.append([r.std[n] for n in ("fx", "fy", "cx", "cy")])
     reported = np.median(sd, axis=0) / bound

@@ -33,7 +33,7 @@ TABLE = {
 @pytest.mark.parametrize("n_views,model", list(TABLE))
 def test_reproduces_table(zhang_data, n_views, model):
     X, U = zhang_data
-    res = calibrate_camera([X] * n_views, U[:n_views], (640, 480), model=model)
+    res = calibrate_camera([X] * n_views, U[:n_views], (640, 480), model=model, flat_board=True)
     fx, fy, cx, cy, g, k1, k2, p1, p2, s_mean, s_std = TABLE[(n_views, model)]
     c = res.camera
     # the table prints 832.53 for fy (two decimals): allow its rounding
@@ -62,8 +62,8 @@ def test_mao_beats_zhang_on_every_column(zhang_data):
     """The paper's claim, Table 2: the two-stage model fits better in every column."""
     X, U = zhang_data
     for n in (2, 3, 4, 5):
-        mao = calibrate_camera([X] * n, U[:n], (640, 480), model="mao2004")
-        zh = calibrate_camera([X] * n, U[:n], (640, 480), model="zhang2000")
+        mao = calibrate_camera([X] * n, U[:n], (640, 480), model="mao2004", flat_board=True)
+        zh = calibrate_camera([X] * n, U[:n], (640, 480), model="zhang2000", flat_board=True)
         assert mao.mean_error < zh.mean_error + 3e-5
         assert mao.std_error < zh.std_error
 
@@ -72,7 +72,7 @@ def test_opencv_reaches_the_same_optimum(zhang_data):
     """OpenCV's calibrateCamera with k3 fixed is an independent oracle for mao2004."""
     cv2 = pytest.importorskip("cv2")
     X, U = zhang_data
-    res = calibrate_camera([X] * 5, U, (640, 480), model="mao2004")
+    res = calibrate_camera([X] * 5, U, (640, 480), model="mao2004", flat_board=True)
     obj = [X.astype(np.float32)] * 5
     img = [u.astype(np.float32) for u in U]
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15)

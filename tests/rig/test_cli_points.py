@@ -15,8 +15,9 @@ def test_calibrate_points_on_zhangs_folder(zhang_data, tmp_path, capsys):
     from tests.conftest import ZHANG_DIR
 
     out = tmp_path / "res.json"
+    # the paper's model holds the board flat (every calibration estimates its warp otherwise)
     assert main(["calibrate-points", str(ZHANG_DIR), "--model", "both", "--views", "1-5",
-                 "--out", str(out)]) == 0
+                 "--flat-board", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "832.9568" in text and "832.4998" in text  # Table 1, all five views
     doc = json.loads(out.read_text())
