@@ -98,7 +98,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
                             workers: int | None = None, cache: bool = True,
                             lens: str = "k1k2p1p2", halves: bool = True,
-                            left_out=None) -> CameraCalibration:
+                            left_out=None, views: str = "design") -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -109,7 +109,10 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     board : str or Board
     model : {"mao2004", "zhang2000"}
     max_views : int
-        Cap on the views kept (diverse subset).
+        Cap on the views kept.
+    views : {"design", "spread"}
+        How they are chosen (:func:`rig.detection.selection.choose_views`): for the focal
+        lengths' and principal point's precision (default) or spread over ROS's coverage.
     out_dir : path, optional
         Where the detection cache lives.
     loss, f_scale : str, float
@@ -143,7 +146,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
                                  max_views=max_views, progress=progress, workers=workers,
                                  cache=cache, settings=DetectorSettings(partial_chessboard=True),
-                                 left_out=left_out)
+                                 left_out=left_out, views=views)
     t1 = time.perf_counter()
     views = det.views
     selection = None
@@ -171,6 +174,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         "board": det.board.spec,
         "image_size": list(det.image_size),
         "frames_used": [v.name for v in views],
+        **({"views": det.selection} if det.selection else {}),
         "frames_rejected": [[det.names[f], r] for f, r in det.rejected],
         "loss": loss_meta(loss, f_scale),
         "corners_rejected": rejected_corner_list(views, res, "camera", [v.name for v in views]),

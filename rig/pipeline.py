@@ -120,7 +120,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   sync_tolerance: float | None = None, bag=None,
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
                   prescreen="auto", rectification=None, halves: bool = True,
-                  left_out=None, prescreen_above: int | None = None) -> RigCalibration:
+                  left_out=None, prescreen_above: int | None = None,
+                  views: str = "design") -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -135,7 +136,11 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         The distortion model of both cameras; ``"auto"`` chooses it by cross-validation on
         the left camera's views (:mod:`rig.lens_auto`).
     max_views : int
-        Cap on the views kept for calibration (diverse subset).
+        Cap on the views kept for calibration.
+    views : {"design", "spread"}
+        How they are chosen (:func:`rig.detection.selection.choose_views`): for the
+        calibration's precision (default, the A-optimal design) or spread over ROS's
+        coverage measures.
     out_dir : path, optional
         Where the detection cache lives.
     sync : str, optional
@@ -186,7 +191,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers,
                    "prescreen": _prescreen_choice(prescreen),
-                   "left_out": left_out},  # left_out: rig.io.sizes.LeftOut (--exclude …)
+                   "left_out": left_out, "views": views},  # left_out: rig.io.sizes.LeftOut (--exclude …)
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
@@ -220,6 +225,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                     "side_by_side": bool(side_by_side)}),
         "board": det.board.spec,
         "frames_used": det.frames,
+        **({"views": det.selection} if det.selection else {}),
         "frames_rejected": [[int(f), r] for f, r in det.rejected],
         "loss": loss_meta(loss, f_scale),
         "corners_rejected": sorted(

@@ -45,8 +45,11 @@ def add_parser(sub) -> None:
                    "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
                    "simplest the views support, by cross-validation, table in the report)")
     k.add_argument("--max-views", type=numbers.count, default=40,
-                   help="most views (frame pairs) the calibration keeps, spread over the "
-                   "image and the board's poses (default 40)")
+                   help="most views (frame pairs) the calibration keeps (default 40)")
+    k.add_argument("--views", choices=["design", "spread"], default="design",
+                   help="how they are chosen: design (default): those that most lower the σ "
+                   "of the focal lengths and baseline (one camera: and principal point), an "
+                   "A-optimal design; spread: over ROS's coverage measures")
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
@@ -130,7 +133,8 @@ def cmd_calibrate(args) -> int:
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
                        cache=not args.no_cache, lens=args.lens,
                        prescreen=_prescreen(args.prescreen), rectification=rectification,
-                       halves=not args.no_halves, left_out=left_out(args))
+                       halves=not args.no_halves, left_out=left_out(args),
+                       views=args.views)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)

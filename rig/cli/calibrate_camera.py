@@ -33,7 +33,8 @@ def cmd_calibrate_camera(args) -> int:
                                  out_dir=Path(outs[0]).resolve().parent,
                                  progress=not args.quiet, cache=not args.no_cache,
                                  lens=args.lens, halves=not args.no_halves,
-                                 **loss_options(args), left_out=left_out(args))
+                                 **loss_options(args), left_out=left_out(args),
+                                 views=args.views)
     print(cc.summary())
     # One set: the recording and every camera file are replaced together, or none is.
     with OutputSet() as output_set:

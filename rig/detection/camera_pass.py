@@ -2,8 +2,8 @@
 
 The one-camera variant of :mod:`rig.detection.stereo_pass`: the same workers
 (:func:`rig.detection.workers.run_pass`), detector, cache file (entries under
-``"frames"``, :mod:`rig.io.corner_cache`) and view selection (ROS's X, Y, size, skew,
-:mod:`rig.detection.selection`).
+``"frames"``, :mod:`rig.io.corner_cache`) and view selection (:mod:`rig.detection.selection`:
+a mono A-optimal design, or ROS's X, Y, size, skew spread).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from tqdm import tqdm
 from rig.detection.diagnostics import what_is_seen
 from rig.detection.drops import Drops, camera_drops
 from rig.detection.results import CameraDetections, CameraView
-from rig.detection.selection import select_views, selection_features, view_coverage
+from rig.detection.selection import choose_views, selection_features, view_coverage
 from rig.detection.workers import detect_frame, run_pass
 from rig.errors import BoardNotFoundError, SequenceError, TooFewPairsError, VideoDecodeError
 from rig.io.corner_cache import cache_file, cached_frames, store_frames
@@ -34,8 +34,8 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
                            cache: bool = True, cache_path=None,
                            max_views: int = 40, settings: DetectorSettings | None = None,
                            workers: int | None = None, progress: bool = True,
-                           min_views: int = 3, left_out: LeftOut | None = None
-                           ) -> CameraDetections:
+                           min_views: int = 3, left_out: LeftOut | None = None,
+                           views: str = "design") -> CameraDetections:
     """Detect a board in every frame of one camera and select diverse views.
 
     The one-camera variant of :func:`rig.detection.stereo_pass.detect_stereo_sequence`
@@ -53,6 +53,8 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
         Fewest usable frames (default 3).
     left_out : LeftOut
         Frames left out (``--exclude``, ``--skip-odd-sizes``), rejected with their reason.
+    views : {"design", "spread"}
+        How the kept views are chosen (:func:`rig.detection.selection.choose_views`).
 
     Returns
     -------
@@ -101,11 +103,11 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
                                    "(the video ended early)")
         store_frames(cache_path, keys, {i: results[i] for i in todo})
     return _camera_detections(board, results, partial, names, cam, settings, max_views,
-                              min_views, cache_path, len(todo))
+                              min_views, cache_path, len(todo), views)
 
 
 def _camera_detections(board, results, partial, names, cam, settings, max_views, min_views,
-                       cache_path, n_detected) -> CameraDetections:
+                       cache_path, n_detected, choice="design") -> CameraDetections:
     """Usable views, the size check of decoded frames, and the view selection."""
     n = len(names)
     size = check_one_size(names, [tuple(results[i].image_size) if i in results else None
@@ -138,7 +140,7 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
             + ("rejected: " + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5])
                if rejected else "none was rejected: record more views of the board"))
     feats = np.array([selection_features(board, v.ids, v.corners, size) for v in usable])
-    keep = select_views(feats, max_views)
+    keep, how = choose_views(board, usable, feats, max_views, choice, (size,))
     views = [usable[k] for k in keep]
     drops = Drops(board.n_points)
     camera_drops(drops, "camera", [(v.frame, v.name, results[v.frame]) for v in views])
@@ -147,4 +149,4 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
         board=board, views=views, usable=[v.frame for v in usable],
         rejected=rejected, coverage=view_coverage(feats[keep], cameras=("camera",)),
         image_size=size, n_frames=n, cache_path=cache_path, n_detected=n_detected,
-        names=names, drops=drops)
+        names=names, drops=drops, selection=how)

@@ -9,10 +9,19 @@ from pathlib import Path
 import numpy as np
 
 from rig.detection.drops import Drops
+from rig.detection.selection import CHOICE_TEXT
 from rig.io.frames import CameraFrames
 from rig.targets.boards import Board
 
 __all__ = ["CameraDetections", "CameraStream", "CameraView", "StereoDetections", "StereoView"]
+
+
+def _selection_line(how: str, kept: int, usable: int) -> list[str]:
+    """The summary's line on how the kept views were chosen (none when not said, or when
+    every usable view is kept)."""
+    if not how or how == "all":
+        return []
+    return [f"  views: {kept} of {usable} usable chosen {CHOICE_TEXT[how]}"]
 
 
 @dataclass
@@ -93,6 +102,9 @@ class StereoDetections:
     #: The corners dropped in the kept views and the rejected pairs, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
+    #: How the kept views were chosen: a key of
+    #: :data:`rig.detection.selection.CHOICE_TEXT` ("" when not said).
+    selection: str = ""
 
     @property
     def frames(self) -> list[int]:
@@ -110,6 +122,7 @@ class StereoDetections:
         ]
         if self.drops is not None:
             lines.append("  " + self.drops.summary_line())
+        lines += _selection_line(self.selection, len(self.views), len(self.usable))
         for cam in ("left", "right"):
             c = self.coverage.get(cam, {})
             lines.append(f"  {cam}: " + "  ".join(
@@ -185,6 +198,8 @@ class CameraDetections:
     #: The corners dropped in the kept views and the rejected frames, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
+    #: How the kept views were chosen (as :attr:`StereoDetections.selection`).
+    selection: str = ""
 
     @property
     def frames(self) -> list[int]:
@@ -199,6 +214,7 @@ class CameraDetections:
                                           f"({100 * v['progress']:.0f}%)" for k, v in c.items())]
         if self.drops is not None:
             lines.append("  " + self.drops.summary_line())
+        lines += _selection_line(self.selection, len(self.views), len(self.usable))
         lines += [f"  rejected frame {f} ({self.names[f]}): {r}" for f, r in self.rejected[:10]]
         if len(self.rejected) > 10:
             lines.append(f"  ... and {len(self.rejected) - 10} more rejected")

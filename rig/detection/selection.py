@@ -9,8 +9,15 @@ outer corners over the image size; size: √(board area / image area); skew:
 camera and measure, the min, max and ``progress = min(1, (max − min) / range)`` over the
 kept views, as ROS's bars.
 
-A pre-screened recording's views are chosen for the calibration's precision instead
-(:func:`precision_order`, the greedy A-optimal design of :mod:`rig.detection.view_design`).
+That is ``--views spread``.  By default (``--views design``, :func:`choose_views`) the views
+are chosen for the calibration's precision instead: the greedy A-optimal design of
+:mod:`rig.detection.view_design`, for a rig the views that most lower the σ of both
+cameras' focal lengths and of the baseline (:func:`precision_order`), for one camera those
+of its focal lengths and principal point (:func:`camera_precision_order`), weighed with a
+first, rough calibration (OpenCV's) on :data:`DESIGN_VIEWS` of the usable views; where that
+calibration fails the views are spread as above.  A spread counts each view for where it
+lies, not for what it adds to the others: on ``tests/bench/bench_long_recording.py`` the
+design's σ of fx is 40 % below the spread's, with errors against the truth no worse.
 """
 
 from __future__ import annotations
@@ -19,13 +26,20 @@ import cv2
 import numpy as np
 
 from calibration.folds import farthest_point_order
-from rig.detection.view_design import a_optimal_order, scale_weights, stereo_view_information
+from rig.detection.view_design import (
+    a_optimal_order,
+    camera_view_information,
+    camera_weights,
+    scale_weights,
+    stereo_view_information,
+)
 from rig.targets import Detection
 from rig.targets.boards import Board, ChessBoard
-from rig.targets.pairs import shared_corners
+from rig.targets.pairs import Corners, shared_corners
 
-__all__ = ["ROS_RANGES", "pair_features", "precision_order", "select_views",
-           "selection_features", "view_coverage", "view_features"]
+__all__ = ["CHOICE_TEXT", "ROS_RANGES", "VIEW_CHOICES", "camera_precision_order", "choose_views",
+           "pair_features", "precision_order", "select_views", "selection_features",
+           "view_coverage", "view_features"]
 
 
 #: ROS camera_calibration's target ranges of X, Y, size and skew.
@@ -132,32 +146,64 @@ def pair_features(board: Board, dl: Detection, dr: Detection) -> np.ndarray:
 
 #: Views of each camera that the intrinsics of :func:`precision_order` are estimated from.
 DESIGN_VIEWS = 24
+#: ``--views``: chosen for the calibration's precision (the default) or spread over ROS's
+#: coverage measures.
+VIEW_CHOICES = ("design", "spread")
+#: How :func:`choose_views` chose, for the summary (``"all"``: no more usable views than
+#: the budget).
+CHOICE_TEXT = {"design": "for the calibration's precision (A-optimal design; --views spread: "
+                         "ROS's coverage spread)",
+               "spread": "spread over ROS's coverage measures (--views spread)",
+               "all": "all of them (no more than --max-views)"}
 
 
-def precision_order(board: Board, pairs: dict, n: int) -> list[int] | None:
-    """The first ``n`` of ``pairs`` (``{frame: (left, right) Detection}``) in the order of
-    :func:`rig.detection.view_design.a_optimal_order`: the views that most sharpen the
-    focal lengths and the baseline (:func:`~rig.detection.view_design.scale_weights`), weighed
-    with a rig estimated
-    (``cv2.calibrateCamera``, ``cv2.stereoCalibrate``) from :data:`DESIGN_VIEWS` of them
-    spread over the recording; None where that fails."""
+def _rough_cameras(obj: list, uv: list, sizes: tuple) -> list | None:
+    """``[(K, dist (5,))]`` of each camera from ``uv[c]`` (``cv2.calibrateCamera``), or
+    None where that fails or fits worse than 5 px RMS."""
+    cams = []
+    try:
+        for c, size in enumerate(sizes):
+            rms, K, dist = cv2.calibrateCamera(obj, uv[c], tuple(size), None, None)[:3]
+            if not np.isfinite(rms) or rms > 5.0:
+                return None
+            cams.append((K, dist.reshape(-1)[:5]))
+    except cv2.error:
+        return None
+    return cams
+
+
+def _spread_pick(frames: list) -> list:
+    """:data:`DESIGN_VIEWS` of ``frames`` evenly spread over the recording."""
+    return [frames[k] for k in
+            np.unique(np.linspace(0, len(frames) - 1, DESIGN_VIEWS).round().astype(int))]
+
+
+def precision_order(board: Board, pairs: dict, n: int,
+                    image_sizes: tuple | None = None) -> list[int] | None:
+    """The first ``n`` of ``pairs`` (``{frame: (left, right) Detection}``, or
+    :class:`~rig.targets.pairs.Corners` with ``image_sizes`` (left, right) given) in the
+    order of :func:`rig.detection.view_design.a_optimal_order`: the views that most sharpen
+    the focal lengths and the baseline (:func:`~rig.detection.view_design.scale_weights`),
+    weighed with a rig estimated (``cv2.calibrateCamera``, ``cv2.stereoCalibrate``) from
+    :data:`DESIGN_VIEWS` of them spread over the recording; None where that fails."""
     frames = sorted(pairs)
     obj_all = board.object_points().astype(np.float64)
-    pick = [frames[k] for k in
-            np.unique(np.linspace(0, len(frames) - 1, DESIGN_VIEWS).round().astype(int))]
+    pick = _spread_pick(frames)
     common = {i: shared_corners(*pairs[i]) for i in pick}
     obj = [obj_all[common[i][0]].astype(np.float32) for i in pick]
     uv = [[common[i][1 + c].astype(np.float32) for i in pick] for c in range(2)]
-    size = tuple(pairs[frames[0]][0].image_size)
+    sizes = image_sizes or tuple(tuple(d.image_size) for d in pairs[frames[0]])
+    cams = _rough_cameras(obj, uv, sizes)
+    if cams is None:
+        return None
     try:
-        cams = [cv2.calibrateCamera(obj, uv[c], size, None, None)[1:3] for c in range(2)]
         rms, *_, R, T, _, _ = cv2.stereoCalibrate(obj, uv[0], uv[1], *cams[0], *cams[1],
-                                                  size, flags=cv2.CALIB_FIX_INTRINSIC)
+                                                  tuple(sizes[0]),
+                                                  flags=cv2.CALIB_FIX_INTRINSIC)
     except cv2.error:
         return None
     if not np.isfinite(rms) or rms > 5.0:
         return None
-    cams = [(K, dist.reshape(-1)[:5]) for K, dist in cams]
     rvec = cv2.Rodrigues(R)[0].reshape(3)
     infos = np.stack([stereo_view_information(
         (obj_all[pairs[i][0].ids], obj_all[pairs[i][1].ids]),
@@ -165,3 +211,67 @@ def precision_order(board: Board, pairs: dict, n: int) -> list[int] | None:
         for i in frames])
     return [frames[k] for k in a_optimal_order(infos, n, scale_weights(*(K for K, _ in cams),
                                                                        T.reshape(3)))]
+
+
+def camera_precision_order(board: Board, views: dict, n: int,
+                           image_size: tuple[int, int]) -> list[int] | None:
+    """One camera's :func:`precision_order`: the first ``n`` of ``views`` (``{frame:
+    Corners}``) in the A-optimal order of its focal lengths and principal point
+    (:func:`~rig.detection.view_design.camera_weights`), weighed with a camera estimated from
+    :data:`DESIGN_VIEWS` of them; None where that fails."""
+    frames = sorted(views)
+    obj_all = board.object_points().astype(np.float64)
+    pick = _spread_pick(frames)
+    cams = _rough_cameras([obj_all[views[i].ids].astype(np.float32) for i in pick],
+                          [[views[i].corners.astype(np.float32) for i in pick]], (image_size,))
+    if cams is None:
+        return None
+    infos = np.stack([camera_view_information(obj_all[views[i].ids], views[i].corners,
+                                              cams[0]) for i in frames])
+    return [frames[k] for k in a_optimal_order(infos, n, camera_weights(cams[0][0]))]
+
+
+def choose_views(board: Board, views: list, feats: np.ndarray, max_views: int,
+                 choice: str = "design", image_sizes: tuple = ()) -> tuple[np.ndarray, str]:
+    """Which of the usable ``views`` a calibration keeps (module doc).
+
+    Parameters
+    ----------
+    board : Board
+    views : list of StereoView or CameraView
+        The usable views (:mod:`rig.detection.results`).
+    feats : array, shape (V, F)
+        Their :func:`selection_features` (for ``"spread"``, and where no camera can be
+        estimated for the design).
+    max_views : int
+    choice : {"design", "spread"}
+        :data:`VIEW_CHOICES`: the A-optimal design (:func:`precision_order` for a rig,
+        :func:`camera_precision_order` for one camera), or ROS's coverage spread
+        (:func:`select_views`).
+    image_sizes : tuple of (int, int)
+        Each camera's (left, right; or the one camera's).
+
+    Returns
+    -------
+    keep : array of int
+        Sorted indices into ``views``.
+    how : str
+        ``"design"``, ``"spread"`` (asked, or the design's fallback) or ``"all"``: a key of
+        :data:`CHOICE_TEXT`.
+    """
+    if choice not in VIEW_CHOICES:
+        raise ValueError(f"views: one of {', '.join(VIEW_CHOICES)}, got {choice!r}")
+    if len(views) <= max_views:
+        return np.arange(len(views)), "all"
+    if choice == "design":
+        at = {v.frame: k for k, v in enumerate(views)}
+        if hasattr(views[0], "right"):
+            order = precision_order(board, {v.frame: (Corners(v.ids, v.left),
+                                                      Corners(v.ids, v.right))
+                                            for v in views}, max_views, image_sizes)
+        else:
+            order = camera_precision_order(board, {v.frame: Corners(v.ids, v.corners)
+                                                   for v in views}, max_views, image_sizes[0])
+        if order is not None:
+            return np.sort([at[f] for f in order]), "design"
+    return select_views(feats, max_views), "spread"

@@ -32,7 +32,7 @@ from rig.detection.diagnostics import board_not_found, too_few_pairs
 from rig.detection.drops import stereo_drops
 from rig.detection.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.detection.results import StereoDetections
-from rig.detection.selection import select_views, selection_features, view_coverage
+from rig.detection.selection import choose_views, selection_features, view_coverage
 from rig.detection.usable import board_seen, camera_size, usable_views
 from rig.detection.verification import board_crop, verified_selection
 from rig.detection.workers import detect_pair, run_pass, scan_pair
@@ -61,7 +61,8 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
                            workers: int | None = None, progress: bool = True,
                            min_pairs: int = 3,
                            prescreen: Prescreen | None = None,
-                           left_out: LeftOut | None = None) -> StereoDetections:
+                           left_out: LeftOut | None = None,
+                           views: str = "design") -> StereoDetections:
     """Detect a board in every frame pair of a stereo sequence and select diverse views.
 
     Parameters
@@ -96,6 +97,9 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         nor rejected.  Default: every pair.
     left_out : LeftOut
         Pairs left out (``--exclude``, ``--skip-odd-sizes``), rejected with their reason.
+    views : {"design", "spread"}
+        How the kept views are chosen (:func:`rig.detection.selection.choose_views`): for
+        the calibration's precision (default) or spread over ROS's coverage measures.
 
     Returns
     -------
@@ -140,7 +144,7 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
     if todo:
         still, chosen, n_unverified, new, n_detected = _detect_todo(
             src, counts, todo, partial, results, board, settings, prescreen, stride, workers,
-            progress, max_views, scan_first)
+            progress, max_views, scan_first, views)
         if cache_path is not None:
             merge_into_cache(cache_path, {pair_keys[i]: {"left": results[i][0].to_dict(),
                                                           "right": results[i][1].to_dict()}
@@ -160,9 +164,10 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         for v in usable
     ])
     if chosen is None:
-        keep = select_views(feats, max_views)
+        keep, how = choose_views(board, usable, feats, max_views, views,
+                                 (sizes["left"], sizes["right"]))
     else:
-        chosen_set = set(chosen)
+        chosen_set, how = set(chosen), views
         keep = np.array([k for k, v in enumerate(usable) if v.frame in chosen_set],
                         dtype=int)
     views = [usable[k] for k in keep]
@@ -175,12 +180,14 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
         n_unverified=n_unverified,
         n_cached=sum(results.get(i) is pair for i, pair in cached.items()), drops=drops,
+        selection=how,
     )
 
 
 def _detect_todo(src: StereoSource, counts, todo: list[int], partial: dict, results: dict,
                  board: Board, settings: DetectorSettings, prescreen, stride: int,
-                 workers: int | None, progress: bool, max_views: int, scan_first: bool):
+                 workers: int | None, progress: bool, max_views: int, scan_first: bool,
+                 views: str = "design"):
     """Detect the pairs ``todo`` into ``results``: all of them (:func:`_detect_pairs`), or
     with ``scan_first`` a scan of all and a verification of the views the selection picks
     (:func:`rig.detection.verification.verified_selection`).
@@ -201,7 +208,7 @@ def _detect_todo(src: StereoSource, counts, todo: list[int], partial: dict, resu
     still = _detect_pairs(src, counts, todo, partial, rough, board, settings, prescreen,
                           stride, workers, progress, worker=scan_pair, crops=crops)
     chosen, verified = verified_selection(src, rough, crops, results, board,
-                                           settings, max_views, workers, progress)
+                                           settings, max_views, workers, progress, views)
     no_board = [i for i, pair in rough.items() if not any(map(board_seen, pair))]
     n_half = sum(not (dl.found and dr.found) for dl, dr in rough.values())
     return (still, chosen, sum(i not in results for i in rough), verified + no_board,

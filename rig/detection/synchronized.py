@@ -14,7 +14,7 @@ import numpy as np
 from calibration import calibrate_camera
 from rig.detection.drops import stereo_drops
 from rig.detection.results import CameraStream, StereoDetections, StereoView
-from rig.detection.selection import select_views, selection_features, view_coverage
+from rig.detection.selection import choose_views, selection_features, view_coverage
 from rig.detection.stamp_pairing import nearest_stamps
 from rig.detection.stream_pass import detect_stream
 from rig.errors import SequenceError, TooFewPairsError, quote
@@ -113,7 +113,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
                         sync: str = "auto", *, tolerance: float | None = None, max_views: int = 40,
                         progress: bool = True, workers: int | None = None,
                         min_pairs: int = 3, out_dir=None, cache: bool = True,
-                        cache_path=None, left_out=None) -> StereoDetections:
+                        cache_path=None, left_out=None, views: str = "design"
+                        ) -> StereoDetections:
     """Detect each camera's stream alone, put them in time, and pair them at common instants.
 
     Parameters
@@ -135,6 +136,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         frames alone (as the one-camera pass's), so a second run detects nothing again.
     left_out : rig.io.sizes.LeftOut, optional
         Refused when it leaves anything out (frames of streams put in time have no index).
+    views : {"design", "spread"}
+        The view selection (:func:`rig.detection.selection.choose_views`).
 
     Returns
     -------
@@ -187,11 +190,11 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
     info["offset_frames"] = info["offset_s"] / period
     info["std_frames"] = info["std_s"] / period
     return _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                              min_pairs, cache_path)
+                              min_pairs, cache_path, views)
 
 
 def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                       min_pairs, cache_path=None) -> StereoDetections:
+                       min_pairs, cache_path=None, choice="design") -> StereoDetections:
     """Pairs into :class:`StereoDetections` (view selection as the stereo pass)."""
     sl, sr = streams
     rejected = sorted(dropped + [(k, f"left: {d.reason}") for k, d in enumerate(sl.detections)
@@ -214,7 +217,8 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
     feats = np.array([np.concatenate([selection_features(board, v.ids, v.left, sl.image_size),
                                       selection_features(board, v.ids, v.right, sr.image_size)])
                       for v in views])
-    keep = select_views(feats, max_views)
+    keep, how = choose_views(board, views, feats, max_views, choice,
+                             (sl.image_size, sr.image_size))
     kept = [views[k] for k in keep]
     # the right detection of a pair by stamp is its partner's; an interpolated one has none
     dets = {v.frame: (sl.detections[v.frame],
@@ -226,4 +230,4 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
         rejected=rejected, unpaired=unpaired, coverage=view_coverage(feats[keep]),
         image_size_left=sl.image_size, image_size_right=sr.image_size,
         n_pairs=len(sl.detections), n_detected=sl.n_detected + sr.n_detected,
-        cache_path=cache_path, sync=info, drops=drops)
+        cache_path=cache_path, sync=info, drops=drops, selection=how)

@@ -65,15 +65,16 @@ SPARE_VIEWS = 0.25
 
 def verified_selection(src: StereoSource, rough: dict, crops: dict, results: dict,
                         board: Board, settings: DetectorSettings, max_views: int,
-                        workers: int | None, progress: bool) -> tuple[list[int], list[int]]:
+                        workers: int | None, progress: bool,
+                        views: str = "design") -> tuple[list[int], list[int]]:
     """The views chosen among scanned pairs, verified: their detections go to ``results``.
 
     ``rough`` holds :func:`rough_detection` pairs.  Pairs without the board (where the grid
     finder, the first step of :func:`detect`, found none) go to ``results`` as they are.
     The rest, with the usable pairs already in ``results`` (from the cache), are ordered for
     the calibration's precision (:func:`precision_order`, on the rough corners; where no
-    rig can be estimated from them, spread by :func:`farthest_point_order` of their
-    coverage features); the first ``max_views`` and :data:`SPARE_VIEWS` more not yet verified are
+    rig can be estimated from them, or with ``views="spread"``, spread by
+    :func:`farthest_point_order` of their coverage features); the first ``max_views`` and :data:`SPARE_VIEWS` more not yet verified are
     verified on their ``crops`` from the scan, or decoded again (:func:`detect` from their
     rough corners, the same corners as a full detection's); those that fail drop out and
     the selection is made again, until every chosen view is verified.  Returns the chosen
@@ -93,7 +94,8 @@ def verified_selection(src: StereoSource, rough: dict, crops: dict, results: dic
     verified: list[int] = []
     while alive:
         pairs = {i: rough.get(i) or results[i] for i in sorted(alive)}
-        order = precision_order(board, pairs, max_views + spare)
+        order = precision_order(board, pairs, max_views + spare) if views == "design" \
+            else None
         if order is None:  # no intrinsics to weigh the views by: spread them
             frames = list(pairs)
             order = [frames[k] for k in farthest_point_order(

@@ -34,7 +34,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["N_INTRINSICS", "a_optimal_order", "scale_weights", "stereo_view_information"]
+__all__ = ["N_INTRINSICS", "a_optimal_order", "camera_view_information", "camera_weights",
+           "scale_weights", "stereo_view_information"]
 
 #: Intrinsics of the stand-in model: fx, fy, cx, cy and OpenCV's k1, k2, p1, p2, k3.
 N_INTRINSICS = 9
@@ -87,9 +88,45 @@ def stereo_view_information(object_points: tuple, image_points_left: np.ndarray,
     jac[n_l:, N_INTRINSICS:2 * N_INTRINSICS] = j_r[:, 6:6 + N_INTRINSICS]
     jac[n_l:, 2 * N_INTRINSICS:P] = j_r[:, :6] @ d_ext
     jac[n_l:, P:] = j_r[:, :6] @ d_pose
+    return _pose_eliminated(jac, P)
+
+
+def _pose_eliminated(jac: np.ndarray, P: int) -> np.ndarray:
+    """The Schur complement of the last 6 columns' (the board's pose) in ``jacᵀ jac``:
+    the information of the first ``P`` parameters with the pose eliminated (module doc)."""
     h = jac.T @ jac
     a, b, c = h[:P, :P], h[:P, P:], h[P:, P:]
     return a - b @ np.linalg.solve(c + 1e-12 * np.trace(c) * np.eye(6), b.T)
+
+
+def camera_view_information(object_points: np.ndarray, image_points: np.ndarray,
+                            camera: tuple) -> np.ndarray:
+    """Information of one view of one camera about its intrinsics ``θ`` (module doc), the
+    board's pose eliminated: :func:`stereo_view_information` for a single camera.
+
+    Parameters
+    ----------
+    object_points : array, shape (N, 3)
+        The board's corners seen (board frame).
+    image_points : array, shape (N, 2)
+        Their pixels (rough ones do, for the board's pose).
+    camera : (K, dist)
+        ``K`` (3, 3), ``dist`` ``(k1, k2, p1, p2, k3)``.
+
+    Returns
+    -------
+    array, shape (9, 9)
+        Over ``θ``, per unit pixel variance; zeros when the board's pose cannot be found.
+    """
+    K, d = camera
+    obj = np.ascontiguousarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    ok, r, t = cv2.solvePnP(obj, np.ascontiguousarray(image_points, np.float64)
+                            .reshape(-1, 1, 2), K, d)
+    if not ok:
+        return np.zeros((N_INTRINSICS, N_INTRINSICS))
+    _, j = cv2.projectPoints(obj, r, t, K, d)
+    jac = np.hstack([j[:, 6:6 + N_INTRINSICS], j[:, :6]])  # θ, then the pose
+    return _pose_eliminated(jac, N_INTRINSICS)
 
 
 def a_optimal_order(information: np.ndarray, n: int, weights: np.ndarray) -> np.ndarray:
@@ -144,4 +181,14 @@ def scale_weights(K_left: np.ndarray, K_right: np.ndarray, tvec_right_left: np.n
     w[0:2] = 1.0 / K_left[0, 0] ** 2
     w[N_INTRINSICS:N_INTRINSICS + 2] = 1.0 / K_right[0, 0] ** 2
     w[-3:] = 1.0 / float(np.sum(np.square(tvec_right_left)))
+    return w
+
+
+def camera_weights(K: np.ndarray) -> np.ndarray:
+    """The weights of :func:`a_optimal_order` over :func:`camera_view_information`'s
+    parameters for one camera: its focal lengths and its principal point ``fx, fy, cx, cy``
+    over ``f²`` (their squared σ relative to the focal length: the scale of the camera's
+    rays and where its axis lies, both of which a single camera's user needs), shape (9,)."""
+    w = np.zeros(N_INTRINSICS)
+    w[0:4] = 1.0 / K[0, 0] ** 2
     return w

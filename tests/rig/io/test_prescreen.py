@@ -80,8 +80,9 @@ def test_still_pairs_of_an_image_folder_are_not_detected(recording, tmp_path):
 def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
     out, gt = recording
     left, right = out / "left.mp4", out / "right.mp4"
-    # as on a long recording, both keep fewer views than the pre-screening detects
-    full = calibrate_rig(left, right, BOARD, progress=False, max_views=10)
+    # as on a long recording, both keep fewer views than the pre-screening detects; the
+    # exhaustive pass spread over coverage, as before the design was the default
+    full = calibrate_rig(left, right, BOARD, progress=False, max_views=10, views="spread")
     fast = calibrate_rig(left, right, BOARD, progress=False, max_views=10,
                          prescreen=Prescreen(budget=20))
     assert fast.detections.n_detected <= 20 < full.detections.n_detected == 60
