@@ -23,6 +23,7 @@ from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import camera_halves, halves_line
+from rig.quality.principal_point import principal_point_check, principal_point_line
 from rig.report.data import view_label
 from rig.rig_report import (
     DEFAULT_F_SCALE,
@@ -80,7 +81,9 @@ class CameraCalibration:
                    f"{view_label(self.detections.views[v].frame, names[v])} "
                    f"({r.per_view_rms[v]:.3f})" for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
-            + [line for line in [halves_line(self.meta.get("halves"))] if line]
+            + [line for line in [halves_line(self.meta.get("halves")),
+                                 principal_point_line(self.meta.get("principal_point"))]
+               if line]
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
 
 
@@ -190,6 +193,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                                        [v.corners for v in views], det.image_size,
                                        model=model, loss=loss, f_scale=f_scale, lens=lens,
                                        progress=progress, path=str(images))
+    meta["principal_point"] = principal_point_check(
+        {"": (res.std.get("cx", 0.0), res.std.get("cy", 0.0), [v.corners for v in views],
+              det.image_size)}, meta.get("halves"))
     t3 = time.perf_counter()
     return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),
                              {"detection": t1 - t0,

@@ -44,6 +44,7 @@ from rig.io.projectionfields import stereo_projection_fields
 from rig.io.streams import bag_frames, camera_frames
 from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import halves_line, stereo_halves
+from rig.quality.principal_point import principal_point_check, principal_point_line
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
 from rig.rig_report import (
     DEFAULT_F_SCALE,
@@ -109,7 +110,9 @@ class RigCalibration:
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
         ] + rejection_lines(self.rig.meta["loss"], self.rig.meta["corners_rejected"])
             + [f"WARNING: {w}" for w in self.warnings]
-            + [line for line in [halves_line(self.rig.meta.get("halves"))] if line])
+            + [line for line in [halves_line(self.rig.meta.get("halves")),
+                                 principal_point_line(self.rig.meta.get("principal_point"))]
+               if line])
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
@@ -252,6 +255,11 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
             [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
             model=model, loss=loss, f_scale=f_scale, lens=lens, progress=progress)
     t_halves = meta.get("halves", {}).get("seconds", 0.0)
+    meta["principal_point"] = principal_point_check(
+        {side: (stereo.std.get(f"{side}.cx", 0.0), stereo.std.get(f"{side}.cy", 0.0),
+                [getattr(v, side) for v in det.views], size)
+         for side, size in (("left", det.image_size_left), ("right", det.image_size_right))},
+        meta.get("halves"))
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
                         stereo, [v.object_points for v in det.views])},

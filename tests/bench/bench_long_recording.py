@@ -36,6 +36,7 @@ import os
 import shutil
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -94,17 +95,18 @@ def cpu_seconds() -> float:
 
 
 def measure(out: Path, prescreen: Prescreen | str, workers: int | None, truth,
-            keep: Path | None = None) -> dict:
+            keep: Path | None = None, views: str = "design") -> dict:
     """One calibration of the recording: wall time, σ and errors.
 
-    No detection cache is read; with ``keep`` (an empty folder) the detections are written
-    to a cache there, for a later look at them (costs a fraction of a second).
+    No detection cache is read but ``keep``'s: with ``keep`` (a folder) the detections are
+    written to a cache there (costs a fraction of a second), and read from it when it holds
+    them (the ``spread`` peer reads the ``exhaustive`` one's).
     """
     t, cpu = time.perf_counter(), cpu_seconds()
     try:
         rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
                            workers=workers, prescreen=prescreen, cache=keep is not None,
-                           out_dir=keep)
+                           out_dir=keep, views=views)
     except (ValueError, np.linalg.LinAlgError) as exc:  # reported, the peer still measured
         return {"wall": time.perf_counter() - t, "cpu": cpu_seconds() - cpu,
                 "error": f"{type(exc).__name__}: {exc}"}
@@ -126,6 +128,32 @@ def measure(out: Path, prescreen: Prescreen | str, workers: int | None, truth,
 GOALS = {"wall": 30.0, "e_b": 0.05, "e_rot": 0.02, "e_fx": 0.1, "sd_ratio": 1.10}
 #: Issue 23 item 5: the default command's wall time.
 DEFAULT_WALL = 15.0
+#: The peers: ``--prescreen`` (``"budget"``: ``--budget``) and ``--views``.  ``spread`` is
+#: ``rig calibrate``'s default before issue 23 (every pair, ROS's coverage spread); its
+#: detections are read from ``exhaustive``'s cache when both run.
+PEERS = {"exhaustive": ("all", "design"), "spread": ("all", "spread"),
+         "prescreen": ("budget", "design"), "default": ("auto", "design"),
+         "default-spread": ("auto", "spread")}
+#: Issue 23 item 2: the design's σ of fx at most this fraction of the spread's.
+DESIGN_SD_RATIO = 0.70
+
+
+def design_verdict(design: dict, spread: dict) -> str:
+    """The view design against the coverage spread: σ of fx (both cameras) ≥ 30 % lower,
+    errors against the truth no worse (within 0.01 % and 0.002°, the runs' noise)."""
+    if "error" in design or "error" in spread:
+        return "  a run failed"
+    checks = []
+    for cam in ("l", "r"):
+        rat = design[f"sd_fx_{cam}"] / spread[f"sd_fx_{cam}"]
+        checks.append((f"σ fx {cam.upper()} ×{rat:.3f} of the spread's ≤ ×{DESIGN_SD_RATIO:g}",
+                       rat <= DESIGN_SD_RATIO))
+    for key, tol, unit in (("e_fx_l", 0.01, "%"), ("e_fx_r", 0.01, "%"), ("e_b", 0.01, "%"),
+                           ("e_rot", 0.002, "°")):
+        a, b = abs(design[key]), abs(spread[key])
+        checks.append((f"|{key[2:]}| {a:.4f}{unit} ≤ the spread's {b:.4f}{unit} + {tol:g}",
+                       a <= b + tol))
+    return "\n".join(f"  {'met' if ok else 'NOT met':7s}  {text}" for text, ok in checks)
 
 
 def table(runs: dict, n: int) -> str:
@@ -194,7 +222,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int)
-    ap.add_argument("--only", choices=("exhaustive", "prescreen", "default"), nargs="+",
+    ap.add_argument("--only", choices=tuple(PEERS), nargs="+",
                     help="measure these peers only (no ratio without exhaustive)")
     ap.add_argument("--keep", type=Path,
                     help="write each run's detections to a fresh cache under this folder")
@@ -203,22 +231,27 @@ def main(argv=None) -> None:
     out = recording(n, args.seed, args.width)
     truth = rig_from_truth_dict(json.loads((out / "ground_truth.json").read_text())["rig"])
     load0 = os.getloadavg()
-    peers = {"exhaustive": "all", "prescreen": Prescreen(budget=args.budget),
-             "default": "auto"}
+    peers = {k: (Prescreen(budget=args.budget) if pre == "budget" else pre, views)
+             for k, (pre, views) in PEERS.items()}
     if args.only:
         peers = {k: peers[k] for k in args.only}
     runs: dict[str, list[dict]] = {k: [] for k in peers}
+    shared = Path(tempfile.mkdtemp(prefix="bench_long_"))
     for k in range(args.repeats):  # alternately, so that a load change hits both
-        for name, pre in peers.items():
+        for name, (pre, views) in peers.items():
             keep = None
             if args.keep:
                 keep = args.keep / f"{name}_{k}"
                 shutil.rmtree(keep, ignore_errors=True)  # nothing to read from
-            runs[name].append(measure(out, pre, args.workers, truth, keep))
+            if name in ("exhaustive", "spread") and "exhaustive" in peers \
+                    and "spread" in peers:  # one exhaustive detection for both
+                keep = shared / f"exhaustive_{k}"
+            runs[name].append(measure(out, pre, args.workers, truth, keep, views))
             r = runs[name][-1]
             print(f"{name}: {r['wall']:.1f} s" + (f" ({r['error']})" if "error" in r else
                   f", stages {', '.join(f'{k} {v:.1f}' for k, v in r['timings'].items())}"),
                   flush=True)
+    shutil.rmtree(shared, ignore_errors=True)
     load1 = os.getloadavg()
     w, h = truth.left.image_size
     print(f"{n} pairs of {w}×{h} ({out}), {os.cpu_count()} cores; load average before "
@@ -233,6 +266,10 @@ def main(argv=None) -> None:
     if "default" in runs:
         print("goals (issue 23, item 5: the default command):")
         print(verdict(runs, "default", DEFAULT_WALL))
+    for design, spread in (("exhaustive", "spread"), ("default", "default-spread")):
+        if design in runs and spread in runs:
+            print(f"goals (issue 23, item 2: {design} against {spread}):")
+            print(design_verdict(runs[design][-1], runs[spread][-1]))
 
 
 if __name__ == "__main__":
