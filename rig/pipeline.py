@@ -194,7 +194,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers,
                    "prescreen": _prescreen_choice(prescreen),
-                   "left_out": left_out, "views": views},  # left_out: rig.io.sizes.LeftOut (--exclude …)
+                   # left_out: rig.io.sizes.LeftOut (--exclude …)
+                   "left_out": left_out, "views": views},
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:

@@ -74,9 +74,10 @@ def verified_selection(src: StereoSource, rough: dict, crops: dict, results: dic
     The rest, with the usable pairs already in ``results`` (from the cache), are ordered for
     the calibration's precision (:func:`precision_order`, on the rough corners; where no
     rig can be estimated from them, or with ``views="spread"``, spread by
-    :func:`farthest_point_order` of their coverage features); the first ``max_views`` and :data:`SPARE_VIEWS` more not yet verified are
-    verified on their ``crops`` from the scan, or decoded again (:func:`detect` from their
-    rough corners, the same corners as a full detection's); those that fail drop out and
+    :func:`farthest_point_order` of their coverage features); the first ``max_views`` and
+    :data:`SPARE_VIEWS` more not yet verified are verified on their ``crops`` from the
+    scan, or decoded again (:func:`detect` from their rough corners, the same corners as a
+    full detection's); those that fail drop out and
     the selection is made again, until every chosen view is verified.  Returns the chosen
     frames and the verified ones.
     """

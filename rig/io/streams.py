@@ -16,7 +16,8 @@ Timestamps (:func:`camera_frames`), on each camera's own timeline, in seconds:
   (``1700000000033.png``), the unit read from the stamps' values and steps, or seconds with
   a decimal fraction (``1305031102.175304.png``, TUM RGB-D), alone or at the end of the name
   (``left_000123_1403636579.763555.png``) (:func:`name_stamps`);
-- videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``);
+- videos: the container's stamps (``cv2.CAP_PROP_POS_MSEC``, from the encoded packets without
+  decoding them where the backend can: :func:`rig.io.video.video_stamps`);
 - ROS bag topics (:mod:`rig.io.bags`): the messages' header stamps;
 - otherwise the frame index divided by ``fps`` (given, or 30 assumed and said so).
 """
@@ -31,9 +32,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rig.errors import MissingFileError, SequenceError, VideoDecodeError
+from rig.errors import MissingFileError, SequenceError
 from rig.io.bags import bag_topic
 from rig.io.frames import CameraFrames, natural_key
+from rig.io.video import video_stamps
 
 __all__ = ["bag_frames", "camera_frames", "name_stamps", "read_euroc_csv", "stamp_kind",
            "subset_frames"]
@@ -279,15 +281,11 @@ def camera_frames(cam: CameraFrames, side: str, fps: float | None = None) -> Cam
         files, times, source = _image_stamps(list(cam.paths), fps)
         return CameraFrames(paths=files, times=times, stamp_source=source)
     cap = cv2.VideoCapture(str(cam.video))
-    if not cap.isOpened():
-        raise MissingFileError(f"cannot open the {side} video {cam.video}")
-    times = []
-    while cap.grab():
-        times.append(cap.get(cv2.CAP_PROP_POS_MSEC) * 1e-3)
+    opened = cap.isOpened()
     cap.release()
-    if not times:
-        raise VideoDecodeError(f"{cam.video}: frame 0 cannot be decoded (no decodable frame)")
-    times = np.asarray(times)
+    if not opened:
+        raise MissingFileError(f"cannot open the {side} video {cam.video}")
+    times = np.asarray(video_stamps(cam.video))  # not decoded: the detection decodes once
     if np.any(np.diff(times) <= 0):  # a container without usable stamps
         rate = fps or DEFAULT_FPS
         return CameraFrames(video=cam.video, times=np.arange(len(times)) / rate,

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from rig.errors import MissingFileError, VideoDecodeError
 
 __all__ = ["Truncation", "avi_complete_frames", "open_capture", "read_video_frame",
-           "truncated_frames", "video_length", "video_truncation"]
+           "truncated_frames", "video_length", "video_stamps", "video_truncation"]
 
 _LISTS = (b"RIFF", b"LIST")
 
@@ -149,6 +150,22 @@ def read_video_frame(cap, video: Path, i: int):
     return None
 
 
+def _packet_stamps(video: Path) -> list[float] | None:
+    """The stamps (ms) of a video's encoded packets, in decoding order, read without
+    decoding them (``CAP_PROP_FORMAT = -1``, FFmpeg); None where the backend cannot hand out
+    packets or hands out none."""
+    cap = open_capture(video)
+    try:
+        if not cap.set(cv2.CAP_PROP_FORMAT, -1):
+            return None
+        stamps = []
+        while cap.grab():
+            stamps.append(cap.get(cv2.CAP_PROP_POS_MSEC))
+        return stamps or None
+    finally:
+        cap.release()
+
+
 def video_length(video: Path) -> int:
     """Frames in a video, counted by reading it to its end.
 
@@ -157,15 +174,11 @@ def video_length(video: Path) -> int:
     without being decoded: 0.003 ms a frame instead of 1.2 ms at 1024×768 (mp4v), which
     was a whole extra decoding pass over a long recording.  Otherwise every frame is decoded.
     """
-    cap = open_capture(video)
+    packets = _packet_stamps(video)
+    if packets:
+        return len(packets)
+    cap = open_capture(video)  # no packet: count what decodes (and fail below)
     n = 0
-    if cap.set(cv2.CAP_PROP_FORMAT, -1):
-        while cap.grab():
-            n += 1
-        cap.release()
-        if n:
-            return n
-        cap = open_capture(video)  # no packet: count what decodes (and fail below)
     while cap.grab():
         n += 1
     cap.release()
@@ -173,6 +186,32 @@ def video_length(video: Path) -> int:
         raise VideoDecodeError(f"{video}: frame 0 cannot be decoded (no decodable frame)")
     return n
 
+
+def video_stamps(video: Path) -> list[float]:
+    """Each frame's stamp (s, ``CAP_PROP_POS_MSEC``), in presentation order.
+
+    Read from the encoded packets without decoding them where the backend can
+    (:func:`video_length`: 0.3 s instead of 23 s for 3600 frames of 1024×768 mp4v, on a
+    loaded machine; the detection then decodes each frame once), sorted, since a video with
+    B-frames stores them in decoding order; decoded (``grab()``) otherwise, or where the
+    packets' stamps repeat (no usable presentation stamps in the packets).
+
+    Raises
+    ------
+    VideoDecodeError
+        No decodable frame.
+    """
+    packets = _packet_stamps(video)
+    if packets and np.all(np.diff(np.sort(packets)) > 0):
+        return [1e-3 * t for t in sorted(packets)]
+    cap = open_capture(video)
+    times = []
+    while cap.grab():
+        times.append(cap.get(cv2.CAP_PROP_POS_MSEC) * 1e-3)
+    cap.release()
+    if not times:
+        raise VideoDecodeError(f"{video}: frame 0 cannot be decoded (no decodable frame)")
+    return times
 
 
 def video_truncation(video: Path, n: int) -> Truncation | None:

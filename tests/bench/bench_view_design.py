@@ -11,8 +11,8 @@ and its reprojection RMS is its held-out error.  Printed per set and selection: 
 (and, for one camera, σ cx, cy), σ of the baseline (a rig), the mean held-out RMS over the
 views left out and its standard error.
 
-- ``udacity-camera-cal`` (one camera, 20 images 1280×720 of which 2 of another size are left out, wide
-  lens ``k1k2p1p2k3``),
+- ``udacity-camera-cal`` (one camera, 20 images 1280×720 of which 2 of another size are left
+  out, wide lens ``k1k2p1p2k3``),
   ``--max-views`` 8 and 12;
 - ``fisheye-stereo-960x600`` (29 pairs, ``--lens fisheye``), ``--max-views`` 10 and 15;
 - ``zhang2000`` (5 views of points, no board to detect): leave-one-out over the 5 views,
