@@ -37,6 +37,7 @@ from rig.detection.stamp_pairing import (
     sample_stamp_pairs,
 )
 from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.detection.sync_prescreen import detect_synchronized_sampled
 from rig.detection.synchronized import detect_synchronized, parse_sync
 from rig.errors import SequenceError
 from rig.io.frames import open_stereo
@@ -173,8 +174,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         :func:`rig.detection.stamp_pairing.sample_stamp_pairs`).  ``"auto"`` (the default):
         ``Prescreen()`` when the inputs hold more than ``prescreen_above`` pairs (by index:
         a video's count from its header, an image folder's files; by stamp: the first
-        stream's frames), said in ``rig.meta["prescreen"]`` and the summary; not with a
-        ``sync`` that puts the streams in time by the board's motion or an offset.
+        stream's frames), said in ``rig.meta["prescreen"]`` and the summary; with a
+        ``sync`` that puts the streams in time by the board's motion or an offset, about
+        twice the budget's frames in windows (:mod:`rig.detection.sync_prescreen`).
         ``"all"`` or None: every pair.
     prescreen_above : int, optional
         ``prescreen="auto"``'s threshold (default
@@ -367,18 +369,23 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
                             "at the left instants), or --sync stamps (--sync none) to pair them by "
                             "stamp (by index) anyway")
     prescreen = common.pop("prescreen", None)
-    sampled = None
-    if auto:  # by default only pairs by stamp, of streams without a video, are sampled
+    sampled, mode = None, parse_sync(sync)[0]
+    if mode != "stamps" and (auto or prescreen is not None) and streams is None:
+        fps_l, fps_r = timing["fps"] if timing["fps"] else (None, None)
+        streams = (camera_frames(src.left, "left", fps_l),  # stamps only: no decoding
+                   camera_frames(src.right, "right", fps_r))
+    if auto:  # by default pairs by stamp of streams without a video, and streams put in time
         prescreen = None
-        if parse_sync(sync)[0] == "stamps" and streams is not None and all(
-                f.video is None for f in streams):
+        if mode != "stamps" or (streams is not None and all(f.video is None for f in streams)):
             prescreen = auto_prescreen(min(len(f.times) for f in streams), above)
+    if prescreen is not None and mode != "stamps":  # the offset or the board's motion
+        det = detect_synchronized_sampled(*streams, board, sync, budget=prescreen.budget,
+                                          **common)
+        return det, (f"pre-screened by default ({det.sync['prescreen']}): more than "
+                     f"{AUTO_FACTOR * prescreen.budget} frames" if auto else None)
     if prescreen is not None:
-        if parse_sync(sync)[0] != "stamps" or streams is None or any(
-                f.video is not None for f in streams):
-            why = ("the offset and the interpolation of the other camera's corners need "
-                   "every frame's corners" if parse_sync(sync)[0] != "stamps" else
-                   "a video's stamp pairs are not sampled")
+        if streams is None or any(f.video is not None for f in streams):
+            why = "a video's stamp pairs are not sampled"
             raise SequenceError(
                 f"--prescreen {prescreen.budget} cannot be combined with --sync {sync} ({why});"
                 " give --prescreen all, or --sync none to pre-screen pairs by index")

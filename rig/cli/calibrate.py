@@ -66,9 +66,9 @@ def add_parser(sub) -> None:
                    default="auto", metavar="PAIRS|all",
                    help="detect only about PAIRS sampled pairs (640 when given alone) and skip "
                    "those where nothing moved (by index; with --bag or stamps: about PAIRS of "
-                   "the stamp pairs); all: detect every pair (default auto: 640 of a recording "
-                   "of more than 2560 pairs, said in the summary; not with --sync auto, "
-                   "frames:N or seconds:S)")
+                   "the stamp pairs; with --sync auto, frames:N or seconds:S: about 2×PAIRS "
+                   "frames, in windows where the pairs are made); all: detect every pair "
+                   "(default auto: above 2560 pairs, said in the summary)")
     k.add_argument("--fps", type=numbers.frame_rate,
                    help="frame rate of image folders without stamps, for --sync (Hz; "
                    "default 30, assumed and said so)")

@@ -234,4 +234,6 @@ class CameraStream:
 
     @property
     def image_size(self) -> tuple[int, int]:
-        return tuple(self.detections[0].image_size) if self.detections else (0, 0)
+        # a pre-screened stream's frames not looked at are None
+        first = next((d for d in self.detections if d is not None), None)
+        return tuple(first.image_size) if first is not None else (0, 0)

@@ -27,7 +27,7 @@ __all__ = ["detect_stream"]
 def detect_stream(frames: CameraFrames, board: Board,
                   settings: DetectorSettings | None = None, workers: int | None = None,
                   progress: bool = True, side: str = "",
-                  cache_path: Path | None = None) -> CameraStream:
+                  cache_path: Path | None = None, only=None) -> CameraStream:
     """Detect the board in every frame of one camera (threads, as the stereo pass).
 
     Frames the detection cache holds (the one-camera table of
@@ -48,6 +48,9 @@ def detect_stream(frames: CameraFrames, board: Board,
         For the progress bar.
     cache_path : Path, optional
         The detection cache file (:func:`rig.io.corner_cache.cache_file`); None: no cache.
+    only : set of int, optional
+        Detect only these frames (a pre-screening's sample); the others' detections are
+        None (not looked at), unless the cache holds them.
 
     Returns
     -------
@@ -58,7 +61,7 @@ def detect_stream(frames: CameraFrames, board: Board,
     cached, entry_keys = cached_frames(cache_path, frames.frame_keys() if cache_path else [],
                                        board, settings)
     out: list[Detection | None] = [cached.get(i) for i in range(len(frames.times))]
-    todo = {i for i, d in enumerate(out) if d is None}
+    todo = {i for i, d in enumerate(out) if d is None and (only is None or i in only)}
     tasks = ((i, img, board, settings) for i, img in frames_of(frames, todo))
     with tqdm(total=len(todo), desc=f"detecting {side}".strip(), unit="frame",
               disable=not progress) as bar:

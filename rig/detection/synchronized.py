@@ -197,13 +197,14 @@ def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views
                        min_pairs, cache_path=None, choice="design") -> StereoDetections:
     """Pairs into :class:`StereoDetections` (view selection as the stereo pass)."""
     sl, sr = streams
+    # a detection None: a frame the pre-screening did not look at (rig.detection.sync_prescreen)
     rejected = sorted(dropped + [(k, f"left: {d.reason}") for k, d in enumerate(sl.detections)
-                                 if not d.found])
+                                 if d is not None and not d.found])
     if len(pairs) < min_pairs:
         raise TooFewPairsError(
             f"only {len(pairs)} usable pairs after synchronizing (need {min_pairs}); board in "
-            f"{sum(d.found for d in sl.detections)} left and "
-            f"{sum(d.found for d in sr.detections)} right frames; {info['text']}")
+            f"{sum(bool(d and d.found) for d in sl.detections)} left and "
+            f"{sum(bool(d and d.found) for d in sr.detections)} right frames; {info['text']}")
     obj_all = board.object_points()
     partner = info.pop("partner", None)
 
