@@ -196,8 +196,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers,
                    "prescreen": _prescreen_choice(prescreen),
-                   # left_out: rig.io.sizes.LeftOut (--exclude …)
-                   "left_out": left_out, "views": views},
+                   "left_out": left_out, "views": views},  # rig.io.sizes.LeftOut
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
@@ -231,7 +230,6 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                     "side_by_side": bool(side_by_side)}),
         "board": det.board.spec,
         "frames_used": det.frames,
-        **({"views": det.selection} if det.selection else {}),
         "frames_rejected": [[int(f), r] for f, r in det.rejected],
         "loss": loss_meta(loss, f_scale),
         "corners_rejected": sorted(
@@ -246,8 +244,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     }
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
-    if warnings:
-        meta["warnings"] = warnings
+    meta.update({"warnings": warnings} if warnings else {})
     if selection is not None:
         meta["lens_selection"] = selection.to_dict()
     if det.sync:
@@ -258,11 +255,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
             [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
             model=model, loss=loss, f_scale=f_scale, lens=lens, progress=progress)
     t_halves = meta.get("halves", {}).get("seconds", 0.0)
-    meta["principal_point"] = principal_point_check(
-        {side: (stereo.std.get(f"{side}.cx", 0.0), stereo.std.get(f"{side}.cy", 0.0),
-                [getattr(v, side) for v in det.views], size)
-         for side, size in (("left", det.image_size_left), ("right", det.image_size_right))},
-        meta.get("halves"))
+    _views_meta(meta, stereo, det)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
                         stereo, [v.object_points for v in det.views])},
@@ -278,6 +271,19 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                            "calibration": t2 - t_sel, "rectification": t3 - t2 - t_halves,
                            **({"halves": t_halves} if halves else {})}, warnings,
                           selection)
+
+
+def _views_meta(meta: dict, stereo, det: StereoDetections) -> None:
+    """How the views were chosen (``meta["views"]``) and whether they pin each camera's
+    principal point down (``meta["principal_point"]``,
+    :func:`rig.quality.principal_point.principal_point_check`)."""
+    if det.selection:
+        meta["views"] = det.selection
+    meta["principal_point"] = principal_point_check(
+        {side: (stereo.std.get(f"{side}.cx", 0.0), stereo.std.get(f"{side}.cy", 0.0),
+                [getattr(v, side) for v in det.views], size)
+         for side, size in (("left", det.image_size_left), ("right", det.image_size_right))},
+        meta.get("halves"))
 
 
 def _prescreen_choice(prescreen):

@@ -10,7 +10,12 @@ from pathlib import Path
 from calibration.camera import LENSES
 from rig.cli import numbers
 from rig.cli.calibrate_camera import cmd_calibrate_camera, log_maps, map_paths, uncertainty_maps
-from rig.cli.options import add_loss_options, check_recording_path, loss_options
+from rig.cli.options import (
+    add_loss_options,
+    add_view_options,
+    check_recording_path,
+    loss_options,
+)
 from rig.cli.report_options import add_report_options, left_out, report_folder, write_report
 from rig.errors import CliError
 
@@ -44,12 +49,7 @@ def add_parser(sub) -> None:
                    help="distortion model of both cameras (default the paper's k1k2p1p2; "
                    "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
                    "simplest the views support, by cross-validation, table in the report)")
-    k.add_argument("--max-views", type=numbers.count, default=40,
-                   help="most views (frame pairs) the calibration keeps (default 40)")
-    k.add_argument("--views", choices=["design", "spread"], default="design",
-                   help="how they are chosen: design (default): those that most lower the σ "
-                   "of the focal lengths and baseline (one camera: and principal point), an "
-                   "A-optimal design; spread: over ROS's coverage measures")
+    add_view_options(k)
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),

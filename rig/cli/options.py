@@ -86,3 +86,14 @@ def add_loss_options(parser, default: str = "huber") -> None:
                         "rejected and listed; linear turns it off)")
     parser.add_argument("--f-scale", type=numbers.loss_scale,
                         help="robust loss inlier scale (px, default 1)")
+
+
+def add_view_options(parser) -> None:
+    """``--max-views`` and ``--views`` (:func:`rig.detection.selection.choose_views`)."""
+    parser.add_argument("--max-views", type=numbers.count, default=40,
+                        help="most views (frame pairs) the calibration keeps (default 40)")
+    parser.add_argument("--views", choices=["design", "spread"], default="design",
+                        help="how they are chosen: design (default): those that most lower "
+                        "the σ of the focal lengths and the baseline (one camera: and the "
+                        "principal point), an A-optimal design; spread: over ROS's coverage "
+                        "measures (X, Y, size, skew)")
