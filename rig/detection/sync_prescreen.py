@@ -11,12 +11,15 @@ about ``2 × budget`` frames in all instead of every frame of both streams:
    detected and the offset is estimated on the sampled streams, whose frame period is
    ``stride`` frames (the board's velocity averaged over that period, in both cameras
    alike).
-2. *Windows*: :data:`WINDOW` consecutive left frames around some of the sampled left frames
-   that hold the board (spread over ROS's coverage measures of the left view,
-   :func:`calibration.folds.farthest_point_order`), and the right frames around their
-   instants (the interpolation's nodes, :data:`rig.stereo.sync.INTERPOLATION_NODES`, and
-   :data:`MARGIN` more on each side for the coarse offset's error) are detected: as many
-   windows as the rest of the budget pays for.
+2. *Windows*: around sampled left frames that hold the board, in the order of their spread
+   over ROS's coverage measures of the left view (:func:`calibration.folds.farthest_point_order`),
+   :data:`MIN_WINDOWS` windows of :data:`WINDOW` consecutive left frames (for the offset's
+   refinement), then single left frames (each an independent view: consecutive frames are
+   near-duplicates whose errors do not average out — with windows of 8 only, 34 views in 6
+   windows put the baseline 4σ off), and the right frames around their instants (the
+   interpolation's nodes, :data:`rig.stereo.sync.INTERPOLATION_NODES`, and :data:`MARGIN`
+   more on each side for the coarse offset's error), as many as the rest of the budget
+   pays for.
 3. *Offset* (``auto``): estimated again on the windows' full-rate velocities, within
    :data:`REFINE_PERIODS` left frames of the coarse one; with a given offset
    (``frames:N``, ``seconds:S``) step 1 is skipped and the windows go where it says.
@@ -59,7 +62,7 @@ from rig.targets.boards import Board
 __all__ = ["MARGIN", "MIN_WINDOWS", "REFINE_PERIODS", "WINDOW", "detect_synchronized_sampled"]
 
 #: Consecutive left frames per window (step 2 of the module doc).
-WINDOW = 4
+WINDOW = 8
 #: Right frames detected beyond the interpolation's nodes on each side of a window.
 MARGIN = 2
 #: The refined offset is searched within this many left frame periods of the coarse one.
@@ -115,26 +118,34 @@ def _coarse_offset(left: CameraFrames, right: CameraFrames, board: Board, budget
 
 
 def _window_frames(sl: CameraStream, right_times: np.ndarray, board: Board, offset: float,
-                   n_windows: int, sampled: np.ndarray) -> tuple[set, set]:
-    """Step 2: the left and right frames of ``n_windows`` windows around sampled left
-    frames that hold the board (spread over their coverage measures)."""
+                   budget: int, sampled: np.ndarray) -> tuple[set, set, set]:
+    """Step 2: the left and right frames of windows around sampled left frames that hold
+    the board, in the order of their spread over the coverage measures: the first
+    :data:`MIN_WINDOWS` of :data:`WINDOW` left frames (the offset's refinement), the rest
+    of one (each a view of its own), as many as ``budget`` frames pay for.  Returns the
+    left frames, the right ones and the dense windows' left frames."""
     n_l, n_r = len(sl.detections), len(right_times)
     found = [int(k) for k in sampled if sl.detections[k] is not None and sl.detections[k].found]
-    if len(found) > n_windows:
+    if found:
         feats = np.array([selection_features(board, sl.detections[k].ids,
                                              sl.detections[k].corners, sl.image_size)
                           for k in found])
-        found = sorted(found[j] for j in farthest_point_order(feats, n_windows))
-    left, right = set(), set()
+        found = [found[j] for j in farthest_point_order(feats, len(found))]
+    left, right, dense = set(), set(), set()
     h = INTERPOLATION_NODES // 2 + MARGIN
     times = np.asarray(sl.frames.times)
-    for k in found:
-        ks = range(max(0, k - WINDOW // 2), min(n_l, k - WINDOW // 2 + WINDOW))
+    for w, k in enumerate(found):
+        if len(left) + len(right) >= budget and w >= MIN_WINDOWS:
+            break
+        size = WINDOW if w < MIN_WINDOWS else 1
+        ks = range(max(0, k - size // 2), min(n_l, k - size // 2 + size))
         left.update(ks)
+        if size > 1:
+            dense.update(ks)
         j0 = int(np.searchsorted(right_times, times[ks[0]] + offset))
         j1 = int(np.searchsorted(right_times, times[ks[-1]] + offset))
         right.update(range(max(0, j0 - h), min(n_r, j1 + h)))
-    return left, right
+    return left, right, dense
 
 
 def detect_synchronized_sampled(left: CameraFrames, right: CameraFrames, board: Board,
@@ -202,16 +213,15 @@ def detect_synchronized_sampled(left: CameraFrames, right: CameraFrames, board: 
         sampled = np.arange(0, n_l, prescreen_stride(n_l, max(1, budget // 2)))
         sl = detect(left, "left", set(sampled.tolist()))
         spent = len(sampled)
-    per_window = 2 * WINDOW + INTERPOLATION_NODES + 2 * MARGIN
-    n_windows = max(MIN_WINDOWS, (2 * budget - spent) // per_window)
-    wl, wr = _window_frames(sl, np.asarray(right.times), board, coarse, n_windows, sampled)
+    wl, wr, dense = _window_frames(sl, np.asarray(right.times), board, coarse,
+                                   2 * budget - spent, sampled)
     sl = detect(left, "left", wl)
     sr = detect(right, "right", wr)
     tl_win = _full_track(CameraStream(sl.frames, [d if k in wl else None
                                                   for k, d in enumerate(sl.detections)]))
     tr = _full_track(sr)
     if mode == "auto":
-        t_l, v_l = _window_velocities(sl, wl, board, "left")
+        t_l, v_l = _window_velocities(sl, dense, board, "left")
         t_r, v_r = _window_velocities(sr, wr, board, "right")
         est = estimate_offset(t_l, v_l, t_r - coarse, v_r, p_l,
                               max_offset=REFINE_PERIODS * p_l)
@@ -222,8 +232,9 @@ def detect_synchronized_sampled(left: CameraFrames, right: CameraFrames, board: 
     pairs, dropped = pair_at_instants(tl_win, tr, offset)
     looked_l, looked_r = (sum(d is not None for d in st.detections) for st in (sl, sr))
     text = (f"pre-screened: {looked_l} of {n_l} left and {looked_r} of {len(right.times)} "
-            f"right frames looked at ({len(wl)} left frames in windows of {WINDOW} around "
-            f"sampled frames, the right ones around their instants"
+            f"right frames looked at ({len(wl)} left frames around sampled ones, "
+            f"{len(dense)} of them in windows of {WINDOW}, the right ones around their "
+            "instants"
             + (f"; coarse offset {coarse / p_l:+.2f} ± {coarse_std / p_l:.2f} frames on every "
                f"{prescreen_stride(n_l, max(1, budget // 2))}-th frame" if mode == "auto"
                else "") + "); --prescreen all looks at every frame")
