@@ -23,6 +23,7 @@ from __future__ import annotations
 import glob as globmod
 import hashlib
 import re
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -285,19 +286,25 @@ def iter_pairs(src: StereoSource, wanted=None):
     """Yield (i, left_gray, right_gray) of a stereo source's pairs, in order.
 
     ``wanted(i) -> bool`` (optional): pairs it refuses are not decoded (videos only
-    ``grab()`` them, images are not read) and not yielded.
+    ``grab()`` them, images are not read) and not yielded.  Two videos are decoded side by
+    side, the right one on a thread of its own (OpenCV releases the GIL while it decodes):
+    on a pre-screened recording the decoding of every frame, sampled or not, is most of
+    the pass.
     """
     cl = open_capture(src.left.video) if src.left.kind == "video" else None
     cr = open_capture(src.right.video) if src.right.kind == "video" and not src.side_by_side \
         else None
+    pool = ThreadPoolExecutor(max_workers=1) if cl is not None and cr is not None else None
     i = 0
     try:
         while True:
             if wanted is not None and not wanted(i):
-                if not _skip_pair(src, cl, cr, i):
+                if not _skip_pair(src, cl, cr, i, pool):
                     break
                 i += 1
                 continue
+            right = None if pool is None else pool.submit(read_video_frame, cr,
+                                                          src.right.video, i)
             if src.left.kind == "video":
                 fl = read_video_frame(cl, src.left.video, i)
             else:
@@ -307,7 +314,9 @@ def iter_pairs(src: StereoSource, wanted=None):
                     break
                 yield i, split_frame(fl, "left", src.left), split_frame(fl, "right", src.left)
             else:
-                if src.right.kind == "video":
+                if right is not None:
+                    fr = right.result()
+                elif src.right.kind == "video":
                     fr = read_video_frame(cr, src.right.video, i)
                 else:
                     fr = read_image(src.right.paths[i]) if i < len(src.right.paths) else None
@@ -316,18 +325,24 @@ def iter_pairs(src: StereoSource, wanted=None):
                 yield i, split_frame(fl, None, src.left), split_frame(fr, None, src.right)
             i += 1
     finally:
+        if pool is not None:  # the right capture is released once its thread is done
+            pool.shutdown(wait=True)
         if cl is not None:
             cl.release()
         if cr is not None:
             cr.release()
 
 
-def _skip_pair(src: StereoSource, cap_left, cap_right, i: int) -> bool:
-    """Step past pair ``i`` without decoding it to an image; False at the end of a stream."""
+def _skip_pair(src: StereoSource, cap_left, cap_right, i: int, pool=None) -> bool:
+    """Step past pair ``i`` without decoding it to an image; False at the end of a stream.
+    With ``pool``, the right video's ``grab()`` runs on its thread beside the left one's."""
+    right = None if pool is None else pool.submit(cap_right.grab)
     ok = cap_left.grab() if src.left.kind == "video" else i < len(src.left.paths)
     if src.side_by_side:
         return ok
-    if src.right.kind == "video":
+    if right is not None:
+        ok = right.result() and ok
+    elif src.right.kind == "video":
         ok = cap_right.grab() and ok
     else:
         ok = ok and i < len(src.right.paths)
