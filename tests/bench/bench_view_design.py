@@ -20,7 +20,20 @@ views left out and its standard error.
   design keeps (:func:`rig.detection.view_design.a_optimal_order` on
   :func:`~rig.detection.view_design.camera_view_information`).
 
-Run: ``python tests/bench/bench_view_design.py`` (a minute or two).
+Run: ``python tests/bench/bench_view_design.py`` (a minute or two).  Measured once (loaded
+machine; the figures do not depend on it):
+
+- udacity, 18 usable: 8 views, design σ fx 2.64 px against the spread's 3.55 (−26 %), σ cx
+  3.31 / 3.24, σ cy 2.37 / 2.75, held-out error 0.670 ± 0.093 against 0.817 ± 0.102 px;
+  12 views, σ fx 2.40 / 3.15 (−24 %), held-out 0.589 ± 0.128 against 1.009 ± 0.090 px.
+- fisheye, 29 pairs: 10 pairs, σ fx L/R 0.562/0.544 against 0.507/0.455 px (the design
+  worse: its stand-in, OpenCV's pinhole model, is poor for a 180° lens), σ baseline 122 /
+  125 µm, held-out L 0.163 / 0.206, R 0.199 / 0.179 px; 15 pairs, σ fx 0.456/0.457 against
+  0.600/0.585 px (−24 %), σ baseline 98.5 / 142.9 µm (−31 %), held-out L 0.164 / 0.181,
+  R 0.177 / 0.179 px.
+- zhang2000: the design keeps views 1–4: σ fx 1.669 px (the second lowest of the five
+  4-view subsets; 1.537 without view 1), and its left-out view has the lowest held-out
+  error of the five (0.207 px; 0.207–0.543).
 """
 
 from __future__ import annotations

@@ -35,10 +35,11 @@ def test_sampled_sync_auto_finds_the_offset_and_the_rig(tmp_path):
     assert abs(np.linalg.norm(s.T) - truth.baseline) <= 3 * baseline_std(s)
     assert np.degrees(np.linalg.norm(rvec_from_rotation(s.R @ truth.R.T))) <= 0.1
     assert abs(s.left.fx - truth.left.fx) <= 3 * s.std["left.fx"]
-    # a given offset needs no coarse estimate: fewer frames, one pass over each video
+    # a given offset needs no coarse estimate (one pass over each video): the budget goes
+    # to more views (358 frames detected)
     known = calibrate_rig(left, right, BOARD, sync="frames:7.4", progress=False,
                           cache=False, halves=False, prescreen=Prescreen(budget=200))
     assert known.detections.sync["offset_frames"] == pytest.approx(7.4)
-    assert known.detections.n_detected < d.n_detected
+    assert known.detections.n_skipped > 0 and known.detections.n_detected < 0.7 * 600
     assert abs(np.linalg.norm(known.stereo.T) - truth.baseline) <= 3 * baseline_std(
         known.stereo)
