@@ -2,7 +2,7 @@
 
 A 2-minute 30 fps recording holds 3600 pairs, of which neighbours are near-duplicates (the
 board moves a few pixels per frame); the calibration keeps at most ``max_views`` (40) of
-them, chosen for coverage (:func:`rig.detection.selection.select_views`).  Detecting all of them
+them (:func:`rig.detection.selection.choose_views`).  Detecting all of them
 costs about 25 ms per pair and core; pre-screening picks the few worth detecting:
 
 1. *Sample* (:func:`prescreen_stride`): every ``stride``-th pair, ``stride`` set so that
@@ -17,15 +17,16 @@ costs about 25 ms per pair and core; pre-screening picks the few worth detecting
    grey levels (mean absolute difference, both views) is skipped: a board held still, or an
    empty scene, gives no new view.
 3. The rest go through the full detector (:func:`rig.targets.detect`), and the view
-   selection picks the kept views among them for coverage, as for exhaustive detection.
+   selection picks the kept views among them, as for exhaustive detection.
    For a chessboard (the grid finder) they are only *scanned*
    (:func:`rig.targets.rough_detection`: the grid at half size on frames at least
    960 px wide, not refined, not checked; about half a full detection's time), the views
-   are chosen on the rough corners for the calibration's precision (a greedy D-optimal
-   design, :mod:`rig.detection.view_design`), and only the views chosen, with a quarter more
-   as spares, are refined and checked, on the surroundings of the board that the scan kept
-   of their frames (no second decode; :func:`rig.detection.verification.verified_selection`): the
-   same corners as a full detection's, about 50 of 600 pairs verified.
+   are chosen on the rough corners for the calibration's precision (the greedy A-optimal
+   design, :mod:`rig.detection.view_design`; ``--views spread``: ROS's coverage spread),
+   and only the views chosen, with a quarter more as spares, are refined and checked, on
+   the surroundings of the board that the scan kept of their frames (no second decode;
+   :func:`rig.detection.verification.verified_selection`): the same corners as a full
+   detection's, about 50 of 600 pairs verified.
 
 Pre-screening is the default above :func:`prescreen_threshold` pairs (:data:`AUTO_FACTOR` times
 the budget: 2560 pairs for 640, about 85 s at 30 fps; :func:`auto_prescreen`, chosen in

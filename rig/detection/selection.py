@@ -16,8 +16,13 @@ cameras' focal lengths and of the baseline (:func:`precision_order`), for one ca
 of its focal lengths and principal point (:func:`camera_precision_order`), weighed with a
 first, rough calibration (OpenCV's) on :data:`DESIGN_VIEWS` of the usable views; where that
 calibration fails the views are spread as above.  A spread counts each view for where it
-lies, not for what it adds to the others: on ``tests/bench/bench_long_recording.py`` the
-design's σ of fx is 40 % below the spread's, with errors against the truth no worse.
+lies, not for what it adds to the others: on ``tests/bench/bench_long_recording.py``
+(pre-screened, the default) the design's σ of fx is 0.253 px against the spread's 0.335
+(−24 %), of the baseline 10.5 against 12.9 µm, the errors against the truth within the
+issue's bounds for both (fx −0.046 against −0.012 %, 1.8 and 0.4 of their σ; baseline
+−0.004 against −0.020 %); on the real sets (``tests/bench/bench_view_design.py``) σ of fx
+24–26 % lower and a lower held-out error, except a 180° fisheye at 10 of 29 pairs (the
+stand-in pinhole model is poor there).
 """
 
 from __future__ import annotations
