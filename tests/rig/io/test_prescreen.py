@@ -110,11 +110,15 @@ def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
     assert baseline_std(fast.stereo) <= sb_full
 
 
-def test_prescreen_with_sync_is_refused(recording):
+def test_prescreen_with_sync_auto_samples_the_streams(recording):
+    # it was refused; now the streams are sampled (rig.detection.sync_prescreen): the
+    # recording is synchronized, its offset 0
     out, _ = recording
-    with pytest.raises(ValueError, match="--prescreen .* --sync auto"):
-        calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
-                      sync="auto", prescreen=Prescreen())
+    rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
+                       sync="auto", prescreen=Prescreen(budget=40), halves=False)
+    d = rc.detections
+    assert "pre-screened" in d.sync["text"] and d.n_skipped > 0
+    assert abs(d.sync["offset_frames"]) <= max(0.05, 3 * d.sync["std_frames"])
 
 
 def test_bad_budget_is_refused():
