@@ -26,6 +26,16 @@ command, issue 23), ``--quick`` (600 pairs), ``--only default``.  Measured once 
 cores, load average 3.5–4.7): the default 20.8 s (CPU 27.0 s: 13.5 s over 2 cores), 50 pairs
 verified, errors fx −0.046 %, baseline −0.004 %, rotation 0.007°; exhaustive 192.5 s, fx
 +0.036 %, baseline −0.002 %, rotation 0.008°.
+
+The view design (issue 23 item 2), measured on a machine at load average 9–18 on 2 cores
+(walls meaningless there; CPU times): every pair detected, the design (``exhaustive``)
+σ fx 0.208 / 0.199 px against the coverage spread's (``spread``) 0.346 / 0.334 (×0.60),
+σ baseline 8.4 against 13.2 µm, errors fx −0.015 / −0.011 % against +0.036 / +0.031 %,
+baseline −0.005 against −0.002 %, rotation 0.016° against 0.008°; pre-screened (``default``
+against ``default-spread``) σ fx 0.253 against 0.335 px (×0.76), fx −0.046 against −0.012 %,
+baseline −0.004 against −0.020 %, rotation 0.007° against 0.004°.  The default command
+(pre-screened) took 34.8 s of CPU (17.4 s over 2 cores; 33.2 s before issue 23's item 5
+remainder), wall 124.6 s at that load.
 """
 
 from __future__ import annotations
