@@ -23,6 +23,7 @@ from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import camera_halves, halves_line
+from rig.quality.principal_point import principal_point_check, principal_point_line
 from rig.report.data import view_label
 from rig.rig_report import (
     BOARD_UNIT,
@@ -82,7 +83,9 @@ class CameraCalibration:
                    f"{view_label(self.detections.views[v].frame, names[v])} "
                    f"({r.per_view_rms[v]:.3f})" for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
-            + [line for line in [halves_line(self.meta.get("halves"))] if line]
+            + [line for line in [halves_line(self.meta.get("halves")),
+                                 principal_point_line(self.meta.get("principal_point"))]
+               if line]
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
 
 
@@ -103,7 +106,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             loss: str = DEFAULT_LOSS, f_scale: float = DEFAULT_F_SCALE,
                             workers: int | None = None, cache: bool = True,
                             lens: str = "k1k2p1p2", halves: bool = True,
-                            left_out=None, flat_board: bool = False) -> CameraCalibration:
+                            left_out=None, flat_board: bool = False,
+                            views: str = "design") -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -114,7 +118,10 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     board : str or Board
     model : {"mao2004", "zhang2000"}
     max_views : int
-        Cap on the views kept (diverse subset).
+        Cap on the views kept.
+    views : {"design", "spread"}
+        How they are chosen (:func:`rig.detection.selection.choose_views`): for the focal
+        lengths' and principal point's precision (default) or spread over ROS's coverage.
     out_dir : path, optional
         Where the detection cache lives.
     loss, f_scale : str, float
@@ -151,7 +158,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
                                  max_views=max_views, progress=progress, workers=workers,
                                  cache=cache, settings=DetectorSettings(partial_chessboard=True),
-                                 left_out=left_out)
+                                 left_out=left_out, views=views)
     t1 = time.perf_counter()
     views = det.views
     selection = None
@@ -179,6 +186,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         "board": det.board.spec,
         "image_size": list(det.image_size),
         "frames_used": [v.name for v in views],
+        **({"views": det.selection} if det.selection else {}),
         "frames_rejected": [[det.names[f], r] for f, r in det.rejected],
         "loss": loss_meta(loss, f_scale),
         "corners_rejected": rejected_corner_list(views, res, "camera", [v.name for v in views]),
@@ -195,6 +203,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                                        model=model, loss=loss, f_scale=f_scale, lens=lens,
                                        progress=progress, path=str(images),
                                        flat_board=flat_board)
+    meta["principal_point"] = principal_point_check(
+        {"": (res.std.get("cx", 0.0), res.std.get("cy", 0.0), [v.corners for v in views],
+              det.image_size)}, meta.get("halves"))
     t3 = time.perf_counter()
     return CameraCalibration(res, det, meta, camera_uncertainty_dict(res),
                              {"detection": t1 - t0,

@@ -37,6 +37,7 @@ from rig.detection.stamp_pairing import (
     sample_stamp_pairs,
 )
 from rig.detection.stereo_pass import detect_stereo_sequence
+from rig.detection.sync_prescreen import detect_synchronized_sampled
 from rig.detection.synchronized import detect_synchronized, parse_sync
 from rig.errors import SequenceError
 from rig.io.frames import open_stereo
@@ -44,6 +45,7 @@ from rig.io.projectionfields import stereo_projection_fields
 from rig.io.streams import bag_frames, camera_frames
 from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import halves_line, stereo_halves
+from rig.quality.principal_point import principal_point_check, principal_point_line
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
 from rig.rig_report import (
     BOARD_UNIT,
@@ -110,7 +112,9 @@ class RigCalibration:
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),
         ] + rejection_lines(self.rig.meta["loss"], self.rig.meta["corners_rejected"])
             + [f"WARNING: {w}" for w in self.warnings]
-            + [line for line in [halves_line(self.rig.meta.get("halves"))] if line])
+            + [line for line in [halves_line(self.rig.meta.get("halves")),
+                                 principal_point_line(self.rig.meta.get("principal_point"))]
+               if line])
 
 
 def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_side=False,
@@ -122,7 +126,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
                   prescreen="auto", rectification=None, halves: bool = True,
                   left_out=None, prescreen_above: int | None = None,
-                  flat_board: bool = False) -> RigCalibration:
+                  flat_board: bool = False, views: str = "design") -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -137,7 +141,11 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         The distortion model of both cameras; ``"auto"`` chooses it by cross-validation on
         the left camera's views (:mod:`rig.lens_auto`).
     max_views : int
-        Cap on the views kept for calibration (diverse subset).
+        Cap on the views kept for calibration.
+    views : {"design", "spread"}
+        How they are chosen (:func:`rig.detection.selection.choose_views`): for the
+        calibration's precision (default, the A-optimal design) or spread over ROS's
+        coverage measures.
     out_dir : path, optional
         Where the detection cache lives.
     sync : str, optional
@@ -167,8 +175,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         :func:`rig.detection.stamp_pairing.sample_stamp_pairs`).  ``"auto"`` (the default):
         ``Prescreen()`` when the inputs hold more than ``prescreen_above`` pairs (by index:
         a video's count from its header, an image folder's files; by stamp: the first
-        stream's frames), said in ``rig.meta["prescreen"]`` and the summary; not with a
-        ``sync`` that puts the streams in time by the board's motion or an offset.
+        stream's frames), said in ``rig.meta["prescreen"]`` and the summary; with a
+        ``sync`` that puts the streams in time by the board's motion or an offset, about
+        twice the budget's frames in windows (:mod:`rig.detection.sync_prescreen`).
         ``"all"`` or None: every pair.
     prescreen_above : int, optional
         ``prescreen="auto"``'s threshold (default
@@ -191,7 +200,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers,
                    "prescreen": _prescreen_choice(prescreen),
-                   "left_out": left_out},  # left_out: rig.io.sizes.LeftOut (--exclude …)
+                   "left_out": left_out, "views": views},  # rig.io.sizes.LeftOut
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
     if det.image_size_left != det.image_size_right:
@@ -239,8 +248,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     }
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
-    if warnings:
-        meta["warnings"] = warnings
+    meta.update({"warnings": warnings} if warnings else {})
     if selection is not None:
         meta["lens_selection"] = selection.to_dict()
     if det.sync:
@@ -251,6 +259,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
             [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
             **opts, progress=progress)
     t_halves = meta.get("halves", {}).get("seconds", 0.0)
+    _views_meta(meta, stereo, det)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
                     uncertainty={**uncertainty_dict(stereo), "projection": stereo_projection_fields(
                         stereo, [v.object_points for v in det.views])},
@@ -266,6 +275,19 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                            "calibration": t2 - t_sel, "rectification": t3 - t2 - t_halves,
                            **({"halves": t_halves} if halves else {})}, warnings,
                           selection)
+
+
+def _views_meta(meta: dict, stereo, det: StereoDetections) -> None:
+    """How the views were chosen (``meta["views"]``) and whether they pin each camera's
+    principal point down (``meta["principal_point"]``,
+    :func:`rig.quality.principal_point.principal_point_check`)."""
+    if det.selection:
+        meta["views"] = det.selection
+    meta["principal_point"] = principal_point_check(
+        {side: (stereo.std.get(f"{side}.cx", 0.0), stereo.std.get(f"{side}.cy", 0.0),
+                [getattr(v, side) for v in det.views], size)
+         for side, size in (("left", det.image_size_left), ("right", det.image_size_right))},
+        meta.get("halves"))
 
 
 def _prescreen_choice(prescreen):
@@ -357,18 +379,23 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
                             "at the left instants), or --sync stamps (--sync none) to pair them by "
                             "stamp (by index) anyway")
     prescreen = common.pop("prescreen", None)
-    sampled = None
-    if auto:  # by default only pairs by stamp, of streams without a video, are sampled
+    sampled, mode = None, parse_sync(sync)[0]
+    if mode != "stamps" and (auto or prescreen is not None) and streams is None:
+        fps_l, fps_r = timing["fps"] if timing["fps"] else (None, None)
+        streams = (camera_frames(src.left, "left", fps_l),  # stamps only: no decoding
+                   camera_frames(src.right, "right", fps_r))
+    if auto:  # by default pairs by stamp of streams without a video, and streams put in time
         prescreen = None
-        if parse_sync(sync)[0] == "stamps" and streams is not None and all(
-                f.video is None for f in streams):
+        if mode != "stamps" or (streams is not None and all(f.video is None for f in streams)):
             prescreen = auto_prescreen(min(len(f.times) for f in streams), above)
+    if prescreen is not None and mode != "stamps":  # the offset or the board's motion
+        det = detect_synchronized_sampled(*streams, board, sync, budget=prescreen.budget,
+                                          **common)
+        return det, (f"pre-screened by default ({det.sync['prescreen']}): more than "
+                     f"{AUTO_FACTOR * prescreen.budget} frames" if auto else None)
     if prescreen is not None:
-        if parse_sync(sync)[0] != "stamps" or streams is None or any(
-                f.video is not None for f in streams):
-            why = ("the offset and the interpolation of the other camera's corners need "
-                   "every frame's corners" if parse_sync(sync)[0] != "stamps" else
-                   "a video's stamp pairs are not sampled")
+        if streams is None or any(f.video is not None for f in streams):
+            why = "a video's stamp pairs are not sampled"
             raise SequenceError(
                 f"--prescreen {prescreen.budget} cannot be combined with --sync {sync} ({why});"
                 " give --prescreen all, or --sync none to pre-screen pairs by index")

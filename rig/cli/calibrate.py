@@ -10,7 +10,12 @@ from pathlib import Path
 from calibration.camera import LENSES
 from rig.cli import numbers
 from rig.cli.calibrate_camera import cmd_calibrate_camera, log_maps, map_paths, uncertainty_maps
-from rig.cli.options import add_loss_options, check_recording_path, loss_options
+from rig.cli.options import (
+    add_loss_options,
+    add_view_options,
+    check_recording_path,
+    loss_options,
+)
 from rig.cli.report_options import add_report_options, left_out, report_folder, write_report
 from rig.errors import CliError
 
@@ -44,9 +49,7 @@ def add_parser(sub) -> None:
                    help="distortion model of both cameras (default the paper's k1k2p1p2; "
                    "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
                    "simplest the views support, by cross-validation, table in the report)")
-    k.add_argument("--max-views", type=numbers.count, default=40,
-                   help="most views (frame pairs) the calibration keeps, spread over the "
-                   "image and the board's poses (default 40)")
+    add_view_options(k)
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
     k.add_argument("--topics", nargs=2, metavar=("LEFT", "RIGHT"),
@@ -63,9 +66,9 @@ def add_parser(sub) -> None:
                    default="auto", metavar="PAIRS|all",
                    help="detect only about PAIRS sampled pairs (640 when given alone) and skip "
                    "those where nothing moved (by index; with --bag or stamps: about PAIRS of "
-                   "the stamp pairs); all: detect every pair (default auto: 640 of a recording "
-                   "of more than 2560 pairs, said in the summary; not with --sync auto, "
-                   "frames:N or seconds:S)")
+                   "the stamp pairs; with --sync auto, frames:N or seconds:S: about 2×PAIRS "
+                   "frames, in windows where the pairs are made); all: detect every pair "
+                   "(default auto: above 2560 pairs, said in the summary)")
     k.add_argument("--fps", type=numbers.frame_rate,
                    help="frame rate of image folders without stamps, for --sync (Hz; "
                    "default 30, assumed and said so)")
@@ -130,7 +133,8 @@ def cmd_calibrate(args) -> int:
                        sync_tolerance=args.sync_tolerance, bag=args.bag, topics=args.topics,
                        cache=not args.no_cache, lens=args.lens,
                        prescreen=_prescreen(args.prescreen), rectification=rectification,
-                       halves=not args.no_halves, left_out=left_out(args))
+                       halves=not args.no_halves, left_out=left_out(args),
+                       views=args.views)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)

@@ -80,8 +80,9 @@ def test_still_pairs_of_an_image_folder_are_not_detected(recording, tmp_path):
 def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
     out, gt = recording
     left, right = out / "left.mp4", out / "right.mp4"
-    # as on a long recording, both keep fewer views than the pre-screening detects
-    full = calibrate_rig(left, right, BOARD, progress=False, max_views=10)
+    # as on a long recording, both keep fewer views than the pre-screening detects; the
+    # exhaustive pass spread over coverage, as before the design was the default
+    full = calibrate_rig(left, right, BOARD, progress=False, max_views=10, views="spread")
     fast = calibrate_rig(left, right, BOARD, progress=False, max_views=10,
                          prescreen=Prescreen(budget=20))
     assert fast.detections.n_detected <= 20 < full.detections.n_detected == 60
@@ -109,11 +110,15 @@ def test_prescreening_keeps_the_calibration_within_exhaustive_sigma(recording):
     assert baseline_std(fast.stereo) <= sb_full
 
 
-def test_prescreen_with_sync_is_refused(recording):
+def test_prescreen_with_sync_auto_samples_the_streams(recording):
+    # it was refused; now the streams are sampled (rig.detection.sync_prescreen): the
+    # recording is synchronized, its offset 0
     out, _ = recording
-    with pytest.raises(ValueError, match="--prescreen .* --sync auto"):
-        calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
-                      sync="auto", prescreen=Prescreen())
+    rc = calibrate_rig(out / "left.mp4", out / "right.mp4", BOARD, progress=False,
+                       sync="auto", prescreen=Prescreen(budget=40), halves=False)
+    d = rc.detections
+    assert "pre-screened" in d.sync["text"] and d.n_skipped > 0
+    assert abs(d.sync["offset_frames"]) <= max(0.05, 3 * d.sync["std_frames"])
 
 
 def test_bad_budget_is_refused():
