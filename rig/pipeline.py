@@ -53,6 +53,7 @@ from rig.rig_report import (
     rejection_lines,
     uncertainty_dict,
 )
+from rig.stereo.offset_covariance import widened_for_offset
 from rig.stereo.rectify import disparity_report
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import SyncError
@@ -208,6 +209,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                                   loss=loss, f_scale=f_scale, lens=lens)
     except CalibrationError as exc:
         raise calibration_failure(exc, det, model, lens) from exc
+    stereo = widened_for_offset(stereo, det)  # free-running: the offset's own σ
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))

@@ -93,6 +93,9 @@ class StereoDetections:
     #: The corners dropped in the kept views and the rejected pairs, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
+    #: Free-running pairs: ``{left frame: (N, 2) px/s}``, the interpolated right corners'
+    #: velocities of each kept view (:mod:`rig.detection.interpolation`), or None.
+    right_velocity: dict | None = None
 
     @property
     def frames(self) -> list[int]:
@@ -185,6 +188,9 @@ class CameraDetections:
     #: The corners dropped in the kept views and the rejected frames, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
+    #: Free-running pairs: ``{left frame: (N, 2) px/s}``, the interpolated right corners'
+    #: velocities of each kept view (:mod:`rig.detection.interpolation`), or None.
+    right_velocity: dict | None = None
 
     @property
     def frames(self) -> list[int]:

@@ -13,6 +13,7 @@ import numpy as np
 
 from calibration import calibrate_camera
 from rig.detection.drops import stereo_drops
+from rig.detection.interpolation import pair_interpolated
 from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import select_views, selection_features, view_coverage
 from rig.detection.stamp_pairing import nearest_stamps
@@ -26,7 +27,6 @@ from rig.stereo.sync import (
     board_poses,
     body_velocities,
     estimate_offset,
-    pair_at_instants,
 )
 from rig.targets.boards import Board
 from rig.targets.pairs import Corners, shared_corners
@@ -127,7 +127,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         ``frames:N`` (N left frame periods), ``seconds:S``, or ``stamps`` (the stamps are
         already common: nearest stamp within ``tolerance``, no interpolation).  With an
         offset, the right corners are interpolated at the left frames' instants
-        (:func:`rig.stereo.sync.pair_at_instants`).
+        (:func:`rig.detection.interpolation.pair_interpolated`: the interpolant chosen by
+        its held-out error, instants too jerky or too fast for the offset's σ left out).
     tolerance : float, optional
         ``stamps`` only: largest stamp difference (s), default half a left frame.
     max_views, progress, workers, min_pairs, out_dir, cache, cache_path
@@ -140,7 +141,10 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
     -------
     StereoDetections
         ``views[i].frame`` is the left frame index; ``sync`` holds the mode, the offset
-        (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source.
+        (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source
+        (and with an offset the interpolant and the instants left out,
+        :meth:`rig.detection.interpolation.Interpolation.to_dict`); ``right_velocity`` the
+        interpolated corners' velocities.
     """
     mode, value = parse_sync(sync)
     if left_out is not None and (left_out.exclude or left_out.odd_sizes):  # frames by index only
@@ -160,6 +164,7 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
             "fps_right": 1.0 / tr.period, "stamps_left": streams[0].frames.stamp_source,
             "stamps_right": streams[1].frames.stamp_source}
     unpaired: list = []
+    velocity = None
     if mode == "stamps":
         tol = 0.5 * period if tolerance is None else tolerance
         pairs, dropped, used = _nearest_stamp_pairs(tl, tr, tol)
@@ -178,16 +183,20 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         else:
             offset = value * period if mode == "frames" else value
             std, how = 0.0, "given"
-        pairs, dropped = pair_at_instants(tl, tr, offset)
-        info.update(offset_s=offset, std_s=std,
+        pairs, dropped, interp = pair_interpolated(tl, tr, offset, std)
+        velocity = interp.velocity
+        info.update(offset_s=offset, std_s=std, **interp.to_dict(),
                     text=f"right = left {'+' if offset >= 0 else '-'} {abs(offset):.6f} s "
                          f"± {std:.6f} s "
                          f"({offset / period:+.3f} ± {std / period:.3f} left frames, {how}); "
-                         "right corners interpolated at the left frames' instants")
+                         f"{interp.text()} at the left frames' instants")
     info["offset_frames"] = info["offset_s"] / period
     info["std_frames"] = info["std_s"] / period
-    return _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                              min_pairs, cache_path)
+    det = _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
+                             min_pairs, cache_path)
+    if velocity is not None:
+        det.right_velocity = {v.frame: velocity[v.frame] for v in det.views}
+    return det
 
 
 def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,

@@ -1,0 +1,403 @@
+"""One camera's corners at the other camera's instants, for any hand-held motion.
+
+Free-running cameras see the board at different instants; the right camera's corners are
+interpolated at the left frames' instants (``t + δ`` on the right's timeline,
+:mod:`rig.stereo.sync` for δ).  No one interpolant suits every motion: a quintic through
+six frames follows a smooth sweep to 0.01 px but amplifies the corners' noise and rings on
+a stop-and-go jerk, a straight line is robust but cuts every curve.  So each track chooses
+its own, by its held-out error.
+
+Candidates (:data:`CANDIDATES`)
+-------------------------------
+Local polynomials in time through ``n`` neighbouring frames (half on each side of the
+instant), of degree ``d``: exact (Lagrange, ``d = n − 1``) or least squares (``d < n − 1``,
+which smooths the detector's noise).  At an instant ``tq`` the interpolated corner is
+``Σ w_i uv_i`` with ``w`` the first row of the pseudo-inverse of the Vandermonde matrix of
+``(t_i − tq) / h`` (``h`` the frame period), its velocity the second row over ``h``.
+
+Choice by held-out error (:func:`choose_interpolant`)
+-----------------------------------------------------
+Every frame ``j`` of the track whose neighbours are there is predicted from its ``n``
+nearest other frames (leave one frame out), and compared with its detection.  The mean
+squared residual of candidate ``c`` is ``m_c = b_c² + σ² (1 + |w_c|²)``: its bias (the motion
+it cannot follow) plus the noise of frame ``j`` and of its nodes.  A held-out frame sits in
+a gap twice as wide as an instant between frames, where the bias is smaller: the bias is
+the first neglected term, ``f⁽ᵈ⁺¹⁾ hᵈ⁺¹/(d+1)! · β`` with ``β = Σ w_i ((t_i − tq)/h)ᵈ⁺¹``,
+so it is rescaled by ``β_query / β_held-out`` (e.g. 0.24 for a line, 0.09 for the quintic,
+the query 0.4 of a frame after a node).  The corners' noise is the smallest ``m_c / (1 +
+|w_c|²)`` over the candidates (an upper bound: the best candidate's bias taken as none).
+The predicted error at the instants is then ``b_c² (β_q/β_j)² + σ² |w_q|²``, and the
+candidate with the smallest is used for the whole track.
+
+Instants left out (:func:`pair_interpolated`)
+---------------------------------------------
+Besides a missing neighbour or the board out of view, an instant is left out when
+
+- the motion is too jerky there: the predicted error from the held-out residuals of the
+  frames around it exceeds ``max_interp_px``;
+- the motion is too fast for the offset's uncertainty: ``σ_δ · |v|`` (the corners' speed
+  times the offset's 1σ, the shift a 1σ error of the offset gives the interpolated
+  corners) exceeds ``max_offset_px`` for any corner.
+
+Both are counted (the summary says how many).  The corners' velocities of the kept pairs
+are returned, so that the offset's σ can enter the rig's covariance
+(:func:`rig.stereo.offset_covariance.with_offset_uncertainty`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rig.stereo.sync import GAP_PERIODS, Track
+from rig.targets.pairs import Corners, shared_corners
+
+__all__ = ["CANDIDATES", "InterpolantChoice", "Interpolation", "choose_interpolant",
+           "pair_interpolated", "poly_weights"]
+
+#: ``(name, frames, degree)``: Lagrange when degree = frames − 1, least squares otherwise.
+#: Odd degrees only: the held-out frame's nodes are symmetric about it, which cancels an odd
+#: first neglected term (an even degree's) there but not between frames, so its held-out
+#: error would not predict its error at the instants.
+CANDIDATES = (
+    ("linear", 2, 1),
+    ("cubic", 4, 3),
+    ("cubic (least squares, 6 frames)", 6, 3),
+    ("quintic", 6, 5),
+)
+
+#: Defaults of :func:`pair_interpolated` (px).
+MAX_INTERP_PX = 0.15
+MAX_OFFSET_PX = 0.1
+MAX_STEP_PX = 25.0
+
+
+def poly_weights(t_nodes: np.ndarray, tq: float, degree: int, h: float):
+    """Weights of a local polynomial through the nodes, evaluated at ``tq``.
+
+    Parameters
+    ----------
+    t_nodes : array, shape (n,)
+        Node times (s).
+    tq : float
+        Query time (s).
+    degree : int
+        ``n − 1``: Lagrange; less: least squares.
+    h : float
+        Time unit (s), the frame period.
+
+    Returns
+    -------
+    w : array, shape (n,)
+        Value weights: ``uv(tq) ≈ Σ w_i uv_i``.
+    dw : array, shape (n,)
+        Velocity weights (1/s).
+    beta : float
+        ``Σ w_i ((t_i − tq)/h)^(degree+1)``: the first neglected term's factor (module doc).
+    """
+    s = (np.asarray(t_nodes, float) - tq) / h
+    V = np.vander(s, degree + 1, increasing=True)
+    P = np.linalg.pinv(V)
+    w = P[0]
+    dw = P[1] / h if degree >= 1 else np.zeros_like(w)
+    return w, dw, float(w @ s ** (degree + 1))
+
+
+def _window(k: int, n: int) -> np.ndarray:
+    """The ``n`` frames around an instant just after frame ``k``: k − n/2 + 1 … k + n/2."""
+    return np.arange(k - n // 2 + 1, k + n // 2 + 1)
+
+
+def _held_out(j: int, n: int) -> np.ndarray:
+    """The ``n`` frames nearest frame ``j`` without it: j − n/2 … j + n/2, j left out."""
+    return np.concatenate([np.arange(j - n // 2, j), np.arange(j + 1, j + n // 2 + 1)])
+
+
+class _Nodes:
+    """Checks and gathers a track's corners over a set of frames."""
+
+    def __init__(self, track: Track):
+        self.track = track
+        self.t = np.asarray(track.times, float)
+        self.gap = GAP_PERIODS * track.period
+        self.found = track.found()
+
+    def usable(self, nodes: np.ndarray) -> str:
+        """Why the frames ``nodes`` cannot serve ("" when they can)."""
+        if nodes[0] < 0 or nodes[-1] >= len(self.t):
+            return "outside the other camera's recording"
+        # a held-out frame's nodes step over it: two periods there are no gap
+        if np.any(np.diff(self.t[nodes]) > self.gap * np.diff(nodes)):
+            return "a neighbouring frame of the other camera is missing (gap in stamps)"
+        if not self.found[nodes].all():
+            return "a neighbouring frame of the other camera has no board"
+        return ""
+
+    def corners(self, nodes: np.ndarray, ids=None):
+        """``(ids (N,), uv (n, N, 2))`` of the corners every node (and ``ids``) has."""
+        tr = self.track
+        common = tr.ids[nodes[0]] if ids is None else ids
+        for i in nodes[1:] if ids is None else nodes:
+            common = np.intersect1d(common, tr.ids[i], assume_unique=True)
+        uv = np.stack([tr.corners[i][np.searchsorted(tr.ids[i], common)] for i in nodes])
+        return common, uv
+
+
+@dataclass
+class InterpolantChoice:
+    """Result of :func:`choose_interpolant`.
+
+    Attributes
+    ----------
+    name : str
+    frames, degree : int
+    predicted_px : dict
+        Predicted RMS error (px per coordinate) at the queries, per candidate name.
+    held_out_px : dict
+        RMS held-out residual (px per coordinate), per candidate name.
+    noise_px : float
+        The corners' noise estimate σ (px per coordinate).
+    n_held_out : int
+        Frames held out for the chosen candidate.
+    ratio : float
+        The chosen candidate's ``(β_query / β_held-out)²`` (module doc).
+    held_out_sq : dict
+        ``{frame: mean squared held-out residual}`` of the chosen candidate.
+    """
+
+    name: str
+    frames: int
+    degree: int
+    predicted_px: dict
+    held_out_px: dict
+    noise_px: float
+    n_held_out: int
+    ratio: float
+    held_out_sq: dict = field(repr=False, default_factory=dict)
+    noise_gain: float = 0.0  # mean |w|² of the held-out predictions
+
+    def predicted_at(self, k: int, w_query: np.ndarray, beta_query: float,
+                     beta_held: float) -> float:
+        """Predicted RMS error (px per coordinate) at an instant just after frame ``k``,
+        from the held-out residuals of frames k − 1 … k + 2 (those that were held out)."""
+        loc = [self.held_out_sq[j] for j in range(k - 1, k + 3) if j in self.held_out_sq]
+        s2 = self.noise_px ** 2
+        if not loc:
+            bias2 = 0.0
+        else:
+            bias2 = max(float(np.mean(loc)) - s2 * (1 + self.noise_gain), 0.0)
+        r = (beta_query / beta_held) ** 2 if beta_held else 1.0
+        return float(np.sqrt(bias2 * r + s2 * float(w_query @ w_query)))
+
+
+def _held_out_residuals(nodes_of: _Nodes, n: int, d: int, h: float):
+    """Per frame ``j``: (mean squared residual, |w|², β) of predicting it from its n nearest."""
+    out = {}
+    t = nodes_of.t
+    for j in range(len(t)):
+        if not nodes_of.found[j]:
+            continue
+        nodes = _held_out(j, n)
+        if nodes_of.usable(nodes):
+            continue
+        ids, uv = nodes_of.corners(nodes, nodes_of.track.ids[j])
+        if len(ids) < 4:
+            continue
+        w, _, beta = poly_weights(t[nodes], t[j], d, h)
+        obs = nodes_of.track.corners[j][np.searchsorted(nodes_of.track.ids[j], ids)]
+        r = np.einsum("f,fnd->nd", w, uv) - obs
+        out[j] = (float(np.mean(r ** 2)), float(w @ w), beta)
+    return out
+
+
+def _query_geometry(t: np.ndarray, queries: np.ndarray, n: int, d: int, h: float):
+    """Mean |w|² and β² of a candidate at the queries that fall inside the track."""
+    w2, b2 = [], []
+    for tq in queries:
+        k = int(np.searchsorted(t, tq, side="right")) - 1
+        nodes = _window(k, n)
+        if nodes[0] < 0 or nodes[-1] >= len(t):
+            continue
+        w, _, beta = poly_weights(t[nodes], tq, d, h)
+        w2.append(float(w @ w))
+        b2.append(beta ** 2)
+    return (float(np.mean(w2)), float(np.mean(b2))) if w2 else (np.nan, np.nan)
+
+
+def choose_interpolant(track: Track, queries, candidates=CANDIDATES) -> InterpolantChoice:
+    """The candidate with the smallest predicted error at ``queries`` (module doc).
+
+    Parameters
+    ----------
+    track : Track
+        The stream to interpolate.
+    queries : array, shape (Q,)
+        The instants (s, the track's timeline) it will be interpolated at.
+    candidates : sequence of (name, frames, degree)
+
+    Returns
+    -------
+    InterpolantChoice
+        The first candidate (the line) when no frame can be held out.
+    """
+    h = track.period
+    nodes_of = _Nodes(track)
+    queries = np.asarray(queries, float)
+    stats = {}
+    for name, n, d in candidates:
+        res = _held_out_residuals(nodes_of, n, d, h)
+        wq2, bq2 = _query_geometry(nodes_of.t, queries, n, d, h)
+        if not res or not np.isfinite(wq2):
+            continue
+        m = float(np.mean([r[0] for r in res.values()]))
+        w2 = float(np.mean([r[1] for r in res.values()]))
+        bj2 = float(np.mean([r[2] ** 2 for r in res.values()]))
+        stats[name] = (n, d, m, w2, bq2 / bj2 if bj2 > 0 else 1.0, wq2, res)
+    if not stats:
+        name, n, d = candidates[0]
+        return InterpolantChoice(name, n, d, {}, {}, 0.0, 0, 1.0)
+    s2 = min(m / (1 + w2) for _, _, m, w2, *_ in stats.values())
+    predicted = {name: float(np.sqrt(max(m - s2 * (1 + w2), 0.0) * ratio + s2 * wq2))
+                 for name, (_, _, m, w2, ratio, wq2, _) in stats.items()}
+    best = min(predicted, key=predicted.get)
+    n, d, m, w2, ratio, _, res = stats[best]
+    return InterpolantChoice(
+        best, n, d, predicted, {k: float(np.sqrt(v[2])) for k, v in stats.items()},
+        float(np.sqrt(s2)), len(res), ratio, {j: r[0] for j, r in res.items()}, w2)
+
+
+@dataclass
+class Interpolation:
+    """What :func:`pair_interpolated` did besides the pairs.
+
+    Attributes
+    ----------
+    choice : InterpolantChoice
+    n_fast : int
+        Instants left out: the motion too fast for the offset's σ.
+    n_jerky : int
+        Instants left out: the predicted interpolation error too large.
+    velocity : dict
+        ``{left frame: (N, 2) px/s}`` of the interpolated right corners of each pair (the
+        pair's ids, in its order).
+    predicted_px : dict
+        ``{left frame: predicted RMS interpolation error (px per coordinate)}`` of the pairs.
+    max_offset_px, max_interp_px : float
+        The thresholds used.
+    """
+
+    choice: InterpolantChoice
+    n_fast: int
+    n_jerky: int
+    velocity: dict = field(repr=False)
+    predicted_px: dict = field(repr=False)
+    max_offset_px: float
+    max_interp_px: float
+
+    def text(self) -> str:
+        """One line for the summary."""
+        c = self.choice
+        pred = np.array(list(self.predicted_px.values()))
+        line = (f"right corners interpolated ({c.name}, chosen by the held-out error of "
+                f"{c.n_held_out} frames: predicted "
+                f"{np.median(pred) if len(pred) else np.nan:.3f} px, noise {c.noise_px:.3f} px)")
+        if self.n_fast:
+            line += (f"; {self.n_fast} instants left out, the board too fast for the offset's "
+                     f"σ (> {self.max_offset_px:g} px)")
+        if self.n_jerky:
+            line += (f"; {self.n_jerky} instants left out, the motion too jerky to interpolate "
+                     f"(predicted error > {self.max_interp_px:g} px)")
+        return line
+
+    def to_dict(self) -> dict:
+        c = self.choice
+        return {"interpolant": c.name, "interpolant_frames": c.frames,
+                "interpolant_degree": c.degree, "noise_px": c.noise_px,
+                "predicted_px": c.predicted_px, "held_out_px": c.held_out_px,
+                "left_out_fast": self.n_fast, "left_out_jerky": self.n_jerky,
+                "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px}
+
+
+def pair_interpolated(left: Track, right: Track, offset: float, offset_std: float = 0.0,
+                      max_interp_px: float = MAX_INTERP_PX,
+                      max_offset_px: float = MAX_OFFSET_PX,
+                      max_step_px: float = MAX_STEP_PX, choice: InterpolantChoice | None = None):
+    """Corner pairs at the left frames' instants, the right corners interpolated there.
+
+    Parameters
+    ----------
+    left, right : Track
+    offset, offset_std : float
+        ``δ`` (s, right = left + δ) and its 1σ (s).
+    max_interp_px : float
+        Largest predicted interpolation error (px per coordinate) of an instant kept.
+    max_offset_px : float
+        Largest ``σ_δ |v|`` (px) of any corner of an instant kept.
+    max_step_px : float
+        Largest corner displacement (px) between the frames around an instant.
+    choice : InterpolantChoice, optional
+        Default: :func:`choose_interpolant` at the left instants.
+
+    Returns
+    -------
+    pairs : list of (int, array (M,), array (M, 2), array (M, 2))
+        ``(left frame, ids, uv_left, uv_right)``, as :func:`rig.stereo.sync.pair_at_instants`.
+    dropped : list of (int, str)
+        ``(left frame, reason)`` of the left frames with a board not paired.
+    interpolation : Interpolation
+    """
+    h = right.period
+    lt = np.asarray(left.times, float)
+    choice = choice or choose_interpolant(right, lt[left.found()] + offset)
+    n, d = choice.frames, choice.degree
+    nodes_of = _Nodes(right)
+    t = nodes_of.t
+    beta_held = poly_weights(_held_out(0, n) * h, 0.0, d, h)[2]
+    pairs, dropped, velocity, predicted = [], [], {}, {}
+    n_fast = n_jerky = 0
+    for k in range(len(lt)):
+        if not len(left.ids[k]):
+            continue
+        tq = lt[k] + offset
+        j = int(np.searchsorted(t, tq, side="right")) - 1
+        nodes = _window(j, n)
+        why = nodes_of.usable(nodes)
+        if why:
+            dropped.append((k, why))
+            continue
+        ids_r, uv = nodes_of.corners(nodes)
+        if len(ids_r) < 4:
+            dropped.append((k, "the neighbouring frames share too few corners"))
+            continue
+        a, b = nodes[n // 2 - 1], nodes[n // 2]  # the frames just before and after
+        step = float(np.max(np.linalg.norm(uv[b - nodes[0]] - uv[a - nodes[0]], axis=1)))
+        if step > max_step_px:
+            dropped.append((k, f"fast motion ({step:.1f} px between frames > "
+                               f"{max_step_px:g})"))
+            continue
+        w, dw, beta = poly_weights(t[nodes], tq, d, h)
+        err = choice.predicted_at(j, w, beta, beta_held)
+        if err > max_interp_px:
+            n_jerky += 1
+            dropped.append((k, f"jerky motion (predicted interpolation error {err:.2f} px "
+                               f"> {max_interp_px:g})"))
+            continue
+        vel = np.einsum("f,fnd->nd", dw, uv)
+        shift = offset_std * float(np.max(np.linalg.norm(vel, axis=1)))
+        if shift > max_offset_px:
+            n_fast += 1
+            dropped.append((k, f"too fast for the offset's uncertainty (σ_δ × speed "
+                               f"{shift:.2f} px > {max_offset_px:g})"))
+            continue
+        uv_q = np.einsum("f,fnd->nd", w, uv)
+        ids, uv_l, uv_r = shared_corners(Corners(left.ids[k], left.corners[k]),
+                                         Corners(ids_r, uv_q))
+        if len(ids) < 4:
+            dropped.append((k, f"only {len(ids)} corners seen in both views"))
+            continue
+        pairs.append((k, ids, uv_l, uv_r))
+        velocity[k] = vel[np.searchsorted(ids_r, ids)]
+        predicted[k] = err
+    return pairs, dropped, Interpolation(choice, n_fast, n_jerky, velocity, predicted,
+                                         max_offset_px, max_interp_px)

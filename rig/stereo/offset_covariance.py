@@ -1,0 +1,127 @@
+"""The time offset's own uncertainty in a free-running rig's covariance (no file I/O).
+
+The right corners of a free-running pair are interpolated at ``t + δ̂``
+(:mod:`rig.detection.interpolation`); an error ``e`` of the estimated offset moves every
+one of them by ``v e`` (``v`` the corner's velocity, px/s) — one error shared by all the
+corners of all the views, which the residuals cannot show and the covariance
+``σ² (JᵀJ)⁻¹`` of the joint refinement leaves out.  To first order (Gauss–Newton at the
+optimum) the rig's parameters move by ``g e`` with
+
+    g = −(JᵀJ)⁻¹ Jᵀ ∂r/∂δ,    ∂r/∂δ = −v  (right residuals; the left ones do not move),
+
+so the offset's variance adds ``σ_δ² g gᵀ`` to the covariance of the shared parameters
+(both cameras' intrinsics, ``rvec`` and ``T`` of ``T_right_left``).  ``JᵀJ`` is eliminated
+by the pose blocks as the refinement's own covariance is (:mod:`calibration.refine`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from calibration.calibrate import free_parameters
+from calibration.refine import Observations
+from calibration.stereo import StereoCalibrationResult, StereoProblem
+
+__all__ = ["offset_gradient", "widened_for_offset", "with_offset_uncertainty"]
+
+
+def _problem(result: StereoCalibrationResult, object_points, left_points, right_points):
+    obs = Observations.from_lists([np.asarray(X, float) for X in object_points],
+                                  [np.asarray(u, float) for u in left_points])
+    uv_r = Observations.from_lists([np.asarray(X, float) for X in object_points],
+                                   [np.asarray(u, float) for u in right_points]).uv
+    for rej in result.mono_left.rejected + result.mono_right.rejected:
+        obs.mask[rej.view, rej.index] = False
+    lens = result.left.lens
+    free = free_parameters(result.model, lens)
+    problem = StereoProblem(obs, uv_r, result.left.params, result.right.params, free, free,
+                            lens)
+    x = problem.pack(result.left.params, result.right.params, result.rvec,
+                     np.asarray(result.T, float).reshape(3), result.rvecs, result.tvecs)
+    return problem, x
+
+
+def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
+                    right_points, velocity_right) -> np.ndarray:
+    """``g = ∂x/∂δ`` of the shared parameters (module doc), per second of offset.
+
+    Parameters
+    ----------
+    result : StereoCalibrationResult
+        Of these views (:func:`calibration.calibrate_stereo`).
+    object_points, left_points, right_points : lists of arrays, shapes (N_i, 3), (N_i, 2)
+        The views it was calibrated from.
+    velocity_right : list of arrays, shape (N_i, 2)
+        The right corners' velocities (px/s), as interpolated.
+
+    Returns
+    -------
+    g : array, shape (m,)
+        In the order of ``result.covariance_names``.
+    """
+    problem, x = _problem(result, object_points, left_points, right_points)
+    _, A, B, C, g_i, g_p = problem.normal_blocks(x)
+    V = Observations.from_lists([np.asarray(X, float) for X in object_points],
+                                [np.asarray(v, float) for v in velocity_right]).uv
+    # the right corners as a 1 s offset error moves them: Jᵀr is linear in them, and the
+    # difference of the two gradients is Jᵀ ∂r/∂δ (the Jacobian does not depend on them)
+    problem.uv_r = problem.uv_r + V
+    _, _, _, _, h_i, h_p = problem.normal_blocks(x)
+    d_i, d_p = h_i - g_i, h_p - g_p
+    Cinv = np.linalg.inv(C)
+    BC = B @ Cinv
+    S = A - np.einsum("vac,vbc->ab", BC, B)
+    rhs = d_i - np.einsum("vab,vb->a", BC, d_p)
+    d = np.sqrt(np.maximum(np.diag(S), 1e-300))  # Jacobi scaling, as the covariance's
+    return -np.linalg.solve(S / np.outer(d, d), rhs / d) / d
+
+
+def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left_points,
+                            right_points, velocity_right, offset_std: float):
+    """``result`` with ``σ_δ² g gᵀ`` added to its covariance and its 1σ (module doc).
+
+    Returns
+    -------
+    (StereoCalibrationResult, dict)
+        The result with ``covariance`` and ``std`` (every shared parameter, ``rvec``, ``T``)
+        widened; and what the offset added: ``{"offset_std_s", "rotation_deg"
+        (1σ of the rotation from the offset alone, the norm of rvec's), "T" (3,)}``.
+    """
+    g = offset_gradient(result, object_points, left_points, right_points, velocity_right)
+    add = offset_std ** 2 * np.outer(g, g)
+    cov = np.asarray(result.covariance) + add
+    sd = np.sqrt(np.maximum(np.diag(cov), 0))
+    names = list(result.covariance_names)
+    std = dict(result.std)
+    for k, name in enumerate(names[:-6]):
+        std[name] = float(sd[k])
+    std["rvec"], std["T"] = sd[-6:-3].copy(), sd[-3:].copy()
+    g_sd = offset_std * np.abs(g)
+    added = {"offset_std_s": float(offset_std),
+             "rotation_deg": float(np.degrees(np.linalg.norm(g_sd[-6:-3]))),
+             "T": g_sd[-3:].tolist(),
+             **{name: float(v) for name, v in zip(names[:-6], g_sd[:-6], strict=True)}}
+    return dataclasses.replace(result, covariance=cov, std=std), added
+
+
+def widened_for_offset(stereo: StereoCalibrationResult, det) -> StereoCalibrationResult:
+    """``stereo`` widened by the offset's σ when ``det`` (StereoDetections) was put in time by
+    an estimated offset (``det.right_velocity`` and ``det.sync["std_s"] > 0``), else as is.
+
+    Adds ``offset_adds`` (what :func:`with_offset_uncertainty` returns) to ``det.sync`` and
+    a clause to its text.
+    """
+    std_s = float((det.sync or {}).get("std_s") or 0.0)
+    if not det.right_velocity or not std_s > 0:
+        return stereo
+    views = det.views
+    widened, added = with_offset_uncertainty(
+        stereo, [v.object_points for v in views], [v.left for v in views],
+        [v.right for v in views], [det.right_velocity[v.frame] for v in views], std_s)
+    det.sync["offset_adds"] = added
+    det.sync["text"] += (f"; the offset's σ adds {added['rotation_deg']:.4f}° to the "
+                         f"rotation's 1σ, {1e3 * float(np.linalg.norm(added['T'])):.3g} mm "
+                         "to T's (in the covariance)")
+    return widened

@@ -1,0 +1,204 @@
+"""Free-running cameras on hand-held motion, rendered by OpenCV: what interpolation costs the rig.
+
+Two cameras of :func:`rig.synth.render.default_rig` (768 × 576, 30 fps) watch a 9×6 board
+moved by hand along four kinds of path (``handheld_render.hand_path``: smooth, jerky, fast,
+rotating), rendered by the independent OpenCV renderer ``handheld_render.Renderer``
+(projectPoints/remap, 2× supersampled, exposed over a quarter frame, 0.6 px optical blur,
+2 grey levels of noise) and detected by the project's detector.  Three streams per run:
+the left camera at ``k / 30`` s, the right camera free-running 7.4 frames later, and the
+right camera *in sync* with the left (the reference: the same motion recorded with a
+trigger).  Each free-running pair goes through the command's pass in time — a first
+calibration, the board's velocities, :func:`rig.stereo.sync.estimate_offset` — then:
+
+- ``before``: :func:`rig.stereo.sync.pair_at_instants` (quintic Lagrange, jerk check);
+- ``after``: :func:`rig.detection.interpolation.pair_interpolated` (interpolant chosen per
+  track by its held-out error, fast frames left out for the offset's σ);
+- ``sync``: the synchronized recording paired by index.
+
+Each is calibrated (≤ 40 views evenly spread over its pairs, :func:`calibrate_stereo`) and
+compared with the truth: rotation (°), baseline (%), left fx (%); also the RMS error (px)
+of the interpolated right corners against the true ones (``cv2.projectPoints`` at the left
+instants), and the pairs kept.  Medians over seeds; the ratio free / sync is the goal's
+figure (≤ 1.5).  Detections are cached in ``--cache`` (default /tmp/bench_freerun), so a
+second run renders nothing.
+
+Run: ``python tests/bench/bench_freerun.py [--seeds 3] [--kinds smooth,jerky,fast,rotating]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+# this worktree's packages, and the renderer beside this file
+sys.path[:0] = [str(Path(__file__).resolve().parents[2]), str(Path(__file__).resolve().parent)]
+
+from handheld_render import PATH_KINDS, Renderer, hand_path, true_corners  # noqa: E402
+
+from calibration import CalibrationError, calibrate_stereo  # noqa: E402
+from calibration.poses import rvec_from_rotation  # noqa: E402
+from rig.detection.synchronized import _board_velocities  # noqa: E402
+from rig.stereo.sync import SyncError, Track, estimate_offset, pair_at_instants  # noqa: E402
+from rig.synth.render import default_rig  # noqa: E402
+from rig.targets.boards import parse_board  # noqa: E402
+from rig.targets.detector import detect  # noqa: E402
+
+BOARD = parse_board("chessboard:9x6:0.035")
+RIG = default_rig()
+T_RIGHT_LEFT = np.eye(4)
+T_RIGHT_LEFT[:3, :3], T_RIGHT_LEFT[:3, 3] = RIG.R, RIG.T
+FPS, N_FRAMES, OFFSET_FRAMES = 30.0, 120, 7.4
+EXPOSURE = 0.25 / FPS
+
+
+def _render_stream(renderer, path, T_cam_left, instants, rng, n_sub):
+    """Detections and true corners of one camera at ``instants`` (exposure mid-points)."""
+    ids, corners, truth = [], [], []
+    for t in instants:
+        sub = t + EXPOSURE * ((np.arange(n_sub) + 0.5) / n_sub - 0.5)
+        img = renderer.render(T_cam_left @ path(sub), noise=2.0, blur=0.6, rng=rng)
+        d = detect(img, BOARD)
+        ok = d.found
+        ids.append(np.asarray(d.ids, np.int64) if ok else np.zeros(0, np.int64))
+        corners.append(np.asarray(d.corners, float) if ok else np.zeros((0, 2)))
+        truth.append(true_corners(renderer.camera, T_cam_left @ path(t)[0], BOARD))
+    return ids, corners, np.stack(truth)
+
+
+def recording(kind: str, seed: int, cache: Path, renderers) -> dict:
+    """The three streams of one run (cached as .npz): ids/corners per frame, true corners."""
+    f = cache / f"{kind}_{seed}.npz"
+    if f.exists():
+        z = np.load(f, allow_pickle=True)
+        return {k: z[k].item() if z[k].dtype == object and z[k].shape == () else z[k]
+                for k in z.files}
+    rng = np.random.default_rng(1000 + seed)
+    n = N_FRAMES
+    path = hand_path(kind, BOARD, RIG.left, seed, FPS, -1.0, n / FPS + 1.0)
+    s = np.arange(n) / FPS
+    speed = 25.0 if kind == "fast" else 10.0
+    n_sub = int(np.clip(np.ceil(speed * EXPOSURE * FPS / 1.5), 2, 6))
+    out = {}
+    for name, (cam, T, inst) in {"left": ("left", np.eye(4), s),
+                                 "right": ("right", T_RIGHT_LEFT, s - OFFSET_FRAMES / FPS),
+                                 "sync": ("right", T_RIGHT_LEFT, s)}.items():
+        ids, corners, truth = _render_stream(renderers[cam], path, T, inst, rng, n_sub)
+        out[name] = {"ids": ids, "corners": corners}
+        out[name + "_truth"] = truth
+    cache.mkdir(parents=True, exist_ok=True)
+    np.savez(f, **{k: (np.array(v, dtype=object) if isinstance(v, dict) else v)
+                   for k, v in out.items()})
+    return out
+
+
+def _track(stream) -> Track:
+    return Track(np.arange(N_FRAMES) / FPS, list(stream["ids"]), list(stream["corners"]))
+
+
+def calibrate(pairs):
+    X = BOARD.object_points()
+    sel = [pairs[i] for i in np.unique(np.linspace(0, len(pairs) - 1,
+                                                   min(40, len(pairs))).astype(int))]
+    return calibrate_stereo([X[p[1]] for p in sel], [p[2] for p in sel], [p[3] for p in sel],
+                            RIG.left.image_size)
+
+
+def errors(got):
+    """(rotation °, baseline %, fx %) against the truth, NaN when it failed."""
+    if got is None:
+        return np.full(3, np.nan)
+    return np.array([np.degrees(np.linalg.norm(rvec_from_rotation(got.R @ RIG.R.T))),
+                     100 * abs(np.linalg.norm(got.T) / np.linalg.norm(RIG.T) - 1),
+                     100 * abs(got.left.fx / RIG.left.fx - 1)])
+
+
+def _interp_rms(pairs, truth) -> float:
+    d = [p[3] - truth[p[0]][p[1]] for p in pairs]
+    return float(np.sqrt(np.mean(np.concatenate(d) ** 2))) if d else np.nan
+
+
+def pairing_methods():
+    """name → f(left Track, right Track, offset, std) -> (pairs, dropped)."""
+    methods = {"before": lambda lt, rt, off, std: pair_at_instants(lt, rt, off)}
+    try:
+        from rig.detection.interpolation import pair_interpolated
+    except ImportError:
+        return methods
+    methods["after"] = lambda lt, rt, off, std: pair_interpolated(lt, rt, off, std)[:2]
+    return methods
+
+
+def run(kind: str, seed: int, cache: Path, renderers) -> dict:
+    rec = recording(kind, seed, cache, renderers)
+    left, right, sync = _track(rec["left"]), _track(rec["right"]), _track(rec["sync"])
+    out = {}
+    pairs_sync = [(k, left.ids[k], left.corners[k], sync.corners[k]) for k in range(N_FRAMES)
+                  if len(left.ids[k]) and len(sync.ids[k])]
+    try:
+        out["sync"] = (errors(calibrate(pairs_sync)), len(pairs_sync), 0.0)
+    except CalibrationError:
+        out["sync"] = (errors(None), len(pairs_sync), 0.0)
+    size = SimpleNamespace(image_size=RIG.left.image_size)
+    t0 = time.perf_counter()
+    try:
+        t_l, v_l = _board_velocities(size, left, BOARD, "left")
+        t_r, v_r = _board_velocities(size, right, BOARD, "right")
+        est = estimate_offset(t_l, v_l, t_r, v_r, 1 / FPS)
+    except SyncError as exc:
+        print(f"  {kind} seed {seed}: {exc}")
+        return out
+    out["offset_err"] = abs(est.offset_frames - OFFSET_FRAMES)
+    out["offset_std"] = est.std_frames
+    out["t_offset"] = time.perf_counter() - t0
+    for name, pair in pairing_methods().items():
+        t0 = time.perf_counter()
+        pairs, _ = pair(left, right, est.offset, est.std)
+        t_pair = time.perf_counter() - t0
+        try:
+            e = errors(calibrate(pairs))
+        except CalibrationError:
+            e = errors(None)
+        out[name] = (e, len(pairs), _interp_rms(pairs, rec["sync_truth"]))
+        out["t_" + name] = t_pair
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--kinds", default=",".join(PATH_KINDS))
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_freerun"))
+    args = ap.parse_args()
+    renderers = {"left": Renderer(RIG.left, BOARD), "right": Renderer(RIG.right, BOARD)}
+    kinds = args.kinds.split(",")
+    print(f"{N_FRAMES} frames at {FPS:g} fps, right {OFFSET_FRAMES} frames after the left, "
+          f"OpenCV renderer; medians over {args.seeds} seeds; errors against the truth")
+    print(f"{'path':<9}{'pairing':<8}{'rotation °':>11}{'baseline %':>11}{'fx %':>8}"
+          f"{'pairs':>7}{'interp px':>10}{'÷ sync rot':>11}{'÷ sync base':>12}")
+    for kind in kinds:
+        runs = []
+        for seed in range(args.seeds):
+            t0 = time.perf_counter()
+            runs.append(run(kind, seed, args.cache, renderers))
+            print(f"  ({kind} seed {seed}: {time.perf_counter() - t0:.1f} s, offset error "
+                  f"{runs[-1].get('offset_err', np.nan):.4f} ± "
+                  f"{runs[-1].get('offset_std', np.nan):.4f} frames)", flush=True)
+        ref = np.nanmedian([r["sync"][0] for r in runs], axis=0)
+        for name in ["sync", *pairing_methods()]:
+            got = [r[name] for r in runs if name in r]
+            if not got:
+                continue
+            e = np.nanmedian([g[0] for g in got], axis=0)
+            print(f"{kind:<9}{name:<8}{e[0]:>11.4f}{e[1]:>11.4f}{e[2]:>8.4f}"
+                  f"{np.median([g[1] for g in got]):>7.0f}"
+                  f"{np.nanmedian([g[2] for g in got]):>10.4f}"
+                  f"{e[0] / ref[0]:>11.2f}{e[1] / ref[1]:>12.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
