@@ -5,10 +5,10 @@ interpolation is not measured only on the project's own renderer and paths:
 
 - the board is a texture (a chessboard with a white margin on a grey background);
 - each camera's pixels are turned into rays once (``cv2.undistortPoints`` iterated to
-  1e-10, of a dense, supersampled pixel grid), intersected with the board's plane at each instant, and the
-  texture is sampled there with ``cv2.remap``; the supersampled image is averaged down
-  (``INTER_AREA``), exposed over several sub-frame instants (motion blur), blurred (optics)
-  and given Gaussian noise;
+  1e-10, of a dense, supersampled pixel grid), intersected with the board's plane at
+  each instant, and the texture is sampled there with ``cv2.remap``; the supersampled
+  image is averaged down (``INTER_AREA``), exposed over several sub-frame instants (motion
+  blur), blurred (optics) and given Gaussian noise;
 - the true corners are ``cv2.projectPoints`` of the board's corners at the frame's mid-
   exposure instant (the renderer's inverse projection is checked against it to 1e-3 px).
 
