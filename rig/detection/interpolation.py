@@ -24,8 +24,11 @@ it cannot follow) plus the noise of frame ``j`` and of its nodes.  A held-out fr
 a gap twice as wide as an instant between frames, where the bias is smaller: the bias is
 the first neglected term, ``f⁽ᵈ⁺¹⁾ hᵈ⁺¹/(d+1)! · β`` with ``β = Σ w_i ((t_i − tq)/h)ᵈ⁺¹``,
 so it is rescaled by ``β_query / β_held-out`` (e.g. 0.24 for a line, 0.09 for the quintic,
-the query 0.4 of a frame after a node).  The corners' noise is the smallest ``m_c / (1 +
-|w_c|²)`` over the candidates (an upper bound: the best candidate's bias taken as none).
+the query 0.4 of a frame after a node).  The corners' noise comes from the board itself where its points lie
+on a grid: fourth differences of five corners along a row cancel the projection up to
+~0.001 px and leave ``70 σ²`` (:func:`spatial_noise`).  Otherwise it is, per frame, the
+smallest ``m_c / (1 + |w_c|²)`` over the candidates (the best candidate's bias taken as
+none), its lower quartile over the frames — an upper bound, as the held-out bias is there.
 The predicted error at the instants is then ``b_c² (β_q/β_j)² + σ² |w_q|²``, and the
 candidate with the smallest is used for the whole track.
 
@@ -33,11 +36,15 @@ Instants left out (:func:`pair_interpolated`)
 ---------------------------------------------
 Besides a missing neighbour or the board out of view, an instant is left out when
 
-- the motion is too jerky there: the predicted error from the held-out residuals of the
-  frames around it exceeds ``max_interp_px``;
-- the motion is too fast for the offset's uncertainty: ``σ_δ · |v|`` (the corners' speed
-  times the offset's 1σ, the shift a 1σ error of the offset gives the interpolated
-  corners) exceeds ``max_offset_px`` for any corner.
+- the motion is too jerky there: its predicted error exceeds a few times the corners' noise
+  (:func:`limits`).  The error at an instant is read off the interpolant's disagreement with
+  the same interpolant on the windows one frame earlier and later: both neglect the same
+  derivative, with factors ``β`` and ``β_s``, so the bias is ``|Δ| β / (β − β_s)`` (the
+  noise of ``Δ`` taken out); without a shifted window, from the held-out residuals of the
+  frames around it;
+- the motion is too fast for the offset's uncertainty: ``σ_δ · |v|`` (the fastest corner's
+  speed times the offset's 1σ, the shift a 1σ error of the offset gives it) is well above
+  the recording's median (:func:`limits`).
 
 Both are counted (the summary says how many).  The corners' velocities of the kept pairs
 are returned, so that the offset's σ can enter the rig's covariance
@@ -47,6 +54,7 @@ are returned, so that the offset's σ can enter the rig's covariance
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -54,7 +62,7 @@ from rig.stereo.sync import GAP_PERIODS, Track
 from rig.targets.pairs import Corners, shared_corners
 
 __all__ = ["CANDIDATES", "InterpolantChoice", "Interpolation", "choose_interpolant",
-           "pair_interpolated", "poly_weights"]
+           "pair_interpolated", "poly_weights", "spatial_noise"]
 
 #: ``(name, frames, degree)``: Lagrange when degree = frames − 1, least squares otherwise.
 #: Odd degrees only: the held-out frame's nodes are symmetric about it, which cancels an odd
@@ -67,9 +75,16 @@ CANDIDATES = (
     ("quintic", 6, 5),
 )
 
-#: Defaults of :func:`pair_interpolated` (px).
-MAX_INTERP_PX = 0.15
-MAX_OFFSET_PX = 0.1
+#: The quantile over the frames of the best held-out residual taken as the corners' noise.
+NOISE_QUANTILE = 0.25
+LOCAL = (-2, 4)
+
+#: Default thresholds of :func:`pair_interpolated` (:func:`limits`).
+MIN_INTERP_PX = 0.02
+NOISE_TIMES = 3.0
+KEEP_AT_LEAST = 0.5
+MIN_OFFSET_PX = 0.05
+FAST_TIMES = 2.0
 MAX_STEP_PX = 25.0
 
 
@@ -97,10 +112,20 @@ def poly_weights(t_nodes: np.ndarray, tq: float, degree: int, h: float):
         ``Σ w_i ((t_i − tq)/h)^(degree+1)``: the first neglected term's factor (module doc).
     """
     s = (np.asarray(t_nodes, float) - tq) / h
+    # stamps of a steady rate repeat the same few geometries: weights computed once each
+    w, dw1, beta = _unit_weights(tuple(np.round(s, 9)), degree)
+    return w, dw1 / h, beta
+
+
+@lru_cache(maxsize=4096)
+def _unit_weights(s: tuple, degree: int):
+    s = np.asarray(s)
     V = np.vander(s, degree + 1, increasing=True)
-    P = np.linalg.pinv(V)
+    P = np.linalg.solve(V.T @ V, V.T)  # the pseudo-inverse of a full-rank V
     w = P[0]
-    dw = P[1] / h if degree >= 1 else np.zeros_like(w)
+    dw = P[1] if degree >= 1 else np.zeros_like(w)
+    w.setflags(write=False)
+    dw.setflags(write=False)
     return w, dw, float(w @ s ** (degree + 1))
 
 
@@ -139,8 +164,10 @@ class _Nodes:
         tr = self.track
         common = tr.ids[nodes[0]] if ids is None else ids
         for i in nodes[1:] if ids is None else nodes:
-            common = np.intersect1d(common, tr.ids[i], assume_unique=True)
-        uv = np.stack([tr.corners[i][np.searchsorted(tr.ids[i], common)] for i in nodes])
+            if len(tr.ids[i]) != len(common) or not np.array_equal(tr.ids[i], common):
+                common = np.intersect1d(common, tr.ids[i], assume_unique=True)
+        uv = np.stack([tr.corners[i] if len(tr.ids[i]) == len(common)
+                       else tr.corners[i][np.searchsorted(tr.ids[i], common)] for i in nodes])
         return common, uv
 
 
@@ -181,7 +208,7 @@ class InterpolantChoice:
                      beta_held: float) -> float:
         """Predicted RMS error (px per coordinate) at an instant just after frame ``k``,
         from the held-out residuals of frames k − 1 … k + 2 (those that were held out)."""
-        loc = [self.held_out_sq[j] for j in range(k - 1, k + 3) if j in self.held_out_sq]
+        loc = [self.held_out_sq[j] for j in range(k + LOCAL[0], k + LOCAL[1]) if j in self.held_out_sq]
         s2 = self.noise_px ** 2
         if not loc:
             bias2 = 0.0
@@ -225,7 +252,52 @@ def _query_geometry(t: np.ndarray, queries: np.ndarray, n: int, d: int, h: float
     return (float(np.mean(w2)), float(np.mean(b2))) if w2 else (np.nan, np.nan)
 
 
-def choose_interpolant(track: Track, queries, candidates=CANDIDATES) -> InterpolantChoice:
+#: Fourth differences along a row of equally spaced corners: noise gain Σc² = 70, and the
+#: projection's own curvature (perspective, lens) leaves ~0.001 px (a tilted board, k1 0.2).
+_D4 = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
+
+
+def _grid_lines(object_points: np.ndarray) -> list:
+    """Runs of five equally spaced, collinear board points along x and y: (L, 5) ids."""
+    X = np.asarray(object_points, float)[:, :2]
+    runs = []
+    for axis in (0, 1):
+        other = X[:, 1 - axis]
+        for v in np.unique(np.round(other, 9)):
+            line = np.nonzero(np.abs(other - v) < 1e-9)[0]
+            line = line[np.argsort(X[line, axis])]
+            x = X[line, axis]
+            for i in range(len(line) - 4):
+                steps = np.diff(x[i:i + 5])
+                if steps[0] > 0 and np.allclose(steps, steps[0], rtol=1e-6):
+                    runs.append(line[i:i + 5])
+    return runs
+
+
+def spatial_noise(track: Track, object_points) -> float | None:
+    """The corners' noise σ (px per coordinate) from fourth differences along the board's
+    rows and columns in each frame (no motion involved), median over the frames; None
+    without five equally spaced corners in a line (``object_points`` (N, 3), by id)."""
+    runs = _grid_lines(object_points)
+    if not runs:
+        return None
+    runs = np.asarray(runs)
+    per_frame = []
+    for ids, uv in zip(track.ids, track.corners, strict=True):
+        if not len(ids):
+            continue
+        pos = np.full(len(object_points), -1)
+        pos[ids] = np.arange(len(ids))
+        full = runs[(pos[runs] >= 0).all(axis=1)]
+        if not len(full):
+            continue
+        d = np.einsum("i,lid->ld", _D4, uv[pos[full]])
+        per_frame.append(float(np.mean(d ** 2)) / float(_D4 @ _D4))
+    return float(np.sqrt(np.median(per_frame))) if per_frame else None
+
+
+def choose_interpolant(track: Track, queries, candidates=CANDIDATES,
+                       noise_px: float | None = None) -> InterpolantChoice:
     """The candidate with the smallest predicted error at ``queries`` (module doc).
 
     Parameters
@@ -235,6 +307,9 @@ def choose_interpolant(track: Track, queries, candidates=CANDIDATES) -> Interpol
     queries : array, shape (Q,)
         The instants (s, the track's timeline) it will be interpolated at.
     candidates : sequence of (name, frames, degree)
+    noise_px : float, optional
+        The corners' noise σ (px per coordinate, e.g. :func:`spatial_noise`); default: from
+        the held-out residuals themselves (an upper bound, module doc).
 
     Returns
     -------
@@ -257,7 +332,14 @@ def choose_interpolant(track: Track, queries, candidates=CANDIDATES) -> Interpol
     if not stats:
         name, n, d = candidates[0]
         return InterpolantChoice(name, n, d, {}, {}, 0.0, 0, 1.0)
-    s2 = min(m / (1 + w2) for _, _, m, w2, *_ in stats.values())
+    # per frame, the candidate that explains it best, its residual taken as noise alone; a
+    # low quantile over the frames, as a jerk inflates the frames around it
+    per_frame: dict = {}
+    for _, _, _, _, _, _, res in stats.values():
+        for j, (mj, wj, _) in res.items():
+            per_frame[j] = min(per_frame.get(j, np.inf), mj / (1 + wj))
+    s2 = float(np.quantile(list(per_frame.values()), NOISE_QUANTILE)) if noise_px is None \
+        else float(noise_px) ** 2
     predicted = {name: float(np.sqrt(max(m - s2 * (1 + w2), 0.0) * ratio + s2 * wq2))
                  for name, (_, _, m, w2, ratio, wq2, _) in stats.items()}
     best = min(predicted, key=predicted.get)
@@ -265,6 +347,37 @@ def choose_interpolant(track: Track, queries, candidates=CANDIDATES) -> Interpol
     return InterpolantChoice(
         best, n, d, predicted, {k: float(np.sqrt(v[2])) for k, v in stats.items()},
         float(np.sqrt(s2)), len(res), ratio, {j: r[0] for j, r in res.items()}, w2)
+
+
+def _shifted_error(nodes_of: _Nodes, j: int, tq: float, n: int, d: int, h: float,
+                   ids: np.ndarray, uv_q: np.ndarray, w: np.ndarray, beta: float,
+                   noise: float) -> float | None:
+    """The interpolant's bias at ``tq`` from its disagreement with the same interpolant on
+    the windows one frame earlier and later (module doc), px per coordinate; None when
+    neither shifted window is there."""
+    t = nodes_of.t
+    nodes = _window(j, n)
+    out = []
+    for shift in (-1, 1):
+        ns = _window(j + shift, n)
+        if nodes_of.usable(ns):
+            continue
+        ids_s, uv_s = nodes_of.corners(ns, ids)
+        if len(ids_s) < 4:
+            continue
+        ws, _, beta_s = poly_weights(t[ns], tq, d, h)
+        if abs(beta - beta_s) < 1e-12:
+            continue
+        sel = np.searchsorted(ids, ids_s)
+        diff = np.einsum("f,fnd->nd", ws, uv_s) - uv_q[sel]
+        # the noise of the difference: both windows' weights on the frames they span
+        union = np.union1d(nodes, ns)
+        wd = np.zeros(len(union))
+        wd[np.searchsorted(union, nodes)] -= w
+        wd[np.searchsorted(union, ns)] += ws
+        bias2 = max(float(np.mean(diff ** 2)) - noise ** 2 * float(wd @ wd), 0.0)
+        out.append(bias2 * (beta / (beta - beta_s)) ** 2)
+    return float(np.sqrt(max(out) + noise ** 2 * float(w @ w))) if out else None
 
 
 @dataclass
@@ -304,10 +417,10 @@ class Interpolation:
                 f"{np.median(pred) if len(pred) else np.nan:.3f} px, noise {c.noise_px:.3f} px)")
         if self.n_fast:
             line += (f"; {self.n_fast} instants left out, the board too fast for the offset's "
-                     f"σ (> {self.max_offset_px:g} px)")
+                     f"σ (σ_δ × speed > {self.max_offset_px:.3f} px)")
         if self.n_jerky:
             line += (f"; {self.n_jerky} instants left out, the motion too jerky to interpolate "
-                     f"(predicted error > {self.max_interp_px:g} px)")
+                     f"(predicted error > {self.max_interp_px:.3f} px)")
         return line
 
     def to_dict(self) -> dict:
@@ -320,9 +433,10 @@ class Interpolation:
 
 
 def pair_interpolated(left: Track, right: Track, offset: float, offset_std: float = 0.0,
-                      max_interp_px: float = MAX_INTERP_PX,
-                      max_offset_px: float = MAX_OFFSET_PX,
-                      max_step_px: float = MAX_STEP_PX, choice: InterpolantChoice | None = None):
+                      max_interp_px: float | None = None,
+                      max_offset_px: float | None = None,
+                      max_step_px: float = MAX_STEP_PX, choice: InterpolantChoice | None = None,
+                      object_points=None):
     """Corner pairs at the left frames' instants, the right corners interpolated there.
 
     Parameters
@@ -330,14 +444,19 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
     left, right : Track
     offset, offset_std : float
         ``δ`` (s, right = left + δ) and its 1σ (s).
-    max_interp_px : float
-        Largest predicted interpolation error (px per coordinate) of an instant kept.
-    max_offset_px : float
-        Largest ``σ_δ |v|`` (px) of any corner of an instant kept.
+    max_interp_px : float, optional
+        Largest predicted interpolation error (px per coordinate) of an instant kept;
+        default from the corners' noise (:func:`limits`).
+    max_offset_px : float, optional
+        Largest ``σ_δ |v|`` (px) of the fastest corner of an instant kept; default from the
+        instants' median (:func:`limits`).
     max_step_px : float
         Largest corner displacement (px) between the frames around an instant.
     choice : InterpolantChoice, optional
         Default: :func:`choose_interpolant` at the left instants.
+    object_points : array, shape (N, 3), optional
+        The board's points by id: the right corners' noise from the board's rows
+        (:func:`spatial_noise`) rather than from the held-out residuals.
 
     Returns
     -------
@@ -349,12 +468,14 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
     """
     h = right.period
     lt = np.asarray(left.times, float)
-    choice = choice or choose_interpolant(right, lt[left.found()] + offset)
+    if choice is None:
+        noise = None if object_points is None else spatial_noise(right, object_points)
+        choice = choose_interpolant(right, lt[left.found()] + offset, noise_px=noise)
     n, d = choice.frames, choice.degree
     nodes_of = _Nodes(right)
     t = nodes_of.t
     beta_held = poly_weights(_held_out(0, n) * h, 0.0, d, h)[2]
-    pairs, dropped, velocity, predicted = [], [], {}, {}
+    pairs, dropped, velocity, predicted, found = [], [], {}, {}, []
     n_fast = n_jerky = 0
     for k in range(len(lt)):
         if not len(left.ids[k]):
@@ -377,27 +498,62 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
                                f"{max_step_px:g})"))
             continue
         w, dw, beta = poly_weights(t[nodes], tq, d, h)
-        err = choice.predicted_at(j, w, beta, beta_held)
-        if err > max_interp_px:
-            n_jerky += 1
-            dropped.append((k, f"jerky motion (predicted interpolation error {err:.2f} px "
-                               f"> {max_interp_px:g})"))
-            continue
-        vel = np.einsum("f,fnd->nd", dw, uv)
-        shift = offset_std * float(np.max(np.linalg.norm(vel, axis=1)))
-        if shift > max_offset_px:
-            n_fast += 1
-            dropped.append((k, f"too fast for the offset's uncertainty (σ_δ × speed "
-                               f"{shift:.2f} px > {max_offset_px:g})"))
-            continue
         uv_q = np.einsum("f,fnd->nd", w, uv)
+        err = _shifted_error(nodes_of, j, tq, n, d, h, ids_r, uv_q, w, beta, choice.noise_px)
+        if err is None:  # no shifted window: from the held-out residuals around it
+            err = choice.predicted_at(j, w, beta, beta_held)
+        vel = np.einsum("f,fnd->nd", dw, uv)
         ids, uv_l, uv_r = shared_corners(Corners(left.ids[k], left.corners[k]),
                                          Corners(ids_r, uv_q))
         if len(ids) < 4:
             dropped.append((k, f"only {len(ids)} corners seen in both views"))
             continue
-        pairs.append((k, ids, uv_l, uv_r))
-        velocity[k] = vel[np.searchsorted(ids_r, ids)]
-        predicted[k] = err
+        shift = offset_std * float(np.max(np.linalg.norm(vel, axis=1)))
+        found.append((k, ids, uv_l, uv_r, vel[np.searchsorted(ids_r, ids)], err, shift))
+    lim_interp, lim_offset = limits(np.array([f[5] for f in found]),
+                                    np.array([f[6] for f in found]), choice.noise_px,
+                                    max_interp_px, max_offset_px)
+    for k, ids, uv_l, uv_r, vel, err, shift in found:
+        if err > lim_interp:
+            n_jerky += 1
+            dropped.append((k, f"jerky motion (predicted interpolation error {err:.3f} px "
+                               f"> {lim_interp:.3f})"))
+        elif shift > lim_offset:
+            n_fast += 1
+            dropped.append((k, f"too fast for the offset's uncertainty (σ_δ × speed "
+                               f"{shift:.3f} px > {lim_offset:.3f})"))
+        else:
+            pairs.append((k, ids, uv_l, uv_r))
+            velocity[k], predicted[k] = vel, err
+    dropped.sort()
     return pairs, dropped, Interpolation(choice, n_fast, n_jerky, velocity, predicted,
-                                         max_offset_px, max_interp_px)
+                                         lim_offset, lim_interp)
+
+
+def limits(err: np.ndarray, shift: np.ndarray, noise: float, max_interp_px: float | None,
+           max_offset_px: float | None, keep: float = KEEP_AT_LEAST) -> tuple[float, float]:
+    """The thresholds of :func:`pair_interpolated` (px): given, or by default
+
+    - interpolation: ``max(MIN_INTERP_PX, NOISE_TIMES σ)``, the predicted error
+      comparable to the corners' own noise — raised to the ``keep`` quantile of the
+      predicted errors when it would leave out more than ``1 − keep`` of the instants;
+    - offset: ``max(MIN_OFFSET_PX, FAST_TIMES × median σ_δ|v|)``: the instants much faster
+      than the recording's typical motion (the offset's error moves every instant, the
+      covariance counts the rest).
+
+    Parameters
+    ----------
+    err, shift : arrays, shape (Q,)
+        Predicted interpolation errors and ``σ_δ |v|`` of the candidate instants.
+    """
+    if max_interp_px is None:
+        lim = max(MIN_INTERP_PX, NOISE_TIMES * noise)
+        if len(err) and np.mean(err <= lim) < keep:
+            lim = float(np.quantile(err, keep))
+    else:
+        lim = float(max_interp_px)
+    if max_offset_px is None:
+        lim_o = max(MIN_OFFSET_PX, FAST_TIMES * float(np.median(shift)) if len(shift) else 0.0)
+    else:
+        lim_o = float(max_offset_px)
+    return lim, lim_o

@@ -183,7 +183,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         else:
             offset = value * period if mode == "frames" else value
             std, how = 0.0, "given"
-        pairs, dropped, interp = pair_interpolated(tl, tr, offset, std)
+        pairs, dropped, interp = pair_interpolated(tl, tr, offset, std,
+                                                   object_points=board.object_points())
         velocity = interp.velocity
         info.update(offset_s=offset, std_s=std, **interp.to_dict(),
                     text=f"right = left {'+' if offset >= 0 else '-'} {abs(offset):.6f} s "

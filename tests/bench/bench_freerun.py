@@ -47,6 +47,7 @@ from rig.stereo.sync import SyncError, Track, estimate_offset, pair_at_instants 
 from rig.synth.render import default_rig  # noqa: E402
 from rig.targets.boards import parse_board  # noqa: E402
 from rig.targets.detector import detect  # noqa: E402
+from rig.targets.pairs import Corners, shared_corners  # noqa: E402
 
 BOARD = parse_board("chessboard:9x6:0.035")
 RIG = default_rig()
@@ -129,7 +130,8 @@ def pairing_methods():
         from rig.detection.interpolation import pair_interpolated
     except ImportError:
         return methods
-    methods["after"] = lambda lt, rt, off, std: pair_interpolated(lt, rt, off, std)[:2]
+    methods["after"] = lambda lt, rt, off, std: pair_interpolated(
+        lt, rt, off, std, object_points=BOARD.object_points())[:2]
     return methods
 
 
@@ -137,8 +139,9 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
     rec = recording(kind, seed, cache, renderers)
     left, right, sync = _track(rec["left"]), _track(rec["right"]), _track(rec["sync"])
     out = {}
-    pairs_sync = [(k, left.ids[k], left.corners[k], sync.corners[k]) for k in range(N_FRAMES)
-                  if len(left.ids[k]) and len(sync.ids[k])]
+    pairs_sync = [(k, *shared_corners(Corners(left.ids[k], left.corners[k]),
+                                      Corners(sync.ids[k], sync.corners[k])))
+                  for k in range(N_FRAMES) if len(left.ids[k]) and len(sync.ids[k])]
     try:
         out["sync"] = (errors(calibrate(pairs_sync)), len(pairs_sync), 0.0)
     except CalibrationError:
