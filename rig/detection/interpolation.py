@@ -24,8 +24,8 @@ it cannot follow) plus the noise of frame ``j`` and of its nodes.  A held-out fr
 a gap twice as wide as an instant between frames, where the bias is smaller: the bias is
 the first neglected term, ``f⁽ᵈ⁺¹⁾ hᵈ⁺¹/(d+1)! · β`` with ``β = Σ w_i ((t_i − tq)/h)ᵈ⁺¹``,
 so it is rescaled by ``β_query / β_held-out`` (e.g. 0.24 for a line, 0.09 for the quintic,
-the query 0.4 of a frame after a node).  The corners' noise comes from the board itself where its points lie
-on a grid: fourth differences of five corners along a row cancel the projection up to
+the query 0.4 of a frame after a node).  The corners' noise comes from the board itself
+where its points lie on a grid: fourth differences of five corners along a row cancel the projection up to
 ~0.001 px and leave ``70 σ²`` (:func:`spatial_noise`).  Otherwise it is, per frame, the
 smallest ``m_c / (1 + |w_c|²)`` over the candidates (the best candidate's bias taken as
 none), its lower quartile over the frames — an upper bound, as the held-out bias is there.
@@ -208,7 +208,7 @@ class InterpolantChoice:
                      beta_held: float) -> float:
         """Predicted RMS error (px per coordinate) at an instant just after frame ``k``,
         from the held-out residuals of frames k − 1 … k + 2 (those that were held out)."""
-        loc = [self.held_out_sq[j] for j in range(k + LOCAL[0], k + LOCAL[1]) if j in self.held_out_sq]
+        loc = [self.held_out_sq[j] for j in range(k - 1, k + 3) if j in self.held_out_sq]
         s2 = self.noise_px ** 2
         if not loc:
             bias2 = 0.0
