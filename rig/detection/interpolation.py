@@ -25,8 +25,9 @@ a gap twice as wide as an instant between frames, where the bias is smaller: the
 the first neglected term, ``f⁽ᵈ⁺¹⁾ hᵈ⁺¹/(d+1)! · β`` with ``β = Σ w_i ((t_i − tq)/h)ᵈ⁺¹``,
 so it is rescaled by ``β_query / β_held-out`` (e.g. 0.24 for a line, 0.09 for the quintic,
 the query 0.4 of a frame after a node).  The corners' noise comes from the board itself
-where its points lie on a grid: fourth differences of five corners along a row cancel the projection up to
-~0.001 px and leave ``70 σ²`` (:func:`spatial_noise`).  Otherwise it is, per frame, the
+where its points lie on a grid: fourth differences of five corners along a row cancel the
+projection up to ~0.001 px and leave ``70 σ²`` (:func:`spatial_noise`); otherwise it is, per
+frame, the
 smallest ``m_c / (1 + |w_c|²)`` over the candidates (the best candidate's bias taken as
 none), its lower quartile over the frames — an upper bound, as the held-out bias is there.
 The predicted error at the instants is then ``b_c² (β_q/β_j)² + σ² |w_q|²``, and the
