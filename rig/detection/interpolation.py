@@ -63,7 +63,7 @@ from rig.stereo.sync import GAP_PERIODS, Track
 from rig.targets.pairs import Corners, shared_corners
 
 __all__ = ["CANDIDATES", "InterpolantChoice", "Interpolation", "choose_interpolant",
-           "pair_interpolated", "poly_weights", "spatial_noise"]
+           "pair_instants", "pair_interpolated", "poly_weights", "spatial_noise"]
 
 #: ``(name, frames, degree)``: Lagrange when degree = frames − 1, least squares otherwise.
 #: Odd degrees only: the held-out frame's nodes are symmetric about it, which cancels an odd
@@ -393,12 +393,16 @@ class Interpolation:
     n_jerky : int
         Instants left out: the predicted interpolation error too large.
     velocity : dict
-        ``{left frame: (N, 2) px/s}`` of the interpolated right corners of each pair (the
-        pair's ids, in its order).
+        ``{left frame: ((N, 2), (N, 2))}``: how far the pair's left and right corners (its
+        ids, in its order) move per second of error of the offset (px/s).
     predicted_px : dict
         ``{left frame: predicted RMS interpolation error (px per coordinate)}`` of the pairs.
     max_offset_px, max_interp_px : float
         The thresholds used.
+    choice_left : InterpolantChoice or None
+        The left track's, when its corners were interpolated too (midpoint instants).
+    instants : dict
+        ``{left frame: instant of the pair (s, left timeline)}``.
     """
 
     choice: InterpolantChoice
@@ -408,14 +412,19 @@ class Interpolation:
     predicted_px: dict = field(repr=False)
     max_offset_px: float
     max_interp_px: float
+    choice_left: InterpolantChoice | None = None
+    instants: dict = field(repr=False, default_factory=dict)
 
     def text(self) -> str:
         """One line for the summary."""
-        c = self.choice
+        c, cl = self.choice, self.choice_left
         pred = np.array(list(self.predicted_px.values()))
-        line = (f"right corners interpolated ({c.name}, chosen by the held-out error of "
-                f"{c.n_held_out} frames: predicted "
-                f"{np.median(pred) if len(pred) else np.nan:.3f} px, noise {c.noise_px:.3f} px)")
+        line = ("both cameras' corners interpolated halfway between their frames "
+                f"(left {cl.name}, right {c.name}" if cl is not None else
+                f"right corners interpolated ({c.name}")
+        line += (f", chosen by their held-out error: predicted "
+                 f"{np.median(pred) if len(pred) else np.nan:.3f} px, noise "
+                 f"{c.noise_px:.3f} px)")
         if self.n_fast:
             line += (f"; {self.n_fast} instants left out, the board too fast for the offset's "
                      f"σ (σ_δ × speed > {self.max_offset_px:.3f} px)")
@@ -429,16 +438,80 @@ class Interpolation:
         return {"interpolant": c.name, "interpolant_frames": c.frames,
                 "interpolant_degree": c.degree, "noise_px": c.noise_px,
                 "predicted_px": c.predicted_px, "held_out_px": c.held_out_px,
+                "interpolant_left": None if self.choice_left is None else self.choice_left.name,
+                "instants": "midpoint" if self.choice_left is not None else "left frames",
                 "left_out_fast": self.n_fast, "left_out_jerky": self.n_jerky,
                 "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px}
+
+
+class _Interpolator:
+    """One track interpolated at any instant with its chosen interpolant."""
+
+    def __init__(self, track: Track, choice: InterpolantChoice, max_step_px: float):
+        self.nodes_of, self.choice, self.max_step_px = _Nodes(track), choice, max_step_px
+        self.h = track.period
+        self.beta_held = poly_weights(_held_out(0, choice.frames) * self.h, 0.0,
+                                      choice.degree, self.h)[2]
+
+    def at(self, tq: float):
+        """``(ids (N,), uv (N, 2), velocity (N, 2) px/s, predicted error px)`` at ``tq``
+        (this track's timeline), or the reason it cannot be interpolated there (str)."""
+        n, d, h, nodes_of = self.choice.frames, self.choice.degree, self.h, self.nodes_of
+        t = nodes_of.t
+        j = int(np.searchsorted(t, tq, side="right")) - 1
+        nodes = _window(j, n)
+        why = nodes_of.usable(nodes)
+        if why:
+            return why
+        ids, uv = nodes_of.corners(nodes)
+        if len(ids) < 4:
+            return "the neighbouring frames share too few corners"
+        a, b = n // 2 - 1, n // 2  # the frames just before and after
+        step = float(np.max(np.linalg.norm(uv[b] - uv[a], axis=1)))
+        if step > self.max_step_px:
+            return f"fast motion ({step:.1f} px between frames > {self.max_step_px:g})"
+        w, dw, beta = poly_weights(t[nodes], tq, d, h)
+        uv_q = np.einsum("f,fnd->nd", w, uv)
+        err = _shifted_error(nodes_of, j, tq, n, d, h, ids, uv_q, w, beta,
+                             self.choice.noise_px)
+        if err is None:  # no shifted window: from the held-out residuals around it
+            err = self.choice.predicted_at(j, w, beta, self.beta_held)
+        return ids, uv_q, np.einsum("f,fnd->nd", dw, uv), err
+
+
+def _observed(track: Track, k: int):
+    return track.ids[k], track.corners[k], np.zeros_like(track.corners[k]), 0.0
+
+
+def pair_instants(left: Track, right: Track, offset: float, midpoint: bool = True):
+    """``{left frame: instant (s, left timeline)}`` where each left frame with a board is
+    paired: its own instant, or (``midpoint``) halfway to the nearest right frame's."""
+    lt = np.asarray(left.times, float)
+    ks = np.nonzero(left.found())[0]
+    if not midpoint or not len(right.times):
+        return {int(k): float(lt[k]) for k in ks}
+    tr = np.asarray(right.times, float) - offset  # the right frames on the left timeline
+    j = np.clip(np.searchsorted(tr, lt[ks]), 1, len(tr) - 1) if len(tr) > 1 \
+        else np.zeros(len(ks), int)
+    if len(tr) > 1:
+        j = np.where(np.abs(tr[j - 1] - lt[ks]) < np.abs(tr[j] - lt[ks]), j - 1, j)
+    return {int(k): float(0.5 * (lt[k] + tr[i])) for k, i in zip(ks, j, strict=True)}
 
 
 def pair_interpolated(left: Track, right: Track, offset: float, offset_std: float = 0.0,
                       max_interp_px: float | None = None,
                       max_offset_px: float | None = None,
-                      max_step_px: float = MAX_STEP_PX, choice: InterpolantChoice | None = None,
-                      object_points=None):
-    """Corner pairs at the left frames' instants, the right corners interpolated there.
+                      max_step_px: float = MAX_STEP_PX, choice=None,
+                      object_points=None, midpoint: bool = True):
+    """Corner pairs of the two cameras at common instants, interpolated there.
+
+    By default each left frame is paired at the instant halfway between it and the nearest
+    right frame, both cameras' corners interpolated there (``midpoint``): the two
+    interpolants then sit at mirrored places between their frames (0.2 and 0.8 of a frame
+    for cameras 7.4 frames apart), their leading error terms (``β``, module doc) are the
+    same, and as both cameras see the same motion their biases nearly cancel from the
+    disparity — which is what the extrinsics are made of.  ``midpoint=False`` pairs at the
+    left frames' own instants, the right corners alone interpolated.
 
     Parameters
     ----------
@@ -446,18 +519,20 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
     offset, offset_std : float
         ``δ`` (s, right = left + δ) and its 1σ (s).
     max_interp_px : float, optional
-        Largest predicted interpolation error (px per coordinate) of an instant kept;
-        default from the corners' noise (:func:`limits`).
+        Largest predicted interpolation error (px per coordinate, both cameras') of an
+        instant kept; default from the corners' noise (:func:`limits`).
     max_offset_px : float, optional
         Largest ``σ_δ |v|`` (px) of the fastest corner of an instant kept; default from the
         instants' median (:func:`limits`).
     max_step_px : float
         Largest corner displacement (px) between the frames around an instant.
-    choice : InterpolantChoice, optional
-        Default: :func:`choose_interpolant` at the left instants.
+    choice : InterpolantChoice or (InterpolantChoice, InterpolantChoice), optional
+        The right track's (or the left's and the right's); default
+        :func:`choose_interpolant` at the instants.
     object_points : array, shape (N, 3), optional
-        The board's points by id: the right corners' noise from the board's rows
+        The board's points by id: the corners' noise from the board's rows
         (:func:`spatial_noise`) rather than from the held-out residuals.
+    midpoint : bool
 
     Returns
     -------
@@ -467,54 +542,52 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
         ``(left frame, reason)`` of the left frames with a board not paired.
     interpolation : Interpolation
     """
-    h = right.period
+    instants = pair_instants(left, right, offset, midpoint)
     lt = np.asarray(left.times, float)
-    if choice is None:
-        noise = None if object_points is None else spatial_noise(right, object_points)
-        choice = choose_interpolant(right, lt[left.found()] + offset, noise_px=noise)
-    n, d = choice.frames, choice.degree
-    nodes_of = _Nodes(right)
-    t = nodes_of.t
-    beta_held = poly_weights(_held_out(0, n) * h, 0.0, d, h)[2]
-    pairs, dropped, velocity, predicted, found = [], [], {}, {}, []
-    n_fast = n_jerky = 0
-    for k in range(len(lt)):
-        if not len(left.ids[k]):
+    interpolate_left = any(abs(tq - lt[k]) > 1e-9 * left.period for k, tq in instants.items())
+    tq_all = np.array(list(instants.values()))
+
+    def chosen(track, queries):
+        noise = None if object_points is None else spatial_noise(track, object_points)
+        return choose_interpolant(track, queries, noise_px=noise)
+
+    if isinstance(choice, tuple):
+        choice_l, choice_r = choice
+    else:
+        choice_r = choice if choice is not None else chosen(right, tq_all + offset)
+        choice_l = chosen(left, tq_all) if interpolate_left else None
+    at_r = _Interpolator(right, choice_r, max_step_px)
+    at_l = _Interpolator(left, choice_l, max_step_px) if interpolate_left else None
+    dropped, found = [], []
+    for k, tq in instants.items():
+        got_l = at_l.at(tq) if at_l is not None else _observed(left, k)
+        got_r = at_r.at(tq + offset)
+        if isinstance(got_l, str) or isinstance(got_r, str):
+            why = got_l if isinstance(got_l, str) else got_r
+            dropped.append((k, why if isinstance(got_l, str) or at_l is None
+                            else why.replace("other camera", "right camera")))
             continue
-        tq = lt[k] + offset
-        j = int(np.searchsorted(t, tq, side="right")) - 1
-        nodes = _window(j, n)
-        why = nodes_of.usable(nodes)
-        if why:
-            dropped.append((k, why))
-            continue
-        ids_r, uv = nodes_of.corners(nodes)
-        if len(ids_r) < 4:
-            dropped.append((k, "the neighbouring frames share too few corners"))
-            continue
-        a, b = nodes[n // 2 - 1], nodes[n // 2]  # the frames just before and after
-        step = float(np.max(np.linalg.norm(uv[b - nodes[0]] - uv[a - nodes[0]], axis=1)))
-        if step > max_step_px:
-            dropped.append((k, f"fast motion ({step:.1f} px between frames > "
-                               f"{max_step_px:g})"))
-            continue
-        w, dw, beta = poly_weights(t[nodes], tq, d, h)
-        uv_q = np.einsum("f,fnd->nd", w, uv)
-        err = _shifted_error(nodes_of, j, tq, n, d, h, ids_r, uv_q, w, beta, choice.noise_px)
-        if err is None:  # no shifted window: from the held-out residuals around it
-            err = choice.predicted_at(j, w, beta, beta_held)
-        vel = np.einsum("f,fnd->nd", dw, uv)
-        ids, uv_l, uv_r = shared_corners(Corners(left.ids[k], left.corners[k]),
-                                         Corners(ids_r, uv_q))
+        ids_l, uv_l, v_l, e_l = got_l
+        ids_r, uv_r, v_r, e_r = got_r
+        ids, a, b = shared_corners(Corners(ids_l, uv_l), Corners(ids_r, uv_r))
         if len(ids) < 4:
             dropped.append((k, f"only {len(ids)} corners seen in both views"))
             continue
-        shift = offset_std * float(np.max(np.linalg.norm(vel, axis=1)))
-        found.append((k, ids, uv_l, uv_r, vel[np.searchsorted(ids_r, ids)], err, shift))
+        v_l, v_r = v_l[np.searchsorted(ids_l, ids)], v_r[np.searchsorted(ids_r, ids)]
+        # an offset error e moves the left query by −e/2 (midpoint) and the right one by
+        # +e/2 (or +e at the left's own instants): the pair's shifts per second of error
+        share = 0.5 if at_l is not None else 1.0
+        shifts = (-(1.0 - share) * v_l, share * v_r)
+        disparity = np.linalg.norm(shifts[1] - shifts[0], axis=1)
+        found.append((k, ids, a, b, shifts, float(np.hypot(e_l, e_r)),
+                      offset_std * float(np.max(disparity)), tq))
+    noise = float(np.hypot(choice_r.noise_px, choice_l.noise_px if choice_l else 0.0))
     lim_interp, lim_offset = limits(np.array([f[5] for f in found]),
-                                    np.array([f[6] for f in found]), choice.noise_px,
+                                    np.array([f[6] for f in found]), noise,
                                     max_interp_px, max_offset_px)
-    for k, ids, uv_l, uv_r, vel, err, shift in found:
+    pairs, shift_of, predicted, at = [], {}, {}, {}
+    n_fast = n_jerky = 0
+    for k, ids, a, b, shifts, err, shift, tq in found:
         if err > lim_interp:
             n_jerky += 1
             dropped.append((k, f"jerky motion (predicted interpolation error {err:.3f} px "
@@ -524,11 +597,11 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
             dropped.append((k, f"too fast for the offset's uncertainty (σ_δ × speed "
                                f"{shift:.3f} px > {lim_offset:.3f})"))
         else:
-            pairs.append((k, ids, uv_l, uv_r))
-            velocity[k], predicted[k] = vel, err
+            pairs.append((k, ids, a, b))
+            shift_of[k], predicted[k], at[k] = shifts, err, tq
     dropped.sort()
-    return pairs, dropped, Interpolation(choice, n_fast, n_jerky, velocity, predicted,
-                                         lim_offset, lim_interp)
+    return pairs, dropped, Interpolation(choice_r, n_fast, n_jerky, shift_of, predicted,
+                                         lim_offset, lim_interp, choice_l, at)
 
 
 def limits(err: np.ndarray, shift: np.ndarray, noise: float, max_interp_px: float | None,

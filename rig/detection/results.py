@@ -93,9 +93,10 @@ class StereoDetections:
     #: The corners dropped in the kept views and the rejected pairs, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
-    #: Free-running pairs: ``{left frame: (N, 2) px/s}``, the interpolated right corners'
-    #: velocities of each kept view (:mod:`rig.detection.interpolation`), or None.
-    right_velocity: dict | None = None
+    #: Free-running pairs: ``{left frame: ((N, 2), (N, 2))}``, how far an error of the time
+    #: offset moves each kept view's left and right corners, px per second of error
+    #: (:mod:`rig.detection.interpolation`), or None.
+    offset_shifts: dict | None = None
 
     @property
     def frames(self) -> list[int]:
@@ -188,9 +189,10 @@ class CameraDetections:
     #: The corners dropped in the kept views and the rejected frames, with their reasons
     #: (:mod:`rig.detection.drops`), or None.
     drops: Drops | None = None
-    #: Free-running pairs: ``{left frame: (N, 2) px/s}``, the interpolated right corners'
-    #: velocities of each kept view (:mod:`rig.detection.interpolation`), or None.
-    right_velocity: dict | None = None
+    #: Free-running pairs: ``{left frame: ((N, 2), (N, 2))}``, how far an error of the time
+    #: offset moves each kept view's left and right corners, px per second of error
+    #: (:mod:`rig.detection.interpolation`), or None.
+    offset_shifts: dict | None = None
 
     @property
     def frames(self) -> list[int]:

@@ -143,8 +143,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         ``views[i].frame`` is the left frame index; ``sync`` holds the mode, the offset
         (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source
         (and with an offset the interpolant and the instants left out,
-        :meth:`rig.detection.interpolation.Interpolation.to_dict`); ``right_velocity`` the
-        interpolated corners' velocities.
+        :meth:`rig.detection.interpolation.Interpolation.to_dict`); ``offset_shifts`` how an
+        error of the offset moves each view's corners.
     """
     mode, value = parse_sync(sync)
     if left_out is not None and (left_out.exclude or left_out.odd_sizes):  # frames by index only
@@ -164,7 +164,7 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
             "fps_right": 1.0 / tr.period, "stamps_left": streams[0].frames.stamp_source,
             "stamps_right": streams[1].frames.stamp_source}
     unpaired: list = []
-    velocity = None
+    interp = None
     if mode == "stamps":
         tol = 0.5 * period if tolerance is None else tolerance
         pairs, dropped, used = _nearest_stamp_pairs(tl, tr, tol)
@@ -185,18 +185,21 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
             std, how = 0.0, "given"
         pairs, dropped, interp = pair_interpolated(tl, tr, offset, std,
                                                    object_points=board.object_points())
-        velocity = interp.velocity
         info.update(offset_s=offset, std_s=std, **interp.to_dict(),
                     text=f"right = left {'+' if offset >= 0 else '-'} {abs(offset):.6f} s "
                          f"± {std:.6f} s "
                          f"({offset / period:+.3f} ± {std / period:.3f} left frames, {how}); "
-                         f"{interp.text()} at the left frames' instants")
+                         f"{interp.text()}")
     info["offset_frames"] = info["offset_s"] / period
     info["std_frames"] = info["std_s"] / period
     det = _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
                              min_pairs, cache_path)
-    if velocity is not None:
-        det.right_velocity = {v.frame: velocity[v.frame] for v in det.views}
+    if interp is not None:  # the pairs' instants and how an offset error moves them
+        det.offset_shifts = {v.frame: interp.velocity[v.frame] for v in det.views}
+        for v in det.views:
+            t = interp.instants[v.frame]
+            v.names = (f"{v.names[0]} at {t:.6f} s (interpolated)" if interp.choice_left
+                       else v.names[0], f"right at {t + offset:.6f} s (interpolated)")
     return det
 
 

@@ -7,9 +7,11 @@ corners of all the views, which the residuals cannot show and the covariance
 ``σ² (JᵀJ)⁻¹`` of the joint refinement leaves out.  To first order (Gauss–Newton at the
 optimum) the rig's parameters move by ``g e`` with
 
-    g = −(JᵀJ)⁻¹ Jᵀ ∂r/∂δ,    ∂r/∂δ = −v  (right residuals; the left ones do not move),
+    g = −(JᵀJ)⁻¹ Jᵀ ∂r/∂δ,    ∂r/∂δ = −v,
 
-so the offset's variance adds ``σ_δ² g gᵀ`` to the covariance of the shared parameters
+(for pairs at the midpoint between the cameras' frames both cameras' corners move, by
+``−v_left/2`` and ``+v_right/2``; at the left frames' instants the right ones alone), so
+the offset's variance adds ``σ_δ² g gᵀ`` to the covariance of the shared parameters
 (both cameras' intrinsics, ``rvec`` and ``T`` of ``T_right_left``).  ``JᵀJ`` is eliminated
 by the pose blocks as the refinement's own covariance is (:mod:`calibration.refine`).
 """
@@ -44,8 +46,11 @@ def _problem(result: StereoCalibrationResult, object_points, left_points, right_
 
 
 def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
-                    right_points, velocity_right) -> np.ndarray:
+                    right_points, velocity_right, velocity_left=None) -> np.ndarray:
     """``g = ∂x/∂δ`` of the shared parameters (module doc), per second of offset.
+
+    The observed corners move by ``velocity_left`` and ``velocity_right`` per second of
+    offset error (the pair's shifts, :class:`rig.detection.interpolation.Interpolation`).
 
     Parameters
     ----------
@@ -54,7 +59,10 @@ def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
     object_points, left_points, right_points : lists of arrays, shapes (N_i, 3), (N_i, 2)
         The views it was calibrated from.
     velocity_right : list of arrays, shape (N_i, 2)
-        The right corners' velocities (px/s), as interpolated.
+        How far the right corners move per second of offset error (px/s; their velocities
+        when interpolated at ``t + δ``).
+    velocity_left : list of arrays, shape (N_i, 2), optional
+        The left corners' (interpolated at an instant that depends on δ too); default none.
 
     Returns
     -------
@@ -63,11 +71,14 @@ def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
     """
     problem, x = _problem(result, object_points, left_points, right_points)
     _, A, B, C, g_i, g_p = problem.normal_blocks(x)
-    V = Observations.from_lists([np.asarray(X, float) for X in object_points],
-                                [np.asarray(v, float) for v in velocity_right]).uv
-    # the right corners as a 1 s offset error moves them: Jᵀr is linear in them, and the
+    objs = [np.asarray(X, float) for X in object_points]
+    V = Observations.from_lists(objs, [np.asarray(v, float) for v in velocity_right]).uv
+    # the corners as a 1 s offset error moves them: Jᵀr is linear in them, and the
     # difference of the two gradients is Jᵀ ∂r/∂δ (the Jacobian does not depend on them)
     problem.uv_r = problem.uv_r + V
+    if velocity_left is not None:
+        problem.obs.uv = problem.obs.uv + Observations.from_lists(
+            objs, [np.asarray(v, float) for v in velocity_left]).uv
     _, _, _, _, h_i, h_p = problem.normal_blocks(x)
     d_i, d_p = h_i - g_i, h_p - g_p
     Cinv = np.linalg.inv(C)
@@ -79,7 +90,8 @@ def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
 
 
 def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left_points,
-                            right_points, velocity_right, offset_std: float):
+                            right_points, velocity_right, offset_std: float,
+                            velocity_left=None):
     """``result`` with ``σ_δ² g gᵀ`` added to its covariance and its 1σ (module doc).
 
     Returns
@@ -89,7 +101,8 @@ def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left
         widened; and what the offset added: ``{"offset_std_s", "rotation_deg"
         (1σ of the rotation from the offset alone, the norm of rvec's), "T" (3,)}``.
     """
-    g = offset_gradient(result, object_points, left_points, right_points, velocity_right)
+    g = offset_gradient(result, object_points, left_points, right_points, velocity_right,
+                        velocity_left)
     add = offset_std ** 2 * np.outer(g, g)
     cov = np.asarray(result.covariance) + add
     sd = np.sqrt(np.maximum(np.diag(cov), 0))
@@ -108,18 +121,20 @@ def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left
 
 def widened_for_offset(stereo: StereoCalibrationResult, det) -> StereoCalibrationResult:
     """``stereo`` widened by the offset's σ when ``det`` (StereoDetections) was put in time by
-    an estimated offset (``det.right_velocity`` and ``det.sync["std_s"] > 0``), else as is.
+    an estimated offset (``det.offset_shifts`` and ``det.sync["std_s"] > 0``), else as is.
 
     Adds ``offset_adds`` (what :func:`with_offset_uncertainty` returns) to ``det.sync`` and
     a clause to its text.
     """
     std_s = float((det.sync or {}).get("std_s") or 0.0)
-    if not det.right_velocity or not std_s > 0:
+    shifts = getattr(det, "offset_shifts", None)
+    if not shifts or not std_s > 0:
         return stereo
     views = det.views
     widened, added = with_offset_uncertainty(
         stereo, [v.object_points for v in views], [v.left for v in views],
-        [v.right for v in views], [det.right_velocity[v.frame] for v in views], std_s)
+        [v.right for v in views], [shifts[v.frame][1] for v in views], std_s,
+        [shifts[v.frame][0] for v in views])
     det.sync["offset_adds"] = added
     det.sync["text"] += (f"; the offset's σ adds {added['rotation_deg']:.4f}° to the "
                          f"rotation's 1σ, {1e3 * float(np.linalg.norm(added['T'])):.3g} mm "

@@ -12,13 +12,16 @@ calibration, the board's velocities, :func:`rig.stereo.sync.estimate_offset` —
 
 - ``before``: :func:`rig.stereo.sync.pair_at_instants` (quintic Lagrange, jerk check);
 - ``after``: :func:`rig.detection.interpolation.pair_interpolated` (interpolant chosen per
-  track by its held-out error, fast frames left out for the offset's σ);
+  track by its held-out error, both cameras interpolated halfway between their frames,
+  jerky instants and those too fast for the offset's σ left out);
+- ``left inst``: the same at the left frames' own instants (the right corners alone
+  interpolated);
 - ``sync``: the synchronized recording paired by index.
 
 Each is calibrated (≤ 40 views evenly spread over its pairs, :func:`calibrate_stereo`) and
 compared with the truth: rotation (°), baseline (%), left fx (%); also the RMS error (px)
-of the interpolated right corners against the true ones (``cv2.projectPoints`` at the left
-instants), and the pairs kept.  Medians over seeds; the ratio free / sync is the goal's
+of the pairs' disparities (right − left corners) against the true ones (``cv2.projectPoints``
+at the pairs' instants; the sync row's is the detector's own), and the pairs kept.  Medians over seeds; the ratio free / sync is the goal's
 figure (≤ 1.5).  Detections are cached in ``--cache`` (default /tmp/bench_freerun), so a
 second run renders nothing.
 
@@ -80,7 +83,7 @@ def recording(kind: str, seed: int, cache: Path, renderers) -> dict:
                 for k in z.files}
     rng = np.random.default_rng(1000 + seed)
     n = N_FRAMES
-    path = hand_path(kind, BOARD, RIG.left, seed, FPS, -1.0, n / FPS + 1.0)
+    path = _path(kind, seed)
     s = np.arange(n) / FPS
     speed = 25.0 if kind == "fast" else 10.0
     n_sub = int(np.clip(np.ceil(speed * EXPOSURE * FPS / 1.5), 2, 6))
@@ -118,34 +121,58 @@ def errors(got):
                      100 * abs(got.left.fx / RIG.left.fx - 1)])
 
 
-def _interp_rms(pairs, truth) -> float:
-    d = [p[3] - truth[p[0]][p[1]] for p in pairs]
+def _disparity_rms(pairs, instants, path) -> float:
+    """RMS error (px per coordinate) of the pairs' disparities ``uv_right − uv_left``
+    against the true ones at the pairs' instants (what the extrinsics are made of)."""
+    d = []
+    for k, ids, uv_l, uv_r in pairs:
+        T = path(instants[k])[0]
+        true = (true_corners(RIG.right, T_RIGHT_LEFT @ T, BOARD)
+                - true_corners(RIG.left, T, BOARD))[ids]
+        d.append((uv_r - uv_l) - true)
     return float(np.sqrt(np.mean(np.concatenate(d) ** 2))) if d else np.nan
 
 
 def pairing_methods():
-    """name → f(left Track, right Track, offset, std) -> (pairs, dropped)."""
-    methods = {"before": lambda lt, rt, off, std: pair_at_instants(lt, rt, off)}
+    """name → f(left Track, right Track, offset, std) -> (pairs, {left frame: instant})."""
+    def before(lt, rt, off, std):
+        pairs, _ = pair_at_instants(lt, rt, off)
+        return pairs, {p[0]: lt.times[p[0]] for p in pairs}
+
+    methods = {"before": before}
     try:
         from rig.detection.interpolation import pair_interpolated
     except ImportError:
         return methods
-    methods["after"] = lambda lt, rt, off, std: pair_interpolated(
-        lt, rt, off, std, object_points=BOARD.object_points())[:2]
+
+    def after(lt, rt, off, std, **kw):
+        pairs, _, info = pair_interpolated(lt, rt, off, std,
+                                           object_points=BOARD.object_points(), **kw)
+        return pairs, info.instants
+
+    methods["after"] = after
+    methods["left inst"] = lambda lt, rt, off, std: after(lt, rt, off, std, midpoint=False)
     return methods
+
+
+def _path(kind: str, seed: int):
+    return hand_path(kind, BOARD, RIG.left, seed, FPS, -1.0, N_FRAMES / FPS + 1.0)
 
 
 def run(kind: str, seed: int, cache: Path, renderers) -> dict:
     rec = recording(kind, seed, cache, renderers)
+    path = _path(kind, seed)
     left, right, sync = _track(rec["left"]), _track(rec["right"]), _track(rec["sync"])
     out = {}
-    pairs_sync = [(k, *shared_corners(Corners(left.ids[k], left.corners[k]),
+    sync_pairs = [(k, *shared_corners(Corners(left.ids[k], left.corners[k]),
                                       Corners(sync.ids[k], sync.corners[k])))
                   for k in range(N_FRAMES) if len(left.ids[k]) and len(sync.ids[k])]
     try:
-        out["sync"] = (errors(calibrate(pairs_sync)), len(pairs_sync), 0.0)
+        out["sync"] = (errors(calibrate(sync_pairs)), len(sync_pairs),
+                       _disparity_rms(sync_pairs, {p[0]: left.times[p[0]] for p in sync_pairs},
+                                      path))
     except CalibrationError:
-        out["sync"] = (errors(None), len(pairs_sync), 0.0)
+        out["sync"] = (errors(None), len(sync_pairs), np.nan)
     size = SimpleNamespace(image_size=RIG.left.image_size)
     t0 = time.perf_counter()
     try:
@@ -160,13 +187,13 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
     out["t_offset"] = time.perf_counter() - t0
     for name, pair in pairing_methods().items():
         t0 = time.perf_counter()
-        pairs, _ = pair(left, right, est.offset, est.std)
+        pairs, instants = pair(left, right, est.offset, est.std)
         t_pair = time.perf_counter() - t0
         try:
             e = errors(calibrate(pairs))
         except CalibrationError:
             e = errors(None)
-        out[name] = (e, len(pairs), _interp_rms(pairs, rec["sync_truth"]))
+        out[name] = (e, len(pairs), _disparity_rms(pairs, instants, path))
         out["t_" + name] = t_pair
     return out
 
@@ -182,7 +209,7 @@ def main() -> None:
     print(f"{N_FRAMES} frames at {FPS:g} fps, right {OFFSET_FRAMES} frames after the left, "
           f"OpenCV renderer; medians over {args.seeds} seeds; errors against the truth")
     print(f"{'path':<9}{'pairing':<8}{'rotation °':>11}{'baseline %':>11}{'fx %':>8}"
-          f"{'pairs':>7}{'interp px':>10}{'÷ sync rot':>11}{'÷ sync base':>12}")
+          f"{'pairs':>7}{'disp. px':>10}{'÷ sync rot':>11}{'÷ sync base':>12}")
     for kind in kinds:
         runs = []
         for seed in range(args.seeds):

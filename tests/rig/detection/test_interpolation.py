@@ -31,11 +31,13 @@ def _corners(motion, t):
     return GRID @ np.array([[c, s], [-s, c]]) + [200.0 + x, 150.0 + y]
 
 
-def _track(motion, n=120, sigma=0.02, seed=0, times=None) -> Track:
+def _track(motion, n=120, sigma=0.02, seed=0, times=None, stamps=None) -> Track:
+    """Corners at ``times`` (the true instants, left timeline) stamped ``stamps``."""
     rng = np.random.default_rng(seed)
     t = np.arange(n) / FPS if times is None else times
     ids = [np.arange(len(GRID)) for _ in t]
-    return Track(t, ids, [_corners(motion, tk) + rng.normal(0, sigma, GRID.shape) for tk in t])
+    return Track(t if stamps is None else stamps, ids,
+                 [_corners(motion, tk) + rng.normal(0, sigma, GRID.shape) for tk in t])
 
 
 def _left(n=120):
@@ -115,7 +117,7 @@ def test_instants_too_fast_for_the_offset_are_left_out_and_counted():
     pairs, dropped, info = pair_interpolated(_left(), right, offset, std,
                                              object_points=OBJECT_POINTS, max_interp_px=1e9)
     fast = [k for k, why in dropped if "too fast for the offset" in why]
-    t_q = np.array(fast) / FPS + offset
+    t_q = np.array(fast) / FPS + offset  # within half a frame of the pairs' instants
     # the swing's instants, those whose interpolation window reaches into it (its edges
     # are slower), and only those
     assert info.n_fast == len(fast) >= 10
@@ -144,11 +146,39 @@ def test_instants_at_a_jerk_are_left_out_and_the_rest_are_accurate():
     assert info.n_jerky == len(jerky) >= 4
     near = np.minimum(np.abs(jerky - 2.0), np.abs(jerky - 2.5))
     assert np.all(near < 4 / FPS)  # only around the two jerks
-    err = np.concatenate([p[3] - _corners(stop_go, p[0] / FPS + offset) for p in pairs])
+    err = np.concatenate([p[3] - _corners(stop_go, info.instants[p[0]] + offset)
+                          for p in pairs])
     assert np.sqrt(np.mean(err ** 2)) < 2 * info.max_interp_px
     # without the exclusion, the kept instants near the jerks are far worse
-    everything = pair_interpolated(_left(), right, offset, object_points=OBJECT_POINTS,
-                                   choice=info.choice, max_interp_px=1e9)[0]
-    worst = max(np.sqrt(np.mean((p[3] - _corners(stop_go, p[0] / FPS + offset)) ** 2))
-                for p in everything)
+    _, _, every = pair_interpolated(_left(), right, offset, object_points=OBJECT_POINTS,
+                                    choice=(info.choice_left, info.choice), max_interp_px=1e9)
+    assert every.n_jerky == 0
+    pairs = pair_interpolated(_left(), right, offset, object_points=OBJECT_POINTS,
+                              choice=(info.choice_left, info.choice), max_interp_px=1e9)[0]
+    worst = max(np.sqrt(np.mean((p[3] - _corners(stop_go, every.instants[p[0]] + offset))
+                                ** 2)) for p in pairs)
     assert worst > 5 * info.max_interp_px
+
+
+def test_pairs_halfway_cancel_the_interpolation_bias_from_the_disparity():
+    """Both cameras watching one fast swaying motion (the right image a shifted copy): at
+    the left frames' instants the right corners alone carry the interpolant's bias into the
+    disparity; halfway between the frames both carry about the same bias, which cancels."""
+    def sway(t):
+        return 80 * np.sin(2 * np.pi * 1.5 * t), 30 * np.sin(2 * np.pi * 2.3 * t), 0.0
+
+    offset = 7.0 / FPS  # right = left + δ; the right frames show the instants 0.4 frame on
+    t = np.arange(120) / FPS
+    left = _track(sway, sigma=0.0, times=t)
+    right = _track(sway, sigma=0.0, times=t + 0.4 / FPS, stamps=t + 0.4 / FPS + offset)
+    choice = choose_interpolant(right, t + offset, noise_px=0.0)
+    for name in ("linear", choice.name):
+        _, n, d = next(c for c in CANDIDATES if c[0] == name)
+        fixed = type(choice)(name, n, d, {}, {}, 0.0, 0, 1.0)
+        out = {}
+        for midpoint in (False, True):
+            pairs, _, info = pair_interpolated(left, right, offset, choice=(fixed, fixed),
+                                               max_interp_px=1e9, midpoint=midpoint)
+            disp = np.concatenate([p[3] - p[2] for p in pairs])  # truly 0
+            out[midpoint] = np.sqrt(np.mean(disp ** 2))
+        assert out[True] < 0.2 * out[False], (name, out)
