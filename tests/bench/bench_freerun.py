@@ -20,10 +20,11 @@ calibration, the board's velocities, :func:`rig.stereo.sync.estimate_offset` —
 
 Each is calibrated (≤ 40 views evenly spread over its pairs, :func:`calibrate_stereo`) and
 compared with the truth: rotation (°), baseline (%), left fx (%); also the RMS error (px)
-of the pairs' disparities (right − left corners) against the true ones (``cv2.projectPoints``
-at the pairs' instants; the sync row's is the detector's own), and the pairs kept.  Medians over seeds; the ratio free / sync is the goal's
-figure (≤ 1.5).  Detections are cached in ``--cache`` (default /tmp/bench_freerun), so a
-second run renders nothing.
+of the pairs' disparities (right − left corners) against the true ones
+(``cv2.projectPoints`` at the pairs' instants; the sync row's is the detector's own), and
+the pairs kept.  Medians over seeds; the ratio free / sync is the goal's figure (≤ 1.5).
+Detections are cached in ``--cache`` (default /tmp/bench_freerun), so a second run renders
+nothing.
 
 Run: ``python tests/bench/bench_freerun.py [--seeds 3] [--kinds smooth,jerky,fast,rotating]``.
 """
