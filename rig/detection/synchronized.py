@@ -14,6 +14,7 @@ import numpy as np
 from calibration import calibrate_camera
 from rig.detection.drops import stereo_drops
 from rig.detection.interpolation import pair_interpolated
+from rig.detection.offset_refine import refine_offset
 from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import select_views, selection_features, view_coverage
 from rig.detection.stamp_pairing import nearest_stamps
@@ -123,7 +124,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         :func:`rig.io.streams.bag_frames`).
     board : Board
     sync : str
-        ``auto`` (offset from the board's motion, :func:`rig.stereo.sync.estimate_offset`),
+        ``auto`` (offset from the board's motion, :func:`rig.stereo.sync.estimate_offset`,
+        refined by the stereo residuals, :func:`rig.detection.offset_refine.refine_offset`),
         ``frames:N`` (N left frame periods), ``seconds:S``, or ``stamps`` (the stamps are
         already common: nearest stamp within ``tolerance``, no interpolation).  With an
         offset, the right corners are interpolated at the left frames' instants
@@ -179,7 +181,12 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
             t_l, v_l = _board_velocities(streams[0], tl, board, "left")
             t_r, v_r = _board_velocities(streams[1], tr, board, "right")
             est = estimate_offset(t_l, v_l, t_r, v_r, period)
-            offset, std, how = est.offset, est.std, "estimated from the board's motion"
+            fine = refine_offset(tl, tr, est.offset, est.std, board.object_points(),
+                                 streams[0].image_size, streams[1].image_size, max_views)
+            offset, std = fine.offset, fine.std
+            how = (f"estimated from the board's motion ({est.offset_frames:+.4f} ± "
+                   f"{est.std_frames:.4f}), {fine.message}")
+            info["offset_motion_s"], info["std_motion_s"] = est.offset, est.std
         else:
             offset = value * period if mode == "frames" else value
             std, how = 0.0, "given"

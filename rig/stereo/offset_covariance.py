@@ -19,6 +19,7 @@ by the pose blocks as the refinement's own covariance is (:mod:`calibration.refi
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,7 +27,8 @@ from calibration.calibrate import free_parameters
 from calibration.refine import Observations
 from calibration.stereo import StereoCalibrationResult, StereoProblem
 
-__all__ = ["offset_gradient", "widened_for_offset", "with_offset_uncertainty"]
+__all__ = ["StereoOffset", "offset_from_stereo", "offset_gradient", "widened_for_offset",
+           "with_offset_uncertainty"]
 
 
 def _problem(result: StereoCalibrationResult, object_points, left_points, right_points):
@@ -43,6 +45,40 @@ def _problem(result: StereoCalibrationResult, object_points, left_points, right_
     x = problem.pack(result.left.params, result.right.params, result.rvec,
                      np.asarray(result.T, float).reshape(3), result.rvecs, result.tvecs)
     return problem, x
+
+
+def _offset_column(result, object_points, left_points, right_points, velocity_right,
+                   velocity_left):
+    """``(problem, x, Jᵀc (shared), Jᵀc (poses), c, blocks)`` at the optimum, ``c = ∂r/∂δ``
+    (V, N, 4): minus the corners' shifts per second of offset error (``r`` = model −
+    observed), zero where masked."""
+    problem, x = _problem(result, object_points, left_points, right_points)
+    _, A, B, C, g_i, g_p = problem.normal_blocks(x)
+    objs = [np.asarray(X, float) for X in object_points]
+    V_r = Observations.from_lists(objs, [np.asarray(v, float) for v in velocity_right]).uv
+    V_l = (np.zeros_like(V_r) if velocity_left is None else
+           Observations.from_lists(objs, [np.asarray(v, float) for v in velocity_left]).uv)
+    # the corners as a 1 s offset error moves them: Jᵀr is linear in them, and the
+    # difference of the two gradients is Jᵀ ∂r/∂δ (the Jacobian does not depend on them)
+    uv_l0, uv_r0 = problem.obs.uv, problem.uv_r
+    problem.uv_r, problem.obs.uv = uv_r0 + V_r, uv_l0 + V_l
+    _, _, _, _, h_i, h_p = problem.normal_blocks(x)
+    problem.uv_r, problem.obs.uv = uv_r0, uv_l0
+    c = -np.concatenate([V_l, V_r], axis=-1) * problem.obs.mask[..., None]
+    return problem, x, h_i - g_i, h_p - g_p, c, (A, B, C)
+
+
+def _solve(blocks, d_i, d_p):
+    """``H⁻¹ d`` of the arrowhead normal matrix: (shared part (m,), pose parts (V, 6))."""
+    A, B, C = blocks
+    Cinv = np.linalg.inv(C)
+    BC = B @ Cinv
+    S = A - np.einsum("vac,vbc->ab", BC, B)
+    rhs = d_i - np.einsum("vab,vb->a", BC, d_p)
+    dd = np.sqrt(np.maximum(np.diag(S), 1e-300))  # Jacobi scaling, as the covariance's
+    x_i = np.linalg.solve(S / np.outer(dd, dd), rhs / dd) / dd
+    x_p = np.einsum("vab,vb->va", Cinv, d_p - np.einsum("vab,a->vb", B, x_i))
+    return x_i, x_p
 
 
 def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
@@ -69,25 +105,77 @@ def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
     g : array, shape (m,)
         In the order of ``result.covariance_names``.
     """
-    problem, x = _problem(result, object_points, left_points, right_points)
-    _, A, B, C, g_i, g_p = problem.normal_blocks(x)
-    objs = [np.asarray(X, float) for X in object_points]
-    V = Observations.from_lists(objs, [np.asarray(v, float) for v in velocity_right]).uv
-    # the corners as a 1 s offset error moves them: Jᵀr is linear in them, and the
-    # difference of the two gradients is Jᵀ ∂r/∂δ (the Jacobian does not depend on them)
-    problem.uv_r = problem.uv_r + V
-    if velocity_left is not None:
-        problem.obs.uv = problem.obs.uv + Observations.from_lists(
-            objs, [np.asarray(v, float) for v in velocity_left]).uv
-    _, _, _, _, h_i, h_p = problem.normal_blocks(x)
-    d_i, d_p = h_i - g_i, h_p - g_p
-    Cinv = np.linalg.inv(C)
-    BC = B @ Cinv
-    S = A - np.einsum("vac,vbc->ab", BC, B)
-    rhs = d_i - np.einsum("vab,vb->a", BC, d_p)
-    d = np.sqrt(np.maximum(np.diag(S), 1e-300))  # Jacobi scaling, as the covariance's
-    return -np.linalg.solve(S / np.outer(d, d), rhs / d) / d
+    _, _, d_i, d_p, _, blocks = _offset_column(result, object_points, left_points,
+                                               right_points, velocity_right, velocity_left)
+    return -_solve(blocks, d_i, d_p)[0]
 
+
+@dataclass
+class StereoOffset:
+    """Result of :func:`offset_from_stereo`.
+
+    Attributes
+    ----------
+    step : float
+        The Gauss–Newton step of the offset (s) from the calibration's residuals.
+    std : float
+        Its 1σ (s): the formal one and the halves' in quadrature.
+    formal : float
+        ``σ / √(cᵀ P c)`` (s), ``P`` projecting out what the rig absorbs.
+    halves : float
+        Half the difference of the steps the two halves of the views (alternate) read (s).
+    """
+
+    step: float
+    std: float
+    formal: float
+    halves: float
+
+
+def offset_from_stereo(result: StereoCalibrationResult, object_points, left_points,
+                       right_points, velocity_right, velocity_left=None) -> StereoOffset:
+    """The time offset's correction read off a stereo calibration's residuals.
+
+    With the offset as one more parameter of the joint refinement (its column
+    ``c = ∂r/∂δ``, minus the corners' shifts), the Gauss–Newton step at the optimum of the
+    others is ``Δδ = −cᵀ r / (cᵀ P c)`` with ``P = I − J (JᵀJ)⁻¹ Jᵀ`` (``Jᵀ r = 0`` there),
+    and its variance ``σ² / (cᵀ P c)``: what the disparities say about the offset that the
+    rig's parameters cannot explain away.  That formal σ counts the corners' noise alone;
+    the steps of the two halves of the views are compared too, and half their difference
+    added in quadrature.  Cameras 7.4 frames apart put a hundredth of a
+    frame of offset error into ~0.1° of rotation, far more than the board's motion pins it
+    (:func:`rig.stereo.sync.estimate_offset`), so this step refines it.
+
+    Parameters
+    ----------
+    As :func:`offset_gradient`.
+    """
+    problem, x, d_i, d_p, c, blocks = _offset_column(result, object_points, left_points,
+                                                     right_points, velocity_right,
+                                                     velocity_left)
+    res_l, res_r = problem.residual_grids(x)  # observed − model
+    mask = problem.obs.mask[..., None]
+    r = -np.concatenate([res_l, res_r], axis=-1) * mask
+    x_i, x_p = _solve(blocks, d_i, d_p)
+    # P c = c − J H⁻¹ Jᵀc, J·u by a finite difference of the model along u = H⁻¹ Jᵀc
+    u = np.concatenate([x_i, x_p.reshape(-1)])
+    eps = 1e-6 / max(float(np.max(np.abs(u))), 1e-300)
+    moved_l, moved_r = problem.residual_grids(x + eps * u)
+    Ju = -np.concatenate([moved_l - res_l, moved_r - res_r], axis=-1) / eps * mask
+    Pc = c - Ju
+    per_view_cPc = np.sum(c * Pc, axis=(1, 2))
+    per_view_cr = np.sum(c * r, axis=(1, 2))
+    cPc = float(per_view_cPc.sum())
+    if not cPc > 0:
+        return StereoOffset(0.0, np.inf, np.inf, np.nan)
+    step = -float(per_view_cr.sum()) / cPc
+    formal = float(result.sigma) / np.sqrt(cPc)
+    # the two halves of the views (alternate) each read their own step: their difference
+    # shows what the formal σ leaves out (interpolation biases shared within a view)
+    halves = [-per_view_cr[h::2].sum() / per_view_cPc[h::2].sum()
+              if per_view_cPc[h::2].sum() > 0 else step for h in (0, 1)]
+    spread = 0.5 * abs(halves[0] - halves[1])
+    return StereoOffset(step, float(np.hypot(formal, spread)), formal, spread)
 
 def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left_points,
                             right_points, velocity_right, offset_std: float,

@@ -10,10 +10,14 @@ right camera *in sync* with the left (the reference: the same motion recorded wi
 trigger).  Each free-running pair goes through the command's pass in time — a first
 calibration, the board's velocities, :func:`rig.stereo.sync.estimate_offset` — then:
 
-- ``before``: :func:`rig.stereo.sync.pair_at_instants` (quintic Lagrange, jerk check);
-- ``after``: :func:`rig.detection.interpolation.pair_interpolated` (interpolant chosen per
-  track by its held-out error, both cameras interpolated halfway between their frames,
-  jerky instants and those too fast for the offset's σ left out);
+- ``before``: :func:`rig.stereo.sync.pair_at_instants` (quintic Lagrange, jerk check) at
+  the motion's offset, as the command did;
+- ``no refine``: ``after`` at the motion's offset;
+- ``after``: the offset refined by the stereo residuals
+  (:func:`rig.detection.offset_refine.refine_offset`), then
+  :func:`rig.detection.interpolation.pair_interpolated` (interpolant chosen per track by
+  its held-out error, both cameras interpolated halfway between their frames, jerky
+  instants and those too fast for the offset's σ left out);
 - ``left inst``: the same at the left frames' own instants (the right corners alone
   interpolated);
 - ``sync``: the synchronized recording paired by index.
@@ -47,6 +51,7 @@ from handheld_render import PATH_KINDS, Renderer, hand_path, true_corners  # noq
 from calibration import CalibrationError, calibrate_stereo  # noqa: E402
 from calibration.poses import rvec_from_rotation  # noqa: E402
 from rig.detection.synchronized import _board_velocities  # noqa: E402
+from rig.stereo.offset_covariance import with_offset_uncertainty  # noqa: E402
 from rig.stereo.sync import SyncError, Track, estimate_offset, pair_at_instants  # noqa: E402
 from rig.synth.render import default_rig  # noqa: E402
 from rig.targets.boards import parse_board  # noqa: E402
@@ -105,12 +110,26 @@ def _track(stream) -> Track:
     return Track(np.arange(N_FRAMES) / FPS, list(stream["ids"]), list(stream["corners"]))
 
 
+def _selected(pairs):
+    return [pairs[i] for i in np.unique(np.linspace(0, len(pairs) - 1,
+                                                    min(40, len(pairs))).astype(int))]
+
+
 def calibrate(pairs):
     X = BOARD.object_points()
-    sel = [pairs[i] for i in np.unique(np.linspace(0, len(pairs) - 1,
-                                                   min(40, len(pairs))).astype(int))]
+    sel = _selected(pairs)
     return calibrate_stereo([X[p[1]] for p in sel], [p[2] for p in sel], [p[3] for p in sel],
                             RIG.left.image_size)
+
+
+def offset_share(result, pairs, shifts, std) -> tuple[float, float]:
+    """1σ of the rotation (°): the noise's alone, and what the offset's σ adds to it."""
+    X = BOARD.object_points()
+    sel = _selected(pairs)
+    _, added = with_offset_uncertainty(result, [X[p[1]] for p in sel], [p[2] for p in sel],
+                                       [p[3] for p in sel], [shifts[p[0]][1] for p in sel],
+                                       std, [shifts[p[0]][0] for p in sel])
+    return float(np.degrees(np.linalg.norm(result.std["rvec"]))), added["rotation_deg"]
 
 
 def errors(got):
@@ -135,10 +154,11 @@ def _disparity_rms(pairs, instants, path) -> float:
 
 
 def pairing_methods():
-    """name → f(left Track, right Track, offset, std) -> (pairs, {left frame: instant})."""
-    def before(lt, rt, off, std):
-        pairs, _ = pair_at_instants(lt, rt, off)
-        return pairs, {p[0]: lt.times[p[0]] for p in pairs}
+    """name → f(left Track, right Track, estimate, refined) -> (pairs, instants, shifts);
+    ``estimate`` the motion's offset and σ, ``refined`` the stereo residuals' (s)."""
+    def before(lt, rt, est, fine):
+        pairs, _ = pair_at_instants(lt, rt, est[0])
+        return pairs, {p[0]: lt.times[p[0]] for p in pairs}, None
 
     methods = {"before": before}
     try:
@@ -146,13 +166,14 @@ def pairing_methods():
     except ImportError:
         return methods
 
-    def after(lt, rt, off, std, **kw):
-        pairs, _, info = pair_interpolated(lt, rt, off, std,
+    def after(lt, rt, off_std, **kw):
+        pairs, _, info = pair_interpolated(lt, rt, *off_std,
                                            object_points=BOARD.object_points(), **kw)
-        return pairs, info.instants
+        return pairs, info.instants, info.velocity
 
-    methods["after"] = after
-    methods["left inst"] = lambda lt, rt, off, std: after(lt, rt, off, std, midpoint=False)
+    methods["no refine"] = lambda lt, rt, est, fine: after(lt, rt, est)
+    methods["left inst"] = lambda lt, rt, est, fine: after(lt, rt, fine, midpoint=False)
+    methods["after"] = lambda lt, rt, est, fine: after(lt, rt, fine)
     return methods
 
 
@@ -186,12 +207,30 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
     out["offset_err"] = abs(est.offset_frames - OFFSET_FRAMES)
     out["offset_std"] = est.std_frames
     out["t_offset"] = time.perf_counter() - t0
+    fine = (est.offset, est.std)
+    try:
+        from rig.detection.offset_refine import refine_offset
+    except ImportError:
+        pass
+    else:
+        t0 = time.perf_counter()
+        got = refine_offset(left, right, est.offset, est.std, BOARD.object_points(),
+                            RIG.left.image_size)
+        fine = (got.offset, got.std)
+        out["t_refine"] = time.perf_counter() - t0
+        out["refined_err"] = abs(got.offset * FPS - OFFSET_FRAMES)
+        out["refined_std"] = got.std * FPS
     for name, pair in pairing_methods().items():
         t0 = time.perf_counter()
-        pairs, instants = pair(left, right, est.offset, est.std)
+        pairs, instants, shifts = pair(left, right, (est.offset, est.std), fine)
         t_pair = time.perf_counter() - t0
         try:
-            e = errors(calibrate(pairs))
+            res = calibrate(pairs)
+            e = errors(res)
+            if shifts is not None:
+                out["sigma_" + name] = offset_share(res, pairs, shifts,
+                                                    fine[1] if name != "no refine"
+                                                    else est.std)
         except CalibrationError:
             e = errors(None)
         out[name] = (e, len(pairs), _disparity_rms(pairs, instants, path))
@@ -216,9 +255,12 @@ def main() -> None:
         for seed in range(args.seeds):
             t0 = time.perf_counter()
             runs.append(run(kind, seed, args.cache, renderers))
+            r = runs[-1]
             print(f"  ({kind} seed {seed}: {time.perf_counter() - t0:.1f} s, offset error "
-                  f"{runs[-1].get('offset_err', np.nan):.4f} ± "
-                  f"{runs[-1].get('offset_std', np.nan):.4f} frames)", flush=True)
+                  f"{r.get('offset_err', np.nan):.4f} ± {r.get('offset_std', np.nan):.4f} "
+                  f"frames from the motion, {r.get('refined_err', np.nan):.5f} ± "
+                  f"{r.get('refined_std', np.nan):.5f} refined in "
+                  f"{r.get('t_refine', np.nan):.1f} s)", flush=True)
         ref = np.nanmedian([r["sync"][0] for r in runs], axis=0)
         for name in ["sync", *pairing_methods()]:
             got = [r[name] for r in runs if name in r]
@@ -229,6 +271,13 @@ def main() -> None:
                   f"{np.median([g[1] for g in got]):>7.0f}"
                   f"{np.nanmedian([g[2] for g in got]):>10.4f}"
                   f"{e[0] / ref[0]:>11.2f}{e[1] / ref[1]:>12.2f}", flush=True)
+        sig = [r["sigma_after"] for r in runs if "sigma_after" in r]
+        if sig:
+            sig = np.median(sig, axis=0)
+            print(f"{kind:<9}after: rotation 1σ {sig[0]:.4f}° from the corners' noise, "
+                  f"{sig[1]:.4f}° from the offset's σ (median refined offset σ "
+                  f"{np.median([r.get('refined_std', np.nan) for r in runs]):.5f} frames)",
+                  flush=True)
 
 
 if __name__ == "__main__":
