@@ -203,13 +203,12 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         lens = selection.lens
     t_sel = time.perf_counter()
     try:
-        stereo = calibrate_stereo([v.object_points for v in det.views],
-                                  [v.left for v in det.views], [v.right for v in det.views],
-                                  det.image_size_left, model=model, right_image_size=size_r,
-                                  loss=loss, f_scale=f_scale, lens=lens)
+        stereo = widened_for_offset(calibrate_stereo(  # free-running: the offset's own σ
+            [v.object_points for v in det.views], [v.left for v in det.views],
+            [v.right for v in det.views], det.image_size_left, model=model,
+            right_image_size=size_r, loss=loss, f_scale=f_scale, lens=lens), det)
     except CalibrationError as exc:
         raise calibration_failure(exc, det, model, lens) from exc
-    stereo = widened_for_offset(stereo, det)  # free-running: the offset's own σ
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
