@@ -38,6 +38,9 @@ quintic gives 0.021°, 0.014° and 0.019° and keeps more instants (103 of 120 a
 7.4 frames), baseline and fx within 0.07 %.  An instant is dropped, with its reason, when
 a neighbouring frame is missing (not detected or a gap in the stamps), when the board moved
 more than ``max_step_px`` between the bracketing frames, or when the motion is jerky.
+``rig calibrate --sync`` now pairs with :mod:`rig.detection.interpolation` (the interpolant
+chosen per track, both cameras interpolated halfway between their frames), which holds for
+hand-held motion too; these two stay as the benches' peer (tests/bench/bench_freerun.py).
 """
 
 from __future__ import annotations
