@@ -86,7 +86,10 @@ NOISE_TIMES = 3.0
 KEEP_AT_LEAST = 0.5
 MIN_OFFSET_PX = 0.05
 FAST_TIMES = 2.0
-MAX_STEP_PX = 25.0
+#: The largest corner step between the frames around an instant: a fast swing (25 px a frame
+#: on average) interpolates well where its predicted error says so, the limit only guards
+#: against a detection of another board position (hand-held bench: 27 → 71 pairs kept).
+MAX_STEP_PX = 60.0
 
 
 def poly_weights(t_nodes: np.ndarray, tq: float, degree: int, h: float):
