@@ -566,9 +566,10 @@ def pair_interpolated(left: Track, right: Track, offset: float, offset_std: floa
         got_l = at_l.at(tq) if at_l is not None else _observed(left, k)
         got_r = at_r.at(tq + offset)
         if isinstance(got_l, str) or isinstance(got_r, str):
-            why = got_l if isinstance(got_l, str) else got_r
-            dropped.append((k, why if isinstance(got_l, str) or at_l is None
-                            else why.replace("other camera", "right camera")))
+            side = "left" if isinstance(got_l, str) else "right"
+            why = got_l if side == "left" else got_r
+            dropped.append((k, why.replace("the other camera", f"the {side} camera")
+                            if at_l is not None else why))
             continue
         ids_l, uv_l, v_l, e_l = got_l
         ids_r, uv_r, v_r, e_r = got_r
