@@ -56,6 +56,7 @@ from rig.rig_report import (
     rejection_lines,
     uncertainty_dict,
 )
+from rig.stereo.offset_covariance import widened_for_offset
 from rig.stereo.rectify import disparity_report
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import SyncError
@@ -217,9 +218,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     t_sel = time.perf_counter()
     opts = dict(model=model, loss=loss, f_scale=f_scale, lens=lens, flat_board=flat_board)
     try:
-        stereo = calibrate_stereo([v.object_points for v in det.views],
-                                  [v.left for v in det.views], [v.right for v in det.views],
-                                  det.image_size_left, right_image_size=size_r, **opts)
+        stereo = widened_for_offset(calibrate_stereo(  # free-running: the offset's own σ
+            [v.object_points for v in det.views], [v.left for v in det.views],
+            [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
+            **opts), det)
     except CalibrationError as exc:
         raise calibration_failure(exc, det, model, lens) from exc
     t2 = time.perf_counter()

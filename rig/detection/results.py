@@ -105,6 +105,10 @@ class StereoDetections:
     #: How the kept views were chosen: a key of
     #: :data:`rig.detection.selection.CHOICE_TEXT` ("" when not said).
     selection: str = ""
+    #: Free-running pairs: ``{left frame: ((N, 2), (N, 2))}``, how far an error of the time
+    #: offset moves each kept view's left and right corners, px per second of error
+    #: (:mod:`rig.detection.interpolation`), or None.
+    offset_shifts: dict | None = None
 
     @property
     def frames(self) -> list[int]:
@@ -203,6 +207,10 @@ class CameraDetections:
     drops: Drops | None = None
     #: How the kept views were chosen (as :attr:`StereoDetections.selection`).
     selection: str = ""
+    #: Free-running pairs: ``{left frame: ((N, 2), (N, 2))}``, how far an error of the time
+    #: offset moves each kept view's left and right corners, px per second of error
+    #: (:mod:`rig.detection.interpolation`), or None.
+    offset_shifts: dict | None = None
 
     @property
     def frames(self) -> list[int]:

@@ -13,6 +13,8 @@ import numpy as np
 
 from calibration import calibrate_camera
 from rig.detection.drops import stereo_drops
+from rig.detection.interpolation import pair_interpolated
+from rig.detection.offset_refine import refine_offset
 from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import choose_views, selection_features, view_coverage
 from rig.detection.stamp_pairing import nearest_stamps
@@ -26,7 +28,6 @@ from rig.stereo.sync import (
     board_poses,
     body_velocities,
     estimate_offset,
-    pair_at_instants,
 )
 from rig.targets.boards import Board
 from rig.targets.pairs import Corners, shared_corners
@@ -124,11 +125,13 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         :func:`rig.io.streams.bag_frames`).
     board : Board
     sync : str
-        ``auto`` (offset from the board's motion, :func:`rig.stereo.sync.estimate_offset`),
+        ``auto`` (offset from the board's motion, :func:`rig.stereo.sync.estimate_offset`,
+        refined by the stereo residuals, :func:`rig.detection.offset_refine.refine_offset`),
         ``frames:N`` (N left frame periods), ``seconds:S``, or ``stamps`` (the stamps are
         already common: nearest stamp within ``tolerance``, no interpolation).  With an
         offset, the right corners are interpolated at the left frames' instants
-        (:func:`rig.stereo.sync.pair_at_instants`).
+        (:func:`rig.detection.interpolation.pair_interpolated`: the interpolant chosen by
+        its held-out error, instants too jerky or too fast for the offset's σ left out).
     tolerance : float, optional
         ``stamps`` only: largest stamp difference (s), default half a left frame.
     max_views, progress, workers, min_pairs, out_dir, cache, cache_path
@@ -143,7 +146,10 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
     -------
     StereoDetections
         ``views[i].frame`` is the left frame index; ``sync`` holds the mode, the offset
-        (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source.
+        (s and left frames) with its 1σ, the convention, the frame rates and the stamps' source
+        (and with an offset the interpolant and the instants left out,
+        :meth:`rig.detection.interpolation.Interpolation.to_dict`); ``offset_shifts`` how an
+        error of the offset moves each view's corners.
     """
     mode, value = parse_sync(sync)
     if left_out is not None and (left_out.exclude or left_out.odd_sizes):  # frames by index only
@@ -163,6 +169,7 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
             "fps_right": 1.0 / tr.period, "stamps_left": streams[0].frames.stamp_source,
             "stamps_right": streams[1].frames.stamp_source}
     unpaired: list = []
+    interp = None
     if mode == "stamps":
         tol = 0.5 * period if tolerance is None else tolerance
         pairs, dropped, used = _nearest_stamp_pairs(tl, tr, tol)
@@ -177,20 +184,33 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
             t_l, v_l = _board_velocities(streams[0], tl, board, "left")
             t_r, v_r = _board_velocities(streams[1], tr, board, "right")
             est = estimate_offset(t_l, v_l, t_r, v_r, period)
-            offset, std, how = est.offset, est.std, "estimated from the board's motion"
+            fine = refine_offset(tl, tr, est.offset, est.std, board.object_points(),
+                                 streams[0].image_size, streams[1].image_size, max_views)
+            offset, std = fine.offset, fine.std
+            how = (f"estimated from the board's motion ({est.offset_frames:+.4f} ± "
+                   f"{est.std_frames:.4f}), {fine.message}")
+            info["offset_motion_s"], info["std_motion_s"] = est.offset, est.std
         else:
             offset = value * period if mode == "frames" else value
             std, how = 0.0, "given"
-        pairs, dropped = pair_at_instants(tl, tr, offset)
-        info.update(offset_s=offset, std_s=std,
+        pairs, dropped, interp = pair_interpolated(tl, tr, offset, std,
+                                                   object_points=board.object_points())
+        info.update(offset_s=offset, std_s=std, **interp.to_dict(),
                     text=f"right = left {'+' if offset >= 0 else '-'} {abs(offset):.6f} s "
                          f"± {std:.6f} s "
                          f"({offset / period:+.3f} ± {std / period:.3f} left frames, {how}); "
-                         "right corners interpolated at the left frames' instants")
+                         f"{interp.text()}")
     info["offset_frames"] = info["offset_s"] / period
     info["std_frames"] = info["std_s"] / period
-    return _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
-                              min_pairs, cache_path, views)
+    det = _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
+                             min_pairs, cache_path, views)
+    if interp is not None:  # the pairs' instants and how an offset error moves them
+        det.offset_shifts = {v.frame: interp.velocity[v.frame] for v in det.views}
+        for v in det.views:
+            t = interp.instants[v.frame]
+            v.names = (f"{v.names[0]} at {t:.6f} s (interpolated)" if interp.choice_left
+                       else v.names[0], f"right at {t + offset:.6f} s (interpolated)")
+    return det
 
 
 def _stereo_detections(streams, board, pairs, dropped, unpaired, info, max_views,
