@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import stage1, zhang
-from .camera import LENSES, CameraModel, intrinsic_names
+from . import splined, stage1, zhang
+from .camera import LENSES, CameraModel, intrinsic_names, valid_lens
 from .errors import (
     ConvergenceError,
     DegenerateConfigurationError,
@@ -174,6 +174,9 @@ class CalibrationResult:
     rejected: list = field(default_factory=list)
     elapsed: float = 0.0
     normal_blocks: tuple | None = None
+    #: Parameters the data determine (intrinsics and poses): their count, or for a splined
+    #: lens the trace of the hat matrix (:func:`calibration.splined.effective_parameters`).
+    n_effective: float = 0.0
 
     @property
     def n_views(self) -> int:
@@ -201,6 +204,11 @@ class CalibrationResult:
         ]
         s1 = self.stage1.params
         for k, name in model_parameters(self.model, c.lens):
+            if k >= 5 and splined.is_splined(c.lens):  # hundreds of control points: one line
+                f = float(np.abs(c.dist).max(initial=0.0)) * max(c.fx, c.fy)
+                lines.append(f"{c.lens}: field up to {f:.2f} px over {len(c.dist)} control "
+                             f"points, {self.n_effective:.1f} effective parameters")
+                break
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {c.params[k]:>14{fmt}} {self.std.get(name, 0.0):>12.2g} "
                          f"{s1[k]:>14{fmt}}")
@@ -358,7 +366,7 @@ def _lens_start(p9: np.ndarray, lens: str) -> np.ndarray:
     """
     p = np.zeros(len(intrinsic_names(lens)))
     p[:5] = p9[:5]
-    if lens != "fisheye":
+    if lens in LENSES and lens != "fisheye":
         p[5:9] = p9[5:9]
     return p
 
@@ -406,9 +414,13 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     _check_options(loss, f_scale, lens)
     objs, imgs, size = validated_views(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
+    if splined.is_splined(lens):
+        lens = splined.knots_lens(lens, size)
     free = free_parameters(model, lens)
     p0, p_lin, rv0, tv0, s1_points, s1_nit = _initial_estimate(objs, imgs, size, model, lens,
                                                                 centre_rule, free)
+    if splined.is_splined(lens):  # the grid spans the image under stage 1's core
+        lens = splined.lens_for_image(lens, size, p0)
     try:
         if lens == "rational":
             # the denominator first at 1: from the numerator's fit, the joint step does not
@@ -432,10 +444,13 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         res.nfev += nfev0
 
     n_params = int(free.sum()) + 6 * obs.n_views
-    st = _statistics(obs, res.residuals, n_params)
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
         res.blocks = BundleProblem(obs, res.params, res.free, lens=lens).normal_blocks(res.x)[1:4]
     cov_unit, std_pose_unit = covariance_blocks(obs, res, 1.0)
+    if splined.is_splined(lens):  # regularised coefficients are not all free
+        n_params = splined.effective_parameters(
+            n_params, cov_unit, splined.prior_blocks(res.params, lens, free)[1])
+    st = _statistics(obs, res.residuals, n_params)
     _check_focal_determined(cov_unit, res.params)
     cov, std_pose = cov_unit * st["sigma"] ** 2, std_pose_unit * st["sigma"]
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -453,7 +468,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_linear=CameraModel.from_params(p_lin, image_size=size, lens=lens),
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
-        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks, **st)
+        rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
+        n_effective=float(n_params), **st)
 
 
 def _check_options(loss: str, f_scale, lens: str) -> None:
@@ -469,8 +485,13 @@ def _check_options(loss: str, f_scale, lens: str) -> None:
             f"f_scale must be a finite number of pixels, at least {MIN_F_SCALE:g} and at most "
             f"{MAX_F_SCALE:g} "
             f"(the robust loss's inlier scale, e.g. 1.0), got {got}")
-    if lens not in LENSES:
-        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
+    if not valid_lens(lens):
+        raise InvalidInputError(f"lens must be one of {LENSES} or splined[-NxM], got {lens!r}")
+    if splined.is_splined(lens):
+        try:
+            splined.grid_of(lens)
+        except ValueError as exc:
+            raise InvalidInputError(f"lens {lens!r}: {exc}") from None
 
 
 def _initial_estimate(objs, imgs, size, model: str, lens: str, centre_rule, free: np.ndarray):

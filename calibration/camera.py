@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import splined
 from .errors import CalibrationError, InvalidInputError
 from .lenses import DISTORT_SCRATCH, distort, distortion_into, undistort_normalized_points
 from .poses import left_jacobian_so3, rotation_from_rvec
@@ -59,11 +60,27 @@ LENS_DISTORTION_NAMES = {
 DISTORTION_NAMES = LENS_DISTORTION_NAMES["k1k2p1p2"]
 
 
+def valid_lens(lens) -> bool:
+    """Whether ``lens`` is one of :data:`LENSES` or names a splined lens
+    (:mod:`calibration.splined`: ``"splined"``, ``"splined-NxM[-fovAxB]"``)."""
+    return lens in LENSES or splined.is_splined(lens)
+
+
+def distortion_names(lens: str = "k1k2p1p2") -> tuple[str, ...]:
+    """Names of a lens's coefficients (``dist``), :data:`LENS_DISTORTION_NAMES` or a splined
+    lens's control points (:func:`calibration.splined.coefficient_names`)."""
+    if lens in LENS_DISTORTION_NAMES:
+        return LENS_DISTORTION_NAMES[lens]
+    try:
+        return splined.coefficient_names(lens)
+    except ValueError as exc:
+        raise InvalidInputError(f"lens must be one of {LENSES} or splined-NxM, got {lens!r}"
+                                f" ({exc})") from None
+
+
 def intrinsic_names(lens: str = "k1k2p1p2") -> tuple[str, ...]:
     """Names of a lens's intrinsics, the order of its parameter vectors (5 + n_dist)."""
-    if lens not in LENSES:
-        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
-    return ("fx", "fy", "cx", "cy", "skew") + LENS_DISTORTION_NAMES[lens]
+    return ("fx", "fy", "cx", "cy", "skew") + distortion_names(lens)
 
 
 #: Names of the 9 intrinsic parameters of the paper's lens, in the order of its parameter
@@ -200,13 +217,17 @@ class CameraModel:
         """
         if self.lens == "k1k2p1p2":
             return self.K, np.concatenate([self.dist, [0.0]])
+        if splined.is_splined(self.lens):
+            raise InvalidInputError(
+                f"lens {self.lens!r} has no OpenCV form; use the project's projection (or "
+                "calibration.lens_fit.nearest_parametric for a parametric stand-in)")
         return self.K, self.dist.copy()
 
     def to_dict(self) -> dict:
         return {
             "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "skew": self.skew,
             "lens": self.lens, "dist": [float(v) for v in self.dist],
-            "dist_order": " ".join(LENS_DISTORTION_NAMES[self.lens]),
+            "dist_order": " ".join(distortion_names(self.lens)),
             "image_size": list(self.image_size),
         }
 
@@ -300,6 +321,10 @@ class CameraModel:
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def summary(self) -> str:
+        if splined.is_splined(self.lens):
+            field = np.abs(self.dist).max(initial=0.0) * max(self.fx, self.fy)
+            return (f"lens={self.lens} fx={self.fx:.3f} fy={self.fy:.3f} cx={self.cx:.3f} "
+                    f"cy={self.cy:.3f} skew={self.skew:.5f} field up to {field:.2f} px")
         names = LENS_DISTORTION_NAMES[self.lens]
         coeffs = " ".join(f"{n}={v:.{7 if n[0] == 'p' else 6}f}"
                           for n, v in zip(names, self.dist, strict=True))
@@ -350,8 +375,8 @@ def projection_rows(params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
     params = np.asarray(params, dtype=float)
     fx, fy, cx, cy, sk = (float(v) for v in params[:5])
     dist = params[5:]
-    if len(dist) != len(LENS_DISTORTION_NAMES[lens]):
-        raise InvalidInputError(f"lens {lens!r} takes {5 + len(LENS_DISTORTION_NAMES[lens])} "
+    if len(dist) != len(distortion_names(lens)):
+        raise InvalidInputError(f"lens {lens!r} takes {5 + len(distortion_names(lens))} "
                                 f"intrinsics, got {len(params)}")
     R = rotation_from_rvec(rvecs)  # (V, 3, 3)
     X_rot = R @ X_board.transpose(0, 2, 1)  # (V, 3, N)
@@ -472,7 +497,9 @@ __all__ = [
     "DISTORTION_NAMES",
     "LENSES",
     "LENS_DISTORTION_NAMES",
+    "distortion_names",
     "intrinsic_names",
     "project_views",
     "projection_rows",
+    "valid_lens",
 ]

@@ -24,6 +24,8 @@ import functools
 
 import numpy as np
 
+from . import splined
+
 # --------------------------------------------------------------------------------------
 # Distortion on normalized coordinates: one kernel per lens model
 # --------------------------------------------------------------------------------------
@@ -268,7 +270,10 @@ def distortion_into(x: np.ndarray, y: np.ndarray, dist, scratch, derivatives: bo
         ``scratch``).  ``d01`` and ``d10`` are the same array (every lens's Jacobian is
         symmetric); do not write into them.
     """
-    return _KERNELS[lens](x, y, dist, scratch, derivatives, d_dist)
+    kernel = _KERNELS.get(lens)
+    if kernel is None:  # a splined lens's name carries its grid (calibration.splined)
+        return splined.splined_into(x, y, dist, scratch, derivatives, d_dist, lens)
+    return kernel(x, y, dist, scratch, derivatives, d_dist)
 
 
 def distort(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False,
@@ -372,7 +377,7 @@ def undistort_into(xd: np.ndarray, yd: np.ndarray, dist, x: np.ndarray, y: np.nd
         np.multiply(dx, dx, out=n2)
         np.multiply(dy, dy, out=tmp)
         n2 += tmp
-        if lens == "fisheye":
+        if lens == "fisheye" or lens not in _KERNELS:
             np.hypot(x, y, out=tmp)
             np.maximum(tmp, 1.0, out=tmp)
             n2 /= tmp
@@ -394,6 +399,9 @@ def undistortion_start_into(xd: np.ndarray, yd: np.ndarray, x: np.ndarray, y: np
     ideal (θ = r_d, so r = tan r_d), with r_d capped at 1.55 rad so that points beyond
     89° start at a finite r.
     """
+    if lens not in _KERNELS:
+        splined.undistortion_start(xd, yd, x, y)
+        return
     if lens != "fisheye":
         np.copyto(x, xd)
         np.copyto(y, yd)
@@ -427,7 +435,7 @@ def undistort_normalized_points(
         Ideal normalized coordinates with ``distort(xy) == xy_d`` to ``tol``.
     """
     xy_d = np.asarray(xy_d, dtype=float)
-    if lens != "fisheye" and not np.any(dist):
+    if lens != "fisheye" and lens in _KERNELS and not np.any(dist):
         return xy_d.copy()
     rows = np.ascontiguousarray(np.moveaxis(xy_d.reshape(-1, 2), -1, 0))  # (2, n)
     xy = np.empty_like(rows)
@@ -504,6 +512,8 @@ def lens_limits(dist, lens: str = "k1k2p1p2") -> tuple[float, float]:
 def _lens_limits(d: tuple, lens: str) -> tuple[float, float]:
     """:func:`lens_limits` of the coefficients as a tuple: cached, since a lens's region is
     asked for at every call of the triangulation (a polynomial's roots, ~1 ms)."""
+    if lens not in _KERNELS:  # splined: the stereographic core reaches 90° at r_d = 2
+        return np.inf, splined.R_D_MAX
     if lens == "fisheye":
         k = d[:4]
         t_stop = _first_positive_root([1.0, 3 * k[0], 5 * k[1], 7 * k[2], 9 * k[3]])

@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
+from . import splined
 from .camera import project_views, projection_rows
 from .errors import ConvergenceError, DegenerateConfigurationError
 from .lenses import rational_denominator_into
@@ -212,8 +213,10 @@ class BundleProblem:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Model minus observed, flattened over valid points, shape (2 M,)."""
-        r = -self.residual_grid(x)
-        return r[self.idx].reshape(-1)
+        r = -self.residual_grid(x)[self.idx].reshape(-1)
+        if splined.is_splined(self.lens):  # the field's regularisation rows
+            r = np.concatenate([r, splined.regularization_rows(self.unpack(x)[0], self.lens)[0]])
+        return r
 
     def jacobian_rows(self, x: np.ndarray):
         """Residuals and Jacobian at ``x``, one row per quantity.
@@ -250,8 +253,12 @@ class BundleProblem:
         cols_p = self.m + 6 * np.repeat(vi, 2)[:, None] + np.arange(6)
         indices = np.concatenate([cols_i, cols_p], axis=1).reshape(-1)
         indptr = np.arange(0, 2 * M * (self.m + 6) + 1, self.m + 6)
-        return sp.csr_matrix((data.reshape(-1), indices, indptr),
-                             shape=(2 * M, self.m + 6 * self.V))
+        J = sp.csr_matrix((data.reshape(-1), indices, indptr),
+                          shape=(2 * M, self.m + 6 * self.V))
+        if splined.is_splined(self.lens):
+            J_reg = splined.regularization_rows(params, self.lens)[1][:, self.free]
+            J = sp.vstack([J, sp.csr_matrix(np.pad(J_reg, ((0, 0), (0, 6 * self.V))))], "csr")
+        return J
 
     def dense_jacobian(self, x: np.ndarray) -> np.ndarray:
         return self.sparse_jacobian(x).toarray()
@@ -272,12 +279,18 @@ class BundleProblem:
         if not lens_valid(params, self.last_projection[2], self.obs.mask, self.lens):
             cost = np.inf  # the solver rejects the step
         # arrowhead_blocks takes J as (V, R, K): the transposed view of the rows
-        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, K, -1).transpose(0, 2, 1),
-                                self.m, cost, self.loss, self.f_scale)
+        blocks = arrowhead_blocks(r.reshape(V, -1), J.reshape(V, K, -1).transpose(0, 2, 1),
+                                  self.m, cost, self.loss, self.f_scale)
+        if not splined.is_splined(self.lens):
+            return blocks
+        c_p, A_p, g_p = splined.prior_blocks(params, self.lens, self.free)  # its prior
+        return (blocks[0] + c_p, blocks[1] + A_p, *blocks[2:4], blocks[4] + g_p, blocks[5])
 
     def cost(self, x: np.ndarray) -> float:
-        """The (robust) cost ½ f² Σ ρ at ``x``."""
-        return self.cost_of(self.residual_grid(x) * self.obs.mask[..., None])
+        """The (robust) cost ½ f² Σ ρ at ``x`` (with a splined lens's regularisation)."""
+        prior = (splined.prior_blocks(self.unpack(x)[0], self.lens, self.free)[0]
+                 if splined.is_splined(self.lens) else 0.0)
+        return self.cost_of(self.residual_grid(x) * self.obs.mask[..., None]) + prior
 
     def cost_of(self, r: np.ndarray) -> float:
         """½ f² Σ ρ((r/f)²) of residuals r (V, N, 2) that are 0 where masked."""
@@ -341,10 +354,19 @@ def arrowhead_blocks(r: np.ndarray, J: np.ndarray, m: int, cost: float, loss: st
         r = r * (d1 / js)
         J = J * js[..., None]
     JT = J.transpose(0, 2, 1)
-    G = JT @ J  # one batched product gives all three blocks
-    g = (JT @ r[..., None])[..., 0]
-    return cost, G[:, :m, :m].sum(axis=0), G[:, :m, m:], G[:, m:, m:], g[:, :m].sum(axis=0), \
-        g[:, m:]
+    if m <= 32:
+        G = JT @ J  # one batched product gives all three blocks
+        g = (JT @ r[..., None])[..., 0]
+        return cost, G[:, :m, :m].sum(axis=0), G[:, :m, m:], G[:, m:, m:], \
+            g[:, :m].sum(axis=0), g[:, m:]
+    # many shared parameters (a splined lens's, each row touching a few): A as a sparse
+    # product over all views' rows, not V dense (m + 6)² blocks
+    Ji, Jp = J[..., :m], J[..., m:]
+    Ji_rows = sp.csr_matrix(Ji.reshape(-1, m))
+    A = (Ji_rows.T @ Ji_rows).toarray()
+    g_p = (JT[:, m:] @ r[..., None])[..., 0]
+    return (cost, A, JT[:, :m] @ Jp, JT[:, m:] @ Jp, np.tensordot(Ji, r, axes=([0, 1], [0, 1])),
+            g_p)
 
 
 def _check_in_front(problem: BundleProblem, x: np.ndarray) -> None:
@@ -390,7 +412,7 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
             Cd = C + lam * np.einsum("vi,ij->vij", np.maximum(dC, 1e-12), np.eye(6))
             Cinv = np.linalg.inv(Cd)
             BC = np.einsum("vab,vbc->vac", B, Cinv)  # (V, m, 6)
-            S = Ad - np.einsum("vac,vbc->ab", BC, B)
+            S = Ad - np.tensordot(BC, B, axes=([0, 2], [0, 2]))
             rhs = -g_i + np.einsum("vac,vc->a", BC, g_p)
             try:
                 d_i = np.linalg.solve(S, rhs) if m else np.zeros(0)
@@ -558,7 +580,7 @@ def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: fl
             "(too few, or (nearly) collinear); drop that view or detect more of its corners",
             view=bad[0] if bad else None) from None
     BC = B @ Cinv
-    S = A - np.einsum("vac,vbc->ab", BC, B)
+    S = A - np.tensordot(BC, B, axes=([0, 2], [0, 2]))
     # inverted at unit diagonal (Jacobi scaling): the rational lens's k1…k6 are strongly
     # correlated and span 1e10 in scale, beyond what an unscaled inverse keeps positive
     d = np.sqrt(np.maximum(np.diag(S), 1e-300))

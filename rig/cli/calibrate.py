@@ -10,7 +10,13 @@ from pathlib import Path
 from calibration.camera import LENSES
 from rig.cli import numbers
 from rig.cli.calibrate_camera import cmd_calibrate_camera, log_maps, map_paths, uncertainty_maps
-from rig.cli.options import add_loss_options, check_recording_path, loss_options
+from rig.cli.options import (
+    add_lens_options,
+    add_loss_options,
+    check_recording_path,
+    lens_option,
+    loss_options,
+)
 from rig.cli.report_options import add_report_options, left_out, report_folder, write_report
 from rig.errors import CliError
 
@@ -40,10 +46,7 @@ def add_parser(sub) -> None:
                    "none)")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
                    help="initialisation: the two-stage method (default mao2004) or Zhang's")
-    k.add_argument("--lens", choices=(*LENSES, "auto"), default="k1k2p1p2",
-                   help="distortion model of both cameras (default the paper's k1k2p1p2; "
-                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
-                   "simplest the views support, by cross-validation, table in the report)")
+    add_lens_options(k, LENSES)
     k.add_argument("--max-views", type=numbers.count, default=40,
                    help="most views (frame pairs) the calibration keeps, spread over the "
                    "image and the board's poses (default 40)")
@@ -105,6 +108,7 @@ def cmd_calibrate(args) -> int:
     from rig.rig_outputs import rig_output_paths, write_rig_outputs
     from rig.stereo.rectify import RectificationChoice
 
+    args.lens = lens_option(args)
     if args.images is not None:
         return cmd_calibrate_camera(args)
     outs = args.out or ["rig.yaml"]

@@ -13,6 +13,7 @@ rig demo                    the whole mission on the embedded synthetic rig
 rig accuracy                map the predicted tool-tip 1σ over the workspace
 rig uncertainty FILE        map a calibration's projection uncertainty (px)
 rig compare A B             map the projection difference of two calibrations (px)
+rig undistort CAL.json      cv2.remap tables that undistort or rectify images (any lens)
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from rig.cli import (
     synth,
     triangulate,
     uncertainty,
+    undistort,
 )
 from rig.cli.numbers import OptionParser
 from rig.errors import RigError, Terminated
@@ -45,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     # in this order in ``rig --help``
     for command in (calibrate_points, experiment, synth, calibrate, triangulate, demo, guide,
-                    accuracy, uncertainty):
+                    accuracy, uncertainty, undistort):
         command.add_parser(sub)
     return p
 

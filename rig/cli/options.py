@@ -86,3 +86,35 @@ def add_loss_options(parser, default: str = "huber") -> None:
                         "rejected and listed; linear turns it off)")
     parser.add_argument("--f-scale", type=numbers.loss_scale,
                         help="robust loss inlier scale (px, default 1)")
+
+
+def spline_knots(text: str) -> tuple[int, int]:
+    """``NxM`` control points of the splined lens's grid (:mod:`calibration.splined`)."""
+    from calibration.splined import parse_knots
+
+    try:
+        return parse_knots(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_lens_options(parser, lenses) -> None:
+    """``--lens`` (one of ``lenses``, ``splined`` or ``auto``) and ``--spline-knots``."""
+    parser.add_argument("--lens", choices=(*lenses, "splined", "auto"), default="k1k2p1p2",
+                        help="distortion model of both cameras (default the paper's k1k2p1p2; "
+                        "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; splined: "
+                        "a stereographic core with a B-spline correction field, as mrcal's; "
+                        "auto: the simplest the views support, by cross-validation, table in "
+                        "the report)")
+    parser.add_argument("--spline-knots", type=spline_knots, metavar="NxM",
+                        help="with --lens splined: control points of its grid across and "
+                        "down the image (default one per ~80 px of the longer side, 16x9 at "
+                        "1280x720)")
+
+
+def lens_option(args) -> str:
+    """The lens ``--lens`` and ``--spline-knots`` ask for (``splined-NxM`` with knots)."""
+    knots = getattr(args, "spline_knots", None)
+    if knots is not None and args.lens != "splined":
+        raise CliError(f"--spline-knots is for --lens splined, not --lens {args.lens}")
+    return f"splined-{knots[0]}x{knots[1]}" if knots else args.lens

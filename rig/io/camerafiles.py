@@ -35,7 +35,13 @@ from rig.io.atomic import (
 )
 from rig.io.camera_info import camera_info_text
 from rig.io.projectionfields import FIELDS_KEY, camera_projection_fields
-from rig.io.rigfiles import JSON_SUFFIXES, OPENCV_SUFFIXES, jsonable, pop_provenance
+from rig.io.rigfiles import (
+    JSON_SUFFIXES,
+    OPENCV_SUFFIXES,
+    jsonable,
+    opencv_cameras,
+    pop_provenance,
+)
 
 __all__ = ["CAMERA_FORMAT_NAME", "CAMERA_INFO_NAME", "camera_opencv_text", "camera_output_paths",
            "camera_output_texts", "camera_to_dict", "write_camera_outputs"]
@@ -77,7 +83,8 @@ def camera_output_paths(outputs, camera_info_dir=None) -> list[Path]:
 def camera_opencv_text(cc, suffix: str = ".yaml") -> str:
     """The OpenCV FileStorage text of a :class:`rig.monocular.CameraCalibration`."""
     r = cc.result
-    K, D = r.camera.to_opencv()
+    camera, note = opencv_camera(r.camera)
+    K, D = camera.to_opencv()
     fs = cv2.FileStorage("camera" + suffix, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     fs.write("calibration_time", cc.meta["date"])
     fs.write("nr_of_frames", int(r.n_views))
@@ -92,12 +99,20 @@ def camera_opencv_text(cc, suffix: str = ".yaml") -> str:
     fs.write("camera_matrix", np.asarray(K, float))
     # 1×5 (k3 = 0) for the paper's lens, else the lens's own OpenCV coefficients
     fs.write("distortion_coefficients", np.asarray(D, float).reshape(1, -1))
-    if r.camera.lens != "k1k2p1p2":
-        fs.write("distortion_model", r.camera.lens)
+    if camera.lens != "k1k2p1p2":
+        fs.write("distortion_model", camera.lens)
+    if note:
+        fs.write("lens_note", note)
     fs.write("avg_reprojection_error", float(r.rms))
     fs.write("per_view_reprojection_errors", np.asarray(r.per_view_rms, float).reshape(-1, 1))
     fs.write("extrinsic_parameters", np.hstack([r.rvecs, r.tvecs]).astype(float))
     return fs.releaseAndGetString()
+
+
+def opencv_camera(camera):
+    """``(camera, note)``: the camera as an OpenCV file holds it
+    (:func:`rig.io.rigfiles.opencv_cameras`)."""
+    return opencv_cameras(camera)[0]
 
 
 def camera_to_dict(cc) -> dict:
@@ -131,8 +146,9 @@ def camera_output_texts(cc, outputs, camera_info_dir=None) -> list[tuple[Path, s
         else:
             out.append((p, camera_opencv_text(cc, p.suffix.lower())))
     if camera_info_dir is not None:
-        K, _ = cc.result.camera.to_opencv()
-        out.append((paths[-1], camera_info_text(cc.result.camera, np.eye(3),
+        camera = opencv_camera(cc.result.camera)[0]
+        K, _ = camera.to_opencv()
+        out.append((paths[-1], camera_info_text(camera, np.eye(3),
                                                 np.hstack([K, np.zeros((3, 1))]), "camera")))
     return out
 

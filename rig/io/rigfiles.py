@@ -40,7 +40,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.camera import LENS_DISTORTION_NAMES, LENSES, CameraModel
+from calibration.camera import LENSES, CameraModel, distortion_names, valid_lens
 from calibration.errors import CalibrationError, InvalidInputError
 from rig.errors import RigFileError, format_number, quote
 from rig.io import jsontext
@@ -150,11 +150,31 @@ def load_rig(path: str | os.PathLike) -> StereoRig:
 # --------------------------------------------------------------------------------------
 
 
+def opencv_cameras(*cameras):
+    """``(camera, note)`` of each camera as an OpenCV file can hold it: itself (note None),
+    or for a splined lens the nearest parametric lens fitted to it
+    (:func:`calibration.lens_fit.nearest_parametric`, one lens for all the cameras: the
+    first's) and a line saying so."""
+    from calibration.splined import is_splined
+
+    if not any(is_splined(c.lens) for c in cameras):
+        return [(c, None) for c in cameras]
+    from calibration.lens_fit import CANDIDATES, nearest_parametric
+
+    out, lenses = [], CANDIDATES
+    for c in cameras:
+        near = nearest_parametric(c, lenses)
+        lenses = (near.camera.lens,)
+        out.append((near.camera, near.note(c.lens)))
+    return out
+
+
 def _opencv_nodes(rig: StereoRig) -> list[tuple[str, object]]:
     """The (name, value) pairs of an OpenCV stereo file, in the order written (name ``#``:
     a comment)."""
-    M1, D1 = rig.left.to_opencv()
-    M2, D2 = rig.right.to_opencv()
+    (left, note_l), (right, note_r) = opencv_cameras(rig.left, rig.right)
+    M1, D1 = left.to_opencv()
+    M2, D2 = right.to_opencv()
     w, h = rig.left.image_size
     if rig.left.lens != rig.right.lens:
         raise RigFileError(
@@ -167,8 +187,10 @@ def _opencv_nodes(rig: StereoRig) -> list[tuple[str, object]]:
         ("M1", M1), ("D1", D1.reshape(1, -1)), ("M2", M2), ("D2", D2.reshape(1, -1)),
         ("R", rig.R), ("T", rig.T.reshape(3, 1)), ("E", rig.E), ("F", rig.F),
     ]
-    if rig.left.lens != "k1k2p1p2":
-        nodes.insert(2, ("lens", rig.left.lens))
+    if left.lens != "k1k2p1p2":
+        nodes.insert(2, ("lens", left.lens))
+    if note_l:
+        nodes[:0] = [("#", f"M1 D1: {note_l}"), ("#", f"M2 D2: {note_r}")]
     if w > 0 and h > 0 and tuple(rig.right.image_size) == (w, h):
         try:
             rect = file_rectification(rig)
@@ -446,10 +468,13 @@ def _camera_from_json(d, path: Path, which: str) -> CameraModel:
                 f"integers, got {size!r} (leave the key out when the size is unknown)", path,
                 f"{which}.image_size")
     lens = d.get("lens", "k1k2p1p2")
-    if not isinstance(lens, str) or lens not in LENSES:
-        raise RigFileError(f"{path}: {which}.lens {quote(lens)} is not one of {LENSES}", path,
-                           f"{which}.lens")
-    expected = " ".join(LENS_DISTORTION_NAMES[lens])
+    if not isinstance(lens, str) or not valid_lens(lens):
+        raise RigFileError(f"{path}: {which}.lens {quote(lens)} is not one of {LENSES} or "
+                           "splined-NxM-fovAxB", path, f"{which}.lens")
+    try:
+        expected = " ".join(distortion_names(lens))
+    except CalibrationError as exc:
+        raise RigFileError(f"{path}: {which}.lens: {exc}", path, f"{which}.lens") from exc
     order = d.get("dist_order", expected)
     if order != expected:
         raise RigFileError(f"{path}: {which}.dist_order {quote(order)} is not {expected!r} "

@@ -11,6 +11,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from calibration.splined import is_splined
+from rig.stereo.rectify import remap_tables
+
 __all__ = ["preview_view", "rectified_preview", "undistorted_preview", "view_images"]
 
 _GREEN = (60, 220, 60)
@@ -83,13 +86,21 @@ def _titled(img: np.ndarray, text: str) -> np.ndarray:
 def undistorted_preview(image: np.ndarray, camera, label: str) -> np.ndarray:
     """``image`` and beside it the same image undistorted to a pinhole of the same K
     (``cv2.fisheye.initUndistortRectifyMap`` for a fisheye lens), labelled."""
-    K, D = camera.to_opencv()
     size = (image.shape[1], image.shape[0])
+    if is_splined(camera.lens):  # no OpenCV lens: the project's own tables
+        K = camera.K
+        maps = remap_tables(camera, np.eye(3), K, size)
+        return _side_by_side(image, cv2.remap(image, *maps, cv2.INTER_LINEAR), camera, K,
+                             label)
+    K, D = camera.to_opencv()
     if camera.lens == "fisheye":
         maps = cv2.fisheye.initUndistortRectifyMap(K, D, np.eye(3), K, size, cv2.CV_16SC2)
     else:
         maps = cv2.initUndistortRectifyMap(K, D, None, K, size, cv2.CV_16SC2)
-    und = cv2.remap(image, *maps, cv2.INTER_LINEAR)
+    return _side_by_side(image, cv2.remap(image, *maps, cv2.INTER_LINEAR), camera, K, label)
+
+
+def _side_by_side(image, und, camera, K, label: str) -> np.ndarray:
     return np.hstack([
         _titled(_fit(_colour(image), 700), f"{label} as recorded"),
         _titled(_fit(_colour(und), 700), f"undistorted ({camera.lens} lens; pinhole, "

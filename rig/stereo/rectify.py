@@ -31,6 +31,7 @@ import numpy as np
 from calibration.camera import CameraModel
 from calibration.errors import InvalidInputError
 from calibration.lenses import distort
+from calibration.splined import is_splined
 from rig.stereo.checks import checked_correspondences
 from rig.stereo.rectify_latlon import LatLonRectification, latlon_frame, latlon_map
 from rig.stereo.triangulate import XY_LIMIT
@@ -672,12 +673,22 @@ def _rectified_pixels(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
 
 def _rectify_map(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
                  size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` tables (map_x, map_y), float32 (h, w), from rectified to source pixels."""
+    """``cv2.remap`` tables (map_x, map_y), float32 (h, w), from rectified to source pixels
+    (OpenCV's for its lenses; the project's projection for a skewed or a splined one)."""
+    if cam.skew != 0.0 or is_splined(cam.lens):
+        return remap_tables(cam, R_rect, P, size)
     M, D = cam.to_opencv()
-    if cam.skew == 0.0 and cam.lens == "fisheye":
+    if cam.lens == "fisheye":
         return cv2.fisheye.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
-    if cam.skew == 0.0:
-        return cv2.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
+    return cv2.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
+
+
+def remap_tables(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
+                 size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` tables (map_x, map_y), float32 (h, w), of any lens: each output pixel
+    ``q`` of the pinhole ``P`` (3×3 or 3×4) seen through the rotation ``R_rect`` (the output
+    frame ``R_rect`` × the camera's) is the camera's projection of the ray
+    ``R_rectᵀ P⁻¹ (q, 1)``; −1 (outside the image) behind the camera."""
     w, h = size
     u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
     uv1 = np.stack([u, v, np.ones_like(u)], axis=-1)
@@ -693,4 +704,5 @@ __all__ = ["MIN_BOARD_SCALE", "PINHOLE_MAX_AUTO_FOV_DEG", "RECTIFICATION_MODELS"
            "chosen_rectification", "disparity_report", "file_rectification",
            "latlon_rectification", "lens_coverage_deg", "pinhole_rectification",
            "rectification_description", "rectified_rotations", "rectify", "rectify_points",
+           "remap_tables",
            "vertical_disparity"]
