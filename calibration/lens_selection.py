@@ -45,6 +45,7 @@ import numpy as np
 
 from .calibrate import calibrate_camera, free_parameters, per_view_rms, validated_views
 from .camera import CameraModel
+from .splined import is_splined
 from .errors import CalibrationError, InvalidInputError, TooFewViewsError
 from .folds import diversity_folds, point_features
 from .homography import fit_homographies
@@ -54,6 +55,10 @@ from .stage1 import extrinsics_from_homographies
 
 #: The candidate lenses in order of simplicity (free intrinsics 8, 8, 9, 12 for mao2004).
 CANDIDATES = ("k1k2p1p2", "fisheye", "k1k2p1p2k3", "rational")
+#: Every lens that may be a candidate: the parametric ones, then the splined lens
+#: (:mod:`calibration.splined`, its default grid), last in simplicity; its parameter count
+#: is the effective one of its calibrations (the hat matrix's trace, less the poses').
+ALL_CANDIDATES = (*CANDIDATES, "splined")
 #: Excess over the best held-out RMS, as a fraction of it, that is not meaningful (0.5 %:
 #: a misfit below a tenth of the noise); see the module docstring.
 RELATIVE_MARGIN = 0.005
@@ -249,7 +254,7 @@ def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list
     """One candidate's held-out per-view RMS (V,; NaN where a view is not scored), its mean
     training RMS and ``{fold: reason}`` of the folds whose calibration failed."""
     per_view = np.full(len(objs), np.nan)
-    train, failed = [], {}
+    train, failed, effective = [], {}, []
     for k in range(int(folds.max()) + 1):
         test = [i for i in np.nonzero(folds == k)[0] if scored[i].sum() >= MIN_SCORED_POINTS]
         fit = np.nonzero(folds != k)[0]
@@ -263,24 +268,27 @@ def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list
             failed[k] = str(exc)
             continue
         train.append(res.rms)
-    return per_view, float(np.mean(train)) if train else np.nan, failed
+        effective.append(res.n_effective - 6 * len(fit))
+    return per_view, float(np.mean(train)) if train else np.nan, failed, effective
 
 
 def _scores(runs: dict, folds: np.ndarray, model: str):
     """The table's rows from each candidate's :func:`_cross_validate`, and the folds that
     failed for every candidate (``{fold: reason}``: their training views, not a lens, are
     at fault — e.g. too few tilted boards left for stage 1; their views go unscored)."""
-    dropped = set.intersection(*(set(f) for _, _, f in runs.values()))
+    dropped = set.intersection(*(set(f) for _, _, f, _ in runs.values()))
     if len(dropped) == int(folds.max()) + 1:
         raise InvalidInputError("lens auto: every candidate lens failed to calibrate on "
                                 "every fold (" + "; ".join(
-                                    f"{lens}: {f[0]}" for lens, (_, _, f) in runs.items())
+                                    f"{lens}: {f[0]}" for lens, (_, _, f, _) in runs.items())
                                 + "); check the correspondences or pass a lens")
     reasons = {k: next(iter(runs.values()))[2][k] for k in sorted(dropped)}
     counted = ~np.isin(folds, sorted(dropped))
     scores = []
-    for lens, (per_view, train, failed) in runs.items():
+    for lens, (per_view, train, failed, effective) in runs.items():
         n_params = int(free_parameters(model, lens).sum())
+        if is_splined(lens):  # regularised coefficients are not all free
+            n_params = int(round(np.mean(effective))) if effective else 10**6
         per_view = np.where(counted, per_view, np.nan)
         bad = [f"fold {k}: {r}" for k, r in failed.items() if k not in dropped]
         pv = per_view[np.isfinite(per_view)]
@@ -311,7 +319,7 @@ def _choose(scores: list):
         s.excess, s.excess_se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d)))
     margin = RELATIVE_MARGIN * best.heldout_rms
     chosen = min((s for s in ok if s.excess <= max(s.excess_se, margin)),
-                 key=lambda s: (s.n_params, CANDIDATES.index(s.lens)))
+                 key=lambda s: (s.n_params, ALL_CANDIDATES.index(s.lens)))
     return best, chosen
 
 
@@ -332,7 +340,7 @@ def select_lens(object_points, image_points, image_size, *, features=None, folds
     n_folds : int
         K (at most V; default 5).
     candidates : sequence of str
-        Lenses to compare, a subset of :data:`CANDIDATES` (taken in its order).
+        Lenses to compare, a subset of :data:`ALL_CANDIDATES` (taken in its order).
     model : {"mao2004", "zhang2000"}
     **options
         Passed to every :func:`calibrate_camera` (``loss``, ``f_scale``, ``method``,
@@ -354,9 +362,10 @@ def select_lens(object_points, image_points, image_size, *, features=None, folds
                                f"{len(object_points)}; record more views or pass a lens")
     objs, imgs, size = validated_views(object_points, image_points, image_size, model,
                                        min_views=4)
-    unknown = [c for c in candidates if c not in CANDIDATES]
+    unknown = [c for c in candidates if c not in ALL_CANDIDATES]
     if unknown or not len(candidates):
-        raise InvalidInputError(f"candidates must be among {CANDIDATES}, got {candidates!r}")
+        raise InvalidInputError(f"candidates must be among {ALL_CANDIDATES}, got "
+                                f"{candidates!r}")
     if folds is None:
         feats = point_features(imgs, size) if features is None else np.asarray(features)
         if len(feats) != len(objs):
@@ -378,7 +387,7 @@ def select_lens(object_points, image_points, image_size, *, features=None, folds
                                "points within the other views' reach; record more views")
     runs = {lens: _cross_validate(objs, imgs, size, lens, folds, scored,
                                   dict(options, model=model))
-            for lens in CANDIDATES if lens in candidates}
+            for lens in ALL_CANDIDATES if lens in candidates}
     scores, dropped = _scores(runs, folds, model)
     best, chosen = _choose(scores)
     n_scored = int(np.isfinite(best.per_view).sum())

@@ -45,12 +45,18 @@ from dataclasses import dataclass
 import numpy as np
 
 #: Regularisation weights of :func:`regularization_rows` (rows in pixels per pixel of field,
-#: i.e. a prior of σ / λ pixels): the field's size and its second differences.  Chosen on
-#: rendered data of a decentred fisheye (16 × 9 control points, 25 views, σ 0.3 px) and the
-#: Udacity set's halves: λ₂ = 0.3 was too stiff (rendered: projection errors 2.6× their
-#: predicted σ, mean χ² 13.6 for 2), 0.03 too loose (halves' projection difference 2.4× their
-#: σ sum at worst); 0.1 gave χ² 3.1 and 2.1×.
-RIDGE_WEIGHT = 0.01
+#: i.e. a prior of σ / λ pixels): the field's size and its second differences.  The ridge
+#: only keeps the field defined far from every corner (the axis's rows,
+#: :data:`CENTRE_WEIGHT`, tie the core down).  λ₂ was measured on rendered data of a
+#: decentred fisheye reaching 84° (16 × 9 control points, 20 views, σ 0.3 px) and on the
+#: Udacity set (18 views): λ₂ = 0.3 was too stiff for the fisheye (projection errors 2.3×
+#: their predicted σ, mean χ² 8.7 for 2) though its Udacity halves agreed (worst z 2.4,
+#: projection difference 1.6× the σ sum); 0.1 gave χ² 1.7 there and z 3.3 (fx), 2.2× on
+#: Udacity; 0.03 fits the noise no better (σ 0.498 against 0.499 px on Udacity).  0.1 is
+#: also where generalised cross-validation, N·RSS / (N − p_eff)², is least on both sets.
+RIDGE_WEIGHT = 0.001
+#: Weight of the rows that hold the field's value and gradient at the axis at 0.
+CENTRE_WEIGHT = 100.0
 CURVATURE_WEIGHT = 0.1
 #: The field of view of a grid whose name gives none (degrees): the spline's domain before
 #: stage 1 has found the core (where the field is 0 and the domain does not matter).
@@ -253,14 +259,35 @@ R_D_MAX = 2.0
 # --------------------------------------------------------------------------------------
 
 
+def _centre_rows(g: SplineGrid) -> np.ndarray:
+    """The field's value and its gradient × the knot spacing at ``u = 0`` as rows on one
+    field's coefficients (3, Ny·Nx): held at 0, they leave the core's fx, fy, cx, cy the
+    lens's pinhole at the axis (without them a constant or linear field trades with
+    them)."""
+    zero = np.zeros(1)
+    ix, sx, hx = _segments(zero, g.half_x, g.nx)
+    iy, sy, hy = _segments(zero, g.half_y, g.ny)
+    bx, dbx = _basis(sx)
+    by, dby = _basis(sy)
+    rows = np.zeros((3, g.nx * g.ny))
+    for b in range(4):
+        for a in range(4):
+            k = (iy[0] + b) * g.nx + ix[0] + a
+            rows[0, k] = by[b][0] * bx[a][0]
+            rows[1, k] = by[b][0] * dbx[a][0]  # ∂/∂u_x × hx
+            rows[2, k] = dby[b][0] * bx[a][0]  # ∂/∂u_y × hy
+    return rows
+
+
 @functools.lru_cache(maxsize=16)
 def _operator(lens: str) -> np.ndarray:
     """The regularisation's rows on one field's coefficients (Ny·Nx columns): the ridge
-    λ₀ I, then λ₂ × the second differences along x and along y."""
+    λ₀ I, the axis's rows (:func:`_centre_rows`), then λ₂ × the second differences along x
+    and along y."""
     g = grid_of(lens)
     n = g.nx * g.ny
     idx = np.arange(n).reshape(g.ny, g.nx)
-    rows = [RIDGE_WEIGHT * np.eye(n)]
+    rows = [RIDGE_WEIGHT * np.eye(n), CENTRE_WEIGHT * _centre_rows(g)]
     for a, b, c in ((idx[:, :-2], idx[:, 1:-1], idx[:, 2:]),
                     (idx[:-2], idx[1:-1], idx[2:])):
         D = np.zeros((a.size, n))

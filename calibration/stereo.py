@@ -30,7 +30,8 @@ from .calibrate import (
     model_parameters,
     validated_views,
 )
-from .camera import LENSES, CameraModel, intrinsic_names, project_views
+from . import splined
+from .camera import LENSES, CameraModel, intrinsic_names, project_views, valid_lens
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .poses import (
     left_jacobian_so3,
@@ -123,7 +124,23 @@ class StereoProblem:
     def cost(self, x) -> float:
         rl, rr = self.residual_grids(x)
         mk = self.obs.mask
-        return 0.5 * float((rl[mk] ** 2).sum() + (rr[mk] ** 2).sum())
+        return 0.5 * float((rl[mk] ** 2).sum() + (rr[mk] ** 2).sum()) + self.prior(x)[0]
+
+    def prior(self, x):
+        """A splined lens's regularisation of both cameras (:func:`calibration.splined.
+        prior_blocks`) on the shared block: ``(cost, A (m, m), g (m,))``, zeros otherwise."""
+        A, g = np.zeros((self.m, self.m)), np.zeros(self.m)
+        if not splined.is_splined(self.lens):
+            return 0.0, A, g
+        pl, pr = self.unpack(x)[:2]
+        cost = 0.0
+        for p, free, sl in ((pl, self.free_l, slice(0, self.ml)),
+                            (pr, self.free_r, slice(self.ml, self.ml + self.mr))):
+            c, A_p, g_p = splined.prior_blocks(p, self.lens, free)
+            cost += c
+            A[sl, sl] += A_p
+            g[sl] += g_p
+        return cost, A, g
 
     def normal_blocks(self, x):
         pl, pr, r_rl, t_rl, rv, tv = self.unpack(x)
@@ -161,7 +178,11 @@ class StereoProblem:
             if not (lens_valid(pl, X_l, self.obs.mask, self.lens)
                     and lens_valid(pr, X_r.transpose(0, 2, 1), self.obs.mask, self.lens)):
                 cost = np.inf
-        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, g + 6), g, cost)
+        blocks = arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, g + 6), g, cost)
+        if not splined.is_splined(self.lens):
+            return blocks
+        c_p, A_p, g_p = self.prior(x)
+        return (blocks[0] + c_p, blocks[1] + A_p, *blocks[2:4], blocks[4] + g_p, blocks[5])
 
 
 @dataclass
@@ -338,8 +359,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     """
     t0 = time.perf_counter()
     right_image_size = right_image_size or image_size
-    if lens not in LENSES:
-        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
+    if not valid_lens(lens):
+        raise InvalidInputError(f"lens must be one of {LENSES} or splined[-NxM], got {lens!r}")
     if not (len(object_points) == len(left_points) == len(right_points)):
         raise InvalidInputError(
             f"{len(object_points)} views of object points, {len(left_points)} left and "
@@ -352,6 +373,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
                               lens=lens)
+    if splined.is_splined(lens):  # one grid for both cameras: the left's
+        lens = mono_l.camera.lens
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
                               lens=lens)
 
@@ -427,10 +450,13 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     σ² = 2·cost / (4n − (m + 6V)) over the ``n`` corners seen in both images; the covariance
     σ²(JᵀJ)⁻¹ of the free intrinsics of both cameras, then rvec and T of ``T_right_left``.
     """
-    dof = max(4 * n - (problem.m + 6 * problem.V), 1)
-    sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
     A, B, C = problem.final_blocks
-    cov, std_pose = arrowhead_covariance(A, B, C, sigma**2)
+    cov, std_pose = arrowhead_covariance(A, B, C, 1.0)
+    n_params = splined.effective_parameters(problem.m + 6 * problem.V, cov, problem.prior(x)[1])
+    dof = max(4 * n - n_params, 1)
+    c_prior = problem.prior(x)[0]
+    sigma = float(np.sqrt((2 * (problem.cost(x) - c_prior)) / dof))
+    cov, std_pose = cov * sigma**2, std_pose * sigma
     sd = np.sqrt(np.maximum(np.diag(cov), 0))
     lens_names = intrinsic_names(lens)
     names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]

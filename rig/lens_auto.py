@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from calibration import CalibrationError
-from calibration.lens_selection import LensSelection, select_lens
+from calibration.lens_selection import ALL_CANDIDATES, LensSelection, select_lens
 from rig.detection.selection import selection_features
 from rig.errors import RigCalibrationError
 
@@ -53,7 +53,7 @@ def auto_lens(board, ids, object_points, corners, image_size, where: str, *,
                       for i, uv in zip(ids, corners, strict=True)])
     try:
         return select_lens(object_points, corners, image_size, features=feats, model=model,
-                           loss=loss, f_scale=f_scale)
+                           loss=loss, f_scale=f_scale, candidates=ALL_CANDIDATES)
     except CalibrationError as exc:
         raise RigCalibrationError(f"--lens auto on {where}: {exc}; record more views or "
                                   "pass --lens") from exc

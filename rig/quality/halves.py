@@ -28,6 +28,7 @@ import numpy as np
 
 from calibration import CalibrationError, calibrate_camera, calibrate_stereo
 from calibration.camera import intrinsic_names
+from calibration.splined import is_splined
 from rig.quality.calibrations import result_cameras
 from rig.quality.compare import diff_map
 from rig.quality.uncertainty import default_distance
@@ -57,7 +58,14 @@ def _skipped(n: int, what: str) -> dict:
 def _camera_values(result) -> dict[str, tuple[float, float]]:
     """``name: (value, σ)`` of one camera's free intrinsics."""
     params = dict(zip(intrinsic_names(result.camera.lens), result.camera.params, strict=True))
-    return {n: (float(params[n]), float(result.std[n])) for n in result.free_names}
+    return {n: (float(params[n]), float(result.std[n])) for n in result.free_names
+            if _compared_name(result.camera.lens, n)}
+
+
+def _compared_name(lens: str, name: str) -> bool:
+    """Whether the halves compare a parameter by value: not a splined lens's control point
+    (each half's grid spans its own core's field of view; the projections compare them)."""
+    return not is_splined(lens) or name in intrinsic_names()[:5]
 
 
 def _stereo_values(stereo) -> dict[str, tuple[float, float]]:
@@ -68,6 +76,8 @@ def _stereo_values(stereo) -> dict[str, tuple[float, float]]:
         side, name = n.split(".")
         if side in ("left", "right"):
             cam = getattr(stereo, side)
+            if not _compared_name(cam.lens, name):
+                continue
             out[n] = (float(dict(zip(intrinsic_names(cam.lens), cam.params,
                                      strict=True))[name]), float(s))
         elif side == "T":

@@ -273,3 +273,36 @@ def test_splined_sigma_matches_a_monte_carlo():
     observed = np.stack([np.cov(q[:, j].T) for j in range(len(uv))])
     ratio = np.sqrt(np.linalg.eigvalsh(observed)[:, -1] / np.linalg.eigvalsh(predicted)[:, -1])
     assert np.all(np.abs(ratio - 1) < 0.35), ratio
+
+
+def test_stereo_with_splined_lenses_recovers_the_baseline():
+    """Two decentred fisheyes 12 cm apart (the right turned 3°): the joint refinement of two
+    splined cameras finds T and the rotation within 3.5 of their σ.  Measured: z of T
+    (−2.5, −0.6, −2.6) before the axis rows tied the core down (5.4 on T.z without them),
+    of the rotation (0.8, 0.2, −3.0)."""
+    from calibration import calibrate_stereo
+
+    left, right = DecentredFisheye(), DecentredFisheye()
+    right.c = np.array([630.0, 362.0])
+    R_rl = rotation_from_rvec(np.array([0.0, np.radians(3.0), 0.0]))
+    T_rl = np.array([-0.12, 0.0, 0.0])
+    rng = np.random.default_rng(21)
+    objs, _, rv, tv = rendered_views(left, 22, rng, noise=0.0)
+    o, ul, ur = [], [], []
+    for X, r, t in zip(objs, rv, tv, strict=True):
+        Xl = X @ rotation_from_rvec(r).T + t
+        Xr = Xl @ R_rl.T + T_rl
+        ql, qr = left.project(Xl), right.project(Xr)
+        ok = (Xr[:, 2] > 0.05) & np.all((qr > 2) & (qr < np.array(SIZE) - 3), axis=1)
+        if ok.sum() < 30:
+            continue
+        o.append(X[ok])
+        ul.append(ql[ok] + rng.normal(0, 0.3, (ok.sum(), 2)))
+        ur.append(qr[ok] + rng.normal(0, 0.3, (ok.sum(), 2)))
+    res = calibrate_stereo(o, ul, ur, SIZE, lens="splined")
+    assert res.left.lens == res.right.lens and res.left.lens.startswith("splined-16x9-fov")
+    assert abs(res.sigma - 0.3) < 0.04, res.sigma
+    z_T = (res.T - T_rl) / res.std["T"]
+    assert np.all(np.abs(z_T) < 3.5), (z_T, res.T, res.std["T"])
+    z_r = (rvec_from_rotation(res.R) - rvec_from_rotation(R_rl)) / res.std["rvec"]
+    assert np.all(np.abs(z_r) < 3.5), z_r

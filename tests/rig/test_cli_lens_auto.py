@@ -38,7 +38,10 @@ def test_one_camera_auto_writes_the_table(seq, tmp_path, capsys):
     sel = doc["meta"]["lens_selection"]
     assert sel["chosen"] == doc["meta"]["lens"] == doc["camera"]["lens"] == "k1k2p1p2"
     assert [r["lens"] for r in sel["table"]] == ["k1k2p1p2", "fisheye", "k1k2p1p2k3",
-                                                  "rational"]
+                                                  "rational", "splined"]
+    # the splined lens counted by its effective parameters: more than any parametric lens,
+    # fewer than its 2 × 10 × 8 control points (768 × 576)
+    assert 12 < sel["table"][-1]["n_params"] < 160 + 4
     row = sel["table"][0]
     assert row["status"] == "ok" and 0 < row["heldout_rms_px"] < 0.5
     assert len(sel["folds"]) == 12 and sel["n_folds"] == 5
