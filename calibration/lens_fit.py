@@ -20,6 +20,7 @@ from scipy.optimize import least_squares
 
 from .camera import CameraModel, intrinsic_names, projection_rows
 from .projection_uncertainty import image_grid, valid_rays
+from .splined import is_splined
 
 #: The lenses tried, in OpenCV's reach: the 8-coefficient rational and cv2.fisheye.
 CANDIDATES = ("rational", "fisheye")
@@ -118,4 +119,19 @@ def nearest_parametric(camera: CameraModel, lenses=CANDIDATES, n_width: int = 48
     return NearestLens(best[0], best[1], best[2], int(len(uv)), errors)
 
 
-__all__ = ["CANDIDATES", "NearestLens", "nearest_parametric"]
+def opencv_cameras(*cameras):
+    """``(camera, note)`` of each camera as OpenCV's functions and files can take it: itself
+    (note None), or for a splined lens the nearest parametric lens fitted to it
+    (:func:`nearest_parametric`, one lens for all the cameras: the first's) and a line
+    saying so."""
+    if not any(is_splined(c.lens) for c in cameras):
+        return [(c, None) for c in cameras]
+    out, lenses = [], CANDIDATES
+    for c in cameras:
+        near = nearest_parametric(c, lenses)
+        lenses = (near.camera.lens,)
+        out.append((near.camera, near.note(c.lens)))
+    return out
+
+
+__all__ = ["CANDIDATES", "NearestLens", "nearest_parametric", "opencv_cameras"]

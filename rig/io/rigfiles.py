@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from calibration.camera import LENSES, CameraModel, distortion_names, valid_lens
+from calibration.lens_fit import opencv_cameras
 from calibration.errors import CalibrationError, InvalidInputError
 from rig.errors import RigFileError, format_number, quote
 from rig.io import jsontext
@@ -148,25 +149,6 @@ def load_rig(path: str | os.PathLike) -> StereoRig:
 # --------------------------------------------------------------------------------------
 # OpenCV FileStorage
 # --------------------------------------------------------------------------------------
-
-
-def opencv_cameras(*cameras):
-    """``(camera, note)`` of each camera as an OpenCV file can hold it: itself (note None),
-    or for a splined lens the nearest parametric lens fitted to it
-    (:func:`calibration.lens_fit.nearest_parametric`, one lens for all the cameras: the
-    first's) and a line saying so."""
-    from calibration.splined import is_splined
-
-    if not any(is_splined(c.lens) for c in cameras):
-        return [(c, None) for c in cameras]
-    from calibration.lens_fit import CANDIDATES, nearest_parametric
-
-    out, lenses = [], CANDIDATES
-    for c in cameras:
-        near = nearest_parametric(c, lenses)
-        lenses = (near.camera.lens,)
-        out.append((near.camera, near.note(c.lens)))
-    return out
 
 
 def _opencv_nodes(rig: StereoRig) -> list[tuple[str, object]]:

@@ -30,6 +30,7 @@ import numpy as np
 
 from calibration.camera import CameraModel
 from calibration.errors import InvalidInputError
+from calibration.lens_fit import opencv_cameras
 from calibration.lenses import distort
 from calibration.splined import is_splined
 from rig.stereo.checks import checked_correspondences
@@ -181,11 +182,14 @@ def rectify(rig: StereoRig, alpha: float = 0.0,
     out_size = size if new_image_size is None else tuple(int(v) for v in new_image_size)
     if out_size[0] <= 0 or out_size[1] <= 0:
         raise InvalidInputError(f"new_image_size must be positive, got {new_image_size}")
-    M1, D1 = rig.left.to_opencv()
-    M2, D2 = rig.right.to_opencv()
+    # a splined lens: OpenCV's geometry from its nearest parametric stand-in (the maps
+    # below are the lens's own)
+    (left, _), (right, _) = opencv_cameras(rig.left, rig.right)
+    M1, D1 = left.to_opencv()
+    M2, D2 = right.to_opencv()
     flags = cv2.CALIB_ZERO_DISPARITY if zero_disparity else 0
-    if rig.left.lens == "fisheye" or rig.right.lens == "fisheye":
-        if rig.left.lens != rig.right.lens:
+    if left.lens == "fisheye" or right.lens == "fisheye":
+        if left.lens != right.lens:
             raise InvalidInputError(
                 f"the left lens is {rig.left.lens!r} and the right {rig.right.lens!r}; "
                 "rectify a fisheye only with a fisheye (calibrate both with one lens)")

@@ -278,8 +278,8 @@ def test_splined_sigma_matches_a_monte_carlo():
 def test_stereo_with_splined_lenses_recovers_the_baseline():
     """Two decentred fisheyes 12 cm apart (the right turned 3°): the joint refinement of two
     splined cameras finds T and the rotation within 3.5 of their σ.  Measured: z of T
-    (−2.5, −0.6, −2.6) before the axis rows tied the core down (5.4 on T.z without them),
-    of the rotation (0.8, 0.2, −3.0)."""
+    (0.96, −0.40, 2.14), of the rotation (0.81, 0.23, −3.02), σ 0.302 px; T.z was −5.4 σ
+    off before the axis rows tied the core down."""
     from calibration import calibrate_stereo
 
     left, right = DecentredFisheye(), DecentredFisheye()

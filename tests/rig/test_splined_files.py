@@ -16,7 +16,7 @@ from calibration.camera import CameraModel, intrinsic_names
 from calibration.lens_fit import nearest_parametric
 from rig.cli import main
 from rig.io.camerafiles import CAMERA_FORMAT_NAME
-from rig.io.rigfiles import opencv_cameras
+from calibration.lens_fit import opencv_cameras
 
 SIZE = (640, 400)
 LENS = "splined-8x6-fov110x75"

@@ -1,0 +1,79 @@
+"""A rig of two splined cameras through rectification, triangulation and its files.
+
+Oracles: points placed in 3D and projected by the cameras (the triangulation must find
+them again, the rectified rows of a correspondence must agree), and the files read back.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from calibration.camera import CameraModel, intrinsic_names
+from calibration.poses import rotation_from_rvec
+from rig.io.rigfiles import load_json, save_json, save_opencv
+from rig.stereo.rectify import rectify_points
+from rig.stereo.rig import StereoRig
+from rig.stereo.triangulate import triangulate
+
+SIZE = (640, 400)
+LENS = "splined-8x6-fov110x75"
+
+
+def _camera(seed, c):
+    n = len(intrinsic_names(LENS))
+    p = np.random.default_rng(seed).normal(0, 0.01, n)
+    p[:5] = 330, 331, c[0], c[1], 0.0
+    return CameraModel.from_params(p, SIZE, LENS)
+
+
+def _rig():
+    R = rotation_from_rvec(np.array([0.01, -0.03, 0.005]))
+    return StereoRig(_camera(0, (322, 198)), _camera(1, (318, 203)), R,
+                     np.array([-0.1, 0.002, 0.001]))
+
+
+def _points(rig, n=200, seed=2):
+    rng = np.random.default_rng(seed)
+    X = np.c_[rng.uniform(-0.6, 0.6, (n, 2)), rng.uniform(0.8, 3.0, n)]
+    uv_l = rig.left.project(X)
+    uv_r = rig.right.project(X @ rig.R.T + rig.T)
+    ok = np.all((uv_l > 0) & (uv_l < SIZE) & (uv_r > 0) & (uv_r < SIZE), axis=1)
+    return X[ok], uv_l[ok], uv_r[ok]
+
+
+def test_triangulation_finds_the_points_again():
+    rig = _rig()
+    X, uv_l, uv_r = _points(rig)
+    assert len(X) > 100
+    tri = triangulate(rig, uv_l, uv_r)
+    assert tri.in_lens.all() and tri.converged.all()
+    np.testing.assert_allclose(tri.X_left, X, atol=1e-7)
+
+
+def test_rectified_rows_of_a_correspondence_agree():
+    rig = _rig()
+    _, uv_l, uv_r = _points(rig)
+    for rect in (None, rig.chosen_rectification(maps=True)):
+        ql, qr = rectify_points(rig, uv_l, uv_r, rect)
+        assert np.abs(ql[:, 1] - qr[:, 1]).max() < 1e-6
+    # the maps send a rectified pixel to the source pixel of its ray
+    rect = rig.chosen_rectification(maps=True)
+    mx, my = rect.map_left
+    assert mx.shape == (rect.image_size[1], rect.image_size[0])
+    ql, _ = rectify_points(rig, uv_l, uv_r, rect)
+    inside = np.all((ql > 1) & (ql < np.array(rect.image_size) - 2), axis=1)
+    back = np.stack([cv2.remap(m, ql[inside, None, :].astype(np.float32), None,
+                               cv2.INTER_LINEAR)[:, 0] for m in (mx, my)], axis=-1)
+    np.testing.assert_allclose(back, uv_l[inside], atol=0.05)
+
+
+def test_files_carry_the_splined_lens_and_the_yaml_its_stand_in(tmp_path):
+    rig = _rig()
+    back = load_json(save_json(rig, tmp_path / "rig.json"))
+    assert back.left.lens == LENS
+    np.testing.assert_allclose(back.right.params, rig.right.params)
+    text = save_opencv(rig, tmp_path / "rig.yaml").read_text()
+    assert "nearest" in text and LENS in text
+    fs = cv2.FileStorage(str(tmp_path / "rig.yaml"), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("lens").string() in ("rational", "fisheye")
