@@ -45,12 +45,12 @@ import numpy as np
 
 from .calibrate import calibrate_camera, free_parameters, per_view_rms, validated_views
 from .camera import CameraModel
-from .splined import is_splined
 from .errors import CalibrationError, InvalidInputError, TooFewViewsError
 from .folds import diversity_folds, point_features
 from .homography import fit_homographies
 from .poses import rvec_from_rotation
 from .refine import Observations, refine
+from .splined import is_splined
 from .stage1 import extrinsics_from_homographies
 
 #: The candidate lenses in order of simplicity (free intrinsics 8, 8, 9, 12 for mao2004).

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import splined
 from .calibrate import (
     CalibrationResult,
     calibrate_camera,
@@ -30,7 +31,6 @@ from .calibrate import (
     model_parameters,
     validated_views,
 )
-from . import splined
 from .camera import LENSES, CameraModel, intrinsic_names, project_views, valid_lens
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .poses import (

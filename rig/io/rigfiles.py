@@ -41,8 +41,8 @@ import cv2
 import numpy as np
 
 from calibration.camera import LENSES, CameraModel, distortion_names, valid_lens
-from calibration.lens_fit import opencv_cameras
 from calibration.errors import CalibrationError, InvalidInputError
+from calibration.lens_fit import opencv_cameras
 from rig.errors import RigFileError, format_number, quote
 from rig.io import jsontext
 from rig.io.atomic import atomic_path, atomic_write_text

@@ -13,10 +13,9 @@ import json
 import numpy as np
 
 from calibration.camera import CameraModel, intrinsic_names
-from calibration.lens_fit import nearest_parametric
+from calibration.lens_fit import nearest_parametric, opencv_cameras
 from rig.cli import main
 from rig.io.camerafiles import CAMERA_FORMAT_NAME
-from calibration.lens_fit import opencv_cameras
 
 SIZE = (640, 400)
 LENS = "splined-8x6-fov110x75"
