@@ -133,11 +133,11 @@ def default_knots(image_size) -> tuple[int, int]:
 
 def parse_knots(text: str) -> tuple[int, int]:
     """``"NxM"`` as ``(N, M)`` control points, or a ValueError saying what to write."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", str(text))
+    m = re.fullmatch(r"\s*(\d{1,3})\s*[xX×]\s*(\d{1,3})\s*", str(text))
     lo, hi = KNOT_RANGE
     if m is None or not all(lo <= int(v) <= hi for v in m.groups()):
         raise ValueError(f"spline knots must be NxM with N, M from {lo} to {hi} (e.g. 16x9), "
-                         f"got {text!r}")
+                         f"got {str(text)[:40]!r}")
     return int(m.group(1)), int(m.group(2))
 
 

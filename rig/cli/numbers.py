@@ -116,6 +116,20 @@ def image_size(text: str) -> tuple[int, int]:
     return side(parts[0]), side(parts[1])
 
 
+def spline_knots(text: str) -> tuple[int, int]:
+    """``NxM`` control points of the splined lens's grid (:mod:`calibration.splined`)."""
+    from calibration.splined import parse_knots
+
+    try:
+        return parse_knots(text)
+    except ValueError:
+        from calibration.splined import KNOT_RANGE
+
+        raise argparse.ArgumentTypeError(
+            f"must be NxM control points, each {KNOT_RANGE[0]} to {KNOT_RANGE[1]} (e.g. "
+            f"16x9), got {format_number(str(text))!r}") from None
+
+
 class OptionParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose errors about an option's value are one line, as
     every other ``rig`` error: ``rig synth: error: --frames must be ≥ 1, got 0`` (no usage

@@ -88,16 +88,6 @@ def add_loss_options(parser, default: str = "huber") -> None:
                         help="robust loss inlier scale (px, default 1)")
 
 
-def spline_knots(text: str) -> tuple[int, int]:
-    """``NxM`` control points of the splined lens's grid (:mod:`calibration.splined`)."""
-    from calibration.splined import parse_knots
-
-    try:
-        return parse_knots(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def add_lens_options(parser, lenses) -> None:
     """``--lens`` (one of ``lenses``, ``splined`` or ``auto``) and ``--spline-knots``."""
     parser.add_argument("--lens", choices=(*lenses, "splined", "auto"), default="k1k2p1p2",
@@ -106,7 +96,7 @@ def add_lens_options(parser, lenses) -> None:
                         "a stereographic core with a B-spline correction field, as mrcal's; "
                         "auto: the simplest the views support, by cross-validation, table in "
                         "the report)")
-    parser.add_argument("--spline-knots", type=spline_knots, metavar="NxM",
+    parser.add_argument("--spline-knots", type=numbers.spline_knots, metavar="NxM",
                         help="with --lens splined: control points of its grid across and "
                         "down the image (default one per ~80 px of the longer side, 16x9 at "
                         "1280x720)")

@@ -70,7 +70,7 @@ def _parse(command, option, action, value):
             *([] if n == 1 else [value] * n)]
     if command in ("experiment",):
         argv.insert(1, "paper-sim")
-    if command in ("calibrate-points", "uncertainty"):
+    if command in ("calibrate-points", "uncertainty", "undistort"):
         argv.insert(1, "file.json")
     if command == "compare":
         argv[1:1] = ["a.json", "b.json"]
