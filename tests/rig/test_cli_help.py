@@ -16,7 +16,7 @@ def _commands() -> dict[str, argparse.ArgumentParser]:
 def test_every_command_is_walked():
     assert set(_commands()) == {"calibrate-points", "experiment", "synth", "calibrate",
                                 "triangulate", "demo", "guide", "accuracy", "uncertainty",
-                                "compare"}
+                                "compare", "undistort"}
 
 
 def test_every_option_has_help():
