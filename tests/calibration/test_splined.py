@@ -254,8 +254,9 @@ def test_splined_recovers_the_true_projection_within_its_sigma(rendered):
 def test_splined_sigma_matches_a_monte_carlo():
     """Cramér–Rao: the predicted 1σ of the projection (major semi-axis) against the spread
     of 30 noisy calibrations of the same views (standard error of one ratio ≈ 13 %).
-    Measured: 1.03 at the centre, 1.05 at (300, 200), 1.31 at (1000, 550) — the last, near
-    the views' edge, beyond the 20 % aimed at; within 35 % here."""
+    Measured: 1.02 at the centre, 1.03 at (300, 200), 1.31 at (1000, 550) — the last, near
+    the views' edge, beyond the 20 % aimed at; within 35 % here.  The mean error over the
+    trials (the regularisation's and the grid's bias) was 0.8, 1.8 and 0.9 of the σ."""
     cam = DecentredFisheye()
     rng = np.random.default_rng(12)
     objs, imgs0, rv, tv = rendered_views(cam, 20, rng, noise=0.0)
