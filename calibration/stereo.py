@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import splined
 from .board_warp import WARP_NAMES, BoardWarp, WarpEstimate, warp_estimate, warp_start
 from .calibrate import (
     CalibrationResult,
@@ -31,7 +32,7 @@ from .calibrate import (
     model_parameters,
     validated_views,
 )
-from .camera import LENSES, CameraModel, intrinsic_names, project_views
+from .camera import LENSES, CameraModel, intrinsic_names, project_views, valid_lens
 from .errors import ConvergenceError, InvalidInputError, TooFewViewsError
 from .noise_model import bundle_covariance
 from .poses import (
@@ -44,6 +45,7 @@ from .poses import (
 from .refine import (
     Observations,
     arrowhead_blocks,
+    arrowhead_covariance,
     lens_valid,
     solve_schur,
 )
@@ -138,12 +140,32 @@ class StereoProblem:
     def cost(self, x) -> float:
         rl, rr = self.residual_grids(x)
         mk = self.obs.mask
-        return 0.5 * float((rl[mk] ** 2).sum() + (rr[mk] ** 2).sum())
+        return 0.5 * float((rl[mk] ** 2).sum() + (rr[mk] ** 2).sum()) + self.prior(x)[0]
+
+    def prior(self, x):
+        """A splined lens's regularisation of both cameras (:func:`calibration.splined.
+        prior_blocks`) on the shared block: ``(cost, A (m, m), g (m,))``, zeros otherwise."""
+        A, g = np.zeros((self.m, self.m)), np.zeros(self.m)
+        if not splined.is_splined(self.lens):
+            return 0.0, A, g
+        pl, pr = self.unpack(x)[:2]
+        cost = 0.0
+        for p, free, sl in ((pl, self.free_l, slice(0, self.ml)),
+                            (pr, self.free_r, slice(self.ml, self.ml + self.mr))):
+            c, A_p, g_p = splined.prior_blocks(p, self.lens, free)
+            cost += c
+            A[sl, sl] += A_p
+            g[sl] += g_p
+        return cost, A, g
 
     def normal_blocks(self, x):
         r, J, cost = self._rows(x)
         V, N, _, K = J.shape
-        return arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, K), self.m, cost)
+        blocks = arrowhead_blocks(r.reshape(V, -1), J.reshape(V, -1, K), self.m, cost)
+        if not splined.is_splined(self.lens):
+            return blocks
+        c_p, A_p, g_p = self.prior(x)
+        return (blocks[0] + c_p, blocks[1] + A_p, *blocks[2:4], blocks[4] + g_p, blocks[5])
 
     def jacobian_rows(self, x):
         """Residuals (V, 4, N) — model minus observed, left u v then right u v — and their
@@ -389,8 +411,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     """
     t0 = time.perf_counter()
     right_image_size = right_image_size or image_size
-    if lens not in LENSES:
-        raise InvalidInputError(f"lens must be one of {LENSES}, got {lens!r}")
+    if not valid_lens(lens):
+        raise InvalidInputError(f"lens must be one of {LENSES} or splined[-NxM], got {lens!r}")
     if not (len(object_points) == len(left_points) == len(right_points)):
         raise InvalidInputError(
             f"{len(object_points)} views of object points, {len(left_points)} left and "
@@ -403,6 +425,8 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
                               lens=lens, flat_board=flat_board)
+    if splined.is_splined(lens):  # one grid for both cameras: the left's
+        lens = mono_l.camera.lens
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
                               lens=lens, flat_board=flat_board)
 
@@ -485,8 +509,13 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     ``σ²(JᵀJ)⁻¹`` for independent noise of one level); its noise model and blocks are
     ``honest``.
     """
-    dof = max(4 * n - (problem.m + 6 * problem.V), 1)
-    sigma = float(np.sqrt((2 * problem.cost(x)) / dof))
+    n_params = problem.m + 6 * problem.V
+    if splined.is_splined(problem.lens):  # regularised coefficients are not all free
+        A, B, C = problem.final_blocks
+        n_params = splined.effective_parameters(n_params, arrowhead_covariance(A, B, C, 1.0)[0],
+                                                problem.prior(x)[1])
+    dof = max(4 * n - n_params, 1)
+    sigma = float(np.sqrt((2 * (problem.cost(x) - problem.prior(x)[0])) / dof))
     honest = bundle_covariance(problem, x, problem.final_blocks)
     cov, std_pose = honest.cov, honest.std_pose
     sd = np.sqrt(np.maximum(np.diag(cov), 0))

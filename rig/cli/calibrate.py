@@ -11,9 +11,11 @@ from calibration.camera import LENSES
 from rig.cli import numbers
 from rig.cli.calibrate_camera import cmd_calibrate_camera, log_maps, map_paths, uncertainty_maps
 from rig.cli.options import (
+    add_lens_options,
     add_loss_options,
     add_view_options,
     check_recording_path,
+    lens_option,
     loss_options,
 )
 from rig.cli.report_options import add_report_options, left_out, report_folder, write_report
@@ -45,10 +47,7 @@ def add_parser(sub) -> None:
                    "none)")
     k.add_argument("--model", choices=["mao2004", "zhang2000"], default="mao2004",
                    help="initialisation: the two-stage method (default mao2004) or Zhang's")
-    k.add_argument("--lens", choices=(*LENSES, "auto"), default="k1k2p1p2",
-                   help="distortion model of both cameras (default the paper's k1k2p1p2; "
-                   "k1k2p1p2k3 and rational as OpenCV, fisheye as cv2.fisheye; auto: the "
-                   "simplest the views support, by cross-validation, table in the report)")
+    add_lens_options(k, LENSES)
     add_view_options(k)
     k.add_argument("--bag", help="a ROS 1 .bag or ROS 2 bag (folder, .db3 or .mcap) instead "
                    "of --left/--right")
@@ -108,6 +107,7 @@ def cmd_calibrate(args) -> int:
     from rig.rig_outputs import rig_output_paths, write_rig_outputs
     from rig.stereo.rectify import RectificationChoice
 
+    args.lens = lens_option(args)
     if args.images is not None:
         return cmd_calibrate_camera(args)
     outs = args.out or ["rig.yaml"]

@@ -30,7 +30,9 @@ import numpy as np
 
 from calibration.camera import CameraModel
 from calibration.errors import InvalidInputError
+from calibration.lens_fit import opencv_cameras
 from calibration.lenses import distort
+from calibration.splined import is_splined
 from rig.stereo.checks import checked_correspondences
 from rig.stereo.rectify_latlon import LatLonRectification, latlon_frame, latlon_map
 from rig.stereo.triangulate import XY_LIMIT
@@ -180,11 +182,14 @@ def rectify(rig: StereoRig, alpha: float = 0.0,
     out_size = size if new_image_size is None else tuple(int(v) for v in new_image_size)
     if out_size[0] <= 0 or out_size[1] <= 0:
         raise InvalidInputError(f"new_image_size must be positive, got {new_image_size}")
-    M1, D1 = rig.left.to_opencv()
-    M2, D2 = rig.right.to_opencv()
+    # a splined lens: OpenCV's geometry from its nearest parametric stand-in (the maps
+    # below are the lens's own)
+    (left, _), (right, _) = opencv_cameras(rig.left, rig.right)
+    M1, D1 = left.to_opencv()
+    M2, D2 = right.to_opencv()
     flags = cv2.CALIB_ZERO_DISPARITY if zero_disparity else 0
-    if rig.left.lens == "fisheye" or rig.right.lens == "fisheye":
-        if rig.left.lens != rig.right.lens:
+    if left.lens == "fisheye" or right.lens == "fisheye":
+        if left.lens != right.lens:
             raise InvalidInputError(
                 f"the left lens is {rig.left.lens!r} and the right {rig.right.lens!r}; "
                 "rectify a fisheye only with a fisheye (calibrate both with one lens)")
@@ -672,12 +677,22 @@ def _rectified_pixels(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
 
 def _rectify_map(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
                  size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` tables (map_x, map_y), float32 (h, w), from rectified to source pixels."""
+    """``cv2.remap`` tables (map_x, map_y), float32 (h, w), from rectified to source pixels
+    (OpenCV's for its lenses; the project's projection for a skewed or a splined one)."""
+    if cam.skew != 0.0 or is_splined(cam.lens):
+        return remap_tables(cam, R_rect, P, size)
     M, D = cam.to_opencv()
-    if cam.skew == 0.0 and cam.lens == "fisheye":
+    if cam.lens == "fisheye":
         return cv2.fisheye.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
-    if cam.skew == 0.0:
-        return cv2.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
+    return cv2.initUndistortRectifyMap(M, D, R_rect, P, size, cv2.CV_32FC1)
+
+
+def remap_tables(cam: CameraModel, R_rect: np.ndarray, P: np.ndarray,
+                 size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` tables (map_x, map_y), float32 (h, w), of any lens: each output pixel
+    ``q`` of the pinhole ``P`` (3×3 or 3×4) seen through the rotation ``R_rect`` (the output
+    frame ``R_rect`` × the camera's) is the camera's projection of the ray
+    ``R_rectᵀ P⁻¹ (q, 1)``; −1 (outside the image) behind the camera."""
     w, h = size
     u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
     uv1 = np.stack([u, v, np.ones_like(u)], axis=-1)
@@ -693,4 +708,5 @@ __all__ = ["MIN_BOARD_SCALE", "PINHOLE_MAX_AUTO_FOV_DEG", "RECTIFICATION_MODELS"
            "chosen_rectification", "disparity_report", "file_rectification",
            "latlon_rectification", "lens_coverage_deg", "pinhole_rectification",
            "rectification_description", "rectified_rotations", "rectify", "rectify_points",
+           "remap_tables",
            "vertical_disparity"]

@@ -35,7 +35,7 @@ def _options():
 def test_every_command_is_walked():
     assert set(_commands()) == {"calibrate-points", "experiment", "synth", "calibrate",
                                 "triangulate", "demo", "guide", "accuracy", "uncertainty",
-                                "compare"}
+                                "compare", "undistort"}
 
 
 def _name(prefix, action) -> str:
