@@ -285,7 +285,9 @@ class BundleProblem:
                           shape=(2 * M, self.m + 6 * self.V))
         if splined.is_splined(self.lens):
             J_reg = splined.regularization_rows(params, self.lens)[1][:, self.free]
-            J = sp.vstack([J, sp.csr_matrix(np.pad(J_reg, ((0, 0), (0, 6 * self.V))))], "csr")
+            # its rows act on the intrinsics only (not the warp's columns, nor the poses')
+            J = sp.vstack([J, sp.csr_matrix(np.pad(J_reg, ((0, 0), (0, self.m - self.m_intr
+                                                                   + 6 * self.V))))], "csr")
         return J
 
     def dense_jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -312,7 +314,11 @@ class BundleProblem:
         if not splined.is_splined(self.lens):
             return blocks
         c_p, A_p, g_p = splined.prior_blocks(params, self.lens, self.free)  # its prior
-        return (blocks[0] + c_p, blocks[1] + A_p, *blocks[2:4], blocks[4] + g_p, blocks[5])
+        A, g = blocks[1].copy(), blocks[4].copy()
+        k = self.m_intr  # on the intrinsics only (a board warp's columns follow them)
+        A[:k, :k] += A_p
+        g[:k] += g_p
+        return (blocks[0] + c_p, A, *blocks[2:4], g, blocks[5])
 
     def cost(self, x: np.ndarray) -> float:
         """The (robust) cost ½ f² Σ ρ at ``x`` (with a splined lens's regularisation)."""
