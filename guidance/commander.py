@@ -29,32 +29,8 @@ class DriveCommander(DriveBus):
 
     Parameters
     ----------
-    robot : Puma560
-        Joint, velocity and acceleration limits; FK for the arrival check.
-    bus_config : dict
-        ``can.Bus`` keyword arguments, e.g. ``{"interface": "virtual", "channel": "x"}``,
-        ``{"interface": "socketcan", "channel": "can0"}``,
-        ``{"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 1000000}``, or
-        ``{"interface": "sim-remote", "channel": "ws://127.0.0.1:54701/can", "token": T}``
-        for ``python -m guidance.sim_server`` (see :mod:`guidance.bus`). An interface that
-        does not exist here raises :class:`~guidance.errors.BusError` at once.
-    node_ids : sequence of int
-        Node id of each joint.
-    cycle_time : float
-        SYNC period (s).
-    feedback_timeout : float
-        Wall-clock seconds to wait for the TPDOs of a cycle.
-    heartbeat_period : float
-        Heartbeat producer time written to the drives (s); a drive is lost after
-        ``heartbeat_timeout`` (default 3.5 periods) of bus time without heartbeat.
-    log_path : str or Path, optional
-        ``.asc`` or ``.blf`` file for every frame (``can.Logger``).
-    realtime : bool, optional
-        Pace SYNC in wall-clock time; default True except for the virtual interface.
-    counts_per_rad : int
-        Encoder counts per radian written to the drives (0x2000).
-    on_cycle : callable, optional
-        ``on_cycle(commander, cycle)`` called after each cycle (test hooks, progress).
+    robot, bus_config, node_ids, cycle_time, feedback_timeout, heartbeat_period, …
+        As :class:`guidance.drive_bus.DriveBus` (all of its parameters).
     line_max_distance : float
         Tool travel (m) up to which :meth:`move_to` plans a straight tool line
         (:func:`guidance.trajectory.plan_move`).
