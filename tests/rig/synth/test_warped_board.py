@@ -64,7 +64,9 @@ def test_the_warp_is_recovered_and_the_intrinsics_unbiased(rendered):
     z = (w.coefficients - WARP) / w.std
     assert np.all(np.abs(z) < 3), (w.coefficients, w.std)
     z_warp = [(r.camera.params[k] - cam.params[k]) / r.std[n] for k, n in enumerate(INTRINSICS)]
-    z_flat = [(f.camera.params[k] - cam.params[k]) / f.std[n] for k, n in enumerate(INTRINSICS)]
+    # the flat fit's error in the warp fit's σ (its own σ grows with the correlated residuals
+    # the unmodelled warp leaves: the noise model is honest about a wrong model)
+    z_flat = [(f.camera.params[k] - cam.params[k]) / r.std[n] for k, n in enumerate(INTRINSICS)]
     assert np.abs(z_warp).max() < 3, z_warp
     assert np.abs(z_flat).max() > 5, z_flat
     assert r.rms < 0.8 * f.rms
