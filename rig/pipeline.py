@@ -204,10 +204,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                    "left_out": left_out, "views": views},  # rig.io.sizes.LeftOut
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     t1 = time.perf_counter()
-    if det.image_size_left != det.image_size_right:
-        size_r = det.image_size_right
-    else:
-        size_r = None
+    size_r = det.image_size_right if det.image_size_right != det.image_size_left else None
     selection = None
     if lens == AUTO:
         selection = auto_lens(det.board, [v.ids for v in det.views],
