@@ -20,7 +20,6 @@ from calibration.noise_model import (
     sandwich_covariance,
     sandwich_propagated,
 )
-from calibration.poses import rotation_from_rvec
 from calibration.projection_uncertainty import (
     camera_covariance,
     fixed_points,
@@ -28,7 +27,8 @@ from calibration.projection_uncertainty import (
     propagated_covariance,
 )
 from calibration.refine import BundleProblem, Observations, arrowhead_covariance
-from rig.synth.paper_sim import chessboard_points, random_camera_board_poses, simulate_views
+from rig.synth.paper_sim import chessboard_points, simulate_views
+from tests.calibration.test_stereo import stereo_views
 
 SIZE = (768, 576)
 CAM = CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=SIZE)
@@ -168,20 +168,8 @@ def test_estimate_noise_of_a_rig_keeps_each_cameras_level():
 
 def test_stereo_sigma_of_T_on_independent_noise_is_the_normal_matrix_s():
     """A synthetic rig, independent noise: T's reported 1σ within 10 % of σ² (JᵀJ)⁻¹'s."""
-    right = CameraModel(845, 798, 390, 284, dist=(0.18, 0.09, -0.0008, 0.0015), image_size=SIZE)
-    R, T = rotation_from_rvec(np.deg2rad([0.5, -1.5, 0.3])), np.array([-0.12, 0.001, 0.002])
-    rng = np.random.default_rng(1)
-    X = chessboard_points(9, 6, 0.04)
-    obj, ul, ur = [], [], []
-    while len(obj) < 12:
-        rvec, tvec = random_camera_board_poses(CAM, X, 1, rng, tilt_deg=(15, 50))
-        X_left = X @ rotation_from_rvec(rvec[0]).T + tvec[0]
-        b = right.project(X_left @ R.T + T)
-        if (b < 5).any() or (b[:, 0] > SIZE[0] - 5).any() or (b[:, 1] > SIZE[1] - 5).any():
-            continue
-        obj.append(X)
-        ul.append(CAM.project(X_left) + rng.normal(0, 0.3, (len(X), 2)))
-        ur.append(b + rng.normal(0, 0.3, b.shape))
+    # the rig of test_stereo: the same views, noise and draws
+    obj, ul, ur = stereo_views(12, 0.3, 1)
     res = calibrate_stereo(obj, ul, ur, SIZE)
     A, B, C = res.normal_blocks
     naive = np.sqrt(np.diag(arrowhead_covariance(A, B, C, res.sigma**2)[0]))[-3:]

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from calibration import CameraModel, calibrate_camera, calibrate_stereo
-from calibration.poses import rotation_from_rvec
 from rig.quality.halves import camera_halves, halves_line, stereo_halves
 from rig.quality.uncertainty import run_uncertainty
-from rig.synth.paper_sim import chessboard_points, random_camera_board_poses, simulate_views
+from rig.synth.paper_sim import simulate_views
+from tests.calibration.test_stereo import stereo_views
 
 SIZE = (768, 576)
 CAM = CameraModel(850, 800, 380, 280, dist=(0.2, 0.1, 0.001, 0.002), image_size=SIZE)
@@ -77,21 +77,8 @@ def test_too_few_views_are_not_checked():
 def test_the_halves_of_a_synthetic_rig_agree_on_its_intrinsics_and_T(seed):
     """Measured over seeds 0–11: rms z 0.8–1.3 per parameter, one |z| > 3 (3.15, T.x of seed
     4) in 228 (0.6 expected); the projection ratio at most 0.82."""
-    right = CameraModel(845, 798, 390, 284, dist=(0.18, 0.09, -0.0008, 0.0015),
-                        image_size=SIZE)
-    R, T = rotation_from_rvec(np.deg2rad([0.5, -1.5, 0.3])), np.array([-0.12, 0.001, 0.002])
-    rng = np.random.default_rng(seed)
-    X = chessboard_points(9, 6, 0.04)
-    obj, ul, ur = [], [], []
-    while len(obj) < 16:
-        rv, tv = random_camera_board_poses(CAM, X, 1, rng, tilt_deg=(15, 50))
-        X_left = X @ rotation_from_rvec(rv[0]).T + tv[0]
-        b = right.project(X_left @ R.T + T)
-        if (b < 5).any() or (b[:, 0] > SIZE[0] - 5).any() or (b[:, 1] > SIZE[1] - 5).any():
-            continue
-        obj.append(X)
-        ul.append(CAM.project(X_left) + rng.normal(0, 0.3, (len(X), 2)))
-        ur.append(b + rng.normal(0, 0.3, b.shape))
+    # the rig of test_stereo: the same views, noise and draws
+    obj, ul, ur = stereo_views(16, 0.3, seed)
     doc = stereo_halves(obj, ul, ur, SIZE)
     assert {"T.x", "T.y", "T.z", "left.fx", "right.cy"} <= set(doc["z"])
     assert max(abs(z) for z in doc["z"].values()) <= 3.0, doc["worst"]
