@@ -174,8 +174,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                                det.image_size, model=model, loss=loss, f_scale=f_scale,
                                lens=lens, flat_board=flat_board)
     except CalibrationError as exc:
-        where = (f" (view {exc.view} is {views[exc.view].name}: look at it and calibrate "
-                 "without it)" if getattr(exc, "view", None) is not None else "")
+        where = (f" (view {view_label(views[exc.view].frame, views[exc.view].name)}: look at "
+                 "it and calibrate without it)" if getattr(exc, "view", None) is not None else "")
         raise RigCalibrationError(f"the calibration of {images} failed: {exc}{where}",
                                   frames=[views[exc.view].frame] if where else ()) from exc
     t2 = time.perf_counter()

@@ -46,6 +46,7 @@ from rig.io.streams import bag_frames, camera_frames
 from rig.lens_auto import AUTO, auto_lens
 from rig.quality.halves import halves_line, stereo_halves
 from rig.quality.principal_point import principal_point_check, principal_point_line
+from rig.report.data import view_label
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
 from rig.rig_report import (
     BOARD_UNIT,
@@ -107,7 +108,7 @@ class RigCalibration:
                          + ([prescreened] if prescreened else []) + selection + [
             s.summary(views=False, board_unit=BOARD_UNIT),
             "worst frames (rms left/right px): " + ", ".join(
-                f"#{views[v].frame} {views[v].names[0]} "
+                f"{view_label(views[v].frame, views[v].names[0])} "
                 f"({s.per_view_rms[v, 0]:.3f}/{s.per_view_rms[v, 1]:.3f})" for v in worst),
             vd["text"],
             "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()),

@@ -18,8 +18,10 @@ def add_report_options(parser) -> None:
     parser.add_argument("--no-report", action="store_true",
                         help="write no report folder (default: one is written)")
     parser.add_argument("--exclude", metavar="FRAME,…",
-                        help="leave out these frames (pairs): 1-based numbers or file names, "
-                        "as the report's per-view chart labels them (default: none)")
+                        help="leave out these frames (pairs): numbers from 0 (the index into the "
+                        "sorted inputs, as the summary, the drops list, the report's per-view "
+                        "chart and the recording's frame timeline number them) or file names "
+                        "(default: none)")
     parser.add_argument("--skip-odd-sizes", action="store_true",
                         help="leave out (and list) the images of another size than most, "
                         "instead of refusing the set (default: refuse it)")

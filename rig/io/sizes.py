@@ -90,8 +90,10 @@ class LeftOut:
     Attributes
     ----------
     exclude : tuple of str
-        ``--exclude``: frames by 1-based number or by name (the file name, or the whole name
-        as :meth:`rig.io.frames.CameraFrames.name` gives it), as the report labels its views.
+        ``--exclude``: frames by 0-based number (the index into the sorted inputs, with or
+        without the ``#`` of the labels) or by name (the file name, or the whole name as
+        :meth:`rig.io.frames.CameraFrames.name` gives it), as the summary and the report label
+        their views (:func:`rig.report.data.view_label`).
     odd_sizes : bool
         ``--skip-odd-sizes``: image files of another size than most are left out, not refused.
     """
@@ -111,14 +113,15 @@ class LeftOut:
         out = {}
         for token in self.exclude:
             token = token.strip()
-            if token.isdigit():
-                hits = [int(token) - 1] if 1 <= int(token) <= len(names) else []
+            number = token[1:] if token.startswith("#") else token
+            if number.isdigit():
+                hits = [int(number)] if int(number) < len(names) else []
             else:
                 hits = [i for i, n in enumerate(names)
                         if any(token in (str(x), Path(str(x)).name)
                                for x in ((n,) if isinstance(n, str) else n))]
             if not hits:
-                raise SequenceError(f"--exclude {token}: no frame has that number (1..{len(names)})"
+                raise SequenceError(f"--exclude {token}: no frame has that number (0..{len(names) - 1})"
                                     " or name; give a view's # or file name as the report's "
                                     "per-view chart labels it")
             out.update({i: f"left out by --exclude {token}" for i in hits})

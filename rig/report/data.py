@@ -48,9 +48,10 @@ class CameraData:
 
 
 def view_label(frame: int, name: str) -> str:
-    """``"#<1-based frame> <file name>"``: how the report names a view (``--exclude`` takes
-    either part)."""
-    return f"#{frame + 1} {Path(str(name)).name}"
+    """``"#<frame> <file name>"``: how the summary, the report and the drops list name a
+    view, ``frame`` 0-based (the index into the sorted inputs, as the recording's ``frame``
+    timeline; ``--exclude`` takes either part)."""
+    return f"#{int(frame)} {Path(str(name)).name}"
 
 
 def camera_data(calibration) -> list[CameraData]:

@@ -43,7 +43,8 @@ def per_view_figure(cameras: list[CameraData]) -> Figure:
                    label=f"{c.name}: mean of the views {mean:.3f} px")
     ax.set_xticks(x, cameras[0].labels, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("RMS reprojection error (px)")
-    ax.set_title("Reprojection error per view (--exclude takes a view's # or file name)")
+    ax.set_title("Reprojection error per view (#frame from 0; --exclude takes a view's # or "
+                 "file name)")
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     return fig

@@ -80,19 +80,29 @@ def test_per_view_chart_numbers_are_the_calibrations(seq, tmp_path):
     chart = np.array([[float(x) for x in r[1:]] for r in rows[1:]])
     np.testing.assert_allclose(chart, rc.stereo.per_view_rms, atol=1e-6)
     np.testing.assert_array_equal(doc["per_view_rms_px"]["left"], rc.stereo.per_view_rms[:, 0])
-    assert [r[0] for r in rows[1:]] == [f"#{v.frame + 1} {v.names[0].split('/')[-1]}"
+    assert [r[0] for r in rows[1:]] == [f"#{v.frame} {v.names[0].split('/')[-1]}"
                                         for v in rc.detections.views]
     for v in doc["coverage"].values():  # the verdict names the empty thirds, and only those
         empty = (np.array(v["thirds"]) < EMPTY_SHARE * np.sum(v["thirds"])) & v["in_view"]
         assert (v["verdict"] == "enough") == (not empty.any() and min(v["progress"].values())
                                               >= 0.3)
-    # --exclude by 1-based number and by file name: those frames are no view any more
-    name = rc.detections.views[4].names[1].split("/")[-1]
+    # the summary's worst frame, the chart's label and --exclude name one frame: excluding
+    # the worst by its number (and another by its file name) removes exactly those two
+    worst = rows[1 + int(np.argmax(rc.stereo.per_view_rms.max(axis=1)))][0]
+    assert ("worst frames (rms left/right px): " + worst + " (") in rc.summary()
+    number = worst.split()[0]  # "#k", k the 0-based index into the sorted inputs
+    k = int(number[1:])
+    assert rc.detections.views[[v.frame for v in rc.detections.views].index(k)].names[0] \
+        .endswith(worst.split()[1])
+    other = next(v for v in rc.detections.views if v.frame != k)
+    name = other.names[1].split("/")[-1]
     left_out = calibrate_rig(seq / "left", seq / "right", BOARD, out_dir=tmp_path,
-                             progress=False, left_out=LeftOut(("2", name)))
+                             progress=False, left_out=LeftOut((number, name)))
     assert [v.frame for v in left_out.detections.views] == \
-        [v.frame for v in rc.detections.views if v.frame not in (1, 4)]
-    assert (1, "left out by --exclude 2") in left_out.detections.rejected
+        [v.frame for v in rc.detections.views if v.frame not in (k, other.frame)]
+    assert (k, f"left out by --exclude {number}") in left_out.detections.rejected
+    assert f"rejected frame {k}: left out by --exclude {number}" in \
+        left_out.detections.summary()
 
 
 def _camera(corners, progress=1.0, size=(640, 480)):
@@ -139,7 +149,7 @@ def test_camera_report_exclude_and_skip_odd_sizes(seq, tmp_path, capsys):
     assert main(args) != 0
     assert "--skip-odd-sizes" in capsys.readouterr().err
     assert not out.exists()  # refused before any work, nothing written
-    assert main([*args, "--skip-odd-sizes", "--exclude", f"1,{files[5].name}"]) == 0
+    assert main([*args, "--skip-odd-sizes", "--exclude", f"0,{files[5].name}"]) == 0
     text = capsys.readouterr().out
     for p in odd:
         assert f"({p}): 641×481, not the " in text and "--skip-odd-sizes" in text
@@ -149,7 +159,12 @@ def test_camera_report_exclude_and_skip_odd_sizes(seq, tmp_path, capsys):
     report = out / "report"
     assert {p.name for p in report.iterdir()} == CAMERA_FILES
     doc = json.loads((report / "report.json").read_text())
-    assert doc["views"][0].startswith("#2 ") and len(doc["views"]) == len(used)
+    assert doc["views"][0] == f"#1 {files[1].name}" and len(doc["views"]) == len(used)
+    # the summary's and the report's numbers are the frames' indices into the sorted files
+    for label in doc["views"]:
+        k, name = label[1:].split(" ", 1)
+        assert files[int(k)].name == name
+    assert f"rejected frame 0 ({files[0]}): left out by --exclude 0" in text
     # the chart's numbers are those the calibration wrote
     unc = json.loads((out / "camera.json").read_text())["uncertainty"]
     rows = _csv_rows(report / "per_view_errors.csv")
@@ -201,11 +216,12 @@ def test_left_out_pairs_by_number_name_and_size(tmp_path):
             size = (12, 9) if (side, i) == ("right", 3) else (16, 8)
             cv2.imwrite(str(tmp_path / side / f"{side}{i}.png"), np.zeros(size[::-1], np.uint8))
     src = open_stereo(tmp_path / "left", tmp_path / "right")
-    assert LeftOut(("1", "right4.png")).pairs(src, 6, {}) == {
-        0: "left out by --exclude 1", 4: "left out by --exclude right4.png"}
+    assert LeftOut(("0", "#2", "right4.png")).pairs(src, 6, {}) == {
+        0: "left out by --exclude 0", 2: "left out by --exclude #2",
+        4: "left out by --exclude right4.png"}
     odd = LeftOut((), odd_sizes=True).pairs(src, 6, {})
     assert odd == {3: "right: 12×9, not the 16×8 of the others: left out by --skip-odd-sizes"}
     with pytest.raises(ValueError, match="--skip-odd-sizes"):
         LeftOut().frames(src.right.names, [(12, 9) if i == 3 else (16, 8) for i in range(6)])
-    with pytest.raises(ValueError, match=r"--exclude 7: no frame has that number \(1..6\)"):
-        LeftOut(("7",)).pairs(src, 6, {})
+    with pytest.raises(ValueError, match=r"--exclude 6: no frame has that number \(0..5\)"):
+        LeftOut(("6",)).pairs(src, 6, {})
