@@ -42,10 +42,10 @@ def cmd_calibrate_camera(args) -> int:
                                maps, outs[0], output_set)
         if args.recording:
             from rig.viz.recording import Recording
-            from rig.viz.stages import default_blueprint, log_camera_calibration
+            from rig.viz.stages import default_layout, log_camera_calibration
 
             with Recording(output_set.path(args.recording, make_parents=True),
-                           spawn=args.spawn, blueprint=default_blueprint(
+                           spawn=args.spawn, blueprint=default_layout(
                                robot=False, camera_views=("camera",),
                                uncertainty_maps=tuple(m["camera"] for m in unc))) as rec:
                 log_camera_calibration(rec, cc)

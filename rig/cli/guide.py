@@ -85,9 +85,9 @@ def cmd_guide(args) -> int:
     print(rep.message)
     if args.recording:
         from rig.viz.recording import SIM_TIMELINE, Recording
-        from rig.viz.stages import default_blueprint, log_guidance
+        from rig.viz.stages import default_layout, log_guidance
 
-        layout = default_blueprint(SIM_TIMELINE, cameras=False, calibration=False)
+        layout = default_layout(SIM_TIMELINE, cameras=False, calibration=False)
         with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:
             log_guidance(rec, robot, rep, [rep.move])
             rec.log_points3d("targets/goal", target[None], colors=[255, 80, 80], radii=0.01)

@@ -112,7 +112,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
         Overrides the scenario's ``seed``: the whole run (scene, noise, visits) follows it.
     """
     from rig.viz.recording import Recording
-    from rig.viz.stages import default_blueprint
+    from rig.viz.stages import default_layout
 
     spec = load_config(config, frames=frames, seed=seed)
     out = Path(out_dir)
@@ -120,7 +120,7 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     clock = StageClock(out, files_under(out))
     rng = np.random.default_rng(spec.seed)
     report: dict = {"config": str(spec.path), "seed": spec.seed, "out_dir": str(out)}
-    rec = Recording(out / "demo.rrd", spawn=spawn, blueprint=default_blueprint())
+    rec = Recording(out / "demo.rrd", spawn=spawn, blueprint=default_layout())
     arm = None
     try:
         with clock.stage("scenario"):

@@ -186,7 +186,7 @@ def read_blueprint(path) -> RecordingContents:
     stores = reader.blueprints()
     if not stores:
         raise ValueError(f"{path} holds no blueprint (write it with Recording(blueprint=...))")
-    return _contents(_store_rows(reader, stores[0]))
+    return _contents(_store_rows(reader, stores[-1]))  # the last sent: the one shown
 
 
 def blueprint_views(blueprint: RecordingContents) -> dict[str, dict]:

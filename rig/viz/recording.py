@@ -272,9 +272,12 @@ class Recording:
         Entity path (and transform-frame prefix) of the robot.
     viewer_args : tuple of str
         Extra ``rerun`` arguments for the spawned viewer (e.g. ``("--headless",)``).
-    blueprint : rerun.blueprint.Blueprint, optional
+    blueprint : rerun.blueprint.Blueprint or callable, optional
         The viewer layout stored in the file (and sent to a spawned viewer), e.g.
         :func:`rig.viz.stages.default_blueprint`; it names the timeline the viewer opens on.
+        A callable ``f(plot_extents) -> Blueprint`` is called when the file is closed, with
+        :attr:`plot_extents` (the plots' ranges, so that their legends cover no data); a
+        spawned viewer gets ``f({})`` at the start and the final layout at the end.
 
     Use as a context manager; :meth:`close` (also on Ctrl-C) flushes and writes the footer
     so that the file is complete; when the block raises another exception the file is
@@ -294,6 +297,10 @@ class Recording:
         self._tee_to_viewer = bool(spawn)
         self._lock = threading.RLock()
         self._urdf: dict[str, Any] | None = None
+        self._extents: dict[str, tuple[int, float, float]] = {}
+        self._layout = blueprint if callable(blueprint) else None
+        if self._layout is not None:
+            blueprint = self._layout({}) if spawn else None
         self._stream = rr.RecordingStream(
             application_id, recording_id=recording_id or uuid.uuid4().hex,
             make_default=False, make_thread_default=False)
@@ -324,6 +331,12 @@ class Recording:
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def plot_extents(self) -> dict[str, tuple[int, float, float]]:
+        """``{"/entity/path": (series, lowest, highest)}`` of every :meth:`log_scalar`
+        entity so far (finite values only)."""
+        return dict(self._extents)
+
     def flush(self, timeout: float = 30.0) -> None:
         """Push everything logged so far to the file (no footer)."""
         self._check_open()
@@ -342,6 +355,15 @@ class Recording:
             self._closed = True
             with _sigint_deferred():
                 self._finalizer.detach()
+                if keep and self._layout is not None:  # the layout, now that the data are known
+                    try:
+                        self._stream.send_blueprint(self._layout(self.plot_extents),
+                                                    make_active=True, make_default=True)
+                    except Exception as exc:  # noqa: BLE001 - the data matter more than the layout
+                        import warnings
+
+                        warnings.warn(f"{self.path}: no layout stored ({exc})", RuntimeWarning,
+                                      stacklevel=2)
                 error = _close_stream(self._stream, timeout)
                 complete = keep and has_footer(self._write_path)
                 if not keep:
@@ -679,6 +701,12 @@ class Recording:
         if v.ndim != 1:
             raise ValueError(f"value must be a scalar or 1-D, got shape {v.shape}")
         self._log(path, rr.Scalars(v), frame=frame, t=t)
+        finite = v[np.isfinite(v)]
+        if len(finite):
+            key = "/" + path.strip("/")
+            n, lo, hi = self._extents.get(key, (0, np.inf, -np.inf))
+            self._extents[key] = (max(n, len(v)), min(lo, float(finite.min())),
+                                  max(hi, float(finite.max())))
 
     def log_text(self, path: str, text: str, level: str = "INFO", frame=None, t=None) -> None:
         """Text-log entry; level one of TRACE DEBUG INFO WARN ERROR CRITICAL."""

@@ -26,7 +26,8 @@ Entities
 - ``log/…``: text entries, each on the timeline of its moment (a text without a time would
   be shown on no timeline): the calibration's on ``frame``, the arm's on ``sim_time``.
 
-:func:`default_blueprint` is the layout; it names the timeline the viewer opens on.
+:func:`default_blueprint` is the layout; it names the timeline the viewer opens on;
+:func:`default_layout` builds it when the file closes (the legends placed clear of the data).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ from rig.viz.recording import (
     Recording,
     ellipsoid_axes,
 )
+from rig.viz.plot_legend import plot_height, time_series_view
 
 #: Depth of the camera frustums drawn in the 3-D view (m).
 FRUSTUM_DEPTH = 0.15
@@ -68,6 +70,7 @@ CALIBRATION_PLOTS = (
 #: Plot tabs of the arm (all on the ``sim_time`` timeline).
 ROBOT_PLOTS = (
     ("TimeSeries", "/plots/joints", "joints (rad)"),
+    ("TimeSeries", "/plots/joints_commanded", "joints commanded (rad)"),
     ("TimeSeries", "/plots/drive_state", "drive states"),
     ("TimeSeries", "/plots/ik", "IK error (m)"),
     ("TimeSeries", "/plots/guidance", "tool-tip error (mm)"),
@@ -78,7 +81,7 @@ ROBOT_PLOTS = (
 def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = True,
                       calibration: bool = True, robot: bool = True,
                       camera_views: tuple[str, ...] = ("left", "right"),
-                      uncertainty_maps: tuple[str, ...] = ()):
+                      uncertainty_maps: tuple[str, ...] = (), extents: dict | None = None):
     """The viewer layout of a recording: the 3-D world, the camera views, plots in tabs and
     the text log, opened on ``timeline``.
 
@@ -101,6 +104,10 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     uncertainty_maps : tuple of str
         The cameras whose projection-uncertainty maps (``calibration/{name}/uncertainty``,
         :func:`log_uncertainty_maps`) are shown, in a row under the camera views.
+    extents : dict, optional
+        The plots' ranges (:attr:`rig.viz.recording.Recording.plot_extents`): each
+        time-series legend is then placed where it covers no data
+        (:func:`rig.viz.plot_legend.time_series_view`); :func:`default_layout` passes them.
 
     Returns
     -------
@@ -108,7 +115,6 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     """
     import rerun.blueprint as rrb
 
-    kinds = {"TimeSeries": rrb.TimeSeriesView, "BarChart": rrb.BarChartView}
     plots = tuple(spec for spec in CALIBRATION_PLOTS if not spec[1].startswith(
         "/plots/residuals/")) if camera_views != ("left", "right") else CALIBRATION_PLOTS
     plots += tuple(("BarChart", f"/plots/residuals/{c}", f"residuals {c} (px)")
@@ -117,6 +123,12 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     if timeline == SIM_TIMELINE:  # the arm's plots first when the file opens on its time
         specs = tuple(sorted(specs, key=lambda v: v not in ROBOT_PLOTS))
     world = "world (robot base, Z up)" if robot else "world (left camera, Z up)"
+    # the column's rows: cameras, maps, plot tabs, log; the tabs' height sizes the legends
+    rows = [cameras, bool(uncertainty_maps), bool(specs), True]
+    shares = [3, 2, 2, 1][-sum(rows):] if sum(rows) > 1 else None
+    height = plot_height(shares[sum(rows[:2])] / sum(shares) if shares else 1.0)
+    kinds = {"TimeSeries": lambda origin, name: time_series_view(origin, name, extents, height),
+             "BarChart": rrb.BarChartView}
     right = []
     if cameras:
         right.append(rrb.Horizontal(*(rrb.Spatial2DView(
@@ -128,8 +140,7 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
             for c in uncertainty_maps)))
     if specs:
         right.append(rrb.Tabs(*(kinds[k](origin=o, name=n) for k, o, n in specs)))
-    right.append(rrb.TextLogView(origin="/log", name="log"))
-    shares = [3, 2, 2, 1][-len(right):] if len(right) > 1 else None
+    right.append(log_view())
     # Looking at the arm's workspace (robot) or at the boards in front of the rig.
     eye = (rrb.EyeControls3D(position=[0.5, -3.0, 1.9], look_target=[0.85, -0.3, 0.55],
                              eye_up=[0, 0, 1]) if robot else
@@ -147,6 +158,23 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
         rrb.TimePanel(timeline=timeline, state="collapsed"),
         collapse_panels=False,
     )
+
+
+def log_view():
+    """The text log: its time, level and text; the entity path (``/log/calibration``…, the
+    row's source) is hidden, so that the text gets the width (it shows on selection)."""
+    import rerun.blueprint as rrb
+    from rerun.blueprint.encodings import TextLogColumn
+
+    return rrb.TextLogView(origin="/log", name="log", columns=rrb.TextLogColumns(
+        text_log_columns=[TextLogColumn("LogLevel"), TextLogColumn("Body"),
+                          TextLogColumn("EntityPath", visible=False)]))
+
+
+def default_layout(timeline: str | None = FRAME_TIMELINE, **kw):
+    """:func:`default_blueprint` as a :class:`Recording` layout (``blueprint=``): built when
+    the file is closed, from the plots' extents, so that no legend covers a line."""
+    return lambda extents: default_blueprint(timeline, extents=extents, **kw)
 
 
 def _log_series_style(rec: Recording, path: str, camera: str) -> None:
@@ -484,16 +512,16 @@ JOINT_COLORS = ((230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (24
 
 
 def _log_joint_series(rec: Recording, joint_names) -> None:
-    """Name the joint series as the arm (its URDF) names its joints: ``plots/joints/
-    reported_rad`` ``joint1`` …, ``commanded_rad`` ``joint1 commanded`` … (hidden at
-    first, the legend then lists six entries, not twelve; a click on one shows it)."""
+    """Name the joint series as the arm (its URDF) names its joints, one colour per joint:
+    ``plots/joints/reported_rad`` ``joint1`` …, ``plots/joints_commanded/commanded_rad``
+    ``joint1 commanded`` … (a view of their own: rerun lists hidden series in the legend
+    too, and twelve rows would fill the plot), ``plots/drive_state`` ``joint1`` …."""
     names = list(joint_names)
     colors = [JOINT_COLORS[i % len(JOINT_COLORS)] for i in range(len(names))]
-    rec.log("plots/joints/reported_rad", rr.SeriesLines(colors=colors, names=names),
-            static=True)
-    rec.log("plots/joints/commanded_rad",
-            rr.SeriesLines(colors=colors, names=[f"{n} commanded" for n in names],
-                           visible_series=[False] * len(names)), static=True)
+    for path, labels in (("plots/joints/reported_rad", names), ("plots/drive_state", names),
+                         ("plots/joints_commanded/commanded_rad",
+                          [f"{n} commanded" for n in names])):
+        rec.log(path, rr.SeriesLines(colors=colors, names=labels), static=True)
 
 
 def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
@@ -552,7 +580,8 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
         rec.log_points3d("robot/tool_tip", tip_rep[j][None], colors=[80, 255, 120],
                          radii=0.008, t=tk)
         rec.log_scalar("plots/joints/reported_rad", q, t=tk)
-        rec.log_scalar("plots/joints/commanded_rad", record["q_commanded"][k], t=tk)
+        rec.log_scalar("plots/joints_commanded/commanded_rad", record["q_commanded"][k],
+                       t=tk)
         rec.log_scalar("plots/drive_state",
                        [int(state_from_statusword(int(s))) for s in sw[k]], t=tk)
         rec.log_scalar("plots/tool_tip/commanded_minus_reported_mm",
@@ -566,9 +595,10 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
         truth = "the true target" if getattr(m, "true_base", None) is not None else "the goal"
         # the demo's targets are numbered; rig guide's one move is labelled "target"
         what = m.target if isinstance(m.target, str) else f"target {m.target}"
-        rec.log_text("log/guidance", f"{what}: reached, tool tip "
-                     f"{m.tool_tip_error_mm:.3f} mm from {truth} "
-                     f"(arrival {1e3 * m.arrival_error:.4f} mm, {m.branch})", t=m.t_end)
+        # two rows, each of a width the log view shows whole
+        rec.log_text_rows("log/guidance", f"{what}: reached, tool tip "
+                          f"{m.tool_tip_error_mm:.3f} mm from {truth}\n{what}: arrival "
+                          f"{1e3 * m.arrival_error:.4f} mm, IK branch {m.branch}", t=m.t_end)
 
 
 #: Radius of a triangulated point in the 3-D view (m).

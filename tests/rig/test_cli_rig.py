@@ -121,9 +121,9 @@ def test_guide_reaches_a_target_and_refuses_an_unreachable_one(tmp_path, capsys)
     np.testing.assert_allclose(reached, [0.5, 0.1, 0.4], atol=1e-4)
     assert log.stat().st_size > 1000
     fs = first_screen(tmp_path / "g.rrd")
-    assert fs.timeline == "sim_time" and fs.log_entries == 1
-    assert fs.shown["joints (rad)"] == ["/plots/joints/commanded_rad",
-                                        "/plots/joints/reported_rad"]
+    assert fs.timeline == "sim_time" and fs.log_entries == 2  # reached; arrival and branch
+    assert fs.shown["joints (rad)"] == ["/plots/joints/reported_rad"]
+    assert fs.shown["joints commanded (rad)"] == ["/plots/joints_commanded/commanded_rad"]
     assert "/robot/joint_transforms/joint1" in fs.shown["world (robot base, Z up)"]
     assert main(["guide", "--target", "2", "2", "2", "--log", str(tmp_path / "u.asc")]) == 2
     assert "Unreachable" in capsys.readouterr().err

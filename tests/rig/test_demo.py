@@ -216,7 +216,7 @@ def test_the_recording_opens_on_a_useful_first_screen(demo):
 
     joints = list(Puma560().joint_names)
     assert list(rec["/plots/joints/reported_rad"]["SeriesLines:names"][-1]) == joints
-    assert list(rec["/plots/joints/commanded_rad"]["SeriesLines:names"][-1]) == [
+    assert list(rec["/plots/joints_commanded/commanded_rad"]["SeriesLines:names"][-1]) == [
         f"{j} commanded" for j in joints]
 
 

@@ -223,3 +223,44 @@ def test_triangulation_recording_shows_its_images_and_visible_ellipsoids(tmp_pat
     assert f"drawn ×{k:g}" in text
     fs = first_screen(path)
     assert fs.unprojected_2d == []
+
+
+def _view_parts(bp, view: dict, part: str) -> dict:
+    return {k: r.latest for k, r in bp.get(f"{view['path']}/{part}", {}).items()}
+
+
+def test_time_series_legends_cover_no_data(tmp_path):
+    """Every time-series legend of a layout built on close: hidden for one series; otherwise
+    top right, with a y range whose top band (the legend's rows) holds no value."""
+    from rig.viz.plot_legend import LEGEND_MARGIN, LEGEND_ROW, plot_height
+    from rig.viz.readback import blueprint_views, read_blueprint
+    from rig.viz.stages import default_layout
+
+    path = tmp_path / "legend.rrd"
+    q = np.linspace(-3.5, 0.7, 6)
+    with Recording(path, blueprint=default_layout(SIM_TIMELINE, robot=True)) as rec:
+        for k in range(20):  # six joints spanning −3.5…0.7 rad, one IK error, two RMS lines
+            rec.log_scalar("plots/joints/reported_rad", q * (1 + 0.01 * k), t=0.1 * k)
+            rec.log_scalar("plots/ik/position_error_m", 1e-6 * k, t=0.1 * k)
+            rec.log_scalar("plots/per_view_rms/left", 0.3 + 0.01 * k, frame=k)
+            rec.log_scalar("plots/per_view_rms/right", 0.2, frame=k)
+    assert set(rec.plot_extents) == {"/plots/joints/reported_rad", "/plots/ik/position_error_m",
+                                     "/plots/per_view_rms/left", "/plots/per_view_rms/right"}
+    bp = read_blueprint(path)
+    views = blueprint_views(bp)
+    series = {"joints (rad)": (6, q.min() * 1.19, q.max() * 1.19),
+              "per-view RMS (px)": (2, 0.2, 0.49)}
+    for name, v in views.items():
+        if v["class"] != "TimeSeries":
+            continue
+        legend = _view_parts(bp, v, "PlotLegend")
+        if name not in series:  # one series or none: the view's name says what it is
+            assert not bool(legend["PlotLegend:visible"][0]), name
+            continue
+        assert bool(legend["PlotLegend:visible"][0]) and int(legend["PlotLegend:corner"][0]) == 2
+        bottom, top = _view_parts(bp, v, "ScalarAxis")["ScalarAxis:range"][0]
+        n, lo, hi = series[name]
+        # the tabs take 2 of the column's 2 + 2 + 1 shares (cameras, tabs, log)
+        band = (n * LEGEND_ROW + LEGEND_MARGIN) / plot_height(2 / 5)
+        assert band < 0.7  # the legend fits above the lines
+        assert bottom < lo and hi < top - band * (top - bottom) * 0.999, name
