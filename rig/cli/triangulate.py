@@ -109,11 +109,11 @@ def cmd_triangulate(args) -> int:
             atomic_write_text(output_set.path(args.out, make_parents=True), text)
         if args.recording:
             from rig.viz.recording import Recording
-            from rig.viz.stages import default_blueprint, log_triangulation
+            from rig.viz.stages import default_layout, log_triangulation
 
             images = None if args.points else ims
-            layout = default_blueprint("log_time", cameras=images is not None,
-                                       calibration=False, robot=False)
+            layout = default_layout("log_time", cameras=images is not None,
+                                    calibration=False, robot=False)
             with Recording(output_set.path(args.recording, make_parents=True),
                            spawn=args.spawn, blueprint=layout) as rec:
                 log_triangulation(rec, rig, tri, labels, images=images,

@@ -211,7 +211,7 @@ def log_accuracy_map(rec, amap, rig, T_base_cam, robot, png: bytes,
     ``log_time``)."""
     import rerun as rr
 
-    from rig.viz.stages import FRUSTUM_DEPTH
+    from rig.viz.stages import frustum_depth
 
     scale = colour_scale(amap)
     radius = 0.35 * float(amap.params["spacing_m"])
@@ -236,7 +236,8 @@ def log_accuracy_map(rec, amap, rig, T_base_cam, robot, png: bytes,
                      labels=[f"{v:.2f} mm" if i in ticks else "" for i, v in enumerate(vals)],
                      show_labels=True)
     for cam, T in camera_poses(rig, T_base_cam).items():
-        rec.log_camera(cam, getattr(rig, cam), T, image_plane_distance=FRUSTUM_DEPTH)
+        camera = getattr(rig, cam)
+        rec.log_camera(cam, camera, T, image_plane_distance=frustum_depth(camera))
     rec.log_robot_urdf(robot)
     rec.log("robot_base", rr.TransformAxes3D(0.2), static=True)
     rec.log_points3d("robot_base/label", np.zeros((1, 3)), radii=0.01, labels=["robot base"],

@@ -13,8 +13,9 @@ covered joint 3 at −3.5 rad).  :func:`time_series_view` therefore
 - hides it when that band would take more than :data:`MAX_SHARE` of the plot (the names
   then show on hover): a legend never covers a line.
 
-Heights are in UI points; the band is sized for the plot's height in a 1200×750 window
-(:func:`plot_height`: a larger window leaves room to spare).
+Heights are in UI points; the band is sized for the plot's height in a 1600×1000 window
+(:func:`plot_height`; the screenshots' size, below the viewer's default): a larger window
+leaves room to spare.
 """
 
 from __future__ import annotations
@@ -25,9 +26,9 @@ __all__ = ["LEGEND_ROW", "legend_range", "legend_share", "plot_height", "series_
 #: measured on rerun 0.41's screenshots: six rows take 138 points, 4 points below the top).
 LEGEND_ROW = 23.0
 LEGEND_MARGIN = 20.0
-#: Height of the layouts' right-hand column in a 1200×750 window (less the menu and time
+#: Height of the layouts' right-hand column in a 1600×1000 window (less the menu and time
 #: bars) and what a plot tab loses to its tab bar and time axis (UI points).
-COLUMN_HEIGHT = 700.0
+COLUMN_HEIGHT = 950.0
 PLOT_CHROME = 48.0
 #: Largest share of the plot's height given to the legend.
 MAX_SHARE = 0.7

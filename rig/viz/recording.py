@@ -275,9 +275,10 @@ class Recording:
     blueprint : rerun.blueprint.Blueprint or callable, optional
         The viewer layout stored in the file (and sent to a spawned viewer), e.g.
         :func:`rig.viz.stages.default_blueprint`; it names the timeline the viewer opens on.
-        A callable ``f(plot_extents) -> Blueprint`` is called when the file is closed, with
-        :attr:`plot_extents` (the plots' ranges, so that their legends cover no data); a
-        spawned viewer gets ``f({})`` at the start and the final layout at the end.
+        A callable ``f(recording) -> Blueprint`` is called when the file is closed, so that
+        the layout can use what was logged (:attr:`plot_extents`, the plots' ranges, for
+        legends that cover no data; :attr:`scene_box` to frame the 3-D view); a spawned
+        viewer gets ``f(recording)`` at the start (nothing logged yet) and again at the end.
 
     Use as a context manager; :meth:`close` (also on Ctrl-C) flushes and writes the footer
     so that the file is complete; when the block raises another exception the file is
@@ -298,9 +299,10 @@ class Recording:
         self._lock = threading.RLock()
         self._urdf: dict[str, Any] | None = None
         self._extents: dict[str, tuple[int, float, float]] = {}
+        self._scene: tuple[np.ndarray, np.ndarray] | None = None
         self._layout = blueprint if callable(blueprint) else None
         if self._layout is not None:
-            blueprint = self._layout({}) if spawn else None
+            blueprint = self._layout(self) if spawn else None
         self._stream = rr.RecordingStream(
             application_id, recording_id=recording_id or uuid.uuid4().hex,
             make_default=False, make_thread_default=False)
@@ -337,6 +339,20 @@ class Recording:
         entity so far (finite values only)."""
         return dict(self._extents)
 
+    @property
+    def scene_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(lowest, highest)`` (3,) world corners of the box around the cameras' centres,
+        the boards' points and the 3-D points logged so far (None: none yet)."""
+        return None if self._scene is None else (self._scene[0].copy(), self._scene[1].copy())
+
+    def _grow_scene(self, points_world: np.ndarray) -> None:
+        P = np.asarray(points_world, float).reshape(-1, 3)
+        P = P[np.isfinite(P).all(axis=1)]
+        if len(P):  # of many points, the 2nd–98th percentiles: a stray point frames no view
+            lo, hi = np.percentile(P, [2, 98] if len(P) >= 20 else [0, 100], axis=0)
+            self._scene = (lo, hi) if self._scene is None else (
+                np.minimum(self._scene[0], lo), np.maximum(self._scene[1], hi))
+
     def flush(self, timeout: float = 30.0) -> None:
         """Push everything logged so far to the file (no footer)."""
         self._check_open()
@@ -357,7 +373,7 @@ class Recording:
                 self._finalizer.detach()
                 if keep and self._layout is not None:  # the layout, now that the data are known
                     try:
-                        self._stream.send_blueprint(self._layout(self.plot_extents),
+                        self._stream.send_blueprint(self._layout(self),
                                                     make_active=True, make_default=True)
                     except Exception as exc:  # noqa: BLE001 - the data matter more than the layout
                         import warnings
@@ -467,6 +483,7 @@ class Recording:
             color=color,
         )
         self._log(f"rig/{name}", self._transform(T), pinhole, static=frame is None, frame=frame)
+        self._grow_scene(T[:3, 3])
         if image is not None:
             self.log_image(name, image, frame=frame)
 
@@ -518,6 +535,7 @@ class Recording:
         self._log(name, self._transform(T), rr.TransformAxes3D(axis_length), frame=frame)
         self._log(f"{name}/points", rr.Points3D(P, colors=[230, 230, 230], radii=-2.0),
                   frame=frame)
+        self._grow_scene(P @ T[:3, :3].T + T[:3, 3])
         quad = board_quad(P)
         if quad is not None:
             corners, texture = quad
@@ -540,6 +558,7 @@ class Recording:
         self._log(path, rr.Points3D(P, colors=colors, radii=radii, labels=labels,
                                     show_labels=show_labels),
                   static=frame is None and t is None, frame=frame, t=t)
+        self._grow_scene(P)
 
     def log_ellipsoids(self, path: str, centers, covariances, n_sigma: float = 3.0,
                        colors=None, frame=None, t=None) -> None:

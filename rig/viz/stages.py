@@ -55,8 +55,10 @@ from rig.viz.recording import (
 )
 from rig.viz.plot_legend import plot_height, time_series_view
 
-#: Depth of the camera frustums drawn in the 3-D view (m).
+#: Depth of the camera frustums drawn in the 3-D view (m), and the widest their image plane
+#: may be (m): a fisheye's plane 15 cm ahead would be 60 cm wide and hide the board.
 FRUSTUM_DEPTH = 0.15
+FRUSTUM_WIDTH = 0.15
 T_WORLD_LEFT_DEFAULT = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
 
 
@@ -65,7 +67,7 @@ CALIBRATION_PLOTS = (
     ("TimeSeries", "/plots/per_view_rms", "per-view RMS (px)"),
     ("BarChart", "/plots/residuals/left", "residuals left (px)"),
     ("BarChart", "/plots/residuals/right", "residuals right (px)"),
-    ("BarChart", "/plots/stage1_vs_stage2", "stage 2 − stage 1: fx fy cx cy (px)"),
+    ("BarChart", "/plots/stage1_vs_stage2", "stage 2 − stage 1: fx fy cx cy (px), left | right"),
 )
 #: Plot tabs of the arm (all on the ``sim_time`` timeline).
 ROBOT_PLOTS = (
@@ -81,7 +83,8 @@ ROBOT_PLOTS = (
 def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = True,
                       calibration: bool = True, robot: bool = True,
                       camera_views: tuple[str, ...] = ("left", "right"),
-                      uncertainty_maps: tuple[str, ...] = (), extents: dict | None = None):
+                      uncertainty_maps: tuple[str, ...] = (), extents: dict | None = None,
+                      scene: tuple | None = None):
     """The viewer layout of a recording: the 3-D world, the camera views, plots in tabs and
     the text log, opened on ``timeline``.
 
@@ -108,6 +111,10 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
         The plots' ranges (:attr:`rig.viz.recording.Recording.plot_extents`): each
         time-series legend is then placed where it covers no data
         (:func:`rig.viz.plot_legend.time_series_view`); :func:`default_layout` passes them.
+    scene : (array (3,), array (3,)), optional
+        World box of the cameras, boards and points (:attr:`Recording.scene_box`): without
+        a robot the 3-D view looks at it from behind the rig, left and above, at a distance
+        that shows it whole (:func:`scene_eye`); otherwise at the arm's workspace.
 
     Returns
     -------
@@ -128,7 +135,9 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     shares = [3, 2, 2, 1][-sum(rows):] if sum(rows) > 1 else None
     height = plot_height(shares[sum(rows[:2])] / sum(shares) if shares else 1.0)
     kinds = {"TimeSeries": lambda origin, name: time_series_view(origin, name, extents, height),
-             "BarChart": rrb.BarChartView}
+             # one series each, or left | right in the cameras' colours, as the name says
+             "BarChart": lambda origin, name: rrb.BarChartView(
+                 origin=origin, name=name, plot_legend=rrb.PlotLegend(visible=False))}
     right = []
     if cameras:
         right.append(rrb.Horizontal(*(rrb.Spatial2DView(
@@ -143,9 +152,7 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     right.append(log_view())
     # Looking at the arm's workspace (robot) or at the boards in front of the rig.
     eye = (rrb.EyeControls3D(position=[0.5, -3.0, 1.9], look_target=[0.85, -0.3, 0.55],
-                             eye_up=[0, 0, 1]) if robot else
-           rrb.EyeControls3D(position=[-0.45, -0.6, 0.45], look_target=[0.0, 0.4, 0.0],
-                             eye_up=[0, 0, 1]))
+                             eye_up=[0, 0, 1]) if robot else scene_eye(scene))
     return rrb.Blueprint(
         # the maps are images without a pinhole: kept out of the 3-D view (an error badge)
         rrb.Horizontal(rrb.Spatial3DView(origin="/", name=world, eye_controls=eye,
@@ -171,10 +178,37 @@ def log_view():
                           TextLogColumn("EntityPath", visible=False)]))
 
 
+def scene_eye(scene=None):
+    """The 3-D view's eye on a scene box (world, Z up; the left camera looks along +y):
+    from behind the rig, left and above (the direction ``(−0.8, −0.9, 0.5)``: obliquely, so the
+    image planes, facing −y, hide little behind them), 1.3 box
+    diagonals from its centre; without a box, on boards 0.4 m in front of the rig."""
+    import rerun.blueprint as rrb
+
+    if scene is None:
+        return rrb.EyeControls3D(position=[-0.45, -0.6, 0.45], look_target=[0.0, 0.4, 0.0],
+                                 eye_up=[0, 0, 1])
+    lo, hi = (np.asarray(v, float) for v in scene)
+    centre = 0.5 * (lo + hi)
+    size = max(float(np.linalg.norm(hi - lo)), 0.2)
+    way = np.array([-0.8, -0.9, 0.5]) / np.linalg.norm([-0.8, -0.9, 0.5])
+    return rrb.EyeControls3D(position=centre + 1.3 * size * way, look_target=centre,
+                             eye_up=[0, 0, 1])
+
+
 def default_layout(timeline: str | None = FRAME_TIMELINE, **kw):
     """:func:`default_blueprint` as a :class:`Recording` layout (``blueprint=``): built when
-    the file is closed, from the plots' extents, so that no legend covers a line."""
-    return lambda extents: default_blueprint(timeline, extents=extents, **kw)
+    the file is closed, from what was logged, so that no legend covers a line and the 3-D
+    view shows the scene whole."""
+    return lambda rec: default_blueprint(timeline, extents=rec.plot_extents,
+                                         scene=rec.scene_box, **kw)
+
+
+def frustum_depth(camera, depth: float = FRUSTUM_DEPTH) -> float:
+    """Distance (m) of ``camera``'s image plane in the 3-D view: ``depth``, nearer for a wide
+    lens so that the plane is at most :data:`FRUSTUM_WIDTH` wide (``width · fx / w``)."""
+    fx, w = float(np.asarray(camera.K)[0, 0]), float(camera.image_size[0])
+    return float(min(depth, FRUSTUM_WIDTH * fx / w)) if fx > 0 and w > 0 else depth
 
 
 def _log_series_style(rec: Recording, path: str, camera: str) -> None:
@@ -220,8 +254,8 @@ def log_rig_calibration(rec: Recording, rc, T_world_left=None, log_images: bool 
     rig = rc.rig
     T_wr = stereo_right_pose(T_wl, rig.R, rig.T)
     # Frustums 15 cm deep: the images are seen in the 3-D view at the rig's scale.
-    rec.log_camera("left", rig.left, T_wl, image_plane_distance=FRUSTUM_DEPTH)
-    rec.log_camera("right", rig.right, T_wr, image_plane_distance=FRUSTUM_DEPTH)
+    rec.log_camera("left", rig.left, T_wl, image_plane_distance=frustum_depth(rig.left))
+    rec.log_camera("right", rig.right, T_wr, image_plane_distance=frustum_depth(rig.right))
     board_pts = rc.detections.board.object_points()
     last_images: dict = {}
     for k, view in enumerate(rc.detections.views):
@@ -278,7 +312,7 @@ def log_camera_calibration(rec: Recording, cc, T_world_cam=None, log_images: boo
     T_wc = (T_WORLD_LEFT_DEFAULT if T_world_cam is None
             else check_transform(T_world_cam, name="T_world_cam"))
     r = cc.result
-    rec.log_camera("camera", r.camera, T_wc, image_plane_distance=FRUSTUM_DEPTH)
+    rec.log_camera("camera", r.camera, T_wc, image_plane_distance=frustum_depth(r.camera))
     board_pts = cc.detections.board.object_points()
     for k, view in enumerate(cc.detections.views):
         f = int(view.frame)
@@ -524,6 +558,13 @@ def _log_joint_series(rec: Recording, joint_names) -> None:
         rec.log(path, rr.SeriesLines(colors=colors, names=labels), static=True)
 
 
+def truth_of(moves) -> str:
+    """What the tool tip's error is measured from: the demo knows where its targets truly
+    are; rig guide only the goal it was given."""
+    known = moves and all(getattr(m, "true_base", None) is not None for m in moves)
+    return "the true target" if known else "the goal"
+
+
 def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
                  max_samples: int = 1500) -> None:
     """The arm over ``sim_time``: URDF (static), joint transforms, tool-tip paths, plots.
@@ -588,11 +629,13 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
                        1000 * np.linalg.norm(tip_cmd[j] - tip_rep[j]), t=tk)
     for tv in t_visit:
         rec.log_text("log/registration", "marker visit reached", t=float(tv))
+    rec.log("plots/guidance/tool_tip_error_mm",
+            rr.SeriesLines(names=[f"tool tip to {truth_of(moves)}, at each arrival"],
+                           colors=[[230, 25, 75]]), static=True)
     for m in moves:
         rec.log_scalar("plots/ik/position_error_m", m.ik_position_error, t=m.t_end)
         rec.log_scalar("plots/guidance/tool_tip_error_mm", m.tool_tip_error_mm, t=m.t_end)
-        # the demo knows where its targets truly are; rig guide only the goal it was given
-        truth = "the true target" if getattr(m, "true_base", None) is not None else "the goal"
+        truth = truth_of([m])
         # the demo's targets are numbered; rig guide's one move is labelled "target"
         what = m.target if isinstance(m.target, str) else f"target {m.target}"
         # two rows, each of a width the log view shows whole
@@ -649,8 +692,8 @@ def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
     # which they would hide from a viewpoint behind the rig
     depth = np.asarray(tri.X_left, float)[:, 2]
     depth = depth[np.isfinite(depth) & (depth > 0)]
-    plane = FRUSTUM_DEPTH if images is None or not len(depth) else \
-        float(np.clip(0.1 * np.median(depth), 0.01, FRUSTUM_DEPTH))
+    plane = frustum_depth(rig.left) if images is None or not len(depth) else \
+        float(np.clip(0.1 * np.median(depth), 0.01, frustum_depth(rig.left)))
     rec.log_camera("left", rig.left, T_wl, image_plane_distance=plane)
     rec.log_camera("right", rig.right, stereo_right_pose(T_wl, rig.R, rig.T),
                    image_plane_distance=plane)
@@ -675,10 +718,11 @@ def log_triangulation(rec: Recording, rig, tri, labels, T_world_left=None,
         rec.log_ellipsoids(name, X[ok], scale**2 * cov_world, n_sigma=3.0,
                            colors=[255, 80, 80])
     err = np.maximum(tri.error_left, tri.error_right)
-    drawn = "" if scale == 1 else f"; ellipsoids 3σ drawn ×{scale:g} to be seen"
-    rec.log_text("log/triangulation",
-                 f"{len(X)} points, {int(np.sum(~ok))} without covariance; reprojection "
-                 f"error median {np.median(err):.3f} px, max {np.max(err):.3f} px{drawn}")
+    drawn = "" if scale == 1 else f"\nellipsoids: 3σ, drawn ×{scale:g} to be seen"
+    # rows of a width the log view shows whole
+    rec.log_text_rows("log/triangulation",
+                      f"{len(X)} points, {int(np.sum(~ok))} without covariance\nreprojection "
+                      f"error median {np.median(err):.3f} px, max {np.max(err):.3f} px{drawn}")
 
 
 def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
@@ -697,6 +741,7 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
     import rerun as rr
 
     status = {m.target: m for m in moves}
+    named = False
     for k, steps in loop_steps.items():
         for i, s in enumerate(steps):
             t = float(s["t"])
@@ -715,6 +760,10 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
                                                    vectors=(gap * 20.0)[None],
                                                    colors=[255, 200, 0]), t=t)
             rec.log_scalar("plots/guidance/gap_mm", 1000 * float(np.linalg.norm(gap)), t=t)
+            if not named:
+                rec.log("plots/guidance/gap_mm", rr.SeriesLines(
+                    names=["closed loop: measured gap"], colors=[[255, 200, 0]]), static=True)
+                named = True
             rec.log_text("log/guidance", f"target {k}, look {i}: measured gap "
                          f"{np.round(1000 * gap, 3).tolist()} mm (|·| "
                          f"{1000 * np.linalg.norm(gap):.3f} mm)", t=t)

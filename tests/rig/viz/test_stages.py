@@ -79,7 +79,7 @@ def test_triangulated_points_are_drawn_in_the_world(tmp_path):
                                [C[0], C[2], -C[1]], atol=1e-6)
     fs = first_screen(path)
     assert fs.labels_3d == []  # 40 labels would pile up: shown on hover only
-    assert fs.log_entries == 1 and fs.unprojected_2d == []
+    assert fs.log_entries == 2 and fs.unprojected_2d == []  # the points; their errors
 
 
 def test_target_images_need_their_time(tmp_path):
@@ -264,3 +264,43 @@ def test_time_series_legends_cover_no_data(tmp_path):
         band = (n * LEGEND_ROW + LEGEND_MARGIN) / plot_height(2 / 5)
         assert band < 0.7  # the legend fits above the lines
         assert bottom < lo and hi < top - band * (top - bottom) * 0.999, name
+
+
+def test_a_legend_that_would_fill_its_plot_is_hidden():
+    from rig.viz.plot_legend import MAX_SHARE, legend_range, legend_share, time_series_view
+
+    extents = {"/plots/joints/reported_rad": (6, -3.5, 0.7)}
+    assert legend_share(6, 127.0) > MAX_SHARE > legend_share(6, 419.0)
+    small = time_series_view("/plots/joints", "joints", extents, height=127.0)
+    assert small.properties["PlotLegend"].visible.as_arrow_array().to_pylist() == [False]
+    bottom, top = legend_range(6, -3.5, 0.7, height=419.0)
+    # the legend's share of the height lies above the highest value
+    assert (top - 0.7) / (top - bottom) == pytest.approx(legend_share(6, 419.0))
+    assert bottom == pytest.approx(-3.5 - 0.05 * 4.2)
+
+
+def test_the_3d_view_looks_at_what_was_logged(tmp_path):
+    """Without a robot the eye looks at the centre of the cameras and points, from behind
+    the rig (−y), left and above, as far as the scene is large; a stray point moves it not."""
+    from rig.viz.readback import blueprint_views, read_blueprint
+    from rig.viz.stages import default_layout
+
+    rig = _rig()
+    rng = np.random.default_rng(5)
+    X_left = rng.uniform([-0.1, -0.05, 0.25], [0.1, 0.05, 0.3], (54, 3))  # a board at 0.27 m
+    X_left[0] = [0.0, 0.0, 40.0]  # one point triangulated far away
+    tri = rig.triangulate(*rig.project(X_left))
+    path = tmp_path / "tri.rrd"
+    with Recording(path, blueprint=default_layout("log_time", cameras=False,
+                                                  calibration=False, robot=False)) as rec:
+        log_triangulation(rec, rig, tri, [f"p{i}" for i in range(54)])
+    bp = read_blueprint(path)
+    (view,) = [v for v in blueprint_views(bp).values() if v["class"] == "3D"]
+    eye = _view_parts(bp, view, "EyeControls3D")
+    target = eye["EyeControls3D:look_target"][0]
+    position = eye["EyeControls3D:position"][0]
+    # world = left camera turned Z up: the board's centre is at y ≈ 0.27, the rig at y = 0
+    assert 0.05 < target[1] < 0.3 and abs(target[2]) < 0.05
+    offset = position - target
+    assert offset[0] < 0 and offset[1] < 0 and offset[2] > 0
+    assert 0.2 < np.linalg.norm(offset) < 1.5
