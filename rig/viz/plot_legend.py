@@ -20,7 +20,8 @@ leaves room to spare.
 
 from __future__ import annotations
 
-__all__ = ["LEGEND_ROW", "legend_range", "legend_share", "plot_height", "series_under", "time_series_view"]
+__all__ = ["LEGEND_ROW", "legend_range", "legend_share", "plot_height", "series_under",
+           "time_axis", "time_series_view"]
 
 #: Height of one legend row and of the legend's margins with some clearance (UI points;
 #: measured on rerun 0.41's screenshots: six rows take 138 points, 4 points below the top).
@@ -74,23 +75,39 @@ def legend_range(rows: int, lowest: float, highest: float,
     return float(bottom), float(highest + (highest - bottom) * share / (1.0 - share))
 
 
+def time_axis(seconds: tuple[float, float] | None):
+    """The x axis over ``seconds`` (first, last) of ``sim_time`` (None: rerun's own, the
+    view's data): every tab of the arm then shows one window, and a plot of a few events
+    (one IK error per move) is not zoomed onto a single point."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    if seconds is None or not seconds[1] > seconds[0]:
+        return None
+    return rrb.TimeAxis(view_range=rr.TimeRange(
+        start=rr.TimeRangeBoundary.absolute(seconds=float(seconds[0])),
+        end=rr.TimeRangeBoundary.absolute(seconds=float(seconds[1]))))
+
+
 def time_series_view(origin: str, name: str, extents: dict | None = None,
-                     height: float = 260.0):
+                     height: float = 260.0, seconds: tuple[float, float] | None = None):
     """A ``rerun.blueprint.TimeSeriesView`` of ``origin`` whose legend covers no data in a
-    plot ``height`` UI points tall (see the module's docstring); ``extents`` None (the data
-    unknown): rerun's defaults."""
+    plot ``height`` UI points tall (see the module's docstring), over ``seconds`` of
+    ``sim_time`` when given (:func:`time_axis`); ``extents`` None (the data unknown):
+    rerun's defaults."""
     import rerun.blueprint as rrb
 
     if extents is None:
         return rrb.TimeSeriesView(origin=origin, name=name)
     series = series_under(extents, origin)
     rows = sum(n for n, _lo, _hi in series)
+    axis_x = time_axis(seconds)
     if rows <= 1 or legend_share(rows, height) > MAX_SHARE:
-        return rrb.TimeSeriesView(origin=origin, name=name,
+        return rrb.TimeSeriesView(origin=origin, name=name, axis_x=axis_x,
                                   plot_legend=rrb.PlotLegend(visible=False))
     lowest = min(lo for _n, lo, _hi in series)
     highest = max(hi for _n, _lo, hi in series)
     return rrb.TimeSeriesView(
-        origin=origin, name=name,
+        origin=origin, name=name, axis_x=axis_x,
         plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=True),
         axis_y=rrb.ScalarAxis(range=legend_range(rows, lowest, highest, height)))

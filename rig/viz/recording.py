@@ -300,6 +300,7 @@ class Recording:
         self._urdf: dict[str, Any] | None = None
         self._extents: dict[str, tuple[int, float, float]] = {}
         self._scene: tuple[np.ndarray, np.ndarray] | None = None
+        self._times: dict[str, tuple[float, float]] = {}
         self._layout = blueprint if callable(blueprint) else None
         if self._layout is not None:
             blueprint = self._layout(self) if spawn else None
@@ -338,6 +339,12 @@ class Recording:
         """``{"/entity/path": (series, lowest, highest)}`` of every :meth:`log_scalar`
         entity so far (finite values only)."""
         return dict(self._extents)
+
+    @property
+    def plot_times(self) -> dict[str, tuple[float, float]]:
+        """``{timeline: (first, last)}`` of the :meth:`log_scalar` rows so far (``frame``:
+        frame numbers; ``sim_time``: seconds)."""
+        return dict(self._times)
 
     @property
     def scene_box(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -720,6 +727,10 @@ class Recording:
         if v.ndim != 1:
             raise ValueError(f"value must be a scalar or 1-D, got shape {v.shape}")
         self._log(path, rr.Scalars(v), frame=frame, t=t)
+        for name, at in ((FRAME_TIMELINE, frame), (SIM_TIMELINE, t)):
+            if at is not None:
+                lo, hi = self._times.get(name, (np.inf, -np.inf))
+                self._times[name] = (min(lo, float(at)), max(hi, float(at)))
         finite = v[np.isfinite(v)]
         if len(finite):
             key = "/" + path.strip("/")

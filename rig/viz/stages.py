@@ -84,7 +84,7 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
                       calibration: bool = True, robot: bool = True,
                       camera_views: tuple[str, ...] = ("left", "right"),
                       uncertainty_maps: tuple[str, ...] = (), extents: dict | None = None,
-                      scene: tuple | None = None):
+                      scene: tuple | None = None, times: dict | None = None):
     """The viewer layout of a recording: the 3-D world, the camera views, plots in tabs and
     the text log, opened on ``timeline``.
 
@@ -115,6 +115,9 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
         World box of the cameras, boards and points (:attr:`Recording.scene_box`): without
         a robot the 3-D view looks at it from behind the rig, left and above, at a distance
         that shows it whole (:func:`scene_eye`); otherwise at the arm's workspace.
+    times : dict, optional
+        ``{timeline: (first, last)}`` of the plots (:attr:`Recording.plot_times`): the arm's
+        plots all show the whole of ``sim_time``.
 
     Returns
     -------
@@ -134,7 +137,10 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
     rows = [cameras, bool(uncertainty_maps), bool(specs), True]
     shares = [3, 2, 2, 1][-sum(rows):] if sum(rows) > 1 else None
     height = plot_height(shares[sum(rows[:2])] / sum(shares) if shares else 1.0)
-    kinds = {"TimeSeries": lambda origin, name: time_series_view(origin, name, extents, height),
+    arm = (times or {}).get(SIM_TIMELINE)
+    kinds = {"TimeSeries": lambda origin, name: time_series_view(
+                 origin, name, extents, height,
+                 arm if any(origin == o for _k, o, _n in ROBOT_PLOTS) else None),
              # one series each, or left | right in the cameras' colours, as the name says
              "BarChart": lambda origin, name: rrb.BarChartView(
                  origin=origin, name=name, plot_legend=rrb.PlotLegend(visible=False))}
@@ -201,7 +207,7 @@ def default_layout(timeline: str | None = FRAME_TIMELINE, **kw):
     the file is closed, from what was logged, so that no legend covers a line and the 3-D
     view shows the scene whole."""
     return lambda rec: default_blueprint(timeline, extents=rec.plot_extents,
-                                         scene=rec.scene_box, **kw)
+                                         scene=rec.scene_box, times=rec.plot_times, **kw)
 
 
 def frustum_depth(camera, depth: float = FRUSTUM_DEPTH) -> float:
@@ -629,9 +635,14 @@ def log_guidance(rec: Recording, robot, record, moves: list, t_visit=(),
                        1000 * np.linalg.norm(tip_cmd[j] - tip_rep[j]), t=tk)
     for tv in t_visit:
         rec.log_text("log/registration", "marker visit reached", t=float(tv))
+    # one value per move: markers (a line of one point is not drawn)
     rec.log("plots/guidance/tool_tip_error_mm",
-            rr.SeriesLines(names=[f"tool tip to {truth_of(moves)}, at each arrival"],
-                           colors=[[230, 25, 75]]), static=True)
+            rr.SeriesPoints(names=[f"tool tip to {truth_of(moves)}, at each arrival"],
+                            colors=[[230, 25, 75]], markers=["circle"], marker_sizes=[4.0]),
+            static=True)
+    rec.log("plots/ik/position_error_m", rr.SeriesPoints(
+        names=["IK: goal − forward kinematics"], colors=[[0, 130, 200]], markers=["circle"],
+        marker_sizes=[4.0]), static=True)
     for m in moves:
         rec.log_scalar("plots/ik/position_error_m", m.ik_position_error, t=m.t_end)
         rec.log_scalar("plots/guidance/tool_tip_error_mm", m.tool_tip_error_mm, t=m.t_end)
@@ -761,8 +772,9 @@ def log_closed_loop(rec: Recording, loop_steps: dict, moves: list) -> None:
                                                    colors=[255, 200, 0]), t=t)
             rec.log_scalar("plots/guidance/gap_mm", 1000 * float(np.linalg.norm(gap)), t=t)
             if not named:
-                rec.log("plots/guidance/gap_mm", rr.SeriesLines(
-                    names=["closed loop: measured gap"], colors=[[255, 200, 0]]), static=True)
+                rec.log("plots/guidance/gap_mm", rr.SeriesPoints(
+                    names=["closed loop: measured gap"], colors=[[255, 200, 0]],
+                    markers=["diamond"], marker_sizes=[4.0]), static=True)
                 named = True
             rec.log_text("log/guidance", f"target {k}, look {i}: measured gap "
                          f"{np.round(1000 * gap, 3).tolist()} mm (|·| "
