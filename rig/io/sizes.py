@@ -121,9 +121,10 @@ class LeftOut:
                         if any(token in (str(x), Path(str(x)).name)
                                for x in ((n,) if isinstance(n, str) else n))]
             if not hits:
-                raise SequenceError(f"--exclude {token}: no frame has that number (0..{len(names) - 1})"
-                                    " or name; give a view's # or file name as the report's "
-                                    "per-view chart labels it")
+                raise SequenceError(f"--exclude {token}: no frame has that number "
+                                    f"(0..{len(names) - 1}) or name; give a view's # or file "
+                                    "name as the summary and the report's per-view chart "
+                                    "label it")
             out.update({i: f"left out by --exclude {token}" for i in hits})
         return out
 

@@ -44,6 +44,7 @@ from calibration.poses import (
     stereo_right_pose,
     transform_from_rvec,
 )
+from rig.viz.plot_legend import plot_height, time_series_view
 from rig.viz.recording import (
     CAMERA_COLORS,
     DETECTED_STYLE,
@@ -53,7 +54,6 @@ from rig.viz.recording import (
     Recording,
     ellipsoid_axes,
 )
-from rig.viz.plot_legend import plot_height, time_series_view
 
 #: Depth of the camera frustums drawn in the 3-D view (m), and the widest their image plane
 #: may be (m): a fisheye's plane 15 cm ahead would be 60 cm wide and hide the board.
@@ -73,7 +73,9 @@ CALIBRATION_PLOTS = (
 ROBOT_PLOTS = (
     ("TimeSeries", "/plots/joints", "joints (rad)"),
     ("TimeSeries", "/plots/joints_commanded", "joints commanded (rad)"),
-    ("TimeSeries", "/plots/drive_state", "drive states"),
+    # the values are guidance.cia402.DriveState's (statusword masks), named in the title
+    ("TimeSeries", "/plots/drive_state",
+     "drive states (CiA 402: 39 enabled, 35 on, 33 ready, 64 disabled, 7 quick stop, 8 fault)"),
     ("TimeSeries", "/plots/ik", "IK error (m)"),
     ("TimeSeries", "/plots/guidance", "tool-tip error (mm)"),
     ("TimeSeries", "/plots/tool_tip", "tracking (mm)"),

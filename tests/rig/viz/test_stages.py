@@ -304,3 +304,15 @@ def test_the_3d_view_looks_at_what_was_logged(tmp_path):
     offset = position - target
     assert offset[0] < 0 and offset[1] < 0 and offset[2] > 0
     assert 0.2 < np.linalg.norm(offset) < 1.5
+
+
+def test_the_drive_state_plot_names_the_states_by_their_values():
+    from guidance.cia402 import DriveState
+
+    (name,) = [n for _k, o, n in ROBOT_PLOTS if o == "/plots/drive_state"]
+    pairs = [p.strip().split(" ", 1) for p in name.split(": ", 1)[1].rstrip(")").split(",")]
+    words = {"enabled": "OPERATION_ENABLED", "on": "SWITCHED_ON", "ready": "READY_TO_SWITCH_ON",
+             "disabled": "SWITCH_ON_DISABLED", "quick stop": "QUICK_STOP_ACTIVE",
+             "fault": "FAULT"}
+    assert {int(v): DriveState[words[w]] for v, w in pairs} == \
+        {int(DriveState[s]): DriveState[s] for s in words.values()}
