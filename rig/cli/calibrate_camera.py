@@ -41,8 +41,9 @@ def cmd_calibrate_camera(args) -> int:
         unc = uncertainty_maps(cc.result, [v.object_points for v in cc.detections.views],
                                maps, outs[0], output_set)
         if args.recording:
+            from rig.viz.layout import default_layout
             from rig.viz.recording import Recording
-            from rig.viz.stages import default_layout, log_camera_calibration
+            from rig.viz.stages import log_camera_calibration
 
             with Recording(output_set.path(args.recording, make_parents=True),
                            spawn=args.spawn, blueprint=default_layout(

@@ -84,8 +84,9 @@ def cmd_guide(args) -> int:
           f"({rep.ik.branch})")
     print(rep.message)
     if args.recording:
+        from rig.viz.layout import default_layout
         from rig.viz.recording import SIM_TIMELINE, Recording
-        from rig.viz.stages import default_layout, log_guidance
+        from rig.viz.stages import log_guidance
 
         layout = default_layout(SIM_TIMELINE, cameras=False, calibration=False)
         with Recording(args.recording, spawn=args.spawn, blueprint=layout) as rec:

@@ -108,8 +108,9 @@ def cmd_triangulate(args) -> int:
         if args.out:
             atomic_write_text(output_set.path(args.out, make_parents=True), text)
         if args.recording:
+            from rig.viz.layout import default_layout
             from rig.viz.recording import Recording
-            from rig.viz.stages import default_layout, log_triangulation
+            from rig.viz.stages import log_triangulation
 
             images = None if args.points else ims
             layout = default_layout("log_time", cameras=images is not None,

@@ -111,8 +111,8 @@ def run_demo(out_dir="demo_out", config=None, frames: int | None = None, force: 
     seed : int, optional
         Overrides the scenario's ``seed``: the whole run (scene, noise, visits) follows it.
     """
+    from rig.viz.layout import default_layout
     from rig.viz.recording import Recording
-    from rig.viz.stages import default_layout
 
     spec = load_config(config, frames=frames, seed=seed)
     out = Path(out_dir)

@@ -63,6 +63,7 @@ import numpy as np
 import rerun as rr
 
 from calibration.poses import check_transform
+from rig.viz.extents import LoggedExtents
 from rig.viz.readback import has_footer
 from rig.viz.viewer import spawn_local_viewer
 
@@ -274,7 +275,7 @@ class Recording:
         Extra ``rerun`` arguments for the spawned viewer (e.g. ``("--headless",)``).
     blueprint : rerun.blueprint.Blueprint or callable, optional
         The viewer layout stored in the file (and sent to a spawned viewer), e.g.
-        :func:`rig.viz.stages.default_blueprint`; it names the timeline the viewer opens on.
+        :func:`rig.viz.layout.default_blueprint`; it names the timeline the viewer opens on.
         A callable ``f(recording) -> Blueprint`` is called when the file is closed, so that
         the layout can use what was logged (:attr:`plot_extents`, the plots' ranges, for
         legends that cover no data; :attr:`scene_box` to frame the 3-D view); a spawned
@@ -298,9 +299,7 @@ class Recording:
         self._tee_to_viewer = bool(spawn)
         self._lock = threading.RLock()
         self._urdf: dict[str, Any] | None = None
-        self._extents: dict[str, tuple[int, float, float]] = {}
-        self._scene: tuple[np.ndarray, np.ndarray] | None = None
-        self._times: dict[str, tuple[float, float]] = {}
+        self._seen = LoggedExtents()
         self._layout = blueprint if callable(blueprint) else None
         if self._layout is not None:
             blueprint = self._layout(self) if spawn else None
@@ -337,28 +336,19 @@ class Recording:
     @property
     def plot_extents(self) -> dict[str, tuple[int, float, float]]:
         """``{"/entity/path": (series, lowest, highest)}`` of every :meth:`log_scalar`
-        entity so far (finite values only)."""
-        return dict(self._extents)
+        entity so far (:class:`rig.viz.extents.LoggedExtents`)."""
+        return dict(self._seen.plots)
 
     @property
     def plot_times(self) -> dict[str, tuple[float, float]]:
-        """``{timeline: (first, last)}`` of the :meth:`log_scalar` rows so far (``frame``:
-        frame numbers; ``sim_time``: seconds)."""
-        return dict(self._times)
+        """``{timeline: (first, last)}`` of the :meth:`log_scalar` rows so far."""
+        return dict(self._seen.times)
 
     @property
     def scene_box(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(lowest, highest)`` (3,) world corners of the box around the cameras' centres,
-        the boards' points and the 3-D points logged so far (None: none yet)."""
-        return None if self._scene is None else (self._scene[0].copy(), self._scene[1].copy())
-
-    def _grow_scene(self, points_world: np.ndarray) -> None:
-        P = np.asarray(points_world, float).reshape(-1, 3)
-        P = P[np.isfinite(P).all(axis=1)]
-        if len(P):  # of many points, the 2nd–98th percentiles: a stray point frames no view
-            lo, hi = np.percentile(P, [2, 98] if len(P) >= 20 else [0, 100], axis=0)
-            self._scene = (lo, hi) if self._scene is None else (
-                np.minimum(self._scene[0], lo), np.maximum(self._scene[1], hi))
+        """``(lowest, highest)`` world corners of the cameras, boards and 3-D points so far."""
+        box = self._seen.scene
+        return None if box is None else (box[0].copy(), box[1].copy())
 
     def flush(self, timeout: float = 30.0) -> None:
         """Push everything logged so far to the file (no footer)."""
@@ -490,7 +480,7 @@ class Recording:
             color=color,
         )
         self._log(f"rig/{name}", self._transform(T), pinhole, static=frame is None, frame=frame)
-        self._grow_scene(T[:3, 3])
+        self._seen.add_points(T[:3, 3])
         if image is not None:
             self.log_image(name, image, frame=frame)
 
@@ -542,7 +532,7 @@ class Recording:
         self._log(name, self._transform(T), rr.TransformAxes3D(axis_length), frame=frame)
         self._log(f"{name}/points", rr.Points3D(P, colors=[230, 230, 230], radii=-2.0),
                   frame=frame)
-        self._grow_scene(P @ T[:3, :3].T + T[:3, 3])
+        self._seen.add_points(P @ T[:3, :3].T + T[:3, 3])
         quad = board_quad(P)
         if quad is not None:
             corners, texture = quad
@@ -565,7 +555,7 @@ class Recording:
         self._log(path, rr.Points3D(P, colors=colors, radii=radii, labels=labels,
                                     show_labels=show_labels),
                   static=frame is None and t is None, frame=frame, t=t)
-        self._grow_scene(P)
+        self._seen.add_points(P)
 
     def log_ellipsoids(self, path: str, centers, covariances, n_sigma: float = 3.0,
                        colors=None, frame=None, t=None) -> None:
@@ -727,16 +717,7 @@ class Recording:
         if v.ndim != 1:
             raise ValueError(f"value must be a scalar or 1-D, got shape {v.shape}")
         self._log(path, rr.Scalars(v), frame=frame, t=t)
-        for name, at in ((FRAME_TIMELINE, frame), (SIM_TIMELINE, t)):
-            if at is not None:
-                lo, hi = self._times.get(name, (np.inf, -np.inf))
-                self._times[name] = (min(lo, float(at)), max(hi, float(at)))
-        finite = v[np.isfinite(v)]
-        if len(finite):
-            key = "/" + path.strip("/")
-            n, lo, hi = self._extents.get(key, (0, np.inf, -np.inf))
-            self._extents[key] = (max(n, len(v)), min(lo, float(finite.min())),
-                                  max(hi, float(finite.max())))
+        self._seen.add_scalars(path, v, {FRAME_TIMELINE: frame, SIM_TIMELINE: t})
 
     def log_text(self, path: str, text: str, level: str = "INFO", frame=None, t=None) -> None:
         """Text-log entry; level one of TRACE DEBUG INFO WARN ERROR CRITICAL."""
