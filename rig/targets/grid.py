@@ -51,6 +51,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from rig.targets.sampling import bilinear_samples
+from rig.targets.scratch import scratch
 
 __all__ = ["filled_grid", "find_chessboard_grid", "grow_grid", "saddle_candidates"]
 
@@ -119,18 +120,28 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
     bright : array, shape (n, 2)
         Unit direction of positive curvature: the diagonal through the two bright squares.
     """
-    g = cv2.GaussianBlur(img.astype(np.float32), (0, 0), HESSIAN_SIGMA)
-    # Sobel 3×3 second derivatives are all 4× the derivative: ratios are unaffected.
-    ixx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
-    iyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
-    ixy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    resp = ixy * ixy - ixx * iyy
     h, w = img.shape
+    # Full-frame work arrays reused from frame to frame (rig.targets.scratch): ``dil``
+    # first holds the image as float, then ``Ixx Iyy``, then the dilated response.
+    g, dil = scratch("grid.g", (h, w)), scratch("grid.dil", (h, w))
+    np.copyto(dil, img)
+    cv2.GaussianBlur(dil, (0, 0), HESSIAN_SIGMA, dst=g)
+    # Sobel 3×3 second derivatives are all 4× the derivative: ratios are unaffected.
+    ixx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, dst=scratch("grid.ixx", (h, w)))
+    iyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, dst=scratch("grid.iyy", (h, w)))
+    ixy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, dst=scratch("grid.ixy", (h, w)))
+    resp = np.multiply(ixy, ixy, out=scratch("grid.resp", (h, w)))
+    resp -= np.multiply(ixx, iyy, out=dil)  # −det H
     edge = int(np.ceil(RING_RADIUS)) + 2
-    peak = (resp >= cv2.dilate(resp, np.ones((5, 5), np.uint8))) & (resp > 0)
-    peak[:edge] = peak[-edge:] = False
-    peak[:, :edge] = peak[:, -edge:] = False
-    ys, xs = np.nonzero(peak)
+    cv2.dilate(resp, np.ones((5, 5), np.uint8), dst=dil)
+    # Local maxima (the response equals its dilation there) above 0, away from the border;
+    # cv2.findNonZero lists them row by row, as np.nonzero would.
+    peak = cv2.compare(resp, dil, cv2.CMP_GE, dst=scratch("grid.peak", (h, w), np.uint8))
+    pos = cv2.compare(resp, 0.0, cv2.CMP_GT, dst=scratch("grid.pos", (h, w), np.uint8))
+    cv2.bitwise_and(peak, pos, dst=peak)
+    inner = cv2.findNonZero(peak[edge:h - edge, edge:w - edge])
+    inner = np.zeros((0, 2), np.intp) if inner is None else inner.reshape(-1, 2).astype(np.intp)
+    xs, ys = inner[:, 0] + edge, inner[:, 1] + edge
     r = resp[ys, xs]
     empty = (np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2)))
     if len(r) == 0:
