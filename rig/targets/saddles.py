@@ -71,6 +71,7 @@ import cv2
 import numpy as np
 
 from rig.targets.sampling import bilinear_samples
+from rig.targets.scratch import scratch
 
 __all__ = [
     "HALF_DISC_SAMPLES",
@@ -153,25 +154,38 @@ def neighbour_spacing(grid: np.ndarray) -> np.ndarray:
     return d
 
 
-def _window_planes(img: np.ndarray, uv: np.ndarray, radius: np.ndarray):
+def _window_planes(img: np.ndarray, uv: np.ndarray, radius: np.ndarray, cover=None):
     """The image and its Sobel gradients over the box that holds every window.
 
     Returns ``(planes, (x0, y0))``: ``planes`` (h, w, 3) float32 of ``I, ∂I/∂x, ∂I/∂y``
     over the box around ``uv`` (N, 2) padded by the largest ``radius`` (N,) and 3 px
-    (clipped to the image), and the box's top-left pixel.
+    (clipped to the image), and the box's top-left pixel.  ``cover``, planes of this image
+    returned by an earlier call, serves as they are when its box holds this one: the box is
+    cut out of it (the same values but on the box's border row and column, where only a
+    corner that ran more than 2 px out of the box samples), else the planes are made
+    afresh in work arrays of this thread (:func:`rig.targets.scratch.scratch`: valid until
+    the next call without ``cover``; with a ``cover`` too small, in new arrays).
     """
     h, w = img.shape
     pad = int(np.ceil(radius.max(initial=1.0))) + 3
     x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
     x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
-    roi = img[y0:y1, x0:x1].astype(np.float32)
-    planes = cv2.merge([roi, cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
-                        cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    if cover is not None:
+        planes, (cx, cy) = cover
+        if cx <= x0 and cy <= y0 and x1 <= cx + planes.shape[1] and y1 <= cy + planes.shape[0]:
+            return planes[y0 - cy:y1 - cy, x0 - cx:x1 - cx], (x0, y0)
+    shape = (y1 - y0, x1 - x0)
+    work = scratch if cover is None else lambda _, sh: np.empty(sh, np.float32)
+    roi = work("saddles.roi", shape)
+    np.copyto(roi, img[y0:y1, x0:x1])
+    gx = cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125, dst=work("saddles.gx", shape))
+    gy = cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125, dst=work("saddles.gy", shape))
+    planes = cv2.merge([roi, gx, gy], dst=work("saddles.planes", shape + (3,)))
     return planes, (x0, y0)
 
 
 def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
-                      iterations: int = 12):
+                      iterations: int = 12, cover=None):
     """Centres of point symmetry of the image near ``uv0``, by Gauss–Newton.
 
     An X-junction of two straight edges, blurred by any point-symmetric PSF, is point
@@ -189,6 +203,8 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     radius : array, shape (N,)
         Window radius per corner, pixels.
     iterations : int
+    cover : optional
+        Planes of this image from :func:`_window_planes` to cut the windows' box from.
 
     Returns
     -------
@@ -204,7 +220,7 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     uv = np.asarray(uv0, dtype=np.float64).copy()
     radius = np.asarray(radius, dtype=np.float64)
     # Work in the corners' bounding box: the gradients of the whole frame are not needed.
-    planes, (x0, y0) = _window_planes(img, uv, radius)
+    planes, (x0, y0) = _window_planes(img, uv, radius, cover)
     uv -= (x0, y0)
     p = (_HALF_DISC[None] * radius[:, None, None]).astype(np.float32)  # (N, K, 2)
     step_len = np.full(len(uv), np.inf)
@@ -341,7 +357,7 @@ INTERIOR_GAIN = _interior_gain()
 
 
 def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
-                   derivatives: np.ndarray) -> np.ndarray:
+                   derivatives: np.ndarray, cover=None) -> np.ndarray:
     """Offset of the point-symmetry centre from the corner where the grid's image is curved.
 
     Where the image of the grid bends (lens distortion; a fisheye far off-axis), the window
@@ -362,6 +378,8 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
         Their windows' radii (pixels).
     derivatives : array, shape (N, 5, 2)
         ``u_x, u_y, u_xx, u_xy, u_yy`` of the local map (:func:`local_grid_maps`).
+    cover : optional
+        Planes of this image from :func:`_window_planes` to cut the windows' box from.
 
     Returns
     -------
@@ -383,8 +401,9 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
     S = 0.5 * (der[:, 2, :, None, None] * outer(g0, g0)[:, None]
                + der[:, 3, :, None, None] * (outer(g0, g1) + outer(g1, g0))[:, None]
                + der[:, 4, :, None, None] * outer(g1, g1)[:, None])  # (M, 2, 2, 2)
-    planes, (x0, y0) = _window_planes(img, uv, radius)
-    grads = np.ascontiguousarray(planes[..., 1:])
+    planes, (x0, y0) = _window_planes(img, uv, radius, cover)
+    grads = scratch("saddles.grads", planes.shape[:2] + (2,))
+    np.copyto(grads, planes[..., 1:])
     p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
     c = (uv - (x0, y0))[:, None]
     J = bilinear_samples(grads, c + p) - bilinear_samples(grads, c - p)  # (M, K, 2)
@@ -429,7 +448,10 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     rows, cols = grid0.shape[:2]
     uv0 = grid0.reshape(-1, 2)
     spacing, want, radius = _symmetry_windows(img, grid0)
-    uv, last, asym, contrast = symmetric_corners(img, uv0, radius)
+    # The image planes once, over a box that also holds the second pass's and the curvature
+    # step's windows unless a corner moved far (those boxes are cut out of it).
+    cover = _window_planes(img, uv0, np.array([MAX_SYMMETRY_RADIUS + 8.0]))
+    uv, last, asym, contrast = symmetric_corners(img, uv0, radius, cover=cover)
     # The windows again, from the refined grid: a saddle's centre of symmetry depends a
     # little on its window (blur, curvature), so windows sized from the finder's rough grid
     # made the corners depend on where the finder put them (up to 0.03 px between a search
@@ -439,7 +461,7 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
         img, np.where(sane[:, None], uv, uv0).reshape(rows, cols, 2))
     again = np.nonzero(sane & (np.abs(radius2 - radius) > 1e-3))[0]
     if len(again):
-        redo = symmetric_corners(img, uv[again], radius2[again])
+        redo = symmetric_corners(img, uv[again], radius2[again], cover=cover)
         for full, part in zip((uv, last, asym, contrast), redo, strict=True):
             full[again] = part
     radius = radius2
@@ -481,5 +503,6 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     # grid bends at each, and so how far its centre of symmetry is off the corner.
     ok = (why == "").reshape(-1)
     flat = grid.reshape(-1, 2)
-    flat[ok] -= curvature_bias(img, flat[ok], radius[ok], derivatives.reshape(-1, 5, 2)[ok])
+    flat[ok] -= curvature_bias(img, flat[ok], radius[ok], derivatives.reshape(-1, 5, 2)[ok],
+                               cover)
     return flat.reshape(rows, cols, 2), why

@@ -23,4 +23,4 @@ def bilinear_samples(img: np.ndarray, pts: np.ndarray, dtype=np.float64) -> np.n
     out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
     chans = img.shape[2:]
-    return out.reshape((-1,) + chans)[:n].reshape(pts.shape[:-1] + chans).astype(dtype)
+    return out.reshape((-1,) + chans)[:n].reshape(pts.shape[:-1] + chans).astype(dtype, copy=False)
