@@ -244,6 +244,12 @@ def _nanmean(vals: list) -> np.ndarray:
         return np.where(n > 0, np.where(ok, v, 0).sum(axis=0) / np.maximum(n, 1), np.nan)
 
 
+#: The directions ``(di, dj)`` :func:`_predictions` looks back along (j first, then i),
+#: and the diagonals of its parallelograms.
+_LINES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])
+_DIAGONALS = np.array([(1, 1), (1, -1), (-1, 1), (-1, -1)])
+
+
 def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
     """Predicted positions and local grid steps of places (module doc, step 3).
 
@@ -263,23 +269,21 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
     All NaN where they cannot be made.
     """
     pi, pj = pi + _PAD, pj + _PAD
-    along, other, steps = [], [], ([], [])
+    # Every way of predicting at once, one row per way (the means add them in this order).
+    di, dj = _LINES[:, :1], _LINES[:, 1:]  # (4, 1): looking back along a row or column
+    z1, z2, z3 = (zp[pi - k * di, pj - k * dj] for k in (1, 2, 3))  # (4, m)
+    zo = zp[pi + di, pj + dj]  # the place between two found ones
+    sign = di + dj  # +1 looking back from ahead, −1 the other way
+    qi, qj = _DIAGONALS[:, :1], _DIAGONALS[:, 1:]
+    za, zb, zc = zp[pi - qi, pj], zp[pi, pj - qj], zp[pi - qi, pj - qj]  # parallelograms
     with np.errstate(invalid="ignore", divide="ignore"):
-        for axis, (di, dj) in ((0, (0, 1)), (0, (0, -1)), (1, (1, 0)), (1, (-1, 0))):
-            z1, z2, z3 = (zp[pi - k * di, pj - k * dj] for k in (1, 2, 3))
-            sign = di + dj  # +1 looking back from ahead, −1 the other way
-            d12 = z1 - z2
-            along.append(z1 + d12 * d12 / (z2 - z3))
-            other.append(2 * z1 - z2)
-            steps[axis].append(sign * d12)
-            zo = zp[pi + di, pj + dj]  # the place between two found ones
-            other.append(0.5 * (z1 + zo))
-            steps[axis].append(0.5 * sign * (zo - z1))
-        for di, dj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-            za, zb, zc = zp[pi - di, pj], zp[pi, pj - dj], zp[pi - di, pj - dj]
-            other.append(za + zb - zc)
-            steps[0].append(dj * (za - zc))
-            steps[1].append(di * (zb - zc))
+        d12 = z1 - z2
+        along = z1 + d12 * d12 / (z2 - z3)
+        other = np.concatenate([np.stack([2 * z1 - z2, 0.5 * (z1 + zo)], axis=1)
+                                .reshape(8, -1), za + zb - zc])
+        step = np.stack([sign * d12, 0.5 * sign * (zo - z1)], axis=1)  # (4, 2, m)
+        steps = (np.concatenate([step[:2].reshape(4, -1), qj * (za - zc)]),
+                 np.concatenate([step[2:].reshape(4, -1), qi * (zb - zc)]))
     pa, po = _nanmean(along), _nanmean(other)
     pred = np.where(np.isfinite(pa), pa, po)
     return pred, _nanmean(steps[0]), _nanmean(steps[1])
