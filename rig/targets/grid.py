@@ -235,19 +235,26 @@ def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
 _PAD = 3  # places of NaN around the work grid, so that predictions need no bounds checks
 
 
-def _nanmean(vals: list) -> np.ndarray:
-    """Mean over the finite ones of equal-shaped arrays (NaN where none is)."""
-    v = np.array(vals)
+def _nanmean(v: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Mean along ``axis`` of the finite ones of ``v`` (NaN where none is)."""
     ok = np.isfinite(v)
-    n = ok.sum(axis=0)
+    n = ok.sum(axis=axis)
+    v = np.where(ok, v, 0)
     with np.errstate(invalid="ignore"):
-        return np.where(n > 0, np.where(ok, v, 0).sum(axis=0) / np.maximum(n, 1), np.nan)
+        return np.where(n > 0, v.sum(axis=axis) / np.maximum(n, 1), np.nan)
 
 
 #: The directions ``(di, dj)`` :func:`_predictions` looks back along (j first, then i),
 #: and the diagonals of its parallelograms.
 _LINES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])
 _DIAGONALS = np.array([(1, 1), (1, -1), (-1, 1), (-1, -1)])
+#: The places (offsets) it reads, 4 rows each: ``z₁ z₂ z₃`` back along each line, the
+#: place ahead ``z_o``, and the parallelograms' ``z_a z_b z_c``.
+_NEIGHBOURS = np.concatenate([-1 * _LINES, -2 * _LINES, -3 * _LINES, _LINES,
+                              _DIAGONALS * (-1, 0), _DIAGONALS * (0, -1), -_DIAGONALS])
+#: Per line, +1 looking back from ahead, −1 the other way; per diagonal, its ``qi``, ``qj``.
+_SIGN = _LINES[:, :1] + _LINES[:, 1:]
+_QI, _QJ = _DIAGONALS[:, :1], _DIAGONALS[:, 1:]
 
 
 def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
@@ -268,25 +275,25 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
         The grid steps there along ``j`` and ``i`` (from the found neighbours).
     All NaN where they cannot be made.
     """
-    pi, pj = pi + _PAD, pj + _PAD
-    # Every way of predicting at once, one row per way (the means add them in this order).
-    di, dj = _LINES[:, :1], _LINES[:, 1:]  # (4, 1): looking back along a row or column
-    z1, z2, z3 = (zp[pi - k * di, pj - k * dj] for k in (1, 2, 3))  # (4, m)
-    zo = zp[pi + di, pj + dj]  # the place between two found ones
-    sign = di + dj  # +1 looking back from ahead, −1 the other way
-    qi, qj = _DIAGONALS[:, :1], _DIAGONALS[:, 1:]
-    za, zb, zc = zp[pi - qi, pj], zp[pi, pj - qj], zp[pi - qi, pj - qj]  # parallelograms
+    # Every neighbour any prediction uses, in one gather (rows of _NEIGHBOURS), then every
+    # way of predicting at once, one row per way (the means add them in this order).
+    width = zp.shape[1]
+    flat = (pi + _PAD) * width + (pj + _PAD)
+    nb = zp.ravel().take(flat + (_NEIGHBOURS[:, :1] * width + _NEIGHBOURS[:, 1:]))  # (28, m)
+    z1, z2, z3, zo, za, zb, zc = (nb[4 * k:4 * k + 4] for k in range(7))
+    # Positions (12 ways), steps along j and along i (8 ways each, then 4 rows of NaN).
+    ways = np.full((3, 12, len(pi)), np.nan, complex)
+    other, step_j, step_i = ways
     with np.errstate(invalid="ignore", divide="ignore"):
         d12 = z1 - z2
         along = z1 + d12 * d12 / (z2 - z3)
-        other = np.concatenate([np.stack([2 * z1 - z2, 0.5 * (z1 + zo)], axis=1)
-                                .reshape(8, -1), za + zb - zc])
-        step = np.stack([sign * d12, 0.5 * sign * (zo - z1)], axis=1)  # (4, 2, m)
-        steps = (np.concatenate([step[:2].reshape(4, -1), qj * (za - zc)]),
-                 np.concatenate([step[2:].reshape(4, -1), qi * (zb - zc)]))
-    pa, po = _nanmean(along), _nanmean(other)
-    pred = np.where(np.isfinite(pa), pa, po)
-    return pred, _nanmean(steps[0]), _nanmean(steps[1])
+        other[0:8:2], other[1:8:2], other[8:] = 2 * z1 - z2, 0.5 * (z1 + zo), za + zb - zc
+        back, between = _SIGN * d12, (0.5 * _SIGN) * (zo - z1)
+        step_j[0:4:2], step_j[1:4:2], step_j[4:8] = back[:2], between[:2], _QJ * (za - zc)
+        step_i[0:4:2], step_i[1:4:2], step_i[4:8] = back[2:], between[2:], _QI * (zb - zc)
+    pa = _nanmean(along)
+    po, e_j, e_i = _nanmean(ways, axis=1)
+    return np.where(np.isfinite(pa), pa, po), e_j, e_i
 
 
 def _frontier(found: np.ndarray):
