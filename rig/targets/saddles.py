@@ -407,11 +407,18 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
     p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
     c = (uv - (x0, y0))[:, None]
     J = bilinear_samples(grads, c + p) - bilinear_samples(grads, c - p)  # (M, K, 2)
-    hp = np.einsum("mki,mjil,mkl->mkj", p, S, p)  # (M, K, 2): h(p)
-    N = np.einsum("mki,mkj->mij", J, J)
-    b = np.einsum("mki,mkj,mkj->mi", J, J, hp)
+    # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²), then J · h(p); the 2 × 2 normal
+    # equations Σ J Jᵀ d = Σ J (J · h) solved in closed form.
+    form = np.stack([S[:, :, 0, 0], S[:, :, 0, 1] + S[:, :, 1, 0], S[:, :, 1, 1]], axis=-1)
+    pp = (p[..., 0] * p[..., 0], p[..., 0] * p[..., 1], p[..., 1] * p[..., 1])  # (M, K) each
+    j0, j1 = J[..., 0], J[..., 1]
+    jh = sum((j0 * form[:, 0, q, None] + j1 * form[:, 1, q, None]) * pp[q] for q in range(3))
+    n00, n01, n11 = (j0 * j0).sum(1) + 1e-9, (j0 * j1).sum(1), (j1 * j1).sum(1) + 1e-9
+    b0, b1 = (j0 * jh).sum(1), (j1 * jh).sum(1)
     valid = np.abs(det) > 1e-9
-    sol = np.linalg.solve(N + 1e-9 * np.eye(2), b[..., None])[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sol = np.stack([n11 * b0 - n01 * b1, n00 * b1 - n01 * b0], axis=-1) / (
+            n00 * n11 - n01 * n01)[:, None]
     d[ok] = np.where(valid[:, None] & np.all(np.isfinite(sol), axis=1)[:, None], sol, 0.0)
     return d
 
