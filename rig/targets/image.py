@@ -11,6 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from rig.targets.scratch import scratch
+
 __all__ = ["as_gray", "cross_z", "sharpness"]
 
 
@@ -51,7 +53,9 @@ def sharpness(image_gray: np.ndarray, corners: np.ndarray | None = None) -> floa
         x0, y0 = np.maximum(lo - pad, 0)
         x1, y1 = np.minimum(hi + pad + 1, (img.shape[1], img.shape[0]))
         img = img[y0:y1, x0:x1]
-    return float(cv2.Laplacian(img, cv2.CV_64F).var())
+    # Into a work array reused across frames (rig.targets.scratch: no fresh pages each frame).
+    lap = cv2.Laplacian(img, cv2.CV_64F, dst=scratch("image.laplacian", img.shape, np.float64))
+    return float(lap.var())
 
 
 def cross_z(a: np.ndarray, b: np.ndarray) -> float:

@@ -228,9 +228,8 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     for _ in range(iterations):
         pa = p[active]
         c = uv[active, None].astype(np.float32)
-        sa = bilinear_samples(planes, c + pa, np.float32)  # (n, K, 3): I, Ix, Iy
-        sb = bilinear_samples(planes, c - pa, np.float32)
-        d = sa - sb
+        sab = bilinear_samples(planes, np.stack([c + pa, c - pa]), np.float32)  # I, Ix, Iy
+        d = sab[0] - sab[1]  # (n, K, 3)
         r, jx, jy = d[..., 0], d[..., 1], d[..., 2]
         # 2 × 2 normal equations of the Gauss–Newton step, solved in closed form.
         axx, axy, ayy = (jx * jx).sum(1), (jx * jy).sum(1), (jy * jy).sum(1)
@@ -245,8 +244,7 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
         active = active[step_len[active] >= 1e-3]
         if len(active) == 0:
             break
-    ia = bilinear_samples(planes, uv[:, None] + p)[..., 0]
-    ib = bilinear_samples(planes, uv[:, None] - p)[..., 0]
+    ia, ib = bilinear_samples(planes, np.stack([uv[:, None] + p, uv[:, None] - p]))[..., 0]
     contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
     asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
     uv += (x0, y0)
@@ -406,7 +404,8 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
     np.copyto(grads, planes[..., 1:])
     p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
     c = (uv - (x0, y0))[:, None]
-    J = bilinear_samples(grads, c + p) - bilinear_samples(grads, c - p)  # (M, K, 2)
+    jab = bilinear_samples(grads, np.stack([c + p, c - p]))
+    J = jab[0] - jab[1]  # (M, K, 2)
     # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²), then J · h(p); the 2 × 2 normal
     # equations Σ J Jᵀ d = Σ J (J · h) solved in closed form.
     form = np.stack([S[:, :, 0, 0], S[:, :, 0, 1] + S[:, :, 1, 0], S[:, :, 1, 1]], axis=-1)
