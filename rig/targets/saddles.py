@@ -314,9 +314,10 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
                          for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
         pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
         pad[reach:-reach, reach:-reach] = np.where(valid[..., None], grid, np.nan)
-        nb = np.stack([pad[reach + int(dr):reach + int(dr) + rows,
-                           reach + int(dc):reach + int(dc) + cols] for dr, dc in offs],
-                      axis=2)  # (rows, cols, K, 2)
+        side = 2 * reach + 1  # every corner's neighbourhood as a view, then its K places
+        win = np.lib.stride_tricks.sliding_window_view(pad, (side, side), axis=(0, 1))
+        places = ((offs[:, 0] + reach) * side + offs[:, 1] + reach).astype(int)
+        nb = win.reshape(rows, cols, 2, side * side)[..., places].transpose(0, 1, 3, 2)
         ok = np.all(np.isfinite(nb), axis=-1)
         todo = np.isnan(out) & (ok.sum(axis=-1) >= need)
         if not todo.any():
@@ -330,8 +331,9 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
         # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined
         # by three rows, and need not be.
         ridge = np.diag([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
-        N = np.einsum("mk,ki,kj->mij", w, A, A) + ridge
-        rhs = np.einsum("mk,ki,mkd->mid", w, A, rel)
+        P = A.shape[1]  # weighted normal equations of all corners as two matrix products
+        N = (w @ (A[:, :, None] * A[:, None, :]).reshape(len(A), P * P)).reshape(-1, P, P) + ridge
+        rhs = np.matmul(A.T, w[..., None] * rel)  # (M, P, 2)
         ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
         N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
