@@ -240,8 +240,7 @@ def _nanmean(v: np.ndarray, axis: int = 0) -> np.ndarray:
     ok = np.isfinite(v)
     n = ok.sum(axis=axis)
     v = np.where(ok, v, 0)
-    with np.errstate(invalid="ignore"):
-        return np.where(n > 0, v.sum(axis=axis) / np.maximum(n, 1), np.nan)
+    return np.where(n > 0, v.sum(axis=axis) / np.maximum(n, 1), np.nan)
 
 
 #: The directions ``(di, dj)`` :func:`_predictions` looks back along (j first, then i),
@@ -282,7 +281,8 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
     nb = zp.ravel().take(flat + (_NEIGHBOURS[:, :1] * width + _NEIGHBOURS[:, 1:]))  # (28, m)
     z1, z2, z3, zo, za, zb, zc = (nb[4 * k:4 * k + 4] for k in range(7))
     # Positions (12 ways), steps along j and along i (8 ways each, then 4 rows of NaN).
-    ways = np.full((3, 12, len(pi)), np.nan, complex)
+    ways = np.empty((3, 12, len(pi)), complex)
+    ways[1:, 8:] = np.nan
     other, step_j, step_i = ways
     with np.errstate(invalid="ignore", divide="ignore"):
         d12 = z1 - z2
@@ -296,9 +296,12 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
     return np.where(np.isfinite(pa), pa, po), e_j, e_i
 
 
+_KERNEL_3X3 = np.ones((3, 3), np.uint8)
+
+
 def _frontier(found: np.ndarray):
     """Empty places next to (8-neighbourhood) a found one: ``(pi, pj)`` index arrays."""
-    near = cv2.dilate(found.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    near = cv2.dilate(found.astype(np.uint8), _KERNEL_3X3).astype(bool)
     return np.nonzero(near & ~found)
 
 
@@ -317,6 +320,9 @@ def _polarity(bright: np.ndarray, e_j: np.ndarray, e_i: np.ndarray) -> np.ndarra
     return (cp > cm).astype(np.int64)
 
 
+_COS_ARM = np.cos(np.deg2rad(ARM_ANGLE))
+
+
 def _along_edges(dirs: np.ndarray, step: np.ndarray) -> np.ndarray:
     """Whether a grid step (complex) is within ``ARM_ANGLE`` of one of the edge directions.
 
@@ -325,7 +331,7 @@ def _along_edges(dirs: np.ndarray, step: np.ndarray) -> np.ndarray:
     """
     u = step / np.maximum(np.abs(step), 1e-12)
     cos = np.abs(dirs[..., 0] * u[..., None].real + dirs[..., 1] * u[..., None].imag)
-    return cos.max(axis=-1) >= np.cos(np.deg2rad(ARM_ANGLE))
+    return np.maximum(cos[..., 0], cos[..., 1]) >= _COS_ARM
 
 
 def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTree,
@@ -372,6 +378,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
     _, ej0, ei0 = _predictions(zp, np.array([c]), np.array([c]))
     pol0 = int(_polarity(bright[seed_places[(0, 0)]], ej0, ei0)[0])
     n_near = min(4, len(pts))
+    zpts = pts[:, 0] + 1j * pts[:, 1]
     for _ in range(4 * size):
         pi, pj = _frontier(ids >= 0)
         if len(pi) == 0:
@@ -384,7 +391,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         _, k = tree.query(np.stack([p.real, p.imag], axis=-1), k=n_near)
         k = k.reshape(len(p), -1)
         # Offsets in grid steps: solve δ = x e_j + y e_i (2 × 2, per candidate).
-        dz = pts[k, 0] + 1j * pts[k, 1] - p[:, None]
+        dz = zpts[k] - p[:, None]
         det = (bj.real * bi.imag - bj.imag * bi.real)[:, None]
         with np.errstate(invalid="ignore", divide="ignore"):
             x = (dz.real * bi.imag[:, None] - dz.imag * bi.real[:, None]) / det
@@ -392,8 +399,9 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         off = np.fmax(np.abs(x), np.abs(y))
         want = (pol0 + (pi - c) + (pj - c)) % 2
         pol = _polarity(bright[k], bj[:, None], bi[:, None])
+        along = _along_edges(dirs[k], np.stack([bj, bi])[..., None])  # (2, m, n_near)
         ok = ((pol == want[:, None]) & ~used[k] & (off <= GROW_TOLERANCE)
-              & _along_edges(dirs[k], bj[:, None]) & _along_edges(dirs[k], bi[:, None]))
+              & along[0] & along[1])
         off = np.where(ok, off, np.inf)
         best = np.argmin(off, axis=1)
         rel = off[np.arange(len(p)), best]
@@ -406,7 +414,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         _, first = np.unique(k[order], return_index=True)
         sel = order[first]
         ids[pi[sel], pj[sel]] = k[sel]
-        z[pi[sel], pj[sel]] = pts[k[sel], 0] + 1j * pts[k[sel], 1]
+        z[pi[sel], pj[sel]] = zpts[k[sel]]
         used[k[sel]] = True
         rows_used = np.nonzero((ids >= 0).any(axis=1))[0]
         cols_used = np.nonzero((ids >= 0).any(axis=0))[0]
