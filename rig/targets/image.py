@@ -53,9 +53,12 @@ def sharpness(image_gray: np.ndarray, corners: np.ndarray | None = None) -> floa
         x0, y0 = np.maximum(lo - pad, 0)
         x1, y1 = np.minimum(hi + pad + 1, (img.shape[1], img.shape[0]))
         img = img[y0:y1, x0:x1]
-    # Into a work array reused across frames (rig.targets.scratch: no fresh pages each frame).
+    # In a work array reused across frames (rig.targets.scratch: no fresh pages each frame),
+    # the variance by np.var's own steps, in place.
     lap = cv2.Laplacian(img, cv2.CV_64F, dst=scratch("image.laplacian", img.shape, np.float64))
-    return float(lap.var())
+    lap -= lap.sum() / lap.size
+    lap *= lap
+    return float(lap.sum() / lap.size)
 
 
 def cross_z(a: np.ndarray, b: np.ndarray) -> float:
