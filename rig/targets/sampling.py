@@ -14,13 +14,17 @@ def bilinear_samples(img: np.ndarray, pts: np.ndarray, dtype=np.float64) -> np.n
 
     Border replicated; the result has shape ``pts.shape[:-1]`` (+ ``(C,)``), in ``dtype``.
     """
-    flat = pts.reshape(-1, 2).astype(np.float32)
+    flat = pts.reshape(-1, 2)
     n = flat.shape[0]
-    width = 4096  # cv2.remap takes maps of fewer than 32767 columns: fold into rows
-    padded = np.zeros((-(-n // width) * width, 2), np.float32)
-    padded[:n] = flat
-    padded = padded.reshape(-1, width, 2)
-    out = cv2.remap(img, padded[..., 0], padded[..., 1], cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
     chans = img.shape[2:]
+    if n == 0:
+        return np.zeros(pts.shape[:-1] + chans, dtype)
+    # cv2.remap takes maps of fewer than 32767 columns: fold into rows of ``width``; one
+    # interleaved (x, y) float map, as cv2 would make of two.
+    width = max(1, min(n, 4096))
+    xy = np.empty((-(-n // width) * width, 2), np.float32)
+    xy[:n] = flat
+    xy[n:] = 0.0
+    out = cv2.remap(img, xy.reshape(-1, width, 2), None, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
     return out.reshape((-1,) + chans)[:n].reshape(pts.shape[:-1] + chans).astype(dtype, copy=False)
