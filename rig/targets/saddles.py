@@ -337,10 +337,13 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
         ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
         N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
-        coef = np.linalg.solve(N, rhs)
+        # One solve for the coefficients (u and v) and N⁻¹ e₀, the prediction's weights.
+        e0 = np.broadcast_to(np.eye(P)[:, :1], (len(N), P, 1))
+        sol = np.linalg.solve(N, np.concatenate([rhs, e0], axis=-1))
+        coef = sol[..., :2]
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
         # The prediction's weights on the neighbours: c = W A N⁻¹ e₀ (N symmetric).
-        c = w * (np.linalg.solve(N, np.eye(A.shape[1])[:, :1])[..., 0] @ A.T)
+        c = w * (sol[..., 2] @ A.T)
         g = np.where(good, np.sqrt(1.0 + np.sum(c * c, axis=1)), np.nan)
         # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
         scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
