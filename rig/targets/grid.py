@@ -424,6 +424,17 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
     return ids, z
 
 
+def _armed(arms: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Candidates (n,) bool with all four arms, each pair of opposite ones within a factor 2
+    of each other in length: :func:`_seed`'s first checks, for every candidate at once."""
+    ok = np.all(arms >= 0, axis=1)
+    d = np.linalg.norm(pts[np.where(ok[:, None], arms, 0)] - pts[:, None], axis=-1)  # (n, 4)
+    for e in (0, 2):
+        lo, hi = np.minimum(d[:, e], d[:, e + 1]), np.maximum(d[:, e], d[:, e + 1])
+        ok &= ~(hi > 2 * lo)
+    return ok
+
+
 def _seed(i: int, arms: np.ndarray, pts: np.ndarray, tree: cKDTree):
     """Seed places ``{(i, j): index}`` around candidate ``i``, or None (module doc, step 2)."""
     a = arms[i]
@@ -478,12 +489,13 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
     size = 2 * big + 1
     tried = np.zeros(len(pts), bool)
     reason = "no seed of 3 × 3 corners"
+    armed = _armed(arms, pts)
     grids = []  # (complete, extent, grid)
     n_seeds = 0
     for i in np.argsort(-resp):
         if n_seeds >= MAX_SEEDS:
             break
-        if tried[i]:
+        if tried[i] or not armed[i]:
             continue
         seed = _seed(int(i), arms, pts, tree)
         if seed is None:
