@@ -75,8 +75,9 @@ class DetectorSettings:
     chessboard_method : {"auto", "grid", "classic", "sb"}
         The grid finder: ``"auto"`` and ``"grid"``: ours,
         :func:`rig.targets.grid.find_chessboard_grid` (finds steep, small and distorted
-        boards, faster than classic; no OpenCV fallback: none paid,
-        :mod:`rig.targets.chessboard`);
+        boards; its time per frame with the checks against classic's with
+        ``cornerSubPix``: ``tests/bench/bench_detect_wide.py``; no OpenCV fallback: none
+        paid, :mod:`rig.targets.chessboard`);
         ``"classic"``: ``cv2.findChessboardCorners``; ``"sb"``:
         ``cv2.findChessboardCornersSB`` with ACCURACY.  The corners are refined and
         checked the same way in every case (:mod:`rig.targets.saddles`).

@@ -35,8 +35,19 @@ is found (and 3 + 1 + 3 real ones it misses).  Rendered sets: median 0.013–0.0
 0.23 px, none beyond 0.5 px (OpenCV's: 0.048–0.053 px, max 0.45 px).  Leave-one-view-out on
 the corners both versions keep: udacity mean 0.822 against 0.821 px, fisheye-left 0.161
 against 0.161, fisheye-right 0.166 against 0.166 (OpenCV's corners: 0.912, 0.178, 0.211 on
-their own).  Time ours / OpenCV: 1.25× udacity, 0.9–1.9× fisheye, 6.9× synth-640 (OpenCV
-is fastest on easy 640×480 views), 0.45–1.1× rendered fisheyes (where it searches long).
+their own).
+
+Time, measured 2026-12-22 before and after the detector's speed-up (DETECTOR_VERSION 7 both:
+the corners of the two agree to 1e-11 px, the same kept and dropped, the same held-out RMS),
+both in one session on 2 cores shared with other work (load 14–18), ours / OpenCV by this
+bench's interleaved median: udacity 1.17 → 0.67×, fisheye-left 1.93 → 1.50×, fisheye-right
+2.04 → 1.55×, synth-640 6.8 → 5.1× (OpenCV takes 3–8 ms on these easy 640×480 views),
+synth-fisheye-160, -180, -190 0.64 → 0.41×, 0.88 → 0.58×, 0.98 → 0.86× (where OpenCV searches
+long).  In CPU time with one OpenCV thread (load 11): 1.17 → 0.66, 1.92 → 1.54, 1.98 → 1.61,
+7.0 → 5.4, 0.53 → 0.41, 0.80 → 0.57, 1.03 → 0.78.  Where ours spends a udacity frame now (CPU,
+≈ 24 ms): the X-corner filters over the whole frame 9 ms (blur, three second derivatives,
+the response's peaks), the grid's growth 4.5, the point-symmetry refinement 3, the local
+maps of the neighbour check 2, the curvature step 3.
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
         [--frames 24] [--loo] [--data ../shared/data] [--save ours.npz]
