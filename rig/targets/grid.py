@@ -51,6 +51,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from rig.targets.sampling import bilinear_samples
+from rig.targets.scratch import scratch
 
 __all__ = ["filled_grid", "find_chessboard_grid", "grow_grid", "saddle_candidates"]
 
@@ -119,18 +120,28 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
     bright : array, shape (n, 2)
         Unit direction of positive curvature: the diagonal through the two bright squares.
     """
-    g = cv2.GaussianBlur(img.astype(np.float32), (0, 0), HESSIAN_SIGMA)
-    # Sobel 3×3 second derivatives are all 4× the derivative: ratios are unaffected.
-    ixx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
-    iyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
-    ixy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    resp = ixy * ixy - ixx * iyy
     h, w = img.shape
+    # Full-frame work arrays reused from frame to frame (rig.targets.scratch): ``dil``
+    # first holds the image as float, then ``Ixx Iyy``, then the dilated response.
+    g, dil = scratch("grid.g", (h, w)), scratch("grid.dil", (h, w))
+    np.copyto(dil, img)
+    cv2.GaussianBlur(dil, (0, 0), HESSIAN_SIGMA, dst=g)
+    # Sobel 3×3 second derivatives are all 4× the derivative: ratios are unaffected.
+    ixx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, dst=scratch("grid.ixx", (h, w)))
+    iyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, dst=scratch("grid.iyy", (h, w)))
+    ixy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, dst=scratch("grid.ixy", (h, w)))
+    resp = np.multiply(ixy, ixy, out=scratch("grid.resp", (h, w)))
+    resp -= np.multiply(ixx, iyy, out=dil)  # −det H
     edge = int(np.ceil(RING_RADIUS)) + 2
-    peak = (resp >= cv2.dilate(resp, np.ones((5, 5), np.uint8))) & (resp > 0)
-    peak[:edge] = peak[-edge:] = False
-    peak[:, :edge] = peak[:, -edge:] = False
-    ys, xs = np.nonzero(peak)
+    cv2.dilate(resp, np.ones((5, 5), np.uint8), dst=dil)
+    # Local maxima (the response equals its dilation there) above 0, away from the border;
+    # cv2.findNonZero lists them row by row, as np.nonzero would.
+    peak = cv2.compare(resp, dil, cv2.CMP_GE, dst=scratch("grid.peak", (h, w), np.uint8))
+    pos = cv2.compare(resp, 0.0, cv2.CMP_GT, dst=scratch("grid.pos", (h, w), np.uint8))
+    cv2.bitwise_and(peak, pos, dst=peak)
+    inner = cv2.findNonZero(peak[edge:h - edge, edge:w - edge])
+    inner = np.zeros((0, 2), np.intp) if inner is None else inner.reshape(-1, 2).astype(np.intp)
+    xs, ys = inner[:, 0] + edge, inner[:, 1] + edge
     r = resp[ys, xs]
     empty = (np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2)))
     if len(r) == 0:
@@ -224,13 +235,25 @@ def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
 _PAD = 3  # places of NaN around the work grid, so that predictions need no bounds checks
 
 
-def _nanmean(vals: list) -> np.ndarray:
-    """Mean over the finite ones of equal-shaped arrays (NaN where none is)."""
-    v = np.array(vals)
+def _nanmean(v: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Mean along ``axis`` of the finite ones of ``v`` (NaN where none is)."""
     ok = np.isfinite(v)
-    n = ok.sum(axis=0)
-    with np.errstate(invalid="ignore"):
-        return np.where(n > 0, np.where(ok, v, 0).sum(axis=0) / np.maximum(n, 1), np.nan)
+    n = ok.sum(axis=axis)
+    v = np.where(ok, v, 0)
+    return np.where(n > 0, v.sum(axis=axis) / np.maximum(n, 1), np.nan)
+
+
+#: The directions ``(di, dj)`` :func:`_predictions` looks back along (j first, then i),
+#: and the diagonals of its parallelograms.
+_LINES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])
+_DIAGONALS = np.array([(1, 1), (1, -1), (-1, 1), (-1, -1)])
+#: The places (offsets) it reads, 4 rows each: ``z₁ z₂ z₃`` back along each line, the
+#: place ahead ``z_o``, and the parallelograms' ``z_a z_b z_c``.
+_NEIGHBOURS = np.concatenate([-1 * _LINES, -2 * _LINES, -3 * _LINES, _LINES,
+                              _DIAGONALS * (-1, 0), _DIAGONALS * (0, -1), -_DIAGONALS])
+#: Per line, +1 looking back from ahead, −1 the other way; per diagonal, its ``qi``, ``qj``.
+_SIGN = _LINES[:, :1] + _LINES[:, 1:]
+_QI, _QJ = _DIAGONALS[:, :1], _DIAGONALS[:, 1:]
 
 
 def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
@@ -251,32 +274,34 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
         The grid steps there along ``j`` and ``i`` (from the found neighbours).
     All NaN where they cannot be made.
     """
-    pi, pj = pi + _PAD, pj + _PAD
-    along, other, steps = [], [], ([], [])
+    # Every neighbour any prediction uses, in one gather (rows of _NEIGHBOURS), then every
+    # way of predicting at once, one row per way (the means add them in this order).
+    width = zp.shape[1]
+    flat = (pi + _PAD) * width + (pj + _PAD)
+    nb = zp.ravel().take(flat + (_NEIGHBOURS[:, :1] * width + _NEIGHBOURS[:, 1:]))  # (28, m)
+    z1, z2, z3, zo, za, zb, zc = (nb[4 * k:4 * k + 4] for k in range(7))
+    # Positions (12 ways), steps along j and along i (8 ways each, then 4 rows of NaN).
+    ways = np.empty((3, 12, len(pi)), complex)
+    ways[1:, 8:] = np.nan
+    other, step_j, step_i = ways
     with np.errstate(invalid="ignore", divide="ignore"):
-        for axis, (di, dj) in ((0, (0, 1)), (0, (0, -1)), (1, (1, 0)), (1, (-1, 0))):
-            z1, z2, z3 = (zp[pi - k * di, pj - k * dj] for k in (1, 2, 3))
-            sign = di + dj  # +1 looking back from ahead, −1 the other way
-            d12 = z1 - z2
-            along.append(z1 + d12 * d12 / (z2 - z3))
-            other.append(2 * z1 - z2)
-            steps[axis].append(sign * d12)
-            zo = zp[pi + di, pj + dj]  # the place between two found ones
-            other.append(0.5 * (z1 + zo))
-            steps[axis].append(0.5 * sign * (zo - z1))
-        for di, dj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-            za, zb, zc = zp[pi - di, pj], zp[pi, pj - dj], zp[pi - di, pj - dj]
-            other.append(za + zb - zc)
-            steps[0].append(dj * (za - zc))
-            steps[1].append(di * (zb - zc))
-    pa, po = _nanmean(along), _nanmean(other)
-    pred = np.where(np.isfinite(pa), pa, po)
-    return pred, _nanmean(steps[0]), _nanmean(steps[1])
+        d12 = z1 - z2
+        along = z1 + d12 * d12 / (z2 - z3)
+        other[0:8:2], other[1:8:2], other[8:] = 2 * z1 - z2, 0.5 * (z1 + zo), za + zb - zc
+        back, between = _SIGN * d12, (0.5 * _SIGN) * (zo - z1)
+        step_j[0:4:2], step_j[1:4:2], step_j[4:8] = back[:2], between[:2], _QJ * (za - zc)
+        step_i[0:4:2], step_i[1:4:2], step_i[4:8] = back[2:], between[2:], _QI * (zb - zc)
+    pa = _nanmean(along)
+    po, e_j, e_i = _nanmean(ways, axis=1)
+    return np.where(np.isfinite(pa), pa, po), e_j, e_i
+
+
+_KERNEL_3X3 = np.ones((3, 3), np.uint8)
 
 
 def _frontier(found: np.ndarray):
     """Empty places next to (8-neighbourhood) a found one: ``(pi, pj)`` index arrays."""
-    near = cv2.dilate(found.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    near = cv2.dilate(found.astype(np.uint8), _KERNEL_3X3).astype(bool)
     return np.nonzero(near & ~found)
 
 
@@ -295,6 +320,9 @@ def _polarity(bright: np.ndarray, e_j: np.ndarray, e_i: np.ndarray) -> np.ndarra
     return (cp > cm).astype(np.int64)
 
 
+_COS_ARM = np.cos(np.deg2rad(ARM_ANGLE))
+
+
 def _along_edges(dirs: np.ndarray, step: np.ndarray) -> np.ndarray:
     """Whether a grid step (complex) is within ``ARM_ANGLE`` of one of the edge directions.
 
@@ -303,7 +331,7 @@ def _along_edges(dirs: np.ndarray, step: np.ndarray) -> np.ndarray:
     """
     u = step / np.maximum(np.abs(step), 1e-12)
     cos = np.abs(dirs[..., 0] * u[..., None].real + dirs[..., 1] * u[..., None].imag)
-    return cos.max(axis=-1) >= np.cos(np.deg2rad(ARM_ANGLE))
+    return np.maximum(cos[..., 0], cos[..., 1]) >= _COS_ARM
 
 
 def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTree,
@@ -350,6 +378,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
     _, ej0, ei0 = _predictions(zp, np.array([c]), np.array([c]))
     pol0 = int(_polarity(bright[seed_places[(0, 0)]], ej0, ei0)[0])
     n_near = min(4, len(pts))
+    zpts = pts[:, 0] + 1j * pts[:, 1]
     for _ in range(4 * size):
         pi, pj = _frontier(ids >= 0)
         if len(pi) == 0:
@@ -362,7 +391,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         _, k = tree.query(np.stack([p.real, p.imag], axis=-1), k=n_near)
         k = k.reshape(len(p), -1)
         # Offsets in grid steps: solve δ = x e_j + y e_i (2 × 2, per candidate).
-        dz = pts[k, 0] + 1j * pts[k, 1] - p[:, None]
+        dz = zpts[k] - p[:, None]
         det = (bj.real * bi.imag - bj.imag * bi.real)[:, None]
         with np.errstate(invalid="ignore", divide="ignore"):
             x = (dz.real * bi.imag[:, None] - dz.imag * bi.real[:, None]) / det
@@ -370,8 +399,9 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         off = np.fmax(np.abs(x), np.abs(y))
         want = (pol0 + (pi - c) + (pj - c)) % 2
         pol = _polarity(bright[k], bj[:, None], bi[:, None])
+        along = _along_edges(dirs[k], np.stack([bj, bi])[..., None])  # (2, m, n_near)
         ok = ((pol == want[:, None]) & ~used[k] & (off <= GROW_TOLERANCE)
-              & _along_edges(dirs[k], bj[:, None]) & _along_edges(dirs[k], bi[:, None]))
+              & along[0] & along[1])
         off = np.where(ok, off, np.inf)
         best = np.argmin(off, axis=1)
         rel = off[np.arange(len(p)), best]
@@ -384,7 +414,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         _, first = np.unique(k[order], return_index=True)
         sel = order[first]
         ids[pi[sel], pj[sel]] = k[sel]
-        z[pi[sel], pj[sel]] = pts[k[sel], 0] + 1j * pts[k[sel], 1]
+        z[pi[sel], pj[sel]] = zpts[k[sel]]
         used[k[sel]] = True
         rows_used = np.nonzero((ids >= 0).any(axis=1))[0]
         cols_used = np.nonzero((ids >= 0).any(axis=0))[0]
@@ -392,6 +422,17 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         if span[1] > max_extent[0] or span[0] > max_extent[1]:
             break
     return ids, z
+
+
+def _armed(arms: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Candidates (n,) bool with all four arms, each pair of opposite ones within a factor 2
+    of each other in length: :func:`_seed`'s first checks, for every candidate at once."""
+    ok = np.all(arms >= 0, axis=1)
+    d = np.linalg.norm(pts[np.where(ok[:, None], arms, 0)] - pts[:, None], axis=-1)  # (n, 4)
+    for e in (0, 2):
+        lo, hi = np.minimum(d[:, e], d[:, e + 1]), np.maximum(d[:, e], d[:, e + 1])
+        ok &= ~(hi > 2 * lo)
+    return ok
 
 
 def _seed(i: int, arms: np.ndarray, pts: np.ndarray, tree: cKDTree):
@@ -448,12 +489,13 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
     size = 2 * big + 1
     tried = np.zeros(len(pts), bool)
     reason = "no seed of 3 × 3 corners"
+    armed = _armed(arms, pts)
     grids = []  # (complete, extent, grid)
     n_seeds = 0
     for i in np.argsort(-resp):
         if n_seeds >= MAX_SEEDS:
             break
-        if tried[i]:
+        if tried[i] or not armed[i]:
             continue
         seed = _seed(int(i), arms, pts, tree)
         if seed is None:

@@ -71,6 +71,7 @@ import cv2
 import numpy as np
 
 from rig.targets.sampling import bilinear_samples
+from rig.targets.scratch import scratch
 
 __all__ = [
     "HALF_DISC_SAMPLES",
@@ -153,25 +154,38 @@ def neighbour_spacing(grid: np.ndarray) -> np.ndarray:
     return d
 
 
-def _window_planes(img: np.ndarray, uv: np.ndarray, radius: np.ndarray):
+def _window_planes(img: np.ndarray, uv: np.ndarray, radius: np.ndarray, cover=None):
     """The image and its Sobel gradients over the box that holds every window.
 
     Returns ``(planes, (x0, y0))``: ``planes`` (h, w, 3) float32 of ``I, ∂I/∂x, ∂I/∂y``
     over the box around ``uv`` (N, 2) padded by the largest ``radius`` (N,) and 3 px
-    (clipped to the image), and the box's top-left pixel.
+    (clipped to the image), and the box's top-left pixel.  ``cover``, planes of this image
+    returned by an earlier call, serves as they are when its box holds this one: the box is
+    cut out of it (the same values but on the box's border row and column, where only a
+    corner that ran more than 2 px out of the box samples), else the planes are made
+    afresh in work arrays of this thread (:func:`rig.targets.scratch.scratch`: valid until
+    the next call without ``cover``; with a ``cover`` too small, in new arrays).
     """
     h, w = img.shape
     pad = int(np.ceil(radius.max(initial=1.0))) + 3
     x0, y0 = np.maximum(np.floor(uv.min(axis=0)).astype(int) - pad, 0)
     x1, y1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + pad + 1, (w, h))
-    roi = img[y0:y1, x0:x1].astype(np.float32)
-    planes = cv2.merge([roi, cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
-                        cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)])
+    if cover is not None:
+        planes, (cx, cy) = cover
+        if cx <= x0 and cy <= y0 and x1 <= cx + planes.shape[1] and y1 <= cy + planes.shape[0]:
+            return planes[y0 - cy:y1 - cy, x0 - cx:x1 - cx], (x0, y0)
+    shape = (y1 - y0, x1 - x0)
+    work = scratch if cover is None else lambda _, sh: np.empty(sh, np.float32)
+    roi = work("saddles.roi", shape)
+    np.copyto(roi, img[y0:y1, x0:x1])
+    gx = cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3, scale=0.125, dst=work("saddles.gx", shape))
+    gy = cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3, scale=0.125, dst=work("saddles.gy", shape))
+    planes = cv2.merge([roi, gx, gy], dst=work("saddles.planes", shape + (3,)))
     return planes, (x0, y0)
 
 
 def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
-                      iterations: int = 12):
+                      iterations: int = 12, cover=None):
     """Centres of point symmetry of the image near ``uv0``, by Gauss–Newton.
 
     An X-junction of two straight edges, blurred by any point-symmetric PSF, is point
@@ -189,6 +203,8 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     radius : array, shape (N,)
         Window radius per corner, pixels.
     iterations : int
+    cover : optional
+        Planes of this image from :func:`_window_planes` to cut the windows' box from.
 
     Returns
     -------
@@ -204,7 +220,7 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     uv = np.asarray(uv0, dtype=np.float64).copy()
     radius = np.asarray(radius, dtype=np.float64)
     # Work in the corners' bounding box: the gradients of the whole frame are not needed.
-    planes, (x0, y0) = _window_planes(img, uv, radius)
+    planes, (x0, y0) = _window_planes(img, uv, radius, cover)
     uv -= (x0, y0)
     p = (_HALF_DISC[None] * radius[:, None, None]).astype(np.float32)  # (N, K, 2)
     step_len = np.full(len(uv), np.inf)
@@ -212,9 +228,8 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     for _ in range(iterations):
         pa = p[active]
         c = uv[active, None].astype(np.float32)
-        sa = bilinear_samples(planes, c + pa, np.float32)  # (n, K, 3): I, Ix, Iy
-        sb = bilinear_samples(planes, c - pa, np.float32)
-        d = sa - sb
+        sab = bilinear_samples(planes, np.stack([c + pa, c - pa]), np.float32)  # I, Ix, Iy
+        d = sab[0] - sab[1]  # (n, K, 3)
         r, jx, jy = d[..., 0], d[..., 1], d[..., 2]
         # 2 × 2 normal equations of the Gauss–Newton step, solved in closed form.
         axx, axy, ayy = (jx * jx).sum(1), (jx * jy).sum(1), (jy * jy).sum(1)
@@ -229,8 +244,7 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
         active = active[step_len[active] >= 1e-3]
         if len(active) == 0:
             break
-    ia = bilinear_samples(planes, uv[:, None] + p)[..., 0]
-    ib = bilinear_samples(planes, uv[:, None] - p)[..., 0]
+    ia, ib = bilinear_samples(planes, np.stack([uv[:, None] + p, uv[:, None] - p]))[..., 0]
     contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
     asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
     uv += (x0, y0)
@@ -300,9 +314,10 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
                          for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
         pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
         pad[reach:-reach, reach:-reach] = np.where(valid[..., None], grid, np.nan)
-        nb = np.stack([pad[reach + int(dr):reach + int(dr) + rows,
-                           reach + int(dc):reach + int(dc) + cols] for dr, dc in offs],
-                      axis=2)  # (rows, cols, K, 2)
+        side = 2 * reach + 1  # every corner's neighbourhood as a view, then its K places
+        win = np.lib.stride_tricks.sliding_window_view(pad, (side, side), axis=(0, 1))
+        places = ((offs[:, 0] + reach) * side + offs[:, 1] + reach).astype(int)
+        nb = win.reshape(rows, cols, 2, side * side)[..., places].transpose(0, 1, 3, 2)
         ok = np.all(np.isfinite(nb), axis=-1)
         todo = np.isnan(out) & (ok.sum(axis=-1) >= need)
         if not todo.any():
@@ -316,15 +331,19 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
         # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined
         # by three rows, and need not be.
         ridge = np.diag([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
-        N = np.einsum("mk,ki,kj->mij", w, A, A) + ridge
-        rhs = np.einsum("mk,ki,mkd->mid", w, A, rel)
+        P = A.shape[1]  # weighted normal equations of all corners as two matrix products
+        N = (w @ (A[:, :, None] * A[:, None, :]).reshape(len(A), P * P)).reshape(-1, P, P) + ridge
+        rhs = np.matmul(A.T, w[..., None] * rel)  # (M, P, 2)
         ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
         good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
         N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
-        coef = np.linalg.solve(N, rhs)
+        # One solve for the coefficients (u and v) and N⁻¹ e₀, the prediction's weights.
+        e0 = np.broadcast_to(np.eye(P)[:, :1], (len(N), P, 1))
+        sol = np.linalg.solve(N, np.concatenate([rhs, e0], axis=-1))
+        coef = sol[..., :2]
         res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
         # The prediction's weights on the neighbours: c = W A N⁻¹ e₀ (N symmetric).
-        c = w * (np.linalg.solve(N, np.eye(A.shape[1])[:, :1])[..., 0] @ A.T)
+        c = w * (sol[..., 2] @ A.T)
         g = np.where(good, np.sqrt(1.0 + np.sum(c * c, axis=1)), np.nan)
         # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
         scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
@@ -341,7 +360,7 @@ INTERIOR_GAIN = _interior_gain()
 
 
 def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
-                   derivatives: np.ndarray) -> np.ndarray:
+                   derivatives: np.ndarray, cover=None) -> np.ndarray:
     """Offset of the point-symmetry centre from the corner where the grid's image is curved.
 
     Where the image of the grid bends (lens distortion; a fisheye far off-axis), the window
@@ -362,6 +381,8 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
         Their windows' radii (pixels).
     derivatives : array, shape (N, 5, 2)
         ``u_x, u_y, u_xx, u_xy, u_yy`` of the local map (:func:`local_grid_maps`).
+    cover : optional
+        Planes of this image from :func:`_window_planes` to cut the windows' box from.
 
     Returns
     -------
@@ -383,16 +404,25 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
     S = 0.5 * (der[:, 2, :, None, None] * outer(g0, g0)[:, None]
                + der[:, 3, :, None, None] * (outer(g0, g1) + outer(g1, g0))[:, None]
                + der[:, 4, :, None, None] * outer(g1, g1)[:, None])  # (M, 2, 2, 2)
-    planes, (x0, y0) = _window_planes(img, uv, radius)
-    grads = np.ascontiguousarray(planes[..., 1:])
+    planes, (x0, y0) = _window_planes(img, uv, radius, cover)
+    grads = scratch("saddles.grads", planes.shape[:2] + (2,))
+    np.copyto(grads, planes[..., 1:])
     p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
     c = (uv - (x0, y0))[:, None]
-    J = bilinear_samples(grads, c + p) - bilinear_samples(grads, c - p)  # (M, K, 2)
-    hp = np.einsum("mki,mjil,mkl->mkj", p, S, p)  # (M, K, 2): h(p)
-    N = np.einsum("mki,mkj->mij", J, J)
-    b = np.einsum("mki,mkj,mkj->mi", J, J, hp)
+    jab = bilinear_samples(grads, np.stack([c + p, c - p]))
+    J = jab[0] - jab[1]  # (M, K, 2)
+    # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²), then J · h(p); the 2 × 2 normal
+    # equations Σ J Jᵀ d = Σ J (J · h) solved in closed form.
+    form = np.stack([S[:, :, 0, 0], S[:, :, 0, 1] + S[:, :, 1, 0], S[:, :, 1, 1]], axis=-1)
+    pp = (p[..., 0] * p[..., 0], p[..., 0] * p[..., 1], p[..., 1] * p[..., 1])  # (M, K) each
+    j0, j1 = J[..., 0], J[..., 1]
+    jh = sum((j0 * form[:, 0, q, None] + j1 * form[:, 1, q, None]) * pp[q] for q in range(3))
+    n00, n01, n11 = (j0 * j0).sum(1) + 1e-9, (j0 * j1).sum(1), (j1 * j1).sum(1) + 1e-9
+    b0, b1 = (j0 * jh).sum(1), (j1 * jh).sum(1)
     valid = np.abs(det) > 1e-9
-    sol = np.linalg.solve(N + 1e-9 * np.eye(2), b[..., None])[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sol = np.stack([n11 * b0 - n01 * b1, n00 * b1 - n01 * b0], axis=-1) / (
+            n00 * n11 - n01 * n01)[:, None]
     d[ok] = np.where(valid[:, None] & np.all(np.isfinite(sol), axis=1)[:, None], sol, 0.0)
     return d
 
@@ -429,7 +459,10 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     rows, cols = grid0.shape[:2]
     uv0 = grid0.reshape(-1, 2)
     spacing, want, radius = _symmetry_windows(img, grid0)
-    uv, last, asym, contrast = symmetric_corners(img, uv0, radius)
+    # The image planes once, over a box that also holds the second pass's and the curvature
+    # step's windows unless a corner moved far (those boxes are cut out of it).
+    cover = _window_planes(img, uv0, np.array([MAX_SYMMETRY_RADIUS + 8.0]))
+    uv, last, asym, contrast = symmetric_corners(img, uv0, radius, cover=cover)
     # The windows again, from the refined grid: a saddle's centre of symmetry depends a
     # little on its window (blur, curvature), so windows sized from the finder's rough grid
     # made the corners depend on where the finder put them (up to 0.03 px between a search
@@ -439,7 +472,7 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
         img, np.where(sane[:, None], uv, uv0).reshape(rows, cols, 2))
     again = np.nonzero(sane & (np.abs(radius2 - radius) > 1e-3))[0]
     if len(again):
-        redo = symmetric_corners(img, uv[again], radius2[again])
+        redo = symmetric_corners(img, uv[again], radius2[again], cover=cover)
         for full, part in zip((uv, last, asym, contrast), redo, strict=True):
             full[again] = part
     radius = radius2
@@ -481,5 +514,6 @@ def verified_corners(img: np.ndarray, grid0: np.ndarray) -> tuple[np.ndarray, np
     # grid bends at each, and so how far its centre of symmetry is off the corner.
     ok = (why == "").reshape(-1)
     flat = grid.reshape(-1, 2)
-    flat[ok] -= curvature_bias(img, flat[ok], radius[ok], derivatives.reshape(-1, 5, 2)[ok])
+    flat[ok] -= curvature_bias(img, flat[ok], radius[ok], derivatives.reshape(-1, 5, 2)[ok],
+                               cover)
     return flat.reshape(rows, cols, 2), why
