@@ -32,7 +32,14 @@ import numpy as np
 
 from rig.errors import MissingFileError, SequenceError, VideoDecodeError
 from rig.io.bags import BagTopic, iter_topic_images
-from rig.io.video import open_capture, read_video_frame, video_length, video_truncation
+from rig.io.video import (
+    SEEK_AHEAD,
+    open_capture,
+    read_video_frame,
+    seek_frame,
+    video_length,
+    video_truncation,
+)
 
 __all__ = ["IMAGE_EXTENSIONS", "VIDEO_EXTENSIONS", "CameraFrames", "StereoSource",
            "frames_of", "iter_pairs", "iter_video_frames", "natural_key", "open_camera",
@@ -378,9 +385,13 @@ def iter_video_frames(cam: CameraFrames, n: int):
 
 
 def frames_of(frames: CameraFrames, wanted):
-    """Yield ``(frame, grey image)`` of the frames in ``wanted`` (decoding a video or a bag
-    once, in its own order; the other frames of a video are only ``grab()``-ed, those of a
-    bag not deserialized, image files not read)."""
+    """Yield ``(frame, grey image)`` of the frames in ``wanted`` in order (decoding a video or
+    a bag once, in its own order; a video's frames up to the next wanted one are only
+    ``grab()``-ed, or sought past when more than :data:`rig.io.video.SEEK_AHEAD` of them
+    (:func:`rig.io.video.seek_frame`: the report's preview of frame 1800 of a 2-minute
+    recording decodes about 20 frames instead of 1800; where the backend cannot seek, or
+    lands elsewhere, the video is decoded from its start); a bag's other messages are not
+    deserialized, other image files not read)."""
     if not wanted:
         return
     if frames.bag is not None:
@@ -392,18 +403,23 @@ def frames_of(frames: CameraFrames, wanted):
                 continue
             yield i, read_image(p)
         return
-    cap = cv2.VideoCapture(str(frames.video))
-    last = max(wanted)
+    cap, pos, seekable = open_capture(frames.video), 0, True  # pos: the next frame's index
     try:
-        for i in range(last + 1):
-            if i not in wanted:
-                ok, img = cap.grab(), None
-            else:
-                ok, img = cap.read()
-                ok = ok and img is not None
-            if not ok:
+        for i in sorted(wanted):
+            if seekable and i - pos > SEEK_AHEAD:
+                if seek_frame(cap, i):
+                    pos = i
+                else:  # a backend without frame-exact seeking: decode from the start
+                    cap.release()
+                    cap, pos, seekable = open_capture(frames.video), 0, False
+            while pos < i:
+                if not cap.grab():
+                    raise VideoDecodeError(f"{frames.video}: frame {pos} cannot be decoded")
+                pos += 1
+            ok, img = cap.read()
+            pos += 1
+            if not ok or img is None:
                 raise VideoDecodeError(f"{frames.video}: frame {i} cannot be decoded")
-            if img is not None:
-                yield i, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+            yield i, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
     finally:
         cap.release()

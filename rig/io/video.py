@@ -20,8 +20,9 @@ import numpy as np
 
 from rig.errors import MissingFileError, VideoDecodeError
 
-__all__ = ["Truncation", "avi_complete_frames", "open_capture", "read_video_frame",
-           "truncated_frames", "video_length", "video_stamps", "video_truncation"]
+__all__ = ["SEEK_AHEAD", "Truncation", "avi_complete_frames", "open_capture",
+           "read_video_frame", "seek_frame", "truncated_frames", "video_length",
+           "video_stamps", "video_truncation"]
 
 _LISTS = (b"RIFF", b"LIST")
 
@@ -126,6 +127,26 @@ def open_capture(video: Path) -> cv2.VideoCapture:
             f"cannot open the video {video} (not a video cv2.VideoCapture can read?)"
         )
     return cap
+
+
+#: Frames ahead beyond which an open capture is sought to the next wanted frame
+#: (:func:`seek_frame`) rather than decoded frame by frame up to it: OpenCV's FFmpeg seek
+#: lands on a key frame at least 16 frames before the target and decodes forward from it
+#: (a mp4v key frame every 12 frames: about 20 frames decoded per seek).
+SEEK_AHEAD = 64
+
+
+def seek_frame(cap, frame: int) -> bool:
+    """Put an open capture at ``frame`` (its next ``read()``) by ``CAP_PROP_POS_FRAMES``.
+
+    Returns
+    -------
+    bool
+        True when the backend says it is there; False when it cannot seek or lands
+        elsewhere (the capture's position is then unknown: open it again).
+    """
+    return bool(cap.set(cv2.CAP_PROP_POS_FRAMES, frame)) \
+        and int(round(cap.get(cv2.CAP_PROP_POS_FRAMES))) == frame
 
 
 def read_video_frame(cap, video: Path, i: int):
