@@ -298,9 +298,10 @@ def iter_pairs(src: StereoSource, wanted=None):
     on a pre-screened recording the decoding of every frame, sampled or not, is most of
     the pass.
     """
-    cl = open_capture(src.left.video) if src.left.kind == "video" else None
-    cr = open_capture(src.right.video) if src.right.kind == "video" and not src.side_by_side \
-        else None
+    # one decoder thread each: both videos are decoded at once, beside the detection's workers
+    cl = open_capture(src.left.video, threads=1) if src.left.kind == "video" else None
+    cr = open_capture(src.right.video, threads=1) if src.right.kind == "video" \
+        and not src.side_by_side else None
     pool = ThreadPoolExecutor(max_workers=1) if cl is not None and cr is not None else None
     i = 0
     try:

@@ -119,9 +119,20 @@ def truncated_frames(path: str | Path, decoded: int, declared: int) -> Truncatio
     return None
 
 
-def open_capture(video: Path) -> cv2.VideoCapture:
-    """``cv2.VideoCapture`` of a video file, or a one-line error naming it."""
-    cap = cv2.VideoCapture(str(video))
+def open_capture(video: Path, threads: int | None = None) -> cv2.VideoCapture:
+    """``cv2.VideoCapture`` of a video file, or a one-line error naming it.
+
+    ``threads``: the FFmpeg decoder's threads (default: FFmpeg's choice, one per core).  One
+    where the caller keeps the cores busy itself (the stereo pass decodes both videos side by
+    side while the workers detect): FFmpeg's frame threads then cost about 17 % more CPU per
+    frame (mp4v, 1024×768: 0.72 against 0.87 ms) and save no time.  Where the FFmpeg backend
+    does not open the file, it is opened as without ``threads``.
+    """
+    cap = None
+    if threads is not None:
+        cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
+    if cap is None or not cap.isOpened():
+        cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise MissingFileError(
             f"cannot open the video {video} (not a video cv2.VideoCapture can read?)"

@@ -1,6 +1,7 @@
 """Sparse frames of a video sought (``rig.io.frames.frames_of``): the same pixels as a decode
 from the start, for the codecs OpenCV writes (key frames every 12 frames for mp4v and XVID,
-every frame for MJPG), and a decode from the start where the backend will not seek."""
+every frame for MJPG), and a decode from the start where the backend will not seek; one
+decoder thread (the stereo pass's captures) decodes the same pixels."""
 
 from __future__ import annotations
 
@@ -61,3 +62,17 @@ def test_a_capture_that_lands_elsewhere_is_decoded_from_the_start(tmp_path, monk
     monkeypatch.setattr(frames_mod, "seek_frame", lambda cap, frame: False)
     got = dict(frames_of(open_camera(path, "left"), {n - 2, 1}))
     assert np.array_equal(got[n - 2], ref[n - 2]) and np.array_equal(got[1], ref[1])
+
+
+def test_one_decoder_thread_decodes_the_same_frames(tmp_path):
+    from rig.io.video import open_capture
+
+    path = tmp_path / "v.mp4"
+    _write(path, "mp4v", 40)
+    ref = _decoded(path, 40)
+    cap = open_capture(path, threads=1)
+    assert cap.get(cv2.CAP_PROP_N_THREADS) == 1
+    for i in range(40):
+        ok, img = cap.read()
+        assert ok and np.array_equal(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), ref[i]), i
+    cap.release()
