@@ -330,15 +330,24 @@ def sandwich_propagated(normal: tuple, meat: tuple, a: np.ndarray, b: np.ndarray
     MA, MB, MC = meat
     S_inv, _ = arrowhead_covariance(A, B, C, 1.0)  # names a singular block if there is one
     C_inv = np.linalg.inv(C)
-    BC = B @ C_inv  # (V, m, 6)
-    e = a - np.einsum("nkvj,vaj->nka", b, BC)
-    u_a = e @ S_inv  # (N, k, m): rows are u_aᵀ
-    # u_v = C_v⁻¹ (b_vᵀ − B_vᵀ u_a), rows: (b_v − u_aᵀ B_v) C_v⁻¹
-    u_p = np.einsum("nkvi,vij->nkvj", b - np.einsum("nka,vai->nkvi", u_a, B), C_inv)
-    cov = (u_a @ MA @ u_a.transpose(0, 2, 1)
-           + np.einsum("nka,vai,nlvi->nkl", u_a, MB, u_p)
-           + np.einsum("nkvi,vai,nla->nkl", u_p, MB, u_a)
-           + np.einsum("nkvi,vij,nlvj->nkl", u_p, MC, u_p))
+    N, k, V = b.shape[0], b.shape[1], b.shape[2]
+    m = A.shape[0]
+    # Every sum over (v, i) as one matrix product on the (V·6) axis: BLAS, not einsum's loops
+    # (a 64×48 map through 40 views: 0.63 s → a few tens of ms)
+    b_flat = b.reshape(N * k, V * 6)
+    BC = (B @ C_inv).transpose(1, 0, 2).reshape(m, V * 6)  # columns (v, j) of B_v C_v⁻¹
+    e = a.reshape(N * k, m) - b_flat @ BC.T
+    u_a = e @ S_inv  # rows are u_aᵀ, (N·k, m)
+    # u_v = C_v⁻¹ (b_vᵀ − B_vᵀ u_a), rows: (b_v − u_aᵀ B_v) C_v⁻¹, per view
+    r = (b_flat - u_a @ B.transpose(1, 0, 2).reshape(m, V * 6)).reshape(N * k, V, 6)
+    u_p = np.matmul(r.transpose(1, 0, 2), C_inv).transpose(1, 0, 2).reshape(N * k, V * 6)
+    u_pC = np.matmul(u_p.reshape(N * k, V, 6).transpose(1, 0, 2), MC)  # (V, N·k, 6)
+    u_pC = u_pC.transpose(1, 0, 2).reshape(N, k, V * 6)
+    u_a3, u_p3 = u_a.reshape(N, k, m), u_p.reshape(N, k, V * 6)
+    cross = (u_a @ MB.transpose(1, 0, 2).reshape(m, V * 6)).reshape(N, k, V * 6) \
+        @ u_p3.transpose(0, 2, 1)  # Σ_v u_aᵀ MB_v u_v
+    cov = (u_a3 @ MA @ u_a3.transpose(0, 2, 1) + cross + cross.transpose(0, 2, 1)
+           + u_pC @ u_p3.transpose(0, 2, 1))
     return 0.5 * (cov + cov.transpose(0, 2, 1))
 
 
