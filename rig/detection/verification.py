@@ -78,8 +78,9 @@ def verified_selection(src: StereoSource, rough: dict, crops: dict, results: dic
     :data:`SPARE_VIEWS` more not yet verified are verified on their ``crops`` from the
     scan, or decoded again (:func:`detect` from their rough corners, the same corners as a
     full detection's); those that fail drop out and
-    the selection is made again, until every chosen view is verified.  Returns the chosen
-    frames and the verified ones.
+    the selection is made again, until every chosen view is verified (none failing, the
+    order stands: it is made on the rough corners, so it is not made twice).  Returns the
+    chosen frames and the verified ones.
     """
     min_common = min_shared_corners(board, settings)
     alive = set()  # the candidates
@@ -118,7 +119,10 @@ def verified_selection(src: StereoSource, rough: dict, crops: dict, results: dic
         if missing := [i for i in need if i not in results]:
             raise VideoDecodeError(f"frames {missing[:5]} of the sequence could not be read "
                                    "back a second time (the videos ended early)")
-        alive -= {i for i in need if not usable_pair(*results[i], min_common)}
+        failed = {i for i in need if not usable_pair(*results[i], min_common)}
+        if not failed:  # the same candidates: the same order, now every chosen one verified
+            return sorted(order[:max_views]), verified
+        alive -= failed
     return [], verified
 
 
