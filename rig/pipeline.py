@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from calibration import CalibrationError, StereoCalibrationResult, calibrate_stereo
+from rig.beside import Beside
 from rig.detection.prescreen import (
     AUTO_FACTOR,
     Prescreen,
@@ -81,7 +82,8 @@ class RigCalibration:
         with the rectification's ``board_scale`` and whether it is ``reported``
         (:func:`rig.stereo.rectify.disparity_report`).
     timings : dict
-        Seconds per stage.
+        Seconds per stage (``halves``: the halves' own solves, made beside the joint one,
+        :mod:`rig.beside`).
     warnings : list of str
         What looks wrong with a rig that is still valid (also in ``rig.meta["warnings"]``).
     lens_selection : LensSelection, optional
@@ -214,13 +216,21 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         lens = selection.lens
     t_sel = time.perf_counter()
     opts = dict(model=model, loss=loss, f_scale=f_scale, lens=lens, flat_board=flat_board)
+    views_xy = ([v.object_points for v in det.views], [v.left for v in det.views],
+                [v.right for v in det.views], det.image_size_left)
+    # the halves' two solves in a child process, beside the joint solve (rig.beside)
+    halves_job = Beside(stereo_halves, views_xy, dict(right_image_size=size_r, **opts,
+                                                      progress=progress),
+                        fork=workers != 1) if halves else None
     try:
         stereo = widened_for_offset(calibrate_stereo(  # free-running: the offset's own σ
-            [v.object_points for v in det.views], [v.left for v in det.views],
-            [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
-            **opts), det)
-    except CalibrationError as exc:
-        raise calibration_failure(exc, det, model, lens) from exc
+            *views_xy, right_image_size=size_r, **opts), det)
+    except BaseException as exc:
+        if halves_job is not None:
+            halves_job.cancel()
+        if isinstance(exc, CalibrationError):
+            raise calibration_failure(exc, det, model, lens) from exc
+        raise
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
@@ -252,11 +262,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["lens_selection"] = selection.to_dict()
     if det.sync:
         meta["sync"] = dict(det.sync)
-    if halves:
-        meta["halves"] = stereo_halves(
-            [v.object_points for v in det.views], [v.left for v in det.views],
-            [v.right for v in det.views], det.image_size_left, right_image_size=size_r,
-            **opts, progress=progress)
+    t_wait = time.perf_counter()
+    if halves_job is not None:
+        meta["halves"] = halves_job.result()
+    t_wait = time.perf_counter() - t_wait  # for the halves, once the joint solve was done
     t_halves = meta.get("halves", {}).get("seconds", 0.0)
     _views_meta(meta, stereo, det)
     rig = StereoRig(stereo.left, stereo.right, stereo.R, stereo.T, meta=meta,
@@ -271,7 +280,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     return RigCalibration(rig, stereo, det, vd,
                           {"detection": t1 - t0,
                            **({"lens selection": t_sel - t1} if selection else {}),
-                           "calibration": t2 - t_sel, "rectification": t3 - t2 - t_halves,
+                           "calibration": t2 - t_sel, "rectification": t3 - t2 - t_wait,
                            **({"halves": t_halves} if halves else {})}, warnings,
                           selection)
 
