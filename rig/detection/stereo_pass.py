@@ -25,6 +25,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -35,12 +36,12 @@ from rig.detection.results import StereoDetections
 from rig.detection.selection import choose_views, selection_features, view_coverage
 from rig.detection.usable import board_seen, camera_size, usable_views
 from rig.detection.verification import board_crop, verified_selection
-from rig.detection.workers import detect_pair, run_pass, scan_pair
+from rig.detection.workers import FrameSlots, detect_pair, run_pass, scan_pair
 from rig.errors import SequenceError, VideoDecodeError
 from rig.io.corner_cache import cache_file, cached_pairs, load_cache, merge_into_cache
 from rig.io.frames import StereoSource, iter_pairs, truncated_pairs
 from rig.io.sizes import LeftOut, header_sizes
-from rig.io.video import video_length
+from rig.io.video import open_capture, video_length
 from rig.targets import Detection, DetectorSettings
 from rig.targets.boards import Board, ChessBoard
 
@@ -251,6 +252,7 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
                unit="frame" if prescreen else "pair", disable=not progress)
     all_images = src.left.kind == "images" and src.right.kind == "images" \
         and prescreen is None
+    slots = None  # the decoded frames' way to the workers (FrameSlots), when their size is known
     frames = [i for i in range(min(counts)) if i not in partial]
     expect = (header_sizes(src.left, "left", frames),
               header_sizes(src.right, "right", frames))
@@ -261,13 +263,16 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
         todo_set = set(todo)
         gate = StillGate(prescreen.still_threshold, prescreen.thumbnail_scale) \
             if prescreen else None
+        nbytes = _pair_bytes(src, expect) if n_workers > 1 and len(todo) > 1 else 0
+        slots = FrameSlots(4 * n_workers + 2, nbytes) if nbytes else None
 
         def tasks_of_moved():
             for i, gl, gr in iter_pairs(src, todo_set.__contains__):
                 if gate is None or gate.moved(gl, gr):
                     if crops is not None:
                         in_flight[i] = (gl, gr)
-                    yield i, gl, gr, board, settings, expect
+                    shared = slots.put(i, (gl, gr)) if slots is not None else None
+                    yield (i, *(shared or (gl, gr)), board, settings, expect)
                 else:
                     still.append(i)
                     bar.update(stride)
@@ -275,6 +280,8 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
         tasks = tasks_of_moved()
     try:
         for i, dl, dr in run_pass(worker, tasks, n_workers if len(todo) > 1 else 1):
+            if slots is not None:
+                slots.release(i)
             results[i] = (dl, dr)
             frames = in_flight.pop(i, None)
             # only a pair with the board in both views can be chosen, and so verified
@@ -292,3 +299,22 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
             "(the videos ended early)"
         )
     return still
+
+
+def _pair_bytes(src: StereoSource, expect) -> int:
+    """Bytes of one decoded grey pair (:class:`rig.detection.workers.FrameSlots`' slot):
+    from the videos' headers (a side-by-side video's two halves together) and the image
+    files' (``expect``, :func:`rig.io.sizes.header_sizes`); 0 where a size is not known."""
+    total = 0
+    for cam, ref in ((src.left, expect[0]), (src.right, expect[1])):
+        if cam.kind == "video":
+            cap = open_capture(cam.video)
+            w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            cap.release()
+            size = (w // 2, h) if src.side_by_side else (w, h)
+        else:
+            size = None if ref is None else ref[0]
+        if size is None or min(size) <= 0:
+            return 0
+        total += size[0] * size[1]
+    return total

@@ -10,6 +10,7 @@ detector settings.
 
 from __future__ import annotations
 
+import mmap
 import multiprocessing
 import sys
 from concurrent.futures import (
@@ -19,15 +20,18 @@ from concurrent.futures import (
     ThreadPoolExecutor,
     wait,
 )
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from rig.io.frames import read_image
 from rig.io.sizes import odd_sizes_error
 from rig.targets import detect, rough_detection
 
-__all__ = ["detect_frame", "detect_pair", "run_pass", "scan_pair", "verify_pair"]
+__all__ = ["FrameSlots", "SlotImage", "detect_frame", "detect_pair", "run_pass", "scan_pair",
+           "verify_pair"]
 
 
 #: The start method of the detection pass's worker processes: ``fork`` where the platform
@@ -88,6 +92,83 @@ def run_pass(worker, tasks, n_workers: int):
         cv2.setNumThreads(cv_threads)
 
 
+#: The shared memory of the last :class:`FrameSlots` made (the workers forked after it see it).
+_SLOTS: mmap.mmap | None = None
+
+
+@dataclass(frozen=True)
+class SlotImage:
+    """An image of a task in a :class:`FrameSlots` slot: where, of what shape and type (a
+    few dozen bytes pickled, instead of the image's pixels)."""
+
+    offset: int
+    shape: tuple
+    dtype: str
+
+    def array(self) -> np.ndarray:
+        """The image, read in place (valid until its slot is released)."""
+        count = int(np.prod(self.shape))
+        return np.frombuffer(_SLOTS, np.dtype(self.dtype), count, self.offset).reshape(self.shape)
+
+
+class FrameSlots:
+    """Shared memory for the frames of the tasks in flight, so that a task carries where its
+    images are (:class:`SlotImage`) instead of their pixels.
+
+    Pickling a 1024×768 grey pair to a worker and unpickling it there cost 3.5 ms of CPU
+    (2.3 s in the caller and 1.3 s in the workers for 600 pairs): a fifth of the detection
+    pass of a pre-screened 2-minute recording beside the decoding.  The memory is an
+    anonymous shared mapping made before :func:`run_pass` forks its workers, which see what
+    is written in it later.  Make it just before the pass and release each task's slot when
+    its result is back (:meth:`release`); a task that finds no slot free, or images too large
+    for one, carries its pixels as before.
+
+    Parameters
+    ----------
+    n_slots : int
+        At least the tasks in flight at once (:func:`run_pass`: 4 per worker, and the one
+        being made).
+    nbytes : int
+        Bytes of one task's images.
+    """
+
+    def __init__(self, n_slots: int, nbytes: int):
+        global _SLOTS
+        self.nbytes = int(nbytes)
+        _SLOTS = mmap.mmap(-1, max(1, int(n_slots) * self.nbytes))
+        self._free = list(range(int(n_slots)))[::-1]
+        self._held: dict = {}
+
+    def put(self, key, images) -> list[SlotImage] | None:
+        """The images copied into a free slot held for ``key``, or None (none free, too
+        large)."""
+        images = [np.ascontiguousarray(im) for im in images]
+        if not self._free or sum(im.nbytes for im in images) > self.nbytes:
+            return None
+        slot = self._free.pop()
+        offset, refs = slot * self.nbytes, []
+        for im in images:
+            ref = SlotImage(offset, tuple(im.shape), im.dtype.str)
+            ref.array()[...] = im
+            refs.append(ref)
+            offset += im.nbytes
+        self._held[key] = slot
+        return refs
+
+    def release(self, key) -> None:
+        """``key``'s slot free again (its task is done)."""
+        slot = self._held.pop(key, None)
+        if slot is not None:
+            self._free.append(slot)
+
+
+def _image(x):
+    """A task's image: read from its file, from its slot, or as it came."""
+    if isinstance(x, Path):
+        return read_image(x)
+    return x.array() if isinstance(x, SlotImage) else x
+
+
 def detect_frame(task):
     """Worker: (index, grey image or path, board, settings) → (index, Detection)."""
     i, image, board, settings = task
@@ -98,8 +179,7 @@ def detect_frame(task):
 def _task_images(left, right, expect):
     """The grey images of a pair task (read when paths), each of the size expected (or an
     :class:`ImageSizeError` naming the file, before the costly detection)."""
-    gl = read_image(left) if isinstance(left, Path) else left
-    gr = read_image(right) if isinstance(right, Path) else right
+    gl, gr = _image(left), _image(right)
     for side, img, path, ref in (("left", gl, left, expect[0]), ("right", gr, right, expect[1])):
         size = (img.shape[1], img.shape[0])
         if ref is not None and isinstance(path, Path) and size != ref[0]:
