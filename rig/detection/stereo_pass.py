@@ -291,6 +291,8 @@ def _detect_pairs(src: StereoSource, counts, todo: list[int], partial: dict, res
             bar.update(stride)
     finally:
         bar.close()
+        if slots is not None:
+            slots.close()
     skipped_still = set(still)
     missing = [i for i in todo if i not in results and i not in skipped_still]
     if missing:

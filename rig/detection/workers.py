@@ -120,8 +120,8 @@ class FrameSlots:
     pass of a pre-screened 2-minute recording beside the decoding.  The memory is an
     anonymous shared mapping made before :func:`run_pass` forks its workers, which see what
     is written in it later.  Make it just before the pass and release each task's slot when
-    its result is back (:meth:`release`); a task that finds no slot free, or images too large
-    for one, carries its pixels as before.
+    its result is back (:meth:`release`), :meth:`close` it after the pass; a task that finds
+    no slot free, or images too large for one, carries its pixels as before.
 
     Parameters
     ----------
@@ -135,7 +135,7 @@ class FrameSlots:
     def __init__(self, n_slots: int, nbytes: int):
         global _SLOTS
         self.nbytes = int(nbytes)
-        _SLOTS = mmap.mmap(-1, max(1, int(n_slots) * self.nbytes))
+        _SLOTS = self._buf = mmap.mmap(-1, max(1, int(n_slots) * self.nbytes))
         self._free = list(range(int(n_slots)))[::-1]
         self._held: dict = {}
 
@@ -160,6 +160,17 @@ class FrameSlots:
         slot = self._held.pop(key, None)
         if slot is not None:
             self._free.append(slot)
+
+    def close(self) -> None:
+        """The memory given back (after the pass: its workers have ended)."""
+        global _SLOTS
+        self._free, self._held = [], {}
+        if _SLOTS is self._buf:
+            _SLOTS = None
+        try:
+            self._buf.close()
+        except BufferError:  # an image still read somewhere: the collector frees it
+            pass
 
 
 def _image(x):

@@ -49,3 +49,10 @@ def test_a_held_slot_is_not_given_again_and_large_images_travel_as_pixels():
     assert np.array_equal(b[0].array(), img)  # untouched
     slots.release("b")
     assert slots.put("d", (np.zeros((11, 10), np.uint8),)) is None  # 110 bytes > 100
+
+
+def test_closed_slots_take_no_more_images():
+    slots = FrameSlots(2, 100)
+    assert slots.put("a", (np.zeros((5, 10), np.uint8),)) is not None
+    slots.close()
+    assert slots.put("b", (np.zeros((5, 10), np.uint8),)) is None
