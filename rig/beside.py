@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
 from functools import partial
 
@@ -28,6 +29,7 @@ _FORK = multiprocessing.get_context("fork") if sys.platform.startswith("linux") 
 
 def _run(fn, send) -> None:
     """The child: ``fn()``'s result, or the exception it raised, sent back."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # cancel() ends it, whatever its caller's
     try:
         out = (True, fn())
     except BaseException as exc:  # noqa: BLE001 - raised again in the caller

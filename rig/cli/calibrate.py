@@ -9,7 +9,12 @@ from pathlib import Path
 
 from calibration.camera import LENSES
 from rig.cli import numbers
-from rig.cli.calibrate_camera import cmd_calibrate_camera, log_maps, map_paths, uncertainty_maps
+from rig.cli.calibrate_camera import (
+    cmd_calibrate_camera,
+    log_maps,
+    map_paths,
+    started_uncertainty_maps,
+)
 from rig.cli.options import (
     add_lens_options,
     add_loss_options,
@@ -140,8 +145,15 @@ def cmd_calibrate(args) -> int:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)
     # One set: the recording and every rig file are replaced together, or none is.
     with OutputSet() as output_set:
-        unc = uncertainty_maps(rc.stereo, [v.object_points for v in rc.detections.views],
-                               maps, outs[0], output_set)
+        unc_maps = started_uncertainty_maps(  # in a child, beside the report (rig.beside)
+            rc.stereo, [v.object_points for v in rc.detections.views], maps, outs[0],
+            output_set)
+        try:
+            write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
+                              output_set=output_set)
+            write_report(rc, report, output_set)
+        finally:  # its files are written (or it failed) before the set is committed or not
+            unc = unc_maps()
         if args.recording:
             from rig.viz.recording import Recording
             from rig.viz.stages import default_blueprint, log_rig_calibration
@@ -152,9 +164,6 @@ def cmd_calibrate(args) -> int:
                            ) as rec:
                 log_rig_calibration(rec, rc)
                 log_maps(rec, unc)
-        write_rig_outputs(rc.rig, outs, camera_info_dir=args.camera_info,
-                          output_set=output_set)
-        write_report(rc, report, output_set)
         written = output_set.destinations
     for p in written:
         print(f"wrote {p}")

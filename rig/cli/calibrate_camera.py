@@ -1,7 +1,8 @@
 """``rig calibrate --images``: calibrate one camera from its images or video (the options
 are ``rig calibrate``'s, :mod:`rig.cli.calibrate`); and the uncertainty map that both kinds
 of ``rig calibrate`` write beside their outputs and log into their recording
-(:func:`map_paths`, :func:`uncertainty_maps`, :func:`log_maps`).
+(:func:`map_paths`, :func:`uncertainty_maps`, :func:`started_uncertainty_maps`,
+:func:`log_maps`).
 """
 
 from __future__ import annotations
@@ -76,20 +77,49 @@ def map_paths(outs, args, taken) -> list:
 def uncertainty_maps(result, board_points, paths, first_out, output_set) -> list[dict]:
     """Write the uncertainty map of a calibration in memory into ``output_set`` (nothing
     without ``paths``); its maps, for the recording."""
+    return started_uncertainty_maps(result, board_points, paths, first_out, output_set,
+                                    fork=False)()
+
+
+class _Reserved:
+    """Temporaries of an :class:`~rig.io.atomic.OutputSet` taken by the caller, for a child
+    process to write (the set renames them on commit; a child's own ``path()`` would not
+    reach the caller's set)."""
+
+    def __init__(self, output_set, paths):
+        self._tmp = {Path(p): output_set.path(p, make_parents=True) for p in paths}
+
+    def path(self, destination, make_parents: bool = False) -> Path:
+        return self._tmp[Path(destination)]
+
+
+def started_uncertainty_maps(result, board_points, paths, first_out, output_set,
+                             fork: bool = True):
+    """:func:`uncertainty_maps` computed and written in a forked child (:mod:`rig.beside`)
+    while the caller goes on (the report: each about a second and a half of CPU on the
+    2-minute recording's rig); returns the function that waits for it, prints the map's
+    summary lines and returns the maps.  Its files are in ``output_set`` from now on."""
     if not paths:
-        return []
+        return list
     if getattr(result, "normal_blocks", None) is None:  # nothing to propagate: say so, go on
         print("rig calibrate: warning: this calibration carries no covariance of its poses; "
               "no uncertainty map written", file=sys.stderr)
-        return []
+        return list
+    from rig.beside import Beside
     from rig.quality.calibrations import result_cameras
     from rig.quality.uncertainty import calibration_map_files, summary_lines
 
     cams = result_cameras(result, board_points, first_out)
-    doc, maps = calibration_map_files(cams, paths, output_set, Path(first_out).name)
-    for line in summary_lines(doc):
-        print(line)
-    return maps
+    job = Beside(calibration_map_files, (cams, paths, _Reserved(output_set, paths),
+                                         Path(first_out).name), fork=fork)
+
+    def finished() -> list[dict]:
+        doc, maps = job.result()
+        for line in summary_lines(doc):
+            print(line)
+        return maps
+
+    return finished
 
 
 def log_maps(rec, maps) -> None:
