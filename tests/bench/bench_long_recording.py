@@ -43,8 +43,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import resource
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -57,6 +60,7 @@ import numpy as np  # noqa: E402
 
 from calibration.poses import rvec_from_rotation  # noqa: E402
 from rig.detection.prescreen import Prescreen  # noqa: E402
+from rig.io.rigfiles import load_opencv  # noqa: E402
 from rig.pipeline import calibrate_rig  # noqa: E402
 from rig.rig_report import baseline_std  # noqa: E402
 from rig.stereo.rig import StereoRig  # noqa: E402
@@ -133,6 +137,53 @@ def measure(out: Path, prescreen: Prescreen | str, workers: int | None, truth,
             "e_rot": float(np.degrees(np.linalg.norm(rvec_from_rotation(r.R @ truth.R.T))))}
 
 
+def measure_command(out: Path, truth) -> dict:
+    """The default command end to end, as a user's first run: ``python -m rig calibrate
+    --left … --right … --board …`` in a fresh folder (no detection cache to read; writing
+    rig.yaml, detections_cache.json, the uncertainty map and the report folder).  Its wall
+    and CPU time (the child's with its workers', ``RUSAGE_CHILDREN``), the summary's
+    ``timings:`` line, and the errors of its ``rig.yaml`` against the truth."""
+    tmp = Path(tempfile.mkdtemp(prefix="bench_long_cmd_"))
+    root = Path(__file__).resolve().parents[2]
+    r0, t = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "rig", "calibrate", "--left",
+                           str(out / "left.mp4"), "--right", str(out / "right.mp4"), "--board",
+                           BOARD], cwd=tmp, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(root)})
+    wall, r1 = time.perf_counter() - t, resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime
+    try:
+        if proc.returncode:
+            return {"wall": wall, "cpu": cpu, "error": (proc.stderr.strip().splitlines()
+                                                        or ["failed"])[-1]}
+        r = load_opencv(tmp / "rig.yaml")
+        line = next((x for x in proc.stdout.splitlines() if x.startswith("timings: ")), "")
+        b, b_true = float(np.linalg.norm(r.T)), truth.baseline
+        return {"wall": wall, "cpu": cpu,
+                "timings": {k: float(v) for k, v in re.findall(r"([a-z ]+?) ([0-9.]+) s",
+                                                                line[len("timings: "):])},
+                "files": sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()),
+                "e_fx_l": 100 * (r.left.fx / truth.left.fx - 1),
+                "e_fx_r": 100 * (r.right.fx / truth.right.fx - 1),
+                "e_b": 100 * (b / b_true - 1),
+                "e_rot": float(np.degrees(np.linalg.norm(rvec_from_rotation(r.R @ truth.R.T))))}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def command_line(r: dict, ref_wall: float | None) -> str:
+    """The command's figures in one line (its ratio to exhaustive detection's wall)."""
+    if "error" in r:
+        return f"command: {r['wall']:.1f} s ({r['error']})"
+    cores = min(2, os.cpu_count() or 1)
+    ratio = f" (×{r['wall'] / ref_wall:.3f} of exhaustive)" if ref_wall else ""
+    return (f"command (rig calibrate, default, end to end): wall {r['wall']:.1f} s{ratio}, "
+            f"CPU {r['cpu']:.1f} s ({r['cpu'] / cores:.1f} s over {cores} cores); stages "
+            + ", ".join(f"{k.strip()} {v:.1f}" for k, v in r["timings"].items())
+            + f"; errors fx {r['e_fx_l']:+.3f} / {r['e_fx_r']:+.3f} %, baseline "
+            f"{r['e_b']:+.3f} %, rotation {r['e_rot']:.4f}°; {len(r['files'])} files")
+
+
 #: The issue's goals: wall ≤ 30 s; against the truth |baseline| ≤ 0.05 %, rotation ≤ 0.02°,
 #: |fx| ≤ 0.1 %; σ of fx and baseline within 10 % of exhaustive detection's.
 GOALS = {"wall": 30.0, "e_b": 0.05, "e_rot": 0.02, "e_fx": 0.1, "sd_ratio": 1.10}
@@ -143,7 +194,7 @@ DEFAULT_WALL = 15.0
 #: detections are read from ``exhaustive``'s cache when both run.
 PEERS = {"exhaustive": ("all", "design"), "spread": ("all", "spread"),
          "prescreen": ("budget", "design"), "default": ("auto", "design"),
-         "default-spread": ("auto", "spread")}
+         "default-spread": ("auto", "spread"), "command": None}
 #: Issue 23 item 2: the design's σ of fx at most this fraction of the spread's.
 DESIGN_SD_RATIO = 0.70
 
@@ -215,7 +266,7 @@ def verdict(runs: dict, peer: str = "prescreen", goal_wall: float = GOALS["wall"
               (f"rotation {r['e_rot']:.4f}° ≤ {GOALS['e_rot']:g}°", r["e_rot"] <= GOALS["e_rot"]),
               (f"|fx| {max(abs(r['e_fx_l']), abs(r['e_fx_r'])):.3f} % ≤ {GOALS['e_fx']:g} %",
                max(abs(r["e_fx_l"]), abs(r["e_fx_r"])) <= GOALS["e_fx"])]
-    if "error" not in ref:
+    if "error" not in ref and "sd_b" in r and "sd_b" in ref:  # the command prints no σ file
         worst = max(r[k] / ref[k] for k in ("sd_fx_l", "sd_fx_r", "sd_b"))
         checks.append((f"σ ≤ ×{GOALS['sd_ratio']:.2f} of exhaustive's (worst ×{worst:.3f})",
                        worst <= GOALS["sd_ratio"]))
@@ -241,14 +292,19 @@ def main(argv=None) -> None:
     out = recording(n, args.seed, args.width)
     truth = rig_from_truth_dict(json.loads((out / "ground_truth.json").read_text())["rig"])
     load0 = os.getloadavg()
-    peers = {k: (Prescreen(budget=args.budget) if pre == "budget" else pre, views)
-             for k, (pre, views) in PEERS.items()}
+    peers = {k: (Prescreen(budget=args.budget) if p[0] == "budget" else p[0], p[1])
+             if p else None for k, p in PEERS.items()}
     if args.only:
         peers = {k: peers[k] for k in args.only}
     runs: dict[str, list[dict]] = {k: [] for k in peers}
     shared = Path(tempfile.mkdtemp(prefix="bench_long_"))
     for k in range(args.repeats):  # alternately, so that a load change hits both
-        for name, (pre, views) in peers.items():
+        for name, peer in peers.items():
+            if peer is None:  # the command, end to end
+                runs[name].append(measure_command(out, truth))
+                print(command_line(runs[name][-1], None), flush=True)
+                continue
+            pre, views = peer
             keep = None
             if args.keep:
                 keep = args.keep / f"{name}_{k}"
@@ -267,9 +323,19 @@ def main(argv=None) -> None:
     print(f"{n} pairs of {w}×{h} ({out}), {os.cpu_count()} cores; load average before "
           f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} "
           f"{load1[2]:.2f}")
-    if "exhaustive" not in runs:
+    command = runs.pop("command", None)
+    if "exhaustive" not in runs and runs:
         runs = {"exhaustive": next(iter(runs.values())), **runs}
-    print(table(runs, n))
+    if runs:
+        print(table(runs, n))
+    if command:
+        ref = [r["wall"] for r in runs.get("exhaustive", []) if "error" not in r]
+        print(command_line(command[-1] | {"wall": statistics.median(r["wall"] for r in command),
+                                          "cpu": statistics.median(r["cpu"] for r in command)},
+                           statistics.median(ref) if ref else None))
+        print("goals (issue 23, item 5: the default command, end to end):")
+        print(verdict({"command": command, "exhaustive": runs.get("exhaustive", command)},
+                      "command", DEFAULT_WALL))
     if "prescreen" in runs:
         print("goals (issue 9, item 4):")
         print(verdict(runs))
