@@ -216,21 +216,10 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         lens = selection.lens
     t_sel = time.perf_counter()
     opts = dict(model=model, loss=loss, f_scale=f_scale, lens=lens, flat_board=flat_board)
-    views_xy = ([v.object_points for v in det.views], [v.left for v in det.views],
-                [v.right for v in det.views], det.image_size_left)
     # the halves' two solves in a child process, beside the joint solve (rig.beside)
-    halves_job = Beside(stereo_halves, views_xy, dict(right_image_size=size_r, **opts,
-                                                      progress=progress),
-                        fork=workers != 1) if halves else None
-    try:
-        stereo = widened_for_offset(calibrate_stereo(  # free-running: the offset's own σ
-            *views_xy, right_image_size=size_r, **opts), det)
-    except BaseException as exc:
-        if halves_job is not None:
-            halves_job.cancel()
-        if isinstance(exc, CalibrationError):
-            raise calibration_failure(exc, det, model, lens) from exc
-        raise
+    halves_job = Beside(stereo_halves, _view_points(det), dict(
+        right_image_size=size_r, **opts, progress=progress), fork=workers != 1) if halves else None
+    stereo = _joint_solve(det, size_r, opts, halves_job)
     t2 = time.perf_counter()
     check_baseline(stereo, (f"{bag}:{topics[0]}", f"{bag}:{topics[1]}") if bag is not None
                    else (str(left), None if right is None else str(right)))
@@ -283,6 +272,26 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                            "calibration": t2 - t_sel, "rectification": t3 - t2 - t_wait,
                            **({"halves": t_halves} if halves else {})}, warnings,
                           selection)
+
+
+def _view_points(det: StereoDetections) -> tuple:
+    """The kept views' board points, left and right corners, and the left image size."""
+    return ([v.object_points for v in det.views], [v.left for v in det.views],
+            [v.right for v in det.views], det.image_size_left)
+
+
+def _joint_solve(det: StereoDetections, size_r, opts: dict, halves_job: Beside | None):
+    """The joint solve of the kept views (free-running cameras: widened by the offset's own
+    σ); should it fail, the halves beside it are stopped."""
+    try:
+        return widened_for_offset(calibrate_stereo(*_view_points(det), right_image_size=size_r,
+                                                   **opts), det)
+    except BaseException as exc:
+        if halves_job is not None:
+            halves_job.cancel()
+        if isinstance(exc, CalibrationError):
+            raise calibration_failure(exc, det, opts["model"], opts["lens"]) from exc
+        raise
 
 
 def _views_meta(meta: dict, stereo, det: StereoDetections) -> None:
