@@ -11,7 +11,10 @@ calibrate --prescreen all``, the default before issue 23), ``prescreen``
 (:mod:`rig.detection.prescreen`, ``rig calibrate --prescreen PAIRS`` at ``--budget``) and
 ``default`` (``rig calibrate`` as it is: pre-screened above 2560 pairs,
 :func:`rig.detection.prescreen.auto_prescreen`), all through
-:func:`rig.pipeline.calibrate_rig` without the detection cache. Prints a
+:func:`rig.pipeline.calibrate_rig` without the detection cache; and ``command``, the
+default command end to end as a user's first run (``python -m rig calibrate`` in a fresh
+folder: rig.yaml, the cache, the uncertainty map, the report folder;
+:func:`measure_command`), one line of its own. Prints a
 table: the wall time of each (median over ``--repeats``) and its ratio to exhaustive
 detection's; the CPU time (user + system, all threads, with the worker processes': on an
 idle machine the run needs about that over the cores); the pairs detected and usable; the σ
@@ -22,10 +25,23 @@ not.
 
 Run: ``python tests/bench/bench_long_recording.py`` (minutes: exhaustive detection of 3600
 pairs; the goals: ≤ 30 s for the pre-screened calibration on 2 cores, ≤ 15 s for the default
-command, issue 23), ``--quick`` (600 pairs), ``--only default``.  Measured once (2 shared
-cores, load average 3.5–4.7): the default 20.8 s (CPU 27.0 s: 13.5 s over 2 cores), 50 pairs
-verified, errors fx −0.046 %, baseline −0.004 %, rotation 0.007°; exhaustive 192.5 s, fx
-+0.036 %, baseline −0.002 %, rotation 0.008°.
+command, issue 23), ``--quick`` (600 pairs), ``--only default command``.  Measured once
+before issue 23 (2 shared cores, load average 3.5–4.7): the default 20.8 s (CPU 27.0 s: 13.5 s
+over 2 cores), 50 pairs verified, errors fx −0.046 %, baseline −0.004 %, rotation 0.007°; exhaustive
+192.5 s, fx +0.036 %, baseline −0.002 %, rotation 0.008°.
+
+After issue 23 item 5's speed-ups (``--only exhaustive default command``, load average 10.4
+before, 14.7 after, on 2 cores: walls meaningless, CPU times inflated by the contention):
+exhaustive 1529.7 s wall, CPU 255.0 s, σ fx 0.345 / 0.325 px, σ baseline 12.0 µm, errors fx
+−0.005 / −0.013 %, baseline +0.003 %, rotation 0.033°; default (``calibrate_rig``) 141.8 s
+wall (×0.093), CPU 27.9 s (13.9 s over 2 cores; 34.8 s before), σ ×0.81 / ×0.84 / ×0.82 of
+exhaustive's, errors fx −0.038 / −0.037 %, baseline −0.008 %, rotation 0.0098°; command end to
+end 131.7 s wall (×0.086), CPU 31.2 s (15.6 s over 2 cores; 43.2 s before, measured at the
+same load one after the other), the same errors, 16 files.  Per stage, CPU s before → after:
+decoding and the caller's share of the scan pass 12.3 → 9.8, the workers' 1200 rough
+detections 17.5 → 14.6, view design 1.4 → 0.7, halves 1.2 (after the joint solve) → 1.0
+(beside it), uncertainty map 2.5 → 1.4 (beside the report), report previews 2.8 → 0.2
+(docs/benchmarks.md has the table).
 
 The view design (issue 23 item 2), measured on a machine at load average 9–18 on 2 cores
 (walls meaningless there; CPU times): every pair detected, the design (``exhaustive``)
