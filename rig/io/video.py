@@ -20,8 +20,9 @@ import numpy as np
 
 from rig.errors import MissingFileError, VideoDecodeError
 
-__all__ = ["Truncation", "avi_complete_frames", "open_capture", "read_video_frame",
-           "truncated_frames", "video_length", "video_stamps", "video_truncation"]
+__all__ = ["SEEK_AHEAD", "Truncation", "avi_complete_frames", "open_capture",
+           "read_video_frame", "seek_frame", "truncated_frames", "video_length",
+           "video_stamps", "video_truncation"]
 
 _LISTS = (b"RIFF", b"LIST")
 
@@ -118,14 +119,45 @@ def truncated_frames(path: str | Path, decoded: int, declared: int) -> Truncatio
     return None
 
 
-def open_capture(video: Path) -> cv2.VideoCapture:
-    """``cv2.VideoCapture`` of a video file, or a one-line error naming it."""
-    cap = cv2.VideoCapture(str(video))
+def open_capture(video: Path, threads: int | None = None) -> cv2.VideoCapture:
+    """``cv2.VideoCapture`` of a video file, or a one-line error naming it.
+
+    ``threads``: the FFmpeg decoder's threads (default: FFmpeg's choice, one per core).  One
+    where the caller keeps the cores busy itself (the stereo pass decodes both videos side by
+    side while the workers detect): FFmpeg's frame threads then cost about 17 % more CPU per
+    frame (mp4v, 1024×768: 0.72 against 0.87 ms) and save no time.  Where the FFmpeg backend
+    does not open the file, it is opened as without ``threads``.
+    """
+    cap = None
+    if threads is not None:
+        cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
+    if cap is None or not cap.isOpened():
+        cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise MissingFileError(
             f"cannot open the video {video} (not a video cv2.VideoCapture can read?)"
         )
     return cap
+
+
+#: Frames ahead beyond which an open capture is sought to the next wanted frame
+#: (:func:`seek_frame`) rather than decoded frame by frame up to it: OpenCV's FFmpeg seek
+#: lands on a key frame at least 16 frames before the target and decodes forward from it
+#: (a mp4v key frame every 12 frames: about 20 frames decoded per seek).
+SEEK_AHEAD = 64
+
+
+def seek_frame(cap, frame: int) -> bool:
+    """Put an open capture at ``frame`` (its next ``read()``) by ``CAP_PROP_POS_FRAMES``.
+
+    Returns
+    -------
+    bool
+        True when the backend says it is there; False when it cannot seek or lands
+        elsewhere (the capture's position is then unknown: open it again).
+    """
+    return bool(cap.set(cv2.CAP_PROP_POS_FRAMES, frame)) \
+        and int(round(cap.get(cv2.CAP_PROP_POS_FRAMES))) == frame
 
 
 def read_video_frame(cap, video: Path, i: int):
