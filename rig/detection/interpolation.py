@@ -406,6 +406,8 @@ class Interpolation:
         The left track's, when its corners were interpolated too (midpoint instants).
     instants : dict
         ``{left frame: instant of the pair (s, left timeline)}``.
+    cross : rig.detection.cross_interpolation.CrossPairs or None
+        When the pairs were made again from both cameras' frames.
     """
 
     choice: InterpolantChoice
@@ -417,6 +419,7 @@ class Interpolation:
     max_interp_px: float
     choice_left: InterpolantChoice | None = None
     instants: dict = field(repr=False, default_factory=dict)
+    cross: object = field(repr=False, default=None)
 
     def text(self) -> str:
         """One line for the summary."""
@@ -434,6 +437,8 @@ class Interpolation:
         if self.n_jerky:
             line += (f"; {self.n_jerky} instants left out, the motion too jerky to interpolate "
                      f"(predicted error > {self.max_interp_px:.3f} px)")
+        if self.cross is not None:
+            line += "; " + self.cross.text()
         return line
 
     def to_dict(self) -> dict:
@@ -444,7 +449,10 @@ class Interpolation:
                 "interpolant_left": None if self.choice_left is None else self.choice_left.name,
                 "instants": "midpoint" if self.choice_left is not None else "left frames",
                 "left_out_fast": self.n_fast, "left_out_jerky": self.n_jerky,
-                "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px}
+                "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px,
+                "cross_passes": 0 if self.cross is None else self.cross.iterations,
+                "cross_misfit_px": None if self.cross is None else float(np.nanmedian(
+                    list(self.cross.misfit_px.values()) or [np.nan]))}
 
 
 class _Interpolator:

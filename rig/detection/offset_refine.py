@@ -8,7 +8,11 @@ disparities are asked in turn: pair at the offset (:func:`rig.detection.interpol
 pair_interpolated`), calibrate the rig on up to ``max_views`` pairs spread over the
 recording, read the offset's Gauss–Newton step off the residuals
 (:func:`rig.stereo.offset_covariance.offset_from_stereo`), and repeat until the step is
-below a tenth of its σ (at most ``iterations`` times).  Measured on the hand-held bench
+below a tenth of its σ (at most ``iterations`` times).  From the second pass on, the pairs
+are made from both cameras' frames through the previous pass's rig
+(:func:`rig.detection.cross_interpolation.cross_pairs`): the own tracks' interpolation bias
+(a hand's tremor) would otherwise pull the offset by a few ten-thousandths of a frame
+(jerky bench seed 1: 0.0004 → 0.0001 frame).  Measured on the hand-held bench
 (tests/bench/bench_freerun.py, OpenCV renders): a jerky path's offset 0.017 frame off
 (3σ of the motion's estimate) comes to 0.0005 frame in two steps.
 """
@@ -20,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration import CalibrationError, calibrate_stereo
+from rig.detection.cross_interpolation import cross_pairs, spread_views
 from rig.detection.interpolation import pair_interpolated
 from rig.stereo.offset_covariance import offset_from_stereo
 
@@ -38,17 +43,16 @@ class RefinedOffset:
         The steps taken (s).
     message : str
         What was done, for the summary (or why not).
+    stereo : StereoCalibrationResult or None
+        The last pass's calibration (a first rig for
+        :func:`rig.detection.cross_interpolation.pair_cross`).
     """
 
     offset: float
     std: float
     steps: list
     message: str
-
-
-def _spread(pairs: list, n: int) -> list:
-    return [pairs[i] for i in np.unique(np.linspace(0, len(pairs) - 1,
-                                                    min(n, len(pairs))).astype(int))]
+    stereo: object = None
 
 
 def refine_offset(left, right, offset: float, std: float, object_points, image_size,
@@ -75,30 +79,37 @@ def refine_offset(left, right, offset: float, std: float, object_points, image_s
     X = np.asarray(object_points, float)
     steps: list = []
     cur_std = std
+    stereo = None
     for _ in range(iterations):
         pairs, _, info = pair_interpolated(left, right, offset, cur_std,
                                            object_points=X)
-        sel = _spread(pairs, max_views)
+        velocity, crossed = info.velocity, stereo is not None
+        if crossed:
+            cp = cross_pairs(left, right, offset, pairs, info.instants, velocity, stereo, X)
+            pairs, velocity = cp.pairs, cp.velocity
+        sel = spread_views(pairs, max_views)
         if len(sel) < 6:
             return RefinedOffset(offset, cur_std, steps, f"not refined by the stereo "
-                                 f"residuals (only {len(sel)} pairs)")
+                                 f"residuals (only {len(sel)} pairs)", stereo)
         views = ([X[p[1]] for p in sel], [p[2] for p in sel], [p[3] for p in sel])
         try:
             res = calibrate_stereo(*views, image_size, right_image_size=right_image_size)
         except CalibrationError as exc:
             return RefinedOffset(offset, cur_std, steps,
-                                 f"not refined by the stereo residuals ({exc})")
-        got = offset_from_stereo(res, *views, [info.velocity[p[0]][1] for p in sel],
-                                 [info.velocity[p[0]][0] for p in sel])
+                                 f"not refined by the stereo residuals ({exc})", stereo)
+        stereo = res
+        got = offset_from_stereo(res, *views, [velocity[p[0]][1] for p in sel],
+                                 [velocity[p[0]][0] for p in sel])
         if not np.isfinite(got.std):
             break
         offset += got.step
         cur_std = got.std
         steps.append(got.step)
-        if abs(got.step) < 0.1 * got.std:
+        # the first pass's pairs are the own tracks' alone: at least one pass from both
+        if crossed and abs(got.step) < 0.1 * got.std:
             break
     period = left.period
     text = (f"refined by the stereo residuals in {len(steps)} steps "
             f"({sum(steps) / period:+.4f} frames)" if steps else
             "not refined by the stereo residuals")
-    return RefinedOffset(offset, cur_std, steps, text)
+    return RefinedOffset(offset, cur_std, steps, text, stereo)

@@ -13,7 +13,7 @@ import numpy as np
 
 from calibration import calibrate_camera
 from rig.detection.drops import stereo_drops
-from rig.detection.interpolation import pair_interpolated
+from rig.detection.cross_interpolation import pair_cross
 from rig.detection.offset_refine import refine_offset
 from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import choose_views, selection_features, view_coverage
@@ -131,7 +131,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         already common: nearest stamp within ``tolerance``, no interpolation).  With an
         offset, the right corners are interpolated at the left frames' instants
         (:func:`rig.detection.interpolation.pair_interpolated`: the interpolant chosen by
-        its held-out error, instants too jerky or too fast for the offset's σ left out).
+        its held-out error, instants too jerky or too fast for the offset's σ left out),
+        then from both cameras' frames (:func:`rig.detection.cross_interpolation.pair_cross`).
     tolerance : float, optional
         ``stamps`` only: largest stamp difference (s), default half a left frame.
     max_views, progress, workers, min_pairs, out_dir, cache, cache_path
@@ -180,21 +181,24 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
         info.update(offset_s=0.0, std_s=0.0, tolerance_s=tol,
                     text=f"paired by nearest stamp within {tol * 1e3:.1f} ms")
     else:
+        first = None  # a first calibration of the rig, to map each camera into the other
         if mode == "auto":
             t_l, v_l = _board_velocities(streams[0], tl, board, "left")
             t_r, v_r = _board_velocities(streams[1], tr, board, "right")
             est = estimate_offset(t_l, v_l, t_r, v_r, period)
             fine = refine_offset(tl, tr, est.offset, est.std, board.object_points(),
                                  streams[0].image_size, streams[1].image_size, max_views)
-            offset, std = fine.offset, fine.std
+            offset, std, first = fine.offset, fine.std, fine.stereo
             how = (f"estimated from the board's motion ({est.offset_frames:+.4f} ± "
                    f"{est.std_frames:.4f}), {fine.message}")
             info["offset_motion_s"], info["std_motion_s"] = est.offset, est.std
         else:
             offset = value * period if mode == "frames" else value
             std, how = 0.0, "given"
-        pairs, dropped, interp = pair_interpolated(tl, tr, offset, std,
-                                                   object_points=board.object_points())
+        pairs, dropped, interp = pair_cross(tl, tr, offset, std, board.object_points(),
+                                            streams[0].image_size, streams[1].image_size,
+                                            stereo=first, iterations=1 if first is not None else 2,
+                                            max_views=max_views)
         info.update(offset_s=offset, std_s=std, **interp.to_dict(),
                     text=f"right = left {'+' if offset >= 0 else '-'} {abs(offset):.6f} s "
                          f"± {std:.6f} s "

@@ -50,6 +50,9 @@ from handheld_render import PATH_KINDS, Renderer, hand_path, true_corners  # noq
 
 from calibration import CalibrationError, calibrate_stereo  # noqa: E402
 from calibration.poses import rvec_from_rotation  # noqa: E402
+from rig.detection.cross_interpolation import pair_cross  # noqa: E402
+from rig.detection.interpolation import pair_interpolated  # noqa: E402
+from rig.detection.offset_refine import refine_offset  # noqa: E402
 from rig.detection.synchronized import _board_velocities  # noqa: E402
 from rig.stereo.offset_covariance import with_offset_uncertainty  # noqa: E402
 from rig.stereo.sync import SyncError, Track, estimate_offset, pair_at_instants  # noqa: E402
@@ -122,14 +125,27 @@ def calibrate(pairs):
                             RIG.left.image_size)
 
 
-def offset_share(result, pairs, shifts, std) -> tuple[float, float]:
-    """1σ of the rotation (°): the noise's alone, and what the offset's σ adds to it."""
+def offset_share(result, pairs, shifts, std) -> tuple[float, float, object]:
+    """1σ of the rotation (°): the noise's alone, and what the offset's σ adds to it; and
+    the result with the offset's σ in its covariance."""
     X = BOARD.object_points()
     sel = _selected(pairs)
-    _, added = with_offset_uncertainty(result, [X[p[1]] for p in sel], [p[2] for p in sel],
-                                       [p[3] for p in sel], [shifts[p[0]][1] for p in sel],
-                                       std, [shifts[p[0]][0] for p in sel])
-    return float(np.degrees(np.linalg.norm(result.std["rvec"]))), added["rotation_deg"]
+    widened, added = with_offset_uncertainty(
+        result, [X[p[1]] for p in sel], [p[2] for p in sel], [p[3] for p in sel],
+        [shifts[p[0]][1] for p in sel], std, [shifts[p[0]][0] for p in sel])
+    return (float(np.degrees(np.linalg.norm(result.std["rvec"]))), added["rotation_deg"],
+            widened)
+
+
+def z_scores(got) -> np.ndarray:
+    """(rotation, baseline) errors over their 1σ: the rotation's as ``|Δrvec| / |σ_rvec|``
+    (RMS 1 for a true covariance), the baseline's along T."""
+    d_rv = rvec_from_rotation(got.R @ RIG.R.T)
+    T = np.asarray(got.T, float).reshape(3)
+    u = T / np.linalg.norm(T)
+    cov_T = np.asarray(got.covariance)[-3:, -3:]
+    return np.array([np.linalg.norm(d_rv) / np.linalg.norm(got.std["rvec"]),
+                     (np.linalg.norm(T) - np.linalg.norm(RIG.T)) / np.sqrt(u @ cov_T @ u)])
 
 
 def errors(got):
@@ -155,26 +171,27 @@ def _disparity_rms(pairs, instants, path) -> float:
 
 def pairing_methods():
     """name → f(left Track, right Track, estimate, refined) -> (pairs, instants, shifts);
-    ``estimate`` the motion's offset and σ, ``refined`` the stereo residuals' (s)."""
+    ``estimate`` the motion's offset and σ, ``refined`` the stereo residuals' (offset s,
+    σ s, the last pass's calibration)."""
     def before(lt, rt, est, fine):
         pairs, _ = pair_at_instants(lt, rt, est[0])
         return pairs, {p[0]: lt.times[p[0]] for p in pairs}, None
 
-    methods = {"before": before}
-    try:
-        from rig.detection.interpolation import pair_interpolated
-    except ImportError:
-        return methods
-
-    def after(lt, rt, off_std, **kw):
+    def own(lt, rt, off_std, **kw):
         pairs, _, info = pair_interpolated(lt, rt, *off_std,
                                            object_points=BOARD.object_points(), **kw)
         return pairs, info.instants, info.velocity
 
-    methods["no refine"] = lambda lt, rt, est, fine: after(lt, rt, est)
-    methods["left inst"] = lambda lt, rt, est, fine: after(lt, rt, fine, midpoint=False)
-    methods["after"] = lambda lt, rt, est, fine: after(lt, rt, fine)
-    return methods
+    def cross(lt, rt, est, fine):
+        pairs, _, info = pair_cross(lt, rt, fine[0], fine[1], BOARD.object_points(),
+                                    RIG.left.image_size, stereo=fine[2],
+                                    iterations=1 if fine[2] is not None else 2)
+        return pairs, info.instants, info.velocity
+
+    return {"before": before,
+            "no refine": lambda lt, rt, est, fine: own(lt, rt, est),
+            "own": lambda lt, rt, est, fine: own(lt, rt, fine[:2]),
+            "cross": cross}
 
 
 def _path(kind: str, seed: int):
@@ -190,9 +207,11 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
                                       Corners(sync.ids[k], sync.corners[k])))
                   for k in range(N_FRAMES) if len(left.ids[k]) and len(sync.ids[k])]
     try:
-        out["sync"] = (errors(calibrate(sync_pairs)), len(sync_pairs),
+        res = calibrate(sync_pairs)
+        out["sync"] = (errors(res), len(sync_pairs),
                        _disparity_rms(sync_pairs, {p[0]: left.times[p[0]] for p in sync_pairs},
                                       path))
+        out["z_sync"] = z_scores(res)
     except CalibrationError:
         out["sync"] = (errors(None), len(sync_pairs), np.nan)
     size = SimpleNamespace(image_size=RIG.left.image_size)
@@ -207,19 +226,13 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
     out["offset_err"] = abs(est.offset_frames - OFFSET_FRAMES)
     out["offset_std"] = est.std_frames
     out["t_offset"] = time.perf_counter() - t0
-    fine = (est.offset, est.std)
-    try:
-        from rig.detection.offset_refine import refine_offset
-    except ImportError:
-        pass
-    else:
-        t0 = time.perf_counter()
-        got = refine_offset(left, right, est.offset, est.std, BOARD.object_points(),
-                            RIG.left.image_size)
-        fine = (got.offset, got.std)
-        out["t_refine"] = time.perf_counter() - t0
-        out["refined_err"] = abs(got.offset * FPS - OFFSET_FRAMES)
-        out["refined_std"] = got.std * FPS
+    t0 = time.perf_counter()
+    got = refine_offset(left, right, est.offset, est.std, BOARD.object_points(),
+                        RIG.left.image_size)
+    fine = (got.offset, got.std, got.stereo)
+    out["t_refine"] = time.perf_counter() - t0
+    out["refined_err"] = abs(got.offset * FPS - OFFSET_FRAMES)
+    out["refined_std"] = got.std * FPS
     for name, pair in pairing_methods().items():
         t0 = time.perf_counter()
         pairs, instants, shifts = pair(left, right, (est.offset, est.std), fine)
@@ -228,9 +241,9 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
             res = calibrate(pairs)
             e = errors(res)
             if shifts is not None:
-                out["sigma_" + name] = offset_share(res, pairs, shifts,
-                                                    fine[1] if name != "no refine"
-                                                    else est.std)
+                *out["sigma_" + name], widened = offset_share(
+                    res, pairs, shifts, fine[1] if name != "no refine" else est.std)
+                out["z_" + name] = z_scores(widened)
         except CalibrationError:
             e = errors(None)
         out[name] = (e, len(pairs), _disparity_rms(pairs, instants, path))
@@ -248,8 +261,9 @@ def main() -> None:
     kinds = args.kinds.split(",")
     print(f"{N_FRAMES} frames at {FPS:g} fps, right {OFFSET_FRAMES} frames after the left, "
           f"OpenCV renderer; medians over {args.seeds} seeds; errors against the truth")
-    print(f"{'path':<9}{'pairing':<8}{'rotation °':>11}{'baseline %':>11}{'fx %':>8}"
-          f"{'pairs':>7}{'disp. px':>10}{'÷ sync rot':>11}{'÷ sync base':>12}")
+    print(f"{'path':<9}{'pairing':<10}{'rotation °':>11}{'baseline %':>11}{'fx %':>8}"
+          f"{'pairs':>7}{'disp. px':>10}{'÷ sync rot':>11}{'÷ sync base':>12}"
+          f"{'rot/σ':>7}{'base/σ':>8}")
     for kind in kinds:
         runs = []
         for seed in range(args.seeds):
@@ -267,14 +281,18 @@ def main() -> None:
             if not got:
                 continue
             e = np.nanmedian([g[0] for g in got], axis=0)
-            print(f"{kind:<9}{name:<8}{e[0]:>11.4f}{e[1]:>11.4f}{e[2]:>8.4f}"
+            # RMS over the seeds of the errors over the 1σ the result reports
+            z = [r["z_" + name] for r in runs if "z_" + name in r]
+            z = np.sqrt(np.mean(np.square(z), axis=0)) if z else np.full(2, np.nan)
+            print(f"{kind:<9}{name:<10}{e[0]:>11.4f}{e[1]:>11.4f}{e[2]:>8.4f}"
                   f"{np.median([g[1] for g in got]):>7.0f}"
                   f"{np.nanmedian([g[2] for g in got]):>10.4f}"
-                  f"{e[0] / ref[0]:>11.2f}{e[1] / ref[1]:>12.2f}", flush=True)
-        sig = [r["sigma_after"] for r in runs if "sigma_after" in r]
+                  f"{e[0] / ref[0]:>11.2f}{e[1] / ref[1]:>12.2f}{z[0]:>7.2f}{z[1]:>8.2f}",
+                  flush=True)
+        sig = [r["sigma_cross"] for r in runs if "sigma_cross" in r]
         if sig:
             sig = np.median(sig, axis=0)
-            print(f"{kind:<9}after: rotation 1σ {sig[0]:.4f}° from the corners' noise, "
+            print(f"{kind:<9}cross: rotation 1σ {sig[0]:.4f}° from the corners' noise, "
                   f"{sig[1]:.4f}° from the offset's σ (median refined offset σ "
                   f"{np.median([r.get('refined_std', np.nan) for r in runs]):.5f} frames)",
                   flush=True)
