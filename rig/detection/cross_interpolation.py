@@ -146,7 +146,8 @@ class _Side:
         return nodes if nodes[0] >= 0 and nodes[-1] < len(t) else None
 
     def at(self, tq: float, ids: np.ndarray, frames: int, degree: int, drift_degree: int):
-        """``(ids, uv (N, 2), misfit px)`` at ``tq``, or None where a window is incomplete."""
+        """``(ids, uv (N, 2), misfit px, (own frames, their weights))`` at ``tq``, or None
+        where a window is incomplete."""
         no, nm = self._nodes(self.t_own, tq, frames), self._nodes(self.t_mapped, tq, frames)
         if no is None or nm is None or any(self.mapped[k] is None for k in nm):
             return None
@@ -164,7 +165,7 @@ class _Side:
         r = np.einsum("ab,bnd->and", res, uv)
         misfit = float(np.sqrt(np.sum(r ** 2) / (dof * r.shape[1] * 2))) if dof > 0 \
             else np.nan
-        return ids, np.einsum("f,fnd->nd", w, uv), misfit
+        return ids, np.einsum("f,fnd->nd", w, uv), misfit, (no, w[:len(no)])
 
 
 @dataclass
@@ -180,6 +181,10 @@ class CrossPairs:
         error), restricted to the pair's ids.
     misfit_px : dict
         ``{left frame: RMS residual of the pair's two fits (px per coordinate)}``.
+    weights : dict
+        ``{left frame: ((left frames, weights), (right frames, weights))}``: the own frames
+        each corner of the pair is a weighted sum of (besides the mapped ones), for
+        :func:`rig.stereo.interpolation_covariance.with_interpolation_noise`.
     n_kept_own : int
         Pairs left as the own tracks interpolated them (a window of the other camera's
         frames incomplete there).
@@ -191,6 +196,7 @@ class CrossPairs:
     pairs: list
     velocity: dict = field(repr=False)
     misfit_px: dict = field(repr=False)
+    weights: dict = field(repr=False)
     n_kept_own: int
     stereo: object = field(repr=False, default=None)
     iterations: int = 0
@@ -238,7 +244,7 @@ def cross_pairs(left: Track, right: Track, offset: float, pairs: list, instants:
                                              X), t_r, h),
              _Side(right, t_r, mapped_corners(left, stereo.left, stereo.right, R, T, X),
                    t_l, h))
-    out, vel, misfit, n_own = [], {}, {}, 0
+    out, vel, misfit, weights, n_own = [], {}, {}, {}, 0
     for k, ids, uv_l, uv_r in pairs:
         tq = instants[k]
         got = [s.at(tq, ids, frames, degree, drift_degree) for s in sides]
@@ -254,7 +260,8 @@ def cross_pairs(left: Track, right: Track, offset: float, pairs: list, instants:
         out.append((k, common, a, b))
         vel[k] = (velocity[k][0][sel], velocity[k][1][sel])
         misfit[k] = float(np.hypot(got[0][2], got[1][2]))
-    return CrossPairs(out, vel, misfit, n_own, stereo)
+        weights[k] = (got[0][3], got[1][3])
+    return CrossPairs(out, vel, misfit, weights, n_own, stereo)
 
 
 def pair_cross(left: Track, right: Track, offset: float, offset_std: float, object_points,

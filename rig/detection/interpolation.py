@@ -445,6 +445,7 @@ class Interpolation:
         c = self.choice
         return {"interpolant": c.name, "interpolant_frames": c.frames,
                 "interpolant_degree": c.degree, "noise_px": c.noise_px,
+                "noise_px_left": None if self.choice_left is None else self.choice_left.noise_px,
                 "predicted_px": c.predicted_px, "held_out_px": c.held_out_px,
                 "interpolant_left": None if self.choice_left is None else self.choice_left.name,
                 "instants": "midpoint" if self.choice_left is not None else "left frames",

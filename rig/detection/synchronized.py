@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from calibration import calibrate_camera
-from rig.detection.drops import stereo_drops
 from rig.detection.cross_interpolation import pair_cross
+from rig.detection.drops import stereo_drops
 from rig.detection.offset_refine import refine_offset
 from rig.detection.results import CameraStream, StereoDetections, StereoView
 from rig.detection.selection import choose_views, selection_features, view_coverage
@@ -210,6 +210,8 @@ def detect_synchronized(left: CameraFrames, right: CameraFrames, board: Board,
                              min_pairs, cache_path, views)
     if interp is not None:  # the pairs' instants and how an offset error moves them
         det.offset_shifts = {v.frame: interp.velocity[v.frame] for v in det.views}
+        if interp.cross is not None:  # the frames each view's corners are weighted sums of
+            det.interp_weights = {v.frame: interp.cross.weights.get(v.frame) for v in det.views}
         for v in det.views:
             t = interp.instants[v.frame]
             v.names = (f"{v.names[0]} at {t:.6f} s (interpolated)" if interp.choice_left

@@ -23,33 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.board_warp import BoardWarp, warp_basis
-from calibration.calibrate import free_parameters
 from calibration.refine import Observations
-from calibration.stereo import StereoCalibrationResult, StereoProblem
+from calibration.stereo import StereoCalibrationResult
+from rig.stereo.interpolation_covariance import with_interpolation_noise
+from rig.stereo.stereo_response import solve_arrowhead, stereo_problem
 
 __all__ = ["StereoOffset", "offset_from_stereo", "offset_gradient", "widened_for_offset",
            "with_offset_uncertainty"]
-
-
-def _problem(result: StereoCalibrationResult, object_points, left_points, right_points):
-    obs = Observations.from_lists([np.asarray(X, float) for X in object_points],
-                                  [np.asarray(u, float) for u in left_points])
-    uv_r = Observations.from_lists([np.asarray(X, float) for X in object_points],
-                                   [np.asarray(u, float) for u in right_points]).uv
-    for rej in result.mono_left.rejected + result.mono_right.rejected:
-        obs.mask[rej.view, rej.index] = False
-    lens = result.left.lens
-    free = free_parameters(result.model, lens)
-    # the calibration's board warp, over its own extent: the covariance covers its parameters
-    bw = result.board_warp
-    warp = None if bw is None else BoardWarp(bw.extent, warp_basis(obs.X, bw.extent))
-    problem = StereoProblem(obs, uv_r, result.left.params, result.right.params, free, free,
-                            lens, warp=warp)
-    x = problem.pack(result.left.params, result.right.params, result.rvec,
-                     np.asarray(result.T, float).reshape(3), result.rvecs, result.tvecs,
-                     None if bw is None else bw.coefficients)
-    return problem, x
 
 
 def _offset_column(result, object_points, left_points, right_points, velocity_right,
@@ -57,7 +37,7 @@ def _offset_column(result, object_points, left_points, right_points, velocity_ri
     """``(problem, x, Jᵀc (shared), Jᵀc (poses), c, blocks)`` at the optimum, ``c = ∂r/∂δ``
     (V, N, 4): minus the corners' shifts per second of offset error (``r`` = model −
     observed), zero where masked."""
-    problem, x = _problem(result, object_points, left_points, right_points)
+    problem, x = stereo_problem(result, object_points, left_points, right_points)
     _, A, B, C, g_i, g_p = problem.normal_blocks(x)
     objs = [np.asarray(X, float) for X in object_points]
     V_r = Observations.from_lists(objs, [np.asarray(v, float) for v in velocity_right]).uv
@@ -71,19 +51,6 @@ def _offset_column(result, object_points, left_points, right_points, velocity_ri
     problem.uv_r, problem.obs.uv = uv_r0, uv_l0
     c = -np.concatenate([V_l, V_r], axis=-1) * problem.obs.mask[..., None]
     return problem, x, h_i - g_i, h_p - g_p, c, (A, B, C)
-
-
-def _solve(blocks, d_i, d_p):
-    """``H⁻¹ d`` of the arrowhead normal matrix: (shared part (m,), pose parts (V, 6))."""
-    A, B, C = blocks
-    Cinv = np.linalg.inv(C)
-    BC = B @ Cinv
-    S = A - np.einsum("vac,vbc->ab", BC, B)
-    rhs = d_i - np.einsum("vab,vb->a", BC, d_p)
-    dd = np.sqrt(np.maximum(np.diag(S), 1e-300))  # Jacobi scaling, as the covariance's
-    x_i = np.linalg.solve(S / np.outer(dd, dd), rhs / dd) / dd
-    x_p = np.einsum("vab,vb->va", Cinv, d_p - np.einsum("vab,a->vb", B, x_i))
-    return x_i, x_p
 
 
 def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
@@ -112,7 +79,7 @@ def offset_gradient(result: StereoCalibrationResult, object_points, left_points,
     """
     _, _, d_i, d_p, _, blocks = _offset_column(result, object_points, left_points,
                                                right_points, velocity_right, velocity_left)
-    return -_solve(blocks, d_i, d_p)[0]
+    return -solve_arrowhead(blocks, d_i, d_p)[0]
 
 
 @dataclass
@@ -161,7 +128,7 @@ def offset_from_stereo(result: StereoCalibrationResult, object_points, left_poin
     res_l, res_r = problem.residual_grids(x)  # observed − model
     mask = problem.obs.mask[..., None]
     r = -np.concatenate([res_l, res_r], axis=-1) * mask
-    x_i, x_p = _solve(blocks, d_i, d_p)
+    x_i, x_p = solve_arrowhead(blocks, d_i, d_p)
     # P c = c − J H⁻¹ Jᵀc, J·u by a finite difference of the model along u = H⁻¹ Jᵀc
     u = np.concatenate([x_i, x_p.reshape(-1)])
     eps = 1e-6 / max(float(np.max(np.abs(u))), 1e-300)
@@ -214,22 +181,35 @@ def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left
 
 def widened_for_offset(stereo: StereoCalibrationResult, det) -> StereoCalibrationResult:
     """``stereo`` widened by the offset's σ when ``det`` (StereoDetections) was put in time by
-    an estimated offset (``det.offset_shifts`` and ``det.sync["std_s"] > 0``), else as is.
+    an estimated offset (``det.offset_shifts`` and ``det.sync["std_s"] > 0``), and by the
+    noise the interpolation shares between views when its pairs were interpolated from both
+    cameras' frames (``det.interp_weights``,
+    :func:`rig.stereo.interpolation_covariance.with_interpolation_noise`); else as is.
 
-    Adds ``offset_adds`` (what :func:`with_offset_uncertainty` returns) to ``det.sync`` and
-    a clause to its text.
+    Adds ``offset_adds`` (what :func:`with_offset_uncertainty` returns) and
+    ``interpolation_adds`` to ``det.sync`` and a clause to its text.
     """
     std_s = float((det.sync or {}).get("std_s") or 0.0)
     shifts = getattr(det, "offset_shifts", None)
-    if not shifts or not std_s > 0:
-        return stereo
     views = det.views
-    widened, added = with_offset_uncertainty(
-        stereo, [v.object_points for v in views], [v.left for v in views],
-        [v.right for v in views], [shifts[v.frame][1] for v in views], std_s,
-        [shifts[v.frame][0] for v in views])
-    det.sync["offset_adds"] = added
-    det.sync["text"] += (f"; the offset's σ adds {added['rotation_deg']:.4f}° to the "
-                         f"rotation's 1σ, {1e3 * float(np.linalg.norm(added['T'])):.3g} mm "
-                         "to T's (in the covariance)")
-    return widened
+    if shifts and std_s > 0:
+        stereo, added = with_offset_uncertainty(
+            stereo, [v.object_points for v in views], [v.left for v in views],
+            [v.right for v in views], [shifts[v.frame][1] for v in views], std_s,
+            [shifts[v.frame][0] for v in views])
+        det.sync["offset_adds"] = added
+        det.sync["text"] += (f"; the offset's σ adds {added['rotation_deg']:.4f}° to the "
+                             f"rotation's 1σ, {1e3 * float(np.linalg.norm(added['T'])):.3g} "
+                             "mm to T's (in the covariance)")
+    weights = getattr(det, "interp_weights", None)
+    noise = [(det.sync or {}).get(k) for k in ("noise_px_left", "noise_px")]
+    if weights and all(n is not None and n > 0 for n in noise):
+        stereo, added = with_interpolation_noise(
+            stereo, [v.object_points for v in views], [v.left for v in views],
+            [v.right for v in views], [v.ids for v in views],
+            [weights.get(v.frame) for v in views], noise)
+        det.sync["interpolation_adds"] = added
+        det.sync["text"] += (f"; the frames the interpolated views share take the "
+                             f"rotation's 1σ from {added['rotation_deg']:.4f}° to "
+                             f"{added['rotation_deg_after']:.4f}°")
+    return stereo

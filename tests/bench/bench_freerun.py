@@ -54,6 +54,7 @@ from rig.detection.cross_interpolation import pair_cross  # noqa: E402
 from rig.detection.interpolation import pair_interpolated  # noqa: E402
 from rig.detection.offset_refine import refine_offset  # noqa: E402
 from rig.detection.synchronized import _board_velocities  # noqa: E402
+from rig.stereo.interpolation_covariance import with_interpolation_noise  # noqa: E402
 from rig.stereo.offset_covariance import with_offset_uncertainty  # noqa: E402
 from rig.stereo.sync import SyncError, Track, estimate_offset, pair_at_instants  # noqa: E402
 from rig.synth.render import default_rig  # noqa: E402
@@ -170,23 +171,25 @@ def _disparity_rms(pairs, instants, path) -> float:
 
 
 def pairing_methods():
-    """name → f(left Track, right Track, estimate, refined) -> (pairs, instants, shifts);
+    """name → f(left Track, right Track, estimate, refined) -> (pairs, instants, shifts,
+    (each pair's own frames and weights, both cameras' noise) or None);
     ``estimate`` the motion's offset and σ, ``refined`` the stereo residuals' (offset s,
     σ s, the last pass's calibration)."""
     def before(lt, rt, est, fine):
         pairs, _ = pair_at_instants(lt, rt, est[0])
-        return pairs, {p[0]: lt.times[p[0]] for p in pairs}, None
+        return pairs, {p[0]: lt.times[p[0]] for p in pairs}, None, None
 
     def own(lt, rt, off_std, **kw):
         pairs, _, info = pair_interpolated(lt, rt, *off_std,
                                            object_points=BOARD.object_points(), **kw)
-        return pairs, info.instants, info.velocity
+        return pairs, info.instants, info.velocity, None
 
     def cross(lt, rt, est, fine):
         pairs, _, info = pair_cross(lt, rt, fine[0], fine[1], BOARD.object_points(),
                                     RIG.left.image_size, stereo=fine[2],
                                     iterations=1 if fine[2] is not None else 2)
-        return pairs, info.instants, info.velocity
+        return pairs, info.instants, info.velocity, (
+            info.cross.weights, (info.choice_left.noise_px, info.choice.noise_px))
 
     return {"before": before,
             "no refine": lambda lt, rt, est, fine: own(lt, rt, est),
@@ -235,7 +238,7 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
     out["refined_std"] = got.std * FPS
     for name, pair in pairing_methods().items():
         t0 = time.perf_counter()
-        pairs, instants, shifts = pair(left, right, (est.offset, est.std), fine)
+        pairs, instants, shifts, shared = pair(left, right, (est.offset, est.std), fine)
         t_pair = time.perf_counter() - t0
         try:
             res = calibrate(pairs)
@@ -244,6 +247,15 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
                 *out["sigma_" + name], widened = offset_share(
                     res, pairs, shifts, fine[1] if name != "no refine" else est.std)
                 out["z_" + name] = z_scores(widened)
+            if shared is not None:
+                sel = _selected(pairs)
+                X = BOARD.object_points()
+                widened, added = with_interpolation_noise(
+                    widened, [X[p[1]] for p in sel], [p[2] for p in sel],
+                    [p[3] for p in sel], [p[1] for p in sel],
+                    [shared[0].get(p[0]) for p in sel], shared[1])
+                out["z_" + name + " shared"] = z_scores(widened)
+                out["sigma_" + name].append(added["rotation_deg_after"])
         except CalibrationError:
             e = errors(None)
         out[name] = (e, len(pairs), _disparity_rms(pairs, instants, path))
@@ -292,10 +304,13 @@ def main() -> None:
         sig = [r["sigma_cross"] for r in runs if "sigma_cross" in r]
         if sig:
             sig = np.median(sig, axis=0)
+            z = np.sqrt(np.mean(np.square([r["z_cross shared"] for r in runs
+                                           if "z_cross shared" in r]), axis=0))
             print(f"{kind:<9}cross: rotation 1σ {sig[0]:.4f}° from the corners' noise, "
                   f"{sig[1]:.4f}° from the offset's σ (median refined offset σ "
-                  f"{np.median([r.get('refined_std', np.nan) for r in runs]):.5f} frames)",
-                  flush=True)
+                  f"{np.median([r.get('refined_std', np.nan) for r in runs]):.5f} frames), "
+                  f"{sig[2]:.4f}° with the frames the views share: rot/σ {z[0]:.2f}, "
+                  f"base/σ {z[1]:.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -110,7 +110,7 @@ def test_both_cameras_frames_follow_a_tremor_the_own_frames_cannot(scene, own):
     assert after < 0.5 * before
     # the fit's misfit sees the tremor the window cannot follow: as large as the error
     assert np.nanmedian(list(got.misfit_px.values())) < 3 * before
-    for k, ids, _, uv_r in got.pairs:
+    for k, _ids, _, uv_r in got.pairs:
         assert got.velocity[k][1].shape == uv_r.shape
 
 
