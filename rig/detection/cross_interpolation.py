@@ -37,9 +37,11 @@ six frames and degree 7 the noise gain ``Σ w_i²`` is 0.58 (0.84 for the quinti
 and the fit keeps ``2 frames − degree − drift_degree − 2`` degrees of freedom, whose
 residual (:attr:`CrossPairs.misfit_px`) measures what the window does not follow.
 
-Measured on the hand-held bench (tests/bench/bench_freerun.py, OpenCV renders, 3 seeds):
-the jerky path's disparities 0.016 → 0.007 px RMS against the truth (the synchronized
-recording's own detections: 0.009), rotation 0.0098° → 0.003°.
+Measured on the hand-held bench (tests/bench/bench_freerun.py, OpenCV renders, 6 seeds,
+medians): the jerky path's disparities 0.0169 → 0.0065 px RMS against the truth (the
+synchronized recording's own detections: 0.0094), rotation 0.0093° → 0.0024° (free /
+synchronized 2.23 → 0.59); smooth, fast and rotating paths 0.0079–0.0091 → 0.0056–0.0062
+px, rotation ÷ synchronized 0.66–0.77.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ below a tenth of its σ (at most ``iterations`` times).  From the second pass on
 are made from both cameras' frames through the previous pass's rig
 (:func:`rig.detection.cross_interpolation.cross_pairs`): the own tracks' interpolation bias
 (a hand's tremor) would otherwise pull the offset by a few ten-thousandths of a frame
-(jerky bench seed 1: 0.0004 → 0.0001 frame).  Measured on the hand-held bench
+(jerky bench seed 1: 0.0004 → 0.00003 frame).  Measured on the hand-held bench
 (tests/bench/bench_freerun.py, OpenCV renders): a jerky path's offset 0.017 frame off
 (3σ of the motion's estimate) comes to 0.0005 frame in two steps.
 """

@@ -11,15 +11,16 @@ trigger).  Each free-running pair goes through the command's pass in time — a 
 calibration, the board's velocities, :func:`rig.stereo.sync.estimate_offset` — then:
 
 - ``before``: :func:`rig.stereo.sync.pair_at_instants` (quintic Lagrange, jerk check) at
-  the motion's offset, as the command did;
-- ``no refine``: ``after`` at the motion's offset;
-- ``after``: the offset refined by the stereo residuals
+  the motion's offset, as the command did first;
+- ``no refine``: ``own`` at the motion's offset;
+- ``own``: the offset refined by the stereo residuals
   (:func:`rig.detection.offset_refine.refine_offset`), then
   :func:`rig.detection.interpolation.pair_interpolated` (interpolant chosen per track by
   its held-out error, both cameras interpolated halfway between their frames, jerky
-  instants and those too fast for the offset's σ left out);
-- ``left inst``: the same at the left frames' own instants (the right corners alone
-  interpolated);
+  instants and those too fast for the offset's σ left out) — each camera's own frames;
+- ``cross`` (the command's): the same instants, each camera's corners fitted through its
+  own frames and the other camera's mapped into it through the rig
+  (:func:`rig.detection.cross_interpolation.pair_cross`);
 - ``sync``: the synchronized recording paired by index.
 
 Each is calibrated (≤ 40 views evenly spread over its pairs, :func:`calibrate_stereo`) and
@@ -27,8 +28,30 @@ compared with the truth: rotation (°), baseline (%), left fx (%); also the RMS 
 of the pairs' disparities (right − left corners) against the true ones
 (``cv2.projectPoints`` at the pairs' instants; the sync row's is the detector's own), and
 the pairs kept.  Medians over seeds; the ratio free / sync is the goal's figure (≤ 1.5).
+``rot/σ`` and ``base/σ``: RMS over the seeds of the error over the 1σ the result reports
+(rotation ``|Δrvec| / |σ_rvec|``, baseline along T; 1 for an honest σ) with the offset's σ
+in the covariance; the ``cross`` line below the table adds the noise the views share
+through their frames (:func:`rig.stereo.interpolation_covariance.with_interpolation_noise`).
 Detections are cached in ``--cache`` (default /tmp/bench_freerun), so a second run renders
 nothing.
+
+Measured (6 seeds, medians; the machine shared; ``÷ sync`` rotation and baseline, then
+``disp. px`` and, for ``cross`` with the shared frames' noise, ``rot/σ``, ``base/σ``)::
+
+    path      own (each camera's frames)   cross (both cameras')   sync disp.  rot/σ base/σ
+    smooth    0.79  1.01  0.0079 px        0.66  0.82  0.0056 px   0.0092 px   1.05  0.99
+    jerky     2.23  2.66  0.0169           0.59  1.51  0.0065      0.0094      0.57  0.94
+    fast      0.64  1.34  0.0084           0.72  0.79  0.0058      0.0092      0.90  1.59
+    rotating  1.34  0.66  0.0091           0.77  0.64  0.0062      0.0101      0.97  1.87
+
+Cross's absolute errors: rotation 0.0020, 0.0024, 0.0015, 0.0036°, baseline 0.0012,
+0.0043, 0.0035, 0.0045 %.  The own-frames pairing as the command had it before (its offset
+refined on its own pairs) gave jerky 1.65 / 2.36 over these 6 seeds (0.0069°).  With the
+true corners at the nodes (interpolation bias alone, seeds 0–2) the cross pairs leave
+≤ 0.0009° and ≤ 0.001 % on fast and rotating paths, 0.0006–0.0015° and 0.0007–0.0020 % on
+jerky ones (the own frames': 0.0015–0.0149°): the rest is the detector's noise.  The
+baseline's σ on fast and rotating paths is about 1.7× too small (the synchronized
+recording's 1.0–1.3).
 
 Run: ``python tests/bench/bench_freerun.py [--seeds 3] [--kinds smooth,jerky,fast,rotating]``.
 """
