@@ -20,12 +20,10 @@ detection noise (:func:`rig.detection.interpolation.spatial_noise`, from the boa
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from calibration.stereo import StereoCalibrationResult
-from rig.stereo.stereo_response import schur_complement, stereo_problem
+from rig.stereo.stereo_response import schur_complement, stereo_problem, with_covariance
 
 __all__ = ["interpolation_covariance", "with_interpolation_noise"]
 
@@ -99,12 +97,7 @@ def with_interpolation_noise(result: StereoCalibrationResult, object_points, lef
     # the difference can be negative along some directions; never below the correlated part
     w, U = np.linalg.eigh(0.5 * (cov + cov.T))
     cov = (U * np.maximum(w, 0.0)) @ U.T
-    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    names = list(result.covariance_names)
-    std = dict(result.std)
-    for k, name in enumerate(names[:-6]):
-        std[name] = float(sd[k])
-    std["rvec"], std["T"] = sd[-6:-3].copy(), sd[-3:].copy()
+    widened = with_covariance(result, cov)
     info = {"rotation_deg": float(np.degrees(np.linalg.norm(result.std["rvec"]))),
-            "rotation_deg_after": float(np.degrees(np.linalg.norm(std["rvec"])))}
-    return dataclasses.replace(result, covariance=cov, std=std), info
+            "rotation_deg_after": float(np.degrees(np.linalg.norm(widened.std["rvec"])))}
+    return widened, info

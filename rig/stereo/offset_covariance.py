@@ -18,7 +18,6 @@ by the pose blocks as the refinement's own covariance is (:mod:`calibration.refi
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +25,7 @@ import numpy as np
 from calibration.refine import Observations
 from calibration.stereo import StereoCalibrationResult
 from rig.stereo.interpolation_covariance import with_interpolation_noise
-from rig.stereo.stereo_response import solve_arrowhead, stereo_problem
+from rig.stereo.stereo_response import solve_arrowhead, stereo_problem, with_covariance
 
 __all__ = ["StereoOffset", "offset_from_stereo", "offset_gradient", "widened_for_offset",
            "with_offset_uncertainty"]
@@ -164,19 +163,14 @@ def with_offset_uncertainty(result: StereoCalibrationResult, object_points, left
     g = offset_gradient(result, object_points, left_points, right_points, velocity_right,
                         velocity_left)
     add = offset_std ** 2 * np.outer(g, g)
-    cov = np.asarray(result.covariance) + add
-    sd = np.sqrt(np.maximum(np.diag(cov), 0))
+    widened = with_covariance(result, np.asarray(result.covariance) + add)
     names = list(result.covariance_names)
-    std = dict(result.std)
-    for k, name in enumerate(names[:-6]):
-        std[name] = float(sd[k])
-    std["rvec"], std["T"] = sd[-6:-3].copy(), sd[-3:].copy()
     g_sd = offset_std * np.abs(g)
     added = {"offset_std_s": float(offset_std),
              "rotation_deg": float(np.degrees(np.linalg.norm(g_sd[-6:-3]))),
              "T": g_sd[-3:].tolist(),
              **{name: float(v) for name, v in zip(names[:-6], g_sd[:-6], strict=True)}}
-    return dataclasses.replace(result, covariance=cov, std=std), added
+    return widened, added
 
 
 def widened_for_offset(stereo: StereoCalibrationResult, det) -> StereoCalibrationResult:

@@ -9,6 +9,8 @@ parameters move, to first order, when the observations do
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from calibration.board_warp import BoardWarp, warp_basis
@@ -16,7 +18,7 @@ from calibration.calibrate import free_parameters
 from calibration.refine import Observations
 from calibration.stereo import StereoCalibrationResult, StereoProblem
 
-__all__ = ["schur_complement", "solve_arrowhead", "stereo_problem"]
+__all__ = ["schur_complement", "solve_arrowhead", "stereo_problem", "with_covariance"]
 
 
 def stereo_problem(result: StereoCalibrationResult, object_points, left_points, right_points):
@@ -58,3 +60,14 @@ def solve_arrowhead(blocks, d_i, d_p):
     x_i = np.linalg.solve(S / np.outer(dd, dd), rhs / dd) / dd
     x_p = np.einsum("vab,vb->va", Cinv, d_p - np.einsum("vab,a->vb", B, x_i))
     return x_i, x_p
+
+
+def with_covariance(result: StereoCalibrationResult, cov: np.ndarray) -> StereoCalibrationResult:
+    """``result`` with the covariance ``cov`` (m, m) of its shared parameters and the 1σ
+    (``std``: every named parameter, ``rvec``, ``T``) read off it."""
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std = dict(result.std)
+    for k, name in enumerate(list(result.covariance_names)[:-6]):
+        std[name] = float(sd[k])
+    std["rvec"], std["T"] = sd[-6:-3].copy(), sd[-3:].copy()
+    return dataclasses.replace(result, covariance=cov, std=std)

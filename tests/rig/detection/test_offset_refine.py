@@ -21,16 +21,21 @@ RIG = default_rig()
 FPS = 30.0
 
 
-@pytest.fixture(scope="module")
-def tracks():
+def free_running_tracks(path_seed: int, noise_seed: int, n: int, noise: float):
+    """Left and right tracks of a smooth path, the right camera 7.4 frames later."""
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = RIG.R, RIG.T
-    path = smooth_board_path(RIG, BOARD, -1.0, 5.0, FPS, 10.0, seed=2)
-    rng = np.random.default_rng(4)
-    s = np.arange(100) / FPS
-    left = projected_track(path, BOARD, RIG.left, np.eye(4), s, s, 0.05, rng)
-    right = projected_track(path, BOARD, RIG.right, T, s - 7.4 / FPS, s, 0.05, rng)
+    path = smooth_board_path(RIG, BOARD, -1.0, 5.0, FPS, 10.0, seed=path_seed)
+    rng = np.random.default_rng(noise_seed)
+    s = np.arange(n) / FPS
+    left = projected_track(path, BOARD, RIG.left, np.eye(4), s, s, noise, rng)
+    right = projected_track(path, BOARD, RIG.right, T, s - 7.4 / FPS, s, noise, rng)
     return left, right
+
+
+@pytest.fixture(scope="module")
+def tracks():
+    return free_running_tracks(2, 4, 100, 0.05)
 
 
 @pytest.mark.parametrize("start_error", [-0.02])

@@ -20,9 +20,9 @@ from rig.stereo.interpolation_covariance import (
     with_interpolation_noise,
 )
 from rig.stereo.stereo_response import solve_arrowhead, stereo_problem
-from rig.synth.motion import projected_track, smooth_board_path
 from rig.synth.render import default_rig
 from rig.targets.boards import parse_board
+from tests.rig.detection.test_offset_refine import free_running_tracks
 
 BOARD = parse_board("chessboard:9x6:0.035")
 RIG = default_rig()
@@ -36,13 +36,7 @@ class _Rig:
 
 @pytest.fixture(scope="module")
 def views():
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = RIG.R, RIG.T
-    path = smooth_board_path(RIG, BOARD, -1.0, 5.0, FPS, 10.0, seed=3)
-    rng = np.random.default_rng(5)
-    s = np.arange(60) / FPS
-    left = projected_track(path, BOARD, RIG.left, np.eye(4), s, s, NOISE, rng)
-    right = projected_track(path, BOARD, RIG.right, T, s - 7.4 / FPS, s, NOISE, rng)
+    left, right = free_running_tracks(3, 5, 60, NOISE)
     pairs, _, info = pair_cross(left, right, 7.4 / FPS, 0.0, BOARD.object_points(),
                                 RIG.left.image_size, stereo=_Rig(), iterations=1)
     sel = [p for p in pairs if info.cross.weights.get(p[0]) is not None][5:17]
