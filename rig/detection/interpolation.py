@@ -406,6 +406,8 @@ class Interpolation:
         The left track's, when its corners were interpolated too (midpoint instants).
     instants : dict
         ``{left frame: instant of the pair (s, left timeline)}``.
+    cross : rig.detection.cross_interpolation.CrossPairs or None
+        When the pairs were made again from both cameras' frames.
     """
 
     choice: InterpolantChoice
@@ -417,6 +419,7 @@ class Interpolation:
     max_interp_px: float
     choice_left: InterpolantChoice | None = None
     instants: dict = field(repr=False, default_factory=dict)
+    cross: object = field(repr=False, default=None)
 
     def text(self) -> str:
         """One line for the summary."""
@@ -434,17 +437,23 @@ class Interpolation:
         if self.n_jerky:
             line += (f"; {self.n_jerky} instants left out, the motion too jerky to interpolate "
                      f"(predicted error > {self.max_interp_px:.3f} px)")
+        if self.cross is not None:
+            line += "; " + self.cross.text()
         return line
 
     def to_dict(self) -> dict:
         c = self.choice
         return {"interpolant": c.name, "interpolant_frames": c.frames,
                 "interpolant_degree": c.degree, "noise_px": c.noise_px,
+                "noise_px_left": None if self.choice_left is None else self.choice_left.noise_px,
                 "predicted_px": c.predicted_px, "held_out_px": c.held_out_px,
                 "interpolant_left": None if self.choice_left is None else self.choice_left.name,
                 "instants": "midpoint" if self.choice_left is not None else "left frames",
                 "left_out_fast": self.n_fast, "left_out_jerky": self.n_jerky,
-                "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px}
+                "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px,
+                "cross_passes": 0 if self.cross is None else self.cross.iterations,
+                "cross_misfit_px": None if self.cross is None else float(np.nanmedian(
+                    list(self.cross.misfit_px.values()) or [np.nan]))}
 
 
 class _Interpolator:
