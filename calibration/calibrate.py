@@ -42,6 +42,7 @@ from .errors import (
 )
 from .homography import check_view_geometry
 from .noise_model import bundle_covariance
+from .rolling_shutter import LINE_DELAY_NAME, LineDelayEstimate, RollingShutter, line_delay_estimate
 from .refine import (
     BundleProblem,
     Observations,
@@ -154,6 +155,9 @@ class CalibrationResult:
     board_warp : WarpEstimate or None
         The board's deviation from a plane (:mod:`calibration.board_warp`), None when the
         board was held flat (``flat_board=True``).
+    rolling_shutter : LineDelayEstimate or None
+        The line delay (:mod:`calibration.rolling_shutter`), when ``image_velocities`` were
+        given.
     """
 
     camera: CameraModel
@@ -189,6 +193,7 @@ class CalibrationResult:
     meat_blocks: tuple | None = None
     noise: object = None
     board_warp: WarpEstimate | None = None
+    rolling_shutter: LineDelayEstimate | None = None
     #: Parameters the data determine (intrinsics and poses): their count, or for a splined
     #: lens the trace of the hat matrix (:func:`calibration.splined.effective_parameters`).
     n_effective: float = 0.0
@@ -201,7 +206,8 @@ class CalibrationResult:
     def shared_names(self) -> tuple:
         """Names of the columns of ``normal_blocks``' A: the free intrinsics, then the
         board warp's when it was estimated."""
-        return self.free_names + (WARP_NAMES if self.board_warp is not None else ())
+        return (self.free_names + (WARP_NAMES if self.board_warp is not None else ())
+                + ((LINE_DELAY_NAME,) if self.rolling_shutter is not None else ()))
 
     @property
     def n_points(self) -> int:
@@ -242,6 +248,8 @@ class CalibrationResult:
                      f"{self.mean_residual[0]:+.6f} px, ΔV {self.mean_residual[1]:+.6f} px")
         if self.board_warp is not None:
             lines.append(self.board_warp.line(*board_unit))
+        if self.rolling_shutter is not None:
+            lines.append(self.rolling_shutter.line())
         if not views:
             return "\n".join(lines)
         worst = np.argsort(self.per_view_rms)[::-1][:3]
@@ -265,6 +273,8 @@ class CalibrationResult:
             "iterations": self.nit, "evaluations": self.nfev,
             "rejected": [[r.view, r.index, r.residual] for r in self.rejected],
             "board_warp": None if self.board_warp is None else self.board_warp.to_dict(),
+            **({"rolling_shutter": self.rolling_shutter.to_dict()}
+               if self.rolling_shutter is not None else {}),
         }
 
 
@@ -403,7 +413,8 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                      loss: str = "linear", f_scale: float = 1.0,
                      outlier_threshold: float | None = None, method: str = "auto",
                      centre_rule: stage1.CentreRule | None = None,
-                     lens: str = "k1k2p1p2", flat_board: bool = False) -> CalibrationResult:
+                     lens: str = "k1k2p1p2", flat_board: bool = False,
+                     image_velocities=None) -> CalibrationResult:
     """Calibrate one camera from views of a planar target.
 
     Parameters
@@ -431,6 +442,11 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         Hold the board flat.  By default stage 2 also estimates its warp, mrcal's
         two-parameter paraboloid shared by every view (:mod:`calibration.board_warp`,
         ``result.board_warp``).
+    image_velocities : list of arrays, shape (N_i, 2), optional
+        Each corner's image velocity (px/s) from the neighbouring frames of a video
+        (:func:`calibration.rolling_shutter.view_velocities`): stage 2 then also estimates a
+        rolling shutter's line delay (:mod:`calibration.rolling_shutter`,
+        ``result.rolling_shutter``).
 
     Returns
     -------
@@ -446,6 +462,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     _check_options(loss, f_scale, lens)
     objs, imgs, size = validated_views(object_points, image_points, image_size, model, min_views=2)
     obs = Observations.from_lists(objs, imgs)
+    rolling = _rolling_shutter(obs, objs, image_velocities, size[1])
     if splined.is_splined(lens):
         lens = splined.knots_lens(lens, size)
     free = free_parameters(model, lens)
@@ -463,7 +480,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                          lens=lens)
             p0, rv0, tv0 = pre.params, pre.rvecs, pre.tvecs
         res: RefineResult = refine(obs, p0, rv0, tv0, free, method=method, loss=loss,
-                                   f_scale=f_scale, lens=lens, warp=warp)
+                                   f_scale=f_scale, lens=lens, warp=warp, rolling=rolling)
     except ConvergenceError:
         # a degenerate set of views is the usual reason: say so when it is
         _check_determined(obs, p0, rv0, tv0, free, lens)
@@ -473,25 +490,27 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         obs, rejected = _without_outliers(obs, res, f_scale, outlier_threshold)
         nit0, nfev0 = res.nit, res.nfev
         res = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method, lens=lens,
-                     warp=warp, warp0=res.warp)
+                     warp=warp, warp0=res.warp, rolling=rolling, line_delay0=res.line_delay)
         res.nit += nit0
         res.nfev += nfev0
 
     m = int(free.sum())
-    n_params = m + (0 if warp is None else warp.n) + 6 * obs.n_views
+    nw = 0 if warp is None else warp.n
+    n_params = m + nw + (0 if rolling is None else rolling.n) + 6 * obs.n_views
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
-        res.blocks = BundleProblem(obs, res.params, res.free, lens=lens,
-                                   warp=warp).normal_blocks(res.x)[1:4]
-    cov_unit, _, H_inv = _unit_covariance(obs, res, warp)
+        res.blocks = BundleProblem(obs, res.params, res.free, lens=lens, warp=warp,
+                                   rolling=rolling).normal_blocks(res.x)[1:4]
+    cov_unit, _, H_inv = _unit_covariance(obs, res, warp, rolling)
     if splined.is_splined(lens):  # regularised coefficients are not all free
         n_params = splined.effective_parameters(
             n_params, cov_unit[:m, :m], splined.prior_blocks(res.params, lens, free)[1])
     st = _statistics(obs, res.residuals, n_params)
     _check_focal_determined(cov_unit, res.params)
-    honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens, warp=warp),
-                               res.x, res.blocks, H_inv)
+    honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens, warp=warp,
+                                             rolling=rolling), res.x, res.blocks, H_inv)
     cov, std_pose = honest.cov, honest.std_pose
     board_warp = warp_estimate(warp, res.warp, cov, m)
+    line_delay = line_delay_estimate(rolling, res.line_delay, cov, m + nw, size[1], obs.mask)
     cov = cov[:m, :m]  # the intrinsics' (the warp's block is in board_warp)
     std_free = np.sqrt(np.maximum(np.diag(cov), 0.0))
     names = intrinsic_names(lens)
@@ -510,14 +529,32 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
         meat_blocks=honest.meat, noise=honest.noise, board_warp=board_warp,
-        n_effective=float(n_params), **st)
+        rolling_shutter=line_delay, n_effective=float(n_params), **st)
 
 
 #: Most parameters for which :func:`_unit_covariance` falls back to the dense Jacobian's QR.
 DENSE_COVARIANCE_MAX = 2000
 
 
-def _unit_covariance(obs: Observations, res: RefineResult, warp: BoardWarp | None):
+def _rolling_shutter(obs: Observations, objs: list, velocities, height: int
+                     ) -> RollingShutter | None:
+    """Eq. (2) of :mod:`calibration.rolling_shutter` for the views' image velocities (None
+    without them), each view's checked against its points."""
+    if velocities is None:
+        return None
+    if len(velocities) != len(objs):
+        raise InvalidInputError(f"{len(velocities)} views of image velocities for "
+                                f"{len(objs)} views; give one (N_i, 2) array per view")
+    for i, (w, X) in enumerate(zip(velocities, objs, strict=True)):
+        w = np.asarray(w, float)
+        if w.shape != (len(X), 2) or not np.all(np.isfinite(w)):
+            raise InvalidInputError(f"view {i}: image velocities must be finite, one (u, v) "
+                                    f"per point ({len(X)}, 2), got {w.shape}", view=i)
+    return RollingShutter.of(obs.uv, velocities, height)
+
+
+def _unit_covariance(obs: Observations, res: RefineResult, warp: BoardWarp | None,
+                     rolling: RollingShutter | None = None):
     """``(JᵀJ)⁻¹`` of the shared parameters, each pose's 1σ at unit noise, and the whole dense
     ``(JᵀJ)⁻¹`` where it was needed (else None).
 
@@ -527,11 +564,12 @@ def _unit_covariance(obs: Observations, res: RefineResult, warp: BoardWarp | Non
     instead, which keeps twice the digits (its condition number is JᵀJ's square root).
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        cov, std_pose = covariance_blocks(obs, res, 1.0, warp)
+        cov, std_pose = covariance_blocks(obs, res, 1.0, warp, rolling)
     n = len(cov) + 6 * obs.n_views
     if (np.all(np.diag(cov) > 0) and np.all(np.isfinite(cov))) or n > DENSE_COVARIANCE_MAX:
         return cov, std_pose, None
-    J = BundleProblem(obs, res.params, res.free, lens=res.lens, warp=warp).dense_jacobian(res.x)
+    J = BundleProblem(obs, res.params, res.free, lens=res.lens, warp=warp,
+                      rolling=rolling).dense_jacobian(res.x)
     d = np.maximum(np.linalg.norm(J, axis=0), 1e-300)
     try:
         R_inv = np.linalg.inv(np.linalg.qr(J / d, mode="r"))

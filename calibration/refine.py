@@ -13,8 +13,9 @@ intrinsics and on the view's own six pose parameters, so the Jacobian is block-s
   hundreds of views.
 
 Parameter vector: ``[free intrinsics (in the order of calibration.camera.intrinsic_names of the
-lens), board warp (c_x, c_y; only with ``warp``, :mod:`calibration.board_warp`), rvec_0,
-tvec_0, rvec_1, ...]``.
+lens), board warp (c_x, c_y; only with ``warp``, :mod:`calibration.board_warp`), line delay
+(µs/row; only with ``rolling``, :mod:`calibration.rolling_shutter`), rvec_0, tvec_0, rvec_1,
+...]``.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from .camera import project_views, projection_rows
 from .errors import ConvergenceError, DegenerateConfigurationError
 from .lenses import rational_denominator_into
 from .poses import rotation_from_rvec
+from .rolling_shutter import RollingShutter
 
 
 def robust_rho(z: np.ndarray, loss: str):
@@ -156,6 +158,7 @@ class RefineResult:
     blocks: tuple | None = None  # (A, B, C) of JᵀJ at x, when the solver has them
     lens: str = "k1k2p1p2"
     warp: np.ndarray | None = None  # board warp (c_x, c_y) when it was estimated
+    line_delay: float | None = None  # µs/row, when a rolling shutter was estimated
 
 
 class BundleProblem:
@@ -172,11 +175,13 @@ class BundleProblem:
         One of :data:`calibration.camera.LENSES`.
     warp : BoardWarp, optional
         Also estimate the board's warp: two shared parameters after the intrinsics.
+    rolling : RollingShutter, optional
+        Also estimate the line delay: one shared parameter after those.
     """
 
     def __init__(self, obs: Observations, params0: np.ndarray, free: np.ndarray,
                  loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2",
-                 warp: BoardWarp | None = None):
+                 warp: BoardWarp | None = None, rolling: RollingShutter | None = None):
         self.lens = lens
         self.loss = loss
         self.f_scale = float(f_scale)
@@ -185,7 +190,9 @@ class BundleProblem:
         self.free = np.asarray(free, dtype=bool)
         self.warp = warp
         self.m_intr = int(self.free.sum())
-        self.m = self.m_intr + (0 if warp is None else warp.n)  # the shared parameters
+        self.rolling = rolling
+        self.k_rs = self.m_intr + (0 if warp is None else warp.n)  # the line delay's column
+        self.m = self.k_rs + (0 if rolling is None else rolling.n)  # the shared parameters
         self.V = obs.n_views
         self.idx = np.nonzero(obs.mask)  # (view, point) of every valid observation
         self.n_res = 2 * len(self.idx[0])
@@ -195,11 +202,13 @@ class BundleProblem:
         self.uv_rows = np.ascontiguousarray(obs.uv.transpose(0, 2, 1))  # (V, 2, N)
 
     def pack(self, params: np.ndarray, rvecs: np.ndarray, tvecs: np.ndarray,
-             warp: np.ndarray | None = None) -> np.ndarray:
+             warp: np.ndarray | None = None, line_delay: float | None = None) -> np.ndarray:
         poses = np.concatenate([rvecs, tvecs], axis=1).reshape(-1)
         shared = [params[self.free]]
         if self.warp is not None:
             shared.append(np.zeros(self.warp.n) if warp is None else np.asarray(warp, float))
+        if self.rolling is not None:
+            shared.append([0.0 if line_delay is None else float(line_delay)])
         return np.concatenate(shared + [poses])
 
     def unpack(self, x: np.ndarray):
@@ -210,13 +219,23 @@ class BundleProblem:
 
     def warp_of(self, x: np.ndarray) -> np.ndarray | None:
         """The board warp's coefficients in ``x`` (None without a warp)."""
-        return None if self.warp is None else x[self.m_intr:self.m].copy()
+        return None if self.warp is None else x[self.m_intr:self.k_rs].copy()
+
+    def line_delay_of(self, x: np.ndarray) -> float | None:
+        """The line delay (µs/row) in ``x`` (None without a rolling shutter)."""
+        return None if self.rolling is None else float(x[self.k_rs])
+
+    def _shifted(self, x: np.ndarray, uv_model: np.ndarray) -> np.ndarray:
+        """Modelled pixels (V, 2, N) moved by the rolling shutter's eq. (2) at ``x``."""
+        if self.rolling is None:
+            return uv_model
+        return uv_model + self.rolling.displacement(x[self.k_rs]).transpose(0, 2, 1)
 
     def board_points(self, x: np.ndarray) -> np.ndarray:
         """The board points (V, N, 3) at ``x``: warped when the warp is estimated."""
         if self.warp is None:
             return self.obs.X
-        return self.warp.points(self.obs.X, x[self.m_intr:self.m])
+        return self.warp.points(self.obs.X, x[self.m_intr:self.k_rs])
 
     def points_in_camera(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Modelled pixels (V, 2, N) and board points in the camera frame (V, 3, N) at x.
@@ -227,7 +246,8 @@ class BundleProblem:
         if last is not None and np.array_equal(last[0], x):
             return last[1], last[2]
         params, rv, tv = self.unpack(x)
-        return projection_rows(params, rv, tv, self.board_points(x), lens=self.lens)
+        uv_model, X_cam = projection_rows(params, rv, tv, self.board_points(x), lens=self.lens)
+        return self._shifted(x, uv_model), X_cam
 
     def residual_grid(self, x: np.ndarray) -> np.ndarray:
         """Observed minus modelled pixels, shape (V, N, 2)."""
@@ -256,6 +276,9 @@ class BundleProblem:
                                              jacobian=True, free=self.free, lens=self.lens)
         if self.warp is not None:
             J = self.warp.with_row_columns(J, rotation_from_rvec(rv), self.m_intr)
+        if self.rolling is not None:
+            J = self.rolling.with_row_columns(J, self.k_rs)
+        uv_model = self._shifted(x, uv_model)
         self.last_projection = (x.copy(), uv_model, X_cam)
         r = uv_model - self.uv_rows
         if not self.obs.mask.all():
@@ -274,6 +297,8 @@ class BundleProblem:
         if self.warp is not None:
             Jw = self.warp.point_columns(J_pose[..., 3:], rotation_from_rvec(rv))
             Ji = np.concatenate([Ji, Jw[vi, pi]], axis=-1)
+        if self.rolling is not None:
+            Ji = np.concatenate([Ji, self.rolling.point_column()[vi, pi][..., None]], axis=-1)
         Jp = J_pose[vi, pi]  # (M, 2, 6)
         M = len(vi)
         data = np.concatenate([Ji, Jp], axis=-1).reshape(2 * M, self.m + 6)
@@ -500,7 +525,8 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
            free: np.ndarray, method: str = "auto", loss: str = "linear",
            f_scale: float = 1.0, max_nfev: int | None = None,
            ftol: float = 1e-12, lens: str = "k1k2p1p2", warp: BoardWarp | None = None,
-           warp0: np.ndarray | None = None) -> RefineResult:
+           warp0: np.ndarray | None = None, rolling: RollingShutter | None = None,
+           line_delay0: float | None = None) -> RefineResult:
     """Minimize Σ‖m̂ − m̃‖² over the free intrinsics and every pose, eq. (16).
 
     Parameters
@@ -521,15 +547,18 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
     warp : BoardWarp, optional
         Also estimate the board's warp (:mod:`calibration.board_warp`), from ``warp0``
         (default flat).
+    rolling : RollingShutter, optional
+        Also estimate the line delay (:mod:`calibration.rolling_shutter`, µs/row), from
+        ``line_delay0`` (default 0: a global shutter).
 
     Returns
     -------
     RefineResult
     """
     problem = BundleProblem(obs, params0, free, loss=loss, f_scale=f_scale, lens=lens,
-                            warp=warp)
+                            warp=warp, rolling=rolling)
     x0 = problem.pack(np.asarray(params0, float), np.asarray(rvecs0, float),
-                      np.asarray(tvecs0, float), warp0)
+                      np.asarray(tvecs0, float), warp0, line_delay0)
     if method == "auto":
         method = "schur"
     if method == "trf":
@@ -569,26 +598,29 @@ def refine(obs: Observations, params0: np.ndarray, rvecs0: np.ndarray, tvecs0: n
                         residuals=res, status=int(status), message=str(message), nit=int(nit),
                         nfev=int(nfev), njev=int(njev), success=status > 0, method=method,
                         free=problem.free.copy(), lens=lens, warp=problem.warp_of(x),
+                        line_delay=problem.line_delay_of(x),
                         blocks=getattr(problem, "final_blocks", None) if loss == "linear"
                         else None)
 
 
 def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float,
-                      warp: BoardWarp | None = None):
+                      warp: BoardWarp | None = None, rolling: RollingShutter | None = None):
     """Covariance of the estimate, σ² (JᵀJ)⁻¹, by blocks (Schur complement).
 
     Returns
     -------
     cov_intr : array, shape (m, m)
         Covariance of the shared parameters: the free intrinsics, then the board warp when
-        it was estimated (pass its ``warp`` when ``result.blocks`` is None).
+        it was estimated (pass its ``warp`` when ``result.blocks`` is None), then the line
+        delay (likewise ``rolling``).
     std_pose : array, shape (V, 6)
         1σ of each view's (rvec, tvec).
     """
     if result.blocks is not None:
         A, B, C = result.blocks
     else:
-        problem = BundleProblem(obs, result.params, result.free, lens=result.lens, warp=warp)
+        problem = BundleProblem(obs, result.params, result.free, lens=result.lens, warp=warp,
+                                rolling=rolling)
         _, A, B, C, _, _ = problem.normal_blocks(result.x)
     return arrowhead_covariance(A, B, C, sigma2)
 

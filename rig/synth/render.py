@@ -239,7 +239,8 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
                  supersample: int = 3, *, texture=None, background: float = BACKGROUND,
                  blur_sigma: float = 0.0, noise_sigma: float = 0.0,
                  lighting: tuple[float, float] = (0.0, 0.0), rng=None,
-                 warp=None) -> np.ndarray:
+                 warp=None, rows: tuple[int, int] | None = None,
+                 rounded: bool = True) -> np.ndarray:
     """Render a board seen by a camera.
 
     Parameters
@@ -267,6 +268,11 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     warp : (float, float), optional
         ``(c_x, c_y)`` (board units): the board bent as :mod:`calibration.board_warp`
         models it, over the extent of its corners (needs ``board``).
+    rows : (int, int), optional
+        Render only rows ``r0`` to ``r1`` (end exclusive; no blur), shape (r1 − r0, W): a
+        rolling shutter's band (:mod:`rig.synth.rolling_shutter`).
+    rounded : bool
+        Round and clip to uint8 (default); False returns the float32 intensities (0–255).
 
     Returns
     -------
@@ -284,7 +290,10 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     R, t = _pose_matrix(T_cam_board)
     H = np.column_stack([R[:, 0], R[:, 1], t])
     Hi = np.linalg.inv(H).astype(np.float32)
-    grid = pixel_sample_grid(camera, supersample)
+    r0, r1 = (0, h) if rows is None else (int(rows[0]), int(rows[1]))
+    if rows is not None and (blur_sigma > 0 or not 0 <= r0 < r1 <= h):
+        raise ValueError(f"rows {rows}: give 0 ≤ r0 < r1 ≤ {h}, without blur")
+    grid = pixel_sample_grid(camera, supersample)[r0:r1]
     x = grid[..., 0]
     y = grid[..., 1]
     wz = Hi[2, 0] * x + Hi[2, 1] * y + Hi[2, 2]
@@ -301,7 +310,7 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     img = vals.mean(axis=-1)
     if lighting[0] or lighting[1]:
         gu = (np.arange(w, dtype=np.float32) / w - 0.5) * lighting[0]
-        gv = (np.arange(h, dtype=np.float32) / h - 0.5) * lighting[1]
+        gv = (np.arange(r0, r1, dtype=np.float32) / h - 0.5) * lighting[1]
         img = img * (1.0 + gu[None, :] + gv[:, None])
     img = img * 255.0
     if blur_sigma > 0:
@@ -309,6 +318,8 @@ def render_board(camera: CameraModel, T_cam_board, board: Board | str | None = N
     if noise_sigma > 0:
         rng = np.random.default_rng(rng)
         img = img + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
+    if not rounded:
+        return img.astype(np.float32)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 

@@ -1,0 +1,228 @@
+"""Rolling shutter: each image row exposed at its own instant, the line delay estimated.
+
+A rolling-shutter sensor reads its rows one after the other; Kalibr models it so, and so
+does this module.  Conventions:
+
+- Row ``v`` is the pixel row from the top, OpenCV's (``v = 0`` the centre of the first
+  row).  As Kalibr, a frame's time ``t_k`` is the exposure of its first row, and row ``v``
+  is exposed at
+
+      t = t_k + d · v,                                                        (1)
+
+  ``d`` the line delay.  A view's pose (rvec, tvec) is the board's at its *reference row*
+  ``v_ref``, the middle row ``(H − 1) / 2`` (at ``t_k + d v_ref``): which row is the
+  reference changes only the instant a pose means, not ``d``, and the middle halves the
+  longest time ``τ = d (v − v_ref)`` over which eq. (2) extrapolates, so that its error
+  from the board's acceleration ``a``, ``½ a τ²``, drops fourfold.
+- ``d`` is a bundle's parameter in **microseconds per row** (:data:`LINE_DELAY_NAME`), so
+  that its Jacobian column is of the order of the intrinsics' (0.1 px per µs/row for a board
+  moving 300 px/s on row 500); the readout time of a frame is ``d · (H − 1)``.
+
+The board moves over a frame's readout (``d · H`` ≈ 10–30 ms); to first order at constant
+velocity, so a corner observed on row ``v`` sits where the board's pose at ``t_k`` puts it,
+moved by its image velocity over ``d · v``:
+
+    uv(v) = π(pose_k, X) + 10⁻⁶ d · (v − v_ref) · u̇v,                         (2)
+
+``u̇v`` (px/s) the corner's image velocity at its exposure.  The model uses the *observed*
+row for ``v`` (Kalibr does too): the implicit row of the exact model differs from it by
+``d v̇ v`` ≪ 1 row.  The velocity is measured, not estimated with the pose: within one frame
+the line delay and the board's velocity enter eq. (2) only as their product, so one frame
+cannot tell a fast board on a slow shutter from a slow board on a fast one.  The
+neighbouring frames can: the central difference of a corner between frames k − 1 and k + 1,
+
+    u̇v ≈ (uv_{k+1} − uv_{k−1}) / (t_{k+1} − t_{k−1}),                            (3)
+
+is its velocity at its own row's instant (both frames see it on about the same row, so the
+line delay cancels), exact for motion quadratic in time.  :func:`view_velocities` computes it
+(one-sided at a missing neighbour) and then takes, at every corner, the view's velocity field
+fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is, and a
+lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
+frame interval, which biases ``d`` as noise in a regressor does) and fills the corners a
+neighbour lacks.  The field is the board's velocity per view that a calibration reports (its
+median speed).
+
+Eq. (2) is first order: the velocity is taken constant over ``τ = d (v − v_ref)``, so an
+acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms); the velocities'
+own noise is not in ``d``'s σ (the field's share of it is small against the corners').
+
+The line delay enters a bundle as one shared parameter after the intrinsics (and the board
+warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) u̇v`` is fixed, so the arrowhead structure of
+:mod:`calibration.refine` stays as it is, and its σ comes from the same covariance (the
+sandwich of :mod:`calibration.noise_model`) as every other parameter's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The line delay's name in a bundle's shared block (µs per row).
+LINE_DELAY_NAME = "line_delay_us"
+#: Seconds per unit of the line delay parameter.
+MICROSECOND = 1e-6
+
+__all__ = ["LINE_DELAY_NAME", "LineDelayEstimate", "RollingShutter", "line_delay_estimate",
+           "velocity_field", "view_velocities"]
+
+
+def _quadratic_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
+    """``1, u, v, u², u v, v²`` (N, 6) of pixels normalised about ``centre`` by ``scale``."""
+    x, y = ((np.asarray(uv, float) - centre) / scale).T
+    return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
+
+
+def velocity_field(uv: np.ndarray, velocity: np.ndarray, known: np.ndarray,
+                   query: np.ndarray) -> np.ndarray:
+    """The view's image velocity at pixels ``query`` (Q, 2) from the corners ``uv`` (N, 2)
+    whose ``velocity`` (N, 2) is ``known`` (N,): least squares of a field quadratic in (u, v)
+    (affine with fewer than 9 known corners, constant with fewer than 4)."""
+    k = np.asarray(known, bool)
+    if not k.any():
+        return np.zeros((len(query), 2))
+    centre = uv[k].mean(axis=0)
+    scale = max(float(np.ptp(uv[k], axis=0).max()), 1.0)
+    n_terms = 6 if k.sum() >= 9 else 3 if k.sum() >= 4 else 1
+    B = _quadratic_basis(uv[k], centre, scale)[:, :n_terms]
+    coef, *_ = np.linalg.lstsq(B, velocity[k], rcond=None)
+    return _quadratic_basis(query, centre, scale)[:, :n_terms] @ coef
+
+
+def view_velocities(ids: np.ndarray, uv: np.ndarray, t: float, before=None, after=None
+                    ) -> np.ndarray:
+    """Image velocity (N, 2), px/s, of a view's corners from its neighbouring frames: eq. (3)
+    smoothed by the view's quadratic velocity field (:func:`velocity_field`).
+
+    Parameters
+    ----------
+    ids : int array, shape (N,)
+        The view's corner ids; ``uv`` (N, 2) their pixels; ``t`` its time (s).
+    before, after : (ids (M,), uv (M, 2), t) or None
+        The previous and the next frame's corners and time.  With both, the central
+        difference; with one, the one-sided difference to it; with neither, zeros.  Every
+        corner takes the field fitted to the corners both frames saw.
+    """
+    ids = np.asarray(ids)
+    uv = np.asarray(uv, float)
+    own = (ids, uv, float(t))
+    ends = [f for f in (before, after) if f is not None]
+    if not ends:
+        return np.zeros_like(uv)
+    a, b = (ends[0], ends[1]) if len(ends) == 2 else ((ends[0], own) if before is not None
+                                                        else (own, ends[0]))
+    pos_a = {int(i): p for i, p in zip(a[0], np.asarray(a[1], float), strict=True)}
+    pos_b = {int(i): p for i, p in zip(b[0], np.asarray(b[1], float), strict=True)}
+    known = np.array([int(i) in pos_a and int(i) in pos_b for i in ids], bool)
+    vel = np.zeros_like(uv)
+    dt = float(b[2]) - float(a[2])
+    if dt <= 0:
+        raise ValueError(f"the neighbouring frames' times must increase, got {a[2]} and {b[2]}")
+    for n in np.nonzero(known)[0]:
+        vel[n] = (pos_b[int(ids[n])] - pos_a[int(ids[n])]) / dt
+    return velocity_field(uv, vel, known, uv)
+
+
+@dataclass
+class RollingShutter:
+    """Eq. (2)'s data at every observed corner of a bundle.
+
+    Attributes
+    ----------
+    rows : array, shape (V, N)
+        ``v − v_ref`` of each (padded) corner: its observed row from the reference row.
+    velocity : array, shape (V, N, 2)
+        Its image velocity ``u̇v`` (px/s), eq. (3).
+    """
+
+    rows: np.ndarray
+    velocity: np.ndarray
+
+    n = 1
+
+    @classmethod
+    def of(cls, uv: np.ndarray, velocities, height: int) -> RollingShutter:
+        """From a bundle's observed pixels ``uv`` (V, N, 2), the views' velocities (a list of
+        (N_i, 2) arrays, px/s, padded here with zeros as the observations are) and the image
+        height (rows), whose middle row is the reference."""
+        uv = np.asarray(uv, float)
+        vel = np.zeros_like(uv)
+        for v, w in enumerate(velocities):
+            w = np.asarray(w, float).reshape(-1, 2)
+            vel[v, :len(w)] = w
+        return cls(uv[..., 1] - 0.5 * (height - 1), vel)
+
+    def point_column(self) -> np.ndarray:
+        """``∂uv/∂d`` (V, N, 2), px per µs/row, eq. (2)."""
+        return MICROSECOND * self.rows[..., None] * self.velocity
+
+    def displacement(self, d: float) -> np.ndarray:
+        """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row)."""
+        return float(d) * self.point_column()
+
+    def with_row_columns(self, J: np.ndarray, k: int) -> np.ndarray:
+        """``J`` (V, K, 2, N) of :func:`calibration.camera.projection_rows`' layout with the
+        line delay's column inserted at ``k`` (after the intrinsics and the warp):
+        (V, K + 1, 2, N)."""
+        col = self.point_column().transpose(0, 2, 1)[:, None]  # (V, 1, 2, N)
+        return np.concatenate([J[:, :k], col, J[:, k:]], axis=1)
+
+    def speeds(self, mask: np.ndarray) -> np.ndarray:
+        """Each view's median corner speed (V,), px/s, over the corners in ``mask``."""
+        s = np.linalg.norm(self.velocity, axis=-1)
+        return np.array([float(np.median(s[v][mask[v]])) if mask[v].any() else 0.0
+                         for v in range(len(s))])
+
+
+@dataclass
+class LineDelayEstimate:
+    """The line delay a calibration found.
+
+    Attributes
+    ----------
+    line_delay : float
+        ``d`` (µs per row), eq. (1).
+    std : float
+        Its 1σ (µs per row), from the bundle's covariance.
+    rows : int
+        The image height (rows read out per frame).
+    view_speed : array, shape (V,)
+        Each view's median corner speed (px/s) that eq. (2) used: the board's velocity.
+    """
+
+    line_delay: float
+    std: float
+    rows: int
+    view_speed: np.ndarray
+
+    @property
+    def readout(self) -> float:
+        """The frame's readout time ``d (H − 1)``, seconds."""
+        return MICROSECOND * self.line_delay * max(self.rows - 1, 0)
+
+    def line(self) -> str:
+        """One summary line: the delay with its 1σ, the readout it means, its significance."""
+        z = abs(self.line_delay) / max(self.std, 1e-300)
+        return (f"rolling shutter: line delay {self.line_delay:.2f} ± {self.std:.2f} µs/row "
+                f"(readout {1e3 * self.readout:.2f} ms over {self.rows} rows; {z:.1f}σ from "
+                "a global shutter; board speed median "
+                f"{float(np.median(self.view_speed)) if len(self.view_speed) else 0.0:.0f} "
+                "px/s)")
+
+    def to_dict(self) -> dict:
+        return {"model": "row v exposed at t_frame + line_delay * v (row 0 first, Kalibr's); "
+                         "first-order board motion at each corner's measured image velocity",
+                "unit": "us/row", "line_delay": float(self.line_delay),
+                "std": float(self.std), "rows": int(self.rows),
+                "readout_s": float(self.readout),
+                "view_speed_px_per_s": [float(v) for v in self.view_speed]}
+
+
+def line_delay_estimate(rolling: RollingShutter | None, d: float | None, cov: np.ndarray,
+                        k: int, rows: int, mask: np.ndarray) -> LineDelayEstimate | None:
+    """The :class:`LineDelayEstimate` of ``d`` whose variance is ``cov[k, k]`` of a bundle's
+    shared covariance (None without a rolling shutter)."""
+    if rolling is None:
+        return None
+    return LineDelayEstimate(float(d), float(np.sqrt(max(cov[k, k], 0.0))), int(rows),
+                             rolling.speeds(mask))

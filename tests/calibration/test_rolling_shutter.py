@@ -1,0 +1,138 @@
+"""The line delay of a rolling shutter (calibration.rolling_shutter) against exact truth.
+
+The truth (:func:`rig.synth.rolling_shutter.rolling_shutter_views`) solves each corner's
+implicit row exactly, on a board that turns, moves and accelerates; the calibration fits the
+first-order model of eq. (2) with velocities from the neighbouring frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration import CameraModel, calibrate_camera
+from calibration.errors import InvalidInputError
+from calibration.refine import BundleProblem, Observations
+from calibration.rolling_shutter import (
+    LINE_DELAY_NAME,
+    RollingShutter,
+    velocity_field,
+    view_velocities,
+)
+from rig.synth.rolling_shutter import rolling_shutter_views
+
+CAMERA = CameraModel(600, 600, 320, 240, dist=(-0.2, 0.05, 0.0, 0.0), image_size=(640, 480))
+DELAY = 30e-6  # s per row: a 14 ms readout of 480 rows
+FPS = 30.0
+
+
+def _views(seed: int, line_delay: float, n_views: int = 12, noise: float = 0.1):
+    """Object points, the views' corners, their velocities (px/s) and the true poses."""
+    obj, frames, rv, tv = rolling_shutter_views(CAMERA, n_views, line_delay,
+                                                np.random.default_rng(seed), fps=FPS,
+                                                noise=noise)
+    ids = np.arange(len(obj[0]))
+    vel = [view_velocities(ids, f[1], 0.0, (ids, f[0], -1 / FPS), (ids, f[2], 1 / FPS))
+           for f in frames]
+    return obj, [f[1] for f in frames], vel, (rv, tv)
+
+
+def test_velocities_of_a_uniform_motion_are_exact_and_fill_missing_corners():
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(0, 600, (30, 2))
+    ids = np.arange(30)
+    v_true = np.array([120.0, -45.0])  # px/s: a translation of the image
+    before = (ids[:25], uv[:25] - v_true / FPS, -1 / FPS)  # the last 5 corners missing
+    after = (ids, uv + v_true / FPS, 1 / FPS)
+    np.testing.assert_allclose(view_velocities(ids, uv, 0.0, before, after),
+                               np.tile(v_true, (30, 1)), atol=1e-9)
+    # one neighbour: the one-sided difference
+    np.testing.assert_allclose(view_velocities(ids, uv, 0.0, None, after),
+                               np.tile(v_true, (30, 1)), atol=1e-9)
+    assert not view_velocities(ids, uv, 0.0).any()  # no neighbour: no motion known
+    # the field is quadratic: an affine velocity field is reproduced exactly elsewhere
+    A = np.array([[0.1, -0.05], [0.02, 0.3]])
+    field = uv @ A.T + v_true
+    q = rng.uniform(0, 600, (5, 2))
+    np.testing.assert_allclose(velocity_field(uv, field, np.ones(30, bool), q),
+                               q @ A.T + v_true, atol=1e-8)
+
+
+def test_the_line_delay_column_matches_finite_differences():
+    obj, img, vel, (rv, tv) = _views(1, DELAY, n_views=3)
+    obs = Observations.from_lists(obj, img)
+    rolling = RollingShutter.of(obs.uv, vel, CAMERA.image_size[1])
+    free = np.array([True] * 4 + [False] + [True] * 4)
+    problem = BundleProblem(obs, CAMERA.params, free, rolling=rolling)
+    x = problem.pack(CAMERA.params, rv, tv, line_delay=27.0)
+    k = problem.k_rs
+    h = 1e-4
+    xp, xm = x.copy(), x.copy()
+    xp[k] += h
+    xm[k] -= h
+    numeric = (problem.residuals(xp) - problem.residuals(xm)) / (2 * h)
+    np.testing.assert_allclose(problem.dense_jacobian(x)[:, k], numeric, atol=1e-9)
+    _, J = problem.jacobian_rows(x)  # the Schur solver's rows carry the same column
+    np.testing.assert_allclose(J[:, k].transpose(0, 2, 1)[obs.mask].reshape(-1), numeric,
+                               atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_line_delay_is_found_within_5_percent_and_3_sigma(seed):
+    obj, img, vel, _ = _views(seed, DELAY)
+    res = calibrate_camera(obj, img, CAMERA.image_size, image_velocities=vel)
+    rs = res.rolling_shutter
+    truth = 1e6 * DELAY
+    assert abs(rs.line_delay - truth) < 0.05 * truth
+    assert abs(rs.line_delay - truth) < 3 * rs.std
+    assert 0 < rs.std < 0.05 * truth  # the views do determine it
+    assert LINE_DELAY_NAME in res.shared_names
+    assert abs(rs.readout - DELAY * 479) < 0.05 * DELAY * 479
+    assert "rolling shutter: line delay" in res.summary()
+    assert res.to_dict()["rolling_shutter"]["unit"] == "us/row"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_global_shutter_gives_a_delay_within_3_sigma_of_zero(seed):
+    obj, img, vel, _ = _views(seed, 0.0)
+    rs = calibrate_camera(obj, img, CAMERA.image_size, image_velocities=vel).rolling_shutter
+    assert abs(rs.line_delay) < 3 * rs.std
+
+
+def test_the_sigma_of_the_line_delay_matches_its_spread():
+    """z = (d − truth) / σ over 16 draws: mean near 0, spread near 1."""
+    z = []
+    for seed in range(16):
+        obj, img, vel, _ = _views(100 + seed, DELAY, n_views=8)
+        rs = calibrate_camera(obj, img, CAMERA.image_size, image_velocities=vel,
+                              flat_board=True).rolling_shutter
+        z.append((rs.line_delay - 1e6 * DELAY) / rs.std)
+    assert abs(np.mean(z)) < 0.8
+    assert 0.6 < np.std(z) < 1.6
+
+
+def test_intrinsics_with_the_model_as_accurate_as_a_global_shutter_and_worse_without():
+    """Same poses and motion, rendered on a rolling and on a global shutter."""
+    err = {"rolling, modelled": [], "global": [], "rolling, unmodelled": []}
+    for seed in range(5):
+        obj, img, vel, _ = _views(seed, DELAY)
+        rs = calibrate_camera(obj, img, CAMERA.image_size, image_velocities=vel)
+        assert abs(rs.camera.fx - CAMERA.fx) < 3 * rs.std["fx"]
+        err["rolling, modelled"].append(abs(rs.camera.fx - CAMERA.fx))
+        err["rolling, unmodelled"].append(
+            abs(calibrate_camera(obj, img, CAMERA.image_size).camera.fx - CAMERA.fx))
+        obj, img, _, _ = _views(seed, 0.0)
+        err["global"].append(abs(calibrate_camera(obj, img, CAMERA.image_size).camera.fx
+                                 - CAMERA.fx))
+    med = {k: float(np.median(v)) for k, v in err.items()}
+    assert med["rolling, modelled"] < 1.5 * med["global"] + 0.1, med
+    assert med["rolling, unmodelled"] > 4 * med["rolling, modelled"], med
+
+
+def test_velocities_are_checked_against_the_views():
+    obj, img, vel, _ = _views(0, DELAY, n_views=3)
+    with pytest.raises(InvalidInputError, match="view 1"):
+        calibrate_camera(obj, img, CAMERA.image_size,
+                         image_velocities=[vel[0], vel[1][:5], vel[2]])
+    with pytest.raises(InvalidInputError, match="2 views of image velocities"):
+        calibrate_camera(obj, img, CAMERA.image_size, image_velocities=vel[:2])
