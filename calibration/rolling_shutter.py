@@ -29,14 +29,18 @@ row for ``v`` (Kalibr does too): the implicit row of the exact model differs fro
 ``d v̇ v`` ≪ 1 row.  The velocity is measured, not estimated with the pose: within one frame
 the line delay and the board's velocity enter eq. (2) only as their product, so one frame
 cannot tell a fast board on a slow shutter from a slow board on a fast one.  The
-neighbouring frames can: the central difference of a corner between frames k − 1 and k + 1,
+neighbouring frames can: the derivative of a polynomial in time through a corner's pixels
+in the frames around k,
 
-    u̇v ≈ (uv_{k+1} − uv_{k−1}) / (t_{k+1} − t_{k−1}),                            (3)
+    u̇v ≈ Σ_f w_f uv_f,                                                          (3)
 
-is its velocity at its own row's instant (both frames see it on about the same row, so the
-line delay cancels), exact for motion quadratic in time.  :func:`view_velocities` computes it
-(one-sided at a missing neighbour) and then takes, at every corner, the view's velocity field
-fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is, and a
+with ``w_f`` the velocity weights of the frames (1/s; ``±1 / (t_{k+1} − t_{k−1})`` for the
+central difference of frames k ± 1, exact for motion quadratic in time; the five-point
+``(1, −8, 0, 8, −1) / 12 h`` of frames k − 2 … k + 2, exact for quartic motion, where a
+hand-held board's jerk biases the central difference by ``j h² / 6``), is its velocity at its
+own row's instant (every frame sees it on about the same row, so the line delay cancels).
+:func:`view_velocities` computes it and then takes, at every corner, the view's velocity
+field fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is, and a
 lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
 frame interval, which biases ``d`` as noise in a regressor does) and fills the corners a
 neighbour lacks.  The field is the board's velocity per view that a calibration reports (its
@@ -89,37 +93,33 @@ def velocity_field(uv: np.ndarray, velocity: np.ndarray, known: np.ndarray,
     return _quadratic_basis(query, centre, scale)[:, :n_terms] @ coef
 
 
-def view_velocities(ids: np.ndarray, uv: np.ndarray, t: float, before=None, after=None
-                    ) -> np.ndarray:
-    """Image velocity (N, 2), px/s, of a view's corners from its neighbouring frames: eq. (3)
-    smoothed by the view's quadratic velocity field (:func:`velocity_field`).
+def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndarray:
+    """Image velocity (N, 2), px/s, of a view's corners, eq. (3), smoothed by the view's
+    quadratic velocity field (:func:`velocity_field`).
 
     Parameters
     ----------
     ids : int array, shape (N,)
-        The view's corner ids; ``uv`` (N, 2) their pixels; ``t`` its time (s).
-    before, after : (ids (M,), uv (M, 2), t) or None
-        The previous and the next frame's corners and time.  With both, the central
-        difference; with one, the one-sided difference to it; with neither, zeros.  Every
-        corner takes the field fitted to the corners both frames saw.
+        The view's corner ids; ``uv`` (N, 2) their pixels.
+    frames : list of (ids (M,), uv (M, 2))
+        The corners of the frames eq. (3) combines (the view's own among them when its
+        weight is not 0).
+    weights : array, shape (F,)
+        Their velocity weights ``w_f`` (1/s), summing to 0.  Every corner takes the field
+        fitted to the corners that every frame of non-zero weight saw (zeros if none).
     """
     ids = np.asarray(ids)
     uv = np.asarray(uv, float)
-    own = (ids, uv, float(t))
-    ends = [f for f in (before, after) if f is not None]
-    if not ends:
-        return np.zeros_like(uv)
-    a, b = (ends[0], ends[1]) if len(ends) == 2 else ((ends[0], own) if before is not None
-                                                        else (own, ends[0]))
-    pos_a = {int(i): p for i, p in zip(a[0], np.asarray(a[1], float), strict=True)}
-    pos_b = {int(i): p for i, p in zip(b[0], np.asarray(b[1], float), strict=True)}
-    known = np.array([int(i) in pos_a and int(i) in pos_b for i in ids], bool)
     vel = np.zeros_like(uv)
-    dt = float(b[2]) - float(a[2])
-    if dt <= 0:
-        raise ValueError(f"the neighbouring frames' times must increase, got {a[2]} and {b[2]}")
-    for n in np.nonzero(known)[0]:
-        vel[n] = (pos_b[int(ids[n])] - pos_a[int(ids[n])]) / dt
+    known = np.ones(len(ids), bool)
+    for (f_ids, f_uv), w in zip(frames, np.asarray(weights, float), strict=True):
+        if w == 0:
+            continue
+        pos = {int(i): k for k, i in enumerate(f_ids)}
+        at = np.array([pos.get(int(i), -1) for i in ids])
+        known &= at >= 0
+        if known.any():
+            vel += w * np.asarray(f_uv, float).reshape(-1, 2)[np.maximum(at, 0)]
     return velocity_field(uv, vel, known, uv)
 
 

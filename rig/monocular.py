@@ -19,6 +19,7 @@ import numpy as np
 from calibration import CalibrationError, CalibrationResult, calibrate_camera
 from rig.detection.camera_pass import detect_camera_sequence
 from rig.detection.results import CameraDetections
+from rig.detection.view_motion import view_image_velocities
 from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
@@ -98,6 +99,8 @@ def camera_uncertainty_dict(result: CalibrationResult) -> dict:
             "sigma_px": float(result.sigma), "rms_px": float(result.rms),
             "per_view_rms_px": [float(v) for v in result.per_view_rms],
             "board_warp": board_warp_dict(result.board_warp),
+            **({"rolling_shutter": result.rolling_shutter.to_dict()}
+               if result.rolling_shutter is not None else {}),
             **({"noise": result.noise.to_dict()} if result.noise is not None else {})}
 
 
@@ -107,7 +110,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                             workers: int | None = None, cache: bool = True,
                             lens: str = "k1k2p1p2", halves: bool = True,
                             left_out=None, flat_board: bool = False,
-                            views: str = "design") -> CameraCalibration:
+                            views: str = "design", rolling_shutter: bool = False,
+                            fps: float | None = None) -> CameraCalibration:
     """Calibrate one camera from an image folder, glob or video.
 
     Parameters
@@ -139,6 +143,14 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     flat_board : bool
         Hold the board flat (default: estimate its warp, :mod:`calibration.board_warp`; in
         mm in ``uncertainty["board_warp"]`` and the summary).
+    rolling_shutter : bool
+        Also estimate a rolling shutter's line delay (:mod:`calibration.rolling_shutter`)
+        from the board's motion between consecutive frames: views are kept only where a
+        neighbouring frame is usable; in ``meta["rolling_shutter"]`` (µs/row, with its 1σ)
+        and the summary.
+    fps : float, optional
+        Frame rate of image files without stamps (Hz; for ``rolling_shutter``: default
+        that of :func:`rig.io.streams.camera_frames`, 30, said so in the meta).
 
     Returns
     -------
@@ -155,10 +167,16 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     # One camera: a board cut off by the image edge is usable (its ids are one placement
     # of the visible part; each view has its own pose).  Never so for a stereo pair.
     board = parse_board(board)  # the spec parsed and the input resolved once, here
-    det = detect_camera_sequence(open_camera(images, "--images"), board, out_dir=out_dir,
+    cam = open_camera(images, "--images")
+    if rolling_shutter:  # the frames' instants, which the board's motion is measured over
+        from rig.io.streams import camera_frames
+
+        cam = camera_frames(cam, "camera", fps)
+    det = detect_camera_sequence(cam, board, out_dir=out_dir,
                                  max_views=max_views, progress=progress, workers=workers,
                                  cache=cache, settings=DetectorSettings(partial_chessboard=True),
-                                 left_out=left_out, views=views)
+                                 left_out=left_out, views=views, neighbours=rolling_shutter)
+    velocities = view_image_velocities(det, cam.times) if rolling_shutter else None
     t1 = time.perf_counter()
     views = det.views
     selection = None
@@ -172,7 +190,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     try:
         res = calibrate_camera([v.object_points for v in views], [v.corners for v in views],
                                det.image_size, model=model, loss=loss, f_scale=f_scale,
-                               lens=lens, flat_board=flat_board)
+                               lens=lens, flat_board=flat_board, image_velocities=velocities)
     except CalibrationError as exc:
         where = (f" (view {exc.view} is {views[exc.view].name}: look at it and calibrate "
                  "without it)" if getattr(exc, "view", None) is not None else "")
@@ -193,6 +211,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command_line": " ".join(sys.argv),
     }
+    if res.rolling_shutter is not None:
+        meta["rolling_shutter"] = {**res.rolling_shutter.to_dict(),
+                                   "frame_times": cam.stamp_source}
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
     if selection is not None:
@@ -202,7 +223,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                                        [v.corners for v in views], det.image_size,
                                        model=model, loss=loss, f_scale=f_scale, lens=lens,
                                        progress=progress, path=str(images),
-                                       flat_board=flat_board)
+                                       flat_board=flat_board, image_velocities=velocities)
     meta["principal_point"] = principal_point_check(
         {"": (res.std.get("cx", 0.0), res.std.get("cy", 0.0), [v.corners for v in views],
               det.image_size)}, meta.get("halves"))

@@ -74,6 +74,10 @@ def add_parser(sub) -> None:
     k.add_argument("--fps-right", type=numbers.frame_rate,
                    help="the right one's, if different (Hz; default --fps)")
     add_loss_options(k)
+    k.add_argument("--rolling-shutter", action="store_true",
+                   help="with --images (a video, or frames with stamps or --fps): also "
+                   "estimate the rolling shutter's line delay (µs/row, with its 1σ) from the "
+                   "board's motion between consecutive frames (default off: a global shutter)")
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration "
@@ -110,6 +114,9 @@ def cmd_calibrate(args) -> int:
     args.lens = lens_option(args)
     if args.images is not None:
         return cmd_calibrate_camera(args)
+    if args.rolling_shutter:
+        raise CliError("--rolling-shutter estimates one camera's line delay: calibrate each "
+                       "camera with --images VIDEO --rolling-shutter (not yet for a rig)")
     outs = args.out or ["rig.yaml"]
     # Every output checked before the detection pass, not after it.
     maps = map_paths(outs, args, rig_output_paths(outs, args.camera_info))

@@ -34,7 +34,8 @@ def cmd_calibrate_camera(args) -> int:
                                  progress=not args.quiet, cache=not args.no_cache,
                                  lens=args.lens, halves=not args.no_halves,
                                  **loss_options(args), left_out=left_out(args),
-                                 views=args.views)
+                                 views=args.views, rolling_shutter=args.rolling_shutter,
+                                 fps=args.fps)
     print(cc.summary())
     # One set: the recording and every camera file are replaced together, or none is.
     with OutputSet() as output_set:

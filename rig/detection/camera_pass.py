@@ -27,7 +27,10 @@ from rig.io.video import video_length, video_truncation
 from rig.targets import DetectorSettings
 from rig.targets.boards import Board, ChessBoard
 
-__all__ = ["detect_camera_sequence"]
+__all__ = ["NEIGHBOURS", "detect_camera_sequence"]
+
+#: Frames on each side of a kept view whose corners ``neighbours=True`` returns.
+NEIGHBOURS = 2
 
 
 def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
@@ -35,7 +38,8 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
                            max_views: int = 40, settings: DetectorSettings | None = None,
                            workers: int | None = None, progress: bool = True,
                            min_views: int = 3, left_out: LeftOut | None = None,
-                           views: str = "design") -> CameraDetections:
+                           views: str = "design", neighbours: bool = False
+                           ) -> CameraDetections:
     """Detect a board in every frame of one camera and select diverse views.
 
     The one-camera variant of :func:`rig.detection.stereo_pass.detect_stereo_sequence`
@@ -55,6 +59,11 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
         Frames left out (``--exclude``, ``--skip-odd-sizes``), rejected with their reason.
     views : {"design", "spread"}
         How the kept views are chosen (:func:`rig.detection.selection.choose_views`).
+    neighbours : bool
+        Keep only views whose previous or next frame is usable too, and return the usable
+        frames up to :data:`NEIGHBOURS` on each side (the view's own among them;
+        ``neighbours``: the board's motion at each view, for a rolling shutter,
+        :mod:`calibration.rolling_shutter`).
 
     Returns
     -------
@@ -103,13 +112,14 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
                                    "(the video ended early)")
         store_frames(cache_path, keys, {i: results[i] for i in todo})
     detections = _camera_detections(board, results, partial, names, cam, settings, max_views,
-                                    min_views, cache_path, len(todo), views)
+                                    min_views, cache_path, len(todo), views, neighbours)
     detections.n_cached = len(results) - len(todo)
     return detections
 
 
 def _camera_detections(board, results, partial, names, cam, settings, max_views, min_views,
-                       cache_path, n_detected, choice="design") -> CameraDetections:
+                       cache_path, n_detected, choice="design", neighbours: bool = False
+                       ) -> CameraDetections:
     """Usable views, the size check of decoded frames, and the view selection."""
     n = len(names)
     size = check_one_size(names, [tuple(results[i].image_size) if i in results else None
@@ -141,9 +151,16 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
             f"only {len(usable)} usable frames of {n} (need {min_views}); "
             + ("rejected: " + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5])
                if rejected else "none was rejected: record more views of the board"))
-    feats = np.array([selection_features(board, v.ids, v.corners, size) for v in usable])
-    keep, how = choose_views(board, usable, feats, max_views, choice, (size,))
-    views = [usable[k] for k in keep]
+    by_frame = {v.frame: v for v in usable}
+    candidates = [v for v in usable if not neighbours
+                  or v.frame - 1 in by_frame or v.frame + 1 in by_frame]
+    if len(candidates) < min_views:
+        raise TooFewPairsError(f"only {len(candidates)} usable frames of {n} have a usable "
+                               f"neighbouring frame (need {min_views}) to measure the board's "
+                               "motion: record the board moving through consecutive frames")
+    feats = np.array([selection_features(board, v.ids, v.corners, size) for v in candidates])
+    keep, how = choose_views(board, candidates, feats, max_views, choice, (size,))
+    views = [candidates[k] for k in keep]
     drops = Drops(board.n_points)
     camera_drops(drops, "camera", [(v.frame, v.name, results[v.frame]) for v in views])
     drops.views = [(int(f), names[f], str(r)) for f, r in rejected]
@@ -151,4 +168,7 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
         board=board, views=views, usable=[v.frame for v in usable],
         rejected=rejected, coverage=view_coverage(feats[keep], cameras=("camera",)),
         image_size=size, n_frames=n, cache_path=cache_path, n_detected=n_detected,
-        names=names, drops=drops, selection=how)
+        names=names, drops=drops, selection=how,
+        neighbours={v.frame: [by_frame[f] for f in range(v.frame - NEIGHBOURS,
+                                                         v.frame + NEIGHBOURS + 1)
+                              if f in by_frame] for v in views} if neighbours else None)

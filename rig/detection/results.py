@@ -211,6 +211,9 @@ class CameraDetections:
     #: offset moves each kept view's left and right corners, px per second of error
     #: (:mod:`rig.detection.interpolation`), or None.
     offset_shifts: dict | None = None
+    #: ``{kept frame: [CameraView, …]}``: the usable frames around each kept view (its own
+    #: among them), when asked for (a rolling shutter's board motion), else None.
+    neighbours: dict | None = None
 
     @property
     def frames(self) -> list[int]:

@@ -177,7 +177,8 @@ def _solve_halves(solve, n: int, what: str, progress: bool):
 
 def camera_halves(object_points, image_points, image_size, *, model: str = "mao2004",
                   loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2",
-                  progress: bool = False, path="camera.json", flat_board: bool = False) -> dict:
+                  progress: bool = False, path="camera.json", flat_board: bool = False,
+                  image_velocities=None) -> dict:
     """The halves of one camera's calibration (see the module).
 
     Parameters
@@ -185,7 +186,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     object_points, image_points : lists of arrays, shapes (N_i, 3), (N_i, 2)
         The calibration's views, in its order.
     image_size : (int, int)
-    model, loss, f_scale, lens, flat_board
+    model, loss, f_scale, lens, flat_board, image_velocities
         The calibration's options (:func:`calibration.calibrate_camera`).
     progress : bool
         Say on stderr that the halves are being solved.
@@ -207,7 +208,9 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     halves, err = _solve_halves(
         lambda sl: calibrate_camera(list(object_points[sl]), list(image_points[sl]),
                                     image_size, model=model, loss=loss, f_scale=f_scale,
-                                    lens=lens, flat_board=flat_board), n, "views", progress)
+                                    lens=lens, flat_board=flat_board,
+                                    image_velocities=None if image_velocities is None
+                                    else list(image_velocities[sl])), n, "views", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _camera_values, object_points, path, t0, lens)

@@ -12,7 +12,9 @@ Clocks (the convention of :mod:`rig.stereo.sync`): the left camera's timeline is
 time; the right camera's runs ``offset`` seconds ahead, *right = left + offset*: its frame
 stamped ``s`` shows the instant ``s − offset``.  Each camera has its own frame rate.  A frame
 stamped ``s`` is exposed over ``[s − exposure/2, s + exposure/2]``: motion blur is the
-average of sub-frame renders over that interval.
+average of sub-frame renders over that interval.  With a line delay ``d`` (a rolling
+shutter), row ``v`` is exposed ``d · v`` later (row 0 at the stamp, Kalibr's convention;
+:mod:`rig.synth.rolling_shutter` renders each row at its own instant).
 
 :func:`make_free_running_sequence` writes the frames (image folders with EuRoC/ASL
 ``data.csv`` stamps and stamp-named files, or one video per camera) and
@@ -36,6 +38,7 @@ from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import Track
+from rig.synth.rolling_shutter import render_rolling
 from rig.synth.render import (
     DEFAULT_BOARD,
     default_rig,
@@ -188,12 +191,18 @@ def projected_track(path: BoardPath, board: Board, camera, T_cam_left: np.ndarra
 
 def _render_exposed(camera, path: BoardPath, T_cam_left: np.ndarray, t_mid: float,
                     exposure: float, n_sub: int, board: Board, noise: float, lighting,
-                    supersample: int, rng) -> np.ndarray:
-    """One frame exposed over ``[t_mid − exposure/2, t_mid + exposure/2]`` (mean of renders)."""
+                    supersample: int, rng, line_delay: float = 0.0) -> np.ndarray:
+    """One frame exposed over ``[t_mid − exposure/2, t_mid + exposure/2]`` (mean of renders),
+    row ``v`` ``line_delay · v`` later."""
     ts = t_mid + exposure * ((np.arange(n_sub) + 0.5) / n_sub - 0.5) if exposure > 0 \
         else np.array([t_mid])
     acc = np.zeros(camera.image_size[::-1], dtype=np.float32)
-    for M in path.poses(ts):
+    for t, M in zip(ts, path.poses(ts), strict=True):
+        if line_delay > 0:
+            acc += render_rolling(camera, lambda times: T_cam_left @ path.poses(times), t,
+                                  line_delay, board, supersample=supersample,
+                                  lighting=lighting)
+            continue
         T = T_cam_left @ M
         acc += render_board(camera, (rvec_from_rotation(T[:3, :3]), T[:3, 3]), board,
                             supersample=supersample, lighting=lighting)
@@ -291,6 +300,7 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                                rig: StereoRig | None = None, supersample: int = 3,
                                lighting: float = 0.1, seed: int | None = 0,
                                progress: bool = True, drop_right=(), late_right=(),
+                               line_delay: float = 0.0, cameras=("left", "right"),
                                **pose_options) -> dict:
     """Render two free-running cameras watching a smoothly moving board; write them.
 
@@ -322,6 +332,11 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     drop_right, late_right : sequences of int
         Bags only: right frames left out of the bag, and right frames received three
         periods late (so they arrive out of order).
+    line_delay : float
+        Rolling shutter of both cameras (s per row; 0, default: a global shutter): row ``v``
+        of the frame stamped ``s`` shows the instant ``s + line_delay · v``.
+    cameras : sequence of {"left", "right"}
+        The cameras rendered (default both; ``("left",)``: one camera's recording).
     pose_options
         Passed to :func:`rig.synth.render.random_board_poses`.
 
@@ -336,8 +351,9 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     if fmt not in ("png", "mp4", "avi", "bag1", "bag2"):
         raise ValueError(f"fmt must be 'png', 'mp4', 'avi', 'bag1' or 'bag2', got {fmt!r}")
     fps_right = float(fps_right or fps)
-    if fps <= 0 or fps_right <= 0 or n_frames < 2 or exposure < 0:
-        raise ValueError("fps and fps_right must be > 0, n_frames ≥ 2 and exposure ≥ 0")
+    if fps <= 0 or fps_right <= 0 or n_frames < 2 or exposure < 0 or line_delay < 0:
+        raise ValueError("fps and fps_right must be > 0, n_frames ≥ 2, exposure ≥ 0 and "
+                         "line_delay ≥ 0")
     board = parse_board(board)
     rig = rig or default_rig()
     rng = np.random.default_rng(seed)
@@ -349,14 +365,15 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     # the path starts at a fixed time (unless the offset is larger), so that recordings
     # with different offsets but one seed show the left camera the same motion
     lo = -max(2.0, abs(offset)) - exposure
-    hi = max(instants["left"][-1], instants["right"][-1]) + exposure
+    readout = line_delay * max(rig.left.image_size[1], rig.right.image_size[1])
+    hi = max(instants["left"][-1], instants["right"][-1]) + exposure + readout
     path = smooth_board_path(rig, board, lo, hi, fps, speed_px, seed=rng, **pose_options)
     n_sub = int(np.clip(np.ceil(speed_px * exposure * fps), 2, 9)) if exposure > 0 else 1
     T_right_left = np.eye(4)
     T_right_left[:3, :3], T_right_left[:3, 3] = rig.R, np.asarray(rig.T).reshape(3)
     cams = {"left": (rig.left, np.eye(4)), "right": (rig.right, T_right_left)}
     files, frames, kept = {}, {}, {}
-    for side, (camera, T_cam_left) in cams.items():
+    for side, (camera, T_cam_left) in ((s, cams[s]) for s in cameras):
         light = tuple(float(v) for v in rng.uniform(-lighting, lighting, 2))
         stamp_ns = [STAMP_BASE_NS + int(round(s * 1e9)) for s in stamps[side]]
         sink = _Sink(out, fmt, side, camera.image_size, fps if side == "left" else fps_right,
@@ -366,7 +383,8 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
             for k, t in enumerate(tqdm(instants[side], desc=f"rendering {side}",
                                        unit="frame", disable=not progress)):
                 sink.write(k, _render_exposed(camera, path, T_cam_left, t, exposure, n_sub,
-                                              board, noise, light, supersample, rng))
+                                              board, noise, light, supersample, rng,
+                                              line_delay))
             kept[side] = sink.finish()
         finally:
             sink.close()
@@ -388,6 +406,7 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                  "convention": "right = left + offset: the right frame stamped s shows the "
                                "instant stamped s - offset on the left",
                  "fps_left": float(fps), "fps_right": fps_right, "exposure_s": float(exposure),
+                 "line_delay_s": float(line_delay),
                  "speed_px_per_frame": float(speed_px)},
         "render": {"supersample": supersample, "noise_sigma": noise, "lighting": lighting,
                    "seed": seed, "sub_frames": n_sub},

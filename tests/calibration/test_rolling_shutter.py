@@ -32,8 +32,8 @@ def _views(seed: int, line_delay: float, n_views: int = 12, noise: float = 0.1):
                                                 np.random.default_rng(seed), fps=FPS,
                                                 noise=noise)
     ids = np.arange(len(obj[0]))
-    vel = [view_velocities(ids, f[1], 0.0, (ids, f[0], -1 / FPS), (ids, f[2], 1 / FPS))
-           for f in frames]
+    central = np.array([-0.5, 0.5]) * FPS  # eq. (3): the central difference
+    vel = [view_velocities(ids, f[1], [(ids, f[0]), (ids, f[2])], central) for f in frames]
     return obj, [f[1] for f in frames], vel, (rv, tv)
 
 
@@ -42,14 +42,15 @@ def test_velocities_of_a_uniform_motion_are_exact_and_fill_missing_corners():
     uv = rng.uniform(0, 600, (30, 2))
     ids = np.arange(30)
     v_true = np.array([120.0, -45.0])  # px/s: a translation of the image
-    before = (ids[:25], uv[:25] - v_true / FPS, -1 / FPS)  # the last 5 corners missing
-    after = (ids, uv + v_true / FPS, 1 / FPS)
-    np.testing.assert_allclose(view_velocities(ids, uv, 0.0, before, after),
+    before = (ids[:25], uv[:25] - v_true / FPS)  # the last 5 corners missing
+    after = (ids, uv + v_true / FPS)
+    np.testing.assert_allclose(view_velocities(ids, uv, [before, after], [-FPS / 2, FPS / 2]),
                                np.tile(v_true, (30, 1)), atol=1e-9)
-    # one neighbour: the one-sided difference
-    np.testing.assert_allclose(view_velocities(ids, uv, 0.0, None, after),
+    # the view and one neighbour: the one-sided difference
+    np.testing.assert_allclose(view_velocities(ids, uv, [(ids, uv), after], [-FPS, FPS]),
                                np.tile(v_true, (30, 1)), atol=1e-9)
-    assert not view_velocities(ids, uv, 0.0).any()  # no neighbour: no motion known
+    # no corner seen in every frame: no motion known
+    assert not view_velocities(ids, uv, [(ids[:0], uv[:0]), after], [-FPS, FPS]).any()
     # the field is quadratic: an affine velocity field is reproduced exactly elsewhere
     A = np.array([[0.1, -0.05], [0.02, 0.3]])
     field = uv @ A.T + v_true
