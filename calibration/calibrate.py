@@ -42,7 +42,6 @@ from .errors import (
 )
 from .homography import check_view_geometry
 from .noise_model import bundle_covariance
-from .rolling_shutter import LINE_DELAY_NAME, LineDelayEstimate, RollingShutter, line_delay_estimate
 from .refine import (
     BundleProblem,
     Observations,
@@ -51,6 +50,7 @@ from .refine import (
     covariance_blocks,
     refine,
 )
+from .rolling_shutter import LINE_DELAY_NAME, LineDelayEstimate, RollingShutter, line_delay_estimate
 
 MODELS = ("mao2004", "zhang2000")
 LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")

@@ -277,7 +277,7 @@ class BundleProblem:
         if self.warp is not None:
             J = self.warp.with_row_columns(J, rotation_from_rvec(rv), self.m_intr)
         if self.rolling is not None:
-            J = self.rolling.with_row_columns(J, self.k_rs)
+            J = self.rolling.with_row_columns(J, self.k_rs, x[self.k_rs])
         uv_model = self._shifted(x, uv_model)
         self.last_projection = (x.copy(), uv_model, X_cam)
         r = uv_model - self.uv_rows
@@ -298,7 +298,8 @@ class BundleProblem:
             Jw = self.warp.point_columns(J_pose[..., 3:], rotation_from_rvec(rv))
             Ji = np.concatenate([Ji, Jw[vi, pi]], axis=-1)
         if self.rolling is not None:
-            Ji = np.concatenate([Ji, self.rolling.point_column()[vi, pi][..., None]], axis=-1)
+            Ji = np.concatenate([Ji, self.rolling.point_column(x[self.k_rs])[vi, pi][..., None]],
+                                axis=-1)
         Jp = J_pose[vi, pi]  # (M, 2, 6)
         M = len(vi)
         data = np.concatenate([Ji, Jp], axis=-1).reshape(2 * M, self.m + 6)

@@ -24,7 +24,7 @@ moved by its image velocity over ``d · v``:
 
     uv(v) = π(pose_k, X) + 10⁻⁶ d · (v − v_ref) · u̇v,                         (2)
 
-``u̇v`` (px/s) the corner's image velocity at its exposure.  The model uses the *observed*
+``u̇v`` (px/s) the corner's image velocity at its exposure (eq. (4)).  The model uses the *observed*
 row for ``v`` (Kalibr does too): the implicit row of the exact model differs from it by
 ``d v̇ v`` ≪ 1 row.  The velocity is measured, not estimated with the pose: within one frame
 the line delay and the board's velocity enter eq. (2) only as their product, so one frame
@@ -38,8 +38,15 @@ with ``w_f`` the velocity weights of the frames (1/s; ``±1 / (t_{k+1} − t_{k�
 central difference of frames k ± 1, exact for motion quadratic in time; the five-point
 ``(1, −8, 0, 8, −1) / 12 h`` of frames k − 2 … k + 2, exact for quartic motion, where a
 hand-held board's jerk biases the central difference by ``j h² / 6``), is its velocity at its
-own row's instant (every frame sees it on about the same row, so the line delay cancels).
-:func:`view_velocities` computes it and then takes, at every corner, the view's velocity
+own row's instant.  It is not quite the board's image velocity: the corner a frame shows
+is exposed later the lower it sits, so as it moves down by ``p̊_v`` per second its instant
+runs ``1 + d p̊_v`` times faster than the frames' (``p = u(t_k + d p_v)``, so
+``p̊ = u̇ (1 + d p̊_v)``), and eq. (2) takes
+
+    u̇v = p̊ / (1 + d p̊_v)                                                         (4)
+
+(1.6 % at 400 px/s and 40 µs/row; left out, ``d`` came out 1.2 % high on 40 rendered views).
+:func:`view_velocities` computes ``p̊`` and then takes, at every corner, the view's velocity
 field fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is, and a
 lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
 frame interval, which biases ``d`` as noise in a regressor does) and fills the corners a
@@ -51,8 +58,8 @@ acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms); the 
 own noise is not in ``d``'s σ (the field's share of it is small against the corners').
 
 The line delay enters a bundle as one shared parameter after the intrinsics (and the board
-warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) u̇v`` is fixed, so the arrowhead structure of
-:mod:`calibration.refine` stays as it is, and its σ comes from the same covariance (the
+warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) p̊ / (1 + d p̊_v)²`` involves no
+pose, so the arrowhead structure of :mod:`calibration.refine` stays as it is, and its σ comes from the same covariance (the
 sandwich of :mod:`calibration.noise_model`) as every other parameter's.
 """
 
@@ -132,7 +139,7 @@ class RollingShutter:
     rows : array, shape (V, N)
         ``v − v_ref`` of each (padded) corner: its observed row from the reference row.
     velocity : array, shape (V, N, 2)
-        Its image velocity ``u̇v`` (px/s), eq. (3).
+        Its velocity across the frames ``p̊`` (px/s), eq. (3).
     """
 
     rows: np.ndarray
@@ -152,19 +159,25 @@ class RollingShutter:
             vel[v, :len(w)] = w
         return cls(uv[..., 1] - 0.5 * (height - 1), vel)
 
-    def point_column(self) -> np.ndarray:
-        """``∂uv/∂d`` (V, N, 2), px per µs/row, eq. (2)."""
-        return MICROSECOND * self.rows[..., None] * self.velocity
+    def _slowdown(self, d: float) -> np.ndarray:
+        """``1 + d p̊_v`` (V, N, 1) of eq. (4) for a line delay ``d`` (µs/row)."""
+        return 1.0 + MICROSECOND * float(d) * self.velocity[..., 1:]
+
+    def point_column(self, d: float = 0.0) -> np.ndarray:
+        """``∂uv/∂d`` (V, N, 2) at ``d``, px per µs/row, eqs. (2), (4)."""
+        return MICROSECOND * self.rows[..., None] * self.velocity / self._slowdown(d) ** 2
 
     def displacement(self, d: float) -> np.ndarray:
-        """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row)."""
-        return float(d) * self.point_column()
+        """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row), with the
+        image velocity of eq. (4)."""
+        return (MICROSECOND * float(d) * self.rows[..., None] * self.velocity
+                / self._slowdown(d))
 
-    def with_row_columns(self, J: np.ndarray, k: int) -> np.ndarray:
+    def with_row_columns(self, J: np.ndarray, k: int, d: float) -> np.ndarray:
         """``J`` (V, K, 2, N) of :func:`calibration.camera.projection_rows`' layout with the
-        line delay's column inserted at ``k`` (after the intrinsics and the warp):
+        line delay's column at ``d`` inserted at ``k`` (after the intrinsics and the warp):
         (V, K + 1, 2, N)."""
-        col = self.point_column().transpose(0, 2, 1)[:, None]  # (V, 1, 2, N)
+        col = self.point_column(d).transpose(0, 2, 1)[:, None]  # (V, 1, 2, N)
         return np.concatenate([J[:, :k], col, J[:, k:]], axis=1)
 
     def speeds(self, mask: np.ndarray) -> np.ndarray:

@@ -84,7 +84,8 @@ class CameraCalibration:
                    f"{view_label(self.detections.views[v].frame, names[v])} "
                    f"({r.per_view_rms[v]:.3f})" for v in worst)]
             + rejection_lines(self.meta["loss"], self.meta["corners_rejected"])
-            + [line for line in [halves_line(self.meta.get("halves")),
+            + [line for line in [self.meta.get("rolling_shutter", {}).get("warning"),
+                                 halves_line(self.meta.get("halves")),
                                  principal_point_line(self.meta.get("principal_point"))]
                if line]
             + ["timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())])
@@ -176,7 +177,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
                                  max_views=max_views, progress=progress, workers=workers,
                                  cache=cache, settings=DetectorSettings(partial_chessboard=True),
                                  left_out=left_out, views=views, neighbours=rolling_shutter)
-    velocities = view_image_velocities(det, cam.times) if rolling_shutter else None
+    motion = view_image_velocities(det, cam.times) if rolling_shutter else None
+    velocities = None if motion is None else motion.velocities
     t1 = time.perf_counter()
     views = det.views
     selection = None
@@ -212,8 +214,9 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         "command_line": " ".join(sys.argv),
     }
     if res.rolling_shutter is not None:
-        meta["rolling_shutter"] = {**res.rolling_shutter.to_dict(),
-                                   "frame_times": cam.stamp_source}
+        meta["rolling_shutter"] = {**res.rolling_shutter.to_dict(), **motion.to_dict(),
+                                   "frame_times": cam.stamp_source,
+                                   "warning": motion.warning()}
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
     if selection is not None:

@@ -69,7 +69,8 @@ def add_parser(sub) -> None:
                    "frames, in windows where the pairs are made); all: detect every pair "
                    "(default auto: above 2560 pairs, said in the summary)")
     k.add_argument("--fps", type=numbers.frame_rate,
-                   help="frame rate of image folders without stamps, for --sync (Hz; "
+                   help="frame rate of image folders without stamps, for --sync and "
+                   "--rolling-shutter (Hz; "
                    "default 30, assumed and said so)")
     k.add_argument("--fps-right", type=numbers.frame_rate,
                    help="the right one's, if different (Hz; default --fps)")

@@ -166,6 +166,8 @@ step_metres = finite_float(0, 100, True, "m")
 seconds = finite_float(-3600, 3600, unit="s")
 #: An exposure time (s): 0 to a minute.
 exposure = finite_float(0, 60, unit="s")
+#: A rolling shutter's line delay (µs per row): 0 to 10 ms a row.
+line_delay_us = finite_float(0, 1e4, unit="µs/row")
 #: A positive duration (s): above 0, at most an hour.
 duration = finite_float(0, 3600, True, "s")
 #: A tolerance (mm): above 0, at most a kilometre.

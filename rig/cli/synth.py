@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
     s.add_argument("--exposure", type=numbers.exposure, default=0.0, metavar="SECONDS",
                    help="smooth: exposure time, motion blur from averaged sub-frame renders "
                    "(s; default 0: none)")
+    s.add_argument("--line-delay", type=numbers.line_delay_us, default=0.0, metavar="US",
+                   help="smooth: a rolling shutter in both cameras, row v of a frame exposed "
+                   "US·v µs after its stamp (µs per row; default 0: a global shutter)")
     s.add_argument("--drop-right", type=numbers.frame_index, action="append", metavar="K",
                    help="bags: leave right frame K (0-based) out (repeatable; default none)")
     s.add_argument("--late-right", type=numbers.frame_index, action="append", metavar="K",
@@ -65,10 +68,10 @@ def cmd_synth(args) -> int:
     if args.side_by_side and args.format == "png" and args.motion != "smooth":
         raise CliError("--side-by-side writes one video: add --format mp4 or --format avi")
     check_out_dir(out, args.force)
-    free = (args.offset, args.fps_right, args.exposure) != (0.0, None, 0.0) \
+    free = (args.offset, args.fps_right, args.exposure, args.line_delay) != (0.0, None, 0.0, 0.0) \
         or args.format.startswith("bag") or args.drop_right or args.late_right
     if free and args.motion != "smooth":
-        raise CliError("--offset, --fps-right, --exposure, --format bag1|bag2 and "
+        raise CliError("--offset, --fps-right, --exposure, --line-delay, --format bag1|bag2 and "
                        "--drop-right/--late-right need --motion smooth (a board path in "
                        "time); random poses have no time between frames")
     if args.motion == "smooth":
@@ -97,11 +100,13 @@ def _synth_free_running(args, out: Path) -> int:
                                     fmt=args.format, noise=args.noise, board=args.board,
                                     seed=args.seed, progress=not args.quiet,
                                     drop_right=args.drop_right or (),
-                                    late_right=args.late_right or ())
+                                    late_right=args.late_right or (),
+                                    line_delay=1e-6 * args.line_delay)
     s = gt["sync"]
     print(f"wrote {len(gt['frames']['left'])} left ({s['fps_left']:g} fps) and "
           f"{len(gt['frames']['right'])} right ({s['fps_right']:g} fps) frames ({args.format}) "
           f"of {gt['board']}, right = left + {s['offset_s']:+g} s, and ground_truth.json to "
-          f"{out}" + (f" (bag {gt['files']['bag']}: topics {' '.join(gt['files']['topics'])})"
+          f"{out}" + (f", line delay {args.line_delay:g} µs/row" if args.line_delay else "")
+          + (f" (bag {gt['files']['bag']}: topics {' '.join(gt['files']['topics'])})"
                       if "bag" in gt["files"] else ""))
     return 0

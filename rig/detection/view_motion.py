@@ -6,9 +6,21 @@ The frames: k − 2 … k + 2 when all are usable (the five-point derivative, ex
 motion), else k ± 1 (the central difference), else the view and its usable neighbours on one
 side (one-sided, exact for quadratic motion with two of them).  The weights are the velocity
 row of the local polynomial through them (:func:`rig.detection.interpolation.poly_weights`).
+
+Whether the frames are close enough in time for the board's motion: where five frames are
+there, the central difference of the middle three is compared with the five-point
+derivative.  Their difference is about the central difference's own error (its neglected
+term, ``h² u⃛ / 6``, is sixteen times the five-point one's for a smooth motion): relative to
+the board's speed it is the :attr:`ViewMotion.disagreement` of a view.  The line delay is as
+far off as the velocities are, so a median disagreement above :data:`MAX_DISAGREEMENT`
+means the motion is too jerky between frames to time the rows by (a hand-held board at
+30 fps and 10 px per frame on 576 rows: 4–8 %, the five-point estimate ~1 %; the project's
+smooth path at 10 px per frame on 240 rows: 10–30 %, and the line delay 10 % high).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,7 +29,53 @@ from rig.detection.interpolation import poly_weights
 from rig.detection.results import CameraDetections
 from rig.errors import SequenceError
 
-__all__ = ["velocity_frames", "view_image_velocities"]
+__all__ = ["MAX_DISAGREEMENT", "ViewMotion", "velocity_frames", "view_image_velocities"]
+
+#: The largest median disagreement (module doc) of a recording whose velocities are trusted.
+MAX_DISAGREEMENT = 0.10
+
+
+@dataclass
+class ViewMotion:
+    """The board's image motion at the kept views.
+
+    Attributes
+    ----------
+    velocities : list of arrays, shape (N_i, 2)
+        Each view's corner velocities (px/s), in the order of ``det.views``.
+    frames : list of list of int
+        The frames each view's velocity came from.
+    kinds : list of str
+        ``"five-point"``, ``"central"`` or ``"one-sided"``: how.
+    disagreement : array, shape (V,)
+        The central difference's distance from the five-point derivative over the speed
+        (median over the corners; NaN where five frames were not there).
+    """
+
+    velocities: list
+    frames: list
+    kinds: list
+    disagreement: np.ndarray
+
+    @property
+    def median_disagreement(self) -> float:
+        d = self.disagreement[np.isfinite(self.disagreement)]
+        return float(np.median(d)) if len(d) else float("nan")
+
+    def to_dict(self) -> dict:
+        return {"velocity_frames": {k: self.kinds.count(k)
+                                    for k in ("five-point", "central", "one-sided")},
+                "velocity_disagreement_median": self.median_disagreement}
+
+    def warning(self) -> str | None:
+        """A line for the user when the motion is too jerky between frames (else None)."""
+        d = self.median_disagreement
+        if not d > MAX_DISAGREEMENT:
+            return None
+        return (f"the board moves too jerkily between frames to time its rows: the 3- and "
+                f"5-frame velocities differ by {100 * d:.0f} % (median), and the line delay "
+                "may be off by a good part of that; record slower or smoother motion, or at a "
+                "higher frame rate")
 
 
 def velocity_frames(k: int, usable) -> list[int]:
@@ -32,8 +90,8 @@ def velocity_frames(k: int, usable) -> list[int]:
     return sorted(side + [k]) if k + 1 in have or k - 1 in have else [k]
 
 
-def view_image_velocities(det: CameraDetections, times: np.ndarray) -> list[np.ndarray]:
-    """Each kept view's corner velocities (N_i, 2), px/s, in the order of ``det.views``.
+def view_image_velocities(det: CameraDetections, times: np.ndarray) -> ViewMotion:
+    """Each kept view's corner velocities (px/s) and how far they can be trusted.
 
     Parameters
     ----------
@@ -47,7 +105,7 @@ def view_image_velocities(det: CameraDetections, times: np.ndarray) -> list[np.n
         raise ValueError("the detections carry no neighbouring frames: detect with "
                          "neighbours=True")
     times = np.asarray(times, float)
-    out = []
+    out, used, kinds, disagreement = [], [], [], []
     for v in det.views:
         around = {w.frame: w for w in det.neighbours[v.frame]}
         around[v.frame] = v
@@ -57,8 +115,24 @@ def view_image_velocities(det: CameraDetections, times: np.ndarray) -> list[np.n
             raise SequenceError(f"frame {v.name} and its neighbours' stamps do not increase "
                                 f"({', '.join(f'{s:.6f}' for s in t)} s): the board's motion "
                                 "cannot be measured; give the frame rate (--fps) or stamps")
-        h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-        _, dw, _ = poly_weights(t, float(times[v.frame]), len(t) - 1, h)
-        out.append(view_velocities(v.ids, v.corners,
-                                   [(around[f].ids, around[f].corners) for f in nodes], dw))
-    return out
+        vel = _velocities(v, around, nodes, times)
+        out.append(vel)
+        used.append(nodes)
+        kinds.append("five-point" if len(nodes) == 5 else "central"
+                     if nodes == [v.frame - 1, v.frame, v.frame + 1] else "one-sided")
+        disagreement.append(np.nan)
+        if len(nodes) == 5:
+            central = _velocities(v, around, nodes[1:4], times)
+            speed = float(np.median(np.linalg.norm(vel, axis=1)))
+            disagreement[-1] = float(np.median(np.linalg.norm(central - vel, axis=1))
+                                     ) / max(speed, 1e-9)
+    return ViewMotion(out, used, kinds, np.array(disagreement))
+
+
+def _velocities(v, around: dict, nodes: list, times: np.ndarray) -> np.ndarray:
+    """View ``v``'s corner velocities (N, 2) from the frames ``nodes`` (eq. (3))."""
+    t = times[nodes]
+    h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    _, dw, _ = poly_weights(t, float(times[v.frame]), len(t) - 1, h)
+    return view_velocities(v.ids, v.corners, [(around[f].ids, around[f].corners)
+                                              for f in nodes], dw)

@@ -38,7 +38,6 @@ from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.io.atomic import atomic_write_text, write_image
 from rig.stereo.rig import StereoRig
 from rig.stereo.sync import Track
-from rig.synth.rolling_shutter import render_rolling
 from rig.synth.render import (
     DEFAULT_BOARD,
     default_rig,
@@ -46,6 +45,7 @@ from rig.synth.render import (
     render_board,
     truth_rig_dict,
 )
+from rig.synth.rolling_shutter import render_rolling
 from rig.targets.boards import Board, parse_board
 
 __all__ = ["BoardPath", "make_free_running_sequence", "smooth_board_path", "STAMP_BASE_NS"]

@@ -24,7 +24,7 @@ from calibration.poses import rotation_from_rvec, rvec_from_rotation
 from rig.synth.paper_sim import chessboard_points, random_camera_board_poses
 from rig.synth.render import render_board
 
-__all__ = ["MovingBoard", "render_rolling", "rolling_shutter_views"]
+__all__ = ["MovingBoard", "exposed_corners", "render_rolling", "rolling_shutter_views"]
 
 
 class MovingBoard:
@@ -45,16 +45,25 @@ class MovingBoard:
         return (Rt @ self.R0, np.einsum("...ij,j->...i", Rt, self.t0 - c) + c
                 + self.velocity * t + 0.5 * self.acceleration * t * t)
 
+    def poses(self, times) -> np.ndarray:
+        """``T_cam_board`` (K, 4, 4) at ``times`` (K,) (s): :func:`render_rolling`'s
+        ``pose_at``."""
+        R, t = self.pose(np.atleast_1d(np.asarray(times, float)))
+        M = np.tile(np.eye(4), (len(R), 1, 1))
+        M[:, :3, :3], M[:, :3, 3] = R, t
+        return M
 
-def _exposed_corners(camera: CameraModel, X: np.ndarray, board: MovingBoard, t: float,
-                     line_delay: float, iterations: int = 50) -> np.ndarray:
+
+def exposed_corners(camera: CameraModel, X: np.ndarray, pose_at, t: float,
+                    line_delay: float, iterations: int = 50) -> np.ndarray:
     """Pixels (N, 2) of board points ``X`` in a frame at ``t``: each at its own row's instant
-    (the fixed point of the row, converged to 1e-9 px)."""
-    R, tv = board.pose(t)
-    uv = camera.project(X @ R.T + tv)
+    (the fixed point of the row, converged to 1e-9 px); ``pose_at(times (K,))`` gives
+    ``T_cam_board`` (K, 4, 4) (:meth:`MovingBoard.poses`, ``BoardPath.poses``)."""
+    M = pose_at(np.array([t]))[0]
+    uv = camera.project(X @ M[:3, :3].T + M[:3, 3])
     for _ in range(iterations):
-        R, tv = board.pose(t + line_delay * uv[:, 1])
-        new = camera.project(np.einsum("nij,nj->ni", R, X) + tv)
+        M = pose_at(t + line_delay * uv[:, 1])
+        new = camera.project(np.einsum("nij,nj->ni", M[:, :3, :3], X) + M[:, :3, 3])
         done = np.abs(new - uv).max() < 1e-9
         uv = new
         if done:
@@ -111,7 +120,7 @@ def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
         scale = speed_px * fps / float(np.linalg.norm(uv1 - uv0, axis=1).mean() / 1e-4)
         board = MovingBoard(R0, tv, centre, omega * scale, vel * scale,
                             rng.normal(size=3) * 0.1 * np.linalg.norm(vel * scale) * fps)
-        views = [_exposed_corners(camera, X, board, t, line_delay) for t in (-h, 0.0, h)]
+        views = [exposed_corners(camera, X, board.poses, t, line_delay) for t in (-h, 0.0, h)]
         frames.append(tuple(uv + rng.normal(0.0, noise, uv.shape) if noise > 0 else uv
                             for uv in views))
         obj.append(X.copy())
