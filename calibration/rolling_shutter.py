@@ -59,8 +59,9 @@ own noise is not in ``d``'s σ (the field's share of it is small against the cor
 
 The line delay enters a bundle as one shared parameter after the intrinsics (and the board
 warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) p̊ / (1 + d p̊_v)²`` involves no
-pose, so the arrowhead structure of :mod:`calibration.refine` stays as it is, and its σ comes from the same covariance (the
-sandwich of :mod:`calibration.noise_model`) as every other parameter's.
+pose, so the arrowhead structure of :mod:`calibration.refine` stays as it is, and its σ
+comes from the same covariance (the sandwich of :mod:`calibration.noise_model`) as every
+other parameter's.
 """
 
 from __future__ import annotations
