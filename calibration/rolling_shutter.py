@@ -19,39 +19,40 @@ does this module.  Conventions:
   moving 300 px/s on row 500); the readout time of a frame is ``d · (H − 1)``.
 
 The board moves over a frame's readout (``d · H`` ≈ 10–30 ms); to first order at constant
-velocity, so a corner observed on row ``v`` sits where the board's pose at ``t_k`` puts it,
-moved by its image velocity over ``d · v``:
+velocity, so a corner observed on row ``v`` sits where the board's pose at the reference
+row puts it, moved by its image velocity over ``d · (v − v_ref)``:
 
     uv(v) = π(pose_k, X) + 10⁻⁶ d · (v − v_ref) · u̇v,                         (2)
 
-``u̇v`` (px/s) the corner's image velocity at its exposure (eq. (4)).  The model uses the *observed*
-row for ``v`` (Kalibr does too): the implicit row of the exact model differs from it by
-``d v̇ v`` ≪ 1 row.  The velocity is measured, not estimated with the pose: within one frame
-the line delay and the board's velocity enter eq. (2) only as their product, so one frame
-cannot tell a fast board on a slow shutter from a slow board on a fast one.  The
+``u̇v`` (px/s) the corner's image velocity at its exposure, eq. (4).  The model uses the
+*observed* row for ``v`` (Kalibr does too): the implicit row of the exact model differs from
+it by ``d v̇ v`` ≪ 1 row.  The velocity is measured, not estimated with the pose: within one
+frame the line delay and the board's velocity enter eq. (2) only as their product, so one
+frame cannot tell a fast board on a slow shutter from a slow board on a fast one.  The
 neighbouring frames can: the derivative of a polynomial in time through a corner's pixels
 in the frames around k,
 
-    u̇v ≈ Σ_f w_f uv_f,                                                          (3)
+    p̊ = Σ_f w_f uv_f,                                                           (3)
 
-with ``w_f`` the velocity weights of the frames (1/s; ``±1 / (t_{k+1} − t_{k−1})`` for the
+with ``w_f`` the velocity weights of the frames (1/s): ``±1 / (t_{k+1} − t_{k−1})`` for the
 central difference of frames k ± 1, exact for motion quadratic in time; the five-point
-``(1, −8, 0, 8, −1) / 12 h`` of frames k − 2 … k + 2, exact for quartic motion, where a
-hand-held board's jerk biases the central difference by ``j h² / 6``), is its velocity at its
-own row's instant.  It is not quite the board's image velocity: the corner a frame shows
-is exposed later the lower it sits, so as it moves down by ``p̊_v`` per second its instant
-runs ``1 + d p̊_v`` times faster than the frames' (``p = u(t_k + d p_v)``, so
-``p̊ = u̇ (1 + d p̊_v)``), and eq. (2) takes
+``(1, −8, 0, 8, −1) / 12 h`` of frames k − 2 … k + 2, exact for quartic motion (a hand-held
+board's jerk ``j`` biases the central difference by ``j h² / 6``: on the project's smooth
+path at 10 px per frame on 576 rows its velocities were 5–8 % off, the five-point ones 1 %).
+``p̊`` is the velocity of the corner a frame shows, at its own row's instant, which is not
+quite the board's image velocity: the corner is exposed later the lower it sits, so as it
+moves down by ``p̊_v`` per second its instant runs ``1 + d p̊_v`` times faster than the
+frames' (``p = u(t_k + d p_v)``, so ``p̊ = u̇ (1 + d p̊_v)``), and eq. (2) takes
 
     u̇v = p̊ / (1 + d p̊_v)                                                         (4)
 
-(1.6 % at 400 px/s and 40 µs/row; left out, ``d`` came out 1.2 % high on 40 rendered views).
+(1.6 % at 400 px/s and 40 µs/row; left out, ``d`` came out 1.2 % high on 40 exact views).
 :func:`view_velocities` computes ``p̊`` and then takes, at every corner, the view's velocity
-field fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is, and a
-lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
+field fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is,
+and a lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
 frame interval, which biases ``d`` as noise in a regressor does) and fills the corners a
-neighbour lacks.  The field is the board's velocity per view that a calibration reports (its
-median speed).
+neighbour lacks; its median speed is the board's velocity per view that a calibration
+reports.
 
 Eq. (2) is first order: the velocity is taken constant over ``τ = d (v − v_ref)``, so an
 acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms); the velocities'

@@ -57,7 +57,7 @@ def test_every_option_has_help():
 
 
 #: A physical unit as the help texts write it (whole words: "m" is metres, not the m of "mm").
-_UNIT = re.compile(r"(?<![\w/])(px|pixels?|m|mm|metres|s|ms|Hz|rad|degrees|°|grey levels|"
+_UNIT = re.compile(r"(?<![\w/])(px|pixels?|m|mm|metres|s|ms|µs|Hz|rad|degrees|°|grey levels|"
                    r"bit/s)(?![\w/])")
 #: What a count or an index counts (an integer option's "unit"), or a seed's word.
 _COUNT = re.compile(r"\b(frames?|views?|pairs?|images?|calibrations|trials?|seed|PAIRS)\b")
