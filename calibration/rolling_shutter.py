@@ -136,16 +136,24 @@ def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndar
 class RollingShutter:
     """Eq. (2)'s data at every observed corner of a bundle.
 
+    A corner on row ``v`` is exposed ``τ = 10⁻⁶ (d v − ℓ)`` seconds after the reference
+    instant, ``ℓ`` (the *lead*, µs) being how long after row 0 that instant is: ``d v_ref``
+    for one camera (eq. (2)); in a rig whose cameras start their frames together, the left
+    camera's ``d_l v_ref,l`` for both, so that one pose serves both cameras' instants.
+
     Attributes
     ----------
     rows : array, shape (V, N)
-        ``v − v_ref`` of each (padded) corner: its observed row from the reference row.
+        The observed row ``v`` of each (padded) corner.
     velocity : array, shape (V, N, 2)
         Its velocity across the frames ``p̊`` (px/s), eq. (3).
+    reference : float
+        ``v_ref``, the middle row.
     """
 
     rows: np.ndarray
     velocity: np.ndarray
+    reference: float
 
     n = 1
 
@@ -159,21 +167,37 @@ class RollingShutter:
         for v, w in enumerate(velocities):
             w = np.asarray(w, float).reshape(-1, 2)
             vel[v, :len(w)] = w
-        return cls(uv[..., 1] - 0.5 * (height - 1), vel)
+        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1))
 
     def _slowdown(self, d: float) -> np.ndarray:
         """``1 + d p̊_v`` (V, N, 1) of eq. (4) for a line delay ``d`` (µs/row)."""
         return 1.0 + MICROSECOND * float(d) * self.velocity[..., 1:]
 
-    def point_column(self, d: float = 0.0) -> np.ndarray:
-        """``∂uv/∂d`` (V, N, 2) at ``d``, px per µs/row, eqs. (2), (4)."""
-        return MICROSECOND * self.rows[..., None] * self.velocity / self._slowdown(d) ** 2
+    def _lead(self, d: float, lead: float | None) -> float:
+        return float(d) * self.reference if lead is None else float(lead)
 
-    def displacement(self, d: float) -> np.ndarray:
-        """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row), with the
-        image velocity of eq. (4)."""
-        return (MICROSECOND * float(d) * self.rows[..., None] * self.velocity
-                / self._slowdown(d))
+    def displacement(self, d: float, lead: float | None = None) -> np.ndarray:
+        """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row) and a
+        reference instant ``lead`` µs after row 0 (default ``d v_ref``), with the image
+        velocity of eq. (4)."""
+        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
+        return tau[..., None] * self.velocity / self._slowdown(d)
+
+    def delay_column(self, d: float, lead: float | None = None) -> np.ndarray:
+        """``∂uv/∂d`` (V, N, 2) at a fixed ``lead``, px per µs/row."""
+        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
+        s = self._slowdown(d)
+        return (MICROSECOND * self.rows[..., None] * self.velocity / s
+                - tau[..., None] * self.velocity * MICROSECOND * self.velocity[..., 1:] / s**2)
+
+    def lead_column(self, d: float) -> np.ndarray:
+        """``∂uv/∂ℓ`` (V, N, 2), px per µs."""
+        return -MICROSECOND * self.velocity / self._slowdown(d)
+
+    def point_column(self, d: float = 0.0) -> np.ndarray:
+        """``∂uv/∂d`` (V, N, 2) at ``d`` of one camera (``ℓ = d v_ref``), px per µs/row,
+        eqs. (2), (4)."""
+        return self.delay_column(d) + self.reference * self.lead_column(d)
 
     def with_row_columns(self, J: np.ndarray, k: int, d: float) -> np.ndarray:
         """``J`` (V, K, 2, N) of :func:`calibration.camera.projection_rows`' layout with the

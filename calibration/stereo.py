@@ -49,6 +49,7 @@ from .refine import (
     lens_valid,
     solve_schur,
 )
+from .rolling_shutter import LINE_DELAY_NAME, LineDelayEstimate, RollingShutter, line_delay_estimate
 
 
 def average_rotation(R: np.ndarray, iterations: int = 20) -> np.ndarray:
@@ -77,11 +78,14 @@ class StereoProblem:
     """Residuals and Jacobian of the joint stereo refinement.
 
     Parameter vector: ``[left free intrinsics, right free intrinsics, board warp (with
-    ``warp``), rvec_rl, T_rl, rvec_0, tvec_0, …]``; both cameras carry the same ``lens``.
+    ``warp``), left and right line delays (µs/row, with ``rolling``), rvec_rl, T_rl, rvec_0,
+    tvec_0, …]``; both cameras carry the same ``lens``.  ``rolling`` is the two cameras'
+    :class:`calibration.rolling_shutter.RollingShutter`, each with its own delay.
     """
 
     def __init__(self, obs_l: Observations, uv_r: np.ndarray, params_l, params_r, free_l,
-                 free_r, lens: str = "k1k2p1p2", warp: BoardWarp | None = None):
+                 free_r, lens: str = "k1k2p1p2", warp: BoardWarp | None = None,
+                 rolling: tuple | None = None):
         self.lens = lens
         self.obs = obs_l
         self.uv_r = uv_r
@@ -93,13 +97,16 @@ class StereoProblem:
         self.mr = int(self.free_r.sum())
         self.warp = warp
         self.nw = 0 if warp is None else warp.n
-        self.m = self.ml + self.mr + self.nw + 6
+        self.rolling = rolling
+        self.nrs = 0 if rolling is None else len(rolling)
+        self.m = self.ml + self.mr + self.nw + self.nrs + 6
         self.V = obs_l.n_views
         self.loss = "linear"
 
-    def pack(self, pl, pr, r_rl, t_rl, rvecs, tvecs, warp=None):
+    def pack(self, pl, pr, r_rl, t_rl, rvecs, tvecs, warp=None, line_delays=None):
         c = np.zeros(self.nw) if warp is None else np.asarray(warp, float)[: self.nw]
-        return np.concatenate([pl[self.free_l], pr[self.free_r], c, r_rl, t_rl,
+        d = np.zeros(self.nrs) if line_delays is None else np.asarray(line_delays, float)
+        return np.concatenate([pl[self.free_l], pr[self.free_r], c, d[: self.nrs], r_rl, t_rl,
                                np.concatenate([rvecs, tvecs], axis=1).reshape(-1)])
 
     def unpack(self, x):
@@ -107,7 +114,7 @@ class StereoProblem:
         pr = self.params_r0.copy()
         pl[self.free_l] = x[: self.ml]
         pr[self.free_r] = x[self.ml: self.ml + self.mr]
-        k = self.ml + self.mr + self.nw
+        k = self.ml + self.mr + self.nw + self.nrs
         r_rl, t_rl = x[k: k + 3], x[k + 3: k + 6]
         poses = x[self.m:].reshape(self.V, 6)
         return pl, pr, r_rl, t_rl, poses[:, :3], poses[:, 3:]
@@ -116,6 +123,20 @@ class StereoProblem:
         """The board warp's coefficients in ``x`` (None without a warp)."""
         k = self.ml + self.mr
         return None if self.warp is None else x[k:k + self.nw].copy()
+
+    def line_delays_of(self, x) -> np.ndarray | None:
+        """The left and right line delays (µs/row) in ``x`` (None without ``rolling``)."""
+        k = self.ml + self.mr + self.nw
+        return None if self.rolling is None else x[k:k + self.nrs].copy()
+
+    def _shifted(self, x, uv_l, uv_r):
+        """Modelled pixels (V, N, 2) of both cameras moved by their rolling shutters."""
+        if self.rolling is None:
+            return uv_l, uv_r
+        d = self.line_delays_of(x)
+        lead = d[0] * self.rolling[0].reference  # the left camera's reference instant
+        return (uv_l + self.rolling[0].displacement(d[0]),
+                uv_r + self.rolling[1].displacement(d[1], lead))
 
     def board_points(self, x) -> np.ndarray:
         """The board points (V, N, 3) at ``x``: warped when the warp is estimated."""
@@ -135,6 +156,7 @@ class StereoProblem:
         uv_l, _ = project_views(pl, rv, tv, X, lens=self.lens)
         _, _, rv_r, tv_r = self._right_poses(r_rl, t_rl, rv, tv)
         uv_r, _ = project_views(pr, rv_r, tv_r, X, lens=self.lens)
+        uv_l, uv_r = self._shifted(x, uv_l, uv_r)
         return self.obs.uv - uv_l, self.uv_r - uv_r
 
     def cost(self, x) -> float:
@@ -194,14 +216,21 @@ class StereoProblem:
         J_rlb = J_tlb @ dXl_drlb
         ml, mr, nw = self.ml, self.mr, self.nw
         g = self.m
-        k = ml + mr + nw  # the extrinsics' first column
+        k = ml + mr + nw + self.nrs  # the extrinsics' first column
         J = np.zeros((V, N, 4, g + 6))
         J[:, :, :2, :ml] = Ji_l[..., self.free_l]
         J[:, :, :2, g:] = Jp_l
         J[:, :, 2:, ml:ml + mr] = Ji_r[..., self.free_r]
         if self.warp is not None:  # the board's normal: R_lb e_z in the left camera
-            J[:, :, :2, ml + mr:k] = self.warp.point_columns(Jp_l[..., 3:], R_lb)
-            J[:, :, 2:, ml + mr:k] = self.warp.point_columns(J_tlb, R_lb)
+            J[:, :, :2, ml + mr:ml + mr + nw] = self.warp.point_columns(Jp_l[..., 3:], R_lb)
+            J[:, :, 2:, ml + mr:ml + mr + nw] = self.warp.point_columns(J_tlb, R_lb)
+        if self.rolling is not None:  # the frames start together: one reference instant,
+            d = self.line_delays_of(x)  # the left camera's, at d_l v_ref,l after row 0
+            rs_l, rs_r = self.rolling
+            J[:, :, :2, k - 2] = rs_l.point_column(d[0])
+            J[:, :, 2:, k - 2] = rs_r.lead_column(d[1]) * rs_l.reference
+            J[:, :, 2:, k - 1] = rs_r.delay_column(d[1], d[0] * rs_l.reference)
+            uv_l, uv_r = self._shifted(x, uv_l, uv_r)
         J[:, :, 2:, k:k + 3] = J_rrl
         J[:, :, 2:, k + 3:g] = J_trl
         J[:, :, 2:, g:g + 3] = J_rlb
@@ -264,6 +293,9 @@ class StereoCalibrationResult:
         The board's deviation from a plane, shared by both cameras' views
         (:mod:`calibration.board_warp`; its parameters are ``warp.x``, ``warp.y`` of
         ``covariance_names``); None when the board was held flat.
+    rolling_shutter_left, rolling_shutter_right : LineDelayEstimate or None
+        Each camera's line delay (:mod:`calibration.rolling_shutter`), when
+        ``image_velocities`` were given.
     """
 
     left: CameraModel
@@ -302,6 +334,8 @@ class StereoCalibrationResult:
     meat_blocks: tuple | None = None
     noise: object = None
     board_warp: WarpEstimate | None = None
+    rolling_shutter_left: LineDelayEstimate | None = None
+    rolling_shutter_right: LineDelayEstimate | None = None
 
     @property
     def rvec(self) -> np.ndarray:
@@ -334,6 +368,10 @@ class StereoCalibrationResult:
                      f"max {e['max']:.4f}")
         if self.board_warp is not None:
             lines.append(self.board_warp.line(*board_unit))
+        for side in ("left", "right"):
+            est = getattr(self, f"rolling_shutter_{side}")
+            if est is not None:
+                lines.append(f"{side} " + est.line())
         if not views:
             return "\n".join(lines)
         worst = np.argsort(self.per_view_rms.max(axis=1))[::-1][:3]
@@ -384,7 +422,8 @@ def _check_boards_in_front(rvecs, tvecs, R, T, obs: Observations) -> None:
 def calibrate_stereo(object_points, left_points, right_points, image_size,
                      model: str = "mao2004", right_image_size=None, loss: str = "linear",
                      f_scale: float = 1.0, lens: str = "k1k2p1p2",
-                     flat_board: bool = False) -> StereoCalibrationResult:
+                     flat_board: bool = False, image_velocities=None
+                     ) -> StereoCalibrationResult:
     """Calibrate a stereo rig from views of a planar target seen by both cameras.
 
     Parameters
@@ -404,6 +443,12 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     flat_board : bool
         Hold the board flat; by default its warp (:mod:`calibration.board_warp`) is
         estimated with everything else, one warp for the views of both cameras.
+    image_velocities : (list, list), optional
+        The left and the right corners' image velocities (px/s, one (N_i, 2) array per
+        view, as :func:`calibration.calibrate_camera` takes them): each camera's rolling
+        shutter line delay is then estimated with the rest (``rolling_shutter_left`` and
+        ``_right``; ``left.line_delay_us``, ``right.line_delay_us`` of
+        ``covariance_names``).
 
     Returns
     -------
@@ -423,12 +468,13 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
             f"{len(object_points)}; record more board positions")
     objs, lefts, size_l = validated_views(object_points, left_points, image_size, model, 3)
     _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
+    vel_l, vel_r = (None, None) if image_velocities is None else image_velocities
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens, flat_board=flat_board)
+                              lens=lens, flat_board=flat_board, image_velocities=vel_l)
     if splined.is_splined(lens):  # one grid for both cameras: the left's
         lens = mono_l.camera.lens
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens, flat_board=flat_board)
+                              lens=lens, flat_board=flat_board, image_velocities=vel_r)
 
     R0, T0 = _initial_extrinsics(mono_l, mono_r)
 
@@ -439,11 +485,15 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     free_l = free_parameters(model, lens)
     free_r = free_parameters(model, lens)
     warp = None if flat_board else BoardWarp.of(obs.X, obs.mask)
+    rolling = None if image_velocities is None else (
+        RollingShutter.of(obs.uv, vel_l, size_l[1]), RollingShutter.of(uv_r, vel_r, size_r[1]))
     problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
-                            free_r, lens, warp=warp)
+                            free_r, lens, warp=warp, rolling=rolling)
     x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,
                       mono_l.rvecs, mono_l.tvecs,
-                      warp_start(mono_l.board_warp, mono_r.board_warp))
+                      warp_start(mono_l.board_warp, mono_r.board_warp),
+                      None if rolling is None else [mono_l.rolling_shutter.line_delay,
+                                                    mono_r.rolling_shutter.line_delay])
     x, nit, nfev, njev, status, message = solve_schur(problem, x0)
     if not np.all(np.isfinite(x)):
         raise ConvergenceError("the stereo refinement diverged to non-finite parameters")
@@ -486,7 +536,20 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         T0=T0, model=model, nit=nit, nfev=nfev, status=status, message=message,
         elapsed=time.perf_counter() - t0, covariance=cov, covariance_names=tuple(names),
         normal_blocks=problem.final_blocks, meat_blocks=honest.meat, noise=honest.noise,
-        board_warp=warp_estimate(warp, problem.warp_of(x), cov, problem.ml + problem.mr))
+        board_warp=warp_estimate(warp, problem.warp_of(x), cov, problem.ml + problem.mr),
+        **_line_delays(problem, x, cov, (size_l[1], size_r[1])))
+
+
+def _line_delays(problem: StereoProblem, x: np.ndarray, cov: np.ndarray, heights) -> dict:
+    """``rolling_shutter_left`` / ``_right`` of a :class:`StereoCalibrationResult` (none
+    without rolling shutters)."""
+    if problem.rolling is None:
+        return {}
+    k = problem.ml + problem.mr + problem.nw
+    d = problem.line_delays_of(x)
+    return {f"rolling_shutter_{side}": line_delay_estimate(
+        problem.rolling[i], d[i], cov, k + i, heights[i], problem.obs.mask)
+        for i, side in enumerate(("left", "right"))}
 
 
 def _initial_extrinsics(mono_l, mono_r) -> tuple[np.ndarray, np.ndarray]:
@@ -523,6 +586,7 @@ def _uncertainty(problem: StereoProblem, x: np.ndarray, n: int, lens: str, free_
     names = ([f"left.{k}" for k, f in zip(lens_names, free_l, strict=True) if f]
              + [f"right.{k}" for k, f in zip(lens_names, free_r, strict=True) if f]
              + list(WARP_NAMES[: problem.nw])
+             + [f"{side}.{LINE_DELAY_NAME}" for side in ("left", "right")][: problem.nrs]
              + ["rvec.x", "rvec.y", "rvec.z", "T.x", "T.y", "T.z"])
     std = {f"{side}.{k}": 0.0 for side in ("left", "right") for k in lens_names}
     std.update({k: float(v) for k, v in zip(names[:-6], sd[:-6], strict=True)})

@@ -73,7 +73,8 @@ def exposed_corners(camera: CameraModel, X: np.ndarray, pose_at, t: float,
 
 def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
                           rng: np.random.Generator, speed_px: float = 10.0, fps: float = 30.0,
-                          noise: float = 0.1, X_board: np.ndarray | None = None):
+                          noise: float = 0.1, X_board: np.ndarray | None = None,
+                          right=None):
     """Noisy corners of ``n_views`` moving boards on a rolling shutter, with the neighbouring
     frames' corners (as a video's detections give them).
 
@@ -92,6 +93,9 @@ def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
         Gaussian corner noise (px, per coordinate), independent in every frame.
     X_board : array, shape (N, 3), optional
         Board points (default :func:`rig.synth.paper_sim.chessboard_points`).
+    right : (CameraModel, array (4, 4), float), optional
+        A second camera of a rig watching the same motion: ``(camera, T_right_left,
+        line_delay)``, its frames at the same instants (a synchronized rig).
 
     Returns
     -------
@@ -100,11 +104,15 @@ def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
         Each view's corners in the previous frame, the view's frame and the next frame.
     rvecs, tvecs : arrays, shape (V, 3)
         The true poses at the view's time (its row 0).
+    frames_right : list of tuples
+        With ``right``: the second camera's frames as ``frames``.
     """
     X = chessboard_points() if X_board is None else X_board
     rvecs, tvecs = random_camera_board_poses(camera, X, n_views, rng)
     h = 1.0 / fps
-    obj, frames = [], []
+    obj, frames, frames_right = [], [], []
+    if right is not None:
+        cam_r, T_rl, d_r = right[0], np.asarray(right[1], float), right[2]
     for rv, tv in zip(rvecs, tvecs, strict=True):
         R0 = rotation_from_rvec(rv)
         centre = R0 @ X.mean(axis=0) + tv
@@ -120,10 +128,16 @@ def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
         scale = speed_px * fps / float(np.linalg.norm(uv1 - uv0, axis=1).mean() / 1e-4)
         board = MovingBoard(R0, tv, centre, omega * scale, vel * scale,
                             rng.normal(size=3) * 0.1 * np.linalg.norm(vel * scale) * fps)
-        views = [exposed_corners(camera, X, board.poses, t, line_delay) for t in (-h, 0.0, h)]
-        frames.append(tuple(uv + rng.normal(0.0, noise, uv.shape) if noise > 0 else uv
-                            for uv in views))
+        sides = [(camera, board.poses, line_delay, frames)]
+        if right is not None:
+            sides.append((cam_r, lambda ts, b=board: T_rl @ b.poses(ts), d_r, frames_right))
+        for cam, pose_at, d, out in sides:
+            views = [exposed_corners(cam, X, pose_at, t, d) for t in (-h, 0.0, h)]
+            out.append(tuple(uv + rng.normal(0.0, noise, uv.shape) if noise > 0 else uv
+                             for uv in views))
         obj.append(X.copy())
+    if right is not None:
+        return obj, frames, rvecs, tvecs, frames_right
     return obj, frames, rvecs, tvecs
 
 

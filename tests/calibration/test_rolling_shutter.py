@@ -137,3 +137,70 @@ def test_velocities_are_checked_against_the_views():
                          image_velocities=[vel[0], vel[1][:5], vel[2]])
     with pytest.raises(InvalidInputError, match="2 views of image velocities"):
         calibrate_camera(obj, img, CAMERA.image_size, image_velocities=vel[:2])
+
+
+RIGHT = CameraModel(610, 605, 325, 236, dist=(-0.18, 0.04, 0, 0), image_size=(640, 480))
+T_RIGHT_LEFT = np.eye(4)
+T_RIGHT_LEFT[:3, 3] = [-0.05, 0.0, 0.0]
+RIGHT_DELAY = 20e-6
+
+
+def _rig_views(seed: int, n_views: int = 12, noise: float = 0.1):
+    """A synchronized rig's views (both cameras start their frames together), each camera
+    on its own rolling shutter; the views whose corners all fall inside both images."""
+    obj, fl, _, _, fr = rolling_shutter_views(CAMERA, n_views + 6, DELAY,
+                                              np.random.default_rng(seed), noise=noise,
+                                              right=(RIGHT, T_RIGHT_LEFT, RIGHT_DELAY))
+    inside = [k for k in range(len(obj)) if all(
+        np.all((f[1] > 0) & (f[1] < np.array(cam.image_size) - 1))
+        for f, cam in ((fl[k], CAMERA), (fr[k], RIGHT)))][:n_views]
+    ids = np.arange(len(obj[0]))
+    central = np.array([-0.5, 0.5]) * FPS
+
+    def vel(frames):
+        return [view_velocities(ids, frames[k][1], [(ids, frames[k][0]), (ids, frames[k][2])],
+                                central) for k in inside]
+    return ([obj[k] for k in inside], [fl[k][1] for k in inside],
+            [fr[k][1] for k in inside], (vel(fl), vel(fr)))
+
+
+def test_the_rigs_line_delay_columns_match_finite_differences():
+    from calibration.stereo import StereoProblem
+
+    obj, left, right, (vl, vr) = _rig_views(2, n_views=3)
+    obs = Observations.from_lists(obj, left)
+    uv_r = Observations.from_lists(obj, right).uv
+    rolling = (RollingShutter.of(obs.uv, vl, 480), RollingShutter.of(uv_r, vr, 480))
+    free = np.array([True] * 4 + [False] + [True] * 4)
+    problem = StereoProblem(obs, uv_r, CAMERA.params, RIGHT.params, free, free,
+                            rolling=rolling)
+    rng = np.random.default_rng(0)
+    x = problem.pack(CAMERA.params, RIGHT.params, np.zeros(3), T_RIGHT_LEFT[:3, 3],
+                     rng.normal(0, 0.3, (3, 3)), np.tile([0.0, 0.0, 0.5], (3, 1)),
+                     line_delays=[27.0, 22.0])
+    _, J = problem.jacobian_rows(x)  # (V, K, 4, N)
+    k = problem.ml + problem.mr
+    for col in (k, k + 1):
+        xp, xm = x.copy(), x.copy()
+        xp[col] += 1e-4
+        xm[col] -= 1e-4
+        gp, gm = problem.residual_grids(xp), problem.residual_grids(xm)
+        numeric = -np.concatenate([gp[0] - gm[0], gp[1] - gm[1]], axis=-1) / 2e-4
+        np.testing.assert_allclose(J[:, col].transpose(0, 2, 1), numeric, atol=1e-8)
+
+
+def test_a_rigs_two_line_delays_are_found_in_the_joint_solve():
+    from calibration import calibrate_stereo
+
+    obj, left, right, velocities = _rig_views(0)
+    res = calibrate_stereo(obj, left, right, CAMERA.image_size, image_velocities=velocities)
+    without = calibrate_stereo(obj, left, right, CAMERA.image_size)
+    for est, truth in ((res.rolling_shutter_left, DELAY), (res.rolling_shutter_right,
+                                                           RIGHT_DELAY)):
+        assert abs(est.line_delay - 1e6 * truth) < min(0.05e6 * truth, 3 * est.std)
+    assert f"left.{LINE_DELAY_NAME}" in res.covariance_names
+    assert "left rolling shutter: line delay" in res.summary()
+    # the model matters for the rig too: the baseline and fx
+    assert abs(res.baseline - 0.05) < 3 * np.linalg.norm(res.std["T"])
+    assert abs(without.baseline - 0.05) > 3 * abs(res.baseline - 0.05)
+    assert abs(without.left.fx - CAMERA.fx) > 3 * abs(res.left.fx - CAMERA.fx)
