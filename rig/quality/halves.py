@@ -30,6 +30,7 @@ import numpy as np
 from calibration import CalibrationError, calibrate_camera, calibrate_stereo
 from calibration.board_warp import WARP_NAMES
 from calibration.camera import intrinsic_names
+from calibration.rolling_shutter import LINE_DELAY_NAME
 from calibration.splined import is_splined
 from rig.quality.calibrations import result_cameras
 from rig.quality.compare import diff_map
@@ -66,11 +67,14 @@ def _warp_values(warp) -> dict[str, tuple[float, float]]:
 
 
 def _camera_values(result) -> dict[str, tuple[float, float]]:
-    """``name: (value, σ)`` of one camera's free intrinsics and its board warp."""
+    """``name: (value, σ)`` of one camera's free intrinsics, its board warp and its rolling
+    shutter's line delay."""
     params = dict(zip(intrinsic_names(result.camera.lens), result.camera.params, strict=True))
+    rs = getattr(result, "rolling_shutter", None)
     return {**{n: (float(params[n]), float(result.std[n])) for n in result.free_names
                if _compared_name(result.camera.lens, n)},
-            **_warp_values(getattr(result, "board_warp", None))}
+            **_warp_values(getattr(result, "board_warp", None)),
+            **({LINE_DELAY_NAME: (rs.line_delay, rs.std)} if rs is not None else {})}
 
 
 def _compared_name(lens: str, name: str) -> bool:
@@ -88,6 +92,9 @@ def _stereo_values(stereo) -> dict[str, tuple[float, float]]:
         side, name = n.split(".")
         if side in ("left", "right"):
             cam = getattr(stereo, side)
+            if name == LINE_DELAY_NAME:
+                out[n] = (getattr(stereo, f"rolling_shutter_{side}").line_delay, float(s))
+                continue
             if not _compared_name(cam.lens, name):
                 continue
             out[n] = (float(dict(zip(intrinsic_names(cam.lens), cam.params,
