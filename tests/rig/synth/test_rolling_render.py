@@ -68,3 +68,18 @@ def test_rows_restrict_the_render():
                                   full[50:90])
     with pytest.raises(ValueError, match="rows"):
         render_board(CAMERA, M, BOARD, rows=(90, 50))
+
+
+def test_rig_synth_line_delay(tmp_path, capsys):
+    import json
+
+    from rig.cli import main
+
+    assert main(["synth", "--out", str(tmp_path / "a"), "--frames", "2", "--line-delay", "30",
+                 "--quiet"]) == 2  # random poses have no time between rows
+    assert "--line-delay" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path / "b"), "--frames", "2", "--motion", "smooth",
+                 "--line-delay", "30", "--noise", "0", "--quiet"]) == 0
+    assert "line delay 30 µs/row" in capsys.readouterr().out
+    gt = json.loads((tmp_path / "b" / "ground_truth.json").read_text())
+    assert gt["sync"]["line_delay_s"] == pytest.approx(30e-6)
