@@ -30,6 +30,7 @@ import numpy as np
 from calibration import CalibrationError, calibrate_camera, calibrate_stereo
 from calibration.board_warp import WARP_NAMES
 from calibration.camera import intrinsic_names
+from calibration.rolling_shutter import LINE_DELAY_NAME
 from calibration.splined import is_splined
 from rig.quality.calibrations import result_cameras
 from rig.quality.compare import diff_map
@@ -66,11 +67,14 @@ def _warp_values(warp) -> dict[str, tuple[float, float]]:
 
 
 def _camera_values(result) -> dict[str, tuple[float, float]]:
-    """``name: (value, σ)`` of one camera's free intrinsics and its board warp."""
+    """``name: (value, σ)`` of one camera's free intrinsics, its board warp and its rolling
+    shutter's line delay."""
     params = dict(zip(intrinsic_names(result.camera.lens), result.camera.params, strict=True))
+    rs = getattr(result, "rolling_shutter", None)
     return {**{n: (float(params[n]), float(result.std[n])) for n in result.free_names
                if _compared_name(result.camera.lens, n)},
-            **_warp_values(getattr(result, "board_warp", None))}
+            **_warp_values(getattr(result, "board_warp", None)),
+            **({LINE_DELAY_NAME: (rs.line_delay, rs.std)} if rs is not None else {})}
 
 
 def _compared_name(lens: str, name: str) -> bool:
@@ -88,6 +92,9 @@ def _stereo_values(stereo) -> dict[str, tuple[float, float]]:
         side, name = n.split(".")
         if side in ("left", "right"):
             cam = getattr(stereo, side)
+            if name == LINE_DELAY_NAME:
+                out[n] = (getattr(stereo, f"rolling_shutter_{side}").line_delay, float(s))
+                continue
             if not _compared_name(cam.lens, name):
                 continue
             out[n] = (float(dict(zip(intrinsic_names(cam.lens), cam.params,
@@ -177,7 +184,8 @@ def _solve_halves(solve, n: int, what: str, progress: bool):
 
 def camera_halves(object_points, image_points, image_size, *, model: str = "mao2004",
                   loss: str = "linear", f_scale: float = 1.0, lens: str = "k1k2p1p2",
-                  progress: bool = False, path="camera.json", flat_board: bool = False) -> dict:
+                  progress: bool = False, path="camera.json", flat_board: bool = False,
+                  image_velocities=None) -> dict:
     """The halves of one camera's calibration (see the module).
 
     Parameters
@@ -185,7 +193,7 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     object_points, image_points : lists of arrays, shapes (N_i, 3), (N_i, 2)
         The calibration's views, in its order.
     image_size : (int, int)
-    model, loss, f_scale, lens, flat_board
+    model, loss, f_scale, lens, flat_board, image_velocities
         The calibration's options (:func:`calibration.calibrate_camera`).
     progress : bool
         Say on stderr that the halves are being solved.
@@ -207,7 +215,9 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
     halves, err = _solve_halves(
         lambda sl: calibrate_camera(list(object_points[sl]), list(image_points[sl]),
                                     image_size, model=model, loss=loss, f_scale=f_scale,
-                                    lens=lens, flat_board=flat_board), n, "views", progress)
+                                    lens=lens, flat_board=flat_board,
+                                    image_velocities=None if image_velocities is None
+                                    else list(image_velocities[sl])), n, "views", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _camera_values, object_points, path, t0, lens)
