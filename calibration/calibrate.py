@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import splined, stage1, zhang
+from . import spline_weight, splined, stage1, zhang
 from .board_warp import WARP_NAMES, BoardWarp, WarpEstimate, warp_estimate
 from .camera import LENSES, CameraModel, intrinsic_names, valid_lens
 from .errors import (
@@ -192,6 +192,9 @@ class CalibrationResult:
     #: Parameters the data determine (intrinsics and poses): their count, or for a splined
     #: lens the trace of the hat matrix (:func:`calibration.splined.effective_parameters`).
     n_effective: float = 0.0
+    #: A splined lens's curvature weight as chosen (:class:`calibration.spline_weight.
+    #: WeightChoice`), None for any other lens or a weight the lens's name fixed.
+    spline_weight: object = None
 
     @property
     def n_views(self) -> int:
@@ -232,6 +235,8 @@ class CalibrationResult:
                 f = float(np.abs(c.dist).max(initial=0.0)) * max(c.fx, c.fy)
                 lines.append(f"{c.lens}: field up to {f:.2f} px over {len(c.dist)} control "
                              f"points, {self.n_effective:.1f} effective parameters")
+                if self.spline_weight is not None:
+                    lines.append(self.spline_weight.line())
                 break
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {c.params[k]:>14{fmt}} {self.std.get(name, 0.0):>12.2g} "
@@ -265,6 +270,8 @@ class CalibrationResult:
             "iterations": self.nit, "evaluations": self.nfev,
             "rejected": [[r.view, r.index, r.residual] for r in self.rejected],
             "board_warp": None if self.board_warp is None else self.board_warp.to_dict(),
+            **({} if self.spline_weight is None
+               else {"spline_weight": self.spline_weight.to_dict()}),
         }
 
 
@@ -476,6 +483,9 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                      warp=warp, warp0=res.warp)
         res.nit += nit0
         res.nfev += nfev0
+    weight = None
+    if splined.is_splined(lens) and not splined.has_weight(lens):  # λ₂ from the views
+        lens, res, weight = spline_weight.chosen_fit(obs, res, free, warp, lens, size, method)
 
     m = int(free.sum())
     n_params = m + (0 if warp is None else warp.n) + 6 * obs.n_views
@@ -510,7 +520,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
         meat_blocks=honest.meat, noise=honest.noise, board_warp=board_warp,
-        n_effective=float(n_params), **st)
+        n_effective=float(n_params), spline_weight=weight, **st)
 
 
 #: Most parameters for which :func:`_unit_covariance` falls back to the dense Jacobian's QR.

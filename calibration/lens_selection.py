@@ -32,7 +32,12 @@ k1k2p1p2 (8), fisheye (8), k1k2p1p2k3 (9), rational (12) for mao2004.  The fishe
 different family, not a nesting: it is always evaluated and enters at its parameter count.
 On a narrow lens the two 8-parameter models fit alike (the fisheye's polynomial in θ
 follows tan θ, its principal point takes up the decentering: 0.015 px RMS apart on the
-paper's camera), and the tie goes to the paper's model.  A candidate whose calibration
+paper's camera), and the tie goes to the paper's model.  The splined lens
+(:mod:`calibration.splined`, its curvature weight chosen within each fold's calibration by
+:mod:`calibration.spline_weight`) comes after every parametric lens whatever its effective
+parameter count (shown in the table): it is chosen only where every parametric lens's
+held-out excess over it is beyond their standard error and the margin — where it predicts
+the held-out views better than each of them.  A candidate whose calibration
 fails on some fold (a pinhole model on rays it cannot reach, a rational lens that does not
 converge) is *infeasible* in the table, not an error.
 """
@@ -320,8 +325,10 @@ def _choose(scores: list):
         d = (s.per_view - best.per_view)[np.isfinite(best.per_view)]
         s.excess, s.excess_se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d)))
     margin = RELATIVE_MARGIN * best.heldout_rms
+    # the splined lens after every parametric one, whatever its effective count: it is
+    # chosen only where it predicts the held-out views meaningfully better than all of them
     chosen = min((s for s in ok if s.excess <= max(s.excess_se, margin)),
-                 key=lambda s: (s.n_params, ALL_CANDIDATES.index(s.lens)))
+                 key=lambda s: (is_splined(s.lens), s.n_params, ALL_CANDIDATES.index(s.lens)))
     return best, chosen
 
 

@@ -66,7 +66,8 @@ KNOT_RANGE = (4, 60)
 #: The image's share that the grid spans beyond its edges (fov margin).
 FOV_MARGIN = 1.1
 
-_NAME = re.compile(r"^splined(?:-(\d+)x(\d+)(?:-fov([0-9.]+)x([0-9.]+))?)?$")
+_NAME = re.compile(r"^splined(?:-(\d+)x(\d+)(?:-fov([0-9.]+)x([0-9.]+))?"
+                   r"(?:-curv([0-9.]+(?:e-?\d+)?))?)?$")
 
 
 @dataclass(frozen=True)
@@ -151,7 +152,7 @@ def knots_lens(lens: str, image_size) -> str:
     nx, ny = (int(m.group(1)), int(m.group(2))) if m.group(1) else default_knots(image_size)
     name = f"splined-{nx}x{ny}"
     grid_of(name)  # the range check
-    return name
+    return name + (f"-curv{m.group(5)}" if m.group(5) else "")
 
 
 def lens_for_image(lens: str, image_size, params) -> str:
@@ -165,7 +166,34 @@ def lens_for_image(lens: str, image_size, params) -> str:
     half = (FOV_MARGIN * max(cx + 0.5, w - 0.5 - cx) / fx,
             FOV_MARGIN * max(cy + 0.5, h - 0.5 - cy) / fy)
     fov = [4 * np.degrees(np.arctan(hv / 2)) for hv in half]
-    return f"splined-{m.group(1)}x{m.group(2)}-fov{fov[0]:.1f}x{fov[1]:.1f}"
+    return (f"splined-{m.group(1)}x{m.group(2)}-fov{fov[0]:.1f}x{fov[1]:.1f}"
+            + (f"-curv{m.group(5)}" if m.group(5) else ""))
+
+
+def curvature_weight(lens: str) -> float:
+    """λ₂ of a splined lens: the one its name gives (``…-curv0.03``), else
+    :data:`CURVATURE_WEIGHT`."""
+    m = _NAME.match(lens)
+    if m is None:
+        raise ValueError(f"{lens!r} is not a splined lens")
+    return float(m.group(5)) if m.group(5) else CURVATURE_WEIGHT
+
+
+def has_weight(lens: str) -> bool:
+    """Whether a splined lens's name fixes its curvature weight (``…-curv0.03``): else
+    :func:`calibration.calibrate.calibrate_camera` chooses it from the views
+    (:mod:`calibration.spline_weight`)."""
+    m = _NAME.match(lens)
+    return m is not None and m.group(5) is not None
+
+
+def with_weight(lens: str, weight: float) -> str:
+    """The splined lens ``lens`` with curvature weight λ₂ = ``weight`` in its name."""
+    m = _NAME.match(lens)
+    if m is None or m.group(1) is None:
+        raise ValueError(f"{lens!r} is not a splined lens with its grid (splined-NxM…)")
+    base = lens[:m.start(5) - len("-curv")] if m.group(5) else lens
+    return f"{base}-curv{float(weight):.4g}"
 
 
 # --------------------------------------------------------------------------------------
@@ -287,6 +315,7 @@ def _operator(lens: str) -> np.ndarray:
     g = grid_of(lens)
     n = g.nx * g.ny
     idx = np.arange(n).reshape(g.ny, g.nx)
+    curvature = curvature_weight(lens)
     rows = [RIDGE_WEIGHT * np.eye(n), CENTRE_WEIGHT * _centre_rows(g)]
     for a, b, c in ((idx[:, :-2], idx[:, 1:-1], idx[:, 2:]),
                     (idx[:-2], idx[1:-1], idx[2:])):
@@ -295,7 +324,7 @@ def _operator(lens: str) -> np.ndarray:
         D[k, a.ravel()] = 1.0
         D[k, b.ravel()] = -2.0
         D[k, c.ravel()] = 1.0
-        rows.append(CURVATURE_WEIGHT * D)
+        rows.append(curvature * D)
     return np.vstack(rows)
 
 
@@ -376,9 +405,11 @@ __all__ = [
     "R_D_MAX",
     "SplineGrid",
     "coefficient_names",
+    "curvature_weight",
     "default_knots",
     "effective_parameters",
     "grid_of",
+    "has_weight",
     "is_complete",
     "is_splined",
     "knots_lens",
@@ -389,4 +420,5 @@ __all__ = [
     "splined_into",
     "stereographic",
     "undistortion_start",
+    "with_weight",
 ]
