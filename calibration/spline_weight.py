@@ -30,10 +30,10 @@ the field's coefficients, so the Gauss–Newton model is close): with ``r_v`` an
 
 (Λ, g_Λ the prior's normal matrix and gradient, :func:`calibration.splined.prior_blocks`;
 the Schur complement of the poses, as :func:`calibration.refine.solve_schur`).  Each weight
-then costs V solves of the shared block, milliseconds, not V bundle adjustments; the
-calibration is solved again only at the chosen weight (and once more if the choice moves
-when linearised there).  Held-out points beyond the reach of every other view are left out
-for every weight alike (:func:`calibration.lens_selection.within_reach`: extrapolation, not
+then costs V solves of the shared block (0.4 s on the Udacity set's 18 views, 16 × 9), not
+V bundle adjustments; the calibration is solved again only at the chosen weight, from the
+linearised optimum there.  Held-out points beyond the reach of every other view are left
+out for every weight alike (:func:`calibration.lens_selection.within_reach`: extrapolation, not
 what the calibration of all views has).
 
 Beside it the table gives generalised cross-validation (Craven & Wahba 1979), the
@@ -58,9 +58,10 @@ from .refine import BundleProblem, Observations, RefineResult, refine
 #: Curvature weights tried, × :data:`calibration.splined.CURVATURE_WEIGHT`: a factor √3
 #: apart from 1/27 to 9 (0.0037 … 0.9).
 FACTORS = 3.0 ** (np.arange(-6, 5) / 2)
-#: Most solves at a chosen weight (the first, then one more if the choice moves by more
-#: than one step when linearised at it).
-MAX_RESOLVES = 2
+#: Most solves at a chosen weight: one (a second, where the choice linearised at the first
+#: moves again, would be a step within the first's standard error and cost as much again:
+#: the splined problem's flat valley takes the solver 30–100 iterations from any start).
+MAX_RESOLVES = 1
 
 
 @dataclass
@@ -89,6 +90,9 @@ class WeightChoice:
         Bundle solves spent at chosen weights.
     per_view : array, shape (K, V)
         Each view's held-out RMS per point (pixels; NaN for a view not scored).
+    steps : array, shape (K, m + 6 V)
+        The Gauss–Newton step (W1) from the solution to each weight's optimum, in the
+        solver's parameter vector (:class:`calibration.refine.BundleProblem`).
     """
 
     weights: np.ndarray
@@ -102,6 +106,7 @@ class WeightChoice:
     n_points: int
     n_solves: int = 0
     per_view: np.ndarray | None = None
+    steps: np.ndarray | None = None
 
     def at(self, weight: float) -> int:
         """Index of the tried weight nearest ``weight`` (in log)."""
@@ -127,10 +132,12 @@ class WeightChoice:
                 "views": self.n_views, "points": self.n_points, "solves": self.n_solves}
 
 
-def _pose_eliminated(r: np.ndarray, Js: np.ndarray, Jp: np.ndarray):
-    """``Π r, Π Js`` with ``Π = I − Jp Jp⁺`` (rows of one view; Jp of rank 6)."""
-    Q = np.linalg.qr(Jp)[0]
-    return r - Q @ (Q.T @ r), Js - Q @ (Q.T @ Js)
+def _pose_eliminated(r: np.ndarray, Js: np.ndarray, Jp: np.ndarray, factors: bool = False):
+    """``Π r, Π Js`` with ``Π = I − Jp Jp⁺`` (rows of one view; Jp of rank 6), and with
+    ``factors`` the QR of Jp (Q, R)."""
+    Q, Rq = np.linalg.qr(Jp)
+    out = r - Q @ (Q.T @ r), Js - Q @ (Q.T @ Js)
+    return (*out, Q, Rq) if factors else out
 
 
 def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
@@ -178,12 +185,13 @@ def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
         pts = np.zeros(obs.mask.shape[1], bool)
         pts[np.nonzero(obs.mask[v])[0][np.asarray(scored[v], bool)]] = True
         sc_rows[v] = np.concatenate([pts, pts])
-    W, rd, Wsc, rsc = [], [], [], []
+    W, rd, Wsc, rsc, qr = [], [], [], [], []
     for v in range(V):
         k = rows[v]
-        rv, Wv = _pose_eliminated(R[v, k], Jv[v, k, :m], Jv[v, k, m:])
+        rv, Wv, Q, Rq = _pose_eliminated(R[v, k], Jv[v, k, :m], Jv[v, k, m:], factors=True)
         W.append(Wv)
         rd.append(rv)
+        qr.append((Q, Rq))
         s = sc_rows[v]
         if s.sum() >= 12:  # a pose and a few points to spare
             rs, Ws = _pose_eliminated(R[v, s], Jv[v, s, :m], Jv[v, s, m:])
@@ -200,6 +208,7 @@ def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
     held_views = [v for v in range(V) if Wsc[v] is not None]
     held_points = sum(int(sc_rows[v].sum()) // 2 for v in held_views)
     out = np.zeros((4, len(weights)))
+    steps = np.zeros((len(weights), len(res.x)))
     ss = np.full((len(weights), V), np.nan)  # each view's held-out sum of squares
     for j, w in enumerate(weights):
         _, A_p, g_p = splined.prior_blocks(res.params, splined.with_weight(lens, w), free)
@@ -210,6 +219,10 @@ def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
         S = S_data + P
         b = -h - g
         d = np.linalg.solve(S, b)
+        steps[j, :m] = d
+        for v, (Q, Rq) in enumerate(qr):  # each pose's step: −Jp⁺ (r + Js δ)
+            y = R[v, rows[v]] + Jv[v, rows[v], :m] @ d
+            steps[j, m + 6 * v:m + 6 * v + 6] = -np.linalg.solve(Rq, Q.T @ y)
         rss = sum(float(np.sum((q + w_ @ d) ** 2)) for w_, q in zip(W, rd, strict=True))
         p_eff = n_total - float(np.trace(np.linalg.solve(S, P)))
         for v in held_views:
@@ -220,7 +233,8 @@ def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
     return WeightChoice(np.asarray(weights, float), *out, chosen=_one_se(weights, ss),
                         start=splined.curvature_weight(lens), n_views=len(held_views),
                         n_points=held_points,
-                        per_view=np.sqrt(ss / np.maximum(sc_rows.sum(axis=1) // 2, 1)))
+                        per_view=np.sqrt(ss / np.maximum(sc_rows.sum(axis=1) // 2, 1)),
+                        steps=steps)
 
 
 def _one_se(weights: np.ndarray, ss: np.ndarray) -> float:
@@ -264,8 +278,13 @@ def chosen_fit(obs: Observations, res: RefineResult, free: np.ndarray,
     solves = 0
     while solves < MAX_RESOLVES and choice.at(choice.chosen) != choice.at(choice.start):
         lens = splined.with_weight(lens, choice.chosen)
-        nxt = refine(obs, res.params, res.rvecs, res.tvecs, free, method=method, lens=lens,
-                     warp=warp, warp0=res.warp)
+        # from the linearised optimum: the valley of the core against the field is flat,
+        # and the solver's own steps along it are many
+        start = BundleProblem(obs, res.params, free, lens=lens, warp=warp)
+        x0 = res.x + choice.steps[choice.at(choice.chosen)]
+        p0, rv0, tv0 = start.unpack(x0)
+        nxt = refine(obs, p0, rv0, tv0, free, method=method, lens=lens, warp=warp,
+                     warp0=start.warp_of(x0))
         nxt.nit += res.nit
         nxt.nfev += res.nfev
         res = nxt

@@ -26,6 +26,8 @@ def views():
 
 
 def test_weight_in_the_lens_name():
+    """The weight a name gives is the one the regularisation uses; a name without one is
+    left to the choice."""
     name = with_weight("splined-16x9-fov71.7x43.8", 0.03)
     assert name == "splined-16x9-fov71.7x43.8-curv0.03" and has_weight(name)
     assert curvature_weight(name) == pytest.approx(0.03)
@@ -65,3 +67,29 @@ def test_linearised_heldout_error_matches_views_left_out(views):
                                    lens=with_weight(lens, w), flat_board=True)
             rms = heldout_poses(out.camera, [objs[v]], [imgs[v]])[2][0]
             assert own.per_view[0, v] == pytest.approx(rms, rel=0.03), (w, v)
+
+
+@pytest.mark.slow
+def test_auto_chooses_the_splined_lens_only_where_it_predicts_better():
+    """``lens="auto"`` over every candidate: not the splined lens on a plain k1k2p1p2 camera
+    (measured held-out 0.484 px against k1k2p1p2's 0.418), the splined lens on the decentred
+    fisheye no parametric lens fits (0.482 against fisheye's 1.476), each time with every
+    parametric lens's held-out excess over it beyond their standard error."""
+    from calibration.lens_selection import ALL_CANDIDATES, select_lens
+    from rig.synth.paper_sim import simulate_views
+    from tests.calibration.test_lens_selection import SELECTION_CAMERAS
+
+    cam = SELECTION_CAMERAS["k1k2p1p2"]
+    objs, imgs, *_ = simulate_views(cam, 15, 0.3, np.random.default_rng(0))
+    plain = select_lens(objs, imgs, cam.image_size, candidates=ALL_CANDIDATES, loss="huber")
+    rows = {s.lens: s for s in plain.scores}
+    assert plain.lens == "k1k2p1p2", plain.table()
+    assert rows["splined"].heldout_rms > rows["k1k2p1p2"].heldout_rms, plain.table()
+
+    objs, imgs, _, _ = rendered_views(DecentredFisheye(), 20, np.random.default_rng(11))
+    wide = select_lens(objs, imgs, SIZE, candidates=ALL_CANDIDATES, loss="huber")
+    assert wide.lens == "splined", wide.table()
+    for s in wide.scores:
+        if s.lens != "splined" and s.status == "ok":
+            assert s.excess > max(s.excess_se, 0.005 * wide.scores[-1].heldout_rms), s.lens
+    assert "splined" in wide.table() and "<- chosen" in wide.table()

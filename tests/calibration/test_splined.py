@@ -300,8 +300,10 @@ def test_stereo_with_splined_lenses_recovers_the_baseline():
         o.append(X[ok])
         ul.append(ql[ok] + rng.normal(0, 0.3, (ok.sum(), 2)))
         ur.append(qr[ok] + rng.normal(0, 0.3, (ok.sum(), 2)))
-    res = calibrate_stereo(o, ul, ur, SIZE, lens="splined")
+    # the weight fixed by the name (a chosen one costs the left camera's solve twice)
+    res = calibrate_stereo(o, ul, ur, SIZE, lens="splined-16x9-curv0.1")
     assert res.left.lens == res.right.lens and res.left.lens.startswith("splined-16x9-fov")
+    assert res.left.lens.endswith("-curv0.1")
     assert abs(res.sigma - 0.3) < 0.04, res.sigma
     z_T = (res.T - T_rl) / res.std["T"]
     assert np.all(np.abs(z_T) < 3.5), (z_T, res.T, res.std["T"])
