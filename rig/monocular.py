@@ -197,6 +197,8 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
         meta["detection"] = det.drops.to_dict()
     if selection is not None:
         meta["lens_selection"] = selection.to_dict()
+    if res.spline_weight is not None:  # a splined lens's curvature weight and its curve
+        meta["spline_weight"] = res.spline_weight.to_dict()
     if halves:
         meta["halves"] = camera_halves([v.object_points for v in views],
                                        [v.corners for v in views], det.image_size,
