@@ -95,3 +95,31 @@ def point_features(image_points, image_size) -> np.ndarray:
         area = 12.0 * np.sqrt(max(float(np.linalg.det(cov)), 0.0))
         out.append([uv[:, 0].mean() / w, uv[:, 1].mean() / h, np.sqrt(area / (w * h))])
     return np.array(out)
+
+
+def within_reach(image_points, folds: np.ndarray, image_size) -> list:
+    """Which held-out points lie within the reach of their fold's training views.
+
+    A held-out point farther from the image centre than every training point of its fold
+    would score the trained lens where it was never fitted: an extrapolation (a rational
+    lens's denominator can reach a root there — measured: a view reaching 62° off-axis
+    held out from views reaching 55° scored 8 px), not the lens the final calibration,
+    fitted to every view, has.  Those points are left out of the held-out error, for every
+    candidate alike.
+
+    Parameters
+    ----------
+    image_points : list of arrays, shape (N_i, 2)
+    folds : array of int, shape (V,)
+    image_size : (width, height)
+
+    Returns
+    -------
+    masks : list of bool arrays, shape (N_i,)
+    """
+    w, h = image_size
+    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    radius = [np.linalg.norm(np.asarray(uv) - centre, axis=1) for uv in image_points]
+    reach = {k: max(radius[i].max() for i in np.nonzero(folds != k)[0])
+             for k in range(int(folds.max()) + 1)}
+    return [r <= reach[int(k)] for r, k in zip(radius, folds, strict=True)]

@@ -51,7 +51,7 @@ import numpy as np
 from .calibrate import calibrate_camera, free_parameters, per_view_rms, validated_views
 from .camera import CameraModel
 from .errors import CalibrationError, InvalidInputError, TooFewViewsError
-from .folds import diversity_folds, point_features
+from .folds import diversity_folds, point_features, within_reach
 from .homography import fit_homographies
 from .poses import rvec_from_rotation
 from .refine import Observations, refine
@@ -224,34 +224,6 @@ def heldout_poses(camera: CameraModel, object_points, image_points):
     free = np.zeros(len(camera.params), dtype=bool)
     res = refine(obs, camera.params, rvec_from_rotation(R), t, free, lens=camera.lens)
     return res.rvecs, res.tvecs, per_view_rms(obs, res.residuals)
-
-
-def within_reach(image_points, folds: np.ndarray, image_size) -> list:
-    """Which held-out points lie within the reach of their fold's training views.
-
-    A held-out point farther from the image centre than every training point of its fold
-    would score the trained lens where it was never fitted: an extrapolation (a rational
-    lens's denominator can reach a root there — measured: a view reaching 62° off-axis
-    held out from views reaching 55° scored 8 px), not the lens the final calibration,
-    fitted to every view, has.  Those points are left out of the held-out error, for every
-    candidate alike.
-
-    Parameters
-    ----------
-    image_points : list of arrays, shape (N_i, 2)
-    folds : array of int, shape (V,)
-    image_size : (width, height)
-
-    Returns
-    -------
-    masks : list of bool arrays, shape (N_i,)
-    """
-    w, h = image_size
-    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-    radius = [np.linalg.norm(np.asarray(uv) - centre, axis=1) for uv in image_points]
-    reach = {k: max(radius[i].max() for i in np.nonzero(folds != k)[0])
-             for k in range(int(folds.max()) + 1)}
-    return [r <= reach[int(k)] for r, k in zip(radius, folds, strict=True)]
 
 
 def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list,

@@ -33,7 +33,7 @@ the Schur complement of the poses, as :func:`calibration.refine.solve_schur`).  
 then costs V solves of the shared block (0.4 s on the Udacity set's 18 views, 16 × 9), not
 V bundle adjustments; the calibration is solved again only at the chosen weight, from the
 linearised optimum there.  Held-out points beyond the reach of every other view are left
-out for every weight alike (:func:`calibration.lens_selection.within_reach`: extrapolation, not
+out for every weight alike (:func:`calibration.folds.within_reach`: extrapolation, not
 what the calibration of all views has).
 
 Beside it the table gives generalised cross-validation (Craven & Wahba 1979), the
@@ -53,6 +53,7 @@ import numpy as np
 
 from . import splined
 from .board_warp import BoardWarp
+from .folds import within_reach
 from .refine import BundleProblem, Observations, RefineResult, refine
 
 #: Curvature weights tried, × :data:`calibration.splined.CURVATURE_WEIGHT`: a factor √3
@@ -162,14 +163,12 @@ def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
         λ₂ to try (default :data:`FACTORS` × :data:`calibration.splined.CURVATURE_WEIGHT`).
     scored : list of bool arrays, shape (N_i,), optional
         The points of each view scored held out (default those within the other views'
-        reach, :func:`calibration.lens_selection.within_reach`).
+        reach, :func:`calibration.folds.within_reach`).
 
     Returns
     -------
     WeightChoice
     """
-    from .lens_selection import within_reach  # it imports calibrate, which imports this
-
     weights = splined.CURVATURE_WEIGHT * FACTORS if weights is None else np.asarray(weights)
     problem = BundleProblem(obs, res.params, free, lens=lens, warp=warp)
     r, J = problem.jacobian_rows(res.x)  # (V, 2, N), (V, m + 6, 2, N); 0 where masked
