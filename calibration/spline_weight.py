@@ -53,6 +53,7 @@ import numpy as np
 
 from . import splined
 from .board_warp import BoardWarp
+from .errors import ConvergenceError
 from .folds import within_reach
 from .refine import BundleProblem, Observations, RefineResult, refine
 
@@ -94,6 +95,8 @@ class WeightChoice:
     steps : array, shape (K, m + 6 V)
         The Gauss–Newton step (W1) from the solution to each weight's optimum, in the
         solver's parameter vector (:class:`calibration.refine.BundleProblem`).
+    note : str
+        Why the chosen weight was not solved at (its solve failed), or empty.
     """
 
     weights: np.ndarray
@@ -108,6 +111,7 @@ class WeightChoice:
     n_solves: int = 0
     per_view: np.ndarray | None = None
     steps: np.ndarray | None = None
+    note: str = ""
 
     def at(self, weight: float) -> int:
         """Index of the tried weight nearest ``weight`` (in log)."""
@@ -121,7 +125,8 @@ class WeightChoice:
         return (f"curvature weight {self.chosen:.3g} by leave-one-view-out ({self.n_views} "
                 f"views, the stiffest within 1 se of the least): held-out "
                 f"{self.heldout_rms[k]:.3f} px per point (fit {self.fit_rms[k]:.3f}); "
-                + ", ".join(f"{self.heldout_rms[j]:.3f} at {self.weights[j]:.3g}" for j in near))
+                + ", ".join(f"{self.heldout_rms[j]:.3f} at {self.weights[j]:.3g}" for j in near)
+                + (f"; {self.note}" if self.note else ""))
 
     def to_dict(self) -> dict:
         return {"rule": "the stiffest curvature weight whose leave-one-view-out sum of squares "
@@ -282,8 +287,14 @@ def chosen_fit(obs: Observations, res: RefineResult, free: np.ndarray,
         start = BundleProblem(obs, res.params, free, lens=lens, warp=warp)
         x0 = res.x + choice.steps[choice.at(choice.chosen)]
         p0, rv0, tv0 = start.unpack(x0)
-        nxt = refine(obs, p0, rv0, tv0, free, method=method, lens=lens, warp=warp,
-                     warp0=start.warp_of(x0))
+        try:
+            nxt = refine(obs, p0, rv0, tv0, free, method=method, lens=lens, warp=warp,
+                         warp0=start.warp_of(x0))
+        except ConvergenceError:  # keep the solution the views did give
+            lens = splined.with_weight(lens, choice.start)
+            choice.note = (f"the solve at {choice.chosen:.3g} did not converge: kept "
+                           f"{choice.start:.3g}")
+            break
         nxt.nit += res.nit
         nxt.nfev += res.nfev
         res = nxt
