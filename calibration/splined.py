@@ -28,7 +28,8 @@ Where no corner constrains it, the field is held by a regularisation, a Gaussian
 appended to the least squares as rows in pixels (:func:`regularization_rows`):
 
     ``ρ₀ = λ₀ f C``   (pulls the field to 0: the stereographic core where nothing is seen)
-    ``ρ₂ = λ₂ f ∇²_h C``   (second differences along each axis: keeps the field smooth)
+    ``ρ₂ = λ₂ f ∇²_h C``   (second differences along each axis: keeps the field smooth;
+    λ₂ in the name, ``…-curv0.3``, or chosen from the views, :mod:`calibration.spline_weight`)
 
 so the estimate is a posterior mean and its covariance ``σ² (JᵀJ + Λ)⁻¹``.  The number of
 parameters the data determine is the trace of the hat matrix,
@@ -54,6 +55,9 @@ import numpy as np
 #: projection difference 1.6× the σ sum); 0.1 gave χ² 1.7 there and z 3.3 (fx), 2.2× on
 #: Udacity; 0.03 fits the noise no better (σ 0.498 against 0.499 px on Udacity).  0.1 is
 #: also where generalised cross-validation, N·RSS / (N − p_eff)², is least on both sets.
+#: λ₂ is now the starting weight and the centre of those tried: a name without its own
+#: (``…-curv0.03``) gets the one that predicts held-out views best
+#: (:mod:`calibration.spline_weight`; Udacity 0.3, the real fisheye 0.011).
 RIDGE_WEIGHT = 0.001
 #: Weight of the rows that hold the field's value and gradient at the axis at 0.
 CENTRE_WEIGHT = 100.0
