@@ -19,7 +19,8 @@ units (× f for pixels).
 The control grid spans the stereographic plane ``|u_x| ≤ 2 tan(fov_x / 4)`` (and the same
 in y with fov_y) with its ``Nx − 3`` segments; beyond, the edge segment's cubic goes on.
 A lens's name carries its grid, as mrcal's model strings do: ``"splined-16x9-fov125x84"``
-(``Nx × Ny`` control points, the fields of view in degrees); ``"splined"`` alone asks
+(``Nx × Ny`` control points, the fields of view in degrees; ``"…-curv0.3"`` also fixes the
+curvature weight λ₂, else the calibration chooses it); ``"splined"`` alone asks
 :func:`calibration.calibrate.calibrate_camera` for the default grid of the image
 (:func:`default_knots`) and ``"splined-NxM"`` for a chosen one, the field of view being
 set from stage 1's core (:func:`lens_for_image`).
