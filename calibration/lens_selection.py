@@ -32,7 +32,12 @@ k1k2p1p2 (8), fisheye (8), k1k2p1p2k3 (9), rational (12) for mao2004.  The fishe
 different family, not a nesting: it is always evaluated and enters at its parameter count.
 On a narrow lens the two 8-parameter models fit alike (the fisheye's polynomial in θ
 follows tan θ, its principal point takes up the decentering: 0.015 px RMS apart on the
-paper's camera), and the tie goes to the paper's model.  A candidate whose calibration
+paper's camera), and the tie goes to the paper's model.  The splined lens
+(:mod:`calibration.splined`, its curvature weight chosen within each fold's calibration by
+:mod:`calibration.spline_weight`) comes after every parametric lens whatever its effective
+parameter count (shown in the table): it is chosen only where every parametric lens's
+held-out excess over it is beyond their standard error and the margin — where it predicts
+the held-out views better than each of them.  A candidate whose calibration
 fails on some fold (a pinhole model on rays it cannot reach, a rational lens that does not
 converge) is *infeasible* in the table, not an error.
 """
@@ -46,7 +51,7 @@ import numpy as np
 from .calibrate import calibrate_camera, free_parameters, per_view_rms, validated_views
 from .camera import CameraModel
 from .errors import CalibrationError, InvalidInputError, TooFewViewsError
-from .folds import diversity_folds, point_features
+from .folds import diversity_folds, point_features, within_reach
 from .homography import fit_homographies
 from .poses import rvec_from_rotation
 from .refine import Observations, refine
@@ -221,34 +226,6 @@ def heldout_poses(camera: CameraModel, object_points, image_points):
     return res.rvecs, res.tvecs, per_view_rms(obs, res.residuals)
 
 
-def within_reach(image_points, folds: np.ndarray, image_size) -> list:
-    """Which held-out points lie within the reach of their fold's training views.
-
-    A held-out point farther from the image centre than every training point of its fold
-    would score the trained lens where it was never fitted: an extrapolation (a rational
-    lens's denominator can reach a root there — measured: a view reaching 62° off-axis
-    held out from views reaching 55° scored 8 px), not the lens the final calibration,
-    fitted to every view, has.  Those points are left out of the held-out error, for every
-    candidate alike.
-
-    Parameters
-    ----------
-    image_points : list of arrays, shape (N_i, 2)
-    folds : array of int, shape (V,)
-    image_size : (width, height)
-
-    Returns
-    -------
-    masks : list of bool arrays, shape (N_i,)
-    """
-    w, h = image_size
-    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-    radius = [np.linalg.norm(np.asarray(uv) - centre, axis=1) for uv in image_points]
-    reach = {k: max(radius[i].max() for i in np.nonzero(folds != k)[0])
-             for k in range(int(folds.max()) + 1)}
-    return [r <= reach[int(k)] for r, k in zip(radius, folds, strict=True)]
-
-
 def _cross_validate(objs, imgs, size, lens: str, folds: np.ndarray, scored: list,
                     options: dict):
     """One candidate's held-out per-view RMS (V,; NaN where a view is not scored), its mean
@@ -320,8 +297,10 @@ def _choose(scores: list):
         d = (s.per_view - best.per_view)[np.isfinite(best.per_view)]
         s.excess, s.excess_se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d)))
     margin = RELATIVE_MARGIN * best.heldout_rms
+    # the splined lens after every parametric one, whatever its effective count: it is
+    # chosen only where it predicts the held-out views meaningfully better than all of them
     chosen = min((s for s in ok if s.excess <= max(s.excess_se, margin)),
-                 key=lambda s: (s.n_params, ALL_CANDIDATES.index(s.lens)))
+                 key=lambda s: (is_splined(s.lens), s.n_params, ALL_CANDIDATES.index(s.lens)))
     return best, chosen
 
 
