@@ -475,9 +475,7 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         lens = mono_l.camera.lens
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
                               lens=lens, flat_board=flat_board, image_velocities=vel_r)
-
     R0, T0 = _initial_extrinsics(mono_l, mono_r)
-
     obs = Observations.from_lists(objs, lefts)
     uv_r = Observations.from_lists(objs, rights).uv
     for rej in mono_l.rejected + mono_r.rejected:
@@ -485,15 +483,12 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     free_l = free_parameters(model, lens)
     free_r = free_parameters(model, lens)
     warp = None if flat_board else BoardWarp.of(obs.X, obs.mask)
-    rolling = None if image_velocities is None else (
-        RollingShutter.of(obs.uv, vel_l, size_l[1]), RollingShutter.of(uv_r, vel_r, size_r[1]))
+    rolling, delays0 = _rolling_shutters(obs.uv, uv_r, image_velocities, mono_l, mono_r)
     problem = StereoProblem(obs, uv_r, mono_l.camera.params, mono_r.camera.params, free_l,
                             free_r, lens, warp=warp, rolling=rolling)
     x0 = problem.pack(mono_l.camera.params, mono_r.camera.params, rvec_from_rotation(R0), T0,
                       mono_l.rvecs, mono_l.tvecs,
-                      warp_start(mono_l.board_warp, mono_r.board_warp),
-                      None if rolling is None else [mono_l.rolling_shutter.line_delay,
-                                                    mono_r.rolling_shutter.line_delay])
+                      warp_start(mono_l.board_warp, mono_r.board_warp), delays0)
     x, nit, nfev, njev, status, message = solve_schur(problem, x0)
     if not np.all(np.isfinite(x)):
         raise ConvergenceError("the stereo refinement diverged to non-finite parameters")
@@ -538,6 +533,17 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
         normal_blocks=problem.final_blocks, meat_blocks=honest.meat, noise=honest.noise,
         board_warp=warp_estimate(warp, problem.warp_of(x), cov, problem.ml + problem.mr),
         **_line_delays(problem, x, cov, (size_l[1], size_r[1])))
+
+
+def _rolling_shutters(uv_l, uv_r, velocities, mono_l, mono_r):
+    """Both cameras' :class:`RollingShutter` and the line delays their own calibrations
+    found (the joint solve's start), or ``(None, None)`` without ``velocities``."""
+    if velocities is None:
+        return None, None
+    monos = (mono_l, mono_r)
+    return (tuple(RollingShutter.of(uv, v, m.camera.image_size[1])
+                  for uv, v, m in zip((uv_l, uv_r), velocities, monos, strict=True)),
+            [m.rolling_shutter.line_delay for m in monos])
 
 
 def _line_delays(problem: StereoProblem, x: np.ndarray, cov: np.ndarray, heights) -> dict:
