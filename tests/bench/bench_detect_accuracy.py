@@ -60,7 +60,7 @@ SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB
 
 
 def classic_subpix(img, board):
-    """OpenCV's classic detector + cornerSubPix (11×11): corners (N, 2) in its order, or None."""
+    """OpenCV's classic detector + cornerSubPix (5×5): corners (N, 2) in its order, or None."""
     ok, c = cv2.findChessboardCorners(
         img, (board.cols, board.rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH
         | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
@@ -148,19 +148,26 @@ def print_bands(views, found, errs, bands):
                   f"{s['max']:7.3f} {s['over']:7d}")
 
 
-def timing(views, board, repeats):
-    ratios, t_ours, t_cv = [], [], []
-    imgs = [v.image for v in views]
+def detect_times(images, board, repeats: int):
+    """Seconds of a pass over ``images`` by OpenCV's detector and by ours, the two interleaved
+    in each of ``repeats`` repeats: (ours, OpenCV's, ours / OpenCV's), one entry per repeat."""
+    t_ours, t_cv, ratios = [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        for im in imgs:
+        for im in images:
             classic_subpix(im, board)
         t_cv.append(time.perf_counter() - t)
         t = time.perf_counter()
-        for im in imgs:
+        for im in images:
             detect(im, board)
         t_ours.append(time.perf_counter() - t)
         ratios.append(t_ours[-1] / t_cv[-1])
+    return t_ours, t_cv, ratios
+
+
+def timing(views, board, repeats):
+    imgs = [v.image for v in views]
+    t_ours, t_cv, ratios = detect_times(imgs, board, repeats)
     n = len(imgs)
     # The refinement and checks alone, on the grids SB finds (SB's own order is a grid order).
     grids = [(im, g.reshape(board.rows, board.cols, 2)) for im in imgs

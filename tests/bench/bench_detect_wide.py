@@ -64,37 +64,26 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path[:0] = [str(Path(__file__).resolve().parents[2]), str(Path(__file__).resolve().parent)]
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_detect_accuracy import classic_subpix, detect_times  # noqa: E402
 
 from calibration.camera import CameraModel  # noqa: E402
 from rig.detection.drops import reason_kind  # noqa: E402
 from rig.targets import detect  # noqa: E402
 from rig.targets.boards import parse_board  # noqa: E402
 
-CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
 #: The shared data: ``../shared/data`` of the repository's root, or of its parent's (a
 #: worktree under ``wt/``).
 DATA = next((p / "shared" / "data" for p in Path(__file__).resolve().parents[2:5]
              if (p / "shared" / "data").is_dir()), Path("../shared/data"))
 ALL_SETS = ("udacity", "fisheye-left", "fisheye-right", "synth-640", "synth-fisheye-160",
             "synth-fisheye-180", "synth-fisheye-190")
-
-
-def classic_subpix(img, board):
-    """OpenCV's classic detector + cornerSubPix (5×5): corners (N, 2) in its order, or None."""
-    ok, c = cv2.findChessboardCorners(
-        img, (board.cols, board.rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH
-        | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
-    if not ok:
-        return None
-    return cv2.cornerSubPix(img, c, (5, 5), (-1, -1), CRIT).reshape(-1, 2).astype(float)
 
 
 def fisheye_lens(fov_deg: float) -> CameraModel:
@@ -198,17 +187,7 @@ def measure(board, images, truths):
 
 def timing(board, images, repeats: int):
     """Median ms per frame of ours and OpenCV's, and the median of the per-repeat ratios."""
-    t_ours, t_cv, ratios = [], [], []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for im in images:
-            classic_subpix(im, board)
-        t_cv.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        for im in images:
-            detect(im, board)
-        t_ours.append(time.perf_counter() - t)
-        ratios.append(t_ours[-1] / t_cv[-1])
+    t_ours, t_cv, ratios = detect_times(images, board, repeats)
     k = 1e3 / len(images)
     return k * statistics.median(t_ours), k * statistics.median(t_cv), statistics.median(ratios)
 
