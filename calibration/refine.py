@@ -470,9 +470,7 @@ def solve_schur(problem: BundleProblem, x0: np.ndarray, max_iter: int = 200,
         while True:
             Ad = A + lam * np.diag(np.maximum(dA, 1e-12))
             Cd = C + lam * np.einsum("vi,ij->vij", np.maximum(dC, 1e-12), np.eye(6))
-            Cinv = np.linalg.inv(Cd)
-            BC = np.einsum("vab,vbc->vac", B, Cinv)  # (V, m, 6)
-            S = Ad - np.tensordot(BC, B, axes=([0, 2], [0, 2]))
+            S, Cinv, BC = poses_eliminated(Ad, B, Cd)
             rhs = -g_i + np.einsum("vac,vc->a", BC, g_p)
             try:
                 d_i = np.linalg.solve(S, rhs) if m else np.zeros(0)
@@ -626,6 +624,32 @@ def covariance_blocks(obs: Observations, result: RefineResult, sigma2: float,
     return arrowhead_covariance(A, B, C, sigma2)
 
 
+def poses_eliminated(A: np.ndarray, B: np.ndarray, C: np.ndarray):
+    """The arrowhead normal matrix with the poses eliminated: ``(S, C⁻¹, B C⁻¹)``.
+
+    Parameters
+    ----------
+    A : (m, m), B : (V, m, 6), C : (V, 6, 6)
+        Blocks of the normal matrix (see :func:`arrowhead_blocks`).
+
+    Returns
+    -------
+    S : array, shape (m, m)
+        The Schur complement ``A − Σ_v B_v C_v⁻¹ B_vᵀ``.
+    C_inv : array, shape (V, 6, 6)
+    BC : array, shape (V, m, 6)
+        ``B_v C_v⁻¹``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        A singular pose block.
+    """
+    C_inv = np.linalg.inv(C)
+    BC = B @ C_inv
+    return A - np.tensordot(BC, B, axes=([0, 2], [0, 2])), C_inv, BC
+
+
 def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: float):
     """σ² (JᵀJ)⁻¹ of an arrowhead normal matrix: the shared block and each pose's 1σ.
 
@@ -646,15 +670,13 @@ def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: fl
         views whose shared parameters, the data do not determine (named).
     """
     try:
-        Cinv = np.linalg.inv(C)
+        S, Cinv, BC = poses_eliminated(A, B, C)
     except np.linalg.LinAlgError:
         bad = [v for v in range(len(C)) if np.linalg.matrix_rank(C[v]) < 6]
         raise DegenerateConfigurationError(
             f"the pose of view {bad[0] if bad else '?'} is not determined by its corners "
             "(too few, or (nearly) collinear); drop that view or detect more of its corners",
             view=bad[0] if bad else None) from None
-    BC = B @ Cinv
-    S = A - np.tensordot(BC, B, axes=([0, 2], [0, 2]))
     # inverted at unit diagonal (Jacobi scaling): the rational lens's k1…k6 are strongly
     # correlated and span 1e10 in scale, beyond what an unscaled inverse keeps positive
     d = np.sqrt(np.maximum(np.diag(S), 1e-300))

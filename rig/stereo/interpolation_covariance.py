@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from calibration.refine import poses_eliminated
 from calibration.stereo import StereoCalibrationResult
-from rig.stereo.stereo_response import schur_complement, stereo_problem, with_covariance
+from rig.stereo.stereo_response import stereo_problem, with_covariance
 
 __all__ = ["interpolation_covariance", "with_interpolation_noise"]
 
@@ -51,7 +52,7 @@ def interpolation_covariance(result: StereoCalibrationResult, object_points, lef
     _, A, B, C, _, _ = problem.normal_blocks(x)
     _, J = problem.jacobian_rows(x)  # (V, m + 6, 4, N), 0 where masked
     m = A.shape[0]
-    S, Cinv = schur_complement(A, B, C)
+    S, Cinv, _ = poses_eliminated(A, B, C)
     Sinv = np.linalg.inv(S)
     V = len(ids)
     # G[v, c, n] = S⁻¹ Ĵ_vᵀ at the view's row (coordinate c, slot n): (V, 4, N, m)

@@ -15,10 +15,10 @@ import numpy as np
 
 from calibration.board_warp import BoardWarp, warp_basis
 from calibration.calibrate import free_parameters
-from calibration.refine import Observations
+from calibration.refine import Observations, poses_eliminated
 from calibration.stereo import StereoCalibrationResult, StereoProblem
 
-__all__ = ["schur_complement", "solve_arrowhead", "stereo_problem", "with_covariance"]
+__all__ = ["solve_arrowhead", "stereo_problem", "with_covariance"]
 
 
 def stereo_problem(result: StereoCalibrationResult, object_points, left_points, right_points):
@@ -43,18 +43,10 @@ def stereo_problem(result: StereoCalibrationResult, object_points, left_points, 
     return problem, x
 
 
-def schur_complement(A, B, C):
-    """``(S, C⁻¹)``: the shared block of the arrowhead normal matrix with the poses
-    eliminated, ``S = A − Σ_v B_v C_v⁻¹ B_vᵀ`` (m, m), and the poses' inverses (V, 6, 6)."""
-    Cinv = np.linalg.inv(C)
-    return A - np.einsum("vac,vcd,vbd->ab", B, Cinv, B), Cinv
-
-
 def solve_arrowhead(blocks, d_i, d_p):
     """``H⁻¹ d`` of the arrowhead normal matrix: (shared part (m,), pose parts (V, 6))."""
     A, B, C = blocks
-    S, Cinv = schur_complement(A, B, C)
-    BC = B @ Cinv
+    S, Cinv, BC = poses_eliminated(A, B, C)
     rhs = d_i - np.einsum("vab,vb->a", BC, d_p)
     dd = np.sqrt(np.maximum(np.diag(S), 1e-300))  # Jacobi scaling, as the covariance's
     x_i = np.linalg.solve(S / np.outer(dd, dd), rhs / dd) / dd
