@@ -351,6 +351,14 @@ class StereoCalibrationResult:
                  f"{'param':>6} {'left':>14} {'±1σ':>10} {'right':>14} {'±1σ':>10}"
                  "   (f, c, skew in px)"]
         for k, name in model_parameters(self.model, self.left.lens):
+            if k >= 5 and splined.is_splined(self.left.lens):  # hundreds of control points
+                for side, cam in (("left", self.left), ("right", self.right)):
+                    f = float(np.abs(cam.dist).max(initial=0.0)) * max(cam.fx, cam.fy)
+                    lines.append(f"{side} {cam.lens}: field up to {f:.2f} px over "
+                                 f"{len(cam.dist)} control points")
+                if self.mono_left.spline_weight is not None:  # the left's, used by both
+                    lines.append(self.mono_left.spline_weight.line())
+                break
             fmt = ".4f" if k < 5 else ".7f"
             lines.append(f"{name:>6} {self.left.params[k]:>14{fmt}} "
                          f"{self.std.get('left.' + name, 0):>10.2g} "

@@ -250,6 +250,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     meta.update({"warnings": warnings} if warnings else {})
     if selection is not None:
         meta["lens_selection"] = selection.to_dict()
+    if stereo.mono_left.spline_weight is not None:  # chosen on the left, used by both
+        meta["spline_weight"] = stereo.mono_left.spline_weight.to_dict()
     if det.sync:
         meta["sync"] = dict(det.sync)
     t_wait = time.perf_counter()

@@ -6,11 +6,15 @@ them again, the rectified rows of a correspondence must agree), and the files re
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
+import pytest
 
 from calibration.camera import CameraModel, intrinsic_names
 from calibration.poses import rotation_from_rvec
+from rig.cli import main
 from rig.io.rigfiles import load_json, save_json, save_opencv
 from rig.stereo.rectify import rectify_points
 from rig.stereo.rig import StereoRig
@@ -77,3 +81,25 @@ def test_files_carry_the_splined_lens_and_the_yaml_its_stand_in(tmp_path):
     assert "nearest" in text and LENS in text
     fs = cv2.FileStorage(str(tmp_path / "rig.yaml"), cv2.FILE_STORAGE_READ)
     assert fs.getNode("lens").string() in ("rational", "fisheye")
+
+
+@pytest.mark.slow
+def test_a_splined_rig_says_the_curvature_weight_both_cameras_use(tmp_path):
+    # rig.json carries the left camera's choice (the right is fitted at the same weight),
+    # and the weight it reports is the one in both lenses' names
+    seq = tmp_path / "seq"
+    assert main(["synth", "--out", str(seq), "--frames", "10", "--seed", "4", "--quiet"]) == 0
+    out = tmp_path / "rig.json"
+    assert main(["calibrate", "--left", str(seq / "left"), "--right", str(seq / "right"),
+                 "--board", "chessboard:9x6:0.035", "--lens", "splined", "--out", str(out),
+                 "--quiet", "--no-report"]) == 0
+    doc = json.loads(out.read_text())
+    weight = doc["meta"]["spline_weight"]
+    rig = load_json(out)
+    assert rig.left.lens == rig.right.lens
+    assert rig.left.lens.endswith(f"-curv{weight['chosen']:.4g}")
+    w = np.array(weight["weights"])
+    i = int(np.argmin(np.abs(np.log(w / weight["chosen"]))))
+    assert abs(w[i] / weight["chosen"] - 1) < 1e-3  # one of the candidates
+    heldout = np.array(weight["heldout_rms_px"])
+    assert heldout[i] <= 1.1 * heldout.min()  # and one that predicts left-out views well
