@@ -46,12 +46,13 @@ class LoggedExtents:
             self.plots[key] = (max(n, len(values)), min(lo, float(finite.min())),
                                max(hi, float(finite.max())))
 
-    def add_points(self, points_world) -> None:
-        """World points (…, 3) into the scene's box; of 20 points or more, their 2nd–98th
-        percentiles, so that a stray point frames no view."""
+    def add_points(self, points_world, pad: float = 0.0) -> None:
+        """World points (…, 3) into the scene's box, ``pad`` (m) around them; of 20 points
+        or more, their 2nd–98th percentiles, so that a stray point frames no view."""
         P = np.asarray(points_world, float).reshape(-1, 3)
         P = P[np.isfinite(P).all(axis=1)]
         if len(P):
             lo, hi = np.percentile(P, [2, 98] if len(P) >= 20 else [0, 100], axis=0)
+            lo, hi = lo - pad, hi + pad
             self.scene = (lo, hi) if self.scene is None else (
                 np.minimum(self.scene[0], lo), np.maximum(self.scene[1], hi))

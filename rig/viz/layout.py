@@ -16,7 +16,7 @@ from rig.viz.plot_legend import plot_height, time_series_view
 from rig.viz.recording import FRAME_TIMELINE, SIM_TIMELINE
 
 __all__ = ["CALIBRATION_PLOTS", "ROBOT_PLOTS", "default_blueprint", "default_layout",
-           "log_view", "scene_eye"]
+           "log_view", "scene_eye", "RIG_VIEW", "ARM_VIEW"]
 
 #: Plot tabs of the calibration (all on the ``frame`` timeline, or static).
 CALIBRATION_PLOTS = (
@@ -115,8 +115,7 @@ def default_blueprint(timeline: str | None = FRAME_TIMELINE, *, cameras: bool = 
         right.append(rrb.Tabs(*(kinds[k](origin=o, name=n) for k, o, n in specs)))
     right.append(log_view())
     # Looking at the arm's workspace (robot) or at the boards in front of the rig.
-    eye = (rrb.EyeControls3D(position=[0.5, -3.0, 1.9], look_target=[0.85, -0.3, 0.55],
-                             eye_up=[0, 0, 1]) if robot else scene_eye(scene))
+    eye = scene_eye(scene, ARM_VIEW if robot else RIG_VIEW)
     return rrb.Blueprint(
         # the maps are images without a pinhole: kept out of the 3-D view (an error badge)
         rrb.Horizontal(rrb.Spatial3DView(origin="/", name=world, eye_controls=eye,
@@ -142,22 +141,31 @@ def log_view():
                           TextLogColumn("EntityPath", visible=False)]))
 
 
-def scene_eye(scene=None):
-    """The 3-D view's eye on a scene box (world, Z up; the left camera looks along +y):
-    from behind the rig, left and above (the direction ``(−0.8, −0.9, 0.5)``: obliquely, so the
-    image planes, facing −y, hide little behind them), 1.3 box
-    diagonals from its centre; without a box, on boards 0.4 m in front of the rig."""
+#: Where the 3-D view looks from, a direction from the scene's centre (world, Z up), and
+#: the eye's place when nothing was logged: the rig's world (left camera, which looks along
+#: +y) from behind the rig, left and above, obliquely, so that the image planes, facing −y,
+#: hide little behind them; the arm's world (robot base, the arm reaching along +x) from its
+#: side and above, the way a person stands beside a robot cell.
+RIG_VIEW = ((-0.8, -0.9, 0.5), ((-0.45, -0.6, 0.45), (0.0, 0.4, 0.0)))
+ARM_VIEW = ((-0.12, -0.89, 0.45), ((0.5, -3.0, 1.9), (0.85, -0.3, 0.55)))
+
+
+def scene_eye(scene=None, view=RIG_VIEW):
+    """The 3-D view's eye on a scene box: from ``view``'s direction (:data:`RIG_VIEW`,
+    :data:`ARM_VIEW`), 1.3 box diagonals from the box's centre (1.1 for the arm: its box
+    is its links' own); without a box, ``view``'s fixed eye."""
     import rerun.blueprint as rrb
 
+    way, (position, target) = view
     if scene is None:
-        return rrb.EyeControls3D(position=[-0.45, -0.6, 0.45], look_target=[0.0, 0.4, 0.0],
+        return rrb.EyeControls3D(position=list(position), look_target=list(target),
                                  eye_up=[0, 0, 1])
     lo, hi = (np.asarray(v, float) for v in scene)
     centre = 0.5 * (lo + hi)
     size = max(float(np.linalg.norm(hi - lo)), 0.2)
-    way = np.array([-0.8, -0.9, 0.5]) / np.linalg.norm([-0.8, -0.9, 0.5])
-    return rrb.EyeControls3D(position=centre + 1.3 * size * way, look_target=centre,
-                             eye_up=[0, 0, 1])
+    way = np.asarray(way, float) / np.linalg.norm(way)
+    return rrb.EyeControls3D(position=centre + (1.1 if view is ARM_VIEW else 1.3) * size * way,
+                             look_target=centre, eye_up=[0, 0, 1])
 
 
 def default_layout(timeline: str | None = FRAME_TIMELINE, **kw):

@@ -90,6 +90,9 @@ DETECTED_STYLE = {"colors": [0, 230, 0, 160], "radii": -3.5, "draw_order": 30.0}
 REPROJECTED_STYLE = {"colors": [255, 40, 40], "radii": -1.5, "draw_order": 32.0}
 RESIDUAL_STYLE = {"colors": [255, 200, 0], "radii": -1.0, "draw_order": 31.0}
 
+#: Margin (m) around the arm's link origins in the scene's box: the links' own thickness.
+ARM_PADDING = 0.12
+
 _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
 
 
@@ -639,7 +642,8 @@ class Recording:
                 self.log_text(f"{prefix}/log", f"URDF loader failed ({err}); drawing links",
                               "WARN")
         self._urdf = {"robot": robot, "joints": dict(robot.joints), "prefix": fp,
-                      "root": root, "loader": loader}
+                      "root": root, "loader": loader, "T_world_base": T_wb}
+        self._frame_arm(robot.link_placements(np.zeros(len(robot.joint_names))))
         self._log(f"{prefix}/world_from_base",
                   self._transform(T_wb, parent_frame=WORLD_FRAME, child_frame=fp + root),
                   static=True)
@@ -653,10 +657,11 @@ class Recording:
                           self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
                           static=True)
 
-    def _link_transforms(self, q) -> dict[str, np.ndarray]:
+    def _link_transforms(self, q, placements=None) -> dict[str, np.ndarray]:
         """``T_parent_child`` (4×4) of every URDF joint at joint values ``q`` (the robot's
-        link placements)."""
-        P = dict(self._urdf["robot"].link_placements(q))
+        link placements, or ``placements`` of them if already computed)."""
+        P = dict(placements if placements is not None
+                 else self._urdf["robot"].link_placements(q))
         return {jname: np.linalg.inv(P[parent]) @ P[child]
                 for jname, (parent, child) in self._urdf["joints"].items()}
 
@@ -676,10 +681,23 @@ class Recording:
             self._log(f"{self.robot_prefix}/links/{link}", rr.CoordinateFrame(fp + link),
                       rr.TransformAxes3D(0.05), static=True)
 
+    def _frame_arm(self, placements) -> None:
+        """The arm's link origins (``(link, T_base_link)`` placements) into the scene's box,
+        so that the 3-D view frames the arm wherever it reaches (:func:`rig.viz.layout.
+        scene_eye`)."""
+        T_wb = self._urdf["T_world_base"]
+        origins = np.array([T[:3, 3] for _link, T in placements])
+        self._seen.add_points(origins @ T_wb[:3, :3].T + T_wb[:3, 3], pad=ARM_PADDING)
+
     def joint_transforms(self, joint_names, q) -> dict[str, np.ndarray]:
         """``T_parent_child`` of each named joint at the given joint values (the robot's
         forward kinematics).  Joints not named are at zero.
         """
+        Ts = self._link_transforms(self._full_joints(joint_names, q))
+        return {n: Ts[n] for n in joint_names}
+
+    def _full_joints(self, joint_names, q) -> np.ndarray:
+        """All the robot's joint values, the named ones at ``q``, the others at zero."""
         if self._urdf is None:
             raise RuntimeError("call log_robot_urdf first")
         movable = list(self._urdf["robot"].joint_names)
@@ -692,8 +710,7 @@ class Recording:
             if n not in movable:
                 raise KeyError(f"joint {n!r} not in the URDF (movable joints: {movable})")
             full[movable.index(n)] = v
-        Ts = self._link_transforms(full)
-        return {n: Ts[n] for n in names}
+        return full
 
     def log_joint_transforms(self, joint_names, q, t: float, frame=None) -> None:
         """Move the arm: one temporal Transform3D per named joint at ``sim_time = t``.
@@ -701,7 +718,11 @@ class Recording:
         Logged at ``{robot_prefix}/joint_transforms/{joint}`` with the joint's parent/child
         link frames, so it overrides the URDF's static transform from time ``t`` on.
         """
-        Ts = self.joint_transforms(joint_names, q)
+        full = self._full_joints(joint_names, q)
+        placements = list(self._urdf["robot"].link_placements(full))
+        Ts = self._link_transforms(full, placements)
+        Ts = {n: Ts[n] for n in joint_names}
+        self._frame_arm(placements)
         fp = self._urdf["prefix"]
         for n, T in Ts.items():
             parent, child = self._urdf["joints"][n]

@@ -316,3 +316,34 @@ def test_the_drive_state_plot_names_the_states_by_their_values():
              "fault": "FAULT"}
     assert {int(v): DriveState[words[w]] for v, w in pairs} == \
         {int(DriveState[s]): DriveState[s] for s in words.values()}
+
+
+def test_the_arm_fills_its_3d_view_wherever_it_reaches(tmp_path):
+    """The robot's 3-D eye looks at the arm's links as they were logged (world = robot base):
+    its target is inside the box of the link origins, the eye far enough to see the whole
+    arm (its reach, ~1 m) and near enough that it fills the view, from the side and above."""
+    from guidance import Puma560
+    from rig.viz.readback import blueprint_views, read_blueprint
+    from rig.viz.stages import default_layout
+
+    robot = Puma560()
+    q = np.array([0.486, 0.537, -3.54, -0.071, 0.762, 0.0])  # reaching to (0.5, 0.1, 0.4)
+    path = tmp_path / "arm.rrd"
+    with Recording(path, blueprint=default_layout(SIM_TIMELINE, calibration=False,
+                                                  cameras=False, robot=True)) as rec:
+        rec.log_robot_urdf(robot, use_loader=False)
+        for k, s in enumerate(np.linspace(0, 1, 5)):
+            rec.log_joint_transforms(robot.joint_names, s * q, t=0.1 * k)
+    bp = read_blueprint(path)
+    (view,) = [v for v in blueprint_views(bp).values() if v["class"] == "3D"]
+    eye = _view_parts(bp, view, "EyeControls3D")
+    target = eye["EyeControls3D:look_target"][0]
+    position = eye["EyeControls3D:position"][0]
+    origins = np.array([T[:3, 3] for s in np.linspace(0, 1, 5)
+                        for _l, T in robot.link_placements(s * q)])
+    lo, hi = origins.min(axis=0), origins.max(axis=0)
+    assert np.all(target > lo - 0.01) and np.all(target < hi + 0.01)
+    offset = position - target
+    assert offset[1] < 0 and offset[2] > 0  # from −y (the arm's side) and above
+    reach = np.linalg.norm(hi - lo)
+    assert reach < np.linalg.norm(offset) < 2.5 * reach
