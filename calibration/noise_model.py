@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .refine import arrowhead_covariance
+from .refine import arrowhead_inverse
 
 #: Kernel lengths searched, in board point spacings.
 LENGTHS = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
@@ -328,14 +328,13 @@ def sandwich_propagated(normal: tuple, meat: tuple, a: np.ndarray, b: np.ndarray
     """
     A, B, C = normal
     MA, MB, MC = meat
-    S_inv, _ = arrowhead_covariance(A, B, C, 1.0)  # names a singular block if there is one
-    C_inv = np.linalg.inv(C)
+    S_inv, C_inv, BC_v = arrowhead_inverse(A, B, C)  # names a singular block if there is one
     N, k, V = b.shape[0], b.shape[1], b.shape[2]
     m = A.shape[0]
     # Every sum over (v, i) as one matrix product on the (V·6) axis: BLAS, not einsum's loops
     # (a 64×48 map through 40 views: 0.63 s → a few tens of ms)
     b_flat = b.reshape(N * k, V * 6)
-    BC = (B @ C_inv).transpose(1, 0, 2).reshape(m, V * 6)  # columns (v, j) of B_v C_v⁻¹
+    BC = BC_v.transpose(1, 0, 2).reshape(m, V * 6)  # columns (v, j) of B_v C_v⁻¹
     e = a.reshape(N * k, m) - b_flat @ BC.T
     u_a = e @ S_inv  # rows are u_aᵀ, (N·k, m)
     # u_v = C_v⁻¹ (b_vᵀ − B_vᵀ u_a), rows: (b_v − u_aᵀ B_v) C_v⁻¹, per view

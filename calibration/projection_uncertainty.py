@@ -36,7 +36,7 @@ from .camera import CameraModel, intrinsic_names, projection_rows
 from .errors import InvalidInputError
 from .noise_model import sandwich_propagated
 from .poses import left_jacobian_so3, rotation_from_rvec, skew_matrix
-from .refine import arrowhead_covariance
+from .refine import arrowhead_inverse
 
 #: A grid pixel whose ray does not project back to it within this (px) is left out (NaN):
 #: beyond the reach of the lens model (the fisheye past 90°, a polynomial past its fold).
@@ -312,9 +312,7 @@ def propagated_covariance(normal: tuple, sigma: float, a: np.ndarray, b: np.ndar
     if meat is not None:
         return sandwich_propagated(normal, meat, a, b)
     A, B, C = normal
-    S_inv, _ = arrowhead_covariance(A, B, C, 1.0)  # names a singular block if there is one
-    C_inv = np.linalg.inv(C)
-    BC = B @ C_inv  # (V, m, 6)
+    S_inv, C_inv, BC = arrowhead_inverse(A, B, C)  # names a singular block if there is one
     e = a - np.einsum("nkvj,vaj->nka", b, BC)
     bC = np.einsum("nkvi,vij->nkvj", b, C_inv)
     cov = e @ S_inv @ e.transpose(0, 2, 1) + np.einsum("nkvj,nlvj->nkl", bC, b)

@@ -650,8 +650,9 @@ def poses_eliminated(A: np.ndarray, B: np.ndarray, C: np.ndarray):
     return A - np.tensordot(BC, B, axes=([0, 2], [0, 2])), C_inv, BC
 
 
-def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: float):
-    """σ² (JᵀJ)⁻¹ of an arrowhead normal matrix: the shared block and each pose's 1σ.
+def arrowhead_inverse(A: np.ndarray, B: np.ndarray, C: np.ndarray):
+    """The shared block of an arrowhead normal matrix's inverse, with the poses' elimination:
+    ``(S⁻¹, C⁻¹, B C⁻¹)`` (:func:`poses_eliminated`), for propagating through both blocks.
 
     Parameters
     ----------
@@ -660,8 +661,10 @@ def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: fl
 
     Returns
     -------
-    cov_shared : array, shape (m, m)
-    std_pose : array, shape (V, 6)
+    S_inv : array, shape (m, m)
+        The shared parameters' block of (JᵀJ)⁻¹.
+    C_inv : array, shape (V, 6, 6)
+    BC : array, shape (V, m, 6)
 
     Raises
     ------
@@ -687,6 +690,28 @@ def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: fl
             "the views do not determine the camera's parameters (singular normal equations): "
             "record more views, tilted in different directions and spread over the image"
             ) from None
+    return Sinv, Cinv, BC
+
+
+def arrowhead_covariance(A: np.ndarray, B: np.ndarray, C: np.ndarray, sigma2: float):
+    """σ² (JᵀJ)⁻¹ of an arrowhead normal matrix: the shared block and each pose's 1σ.
+
+    Parameters
+    ----------
+    A : (m, m), B : (V, m, 6), C : (V, 6, 6)
+        Blocks of JᵀJ (see :func:`arrowhead_blocks`).
+
+    Returns
+    -------
+    cov_shared : array, shape (m, m)
+    std_pose : array, shape (V, 6)
+
+    Raises
+    ------
+    DegenerateConfigurationError
+        As :func:`arrowhead_inverse`.
+    """
+    Sinv, Cinv, BC = arrowhead_inverse(A, B, C)
     # pose block of the inverse: C⁻¹ + C⁻¹ Bᵀ S⁻¹ B C⁻¹
     P = Cinv + np.einsum("vac,ab,vbd->vcd", BC, Sinv, BC)
     std_pose = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0) * sigma2)
