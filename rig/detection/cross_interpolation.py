@@ -37,6 +37,20 @@ six frames and degree 7 the noise gain ``Σ w_i²`` is 0.58 (0.84 for the quinti
 and the fit keeps ``2 frames − degree − drift_degree − 2`` degrees of freedom, whose
 residual (:attr:`CrossPairs.misfit_px`) measures what the window does not follow.
 
+Motion blur (:func:`blur_limit`)
+--------------------------------
+A board moving during the exposure is found where its blurred image puts it, not where it
+was at mid-exposure: an error smooth over the board, a different apparent pose in each
+camera, and smooth in time (it follows the motion), so neither the board's rows
+(:func:`rig.detection.interpolation.spatial_noise`) nor the fits' misfit show it, and no
+interpolation averages it out.  It grows faster than the speed: on the hand-held bench the
+fastest quarter of the views gave most of the baseline's error (rotating path, seed 1:
+−0.035 of −0.031 %, the error of each view its linear response to its corners' true
+errors), and the same errors shuffled between frames or between corners (the same sizes,
+no structure) gave a third of it.  :func:`pair_cross` leaves out the pairs faster than
+``BLUR_TIMES`` × the recording's median image speed (the fits' slopes, px per frame), never
+below ``MIN_BLUR_PX``, with a count (:attr:`CrossPairs.n_blurred`).
+
 Measured on the hand-held bench (tests/bench/bench_freerun.py, OpenCV renders, 6 seeds,
 medians): the jerky path's disparities 0.0169 → 0.0065 px RMS against the truth (the
 synchronized recording's own detections: 0.0094), rotation 0.0093° → 0.0024° (free /
@@ -56,11 +70,21 @@ from calibration.poses import rotation_from_rvec
 from rig.detection.interpolation import _window, pair_interpolated
 from rig.stereo.sync import Track, board_poses
 
-__all__ = ["CrossPairs", "cross_pairs", "cross_weights", "mapped_corners", "pair_cross",
-           "spread_views"]
+__all__ = ["BLUR_TIMES", "CrossPairs", "blur_limit", "cross_pairs", "cross_weights",
+           "mapped_corners", "pair_cross", "spread_views"]
 
 #: Own and mapped frames per window, the polynomial's degree, the mapping error's degree.
 FRAMES, DEGREE, DRIFT_DEGREE = 6, 7, 1
+#: Pairs faster than this many times the recording's median image speed are left out
+#: (:func:`blur_limit`); slower than ``MIN_BLUR_PX`` per frame none is.
+BLUR_TIMES, MIN_BLUR_PX = 1.5, 4.0
+
+
+def blur_limit(speed_px, times: float = BLUR_TIMES, floor: float = MIN_BLUR_PX) -> float:
+    """The fastest image speed (px per frame) of a pair kept: ``times`` × the median of
+    ``speed_px`` (the pairs' speeds), never below ``floor`` (module doc, *Motion blur*)."""
+    speed_px = np.asarray(speed_px, float)
+    return max(float(floor), times * float(np.median(speed_px))) if len(speed_px) else np.inf
 
 
 def spread_views(pairs: list, n: int) -> list:
@@ -119,7 +143,7 @@ def cross_weights(s_own, s_mapped, degree: int = DEGREE,
         ``I − A A⁺``: the fit's residuals as a linear map of the samples.
     """
     return _weights(tuple(np.round(s_own, 9)), tuple(np.round(s_mapped, 9)), degree,
-                    drift_degree)
+                    drift_degree)[:2]
 
 
 @lru_cache(maxsize=4096)
@@ -133,7 +157,7 @@ def _weights(s_own: tuple, s_mapped: tuple, degree: int, drift_degree: int):
     res = np.eye(len(A)) - A @ P
     P.setflags(write=False)
     res.setflags(write=False)
-    return P[0], res
+    return P[0], res, P[1]
 
 
 class _Side:
@@ -148,8 +172,9 @@ class _Side:
         return nodes if nodes[0] >= 0 and nodes[-1] < len(t) else None
 
     def at(self, tq: float, ids: np.ndarray, frames: int, degree: int, drift_degree: int):
-        """``(ids, uv (N, 2), misfit px, (own frames, their weights))`` at ``tq``, or None
-        where a window is incomplete."""
+        """``(ids, uv (N, 2), misfit px, (own frames, their weights), speed)`` at ``tq``, or
+        None where a window is incomplete; ``speed`` the corners' RMS image speed (px per
+        frame) from the fit's slope."""
         no, nm = self._nodes(self.t_own, tq, frames), self._nodes(self.t_mapped, tq, frames)
         if no is None or nm is None or any(self.mapped[k] is None for k in nm):
             return None
@@ -161,13 +186,15 @@ class _Side:
             np.stack([self.own.corners[k][np.searchsorted(self.own.ids[k], ids)]
                       for k in no]),
             np.stack([self.mapped[k][ids] for k in nm])])
-        w, res = cross_weights((self.t_own[no] - tq) / self.h,
-                               (self.t_mapped[nm] - tq) / self.h, degree, drift_degree)
+        w, res, dw = _weights(tuple(np.round((self.t_own[no] - tq) / self.h, 9)),
+                              tuple(np.round((self.t_mapped[nm] - tq) / self.h, 9)), degree,
+                              drift_degree)
         dof = len(w) - (degree + 1) - (drift_degree + 1)
         r = np.einsum("ab,bnd->and", res, uv)
         misfit = float(np.sqrt(np.sum(r ** 2) / (dof * r.shape[1] * 2))) if dof > 0 \
             else np.nan
-        return ids, np.einsum("f,fnd->nd", w, uv), misfit, (no, w[:len(no)])
+        speed = float(np.sqrt(np.mean(np.einsum("f,fnd->nd", dw, uv) ** 2) * 2))
+        return ids, np.einsum("f,fnd->nd", w, uv), misfit, (no, w[:len(no)]), speed
 
 
 @dataclass
@@ -190,6 +217,12 @@ class CrossPairs:
     n_kept_own : int
         Pairs left as the own tracks interpolated them (a window of the other camera's
         frames incomplete there).
+    speed_px : dict
+        ``{left frame: the corners' RMS image speed (px per frame, both cameras)}``.
+    n_blurred : int
+        Pairs left out by :func:`pair_cross`: the board faster than ``max_speed_px``.
+    max_speed_px : float
+        That limit (px per frame; inf when none was applied).
     stereo : StereoCalibrationResult or None
         The calibration the last mapping came from.
     iterations : int
@@ -202,6 +235,9 @@ class CrossPairs:
     n_kept_own: int
     stereo: object = field(repr=False, default=None)
     iterations: int = 0
+    speed_px: dict = field(repr=False, default_factory=dict)
+    n_blurred: int = 0
+    max_speed_px: float = np.inf
 
     def text(self) -> str:
         m = np.array([v for v in self.misfit_px.values() if np.isfinite(v)])
@@ -210,6 +246,9 @@ class CrossPairs:
                 f"{np.median(m) if len(m) else np.nan:.3f} px)")
         if self.n_kept_own:
             line += f"; {self.n_kept_own} pairs from their own frames alone"
+        if self.n_blurred:
+            line += (f"; {self.n_blurred} pairs left out, the board too fast (motion blur: "
+                     f"faster than {self.max_speed_px:.1f} px per frame)")
         return line
 
 
@@ -246,7 +285,7 @@ def cross_pairs(left: Track, right: Track, offset: float, pairs: list, instants:
                                              X), t_r, h),
              _Side(right, t_r, mapped_corners(left, stereo.left, stereo.right, R, T, X),
                    t_l, h))
-    out, vel, misfit, weights, n_own = [], {}, {}, {}, 0
+    out, vel, misfit, weights, speed, n_own = [], {}, {}, {}, {}, 0
     for k, ids, uv_l, uv_r in pairs:
         tq = instants[k]
         got = [s.at(tq, ids, frames, degree, drift_degree) for s in sides]
@@ -263,12 +302,13 @@ def cross_pairs(left: Track, right: Track, offset: float, pairs: list, instants:
         vel[k] = (velocity[k][0][sel], velocity[k][1][sel])
         misfit[k] = float(np.hypot(got[0][2], got[1][2]))
         weights[k] = (got[0][3], got[1][3])
-    return CrossPairs(out, vel, misfit, weights, n_own, stereo)
+        speed[k] = float(np.sqrt(0.5 * (got[0][4] ** 2 + got[1][4] ** 2)))
+    return CrossPairs(out, vel, misfit, weights, n_own, stereo, speed_px=speed)
 
 
 def pair_cross(left: Track, right: Track, offset: float, offset_std: float, object_points,
                image_size, right_image_size=None, stereo=None, iterations: int = 2,
-               max_views: int = 40, **kw):
+               max_views: int = 40, max_speed_px: float | None = None, **kw):
     """:func:`pair_interpolated`, then its pairs from both cameras' frames (module doc).
 
     Parameters
@@ -283,6 +323,9 @@ def pair_cross(left: Track, right: Track, offset: float, offset_std: float, obje
         Passes: the rig calibrated from the pairs of one pass maps the next.
     max_views : int
         Views (evenly spread) of each calibration.
+    max_speed_px : float, optional
+        The fastest image speed (px per frame) of a pair kept; default :func:`blur_limit`
+        of the pairs' speeds, ``np.inf`` keeps them all (module doc, *Motion blur*).
 
     Returns
     -------
@@ -312,6 +355,20 @@ def pair_cross(left: Track, right: Track, offset: float, offset_std: float, obje
         cross.iterations = it + 1
         cur, stereo = cross.pairs, None
     if cross is not None:
+        lim = blur_limit(list(cross.speed_px.values())) if max_speed_px is None \
+            else float(max_speed_px)
+        kept = []
+        for p in cross.pairs:
+            v = cross.speed_px.get(p[0], 0.0)
+            if v > lim:
+                dropped.append((p[0], f"too fast: motion blur biases the corners (image speed "
+                                      f"{v:.1f} px per frame > {lim:.1f})"))
+                for d in (cross.velocity, cross.weights, cross.misfit_px):
+                    d.pop(p[0], None)
+            else:
+                kept.append(p)
+        cross.pairs, cross.n_blurred, cross.max_speed_px = kept, len(cross.pairs) - len(kept), lim
+        dropped.sort()
         info.velocity = cross.velocity
         info.cross = cross
         return cross.pairs, dropped, info

@@ -16,6 +16,13 @@ the sandwich
 (``Σ_v |W_v·|² S⁻¹ Ĵ_vᵀ Ĵ_v S⁻¹ σ²``): the difference is added to the covariance.  The
 mapped frames' noise (averaged over the board by PnP) is left out.  ``σ`` is each camera's
 detection noise (:func:`rig.detection.interpolation.spatial_noise`, from the board's rows).
+
+A moving board's corners carry errors besides that noise, smooth over the board and in
+time (motion blur, :mod:`rig.detection.cross_interpolation`), which no interpolation
+averages out: :func:`with_interpolation_noise` then raises the covariance to what the
+views' own residuals say wherever that is larger
+(:func:`rig.stereo.residual_covariance.with_residual_covariance`, the views correlated over
+``RESIDUAL_WIDTH`` frames: two windows that share a frame).
 """
 
 from __future__ import annotations
@@ -24,9 +31,13 @@ import numpy as np
 
 from calibration.refine import poses_eliminated
 from calibration.stereo import StereoCalibrationResult
+from rig.stereo.residual_covariance import with_residual_covariance
 from rig.stereo.stereo_response import stereo_problem, with_covariance
 
-__all__ = ["interpolation_covariance", "with_interpolation_noise"]
+__all__ = ["RESIDUAL_WIDTH", "interpolation_covariance", "with_interpolation_noise"]
+
+#: Half-width (frames) of the residuals' kernel: two six-frame windows sharing a frame.
+RESIDUAL_WIDTH = 12.0
 
 
 def interpolation_covariance(result: StereoCalibrationResult, object_points, left_points,
@@ -83,14 +94,16 @@ def interpolation_covariance(result: StereoCalibrationResult, object_points, lef
 
 
 def with_interpolation_noise(result: StereoCalibrationResult, object_points, left_points,
-                             right_points, ids, weights, noise_px):
-    """``result`` with the interpolation's shared noise in its covariance (module doc).
+                             right_points, ids, weights, noise_px, residuals: bool = True):
+    """``result`` with the interpolation's shared noise in its covariance (module doc), and
+    (``residuals``) raised to what the views' residuals say where that is larger.
 
     Returns
     -------
     (StereoCalibrationResult, dict)
         The result with ``covariance`` and ``std`` changed; and ``{"rotation_deg": 1σ of
-        the rotation before, "rotation_deg_after"}``.
+        the rotation before, "rotation_deg_after", "baseline_std_before",
+        "baseline_std_after" (m, the 1σ of |T| before and after the residuals' part)}``.
     """
     corr, indep = interpolation_covariance(result, object_points, left_points, right_points,
                                            ids, weights, noise_px)
@@ -99,6 +112,19 @@ def with_interpolation_noise(result: StereoCalibrationResult, object_points, lef
     w, U = np.linalg.eigh(0.5 * (cov + cov.T))
     cov = (U * np.maximum(w, 0.0)) @ U.T
     widened = with_covariance(result, cov)
+    # the views' times: the mean of their left own frames (NaN: a view of its own)
+    times = [float(np.mean(wv[0][0])) if wv is not None and len(wv[0][0]) else np.nan
+             for wv in weights]
+    if residuals:
+        widened, raised = with_residual_covariance(widened, object_points, left_points,
+                                                   right_points, times, RESIDUAL_WIDTH)
+    else:
+        T = np.asarray(result.T, float).reshape(3)
+        u = T / np.linalg.norm(T)
+        sd = float(np.sqrt(u @ np.asarray(widened.covariance)[-3:, -3:] @ u))
+        raised = {"baseline_std_before": sd, "baseline_std_after": sd}
     info = {"rotation_deg": float(np.degrees(np.linalg.norm(result.std["rvec"]))),
-            "rotation_deg_after": float(np.degrees(np.linalg.norm(widened.std["rvec"])))}
+            "rotation_deg_after": float(np.degrees(np.linalg.norm(widened.std["rvec"]))),
+            "baseline_std_before": raised["baseline_std_before"],
+            "baseline_std_after": raised["baseline_std_after"]}
     return widened, info

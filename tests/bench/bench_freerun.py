@@ -238,6 +238,7 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
                        _disparity_rms(sync_pairs, {p[0]: left.times[p[0]] for p in sync_pairs},
                                       path))
         out["z_sync"] = z_scores(res)
+        out["res_sync"] = (res, sync_pairs)
     except CalibrationError:
         out["sync"] = (errors(None), len(sync_pairs), np.nan)
     size = SimpleNamespace(image_size=RIG.left.image_size)
@@ -278,6 +279,7 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
                     [p[3] for p in sel], [p[1] for p in sel],
                     [shared[0].get(p[0]) for p in sel], shared[1])
                 out["z_" + name + " shared"] = z_scores(widened)
+                out["res_" + name] = (widened, pairs)
                 out["sigma_" + name].append(added["rotation_deg_after"])
         except CalibrationError:
             e = errors(None)

@@ -143,3 +143,43 @@ def test_pair_cross_calibrates_its_own_first_rig(scene, own):
     assert info.to_dict()["cross_passes"] == 2
     assert _disparity_error(pairs, info.instants, path) < \
         0.5 * _disparity_error(own[0], own[2].instants, path)
+
+
+def test_the_fits_slope_is_the_board_s_true_image_speed(scene, own):
+    path, left, right = scene
+    pairs, _, info = own
+    got = cross_pairs(left, right, OFFSET, pairs, info.instants, info.velocity, _Rig(),
+                      BOARD.object_points())
+    X = BOARD.object_points()
+    errs = []
+    for k, ids, _, _ in got.pairs[::5]:
+        tq, dt = info.instants[k], 1e-4
+        M0, M1 = path.poses(np.array([tq - dt, tq + dt]))
+        v = []
+        for cam, T in ((RIG.left, np.eye(4)), (RIG.right, T_RIGHT_LEFT)):
+            a, b = T @ M0, T @ M1
+            d = (cam.project(X @ b[:3, :3].T + b[:3, 3])
+                 - cam.project(X @ a[:3, :3].T + a[:3, 3]))[ids] / (2 * dt * FPS)
+            v.append(np.mean(np.sum(d ** 2, axis=1)))
+        errs.append(got.speed_px[k] / np.sqrt(np.mean(v)) - 1)
+    assert np.max(np.abs(errs)) < 0.02
+
+
+def test_pairs_too_fast_for_the_blur_are_left_out_and_counted(scene):
+    _, left, right = scene
+    X = BOARD.object_points()
+    every, _, info_all = pair_cross(left, right, OFFSET, 0.0, X, RIG.left.image_size,
+                                    stereo=_Rig(), iterations=1, max_speed_px=np.inf)
+    assert info_all.cross.n_blurred == 0
+    speed = info_all.cross.speed_px
+    lim = 1.5 * np.median(list(speed.values()))
+    pairs, dropped, info = pair_cross(left, right, OFFSET, 0.0, X, RIG.left.image_size,
+                                      stereo=_Rig(), iterations=1)
+    assert info.cross.max_speed_px == pytest.approx(max(4.0, lim))
+    fast = {k for k, v in speed.items() if v > info.cross.max_speed_px}
+    assert 0 < len(fast) < 0.5 * len(every)
+    assert {p[0] for p in pairs} == {p[0] for p in every} - fast
+    assert info.cross.n_blurred == len(fast)
+    assert {k for k, why in dropped if "motion blur" in why} == fast
+    assert not fast & set(info.velocity) and not fast & set(info.cross.weights)
+    assert f"{len(fast)} pairs left out, the board too fast" in info.text()

@@ -83,7 +83,13 @@ def test_views_of_their_own_frames_leave_the_covariance_as_it_was(views):
            for v in range(len(ids))]
     corr, indep = interpolation_covariance(result, *args, ids, own, (NOISE, NOISE))
     assert np.allclose(corr, indep, rtol=1e-9, atol=1e-12 * np.abs(indep).max())
-    widened, info = with_interpolation_noise(result, *args, ids, own, (NOISE, NOISE))
+    widened, info = with_interpolation_noise(result, *args, ids, own, (NOISE, NOISE),
+                                             residuals=False)
     assert np.allclose(widened.covariance, result.covariance, rtol=1e-6,
                        atol=1e-9 * np.abs(result.covariance).max())
     assert info["rotation_deg_after"] == pytest.approx(info["rotation_deg"], rel=1e-6)
+    # the residuals' part only ever raises it
+    raised, info = with_interpolation_noise(result, *args, ids, own, (NOISE, NOISE))
+    gap = np.asarray(raised.covariance) - np.asarray(result.covariance)
+    assert np.linalg.eigvalsh(0.5 * (gap + gap.T)).min() > -1e-9 * np.abs(gap).max()
+    assert info["baseline_std_after"] >= info["baseline_std_before"]
