@@ -452,6 +452,7 @@ class Interpolation:
                 "left_out_fast": self.n_fast, "left_out_jerky": self.n_jerky,
                 "max_offset_px": self.max_offset_px, "max_interp_px": self.max_interp_px,
                 "cross_passes": 0 if self.cross is None else self.cross.iterations,
+                "left_out_blur": 0 if self.cross is None else self.cross.n_blurred,
                 "cross_misfit_px": None if self.cross is None else float(np.nanmedian(
                     list(self.cross.misfit_px.values()) or [np.nan]))}
 

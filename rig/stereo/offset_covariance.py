@@ -205,5 +205,7 @@ def widened_for_offset(stereo: StereoCalibrationResult, det) -> StereoCalibratio
         det.sync["interpolation_adds"] = added
         det.sync["text"] += (f"; the frames the interpolated views share take the "
                              f"rotation's 1σ from {added['rotation_deg']:.4f}° to "
-                             f"{added['rotation_deg_after']:.4f}°")
+                             f"{added['rotation_deg_after']:.4f}°, the views' residuals "
+                             f"the baseline's from {1e3 * added['baseline_std_before']:.3g} to "
+                             f"{1e3 * added['baseline_std_after']:.3g} mm")
     return stereo

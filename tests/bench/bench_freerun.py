@@ -207,16 +207,19 @@ def pairing_methods():
                                            object_points=BOARD.object_points(), **kw)
         return pairs, info.instants, info.velocity, None
 
-    def cross(lt, rt, est, fine):
+    def cross(lt, rt, est, fine, max_speed_px=None, residuals=True):
         pairs, _, info = pair_cross(lt, rt, fine[0], fine[1], BOARD.object_points(),
                                     RIG.left.image_size, stereo=fine[2],
-                                    iterations=1 if fine[2] is not None else 2)
+                                    iterations=1 if fine[2] is not None else 2,
+                                    max_speed_px=max_speed_px)
         return pairs, info.instants, info.velocity, (
-            info.cross.weights, (info.choice_left.noise_px, info.choice.noise_px))
+            info.cross.weights, (info.choice_left.noise_px, info.choice.noise_px),
+            residuals, info.cross.n_blurred)
 
     return {"before": before,
             "no refine": lambda lt, rt, est, fine: own(lt, rt, est),
             "own": lambda lt, rt, est, fine: own(lt, rt, fine[:2]),
+            "cross all": lambda lt, rt, est, fine: cross(lt, rt, est, fine, np.inf, False),
             "cross": cross}
 
 
@@ -277,7 +280,8 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
                 widened, added = with_interpolation_noise(
                     widened, [X[p[1]] for p in sel], [p[2] for p in sel],
                     [p[3] for p in sel], [p[1] for p in sel],
-                    [shared[0].get(p[0]) for p in sel], shared[1])
+                    [shared[0].get(p[0]) for p in sel], shared[1], residuals=shared[2])
+                out["n_blurred_" + name] = shared[3]
                 out["z_" + name + " shared"] = z_scores(widened)
                 out["res_" + name] = (widened, pairs)
                 out["sigma_" + name].append(added["rotation_deg_after"])
@@ -291,6 +295,7 @@ def run(kind: str, seed: int, cache: Path, renderers) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--kinds", default=",".join(PATH_KINDS))
     ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_freerun"))
     args = ap.parse_args()
@@ -303,7 +308,7 @@ def main() -> None:
           f"{'rot/σ':>7}{'base/σ':>8}")
     for kind in kinds:
         runs = []
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             t0 = time.perf_counter()
             runs.append(run(kind, seed, args.cache, renderers))
             r = runs[-1]
@@ -326,16 +331,24 @@ def main() -> None:
                   f"{np.nanmedian([g[2] for g in got]):>10.4f}"
                   f"{e[0] / ref[0]:>11.2f}{e[1] / ref[1]:>12.2f}{z[0]:>7.2f}{z[1]:>8.2f}",
                   flush=True)
-        sig = [r["sigma_cross"] for r in runs if "sigma_cross" in r]
-        if sig:
+        for name in ("cross all", "cross"):
+            sig = [r["sigma_" + name] for r in runs if "sigma_" + name in r]
+            if not sig:
+                continue
             sig = np.median(sig, axis=0)
-            z = np.sqrt(np.mean(np.square([r["z_cross shared"] for r in runs
-                                           if "z_cross shared" in r]), axis=0))
-            print(f"{kind:<9}cross: rotation 1σ {sig[0]:.4f}° from the corners' noise, "
+            zs = np.array([r["z_" + name + " shared"] for r in runs
+                           if "z_" + name + " shared" in r])
+            z, zm = np.sqrt(np.mean(zs ** 2, axis=0)), np.median(np.abs(zs), axis=0)
+            print(f"{kind:<9}{name}: rotation 1σ {sig[0]:.4f}° from the corners' noise, "
                   f"{sig[1]:.4f}° from the offset's σ (median refined offset σ "
                   f"{np.median([r.get('refined_std', np.nan) for r in runs]):.5f} frames), "
-                  f"{sig[2]:.4f}° with the frames the views share: rot/σ {z[0]:.2f}, "
-                  f"base/σ {z[1]:.2f}", flush=True)
+                  f"{sig[2]:.4f}° with the frames the views share"
+                  f"{' and the residuals' if name == 'cross' else ''}: rot/σ RMS {z[0]:.2f} "
+                  f"(median |z| {zm[0]:.2f}), base/σ RMS {z[1]:.2f} (median {zm[1]:.2f}); "
+                  f"per seed base/σ {' '.join(f'{v:+.2f}' for v in zs[:, 1])}; pairs left "
+                  f"out for blur (median) "
+                  f"{np.median([r.get('n_blurred_' + name, 0) for r in runs]):.0f}",
+                  flush=True)
 
 
 if __name__ == "__main__":

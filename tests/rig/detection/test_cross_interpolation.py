@@ -183,3 +183,4 @@ def test_pairs_too_fast_for_the_blur_are_left_out_and_counted(scene):
     assert {k for k, why in dropped if "motion blur" in why} == fast
     assert not fast & set(info.velocity) and not fast & set(info.cross.weights)
     assert f"{len(fast)} pairs left out, the board too fast" in info.text()
+    assert info.to_dict()["left_out_blur"] == len(fast)
