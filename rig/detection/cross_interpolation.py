@@ -55,7 +55,9 @@ Measured on the hand-held bench (tests/bench/bench_freerun.py, OpenCV renders, 6
 medians): the jerky path's disparities 0.0169 → 0.0065 px RMS against the truth (the
 synchronized recording's own detections: 0.0094), rotation 0.0093° → 0.0024° (free /
 synchronized 2.23 → 0.59); smooth, fast and rotating paths 0.0079–0.0091 → 0.0056–0.0062
-px, rotation ÷ synchronized 0.66–0.77.
+px, rotation ÷ synchronized 0.66–0.77 (every pair kept).  With the blurred pairs left out,
+free ÷ synchronized rotation and baseline: smooth 0.73, 0.54; jerky 1.26, 0.45 (was 0.59,
+1.51: the fast half of a stop-and-go goes); fast 0.86, 0.57; rotating 0.72, 0.62.
 """
 
 from __future__ import annotations

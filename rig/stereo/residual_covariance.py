@@ -37,9 +37,14 @@ __all__ = ["residual_covariance", "view_influences", "with_residual_covariance"]
 
 
 def view_influences(result: StereoCalibrationResult, object_points, left_points,
-                    right_points) -> np.ndarray:
+                    right_points, errors=None) -> np.ndarray:
     """``g_v`` (V, m): how far each view's residuals pull the shared parameters (module
-    doc), in the order of ``result.covariance_names``."""
+    doc), in the order of ``result.covariance_names``.
+
+    ``errors`` (V, 4, N), optional: the views' corner errors (observed − true; left u v,
+    right u v, padded like :meth:`calibration.stereo.StereoProblem.jacobian_rows`) in place
+    of the residuals: ``Σ_v g_v`` is then the first-order error of the shared parameters,
+    view by view (against a synthetic rig's truth)."""
     problem, x = stereo_problem(result, object_points, left_points, right_points)
     _, A, B, C, _, _ = problem.normal_blocks(x)
     r, J = problem.jacobian_rows(x)  # (V, 4, N), (V, m + 6, 4, N); 0 where masked
@@ -48,8 +53,9 @@ def view_influences(result: StereoCalibrationResult, object_points, left_points,
     Js = np.moveaxis(J[:, :m], 1, -1)  # (V, 4, N, m)
     Jp = np.moveaxis(J[:, m:], 1, -1)
     J_hat = Js - np.einsum("vcnp,vpq,vaq->vcna", Jp, Cinv, B)
-    # residuals model − observed: the observed errors are −r, the sign drops in g gᵀ
-    return np.linalg.solve(S, np.einsum("vcna,vcn->va", J_hat, r).T).T
+    # residuals model − observed: the observed errors are −r (the sign drops in g gᵀ)
+    e = -r if errors is None else np.asarray(errors, float)
+    return np.linalg.solve(S, np.einsum("vcna,vcn->va", J_hat, e).T).T
 
 
 def residual_covariance(g: np.ndarray, times, width: float) -> np.ndarray:

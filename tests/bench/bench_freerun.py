@@ -18,9 +18,14 @@ calibration, the board's velocities, :func:`rig.stereo.sync.estimate_offset` —
   :func:`rig.detection.interpolation.pair_interpolated` (interpolant chosen per track by
   its held-out error, both cameras interpolated halfway between their frames, jerky
   instants and those too fast for the offset's σ left out) — each camera's own frames;
-- ``cross`` (the command's): the same instants, each camera's corners fitted through its
-  own frames and the other camera's mapped into it through the rig
-  (:func:`rig.detection.cross_interpolation.pair_cross`);
+- ``cross all``: the same instants, each camera's corners fitted through its own frames and
+  the other camera's mapped into it through the rig
+  (:func:`rig.detection.cross_interpolation.pair_cross`), every pair kept, the covariance as
+  the command had it (offset's σ, the frames the views share);
+- ``cross`` (the command's): the same, the pairs faster than 1.5× the recording's median
+  image speed left out (motion blur, :func:`rig.detection.cross_interpolation.blur_limit`)
+  and the covariance raised to the views' residuals where they say more
+  (:mod:`rig.stereo.residual_covariance`);
 - ``sync``: the synchronized recording paired by index.
 
 Each is calibrated (≤ 40 views evenly spread over its pairs, :func:`calibrate_stereo`) and
@@ -36,22 +41,43 @@ Detections are cached in ``--cache`` (default /tmp/bench_freerun), so a second r
 nothing.
 
 Measured (6 seeds, medians; the machine shared; ``÷ sync`` rotation and baseline, then
-``disp. px`` and, for ``cross`` with the shared frames' noise, ``rot/σ``, ``base/σ``)::
+``disp. px``; the z columns are the errors over the 1σ with the shared frames' noise (and,
+for ``cross``, the residuals'), RMS over the seeds and, in brackets, the median |z|)::
 
-    path      own (each camera's frames)   cross (both cameras')   sync disp.  rot/σ base/σ
-    smooth    0.79  1.01  0.0079 px        0.66  0.82  0.0056 px   0.0092 px   1.05  0.99
-    jerky     2.23  2.66  0.0169           0.59  1.51  0.0065      0.0094      0.57  0.94
-    fast      0.64  1.34  0.0084           0.72  0.79  0.0058      0.0092      0.90  1.59
-    rotating  1.34  0.66  0.0091           0.77  0.64  0.0062      0.0101      0.97  1.87
+    path      own (each camera's)   cross all (before)            cross (after)
+    smooth    0.79  1.01  0.0079    0.66  0.82  0.0056            0.73  0.54  0.0056
+    jerky     2.23  2.66  0.0169    0.59  1.51  0.0065            1.26  0.45  0.0065
+    fast      0.64  1.34  0.0084    0.72  0.79  0.0058            0.86  0.57  0.0057
+    rotating  1.34  0.66  0.0091    0.77  0.64  0.0062            0.72  0.62  0.0062
 
-Cross's absolute errors: rotation 0.0020, 0.0024, 0.0015, 0.0036°, baseline 0.0012,
-0.0043, 0.0035, 0.0045 %.  The own-frames pairing as the command had it before (its offset
-refined on its own pairs) gave jerky 1.65 / 2.36 over these 6 seeds (0.0069°).  With the
-true corners at the nodes (interpolation bias alone, seeds 0–2) the cross pairs leave
-≤ 0.0009° and ≤ 0.001 % on fast and rotating paths, 0.0006–0.0015° and 0.0007–0.0020 % on
-jerky ones (the own frames': 0.0015–0.0149°): the rest is the detector's noise.  The
-baseline's σ on fast and rotating paths is about 1.7× too small (the synchronized
-recording's 1.0–1.3).
+    rot/σ, base/σ  cross all (before)          cross (after)              sync
+    smooth         1.05 (1.01)  0.99 (0.62)    0.86 (0.87)  0.74 (0.38)   1.02  0.55
+    jerky          0.57 (0.61)  0.94 (0.90)    1.02 (0.79)  0.26 (0.16)   1.12  1.06
+    fast           0.90 (0.51)  1.59 (1.17)    0.80 (0.42)  0.88 (0.56)   0.48  0.97
+    rotating       0.97 (0.71)  1.87 (0.73)    0.82 (0.74)  0.88 (0.63)   0.64  1.27
+
+Per seed, base/σ before → after: fast +0.21 +2.29 −2.07 −0.26 −2.33 −0.18 → −0.12 +1.48
+−0.97 −0.00 −1.20 −0.14; rotating −0.79 −3.62 −0.66 −0.48 +0.50 +2.54 → −0.78 −1.44 −0.48
++0.09 −0.37 +1.25.  Pairs kept (median) 108 → 102, 52 → 29, 66 → 60, 107 → 86; on jerky
+paths the fast half of a stop-and-go (20–30 px a frame against 1–5 at the stops) is the
+part left out, which costs its rotation (0.0024 → 0.0052°) and gives its baseline
+(0.0043 → 0.0013 %).  Cross's absolute errors after: rotation 0.0022, 0.0052, 0.0018,
+0.0033°, baseline 0.0008, 0.0013, 0.0025, 0.0043 %.
+
+Why the baseline's σ was too small on fast and rotating paths (``cross all``): not the
+offset (its σ, 1e-5 frame, adds 0.0002° and nothing to the baseline), nor the first rig
+(the pairs mapped through the true rig change the baseline by < 0.0005 %), nor the
+interpolation's bias (true corners at the nodes: ≤ 0.002 %), nor the mapped frames' noise
+(the mapped frames from the true corners, the own frames detected: the same error).  The
+detector's errors against the mid-exposure truth are 0.0067, 0.0109, 0.0174, 0.0091 px RMS
+(smooth, jerky, fast, rotating) where the board's rows say 0.0061–0.0065: the rest is smooth
+over the board (an affine fit per frame takes 0.0026–0.0162 px of it) and in time (lag-one
+correlation 0.11–0.81), the blurred board found where its exposure put it.  Split view by
+view (each view's linear response to its corners' true errors, summing to the error to
+1e-4 %), the fastest quarter of the views gives −0.035 of rotating seed 1's −0.031 % and
+−0.0069 of fast seed 2's −0.0083 %; the same errors shuffled between frames, between corners
+or drawn afresh with their RMS give 0.004 % (σ reported 0.0086 %).  The synchronized
+recording shares it (rotating seed 1: −0.028 %, z −2.5).
 
 Run: ``python tests/bench/bench_freerun.py [--seeds 3] [--kinds smooth,jerky,fast,rotating]``.
 """

@@ -107,3 +107,20 @@ def test_view_influences_sum_to_zero_at_the_optimum(exact_views):
     res = calibrate_stereo(obj, left, right, RIG.left.image_size, flat_board=True)
     g = view_influences(res, obj, left, right)
     assert np.abs(g.sum(axis=0)).max() < 1e-6 * np.abs(g).max()
+
+
+def test_view_influences_of_true_errors_sum_to_the_rig_s_error(exact_views):
+    obj, uv_l, uv_r = exact_views
+    rng = np.random.default_rng(4)
+    dl = [rng.normal(0, 0.05, a.shape) for a in uv_l]
+    dr = [rng.normal(0, 0.05, b.shape) for b in uv_r]
+    left = [a + d for a, d in zip(uv_l, dl, strict=True)]
+    right = [b + d for b, d in zip(uv_r, dr, strict=True)]
+    res = calibrate_stereo(obj, left, right, RIG.left.image_size, flat_board=True)
+    E = np.zeros((len(obj), 4, len(obj[0])))
+    for v in range(len(obj)):
+        E[v, :2], E[v, 2:] = dl[v].T, dr[v].T
+    g = view_influences(res, obj, left, right, errors=E)
+    T_err = np.asarray(res.T, float).reshape(3) - np.asarray(RIG.T, float).reshape(3)
+    # first order: the sum is the translation's error to a few per cent of it
+    assert np.linalg.norm(g.sum(axis=0)[-3:] - T_err) < 0.05 * np.linalg.norm(T_err)
