@@ -1,11 +1,11 @@
 """The rig's covariance read off its own residuals, view by view (no file I/O).
 
 ``σ² (JᵀJ)⁻¹`` takes every corner's error as independent noise of one size.  A moving
-board breaks that: the detector finds a blurred corner where the exposure put its centre
-of mass, not where the board was at mid-exposure, an error that is smooth over the board
+board breaks that: the detector finds a blurred corner where its blurred image puts it,
+not where the board was at mid-exposure, an error that is smooth over the board
 (a slightly wrong apparent pose, different in the two cameras: up to 0.018 px common to a
 frame's corners on the hand-held bench's fast path, against 0.001 px for its 0.006 px
-noise) and smooth in time (it follows the board's acceleration).  The board's own rows
+noise) and smooth in time (it follows the board's motion).  The board's own rows
 cannot show it (:func:`rig.detection.interpolation.spatial_noise`), but the stereo
 residuals do: one pose per view serves both cameras, so what the two cameras' errors
 disagree on stays in the residuals — and it is exactly that which moves the rig.
@@ -20,9 +20,15 @@ views' times ``t_v`` (frames)
     Cov(x) = V/(V − 1) Σ_{u,v} k(t_u − t_v) g_u g_vᵀ,   k(d) = max(0, 1 − |d|/D)
 
 (Newey & West 1987, eq. (2); the triangle's Fourier transform is non-negative, so the sum is
-positive semi-definite for any spacing of the views; :func:`residual_covariance`).  It estimates the covariance whatever the errors' structure
-within a view, but from one recording's ``V`` views only: it is combined with the model's
-covariance by the larger of the two along every direction (:func:`with_residual_covariance`).
+positive semi-definite for any spacing of the views; :func:`residual_covariance`).  It
+estimates the covariance whatever the errors' structure within a view, but from one
+recording's ``V`` views only: it is combined with the model's covariance by the larger of
+the two along every direction (:func:`with_residual_covariance`).
+
+What it cannot see is an error common to all the views (absorbed by the parameters, it
+leaves no residual): alone, on the hand-held bench's fast path with every pair kept, it
+takes the baseline's error over its 1σ from RMS 1.59 to 1.19 only over 6 seeds; the
+fastest views are left out too (:func:`rig.detection.cross_interpolation.pair_cross`).
 """
 
 from __future__ import annotations
