@@ -27,8 +27,9 @@ the two along every direction (:func:`with_residual_covariance`).
 
 What it cannot see is an error common to all the views (absorbed by the parameters, it
 leaves no residual): alone, on the hand-held bench's fast path with every pair kept, it
-takes the baseline's error over its 1σ from RMS 1.59 to 1.19 only over 6 seeds; the
-fastest views are left out too (:func:`rig.detection.cross_interpolation.pair_cross`).
+takes the baseline's error over its 1σ from RMS 1.59 to 1.2 only (6 seeds, a kernel two
+views wide); the fastest views are left out too
+(:func:`rig.detection.cross_interpolation.pair_cross`).
 """
 
 from __future__ import annotations
