@@ -64,6 +64,10 @@ part left out, which costs its rotation (0.0024 → 0.0052°) and gives its base
 (0.0043 → 0.0013 %).  Cross's absolute errors after: rotation 0.0022, 0.0052, 0.0018,
 0.0033°, baseline 0.0008, 0.0013, 0.0025, 0.0043 %.
 
+Seeds 6–7 (rendered after the limits were chosen on 0–5; fast and rotating only), before →
+after: fast ÷ sync 1.07/0.68 → 1.41/0.85, z RMS 0.76/0.57 → 0.80/0.72; rotating 0.77/1.02
+→ 0.85/0.65, z RMS 0.83/1.46 → 0.86/0.90.
+
 Why the baseline's σ was too small on fast and rotating paths (``cross all``): not the
 offset (its σ, 1e-5 frame, adds 0.0002° and nothing to the baseline), nor the first rig
 (the pairs mapped through the true rig change the baseline by < 0.0005 %), nor the
