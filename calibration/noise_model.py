@@ -272,13 +272,18 @@ def estimate_noise(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndarray
 
 
 def meat_blocks(noise: NoiseModel, X: np.ndarray, mask: np.ndarray, J: np.ndarray, m: int,
-                cameras=None) -> tuple:
+                cameras=None, J_extra: np.ndarray | None = None) -> tuple:
     """``M = Σ_v J_vᵀ Σ_v J_v`` of eq. (1) by arrowhead blocks (px² × H's units).
 
     Parameters
     ----------
     J : array, shape (V, N, C, m + 6)
         Jacobian of the residuals (0 where masked).
+    J_extra : array, shape (V, N, C, m + 6), optional
+        The rows ``L`` of a second noise of the residuals, ``Lᵀ ε`` with ``ε`` of the
+        corners' covariance ``Σ_v`` and independent of theirs (a rolling shutter's measured
+        velocities, :meth:`calibration.rolling_shutter.RollingShutter.velocity_error_rows`):
+        ``M`` takes ``L_vᵀ Σ_v L_v`` too.
 
     Returns
     -------
@@ -298,7 +303,11 @@ def meat_blocks(noise: NoiseModel, X: np.ndarray, mask: np.ndarray, J: np.ndarra
         Mv = np.zeros((K, K))
         for c in range(C):
             Jc = J[v][k][:, c, :]  # (n, K)
-            Mv += noise.levels[v, cameras[c]] ** 2 * (Jc.T @ noise.correlation(D, c) @ Jc)
+            R = noise.correlation(D, c)
+            Mv += noise.levels[v, cameras[c]] ** 2 * (Jc.T @ R @ Jc)
+            if J_extra is not None:
+                Lc = J_extra[v][k][:, c, :]
+                Mv += noise.levels[v, cameras[c]] ** 2 * (Lc.T @ R @ Lc)
         MA += Mv[:m, :m]
         MB[v] = Mv[:m, m:]
         MC[v] = Mv[m:, m:]
@@ -396,8 +405,8 @@ def dense_meat(meat: tuple) -> np.ndarray:
 
 
 def honest_covariance(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndarray,
-                      normal: tuple, cameras=None, H_inv: np.ndarray | None = None
-                      ) -> HonestCovariance:
+                      normal: tuple, cameras=None, H_inv: np.ndarray | None = None,
+                      J_extra: np.ndarray | None = None) -> HonestCovariance:
     """The covariance of a least-squares bundle's estimate under the noise of its residuals
     (per-view levels, correlated neighbours; the module's eqs. (1)–(3)).
 
@@ -417,10 +426,12 @@ def honest_covariance(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndar
     H_inv : array, shape (m + 6V, m + 6V), optional
         ``(JᵀJ)⁻¹`` computed densely (where the Schur complement of ``normal`` loses its
         digits): the sandwich is then taken with it.
+    J_extra : array, shape (V, N, C, m + 6), optional
+        A second noise's rows (:func:`meat_blocks`).
     """
     m = normal[0].shape[0]
     noise = estimate_noise(X, mask, r, J, m, cameras)
-    meat = meat_blocks(noise, X, mask, J, m, cameras)
+    meat = meat_blocks(noise, X, mask, J, m, cameras, J_extra)
     if H_inv is None:
         cov, std_pose = sandwich_covariance(normal, meat)
     else:
@@ -433,10 +444,14 @@ def honest_covariance(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndar
 def bundle_covariance(problem, x: np.ndarray, normal: tuple,
                       H_inv: np.ndarray | None = None) -> HonestCovariance:
     """:func:`honest_covariance` of a :class:`calibration.refine.BundleProblem` (or any problem
-    whose ``jacobian_rows(x)`` gives residuals (V, C, N) and Jacobian (V, K, C, N)) at ``x``."""
+    whose ``jacobian_rows(x)`` gives residuals (V, C, N) and Jacobian (V, K, C, N)) at ``x``,
+    with the noise of its measured image velocities where it has them
+    (``problem.velocity_error_rows(x, J)``, :mod:`calibration.rolling_shutter`'s eq. (5))."""
     r, J = problem.jacobian_rows(x)
-    return honest_covariance(problem.obs.X, problem.obs.mask, r.transpose(0, 2, 1),
-                             J.transpose(0, 3, 2, 1), normal, H_inv=H_inv)
+    J = J.transpose(0, 3, 2, 1)
+    rows = getattr(problem, "velocity_error_rows", None)
+    return honest_covariance(problem.obs.X, problem.obs.mask, r.transpose(0, 2, 1), J,
+                             normal, H_inv=H_inv, J_extra=None if rows is None else rows(x, J))
 
 
 __all__ = ["HonestCovariance", "KERNELS", "LENGTHS", "NoiseModel", "board_spacing",

@@ -287,6 +287,13 @@ class BundleProblem:
             J *= w[:, None]
         return r, J
 
+    def velocity_error_rows(self, x: np.ndarray, J: np.ndarray) -> np.ndarray | None:
+        """The rows (V, N, 2, m + 6) of the measured velocities' noise for the Jacobian ``J``
+        (V, N, 2, m + 6) at ``x`` (None without them,
+        :meth:`calibration.rolling_shutter.RollingShutter.velocity_error_rows`)."""
+        return None if self.rolling is None else self.rolling.velocity_error_rows(
+            J, x[self.k_rs])
+
     def sparse_jacobian(self, x: np.ndarray) -> sp.csr_matrix:
         """Jacobian of :meth:`residuals` as CSR: each row has m + 6 non-zeros."""
         params, rv, tv = self.unpack(x)

@@ -55,8 +55,26 @@ neighbour lacks; its median speed is the board's velocity per view that a calibr
 reports.
 
 Eq. (2) is first order: the velocity is taken constant over ``τ = d (v − v_ref)``, so an
-acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms); the velocities'
-own noise is not in ``d``'s σ (the field's share of it is small against the corners').
+acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms).
+
+The velocities are measured, so their own noise is in ``d``'s σ.  Eq. (3) and the field are
+linear in the frames' corners: with ``F`` the field's map from the corners every frame saw
+to all of the view's (:func:`velocity_field`), a noise ``ε_f`` of frame f's corners moves the
+velocities by ``F Σ_f w_f ε_f``.  The frames of eq. (3) are not the view (its weight is 0 in
+the five-point and the central difference), their noise is taken independent of each other
+and of the view's, each with the view's own covariance ``Σ_v``
+(:mod:`calibration.noise_model`, the neighbouring frames are as near in time as they are
+alike), so that the velocities' error is ``A ε`` with ``ε ~ Σ_v`` and
+
+    A = (Σ_f w_f²)^½ F,                                                            (5)
+
+:func:`view_velocity_noise`.  Through eq. (2) it moves corner i's model by
+``10⁻⁶ τ_i (A ε)_i / (1 + d p̊_v)``: the residuals carry a second noise,
+``T A ε`` (``T`` the diagonal of those factors), independent of the corners' own, and the
+sandwich's middle takes its ``Jᵀ T A Σ_v Aᵀ T J`` beside ``Jᵀ Σ_v J``
+(:meth:`RollingShutter.velocity_error_rows`).  Being a smooth field over the view, that
+error is nearly a scale of the view's velocity, which ``d`` cannot tell from itself: it is
+the share of ``d``'s σ that does not average down over the corners, only over the views.
 
 The line delay enters a bundle as one shared parameter after the intrinsics (and the board
 warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) p̊ / (1 + d p̊_v)²`` involves no
@@ -76,8 +94,8 @@ LINE_DELAY_NAME = "line_delay_us"
 #: Seconds per unit of the line delay parameter.
 MICROSECOND = 1e-6
 
-__all__ = ["LINE_DELAY_NAME", "LineDelayEstimate", "RollingShutter", "line_delay_estimate",
-           "velocity_field", "view_velocities"]
+__all__ = ["ImageVelocities", "LINE_DELAY_NAME", "LineDelayEstimate", "RollingShutter",
+           "line_delay_estimate", "velocity_field", "view_velocities", "view_velocity_noise"]
 
 
 def _quadratic_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
@@ -86,20 +104,44 @@ def _quadratic_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.nda
     return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
 
 
+def _field_map(uv: np.ndarray, known: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """The linear map (Q, K) from the velocities of the K ``known`` (N,) corners among
+    ``uv`` (N, 2) to the fitted field's at pixels ``query`` (Q, 2): least squares of a field
+    quadratic in (u, v) (affine with fewer than 9 known corners, constant with fewer than 4)."""
+    k = np.asarray(known, bool)
+    if not k.any():
+        return np.zeros((len(query), 0))
+    centre = uv[k].mean(axis=0)
+    scale = max(float(np.ptp(uv[k], axis=0).max()), 1.0)
+    n_terms = 6 if k.sum() >= 9 else 3 if k.sum() >= 4 else 1
+    B = _quadratic_basis(uv[k], centre, scale)[:, :n_terms]
+    return _quadratic_basis(query, centre, scale)[:, :n_terms] @ np.linalg.pinv(B)
+
+
 def velocity_field(uv: np.ndarray, velocity: np.ndarray, known: np.ndarray,
                    query: np.ndarray) -> np.ndarray:
     """The view's image velocity at pixels ``query`` (Q, 2) from the corners ``uv`` (N, 2)
     whose ``velocity`` (N, 2) is ``known`` (N,): least squares of a field quadratic in (u, v)
     (affine with fewer than 9 known corners, constant with fewer than 4)."""
     k = np.asarray(known, bool)
-    if not k.any():
-        return np.zeros((len(query), 2))
-    centre = uv[k].mean(axis=0)
-    scale = max(float(np.ptp(uv[k], axis=0).max()), 1.0)
-    n_terms = 6 if k.sum() >= 9 else 3 if k.sum() >= 4 else 1
-    B = _quadratic_basis(uv[k], centre, scale)[:, :n_terms]
-    coef, *_ = np.linalg.lstsq(B, velocity[k], rcond=None)
-    return _quadratic_basis(query, centre, scale)[:, :n_terms] @ coef
+    return _field_map(np.asarray(uv, float), k, query) @ np.asarray(velocity, float)[k]
+
+
+def _frame_velocities(ids: np.ndarray, frames, weights) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (3) at a view's corners ``ids`` (N,): the raw velocities (N, 2) and which corners
+    every frame of non-zero weight saw (N,)."""
+    ids = np.asarray(ids)
+    vel = np.zeros((len(ids), 2))
+    known = np.ones(len(ids), bool)
+    for (f_ids, f_uv), w in zip(frames, np.asarray(weights, float), strict=True):
+        if w == 0:
+            continue
+        pos = {int(i): k for k, i in enumerate(f_ids)}
+        at = np.array([pos.get(int(i), -1) for i in ids], dtype=int)
+        known &= at >= 0
+        if known.any():
+            vel += w * np.asarray(f_uv, float).reshape(-1, 2)[np.maximum(at, 0)]
+    return vel, known
 
 
 def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndarray:
@@ -117,19 +159,38 @@ def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndar
         Their velocity weights ``w_f`` (1/s), summing to 0.  Every corner takes the field
         fitted to the corners that every frame of non-zero weight saw (zeros if none).
     """
-    ids = np.asarray(ids)
     uv = np.asarray(uv, float)
-    vel = np.zeros_like(uv)
-    known = np.ones(len(ids), bool)
-    for (f_ids, f_uv), w in zip(frames, np.asarray(weights, float), strict=True):
-        if w == 0:
-            continue
-        pos = {int(i): k for k, i in enumerate(f_ids)}
-        at = np.array([pos.get(int(i), -1) for i in ids])
-        known &= at >= 0
-        if known.any():
-            vel += w * np.asarray(f_uv, float).reshape(-1, 2)[np.maximum(at, 0)]
+    vel, known = _frame_velocities(ids, frames, weights)
     return velocity_field(uv, vel, known, uv)
+
+
+def view_velocity_noise(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndarray:
+    """Eq. (5)'s ``A`` (N, N) of :func:`view_velocities` with the same arguments: the error
+    of the view's velocities (px/s, per coordinate) is ``A ε`` for a noise ``ε`` (px) of the
+    frames' corners at the view's corners, each frame's independent of the others'."""
+    uv = np.asarray(uv, float)
+    _, known = _frame_velocities(ids, frames, weights)
+    w = np.asarray(weights, float)
+    A = np.zeros((len(uv), len(uv)))
+    A[:, known] = np.sqrt(float(w @ w)) * _field_map(uv, known, uv)
+    return A
+
+
+class ImageVelocities(list):
+    """The views' corner velocities (a list of (N_i, 2) arrays, px/s, as
+    :func:`calibration.calibrate_camera` takes them) with their noise: ``noise[i]`` is eq.
+    (5)'s ``A`` (N_i, N_i) of view i (:func:`view_velocity_noise`), or ``noise`` None
+    (velocities taken as exact).  Sliced, it keeps the noise of the views it keeps."""
+
+    def __init__(self, velocities=(), noise=None):
+        super().__init__(velocities)
+        self.noise = None if noise is None else list(noise)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return ImageVelocities(list.__getitem__(self, index),
+                                   None if self.noise is None else self.noise[index])
+        return list.__getitem__(self, index)
 
 
 @dataclass
@@ -149,25 +210,50 @@ class RollingShutter:
         Its velocity across the frames ``p̊`` (px/s), eq. (3).
     reference : float
         ``v_ref``, the middle row.
+    noise : array, shape (V, N, N), or None
+        Eq. (5)'s ``A`` of each view (zeros where padded), None for exact velocities.
     """
 
     rows: np.ndarray
     velocity: np.ndarray
     reference: float
+    noise: np.ndarray | None = None
 
     n = 1
 
     @classmethod
     def of(cls, uv: np.ndarray, velocities, height: int) -> RollingShutter:
         """From a bundle's observed pixels ``uv`` (V, N, 2), the views' velocities (a list of
-        (N_i, 2) arrays, px/s, padded here with zeros as the observations are) and the image
-        height (rows), whose middle row is the reference."""
+        (N_i, 2) arrays, px/s, padded here with zeros as the observations are; an
+        :class:`ImageVelocities` brings its noise) and the image height (rows), whose middle
+        row is the reference."""
         uv = np.asarray(uv, float)
         vel = np.zeros_like(uv)
         for v, w in enumerate(velocities):
             w = np.asarray(w, float).reshape(-1, 2)
             vel[v, :len(w)] = w
-        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1))
+        noise = getattr(velocities, "noise", None)
+        A = None
+        if noise is not None:
+            A = np.zeros(uv.shape[:2] + uv.shape[1:2])
+            for v, a in enumerate(noise):
+                a = np.asarray(a, float)
+                A[v, :len(a), :len(a)] = a
+        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1), A)
+
+    def velocity_error_rows(self, J: np.ndarray, d: float, lead: float | None = None
+                            ) -> np.ndarray | None:
+        """The Jacobian rows (V, N, 2, K) of the velocities' noise, eq. (5): ``Aᵀ T J`` of
+        each view and coordinate, for the Jacobian ``J`` (V, N, 2, K) of this camera's
+        coordinates (0 where masked) at a line delay ``d`` (µs/row) and ``lead`` (as
+        :meth:`displacement`); the sandwich's middle takes ``Σ_c Lᵀ Σ_v L`` of them as it
+        takes ``Jᵀ Σ_v J`` (:func:`calibration.noise_model.meat_blocks`).  None for exact
+        velocities."""
+        if self.noise is None:
+            return None
+        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
+        t = tau / self._slowdown(d)[..., 0]  # (V, N): px per px/s of velocity error
+        return np.einsum("vji,vj,vjck->vick", self.noise, t, J)
 
     def _slowdown(self, d: float) -> np.ndarray:
         """``1 + d p̊_v`` (V, N, 1) of eq. (4) for a line delay ``d`` (µs/row)."""

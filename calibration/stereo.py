@@ -189,6 +189,18 @@ class StereoProblem:
         c_p, A_p, g_p = self.prior(x)
         return (blocks[0] + c_p, blocks[1] + A_p, *blocks[2:4], blocks[4] + g_p, blocks[5])
 
+    def velocity_error_rows(self, x, J: np.ndarray) -> np.ndarray | None:
+        """The rows (V, N, 4, m + 6) of both cameras' measured velocities' noise for the
+        Jacobian ``J`` (V, N, 4, m + 6) at ``x`` (None without them; each camera's
+        :meth:`calibration.rolling_shutter.RollingShutter.velocity_error_rows`)."""
+        if self.rolling is None or self.rolling[0].noise is None:
+            return None
+        d = self.line_delays_of(x)
+        lead = d[0] * self.rolling[0].reference
+        return np.concatenate([self.rolling[0].velocity_error_rows(J[:, :, :2], d[0]),
+                               self.rolling[1].velocity_error_rows(J[:, :, 2:], d[1], lead)],
+                              axis=2)
+
     def jacobian_rows(self, x):
         """Residuals (V, 4, N) — model minus observed, left u v then right u v — and their
         Jacobian (V, m + 6, 4, N), 0 where masked (as

@@ -19,7 +19,7 @@ import numpy as np
 from calibration import CalibrationError, CalibrationResult, calibrate_camera
 from rig.detection.camera_pass import detect_camera_sequence
 from rig.detection.results import CameraDetections
-from rig.detection.view_motion import view_image_velocities
+from rig.detection.view_motion import rolling_warning, view_image_velocities
 from rig.errors import RigCalibrationError
 from rig.io.frames import open_camera
 from rig.lens_auto import AUTO, auto_lens
@@ -103,16 +103,6 @@ def camera_uncertainty_dict(result: CalibrationResult) -> dict:
             **({"rolling_shutter": result.rolling_shutter.to_dict()}
                if result.rolling_shutter is not None else {}),
             **({"noise": result.noise.to_dict()} if result.noise is not None else {})}
-
-
-def _rolling_warning(motion, cam, fps) -> str | None:
-    """The rolling shutter's warning line: jerky motion between frames, or frame times that
-    were assumed (the line delay scales with the frame rate), or None."""
-    said = [w for w in [motion.warning()] if w]
-    if fps is None and cam.stamp_source.startswith("index /"):
-        said.append(f"the frame times are assumed ({cam.stamp_source.split(' (')[0]}): the "
-                    "line delay scales with the true frame rate; give --fps")
-    return "rolling shutter: " + "; ".join(said) if said else None
 
 
 def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str = "mao2004",
@@ -226,7 +216,7 @@ def calibrate_camera_images(images, board="chessboard:9x6:0.025", *, model: str 
     if res.rolling_shutter is not None:
         meta["rolling_shutter"] = {**res.rolling_shutter.to_dict(), **motion.to_dict(),
                                    "frame_times": cam.stamp_source,
-                                   "warning": _rolling_warning(motion, cam, fps)}
+                                   "warning": rolling_warning(motion, cam.stamp_source, fps)}
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
     if selection is not None:

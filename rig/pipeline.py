@@ -49,6 +49,7 @@ from rig.quality.halves import halves_line, stereo_halves
 from rig.quality.principal_point import principal_point_check, principal_point_line
 from rig.report.data import view_label
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
+from rig.rig_rolling import refusal, rolling_meta, rolling_motion
 from rig.rig_report import (
     BOARD_UNIT,
     DEFAULT_F_SCALE,
@@ -130,7 +131,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                   topics=None, cache: bool = True, lens: str = "k1k2p1p2",
                   prescreen="auto", rectification=None, halves: bool = True,
                   left_out=None, prescreen_above: int | None = None,
-                  flat_board: bool = False, views: str = "design") -> RigCalibration:
+                  flat_board: bool = False, views: str = "design",
+                  rolling_shutter: bool = False) -> RigCalibration:
     """Calibrate a stereo rig from two recorded sequences (or one side-by-side video).
 
     Parameters
@@ -194,18 +196,28 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     flat_board : bool
         Hold the board flat (default: estimate its warp, :mod:`calibration.board_warp`;
         in mm in ``rig.uncertainty["board_warp"]`` and the summary).
+    rolling_shutter : bool
+        Also estimate each camera's rolling shutter line delay from the board's motion in
+        its own frames around the kept pairs (:mod:`rig.rig_rolling`; pairs by index, every
+        pair detected): in ``rig.meta["rolling_shutter"]`` (µs/row, with its 1σ), the
+        covariance and the summary.
 
     Returns
     -------
     RigCalibration
     """
     t0 = time.perf_counter()
+    if rolling_shutter:  # the board's motion in the frames around every view: all detected
+        refusal(sync, bag, prescreen)
+        prescreen = "all"
     det, prescreened = _detect(left, right, board, side_by_side, sync, bag, topics,
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers,
                    "prescreen": _prescreen_choice(prescreen),
-                   "left_out": left_out, "views": views},  # rig.io.sizes.LeftOut
+                   "left_out": left_out, "views": views,  # rig.io.sizes.LeftOut
+                   **({"neighbours": True} if rolling_shutter else {})},
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
+    motion = rolling_motion(det, left, right, side_by_side, fps) if rolling_shutter else None
     t1 = time.perf_counter()
     size_r = det.image_size_right if det.image_size_right != det.image_size_left else None
     selection = None
@@ -216,7 +228,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
                               loss=loss, f_scale=f_scale)
         lens = selection.lens
     t_sel = time.perf_counter()
-    opts = dict(model=model, loss=loss, f_scale=f_scale, lens=lens, flat_board=flat_board)
+    opts = dict(model=model, loss=loss, f_scale=f_scale, lens=lens, flat_board=flat_board,
+                **({"image_velocities": motion[0]} if motion else {}))
     # the halves' two solves in a child process, beside the joint solve (rig.beside)
     halves_job = Beside(stereo_halves, _view_points(det), dict(
         right_image_size=size_r, **opts, progress=progress), fork=workers != 1) if halves else None
@@ -252,6 +265,9 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["lens_selection"] = selection.to_dict()
     if det.sync:
         meta["sync"] = dict(det.sync)
+    if motion:
+        meta["rolling_shutter"], said = rolling_meta(stereo, *motion[1:], fps)
+        warnings += said
     t_wait = time.perf_counter()
     if halves_job is not None:
         meta["halves"] = halves_job.result()
@@ -396,6 +412,8 @@ def _detect(left, right, board, side_by_side, sync, bag, topics, common: dict,
                             "offset from the board's motion, the right corners interpolated "
                             "at the left instants), or --sync stamps (--sync none) to pair them by "
                             "stamp (by index) anyway")
+    if common.pop("neighbours", False):  # a rolling shutter: pairs by index only
+        refusal("stamps", None, None)
     prescreen = common.pop("prescreen", None)
     sampled, mode = None, parse_sync(sync)[0]
     if mode != "stamps" and (auto or prescreen is not None) and streams is None:

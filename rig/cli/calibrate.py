@@ -81,8 +81,9 @@ def add_parser(sub) -> None:
                    help="the right one's, if different (Hz; default --fps)")
     add_loss_options(k)
     k.add_argument("--rolling-shutter", action="store_true",
-                   help="with --images (a video, or frames with stamps or --fps): also "
-                   "estimate the rolling shutter's line delay (µs/row, with its 1σ) from the "
+                   help="videos, or frames with stamps or --fps: also estimate the rolling "
+                   "shutter's line delay (µs/row, with its 1σ) of the camera (--images) or "
+                   "of each camera of a rig (pairs by index; every pair detected) from the "
                    "board's motion between consecutive frames (default off: a global shutter)")
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
@@ -120,9 +121,6 @@ def cmd_calibrate(args) -> int:
     args.lens = lens_option(args)
     if args.images is not None:
         return cmd_calibrate_camera(args)
-    if args.rolling_shutter:
-        raise CliError("--rolling-shutter estimates one camera's line delay: calibrate each "
-                       "camera with --images VIDEO --rolling-shutter (not yet for a rig)")
     outs = args.out or ["rig.yaml"]
     # Every output checked before the detection pass, not after it.
     maps = map_paths(outs, args, rig_output_paths(outs, args.camera_info))
@@ -147,7 +145,7 @@ def cmd_calibrate(args) -> int:
                        cache=not args.no_cache, lens=args.lens,
                        prescreen=_prescreen(args.prescreen), rectification=rectification,
                        halves=not args.no_halves, left_out=left_out(args),
-                       views=args.views)
+                       views=args.views, rolling_shutter=args.rolling_shutter)
     print(rc.summary())
     for w in rc.warnings:
         print(f"rig calibrate: warning: {w}", file=sys.stderr)

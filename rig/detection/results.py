@@ -109,6 +109,10 @@ class StereoDetections:
     #: offset moves each kept view's left and right corners, px per second of error
     #: (:mod:`rig.detection.interpolation`), or None.
     offset_shifts: dict | None = None
+    #: ``{kept frame: (left views, right views)}``: each camera's usable frames around each
+    #: kept pair (its own among them), when asked for (a rolling shutter's board motion,
+    #: :mod:`rig.detection.pair_motion`), else None.
+    neighbours: dict | None = None
 
     @property
     def frames(self) -> list[int]:

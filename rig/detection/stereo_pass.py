@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from rig.detection.diagnostics import board_not_found, too_few_pairs
 from rig.detection.drops import stereo_drops
+from rig.detection.pair_motion import moving_pairs, pair_neighbours
 from rig.detection.prescreen import Prescreen, StillGate, prescreen_stride
 from rig.detection.results import StereoDetections
 from rig.detection.selection import choose_views, selection_features, view_coverage
@@ -63,7 +64,8 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
                            min_pairs: int = 3,
                            prescreen: Prescreen | None = None,
                            left_out: LeftOut | None = None,
-                           views: str = "design") -> StereoDetections:
+                           views: str = "design", neighbours: bool = False
+                           ) -> StereoDetections:
     """Detect a board in every frame pair of a stereo sequence and select diverse views.
 
     Parameters
@@ -101,6 +103,10 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
     views : {"design", "spread"}
         How the kept views are chosen (:func:`rig.detection.selection.choose_views`): for
         the calibration's precision (default) or spread over ROS's coverage measures.
+    neighbours : bool
+        Keep only pairs whose cameras each saw the board in a neighbouring frame, and
+        return each camera's frames around the kept pairs (``neighbours``: the board's
+        motion, for a rolling shutter, :mod:`rig.detection.pair_motion`).
 
     Returns
     -------
@@ -158,6 +164,8 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         raise board_not_found(src, n_pairs, board)
     if len(usable) < min_pairs:
         raise too_few_pairs(usable, rejected, unpaired, n_pairs, n_l, n_r, min_pairs)
+    if neighbours:
+        usable = moving_pairs(usable, results, min_pairs)
 
     feats = np.array([
         np.concatenate([selection_features(board, v.ids, v.left, sizes["left"]),
@@ -181,7 +189,9 @@ def detect_stereo_sequence(src: StereoSource, board: Board, *, out_dir=None,
         n_skipped=n_pairs - len(partial) - len(results) - n_unverified,
         n_unverified=n_unverified,
         n_cached=sum(results.get(i) is pair for i, pair in cached.items()), drops=drops,
-        selection=how,
+        selection=how, neighbours=pair_neighbours(
+            views, results, board, lambda side, f: getattr(src, side).name(f))
+        if neighbours else None,
     )
 
 

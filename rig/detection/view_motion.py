@@ -24,12 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.rolling_shutter import view_velocities
+from calibration.rolling_shutter import ImageVelocities, view_velocities, view_velocity_noise
 from rig.detection.interpolation import poly_weights
 from rig.detection.results import CameraDetections
 from rig.errors import SequenceError
 
-__all__ = ["MAX_DISAGREEMENT", "ViewMotion", "velocity_frames", "view_image_velocities"]
+__all__ = ["MAX_DISAGREEMENT", "ViewMotion", "rolling_warning", "velocity_frames",
+           "view_image_velocities",
+           "views_motion"]
 
 #: The largest median disagreement (module doc) of a recording whose velocities are trusted.
 MAX_DISAGREEMENT = 0.10
@@ -41,8 +43,9 @@ class ViewMotion:
 
     Attributes
     ----------
-    velocities : list of arrays, shape (N_i, 2)
-        Each view's corner velocities (px/s), in the order of ``det.views``.
+    velocities : ImageVelocities
+        Each view's corner velocities (px/s; (N_i, 2) arrays, in the order of ``det.views``)
+        with their noise maps (:mod:`calibration.rolling_shutter`, eq. (5)).
     frames : list of list of int
         The frames each view's velocity came from.
     kinds : list of str
@@ -78,6 +81,17 @@ class ViewMotion:
                 "higher frame rate")
 
 
+def rolling_warning(motion: ViewMotion, stamp_source: str, fps) -> str | None:
+    """The rolling shutter's warning line: jerky motion between frames, or frame times that
+    were assumed (the line delay scales with the frame rate; ``fps`` the rate given, or
+    None), or None."""
+    said = [w for w in [motion.warning()] if w]
+    if fps is None and stamp_source.startswith("index /"):
+        said.append(f"the frame times are assumed ({stamp_source.split(' (')[0]}): the "
+                    "line delay scales with the true frame rate; give --fps")
+    return "rolling shutter: " + "; ".join(said) if said else None
+
+
 def velocity_frames(k: int, usable) -> list[int]:
     """The frames (sorted) whose corners give frame ``k``'s velocity (module doc), from the
     ``usable`` frame indices around it (k itself among them)."""
@@ -104,10 +118,18 @@ def view_image_velocities(det: CameraDetections, times: np.ndarray) -> ViewMotio
     if det.neighbours is None:
         raise ValueError("the detections carry no neighbouring frames: detect with "
                          "neighbours=True")
+    return views_motion(det.views, det.neighbours, times)
+
+
+def views_motion(views: list, neighbours: dict, times: np.ndarray) -> ViewMotion:
+    """:func:`view_image_velocities` of one camera's ``views`` (each with ``frame``, ``ids``,
+    ``corners``, ``name``: :class:`rig.detection.results.CameraView`) and the usable
+    frames around each, ``neighbours`` (``{frame: [CameraView, …]}``); ``velocities`` with
+    their noise (an :class:`calibration.rolling_shutter.ImageVelocities`)."""
     times = np.asarray(times, float)
-    out, used, kinds, disagreement = [], [], [], []
-    for v in det.views:
-        around = {w.frame: w for w in det.neighbours[v.frame]}
+    out, noise, used, kinds, disagreement = [], [], [], [], []
+    for v in views:
+        around = {w.frame: w for w in neighbours[v.frame]}
         around[v.frame] = v
         nodes = velocity_frames(v.frame, around)
         t = times[nodes]
@@ -115,24 +137,27 @@ def view_image_velocities(det: CameraDetections, times: np.ndarray) -> ViewMotio
             raise SequenceError(f"frame {v.name} and its neighbours' stamps do not increase "
                                 f"({', '.join(f'{s:.6f}' for s in t)} s): the board's motion "
                                 "cannot be measured; give the frame rate (--fps) or stamps")
-        vel = _velocities(v, around, nodes, times)
+        vel, A = _velocities(v, around, nodes, times)
         out.append(vel)
+        noise.append(A)
         used.append(nodes)
         kinds.append("five-point" if len(nodes) == 5 else "central"
                      if nodes == [v.frame - 1, v.frame, v.frame + 1] else "one-sided")
         disagreement.append(np.nan)
         if len(nodes) == 5:
-            central = _velocities(v, around, nodes[1:4], times)
+            central = _velocities(v, around, nodes[1:4], times)[0]
             speed = float(np.median(np.linalg.norm(vel, axis=1)))
             disagreement[-1] = float(np.median(np.linalg.norm(central - vel, axis=1))
                                      ) / max(speed, 1e-9)
-    return ViewMotion(out, used, kinds, np.array(disagreement))
+    return ViewMotion(ImageVelocities(out, noise), used, kinds, np.array(disagreement))
 
 
-def _velocities(v, around: dict, nodes: list, times: np.ndarray) -> np.ndarray:
-    """View ``v``'s corner velocities (N, 2) from the frames ``nodes`` (eq. (3))."""
+def _velocities(v, around: dict, nodes: list, times: np.ndarray):
+    """View ``v``'s corner velocities (N, 2) from the frames ``nodes`` (eq. (3)) and their
+    noise map (N, N), eq. (5) of :mod:`calibration.rolling_shutter`."""
     t = times[nodes]
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     _, dw, _ = poly_weights(t, float(times[v.frame]), len(t) - 1, h)
-    return view_velocities(v.ids, v.corners, [(around[f].ids, around[f].corners)
-                                              for f in nodes], dw)
+    frames = [(around[f].ids, around[f].corners) for f in nodes]
+    return (view_velocities(v.ids, v.corners, frames, dw),
+            view_velocity_noise(v.ids, v.corners, frames, dw))

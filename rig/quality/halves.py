@@ -30,7 +30,7 @@ import numpy as np
 from calibration import CalibrationError, calibrate_camera, calibrate_stereo
 from calibration.board_warp import WARP_NAMES
 from calibration.camera import intrinsic_names
-from calibration.rolling_shutter import LINE_DELAY_NAME
+from calibration.rolling_shutter import LINE_DELAY_NAME, ImageVelocities
 from calibration.splined import is_splined
 from rig.quality.calibrations import result_cameras
 from rig.quality.compare import diff_map
@@ -216,8 +216,8 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
         lambda sl: calibrate_camera(list(object_points[sl]), list(image_points[sl]),
                                     image_size, model=model, loss=loss, f_scale=f_scale,
                                     lens=lens, flat_board=flat_board,
-                                    image_velocities=None if image_velocities is None
-                                    else list(image_velocities[sl])), n, "views", progress)
+                                    image_velocities=_sliced(image_velocities, sl)), n,
+        "views", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _camera_values, object_points, path, t0, lens)
@@ -226,13 +226,14 @@ def camera_halves(object_points, image_points, image_size, *, model: str = "mao2
 def stereo_halves(object_points, left_points, right_points, image_size, *,
                   right_image_size=None, model: str = "mao2004", loss: str = "linear",
                   f_scale: float = 1.0, lens: str = "k1k2p1p2", progress: bool = False,
-                  path="rig.json", flat_board: bool = False) -> dict:
+                  path="rig.json", flat_board: bool = False, image_velocities=None) -> dict:
     """The halves of a rig's calibration (see the module): z over both cameras' intrinsics
-    and ``T``, the projection difference of each camera.
+    (and line delays, with ``image_velocities``) and ``T``, the projection difference of
+    each camera.
 
     Parameters as :func:`camera_halves`, with both cameras' corners and
-    :func:`calibration.calibrate_stereo`'s ``right_image_size``; the same dict, with
-    ``projection`` per camera (``left``, ``right``).
+    :func:`calibration.calibrate_stereo`'s ``right_image_size`` and ``image_velocities``
+    (left, right); the same dict, with ``projection`` per camera (``left``, ``right``).
     """
     n = len(object_points)
     if n < MIN_VIEWS:
@@ -242,11 +243,20 @@ def stereo_halves(object_points, left_points, right_points, image_size, *,
         lambda sl: calibrate_stereo(list(object_points[sl]), list(left_points[sl]),
                                     list(right_points[sl]), image_size, model=model,
                                     right_image_size=right_image_size, loss=loss,
-                                    f_scale=f_scale, lens=lens, flat_board=flat_board), n,
+                                    f_scale=f_scale, lens=lens, flat_board=flat_board,
+                                    image_velocities=None if image_velocities is None else
+                                    tuple(_sliced(v, sl) for v in image_velocities)), n,
         "frame pairs", progress)
     if err:
         return {"skipped": err}
     return _compared(halves, _stereo_values, object_points, path, t0, lens)
+
+
+def _sliced(velocities, sl: slice):
+    """A half's image velocities (with their noise, when they carry it), or None."""
+    if velocities is None:
+        return None
+    return velocities[sl] if isinstance(velocities, ImageVelocities) else list(velocities[sl])
 
 
 def _compared(halves, values, object_points, path, t0: float, lens: str) -> dict:

@@ -300,7 +300,7 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                                rig: StereoRig | None = None, supersample: int = 3,
                                lighting: float = 0.1, seed: int | None = 0,
                                progress: bool = True, drop_right=(), late_right=(),
-                               line_delay: float = 0.0, cameras=("left", "right"),
+                               line_delay: float | tuple = 0.0, cameras=("left", "right"),
                                **pose_options) -> dict:
     """Render two free-running cameras watching a smoothly moving board; write them.
 
@@ -332,9 +332,10 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     drop_right, late_right : sequences of int
         Bags only: right frames left out of the bag, and right frames received three
         periods late (so they arrive out of order).
-    line_delay : float
-        Rolling shutter of both cameras (s per row; 0, default: a global shutter): row ``v``
-        of the frame stamped ``s`` shows the instant ``s + line_delay · v``.
+    line_delay : float or (float, float)
+        Rolling shutter of both cameras, or of the left and the right one (s per row; 0,
+        default: a global shutter): row ``v`` of the frame stamped ``s`` shows the instant
+        ``s + line_delay · v``.
     cameras : sequence of {"left", "right"}
         The cameras rendered (default both; ``("left",)``: one camera's recording).
     pose_options
@@ -351,7 +352,9 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     if fmt not in ("png", "mp4", "avi", "bag1", "bag2"):
         raise ValueError(f"fmt must be 'png', 'mp4', 'avi', 'bag1' or 'bag2', got {fmt!r}")
     fps_right = float(fps_right or fps)
-    if fps <= 0 or fps_right <= 0 or n_frames < 2 or exposure < 0 or line_delay < 0:
+    delays = dict(zip(("left", "right"), np.broadcast_to(np.asarray(line_delay, float), 2)
+                      .tolist(), strict=True))
+    if fps <= 0 or fps_right <= 0 or n_frames < 2 or exposure < 0 or min(delays.values()) < 0:
         raise ValueError("fps and fps_right must be > 0, n_frames ≥ 2, exposure ≥ 0 and "
                          "line_delay ≥ 0")
     board = parse_board(board)
@@ -365,7 +368,8 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
     # the path starts at a fixed time (unless the offset is larger), so that recordings
     # with different offsets but one seed show the left camera the same motion
     lo = -max(2.0, abs(offset)) - exposure
-    readout = line_delay * max(rig.left.image_size[1], rig.right.image_size[1])
+    readout = max(delays["left"] * rig.left.image_size[1],
+                  delays["right"] * rig.right.image_size[1])
     hi = max(instants["left"][-1], instants["right"][-1]) + exposure + readout
     path = smooth_board_path(rig, board, lo, hi, fps, speed_px, seed=rng, **pose_options)
     n_sub = int(np.clip(np.ceil(speed_px * exposure * fps), 2, 9)) if exposure > 0 else 1
@@ -384,7 +388,7 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                                        unit="frame", disable=not progress)):
                 sink.write(k, _render_exposed(camera, path, T_cam_left, t, exposure, n_sub,
                                               board, noise, light, supersample, rng,
-                                              line_delay))
+                                              delays[side]))
             kept[side] = sink.finish()
         finally:
             sink.close()
@@ -406,7 +410,9 @@ def make_free_running_sequence(out_dir, n_frames: int = 90, fps: float = 30.0,
                  "convention": "right = left + offset: the right frame stamped s shows the "
                                "instant stamped s - offset on the left",
                  "fps_left": float(fps), "fps_right": fps_right, "exposure_s": float(exposure),
-                 "line_delay_s": float(line_delay),
+                 "line_delay_s": float(delays["left"]),
+                 **({"line_delay_right_s": delays["right"]}
+                    if delays["right"] != delays["left"] else {}),
                  "speed_px_per_frame": float(speed_px)},
         "render": {"supersample": supersample, "noise_sigma": noise, "lighting": lighting,
                    "seed": seed, "sub_frames": n_sub},
