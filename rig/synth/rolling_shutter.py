@@ -74,7 +74,7 @@ def exposed_corners(camera: CameraModel, X: np.ndarray, pose_at, t: float,
 def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
                           rng: np.random.Generator, speed_px: float = 10.0, fps: float = 30.0,
                           noise: float = 0.1, X_board: np.ndarray | None = None,
-                          right=None):
+                          right=None, acceleration: float | None = None):
     """Noisy corners of ``n_views`` moving boards on a rolling shutter, with the neighbouring
     frames' corners (as a video's detections give them).
 
@@ -93,6 +93,9 @@ def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
         Gaussian corner noise (px, per coordinate), independent in every frame.
     X_board : array, shape (N, 3), optional
         Board points (default :func:`rig.synth.paper_sim.chessboard_points`).
+    acceleration : float, optional
+        The board's acceleration over its speed, 1/s (default ``0.1 fps``: a tenth of the
+        speed per frame).
     right : (CameraModel, array (4, 4), float), optional
         A second camera of a rig watching the same motion: ``(camera, T_right_left,
         line_delay)``, its frames at the same instants (a synchronized rig).
@@ -127,7 +130,8 @@ def rolling_shutter_views(camera: CameraModel, n_views: int, line_delay: float,
         uv1 = camera.project(X @ R1.T + t1)
         scale = speed_px * fps / float(np.linalg.norm(uv1 - uv0, axis=1).mean() / 1e-4)
         board = MovingBoard(R0, tv, centre, omega * scale, vel * scale,
-                            rng.normal(size=3) * 0.1 * np.linalg.norm(vel * scale) * fps)
+                            rng.normal(size=3) * np.linalg.norm(vel * scale)
+                            * (0.1 * fps if acceleration is None else acceleration))
         sides = [(camera, board.poses, line_delay, frames)]
         if right is not None:
             sides.append((cam_r, lambda ts, b=board: T_rl @ b.poses(ts), d_r, frames_right))

@@ -15,9 +15,11 @@ from calibration.errors import InvalidInputError
 from calibration.refine import BundleProblem, Observations
 from calibration.rolling_shutter import (
     LINE_DELAY_NAME,
+    ImageVelocities,
     RollingShutter,
     velocity_field,
     view_velocities,
+    view_velocity_noise,
 )
 from rig.synth.rolling_shutter import rolling_shutter_views
 
@@ -204,3 +206,55 @@ def test_a_rigs_two_line_delays_are_found_in_the_joint_solve():
     assert abs(res.baseline - 0.05) < 3 * np.linalg.norm(res.std["T"])
     assert abs(without.baseline - 0.05) > 3 * abs(res.baseline - 0.05)
     assert abs(without.left.fx - CAMERA.fx) > 3 * abs(res.left.fx - CAMERA.fx)
+
+
+def test_the_velocity_noise_map_predicts_the_velocities_spread():
+    """Eq. (5) against Monte Carlo: the five-point velocities of a view whose neighbouring
+    frames carry independent noise of 0.1 px spread as σ² A Aᵀ says (some corners unseen in
+    one frame, so the field fills them)."""
+    rng = np.random.default_rng(3)
+    uv = np.stack(np.meshgrid(np.linspace(50, 550, 9), np.linspace(40, 400, 6)),
+                  -1).reshape(-1, 2)
+    ids = np.arange(len(uv))
+    h, sigma = 1 / 30, 0.1
+    w = np.array([1, -8, 0, 8, -1]) / (12 * h)
+    motion = np.array([150.0, -60.0])
+    seen = [ids, ids[4:], ids, ids, ids]
+    truth = [uv + (f - 2) * h * motion for f in range(5)]
+    draws = np.array([view_velocities(ids, uv, [(s, (t + rng.normal(0, sigma, t.shape))[s])
+                                                for s, t in zip(seen, truth, strict=True)], w)
+                      for _ in range(3000)])
+    A = view_velocity_noise(ids, uv, [(s, truth[f][s]) for f, s in enumerate(seen)], w)
+    predicted = sigma**2 * A @ A.T
+    np.testing.assert_allclose(draws.mean(axis=0), np.tile(motion, (len(uv), 1)), atol=0.3)
+    for c in (0, 1):
+        np.testing.assert_allclose(np.cov(draws[:, :, c].T), predicted,
+                                   atol=0.08 * predicted.max())
+    assert not A[:, :4].any()  # corners a frame lacks carry no measured velocity
+    kept = ImageVelocities([np.zeros((3, 2))] * 4, [np.eye(3) * k for k in range(4)])[1::2]
+    assert isinstance(kept, ImageVelocities) and [a[0, 0] for a in kept.noise] == [1, 3]
+
+
+def test_the_line_delays_sigma_holds_where_the_velocities_noise_counts():
+    """At 240 fps (the same board motion, 1.25 px per frame) the neighbouring frames are 4 ms
+    apart: the velocities' own noise is a part of the delay's error, which its σ takes in
+    (eq. (5)): z over 24 draws spreads as 1."""
+    fps, z, grew = 240.0, [], []
+    for seed in range(24):
+        obj, frames, _, _ = rolling_shutter_views(CAMERA, 8, DELAY,
+                                                  np.random.default_rng(500 + seed),
+                                                  fps=fps, speed_px=300 / fps,
+                                                  acceleration=3.0)
+        ids, w = np.arange(len(obj[0])), np.array([-0.5, 0.5]) * fps
+        around = [[(ids, f[0]), (ids, f[2])] for f in frames]
+        vel = [view_velocities(ids, f[1], a, w) for f, a in zip(frames, around, strict=True)]
+        noisy = ImageVelocities(vel, [view_velocity_noise(ids, f[1], a, w)
+                                      for f, a in zip(frames, around, strict=True)])
+        img = [f[1] for f in frames]
+        rs, exact = (calibrate_camera(obj, img, CAMERA.image_size, image_velocities=v,
+                                      flat_board=True).rolling_shutter for v in (noisy, vel))
+        z.append((rs.line_delay - 1e6 * DELAY) / rs.std)
+        grew.append(rs.std / exact.std)
+        assert rs.line_delay == pytest.approx(exact.line_delay)  # the estimate is unchanged
+    assert 0.7 < np.sqrt(np.mean(np.square(z))) < 1.3, z
+    assert 1.03 < np.median(grew) < 1.3, grew

@@ -59,7 +59,7 @@ def test_the_line_delay_of_a_rendered_rolling_shutter(rolling, capsys):
     assert abs(doc["camera"]["fx"] - CAMERA.fx) < 3 * doc["uncertainty"]["std"]["fx"] + 0.2
 
 
-def test_the_rolling_shutter_is_off_by_default_and_one_camera_only(rolling, capsys):
+def test_the_rolling_shutter_is_off_by_default_and_refused_with_free_running_cameras(rolling, capsys):
     frames, out, args = rolling
     plain = [a for a in args if a != "--rolling-shutter"]
     plain[plain.index(str(out / "camera.json"))] = str(out / "plain.json")
@@ -67,8 +67,8 @@ def test_the_rolling_shutter_is_off_by_default_and_one_camera_only(rolling, caps
     assert "rolling shutter" not in capsys.readouterr().out
     assert "rolling_shutter" not in json.loads((out / "plain.json").read_text())["uncertainty"]
     assert main(["calibrate", "--left", str(frames), "--right", str(frames), "--board", BOARD,
-                 "--rolling-shutter", "--quiet"]) == 2
-    assert "--images VIDEO --rolling-shutter" in capsys.readouterr().err
+                 "--rolling-shutter", "--sync", "auto", "--quiet"]) == 2
+    assert "cannot be combined with --sync auto" in capsys.readouterr().err
 
 
 @pytest.mark.slow
