@@ -76,6 +76,20 @@ sandwich's middle takes its ``Jᵀ T A Σ_v Aᵀ T J`` beside ``Jᵀ Σ_v J``
 error is nearly a scale of the view's velocity, which ``d`` cannot tell from itself: it is
 the share of ``d``'s σ that does not average down over the corners, only over the views.
 
+The acceleration's term ``½ a τ²`` of eq. (2)'s first order is small, but it is
+not orthogonal to ``d``'s column: a board in the upper half of the image has every τ < 0,
+and ``τ²`` then runs with ``τ``, so that the delay takes up about ``½ a τ / u̇`` of it
+(0.6 % on the project's smooth path at 10 px per frame).  Where the frames' accelerations are
+measured too (the second derivative of the same polynomial, the field fitted to them as to
+the velocities), the shift takes the second-order term.  The velocity is measured at the
+corner's own exposure, the end of the interval from the reference instant, so that
+``u(t_ref + τ) = u(t_ref) + τ u̇(t_ref + τ) − ½ τ² ü``, and
+
+    uv(v) = π(pose_k, X) + 10⁻⁶ d · (v − v_ref) · u̇v − ½ τ² ü.                    (6)
+
+On a render of that path (exact corners on their implicit rows, 40 views) the delay came
+out 0.61 % high with eq. (2), 0.26 % with eq. (6).
+
 The line delay enters a bundle as one shared parameter after the intrinsics (and the board
 warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) p̊ / (1 + d p̊_v)²`` involves no
 pose, so the arrowhead structure of :mod:`calibration.refine` stays as it is, and its σ
@@ -180,16 +194,19 @@ class ImageVelocities(list):
     """The views' corner velocities (a list of (N_i, 2) arrays, px/s, as
     :func:`calibration.calibrate_camera` takes them) with their noise: ``noise[i]`` is eq.
     (5)'s ``A`` (N_i, N_i) of view i (:func:`view_velocity_noise`), or ``noise`` None
-    (velocities taken as exact).  Sliced, it keeps the noise of the views it keeps."""
+    (velocities taken as exact); and their accelerations ``acceleration[i]`` (N_i, 2),
+    px/s², for eq. (6) (None: eq. (2)).  Sliced, it keeps both of the views it keeps."""
 
-    def __init__(self, velocities=(), noise=None):
+    def __init__(self, velocities=(), noise=None, acceleration=None):
         super().__init__(velocities)
         self.noise = None if noise is None else list(noise)
+        self.acceleration = None if acceleration is None else list(acceleration)
 
     def __getitem__(self, index):
         if isinstance(index, slice):
-            return ImageVelocities(list.__getitem__(self, index),
-                                   None if self.noise is None else self.noise[index])
+            return ImageVelocities(
+                list.__getitem__(self, index), None if self.noise is None else self.noise[index],
+                None if self.acceleration is None else self.acceleration[index])
         return list.__getitem__(self, index)
 
 
@@ -212,12 +229,15 @@ class RollingShutter:
         ``v_ref``, the middle row.
     noise : array, shape (V, N, N), or None
         Eq. (5)'s ``A`` of each view (zeros where padded), None for exact velocities.
+    acceleration : array, shape (V, N, 2), or None
+        Each corner's acceleration ``ü`` (px/s²) of eq. (6), None for eq. (2).
     """
 
     rows: np.ndarray
     velocity: np.ndarray
     reference: float
     noise: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
 
     n = 1
 
@@ -239,7 +259,14 @@ class RollingShutter:
             for v, a in enumerate(noise):
                 a = np.asarray(a, float)
                 A[v, :len(a), :len(a)] = a
-        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1), A)
+        acc = getattr(velocities, "acceleration", None)
+        if acc is not None:
+            acc_padded = np.zeros_like(uv)
+            for v, a in enumerate(acc):
+                a = np.asarray(a, float).reshape(-1, 2)
+                acc_padded[v, :len(a)] = a
+            acc = acc_padded
+        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1), A, acc)
 
     def velocity_error_rows(self, J: np.ndarray, d: float, lead: float | None = None
                             ) -> np.ndarray | None:
@@ -262,23 +289,33 @@ class RollingShutter:
     def _lead(self, d: float, lead: float | None) -> float:
         return float(d) * self.reference if lead is None else float(lead)
 
+    def _tau(self, d: float, lead: float | None) -> np.ndarray:
+        """``τ`` (V, N, 1), seconds from the reference instant to each corner's exposure."""
+        return MICROSECOND * (float(d) * self.rows - self._lead(d, lead))[..., None]
+
+    def _accel(self) -> np.ndarray | float:
+        return 0.0 if self.acceleration is None else self.acceleration
+
     def displacement(self, d: float, lead: float | None = None) -> np.ndarray:
         """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row) and a
         reference instant ``lead`` µs after row 0 (default ``d v_ref``), with the image
-        velocity of eq. (4)."""
-        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
-        return tau[..., None] * self.velocity / self._slowdown(d)
+        velocity of eq. (4) (and eq. (6)'s second-order term, with accelerations)."""
+        tau = self._tau(d, lead)
+        return tau * self.velocity / self._slowdown(d) - 0.5 * tau**2 * self._accel()
 
     def delay_column(self, d: float, lead: float | None = None) -> np.ndarray:
         """``∂uv/∂d`` (V, N, 2) at a fixed ``lead``, px per µs/row."""
-        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
+        tau = self._tau(d, lead)
         s = self._slowdown(d)
-        return (MICROSECOND * self.rows[..., None] * self.velocity / s
-                - tau[..., None] * self.velocity * MICROSECOND * self.velocity[..., 1:] / s**2)
+        rows = MICROSECOND * self.rows[..., None]
+        return (rows * self.velocity / s
+                - tau * self.velocity * MICROSECOND * self.velocity[..., 1:] / s**2
+                - tau * rows * self._accel())
 
-    def lead_column(self, d: float) -> np.ndarray:
+    def lead_column(self, d: float, lead: float | None = None) -> np.ndarray:
         """``∂uv/∂ℓ`` (V, N, 2), px per µs."""
-        return -MICROSECOND * self.velocity / self._slowdown(d)
+        return (-MICROSECOND * self.velocity / self._slowdown(d)
+                + MICROSECOND * self._tau(d, lead) * self._accel())
 
     def point_column(self, d: float = 0.0) -> np.ndarray:
         """``∂uv/∂d`` (V, N, 2) at ``d`` of one camera (``ℓ = d v_ref``), px per µs/row,

@@ -240,7 +240,7 @@ class StereoProblem:
             d = self.line_delays_of(x)  # the left camera's, at d_l v_ref,l after row 0
             rs_l, rs_r = self.rolling
             J[:, :, :2, k - 2] = rs_l.point_column(d[0])
-            J[:, :, 2:, k - 2] = rs_r.lead_column(d[1]) * rs_l.reference
+            J[:, :, 2:, k - 2] = rs_r.lead_column(d[1], d[0] * rs_l.reference) * rs_l.reference
             J[:, :, 2:, k - 1] = rs_r.delay_column(d[1], d[0] * rs_l.reference)
             uv_l, uv_r = self._shifted(x, uv_l, uv_r)
         J[:, :, 2:, k:k + 3] = J_rrl

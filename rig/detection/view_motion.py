@@ -127,7 +127,7 @@ def views_motion(views: list, neighbours: dict, times: np.ndarray) -> ViewMotion
     frames around each, ``neighbours`` (``{frame: [CameraView, …]}``); ``velocities`` with
     their noise (an :class:`calibration.rolling_shutter.ImageVelocities`)."""
     times = np.asarray(times, float)
-    out, noise, used, kinds, disagreement = [], [], [], [], []
+    out, noise, acc, used, kinds, disagreement = [], [], [], [], [], []
     for v in views:
         around = {w.frame: w for w in neighbours[v.frame]}
         around[v.frame] = v
@@ -137,9 +137,10 @@ def views_motion(views: list, neighbours: dict, times: np.ndarray) -> ViewMotion
             raise SequenceError(f"frame {v.name} and its neighbours' stamps do not increase "
                                 f"({', '.join(f'{s:.6f}' for s in t)} s): the board's motion "
                                 "cannot be measured; give the frame rate (--fps) or stamps")
-        vel, A = _velocities(v, around, nodes, times)
+        vel, A, a = _velocities(v, around, nodes, times)
         out.append(vel)
         noise.append(A)
+        acc.append(a)
         used.append(nodes)
         kinds.append("five-point" if len(nodes) == 5 else "central"
                      if nodes == [v.frame - 1, v.frame, v.frame + 1] else "one-sided")
@@ -149,15 +150,30 @@ def views_motion(views: list, neighbours: dict, times: np.ndarray) -> ViewMotion
             speed = float(np.median(np.linalg.norm(vel, axis=1)))
             disagreement[-1] = float(np.median(np.linalg.norm(central - vel, axis=1))
                                      ) / max(speed, 1e-9)
-    return ViewMotion(ImageVelocities(out, noise), used, kinds, np.array(disagreement))
+    return ViewMotion(ImageVelocities(out, noise, acc), used, kinds, np.array(disagreement))
+
+
+def acceleration_weights(t: np.ndarray, tq: float) -> np.ndarray:
+    """The second-derivative row (1/s², summing to 0) at ``tq`` of the polynomial through
+    the nodes ``t`` (n,) (zeros with fewer than 3): ``(−1, 16, −30, 16, −1) / 12 h²`` for
+    five frames h apart, ``(1, −2, 1) / h²`` for three."""
+    t = np.asarray(t, float)
+    if len(t) < 3:
+        return np.zeros(len(t))
+    h = float(np.median(np.diff(t)))
+    s = (t - tq) / h
+    return 2.0 * np.linalg.inv(np.vander(s, increasing=True))[2] / h**2
 
 
 def _velocities(v, around: dict, nodes: list, times: np.ndarray):
-    """View ``v``'s corner velocities (N, 2) from the frames ``nodes`` (eq. (3)) and their
-    noise map (N, N), eq. (5) of :mod:`calibration.rolling_shutter`."""
+    """View ``v``'s corner velocities (N, 2) from the frames ``nodes`` (eq. (3)), their
+    noise map (N, N), eq. (5) of :mod:`calibration.rolling_shutter`, and their accelerations
+    (N, 2), px/s², eq. (6), as smooth a field."""
     t = times[nodes]
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     _, dw, _ = poly_weights(t, float(times[v.frame]), len(t) - 1, h)
     frames = [(around[f].ids, around[f].corners) for f in nodes]
     return (view_velocities(v.ids, v.corners, frames, dw),
-            view_velocity_noise(v.ids, v.corners, frames, dw))
+            view_velocity_noise(v.ids, v.corners, frames, dw),
+            view_velocities(v.ids, v.corners, frames,
+                            acceleration_weights(t, float(times[v.frame]))))

@@ -64,6 +64,8 @@ def test_velocities_of_a_uniform_motion_are_exact_and_fill_missing_corners():
 def test_the_line_delay_column_matches_finite_differences():
     obj, img, vel, (rv, tv) = _views(1, DELAY, n_views=3)
     obs = Observations.from_lists(obj, img)
+    rng = np.random.default_rng(4)  # with accelerations (px/s²), eq. (6)
+    vel = ImageVelocities(vel, acceleration=[rng.normal(0, 900, v.shape) for v in vel])
     rolling = RollingShutter.of(obs.uv, vel, CAMERA.image_size[1])
     free = np.array([True] * 4 + [False] + [True] * 4)
     problem = BundleProblem(obs, CAMERA.params, free, rolling=rolling)
@@ -172,6 +174,9 @@ def test_the_rigs_line_delay_columns_match_finite_differences():
     obj, left, right, (vl, vr) = _rig_views(2, n_views=3)
     obs = Observations.from_lists(obj, left)
     uv_r = Observations.from_lists(obj, right).uv
+    rng = np.random.default_rng(5)  # with accelerations (px/s²), eq. (6)
+    vl, vr = (ImageVelocities(v, acceleration=[rng.normal(0, 900, w.shape) for w in v])
+              for v in (vl, vr))
     rolling = (RollingShutter.of(obs.uv, vl, 480), RollingShutter.of(uv_r, vr, 480))
     free = np.array([True] * 4 + [False] + [True] * 4)
     problem = StereoProblem(obs, uv_r, CAMERA.params, RIGHT.params, free, free,

@@ -3,18 +3,17 @@ how exact, and when the user is told the motion is too jerky."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
+import pytest
 
 from rig.detection.results import CameraDetections, CameraView
 from rig.detection.view_motion import (
     MAX_DISAGREEMENT,
     ViewMotion,
+    rolling_warning,
     velocity_frames,
     view_image_velocities,
 )
-from rig.monocular import _rolling_warning
 from rig.targets.boards import parse_board
 
 FPS = 30.0
@@ -67,11 +66,28 @@ def test_a_quartic_motion_is_measured_exactly_with_five_frames():
 def test_jerky_motion_and_assumed_frame_times_are_said():
     smooth = ViewMotion([], [], [], np.array([0.02, 0.03, np.nan]))
     jerky = ViewMotion([], [], [], np.array([0.2, 0.3, np.nan]))
-    stamped = SimpleNamespace(stamp_source="data.csv")
-    assumed = SimpleNamespace(stamp_source="index / 30 fps assumed (no stamps; give --fps)")
-    assert smooth.warning() is None and _rolling_warning(smooth, stamped, None) is None
+    stamped = "data.csv"
+    assumed = "index / 30 fps assumed (no stamps; give --fps)"
+    assert smooth.warning() is None and rolling_warning(smooth, stamped, None) is None
     assert "25 %" in jerky.warning()
-    assert "give --fps" in _rolling_warning(smooth, assumed, None)
-    assert _rolling_warning(smooth, assumed, 25.0) is None  # the rate was given
-    both = _rolling_warning(jerky, assumed, None)
+    assert "give --fps" in rolling_warning(smooth, assumed, None)
+    assert rolling_warning(smooth, assumed, 25.0) is None  # the rate was given
+    both = rolling_warning(jerky, assumed, None)
     assert both.startswith("rolling shutter: ") and "jerkily" in both and "--fps" in both
+
+
+def test_the_accelerations_are_the_polynomials_second_derivative():
+    """Eq. (6)'s accelerations: exact for a quartic in time on five frames, for a quadratic on
+    three; none from two."""
+    from rig.detection.view_motion import acceleration_weights
+
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0]) / FPS
+    x = 3.0 + 2.0 * t + 50.0 * t**2 - 400.0 * t**3 + 900.0 * t**4
+    tq = t[2]
+    truth = 100.0 - 2400.0 * tq + 10800.0 * tq**2
+    assert acceleration_weights(t, tq) @ x == pytest.approx(truth, rel=1e-9)
+    np.testing.assert_allclose(acceleration_weights(t, tq) * 12 / FPS**2,
+                               [-1, 16, -30, 16, -1], atol=1e-9)
+    q = 1.0 + 7.0 * t[:3] + 60.0 * t[:3] ** 2
+    assert acceleration_weights(t[:3], t[2]) @ q == pytest.approx(120.0, rel=1e-9)
+    assert not acceleration_weights(t[:2], t[1]).any()
