@@ -501,9 +501,9 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         res.nit += nit0
         res.nfev += nfev0
     weight = None
-    # λ₂ from the views; with a rolling shutter the default weight (its re-solve holds no delay)
-    if splined.is_splined(lens) and not splined.has_weight(lens) and rolling is None:
-        lens, res, weight = spline_weight.chosen_fit(obs, res, free, warp, lens, size, method)
+    if splined.is_splined(lens) and not splined.has_weight(lens):  # λ₂ from the views
+        lens, res, weight = spline_weight.chosen_fit(obs, res, free, warp, lens, size, method,
+                                                     rolling)
 
     m = int(free.sum())
     nw = 0 if warp is None else warp.n

@@ -147,8 +147,8 @@ def _pose_eliminated(r: np.ndarray, Js: np.ndarray, Jp: np.ndarray, factors: boo
 
 
 def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
-                 warp: BoardWarp | None, lens: str, image_size, weights=None, scored=None
-                 ) -> WeightChoice:
+                 warp: BoardWarp | None, lens: str, image_size, weights=None, scored=None,
+                 rolling=None) -> WeightChoice:
     """Held-out, fit and GCV figures of curvature weights, linearised at ``res`` (W1).
 
     Parameters
@@ -169,13 +169,16 @@ def weight_curve(obs: Observations, res: RefineResult, free: np.ndarray,
     scored : list of bool arrays, shape (N_i,), optional
         The points of each view scored held out (default those within the other views'
         reach, :func:`calibration.folds.within_reach`).
+    rolling : RollingShutter, optional
+        The rolling shutter ``res`` estimated the line delay of
+        (:mod:`calibration.rolling_shutter`): its column is among the shared ones.
 
     Returns
     -------
     WeightChoice
     """
     weights = splined.CURVATURE_WEIGHT * FACTORS if weights is None else np.asarray(weights)
-    problem = BundleProblem(obs, res.params, free, lens=lens, warp=warp)
+    problem = BundleProblem(obs, res.params, free, lens=lens, warp=warp, rolling=rolling)
     r, J = problem.jacobian_rows(res.x)  # (V, 2, N), (V, m + 6, 2, N); 0 where masked
     V, m = obs.n_views, problem.m
     R = r.reshape(V, -1)
@@ -255,7 +258,8 @@ def _one_se(weights: np.ndarray, ss: np.ndarray) -> float:
 
 
 def chosen_fit(obs: Observations, res: RefineResult, free: np.ndarray,
-               warp: BoardWarp | None, lens: str, image_size, method: str = "auto"):
+               warp: BoardWarp | None, lens: str, image_size, method: str = "auto",
+               rolling=None):
     """The solution at the curvature weight chosen by held-out prediction.
 
     Parameters
@@ -267,6 +271,8 @@ def chosen_fit(obs: Observations, res: RefineResult, free: np.ndarray,
         :data:`calibration.splined.CURVATURE_WEIGHT`).
     method : str
         The solver (:func:`calibration.refine.refine`).
+    rolling : RollingShutter, optional
+        As :func:`weight_curve`: the re-solves estimate the line delay too.
 
     Returns
     -------
@@ -278,18 +284,19 @@ def chosen_fit(obs: Observations, res: RefineResult, free: np.ndarray,
         The figures, linearised at the returned solution.
     """
     lens = splined.with_weight(lens, splined.curvature_weight(lens))
-    choice = weight_curve(obs, res, free, warp, lens, image_size)
+    choice = weight_curve(obs, res, free, warp, lens, image_size, rolling=rolling)
     solves = 0
     while solves < MAX_RESOLVES and choice.at(choice.chosen) != choice.at(choice.start):
         lens = splined.with_weight(lens, choice.chosen)
         # from the linearised optimum: the valley of the core against the field is flat,
         # and the solver's own steps along it are many
-        start = BundleProblem(obs, res.params, free, lens=lens, warp=warp)
+        start = BundleProblem(obs, res.params, free, lens=lens, warp=warp, rolling=rolling)
         x0 = res.x + choice.steps[choice.at(choice.chosen)]
         p0, rv0, tv0 = start.unpack(x0)
         try:
             nxt = refine(obs, p0, rv0, tv0, free, method=method, lens=lens, warp=warp,
-                         warp0=start.warp_of(x0))
+                         warp0=start.warp_of(x0), rolling=rolling,
+                         line_delay0=start.line_delay_of(x0))
         except ConvergenceError:  # keep the solution the views did give
             lens = splined.with_weight(lens, choice.start)
             choice.note = (f"the solve at {choice.chosen:.3g} did not converge: kept "
@@ -299,7 +306,8 @@ def chosen_fit(obs: Observations, res: RefineResult, free: np.ndarray,
         nxt.nfev += res.nfev
         res = nxt
         solves += 1
-        choice = weight_curve(obs, res, free, warp, lens, image_size, weights=choice.weights)
+        choice = weight_curve(obs, res, free, warp, lens, image_size, weights=choice.weights,
+                              rolling=rolling)
     # the weight the last solve was at is the one reported (a further move stays unsolved)
     choice.chosen = splined.curvature_weight(lens)
     choice.n_solves = solves

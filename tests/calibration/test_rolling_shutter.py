@@ -263,3 +263,19 @@ def test_the_line_delays_sigma_holds_where_the_velocities_noise_counts():
         assert rs.line_delay == pytest.approx(exact.line_delay)  # the estimate is unchanged
     assert 0.7 < np.sqrt(np.mean(np.square(z))) < 1.3, z
     assert 1.03 < np.median(grew) < 1.3, grew
+
+
+@pytest.mark.slow
+def test_a_splined_lens_with_a_rolling_shutter_chooses_its_curvature_weight():
+    """The weight's leave-one-view-out choice and its re-solve carry the line delay: the
+    weight is the views' (not the default's kept), the delay within 3σ of the truth."""
+    obj, frames, _, _ = rolling_shutter_views(CAMERA, 20, DELAY, np.random.default_rng(1),
+                                              fps=FPS, noise=0.1)
+    ids, w = np.arange(len(obj[0])), np.array([-0.5, 0.5]) * FPS
+    vel = [view_velocities(ids, f[1], [(ids, f[0]), (ids, f[2])], w) for f in frames]
+    res = calibrate_camera(obj, [f[1] for f in frames], CAMERA.image_size, lens="splined",
+                           image_velocities=vel)
+    assert res.spline_weight is not None and "-curv" in res.camera.lens
+    rs = res.rolling_shutter
+    assert abs(rs.line_delay - 1e6 * DELAY) < 3 * rs.std
+    assert abs(res.camera.fx - CAMERA.fx) < 3 * res.std["fx"] + 0.5
