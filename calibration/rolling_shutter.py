@@ -48,11 +48,13 @@ frames' (``p = u(t_k + d p_v)``, so ``p̊ = u̇ (1 + d p̊_v)``), and eq. (2) ta
 
 (1.6 % at 400 px/s and 40 µs/row; left out, ``d`` came out 1.2 % high on 40 exact views).
 :func:`view_velocities` computes ``p̊`` and then takes, at every corner, the view's velocity
-field fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is,
-and a lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
-frame interval, which biases ``d`` as noise in a regressor does) and fills the corners a
-neighbour lacks; its median speed is the board's velocity per view that a calibration
-reports.
+field fitted to them, cubic in (u, v): the motion field of a plane under a pinhole is
+quadratic, and a lens's distortion bends it, little but not nothing (on a 768 × 576 render of
+the project's smooth path, exact corners, the quadratic field put ``d`` 0.14 % high, the
+cubic one 0.00 %; a quadratic with fewer than 20 corners).  The field smooths the
+differences' noise (√2 σ per frame interval, which biases ``d`` as noise in a regressor does)
+and fills the corners a neighbour lacks; its median speed is the board's velocity per view
+that a calibration reports.
 
 Eq. (2) is first order: the velocity is taken constant over ``τ = d (v − v_ref)``, so an
 acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms).
@@ -112,31 +114,39 @@ __all__ = ["ImageVelocities", "LINE_DELAY_NAME", "LineDelayEstimate", "RollingSh
            "line_delay_estimate", "velocity_field", "view_velocities", "view_velocity_noise"]
 
 
-def _quadratic_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
-    """``1, u, v, u², u v, v²`` (N, 6) of pixels normalised about ``centre`` by ``scale``."""
+#: Fewest known corners for a cubic velocity field (fewer: quadratic from 9, affine from 4).
+CUBIC_FIELD_CORNERS = 20
+
+
+def _field_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
+    """``1, u, v, u², u v, v², u³, u² v, u v², v³`` (N, 10) of pixels normalised about
+    ``centre`` by ``scale``."""
     x, y = ((np.asarray(uv, float) - centre) / scale).T
-    return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
+    return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y, x**3, x * x * y,
+                            x * y * y, y**3])
 
 
 def _field_map(uv: np.ndarray, known: np.ndarray, query: np.ndarray) -> np.ndarray:
     """The linear map (Q, K) from the velocities of the K ``known`` (N,) corners among
     ``uv`` (N, 2) to the fitted field's at pixels ``query`` (Q, 2): least squares of a field
-    quadratic in (u, v) (affine with fewer than 9 known corners, constant with fewer than 4)."""
+    cubic in (u, v) (quadratic with fewer than :data:`CUBIC_FIELD_CORNERS` known corners,
+    affine with fewer than 9, constant with fewer than 4)."""
     k = np.asarray(known, bool)
     if not k.any():
         return np.zeros((len(query), 0))
     centre = uv[k].mean(axis=0)
     scale = max(float(np.ptp(uv[k], axis=0).max()), 1.0)
-    n_terms = 6 if k.sum() >= 9 else 3 if k.sum() >= 4 else 1
-    B = _quadratic_basis(uv[k], centre, scale)[:, :n_terms]
-    return _quadratic_basis(query, centre, scale)[:, :n_terms] @ np.linalg.pinv(B)
+    n = int(k.sum())
+    n_terms = 10 if n >= CUBIC_FIELD_CORNERS else 6 if n >= 9 else 3 if n >= 4 else 1
+    B = _field_basis(uv[k], centre, scale)[:, :n_terms]
+    return _field_basis(query, centre, scale)[:, :n_terms] @ np.linalg.pinv(B)
 
 
 def velocity_field(uv: np.ndarray, velocity: np.ndarray, known: np.ndarray,
                    query: np.ndarray) -> np.ndarray:
     """The view's image velocity at pixels ``query`` (Q, 2) from the corners ``uv`` (N, 2)
-    whose ``velocity`` (N, 2) is ``known`` (N,): least squares of a field quadratic in (u, v)
-    (affine with fewer than 9 known corners, constant with fewer than 4)."""
+    whose ``velocity`` (N, 2) is ``known`` (N,): least squares of a field cubic in (u, v)
+    (:func:`_field_map`)."""
     k = np.asarray(known, bool)
     return _field_map(np.asarray(uv, float), k, query) @ np.asarray(velocity, float)[k]
 
@@ -160,7 +170,7 @@ def _frame_velocities(ids: np.ndarray, frames, weights) -> tuple[np.ndarray, np.
 
 def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndarray:
     """Image velocity (N, 2), px/s, of a view's corners, eq. (3), smoothed by the view's
-    quadratic velocity field (:func:`velocity_field`).
+    velocity field (:func:`velocity_field`).
 
     Parameters
     ----------

@@ -49,7 +49,6 @@ from rig.quality.halves import halves_line, stereo_halves
 from rig.quality.principal_point import principal_point_check, principal_point_line
 from rig.report.data import view_label
 from rig.rig_checks import calibration_failure, check_baseline, rig_warnings
-from rig.rig_rolling import refusal, rolling_meta, rolling_motion
 from rig.rig_report import (
     BOARD_UNIT,
     DEFAULT_F_SCALE,
@@ -59,6 +58,7 @@ from rig.rig_report import (
     rejection_lines,
     uncertainty_dict,
 )
+from rig.rig_rolling import refusal, rolling_meta, rolling_motion
 from rig.stereo.offset_covariance import widened_for_offset
 from rig.stereo.rectify import disparity_report
 from rig.stereo.rig import StereoRig

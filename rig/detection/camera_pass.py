@@ -17,6 +17,7 @@ from rig.detection.diagnostics import what_is_seen
 from rig.detection.drops import Drops, camera_drops
 from rig.detection.results import CameraDetections, CameraView
 from rig.detection.selection import choose_views, selection_features, view_coverage
+from rig.detection.view_motion import moving_frames
 from rig.detection.workers import detect_frame, run_pass
 from rig.errors import BoardNotFoundError, SequenceError, TooFewPairsError, VideoDecodeError
 from rig.io.corner_cache import cache_file, cached_frames, store_frames
@@ -60,8 +61,9 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
     views : {"design", "spread"}
         How the kept views are chosen (:func:`rig.detection.selection.choose_views`).
     neighbours : bool
-        Keep only views whose previous or next frame is usable too, and return the usable
-        frames up to :data:`NEIGHBOURS` on each side (the view's own among them;
+        Keep only views whose previous or next frame is usable too (those with two on each
+        side where enough are, :func:`rig.detection.view_motion.moving_frames`), and return
+        the usable frames up to :data:`NEIGHBOURS` on each side (the view's own among them;
         ``neighbours``: the board's motion at each view, for a rolling shutter,
         :mod:`calibration.rolling_shutter`).
 
@@ -152,8 +154,8 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
             + ("rejected: " + "; ".join(f"{names[f]}: {r}" for f, r in rejected[:5])
                if rejected else "none was rejected: record more views of the board"))
     by_frame = {v.frame: v for v in usable}
-    candidates = [v for v in usable if not neighbours
-                  or v.frame - 1 in by_frame or v.frame + 1 in by_frame]
+    moving = set(moving_frames(by_frame, [set(by_frame)], min_views)) if neighbours else None
+    candidates = [v for v in usable if moving is None or v.frame in moving]
     if len(candidates) < min_views:
         raise TooFewPairsError(f"only {len(candidates)} usable frames of {n} have a usable "
                                f"neighbouring frame (need {min_views}) to measure the board's "

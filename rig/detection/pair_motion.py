@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from rig.detection.results import CameraView, StereoView
-from rig.detection.view_motion import ViewMotion, views_motion
+from rig.detection.view_motion import ViewMotion, moving_frames, views_motion
 from rig.errors import TooFewPairsError
 from rig.io.frames import StereoSource
 from rig.io.streams import camera_frames
@@ -33,7 +33,8 @@ def _seen(results: dict, f: int, side: int) -> bool:
 
 def moving_pairs(usable: list[StereoView], results: dict, min_pairs: int) -> list[StereoView]:
     """The usable pairs whose previous or next frame shows the board in each camera (its
-    motion is measured there), at least ``min_pairs`` of them.
+    motion is measured there; those with two on each side where enough are,
+    :func:`rig.detection.view_motion.moving_frames`), at least ``min_pairs`` of them.
 
     Parameters
     ----------
@@ -41,9 +42,9 @@ def moving_pairs(usable: list[StereoView], results: dict, min_pairs: int) -> lis
     results : dict
         ``{frame: (left Detection, right Detection)}`` of the pass.
     """
-    out = [v for v in usable
-           if all(_seen(results, v.frame - 1, s) or _seen(results, v.frame + 1, s)
-                  for s in (0, 1))]
+    seen = [{f for f in results if _seen(results, f, s)} for s in (0, 1)]
+    moving = set(moving_frames([v.frame for v in usable], seen, min_pairs))
+    out = [v for v in usable if v.frame in moving]
     if len(out) < min_pairs:
         raise TooFewPairsError(f"only {len(out)} usable pairs of {len(usable)} have a "
                                f"neighbouring frame with the board in both cameras (need "

@@ -29,7 +29,7 @@ from rig.detection.interpolation import poly_weights
 from rig.detection.results import CameraDetections
 from rig.errors import SequenceError
 
-__all__ = ["MAX_DISAGREEMENT", "ViewMotion", "rolling_warning", "velocity_frames",
+__all__ = ["MAX_DISAGREEMENT", "ViewMotion", "moving_frames", "rolling_warning", "velocity_frames",
            "view_image_velocities",
            "views_motion"]
 
@@ -90,6 +90,18 @@ def rolling_warning(motion: ViewMotion, stamp_source: str, fps) -> str | None:
         said.append(f"the frame times are assumed ({stamp_source.split(' (')[0]}): the "
                     "line delay scales with the true frame rate; give --fps")
     return "rolling shutter: " + "; ".join(said) if said else None
+
+
+def moving_frames(frames, seen, min_views: int) -> list[int]:
+    """The ``frames`` whose board motion every camera measures, its ``seen`` (a set of the
+    frames where it saw the board, one per camera): by the five-point derivative (frames
+    k ± 1, k ± 2 seen) where at least ``min_views`` and half of those with a neighbour are
+    (the central and the one-sided differences carry the board's jerk: on a 768 × 576 render
+    the first and last two views' velocities were 1.8 and 2.8 % off, and ``d`` 0.06 % high
+    for them), else with a neighbour at least."""
+    one = [f for f in frames if all(f - 1 in s or f + 1 in s for s in seen)]
+    five = [f for f in one if all(f + o in s for s in seen for o in (-2, -1, 1, 2))]
+    return five if len(five) >= max(min_views, len(one) // 2) else one
 
 
 def velocity_frames(k: int, usable) -> list[int]:

@@ -59,7 +59,7 @@ def test_the_line_delay_of_a_rendered_rolling_shutter(rolling, capsys):
     assert abs(doc["camera"]["fx"] - CAMERA.fx) < 3 * doc["uncertainty"]["std"]["fx"] + 0.2
 
 
-def test_the_rolling_shutter_is_off_by_default_and_refused_with_free_running_cameras(rolling, capsys):
+def test_the_rolling_shutter_is_off_by_default_and_refused_when_free_running(rolling, capsys):
     frames, out, args = rolling
     plain = [a for a in args if a != "--rolling-shutter"]
     plain[plain.index(str(out / "camera.json"))] = str(out / "plain.json")
