@@ -31,7 +31,7 @@ from rig.targets.boards import Board, ChessBoard
 __all__ = ["NEIGHBOURS", "detect_camera_sequence"]
 
 #: Frames on each side of a kept view whose corners ``neighbours=True`` returns.
-NEIGHBOURS = 2
+NEIGHBOURS = 3
 
 
 def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,

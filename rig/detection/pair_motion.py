@@ -22,7 +22,7 @@ from rig.io.streams import camera_frames
 __all__ = ["NEIGHBOURS", "moving_pairs", "pair_neighbours", "rig_motion", "source_times"]
 
 #: Frames on each side of a kept pair whose corners :func:`pair_neighbours` keeps.
-NEIGHBOURS = 2
+NEIGHBOURS = 3
 SIDES = ("left", "right")
 
 

@@ -2,14 +2,17 @@
 frames around it (eq. (3) of :mod:`calibration.rolling_shutter`), which a rolling shutter's
 line delay needs (``rig calibrate --images … --rolling-shutter``).
 
-The frames: k − 2 … k + 2 when all are usable (the five-point derivative, exact for quartic
-motion), else k ± 1 (the central difference), else the view and its usable neighbours on one
-side (one-sided, exact for quadratic motion with two of them).  The weights are the velocity
+The frames: k − 3 … k + 3 when all are usable (the seven-point derivative, exact for motion
+of degree 6), else k − 2 … k + 2 (the five-point derivative, exact for quartic motion), else
+k ± 1 (the central difference), else the view and its usable neighbours on one side
+(one-sided, exact for quadratic motion with two of them).  On the project's smooth path (a
+quintic spline at 10 px per frame, 768 × 576, exact corners) the five-point velocities were
+0.37 % off (RMS of each view's scale) and the line delay 0.55 % high for it, the seven-point
+ones 0.07 % and 0.04 %.  The weights are the velocity
 row of the local polynomial through them (:func:`rig.detection.interpolation.poly_weights`).
 
-Whether the frames are close enough in time for the board's motion: where five frames are
-there, the central difference of the middle three is compared with the five-point
-derivative.  Their difference is about the central difference's own error (its neglected
+Whether the frames are close enough in time for the board's motion: where five frames or
+more are there, the central difference of the middle three is compared with the velocity.  Their difference is about the central difference's own error (its neglected
 term, ``h² u⃛ / 6``, is sixteen times the five-point one's for a smooth motion): relative to
 the board's speed it is the :attr:`ViewMotion.disagreement` of a view.  The line delay is as
 far off as the velocities are, so a median disagreement above :data:`MAX_DISAGREEMENT`
@@ -33,6 +36,8 @@ __all__ = ["MAX_DISAGREEMENT", "ViewMotion", "moving_frames", "rolling_warning",
            "view_image_velocities",
            "views_motion"]
 
+#: The names of the symmetric derivatives wider than the central difference, by frames.
+WIDE = {7: "seven-point", 5: "five-point"}
 #: The largest median disagreement (module doc) of a recording whose velocities are trusted.
 MAX_DISAGREEMENT = 0.10
 
@@ -49,7 +54,7 @@ class ViewMotion:
     frames : list of list of int
         The frames each view's velocity came from.
     kinds : list of str
-        ``"five-point"``, ``"central"`` or ``"one-sided"``: how.
+        ``"seven-point"``, ``"five-point"``, ``"central"`` or ``"one-sided"``: how.
     disagreement : array, shape (V,)
         The central difference's distance from the five-point derivative over the speed
         (median over the corners; NaN where five frames were not there).
@@ -67,7 +72,7 @@ class ViewMotion:
 
     def to_dict(self) -> dict:
         return {"velocity_frames": {k: self.kinds.count(k)
-                                    for k in ("five-point", "central", "one-sided")},
+                                    for k in (*WIDE.values(), "central", "one-sided")},
                 "velocity_disagreement_median": self.median_disagreement}
 
     def warning(self) -> str | None:
@@ -108,7 +113,7 @@ def velocity_frames(k: int, usable) -> list[int]:
     """The frames (sorted) whose corners give frame ``k``'s velocity (module doc), from the
     ``usable`` frame indices around it (k itself among them)."""
     have = set(usable) | {k}
-    for offsets in ((-2, -1, 0, 1, 2), (-1, 0, 1)):
+    for offsets in ((-3, -2, -1, 0, 1, 2, 3), (-2, -1, 0, 1, 2), (-1, 0, 1)):
         if all(k + o in have for o in offsets):
             return [k + o for o in offsets]
     side = [f for f in (k - 2, k - 1) if f in have] if k - 1 in have else \
@@ -154,11 +159,13 @@ def views_motion(views: list, neighbours: dict, times: np.ndarray) -> ViewMotion
         noise.append(A)
         acc.append(a)
         used.append(nodes)
-        kinds.append("five-point" if len(nodes) == 5 else "central"
-                     if nodes == [v.frame - 1, v.frame, v.frame + 1] else "one-sided")
+        kinds.append(WIDE.get(len(nodes), "central")
+                     if nodes == list(range(v.frame - len(nodes) // 2,
+                                            v.frame + len(nodes) // 2 + 1)) else "one-sided")
         disagreement.append(np.nan)
-        if len(nodes) == 5:
-            central = _velocities(v, around, nodes[1:4], times)[0]
+        if len(nodes) >= 5:
+            mid = nodes.index(v.frame)
+            central = _velocities(v, around, nodes[mid - 1:mid + 2], times)[0]
             speed = float(np.median(np.linalg.norm(vel, axis=1)))
             disagreement[-1] = float(np.median(np.linalg.norm(central - vel, axis=1))
                                      ) / max(speed, 1e-9)

@@ -67,7 +67,7 @@ def test_each_cameras_neighbours_are_its_own_frames():
     with pytest.raises(TooFewPairsError, match="neighbouring frame"):
         moving_pairs(views, results, 3)
     around = pair_neighbours(views[1:], results, board, lambda side, f: f"{side}{f}")
-    assert [w.frame for w in around[4][0]] == [2, 4, 5]  # left: 3 lost
+    assert [w.frame for w in around[4][0]] == [1, 2, 4, 5]  # left: 3 lost
     assert [w.frame for w in around[4][1]] == [2, 3, 4]  # right: 5 lost, 6 beyond
     assert around[2][1][0].name == "right0" and [w.frame for w in around[2][1]] == [0, 2, 3, 4]
     # a uniform motion of 1 px per frame left, 10 right, at 30 fps: 30 and 300 px/s

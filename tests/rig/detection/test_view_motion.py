@@ -20,6 +20,8 @@ FPS = 30.0
 
 
 def test_the_frames_are_the_most_central_available():
+    assert velocity_frames(5, [2, 3, 4, 6, 7, 8]) == [2, 3, 4, 5, 6, 7, 8]
+    assert velocity_frames(5, [2, 3, 4, 6, 7]) == [3, 4, 5, 6, 7]
     assert velocity_frames(5, [3, 4, 6, 7]) == [3, 4, 5, 6, 7]
     assert velocity_frames(5, [3, 4, 6]) == [4, 5, 6]
     assert velocity_frames(5, [6, 7]) == [5, 6, 7]  # one-sided, two neighbours
@@ -57,8 +59,8 @@ def test_a_quartic_motion_is_measured_exactly_with_five_frames():
                                    np.arange(20) / FPS)
     np.testing.assert_allclose(motion.velocities[0], truth, atol=1e-6)
     assert motion.kinds == ["five-point", "one-sided"]
-    assert motion.to_dict()["velocity_frames"] == {"five-point": 1, "central": 0,
-                                                    "one-sided": 1}
+    assert motion.to_dict()["velocity_frames"] == {"seven-point": 0, "five-point": 1,
+                                                    "central": 0, "one-sided": 1}
     # the central difference misses the cubic and quartic terms: that is the disagreement
     assert 0 < motion.disagreement[0] < MAX_DISAGREEMENT and np.isnan(motion.disagreement[1])
 
