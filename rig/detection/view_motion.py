@@ -12,9 +12,10 @@ ones 0.07 % and 0.04 %.  The weights are the velocity
 row of the local polynomial through them (:func:`rig.detection.interpolation.poly_weights`).
 
 Whether the frames are close enough in time for the board's motion: where five frames or
-more are there, the central difference of the middle three is compared with the velocity.  Their difference is about the central difference's own error (its neglected
-term, ``h² u⃛ / 6``, is sixteen times the five-point one's for a smooth motion): relative to
-the board's speed it is the :attr:`ViewMotion.disagreement` of a view.  The line delay is as
+more are there, the central difference of the middle three is compared with the velocity.
+Their difference is about the central difference's own error (its neglected term,
+``h² u⃛ / 6``, is sixteen times the five-point one's for a smooth motion): relative to the
+board's speed it is the :attr:`ViewMotion.disagreement` of a view.  The line delay is as
 far off as the velocities are, so a median disagreement above :data:`MAX_DISAGREEMENT`
 means the motion is too jerky between frames to time the rows by (a hand-held board at
 30 fps and 10 px per frame on 576 rows: 4–8 %, the five-point estimate ~1 %; the project's
