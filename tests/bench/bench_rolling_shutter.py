@@ -5,8 +5,8 @@ Two sets, each as medians over seeds:
 - ``exact``: corners solved exactly on their implicit rows
   (:func:`rig.synth.rolling_shutter.rolling_shutter_views`: a turning, moving, accelerating
   board, 10 px per frame at 30 fps, 0.1 px of noise) by a 1280 × 720 camera, 20 views, the
-  velocities from the neighbouring frames k ± 1 (eq. (3)'s central difference) — no
-  rendering, no detector;
+  velocities and accelerations from the neighbouring frames k ± 1 (eq. (3)'s central
+  difference, eq. (6)), with their noise (eq. (5)) — no rendering, no detector;
 - ``render``: the project's renderer, each row at its own instant
   (:func:`rig.synth.motion.make_free_running_sequence` with ``line_delay``), the default
   rig's left camera (768 × 576), 60 frames of its smooth path at 10 px per frame, detected
@@ -33,7 +33,11 @@ import numpy as np
 sys.path[:0] = [str(Path(__file__).resolve().parents[2])]
 
 from calibration import CameraModel, calibrate_camera  # noqa: E402
-from calibration.rolling_shutter import view_velocities  # noqa: E402
+from calibration.rolling_shutter import (  # noqa: E402
+    ImageVelocities,
+    view_velocities,
+    view_velocity_noise,
+)
 from rig.monocular import calibrate_camera_images  # noqa: E402
 from rig.synth.motion import make_free_running_sequence  # noqa: E402
 from rig.synth.render import default_rig  # noqa: E402
@@ -52,8 +56,14 @@ def exact_row(seed: int) -> dict:
         obj, frames, _, _ = rolling_shutter_views(HD, 20, 1e-6 * d,
                                                   np.random.default_rng(seed), fps=FPS)
         ids = np.arange(len(obj[0]))
-        vel = [view_velocities(ids, f[1], [(ids, f[0]), (ids, f[2])], [-FPS / 2, FPS / 2])
-               for f in frames]
+        around = [[(ids, f[0]), (ids, f[1]), (ids, f[2])] for f in frames]
+        dw, d2w = np.array([-FPS / 2, 0.0, FPS / 2]), np.array([1.0, -2.0, 1.0]) * FPS**2
+        vel = ImageVelocities([view_velocities(ids, f[1], a, dw) for f, a in
+                               zip(frames, around, strict=True)],
+                              [view_velocity_noise(ids, f[1], a, dw) for f, a in
+                               zip(frames, around, strict=True)],
+                              [view_velocities(ids, f[1], a, d2w) for f, a in
+                               zip(frames, around, strict=True)])
         img = [f[1] for f in frames]
         out[name] = calibrate_camera(obj, img, HD.image_size, image_velocities=vel)
         if name == "rolling":
@@ -103,6 +113,7 @@ def main() -> None:
         med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
         absmed = {k: float(np.median([abs(r[k]) for r in rows]))
                   for k in ("delay_err_pct", "fx_model", "fx_none", "fx_global", "z")}
+        z = np.array([r["z"] for r in rows])
         print(f"\n{which}: {args.seeds} seeds, line delay {DELAY_US:g} µs/row "
               f"({time.perf_counter() - t0:.0f} s)")
         for i, r in enumerate(rows):
@@ -111,7 +122,8 @@ def main() -> None:
                   f"{r['fx_none']:+.3f}, global {r['fx_global']:+.3f} (σ {r['fx_std']:.3f}); "
                   f"global delay {r['global_delay']:+.2f} ± {r['global_std']:.2f}")
         print(f"  median |delay error| {absmed['delay_err_pct']:.2f} % (σ "
-              f"{med['delay_std']:.2f} µs/row, median |z| {absmed['z']:.1f}); median |fx "
+              f"{med['delay_std']:.2f} µs/row, median |z| {absmed['z']:.1f}, RMS z "
+              f"{np.sqrt(np.mean(z**2)):.2f}, worst {z[np.argmax(abs(z))]:+.2f}); median |fx "
               f"error| model {absmed['fx_model']:.3f} px, none {absmed['fx_none']:.3f}, "
               f"global {absmed['fx_global']:.3f}; ratio model / global "
               f"{absmed['fx_model'] / max(absmed['fx_global'], 1e-12):.2f}, none / model "
