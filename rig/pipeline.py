@@ -268,6 +268,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     if motion:
         meta["rolling_shutter"], said = rolling_meta(stereo, *motion[1:], fps)
         warnings += said
+        meta.update({"warnings": warnings} if warnings else {})
     t_wait = time.perf_counter()
     if halves_job is not None:
         meta["halves"] = halves_job.result()
