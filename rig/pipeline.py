@@ -58,7 +58,7 @@ from rig.rig_report import (
     rejection_lines,
     uncertainty_dict,
 )
-from rig.rig_rolling import refusal, rolling_meta, rolling_motion
+from rig.rig_rolling import refusal, rolling_meta, rolling_motion, rolling_prescreen
 from rig.stereo.offset_covariance import widened_for_offset
 from rig.stereo.rectify import disparity_report
 from rig.stereo.rig import StereoRig
@@ -207,15 +207,12 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     RigCalibration
     """
     t0 = time.perf_counter()
-    if rolling_shutter:  # the board's motion in the frames around every view: all detected
-        refusal(sync, bag, prescreen)
-        prescreen = "all"
+    prescreen = rolling_prescreen(prescreen, sync, bag) if rolling_shutter else prescreen
     det, prescreened = _detect(left, right, board, side_by_side, sync, bag, topics,
                   {"out_dir": out_dir, "cache": cache, "max_views": max_views,
                    "progress": progress, "workers": workers,
                    "prescreen": _prescreen_choice(prescreen),
-                   "left_out": left_out, "views": views,  # rig.io.sizes.LeftOut
-                   **({"neighbours": True} if rolling_shutter else {})},
+                   "left_out": left_out, "views": views, "neighbours": rolling_shutter},
                   {"fps": fps, "tolerance": sync_tolerance, "prescreen_above": prescreen_above})
     motion = rolling_motion(det, left, right, side_by_side, fps) if rolling_shutter else None
     t1 = time.perf_counter()
@@ -265,10 +262,8 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
         meta["lens_selection"] = selection.to_dict()
     if det.sync:
         meta["sync"] = dict(det.sync)
-    if motion:
-        meta["rolling_shutter"], said = rolling_meta(stereo, *motion[1:], fps)
-        warnings += said
-        meta.update({"warnings": warnings} if warnings else {})
+    if motion:  # meta["rolling_shutter"] and its warnings
+        rolling_meta(meta, warnings, stereo, motion, fps)
     t_wait = time.perf_counter()
     if halves_job is not None:
         meta["halves"] = halves_job.result()

@@ -19,7 +19,7 @@ from rig.detection.view_motion import rolling_warning
 from rig.errors import SequenceError
 from rig.io.frames import open_stereo
 
-__all__ = ["refusal", "rolling_meta", "rolling_motion"]
+__all__ = ["refusal", "rolling_meta", "rolling_motion", "rolling_prescreen"]
 
 
 def refusal(sync, bag, prescreen) -> None:
@@ -42,6 +42,13 @@ def refusal(sync, bag, prescreen) -> None:
                             "--prescreen all (or leave --prescreen out)")
 
 
+def rolling_prescreen(prescreen, sync, bag) -> str:
+    """``calibrate_rig``'s ``prescreen`` with a rolling shutter: every pair detected (the
+    frames around each view are), after :func:`refusal`."""
+    refusal(sync, bag, prescreen)
+    return "all"
+
+
 def rolling_motion(det, left, right, side_by_side: bool, fps) -> tuple:
     """``(image_velocities (left, right), motions, stamp sources)`` of the kept pairs of an
     index pass detected with ``neighbours=True``."""
@@ -51,17 +58,20 @@ def rolling_motion(det, left, right, side_by_side: bool, fps) -> tuple:
     return tuple(m.velocities for m in motions), motions, sources
 
 
-def rolling_meta(stereo, motions, sources, fps) -> tuple[dict, list[str]]:
-    """``meta["rolling_shutter"]`` of ``rig.json`` (``left``, ``right``: the line delay and
-    its σ, how the velocities were measured, where the frame times came from, a warning) and
-    the warnings for the summary."""
-    meta, warnings = {}, []
+def rolling_meta(meta: dict, warnings: list, stereo, motion: tuple, fps) -> None:
+    """Put ``meta["rolling_shutter"]`` of ``rig.json`` (``left``, ``right``: the line delay
+    and its σ, how the velocities were measured, where the frame times came from, a
+    warning) into ``meta``, and its warnings into ``warnings`` (and ``meta["warnings"]``);
+    ``motion`` is :func:`rolling_motion`'s."""
+    _, motions, sources = motion
+    out = meta["rolling_shutter"] = {}
     for s, side in enumerate(("left", "right")):
         est = getattr(stereo, f"rolling_shutter_{side}")
         given = None if fps is None else fps[s]
         warning = rolling_warning(motions[s], sources[s], given)
-        meta[side] = {**est.to_dict(), **motions[s].to_dict(), "frame_times": sources[s],
-                      "warning": warning}
+        out[side] = {**est.to_dict(), **motions[s].to_dict(), "frame_times": sources[s],
+                     "warning": warning}
         if warning:
             warnings.append(f"{side} camera's {warning}")
-    return meta, warnings
+    if warnings:
+        meta["warnings"] = warnings

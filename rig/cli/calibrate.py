@@ -81,10 +81,9 @@ def add_parser(sub) -> None:
                    help="the right one's, if different (Hz; default --fps)")
     add_loss_options(k)
     k.add_argument("--rolling-shutter", action="store_true",
-                   help="videos, or frames with stamps or --fps: also estimate the rolling "
-                   "shutter's line delay (µs/row, with its 1σ) of the camera (--images) or "
-                   "of each camera of a rig (pairs by index; every pair detected) from the "
-                   "board's motion between consecutive frames (default off: a global shutter)")
+                   help="also estimate each camera's rolling shutter line delay (µs/row, "
+                   "with its 1σ) from the board's motion in a video (or stamped frames; a rig: "
+                   "pairs by index, every pair detected) (default off: a global shutter)")
     k.add_argument("--no-cache", action="store_true",
                    help="neither read nor write detections_cache.json (detect every pair)")
     k.add_argument("--recording", help="write a rerun recording (.rrd) of the calibration "
