@@ -48,15 +48,49 @@ frames' (``p = u(t_k + d p_v)``, so ``p̊ = u̇ (1 + d p̊_v)``), and eq. (2) ta
 
 (1.6 % at 400 px/s and 40 µs/row; left out, ``d`` came out 1.2 % high on 40 exact views).
 :func:`view_velocities` computes ``p̊`` and then takes, at every corner, the view's velocity
-field fitted to them, quadratic in (u, v) — the motion field of a plane under a pinhole is,
-and a lens's distortion bends it little.  The field smooths the differences' noise (√2 σ per
-frame interval, which biases ``d`` as noise in a regressor does) and fills the corners a
-neighbour lacks; its median speed is the board's velocity per view that a calibration
-reports.
+field fitted to them, cubic in (u, v): the motion field of a plane under a pinhole is
+quadratic, and a lens's distortion bends it, little but not nothing (on a 768 × 576 render of
+the project's smooth path, exact corners, the quadratic field put ``d`` 0.14 % high, the
+cubic one 0.00 %; a quadratic with fewer than 20 corners).  The field smooths the
+differences' noise (√2 σ per frame interval, which biases ``d`` as noise in a regressor does)
+and fills the corners a neighbour lacks; its median speed is the board's velocity per view
+that a calibration reports.
 
 Eq. (2) is first order: the velocity is taken constant over ``τ = d (v − v_ref)``, so an
-acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms); the velocities'
-own noise is not in ``d``'s σ (the field's share of it is small against the corners').
+acceleration ``a`` leaves ``½ a τ²`` (0.02 px for 900 px/s² over 7 ms).
+
+The velocities are measured, so their own noise is in ``d``'s σ.  Eq. (3) and the field are
+linear in the frames' corners: with ``F`` the field's map from the corners every frame saw
+to all of the view's (:func:`velocity_field`), a noise ``ε_f`` of frame f's corners moves the
+velocities by ``F Σ_f w_f ε_f``.  The frames of eq. (3) are not the view (its weight is 0 in
+the five-point and the central difference), their noise is taken independent of each other
+and of the view's, each with the view's own covariance ``Σ_v``
+(:mod:`calibration.noise_model`, the neighbouring frames are as near in time as they are
+alike), so that the velocities' error is ``A ε`` with ``ε ~ Σ_v`` and
+
+    A = (Σ_f w_f²)^½ F,                                                            (5)
+
+:func:`view_velocity_noise`.  Through eq. (2) it moves corner i's model by
+``10⁻⁶ τ_i (A ε)_i / (1 + d p̊_v)``: the residuals carry a second noise,
+``T A ε`` (``T`` the diagonal of those factors), independent of the corners' own, and the
+sandwich's middle takes its ``Jᵀ T A Σ_v Aᵀ T J`` beside ``Jᵀ Σ_v J``
+(:meth:`RollingShutter.velocity_error_rows`).  Being a smooth field over the view, that
+error is nearly a scale of the view's velocity, which ``d`` cannot tell from itself: it is
+the share of ``d``'s σ that does not average down over the corners, only over the views.
+
+The acceleration's term ``½ a τ²`` of eq. (2)'s first order is small, but it is
+not orthogonal to ``d``'s column: a board in the upper half of the image has every τ < 0,
+and ``τ²`` then runs with ``τ``, so that the delay takes up about ``½ a τ / u̇`` of it
+(0.6 % on the project's smooth path at 10 px per frame).  Where the frames' accelerations are
+measured too (the second derivative of the same polynomial, the field fitted to them as to
+the velocities), the shift takes the second-order term.  The velocity is measured at the
+corner's own exposure, the end of the interval from the reference instant, so that
+``u(t_ref + τ) = u(t_ref) + τ u̇(t_ref + τ) − ½ τ² ü``, and
+
+    uv(v) = π(pose_k, X) + 10⁻⁶ d · (v − v_ref) · u̇v − ½ τ² ü.                    (6)
+
+On a render of that path (exact corners on their implicit rows, 40 views) the delay came
+out 0.61 % high with eq. (2), 0.26 % with eq. (6).
 
 The line delay enters a bundle as one shared parameter after the intrinsics (and the board
 warp): its Jacobian column ``∂uv/∂d = 10⁻⁶ (v − v_ref) p̊ / (1 + d p̊_v)²`` involves no
@@ -76,35 +110,67 @@ LINE_DELAY_NAME = "line_delay_us"
 #: Seconds per unit of the line delay parameter.
 MICROSECOND = 1e-6
 
-__all__ = ["LINE_DELAY_NAME", "LineDelayEstimate", "RollingShutter", "line_delay_estimate",
-           "velocity_field", "view_velocities"]
+__all__ = ["ImageVelocities", "LINE_DELAY_NAME", "LineDelayEstimate", "RollingShutter",
+           "line_delay_estimate", "velocity_field", "view_velocities", "view_velocity_noise"]
 
 
-def _quadratic_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
-    """``1, u, v, u², u v, v²`` (N, 6) of pixels normalised about ``centre`` by ``scale``."""
+#: Fewest known corners for a cubic velocity field (fewer: quadratic from 9, affine from 4).
+CUBIC_FIELD_CORNERS = 20
+
+
+def _field_basis(uv: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
+    """``1, u, v, u², u v, v², u³, u² v, u v², v³`` (N, 10) of pixels normalised about
+    ``centre`` by ``scale``."""
     x, y = ((np.asarray(uv, float) - centre) / scale).T
-    return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
+    return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y, x**3, x * x * y,
+                            x * y * y, y**3])
+
+
+def _field_map(uv: np.ndarray, known: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """The linear map (Q, K) from the velocities of the K ``known`` (N,) corners among
+    ``uv`` (N, 2) to the fitted field's at pixels ``query`` (Q, 2): least squares of a field
+    cubic in (u, v) (quadratic with fewer than :data:`CUBIC_FIELD_CORNERS` known corners,
+    affine with fewer than 9, constant with fewer than 4)."""
+    k = np.asarray(known, bool)
+    if not k.any():
+        return np.zeros((len(query), 0))
+    centre = uv[k].mean(axis=0)
+    scale = max(float(np.ptp(uv[k], axis=0).max()), 1.0)
+    n = int(k.sum())
+    n_terms = 10 if n >= CUBIC_FIELD_CORNERS else 6 if n >= 9 else 3 if n >= 4 else 1
+    B = _field_basis(uv[k], centre, scale)[:, :n_terms]
+    return _field_basis(query, centre, scale)[:, :n_terms] @ np.linalg.pinv(B)
 
 
 def velocity_field(uv: np.ndarray, velocity: np.ndarray, known: np.ndarray,
                    query: np.ndarray) -> np.ndarray:
     """The view's image velocity at pixels ``query`` (Q, 2) from the corners ``uv`` (N, 2)
-    whose ``velocity`` (N, 2) is ``known`` (N,): least squares of a field quadratic in (u, v)
-    (affine with fewer than 9 known corners, constant with fewer than 4)."""
+    whose ``velocity`` (N, 2) is ``known`` (N,): least squares of a field cubic in (u, v)
+    (:func:`_field_map`)."""
     k = np.asarray(known, bool)
-    if not k.any():
-        return np.zeros((len(query), 2))
-    centre = uv[k].mean(axis=0)
-    scale = max(float(np.ptp(uv[k], axis=0).max()), 1.0)
-    n_terms = 6 if k.sum() >= 9 else 3 if k.sum() >= 4 else 1
-    B = _quadratic_basis(uv[k], centre, scale)[:, :n_terms]
-    coef, *_ = np.linalg.lstsq(B, velocity[k], rcond=None)
-    return _quadratic_basis(query, centre, scale)[:, :n_terms] @ coef
+    return _field_map(np.asarray(uv, float), k, query) @ np.asarray(velocity, float)[k]
+
+
+def _frame_velocities(ids: np.ndarray, frames, weights) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (3) at a view's corners ``ids`` (N,): the raw velocities (N, 2) and which corners
+    every frame of non-zero weight saw (N,)."""
+    ids = np.asarray(ids)
+    vel = np.zeros((len(ids), 2))
+    known = np.ones(len(ids), bool)
+    for (f_ids, f_uv), w in zip(frames, np.asarray(weights, float), strict=True):
+        if w == 0:
+            continue
+        pos = {int(i): k for k, i in enumerate(f_ids)}
+        at = np.array([pos.get(int(i), -1) for i in ids], dtype=int)
+        known &= at >= 0
+        if known.any():
+            vel += w * np.asarray(f_uv, float).reshape(-1, 2)[np.maximum(at, 0)]
+    return vel, known
 
 
 def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndarray:
     """Image velocity (N, 2), px/s, of a view's corners, eq. (3), smoothed by the view's
-    quadratic velocity field (:func:`velocity_field`).
+    velocity field (:func:`velocity_field`).
 
     Parameters
     ----------
@@ -117,19 +183,41 @@ def view_velocities(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndar
         Their velocity weights ``w_f`` (1/s), summing to 0.  Every corner takes the field
         fitted to the corners that every frame of non-zero weight saw (zeros if none).
     """
-    ids = np.asarray(ids)
     uv = np.asarray(uv, float)
-    vel = np.zeros_like(uv)
-    known = np.ones(len(ids), bool)
-    for (f_ids, f_uv), w in zip(frames, np.asarray(weights, float), strict=True):
-        if w == 0:
-            continue
-        pos = {int(i): k for k, i in enumerate(f_ids)}
-        at = np.array([pos.get(int(i), -1) for i in ids])
-        known &= at >= 0
-        if known.any():
-            vel += w * np.asarray(f_uv, float).reshape(-1, 2)[np.maximum(at, 0)]
+    vel, known = _frame_velocities(ids, frames, weights)
     return velocity_field(uv, vel, known, uv)
+
+
+def view_velocity_noise(ids: np.ndarray, uv: np.ndarray, frames, weights) -> np.ndarray:
+    """Eq. (5)'s ``A`` (N, N) of :func:`view_velocities` with the same arguments: the error
+    of the view's velocities (px/s, per coordinate) is ``A ε`` for a noise ``ε`` (px) of the
+    frames' corners at the view's corners, each frame's independent of the others'."""
+    uv = np.asarray(uv, float)
+    _, known = _frame_velocities(ids, frames, weights)
+    w = np.asarray(weights, float)
+    A = np.zeros((len(uv), len(uv)))
+    A[:, known] = np.sqrt(float(w @ w)) * _field_map(uv, known, uv)
+    return A
+
+
+class ImageVelocities(list):
+    """The views' corner velocities (a list of (N_i, 2) arrays, px/s, as
+    :func:`calibration.calibrate_camera` takes them) with their noise: ``noise[i]`` is eq.
+    (5)'s ``A`` (N_i, N_i) of view i (:func:`view_velocity_noise`), or ``noise`` None
+    (velocities taken as exact); and their accelerations ``acceleration[i]`` (N_i, 2),
+    px/s², for eq. (6) (None: eq. (2)).  Sliced, it keeps both of the views it keeps."""
+
+    def __init__(self, velocities=(), noise=None, acceleration=None):
+        super().__init__(velocities)
+        self.noise = None if noise is None else list(noise)
+        self.acceleration = None if acceleration is None else list(acceleration)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return ImageVelocities(
+                list.__getitem__(self, index), None if self.noise is None else self.noise[index],
+                None if self.acceleration is None else self.acceleration[index])
+        return list.__getitem__(self, index)
 
 
 @dataclass
@@ -149,25 +237,60 @@ class RollingShutter:
         Its velocity across the frames ``p̊`` (px/s), eq. (3).
     reference : float
         ``v_ref``, the middle row.
+    noise : array, shape (V, N, N), or None
+        Eq. (5)'s ``A`` of each view (zeros where padded), None for exact velocities.
+    acceleration : array, shape (V, N, 2), or None
+        Each corner's acceleration ``ü`` (px/s²) of eq. (6), None for eq. (2).
     """
 
     rows: np.ndarray
     velocity: np.ndarray
     reference: float
+    noise: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
 
     n = 1
 
     @classmethod
     def of(cls, uv: np.ndarray, velocities, height: int) -> RollingShutter:
         """From a bundle's observed pixels ``uv`` (V, N, 2), the views' velocities (a list of
-        (N_i, 2) arrays, px/s, padded here with zeros as the observations are) and the image
-        height (rows), whose middle row is the reference."""
+        (N_i, 2) arrays, px/s, padded here with zeros as the observations are; an
+        :class:`ImageVelocities` brings its noise) and the image height (rows), whose middle
+        row is the reference."""
         uv = np.asarray(uv, float)
         vel = np.zeros_like(uv)
         for v, w in enumerate(velocities):
             w = np.asarray(w, float).reshape(-1, 2)
             vel[v, :len(w)] = w
-        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1))
+        noise = getattr(velocities, "noise", None)
+        A = None
+        if noise is not None:
+            A = np.zeros(uv.shape[:2] + uv.shape[1:2])
+            for v, a in enumerate(noise):
+                a = np.asarray(a, float)
+                A[v, :len(a), :len(a)] = a
+        acc = getattr(velocities, "acceleration", None)
+        if acc is not None:
+            acc_padded = np.zeros_like(uv)
+            for v, a in enumerate(acc):
+                a = np.asarray(a, float).reshape(-1, 2)
+                acc_padded[v, :len(a)] = a
+            acc = acc_padded
+        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1), A, acc)
+
+    def velocity_error_rows(self, J: np.ndarray, d: float, lead: float | None = None
+                            ) -> np.ndarray | None:
+        """The Jacobian rows (V, N, 2, K) of the velocities' noise, eq. (5): ``Aᵀ T J`` of
+        each view and coordinate, for the Jacobian ``J`` (V, N, 2, K) of this camera's
+        coordinates (0 where masked) at a line delay ``d`` (µs/row) and ``lead`` (as
+        :meth:`displacement`); the sandwich's middle takes ``Σ_c Lᵀ Σ_v L`` of them as it
+        takes ``Jᵀ Σ_v J`` (:func:`calibration.noise_model.meat_blocks`).  None for exact
+        velocities."""
+        if self.noise is None:
+            return None
+        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
+        t = tau / self._slowdown(d)[..., 0]  # (V, N): px per px/s of velocity error
+        return np.einsum("vji,vj,vjck->vick", self.noise, t, J)
 
     def _slowdown(self, d: float) -> np.ndarray:
         """``1 + d p̊_v`` (V, N, 1) of eq. (4) for a line delay ``d`` (µs/row)."""
@@ -176,23 +299,33 @@ class RollingShutter:
     def _lead(self, d: float, lead: float | None) -> float:
         return float(d) * self.reference if lead is None else float(lead)
 
+    def _tau(self, d: float, lead: float | None) -> np.ndarray:
+        """``τ`` (V, N, 1), seconds from the reference instant to each corner's exposure."""
+        return MICROSECOND * (float(d) * self.rows - self._lead(d, lead))[..., None]
+
+    def _accel(self) -> np.ndarray | float:
+        return 0.0 if self.acceleration is None else self.acceleration
+
     def displacement(self, d: float, lead: float | None = None) -> np.ndarray:
         """Eq. (2)'s shift (V, N, 2) of every corner for a line delay ``d`` (µs/row) and a
         reference instant ``lead`` µs after row 0 (default ``d v_ref``), with the image
-        velocity of eq. (4)."""
-        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
-        return tau[..., None] * self.velocity / self._slowdown(d)
+        velocity of eq. (4) (and eq. (6)'s second-order term, with accelerations)."""
+        tau = self._tau(d, lead)
+        return tau * self.velocity / self._slowdown(d) - 0.5 * tau**2 * self._accel()
 
     def delay_column(self, d: float, lead: float | None = None) -> np.ndarray:
         """``∂uv/∂d`` (V, N, 2) at a fixed ``lead``, px per µs/row."""
-        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
+        tau = self._tau(d, lead)
         s = self._slowdown(d)
-        return (MICROSECOND * self.rows[..., None] * self.velocity / s
-                - tau[..., None] * self.velocity * MICROSECOND * self.velocity[..., 1:] / s**2)
+        rows = MICROSECOND * self.rows[..., None]
+        return (rows * self.velocity / s
+                - tau * self.velocity * MICROSECOND * self.velocity[..., 1:] / s**2
+                - tau * rows * self._accel())
 
-    def lead_column(self, d: float) -> np.ndarray:
+    def lead_column(self, d: float, lead: float | None = None) -> np.ndarray:
         """``∂uv/∂ℓ`` (V, N, 2), px per µs."""
-        return -MICROSECOND * self.velocity / self._slowdown(d)
+        return (-MICROSECOND * self.velocity / self._slowdown(d)
+                + MICROSECOND * self._tau(d, lead) * self._accel())
 
     def point_column(self, d: float = 0.0) -> np.ndarray:
         """``∂uv/∂d`` (V, N, 2) at ``d`` of one camera (``ℓ = d v_ref``), px per µs/row,
