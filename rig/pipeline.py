@@ -258,10 +258,7 @@ def calibrate_rig(left, right=None, board="chessboard:9x6:0.025", *, side_by_sid
     if det.drops is not None:  # every corner dropped and view rejected, with its reason
         meta["detection"] = det.drops.to_dict()
     meta.update({"warnings": warnings} if warnings else {})
-    if selection is not None:
-        meta["lens_selection"] = selection.to_dict()
-    if stereo.mono_left.spline_weight is not None:  # chosen on the left, used by both
-        meta["spline_weight"] = stereo.mono_left.spline_weight.to_dict()
+    _lens_meta(meta, selection, stereo)
     if det.sync:
         meta["sync"] = dict(det.sync)
     if motion:  # meta["rolling_shutter"] and its warnings
@@ -307,6 +304,16 @@ def _joint_solve(det: StereoDetections, size_r, opts: dict, halves_job: Beside |
         if isinstance(exc, CalibrationError):
             raise calibration_failure(exc, det, opts["model"], opts["lens"]) from exc
         raise
+
+
+def _lens_meta(meta: dict, selection, stereo) -> None:
+    """How the lens was chosen: ``--lens auto``'s table (``meta["lens_selection"]``) and a
+    splined lens's curvature weight (``meta["spline_weight"]``: the left camera's choice,
+    at which both cameras are fitted)."""
+    if selection is not None:
+        meta["lens_selection"] = selection.to_dict()
+    if stereo.mono_left.spline_weight is not None:
+        meta["spline_weight"] = stereo.mono_left.spline_weight.to_dict()
 
 
 def _views_meta(meta: dict, stereo, det: StereoDetections) -> None:
