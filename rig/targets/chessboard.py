@@ -149,9 +149,15 @@ def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSe
     """
     size = (board.cols, board.rows)
     if settings.chessboard_method in ("auto", "grid"):
-        if settings.coarse_first and img.shape[1] >= COARSE_MIN_WIDTH:
+        if img.shape[1] >= COARSE_MIN_WIDTH:
+            # At half size first (a quarter of the filters' pixels, fewer candidates of
+            # texture and noise), taken only when every corner of the board is found there:
+            # a grid with holes, a cut-off or a small board is searched at full size.  The
+            # corners are refined and checked at full size either way, in windows sized
+            # from the refined grid (not from where the finder put them).
             grid, _ = grid_finder.find_chessboard_grid(cv2.pyrDown(img), board.cols,
-                                                       board.rows)
+                                                       board.rows,
+                                                       whole=not settings.coarse_first)
             if grid is not None:  # pyrDown's pixel u is centred on the image's 2u
                 return 2.0 * grid, ""
         grid, why = grid_finder.find_chessboard_grid(img, board.cols, board.rows,

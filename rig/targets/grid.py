@@ -50,6 +50,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rig.targets import kernels
 from rig.targets.sampling import bilinear_samples
 from rig.targets.scratch import scratch
 
@@ -232,39 +233,22 @@ def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
     return arms
 
 
-_PAD = 3  # places of NaN around the work grid, so that predictions need no bounds checks
-
-
-def _nanmean(v: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Mean along ``axis`` of the finite ones of ``v`` (NaN where none is)."""
-    ok = np.isfinite(v)
-    n = ok.sum(axis=axis)
-    v = np.where(ok, v, 0)
-    return np.where(n > 0, v.sum(axis=axis) / np.maximum(n, 1), np.nan)
-
-
-#: The directions ``(di, dj)`` :func:`_predictions` looks back along (j first, then i),
-#: and the diagonals of its parallelograms.
-_LINES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])
-_DIAGONALS = np.array([(1, 1), (1, -1), (-1, 1), (-1, -1)])
-#: The places (offsets) it reads, 4 rows each: ``z₁ z₂ z₃`` back along each line, the
-#: place ahead ``z_o``, and the parallelograms' ``z_a z_b z_c``.
-_NEIGHBOURS = np.concatenate([-1 * _LINES, -2 * _LINES, -3 * _LINES, _LINES,
-                              _DIAGONALS * (-1, 0), _DIAGONALS * (0, -1), -_DIAGONALS])
-#: Per line, +1 looking back from ahead, −1 the other way; per diagonal, its ``qi``, ``qj``.
-_SIGN = _LINES[:, :1] + _LINES[:, 1:]
-_QI, _QJ = _DIAGONALS[:, :1], _DIAGONALS[:, 1:]
-
-
-def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
+def _predictions(z: np.ndarray, pi: np.ndarray, pj: np.ndarray):
     """Predicted positions and local grid steps of places (module doc, step 3).
+
+    Every way of predicting a place from its found neighbours: along a row or column from
+    the last three (``z₁ + (z₁ − z₂)² / (z₂ − z₃)``, averaged over the lines that have
+    them), else the mean of the linear ones (``2 z₁ − z₂``, the midpoint of the places
+    before and after, the parallelograms' fourth corners ``z_a + z_b − z_c``); the grid
+    steps along ``j`` and ``i`` the mean of the differences of found neighbours along
+    each.  Compiled (:func:`rig.targets.kernels.predictions`).
 
     Parameters
     ----------
-    zp : array of complex, shape (h + 2·_PAD, w + 2·_PAD)
-        The grid padded with ``_PAD`` places of NaN (NaN: no corner there).
+    z : array of complex, shape (h, w)
+        The grid (NaN: no corner there).
     pi, pj : array of int, shape (m,)
-        Places (unpadded indices) to predict.
+        Places to predict.
 
     Returns
     -------
@@ -274,68 +258,15 @@ def _predictions(zp: np.ndarray, pi: np.ndarray, pj: np.ndarray):
         The grid steps there along ``j`` and ``i`` (from the found neighbours).
     All NaN where they cannot be made.
     """
-    # Every neighbour any prediction uses, in one gather (rows of _NEIGHBOURS), then every
-    # way of predicting at once, one row per way (the means add them in this order).
-    width = zp.shape[1]
-    flat = (pi + _PAD) * width + (pj + _PAD)
-    nb = zp.ravel().take(flat + (_NEIGHBOURS[:, :1] * width + _NEIGHBOURS[:, 1:]))  # (28, m)
-    z1, z2, z3, zo, za, zb, zc = (nb[4 * k:4 * k + 4] for k in range(7))
-    # Positions (12 ways), steps along j and along i (8 ways each, then 4 rows of NaN).
-    ways = np.empty((3, 12, len(pi)), complex)
-    ways[1:, 8:] = np.nan
-    other, step_j, step_i = ways
-    with np.errstate(invalid="ignore", divide="ignore"):
-        d12 = z1 - z2
-        along = z1 + d12 * d12 / (z2 - z3)
-        other[0:8:2], other[1:8:2], other[8:] = 2 * z1 - z2, 0.5 * (z1 + zo), za + zb - zc
-        back, between = _SIGN * d12, (0.5 * _SIGN) * (zo - z1)
-        step_j[0:4:2], step_j[1:4:2], step_j[4:8] = back[:2], between[:2], _QJ * (za - zc)
-        step_i[0:4:2], step_i[1:4:2], step_i[4:8] = back[2:], between[2:], _QI * (zb - zc)
-    pa = _nanmean(along)
-    po, e_j, e_i = _nanmean(ways, axis=1)
-    return np.where(np.isfinite(pa), pa, po), e_j, e_i
-
-
-_KERNEL_3X3 = np.ones((3, 3), np.uint8)
-
-
-def _frontier(found: np.ndarray):
-    """Empty places next to (8-neighbourhood) a found one: ``(pi, pj)`` index arrays."""
-    near = cv2.dilate(found.astype(np.uint8), _KERNEL_3X3).astype(bool)
-    return np.nonzero(near & ~found)
-
-
-def _polarity(bright: np.ndarray, e_j: np.ndarray, e_i: np.ndarray) -> np.ndarray:
-    """1 where the bright diagonal is along ``ê_j + ê_i``, 0 where along ``ê_j − ê_i``.
-
-    Neighbouring corners along a row or a column have opposite polarity: the colour of the
-    square up-left of a corner alternates.
-    """
-    uj = e_j / np.maximum(np.abs(e_j), 1e-12)
-    ui = e_i / np.maximum(np.abs(e_i), 1e-12)
-    b = bright[..., 0] + 1j * bright[..., 1]
-    plus, minus = uj + ui, uj - ui
-    cp = np.abs((b * np.conj(plus)).real) / np.maximum(np.abs(plus), 1e-12)
-    cm = np.abs((b * np.conj(minus)).real) / np.maximum(np.abs(minus), 1e-12)
-    return (cp > cm).astype(np.int64)
+    return kernels.predictions(np.ascontiguousarray(z, dtype=complex),
+                               np.asarray(pi, np.int64), np.asarray(pj, np.int64))
 
 
 _COS_ARM = np.cos(np.deg2rad(ARM_ANGLE))
 
 
-def _along_edges(dirs: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """Whether a grid step (complex) is within ``ARM_ANGLE`` of one of the edge directions.
-
-    ``dirs`` (..., 2, 2) and ``step`` (...) broadcast.  At a corner the grid lines are the
-    edges, so a lattice that is sheared (rows taken across the board's diagonal) fails.
-    """
-    u = step / np.maximum(np.abs(step), 1e-12)
-    cos = np.abs(dirs[..., 0] * u[..., None].real + dirs[..., 1] * u[..., None].imag)
-    return np.maximum(cos[..., 0], cos[..., 1]) >= _COS_ARM
-
-
-def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTree,
-              seed_places: dict, size: int, max_extent: tuple[int, int]):
+def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, seed_places: dict,
+              size: int, max_extent: tuple[int, int]):
     """Grow a grid of candidates from seed places (module doc, step 3).
 
     A candidate is taken for a place if its offset from the prediction is at most
@@ -349,8 +280,6 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
         Candidates.
     dirs, bright : arrays, shape (n, 2, 2) and (n, 2)
         Their edge directions and bright diagonals (:func:`saddle_candidates`).
-    tree : cKDTree
-        Of ``pts``.
     seed_places : dict
         ``{(i, j): candidate index}`` of the seed, ``(0, 0)`` among them.
     size : int
@@ -366,62 +295,14 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, tree: cKDTr
     z : array of complex, shape (size, size)
         Positions ``u + i v`` (NaN where none).
     """
-    zp = np.full((size + 2 * _PAD, size + 2 * _PAD), np.nan, dtype=complex)
-    z = zp[_PAD:-_PAD, _PAD:-_PAD]  # a view: filling z fills zp
-    ids = np.full((size, size), -1, dtype=np.int64)
-    used = np.zeros(len(pts), bool)
-    c = size // 2
-    for (i, j), k in seed_places.items():
-        z[c + i, c + j] = complex(*pts[k])
-        ids[c + i, c + j] = k
-        used[k] = True
-    _, ej0, ei0 = _predictions(zp, np.array([c]), np.array([c]))
-    pol0 = int(_polarity(bright[seed_places[(0, 0)]], ej0, ei0)[0])
-    n_near = min(4, len(pts))
-    zpts = pts[:, 0] + 1j * pts[:, 1]
-    for _ in range(4 * size):
-        pi, pj = _frontier(ids >= 0)
-        if len(pi) == 0:
-            break
-        p, bj, bi = _predictions(zp, pi, pj)
-        todo = np.isfinite(p) & np.isfinite(bj) & np.isfinite(bi)
-        pi, pj, p, bj, bi = pi[todo], pj[todo], p[todo], bj[todo], bi[todo]
-        if len(p) == 0:
-            break
-        _, k = tree.query(np.stack([p.real, p.imag], axis=-1), k=n_near)
-        k = k.reshape(len(p), -1)
-        # Offsets in grid steps: solve δ = x e_j + y e_i (2 × 2, per candidate).
-        dz = zpts[k] - p[:, None]
-        det = (bj.real * bi.imag - bj.imag * bi.real)[:, None]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            x = (dz.real * bi.imag[:, None] - dz.imag * bi.real[:, None]) / det
-            y = (bj.real[:, None] * dz.imag - bj.imag[:, None] * dz.real) / det
-        off = np.fmax(np.abs(x), np.abs(y))
-        want = (pol0 + (pi - c) + (pj - c)) % 2
-        pol = _polarity(bright[k], bj[:, None], bi[:, None])
-        along = _along_edges(dirs[k], np.stack([bj, bi])[..., None])  # (2, m, n_near)
-        ok = ((pol == want[:, None]) & ~used[k] & (off <= GROW_TOLERANCE)
-              & along[0] & along[1])
-        off = np.where(ok, off, np.inf)
-        best = np.argmin(off, axis=1)
-        rel = off[np.arange(len(p)), best]
-        ok = np.isfinite(rel)
-        if not ok.any():
-            break
-        pi, pj, k, rel = pi[ok], pj[ok], k[ok, best[ok]], rel[ok]
-        # One candidate for one place: the closest claim wins.
-        order = np.argsort(rel)
-        _, first = np.unique(k[order], return_index=True)
-        sel = order[first]
-        ids[pi[sel], pj[sel]] = k[sel]
-        z[pi[sel], pj[sel]] = zpts[k[sel]]
-        used[k[sel]] = True
-        rows_used = np.nonzero((ids >= 0).any(axis=1))[0]
-        cols_used = np.nonzero((ids >= 0).any(axis=0))[0]
-        span = sorted((rows_used[-1] - rows_used[0] + 1, cols_used[-1] - cols_used[0] + 1))
-        if span[1] > max_extent[0] or span[0] > max_extent[1]:
-            break
-    return ids, z
+    seed = np.array([(i, j, k) for (i, j), k in seed_places.items() if (i, j) == (0, 0)]
+                    + [(i, j, k) for (i, j), k in seed_places.items() if (i, j) != (0, 0)],
+                    dtype=np.int64)
+    return kernels.grow(np.ascontiguousarray(pts, np.float64),
+                        np.ascontiguousarray(dirs, np.float64),
+                        np.ascontiguousarray(bright, np.float64), seed[:, 0], seed[:, 1],
+                        seed[:, 2], size, max_extent[0], max_extent[1], GROW_TOLERANCE,
+                        _COS_ARM)
 
 
 def _armed(arms: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -457,7 +338,8 @@ def _seed(i: int, arms: np.ndarray, pts: np.ndarray, tree: cKDTree):
     return None
 
 
-def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = False):
+def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = False,
+                         whole: bool = False):
     """Rough inner corners of a ``cols × rows`` chessboard, in grid order (module doc).
 
     Parameters
@@ -476,6 +358,9 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
         Corner pixels; the order along each axis (and so corner 0) is not fixed.  With
         ``partial``, shape ``(r, c, 2)`` with ``r ≤ rows`` and ``c ≤ cols`` (or, when only
         that fits, ``r ≤ cols`` and ``c ≤ rows``), NaN at the places no corner was found.
+    whole : bool
+        Return only a grid whose every place holds a candidate (none filled with its
+        prediction): the test of :mod:`rig.targets.chessboard`'s search at half size.
     reason : str
         Why no grid was returned (empty when one was).
     """
@@ -501,10 +386,10 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
         if seed is None:
             continue
         n_seeds += 1
-        ids, z = grow_grid(pts, dirs, bright, tree, seed, size,
+        ids, z = grow_grid(pts, dirs, bright, seed, size,
                            (big + OVERSHOOT, small + OVERSHOOT))
         tried[ids[ids >= 0]] = True
-        out, why = _grid_of_board(ids, z, rows, cols, partial)
+        out, why = _grid_of_board(ids, z, rows, cols, partial, whole)
         if out is None:
             reason = why
             continue
@@ -518,7 +403,8 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
     return max(grids, key=lambda t: t[:2])[2], ""
 
 
-def _grid_of_board(ids: np.ndarray, z: np.ndarray, rows: int, cols: int, partial: bool):
+def _grid_of_board(ids: np.ndarray, z: np.ndarray, rows: int, cols: int, partial: bool,
+                   whole: bool = False):
     """The board's grid ``(rows, cols, 2)`` (or a partial one) of a grown grid, or (None, why).
 
     Steps 4 of the module doc: the grown grid's box is cropped to the board's window, must
@@ -548,7 +434,7 @@ def _grid_of_board(ids: np.ndarray, z: np.ndarray, rows: int, cols: int, partial
     if sub.shape != (rows, cols) and not (partial and smaller):
         return None, _spans(shape, rows, cols)
     # A cut-off board's grid has the image border across its box, not along it.
-    need = (MIN_PARTIAL_FILL if smaller else MIN_FILL) * sub.size
+    need = sub.size if whole else (MIN_PARTIAL_FILL if smaller else MIN_FILL) * sub.size
     if found.sum() < need:
         return None, f"the grid has only {int(found.sum())} of {sub.size} corners"
     sub = _filled(sub)
@@ -607,13 +493,12 @@ def filled_grid(grid: np.ndarray):
 
 def _filled(z: np.ndarray):
     """``z`` with its empty places set to their predictions (several passes), or None."""
-    zp = np.pad(z, _PAD, constant_values=np.nan)
-    z = zp[_PAD:-_PAD, _PAD:-_PAD]
+    z = np.array(z, dtype=complex)
     for _ in range(z.size):
         hi, hj = np.nonzero(~np.isfinite(z))
         if len(hi) == 0:
             return z
-        pred, _, _ = _predictions(zp, hi, hj)
+        pred, _, _ = _predictions(z, hi, hj)
         fill = np.isfinite(pred)
         if not fill.any():
             return None

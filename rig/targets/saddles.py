@@ -70,7 +70,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rig.targets.sampling import bilinear_samples
+from rig.targets import kernels
 from rig.targets.scratch import scratch
 
 __all__ = [
@@ -217,36 +217,13 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     contrast : array, shape (N,)
         Standard deviation of the samples (grey levels).
     """
-    uv = np.asarray(uv0, dtype=np.float64).copy()
-    radius = np.asarray(radius, dtype=np.float64)
+    uv = np.asarray(uv0, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
     # Work in the corners' bounding box: the gradients of the whole frame are not needed.
+    # Each corner's Gauss–Newton run, compiled (rig.targets.kernels).
     planes, (x0, y0) = _window_planes(img, uv, radius, cover)
-    uv -= (x0, y0)
-    p = (_HALF_DISC[None] * radius[:, None, None]).astype(np.float32)  # (N, K, 2)
-    step_len = np.full(len(uv), np.inf)
-    active = np.arange(len(uv))
-    for _ in range(iterations):
-        pa = p[active]
-        c = uv[active, None].astype(np.float32)
-        sab = bilinear_samples(planes, np.stack([c + pa, c - pa]), np.float32)  # I, Ix, Iy
-        d = sab[0] - sab[1]  # (n, K, 3)
-        r, jx, jy = d[..., 0], d[..., 1], d[..., 2]
-        # 2 × 2 normal equations of the Gauss–Newton step, solved in closed form.
-        axx, axy, ayy = (jx * jx).sum(1), (jx * jy).sum(1), (jy * jy).sum(1)
-        bx, by = (jx * r).sum(1), (jy * r).sum(1)
-        det = np.maximum(axx * ayy - axy * axy, 1e-9)
-        step = -np.stack([ayy * bx - axy * by, axx * by - axy * bx], axis=-1) / det[:, None]
-        step_len[active] = np.linalg.norm(step, axis=1)
-        # A step longer than a quarter window is a jump, not a refinement: clamp it.
-        limit = 0.25 * radius[active]
-        step *= np.minimum(1.0, limit / np.maximum(step_len[active], 1e-12))[:, None]
-        uv[active] += step
-        active = active[step_len[active] >= 1e-3]
-        if len(active) == 0:
-            break
-    ia, ib = bilinear_samples(planes, np.stack([uv[:, None] + p, uv[:, None] - p]))[..., 0]
-    contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
-    asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
+    uv, step_len, asym, contrast = kernels.symmetry_fit(
+        planes, np.ascontiguousarray(uv - (x0, y0)), radius, _HALF_DISC, iterations)
     uv += (x0, y0)
     return uv, step_len, asym, contrast
 
@@ -405,24 +382,13 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
                + der[:, 3, :, None, None] * (outer(g0, g1) + outer(g1, g0))[:, None]
                + der[:, 4, :, None, None] * outer(g1, g1)[:, None])  # (M, 2, 2, 2)
     planes, (x0, y0) = _window_planes(img, uv, radius, cover)
-    grads = scratch("saddles.grads", planes.shape[:2] + (2,))
-    np.copyto(grads, planes[..., 1:])
-    p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
-    c = (uv - (x0, y0))[:, None]
-    jab = bilinear_samples(grads, np.stack([c + p, c - p]))
-    J = jab[0] - jab[1]  # (M, K, 2)
-    # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²), then J · h(p); the 2 × 2 normal
-    # equations Σ J Jᵀ d = Σ J (J · h) solved in closed form.
+    # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²); J · h(p) and the 2 × 2 normal
+    # equations Σ J Jᵀ d = Σ J (J · h) per corner, compiled (rig.targets.kernels).
     form = np.stack([S[:, :, 0, 0], S[:, :, 0, 1] + S[:, :, 1, 0], S[:, :, 1, 1]], axis=-1)
-    pp = (p[..., 0] * p[..., 0], p[..., 0] * p[..., 1], p[..., 1] * p[..., 1])  # (M, K) each
-    j0, j1 = J[..., 0], J[..., 1]
-    jh = sum((j0 * form[:, 0, q, None] + j1 * form[:, 1, q, None]) * pp[q] for q in range(3))
-    n00, n01, n11 = (j0 * j0).sum(1) + 1e-9, (j0 * j1).sum(1), (j1 * j1).sum(1) + 1e-9
-    b0, b1 = (j0 * jh).sum(1), (j1 * jh).sum(1)
+    sol = kernels.curvature_sums(planes, np.ascontiguousarray(uv - (x0, y0)),
+                                 np.ascontiguousarray(radius, np.float64),
+                                 np.ascontiguousarray(form), _HALF_DISC)
     valid = np.abs(det) > 1e-9
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sol = np.stack([n11 * b0 - n01 * b1, n00 * b1 - n01 * b0], axis=-1) / (
-            n00 * n11 - n01 * n01)[:, None]
     d[ok] = np.where(valid[:, None] & np.all(np.isfinite(sol), axis=1)[:, None], sol, 0.0)
     return d
 

@@ -1,0 +1,434 @@
+"""The detector's per-corner loops, compiled (numba): the grid's growth and the saddle fits.
+
+A chessboard has tens to hundreds of corners and each needs a short loop of its own (a
+Gauss–Newton run over 128 window samples, a prediction from up to 28 grid neighbours, a
+nearest-candidate search).  Written as numpy over all corners at once, each step is a few
+dozen array operations on arrays of a few hundred elements, and the operations' overhead,
+not the arithmetic, was most of a frame's time (``tests/bench/bench_detect_wide.py``).
+Here each loop runs per corner in compiled code; the mathematics is that of the numpy
+functions they serve, which document it:
+
+- :func:`grow` is :func:`rig.targets.grid.grow_grid`'s growth (predictions as
+  :func:`rig.targets.grid._predictions`, the same means in the same order; the nearest
+  candidates by a sweep over the candidates sorted by u instead of a k-d tree).
+- :func:`symmetry_fit` is :func:`rig.targets.saddles.symmetric_corners`' Gauss–Newton run.
+- :func:`curvature_sums` are :func:`rig.targets.saddles.curvature_bias`' normal equations.
+
+Samples are bilinear with the border replicated, as :func:`rig.targets.sampling.
+bilinear_samples`, but at the exact position (``cv2.remap`` rounds it to 1/32 px).
+
+Compiled on first use and cached on disk (``cache=True``, in ``__pycache__``): the first
+call in a fresh install compiles for a few seconds, later processes load the cache.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["curvature_sums", "grow", "predictions", "symmetry_fit"]
+
+_JIT = dict(cache=True, nogil=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Sampling
+
+
+@numba.njit(**_JIT)
+def _bilinear(planes, x, y, ch):
+    """Bilinear sample of channel ``ch`` of ``planes`` (h, w, C) at ``(x, y)``, border
+    replicated."""
+    h, w = planes.shape[0], planes.shape[1]
+    fx, fy = math.floor(x), math.floor(y)
+    ax, ay = x - fx, y - fy
+    x0, y0 = int(fx), int(fy)
+    x1, y1 = x0 + 1, y0 + 1
+    x0 = min(max(x0, 0), w - 1)
+    x1 = min(max(x1, 0), w - 1)
+    y0 = min(max(y0, 0), h - 1)
+    y1 = min(max(y1, 0), h - 1)
+    top = planes[y0, x0, ch] * (1.0 - ax) + planes[y0, x1, ch] * ax
+    bottom = planes[y1, x0, ch] * (1.0 - ax) + planes[y1, x1, ch] * ax
+    return top * (1.0 - ay) + bottom * ay
+
+
+# ---------------------------------------------------------------------------------------
+# Saddle refinement
+
+
+@numba.njit(**_JIT)
+def symmetry_fit(planes, uv0, radius, disc, iterations):
+    """Centres of point symmetry by Gauss–Newton (:func:`rig.targets.saddles.
+    symmetric_corners`, which documents it).
+
+    Parameters
+    ----------
+    planes : array, shape (h, w, 3), float32
+        ``I, ∂I/∂x, ∂I/∂y`` of the windows' box.
+    uv0 : array, shape (N, 2)
+        Starting pixels in the box.
+    radius : array, shape (N,)
+    disc : array, shape (K, 2)
+        Offsets of the unit half disc.
+    iterations : int
+
+    Returns
+    -------
+    uv, last_step, asymmetry, contrast : arrays, shapes (N, 2), (N,), (N,), (N,)
+    """
+    n, k = uv0.shape[0], disc.shape[0]
+    uv = uv0.copy()
+    last = np.full(n, np.inf)
+    asym = np.empty(n)
+    contrast = np.empty(n)
+    for i in range(n):
+        cx, cy, r = uv[i, 0], uv[i, 1], radius[i]
+        for _ in range(iterations):
+            axx = axy = ayy = bx = by = 0.0
+            for q in range(k):
+                px, py = disc[q, 0] * r, disc[q, 1] * r
+                res = _bilinear(planes, cx + px, cy + py, 0) - _bilinear(planes, cx - px, cy - py, 0)
+                jx = _bilinear(planes, cx + px, cy + py, 1) - _bilinear(planes, cx - px, cy - py, 1)
+                jy = _bilinear(planes, cx + px, cy + py, 2) - _bilinear(planes, cx - px, cy - py, 2)
+                axx += jx * jx
+                axy += jx * jy
+                ayy += jy * jy
+                bx += jx * res
+                by += jy * res
+            det = max(axx * ayy - axy * axy, 1e-9)
+            sx = -(ayy * bx - axy * by) / det
+            sy = -(axx * by - axy * bx) / det
+            step = math.sqrt(sx * sx + sy * sy)
+            last[i] = step
+            # A step longer than a quarter window is a jump, not a refinement: clamp it.
+            scale = min(1.0, 0.25 * r / max(step, 1e-12))
+            cx += sx * scale
+            cy += sy * scale
+            if step < 1e-3:
+                break
+        uv[i, 0], uv[i, 1] = cx, cy
+        s = ss = d2 = 0.0
+        for q in range(k):
+            px, py = disc[q, 0] * r, disc[q, 1] * r
+            a = _bilinear(planes, cx + px, cy + py, 0)
+            b = _bilinear(planes, cx - px, cy - py, 0)
+            s += a + b
+            ss += a * a + b * b
+            d2 += (a - b) * (a - b)
+        mean = s / (2 * k)
+        contrast[i] = math.sqrt(max(ss / (2 * k) - mean * mean, 0.0))
+        asym[i] = math.sqrt(d2 / k) / max(contrast[i], 1e-9)
+    return uv, last, asym, contrast
+
+
+@numba.njit(**_JIT)
+def curvature_sums(planes, uv, radius, form, disc):
+    """The normal equations of :func:`rig.targets.saddles.curvature_bias`, solved.
+
+    ``form`` (M, 2, 3): per image axis the coefficients of ``h(p)`` on ``(p₀², p₀ p₁,
+    p₁²)``; ``planes`` as :func:`symmetry_fit`'s (the gradients are channels 1 and 2).
+    Returns ``d`` (M, 2), NaN where the normal equations are singular.
+    """
+    m, k = uv.shape[0], disc.shape[0]
+    d = np.empty((m, 2))
+    for i in range(m):
+        cx, cy, r = uv[i, 0], uv[i, 1], radius[i]
+        n00 = 1e-9
+        n01 = 0.0
+        n11 = 1e-9
+        b0 = b1 = 0.0
+        for q in range(k):
+            px, py = disc[q, 0] * r, disc[q, 1] * r
+            j0 = _bilinear(planes, cx + px, cy + py, 1) - _bilinear(planes, cx - px, cy - py, 1)
+            j1 = _bilinear(planes, cx + px, cy + py, 2) - _bilinear(planes, cx - px, cy - py, 2)
+            p00, p01, p11 = px * px, px * py, py * py
+            h0 = form[i, 0, 0] * p00 + form[i, 0, 1] * p01 + form[i, 0, 2] * p11
+            h1 = form[i, 1, 0] * p00 + form[i, 1, 1] * p01 + form[i, 1, 2] * p11
+            jh = j0 * h0 + j1 * h1
+            n00 += j0 * j0
+            n01 += j0 * j1
+            n11 += j1 * j1
+            b0 += j0 * jh
+            b1 += j1 * jh
+        det = n00 * n11 - n01 * n01
+        if det == 0.0:
+            d[i, 0] = d[i, 1] = np.nan
+        else:
+            d[i, 0] = (n11 * b0 - n01 * b1) / det
+            d[i, 1] = (n00 * b1 - n01 * b0) / det
+    return d
+
+
+# ---------------------------------------------------------------------------------------
+# Grid growth
+
+#: Offsets (di, dj) of the lines :func:`_predict` looks back along and of its diagonals, as
+#: :data:`rig.targets.grid._LINES` and ``_DIAGONALS``.
+_LINES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)], dtype=np.int64)
+_DIAGONALS = np.array([(1, 1), (1, -1), (-1, 1), (-1, -1)], dtype=np.int64)
+
+
+@numba.njit(**_JIT)
+def _at(z, i, j):
+    """``z[i, j]``, NaN outside the grid."""
+    if i < 0 or j < 0 or i >= z.shape[0] or j >= z.shape[1]:
+        return complex(np.nan, np.nan)
+    return z[i, j]
+
+
+@numba.njit(**_JIT)
+def _finite(v):
+    return math.isfinite(v.real) and math.isfinite(v.imag)
+
+
+@numba.njit(**_JIT)
+def _predict(z, pi, pj):
+    """``(prediction, e_j, e_i)`` at place ``(pi, pj)``: :func:`rig.targets.grid.
+    _predictions` for one place (the same ways, their finite ones averaged in its order)."""
+    nan = complex(np.nan, np.nan)
+    along = other = ej = ei = complex(0.0, 0.0)
+    n_along = n_other = n_ej = n_ei = 0
+    z1s = np.empty(4, np.complex128)
+    z2s = np.empty(4, np.complex128)
+    d12s = np.empty(4, np.complex128)
+    zos = np.empty(4, np.complex128)
+    for li in range(4):
+        di, dj = _LINES[li, 0], _LINES[li, 1]
+        z1 = _at(z, pi - di, pj - dj)
+        z2 = _at(z, pi - 2 * di, pj - 2 * dj)
+        z3 = _at(z, pi - 3 * di, pj - 3 * dj)
+        zos[li] = _at(z, pi + di, pj + dj)
+        z1s[li] = z1
+        z2s[li] = z2
+        d12 = z1 - z2
+        d12s[li] = d12
+        den = z2 - z3
+        if _finite(d12) and _finite(den) and (den.real != 0.0 or den.imag != 0.0):
+            a = z1 + d12 * d12 / den
+            if _finite(a):
+                along += a
+                n_along += 1
+    # the 12 other ways in the order of grid._predictions' rows: per line 2 z1 − z2 then
+    # the midpoint, then the four parallelograms
+    za = np.empty(4, np.complex128)
+    zb = np.empty(4, np.complex128)
+    zc = np.empty(4, np.complex128)
+    for di in range(4):
+        qi, qj = _DIAGONALS[di, 0], _DIAGONALS[di, 1]
+        za[di] = _at(z, pi - qi, pj)
+        zb[di] = _at(z, pi, pj - qj)
+        zc[di] = _at(z, pi - qi, pj - qj)
+    for li in range(4):
+        v = 2 * z1s[li] - z2s[li]
+        if _finite(v):
+            other += v
+            n_other += 1
+        v = 0.5 * (z1s[li] + zos[li])
+        if _finite(v):
+            other += v
+            n_other += 1
+    for di in range(4):
+        v = za[di] + zb[di] - zc[di]
+        if _finite(v):
+            other += v
+            n_other += 1
+    # steps along j from the j-lines (0, 1), along i from the i-lines (2, 3): back, between
+    for li in range(4):
+        sign = _LINES[li, 0] + _LINES[li, 1]
+        back = sign * d12s[li]
+        between = (0.5 * sign) * (zos[li] - z1s[li])
+        if li < 2:
+            if _finite(back):
+                ej += back
+                n_ej += 1
+            if _finite(between):
+                ej += between
+                n_ej += 1
+        else:
+            if _finite(back):
+                ei += back
+                n_ei += 1
+            if _finite(between):
+                ei += between
+                n_ei += 1
+    for di in range(4):
+        v = _DIAGONALS[di, 1] * (za[di] - zc[di])
+        if _finite(v):
+            ej += v
+            n_ej += 1
+        v = _DIAGONALS[di, 0] * (zb[di] - zc[di])
+        if _finite(v):
+            ei += v
+            n_ei += 1
+    if n_along > 0:
+        pred = along / n_along
+    elif n_other > 0:
+        pred = other / n_other
+    else:
+        pred = nan
+    return (pred, ej / n_ej if n_ej > 0 else nan, ei / n_ei if n_ei > 0 else nan)
+
+
+@numba.njit(**_JIT)
+def predictions(z, pi, pj):
+    """:func:`_predict` at places ``(pi, pj)`` (m,): ``(pred, e_j, e_i)``, (m,) complex each."""
+    m = pi.shape[0]
+    pred = np.empty(m, np.complex128)
+    e_j = np.empty(m, np.complex128)
+    e_i = np.empty(m, np.complex128)
+    for t in range(m):
+        pred[t], e_j[t], e_i[t] = _predict(z, pi[t], pj[t])
+    return pred, e_j, e_i
+
+
+@numba.njit(**_JIT)
+def _polarity(bx, by, e_j, e_i):
+    """:func:`rig.targets.grid._polarity` of one bright diagonal ``(bx, by)``."""
+    uj = e_j / max(abs(e_j), 1e-12)
+    ui = e_i / max(abs(e_i), 1e-12)
+    plus, minus = uj + ui, uj - ui
+    cp = abs(bx * plus.real + by * plus.imag) / max(abs(plus), 1e-12)
+    cm = abs(bx * minus.real + by * minus.imag) / max(abs(minus), 1e-12)
+    return 1 if cp > cm else 0
+
+
+@numba.njit(**_JIT)
+def _along(dirs, q, step, cos_arm):
+    """:func:`rig.targets.grid._along_edges` of candidate ``q`` and one grid step."""
+    a = max(abs(step), 1e-12)
+    ux, uy = step.real / a, step.imag / a
+    c0 = abs(dirs[q, 0, 0] * ux + dirs[q, 0, 1] * uy)
+    c1 = abs(dirs[q, 1, 0] * ux + dirs[q, 1, 1] * uy)
+    return max(c0, c1) >= cos_arm
+
+
+@numba.njit(**_JIT)
+def _nearest(xs, order, pts, qx, qy, k, out_idx):
+    """Indices of the ``k`` candidates nearest ``(qx, qy)``, nearest first, into
+    ``out_idx``: a sweep out from ``qx`` over the candidates sorted by u (``xs`` sorted,
+    ``order`` their indices)."""
+    n = xs.shape[0]
+    best_d = np.full(k, np.inf)
+    for t in range(k):
+        out_idx[t] = -1
+    hi = np.searchsorted(xs, qx)
+    lo = hi - 1
+    while lo >= 0 or hi < n:
+        # the side whose next candidate is closer in u
+        if hi >= n or (lo >= 0 and qx - xs[lo] <= xs[hi] - qx):
+            t, lo = lo, lo - 1
+        else:
+            t, hi = hi, hi + 1
+        dx = xs[t] - qx
+        if dx * dx > best_d[k - 1]:
+            break  # every later candidate is farther in u alone
+        c = order[t]
+        dy = pts[c, 1] - qy
+        d = dx * dx + dy * dy
+        if d < best_d[k - 1]:
+            s = k - 1
+            while s > 0 and best_d[s - 1] > d:
+                best_d[s] = best_d[s - 1]
+                out_idx[s] = out_idx[s - 1]
+                s -= 1
+            best_d[s] = d
+            out_idx[s] = c
+
+
+@numba.njit(**_JIT)
+def grow(pts, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small, tolerance,
+         cos_arm):
+    """The grown grid ``(ids (size, size), z (size, size) complex)`` of
+    :func:`rig.targets.grid.grow_grid` (which documents it), from seed places ``(seed_i,
+    seed_j)`` relative to the centre holding candidates ``seed_k`` (the first is (0, 0))."""
+    n = pts.shape[0]
+    z = np.full((size, size), complex(np.nan, np.nan))
+    ids = np.full((size, size), -1, np.int64)
+    used = np.zeros(n, np.bool_)
+    c = size // 2
+    r_lo = r_hi = c_lo = c_hi = c
+    for s in range(seed_i.shape[0]):
+        i, j = c + seed_i[s], c + seed_j[s]
+        z[i, j] = complex(pts[seed_k[s], 0], pts[seed_k[s], 1])
+        ids[i, j] = seed_k[s]
+        used[seed_k[s]] = True
+        r_lo, r_hi, c_lo, c_hi = min(r_lo, i), max(r_hi, i), min(c_lo, j), max(c_hi, j)
+    _, ej0, ei0 = _predict(z, c, c)
+    pol0 = _polarity(bright[seed_k[0], 0], bright[seed_k[0], 1], ej0, ei0)
+    n_near = min(4, n)
+    order = np.argsort(pts[:, 0])
+    xs = pts[order, 0].copy()
+    near = np.empty(n_near, np.int64)
+    m_max = size * size
+    fi = np.empty(m_max, np.int64)
+    fj = np.empty(m_max, np.int64)
+    fk = np.empty(m_max, np.int64)
+    frel = np.empty(m_max)
+    claimed = np.zeros(n, np.bool_)
+    for _ in range(4 * size):
+        # the frontier: empty places with a found 8-neighbour, row by row
+        m = 0
+        any_front = False
+        for i in range(size):
+            for j in range(size):
+                if ids[i, j] >= 0:
+                    continue
+                hit = False
+                for a in range(max(i - 1, 0), min(i + 2, size)):
+                    for b in range(max(j - 1, 0), min(j + 2, size)):
+                        if ids[a, b] >= 0:
+                            hit = True
+                if not hit:
+                    continue
+                any_front = True
+                p, bj, bi = _predict(z, i, j)
+                if not (_finite(p) and _finite(bj) and _finite(bi)):
+                    continue
+                _nearest(xs, order, pts, p.real, p.imag, n_near, near)
+                det = bj.real * bi.imag - bj.imag * bi.real
+                want = (pol0 + i + j) % 2  # pol0 at (c, c): i − c + j − c has i + j's parity
+                best, best_off = -1, np.inf
+                for t in range(n_near):
+                    q = near[t]
+                    if q < 0 or used[q]:
+                        continue
+                    dzr, dzi = pts[q, 0] - p.real, pts[q, 1] - p.imag
+                    if det == 0.0:
+                        continue
+                    x = (dzr * bi.imag - dzi * bi.real) / det
+                    y = (bj.real * dzi - bj.imag * dzr) / det
+                    off = max(abs(x), abs(y))
+                    if not off <= tolerance or off >= best_off:
+                        continue
+                    if _polarity(bright[q, 0], bright[q, 1], bj, bi) != want:
+                        continue
+                    if not (_along(dirs, q, bj, cos_arm) and _along(dirs, q, bi, cos_arm)):
+                        continue
+                    best, best_off = q, off
+                if best >= 0:
+                    fi[m], fj[m], fk[m], frel[m] = i, j, best, best_off
+                    m += 1
+        if not any_front or m == 0:
+            break
+        # one candidate for one place: the closest claim wins
+        sel = np.argsort(frel[:m], kind="mergesort")
+        for t in range(m):
+            s = sel[t]
+            q = fk[s]
+            if claimed[q]:
+                continue
+            claimed[q] = True
+            i, j = fi[s], fj[s]
+            ids[i, j] = q
+            z[i, j] = complex(pts[q, 0], pts[q, 1])
+            used[q] = True
+            r_lo, r_hi, c_lo, c_hi = min(r_lo, i), max(r_hi, i), min(c_lo, j), max(c_hi, j)
+        for t in range(m):
+            claimed[fk[t]] = False
+        a, b = r_hi - r_lo + 1, c_hi - c_lo + 1
+        if max(a, b) > max_big or min(a, b) > max_small:
+            break
+    return ids, z
