@@ -56,7 +56,7 @@ DEFAULT_BLUR_THRESHOLD = 100.0
 
 #: Version of the detector's algorithms, part of :meth:`DetectorSettings.key`: bump it with
 #: any change that moves a corner, so the detection cache does not serve stale ones.
-DETECTOR_VERSION = 7
+DETECTOR_VERSION = 8
 
 
 #: The choices of :attr:`DetectorSettings.chessboard_method`.
