@@ -432,3 +432,72 @@ def grow(pts, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small, to
         if max(a, b) > max_big or min(a, b) > max_small:
             break
     return ids, z
+
+
+# ---------------------------------------------------------------------------------------
+# Local grid maps
+
+
+@numba.njit(**_JIT)
+def local_map_level(grid, valid, offs, A, wk, ridge, need, deriv_idx, deriv_scale,
+                    out, deriv, gain):
+    """One level of :func:`rig.targets.saddles.local_grid_maps` (which documents it), at
+    the corners whose ``out`` is still NaN: fills ``out``, ``deriv`` and ``gain`` in place.
+
+    ``offs`` (K, 2) the neighbours' grid offsets (dr, dc), ``A`` (K, P) the polynomial's
+    design matrix at them, ``wk`` (K,) their weights, ``ridge`` (P,) the ridge's diagonal,
+    ``need`` the fewest valid neighbours, ``deriv_idx``/``deriv_scale`` (5,) the
+    coefficients and factors of ``u_x, u_y, u_xx, u_xy, u_yy``.
+    """
+    rows, cols = grid.shape[0], grid.shape[1]
+    k, p = A.shape
+    N = np.empty((p, p))
+    rhs = np.empty((p, 3))
+    w = np.empty(k)
+    rel = np.empty((k, 2))
+    for r in range(rows):
+        for c in range(cols):
+            if not math.isnan(out[r, c]):
+                continue
+            n_ok = 0
+            for q in range(k):
+                rr, cc = r + offs[q, 0], c + offs[q, 1]
+                if 0 <= rr < rows and 0 <= cc < cols and valid[rr, cc] \
+                        and math.isfinite(grid[rr, cc, 0]) and math.isfinite(grid[rr, cc, 1]):
+                    w[q] = wk[q]
+                    rel[q, 0] = grid[rr, cc, 0] - grid[r, c, 0]
+                    rel[q, 1] = grid[rr, cc, 1] - grid[r, c, 1]
+                    n_ok += 1
+                else:
+                    w[q] = 0.0
+                    rel[q, 0] = rel[q, 1] = 0.0
+            if n_ok < need:
+                continue
+            for a in range(p):
+                for b in range(p):
+                    s = 0.0
+                    for q in range(k):
+                        s += w[q] * A[q, a] * A[q, b]
+                    N[a, b] = s
+                N[a, a] += ridge[a]
+                s0 = s1 = 0.0
+                for q in range(k):
+                    s0 += A[q, a] * w[q] * rel[q, 0]
+                    s1 += A[q, a] * w[q] * rel[q, 1]
+                rhs[a, 0], rhs[a, 1], rhs[a, 2] = s0, s1, 1.0 if a == 0 else 0.0
+            ev = np.linalg.eigvalsh(N)
+            if not ev[0] > 1e-8 * ev[p - 1]:  # neighbours all on one line
+                continue
+            sol = np.linalg.solve(N, rhs)
+            out[r, c] = math.hypot(sol[0, 0], sol[0, 1])
+            g = 1.0
+            for q in range(k):
+                cq = 0.0
+                for a in range(p):
+                    cq += sol[a, 2] * A[q, a]
+                cq *= w[q]
+                g += cq * cq
+            gain[r, c] = math.sqrt(g)
+            for t in range(5):
+                deriv[r, c, t, 0] = deriv_scale[t] * sol[deriv_idx[t], 0]
+                deriv[r, c, t, 1] = deriv_scale[t] * sol[deriv_idx[t], 1]

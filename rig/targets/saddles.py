@@ -254,9 +254,12 @@ LOCAL_MAPS = ((1, 2, 7), (2, 3, 8), (3, 3, 10))
 
 
 def _interior_gain() -> float:
-    """The gain of :func:`local_grid_maps` at a corner with all 8 neighbours (1.50)."""
-    grid = np.stack(np.meshgrid(np.arange(3.0), np.arange(3.0)), axis=-1)
-    return float(local_grid_maps(grid, np.ones((3, 3), bool))[2][1, 1])
+    """The gain of :func:`local_grid_maps` at a corner with all 8 neighbours (1.50): the
+    first map's prediction weights ``c = W A N⁻¹ e₀`` with every neighbour there."""
+    _, A, w, ridge = _LOCAL_MAP_TERMS[0][:4]
+    N = (A.T * w) @ A + np.diag(ridge)
+    c = w * (A @ np.linalg.solve(N, np.eye(len(N))[0]))
+    return float(np.sqrt(1.0 + c @ c))
 
 
 def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
@@ -286,49 +289,36 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
     out = np.full((rows, cols), np.nan)
     deriv = np.full((rows, cols, 5, 2), np.nan)
     gain = np.full((rows, cols), np.nan)
-    for reach, degree, need in LOCAL_MAPS:
-        offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
-                         for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
-        pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
-        pad[reach:-reach, reach:-reach] = np.where(valid[..., None], grid, np.nan)
-        side = 2 * reach + 1  # every corner's neighbourhood as a view, then its K places
-        win = np.lib.stride_tricks.sliding_window_view(pad, (side, side), axis=(0, 1))
-        places = ((offs[:, 0] + reach) * side + offs[:, 1] + reach).astype(int)
-        nb = win.reshape(rows, cols, 2, side * side)[..., places].transpose(0, 1, 3, 2)
-        ok = np.all(np.isfinite(nb), axis=-1)
-        todo = np.isnan(out) & (ok.sum(axis=-1) >= need)
-        if not todo.any():
-            continue
-        y, x = offs[:, 0], offs[:, 1]
-        powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
-        A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)  # (K, P), P = 6 or 10
-        # Near neighbours weigh more: the quadratic is a local model.
-        w = ok[todo] * np.exp(-0.5 * (x * x + y * y))  # (M, K)
-        rel = np.nan_to_num(nb[todo]) - grid[todo][:, None]  # (M, K, 2)
-        # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined
-        # by three rows, and need not be.
-        ridge = np.diag([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
-        P = A.shape[1]  # weighted normal equations of all corners as two matrix products
-        N = (w @ (A[:, :, None] * A[:, None, :]).reshape(len(A), P * P)).reshape(-1, P, P) + ridge
-        rhs = np.matmul(A.T, w[..., None] * rel)  # (M, P, 2)
-        ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
-        good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
-        N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
-        # One solve for the coefficients (u and v) and N⁻¹ e₀, the prediction's weights.
-        e0 = np.broadcast_to(np.eye(P)[:, :1], (len(N), P, 1))
-        sol = np.linalg.solve(N, np.concatenate([rhs, e0], axis=-1))
-        coef = sol[..., :2]
-        res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
-        # The prediction's weights on the neighbours: c = W A N⁻¹ e₀ (N symmetric).
-        c = w * (sol[..., 2] @ A.T)
-        g = np.where(good, np.sqrt(1.0 + np.sum(c * c, axis=1)), np.nan)
-        # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
-        scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
-        d = np.stack([scale[q] * coef[:, powers.index(q)] for q in scale], axis=1)
-        sub, sub_d, sub_g = out[todo], deriv[todo], gain[todo]
-        sub[good], sub_d[good], sub_g[good] = res[good], d[good], g[good]
-        out[todo], deriv[todo], gain[todo] = sub, sub_d, sub_g
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    valid = np.ascontiguousarray(valid, dtype=bool)
+    for level in _LOCAL_MAP_TERMS:  # each corner's fit, compiled (rig.targets.kernels)
+        kernels.local_map_level(grid, valid, *level, out, deriv, gain)
     return out, deriv, gain
+
+
+def _local_map_terms(reach: int, degree: int, need: int):
+    """The fixed parts of one of :data:`LOCAL_MAPS`' fits for
+    :func:`rig.targets.kernels.local_map_level`: the neighbours' offsets, the design matrix
+    of the polynomial at them, their weights, the ridge, the fewest neighbours, and where
+    the derivatives are among the coefficients."""
+    offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
+                     for dc in range(-reach, reach + 1) if dr or dc], dtype=np.int64)
+    y, x = offs[:, 0].astype(float), offs[:, 1].astype(float)
+    powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
+    A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)  # (K, P), P = 6 or 10
+    # Near neighbours weigh more: the quadratic is a local model.
+    w = np.exp(-0.5 * (x * x + y * y))
+    # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined by
+    # three rows, and need not be.
+    ridge = np.array([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
+    # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
+    terms = ((1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+    idx = np.array([powers.index(t) for t in terms], dtype=np.int64)
+    scale = np.array([1.0, 1.0, 2.0, 1.0, 2.0])
+    return offs, np.ascontiguousarray(A), w, ridge, need, idx, scale
+
+
+_LOCAL_MAP_TERMS = [_local_map_terms(*level) for level in LOCAL_MAPS]
 
 
 #: :func:`local_grid_maps`' gain inside the grid: the neighbour tolerance is met there as it

@@ -6,7 +6,7 @@ one each frame costs more than the filter that fills it: the allocator hands suc
 back to the system when they are freed, and the next frame's pages are faulted in again
 (measured on the bench's machine, a 1280 × 720 float32 array: 0.16 ms to fill once its
 pages are in, 2.7 ms when two are fresh).  :func:`scratch` keeps one array per name and
-thread, of the last shape asked for; what it returns is overwritten by the next call with
+thread, in a buffer of the largest size asked for; what it returns is overwritten by the next call with
 the same name, so nothing that leaves the detector may be a scratch array or a view of one.
 """
 
@@ -37,7 +37,15 @@ def scratch(name: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
         Contents undefined; valid until the next ``scratch(name, ...)`` of this thread.
     """
     arrays = _LOCAL.__dict__.setdefault("arrays", {})
-    a = arrays.get(name)
-    if a is None or a.shape != tuple(shape) or a.dtype != np.dtype(dtype):
-        a = arrays[name] = np.empty(shape, dtype)
+    buf, a = arrays.get(name, (None, None))
+    dtype = np.dtype(dtype)
+    if a is not None and a.shape == tuple(shape) and a.dtype == dtype:
+        return a
+    # One byte buffer per name, grown to the largest size asked for: a board's box changes
+    # size from frame to frame, and a buffer per shape would be fresh pages every frame.
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if buf is None or buf.nbytes < nbytes:
+        buf = np.empty(nbytes, np.uint8)
+    a = buf[:nbytes].view(dtype).reshape(shape)
+    arrays[name] = (buf, a)
     return a
