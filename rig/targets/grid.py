@@ -141,70 +141,15 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
     pos = cv2.compare(resp, 0.0, cv2.CMP_GT, dst=scratch("grid.pos", (h, w), np.uint8))
     cv2.bitwise_and(peak, pos, dst=peak)
     inner = cv2.findNonZero(peak[edge:h - edge, edge:w - edge])
-    inner = np.zeros((0, 2), np.intp) if inner is None else inner.reshape(-1, 2).astype(np.intp)
-    xs, ys = inner[:, 0] + edge, inner[:, 1] + edge
-    r = resp[ys, xs]
-    empty = (np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2)))
-    if len(r) == 0:
-        return empty
-    k = min(len(r), max(n_expected, 4))
-    typical = float(np.median(np.partition(r, len(r) - k)[len(r) - k:]))
-    keep = r >= MIN_RELATIVE_RESPONSE * typical
-    ys, xs, r = ys[keep], xs[keep], r[keep]
-    a, b, c = ixx[ys, xs] / 4, ixy[ys, xs] / 4, iyy[ys, xs] / 4
-    gx = 0.5 * (g[ys, xs + 1] - g[ys, xs - 1])
-    gy = 0.5 * (g[ys + 1, xs] - g[ys - 1, xs])
-    det = a * c - b * b  # < 0
-    off = -np.stack([c * gx - b * gy, a * gy - b * gx], axis=-1) / det[:, None]
-    off = np.clip(off, -1.0, 1.0)
-    pts = np.stack([xs, ys], axis=-1) + off
-    # Edge directions: d ∝ √|λ₋| e₊ ± √λ₊ e₋ makes dᵀ H d = 0 (λ± the eigenvalues).
-    half = 0.5 * (a - c)
-    rad = np.sqrt(half * half + b * b)
-    lp, lm = 0.5 * (a + c) + rad, 0.5 * (a + c) - rad
-    th = 0.5 * np.arctan2(2 * b, a - c)  # direction of e₊
-    ep = np.stack([np.cos(th), np.sin(th)], axis=-1)
-    em = np.stack([-np.sin(th), np.cos(th)], axis=-1)
-    sp, sm = np.sqrt(np.maximum(-lm, 0))[:, None], np.sqrt(np.maximum(lp, 0))[:, None]
-    d1, d2 = sp * ep + sm * em, sp * ep - sm * em
-    dirs = np.stack([d1, d2], axis=1)
-    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True) + 1e-12
-    # The X check on a ring of the smoothed image.
-    ang = 2 * np.pi * np.arange(RING_SAMPLES) / RING_SAMPLES
-    ring = pts[:, None] + RING_RADIUS * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-    v = bilinear_samples(g, ring)
-    v -= v.mean(axis=1, keepdims=True)
-    changes = np.sum(np.sign(v) != np.sign(np.roll(v, 1, axis=1)), axis=1)
-    vr = np.roll(v, RING_SAMPLES // 2, axis=1)
-    sym = np.sum(v * vr, axis=1) / np.maximum(np.sum(v * v, axis=1), 1e-9)
-    ok = (changes == 4) & (sym >= MIN_RING_SYMMETRY)
-    if ok.any():
-        dirs[ok] = _ring_edges(v[ok], ang)
-    return pts[ok].astype(np.float64), dirs[ok], r[ok].astype(np.float64), ep[ok]
-
-
-def _ring_edges(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
-    """The two edge directions (m, 2, 2) of X-junctions from their rings' 4 zero crossings.
-
-    ``v`` (m, K) are ring samples less their mean, with exactly 4 sign changes each, at
-    angles ``ang`` (K,).  The crossings are linearly interpolated; an edge is the line
-    through two opposite ones (their doubled angles averaged).
-    """
-    m, n = v.shape
-    prev = np.roll(v, 1, axis=1)
-    change = np.sign(v) != np.sign(prev)
-    row, k = np.nonzero(change)  # 4 per row, in order
-    k = k.reshape(m, 4)
-    a, b = prev[row, k.ravel()].reshape(m, 4), v[row, k.ravel()].reshape(m, 4)
-    frac = a / np.where(a - b == 0, 1.0, a - b)  # from sample k − 1 towards k
-    step = 2 * np.pi / n
-    theta = ang[k] - step + frac * step
-    dirs = np.empty((m, 2, 2))
-    for e in range(2):
-        z = np.exp(2j * theta[:, e]) + np.exp(2j * theta[:, e + 2])
-        half = 0.5 * np.angle(z)
-        dirs[:, e] = np.stack([np.cos(half), np.sin(half)], axis=-1)
-    return dirs
+    inner = np.zeros((0, 2), np.int64) if inner is None else inner.reshape(-1, 2) + edge
+    # The whole-frame filters are OpenCV's (vectorised, 10x numba's loops over pixels);
+    # the peaks' threshold, saddle points and ring test, candidate by candidate, compiled
+    # (rig.targets.kernels).
+    return kernels.x_candidates(g, resp, ixx, ixy, iyy,
+                                np.ascontiguousarray(inner[:, 0], np.int64),
+                                np.ascontiguousarray(inner[:, 1], np.int64), n_expected,
+                                MIN_RELATIVE_RESPONSE, RING_RADIUS, RING_SAMPLES,
+                                MIN_RING_SYMMETRY)
 
 
 def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):

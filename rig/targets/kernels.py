@@ -55,6 +55,28 @@ def _bilinear(planes, x, y, ch):
     return top * (1.0 - ay) + bottom * ay
 
 
+@numba.njit(**_JIT)
+def _bilinear3(planes, x, y):
+    """The three channels of ``planes`` (h, w, 3) at ``(x, y)`` (:func:`_bilinear`'s
+    sample, the weights and pixels found once)."""
+    h, w = planes.shape[0], planes.shape[1]
+    fx, fy = math.floor(x), math.floor(y)
+    ax, ay = x - fx, y - fy
+    x0 = min(max(int(fx), 0), w - 1)
+    x1 = min(max(int(fx) + 1, 0), w - 1)
+    y0 = min(max(int(fy), 0), h - 1)
+    y1 = min(max(int(fy) + 1, 0), h - 1)
+    w00, w01 = (1.0 - ax) * (1.0 - ay), ax * (1.0 - ay)
+    w10, w11 = (1.0 - ax) * ay, ax * ay
+    a = planes[y0, x0]
+    b = planes[y0, x1]
+    c = planes[y1, x0]
+    d = planes[y1, x1]
+    return (a[0] * w00 + b[0] * w01 + c[0] * w10 + d[0] * w11,
+            a[1] * w00 + b[1] * w01 + c[1] * w10 + d[1] * w11,
+            a[2] * w00 + b[2] * w01 + c[2] * w10 + d[2] * w11)
+
+
 # ---------------------------------------------------------------------------------------
 # Saddle refinement
 
@@ -90,9 +112,9 @@ def symmetry_fit(planes, uv0, radius, disc, iterations):
             axx = axy = ayy = bx = by = 0.0
             for q in range(k):
                 px, py = disc[q, 0] * r, disc[q, 1] * r
-                res = _bilinear(planes, cx + px, cy + py, 0) - _bilinear(planes, cx - px, cy - py, 0)
-                jx = _bilinear(planes, cx + px, cy + py, 1) - _bilinear(planes, cx - px, cy - py, 1)
-                jy = _bilinear(planes, cx + px, cy + py, 2) - _bilinear(planes, cx - px, cy - py, 2)
+                ia, xa, ya = _bilinear3(planes, cx + px, cy + py)
+                ib, xb, yb = _bilinear3(planes, cx - px, cy - py)
+                res, jx, jy = ia - ib, xa - xb, ya - yb
                 axx += jx * jx
                 axy += jx * jy
                 ayy += jy * jy
@@ -142,8 +164,9 @@ def curvature_sums(planes, uv, radius, form, disc):
         b0 = b1 = 0.0
         for q in range(k):
             px, py = disc[q, 0] * r, disc[q, 1] * r
-            j0 = _bilinear(planes, cx + px, cy + py, 1) - _bilinear(planes, cx - px, cy - py, 1)
-            j1 = _bilinear(planes, cx + px, cy + py, 2) - _bilinear(planes, cx - px, cy - py, 2)
+            _, xa, ya = _bilinear3(planes, cx + px, cy + py)
+            _, xb, yb = _bilinear3(planes, cx - px, cy - py)
+            j0, j1 = xa - xb, ya - yb
             p00, p01, p11 = px * px, px * py, py * py
             h0 = form[i, 0, 0] * p00 + form[i, 0, 1] * p01 + form[i, 0, 2] * p11
             h1 = form[i, 1, 0] * p00 + form[i, 1, 1] * p01 + form[i, 1, 2] * p11
@@ -501,3 +524,113 @@ def local_map_level(grid, valid, offs, A, wk, ridge, need, deriv_idx, deriv_scal
             for t in range(5):
                 deriv[r, c, t, 0] = deriv_scale[t] * sol[deriv_idx[t], 0]
                 deriv[r, c, t, 1] = deriv_scale[t] * sol[deriv_idx[t], 1]
+
+
+# ---------------------------------------------------------------------------------------
+# X-corner candidates
+
+
+@numba.njit(**_JIT)
+def _bilinear2(img, x, y):
+    """Bilinear sample of a (h, w) image at ``(x, y)``, border replicated."""
+    h, w = img.shape
+    fx, fy = math.floor(x), math.floor(y)
+    ax, ay = x - fx, y - fy
+    x0 = min(max(int(fx), 0), w - 1)
+    x1 = min(max(int(fx) + 1, 0), w - 1)
+    y0 = min(max(int(fy), 0), h - 1)
+    y1 = min(max(int(fy) + 1, 0), h - 1)
+    top = img[y0, x0] * (1.0 - ax) + img[y0, x1] * ax
+    bottom = img[y1, x0] * (1.0 - ax) + img[y1, x1] * ax
+    return top * (1.0 - ay) + bottom * ay
+
+
+@numba.njit(**_JIT)
+def _sign(v):
+    return 1 if v > 0 else (-1 if v < 0 else 0)
+
+
+@numba.njit(**_JIT)
+def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_radius,
+                 ring_samples, min_symmetry):
+    """X-junction candidates among the response's peaks ``(xs, ys)``:
+    :func:`rig.targets.grid.saddle_candidates` (which documents it) after its filters.
+
+    ``g`` the smoothed image, ``resp`` its ``−det H``, ``ixx, ixy, iyy`` the Sobel second
+    derivatives (all (H, W) float32).  The peaks of at least ``min_relative`` × the median
+    of the strongest ``n_expected``; the saddle point of the local quadratic; the ring test
+    and the edges from its 4 zero crossings.
+
+    Returns
+    -------
+    pts (n, 2), dirs (n, 2, 2), response (n,), bright (n, 2)
+    """
+    n = xs.shape[0]
+    empty = (np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2)))
+    if n == 0:
+        return empty
+    r = np.empty(n, np.float32)
+    for t in range(n):
+        r[t] = resp[ys[t], xs[t]]
+    k = min(n, max(n_expected, 4))
+    top = np.sort(r)[n - k:]
+    typical = 0.5 * (top[(k - 1) // 2] + top[k // 2])
+    keep = np.nonzero(r >= min_relative * typical)[0]
+    m = keep.shape[0]
+    pts = np.empty((m, 2))
+    dirs = np.empty((m, 2, 2))
+    resp_out = np.empty(m)
+    bright = np.empty((m, 2))
+    v = np.empty(ring_samples)
+    ang = np.empty(ring_samples)
+    for q in range(ring_samples):
+        ang[q] = 2 * np.pi * q / ring_samples
+    step = 2 * np.pi / ring_samples
+    theta = np.empty(4)
+    half_turn = ring_samples // 2
+    n_ok = 0
+    for t in range(m):
+        x, y = xs[keep[t]], ys[keep[t]]
+        a, b, c = ixx[y, x] / 4, ixy[y, x] / 4, iyy[y, x] / 4
+        gx = 0.5 * (g[y, x + 1] - g[y, x - 1])
+        gy = 0.5 * (g[y + 1, x] - g[y - 1, x])
+        det = a * c - b * b  # < 0
+        ox = min(max(-(c * gx - b * gy) / det, -1.0), 1.0)
+        oy = min(max(-(a * gy - b * gx) / det, -1.0), 1.0)
+        px, py = x + ox, y + oy
+        # the X check on a ring of the smoothed image
+        mean = 0.0
+        for q in range(ring_samples):
+            v[q] = _bilinear2(g, px + ring_radius * math.cos(ang[q]),
+                              py + ring_radius * math.sin(ang[q]))
+            mean += v[q]
+        mean /= ring_samples
+        for q in range(ring_samples):
+            v[q] -= mean
+        changes = 0
+        num = den = 0.0
+        for q in range(ring_samples):
+            if _sign(v[q]) != _sign(v[q - 1]):
+                changes += 1
+            num += v[q] * v[(q + half_turn) % ring_samples]
+            den += v[q] * v[q]
+        if changes != 4 or not num / max(den, 1e-9) >= min_symmetry:
+            continue
+        e = 0
+        for q in range(ring_samples):
+            if _sign(v[q]) != _sign(v[q - 1]):
+                pa, pb = v[q - 1], v[q]
+                frac = pa / (pa - pb if pa - pb != 0 else 1.0)
+                theta[e] = ang[q] - step + frac * step
+                e += 1
+        for f in range(2):
+            zr = math.cos(2 * theta[f]) + math.cos(2 * theta[f + 2])
+            zi = math.sin(2 * theta[f]) + math.sin(2 * theta[f + 2])
+            half = 0.5 * math.atan2(zi, zr)
+            dirs[n_ok, f, 0], dirs[n_ok, f, 1] = math.cos(half), math.sin(half)
+        th = 0.5 * math.atan2(2 * b, a - c)  # the direction of H's positive eigenvalue
+        bright[n_ok, 0], bright[n_ok, 1] = math.cos(th), math.sin(th)
+        pts[n_ok, 0], pts[n_ok, 1] = px, py
+        resp_out[n_ok] = r[keep[t]]
+        n_ok += 1
+    return pts[:n_ok].copy(), dirs[:n_ok].copy(), resp_out[:n_ok].copy(), bright[:n_ok].copy()
