@@ -65,6 +65,7 @@ from rig.targets import grid as grid_finder
 from rig.targets.boards import ChessBoard, parse_board
 from rig.targets.detection import (
     COARSE_MIN_WIDTH,
+    HALF_SIZE_MIN_WIDTH,
     Detection,
     DetectorSettings,
     settings_with,
@@ -149,7 +150,8 @@ def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSe
     """
     size = (board.cols, board.rows)
     if settings.chessboard_method in ("auto", "grid"):
-        if img.shape[1] >= COARSE_MIN_WIDTH:
+        min_width = COARSE_MIN_WIDTH if settings.coarse_first else HALF_SIZE_MIN_WIDTH
+        if img.shape[1] >= min_width:
             # At half size first (a quarter of the filters' pixels, fewer candidates of
             # texture and noise), taken only when every corner of the board is found there:
             # a grid with holes, a cut-off or a small board is searched at full size.  The

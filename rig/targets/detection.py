@@ -44,6 +44,7 @@ __all__ = [
     "CHESSBOARD_METHODS",
     "COARSE_MIN_WIDTH",
     "DEFAULT_BLUR_THRESHOLD",
+    "HALF_SIZE_MIN_WIDTH",
     "DETECTOR_VERSION",
     "Detection",
     "DetectorSettings",
@@ -64,6 +65,14 @@ CHESSBOARD_METHODS = ("auto", "grid", "classic", "sb")
 
 #: Narrowest image (px) that :attr:`DetectorSettings.coarse_first` searches at half size.
 COARSE_MIN_WIDTH = 960
+
+#: Narrowest image (px) whose grid is looked for at half size first, and taken from there
+#: when every corner of the board is found at half size (:mod:`rig.targets.chessboard`).
+#: A 640 × 480 frame's filters cost a third there (easy views: 8.2 → 5.2 ms a frame); on
+#: the hard views of ``tests/bench/bench_detect_accuracy.py`` (13 × 12 boards, small
+#: squares) two thirds are found whole at half size and the rest at full size, at the same
+#: time a frame as before (11.7 against 11.6 ms).
+HALF_SIZE_MIN_WIDTH = 640
 
 
 @dataclass(frozen=True)
@@ -131,7 +140,8 @@ class DetectorSettings:
                   grid_finder.OVERSHOOT, grid_finder.MAX_STRAY_FILL)
         return (f"method={self.chessboard_method};blur={self.blur_threshold};"
                 f"minch={self.min_charuco_corners};partial={self.partial_chessboard};"
-                + (f"coarse={COARSE_MIN_WIDTH};" if self.coarse_first else "")
+                + (f"coarse={COARSE_MIN_WIDTH};" if self.coarse_first
+                   else f"half={HALF_SIZE_MIN_WIDTH};")
                 + f"v={DETECTOR_VERSION};"
                 f"checks={','.join(f'{c:g}' for c in checks)};"
                 f"grid={','.join(f'{c:g}' for c in finder)}")

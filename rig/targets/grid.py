@@ -51,7 +51,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from rig.targets import kernels
-from rig.targets.sampling import bilinear_samples
 from rig.targets.scratch import scratch
 
 __all__ = ["filled_grid", "find_chessboard_grid", "grow_grid", "saddle_candidates"]
@@ -152,30 +151,21 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
                                 MIN_RING_SYMMETRY)
 
 
-def _arms(pts: np.ndarray, dirs: np.ndarray, tree: cKDTree, k: int = 12):
-    """Nearest neighbour of each candidate on each side of each edge direction.
+def _arms(pts: np.ndarray, dirs: np.ndarray, k: int = 12):
+    """Nearest neighbour of each candidate on each side of each edge direction, among its
+    ``k − 1`` nearest others, within ``ARM_ANGLE`` of it (compiled:
+    :func:`rig.targets.kernels.arms`).
 
     Returns
     -------
     arms : array of int, shape (n, 4)
         Indices of the neighbours along ``+d1, −d1, +d2, −d2`` (−1: none).
     """
-    n = len(pts)
-    k = min(k, n)
-    _, nb = tree.query(pts, k=k)
-    nb = nb[:, 1:]
-    vec = pts[nb] - pts[:, None]  # (n, k-1, 2)
-    dist = np.linalg.norm(vec, axis=-1) + 1e-12
-    cos_lim = np.cos(np.deg2rad(ARM_ANGLE))
-    arms = np.full((n, 4), -1, dtype=np.int64)
-    for e in range(2):
-        cos = np.einsum("nkd,nd->nk", vec, dirs[:, e]) / dist
-        for s, sign in enumerate((1.0, -1.0)):
-            score = np.where(sign * cos >= cos_lim, dist, np.inf)
-            j = np.argmin(score, axis=1)
-            hit = np.isfinite(score[np.arange(n), j])
-            arms[hit, 2 * e + s] = nb[hit, j[hit]]
-    return arms
+    return kernels.arms(np.ascontiguousarray(pts, np.float64),
+                        np.ascontiguousarray(dirs, np.float64), k, _COS_ARM)
+
+
+_COS_ARM = np.cos(np.deg2rad(ARM_ANGLE))
 
 
 def _predictions(z: np.ndarray, pi: np.ndarray, pj: np.ndarray):
@@ -205,9 +195,6 @@ def _predictions(z: np.ndarray, pi: np.ndarray, pj: np.ndarray):
     """
     return kernels.predictions(np.ascontiguousarray(z, dtype=complex),
                                np.asarray(pi, np.int64), np.asarray(pj, np.int64))
-
-
-_COS_ARM = np.cos(np.deg2rad(ARM_ANGLE))
 
 
 def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, seed_places: dict,
@@ -314,7 +301,7 @@ def find_chessboard_grid(img: np.ndarray, cols: int, rows: int, partial: bool = 
     if len(pts) < (9 if partial else max(8, int(MIN_FILL * n_points))):
         return None, f"only {len(pts)} X-corner candidates"
     tree = cKDTree(pts)
-    arms = _arms(pts, dirs, tree)
+    arms = _arms(pts, dirs)
     big, small = max(cols, rows), min(cols, rows)
     size = 2 * big + 1
     tried = np.zeros(len(pts), bool)

@@ -634,3 +634,32 @@ def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_
         resp_out[n_ok] = r[keep[t]]
         n_ok += 1
     return pts[:n_ok].copy(), dirs[:n_ok].copy(), resp_out[:n_ok].copy(), bright[:n_ok].copy()
+
+
+@numba.njit(**_JIT)
+def arms(pts, dirs, k, cos_lim):
+    """Nearest neighbour of each candidate on each side of each edge direction, among its
+    ``k − 1`` nearest others (:func:`rig.targets.grid._arms`, which documents it): (n, 4)
+    indices along ``+d1, −d1, +d2, −d2``, −1 where none."""
+    n = pts.shape[0]
+    k = min(k, n)
+    out = np.full((n, 4), -1, np.int64)
+    order = np.argsort(pts[:, 0])
+    xs = pts[order, 0].copy()
+    near = np.empty(k, np.int64)
+    for i in range(n):
+        _nearest(xs, order, pts, pts[i, 0], pts[i, 1], k, near)
+        best = np.full(4, np.inf)
+        for t in range(k):
+            j = near[t]
+            if j == i or j < 0:
+                continue
+            vx, vy = pts[j, 0] - pts[i, 0], pts[j, 1] - pts[i, 1]
+            dist = math.sqrt(vx * vx + vy * vy) + 1e-12
+            for e in range(2):
+                cos = (vx * dirs[i, e, 0] + vy * dirs[i, e, 1]) / dist
+                for s in range(2):
+                    if (cos if s == 0 else -cos) >= cos_lim and dist < best[2 * e + s]:
+                        best[2 * e + s] = dist
+                        out[i, 2 * e + s] = j
+    return out

@@ -6,8 +6,9 @@ one each frame costs more than the filter that fills it: the allocator hands suc
 back to the system when they are freed, and the next frame's pages are faulted in again
 (measured on the bench's machine, a 1280 × 720 float32 array: 0.16 ms to fill once its
 pages are in, 2.7 ms when two are fresh).  :func:`scratch` keeps one array per name and
-thread, in a buffer of the largest size asked for; what it returns is overwritten by the next call with
-the same name, so nothing that leaves the detector may be a scratch array or a view of one.
+thread, in a buffer of the largest size asked for (a board's box changes size from frame to
+frame); what it returns is overwritten by the next call with the same name, so nothing that
+leaves the detector may be a scratch array or a view of one.
 """
 
 from __future__ import annotations

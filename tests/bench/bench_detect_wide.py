@@ -50,7 +50,7 @@ the response's peaks), the grid's growth 4.5, the point-symmetry refinement 3, t
 maps of the neighbour check 2, the curvature step 3.
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
-        [--frames 24] [--loo] [--data ../shared/data] [--save ours.npz]
+        [--frames 24] [--loo] [--cpu] [--data ../shared/data] [--save ours.npz]
         [--against today.npz]
 
 ``--save`` keeps our corners of each set; ``--against`` such a file from another version of
@@ -64,6 +64,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -192,6 +193,28 @@ def timing(board, images, repeats: int):
     return k * statistics.median(t_ours), k * statistics.median(t_cv), statistics.median(ratios)
 
 
+def cpu_timing(board, images, repeats: int):
+    """:func:`timing` in CPU time of this process with one OpenCV thread (interleaved)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    t_ours, t_cv = [], []
+    try:
+        for _ in range(repeats):
+            t = time.process_time()
+            for im in images:
+                classic_subpix(im, board)
+            t_cv.append(time.process_time() - t)
+            t = time.process_time()
+            for im in images:
+                detect(im, board)
+            t_ours.append(time.process_time() - t)
+    finally:
+        cv2.setNumThreads(threads)
+    k = 1e3 / len(images)
+    return (k * statistics.median(t_ours), k * statistics.median(t_cv),
+            statistics.median([a / b for a, b in zip(t_ours, t_cv, strict=True)]))
+
+
 def leave_one_out(board, corners, size, lens: str, score=None):
     """Held-out RMS (px) of each view: its pose alone, intrinsics from the other views.
 
@@ -236,6 +259,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--loo", action="store_true", help="leave-one-view-out on the real sets")
+    ap.add_argument("--cpu", action="store_true",
+                    help="also the CPU time per frame with one OpenCV thread")
     ap.add_argument("--save", type=Path, default=None,
                     help="write our corners of every set to this .npz")
     ap.add_argument("--against", type=Path, default=None,
@@ -274,6 +299,12 @@ def main() -> None:
                           f"> 0.5 px {int((e > 0.5).sum())}")
         print(f"  time: ours {ms_ours:.1f} ms/frame, OpenCV {ms_cv:.1f} ms/frame, "
               f"ratio {ratio:.2f}×")
+        cpu = ""
+        if args.cpu:
+            c_ours, c_cv, c_ratio = cpu_timing(board, images, args.repeats)
+            print(f"  CPU time, one OpenCV thread: ours {c_ours:.1f} ms/frame, OpenCV "
+                  f"{c_cv:.1f} ms/frame, ratio {c_ratio:.2f}×")
+            cpu = f"{c_ratio:.2f}×"
         loo = ""
         if args.loo and truths is None:
             lens = "k1k2p1p2" if name == "udacity" else "fisheye"
@@ -300,16 +331,16 @@ def main() -> None:
                           f"{len(rms)} views, median {np.median(rms):.3f} px, "
                           f"mean {rms.mean():.3f}")
         summary.append((name, share, m["our_boards"], m["cv_boards"], len(m["missed"]), ratio,
-                        m["err_ours"], loo))
+                        m["err_ours"], loo, cpu))
     if args.save:
         np.savez(args.save, **saved)
     print(f"\n{'set':20s} {'kept':>7s} {'boards':>9s} {'missed':>6s} {'time':>6s} "
-          f"{'median':>7s} {'max':>6s} {'LOO':>6s}")
-    for name, share, ours, cv, missed, ratio, e, loo in summary:
+          f"{'median':>7s} {'max':>6s} {'LOO':>6s} {'CPU':>6s}")
+    for name, share, ours, cv, missed, ratio, e, loo, cpu in summary:
         med = f"{np.median(e):.4f}" if len(e) else "—"
         mx = f"{e.max():.3f}" if len(e) else "—"
         print(f"{name:20s} {100 * share:6.1f}% {ours:4d}/{cv:<4d} {missed:6d} {ratio:5.2f}× "
-              f"{med:>7s} {mx:>6s} {loo:>6s}")
+              f"{med:>7s} {mx:>6s} {loo:>6s} {cpu:>6s}")
     print("goals: kept ≥ 99 %, missed 0, time ≤ 0.50×, median ≤ 0.03 px, max ≤ 0.5 px")
 
 
