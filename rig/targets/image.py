@@ -54,11 +54,10 @@ def sharpness(image_gray: np.ndarray, corners: np.ndarray | None = None) -> floa
         x1, y1 = np.minimum(hi + pad + 1, (img.shape[1], img.shape[0]))
         img = img[y0:y1, x0:x1]
     # In a work array reused across frames (rig.targets.scratch: no fresh pages each frame),
-    # the variance by np.var's own steps, in place.
-    lap = cv2.Laplacian(img, cv2.CV_64F, dst=scratch("image.laplacian", img.shape, np.float64))
-    lap -= lap.sum() / lap.size
-    lap *= lap
-    return float(lap.sum() / lap.size)
+    # in int16 (exact: the 3×3 Laplacian of uint8 lies within ±1020), the variance in one
+    # pass of cv2.meanStdDev (np.var's three passes cost as much as the Laplacian).
+    lap = cv2.Laplacian(img, cv2.CV_16S, dst=scratch("image.laplacian", img.shape, np.int16))
+    return float(cv2.meanStdDev(lap)[1][0, 0] ** 2)
 
 
 def cross_z(a: np.ndarray, b: np.ndarray) -> float:

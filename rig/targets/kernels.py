@@ -462,6 +462,71 @@ def grow(pts, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small, to
 
 
 @numba.njit(**_JIT)
+def _eig_range(N, work):
+    """Smallest and largest eigenvalue of the symmetric matrix ``N`` (p, p) by cyclic Jacobi
+    rotations (``work`` (p, p) is overwritten): LAPACK's call overhead, per corner, was
+    most of the local maps' time."""
+    p = N.shape[0]
+    a = work
+    a[:, :] = N
+    for _ in range(50):
+        off = 0.0
+        for i in range(p):
+            for j in range(i + 1, p):
+                off += a[i, j] * a[i, j]
+        scale = 0.0
+        for i in range(p):
+            scale += a[i, i] * a[i, i]
+        if off <= 1e-30 * scale:
+            break
+        for i in range(p):
+            for j in range(i + 1, p):
+                if a[i, j] == 0.0:
+                    continue
+                theta = (a[j, j] - a[i, i]) / (2.0 * a[i, j])
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for q in range(p):  # columns i and j
+                    aqi, aqj = a[q, i], a[q, j]
+                    a[q, i], a[q, j] = c * aqi - s * aqj, s * aqi + c * aqj
+                for q in range(p):  # rows i and j
+                    aiq, ajq = a[i, q], a[j, q]
+                    a[i, q], a[j, q] = c * aiq - s * ajq, s * aiq + c * ajq
+    lo = hi = a[0, 0]
+    for i in range(1, p):
+        lo, hi = min(lo, a[i, i]), max(hi, a[i, i])
+    return lo, hi
+
+
+@numba.njit(**_JIT)
+def _spd_solve(N, rhs, work):
+    """``N⁻¹ rhs`` for a symmetric positive definite ``N`` (p, p) by Cholesky (``work``
+    (p, p) is overwritten with the factor)."""
+    p, m = rhs.shape
+    L = work
+    for i in range(p):
+        for j in range(i + 1):
+            s = N[i, j]
+            for q in range(j):
+                s -= L[i, q] * L[j, q]
+            L[i, j] = math.sqrt(s) if i == j else s / L[j, j]
+    x = rhs.copy()
+    for c in range(m):
+        for i in range(p):  # L y = b
+            s = x[i, c]
+            for q in range(i):
+                s -= L[i, q] * x[q, c]
+            x[i, c] = s / L[i, i]
+        for i in range(p - 1, -1, -1):  # Lᵀ x = y
+            s = x[i, c]
+            for q in range(i + 1, p):
+                s -= L[q, i] * x[q, c]
+            x[i, c] = s / L[i, i]
+    return x
+
+
+@numba.njit(**_JIT)
 def local_map_level(grid, valid, offs, A, wk, ridge, need, deriv_idx, deriv_scale,
                     out, deriv, gain):
     """One level of :func:`rig.targets.saddles.local_grid_maps` (which documents it), at
@@ -475,6 +540,7 @@ def local_map_level(grid, valid, offs, A, wk, ridge, need, deriv_idx, deriv_scal
     rows, cols = grid.shape[0], grid.shape[1]
     k, p = A.shape
     N = np.empty((p, p))
+    work = np.empty((p, p))
     rhs = np.empty((p, 3))
     w = np.empty(k)
     rel = np.empty((k, 2))
@@ -508,10 +574,10 @@ def local_map_level(grid, valid, offs, A, wk, ridge, need, deriv_idx, deriv_scal
                     s0 += A[q, a] * w[q] * rel[q, 0]
                     s1 += A[q, a] * w[q] * rel[q, 1]
                 rhs[a, 0], rhs[a, 1], rhs[a, 2] = s0, s1, 1.0 if a == 0 else 0.0
-            ev = np.linalg.eigvalsh(N)
-            if not ev[0] > 1e-8 * ev[p - 1]:  # neighbours all on one line
+            lo, hi = _eig_range(N, work)
+            if not lo > 1e-8 * hi:  # neighbours all on one line
                 continue
-            sol = np.linalg.solve(N, rhs)
+            sol = _spd_solve(N, rhs, work)
             out[r, c] = math.hypot(sol[0, 0], sol[0, 1])
             g = 1.0
             for q in range(k):
@@ -573,7 +639,7 @@ def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_
     for t in range(n):
         r[t] = resp[ys[t], xs[t]]
     k = min(n, max(n_expected, 4))
-    top = np.sort(r)[n - k:]
+    top = np.sort(np.partition(r, n - k)[n - k:])
     typical = 0.5 * (top[(k - 1) // 2] + top[k // 2])
     keep = np.nonzero(r >= min_relative * typical)[0]
     m = keep.shape[0]
@@ -583,8 +649,12 @@ def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_
     bright = np.empty((m, 2))
     v = np.empty(ring_samples)
     ang = np.empty(ring_samples)
+    ring_x = np.empty(ring_samples)
+    ring_y = np.empty(ring_samples)
     for q in range(ring_samples):
         ang[q] = 2 * np.pi * q / ring_samples
+        ring_x[q] = ring_radius * math.cos(ang[q])
+        ring_y[q] = ring_radius * math.sin(ang[q])
     step = 2 * np.pi / ring_samples
     theta = np.empty(4)
     half_turn = ring_samples // 2
@@ -601,8 +671,7 @@ def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_
         # the X check on a ring of the smoothed image
         mean = 0.0
         for q in range(ring_samples):
-            v[q] = _bilinear2(g, px + ring_radius * math.cos(ang[q]),
-                              py + ring_radius * math.sin(ang[q]))
+            v[q] = _bilinear2(g, px + ring_x[q], py + ring_y[q])
             mean += v[q]
         mean /= ring_samples
         for q in range(ring_samples):
