@@ -11,7 +11,8 @@ settings types), :mod:`~rig.targets.chessboard` (the grid, partial views),
 :mod:`~rig.targets.grid` (our grid finder), :mod:`~rig.targets.saddles` (corner refinement
 and checks), :mod:`~rig.targets.charuco`, :mod:`~rig.targets.squares` (Zhang's pattern),
 :mod:`~rig.targets.image` (grey images, sharpness), :mod:`~rig.targets.sampling` (the
-bilinear sampler), :mod:`~rig.targets.scratch` (work arrays reused from frame to frame),
+bilinear sampler), :mod:`~rig.targets.kernels` (the per-corner loops, compiled),
+:mod:`~rig.targets.scratch` (work arrays reused from frame to frame),
 :mod:`~rig.targets.sheets` (target sheets and their detection).
 """
 

@@ -4,8 +4,10 @@
 shape ``(rows, cols, 2)``, for :func:`rig.targets.saddles.verified_corners` to refine and
 check; it does not fix which corner is corner 0 (:mod:`rig.targets.detector` does, from the
 colours and the axes).  It is local, so it follows strong distortion, steep tilt and
-fisheye curvature, and it is fast: a few cv2 filters over the image, then numpy on a few
-hundred candidates.
+fisheye curvature, and it is fast: a few cv2 filters over the image, then compiled loops
+over a few hundred candidates (:mod:`rig.targets.kernels`).  :mod:`rig.targets.chessboard`
+runs it on the image at half size first and takes that grid only when it holds every
+corner of the board.
 
 1. *Candidates* (:func:`saddle_candidates`): at an X-junction the Hessian of the
    (Gaussian-smoothed) image is indefinite, ``det H = Ixx Iyy − Ixy² < 0`` (Chen & Zhang,
@@ -144,10 +146,16 @@ def saddle_candidates(img: np.ndarray, n_expected: int = 50):
     # The whole-frame filters are OpenCV's (vectorised, 10x numba's loops over pixels);
     # the peaks' threshold, saddle points and ring test, candidate by candidate, compiled
     # (rig.targets.kernels).
-    return kernels.x_candidates(g, resp, ixx, ixy, iyy,
-                                np.ascontiguousarray(inner[:, 0], np.int64),
-                                np.ascontiguousarray(inner[:, 1], np.int64), n_expected,
-                                MIN_RELATIVE_RESPONSE, RING_RADIUS, RING_SAMPLES,
+    xs, ys = inner[:, 0], inner[:, 1]
+    r = resp[ys, xs]
+    if len(r) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2))
+    k = min(len(r), max(n_expected, 4))
+    typical = float(np.median(np.partition(r, len(r) - k)[len(r) - k:]))
+    keep = r >= MIN_RELATIVE_RESPONSE * typical
+    return kernels.x_candidates(g, ixx, ixy, iyy, np.ascontiguousarray(xs[keep], np.int64),
+                                np.ascontiguousarray(ys[keep], np.int64),
+                                r[keep].astype(np.float64), RING_RADIUS, RING_SAMPLES,
                                 MIN_RING_SYMMETRY)
 
 
@@ -161,7 +169,7 @@ def _arms(pts: np.ndarray, dirs: np.ndarray, k: int = 12):
     arms : array of int, shape (n, 4)
         Indices of the neighbours along ``+d1, −d1, +d2, −d2`` (−1: none).
     """
-    return kernels.arms(np.ascontiguousarray(pts, np.float64),
+    return kernels.arms(np.ascontiguousarray(pts, np.float64), np.argsort(pts[:, 0]),
                         np.ascontiguousarray(dirs, np.float64), k, _COS_ARM)
 
 
@@ -230,7 +238,7 @@ def grow_grid(pts: np.ndarray, dirs: np.ndarray, bright: np.ndarray, seed_places
     seed = np.array([(i, j, k) for (i, j), k in seed_places.items() if (i, j) == (0, 0)]
                     + [(i, j, k) for (i, j), k in seed_places.items() if (i, j) != (0, 0)],
                     dtype=np.int64)
-    return kernels.grow(np.ascontiguousarray(pts, np.float64),
+    return kernels.grow(np.ascontiguousarray(pts, np.float64), np.argsort(pts[:, 0]),
                         np.ascontiguousarray(dirs, np.float64),
                         np.ascontiguousarray(bright, np.float64), seed[:, 0], seed[:, 1],
                         seed[:, 2], size, max_extent[0], max_extent[1], GROW_TOLERANCE,

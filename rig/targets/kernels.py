@@ -15,7 +15,8 @@ functions they serve, which document it:
 - :func:`curvature_sums` are :func:`rig.targets.saddles.curvature_bias`' normal equations.
 
 Samples are bilinear with the border replicated, as :func:`rig.targets.sampling.
-bilinear_samples`, but at the exact position (``cv2.remap`` rounds it to 1/32 px).
+bilinear_samples` (which the compiled loops cannot call), but at the exact position
+(``cv2.remap`` rounds it to 1/32 px).
 
 Compiled on first use and cached on disk (``cache=True``, in ``__pycache__``): the first
 call in a fresh install compiles for a few seconds, later processes load the cache.
@@ -38,34 +39,21 @@ _JIT = dict(cache=True, nogil=True)
 
 
 @numba.njit(**_JIT)
-def _bilinear(planes, x, y, ch):
-    """Bilinear sample of channel ``ch`` of ``planes`` (h, w, C) at ``(x, y)``, border
-    replicated."""
-    h, w = planes.shape[0], planes.shape[1]
+def _cell(h, w, x, y):
+    """The four pixels around ``(x, y)`` in an (h, w) image, border replicated, and the
+    bilinear weights' fractions: ``(x0, x1, y0, y1, ax, ay)``."""
     fx, fy = math.floor(x), math.floor(y)
-    ax, ay = x - fx, y - fy
-    x0, y0 = int(fx), int(fy)
-    x1, y1 = x0 + 1, y0 + 1
-    x0 = min(max(x0, 0), w - 1)
-    x1 = min(max(x1, 0), w - 1)
-    y0 = min(max(y0, 0), h - 1)
-    y1 = min(max(y1, 0), h - 1)
-    top = planes[y0, x0, ch] * (1.0 - ax) + planes[y0, x1, ch] * ax
-    bottom = planes[y1, x0, ch] * (1.0 - ax) + planes[y1, x1, ch] * ax
-    return top * (1.0 - ay) + bottom * ay
-
-
-@numba.njit(**_JIT)
-def _bilinear3(planes, x, y):
-    """The three channels of ``planes`` (h, w, 3) at ``(x, y)`` (:func:`_bilinear`'s
-    sample, the weights and pixels found once)."""
-    h, w = planes.shape[0], planes.shape[1]
-    fx, fy = math.floor(x), math.floor(y)
-    ax, ay = x - fx, y - fy
     x0 = min(max(int(fx), 0), w - 1)
     x1 = min(max(int(fx) + 1, 0), w - 1)
     y0 = min(max(int(fy), 0), h - 1)
     y1 = min(max(int(fy) + 1, 0), h - 1)
+    return x0, x1, y0, y1, x - fx, y - fy
+
+
+@numba.njit(**_JIT)
+def _bilinear3(planes, x, y):
+    """Bilinear samples of the three channels of ``planes`` (h, w, 3) at ``(x, y)``."""
+    x0, x1, y0, y1, ax, ay = _cell(planes.shape[0], planes.shape[1], x, y)
     w00, w01 = (1.0 - ax) * (1.0 - ay), ax * (1.0 - ay)
     w10, w11 = (1.0 - ax) * ay, ax * ay
     a = planes[y0, x0]
@@ -135,8 +123,8 @@ def symmetry_fit(planes, uv0, radius, disc, iterations):
         s = ss = d2 = 0.0
         for q in range(k):
             px, py = disc[q, 0] * r, disc[q, 1] * r
-            a = _bilinear(planes, cx + px, cy + py, 0)
-            b = _bilinear(planes, cx - px, cy - py, 0)
+            a = _bilinear3(planes, cx + px, cy + py)[0]
+            b = _bilinear3(planes, cx - px, cy - py)[0]
             s += a + b
             ss += a * a + b * b
             d2 += (a - b) * (a - b)
@@ -362,11 +350,12 @@ def _nearest(xs, order, pts, qx, qy, k, out_idx):
 
 
 @numba.njit(**_JIT)
-def grow(pts, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small, tolerance,
-         cos_arm):
+def grow(pts, order, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small,
+         tolerance, cos_arm):
     """The grown grid ``(ids (size, size), z (size, size) complex)`` of
     :func:`rig.targets.grid.grow_grid` (which documents it), from seed places ``(seed_i,
-    seed_j)`` relative to the centre holding candidates ``seed_k`` (the first is (0, 0))."""
+    seed_j)`` relative to the centre holding candidates ``seed_k`` (the first is (0, 0));
+    ``order`` sorts ``pts`` by u."""
     n = pts.shape[0]
     z = np.full((size, size), complex(np.nan, np.nan))
     ids = np.full((size, size), -1, np.int64)
@@ -382,7 +371,6 @@ def grow(pts, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small, to
     _, ej0, ei0 = _predict(z, c, c)
     pol0 = _polarity(bright[seed_k[0], 0], bright[seed_k[0], 1], ej0, ei0)
     n_near = min(4, n)
-    order = np.argsort(pts[:, 0])
     xs = pts[order, 0].copy()
     near = np.empty(n_near, np.int64)
     m_max = size * size
@@ -437,7 +425,13 @@ def grow(pts, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small, to
         if not any_front or m == 0:
             break
         # one candidate for one place: the closest claim wins
-        sel = np.argsort(frel[:m], kind="mergesort")
+        sel = np.arange(m)
+        for t in range(1, m):  # a stable insertion sort by the offset (m is a wavefront)
+            s, u = sel[t], t
+            while u > 0 and frel[sel[u - 1]] > frel[s]:
+                sel[u] = sel[u - 1]
+                u -= 1
+            sel[u] = s
         for t in range(m):
             s = sel[t]
             q = fk[s]
@@ -599,13 +593,7 @@ def local_map_level(grid, valid, offs, A, wk, ridge, need, deriv_idx, deriv_scal
 @numba.njit(**_JIT)
 def _bilinear2(img, x, y):
     """Bilinear sample of a (h, w) image at ``(x, y)``, border replicated."""
-    h, w = img.shape
-    fx, fy = math.floor(x), math.floor(y)
-    ax, ay = x - fx, y - fy
-    x0 = min(max(int(fx), 0), w - 1)
-    x1 = min(max(int(fx) + 1, 0), w - 1)
-    y0 = min(max(int(fy), 0), h - 1)
-    y1 = min(max(int(fy) + 1, 0), h - 1)
+    x0, x1, y0, y1, ax, ay = _cell(img.shape[0], img.shape[1], x, y)
     top = img[y0, x0] * (1.0 - ax) + img[y0, x1] * ax
     bottom = img[y1, x0] * (1.0 - ax) + img[y1, x1] * ax
     return top * (1.0 - ay) + bottom * ay
@@ -617,32 +605,19 @@ def _sign(v):
 
 
 @numba.njit(**_JIT)
-def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_radius,
-                 ring_samples, min_symmetry):
+def x_candidates(g, ixx, ixy, iyy, xs, ys, r, ring_radius, ring_samples, min_symmetry):
     """X-junction candidates among the response's peaks ``(xs, ys)``:
     :func:`rig.targets.grid.saddle_candidates` (which documents it) after its filters.
 
-    ``g`` the smoothed image, ``resp`` its ``−det H``, ``ixx, ixy, iyy`` the Sobel second
-    derivatives (all (H, W) float32).  The peaks of at least ``min_relative`` × the median
-    of the strongest ``n_expected``; the saddle point of the local quadratic; the ring test
-    and the edges from its 4 zero crossings.
+    ``g`` the smoothed image, ``ixx, ixy, iyy`` its Sobel second derivatives (all (H, W)
+    float32), ``r`` the peaks' response.  Per peak, the saddle point of the local quadratic,
+    the ring test and the edges from its 4 zero crossings.
 
     Returns
     -------
     pts (n, 2), dirs (n, 2, 2), response (n,), bright (n, 2)
     """
-    n = xs.shape[0]
-    empty = (np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros((0, 2)))
-    if n == 0:
-        return empty
-    r = np.empty(n, np.float32)
-    for t in range(n):
-        r[t] = resp[ys[t], xs[t]]
-    k = min(n, max(n_expected, 4))
-    top = np.sort(np.partition(r, n - k)[n - k:])
-    typical = 0.5 * (top[(k - 1) // 2] + top[k // 2])
-    keep = np.nonzero(r >= min_relative * typical)[0]
-    m = keep.shape[0]
+    m = xs.shape[0]
     pts = np.empty((m, 2))
     dirs = np.empty((m, 2, 2))
     resp_out = np.empty(m)
@@ -660,7 +635,7 @@ def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_
     half_turn = ring_samples // 2
     n_ok = 0
     for t in range(m):
-        x, y = xs[keep[t]], ys[keep[t]]
+        x, y = xs[t], ys[t]
         a, b, c = ixx[y, x] / 4, ixy[y, x] / 4, iyy[y, x] / 4
         gx = 0.5 * (g[y, x + 1] - g[y, x - 1])
         gy = 0.5 * (g[y + 1, x] - g[y - 1, x])
@@ -700,20 +675,19 @@ def x_candidates(g, resp, ixx, ixy, iyy, xs, ys, n_expected, min_relative, ring_
         th = 0.5 * math.atan2(2 * b, a - c)  # the direction of H's positive eigenvalue
         bright[n_ok, 0], bright[n_ok, 1] = math.cos(th), math.sin(th)
         pts[n_ok, 0], pts[n_ok, 1] = px, py
-        resp_out[n_ok] = r[keep[t]]
+        resp_out[n_ok] = r[t]
         n_ok += 1
     return pts[:n_ok].copy(), dirs[:n_ok].copy(), resp_out[:n_ok].copy(), bright[:n_ok].copy()
 
 
 @numba.njit(**_JIT)
-def arms(pts, dirs, k, cos_lim):
+def arms(pts, order, dirs, k, cos_lim):
     """Nearest neighbour of each candidate on each side of each edge direction, among its
     ``k − 1`` nearest others (:func:`rig.targets.grid._arms`, which documents it): (n, 4)
-    indices along ``+d1, −d1, +d2, −d2``, −1 where none."""
+    indices along ``+d1, −d1, +d2, −d2``, −1 where none.  ``order`` sorts ``pts`` by u."""
     n = pts.shape[0]
     k = min(k, n)
     out = np.full((n, 4), -1, np.int64)
-    order = np.argsort(pts[:, 0])
     xs = pts[order, 0].copy()
     near = np.empty(k, np.int64)
     for i in range(n):

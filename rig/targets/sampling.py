@@ -1,5 +1,6 @@
-"""Bilinear sampling of images at sub-pixel points (the grid finder's and the corner
-refinement's one sampler).  Pixel ``(0, 0)`` is the centre of the top-left pixel (OpenCV)."""
+"""Bilinear sampling of images at sub-pixel points, for numpy callers (the board's corner
+colours, Zhang's edge profiles; the compiled loops of :mod:`rig.targets.kernels` sample the
+same way in their own code).  Pixel ``(0, 0)`` is the centre of the top-left pixel (OpenCV)."""
 
 from __future__ import annotations
 

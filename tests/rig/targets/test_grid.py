@@ -276,3 +276,37 @@ def test_coarse_first_finds_the_same_corners(t):
         assert len(d.ids) >= board.n_points - 2
         assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.2
     assert DetectorSettings(coarse_first=True).key() != DetectorSettings().key()
+
+
+def test_half_size_grid_only_when_whole():
+    """The default search looks at half size first and takes that grid only when every
+    corner of the board is a candidate there (``whole=True``): with one corner blotted out
+    the half-size grid is refused (``coarse_first``'s search would take it, the hole filled
+    with its prediction); and from the half-size grid the verified corners are those from
+    the full-size grid, to the refinement's tolerance."""
+    cam = CameraModel(1000.0, 1000.0, 640.0, 480.0, dist=(-0.1, 0.02, 0.0, 0.0),
+                      image_size=(1280, 960))
+    board = parse_board("chessboard:9x6:0.035")
+    M = np.eye(4)
+    M[:3, :3] = rotation_from_rvec(np.array([0.3, -0.25, 0.05]))
+    M[:3, 3] = (-0.14, -0.09, 0.8)
+    img = render_board(cam, M, board, noise_sigma=1.0, rng=4)
+    uv = cam.project_points(board.object_points(), rvec_from_rotation(M[:3, :3]), M[:3, 3])
+    small = cv2.pyrDown(img)
+    assert find_chessboard_grid(small, board.cols, board.rows, whole=True)[0] is not None
+    blotted = small.copy()  # corner 20 painted over with a grey disc
+    u, v = uv[20] / 2
+    cv2.circle(blotted, (int(round(u)), int(round(v))), 3, int(blotted[int(v), int(u)]), -1)
+    assert find_chessboard_grid(blotted, board.cols, board.rows, whole=True)[0] is None
+    assert find_chessboard_grid(blotted, board.cols, board.rows)[0] is not None  # filled
+    settings = DetectorSettings(blur_threshold=None)
+    d = detect(img, board, settings=settings)
+    assert d.found and len(d.ids) == board.n_points
+    full, _ = find_chessboard_grid(img, board.cols, board.rows)
+    assert full is not None
+    from rig.targets.chessboard import _canonical_order
+    start = full.reshape(-1, 2)[_canonical_order(full, img, board)]
+    ref = detect(img, board, settings=settings, start=start)
+    assert np.array_equal(ref.ids, d.ids)
+    assert np.abs(ref.corners - d.corners).max() < 3e-3
+    assert np.linalg.norm(d.corners - uv[d.ids], axis=1).max() < 0.2
