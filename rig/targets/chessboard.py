@@ -8,7 +8,12 @@
 from the Hessian, a grid grown from a seed by local prediction; see that module), or on
 request ``cv2.findChessboardCorners`` (``"classic"``) or ``cv2.findChessboardCornersSB``
 with ``NORMALIZE_IMAGE | ACCURACY`` (``"sb"``).  Only the grid (which corner is whose
-neighbour) and rough positions are used.  :func:`rough_detection` is this step alone.
+neighbour) and rough positions are used.  :func:`rough_detection` is this step alone.  On
+images at least :data:`~rig.targets.detection.HALF_SIZE_MIN_WIDTH` wide our finder looks at
+half size first (a quarter of the pixels to filter) and takes that grid only when every
+corner of the board is a candidate there; otherwise, and for small or cut-off boards, at
+full size.  The corners are refined at full size from either, in windows sized from the
+refined grid, so they do not depend on which.
 
 Measured with ``tests/bench/bench_detect_accuracy.py``:
 

@@ -37,17 +37,26 @@ the corners both versions keep: udacity mean 0.822 against 0.821 px, fisheye-lef
 against 0.161, fisheye-right 0.166 against 0.166 (OpenCV's corners: 0.912, 0.178, 0.211 on
 their own).
 
-Time, measured 2026-12-22 before and after the detector's speed-up (DETECTOR_VERSION 7 both:
-the corners of the two agree to 1e-11 px, the same kept and dropped, the same held-out RMS),
-both in one session on 2 cores shared with other work (load 14–18), ours / OpenCV by this
-bench's interleaved median: udacity 1.17 → 0.67×, fisheye-left 1.93 → 1.50×, fisheye-right
-2.04 → 1.55×, synth-640 6.8 → 5.1× (OpenCV takes 3–8 ms on these easy 640×480 views),
-synth-fisheye-160, -180, -190 0.64 → 0.41×, 0.88 → 0.58×, 0.98 → 0.86× (where OpenCV searches
-long).  In CPU time with one OpenCV thread (load 11): 1.17 → 0.66, 1.92 → 1.54, 1.98 → 1.61,
-7.0 → 5.4, 0.53 → 0.41, 0.80 → 0.57, 1.03 → 0.78.  Where ours spends a udacity frame now (CPU,
-≈ 24 ms): the X-corner filters over the whole frame 9 ms (blur, three second derivatives,
-the response's peaks), the grid's growth 4.5, the point-symmetry refinement 3, the local
-maps of the neighbour check 2, the curvature step 3.
+Time, measured 2026-12-22 before and after the compiled per-corner loops and the search at
+half size (:mod:`rig.targets.kernels`, DETECTOR_VERSION 7 → 8: corners within 5e-4 px of
+7's, the same corners kept and dropped on every set, the same truth errors and held-out
+RMS to the digits above), one run of each in one session on 2 cores shared with four other
+sessions' test suites (load 10–14), ours / OpenCV by this bench's interleaved median, wall
+(OpenCV's own threads; its wall time suffers most from the load) and ``--cpu`` (CPU time,
+one OpenCV thread): udacity 0.63 → 0.17× wall, 0.61 → 0.22× CPU; fisheye-left 1.50 → 0.34×,
+1.26 → 0.44×; fisheye-right 1.53 → 0.45×, 1.58 → 0.45×; synth-640 4.67 → 2.22×, 5.03 →
+1.71× (OpenCV: 2.9 ms CPU a frame on these easy 640×480 views, ours 5.0); synth-fisheye-160,
+-180, -190 0.33 → 0.16×, 0.47 → 0.25×, 0.88 → 0.29× wall, 0.41 → 0.17×, 0.57 → 0.24×, 0.76
+→ 0.29× CPU.  Where ours spends a frame now (CPU): fisheye-left ≈ 6.2 ms: the candidates at
+half size 1.5 (OpenCV's whole-frame filters: blur, three second derivatives, dilation,
+peaks), the refinement and checks 2.9 (point symmetry 1.1, local maps 0.55, window planes
+0.4, curvature 0.4, window sizes 0.25), the grid's seeds and growth 0.7, canonical order
+0.25, sharpness 0.2, the rest Python between the steps; udacity ≈ 9 ms (candidates 3.1,
+checks 3.5 of which window planes 1.0 over the large board's box); synth-640 ≈ 5.2 ms
+(checks 2.75, candidates 0.8).  Before (CPU): udacity 24.6 ms (filters 8.2, growth 4.5,
+symmetry 2.7, curvature 2.7, local maps 2.0), fisheye-left 18.8 ms (filters 5.5, growth 4.8,
+symmetry 3.1).  The first detection of a fresh install compiles the kernels (≈ 22 s CPU on
+the loaded machine), later processes load numba's cache (≈ 0.4 s CPU).
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
         [--frames 24] [--loo] [--cpu] [--data ../shared/data] [--save ours.npz]
