@@ -39,27 +39,28 @@ their own).
 
 Time, measured 2026-12-22 before and after the compiled per-corner loops and the search at
 half size (:mod:`rig.targets.kernels`, DETECTOR_VERSION 7 → 8: corners within 5e-4 px of
-7's, the same corners kept and dropped on every set, the same truth errors and held-out RMS
-to the digits above), two runs of each in one session (before, after, after, before) on 2
-cores shared with four other sessions' test suites (load 10–14), ours / OpenCV by this
-bench's interleaved median, wall (OpenCV's own threads; its wall time suffers most from the
-load) and ``--cpu`` (CPU time, one OpenCV thread), the two runs' figures: udacity 0.63, 0.67
-→ 0.17, 0.23× wall, 0.61, 0.69 → 0.22, 0.24× CPU; fisheye-left 1.50, 1.70 → 0.34, 0.49×,
-1.26, 1.44 → 0.44, 0.50×; fisheye-right 1.53, 1.59 → 0.45, 0.49×, 1.58, 1.61 → 0.45, 0.42×;
-synth-640 4.67, 5.20 → 2.22, 1.98×, 5.03, 5.00 → 1.71, 1.83× (OpenCV: 2.9–3.7 ms CPU a frame
-on these easy 640×480 views, ours 5.0–5.6); synth-fisheye-160, -180, -190 wall 0.33, 0.45 →
-0.16, 0.15×; 0.47, 0.48 → 0.25, 0.27×; 0.88, 0.81 → 0.29, 0.30×; CPU 0.41, 0.39 → 0.17,
-0.17×; 0.57, 0.56 → 0.24, 0.26×; 0.76, 0.82 → 0.29, 0.31×.  Where ours spends a frame now
-(CPU): fisheye-left ≈ 6.2 ms: the candidates at half size 1.5 (OpenCV's whole-frame filters:
-blur, three second derivatives, dilation, peaks), the refinement and checks 2.9 (point
-symmetry 1.1, local maps 0.55, window planes 0.4, curvature 0.4, window sizes 0.25), the
-grid's seeds and growth 0.7, canonical order 0.25, sharpness 0.2, the rest Python between
-the steps; udacity ≈ 9 ms (candidates 3.1, checks 3.5 of which window planes 1.0 over the
-large board's box); synth-640 ≈ 5.2 ms (checks 2.75, candidates 0.8).  Before (CPU): udacity
-24.6 ms (filters 8.2, growth 4.5, symmetry 2.7, curvature 2.7, local maps 2.0), fisheye-left
-18.8 ms (filters 5.5, growth 4.8, symmetry 3.1).  The first detection of a fresh install
-compiles the kernels (≈ 22 s CPU on the loaded machine), later processes load numba's cache
-(≈ 0.4 s CPU).
+7's, the same corners kept and dropped on every set, the same truth errors, and the same
+held-out RMS as 7's to 3 decimals: udacity mean 0.875, fisheye-left 0.163, fisheye-right
+0.169 px on each version's own corners), two runs of each in one session (before, after,
+after, before) on 2 cores shared with four other sessions' test suites (load 10–14), ours /
+OpenCV by this bench's interleaved median, wall (OpenCV's own threads; its wall time suffers
+most from the load) and ``--cpu`` (CPU time, one OpenCV thread), the two runs' figures:
+udacity 0.63, 0.67 → 0.17, 0.23× wall, 0.61, 0.69 → 0.22, 0.24× CPU; fisheye-left 1.50, 1.70
+→ 0.34, 0.49×, 1.26, 1.44 → 0.44, 0.50×; fisheye-right 1.53, 1.59 → 0.45, 0.49×, 1.58, 1.61
+→ 0.45, 0.42×; synth-640 4.67, 5.20 → 2.22, 1.98×, 5.03, 5.00 → 1.71, 1.83× (OpenCV: 2.9–3.7
+ms CPU a frame on these easy 640×480 views, ours 5.0–5.6); synth-fisheye-160, -180, -190
+wall 0.33, 0.45 → 0.16, 0.15×; 0.47, 0.48 → 0.25, 0.27×; 0.88, 0.81 → 0.29, 0.30×; CPU 0.41,
+0.39 → 0.17, 0.17×; 0.57, 0.56 → 0.24, 0.26×; 0.76, 0.82 → 0.29, 0.31×.  Where ours spends a
+frame now (CPU): fisheye-left ≈ 6.2 ms: the candidates at half size 1.5 (OpenCV's whole-
+frame filters: blur, three second derivatives, dilation, peaks), the refinement and checks
+2.9 (point symmetry 1.1, local maps 0.55, window planes 0.4, curvature 0.4, window sizes
+0.25), the grid's seeds and growth 0.7, canonical order 0.25, sharpness 0.2, the rest Python
+between the steps; udacity ≈ 9 ms (candidates 3.1, checks 3.5 of which window planes 1.0
+over the large board's box); synth-640 ≈ 5.2 ms (checks 2.75, candidates 0.8).  Before
+(CPU): udacity 24.6 ms (filters 8.2, growth 4.5, symmetry 2.7, curvature 2.7, local maps
+2.0), fisheye-left 18.8 ms (filters 5.5, growth 4.8, symmetry 3.1).  The first detection of
+a fresh install compiles the kernels (≈ 22 s CPU on the loaded machine), later processes
+load numba's cache (≈ 0.4 s CPU).
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
         [--frames 24] [--loo] [--cpu] [--data ../shared/data] [--save ours.npz]
