@@ -19,7 +19,9 @@ bilinear_samples` (which the compiled loops cannot call), but at the exact posit
 (``cv2.remap`` rounds it to 1/32 px).
 
 Compiled on first use and cached on disk (``cache=True``, in ``__pycache__``): the first
-call in a fresh install compiles for a few seconds, later processes load the cache.
+detection in a fresh install compiles them (16.6 s CPU measured on a loaded 2-core machine),
+later processes load the cache (0.3 s CPU).  Inside, no numpy sort, partition or argsort:
+those cost most of the compile time and are done by the numpy callers.
 """
 
 from __future__ import annotations

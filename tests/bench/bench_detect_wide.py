@@ -59,8 +59,8 @@ between the steps; udacity ≈ 9 ms (candidates 3.1, checks 3.5 of which window 
 over the large board's box); synth-640 ≈ 5.2 ms (checks 2.75, candidates 0.8).  Before
 (CPU): udacity 24.6 ms (filters 8.2, growth 4.5, symmetry 2.7, curvature 2.7, local maps
 2.0), fisheye-left 18.8 ms (filters 5.5, growth 4.8, symmetry 3.1).  The first detection of
-a fresh install compiles the kernels (≈ 22 s CPU on the loaded machine), later processes
-load numba's cache (≈ 0.4 s CPU).
+a fresh install compiles the kernels (16.6 s CPU on the loaded machine), later processes
+load numba's cache (0.3 s CPU).
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
         [--frames 24] [--loo] [--cpu] [--data ../shared/data] [--save ours.npz]
