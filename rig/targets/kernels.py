@@ -200,7 +200,12 @@ def _finite(v):
 @numba.njit(**_JIT)
 def _predict(z, pi, pj):
     """``(prediction, e_j, e_i)`` at place ``(pi, pj)``: :func:`rig.targets.grid.
-    _predictions` for one place (the same ways, their finite ones averaged in its order)."""
+    _predictions` for one place (the same ways, their finite ones averaged in its order).
+
+    Long because it is the 28-neighbour gather and the three means of that function
+    written out for one place, in the order of its rows; split, the parts would hand a
+    dozen partial sums back and forth.
+    """
     nan = complex(np.nan, np.nan)
     along = other = ej = ei = complex(0.0, 0.0)
     n_along = n_other = n_ej = n_ei = 0
@@ -352,6 +357,34 @@ def _nearest(xs, order, pts, qx, qy, k, out_idx):
 
 
 @numba.njit(**_JIT)
+def _best_candidate(pts, dirs, bright, used, near, p, bj, bi, want, tolerance, cos_arm):
+    """``(index, offset)`` of the candidate among ``near`` taken for a place predicted at
+    ``p`` with grid steps ``bj, bi`` and polarity ``want`` (:func:`rig.targets.grid.
+    grow_grid`'s rule), ``(-1, inf)`` when none qualifies."""
+    det = bj.real * bi.imag - bj.imag * bi.real
+    best, best_off = -1, np.inf
+    if det == 0.0:
+        return best, best_off
+    for t in range(near.shape[0]):
+        q = near[t]
+        if q < 0 or used[q]:
+            continue
+        dzr, dzi = pts[q, 0] - p.real, pts[q, 1] - p.imag
+        # the offset in grid steps: δ = x e_j + y e_i
+        x = (dzr * bi.imag - dzi * bi.real) / det
+        y = (bj.real * dzi - bj.imag * dzr) / det
+        off = max(abs(x), abs(y))
+        if not off <= tolerance or off >= best_off:
+            continue
+        if _polarity(bright[q, 0], bright[q, 1], bj, bi) != want:
+            continue
+        if not (_along(dirs, q, bj, cos_arm) and _along(dirs, q, bi, cos_arm)):
+            continue
+        best, best_off = q, off
+    return best, best_off
+
+
+@numba.njit(**_JIT)
 def grow(pts, order, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_small,
          tolerance, cos_arm):
     """The grown grid ``(ids (size, size), z (size, size) complex)`` of
@@ -401,26 +434,9 @@ def grow(pts, order, dirs, bright, seed_i, seed_j, seed_k, size, max_big, max_sm
                 if not (_finite(p) and _finite(bj) and _finite(bi)):
                     continue
                 _nearest(xs, order, pts, p.real, p.imag, n_near, near)
-                det = bj.real * bi.imag - bj.imag * bi.real
                 want = (pol0 + i + j) % 2  # pol0 at (c, c): i − c + j − c has i + j's parity
-                best, best_off = -1, np.inf
-                for t in range(n_near):
-                    q = near[t]
-                    if q < 0 or used[q]:
-                        continue
-                    dzr, dzi = pts[q, 0] - p.real, pts[q, 1] - p.imag
-                    if det == 0.0:
-                        continue
-                    x = (dzr * bi.imag - dzi * bi.real) / det
-                    y = (bj.real * dzi - bj.imag * dzr) / det
-                    off = max(abs(x), abs(y))
-                    if not off <= tolerance or off >= best_off:
-                        continue
-                    if _polarity(bright[q, 0], bright[q, 1], bj, bi) != want:
-                        continue
-                    if not (_along(dirs, q, bj, cos_arm) and _along(dirs, q, bi, cos_arm)):
-                        continue
-                    best, best_off = q, off
+                best, best_off = _best_candidate(pts, dirs, bright, used, near, p, bj, bi,
+                                                 want, tolerance, cos_arm)
                 if best >= 0:
                     fi[m], fj[m], fk[m], frel[m] = i, j, best, best_off
                     m += 1
