@@ -8,7 +8,12 @@
 from the Hessian, a grid grown from a seed by local prediction; see that module), or on
 request ``cv2.findChessboardCorners`` (``"classic"``) or ``cv2.findChessboardCornersSB``
 with ``NORMALIZE_IMAGE | ACCURACY`` (``"sb"``).  Only the grid (which corner is whose
-neighbour) and rough positions are used.  :func:`rough_detection` is this step alone.
+neighbour) and rough positions are used.  :func:`rough_detection` is this step alone.  On
+images at least :data:`~rig.targets.detection.HALF_SIZE_MIN_WIDTH` wide our finder looks at
+half size first (a quarter of the pixels to filter) and takes that grid only when every
+corner of the board is a candidate there; otherwise, and for small or cut-off boards, at
+full size.  The corners are refined at full size from either, in windows sized from the
+refined grid, so they do not depend on which.
 
 Measured with ``tests/bench/bench_detect_accuracy.py``:
 
@@ -65,6 +70,7 @@ from rig.targets import grid as grid_finder
 from rig.targets.boards import ChessBoard, parse_board
 from rig.targets.detection import (
     COARSE_MIN_WIDTH,
+    HALF_SIZE_MIN_WIDTH,
     Detection,
     DetectorSettings,
     settings_with,
@@ -149,9 +155,16 @@ def _initial_chessboard(img: np.ndarray, board: ChessBoard, settings: DetectorSe
     """
     size = (board.cols, board.rows)
     if settings.chessboard_method in ("auto", "grid"):
-        if settings.coarse_first and img.shape[1] >= COARSE_MIN_WIDTH:
+        min_width = COARSE_MIN_WIDTH if settings.coarse_first else HALF_SIZE_MIN_WIDTH
+        if img.shape[1] >= min_width:
+            # At half size first (a quarter of the filters' pixels, fewer candidates of
+            # texture and noise), taken only when every corner of the board is found there:
+            # a grid with holes, a cut-off or a small board is searched at full size.  The
+            # corners are refined and checked at full size either way, in windows sized
+            # from the refined grid (not from where the finder put them).
             grid, _ = grid_finder.find_chessboard_grid(cv2.pyrDown(img), board.cols,
-                                                       board.rows)
+                                                       board.rows,
+                                                       whole=not settings.coarse_first)
             if grid is not None:  # pyrDown's pixel u is centred on the image's 2u
                 return 2.0 * grid, ""
         grid, why = grid_finder.find_chessboard_grid(img, board.cols, board.rows,

@@ -70,7 +70,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rig.targets.sampling import bilinear_samples
+from rig.targets import kernels
 from rig.targets.scratch import scratch
 
 __all__ = [
@@ -217,36 +217,13 @@ def symmetric_corners(img: np.ndarray, uv0: np.ndarray, radius: np.ndarray,
     contrast : array, shape (N,)
         Standard deviation of the samples (grey levels).
     """
-    uv = np.asarray(uv0, dtype=np.float64).copy()
-    radius = np.asarray(radius, dtype=np.float64)
+    uv = np.asarray(uv0, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
     # Work in the corners' bounding box: the gradients of the whole frame are not needed.
+    # Each corner's Gauss–Newton run, compiled (rig.targets.kernels).
     planes, (x0, y0) = _window_planes(img, uv, radius, cover)
-    uv -= (x0, y0)
-    p = (_HALF_DISC[None] * radius[:, None, None]).astype(np.float32)  # (N, K, 2)
-    step_len = np.full(len(uv), np.inf)
-    active = np.arange(len(uv))
-    for _ in range(iterations):
-        pa = p[active]
-        c = uv[active, None].astype(np.float32)
-        sab = bilinear_samples(planes, np.stack([c + pa, c - pa]), np.float32)  # I, Ix, Iy
-        d = sab[0] - sab[1]  # (n, K, 3)
-        r, jx, jy = d[..., 0], d[..., 1], d[..., 2]
-        # 2 × 2 normal equations of the Gauss–Newton step, solved in closed form.
-        axx, axy, ayy = (jx * jx).sum(1), (jx * jy).sum(1), (jy * jy).sum(1)
-        bx, by = (jx * r).sum(1), (jy * r).sum(1)
-        det = np.maximum(axx * ayy - axy * axy, 1e-9)
-        step = -np.stack([ayy * bx - axy * by, axx * by - axy * bx], axis=-1) / det[:, None]
-        step_len[active] = np.linalg.norm(step, axis=1)
-        # A step longer than a quarter window is a jump, not a refinement: clamp it.
-        limit = 0.25 * radius[active]
-        step *= np.minimum(1.0, limit / np.maximum(step_len[active], 1e-12))[:, None]
-        uv[active] += step
-        active = active[step_len[active] >= 1e-3]
-        if len(active) == 0:
-            break
-    ia, ib = bilinear_samples(planes, np.stack([uv[:, None] + p, uv[:, None] - p]))[..., 0]
-    contrast = np.concatenate([ia, ib], axis=1).std(axis=1)
-    asym = np.sqrt(np.mean((ia - ib) ** 2, axis=1)) / np.maximum(contrast, 1e-9)
+    uv, step_len, asym, contrast = kernels.symmetry_fit(
+        planes, np.ascontiguousarray(uv - (x0, y0)), radius, _HALF_DISC, iterations)
     uv += (x0, y0)
     return uv, step_len, asym, contrast
 
@@ -277,9 +254,12 @@ LOCAL_MAPS = ((1, 2, 7), (2, 3, 8), (3, 3, 10))
 
 
 def _interior_gain() -> float:
-    """The gain of :func:`local_grid_maps` at a corner with all 8 neighbours (1.50)."""
-    grid = np.stack(np.meshgrid(np.arange(3.0), np.arange(3.0)), axis=-1)
-    return float(local_grid_maps(grid, np.ones((3, 3), bool))[2][1, 1])
+    """The gain of :func:`local_grid_maps` at a corner with all 8 neighbours (1.50): the
+    first map's prediction weights ``c = W A N⁻¹ e₀`` with every neighbour there."""
+    _, A, w, ridge = _LOCAL_MAP_TERMS[0][:4]
+    N = (A.T * w) @ A + np.diag(ridge)
+    c = w * (A @ np.linalg.solve(N, np.eye(len(N))[0]))
+    return float(np.sqrt(1.0 + c @ c))
 
 
 def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
@@ -309,49 +289,36 @@ def local_grid_maps(grid: np.ndarray, valid: np.ndarray):
     out = np.full((rows, cols), np.nan)
     deriv = np.full((rows, cols, 5, 2), np.nan)
     gain = np.full((rows, cols), np.nan)
-    for reach, degree, need in LOCAL_MAPS:
-        offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
-                         for dc in range(-reach, reach + 1) if dr or dc], dtype=float)
-        pad = np.full((rows + 2 * reach, cols + 2 * reach, 2), np.nan)
-        pad[reach:-reach, reach:-reach] = np.where(valid[..., None], grid, np.nan)
-        side = 2 * reach + 1  # every corner's neighbourhood as a view, then its K places
-        win = np.lib.stride_tricks.sliding_window_view(pad, (side, side), axis=(0, 1))
-        places = ((offs[:, 0] + reach) * side + offs[:, 1] + reach).astype(int)
-        nb = win.reshape(rows, cols, 2, side * side)[..., places].transpose(0, 1, 3, 2)
-        ok = np.all(np.isfinite(nb), axis=-1)
-        todo = np.isnan(out) & (ok.sum(axis=-1) >= need)
-        if not todo.any():
-            continue
-        y, x = offs[:, 0], offs[:, 1]
-        powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
-        A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)  # (K, P), P = 6 or 10
-        # Near neighbours weigh more: the quadratic is a local model.
-        w = ok[todo] * np.exp(-0.5 * (x * x + y * y))  # (M, K)
-        rel = np.nan_to_num(nb[todo]) - grid[todo][:, None]  # (M, K, 2)
-        # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined
-        # by three rows, and need not be.
-        ridge = np.diag([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
-        P = A.shape[1]  # weighted normal equations of all corners as two matrix products
-        N = (w @ (A[:, :, None] * A[:, None, :]).reshape(len(A), P * P)).reshape(-1, P, P) + ridge
-        rhs = np.matmul(A.T, w[..., None] * rel)  # (M, P, 2)
-        ev = np.linalg.eigvalsh(N)  # N is symmetric positive semi-definite
-        good = ev[:, 0] > 1e-8 * ev[:, -1]  # neighbours not all on one line
-        N = np.where(good[:, None, None], N, np.eye(A.shape[1]))
-        # One solve for the coefficients (u and v) and N⁻¹ e₀, the prediction's weights.
-        e0 = np.broadcast_to(np.eye(P)[:, :1], (len(N), P, 1))
-        sol = np.linalg.solve(N, np.concatenate([rhs, e0], axis=-1))
-        coef = sol[..., :2]
-        res = np.where(good, np.linalg.norm(coef[:, 0], axis=-1), np.nan)  # value at (0, 0)
-        # The prediction's weights on the neighbours: c = W A N⁻¹ e₀ (N symmetric).
-        c = w * (sol[..., 2] @ A.T)
-        g = np.where(good, np.sqrt(1.0 + np.sum(c * c, axis=1)), np.nan)
-        # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
-        scale = {(1, 0): 1.0, (0, 1): 1.0, (2, 0): 2.0, (1, 1): 1.0, (0, 2): 2.0}
-        d = np.stack([scale[q] * coef[:, powers.index(q)] for q in scale], axis=1)
-        sub, sub_d, sub_g = out[todo], deriv[todo], gain[todo]
-        sub[good], sub_d[good], sub_g[good] = res[good], d[good], g[good]
-        out[todo], deriv[todo], gain[todo] = sub, sub_d, sub_g
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    valid = np.ascontiguousarray(valid, dtype=bool)
+    for level in _LOCAL_MAP_TERMS:  # each corner's fit, compiled (rig.targets.kernels)
+        kernels.local_map_level(grid, valid, *level, out, deriv, gain)
     return out, deriv, gain
+
+
+def _local_map_terms(reach: int, degree: int, need: int):
+    """The fixed parts of one of :data:`LOCAL_MAPS`' fits for
+    :func:`rig.targets.kernels.local_map_level`: the neighbours' offsets, the design matrix
+    of the polynomial at them, their weights, the ridge, the fewest neighbours, and where
+    the derivatives are among the coefficients."""
+    offs = np.array([(dr, dc) for dr in range(-reach, reach + 1)
+                     for dc in range(-reach, reach + 1) if dr or dc], dtype=np.int64)
+    y, x = offs[:, 0].astype(float), offs[:, 1].astype(float)
+    powers = [(i, n - i) for n in range(degree + 1) for i in range(n + 1)]
+    A = np.stack([x ** i * y ** j for i, j in powers], axis=-1)  # (K, P), P = 6 or 10
+    # Near neighbours weigh more: the quadratic is a local model.
+    w = np.exp(-0.5 * (x * x + y * y))
+    # A faint ridge on the higher terms: along a grid edge x³ or y³ are not determined by
+    # three rows, and need not be.
+    ridge = np.array([(0.0, 0.0, 1e-6, 1e-3)[i + j] for i, j in powers])
+    # u_x, u_y, u_xx = 2 c(x²), u_xy = c(xy), u_yy = 2 c(y²)
+    terms = ((1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+    idx = np.array([powers.index(t) for t in terms], dtype=np.int64)
+    scale = np.array([1.0, 1.0, 2.0, 1.0, 2.0])
+    return offs, np.ascontiguousarray(A), w, ridge, need, idx, scale
+
+
+_LOCAL_MAP_TERMS = [_local_map_terms(*level) for level in LOCAL_MAPS]
 
 
 #: :func:`local_grid_maps`' gain inside the grid: the neighbour tolerance is met there as it
@@ -405,24 +372,13 @@ def curvature_bias(img: np.ndarray, uv: np.ndarray, radius: np.ndarray,
                + der[:, 3, :, None, None] * (outer(g0, g1) + outer(g1, g0))[:, None]
                + der[:, 4, :, None, None] * outer(g1, g1)[:, None])  # (M, 2, 2, 2)
     planes, (x0, y0) = _window_planes(img, uv, radius, cover)
-    grads = scratch("saddles.grads", planes.shape[:2] + (2,))
-    np.copyto(grads, planes[..., 1:])
-    p = _HALF_DISC[None] * radius[:, None, None]  # (M, K, 2)
-    c = (uv - (x0, y0))[:, None]
-    jab = bilinear_samples(grads, np.stack([c + p, c - p]))
-    J = jab[0] - jab[1]  # (M, K, 2)
-    # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²), then J · h(p); the 2 × 2 normal
-    # equations Σ J Jᵀ d = Σ J (J · h) solved in closed form.
+    # h(p) per image axis as a form in (p₀², p₀ p₁, p₁²); J · h(p) and the 2 × 2 normal
+    # equations Σ J Jᵀ d = Σ J (J · h) per corner, compiled (rig.targets.kernels).
     form = np.stack([S[:, :, 0, 0], S[:, :, 0, 1] + S[:, :, 1, 0], S[:, :, 1, 1]], axis=-1)
-    pp = (p[..., 0] * p[..., 0], p[..., 0] * p[..., 1], p[..., 1] * p[..., 1])  # (M, K) each
-    j0, j1 = J[..., 0], J[..., 1]
-    jh = sum((j0 * form[:, 0, q, None] + j1 * form[:, 1, q, None]) * pp[q] for q in range(3))
-    n00, n01, n11 = (j0 * j0).sum(1) + 1e-9, (j0 * j1).sum(1), (j1 * j1).sum(1) + 1e-9
-    b0, b1 = (j0 * jh).sum(1), (j1 * jh).sum(1)
+    sol = kernels.curvature_sums(planes, np.ascontiguousarray(uv - (x0, y0)),
+                                 np.ascontiguousarray(radius, np.float64),
+                                 np.ascontiguousarray(form), _HALF_DISC)
     valid = np.abs(det) > 1e-9
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sol = np.stack([n11 * b0 - n01 * b1, n00 * b1 - n01 * b0], axis=-1) / (
-            n00 * n11 - n01 * n01)[:, None]
     d[ok] = np.where(valid[:, None] & np.all(np.isfinite(sol), axis=1)[:, None], sol, 0.0)
     return d
 

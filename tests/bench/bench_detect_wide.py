@@ -37,20 +37,33 @@ the corners both versions keep: udacity mean 0.822 against 0.821 px, fisheye-lef
 against 0.161, fisheye-right 0.166 against 0.166 (OpenCV's corners: 0.912, 0.178, 0.211 on
 their own).
 
-Time, measured 2026-12-22 before and after the detector's speed-up (DETECTOR_VERSION 7 both:
-the corners of the two agree to 1e-11 px, the same kept and dropped, the same held-out RMS),
-both in one session on 2 cores shared with other work (load 14–18), ours / OpenCV by this
-bench's interleaved median: udacity 1.17 → 0.67×, fisheye-left 1.93 → 1.50×, fisheye-right
-2.04 → 1.55×, synth-640 6.8 → 5.1× (OpenCV takes 3–8 ms on these easy 640×480 views),
-synth-fisheye-160, -180, -190 0.64 → 0.41×, 0.88 → 0.58×, 0.98 → 0.86× (where OpenCV searches
-long).  In CPU time with one OpenCV thread (load 11): 1.17 → 0.66, 1.92 → 1.54, 1.98 → 1.61,
-7.0 → 5.4, 0.53 → 0.41, 0.80 → 0.57, 1.03 → 0.78.  Where ours spends a udacity frame now (CPU,
-≈ 24 ms): the X-corner filters over the whole frame 9 ms (blur, three second derivatives,
-the response's peaks), the grid's growth 4.5, the point-symmetry refinement 3, the local
-maps of the neighbour check 2, the curvature step 3.
+Time, measured 2026-12-22 before and after the compiled per-corner loops and the search at
+half size (:mod:`rig.targets.kernels`, DETECTOR_VERSION 7 → 8: corners within 5e-4 px of
+7's, the same corners kept and dropped on every set, the same truth errors, and the same
+held-out RMS as 7's to 3 decimals: udacity mean 0.875, fisheye-left 0.163, fisheye-right
+0.169 px on each version's own corners), two runs of each in one session (before, after,
+after, before) on 2 cores shared with four other sessions' test suites (load 10–14), ours /
+OpenCV by this bench's interleaved median, wall (OpenCV's own threads; its wall time suffers
+most from the load) and ``--cpu`` (CPU time, one OpenCV thread), the two runs' figures:
+udacity 0.63, 0.67 → 0.17, 0.23× wall, 0.61, 0.69 → 0.22, 0.24× CPU; fisheye-left 1.50, 1.70
+→ 0.34, 0.49×, 1.26, 1.44 → 0.44, 0.50×; fisheye-right 1.53, 1.59 → 0.45, 0.49×, 1.58, 1.61
+→ 0.45, 0.42×; synth-640 4.67, 5.20 → 2.22, 1.98×, 5.03, 5.00 → 1.71, 1.83× (OpenCV: 2.9–3.7
+ms CPU a frame on these easy 640×480 views, ours 5.0–5.6); synth-fisheye-160, -180, -190
+wall 0.33, 0.45 → 0.16, 0.15×; 0.47, 0.48 → 0.25, 0.27×; 0.88, 0.81 → 0.29, 0.30×; CPU 0.41,
+0.39 → 0.17, 0.17×; 0.57, 0.56 → 0.24, 0.26×; 0.76, 0.82 → 0.29, 0.31×.  Where ours spends a
+frame now (CPU): fisheye-left ≈ 6.2 ms: the candidates at half size 1.5 (OpenCV's whole-
+frame filters: blur, three second derivatives, dilation, peaks), the refinement and checks
+2.9 (point symmetry 1.1, local maps 0.55, window planes 0.4, curvature 0.4, window sizes
+0.25), the grid's seeds and growth 0.7, canonical order 0.25, sharpness 0.2, the rest Python
+between the steps; udacity ≈ 9 ms (candidates 3.1, checks 3.5 of which window planes 1.0
+over the large board's box); synth-640 ≈ 5.2 ms (checks 2.75, candidates 0.8).  Before
+(CPU): udacity 24.6 ms (filters 8.2, growth 4.5, symmetry 2.7, curvature 2.7, local maps
+2.0), fisheye-left 18.8 ms (filters 5.5, growth 4.8, symmetry 3.1).  The first detection of
+a fresh install compiles the kernels (16.6 s CPU on the loaded machine), later processes
+load numba's cache (0.3 s CPU).
 
     python tests/bench/bench_detect_wide.py [--sets udacity,fisheye-left,...] [--repeats 3]
-        [--frames 24] [--loo] [--data ../shared/data] [--save ours.npz]
+        [--frames 24] [--loo] [--cpu] [--data ../shared/data] [--save ours.npz]
         [--against today.npz]
 
 ``--save`` keeps our corners of each set; ``--against`` such a file from another version of
@@ -64,6 +77,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -192,6 +206,28 @@ def timing(board, images, repeats: int):
     return k * statistics.median(t_ours), k * statistics.median(t_cv), statistics.median(ratios)
 
 
+def cpu_timing(board, images, repeats: int):
+    """:func:`timing` in CPU time of this process with one OpenCV thread (interleaved)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    t_ours, t_cv = [], []
+    try:
+        for _ in range(repeats):
+            t = time.process_time()
+            for im in images:
+                classic_subpix(im, board)
+            t_cv.append(time.process_time() - t)
+            t = time.process_time()
+            for im in images:
+                detect(im, board)
+            t_ours.append(time.process_time() - t)
+    finally:
+        cv2.setNumThreads(threads)
+    k = 1e3 / len(images)
+    return (k * statistics.median(t_ours), k * statistics.median(t_cv),
+            statistics.median([a / b for a, b in zip(t_ours, t_cv, strict=True)]))
+
+
 def leave_one_out(board, corners, size, lens: str, score=None):
     """Held-out RMS (px) of each view: its pose alone, intrinsics from the other views.
 
@@ -236,6 +272,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--loo", action="store_true", help="leave-one-view-out on the real sets")
+    ap.add_argument("--cpu", action="store_true",
+                    help="also the CPU time per frame with one OpenCV thread")
     ap.add_argument("--save", type=Path, default=None,
                     help="write our corners of every set to this .npz")
     ap.add_argument("--against", type=Path, default=None,
@@ -274,6 +312,12 @@ def main() -> None:
                           f"> 0.5 px {int((e > 0.5).sum())}")
         print(f"  time: ours {ms_ours:.1f} ms/frame, OpenCV {ms_cv:.1f} ms/frame, "
               f"ratio {ratio:.2f}×")
+        cpu = ""
+        if args.cpu:
+            c_ours, c_cv, c_ratio = cpu_timing(board, images, args.repeats)
+            print(f"  CPU time, one OpenCV thread: ours {c_ours:.1f} ms/frame, OpenCV "
+                  f"{c_cv:.1f} ms/frame, ratio {c_ratio:.2f}×")
+            cpu = f"{c_ratio:.2f}×"
         loo = ""
         if args.loo and truths is None:
             lens = "k1k2p1p2" if name == "udacity" else "fisheye"
@@ -300,16 +344,16 @@ def main() -> None:
                           f"{len(rms)} views, median {np.median(rms):.3f} px, "
                           f"mean {rms.mean():.3f}")
         summary.append((name, share, m["our_boards"], m["cv_boards"], len(m["missed"]), ratio,
-                        m["err_ours"], loo))
+                        m["err_ours"], loo, cpu))
     if args.save:
         np.savez(args.save, **saved)
     print(f"\n{'set':20s} {'kept':>7s} {'boards':>9s} {'missed':>6s} {'time':>6s} "
-          f"{'median':>7s} {'max':>6s} {'LOO':>6s}")
-    for name, share, ours, cv, missed, ratio, e, loo in summary:
+          f"{'median':>7s} {'max':>6s} {'LOO':>6s} {'CPU':>6s}")
+    for name, share, ours, cv, missed, ratio, e, loo, cpu in summary:
         med = f"{np.median(e):.4f}" if len(e) else "—"
         mx = f"{e.max():.3f}" if len(e) else "—"
         print(f"{name:20s} {100 * share:6.1f}% {ours:4d}/{cv:<4d} {missed:6d} {ratio:5.2f}× "
-              f"{med:>7s} {mx:>6s} {loo:>6s}")
+              f"{med:>7s} {mx:>6s} {loo:>6s} {cpu:>6s}")
     print("goals: kept ≥ 99 %, missed 0, time ≤ 0.50×, median ≤ 0.03 px, max ≤ 0.5 px")
 
 
