@@ -421,7 +421,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
                      outlier_threshold: float | None = None, method: str = "auto",
                      centre_rule: stage1.CentreRule | None = None,
                      lens: str = "k1k2p1p2", flat_board: bool = False,
-                     image_velocities=None) -> CalibrationResult:
+                     image_velocities=None, noise_model: bool = True) -> CalibrationResult:
     """Calibrate one camera from views of a planar target.
 
     Parameters
@@ -454,6 +454,12 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         (:func:`calibration.rolling_shutter.view_velocities`): stage 2 then also estimates a
         rolling shutter's line delay (:mod:`calibration.rolling_shutter`,
         ``result.rolling_shutter``).
+    noise_model : bool
+        The covariance under the residuals' own noise (default,
+        :mod:`calibration.noise_model`); False: ``σ² (JᵀJ)⁻¹`` of independent noise of one
+        level, without ``noise`` and ``meat_blocks`` (for a caller that takes the estimate
+        further and makes its own covariance: :func:`calibration.calibrate_stereo`'s
+        single-camera stage, a third of the stereo calibration's time otherwise).
 
     Returns
     -------
@@ -511,15 +517,20 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
     if res.blocks is None:  # scipy's TRF: the normal blocks at its optimum, computed once
         res.blocks = BundleProblem(obs, res.params, res.free, lens=lens, warp=warp,
                                    rolling=rolling).normal_blocks(res.x)[1:4]
-    cov_unit, _, H_inv = _unit_covariance(obs, res, warp, rolling)
+    cov_unit, std_pose_unit, H_inv = _unit_covariance(obs, res, warp, rolling)
     if splined.is_splined(lens):  # regularised coefficients are not all free
         n_params = splined.effective_parameters(
             n_params, cov_unit[:m, :m], splined.prior_blocks(res.params, lens, free)[1])
     st = _statistics(obs, res.residuals, n_params)
     _check_focal_determined(cov_unit, res.params)
-    honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens, warp=warp,
-                                             rolling=rolling), res.x, res.blocks, H_inv)
-    cov, std_pose = honest.cov, honest.std_pose
+    if noise_model:
+        honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens,
+                                                 warp=warp, rolling=rolling),
+                                   res.x, res.blocks, H_inv)
+        cov, std_pose, meat, noise = honest.cov, honest.std_pose, honest.meat, honest.noise
+    else:
+        cov, std_pose = st["sigma"] ** 2 * cov_unit, st["sigma"] * std_pose_unit
+        meat = noise = None
     board_warp = warp_estimate(warp, res.warp, cov, m)
     line_delay = line_delay_estimate(rolling, res.line_delay, cov, m + nw, size[1], obs.mask)
     cov = cov[:m, :m]  # the intrinsics' (the warp's block is in board_warp)
@@ -539,7 +550,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
-        meat_blocks=honest.meat, noise=honest.noise, board_warp=board_warp,
+        meat_blocks=meat, noise=noise, board_warp=board_warp,
         rolling_shutter=line_delay, n_effective=float(n_params), spline_weight=weight, **st)
 
 

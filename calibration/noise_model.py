@@ -127,81 +127,125 @@ def board_spacing(X: np.ndarray, mask: np.ndarray) -> float:
     return s if s > 0 else 1.0
 
 
+#: Most entries of the views' (N, N) matrices stacked at once: the views are taken in
+#: batches of at most this many (32 MB of float64), all of them for a board of up to 300
+#: points and 40 views.
+BATCH_ENTRIES = 4_000_000
+
+
+def _batches(V: int, N: int) -> list[slice]:
+    """The views in batches whose stacked (N, N) matrices hold ≤ :data:`BATCH_ENTRIES`."""
+    step = max(1, BATCH_ENTRIES // max(N * N, 1))
+    return [slice(a, min(a + step, V)) for a in range(0, V, step)]
+
+
+def _distances(X: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Board distances (B, N, N) between the observed points of each view (0 elsewhere)."""
+    P = X[..., :2]
+    return np.linalg.norm(P[:, :, None] - P[:, None], axis=-1) * (w[:, :, None] * w[:, None])
+
+
+def _masked(R: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """A correlation (B, N, N) restricted to each view's observed points (0 elsewhere)."""
+    return R * (w[:, :, None] * w[:, None])
+
+
 @dataclass
-class _View:
-    """What the fit needs of one view: its board distances (n, n), residuals (n, C) and
-    an orthonormal basis of its pose columns per coordinate, Q (C, n, 6)."""
+class _Batch:
+    """What the fit needs of a batch of B views, padded to the board's N points (0 where a
+    view did not observe a point): board distances D (B, N, N), the observed points w
+    (B, N, 0/1), residuals r (B, N, C), an orthonormal basis of each view's pose columns
+    per coordinate Q (B, C, N, 6) with its Gram blocks QᵀQ (B, C, 6, 6), the corner counts
+    n (B,)."""
 
     D: np.ndarray
+    w: np.ndarray
     r: np.ndarray
     Q: np.ndarray
+    QIQ: np.ndarray
+    n: np.ndarray
 
 
-def _views(X, mask, r, J, m) -> list:
+def _views(X, mask, r, J, m) -> list[_Batch]:
+    V, N, C = r.shape
     out = []
-    for v in range(len(X)):
-        k = mask[v]
-        if not k.any():
-            out.append(None)
-            continue
-        P = X[v][k, :2]
-        n, C = int(k.sum()), r.shape[2]
-        Jp = J[v][k][..., m:].reshape(n * C, -1)
-        Q, _ = np.linalg.qr(Jp)
-        out.append(_View(np.linalg.norm(P[:, None] - P[None], axis=-1), r[v][k],
-                         Q.reshape(n, C, -1).transpose(1, 0, 2)))
+    for sl in _batches(V, N):
+        w = mask[sl].astype(float)
+        B = len(w)
+        # the QR of the observed rows: the padded rows are 0 in Q (Q = A R⁻¹), set exactly
+        Jp = (J[sl][..., m:] * w[:, :, None, None]).reshape(B, N * C, -1)
+        Q = (np.linalg.qr(Jp)[0].reshape(B, N, C, -1) * w[:, :, None, None]).transpose(0, 2, 1, 3)
+        out.append(_Batch(_distances(X[sl], w), w, r[sl] * w[..., None], Q,
+                          Q.transpose(0, 1, 3, 2) @ Q, w.sum(axis=1)))
     return out
 
 
 def _levels(views, R_of, cameras, n_cam: int, m: int, n_total: int) -> np.ndarray:
     """``s_vk`` of eq. (3): each view-camera's squared residuals over their expectation for
-    unit level, with the view's share ``m n_v / n`` of the shared parameters' dof."""
-    out = np.zeros((len(views), n_cam))
-    for v, w in enumerate(views):
-        if w is None:
-            continue
-        n, C = w.r.shape
-        expect = np.zeros(n_cam)
-        ss = np.zeros(n_cam)
-        for c in range(C):
-            R = R_of(w.D, c)
-            Qc = w.Q[c]
-            expect[cameras[c]] += n - np.sum((R @ Qc) * Qc)
-            ss[cameras[c]] += float(w.r[:, c] @ w.r[:, c])
-        expect -= m * n * np.bincount(cameras, minlength=n_cam) / n_total
-        out[v] = np.sqrt(ss / np.maximum(expect, 1e-9))
-    return out
+    unit level, with the view's share ``m n_v / n`` of the shared parameters' dof.
+    ``R_of(D, c)``: coordinate c's correlation at board distances D (B, N, N), or None for
+    independent noise."""
+    out = []
+    for b in views:
+        expect = np.zeros((len(b.n), n_cam))
+        ss = np.zeros((len(b.n), n_cam))
+        for c in range(b.r.shape[2]):
+            R = R_of(b.D, c)
+            Qc = b.Q[:, c]
+            # tr(Q_cᵀ R Q_c); for independent noise tr(Q_cᵀ Q_c)
+            tr = np.trace(b.QIQ[:, c], axis1=1, axis2=2) if R is None \
+                else np.sum((_masked(R, b.w) @ Qc) * Qc, axis=(1, 2))
+            expect[:, cameras[c]] += b.n - tr
+            ss[:, cameras[c]] += np.sum(b.r[:, :, c] ** 2, axis=1)
+        expect -= m * b.n[:, None] * np.bincount(cameras, minlength=n_cam) / n_total
+        lv = np.sqrt(ss / np.maximum(expect, 1e-9))
+        lv[b.n == 0] = 0.0
+        out.append(lv)
+    return np.concatenate(out) if out else np.zeros((0, n_cam))
 
 
-def _fit_weights(views, levels, cameras, kernel, length: float):
-    """Least-squares weights (b_c, g_c) of ``b I + g K`` per coordinate (module, first
-    bullet) and the fit's objective (lower is better)."""
+def _independent_terms(views, levels, cameras) -> tuple:
+    """The kernel's weights' fit terms that do not depend on the kernel (module, first
+    bullet): ``G[:, 0, 0]`` and ``h[:, 0]`` per coordinate, each view's
+    level-normalized residuals Z (B, N, C) and which of its coordinates have a level."""
     C = len(cameras)
+    g00, h0, zs = np.zeros(C), np.zeros(C), []
+    start = 0
+    for b in views:
+        s = levels[start:start + len(b.n)][:, cameras]  # (B, C)
+        start += len(b.n)
+        ok = (s > 0).astype(float)
+        Z = b.r / np.where(s > 0, s, 1.0)[:, None, :]
+        g00 += np.sum(ok * (b.n[:, None] - 2 * np.trace(b.QIQ, axis1=2, axis2=3)
+                            + np.sum(b.QIQ * b.QIQ, axis=(2, 3))), axis=0)
+        h0 += np.sum(ok * np.sum(Z * Z, axis=1), axis=0)
+        zs.append((Z, ok))
+    return g00, h0, zs
+
+
+def _fit_weights(views, terms, kernel, length: float):
+    """Least-squares weights (b_c, g_c) of ``b I + g K`` per coordinate (module, first
+    bullet) and the fit's objective (lower is better); ``terms``:
+    :func:`_independent_terms`."""
+    g00, h0, zs = terms
+    C = len(g00)
     G = np.zeros((C, 2, 2))
     h = np.zeros((C, 2))
-    for v, w in enumerate(views):
-        if w is None:
-            continue
-        s = levels[v, cameras]
-        ok = s > 0
-        K = KERNELS[kernel](w.D / length)
-        np.fill_diagonal(K, 1.0)
-        n = len(K)
-        Z = w.r / np.where(ok, s, 1.0)  # (n, C)
-        QT = w.Q.transpose(0, 2, 1)
-        KQ = K @ w.Q  # (C, n, 6)
-        QIQ = QT @ w.Q
-        QKQ = QT @ KQ
+    G[:, 0, 0], h[:, 0] = g00, h0
+    for b, (Z, ok) in zip(views, zs, strict=True):
+        K = _masked(KERNELS[kernel](b.D / length), b.w)
+        idx = np.arange(K.shape[1])
+        K[:, idx, idx] = b.w
+        KQ = K[:, None] @ b.Q  # (B, C, N, 6)
+        QKQ = b.Q.transpose(0, 1, 3, 2) @ KQ
         # tr((I−P)A(I−P)B) = tr(AB) − 2 tr(QᵀABQ) + tr(QᵀAQ QᵀBQ), each coordinate's block
         # of P being Q_c Q_cᵀ (the cross-coordinate blocks of P are left out); QᵀKKQ = (KQ)ᵀKQ
-        G[ok, 0, 0] += (n - 2 * np.trace(QIQ, axis1=1, axis2=2)
-                        + np.sum(QIQ * QIQ, axis=(1, 2)))[ok]
-        G[ok, 0, 1] += (np.trace(K) - 2 * np.trace(QKQ, axis1=1, axis2=2)
-                        + np.sum(QIQ * QKQ, axis=(1, 2)))[ok]
-        G[ok, 1, 1] += (np.sum(K * K) - 2 * np.sum(KQ * KQ, axis=(1, 2))
-                        + np.sum(QKQ * QKQ, axis=(1, 2)))[ok]
-        h[ok, 0] += np.sum(Z * Z, axis=0)[ok]
-        h[ok, 1] += np.sum(Z * (K @ Z), axis=0)[ok]
+        G[:, 0, 1] += np.sum(ok * (b.n[:, None] - 2 * np.trace(QKQ, axis1=2, axis2=3)
+                                   + np.sum(b.QIQ * QKQ, axis=(2, 3))), axis=0)
+        G[:, 1, 1] += np.sum(ok * (np.sum(K * K, axis=(1, 2))[:, None]
+                                   - 2 * np.sum(KQ * KQ, axis=(2, 3))
+                                   + np.sum(QKQ * QKQ, axis=(2, 3))), axis=0)
+        h[:, 1] += np.sum(ok * np.sum(Z * (K @ Z), axis=1), axis=0)
     G[:, 1, 0] = G[:, 0, 1]
     weights = np.zeros((C, 2))
     objective = 0.0
@@ -253,11 +297,12 @@ def estimate_noise(X: np.ndarray, mask: np.ndarray, r: np.ndarray, J: np.ndarray
     spacing = board_spacing(X, mask)
     views = _views(X, mask, r, J, m)
     n_total = max(int(mask.sum()), 1)
-    iid = _levels(views, lambda D, c: np.eye(len(D)), cameras, n_cam, m, n_total)
+    iid = _levels(views, lambda D, c: None, cameras, n_cam, m, n_total)
+    terms = _independent_terms(views, iid, cameras)
     best = None
     for kernel in KERNELS:
         for t in LENGTHS:
-            bg, obj = _fit_weights(views, iid, cameras, kernel, t * spacing)
+            bg, obj = _fit_weights(views, terms, kernel, t * spacing)
             if best is None or obj < best[0]:
                 best = (obj, kernel, t * spacing, bg)
     _, kernel, length, bg = best
@@ -289,19 +334,18 @@ def meat_blocks(noise: NoiseModel, X: np.ndarray, mask: np.ndarray, J: np.ndarra
     MA = np.zeros((m, m))
     MB = np.zeros((V, m, 6))
     MC = np.zeros((V, 6, 6))
-    for v in range(V):
-        k = mask[v]
-        if not k.any():
-            continue
-        P = X[v][k, :2]
-        D = np.linalg.norm(P[:, None] - P[None], axis=-1)
-        Mv = np.zeros((K, K))
+    for sl in _batches(V, N):
+        w = mask[sl].astype(float)
+        D = _distances(X[sl], w)
+        Mv = np.zeros((len(w), K, K))
         for c in range(C):
-            Jc = J[v][k][:, c, :]  # (n, K)
-            Mv += noise.levels[v, cameras[c]] ** 2 * (Jc.T @ noise.correlation(D, c) @ Jc)
-        MA += Mv[:m, :m]
-        MB[v] = Mv[:m, m:]
-        MC[v] = Mv[m:, m:]
+            Jc = J[sl][:, :, c, :] * w[..., None]  # (B, N, K)
+            R = _masked(noise.correlation(D, c), w)
+            Mv += (noise.levels[sl, cameras[c]] ** 2)[:, None, None] * (
+                Jc.transpose(0, 2, 1) @ (R @ Jc))
+        MA += Mv[:, :m, :m].sum(axis=0)
+        MB[sl] = Mv[:, :m, m:]
+        MC[sl] = Mv[:, m:, m:]
     return MA, MB, MC
 
 

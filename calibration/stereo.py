@@ -276,7 +276,8 @@ class StereoCalibrationResult:
     sigma : float
         Residual standard deviation per coordinate.
     mono_left, mono_right : CalibrationResult
-        The single-camera calibrations it started from.
+        The single-camera calibrations it started from (their covariance ``σ² (JᵀJ)⁻¹``:
+        the rig's, under the residuals' own noise, is this result's).
     R0, T0 : the robust initial relative pose.
     nit, nfev, status, message : solver diagnostics.
     normal_blocks : (A, B, C) or None
@@ -469,12 +470,15 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     objs, lefts, size_l = validated_views(object_points, left_points, image_size, model, 3)
     _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     vel_l, vel_r = (None, None) if image_velocities is None else image_velocities
+    # each camera's own covariance is not this result's (the joint one is): σ² (JᵀJ)⁻¹ there
     mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens, flat_board=flat_board, image_velocities=vel_l)
+                              lens=lens, flat_board=flat_board, image_velocities=vel_l,
+                              noise_model=False)
     if splined.is_splined(lens):  # one grid for both cameras: the left's
         lens = mono_l.camera.lens
     mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens, flat_board=flat_board, image_velocities=vel_r)
+                              lens=lens, flat_board=flat_board, image_velocities=vel_r,
+                              noise_model=False)
     R0, T0 = _initial_extrinsics(mono_l, mono_r)
     obs = Observations.from_lists(objs, lefts)
     uv_r = Observations.from_lists(objs, rights).uv

@@ -120,8 +120,10 @@ def plot_uncertainty(maps: list[dict], source: str) -> bytes:
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
-    fig, axes = plt.subplots(1, len(maps), figsize=(7.2 * len(maps), 4.9), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(1, len(maps), figsize=(7.2 * len(maps), 4.9), squeeze=False)
+    # margins by hand: a layout engine measures every artist (a third of the figure's time)
+    fig.subplots_adjust(left=0.065 / len(maps), right=1 - 0.02 / len(maps), top=0.86,
+                        bottom=0.1, wspace=0.12)
     for ax, m in zip(axes[0], maps, strict=True):
         g = m["grid"]
         sig = np.ma.masked_invalid(g["sigma_px"])
@@ -145,7 +147,8 @@ def plot_uncertainty(maps: list[dict], source: str) -> bytes:
     fig.suptitle(f"projection uncertainty of {source} (noise σ "
                  f"{maps[0]['noise_sigma_px']:.3g} px, board poses included)", fontsize=10)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    # zlib level 3 (PIL's default 6): 2.4× faster for 9 % more bytes on a smooth heat map
+    fig.savefig(buf, format="png", dpi=100, pil_kwargs={"compress_level": 3})
     plt.close(fig)
     return buf.getvalue()
 
