@@ -34,7 +34,7 @@ from rig.errors import MissingFileError, SequenceError, VideoDecodeError
 from rig.io.bags import BagTopic, iter_topic_images
 from rig.io.video import (
     SEEK_AHEAD,
-    open_capture,
+    open_grey,
     read_video_frame,
     seek_frame,
     video_length,
@@ -299,8 +299,8 @@ def iter_pairs(src: StereoSource, wanted=None):
     the pass.
     """
     # one decoder thread each: both videos are decoded at once, beside the detection's workers
-    cl = open_capture(src.left.video, threads=1) if src.left.kind == "video" else None
-    cr = open_capture(src.right.video, threads=1) if src.right.kind == "video" \
+    cl = open_grey(src.left.video, threads=1) if src.left.kind == "video" else None
+    cr = open_grey(src.right.video, threads=1) if src.right.kind == "video" \
         and not src.side_by_side else None
     pool = ThreadPoolExecutor(max_workers=1) if cl is not None and cr is not None else None
     i = 0
@@ -374,7 +374,7 @@ def pairs_of(src: StereoSource, frames: list[int]):
 
 def iter_video_frames(cam: CameraFrames, n: int):
     """Yield ``(i, grey frame)`` of the first ``n`` frames of a video camera."""
-    cap = open_capture(cam.video)
+    cap = open_grey(cam.video)
     try:
         for i in range(n):
             f = read_video_frame(cap, cam.video, i)
@@ -404,7 +404,7 @@ def frames_of(frames: CameraFrames, wanted):
                 continue
             yield i, read_image(p)
         return
-    cap, pos, seekable = open_capture(frames.video), 0, True  # pos: the next frame's index
+    cap, pos, seekable = open_grey(frames.video), 0, True  # pos: the next frame's index
     try:
         for i in sorted(wanted):
             if seekable and i - pos > SEEK_AHEAD:
@@ -412,7 +412,7 @@ def frames_of(frames: CameraFrames, wanted):
                     pos = i
                 else:  # a backend without frame-exact seeking: decode from the start
                     cap.release()
-                    cap, pos, seekable = open_capture(frames.video), 0, False
+                    cap, pos, seekable = open_grey(frames.video), 0, False
             while pos < i:
                 if not cap.grab():
                     raise VideoDecodeError(f"{frames.video}: frame {pos} cannot be decoded")

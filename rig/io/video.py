@@ -12,6 +12,8 @@ is cut short; its last decoded frame is not to be trusted).
 from __future__ import annotations
 
 import struct
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,9 +22,9 @@ import numpy as np
 
 from rig.errors import MissingFileError, VideoDecodeError
 
-__all__ = ["SEEK_AHEAD", "Truncation", "avi_complete_frames", "open_capture",
-           "read_video_frame", "seek_frame", "truncated_frames", "video_length",
-           "video_stamps", "video_truncation"]
+__all__ = ["SEEK_AHEAD", "GreyCapture", "Truncation", "avi_complete_frames", "grey_mapping",
+           "open_capture", "open_grey", "read_video_frame", "seek_frame", "truncated_frames",
+           "video_length", "video_stamps", "video_truncation"]
 
 _LISTS = (b"RIFF", b"LIST")
 
@@ -138,6 +140,132 @@ def open_capture(video: Path, threads: int | None = None) -> cv2.VideoCapture:
             f"cannot open the video {video} (not a video cv2.VideoCapture can read?)"
         )
     return cap
+
+
+#: Most grey levels by which a video's luma, mapped by :func:`grey_mapping`, may differ
+#: from its decoded BGR frame's grey (``cv2.cvtColor``) …
+GREY_TOLERANCE = 2
+#: … at this share of the first frame's pixels, or the video is read through BGR.
+GREY_SHARE = 0.99
+
+_GREY_MAPPINGS: dict = {}
+_QUIET_LOCK = threading.Lock()
+_quiet_state = [0, None]  # sections open, the log level before the first
+
+
+@contextmanager
+def _quiet():
+    """OpenCV's warnings held back (thread-safe, nestable).  Without the BGR conversion the
+    FFmpeg backend warns that it returns the decoder's own format (here its first plane,
+    the luma, is what is wanted): at opening, and once at a retrieve whose warning is
+    not held back."""
+    with _QUIET_LOCK:
+        if _quiet_state[0] == 0:
+            _quiet_state[1] = cv2.utils.logging.getLogLevel()
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+        _quiet_state[0] += 1
+    try:
+        yield
+    finally:
+        with _QUIET_LOCK:
+            _quiet_state[0] -= 1
+            if _quiet_state[0] == 0:
+                cv2.utils.logging.setLogLevel(_quiet_state[1])
+
+
+def _luma_capture(video: Path, threads: int):
+    """``cv2.VideoCapture`` of the decoder's output without the BGR conversion."""
+    with _quiet():
+        return cv2.VideoCapture(str(video), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads,
+                                                             cv2.CAP_PROP_CONVERT_RGB, 0])
+
+
+def grey_mapping(video: Path) -> np.ndarray | None:
+    """The grey levels (256,) uint8 of the luma values of a video's decoder output, or None
+    where its frames are to be read through BGR.
+
+    ``cv2.VideoCapture`` converts each decoded frame to BGR (FFmpeg's swscale, bicubic) and
+    the detection converts that to grey: 0.9 ms of a 1.1 ms read of a 1024×768 mp4v frame.
+    The decoder's first plane (a YUV video's luma, limited to 16–235 or full range) holds
+    that grey already but for its range: the table maps it, learnt from the first frame
+    read both ways (each luma level present its mean grey; the others from the line fitted
+    through them).  Used where it gives the BGR path's grey within :data:`GREY_TOLERANCE`
+    levels at :data:`GREY_SHARE` of the pixels (a grey-scale scene exactly; a colour one
+    whose grey is not its luma, a packed RGB or palette format, fails and is read through
+    BGR).  Learnt once per file and process.
+    """
+    key = str(video)
+    try:
+        st = Path(video).stat()
+        key = (key, st.st_size, st.st_mtime_ns)
+    except OSError:
+        return None
+    if key in _GREY_MAPPINGS:
+        return _GREY_MAPPINGS[key]
+    lut = None
+    ref = open_capture(video, threads=1)
+    raw = _luma_capture(video, 1)
+    try:
+        ok_r, bgr = ref.read()
+        with _quiet():
+            ok_y, y = raw.read() if raw.isOpened() else (False, None)
+        if ok_r and ok_y and bgr is not None and y is not None and bgr.ndim == 3 \
+                and y.ndim == 2 and y.dtype == np.uint8 and y.shape == bgr.shape[:2]:
+            lut = _fitted_mapping(y, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY))
+    finally:
+        ref.release()
+        raw.release()
+    _GREY_MAPPINGS[key] = lut
+    return lut
+
+
+def _fitted_mapping(y: np.ndarray, grey: np.ndarray) -> np.ndarray | None:
+    """:func:`grey_mapping`'s table from one frame's luma and grey, or None (no fit)."""
+    count = np.bincount(y.ravel(), minlength=256).astype(float)
+    total = np.bincount(y.ravel(), weights=grey.ravel().astype(float), minlength=256)
+    seen = count > 0
+    if seen.sum() < 2:
+        return None
+    levels = np.arange(256.0)
+    a, b = np.polyfit(levels[seen], total[seen] / count[seen], 1, w=np.sqrt(count[seen]))
+    lut = np.where(seen, total / np.maximum(count, 1), a * levels + b)
+    lut = np.clip(np.round(lut), 0, 255).astype(np.uint8)
+    close = np.abs(lut[y].astype(np.int16) - grey) <= GREY_TOLERANCE
+    return lut if close.mean() >= GREY_SHARE else None
+
+
+class GreyCapture:
+    """An open video read in grey (uint8 (H, W)) from its decoder's luma
+    (:func:`grey_mapping`); ``grab``, ``set``, ``get`` and ``release`` are the
+    ``cv2.VideoCapture``'s."""
+
+    def __init__(self, cap, lut: np.ndarray):
+        self._cap, self._lut = cap, lut
+
+    def __getattr__(self, name):
+        return getattr(self._cap, name)
+
+    def retrieve(self):
+        with _quiet():
+            ok, y = self._cap.retrieve()
+        return (ok, cv2.LUT(y, self._lut)) if ok and y is not None else (ok, y)
+
+    def read(self):
+        return self.retrieve() if self._cap.grab() else (False, None)
+
+
+def open_grey(video: Path, threads: int | None = None):
+    """An open video whose ``read()`` gives grey frames: a :class:`GreyCapture` where the
+    decoder's luma maps to the BGR path's grey (:func:`grey_mapping`), else the
+    ``cv2.VideoCapture`` of :func:`open_capture` (BGR frames, made grey by the caller).
+    ``threads``: as :func:`open_capture`'s."""
+    lut = grey_mapping(video)
+    if lut is not None:
+        cap = _luma_capture(video, threads or 0)
+        if cap.isOpened():
+            return GreyCapture(cap, lut)
+        cap.release()
+    return open_capture(video, threads)
 
 
 #: Frames ahead beyond which an open capture is sought to the next wanted frame

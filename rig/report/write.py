@@ -50,7 +50,9 @@ def report_dir(report, no_report: bool, first_out) -> Path | None:
 
 
 def _save(fig, outputs: OutputSet, path: Path) -> None:
-    fig.savefig(outputs.path(path, make_parents=True), format="png")
+    # zlib level 3 (PIL's default 6): the encoding a third as long for ~10 % more bytes
+    fig.savefig(outputs.path(path, make_parents=True), format="png",
+                pil_kwargs={"compress_level": 3})
 
 
 def _csv(rows: list, header: list) -> str:

@@ -1,7 +1,9 @@
 """Sparse frames of a video sought (``rig.io.frames.frames_of``): the same pixels as a decode
 from the start, for the codecs OpenCV writes (key frames every 12 frames for mp4v and XVID,
 every frame for MJPG), and a decode from the start where the backend will not seek; one
-decoder thread (the stereo pass's captures) decodes the same pixels."""
+decoder thread (the stereo pass's captures) decodes the same pixels.  The frames are read
+grey from the decoder's luma (``rig.io.video.open_grey``): the BGR path's grey exactly for
+mp4v and XVID, to a grey level for MJPG (its full-range luma rounds on its own)."""
 
 from __future__ import annotations
 
@@ -14,16 +16,20 @@ from rig.io.frames import frames_of, open_camera
 from rig.io.video import SEEK_AHEAD
 
 
-def _write(path, fourcc: str, n: int) -> None:
+def _write(path, fourcc: str, n: int, colour: bool = False) -> None:
     """A video whose frames differ (a moving gradient and a square, so that P-frames hold
-    changes)."""
+    changes); ``colour``: the blue and red channels gradients of their own."""
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 30.0, (96, 64))
     assert w.isOpened()
     yy, xx = np.mgrid[0:64, 0:96]
     for i in range(n):
         img = ((xx * 2 + yy + 3 * i) % 256).astype(np.uint8)
         img[10:30, (i % 60):(i % 60) + 20] = 255 - 4 * (i % 50)
-        w.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+        bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        if colour:
+            bgr[..., 0] = (xx + 5 * i) % 200
+            bgr[..., 2] = (3 * yy + i) % 180 + 40
+        w.write(bgr)
     w.release()
 
 
@@ -48,10 +54,11 @@ def test_sought_frames_are_the_decoded_ones(tmp_path, fourcc, ext):
     wanted = {3, SEEK_AHEAD + 30, SEEK_AHEAD + 31, 2 * SEEK_AHEAD + 37, n - 1}
     got = dict(frames_of(open_camera(path, "left"), wanted))
     assert sorted(got) == sorted(wanted)
+    tolerance = 1 if fourcc == "MJPG" else 0
     for i in wanted:
-        assert np.array_equal(got[i], ref[i]), i
-        # not the neighbours' pixels: the frames differ from one to the next
-        assert not np.array_equal(got[i], ref[i - 1])
+        assert np.abs(got[i].astype(int) - ref[i]).max() <= tolerance, i
+        # not the neighbours' pixels: the frames differ from one to the next (3 levels)
+        assert np.abs(got[i].astype(int) - ref[i - 1]).max() > 1
 
 
 def test_a_capture_that_lands_elsewhere_is_decoded_from_the_start(tmp_path, monkeypatch):
