@@ -523,14 +523,11 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
             n_params, cov_unit[:m, :m], splined.prior_blocks(res.params, lens, free)[1])
     st = _statistics(obs, res.residuals, n_params)
     _check_focal_determined(cov_unit, res.params)
-    if noise_model:
-        honest = bundle_covariance(BundleProblem(obs, res.params, res.free, lens=lens,
-                                                 warp=warp, rolling=rolling),
-                                   res.x, res.blocks, H_inv)
-        cov, std_pose, meat, noise = honest.cov, honest.std_pose, honest.meat, honest.noise
-    else:
-        cov, std_pose = st["sigma"] ** 2 * cov_unit, st["sigma"] * std_pose_unit
-        meat = noise = None
+    honest = None if not noise_model else bundle_covariance(
+        BundleProblem(obs, res.params, res.free, lens=lens, warp=warp, rolling=rolling),
+        res.x, res.blocks, H_inv)
+    cov, std_pose = ((honest.cov, honest.std_pose) if honest is not None  # else σ² (JᵀJ)⁻¹
+                     else (st["sigma"] ** 2 * cov_unit, st["sigma"] * std_pose_unit))
     board_warp = warp_estimate(warp, res.warp, cov, m)
     line_delay = line_delay_estimate(rolling, res.line_delay, cov, m + nw, size[1], obs.mask)
     cov = cov[:m, :m]  # the intrinsics' (the warp's block is in board_warp)
@@ -550,7 +547,7 @@ def calibrate_camera(object_points, image_points, image_size, model: str = "mao2
         stage1_points=s1_points, stage1_nit=s1_nit, nit=res.nit, nfev=res.nfev,
         njev=res.njev, status=res.status, message=res.message, method=res.method, loss=loss,
         rejected=rejected, elapsed=time.perf_counter() - t0, normal_blocks=res.blocks,
-        meat_blocks=meat, noise=noise, board_warp=board_warp,
+        meat_blocks=honest and honest.meat, noise=honest and honest.noise, board_warp=board_warp,
         rolling_shutter=line_delay, n_effective=float(n_params), spline_weight=weight, **st)
 
 

@@ -471,14 +471,11 @@ def calibrate_stereo(object_points, left_points, right_points, image_size,
     _, rights, size_r = validated_views(object_points, right_points, right_image_size, model, 3)
     vel_l, vel_r = (None, None) if image_velocities is None else image_velocities
     # each camera's own covariance is not this result's (the joint one is): σ² (JᵀJ)⁻¹ there
-    mono_l = calibrate_camera(objs, lefts, size_l, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens, flat_board=flat_board, image_velocities=vel_l,
-                              noise_model=False)
+    mono = dict(model=model, loss=loss, f_scale=f_scale, flat_board=flat_board, noise_model=False)
+    mono_l = calibrate_camera(objs, lefts, size_l, lens=lens, image_velocities=vel_l, **mono)
     if splined.is_splined(lens):  # one grid for both cameras: the left's
         lens = mono_l.camera.lens
-    mono_r = calibrate_camera(objs, rights, size_r, model=model, loss=loss, f_scale=f_scale,
-                              lens=lens, flat_board=flat_board, image_velocities=vel_r,
-                              noise_model=False)
+    mono_r = calibrate_camera(objs, rights, size_r, lens=lens, image_velocities=vel_r, **mono)
     R0, T0 = _initial_extrinsics(mono_l, mono_r)
     obs = Observations.from_lists(objs, lefts)
     uv_r = Observations.from_lists(objs, rights).uv
