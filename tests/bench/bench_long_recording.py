@@ -45,8 +45,9 @@ detections 17.5 → 14.6, view design 1.4 → 0.7, halves 1.2 (after the joint s
 
 Then the CPU outside the detector (docs/benchmarks.md's second table), ``--only command``
 three times each, alternately, at load average 9–13 (medians): CPU 29.1 → 28.5 s (wall 90.9
-→ 88.1 s at that load), the same errors (fx −0.038 / −0.037 %, baseline −0.008 %, rotation
-0.0098°) and 16 files; per stage, same session: joint solve 0.73 → 0.36 s (the noise
+→ 88.1 s at that load; at load 2.5–4.8 before 26.7 s, after 27.0 and 24.6 s, walls 36.1
+against 39.4 and 31.2 s), the same errors (fx −0.038 / −0.037 %, baseline −0.008 %,
+rotation 0.0098°) and 16 files; per stage, same session: joint solve 0.73 → 0.36 s (the noise
 model's fit batched, no noise model of the single-camera stage's own), halves 1.02 → 0.73
 s, the uncertainty map's figure 0.98 → 0.71 s (margins by hand), a sampled frame's read
 0.84 → 0.43 ms (grey from the decoder's luma, ×1200).
