@@ -148,19 +148,20 @@ def print_bands(views, found, errs, bands):
                   f"{s['max']:7.3f} {s['over']:7d}")
 
 
-def detect_times(images, board, repeats: int):
+def detect_times(images, board, repeats: int, clock=time.perf_counter):
     """Seconds of a pass over ``images`` by OpenCV's detector and by ours, the two interleaved
-    in each of ``repeats`` repeats: (ours, OpenCV's, ours / OpenCV's), one entry per repeat."""
+    in each of ``repeats`` repeats: (ours, OpenCV's, ours / OpenCV's), one entry per repeat;
+    by ``clock`` (wall; ``time.process_time`` for this process's CPU)."""
     t_ours, t_cv, ratios = [], [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         for im in images:
             classic_subpix(im, board)
-        t_cv.append(time.perf_counter() - t)
-        t = time.perf_counter()
+        t_cv.append(clock() - t)
+        t = clock()
         for im in images:
             detect(im, board)
-        t_ours.append(time.perf_counter() - t)
+        t_ours.append(clock() - t)
         ratios.append(t_ours[-1] / t_cv[-1])
     return t_ours, t_cv, ratios
 

@@ -210,22 +210,12 @@ def cpu_timing(board, images, repeats: int):
     """:func:`timing` in CPU time of this process with one OpenCV thread (interleaved)."""
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    t_ours, t_cv = [], []
     try:
-        for _ in range(repeats):
-            t = time.process_time()
-            for im in images:
-                classic_subpix(im, board)
-            t_cv.append(time.process_time() - t)
-            t = time.process_time()
-            for im in images:
-                detect(im, board)
-            t_ours.append(time.process_time() - t)
+        t_ours, t_cv, ratios = detect_times(images, board, repeats, time.process_time)
     finally:
         cv2.setNumThreads(threads)
     k = 1e3 / len(images)
-    return (k * statistics.median(t_ours), k * statistics.median(t_cv),
-            statistics.median([a / b for a, b in zip(t_ours, t_cv, strict=True)]))
+    return k * statistics.median(t_ours), k * statistics.median(t_cv), statistics.median(ratios)
 
 
 def leave_one_out(board, corners, size, lens: str, score=None):
