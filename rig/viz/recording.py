@@ -93,6 +93,9 @@ RESIDUAL_STYLE = {"colors": [255, 200, 0], "radii": -1.0, "draw_order": 31.0}
 #: Margin (m) around the arm's link origins in the scene's box: the links' own thickness.
 ARM_PADDING = 0.12
 
+#: Characters of a log row that a log pane half the width of a 1600-px window shows whole.
+LOG_ROW_CHARS = 96
+
 _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
 
 
@@ -752,10 +755,21 @@ class Recording:
     def log_text_rows(self, path: str, text: str, level: str = "INFO", frame=None,
                       t=None) -> None:
         """:meth:`log_text` once per non-empty line of ``text``: the log view shows one
-        line per row, so a multi-line entry (a summary, a report) was cut to its first."""
+        line per row, so a multi-line entry (a summary, a report) was cut to its first.  A
+        line longer than :data:`LOG_ROW_CHARS` goes on in rows of its own, indented, cut
+        between words (the view cuts a row at its pane's width)."""
+        import textwrap
+
         for line in str(text).splitlines():
-            if line.strip():
-                self.log_text(path, line, level, frame=frame, t=t)
+            if not line.strip():
+                continue
+            if len(line) <= LOG_ROW_CHARS:  # tables keep their columns
+                rows = [line]
+            else:
+                rows = textwrap.wrap(line, LOG_ROW_CHARS, subsequent_indent="    ",
+                                     break_long_words=False, break_on_hyphens=False)
+            for row in rows:
+                self.log_text(path, row, level, frame=frame, t=t)
 
     def log_histogram(self, path: str, values, bins: int | np.ndarray = 30,
                       range: tuple[float, float] | None = None, frame=None, t=None,

@@ -166,6 +166,24 @@ def test_a_multi_line_text_is_one_log_row_per_line(tmp_path):
                                         "    fx 850 845"]
 
 
+def test_a_long_log_line_goes_on_in_rows_between_words(tmp_path):
+    """A line longer than a row shows whole: cut between words into indented rows that
+    put the same words back, each within the row's width; short lines stay as they are."""
+    from rig.viz.recording import LOG_ROW_CHARS
+
+    words = [f"w{i}:{'x' * (i % 7)}" for i in range(60)]
+    long = "target 12: " + " ".join(words)
+    assert len(long) > 2 * LOG_ROW_CHARS
+    path = tmp_path / "long.rrd"
+    with Recording(path) as rec:
+        rec.log_text_rows("log/x", f"short line\n{long}", frame=0)
+    rows = [str(r[0]) for r in read_recording(path)["/log/x"]["TextLog:text"]]
+    assert rows[0] == "short line" and len(rows) >= 4
+    assert all(len(r) <= LOG_ROW_CHARS for r in rows)
+    assert all(r.startswith("    ") for r in rows[2:]) and not rows[1].startswith(" ")
+    assert " ".join(r.strip() for r in rows[1:]).split() == long.split()
+
+
 def test_a_fisheye_map_without_image_corners_is_logged(tmp_path):
     """A fisheye's image corners lie beyond its image circle: its map has no corner figure
     (None), and logging it into the recording says so instead of failing (it raised
