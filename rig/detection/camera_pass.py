@@ -17,7 +17,7 @@ from rig.detection.diagnostics import what_is_seen
 from rig.detection.drops import Drops, camera_drops
 from rig.detection.results import CameraDetections, CameraView
 from rig.detection.selection import choose_views, selection_features, view_coverage
-from rig.detection.view_motion import moving_frames
+from rig.detection.view_motion import NEIGHBOURS, moving_frames
 from rig.detection.workers import detect_frame, run_pass
 from rig.errors import BoardNotFoundError, SequenceError, TooFewPairsError, VideoDecodeError
 from rig.io.corner_cache import cache_file, cached_frames, store_frames
@@ -28,10 +28,7 @@ from rig.io.video import video_length, video_truncation
 from rig.targets import DetectorSettings
 from rig.targets.boards import Board, ChessBoard
 
-__all__ = ["NEIGHBOURS", "detect_camera_sequence"]
-
-#: Frames on each side of a kept view whose corners ``neighbours=True`` returns.
-NEIGHBOURS = 3
+__all__ = ["detect_camera_sequence"]
 
 
 def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
@@ -63,9 +60,9 @@ def detect_camera_sequence(cam: CameraFrames, board: Board, *, out_dir=None,
     neighbours : bool
         Keep only views whose previous or next frame is usable too (those with two on each
         side where enough are, :func:`rig.detection.view_motion.moving_frames`), and return
-        the usable frames up to :data:`NEIGHBOURS` on each side (the view's own among them;
-        ``neighbours``: the board's motion at each view, for a rolling shutter,
-        :mod:`calibration.rolling_shutter`).
+        the usable frames up to :data:`rig.detection.view_motion.NEIGHBOURS` on each side
+        (the view's own among them; ``neighbours``: the board's motion at each view, for a
+        rolling shutter, :mod:`calibration.rolling_shutter`).
 
     Returns
     -------
@@ -138,9 +135,7 @@ def _camera_detections(board, results, partial, names, cam, settings, max_views,
         elif len(d.ids) < min_corners:
             rejected.append((i, f"only {len(d.ids)} corners"))
         else:
-            order = np.argsort(d.ids)
-            usable.append(CameraView(i, d.ids[order], d.corners[order], obj_all[d.ids[order]],
-                                     names[i]))
+            usable.append(CameraView.of(i, d, obj_all, names[i]))
     if n and not any(d.found or d.reason.startswith("blurred") for d in results.values()):
         first = read_image(cam.paths[0]) if cam.kind == "images" else \
             next(iter_video_frames(cam, 1))[1]

@@ -14,15 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from rig.detection.results import CameraView, StereoView
-from rig.detection.view_motion import ViewMotion, moving_frames, views_motion
+from rig.detection.view_motion import NEIGHBOURS, ViewMotion, moving_frames, views_motion
 from rig.errors import TooFewPairsError
 from rig.io.frames import StereoSource
 from rig.io.streams import camera_frames
 
-__all__ = ["NEIGHBOURS", "moving_pairs", "pair_neighbours", "rig_motion", "source_times"]
+__all__ = ["moving_pairs", "pair_neighbours", "rig_motion", "source_times"]
 
-#: Frames on each side of a kept pair whose corners :func:`pair_neighbours` keeps.
-NEIGHBOURS = 3
 SIDES = ("left", "right")
 
 
@@ -66,10 +64,7 @@ def pair_neighbours(views: list[StereoView], results: dict, board, names) -> dic
             around = []
             for f in range(v.frame - NEIGHBOURS, v.frame + NEIGHBOURS + 1):
                 if _seen(results, f, s):
-                    d = results[f][s]
-                    order = np.argsort(d.ids)
-                    around.append(CameraView(f, d.ids[order], d.corners[order],
-                                             obj_all[d.ids[order]], names(side, f)))
+                    around.append(CameraView.of(f, results[f][s], obj_all, names(side, f)))
             per_side.append(around)
         out[v.frame] = tuple(per_side)
     return out

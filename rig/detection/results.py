@@ -170,6 +170,14 @@ class CameraView:
     object_points: np.ndarray
     name: str = ""
 
+    @classmethod
+    def of(cls, frame: int, detection, object_points_all: np.ndarray, name: str = ""):
+        """The view of a found :class:`rig.targets.Detection`, its corners in id order;
+        ``object_points_all`` is ``board.object_points()``."""
+        order = np.argsort(detection.ids)
+        ids = detection.ids[order]
+        return cls(frame, ids, detection.corners[order], object_points_all[ids], name)
+
 
 @dataclass
 class CameraDetections:

@@ -33,12 +33,14 @@ from rig.detection.interpolation import poly_weights
 from rig.detection.results import CameraDetections
 from rig.errors import SequenceError
 
-__all__ = ["MAX_DISAGREEMENT", "ViewMotion", "moving_frames", "rolling_warning", "velocity_frames",
-           "view_image_velocities",
-           "views_motion"]
+__all__ = ["MAX_DISAGREEMENT", "NEIGHBOURS", "ViewMotion", "moving_frames", "rolling_warning",
+           "velocity_frames", "view_image_velocities", "views_motion"]
 
 #: The names of the symmetric derivatives wider than the central difference, by frames.
 WIDE = {7: "seven-point", 5: "five-point"}
+#: Frames on each side of a view that its velocity may use (the widest derivative's): the
+#: detection passes keep the corners of that many (``neighbours=True``).
+NEIGHBOURS = max(WIDE) // 2
 #: The largest median disagreement (module doc) of a recording whose velocities are trusted.
 MAX_DISAGREEMENT = 0.10
 
