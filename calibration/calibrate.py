@@ -238,9 +238,9 @@ class CalibrationResult:
         s1 = self.stage1.params
         for k, name in model_parameters(self.model, c.lens):
             if k >= 5 and splined.is_splined(c.lens):  # hundreds of control points: one line
-                f = float(np.abs(c.dist).max(initial=0.0)) * max(c.fx, c.fy)
-                lines.append(f"{c.lens}: field up to {f:.2f} px over {len(c.dist)} control "
-                             f"points, {self.n_effective:.1f} effective parameters")
+                lines.append(f"{c.lens}: field up to {c.spline_field_px:.2f} px over "
+                             f"{len(c.dist)} control points, {self.n_effective:.1f} effective "
+                             "parameters")
                 if self.spline_weight is not None:
                     lines.append(self.spline_weight.line())
                 break

@@ -176,6 +176,12 @@ class CameraModel:
         """Parameter vector, shape (5 + n_dist,), ordered as :func:`intrinsic_names`."""
         return np.array([self.fx, self.fy, self.cx, self.cy, self.skew, *self.dist])
 
+    @property
+    def spline_field_px(self) -> float:
+        """A splined lens's largest correction (px): its largest control point (normalized
+        units) times the longer focal length (0 without control points)."""
+        return float(np.abs(self.dist).max(initial=0.0)) * max(self.fx, self.fy)
+
     @classmethod
     def from_params(cls, params, image_size=(0, 0), lens: str = "k1k2p1p2") -> CameraModel:
         """Camera from a parameter vector ordered as :func:`intrinsic_names` of ``lens``."""
@@ -322,9 +328,9 @@ class CameraModel:
 
     def summary(self) -> str:
         if splined.is_splined(self.lens):
-            field = np.abs(self.dist).max(initial=0.0) * max(self.fx, self.fy)
             return (f"lens={self.lens} fx={self.fx:.3f} fy={self.fy:.3f} cx={self.cx:.3f} "
-                    f"cy={self.cy:.3f} skew={self.skew:.5f} field up to {field:.2f} px")
+                    f"cy={self.cy:.3f} skew={self.skew:.5f} field up to "
+                    f"{self.spline_field_px:.2f} px")
         names = LENS_DISTORTION_NAMES[self.lens]
         coeffs = " ".join(f"{n}={v:.{7 if n[0] == 'p' else 6}f}"
                           for n, v in zip(names, self.dist, strict=True))

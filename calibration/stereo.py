@@ -366,9 +366,8 @@ class StereoCalibrationResult:
         for k, name in model_parameters(self.model, self.left.lens):
             if k >= 5 and splined.is_splined(self.left.lens):  # hundreds of control points
                 for side, cam in (("left", self.left), ("right", self.right)):
-                    f = float(np.abs(cam.dist).max(initial=0.0)) * max(cam.fx, cam.fy)
-                    lines.append(f"{side} {cam.lens}: field up to {f:.2f} px over "
-                                 f"{len(cam.dist)} control points")
+                    lines.append(f"{side} {cam.lens}: field up to {cam.spline_field_px:.2f}"
+                                 f" px over {len(cam.dist)} control points")
                 if self.mono_left.spline_weight is not None:  # the left's, used by both
                     lines.append(self.mono_left.spline_weight.line())
                 break
