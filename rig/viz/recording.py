@@ -646,12 +646,13 @@ class Recording:
                               "WARN")
         self._urdf = {"robot": robot, "joints": dict(robot.joints), "prefix": fp,
                       "root": root, "loader": loader, "T_world_base": T_wb}
-        self._frame_arm(robot.link_placements(np.zeros(len(robot.joint_names))))
+        neutral = list(robot.link_placements(np.zeros(len(robot.joint_names))))
+        self._frame_arm(neutral)
         self._log(f"{prefix}/world_from_base",
                   self._transform(T_wb, parent_frame=WORLD_FRAME, child_frame=fp + root),
                   static=True)
         if loader is None:
-            T_neutral = self._link_transforms(np.zeros(len(robot.joint_names)))
+            T_neutral = self._link_transforms(neutral)
             self._draw_links(T_neutral, fp)
             # Static joint transforms at the neutral configuration (as the loader does).
             for jname, T in T_neutral.items():
@@ -660,11 +661,10 @@ class Recording:
                           self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
                           static=True)
 
-    def _link_transforms(self, q, placements=None) -> dict[str, np.ndarray]:
-        """``T_parent_child`` (4×4) of every URDF joint at joint values ``q`` (the robot's
-        link placements, or ``placements`` of them if already computed)."""
-        P = dict(placements if placements is not None
-                 else self._urdf["robot"].link_placements(q))
+    def _link_transforms(self, placements) -> dict[str, np.ndarray]:
+        """``T_parent_child`` (4×4) of every URDF joint from the robot's link ``placements``
+        (``(link, T_base_link)`` pairs at some joint values)."""
+        P = dict(placements)
         return {jname: np.linalg.inv(P[parent]) @ P[child]
                 for jname, (parent, child) in self._urdf["joints"].items()}
 
@@ -696,8 +696,14 @@ class Recording:
         """``T_parent_child`` of each named joint at the given joint values (the robot's
         forward kinematics).  Joints not named are at zero.
         """
-        Ts = self._link_transforms(self._full_joints(joint_names, q))
-        return {n: Ts[n] for n in joint_names}
+        names = list(joint_names)
+        Ts = self._link_transforms(self._urdf_placements(names, q))
+        return {n: Ts[n] for n in names}
+
+    def _urdf_placements(self, names: list, q) -> list:
+        """The robot's link placements with the ``names`` joints at ``q``, the others at 0."""
+        full = self._full_joints(names, q)  # says so first if no robot was logged
+        return list(self._urdf["robot"].link_placements(full))
 
     def _full_joints(self, joint_names, q) -> np.ndarray:
         """All the robot's joint values, the named ones at ``q``, the others at zero."""
@@ -721,13 +727,13 @@ class Recording:
         Logged at ``{robot_prefix}/joint_transforms/{joint}`` with the joint's parent/child
         link frames, so it overrides the URDF's static transform from time ``t`` on.
         """
-        full = self._full_joints(joint_names, q)
-        placements = list(self._urdf["robot"].link_placements(full))
-        Ts = self._link_transforms(full, placements)
-        Ts = {n: Ts[n] for n in joint_names}
+        names = list(joint_names)
+        placements = self._urdf_placements(names, q)
+        Ts = self._link_transforms(placements)
         self._frame_arm(placements)
         fp = self._urdf["prefix"]
-        for n, T in Ts.items():
+        for n in names:
+            T = Ts[n]
             parent, child = self._urdf["joints"][n]
             self._log(f"{self.robot_prefix}/joint_transforms/{n}",
                       self._transform(T, parent_frame=fp + parent, child_frame=fp + child),
