@@ -31,7 +31,7 @@ import numpy as np
 
 from calibration.refine import poses_eliminated
 from calibration.stereo import StereoCalibrationResult
-from rig.stereo.residual_covariance import with_residual_covariance
+from rig.stereo.residual_covariance import baseline_std, with_residual_covariance
 from rig.stereo.stereo_response import stereo_problem, with_covariance
 
 __all__ = ["RESIDUAL_WIDTH", "interpolation_covariance", "with_interpolation_noise"]
@@ -119,9 +119,7 @@ def with_interpolation_noise(result: StereoCalibrationResult, object_points, lef
         widened, raised = with_residual_covariance(widened, object_points, left_points,
                                                    right_points, times, RESIDUAL_WIDTH)
     else:
-        T = np.asarray(result.T, float).reshape(3)
-        u = T / np.linalg.norm(T)
-        sd = float(np.sqrt(u @ np.asarray(widened.covariance)[-3:, -3:] @ u))
+        sd = baseline_std(widened.covariance, result.T)
         raised = {"baseline_std_before": sd, "baseline_std_after": sd}
     info = {"rotation_deg": float(np.degrees(np.linalg.norm(result.std["rvec"]))),
             "rotation_deg_after": float(np.degrees(np.linalg.norm(widened.std["rvec"]))),

@@ -40,7 +40,8 @@ from calibration.refine import poses_eliminated
 from calibration.stereo import StereoCalibrationResult
 from rig.stereo.stereo_response import stereo_problem, with_covariance
 
-__all__ = ["residual_covariance", "view_influences", "with_residual_covariance"]
+__all__ = ["baseline_std", "residual_covariance", "view_influences",
+           "with_residual_covariance"]
 
 
 def view_influences(result: StereoCalibrationResult, object_points, left_points,
@@ -101,9 +102,15 @@ def with_residual_covariance(result: StereoCalibrationResult, object_points, lef
     L = (U[:, keep] * np.sqrt(w[keep])) @ Q
     raised = cov + (L * np.maximum(lam - 1.0, 0.0)) @ L.T
     out = with_covariance(result, 0.5 * (raised + raised.T))
-    T = np.asarray(result.T, float).reshape(3)
-    u = T / np.linalg.norm(T)
-    info = {"baseline_std_before": float(np.sqrt(u @ cov[-3:, -3:] @ u)),
-            "baseline_std_after": float(np.sqrt(u @ out.covariance[-3:, -3:] @ u)),
+    info = {"baseline_std_before": baseline_std(cov, result.T),
+            "baseline_std_after": baseline_std(out.covariance, result.T),
             "width_frames": float(width)}
     return out, info
+
+
+def baseline_std(cov: np.ndarray, T) -> float:
+    """The 1σ (m) of the baseline ``|T|`` from a rig's covariance (its last three rows and
+    columns are ``T``'s, :attr:`calibration.stereo.StereoCalibrationResult.covariance`)."""
+    T = np.asarray(T, float).reshape(3)
+    u = T / np.linalg.norm(T)
+    return float(np.sqrt(u @ np.asarray(cov, float)[-3:, -3:] @ u))
