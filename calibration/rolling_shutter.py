@@ -220,6 +220,16 @@ class ImageVelocities(list):
         return list.__getitem__(self, index)
 
 
+def _padded(per_view, uv: np.ndarray) -> np.ndarray:
+    """Per-view (N_i, 2) arrays stacked like a bundle's pixels ``uv`` (V, N, 2), zeros where
+    a view has fewer corners."""
+    out = np.zeros_like(uv)
+    for v, w in enumerate(per_view):
+        w = np.asarray(w, float).reshape(-1, 2)
+        out[v, :len(w)] = w
+    return out
+
+
 @dataclass
 class RollingShutter:
     """Eq. (2)'s data at every observed corner of a bundle.
@@ -258,10 +268,6 @@ class RollingShutter:
         :class:`ImageVelocities` brings its noise) and the image height (rows), whose middle
         row is the reference."""
         uv = np.asarray(uv, float)
-        vel = np.zeros_like(uv)
-        for v, w in enumerate(velocities):
-            w = np.asarray(w, float).reshape(-1, 2)
-            vel[v, :len(w)] = w
         noise = getattr(velocities, "noise", None)
         A = None
         if noise is not None:
@@ -270,13 +276,8 @@ class RollingShutter:
                 a = np.asarray(a, float)
                 A[v, :len(a), :len(a)] = a
         acc = getattr(velocities, "acceleration", None)
-        if acc is not None:
-            acc_padded = np.zeros_like(uv)
-            for v, a in enumerate(acc):
-                a = np.asarray(a, float).reshape(-1, 2)
-                acc_padded[v, :len(a)] = a
-            acc = acc_padded
-        return cls(uv[..., 1].copy(), vel, 0.5 * (height - 1), A, acc)
+        return cls(uv[..., 1].copy(), _padded(velocities, uv), 0.5 * (height - 1), A,
+                   None if acc is None else _padded(acc, uv))
 
     def velocity_error_rows(self, J: np.ndarray, d: float, lead: float | None = None
                             ) -> np.ndarray | None:
