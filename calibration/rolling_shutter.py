@@ -289,8 +289,7 @@ class RollingShutter:
         velocities."""
         if self.noise is None:
             return None
-        tau = MICROSECOND * (float(d) * self.rows - self._lead(d, lead))
-        t = tau / self._slowdown(d)[..., 0]  # (V, N): px per px/s of velocity error
+        t = (self._tau(d, lead) / self._slowdown(d))[..., 0]  # (V, N): px per px/s of error
         return np.einsum("vji,vj,vjck->vick", self.noise, t, J)
 
     def _slowdown(self, d: float) -> np.ndarray:
